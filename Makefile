@@ -1,0 +1,29 @@
+# Two entry points for a fresh clone: `make demo` and `make test`.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+
+.PHONY: demo test install install-dev demo-model bench clean
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+
+# Deployment side only: what a board gets.
+install: $(BIN)/python
+	$(BIN)/pip install --quiet -e .
+
+# Training side and test tools. torch is pinned: see pyproject.toml.
+install-dev: $(BIN)/python
+	$(BIN)/pip install --quiet torch==2.13.0
+	$(BIN)/pip install --quiet -e '.[train,dev]'
+
+demo: install
+	$(BIN)/siwnet-infer examples/frames --calib examples/camera.yaml -o out/demo.csv
+	@cat out/demo.csv
+
+test: install-dev
+	$(BIN)/python -m pytest -q
+
+clean:
+	rm -rf $(VENV) out build *.egg-info

@@ -1,0 +1,3 @@
+from siwnet.main import main
+
+raise SystemExit(main())

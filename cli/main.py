@@ -1,0 +1,63 @@
+"""`siwnet` command: dispatches to one module per subcommand.
+
+A subcommand's module is imported only when it is chosen, so the deployment
+commands work on a board without PyTorch, and the training commands say which
+extra is missing instead of failing on an import.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+# name -> (module, one-line description, needs the [train] extra)
+COMMANDS = {
+    "calibrate": ("siwnet.calibration.cli", "create, check and preview a per-camera calibration file", False),
+    "synth": ("siwnet.synth.cli", "render synthetic winter road frames with grip labels", False),
+    "split": ("siwnet.runtime.split", "split a labels CSV into train/val/test without leaking groups", False),
+    "eval": ("siwnet.runtime.evaluate", "evaluate an ONNX model on a labelled CSV (MAE, interval score, CRPS)", False),
+    "profile": ("siwnet.runtime.profile", "per-stage latency of the inference path on pinned cores", False),
+    "train": ("siwnet.export.train", "train SIWNet with the paper's two-stage recipe", True),
+    "export": ("siwnet.export.cli", "export a checkpoint to the ONNX model contract (fp32 or int8)", True),
+    "import-reference": ("siwnet.export.reference", "convert the reference implementation's .pth files", True),
+}
+
+TRAIN_PACKAGES = {"torch", "onnx", "onnxscript", "onnxruntime.quantization"}
+
+
+def usage() -> str:
+    width = max(len(name) for name in COMMANDS)
+    lines = ["usage: siwnet COMMAND [options]   (siwnet COMMAND --help for its options)", "", "commands:"]
+    lines += [f"  {name:<{width}}  {description}" for name, (_, description, _) in COMMANDS.items()]
+    lines += ["", "Inference on image folders is the separate command `siwnet-infer`."]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if not argv or argv[0] in ("-h", "--help"):
+        print(usage())
+        return 0 if argv else 2
+    if argv[0] == "--version":
+        from siwnet import __version__
+
+        print(f"siwnet {__version__}")
+        return 0
+    name, rest = argv[0], argv[1:]
+    if name not in COMMANDS:
+        print(f"siwnet: unknown command {name!r}; run `siwnet --help` for the list", file=sys.stderr)
+        return 2
+    module_name, _, needs_train = COMMANDS[name]
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as error:
+        missing = (error.name or "").split(".")[0]
+        if needs_train and missing in {p.split(".")[0] for p in TRAIN_PACKAGES}:
+            print(
+                f"siwnet {name}: needs the [train] extra ({missing} is not installed); "
+                "install it with: pip install 'siwnet[train]' torch==2.13.0",
+                file=sys.stderr,
+            )
+            return 2
+        raise
+    return module.main(rest, prog=f"siwnet {name}")

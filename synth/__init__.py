@@ -1,0 +1,1 @@
+"""Synthetic winter road scenes with grip labels, rendered through a calibrated camera."""
