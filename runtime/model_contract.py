@@ -1,0 +1,139 @@
+"""The ONNX model contract (format version 1), read and checked from an onnxruntime session.
+
+The model file describes itself: input size, normalisation, interval level and grip
+range live in its metadata, and the runtime reads them instead of assuming them.
+Any ONNX file that does not follow the contract is refused with one clear line.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+FORMAT_VERSION = "1"
+INPUT_NAME = "bev"
+OUTPUT_NAMES = ("friction", "sigma", "lower", "upper")
+# What the runtime itself needs; the other keys of design.md section 5 are informative.
+REQUIRED_METADATA = (
+    "siwnet.format", "siwnet.input_size", "siwnet.channel_order", "siwnet.interval_level", "siwnet.grip_range",
+)
+
+
+class ModelContractError(ValueError):
+    """An ONNX file that is not a SIWNet model of a supported format version."""
+
+
+@dataclass(frozen=True)
+class ModelContract:
+    """What a conforming model says about itself."""
+
+    input_size: int
+    channel_order: str
+    interval_level: float
+    sigma_scale: float
+    grip_range: tuple[float, float]
+    quantization: str
+    weights_sha256: str
+    trained_on: str
+
+    def grip_from_friction(self, friction):
+        """Grip factor of the optical road sensor for friction factor(s) f in [0, 1]."""
+        low, high = self.grip_range
+        return low + friction * (high - low)
+
+
+def read_contract(session, model_name: str = "model") -> ModelContract:
+    """Check an onnxruntime InferenceSession against the contract and return its metadata.
+
+    model_name is used in messages (e.g. the file path).
+    """
+    inputs = session.get_inputs()
+    if len(inputs) != 1 or inputs[0].name != INPUT_NAME:
+        names = ", ".join(repr(i.name) for i in inputs) or "none"
+        raise ModelContractError(
+            f"{model_name}: not a SIWNet model: expected one input named {INPUT_NAME!r}, found {names}"
+        )
+    bev = inputs[0]
+    if bev.type != "tensor(uint8)":
+        raise ModelContractError(
+            f"{model_name}: input {INPUT_NAME!r} is {bev.type}, the contract needs tensor(uint8) "
+            "(BGR pixels, the model normalises them itself); re-export the model"
+        )
+    shape = list(bev.shape)
+    if len(shape) != 4 or shape[3] != 3 or not isinstance(shape[1], int) or shape[1] != shape[2]:
+        raise ModelContractError(
+            f"{model_name}: input {INPUT_NAME!r} has shape {shape}, the contract needs [N, S, S, 3] (NHWC)"
+        )
+    if isinstance(shape[0], int) and shape[0] != 1:
+        # A fixed batch other than 1 cannot serve single frames.
+        raise ModelContractError(f"{model_name}: input batch is fixed to {shape[0]}; export with a dynamic batch")
+
+    outputs = {o.name: o for o in session.get_outputs()}
+    missing = [name for name in OUTPUT_NAMES if name not in outputs]
+    if missing:
+        raise ModelContractError(
+            f"{model_name}: not a SIWNet model: missing output(s) {', '.join(missing)} "
+            f"(needs {', '.join(OUTPUT_NAMES)})"
+        )
+    for name in OUTPUT_NAMES:
+        if outputs[name].type != "tensor(float)" or len(outputs[name].shape) != 1:
+            raise ModelContractError(
+                f"{model_name}: output {name!r} is {outputs[name].type} of shape {outputs[name].shape}, "
+                "the contract needs float32 of shape [N]"
+            )
+
+    metadata = session.get_modelmeta().custom_metadata_map
+    if "siwnet.format" not in metadata:
+        raise ModelContractError(
+            f"{model_name}: no SIWNet metadata (siwnet.format missing): export it with `siwnet export`"
+        )
+    if metadata["siwnet.format"] != FORMAT_VERSION:
+        raise ModelContractError(
+            f"{model_name}: model format {metadata['siwnet.format']!r} is not supported by this runtime "
+            f"(supports {FORMAT_VERSION!r}); use a matching runtime or re-export the model"
+        )
+    absent = [key for key in REQUIRED_METADATA if key not in metadata]
+    if absent:
+        raise ModelContractError(f"{model_name}: metadata incomplete, missing {', '.join(absent)}")
+
+    input_size = _number(metadata, "siwnet.input_size", int, model_name)
+    if input_size != shape[1]:
+        raise ModelContractError(
+            f"{model_name}: metadata says input size {input_size} but the input is {shape[1]}x{shape[2]}"
+        )
+    if metadata["siwnet.channel_order"] != "BGR":
+        raise ModelContractError(
+            f"{model_name}: channel order {metadata['siwnet.channel_order']!r}; this runtime feeds BGR"
+        )
+    grip_range = _numbers(metadata, "siwnet.grip_range", 2, model_name)
+    level = _number(metadata, "siwnet.interval_level", float, model_name)
+    if not 0.0 < level < 1.0:
+        raise ModelContractError(f"{model_name}: interval level {level} is not in (0, 1)")
+    return ModelContract(
+        input_size=input_size,
+        channel_order="BGR",
+        interval_level=level,
+        sigma_scale=_number(metadata, "siwnet.sigma_scale", float, model_name) if "siwnet.sigma_scale" in metadata else 1.0,
+        grip_range=(grip_range[0], grip_range[1]),
+        quantization=metadata.get("siwnet.quantization", "unknown"),
+        weights_sha256=metadata.get("siwnet.weights_sha256", ""),
+        trained_on=metadata.get("siwnet.trained_on", ""),
+    )
+
+
+def _number(metadata: dict, key: str, kind, model_name: str):
+    try:
+        return kind(metadata[key])
+    except ValueError:
+        raise ModelContractError(f"{model_name}: metadata {key}={metadata[key]!r} is not a number") from None
+
+
+def _numbers(metadata: dict, key: str, count: int, model_name: str) -> tuple[float, ...]:
+    try:
+        values = tuple(float(part) for part in metadata[key].split(","))
+    except ValueError:
+        values = ()
+    if len(values) != count:
+        raise ModelContractError(
+            f"{model_name}: metadata {key}={metadata[key]!r} should be {count} comma-separated numbers"
+        )
+    return values

@@ -1,0 +1,130 @@
+"""onnxruntime session settings and execution providers for small boards.
+
+The defaults were chosen from measurements on a 2-core machine (see README,
+"Inference"): two intra-op threads, one inter-op thread, sequential execution (the
+graph is a chain, so parallel execution only adds scheduling), the memory arena on
+(it reuses the activation buffers from frame to frame), and thread spinning off:
+spinning gains little for a 12 ms network and, while the model waits for the next
+frame, it burns the cores the frame decoder needs.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from pathlib import Path
+
+import onnxruntime as ort
+
+OPENVINO_PLUGIN_PACKAGE = "onnxruntime-ep-openvino"
+OPENVINO_PLUGIN_MODULE = "onnxruntime_ep_openvino"
+OPENVINO_EP = "OpenVINOExecutionProvider"
+# Short names accepted by --provider; any full provider name onnxruntime lists works too.
+PROVIDER_ALIASES = {
+    "cpu": "CPUExecutionProvider",
+    "cuda": "CUDAExecutionProvider",
+    "tensorrt": "TensorrtExecutionProvider",
+    "dnnl": "DnnlExecutionProvider",
+    "xnnpack": "XnnpackExecutionProvider",
+    "acl": "ACLExecutionProvider",
+    "armnn": "ArmNNExecutionProvider",
+    "rknpu": "RknpuExecutionProvider",
+    "qnn": "QNNExecutionProvider",
+    "openvino": OPENVINO_EP,
+}
+
+
+class ProviderError(ValueError):
+    """An execution provider that cannot be used here; the message says how to get it."""
+
+
+@dataclass(frozen=True)
+class SessionSettings:
+    intra_op_threads: int = 2
+    inter_op_threads: int = 1
+    sequential: bool = True
+    spinning: bool = False
+    memory_arena: bool = True
+    profile_prefix: str | None = None  # onnxruntime writes its trace to <prefix>_<time>.json
+
+    def session_options(self) -> ort.SessionOptions:
+        options = ort.SessionOptions()
+        options.intra_op_num_threads = self.intra_op_threads
+        options.inter_op_num_threads = self.inter_op_threads
+        options.execution_mode = (
+            ort.ExecutionMode.ORT_SEQUENTIAL if self.sequential else ort.ExecutionMode.ORT_PARALLEL
+        )
+        options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        options.enable_cpu_mem_arena = self.memory_arena
+        spin = "1" if self.spinning else "0"
+        options.add_session_config_entry("session.intra_op.allow_spinning", spin)
+        options.add_session_config_entry("session.inter_op.allow_spinning", spin)
+        options.log_severity_level = 3  # warnings about unused initialisers are noise here
+        if self.profile_prefix:
+            options.enable_profiling = True
+            options.profile_file_prefix = self.profile_prefix
+        return options
+
+
+def resolve_provider(provider: str) -> str:
+    """Full onnxruntime provider name for a short name ("cpu", "openvino") or a full one."""
+    name = PROVIDER_ALIASES.get(provider.lower(), provider)
+    if name == OPENVINO_EP:
+        return name
+    available = ort.get_available_providers()
+    if name not in available:
+        raise ProviderError(
+            f"execution provider {provider!r} is not available in this onnxruntime "
+            f"(available: {', '.join(available)}; openvino works through the {OPENVINO_PLUGIN_PACKAGE} plugin)"
+        )
+    return name
+
+
+def open_session(model_path: str | Path, settings: SessionSettings = SessionSettings(),
+                 provider: str = "cpu") -> ort.InferenceSession:
+    """An InferenceSession on the chosen provider; ProviderError when it is unavailable.
+
+    Errors from onnxruntime for the file itself (not ONNX, unsupported operators) are
+    left to the caller, which knows how to name the file.
+    """
+    name = resolve_provider(provider)
+    options = settings.session_options()
+    if name == OPENVINO_EP:
+        options.add_provider_for_devices(_openvino_devices(), {})
+        return ort.InferenceSession(str(model_path), sess_options=options)
+    providers = [name] if name == "CPUExecutionProvider" else [name, "CPUExecutionProvider"]
+    return ort.InferenceSession(str(model_path), sess_options=options, providers=providers)
+
+
+_registered_plugins: set[str] = set()
+
+
+def _openvino_devices() -> list:
+    """The OpenVINO plugin's CPU devices, registering the plugin library once per process."""
+    if not hasattr(ort, "register_execution_provider_library"):
+        raise ProviderError(
+            f"provider 'openvino' needs onnxruntime >= 1.23 (plugin execution providers); "
+            f"this is {ort.__version__}: pip install -U onnxruntime {OPENVINO_PLUGIN_PACKAGE}"
+        )
+    try:
+        plugin = importlib.import_module(OPENVINO_PLUGIN_MODULE)
+    except ImportError:
+        raise ProviderError(
+            f"provider 'openvino' needs the OpenVINO plugin for onnxruntime, which is not installed: "
+            f"pip install {OPENVINO_PLUGIN_PACKAGE}"
+        ) from None
+    ep_name = plugin.get_ep_name() if hasattr(plugin, "get_ep_name") else OPENVINO_EP
+    if ep_name not in _registered_plugins:
+        try:
+            ort.register_execution_provider_library(ep_name, plugin.get_library_path())
+        except Exception as error:  # onnxruntime raises its own exception types here
+            raise ProviderError(
+                f"the OpenVINO plugin could not be loaded into onnxruntime {ort.__version__} ({error}); "
+                f"reinstall a matching pair: pip install -U onnxruntime {OPENVINO_PLUGIN_PACKAGE}"
+            ) from None
+        _registered_plugins.add(ep_name)
+    devices = [d for d in ort.get_ep_devices() if d.ep_name == ep_name]
+    cpu = [d for d in devices if d.device.type == ort.OrtHardwareDeviceType.CPU]
+    if not (cpu or devices):
+        raise ProviderError("the OpenVINO plugin is installed but found no device it can run on")
+    return cpu[:1] or devices[:1]
