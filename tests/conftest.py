@@ -1,0 +1,35 @@
+"""Shared fixtures. Training-side fixtures skip where the [train] extra is not installed."""
+
+from __future__ import annotations
+
+import pytest
+
+
+@pytest.fixture(scope="session")
+def checkpoint_path(tmp_path_factory):
+    """A randomly initialised SIWNet (fixed seed) saved as a siwnet checkpoint."""
+    torch = pytest.importorskip("torch")
+    from siwnet.export.checkpoint import Checkpoint, save_checkpoint
+    from siwnet.export.model import SIWNet
+
+    torch.manual_seed(0)
+    model = SIWNet()
+    # Non-trivial BN statistics, so that the export exercises them.
+    for module in model.modules():
+        if isinstance(module, torch.nn.BatchNorm2d):
+            module.running_mean.uniform_(-0.1, 0.1)
+            module.running_var.uniform_(0.5, 1.5)
+    path = tmp_path_factory.mktemp("checkpoint") / "random.pt"
+    save_checkpoint(Checkpoint(model.state_dict(), trained_on="random weights (test fixture)"), path)
+    return path
+
+
+@pytest.fixture(scope="session")
+def onnx_model_path(checkpoint_path, tmp_path_factory):
+    """The random checkpoint exported to the ONNX model contract (fp32, 90% interval)."""
+    from siwnet.export.checkpoint import load_checkpoint
+    from siwnet.export.onnx_export import export_onnx
+
+    path = tmp_path_factory.mktemp("onnx") / "random.onnx"
+    export_onnx(load_checkpoint(checkpoint_path), path)
+    return path

@@ -1,0 +1,44 @@
+"""The deployment side must import and run with torch and onnx unimportable."""
+
+import subprocess
+import sys
+import textwrap
+
+BLOCK = textwrap.dedent("""
+    import sys
+    class Block:
+        def find_spec(self, name, path=None, target=None):
+            if name.split('.')[0] in ('torch', 'onnx', 'onnxscript'):
+                raise ImportError(f'{name} is blocked in this test', name=name)
+    sys.meta_path.insert(0, Block())
+""")
+
+
+def run_blocked(code: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-c", BLOCK + textwrap.dedent(code)], capture_output=True, text=True)
+
+
+def test_every_deployment_module_imports_without_torch_or_onnx():
+    result = run_blocked("""
+        import importlib, pkgutil
+        import siwnet.runtime, siwnet.calibration, siwnet.synth
+        names = []
+        for package in (siwnet.runtime, siwnet.calibration, siwnet.synth):
+            for info in pkgutil.walk_packages(package.__path__, package.__name__ + '.'):
+                importlib.import_module(info.name)
+                names.append(info.name)
+        assert 'siwnet.runtime.truncnorm' in names, names
+        assert not any(n.split('.')[0] in ('torch', 'onnx') for n in sys.modules)
+        print(len(names))
+    """)
+    assert result.returncode == 0, result.stderr
+    assert int(result.stdout.strip()) >= 1
+
+
+def test_training_commands_say_which_extra_is_missing():
+    result = run_blocked("""
+        from siwnet.main import main
+        raise SystemExit(main(['export', 'x.pt', '-o', 'y.onnx']))
+    """)
+    assert result.returncode == 2
+    assert "needs the [train] extra" in result.stderr and "Traceback" not in result.stderr
