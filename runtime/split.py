@@ -1,0 +1,171 @@
+"""`siwnet split`: train/val/test CSVs in which no group, or no run of close frames, crosses two sets.
+
+Frames from one place and time look alike; if they fall into both training and test sets
+the test score flatters the model. So whole units are assigned to sets: a `group` value,
+or with `--by timestamp` a run of frames whose consecutive timestamps are at most `--gap`
+seconds apart. Units are shuffled with the seed, then each goes to the set furthest
+below its target frame count, which keeps every set within one unit of its target.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from siwnet.runtime.labels import LabelledFrame, Labels, LabelsError, read_labels, write_labels
+
+SET_NAMES = ("train", "val", "test")
+DEFAULT_RATIOS = (0.7, 0.15, 0.15)
+DEFAULT_GAP_S = 60.0
+
+
+class SplitError(ValueError):
+    """A split that cannot be made from these labels and options (one-line message)."""
+
+
+@dataclass(frozen=True)
+class Split:
+    """Frames per set, in input order, and the units each set received."""
+
+    sets: dict[str, list[LabelledFrame]]
+    units: dict[str, list[str]]
+
+
+def units_by_group(frames: tuple[LabelledFrame, ...] | list[LabelledFrame]) -> dict[str, list[LabelledFrame]]:
+    units: dict[str, list[LabelledFrame]] = {}
+    for frame in frames:
+        units.setdefault(frame.group, []).append(frame)
+    return units
+
+
+def units_by_timestamp(frames: tuple[LabelledFrame, ...] | list[LabelledFrame], gap_s: float) -> dict[str, list[LabelledFrame]]:
+    """Runs of frames in time order, cut wherever consecutive timestamps differ by more than gap_s."""
+    ordered = sorted(frames, key=lambda frame: (frame.timestamp, frame.line))
+    units: dict[str, list[LabelledFrame]] = {}
+    run: list[LabelledFrame] = []
+    for frame in ordered:
+        if run and frame.timestamp - run[-1].timestamp > gap_s:
+            units[f"run{len(units):06d}"] = run
+            run = []
+        run.append(frame)
+    if run:
+        units[f"run{len(units):06d}"] = run
+    return units
+
+
+def assign_units(unit_sizes: dict[str, int], ratios: tuple[float, ...], seed: int) -> list[int]:
+    """Set index per unit (in sorted unit order): shuffled, then greedy by largest deficit.
+
+    A set only receives a unit while it is below its target, so it ends less than one
+    unit above it; and as the overshoots of the others pay for any shortfall, no set ends
+    a whole unit below it either.
+    """
+    names = sorted(unit_sizes)
+    order = np.random.default_rng(seed).permutation(len(names))
+    total = sum(unit_sizes.values())
+    targets = np.array(ratios, dtype=np.float64) * total
+    counts = np.zeros(len(ratios))
+    assignment = [0] * len(names)
+    for position in order:
+        deficits = targets - counts
+        chosen = int(np.argmax(deficits))  # ties go to the earlier set
+        assignment[position] = chosen
+        counts[chosen] += unit_sizes[names[position]]
+    return assignment
+
+
+def split_labels(labels: Labels, by: str, ratios: tuple[float, ...], seed: int, gap_s: float = DEFAULT_GAP_S) -> Split:
+    if by == "group":
+        if not labels.has_groups:
+            raise SplitError(
+                f"{labels.path}: no group column; add a header image,grip,group (or timestamp) or use --by timestamp"
+            )
+        units = units_by_group(labels.frames)
+    elif by == "timestamp":
+        if not labels.has_timestamps:
+            raise SplitError(f"{labels.path}: no timestamp column; add a header image,grip,timestamp or use --by group")
+        units = units_by_timestamp(labels.frames, gap_s)
+    else:
+        raise SplitError(f"--by must be group or timestamp, got {by!r}")
+    needed = sum(1 for ratio in ratios if ratio > 0)
+    if len(units) < needed:
+        raise SplitError(
+            f"{labels.path}: {len(units)} {'group' if by == 'group' else 'run'}(s) cannot fill {needed} sets; "
+            "each unit goes to one set"
+        )
+    names = sorted(units)
+    assignment = assign_units({name: len(units[name]) for name in names}, ratios, seed)
+    chosen_units = {set_name: [] for set_name in SET_NAMES}
+    for name, index in zip(names, assignment):
+        chosen_units[SET_NAMES[index]].append(name)
+    sets = {}
+    for set_name in SET_NAMES:
+        members = {frame.line for name in chosen_units[set_name] for frame in units[name]}
+        sets[set_name] = [frame for frame in labels.frames if frame.line in members]
+    return Split(sets=sets, units=chosen_units)
+
+
+def parse_ratios(text: str) -> tuple[float, float, float]:
+    try:
+        values = tuple(float(part) for part in text.split(","))
+    except ValueError:
+        raise SplitError(f"--ratios {text!r}: expected three numbers like 0.7,0.15,0.15") from None
+    if len(values) != 3 or any(not (0 <= value <= 1) for value in values):
+        raise SplitError(f"--ratios {text!r}: expected three numbers in 0 ... 1 (train, val, test)")
+    if abs(sum(values) - 1) > 1e-6:
+        raise SplitError(f"--ratios {text!r}: they add up to {sum(values):g}; they must add up to 1")
+    return values
+
+
+def main(argv: list[str], prog: str = "siwnet split") -> int:
+    parser = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0])
+    parser.add_argument("labels", type=Path, help="labels CSV (reference format with a header giving group/timestamp)")
+    parser.add_argument("--by", choices=("group", "timestamp"), required=True, help="what keeps frames together")
+    parser.add_argument("--gap", type=float, default=DEFAULT_GAP_S, help="with --by timestamp: seconds that end a run (default %(default)s)")
+    parser.add_argument("--ratios", default="0.7,0.15,0.15", help="train,val,test fractions of frames (default %(default)s)")
+    parser.add_argument("--seed", type=int, default=0, help="shuffle seed (default %(default)s)")
+    parser.add_argument("--out-dir", type=Path, default=None, help="where train/val/test.csv go (default: the CSV's folder)")
+    parser.add_argument("--force", action="store_true", help="replace existing train/val/test CSVs")
+    args = parser.parse_args(argv)
+
+    try:
+        if not args.gap >= 0:
+            raise SplitError(f"--gap {args.gap}: must be zero or more seconds")
+        ratios = parse_ratios(args.ratios)
+        labels = read_labels(args.labels)
+        out_dir = args.out_dir if args.out_dir is not None else args.labels.resolve().parent
+        outputs = {name: out_dir / f"{name}.csv" for name in SET_NAMES}
+        _check_outputs(outputs, args.labels, args.force)
+        split = split_labels(labels, args.by, ratios, args.seed, args.gap)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        for name, frames in split.sets.items():
+            write_labels(outputs[name], labels, frames)
+    except (LabelsError, SplitError) as error:
+        print(f"{prog}: {error}", file=sys.stderr)
+        return 2
+    except OSError as error:
+        print(f"{prog}: cannot write {error.filename}: {error.strerror}", file=sys.stderr)
+        return 2
+
+    total = len(labels)
+    unit_word = "groups" if args.by == "group" else "runs"
+    for (name, frames), ratio in zip(split.sets.items(), ratios):
+        print(
+            f"{name}: {len(frames)} frames ({len(frames) / total:.1%}, target {ratio:.1%}), "
+            f"{len(split.units[name])} {unit_word} -> {outputs[name]}"
+        )
+        if not frames and ratio > 0:
+            print(f"{prog}: warning: the {name} set is empty; more {unit_word} are needed", file=sys.stderr)
+    return 0
+
+
+def _check_outputs(outputs: dict[str, Path], source: Path, force: bool) -> None:
+    for path in outputs.values():
+        if path.exists() and path.resolve() == source.resolve():
+            raise SplitError(f"{path} is the input; choose another --out-dir")
+        if path.exists() and not force:
+            raise SplitError(f"{path} exists; use --force to replace it or choose another --out-dir")
