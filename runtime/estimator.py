@@ -1,0 +1,166 @@
+"""FrictionEstimator: a checked SIWNet model plus a camera calibration, frame in, friction out.
+
+    estimator = FrictionEstimator("siwnet.onnx", "camera.yaml")
+    estimate = estimator.estimate(frame)          # one BGR frame of the calibrated camera
+    estimate.friction, estimate.lower, estimate.upper, estimate.grip
+
+The stages are separate methods (decode, warp, estimate_bevs) so that the folder
+pipeline can run them on different threads and the profiler can time each one.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from siwnet.calibration.calibration_file import Calibration, load_calibration, sampling_at_edges
+from siwnet.calibration.warp import BevWarp, FrameSizeError
+from siwnet.runtime import frames
+from siwnet.runtime.model_contract import OUTPUT_NAMES, ModelContract, ModelContractError, read_contract
+from siwnet.runtime.session import ProviderError, SessionSettings, open_session
+
+# JPEG decode factors tried, largest first (OpenCV's IMREAD_REDUCED_COLOR_*).
+REDUCTION_FACTORS = (8, 4, 2)
+
+
+class CalibrationMismatchError(ValueError):
+    """The model's input size differs from the calibration's BEV size."""
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """One frame's result: friction factor f in [0, 1], its sigma and interval, and grip."""
+
+    friction: float
+    sigma: float
+    lower: float
+    upper: float
+    grip: float
+
+    @property
+    def valid(self) -> bool:
+        """False when the model produced a non-finite number: the result must not be used."""
+        return all(math.isfinite(v) for v in (self.friction, self.sigma, self.lower, self.upper))
+
+
+@dataclass(frozen=True)
+class Estimates:
+    """A batch of results: float32 arrays of shape [N] (grip as float64 from the contract)."""
+
+    friction: np.ndarray
+    sigma: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    grip: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.friction)
+
+    def __getitem__(self, index: int) -> Estimate:
+        return Estimate(float(self.friction[index]), float(self.sigma[index]), float(self.lower[index]),
+                        float(self.upper[index]), float(self.grip[index]))
+
+
+def choose_reduction(calibration: Calibration, factors=REDUCTION_FACTORS) -> int:
+    """Largest JPEG decode factor at which the ROI is still sampled at least once per BEV pixel.
+
+    Across the road, the ROI's far edge is the most coarsely sampled: at factor k its
+    s frame pixels per BEV pixel become s/k, so k may not exceed s. (In depth, a long
+    ROI's far rows are magnified at any scale; there the camera limits the detail.)
+    """
+    coarsest = min(sampling_at_edges(calibration))
+    for factor in factors:
+        if coarsest / factor >= 1.0:
+            return factor
+    return 1
+
+
+class FrictionEstimator:
+    """An onnxruntime session checked against the model contract, with the camera's warp."""
+
+    def __init__(self, model_path: str | Path, calibration: Calibration | str | Path, threads: int = 2,
+                 provider: str = "cpu", settings: SessionSettings | None = None, reduced_decode: bool = True,
+                 max_pixels: int = frames.DEFAULT_MAX_PIXELS):
+        self.model_path = Path(model_path)
+        if not isinstance(calibration, Calibration):
+            calibration = load_calibration(calibration)
+        self.calibration = calibration
+        self.settings = settings or SessionSettings(intra_op_threads=threads)
+        self.provider = provider
+        self.max_pixels = max_pixels
+        self.session = _open_model(self.model_path, self.settings, provider)
+        self.contract: ModelContract = read_contract(self.session, str(self.model_path))
+        size = self.contract.input_size
+        if tuple(calibration.bev_size) != (size, size):
+            width, height = calibration.bev_size
+            raise CalibrationMismatchError(
+                f"{self.model_path} expects a {size}x{size} BEV but the calibration gives {width}x{height}: "
+                f"set bev_size: [{size}, {size}] in the calibration file"
+            )
+        self.reduction = choose_reduction(calibration) if reduced_decode else 1
+        # One warp per decode scale, built once: the hot loop only picks one.
+        self._warps = {(calibration.image_width, calibration.image_height): BevWarp(calibration)}
+        if self.reduction > 1:
+            scaled = calibration.scaled(self.reduction)
+            self._warps[(scaled.image_width, scaled.image_height)] = BevWarp(scaled)
+
+    # Stages -----------------------------------------------------------------------
+
+    def decode(self, data: bytes) -> np.ndarray:
+        """Frame bytes to a BGR frame, at the reduced scale where it applies (FrameError otherwise)."""
+        header = frames.probe_header(data)
+        expected = (self.calibration.image_width, self.calibration.image_height)
+        if (header.width, header.height) != expected:
+            # Checked from the header: a frame of another camera is not worth decoding.
+            raise frames.FrameError(
+                f"frame is {header.width}x{header.height} but the calibration is for "
+                f"{expected[0]}x{expected[1]}: use this camera's calibration file (frames are never resized)"
+            )
+        return frames.decode_frame(data, self.reduction, self.max_pixels)
+
+    def warp(self, frame: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """The BEV of a full-size (or reduced-decoded) frame; FrameSizeError for any other size."""
+        warp = self._warps.get((frame.shape[1], frame.shape[0]))
+        if warp is None:
+            warp = self._warps[(self.calibration.image_width, self.calibration.image_height)]
+        return warp.warp(frame, out=out)
+
+    def load_bev(self, path: str | Path) -> np.ndarray:
+        """Read, decode and warp one frame file (FrameError / FrameSizeError with a reason)."""
+        return self.warp(self.decode(frames.read_frame_bytes(path)))
+
+    def estimate_bevs(self, bevs: np.ndarray) -> Estimates:
+        """Run the model on a uint8 batch [N, S, S, 3] of BGR BEVs."""
+        bevs = np.ascontiguousarray(bevs, dtype=np.uint8)
+        if bevs.ndim == 3:
+            bevs = bevs[None]
+        outputs = self.session.run(list(OUTPUT_NAMES), {"bev": bevs})
+        friction, sigma, lower, upper = (np.asarray(o, dtype=np.float32).reshape(-1) for o in outputs)
+        grip = self.contract.grip_from_friction(friction.astype(np.float64))
+        return Estimates(friction, sigma, lower, upper, grip)
+
+    def estimate(self, frame: np.ndarray) -> Estimate:
+        """Friction, sigma, interval and grip for one BGR frame of the calibrated camera."""
+        return self.estimate_bevs(self.warp(frame)[None])[0]
+
+    def estimate_file(self, path: str | Path) -> Estimate:
+        return self.estimate_bevs(self.load_bev(path)[None])[0]
+
+
+def _open_model(path: Path, settings: SessionSettings, provider: str):
+    if not path.is_file():
+        raise ModelContractError(f"{path}: model file not found")
+    try:
+        return open_session(path, settings, provider)
+    except ProviderError:
+        raise  # already says what to do
+    except Exception as error:  # onnxruntime's own exception types for unreadable graphs
+        reason = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+        raise ModelContractError(f"{path}: not a loadable ONNX model ({reason[:200]})") from None
+
+
+__all__ = ["CalibrationMismatchError", "Estimate", "Estimates", "FrameSizeError", "FrictionEstimator",
+           "choose_reduction"]

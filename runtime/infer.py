@@ -1,0 +1,286 @@
+"""`siwnet-infer`: friction with its interval for image files and folders.
+
+    siwnet-infer frames/ --calib camera.yaml -o results.csv
+
+One row per input (design.md section 7), in sorted order, flushed as written. Bad
+inputs get a row with status `error` and never stop the run. Exit codes: 0 all
+inputs ok, 1 some failed, 2 nothing could run (bad model, calibration or arguments).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
+PROG = "siwnet-infer"
+LATENCY_BIN_S = 50e-6
+
+
+class _Stopped(Exception):
+    """Raised in the main loop by SIGTERM/SIGINT, so that the run ends between two rows."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog=prog,
+        description="Estimate road friction (with a 90%% interval) for camera frames: image files or folders.",
+        epilog="Exit codes: 0 all inputs ok, 1 some inputs failed, 2 nothing could run.",
+    )
+    parser.add_argument("paths", nargs="*", metavar="PATH", help="image files (.jpg, .jpeg, .png) or folders of them")
+    parser.add_argument("--model", type=Path, help="ONNX model (default: the bundled demo model)")
+    parser.add_argument("--calib", type=Path, help="camera calibration file (default: the bundled camera)")
+    parser.add_argument("-o", "--output", type=Path, help="results.csv or results.jsonl (default: CSV on stdout)")
+    parser.add_argument("--format", choices=("csv", "jsonl"), help="output format (default: from the -o extension)")
+    parser.add_argument("-r", "--recursive", action="store_true", help="descend into sub-folders")
+    parser.add_argument("--resume", action="store_true", help="skip inputs that already have an ok row in -o")
+    parser.add_argument("--render", type=Path, metavar="DIR", help="write an annotated picture per frame to DIR")
+    parser.add_argument("--provider", default="cpu", help="execution provider: cpu (default), openvino, or any "
+                        "provider name this onnxruntime offers")
+    parser.add_argument("--threads", type=int, default=2, help="onnxruntime intra-op threads (default 2)")
+    parser.add_argument("--workers", type=int, default=2, help="frame decoding threads (default 2)")
+    parser.add_argument("--batch", type=int, default=1, help="frames per model run (default 1)")
+    parser.add_argument("--decode", choices=("auto", "full"), default="auto",
+                        help="auto: decode JPEGs at reduced size where the calibration allows it (default)")
+    parser.add_argument("--max-pixels", type=int, default=None, help="refuse frames larger than this (default 40e6)")
+    progress = parser.add_mutually_exclusive_group()
+    progress.add_argument("--progress", dest="progress", action="store_true", default=None,
+                          help="show a progress bar on stderr (default: when stderr is a terminal)")
+    progress.add_argument("--no-progress", dest="progress", action="store_false")
+    parser.add_argument("-q", "--quiet", action="store_true", help="no summary on stderr")
+    return parser
+
+
+def collect_inputs(paths: list[str], recursive: bool) -> list[tuple[str, Path]]:
+    """(name, path) for every input, sorted by name, without duplicates.
+
+    Folder entries are picked by extension only, whatever they are, so that a
+    directory or a non-image named like an image gets its own error row.
+    """
+    found: dict[str, Path] = {}
+    for argument in paths:
+        path = Path(argument)
+        if path.is_dir() and not path.suffix.lower() in IMAGE_SUFFIXES:
+            for entry in _walk(path, recursive):
+                found.setdefault(str(entry), entry)
+        else:
+            found.setdefault(str(path), path)
+    return sorted(found.items())
+
+
+def _walk(folder: Path, recursive: bool):
+    try:
+        entries = sorted(os.scandir(folder), key=lambda e: e.name)
+    except OSError:
+        return
+    for entry in entries:
+        path = folder / entry.name
+        if entry.name.lower().endswith(IMAGE_SUFFIXES):
+            yield path
+        elif recursive and entry.is_dir(follow_symlinks=False):
+            yield from _walk(path, recursive)
+
+
+def main(argv: list[str] | None = None, prog: str = PROG) -> int:
+    args = build_parser(prog).parse_args(sys.argv[1:] if argv is None else argv)
+    try:
+        return _run(args, prog)
+    except _Setup as error:
+        print(f"{prog}: {error}", file=sys.stderr)
+        return 2
+
+
+class _Setup(Exception):
+    """Anything that keeps the run from starting: reported in one line, exit code 2."""
+
+
+def _run(args, prog: str) -> int:
+    from siwnet.runtime import results
+
+    if not args.paths:
+        raise _Setup("no inputs: give image files or folders (see --help)")
+    missing = [p for p in args.paths if not os.path.lexists(p)]
+    if missing:
+        raise _Setup(f"no such file or folder: {missing[0]}")
+    for name, value in (("--threads", args.threads), ("--workers", args.workers), ("--batch", args.batch)):
+        if value < 1:
+            raise _Setup(f"{name} must be at least 1, not {value}")
+    if args.resume and args.output is None:
+        raise _Setup("--resume needs the output file of the earlier run: -o FILE")
+    try:
+        fmt = args.format or (results.output_format(args.output) if args.output else "csv")
+    except ValueError as error:
+        raise _Setup(str(error)) from None
+
+    inputs = collect_inputs(args.paths, args.recursive)
+    if not inputs:
+        raise _Setup(f"no images ({', '.join(IMAGE_SUFFIXES)}) in {', '.join(args.paths)}"
+                     + ("" if args.recursive else " (use --recursive for sub-folders)"))
+    estimator = _open_estimator(args)
+    if args.render is not None:
+        try:
+            args.render.mkdir(parents=True, exist_ok=True)
+        except OSError as error:
+            raise _Setup(f"cannot create the render folder {args.render}: {error.strerror}") from None
+
+    done: set[str] = set()
+    try:
+        if args.resume:
+            done = results.keep_ok_rows(args.output, fmt)
+        writer = results.ResultWriter(args.output, fmt, append=args.resume)
+    except OSError as error:
+        raise _Setup(f"cannot write the output {args.output}: {error.strerror or error}") from None
+    todo = [item for item in inputs if item[0] not in done]
+
+    show_progress = sys.stderr.isatty() if args.progress is None else args.progress
+    summary = _Summary(len(todo), show_progress)
+    previous = {sig: signal.signal(sig, _raise_stopped) for sig in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        with writer:
+            _write_all(estimator, todo, writer, summary, args)
+    except _Stopped as stop:
+        summary.finish()
+        print(f"{prog}: stopped by signal {stop.signum} after {summary.ok + summary.failed} of {len(todo)} rows; "
+              f"every row written is complete: rerun with --resume to finish", file=sys.stderr)
+        return 128 + stop.signum
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    if args.resume and done and args.output is not None:
+        results.sort_rows(args.output, fmt, [name for name, _ in inputs])
+    summary.finish()
+    if not args.quiet:
+        print(f"{prog}: {summary.describe(len(done))}", file=sys.stderr)
+    return 1 if summary.failed else 0
+
+
+def _raise_stopped(signum, frame):
+    raise _Stopped(signum)
+
+
+def _open_estimator(args):
+    from siwnet.calibration.calibration_file import CalibrationError
+    from siwnet.cameras import DEFAULT_CAMERA
+    from siwnet.models import DEFAULT_MODEL
+    from siwnet.runtime.estimator import CalibrationMismatchError, FrictionEstimator
+    from siwnet.runtime.frames import DEFAULT_MAX_PIXELS
+    from siwnet.runtime.model_contract import ModelContractError
+    from siwnet.runtime.session import ProviderError, SessionSettings
+
+    model = args.model or Path(DEFAULT_MODEL)
+    if args.model is None and not model.is_file():
+        raise _Setup(f"the bundled default model {model} is not installed; give a model with --model FILE")
+    calibration = args.calib or Path(DEFAULT_CAMERA)
+    if args.calib is None and not calibration.is_file():
+        raise _Setup(f"the bundled default camera {calibration} is not installed; give one with --calib FILE")
+    try:
+        return FrictionEstimator(
+            model, calibration, provider=args.provider,
+            settings=SessionSettings(intra_op_threads=args.threads),
+            reduced_decode=args.decode == "auto",
+            max_pixels=args.max_pixels or DEFAULT_MAX_PIXELS,
+        )
+    except (ModelContractError, CalibrationError, CalibrationMismatchError, ProviderError) as error:
+        raise _Setup(str(error)) from None
+
+
+def _write_all(estimator, todo, writer, summary, args) -> None:
+    from siwnet.runtime.pipeline import run_pipeline
+    from siwnet.runtime.results import ResultRow
+
+    render = args.render is not None
+    for result in run_pipeline(estimator, todo, batch_size=args.batch, workers=args.workers, keep_frames=render):
+        if result.ok:
+            writer.write(ResultRow.ok(result.image, result.estimate))
+            if render:
+                _render(estimator, result, args.render)
+        else:
+            writer.write(ResultRow.failed(result.image, result.error))
+        summary.add(result)
+
+
+def _render(estimator, result, folder: Path) -> None:
+    from siwnet.runtime.render import render_estimate, write_render
+
+    calibration = estimator.calibration
+    factor = calibration.image_width / result.frame.shape[1]
+    roi = calibration.roi_image_points
+    if factor != 1:
+        roi = calibration.scaled(round(factor)).roi_image_points
+    picture = render_estimate(result.frame, roi, result.bev, result.estimate, estimator.contract.interval_level)
+    try:
+        write_render(folder, result.image, picture)
+    except OSError as error:
+        print(f"{PROG}: could not write the render of {result.image}: {error}", file=sys.stderr)
+
+
+class _Summary:
+    """Counts, throughput and latency of a run; the progress bar when asked for."""
+
+    def __init__(self, total: int, show_progress: bool):
+        self.total, self.show_progress = total, show_progress
+        self.ok = self.failed = 0
+        self.start = time.perf_counter()
+        # Latency histogram in 0.05 ms bins: a fixed size however many frames are run.
+        self.latency_counts = [0] * 40_000
+        self._last_draw = 0.0
+
+    def add(self, result) -> None:
+        if result.ok:
+            self.ok += 1
+            latency_bin = int((result.prepare_seconds + result.infer_seconds) / LATENCY_BIN_S)
+            self.latency_counts[min(latency_bin, len(self.latency_counts) - 1)] += 1
+        else:
+            self.failed += 1
+        if self.show_progress:
+            now = time.perf_counter()
+            if now - self._last_draw > 0.1 or self.ok + self.failed == self.total:
+                self._last_draw = now
+                self._draw(now)
+
+    def _draw(self, now: float) -> None:
+        done = self.ok + self.failed
+        width = 30
+        filled = int(width * done / max(self.total, 1))
+        rate = done / max(now - self.start, 1e-9)
+        sys.stderr.write(f"\r[{'#' * filled}{'.' * (width - filled)}] {done}/{self.total}  {rate:5.1f} frames/s"
+                         f"  {self.failed} failed ")
+        sys.stderr.flush()
+
+    def finish(self) -> None:
+        if self.show_progress:
+            sys.stderr.write("\n")
+            sys.stderr.flush()
+            self.show_progress = False
+
+    def describe(self, skipped: int) -> str:
+        elapsed = time.perf_counter() - self.start
+        done = self.ok + self.failed
+        text = f"{self.ok} ok, {self.failed} failed"
+        if skipped:
+            text += f", {skipped} already done (--resume)"
+        text += f"; {done / max(elapsed, 1e-9):.1f} frames/s"
+        if self.ok:
+            text += f", median latency {self.median_latency() * 1000:.1f} ms per frame"
+        return text
+
+    def median_latency(self) -> float:
+        """Seconds, to the 0.05 ms bin (the midpoint of the middle frame's bin)."""
+        middle, seen = (self.ok + 1) // 2, 0
+        for index, count in enumerate(self.latency_counts):
+            seen += count
+            if seen >= middle:
+                return (index + 0.5) * LATENCY_BIN_S
+        return float("nan")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

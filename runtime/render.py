@@ -1,0 +1,98 @@
+"""A picture per frame that a person reads at a glance (siwnet-infer --render DIR).
+
+The frame with the road ROI outlined, the BEV the model saw as an inset, and a
+gauge of the friction factor with its interval and the grip value. OpenCV drawing only.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+RENDER_WIDTH = 1280  # the frame is shown at this width, whatever the camera's size
+GAUGE_HEIGHT = 120
+INSET_FRACTION = 0.28  # BEV inset side as a share of the picture width
+FONT = cv2.FONT_HERSHEY_SIMPLEX
+WHITE, BLACK, ROI_COLOUR = (255, 255, 255), (0, 0, 0), (0, 255, 255)
+
+
+def friction_colour(friction: float) -> tuple[int, int, int]:
+    """BGR from red (icy, f = 0) through yellow to green (dry, f = 1)."""
+    f = float(np.clip(friction, 0.0, 1.0))
+    red = 255 if f < 0.5 else int(round(255 * (1.0 - f) * 2))
+    green = int(round(255 * f * 2)) if f < 0.5 else 255
+    return (0, green, red)
+
+
+def render_estimate(frame: np.ndarray, roi_image_points: np.ndarray, bev: np.ndarray, estimate,
+                    interval_level: float = 0.9) -> np.ndarray:
+    """The annotated picture (BGR) for one frame and its estimate.
+
+    roi_image_points are the calibration's TL, TR, BR, BL in the pixels of `frame`
+    (scale them with the frame when it was decoded at reduced size).
+    """
+    scale = RENDER_WIDTH / frame.shape[1]
+    height = int(round(frame.shape[0] * scale))
+    view = cv2.resize(frame, (RENDER_WIDTH, height), interpolation=cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR)
+    roi = np.round(np.asarray(roi_image_points, dtype=np.float64) * scale).astype(np.int32)
+    cv2.polylines(view, [roi.reshape(-1, 1, 2)], isClosed=True, color=ROI_COLOUR, thickness=3, lineType=cv2.LINE_AA)
+
+    side = min(int(RENDER_WIDTH * INSET_FRACTION), height - 20)
+    inset = cv2.resize(bev, (side, side), interpolation=cv2.INTER_AREA)
+    view[10:10 + side, RENDER_WIDTH - side - 10:RENDER_WIDTH - 10] = inset
+    cv2.rectangle(view, (RENDER_WIDTH - side - 11, 9), (RENDER_WIDTH - 10, 10 + side), WHITE, 2)
+    _label(view, "BEV (model input)", (RENDER_WIDTH - side - 6, side + 36), 0.6)
+
+    gauge = np.full((GAUGE_HEIGHT, RENDER_WIDTH, 3), 32, dtype=np.uint8)
+    _draw_gauge(gauge, estimate, interval_level)
+    return np.vstack([view, gauge])
+
+
+def _draw_gauge(canvas: np.ndarray, estimate, interval_level: float) -> None:
+    left, right, top, bottom = 40, canvas.shape[1] - 40, 50, 80
+    span = right - left
+
+    def x_of(f: float) -> int:
+        return left + int(round(float(np.clip(f, 0.0, 1.0)) * span))
+
+    # Colour scale of the whole range, dimmed; the interval at full strength.
+    for x in range(left, right):
+        colour = friction_colour((x - left) / span)
+        cv2.line(canvas, (x, top), (x, bottom), tuple(int(c * 0.35) for c in colour), 1)
+    low, high = x_of(estimate.lower), x_of(estimate.upper)
+    for x in range(low, max(high, low + 1)):
+        cv2.line(canvas, (x, top), (x, bottom), friction_colour((x - left) / span), 1)
+    cv2.rectangle(canvas, (low, top - 4), (max(high, low + 1), bottom + 4), WHITE, 2)
+    point = x_of(estimate.friction)
+    cv2.line(canvas, (point, top - 12), (point, bottom + 12), WHITE, 4)
+    cv2.line(canvas, (point, top - 12), (point, bottom + 12), BLACK, 2)
+    for tick in (0.0, 0.25, 0.5, 0.75, 1.0):
+        x = x_of(tick)
+        cv2.line(canvas, (x, bottom + 4), (x, bottom + 12), WHITE, 1)
+        _label(canvas, f"{tick:g}", (x - 10, bottom + 32), 0.5)
+    text = (f"friction {estimate.friction:.2f}   {interval_level:.0%} interval "
+            f"[{estimate.lower:.2f}, {estimate.upper:.2f}]   grip {estimate.grip:.2f}")
+    _label(canvas, text, (left, 34), 0.8)
+
+
+def _label(canvas: np.ndarray, text: str, origin: tuple[int, int], size: float) -> None:
+    cv2.putText(canvas, text, origin, FONT, size, BLACK, 4, cv2.LINE_AA)
+    cv2.putText(canvas, text, origin, FONT, size, WHITE, 1, cv2.LINE_AA)
+
+
+def render_path(folder: Path, image: str) -> Path:
+    """Where the picture of input `image` goes: its path flattened into one file name."""
+    parts = [part for part in Path(image).parts if part not in ("/", ".", "..")]
+    name = "__".join(parts) or "frame"
+    return Path(folder) / (name.replace(":", "_") + ".jpg")
+
+
+def write_render(folder: Path, image: str, picture: np.ndarray) -> Path:
+    path = render_path(folder, image)
+    ok, encoded = cv2.imencode(".jpg", picture, [cv2.IMWRITE_JPEG_QUALITY, 90])
+    if not ok:
+        raise OSError(f"could not encode the render of {image}")
+    path.write_bytes(encoded.tobytes())
+    return path
