@@ -8,6 +8,7 @@ conversion they need instead of being decoded into something that looks normal.
 
 from __future__ import annotations
 
+import stat
 import struct
 from dataclasses import dataclass
 from pathlib import Path
@@ -57,9 +58,13 @@ def read_frame_bytes(path: str | Path, max_bytes: int = MAX_FILE_BYTES) -> bytes
     """The file's bytes, or FrameError for missing, unreadable, empty or oversized files."""
     path = Path(path)
     try:
-        if path.is_dir():
+        status = path.stat()
+        if stat.S_ISDIR(status.st_mode):
             raise FrameError("is a directory, not an image file")
-        size = path.stat().st_size
+        if not stat.S_ISREG(status.st_mode):
+            # A fifo or device would block or never end.
+            raise FrameError("not a regular file (a pipe or device?)")
+        size = status.st_size
         if size > max_bytes:
             raise FrameError(f"file is {size} bytes, more than the {max_bytes} a frame may have")
         data = path.read_bytes()
@@ -189,8 +194,8 @@ def _probe_jpeg(data: bytes) -> ImageHeader:
 
 
 def _check_complete(data: bytes, header: ImageHeader) -> None:
-    # OpenCV decodes a truncated JPEG into a frame whose lower part is grey and
-    # only warns; such a frame would give a plausible but wrong friction.
+    # Depending on the build, OpenCV decodes a truncated JPEG into a frame whose lower
+    # part is grey and only warns; such a frame gives a plausible but wrong friction.
     if header.format == "jpeg" and b"\xff\xd9" not in data[-64:]:
         raise FrameError("truncated JPEG (no end-of-image marker): the file was cut short")
     if header.format == "png" and b"IEND" not in data[-32:]:
