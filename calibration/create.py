@@ -1,0 +1,107 @@
+"""Making a calibration: from four image points, or from intrinsics, mount and a metric ROI."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from siwnet.calibration import geometry
+from siwnet.calibration.calibration_file import DEFAULT_BEV_SIZE, Calibration, CalibrationError, CameraInfo, validate
+
+# A ground corner closer to the horizon than this (depth along the optical axis, metres,
+# per metre of ground distance) is refused: the warp would stretch a few pixels over
+# most of the BEV.
+MIN_DEPTH_PER_METRE = 0.02
+
+
+def calibration_from_points(
+    image_size: tuple[int, int],
+    roi_image_points: np.ndarray,
+    bev_size: tuple[int, int] = DEFAULT_BEV_SIZE,
+    camera_name: str = "camera",
+    camera_info: CameraInfo | None = None,
+    source: str = "--points",
+) -> Calibration:
+    """Calibration whose ROI is four undistorted image points TL, TR, BR, BL; `source`
+    names the input in error messages."""
+    points = np.asarray(roi_image_points, dtype=np.float64).reshape(4, 2)
+    width, height = image_size
+    if camera_info is not None and (camera_info.image_width, camera_info.image_height) != (width, height):
+        raise CalibrationError(
+            f"image size {width}x{height} differs from the intrinsics' "
+            f"{camera_info.image_width}x{camera_info.image_height}; expected the same camera"
+        )
+    calibration = Calibration(
+        image_width=int(width),
+        image_height=int(height),
+        camera_name=camera_info.camera_name if camera_info is not None else camera_name,
+        camera_matrix=None if camera_info is None else camera_info.camera_matrix,
+        distortion_model=None if camera_info is None else camera_info.distortion_model,
+        distortion_coefficients=None if camera_info is None else camera_info.distortion_coefficients,
+        bev_size=(int(bev_size[0]), int(bev_size[1])),
+        roi_image_points=points,
+        bev_from_image=np.eye(3),
+        extra={} if camera_info is None else dict(camera_info.extra),
+    )
+    # Shape problems read better than the homography's own failure, so check them first.
+    try:
+        calibration.bev_from_image = geometry.bev_from_image_points(points, calibration.bev_size)
+    except np.linalg.LinAlgError:
+        calibration.bev_from_image = np.zeros((3, 3))
+    validate(calibration, source)
+    return calibration
+
+
+def calibration_from_ground(
+    camera_info: CameraInfo,
+    height_m: float,
+    near: float,
+    far: float,
+    left: float,
+    right: float,
+    pitch_deg: float = 0.0,
+    roll_deg: float = 0.0,
+    yaw_deg: float = 0.0,
+    bev_size: tuple[int, int] = DEFAULT_BEV_SIZE,
+) -> Calibration:
+    """Calibration whose ROI is a rectangle on a flat road: `near` to `far` metres ahead,
+    `left` and `right` metres either side, seen from a camera `height_m` above the road."""
+    if not height_m > 0:
+        raise CalibrationError(f"--height {height_m:g}: expected the camera height above the road in metres (> 0)")
+    if not 0 < near < far:
+        raise CalibrationError(f"--near {near:g} --far {far:g}: expected 0 < near < far (metres ahead)")
+    if not left + right > 0:
+        raise CalibrationError(f"--left {left:g} --right {right:g}: expected left + right > 0 (metres)")
+    for name, angle in (("--pitch-deg", pitch_deg), ("--roll-deg", roll_deg), ("--yaw-deg", yaw_deg)):
+        if not abs(angle) < 90:
+            raise CalibrationError(f"{name} {angle:g}: expected an angle between -90 and 90 degrees")
+    image_from_ground = geometry.image_from_ground(camera_info.camera_matrix, height_m, pitch_deg, roll_deg, yaw_deg)
+    ground_points = geometry.ground_roi_points(near, far, left, right)
+    depth = geometry.homogeneous_scale(image_from_ground, ground_points)
+    distance = np.linalg.norm(ground_points, axis=1)
+    names = ("far-left", "far-right", "near-right", "near-left")
+    for name, point, z, d in zip(names, ground_points, depth, distance):
+        if not z > MIN_DEPTH_PER_METRE * d:
+            raise CalibrationError(
+                f"ROI corner {name} ({point[0]:g} m ahead, {point[1]:g} m left) reaches the camera's horizon; "
+                "expected a nearer --far, a narrower ROI or more --pitch-deg"
+            )
+    roi_image_points = geometry.apply_homography(image_from_ground, ground_points)
+    width, height = camera_info.image_width, camera_info.image_height
+    for name, point, (u, v) in zip(names, ground_points, roi_image_points):
+        if not (-0.5 <= u <= width - 0.5 and -0.5 <= v <= height - 0.5):
+            raise CalibrationError(
+                f"ROI corner {name} ({point[0]:g} m ahead, {point[1]:g} m left) projects to ({u:.1f}, {v:.1f}), "
+                f"outside the {width}x{height} image; expected a smaller ROI or another mount"
+            )
+    calibration = calibration_from_points(
+        (width, height), roi_image_points, bev_size, camera_info=camera_info, source="ground ROI"
+    )
+    calibration.ground_roi_m = {"near": float(near), "far": float(far), "left": float(left), "right": float(right)}
+    calibration.mount = {
+        "height_m": float(height_m),
+        "pitch_deg": float(pitch_deg),
+        "roll_deg": float(roll_deg),
+        "yaw_deg": float(yaw_deg),
+    }
+    validate(calibration, "ground ROI")
+    return calibration

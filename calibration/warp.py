@@ -1,0 +1,109 @@
+"""The bird's-eye-view warp: one OpenCV remap per frame from tables built once.
+
+The tables compose the lens undistortion (when the calibration has distortion
+coefficients) with `image_from_bev`, so a raw camera frame goes to the BEV in one
+interpolation. The training side makes its BEV images with this same class, so that
+training and deployment see identical inputs.
+
+Anti-aliased mode: where the ROI is shrunk (the near edge of a typical ROI by 4-5x
+across, 2-3x in depth), a single bilinear sample per BEV pixel aliases fine road
+texture. This mode samples each BEV pixel on an sx x sy sub-grid and box-averages
+(cv2.INTER_AREA on integer factors), with sx, sy from the near edge's sampling.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from siwnet.calibration.calibration_file import Calibration, sampling_across_edges, sampling_at_edges
+
+MAX_SUPERSAMPLE = 16
+# Largest frame-pixel step between sub-samples that the automatic choice allows. On the
+# SeeingThroughFog ROI (near edge 4.5 px across, 3.1 px in depth per BEV pixel) this
+# gives 2x2 sub-samples: most of the gain of 3x2 at half its cost (benchmarks/warp.py).
+MAX_SUBSAMPLE_STEP_PX = 2.5
+
+
+class FrameSizeError(ValueError):
+    """A frame's size differs from the calibration's; str is one line (expected vs got)."""
+
+
+class FrameFormatError(ValueError):
+    """A frame is not an H x W x 3 uint8 BGR array; str is one line."""
+
+
+def supersampling_for(calibration: Calibration) -> tuple[int, int]:
+    """Sub-samples per BEV pixel (across, in depth) so that no sub-sample step exceeds
+    MAX_SUBSAMPLE_STEP_PX frame pixels at the near edge, where the ROI is shrunk most."""
+    along, _ = sampling_at_edges(calibration)
+    across, _ = sampling_across_edges(calibration)
+
+    def factor(sampling: float) -> int:
+        return int(min(8, max(1, math.ceil(sampling / MAX_SUBSAMPLE_STEP_PX))))
+
+    return factor(along), factor(across)
+
+
+class BevWarp:
+    """Warp frames of one calibration to its BEV; build once, call `warp` per frame.
+
+    Not thread-safe in anti-aliased mode (one internal buffer): use one per thread.
+    """
+
+    def __init__(self, calibration: Calibration, antialias: bool = False, supersample: tuple[int, int] | None = None):
+        self.calibration = calibration
+        self.antialias = bool(antialias)
+        self.bev_size = tuple(calibration.bev_size)
+        self.frame_size = calibration.image_size
+        if self.antialias:
+            self.supersample = tuple(supersample) if supersample is not None else supersampling_for(calibration)
+            if not all(isinstance(s, int) and 1 <= s <= MAX_SUPERSAMPLE for s in self.supersample):
+                raise ValueError(f"supersample {supersample!r}: expected two integers from 1 to {MAX_SUPERSAMPLE}")
+        else:
+            self.supersample = (1, 1)
+        sx, sy = self.supersample
+        width, height = self.bev_size
+        # Sub-sample centres of BEV pixel (j, i): j + (a + 0.5)/sx - 0.5, a = 0 .. sx-1.
+        columns = (np.arange(width * sx, dtype=np.float64) + 0.5) / sx - 0.5
+        rows = (np.arange(height * sy, dtype=np.float64) + 0.5) / sy - 0.5
+        grid_x, grid_y = np.meshgrid(columns, rows)
+        frame_points = calibration.frame_from_bev_points(np.stack([grid_x.ravel(), grid_y.ravel()], axis=1))
+        map_x = frame_points[:, 0].reshape(grid_x.shape).astype(np.float32)
+        map_y = frame_points[:, 1].reshape(grid_x.shape).astype(np.float32)
+        # Fixed-point tables (1/32 px, what warpPerspective uses too) remap faster than float.
+        self._map_xy, self._map_fraction = cv2.convertMaps(map_x, map_y, cv2.CV_16SC2)
+        self._supersampled = np.empty((height * sy, width * sx, 3), np.uint8) if self.antialias else None
+
+    def check_frame(self, frame) -> None:
+        """Raise FrameFormatError / FrameSizeError unless `frame` suits this calibration."""
+        if not isinstance(frame, np.ndarray) or frame.dtype != np.uint8 or frame.ndim != 3 or frame.shape[2] != 3:
+            got = f"{frame.dtype} array of shape {frame.shape}" if isinstance(frame, np.ndarray) else type(frame).__name__
+            raise FrameFormatError(f"frame is a {got}; expected an H x W x 3 uint8 BGR image")
+        height, width = frame.shape[:2]
+        if (width, height) != self.frame_size:
+            raise FrameSizeError(
+                f"frame is {width}x{height} but the calibration is for {self.frame_size[0]}x{self.frame_size[1]}; "
+                "use the calibration of this camera (frames are never resized)"
+            )
+
+    def warp(self, frame: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """BEV (height x width x 3 uint8) of one raw BGR frame, written into `out` if given."""
+        self.check_frame(frame)
+        width, height = self.bev_size
+        if out is None:
+            out = np.empty((height, width, 3), np.uint8)
+        elif not (
+            isinstance(out, np.ndarray) and out.shape == (height, width, 3) and out.dtype == np.uint8 and out.flags.c_contiguous
+        ):
+            raise ValueError(f"out must be a C-contiguous {height}x{width}x3 uint8 array for this BEV")
+        if not self.antialias:
+            cv2.remap(frame, self._map_xy, self._map_fraction, cv2.INTER_LINEAR, dst=out, borderMode=cv2.BORDER_REPLICATE)
+            return out
+        cv2.remap(
+            frame, self._map_xy, self._map_fraction, cv2.INTER_LINEAR, dst=self._supersampled, borderMode=cv2.BORDER_REPLICATE
+        )
+        cv2.resize(self._supersampled, (width, height), dst=out, interpolation=cv2.INTER_AREA)
+        return out
