@@ -112,6 +112,7 @@ class FrictionEstimator:
     def decode(self, data: bytes) -> np.ndarray:
         """Frame bytes to a BGR frame, at the reduced scale where it applies (FrameError otherwise)."""
         header = frames.probe_header(data)
+        frames.check_pixel_limit(header, self.max_pixels)
         expected = (self.calibration.image_width, self.calibration.image_height)
         if (header.width, header.height) != expected:
             # Checked from the header: a frame of another camera is not worth decoding.

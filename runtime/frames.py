@@ -100,12 +100,7 @@ def decode_frame(data: bytes, reduction: int = 1, max_pixels: int = DEFAULT_MAX_
     if reduction not in REDUCED_COLOR_FLAGS:
         raise ValueError(f"reduction must be one of {sorted(REDUCED_COLOR_FLAGS)}, not {reduction}")
     header = probe_header(data)
-    pixels = header.width * header.height
-    if pixels > max_pixels:
-        raise FrameError(
-            f"header claims {header.width}x{header.height} = {pixels} pixels, over the limit of "
-            f"{max_pixels}; refused before decoding (raise --max-pixels if the camera really is that large)"
-        )
+    check_pixel_limit(header, max_pixels)
     if header.bit_depth > 8:
         raise FrameError(_high_bit_depth_advice(header))
     _check_complete(data, header)
@@ -133,6 +128,16 @@ def decode_frame(data: bytes, reduction: int = 1, max_pixels: int = DEFAULT_MAX_
     image = cv2.imdecode(buffer, flag | _NO_ROTATION)
     _check_decoded(image, header)
     return image
+
+
+def check_pixel_limit(header: ImageHeader, max_pixels: int = DEFAULT_MAX_PIXELS) -> None:
+    """FrameError when the header claims more pixels than a frame may have."""
+    pixels = header.width * header.height
+    if pixels > max_pixels:
+        raise FrameError(
+            f"header claims {header.width}x{header.height} = {pixels} pixels, over the limit of "
+            f"{max_pixels}; refused before decoding (raise --max-pixels if the camera really is that large)"
+        )
 
 
 def looks_like_bayer(grey: np.ndarray) -> bool:
