@@ -538,7 +538,7 @@ def calibration_to_mapping(calibration: Calibration) -> dict:
     siwnet = {
         "version": FORMAT_VERSION,
         "bev_size": [int(calibration.bev_size[0]), int(calibration.bev_size[1])],
-        "roi_image_points": [[float(x), float(y)] for x, y in np.asarray(calibration.roi_image_points)],
+        "roi_image_points": [[_stored(x), _stored(y)] for x, y in np.asarray(calibration.roi_image_points)],
         "bev_from_image": _matrix_mapping(calibration.bev_from_image),
     }
     if calibration.ground_roi_m is not None:
@@ -551,8 +551,15 @@ def calibration_to_mapping(calibration: Calibration) -> dict:
 
 def _matrix_mapping(matrix: np.ndarray) -> dict:
     matrix = np.asarray(matrix, dtype=np.float64)
-    # float(repr) round-trips exactly, so the 1e-6 px agreement survives a save and load.
-    return {"rows": matrix.shape[0], "cols": matrix.shape[1], "data": [float(v) + 0.0 for v in matrix.ravel()]}
+    # Round-off residue (1e-18 where the exact value is 0) would make files differ from
+    # one machine to the next; it is far below anything the mapping can notice.
+    cleaned = np.where(np.abs(matrix) < 1e-14 * np.abs(matrix).max(), 0.0, matrix)
+    return {"rows": matrix.shape[0], "cols": matrix.shape[1], "data": [_stored(v) for v in cleaned.ravel()]}
+
+
+def _stored(value: float) -> float:
+    """12 significant digits: reproducible across machines, and still 1e-9 px accurate."""
+    return float(f"{float(value):.12g}") + 0.0
 
 
 def save_calibration(calibration: Calibration, path: str | os.PathLike) -> None:

@@ -1,0 +1,233 @@
+"""`siwnet calibrate points|ground|check|preview`: make, inspect and preview a calibration.
+
+Exit codes: 0 done, 2 unusable arguments or files (one line on stderr, no traceback).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from siwnet.calibration.calibration_file import (
+    DEFAULT_BEV_SIZE,
+    Calibration,
+    CalibrationError,
+    load_calibration,
+    load_camera_info,
+    roi_area_px,
+    sampling_across_edges,
+    sampling_at_edges,
+    save_calibration,
+)
+from siwnet.calibration.create import calibration_from_ground, calibration_from_points
+from siwnet.calibration.frame_file import FrameFileError, read_frame
+from siwnet.calibration.warp import BevWarp, FrameSizeError, supersampling_for
+
+
+class UsageError(Exception):
+    """Bad arguments; str is the one-line message."""
+
+
+class OneLineParser(argparse.ArgumentParser):
+    def error(self, message: str):  # argparse would print the usage block and exit
+        raise UsageError(f"{message}; see {self.prog} --help")
+
+
+def main(argv: list[str], prog: str = "siwnet calibrate") -> int:
+    parser = build_parser(prog)
+    try:
+        args = parser.parse_args(argv)
+        if args.action is None:
+            parser.print_help()
+            return 2
+        return args.run(args)
+    except UsageError as error:
+        print(f"{prog}: {error}", file=sys.stderr)
+        return 2
+    except (CalibrationError, FrameFileError, FrameSizeError) as error:
+        print(f"{prog} {getattr(args, 'action', '') or ''}: {error}".replace(" :", ":"), file=sys.stderr)
+        return 2
+
+
+def build_parser(prog: str) -> argparse.ArgumentParser:
+    parser = OneLineParser(prog=prog, description="Make, check and preview a per-camera calibration file.")
+    actions = parser.add_subparsers(dest="action", parser_class=OneLineParser, metavar="{points,ground,check,preview}")
+
+    points = actions.add_parser("points", help="calibration from four image points TL TR BR BL (e.g. picked on lane markings)")
+    points.add_argument("--image-size", type=size_argument, required=True, metavar="WxH", help="frame size, e.g. 1920x1024")
+    points.add_argument(
+        "--points", type=point_argument, nargs=4, required=True, metavar="X,Y",
+        help="ROI corners in undistorted image pixels: far-left, far-right, near-right, near-left",
+    )
+    points.add_argument("--intrinsics", type=Path, help="optional ROS camera_info YAML whose camera matrix and distortion to keep")
+    points.add_argument("--camera-name", default="camera", help="camera_name to store (default: camera, or the intrinsics')")
+    _output_arguments(points)
+    points.set_defaults(run=run_points)
+
+    ground = actions.add_parser("ground", help="calibration from intrinsics, mount and a metric ROI on a flat road")
+    ground.add_argument("--intrinsics", type=Path, required=True, help="ROS camera_info YAML (camera_matrix, optional distortion)")
+    ground.add_argument("--height", type=float, required=True, help="camera height above the road, metres")
+    ground.add_argument("--pitch-deg", type=float, default=0.0, help="downward tilt of the camera (default 0)")
+    ground.add_argument("--roll-deg", type=float, default=0.0, help="roll, positive lowers the camera's right side (default 0)")
+    ground.add_argument("--yaw-deg", type=float, default=0.0, help="yaw, positive turns the camera left (default 0)")
+    ground.add_argument("--near", type=float, default=6.5, help="near edge of the ROI, metres ahead (default 6.5, the paper's)")
+    ground.add_argument("--far", type=float, default=17.5, help="far edge of the ROI, metres ahead (default 17.5)")
+    ground.add_argument("--left", type=float, default=2.0, help="ROI extent to the left, metres (default 2)")
+    ground.add_argument("--right", type=float, default=2.0, help="ROI extent to the right, metres (default 2)")
+    _output_arguments(ground)
+    ground.set_defaults(run=run_ground)
+
+    check = actions.add_parser("check", help="validate a calibration file and print its summary")
+    check.add_argument("calibration", type=Path)
+    check.add_argument("--frame", type=Path, help="also check that this frame (PNG or JPEG) has the calibration's size")
+    check.set_defaults(run=run_check)
+
+    preview = actions.add_parser("preview", help="picture of the frame with the ROI and the warped BEV beside it")
+    preview.add_argument("calibration", type=Path)
+    preview.add_argument("frame", type=Path, help="a frame of this camera (PNG or JPEG)")
+    preview.add_argument("-o", "--output", type=Path, required=True, help="picture to write (.png or .jpg)")
+    preview.add_argument("--antialias", action="store_true", help="warp with the anti-aliased mode")
+    preview.add_argument("--width", type=int, help="scale the picture to this width in pixels")
+    preview.set_defaults(run=run_preview)
+    return parser
+
+
+def _output_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--bev-size", type=size_argument, default=DEFAULT_BEV_SIZE, metavar="WxH", help="warp output size (default 324x324)"
+    )
+    parser.add_argument("-o", "--output", type=Path, required=True, help="calibration file to write")
+    parser.add_argument("--force", action="store_true", help="replace an existing output file")
+
+
+def size_argument(text: str) -> tuple[int, int]:
+    parts = text.lower().split("x")
+    if len(parts) != 2 or not all(part.isdigit() and int(part) > 0 for part in parts):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a size; expected WIDTHxHEIGHT such as 1920x1024")
+    return int(parts[0]), int(parts[1])
+
+
+def point_argument(text: str) -> tuple[float, float]:
+    try:
+        x, y = (float(part) for part in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a point; expected X,Y such as 719,675") from None
+    if not (np.isfinite(x) and np.isfinite(y)):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a finite point")
+    return x, y
+
+
+def _check_output(path: Path, force: bool) -> None:
+    if path.exists() and not force:
+        raise UsageError(f"{path} exists; pass --force to replace it")
+    if not path.parent.is_dir():
+        raise UsageError(f"cannot write {path}: folder {path.parent} does not exist")
+
+
+def _save(calibration: Calibration, path: Path) -> None:
+    try:
+        save_calibration(calibration, path)
+    except OSError as error:
+        raise UsageError(f"cannot write {path}: {error.strerror or error}") from None
+    print(f"wrote {path}")
+
+
+def run_points(args) -> int:
+    _check_output(args.output, args.force)
+    info = load_camera_info(args.intrinsics) if args.intrinsics else None
+    calibration = calibration_from_points(args.image_size, np.array(args.points), args.bev_size, args.camera_name, info)
+    _save(calibration, args.output)
+    return 0
+
+
+def run_ground(args) -> int:
+    _check_output(args.output, args.force)
+    info = load_camera_info(args.intrinsics)
+    calibration = calibration_from_ground(
+        info, args.height, args.near, args.far, args.left, args.right,
+        args.pitch_deg, args.roll_deg, args.yaw_deg, args.bev_size,
+    )
+    _save(calibration, args.output)
+    return 0
+
+
+def run_check(args) -> int:
+    calibration = load_calibration(args.calibration)
+    print(f"{args.calibration}: valid calibration")
+    print(summary(calibration))
+    if args.frame is not None:
+        frame = _read_frame(args.frame)
+        BevWarp(calibration).check_frame(frame)
+        print(f"frame {args.frame}: {frame.shape[1]}x{frame.shape[0]}, matches the calibration")
+    return 0
+
+
+def run_preview(args) -> int:
+    from siwnet.calibration.preview import render_preview
+
+    calibration = load_calibration(args.calibration)
+    if args.output.suffix.lower() not in (".png", ".jpg", ".jpeg"):
+        raise UsageError(f"-o {args.output}: expected a .png or .jpg file name")
+    if args.width is not None and not 64 <= args.width <= 16384:
+        raise UsageError(f"--width {args.width}: expected 64 to 16384 pixels")
+    frame = _read_frame(args.frame)
+    BevWarp(calibration).check_frame(frame)
+    picture = render_preview(calibration, frame, antialias=args.antialias, width=args.width)
+    if not args.output.parent.is_dir() or not cv2.imwrite(str(args.output), picture):
+        raise UsageError(f"cannot write {args.output}; check that its folder exists and is writable")
+    print(f"wrote {args.output} ({picture.shape[1]}x{picture.shape[0]})")
+    return 0
+
+
+def _read_frame(path: Path) -> np.ndarray:
+    try:
+        return read_frame(path)
+    except FrameFileError as error:
+        raise FrameFileError(f"frame {path}: {error}") from None
+
+
+def summary(calibration: Calibration) -> str:
+    """The human-readable summary `calibrate check` prints."""
+    lines = [f"camera: {calibration.camera_name}, {calibration.image_width}x{calibration.image_height} pixels"]
+    if calibration.camera_matrix is not None:
+        k = calibration.camera_matrix
+        lens = f"{calibration.distortion_model} distortion" if calibration.has_distortion else "no lens distortion"
+        lines.append(f"intrinsics: fx {k[0, 0]:.2f}, fy {k[1, 1]:.2f}, cx {k[0, 2]:.2f}, cy {k[1, 2]:.2f}; {lens}")
+    else:
+        lines.append("intrinsics: none (ROI from image points; frames taken as undistorted)")
+    lines.append(f"bev: {calibration.bev_size[0]}x{calibration.bev_size[1]} pixels")
+    corners = "  ".join(
+        f"{name} ({x:.1f}, {y:.1f})" for name, (x, y) in zip(("TL", "TR", "BR", "BL"), calibration.roi_image_points)
+    )
+    lines.append(f"roi corners (undistorted image px): {corners}")
+    area = roi_area_px(calibration)
+    share = 100 * area / (calibration.image_width * calibration.image_height)
+    lines.append(f"roi area: {area:.0f} px^2 ({share:.1f}% of the image)")
+    if calibration.ground_roi_m is not None:
+        roi = calibration.ground_roi_m
+        lines.append(f"ground roi: {roi['near']:g} to {roi['far']:g} m ahead, {roi['left']:g} m left, {roi['right']:g} m right")
+    if calibration.mount is not None:
+        mount = calibration.mount
+        lines.append(
+            f"mount: {mount['height_m']:g} m above the road, pitch {mount['pitch_deg']:g}, "
+            f"roll {mount['roll_deg']:g}, yaw {mount['yaw_deg']:g} deg"
+        )
+    near_along, far_along = sampling_at_edges(calibration)
+    near_across, far_across = sampling_across_edges(calibration)
+    lines.append(
+        f"sampling (frame px per BEV px): near edge {near_along:.2f} across, {near_across:.2f} in depth; "
+        f"far edge {far_along:.2f} across, {far_across:.2f} in depth"
+    )
+    for name, value in (("across", far_along), ("in depth", far_across)):
+        if value < 1:
+            lines.append(
+                f"warning: the far edge is upsampled {1 / value:.1f}x {name} ({value:.2f} frame px per BEV px); "
+                "detail there is limited by the camera, not by the BEV"
+            )
+    sx, sy = supersampling_for(calibration)
+    lines.append(f"anti-aliased warp: {sx}x{sy} sub-samples per BEV pixel")
+    return "\n".join(lines)
