@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test install install-dev demo-model bench clean
+.PHONY: demo test install install-dev demo-model bench cameras clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -24,6 +24,12 @@ demo: install
 
 test: install-dev
 	$(BIN)/python -m pytest -q
+
+# The bundled SeeingThroughFog camera file and its copy in examples/, from the camera_info.
+cameras: install
+	$(BIN)/siwnet calibrate ground --intrinsics examples/seeingthroughfog_camera_info.yaml \
+		--height 1.24 --near 6.5 --far 17.5 --left 2 --right 2 -o cameras/seeingthroughfog_stereo_left.yaml --force
+	cp cameras/seeingthroughfog_stereo_left.yaml examples/camera.yaml
 
 clean:
 	rm -rf $(VENV) out build *.egg-info
