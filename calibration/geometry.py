@@ -81,8 +81,9 @@ def image_from_ground(
         raise ValueError(f"camera height must be above the road (> 0 m), got {height_m}")
     camera_from_ground = CAMERA_FROM_BODY @ ground_from_body(pitch_deg, roll_deg, yaw_deg).T
     ground_offset = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -float(height_m)]])
-    matrix = np.asarray(camera_matrix, dtype=np.float64) @ camera_from_ground @ ground_offset
-    return matrix / matrix[2, 2] if abs(matrix[2, 2]) > 1e-12 else matrix
+    # Not rescaled: the third homogeneous coordinate stays the depth in metres (its sign
+    # tells road points in front of the camera from those beyond the horizon).
+    return np.asarray(camera_matrix, dtype=np.float64) @ camera_from_ground @ ground_offset
 
 
 def ground_from_image(
