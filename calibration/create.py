@@ -7,10 +7,10 @@ import numpy as np
 from siwnet.calibration import geometry
 from siwnet.calibration.calibration_file import DEFAULT_BEV_SIZE, Calibration, CalibrationError, CameraInfo, validate
 
-# A ground corner closer to the horizon than this (depth along the optical axis, metres,
-# per metre of ground distance) is refused: the warp would stretch a few pixels over
-# most of the BEV.
-MIN_DEPTH_PER_METRE = 0.02
+# A ground corner seen less than this far below the horizon is refused: the BEV would
+# stretch a few image rows over most of its height (the paper's far edge, 17.5 m ahead of
+# a camera 1.24 m up, is 4 degrees below).
+MIN_DEPRESSION_DEG = 1.0
 
 
 def calibration_from_points(
@@ -77,20 +77,24 @@ def calibration_from_ground(
     image_from_ground = geometry.image_from_ground(camera_info.camera_matrix, height_m, pitch_deg, roll_deg, yaw_deg)
     ground_points = geometry.ground_roi_points(near, far, left, right)
     depth = geometry.homogeneous_scale(image_from_ground, ground_points)
-    distance = np.linalg.norm(ground_points, axis=1)
+    # Angle of the line of sight below the horizontal; it does not depend on the rotation.
+    depression_deg = np.degrees(np.arctan2(height_m, np.linalg.norm(ground_points, axis=1)))
     names = ("far-left", "far-right", "near-right", "near-left")
-    for name, point, z, d in zip(names, ground_points, depth, distance):
-        if not z > MIN_DEPTH_PER_METRE * d:
+    for name, point, z, angle in zip(names, ground_points, depth, depression_deg):
+        where = f"ROI corner {name} ({_place(point)})"
+        if angle < MIN_DEPRESSION_DEG:
             raise CalibrationError(
-                f"ROI corner {name} ({point[0]:g} m ahead, {point[1]:g} m left) reaches the camera's horizon; "
-                "expected a nearer --far, a narrower ROI or more --pitch-deg"
+                f"{where} is seen {angle:.2f} deg below the horizon, less than {MIN_DEPRESSION_DEG:g}: the ROI reaches "
+                "the horizon; expected a nearer --far or a higher camera"
             )
+        if not z > 0:
+            raise CalibrationError(f"{where} lies behind the camera; expected a smaller --yaw-deg/--pitch-deg or another ROI")
     roi_image_points = geometry.apply_homography(image_from_ground, ground_points)
     width, height = camera_info.image_width, camera_info.image_height
     for name, point, (u, v) in zip(names, ground_points, roi_image_points):
         if not (-0.5 <= u <= width - 0.5 and -0.5 <= v <= height - 0.5):
             raise CalibrationError(
-                f"ROI corner {name} ({point[0]:g} m ahead, {point[1]:g} m left) projects to ({u:.1f}, {v:.1f}), "
+                f"ROI corner {name} ({_place(point)}) projects to ({u:.1f}, {v:.1f}), "
                 f"outside the {width}x{height} image; expected a smaller ROI or another mount"
             )
     calibration = calibration_from_points(
@@ -105,3 +109,8 @@ def calibration_from_ground(
     }
     validate(calibration, "ground ROI")
     return calibration
+
+
+def _place(ground_point) -> str:
+    x, y = ground_point
+    return f"{x:g} m ahead, {abs(y):g} m {'left' if y >= 0 else 'right'}"
