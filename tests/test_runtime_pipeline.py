@@ -1,0 +1,138 @@
+"""The folder pipeline (decode threads, batching, reduced decode) gives single-frame results."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from siwnet.calibration.create import calibration_from_points
+from siwnet.calibration.warp import BevWarp
+from siwnet.runtime import frames
+from siwnet.runtime.estimator import FrictionEstimator, choose_reduction
+from siwnet.runtime.pipeline import run_pipeline
+
+# A camera whose ROI far edge spans 880 px for 324 BEV pixels (2.7 px per BEV pixel):
+# JPEGs of it may be decoded at half size.
+WIDE = calibration_from_points((1280, 640), [[200, 100], [1080, 100], [1270, 630], [10, 630]], camera_name="wide")
+# Reduced decode bounds, see test_reduced_decode_stays_within_a_resampling_difference.
+REDUCED_OUTPUT_TOLERANCE = 0.01
+REDUCED_BEV_RATIO = 1.5
+
+
+def textured_jpeg(path, seed: int, width: int, height: int, grain: int) -> None:
+    rng = np.random.default_rng(seed)
+    coarse = rng.integers(0, 256, (max(height // grain, 2), max(width // grain, 2), 3), dtype=np.uint8)
+    image = cv2.resize(coarse, (width, height), interpolation=cv2.INTER_CUBIC) + rng.normal(0, 8, (height, width, 3))
+    cv2.imwrite(str(path), np.clip(image, 0, 255).astype(np.uint8), [cv2.IMWRITE_JPEG_QUALITY, 90])
+
+
+@pytest.fixture(scope="module")
+def wide_frames(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("wide")
+    paths = []
+    for index in range(8):
+        path = folder / f"w{index}.jpg"
+        textured_jpeg(path, index, 1280, 640, grain=(8, 16, 32, 64)[index % 4])
+        paths.append(path)
+    return paths
+
+
+@pytest.fixture(scope="module")
+def small_frames(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("small")
+    paths = []
+    for index in range(10):
+        path = folder / f"s{index:02d}.jpg"
+        if index in (3, 7):
+            path.write_bytes(b"")  # errors between frames of one batch
+        else:
+            textured_jpeg(path, 100 + index, 480, 288, grain=8)
+        paths.append(path)
+    return paths
+
+
+@pytest.mark.parametrize("batch_size,workers", [(1, 1), (1, 2), (3, 2), (4, 3)])
+def test_pipeline_equals_single_frames_with_full_decode(batch_size, workers, small_frames, onnx_model_path, small_camera_path):
+    estimator = FrictionEstimator(onnx_model_path, small_camera_path, reduced_decode=False)
+    inputs = [(path.name, path) for path in small_frames]
+    results = list(run_pipeline(estimator, inputs, batch_size=batch_size, workers=workers))
+    assert [r.image for r in results] == [name for name, _ in inputs]  # input order kept
+    for result, path in zip(results, small_frames):
+        if path.stat().st_size == 0:
+            assert not result.ok and "empty file" in result.error
+            continue
+        single = estimator.estimate(cv2.imread(str(path)))
+        for key in ("friction", "sigma", "lower", "upper", "grip"):
+            assert getattr(result.estimate, key) == pytest.approx(getattr(single, key), abs=1e-6), (path.name, key)
+
+
+def test_reduced_decode_is_chosen_from_the_far_edge_sampling(small_camera_path):
+    from siwnet.calibration.calibration_file import load_calibration, sampling_at_edges
+
+    assert choose_reduction(WIDE) == 2
+    small = load_calibration(small_camera_path)
+    assert min(sampling_at_edges(small)) < 2 and choose_reduction(small) == 1
+    # The paper's camera: 538 px across the far edge for 324 BEV pixels, so full decode.
+    paper = calibration_from_points((1920, 1024), [[719, 675], [1257, 675], [1713, 958], [263, 958]])
+    assert choose_reduction(paper) == 1
+
+
+def test_pipeline_with_reduced_decode_equals_its_single_frame_path(wide_frames, onnx_model_path):
+    estimator = FrictionEstimator(onnx_model_path, WIDE)
+    assert estimator.reduction == 2
+    assert estimator.decode(frames.read_frame_bytes(wide_frames[0])).shape == (320, 640, 3)
+    results = list(run_pipeline(estimator, [(p.name, p) for p in wide_frames], batch_size=4, workers=2))
+    for result, path in zip(results, wide_frames):
+        single = estimator.estimate_file(path)
+        assert result.estimate.friction == pytest.approx(single.friction, abs=1e-6)
+        assert result.estimate.upper == pytest.approx(single.upper, abs=1e-6)
+
+
+def test_reduced_decode_stays_within_a_resampling_difference(wide_frames, onnx_model_path):
+    """Bound for reduced decode, and why.
+
+    Decoding at half size (DCT scaling) box-filters the frame before the warp samples
+    it, which is what an anti-aliasing warp does too. So the reduced-decode BEV should
+    differ from the plain full-decode BEV about as much as the warp's own anti-aliased
+    mode does: REDUCED_BEV_RATIO allows 1.5 times that. On the outputs, 0.01 of the
+    friction factor is 0.0073 of grip, below the 0.01 resolution of the grip values
+    the model learns from (measured here: at most 0.003, about twice the change that
+    the anti-aliased warp makes).
+    """
+    full = FrictionEstimator(onnx_model_path, WIDE, reduced_decode=False)
+    reduced = FrictionEstimator(onnx_model_path, WIDE)
+    antialiased = BevWarp(WIDE, antialias=True)
+    for path in wide_frames:
+        data = frames.read_frame_bytes(path)
+        frame = full.decode(data)
+        plain_bev, reduced_bev = full.warp(frame), reduced.warp(reduced.decode(data))
+        smooth_bev = antialiased.warp(frame)
+        reduced_change = np.abs(reduced_bev.astype(np.int16) - plain_bev).mean()
+        filter_change = np.abs(smooth_bev.astype(np.int16) - plain_bev).mean()
+        assert 0 < reduced_change <= REDUCED_BEV_RATIO * filter_change, path.name
+        outputs = full.estimate_bevs(np.stack([plain_bev, reduced_bev]))
+        for key in ("friction", "lower", "upper"):
+            values = getattr(outputs, key)
+            assert abs(values[1] - values[0]) <= REDUCED_OUTPUT_TOLERANCE, (path.name, key)
+
+
+def test_in_flight_frames_are_bounded(small_frames, onnx_model_path, small_camera_path, monkeypatch):
+    """Only a window of frames is decoded ahead of the model, however many inputs there are."""
+    import siwnet.runtime.pipeline as pipeline
+
+    estimator = FrictionEstimator(onnx_model_path, small_camera_path)
+    started = []
+    original = pipeline._prepare
+
+    def counting(estimator, path, keep_frame):
+        started.append(path)
+        return original(estimator, path, keep_frame)
+
+    monkeypatch.setattr(pipeline, "_prepare", counting)
+    inputs = [(f"{i}", small_frames[0]) for i in range(1000)]
+    stream = run_pipeline(estimator, iter(inputs), batch_size=2, workers=2)
+    for _ in range(5):
+        next(stream)
+    assert len(started) <= 5 + 2 + 2 * 2 + 2
+    stream.close()
