@@ -5,8 +5,12 @@ from __future__ import annotations
 import argparse
 import sys
 
+from siwnet.calibration.calibration_file import load_calibration
 from siwnet.export.checkpoint import CheckpointError, load_checkpoint
 from siwnet.export.onnx_export import ExportError, export_onnx
+from siwnet.export.recalibrate import sigma_scale_for
+from siwnet.runtime.frames import FrameError
+from siwnet.runtime.labels import LabelsError
 
 
 def build_parser(prog: str) -> argparse.ArgumentParser:
@@ -16,6 +20,9 @@ def build_parser(prog: str) -> argparse.ArgumentParser:
     parser.add_argument("--interval-level", type=float, default=0.9, help="probability of the interval (default 0.9)")
     parser.add_argument("--sigma-scale", type=float, default=1.0,
                         help="multiplies sigma before the interval is computed (default 1)")
+    parser.add_argument("--recalibrate", metavar="VAL_CSV",
+                        help="fit the sigma scale so that the interval covers its level on this labelled set")
+    parser.add_argument("--calib", help="camera file for full frames in the labelled sets (else they are BEVs)")
     return parser
 
 
@@ -23,8 +30,14 @@ def main(argv: list[str], prog: str = "siwnet export") -> int:
     args = build_parser(prog).parse_args(argv)
     try:
         checkpoint = load_checkpoint(args.checkpoint)
-        report = export_onnx(checkpoint, args.output, args.interval_level, args.sigma_scale)
-    except (CheckpointError, ExportError) as error:
+        sigma_scale = args.sigma_scale
+        if args.recalibrate:
+            calibration = load_calibration(args.calib) if args.calib else None
+            sigma_scale, before, after = sigma_scale_for(checkpoint, args.recalibrate, calibration, args.interval_level)
+            print(f"sigma scale {sigma_scale:.4f}: {args.interval_level:g} interval coverage on {args.recalibrate} "
+                  f"{before:.3f} -> {after:.3f}")
+        report = export_onnx(checkpoint, args.output, args.interval_level, sigma_scale)
+    except (CheckpointError, ExportError, LabelsError, FrameError, ValueError) as error:
         print(f"{prog}: {error}", file=sys.stderr)
         return 2
     print(f"wrote {args.output}; parity with PyTorch: {report.describe()}")

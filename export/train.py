@@ -1,0 +1,241 @@
+"""`siwnet train`: the paper's two-stage recipe, readable top to bottom.
+
+Stage 1 trains the backbone and the point head with MSE. Stage 2 freezes them (eval mode,
+so BatchNorm statistics stay put) and trains the PI head on the truncated-normal
+likelihood, with dropout on the features. Every epoch ends with an atomic checkpoint;
+`--resume` continues from it and reaches the same weights as an uninterrupted run,
+because every random draw of an epoch is seeded from (seed, stage, epoch).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from siwnet.export import truncnorm
+from siwnet.export.checkpoint import Checkpoint, CheckpointError, load_checkpoint, save_checkpoint
+from siwnet.export.data import BevDataset, augment_bev, bev_to_tensor, channel_mean_std
+from siwnet.export.model import SIWNet
+from siwnet.export.train_config import ConfigError, TrainConfig, as_dict, load_config
+from siwnet.runtime.labels import LabelsError, read_labels
+
+LAST = "last.pt"  # checkpoint after the latest epoch, with the state to resume from
+FINAL = "siwnet.pt"  # the trained model
+
+
+class TrainingError(RuntimeError):
+    """Training cannot start or continue; str() is one line."""
+
+
+def epoch_seed(seed: int, stage: int, epoch: int) -> int:
+    return (seed * 1_000_003 + stage * 10_007 + epoch) % (2**31)
+
+
+def batches(dataset: BevDataset, indices: np.ndarray, batch_size: int, mean, std, rng, augment):
+    """Normalised NCHW batches and friction targets, augmented when `augment` is set."""
+    for start in range(0, len(indices), batch_size):
+        chosen = indices[start:start + batch_size]
+        bevs = [dataset.bev(i) for i in chosen]
+        if augment is not None:
+            bevs = [augment_bev(bev, rng, augment) for bev in bevs]
+        x = torch.stack([bev_to_tensor(bev, mean, std) for bev in bevs])
+        y = torch.tensor([dataset.friction(i) for i in chosen], dtype=torch.float32)
+        yield x, y
+
+
+@torch.no_grad()
+def predict(model: SIWNet, dataset: BevDataset, mean, std, batch_size: int):
+    model.eval()
+    outputs = [model(x)[:2] for x, _ in batches(dataset, np.arange(len(dataset)), batch_size, mean, std, None, None)]
+    friction = torch.cat([f for f, _ in outputs]).numpy()
+    sigma = torch.cat([s for _, s in outputs]).numpy()
+    return friction, sigma
+
+
+def validate(model, dataset, mean, std, batch_size, stage) -> str:
+    if dataset is None or len(dataset) == 0:
+        return ""
+    friction, sigma = predict(model, dataset, mean, std, batch_size)
+    target = np.array([dataset.friction(i) for i in range(len(dataset))])
+    text = f"val MAE {np.mean(np.abs(friction - target)):.4f}"
+    if stage == 2:
+        from siwnet.runtime import truncnorm as tn
+
+        lower, upper = tn.hdi(friction.astype(np.float64), sigma.astype(np.float64), 0.9)
+        covered = np.mean((target >= lower) & (target <= upper))
+        nll = -np.mean(tn.log_likelihood(target, friction, sigma))
+        text += f", val NLL {nll:.3f}, 90% coverage {covered:.3f}"
+    return text
+
+
+def run_epoch_stage1(model, optimizer, dataset, config, mean, std, epoch) -> float:
+    model.train()
+    rng = np.random.default_rng(epoch_seed(config.seed, 1, epoch))
+    torch.manual_seed(epoch_seed(config.seed, 1, epoch))
+    order = rng.permutation(len(dataset))
+    total, count = 0.0, 0
+    for x, y in batches(dataset, order, config.batch_size, mean, std, rng, config.augment):
+        friction, _, _ = model(x)
+        loss = torch.mean((friction - y) ** 2)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        total += loss.item() * len(y)
+        count += len(y)
+    return total / max(count, 1)
+
+
+def run_epoch_stage2(model, optimizer, dataset, config, mean, std, epoch) -> float:
+    model.eval()  # frozen backbone: BatchNorm uses its running statistics
+    model.pi_head.train()  # dropout on the features
+    rng = np.random.default_rng(epoch_seed(config.seed, 2, epoch))
+    torch.manual_seed(epoch_seed(config.seed, 2, epoch))
+    order = rng.permutation(len(dataset))
+    total, count = 0.0, 0
+    for x, y in batches(dataset, order, config.batch_size, mean, std, rng, config.augment):
+        with torch.no_grad():
+            features = model.features(x)
+            friction = model.regressor(features).squeeze(1)
+        sigma = model.pi_head(features, friction)
+        loss = truncnorm.nll_loss(y, friction, sigma)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        total += loss.item() * len(y)
+        count += len(y)
+    return total / max(count, 1)
+
+
+def make_optimizers(model: SIWNet, config: TrainConfig):
+    s1, s2 = config.stage1, config.stage2
+    stage1 = torch.optim.SGD(model.point_parameters(), lr=s1.lr, momentum=s1.momentum, weight_decay=s1.weight_decay)
+    schedule = torch.optim.lr_scheduler.StepLR(stage1, step_size=max(s1.step_epochs, 1), gamma=s1.gamma)
+    stage2 = torch.optim.Adam(model.pi_parameters(), lr=s2.lr, weight_decay=s2.weight_decay)
+    return stage1, schedule, stage2
+
+
+def load_data(config: TrainConfig, retrain_on_train_val: bool):
+    calibration = None
+    if config.calib:
+        from siwnet.calibration.calibration_file import load_calibration
+
+        calibration = load_calibration(config.calib)
+    train_labels = read_labels(config.train)
+    val_labels = read_labels(config.val) if config.val else None
+    frames = list(train_labels.frames)
+    if retrain_on_train_val:
+        if val_labels is None:
+            raise TrainingError("--retrain-on-train-val needs `val` in the config")
+        frames += list(val_labels.frames)
+    if not frames:
+        raise TrainingError(f"{config.train}: no training rows")
+    train = BevDataset(frames, calibration, cache=config.cache)
+    val = BevDataset(list(val_labels.frames), calibration, cache=config.cache) if val_labels else None
+    return train, val
+
+
+def train(config: TrainConfig, resume: bool = False, retrain_on_train_val: bool = False, log=print) -> Path:
+    """Run (or continue) both stages; returns the path of the final checkpoint."""
+    out = Path(config.out)
+    last = out / LAST
+    train_set, val_set = load_data(config, retrain_on_train_val)
+    if retrain_on_train_val:
+        val_set = None  # nothing held out is left to validate on
+
+    torch.manual_seed(config.seed)
+    model = SIWNet(dropout=config.stage2.dropout)
+    stage1_opt, schedule, stage2_opt = make_optimizers(model, config)
+    stage, epoch, history = 1, 0, []
+    settings = {**as_dict(config), "retrain_on_train_val": retrain_on_train_val}
+    settings.pop("out")
+
+    if resume and last.exists():
+        state = load_checkpoint(last)
+        extra = state.extra
+        if extra.get("settings") != settings:
+            raise TrainingError(f"{last}: was written with a different config; resume with the same one or a new `out`")
+        model.load_state_dict(state.state_dict)
+        stage1_opt.load_state_dict(extra["stage1_optimizer"])
+        schedule.load_state_dict(extra["schedule"])
+        stage2_opt.load_state_dict(extra["stage2_optimizer"])
+        stage, epoch, history = int(extra["stage"]), int(extra["epoch"]), list(extra["history"])
+        mean, std = state.mean, state.std
+        log(f"resuming from {last}: stage {stage}, {epoch} epoch(s) done")
+    else:
+        if resume:
+            log(f"nothing to resume in {out}; starting from scratch")
+        mean, std = channel_mean_std(train_set)
+        log(f"{len(train_set)} training frames, {len(val_set) if val_set else 0} validation frames; "
+            f"mean {', '.join(f'{v:.4f}' for v in mean)}, std {', '.join(f'{v:.4f}' for v in std)} (RGB)")
+
+    trained_on = config.trained_on or f"{Path(config.train).name}" + (
+        f" + {Path(config.val).name}" if retrain_on_train_val else "")
+    recipe = (f"; stage 1 {config.stage1.epochs} epochs MSE SGD lr {config.stage1.lr:g}, "
+              f"stage 2 {config.stage2.epochs} epochs TN-NLL Adam lr {config.stage2.lr:g}")
+
+    def save(path: Path, done: tuple[int, int] | None = None) -> None:
+        """`done` = (stage, epochs finished in it): also store what --resume needs."""
+        extra = {}
+        if done is not None:
+            extra = {
+                "settings": settings, "stage": done[0], "epoch": done[1], "history": history,
+                "stage1_optimizer": stage1_opt.state_dict(), "schedule": schedule.state_dict(),
+                "stage2_optimizer": stage2_opt.state_dict(),
+            }
+        save_checkpoint(Checkpoint(model.state_dict(), mean, std, trained_on + recipe, extra), path)
+
+    plan = ((1, config.stage1.epochs, stage1_opt, run_epoch_stage1), (2, config.stage2.epochs, stage2_opt, run_epoch_stage2))
+    for this_stage, epochs, optimizer, run_epoch in plan:
+        if this_stage < stage:
+            continue
+        first = epoch if this_stage == stage else 0
+        for e in range(first, epochs):
+            started = time.perf_counter()
+            loss = run_epoch(model, optimizer, train_set, config, mean, std, e)
+            if not math.isfinite(loss):
+                raise TrainingError(f"stage {this_stage} epoch {e + 1}: loss is {loss}; lower the learning rate")
+            if this_stage == 1:
+                schedule.step()
+            history.append({"stage": this_stage, "epoch": e + 1, "loss": loss})
+            report = validate(model, val_set, mean, std, config.batch_size, this_stage)
+            log(f"stage {this_stage} epoch {e + 1}/{epochs}: {'MSE' if this_stage == 1 else 'NLL'} {loss:.4f}"
+                f"{', ' + report if report else ''} ({time.perf_counter() - started:.0f} s)")
+            save(last, done=(this_stage, e + 1))
+        stage, epoch = this_stage + 1, 0
+    final = out / FINAL
+    save(final)
+    log(f"wrote {final}")
+    return final
+
+
+def main(argv: list[str], prog: str = "siwnet train") -> int:
+    parser = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0])
+    parser.add_argument("--config", help="training YAML; every key has the paper's value as its default")
+    parser.add_argument("--train", help="training labels CSV (overrides the config)")
+    parser.add_argument("--val", help="validation labels CSV (overrides the config)")
+    parser.add_argument("--calib", help="camera file: warp full frames to BEV (overrides the config)")
+    parser.add_argument("--out", help="run folder for checkpoints (overrides the config)")
+    parser.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    parser.add_argument("--retrain-on-train-val", action="store_true",
+                        help="final fit on train + validation (the paper's last step)")
+    args = parser.parse_args(argv)
+    try:
+        config = load_config(args.config) if args.config else TrainConfig()
+        for name in ("train", "val", "calib", "out"):
+            if getattr(args, name):
+                setattr(config, name, getattr(args, name))
+        if not config.train:
+            raise ConfigError("no training data: give --train or `train` in --config")
+        train(config, resume=args.resume, retrain_on_train_val=args.retrain_on_train_val,
+              log=lambda line: print(line, flush=True))
+    except (ConfigError, LabelsError, CheckpointError, TrainingError, ValueError) as error:
+        print(f"{prog}: {error}", file=sys.stderr)
+        return 2
+    return 0
+

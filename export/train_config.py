@@ -1,0 +1,110 @@
+"""Training configuration: a YAML file whose defaults are the paper's recipe."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+
+class ConfigError(ValueError):
+    """A training config that cannot be used; str() is one line."""
+
+
+@dataclass
+class Stage1:
+    """Backbone + point head, MSE loss, SGD with step decay."""
+
+    epochs: int = 60
+    lr: float = 0.1
+    momentum: float = 0.9
+    weight_decay: float = 1e-3
+    step_epochs: int = 20  # multiply the learning rate by `gamma` every this many epochs
+    gamma: float = 0.1
+
+
+@dataclass
+class Stage2:
+    """PI head on the frozen backbone (eval mode), truncated-normal likelihood, Adam."""
+
+    epochs: int = 60
+    lr: float = 5e-4
+    weight_decay: float = 1e-3
+    dropout: float = 0.5  # on the 512 features, before the PI head
+
+
+@dataclass
+class Augment:
+    hflip: bool = True
+    rotation_deg: float = 4.0  # uniform in [-r, r]
+    colour_jitter: float = 0.1  # brightness, contrast, saturation factors in [1 - j, 1 + j]
+
+
+@dataclass
+class TrainConfig:
+    train: str = ""  # labels CSV (design.md section 8)
+    val: str = ""  # labels CSV for per-epoch validation (optional)
+    calib: str = ""  # camera file: warp full frames; empty: images are already BEVs
+    out: str = "runs/siwnet"
+    seed: int = 0
+    batch_size: int = 32
+    cache: bool = True  # keep the BEVs in memory (324 x 324 x 3 bytes each)
+    trained_on: str = ""  # free text for the model metadata; default: the CSV names
+    stage1: Stage1 = field(default_factory=Stage1)
+    stage2: Stage2 = field(default_factory=Stage2)
+    augment: Augment = field(default_factory=Augment)
+
+
+def _build(cls, values: dict, where: str):
+    if not isinstance(values, dict):
+        raise ConfigError(f"{where}: expected a mapping, found {type(values).__name__}")
+    known = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(values) - set(known))
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {', '.join(unknown)}; known: {', '.join(known)}")
+    kwargs = {}
+    for name, value in values.items():
+        default = known[name].default_factory() if known[name].default_factory is not dataclasses.MISSING else known[name].default
+        if dataclasses.is_dataclass(default):
+            kwargs[name] = _build(type(default), value, f"{where}.{name}")
+        elif isinstance(default, bool):
+            if not isinstance(value, bool):
+                raise ConfigError(f"{where}.{name}: expected true or false, found {value!r}")
+            kwargs[name] = value
+        elif isinstance(default, (int, float)):
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ConfigError(f"{where}.{name}: expected a number, found {value!r}")
+            if isinstance(default, int) and not float(value).is_integer():
+                raise ConfigError(f"{where}.{name}: expected a whole number, found {value!r}")
+            kwargs[name] = type(default)(value)
+        else:
+            kwargs[name] = "" if value is None else str(value)
+    return cls(**kwargs)
+
+
+def load_config(path: str | Path) -> TrainConfig:
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as error:
+        raise ConfigError(f"{path}: cannot read ({error.strerror})") from None
+    try:
+        values = yaml.safe_load(text) or {}
+    except yaml.YAMLError as error:
+        raise ConfigError(f"{path}: not valid YAML ({str(error).splitlines()[0]})") from None
+    config = _build(TrainConfig, values, str(path))
+    # Data paths are relative to the config file, so a config travels with its data;
+    # `out` is relative to the working folder, like any output option.
+    for name in ("train", "val", "calib"):
+        value = getattr(config, name)
+        if value and not Path(value).is_absolute():
+            setattr(config, name, str((path.parent / value).resolve()))
+    if config.batch_size < 1 or config.stage1.epochs < 0 or config.stage2.epochs < 0:
+        raise ConfigError(f"{path}: batch_size must be >= 1 and epochs >= 0")
+    return config
+
+
+def as_dict(config: TrainConfig) -> dict:
+    return dataclasses.asdict(config)

@@ -1,0 +1,38 @@
+"""BEV images of a labelled data set, made the same way for training and for evaluation.
+
+With a calibration, full frames are decoded in full and warped by the calibration's
+BevWarp, the code the runtime uses; without one, the images are taken as already-cropped
+BEVs and resized to the model's input (cv2.INTER_AREA), as the reference implementation did.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from siwnet.calibration.calibration_file import Calibration
+from siwnet.calibration.warp import BevWarp
+from siwnet.runtime import frames
+
+INPUT_SIZE = 324
+
+
+class BevSource:
+    """path -> uint8 BGR BEV of size x size."""
+
+    def __init__(self, calibration: Calibration | None = None, size: int = INPUT_SIZE):
+        if calibration is not None and tuple(calibration.bev_size) != (size, size):
+            width, height = calibration.bev_size
+            raise ValueError(f"the calibration's BEV is {width}x{height}, the model needs {size}x{size}")
+        self.size = size
+        self.warp = BevWarp(calibration) if calibration is not None else None
+
+    def load(self, path: str | Path) -> np.ndarray:
+        frame = frames.decode_frame(frames.read_frame_bytes(path))
+        if self.warp is not None:
+            return self.warp.warp(frame)
+        if frame.shape[:2] == (self.size, self.size):
+            return frame
+        return cv2.resize(frame, (self.size, self.size), interpolation=cv2.INTER_AREA)
