@@ -357,8 +357,8 @@ def _check_homography(calibration: Calibration, source: str) -> None:
     if matrix.shape != (3, 3) or not np.all(np.isfinite(matrix)):
         raise CalibrationError(f"{key}: expected a finite 3x3 matrix")
     normalised = _normalised_homography(matrix, calibration.image_size, calibration.bev_size)
-    singular_values = np.linalg.svd(normalised, compute_uv=False)
-    if singular_values[-1] <= 1e-12 * singular_values[0]:
+    singular_values = np.linalg.svd(normalised, compute_uv=False) if np.any(normalised) else np.zeros(3)
+    if singular_values[-1] <= 1e-12 * singular_values[0] or not singular_values[0] > 0:
         raise CalibrationError(f"{key}: the homography is singular; recompute it with `siwnet calibrate points` or `ground`")
     condition = singular_values[0] / singular_values[-1]
     if condition > MAX_CONDITION:
@@ -389,7 +389,8 @@ def _normalised_homography(matrix: np.ndarray, image_size, bev_size) -> np.ndarr
         return np.array([[scale, 0, -scale * (w - 1) / 2], [0, scale, -scale * (h - 1) / 2], [0, 0, 1]])
 
     normalised = unit_from_pixels(bev_size) @ matrix @ np.linalg.inv(unit_from_pixels(image_size))
-    return normalised / np.abs(normalised).max()
+    largest = np.abs(normalised).max()
+    return normalised / largest if largest > 0 else normalised
 
 
 def _check_roi_in_frame(calibration: Calibration, source: str) -> None:
@@ -448,6 +449,9 @@ def _check_ground(calibration: Calibration, source: str) -> None:
 
 def _require_mapping(value, source: str, key: str, expected: str) -> None:
     if not isinstance(value, dict):
+        if key == "the file":
+            held = "nothing" if value is None else _describe(value)
+            raise CalibrationError(f"{source}: holds {held}; expected {expected}")
         raise CalibrationError(f"{source}: {key}: {_describe(value)}; expected {expected}")
 
 
