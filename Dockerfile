@@ -1,0 +1,54 @@
+# syntax=docker/dockerfile:1
+# Deployment-side image: siwnet-infer with the bundled demo model and camera, no PyTorch.
+#
+#   docker buildx build --platform linux/amd64,linux/arm64 -t siwnet-runtime:0.1.0 .
+#   docker run --rm -v "$PWD/frames:/data" siwnet-runtime:0.1.0 .
+#
+# Every runtime dependency comes from requirements/deploy.lock (hash-pinned wheels for
+# both architectures), installed by deploy/install.sh, the same script the tests run.
+# The base is pinned by tag; pin it by digest too where a registry is reachable:
+# --build-arg PYTHON_IMAGE=python:3.11-slim-bookworm@sha256:...
+ARG PYTHON_IMAGE=python:3.11-slim-bookworm
+
+# Stage 1: the project's own wheel (pure Python, with the models and camera files).
+FROM ${PYTHON_IMAGE} AS wheel
+WORKDIR /src
+COPY requirements/build.lock requirements/build.lock
+RUN pip install --no-cache-dir --root-user-action=ignore --require-hashes -r requirements/build.lock
+COPY pyproject.toml README.md ./
+COPY cli cli
+COPY export export
+COPY runtime runtime
+COPY calibration calibration
+COPY synth synth
+COPY models models
+COPY cameras cameras
+RUN pip wheel --no-cache-dir --no-deps --no-build-isolation --wheel-dir /wheels .
+
+# Stage 2: the runtime. The lock, the install script and the wheel are mounted for the
+# install only, so none of them (and no pip cache) ends up in a layer.
+FROM ${PYTHON_IMAGE}
+ARG VERSION=0.1.0
+ARG REVISION=unknown
+LABEL org.opencontainers.image.title="siwnet-runtime" \
+      org.opencontainers.image.description="SIWNet winter road friction with a 90% interval from windshield camera frames (onnxruntime, CPU)" \
+      org.opencontainers.image.version="${VERSION}" \
+      org.opencontainers.image.revision="${REVISION}" \
+      org.opencontainers.image.licenses="MIT" \
+      org.opencontainers.image.base.name="docker.io/library/python:3.11-slim-bookworm"
+ENV PATH=/opt/siwnet/bin:$PATH \
+    PIP_NO_CACHE_DIR=1 \
+    PIP_ROOT_USER_ACTION=ignore \
+    PIP_DISABLE_PIP_VERSION_CHECK=1 \
+    PYTHONDONTWRITEBYTECODE=1 \
+    PYTHONUNBUFFERED=1
+RUN --mount=type=bind,source=deploy/install.sh,target=/tmp/install.sh \
+    --mount=type=bind,source=requirements/deploy.lock,target=/tmp/deploy.lock \
+    --mount=type=bind,from=wheel,source=/wheels,target=/tmp/wheels \
+    sh /tmp/install.sh /opt/siwnet /tmp/deploy.lock /tmp/wheels/siwnet-*.whl \
+    && groupadd --system --gid 10001 siwnet \
+    && useradd --system --no-log-init --uid 10001 --gid 10001 --no-create-home --shell /usr/sbin/nologin siwnet
+USER 10001:10001
+WORKDIR /data
+ENTRYPOINT ["siwnet-infer"]
+CMD ["."]
