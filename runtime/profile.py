@@ -1,0 +1,268 @@
+"""`siwnet profile`: per-stage latency of the inference path on pinned cores.
+
+    siwnet profile --model fp32.onnx int8.onnx --calib camera.yaml --images frames/ --cores 2
+
+Pins itself (and so its workers) to the first N allowed cores, warms up, then times
+read, decode, warp, inference and the whole frame, one frame after another. Each
+model runs in its own worker process; with two models the workers take turns in
+short blocks, so both see the same machine state, and the ratio is printed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+from siwnet.runtime.profile_worker import STAGES
+
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
+SYNTHETIC_FRAMES = 4
+
+
+class _Setup(Exception):
+    """Keeps the profile from running: one line, exit code 2."""
+
+
+def build_parser(prog: str) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog=prog, description="Per-stage latency (read, decode, warp, inference, frame) "
+                                     "on pinned cores; two models are measured alternately and compared.")
+    parser.add_argument("--model", nargs="+", action="extend", type=Path, metavar="M",
+                        help="one or two ONNX models (default: the bundled demo model)")
+    parser.add_argument("--calib", type=Path, help="camera calibration file (default: the bundled camera)")
+    parser.add_argument("--images", type=Path, metavar="DIR",
+                        help="folder of frames of that camera (default: synthetic textured JPEG frames)")
+    parser.add_argument("--cores", type=int, default=2, help="pin to this many cores (default 2)")
+    parser.add_argument("--threads", type=int, default=2, help="onnxruntime intra-op threads (default 2)")
+    parser.add_argument("--runs", type=int, default=200, help="timed frames per model (default 200)")
+    parser.add_argument("--warmup", type=int, default=10, help="untimed frames per model first (default 10)")
+    parser.add_argument("--provider", default="cpu", help="execution provider (default cpu)")
+    parser.add_argument("--decode", choices=("auto", "full"), default="auto",
+                        help="auto: reduced JPEG decode where the calibration allows it, as siwnet-infer does")
+    parser.add_argument("--json", metavar="FILE", help="also write the figures as JSON to FILE ('-': stdout, "
+                        "the table then goes to stderr)")
+    parser.add_argument("--ort-profile", type=Path, metavar="FILE", help="save onnxruntime's own trace (JSON) to FILE")
+    return parser
+
+
+def percentile(values: list[float], share: float) -> float:
+    """Nearest-rank percentile (share in [0, 1]) of a non-empty list."""
+    ordered = sorted(values)
+    return ordered[max(0, math.ceil(share * len(ordered)) - 1)]
+
+
+def summarise(times: dict[str, list[float]]) -> dict:
+    stages = {
+        stage: {"median_ms": percentile(values, 0.5), "p90_ms": percentile(values, 0.9),
+                "p99_ms": percentile(values, 0.99), "max_ms": max(values)}
+        for stage, values in times.items()
+    }
+    frame_mean = sum(times["frame"]) / len(times["frame"])
+    return {"stages": stages, "frames_per_second": 1000.0 / frame_mean}
+
+
+def pin_to_cores(count: int) -> list[int]:
+    allowed = sorted(os.sched_getaffinity(0))
+    if count < 1 or count > len(allowed):
+        raise _Setup(f"--cores {count}: this process may use {len(allowed)} core(s) ({allowed})")
+    cores = allowed[:count]
+    os.sched_setaffinity(0, cores)
+    return cores
+
+
+class Worker:
+    """A worker process for one model (see profile_worker.py)."""
+
+    def __init__(self, config: dict):
+        self.model = config["model"]
+        self.process = subprocess.Popen(
+            [sys.executable, "-m", "siwnet.runtime.profile_worker", json.dumps(config)],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+        )
+        self.info = self._read()
+        if "error" in self.info:
+            self.close()
+            raise _Setup(self.info["error"])
+
+    def _read(self) -> dict:
+        line = self.process.stdout.readline()
+        if not line:
+            raise _Setup(f"the profiling worker for {self.model} ended unexpectedly (exit code {self.process.wait()})")
+        return json.loads(line)
+
+    def run(self, count: int) -> dict[str, list[float]]:
+        self.process.stdin.write(f"run {count}\n")
+        self.process.stdin.flush()
+        return self._read()["times"]
+
+    def finish(self) -> str | None:
+        self.process.stdin.write("quit\n")
+        self.process.stdin.flush()
+        trace = self._read().get("ort_profile")
+        self.close()
+        return trace
+
+    def close(self) -> None:
+        if self.process.poll() is None:
+            try:
+                self.process.stdin.close()
+                self.process.wait(timeout=30)
+            except (OSError, subprocess.TimeoutExpired):
+                self.process.kill()
+                self.process.wait()
+
+
+def main(argv: list[str] | None = None, prog: str = "siwnet profile") -> int:
+    args = build_parser(prog).parse_args(sys.argv[1:] if argv is None else argv)
+    try:
+        with tempfile.TemporaryDirectory(prefix="siwnet-profile-") as scratch:
+            report = profile(args, Path(scratch))
+    except _Setup as error:
+        print(f"{prog}: {error}", file=sys.stderr)
+        return 2
+    table = format_table(report)
+    if args.json == "-":
+        print(table, file=sys.stderr)
+        print(json.dumps(report, indent=2))
+    else:
+        print(table)
+        if args.json:
+            Path(args.json).write_text(json.dumps(report, indent=2) + "\n")
+    return 0
+
+
+def profile(args, scratch: Path) -> dict:
+    from siwnet.cameras import DEFAULT_CAMERA
+    from siwnet.models import DEFAULT_MODEL
+
+    models = args.model or [Path(DEFAULT_MODEL)]
+    if len(models) > 2:
+        raise _Setup(f"--model: give one or two models, not {len(models)}")
+    for model in models:
+        if not model.is_file():
+            raise _Setup(f"{model}: model file not found" + ("" if args.model else "; give one with --model"))
+    calib = args.calib or Path(DEFAULT_CAMERA)
+    if not calib.is_file():
+        raise _Setup(f"{calib}: calibration file not found")
+    for name in ("runs", "warmup", "threads"):
+        if getattr(args, name) < (0 if name == "warmup" else 1):
+            raise _Setup(f"--{name} {getattr(args, name)}: must be at least {0 if name == 'warmup' else 1}")
+    cores = pin_to_cores(args.cores)
+    images = _images(args.images, calib, scratch)
+
+    workers = []
+    try:
+        for index, model in enumerate(models):
+            prefix = None
+            if args.ort_profile:
+                prefix = str(scratch / f"ort-{index}")
+            workers.append(Worker({"model": str(model), "calib": str(calib), "images": images, "threads": args.threads,
+                                   "provider": args.provider, "reduced_decode": args.decode == "auto",
+                                   "ort_profile_prefix": prefix}))
+        for worker in workers:
+            if args.warmup:
+                worker.run(args.warmup)
+        times = [{stage: [] for stage in STAGES} for _ in workers]
+        # Short alternating blocks: slow drifts of the machine (clock, cache, other load) hit both.
+        block = args.runs if len(workers) == 1 else max(1, min(10, args.runs // 10))
+        remaining = args.runs
+        while remaining > 0:
+            count = min(block, remaining)
+            for worker, collected in zip(workers, times):
+                for stage, values in worker.run(count).items():
+                    collected[stage].extend(values)
+            remaining -= count
+        traces = [worker.finish() for worker in workers]
+    finally:
+        for worker in workers:
+            worker.close()
+
+    report = {
+        "cores": cores, "threads": args.threads, "runs": args.runs, "warmup": args.warmup, "provider": args.provider,
+        "images": str(args.images) if args.images else f"{len(images)} synthetic frames", "models": [],
+    }
+    for model, worker, collected, trace in zip(models, workers, times, traces):
+        entry = {"model": str(model), "quantization": worker.info["quantization"],
+                 "decode_reduction": worker.info["reduction"], "providers": worker.info["providers"]}
+        entry.update(summarise(collected))
+        if trace and args.ort_profile:
+            entry["ort_profile"] = str(_save_trace(Path(trace), args.ort_profile, model, len(models)))
+        report["models"].append(entry)
+    if len(models) == 2:
+        first, second = report["models"]
+        report["ratio"] = {
+            stage: first["stages"][stage]["median_ms"] / second["stages"][stage]["median_ms"]
+            for stage in ("inference", "frame")
+        }
+    return report
+
+
+def _images(folder: Path | None, calib: Path, scratch: Path) -> list[str]:
+    if folder is not None:
+        if not folder.is_dir():
+            raise _Setup(f"--images {folder}: not a folder")
+        images = sorted(str(p) for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file())
+        if not images:
+            raise _Setup(f"--images {folder}: no .jpg, .jpeg or .png frames in it")
+        return images
+    return _synthetic_frames(calib, scratch)
+
+
+def _synthetic_frames(calib: Path, scratch: Path) -> list[str]:
+    """Smooth colour textures at the camera's size: they compress and decode like road frames."""
+    import cv2
+    import numpy as np
+
+    from siwnet.calibration.calibration_file import CalibrationError, load_calibration
+
+    try:
+        calibration = load_calibration(calib)
+    except CalibrationError as error:
+        raise _Setup(str(error)) from None
+    width, height = calibration.image_size
+    rng = np.random.default_rng(0)
+    paths = []
+    for index in range(SYNTHETIC_FRAMES):
+        coarse = rng.integers(0, 256, (max(height // 16, 2), max(width // 16, 2), 3), dtype=np.uint8)
+        image = cv2.resize(coarse, (width, height), interpolation=cv2.INTER_CUBIC)
+        image = np.clip(image + rng.normal(0, 6, image.shape), 0, 255).astype(np.uint8)
+        path = scratch / f"synthetic-{index}.jpg"
+        cv2.imwrite(str(path), image, [cv2.IMWRITE_JPEG_QUALITY, 90])
+        paths.append(str(path))
+    return paths
+
+
+def _save_trace(trace: Path, target: Path, model: Path, model_count: int) -> Path:
+    if model_count > 1:
+        target = target.with_name(f"{target.stem}-{model.stem}{target.suffix or '.json'}")
+    target.parent.mkdir(parents=True, exist_ok=True)
+    target.write_bytes(trace.read_bytes())
+    return target
+
+
+def format_table(report: dict) -> str:
+    lines = [f"cores {','.join(map(str, report['cores']))}, {report['threads']} intra-op threads, "
+             f"{report['runs']} frames per model after {report['warmup']} warm-up, frames: {report['images']}"]
+    for entry in report["models"]:
+        lines.append("")
+        lines.append(f"{entry['model']}  (quantization {entry['quantization']}, provider {entry['providers'][0]}, "
+                     f"decode 1/{entry['decode_reduction']})")
+        lines.append(f"  {'stage':<10} {'median':>8} {'p90':>8} {'p99':>8} {'max':>8}   ms")
+        for stage in STAGES:
+            figures = entry["stages"][stage]
+            lines.append(f"  {stage:<10} " + " ".join(
+                f"{figures[key]:8.2f}" for key in ("median_ms", "p90_ms", "p99_ms", "max_ms")))
+        lines.append(f"  {entry['frames_per_second']:.1f} frames per second, one frame after another")
+        if "ort_profile" in entry:
+            lines.append(f"  onnxruntime trace: {entry['ort_profile']}")
+    if "ratio" in report:
+        first, second = (Path(e["model"]).name for e in report["models"])
+        lines.append("")
+        lines.append(f"ratio {first} / {second} (medians): inference {report['ratio']['inference']:.2f}x, "
+                     f"whole frame {report['ratio']['frame']:.2f}x")
+    return "\n".join(lines)

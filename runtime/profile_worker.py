@@ -1,0 +1,74 @@
+"""One model's measured loop for `siwnet profile`, run in its own process.
+
+Two inference engines in one process spin against each other on two cores, so each
+model gets a worker process; the parent tells one at a time to run a block of frames
+(`run N` on stdin) and reads back one JSON line of per-stage times in milliseconds.
+
+    python -m siwnet.runtime.profile_worker '{"model": ..., "calib": ..., "images": [...], ...}'
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+STAGES = ("read", "decode", "warp", "inference", "frame")
+
+
+def reply(message: dict) -> None:
+    sys.stdout.write(json.dumps(message) + "\n")
+    sys.stdout.flush()
+
+
+def measure(estimator, images: list[str], count: int, start_index: int) -> dict[str, list[float]]:
+    from siwnet.runtime.frames import read_frame_bytes
+
+    times = {stage: [] for stage in STAGES}
+    clock = time.perf_counter
+    for index in range(start_index, start_index + count):
+        t0 = clock()
+        data = read_frame_bytes(images[index % len(images)])
+        t1 = clock()
+        frame = estimator.decode(data)
+        t2 = clock()
+        bev = estimator.warp(frame)
+        t3 = clock()
+        estimator.estimate_bevs(bev[None])
+        t4 = clock()
+        for stage, seconds in zip(STAGES, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t4 - t0)):
+            times[stage].append(seconds * 1000.0)
+    return times
+
+
+def main(config_text: str) -> int:
+    from siwnet.runtime.estimator import FrictionEstimator
+    from siwnet.runtime.session import SessionSettings
+
+    config = json.loads(config_text)
+    try:
+        settings = SessionSettings(intra_op_threads=config["threads"], profile_prefix=config.get("ort_profile_prefix"))
+        estimator = FrictionEstimator(config["model"], config["calib"], provider=config["provider"], settings=settings,
+                                      reduced_decode=config["reduced_decode"])
+        measure(estimator, config["images"], len(config["images"]), 0)  # every frame must be usable
+    except ValueError as error:  # contract, calibration, provider and frame errors: one line each
+        reply({"error": str(error)})
+        return 2
+    reply({"ready": True, "quantization": estimator.contract.quantization, "reduction": estimator.reduction,
+           "providers": estimator.session.get_providers()})
+    done = 0
+    for line in sys.stdin:
+        command = line.split()
+        if command and command[0] == "run":
+            count = int(command[1])
+            reply({"times": measure(estimator, config["images"], count, done)})
+            done += count
+        elif command and command[0] == "quit":
+            break
+    trace = estimator.session.end_profiling() if config.get("ort_profile_prefix") else None
+    reply({"ort_profile": trace})
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1]))

@@ -1,0 +1,44 @@
+"""The runtime runs end to end with torch and onnx unimportable, as on a board."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+
+import cv2
+import numpy as np
+
+BLOCK = textwrap.dedent("""
+    import sys
+    class Block:
+        def find_spec(self, name, path=None, target=None):
+            if name.split('.')[0] in ('torch', 'onnx', 'onnxscript'):
+                raise ImportError(f'{name} is blocked in this test', name=name)
+    sys.meta_path.insert(0, Block())
+""")
+
+
+def test_siwnet_infer_and_profile_run_without_torch_or_onnx(tmp_path, onnx_model_path, small_camera_path):
+    for index in range(3):
+        frame = np.random.default_rng(index).integers(0, 256, (288, 480, 3), dtype=np.uint8)
+        cv2.imwrite(str(tmp_path / f"f{index}.jpg"), frame)
+    out = tmp_path / "results.csv"
+    code = BLOCK + textwrap.dedent(f"""
+        from siwnet.runtime import infer
+        from siwnet.main import main
+        code = infer.main([{str(tmp_path)!r}, '--model', {str(onnx_model_path)!r}, '--calib', {str(small_camera_path)!r},
+                           '-o', {str(out)!r}, '-q'])
+        assert code == 0, code
+        code = main(['profile', '--model', {str(onnx_model_path)!r}, '--calib', {str(small_camera_path)!r},
+                     '--images', {str(tmp_path)!r}, '--runs', '3', '--warmup', '1', '--cores', '1', '--threads', '1'])
+        assert code == 0, code
+        blocked = sorted(n for n in sys.modules if n.split('.')[0] in ('torch', 'onnx'))
+        assert not blocked, blocked
+        print('ran without torch')
+    """)
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    assert "ran without torch" in result.stdout
+    rows = out.read_text().splitlines()
+    assert len(rows) == 4 and all(",ok," in row for row in rows[1:])
