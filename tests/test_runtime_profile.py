@@ -1,0 +1,99 @@
+"""`siwnet profile`: per-stage figures as a table and JSON, two models alternately, onnxruntime trace."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import cv2
+import numpy as np
+import pytest
+
+from siwnet.main import main
+from siwnet.runtime.profile import percentile
+from siwnet.runtime.profile_worker import STAGES
+
+
+@pytest.fixture(scope="module")
+def frames_folder(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("frames")
+    for index in range(3):
+        frame = np.random.default_rng(index).integers(0, 256, (288, 480, 3), dtype=np.uint8)
+        cv2.imwrite(str(folder / f"f{index}.jpg"), frame)
+    return folder
+
+
+@pytest.fixture(autouse=True)
+def keep_affinity():
+    """The profiler pins its own process; give the test process its cores back."""
+    cores = os.sched_getaffinity(0)
+    yield
+    os.sched_setaffinity(0, cores)
+
+
+def check_stages(entry: dict, runs: int) -> None:
+    assert set(entry["stages"]) == set(STAGES)
+    for stage, figures in entry["stages"].items():
+        assert 0 <= figures["median_ms"] <= figures["p90_ms"] <= figures["p99_ms"] <= figures["max_ms"], stage
+    stages = entry["stages"]
+    parts = sum(stages[s]["median_ms"] for s in ("read", "decode", "warp", "inference"))
+    assert stages["frame"]["median_ms"] == pytest.approx(parts, rel=0.5)  # the whole frame is its stages
+    assert stages["inference"]["median_ms"] > stages["warp"]["median_ms"]  # a CNN costs more than a remap
+    assert 0 < entry["frames_per_second"] < 10_000
+
+
+def test_one_model_table_json_and_onnxruntime_trace(frames_folder, onnx_model_path, small_camera_path, tmp_path, capsys):
+    report_path, trace = tmp_path / "profile.json", tmp_path / "trace.json"
+    code = main(["profile", "--model", str(onnx_model_path), "--calib", str(small_camera_path), "--images",
+                 str(frames_folder), "--runs", "8", "--warmup", "2", "--cores", "1", "--threads", "1",
+                 "--json", str(report_path), "--ort-profile", str(trace)])
+    assert code == 0
+    table = capsys.readouterr().out
+    assert "inference" in table and "median" in table and "p99" in table and "frames per second" in table
+    report = json.loads(report_path.read_text())
+    assert report["cores"] == [sorted(os.sched_getaffinity(0))[0]] and report["runs"] == 8
+    (entry,) = report["models"]
+    check_stages(entry, 8)
+    events = json.loads(trace.read_text())
+    assert any(event.get("cat") == "Node" for event in events)  # onnxruntime's per-operator events
+
+
+def test_two_models_are_measured_alternately_and_compared(frames_folder, onnx_model_path, small_camera_path, tmp_path, capsys):
+    second = tmp_path / "copy.onnx"
+    second.write_bytes(onnx_model_path.read_bytes())
+    code = main(["profile", "--model", str(onnx_model_path), str(second), "--calib", str(small_camera_path),
+                 "--images", str(frames_folder), "--runs", "10", "--warmup", "2", "--cores", "1", "--threads", "1",
+                 "--json", "-"])
+    assert code == 0
+    captured = capsys.readouterr()
+    report = json.loads(captured.out)
+    assert [entry["model"] for entry in report["models"]] == [str(onnx_model_path), str(second)]
+    for entry in report["models"]:
+        check_stages(entry, 10)
+    assert set(report["ratio"]) == {"inference", "frame"}
+    assert 0.2 < report["ratio"]["inference"] < 5  # the same model twice: a ratio near 1 on a quiet machine
+    assert "ratio" in captured.err
+
+
+def test_unusable_arguments_exit_2_with_one_line(frames_folder, onnx_model_path, small_camera_path, tmp_path, capsys):
+    wrong_size = tmp_path / "wrong"
+    wrong_size.mkdir()
+    cv2.imwrite(str(wrong_size / "big.jpg"), np.zeros((100, 100, 3), np.uint8))
+    base = ["profile", "--calib", str(small_camera_path), "--runs", "2"]
+    cases = [
+        (["--model", str(tmp_path / "absent.onnx")], "model file not found"),
+        (["--model", str(onnx_model_path)] * 3, "one or two models"),
+        (["--model", str(onnx_model_path), "--cores", "999"], "--cores 999"),
+        (["--model", str(onnx_model_path), "--images", str(wrong_size)], "frame is 100x100"),
+        (["--model", str(onnx_model_path), "--images", str(tmp_path / "none")], "not a folder"),
+    ]
+    for extra, message in cases:
+        assert main(base + extra) == 2, extra
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1 and "Traceback" not in err, (extra, err)
+
+
+def test_percentile_is_nearest_rank():
+    values = list(range(1, 101))
+    assert (percentile(values, 0.5), percentile(values, 0.9), percentile(values, 0.99)) == (50, 90, 99)
+    assert percentile([7.0], 0.99) == 7.0
