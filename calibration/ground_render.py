@@ -91,10 +91,8 @@ def road_texture(
     rng = np.random.default_rng(seed)
     rows = int(round((x_far - x_near) / metres_per_texel))
     cols = int(round(2 * half_width_m / metres_per_texel))
-    blotches = cv2.GaussianBlur(rng.standard_normal((rows, cols)).astype(np.float32), (0, 0), 0.25 / metres_per_texel)
-    blotches /= blotches.std() + 1e-9
-    snow_field = cv2.GaussianBlur(rng.standard_normal((rows, cols)).astype(np.float32), (0, 0), 0.6 / metres_per_texel)
-    snow_field /= snow_field.std() + 1e-9
+    blotches = _smooth_field(rng, rows, cols, metres_per_texel, 0.25)
+    snow_field = _smooth_field(rng, rows, cols, metres_per_texel, 0.6)
     grey = 95 + 14 * blotches + grain * 22 * rng.standard_normal((rows, cols)).astype(np.float32)
     snow = np.clip((snow_field - 0.6) * 3.0, 0.0, 1.0)
     # Lateral position of each column (metres, + left) and distance of each row.
@@ -109,3 +107,14 @@ def road_texture(
     value = grey * (1 - bright) + (225 + 8 * blotches) * bright
     image = np.clip(np.stack([value * 1.04, value * 1.0, value * 0.97], axis=2), 0, 255).astype(np.uint8)
     return GroundTexture(image=image, x_far=x_far, y_left=half_width_m, metres_per_texel=metres_per_texel)
+
+
+def _smooth_field(rng: np.random.Generator, rows: int, cols: int, metres_per_texel: float, scale_m: float) -> np.ndarray:
+    """Unit-variance Gaussian noise smoothed over about scale_m: made on a grid of
+    scale_m/4 cells and upsampled, which is much faster than a wide blur at full size."""
+    cell = scale_m / 4
+    coarse_rows = max(2, int(np.ceil(rows * metres_per_texel / cell)) + 1)
+    coarse_cols = max(2, int(np.ceil(cols * metres_per_texel / cell)) + 1)
+    coarse = cv2.GaussianBlur(rng.standard_normal((coarse_rows, coarse_cols)).astype(np.float32), (0, 0), 4.0)
+    field = cv2.resize(coarse, (cols, rows), interpolation=cv2.INTER_CUBIC)
+    return (field - field.mean()) / (field.std() + 1e-9)
