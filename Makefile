@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test install install-dev demo-model bench cameras clean
+.PHONY: demo test install install-dev demo-model bench cameras clean lock arm64-smoke
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -13,9 +13,13 @@ $(BIN)/python:
 install: $(BIN)/python
 	$(BIN)/pip install --quiet -e .
 
-# Training side and test tools. torch is pinned: see pyproject.toml.
+# Training side and test tools. torch is pinned: see pyproject.toml. On CPython 3.11 (the
+# image's Python) the runtime dependencies come from the image's lock first, so that the
+# tests run the versions the image ships.
 install-dev: $(BIN)/python
 	$(BIN)/pip install --quiet torch==2.13.0
+	if $(BIN)/python -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))'; then \
+		$(BIN)/pip install --quiet --require-hashes --no-deps -r requirements/deploy.lock; fi
 	$(BIN)/pip install --quiet -e '.[train,dev]'
 
 demo: install
@@ -30,6 +34,16 @@ cameras: install
 	$(BIN)/siwnet calibrate ground --intrinsics examples/seeingthroughfog_camera_info.yaml \
 		--height 1.24 --near 6.5 --far 17.5 --left 2 --right 2 -o cameras/seeingthroughfog_stereo_left.yaml --force
 	cp cameras/seeingthroughfog_stereo_left.yaml examples/camera.yaml
+
+# Regenerate the deployment locks from the versions installed here (see deploy/write_lock.py).
+lock:
+	$(PYTHON) deploy/write_lock.py --why 'Install with: deploy/install.sh VENV requirements/deploy.lock SIWNET_WHEEL (as the Dockerfile does).' -o requirements/deploy.lock
+	$(PYTHON) deploy/write_lock.py --package setuptools --why 'Builds the project wheel in the Dockerfile (pip wheel --no-build-isolation).' -o requirements/build.lock
+	$(PYTHON) deploy/write_lock.py --pin onnxruntime==1.26.0 --arch aarch64 --why 'onnxruntime 1.26.0 instead of the deploy pin: 1.28 and later crash (SIGSEGV) on import under Debian 12'"'"'s qemu-user 7.2, 1.26.0 imports and runs there. Every other pin equals requirements/deploy.lock. Used by deploy/arm64_smoke.sh only.' -o requirements/arm64-smoke.lock
+
+# siwnet-infer as aarch64 code under qemu-user, compared with x86-64 (slow: not in CI).
+arm64-smoke:
+	PYTHON=$(PYTHON) deploy/arm64_smoke.sh
 
 clean:
 	rm -rf $(VENV) out build *.egg-info

@@ -21,6 +21,7 @@ import re
 import subprocess
 import sys
 import tempfile
+import textwrap
 import tomllib
 from importlib import metadata
 from pathlib import Path
@@ -118,13 +119,11 @@ def main(argv: list[str] | None = None) -> int:
         shown = args.output.resolve()
         shown = shown.relative_to(REPO) if shown.is_relative_to(REPO) else shown
         command = " ".join(["python3 deploy/write_lock.py", *(f"--pin {p}" for p in args.pin),
-                            *(f"--arch {a}" for a in args.arch or []), *(f"--package {p}" for p in args.package or []), *([f"--why '{args.why}'"] if args.why else []),
+                            *(f"--arch {a}" for a in args.arch or []), *(f"--package {p}" for p in args.package or []),
                             f"-o {shown}"])
         header = [f"{'Build tools' if args.package else 'Deployment-side dependencies'}, hash-pinned for CPython {PYTHON_VERSION} on "
                   + " and ".join(f"manylinux {a}" for a in arches) + ".",
-                  f"Written by: {command}"]
-        if args.why:
-            header.append(args.why)
+                  f"Written by `make lock`: {command}", *textwrap.wrap(args.why, 88)]
         text = lock_text(resolved, header)
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(text)

@@ -1,0 +1,113 @@
+#!/usr/bin/env bash
+# Run siwnet-infer as aarch64 code (emulated by qemu-user) and compare with x86-64:
+#
+#   deploy/arm64_smoke.sh [FRAMES_DIR [CALIBRATION [MODEL]]]     (or: make arm64-smoke)
+#
+# Defaults: the first 3 frames of examples/frames, examples/camera.yaml, the bundled
+# model. Steps, all inside build/arm64-smoke/ (kept between runs; delete it to start over):
+#  1. an arm64 Debian 12 userland with python3.11: debootstrap --foreign downloads it, and
+#     its .debs are unpacked with dpkg -x, since the second stage cannot run on x86-64;
+#  2. the aarch64 wheels of requirements/arm64-smoke.lock installed with pip --target,
+#     and the project's own wheel (pure Python) beside them;
+#  3. x86-64: the same project wheel in a virtual environment from requirements/deploy.lock
+#     (deploy/install.sh, the image's install);
+#  4. siwnet-infer on the frames on both, and every numeric column compared within 1e-4.
+# It prints the installed size of both and exits 0 only when the results agree.
+# Emulation takes about a minute per frame: a functional check, never a timing.
+set -euo pipefail
+
+repo=$(cd "$(dirname "$0")/.." && pwd)
+work=${ARM64_SMOKE_DIR:-$repo/build/arm64-smoke}
+frames_in=${1:-$repo/examples/frames}
+calibration=${2:-$repo/examples/camera.yaml}
+model=${3:-}
+frame_count=${ARM64_SMOKE_FRAMES:-3}
+python=${PYTHON:-python3}
+tolerance=1e-4
+
+say() { echo "arm64-smoke: $*" >&2; }
+fail() { say "$*"; exit 2; }
+
+[ -d "$frames_in" ] || fail "no frames folder $frames_in: give one as the first argument"
+[ -f "$calibration" ] || fail "no calibration file $calibration: give one as the second argument"
+[ -z "$model" ] || [ -f "$model" ] || fail "no model file $model"
+if ! command -v debootstrap >/dev/null || ! command -v qemu-aarch64-static >/dev/null; then
+    [ "$(id -u)" = 0 ] || fail "needs debootstrap and qemu-user-static: apt-get install debootstrap qemu-user-static"
+    say "installing debootstrap and qemu-user-static"
+    apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq debootstrap qemu-user-static >/dev/null
+fi
+
+mkdir -p "$work"
+rootfs=$work/rootfs
+if [ ! -x "$rootfs/usr/bin/python3.11" ]; then
+    say "downloading an arm64 Debian 12 userland with python3.11 (debootstrap --foreign)"
+    rm -rf "$rootfs"
+    debootstrap --foreign --arch=arm64 --variant=minbase --include=python3.11 bookworm "$rootfs" \
+        >"$work/debootstrap.log" 2>&1 || fail "debootstrap failed: see $work/debootstrap.log"
+    for deb in "$rootfs"/var/cache/apt/archives/*.deb; do
+        dpkg -x "$deb" "$rootfs"
+    done
+fi
+
+# The project wheel, built once from this checkout, serves both architectures.
+rm -rf "$work/wheel"
+"$python" -m pip wheel --quiet --no-deps --no-build-isolation --wheel-dir "$work/wheel" "$repo" >/dev/null
+wheel=$(ls "$work"/wheel/siwnet-*.whl)
+
+say "installing the aarch64 wheels (requirements/arm64-smoke.lock) and the project"
+rm -rf "$work/aarch64"
+"$python" -m pip install --quiet --target "$work/aarch64/site" --require-hashes --no-deps --only-binary=:all: \
+    --platform manylinux_2_28_aarch64 --platform manylinux_2_17_aarch64 --platform manylinux2014_aarch64 \
+    --python-version 3.11 --implementation cp -r "$repo/requirements/arm64-smoke.lock"
+"$python" -m pip install --quiet --target "$work/aarch64/app" --no-deps --no-index "$wheel"
+
+say "installing the x86-64 deployment environment (deploy/install.sh, requirements/deploy.lock)"
+rm -rf "$work/x86_64"
+PYTHON=$python sh "$repo/deploy/install.sh" "$work/x86_64" "$repo/requirements/deploy.lock" "$wheel" >/dev/null
+
+rm -rf "$work/frames" && mkdir -p "$work/frames"
+mapfile -t picked < <(find "$frames_in" -maxdepth 1 -type f \( -iname '*.jpg' -o -iname '*.jpeg' -o -iname '*.png' \) | sort | head -n "$frame_count")
+[ "${#picked[@]}" -gt 0 ] || fail "no .jpg/.jpeg/.png frames in $frames_in"
+cp -- "${picked[@]}" "$work/frames/"
+cp -- "$calibration" "$work/camera.yaml"
+infer_args=(frames --calib camera.yaml --threads 2 --workers 1 --no-progress)
+[ -z "$model" ] || { cp -- "$model" "$work/model.onnx"; infer_args+=(--model model.onnx); }
+
+cd "$work"
+say "x86-64 run on ${#picked[@]} frames"
+"$work/x86_64/bin/siwnet-infer" "${infer_args[@]}" -o x86_64.csv
+say "aarch64 run under qemu-aarch64-static (about a minute per frame)"
+start=$(date +%s)
+env -i PATH=/usr/bin:/bin PYTHONNOUSERSITE=1 PYTHONPATH="$work/aarch64/app:$work/aarch64/site" \
+    qemu-aarch64-static -L "$rootfs" "$rootfs/usr/bin/python3.11" -m siwnet.runtime.infer \
+    "${infer_args[@]}" -o aarch64.csv
+say "aarch64 run took $(( $(date +%s) - start )) s"
+
+machine=$(env -i PYTHONNOUSERSITE=1 PYTHONPATH="$work/aarch64/app:$work/aarch64/site" \
+    qemu-aarch64-static -L "$rootfs" "$rootfs/usr/bin/python3.11" -c \
+    'import platform, onnxruntime; print(platform.machine(), "onnxruntime", onnxruntime.__version__)')
+say "emulated interpreter: $machine"
+say "installed size: x86-64 $(du -sm "$work/x86_64/lib/python3.11/site-packages" | cut -f1) MB (venv site-packages)," \
+    "aarch64 $(du -smc "$work/aarch64/site" "$work/aarch64/app" | tail -1 | cut -f1) MB (--target folders)"
+
+"$python" - x86_64.csv aarch64.csv "$tolerance" <<'EOF'
+import csv, sys
+
+x86, arm, tolerance = sys.argv[1], sys.argv[2], float(sys.argv[3])
+columns = ("friction", "sigma", "lower", "upper", "grip")
+rows = [list(csv.DictReader(open(path, newline=""))) for path in (x86, arm)]
+if [r["image"] for r in rows[0]] != [r["image"] for r in rows[1]]:
+    sys.exit(f"arm64-smoke: different rows: {x86} and {arm}")
+worst = 0.0
+for a, b in zip(*rows):
+    if a["status"] != "ok" or b["status"] != "ok":
+        sys.exit(f"arm64-smoke: {a['image']}: status {a['status']} (x86-64) / {b['status']} (aarch64): "
+                 f"{a['error'] or b['error']}")
+    for column in columns:
+        worst = max(worst, abs(float(a[column]) - float(b[column])))
+verdict = "agree" if worst <= tolerance else "DIFFER"
+print(f"arm64-smoke: {len(rows[0])} frames, x86-64 and aarch64 results {verdict}: "
+      f"largest difference {worst:.2e} over {', '.join(columns)} (tolerance {tolerance:g})")
+sys.exit(0 if worst <= tolerance else 1)
+EOF
