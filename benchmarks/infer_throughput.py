@@ -1,0 +1,152 @@
+"""Throughput of siwnet-infer on a folder of camera frames, against its two-core bound.
+
+    python benchmarks/infer_throughput.py [--frames DIR] [--model M] [--calib C] [--repeats 3]
+
+Measures in one run, pinned to 2 cores, on the same folder of JPEG frames:
+  (a) frames per second of `siwnet-infer` on the folder (its own summary, model load excluded);
+  (b) a plain sequential loop with the same model: read, decode, warp, infer, frame after frame;
+  (c) single-thread milliseconds per frame of decoding (d), warping (w) and inference (i).
+The two-core bound is 2 / (d + w + i): both cores busy with useful work all the time.
+Each figure is the median of --repeats runs, taken in turn. Without --frames, 1920x1024
+textured JPEG frames are made for the calibrated camera.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from siwnet.calibration.calibration_file import load_calibration
+from siwnet.cameras import DEFAULT_CAMERA
+from siwnet.models import DEFAULT_MODEL
+from siwnet.runtime.estimator import FrictionEstimator
+from siwnet.runtime.frames import read_frame_bytes
+from siwnet.runtime.session import SessionSettings
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def make_frames(folder: Path, calibration, count: int) -> list[Path]:
+    """Smooth colour texture with sensor noise: about as costly to decode as a road frame."""
+    width, height = calibration.image_size
+    rng = np.random.default_rng(0)
+    paths = []
+    for index in range(count):
+        coarse = rng.integers(0, 256, (height // 16, width // 16, 3), dtype=np.uint8)
+        image = cv2.resize(coarse, (width, height), interpolation=cv2.INTER_CUBIC)
+        image = np.clip(image + rng.normal(0, 6, image.shape), 0, 255).astype(np.uint8)
+        path = folder / f"frame_{index:04d}.jpg"
+        cv2.imwrite(str(path), image, [cv2.IMWRITE_JPEG_QUALITY, 90])
+        paths.append(path)
+    return paths
+
+
+def single_thread_stages(model: Path, calibration, paths: list[Path]) -> dict[str, float]:
+    """Median single-thread ms per frame of decode, warp and inference (files already in memory)."""
+    cv2.setNumThreads(1)
+    estimator = FrictionEstimator(model, calibration, settings=SessionSettings(intra_op_threads=1))
+    data = [read_frame_bytes(p) for p in paths]
+    estimator.estimate_bevs(estimator.warp(estimator.decode(data[0]))[None])  # warm-up
+    decode, warp, infer = [], [], []
+    for blob in data:
+        t0 = time.perf_counter()
+        frame = estimator.decode(blob)
+        t1 = time.perf_counter()
+        bev = estimator.warp(frame)
+        t2 = time.perf_counter()
+        estimator.estimate_bevs(bev[None])
+        t3 = time.perf_counter()
+        decode.append(t1 - t0), warp.append(t2 - t1), infer.append(t3 - t2)
+    cv2.setNumThreads(-1)
+    return {name: statistics.median(values) * 1000 for name, values in (("d", decode), ("w", warp), ("i", infer))}
+
+
+def sequential_loop_fps(model: Path, calibration, paths: list[Path]) -> float:
+    """(b): one frame after another, the model on its default two threads."""
+    estimator = FrictionEstimator(model, calibration)
+    estimator.estimate_file(paths[0])  # warm-up
+    start = time.perf_counter()
+    for path in paths:
+        estimator.estimate_file(path)
+    return len(paths) / (time.perf_counter() - start)
+
+
+def siwnet_infer_fps(model: Path, calib: Path, folder: Path, extra: list[str]) -> float:
+    """(a): the command itself, on the folder; frames/s from its summary line."""
+    with tempfile.TemporaryDirectory() as scratch:
+        command = [sys.executable, "-m", "siwnet.runtime.infer", str(folder), "--model", str(model), "--calib", str(calib),
+                   "-o", str(Path(scratch) / "results.csv"), "--no-progress", *extra]
+        result = subprocess.run(command, capture_output=True, text=True, check=True)
+    match = re.search(r"([0-9.]+) frames/s", result.stderr)
+    if match is None:
+        raise RuntimeError(f"no frames/s in the summary: {result.stderr!r}")
+    return float(match.group(1))
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=Path, help="folder of JPEG frames of the camera (default: made here)")
+    parser.add_argument("--count", type=int, default=80, help="frames to make without --frames (default 80)")
+    parser.add_argument("--model", type=Path, default=Path(DEFAULT_MODEL))
+    parser.add_argument("--calib", type=Path, default=None, help="default: examples/camera.yaml, else the bundled camera")
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--infer-args", default="", help="extra siwnet-infer options, e.g. '--batch 2 --workers 2'")
+    parser.add_argument("--json", type=Path, help="also write the figures to this JSON file")
+    args = parser.parse_args()
+
+    calib = args.calib or (REPO / "examples" / "camera.yaml" if (REPO / "examples" / "camera.yaml").is_file()
+                           else Path(DEFAULT_CAMERA))
+    if not args.model.is_file():
+        print(f"model {args.model} not found: give one with --model", file=sys.stderr)
+        return 2
+    allowed = sorted(os.sched_getaffinity(0))
+    if len(allowed) < 2:
+        print("needs two cores", file=sys.stderr)
+        return 2
+    os.sched_setaffinity(0, allowed[:2])  # this process and the siwnet-infer it starts
+    calibration = load_calibration(calib)
+
+    with tempfile.TemporaryDirectory(prefix="siwnet-bench-") as scratch:
+        folder = args.frames or Path(scratch)
+        paths = sorted(p for p in folder.iterdir() if p.suffix.lower() in (".jpg", ".jpeg")) if args.frames else \
+            make_frames(folder, calibration, args.count)
+        runs = {"a": [], "b": [], "d": [], "w": [], "i": []}
+        for _ in range(args.repeats):
+            runs["a"].append(siwnet_infer_fps(args.model, calib, folder, args.infer_args.split()))
+            runs["b"].append(sequential_loop_fps(args.model, calibration, paths))
+            for name, value in single_thread_stages(args.model, calibration, paths).items():
+                runs[name].append(value)
+
+    figures = {name: statistics.median(values) for name, values in runs.items()}
+    bound = 2000.0 / (figures["d"] + figures["w"] + figures["i"])
+    report = {
+        "machine": f"{os.uname().machine}, {os.cpu_count()} cores visible, pinned to {allowed[:2]}",
+        "frames": f"{len(paths)} x {calibration.image_width}x{calibration.image_height} JPEG",
+        "model": str(args.model), "repeats": args.repeats, "runs": runs,
+        "a_siwnet_infer_fps": figures["a"], "b_sequential_fps": figures["b"],
+        "d_ms": figures["d"], "w_ms": figures["w"], "i_ms": figures["i"], "two_core_bound_fps": bound,
+        "a_over_bound": figures["a"] / bound, "a_over_b": figures["a"] / figures["b"],
+    }
+    print(f"{report['frames']}, {report['machine']}, medians of {args.repeats}")
+    print(f"(c) single thread: decode {figures['d']:.2f} ms, warp {figures['w']:.2f} ms, inference {figures['i']:.2f} ms"
+          f"  -> two-core bound {bound:.1f} frames/s")
+    print(f"(a) siwnet-infer       {figures['a']:6.1f} frames/s  ({report['a_over_bound']:.0%} of the bound)")
+    print(f"(b) sequential loop    {figures['b']:6.1f} frames/s  (a/b = {report['a_over_b']:.2f})")
+    if args.json:
+        args.json.write_text(json.dumps(report, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,116 @@
+"""Which onnxruntime session settings and pipeline shapes suit a 2-core board.
+
+    python benchmarks/session_settings.py --model M [--calib C] [--rounds 5]
+
+Pinned to 2 cores. Two tables, each configuration measured in turn within every
+round (so load changes on the machine hit all of them), medians over the rounds:
+  1. the bare model, batch 1: ms per frame for intra-op threads, inter-op threads with
+     parallel execution, thread spinning and the memory arena;
+  2. the folder pipeline (decode threads + model): frames per second for spinning,
+     decode workers, intra-op threads and batch size.
+Each configuration gets its own session, and only one session exists at a time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from infer_throughput import make_frames  # noqa: E402  (same folder)
+
+from siwnet.calibration.calibration_file import load_calibration  # noqa: E402
+from siwnet.cameras import DEFAULT_CAMERA  # noqa: E402
+from siwnet.models import DEFAULT_MODEL  # noqa: E402
+from siwnet.runtime.estimator import FrictionEstimator  # noqa: E402
+from siwnet.runtime.pipeline import run_pipeline  # noqa: E402
+from siwnet.runtime.session import SessionSettings  # noqa: E402
+
+SESSION_CASES = {
+    "defaults (2 threads, sequential, no spinning, arena)": SessionSettings(),
+    "1 intra-op thread": SessionSettings(intra_op_threads=1),
+    "spinning on": SessionSettings(spinning=True),
+    "parallel execution, 2 inter-op threads": SessionSettings(sequential=False, inter_op_threads=2),
+    "memory arena off": SessionSettings(memory_arena=False),
+}
+# (label, settings, decode workers, batch)
+PIPELINE_CASES = [
+    ("defaults: 2 threads, 2 workers, batch 1, no spinning", SessionSettings(), 2, 1),
+    ("spinning on", SessionSettings(spinning=True), 2, 1),
+    ("1 decode worker", SessionSettings(), 1, 1),
+    ("3 decode workers", SessionSettings(), 3, 1),
+    ("1 intra-op thread", SessionSettings(intra_op_threads=1), 2, 1),
+    ("batch 2", SessionSettings(), 2, 2),
+    ("batch 4", SessionSettings(), 2, 4),
+]
+
+
+def model_ms(model: Path, calibration, settings: SessionSettings, frames: int) -> float:
+    estimator = FrictionEstimator(model, calibration, settings=settings)
+    bev = np.random.default_rng(0).integers(0, 256, (1, 324, 324, 3), dtype=np.uint8)
+    for _ in range(3):
+        estimator.estimate_bevs(bev)
+    times = []
+    for _ in range(frames):
+        start = time.perf_counter()
+        estimator.estimate_bevs(bev)
+        times.append(time.perf_counter() - start)
+    del estimator
+    gc.collect()
+    return statistics.median(times) * 1000
+
+
+def pipeline_fps(model: Path, calibration, settings, workers: int, batch: int, paths: list[Path]) -> float:
+    estimator = FrictionEstimator(model, calibration, settings=settings)
+    estimator.estimate_file(paths[0])
+    inputs = [(p.name, p) for p in paths]
+    start = time.perf_counter()
+    count = sum(1 for _ in run_pipeline(estimator, inputs, batch_size=batch, workers=workers))
+    fps = count / (time.perf_counter() - start)
+    del estimator
+    gc.collect()
+    return fps
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--model", type=Path, default=Path(DEFAULT_MODEL))
+    parser.add_argument("--calib", type=Path, default=Path(DEFAULT_CAMERA))
+    parser.add_argument("--rounds", type=int, default=5)
+    parser.add_argument("--frames", type=int, default=40, help="frames per measurement (default 40)")
+    args = parser.parse_args()
+    allowed = sorted(os.sched_getaffinity(0))
+    os.sched_setaffinity(0, allowed[:2])
+    calibration = load_calibration(args.calib)
+
+    session_ms = {name: [] for name in SESSION_CASES}
+    fps = {case[0]: [] for case in PIPELINE_CASES}
+    with tempfile.TemporaryDirectory(prefix="siwnet-settings-") as scratch:
+        paths = make_frames(Path(scratch), calibration, args.frames)
+        for _ in range(args.rounds):
+            for name, settings in SESSION_CASES.items():
+                session_ms[name].append(model_ms(args.model, calibration, settings, args.frames))
+            for label, settings, workers, batch in PIPELINE_CASES:
+                fps[label].append(pipeline_fps(args.model, calibration, settings, workers, batch, paths))
+
+    print(f"pinned to cores {allowed[:2]}, {args.rounds} rounds, medians "
+          f"({calibration.image_width}x{calibration.image_height} JPEG frames)")
+    print("\nbare model, batch 1                                   ms/frame")
+    for name, values in session_ms.items():
+        print(f"  {name:<52} {statistics.median(values):7.2f}")
+    print("\nfolder pipeline                                       frames/s")
+    for label, values in fps.items():
+        print(f"  {label:<52} {statistics.median(values):7.1f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
