@@ -133,6 +133,8 @@ def _run(args, prog: str) -> int:
 
     done: set[str] = set()
     try:
+        if args.output is not None:
+            args.output.parent.mkdir(parents=True, exist_ok=True)
         if args.resume:
             done = results.keep_ok_rows(args.output, fmt)
         writer = results.ResultWriter(args.output, fmt, append=args.resume)
