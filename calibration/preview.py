@@ -62,7 +62,7 @@ def render_preview(calibration: Calibration, frame: np.ndarray, antialias: bool 
     panel = cv2.resize(bev, (int(round(bev_width * scale)), frame_height), interpolation=cv2.INTER_LINEAR)
     for metres, row in distance_rows(calibration):
         line = calibration.frame_from_bev_points(np.stack([np.linspace(0, bev_width - 1, 32), np.full(32, row)], 1))
-        cv2.polylines(picture, [np.round(line).astype(np.int32)], False, DISTANCE_BGR, max(1, thickness // 2), cv2.LINE_AA)
+        cv2.polylines(picture, [np.round(line).astype(np.int32)], False, DISTANCE_BGR, max(1, thickness - 1), cv2.LINE_AA)
         panel_row = int(round((row + 0.5) * scale - 0.5))
         cv2.line(panel, (0, panel_row), (panel.shape[1] // 12, panel_row), DISTANCE_BGR, thickness, cv2.LINE_AA)
         _label(panel, f"{metres:g} m", (panel.shape[1] // 12 + 4 * thickness, panel_row + 4 * thickness), font_scale)
