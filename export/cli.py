@@ -23,11 +23,18 @@ def build_parser(prog: str) -> argparse.ArgumentParser:
     parser.add_argument("--recalibrate", metavar="VAL_CSV",
                         help="fit the sigma scale so that the interval covers its level on this labelled set")
     parser.add_argument("--calib", help="camera file for full frames in the labelled sets (else they are BEVs)")
+    parser.add_argument("--int8", action="store_true",
+                        help="static INT8 model (QDQ); needs --calibration-data; refused if it drifts from fp32")
+    parser.add_argument("--calibration-data", metavar="CSV_OR_DIR",
+                        help="labels CSV or folder of frames for the int8 activation ranges and the drift check")
     return parser
 
 
 def main(argv: list[str], prog: str = "siwnet export") -> int:
-    args = build_parser(prog).parse_args(argv)
+    parser = build_parser(prog)
+    args = parser.parse_args(argv)
+    if args.int8 != bool(args.calibration_data):
+        parser.error("--int8 and --calibration-data go together: the int8 model is calibrated on that data")
     try:
         checkpoint = load_checkpoint(args.checkpoint)
         sigma_scale = args.sigma_scale
@@ -36,9 +43,24 @@ def main(argv: list[str], prog: str = "siwnet export") -> int:
             sigma_scale, before, after = sigma_scale_for(checkpoint, args.recalibrate, calibration, args.interval_level)
             print(f"sigma scale {sigma_scale:.4f}: {args.interval_level:g} interval coverage on {args.recalibrate} "
                   f"{before:.3f} -> {after:.3f}")
+        if args.int8:
+            return _export_int8(args, checkpoint, sigma_scale)
         report = export_onnx(checkpoint, args.output, args.interval_level, sigma_scale)
     except (CheckpointError, ExportError, LabelsError, FrameError, ValueError) as error:
         print(f"{prog}: {error}", file=sys.stderr)
         return 2
     print(f"wrote {args.output}; parity with PyTorch: {report.describe()}")
+    return 0
+
+
+def _export_int8(args, checkpoint, sigma_scale: float) -> int:
+    from siwnet.export.calibration_set import load_split
+    from siwnet.export.quantize import export_int8
+
+    calibration = load_calibration(args.calib) if args.calib else None
+    split = load_split(args.calibration_data, calibration)
+    print(f"int8: {split.describe()}")
+    report = export_int8(checkpoint, args.output, split.calibration_bevs, split.holdout_bevs, split.holdout_friction,
+                         args.interval_level, sigma_scale)
+    print(f"wrote {args.output}; drift from fp32 {report.describe()}")
     return 0

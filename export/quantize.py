@@ -1,0 +1,206 @@
+"""Static INT8 export: the bare network quantised, preprocessing and the interval layer in float.
+
+Only the network (normalised NCHW float in, f_hat and sigma_hat out) is quantised, with
+onnxruntime's static quantisation: QDQ format, per-channel int8 weights, uint8
+activations calibrated (min/max) on BEVs made by the run-time warp, after onnxruntime's
+`quant_pre_process` (shape inference, BN folding). The contract graph is then chained
+together: float preprocessing -> quantised network -> float sigma scale and HDI layer.
+Quantising the whole contract graph instead puts the uint8 -> float preprocessing and
+the interval arithmetic through quantise/dequantise pairs, which made the model slower
+than fp32 and its bounds coarse.
+
+Nothing is written unless the int8 model stays within the drift limits of the fp32
+model on held-out frames (siwnet.export.drift).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import onnx
+import torch
+from torch import nn
+
+from siwnet.export import truncnorm
+from siwnet.export.checkpoint import Checkpoint
+from siwnet.export.drift import DriftReport, measure_drift
+from siwnet.export.graph_chain import chain
+from siwnet.export.model import SIWNet
+from siwnet.export.onnx_export import (
+    INPUT_NAME, INPUT_SIZE, OPSET, OUTPUT_NAMES, DeployedSIWNet, ExportError, _quiet_exporter, metadata,
+    save_model, set_metadata,
+)
+
+QUANTIZATION = "int8-qdq"
+NETWORK_INPUT = "x"
+NETWORK_OUTPUTS = ("network_friction", "network_sigma")
+# Calibration batches, and how many of them the calibrator holds before it folds them into
+# its ranges (bounds its memory: a 324x324 batch of activations is tens of MB per frame).
+CALIBRATION_BATCH = 4
+CALIBRATION_FLUSH_BATCHES = 8
+
+
+class QuantizationError(ExportError):
+    """The int8 model was refused (drift beyond the limits, or unusable calibration data)."""
+
+
+class Preprocess(nn.Module):
+    """uint8 BGR NHWC -> normalised RGB NCHW float, the same arithmetic as DeployedSIWNet.
+
+    The channel flip comes after the transpose: onnxruntime reverses three planes of
+    105k pixels in about 0.02 ms, but a reversed slice over the 3-wide innermost axis
+    takes about 0.8 ms at batch 1 on this project's 2-core machine.
+    """
+
+    def __init__(self, deployed: DeployedSIWNet):
+        super().__init__()
+        self.register_buffer("pixel_scale", deployed.pixel_scale.clone())
+        self.register_buffer("pixel_offset", deployed.pixel_offset.clone())
+
+    def forward(self, bev: torch.Tensor) -> torch.Tensor:
+        rgb = bev.permute(0, 3, 1, 2).flip(1).to(torch.float32)
+        return rgb * self.pixel_scale + self.pixel_offset
+
+
+class Network(nn.Module):
+    """The bare SIWNet: normalised NCHW float -> f_hat, sigma_hat (what gets quantised)."""
+
+    def __init__(self, model: SIWNet):
+        super().__init__()
+        self.model = model.eval()
+
+    def forward(self, x: torch.Tensor):
+        friction, sigma, _ = self.model(x)
+        return friction, sigma
+
+
+class Interval(nn.Module):
+    """f_hat, sigma_hat -> the contract's four outputs: sigma scale and the closed-form HDI."""
+
+    def __init__(self, deployed: DeployedSIWNet):
+        super().__init__()
+        self.interval_level = deployed.interval_level
+        self.sigma_scale = deployed.sigma_scale
+
+    def forward(self, friction: torch.Tensor, sigma: torch.Tensor):
+        sigma = sigma * self.sigma_scale
+        lower, upper = truncnorm.hdi(friction, sigma, self.interval_level)
+        return friction, sigma, lower, upper  # the exporter names pass-through outputs with Identity nodes
+
+
+def trace(module: nn.Module, examples: tuple[torch.Tensor, ...], input_names, output_names) -> onnx.ModelProto:
+    """ONNX graph of a module whose inputs all share the batch dimension N (dynamic)."""
+    batch = torch.export.Dim("N", min=1)
+    with _quiet_exporter():
+        program = torch.onnx.export(
+            module.eval(), examples, input_names=list(input_names), output_names=list(output_names),
+            dynamic_shapes=tuple({0: batch} for _ in examples), opset_version=OPSET, dynamo=True,
+            external_data=False, optimize=True,
+        )
+    proto = program.model_proto
+    for value in list(proto.graph.input) + list(proto.graph.output):
+        value.type.tensor_type.shape.dim[0].dim_param = "N"
+    return proto
+
+
+def float_parts(checkpoint: Checkpoint, interval_level: float, sigma_scale: float):
+    """The three float graphs (preprocessing, network, interval) and the fp32 preprocessing module."""
+    deployed = DeployedSIWNet(checkpoint.model(), checkpoint.mean, checkpoint.std, interval_level, sigma_scale).eval()
+    preprocess = Preprocess(deployed)
+    pixels = torch.zeros(2, INPUT_SIZE, INPUT_SIZE, 3, dtype=torch.uint8)
+    pre = trace(preprocess, (pixels,), [INPUT_NAME], [NETWORK_INPUT])
+    network = trace(Network(deployed.model), (torch.zeros(2, 3, INPUT_SIZE, INPUT_SIZE),), [NETWORK_INPUT],
+                    NETWORK_OUTPUTS)
+    post = trace(Interval(deployed), (torch.full((2,), 0.5), torch.full((2,), 0.1)), NETWORK_OUTPUTS, OUTPUT_NAMES)
+    return pre, network, post
+
+
+def network_inputs(pre: onnx.ModelProto, bevs: np.ndarray, batch: int = CALIBRATION_BATCH):
+    """The network's input for each batch of BEVs, computed by the float preprocessing graph itself."""
+    import onnxruntime as ort
+
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = 2
+    session = ort.InferenceSession(pre.SerializeToString(), options, providers=["CPUExecutionProvider"])
+    for start in range(0, len(bevs), batch):
+        yield session.run([NETWORK_INPUT], {INPUT_NAME: np.ascontiguousarray(bevs[start:start + batch])})[0]
+
+
+def quantize_network(network: onnx.ModelProto, pre: onnx.ModelProto, calibration_bevs: np.ndarray) -> onnx.ModelProto:
+    """The network quantised to QDQ int8 with activation ranges from the calibration BEVs."""
+    from onnxruntime.quantization import CalibrationDataReader, CalibrationMethod, QuantFormat, QuantType, quantize_static
+    from onnxruntime.quantization.shape_inference import quant_pre_process
+
+    class Reader(CalibrationDataReader):
+        def __init__(self):
+            self.batches = network_inputs(pre, calibration_bevs)
+
+        def get_next(self):
+            x = next(self.batches, None)
+            return None if x is None else {NETWORK_INPUT: x}
+
+    with tempfile.TemporaryDirectory(prefix="siwnet-int8-") as folder:
+        folder = Path(folder)
+        onnx.save(network, folder / "network.onnx")
+        quant_pre_process(str(folder / "network.onnx"), str(folder / "prepared.onnx"))
+        quantize_static(
+            str(folder / "prepared.onnx"), str(folder / "int8.onnx"), Reader(),
+            quant_format=QuantFormat.QDQ, per_channel=True,
+            activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
+            calibrate_method=CalibrationMethod.MinMax,
+            calibration_providers=["CPUExecutionProvider"],
+            extra_options={"CalibMaxIntermediateOutputs": CALIBRATION_FLUSH_BATCHES},
+        )
+        return onnx.load(str(folder / "int8.onnx"))
+
+
+def contract_model(checkpoint: Checkpoint, pre, network, post, interval_level: float, sigma_scale: float,
+                   quantization: str) -> onnx.ModelProto:
+    """preprocessing -> network -> interval layer as one contract graph, with its metadata."""
+    proto = chain([("preprocess/", pre), ("network/", network), ("interval/", post)])
+    onnx.checker.check_model(proto, full_check=True)
+    set_metadata(proto, metadata(checkpoint, interval_level, sigma_scale, quantization=quantization))
+    return proto
+
+
+def build_int8_models(checkpoint: Checkpoint, calibration_bevs: np.ndarray, interval_level: float = 0.9,
+                      sigma_scale: float = 1.0) -> tuple[onnx.ModelProto, onnx.ModelProto]:
+    """(fp32, int8) contract models that differ only in the network: float or quantised.
+
+    The fp32 one computes what `siwnet export` writes (same operators on the same
+    weights; tests/test_quantize.py holds it to 1e-5), so the drift measured between the
+    two is the quantisation's alone.
+    """
+    if len(calibration_bevs) == 0:
+        raise QuantizationError("no calibration frames")
+    pre, network, post = float_parts(checkpoint, interval_level, sigma_scale)
+    quantised = quantize_network(network, pre, calibration_bevs)
+    fp32 = contract_model(checkpoint, pre, network, post, interval_level, sigma_scale, "none")
+    int8 = contract_model(checkpoint, pre, quantised, post, interval_level, sigma_scale, QUANTIZATION)
+    return fp32, int8
+
+
+def export_int8(
+    checkpoint: Checkpoint,
+    path: str | os.PathLike,
+    calibration_bevs: np.ndarray,
+    holdout_bevs: np.ndarray,
+    holdout_friction: np.ndarray | None = None,
+    interval_level: float = 0.9,
+    sigma_scale: float = 1.0,
+) -> DriftReport:
+    """Quantise, measure the drift against the fp32 model on held-out BEVs, write only if it holds.
+
+    holdout_friction: the labels of the held-out frames, for the MAE check (None: skipped).
+    """
+    if len(holdout_bevs) == 0:
+        raise QuantizationError("no held-out frames to measure the drift on")
+    fp32, int8 = build_int8_models(checkpoint, calibration_bevs, interval_level, sigma_scale)
+    report = measure_drift(fp32, int8, holdout_bevs, holdout_friction)
+    if not report.ok:
+        raise QuantizationError(f"int8 model drifts from fp32, not written: {report.describe()}")
+    save_model(int8, path)
+    return report

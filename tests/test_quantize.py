@@ -1,0 +1,263 @@
+"""INT8 export: contract, float preprocessing and interval, drift check enforced, broken calibration refused."""
+
+import cv2
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+onnx = pytest.importorskip("onnx")
+pytest.importorskip("onnxruntime.quantization")
+
+from siwnet.calibration.calibration_file import load_calibration  # noqa: E402
+from siwnet.calibration.warp import BevWarp  # noqa: E402
+from siwnet.export import drift, onnx_export, quantize  # noqa: E402
+from siwnet.export.calibration_set import CalibrationDataError, load_split, split_indices  # noqa: E402
+from siwnet.export.checkpoint import Checkpoint, load_checkpoint, save_checkpoint  # noqa: E402
+from siwnet.export.cli import main as export_main  # noqa: E402
+from siwnet.runtime.labels import friction_from_grip  # noqa: E402
+from siwnet.runtime.model_contract import read_contract  # noqa: E402
+
+FRAMES = 16
+RIDGE = 10.0
+
+
+def road_frame(rng, size):
+    """A road-like frame: grey asphalt grain at three scales, a lane marking, a bright
+    (snow-like) cover of random extent. Returns (BGR uint8, grip): more cover, less grip."""
+    width, height = size
+    cover = rng.uniform(0, 1)
+    grey = np.full((height, width), rng.uniform(70, 110), np.float32)
+    for cell, amplitude in ((3, 12), (12, 10), (48, 8)):
+        grain = rng.normal(0, 1, (height // cell + 2, width // cell + 2)).astype(np.float32)
+        grey += amplitude * cv2.resize(grain, (width, height), interpolation=cv2.INTER_CUBIC)[:height, :width]
+    snow = cv2.resize(rng.uniform(0, 1, (6, 8)).astype(np.float32), (width, height), interpolation=cv2.INTER_CUBIC)
+    grey = np.where(snow < cover, 210 + 0.3 * (grey - 90), grey)
+    grey[:, width // 2 - 6: width // 2 + 6] += 90
+    bgr = np.clip(grey[..., None] * rng.uniform(0.92, 1.08, 3), 0, 255).astype(np.uint8)
+    return bgr, round(0.82 - 0.6 * cover, 3)
+
+
+@pytest.fixture(scope="module")
+def road_data(tmp_path_factory, small_camera_path):
+    """A labelled folder of 480x288 road frames of the small camera: (labels CSV, calibration)."""
+    calibration = load_calibration(small_camera_path)
+    folder = tmp_path_factory.mktemp("calibration-data")
+    rng = np.random.default_rng(11)
+    rows = []
+    for index in range(FRAMES):
+        frame, grip = road_frame(rng, (calibration.image_width, calibration.image_height))
+        cv2.imwrite(str(folder / f"frame{index:02d}.png"), frame)
+        rows.append(f"frame{index:02d}.png,{grip}")
+    (folder / "labels.csv").write_text("\n".join(rows) + "\n")
+    return folder / "labels.csv", calibration
+
+
+@pytest.fixture(scope="module")
+def trained_checkpoint(road_data, checkpoint_path, tmp_path_factory):
+    """The random fixture network with its point head fitted to the road frames' labels
+    (ridge regression on the backbone's features: a model whose friction follows the data)."""
+    csv_path, calibration = road_data
+    checkpoint = load_checkpoint(checkpoint_path)
+    model = checkpoint.model()
+    warp = BevWarp(calibration)
+    lines = csv_path.read_text().split()
+    bevs = np.stack([warp.warp(cv2.imread(str(csv_path.parent / line.split(",")[0]))) for line in lines])
+    target = torch.tensor([friction_from_grip(float(line.split(",")[1])) for line in lines], dtype=torch.float64)
+    deployed = onnx_export.DeployedSIWNet(model, checkpoint.mean, checkpoint.std)
+    with torch.no_grad():
+        rgb = torch.from_numpy(bevs).flip(3).permute(0, 3, 1, 2).float()
+        features = model.features(rgb * deployed.pixel_scale + deployed.pixel_offset).double()
+        logit = torch.logit(target.clamp(0.02, 0.98))
+        centred, mean_logit = features - features.mean(0), logit.mean()
+        # The ridge keeps the weights small, as training does; an exact fit of 16 frames
+        # by 512 features would amplify any feature noise, quantisation's included.
+        ridge = centred.T @ centred + RIDGE * torch.eye(features.shape[1], dtype=torch.float64)
+        weight = torch.linalg.solve(ridge, centred.T @ (logit - mean_logit))
+        state = dict(model.state_dict())
+        state["regressor.0.weight"] = weight[None].float()
+        state["regressor.0.bias"] = (mean_logit - weight @ features.mean(0)).reshape(1).float()
+    path = tmp_path_factory.mktemp("trained") / "trained.pt"
+    save_checkpoint(Checkpoint(state, checkpoint.mean, checkpoint.std, "road frames of the int8 test"), path)
+    return path
+
+
+@pytest.fixture(scope="module", autouse=True)
+def traced_once():
+    """The float graphs are a pure function of the weights and the interval settings:
+    tracing them once per checkpoint keeps this file fast (tracing is most of an export)."""
+    traced = {}
+    original = quantize.float_parts
+
+    def float_parts(checkpoint, interval_level, sigma_scale):
+        key = (checkpoint.weights_sha256(), interval_level, sigma_scale)
+        if key not in traced:
+            traced[key] = original(checkpoint, interval_level, sigma_scale)
+        return traced[key]
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(quantize, "float_parts", float_parts)
+        yield
+
+
+@pytest.fixture(scope="module")
+def fp32_model(trained_checkpoint):
+    """What `siwnet export` writes for the trained checkpoint."""
+    return onnx_export.build_model(load_checkpoint(trained_checkpoint))[0]
+
+
+@pytest.fixture(scope="module")
+def int8_export(trained_checkpoint, road_data, small_camera_path, tmp_path_factory):
+    csv_path, _ = road_data
+    output = tmp_path_factory.mktemp("int8") / "model-int8.onnx"
+    code = export_main([str(trained_checkpoint), "--int8", "--calibration-data", str(csv_path),
+                        "--calib", str(small_camera_path), "-o", str(output)])
+    return code, output
+
+
+def test_trained_checkpoint_follows_its_labels(fp32_model, road_data):
+    """Guards the fixture: a model whose friction spreads with the labels makes the drift figures mean something."""
+    csv_path, calibration = road_data
+    split = load_split(csv_path, calibration)
+    friction = onnx_export.run_onnx(fp32_model, split.holdout_bevs)["friction"]
+    assert np.std(friction) > 0.05
+    assert np.corrcoef(friction, split.holdout_friction)[0, 1] > 0.8
+
+
+def test_int8_export_keeps_the_contract(int8_export):
+    code, path = int8_export
+    assert code == 0 and path.is_file()
+    import onnxruntime as ort
+
+    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    contract = read_contract(session, str(path))  # raises on any contract violation
+    assert contract.quantization == "int8-qdq"
+    assert contract.interval_level == pytest.approx(0.9)
+    model = onnx.load(str(path))
+    onnx.checker.check_model(model, full_check=True)
+    assert {i.name: i.type.tensor_type.elem_type for i in model.graph.input} == {"bev": onnx.TensorProto.UINT8}
+    assert [o.name for o in model.graph.output] == ["friction", "sigma", "lower", "upper"]
+    assert model.graph.input[0].type.tensor_type.shape.dim[0].dim_param == "N"
+
+
+def test_only_the_network_is_quantised(int8_export):
+    """Preprocessing runs in float up to the first QuantizeLinear; the interval layer has none."""
+    _, path = int8_export
+    nodes = onnx.load(str(path)).graph.node
+    ops = [n.op_type for n in nodes]
+    first_quantize = ops.index("QuantizeLinear")
+    assert {"Transpose", "Cast", "Mul", "Add"} <= set(ops[:first_quantize])
+    assert ops.count("QuantizeLinear") > 10
+    interval = [n for n in nodes if n.name.startswith("interval/")]
+    assert interval and not {"QuantizeLinear", "DequantizeLinear"} & {n.op_type for n in interval}
+    network_convs = [n for n in nodes if n.op_type == "Conv"]
+    # Every convolution reads dequantised int8 weights.
+    producers = {out: n.op_type for n in nodes for out in n.output}
+    assert network_convs and all(producers.get(n.input[1]) == "DequantizeLinear" for n in network_convs)
+
+
+def test_int8_agrees_with_fp32_on_frames_it_was_not_calibrated_on(int8_export, fp32_model, small_camera_path):
+    _, path = int8_export
+    calibration = load_calibration(small_camera_path)
+    warp = BevWarp(calibration)
+    rng = np.random.default_rng(99)
+    bevs = np.stack([warp.warp(road_frame(rng, (480, 288))[0]) for _ in range(6)])
+    ours, reference = onnx_export.run_onnx(path, bevs), onnx_export.run_onnx(fp32_model, bevs)
+    assert np.max(np.abs(ours["friction"] - reference["friction"])) <= drift.FRICTION_P99_LIMIT
+    for name in ("lower", "upper"):
+        assert np.max(np.abs(ours[name] - reference[name])) <= drift.BOUND_P99_LIMIT
+    assert np.all(ours["lower"] <= ours["friction"]) and np.all(ours["friction"] <= ours["upper"])
+
+
+def test_the_fp32_reference_of_the_drift_check_is_the_exported_model(trained_checkpoint, fp32_model):
+    checkpoint = load_checkpoint(trained_checkpoint)
+    pre, network, post = quantize.float_parts(checkpoint, 0.9, 1.0)
+    chained = quantize.contract_model(checkpoint, pre, network, post, 0.9, 1.0, "none")
+    exported = fp32_model
+    bevs = onnx_export.parity_images()
+    ours, reference = onnx_export.run_onnx(chained, bevs), onnx_export.run_onnx(exported, bevs)
+    for name in ("friction", "sigma", "lower", "upper"):
+        np.testing.assert_allclose(ours[name], reference[name], atol=1e-5)
+    assert {p.key: p.value for p in chained.metadata_props} == {p.key: p.value for p in exported.metadata_props}
+
+
+def test_drift_check_refuses_a_model_calibrated_on_black_frames(trained_checkpoint, road_data, tmp_path):
+    """Calibrated on black BEVs, the activation ranges are far too narrow for road frames:
+    the drift on real held-out frames must exceed the limits and nothing may be written."""
+    csv_path, calibration = road_data
+    split = load_split(csv_path, calibration)
+    black = np.zeros((4, 324, 324, 3), np.uint8)
+    output = tmp_path / "refused.onnx"
+    with pytest.raises(quantize.QuantizationError) as refused:
+        quantize.export_int8(load_checkpoint(trained_checkpoint), output, black, split.holdout_bevs,
+                             split.holdout_friction)
+    message = str(refused.value)
+    assert "not written" in message and "p99 |friction diff|" in message and "MAE" in message
+    assert not output.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_cli_refuses_with_the_figures_when_the_limits_are_missed(trained_checkpoint, road_data, small_camera_path,
+                                                                  tmp_path, capsys, monkeypatch):
+    """The same export as the good one, held to a limit no int8 model meets: exit 2, figures, no file."""
+    csv_path, _ = road_data
+    monkeypatch.setattr(drift, "FRICTION_P99_LIMIT", 1e-9)
+    output = tmp_path / "model-int8.onnx"
+    code = export_main([str(trained_checkpoint), "--int8", "--calibration-data", str(csv_path),
+                        "--calib", str(small_camera_path), "-o", str(output)])
+    error = capsys.readouterr().err
+    assert code == 2 and not output.exists()
+    assert "drifts from fp32" in error and "held-out frames" in error and "MAE" in error
+    assert len(error.strip().splitlines()) == 1
+
+
+def test_cli_refuses_a_folder_of_black_frames(trained_checkpoint, tmp_path, capsys):
+    folder = tmp_path / "black"
+    folder.mkdir()
+    for index in range(8):
+        cv2.imwrite(str(folder / f"black{index}.png"), np.zeros((324, 324, 3), np.uint8))
+    output = tmp_path / "model-int8.onnx"
+    code = export_main([str(trained_checkpoint), "--int8", "--calibration-data", str(folder), "-o", str(output)])
+    error = capsys.readouterr().err
+    assert code == 2 and not output.exists()
+    assert "blank" in error and "road frames" in error and len(error.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize("argv_tail, expected", [
+    (["--int8"], "go together"),
+    (["--calibration-data", "somewhere"], "go together"),
+])
+def test_cli_needs_both_int8_options(trained_checkpoint, tmp_path, capsys, argv_tail, expected):
+    with pytest.raises(SystemExit) as exit_:
+        export_main([str(trained_checkpoint), "-o", str(tmp_path / "m.onnx"), *argv_tail])
+    assert exit_.value.code == 2 and expected in capsys.readouterr().err
+
+
+def test_cli_names_missing_calibration_data(trained_checkpoint, tmp_path, capsys):
+    code = export_main([str(trained_checkpoint), "--int8", "--calibration-data", str(tmp_path / "absent"),
+                        "-o", str(tmp_path / "m.onnx")])
+    error = capsys.readouterr().err
+    assert code == 2 and "absent" in error and "no such labels CSV or image folder" in error
+
+
+def test_folder_without_labels_skips_the_mae_check(road_data, small_camera_path):
+    csv_path, calibration = road_data
+    split = load_split(csv_path.parent, calibration)
+    assert split.holdout_friction is None
+    report = drift.DriftReport(4, 0.001, 0.002, 0.003, 0.004, None, None)
+    assert report.ok and "MAE change not checked" in report.describe()
+
+
+def test_split_is_seeded_disjoint_and_capped():
+    calibration, holdout = split_indices(1000)
+    assert not set(calibration) & set(holdout)
+    assert len(holdout) == 200 and len(calibration) == 200
+    again = split_indices(1000)
+    assert np.array_equal(again[0], calibration) and np.array_equal(again[1], holdout)
+    assert [len(part) for part in split_indices(2)] == [1, 1]
+    with pytest.raises(CalibrationDataError):
+        split_indices(1)
+
+
+@pytest.mark.parametrize("change, ok", [(0.004, True), (-0.006, False)])
+def test_mae_limit(change, ok):
+    report = drift.DriftReport(10, 0.001, 0.001, 0.001, 0.001, 0.1, 0.1 + change)
+    assert report.ok is ok
