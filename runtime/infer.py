@@ -36,7 +36,9 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
         epilog="Exit codes: 0 all inputs ok, 1 some inputs failed, 2 nothing could run.",
     )
     parser.add_argument("paths", nargs="*", metavar="PATH", help="image files (.jpg, .jpeg, .png) or folders of them")
-    parser.add_argument("--model", type=Path, help="ONNX model (default: the bundled demo model)")
+    model = parser.add_mutually_exclusive_group()
+    model.add_argument("--model", type=Path, help="ONNX model (default: the bundled demo model)")
+    model.add_argument("--int8", action="store_true", help="the bundled int8 demo model (faster on CPU)")
     parser.add_argument("--calib", type=Path, help="camera calibration file (default: the bundled camera)")
     parser.add_argument("-o", "--output", type=Path, help="results.csv or results.jsonl (default: CSV on stdout)")
     parser.add_argument("--format", choices=("csv", "jsonl"), help="output format (default: from the -o extension)")
@@ -171,15 +173,16 @@ def _raise_stopped(signum, frame):
 def _open_estimator(args):
     from siwnet.calibration.calibration_file import CalibrationError
     from siwnet.cameras import DEFAULT_CAMERA
-    from siwnet.models import DEFAULT_MODEL
+    from siwnet.models import DEFAULT_INT8_MODEL, DEFAULT_MODEL
     from siwnet.runtime.estimator import CalibrationMismatchError, FrictionEstimator
     from siwnet.runtime.frames import DEFAULT_MAX_PIXELS
     from siwnet.runtime.model_contract import ModelContractError
     from siwnet.runtime.session import ProviderError, SessionSettings
 
-    model = args.model or Path(DEFAULT_MODEL)
+    model = args.model or Path(DEFAULT_INT8_MODEL if args.int8 else DEFAULT_MODEL)
     if args.model is None and not model.is_file():
-        raise _Setup(f"the bundled default model {model} is not installed; give a model with --model FILE")
+        which = "int8 model" if args.int8 else "default model"
+        raise _Setup(f"the bundled {which} {model} is not installed; give a model with --model FILE")
     calibration = args.calib or Path(DEFAULT_CAMERA)
     if args.calib is None and not calibration.is_file():
         raise _Setup(f"the bundled default camera {calibration} is not installed; give one with --calib FILE")
