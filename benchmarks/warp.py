@@ -3,8 +3,10 @@
     python benchmarks/warp.py [--calib cameras/seeingthroughfog_stereo_left.yaml] [--runs 400]
 
 Cost: milliseconds per 1920x1024 frame (the bundled camera) for the plain warp (one
-bilinear remap), the anti-aliased warp (sub-sampled remap + box average) and, for
-context, cv2.warpPerspective with the same homography. The modes are timed in turn, frame
+bilinear sample per BEV pixel), the anti-aliased warp (sub-samples + box average), each
+also through remap tables (the path a calibration with lens distortion takes; here with
+a lens that does not distort, so the work is the same but the result equal), and, for
+context, cv2.warpPerspective computing its matrix per call. The modes are timed in turn, frame
 after frame, so that load on the machine hits them alike; each figure is the median (and
 90th percentile) of --runs calls per mode and thread count (cv2.setNumThreads).
 
@@ -17,6 +19,7 @@ JPEG quality 90). "near" is the BEV's bottom quarter, where the ROI is shrunk mo
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import statistics
 import time
 from pathlib import Path
@@ -74,24 +77,30 @@ def main() -> None:
     frame = road_frame(calibration)
     plain = BevWarp(calibration)
     antialiased = BevWarp(calibration, antialias=True)
-    out_plain = np.empty((calibration.bev_size[1], calibration.bev_size[0], 3), np.uint8)
-    out_antialiased = np.empty_like(out_plain)
-    out_reference = np.empty_like(out_plain)
+    # Coefficients this small change no pixel but send the warp down the remap-table path.
+    lens = calibration if calibration.has_distortion else dataclasses.replace(
+        calibration, distortion_model="plumb_bob", distortion_coefficients=np.array([1e-12, 0.0, 0.0, 0.0, 0.0])
+    )
+    plain_tables, antialiased_tables = BevWarp(lens), BevWarp(lens, antialias=True)
+    out = np.empty((calibration.bev_size[1], calibration.bev_size[0], 3), np.uint8)
+    sx, sy = antialiased.supersample
     modes = {
-        "plain": lambda f: plain.warp(f, out_plain),
-        f"anti-aliased {antialiased.supersample[0]}x{antialiased.supersample[1]}": lambda f: antialiased.warp(f, out_antialiased),
+        "plain": lambda f: plain.warp(f, out),
+        f"anti-aliased {sx}x{sy}": lambda f: antialiased.warp(f, out),
+        "plain, tables": lambda f: plain_tables.warp(f, out),
+        f"anti-aliased {sx}x{sy}, tables": lambda f: antialiased_tables.warp(f, out),
         "cv2.warpPerspective": lambda f: cv2.warpPerspective(
-            f, calibration.bev_from_image, calibration.bev_size, dst=out_reference, flags=cv2.INTER_LINEAR
+            f, calibration.bev_from_image, calibration.bev_size, dst=out, flags=cv2.INTER_LINEAR
         ),
     }
     width, height = calibration.image_size
     print(f"calibration {args.calib}: {width}x{height} frame -> {calibration.bev_size[0]}x{calibration.bev_size[1]} BEV")
     print(f"cost, ms per frame, median (p90) of {args.runs} runs per mode, modes interleaved:")
     results = {threads: time_modes(modes, frame, args.runs, threads) for threads in (1, 2)}
-    print(f"  {'mode':<24}" + "".join(f"{f'{t} thread' + ('s' if t > 1 else ''):>18}" for t in results))
+    print(f"  {'mode':<30}" + "".join(f"{f'{t} thread' + ('s' if t > 1 else ''):>18}" for t in results))
     for name in modes:
         cells = "".join(f"{f'{results[t][name][0]:.3f} ({results[t][name][1]:.3f})':>18}" for t in results)
-        print(f"  {name:<24}{cells}")
+        print(f"  {name:<30}{cells}")
     for threads, result in results.items():
         ratio = result[list(modes)[1]][0] / result["plain"][0]
         print(f"  anti-aliased / plain on {threads} thread{'s' if threads > 1 else ''}: {ratio:.1f}x")

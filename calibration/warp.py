@@ -1,9 +1,12 @@
-"""The bird's-eye-view warp: one OpenCV remap per frame from tables built once.
+"""The bird's-eye-view warp: one OpenCV call per frame, from a mapping built once.
 
-The tables compose the lens undistortion (when the calibration has distortion
-coefficients) with `image_from_bev`, so a raw camera frame goes to the BEV in one
-interpolation. The training side makes its BEV images with this same class, so that
-training and deployment see identical inputs.
+With lens distortion, the mapping is a pair of remap tables that compose the
+undistortion with `image_from_bev`, so a raw camera frame goes to the BEV in one
+interpolation. Without distortion the mapping is just `image_from_bev`, and
+cv2.warpPerspective with that ready matrix (WARP_INVERSE_MAP) does the same bilinear
+sampling about 25% faster than remap tables, since it computes the coordinates instead
+of reading 0.6 MB of tables per frame (benchmarks/warp.py). The training side makes its
+BEV images with this same class, so that training and deployment see identical inputs.
 
 Anti-aliased mode: where the ROI is shrunk (the near edge of a typical ROI by 4-5x
 across, 2-3x in depth), a single bilinear sample per BEV pixel aliases fine road
@@ -66,16 +69,36 @@ class BevWarp:
             self.supersample = (1, 1)
         sx, sy = self.supersample
         width, height = self.bev_size
+        self._output_size = (width * sx, height * sy)
         # Sub-sample centres of BEV pixel (j, i): j + (a + 0.5)/sx - 0.5, a = 0 .. sx-1.
-        columns = (np.arange(width * sx, dtype=np.float64) + 0.5) / sx - 0.5
-        rows = (np.arange(height * sy, dtype=np.float64) + 0.5) / sy - 0.5
-        grid_x, grid_y = np.meshgrid(columns, rows)
-        frame_points = calibration.frame_from_bev_points(np.stack([grid_x.ravel(), grid_y.ravel()], axis=1))
-        map_x = frame_points[:, 0].reshape(grid_x.shape).astype(np.float32)
-        map_y = frame_points[:, 1].reshape(grid_x.shape).astype(np.float32)
-        # Fixed-point tables (1/32 px, what warpPerspective uses too) remap faster than float.
-        self._map_xy, self._map_fraction = cv2.convertMaps(map_x, map_y, cv2.CV_16SC2)
+        bev_from_output = np.array([[1 / sx, 0, 0.5 / sx - 0.5], [0, 1 / sy, 0.5 / sy - 0.5], [0, 0, 1]])
+        self._frame_from_output = None
+        self._map_xy = self._map_fraction = None
+        if calibration.has_distortion:
+            columns = (np.arange(width * sx, dtype=np.float64) + 0.5) / sx - 0.5
+            rows = (np.arange(height * sy, dtype=np.float64) + 0.5) / sy - 0.5
+            grid_x, grid_y = np.meshgrid(columns, rows)
+            frame_points = calibration.frame_from_bev_points(np.stack([grid_x.ravel(), grid_y.ravel()], axis=1))
+            map_x = frame_points[:, 0].reshape(grid_x.shape).astype(np.float32)
+            map_y = frame_points[:, 1].reshape(grid_x.shape).astype(np.float32)
+            # Fixed-point tables (1/32 px, as warpPerspective uses) remap faster than float ones.
+            self._map_xy, self._map_fraction = cv2.convertMaps(map_x, map_y, cv2.CV_16SC2)
+        else:
+            self._frame_from_output = calibration.image_from_bev @ bev_from_output
         self._supersampled = np.empty((height * sy, width * sx, 3), np.uint8) if self.antialias else None
+
+    @property
+    def uses_remap_tables(self) -> bool:
+        return self._map_xy is not None
+
+    def _sample(self, frame: np.ndarray, dst: np.ndarray) -> None:
+        if self._map_xy is not None:
+            cv2.remap(frame, self._map_xy, self._map_fraction, cv2.INTER_LINEAR, dst=dst, borderMode=cv2.BORDER_REPLICATE)
+        else:
+            cv2.warpPerspective(
+                frame, self._frame_from_output, self._output_size, dst=dst,
+                flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE,
+            )
 
     def check_frame(self, frame) -> None:
         """Raise FrameFormatError / FrameSizeError unless `frame` suits this calibration."""
@@ -100,10 +123,8 @@ class BevWarp:
         ):
             raise ValueError(f"out must be a C-contiguous {height}x{width}x3 uint8 array for this BEV")
         if not self.antialias:
-            cv2.remap(frame, self._map_xy, self._map_fraction, cv2.INTER_LINEAR, dst=out, borderMode=cv2.BORDER_REPLICATE)
+            self._sample(frame, out)
             return out
-        cv2.remap(
-            frame, self._map_xy, self._map_fraction, cv2.INTER_LINEAR, dst=self._supersampled, borderMode=cv2.BORDER_REPLICATE
-        )
+        self._sample(frame, self._supersampled)
         cv2.resize(self._supersampled, (width, height), dst=out, interpolation=cv2.INTER_AREA)
         return out

@@ -49,9 +49,15 @@ def ideal_bev(calibration, image_from_ground, texture, supersample=4) -> np.ndar
 def test_plain_warp_matches_warp_perspective_within_one_grey_level():
     calibration = load_calibration(DEFAULT_CAMERA)
     frame = smooth_frame()
-    ours = BevWarp(calibration).warp(frame)
     reference = cv2.warpPerspective(frame, calibration.bev_from_image, calibration.bev_size, flags=cv2.INTER_LINEAR)
-    assert np.abs(ours.astype(int) - reference).max() <= 1
+    ours = BevWarp(calibration)
+    assert not ours.uses_remap_tables
+    assert np.abs(ours.warp(frame).astype(int) - reference).max() <= 1
+    # The remap-table path (taken with lens distortion) on a lens that barely distorts.
+    barely = dataclasses.replace(calibration, distortion_coefficients=np.array([1e-12, 0, 0, 0, 0]))
+    tables = BevWarp(barely)
+    assert tables.uses_remap_tables
+    assert np.abs(tables.warp(frame).astype(int) - reference).max() <= 1
 
 
 def random_convex_quad(rng: np.random.Generator, image_size=(640, 480)) -> np.ndarray:
@@ -75,9 +81,11 @@ def test_warp_matches_warp_perspective_for_random_quads(seed):
     rng = np.random.default_rng(seed)
     calibration = calibration_from_points((640, 480), random_convex_quad(rng), (96, 80))
     frame = smooth_frame((640, 480), seed)
-    ours = BevWarp(calibration).warp(frame)
     reference = cv2.warpPerspective(frame, calibration.bev_from_image, calibration.bev_size, flags=cv2.INTER_LINEAR)
-    assert np.abs(ours.astype(int) - reference).max() <= 1
+    assert np.abs(BevWarp(calibration).warp(frame).astype(int) - reference).max() <= 1
+    barely = dataclasses.replace(calibration, camera_matrix=np.array([[500.0, 0, 320], [0, 500, 240], [0, 0, 1]]),
+                                 distortion_model="plumb_bob", distortion_coefficients=np.array([1e-12, 0, 0, 0, 0]))
+    assert np.abs(BevWarp(barely).warp(frame).astype(int) - reference).max() <= 1
 
 
 def test_warp_writes_into_the_given_buffer():
@@ -148,6 +156,12 @@ def test_antialiased_warp_is_closer_to_the_area_average_on_fine_texture():
     reference = BevWarp(calibration, antialias=True, supersample=(16, 16)).warp(frame)
     plain = psnr(BevWarp(calibration).warp(frame), reference)
     antialiased = psnr(BevWarp(calibration, antialias=True).warp(frame), reference)
+    # The remap-table path gives the same anti-aliased BEV (within fixed-point rounding).
+    barely = dataclasses.replace(half, roi_image_points=calibration.roi_image_points, bev_from_image=calibration.bev_from_image,
+                                 bev_size=calibration.bev_size, distortion_model="plumb_bob",
+                                 distortion_coefficients=np.array([1e-12, 0, 0, 0, 0]))
+    with_tables = BevWarp(barely, antialias=True).warp(frame)
+    assert np.abs(with_tables.astype(int) - BevWarp(calibration, antialias=True).warp(frame)).max() <= 2
     # Measured: plain 40.4 dB, anti-aliased 52.2 dB.
     assert antialiased > plain + 6.0
     assert antialiased > 48.0
