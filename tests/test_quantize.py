@@ -261,3 +261,35 @@ def test_split_is_seeded_disjoint_and_capped():
 def test_mae_limit(change, ok):
     report = drift.DriftReport(10, 0.001, 0.001, 0.001, 0.001, 0.1, 0.1 + change)
     assert report.ok is ok
+
+
+def test_siwnet_infer_int8_runs_the_bundled_int8_model(int8_export, road_data, small_camera_path, tmp_path,
+                                                       monkeypatch):
+    import siwnet.models
+    from siwnet.runtime.infer import main as infer_main
+
+    _, path = int8_export
+    csv_path, _ = road_data
+    monkeypatch.setattr(siwnet.models, "DEFAULT_INT8_MODEL", path)
+    monkeypatch.setattr(siwnet.models, "DEFAULT_MODEL", tmp_path / "no-fp32-model.onnx")
+    frame = csv_path.parent / "frame00.png"
+    output = tmp_path / "out.csv"
+    code = infer_main([str(frame), "--int8", "--calib", str(small_camera_path), "-o", str(output), "-q"])
+    rows = output.read_text().splitlines()
+    assert code == 0 and rows[0].startswith("image,status,friction")
+    cells = rows[1].split(",")
+    assert cells[1] == "ok" and 0.0 <= float(cells[4]) <= float(cells[2]) <= float(cells[5]) <= 1.0
+
+
+def test_siwnet_infer_int8_says_when_the_int8_model_is_missing(tmp_path, monkeypatch, capsys):
+    import siwnet.models
+    from siwnet.runtime.infer import main as infer_main
+
+    monkeypatch.setattr(siwnet.models, "DEFAULT_INT8_MODEL", tmp_path / "absent-int8.onnx")
+    image = tmp_path / "frame.png"
+    cv2.imwrite(str(image), np.zeros((8, 8, 3), np.uint8))
+    assert infer_main([str(image), "--int8"]) == 2
+    error = capsys.readouterr().err
+    assert "int8 model" in error and "absent-int8.onnx" in error and "--model" in error
+    with pytest.raises(SystemExit):
+        infer_main([str(image), "--int8", "--model", str(tmp_path / "m.onnx")])
