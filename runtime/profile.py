@@ -37,7 +37,7 @@ def build_parser(prog: str) -> argparse.ArgumentParser:
     parser.add_argument("--calib", type=Path, help="camera calibration file (default: the bundled camera)")
     parser.add_argument("--images", type=Path, metavar="DIR",
                         help="folder of frames of that camera (default: synthetic textured JPEG frames)")
-    parser.add_argument("--cores", type=int, default=2, help="pin to this many cores (default 2)")
+    parser.add_argument("--cores", default="2", help="pin to this many cores (default 2), or to a list: 2,3")
     parser.add_argument("--threads", type=int, default=2, help="onnxruntime intra-op threads (default 2)")
     parser.add_argument("--runs", type=int, default=200, help="timed frames per model (default 200)")
     parser.add_argument("--warmup", type=int, default=10, help="untimed frames per model first (default 10)")
@@ -66,13 +66,22 @@ def summarise(times: dict[str, list[float]]) -> dict:
     return {"stages": stages, "frames_per_second": 1000.0 / frame_mean}
 
 
-def pin_to_cores(count: int) -> list[int]:
+def pin_to_cores(cores: str) -> list[int]:
+    """Pin this process (and the workers it starts) to N cores, or to the listed ones."""
     allowed = sorted(os.sched_getaffinity(0))
-    if count < 1 or count > len(allowed):
-        raise _Setup(f"--cores {count}: this process may use {len(allowed)} core(s) ({allowed})")
-    cores = allowed[:count]
-    os.sched_setaffinity(0, cores)
-    return cores
+    try:
+        if "," in cores:
+            chosen = [int(part) for part in cores.split(",") if part.strip()]
+        else:
+            count = int(cores)
+            chosen = allowed[:count] if 1 <= count <= len(allowed) else []
+    except ValueError:
+        chosen = []
+    if not chosen or not set(chosen) <= set(allowed):
+        raise _Setup(f"--cores {cores}: give a count from 1 to {len(allowed)} or a list of these cores: "
+                     f"{','.join(map(str, allowed))}")
+    os.sched_setaffinity(0, chosen)
+    return chosen
 
 
 class Worker:

@@ -44,14 +44,15 @@ def check_stages(entry: dict, runs: int) -> None:
 
 def test_one_model_table_json_and_onnxruntime_trace(frames_folder, onnx_model_path, small_camera_path, tmp_path, capsys):
     report_path, trace = tmp_path / "profile.json", tmp_path / "trace.json"
+    last_core = sorted(os.sched_getaffinity(0))[-1]
     code = main(["profile", "--model", str(onnx_model_path), "--calib", str(small_camera_path), "--images",
-                 str(frames_folder), "--runs", "8", "--warmup", "2", "--cores", "1", "--threads", "1",
+                 str(frames_folder), "--runs", "8", "--warmup", "2", "--cores", f"{last_core},", "--threads", "1",
                  "--json", str(report_path), "--ort-profile", str(trace)])
     assert code == 0
     table = capsys.readouterr().out
     assert "inference" in table and "median" in table and "p99" in table and "frames per second" in table
     report = json.loads(report_path.read_text())
-    assert report["cores"] == [sorted(os.sched_getaffinity(0))[0]] and report["runs"] == 8
+    assert report["cores"] == [last_core] and report["runs"] == 8
     (entry,) = report["models"]
     check_stages(entry, 8)
     events = json.loads(trace.read_text())
@@ -84,6 +85,7 @@ def test_unusable_arguments_exit_2_with_one_line(frames_folder, onnx_model_path,
         (["--model", str(tmp_path / "absent.onnx")], "model file not found"),
         (["--model", str(onnx_model_path)] * 3, "one or two models"),
         (["--model", str(onnx_model_path), "--cores", "999"], "--cores 999"),
+        (["--model", str(onnx_model_path), "--cores", "0,4096"], "--cores 0,4096"),
         (["--model", str(onnx_model_path), "--images", str(wrong_size)], "frame is 100x100"),
         (["--model", str(onnx_model_path), "--images", str(tmp_path / "none")], "not a folder"),
     ]
