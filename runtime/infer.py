@@ -32,7 +32,7 @@ class _Stopped(Exception):
 def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog=prog,
-        description="Estimate road friction (with a 90%% interval) for camera frames: image files or folders.",
+        description="Estimate road friction (with a 90% interval) for camera frames: image files or folders.",
         epilog="Exit codes: 0 all inputs ok, 1 some inputs failed, 2 nothing could run.",
     )
     parser.add_argument("paths", nargs="*", metavar="PATH", help="image files (.jpg, .jpeg, .png) or folders of them")
