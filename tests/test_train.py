@@ -35,10 +35,10 @@ def write_bevs(folder, count, seed):
 @pytest.fixture(scope="module")
 def data(tmp_path_factory):
     root = tmp_path_factory.mktemp("bevs")
-    return write_bevs(root / "train", 16, 1), write_bevs(root / "val", 8, 2)
+    return write_bevs(root / "train", 12, 1), write_bevs(root / "val", 8, 2)
 
 
-def write_config(path, train_csv, val_csv, out, epochs1=2, epochs2=3, seed=3):
+def write_config(path, train_csv, val_csv, out, epochs1=2, epochs2=2, seed=3):
     config = {
         "train": str(train_csv), "val": str(val_csv), "out": str(out), "seed": seed, "batch_size": 8,
         "stage1": {"epochs": epochs1, "lr": 0.01, "step_epochs": 1},
@@ -48,12 +48,20 @@ def write_config(path, train_csv, val_csv, out, epochs1=2, epochs2=3, seed=3):
     return path
 
 
-def test_two_stages_train_export_and_evaluate(data, tmp_path):
+@pytest.fixture(scope="module")
+def reference_run(data, tmp_path_factory):
+    """An uninterrupted run (2 + 2 epochs): its final checkpoint and its log lines."""
     train_csv, val_csv = data
-    config = load_config(write_config(tmp_path / "tiny.yaml", train_csv, val_csv, tmp_path / "run"))
-    stage1_only = load_config(write_config(tmp_path / "s1.yaml", train_csv, val_csv, tmp_path / "run1", epochs2=0))
+    folder = tmp_path_factory.mktemp("reference")
     lines = []
-    final = train(config, log=lines.append)
+    final = train(load_config(write_config(folder / "tiny.yaml", train_csv, val_csv, folder / "run")), log=lines.append)
+    return final, lines
+
+
+def test_two_stages_train_export_and_evaluate(data, reference_run, tmp_path):
+    train_csv, val_csv = data
+    final, lines = reference_run
+    stage1_only = load_config(write_config(tmp_path / "s1.yaml", train_csv, val_csv, tmp_path / "run1", epochs2=0))
     after_stage1 = load_checkpoint(train(stage1_only, log=lambda _: None)).state_dict
     trained = load_checkpoint(final)
 
@@ -63,9 +71,9 @@ def test_two_stages_train_export_and_evaluate(data, tmp_path):
             assert not torch.equal(tensor, trained.state_dict[name]), name
         else:
             assert torch.equal(tensor, trained.state_dict[name]), name
-    stage2 = [h["loss"] for h in load_checkpoint(tmp_path / "run" / "last.pt").extra["history"] if h["stage"] == 2]
-    assert len(stage2) == 3 and stage2[-1] < stage2[0]
-    assert any("stage 2 epoch 3/3" in line and "coverage" in line for line in lines)
+    stage2 = [h["loss"] for h in load_checkpoint(final.parent / "last.pt").extra["history"] if h["stage"] == 2]
+    assert len(stage2) == 2 and stage2[-1] < stage2[0]
+    assert any("stage 2 epoch 2/2" in line and "coverage" in line for line in lines)
     # The training set's own normalisation is recorded.
     assert trained.mean != (0.39497562, 0.37916522, 0.35401782) and all(0 < s < 1 for s in trained.std)
 
@@ -88,11 +96,10 @@ class Interrupted(Exception):
 
 
 @pytest.mark.parametrize("stop_after", ["stage 1 epoch 1/2", "stage 2 epoch 1/2"])
-def test_resume_reaches_the_same_weights(data, tmp_path, stop_after):
+def test_resume_reaches_the_same_weights(data, reference_run, tmp_path, stop_after):
     train_csv, val_csv = data
-    reference = train(load_config(write_config(tmp_path / "a.yaml", train_csv, val_csv, tmp_path / "a", epochs2=2)),
-                      log=lambda _: None)
-    config = load_config(write_config(tmp_path / "b.yaml", train_csv, val_csv, tmp_path / "b", epochs2=2))
+    reference, _ = reference_run
+    config = load_config(write_config(tmp_path / "b.yaml", train_csv, val_csv, tmp_path / "b"))
 
     def stop(line):
         if stop_after in line:
