@@ -15,6 +15,7 @@
 # It prints the installed size of both and exits 0 only when the results agree.
 # Emulation takes about a minute per frame: a functional check, never a timing.
 set -euo pipefail
+export PIP_DISABLE_PIP_VERSION_CHECK=1 PIP_ROOT_USER_ACTION=ignore
 
 repo=$(cd "$(dirname "$0")/.." && pwd)
 work=${ARM64_SMOKE_DIR:-$repo/build/arm64-smoke}
@@ -61,6 +62,11 @@ rm -rf "$work/aarch64"
     --platform manylinux_2_28_aarch64 --platform manylinux_2_17_aarch64 --platform manylinux2014_aarch64 \
     --python-version 3.11 --implementation cp -r "$repo/requirements/arm64-smoke.lock"
 "$python" -m pip install --quiet --target "$work/aarch64/app" --no-deps --no-index "$wheel"
+# Only for its size: the image's own aarch64 set (requirements/deploy.lock), not run here.
+rm -rf "$work/aarch64-deploy"
+"$python" -m pip install --quiet --target "$work/aarch64-deploy" --require-hashes --no-deps --only-binary=:all: \
+    --platform manylinux_2_28_aarch64 --platform manylinux_2_17_aarch64 --platform manylinux2014_aarch64 \
+    --python-version 3.11 --implementation cp -r "$repo/requirements/deploy.lock"
 
 say "installing the x86-64 deployment environment (deploy/install.sh, requirements/deploy.lock)"
 rm -rf "$work/x86_64"
@@ -88,8 +94,11 @@ machine=$(env -i PYTHONNOUSERSITE=1 PYTHONPATH="$work/aarch64/app:$work/aarch64/
     qemu-aarch64-static -L "$rootfs" "$rootfs/usr/bin/python3.11" -c \
     'import platform, onnxruntime; print(platform.machine(), "onnxruntime", onnxruntime.__version__)')
 say "emulated interpreter: $machine"
-say "installed size: x86-64 $(du -sm "$work/x86_64/lib/python3.11/site-packages" | cut -f1) MB (venv site-packages)," \
-    "aarch64 $(du -smc "$work/aarch64/site" "$work/aarch64/app" | tail -1 | cut -f1) MB (--target folders)"
+megabytes() { du -smc "$@" | tail -1 | cut -f1; }
+say "installed size of the deployment side (dependencies + project):" \
+    "x86-64 $(megabytes "$work/x86_64/lib/python3.11/site-packages") MB (venv site-packages, deploy.lock);" \
+    "aarch64 $(megabytes "$work/aarch64-deploy" "$work/aarch64/app") MB (--target folders, deploy.lock)," \
+    "$(megabytes "$work/aarch64/site" "$work/aarch64/app") MB with the smoke lock's onnxruntime"
 
 "$python" - x86_64.csv aarch64.csv "$tolerance" <<'EOF'
 import csv, sys
