@@ -82,6 +82,8 @@ def main() -> None:
         calibration, distortion_model="plumb_bob", distortion_coefficients=np.array([1e-12, 0.0, 0.0, 0.0, 0.0])
     )
     plain_tables, antialiased_tables = BevWarp(lens), BevWarp(lens, antialias=True)
+    # One step finer than the automatic sub-grid, to show what more sub-samples buy.
+    finer = BevWarp(calibration, antialias=True, supersample=(antialiased.supersample[0] + 1, antialiased.supersample[1]))
     out = np.empty((calibration.bev_size[1], calibration.bev_size[0], 3), np.uint8)
     sx, sy = antialiased.supersample
     modes = {
@@ -89,6 +91,7 @@ def main() -> None:
         f"anti-aliased {sx}x{sy}": lambda f: antialiased.warp(f, out),
         "plain, tables": lambda f: plain_tables.warp(f, out),
         f"anti-aliased {sx}x{sy}, tables": lambda f: antialiased_tables.warp(f, out),
+        f"anti-aliased {sx + 1}x{sy}": lambda f: finer.warp(f, out),
         "cv2.warpPerspective": lambda f: cv2.warpPerspective(
             f, calibration.bev_from_image, calibration.bev_size, dst=out, flags=cv2.INTER_LINEAR
         ),
@@ -114,7 +117,7 @@ def main() -> None:
     for label, source in (("sharp render", frame), ("camera-like (blur 0.7 px, JPEG 90)", camera_like)):
         reference = reference_warp.warp(source)
         cells = []
-        for name, warp in (("plain", plain), ("anti-aliased", antialiased)):
+        for name, warp in (("plain", plain), (f"anti-aliased {sx}x{sy}", antialiased), (f"{sx + 1}x{sy}", finer)):
             bev = warp.warp(source)
             cells.append(f"{name} {psnr(bev, reference):.1f} / {psnr(bev[near], reference[near]):.1f}")
         print(f"  {label:<36}" + "   ".join(cells))

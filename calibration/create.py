@@ -65,6 +65,11 @@ def calibration_from_ground(
 ) -> Calibration:
     """Calibration whose ROI is a rectangle on a flat road: `near` to `far` metres ahead,
     `left` and `right` metres either side, seen from a camera `height_m` above the road."""
+    values = {"--height": height_m, "--near": near, "--far": far, "--left": left, "--right": right,
+              "--pitch-deg": pitch_deg, "--roll-deg": roll_deg, "--yaw-deg": yaw_deg}
+    for name, value in values.items():
+        if not np.isfinite(value):
+            raise CalibrationError(f"{name} {value}: expected a finite number")
     if not height_m > 0:
         raise CalibrationError(f"--height {height_m:g}: expected the camera height above the road in metres (> 0)")
     if not 0 < near < far:

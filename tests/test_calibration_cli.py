@@ -113,6 +113,8 @@ def test_ground_roll_lowering_the_right_side_raises_the_right_of_the_road(tmp_pa
         (["--yaw-deg", "80"], "behind the camera"),
         (["--near", "9", "--far", "8"], "0 < near < far"),
         (["--height", "0"], "--height"),
+        (["--height", "inf"], "expected a finite number"),
+        (["--left", "nan"], "expected a finite number"),
     ],
 )
 def test_ground_refuses_unusable_rois(tmp_path, capsys, extra, expected):
