@@ -84,6 +84,7 @@ CORPUS = {
     "larger_than_1_mib": ("# " + "x" * (1 << 20) + "\n", "limit"),
     "not_utf8": (b"\xff\xfe\x00garbage\x80\x81", "not UTF-8"),
     "bad_yaml_syntax": ("image_width: [1920\n", "not valid YAML"),
+    "python_object_tag": ("!!python/object/apply:os.system ['echo owned']\n", "could not determine a constructor"),
     "duplicate_key": (mutated(lambda d: None) + "image_width: 640\n", "repeats the key 'image_width'"),
     "two_documents": (mutated(lambda d: None) + "---\nimage_width: 1\n", "several YAML documents"),
     "camera_info_only": (mutated(delete("siwnet")), "siwnet: missing"),
