@@ -4,8 +4,8 @@ With lens distortion, the mapping is a pair of remap tables that compose the
 undistortion with `image_from_bev`, so a raw camera frame goes to the BEV in one
 interpolation. Without distortion the mapping is just `image_from_bev`, and
 cv2.warpPerspective with that ready matrix (WARP_INVERSE_MAP) does the same bilinear
-sampling about 25% faster than remap tables, since it computes the coordinates instead
-of reading 0.6 MB of tables per frame (benchmarks/warp.py). The training side makes its
+sampling in about 30% less time than remap tables, since it computes the coordinates
+instead of reading 0.6 MB of tables per frame (benchmarks/warp.py). The training side makes its
 BEV images with this same class, so that training and deployment see identical inputs.
 
 Anti-aliased mode: where the ROI is shrunk (the near edge of a typical ROI by 4-5x
@@ -26,7 +26,7 @@ from siwnet.calibration.calibration_file import Calibration, sampling_across_edg
 MAX_SUPERSAMPLE = 16
 # Largest frame-pixel step between sub-samples that the automatic choice allows. On the
 # SeeingThroughFog ROI (near edge 4.5 px across, 3.1 px in depth per BEV pixel) this
-# gives 2x2 sub-samples: most of the gain of 3x2 at half its cost (benchmarks/warp.py).
+# gives 2x2 sub-samples; 3x2 adds about 1 dB PSNR at several times the cost (benchmarks/warp.py).
 MAX_SUBSAMPLE_STEP_PX = 2.5
 
 
