@@ -1,0 +1,204 @@
+"""Writing a synthetic data set: JPEG frames, labels.csv, metadata.jsonl and the camera file.
+
+    DIR/frames/000000.jpg ...   the frames
+    DIR/labels.csv              image,grip,timestamp,group (paths relative to DIR)
+    DIR/metadata.jsonl          one JSON object per frame: states, coverage, occlusion, lighting
+    DIR/camera.yaml             the calibration the frames were rendered with
+
+Frames are rendered in worker processes when asked; each frame depends only on the seed
+and its index, so the output is the same for any number of workers.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import multiprocessing
+import os
+import re
+import shutil
+import sys
+import time
+from collections import Counter
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+
+from siwnet.calibration.calibration_file import Calibration, save_calibration
+from siwnet.synth.render import Renderer
+from siwnet.synth.scene import FrameSpec, plan_frames
+from siwnet.synth.view import CameraView, scaled_calibration
+
+FRAMES_FOLDER = "frames"
+LABELS_FILE = "labels.csv"
+METADATA_FILE = "metadata.jsonl"
+CAMERA_FILE = "camera.yaml"
+FRAME_NAME = re.compile(r"^\d{6}\.jpg$")
+LABELS_HEADER = ("image", "grip", "timestamp", "group")
+
+
+class SynthError(ValueError):
+    """A data set that cannot be written as asked (one-line message)."""
+
+
+@dataclass(frozen=True)
+class Summary:
+    count: int
+    seconds: float
+    road_states: dict[str, int]
+    occluded: int  # frames with any of the ROI hidden
+    out_dir: Path
+
+
+def write_dataset(
+    out_dir: str | os.PathLike,
+    count: int,
+    seed: int,
+    calibration: Calibration,
+    calibration_path: str | os.PathLike | None = None,
+    size: tuple[int, int] | None = None,
+    workers: int = 1,
+    quality: int = 90,
+    overwrite: bool = False,
+    progress=None,
+) -> Summary:
+    """Render `count` frames of the data set `seed` into `out_dir`.
+
+    `calibration_path` is the file `calibration` came from; it is copied as camera.yaml
+    (a resized camera is written out instead). `progress(done, total)` is called now and then.
+    """
+    out_dir = Path(out_dir)
+    if count < 1:
+        raise SynthError(f"--count {count}: expected at least 1 frame")
+    if not 1 <= quality <= 100:
+        raise SynthError(f"--quality {quality}: expected a JPEG quality 1 ... 100")
+    if size is not None and tuple(size) != calibration.image_size:
+        calibration = scaled_calibration(calibration, *size)
+        camera_source = None
+    else:
+        camera_source = Path(calibration_path) if calibration_path is not None else None
+    CameraView(calibration, source=str(calibration_path or "calibration"))  # refuse a bad camera before any work
+    camera_target = out_dir / CAMERA_FILE
+    copy_camera = not (camera_source is not None and camera_target.exists() and _same_file(camera_source, camera_target))
+    _check_target(out_dir, overwrite, check_camera=copy_camera)
+
+    frames_dir = out_dir / FRAMES_FOLDER
+    frames_dir.mkdir(parents=True, exist_ok=True)
+    if overwrite:
+        for old in frames_dir.iterdir():
+            if FRAME_NAME.match(old.name):
+                old.unlink()
+
+    plan = plan_frames(count, seed)
+    start = time.perf_counter()
+    records = list(_render_all(plan, calibration, frames_dir, quality, max(1, workers), progress))
+    seconds = time.perf_counter() - start
+
+    _write_text(out_dir / LABELS_FILE, _labels_text(records))
+    _write_text(out_dir / METADATA_FILE, "".join(json.dumps(record, sort_keys=False) + "\n" for record in records))
+    if copy_camera:
+        if camera_source is None:
+            save_calibration(calibration, camera_target)
+        else:
+            shutil.copyfile(camera_source, camera_target)
+    states = Counter(record["road_state"] for record in records)
+    occluded = sum(1 for record in records if record["occlusion"] > 0)
+    return Summary(count=len(records), seconds=seconds, road_states=dict(states), occluded=occluded, out_dir=out_dir)
+
+
+def available_cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+# --------------------------------------------------------------------------- rendering
+
+_worker: dict = {}
+
+
+def _start_worker(calibration: Calibration, frames_dir: Path, quality: int, single_thread: bool) -> None:
+    if single_thread:
+        cv2.setNumThreads(1)  # the processes are the parallelism; threads would only compete
+    _worker["renderer"] = Renderer(CameraView(calibration))
+    _worker["frames_dir"] = frames_dir
+    _worker["quality"] = quality
+
+
+def _render_one(spec: FrameSpec) -> dict:
+    frame = _worker["renderer"].render(spec)
+    name = f"{spec.index:06d}.jpg"
+    ok, encoded = cv2.imencode(".jpg", frame.image, [cv2.IMWRITE_JPEG_QUALITY, _worker["quality"]])
+    if not ok:
+        raise RuntimeError(f"JPEG encoding failed for frame {spec.index}")
+    (_worker["frames_dir"] / name).write_bytes(encoded.tobytes())
+    return {"image": f"{FRAMES_FOLDER}/{name}", **frame.metadata}
+
+
+def _render_all(plan: list[FrameSpec], calibration, frames_dir: Path, quality: int, workers: int, progress):
+    total = len(plan)
+    step = max(1, total // 20)
+    if workers == 1 or total < 2 * workers:
+        _start_worker(calibration, frames_dir, quality, single_thread=False)
+        try:
+            for done, spec in enumerate(plan, start=1):
+                yield _render_one(spec)
+                if progress and (done % step == 0 or done == total):
+                    progress(done, total)
+        finally:
+            _worker.clear()
+        return
+    # spawn, not fork: OpenCV's thread pool does not survive a fork reliably.
+    context = multiprocessing.get_context("spawn")
+    with context.Pool(workers, initializer=_start_worker, initargs=(calibration, frames_dir, quality, True)) as pool:
+        for done, record in enumerate(pool.imap(_render_one, plan, chunksize=4), start=1):
+            yield record
+            if progress and (done % step == 0 or done == total):
+                progress(done, total)
+
+
+# ----------------------------------------------------------------------------- files
+
+
+def _labels_text(records: list[dict]) -> str:
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(LABELS_HEADER)
+    for record in records:
+        writer.writerow([record["image"], f"{record['grip']:.2f}", record["timestamp"], record["group"]])
+    return buffer.getvalue()
+
+
+def _write_text(path: Path, text: str) -> None:
+    temporary = path.with_name(f".{path.name}.tmp")
+    temporary.write_text(text, encoding="utf-8")
+    os.replace(temporary, path)
+
+
+def _check_target(out_dir: Path, overwrite: bool, check_camera: bool) -> None:
+    if out_dir.exists() and not out_dir.is_dir():
+        raise SynthError(f"--out {out_dir}: exists and is not a folder")
+    if overwrite:
+        return
+    existing = [out_dir / name for name in (LABELS_FILE, METADATA_FILE) if (out_dir / name).exists()]
+    if check_camera and (out_dir / CAMERA_FILE).exists():
+        existing.append(out_dir / CAMERA_FILE)
+    frames_dir = out_dir / FRAMES_FOLDER
+    if frames_dir.is_dir() and any(FRAME_NAME.match(path.name) for path in frames_dir.iterdir()):
+        existing.append(frames_dir)
+    if existing:
+        raise SynthError(f"--out {out_dir}: already holds {existing[0].name}; use --overwrite to replace it, or another folder")
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return False
+
+
+def print_progress(done: int, total: int) -> None:
+    print(f"rendered {done}/{total} frames", file=sys.stderr, flush=True)
