@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test install install-dev demo-model bench cameras clean lock arm64-smoke
+.PHONY: demo test install install-dev demo-model bench cameras examples clean lock arm64-smoke
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -34,6 +34,13 @@ cameras: install
 	$(BIN)/siwnet calibrate ground --intrinsics examples/seeingthroughfog_camera_info.yaml \
 		--height 1.24 --near 6.5 --far 17.5 --left 2 --right 2 -o cameras/seeingthroughfog_stereo_left.yaml --force
 	cp cameras/seeingthroughfog_stereo_left.yaml examples/camera.yaml
+
+# The example frames (all five surface states, one with a vehicle hiding part of the ROI)
+# and the picture of them in the README, rendered with the example camera.
+examples: install
+	$(BIN)/siwnet synth --out examples --calib examples/camera.yaml --count 8 --seed 144 \
+		--drive-frames 1 --quality 88 --workers 1 --overwrite --quiet
+	$(BIN)/python -m siwnet.synth.contact_sheet examples -o docs/synth_examples.jpg
 
 # Regenerate the deployment locks from the versions installed here (see deploy/write_lock.py).
 lock:
