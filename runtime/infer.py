@@ -21,8 +21,11 @@ PROG = "siwnet-infer"
 LATENCY_BIN_S = 50e-6
 
 
-class _Stopped(Exception):
-    """Raised in the main loop by SIGTERM/SIGINT, so that the run ends between two rows."""
+class _Stopped(BaseException):
+    """Raised in the main loop by SIGTERM/SIGINT, so that the run ends between two rows.
+
+    A BaseException, like KeyboardInterrupt: the per-frame `except Exception` handlers
+    must not turn a stop request into an error row."""
 
     def __init__(self, signum: int):
         super().__init__(signum)
