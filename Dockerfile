@@ -5,16 +5,20 @@
 #   docker run --rm -v "$PWD/frames:/data" siwnet-runtime:0.1.0 .
 #
 # Every runtime dependency comes from requirements/deploy.lock (hash-pinned wheels for
-# both architectures), installed by deploy/install.sh, the same script the tests run.
+# both architectures). The wheel is built by deploy/build_wheel.sh and installed by
+# deploy/install.sh: the same scripts that tests/test_packaging.py runs.
 # The base is pinned by tag; pin it by digest too where a registry is reachable:
 # --build-arg PYTHON_IMAGE=python:3.11-slim-bookworm@sha256:...
 ARG PYTHON_IMAGE=python:3.11-slim-bookworm
 
 # Stage 1: the project's own wheel (pure Python, with the models and camera files).
 FROM ${PYTHON_IMAGE} AS wheel
+ENV PIP_NO_CACHE_DIR=1 \
+    PIP_ROOT_USER_ACTION=ignore \
+    PIP_DISABLE_PIP_VERSION_CHECK=1
 WORKDIR /src
+COPY deploy/build_wheel.sh deploy/build_wheel.sh
 COPY requirements/build.lock requirements/build.lock
-RUN pip install --no-cache-dir --root-user-action=ignore --require-hashes -r requirements/build.lock
 COPY pyproject.toml README.md ./
 COPY cli cli
 COPY export export
@@ -23,7 +27,7 @@ COPY calibration calibration
 COPY synth synth
 COPY models models
 COPY cameras cameras
-RUN pip wheel --no-cache-dir --no-deps --no-build-isolation --wheel-dir /wheels .
+RUN sh deploy/build_wheel.sh /src requirements/build.lock /wheels
 
 # Stage 2: the runtime. The lock, the install script and the wheel are mounted for the
 # install only, so none of them (and no pip cache) ends up in a layer.

@@ -53,7 +53,7 @@ fi
 
 # The project wheel, built once from this checkout, serves both architectures.
 rm -rf "$work/wheel"
-"$python" -m pip wheel --quiet --no-deps --no-build-isolation --wheel-dir "$work/wheel" "$repo" >/dev/null
+PYTHON=$python sh "$repo/deploy/build_wheel.sh" "$repo" "$repo/requirements/build.lock" "$work/wheel" 2>/dev/null
 wheel=$(ls "$work"/wheel/siwnet-*.whl)
 
 say "installing the aarch64 wheels (requirements/arm64-smoke.lock) and the project"

@@ -197,7 +197,7 @@ def dockerignore_keeps(path: str) -> bool:
 
 def test_dockerignore_lets_in_what_the_dockerfile_uses_and_keeps_the_rest_out():
     used = ["pyproject.toml", "README.md", "requirements/build.lock", "requirements/deploy.lock",
-            "deploy/install.sh", "models/__init__.py", "models/siwnet-demo.onnx", "cameras/__init__.py",
+            "deploy/install.sh", "deploy/build_wheel.sh", "models/__init__.py", "models/siwnet-demo.onnx", "cameras/__init__.py",
             *(f"{folder}/__init__.py" for folder in package_folders())]
     assert [path for path in used if not dockerignore_keeps(path)] == []
     unwanted = [".git/config", ".venv/bin/python", "tests/conftest.py", "out/demo.csv", "build/arm64-smoke/x",
@@ -243,15 +243,17 @@ def test_fresh_environment_from_the_lock_runs_siwnet_infer_on_the_examples(tmp_p
         pytest.skip(f"the bundled model {Path(DEFAULT_MODEL).name} is not in the repository yet")
 
     source = build_context_copy(tmp_path / "src")
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "--quiet", "--no-deps", "--no-build-isolation",
-                    "--wheel-dir", str(tmp_path / "wheels"), str(source)], check=True, capture_output=True)
+    env = {**os.environ, "PYTHON": sys.executable, "PIP_DISABLE_PIP_VERSION_CHECK": "1"}
+    build = subprocess.run(["sh", str(source / "deploy" / "build_wheel.sh"), str(source),
+                            str(source / "requirements" / "build.lock"), str(tmp_path / "wheels")],
+                           capture_output=True, text=True, env=env, timeout=300)
+    assert build.returncode == 0, build.stderr[-3000:]
     wheel = next((tmp_path / "wheels").glob("siwnet-*.whl"))
     packaged = set(zipfile.ZipFile(wheel).namelist())
     assert f"siwnet/models/{Path(DEFAULT_MODEL).name}" in packaged
     assert f"siwnet/cameras/{Path(DEFAULT_CAMERA).name}" in packaged
 
     venv = tmp_path / "venv"
-    env = {**os.environ, "PYTHON": sys.executable, "PIP_DISABLE_PIP_VERSION_CHECK": "1"}
     install = subprocess.run(["sh", str(REPO / "deploy" / "install.sh"), str(venv), str(DEPLOY_LOCK), str(wheel)],
                              capture_output=True, text=True, env=env, timeout=600)
     assert install.returncode == 0, install.stderr[-3000:]
@@ -278,6 +280,13 @@ def test_fresh_environment_from_the_lock_runs_siwnet_infer_on_the_examples(tmp_p
     names = sorted(p.name for p in frames.iterdir() if p.suffix.lower() in (".jpg", ".jpeg", ".png"))
     assert [Path(row["image"]).name for row in rows] == names
     assert all(row["status"] == "ok" for row in rows), [row for row in rows if row["status"] != "ok"]
+
+    # What the image runs: `siwnet-infer .` in /data, with the bundled model and camera.
+    in_data = run_csv([str(venv / "bin" / "siwnet-infer"), "."], work / "examples" / "frames", clean)
+    assert [Path(row["image"]).name for row in in_data] == names
+    assert all(row["status"] == "ok" for row in in_data)
+    if (REPO / "examples" / "camera.yaml").read_bytes() == Path(DEFAULT_CAMERA).read_bytes():
+        assert [row["friction"] for row in in_data] == [row["friction"] for row in rows]
 
     # The same frames through the test environment's install give the same numbers.
     reference = run_csv([sys.executable, "-m", "siwnet.runtime.infer", "examples/frames", "--calib",
