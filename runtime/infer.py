@@ -101,6 +101,10 @@ def main(argv: list[str] | None = None, prog: str = PROG) -> int:
     except _Setup as error:
         print(f"{prog}: {error}", file=sys.stderr)
         return 2
+    except BrokenPipeError:
+        # The reader of stdout went away (`siwnet-infer dir | head`): stop quietly, as other tools do.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 128 + signal.SIGPIPE
 
 
 class _Setup(Exception):
@@ -143,8 +147,10 @@ def _run(args, prog: str) -> int:
         if args.resume:
             done = results.keep_ok_rows(args.output, fmt)
         writer = results.ResultWriter(args.output, fmt, append=args.resume)
+    except BrokenPipeError:
+        raise
     except OSError as error:
-        raise _Setup(f"cannot write the output {args.output}: {error.strerror or error}") from None
+        raise _Setup(f"cannot write the output {args.output or 'stdout'}: {error.strerror or error}") from None
     todo = [item for item in inputs if item[0] not in done]
 
     show_progress = sys.stderr.isatty() if args.progress is None else args.progress
@@ -158,6 +164,13 @@ def _run(args, prog: str) -> int:
         print(f"{prog}: stopped by signal {stop.signum} after {summary.ok + summary.failed} of {len(todo)} rows; "
               f"every row written is complete: rerun with --resume to finish", file=sys.stderr)
         return 128 + stop.signum
+    except BrokenPipeError:
+        raise
+    except OSError as error:
+        summary.finish()
+        print(f"{prog}: cannot write the output {args.output or 'stdout'}: {error.strerror or error}; "
+              f"the rows written so far are complete (--resume continues)", file=sys.stderr)
+        return 2
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)

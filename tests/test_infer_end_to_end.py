@@ -181,3 +181,22 @@ def test_render_writes_a_readable_picture_per_good_frame(mixed_folder, onnx_mode
     assert yellow[: HEIGHT * 1280 // WIDTH].sum() > 1000
     gauge = picture[HEIGHT * 1280 // WIDTH:]
     assert gauge.std() > 20  # a scale, an interval and text, not an empty strip
+
+
+def test_closed_stdout_pipe_ends_quietly(mixed_folder, onnx_model_path, small_camera_path):
+    """`siwnet-infer dir | head -2`: no traceback when the reader of stdout goes away."""
+    import subprocess
+    import sys
+
+    code = (
+        "import os, sys\n"
+        "read_end, write_end = os.pipe()\n"
+        "os.close(read_end)\n"  # the reader is gone before the first row
+        "os.dup2(write_end, 1)\n"
+        "from siwnet.runtime import infer\n"
+        f"raise SystemExit(infer.main([{str(mixed_folder)!r}, '--model', {str(onnx_model_path)!r}, "
+        f"'--calib', {str(small_camera_path)!r}, '-q']))\n"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 141, result.stderr
+    assert "Traceback" not in result.stderr
