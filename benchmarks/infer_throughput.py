@@ -7,6 +7,9 @@ Measures in one run, pinned to 2 cores, on the same folder of JPEG frames:
   (b) a plain sequential loop with the same model: read, decode, warp, infer, frame after frame;
   (c) single-thread milliseconds per frame of decoding (d), warping (w) and inference (i).
 The two-core bound is 2 / (d + w + i): both cores busy with useful work all the time.
+On a machine shared with other work, wall-clock figures move with the load; the CPU time
+per frame of siwnet-infer against that of the bare stages does not, and shows how much
+work the pipeline adds.
 Each figure is the median of --repeats runs, taken in turn. Without --frames, 1920x1024
 textured JPEG frames are made for the calibrated camera.
 """
@@ -17,6 +20,7 @@ import argparse
 import json
 import os
 import re
+import resource
 import statistics
 import subprocess
 import sys
@@ -52,21 +56,26 @@ def make_frames(folder: Path, calibration, count: int) -> list[Path]:
     return paths
 
 
-def single_thread_stages(model: Path, calibration, paths: list[Path]) -> dict[str, float]:
-    """Median single-thread ms per frame of decode, warp and inference (files already in memory)."""
+def single_thread_stages(model: Path, calibration, paths: list[Path], clock=time.perf_counter) -> dict[str, float]:
+    """Median single-thread ms per frame of decode, warp and inference (files already in memory).
+
+    clock=time.thread_time gives CPU time instead of wall time: everything runs on this
+    thread (one intra-op thread runs on the caller), so other load on the machine does
+    not count.
+    """
     cv2.setNumThreads(1)
     estimator = FrictionEstimator(model, calibration, settings=SessionSettings(intra_op_threads=1))
     data = [read_frame_bytes(p) for p in paths]
     estimator.estimate_bevs(estimator.warp(estimator.decode(data[0]))[None])  # warm-up
     decode, warp, infer = [], [], []
     for blob in data:
-        t0 = time.perf_counter()
+        t0 = clock()
         frame = estimator.decode(blob)
-        t1 = time.perf_counter()
+        t1 = clock()
         bev = estimator.warp(frame)
-        t2 = time.perf_counter()
+        t2 = clock()
         estimator.estimate_bevs(bev[None])
-        t3 = time.perf_counter()
+        t3 = clock()
         decode.append(t1 - t0), warp.append(t2 - t1), infer.append(t3 - t2)
     cv2.setNumThreads(-1)
     return {name: statistics.median(values) * 1000 for name, values in (("d", decode), ("w", warp), ("i", infer))}
@@ -82,16 +91,20 @@ def sequential_loop_fps(model: Path, calibration, paths: list[Path]) -> float:
     return len(paths) / (time.perf_counter() - start)
 
 
-def siwnet_infer_fps(model: Path, calib: Path, folder: Path, extra: list[str]) -> float:
-    """(a): the command itself, on the folder; frames/s from its summary line."""
+def siwnet_infer_fps(model: Path, calib: Path, inputs: list[Path], extra: list[str]) -> tuple[float, float]:
+    """(a): the command itself on the frames: frames/s from its summary line, and the CPU
+    seconds it used in all (all threads, model load included)."""
     with tempfile.TemporaryDirectory() as scratch:
-        command = [sys.executable, "-m", "siwnet.runtime.infer", str(folder), "--model", str(model), "--calib", str(calib),
-                   "-o", str(Path(scratch) / "results.csv"), "--no-progress", *extra]
+        command = [sys.executable, "-m", "siwnet.runtime.infer", *map(str, inputs), "--model", str(model),
+                   "--calib", str(calib), "-o", str(Path(scratch) / "results.csv"), "--no-progress", *extra]
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
         result = subprocess.run(command, capture_output=True, text=True, check=True)
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
     match = re.search(r"([0-9.]+) frames/s", result.stderr)
     if match is None:
         raise RuntimeError(f"no frames/s in the summary: {result.stderr!r}")
-    return float(match.group(1))
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return float(match.group(1)), cpu
 
 
 def main() -> int:
@@ -121,15 +134,24 @@ def main() -> int:
         folder = args.frames or Path(scratch)
         paths = sorted(p for p in folder.iterdir() if p.suffix.lower() in (".jpg", ".jpeg")) if args.frames else \
             make_frames(folder, calibration, args.count)
-        runs = {"a": [], "b": [], "d": [], "w": [], "i": []}
+        runs = {"a": [], "b": [], "d": [], "w": [], "i": [], "a_cpu_ms": [], "d_cpu": [], "w_cpu": [], "i_cpu": []}
+        extra = args.infer_args.split()
         for _ in range(args.repeats):
-            runs["a"].append(siwnet_infer_fps(args.model, calib, folder, args.infer_args.split()))
+            fps, cpu_all = siwnet_infer_fps(args.model, calib, [folder], extra)
+            _, cpu_one = siwnet_infer_fps(args.model, calib, paths[:1], extra)  # start-up and model load
+            runs["a"].append(fps)
+            runs["a_cpu_ms"].append((cpu_all - cpu_one) * 1000 / (len(paths) - 1))
             runs["b"].append(sequential_loop_fps(args.model, calibration, paths))
             for name, value in single_thread_stages(args.model, calibration, paths).items():
                 runs[name].append(value)
+            for name, value in single_thread_stages(args.model, calibration, paths, time.thread_time).items():
+                runs[f"{name}_cpu"].append(value)
 
     figures = {name: statistics.median(values) for name, values in runs.items()}
     bound = 2000.0 / (figures["d"] + figures["w"] + figures["i"])
+    # CPU time per frame does not depend on other load: siwnet-infer's overhead over the
+    # bare stages (thread hand-over, spinning, contention) shows as a ratio below 1.
+    cpu_stages = figures["d_cpu"] + figures["w_cpu"] + figures["i_cpu"]
     report = {
         "machine": f"{os.uname().machine}, {os.cpu_count()} cores visible, pinned to {allowed[:2]}",
         "frames": f"{len(paths)} x {calibration.image_width}x{calibration.image_height} JPEG",
@@ -137,12 +159,18 @@ def main() -> int:
         "a_siwnet_infer_fps": figures["a"], "b_sequential_fps": figures["b"],
         "d_ms": figures["d"], "w_ms": figures["w"], "i_ms": figures["i"], "two_core_bound_fps": bound,
         "a_over_bound": figures["a"] / bound, "a_over_b": figures["a"] / figures["b"],
+        "a_cpu_ms_per_frame": figures["a_cpu_ms"], "stages_cpu_ms": cpu_stages,
+        "d_cpu_ms": figures["d_cpu"], "w_cpu_ms": figures["w_cpu"], "i_cpu_ms": figures["i_cpu"],
+        "cpu_efficiency": cpu_stages / figures["a_cpu_ms"], "load_average": os.getloadavg(),
     }
     print(f"{report['frames']}, {report['machine']}, medians of {args.repeats}")
     print(f"(c) single thread: decode {figures['d']:.2f} ms, warp {figures['w']:.2f} ms, inference {figures['i']:.2f} ms"
           f"  -> two-core bound {bound:.1f} frames/s")
     print(f"(a) siwnet-infer       {figures['a']:6.1f} frames/s  ({report['a_over_bound']:.0%} of the bound)")
     print(f"(b) sequential loop    {figures['b']:6.1f} frames/s  (a/b = {report['a_over_b']:.2f})")
+    print(f"CPU time per frame: siwnet-infer {figures['a_cpu_ms']:.2f} ms, bare stages d+w+i {cpu_stages:.2f} ms "
+          f"(d {figures['d_cpu']:.2f}, w {figures['w_cpu']:.2f}, i {figures['i_cpu']:.2f}) "
+          f"(efficiency {report['cpu_efficiency']:.0%}); load average {os.getloadavg()[0]:.1f}")
     if args.json:
         args.json.write_text(json.dumps(report, indent=2) + "\n")
     return 0

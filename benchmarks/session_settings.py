@@ -8,6 +8,9 @@ round (so load changes on the machine hit all of them), medians over the rounds:
      parallel execution, thread spinning and the memory arena;
   2. the folder pipeline (decode threads + model): frames per second for spinning,
      decode workers, intra-op threads and batch size.
+Each line also gives the CPU milliseconds per frame of the whole process: on a machine
+shared with other work, that shows the cost of a setting (spinning burns CPU) even when
+the wall-clock figures are disturbed.
 Each configuration gets its own session, and only one session exists at a time.
 """
 
@@ -53,31 +56,36 @@ PIPELINE_CASES = [
 ]
 
 
-def model_ms(model: Path, calibration, settings: SessionSettings, frames: int) -> float:
+def model_ms(model: Path, calibration, settings: SessionSettings, frames: int) -> tuple[float, float]:
+    """Median wall ms per frame, and CPU ms per frame of the whole process (all threads)."""
     estimator = FrictionEstimator(model, calibration, settings=settings)
     bev = np.random.default_rng(0).integers(0, 256, (1, 324, 324, 3), dtype=np.uint8)
     for _ in range(3):
         estimator.estimate_bevs(bev)
     times = []
+    cpu_start = time.process_time()
     for _ in range(frames):
         start = time.perf_counter()
         estimator.estimate_bevs(bev)
         times.append(time.perf_counter() - start)
+    cpu = (time.process_time() - cpu_start) / frames
     del estimator
     gc.collect()
-    return statistics.median(times) * 1000
+    return statistics.median(times) * 1000, cpu * 1000
 
 
-def pipeline_fps(model: Path, calibration, settings, workers: int, batch: int, paths: list[Path]) -> float:
+def pipeline_fps(model: Path, calibration, settings, workers: int, batch: int, paths: list[Path]) -> tuple[float, float]:
+    """Frames per second, and CPU ms per frame of the whole process (all threads)."""
     estimator = FrictionEstimator(model, calibration, settings=settings)
     estimator.estimate_file(paths[0])
     inputs = [(p.name, p) for p in paths]
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.process_time()
     count = sum(1 for _ in run_pipeline(estimator, inputs, batch_size=batch, workers=workers))
     fps = count / (time.perf_counter() - start)
+    cpu = (time.process_time() - cpu_start) / count
     del estimator
     gc.collect()
-    return fps
+    return fps, cpu * 1000
 
 
 def main() -> int:
@@ -103,12 +111,15 @@ def main() -> int:
 
     print(f"pinned to cores {allowed[:2]}, {args.rounds} rounds, medians "
           f"({calibration.image_width}x{calibration.image_height} JPEG frames)")
-    print("\nbare model, batch 1                                   ms/frame")
+    print(f"load average {os.getloadavg()[0]:.1f} at the end (wall-clock figures move with it; CPU ms do not)")
+    print(f"\n  {'bare model, batch 1':<56} {'ms/frame':>9} {'CPU ms':>8}")
     for name, values in session_ms.items():
-        print(f"  {name:<52} {statistics.median(values):7.2f}")
-    print("\nfolder pipeline                                       frames/s")
+        wall, cpu = (statistics.median(v) for v in zip(*values))
+        print(f"  {name:<56} {wall:9.2f} {cpu:8.2f}")
+    print(f"\n  {'folder pipeline':<56} {'frames/s':>9} {'CPU ms':>8}")
     for label, values in fps.items():
-        print(f"  {label:<52} {statistics.median(values):7.1f}")
+        rate, cpu = (statistics.median(v) for v in zip(*values))
+        print(f"  {label:<56} {rate:9.1f} {cpu:8.2f}")
     return 0
 
 
