@@ -1,13 +1,14 @@
-"""Static INT8 export: the bare network quantised, preprocessing and the interval layer in float.
+"""Static INT8 export: the backbone quantised, preprocessing and the interval layer in float.
 
-Only the network (normalised NCHW float in, f_hat and sigma_hat out) is quantised, with
-onnxruntime's static quantisation: QDQ format, per-channel int8 weights, uint8
-activations calibrated (min/max) on BEVs made by the run-time warp, after onnxruntime's
-`quant_pre_process` (shape inference, BN folding). The contract graph is then chained
-together: float preprocessing -> quantised network -> float sigma scale and HDI layer.
-Quantising the whole contract graph instead puts the uint8 -> float preprocessing and
-the interval arithmetic through quantise/dequantise pairs, which made the model slower
-than fp32 and its bounds coarse.
+The network (normalised NCHW float in, f_hat and sigma_hat out) is exported as a graph of
+its own and quantised with onnxruntime's static quantisation: QDQ format, per-channel
+int8 weights, uint8 activations with entropy-calibrated ranges from BEVs made by the
+run-time warp, after onnxruntime's `quant_pre_process` (shape inference, BN folding).
+Only the backbone's operators are quantised; the two small heads stay float. The
+contract graph is then chained together: float preprocessing -> quantised network ->
+float sigma scale and HDI layer. Quantising the whole contract graph instead puts the
+uint8 -> float preprocessing and the interval arithmetic through quantise/dequantise
+pairs, which made the model slower than fp32 and its bounds coarse.
 
 Nothing is written unless the int8 model stays within the drift limits of the fp32
 model on held-out frames (siwnet.export.drift).
@@ -15,6 +16,7 @@ model on held-out frames (siwnet.export.drift).
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
 from pathlib import Path
@@ -37,10 +39,13 @@ from siwnet.export.onnx_export import (
 QUANTIZATION = "int8-qdq"
 NETWORK_INPUT = "x"
 NETWORK_OUTPUTS = ("network_friction", "network_sigma")
-# Calibration batches, and how many of them the calibrator holds before it folds them into
-# its ranges (bounds its memory: a 324x324 batch of activations is tens of MB per frame).
-CALIBRATION_BATCH = 4
-CALIBRATION_FLUSH_BATCHES = 8
+# The backbone's operators: the heads after the global pool (a few hundred thousand
+# multiply-accumulates of 2 G) stay float, so friction and sigma are not rounded to
+# 8 bits on their way out.
+QUANTIZED_OPS = ("Conv", "Relu", "Add", "MaxPool")
+# One frame per calibration batch: the histogram calibrator keeps every batch's activations
+# (about 30 MB a frame) until it has them all; siwnet.export.calibration_set caps the frames.
+CALIBRATION_BATCH = 1
 
 
 class QuantizationError(ExportError):
@@ -146,14 +151,18 @@ def quantize_network(network: onnx.ModelProto, pre: onnx.ModelProto, calibration
         folder = Path(folder)
         onnx.save(network, folder / "network.onnx")
         quant_pre_process(str(folder / "network.onnx"), str(folder / "prepared.onnx"))
-        quantize_static(
-            str(folder / "prepared.onnx"), str(folder / "int8.onnx"), Reader(),
-            quant_format=QuantFormat.QDQ, per_channel=True,
-            activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
-            calibrate_method=CalibrationMethod.MinMax,
-            calibration_providers=["CPUExecutionProvider"],
-            extra_options={"CalibMaxIntermediateOutputs": CALIBRATION_FLUSH_BATCHES},
-        )
+        # The calibrator prints its progress on stdout, which is the CLI's report channel.
+        with open(os.devnull, "w") as devnull, contextlib.redirect_stdout(devnull):
+            quantize_static(
+                str(folder / "prepared.onnx"), str(folder / "int8.onnx"), Reader(),
+                quant_format=QuantFormat.QDQ, per_channel=True,
+                activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
+                op_types_to_quantize=list(QUANTIZED_OPS),
+                # Entropy (KL) ranges ignore rare activation outliers; min/max ranges, stretched
+                # by them, drifted 4-10x beyond the limits on trained and random models alike.
+                calibrate_method=CalibrationMethod.Entropy,
+                calibration_providers=["CPUExecutionProvider"],
+            )
         return onnx.load(str(folder / "int8.onnx"))
 
 

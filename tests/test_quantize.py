@@ -11,7 +11,9 @@ pytest.importorskip("onnxruntime.quantization")
 from siwnet.calibration.calibration_file import load_calibration  # noqa: E402
 from siwnet.calibration.warp import BevWarp  # noqa: E402
 from siwnet.export import drift, onnx_export, quantize  # noqa: E402
-from siwnet.export.calibration_set import CalibrationDataError, load_split, split_indices  # noqa: E402
+from siwnet.export.calibration_set import (  # noqa: E402
+    MAX_CALIBRATION_FRAMES, MAX_HOLDOUT_FRAMES, CalibrationDataError, load_split, split_indices,
+)
 from siwnet.export.checkpoint import Checkpoint, load_checkpoint, save_checkpoint  # noqa: E402
 from siwnet.export.cli import main as export_main  # noqa: E402
 from siwnet.runtime.labels import friction_from_grip  # noqa: E402
@@ -139,8 +141,8 @@ def test_int8_export_keeps_the_contract(int8_export):
     assert model.graph.input[0].type.tensor_type.shape.dim[0].dim_param == "N"
 
 
-def test_only_the_network_is_quantised(int8_export):
-    """Preprocessing runs in float up to the first QuantizeLinear; the interval layer has none."""
+def test_only_the_backbone_is_quantised(int8_export):
+    """Preprocessing runs in float up to the first QuantizeLinear; the heads and the interval layer have none."""
     _, path = int8_export
     nodes = onnx.load(str(path)).graph.node
     ops = [n.op_type for n in nodes]
@@ -153,6 +155,8 @@ def test_only_the_network_is_quantised(int8_export):
     # Every convolution reads dequantised int8 weights.
     producers = {out: n.op_type for n in nodes for out in n.output}
     assert network_convs and all(producers.get(n.input[1]) == "DequantizeLinear" for n in network_convs)
+    heads = [n for n in nodes if n.op_type == "Gemm"]
+    assert len(heads) == 4 and all(producers.get(n.input[1]) != "DequantizeLinear" for n in heads)
 
 
 def test_int8_agrees_with_fp32_on_frames_it_was_not_calibrated_on(int8_export, fp32_model, small_camera_path):
@@ -249,7 +253,7 @@ def test_folder_without_labels_skips_the_mae_check(road_data, small_camera_path)
 def test_split_is_seeded_disjoint_and_capped():
     calibration, holdout = split_indices(1000)
     assert not set(calibration) & set(holdout)
-    assert len(holdout) == 200 and len(calibration) == 200
+    assert len(holdout) == MAX_HOLDOUT_FRAMES and len(calibration) == MAX_CALIBRATION_FRAMES
     again = split_indices(1000)
     assert np.array_equal(again[0], calibration) and np.array_equal(again[1], holdout)
     assert [len(part) for part in split_indices(2)] == [1, 1]
