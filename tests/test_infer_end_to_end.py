@@ -143,6 +143,10 @@ def test_recursive_and_stdout_output(mixed_folder, onnx_model_path, small_camera
     rows = list(csv.DictReader(io.StringIO(captured.out)))
     assert [os.path.basename(r["image"]) for r in rows] == ["a_good.jpg", "q_deeper.jpg"]
     assert "2 ok, 0 failed" in captured.err and "frames/s" in captured.err and "median latency" in captured.err
+    assert "\r[" not in captured.err  # no progress bar when stderr is not a terminal
+    infer.main([str(nested), "--model", str(onnx_model_path), "--calib", str(small_camera_path), "--progress"])
+    bar = capsys.readouterr().err
+    assert "\r[" + "#" * 30 + "] 1/1" in bar and "0 failed" in bar
     assert infer.main([str(mixed_folder), "--model", str(onnx_model_path), "--calib", str(small_camera_path)]) == 1
     flat = list(csv.DictReader(io.StringIO(capsys.readouterr().out)))
     assert infer.main([str(mixed_folder), "-r", "--model", str(onnx_model_path), "--calib", str(small_camera_path)]) == 1
