@@ -139,6 +139,23 @@ def test_read_frame_bytes_reports_files_it_cannot_use(tmp_path):
                           ("pipe.jpg", "not a regular file"), ("dangling.jpg", "not found")]:
         with pytest.raises(FrameError, match=message):
             read_frame_bytes(tmp_path / name)
+    locked = tmp_path / "locked.jpg"
+    locked.write_bytes(encode(colour_scene(), ".jpg"))
+    locked.chmod(0)
+    if os.geteuid() != 0:  # root reads it anyway
+        with pytest.raises(FrameError, match="permission denied"):
+            read_frame_bytes(locked)
+    original = type(locked).read_bytes
+
+    def refuse(self):
+        if self.name == "locked.jpg":
+            raise PermissionError(13, "Permission denied")
+        return original(self)
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(type(locked), "read_bytes", refuse)
+        with pytest.raises(FrameError, match="cannot read the file: permission denied"):
+            read_frame_bytes(locked)
     (tmp_path / "big.jpg").write_bytes(b"\xff" * 2000)
     with pytest.raises(FrameError, match="more than the 1000"):
         read_frame_bytes(tmp_path / "big.jpg", max_bytes=1000)
