@@ -25,6 +25,7 @@ def main(argv: list[str], prog: str = "siwnet synth") -> int:
     parser.add_argument("--calib", type=Path, default=DEFAULT_CAMERA, help="calibration file (default: the bundled camera)")
     parser.add_argument("--size", default=None, help="render WIDTHxHEIGHT instead of the calibration's size (camera.yaml follows)")
     parser.add_argument("--workers", type=int, default=available_cores(), help="render processes (default: the usable cores, %(default)s)")
+    parser.add_argument("--drive-frames", type=int, default=None, help="frames per drive (default: 4 ... 12 at random; 1: every frame its own drive)")
     parser.add_argument("--quality", type=int, default=90, help="JPEG quality (default %(default)s)")
     parser.add_argument("--overwrite", action="store_true", help="replace a data set already in --out")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
@@ -48,6 +49,7 @@ def main(argv: list[str], prog: str = "siwnet synth") -> int:
             quality=args.quality,
             overwrite=args.overwrite,
             progress=None if args.quiet else print_progress,
+            drive_frames=args.drive_frames,
         )
     except (CalibrationError, SceneCameraError, SynthError) as error:
         print(f"{prog}: {error}", file=sys.stderr)
@@ -55,6 +57,9 @@ def main(argv: list[str], prog: str = "siwnet synth") -> int:
     except OSError as error:
         print(f"{prog}: cannot write {error.filename or args.out}: {error.strerror}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted; {args.out}/labels.csv was not written", file=sys.stderr)
+        return 130
     states = ", ".join(f"{state} {number}" for state, number in sorted(summary.road_states.items()))
     print(
         f"wrote {summary.count} frames to {summary.out_dir} in {summary.seconds:.1f} s "

@@ -37,6 +37,7 @@ METADATA_FILE = "metadata.jsonl"
 CAMERA_FILE = "camera.yaml"
 FRAME_NAME = re.compile(r"^\d{6}\.jpg$")
 LABELS_HEADER = ("image", "grip", "timestamp", "group")
+MAX_FRAMES = 1_000_000  # the plan of every frame is held in memory
 
 
 class SynthError(ValueError):
@@ -63,15 +64,19 @@ def write_dataset(
     quality: int = 90,
     overwrite: bool = False,
     progress=None,
+    drive_frames: int | None = None,
 ) -> Summary:
     """Render `count` frames of the data set `seed` into `out_dir`.
 
     `calibration_path` is the file `calibration` came from; it is copied as camera.yaml
     (a resized camera is written out instead). `progress(done, total)` is called now and then.
+    `drive_frames` fixes the number of frames per drive (see `plan_frames`).
     """
     out_dir = Path(out_dir)
-    if count < 1:
-        raise SynthError(f"--count {count}: expected at least 1 frame")
+    if not 1 <= count <= MAX_FRAMES:
+        raise SynthError(f"--count {count}: expected 1 ... {MAX_FRAMES} frames")
+    if drive_frames is not None and drive_frames < 1:
+        raise SynthError(f"--drive-frames {drive_frames}: expected 1 or more")
     if not 1 <= quality <= 100:
         raise SynthError(f"--quality {quality}: expected a JPEG quality 1 ... 100")
     if size is not None and tuple(size) != calibration.image_size:
@@ -91,7 +96,7 @@ def write_dataset(
             if FRAME_NAME.match(old.name):
                 old.unlink()
 
-    plan = plan_frames(count, seed)
+    plan = plan_frames(count, seed, drive_frames)
     start = time.perf_counter()
     records = list(_render_all(plan, calibration, frames_dir, quality, max(1, workers), progress))
     seconds = time.perf_counter() - start

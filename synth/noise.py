@@ -52,5 +52,10 @@ def coverage_mask(field: np.ndarray, fraction: float, softness: float = 0.04, wi
 
 
 def smoothstep(low: float, high: float, values: np.ndarray) -> np.ndarray:
-    t = np.clip((values - low) * (1.0 / max(high - low, 1e-6)), 0.0, 1.0)
-    return t * t * (3.0 - 2.0 * t)
+    t = values - np.float32(low)
+    t *= np.float32(1.0 / max(high - low, 1e-6))
+    np.clip(t, 0.0, 1.0, out=t)
+    result = np.float32(3.0) - np.float32(2.0) * t
+    result *= t
+    result *= t
+    return result

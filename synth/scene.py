@@ -129,13 +129,17 @@ class FrameSpec:
         return moment.isoformat(timespec="milliseconds")
 
 
-def plan_frames(count: int, seed: int) -> list[FrameSpec]:
+def plan_frames(count: int, seed: int, drive_frames: int | None = None) -> list[FrameSpec]:
     """The first `count` frames of the data set of `seed`.
 
     Drives are drawn one after another, so a smaller count gives a prefix of a larger one.
+    `drive_frames` fixes the frames per drive (default: 4 ... 12 at random); 1 makes
+    every frame a drive of its own, for small sets that should show much variety.
     """
     if count < 0:
         raise ValueError(f"frame count must be >= 0, got {count}")
+    if drive_frames is not None and drive_frames < 1:
+        raise ValueError(f"frames per drive must be >= 1, got {drive_frames}")
     plan_rng = np.random.default_rng([seed, 0])
     day_offset = timedelta(days=int(seed) % 3650)
     clock = (EPOCH + day_offset).timestamp()
@@ -143,6 +147,7 @@ def plan_frames(count: int, seed: int) -> list[FrameSpec]:
     drive_index = 0
     while len(frames) < count:
         length = int(plan_rng.integers(*DRIVE_FRAMES))
+        length = drive_frames if drive_frames is not None else length
         clock += float(plan_rng.uniform(*DRIVE_GAP_S))
         drive_rng = np.random.default_rng([seed, 1, drive_index])
         drive = sample_drive(drive_rng, drive_index, seed)

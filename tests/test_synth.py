@@ -19,6 +19,7 @@ from siwnet.calibration.warp import BevWarp
 from siwnet.cameras import DEFAULT_CAMERA
 from siwnet.runtime.labels import GRIP_MAX, GRIP_MIN, read_labels
 from siwnet.synth.cli import main as synth_main
+from siwnet.synth.contact_sheet import TILE_HEIGHT, contact_sheet
 from siwnet.synth.dataset import write_dataset
 from siwnet.synth.ground import CENTRE_LINE, RIGHT_EDGE_LINE
 from siwnet.synth.render import Renderer
@@ -96,6 +97,8 @@ def test_plan_is_a_prefix_and_drives_share_conditions():
         assert len({frame.drive for frame in frames}) == 1
         assert len({(frame.drive.road_state, frame.drive.lighting) for frame in frames}) == 1
     assert {frame.drive.road_state for frame in long} == set(SURFACE_STATES)
+    singles = plan_frames(12, 9, drive_frames=1)
+    assert len({frame.group for frame in singles}) == 12
 
 
 # ------------------------------------------------------------------------------ labels
@@ -210,6 +213,17 @@ def test_synth_command_writes_frames_labels_metadata_and_camera(tmp_path, capsys
         assert set(record["lighting"]) >= {"kind", "exposure", "shadow_fraction"}
 
 
+def test_contact_sheet_shows_every_frame_beside_its_bev(tmp_path, small_calibration):
+    write_dataset(tmp_path, 3, 2, small_calibration, workers=1)
+    sheet = contact_sheet(tmp_path, columns=2)
+    tile_width = round(480 * TILE_HEIGHT / 256) + 4 + TILE_HEIGHT
+    assert sheet.shape == (2 * (TILE_HEIGHT + 26) + 6, 2 * tile_width + 6, 3)
+    first_frame = cv2.imread(str(tmp_path / "frames" / "000000.jpg"))
+    expected = cv2.resize(first_frame, (tile_width - 4 - TILE_HEIGHT, TILE_HEIGHT), interpolation=cv2.INTER_AREA)
+    assert np.abs(sheet[:TILE_HEIGHT, : expected.shape[1]].astype(int) - expected).max() <= 1
+    assert sheet[TILE_HEIGHT + 26 + 6 :, tile_width + 6 :].max() == 0  # the empty fourth tile
+
+
 def test_synth_command_keeps_the_camera_file_and_refuses_to_overwrite(tmp_path, capsys, small_calibration):
     camera = tmp_path / "camera.yaml"
     save_calibration(small_calibration, camera)
@@ -229,7 +243,7 @@ def test_synth_command_bad_input_is_one_line_exit_2(tmp_path, calibration):
     cases = [
         (["--calib", str(no_mount)], "mount"),
         (["--size", "big"], "WIDTHxHEIGHT"),
-        (["--count", "0"], "at least 1"),
+        (["--count", "0"], "expected 1 ... 1000000 frames"),
         (["--calib", str(tmp_path / "missing.yaml")], "missing.yaml"),
     ]
     for extra, expected in cases:
