@@ -152,14 +152,15 @@ def main(argv: list[str], prog: str = "siwnet split") -> int:
         return 2
 
     total = len(labels)
-    unit_word = "groups" if args.by == "group" else "runs"
+    unit_word = "group" if args.by == "group" else "run"
     for (name, frames), ratio in zip(split.sets.items(), ratios):
+        units = len(split.units[name])
         print(
             f"{name}: {len(frames)} frames ({len(frames) / total:.1%}, target {ratio:.1%}), "
-            f"{len(split.units[name])} {unit_word} -> {outputs[name]}"
+            f"{units} {unit_word}{'' if units == 1 else 's'} -> {outputs[name]}"
         )
         if not frames and ratio > 0:
-            print(f"{prog}: warning: the {name} set is empty; more {unit_word} are needed", file=sys.stderr)
+            print(f"{prog}: warning: the {name} set is empty; more {unit_word}s are needed", file=sys.stderr)
     return 0
 
 
