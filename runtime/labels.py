@@ -106,7 +106,8 @@ def parse_timestamp(text: str) -> float:
             raise ValueError(f"timestamp {text!r} is not finite")
         return seconds
     try:
-        moment = datetime.fromisoformat(text)
+        # Python 3.10's fromisoformat does not read a trailing Z (UTC).
+        moment = datetime.fromisoformat(text[:-1] + "+00:00" if text.endswith(("Z", "z")) else text)
     except ValueError:
         raise ValueError(f"timestamp {text!r} is neither seconds nor ISO 8601 (e.g. 2025-01-31T08:15:00Z)") from None
     if moment.tzinfo is None:
