@@ -5,15 +5,15 @@ batch_size: 32
 cache: true
 trained_on: "synthetic winter road scenes (siwnet synth, SeeingThroughFog camera geometry); NOT real roads"
 stage1:
-  epochs: 8
+  epochs: 6
   lr: 0.1
   momentum: 0.9
   weight_decay: 0.001
   step_epochs: 4
   gamma: 0.1
-stage2:
-  epochs: 8
-  lr: 0.0005
+stage2:            # 10 epochs instead of 60: a larger step (paper: 5e-4) so the head still converges
+  epochs: 10
+  lr: 0.002
   weight_decay: 0.001
   dropout: 0.5
 augment:
