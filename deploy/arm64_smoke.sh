@@ -53,7 +53,8 @@ fi
 
 # The project wheel, built once from this checkout, serves both architectures.
 rm -rf "$work/wheel"
-PYTHON=$python sh "$repo/deploy/build_wheel.sh" "$repo" "$repo/requirements/build.lock" "$work/wheel" 2>/dev/null
+PYTHON=$python sh "$repo/deploy/build_wheel.sh" "$repo" "$repo/requirements/build.lock" "$work/wheel" \
+    >"$work/build_wheel.log" 2>&1 || fail "building the project wheel failed: see $work/build_wheel.log"
 wheel=$(ls "$work"/wheel/siwnet-*.whl)
 
 say "installing the aarch64 wheels (requirements/arm64-smoke.lock) and the project"
