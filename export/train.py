@@ -74,13 +74,19 @@ def validate(model, dataset, mean, std, batch_size, stage) -> str:
     return text
 
 
+def epoch_batches(dataset, config, mean, std, stage: int, epoch: int):
+    """This epoch's shuffled, augmented batches; shuffling, augmentation and dropout are
+    all seeded from (seed, stage, epoch), so a resumed run draws the same numbers."""
+    seed = epoch_seed(config.seed, stage, epoch)
+    rng = np.random.default_rng(seed)
+    torch.manual_seed(seed)
+    return batches(dataset, rng.permutation(len(dataset)), config.batch_size, mean, std, rng, config.augment)
+
+
 def run_epoch_stage1(model, optimizer, dataset, config, mean, std, epoch) -> float:
     model.train()
-    rng = np.random.default_rng(epoch_seed(config.seed, 1, epoch))
-    torch.manual_seed(epoch_seed(config.seed, 1, epoch))
-    order = rng.permutation(len(dataset))
     total, count = 0.0, 0
-    for x, y in batches(dataset, order, config.batch_size, mean, std, rng, config.augment):
+    for x, y in epoch_batches(dataset, config, mean, std, 1, epoch):
         friction, _, _ = model(x)
         loss = torch.mean((friction - y) ** 2)
         optimizer.zero_grad()
@@ -94,11 +100,8 @@ def run_epoch_stage1(model, optimizer, dataset, config, mean, std, epoch) -> flo
 def run_epoch_stage2(model, optimizer, dataset, config, mean, std, epoch) -> float:
     model.eval()  # frozen backbone: BatchNorm uses its running statistics
     model.pi_head.train()  # dropout on the features
-    rng = np.random.default_rng(epoch_seed(config.seed, 2, epoch))
-    torch.manual_seed(epoch_seed(config.seed, 2, epoch))
-    order = rng.permutation(len(dataset))
     total, count = 0.0, 0
-    for x, y in batches(dataset, order, config.batch_size, mean, std, rng, config.augment):
+    for x, y in epoch_batches(dataset, config, mean, std, 2, epoch):
         with torch.no_grad():
             features = model.features(x)
             friction = model.regressor(features).squeeze(1)
