@@ -96,12 +96,13 @@ def load_frames(folder: Path, calibration, count: int) -> list[np.ndarray]:
 class RuntimeEngine:
     """This project's runtime: FrictionEstimator's warp and its contract-checked session."""
 
-    def __init__(self, model: Path, calibration, provider: str):
+    def __init__(self, model: Path, calibration, provider: str, spinning: bool = False):
         from siwnet.runtime.estimator import FrictionEstimator
         from siwnet.runtime.session import SessionSettings
 
-        self.estimator = FrictionEstimator(model, calibration, provider=provider,
-                                           settings=SessionSettings(intra_op_threads=THREADS), reduced_decode=False)
+        settings = SessionSettings(intra_op_threads=THREADS, spinning=spinning)
+        self.estimator = FrictionEstimator(model, calibration, provider=provider, settings=settings,
+                                           reduced_decode=False)
         quantized = self.estimator.contract.quantization != "none"
         # The OpenVINO plugin picks the float precision itself (bf16 on CPUs with AMX or AVX-512 BF16).
         self.precision = ("int8" if quantized else "fp32") if provider == "cpu" else \
@@ -201,17 +202,28 @@ class PyTorchEngine:
         return mu, sigma, float(lower), float(upper)
 
 
+def engine_specs(args) -> dict[str, EngineSpec]:
+    """The built-in engines plus one onnxruntime CPU engine per --onnx LABEL=MODEL."""
+    specs = dict(BY_KEY)
+    for index, item in enumerate(args.onnx):
+        label, _, model = item.partition("=")
+        if not label or not model:
+            raise SystemExit(f"compare_engines: --onnx {item!r}: expected LABEL=MODEL")
+        specs[f"onnx-{index}"] = EngineSpec(f"onnx-{index}", f"{label} (onnxruntime CPU)", "runtime-cpu", model, ())
+    return specs
+
+
 def make_engine(spec: EngineSpec, args):
     from siwnet.calibration.calibration_file import load_calibration
 
     calibration = load_calibration(args.calib)
-    model = Path(args.int8 if spec.model == "int8" else args.model)
+    model = Path({"int8": args.int8, "fp32": args.model}.get(spec.model, spec.model))
     if spec.kind == "pytorch":
         return PyTorchEngine(Path(args.checkpoint), calibration, args.level), calibration
     if spec.kind == "runtime-cpu":
-        return RuntimeEngine(model, calibration, "cpu"), calibration
+        return RuntimeEngine(model, calibration, "cpu", args.spinning), calibration
     if spec.kind == "runtime-openvino":
-        return RuntimeEngine(model, calibration, "openvino"), calibration
+        return RuntimeEngine(model, calibration, "openvino", args.spinning), calibration
     return OpenVinoEngine(model, calibration, force_f32=spec.kind == "openvino-f32",
                           quantized=spec.model == "int8"), calibration
 
@@ -455,7 +467,7 @@ def report(rows: dict, skipped: dict, sgemm: list[float], args, cores: list[int]
         frame_ratio = row["frame_median"] / reference["frame_median"] if reference else float("nan")
         share = MODEL_GFLOP / (row["model_median"] / 1000.0) / peak
         lines.append(
-            f"| {BY_KEY[key].label} | {row['precision']} | {row['model_median']:.2f} | {row['model_p99']:.2f} "
+            f"| {row['label']} | {row['precision']} | {row['model_median']:.2f} | {row['model_p99']:.2f} "
             f"| {row['frame_median']:.2f} | {row['frame_p99']:.2f} | {model_ratio:.3f} | {frame_ratio:.3f} "
             f"| {100 * share:.0f}% | {row['friction_diff']:.2g} | {row['bound_diff']:.2g} |"
         )
@@ -469,8 +481,8 @@ def report(rows: dict, skipped: dict, sgemm: list[float], args, cores: list[int]
         f"friction and bounds with (b) on the {args.frame_count} frames (drift limits of the int8 export: "
         "0.01 and 0.02).",
     ]
-    for key, reason in skipped.items():
-        lines.append(f"- not measured: {BY_KEY[key].label}: {reason}")
+    for label, reason in skipped.items():
+        lines.append(f"- not measured: {label}: {reason}")
     lines += ["", "Goals (ratios of median model latency in this run):", *goals(rows), ""]
     return "\n".join(lines)
 
@@ -486,11 +498,16 @@ def parse_args(argv):
     parser.add_argument("--frames", required=True, help="folder of camera frames of the --calib camera")
     parser.add_argument("--calib", default=str(DEFAULT_CAMERA), help="camera calibration (default: bundled camera)")
     parser.add_argument("--engines", help="comma-separated subset of: " + ",".join(BY_KEY))
+    parser.add_argument("--onnx", action="append", default=[], metavar="LABEL=MODEL",
+                        help="another contract model to time on onnxruntime CPU (e.g. a quantisation variant); "
+                             "repeatable")
     parser.add_argument("--rounds", type=int, default=10, help="turns per engine (default 10)")
     parser.add_argument("--block", type=int, default=30, help="frames per turn (default 30)")
     parser.add_argument("--warmup", type=int, default=10, help="untimed runs per engine (default 10)")
     parser.add_argument("--frame-count", type=int, default=16, help="frames read from --frames (default 16)")
     parser.add_argument("--level", type=float, default=0.9, help="interval level of (a) (default 0.9)")
+    parser.add_argument("--spinning", action="store_true",
+                        help="onnxruntime engines with thread spinning on (the runtime's default is off)")
     parser.add_argument("--cores", help="comma-separated cores to pin to (default: the first two available)")
     parser.add_argument("--quick", action="store_true", help="a few frames only: checks the command, not the speed")
     parser.add_argument("--output", default=str(RESULTS), help=f"markdown file to write (default {RESULTS})")
@@ -513,18 +530,24 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     if args.worker:
         os.sched_setaffinity(0, [int(c) for c in os.environ["SIWNET_BENCH_CORES"].split(",")])
-        return worker(BY_KEY[args.worker], args)
+        return worker(engine_specs(args)[args.worker], args)
 
     for name, path in (("--model", args.model), ("--int8", args.int8), ("--checkpoint", args.checkpoint),
                        ("--frames", args.frames), ("--calib", args.calib)):
         if not Path(path).exists():
             print(f"compare_engines: {name} {path} does not exist", file=sys.stderr)
             return 2
+    specs = engine_specs(args)
     keys = args.engines.split(",") if args.engines else list(BY_KEY)
     unknown = [k for k in keys if k not in BY_KEY]
     if unknown:
         print(f"compare_engines: unknown engine(s) {', '.join(unknown)}; choose from {', '.join(BY_KEY)}",
               file=sys.stderr)
+        return 2
+    keys += [key for key in specs if key not in BY_KEY]
+    absent = [spec.model for key, spec in specs.items() if key not in BY_KEY and not Path(spec.model).is_file()]
+    if absent:
+        print(f"compare_engines: --onnx model {absent[0]} does not exist", file=sys.stderr)
         return 2
     cores = pinned_cores(args.cores)
     env = worker_env(cores)
@@ -537,14 +560,14 @@ def main(argv: list[str] | None = None) -> int:
 
     skipped, workers = {}, []
     for key in keys:
-        spec = BY_KEY[key]
+        spec = specs[key]
         missing = missing_module(spec)
         if missing:
-            skipped[key] = f"{missing} is not installed (pip install 'siwnet[bench]')"
+            skipped[spec.label] = f"{missing} is not installed (pip install 'siwnet[bench]')"
             continue
         started = Worker(spec, worker_argv, env)
         if started.error:
-            skipped[key] = started.error
+            skipped[spec.label] = started.error
             started.close()
         else:
             workers.append(started)
@@ -564,11 +587,11 @@ def main(argv: list[str] | None = None) -> int:
     rows = {}
     for current in workers:
         if current.error is not None or not current.model:
-            skipped[current.spec.key] = current.error or "no measurements"
+            skipped[current.spec.label] = current.error or "no measurements"
             continue
         model_median, model_p99 = summarise(current.model)
         frame_median, frame_p99 = summarise(current.frame)
-        rows[current.spec.key] = {"precision": current.precision, "model_median": model_median,
+        rows[current.spec.key] = {"label": current.spec.label, "precision": current.precision, "model_median": model_median,
                                   "model_p99": model_p99, "frame_median": frame_median, "frame_p99": frame_p99,
                                   **agreement(results.get(current.spec.key), results.get(BASELINE))}
     command = "python benchmarks/compare_engines.py " + " ".join(argv)

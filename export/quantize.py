@@ -55,19 +55,26 @@ class QuantizationError(ExportError):
 class Preprocess(nn.Module):
     """uint8 BGR NHWC -> normalised RGB NCHW float, the same arithmetic as DeployedSIWNet.
 
-    The channel flip comes after the transpose: onnxruntime reverses three planes of
-    105k pixels in about 0.02 ms, but a reversed slice over the 3-wide innermost axis
-    takes about 0.8 ms at batch 1 on this project's 2-core machine.
+    Written as a 1x1 convolution whose weights hold the channel flip and the per-channel
+    scale (each output reads one input channel; the other products are exact zeros), so
+    its results equal DeployedSIWNet's bit for bit. The reason is onnxruntime's layout
+    pass: it runs the int8 convolutions in NHWC and pushes the input's NHWC -> NCHW
+    transpose down through elementwise operators, so the flip and the per-channel
+    multiply and add end up working over the 3-wide innermost axis, about 1.5 ms at batch 1
+    on 2 cores (ORT profiling; several times the convolution's cost). A Conv stops that.
     """
 
     def __init__(self, deployed: DeployedSIWNet):
         super().__init__()
-        self.register_buffer("pixel_scale", deployed.pixel_scale.clone())
-        self.register_buffer("pixel_offset", deployed.pixel_offset.clone())
+        scale, offset = deployed.pixel_scale.view(3), deployed.pixel_offset.view(3)
+        weight = torch.zeros(3, 3, 1, 1)
+        for rgb in range(3):
+            weight[rgb, 2 - rgb] = scale[rgb]  # output channel r, g, b reads input b, g, r
+        self.register_buffer("weight", weight)
+        self.register_buffer("bias", offset.clone())
 
     def forward(self, bev: torch.Tensor) -> torch.Tensor:
-        rgb = bev.permute(0, 3, 1, 2).flip(1).to(torch.float32)
-        return rgb * self.pixel_scale + self.pixel_offset
+        return torch.nn.functional.conv2d(bev.permute(0, 3, 1, 2).to(torch.float32), self.weight, self.bias)
 
 
 class Network(nn.Module):

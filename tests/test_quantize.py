@@ -146,15 +146,17 @@ def test_only_the_backbone_is_quantised(int8_export):
     _, path = int8_export
     nodes = onnx.load(str(path)).graph.node
     ops = [n.op_type for n in nodes]
-    first_quantize = ops.index("QuantizeLinear")
-    assert {"Transpose", "Cast", "Mul", "Add"} <= set(ops[:first_quantize])
+    preprocess = [n for n in nodes if n.name.startswith("preprocess/")]
+    assert [n.op_type for n in preprocess] == ["Transpose", "Cast", "Conv"]
+    first_quantize = nodes[ops.index("QuantizeLinear")]
+    assert first_quantize.input[0] == preprocess[-1].output[0] == "x"  # float up to the network's input
     assert ops.count("QuantizeLinear") > 10
     interval = [n for n in nodes if n.name.startswith("interval/")]
     assert interval and not {"QuantizeLinear", "DequantizeLinear"} & {n.op_type for n in interval}
-    network_convs = [n for n in nodes if n.op_type == "Conv"]
-    # Every convolution reads dequantised int8 weights.
     producers = {out: n.op_type for n in nodes for out in n.output}
-    assert network_convs and all(producers.get(n.input[1]) == "DequantizeLinear" for n in network_convs)
+    network_convs = [n for n in nodes if n.op_type == "Conv" and n.name.startswith("network/")]
+    # Every convolution of the network reads dequantised int8 weights; the heads read float ones.
+    assert len(network_convs) == 12 and all(producers.get(n.input[1]) == "DequantizeLinear" for n in network_convs)
     heads = [n for n in nodes if n.op_type == "Gemm"]
     assert len(heads) == 4 and all(producers.get(n.input[1]) != "DequantizeLinear" for n in heads)
 
