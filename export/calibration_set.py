@@ -21,9 +21,8 @@ from siwnet.runtime.labels import read_labels
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
 HOLDOUT_FRACTION = 0.25
-# Enough for stable activation ranges (32 frames already kept a trained model within
-# a third of the drift limits); the calibrator holds about 30 MB of activations a frame.
-MAX_CALIBRATION_FRAMES = 64
+# Enough for stable min/max ranges and a p99; more only makes the export slower.
+MAX_CALIBRATION_FRAMES = 200
 MAX_HOLDOUT_FRAMES = 200
 # A BEV whose pixels vary less than this (standard deviation, 0-255) shows no road:
 # black, blank or lens-capped frames, which would collapse the activation ranges.

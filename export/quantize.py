@@ -2,7 +2,7 @@
 
 The network (normalised NCHW float in, f_hat and sigma_hat out) is exported as a graph of
 its own and quantised with onnxruntime's static quantisation: QDQ format, per-channel
-int8 weights, uint8 activations with entropy-calibrated ranges from BEVs made by the
+int8 weights, uint8 activations with min/max ranges from BEVs made by the
 run-time warp, after onnxruntime's `quant_pre_process` (shape inference, BN folding).
 Only the backbone's operators are quantised; the two small heads stay float. The
 contract graph is then chained together: float preprocessing -> quantised network ->
@@ -19,6 +19,7 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -43,9 +44,21 @@ NETWORK_OUTPUTS = ("network_friction", "network_sigma")
 # multiply-accumulates of 2 G) stay float, so friction and sigma are not rounded to
 # 8 bits on their way out.
 QUANTIZED_OPS = ("Conv", "Relu", "Add", "MaxPool")
-# One frame per calibration batch: the histogram calibrator keeps every batch's activations
-# (about 30 MB a frame) until it has them all; siwnet.export.calibration_set caps the frames.
-CALIBRATION_BATCH = 1
+# The min/max calibrator keeps two numbers per tensor and batch, so memory is no concern.
+# (Its CalibMaxIntermediateOutputs option is not used: in onnxruntime 1.32 it discards the
+# collected batches at each flush without merging their ranges, so the ranges come from the
+# last few batches only, and a frame count divisible by it fails with "No data is collected".)
+CALIBRATION_BATCH = 8
+
+
+@dataclass(frozen=True)
+class Recipe:
+    """How the network is quantised. The defaults are what `siwnet export --int8` does;
+    benchmarks/int8_variants.py measures the alternatives (drift and speed)."""
+
+    calibration: str = "minmax"  # activation ranges: "minmax", "entropy" or "percentile"
+    op_types: tuple[str, ...] = QUANTIZED_OPS
+    activations: str = "uint8"  # "uint8" (U8S8 kernels with the int8 weights) or "int8" (S8S8)
 
 
 class QuantizationError(ExportError):
@@ -119,7 +132,7 @@ def trace(module: nn.Module, examples: tuple[torch.Tensor, ...], input_names, ou
 
 
 def float_parts(checkpoint: Checkpoint, interval_level: float, sigma_scale: float):
-    """The three float graphs (preprocessing, network, interval) and the fp32 preprocessing module."""
+    """The three float graphs: preprocessing, network, interval layer."""
     deployed = DeployedSIWNet(checkpoint.model(), checkpoint.mean, checkpoint.std, interval_level, sigma_scale).eval()
     preprocess = Preprocess(deployed)
     pixels = torch.zeros(2, INPUT_SIZE, INPUT_SIZE, 3, dtype=torch.uint8)
@@ -141,14 +154,24 @@ def network_inputs(pre: onnx.ModelProto, bevs: np.ndarray, batch: int = CALIBRAT
         yield session.run([NETWORK_INPUT], {INPUT_NAME: np.ascontiguousarray(bevs[start:start + batch])})[0]
 
 
-def quantize_network(network: onnx.ModelProto, pre: onnx.ModelProto, calibration_bevs: np.ndarray) -> onnx.ModelProto:
+def quantize_network(network: onnx.ModelProto, pre: onnx.ModelProto, calibration_bevs: np.ndarray,
+                     recipe: Recipe = Recipe()) -> onnx.ModelProto:
     """The network quantised to QDQ int8 with activation ranges from the calibration BEVs."""
     from onnxruntime.quantization import CalibrationDataReader, CalibrationMethod, QuantFormat, QuantType, quantize_static
     from onnxruntime.quantization.shape_inference import quant_pre_process
 
+    methods = {"entropy": CalibrationMethod.Entropy, "minmax": CalibrationMethod.MinMax,
+               "percentile": CalibrationMethod.Percentile}
+    activations = {"uint8": QuantType.QUInt8, "int8": QuantType.QInt8}
+    if recipe.calibration not in methods or recipe.activations not in activations:
+        raise ValueError(f"unknown quantisation recipe {recipe}")
+
+    # The histogram calibrators (entropy, percentile) need equal batches and keep all activations.
+    batch = CALIBRATION_BATCH if recipe.calibration == "minmax" else 1
+
     class Reader(CalibrationDataReader):
         def __init__(self):
-            self.batches = network_inputs(pre, calibration_bevs)
+            self.batches = network_inputs(pre, calibration_bevs, batch)
 
         def get_next(self):
             x = next(self.batches, None)
@@ -163,11 +186,9 @@ def quantize_network(network: onnx.ModelProto, pre: onnx.ModelProto, calibration
             quantize_static(
                 str(folder / "prepared.onnx"), str(folder / "int8.onnx"), Reader(),
                 quant_format=QuantFormat.QDQ, per_channel=True,
-                activation_type=QuantType.QUInt8, weight_type=QuantType.QInt8,
-                op_types_to_quantize=list(QUANTIZED_OPS),
-                # Entropy (KL) ranges ignore rare activation outliers; min/max ranges, stretched
-                # by them, drifted 4-10x beyond the limits on trained and random models alike.
-                calibrate_method=CalibrationMethod.Entropy,
+                activation_type=activations[recipe.activations], weight_type=QuantType.QInt8,
+                op_types_to_quantize=list(recipe.op_types),
+                calibrate_method=methods[recipe.calibration],
                 calibration_providers=["CPUExecutionProvider"],
             )
         return onnx.load(str(folder / "int8.onnx"))
@@ -183,7 +204,7 @@ def contract_model(checkpoint: Checkpoint, pre, network, post, interval_level: f
 
 
 def build_int8_models(checkpoint: Checkpoint, calibration_bevs: np.ndarray, interval_level: float = 0.9,
-                      sigma_scale: float = 1.0) -> tuple[onnx.ModelProto, onnx.ModelProto]:
+                      sigma_scale: float = 1.0, recipe: Recipe = Recipe()) -> tuple[onnx.ModelProto, onnx.ModelProto]:
     """(fp32, int8) contract models that differ only in the network: float or quantised.
 
     The fp32 one computes what `siwnet export` writes (same operators on the same
@@ -193,7 +214,7 @@ def build_int8_models(checkpoint: Checkpoint, calibration_bevs: np.ndarray, inte
     if len(calibration_bevs) == 0:
         raise QuantizationError("no calibration frames")
     pre, network, post = float_parts(checkpoint, interval_level, sigma_scale)
-    quantised = quantize_network(network, pre, calibration_bevs)
+    quantised = quantize_network(network, pre, calibration_bevs, recipe)
     fp32 = contract_model(checkpoint, pre, network, post, interval_level, sigma_scale, "none")
     int8 = contract_model(checkpoint, pre, quantised, post, interval_level, sigma_scale, QUANTIZATION)
     return fp32, int8

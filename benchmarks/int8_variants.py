@@ -1,0 +1,166 @@
+"""Ways to quantise SIWNet, side by side: drift from fp32 and onnxruntime CPU latency.
+
+    python benchmarks/int8_variants.py --checkpoint C.pt --calibration-data CSV_OR_DIR \\
+        --calib C --frames DIR [--out DIR] [--quick]
+
+Builds, from one checkpoint and one calibration split (the one `siwnet export --int8`
+uses), the int8 model as shipped and one variant per design choice it made:
+  shipped               min/max ranges, backbone only (heads float), U8S8, 1x1-Conv preprocessing
+  entropy               entropy (KL) activation ranges instead of min/max
+  heads-quantised       the heads after the global pool quantised too
+  s8s8                  int8 activations (S8S8 kernels) instead of uint8
+  elementwise-pre       preprocessing as the fp32 export writes it (Slice flip, Mul, Add)
+  whole-graph           onnxruntime's default: the whole contract graph (preprocessing and
+                        interval layer included) quantised, min/max ranges
+measures each one's drift from the fp32 export on the held-out frames (the export's
+limits: p99 friction 0.01, p99 bounds 0.02, MAE change 0.005), then times them all with
+benchmarks/compare_engines.py (onnxruntime CPU, 2 cores, batch 1, alternating) next to
+the fp32 export. Prints one markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+VARIANTS = ("shipped", "entropy", "heads-quantised", "s8s8", "elementwise-pre", "whole-graph")
+ALL_HEAD_OPS = ("Conv", "Relu", "Add", "MaxPool", "ReduceMean", "Reshape", "Gemm", "Sigmoid", "Concat",
+                "Squeeze", "Unsqueeze")
+
+
+def elementwise_preprocessing(checkpoint):
+    """The fp32 export's preprocessing graph: flip on the channel axis, transpose, cast, multiply, add."""
+    import torch
+
+    from siwnet.export import quantize
+    from siwnet.export.onnx_export import DeployedSIWNet
+
+    deployed = DeployedSIWNet(checkpoint.model(), checkpoint.mean, checkpoint.std)
+
+    class Elementwise(torch.nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.register_buffer("scale", deployed.pixel_scale.clone())
+            self.register_buffer("offset", deployed.pixel_offset.clone())
+
+        def forward(self, bev):
+            return bev.flip(3).permute(0, 3, 1, 2).to(torch.float32) * self.scale + self.offset
+
+    pixels = torch.zeros(2, 324, 324, 3, dtype=torch.uint8)
+    return quantize.trace(Elementwise(), (pixels,), [quantize.INPUT_NAME], [quantize.NETWORK_INPUT])
+
+
+def whole_graph(fp32_export, calibration_bevs):
+    """onnxruntime's quantiser on the whole contract graph, its defaults (min/max, all operator types)."""
+    import onnx
+    from onnxruntime.quantization import CalibrationDataReader, QuantFormat, quantize_static
+    from onnxruntime.quantization.shape_inference import quant_pre_process
+
+    class Reader(CalibrationDataReader):
+        def __init__(self):
+            self.frames = iter(calibration_bevs)
+
+        def get_next(self):
+            bev = next(self.frames, None)
+            return None if bev is None else {"bev": bev[None]}
+
+    with tempfile.TemporaryDirectory() as folder:
+        onnx.save(fp32_export, f"{folder}/fp32.onnx")
+        quant_pre_process(f"{folder}/fp32.onnx", f"{folder}/prepared.onnx")
+        quantize_static(f"{folder}/prepared.onnx", f"{folder}/int8.onnx", Reader(), quant_format=QuantFormat.QDQ,
+                        per_channel=True)
+        return onnx.load(f"{folder}/int8.onnx")
+
+
+def build_variants(args, out: Path) -> dict[str, str]:
+    """name -> drift description; writes out/<name>.onnx and out/fp32.onnx."""
+    from siwnet.calibration.calibration_file import load_calibration
+    from siwnet.export import quantize
+    from siwnet.export.calibration_set import load_split
+    from siwnet.export.checkpoint import load_checkpoint
+    from siwnet.export.drift import measure_drift
+    from siwnet.export.onnx_export import build_model, save_model, set_metadata
+
+    checkpoint = load_checkpoint(args.checkpoint)
+    split = load_split(args.calibration_data, load_calibration(args.calib) if args.calib else None)
+    fp32, _ = build_model(checkpoint)
+    save_model(fp32, out / "fp32.onnx")
+    pre, network, post = quantize.float_parts(checkpoint, 0.9, 1.0)
+    recipes = {
+        "shipped": quantize.Recipe(),
+        "entropy": quantize.Recipe(calibration="entropy"),
+        "heads-quantised": quantize.Recipe(op_types=ALL_HEAD_OPS),
+        "s8s8": quantize.Recipe(activations="int8"),
+    }
+    drift = {}
+    for name in args.variants:
+        if name == "whole-graph":
+            model = whole_graph(fp32, split.calibration_bevs)
+            set_metadata(model, {p.key: p.value for p in fp32.metadata_props} | {"siwnet.quantization": "int8-qdq"})
+        else:
+            front = elementwise_preprocessing(checkpoint) if name == "elementwise-pre" else pre
+            recipe = recipes.get(name, quantize.Recipe())
+            model = quantize.contract_model(checkpoint, front, quantize.quantize_network(
+                network, front, split.calibration_bevs, recipe), post, 0.9, 1.0, quantize.QUANTIZATION)
+        save_model(model, out / f"{name}.onnx")
+        report = measure_drift(fp32, model, split.holdout_bevs, split.holdout_friction)
+        mae = "" if report.mae_change is None else f"{report.mae_change:+.4f}"
+        drift[name] = (f"{report.friction_p99:.4f} | {report.bound_p99:.4f} | {mae} | "
+                       f"{'within' if report.ok else 'REFUSED'}")
+        print(f"{name}: {report.describe()}", file=sys.stderr, flush=True)
+    return drift
+
+
+def time_variants(args, out: Path, names: list[str]) -> dict[str, str]:
+    """name -> 'median | p99' model latency from one compare_engines run."""
+    results = out / "timing.md"
+    command = [sys.executable, str(REPO / "benchmarks" / "compare_engines.py"), "--model", str(out / "fp32.onnx"),
+               "--int8", str(out / "shipped.onnx"), "--checkpoint", args.checkpoint, "--frames", args.frames,
+               "--calib", args.calib, "--engines", "ort-fp32", "--output", str(results)]
+    command += [f"--onnx={name}={out / (name + '.onnx')}" for name in names]
+    command += ["--quick"] if args.quick else ["--rounds", str(args.rounds), "--block", "20"]
+    subprocess.run(command, check=True, stdout=subprocess.DEVNULL)
+    timing = {}
+    for line in results.read_text().splitlines():
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        if len(cells) > 5 and cells[0].endswith("(onnxruntime CPU)"):
+            timing[cells[0].removesuffix(" (onnxruntime CPU)")] = f"{cells[2]} | {cells[3]}"
+        elif len(cells) > 5 and cells[0].startswith("(b)"):
+            timing["fp32"] = f"{cells[2]} | {cells[3]}"
+    return timing
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--checkpoint", required=True)
+    parser.add_argument("--calibration-data", required=True, help="labels CSV or image folder, as for --int8")
+    parser.add_argument("--calib", help="camera file, as for `siwnet export --calib`")
+    parser.add_argument("--frames", required=True, help="camera frames of --calib for the timing")
+    parser.add_argument("--out", help="folder for the variant models (default: a temporary one)")
+    parser.add_argument("--variants", default=",".join(VARIANTS), help=f"subset of {','.join(VARIANTS)}")
+    parser.add_argument("--rounds", type=int, default=8)
+    parser.add_argument("--quick", action="store_true")
+    args = parser.parse_args(argv)
+    args.variants = args.variants.split(",")
+    unknown = [v for v in args.variants if v not in VARIANTS]
+    if unknown:
+        parser.error(f"unknown variant(s) {', '.join(unknown)}")
+    with tempfile.TemporaryDirectory(prefix="siwnet-int8-variants-") as scratch:
+        out = Path(args.out or scratch)
+        out.mkdir(parents=True, exist_ok=True)
+        drift = build_variants(args, out)
+        timing = time_variants(args, out, list(drift))
+    lines = ["| model | model median ms | model p99 ms | p99 friction diff | p99 bound diff | MAE change "
+             "| drift check |", "|---|---:|---:|---:|---:|---:|---|",
+             f"| fp32 export | {timing.get('fp32', '- | -')} | 0 | 0 | | |"]
+    lines += [f"| {name} | {timing.get(name, '- | -')} | {drift[name]} |" for name in drift]
+    print("\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
