@@ -77,12 +77,13 @@ def test_readme_block_runs(block, tmp_path):
     from siwnet.models import DEFAULT_MODEL
 
     examples = REPO / "examples"
-    # The README's commands run the example frames through the bundled model.
-    if not any(examples.glob("frames/*")):
-        pytest.skip("examples/frames is not in the repository yet")
-    if not Path(DEFAULT_MODEL).is_file():
-        pytest.skip(f"the bundled model {Path(DEFAULT_MODEL).name} is not in the repository yet")
-    shutil.copytree(examples, tmp_path / "examples")
+    if "examples/" in body and not any(examples.glob("frames/*")):
+        pytest.skip(f"README line {line} uses examples/frames, which is not in the repository yet")
+    # siwnet-infer without --model runs the bundled model.
+    if "siwnet-infer" in body and "--model" not in body and not Path(DEFAULT_MODEL).is_file():
+        pytest.skip(f"README line {line} runs the bundled model {Path(DEFAULT_MODEL).name}, not in the repository yet")
+    if examples.is_dir():
+        shutil.copytree(examples, tmp_path / "examples")
     script = tmp_path.parent / f"{tmp_path.name}-block.sh"
     script.write_text(body + "\n")
     env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"}
