@@ -40,7 +40,7 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 RESULTS = REPO / "benchmarks" / "RESULTS.md"
-# 1.97 G multiply-accumulates per 324x324 image (design.md section 3), 2 FLOP each.
+# 1.97 G multiply-accumulates per 324x324 image (README: The model), 2 FLOP each.
 MODEL_GFLOP = 3.93
 SGEMM_SIZE = 2048
 THREADS = 2

@@ -1,4 +1,4 @@
-"""The per-camera calibration file (design.md section 6): load, validate, save, rescale.
+"""The per-camera calibration file (README: Calibration): load, validate, save, rescale.
 
 The top-level keys are those of a ROS camera_info YAML, so such a file can be extended in
 place with a `siwnet:` block. Loading validates everything and reports the first problem
@@ -196,7 +196,7 @@ def calibration_from_mapping(document, source: str = "calibration") -> Calibrati
     siwnet = document.get("siwnet")
     info = _camera_info_from_mapping({k: v for k, v in document.items() if k != "siwnet"}, source)
     if siwnet is None:
-        raise CalibrationError(f"{source}: siwnet: missing; expected the siwnet block of design.md section 6")
+        raise CalibrationError(f"{source}: siwnet: missing; expected the siwnet block (version, bev_size, roi_image_points, bev_from_image; see the README's Calibration section)")
     _require_mapping(siwnet, source, "siwnet", "a mapping with version, bev_size, roi_image_points, bev_from_image")
     _reject_unknown(siwnet, SIWNET_KEYS, source, "siwnet.")
     for key in ("version", "bev_size", "roi_image_points", "bev_from_image"):

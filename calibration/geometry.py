@@ -55,8 +55,8 @@ def rotation_z(angle_rad: float) -> np.ndarray:
 def ground_from_body(pitch_deg: float = 0.0, roll_deg: float = 0.0, yaw_deg: float = 0.0) -> np.ndarray:
     """Rotation of the camera body axes in the ground frame (yaw, then pitch, then roll).
 
-    All three are right-handed rotations about ISO 8855 axes, which gives the signs of
-    design.md: positive pitch (about y, left) turns the optical axis down to the road,
+    All three are right-handed rotations about ISO 8855 axes, which gives the calibration
+    file's signs: positive pitch (about y, left) turns the optical axis down to the road,
     positive yaw (about z, up) turns it left, positive roll (about x, forward) lowers the
     camera's right side.
     """

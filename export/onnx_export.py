@@ -1,4 +1,4 @@
-"""Export SIWNet to the ONNX model contract (design.md section 5), checked against PyTorch.
+"""Export SIWNet to the ONNX model contract (README: Export to ONNX), checked against PyTorch.
 
 One graph does everything after the warp: uint8 BGR NHWC in, preprocessing, the network,
 the sigma scale and the closed-form HDI layer, four float32 outputs. Nothing is written

@@ -2,7 +2,7 @@
 
     siwnet-infer frames/ --calib camera.yaml -o results.csv
 
-One row per input (design.md section 7), in sorted order, flushed as written. Bad
+One row per input (README: Inference), in sorted order, flushed as written. Bad
 inputs get a row with status `error` and never stop the run. Exit codes: 0 all
 inputs ok, 1 some failed, 2 nothing could run (bad model, calibration or arguments).
 """

@@ -1,6 +1,6 @@
 """Labels CSV: the reference format and its optional columns, read and checked as a whole.
 
-Two formats are accepted (design.md section 8):
+Two formats are accepted (README: Training data):
 - the reference format, no header: `<image path>,<grip factor>`;
 - a header row naming the columns: `image`, `grip` and optionally `timestamp` (ISO 8601
   or seconds) and `group`; other columns are kept as they are and otherwise ignored.

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 FORMAT_VERSION = "1"
 INPUT_NAME = "bev"
 OUTPUT_NAMES = ("friction", "sigma", "lower", "upper")
-# What the runtime itself needs; the other keys of design.md section 5 are informative.
+# What the runtime itself needs; the other metadata keys of the model contract are informative.
 REQUIRED_METADATA = (
     "siwnet.format", "siwnet.input_size", "siwnet.channel_order", "siwnet.interval_level", "siwnet.grip_range",
 )

@@ -25,7 +25,7 @@ REPO = Path(__file__).resolve().parents[1]
 CAMERA_INFO = REPO / "examples" / "seeingthroughfog_camera_info.yaml"
 
 # The layout ROS camera_calibration_parsers writes (integers where the value is whole),
-# here with the raw SeeingThroughFog intrinsics of design.md.
+# here with the raw SeeingThroughFog intrinsics (README: Calibration).
 ROS_CAMERA_INFO = """\
 image_width: 1920
 image_height: 1024

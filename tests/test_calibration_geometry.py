@@ -11,7 +11,7 @@ import pytest
 
 from siwnet.calibration import geometry
 
-# design.md section 6: rectified SeeingThroughFog stereo-left camera.
+# The rectified SeeingThroughFog stereo-left camera.
 K = np.array([[2355.722801, 0, 988.138054], [0, 2355.722801, 508.051838], [0, 0, 1]])
 FX, CX, CY = K[0, 0], K[0, 2], K[1, 2]
 HEIGHT = 1.24

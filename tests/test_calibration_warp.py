@@ -17,7 +17,7 @@ from siwnet.calibration.warp import BevWarp, FrameFormatError, FrameSizeError, s
 from siwnet.cameras import DEFAULT_CAMERA
 
 RECTIFIED = CameraInfo(1920, 1024, "stereo_left", np.array([[2355.722801, 0, 988.138054], [0, 2355.722801, 508.051838], [0, 0, 1]]))
-# design.md: the raw SeeingThroughFog camera, strong barrel distortion.
+# The raw SeeingThroughFog camera, strong barrel distortion.
 RAW = CameraInfo(
     1920, 1024, "stereo_left_raw", np.array([[2612.86, 0, 966.525], [0, 2612.86, 508.297], [0, 0, 1]]),
     "plumb_bob", np.array([-0.567575, 0, 0, 0, 0]),

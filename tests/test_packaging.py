@@ -234,7 +234,7 @@ def run_csv(command: list[str], cwd: Path, env=None) -> list[dict[str, str]]:
 @pytest.mark.slow
 def test_fresh_environment_from_the_lock_runs_siwnet_infer_on_the_examples(tmp_path):
     from siwnet.cameras import DEFAULT_CAMERA
-    from siwnet.models import DEFAULT_MODEL
+    from siwnet.models import DEFAULT_INT8_MODEL, DEFAULT_MODEL
 
     frames, camera = REPO / "examples" / "frames", REPO / "examples" / "camera.yaml"
     if not (frames.is_dir() and any(frames.glob("*.jpg")) and camera.is_file()):
@@ -287,6 +287,14 @@ def test_fresh_environment_from_the_lock_runs_siwnet_infer_on_the_examples(tmp_p
     assert all(row["status"] == "ok" for row in in_data)
     if (REPO / "examples" / "camera.yaml").read_bytes() == Path(DEFAULT_CAMERA).read_bytes():
         assert [row["friction"] for row in in_data] == [row["friction"] for row in rows]
+
+    # The int8 model ships in the image too, and runs from the installed package.
+    if Path(DEFAULT_INT8_MODEL).is_file():
+        located = subprocess.run([str(venv / "bin" / "python"), "-c", "from siwnet.models import DEFAULT_INT8_MODEL as m; "
+                                  "print(m)"], capture_output=True, text=True, env=clean, check=True).stdout.strip()
+        assert Path(located).is_relative_to(venv), located
+        int8 = run_csv([str(venv / "bin" / "siwnet-infer"), "examples/frames", "--model", located], work, clean)
+        assert [row["status"] for row in int8] == ["ok"] * len(names)
 
     # The same frames through the test environment's install give the same numbers.
     reference = run_csv([sys.executable, "-m", "siwnet.runtime.infer", "examples/frames", "--calib",
