@@ -157,7 +157,8 @@ class OpenVinoEngine:
 class PyTorchEngine:
     """The reference implementation's way: torch eager, preprocessing in Python, scipy interval."""
 
-    def __init__(self, checkpoint: Path, calibration, level: float):
+    def __init__(self, checkpoint: Path, calibration, fp32_model: Path):
+        import onnx
         import torch
         from scipy.stats import truncnorm
 
@@ -165,7 +166,11 @@ class PyTorchEngine:
         from siwnet.export.checkpoint import load_checkpoint
 
         torch.set_num_threads(THREADS)
-        self.torch, self.truncnorm, self.level = torch, truncnorm, level
+        # The interval settings of the fp32 model, so that both paths compute the same numbers.
+        metadata = {p.key: p.value for p in onnx.load(str(fp32_model), load_external_data=False).metadata_props}
+        self.level = float(metadata.get("siwnet.interval_level", 0.9))
+        self.sigma_scale = float(metadata.get("siwnet.sigma_scale", 1.0))
+        self.torch, self.truncnorm = torch, truncnorm
         loaded = load_checkpoint(checkpoint)
         self.model = loaded.model().eval()
         self.mean = torch.tensor(loaded.mean).view(3, 1, 1)
@@ -189,7 +194,7 @@ class PyTorchEngine:
 
     def interval(self, out):
         mu, sigma = out
-        sigma = max(sigma, 1e-4)
+        sigma = max(sigma * self.sigma_scale, 1e-4)
         a, b = (0.0 - mu) / sigma, (1.0 - mu) / sigma
         dist = self.truncnorm(a, b, loc=mu, scale=sigma)
         centre, half = dist.cdf(mu), self.level / 2
@@ -219,7 +224,7 @@ def make_engine(spec: EngineSpec, args):
     calibration = load_calibration(args.calib)
     model = Path({"int8": args.int8, "fp32": args.model}.get(spec.model, spec.model))
     if spec.kind == "pytorch":
-        return PyTorchEngine(Path(args.checkpoint), calibration, args.level), calibration
+        return PyTorchEngine(Path(args.checkpoint), calibration, Path(args.model)), calibration
     if spec.kind == "runtime-cpu":
         return RuntimeEngine(model, calibration, "cpu", args.spinning), calibration
     if spec.kind == "runtime-openvino":
@@ -505,7 +510,6 @@ def parse_args(argv):
     parser.add_argument("--block", type=int, default=30, help="frames per turn (default 30)")
     parser.add_argument("--warmup", type=int, default=10, help="untimed runs per engine (default 10)")
     parser.add_argument("--frame-count", type=int, default=16, help="frames read from --frames (default 16)")
-    parser.add_argument("--level", type=float, default=0.9, help="interval level of (a) (default 0.9)")
     parser.add_argument("--spinning", action="store_true",
                         help="onnxruntime engines with thread spinning on (the runtime's default is off)")
     parser.add_argument("--cores", help="comma-separated cores to pin to (default: the first two available)")
