@@ -12,6 +12,8 @@ uses), the int8 model as shipped and one variant per design choice it made:
   elementwise-pre       preprocessing as the fp32 export writes it (Slice flip, Mul, Add)
   whole-graph           onnxruntime's default: the whole contract graph (preprocessing and
                         interval layer included) quantised, min/max ranges
+  fp32-conv-pre         no quantisation: the fp32 network behind the int8 model's 1x1-Conv
+                        preprocessing (what the fp32 export would gain from it)
 measures each one's drift from the fp32 export on the held-out frames (the export's
 limits: p99 friction 0.01, p99 bounds 0.02, MAE change 0.005), then times them all with
 benchmarks/compare_engines.py (onnxruntime CPU, 2 cores, batch 1, alternating) next to
@@ -27,7 +29,7 @@ import tempfile
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
-VARIANTS = ("shipped", "entropy", "heads-quantised", "s8s8", "elementwise-pre", "whole-graph")
+VARIANTS = ("shipped", "entropy", "heads-quantised", "s8s8", "elementwise-pre", "whole-graph", "fp32-conv-pre")
 ALL_HEAD_OPS = ("Conv", "Relu", "Add", "MaxPool", "ReduceMean", "Reshape", "Gemm", "Sigmoid", "Concat",
                 "Squeeze", "Unsqueeze")
 
@@ -98,7 +100,9 @@ def build_variants(args, out: Path) -> dict[str, str]:
     }
     drift = {}
     for name in args.variants:
-        if name == "whole-graph":
+        if name == "fp32-conv-pre":
+            model = quantize.contract_model(checkpoint, pre, network, post, 0.9, 1.0, "none")
+        elif name == "whole-graph":
             model = whole_graph(fp32, split.calibration_bevs)
             set_metadata(model, {p.key: p.value for p in fp32.metadata_props} | {"siwnet.quantization": "int8-qdq"})
         else:
