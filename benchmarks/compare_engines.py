@@ -44,6 +44,8 @@ RESULTS = REPO / "benchmarks" / "RESULTS.md"
 MODEL_GFLOP = 3.93
 SGEMM_SIZE = 2048
 THREADS = 2
+# Load average (1 min) from which the machine counts as shared during the run.
+BUSY_LOAD = 1.0
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
 OUTPUT_NAMES = ("friction", "sigma", "lower", "upper")
 
@@ -453,6 +455,10 @@ def report(rows: dict, skipped: dict, sgemm: list[float], args, cores: list[int]
         f"- CPU: {cpu_model()}; {os.cpu_count()} cores on the machine, pinned to cores {','.join(map(str, cores))}; "
         f"features: {cpu_features()}",
         f"- load average before the run (1/5/15 min): {load[0]:.2f} / {load[1]:.2f} / {load[2]:.2f}",
+        *([f"- warning: other processes were using the cores (load average {load[0]:.1f} before the run): "
+           "times are inflated, p99 most, and (a) far more than the rest, because PyTorch's OpenMP "
+           "threads wait for each other at every layer; rerun on an idle machine for figures to quote"]
+          if load[0] >= BUSY_LOAD else []),
         f"- versions: {versions()}",
         f"- models: fp32 `{Path(args.model).name}`, int8 `{Path(args.int8).name}`, checkpoint "
         f"`{Path(args.checkpoint).name}`; {args.frame_count} frames at most from `{args.frames}`, "
