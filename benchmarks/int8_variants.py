@@ -5,14 +5,15 @@
 
 Builds, from one checkpoint and one calibration split (the one `siwnet export --int8`
 uses), the int8 model as shipped and one variant per design choice it made:
-  shipped               min/max ranges, backbone only (heads float), U8S8, 1x1-Conv preprocessing
+  shipped               min/max ranges, backbone only (heads float), U8S8, row-broadcast
+                        preprocessing without a channel flip (the stem takes BGR)
   entropy               entropy (KL) activation ranges instead of min/max
   heads-quantised       the heads after the global pool quantised too
   s8s8                  int8 activations (S8S8 kernels) instead of uint8
   elementwise-pre       preprocessing as the fp32 export writes it (Slice flip, Mul, Add)
   whole-graph           onnxruntime's default: the whole contract graph (preprocessing and
                         interval layer included) quantised, min/max ranges
-  fp32-conv-pre         no quantisation: the fp32 network behind the int8 model's 1x1-Conv
+  fp32-row-pre          no quantisation: the fp32 network behind the int8 model's
                         preprocessing (what the fp32 export would gain from it)
 measures each one's drift from the fp32 export on the held-out frames (the export's
 limits: p99 friction 0.01, p99 bounds 0.02, MAE change 0.005), then times them all with
@@ -29,13 +30,14 @@ import tempfile
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
-VARIANTS = ("shipped", "entropy", "heads-quantised", "s8s8", "elementwise-pre", "whole-graph", "fp32-conv-pre")
+VARIANTS = ("shipped", "entropy", "heads-quantised", "s8s8", "elementwise-pre", "whole-graph", "fp32-row-pre")
 ALL_HEAD_OPS = ("Conv", "Relu", "Add", "MaxPool", "ReduceMean", "Reshape", "Gemm", "Sigmoid", "Concat",
                 "Squeeze", "Unsqueeze")
 
 
 def elementwise_preprocessing(checkpoint):
-    """The fp32 export's preprocessing graph: flip on the channel axis, transpose, cast, multiply, add."""
+    """The fp32 export's preprocessing and network graphs: flip on the channel axis, transpose,
+    cast, multiply and add by [1, 3, 1, 1] constants, then the network with its RGB stem."""
     import torch
 
     from siwnet.export import quantize
@@ -52,8 +54,20 @@ def elementwise_preprocessing(checkpoint):
         def forward(self, bev):
             return bev.flip(3).permute(0, 3, 1, 2).to(torch.float32) * self.scale + self.offset
 
+    class RgbNetwork(torch.nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.model = deployed.model
+
+        def forward(self, x):
+            friction, sigma, _ = self.model(x)
+            return friction, sigma
+
     pixels = torch.zeros(2, 324, 324, 3, dtype=torch.uint8)
-    return quantize.trace(Elementwise(), (pixels,), [quantize.INPUT_NAME], [quantize.NETWORK_INPUT])
+    pre = quantize.trace(Elementwise(), (pixels,), [quantize.INPUT_NAME], [quantize.NETWORK_INPUT])
+    network = quantize.trace(RgbNetwork(), (torch.zeros(2, 3, 324, 324),), [quantize.NETWORK_INPUT],
+                             quantize.NETWORK_OUTPUTS)
+    return pre, network
 
 
 def whole_graph(fp32_export, calibration_bevs):
@@ -100,16 +114,16 @@ def build_variants(args, out: Path) -> dict[str, str]:
     }
     drift = {}
     for name in args.variants:
-        if name == "fp32-conv-pre":
+        if name == "fp32-row-pre":
             model = quantize.contract_model(checkpoint, pre, network, post, 0.9, 1.0, "none")
         elif name == "whole-graph":
             model = whole_graph(fp32, split.calibration_bevs)
             set_metadata(model, {p.key: p.value for p in fp32.metadata_props} | {"siwnet.quantization": "int8-qdq"})
         else:
-            front = elementwise_preprocessing(checkpoint) if name == "elementwise-pre" else pre
+            front, body = elementwise_preprocessing(checkpoint) if name == "elementwise-pre" else (pre, network)
             recipe = recipes.get(name, quantize.Recipe())
             model = quantize.contract_model(checkpoint, front, quantize.quantize_network(
-                network, front, split.calibration_bevs, recipe), post, 0.9, 1.0, quantize.QUANTIZATION)
+                body, front, split.calibration_bevs, recipe), post, 0.9, 1.0, quantize.QUANTIZATION)
         save_model(model, out / f"{name}.onnx")
         report = measure_drift(fp32, model, split.holdout_bevs, split.holdout_friction)
         mae = "" if report.mae_change is None else f"{report.mae_change:+.4f}"

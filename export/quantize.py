@@ -17,6 +17,7 @@ model on held-out frames (siwnet.export.drift).
 from __future__ import annotations
 
 import contextlib
+import copy
 import os
 import tempfile
 from dataclasses import dataclass
@@ -66,36 +67,39 @@ class QuantizationError(ExportError):
 
 
 class Preprocess(nn.Module):
-    """uint8 BGR NHWC -> normalised RGB NCHW float, the same arithmetic as DeployedSIWNet.
+    """uint8 BGR NHWC -> normalised NCHW float, still in BGR order (the network's stem takes BGR).
 
-    Written as a 1x1 convolution whose weights hold the channel flip and the per-channel
-    scale (each output reads one input channel; the other products are exact zeros), so
-    its results equal DeployedSIWNet's bit for bit. The reason is onnxruntime's layout
-    pass: it runs the int8 convolutions in NHWC and pushes the input's NHWC -> NCHW
-    transpose down through elementwise operators, so the flip and the per-channel
-    multiply and add end up working over the 3-wide innermost axis, about 1.5 ms at batch 1
-    on 2 cores (ORT profiling; several times the convolution's cost). A Conv stops that.
+    Two things keep onnxruntime's layout pass from making this slow. It runs the int8
+    convolutions in NHWC and moves the input's NHWC -> NCHW transpose down through the
+    elementwise operators, so (1) a channel flip would become a reversed slice along the
+    3-wide innermost axis: there is none, the stem's weights are reordered instead
+    (Network); (2) per-channel constants of shape [1, 3, 1, 1] would broadcast over that same
+    axis, element by element: they are stored as [1, 3, 1, W], so the broadcast runs over
+    whole rows. The arithmetic is DeployedSIWNet's, (pixel * scale + offset) per channel.
     """
 
     def __init__(self, deployed: DeployedSIWNet):
         super().__init__()
-        scale, offset = deployed.pixel_scale.view(3), deployed.pixel_offset.view(3)
-        weight = torch.zeros(3, 3, 1, 1)
-        for rgb in range(3):
-            weight[rgb, 2 - rgb] = scale[rgb]  # output channel r, g, b reads input b, g, r
-        self.register_buffer("weight", weight)
-        self.register_buffer("bias", offset.clone())
+        rows = (1, 1, 1, INPUT_SIZE)
+        self.register_buffer("pixel_scale", deployed.pixel_scale.flip(1).repeat(rows).contiguous())
+        self.register_buffer("pixel_offset", deployed.pixel_offset.flip(1).repeat(rows).contiguous())
 
     def forward(self, bev: torch.Tensor) -> torch.Tensor:
-        return torch.nn.functional.conv2d(bev.permute(0, 3, 1, 2).to(torch.float32), self.weight, self.bias)
+        return bev.permute(0, 3, 1, 2).to(torch.float32) * self.pixel_scale + self.pixel_offset
 
 
 class Network(nn.Module):
-    """The bare SIWNet: normalised NCHW float -> f_hat, sigma_hat (what gets quantised)."""
+    """The bare SIWNet on BGR-ordered input: normalised NCHW float -> f_hat, sigma_hat.
+
+    The stem convolution's input channels are reversed, which is exact (a convolution sums
+    over its input channels in any order), so the preprocessing needs no channel flip.
+    """
 
     def __init__(self, model: SIWNet):
         super().__init__()
-        self.model = model.eval()
+        self.model = copy.deepcopy(model).eval()
+        with torch.no_grad():
+            self.model.conv1.weight.copy_(model.conv1.weight.flip(1))
 
     def forward(self, x: torch.Tensor):
         friction, sigma, _ = self.model(x)

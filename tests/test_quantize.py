@@ -147,7 +147,7 @@ def test_only_the_backbone_is_quantised(int8_export):
     nodes = onnx.load(str(path)).graph.node
     ops = [n.op_type for n in nodes]
     preprocess = [n for n in nodes if n.name.startswith("preprocess/")]
-    assert [n.op_type for n in preprocess] == ["Transpose", "Cast", "Conv"]
+    assert [n.op_type for n in preprocess] == ["Transpose", "Cast", "Mul", "Add"]  # no flip: the stem takes BGR
     first_quantize = nodes[ops.index("QuantizeLinear")]
     assert first_quantize.input[0] == preprocess[-1].output[0] == "x"  # float up to the network's input
     assert ops.count("QuantizeLinear") > 10
