@@ -91,7 +91,7 @@ class FrictionEstimator:
         self.settings = settings or SessionSettings(intra_op_threads=threads)
         self.provider = provider
         self.max_pixels = max_pixels
-        self.session = _open_model(self.model_path, self.settings, provider)
+        self.session = open_model(self.model_path, self.settings, provider)
         self.contract: ModelContract = read_contract(self.session, str(self.model_path))
         size = self.contract.input_size
         if tuple(calibration.bev_size) != (size, size):
@@ -120,7 +120,7 @@ class FrictionEstimator:
                 f"frame is {header.width}x{header.height} but the calibration is for "
                 f"{expected[0]}x{expected[1]}: use this camera's calibration file (frames are never resized)"
             )
-        return frames.decode_frame(data, self.reduction, self.max_pixels)
+        return frames.decode_frame(data, self.reduction, self.max_pixels, header)
 
     def warp(self, frame: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """The BEV of a full-size (or reduced-decoded) frame; FrameSizeError for any other size."""
@@ -151,7 +151,8 @@ class FrictionEstimator:
         return self.estimate_bevs(self.load_bev(path)[None])[0]
 
 
-def _open_model(path: Path, settings: SessionSettings, provider: str):
+def open_model(path: Path, settings: SessionSettings, provider: str):
+    """An onnxruntime session for a model file; one-line ModelContractError when it cannot load."""
     if not path.is_file():
         raise ModelContractError(f"{path}: model file not found")
     try:
@@ -164,4 +165,4 @@ def _open_model(path: Path, settings: SessionSettings, provider: str):
 
 
 __all__ = ["CalibrationMismatchError", "Estimate", "Estimates", "FrameSizeError", "FrictionEstimator",
-           "choose_reduction"]
+           "choose_reduction", "open_model"]

@@ -22,7 +22,8 @@ from siwnet.runtime.bev_source import BevSource
 from siwnet.runtime.frames import FrameError
 from siwnet.runtime.labels import Labels, LabelsError, read_labels
 from siwnet.runtime.model_contract import OUTPUT_NAMES, ModelContract, ModelContractError, read_contract
-from siwnet.runtime.session import ProviderError, SessionSettings, open_session
+from siwnet.runtime.estimator import open_model
+from siwnet.runtime.session import ProviderError, SessionSettings
 
 
 @dataclass
@@ -38,15 +39,7 @@ class OnnxModel:
     """A contract-checked session that takes batches of BEVs."""
 
     def __init__(self, path: str | Path, threads: int = 2, provider: str = "cpu"):
-        path = Path(path)
-        if not path.is_file():
-            raise ModelContractError(f"{path}: model file not found")
-        try:
-            self.session = open_session(path, SessionSettings(intra_op_threads=threads), provider)
-        except ProviderError:
-            raise
-        except Exception as error:  # onnxruntime's errors for unreadable graphs
-            raise ModelContractError(f"{path}: not a loadable ONNX model ({str(error).splitlines()[0][:200]})") from None
+        self.session = open_model(Path(path), SessionSettings(intra_op_threads=threads), provider)
         self.contract: ModelContract = read_contract(self.session, str(path))
 
     def run(self, bevs: np.ndarray) -> dict[str, np.ndarray]:

@@ -88,7 +88,8 @@ def probe_header(data: bytes) -> ImageHeader:
     return _raise_not_an_image(data)
 
 
-def decode_frame(data: bytes, reduction: int = 1, max_pixels: int = DEFAULT_MAX_PIXELS) -> np.ndarray:
+def decode_frame(data: bytes, reduction: int = 1, max_pixels: int = DEFAULT_MAX_PIXELS,
+                 header: ImageHeader | None = None) -> np.ndarray:
     """Decode a JPEG or PNG frame into an 8-bit BGR array of shape (H, W, 3).
 
     reduction 2, 4 or 8 decodes a colour JPEG at that fraction of its size (OpenCV's
@@ -99,7 +100,7 @@ def decode_frame(data: bytes, reduction: int = 1, max_pixels: int = DEFAULT_MAX_
     """
     if reduction not in REDUCED_COLOR_FLAGS:
         raise ValueError(f"reduction must be one of {sorted(REDUCED_COLOR_FLAGS)}, not {reduction}")
-    header = probe_header(data)
+    header = probe_header(data) if header is None else header  # callers that probed already pass it
     check_pixel_limit(header, max_pixels)
     if header.bit_depth > 8:
         raise FrameError(_high_bit_depth_advice(header))
