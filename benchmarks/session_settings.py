@@ -6,8 +6,8 @@ Pinned to 2 cores. Two tables, each configuration measured in turn within every
 round (so load changes on the machine hit all of them), medians over the rounds:
   1. the bare model, batch 1: ms per frame for intra-op threads, inter-op threads with
      parallel execution, thread spinning and the memory arena;
-  2. the folder pipeline (decode threads + model): frames per second for spinning,
-     decode workers, intra-op threads and batch size.
+  2. the folder pipeline (worker threads each running whole frames): frames per second
+     for workers, intra-op threads per model run, spinning and batch size.
 Each line also gives the CPU milliseconds per frame of the whole process: on a machine
 shared with other work, that shows the cost of a setting (spinning burns CPU) even when
 the wall-clock figures are disturbed.
@@ -44,15 +44,15 @@ SESSION_CASES = {
     "parallel execution, 2 inter-op threads": SessionSettings(sequential=False, inter_op_threads=2),
     "memory arena off": SessionSettings(memory_arena=False),
 }
-# (label, settings, decode workers, batch)
+# (label, settings, workers, batch): each worker runs whole frames (read, decode, warp, model).
 PIPELINE_CASES = [
-    ("defaults: 2 threads, 2 workers, batch 1, no spinning", SessionSettings(), 2, 1),
-    ("spinning on", SessionSettings(spinning=True), 2, 1),
-    ("1 decode worker", SessionSettings(), 1, 1),
-    ("3 decode workers", SessionSettings(), 3, 1),
-    ("1 intra-op thread", SessionSettings(intra_op_threads=1), 2, 1),
-    ("batch 2", SessionSettings(), 2, 2),
-    ("batch 4", SessionSettings(), 2, 4),
+    ("siwnet-infer defaults: 2 workers x 1 thread, batch 1", SessionSettings(intra_op_threads=1), 2, 1),
+    ("1 worker x 2 threads", SessionSettings(), 1, 1),
+    ("1 worker x 2 threads, spinning on", SessionSettings(spinning=True), 1, 1),
+    ("2 workers x 2 threads", SessionSettings(), 2, 1),
+    ("3 workers x 1 thread", SessionSettings(intra_op_threads=1), 3, 1),
+    ("2 workers x 1 thread, batch 2", SessionSettings(intra_op_threads=1), 2, 2),
+    ("2 workers x 1 thread, batch 4", SessionSettings(intra_op_threads=1), 2, 4),
 ]
 
 

@@ -50,8 +50,11 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     parser.add_argument("--render", type=Path, metavar="DIR", help="write an annotated picture per frame to DIR")
     parser.add_argument("--provider", default="cpu", help="execution provider: cpu (default), openvino, or any "
                         "provider name this onnxruntime offers")
-    parser.add_argument("--threads", type=int, default=2, help="onnxruntime intra-op threads (default 2)")
-    parser.add_argument("--workers", type=int, default=2, help="frame decoding threads (default 2)")
+    parser.add_argument("--workers", type=int, default=None,
+                        help="frames run in parallel, each wholly on one thread (default: one per usable core)")
+    parser.add_argument("--threads", type=int, default=None,
+                        help="onnxruntime intra-op threads per model run (default: usable cores / workers, "
+                        "at least 1)")
     parser.add_argument("--batch", type=int, default=1, help="frames per model run (default 1)")
     parser.add_argument("--decode", choices=("auto", "full"), default="auto",
                         help="auto: decode JPEGs at reduced size where the calibration allows it (default)")
@@ -120,8 +123,13 @@ def _run(args, prog: str) -> int:
     if missing:
         raise _Setup(f"no such file or folder: {missing[0]}")
     for name, value in (("--threads", args.threads), ("--workers", args.workers), ("--batch", args.batch)):
-        if value < 1:
+        if value is not None and value < 1:
             raise _Setup(f"{name} must be at least 1, not {value}")
+    # A frame per core, each on one thread, beats frames handed to a multi-threaded model
+    # (README, Inference: Performance).
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    args.workers = args.workers or cores
+    args.threads = args.threads or max(1, cores // args.workers)
     if args.resume and args.output is None:
         raise _Setup("--resume needs the output file of the earlier run: -o FILE")
     try:

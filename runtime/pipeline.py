@@ -1,13 +1,18 @@
-"""The folder pipeline: frames decoded and warped on a thread pool while the model runs.
+"""The folder pipeline: whole frames on a pool of worker threads, results in input order.
 
-Results come out in input order. At most `workers + 2 * batch_size` frames are in
-flight at any time, so memory stays flat however long the list of inputs is.
-OpenCV's decode and warp and onnxruntime's kernels release the GIL, so the decode
-threads and the model share the cores for real.
+Each worker reads, decodes and warps its frames and runs the model on them, all on its
+own thread. With one onnxruntime intra-op thread per model run, two workers keep two
+cores busy with useful work and nothing is handed from thread to thread: OpenCV's
+decode and warp and onnxruntime's Run release the GIL, and one session may run on
+several threads at once. (Decode threads feeding a 2-thread model on the main thread
+made the two pools compete for the cores: see README, Inference.)
+At most 2 * workers tasks of `batch_size` frames are in flight at any time, so memory
+stays flat however long the list of inputs is.
 """
 
 from __future__ import annotations
 
+import itertools
 import time
 from collections import deque
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -27,7 +32,7 @@ class FrameResult:
     path: Path
     estimate: Estimate | None = None
     error: str | None = None
-    prepare_seconds: float = 0.0  # read + decode + warp, on a worker thread
+    prepare_seconds: float = 0.0  # read + decode + warp
     infer_seconds: float = 0.0  # this frame's share of its batch's model run
     frame: np.ndarray | None = None  # kept only when asked for (rendering)
     bev: np.ndarray | None = None
@@ -37,83 +42,82 @@ class FrameResult:
         return self.estimate is not None
 
 
-@dataclass
-class _Prepared:
-    bev: np.ndarray | None
-    frame: np.ndarray | None
-    error: str | None
-    seconds: float
-
-
-def _prepare(estimator: FrictionEstimator, path: Path, keep_frame: bool) -> _Prepared:
-    start = time.perf_counter()
-    try:
-        frame = estimator.decode(frames.read_frame_bytes(path))
-        bev = estimator.warp(frame)
-    except ValueError as error:  # FrameError, FrameSizeError: the reason is for the user
-        return _Prepared(None, None, str(error), time.perf_counter() - start)
-    except Exception as error:  # an unexpected decoder failure must not stop the run
-        return _Prepared(None, None, f"could not read the frame ({type(error).__name__}: {error})",
-                         time.perf_counter() - start)
-    return _Prepared(bev, frame if keep_frame else None, None, time.perf_counter() - start)
-
-
 def run_pipeline(estimator: FrictionEstimator, inputs: Iterable[tuple[str, Path]], batch_size: int = 1,
                  workers: int = 2, keep_frames: bool = False) -> Iterator[FrameResult]:
-    """Yield one FrameResult per (name, path) input, in input order."""
+    """Yield one FrameResult per (name, path) input, in input order.
+
+    Inputs are taken `batch_size` at a time; a worker prepares those frames and runs
+    the model once on the ones that could be read.
+    """
     if batch_size < 1 or workers < 1:
         raise ValueError("batch_size and workers must be at least 1")
-    inputs = iter(inputs)
-    window: deque[tuple[str, Path, Future]] = deque()
-    limit = workers + 2 * batch_size
-    pending: list[tuple[str, Path, _Prepared]] = []
-    executor = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="siwnet-decode")
+    tasks = _take(iter(inputs), batch_size)
+    window: deque[Future] = deque()
+    executor = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="siwnet-frame")
     try:
         while True:
-            while len(window) < limit:
-                item = next(inputs, None)
-                if item is None:
+            # Two tasks per worker: one running, one ready, so a worker never waits for the main thread.
+            while len(window) < 2 * workers:
+                task = next(tasks, None)
+                if task is None:
                     break
-                name, path = item
-                window.append((name, path, executor.submit(_prepare, estimator, Path(path), keep_frames)))
+                window.append(executor.submit(_run_task, estimator, task, keep_frames))
             if not window:
                 break
-            name, path, future = window.popleft()
-            prepared = future.result()
-            if prepared.error is not None:
-                # Rows keep input order: frames waiting for a batch go out first.
-                yield from _run_batch(estimator, pending)
-                pending = []
-                yield FrameResult(name, Path(path), error=prepared.error, prepare_seconds=prepared.seconds)
-                continue
-            pending.append((name, Path(path), prepared))
-            if len(pending) == batch_size:
-                yield from _run_batch(estimator, pending)
-                pending = []
-        yield from _run_batch(estimator, pending)
+            yield from window.popleft().result()
     finally:
         executor.shutdown(wait=False, cancel_futures=True)
 
 
-def _run_batch(estimator: FrictionEstimator, batch: list) -> Iterator[FrameResult]:
-    if not batch:
-        return
+def _take(inputs: Iterator, size: int) -> Iterator[list]:
+    while chunk := list(itertools.islice(inputs, size)):
+        yield chunk
+
+
+def _run_task(estimator: FrictionEstimator, task: list[tuple[str, Path]], keep_frames: bool) -> list[FrameResult]:
+    results = [FrameResult(name, Path(path)) for name, path in task]
+    ready, bevs = [], []
+    for result in results:
+        start = time.perf_counter()
+        bev = _prepare(estimator, result, keep_frames)
+        result.prepare_seconds = time.perf_counter() - start
+        if bev is not None:
+            ready.append(result)
+            bevs.append(bev)
+    if ready:
+        _estimate(estimator, ready, np.stack(bevs))
+    return results
+
+
+def _prepare(estimator: FrictionEstimator, result: FrameResult, keep_frame: bool) -> np.ndarray | None:
+    """The frame's BEV, or None with result.error saying why it could not be made."""
+    try:
+        frame = estimator.decode(frames.read_frame_bytes(result.path))
+        bev = estimator.warp(frame)
+    except ValueError as error:  # FrameError, FrameSizeError: the reason is for the user
+        result.error = str(error)
+        return None
+    except Exception as error:  # an unexpected decoder failure must not stop the run
+        result.error = f"could not read the frame ({type(error).__name__}: {error})"
+        return None
+    if keep_frame:
+        result.frame, result.bev = frame, bev
+    return bev
+
+
+def _estimate(estimator: FrictionEstimator, batch: list[FrameResult], bevs: np.ndarray) -> None:
     start = time.perf_counter()
     try:
-        estimates = estimator.estimate_bevs(np.stack([prepared.bev for _, _, prepared in batch]))
-        failure = None
+        estimates = estimator.estimate_bevs(bevs)
     except Exception as error:  # e.g. out of memory: these frames fail, the run goes on
-        estimates, failure = None, f"inference failed ({type(error).__name__}: {error})"
+        for result in batch:
+            result.error = f"inference failed ({type(error).__name__}: {error})"
+        return
     share = (time.perf_counter() - start) / len(batch)
-    for index, (name, path, prepared) in enumerate(batch):
-        result = FrameResult(name, path, prepare_seconds=prepared.seconds, infer_seconds=share,
-                             frame=prepared.frame, bev=prepared.bev if prepared.frame is not None else None)
-        if failure is not None:
-            result.error = failure
+    for index, result in enumerate(batch):
+        result.infer_seconds = share
+        estimate = estimates[index]
+        if estimate.valid:
+            result.estimate = estimate
         else:
-            estimate = estimates[index]
-            if estimate.valid:
-                result.estimate = estimate
-            else:
-                result.error = "the model returned a non-finite value (NaN or inf); this result cannot be used"
-        yield result
+            result.error = "the model returned a non-finite value (NaN or inf); this result cannot be used"

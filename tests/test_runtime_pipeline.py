@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import cv2
 import numpy as np
 import pytest
@@ -118,21 +120,52 @@ def test_reduced_decode_stays_within_a_resampling_difference(wide_frames, onnx_m
 
 
 def test_in_flight_frames_are_bounded(small_frames, onnx_model_path, small_camera_path, monkeypatch):
-    """Only a window of frames is decoded ahead of the model, however many inputs there are."""
+    """Only a window of frames is read ahead of the consumer, however many inputs there are."""
     import siwnet.runtime.pipeline as pipeline
 
-    estimator = FrictionEstimator(onnx_model_path, small_camera_path)
+    estimator = FrictionEstimator(onnx_model_path, small_camera_path, threads=1)
     started = []
     original = pipeline._prepare
 
-    def counting(estimator, path, keep_frame):
-        started.append(path)
-        return original(estimator, path, keep_frame)
+    def counting(estimator, result, keep_frame):
+        started.append(result.path)
+        return original(estimator, result, keep_frame)
 
     monkeypatch.setattr(pipeline, "_prepare", counting)
     inputs = [(f"{i}", small_frames[0]) for i in range(1000)]
-    stream = run_pipeline(estimator, iter(inputs), batch_size=2, workers=2)
-    for _ in range(5):
+    batch, workers, consumed = 2, 2, 5
+    stream = run_pipeline(estimator, iter(inputs), batch_size=batch, workers=workers)
+    for _ in range(consumed):
         next(stream)
-    assert len(started) <= 5 + 2 + 2 * 2 + 2
+    time.sleep(0.5)  # let the workers run as far ahead as they can
+    # The tasks handed out so far, plus a window of two tasks per worker.
+    assert len(started) <= (-(-consumed // batch) + 2 * workers) * batch
     stream.close()
+
+
+def test_frames_run_in_parallel_on_the_workers(small_frames, onnx_model_path, small_camera_path, monkeypatch):
+    """Whole frames run on the worker threads, several at once: no frame waits for another's model run."""
+    import threading
+
+    import siwnet.runtime.pipeline as pipeline
+
+    estimator = FrictionEstimator(onnx_model_path, small_camera_path, threads=1)
+    running, most, lock = 0, 0, threading.Lock()
+    threads = set()
+    original = pipeline._estimate
+
+    def slow(estimator, batch, bevs):
+        nonlocal running, most
+        with lock:
+            running += 1
+            most = max(most, running)
+            threads.add(threading.current_thread().name)
+        time.sleep(0.05)
+        original(estimator, batch, bevs)
+        with lock:
+            running -= 1
+
+    monkeypatch.setattr(pipeline, "_estimate", slow)
+    results = list(run_pipeline(estimator, [(p.name, p) for p in small_frames], workers=3))
+    assert sum(r.ok for r in results) == 8
+    assert most == 3 and all(name.startswith("siwnet-frame") for name in threads)
