@@ -7,6 +7,10 @@ Measures in one run, pinned to 2 cores, on the same folder of JPEG frames:
   (b) a plain sequential loop with the same model: read, decode, warp, infer, frame after frame;
   (c) single-thread milliseconds per frame of decoding (d), warping (w) and inference (i).
 The two-core bound is 2 / (d + w + i): both cores busy with useful work all the time.
+For reference it also measures (e): two independent single-thread sequential loops, one
+per core, each in its own process, at the same time. Nothing is shared between them but
+the machine, so (e) shows how far two busy cores fall short of twice one busy core here
+(shared caches and memory, clock speed), a loss no pipeline can win back.
 On a machine shared with other work, wall-clock figures move with the load; the CPU time
 per frame of siwnet-infer against that of the bare stages does not, and shows how much
 work the pipeline adds.
@@ -18,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import os
 import re
 import resource
@@ -91,6 +96,31 @@ def sequential_loop_fps(model: Path, calibration, paths: list[Path]) -> float:
     return len(paths) / (time.perf_counter() - start)
 
 
+def _solo_loop(model: Path, calibration, paths: list[Path], core: int, start, queue) -> None:
+    os.sched_setaffinity(0, [core])
+    estimator = FrictionEstimator(model, calibration, settings=SessionSettings(intra_op_threads=1))
+    estimator.estimate_file(paths[0])  # warm-up
+    start.wait()
+    began = time.perf_counter()
+    for path in paths:
+        estimator.estimate_file(path)
+    queue.put(time.perf_counter() - began)
+
+
+def two_solo_loops_fps(model: Path, calibration, paths: list[Path], cores: list[int]) -> float:
+    """(e): frames per second of two single-thread sequential loops in two processes, one per core."""
+    context = multiprocessing.get_context("spawn")  # no onnxruntime threads inherited
+    start, queue = context.Barrier(len(cores)), context.Queue()
+    workers = [context.Process(target=_solo_loop, args=(model, calibration, paths, core, start, queue))
+               for core in cores]
+    for worker in workers:
+        worker.start()
+    elapsed = [queue.get() for _ in workers]
+    for worker in workers:
+        worker.join()
+    return len(cores) * len(paths) / max(elapsed)
+
+
 def siwnet_infer_fps(model: Path, calib: Path, inputs: list[Path], extra: list[str]) -> tuple[float, float]:
     """(a): the command itself on the frames: frames/s from its summary line, and the CPU
     seconds it used in all (all threads, model load included)."""
@@ -134,7 +164,7 @@ def main() -> int:
         folder = args.frames or Path(scratch)
         paths = sorted(p for p in folder.iterdir() if p.suffix.lower() in (".jpg", ".jpeg")) if args.frames else \
             make_frames(folder, calibration, args.count)
-        runs = {"a": [], "b": [], "d": [], "w": [], "i": [], "a_cpu_ms": [], "d_cpu": [], "w_cpu": [], "i_cpu": []}
+        runs = {"a": [], "b": [], "e": [], "d": [], "w": [], "i": [], "a_cpu_ms": [], "d_cpu": [], "w_cpu": [], "i_cpu": []}
         extra = args.infer_args.split()
         for _ in range(args.repeats):
             fps, cpu_all = siwnet_infer_fps(args.model, calib, [folder], extra)
@@ -142,6 +172,7 @@ def main() -> int:
             runs["a"].append(fps)
             runs["a_cpu_ms"].append((cpu_all - cpu_one) * 1000 / (len(paths) - 1))
             runs["b"].append(sequential_loop_fps(args.model, calibration, paths))
+            runs["e"].append(two_solo_loops_fps(args.model, calibration, paths, allowed[:2]))
             for name, value in single_thread_stages(args.model, calibration, paths).items():
                 runs[name].append(value)
             for name, value in single_thread_stages(args.model, calibration, paths, time.thread_time).items():
@@ -159,6 +190,8 @@ def main() -> int:
         "a_siwnet_infer_fps": figures["a"], "b_sequential_fps": figures["b"],
         "d_ms": figures["d"], "w_ms": figures["w"], "i_ms": figures["i"], "two_core_bound_fps": bound,
         "a_over_bound": figures["a"] / bound, "a_over_b": figures["a"] / figures["b"],
+        "e_two_solo_loops_fps": figures["e"], "e_over_bound": figures["e"] / bound,
+        "a_over_e": figures["a"] / figures["e"],
         "a_cpu_ms_per_frame": figures["a_cpu_ms"], "stages_cpu_ms": cpu_stages,
         "d_cpu_ms": figures["d_cpu"], "w_cpu_ms": figures["w_cpu"], "i_cpu_ms": figures["i_cpu"],
         "cpu_efficiency": cpu_stages / figures["a_cpu_ms"], "load_average": os.getloadavg(),
@@ -168,6 +201,8 @@ def main() -> int:
           f"  -> two-core bound {bound:.1f} frames/s")
     print(f"(a) siwnet-infer       {figures['a']:6.1f} frames/s  ({report['a_over_bound']:.0%} of the bound)")
     print(f"(b) sequential loop    {figures['b']:6.1f} frames/s  (a/b = {report['a_over_b']:.2f})")
+    print(f"(e) two solo loops     {figures['e']:6.1f} frames/s  ({report['e_over_bound']:.0%} of the bound: "
+          f"the machine's own two-core ceiling; a/e = {report['a_over_e']:.2f})")
     print(f"CPU time per frame: siwnet-infer {figures['a_cpu_ms']:.2f} ms, bare stages d+w+i {cpu_stages:.2f} ms "
           f"(d {figures['d_cpu']:.2f}, w {figures['w_cpu']:.2f}, i {figures['i_cpu']:.2f}) "
           f"(efficiency {report['cpu_efficiency']:.0%}); load average {os.getloadavg()[0]:.1f}")

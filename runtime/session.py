@@ -1,11 +1,12 @@
 """onnxruntime session settings and execution providers for small boards.
 
 The defaults were chosen from measurements on a 2-core machine (see README,
-"Inference"): two intra-op threads, one inter-op thread, sequential execution (the
-graph is a chain, so parallel execution only adds scheduling), the memory arena on
-(it reuses the activation buffers from frame to frame), and thread spinning off:
-spinning gains little for a 12 ms network and, while the model waits for the next
-frame, it burns the cores the frame decoder needs.
+"Inference"): two intra-op threads, which cut the latency of one frame by a third; one
+inter-op thread and sequential execution (the graph is a chain, so parallel execution
+only adds scheduling); the memory arena on (it reuses the activation buffers from frame
+to frame); and thread spinning off: between frames, spinning threads burn the cores
+that the rest of the board's software needs. For folders, siwnet-infer runs a frame per
+core on one intra-op thread each instead (runtime/pipeline.py).
 """
 
 from __future__ import annotations

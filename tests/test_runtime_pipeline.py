@@ -1,4 +1,4 @@
-"""The folder pipeline (decode threads, batching, reduced decode) gives single-frame results."""
+"""The folder pipeline (worker threads, batching, reduced decode) gives single-frame results."""
 
 from __future__ import annotations
 
