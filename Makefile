@@ -80,5 +80,12 @@ demo-model: install-dev
 		--train-minutes $$(( $$(cat $(DEMO)/train_seconds) / 60 )) -o models/MODEL_CARD.md
 	@cat models/MODEL_CARD.md
 
+# Engines side by side on 2 cores (benchmarks/RESULTS.md): PyTorch, onnxruntime fp32/int8, OpenVINO.
+# Needs the demo model's checkpoint, from `make demo-model`.
+bench: install-dev
+	$(BIN)/pip install --quiet -e '.[bench]'
+	$(BIN)/python benchmarks/compare_engines.py --model models/siwnet-demo.onnx --int8 models/siwnet-demo-int8.onnx \
+		--checkpoint $(DEMO)/run/siwnet.pt --frames examples/frames --calib examples/camera.yaml
+
 clean:
 	rm -rf $(VENV) out build *.egg-info
