@@ -10,11 +10,12 @@ uses), the int8 model as shipped and one variant per design choice it made:
   entropy               entropy (KL) activation ranges instead of min/max
   heads-quantised       the heads after the global pool quantised too
   s8s8                  int8 activations (S8S8 kernels) instead of uint8
-  elementwise-pre       preprocessing as the fp32 export writes it (Slice flip, Mul, Add)
+  elementwise-pre       plain preprocessing: a channel flip (reversed Slice) into the RGB
+                        stem, then a multiply and an add by [1, 3, 1, 1] constants
   whole-graph           onnxruntime's default: the whole contract graph (preprocessing and
                         interval layer included) quantised, min/max ranges
-  fp32-row-pre          no quantisation: the fp32 network behind the int8 model's
-                        preprocessing (what the fp32 export would gain from it)
+  fp32-elementwise-pre  no quantisation: the fp32 network behind the plain preprocessing
+                        (what the fp32 export gains from its own, which is the shipped one's)
 measures each one's drift from the fp32 export on the held-out frames (the export's
 limits: p99 friction 0.01, p99 bounds 0.02, MAE change 0.005), then times them all with
 benchmarks/compare_engines.py (onnxruntime CPU, 2 cores, batch 1, alternating) next to
@@ -30,17 +31,18 @@ import tempfile
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
-VARIANTS = ("shipped", "entropy", "heads-quantised", "s8s8", "elementwise-pre", "whole-graph", "fp32-row-pre")
+VARIANTS = ("shipped", "entropy", "heads-quantised", "s8s8", "elementwise-pre", "whole-graph",
+            "fp32-elementwise-pre")
 ALL_HEAD_OPS = ("Conv", "Relu", "Add", "MaxPool", "ReduceMean", "Reshape", "Gemm", "Sigmoid", "Concat",
                 "Squeeze", "Unsqueeze")
 
 
 def elementwise_preprocessing(checkpoint):
-    """The fp32 export's preprocessing and network graphs: flip on the channel axis, transpose,
-    cast, multiply and add by [1, 3, 1, 1] constants, then the network with its RGB stem."""
+    """Plain preprocessing and network graphs: flip on the channel axis, transpose, cast,
+    multiply and add by [1, 3, 1, 1] constants, then the network with its RGB stem."""
     import torch
 
-    from siwnet.export import quantize
+    from siwnet.export import onnx_export
     from siwnet.export.onnx_export import DeployedSIWNet
 
     deployed = DeployedSIWNet(checkpoint.model(), checkpoint.mean, checkpoint.std)
@@ -64,9 +66,9 @@ def elementwise_preprocessing(checkpoint):
             return friction, sigma
 
     pixels = torch.zeros(2, 324, 324, 3, dtype=torch.uint8)
-    pre = quantize.trace(Elementwise(), (pixels,), [quantize.INPUT_NAME], [quantize.NETWORK_INPUT])
-    network = quantize.trace(RgbNetwork(), (torch.zeros(2, 3, 324, 324),), [quantize.NETWORK_INPUT],
-                             quantize.NETWORK_OUTPUTS)
+    pre = onnx_export.trace(Elementwise(), (pixels,), [onnx_export.INPUT_NAME], [onnx_export.NETWORK_INPUT])
+    network = onnx_export.trace(RgbNetwork(), (torch.zeros(2, 3, 324, 324),), [onnx_export.NETWORK_INPUT],
+                                onnx_export.NETWORK_OUTPUTS)
     return pre, network
 
 
@@ -95,7 +97,7 @@ def whole_graph(fp32_export, calibration_bevs):
 def build_variants(args, out: Path) -> dict[str, str]:
     """name -> drift description; writes out/<name>.onnx and out/fp32.onnx."""
     from siwnet.calibration.calibration_file import load_calibration
-    from siwnet.export import quantize
+    from siwnet.export import onnx_export, quantize
     from siwnet.export.calibration_set import load_split
     from siwnet.export.checkpoint import load_checkpoint
     from siwnet.export.drift import measure_drift
@@ -105,7 +107,7 @@ def build_variants(args, out: Path) -> dict[str, str]:
     split = load_split(args.calibration_data, load_calibration(args.calib) if args.calib else None)
     fp32, _ = build_model(checkpoint)
     save_model(fp32, out / "fp32.onnx")
-    pre, network, post = quantize.float_parts(checkpoint, 0.9, 1.0)
+    pre, network, post = onnx_export.float_parts(checkpoint, 0.9, 1.0)
     recipes = {
         "shipped": quantize.Recipe(),
         "entropy": quantize.Recipe(calibration="entropy"),
@@ -114,15 +116,16 @@ def build_variants(args, out: Path) -> dict[str, str]:
     }
     drift = {}
     for name in args.variants:
-        if name == "fp32-row-pre":
-            model = quantize.contract_model(checkpoint, pre, network, post, 0.9, 1.0, "none")
+        if name == "fp32-elementwise-pre":
+            model = onnx_export.contract_model(checkpoint, *elementwise_preprocessing(checkpoint), post, 0.9, 1.0,
+                                               "none")
         elif name == "whole-graph":
             model = whole_graph(fp32, split.calibration_bevs)
             set_metadata(model, {p.key: p.value for p in fp32.metadata_props} | {"siwnet.quantization": "int8-qdq"})
         else:
             front, body = elementwise_preprocessing(checkpoint) if name == "elementwise-pre" else (pre, network)
             recipe = recipes.get(name, quantize.Recipe())
-            model = quantize.contract_model(checkpoint, front, quantize.quantize_network(
+            model = onnx_export.contract_model(checkpoint, front, quantize.quantize_network(
                 body, front, split.calibration_bevs, recipe), post, 0.9, 1.0, quantize.QUANTIZATION)
         save_model(model, out / f"{name}.onnx")
         report = measure_drift(fp32, model, split.holdout_bevs, split.holdout_friction)

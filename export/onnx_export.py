@@ -8,6 +8,7 @@ unless onnxruntime reproduces the PyTorch outputs on a batch of test images.
 from __future__ import annotations
 
 import contextlib
+import copy
 import logging
 import os
 import tempfile
@@ -22,6 +23,7 @@ from torch import nn
 
 from siwnet.export import truncnorm
 from siwnet.export.checkpoint import Checkpoint
+from siwnet.export.graph_chain import chain
 from siwnet.export.model import SIWNet
 
 FORMAT_VERSION = "1"
@@ -29,6 +31,10 @@ OPSET = 18
 INPUT_SIZE = 324
 INPUT_NAME = "bev"
 OUTPUT_NAMES = ("friction", "sigma", "lower", "upper")
+# The float graph is traced in three parts, chained into one (graph_chain): the int8
+# export quantises the middle one only.
+NETWORK_INPUT = "x"
+NETWORK_OUTPUTS = ("network_friction", "network_sigma")
 GRIP_RANGE = (0.09, 0.82)
 # Parity bounds between onnxruntime and PyTorch (float32 both).
 POINT_TOLERANCE = 1e-5  # friction, sigma
@@ -40,7 +46,12 @@ class ExportError(RuntimeError):
 
 
 class DeployedSIWNet(nn.Module):
-    """SIWNet wrapped with the contract's preprocessing and interval layer."""
+    """SIWNet wrapped with the contract's preprocessing and interval layer, written plainly.
+
+    This is the reference the exported graph is checked against; the graph itself is
+    traced from Preprocess -> Network -> Interval, which compute the same thing in an
+    order that onnxruntime runs faster.
+    """
 
     def __init__(self, model: SIWNet, mean, std, interval_level: float = 0.9, sigma_scale: float = 1.0):
         super().__init__()
@@ -106,26 +117,93 @@ def _quiet_exporter():
             logger.setLevel(level)
 
 
-def trace_to_onnx(module: nn.Module) -> onnx.ModelProto:
-    example = torch.from_numpy(parity_images(2)[:2])
+class Preprocess(nn.Module):
+    """uint8 BGR NHWC -> normalised NCHW float, still in BGR order (the network's stem takes BGR).
+
+    Two things keep this cheap in onnxruntime. (1) A channel flip is a reversed slice along
+    the input's 3-wide innermost axis, element by element (1 ms a frame in fp32): there is
+    none, the stem's weights are reordered instead (Network). (2) For the int8 model,
+    onnxruntime runs the convolutions in NHWC and moves the input's NHWC -> NCHW transpose
+    down through the elementwise operators, so per-channel constants of shape [1, 3, 1, 1]
+    would broadcast over that same axis: they are stored as [1, 3, 1, W], so the broadcast
+    runs over whole rows. The arithmetic is DeployedSIWNet's, (pixel * scale + offset) per channel.
+    """
+
+    def __init__(self, deployed: DeployedSIWNet):
+        super().__init__()
+        rows = (1, 1, 1, INPUT_SIZE)
+        self.register_buffer("pixel_scale", deployed.pixel_scale.flip(1).repeat(rows).contiguous())
+        self.register_buffer("pixel_offset", deployed.pixel_offset.flip(1).repeat(rows).contiguous())
+
+    def forward(self, bev: torch.Tensor) -> torch.Tensor:
+        return bev.permute(0, 3, 1, 2).to(torch.float32) * self.pixel_scale + self.pixel_offset
+
+
+class Network(nn.Module):
+    """The bare SIWNet on BGR-ordered input: normalised NCHW float -> f_hat, sigma_hat.
+
+    The stem convolution's input channels are reversed, which is exact (a convolution sums
+    over its input channels in any order), so the preprocessing needs no channel flip.
+    """
+
+    def __init__(self, model: SIWNet):
+        super().__init__()
+        self.model = copy.deepcopy(model).eval()
+        with torch.no_grad():
+            self.model.conv1.weight.copy_(model.conv1.weight.flip(1))
+
+    def forward(self, x: torch.Tensor):
+        friction, sigma, _ = self.model(x)
+        return friction, sigma
+
+
+class Interval(nn.Module):
+    """f_hat, sigma_hat -> the contract's four outputs: sigma scale and the closed-form HDI."""
+
+    def __init__(self, deployed: DeployedSIWNet):
+        super().__init__()
+        self.interval_level = deployed.interval_level
+        self.sigma_scale = deployed.sigma_scale
+
+    def forward(self, friction: torch.Tensor, sigma: torch.Tensor):
+        sigma = sigma * self.sigma_scale
+        lower, upper = truncnorm.hdi(friction, sigma, self.interval_level)
+        return friction, sigma, lower, upper  # the exporter names pass-through outputs with Identity nodes
+
+
+def trace(module: nn.Module, examples: tuple[torch.Tensor, ...], input_names, output_names) -> onnx.ModelProto:
+    """ONNX graph of a module whose inputs all share the batch dimension N (dynamic)."""
     batch = torch.export.Dim("N", min=1)
     with _quiet_exporter():
         program = torch.onnx.export(
-            module,
-            (example,),
-            input_names=[INPUT_NAME],
-            output_names=list(OUTPUT_NAMES),
-            dynamic_shapes=({0: batch},),
-            opset_version=OPSET,
-            dynamo=True,
-            external_data=False,
-            optimize=True,
+            module.eval(), examples, input_names=list(input_names), output_names=list(output_names),
+            dynamic_shapes=tuple({0: batch} for _ in examples), opset_version=OPSET, dynamo=True,
+            external_data=False, optimize=True,
         )
     proto = program.model_proto
-    # The exporter names the batch dimension itself; the contract calls it N everywhere.
     for value in list(proto.graph.input) + list(proto.graph.output):
-        dim = value.type.tensor_type.shape.dim[0]
-        dim.dim_param = "N"
+        value.type.tensor_type.shape.dim[0].dim_param = "N"
+    return proto
+
+
+def float_parts(checkpoint: Checkpoint, interval_level: float, sigma_scale: float):
+    """The three float graphs: preprocessing, network, interval layer."""
+    deployed = DeployedSIWNet(checkpoint.model(), checkpoint.mean, checkpoint.std, interval_level, sigma_scale).eval()
+    preprocess = Preprocess(deployed)
+    pixels = torch.zeros(2, INPUT_SIZE, INPUT_SIZE, 3, dtype=torch.uint8)
+    pre = trace(preprocess, (pixels,), [INPUT_NAME], [NETWORK_INPUT])
+    network = trace(Network(deployed.model), (torch.zeros(2, 3, INPUT_SIZE, INPUT_SIZE),), [NETWORK_INPUT],
+                    NETWORK_OUTPUTS)
+    post = trace(Interval(deployed), (torch.full((2,), 0.5), torch.full((2,), 0.1)), NETWORK_OUTPUTS, OUTPUT_NAMES)
+    return pre, network, post
+
+
+def contract_model(checkpoint: Checkpoint, pre, network, post, interval_level: float, sigma_scale: float,
+                   quantization: str) -> onnx.ModelProto:
+    """preprocessing -> network -> interval layer as one contract graph, with its metadata."""
+    proto = chain([("preprocess/", pre), ("network/", network), ("interval/", post)])
+    onnx.checker.check_model(proto, full_check=True)
+    set_metadata(proto, metadata(checkpoint, interval_level, sigma_scale, quantization=quantization))
     return proto
 
 
@@ -180,17 +258,15 @@ def check_parity(proto: onnx.ModelProto, module: DeployedSIWNet, bevs: np.ndarra
 
 
 def build_model(checkpoint: Checkpoint, interval_level: float = 0.9, sigma_scale: float = 1.0):
-    """The ONNX model and the PyTorch module it was traced from."""
+    """The ONNX model and the PyTorch reference module it must reproduce."""
     if not 0.0 < interval_level < 1.0:
         raise ExportError(f"interval level must be in (0, 1), got {interval_level}")
     if not sigma_scale > 0.0:
         raise ExportError(f"sigma scale must be positive, got {sigma_scale}")
     torch.manual_seed(0)
     module = DeployedSIWNet(checkpoint.model(), checkpoint.mean, checkpoint.std, interval_level, sigma_scale).eval()
-    proto = trace_to_onnx(module)
-    onnx.checker.check_model(proto, full_check=True)
-    set_metadata(proto, metadata(checkpoint, interval_level, sigma_scale))
-    return proto, module
+    pre, network, post = float_parts(checkpoint, interval_level, sigma_scale)
+    return contract_model(checkpoint, pre, network, post, interval_level, sigma_scale, "none"), module
 
 
 def save_model(proto: onnx.ModelProto, path: str | os.PathLike) -> None:

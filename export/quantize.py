@@ -17,7 +17,6 @@ model on held-out frames (siwnet.export.drift).
 from __future__ import annotations
 
 import contextlib
-import copy
 import os
 import tempfile
 from dataclasses import dataclass
@@ -25,22 +24,14 @@ from pathlib import Path
 
 import numpy as np
 import onnx
-import torch
-from torch import nn
 
-from siwnet.export import truncnorm
 from siwnet.export.checkpoint import Checkpoint
 from siwnet.export.drift import DriftReport, measure_drift
-from siwnet.export.graph_chain import chain
-from siwnet.export.model import SIWNet
 from siwnet.export.onnx_export import (
-    INPUT_NAME, INPUT_SIZE, OPSET, OUTPUT_NAMES, DeployedSIWNet, ExportError, _quiet_exporter, metadata,
-    save_model, set_metadata,
+    INPUT_NAME, NETWORK_INPUT, ExportError, contract_model, float_parts, save_model,
 )
 
 QUANTIZATION = "int8-qdq"
-NETWORK_INPUT = "x"
-NETWORK_OUTPUTS = ("network_friction", "network_sigma")
 # The backbone's operators: the heads after the global pool (a few hundred thousand
 # multiply-accumulates of 2 G) stay float, so friction and sigma are not rounded to
 # 8 bits on their way out.
@@ -64,87 +55,6 @@ class Recipe:
 
 class QuantizationError(ExportError):
     """The int8 model was refused (drift beyond the limits, or unusable calibration data)."""
-
-
-class Preprocess(nn.Module):
-    """uint8 BGR NHWC -> normalised NCHW float, still in BGR order (the network's stem takes BGR).
-
-    Two things keep onnxruntime's layout pass from making this slow. It runs the int8
-    convolutions in NHWC and moves the input's NHWC -> NCHW transpose down through the
-    elementwise operators, so (1) a channel flip would become a reversed slice along the
-    3-wide innermost axis: there is none, the stem's weights are reordered instead
-    (Network); (2) per-channel constants of shape [1, 3, 1, 1] would broadcast over that same
-    axis, element by element: they are stored as [1, 3, 1, W], so the broadcast runs over
-    whole rows. The arithmetic is DeployedSIWNet's, (pixel * scale + offset) per channel.
-    """
-
-    def __init__(self, deployed: DeployedSIWNet):
-        super().__init__()
-        rows = (1, 1, 1, INPUT_SIZE)
-        self.register_buffer("pixel_scale", deployed.pixel_scale.flip(1).repeat(rows).contiguous())
-        self.register_buffer("pixel_offset", deployed.pixel_offset.flip(1).repeat(rows).contiguous())
-
-    def forward(self, bev: torch.Tensor) -> torch.Tensor:
-        return bev.permute(0, 3, 1, 2).to(torch.float32) * self.pixel_scale + self.pixel_offset
-
-
-class Network(nn.Module):
-    """The bare SIWNet on BGR-ordered input: normalised NCHW float -> f_hat, sigma_hat.
-
-    The stem convolution's input channels are reversed, which is exact (a convolution sums
-    over its input channels in any order), so the preprocessing needs no channel flip.
-    """
-
-    def __init__(self, model: SIWNet):
-        super().__init__()
-        self.model = copy.deepcopy(model).eval()
-        with torch.no_grad():
-            self.model.conv1.weight.copy_(model.conv1.weight.flip(1))
-
-    def forward(self, x: torch.Tensor):
-        friction, sigma, _ = self.model(x)
-        return friction, sigma
-
-
-class Interval(nn.Module):
-    """f_hat, sigma_hat -> the contract's four outputs: sigma scale and the closed-form HDI."""
-
-    def __init__(self, deployed: DeployedSIWNet):
-        super().__init__()
-        self.interval_level = deployed.interval_level
-        self.sigma_scale = deployed.sigma_scale
-
-    def forward(self, friction: torch.Tensor, sigma: torch.Tensor):
-        sigma = sigma * self.sigma_scale
-        lower, upper = truncnorm.hdi(friction, sigma, self.interval_level)
-        return friction, sigma, lower, upper  # the exporter names pass-through outputs with Identity nodes
-
-
-def trace(module: nn.Module, examples: tuple[torch.Tensor, ...], input_names, output_names) -> onnx.ModelProto:
-    """ONNX graph of a module whose inputs all share the batch dimension N (dynamic)."""
-    batch = torch.export.Dim("N", min=1)
-    with _quiet_exporter():
-        program = torch.onnx.export(
-            module.eval(), examples, input_names=list(input_names), output_names=list(output_names),
-            dynamic_shapes=tuple({0: batch} for _ in examples), opset_version=OPSET, dynamo=True,
-            external_data=False, optimize=True,
-        )
-    proto = program.model_proto
-    for value in list(proto.graph.input) + list(proto.graph.output):
-        value.type.tensor_type.shape.dim[0].dim_param = "N"
-    return proto
-
-
-def float_parts(checkpoint: Checkpoint, interval_level: float, sigma_scale: float):
-    """The three float graphs: preprocessing, network, interval layer."""
-    deployed = DeployedSIWNet(checkpoint.model(), checkpoint.mean, checkpoint.std, interval_level, sigma_scale).eval()
-    preprocess = Preprocess(deployed)
-    pixels = torch.zeros(2, INPUT_SIZE, INPUT_SIZE, 3, dtype=torch.uint8)
-    pre = trace(preprocess, (pixels,), [INPUT_NAME], [NETWORK_INPUT])
-    network = trace(Network(deployed.model), (torch.zeros(2, 3, INPUT_SIZE, INPUT_SIZE),), [NETWORK_INPUT],
-                    NETWORK_OUTPUTS)
-    post = trace(Interval(deployed), (torch.full((2,), 0.5), torch.full((2,), 0.1)), NETWORK_OUTPUTS, OUTPUT_NAMES)
-    return pre, network, post
 
 
 def network_inputs(pre: onnx.ModelProto, bevs: np.ndarray, batch: int = CALIBRATION_BATCH):
@@ -196,15 +106,6 @@ def quantize_network(network: onnx.ModelProto, pre: onnx.ModelProto, calibration
                 calibration_providers=["CPUExecutionProvider"],
             )
         return onnx.load(str(folder / "int8.onnx"))
-
-
-def contract_model(checkpoint: Checkpoint, pre, network, post, interval_level: float, sigma_scale: float,
-                   quantization: str) -> onnx.ModelProto:
-    """preprocessing -> network -> interval layer as one contract graph, with its metadata."""
-    proto = chain([("preprocess/", pre), ("network/", network), ("interval/", post)])
-    onnx.checker.check_model(proto, full_check=True)
-    set_metadata(proto, metadata(checkpoint, interval_level, sigma_scale, quantization=quantization))
-    return proto
 
 
 def build_int8_models(checkpoint: Checkpoint, calibration_bevs: np.ndarray, interval_level: float = 0.9,
