@@ -140,7 +140,7 @@ def siwnet_infer_fps(model: Path, calib: Path, inputs: list[Path], extra: list[s
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=Path, help="folder of JPEG frames of the camera (default: made here)")
-    parser.add_argument("--count", type=int, default=80, help="frames to make without --frames (default 80)")
+    parser.add_argument("--count", type=int, default=120, help="frames to make without --frames (default 120)")
     parser.add_argument("--model", type=Path, default=Path(DEFAULT_MODEL))
     parser.add_argument("--calib", type=Path, default=None, help="default: examples/camera.yaml, else the bundled camera")
     parser.add_argument("--repeats", type=int, default=3)

@@ -24,8 +24,8 @@ from siwnet.calibration.calibration_file import (
     save_calibration,
 )
 from siwnet.calibration.create import calibration_from_ground, calibration_from_points
-from siwnet.calibration.frame_file import FrameFileError, read_frame
 from siwnet.calibration.warp import BevWarp, FrameSizeError, supersampling_for
+from siwnet.runtime.frames import FrameError, decode_frame, read_frame_bytes
 
 
 class UsageError(Exception):
@@ -48,7 +48,7 @@ def main(argv: list[str], prog: str = "siwnet calibrate") -> int:
     except UsageError as error:
         print(f"{prog}: {error}", file=sys.stderr)
         return 2
-    except (CalibrationError, FrameFileError, FrameSizeError) as error:
+    except (CalibrationError, FrameError, FrameSizeError) as error:
         print(f"{prog} {getattr(args, 'action', '') or ''}: {error}".replace(" :", ":"), file=sys.stderr)
         return 2
 
@@ -184,10 +184,11 @@ def run_preview(args) -> int:
 
 
 def _read_frame(path: Path) -> np.ndarray:
+    """The frame as BGR, read as siwnet-infer reads it (pixel limit checked before decoding)."""
     try:
-        return read_frame(path)
-    except FrameFileError as error:
-        raise FrameFileError(f"frame {path}: {error}") from None
+        return decode_frame(read_frame_bytes(path))
+    except FrameError as error:
+        raise FrameError(f"frame {path}: {error}") from None
 
 
 def summary(calibration: Calibration) -> str:

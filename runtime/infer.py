@@ -10,6 +10,7 @@ inputs ok, 1 some failed, 2 nothing could run (bad model, calibration or argumen
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import signal
 import sys
@@ -18,7 +19,6 @@ from pathlib import Path
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
 PROG = "siwnet-infer"
-LATENCY_BIN_S = 50e-6
 
 
 class _Stopped(BaseException):
@@ -258,15 +258,13 @@ class _Summary:
         self.total, self.show_progress = total, show_progress
         self.ok = self.failed = 0
         self.start = time.perf_counter()
-        # Latency histogram in 0.05 ms bins: a fixed size however many frames are run.
-        self.latency_counts = [0] * 40_000
+        self.latency = LatencyHistogram()
         self._last_draw = 0.0
 
     def add(self, result) -> None:
         if result.ok:
             self.ok += 1
-            latency_bin = int((result.prepare_seconds + result.infer_seconds) / LATENCY_BIN_S)
-            self.latency_counts[min(latency_bin, len(self.latency_counts) - 1)] += 1
+            self.latency.add(result.prepare_seconds + result.infer_seconds)
         else:
             self.failed += 1
         if self.show_progress:
@@ -298,16 +296,37 @@ class _Summary:
             text += f", {skipped} already done (--resume)"
         text += f"; {done / max(elapsed, 1e-9):.1f} frames/s"
         if self.ok:
-            text += f", median latency {self.median_latency() * 1000:.1f} ms per frame"
+            text += f", median latency {self.latency.median() * 1000:.1f} ms per frame"
         return text
 
-    def median_latency(self) -> float:
-        """Seconds, to the 0.05 ms bin (the midpoint of the middle frame's bin)."""
-        middle, seen = (self.ok + 1) // 2, 0
-        for index, count in enumerate(self.latency_counts):
+
+class LatencyHistogram:
+    """Median of many latencies in fixed memory: bins 0.1% wide on a log scale.
+
+    From 10 us to about 3.6 hours in 21,000 bins, so a slow board is not cut off and a
+    run of a million frames keeps no list of them.
+    """
+
+    SMALLEST_S = 1e-5
+    GROWTH = 1.001
+    BINS = 21_000
+
+    def __init__(self):
+        self.counts = [0] * self.BINS
+        self.total = 0
+
+    def add(self, seconds: float) -> None:
+        ratio = max(seconds, self.SMALLEST_S) / self.SMALLEST_S
+        self.counts[min(int(math.log(ratio, self.GROWTH)), self.BINS - 1)] += 1
+        self.total += 1
+
+    def median(self) -> float:
+        """Seconds, within 0.05% (the middle of the middle value's bin); NaN when empty."""
+        middle, seen = (self.total + 1) // 2, 0
+        for index, count in enumerate(self.counts):
             seen += count
-            if seen >= middle:
-                return (index + 0.5) * LATENCY_BIN_S
+            if seen >= middle and self.total:
+                return self.SMALLEST_S * self.GROWTH ** (index + 0.5)
         return float("nan")
 
 

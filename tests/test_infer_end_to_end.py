@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 import os
 import struct
 import zlib
@@ -204,3 +205,16 @@ def test_closed_stdout_pipe_ends_quietly(mixed_folder, onnx_model_path, small_ca
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert result.returncode == 141, result.stderr
     assert "Traceback" not in result.stderr
+
+
+def test_median_latency_is_exact_to_its_bin_and_not_capped():
+    """The summary's median: 0.05% at most off, for fast frames and for frames of several seconds."""
+    histogram = infer.LatencyHistogram()
+    assert math.isnan(histogram.median())
+    for seconds in (0.0021, 0.0385, 0.04, 7.5, 12.0):
+        histogram.add(seconds)
+    assert histogram.median() == pytest.approx(0.04, rel=5e-4)
+    slow = infer.LatencyHistogram()
+    for seconds in (3.0, 9.0, 30.0):  # a slow board: beyond any fixed millisecond range
+        slow.add(seconds)
+    assert slow.median() == pytest.approx(9.0, rel=5e-4)
