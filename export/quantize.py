@@ -112,8 +112,8 @@ def build_int8_models(checkpoint: Checkpoint, calibration_bevs: np.ndarray, inte
                       sigma_scale: float = 1.0, recipe: Recipe = Recipe()) -> tuple[onnx.ModelProto, onnx.ModelProto]:
     """(fp32, int8) contract models that differ only in the network: float or quantised.
 
-    The fp32 one computes what `siwnet export` writes (same operators on the same
-    weights; tests/test_quantize.py holds it to 1e-5), so the drift measured between the
+    The fp32 one is the graph `siwnet export` writes (built by the same float_parts and
+    contract_model; tests/test_quantize.py checks it), so the drift measured between the
     two is the quantisation's alone.
     """
     if len(calibration_bevs) == 0:
