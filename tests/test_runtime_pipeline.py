@@ -160,7 +160,7 @@ def test_frames_run_in_parallel_on_the_workers(small_frames, onnx_model_path, sm
             running += 1
             most = max(most, running)
             threads.add(threading.current_thread().name)
-        time.sleep(0.05)
+        time.sleep(0.2)  # long enough for all three workers to be inside at once, even on a busy machine
         original(estimator, batch, bevs)
         with lock:
             running -= 1
