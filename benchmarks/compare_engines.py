@@ -28,7 +28,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import time
@@ -37,6 +36,8 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
+
+from siwnet.runtime.machine import cpu_model
 
 REPO = Path(__file__).resolve().parent.parent
 RESULTS = REPO / "benchmarks" / "RESULTS.md"
@@ -381,16 +382,6 @@ def agreement(ours: np.ndarray | None, baseline: np.ndarray | None) -> dict:
 def summarise(seconds: list[float]) -> tuple[float, float]:
     ms = np.asarray(seconds) * 1000.0
     return float(np.median(ms)), float(np.percentile(ms, 99))
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def cpu_features() -> str:

@@ -11,24 +11,15 @@ import argparse
 import csv
 import json
 import os
-import platform
 from datetime import date
 from pathlib import Path
 
 import numpy as np
 import yaml
 
+from siwnet.runtime.machine import cpu_model
+
 PASS, FAIL = "pass", "FAIL"
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown CPU"
 
 
 def occlusion_sigma(predictions_csv: Path, metadata_jsonl: Path) -> tuple[float, float, int, int]:

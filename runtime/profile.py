@@ -19,6 +19,7 @@ import sys
 import tempfile
 from pathlib import Path
 
+from siwnet.runtime import machine
 from siwnet.runtime.profile_worker import STAGES
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
@@ -192,7 +193,7 @@ def profile(args, scratch: Path) -> dict:
             worker.close()
 
     report = {
-        "cores": cores, "threads": args.threads, "runs": args.runs, "warmup": args.warmup, "provider": args.provider,
+        "machine": machine.describe(), "cores": cores, "threads": args.threads, "runs": args.runs, "warmup": args.warmup, "provider": args.provider,
         "images": str(args.images) if args.images else f"{len(images)} synthetic frames", "models": [],
     }
     for model, worker, collected, trace in zip(models, workers, times, traces):
@@ -255,7 +256,9 @@ def _save_trace(trace: Path, target: Path, model: Path, model_count: int) -> Pat
 
 
 def format_table(report: dict) -> str:
-    lines = [f"cores {','.join(map(str, report['cores']))}, {report['threads']} intra-op threads, "
+    host = report["machine"]
+    lines = [f"{host['cpu']}, {host['architecture']}, {host['cores']} cores, onnxruntime {host['onnxruntime']}",
+             f"cores {','.join(map(str, report['cores']))}, {report['threads']} intra-op threads, "
              f"{report['runs']} frames per model after {report['warmup']} warm-up, frames: {report['images']}"]
     for entry in report["models"]:
         lines.append("")

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import json
 import os
+import platform
 
 import cv2
 import numpy as np
+import onnxruntime
 import pytest
 
 from siwnet.main import main
@@ -53,6 +55,10 @@ def test_one_model_table_json_and_onnxruntime_trace(frames_folder, onnx_model_pa
     assert "inference" in table and "median" in table and "p99" in table and "frames per second" in table
     report = json.loads(report_path.read_text())
     assert report["cores"] == [last_core] and report["runs"] == 8
+    # The figures say which machine they came from, in the JSON and in the table.
+    host = report["machine"]
+    assert host["onnxruntime"] == onnxruntime.__version__ and host["cores"] == os.cpu_count()
+    assert host["cpu"] and host["cpu"] in table and host["architecture"] == platform.machine()
     (entry,) = report["models"]
     check_stages(entry, 8)
     events = json.loads(trace.read_text())
