@@ -127,7 +127,9 @@ def _run(args, prog: str) -> int:
             raise _Setup(f"{name} must be at least 1, not {value}")
     # A frame per core, each on one thread, beats frames handed to a multi-threaded model
     # (README, Inference: Performance).
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    from siwnet.runtime.machine import usable_cores
+
+    cores = usable_cores()
     args.workers = args.workers or cores
     args.threads = args.threads or max(1, cores // args.workers)
     if args.resume and args.output is None:
@@ -322,12 +324,14 @@ class LatencyHistogram:
 
     def median(self) -> float:
         """Seconds, within 0.05% (the middle of the middle value's bin); NaN when empty."""
+        if not self.total:
+            return float("nan")
         middle, seen = (self.total + 1) // 2, 0
         for index, count in enumerate(self.counts):
             seen += count
-            if seen >= middle and self.total:
-                return self.SMALLEST_S * self.GROWTH ** (index + 0.5)
-        return float("nan")
+            if seen >= middle:
+                break
+        return self.SMALLEST_S * self.GROWTH ** (index + 0.5)
 
 
 if __name__ == "__main__":

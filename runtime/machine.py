@@ -24,10 +24,17 @@ def cpu_model() -> str:
     return platform.processor() or "unknown CPU"
 
 
+def usable_cores() -> int:
+    """Cores this process may run on (its affinity mask where the OS has one)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
 def describe() -> dict[str, str | int]:
     """CPU, architecture, core counts and the onnxruntime version, for a report."""
     import onnxruntime
 
-    usable = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
     return {"cpu": cpu_model(), "architecture": platform.machine(), "cores": os.cpu_count() or 1,
-            "usable_cores": usable, "onnxruntime": onnxruntime.__version__}
+            "usable_cores": usable_cores(), "onnxruntime": onnxruntime.__version__}

@@ -8,7 +8,8 @@ from pathlib import Path
 
 from siwnet.calibration.calibration_file import CalibrationError, load_calibration
 from siwnet.cameras import DEFAULT_CAMERA
-from siwnet.synth.dataset import SynthError, available_cores, print_progress, write_dataset
+from siwnet.runtime.machine import usable_cores
+from siwnet.synth.dataset import SynthError, print_progress, write_dataset
 from siwnet.synth.view import SceneCameraError, check_render_size
 
 DESCRIPTION = """Render synthetic winter road frames (dry, wet, slush, snow, ice; lighting,
@@ -24,7 +25,7 @@ def main(argv: list[str], prog: str = "siwnet synth") -> int:
     parser.add_argument("--seed", type=int, default=0, help="data set seed (default %(default)s)")
     parser.add_argument("--calib", type=Path, default=DEFAULT_CAMERA, help="calibration file (default: the bundled camera)")
     parser.add_argument("--size", default=None, help="render WIDTHxHEIGHT instead of the calibration's size (camera.yaml follows)")
-    parser.add_argument("--workers", type=int, default=available_cores(), help="render processes (default: the usable cores, %(default)s)")
+    parser.add_argument("--workers", type=int, default=usable_cores(), help="render processes (default: the usable cores, %(default)s)")
     parser.add_argument("--drive-frames", type=int, default=None, help="frames per drive (default: 4 ... 12 at random; 1: every frame its own drive)")
     parser.add_argument("--quality", type=int, default=90, help="JPEG quality (default %(default)s)")
     parser.add_argument("--overwrite", action="store_true", help="replace a data set already in --out")

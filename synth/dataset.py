@@ -113,13 +113,6 @@ def write_dataset(
     return Summary(count=len(records), seconds=seconds, road_states=dict(states), occluded=occluded, out_dir=out_dir)
 
 
-def available_cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
-
-
 # --------------------------------------------------------------------------- rendering
 
 _worker: dict = {}
