@@ -40,7 +40,7 @@ cameras: install
 examples: install
 	$(BIN)/siwnet synth --out examples --calib examples/camera.yaml --count 8 --seed 144 \
 		--drive-frames 1 --quality 88 --workers 1 --overwrite --quiet
-	$(BIN)/python -m siwnet.synth.contact_sheet examples -o docs/synth_examples.jpg
+	$(BIN)/python -m siwnet.commands.contact_sheet examples -o docs/synth_examples.jpg
 
 # Regenerate the deployment locks from the versions installed here (see deploy/write_lock.py).
 lock:

@@ -36,7 +36,6 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
-
 from siwnet.runtime.machine import cpu_model
 
 REPO = Path(__file__).resolve().parent.parent
@@ -105,7 +104,7 @@ class RuntimeEngine:
 
         settings = SessionSettings(intra_op_threads=THREADS, spinning=spinning)
         self.estimator = FrictionEstimator(model, calibration, provider=provider, settings=settings,
-                                           reduced_decode=False)
+                                           decode="full")
         quantized = self.estimator.contract.quantization != "none"
         # The OpenVINO plugin picks the float precision itself (bf16 on CPUs with AMX or AVX-512 BF16).
         self.precision = ("int8" if quantized else "fp32") if provider == "cpu" else \
@@ -129,7 +128,6 @@ class OpenVinoEngine:
 
     def __init__(self, model: Path, calibration, force_f32: bool, quantized: bool):
         import openvino as ov
-
         from siwnet.calibration.warp import BevWarp
 
         config = {"INFERENCE_NUM_THREADS": THREADS, "PERFORMANCE_HINT": "LATENCY", "NUM_STREAMS": 1}
@@ -164,9 +162,8 @@ class PyTorchEngine:
         import onnx
         import torch
         from scipy.stats import truncnorm
-
         from siwnet.calibration.warp import BevWarp
-        from siwnet.export.checkpoint import load_checkpoint
+        from siwnet.training.checkpoint import load_checkpoint
 
         torch.set_num_threads(THREADS)
         # The interval settings of the fp32 model, so that both paths compute the same numbers.

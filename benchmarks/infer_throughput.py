@@ -35,7 +35,6 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-
 from siwnet.calibration.calibration_file import load_calibration
 from siwnet.cameras import DEFAULT_CAMERA
 from siwnet.models import DEFAULT_MODEL
@@ -125,7 +124,7 @@ def siwnet_infer_fps(model: Path, calib: Path, inputs: list[Path], extra: list[s
     """(a): the command itself on the frames: frames/s from its summary line, and the CPU
     seconds it used in all (all threads, model load included)."""
     with tempfile.TemporaryDirectory() as scratch:
-        command = [sys.executable, "-m", "siwnet.runtime.infer", *map(str, inputs), "--model", str(model),
+        command = [sys.executable, "-m", "siwnet.commands.infer", *map(str, inputs), "--model", str(model),
                    "--calib", str(calib), "-o", str(Path(scratch) / "results.csv"), "--no-progress", *extra]
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         result = subprocess.run(command, capture_output=True, text=True, check=True)

@@ -41,7 +41,6 @@ def elementwise_preprocessing(checkpoint):
     """Plain preprocessing and network graphs: flip on the channel axis, transpose, cast,
     multiply and add by [1, 3, 1, 1] constants, then the network with its RGB stem."""
     import torch
-
     from siwnet.export import onnx_export
     from siwnet.export.onnx_export import DeployedSIWNet
 
@@ -75,7 +74,11 @@ def elementwise_preprocessing(checkpoint):
 def whole_graph(fp32_export, calibration_bevs):
     """onnxruntime's quantiser on the whole contract graph, its defaults (min/max, all operator types)."""
     import onnx
-    from onnxruntime.quantization import CalibrationDataReader, QuantFormat, quantize_static
+    from onnxruntime.quantization import (
+        CalibrationDataReader,
+        QuantFormat,
+        quantize_static,
+    )
     from onnxruntime.quantization.shape_inference import quant_pre_process
 
     class Reader(CalibrationDataReader):
@@ -99,9 +102,9 @@ def build_variants(args, out: Path) -> dict[str, str]:
     from siwnet.calibration.calibration_file import load_calibration
     from siwnet.export import onnx_export, quantize
     from siwnet.export.calibration_set import load_split
-    from siwnet.export.checkpoint import load_checkpoint
     from siwnet.export.drift import measure_drift
     from siwnet.export.onnx_export import build_model, save_model, set_metadata
+    from siwnet.training.checkpoint import load_checkpoint
 
     checkpoint = load_checkpoint(args.checkpoint)
     split = load_split(args.calibration_data, load_calibration(args.calib) if args.calib else None)

@@ -14,9 +14,8 @@ import numpy as np
 import onnxruntime as ort
 import torch
 from scipy import stats
-
-from siwnet.export import truncnorm
 from siwnet.export.onnx_export import _quiet_exporter
+from siwnet.training import truncnorm
 
 
 class Interval(torch.nn.Module):

@@ -18,10 +18,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 import torch
-
 from siwnet.calibration.calibration_file import load_calibration
 from siwnet.calibration.warp import BevWarp
-from siwnet.runtime.labels import read_labels
+from siwnet.labelled.labels import read_labels
 
 
 def small_cnn() -> torch.nn.Module:

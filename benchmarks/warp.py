@@ -26,7 +26,6 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-
 from siwnet.calibration import geometry
 from siwnet.calibration.calibration_file import load_calibration
 from siwnet.calibration.ground_render import render_ground_frame, road_texture

@@ -15,7 +15,6 @@ from pathlib import Path
 
 import numpy as np
 import yaml
-
 from siwnet.calibration import geometry, lens
 from siwnet.calibration.safe_yaml import YamlFileError, load_yaml_file
 
@@ -37,7 +36,9 @@ ROS_EXTRA_KEYS = ("rectification_matrix", "projection_matrix", "binning_x", "bin
 SIWNET_KEYS = ("version", "bev_size", "roi_image_points", "bev_from_image", "ground_roi_m", "mount")
 GROUND_ROI_KEYS = ("near", "far", "left", "right")
 MOUNT_KEYS = ("height_m", "pitch_deg", "roll_deg", "yaw_deg")
-REDUCED_DECODE_FACTORS = (1, 2, 4, 8)
+# The JPEG decode reductions a frame may be decoded at (libjpeg's DCT scaling, OpenCV's
+# IMREAD_REDUCED_*): the calibration can be scaled to each of them.
+DECODE_REDUCTIONS = (1, 2, 4, 8)
 
 HEADER = "# SIWNet camera calibration, format version 1 (ROS camera_info keys + siwnet block).\n"
 
@@ -100,8 +101,8 @@ class Calibration:
         pixels factor*i ... factor*i + factor - 1, so its centre sits at
         factor*i + (factor - 1)/2 in full-size pixels.
         """
-        if factor not in REDUCED_DECODE_FACTORS:
-            raise CalibrationError(f"reduced decode factor {factor!r}: expected one of 1, 2, 4, 8")
+        if factor not in DECODE_REDUCTIONS:
+            raise CalibrationError(f"decode reduction {factor!r}: expected one of 1, 2, 4, 8")
         if factor == 1:
             return dataclasses.replace(self)
         offset = (factor - 1) / 2

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
-
 from siwnet.calibration import geometry
 from siwnet.calibration.calibration_file import Calibration
 from siwnet.calibration.warp import BevWarp

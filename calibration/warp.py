@@ -20,8 +20,11 @@ import math
 
 import cv2
 import numpy as np
-
-from siwnet.calibration.calibration_file import Calibration, sampling_across_edges, sampling_at_edges
+from siwnet.calibration.calibration_file import (
+    Calibration,
+    sampling_across_edges,
+    sampling_at_edges,
+)
 
 MAX_SUPERSAMPLE = 16
 # Largest frame-pixel step between sub-samples that the automatic choice allows. On the
@@ -128,3 +131,13 @@ class BevWarp:
         self._sample(frame, self._supersampled)
         cv2.resize(self._supersampled, (width, height), dst=out, interpolation=cv2.INTER_AREA)
         return out
+
+
+def resize_bev_image(image: np.ndarray, size: int) -> np.ndarray:
+    """An image that already is a BEV (a pre-cut data set) at the model's size x size.
+
+    cv2.INTER_AREA, as the reference implementation resizes its BEV crops.
+    """
+    if image.shape[:2] == (size, size):
+        return image
+    return cv2.resize(image, (size, size), interpolation=cv2.INTER_AREA)

@@ -16,7 +16,6 @@ from pathlib import Path
 
 import numpy as np
 import yaml
-
 from siwnet.runtime.machine import cpu_model
 
 PASS, FAIL = "pass", "FAIL"
@@ -92,7 +91,7 @@ def main() -> None:
         "324x324 bird's-eye view of the road ahead.",
         "",
         "## Data",
-        f"Rendered by `siwnet synth` through the bundled SeeingThroughFog camera (1920x1024) and warped",
+        "Rendered by `siwnet synth` through the bundled SeeingThroughFog camera (1920x1024) and warped",
         "to BEV with that camera's calibration (the runtime's warp): dry, wet, slush, snow and ice roads",
         "with lighting, shadows, dusk and vehicles ahead; grip labels from the wheel tracks with",
         "sensor-like noise (2 decimals, per-drive offset).",
@@ -110,7 +109,7 @@ def main() -> None:
         f"x{s1.get('gamma', 0.1)} every {s1['step_epochs']} epochs), stage 2 {s2['epochs']} epochs (truncated-normal",
         f"likelihood, Adam lr {s2['lr']}, weight decay {s2.get('weight_decay', 1e-3)}, dropout {s2.get('dropout', 0.5)}),",
         f"batch {config.get('batch_size', 32)}, the paper's augmentation (flip, +-4 degrees, colour jitter 0.9-1.1).",
-        f"The paper trains 60 + 60 epochs (stage 2 at lr 5e-4); on 2 CPU cores one stage-1 epoch over",
+        "The paper trains 60 + 60 epochs (stage 2 at lr 5e-4); on 2 CPU cores one stage-1 epoch over",
         f"{n_train} frames takes minutes, and the synthetic task converges well before 60 epochs, so the",
         f"epochs were cut to what a rebuild can afford, with a larger stage-2 step to match: the whole training took {args.train_minutes:.0f} minutes on {os.cpu_count()} cores",
         f"({cpu_model()}), shared with other work at the time. After training, the interval's sigma",

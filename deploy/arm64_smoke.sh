@@ -87,7 +87,7 @@ say "x86-64 run on ${#picked[@]} frames"
 say "aarch64 run under qemu-aarch64-static (about a minute per frame)"
 start=$(date +%s)
 env -i PATH=/usr/bin:/bin PYTHONNOUSERSITE=1 PYTHONPATH="$work/aarch64/app:$work/aarch64/site" \
-    qemu-aarch64-static -L "$rootfs" "$rootfs/usr/bin/python3.11" -m siwnet.runtime.infer \
+    qemu-aarch64-static -L "$rootfs" "$rootfs/usr/bin/python3.11" -m siwnet.commands.infer \
     "${infer_args[@]}" -o aarch64.csv
 say "aarch64 run took $(( $(date +%s) - start )) s"
 

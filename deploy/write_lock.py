@@ -22,9 +22,10 @@ import subprocess
 import sys
 import tempfile
 import textwrap
-import tomllib
 from importlib import metadata
 from pathlib import Path
+
+import tomllib
 
 REPO = Path(__file__).resolve().parent.parent
 PYTHON_VERSION = "3.11"

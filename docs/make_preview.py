@@ -15,12 +15,11 @@ import tempfile
 from pathlib import Path
 
 import cv2
-
 from siwnet.calibration import geometry
 from siwnet.calibration.calibration_file import load_calibration
-from siwnet.calibration.cli import main as calibrate
 from siwnet.calibration.ground_render import render_ground_frame, road_texture
 from siwnet.cameras import DEFAULT_CAMERA
+from siwnet.commands.calibrate import main as calibrate
 
 
 def main() -> int:

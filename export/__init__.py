@@ -1,1 +1,2 @@
-"""Training side of SIWNet (needs the [train] extra): model, losses, training, ONNX export."""
+"""PyTorch -> ONNX (needs the [train] extra): the contract graph, its parity check against
+PyTorch, int8 quantisation with its drift check, and the sigma-scale recalibration."""

@@ -3,7 +3,7 @@
 The frames are split once, by a seeded shuffle, into the calibration part (activation
 ranges) and a held-out part (the drift check). With a camera calibration, full frames go
 through its BevWarp, the runtime's warp; without one, the images are taken as BEVs
-(siwnet.runtime.bev_source). A labels CSV gives the held-out frames' friction labels,
+(siwnet.labelled.bev_source). A labels CSV gives the held-out frames' friction labels,
 so the drift check can compare MAE; a folder has none.
 """
 
@@ -13,11 +13,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-
 from siwnet.calibration.calibration_file import Calibration
-from siwnet.runtime.bev_source import BevSource
+from siwnet.labelled.bev_source import BevSource
+from siwnet.labelled.labels import read_labels
 from siwnet.runtime.frames import FrameError
-from siwnet.runtime.labels import read_labels
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
 HOLDOUT_FRACTION = 0.25

@@ -19,23 +19,24 @@ from pathlib import Path
 import numpy as np
 import onnx
 import torch
+from siwnet.export.graph_chain import chain
+from siwnet.runtime.model_contract import (
+    INPUT_NAME,
+    INPUT_SIZE,
+    OUTPUT_NAMES,
+    contract_metadata,
+)
+from siwnet.runtime.session import SessionSettings, open_session
+from siwnet.training import truncnorm
+from siwnet.training.checkpoint import Checkpoint
+from siwnet.training.model import SIWNet
 from torch import nn
 
-from siwnet.export import truncnorm
-from siwnet.export.checkpoint import Checkpoint
-from siwnet.export.graph_chain import chain
-from siwnet.export.model import SIWNet
-
-FORMAT_VERSION = "1"
 OPSET = 18
-INPUT_SIZE = 324
-INPUT_NAME = "bev"
-OUTPUT_NAMES = ("friction", "sigma", "lower", "upper")
 # The float graph is traced in three parts, chained into one (graph_chain): the int8
 # export quantises the middle one only.
 NETWORK_INPUT = "x"
 NETWORK_OUTPUTS = ("network_friction", "network_sigma")
-GRIP_RANGE = (0.09, 0.82)
 # Parity bounds between onnxruntime and PyTorch (float32 both).
 POINT_TOLERANCE = 1e-5  # friction, sigma
 BOUND_TOLERANCE = 2e-5  # lower, upper
@@ -208,19 +209,8 @@ def contract_model(checkpoint: Checkpoint, pre, network, post, interval_level: f
 
 
 def metadata(checkpoint: Checkpoint, interval_level: float, sigma_scale: float, quantization: str = "none") -> dict:
-    return {
-        "siwnet.format": FORMAT_VERSION,
-        "siwnet.input_size": str(INPUT_SIZE),
-        "siwnet.channel_order": "BGR",
-        "siwnet.mean": ",".join(f"{v:.8g}" for v in checkpoint.mean),
-        "siwnet.std": ",".join(f"{v:.8g}" for v in checkpoint.std),
-        "siwnet.interval_level": f"{interval_level:g}",
-        "siwnet.sigma_scale": f"{sigma_scale:.8g}",
-        "siwnet.grip_range": ",".join(f"{v:g}" for v in GRIP_RANGE),
-        "siwnet.quantization": quantization,
-        "siwnet.weights_sha256": checkpoint.weights_sha256(),
-        "siwnet.trained_on": checkpoint.trained_on,
-    }
+    return contract_metadata(checkpoint.mean, checkpoint.std, interval_level, sigma_scale, quantization,
+                             checkpoint.weights_sha256(), checkpoint.trained_on)
 
 
 def set_metadata(proto: onnx.ModelProto, values: dict) -> None:
@@ -230,12 +220,9 @@ def set_metadata(proto: onnx.ModelProto, values: dict) -> None:
 
 
 def run_onnx(proto_or_path, bevs: np.ndarray, threads: int = 2) -> dict[str, np.ndarray]:
-    import onnxruntime as ort
-
-    options = ort.SessionOptions()
-    options.intra_op_num_threads = threads
-    model = proto_or_path.SerializeToString() if isinstance(proto_or_path, onnx.ModelProto) else str(proto_or_path)
-    session = ort.InferenceSession(model, options, providers=["CPUExecutionProvider"])
+    """The contract's outputs of a model (proto or file) on a batch of BEVs, on the CPU."""
+    model = proto_or_path.SerializeToString() if isinstance(proto_or_path, onnx.ModelProto) else proto_or_path
+    session = open_session(model, SessionSettings(intra_op_threads=threads))
     outputs = session.run(list(OUTPUT_NAMES), {INPUT_NAME: bevs})
     return dict(zip(OUTPUT_NAMES, outputs))
 

@@ -24,12 +24,17 @@ from pathlib import Path
 
 import numpy as np
 import onnx
-
-from siwnet.export.checkpoint import Checkpoint
 from siwnet.export.drift import DriftReport, measure_drift
 from siwnet.export.onnx_export import (
-    INPUT_NAME, NETWORK_INPUT, ExportError, contract_model, float_parts, save_model,
+    NETWORK_INPUT,
+    ExportError,
+    contract_model,
+    float_parts,
+    save_model,
 )
+from siwnet.runtime.model_contract import INPUT_NAME
+from siwnet.runtime.session import SessionSettings, open_session
+from siwnet.training.checkpoint import Checkpoint
 
 QUANTIZATION = "int8-qdq"
 # The backbone's operators: the heads after the global pool (a few hundred thousand
@@ -59,11 +64,7 @@ class QuantizationError(ExportError):
 
 def network_inputs(pre: onnx.ModelProto, bevs: np.ndarray, batch: int = CALIBRATION_BATCH):
     """The network's input for each batch of BEVs, computed by the float preprocessing graph itself."""
-    import onnxruntime as ort
-
-    options = ort.SessionOptions()
-    options.intra_op_num_threads = 2
-    session = ort.InferenceSession(pre.SerializeToString(), options, providers=["CPUExecutionProvider"])
+    session = open_session(pre.SerializeToString(), SessionSettings(intra_op_threads=2))
     for start in range(0, len(bevs), batch):
         yield session.run([NETWORK_INPUT], {INPUT_NAME: np.ascontiguousarray(bevs[start:start + batch])})[0]
 
@@ -71,7 +72,13 @@ def network_inputs(pre: onnx.ModelProto, bevs: np.ndarray, batch: int = CALIBRAT
 def quantize_network(network: onnx.ModelProto, pre: onnx.ModelProto, calibration_bevs: np.ndarray,
                      recipe: Recipe = Recipe()) -> onnx.ModelProto:
     """The network quantised to QDQ int8 with activation ranges from the calibration BEVs."""
-    from onnxruntime.quantization import CalibrationDataReader, CalibrationMethod, QuantFormat, QuantType, quantize_static
+    from onnxruntime.quantization import (
+        CalibrationDataReader,
+        CalibrationMethod,
+        QuantFormat,
+        QuantType,
+        quantize_static,
+    )
     from onnxruntime.quantization.shape_inference import quant_pre_process
 
     methods = {"entropy": CalibrationMethod.Entropy, "minmax": CalibrationMethod.MinMax,

@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
-
-from siwnet.export.checkpoint import Checkpoint
 from siwnet.export.onnx_export import DeployedSIWNet, run_torch
-from siwnet.runtime import metrics
-from siwnet.runtime.bev_source import BevSource
-from siwnet.runtime.labels import read_labels
+from siwnet.labelled import metrics
+from siwnet.labelled.bev_source import BevSource
+from siwnet.labelled.labels import read_labels
+from siwnet.training.checkpoint import Checkpoint
 
 
 def sigma_scale_for(checkpoint: Checkpoint, val_csv, calibration=None, level: float = 0.9, batch_size: int = 16):

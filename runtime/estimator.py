@@ -5,7 +5,12 @@
     estimate.friction, estimate.lower, estimate.upper, estimate.grip
 
 The stages are separate methods (decode, warp, estimate_bevs) so that the folder
-pipeline can run them on different threads and the profiler can time each one.
+pipeline runs them on its worker threads and the profiler can time each one. `siwnet-infer`,
+`siwnet eval` and `siwnet profile` all run frames through this class, so what is scored
+and timed is what is deployed.
+
+Without a calibration the inputs are taken as BEV images already cut from frames (the
+reference data sets' format) and resized to the model's input.
 """
 
 from __future__ import annotations
@@ -15,15 +20,24 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-
-from siwnet.calibration.calibration_file import Calibration, load_calibration, sampling_at_edges
-from siwnet.calibration.warp import BevWarp, FrameSizeError
+from siwnet.calibration.calibration_file import (
+    DECODE_REDUCTIONS,
+    Calibration,
+    load_calibration,
+    sampling_at_edges,
+)
+from siwnet.calibration.warp import BevWarp, FrameSizeError, resize_bev_image
 from siwnet.runtime import frames
-from siwnet.runtime.model_contract import OUTPUT_NAMES, ModelContract, ModelContractError, read_contract
+from siwnet.runtime.model_contract import (
+    INPUT_NAME,
+    OUTPUT_NAMES,
+    ModelContract,
+    ModelContractError,
+    read_contract,
+)
 from siwnet.runtime.session import ProviderError, SessionSettings, open_session
 
-# JPEG decode factors tried, largest first (OpenCV's IMREAD_REDUCED_COLOR_*).
-REDUCTION_FACTORS = (8, 4, 2)
+DECODE_CHOICES = ("auto", "full")  # auto: the largest decode reduction the calibration allows
 
 
 class CalibrationMismatchError(ValueError):
@@ -64,28 +78,27 @@ class Estimates:
                         float(self.upper[index]), float(self.grip[index]))
 
 
-def choose_reduction(calibration: Calibration, factors=REDUCTION_FACTORS) -> int:
-    """Largest JPEG decode factor at which the ROI is still sampled at least once per BEV pixel.
+def choose_reduction(calibration: Calibration) -> int:
+    """Largest JPEG decode reduction at which the ROI is still sampled at least once per BEV pixel.
 
-    Across the road, the ROI's far edge is the most coarsely sampled: at factor k its
+    Across the road, the ROI's far edge is the most coarsely sampled: at reduction k its
     s frame pixels per BEV pixel become s/k, so k may not exceed s. (In depth, a long
     ROI's far rows are magnified at any scale; there the camera limits the detail.)
     """
     coarsest = min(sampling_at_edges(calibration))
-    for factor in factors:
-        if coarsest / factor >= 1.0:
-            return factor
-    return 1
+    return max(k for k in DECODE_REDUCTIONS if k == 1 or coarsest / k >= 1.0)
 
 
 class FrictionEstimator:
     """An onnxruntime session checked against the model contract, with the camera's warp."""
 
-    def __init__(self, model_path: str | Path, calibration: Calibration | str | Path, threads: int = 2,
-                 provider: str = "cpu", settings: SessionSettings | None = None, reduced_decode: bool = True,
+    def __init__(self, model_path: str | Path, calibration: Calibration | str | Path | None, threads: int = 2,
+                 provider: str = "cpu", settings: SessionSettings | None = None, decode: str = "auto",
                  max_pixels: int = frames.DEFAULT_MAX_PIXELS):
+        if decode not in DECODE_CHOICES:
+            raise ValueError(f"decode must be one of {', '.join(DECODE_CHOICES)}, not {decode!r}")
         self.model_path = Path(model_path)
-        if not isinstance(calibration, Calibration):
+        if calibration is not None and not isinstance(calibration, Calibration):
             calibration = load_calibration(calibration)
         self.calibration = calibration
         self.settings = settings or SessionSettings(intra_op_threads=threads)
@@ -93,6 +106,10 @@ class FrictionEstimator:
         self.max_pixels = max_pixels
         self.session = open_model(self.model_path, self.settings, provider)
         self.contract: ModelContract = read_contract(self.session, str(self.model_path))
+        self.reduction = 1
+        self._warps = {}
+        if calibration is None:
+            return
         size = self.contract.input_size
         if tuple(calibration.bev_size) != (size, size):
             width, height = calibration.bev_size
@@ -100,7 +117,7 @@ class FrictionEstimator:
                 f"{self.model_path} expects a {size}x{size} BEV but the calibration gives {width}x{height}: "
                 f"set bev_size: [{size}, {size}] in the calibration file"
             )
-        self.reduction = choose_reduction(calibration) if reduced_decode else 1
+        self.reduction = choose_reduction(calibration) if decode == "auto" else 1
         # One warp per decode scale, built once: the hot loop only picks one.
         self._warps = {(calibration.image_width, calibration.image_height): BevWarp(calibration)}
         if self.reduction > 1:
@@ -113,6 +130,8 @@ class FrictionEstimator:
         """Frame bytes to a BGR frame, at the reduced scale where it applies (FrameError otherwise)."""
         header = frames.probe_header(data)
         frames.check_pixel_limit(header, self.max_pixels)
+        if self.calibration is None:
+            return frames.decode_frame(data, 1, self.max_pixels, header)
         expected = (self.calibration.image_width, self.calibration.image_height)
         if (header.width, header.height) != expected:
             # Checked from the header: a frame of another camera is not worth decoding.
@@ -124,6 +143,8 @@ class FrictionEstimator:
 
     def warp(self, frame: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """The BEV of a full-size (or reduced-decoded) frame; FrameSizeError for any other size."""
+        if self.calibration is None:
+            return resize_bev_image(frame, self.contract.input_size)
         warp = self._warps.get((frame.shape[1], frame.shape[0]))
         if warp is None:
             warp = self._warps[(self.calibration.image_width, self.calibration.image_height)]
@@ -138,7 +159,7 @@ class FrictionEstimator:
         bevs = np.ascontiguousarray(bevs, dtype=np.uint8)
         if bevs.ndim == 3:
             bevs = bevs[None]
-        outputs = self.session.run(list(OUTPUT_NAMES), {"bev": bevs})
+        outputs = self.session.run(list(OUTPUT_NAMES), {INPUT_NAME: bevs})
         friction, sigma, lower, upper = (np.asarray(o, dtype=np.float32).reshape(-1) for o in outputs)
         grip = self.contract.grip_from_friction(friction.astype(np.float64))
         return Estimates(friction, sigma, lower, upper, grip)
@@ -164,5 +185,5 @@ def open_model(path: Path, settings: SessionSettings, provider: str):
         raise ModelContractError(f"{path}: not a loadable ONNX model ({reason[:200]})") from None
 
 
-__all__ = ["CalibrationMismatchError", "Estimate", "Estimates", "FrameSizeError", "FrictionEstimator",
-           "choose_reduction", "open_model"]
+__all__ = ["CalibrationMismatchError", "DECODE_CHOICES", "Estimate", "Estimates", "FrameSizeError",
+           "FrictionEstimator", "choose_reduction", "open_model"]

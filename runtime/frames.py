@@ -15,6 +15,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from siwnet.calibration.calibration_file import DECODE_REDUCTIONS
 
 # 1920x1024 is 2 Mpx; 40 Mpx leaves room for any vehicle camera and keeps one
 # decoded frame under 120 MB.
@@ -22,9 +23,9 @@ DEFAULT_MAX_PIXELS = 40_000_000
 # A compressed frame larger than this is not a camera frame.
 MAX_FILE_BYTES = 256 * 1024 * 1024
 
-# Decode factors OpenCV's JPEG decoder supports through DCT scaling.
-REDUCED_COLOR_FLAGS = {1: cv2.IMREAD_COLOR, 2: cv2.IMREAD_REDUCED_COLOR_2,
-                       4: cv2.IMREAD_REDUCED_COLOR_4, 8: cv2.IMREAD_REDUCED_COLOR_8}
+# A JPEG decoded at 1/reduction of its size (DCT scaling) costs a fraction of a full decode.
+_REDUCED_COLOR_FLAGS = dict(zip(DECODE_REDUCTIONS, (cv2.IMREAD_COLOR, cv2.IMREAD_REDUCED_COLOR_2,
+                                                    cv2.IMREAD_REDUCED_COLOR_4, cv2.IMREAD_REDUCED_COLOR_8)))
 
 # EXIF rotation would change the frame geometry the calibration was made for.
 _NO_ROTATION = cv2.IMREAD_IGNORE_ORIENTATION
@@ -98,8 +99,8 @@ def decode_frame(data: bytes, reduction: int = 1, max_pixels: int = DEFAULT_MAX_
     Greyscale and BGRA/grey+alpha frames are converted to BGR; 16-bit and raw
     single-channel Bayer frames are refused with the conversion they need.
     """
-    if reduction not in REDUCED_COLOR_FLAGS:
-        raise ValueError(f"reduction must be one of {sorted(REDUCED_COLOR_FLAGS)}, not {reduction}")
+    if reduction not in DECODE_REDUCTIONS:
+        raise ValueError(f"reduction must be one of {DECODE_REDUCTIONS}, not {reduction}")
     header = probe_header(data) if header is None else header  # callers that probed already pass it
     check_pixel_limit(header, max_pixels)
     if header.bit_depth > 8:
@@ -125,7 +126,7 @@ def decode_frame(data: bytes, reduction: int = 1, max_pixels: int = DEFAULT_MAX_
         if image.shape[2] == 4:
             return cv2.cvtColor(image, cv2.COLOR_BGRA2BGR)  # alpha carries no road information
         return image
-    flag = REDUCED_COLOR_FLAGS[reduction] if header.format == "jpeg" else cv2.IMREAD_COLOR
+    flag = _REDUCED_COLOR_FLAGS[reduction] if header.format == "jpeg" else cv2.IMREAD_COLOR
     image = cv2.imdecode(buffer, flag | _NO_ROTATION)
     _check_decoded(image, header)
     return image

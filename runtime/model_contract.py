@@ -1,8 +1,9 @@
-"""The ONNX model contract (format version 1), read and checked from an onnxruntime session.
+"""The ONNX model contract (format version 1): the one place that defines it.
 
-The model file describes itself: input size, normalisation, interval level and grip
-range live in its metadata, and the runtime reads them instead of assuming them.
-Any ONNX file that does not follow the contract is refused with one clear line.
+The export writes `contract_metadata()` into every model; the runtime checks a session
+with `read_contract()`. The model file describes itself: input size, normalisation,
+interval level and grip range live in its metadata, and the runtime reads them instead
+of assuming them. Any ONNX file that does not follow the contract is refused in one line.
 """
 
 from __future__ import annotations
@@ -11,11 +12,46 @@ from dataclasses import dataclass
 
 FORMAT_VERSION = "1"
 INPUT_NAME = "bev"
+INPUT_SIZE = 324  # BEV side in pixels
+CHANNEL_ORDER = "BGR"  # what OpenCV decodes; the graph reorders to RGB itself
 OUTPUT_NAMES = ("friction", "sigma", "lower", "upper")
-# What the runtime itself needs; the other metadata keys of the model contract are informative.
+# The optical road sensor's grip factor range; friction f = (grip - low) / (high - low).
+GRIP_RANGE = (0.09, 0.82)
+DEFAULT_INTERVAL_LEVEL = 0.9
+# What the runtime itself needs; the other metadata keys are informative.
 REQUIRED_METADATA = (
     "siwnet.format", "siwnet.input_size", "siwnet.channel_order", "siwnet.interval_level", "siwnet.grip_range",
 )
+
+
+def friction_from_grip(grip, grip_range: tuple[float, float] = GRIP_RANGE):
+    """Friction factor(s) in [0, 1] for the optical road sensor's grip factor(s)."""
+    low, high = grip_range
+    return (grip - low) / (high - low)
+
+
+def grip_from_friction(friction, grip_range: tuple[float, float] = GRIP_RANGE):
+    """Grip factor(s) of the optical road sensor for friction factor(s) in [0, 1]."""
+    low, high = grip_range
+    return low + friction * (high - low)
+
+
+def contract_metadata(mean, std, interval_level: float, sigma_scale: float, quantization: str,
+                      weights_sha256: str, trained_on: str) -> dict[str, str]:
+    """The metadata_props of a model of this format (mean and std per RGB channel)."""
+    return {
+        "siwnet.format": FORMAT_VERSION,
+        "siwnet.input_size": str(INPUT_SIZE),
+        "siwnet.channel_order": CHANNEL_ORDER,
+        "siwnet.mean": ",".join(f"{v:.8g}" for v in mean),
+        "siwnet.std": ",".join(f"{v:.8g}" for v in std),
+        "siwnet.interval_level": f"{interval_level:g}",
+        "siwnet.sigma_scale": f"{sigma_scale:.8g}",
+        "siwnet.grip_range": ",".join(f"{v:g}" for v in GRIP_RANGE),
+        "siwnet.quantization": quantization,
+        "siwnet.weights_sha256": weights_sha256,
+        "siwnet.trained_on": trained_on,
+    }
 
 
 class ModelContractError(ValueError):
@@ -36,9 +72,8 @@ class ModelContract:
     trained_on: str
 
     def grip_from_friction(self, friction):
-        """Grip factor of the optical road sensor for friction factor(s) f in [0, 1]."""
-        low, high = self.grip_range
-        return low + friction * (high - low)
+        """Grip factor(s) for friction factor(s), on this model's grip range."""
+        return grip_from_friction(friction, self.grip_range)
 
 
 def read_contract(session, model_name: str = "model") -> ModelContract:
@@ -100,9 +135,9 @@ def read_contract(session, model_name: str = "model") -> ModelContract:
         raise ModelContractError(
             f"{model_name}: metadata says input size {input_size} but the input is {shape[1]}x{shape[2]}"
         )
-    if metadata["siwnet.channel_order"] != "BGR":
+    if metadata["siwnet.channel_order"] != CHANNEL_ORDER:
         raise ModelContractError(
-            f"{model_name}: channel order {metadata['siwnet.channel_order']!r}; this runtime feeds BGR"
+            f"{model_name}: channel order {metadata['siwnet.channel_order']!r}; this runtime feeds {CHANNEL_ORDER}"
         )
     grip_range = _numbers(metadata, "siwnet.grip_range", 2, model_name)
     level = _number(metadata, "siwnet.interval_level", float, model_name)
@@ -110,7 +145,7 @@ def read_contract(session, model_name: str = "model") -> ModelContract:
         raise ModelContractError(f"{model_name}: interval level {level} is not in (0, 1)")
     return ModelContract(
         input_size=input_size,
-        channel_order="BGR",
+        channel_order=CHANNEL_ORDER,
         interval_level=level,
         sigma_scale=_number(metadata, "siwnet.sigma_scale", float, model_name) if "siwnet.sigma_scale" in metadata else 1.0,
         grip_range=(grip_range[0], grip_range[1]),

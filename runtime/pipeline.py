@@ -21,14 +21,13 @@ from pathlib import Path
 from typing import Iterable, Iterator
 
 import numpy as np
-
 from siwnet.runtime import frames
 from siwnet.runtime.estimator import Estimate, FrictionEstimator
 
 
 @dataclass
 class FrameResult:
-    image: str  # the input's name in the output
+    name: str  # the input's name in the output
     path: Path
     estimate: Estimate | None = None
     error: str | None = None

@@ -49,7 +49,7 @@ def main(config_text: str) -> int:
     try:
         settings = SessionSettings(intra_op_threads=config["threads"], profile_prefix=config.get("ort_profile_prefix"))
         estimator = FrictionEstimator(config["model"], config["calib"], provider=config["provider"], settings=settings,
-                                      reduced_decode=config["reduced_decode"])
+                                      decode=config["decode"])
         measure(estimator, config["images"], len(config["images"]), 0)  # every frame must be usable
     except ValueError as error:  # contract, calibration, provider and frame errors: one line each
         reply({"error": str(error)})

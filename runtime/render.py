@@ -26,6 +26,13 @@ def friction_colour(friction: float) -> tuple[int, int, int]:
     return (0, green, red)
 
 
+def render_frame(frame: np.ndarray, bev: np.ndarray, estimate, calibration, interval_level: float) -> np.ndarray:
+    """The annotated picture of a frame as decoded (full size, or at a decode reduction)."""
+    reduction = round(calibration.image_width / frame.shape[1])
+    roi = calibration.roi_image_points if reduction == 1 else calibration.scaled(reduction).roi_image_points
+    return render_estimate(frame, roi, bev, estimate, interval_level)
+
+
 def render_estimate(frame: np.ndarray, roi_image_points: np.ndarray, bev: np.ndarray, estimate,
                     interval_level: float = 0.9) -> np.ndarray:
     """The annotated picture (BGR) for one frame and its estimate.
@@ -82,17 +89,17 @@ def _label(canvas: np.ndarray, text: str, origin: tuple[int, int], size: float) 
     cv2.putText(canvas, text, origin, FONT, size, WHITE, 1, cv2.LINE_AA)
 
 
-def render_path(folder: Path, image: str) -> Path:
-    """Where the picture of input `image` goes: its path flattened into one file name."""
-    parts = [part for part in Path(image).parts if part not in ("/", ".", "..")]
-    name = "__".join(parts) or "frame"
-    return Path(folder) / (name.replace(":", "_") + ".jpg")
+def render_path(folder: Path, name: str) -> Path:
+    """Where the picture of input `name` goes: its path flattened into one file name."""
+    parts = [part for part in Path(name).parts if part not in ("/", ".", "..")]
+    flat = "__".join(parts) or "frame"
+    return Path(folder) / (flat.replace(":", "_") + ".jpg")
 
 
-def write_render(folder: Path, image: str, picture: np.ndarray) -> Path:
-    path = render_path(folder, image)
+def write_render(folder: Path, name: str, picture: np.ndarray) -> Path:
+    path = render_path(folder, name)
     ok, encoded = cv2.imencode(".jpg", picture, [cv2.IMWRITE_JPEG_QUALITY, 90])
     if not ok:
-        raise OSError(f"could not encode the render of {image}")
+        raise OSError(f"could not encode the render of {name}")
     path.write_bytes(encoded.tobytes())
     return path

@@ -27,7 +27,7 @@ FORMATS = {".csv": "csv", ".jsonl": "jsonl", ".ndjson": "jsonl"}
 
 @dataclass(frozen=True)
 class ResultRow:
-    image: str
+    name: str  # the input's name, written to the `image` column
     status: str  # "ok" or "error"
     friction: float | None = None
     sigma: float | None = None
@@ -37,12 +37,12 @@ class ResultRow:
     error: str = ""
 
     @classmethod
-    def ok(cls, image: str, estimate) -> "ResultRow":
-        return cls(image, "ok", estimate.friction, estimate.sigma, estimate.lower, estimate.upper, estimate.grip)
+    def ok(cls, name: str, estimate) -> "ResultRow":
+        return cls(name, "ok", estimate.friction, estimate.sigma, estimate.lower, estimate.upper, estimate.grip)
 
     @classmethod
-    def failed(cls, image: str, reason: str) -> "ResultRow":
-        return cls(image, "error", error=" ".join(str(reason).split()))  # one line, always
+    def failed(cls, name: str, reason: str) -> "ResultRow":
+        return cls(name, "error", error=" ".join(str(reason).split()))  # one line, always
 
 
 def output_format(path: str | Path) -> str:
@@ -63,13 +63,13 @@ def format_number(value: float | None) -> str:
 def format_line(row: ResultRow, fmt: str) -> str:
     numbers = {name: format_number(getattr(row, name)) for name in NUMBER_FIELDS}
     if fmt == "jsonl":
-        record = {"image": row.image, "status": row.status}
+        record = {"image": row.name, "status": row.status}
         record.update({name: (float(text) if text else None) for name, text in numbers.items()})
         record["error"] = row.error
         return json.dumps(record, ensure_ascii=False) + "\n"
     buffer = io.StringIO()
     csv.writer(buffer, lineterminator="\n").writerow(
-        [row.image, row.status, *(numbers[name] for name in NUMBER_FIELDS), row.error]
+        [row.name, row.status, *(numbers[name] for name in NUMBER_FIELDS), row.error]
     )
     return buffer.getvalue()
 
@@ -149,7 +149,7 @@ def _row_from_text(row: dict) -> ResultRow:
 
 
 def keep_ok_rows(path: str | Path, fmt: str) -> set[str]:
-    """For --resume: rewrite the file with only its complete `ok` rows; return their images.
+    """For --resume: rewrite the file with only its complete `ok` rows; return their input names.
 
     Rows with status error are dropped so that those inputs are tried again; the file
     is replaced atomically, so a kill during this step loses nothing.
@@ -170,9 +170,9 @@ def keep_ok_rows(path: str | Path, fmt: str) -> set[str]:
 
 
 def sort_rows(path: str | Path, fmt: str, order: Iterable[str]) -> None:
-    """Rewrite the file with its rows in the given image order (after a resumed run)."""
+    """Rewrite the file with its rows in the given order of input names (after a resumed run)."""
     path = Path(path)
-    rank = {image: index for index, image in enumerate(order)}
+    rank = {name: index for index, name in enumerate(order)}
     rows = sorted(read_rows(path, fmt), key=lambda row: rank.get(row["image"], len(rank)))
     temporary = path.with_name(path.name + ".sort-tmp")
     with open(temporary, "w", encoding="utf-8", newline="") as out:

@@ -81,20 +81,24 @@ def resolve_provider(provider: str) -> str:
     return name
 
 
-def open_session(model_path: str | Path, settings: SessionSettings = SessionSettings(),
+def open_session(model: str | Path | bytes, settings: SessionSettings = SessionSettings(),
                  provider: str = "cpu") -> ort.InferenceSession:
-    """An InferenceSession on the chosen provider; ProviderError when it is unavailable.
+    """An InferenceSession of a model file (or serialised model) on the chosen provider.
+
+    ProviderError when the provider is unavailable. This is the project's one place that
+    opens onnxruntime sessions, so every model runs with the same settings.
 
     Errors from onnxruntime for the file itself (not ONNX, unsupported operators) are
     left to the caller, which knows how to name the file.
     """
+    source = model if isinstance(model, bytes) else str(model)
     name = resolve_provider(provider)
     options = settings.session_options()
     if name == OPENVINO_EP:
         options.add_provider_for_devices(_openvino_devices(), {})
-        return ort.InferenceSession(str(model_path), sess_options=options)
+        return ort.InferenceSession(source, sess_options=options)
     providers = [name] if name == "CPUExecutionProvider" else [name, "CPUExecutionProvider"]
-    return ort.InferenceSession(str(model_path), sess_options=options, providers=providers)
+    return ort.InferenceSession(source, sess_options=options, providers=providers)
 
 
 _registered_plugins: set[str] = set()

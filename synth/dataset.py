@@ -25,7 +25,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
-
 from siwnet.calibration.calibration_file import Calibration, save_calibration
 from siwnet.synth.render import Renderer
 from siwnet.synth.scene import FrameSpec, plan_frames

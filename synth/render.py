@@ -15,14 +15,12 @@ from functools import lru_cache
 
 import cv2
 import numpy as np
-
+from siwnet.runtime.model_contract import GRIP_RANGE
 from siwnet.synth.ground import GroundLayers, render_ground, wheel_track_weight
 from siwnet.synth.lighting import PALETTES, haze_colour, sky_image, tone_table
 from siwnet.synth.scene import Drive, FrameSpec
 from siwnet.synth.vehicle import draw_vehicle
 from siwnet.synth.view import CameraView
-
-GRIP_MIN, GRIP_MAX = 0.09, 0.82
 
 
 @dataclass
@@ -115,7 +113,7 @@ class Renderer:
 
 def sensor_reading(clean_grip: float, spec: FrameSpec) -> float:
     """What the optical sensor reports: two decimals, with noise and the drive's offset, within its range."""
-    return float(np.clip(round(clean_grip + spec.drive.sensor_bias + spec.label_noise, 2), GRIP_MIN, GRIP_MAX))
+    return float(np.clip(round(clean_grip + spec.drive.sensor_bias + spec.label_noise, 2), *GRIP_RANGE))
 
 
 def _to_bgr8(planes_rgb, exposure: float) -> np.ndarray:

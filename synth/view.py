@@ -11,7 +11,6 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-
 from siwnet.calibration import geometry, lens
 from siwnet.calibration.calibration_file import Calibration
 from siwnet.synth.ground import GroundGrid

@@ -9,8 +9,8 @@ import pytest
 def checkpoint_path(tmp_path_factory):
     """A randomly initialised SIWNet (fixed seed) saved as a siwnet checkpoint."""
     torch = pytest.importorskip("torch")
-    from siwnet.export.checkpoint import Checkpoint, save_checkpoint
-    from siwnet.export.model import SIWNet
+    from siwnet.training.checkpoint import Checkpoint, save_checkpoint
+    from siwnet.training.model import SIWNet
 
     torch.manual_seed(0)
     model = SIWNet()
@@ -27,8 +27,8 @@ def checkpoint_path(tmp_path_factory):
 @pytest.fixture(scope="session")
 def onnx_model_path(checkpoint_path, tmp_path_factory):
     """The random checkpoint exported to the ONNX model contract (fp32, 90% interval)."""
-    from siwnet.export.checkpoint import load_checkpoint
     from siwnet.export.onnx_export import export_onnx
+    from siwnet.training.checkpoint import load_checkpoint
 
     path = tmp_path_factory.mktemp("onnx") / "random.onnx"
     export_onnx(load_checkpoint(checkpoint_path), path)

@@ -14,8 +14,8 @@ pytest.importorskip("scipy")
 pytest.importorskip("onnxruntime.quantization")
 
 from siwnet.export import quantize  # noqa: E402
-from siwnet.export.checkpoint import load_checkpoint  # noqa: E402
 from siwnet.export.onnx_export import save_model  # noqa: E402
+from siwnet.training.checkpoint import load_checkpoint  # noqa: E402
 
 SCRIPT = Path(__file__).resolve().parent.parent / "benchmarks" / "compare_engines.py"
 COLUMNS = 11

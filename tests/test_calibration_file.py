@@ -8,7 +8,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from siwnet.calibration import geometry
 from siwnet.calibration.calibration_file import (
     CalibrationError,
@@ -17,9 +16,9 @@ from siwnet.calibration.calibration_file import (
     sampling_at_edges,
     save_calibration,
 )
-from siwnet.calibration.cli import main as calibrate
 from siwnet.calibration.create import calibration_from_ground, calibration_from_points
 from siwnet.cameras import DEFAULT_CAMERA
+from siwnet.commands.calibrate import main as calibrate
 
 REPO = Path(__file__).resolve().parents[1]
 CAMERA_INFO = REPO / "examples" / "seeingthroughfog_camera_info.yaml"

@@ -8,12 +8,16 @@ import dataclasses
 import cv2
 import numpy as np
 import pytest
-
 from siwnet.calibration import geometry
 from siwnet.calibration.calibration_file import CameraInfo, load_calibration
 from siwnet.calibration.create import calibration_from_ground, calibration_from_points
 from siwnet.calibration.ground_render import render_ground_frame, road_texture
-from siwnet.calibration.warp import BevWarp, FrameFormatError, FrameSizeError, supersampling_for
+from siwnet.calibration.warp import (
+    BevWarp,
+    FrameFormatError,
+    FrameSizeError,
+    supersampling_for,
+)
 from siwnet.cameras import DEFAULT_CAMERA
 
 RECTIFIED = CameraInfo(1920, 1024, "stereo_left", np.array([[2355.722801, 0, 988.138054], [0, 2355.722801, 508.051838], [0, 0, 1]]))

@@ -14,12 +14,18 @@ torch = pytest.importorskip("torch")
 from siwnet.calibration.calibration_file import load_calibration  # noqa: E402
 from siwnet.calibration.warp import BevWarp  # noqa: E402
 from siwnet.cameras import DEFAULT_CAMERA  # noqa: E402
-from siwnet.export.data import BevDataset, augment_bev, bev_to_tensor, channel_mean_std, jitter_colour  # noqa: E402
+from siwnet.labelled.labels import read_labels  # noqa: E402
 from siwnet.runtime.frames import FrameError, decode_frame, read_frame_bytes  # noqa: E402
-from siwnet.runtime.labels import read_labels  # noqa: E402
 from siwnet.synth.render import Renderer  # noqa: E402
 from siwnet.synth.scene import Vehicle, make_frame, plain_drive  # noqa: E402
 from siwnet.synth.view import CameraView  # noqa: E402
+from siwnet.training.data import (  # noqa: E402
+    BevDataset,
+    augment_bev,
+    bev_to_tensor,
+    channel_mean_std,
+    jitter_colour,
+)
 
 MEAN = (0.39497562, 0.37916522, 0.35401782)
 STD = (0.12773657, 0.12749068, 0.12992096)

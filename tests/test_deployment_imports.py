@@ -21,13 +21,13 @@ def run_blocked(code: str) -> subprocess.CompletedProcess:
 def test_every_deployment_module_imports_without_torch_or_onnx():
     result = run_blocked("""
         import importlib, pkgutil
-        import siwnet.runtime, siwnet.calibration, siwnet.synth
+        import siwnet.runtime, siwnet.calibration, siwnet.labelled, siwnet.synth
         names = []
-        for package in (siwnet.runtime, siwnet.calibration, siwnet.synth):
+        for package in (siwnet.runtime, siwnet.calibration, siwnet.labelled, siwnet.synth):
             for info in pkgutil.walk_packages(package.__path__, package.__name__ + '.'):
                 importlib.import_module(info.name)
                 names.append(info.name)
-        assert 'siwnet.runtime.truncnorm' in names, names
+        assert 'siwnet.labelled.truncnorm' in names, names
         assert not any(n.split('.')[0] in ('torch', 'onnx') for n in sys.modules)
         print(len(names))
     """)
@@ -37,7 +37,7 @@ def test_every_deployment_module_imports_without_torch_or_onnx():
 
 def test_training_commands_say_which_extra_is_missing():
     result = run_blocked("""
-        from siwnet.main import main
+        from siwnet.commands.main import main
         raise SystemExit(main(['export', 'x.pt', '-o', 'y.onnx']))
     """)
     assert result.returncode == 2

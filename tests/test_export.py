@@ -6,9 +6,9 @@ import pytest
 torch = pytest.importorskip("torch")
 onnx = pytest.importorskip("onnx")
 
+from siwnet.commands.export import main as export_main  # noqa: E402
 from siwnet.export import onnx_export  # noqa: E402
-from siwnet.export.checkpoint import load_checkpoint  # noqa: E402
-from siwnet.export.cli import main as export_main  # noqa: E402
+from siwnet.training.checkpoint import load_checkpoint  # noqa: E402
 
 METADATA_KEYS = {
     "siwnet.format", "siwnet.input_size", "siwnet.channel_order", "siwnet.mean", "siwnet.std",

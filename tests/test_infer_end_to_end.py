@@ -13,10 +13,10 @@ import zlib
 import cv2
 import numpy as np
 import pytest
-
 from siwnet.calibration.calibration_file import load_calibration
-from siwnet.runtime import infer
+from siwnet.commands import infer
 from siwnet.runtime.estimator import FrictionEstimator
+from siwnet.runtime.latency import LatencyHistogram
 from siwnet.runtime.results import FIELDS
 
 WIDTH, HEIGHT = 480, 288
@@ -198,7 +198,7 @@ def test_closed_stdout_pipe_ends_quietly(mixed_folder, onnx_model_path, small_ca
         "read_end, write_end = os.pipe()\n"
         "os.close(read_end)\n"  # the reader is gone before the first row
         "os.dup2(write_end, 1)\n"
-        "from siwnet.runtime import infer\n"
+        "from siwnet.commands import infer\n"
         f"raise SystemExit(infer.main([{str(mixed_folder)!r}, '--model', {str(onnx_model_path)!r}, "
         f"'--calib', {str(small_camera_path)!r}, '-q']))\n"
     )
@@ -209,12 +209,12 @@ def test_closed_stdout_pipe_ends_quietly(mixed_folder, onnx_model_path, small_ca
 
 def test_median_latency_is_exact_to_its_bin_and_not_capped():
     """The summary's median: 0.05% at most off, for fast frames and for frames of several seconds."""
-    histogram = infer.LatencyHistogram()
+    histogram = LatencyHistogram()
     assert math.isnan(histogram.median())
     for seconds in (0.0021, 0.0385, 0.04, 7.5, 12.0):
         histogram.add(seconds)
     assert histogram.median() == pytest.approx(0.04, rel=5e-4)
-    slow = infer.LatencyHistogram()
+    slow = LatencyHistogram()
     for seconds in (3.0, 9.0, 30.0):  # a slow board: beyond any fixed millisecond range
         slow.add(seconds)
     assert slow.median() == pytest.approx(9.0, rel=5e-4)

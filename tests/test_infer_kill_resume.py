@@ -12,8 +12,8 @@ import time
 import cv2
 import numpy as np
 import pytest
-
-from siwnet.runtime import infer, results
+from siwnet.commands import infer
+from siwnet.runtime import results
 from siwnet.runtime.estimator import Estimate
 
 FRAMES = 120
@@ -35,7 +35,7 @@ def folder(tmp_path_factory):
 
 
 def start(folder, out, model, camera) -> subprocess.Popen:
-    command = [sys.executable, "-m", "siwnet.runtime.infer", str(folder), "--model", str(model), "--calib", str(camera),
+    command = [sys.executable, "-m", "siwnet.commands.infer", str(folder), "--model", str(model), "--calib", str(camera),
                "-o", str(out), "--no-progress"]
     return subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 

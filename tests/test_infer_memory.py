@@ -12,7 +12,7 @@ import numpy as np
 # Runs siwnet-infer as a child and prints the child's peak resident set (KiB).
 PEAK_OF_CHILD = (
     "import resource, subprocess, sys\n"
-    "code = subprocess.run([sys.executable, '-m', 'siwnet.runtime.infer', *sys.argv[1:]]).returncode\n"
+    "code = subprocess.run([sys.executable, '-m', 'siwnet.commands.infer', *sys.argv[1:]]).returncode\n"
     "assert code == 0, code\n"
     "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)\n"
 )

@@ -7,17 +7,19 @@ import re
 from pathlib import Path
 
 import pytest
-
-from siwnet.runtime.labels import (
-    GRIP_MAX,
-    GRIP_MIN,
+from siwnet.labelled.labels import (
     LabelsError,
-    friction_from_grip,
-    grip_from_friction,
     parse_timestamp,
     read_labels,
     write_labels,
 )
+from siwnet.runtime.model_contract import (
+    GRIP_RANGE,
+    friction_from_grip,
+    grip_from_friction,
+)
+
+GRIP_MIN, GRIP_MAX = GRIP_RANGE
 
 
 def make_images(folder: Path, names: list[str]) -> None:

@@ -2,8 +2,7 @@
 
 import numpy as np
 import pytest
-
-from siwnet.runtime import metrics, truncnorm
+from siwnet.labelled import metrics, truncnorm
 
 
 def test_e90_baseline_hand_computed():

@@ -2,7 +2,7 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from siwnet.export.model import SIWNet  # noqa: E402
+from siwnet.training.model import SIWNet  # noqa: E402
 
 
 def count(parameters):

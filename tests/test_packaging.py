@@ -11,11 +11,11 @@ import re
 import shutil
 import subprocess
 import sys
-import tomllib
 import zipfile
 from pathlib import Path
 
 import pytest
+import tomllib
 
 REPO = Path(__file__).resolve().parent.parent
 DOCKERFILE = REPO / "Dockerfile"
@@ -297,7 +297,7 @@ def test_fresh_environment_from_the_lock_runs_siwnet_infer_on_the_examples(tmp_p
         assert [row["status"] for row in int8] == ["ok"] * len(names)
 
     # The same frames through the test environment's install give the same numbers.
-    reference = run_csv([sys.executable, "-m", "siwnet.runtime.infer", "examples/frames", "--calib",
+    reference = run_csv([sys.executable, "-m", "siwnet.commands.infer", "examples/frames", "--calib",
                          "examples/camera.yaml"], work)
     for got, want in zip(rows, reference, strict=True):
         for column in NUMERIC_COLUMNS:

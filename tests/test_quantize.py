@@ -10,14 +10,20 @@ pytest.importorskip("onnxruntime.quantization")
 
 from siwnet.calibration.calibration_file import load_calibration  # noqa: E402
 from siwnet.calibration.warp import BevWarp  # noqa: E402
+from siwnet.commands.export import main as export_main  # noqa: E402
 from siwnet.export import drift, onnx_export, quantize  # noqa: E402
 from siwnet.export.calibration_set import (  # noqa: E402
-    MAX_CALIBRATION_FRAMES, MAX_HOLDOUT_FRAMES, CalibrationDataError, load_split, split_indices,
+    MAX_CALIBRATION_FRAMES,
+    MAX_HOLDOUT_FRAMES,
+    CalibrationDataError,
+    load_split,
+    split_indices,
 )
-from siwnet.export.checkpoint import Checkpoint, load_checkpoint, save_checkpoint  # noqa: E402
-from siwnet.export.cli import main as export_main  # noqa: E402
-from siwnet.runtime.labels import friction_from_grip  # noqa: E402
-from siwnet.runtime.model_contract import read_contract  # noqa: E402
+from siwnet.runtime.model_contract import (
+    friction_from_grip,  # noqa: E402
+    read_contract,  # noqa: E402
+)
+from siwnet.training.checkpoint import Checkpoint, load_checkpoint, save_checkpoint  # noqa: E402
 
 FRAMES = 16
 RIDGE = 10.0
@@ -271,13 +277,13 @@ def test_mae_limit(change, ok):
 
 def test_siwnet_infer_int8_runs_the_bundled_int8_model(int8_export, road_data, small_camera_path, tmp_path,
                                                        monkeypatch):
-    import siwnet.models
-    from siwnet.runtime.infer import main as infer_main
+    from siwnet.commands import infer
+    from siwnet.commands.infer import main as infer_main
 
     _, path = int8_export
     csv_path, _ = road_data
-    monkeypatch.setattr(siwnet.models, "DEFAULT_INT8_MODEL", path)
-    monkeypatch.setattr(siwnet.models, "DEFAULT_MODEL", tmp_path / "no-fp32-model.onnx")
+    monkeypatch.setattr(infer, "DEFAULT_INT8_MODEL", path)
+    monkeypatch.setattr(infer, "DEFAULT_MODEL", tmp_path / "no-fp32-model.onnx")
     frame = csv_path.parent / "frame00.png"
     output = tmp_path / "out.csv"
     code = infer_main([str(frame), "--int8", "--calib", str(small_camera_path), "-o", str(output), "-q"])
@@ -288,10 +294,10 @@ def test_siwnet_infer_int8_runs_the_bundled_int8_model(int8_export, road_data, s
 
 
 def test_siwnet_infer_int8_says_when_the_int8_model_is_missing(tmp_path, monkeypatch, capsys):
-    import siwnet.models
-    from siwnet.runtime.infer import main as infer_main
+    from siwnet.commands import infer
+    from siwnet.commands.infer import main as infer_main
 
-    monkeypatch.setattr(siwnet.models, "DEFAULT_INT8_MODEL", tmp_path / "absent-int8.onnx")
+    monkeypatch.setattr(infer, "DEFAULT_INT8_MODEL", tmp_path / "absent-int8.onnx")
     image = tmp_path / "frame.png"
     cv2.imwrite(str(image), np.zeros((8, 8, 3), np.uint8))
     assert infer_main([str(image), "--int8"]) == 2

@@ -7,10 +7,10 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from siwnet.export.checkpoint import load_checkpoint  # noqa: E402
-from siwnet.export.model import SIWNet  # noqa: E402
-from siwnet.export.reference import main as import_main  # noqa: E402
-from siwnet.export.reference import reference_state_dicts  # noqa: E402
+from siwnet.commands.import_reference import main as import_main  # noqa: E402
+from siwnet.training.checkpoint import load_checkpoint  # noqa: E402
+from siwnet.training.model import SIWNet  # noqa: E402
+from siwnet.training.reference import reference_state_dicts  # noqa: E402
 
 
 @pytest.fixture

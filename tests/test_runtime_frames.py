@@ -9,9 +9,14 @@ import zlib
 import cv2
 import numpy as np
 import pytest
-
 from siwnet.runtime import frames
-from siwnet.runtime.frames import FrameError, decode_frame, looks_like_bayer, probe_header, read_frame_bytes
+from siwnet.runtime.frames import (
+    FrameError,
+    decode_frame,
+    looks_like_bayer,
+    probe_header,
+    read_frame_bytes,
+)
 
 
 def colour_scene(height=240, width=320, seed=0) -> np.ndarray:

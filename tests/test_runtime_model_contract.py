@@ -12,8 +12,8 @@ import numpy as np
 import onnx
 import pytest
 from onnx import TensorProto, helper
-
-from siwnet.runtime import infer, session
+from siwnet.commands import infer
+from siwnet.runtime import session
 from siwnet.runtime.estimator import CalibrationMismatchError, FrictionEstimator
 from siwnet.runtime.model_contract import ModelContractError
 
@@ -112,11 +112,9 @@ def test_calibration_whose_bev_differs_from_the_model_input_is_refused(tmp_path,
 
 
 def test_missing_default_model_and_bad_calibration_say_what_to_do(tmp_path, small_camera_path, monkeypatch, capsys):
-    import siwnet.models
-
     frame = tmp_path / "frame.png"
     cv2.imwrite(str(frame), np.zeros((288, 480, 3), np.uint8))
-    monkeypatch.setattr(siwnet.models, "DEFAULT_MODEL", tmp_path / "not-installed.onnx")
+    monkeypatch.setattr(infer, "DEFAULT_MODEL", tmp_path / "not-installed.onnx")
     assert infer.main([str(frame), "--calib", str(small_camera_path)]) == 2
     err = capsys.readouterr().err
     assert "default model" in err and "not installed" in err and "--model FILE" in err

@@ -25,8 +25,8 @@ def test_siwnet_infer_and_profile_run_without_torch_or_onnx(tmp_path, onnx_model
         cv2.imwrite(str(tmp_path / f"f{index}.jpg"), frame)
     out = tmp_path / "results.csv"
     code = BLOCK + textwrap.dedent(f"""
-        from siwnet.runtime import infer
-        from siwnet.main import main
+        from siwnet.commands import infer
+        from siwnet.commands.main import main
         code = infer.main([{str(tmp_path)!r}, '--model', {str(onnx_model_path)!r}, '--calib', {str(small_camera_path)!r},
                            '-o', {str(out)!r}, '-q'])
         assert code == 0, code

@@ -7,7 +7,6 @@ import time
 import cv2
 import numpy as np
 import pytest
-
 from siwnet.calibration.create import calibration_from_points
 from siwnet.calibration.warp import BevWarp
 from siwnet.runtime import frames
@@ -56,10 +55,10 @@ def small_frames(tmp_path_factory):
 
 @pytest.mark.parametrize("batch_size,workers", [(1, 1), (1, 2), (3, 2), (4, 3)])
 def test_pipeline_equals_single_frames_with_full_decode(batch_size, workers, small_frames, onnx_model_path, small_camera_path):
-    estimator = FrictionEstimator(onnx_model_path, small_camera_path, reduced_decode=False)
+    estimator = FrictionEstimator(onnx_model_path, small_camera_path, decode="full")
     inputs = [(path.name, path) for path in small_frames]
     results = list(run_pipeline(estimator, inputs, batch_size=batch_size, workers=workers))
-    assert [r.image for r in results] == [name for name, _ in inputs]  # input order kept
+    assert [r.name for r in results] == [name for name, _ in inputs]  # input order kept
     for result, path in zip(results, small_frames):
         if path.stat().st_size == 0:
             assert not result.ok and "empty file" in result.error
@@ -102,7 +101,7 @@ def test_reduced_decode_stays_within_a_resampling_difference(wide_frames, onnx_m
     the model learns from (measured here: at most 0.003, about twice the change that
     the anti-aliased warp makes).
     """
-    full = FrictionEstimator(onnx_model_path, WIDE, reduced_decode=False)
+    full = FrictionEstimator(onnx_model_path, WIDE, decode="full")
     reduced = FrictionEstimator(onnx_model_path, WIDE)
     antialiased = BevWarp(WIDE, antialias=True)
     for path in wide_frames:

@@ -10,10 +10,9 @@ import cv2
 import numpy as np
 import onnxruntime
 import pytest
-
-from siwnet.main import main
-from siwnet.runtime.profile import percentile
+from siwnet.commands.main import main
 from siwnet.runtime.profile_worker import STAGES
+from siwnet.runtime.profiling import percentile
 
 
 @pytest.fixture(scope="module")

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from siwnet.runtime.labels import read_labels
-from siwnet.runtime.split import assign_units, main, split_labels, units_by_timestamp
+from siwnet.commands.split import main
+from siwnet.labelled.labels import read_labels
+from siwnet.labelled.split import assign_units, split_labels, units_by_timestamp
 
 RATIOS = (0.7, 0.15, 0.15)
 

@@ -11,19 +11,29 @@ import sys
 import cv2
 import numpy as np
 import pytest
-
 from siwnet.calibration import geometry
-from siwnet.calibration.calibration_file import CameraInfo, load_calibration, save_calibration
+from siwnet.calibration.calibration_file import (
+    CameraInfo,
+    load_calibration,
+    save_calibration,
+)
 from siwnet.calibration.create import calibration_from_ground
 from siwnet.calibration.warp import BevWarp
 from siwnet.cameras import DEFAULT_CAMERA
-from siwnet.runtime.labels import GRIP_MAX, GRIP_MIN, read_labels
-from siwnet.synth.cli import main as synth_main
-from siwnet.synth.contact_sheet import TILE_HEIGHT, contact_sheet
+from siwnet.commands.contact_sheet import TILE_HEIGHT, contact_sheet
+from siwnet.commands.synth import main as synth_main
+from siwnet.labelled.labels import read_labels
+from siwnet.runtime.model_contract import GRIP_RANGE
 from siwnet.synth.dataset import write_dataset
 from siwnet.synth.ground import CENTRE_LINE, RIGHT_EDGE_LINE
 from siwnet.synth.render import Renderer
-from siwnet.synth.scene import SURFACE_STATES, Vehicle, make_frame, plain_drive, plan_frames
+from siwnet.synth.scene import (
+    SURFACE_STATES,
+    Vehicle,
+    make_frame,
+    plain_drive,
+    plan_frames,
+)
 from siwnet.synth.view import CameraView, SceneCameraError, scaled_calibration
 
 CAMERA_MATRIX = np.array([[2355.722801, 0, 988.138054], [0, 2355.722801, 508.051838], [0, 0, 1]])
@@ -117,7 +127,7 @@ def test_labels_are_ordered_dry_wet_slush_snow_ice_on_average(renderer):
     for state, frames in picked.items():
         assert len(frames) == 10
         grips = [renderer.label(frame)[0] for frame in frames]
-        assert all(GRIP_MIN <= grip <= GRIP_MAX for grip in grips)
+        assert all(GRIP_RANGE[0] <= grip <= GRIP_RANGE[1] for grip in grips)
         means[state] = float(np.mean(grips))
     assert means["dry"] > means["wet"] > max(means["slush"], means["snow"])
     assert min(means["slush"], means["snow"]) > means["ice"]

@@ -11,10 +11,10 @@ import yaml
 
 torch = pytest.importorskip("torch")
 
-from siwnet.export.checkpoint import load_checkpoint  # noqa: E402
-from siwnet.export.train import main as train_main  # noqa: E402
-from siwnet.export.train import train  # noqa: E402
-from siwnet.export.train_config import load_config  # noqa: E402
+from siwnet.commands.train import main as train_main  # noqa: E402
+from siwnet.training.checkpoint import load_checkpoint  # noqa: E402
+from siwnet.training.train import train  # noqa: E402
+from siwnet.training.train_config import load_config  # noqa: E402
 
 
 def write_bevs(folder, count, seed):

@@ -3,8 +3,7 @@
 import numpy as np
 import pytest
 from scipy import integrate, stats
-
-from siwnet.runtime import truncnorm as tn
+from siwnet.labelled import truncnorm as tn
 
 MU = np.linspace(0.0, 1.0, 101)
 SIGMA = np.logspace(-4, 0, 60)
@@ -34,9 +33,8 @@ def onnx_interval(tmp_path_factory):
     """The interval layer alone, exported the way the model's graph is, run by onnxruntime."""
     torch = pytest.importorskip("torch")
     import onnxruntime as ort
-
-    from siwnet.export import truncnorm as torch_tn
     from siwnet.export.onnx_export import _quiet_exporter
+    from siwnet.training import truncnorm as torch_tn
 
     class Interval(torch.nn.Module):
         def __init__(self, level):
@@ -83,7 +81,7 @@ def test_numpy_interval_matches_scipy():
 
 def test_torch_flavour_equals_numpy_flavour():
     torch = pytest.importorskip("torch")
-    from siwnet.export import truncnorm as torch_tn
+    from siwnet.training import truncnorm as torch_tn
 
     mu, sigma = grid()
     lower, upper = torch_tn.hdi(torch.from_numpy(mu), torch.from_numpy(sigma), 0.9)

@@ -6,11 +6,11 @@ import argparse
 import sys
 
 from siwnet.calibration.calibration_file import load_calibration
-from siwnet.export.checkpoint import CheckpointError, load_checkpoint
 from siwnet.export.onnx_export import ExportError, export_onnx
 from siwnet.export.recalibrate import sigma_scale_for
+from siwnet.labelled.labels import LabelsError
 from siwnet.runtime.frames import FrameError
-from siwnet.runtime.labels import LabelsError
+from siwnet.training.checkpoint import CheckpointError, load_checkpoint
 
 
 def build_parser(prog: str) -> argparse.ArgumentParser:

@@ -3,7 +3,7 @@
 The formulas are written once, against a small array namespace (`ops`), so that the
 same code serves numpy here on the deployment side and torch on the training side
 (the loss and the interval layer inside the exported ONNX graph). `NUMPY` is the numpy
-namespace; `siwnet.export.truncnorm` builds the torch one.
+namespace; `siwnet.training.truncnorm` builds the torch one.
 
 Everything is elementwise and broadcasts; mu and sigma are the distribution's location
 and scale before truncation, sigma is floored at SIGMA_FLOOR as in the paper.

@@ -9,14 +9,11 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import cv2
 import numpy as np
-
 from siwnet.calibration.calibration_file import Calibration
-from siwnet.calibration.warp import BevWarp
+from siwnet.calibration.warp import BevWarp, resize_bev_image
 from siwnet.runtime import frames
-
-INPUT_SIZE = 324
+from siwnet.runtime.model_contract import INPUT_SIZE
 
 
 class BevSource:
@@ -33,6 +30,4 @@ class BevSource:
         frame = frames.decode_frame(frames.read_frame_bytes(path))
         if self.warp is not None:
             return self.warp.warp(frame)
-        if frame.shape[:2] == (self.size, self.size):
-            return frame
-        return cv2.resize(frame, (self.size, self.size), interpolation=cv2.INTER_AREA)
+        return resize_bev_image(frame, self.size)

@@ -1,29 +1,24 @@
-"""`siwnet eval`: an ONNX model on a labelled set, scored as in the paper's Tables II-IV.
+"""An ONNX model on a labelled set, scored as in the paper's Tables II-IV (`siwnet eval`).
 
-Runs through the deployment runtime (no PyTorch). Prints MAE, RMSE, mean interval score,
-mean CRPS, coverage and mean width of the interval for SIWNet and for the static e90
-baseline (point estimate +- the 90th percentile of absolute validation errors).
+Frames run through FrictionEstimator, the class siwnet-infer uses, so the scores are
+those of the deployed pipeline (decode, reduced JPEG decode where the calibration allows
+it, warp, model). Scores: MAE, RMSE, mean interval score, mean CRPS, coverage and mean
+width of the interval for SIWNet and for the static e90 baseline (point estimate +- the
+90th percentile of absolute validation errors).
 """
 
 from __future__ import annotations
 
-import argparse
 import csv
-import json
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-
-from siwnet.calibration.calibration_file import CalibrationError, load_calibration
-from siwnet.runtime import metrics
-from siwnet.runtime.bev_source import BevSource
+from siwnet.labelled import metrics
+from siwnet.labelled.labels import Labels, read_labels
+from siwnet.runtime.estimator import FrictionEstimator
 from siwnet.runtime.frames import FrameError
-from siwnet.runtime.labels import Labels, LabelsError, read_labels
-from siwnet.runtime.model_contract import OUTPUT_NAMES, ModelContract, ModelContractError, read_contract
-from siwnet.runtime.estimator import open_model
-from siwnet.runtime.session import ProviderError, SessionSettings
+from siwnet.runtime.session import SessionSettings
 
 
 @dataclass
@@ -35,33 +30,23 @@ class Predictions:
     upper: np.ndarray
 
 
-class OnnxModel:
-    """A contract-checked session that takes batches of BEVs."""
-
-    def __init__(self, path: str | Path, threads: int = 2, provider: str = "cpu"):
-        self.session = open_model(Path(path), SessionSettings(intra_op_threads=threads), provider)
-        self.contract: ModelContract = read_contract(self.session, str(path))
-
-    def run(self, bevs: np.ndarray) -> dict[str, np.ndarray]:
-        outputs = self.session.run(list(OUTPUT_NAMES), {"bev": np.ascontiguousarray(bevs, np.uint8)})
-        return {name: np.asarray(o, np.float64).reshape(-1) for name, o in zip(OUTPUT_NAMES, outputs)}
-
-
-def predict(model: OnnxModel, labels: Labels, source: BevSource, batch_size: int = 8) -> Predictions:
-    columns = {name: [] for name in OUTPUT_NAMES}
+def predict(estimator: FrictionEstimator, labels: Labels, batch_size: int = 8) -> Predictions:
+    """The model's outputs for every labelled frame, in label order (float64)."""
+    columns: dict[str, list[np.ndarray]] = {"friction": [], "sigma": [], "lower": [], "upper": []}
     frames = labels.frames
     for start in range(0, len(frames), batch_size):
         chosen = frames[start:start + batch_size]
         bevs = []
         for frame in chosen:
             try:
-                bevs.append(source.load(frame.image))
+                bevs.append(estimator.load_bev(frame.image))
             except (FrameError, ValueError) as error:
                 raise FrameError(f"{labels.path} line {frame.line}: {frame.image}: {error}") from None
-        for name, values in model.run(np.stack(bevs)).items():
-            columns[name].append(values)
+        estimates = estimator.estimate_bevs(np.stack(bevs))
+        for name, values in columns.items():
+            values.append(getattr(estimates, name).astype(np.float64))
     target = np.array([f.friction for f in frames], dtype=np.float64)
-    return Predictions(target, *(np.concatenate(columns[name]) for name in OUTPUT_NAMES))
+    return Predictions(target, *(np.concatenate(values) for values in columns.values()))
 
 
 def write_predictions(path: str | Path, labels: Labels, predictions: Predictions) -> None:
@@ -74,21 +59,24 @@ def write_predictions(path: str | Path, labels: Labels, predictions: Predictions
             writer.writerow([frame.image, *(f"{v:.6f}" for v in values)])
 
 
-def evaluate(model_path, data_csv, calib=None, val_csv=None, threads: int = 2, predictions_csv=None) -> dict:
-    """Scores of SIWNet and of the e90 baseline, as a JSON-ready dict."""
-    model = OnnxModel(model_path, threads)
-    contract = model.contract
-    calibration = load_calibration(calib) if calib else None
-    source = BevSource(calibration, contract.input_size)
+def evaluate(model_path, data_csv, calib=None, val_csv=None, threads: int = 2, predictions_csv=None,
+             decode: str = "auto") -> dict:
+    """Scores of SIWNet and of the e90 baseline, as a JSON-ready dict.
+
+    calib None: the labelled images are BEVs already (resized to the model's input).
+    """
+    estimator = FrictionEstimator(model_path, calib, settings=SessionSettings(intra_op_threads=threads),
+                                  decode=decode)
+    contract = estimator.contract
     test_labels = read_labels(data_csv)
-    test = predict(model, test_labels, source)
+    test = predict(estimator, test_labels)
     if predictions_csv:
         write_predictions(predictions_csv, test_labels, test)
     level = contract.interval_level
 
     siwnet = metrics.score(test.target, test.friction, test.lower, test.upper, level, test.sigma)
     if val_csv:
-        val = predict(model, read_labels(val_csv), source)
+        val = predict(estimator, read_labels(val_csv))
         half_width = metrics.e90_half_width(val.target, val.friction, level)
         e90_source = "validation set"
     else:
@@ -128,22 +116,3 @@ def format_table(result: dict) -> str:
     lines.append(f"e{level} half width {result['e90_half_width']:.4f}, from the {result['e90_from']}")
     lines.append(f"MAE of always predicting the test mean: {result['mean_target_predictor_mae']:.4f}")
     return "\n".join(lines)
-
-
-def main(argv: list[str], prog: str = "siwnet eval") -> int:
-    parser = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0])
-    parser.add_argument("--model", required=True, help="ONNX model (the model contract)")
-    parser.add_argument("--data", required=True, help="labels CSV of the test set")
-    parser.add_argument("--calib", help="camera file: warp full frames; without it images are already BEVs")
-    parser.add_argument("--val", help="labels CSV of the validation set, for the e90 baseline's width")
-    parser.add_argument("--threads", type=int, default=2, help="onnxruntime intra-op threads (default 2)")
-    parser.add_argument("--json", action="store_true", help="print the results as JSON")
-    parser.add_argument("--predictions", metavar="CSV", help="also write one row per frame to this CSV")
-    args = parser.parse_args(argv)
-    try:
-        result = evaluate(args.model, args.data, args.calib, args.val, args.threads, args.predictions)
-    except (ModelContractError, ProviderError, CalibrationError, LabelsError, FrameError, ValueError) as error:
-        print(f"{prog}: {error}", file=sys.stderr)
-        return 2
-    print(json.dumps(result, indent=2) if args.json else format_table(result))
-    return 0

@@ -10,13 +10,11 @@ short blocks, so both see the same machine state, and the ratio is printed.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
 import subprocess
 import sys
-import tempfile
 from pathlib import Path
 
 from siwnet.runtime import machine
@@ -26,29 +24,8 @@ IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
 SYNTHETIC_FRAMES = 4
 
 
-class _Setup(Exception):
+class ProfileRefused(Exception):
     """Keeps the profile from running: one line, exit code 2."""
-
-
-def build_parser(prog: str) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog=prog, description="Per-stage latency (read, decode, warp, inference, frame) "
-                                     "on pinned cores; two models are measured alternately and compared.")
-    parser.add_argument("--model", nargs="+", action="extend", type=Path, metavar="M",
-                        help="one or two ONNX models (default: the bundled demo model)")
-    parser.add_argument("--calib", type=Path, help="camera calibration file (default: the bundled camera)")
-    parser.add_argument("--images", type=Path, metavar="DIR",
-                        help="folder of frames of that camera (default: synthetic textured JPEG frames)")
-    parser.add_argument("--cores", default="2", help="pin to this many cores (default 2), or to a list: 2,3")
-    parser.add_argument("--threads", type=int, default=2, help="onnxruntime intra-op threads (default 2)")
-    parser.add_argument("--runs", type=int, default=200, help="timed frames per model (default 200)")
-    parser.add_argument("--warmup", type=int, default=10, help="untimed frames per model first (default 10)")
-    parser.add_argument("--provider", default="cpu", help="execution provider (default cpu)")
-    parser.add_argument("--decode", choices=("auto", "full"), default="auto",
-                        help="auto: reduced JPEG decode where the calibration allows it, as siwnet-infer does")
-    parser.add_argument("--json", metavar="FILE", help="also write the figures as JSON to FILE ('-': stdout, "
-                        "the table then goes to stderr)")
-    parser.add_argument("--ort-profile", type=Path, metavar="FILE", help="save onnxruntime's own trace (JSON) to FILE")
-    return parser
 
 
 def percentile(values: list[float], share: float) -> float:
@@ -79,7 +56,7 @@ def pin_to_cores(cores: str) -> list[int]:
     except ValueError:
         chosen = []
     if not chosen or not set(chosen) <= set(allowed):
-        raise _Setup(f"--cores {cores}: give a count from 1 to {len(allowed)} or a list of these cores: "
+        raise ProfileRefused(f"--cores {cores}: give a count from 1 to {len(allowed)} or a list of these cores: "
                      f"{','.join(map(str, allowed))}")
     os.sched_setaffinity(0, chosen)
     return chosen
@@ -97,12 +74,12 @@ class Worker:
         self.info = self._read()
         if "error" in self.info:
             self.close()
-            raise _Setup(self.info["error"])
+            raise ProfileRefused(self.info["error"])
 
     def _read(self) -> dict:
         line = self.process.stdout.readline()
         if not line:
-            raise _Setup(f"the profiling worker for {self.model} ended unexpectedly (exit code {self.process.wait()})")
+            raise ProfileRefused(f"the profiling worker for {self.model} ended unexpectedly (exit code {self.process.wait()})")
         return json.loads(line)
 
     def run(self, count: int) -> dict[str, list[float]]:
@@ -127,41 +104,22 @@ class Worker:
                 self.process.wait()
 
 
-def main(argv: list[str] | None = None, prog: str = "siwnet profile") -> int:
-    args = build_parser(prog).parse_args(sys.argv[1:] if argv is None else argv)
-    try:
-        with tempfile.TemporaryDirectory(prefix="siwnet-profile-") as scratch:
-            report = profile(args, Path(scratch))
-    except _Setup as error:
-        print(f"{prog}: {error}", file=sys.stderr)
-        return 2
-    table = format_table(report)
-    if args.json == "-":
-        print(table, file=sys.stderr)
-        print(json.dumps(report, indent=2))
-    else:
-        print(table)
-        if args.json:
-            Path(args.json).write_text(json.dumps(report, indent=2) + "\n")
-    return 0
-
-
 def profile(args, scratch: Path) -> dict:
     from siwnet.cameras import DEFAULT_CAMERA
     from siwnet.models import DEFAULT_MODEL
 
     models = args.model or [Path(DEFAULT_MODEL)]
     if len(models) > 2:
-        raise _Setup(f"--model: give one or two models, not {len(models)}")
+        raise ProfileRefused(f"--model: give one or two models, not {len(models)}")
     for model in models:
         if not model.is_file():
-            raise _Setup(f"{model}: model file not found" + ("" if args.model else "; give one with --model"))
+            raise ProfileRefused(f"{model}: model file not found" + ("" if args.model else "; give one with --model"))
     calib = args.calib or Path(DEFAULT_CAMERA)
     if not calib.is_file():
-        raise _Setup(f"{calib}: calibration file not found")
+        raise ProfileRefused(f"{calib}: calibration file not found")
     for name in ("runs", "warmup", "threads"):
         if getattr(args, name) < (0 if name == "warmup" else 1):
-            raise _Setup(f"--{name} {getattr(args, name)}: must be at least {0 if name == 'warmup' else 1}")
+            raise ProfileRefused(f"--{name} {getattr(args, name)}: must be at least {0 if name == 'warmup' else 1}")
     cores = pin_to_cores(args.cores)
     images = _images(args.images, calib, scratch)
 
@@ -172,7 +130,7 @@ def profile(args, scratch: Path) -> dict:
             if args.ort_profile:
                 prefix = str(scratch / f"ort-{index}")
             workers.append(Worker({"model": str(model), "calib": str(calib), "images": images, "threads": args.threads,
-                                   "provider": args.provider, "reduced_decode": args.decode == "auto",
+                                   "provider": args.provider, "decode": args.decode,
                                    "ort_profile_prefix": prefix}))
         for worker in workers:
             if args.warmup:
@@ -215,10 +173,10 @@ def profile(args, scratch: Path) -> dict:
 def _images(folder: Path | None, calib: Path, scratch: Path) -> list[str]:
     if folder is not None:
         if not folder.is_dir():
-            raise _Setup(f"--images {folder}: not a folder")
+            raise ProfileRefused(f"--images {folder}: not a folder")
         images = sorted(str(p) for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file())
         if not images:
-            raise _Setup(f"--images {folder}: no .jpg, .jpeg or .png frames in it")
+            raise ProfileRefused(f"--images {folder}: no .jpg, .jpeg or .png frames in it")
         return images
     return _synthetic_frames(calib, scratch)
 
@@ -227,13 +185,12 @@ def _synthetic_frames(calib: Path, scratch: Path) -> list[str]:
     """Smooth colour textures at the camera's size: they compress and decode like road frames."""
     import cv2
     import numpy as np
-
     from siwnet.calibration.calibration_file import CalibrationError, load_calibration
 
     try:
         calibration = load_calibration(calib)
     except CalibrationError as error:
-        raise _Setup(str(error)) from None
+        raise ProfileRefused(str(error)) from None
     width, height = calibration.image_size
     rng = np.random.default_rng(0)
     paths = []

@@ -1,6 +1,6 @@
 """Training data: labelled frames as BEV images, augmentation, and tensors for the model.
 
-The BEVs are made by `siwnet.runtime.bev_source.BevSource`, the code evaluation uses:
+The BEVs are made by `siwnet.labelled.bev_source.BevSource`, the code evaluation uses:
 with a calibration, full frames are warped by the calibration's BevWarp (as the runtime
 does); without, images are taken as already-cropped BEVs and resized to 324x324 with
 cv2.INTER_AREA. A BEV stays uint8 BGR HWC, what the ONNX graph receives; `bev_to_tensor`
@@ -15,15 +15,15 @@ from typing import Protocol, Sequence
 import cv2
 import numpy as np
 import torch
-
 from siwnet.calibration.calibration_file import Calibration
-from siwnet.runtime.bev_source import INPUT_SIZE, BevSource
+from siwnet.labelled.bev_source import BevSource
+from siwnet.labelled.labels import LabelledFrame
 from siwnet.runtime.frames import FrameError
-from siwnet.runtime.labels import LabelledFrame
+from siwnet.runtime.model_contract import INPUT_SIZE
 
 
 class AugmentSettings(Protocol):
-    """What augmentation reads (siwnet.export.train_config.Augment has these)."""
+    """What augmentation reads (siwnet.training.train_config.Augment has these)."""
 
     hflip: bool
     rotation_deg: float

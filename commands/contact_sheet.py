@@ -1,7 +1,7 @@
 """A contact sheet of a synthetic data set: each frame beside its BEV, captioned with its
 surface state, grip, lighting and occlusion.
 
-    python -m siwnet.synth.contact_sheet examples -o docs/synth_examples.jpg
+    python -m siwnet.commands.contact_sheet examples -o docs/synth_examples.jpg
 """
 
 from __future__ import annotations
@@ -13,7 +13,6 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-
 from siwnet.calibration.calibration_file import CalibrationError, load_calibration
 from siwnet.calibration.warp import BevWarp
 from siwnet.runtime.frames import FrameError, decode_frame, read_frame_bytes
@@ -57,7 +56,7 @@ def contact_sheet(folder: Path, columns: int = 2) -> np.ndarray:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m siwnet.synth.contact_sheet", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m siwnet.commands.contact_sheet", description=__doc__.splitlines()[0])
     parser.add_argument("folder", type=Path, help="a folder written by `siwnet synth`")
     parser.add_argument("-o", "--output", type=Path, required=True, help="JPEG to write")
     parser.add_argument("--quality", type=int, default=80)

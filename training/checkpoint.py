@@ -14,8 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
-
-from siwnet.export.model import SIWNet
+from siwnet.training.model import SIWNet
 
 FORMAT = "siwnet-checkpoint-1"
 # Normalisation of the reference implementation (RGB, on [0, 1] pixels).

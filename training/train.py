@@ -1,4 +1,4 @@
-"""`siwnet train`: the paper's two-stage recipe, readable top to bottom.
+"""The paper's two-stage training recipe (`siwnet train`), readable top to bottom.
 
 Stage 1 trains the backbone and the point head with MSE. Stage 2 freezes them (eval mode,
 so BatchNorm statistics stay put) and trains the PI head on the truncated-normal
@@ -9,21 +9,23 @@ because every random draw of an epoch is seeded from (seed, stage, epoch).
 
 from __future__ import annotations
 
-import argparse
 import math
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import torch
-
-from siwnet.export import truncnorm
-from siwnet.export.checkpoint import Checkpoint, CheckpointError, load_checkpoint, save_checkpoint
-from siwnet.export.data import BevDataset, augment_bev, bev_to_tensor, channel_mean_std
-from siwnet.export.model import SIWNet
-from siwnet.export.train_config import ConfigError, TrainConfig, as_dict, load_config
-from siwnet.runtime.labels import LabelsError, read_labels
+from siwnet.labelled.labels import read_labels
+from siwnet.training import truncnorm
+from siwnet.training.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
+from siwnet.training.data import (
+    BevDataset,
+    augment_bev,
+    bev_to_tensor,
+    channel_mean_std,
+)
+from siwnet.training.model import SIWNet
+from siwnet.training.train_config import TrainConfig, as_dict
 
 LAST = "last.pt"  # checkpoint after the latest epoch, with the state to resume from
 FINAL = "siwnet.pt"  # the trained model
@@ -65,7 +67,7 @@ def validate(model, dataset, mean, std, batch_size, stage) -> str:
     target = np.array([dataset.friction(i) for i in range(len(dataset))])
     text = f"val MAE {np.mean(np.abs(friction - target)):.4f}"
     if stage == 2:
-        from siwnet.runtime import truncnorm as tn
+        from siwnet.labelled import truncnorm as tn
 
         lower, upper = tn.hdi(friction.astype(np.float64), sigma.astype(np.float64), 0.9)
         covered = np.mean((target >= lower) & (target <= upper))
@@ -215,30 +217,3 @@ def train(config: TrainConfig, resume: bool = False, retrain_on_train_val: bool 
     save(final)
     log(f"wrote {final}")
     return final
-
-
-def main(argv: list[str], prog: str = "siwnet train") -> int:
-    parser = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0])
-    parser.add_argument("--config", help="training YAML; every key has the paper's value as its default")
-    parser.add_argument("--train", help="training labels CSV (overrides the config)")
-    parser.add_argument("--val", help="validation labels CSV (overrides the config)")
-    parser.add_argument("--calib", help="camera file: warp full frames to BEV (overrides the config)")
-    parser.add_argument("--out", help="run folder for checkpoints (overrides the config)")
-    parser.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
-    parser.add_argument("--retrain-on-train-val", action="store_true",
-                        help="final fit on train + validation (the paper's last step)")
-    args = parser.parse_args(argv)
-    try:
-        config = load_config(args.config) if args.config else TrainConfig()
-        for name in ("train", "val", "calib", "out"):
-            if getattr(args, name):
-                setattr(config, name, getattr(args, name))
-        if not config.train:
-            raise ConfigError("no training data: give --train or `train` in --config")
-        train(config, resume=args.resume, retrain_on_train_val=args.retrain_on_train_val,
-              log=lambda line: print(line, flush=True))
-    except (ConfigError, LabelsError, CheckpointError, TrainingError, ValueError) as error:
-        print(f"{prog}: {error}", file=sys.stderr)
-        return 2
-    return 0
-

@@ -10,16 +10,18 @@ from __future__ import annotations
 import importlib
 import sys
 
+from siwnet import __version__
+
 # name -> (module, one-line description, needs the [train] extra)
 COMMANDS = {
-    "calibrate": ("siwnet.calibration.cli", "create, check and preview a per-camera calibration file", False),
-    "synth": ("siwnet.synth.cli", "render synthetic winter road frames with grip labels", False),
-    "split": ("siwnet.runtime.split", "split a labels CSV into train/val/test without leaking groups", False),
-    "eval": ("siwnet.runtime.evaluate", "evaluate an ONNX model on a labelled CSV (MAE, interval score, CRPS)", False),
-    "profile": ("siwnet.runtime.profile", "per-stage latency of the inference path on pinned cores", False),
-    "train": ("siwnet.export.train", "train SIWNet with the paper's two-stage recipe", True),
-    "export": ("siwnet.export.cli", "export a checkpoint to the ONNX model contract (fp32 or int8)", True),
-    "import-reference": ("siwnet.export.reference", "convert the reference implementation's .pth files", True),
+    "calibrate": ("siwnet.commands.calibrate", "create, check and preview a per-camera calibration file", False),
+    "synth": ("siwnet.commands.synth", "render synthetic winter road frames with grip labels", False),
+    "split": ("siwnet.commands.split", "split a labels CSV into train/val/test without leaking groups", False),
+    "eval": ("siwnet.commands.evaluate", "evaluate an ONNX model on a labelled CSV (MAE, interval score, CRPS)", False),
+    "profile": ("siwnet.commands.profile", "per-stage latency of the inference path on pinned cores", False),
+    "train": ("siwnet.commands.train", "train SIWNet with the paper's two-stage recipe", True),
+    "export": ("siwnet.commands.export", "export a checkpoint to the ONNX model contract (fp32 or int8)", True),
+    "import-reference": ("siwnet.commands.import_reference", "convert the reference implementation's .pth files", True),
 }
 
 TRAIN_PACKAGES = {"torch", "onnx", "onnxscript", "onnxruntime.quantization"}
@@ -39,8 +41,6 @@ def main(argv: list[str] | None = None) -> int:
         print(usage())
         return 0 if argv else 2
     if argv[0] == "--version":
-        from siwnet import __version__
-
         print(f"siwnet {__version__}")
         return 0
     name, rest = argv[0], argv[1:]

@@ -11,7 +11,6 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-
 from siwnet.calibration.calibration_file import (
     DEFAULT_BEV_SIZE,
     Calibration,

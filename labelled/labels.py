@@ -20,10 +20,7 @@ from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 
-# The optical road sensor's grip factor range; friction f = (grip - GRIP_MIN) / GRIP_SPAN.
-GRIP_MIN = 0.09
-GRIP_MAX = 0.82
-GRIP_SPAN = GRIP_MAX - GRIP_MIN
+from siwnet.runtime.model_contract import GRIP_RANGE, friction_from_grip
 
 REQUIRED_COLUMNS = ("image", "grip")
 OPTIONAL_COLUMNS = ("timestamp", "group")
@@ -85,14 +82,6 @@ class Labels:
 
     def __len__(self) -> int:
         return len(self.frames)
-
-
-def friction_from_grip(grip: float) -> float:
-    return (grip - GRIP_MIN) / GRIP_SPAN
-
-
-def grip_from_friction(friction: float) -> float:
-    return GRIP_MIN + friction * GRIP_SPAN
 
 
 def parse_timestamp(text: str) -> float:
@@ -245,8 +234,9 @@ def _parse_row(
     except ValueError:
         problems.append(f"grip {grip_text!r} is not a number")
     else:
-        if not (GRIP_MIN - GRIP_TOLERANCE <= grip <= GRIP_MAX + GRIP_TOLERANCE):
-            problems.append(f"grip {grip_text} outside {GRIP_MIN} ... {GRIP_MAX}")
+        low, high = GRIP_RANGE
+        if not (low - GRIP_TOLERANCE <= grip <= high + GRIP_TOLERANCE):
+            problems.append(f"grip {grip_text} outside {low} ... {high}")
 
     timestamp = None
     if "timestamp" in columns:

@@ -1,14 +1,13 @@
-"""Torch flavour of the truncated-normal math in siwnet.runtime.truncnorm.
+"""Torch flavour of the truncated-normal math in siwnet.labelled.truncnorm.
 
-The formulas live in one place (siwnet.runtime.truncnorm); this module only supplies
+The formulas live in one place (siwnet.labelled.truncnorm); this module only supplies
 torch operators, all of which export to ONNX (Erf, Exp, Log, Sqrt, Where, Clip, Max).
 """
 
 from types import SimpleNamespace
 
 import torch
-
-from siwnet.runtime import truncnorm as _math
+from siwnet.labelled import truncnorm as _math
 
 TORCH = SimpleNamespace(
     erf=torch.erf,

@@ -1,3 +1,0 @@
-from siwnet.main import main
-
-raise SystemExit(main())

@@ -1,0 +1,41 @@
+"""`siwnet eval`: an ONNX model on a labelled set, scored as in the paper's Tables II-IV.
+
+Runs the deployed pipeline (no PyTorch); see siwnet.labelled.evaluate.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from siwnet.calibration.calibration_file import CalibrationError
+from siwnet.labelled.evaluate import evaluate, format_table
+from siwnet.labelled.labels import LabelsError
+from siwnet.runtime.estimator import DECODE_CHOICES, CalibrationMismatchError
+from siwnet.runtime.frames import FrameError
+from siwnet.runtime.model_contract import ModelContractError
+from siwnet.runtime.session import ProviderError
+
+
+def main(argv: list[str], prog: str = "siwnet eval") -> int:
+    parser = argparse.ArgumentParser(prog=prog, description="Evaluate an ONNX model on a labelled set (MAE, RMSE, interval score, CRPS, coverage).")
+    parser.add_argument("--model", required=True, help="ONNX model (the model contract)")
+    parser.add_argument("--data", required=True, help="labels CSV of the test set")
+    parser.add_argument("--calib", help="camera file: warp full frames; without it images are already BEVs")
+    parser.add_argument("--val", help="labels CSV of the validation set, for the e90 baseline's width")
+    parser.add_argument("--threads", type=int, default=2, help="onnxruntime intra-op threads (default 2)")
+    parser.add_argument("--json", action="store_true", help="print the results as JSON")
+    parser.add_argument("--predictions", metavar="CSV", help="also write one row per frame to this CSV")
+    parser.add_argument("--decode", choices=DECODE_CHOICES, default="auto",
+                        help="auto: decode JPEGs at reduced size where the calibration allows it, as siwnet-infer "
+                        "does (default)")
+    args = parser.parse_args(argv)
+    try:
+        result = evaluate(args.model, args.data, args.calib, args.val, args.threads, args.predictions, args.decode)
+    except (ModelContractError, ProviderError, CalibrationError, CalibrationMismatchError, LabelsError, FrameError,
+            ValueError) as error:
+        print(f"{prog}: {error}", file=sys.stderr)
+        return 2
+    print(json.dumps(result, indent=2) if args.json else format_table(result))
+    return 0

@@ -1,0 +1,159 @@
+"""`siwnet-infer`: friction with its interval for image files and folders.
+
+    siwnet-infer frames/ --calib camera.yaml -o results.csv
+
+One row per input (docs/inference.md), in sorted order, flushed as written. Bad
+inputs get a row with status `error` and never stop the run. Exit codes: 0 all
+inputs ok, 1 some failed, 2 nothing could run (bad model, calibration or arguments).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+from pathlib import Path
+
+from siwnet.calibration.calibration_file import CalibrationError
+from siwnet.cameras import DEFAULT_CAMERA
+from siwnet.models import DEFAULT_INT8_MODEL, DEFAULT_MODEL
+from siwnet.runtime import results
+from siwnet.runtime.estimator import (
+    DECODE_CHOICES,
+    CalibrationMismatchError,
+    FrictionEstimator,
+)
+from siwnet.runtime.folder_run import OutputWriteError, run_folder
+from siwnet.runtime.frames import DEFAULT_MAX_PIXELS
+from siwnet.runtime.inputs import IMAGE_SUFFIXES, collect_inputs
+from siwnet.runtime.machine import usable_cores
+from siwnet.runtime.model_contract import ModelContractError
+from siwnet.runtime.session import ProviderError, SessionSettings
+
+PROG = "siwnet-infer"
+
+
+class RunRefused(Exception):
+    """Something keeps the run from starting: reported in one line, exit code 2."""
+
+
+def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog=prog,
+        description="Estimate road friction (with a 90% interval) for camera frames: image files or folders.",
+        epilog="Exit codes: 0 all inputs ok, 1 some inputs failed, 2 nothing could run.",
+    )
+    parser.add_argument("paths", nargs="*", metavar="PATH", help="image files (.jpg, .jpeg, .png) or folders of them")
+    model = parser.add_mutually_exclusive_group()
+    model.add_argument("--model", type=Path, help="ONNX model (default: the bundled demo model)")
+    model.add_argument("--int8", action="store_true", help="the bundled int8 demo model (faster on CPU)")
+    parser.add_argument("--calib", type=Path, help="camera calibration file (default: the bundled camera)")
+    parser.add_argument("-o", "--output", type=Path, help="results.csv or results.jsonl (default: CSV on stdout)")
+    parser.add_argument("--format", choices=("csv", "jsonl"), help="output format (default: from the -o extension)")
+    parser.add_argument("-r", "--recursive", action="store_true", help="descend into sub-folders")
+    parser.add_argument("--resume", action="store_true", help="skip inputs that already have an ok row in -o")
+    parser.add_argument("--render", type=Path, metavar="DIR", help="write an annotated picture per frame to DIR")
+    parser.add_argument("--provider", default="cpu", help="execution provider: cpu (default), openvino, or any "
+                        "provider name this onnxruntime offers")
+    parser.add_argument("--workers", type=int, default=None,
+                        help="frames run in parallel, each wholly on one thread (default: one per usable core)")
+    parser.add_argument("--threads", type=int, default=None,
+                        help="onnxruntime intra-op threads per model run (default: usable cores / workers, "
+                        "at least 1)")
+    parser.add_argument("--batch", type=int, default=1, help="frames per model run (default 1)")
+    parser.add_argument("--decode", choices=DECODE_CHOICES, default="auto",
+                        help="auto: decode JPEGs at reduced size where the calibration allows it (default)")
+    parser.add_argument("--max-pixels", type=int, default=None, help="refuse frames larger than this (default 40e6)")
+    progress = parser.add_mutually_exclusive_group()
+    progress.add_argument("--progress", dest="progress", action="store_true", default=None,
+                          help="show a progress bar on stderr (default: when stderr is a terminal)")
+    progress.add_argument("--no-progress", dest="progress", action="store_false")
+    parser.add_argument("-q", "--quiet", action="store_true", help="no summary on stderr")
+    return parser
+
+
+def main(argv: list[str] | None = None, prog: str = PROG) -> int:
+    args = build_parser(prog).parse_args(sys.argv[1:] if argv is None else argv)
+    try:
+        return _run(args, prog)
+    except (RunRefused, OutputWriteError) as error:
+        print(f"{prog}: {error}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:
+        # The reader of stdout went away (`siwnet-infer dir | head`): stop quietly, as other tools do.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 128 + signal.SIGPIPE
+
+
+def _run(args: argparse.Namespace, prog: str) -> int:
+    if not args.paths:
+        raise RunRefused("no inputs: give image files or folders (see --help)")
+    missing = [p for p in args.paths if not os.path.lexists(p)]
+    if missing:
+        raise RunRefused(f"no such file or folder: {missing[0]}")
+    for name, value in (("--threads", args.threads), ("--workers", args.workers), ("--batch", args.batch)):
+        if value is not None and value < 1:
+            raise RunRefused(f"{name} must be at least 1, not {value}")
+    # A frame per core, each on one thread, beats frames handed to a multi-threaded model
+    # (benchmarks/README.md, siwnet-infer throughput).
+    cores = usable_cores()
+    workers = args.workers or cores
+    threads = args.threads or max(1, cores // workers)
+    if args.resume and args.output is None:
+        raise RunRefused("--resume needs the output file of the earlier run: -o FILE")
+    try:
+        fmt = args.format or (results.output_format(args.output) if args.output else "csv")
+    except ValueError as error:
+        raise RunRefused(str(error)) from None
+
+    inputs = collect_inputs(args.paths, args.recursive)
+    if not inputs:
+        raise RunRefused(f"no images ({', '.join(IMAGE_SUFFIXES)}) in {', '.join(args.paths)}"
+                         + ("" if args.recursive else " (use --recursive for sub-folders)"))
+    estimator = _open_estimator(args.model, args.int8, args.calib, args.provider, threads, args.decode,
+                                args.max_pixels or DEFAULT_MAX_PIXELS)
+    if args.render is not None:
+        try:
+            args.render.mkdir(parents=True, exist_ok=True)
+        except OSError as error:
+            raise RunRefused(f"cannot create the render folder {args.render}: {error.strerror}") from None
+
+    show_progress = sys.stderr.isatty() if args.progress is None else args.progress
+    summary = run_folder(estimator, inputs, args.output, fmt, resume=args.resume, render_dir=args.render,
+                         batch_size=args.batch, workers=workers, progress=show_progress,
+                         warn=lambda line: print(f"{prog}: {line}", file=sys.stderr))
+    if summary.stopped_by is not None:
+        print(f"{prog}: stopped by signal {summary.stopped_by} after {summary.done} of {summary.total} rows; "
+              f"every row written is complete: rerun with --resume to finish", file=sys.stderr)
+        return 128 + summary.stopped_by
+    if summary.write_error is not None:
+        print(f"{prog}: {summary.write_error}; the rows written so far are complete (--resume continues)",
+              file=sys.stderr)
+        return 2
+    if not args.quiet:
+        print(f"{prog}: {summary.describe()}", file=sys.stderr)
+    return 1 if summary.failed else 0
+
+
+def _open_estimator(model: Path | None, int8: bool, calibration: Path | None, provider: str, threads: int,
+                    decode: str, max_pixels: int) -> FrictionEstimator:
+    if model is None:
+        model = Path(DEFAULT_INT8_MODEL if int8 else DEFAULT_MODEL)
+        if not model.is_file():
+            which = "int8 model" if int8 else "default model"
+            raise RunRefused(f"the bundled {which} {model} is not installed; give a model with --model FILE")
+    if calibration is None:
+        calibration = Path(DEFAULT_CAMERA)
+        if not calibration.is_file():
+            raise RunRefused(f"the bundled default camera {calibration} is not installed; give one with --calib FILE")
+    try:
+        return FrictionEstimator(model, calibration, provider=provider,
+                                 settings=SessionSettings(intra_op_threads=threads), decode=decode,
+                                 max_pixels=max_pixels)
+    except (ModelContractError, CalibrationError, CalibrationMismatchError, ProviderError) as error:
+        raise RunRefused(str(error)) from None
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,37 @@
+"""A median of many latencies in fixed memory, for the summary line of a long run."""
+
+from __future__ import annotations
+
+import math
+
+
+class LatencyHistogram:
+    """Median of many latencies in fixed memory: bins 0.1% wide on a log scale.
+
+    From 10 us to about 3.6 hours in 21,000 bins, so a slow board is not cut off and a
+    run of a million frames keeps no list of them.
+    """
+
+    SMALLEST_S = 1e-5
+    GROWTH = 1.001
+    BINS = 21_000
+
+    def __init__(self):
+        self.counts = [0] * self.BINS
+        self.total = 0
+
+    def add(self, seconds: float) -> None:
+        ratio = max(seconds, self.SMALLEST_S) / self.SMALLEST_S
+        self.counts[min(int(math.log(ratio, self.GROWTH)), self.BINS - 1)] += 1
+        self.total += 1
+
+    def median(self) -> float:
+        """Seconds, within 0.05% (the middle of the middle value's bin); NaN when empty."""
+        if not self.total:
+            return float("nan")
+        middle, seen = (self.total + 1) // 2, 0
+        for index, count in enumerate(self.counts):
+            seen += count
+            if seen >= middle:
+                break
+        return self.SMALLEST_S * self.GROWTH ** (index + 0.5)

@@ -1,0 +1,3 @@
+from siwnet.commands.main import main
+
+raise SystemExit(main())
