@@ -20,10 +20,13 @@ WORKDIR /src
 COPY deploy/build_wheel.sh deploy/build_wheel.sh
 COPY requirements/build.lock requirements/build.lock
 COPY pyproject.toml README.md ./
-COPY cli cli
-COPY export export
+COPY siwnet siwnet
+COPY commands commands
 COPY runtime runtime
 COPY calibration calibration
+COPY labelled labelled
+COPY training training
+COPY export export
 COPY synth synth
 COPY models models
 COPY cameras cameras
