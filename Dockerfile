@@ -20,7 +20,7 @@ WORKDIR /src
 COPY deploy/build_wheel.sh deploy/build_wheel.sh
 COPY requirements/build.lock requirements/build.lock
 COPY pyproject.toml README.md ./
-COPY siwnet siwnet
+COPY package package
 COPY commands commands
 COPY runtime runtime
 COPY calibration calibration
