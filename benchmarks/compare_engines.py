@@ -36,7 +36,20 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
+
+from siwnet.runtime.inputs import IMAGE_SUFFIXES
 from siwnet.runtime.machine import cpu_model
+from siwnet.runtime.model_contract import OUTPUT_NAMES
+from siwnet.runtime.pinned_workers import (
+    CoreChoiceError,
+    WorkerEnded,
+    WorkerError,
+    WorkerProcess,
+    alternate,
+    pin_cores,
+    reply,
+    serve,
+)
 
 REPO = Path(__file__).resolve().parent.parent
 RESULTS = REPO / "benchmarks" / "RESULTS.md"
@@ -46,8 +59,6 @@ SGEMM_SIZE = 2048
 THREADS = 2
 # Load average (1 min) from which the machine counts as shared during the run.
 BUSY_LOAD = 1.0
-IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
-OUTPUT_NAMES = ("friction", "sigma", "lower", "upper")
 
 
 @dataclass(frozen=True)
@@ -79,7 +90,7 @@ BASELINE = "ort-fp32"
 
 
 # Workers ------------------------------------------------------------------------------
-# Each runs in its own process: setup, then `run N` requests on stdin, JSON lines out.
+# Each runs in its own process: setup, then `outputs` and `run N` requests (pinned_workers.serve).
 
 def load_frames(folder: Path, calibration, count: int) -> list[np.ndarray]:
     from siwnet.runtime.frames import decode_frame, read_frame_bytes
@@ -128,6 +139,7 @@ class OpenVinoEngine:
 
     def __init__(self, model: Path, calibration, force_f32: bool, quantized: bool):
         import openvino as ov
+
         from siwnet.calibration.warp import BevWarp
 
         config = {"INFERENCE_NUM_THREADS": THREADS, "PERFORMANCE_HINT": "LATENCY", "NUM_STREAMS": 1}
@@ -162,6 +174,7 @@ class PyTorchEngine:
         import onnx
         import torch
         from scipy.stats import truncnorm
+
         from siwnet.calibration.warp import BevWarp
         from siwnet.training.checkpoint import load_checkpoint
 
@@ -219,7 +232,7 @@ def engine_specs(args) -> dict[str, EngineSpec]:
 
 
 def make_engine(spec: EngineSpec, args):
-    from siwnet.calibration.calibration_file import load_calibration
+    from siwnet.calibration.reading import load_calibration
 
     calibration = load_calibration(args.calib)
     model = Path({"int8": args.int8, "fp32": args.model}.get(spec.model, spec.model))
@@ -245,23 +258,21 @@ def worker(spec: EngineSpec, args) -> int:
         for _ in range(args.warmup):
             engine.infer(engine.prepare(engine.warp(frames[0])))
     except Exception as error:  # any setup failure is reported as that engine's row
-        print(json.dumps({"error": f"{type(error).__name__}: {str(error).splitlines()[0][:300]}"}), flush=True)
+        reply({"error": f"{type(error).__name__}: {str(error).splitlines()[0][:300]}"})
         return 1
-    print(json.dumps({"ready": True, "precision": engine.precision}), flush=True)
+    reply({"ready": True, "precision": engine.precision})
     clock = time.perf_counter
     position = 0
-    for line in sys.stdin:
-        command = line.split()
-        if command[:1] == ["outputs"]:
-            # The four numbers for every frame, to compare the engines' results.
-            values = [[float(np.asarray(v).reshape(-1)[0]) for v in engine.interval(engine.infer(engine.prepare(
-                engine.warp(frame))))] for frame in frames]
-            print(json.dumps({"outputs": values}), flush=True)
-            continue
-        if not command or command[0] != "run":
-            break
+
+    def outputs() -> dict:
+        """The four numbers for every frame, to compare the engines' results."""
+        return {"outputs": [[float(np.asarray(v).reshape(-1)[0]) for v in engine.interval(engine.infer(
+            engine.prepare(engine.warp(frame))))] for frame in frames]}
+
+    def run(count: str) -> dict:
+        nonlocal position
         model_s, frame_s = [], []
-        for _ in range(int(command[1])):
+        for _ in range(int(count)):
             frame = frames[position % len(frames)]
             position += 1
             start = clock()
@@ -273,7 +284,9 @@ def worker(spec: EngineSpec, args) -> int:
             end = clock()
             model_s.append(after - before)
             frame_s.append(end - start)
-        print(json.dumps({"model": model_s, "frame": frame_s}), flush=True)
+        return {"model": model_s, "frame": frame_s}
+
+    serve({"outputs": outputs, "run": run})
     return 0
 
 
@@ -292,64 +305,34 @@ def sgemm_worker(repeats: int) -> int:
 
 # Parent -------------------------------------------------------------------------------
 
-def pinned_cores(requested: str | None) -> list[int]:
-    available = sorted(os.sched_getaffinity(0))
-    cores = [int(c) for c in requested.split(",")] if requested else available[:THREADS]
-    if not set(cores) <= set(available):
-        raise SystemExit(f"compare_engines: cores {cores} are not all available (this process may use {available})")
-    return cores
-
-
-def worker_env(cores: list[int]) -> dict:
-    env = dict(os.environ)
-    for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        env[name] = str(THREADS)
-    env["SIWNET_BENCH_CORES"] = ",".join(map(str, cores))
-    return env
-
-
 class Worker:
+    """One engine's worker process and the times it has sent back; `error` once it has ended."""
+
     def __init__(self, spec: EngineSpec, argv: list[str], env: dict):
         self.spec = spec
-        self.process = subprocess.Popen([sys.executable, __file__, "--worker", spec.key, *argv],
-                                        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env)
-        reply = self._reply()
-        self.error = reply.get("error")
-        self.precision = reply.get("precision", "")
+        self.process = WorkerProcess([__file__, "--worker", spec.key, *argv], env=env)
+        self.precision = self.process.ready["precision"]
+        self.error: str | None = None
         self.model: list[float] = []
         self.frame: list[float] = []
 
-    def _reply(self) -> dict:
-        line = self.process.stdout.readline()
-        if not line:
-            return {"error": f"worker exited with code {self.process.wait()}"}
-        return json.loads(line)
+    def _request(self, line: str) -> dict | None:
+        try:
+            return self.process.request(line)
+        except WorkerEnded as error:
+            self.error = str(error)
+            return None
 
     def run(self, count: int) -> None:
-        self.process.stdin.write(f"run {count}\n")
-        self.process.stdin.flush()
-        reply = self._reply()
-        if "error" in reply:
-            self.error = reply["error"]
-            return
-        self.model += reply["model"]
-        self.frame += reply["frame"]
+        answer = self._request(f"run {count}")
+        if answer is not None:
+            self.model += answer["model"]
+            self.frame += answer["frame"]
 
     def outputs(self) -> np.ndarray | None:
         """[frames, 4]: friction, sigma, lower, upper for each frame."""
-        self.process.stdin.write("outputs\n")
-        self.process.stdin.flush()
-        reply = self._reply()
-        return np.asarray(reply["outputs"], np.float64) if "outputs" in reply else None
-
-    def close(self) -> None:
-        if self.process.poll() is None:
-            try:
-                self.process.stdin.write("quit\n")
-                self.process.stdin.close()
-            except BrokenPipeError:
-                pass
-            self.process.wait(timeout=30)
+        answer = self._request("outputs")
+        return None if answer is None else np.asarray(answer["outputs"], np.float64)
 
 
 def measure_sgemm(env: dict, repeats: int) -> list[float]:
@@ -523,11 +506,9 @@ def parse_args(argv):
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     if argv[:1] == ["--sgemm"]:
-        os.sched_setaffinity(0, [int(c) for c in os.environ["SIWNET_BENCH_CORES"].split(",")])
         return sgemm_worker(int(argv[1]))
     args = parse_args(argv)
     if args.worker:
-        os.sched_setaffinity(0, [int(c) for c in os.environ["SIWNET_BENCH_CORES"].split(",")])
         return worker(engine_specs(args)[args.worker], args)
 
     for name, path in (("--model", args.model), ("--int8", args.int8), ("--checkpoint", args.checkpoint),
@@ -547,8 +528,12 @@ def main(argv: list[str] | None = None) -> int:
     if absent:
         print(f"compare_engines: --onnx model {absent[0]} does not exist", file=sys.stderr)
         return 2
-    cores = pinned_cores(args.cores)
-    env = worker_env(cores)
+    try:  # this process, and so the workers and the sgemm runs it starts
+        cores = pin_cores([int(c) for c in args.cores.split(",")] if args.cores else THREADS)
+    except CoreChoiceError as error:
+        raise SystemExit(f"compare_engines: --cores {args.cores or THREADS}: {error}") from None
+    env = dict(os.environ, **dict.fromkeys(("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"),
+                                           str(THREADS)))
     load = os.getloadavg()
     worker_argv = [a for a in argv if a != "--quick"] + (
         ["--rounds", str(args.rounds), "--block", str(args.block), "--warmup", str(args.warmup),
@@ -563,23 +548,18 @@ def main(argv: list[str] | None = None) -> int:
         if missing:
             skipped[spec.label] = f"{missing} is not installed (pip install 'siwnet[bench]')"
             continue
-        started = Worker(spec, worker_argv, env)
-        if started.error:
-            skipped[spec.label] = started.error
-            started.close()
-        else:
-            workers.append(started)
+        try:
+            workers.append(Worker(spec, worker_argv, env))
+        except WorkerError as error:
+            skipped[spec.label] = str(error)
     try:
         results = {current.spec.key: current.outputs() for current in workers}
-        for round_index in range(args.rounds):
-            # Rotate the order so that no engine always runs right after the same other one.
-            shift = round_index % max(1, len(workers))
-            for current in workers[shift:] + workers[:shift]:
-                if current.error is None:
-                    current.run(args.block)
+        for index, count in alternate(len(workers), args.rounds * args.block, args.block):
+            if workers[index].error is None:
+                workers[index].run(count)
     finally:
         for current in workers:
-            current.close()
+            current.process.close()
     sgemm += measure_sgemm(env, sgemm_repeats)
 
     rows = {}

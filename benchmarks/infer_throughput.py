@@ -35,11 +35,13 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from siwnet.calibration.calibration_file import load_calibration
+
+from siwnet.calibration.reading import load_calibration
 from siwnet.cameras import DEFAULT_CAMERA
 from siwnet.models import DEFAULT_MODEL
 from siwnet.runtime.estimator import FrictionEstimator
-from siwnet.runtime.frames import read_frame_bytes
+from siwnet.runtime.pinned_workers import CoreChoiceError, pin_cores
+from siwnet.runtime.profile_worker import measure
 from siwnet.runtime.session import SessionSettings
 
 REPO = Path(__file__).resolve().parent.parent
@@ -61,7 +63,7 @@ def make_frames(folder: Path, calibration, count: int) -> list[Path]:
 
 
 def single_thread_stages(model: Path, calibration, paths: list[Path], clock=time.perf_counter) -> dict[str, float]:
-    """Median single-thread ms per frame of decode, warp and inference (files already in memory).
+    """Median single-thread ms per frame of decode, warp and inference (file reads not counted).
 
     clock=time.thread_time gives CPU time instead of wall time: everything runs on this
     thread (one intra-op thread runs on the caller), so other load on the machine does
@@ -69,20 +71,11 @@ def single_thread_stages(model: Path, calibration, paths: list[Path], clock=time
     """
     cv2.setNumThreads(1)
     estimator = FrictionEstimator(model, calibration, settings=SessionSettings(intra_op_threads=1))
-    data = [read_frame_bytes(p) for p in paths]
-    estimator.estimate_bevs(estimator.warp(estimator.decode(data[0]))[None])  # warm-up
-    decode, warp, infer = [], [], []
-    for blob in data:
-        t0 = clock()
-        frame = estimator.decode(blob)
-        t1 = clock()
-        bev = estimator.warp(frame)
-        t2 = clock()
-        estimator.estimate_bevs(bev[None])
-        t3 = clock()
-        decode.append(t1 - t0), warp.append(t2 - t1), infer.append(t3 - t2)
+    measure(estimator, paths, 1, 0)  # warm-up
+    times = measure(estimator, paths, len(paths), 0, clock)
     cv2.setNumThreads(-1)
-    return {name: statistics.median(values) * 1000 for name, values in (("d", decode), ("w", warp), ("i", infer))}
+    return {name: statistics.median(times[stage]) for name, stage in (("d", "decode"), ("w", "warp"),
+                                                                         ("i", "inference"))}
 
 
 def sequential_loop_fps(model: Path, calibration, paths: list[Path]) -> float:
@@ -96,7 +89,7 @@ def sequential_loop_fps(model: Path, calibration, paths: list[Path]) -> float:
 
 
 def _solo_loop(model: Path, calibration, paths: list[Path], core: int, start, queue) -> None:
-    os.sched_setaffinity(0, [core])
+    pin_cores([core])
     estimator = FrictionEstimator(model, calibration, settings=SessionSettings(intra_op_threads=1))
     estimator.estimate_file(paths[0])  # warm-up
     start.wait()
@@ -152,11 +145,11 @@ def main() -> int:
     if not args.model.is_file():
         print(f"model {args.model} not found: give one with --model", file=sys.stderr)
         return 2
-    allowed = sorted(os.sched_getaffinity(0))
-    if len(allowed) < 2:
+    try:
+        cores = pin_cores(2)  # this process and the siwnet-infer it starts
+    except CoreChoiceError:
         print("needs two cores", file=sys.stderr)
         return 2
-    os.sched_setaffinity(0, allowed[:2])  # this process and the siwnet-infer it starts
     calibration = load_calibration(calib)
 
     with tempfile.TemporaryDirectory(prefix="siwnet-bench-") as scratch:
@@ -171,7 +164,7 @@ def main() -> int:
             runs["a"].append(fps)
             runs["a_cpu_ms"].append((cpu_all - cpu_one) * 1000 / (len(paths) - 1))
             runs["b"].append(sequential_loop_fps(args.model, calibration, paths))
-            runs["e"].append(two_solo_loops_fps(args.model, calibration, paths, allowed[:2]))
+            runs["e"].append(two_solo_loops_fps(args.model, calibration, paths, cores))
             for name, value in single_thread_stages(args.model, calibration, paths).items():
                 runs[name].append(value)
             for name, value in single_thread_stages(args.model, calibration, paths, time.thread_time).items():
@@ -183,7 +176,7 @@ def main() -> int:
     # bare stages (thread hand-over, spinning, contention) shows as a ratio below 1.
     cpu_stages = figures["d_cpu"] + figures["w_cpu"] + figures["i_cpu"]
     report = {
-        "machine": f"{os.uname().machine}, {os.cpu_count()} cores visible, pinned to {allowed[:2]}",
+        "machine": f"{os.uname().machine}, {os.cpu_count()} cores visible, pinned to {cores}",
         "frames": f"{len(paths)} x {calibration.image_width}x{calibration.image_height} JPEG",
         "model": str(args.model), "repeats": args.repeats, "runs": runs,
         "a_siwnet_infer_fps": figures["a"], "b_sequential_fps": figures["b"],

@@ -41,6 +41,7 @@ def elementwise_preprocessing(checkpoint):
     """Plain preprocessing and network graphs: flip on the channel axis, transpose, cast,
     multiply and add by [1, 3, 1, 1] constants, then the network with its RGB stem."""
     import torch
+
     from siwnet.export import onnx_export
     from siwnet.export.onnx_export import DeployedSIWNet
 
@@ -99,7 +100,7 @@ def whole_graph(fp32_export, calibration_bevs):
 
 def build_variants(args, out: Path) -> dict[str, str]:
     """name -> drift description; writes out/<name>.onnx and out/fp32.onnx."""
-    from siwnet.calibration.calibration_file import load_calibration
+    from siwnet.calibration.reading import load_calibration
     from siwnet.export import onnx_export, quantize
     from siwnet.export.calibration_set import load_split
     from siwnet.export.drift import measure_drift

@@ -14,6 +14,7 @@ import numpy as np
 import onnxruntime as ort
 import torch
 from scipy import stats
+
 from siwnet.export.onnx_export import _quiet_exporter
 from siwnet.training import truncnorm
 

@@ -30,10 +30,11 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from infer_throughput import make_frames  # noqa: E402  (same folder)
 
-from siwnet.calibration.calibration_file import load_calibration  # noqa: E402
+from siwnet.calibration.reading import load_calibration  # noqa: E402
 from siwnet.cameras import DEFAULT_CAMERA  # noqa: E402
 from siwnet.models import DEFAULT_MODEL  # noqa: E402
 from siwnet.runtime.estimator import FrictionEstimator  # noqa: E402
+from siwnet.runtime.pinned_workers import pin_cores  # noqa: E402
 from siwnet.runtime.pipeline import run_pipeline  # noqa: E402
 from siwnet.runtime.session import SessionSettings  # noqa: E402
 
@@ -95,8 +96,7 @@ def main() -> int:
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--frames", type=int, default=40, help="frames per measurement (default 40)")
     args = parser.parse_args()
-    allowed = sorted(os.sched_getaffinity(0))
-    os.sched_setaffinity(0, allowed[:2])
+    cores = pin_cores(2)
     calibration = load_calibration(args.calib)
 
     session_ms = {name: [] for name in SESSION_CASES}
@@ -109,7 +109,7 @@ def main() -> int:
             for label, settings, workers, batch in PIPELINE_CASES:
                 fps[label].append(pipeline_fps(args.model, calibration, settings, workers, batch, paths))
 
-    print(f"pinned to cores {allowed[:2]}, {args.rounds} rounds, medians "
+    print(f"pinned to cores {cores}, {args.rounds} rounds, medians "
           f"({calibration.image_width}x{calibration.image_height} JPEG frames)")
     print(f"load average {os.getloadavg()[0]:.1f} at the end (wall-clock figures move with it; CPU ms do not)")
     print(f"\n  {'bare model, batch 1':<56} {'ms/frame':>9} {'CPU ms':>8}")

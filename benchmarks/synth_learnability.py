@@ -18,7 +18,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 import torch
-from siwnet.calibration.calibration_file import load_calibration
+
+from siwnet.calibration.reading import load_calibration
 from siwnet.calibration.warp import BevWarp
 from siwnet.labelled.labels import read_labels
 

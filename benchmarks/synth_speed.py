@@ -15,7 +15,8 @@ import time
 
 import cv2
 import numpy as np
-from siwnet.calibration.calibration_file import load_calibration
+
+from siwnet.calibration.reading import load_calibration
 from siwnet.cameras import DEFAULT_CAMERA
 from siwnet.synth.dataset import write_dataset
 from siwnet.synth.ground import render_ground

@@ -26,9 +26,10 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+
 from siwnet.calibration import geometry
-from siwnet.calibration.calibration_file import load_calibration
 from siwnet.calibration.ground_render import render_ground_frame, road_texture
+from siwnet.calibration.reading import load_calibration
 from siwnet.calibration.warp import BevWarp
 from siwnet.cameras import DEFAULT_CAMERA
 

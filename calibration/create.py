@@ -3,14 +3,15 @@
 from __future__ import annotations
 
 import numpy as np
+
 from siwnet.calibration import geometry
-from siwnet.calibration.calibration_file import (
+from siwnet.calibration.calibration import (
     DEFAULT_BEV_SIZE,
     Calibration,
     CalibrationError,
     CameraInfo,
-    validate,
 )
+from siwnet.calibration.validation import validate
 
 # A ground corner seen less than this far below the horizon is refused: the BEV would
 # stretch a few image rows over most of its height (the paper's far edge, 17.5 m ahead of

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+
 from siwnet.calibration import geometry, lens
 
 SKY_BGR = (235, 215, 200)

@@ -5,8 +5,9 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+
 from siwnet.calibration import geometry
-from siwnet.calibration.calibration_file import Calibration
+from siwnet.calibration.calibration import Calibration
 from siwnet.calibration.warp import BevWarp
 
 ROI_BGR = (40, 220, 40)

@@ -20,11 +20,9 @@ import math
 
 import cv2
 import numpy as np
-from siwnet.calibration.calibration_file import (
-    Calibration,
-    sampling_across_edges,
-    sampling_at_edges,
-)
+
+from siwnet.calibration.calibration import Calibration
+from siwnet.calibration.sampling import sampling_across_edges, sampling_at_edges
 
 MAX_SUPERSAMPLE = 16
 # Largest frame-pixel step between sub-samples that the automatic choice allows. On the

@@ -11,19 +11,21 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from siwnet.calibration.calibration_file import (
+
+from siwnet.calibration.calibration import (
     DEFAULT_BEV_SIZE,
     Calibration,
     CalibrationError,
-    load_calibration,
-    load_camera_info,
+)
+from siwnet.calibration.create import calibration_from_ground, calibration_from_points
+from siwnet.calibration.reading import load_calibration, load_camera_info
+from siwnet.calibration.sampling import (
     roi_area_px,
     sampling_across_edges,
     sampling_at_edges,
-    save_calibration,
 )
-from siwnet.calibration.create import calibration_from_ground, calibration_from_points
 from siwnet.calibration.warp import BevWarp, FrameSizeError, supersampling_for
+from siwnet.calibration.writing import save_calibration
 from siwnet.runtime.frames import FrameError, decode_frame, read_frame_bytes
 
 

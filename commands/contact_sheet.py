@@ -13,7 +13,9 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from siwnet.calibration.calibration_file import CalibrationError, load_calibration
+
+from siwnet.calibration.calibration import CalibrationError
+from siwnet.calibration.reading import load_calibration
 from siwnet.calibration.warp import BevWarp
 from siwnet.runtime.frames import FrameError, decode_frame, read_frame_bytes
 from siwnet.synth.dataset import CAMERA_FILE, METADATA_FILE

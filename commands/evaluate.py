@@ -9,12 +9,12 @@ import argparse
 import json
 import sys
 
-from siwnet.calibration.calibration_file import CalibrationError
+from siwnet.calibration.calibration import CalibrationError
 from siwnet.labelled.evaluate import evaluate, format_table
 from siwnet.labelled.labels import LabelsError
+from siwnet.model_contract import ModelContractError
 from siwnet.runtime.estimator import DECODE_CHOICES, CalibrationMismatchError
 from siwnet.runtime.frames import FrameError
-from siwnet.runtime.model_contract import ModelContractError
 from siwnet.runtime.session import ProviderError
 
 

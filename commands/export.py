@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from siwnet.calibration.calibration_file import load_calibration
+from siwnet.calibration.reading import load_calibration
 from siwnet.export.onnx_export import ExportError, export_onnx
 from siwnet.export.recalibrate import sigma_scale_for
 from siwnet.labelled.labels import LabelsError

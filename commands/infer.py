@@ -15,8 +15,9 @@ import signal
 import sys
 from pathlib import Path
 
-from siwnet.calibration.calibration_file import CalibrationError
+from siwnet.calibration.calibration import CalibrationError
 from siwnet.cameras import DEFAULT_CAMERA
+from siwnet.model_contract import ModelContractError
 from siwnet.models import DEFAULT_INT8_MODEL, DEFAULT_MODEL
 from siwnet.runtime import results
 from siwnet.runtime.estimator import (
@@ -28,7 +29,6 @@ from siwnet.runtime.folder_run import OutputWriteError, run_folder
 from siwnet.runtime.frames import DEFAULT_MAX_PIXELS
 from siwnet.runtime.inputs import IMAGE_SUFFIXES, collect_inputs
 from siwnet.runtime.machine import usable_cores
-from siwnet.runtime.model_contract import ModelContractError
 from siwnet.runtime.session import ProviderError, SessionSettings
 
 PROG = "siwnet-infer"

@@ -16,6 +16,7 @@ import sys
 import tempfile
 from pathlib import Path
 
+from siwnet.runtime.pinned_workers import CoreChoiceError, choose_cores, parse_cores
 from siwnet.runtime.profiling import ProfileRefused, format_table, profile
 
 
@@ -40,11 +41,38 @@ def build_parser(prog: str) -> argparse.ArgumentParser:
     return parser
 
 
+def checked_arguments(args) -> tuple[list[Path], Path, list[int]]:
+    """The models, calibration file and cores to profile, or ProfileRefused naming the option."""
+    from siwnet.cameras import DEFAULT_CAMERA
+    from siwnet.models import DEFAULT_MODEL
+
+    models = args.model or [Path(DEFAULT_MODEL)]
+    if len(models) > 2:
+        raise ProfileRefused(f"--model: give one or two models, not {len(models)}")
+    for model in models:
+        if not model.is_file():
+            raise ProfileRefused(f"{model}: model file not found" + ("" if args.model else "; give one with --model"))
+    calib = args.calib or Path(DEFAULT_CAMERA)
+    if not calib.is_file():
+        raise ProfileRefused(f"{calib}: calibration file not found")
+    for name, least in (("runs", 1), ("warmup", 0), ("threads", 1)):
+        if getattr(args, name) < least:
+            raise ProfileRefused(f"--{name} {getattr(args, name)}: must be at least {least}")
+    try:
+        cores = choose_cores(parse_cores(args.cores))
+    except CoreChoiceError as error:
+        raise ProfileRefused(f"--cores {args.cores}: {error}") from None
+    return models, calib, cores
+
+
 def main(argv: list[str] | None = None, prog: str = "siwnet profile") -> int:
     args = build_parser(prog).parse_args(sys.argv[1:] if argv is None else argv)
     try:
+        models, calib, cores = checked_arguments(args)
         with tempfile.TemporaryDirectory(prefix="siwnet-profile-") as scratch:
-            report = profile(args, Path(scratch))
+            report = profile(models, calib=calib, images=args.images, cores=cores, threads=args.threads,
+                             runs=args.runs, warmup=args.warmup, provider=args.provider, decode=args.decode,
+                             ort_profile=args.ort_profile, scratch=Path(scratch))
     except ProfileRefused as error:
         print(f"{prog}: {error}", file=sys.stderr)
         return 2

@@ -6,7 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from siwnet.calibration.calibration_file import CalibrationError, load_calibration
+from siwnet.calibration.calibration import CalibrationError
+from siwnet.calibration.reading import load_calibration
 from siwnet.cameras import DEFAULT_CAMERA
 from siwnet.runtime.machine import usable_cores
 from siwnet.synth.dataset import SynthError, print_progress, write_dataset

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import yaml
+
 from siwnet.runtime.machine import cpu_model
 
 PASS, FAIL = "pass", "FAIL"

@@ -15,9 +15,10 @@ import tempfile
 from pathlib import Path
 
 import cv2
+
 from siwnet.calibration import geometry
-from siwnet.calibration.calibration_file import load_calibration
 from siwnet.calibration.ground_render import render_ground_frame, road_texture
+from siwnet.calibration.reading import load_calibration
 from siwnet.cameras import DEFAULT_CAMERA
 from siwnet.commands.calibrate import main as calibrate
 

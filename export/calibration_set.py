@@ -13,7 +13,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from siwnet.calibration.calibration_file import Calibration
+
+from siwnet.calibration.calibration import Calibration
 from siwnet.labelled.bev_source import BevSource
 from siwnet.labelled.labels import read_labels
 from siwnet.runtime.frames import FrameError

@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from siwnet.export.onnx_export import run_onnx
 
 FRICTION_P99_LIMIT = 0.01

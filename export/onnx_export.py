@@ -1,4 +1,4 @@
-"""Export SIWNet to the ONNX model contract (README: Export to ONNX), checked against PyTorch.
+"""Export SIWNet to the ONNX model contract (docs/model-contract.md), checked against PyTorch.
 
 One graph does everything after the warp: uint8 BGR NHWC in, preprocessing, the network,
 the sigma scale and the closed-form HDI layer, four float32 outputs. Nothing is written
@@ -19,8 +19,10 @@ from pathlib import Path
 import numpy as np
 import onnx
 import torch
+from torch import nn
+
 from siwnet.export.graph_chain import chain
-from siwnet.runtime.model_contract import (
+from siwnet.model_contract import (
     INPUT_NAME,
     INPUT_SIZE,
     OUTPUT_NAMES,
@@ -30,7 +32,6 @@ from siwnet.runtime.session import SessionSettings, open_session
 from siwnet.training import truncnorm
 from siwnet.training.checkpoint import Checkpoint
 from siwnet.training.model import SIWNet
-from torch import nn
 
 OPSET = 18
 # The float graph is traced in three parts, chained into one (graph_chain): the int8
@@ -122,7 +123,7 @@ class Preprocess(nn.Module):
     """uint8 BGR NHWC -> normalised NCHW float, still in BGR order (the network's stem takes BGR).
 
     Two things keep this cheap in onnxruntime. (1) A channel flip is a reversed slice along
-    the input's 3-wide innermost axis, element by element (1 ms a frame in fp32): there is
+    the input's 3-wide innermost axis, element by element (slow next to the rest of the preprocessing): there is
     none, the stem's weights are reordered instead (Network). (2) For the int8 model,
     onnxruntime runs the convolutions in NHWC and moves the input's NHWC -> NCHW transpose
     down through the elementwise operators, so per-channel constants of shape [1, 3, 1, 1]

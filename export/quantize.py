@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import onnx
+
 from siwnet.export.drift import DriftReport, measure_drift
 from siwnet.export.onnx_export import (
     NETWORK_INPUT,
@@ -32,7 +33,7 @@ from siwnet.export.onnx_export import (
     float_parts,
     save_model,
 )
-from siwnet.runtime.model_contract import INPUT_NAME
+from siwnet.model_contract import INPUT_NAME
 from siwnet.runtime.session import SessionSettings, open_session
 from siwnet.training.checkpoint import Checkpoint
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+
 from siwnet.export.onnx_export import DeployedSIWNet, run_torch
 from siwnet.labelled import metrics
 from siwnet.labelled.bev_source import BevSource

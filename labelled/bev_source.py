@@ -10,10 +10,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from siwnet.calibration.calibration_file import Calibration
+
+from siwnet.calibration.calibration import Calibration
 from siwnet.calibration.warp import BevWarp, resize_bev_image
+from siwnet.model_contract import INPUT_SIZE
 from siwnet.runtime import frames
-from siwnet.runtime.model_contract import INPUT_SIZE
 
 
 class BevSource:

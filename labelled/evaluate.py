@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
 from siwnet.labelled import metrics
 from siwnet.labelled.labels import Labels, read_labels
 from siwnet.runtime.estimator import FrictionEstimator

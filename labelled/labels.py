@@ -1,6 +1,6 @@
 """Labels CSV: the reference format and its optional columns, read and checked as a whole.
 
-Two formats are accepted (README: Training data):
+Two formats are accepted (docs/training.md):
 - the reference format, no header: `<image path>,<grip factor>`;
 - a header row naming the columns: `image`, `grip` and optionally `timestamp` (ISO 8601
   or seconds) and `group`; other columns are kept as they are and otherwise ignored.
@@ -20,7 +20,7 @@ from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 
-from siwnet.runtime.model_contract import GRIP_RANGE, friction_from_grip
+from siwnet.model_contract import GRIP_RANGE, friction_from_grip
 
 REQUIRED_COLUMNS = ("image", "grip")
 OPTIONAL_COLUMNS = ("timestamp", "group")

@@ -12,6 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
 from siwnet.labelled.labels import LabelledFrame, Labels
 
 SET_NAMES = ("train", "val", "test")

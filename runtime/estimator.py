@@ -20,21 +20,19 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from siwnet.calibration.calibration_file import (
-    DECODE_REDUCTIONS,
-    Calibration,
-    load_calibration,
-    sampling_at_edges,
-)
+
+from siwnet.calibration.calibration import DECODE_REDUCTIONS, Calibration
+from siwnet.calibration.reading import load_calibration
+from siwnet.calibration.sampling import sampling_at_edges
 from siwnet.calibration.warp import BevWarp, FrameSizeError, resize_bev_image
-from siwnet.runtime import frames
-from siwnet.runtime.model_contract import (
+from siwnet.model_contract import (
     INPUT_NAME,
     OUTPUT_NAMES,
     ModelContract,
     ModelContractError,
     read_contract,
 )
+from siwnet.runtime import frames
 from siwnet.runtime.session import ProviderError, SessionSettings, open_session
 
 DECODE_CHOICES = ("auto", "full")  # auto: the largest decode reduction the calibration allows

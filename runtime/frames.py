@@ -15,7 +15,8 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from siwnet.calibration.calibration_file import DECODE_REDUCTIONS
+
+from siwnet.calibration.calibration import DECODE_REDUCTIONS
 
 # 1920x1024 is 2 Mpx; 40 Mpx leaves room for any vehicle camera and keeps one
 # decoded frame under 120 MB.

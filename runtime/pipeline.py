@@ -4,8 +4,8 @@ Each worker reads, decodes and warps its frames and runs the model on them, all 
 own thread. With one onnxruntime intra-op thread per model run, two workers keep two
 cores busy with useful work and nothing is handed from thread to thread: OpenCV's
 decode and warp and onnxruntime's Run release the GIL, and one session may run on
-several threads at once. (Decode threads feeding a 2-thread model on the main thread
-made the two pools compete for the cores: see README, Inference.)
+several threads at once. (Decode threads feeding a multi-threaded model would make two
+thread pools compete for the same cores; benchmarks/README.md has the figures.)
 At most 2 * workers tasks of `batch_size` frames are in flight at any time, so memory
 stays flat however long the list of inputs is.
 """
@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Iterable, Iterator
 
 import numpy as np
+
 from siwnet.runtime import frames
 from siwnet.runtime.estimator import Estimate, FrictionEstimator
 

@@ -1,8 +1,8 @@
 """One model's measured loop for `siwnet profile`, run in its own process.
 
-Two inference engines in one process spin against each other on two cores, so each
-model gets a worker process; the parent tells one at a time to run a block of frames
-(`run N` on stdin) and reads back one JSON line of per-stage times in milliseconds.
+Each model gets a worker process (see pinned_workers.py); the parent tells one at a time
+to run a block of frames (`run N` on stdin) and reads back one JSON line of per-stage
+times in milliseconds; `trace` ends onnxruntime's profiling and answers its trace file.
 
     python -m siwnet.runtime.profile_worker '{"model": ..., "calib": ..., "images": [...], ...}'
 """
@@ -12,20 +12,19 @@ from __future__ import annotations
 import json
 import sys
 import time
+from pathlib import Path
+
+from siwnet.runtime.pinned_workers import reply, serve
 
 STAGES = ("read", "decode", "warp", "inference", "frame")
 
 
-def reply(message: dict) -> None:
-    sys.stdout.write(json.dumps(message) + "\n")
-    sys.stdout.flush()
-
-
-def measure(estimator, images: list[str], count: int, start_index: int) -> dict[str, list[float]]:
+def measure(estimator, images: list[str | Path], count: int, start_index: int,
+            clock=time.perf_counter) -> dict[str, list[float]]:
+    """Milliseconds per stage for `count` frames, one after another, from images[start_index] on."""
     from siwnet.runtime.frames import read_frame_bytes
 
     times = {stage: [] for stage in STAGES}
-    clock = time.perf_counter
     for index in range(start_index, start_index + count):
         t0 = clock()
         data = read_frame_bytes(images[index % len(images)])
@@ -57,16 +56,17 @@ def main(config_text: str) -> int:
     reply({"ready": True, "quantization": estimator.contract.quantization, "reduction": estimator.reduction,
            "providers": estimator.session.get_providers()})
     done = 0
-    for line in sys.stdin:
-        command = line.split()
-        if command and command[0] == "run":
-            count = int(command[1])
-            reply({"times": measure(estimator, config["images"], count, done)})
-            done += count
-        elif command and command[0] == "quit":
-            break
-    trace = estimator.session.end_profiling() if config.get("ort_profile_prefix") else None
-    reply({"ort_profile": trace})
+
+    def run(count: str) -> dict:
+        nonlocal done
+        times = measure(estimator, config["images"], int(count), done)
+        done += int(count)
+        return {"times": times}
+
+    def trace() -> dict:
+        return {"ort_profile": estimator.session.end_profiling() if config.get("ort_profile_prefix") else None}
+
+    serve({"run": run, "trace": trace})
     return 0
 
 

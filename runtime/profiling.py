@@ -12,15 +12,13 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 from siwnet.runtime import machine
+from siwnet.runtime.inputs import IMAGE_SUFFIXES
+from siwnet.runtime.pinned_workers import WorkerError, WorkerProcess, alternate, pin_cores
 from siwnet.runtime.profile_worker import STAGES
 
-IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
 SYNTHETIC_FRAMES = 4
 
 
@@ -44,122 +42,49 @@ def summarise(times: dict[str, list[float]]) -> dict:
     return {"stages": stages, "frames_per_second": 1000.0 / frame_mean}
 
 
-def pin_to_cores(cores: str) -> list[int]:
-    """Pin this process (and the workers it starts) to N cores, or to the listed ones."""
-    allowed = sorted(os.sched_getaffinity(0))
-    try:
-        if "," in cores:
-            chosen = [int(part) for part in cores.split(",") if part.strip()]
-        else:
-            count = int(cores)
-            chosen = allowed[:count] if 1 <= count <= len(allowed) else []
-    except ValueError:
-        chosen = []
-    if not chosen or not set(chosen) <= set(allowed):
-        raise ProfileRefused(f"--cores {cores}: give a count from 1 to {len(allowed)} or a list of these cores: "
-                     f"{','.join(map(str, allowed))}")
-    os.sched_setaffinity(0, chosen)
-    return chosen
+def profile(models: list[Path], *, calib: Path, images: Path | None, cores: int | list[int], threads: int,
+            runs: int, warmup: int, provider: str, decode: str, ort_profile: Path | None, scratch: Path) -> dict:
+    """The report of one or two existing models on `cores` (a count or a list, see pin_cores).
 
-
-class Worker:
-    """A worker process for one model (see profile_worker.py)."""
-
-    def __init__(self, config: dict):
-        self.model = config["model"]
-        self.process = subprocess.Popen(
-            [sys.executable, "-m", "siwnet.runtime.profile_worker", json.dumps(config)],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
-        )
-        self.info = self._read()
-        if "error" in self.info:
-            self.close()
-            raise ProfileRefused(self.info["error"])
-
-    def _read(self) -> dict:
-        line = self.process.stdout.readline()
-        if not line:
-            raise ProfileRefused(f"the profiling worker for {self.model} ended unexpectedly (exit code {self.process.wait()})")
-        return json.loads(line)
-
-    def run(self, count: int) -> dict[str, list[float]]:
-        self.process.stdin.write(f"run {count}\n")
-        self.process.stdin.flush()
-        return self._read()["times"]
-
-    def finish(self) -> str | None:
-        self.process.stdin.write("quit\n")
-        self.process.stdin.flush()
-        trace = self._read().get("ort_profile")
-        self.close()
-        return trace
-
-    def close(self) -> None:
-        if self.process.poll() is None:
-            try:
-                self.process.stdin.close()
-                self.process.wait(timeout=30)
-            except (OSError, subprocess.TimeoutExpired):
-                self.process.kill()
-                self.process.wait()
-
-
-def profile(args, scratch: Path) -> dict:
-    from siwnet.cameras import DEFAULT_CAMERA
-    from siwnet.models import DEFAULT_MODEL
-
-    models = args.model or [Path(DEFAULT_MODEL)]
-    if len(models) > 2:
-        raise ProfileRefused(f"--model: give one or two models, not {len(models)}")
-    for model in models:
-        if not model.is_file():
-            raise ProfileRefused(f"{model}: model file not found" + ("" if args.model else "; give one with --model"))
-    calib = args.calib or Path(DEFAULT_CAMERA)
-    if not calib.is_file():
-        raise ProfileRefused(f"{calib}: calibration file not found")
-    for name in ("runs", "warmup", "threads"):
-        if getattr(args, name) < (0 if name == "warmup" else 1):
-            raise ProfileRefused(f"--{name} {getattr(args, name)}: must be at least {0 if name == 'warmup' else 1}")
-    cores = pin_to_cores(args.cores)
-    images = _images(args.images, calib, scratch)
-
+    images: a folder of frames, or None for synthetic ones written to `scratch`; ort_profile:
+    where to save onnxruntime's trace (with two models, one file each).
+    """
+    pinned = pin_cores(cores)
+    frames = _images(images, calib, scratch)
     workers = []
     try:
         for index, model in enumerate(models):
-            prefix = None
-            if args.ort_profile:
-                prefix = str(scratch / f"ort-{index}")
-            workers.append(Worker({"model": str(model), "calib": str(calib), "images": images, "threads": args.threads,
-                                   "provider": args.provider, "decode": args.decode,
-                                   "ort_profile_prefix": prefix}))
-        for worker in workers:
-            if args.warmup:
-                worker.run(args.warmup)
+            config = {"model": str(model), "calib": str(calib), "images": frames, "threads": threads,
+                      "provider": provider, "decode": decode,
+                      "ort_profile_prefix": str(scratch / f"ort-{index}") if ort_profile else None}
+            workers.append(WorkerProcess(["-m", "siwnet.runtime.profile_worker", json.dumps(config)],
+                                         name=f"the profiling worker for {model}"))
+        if warmup:
+            for worker in workers:
+                worker.request(f"run {warmup}")
         times = [{stage: [] for stage in STAGES} for _ in workers]
-        # Short alternating blocks: slow drifts of the machine (clock, cache, other load) hit both.
-        block = args.runs if len(workers) == 1 else max(1, min(10, args.runs // 10))
-        remaining = args.runs
-        while remaining > 0:
-            count = min(block, remaining)
-            for worker, collected in zip(workers, times):
-                for stage, values in worker.run(count).items():
-                    collected[stage].extend(values)
-            remaining -= count
-        traces = [worker.finish() for worker in workers]
+        block = runs if len(workers) == 1 else max(1, min(10, runs // 10))
+        for index, count in alternate(len(workers), runs, block):
+            for stage, values in workers[index].request(f"run {count}")["times"].items():
+                times[index][stage].extend(values)
+        traces = [worker.request("trace")["ort_profile"] for worker in workers]
+    except WorkerError as error:
+        raise ProfileRefused(str(error)) from None
     finally:
         for worker in workers:
             worker.close()
 
     report = {
-        "machine": machine.describe(), "cores": cores, "threads": args.threads, "runs": args.runs, "warmup": args.warmup, "provider": args.provider,
-        "images": str(args.images) if args.images else f"{len(images)} synthetic frames", "models": [],
+        "machine": machine.describe(), "cores": pinned, "threads": threads, "runs": runs, "warmup": warmup,
+        "provider": provider, "images": str(images) if images else f"{len(frames)} synthetic frames", "models": [],
     }
     for model, worker, collected, trace in zip(models, workers, times, traces):
-        entry = {"model": str(model), "quantization": worker.info["quantization"],
-                 "decode_reduction": worker.info["reduction"], "providers": worker.info["providers"]}
+        info = worker.ready
+        entry = {"model": str(model), "quantization": info["quantization"], "decode_reduction": info["reduction"],
+                 "providers": info["providers"]}
         entry.update(summarise(collected))
-        if trace and args.ort_profile:
-            entry["ort_profile"] = str(_save_trace(Path(trace), args.ort_profile, model, len(models)))
+        if trace and ort_profile:
+            entry["ort_profile"] = str(_save_trace(Path(trace), ort_profile, model, len(models)))
         report["models"].append(entry)
     if len(models) == 2:
         first, second = report["models"]
@@ -176,7 +101,8 @@ def _images(folder: Path | None, calib: Path, scratch: Path) -> list[str]:
             raise ProfileRefused(f"--images {folder}: not a folder")
         images = sorted(str(p) for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file())
         if not images:
-            raise ProfileRefused(f"--images {folder}: no .jpg, .jpeg or .png frames in it")
+            raise ProfileRefused(f"--images {folder}: no {', '.join(IMAGE_SUFFIXES[:-1])} or "
+                                 f"{IMAGE_SUFFIXES[-1]} frames in it")
         return images
     return _synthetic_frames(calib, scratch)
 
@@ -185,7 +111,9 @@ def _synthetic_frames(calib: Path, scratch: Path) -> list[str]:
     """Smooth colour textures at the camera's size: they compress and decode like road frames."""
     import cv2
     import numpy as np
-    from siwnet.calibration.calibration_file import CalibrationError, load_calibration
+
+    from siwnet.calibration.calibration import CalibrationError
+    from siwnet.calibration.reading import load_calibration
 
     try:
         calibration = load_calibration(calib)

@@ -1,4 +1,4 @@
-"""siwnet-infer's output (README: Inference): CSV or JSONL rows, each flushed as written.
+"""siwnet-infer's output (docs/inference.md): CSV or JSONL rows, each flushed as written.
 
 A row is written with a single write call of a complete line and flushed at once, so
 a run that is killed leaves only complete rows behind (at worst a last line without

@@ -1,12 +1,12 @@
 """onnxruntime session settings and execution providers for small boards.
 
-The defaults were chosen from measurements on a 2-core machine (see README,
-"Inference"): two intra-op threads, which cut the latency of one frame by a fifth to a
-third; one inter-op thread and sequential execution (the graph is a chain, so parallel execution
-only adds scheduling); the memory arena on (it reuses the activation buffers from frame
-to frame); and thread spinning off: between frames, spinning threads burn the cores
-that the rest of the board's software needs. For folders, siwnet-infer runs a frame per
-core on one intra-op thread each instead (runtime/pipeline.py).
+The defaults suit one frame at a time on a 2-core board (figures in benchmarks/README.md):
+two intra-op threads, which cut the latency of one frame; one inter-op thread and
+sequential execution (the graph is a chain, so parallel execution only adds scheduling);
+the memory arena on (it reuses the activation buffers from frame to frame); and thread
+spinning off: between frames, spinning threads burn the cores that the rest of the
+board's software needs. For folders, siwnet-infer runs a frame per core on one intra-op
+thread each instead (runtime/pipeline.py).
 """
 
 from __future__ import annotations

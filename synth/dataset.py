@@ -25,7 +25,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
-from siwnet.calibration.calibration_file import Calibration, save_calibration
+
+from siwnet.calibration.calibration import Calibration
+from siwnet.calibration.writing import save_calibration
 from siwnet.synth.render import Renderer
 from siwnet.synth.scene import FrameSpec, plan_frames
 from siwnet.synth.view import CameraView, scaled_calibration

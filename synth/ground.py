@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+
 from siwnet.synth.lighting import Palette, haze_colour
 from siwnet.synth.noise import coverage_mask, fractal_noise, value_noise
 from siwnet.synth.scene import FrameSpec, Vehicle, state_grip

@@ -15,7 +15,8 @@ from functools import lru_cache
 
 import cv2
 import numpy as np
-from siwnet.runtime.model_contract import GRIP_RANGE
+
+from siwnet.model_contract import GRIP_RANGE
 from siwnet.synth.ground import GroundLayers, render_ground, wheel_track_weight
 from siwnet.synth.lighting import PALETTES, haze_colour, sky_image, tone_table
 from siwnet.synth.scene import Drive, FrameSpec

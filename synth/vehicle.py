@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+
 from siwnet.synth.lighting import Palette
 from siwnet.synth.scene import VEHICLE_COLOURS, Vehicle
 from siwnet.synth.view import CameraView

@@ -11,8 +11,9 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+
 from siwnet.calibration import geometry, lens
-from siwnet.calibration.calibration_file import Calibration
+from siwnet.calibration.calibration import Calibration
 from siwnet.synth.ground import GroundGrid
 
 # Texel size of the detailed road texture (metres along x, across y): half the BEV's own

@@ -39,8 +39,8 @@ def onnx_model_path(checkpoint_path, tmp_path_factory):
 def small_camera_path(tmp_path_factory):
     """A 480x288 camera whose road ROI covers most of the frame, for fast runtime tests
     (frames of this size decode in about a millisecond; the BEV is the model's 324x324)."""
-    from siwnet.calibration.calibration_file import save_calibration
     from siwnet.calibration.create import calibration_from_points
+    from siwnet.calibration.writing import save_calibration
 
     calibration = calibration_from_points((480, 288), [[150, 60], [330, 60], [470, 280], [10, 280]], camera_name="small")
     path = tmp_path_factory.mktemp("camera") / "small.yaml"

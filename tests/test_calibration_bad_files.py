@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 import yaml
+
 from siwnet.cameras import DEFAULT_CAMERA
 
 VALID_TEXT = Path(DEFAULT_CAMERA).read_text()

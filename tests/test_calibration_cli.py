@@ -12,10 +12,11 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
+
 from siwnet.calibration import geometry
-from siwnet.calibration.calibration_file import load_calibration
 from siwnet.calibration.ground_render import render_ground_frame, road_texture
 from siwnet.calibration.preview import ROI_BGR
+from siwnet.calibration.reading import load_calibration
 from siwnet.calibration.warp import BevWarp
 from siwnet.cameras import DEFAULT_CAMERA
 from siwnet.commands.calibrate import main as calibrate

@@ -8,15 +8,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from siwnet.calibration import geometry
-from siwnet.calibration.calibration_file import (
-    CalibrationError,
-    load_calibration,
-    load_camera_info,
-    sampling_at_edges,
-    save_calibration,
-)
+from siwnet.calibration.calibration import CalibrationError
 from siwnet.calibration.create import calibration_from_ground, calibration_from_points
+from siwnet.calibration.reading import load_calibration, load_camera_info
+from siwnet.calibration.sampling import sampling_at_edges
+from siwnet.calibration.writing import save_calibration
 from siwnet.cameras import DEFAULT_CAMERA
 from siwnet.commands.calibrate import main as calibrate
 

@@ -8,6 +8,7 @@ import math
 import cv2
 import numpy as np
 import pytest
+
 from siwnet.calibration import geometry
 
 # The rectified SeeingThroughFog stereo-left camera.

@@ -8,10 +8,12 @@ import dataclasses
 import cv2
 import numpy as np
 import pytest
+
 from siwnet.calibration import geometry
-from siwnet.calibration.calibration_file import CameraInfo, load_calibration
+from siwnet.calibration.calibration import CameraInfo
 from siwnet.calibration.create import calibration_from_ground, calibration_from_points
 from siwnet.calibration.ground_render import render_ground_frame, road_texture
+from siwnet.calibration.reading import load_calibration
 from siwnet.calibration.warp import (
     BevWarp,
     FrameFormatError,

@@ -11,7 +11,7 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from siwnet.calibration.calibration_file import load_calibration  # noqa: E402
+from siwnet.calibration.reading import load_calibration  # noqa: E402
 from siwnet.calibration.warp import BevWarp  # noqa: E402
 from siwnet.cameras import DEFAULT_CAMERA  # noqa: E402
 from siwnet.labelled.labels import read_labels  # noqa: E402

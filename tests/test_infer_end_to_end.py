@@ -13,7 +13,8 @@ import zlib
 import cv2
 import numpy as np
 import pytest
-from siwnet.calibration.calibration_file import load_calibration
+
+from siwnet.calibration.reading import load_calibration
 from siwnet.commands import infer
 from siwnet.runtime.estimator import FrictionEstimator
 from siwnet.runtime.latency import LatencyHistogram

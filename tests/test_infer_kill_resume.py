@@ -12,6 +12,7 @@ import time
 import cv2
 import numpy as np
 import pytest
+
 from siwnet.commands import infer
 from siwnet.runtime import results
 from siwnet.runtime.estimator import Estimate

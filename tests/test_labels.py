@@ -7,13 +7,14 @@ import re
 from pathlib import Path
 
 import pytest
+
 from siwnet.labelled.labels import (
     LabelsError,
     parse_timestamp,
     read_labels,
     write_labels,
 )
-from siwnet.runtime.model_contract import (
+from siwnet.model_contract import (
     GRIP_RANGE,
     friction_from_grip,
     grip_from_friction,

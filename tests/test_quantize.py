@@ -1,5 +1,8 @@
 """INT8 export: contract, float preprocessing and interval, drift check enforced, broken calibration refused."""
 
+import platform
+from pathlib import Path
+
 import cv2
 import numpy as np
 import pytest
@@ -8,7 +11,7 @@ torch = pytest.importorskip("torch")
 onnx = pytest.importorskip("onnx")
 pytest.importorskip("onnxruntime.quantization")
 
-from siwnet.calibration.calibration_file import load_calibration  # noqa: E402
+from siwnet.calibration.reading import load_calibration  # noqa: E402
 from siwnet.calibration.warp import BevWarp  # noqa: E402
 from siwnet.commands.export import main as export_main  # noqa: E402
 from siwnet.export import drift, onnx_export, quantize  # noqa: E402
@@ -19,7 +22,7 @@ from siwnet.export.calibration_set import (  # noqa: E402
     load_split,
     split_indices,
 )
-from siwnet.runtime.model_contract import (
+from siwnet.model_contract import (
     friction_from_grip,  # noqa: E402
     read_contract,  # noqa: E402
 )
@@ -27,6 +30,24 @@ from siwnet.training.checkpoint import Checkpoint, load_checkpoint, save_checkpo
 
 FRAMES = 16
 RIDGE = 10.0
+
+
+def saturating_int8_cpu() -> bool:
+    """x86 without VNNI: onnxruntime's U8S8 kernels add pairs of u8 x s8 products in 16 bits
+    there, which saturate (OpenVINO's and onnxruntime's quantisation docs). The random-weight
+    test network drifts beyond the export's limits on such a CPU, and the export refuses it."""
+    if platform.machine().lower() not in ("x86_64", "amd64"):
+        return False
+    try:
+        flags = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return False
+    return "vnni" not in flags
+
+
+SATURATING = saturating_int8_cpu()
+needs_int8_model = pytest.mark.skipif(SATURATING, reason="x86 CPU without VNNI: the int8 export is refused here "
+                                      "(test_int8_export_keeps_the_contract checks the refusal)")
 
 
 def road_frame(rng, size):
@@ -133,6 +154,10 @@ def test_trained_checkpoint_follows_its_labels(fp32_model, road_data):
 
 def test_int8_export_keeps_the_contract(int8_export):
     code, path = int8_export
+    if SATURATING:
+        # The drift check is what keeps a saturating int8 model from being written.
+        assert code == 2 and not path.exists()
+        return
     assert code == 0 and path.is_file()
     import onnxruntime as ort
 
@@ -147,6 +172,7 @@ def test_int8_export_keeps_the_contract(int8_export):
     assert model.graph.input[0].type.tensor_type.shape.dim[0].dim_param == "N"
 
 
+@needs_int8_model
 def test_only_the_backbone_is_quantised(int8_export):
     """Preprocessing runs in float up to the first QuantizeLinear; the heads and the interval layer have none."""
     _, path = int8_export
@@ -167,6 +193,7 @@ def test_only_the_backbone_is_quantised(int8_export):
     assert len(heads) == 4 and all(producers.get(n.input[1]) != "DequantizeLinear" for n in heads)
 
 
+@needs_int8_model
 def test_int8_agrees_with_fp32_on_frames_it_was_not_calibrated_on(int8_export, fp32_model, small_camera_path):
     _, path = int8_export
     calibration = load_calibration(small_camera_path)
@@ -275,6 +302,7 @@ def test_mae_limit(change, ok):
     assert report.ok is ok
 
 
+@needs_int8_model
 def test_siwnet_infer_int8_runs_the_bundled_int8_model(int8_export, road_data, small_camera_path, tmp_path,
                                                        monkeypatch):
     from siwnet.commands import infer

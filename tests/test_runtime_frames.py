@@ -9,6 +9,7 @@ import zlib
 import cv2
 import numpy as np
 import pytest
+
 from siwnet.runtime import frames
 from siwnet.runtime.frames import (
     FrameError,

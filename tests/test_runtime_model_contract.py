@@ -12,10 +12,11 @@ import numpy as np
 import onnx
 import pytest
 from onnx import TensorProto, helper
+
 from siwnet.commands import infer
+from siwnet.model_contract import ModelContractError
 from siwnet.runtime import session
 from siwnet.runtime.estimator import CalibrationMismatchError, FrictionEstimator
-from siwnet.runtime.model_contract import ModelContractError
 
 GOOD_METADATA = {
     "siwnet.format": "1", "siwnet.input_size": "324", "siwnet.channel_order": "BGR",
@@ -98,8 +99,8 @@ def test_contract_breakers_are_refused_by_the_api_and_by_siwnet_infer(kind, bad_
 
 
 def test_calibration_whose_bev_differs_from_the_model_input_is_refused(tmp_path, capsys):
-    from siwnet.calibration.calibration_file import save_calibration
     from siwnet.calibration.create import calibration_from_points
+    from siwnet.calibration.writing import save_calibration
 
     camera = tmp_path / "bev256.yaml"
     save_calibration(calibration_from_points((480, 288), [[150, 60], [330, 60], [470, 280], [10, 280]], bev_size=(256, 256)), camera)

@@ -7,6 +7,7 @@ import time
 import cv2
 import numpy as np
 import pytest
+
 from siwnet.calibration.create import calibration_from_points
 from siwnet.calibration.warp import BevWarp
 from siwnet.runtime import frames
@@ -69,7 +70,8 @@ def test_pipeline_equals_single_frames_with_full_decode(batch_size, workers, sma
 
 
 def test_reduced_decode_is_chosen_from_the_far_edge_sampling(small_camera_path):
-    from siwnet.calibration.calibration_file import load_calibration, sampling_at_edges
+    from siwnet.calibration.reading import load_calibration
+    from siwnet.calibration.sampling import sampling_at_edges
 
     assert choose_reduction(WIDE) == 2
     small = load_calibration(small_camera_path)

@@ -10,6 +10,7 @@ import cv2
 import numpy as np
 import onnxruntime
 import pytest
+
 from siwnet.commands.main import main
 from siwnet.runtime.profile_worker import STAGES
 from siwnet.runtime.profiling import percentile

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from siwnet.commands.split import main
 from siwnet.labelled.labels import read_labels
 from siwnet.labelled.split import assign_units, split_labels, units_by_timestamp

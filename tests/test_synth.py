@@ -11,19 +11,18 @@ import sys
 import cv2
 import numpy as np
 import pytest
+
 from siwnet.calibration import geometry
-from siwnet.calibration.calibration_file import (
-    CameraInfo,
-    load_calibration,
-    save_calibration,
-)
+from siwnet.calibration.calibration import CameraInfo
 from siwnet.calibration.create import calibration_from_ground
+from siwnet.calibration.reading import load_calibration
 from siwnet.calibration.warp import BevWarp
+from siwnet.calibration.writing import save_calibration
 from siwnet.cameras import DEFAULT_CAMERA
 from siwnet.commands.contact_sheet import TILE_HEIGHT, contact_sheet
 from siwnet.commands.synth import main as synth_main
 from siwnet.labelled.labels import read_labels
-from siwnet.runtime.model_contract import GRIP_RANGE
+from siwnet.model_contract import GRIP_RANGE
 from siwnet.synth.dataset import write_dataset
 from siwnet.synth.ground import CENTRE_LINE, RIGHT_EDGE_LINE
 from siwnet.synth.render import Renderer

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 from scipy import integrate, stats
+
 from siwnet.labelled import truncnorm as tn
 
 MU = np.linspace(0.0, 1.0, 101)
@@ -33,6 +34,7 @@ def onnx_interval(tmp_path_factory):
     """The interval layer alone, exported the way the model's graph is, run by onnxruntime."""
     torch = pytest.importorskip("torch")
     import onnxruntime as ort
+
     from siwnet.export.onnx_export import _quiet_exporter
     from siwnet.training import truncnorm as torch_tn
 

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
+
 from siwnet.training.model import SIWNet
 
 FORMAT = "siwnet-checkpoint-1"

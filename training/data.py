@@ -15,11 +15,12 @@ from typing import Protocol, Sequence
 import cv2
 import numpy as np
 import torch
-from siwnet.calibration.calibration_file import Calibration
+
+from siwnet.calibration.calibration import Calibration
 from siwnet.labelled.bev_source import BevSource
 from siwnet.labelled.labels import LabelledFrame
+from siwnet.model_contract import INPUT_SIZE
 from siwnet.runtime.frames import FrameError
-from siwnet.runtime.model_contract import INPUT_SIZE
 
 
 class AugmentSettings(Protocol):

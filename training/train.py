@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+
 from siwnet.labelled.labels import read_labels
 from siwnet.training import truncnorm
 from siwnet.training.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
@@ -128,7 +129,7 @@ def make_optimizers(model: SIWNet, config: TrainConfig):
 def load_data(config: TrainConfig, retrain_on_train_val: bool):
     calibration = None
     if config.calib:
-        from siwnet.calibration.calibration_file import load_calibration
+        from siwnet.calibration.reading import load_calibration
 
         calibration = load_calibration(config.calib)
     train_labels = read_labels(config.train)

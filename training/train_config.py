@@ -44,7 +44,7 @@ class Augment:
 
 @dataclass
 class TrainConfig:
-    train: str = ""  # labels CSV (README: Training data)
+    train: str = ""  # labels CSV (docs/training.md)
     val: str = ""  # labels CSV for per-epoch validation (optional)
     calib: str = ""  # camera file: warp full frames; empty: images are already BEVs
     out: str = "runs/siwnet"

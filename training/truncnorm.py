@@ -7,6 +7,7 @@ torch operators, all of which export to ONNX (Erf, Exp, Log, Sqrt, Where, Clip, 
 from types import SimpleNamespace
 
 import torch
+
 from siwnet.labelled import truncnorm as _math
 
 TORCH = SimpleNamespace(

@@ -1,0 +1,80 @@
+"""Writing a Calibration to the per-camera calibration file.
+
+The file is reproducible byte for byte across machines (ROS keys first, then the siwnet
+block; numbers rounded to 12 significant digits), and a save validates first and
+replaces the file atomically.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from siwnet.calibration.calibration import (
+    FILE_VERSION,
+    GROUND_ROI_KEYS,
+    MOUNT_KEYS,
+    Calibration,
+)
+from siwnet.calibration.validation import validate
+
+HEADER = "# SIWNet camera calibration, format version 1 (ROS camera_info keys + siwnet block).\n"
+
+
+def calibration_to_mapping(calibration: Calibration) -> dict:
+    """Plain data in the file's key order (ROS keys first, then the siwnet block)."""
+    document = {
+        "image_width": int(calibration.image_width),
+        "image_height": int(calibration.image_height),
+        "camera_name": calibration.camera_name,
+    }
+    if calibration.camera_matrix is not None:
+        document["camera_matrix"] = _matrix_mapping(calibration.camera_matrix)
+    if calibration.distortion_coefficients is not None:
+        document["distortion_model"] = calibration.distortion_model
+        document["distortion_coefficients"] = _matrix_mapping(np.reshape(calibration.distortion_coefficients, (1, -1)))
+    document.update(calibration.extra)
+    siwnet = {
+        "version": FILE_VERSION,
+        "bev_size": [int(calibration.bev_size[0]), int(calibration.bev_size[1])],
+        "roi_image_points": [[_stored(x), _stored(y)] for x, y in np.asarray(calibration.roi_image_points)],
+        "bev_from_image": _matrix_mapping(calibration.bev_from_image),
+    }
+    if calibration.ground_roi_m is not None:
+        siwnet["ground_roi_m"] = {key: float(calibration.ground_roi_m[key]) for key in GROUND_ROI_KEYS}
+    if calibration.mount is not None:
+        siwnet["mount"] = {key: float(calibration.mount[key]) for key in MOUNT_KEYS}
+    document["siwnet"] = siwnet
+    return document
+
+
+def _matrix_mapping(matrix: np.ndarray) -> dict:
+    matrix = np.asarray(matrix, dtype=np.float64)
+    # Round-off residue (1e-18 where the exact value is 0) would make files differ from
+    # one machine to the next; it is far below anything the mapping can notice.
+    cleaned = np.where(np.abs(matrix) < 1e-14 * np.abs(matrix).max(), 0.0, matrix)
+    return {"rows": matrix.shape[0], "cols": matrix.shape[1], "data": [_stored(v) for v in cleaned.ravel()]}
+
+
+def _stored(value: float) -> float:
+    """12 significant digits: reproducible across machines, and still 1e-9 px accurate."""
+    return float(f"{float(value):.12g}") + 0.0
+
+
+def save_calibration(calibration: Calibration, path: str | os.PathLike) -> None:
+    """Validate, then write atomically (a failed save leaves any existing file untouched)."""
+    path = Path(path)
+    validate(calibration, str(path))
+    text = HEADER + yaml.safe_dump(calibration_to_mapping(calibration), sort_keys=False, default_flow_style=None, width=4096)
+    # A fresh name beside the target ("x" mode honours the umask, unlike mkstemp's 0600).
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(temporary, "x", encoding="utf-8") as stream:
+            stream.write(text)
+        os.replace(temporary, path)
+    except BaseException:
+        temporary.unlink(missing_ok=True)
+        raise
