@@ -37,9 +37,9 @@ from pathlib import Path
 
 import numpy as np
 
+from siwnet.model_contract import OUTPUT_NAMES
 from siwnet.runtime.inputs import IMAGE_SUFFIXES
 from siwnet.runtime.machine import cpu_model
-from siwnet.runtime.model_contract import OUTPUT_NAMES
 from siwnet.runtime.pinned_workers import (
     CoreChoiceError,
     WorkerEnded,

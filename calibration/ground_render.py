@@ -78,14 +78,8 @@ def render_ground_frame(
     return frame
 
 
-def road_texture(
-    seed: int = 0,
-    x_near: float = 4.0,
-    x_far: float = 20.0,
-    half_width_m: float = 5.0,
-    metres_per_texel: float = 0.01,
-    grain: float = 1.0,
-) -> GroundTexture:
+def road_texture(seed: int = 0, x_near: float = 4.0, x_far: float = 20.0, half_width_m: float = 5.0,
+                 metres_per_texel: float = 0.01, grain: float = 1.0) -> GroundTexture:
     """A winter road patch: grey asphalt grain (texel-sized, `grain` scales its contrast),
     larger smooth blotches, packed-snow patches, dashed centre and solid edge markings."""
     rng = np.random.default_rng(seed)

@@ -8,6 +8,7 @@ problem as one line naming the file, the key and what was expected.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 
@@ -94,20 +95,9 @@ def calibration_from_mapping(document, source: str = "calibration") -> Calibrati
     mount = _number_mapping(siwnet.get("mount"), MOUNT_KEYS, ("height_m",), source, "siwnet.mount")
     if mount is not None:
         mount = {key: mount.get(key, 0.0) for key in MOUNT_KEYS}
-    return Calibration(
-        image_width=info.image_width,
-        image_height=info.image_height,
-        camera_name=info.camera_name,
-        camera_matrix=info.camera_matrix,
-        distortion_model=info.distortion_model,
-        distortion_coefficients=info.distortion_coefficients,
-        bev_size=bev_size,
-        roi_image_points=roi_image_points,
-        bev_from_image=bev_from_image,
-        ground_roi_m=ground_roi_m,
-        mount=mount,
-        extra=info.extra,
-    )
+    intrinsics = {field.name: getattr(info, field.name) for field in dataclasses.fields(CameraInfo)}
+    return Calibration(**intrinsics, bev_size=bev_size, roi_image_points=roi_image_points,
+                       bev_from_image=bev_from_image, ground_roi_m=ground_roi_m, mount=mount)
 
 
 def _camera_info_from_mapping(document: dict, source: str) -> CameraInfo:

@@ -11,7 +11,7 @@ then answers each command line on its stdin ("run 30") with one JSON line.
         times = worker.request(f"run {count}")
     worker.close()
 
-Standard library only: it runs on the vehicle image.
+Deployment side: standard library only.
 """
 
 from __future__ import annotations
@@ -91,15 +91,16 @@ class WorkerProcess:
 
     def request(self, line: str) -> dict:
         """Send one command line, return the worker's reply (WorkerEnded if it has gone)."""
-        try:
-            self.process.stdin.write(line + "\n")
-            self.process.stdin.flush()
-        except OSError:  # a worker that has ended: reading says so, with its exit code
-            pass
+        if not self.process.stdin.closed:
+            try:
+                self.process.stdin.write(line + "\n")
+                self.process.stdin.flush()
+            except OSError:  # a worker that has ended: reading says so, with its exit code
+                pass
         return self._read()
 
     def _read(self) -> dict:
-        line = self.process.stdout.readline()
+        line = "" if self.process.stdout.closed else self.process.stdout.readline()
         if not line:
             self.close()
             raise WorkerEnded(self.name, self.process.returncode)

@@ -46,12 +46,8 @@ PATCH_STATES = {
 }
 
 VEHICLE_COLOURS = {
-    "white": (0.86, 0.87, 0.88),
-    "silver": (0.62, 0.64, 0.66),
-    "grey": (0.38, 0.39, 0.41),
-    "black": (0.07, 0.07, 0.08),
-    "blue": (0.10, 0.16, 0.34),
-    "red": (0.52, 0.07, 0.06),
+    "white": (0.86, 0.87, 0.88), "silver": (0.62, 0.64, 0.66), "grey": (0.38, 0.39, 0.41),
+    "black": (0.07, 0.07, 0.08), "blue": (0.10, 0.16, 0.34), "red": (0.52, 0.07, 0.06),
 }
 
 # Sensor: grip is reported to two decimals, with noise and a per-drive offset.

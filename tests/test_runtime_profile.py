@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import platform
+import time
 
 import cv2
 import numpy as np
@@ -12,6 +13,16 @@ import onnxruntime
 import pytest
 
 from siwnet.commands.main import main
+from siwnet.runtime.pinned_workers import (
+    CoreChoiceError,
+    WorkerEnded,
+    WorkerProcess,
+    WorkerRefused,
+    alternate,
+    choose_cores,
+    parse_cores,
+    pin_cores,
+)
 from siwnet.runtime.profile_worker import STAGES
 from siwnet.runtime.profiling import percentile
 
@@ -105,3 +116,53 @@ def test_percentile_is_nearest_rank():
     values = list(range(1, 101))
     assert (percentile(values, 0.5), percentile(values, 0.9), percentile(values, 0.99)) == (50, 90, 99)
     assert percentile([7.0], 0.99) == 7.0
+
+
+def test_cores_are_a_count_or_a_list_of_allowed_ones():
+    allowed = sorted(os.sched_getaffinity(0))
+    assert (parse_cores("2"), parse_cores("3,"), parse_cores("0, 1")) == (2, [3], [0, 1])
+    assert choose_cores(len(allowed)) == allowed and choose_cores([allowed[-1]]) == [allowed[-1]]
+    for bad in (0, len(allowed) + 1, [], [allowed[-1] + 1], "two"):
+        with pytest.raises(CoreChoiceError) as caught:
+            choose_cores(parse_cores(bad) if isinstance(bad, str) else bad)
+        assert isinstance(caught.value, ValueError)
+        assert str(caught.value) == (f"give a count from 1 to {len(allowed)} or a list of these cores: "
+                                     f"{','.join(map(str, allowed))}")
+    assert pin_cores([allowed[-1]]) == [allowed[-1]] and os.sched_getaffinity(0) == {allowed[-1]}
+
+
+ECHO_WORKER = """
+import sys
+from siwnet.runtime.pinned_workers import reply, serve
+reply({"ready": True})
+serve({"echo": lambda *words: {"words": list(words)}, "exit": lambda code: sys.exit(int(code))})
+"""
+
+
+def test_worker_answers_until_it_dies_then_says_so():
+    worker = WorkerProcess(["-c", ECHO_WORKER], name="the echo worker")
+    assert worker.ready == {"ready": True}
+    assert worker.request("echo a b") == {"words": ["a", "b"]}
+    with pytest.raises(WorkerEnded, match=r"^the echo worker ended unexpectedly \(exit code 3\)$") as caught:
+        worker.request("exit 3")
+    assert caught.value.exit_code == 3
+    with pytest.raises(WorkerEnded):  # and again, not a BrokenPipeError
+        worker.request("echo")
+    worker.close()
+
+
+def test_worker_that_cannot_start_or_will_not_stop():
+    with pytest.raises(WorkerRefused, match="^no such model$"):
+        WorkerProcess(["-c", "print('{\"error\": \"no such model\"}')"])
+    with pytest.raises(WorkerEnded, match=r"exit code 4\)$"):
+        WorkerProcess(["-c", "raise SystemExit(4)"])
+    stubborn = WorkerProcess(["-c", "import time; print('{}', flush=True); time.sleep(60)"])
+    started = time.monotonic()
+    stubborn.close(timeout=0.5)
+    assert time.monotonic() - started < 10 and stubborn.process.returncode == -9  # killed
+
+
+def test_turns_alternate_in_rotating_order():
+    assert list(alternate(2, runs=5, block=2)) == [(0, 2), (1, 2), (1, 2), (0, 2), (0, 1), (1, 1)]
+    assert list(alternate(1, runs=3, block=3)) == [(0, 3)]
+    assert list(alternate(0, runs=3, block=1)) == []

@@ -86,16 +86,20 @@ def epoch_batches(dataset, config, mean, std, stage: int, epoch: int):
     return batches(dataset, rng.permutation(len(dataset)), config.batch_size, mean, std, rng, config.augment)
 
 
+def descend(optimizer, loss: torch.Tensor) -> float:
+    """One optimiser step on the loss; its value."""
+    optimizer.zero_grad()
+    loss.backward()
+    optimizer.step()
+    return loss.item()
+
+
 def run_epoch_stage1(model, optimizer, dataset, config, mean, std, epoch) -> float:
     model.train()
     total, count = 0.0, 0
     for x, y in epoch_batches(dataset, config, mean, std, 1, epoch):
         friction, _, _ = model(x)
-        loss = torch.mean((friction - y) ** 2)
-        optimizer.zero_grad()
-        loss.backward()
-        optimizer.step()
-        total += loss.item() * len(y)
+        total += descend(optimizer, torch.mean((friction - y) ** 2)) * len(y)
         count += len(y)
     return total / max(count, 1)
 
@@ -109,11 +113,7 @@ def run_epoch_stage2(model, optimizer, dataset, config, mean, std, epoch) -> flo
             features = model.features(x)
             friction = model.regressor(features).squeeze(1)
         sigma = model.pi_head(features, friction)
-        loss = truncnorm.nll_loss(y, friction, sigma)
-        optimizer.zero_grad()
-        loss.backward()
-        optimizer.step()
-        total += loss.item() * len(y)
+        total += descend(optimizer, truncnorm.nll_loss(y, friction, sigma)) * len(y)
         count += len(y)
     return total / max(count, 1)
 
