@@ -6,7 +6,7 @@
 #
 # Every runtime dependency comes from requirements/deploy.lock (hash-pinned wheels for
 # both architectures). The wheel is built by deploy/build_wheel.sh and installed by
-# deploy/install.sh: the same scripts that tests/test_packaging.py runs.
+# deploy/install.sh: the same scripts that tests/packaging/test_packaging.py runs.
 # The base is pinned by tag; pin it by digest too where a registry is reachable:
 # --build-arg PYTHON_IMAGE=python:3.11-slim-bookworm@sha256:...
 ARG PYTHON_IMAGE=python:3.11-slim-bookworm

@@ -11,11 +11,11 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-import onnxruntime as ort
 import torch
 from scipy import stats
 
 from siwnet.export.onnx_export import _quiet_exporter
+from siwnet.runtime.session import open_session
 from siwnet.training import truncnorm
 
 
@@ -47,7 +47,7 @@ def main():
                 torch.onnx.export(Interval(level).eval(), (torch.rand(4), torch.rand(4)), str(path),
                                   input_names=["mu", "sigma"], output_names=["lower", "upper"],
                                   dynamic_shapes=({0: n}, {0: n}), opset_version=18, dynamo=True)
-            session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+            session = open_session(path)
             lower, upper = session.run(None, {"mu": mu32, "sigma": sigma32})
             ref_lower, ref_upper = reference(mu32.astype(np.float64), sigma32.astype(np.float64), level)
             print(f"level {level}: max |lower error| {np.max(np.abs(lower - ref_lower)):.2e}, "

@@ -18,16 +18,14 @@ from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
-import onnxruntime as ort
 
-from siwnet.runtime.session import SessionSettings
+from siwnet.runtime.session import SessionSettings, open_session
 
 
 def kernel_times(model: Path, runs: int) -> tuple[dict[str, float], dict[str, float]]:
     """(ms per run by operator type, ms per run by node), from onnxruntime's trace."""
     with tempfile.TemporaryDirectory() as folder:
-        options = SessionSettings(profile_prefix=os.path.join(folder, "trace")).session_options()
-        session = ort.InferenceSession(str(model), options, providers=["CPUExecutionProvider"])
+        session = open_session(model, SessionSettings(profile_prefix=os.path.join(folder, "trace")))
         bev = np.random.default_rng(0).integers(0, 256, (1, 324, 324, 3), dtype=np.uint8)
         for _ in range(runs):
             session.run(None, {"bev": bev})

@@ -18,6 +18,7 @@ from siwnet.calibration.calibration import (
     CalibrationError,
 )
 from siwnet.calibration.create import calibration_from_ground, calibration_from_points
+from siwnet.calibration.preview import render_preview
 from siwnet.calibration.reading import load_calibration, load_camera_info
 from siwnet.calibration.sampling import (
     roi_area_px,
@@ -168,8 +169,6 @@ def run_check(args) -> int:
 
 
 def run_preview(args) -> int:
-    from siwnet.calibration.preview import render_preview
-
     calibration = load_calibration(args.calibration)
     if args.output.suffix.lower() not in (".png", ".jpg", ".jpeg"):
         raise UsageError(f"-o {args.output}: expected a .png or .jpg file name")

@@ -6,10 +6,12 @@ import argparse
 import sys
 
 from siwnet.calibration.reading import load_calibration
+from siwnet.export.calibration_set import load_split
 from siwnet.export.onnx_export import ExportError, export_onnx
+from siwnet.export.quantize import export_int8
 from siwnet.export.recalibrate import sigma_scale_for
+from siwnet.labelled.bev_source import BevLoadError
 from siwnet.labelled.labels import LabelsError
-from siwnet.runtime.frames import FrameError
 from siwnet.training.checkpoint import CheckpointError, load_checkpoint
 
 
@@ -37,30 +39,30 @@ def main(argv: list[str], prog: str = "siwnet export") -> int:
         parser.error("--int8 and --calibration-data go together: the int8 model is calibrated on that data")
     try:
         checkpoint = load_checkpoint(args.checkpoint)
+        # Only the labelled sets (recalibration, int8 data) are warped with the camera file.
+        needs_camera = args.calib and (args.recalibrate or args.int8)
+        calibration = load_calibration(args.calib) if needs_camera else None
         sigma_scale = args.sigma_scale
         if args.recalibrate:
-            calibration = load_calibration(args.calib) if args.calib else None
             sigma_scale, before, after = sigma_scale_for(checkpoint, args.recalibrate, calibration, args.interval_level)
             print(f"sigma scale {sigma_scale:.4f}: {args.interval_level:g} interval coverage on {args.recalibrate} "
                   f"{before:.3f} -> {after:.3f}")
         if args.int8:
-            return _export_int8(args, checkpoint, sigma_scale)
+            return _export_int8(checkpoint, args.output, args.calibration_data, calibration, args.interval_level,
+                                sigma_scale)
         report = export_onnx(checkpoint, args.output, args.interval_level, sigma_scale)
-    except (CheckpointError, ExportError, LabelsError, FrameError, ValueError) as error:
+    except (CheckpointError, ExportError, LabelsError, BevLoadError, ValueError) as error:
         print(f"{prog}: {error}", file=sys.stderr)
         return 2
     print(f"wrote {args.output}; parity with PyTorch: {report.describe()}")
     return 0
 
 
-def _export_int8(args, checkpoint, sigma_scale: float) -> int:
-    from siwnet.export.calibration_set import load_split
-    from siwnet.export.quantize import export_int8
-
-    calibration = load_calibration(args.calib) if args.calib else None
-    split = load_split(args.calibration_data, calibration)
+def _export_int8(checkpoint, output: str, calibration_data: str, calibration, interval_level: float,
+                 sigma_scale: float) -> int:
+    split = load_split(calibration_data, calibration)
     print(f"int8: {split.describe()}")
-    report = export_int8(checkpoint, args.output, split.calibration_bevs, split.holdout_bevs, split.holdout_friction,
-                         args.interval_level, sigma_scale)
-    print(f"wrote {args.output}; drift from fp32 {report.describe()}")
+    report = export_int8(checkpoint, output, split.calibration_bevs, split.holdout_bevs, split.holdout_friction,
+                         interval_level, sigma_scale)
+    print(f"wrote {output}; drift from fp32 {report.describe()}")
     return 0

@@ -16,6 +16,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+from siwnet.cameras import DEFAULT_CAMERA
+from siwnet.models import DEFAULT_MODEL
 from siwnet.runtime.pinned_workers import CoreChoiceError, choose_cores, parse_cores
 from siwnet.runtime.profiling import ProfileRefused, format_table, profile
 
@@ -43,9 +45,6 @@ def build_parser(prog: str) -> argparse.ArgumentParser:
 
 def checked_arguments(args) -> tuple[list[Path], Path, list[int]]:
     """The models, calibration file and cores to profile, or ProfileRefused naming the option."""
-    from siwnet.cameras import DEFAULT_CAMERA
-    from siwnet.models import DEFAULT_MODEL
-
     models = args.model or [Path(DEFAULT_MODEL)]
     if len(models) > 2:
         raise ProfileRefused(f"--model: give one or two models, not {len(models)}")

@@ -4,7 +4,7 @@
 #
 #   deploy/build_wheel.sh SOURCE BUILD_LOCK WHEEL_DIR
 #
-# The Dockerfile, deploy/arm64_smoke.sh and tests/test_packaging.py all build through
+# The Dockerfile, deploy/arm64_smoke.sh and tests/packaging/test_packaging.py all build through
 # this script. The build tools go into a throwaway environment, so that neither an old
 # setuptools on the machine nor an unpinned download from build isolation shapes the
 # wheel. PYTHON picks the interpreter (default python3).

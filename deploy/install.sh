@@ -3,7 +3,7 @@
 #
 #   deploy/install.sh VENV LOCK SIWNET_WHEEL
 #
-# The Dockerfile and tests/test_packaging.py both install through this script, so the
+# The Dockerfile and tests/packaging/test_packaging.py both install through this script, so the
 # install that the tests run is the image's install. The environment gets the locked
 # wheels (hash-checked, no dependency resolution), the project's wheel, and nothing
 # else: no pip or setuptools, since pip runs from the interpreter that creates it.

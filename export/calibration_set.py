@@ -15,9 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from siwnet.calibration.calibration import Calibration
-from siwnet.labelled.bev_source import BevSource
+from siwnet.labelled.bev_source import BevLoadError, BevSource
 from siwnet.labelled.labels import read_labels
-from siwnet.runtime.frames import FrameError
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
 HOLDOUT_FRACTION = 0.25
@@ -75,7 +74,7 @@ def load_bevs(paths: list[Path], source: BevSource) -> np.ndarray:
     for path in paths:
         try:
             bevs.append(source.load(path))
-        except (FrameError, ValueError) as error:
+        except BevLoadError as error:
             raise CalibrationDataError(f"calibration frame {path}: {error}") from None
     return np.stack(bevs)
 

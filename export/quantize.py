@@ -8,7 +8,7 @@ Only the backbone's operators are quantised; the two small heads stay float. The
 contract graph is then chained together: float preprocessing -> quantised network ->
 float sigma scale and HDI layer. Quantising the whole contract graph instead puts the
 uint8 -> float preprocessing and the interval arithmetic through quantise/dequantise
-pairs, which made the model slower than fp32 and its bounds coarse.
+pairs, which makes the model slower than fp32 and its bounds coarse.
 
 Nothing is written unless the int8 model stays within the drift limits of the fp32
 model on held-out frames (siwnet.export.drift).
@@ -24,6 +24,8 @@ from pathlib import Path
 
 import numpy as np
 import onnx
+from onnxruntime.quantization import CalibrationDataReader, CalibrationMethod, QuantFormat, QuantType, quantize_static
+from onnxruntime.quantization.shape_inference import quant_pre_process
 
 from siwnet.export.drift import DriftReport, measure_drift
 from siwnet.export.onnx_export import (
@@ -73,15 +75,6 @@ def network_inputs(pre: onnx.ModelProto, bevs: np.ndarray, batch: int = CALIBRAT
 def quantize_network(network: onnx.ModelProto, pre: onnx.ModelProto, calibration_bevs: np.ndarray,
                      recipe: Recipe = Recipe()) -> onnx.ModelProto:
     """The network quantised to QDQ int8 with activation ranges from the calibration BEVs."""
-    from onnxruntime.quantization import (
-        CalibrationDataReader,
-        CalibrationMethod,
-        QuantFormat,
-        QuantType,
-        quantize_static,
-    )
-    from onnxruntime.quantization.shape_inference import quant_pre_process
-
     methods = {"entropy": CalibrationMethod.Entropy, "minmax": CalibrationMethod.MinMax,
                "percentile": CalibrationMethod.Percentile}
     activations = {"uint8": QuantType.QUInt8, "int8": QuantType.QInt8}
@@ -121,7 +114,7 @@ def build_int8_models(checkpoint: Checkpoint, calibration_bevs: np.ndarray, inte
     """(fp32, int8) contract models that differ only in the network: float or quantised.
 
     The fp32 one is the graph `siwnet export` writes (built by the same float_parts and
-    contract_model; tests/test_quantize.py checks it), so the drift measured between the
+    contract_model; tests/export/test_quantize.py checks it), so the drift measured between the
     two is the quantisation's alone.
     """
     if len(calibration_bevs) == 0:

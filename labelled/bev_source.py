@@ -1,8 +1,9 @@
-"""BEV images of a labelled data set, made the same way for training and for evaluation.
+"""BEV images of a labelled data set, for training, recalibration and int8 calibration.
 
 With a calibration, full frames are decoded in full and warped by the calibration's
 BevWarp, the code the runtime uses; without one, the images are taken as already-cropped
 BEVs and resized to the model's input (cv2.INTER_AREA), as the reference implementation did.
+(`siwnet eval` runs the deployed FrictionEstimator instead, reduced JPEG decode included.)
 """
 
 from __future__ import annotations
@@ -17,6 +18,10 @@ from siwnet.model_contract import INPUT_SIZE
 from siwnet.runtime import frames
 
 
+class BevLoadError(ValueError):
+    """A labelled frame that cannot be read, decoded or warped; str() says why."""
+
+
 class BevSource:
     """path -> uint8 BGR BEV of size x size."""
 
@@ -28,7 +33,11 @@ class BevSource:
         self.warp = BevWarp(calibration) if calibration is not None else None
 
     def load(self, path: str | Path) -> np.ndarray:
-        frame = frames.decode_frame(frames.read_frame_bytes(path))
-        if self.warp is not None:
-            return self.warp.warp(frame)
-        return resize_bev_image(frame, self.size)
+        """The BEV of one frame file; BevLoadError with the reason (FrameError's, FrameSizeError's)."""
+        try:
+            frame = frames.decode_frame(frames.read_frame_bytes(path))
+            if self.warp is not None:
+                return self.warp.warp(frame)
+            return resize_bev_image(frame, self.size)
+        except ValueError as error:
+            raise BevLoadError(str(error)) from None

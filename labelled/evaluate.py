@@ -17,6 +17,7 @@ import numpy as np
 
 from siwnet.labelled import metrics
 from siwnet.labelled.labels import Labels, read_labels
+from siwnet.model_contract import OUTPUT_NAMES
 from siwnet.runtime.estimator import FrictionEstimator
 from siwnet.runtime.frames import FrameError
 from siwnet.runtime.session import SessionSettings
@@ -33,7 +34,7 @@ class Predictions:
 
 def predict(estimator: FrictionEstimator, labels: Labels, batch_size: int = 8) -> Predictions:
     """The model's outputs for every labelled frame, in label order (float64)."""
-    columns: dict[str, list[np.ndarray]] = {"friction": [], "sigma": [], "lower": [], "upper": []}
+    columns: dict[str, list[np.ndarray]] = {name: [] for name in OUTPUT_NAMES}
     frames = labels.frames
     for start in range(0, len(frames), batch_size):
         chosen = frames[start:start + batch_size]

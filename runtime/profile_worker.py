@@ -14,7 +14,10 @@ import sys
 import time
 from pathlib import Path
 
+from siwnet.runtime.estimator import FrictionEstimator
+from siwnet.runtime.frames import read_frame_bytes
 from siwnet.runtime.pinned_workers import reply, serve
+from siwnet.runtime.session import SessionSettings
 
 STAGES = ("read", "decode", "warp", "inference", "frame")
 
@@ -22,8 +25,6 @@ STAGES = ("read", "decode", "warp", "inference", "frame")
 def measure(estimator, images: list[str | Path], count: int, start_index: int,
             clock=time.perf_counter) -> dict[str, list[float]]:
     """Milliseconds per stage for `count` frames, one after another, from images[start_index] on."""
-    from siwnet.runtime.frames import read_frame_bytes
-
     times = {stage: [] for stage in STAGES}
     for index in range(start_index, start_index + count):
         t0 = clock()
@@ -41,9 +42,6 @@ def measure(estimator, images: list[str | Path], count: int, start_index: int,
 
 
 def main(config_text: str) -> int:
-    from siwnet.runtime.estimator import FrictionEstimator
-    from siwnet.runtime.session import SessionSettings
-
     config = json.loads(config_text)
     try:
         settings = SessionSettings(intra_op_threads=config["threads"], profile_prefix=config.get("ort_profile_prefix"))

@@ -14,6 +14,11 @@ import json
 import math
 from pathlib import Path
 
+import cv2
+import numpy as np
+
+from siwnet.calibration.calibration import CalibrationError
+from siwnet.calibration.reading import load_calibration
 from siwnet.runtime import machine
 from siwnet.runtime.inputs import IMAGE_SUFFIXES
 from siwnet.runtime.pinned_workers import WorkerError, WorkerProcess, alternate, pin_cores
@@ -109,12 +114,6 @@ def _images(folder: Path | None, calib: Path, scratch: Path) -> list[str]:
 
 def _synthetic_frames(calib: Path, scratch: Path) -> list[str]:
     """Smooth colour textures at the camera's size: they compress and decode like road frames."""
-    import cv2
-    import numpy as np
-
-    from siwnet.calibration.calibration import CalibrationError
-    from siwnet.calibration.reading import load_calibration
-
     try:
         calibration = load_calibration(calib)
     except CalibrationError as error:

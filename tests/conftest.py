@@ -1,8 +1,102 @@
-"""Shared fixtures. Training-side fixtures skip where the [train] extra is not installed."""
+"""Shared fixtures. Training-side fixtures skip where the [train] extra is not installed.
+
+Tests live in folders named after the package they test (tests/runtime/ for siwnet.runtime, ...);
+pytest's importlib mode lets two folders hold files of the same name, so no __init__.py.
+"""
 
 from __future__ import annotations
 
+import subprocess
+import sys
+import textwrap
+from collections.abc import Sequence
+from pathlib import Path
+
+import cv2
+import numpy as np
 import pytest
+
+REPO = next(p for p in Path(__file__).resolve().parents if (p / "pyproject.toml").is_file())
+
+# Prepended to the code run_without_torch runs: any import of torch, onnx or onnxscript fails.
+BLOCK_TORCH_AND_ONNX = textwrap.dedent("""
+    import sys
+    class Block:
+        def find_spec(self, name, path=None, target=None):
+            if name.split('.')[0] in ('torch', 'onnx', 'onnxscript'):
+                raise ImportError(f'{name} is blocked in this test', name=name)
+    sys.meta_path.insert(0, Block())
+""")
+
+
+@pytest.fixture(scope="session")
+def repo_root() -> Path:
+    """The repository: the first folder above tests/ that holds pyproject.toml."""
+    return REPO
+
+
+@pytest.fixture(scope="session")
+def camera_info_path(repo_root) -> Path:
+    """The SeeingThroughFog camera's intrinsics (a ROS camera_info file) from examples/."""
+    return repo_root / "examples" / "seeingthroughfog_camera_info.yaml"
+
+
+@pytest.fixture(scope="session")
+def run_without_torch():
+    """run_without_torch(code, timeout=300): runs the (dedented) Python code in a fresh
+    interpreter in which torch, onnx and onnxscript cannot be imported, as on a board
+    with only the deployment dependencies; returns the CompletedProcess (text output)."""
+
+    def run(code: str, timeout: float = 300) -> subprocess.CompletedProcess:
+        return subprocess.run([sys.executable, "-c", BLOCK_TORCH_AND_ONNX + textwrap.dedent(code)],
+                              capture_output=True, text=True, timeout=timeout)
+
+    return run
+
+
+def _textured_frame(seed: int, size: tuple[int, int] = (480, 288), grain: int = 8, noise: float = 0.0) -> np.ndarray:
+    width, height = size
+    rng = np.random.default_rng(seed)
+    coarse = rng.integers(0, 256, (max(height // grain, 2), max(width // grain, 2), 3), dtype=np.uint8)
+    image = cv2.resize(coarse, (width, height), interpolation=cv2.INTER_CUBIC)
+    if noise:
+        image = np.clip(image + rng.normal(0, noise, (height, width, 3)), 0, 255).astype(np.uint8)
+    return image
+
+
+@pytest.fixture(scope="session")
+def textured_frame():
+    """textured_frame(seed, size=(480, 288), grain=8, noise=0.0) -> a BGR uint8 frame: random
+    coarse colour noise (one cell per grain x grain pixels) resized with INTER_CUBIC, plus
+    Gaussian pixel noise of standard deviation noise. Smooth, so it compresses like a camera
+    frame; the same seed gives the same frame. The default size is small_camera_path's."""
+    return _textured_frame
+
+
+@pytest.fixture(scope="session")
+def write_frames():
+    """write_frames(folder, count, seed=0, size=(480, 288), suffix=".jpg", name="frame_{:04d}",
+    grain=8, noise=0.0, quality=95) -> the paths written, in order: count textured_frame
+    pictures (frame i from seed + i; a tuple grain is cycled through the frames) named
+    name.format(i) + suffix in folder (made if missing); JPEGs at the given quality."""
+
+    def write(folder: Path, count: int, seed: int = 0, size: tuple[int, int] = (480, 288), suffix: str = ".jpg",
+              name: str = "frame_{:04d}", grain: int | Sequence[int] = 8, noise: float = 0.0,
+              quality: int = 95) -> list[Path]:
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        grains = (grain,) if isinstance(grain, int) else tuple(grain)
+        params = [cv2.IMWRITE_JPEG_QUALITY, quality] if suffix.lower() in (".jpg", ".jpeg") else []
+        paths = []
+        for index in range(count):
+            path = folder / (name.format(index) + suffix)
+            frame = _textured_frame(seed + index, size, grains[index % len(grains)], noise)
+            if not cv2.imwrite(str(path), frame, params):
+                raise OSError(f"could not write {path}")
+            paths.append(path)
+        return paths
+
+    return write
 
 
 @pytest.fixture(scope="session")

@@ -1,9 +1,8 @@
 """Training data: labelled frames as BEV images, augmentation, and tensors for the model.
 
-The BEVs are made by `siwnet.labelled.bev_source.BevSource`, the code evaluation uses:
-with a calibration, full frames are warped by the calibration's BevWarp (as the runtime
-does); without, images are taken as already-cropped BEVs and resized to 324x324 with
-cv2.INTER_AREA. A BEV stays uint8 BGR HWC, what the ONNX graph receives; `bev_to_tensor`
+The BEVs are made by `siwnet.labelled.bev_source.BevSource`: with a calibration, full
+frames are warped by the calibration's BevWarp (as the runtime does); without, images are
+taken as already-cropped BEVs and resized to the model's input with cv2.INTER_AREA. A BEV stays uint8 BGR HWC, what the ONNX graph receives; `bev_to_tensor`
 does in torch what the graph does in its first nodes (BGR -> RGB, [0, 1], mean/std, CHW).
 """
 
@@ -17,10 +16,9 @@ import numpy as np
 import torch
 
 from siwnet.calibration.calibration import Calibration
-from siwnet.labelled.bev_source import BevSource
+from siwnet.labelled.bev_source import BevLoadError, BevSource
 from siwnet.labelled.labels import LabelledFrame
 from siwnet.model_contract import INPUT_SIZE
-from siwnet.runtime.frames import FrameError
 
 
 class AugmentSettings(Protocol):
@@ -66,8 +64,8 @@ class BevDataset(torch.utils.data.Dataset):
         frame = self.frames[index]
         try:
             bev = self.source.load(frame.image)
-        except (FrameError, ValueError) as error:
-            raise FrameError(f"{frame.image} (labels line {frame.line}): {error}") from None
+        except BevLoadError as error:
+            raise BevLoadError(f"{frame.image} (labels line {frame.line}): {error}") from None
         if self.cache:
             bev.setflags(write=False)  # shared between epochs: augmentation must copy
             self._cached[index] = bev

@@ -16,6 +16,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from siwnet.calibration.reading import load_calibration
+from siwnet.labelled import truncnorm as tn  # the numpy math; `truncnorm` is its torch form
 from siwnet.labelled.labels import read_labels
 from siwnet.training import truncnorm
 from siwnet.training.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
@@ -68,8 +70,6 @@ def validate(model, dataset, mean, std, batch_size, stage) -> str:
     target = np.array([dataset.friction(i) for i in range(len(dataset))])
     text = f"val MAE {np.mean(np.abs(friction - target)):.4f}"
     if stage == 2:
-        from siwnet.labelled import truncnorm as tn
-
         lower, upper = tn.hdi(friction.astype(np.float64), sigma.astype(np.float64), 0.9)
         covered = np.mean((target >= lower) & (target <= upper))
         nll = -np.mean(tn.log_likelihood(target, friction, sigma))
@@ -129,8 +129,6 @@ def make_optimizers(model: SIWNet, config: TrainConfig):
 def load_data(config: TrainConfig, retrain_on_train_val: bool):
     calibration = None
     if config.calib:
-        from siwnet.calibration.reading import load_calibration
-
         calibration = load_calibration(config.calib)
     train_labels = read_labels(config.train)
     val_labels = read_labels(config.val) if config.val else None

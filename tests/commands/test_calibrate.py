@@ -21,8 +21,6 @@ from siwnet.calibration.warp import BevWarp
 from siwnet.cameras import DEFAULT_CAMERA
 from siwnet.commands.calibrate import main as calibrate
 
-REPO = Path(__file__).resolve().parents[1]
-CAMERA_INFO = REPO / "examples" / "seeingthroughfog_camera_info.yaml"
 DESIGN_CORNERS = np.array([[719, 675], [1257, 675], [1713, 958], [263, 958]], dtype=float)
 
 
@@ -71,9 +69,9 @@ def test_points_stores_the_perspective_transform_of_opencv(points, bev):
     assert np.abs(back - grid).max() < 1e-6
 
 
-def test_ground_with_the_seeingthroughfog_numbers_lands_on_the_design_corners(tmp_path):
+def test_ground_with_the_seeingthroughfog_numbers_lands_on_the_design_corners(tmp_path, camera_info_path):
     output = tmp_path / "cam.yaml"
-    argv = ["ground", "--intrinsics", str(CAMERA_INFO), "--height", "1.24",
+    argv = ["ground", "--intrinsics", str(camera_info_path), "--height", "1.24",
             "--near", "6.5", "--far", "17.5", "--left", "2.0", "--right", "2.0", "-o", str(output)]
     assert calibrate(argv) == 0
     calibration = load_calibration(output)
@@ -86,19 +84,19 @@ def test_ground_with_the_seeingthroughfog_numbers_lands_on_the_design_corners(tm
     [("--pitch-deg", 1, -1), ("--yaw-deg", 0, +1)],
     ids=["pitch down moves the ROI up", "yaw left moves the ROI right"],
 )
-def test_ground_mount_angles_move_the_corners(tmp_path, option, axis, direction):
+def test_ground_mount_angles_move_the_corners(tmp_path, camera_info_path, option, axis, direction):
     corners = {}
     for angle in ("0", "1.5"):
         output = tmp_path / f"{angle}.yaml"
-        assert calibrate(["ground", "--intrinsics", str(CAMERA_INFO), "--height", "1.24", option, angle, "-o", str(output)]) == 0
+        assert calibrate(["ground", "--intrinsics", str(camera_info_path), "--height", "1.24", option, angle, "-o", str(output)]) == 0
         corners[angle] = load_calibration(output).roi_image_points
     assert np.all(direction * (corners["1.5"][:, axis] - corners["0"][:, axis]) > 10)
 
 
-def test_ground_roll_lowering_the_right_side_raises_the_right_of_the_road(tmp_path):
+def test_ground_roll_lowering_the_right_side_raises_the_right_of_the_road(tmp_path, camera_info_path):
     flat, rolled = tmp_path / "flat.yaml", tmp_path / "rolled.yaml"
-    assert calibrate(["ground", "--intrinsics", str(CAMERA_INFO), "--height", "1.24", "-o", str(flat)]) == 0
-    assert calibrate(["ground", "--intrinsics", str(CAMERA_INFO), "--height", "1.24", "--roll-deg", "1", "-o", str(rolled)]) == 0
+    assert calibrate(["ground", "--intrinsics", str(camera_info_path), "--height", "1.24", "-o", str(flat)]) == 0
+    assert calibrate(["ground", "--intrinsics", str(camera_info_path), "--height", "1.24", "--roll-deg", "1", "-o", str(rolled)]) == 0
     before, after = load_calibration(flat).roi_image_points, load_calibration(rolled).roi_image_points
     assert after[2, 1] < before[2, 1] - 5  # near-right corner rises
     assert after[3, 1] > before[3, 1] + 5  # near-left corner drops
@@ -117,9 +115,9 @@ def test_ground_roll_lowering_the_right_side_raises_the_right_of_the_road(tmp_pa
         (["--left", "nan"], "expected a finite number"),
     ],
 )
-def test_ground_refuses_unusable_rois(tmp_path, capsys, extra, expected):
+def test_ground_refuses_unusable_rois(tmp_path, camera_info_path, capsys, extra, expected):
     output = tmp_path / "cam.yaml"
-    argv = ["ground", "--intrinsics", str(CAMERA_INFO), "--height", "1.24", "-o", str(output)] + extra
+    argv = ["ground", "--intrinsics", str(camera_info_path), "--height", "1.24", "-o", str(output)] + extra
     assert expected in run_one_line_error(argv, capsys)
     assert not output.exists()
 

@@ -22,35 +22,18 @@ REDUCED_OUTPUT_TOLERANCE = 0.01
 REDUCED_BEV_RATIO = 1.5
 
 
-def textured_jpeg(path, seed: int, width: int, height: int, grain: int) -> None:
-    rng = np.random.default_rng(seed)
-    coarse = rng.integers(0, 256, (max(height // grain, 2), max(width // grain, 2), 3), dtype=np.uint8)
-    image = cv2.resize(coarse, (width, height), interpolation=cv2.INTER_CUBIC) + rng.normal(0, 8, (height, width, 3))
-    cv2.imwrite(str(path), np.clip(image, 0, 255).astype(np.uint8), [cv2.IMWRITE_JPEG_QUALITY, 90])
+@pytest.fixture(scope="module")
+def wide_frames(tmp_path_factory, write_frames):
+    """Eight 1280x640 JPEGs of textures from fine to coarse."""
+    return write_frames(tmp_path_factory.mktemp("wide"), 8, size=(1280, 640), name="w{}", grain=(8, 16, 32, 64),
+                        noise=8, quality=90)
 
 
 @pytest.fixture(scope="module")
-def wide_frames(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("wide")
-    paths = []
-    for index in range(8):
-        path = folder / f"w{index}.jpg"
-        textured_jpeg(path, index, 1280, 640, grain=(8, 16, 32, 64)[index % 4])
-        paths.append(path)
-    return paths
-
-
-@pytest.fixture(scope="module")
-def small_frames(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("small")
-    paths = []
-    for index in range(10):
-        path = folder / f"s{index:02d}.jpg"
-        if index in (3, 7):
-            path.write_bytes(b"")  # errors between frames of one batch
-        else:
-            textured_jpeg(path, 100 + index, 480, 288, grain=8)
-        paths.append(path)
+def small_frames(tmp_path_factory, write_frames):
+    paths = write_frames(tmp_path_factory.mktemp("small"), 10, seed=100, name="s{:02d}", noise=8, quality=90)
+    for index in (3, 7):
+        paths[index].write_bytes(b"")  # errors between frames of one batch
     return paths
 
 

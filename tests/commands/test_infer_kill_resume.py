@@ -9,7 +9,6 @@ import subprocess
 import sys
 import time
 
-import cv2
 import numpy as np
 import pytest
 
@@ -22,16 +21,11 @@ BAD = {"frame_0007.jpg", "frame_0050.jpg"}  # text files with an image name: err
 
 
 @pytest.fixture(scope="module")
-def folder(tmp_path_factory):
+def folder(tmp_path_factory, write_frames):
     folder = tmp_path_factory.mktemp("frames")
-    rng = np.random.default_rng(0)
-    for index in range(FRAMES):
-        name = f"frame_{index:04d}.jpg"
-        if name in BAD:
-            (folder / name).write_text("not a frame\n")
-            continue
-        coarse = rng.integers(0, 256, (36, 60, 3), dtype=np.uint8)
-        cv2.imwrite(str(folder / name), cv2.resize(coarse, (480, 288), interpolation=cv2.INTER_CUBIC))
+    for path in write_frames(folder, FRAMES, name="frame_{:04d}"):
+        if path.name in BAD:
+            path.write_text("not a frame\n")
     return folder
 
 

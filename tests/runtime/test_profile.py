@@ -28,11 +28,9 @@ from siwnet.runtime.profiling import percentile
 
 
 @pytest.fixture(scope="module")
-def frames_folder(tmp_path_factory):
+def frames_folder(tmp_path_factory, write_frames):
     folder = tmp_path_factory.mktemp("frames")
-    for index in range(3):
-        frame = np.random.default_rng(index).integers(0, 256, (288, 480, 3), dtype=np.uint8)
-        cv2.imwrite(str(folder / f"f{index}.jpg"), frame)
+    write_frames(folder, 3)
     return folder
 
 

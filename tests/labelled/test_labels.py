@@ -30,6 +30,15 @@ def make_images(folder: Path, names: list[str]) -> None:
         path.write_bytes(b"\xff\xd8\xff")  # existence is what the labels check looks at
 
 
+def refused(folder: Path, images: list[str], text: str) -> LabelsError:
+    """The images and folder/labels.csv holding text: reading it must fail; the error."""
+    make_images(folder, images)
+    (folder / "labels.csv").write_text(text)
+    with pytest.raises(LabelsError) as caught:
+        read_labels(folder / "labels.csv")
+    return caught.value
+
+
 def test_reference_format_relative_and_absolute_paths(tmp_path):
     make_images(tmp_path, ["frames/a.jpg", "frames/b.jpg"])
     absolute = tmp_path / "frames" / "b.jpg"
@@ -73,18 +82,13 @@ def test_headed_format_with_iso_and_seconds_timestamps(tmp_path):
 
 
 def test_blank_and_comment_lines_are_skipped_and_line_numbers_stay_physical(tmp_path):
-    make_images(tmp_path, ["a.jpg"])
-    csv = tmp_path / "labels.csv"
-    csv.write_text("# recorded 2025-02-01\n\na.jpg,0.3\n\nmissing.jpg,0.3\n")
-    with pytest.raises(LabelsError) as caught:
-        read_labels(csv)
-    assert [line for line, _ in caught.value.problems] == [5]
+    error = refused(tmp_path, ["a.jpg"], "# recorded 2025-02-01\n\na.jpg,0.3\n\nmissing.jpg,0.3\n")
+    assert [line for line, _ in error.problems] == [5]
 
 
 def test_every_bad_row_is_reported_together_by_line(tmp_path):
-    make_images(tmp_path, ["ok.jpg"])
-    csv = tmp_path / "labels.csv"
-    csv.write_text(
+    error = refused(
+        tmp_path, ["ok.jpg"],
         "image,grip,timestamp,group\n"  # 1
         "ok.jpg,0.5,10,g1\n"  # 2 fine
         "gone.jpg,0.5,11,g1\n"  # 3 missing file
@@ -97,14 +101,11 @@ def test_every_bad_row_is_reported_together_by_line(tmp_path):
         "ok.jpg,0.5,17,\n"  # 10 empty group
         "ok.jpg,nan,18,g2\n"  # 11 nan is not a grip
     )
-    with pytest.raises(LabelsError) as caught:
-        read_labels(csv)
-    error = caught.value
     lines = [line for line, _ in error.problems]
     assert lines == [3, 4, 5, 6, 7, 8, 9, 9, 10, 11]
     message = str(error)
     assert "\n" not in message
-    assert str(csv) in message and "10 bad rows" in message
+    assert str(tmp_path / "labels.csv") in message and "10 bad rows" in message
     for line in set(lines):
         assert f"line {line}:" in message
     assert "gone.jpg not found" in message and "0.95 outside 0.09 ... 0.82" in message
@@ -113,12 +114,8 @@ def test_every_bad_row_is_reported_together_by_line(tmp_path):
 
 
 def test_reference_format_bad_rows_include_line_one(tmp_path):
-    make_images(tmp_path, ["a.jpg"])
-    csv = tmp_path / "labels.csv"
-    csv.write_text("a.jpg,high\na.jpg,0.5\na.jpg,0.5,extra\n")
-    with pytest.raises(LabelsError) as caught:
-        read_labels(csv)
-    assert [line for line, _ in caught.value.problems] == [1, 3]
+    error = refused(tmp_path, ["a.jpg"], "a.jpg,high\na.jpg,0.5\na.jpg,0.5,extra\n")
+    assert [line for line, _ in error.problems] == [1, 3]
 
 
 @pytest.mark.parametrize(

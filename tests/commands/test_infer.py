@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import functools
 import io
 import json
 import math
@@ -21,14 +22,6 @@ from siwnet.runtime.latency import LatencyHistogram
 from siwnet.runtime.results import FIELDS
 
 WIDTH, HEIGHT = 480, 288
-
-
-def road_texture(seed: int, width=WIDTH, height=HEIGHT) -> np.ndarray:
-    """Smooth random colour texture: compresses like a camera frame, differs per seed."""
-    rng = np.random.default_rng(seed)
-    coarse = rng.integers(0, 256, (height // 8, width // 8, 3), dtype=np.uint8)
-    fine = rng.normal(0, 10, (height, width, 3))
-    return np.clip(cv2.resize(coarse, (width, height), interpolation=cv2.INTER_CUBIC) + fine, 0, 255).astype(np.uint8)
 
 
 def raw_mosaic(frame: np.ndarray) -> np.ndarray:
@@ -62,8 +55,9 @@ EXPECTED = {
 
 
 @pytest.fixture(scope="module")
-def mixed_folder(tmp_path_factory):
+def mixed_folder(tmp_path_factory, textured_frame):
     folder = tmp_path_factory.mktemp("mixed")
+    road_texture = functools.partial(textured_frame, noise=10)  # smooth, compresses like a camera frame
     write = lambda name, image: cv2.imwrite(str(folder / name), image)  # noqa: E731
     write("a_good.jpg", road_texture(1))
     write("b_good.jpg", road_texture(2))
@@ -80,7 +74,7 @@ def mixed_folder(tmp_path_factory):
     (folder / "j_text.jpg").write_text("camera log, not a picture\n")
     (folder / "k_folder.jpg").mkdir()
     os.symlink(folder / "moved-away.jpg", folder / "l_dangling.jpg")
-    write("m_wrong_size.jpg", road_texture(9, 640, 480))
+    write("m_wrong_size.jpg", road_texture(9, (640, 480)))
     write("n_16bit.png", road_texture(10).astype(np.uint16) * 257)
     write("o_bayer.png", raw_mosaic(road_texture(11)))
     (folder / "p_huge.png").write_bytes(huge_png_header())
@@ -125,7 +119,7 @@ def test_good_rows_equal_the_runtime_api(mixed_folder, onnx_model_path, small_ca
         "a_good.jpg": cv2.imread(str(mixed_folder / "a_good.jpg")),
         "c_good.png": cv2.imread(str(mixed_folder / "c_good.png")),
         "e_grey.png": cv2.cvtColor(cv2.imread(str(mixed_folder / "e_grey.png"), cv2.IMREAD_GRAYSCALE), cv2.COLOR_GRAY2BGR),
-        "f_bgra.png": road_texture(6),
+        "f_bgra.png": cv2.imread(str(mixed_folder / "f_bgra.png"), cv2.IMREAD_UNCHANGED)[:, :, :3],
     }
     for name, frame in frames.items():
         expected = estimator.estimate(frame)

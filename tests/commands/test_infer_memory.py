@@ -6,9 +6,6 @@ import os
 import subprocess
 import sys
 
-import cv2
-import numpy as np
-
 # Runs siwnet-infer as a child and prints the child's peak resident set (KiB).
 PEAK_OF_CHILD = (
     "import resource, subprocess, sys\n"
@@ -25,17 +22,12 @@ def peak_rss_kib(folder, out, model, camera) -> int:
     return int(result.stdout.strip())
 
 
-def test_peak_memory_does_not_grow_with_the_number_of_frames(tmp_path, onnx_model_path, small_camera_path):
-    rng = np.random.default_rng(0)
-    unique = tmp_path / "unique"
-    unique.mkdir()
-    for index in range(50):
-        coarse = rng.integers(0, 256, (36, 60, 3), dtype=np.uint8)
-        cv2.imwrite(str(unique / f"u{index:02d}.jpg"), cv2.resize(coarse, (480, 288), interpolation=cv2.INTER_CUBIC))
+def test_peak_memory_does_not_grow_with_the_number_of_frames(tmp_path, onnx_model_path, small_camera_path, write_frames):
+    unique = write_frames(tmp_path / "unique", 50)
     few, many = tmp_path / "few", tmp_path / "many"
     few.mkdir(), many.mkdir()
     for index in range(400):
-        source = unique / f"u{index % 50:02d}.jpg"
+        source = unique[index % 50]
         os.link(source, many / f"f{index:03d}.jpg")
         if index < 50:
             os.link(source, few / f"f{index:03d}.jpg")

@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 import tomllib
 
-REPO = Path(__file__).resolve().parent.parent
+REPO = next(p for p in Path(__file__).resolve().parents if (p / "pyproject.toml").is_file())
 DOCKERFILE = REPO / "Dockerfile"
 DEPLOY_LOCK = REPO / "requirements" / "deploy.lock"
 ARM64_LOCK = REPO / "requirements" / "arm64-smoke.lock"

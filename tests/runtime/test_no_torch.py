@@ -2,29 +2,12 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-import textwrap
 
-import cv2
-import numpy as np
-
-BLOCK = textwrap.dedent("""
-    import sys
-    class Block:
-        def find_spec(self, name, path=None, target=None):
-            if name.split('.')[0] in ('torch', 'onnx', 'onnxscript'):
-                raise ImportError(f'{name} is blocked in this test', name=name)
-    sys.meta_path.insert(0, Block())
-""")
-
-
-def test_siwnet_infer_and_profile_run_without_torch_or_onnx(tmp_path, onnx_model_path, small_camera_path):
-    for index in range(3):
-        frame = np.random.default_rng(index).integers(0, 256, (288, 480, 3), dtype=np.uint8)
-        cv2.imwrite(str(tmp_path / f"f{index}.jpg"), frame)
+def test_siwnet_infer_and_profile_run_without_torch_or_onnx(tmp_path, onnx_model_path, small_camera_path,
+                                                            run_without_torch, write_frames):
+    write_frames(tmp_path, 3)
     out = tmp_path / "results.csv"
-    code = BLOCK + textwrap.dedent(f"""
+    result = run_without_torch(f"""
         from siwnet.commands import infer
         from siwnet.commands.main import main
         code = infer.main([{str(tmp_path)!r}, '--model', {str(onnx_model_path)!r}, '--calib', {str(small_camera_path)!r},
@@ -37,7 +20,6 @@ def test_siwnet_infer_and_profile_run_without_torch_or_onnx(tmp_path, onnx_model
         assert not blocked, blocked
         print('ran without torch')
     """)
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr
     assert "ran without torch" in result.stdout
     rows = out.read_text().splitlines()

@@ -1,25 +1,8 @@
 """The deployment side must import and run with torch and onnx unimportable."""
 
-import subprocess
-import sys
-import textwrap
 
-BLOCK = textwrap.dedent("""
-    import sys
-    class Block:
-        def find_spec(self, name, path=None, target=None):
-            if name.split('.')[0] in ('torch', 'onnx', 'onnxscript'):
-                raise ImportError(f'{name} is blocked in this test', name=name)
-    sys.meta_path.insert(0, Block())
-""")
-
-
-def run_blocked(code: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-c", BLOCK + textwrap.dedent(code)], capture_output=True, text=True)
-
-
-def test_every_deployment_module_imports_without_torch_or_onnx():
-    result = run_blocked("""
+def test_every_deployment_module_imports_without_torch_or_onnx(run_without_torch):
+    result = run_without_torch("""
         import importlib, pkgutil
         import siwnet.runtime, siwnet.calibration, siwnet.labelled, siwnet.synth
         names = []
@@ -35,8 +18,8 @@ def test_every_deployment_module_imports_without_torch_or_onnx():
     assert int(result.stdout.strip()) >= 1
 
 
-def test_training_commands_say_which_extra_is_missing():
-    result = run_blocked("""
+def test_training_commands_say_which_extra_is_missing(run_without_torch):
+    result = run_without_torch("""
         from siwnet.commands.main import main
         raise SystemExit(main(['export', 'x.pt', '-o', 'y.onnx']))
     """)

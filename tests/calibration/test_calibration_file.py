@@ -18,9 +18,6 @@ from siwnet.calibration.writing import save_calibration
 from siwnet.cameras import DEFAULT_CAMERA
 from siwnet.commands.calibrate import main as calibrate
 
-REPO = Path(__file__).resolve().parents[1]
-CAMERA_INFO = REPO / "examples" / "seeingthroughfog_camera_info.yaml"
-
 # The layout ROS camera_calibration_parsers writes (integers where the value is whole),
 # here with the raw SeeingThroughFog intrinsics (README: Calibration).
 ROS_CAMERA_INFO = """\
@@ -75,8 +72,8 @@ def test_ros_file_extended_in_place_keeps_its_keys(ros_file, tmp_path):
     assert np.array_equal(again.distortion_coefficients, [-0.567575, 0, 0, 0, 0])
 
 
-def test_save_and_load_round_trip(tmp_path):
-    info = load_camera_info(CAMERA_INFO)
+def test_save_and_load_round_trip(tmp_path, camera_info_path):
+    info = load_camera_info(camera_info_path)
     original = calibration_from_ground(info, 1.3, 7.0, 16.0, 1.8, 2.2, pitch_deg=1.2, roll_deg=-0.4, yaw_deg=0.6, bev_size=(300, 320))
     path = tmp_path / "cam.yaml"
     save_calibration(original, path)
@@ -93,11 +90,11 @@ def test_save_and_load_round_trip(tmp_path):
     assert second.read_bytes() == path.read_bytes()
 
 
-def test_bundled_camera_equals_the_example_and_is_reproduced_by_the_command(tmp_path):
-    example = REPO / "examples" / "camera.yaml"
+def test_bundled_camera_equals_the_example_and_is_reproduced_by_the_command(tmp_path, repo_root, camera_info_path):
+    example = repo_root / "examples" / "camera.yaml"
     assert Path(DEFAULT_CAMERA).read_bytes() == example.read_bytes()
     output = tmp_path / "camera.yaml"
-    argv = ["ground", "--intrinsics", str(CAMERA_INFO), "--height", "1.24", "--near", "6.5", "--far", "17.5",
+    argv = ["ground", "--intrinsics", str(camera_info_path), "--height", "1.24", "--near", "6.5", "--far", "17.5",
             "--left", "2", "--right", "2", "-o", str(output)]
     assert calibrate(argv) == 0
     assert output.read_bytes() == example.read_bytes()

@@ -3,9 +3,7 @@
 import re
 import subprocess
 import sys
-from pathlib import Path
 
-import cv2
 import numpy as np
 import pytest
 
@@ -17,20 +15,15 @@ from siwnet.export import quantize  # noqa: E402
 from siwnet.export.onnx_export import save_model  # noqa: E402
 from siwnet.training.checkpoint import load_checkpoint  # noqa: E402
 
-SCRIPT = Path(__file__).resolve().parent.parent / "benchmarks" / "compare_engines.py"
 COLUMNS = 11
 ENGINES = "pytorch,ort-fp32,ort-int8,openvino-int8"
 
 
 @pytest.fixture(scope="module")
-def frames_folder(tmp_path_factory):
-    """Two 480x288 frames of the small test camera with some texture."""
+def frames_folder(tmp_path_factory, write_frames):
+    """Two 480x288 PNG frames of the small test camera with some texture."""
     folder = tmp_path_factory.mktemp("frames")
-    rng = np.random.default_rng(4)
-    for index in range(2):
-        coarse = rng.integers(40, 220, (18, 30, 3), dtype=np.uint8)
-        frame = cv2.resize(coarse, (480, 288), interpolation=cv2.INTER_CUBIC)
-        cv2.imwrite(str(folder / f"frame{index}.png"), frame)
+    write_frames(folder, 2, seed=4, suffix=".png")
     return folder
 
 
@@ -46,10 +39,15 @@ def int8_model(checkpoint_path, tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def quick_run(onnx_model_path, int8_model, checkpoint_path, frames_folder, small_camera_path, tmp_path_factory):
+def script(repo_root):
+    return repo_root / "benchmarks" / "compare_engines.py"
+
+
+@pytest.fixture(scope="module")
+def quick_run(script, onnx_model_path, int8_model, checkpoint_path, frames_folder, small_camera_path, tmp_path_factory):
     output = tmp_path_factory.mktemp("results") / "RESULTS.md"
     done = subprocess.run(
-        [sys.executable, str(SCRIPT), "--model", str(onnx_model_path), "--int8", str(int8_model),
+        [sys.executable, str(script), "--model", str(onnx_model_path), "--int8", str(int8_model),
          "--checkpoint", str(checkpoint_path), "--frames", str(frames_folder), "--calib", str(small_camera_path),
          "--engines", ENGINES, "--quick", "--output", str(output)],
         capture_output=True, text=True, timeout=300,
@@ -118,9 +116,9 @@ def test_openvino_row_or_the_reason_it_is_missing(quick_run):
     assert measured or "not measured: (e) OpenVINO runtime int8: openvino is not installed" in text
 
 
-def test_bad_arguments_exit_2_with_one_line(tmp_path, onnx_model_path):
+def test_bad_arguments_exit_2_with_one_line(script, tmp_path, onnx_model_path):
     done = subprocess.run(
-        [sys.executable, str(SCRIPT), "--model", str(onnx_model_path), "--int8", str(tmp_path / "absent.onnx"),
+        [sys.executable, str(script), "--model", str(onnx_model_path), "--int8", str(tmp_path / "absent.onnx"),
          "--checkpoint", str(onnx_model_path), "--frames", str(tmp_path), "--quick"],
         capture_output=True, text=True, timeout=60,
     )
