@@ -20,7 +20,7 @@ ALLOWED = {
     "siwnet.labelled": {"siwnet.runtime", "siwnet.calibration"},
     "siwnet.training": {"siwnet.labelled", "siwnet.runtime", "siwnet.calibration"},
     "siwnet.export": {"siwnet.training", "siwnet.labelled", "siwnet.runtime", "siwnet.calibration"},
-    "siwnet.synth": {"siwnet.calibration"},
+    "siwnet.synth": {"siwnet.calibration", "siwnet.runtime"},
 }
 CONTRACT = "siwnet.model_contract"
 CONTRACT_NAMES = {"FORMAT_VERSION", "INPUT_NAME", "INPUT_SIZE", "OUTPUT_NAMES", "GRIP_RANGE", "CHANNEL_ORDER",

@@ -19,10 +19,10 @@ from siwnet.calibration.reading import load_calibration
 from siwnet.calibration.warp import BevWarp
 from siwnet.calibration.writing import save_calibration
 from siwnet.cameras import DEFAULT_CAMERA
-from siwnet.commands.contact_sheet import TILE_HEIGHT, contact_sheet
 from siwnet.commands.synth import main as synth_main
 from siwnet.labelled.labels import read_labels
 from siwnet.model_contract import GRIP_RANGE
+from siwnet.synth.contact_sheet import TILE_HEIGHT, contact_sheet
 from siwnet.synth.dataset import write_dataset
 from siwnet.synth.ground import CENTRE_LINE, RIGHT_EDGE_LINE
 from siwnet.synth.render import Renderer
