@@ -7,6 +7,7 @@ or a failing output ends the run between two rows, so every row written is compl
 
 from __future__ import annotations
 
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -78,8 +79,13 @@ def open_output(output: Path | None, fmt: str, resume: bool) -> tuple[ResultWrit
 
 def run_folder(estimator: FrictionEstimator, inputs: list[tuple[str, Path]], output: Path | None, fmt: str,
                resume: bool = False, render_dir: Path | None = None, batch_size: int = 1, workers: int = 2,
-               progress: bool = False, warn: Callable[[str], None] = print) -> RunSummary:
-    """Estimate every input and write its row; OutputWriteError when the output cannot be opened."""
+               progress: bool = False, warn: Callable[[str], None] | None = None) -> RunSummary:
+    """Estimate every input and write its row; OutputWriteError when the output cannot be opened.
+
+    warn gets one-line notes that are not rows (a render that could not be written); by
+    default they go to stderr, never to stdout, which may be the result file.
+    """
+    warn = warn or (lambda line: print(line, file=sys.stderr))
     writer, done = open_output(output, fmt, resume)
     todo = [item for item in inputs if item[0] not in done]
     summary = RunSummary(len(todo), skipped=len(done))
