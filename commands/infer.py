@@ -15,27 +15,15 @@ import signal
 import sys
 from pathlib import Path
 
-from siwnet.calibration.calibration import CalibrationError
-from siwnet.cameras import DEFAULT_CAMERA
-from siwnet.model_contract import ModelContractError
-from siwnet.models import DEFAULT_INT8_MODEL, DEFAULT_MODEL
+from siwnet.commands.model_choice import RunRefused, open_estimator
 from siwnet.runtime import results
-from siwnet.runtime.estimator import (
-    DECODE_CHOICES,
-    CalibrationMismatchError,
-    FrictionEstimator,
-)
+from siwnet.runtime.estimator import DECODE_CHOICES
 from siwnet.runtime.folder_run import OutputWriteError, run_folder
 from siwnet.runtime.frames import DEFAULT_MAX_PIXELS
 from siwnet.runtime.inputs import IMAGE_SUFFIXES, collect_inputs
 from siwnet.runtime.machine import usable_cores
-from siwnet.runtime.session import ProviderError, SessionSettings
 
 PROG = "siwnet-infer"
-
-
-class RunRefused(Exception):
-    """Something keeps the run from starting: reported in one line, exit code 2."""
 
 
 def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
@@ -111,8 +99,8 @@ def _run(args: argparse.Namespace, prog: str) -> int:
     if not inputs:
         raise RunRefused(f"no images ({', '.join(IMAGE_SUFFIXES)}) in {', '.join(args.paths)}"
                          + ("" if args.recursive else " (use --recursive for sub-folders)"))
-    estimator = _open_estimator(args.model, args.int8, args.calib, args.provider, threads, args.decode,
-                                args.max_pixels or DEFAULT_MAX_PIXELS)
+    estimator = open_estimator(args.model, args.int8, args.calib, args.provider, threads, args.decode,
+                               args.max_pixels or DEFAULT_MAX_PIXELS)
     if args.render is not None:
         try:
             args.render.mkdir(parents=True, exist_ok=True)
@@ -134,25 +122,6 @@ def _run(args: argparse.Namespace, prog: str) -> int:
     if not args.quiet:
         print(f"{prog}: {summary.describe()}", file=sys.stderr)
     return 1 if summary.failed else 0
-
-
-def _open_estimator(model: Path | None, int8: bool, calibration: Path | None, provider: str, threads: int,
-                    decode: str, max_pixels: int) -> FrictionEstimator:
-    if model is None:
-        model = Path(DEFAULT_INT8_MODEL if int8 else DEFAULT_MODEL)
-        if not model.is_file():
-            which = "int8 model" if int8 else "default model"
-            raise RunRefused(f"the bundled {which} {model} is not installed; give a model with --model FILE")
-    if calibration is None:
-        calibration = Path(DEFAULT_CAMERA)
-        if not calibration.is_file():
-            raise RunRefused(f"the bundled default camera {calibration} is not installed; give one with --calib FILE")
-    try:
-        return FrictionEstimator(model, calibration, provider=provider,
-                                 settings=SessionSettings(intra_op_threads=threads), decode=decode,
-                                 max_pixels=max_pixels)
-    except (ModelContractError, CalibrationError, CalibrationMismatchError, ProviderError) as error:
-        raise RunRefused(str(error)) from None
 
 
 if __name__ == "__main__":

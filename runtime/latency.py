@@ -1,4 +1,4 @@
-"""A median of many latencies in fixed memory, for the summary line of a long run."""
+"""A median (or any quantile) of many latencies in fixed memory, for the summary line of a long run."""
 
 from __future__ import annotations
 
@@ -27,11 +27,16 @@ class LatencyHistogram:
 
     def median(self) -> float:
         """Seconds, within 0.05% (the middle of the middle value's bin); NaN when empty."""
+        return self.quantile(0.5)
+
+    def quantile(self, q: float) -> float:
+        """Seconds at quantile q in (0, 1] (the nearest rank), within 0.05%; NaN when empty."""
         if not self.total:
             return float("nan")
-        middle, seen = (self.total + 1) // 2, 0
+        rank = max(1, math.ceil(q * self.total))  # q = 0.5: the (n + 1) // 2-th value
+        seen = 0
         for index, count in enumerate(self.counts):
             seen += count
-            if seen >= middle:
+            if seen >= rank:
                 break
         return self.SMALLEST_S * self.GROWTH ** (index + 0.5)

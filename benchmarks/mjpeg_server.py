@@ -1,0 +1,129 @@
+"""A live camera stand-in: JPEG frames served as an MJPEG stream (multipart/x-mixed-replace) on 127.0.0.1.
+
+    python benchmarks/mjpeg_server.py FRAMES_DIR [--fps 30] [--port 8090]   # then: siwnet-stream http://127.0.0.1:8090/
+
+Each client gets the frames in a loop at the given rate, each part with its Content-Length,
+as IP cameras send them. The benchmark and the stream tests use the class: stop() takes the
+camera away (open connections are closed, new ones refused) and start() brings it back on
+the same port; `corrupt` holds frame numbers sent cut short.
+"""
+
+from __future__ import annotations
+
+import argparse
+import http.server
+import threading
+import time
+from pathlib import Path
+
+BOUNDARY = "siwnetframe"
+
+
+def corrupted(jpeg: bytes) -> bytes:
+    """The frame cut short half-way, as a stream that loses bytes delivers it."""
+    return jpeg[:len(jpeg) // 2]
+
+
+class MjpegServer:
+    def __init__(self, frames: list[bytes], fps: float = 30.0, port: int = 0):
+        if not frames:
+            raise ValueError("no frames to serve")
+        self.frames = frames
+        self.fps = fps
+        self.port = port
+        self.corrupt: set[int] = set()  # frame numbers (counted per client from 0) sent damaged
+        self.sent = 0
+        self._server: http.server.ThreadingHTTPServer | None = None
+        self._thread: threading.Thread | None = None
+        self._generation = 0  # stop() ends the connections of the current generation only
+
+    @property
+    def url(self) -> str:
+        return f"http://127.0.0.1:{self.port}/stream"
+
+    def start(self) -> "MjpegServer":
+        owner = self
+
+        class Handler(http.server.BaseHTTPRequestHandler):
+            def do_GET(self):
+                self.send_response(200)
+                self.send_header("Content-Type", f"multipart/x-mixed-replace; boundary={BOUNDARY}")
+                self.send_header("Cache-Control", "no-cache")
+                self.end_headers()
+                owner._serve(self.wfile)
+
+            def log_message(self, *args):
+                pass
+
+        class Server(http.server.ThreadingHTTPServer):
+            allow_reuse_address = True
+            daemon_threads = True
+
+        self._server = Server(("127.0.0.1", self.port), Handler)
+        self.port = self._server.server_address[1]
+        self._thread = threading.Thread(target=self._server.serve_forever, kwargs={"poll_interval": 0.05},
+                                        name="mjpeg-server", daemon=True)
+        self._thread.start()
+        return self
+
+    def _serve(self, out) -> None:
+        period = 1.0 / self.fps
+        start = time.monotonic()
+        number = 0
+        generation = self._generation
+        while generation == self._generation:
+            jpeg = self.frames[number % len(self.frames)]
+            if number in self.corrupt:
+                jpeg = corrupted(jpeg)
+            part = (f"--{BOUNDARY}\r\nContent-Type: image/jpeg\r\nContent-Length: {len(jpeg)}\r\n\r\n").encode()
+            try:
+                out.write(part + jpeg + b"\r\n")
+                out.flush()
+            except OSError:
+                return  # the client went away
+            self.sent += 1
+            number += 1
+            delay = start + number * period - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            else:
+                start = time.monotonic() - number * period  # behind: do not send a burst to catch up
+
+    def stop(self) -> None:
+        """Close the server and its open connections: the camera is gone until start()."""
+        self._generation += 1
+        if self._server is not None:
+            self._server.shutdown()
+            self._server.server_close()
+            self._server = None
+            # Handler threads notice the new generation on their next frame and close their sockets.
+            time.sleep(2.0 / self.fps)
+
+    def __enter__(self) -> "MjpegServer":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+
+def read_frames(folder: Path) -> list[bytes]:
+    return [path.read_bytes() for path in sorted(folder.glob("*.jpg"))]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("frames", type=Path, help="folder of .jpg frames, served in name order, in a loop")
+    parser.add_argument("--fps", type=float, default=30.0)
+    parser.add_argument("--port", type=int, default=8090)
+    args = parser.parse_args()
+    server = MjpegServer(read_frames(args.frames), args.fps, args.port).start()
+    print(f"serving {len(server.frames)} frames at {args.fps:g} fps on {server.url}", flush=True)
+    try:
+        while True:
+            time.sleep(3600)
+    except KeyboardInterrupt:
+        server.stop()
+
+
+if __name__ == "__main__":
+    main()

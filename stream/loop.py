@@ -1,0 +1,176 @@
+"""The model loop: the newest frame when the model is free, one record per result, out to every output.
+
+    summary = run_stream(estimator, source, [JsonLinesOutput(None)], StreamOptions(rate_hz=5), stop)
+
+The capture thread fills the newest-frame slot; this loop takes from it, decodes (when the
+source gave bytes), warps and estimates on its own thread, and sends the record to each
+output before it looks at the stop flag again, so a stop never cuts a record in half. It
+sleeps on the slot's condition or on the stop event between frames, never spins: with
+--rate it waits for the next slot of time, leaving the cores to the rest of the vehicle.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+
+from siwnet.runtime.estimator import Estimate, FrictionEstimator
+from siwnet.runtime.latency import LatencyHistogram
+from siwnet.stream.capture import Backoff, CaptureThread
+from siwnet.stream.health import ERROR, LATE, STALE, WITH_NUMBERS, HealthPolicy, StaleClock
+from siwnet.stream.latest_frame import LatestFrame
+from siwnet.stream.records import StreamRecord, round_ms, utc_text
+from siwnet.stream.sources import CapturedFrame
+
+
+@dataclass(frozen=True)
+class StreamOptions:
+    rate_hz: float | None = None  # at most this many estimates per second
+    every_frame: bool = False  # a video file's every frame, none dropped
+    realtime: bool = False  # a video file paced at its own fps
+    duration_s: float | None = None
+    policy: HealthPolicy = HealthPolicy()
+    backoff: Backoff = field(default_factory=Backoff)
+
+
+@dataclass
+class StreamSummary:
+    records: int = 0
+    estimates: int = 0  # ok and late
+    late: int = 0
+    errors: int = 0
+    stale: int = 0
+    received: int = 0
+    dropped: int = 0
+    reconnects: int = 0
+    seconds: float = 0.0
+    capture_failure: str | None = None
+    frame_age: LatencyHistogram = field(default_factory=LatencyHistogram)
+    latency: LatencyHistogram = field(default_factory=LatencyHistogram)
+
+    def count(self, record: StreamRecord) -> None:
+        self.records += 1
+        if record.status in WITH_NUMBERS:
+            self.estimates += 1
+            self.late += record.status == LATE
+            self.frame_age.add(record.age_ms / 1000.0)
+            self.latency.add(record.latency_ms / 1000.0)
+        elif record.status == ERROR:
+            self.errors += 1
+        elif record.status == STALE:
+            self.stale += 1
+
+    def describe(self) -> str:
+        def ms(histogram: LatencyHistogram, q: float) -> str:
+            value = histogram.quantile(q)
+            return "-" if math.isnan(value) else f"{value * 1000:.1f}"
+
+        rate = self.estimates / self.seconds if self.seconds > 0 else 0.0
+        share = f" ({100.0 * self.dropped / self.received:.1f}%)" if self.received else ""
+        return (f"{self.estimates} estimates ({self.late} late) in {self.seconds:.1f} s, {rate:.2f}/s; "
+                f"{self.errors} errors, {self.stale} stale records, {self.reconnects} reconnects; "
+                f"{self.dropped} of {self.received} frames dropped{share}; "
+                f"frame age p50 {ms(self.frame_age, 0.5)} ms p99 {ms(self.frame_age, 0.99)} ms; "
+                f"latency p50 {ms(self.latency, 0.5)} ms p99 {ms(self.latency, 0.99)} ms")
+
+
+def run_stream(estimator: FrictionEstimator, source, outputs: list, options: StreamOptions,
+               stop: threading.Event) -> StreamSummary:
+    """Run until stop is set, the duration is over or a video file ends; the summary of the run.
+
+    An output's exception (OutputError, BrokenPipeError) ends the run and is raised after the
+    capture thread was told to stop.
+    """
+    slot = LatestFrame(keep_every_frame=options.every_frame)
+    capture = CaptureThread(source, slot, stop, realtime=options.realtime, backoff=options.backoff)
+    summary = StreamSummary()
+    start = time.monotonic()
+    deadline = math.inf if options.duration_s is None else start + options.duration_s
+    period = 1.0 / options.rate_hz if options.rate_hz else 0.0
+    next_estimate = start
+    stale = StaleClock(options.policy.stale_after_s, start)
+    last_frame: int | None = None
+    capture.start()
+
+    def send(record: StreamRecord) -> None:
+        for output in outputs:
+            output.send(record)
+        summary.count(record)
+
+    try:
+        while not stop.is_set():
+            now = time.monotonic()
+            if now >= deadline:
+                break
+            stale.frame_arrived(slot.last_arrival_mono)
+            if stale.due(now):
+                if slot.ended:
+                    break
+                send(_stale_record(summary.records, last_frame, stale.silence_s(now), capture.problem))
+                stale.stale_emitted(now)
+                continue
+            wake = min(deadline, stale.due_at())
+            if now < next_estimate:  # --rate: idle until the next estimate may start
+                stop.wait(min(next_estimate, wake) - now)
+                continue
+            frame, dropped = slot.take(timeout=wake - now)
+            if frame is None:
+                if slot.ended:
+                    break
+                continue
+            taken = time.monotonic()
+            if period:
+                next_estimate = taken + period
+            last_frame = frame.index
+            send(_frame_record(summary.records, estimator, frame, dropped, options.policy))
+    finally:
+        stop.set()
+        slot.close()
+        capture.join(timeout=2.0)
+        summary.seconds = time.monotonic() - start
+        summary.received = slot.received
+        summary.dropped = slot.dropped
+        summary.reconnects = capture.reconnects
+        summary.capture_failure = capture.failure
+    return summary
+
+
+def estimate_frame(estimator: FrictionEstimator, frame: CapturedFrame) -> Estimate:
+    """Decode (when the source gave bytes), warp and estimate one frame; ValueError with the reason
+    when it cannot be used, including a model output that is not a number."""
+    if frame.error is not None:
+        raise ValueError(frame.error)
+    image = frame.image if frame.image is not None else estimator.decode(frame.data)
+    estimate = estimator.estimate_bevs(estimator.warp(image)[None])[0]
+    if not estimate.valid:
+        raise ValueError("the model returned a non-finite value (NaN or inf); this result cannot be used")
+    return estimate
+
+
+def _frame_record(seq: int, estimator: FrictionEstimator, frame: CapturedFrame, dropped: int,
+                  policy: HealthPolicy) -> StreamRecord:
+    started = time.monotonic()
+    estimate, error = None, ""
+    try:
+        estimate = estimate_frame(estimator, frame)
+    except ValueError as reason:  # FrameError, FrameSizeError, FrameFormatError, bad output: said to the user
+        error = str(reason)
+    except Exception as reason:  # an unexpected decoder or session failure must not end the stream
+        error = f"could not estimate this frame ({type(reason).__name__}: {reason})"
+    finished = time.monotonic()
+    age = finished - frame.capture_mono
+    times = dict(seq=seq, frame=frame.index, capture_utc=utc_text(frame.capture_utc), capture_mono=round(
+        frame.capture_mono, 6), time_source=frame.time_source, position_s=frame.position_s,
+        age_ms=round_ms(age), latency_ms=round_ms(finished - started), dropped=dropped)
+    if estimate is None:
+        return StreamRecord(status=ERROR, error=error, **times)
+    return StreamRecord(status=policy.status(age), friction=estimate.friction, sigma=estimate.sigma,
+                        lower=estimate.lower, upper=estimate.upper, grip=estimate.grip, **times)
+
+
+def _stale_record(seq: int, last_frame: int | None, silence_s: float, problem: str | None) -> StreamRecord:
+    reason = f"no frame for {silence_s:.1f} s" + (f": {problem}" if problem else "")
+    return StreamRecord(seq=seq, status=STALE, frame=last_frame, capture_utc=None, capture_mono=None,
+                        time_source=None, position_s=None, age_ms=round_ms(silence_s), error=reason)

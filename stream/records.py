@@ -1,0 +1,123 @@
+"""siwnet-stream's output record (docs/stream.md#records), as a JSON line and as a UDP datagram.
+
+One record per estimate, error or stale interval; each is written with one write call of a
+complete line and flushed, so a reader never sees half a record, and sent as one UDP datagram
+(the same JSON without the newline). `schema` is the record format's version: a reader
+checks it before trusting the field names.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import sys
+from dataclasses import asdict, dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import TextIO
+
+from siwnet.runtime.results import format_number
+
+SCHEMA_VERSION = 1
+MAX_ERROR_CHARS = 300  # keeps every record well inside one datagram
+
+
+@dataclass(frozen=True)
+class StreamRecord:
+    seq: int  # record number in this run, from 0
+    status: str  # ok, late, error, stale (siwnet.stream.health)
+    frame: int | None  # the frame's index in the stream (stale: the last frame seen, if any)
+    capture_utc: str | None  # ISO 8601, UTC
+    capture_mono: float | None  # the same instant on this host's monotonic clock (CLOCK_MONOTONIC), seconds
+    time_source: str | None  # "source": the source's timestamp (a file's mtime); "arrival": when it was read
+    position_s: float | None  # position in a video file
+    friction: float | None = None
+    sigma: float | None = None
+    lower: float | None = None
+    upper: float | None = None
+    grip: float | None = None
+    age_ms: float | None = None  # capture to record (stale: since the last frame arrived)
+    latency_ms: float | None = None  # decode + warp + inference of this frame
+    dropped: int = 0  # frames the model skipped since the last record (latest frame wins)
+    error: str = ""
+
+    def as_dict(self) -> dict:
+        record = {"schema": SCHEMA_VERSION}
+        record.update(asdict(self))
+        for name in ("friction", "sigma", "lower", "upper", "grip"):
+            text = format_number(record[name])
+            record[name] = float(text) if text else None
+        error = " ".join(self.error.split())
+        record["error"] = error if len(error) <= MAX_ERROR_CHARS else error[:MAX_ERROR_CHARS - 3] + "..."
+        return record
+
+    def json_line(self) -> str:
+        return json.dumps(self.as_dict(), ensure_ascii=False, allow_nan=False) + "\n"
+
+
+def utc_text(unix_seconds: float) -> str:
+    return datetime.fromtimestamp(unix_seconds, timezone.utc).isoformat(timespec="microseconds").replace("+00:00", "Z")
+
+
+def round_ms(seconds: float | None) -> float | None:
+    return None if seconds is None else round(seconds * 1000.0, 3)
+
+
+class OutputError(Exception):
+    """The record file cannot be written (disk full, removed): one line, exit code 2."""
+
+
+class JsonLinesOutput:
+    """Records as JSON lines to a file (appended: a restarted service keeps what it wrote) or stdout."""
+
+    def __init__(self, path: Path | None):
+        self.path = path
+        try:
+            self._file: TextIO = sys.stdout if path is None else open(path, "a", encoding="utf-8")
+        except OSError as error:
+            raise OutputError(f"cannot open the record file {path}: {error.strerror or error}") from None
+
+    def send(self, record: StreamRecord) -> None:
+        try:
+            self._file.write(record.json_line())
+            self._file.flush()
+        except BrokenPipeError:
+            raise
+        except OSError as error:
+            raise OutputError(f"cannot write to {self.path or 'stdout'}: {error.strerror or error}") from None
+
+    def close(self) -> None:
+        if self.path is not None:
+            self._file.close()
+
+
+def parse_host_port(text: str) -> tuple[str, int]:
+    """HOST:PORT or [IPv6]:PORT; ValueError with the expected form."""
+    host, _, port = text.rpartition(":")
+    host = host[1:-1] if host.startswith("[") and host.endswith("]") else host
+    if not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ValueError(f"--udp {text!r}: expected HOST:PORT, e.g. 127.0.0.1:5005")
+    return host, int(port)
+
+
+class UdpOutput:
+    """Each record as one datagram to HOST:PORT. Fire and forget: a lost datagram is counted, never retried."""
+
+    def __init__(self, target: str):
+        host, port = parse_host_port(target)
+        try:
+            family, kind, protocol, _, address = socket.getaddrinfo(host, port, type=socket.SOCK_DGRAM)[0]
+        except socket.gaierror as error:
+            raise OutputError(f"--udp {target}: cannot resolve {host} ({error.strerror})") from None
+        self.address = address
+        self._socket = socket.socket(family, kind, protocol)
+        self.failures = 0
+
+    def send(self, record: StreamRecord) -> None:
+        try:
+            self._socket.sendto(record.json_line().rstrip("\n").encode("utf-8"), self.address)
+        except OSError:
+            self.failures += 1  # no listener, no route: the vehicle network's problem, not a reason to stop
+
+    def close(self) -> None:
+        self._socket.close()
