@@ -1,0 +1,60 @@
+"""A video file written with cv2.VideoWriter (MJPG .avi): every frame, newest frame wins, real-time pacing."""
+
+import cv2
+import pytest
+
+from siwnet.stream.sources import SourceError, VideoSource, open_source
+
+FRAMES = 12
+FPS = 10.0
+
+
+@pytest.fixture(scope="module")
+def video_file(tmp_path_factory, textured_frame):
+    """12 frames of the small camera at 10 fps; frame i is textured_frame(60 + i)."""
+    path = tmp_path_factory.mktemp("video") / "drive.avi"
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), FPS, (480, 288))
+    assert writer.isOpened()
+    for index in range(FRAMES):
+        writer.write(textured_frame(60 + index))
+    writer.release()
+    return path
+
+
+def test_every_frame_and_latest_wins_on_the_same_file(video_file, small_estimator, stream_run):
+    source = open_source(str(video_file))
+    assert isinstance(source, VideoSource) and source.finite
+    every = stream_run(small_estimator, source, every_frame=True)
+    every_summary = every.join()
+    assert [r["frame"] for r in every.records] == list(range(FRAMES))
+    assert all(r["status"] == "ok" and r["dropped"] == 0 for r in every.records)
+    assert every_summary.dropped == 0 and every_summary.estimates == FRAMES
+    # The file's own timestamps: frame i sits at i / fps.
+    assert [round(r["position_s"], 3) for r in every.records] == [round(i / FPS, 3) for i in range(FRAMES)]
+    # Same numbers as the estimator gives the decoded frames directly.
+    capture = cv2.VideoCapture(str(video_file))
+    direct = [small_estimator.estimate(capture.read()[1]).friction for _ in range(FRAMES)]
+    assert [r["friction"] for r in every.records] == pytest.approx(direct, abs=1e-6)
+
+    # Read as fast as it decodes, the model takes the newest frame: frames are skipped, none is lost
+    # from the count, and the last frame is always estimated.
+    latest = stream_run(small_estimator, open_source(str(video_file)))
+    latest_summary = latest.join()
+    frames = [r["frame"] for r in latest.records]
+    assert frames == sorted(frames) and frames[-1] == FRAMES - 1
+    assert len(frames) + sum(r["dropped"] for r in latest.records) == FRAMES
+    assert latest_summary.dropped == FRAMES - len(frames) > 0
+
+
+def test_realtime_paces_the_file_at_its_fps(video_file, small_estimator, stream_run):
+    summary = stream_run(small_estimator, open_source(str(video_file)), realtime=True).join()
+    assert summary.received == FRAMES
+    assert summary.seconds >= (FRAMES - 1) / FPS * 0.9  # a camera at 10 fps cannot deliver 12 frames sooner
+
+
+def test_a_missing_file_is_refused_with_its_name(tmp_path):
+    with pytest.raises(SourceError, match="no such file"):
+        open_source(str(tmp_path / "missing.avi"))
+    (tmp_path / "not-a-video.avi").write_bytes(b"\x00" * 100)
+    with pytest.raises(SourceError, match="cannot open the video file"):
+        open_source(str(tmp_path / "not-a-video.avi"))

@@ -1,0 +1,55 @@
+"""A folder a recorder writes into: new files in arrival order, a file being written is never read."""
+
+import os
+import time
+
+import pytest
+
+from siwnet.stream.health import HealthPolicy
+from siwnet.stream.sources import FolderSource, open_source
+
+
+def write_slowly(path, data: bytes, pieces: int = 6, pause_s: float = 0.04) -> None:
+    """A recorder that writes a frame in pieces, flushing each: the file grows for pieces * pause_s."""
+    step = len(data) // pieces + 1
+    with open(path, "wb") as file:
+        for start in range(0, len(data), step):
+            file.write(data[start:start + step])
+            file.flush()
+            time.sleep(pause_s)
+
+
+def test_new_files_are_taken_in_arrival_order_and_only_when_complete(tmp_path, small_jpegs, small_estimator,
+                                                                      stream_run):
+    (tmp_path / "old.jpg").write_bytes(small_jpegs[0])  # there before the stream starts: not new
+    source = open_source(str(tmp_path), settle_s=0.15)
+    assert isinstance(source, FolderSource)
+    run = stream_run(small_estimator, source, policy=HealthPolicy(stale_after_s=30.0))
+    # Names out of alphabetical order: arrival order is what counts.
+    names = ["c.jpg", "a.jpg", "d.jpg", "b.jpg"]
+    for count, name in enumerate(names, start=1):
+        write_slowly(tmp_path / name, small_jpegs[count])
+        run.wait_for(lambda records, count=count: len(records) >= count)
+    # A recorder that renames a finished file into place; hidden and temporary names are never read.
+    (tmp_path / ".hidden.jpg").write_bytes(b"not yet")
+    write_slowly(tmp_path / "e.jpg.part", small_jpegs[5])
+    os.rename(tmp_path / "e.jpg.part", tmp_path / "e.jpg")
+    run.wait_for(lambda records: len(records) >= 5)
+    time.sleep(0.3)
+    run.stop()
+    records = run.records
+    assert len(records) == 5
+    assert all(r["status"] == "ok" for r in records), [r["error"] for r in records]
+    assert all(r["time_source"] == "source" for r in records)
+    expected = [small_estimator.estimate_bevs(small_estimator.warp(small_estimator.decode(small_jpegs[i]))[None])[0]
+                .friction for i in range(1, 6)]
+    assert [r["friction"] for r in records] == pytest.approx(expected, abs=1e-6)
+
+
+def test_a_file_cut_short_by_its_recorder_is_an_error_record(tmp_path, small_jpegs, small_estimator, stream_run):
+    run = stream_run(small_estimator, open_source(str(tmp_path), settle_s=0.1))
+    (tmp_path / "cut.jpg").write_bytes(small_jpegs[1][:len(small_jpegs[1]) // 2])
+    run.wait_for(lambda records: len(records) >= 1)
+    run.stop()
+    assert run.records[0]["status"] == "error" and "truncated JPEG" in run.records[0]["error"]
+    assert run.records[0]["friction"] is None
