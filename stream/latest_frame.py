@@ -25,6 +25,7 @@ class LatestFrame:
         self.received = 0
         self.dropped = 0
         self.last_arrival_mono: float | None = None  # when the latest frame arrived, taken or not
+        self.interval_s: float | None = None  # the source's time between frames, a running average
 
     def put(self, frame: CapturedFrame) -> None:
         with self._condition:
@@ -37,6 +38,9 @@ class LatestFrame:
                 self.dropped += 1
             self._frame = frame
             self.received += 1
+            if self.last_arrival_mono is not None:
+                gap = frame.arrival_mono - self.last_arrival_mono
+                self.interval_s = gap if self.interval_s is None else 0.9 * self.interval_s + 0.1 * gap
             self.last_arrival_mono = frame.arrival_mono
             self._condition.notify_all()
 
@@ -54,6 +58,11 @@ class LatestFrame:
             self._frame, self._dropped_since_take = None, 0
             self._condition.notify_all()
             return frame, dropped
+
+    def drop(self) -> None:
+        """Count a frame that was taken but set aside for a newer one."""
+        with self._condition:
+            self.dropped += 1
 
     def close(self) -> None:
         """No more frames: wakes both sides; a frame still in the slot can be taken."""

@@ -4,7 +4,10 @@
 
 The capture thread fills the newest-frame slot; this loop takes from it, decodes (when the
 source gave bytes), warps and estimates on its own thread, and sends the record to each
-output before it looks at the stop flag again, so a stop never cuts a record in half. It
+output before it looks at the stop flag again, so a stop never cuts a record in half. A
+frame already older than half the camera's frame interval is set aside for the next one
+(see _fresher), which keeps frame age near the work's own time when the model is about as
+fast as the camera. It
 sleeps on the slot's condition or on the stop event between frames, never spins: with
 --rate it waits for the next slot of time, leaving the cores to the rest of the vehicle.
 """
@@ -121,6 +124,8 @@ def run_stream(estimator: FrictionEstimator, source, outputs: list, options: Str
                     break
                 continue
             taken = time.monotonic()
+            if not options.every_frame:
+                frame, dropped = _fresher(slot, frame, dropped, taken)
             if period:
                 next_estimate = taken + period
             last_frame = frame.index
@@ -135,6 +140,24 @@ def run_stream(estimator: FrictionEstimator, source, outputs: list, options: Str
         summary.reconnects = capture.reconnects
         summary.capture_failure = capture.failure
     return summary
+
+
+def _fresher(slot: LatestFrame, frame: CapturedFrame, dropped: int, now: float) -> tuple[CapturedFrame, int]:
+    """The next frame instead of this one when this one is older than half the camera's frame
+    interval: the next is then due sooner than this one is old, so waiting for it gives a
+    result whose frame is younger, and the newest result is younger on average too, at the
+    cost of at most half an interval of the model's time."""
+    interval = slot.interval_s
+    if interval is None:
+        return frame, dropped
+    wait = frame.arrival_mono + interval - now
+    if not 0 < wait < now - frame.arrival_mono:
+        return frame, dropped
+    newer, skipped = slot.take(timeout=wait + interval / 4)  # a little slack for the camera's jitter
+    if newer is None:
+        return frame, dropped
+    slot.drop()
+    return newer, dropped + skipped + 1
 
 
 def estimate_frame(estimator: FrictionEstimator, frame: CapturedFrame) -> Estimate:

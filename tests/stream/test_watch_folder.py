@@ -22,9 +22,9 @@ def write_slowly(path, data: bytes, pieces: int = 6, pause_s: float = 0.04) -> N
 def test_new_files_are_taken_in_arrival_order_and_only_when_complete(tmp_path, small_jpegs, small_estimator,
                                                                       stream_run):
     (tmp_path / "old.jpg").write_bytes(small_jpegs[0])  # there before the stream starts: not new
-    source = open_source(str(tmp_path), settle_s=0.15)
+    source = open_source(str(tmp_path), settle_s=0.3)
     assert isinstance(source, FolderSource)
-    run = stream_run(small_estimator, source, policy=HealthPolicy(stale_after_s=30.0))
+    run = stream_run(small_estimator, source, policy=HealthPolicy(max_frame_age_s=30.0, stale_after_s=30.0))
     # Names out of alphabetical order: arrival order is what counts.
     names = ["c.jpg", "a.jpg", "d.jpg", "b.jpg"]
     for count, name in enumerate(names, start=1):
