@@ -47,3 +47,19 @@ def test_a_closed_slot_gives_its_last_frame_then_ends_and_wakes_a_waiting_model(
     started = time.monotonic()
     assert waiting.take(timeout=30) == (None, 0)
     assert time.monotonic() - started < 10  # woken by close, not by the timeout
+
+
+def test_a_frame_older_than_half_the_camera_interval_waits_for_the_next_one():
+    from siwnet.stream.loop import _fresher
+
+    slot = LatestFrame()
+    now = time.monotonic()
+    for index in range(3):  # a camera at 1 fps: frames 1 s apart, the last one 0.7 s old
+        slot.put(CapturedFrame(data=b"x", index=index, arrival_mono=now - 2.7 + index))
+    old, dropped = slot.take(timeout=0)
+    threading.Timer(0.05, lambda: slot.put(CapturedFrame(data=b"x", index=3, arrival_mono=time.monotonic()))).start()
+    newer, dropped = _fresher(slot, old, dropped, time.monotonic())
+    assert (newer.index, dropped, slot.dropped) == (3, 3, 3)  # frames 0, 1 and the set-aside 2
+
+    young = CapturedFrame(data=b"x", index=4, arrival_mono=time.monotonic())
+    assert _fresher(slot, young, 0, time.monotonic()) == (young, 0)  # just arrived: taken as it is
