@@ -9,11 +9,11 @@ For each bundled model, each part in its own process, one after the other:
       decode + warp + inference, median wall ms and CPU ms per frame (all threads);
   (s) `siwnet-stream URL` free-running for --duration: estimates/s, frames dropped, frame age
       and latency p50/p99 (from its records), CPU use in cores, peak memory;
-  (r) `siwnet-stream URL --rate R` for --duration: the same, and its CPU use against what R
-      frames/s of (w) cost.
+  (r) `siwnet-stream URL --rate R` for --duration: the same, and its CPU use against what its
+      estimates per second of (w) cost (R per second when the machine keeps up).
 CPU and memory are read from /proc with psutil (the [dev] extra) over the steady part of the
 run (from 2 s after the first record); peak memory is the child's ru_maxrss. Goals:
-  frame age p99 <= 1.5 x the median (w) time;   (r) CPU <= 1.2 x R x (w) CPU per frame;
+  frame age p99 <= 1.5 x the median (w) time;   (r) CPU <= 1.2 x estimates/s x (w) CPU per frame;
   memory flat: peak RSS over the run within 10% of the peak after the first minute (runs
   shorter than two minutes compare with the peak after the first half instead, and say so).
 """
@@ -172,8 +172,9 @@ def main() -> None:
             goals = [f"age p99 {result['age_p99'] / work_cost['wall_ms']:.2f}x (w) "
                      f"{'<=' if result['age_p99'] <= 1.5 * work_cost['wall_ms'] else '>'} 1.5x"]
             if result is paced:
-                budget = args.rate * work_cost["cpu_ms"] / 1000
-                goals.append(f"CPU {result['cpu_cores'] / budget:.2f}x of {args.rate:g}/s of (w) "
+                # What the estimates made cost as (w): R/s of it when the rate is reached, less on a busy machine.
+                budget = result["estimates_per_s"] * work_cost["cpu_ms"] / 1000
+                goals.append(f"CPU {result['cpu_cores'] / budget:.2f}x of {result['estimates_per_s']:.2f}/s of (w) "
                              f"{'<=' if result['cpu_cores'] <= 1.2 * budget else '>'} 1.2x")
             growth = result["rss_peak_mb"] / result["rss_early_peak_mb"] if result["rss_early_peak_mb"] else float("nan")
             goals.append(f"RSS peak {growth:.3f}x of the first {result['early_window_s']:.0f} s "
