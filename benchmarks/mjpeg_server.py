@@ -25,12 +25,13 @@ def corrupted(jpeg: bytes) -> bytes:
 
 
 class MjpegServer:
-    def __init__(self, frames: list[bytes], fps: float = 30.0, port: int = 0):
+    def __init__(self, frames: list[bytes], fps: float = 30.0, port: int = 0, content_length: bool = True):
         if not frames:
             raise ValueError("no frames to serve")
         self.frames = frames
         self.fps = fps
         self.port = port
+        self.content_length = content_length  # False: parts end only at the next boundary, as some cameras send
         self.corrupt: set[int] = set()  # frame numbers (counted per client from 0) sent damaged
         self.sent = 0
         self._server: http.server.ThreadingHTTPServer | None = None
@@ -75,7 +76,8 @@ class MjpegServer:
             jpeg = self.frames[number % len(self.frames)]
             if number in self.corrupt:
                 jpeg = corrupted(jpeg)
-            part = (f"--{BOUNDARY}\r\nContent-Type: image/jpeg\r\nContent-Length: {len(jpeg)}\r\n\r\n").encode()
+            length = f"Content-Length: {len(jpeg)}\r\n" if self.content_length else ""
+            part = f"--{BOUNDARY}\r\nContent-Type: image/jpeg\r\n{length}\r\n".encode()
             try:
                 out.write(part + jpeg + b"\r\n")
                 out.flush()

@@ -28,7 +28,8 @@ class HealthPolicy:
 
 class StaleClock:
     """When the next `stale` record is due: stale_after_s after the last frame arrived, then every
-    stale_after_s for as long as none arrives."""
+    stale_after_s for as long as none arrives. (The loop writes one only while no frame waits
+    for the model: a busy model is not a silent camera.)"""
 
     def __init__(self, stale_after_s: float, start_mono: float):
         self.stale_after_s = stale_after_s

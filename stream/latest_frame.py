@@ -71,6 +71,12 @@ class LatestFrame:
             self._condition.notify_all()
 
     @property
+    def waiting(self) -> bool:
+        """A frame is in the slot, ready for the model."""
+        with self._condition:
+            return self._frame is not None
+
+    @property
     def ended(self) -> bool:
         """Closed and empty: the model loop has nothing more to wait for."""
         with self._condition:

@@ -108,7 +108,8 @@ def run_stream(estimator: FrictionEstimator, source, outputs: list, options: Str
             if now >= deadline:
                 break
             stale.frame_arrived(slot.last_arrival_mono)
-            if stale.due(now):
+            # A frame waiting in the slot means the source is alive, only the model was busy.
+            if stale.due(now) and not slot.waiting:
                 if slot.ended:
                     break
                 send(_stale_record(summary.records, last_frame, stale.silence_s(now), capture.problem))

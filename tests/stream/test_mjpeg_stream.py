@@ -30,8 +30,9 @@ def test_latest_frame_wins_and_every_skipped_frame_is_counted(mjpeg_server, smal
 
 def test_corrupt_frames_in_the_stream_are_error_records_and_the_stream_goes_on(
         mjpeg_server, small_jpegs, small_estimator, stream_run):
-    # At 4 fps the model takes every frame; every second one is damaged.
-    with mjpeg_server.MjpegServer(small_jpegs, fps=4) as server:
+    # At 4 fps the model takes every frame; every second one is cut short. No Content-Length
+    # headers: each part ends where the next boundary starts.
+    with mjpeg_server.MjpegServer(small_jpegs, fps=4, content_length=False) as server:
         server.corrupt = set(range(1, 100, 2))
         run = stream_run(small_estimator, open_source(server.url, read_timeout_s=2.0))
         run.wait_for(lambda records: sum(r["status"] == "error" for r in records) >= 2

@@ -52,6 +52,18 @@ def test_realtime_paces_the_file_at_its_fps(video_file, small_estimator, stream_
     assert summary.seconds >= (FRAMES - 1) / FPS * 0.9  # a camera at 10 fps cannot deliver 12 frames sooner
 
 
+def test_frames_of_another_size_are_error_records_not_numbers(tmp_path, textured_frame, small_estimator, stream_run):
+    path = tmp_path / "other-camera.avi"
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), FPS, (320, 240))
+    for index in range(3):
+        writer.write(textured_frame(index, size=(320, 240)))
+    writer.release()
+    run = stream_run(small_estimator, open_source(str(path)), every_frame=True)
+    run.join()
+    assert [r["status"] for r in run.records] == ["error"] * 3
+    assert all(r["friction"] is None and "320x240" in r["error"] and "480x288" in r["error"] for r in run.records)
+
+
 def test_a_missing_file_is_refused_with_its_name(tmp_path):
     with pytest.raises(SourceError, match="no such file"):
         open_source(str(tmp_path / "missing.avi"))
