@@ -109,13 +109,14 @@ def run_stream(estimator: FrictionEstimator, source, outputs: list, options: Str
                 break
             stale.frame_arrived(slot.last_arrival_mono)
             # A frame waiting in the slot means the source is alive, only the model was busy.
-            if stale.due(now) and not slot.waiting:
+            stale_due = stale.due(now)
+            if stale_due and not slot.waiting:
                 if slot.ended:
                     break
                 send(_stale_record(summary.records, last_frame, stale.silence_s(now), capture.problem))
                 stale.stale_emitted(now)
                 continue
-            wake = min(deadline, stale.due_at())
+            wake = deadline if stale_due else min(deadline, stale.due_at())
             if now < next_estimate:  # --rate: idle until the next estimate may start
                 stop.wait(min(next_estimate, wake) - now)
                 continue

@@ -44,11 +44,12 @@ def test_corrupt_frames_in_the_stream_are_error_records_and_the_stream_goes_on(
     assert all(r["frame"] % 2 == 0 for r in run.records if r["status"] == "ok")
 
 
+@pytest.mark.parametrize("rate_hz", [None, 4.0])
 def test_a_camera_that_goes_away_gives_stale_records_until_it_is_back(
-        mjpeg_server, small_jpegs, small_estimator, stream_run):
+        mjpeg_server, small_jpegs, small_estimator, stream_run, rate_hz):
     server = mjpeg_server.MjpegServer(small_jpegs, fps=20).start()
     try:
-        run = stream_run(small_estimator, open_source(server.url, read_timeout_s=0.5))
+        run = stream_run(small_estimator, open_source(server.url, read_timeout_s=0.5), rate_hz=rate_hz)
         run.wait_for(lambda records: len(records) >= 3)
         server.stop()
         run.wait_for(lambda records: sum(r["status"] == "stale" for r in records) >= 2)
