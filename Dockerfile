@@ -30,6 +30,7 @@ COPY export export
 COPY synth synth
 COPY models models
 COPY cameras cameras
+COPY stream stream
 RUN sh deploy/build_wheel.sh /src requirements/build.lock /wheels
 
 # Stage 2: the runtime. The lock, the install script and the wheel are mounted for the

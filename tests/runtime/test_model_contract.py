@@ -13,7 +13,7 @@ import onnx
 import pytest
 from onnx import TensorProto, helper
 
-from siwnet.commands import infer
+from siwnet.commands import infer, model_choice
 from siwnet.model_contract import ModelContractError
 from siwnet.runtime import session
 from siwnet.runtime.estimator import CalibrationMismatchError, FrictionEstimator
@@ -115,7 +115,7 @@ def test_calibration_whose_bev_differs_from_the_model_input_is_refused(tmp_path,
 def test_missing_default_model_and_bad_calibration_say_what_to_do(tmp_path, small_camera_path, monkeypatch, capsys):
     frame = tmp_path / "frame.png"
     cv2.imwrite(str(frame), np.zeros((288, 480, 3), np.uint8))
-    monkeypatch.setattr(infer, "DEFAULT_MODEL", tmp_path / "not-installed.onnx")
+    monkeypatch.setattr(model_choice, "DEFAULT_MODEL", tmp_path / "not-installed.onnx")  # what siwnet-infer resolves with
     assert infer.main([str(frame), "--calib", str(small_camera_path)]) == 2
     err = capsys.readouterr().err
     assert "default model" in err and "not installed" in err and "--model FILE" in err
