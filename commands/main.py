@@ -18,6 +18,8 @@ COMMANDS = {
     "synth": ("siwnet.commands.synth", "render synthetic winter road frames with grip labels", False),
     "split": ("siwnet.commands.split", "split a labels CSV into train/val/test without leaking groups", False),
     "eval": ("siwnet.commands.evaluate", "evaluate an ONNX model on a labelled CSV (MAE, interval score, CRPS)", False),
+    "fleet": ("siwnet.commands.fleet", "siwnet-infer's estimate for many frames on Ray Data, locally or on a cluster",
+              False),
     "profile": ("siwnet.commands.profile", "per-stage latency of the inference path on pinned cores", False),
     "train": ("siwnet.commands.train", "train SIWNet with the paper's two-stage recipe", True),
     "export": ("siwnet.commands.export", "export a checkpoint to the ONNX model contract (fp32 or int8)", True),

@@ -18,7 +18,7 @@ from collections import deque
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Iterator
+from typing import Any, Callable, Iterable, Iterator
 
 import numpy as np
 
@@ -61,7 +61,7 @@ def run_pipeline(estimator: FrictionEstimator, inputs: Iterable[tuple[str, Path]
                 task = next(tasks, None)
                 if task is None:
                     break
-                window.append(executor.submit(_run_task, estimator, task, keep_frames))
+                window.append(executor.submit(run_task, estimator, task, keep_frames))
             if not window:
                 break
             yield from window.popleft().result()
@@ -74,12 +74,15 @@ def _take(inputs: Iterator, size: int) -> Iterator[list]:
         yield chunk
 
 
-def _run_task(estimator: FrictionEstimator, task: list[tuple[str, Path]], keep_frames: bool) -> list[FrameResult]:
-    results = [FrameResult(name, Path(path)) for name, path in task]
+def run_task(estimator: FrictionEstimator, task: list[tuple[str, Path]], keep_frames: bool = False,
+             read: Callable[[Any], bytes] = frames.read_frame_bytes) -> list[FrameResult]:
+    """One FrameResult per (name, source): `read(source)` gives the frame's bytes (FrameError with the
+    reason when it cannot), then decode, warp and one model run for the frames that could be read."""
+    results = [FrameResult(name, Path(source)) for name, source in task]
     ready, bevs = [], []
-    for result in results:
+    for result, (_, source) in zip(results, task):
         start = time.perf_counter()
-        bev = _prepare(estimator, result, keep_frames)
+        bev = _prepare(estimator, result, keep_frames, read, source)
         result.prepare_seconds = time.perf_counter() - start
         if bev is not None:
             ready.append(result)
@@ -89,10 +92,11 @@ def _run_task(estimator: FrictionEstimator, task: list[tuple[str, Path]], keep_f
     return results
 
 
-def _prepare(estimator: FrictionEstimator, result: FrameResult, keep_frame: bool) -> np.ndarray | None:
+def _prepare(estimator: FrictionEstimator, result: FrameResult, keep_frame: bool,
+             read: Callable[[Any], bytes] = frames.read_frame_bytes, source=None) -> np.ndarray | None:
     """The frame's BEV, or None with result.error saying why it could not be made."""
     try:
-        frame = estimator.decode(frames.read_frame_bytes(result.path))
+        frame = estimator.decode(read(result.path if source is None else source))
         bev = estimator.warp(frame)
     except ValueError as error:  # FrameError, FrameSizeError: the reason is for the user
         result.error = str(error)

@@ -21,6 +21,7 @@ ALLOWED = {
     "siwnet.training": {"siwnet.labelled", "siwnet.calibration"},
     "siwnet.export": {"siwnet.training", "siwnet.labelled", "siwnet.runtime", "siwnet.calibration"},
     "siwnet.synth": {"siwnet.calibration", "siwnet.runtime"},
+    "siwnet.fleet": {"siwnet.runtime", "siwnet.calibration", "siwnet.models", "siwnet.cameras"},
 }
 CONTRACT = "siwnet.model_contract"
 CONTRACT_NAMES = {"FORMAT_VERSION", "INPUT_NAME", "INPUT_SIZE", "OUTPUT_NAMES", "GRIP_RANGE", "CHANNEL_ORDER",

@@ -111,9 +111,9 @@ def test_in_flight_frames_are_bounded(small_frames, onnx_model_path, small_camer
     started = []
     original = pipeline._prepare
 
-    def counting(estimator, result, keep_frame):
+    def counting(estimator, result, *rest):
         started.append(result.path)
-        return original(estimator, result, keep_frame)
+        return original(estimator, result, *rest)
 
     monkeypatch.setattr(pipeline, "_prepare", counting)
     inputs = [(f"{i}", small_frames[0]) for i in range(1000)]

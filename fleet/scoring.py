@@ -1,0 +1,82 @@
+"""FrameScorer: the stateful callable class Ray Data runs on its actors.
+
+Each actor holds one FrictionEstimator (one onnxruntime session on one intra-op thread:
+an actor is one CPU's worth of work, and Ray places as many actors as there are CPUs).
+A call gets a batch of (image, source) rows and returns one result row per input, scored
+by siwnet-infer's own task function (`run_task`), so a fleet row is the row siwnet-infer
+writes for the same frame: the same numbers, the same error reasons.
+
+The model travels as bytes and the calibration as an object, so a cluster's workers need
+only reach the frames, not the files given on the driver's command line.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+
+import numpy as np
+
+from siwnet.calibration.calibration import Calibration
+from siwnet.fleet.sources import read_source
+from siwnet.runtime.estimator import FrictionEstimator
+from siwnet.runtime.pipeline import FrameResult, run_task
+from siwnet.runtime.results import FIELDS, NUMBER_FIELDS, ResultRow
+from siwnet.runtime.session import SessionSettings
+
+
+class FrameScorer:
+    """Ray Data callable class: rows {image, source} -> rows with siwnet-infer's result columns."""
+
+    def __init__(self, model: bytes, calibration: Calibration, decode: str = "auto",
+                 max_pixels: int | None = None, batch: int = 1, provider: str = "cpu"):
+        # onnxruntime opens a model from a file here as in siwnet-infer; the copy lives as long as the actor.
+        handle, self._model_file = tempfile.mkstemp(prefix="siwnet-fleet-", suffix=".onnx")
+        with os.fdopen(handle, "wb") as file:
+            file.write(model)
+        options = {} if max_pixels is None else {"max_pixels": max_pixels}
+        self.estimator = FrictionEstimator(self._model_file, calibration, provider=provider,
+                                           settings=SessionSettings(intra_op_threads=1), decode=decode, **options)
+        self.batch = batch
+
+    def __call__(self, rows: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        task = list(zip((str(name) for name in rows["image"]), (str(source) for source in rows["source"])))
+        results: list[FrameResult] = []
+        for start in range(0, len(task), self.batch):
+            results += run_task(self.estimator, task[start:start + self.batch], read=read_source)
+        return result_columns([result_row(result) for result in results])
+
+    def __del__(self):
+        try:
+            os.unlink(self._model_file)
+        except (OSError, AttributeError):
+            pass
+
+
+def result_row(result: FrameResult) -> ResultRow:
+    return ResultRow.ok(result.name, result.estimate) if result.ok else ResultRow.failed(result.name, result.error)
+
+
+def result_columns(rows: list[ResultRow]) -> dict[str, np.ndarray]:
+    """Rows as columns: strings as objects, numbers as float64 with NaN where a row has none."""
+    columns = {name: np.array([getattr(row, name) for row in rows], dtype=object)
+               for name in ("name", "status", "error")}
+    columns["image"] = columns.pop("name")
+    for name in NUMBER_FIELDS:
+        columns[name] = np.array([np.nan if getattr(row, name) is None else getattr(row, name) for row in rows],
+                                 dtype=np.float64)
+    return {name: columns[name] for name in FIELDS}
+
+
+def rows_from_columns(columns: dict) -> list[ResultRow]:
+    """The inverse of result_columns, on the driver."""
+    count = len(columns["image"])
+    rows = []
+    for index in range(count):
+        numbers = {}
+        for name in NUMBER_FIELDS:
+            value = columns[name][index]
+            numbers[name] = None if value is None or np.isnan(value) else float(value)
+        rows.append(ResultRow(str(columns["image"][index]), str(columns["status"][index]),
+                              error=str(columns["error"][index] or ""), **numbers))
+    return rows

@@ -1,0 +1,178 @@
+"""The inputs of a fleet run: local paths, folders, globs, manifests and filesystem URIs.
+
+Every input becomes a (name, source) pair: the name is what the result's `image` column
+says (for local files the same text as siwnet-infer writes), the source is what
+`read_source` reads on whichever machine scores the frame. A URI is anything pyarrow's
+`FileSystem.from_uri` opens (file://, s3://, gs://, hdfs://, ...). Missing or unreadable
+files listed explicitly or by a manifest still get their own error row; an argument that
+names nothing at all (a missing folder, a glob without a match) stops the run before it
+starts, as in siwnet-infer.
+"""
+
+from __future__ import annotations
+
+import csv
+import glob
+import io
+import os
+import re
+from pathlib import Path
+
+from siwnet.runtime import frames
+from siwnet.runtime.inputs import IMAGE_SUFFIXES, collect_inputs
+
+MANIFEST_SUFFIX = ".csv"
+# A manifest is a list of paths, not a data set: this bounds what is read into the driver.
+MAX_MANIFEST_BYTES = 512 * 1024 * 1024
+_URI = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]*://")
+_GLOB = re.compile(r"[*?[]")
+
+
+class InputError(ValueError):
+    """An input argument that names nothing usable; str() is one line."""
+
+
+def is_uri(source: str) -> bool:
+    return bool(_URI.match(str(source)))
+
+
+def collect_sources(arguments: list[str], recursive: bool = False) -> list[tuple[str, str]]:
+    """(name, source) for every input, sorted by name, without duplicates (InputError if an argument is empty)."""
+    found: dict[str, str] = {}
+    for argument in arguments:
+        for name, source in _expand(argument, recursive):
+            found.setdefault(name, source)
+    return sorted(found.items())
+
+
+def _expand(argument: str, recursive: bool) -> list[tuple[str, str]]:
+    if is_uri(argument):
+        return _expand_uri(argument, recursive)
+    if argument.lower().endswith(MANIFEST_SUFFIX) and os.path.isfile(argument):
+        return _read_manifest(argument)
+    if _GLOB.search(argument) and not os.path.lexists(argument):
+        matches = sorted(glob.glob(argument, recursive=recursive))
+        if not matches:
+            raise InputError(f"no file matches {argument}")
+        return [(name, str(path)) for name, path in collect_inputs(matches, recursive)]
+    if not os.path.lexists(argument):
+        raise InputError(f"no such file or folder: {argument}")
+    return [(name, str(path)) for name, path in collect_inputs([argument], recursive)]
+
+
+def _expand_uri(uri: str, recursive: bool) -> list[tuple[str, str]]:
+    filesystem, path = _open_filesystem(uri)
+    try:
+        info = filesystem.get_file_info(path)
+    except OSError as error:
+        raise InputError(f"cannot look at {uri}: {_first_line(error)}") from None
+    if info.type == _file_type().NotFound:
+        raise InputError(f"no such file or folder: {uri}")
+    if info.type != _file_type().Directory:
+        if uri.lower().endswith(MANIFEST_SUFFIX):
+            return _read_manifest(uri)
+        return [(uri, uri)]
+    from pyarrow import fs
+
+    try:
+        entries = filesystem.get_file_info(fs.FileSelector(path, recursive=recursive))
+    except OSError as error:
+        raise InputError(f"cannot list {uri}: {_first_line(error)}") from None
+    base = uri.rstrip("/")
+    root = path.rstrip("/")
+    listed = []
+    for entry in entries:
+        # Picked by extension only, as siwnet-infer does: a folder named like an image gets its error row.
+        if entry.base_name.lower().endswith(IMAGE_SUFFIXES):
+            child = f"{base}/{entry.path[len(root):].lstrip('/')}"
+            listed.append((child, child))
+    return listed
+
+
+def _read_manifest(source: str) -> list[tuple[str, str]]:
+    """Paths from a CSV: the `image` or `path` column of a header row, else the first column.
+
+    Relative paths are relative to the manifest's folder, so a manifest travels with its frames.
+    """
+    try:
+        data = _read_limited(source, MAX_MANIFEST_BYTES)
+        text = data.decode("utf-8-sig")
+    except (frames.FrameError, UnicodeDecodeError) as error:
+        raise InputError(f"manifest {source}: cannot read it ({error})") from None
+    rows = [row for row in csv.reader(io.StringIO(text)) if row and row[0].strip()]
+    column = 0
+    if rows:
+        header = [cell.strip().lower() for cell in rows[0]]
+        named = [index for index, cell in enumerate(header) if cell in ("image", "path")]
+        if named:
+            column, rows = named[0], rows[1:]
+    base = source.rsplit("/", 1)[0] if is_uri(source) else str(Path(source).parent)
+    listed = []
+    for number, row in enumerate(rows, start=1):
+        if column >= len(row) or not row[column].strip():
+            continue
+        entry = row[column].strip()
+        if is_uri(entry) or os.path.isabs(entry):
+            resolved = entry
+        elif is_uri(source):
+            resolved = f"{base}/{entry}"
+        else:
+            resolved = str(Path(base) / entry)
+        listed.append((resolved, resolved))
+    if not listed:
+        raise InputError(f"manifest {source}: lists no paths")
+    return listed
+
+
+def read_source(source: str, max_bytes: int = frames.MAX_FILE_BYTES) -> bytes:
+    """The frame's bytes, or FrameError with the same reasons siwnet-infer gives for local files."""
+    return _read_limited(source, max_bytes)
+
+
+def _read_limited(source: str, max_bytes: int) -> bytes:
+    if not is_uri(source):
+        return frames.read_frame_bytes(source, max_bytes)
+    try:
+        filesystem, path = _open_filesystem(source)
+        info = filesystem.get_file_info(path)
+        kind = _file_type()
+        if info.type == kind.NotFound:
+            raise frames.FrameError("file not found")
+        if info.type == kind.Directory:
+            raise frames.FrameError("is a directory, not an image file")
+        if info.size is not None and info.size > max_bytes:
+            raise frames.FrameError(f"file is {info.size} bytes, more than the {max_bytes} a frame may have")
+        with filesystem.open_input_stream(path) as stream:
+            data = stream.read(max_bytes + 1)
+    except InputError as error:
+        raise frames.FrameError(str(error)) from None
+    except PermissionError:
+        raise frames.FrameError("cannot read the file: permission denied") from None
+    except OSError as error:
+        raise frames.FrameError(f"cannot read the file: {_first_line(error)}") from None
+    if len(data) > max_bytes:
+        raise frames.FrameError(f"file is more than the {max_bytes} bytes a frame may have")
+    if not data:
+        raise frames.FrameError("empty file (0 bytes)")
+    return bytes(data)
+
+
+def _open_filesystem(uri: str):
+    """pyarrow's filesystem for a URI and the path inside it (InputError when pyarrow cannot open it)."""
+    from pyarrow import ArrowInvalid, fs
+
+    try:
+        return fs.FileSystem.from_uri(uri)
+    except (ArrowInvalid, OSError, ValueError) as error:
+        raise InputError(f"cannot open {uri}: {_first_line(error)}") from None
+
+
+def _file_type():
+    from pyarrow import fs
+
+    return fs.FileType
+
+
+def _first_line(error: Exception) -> str:
+    text = str(error).strip()
+    return text.splitlines()[0][:200] if text else type(error).__name__

@@ -1,0 +1,97 @@
+"""`siwnet fleet` on a local 2-CPU Ray: the rows siwnet-infer writes, for good and bad inputs alike.
+
+Ray starts once for this module (a few seconds on an idle machine); each run starts its
+two scoring actors.
+"""
+
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.slow  # Ray and its actors start in seconds, not milliseconds
+
+ray = pytest.importorskip("ray")
+pq = pytest.importorskip("pyarrow.parquet")
+
+from siwnet.commands.fleet import main as fleet_main  # noqa: E402
+from siwnet.commands.infer import main as infer_main  # noqa: E402
+from siwnet.runtime.results import FIELDS, NUMBER_FIELDS, read_rows  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def local_ray():
+    ray.init(address="local", num_cpus=2, log_to_driver=False, include_dashboard=False)
+    yield
+    ray.shutdown()
+
+
+@pytest.fixture(scope="module")
+def frames(repo_root, tmp_path_factory, write_frames):
+    """Three example frames and one of each kind of bad input siwnet-infer reports."""
+    folder = tmp_path_factory.mktemp("fleet") / "frames"
+    folder.mkdir()
+    for name in ("000000.jpg", "000003.jpg", "000006.jpg"):
+        shutil.copy(repo_root / "examples" / "frames" / name, folder / name)
+    data = (folder / "000000.jpg").read_bytes()
+    (folder / "cut.jpg").write_bytes(data[: len(data) // 2])
+    (folder / "empty.jpg").write_bytes(b"")
+    (folder / "notes.png").write_text("not an image")
+    (folder / "dir.jpg").mkdir()
+    write_frames(folder, 1, name="small")  # another camera's size
+    return folder
+
+
+@pytest.fixture(scope="module")
+def infer_csv(frames, tmp_path_factory):
+    path = tmp_path_factory.mktemp("infer") / "infer.csv"
+    assert infer_main([str(frames), "-o", str(path), "-q", "--workers", "2"]) == 1
+    return path
+
+
+def test_csv_equals_siwnet_infer_and_ray_output_stays_in_its_log(local_ray, frames, infer_csv, tmp_path, capfd):
+    out = tmp_path / "fleet.csv"
+    assert fleet_main([str(frames), "-o", str(out), "--workers", "2"]) == 1
+    # Byte for byte: the same rows, numbers, error reasons and order.
+    assert out.read_text() == infer_csv.read_text()
+    rows = list(read_rows(out, "csv"))
+    assert len(rows) == 8 and sum(row["status"] == "ok" for row in rows) == 3
+    assert {row["image"].rsplit("/", 1)[1] for row in rows if row["status"] == "error"} == {
+        "cut.jpg", "empty.jpg", "notes.png", "dir.jpg", "small.jpg"}
+    err = capfd.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("siwnet fleet: 3 ok, 5 failed;"), err
+    log = (tmp_path / "fleet.csv.ray.log").read_text()
+    assert "Dataset" in log  # Ray Data's own lines went to the log
+
+
+def test_parquet_from_globs_manifests_and_uris(local_ray, frames, infer_csv, tmp_path):
+    expected = {row["image"]: row for row in read_rows(infer_csv, "csv")}
+    manifest = tmp_path / "list.csv"
+    manifest.write_text("image,drive\n" + "".join(f"{frames.name}/{n},7\n" for n in ("000003.jpg", "gone.jpg")))
+    shutil.copytree(frames, tmp_path / frames.name, symlinks=True)
+    copied = tmp_path / frames.name
+    out = tmp_path / "fleet.parquet"
+    assert fleet_main([str(copied / "0000*.jpg"), str(manifest), f"file://{frames}", "-o", str(out),
+                       "--workers", "2", "--batch", "2", "-q"]) == 1
+
+    table = pq.read_table(out)
+    assert table.column_names == list(FIELDS)
+    rows = table.to_pylist()
+    names = [row["image"] for row in rows]
+    assert names == sorted(names) and len(names) == len(set(names)) == 3 + 1 + 8
+    by_name = {row["image"]: row for row in rows}
+    assert by_name[str(copied / "gone.jpg")]["error"] == "file not found"
+    for name, want in expected.items():
+        for got in (by_name[f"file://{name}"], by_name.get(name.replace(str(frames), str(copied)))):
+            if got is None:
+                continue  # not matched by the glob nor listed in the manifest
+            assert got["status"] == want["status"] and got["error"] == want["error"], name
+            for field in NUMBER_FIELDS:
+                if want[field]:
+                    assert abs(got[field] - float(want[field])) <= 1e-6, (name, field)
+                else:
+                    assert got[field] is None
+    assert sum(row["status"] == "ok" for row in rows) == 3 + 3
+    assert np.isfinite([row["friction"] for row in rows if row["status"] == "ok"]).all()

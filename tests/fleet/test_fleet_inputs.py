@@ -1,0 +1,99 @@
+"""What `siwnet fleet` reads and refuses before Ray starts: inputs, manifests, URIs, model and calibration."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+pytest.importorskip("pyarrow")
+
+from siwnet.fleet.job import rows_per_call  # noqa: E402
+from siwnet.fleet.sources import InputError, collect_sources, read_source  # noqa: E402
+from siwnet.runtime.frames import FrameError, read_frame_bytes  # noqa: E402
+
+
+@pytest.fixture
+def folder(tmp_path, write_frames):
+    write_frames(tmp_path / "frames", 2)
+    write_frames(tmp_path / "frames" / "deeper", 1, name="inner")
+    (tmp_path / "frames" / "empty.jpg").write_bytes(b"")
+    (tmp_path / "frames" / "dir.jpg").mkdir()
+    (tmp_path / "frames" / "readme.txt").write_text("not a frame")
+    return tmp_path / "frames"
+
+
+def test_folders_globs_and_uris_list_the_same_files(folder):
+    local = collect_sources([str(folder)])
+    assert [name.rsplit("/", 1)[1] for name, _ in local] == ["dir.jpg", "empty.jpg", "frame_0000.jpg",
+                                                              "frame_0001.jpg"]
+    assert collect_sources([str(folder / "frame_*.jpg")]) == local[2:]
+    uri = collect_sources([f"file://{folder}/"])
+    assert [name for name, _ in uri] == [f"file://{name}" for name, _ in local]
+    deep = collect_sources([f"file://{folder}"], recursive=True)
+    assert f"file://{folder}/deeper/inner.jpg" in dict(deep)
+    assert f"{folder}/deeper/inner.jpg" in dict(collect_sources([str(folder)], recursive=True))
+
+
+def test_uri_reads_fail_with_siwnet_infers_reasons(folder):
+    for name in ("empty.jpg", "dir.jpg", "gone.jpg"):
+        with pytest.raises(FrameError) as local:
+            read_frame_bytes(folder / name)
+        with pytest.raises(FrameError) as remote:
+            read_source(f"file://{folder}/{name}")
+        assert str(remote.value) == str(local.value), name
+    assert read_source(f"file://{folder}/frame_0000.jpg") == (folder / "frame_0000.jpg").read_bytes()
+    with pytest.raises(FrameError, match="more than"):
+        read_source(f"file://{folder}/frame_0000.jpg", max_bytes=100)
+
+
+def test_manifest_paths_are_relative_to_it_and_missing_ones_kept(folder, tmp_path):
+    manifest = tmp_path / "list.csv"
+    manifest.write_text(f"path\nframes/frame_0001.jpg\n{folder}/frame_0000.jpg\nframes/gone.jpg\n\n")
+    names = [name for name, _ in collect_sources([str(manifest)])]
+    assert names == sorted([f"{folder}/frame_0001.jpg", f"{folder}/frame_0000.jpg", f"{folder}/gone.jpg"])
+    bare = tmp_path / "bare.csv"
+    bare.write_text("frames/frame_0001.jpg,0.4\n")
+    assert [name for name, _ in collect_sources([str(bare)])] == [f"{folder}/frame_0001.jpg"]
+    (tmp_path / "none.csv").write_text("image\n")
+    with pytest.raises(InputError, match="lists no paths"):
+        collect_sources([str(tmp_path / "none.csv")])
+
+
+def test_arguments_that_name_nothing_are_refused(folder):
+    for argument, reason in ((str(folder / "nope"), "no such file"), (str(folder / "*.jpeg"), "no file matches"),
+                             (f"file://{folder}/nope", "no such file"), ("bogus://x/y", "cannot open")):
+        with pytest.raises(InputError, match=reason):
+            collect_sources([argument])
+
+
+def test_rows_per_call_spreads_small_jobs_and_keeps_whole_batches():
+    assert rows_per_call(8, 2, 1) == 1
+    assert rows_per_call(10_000, 2, 1) == 16
+    assert rows_per_call(10_000, 2, 5) == 15
+    assert rows_per_call(3, 4, 4) == 4
+
+
+def run_fleet_command(*args):
+    """The command in a fresh interpreter; also says whether Ray was imported."""
+    code = ("import sys; from siwnet.commands.fleet import main; rc = main(sys.argv[1:]); "
+            "print('ray' in sys.modules); sys.exit(rc)")
+    return subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, timeout=120)
+
+
+@pytest.mark.parametrize("case", ["model", "calibration", "input", "format"])
+def test_refusals_exit_2_before_any_ray_work(case, folder, tmp_path, small_camera_path):
+    args = {"model": [str(folder), "--model", str(tmp_path / "none.onnx")],
+            "calibration": [str(folder), "--calib", str(tmp_path / "none.yaml")],
+            "input": [str(tmp_path / "missing")],
+            "format": [str(folder), "--calib", str(small_camera_path)]}[case]
+    out = tmp_path / ("out.txt" if case == "format" else "out.parquet")
+    result = run_fleet_command(*args, "-o", str(out))
+    assert result.returncode == 2
+    assert result.stdout.strip() == "False"  # Ray never imported
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("siwnet fleet: "), lines
+    assert {"model": "none.onnx", "calibration": "none.yaml", "input": "no such file",
+            "format": "unknown format"}[case] in lines[0]
+    assert not out.exists()
