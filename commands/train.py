@@ -1,4 +1,8 @@
-"""`siwnet train`: the paper's two-stage recipe (see siwnet.training.train)."""
+"""`siwnet train`: the paper's two-stage recipe (see siwnet.training.train).
+
+Also under `torchrun --nproc-per-node N siwnet train ...`: data-parallel, one process per
+CPU share or GPU (siwnet.training.distributed, docs/training.md).
+"""
 
 from __future__ import annotations
 
@@ -6,6 +10,7 @@ import argparse
 import sys
 
 from siwnet.labelled.labels import LabelsError
+from siwnet.training import distributed
 from siwnet.training.checkpoint import CheckpointError
 from siwnet.training.train import TrainingError, train
 from siwnet.training.train_config import ConfigError, TrainConfig, load_config
@@ -21,8 +26,16 @@ def main(argv: list[str], prog: str = "siwnet train") -> int:
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     parser.add_argument("--retrain-on-train-val", action="store_true",
                         help="final fit on train + validation (the paper's last step)")
+    parser.add_argument("--device", choices=distributed.DEVICE_CHOICES, default="auto",
+                        help="auto: the CUDA device when there is one (under torchrun: the process's LOCAL_RANK), "
+                        "else the CPU")
+    parser.add_argument("--amp", action="store_true", help="mixed precision (float16 autocast, CUDA only)")
+    parser.add_argument("--loader-workers", type=int, default=0,
+                        help="data loader processes preparing batches (default 0: in the training process)")
     args = parser.parse_args(argv)
+    finished = False
     try:
+        distributed.setup(args.device, args.amp, args.loader_workers)
         config = load_config(args.config) if args.config else TrainConfig()
         for name in ("train", "val", "calib", "out"):
             if getattr(args, name):
@@ -31,8 +44,13 @@ def main(argv: list[str], prog: str = "siwnet train") -> int:
             raise ConfigError("no training data: give --train or `train` in --config")
         train(config, resume=args.resume, retrain_on_train_val=args.retrain_on_train_val,
               log=lambda line: print(line, flush=True))
+        finished = True
     except (ConfigError, LabelsError, CheckpointError, TrainingError, ValueError) as error:
-        print(f"{prog}: {error}", file=sys.stderr)
+        where = distributed.placement()
+        rank = f" [rank {where.rank} of {where.world_size}]" if where.distributed else ""
+        print(f"{prog}{rank}: {error}", file=sys.stderr)
         return 2
+    finally:
+        distributed.teardown(finished)
     return 0
 

@@ -19,14 +19,10 @@ import torch
 from siwnet.calibration.reading import load_calibration
 from siwnet.labelled import truncnorm as tn  # the numpy math; `truncnorm` is its torch form
 from siwnet.labelled.labels import read_labels
-from siwnet.training import truncnorm
+from siwnet.training import distributed, truncnorm
 from siwnet.training.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
-from siwnet.training.data import (
-    BevDataset,
-    augment_bev,
-    bev_to_tensor,
-    channel_mean_std,
-)
+from siwnet.training.data import BevDataset, channel_mean_std
+from siwnet.training.loader import frame_batches
 from siwnet.training.model import SIWNet
 from siwnet.training.train_config import TrainConfig, as_dict
 
@@ -42,25 +38,20 @@ def epoch_seed(seed: int, stage: int, epoch: int) -> int:
     return (seed * 1_000_003 + stage * 10_007 + epoch) % (2**31)
 
 
-def batches(dataset: BevDataset, indices: np.ndarray, batch_size: int, mean, std, rng, augment):
-    """Normalised NCHW batches and friction targets, augmented when `augment` is set."""
-    for start in range(0, len(indices), batch_size):
-        chosen = indices[start:start + batch_size]
-        bevs = [dataset.bev(i) for i in chosen]
-        if augment is not None:
-            bevs = [augment_bev(bev, rng, augment) for bev in bevs]
-        x = torch.stack([bev_to_tensor(bev, mean, std) for bev in bevs])
-        y = torch.tensor([dataset.friction(i) for i in chosen], dtype=torch.float32)
-        yield x, y
+def batches(dataset: BevDataset, indices: np.ndarray, batch_size: int, mean, std, seed, augment):
+    """Normalised NCHW batches and friction targets on the training device, augmented when `augment` is set."""
+    where = distributed.placement()
+    return frame_batches(dataset, indices, batch_size, mean, std, seed, augment, where.loader_workers, where.device)
 
 
 @torch.no_grad()
 def predict(model: SIWNet, dataset: BevDataset, mean, std, batch_size: int):
     model.eval()
-    outputs = [model(x)[:2] for x, _ in batches(dataset, np.arange(len(dataset)), batch_size, mean, std, None, None)]
-    friction = torch.cat([f for f, _ in outputs]).numpy()
-    sigma = torch.cat([s for _, s in outputs]).numpy()
-    return friction, sigma
+    share = distributed.shard(len(dataset))  # under torchrun each process predicts its part of the set
+    outputs = [model(x)[:2] for x, _ in batches(dataset, share, batch_size, mean, std, None, None)]
+    friction = torch.cat([f for f, _ in outputs]) if outputs else torch.zeros(0)
+    sigma = torch.cat([s for _, s in outputs]) if outputs else torch.zeros(0)
+    return distributed.gather(friction, len(dataset)), distributed.gather(sigma, len(dataset))
 
 
 def validate(model, dataset, mean, std, batch_size, stage) -> str:
@@ -79,18 +70,18 @@ def validate(model, dataset, mean, std, batch_size, stage) -> str:
 
 def epoch_batches(dataset, config, mean, std, stage: int, epoch: int):
     """This epoch's shuffled, augmented batches; shuffling, augmentation and dropout are
-    all seeded from (seed, stage, epoch), so a resumed run draws the same numbers."""
+    all seeded from (seed, stage, epoch), so a resumed run draws the same numbers.
+    Under torchrun: this process's share of the epoch, in batches of batch_size / processes."""
     seed = epoch_seed(config.seed, stage, epoch)
-    rng = np.random.default_rng(seed)
-    torch.manual_seed(seed)
-    return batches(dataset, rng.permutation(len(dataset)), config.batch_size, mean, std, rng, config.augment)
+    order = distributed.epoch_order(len(dataset), np.random.default_rng(seed), epoch_seed(config.seed, stage, 0), epoch)
+    torch.manual_seed(distributed.process_seed(seed))
+    return batches(dataset, order, distributed.batch_size(config.batch_size), mean, std, seed, config.augment)
 
 
 def descend(optimizer, loss: torch.Tensor) -> float:
     """One optimiser step on the loss; its value."""
     optimizer.zero_grad()
-    loss.backward()
-    optimizer.step()
+    distributed.backward_and_step(optimizer, loss)  # through the gradient scaler under --amp
     return loss.item()
 
 
@@ -152,8 +143,12 @@ def train(config: TrainConfig, resume: bool = False, retrain_on_train_val: bool 
     if retrain_on_train_val:
         val_set = None  # nothing held out is left to validate on
 
+    where = distributed.placement()
+    if not where.is_main:
+        log = _silent  # one process speaks and writes for the run
+    distributed.batch_size(config.batch_size)  # refused before any work when it does not divide
     torch.manual_seed(config.seed)
-    model = SIWNet(dropout=config.stage2.dropout)
+    model = SIWNet(dropout=config.stage2.dropout).to(where.device)
     stage1_opt, schedule, stage2_opt = make_optimizers(model, config)
     stage, epoch, history = 1, 0, []
     settings = {**as_dict(config), "retrain_on_train_val": retrain_on_train_val}
@@ -162,6 +157,9 @@ def train(config: TrainConfig, resume: bool = False, retrain_on_train_val: bool 
     if resume and last.exists():
         state = load_checkpoint(last)
         extra = state.extra
+        if int(extra.get("processes", 1)) != where.world_size:
+            log(f"{last} was written by {extra.get('processes', 1)} process(es), this run has {where.world_size}: "
+                "the rest of the run draws other batches than the uninterrupted run would")
         if extra.get("settings") != settings:
             raise TrainingError(f"{last}: was written with a different config; resume with the same one or a new `out`")
         model.load_state_dict(state.state_dict)
@@ -190,8 +188,10 @@ def train(config: TrainConfig, resume: bool = False, retrain_on_train_val: bool 
             extra = {
                 "settings": settings, "stage": done[0], "epoch": done[1], "history": history,
                 "stage1_optimizer": stage1_opt.state_dict(), "schedule": schedule.state_dict(),
-                "stage2_optimizer": stage2_opt.state_dict(),
+                "stage2_optimizer": stage2_opt.state_dict(), "processes": where.world_size,
             }
+        if not where.is_main:
+            return
         save_checkpoint(Checkpoint(model.state_dict(), mean, std, trained_on + recipe, extra), path)
 
     plan = ((1, config.stage1.epochs, stage1_opt, run_epoch_stage1), (2, config.stage2.epochs, stage2_opt, run_epoch_stage2))
@@ -199,9 +199,10 @@ def train(config: TrainConfig, resume: bool = False, retrain_on_train_val: bool 
         if this_stage < stage:
             continue
         first = epoch if this_stage == stage else 0
+        net = distributed.for_stage(model, this_stage)  # the model itself in one process on float32
         for e in range(first, epochs):
             started = time.perf_counter()
-            loss = run_epoch(model, optimizer, train_set, config, mean, std, e)
+            loss = distributed.average(run_epoch(net, optimizer, train_set, config, mean, std, e))
             if not math.isfinite(loss):
                 raise TrainingError(f"stage {this_stage} epoch {e + 1}: loss is {loss}; lower the learning rate")
             if this_stage == 1:
@@ -216,3 +217,7 @@ def train(config: TrainConfig, resume: bool = False, retrain_on_train_val: bool 
     save(final)
     log(f"wrote {final}")
     return final
+
+
+def _silent(line: str) -> None:
+    pass
