@@ -72,10 +72,8 @@ def _expand_uri(uri: str, recursive: bool) -> list[tuple[str, str]]:
         if uri.lower().endswith(MANIFEST_SUFFIX):
             return _read_manifest(uri)
         return [(uri, uri)]
-    from pyarrow import fs
-
     try:
-        entries = filesystem.get_file_info(fs.FileSelector(path, recursive=recursive))
+        entries = filesystem.get_file_info(_selector(path, recursive))
     except OSError as error:
         raise InputError(f"cannot list {uri}: {_first_line(error)}") from None
     base = uri.rstrip("/")
@@ -159,7 +157,10 @@ def _read_limited(source: str, max_bytes: int) -> bytes:
 
 def _open_filesystem(uri: str):
     """pyarrow's filesystem for a URI and the path inside it (InputError when pyarrow cannot open it)."""
-    from pyarrow import ArrowInvalid, fs
+    try:
+        from pyarrow import ArrowInvalid, fs
+    except ImportError:
+        raise InputError(f"{uri}: URIs need the [fleet] extra (pyarrow): pip install 'siwnet[fleet]'") from None
 
     try:
         return fs.FileSystem.from_uri(uri)
@@ -171,6 +172,12 @@ def _file_type():
     from pyarrow import fs
 
     return fs.FileType
+
+
+def _selector(path: str, recursive: bool):
+    from pyarrow import fs
+
+    return fs.FileSelector(path, recursive=recursive)
 
 
 def _first_line(error: Exception) -> str:

@@ -85,6 +85,7 @@ STEP_SCRIPT = textwrap.dedent("""
 """)
 
 
+@pytest.mark.slow  # two processes importing torch
 def test_one_ddp_step_on_two_halves_is_one_step_on_the_whole_batch(tmp_path):
     from siwnet.training.model import SIWNet
     from siwnet.training.train import make_optimizers
@@ -175,6 +176,7 @@ def ddp_run(tiny_config, tmp_path_factory):
     return out, result
 
 
+@pytest.mark.slow  # two processes importing torch
 def test_ddp_run_finishes_logs_once_and_exports(ddp_run, tmp_path):
     out, result = ddp_run
     lines = result.stdout.splitlines()
@@ -193,6 +195,7 @@ def test_ddp_run_finishes_logs_once_and_exports(ddp_run, tmp_path):
     assert estimate.valid and 0 <= estimate.friction <= 1
 
 
+@pytest.mark.slow  # two processes importing torch
 def test_resume_under_torchrun_reaches_the_uninterrupted_weights(ddp_run, tiny_config, tmp_path):
     reference, _ = ddp_run
     out = tmp_path / "run"
@@ -209,6 +212,7 @@ def test_resume_under_torchrun_reaches_the_uninterrupted_weights(ddp_run, tiny_c
         torch.testing.assert_close(got[name], expected[name], rtol=0, atol=1e-6, msg=name)
 
 
+@pytest.mark.slow  # two processes importing torch
 def test_a_batch_that_does_not_divide_is_refused_on_every_rank(tiny_config, tmp_path):
     config = tiny_config(tmp_path / "run")
     data = yaml.safe_load(config.read_text())
