@@ -223,3 +223,21 @@ def test_a_batch_that_does_not_divide_is_refused_on_every_rank(tiny_config, tmp_
     assert result.returncode != 0
     assert "batch_size 7 does not divide over 2 processes" in result.stderr
     assert not (tmp_path / "run").exists()
+
+
+def test_loader_workers_change_the_speed_never_the_batches(tmp_path):
+    from siwnet.labelled.labels import read_labels
+    from siwnet.training.data import BevDataset
+    from siwnet.training.loader import frame_batches
+    from siwnet.training.train_config import Augment
+
+    frames = list(read_labels(write_bevs(tmp_path / "bevs", 5, 4)).frames)
+    mean, std = (0.4, 0.4, 0.4), (0.2, 0.2, 0.2)
+    order = [3, 0, 4, 1, 2]
+    inline = list(frame_batches(BevDataset(frames, cache=True), order, 2, mean, std, 11, Augment(), workers=0))
+    forked = list(frame_batches(BevDataset(frames, cache=True), order, 2, mean, std, 11, Augment(), workers=2))
+    assert [len(y) for _, y in inline] == [2, 2, 1]
+    for (x0, y0), (x1, y1) in zip(inline, forked, strict=True):
+        assert torch.equal(x0, x1) and torch.equal(y0, y1)
+    plain = list(frame_batches(BevDataset(frames), order, 5, mean, std))[0][0]
+    assert not torch.equal(plain, torch.cat([x for x, _ in inline]))  # the augmentation did act
