@@ -31,6 +31,7 @@ COPY synth synth
 COPY models models
 COPY cameras cameras
 COPY stream stream
+COPY fleet fleet
 RUN sh deploy/build_wheel.sh /src requirements/build.lock /wheels
 
 # Stage 2: the runtime. The lock, the install script and the wheel are mounted for the
