@@ -20,6 +20,7 @@ from siwnet.calibration.calibration import (
     Calibration,
 )
 from siwnet.calibration.validation import validate
+from siwnet.regular_files import replacing
 
 HEADER = "# SIWNet camera calibration, format version 1 (ROS camera_info keys + siwnet block).\n"
 
@@ -65,16 +66,12 @@ def _stored(value: float) -> float:
 
 
 def save_calibration(calibration: Calibration, path: str | os.PathLike) -> None:
-    """Validate, then write atomically (a failed save leaves any existing file untouched)."""
+    """Validate, then write atomically (a failed save leaves any existing file untouched).
+
+    Only a regular file is replaced: NotARegularFileError (an OSError) for a device or FIFO.
+    """
     path = Path(path)
     validate(calibration, str(path))
     text = HEADER + yaml.safe_dump(calibration_to_mapping(calibration), sort_keys=False, default_flow_style=None, width=4096)
-    # A fresh name beside the target ("x" mode honours the umask, unlike mkstemp's 0600).
-    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with open(temporary, "x", encoding="utf-8") as stream:
-            stream.write(text)
-        os.replace(temporary, path)
-    except BaseException:
-        temporary.unlink(missing_ok=True)
-        raise
+    with replacing(path, "w", encoding="utf-8") as stream:
+        stream.write(text)

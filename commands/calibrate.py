@@ -27,6 +27,7 @@ from siwnet.calibration.sampling import (
 )
 from siwnet.calibration.warp import BevWarp, FrameSizeError, supersampling_for
 from siwnet.calibration.writing import save_calibration
+from siwnet.regular_files import NotARegularFileError, existing_regular_file
 from siwnet.runtime.frames import FrameError, decode_frame, read_frame_bytes
 
 
@@ -124,6 +125,10 @@ def point_argument(text: str) -> tuple[float, float]:
 
 
 def _check_output(path: Path, force: bool) -> None:
+    try:
+        existing_regular_file(path)  # --force replaces a file, never a device or FIFO
+    except NotARegularFileError as error:
+        raise UsageError(f"cannot write {error}") from None
     if path.exists() and not force:
         raise UsageError(f"{path} exists; pass --force to replace it")
     if not path.parent.is_dir():

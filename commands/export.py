@@ -12,6 +12,7 @@ from siwnet.export.quantize import export_int8
 from siwnet.export.recalibrate import sigma_scale_for
 from siwnet.labelled.bev_source import BevLoadError
 from siwnet.labelled.labels import LabelsError
+from siwnet.regular_files import NotARegularFileError, existing_regular_file
 from siwnet.training.checkpoint import CheckpointError, load_checkpoint
 
 
@@ -37,6 +38,11 @@ def main(argv: list[str], prog: str = "siwnet export") -> int:
     args = parser.parse_args(argv)
     if args.int8 != bool(args.calibration_data):
         parser.error("--int8 and --calibration-data go together: the int8 model is calibrated on that data")
+    try:
+        existing_regular_file(args.output)  # checked before the work: only a regular file is replaced
+    except NotARegularFileError as error:
+        print(f"{prog}: cannot write {error}", file=sys.stderr)
+        return 2
     try:
         checkpoint = load_checkpoint(args.checkpoint)
         # Only the labelled sets (recalibration, int8 data) are warped with the camera file.

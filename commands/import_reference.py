@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from siwnet.regular_files import NotARegularFileError, existing_regular_file
 from siwnet.training.checkpoint import CheckpointError, save_checkpoint
 from siwnet.training.reference import import_reference
 
@@ -17,6 +18,11 @@ def main(argv: list[str], prog: str = "siwnet import-reference") -> int:
     parser.add_argument("--trained-on", default="reference implementation (mean/std of its training set)",
                         help="free text for the model's metadata: data set and recipe")
     args = parser.parse_args(argv)
+    try:
+        existing_regular_file(args.output)  # checked before the work: only a regular file is replaced
+    except NotARegularFileError as error:
+        print(f"{prog}: cannot write {error}", file=sys.stderr)
+        return 2
     try:
         checkpoint = import_reference(args.base, args.pi, args.trained_on)
     except CheckpointError as error:

@@ -11,7 +11,6 @@ import contextlib
 import copy
 import logging
 import os
-import tempfile
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,6 +27,7 @@ from siwnet.model_contract import (
     OUTPUT_NAMES,
     contract_metadata,
 )
+from siwnet.regular_files import replacing
 from siwnet.runtime.session import SessionSettings, open_session
 from siwnet.training import truncnorm
 from siwnet.training.checkpoint import Checkpoint
@@ -258,18 +258,14 @@ def build_model(checkpoint: Checkpoint, interval_level: float = 0.9, sigma_scale
 
 
 def save_model(proto: onnx.ModelProto, path: str | os.PathLike) -> None:
-    """Atomic write, so that a refused or crashed export leaves no half-written model."""
+    """Atomic write, so that a refused or crashed export leaves no half-written model.
+
+    Only a regular file is replaced: NotARegularFileError (an OSError) for a device or FIFO.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    os.close(fd)
-    try:
-        onnx.save(proto, tmp)
-        os.chmod(tmp, 0o644)  # mkstemp creates 0600; a model file is meant to be shared
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    with replacing(path) as file:
+        onnx.save(proto, file)
 
 
 def export_onnx(

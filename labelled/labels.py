@@ -21,6 +21,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 
 from siwnet.model_contract import GRIP_RANGE, friction_from_grip
+from siwnet.regular_files import replacing
 
 REQUIRED_COLUMNS = ("image", "grip")
 OPTIONAL_COLUMNS = ("timestamp", "group")
@@ -149,9 +150,8 @@ def write_labels(path: str | os.PathLike, labels: Labels, frames: list[LabelledF
         if not Path(cells[image_column].strip()).is_absolute():
             cells[image_column] = Path(os.path.relpath(frame.image, folder)).as_posix()
         writer.writerow(cells)
-    temporary = path.with_name(path.name + ".tmp")
-    temporary.write_text(buffer.getvalue(), encoding="utf-8")
-    os.replace(temporary, path)
+    with replacing(path, "w", encoding="utf-8") as file:
+        file.write(buffer.getvalue())
 
 
 def _read_text(path: Path) -> str:

@@ -13,13 +13,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from siwnet.runtime import results
+from siwnet.regular_files import NotARegularFileError
 from siwnet.runtime.estimator import FrictionEstimator
 from siwnet.runtime.latency import LatencyHistogram
+from siwnet.runtime.output_lock import OutputLockedError
 from siwnet.runtime.pipeline import FrameResult, run_pipeline
 from siwnet.runtime.progress import ProgressBar
 from siwnet.runtime.render import render_frame, write_render
-from siwnet.runtime.results import ResultRow, ResultWriter
+from siwnet.runtime.results import OutputRefusedError, ResultRow, ResultWriter
 from siwnet.runtime.stop_signals import StopRequested, stop_on_signals
 
 
@@ -62,17 +63,23 @@ class RunSummary:
         return text
 
 
-def open_output(output: Path | None, fmt: str, resume: bool) -> tuple[ResultWriter, set[str]]:
-    """The writer, and the names that already have an ok row when resuming."""
+def open_output(output: Path | None, fmt: str, resume: bool, inputs: list[tuple[str, Path]] = ()) -> ResultWriter:
+    """The locked writer (its `done`: the names that already have an ok row when resuming).
+
+    OutputWriteError, with one line that says why, when the output cannot or must not be
+    written: another run holds it, it is one of the inputs, or --resume finds a file that
+    is not a results file of the format or not a regular file. The file is then untouched.
+    """
     try:
-        done: set[str] = set()
         if output is not None:
             output.parent.mkdir(parents=True, exist_ok=True)
-            if resume:
-                done = results.keep_ok_rows(output, fmt)
-        return ResultWriter(output, fmt, append=resume), done
+        return ResultWriter(output, fmt, resume=resume, inputs=[path for _, path in inputs])
+    except (OutputLockedError, OutputRefusedError) as error:
+        raise OutputWriteError(str(error)) from None
     except BrokenPipeError:
         raise
+    except NotARegularFileError as error:
+        raise OutputWriteError(f"cannot {'resume' if resume else 'write'} the output {error}") from None
     except OSError as error:
         raise OutputWriteError(f"cannot write the output {output or 'stdout'}: {error.strerror or error}") from None
 
@@ -86,7 +93,8 @@ def run_folder(estimator: FrictionEstimator, inputs: list[tuple[str, Path]], out
     default they go to stderr, never to stdout, which may be the result file.
     """
     warn = warn or (lambda line: print(line, file=sys.stderr))
-    writer, done = open_output(output, fmt, resume)
+    writer = open_output(output, fmt, resume, inputs)
+    done = writer.done
     todo = [item for item in inputs if item[0] not in done]
     summary = RunSummary(len(todo), skipped=len(done))
     bar = ProgressBar(len(todo)) if progress else None
@@ -97,6 +105,8 @@ def run_folder(estimator: FrictionEstimator, inputs: list[tuple[str, Path]], out
                 summary.add(result)
                 if bar:
                     bar.update(summary.done, summary.failed)
+            if done:
+                writer.sort_rows([name for name, _ in inputs])
     except StopRequested as stop:
         summary.stopped_by = stop.signum
     except BrokenPipeError:
@@ -106,8 +116,6 @@ def run_folder(estimator: FrictionEstimator, inputs: list[tuple[str, Path]], out
     finally:
         if bar:
             bar.finish()
-    if summary.stopped_by is None and summary.write_error is None and resume and done and output is not None:
-        results.sort_rows(output, fmt, [name for name, _ in inputs])
     return summary
 
 

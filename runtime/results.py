@@ -4,15 +4,23 @@ A row is written with a single write call of a complete line and flushed at once
 a run that is killed leaves only complete rows behind (at worst a last line without
 its newline, which the reader drops). --resume keeps the `ok` rows of an earlier run
 and lets the others be computed again.
+
+The text cells (image, error) are escaped (siwnet.text_escape), so that every row is
+one line of valid UTF-8 whatever the file names hold, and a CSV cell never starts a
+spreadsheet formula. A run holds its output file locked (runtime/output_lock.py), and
+--resume rewrites a file only when every complete line of it is a row of the requested
+format: anything else is refused and left as it was.
 """
 
 from __future__ import annotations
 
 import csv
+import errno
 import io
 import json
 import math
 import os
+import stat
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,9 +28,26 @@ from typing import Iterable, Iterator, TextIO
 
 import numpy as np
 
+from siwnet.regular_files import NotARegularFileError, open_regular, replacing
+from siwnet.runtime.output_lock import lock_descriptor, lock_output
+from siwnet.text_escape import escape_text, unescape_text
+
 FIELDS = ("image", "status", "friction", "sigma", "lower", "upper", "grip", "error")
 NUMBER_FIELDS = ("friction", "sigma", "lower", "upper", "grip")
 FORMATS = {".csv": "csv", ".jsonl": "jsonl", ".ndjson": "jsonl"}
+HEADER = ",".join(FIELDS)
+# A cell starting with one of these is a formula to a spreadsheet: its first character is
+# written as a \xHH escape in CSV (tab and CR, the other triggers, are escaped anyway).
+FORMULA_STARTS = ("=", "+", "-", "@")
+MAX_LINE = 65536  # characters; a row is far shorter (a path is at most 4096 bytes)
+
+
+class OutputRefusedError(Exception):
+    """The output file is not written at all (one of the inputs, not a results file); str() is one line."""
+
+
+class ResultsFileError(OutputRefusedError):
+    """An existing file is not a results file of the requested format; str() is one line."""
 
 
 @dataclass(frozen=True)
@@ -60,40 +85,221 @@ def format_number(value: float | None) -> str:
     return np.format_float_positional(np.float32(value), unique=True, trim="-")
 
 
+def text_cell(text: str, fmt: str) -> str:
+    """A text cell as written: escaped, and in CSV never the start of a formula."""
+    cell = escape_text(text)
+    if fmt == "csv" and cell.startswith(FORMULA_STARTS):
+        cell = f"\\x{ord(cell[0]):02x}{cell[1:]}"
+    return cell
+
+
 def format_line(row: ResultRow, fmt: str) -> str:
     numbers = {name: format_number(getattr(row, name)) for name in NUMBER_FIELDS}
+    image, error = text_cell(row.name, fmt), text_cell(row.error, fmt)
     if fmt == "jsonl":
-        record = {"image": row.name, "status": row.status}
+        record = {"image": image, "status": row.status}
         record.update({name: (float(text) if text else None) for name, text in numbers.items()})
-        record["error"] = row.error
+        record["error"] = error
         return json.dumps(record, ensure_ascii=False) + "\n"
     buffer = io.StringIO()
     csv.writer(buffer, lineterminator="\n").writerow(
-        [row.name, row.status, *(numbers[name] for name in NUMBER_FIELDS), row.error]
+        [image, row.status, *(numbers[name] for name in NUMBER_FIELDS), error]
     )
     return buffer.getvalue()
 
 
 def header_line(fmt: str) -> str:
-    return ",".join(FIELDS) + "\n" if fmt == "csv" else ""
+    return HEADER + "\n" if fmt == "csv" else ""
+
+
+def read_rows(path: str | Path, fmt: str) -> Iterator[dict]:
+    """Complete rows of an output file as dicts of strings (numbers as text, "" when empty).
+
+    Text cells are unescaped, so `image` is the input's name as the run had it. A last
+    line without its newline (a run killed during a write) is skipped; the run that
+    resumes computes that input again. ResultsFileError when any other line is not a row
+    of `fmt` (or the CSV header is missing), NotARegularFileError for a FIFO or device.
+    """
+    with open_regular(path) as file:
+        yield from parse_rows(file, fmt, str(path))
+
+
+def parse_rows(file: TextIO, fmt: str, source: str) -> Iterator[dict]:
+    """The rows of an open results file, checked line by line (see read_rows)."""
+    for number, line in enumerate(iter(lambda: file.readline(MAX_LINE + 1), ""), start=1):
+        if not line.endswith("\n"):
+            if len(line) > MAX_LINE:
+                raise _not_results(source, fmt, number, f"a line longer than {MAX_LINE} characters")
+            if number == 1 and not _starts_like_a_row(line, fmt):
+                raise _not_results(source, fmt, number, "its only line does not start like one")
+            return  # cut short by a kill: that input is computed again
+        if fmt == "csv" and number == 1:
+            if line.rstrip("\r\n") != HEADER:
+                raise _not_results(source, fmt, number, f"no header {HEADER!r}")
+            continue
+        row, problem = _parse_line(line, fmt)
+        if row is None:
+            raise _not_results(source, fmt, number, problem)
+        yield row
+
+
+def _starts_like_a_row(line: str, fmt: str) -> bool:
+    start = HEADER if fmt == "csv" else '{"image": "'
+    return start.startswith(line) or (fmt == "jsonl" and line.startswith(start))
+
+
+def _not_results(source: str, fmt: str, number: int, problem: str) -> ResultsFileError:
+    return ResultsFileError(f"{source} is not a siwnet-infer {fmt.upper()} results file (line {number}: {problem}); "
+                            "it is left as it was: give another output file, or the --format it was written in")
+
+
+def _parse_line(line: str, fmt: str) -> tuple[dict | None, str]:
+    """(row, "") for a valid row, (None, what is wrong) otherwise."""
+    if fmt == "csv":
+        try:
+            values = next(csv.reader([line.rstrip("\r\n")]), [])
+        except csv.Error as error:
+            return None, f"not CSV ({error})"
+        if len(values) != len(FIELDS):
+            return None, f"{len(values)} columns, not the {len(FIELDS)} of {HEADER}"
+        cells = dict(zip(FIELDS, values))
+    else:
+        try:
+            record = json.loads(line)
+        except (ValueError, RecursionError):
+            return None, "not a JSON object"
+        if not isinstance(record, dict) or any(key not in record for key in FIELDS):
+            return None, f"not a JSON object with the keys {', '.join(FIELDS)}"
+        if not all(isinstance(record[key], str) for key in ("image", "status", "error")):
+            return None, "image, status and error are not all texts"
+        if not all(record[key] is None or type(record[key]) in (int, float) for key in NUMBER_FIELDS):
+            return None, f"{', '.join(NUMBER_FIELDS)} are not all numbers or null"
+        cells = {key: "" if record[key] is None else str(record[key]) for key in FIELDS}
+    if cells["status"] not in ("ok", "error"):
+        return None, f"status {cells['status'][:20]!r}, not ok or error"
+    try:
+        numbers = [float(cells[name]) for name in NUMBER_FIELDS if cells[name]]
+        cells["image"], cells["error"] = unescape_text(cells["image"]), unescape_text(cells["error"])
+    except ValueError as error:
+        return None, str(error)[:80]
+    if cells["status"] == "ok" and (len(numbers) != len(NUMBER_FIELDS) or not all(map(math.isfinite, numbers))):
+        return None, "an ok row without all its numbers"
+    return cells, ""
+
+
+def _row_from_text(row: dict) -> ResultRow:
+    numbers = {name: (float(row[name]) if row[name] else None) for name in NUMBER_FIELDS}
+    return ResultRow(row["image"], row["status"], error=row["error"], **numbers)
 
 
 class ResultWriter:
-    """Writes rows to a file (or stdout when path is None), one flushed line per row."""
+    """Writes rows to a file (or stdout when path is None), one flushed line per row.
 
-    def __init__(self, path: str | Path | None, fmt: str = "csv", append: bool = False):
+    A file is held under an exclusive lock from open to close: a second writer of the
+    same file gets OutputLockedError before it changes anything. A file that is one of
+    `inputs` is refused (OutputRefusedError). With resume=True the existing file's
+    complete `ok` rows are kept, in a file that replaces it atomically, and `done` names
+    their inputs; rows with status error are dropped so that those inputs are tried
+    again. A FIFO or character device (-o /dev/stdout) is written as a stream, without
+    lock or header check, and refused for resume (NotARegularFileError), which rewrites
+    its file.
+    """
+
+    def __init__(self, path: str | Path | None, fmt: str = "csv", resume: bool = False,
+                 inputs: Iterable[str | Path] = ()):
         self.fmt = fmt
         self.path = Path(path) if path is not None else None
+        self.done: set[str] = set()
+        self._owned = self.path is not None
+        self._locked = False
         if self.path is None:
             self._file: TextIO = sys.stdout
-            self._owned = False
             self._write_raw(header_line(fmt))
             return
-        starts_empty = not append or not self.path.exists() or self.path.stat().st_size == 0
-        self._file = open(self.path, "a" if append else "w", encoding="utf-8", newline="")
-        self._owned = True
-        if starts_empty:
+        if self._open_stream(resume):
+            return
+        descriptor, existed = lock_output(self.path)
+        try:
+            if existed:
+                _refuse_an_input(self.path, descriptor, inputs)
+            if resume:
+                replacement = self._rewrite(self._kept_rows(descriptor))
+                os.close(descriptor)  # the old file's lock: the new one is held already
+                descriptor = replacement
+            else:
+                os.ftruncate(descriptor, 0)
+        except BaseException:
+            os.close(descriptor)
+            raise
+        self._file = os.fdopen(descriptor, "w", encoding="utf-8", newline="")
+        self._locked = True
+        if not resume:
             self._write_raw(header_line(fmt))
+
+    def _open_stream(self, resume: bool) -> bool:
+        """Open a FIFO or device target as a stream; False when the target is a regular file or missing."""
+        try:
+            status = os.stat(self.path)
+        except FileNotFoundError:
+            return False
+        if stat.S_ISREG(status.st_mode):
+            return False
+        if resume or stat.S_ISDIR(status.st_mode):
+            raise NotARegularFileError(self.path, status.st_mode)
+        try:
+            descriptor = os.open(self.path, os.O_WRONLY | os.O_NONBLOCK | os.O_NOCTTY | os.O_CLOEXEC)
+        except OSError as error:
+            if stat.S_ISFIFO(status.st_mode) and error.errno == errno.ENXIO:
+                raise OutputRefusedError(f"{self.path} is a FIFO that no program reads; start its reader first") from None
+            raise
+        os.set_blocking(descriptor, True)
+        self._file = os.fdopen(descriptor, "w", encoding="utf-8", newline="")
+        self._write_raw(header_line(self.fmt))
+        return True
+
+    def _kept_rows(self, descriptor: int) -> Iterator[ResultRow]:
+        """The first ok row of each input in the locked file, checked line by line as it is read."""
+        reader = os.fdopen(os.dup(descriptor), "r", encoding="utf-8", newline="")
+        with reader:
+            reader.seek(0)
+            for row in parse_rows(reader, self.fmt, str(self.path)):
+                if row["status"] == "ok" and row["image"] not in self.done:
+                    self.done.add(row["image"])
+                    yield _row_from_text(row)
+
+    def _rewrite(self, rows: Iterable[ResultRow]) -> int:
+        """Replace the file by one of `rows`; the locked descriptor of the new file.
+
+        The new file is locked before it is renamed into place (the caller then releases
+        the old one), so no other run gets in between.
+        """
+        replacement = -1
+        try:
+            with replacing(self.path, "w", encoding="utf-8") as out:
+                out.write(header_line(self.fmt))
+                for row in rows:
+                    out.write(format_line(row, self.fmt))
+                out.flush()
+                replacement = os.dup(out.fileno())
+                lock_descriptor(replacement)
+        except BaseException:
+            if replacement >= 0:
+                os.close(replacement)
+            raise
+        return replacement
+
+    def sort_rows(self, order: Iterable[str]) -> None:
+        """Rewrite the file with its rows in the given order of input names (after a resumed run)."""
+        if not self._locked:
+            return
+        self._file.flush()
+        rank = {name: index for index, name in enumerate(order)}
+        with os.fdopen(os.dup(self._file.fileno()), "r", encoding="utf-8", newline="") as reader:
+            reader.seek(0)
+            rows = sorted(parse_rows(reader, self.fmt, str(self.path)), key=lambda row: rank.get(row["image"], len(rank)))
+        replacement = self._rewrite(_row_from_text(row) for row in rows)
+        self._file.close()
+        self._file = os.fdopen(replacement, "w", encoding="utf-8", newline="")
 
     def write(self, row: ResultRow) -> None:
         self._write_raw(format_line(row, self.fmt))
@@ -114,69 +320,14 @@ class ResultWriter:
         self.close()
 
 
-def read_rows(path: str | Path, fmt: str) -> Iterator[dict]:
-    """Complete rows of an output file as dicts of strings (numbers as text, "" when empty).
-
-    A last line without its newline (a run killed during a write) and lines that do not
-    parse are skipped; the run that resumes computes those inputs again.
-    """
-    with open(path, encoding="utf-8", newline="") as file:
-        for number, line in enumerate(file):
-            if not line.endswith("\n"):
-                return
-            if fmt == "csv":
-                if number == 0 and line.rstrip("\r\n") == ",".join(FIELDS):
-                    continue
-                values = next(csv.reader([line]), [])
-                if len(values) != len(FIELDS):
-                    continue
-                row = dict(zip(FIELDS, values))
-            else:
-                try:
-                    record = json.loads(line)
-                except json.JSONDecodeError:
-                    continue
-                if not isinstance(record, dict) or any(key not in record for key in FIELDS):
-                    continue
-                row = {key: "" if record[key] is None else str(record[key]) for key in FIELDS}
-            if row["status"] in ("ok", "error"):
-                yield row
-
-
-def _row_from_text(row: dict) -> ResultRow:
-    numbers = {name: (float(row[name]) if row[name] else None) for name in NUMBER_FIELDS}
-    return ResultRow(row["image"], row["status"], error=row["error"], **numbers)
-
-
-def keep_ok_rows(path: str | Path, fmt: str) -> set[str]:
-    """For --resume: rewrite the file with only its complete `ok` rows; return their input names.
-
-    Rows with status error are dropped so that those inputs are tried again; the file
-    is replaced atomically, so a kill during this step loses nothing.
-    """
-    path = Path(path)
-    if not path.exists():
-        return set()
-    done: set[str] = set()
-    temporary = path.with_name(path.name + ".resume-tmp")
-    with open(temporary, "w", encoding="utf-8", newline="") as out:
-        out.write(header_line(fmt))
-        for row in read_rows(path, fmt):
-            if row["status"] == "ok" and row["image"] not in done:
-                done.add(row["image"])
-                out.write(format_line(_row_from_text(row), fmt))
-    os.replace(temporary, path)
-    return done
-
-
-def sort_rows(path: str | Path, fmt: str, order: Iterable[str]) -> None:
-    """Rewrite the file with its rows in the given order of input names (after a resumed run)."""
-    path = Path(path)
-    rank = {name: index for index, name in enumerate(order)}
-    rows = sorted(read_rows(path, fmt), key=lambda row: rank.get(row["image"], len(rank)))
-    temporary = path.with_name(path.name + ".sort-tmp")
-    with open(temporary, "w", encoding="utf-8", newline="") as out:
-        out.write(header_line(fmt))
-        for row in rows:
-            out.write(format_line(_row_from_text(row), fmt))
-    os.replace(temporary, path)
+def _refuse_an_input(path: Path, descriptor: int, inputs: Iterable[str | Path]) -> None:
+    """OutputRefusedError when the output file is one of the inputs (by device and inode)."""
+    output = os.fstat(descriptor)
+    for name in inputs:
+        try:
+            status = os.stat(name)
+        except OSError:
+            continue
+        if (status.st_dev, status.st_ino) == (output.st_dev, output.st_ino):
+            raise OutputRefusedError(f"{path} is one of the inputs ({escape_text(os.fspath(name))}); "
+                                     "give another output file")

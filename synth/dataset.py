@@ -28,6 +28,7 @@ import cv2
 
 from siwnet.calibration.calibration import Calibration
 from siwnet.calibration.writing import save_calibration
+from siwnet.regular_files import replacing
 from siwnet.synth.render import Renderer
 from siwnet.synth.scene import FrameSpec, plan_frames
 from siwnet.synth.view import CameraView, scaled_calibration
@@ -172,9 +173,8 @@ def _labels_text(records: list[dict]) -> str:
 
 
 def _write_text(path: Path, text: str) -> None:
-    temporary = path.with_name(f".{path.name}.tmp")
-    temporary.write_text(text, encoding="utf-8")
-    os.replace(temporary, path)
+    with replacing(path, "w", encoding="utf-8") as file:
+        file.write(text)
 
 
 def _check_target(out_dir: Path, overwrite: bool, check_camera: bool) -> None:

@@ -9,12 +9,12 @@ from __future__ import annotations
 
 import hashlib
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
 
+from siwnet.regular_files import replacing
 from siwnet.training.model import SIWNet
 
 FORMAT = "siwnet-checkpoint-1"
@@ -96,7 +96,7 @@ def _plain_state_dict(data: dict, what: str) -> dict[str, torch.Tensor]:
 
 
 def save_checkpoint(checkpoint: Checkpoint, path: str | os.PathLike) -> None:
-    """Atomic write: a crash mid-save leaves the previous file intact."""
+    """Atomic write: a crash mid-save leaves the previous file intact; only a regular file is replaced."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     payload = {
@@ -107,15 +107,8 @@ def save_checkpoint(checkpoint: Checkpoint, path: str | os.PathLike) -> None:
         "trained_on": checkpoint.trained_on,
         "extra": checkpoint.extra,
     }
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    os.close(fd)
-    try:
-        torch.save(payload, tmp)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    with replacing(path) as file:
+        torch.save(payload, file)
 
 
 def load_checkpoint(path: str | os.PathLike) -> Checkpoint:

@@ -100,7 +100,8 @@ def test_resume_drops_a_partial_last_line_and_retries_errors(tmp_path):
     with open(out, "a") as file:
         file.write('{"image": "d.jpg", "status": "ok", "fric')  # killed during a write
     assert [row["image"] for row in results.read_rows(out, "jsonl")] == ["a.jpg", "b.jpg", "c.jpg"]
-    assert results.keep_ok_rows(out, "jsonl") == {"a.jpg", "c.jpg"}
+    with results.ResultWriter(out, "jsonl", resume=True) as writer:
+        assert writer.done == {"a.jpg", "c.jpg"}
     lines = [json.loads(line) for line in out.read_text().splitlines()]
     assert [line["image"] for line in lines] == ["a.jpg", "c.jpg"]
     assert lines[0]["friction"] == 0.5 and lines[0]["lower"] == pytest.approx(0.33, abs=1e-7)
