@@ -9,6 +9,7 @@ import numpy as np
 from siwnet.calibration import geometry
 from siwnet.calibration.calibration import Calibration
 from siwnet.calibration.warp import BevWarp
+from siwnet.text_escape import escape_text
 
 ROI_BGR = (40, 220, 40)
 DISTANCE_BGR = (0, 200, 255)
@@ -77,7 +78,7 @@ def render_preview(calibration: Calibration, frame: np.ndarray, antialias: bool 
 
 
 def _caption(calibration: Calibration) -> str:
-    text = f"{calibration.camera_name} {calibration.image_width}x{calibration.image_height}"
+    text = f"{escape_text(calibration.camera_name)} {calibration.image_width}x{calibration.image_height}"
     roi, mount = calibration.ground_roi_m, calibration.mount
     if roi is not None:
         text += f"  ROI {roi['near']:g}-{roi['far']:g} m ahead, {roi['left']:g} m left, {roi['right']:g} m right"

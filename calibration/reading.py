@@ -23,7 +23,7 @@ from siwnet.calibration.calibration import (
     CalibrationError,
     CameraInfo,
 )
-from siwnet.calibration.safe_yaml import YamlFileError, load_yaml_file
+from siwnet.calibration.safe_yaml import YamlFileError, load_yaml_file, load_yaml_text
 from siwnet.calibration.validation import validate
 
 MAX_IMAGE_SIDE = 16384
@@ -44,6 +44,17 @@ def load_calibration(path: str | os.PathLike) -> Calibration:
             f"{source}: siwnet: missing; this looks like a plain camera_info file: "
             "make a calibration from it with `siwnet calibrate ground --intrinsics`"
         )
+    calibration = calibration_from_mapping(document, source)
+    validate(calibration, source)
+    return calibration
+
+
+def calibration_from_text(text: str, source: str = "calibration") -> Calibration:
+    """Parse and validate the text of a calibration file exactly as load_calibration reads a file."""
+    try:
+        document = load_yaml_text(text)
+    except YamlFileError as error:
+        raise CalibrationError(f"{source}: {error}") from None
     calibration = calibration_from_mapping(document, source)
     validate(calibration, source)
     return calibration

@@ -44,6 +44,14 @@ def load_yaml_file(path: str | os.PathLike, max_bytes: int = MAX_FILE_BYTES, max
         text = raw.decode("utf-8")
     except UnicodeDecodeError as error:
         raise YamlFileError(f"is not UTF-8 text (byte {error.start}); expected a YAML file") from None
+    return load_yaml_text(text, max_bytes, max_depth)
+
+
+def load_yaml_text(text: str, max_bytes: int = MAX_FILE_BYTES, max_depth: int = MAX_DEPTH):
+    """The plain data of one YAML document held as text, with the limits of load_yaml_file."""
+    size = len(text.encode("utf-8", "surrogatepass"))
+    if size > max_bytes:
+        raise YamlFileError(f"file is {size} bytes, larger than the {max_bytes}-byte limit for a YAML file")
     try:
         check_events(text, max_depth)
         return yaml.safe_load(text)

@@ -18,7 +18,9 @@ from siwnet.calibration.calibration import (
     GROUND_ROI_KEYS,
     MOUNT_KEYS,
     Calibration,
+    CalibrationError,
 )
+from siwnet.calibration.reading import calibration_from_text
 from siwnet.calibration.validation import validate
 from siwnet.regular_files import replacing
 
@@ -73,5 +75,11 @@ def save_calibration(calibration: Calibration, path: str | os.PathLike) -> None:
     path = Path(path)
     validate(calibration, str(path))
     text = HEADER + yaml.safe_dump(calibration_to_mapping(calibration), sort_keys=False, default_flow_style=None, width=4096)
+    # What is written must read back: the same checks as load_calibration (limits, types,
+    # the geometry after rounding), so that no tool writes a file that `check` refuses.
+    try:
+        calibration_from_text(text, str(path))
+    except CalibrationError as error:
+        raise CalibrationError(f"{error} (not written)") from None
     with replacing(path, "w", encoding="utf-8") as stream:
         stream.write(text)

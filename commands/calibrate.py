@@ -19,7 +19,7 @@ from siwnet.calibration.calibration import (
 )
 from siwnet.calibration.create import calibration_from_ground, calibration_from_points
 from siwnet.calibration.preview import render_preview
-from siwnet.calibration.reading import load_calibration, load_camera_info
+from siwnet.calibration.reading import MAX_BEV_SIDE, MAX_IMAGE_SIDE, load_calibration, load_camera_info
 from siwnet.calibration.sampling import (
     roi_area_px,
     sampling_across_edges,
@@ -29,6 +29,7 @@ from siwnet.calibration.warp import BevWarp, FrameSizeError, supersampling_for
 from siwnet.calibration.writing import save_calibration
 from siwnet.regular_files import NotARegularFileError, existing_regular_file
 from siwnet.runtime.frames import FrameError, decode_frame, read_frame_bytes
+from siwnet.text_escape import escape_text
 
 
 class UsageError(Exception):
@@ -61,7 +62,7 @@ def build_parser(prog: str) -> argparse.ArgumentParser:
     actions = parser.add_subparsers(dest="action", parser_class=OneLineParser, metavar="{points,ground,check,preview}")
 
     points = actions.add_parser("points", help="calibration from four image points TL TR BR BL (e.g. picked on lane markings)")
-    points.add_argument("--image-size", type=size_argument, required=True, metavar="WxH", help="frame size, e.g. 1920x1024")
+    points.add_argument("--image-size", type=image_size_argument, required=True, metavar="WxH", help="frame size, e.g. 1920x1024")
     points.add_argument(
         "--points", type=point_argument, nargs=4, required=True, metavar="X,Y",
         help="ROI corners in undistorted image pixels: far-left, far-right, near-right, near-left",
@@ -101,17 +102,28 @@ def build_parser(prog: str) -> argparse.ArgumentParser:
 
 def _output_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "--bev-size", type=size_argument, default=DEFAULT_BEV_SIZE, metavar="WxH", help="warp output size (default 324x324)"
+        "--bev-size", type=bev_size_argument, default=DEFAULT_BEV_SIZE, metavar="WxH", help="warp output size (default 324x324)"
     )
     parser.add_argument("-o", "--output", type=Path, required=True, help="calibration file to write")
     parser.add_argument("--force", action="store_true", help="replace an existing output file")
 
 
-def size_argument(text: str) -> tuple[int, int]:
+def size_argument(text: str, smallest: int = 1, largest: int = MAX_IMAGE_SIDE) -> tuple[int, int]:
+    """WIDTHxHEIGHT within the sides a calibration file may hold (so that `check` reads it back)."""
     parts = text.lower().split("x")
     if len(parts) != 2 or not all(part.isdigit() and int(part) > 0 for part in parts):
         raise argparse.ArgumentTypeError(f"{text!r} is not a size; expected WIDTHxHEIGHT such as 1920x1024")
+    if not all(smallest <= int(part) <= largest for part in parts):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected sides from {smallest} to {largest} pixels")
     return int(parts[0]), int(parts[1])
+
+
+def image_size_argument(text: str) -> tuple[int, int]:
+    return size_argument(text, 1, MAX_IMAGE_SIDE)
+
+
+def bev_size_argument(text: str) -> tuple[int, int]:
+    return size_argument(text, 2, MAX_BEV_SIDE)
 
 
 def point_argument(text: str) -> tuple[float, float]:
@@ -198,7 +210,8 @@ def _read_frame(path: Path) -> np.ndarray:
 
 def summary(calibration: Calibration) -> str:
     """The human-readable summary `calibrate check` prints."""
-    lines = [f"camera: {calibration.camera_name}, {calibration.image_width}x{calibration.image_height} pixels"]
+    # The name is the file's text: escaped, so that it cannot move the cursor or hide a line.
+    lines = [f"camera: {escape_text(calibration.camera_name)}, {calibration.image_width}x{calibration.image_height} pixels"]
     if calibration.camera_matrix is not None:
         k = calibration.camera_matrix
         lens = f"{calibration.distortion_model} distortion" if calibration.has_distortion else "no lens distortion"

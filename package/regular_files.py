@@ -58,12 +58,14 @@ def existing_regular_file(path: str | os.PathLike) -> os.stat_result | None:
 
 
 @contextmanager
-def replacing(path: str | os.PathLike, mode: str = "wb", encoding: str | None = None) -> Iterator[IO]:
+def replacing(path: str | os.PathLike, mode: str = "wb", encoding: str | None = None,
+              sync: bool = True) -> Iterator[IO]:
     """A file open on a fresh temporary beside `path`, renamed over `path` when the block ends.
 
     Refused (NotARegularFileError) before anything is written when `path` exists and is
-    not a regular file. The data is on disk before the rename, so the target is at every
-    moment either the old file or the complete new one. A replaced file keeps its
+    not a regular file. The data is on disk before the rename (unless sync=False, for
+    files that are cheap to make again), so the target is at every moment either the old
+    file or the complete new one. A replaced file keeps its
     permissions; a new one gets the umask's. A block that raises leaves the target
     untouched and removes the temporary.
     """
@@ -79,7 +81,8 @@ def replacing(path: str | os.PathLike, mode: str = "wb", encoding: str | None = 
                 os.fchmod(file.fileno(), stat.S_IMODE(existing.st_mode))
             yield file
             file.flush()
-            os.fsync(file.fileno())
+            if sync:
+                os.fsync(file.fileno())
         existing_regular_file(path)  # it may have been swapped for a device while we wrote
         os.replace(temporary, path)
     except BaseException:

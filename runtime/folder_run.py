@@ -19,9 +19,10 @@ from siwnet.runtime.latency import LatencyHistogram
 from siwnet.runtime.output_lock import OutputLockedError
 from siwnet.runtime.pipeline import FrameResult, run_pipeline
 from siwnet.runtime.progress import ProgressBar
-from siwnet.runtime.render import render_frame, write_render
+from siwnet.runtime.render import render_file_names, render_frame, write_render
 from siwnet.runtime.results import OutputRefusedError, ResultRow, ResultWriter
 from siwnet.runtime.stop_signals import StopRequested, stop_on_signals
+from siwnet.text_escape import escape_text
 
 
 class OutputWriteError(OSError):
@@ -98,10 +99,11 @@ def run_folder(estimator: FrictionEstimator, inputs: list[tuple[str, Path]], out
     todo = [item for item in inputs if item[0] not in done]
     summary = RunSummary(len(todo), skipped=len(done))
     bar = ProgressBar(len(todo)) if progress else None
+    renders = _Renders(render_dir, inputs) if render_dir is not None else None
     try:
         with stop_on_signals(), writer:
             for result in run_pipeline(estimator, todo, batch_size, workers, keep_frames=render_dir is not None):
-                _write(writer, result, estimator, render_dir, warn)
+                _write(writer, result, estimator, renders, warn)
                 summary.add(result)
                 if bar:
                     bar.update(summary.done, summary.failed)
@@ -119,16 +121,36 @@ def run_folder(estimator: FrictionEstimator, inputs: list[tuple[str, Path]], out
     return summary
 
 
-def _write(writer: ResultWriter, result: FrameResult, estimator: FrictionEstimator, render_dir: Path | None,
+class _Renders:
+    """Where --render puts each input's picture: a distinct file per input, never an input."""
+
+    def __init__(self, folder: Path, inputs: list[tuple[str, Path]]):
+        self.folder = folder
+        self.file_names = render_file_names(name for name, _ in inputs)
+        self.inputs = frozenset(_file_ids(path for _, path in inputs))
+
+
+def _file_ids(paths) -> set[tuple[int, int]]:
+    ids = set()
+    for path in paths:
+        try:
+            status = path.stat()
+        except OSError:
+            continue
+        ids.add((status.st_dev, status.st_ino))
+    return ids
+
+
+def _write(writer: ResultWriter, result: FrameResult, estimator: FrictionEstimator, renders: _Renders | None,
            warn: Callable[[str], None]) -> None:
     if not result.ok:
         writer.write(ResultRow.failed(result.name, result.error))
         return
     writer.write(ResultRow.ok(result.name, result.estimate))
-    if render_dir is not None:
+    if renders is not None:
         picture = render_frame(result.frame, result.bev, result.estimate, estimator.calibration,
                                estimator.contract.interval_level)
         try:
-            write_render(render_dir, result.name, picture)
+            write_render(renders.folder, result.name, picture, renders.file_names[result.name], renders.inputs)
         except OSError as error:
-            warn(f"could not write the render of {result.name}: {error}")
+            warn(f"could not write the render of {escape_text(result.name)}: {error}")

@@ -6,10 +6,17 @@ gauge of the friction factor with its interval and the grip value. OpenCV drawin
 
 from __future__ import annotations
 
+import hashlib
+import os
+from collections import Counter
 from pathlib import Path
+from typing import Iterable
 
 import cv2
 import numpy as np
+
+from siwnet.regular_files import replacing
+from siwnet.text_escape import escape_text
 
 RENDER_WIDTH = 1280  # the frame is shown at this width, whatever the camera's size
 GAUGE_HEIGHT = 120
@@ -89,17 +96,64 @@ def _label(canvas: np.ndarray, text: str, origin: tuple[int, int], size: float) 
     cv2.putText(canvas, text, origin, FONT, size, WHITE, 1, cv2.LINE_AA)
 
 
-def render_path(folder: Path, name: str) -> Path:
-    """Where the picture of input `name` goes: its path flattened into one file name."""
+MAX_NAME_BYTES = 200  # a file name is at most 255 bytes; room for the hash and ".jpg"
+
+
+def render_file_names(names: Iterable[str]) -> dict[str, str]:
+    """A picture file name for each input name, never the same for two inputs.
+
+    The readable name is the input's path flattened (its parts joined by "__", escaped
+    as in the results, ".jpg" added). Where two inputs flatten to the same name (a/b.jpg
+    and a__b.jpg, ../x.jpg and x.jpg, names that differ only in case, which a
+    case-insensitive disk holds as one file) or the name is too long for a file, each of
+    them gets a hash of its full input name as well.
+    """
+    names = list(names)
+    flat = {name: _flat_name(name) for name in names}
+    counts = Counter(name.casefold() for name in flat.values())
+    chosen = {name: (file if counts[file.casefold()] == 1 and len(os.fsencode(file)) <= MAX_NAME_BYTES
+                     else _hashed(file, name, 12)) for name, file in flat.items()}
+    if len({file.casefold() for file in chosen.values()}) < len(chosen):  # a hashed name met a plain one
+        chosen = {name: _hashed(file, name, 64) for name, file in flat.items()}
+    return chosen
+
+
+def _flat_name(name: str) -> str:
     parts = [part for part in Path(name).parts if part not in ("/", ".", "..")]
-    flat = "__".join(parts) or "frame"
-    return Path(folder) / (flat.replace(":", "_") + ".jpg")
+    return escape_text("__".join(parts) or "frame").replace(":", "_") + ".jpg"
 
 
-def write_render(folder: Path, name: str, picture: np.ndarray) -> Path:
-    path = render_path(folder, name)
+def _hashed(file: str, name: str, digits: int) -> str:
+    digest = hashlib.sha256(name.encode("utf-8", "surrogateescape")).hexdigest()[:digits]
+    stem = file[: -len(".jpg")]
+    while len(os.fsencode(stem)) > MAX_NAME_BYTES - digits:
+        stem = stem[:-1]
+    return f"{stem}-{digest}.jpg"
+
+
+def render_path(folder: Path, name: str) -> Path:
+    """Where the picture of input `name` goes when it is rendered alone (see render_file_names)."""
+    return Path(folder) / render_file_names([name])[name]
+
+
+def write_render(folder: Path, name: str, picture: np.ndarray, file_name: str | None = None,
+                 inputs: frozenset[tuple[int, int]] = frozenset()) -> Path:
+    """Write the picture of input `name` as `file_name` in `folder` (default: render_path's).
+
+    The file is replaced atomically and only if it is a regular file; OSError when it is
+    one of `inputs` (their device and inode numbers), which a render never overwrites.
+    """
+    path = Path(folder) / file_name if file_name is not None else render_path(folder, name)
     ok, encoded = cv2.imencode(".jpg", picture, [cv2.IMWRITE_JPEG_QUALITY, 90])
     if not ok:
         raise OSError(f"could not encode the render of {name}")
-    path.write_bytes(encoded.tobytes())
+    if inputs:
+        try:
+            status = os.stat(path)
+        except OSError:
+            status = None
+        if status is not None and (status.st_dev, status.st_ino) in inputs:
+            raise OSError(f"{path} is one of the inputs; a render never replaces an input")
+    with replacing(path, sync=False) as file:
+        file.write(encoded.tobytes())
     return path
