@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+import stat
 import subprocess
 import sys
 import tempfile
@@ -237,3 +239,56 @@ def test_dispatcher_gives_one_line_for_argparse_errors():
     assert result.returncode == 2
     assert len(result.stderr.splitlines()) == 1 and "WIDTHxHEIGHT" in result.stderr
     assert "Traceback" not in result.stderr
+
+
+POINTS_640 = ["--image-size", "640x480", "--points", "200,200", "440,200", "620,470", "20,470"]
+
+
+def test_force_replaces_a_file_but_never_a_fifo_or_device(tmp_path, capsys):
+    fifo = tmp_path / "cam.yaml"
+    os.mkfifo(fifo)
+    line = run_one_line_error(["points", *POINTS_640, "-o", str(fifo), "--force"], capsys)
+    assert "FIFO" in line and "not a regular file" in line
+    assert stat.S_ISFIFO(os.stat(fifo).st_mode) and os.listdir(tmp_path) == ["cam.yaml"]
+    device = tmp_path / "null.yaml"
+    try:
+        os.mknod(device, stat.S_IFCHR | 0o666, os.makedev(1, 3))
+    except OSError:
+        pytest.skip("cannot make a device node here")
+    assert "character device" in run_one_line_error(["points", *POINTS_640, "-o", str(device), "--force"], capsys)
+    assert stat.S_ISCHR(os.stat(device).st_mode)
+
+
+def test_check_prints_control_characters_of_the_camera_name_escaped(tmp_path, capsys):
+    output = tmp_path / "cam.yaml"
+    name = "front\x1b[2J\rfake: ok\n\udcff"
+    assert calibrate(["points", *POINTS_640, "--camera-name", name, "-o", str(output)]) == 0
+    assert load_calibration(output).camera_name == name  # the file keeps the name as given
+    capsys.readouterr()
+    assert calibrate(["check", str(output)]) == 0
+    out = capsys.readouterr().out
+    assert "camera: front\\x1b[2J\\x0dfake: ok\\x0a\\xff, 640x480" in out and "\x1b" not in out and "\r" not in out
+
+
+@pytest.mark.parametrize("argv, expected", [
+    (["--image-size", "20000x100", "--points", "100,10", "300,10", "400,90", "10,90"], "sides from 1 to 16384"),
+    ([*POINTS_640, "--bev-size", "5000x5000"], "sides from 2 to 4096"),
+])
+def test_points_refuses_what_check_would_refuse_and_writes_nothing(tmp_path, capsys, argv, expected):
+    assert expected in run_one_line_error(["points", *argv, "-o", str(tmp_path / "cam.yaml")], capsys)
+    assert os.listdir(tmp_path) == []
+
+
+def test_a_calibration_that_would_not_read_back_is_not_written(tmp_path):
+    from siwnet.calibration.calibration import CalibrationError
+    from siwnet.calibration.create import calibration_from_points
+    from siwnet.calibration.writing import save_calibration
+
+    wide = calibration_from_points((20000, 100), [[100, 10], [300, 10], [400, 90], [10, 90]])
+    long_name = calibration_from_points((640, 480), [[200, 200], [440, 200], [620, 470], [20, 470]],
+                                        camera_name="c" * 1_100_000)
+    for calibration, expected in ((wide, "image_width: 20000"), (long_name, "byte limit")):
+        with pytest.raises(CalibrationError, match=expected) as refused:
+            save_calibration(calibration, tmp_path / "cam.yaml")
+        assert "not written" in str(refused.value)
+    assert os.listdir(tmp_path) == []

@@ -1,5 +1,8 @@
 """ONNX export: parity with PyTorch, the model contract, batching, repeatability, refusal."""
 
+import os
+import stat
+
 import numpy as np
 import pytest
 
@@ -8,6 +11,7 @@ onnx = pytest.importorskip("onnx")
 
 from siwnet.commands.export import main as export_main  # noqa: E402
 from siwnet.export import onnx_export  # noqa: E402
+from siwnet.regular_files import NotARegularFileError  # noqa: E402
 from siwnet.training.checkpoint import load_checkpoint  # noqa: E402
 
 METADATA_KEYS = {
@@ -135,3 +139,14 @@ def test_export_of_a_bad_checkpoint_is_one_line_and_exit_2(tmp_path, capsys):
     assert export_main([str(bogus), "-o", str(tmp_path / "x.onnx")]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "bogus.pt" in err
+
+
+def test_export_never_replaces_a_fifo_or_device(checkpoint_path, tmp_path, capsys):
+    fifo = tmp_path / "model.onnx"
+    os.mkfifo(fifo)
+    assert export_main([str(checkpoint_path), "-o", str(fifo)]) == 2  # refused before the export's work
+    err = capsys.readouterr().err
+    assert "FIFO" in err and "not a regular file" in err and err.count("\n") == 1
+    with pytest.raises(NotARegularFileError):
+        onnx_export.save_model(onnx.ModelProto(), fifo)
+    assert stat.S_ISFIFO(os.stat(fifo).st_mode) and os.listdir(tmp_path) == ["model.onnx"]

@@ -1,5 +1,7 @@
 """`siwnet import-reference`: the reference implementation's two state dicts."""
 
+import os
+import stat
 import subprocess
 import sys
 
@@ -8,9 +10,10 @@ import pytest
 torch = pytest.importorskip("torch")
 
 from siwnet.commands.import_reference import main as import_main  # noqa: E402
-from siwnet.training.checkpoint import load_checkpoint  # noqa: E402
+from siwnet.regular_files import NotARegularFileError  # noqa: E402
+from siwnet.training.checkpoint import load_checkpoint, save_checkpoint  # noqa: E402
 from siwnet.training.model import SIWNet  # noqa: E402
-from siwnet.training.reference import reference_state_dicts  # noqa: E402
+from siwnet.training.reference import import_reference, reference_state_dicts  # noqa: E402
 
 
 @pytest.fixture
@@ -85,3 +88,16 @@ def test_a_pickled_module_or_a_non_tensor_entry_is_refused(reference_files, tmp_
     torch.save(reference_state_dicts(model)[0], base)
     assert run_import(base, pi, tmp_path / "out.pt") == 2
     assert "not tensors: note" in capsys.readouterr().err
+
+
+def test_output_that_is_a_fifo_is_refused_before_any_work_and_stays_a_fifo(reference_files, tmp_path, capsys):
+    _, base, pi = reference_files
+    fifo = tmp_path / "imported.pt"
+    os.mkfifo(fifo)
+    assert run_import(base, pi, fifo) == 2
+    err = capsys.readouterr().err
+    assert "FIFO" in err and "not a regular file" in err and err.count("\n") == 1
+    with pytest.raises(NotARegularFileError):  # the checkpoint writer itself refuses too (siwnet train)
+        save_checkpoint(import_reference(str(base), str(pi), "test"), fifo)
+    assert stat.S_ISFIFO(os.stat(fifo).st_mode) and sorted(os.listdir(tmp_path)) == ["imported.pt", "run_base.pth",
+                                                                                     "run_pi.pth"]
