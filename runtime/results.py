@@ -24,7 +24,7 @@ import stat
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable, Iterator, TextIO
+from typing import BinaryIO, Iterable, Iterator, TextIO
 
 import numpy as np
 
@@ -39,7 +39,7 @@ HEADER = ",".join(FIELDS)
 # A cell starting with one of these is a formula to a spreadsheet: its first character is
 # written as a \xHH escape in CSV (tab and CR, the other triggers, are escaped anyway).
 FORMULA_STARTS = ("=", "+", "-", "@")
-MAX_LINE = 65536  # characters; a row is far shorter (a path is at most 4096 bytes)
+MAX_LINE = 65536  # bytes; a row is far shorter (a path is at most 4096 bytes, 16 KiB escaped)
 
 
 class OutputRefusedError(Exception):
@@ -120,19 +120,29 @@ def read_rows(path: str | Path, fmt: str) -> Iterator[dict]:
     resumes computes that input again. ResultsFileError when any other line is not a row
     of `fmt` (or the CSV header is missing), NotARegularFileError for a FIFO or device.
     """
-    with open_regular(path) as file:
+    with open_regular(path, "rb") as file:
         yield from parse_rows(file, fmt, str(path))
 
 
-def parse_rows(file: TextIO, fmt: str, source: str) -> Iterator[dict]:
-    """The rows of an open results file, checked line by line (see read_rows)."""
-    for number, line in enumerate(iter(lambda: file.readline(MAX_LINE + 1), ""), start=1):
-        if not line.endswith("\n"):
-            if len(line) > MAX_LINE:
-                raise _not_results(source, fmt, number, f"a line longer than {MAX_LINE} characters")
-            if number == 1 and not _starts_like_a_row(line, fmt):
-                raise _not_results(source, fmt, number, "its only line does not start like one")
+def parse_rows(file: BinaryIO, fmt: str, source: str) -> Iterator[dict]:
+    """The rows of a results file open in binary, checked line by line (see read_rows).
+
+    A line is read up to MAX_LINE bytes at a time, so that a file without newlines is
+    refused rather than read whole into memory.
+    """
+    for number, raw in enumerate(iter(lambda: file.readline(MAX_LINE + 1), b""), start=1):
+        try:
+            line = raw.decode("utf-8")
+        except UnicodeDecodeError:
+            line = None
+        if not raw.endswith(b"\n"):
+            if len(raw) > MAX_LINE:
+                raise _not_results(source, fmt, number, f"a line longer than {MAX_LINE} bytes")
+            if number == 1 and not (line is not None and _starts_like_a_row(line, fmt)):
+                raise _not_results(source, fmt, number, "a last line that does not start like a row")
             return  # cut short by a kill: that input is computed again
+        if line is None:
+            raise _not_results(source, fmt, number, "not UTF-8 text")
         if fmt == "csv" and number == 1:
             if line.rstrip("\r\n") != HEADER:
                 raise _not_results(source, fmt, number, f"no header {HEADER!r}")
@@ -259,8 +269,7 @@ class ResultWriter:
 
     def _kept_rows(self, descriptor: int) -> Iterator[ResultRow]:
         """The first ok row of each input in the locked file, checked line by line as it is read."""
-        reader = os.fdopen(os.dup(descriptor), "r", encoding="utf-8", newline="")
-        with reader:
+        with os.fdopen(os.dup(descriptor), "rb") as reader:
             reader.seek(0)
             for row in parse_rows(reader, self.fmt, str(self.path)):
                 if row["status"] == "ok" and row["image"] not in self.done:
@@ -294,7 +303,7 @@ class ResultWriter:
             return
         self._file.flush()
         rank = {name: index for index, name in enumerate(order)}
-        with os.fdopen(os.dup(self._file.fileno()), "r", encoding="utf-8", newline="") as reader:
+        with os.fdopen(os.dup(self._file.fileno()), "rb") as reader:
             reader.seek(0)
             rows = sorted(parse_rows(reader, self.fmt, str(self.path)), key=lambda row: rank.get(row["image"], len(rank)))
         replacement = self._rewrite(_row_from_text(row) for row in rows)

@@ -285,9 +285,8 @@ def test_a_calibration_that_would_not_read_back_is_not_written(tmp_path):
     from siwnet.calibration.writing import save_calibration
 
     wide = calibration_from_points((20000, 100), [[100, 10], [300, 10], [400, 90], [10, 90]])
-    long_name = calibration_from_points((640, 480), [[200, 200], [440, 200], [620, 470], [20, 470]],
-                                        camera_name="c" * 1_100_000)
-    for calibration, expected in ((wide, "image_width: 20000"), (long_name, "byte limit")):
+    large_bev = calibration_from_points((640, 480), [[200, 200], [440, 200], [620, 470], [20, 470]], (5000, 5000))
+    for calibration, expected in ((wide, "image_width: 20000"), (large_bev, "bev_size: \\[5000, 5000\\]")):
         with pytest.raises(CalibrationError, match=expected) as refused:
             save_calibration(calibration, tmp_path / "cam.yaml")
         assert "not written" in str(refused.value)

@@ -165,14 +165,16 @@ def test_resume_refuses_a_file_that_is_not_results_of_the_format_and_leaves_it_b
     garbled.write_bytes(sixty.read_bytes().replace(b"\n30.jpg,ok,", b"\n30.jpg,ok,0.5\n,ok,"))
     one_line = tmp_path / "note.jsonl"
     one_line.write_text("remember the milk")  # no newline: not a row cut by a kill either
-    targets = [sixty if fmt == "jsonl" else jsonl, labels, garbled if fmt == "csv" else one_line]
+    photo = tmp_path / "photo.csv"  # binary, not UTF-8 text
+    photo.write_bytes(frame.read_bytes() * 4)
+    targets = [sixty if fmt == "jsonl" else jsonl, labels, garbled if fmt == "csv" else one_line, photo]
     for target in targets:
         before = target.read_bytes()
         code, err = run(str(folder), "--resume", "--format", fmt, "-o", str(target))
         assert code == 2 and err.count("\n") == 1 and "is not a siwnet-infer" in err and "left as it was" in err, err
         assert target.read_bytes() == before
     assert sorted(os.listdir(tmp_path)) == sorted(["in", "old.csv", "old.jsonl", "labels.csv", "garbled.csv",
-                                                   "note.jsonl"])  # no temporary left behind
+                                                   "note.jsonl", "photo.csv"])  # no temporary left behind
 
 
 def test_an_output_that_is_one_of_the_inputs_is_refused(run, frame, tmp_path):
