@@ -27,7 +27,8 @@ from siwnet.runtime.estimator import (
 )
 from siwnet.runtime.folder_run import OutputWriteError, run_folder
 from siwnet.runtime.frames import DEFAULT_MAX_PIXELS
-from siwnet.runtime.inputs import IMAGE_SUFFIXES, collect_inputs
+from siwnet.runtime.inputs import IMAGE_SUFFIXES, find_inputs
+from siwnet.runtime.jpeg_decoding import decoder_warning
 from siwnet.runtime.machine import usable_cores
 from siwnet.runtime.session import ProviderError, SessionSettings
 
@@ -44,7 +45,7 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
         description="Estimate road friction (with a 90% interval) for camera frames: image files or folders.",
         epilog="Exit codes: 0 all inputs ok, 1 some inputs failed, 2 nothing could run.",
     )
-    parser.add_argument("paths", nargs="*", metavar="PATH", help="image files (.jpg, .jpeg, .png) or folders of them")
+    parser.add_argument("paths", nargs="*", metavar="PATH", help="image files (JPEG, PNG, TIFF, BMP, WebP, PPM/PGM) or folders of them")
     model = parser.add_mutually_exclusive_group()
     model.add_argument("--model", type=Path, help="ONNX model (default: the bundled demo model)")
     model.add_argument("--int8", action="store_true", help="the bundled int8 demo model (faster on CPU)")
@@ -107,7 +108,8 @@ def _run(args: argparse.Namespace, prog: str) -> int:
     except ValueError as error:
         raise RunRefused(str(error)) from None
 
-    inputs = collect_inputs(args.paths, args.recursive)
+    found = find_inputs(args.paths, args.recursive)
+    inputs = found.items
     if not inputs:
         raise RunRefused(f"no images ({', '.join(IMAGE_SUFFIXES)}) in {', '.join(args.paths)}"
                          + ("" if args.recursive else " (use --recursive for sub-folders)"))
@@ -132,7 +134,10 @@ def _run(args: argparse.Namespace, prog: str) -> int:
               file=sys.stderr)
         return 2
     if not args.quiet:
-        print(f"{prog}: {summary.describe()}", file=sys.stderr)
+        skipped = found.describe_skipped()
+        print(f"{prog}: {summary.describe()}" + (f"; {skipped}" if skipped else ""), file=sys.stderr)
+    if decoder_warning():  # frames were decoded without the strict JPEG check: said even with --quiet
+        print(f"{prog}: warning: {decoder_warning()}", file=sys.stderr)
     return 1 if summary.failed else 0
 
 

@@ -124,12 +124,16 @@ class FrictionEstimator:
 
     # Stages -----------------------------------------------------------------------
 
-    def decode(self, data: bytes) -> np.ndarray:
-        """Frame bytes to a BGR frame, at the reduced scale where it applies (FrameError otherwise)."""
+    def decode(self, data: bytes, out: np.ndarray | None = None) -> np.ndarray:
+        """Frame bytes to a BGR frame, at the reduced scale where it applies (FrameError otherwise).
+
+        out: an array of the decoded frame's shape (decode_shape) to decode a JPEG into,
+        so that a loop over frames allocates nothing; the result may then be out itself.
+        """
         header = frames.probe_header(data)
         frames.check_pixel_limit(header, self.max_pixels)
         if self.calibration is None:
-            return frames.decode_frame(data, 1, self.max_pixels, header)
+            return frames.decode_frame(data, 1, self.max_pixels, header, out)
         expected = (self.calibration.image_width, self.calibration.image_height)
         if (header.width, header.height) != expected:
             # Checked from the header: a frame of another camera is not worth decoding.
@@ -137,7 +141,15 @@ class FrictionEstimator:
                 f"frame is {header.width}x{header.height} but the calibration is for "
                 f"{expected[0]}x{expected[1]}: use this camera's calibration file (frames are never resized)"
             )
-        return frames.decode_frame(data, self.reduction, self.max_pixels, header)
+        return frames.decode_frame(data, self.reduction, self.max_pixels, header, out)
+
+    @property
+    def decode_shape(self) -> tuple[int, int, int] | None:
+        """(H, W, 3) of a decoded frame of the calibrated camera, at its decode reduction."""
+        if self.calibration is None:
+            return None
+        k = self.reduction
+        return (-(-self.calibration.image_height // k), -(-self.calibration.image_width // k), 3)
 
     def warp(self, frame: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """The BEV of a full-size (or reduced-decoded) frame; FrameSizeError for any other size."""

@@ -1,40 +1,31 @@
-"""Safe reading and decoding of camera frames (JPEG, PNG) into 8-bit BGR arrays.
+"""Safe reading and decoding of camera frames (JPEG, PNG, TIFF, BMP, WebP, PPM/PGM) into 8-bit BGR arrays.
 
-A frame file is untrusted input. Its header is parsed here, before any decoding, so
-that a file claiming a huge size is refused without allocating it, and so that
-frames whose meaning is ambiguous (16-bit, raw Bayer) are refused with the
-conversion they need instead of being decoded into something that looks normal.
+A frame file is untrusted input. Its header is parsed before any decoding
+(image_headers.py), so that a file claiming a huge size is refused without allocating
+it, and so that frames whose meaning is ambiguous (16-bit, raw Bayer) are refused with
+the conversion they need instead of being decoded into something that looks normal.
+JPEG frames are decoded strictly by libjpeg-turbo (jpeg_decoding.py): corrupt data is
+an error, never a plausible picture. The other formats are decoded by OpenCV.
 """
 
 from __future__ import annotations
 
+import os
 import stat
-import struct
-from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 
 from siwnet.calibration.calibration import DECODE_REDUCTIONS
+from siwnet.runtime import jpeg_decoding
+from siwnet.runtime.image_headers import FrameError, ImageHeader, png_is_truncated, probe_header
 
 # 1920x1024 is 2 Mpx; 40 Mpx leaves room for any vehicle camera and keeps one
 # decoded frame under 120 MB.
 DEFAULT_MAX_PIXELS = 40_000_000
 # A compressed frame larger than this is not a camera frame.
 MAX_FILE_BYTES = 256 * 1024 * 1024
-
-# A JPEG decoded at 1/reduction of its size (DCT scaling) costs a fraction of a full decode.
-_REDUCED_COLOR_FLAGS = dict(zip(DECODE_REDUCTIONS, (cv2.IMREAD_COLOR, cv2.IMREAD_REDUCED_COLOR_2,
-                                                    cv2.IMREAD_REDUCED_COLOR_4, cv2.IMREAD_REDUCED_COLOR_8)))
-
-# EXIF rotation would change the frame geometry the calibration was made for.
-_NO_ROTATION = cv2.IMREAD_IGNORE_ORIENTATION
-
-_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
-# SOF markers: baseline, extended, progressive, lossless, hierarchical, arithmetic.
-_JPEG_SOF_MARKERS = {0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF}
-_PNG_CHANNELS = {0: 1, 2: 3, 3: 3, 4: 2, 6: 4}  # colour type -> channels after decoding
 
 # Share of the pixel-to-pixel variation explained by the 2x2 colour filter pattern
 # above which a single-channel frame is taken for raw Bayer data. Natural grey
@@ -43,26 +34,13 @@ _PNG_CHANNELS = {0: 1, 2: 3, 3: 3, 4: 2, 6: 4}  # colour type -> channels after 
 BAYER_PATTERN_THRESHOLD = 0.25
 
 
-class FrameError(ValueError):
-    """A frame file that cannot be used; the message says what to do about it."""
-
-
-@dataclass(frozen=True)
-class ImageHeader:
-    format: str  # "jpeg" or "png"
-    width: int
-    height: int
-    channels: int
-    bit_depth: int
-
-
 def read_frame_bytes(path: str | Path, max_bytes: int = MAX_FILE_BYTES) -> bytes:
     """The file's bytes, or FrameError for missing, unreadable, empty or oversized files."""
     path = Path(path)
     try:
         status = path.stat()
         if stat.S_ISDIR(status.st_mode):
-            raise FrameError("is a directory, not an image file")
+            raise FrameError(_folder_problem(path))
         if not stat.S_ISREG(status.st_mode):
             # A fifo or device would block or never end.
             raise FrameError("not a regular file (a pipe or device?)")
@@ -81,22 +59,25 @@ def read_frame_bytes(path: str | Path, max_bytes: int = MAX_FILE_BYTES) -> bytes
     return data
 
 
-def probe_header(data: bytes) -> ImageHeader:
-    """Size, channels and bit depth from the JPEG or PNG header, without decoding."""
-    if data.startswith(_PNG_SIGNATURE):
-        return _probe_png(data)
-    if data.startswith(b"\xff\xd8"):
-        return _probe_jpeg(data)
-    return _raise_not_an_image(data)
+def _folder_problem(path: Path) -> str:
+    """What to say about a folder given where a frame was expected."""
+    try:
+        with os.scandir(path):
+            pass
+    except OSError as error:  # an unreadable sub-folder of a --recursive run: its frames got no rows
+        return f"cannot read this folder ({error.strerror or error}): the frames in it were not processed"
+    return "is a directory, not an image file"
 
 
 def decode_frame(data: bytes, reduction: int = 1, max_pixels: int = DEFAULT_MAX_PIXELS,
-                 header: ImageHeader | None = None) -> np.ndarray:
-    """Decode a JPEG or PNG frame into an 8-bit BGR array of shape (H, W, 3).
+                 header: ImageHeader | None = None, out: np.ndarray | None = None) -> np.ndarray:
+    """Decode a frame file's bytes into an 8-bit BGR array of shape (H, W, 3).
 
-    reduction 2, 4 or 8 decodes a colour JPEG at that fraction of its size (OpenCV's
-    DCT scaling gives ceil(size / reduction)); other frames are always decoded in full,
-    so check the returned shape to know which scale was used.
+    reduction 2, 4 or 8 decodes a colour JPEG at that fraction of its size (DCT scaling
+    gives ceil(size / reduction), as OpenCV's IMREAD_REDUCED_COLOR does); other frames
+    are always decoded in full, so check the returned shape to know which scale was used.
+    out: a uint8 array of exactly the decoded colour JPEG's shape to decode into (the
+    result is then out itself); ignored otherwise.
     Greyscale and BGRA/grey+alpha frames are converted to BGR; 16-bit and raw
     single-channel Bayer frames are refused with the conversion they need.
     """
@@ -106,31 +87,23 @@ def decode_frame(data: bytes, reduction: int = 1, max_pixels: int = DEFAULT_MAX_
     check_pixel_limit(header, max_pixels)
     if header.bit_depth > 8:
         raise FrameError(_high_bit_depth_advice(header))
-    _check_complete(data, header)
+    if header.raw_bayer:
+        raise FrameError(_BAYER_ADVICE)
+    if header.format == "jpeg":
+        image = jpeg_decoding.decode(data, header.channels, reduction, out)
+        return _grey_to_bgr(image) if header.channels == 1 else image
 
     buffer = np.frombuffer(data, dtype=np.uint8)
     if header.channels == 1:
-        # Full resolution: the Bayer check needs every pixel of the mosaic.
-        grey = cv2.imdecode(buffer, cv2.IMREAD_GRAYSCALE | _NO_ROTATION)
-        _check_decoded(grey, header)
-        if looks_like_bayer(grey):
-            raise FrameError(
-                "single-channel frame with a 2x2 colour-filter pattern: raw Bayer data; demosaic it "
-                "to BGR first (e.g. cv2.cvtColor(raw, cv2.COLOR_BayerRG2BGR) with your sensor's pattern)"
-            )
-        return cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR)
-    if header.channels in (2, 4):
-        image = cv2.imdecode(buffer, cv2.IMREAD_UNCHANGED | _NO_ROTATION)
-        _check_decoded(image, header)
+        return _grey_to_bgr(_imdecode(buffer, cv2.IMREAD_GRAYSCALE, header, data))
+    if header.format == "png" and header.channels in (2, 4):
+        image = _imdecode(buffer, cv2.IMREAD_UNCHANGED, header, data)
         if image.ndim == 2:
             return cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
         if image.shape[2] == 4:
             return cv2.cvtColor(image, cv2.COLOR_BGRA2BGR)  # alpha carries no road information
         return image
-    flag = _REDUCED_COLOR_FLAGS[reduction] if header.format == "jpeg" else cv2.IMREAD_COLOR
-    image = cv2.imdecode(buffer, flag | _NO_ROTATION)
-    _check_decoded(image, header)
-    return image
+    return _imdecode(buffer, cv2.IMREAD_COLOR, header, data)
 
 
 def check_pixel_limit(header: ImageHeader, max_pixels: int = DEFAULT_MAX_PIXELS) -> None:
@@ -165,67 +138,34 @@ def looks_like_bayer(grey: np.ndarray) -> bool:
     return score > BAYER_PATTERN_THRESHOLD
 
 
-def _probe_png(data: bytes) -> ImageHeader:
-    # The IHDR chunk must come first: length 13, type, width, height, depth, colour type.
-    if len(data) < 33 or data[12:16] != b"IHDR":
-        raise FrameError("truncated or corrupt PNG (no IHDR header)")
-    width, height, bit_depth, colour_type = struct.unpack(">IIBB", data[16:26])
-    if width == 0 or height == 0 or colour_type not in _PNG_CHANNELS:
-        raise FrameError("corrupt PNG header (zero size or unknown colour type)")
-    return ImageHeader("png", width, height, _PNG_CHANNELS[colour_type], bit_depth)
+_BAYER_ADVICE = ("single-channel frame with a 2x2 colour-filter pattern: raw Bayer data; demosaic it "
+                 "to BGR first (e.g. cv2.cvtColor(raw, cv2.COLOR_BayerRG2BGR) with your sensor's pattern)")
 
 
-def _probe_jpeg(data: bytes) -> ImageHeader:
-    position = 2
-    while position + 4 <= len(data):
-        if data[position] != 0xFF:
-            raise FrameError("corrupt JPEG (bad marker in the header)")
-        marker = data[position + 1]
-        if marker == 0xFF:  # fill byte
-            position += 1
-            continue
-        if marker in (0x01, *range(0xD0, 0xD8)):  # markers without a length
-            position += 2
-            continue
-        if marker in (0xD9, 0xDA):
-            raise FrameError("corrupt JPEG (image data before the frame header)")
-        (length,) = struct.unpack(">H", data[position + 2:position + 4])
-        if marker in _JPEG_SOF_MARKERS:
-            if position + 10 > len(data):
-                break
-            precision, height, width, channels = struct.unpack(">BHHB", data[position + 4:position + 10])
-            if width == 0 or height == 0 or channels not in (1, 3, 4):
-                raise FrameError("corrupt JPEG frame header (zero size or unusual channel count)")
-            return ImageHeader("jpeg", width, height, channels, precision)
-        position += 2 + length
-    raise FrameError("truncated or corrupt JPEG (no frame header)")
+def _grey_to_bgr(grey: np.ndarray) -> np.ndarray:
+    # Full resolution: the Bayer check needs every pixel of the mosaic.
+    if looks_like_bayer(grey):
+        raise FrameError(_BAYER_ADVICE)
+    return cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR)
 
 
-def _check_complete(data: bytes, header: ImageHeader) -> None:
-    # Depending on the build, OpenCV decodes a truncated JPEG into a frame whose lower
-    # part is grey and only warns; such a frame gives a plausible but wrong friction.
-    if header.format == "jpeg" and b"\xff\xd9" not in data[-64:]:
-        raise FrameError("truncated JPEG (no end-of-image marker): the file was cut short")
-    if header.format == "png" and b"IEND" not in data[-32:]:
-        raise FrameError("truncated PNG (no IEND chunk): the file was cut short")
-
-
-def _check_decoded(image: np.ndarray | None, header: ImageHeader) -> None:
+def _imdecode(buffer: np.ndarray, mode: int, header: ImageHeader, data: bytes) -> np.ndarray:
+    # EXIF rotation would change the frame geometry the calibration was made for.
+    image = cv2.imdecode(buffer, mode | cv2.IMREAD_IGNORE_ORIENTATION)
     if image is None:
+        if header.format == "png" and png_is_truncated(data):
+            raise FrameError("truncated PNG (its chunks run past the end of the file): the file was cut short")
         raise FrameError(f"corrupt {header.format.upper()} data: the image could not be decoded")
+    return image
 
 
 def _high_bit_depth_advice(header: ImageHeader) -> str:
+    # Sensors deliver 10, 12 or 14 bits, often stored in 16-bit files: shifting by 8 would
+    # leave 12-bit data nearly black, so the shift is the data's own bit depth minus 8.
+    shift = ("shift by the data's bit depth minus 8, e.g. (raw >> 4).astype(numpy.uint8) for 12-bit data, "
+             ">> 8 for data that uses all 16 bits")
     if header.channels == 1:
-        return (f"{header.bit_depth}-bit single-channel frame (raw sensor data?): demosaic it to BGR "
-                "(cv2.cvtColor with COLOR_Bayer*2BGR) and convert to 8 bits per channel "
-                "(e.g. (raw >> 8).astype(uint8) for 16-bit) first")
-    return (f"{header.bit_depth}-bit {header.format.upper()} frame: convert it to 8 bits per channel "
-            "(e.g. (image >> 8).astype(uint8) for 16-bit) first")
-
-
-def _raise_not_an_image(data: bytes) -> ImageHeader:
-    start = data[:8]
-    if start.startswith(b"II*\x00") or start.startswith(b"MM\x00*") or start.startswith(b"BM"):
-        raise FrameError("unsupported image format (TIFF/BMP): convert the frame to JPEG or PNG")
-    raise FrameError(f"not a JPEG or PNG image (the file starts with {start!r})")
+        return (f"{header.bit_depth}-bit single-channel {header.format.upper()} frame (raw sensor data?): "
+                f"demosaic it to BGR (cv2.cvtColor with COLOR_Bayer*2BGR) and convert to 8 bits per channel "
+                f"first: {shift}")
+    return f"{header.bit_depth}-bit {header.format.upper()} frame: convert it to 8 bits per channel first: {shift}"

@@ -120,8 +120,8 @@ def test_truncated_and_corrupt_files_are_errors_not_grey_frames():
         (jpeg[:1000], "truncated JPEG"),
         (b"\xff\xd8\xff\xe0" + b"\x00" * 10, "JPEG"),
         (png[:20], "truncated or corrupt PNG"),
-        (b"this is a text file, not a frame\n", "not a JPEG or PNG image"),
-        (b"BM" + b"\x00" * 60, "TIFF/BMP"),
+        (b"this is a text file, not a frame\n", "not an image of a supported format"),
+        (b"BM" + b"\x00" * 60, "corrupt BMP header"),
     ]:
         with pytest.raises(FrameError, match=message):
             decode_frame(data)
