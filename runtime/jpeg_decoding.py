@@ -164,6 +164,8 @@ def _strict(data: bytes, colorspace: str, **scale) -> np.ndarray:
 
 def _corrupt(error: ValueError) -> FrameError:
     reason = str(error).strip().rstrip(".") or "the decoder refused it"
+    if "premature end of jpeg file" in reason.lower():
+        return FrameError(f"truncated JPEG ({reason}): the file was cut short")
     return FrameError(f"corrupt JPEG data ({reason}): the frame is damaged and was not used")
 
 

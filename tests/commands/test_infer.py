@@ -44,7 +44,7 @@ EXPECTED = {
     "g_empty.jpg": ("error", "empty file"),
     "h_truncated.jpg": ("error", "truncated JPEG"),
     "i_corrupt.png": ("error", "corrupt PNG"),
-    "j_text.jpg": ("error", "not a JPEG or PNG image"),
+    "j_text.jpg": ("error", "not an image of a supported format"),
     "k_folder.jpg": ("error", "directory"),
     "l_dangling.jpg": ("error", "not found"),
     "m_wrong_size.jpg": ("error", "frame is 640x480 but the calibration is for 480x288"),

@@ -169,3 +169,77 @@ def test_read_frame_bytes_reports_files_it_cannot_use(tmp_path):
 
 def test_default_pixel_limit_admits_large_vehicle_cameras():
     assert frames.DEFAULT_MAX_PIXELS >= 3840 * 2160 * 4
+
+
+@pytest.mark.parametrize("ext", [".tiff", ".bmp", ".webp", ".ppm", ".png"])
+def test_every_eight_bit_colour_format_opencv_reads_is_accepted(ext):
+    scene = colour_scene(241, 319)
+    data = encode(scene, ext)
+    header = probe_header(data)
+    assert (header.width, header.height, header.bit_depth) == (319, 241, 8)
+    frame = decode_frame(data, reduction=2)  # only JPEGs are decoded at reduced size
+    expected = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    assert frame.shape == (241, 319, 3) and np.array_equal(frame, expected)
+    if ext != ".webp":  # lossless formats give the scene back
+        assert np.array_equal(frame, scene)
+    with pytest.raises(FrameError, match="over the limit of 1000"):
+        decode_frame(data, max_pixels=1000)
+
+
+def test_grey_and_alpha_frames_of_other_formats_become_bgr():
+    scene = colour_scene()
+    grey = cv2.cvtColor(scene, cv2.COLOR_BGR2GRAY)
+    for ext in (".pgm", ".tiff", ".bmp"):
+        frame = decode_frame(encode(grey, ext))
+        assert frame.shape == (240, 320, 3) and all(np.array_equal(frame[..., c], grey) for c in range(3)), ext
+    bgra = np.dstack([scene, np.full(scene.shape[:2], 200, np.uint8)])
+    for ext in (".tiff", ".webp"):
+        data = encode(bgra, ext) if ext == ".tiff" else cv2.imencode(ext, bgra, [cv2.IMWRITE_WEBP_QUALITY, 101])[1]
+        data = bytes(data)
+        assert probe_header(data).channels == 4, ext
+        assert np.array_equal(decode_frame(data), scene), ext
+
+
+def test_sixteen_bit_tiff_and_pgm_and_raw_bayer_get_the_same_rows_as_png():
+    scene16 = colour_scene().astype(np.uint16) * 257
+    with pytest.raises(FrameError, match="16-bit TIFF frame.*8 bits.*bit depth minus 8"):
+        decode_frame(encode(scene16, ".tiff"))
+    raw = mosaic(colour_scene())
+    for ext in (".tiff", ".pgm", ".png"):
+        with pytest.raises(FrameError, match="16-bit single-channel.*demosaic.*bit depth minus 8"):
+            decode_frame(encode(raw.astype(np.uint16) * 257, ext))
+        with pytest.raises(FrameError, match="raw Bayer data; demosaic"):
+            decode_frame(encode(raw, ext))
+    # 12-bit data in a PGM says so in its header: the advice names the shift of 4.
+    twelve = b"P5\n320 240\n4095\n" + (raw.astype(">u2") * 16).tobytes()
+    with pytest.raises(FrameError, match=r"12-bit.*>> 4"):
+        decode_frame(twelve)
+
+
+def test_a_tiff_that_says_colour_filter_array_is_refused_as_raw_bayer():
+    data = bytearray(encode(cv2.cvtColor(colour_scene(), cv2.COLOR_BGR2GRAY), ".tiff"))
+    directory = struct.unpack_from("<I", data, 4)[0]
+    for index in range(struct.unpack_from("<H", data, directory)[0]):
+        entry = directory + 2 + 12 * index
+        if struct.unpack_from("<H", data, entry)[0] == 262:  # PhotometricInterpretation
+            struct.pack_into("<HHIHH", data, entry, 262, 3, 1, 32803, 0)
+    with pytest.raises(FrameError, match="raw Bayer"):
+        decode_frame(bytes(data))
+
+
+def test_trailing_bytes_after_the_end_marker_are_accepted_and_cut_files_refused():
+    scene = colour_scene()
+    png = encode(scene)
+    assert np.array_equal(decode_frame(png + b"\x00" * 100), scene)
+    assert np.array_equal(decode_frame(png + bytes(range(256))), scene)
+    for ext, message in [(".png", "truncated PNG"), (".bmp", "truncated BMP"), (".ppm", "truncated PPM"),
+                         (".webp", "truncated WebP")]:
+        data = encode(scene, ext)
+        with pytest.raises(FrameError, match=message):
+            decode_frame(data[:len(data) * 2 // 3])
+    for data, message in [(b"II*\x00\x08\x00\x00\x00\x40\x00", "corrupt TIFF"), (b"II*\x00\xff\xff\x00\x00", "TIFF"),
+                          (b"RIFF\x10\x00\x00\x00WEBPVP8 " + b"\x00" * 20, "corrupt WebP"),
+                          (b"P6\n12 x\n255\n", "PPM/PGM header"), (b"P4\n8 8\n" + bytes(8), "1-bit PBM"),
+                          (b"II+\x00" + bytes(12), "BigTIFF")]:
+        with pytest.raises(FrameError, match=message):
+            decode_frame(data)
