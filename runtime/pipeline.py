@@ -13,6 +13,7 @@ stays flat however long the list of inputs is.
 from __future__ import annotations
 
 import itertools
+import threading
 import time
 from collections import deque
 from concurrent.futures import Future, ThreadPoolExecutor
@@ -89,10 +90,26 @@ def _run_task(estimator: FrictionEstimator, task: list[tuple[str, Path]], keep_f
     return results
 
 
+_thread_buffers = threading.local()
+
+
+def _decode_buffer(estimator: FrictionEstimator) -> np.ndarray | None:
+    """This worker thread's frame buffer: each frame is warped before the next is decoded into it."""
+    shape = estimator.decode_shape
+    if shape is None:
+        return None
+    buffer = getattr(_thread_buffers, "frame", None)
+    if buffer is None or buffer.shape != shape:
+        buffer = _thread_buffers.frame = np.empty(shape, np.uint8)
+    return buffer
+
+
 def _prepare(estimator: FrictionEstimator, result: FrameResult, keep_frame: bool) -> np.ndarray | None:
     """The frame's BEV, or None with result.error saying why it could not be made."""
     try:
-        frame = estimator.decode(frames.read_frame_bytes(result.path))
+        # A kept frame (for rendering) must not be overwritten by the next one: no shared buffer then.
+        out = None if keep_frame else _decode_buffer(estimator)
+        frame = estimator.decode(frames.read_frame_bytes(result.path), out=out)
         bev = estimator.warp(frame)
     except ValueError as error:  # FrameError, FrameSizeError: the reason is for the user
         result.error = str(error)
