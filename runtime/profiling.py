@@ -21,6 +21,7 @@ from siwnet.calibration.calibration import CalibrationError
 from siwnet.calibration.reading import load_calibration
 from siwnet.runtime import machine
 from siwnet.runtime.inputs import IMAGE_SUFFIXES
+from siwnet.runtime.jpeg_decoding import DECODER
 from siwnet.runtime.pinned_workers import WorkerError, WorkerProcess, alternate, pin_cores
 from siwnet.runtime.profile_worker import STAGES
 
@@ -82,6 +83,8 @@ def profile(models: list[Path], *, calib: Path, images: Path | None, cores: int 
     report = {
         "machine": machine.describe(), "cores": pinned, "threads": threads, "runs": runs, "warmup": warmup,
         "provider": provider, "images": str(images) if images else f"{len(frames)} synthetic frames", "models": [],
+        # Decode times depend on the decoder and on how much data a frame holds: both are said.
+        "jpeg_decoder": DECODER, "mean_frame_bytes": round(sum(Path(f).stat().st_size for f in frames) / len(frames)),
     }
     for model, worker, collected, trace in zip(models, workers, times, traces):
         info = worker.ready
@@ -113,7 +116,8 @@ def _images(folder: Path | None, calib: Path, scratch: Path) -> list[str]:
 
 
 def _synthetic_frames(calib: Path, scratch: Path) -> list[str]:
-    """Smooth colour textures at the camera's size: they compress and decode like road frames."""
+    """Colour textures with sensor noise at the camera's size. They hold about 4 times the bytes of
+    the example road frames and decode more slowly: profile with --images for the camera's own frames."""
     try:
         calibration = load_calibration(calib)
     except CalibrationError as error:
@@ -143,7 +147,8 @@ def format_table(report: dict) -> str:
     host = report["machine"]
     lines = [f"{host['cpu']}, {host['architecture']}, {host['cores']} cores, onnxruntime {host['onnxruntime']}",
              f"cores {','.join(map(str, report['cores']))}, {report['threads']} intra-op threads, "
-             f"{report['runs']} frames per model after {report['warmup']} warm-up, frames: {report['images']}"]
+             f"{report['runs']} frames per model after {report['warmup']} warm-up, frames: {report['images']}",
+             f"frames of {report['mean_frame_bytes'] / 1024:.0f} KiB on average, JPEG decoder {report['jpeg_decoder']}"]
     for entry in report["models"]:
         lines.append("")
         lines.append(f"{entry['model']}  (quantization {entry['quantization']}, provider {entry['providers'][0]}, "
