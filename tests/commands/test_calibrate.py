@@ -196,7 +196,7 @@ def test_check_refuses_a_frame_that_is_not_an_image(tmp_path, capsys):
     frame = tmp_path / "notes.png"
     frame.write_text("not an image")
     line = run_one_line_error(["check", str(DEFAULT_CAMERA), "--frame", str(frame)], capsys)
-    assert str(frame) in line and "not a JPEG or PNG" in line
+    assert str(frame) in line and "not an image of a supported format" in line
 
 
 def test_preview_draws_the_roi_and_puts_the_bev_beside_the_frame(tmp_path, frame_path):
