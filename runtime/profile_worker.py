@@ -14,6 +14,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from siwnet.runtime.estimator import FrictionEstimator
 from siwnet.runtime.frames import read_frame_bytes
 from siwnet.runtime.pinned_workers import reply, serve
@@ -26,11 +28,15 @@ def measure(estimator, images: list[str | Path], count: int, start_index: int,
             clock=time.perf_counter) -> dict[str, list[float]]:
     """Milliseconds per stage for `count` frames, one after another, from images[start_index] on."""
     times = {stage: [] for stage in STAGES}
+    # One frame buffer for the loop, as each worker thread of siwnet-infer has: the decode
+    # stage then times the decode, not the fresh memory a new frame array would touch.
+    shape = getattr(estimator, "decode_shape", None)
+    out = np.empty(shape, np.uint8) if shape else None
     for index in range(start_index, start_index + count):
         t0 = clock()
         data = read_frame_bytes(images[index % len(images)])
         t1 = clock()
-        frame = estimator.decode(data)
+        frame = estimator.decode(data, out=out) if out is not None else estimator.decode(data)
         t2 = clock()
         bev = estimator.warp(frame)
         t3 = clock()
