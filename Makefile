@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test install install-dev demo-model bench cameras examples clean lock arm64-smoke
+.PHONY: demo test install install-dev demo-model bench cameras examples clean lock arm64-smoke arm64-smoke-s8s8
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -51,6 +51,16 @@ lock:
 # siwnet-infer as aarch64 code under qemu-user, compared with x86-64 (slow: not in CI).
 arm64-smoke:
 	PYTHON=$(PYTHON) deploy/arm64_smoke.sh
+
+# The same, plus the S8S8 int8 model of the bundled network (activation ranges from 24
+# synthetic frames of the example camera) held to the export's drift limits on aarch64.
+# Needs the [train] extra (make install-dev) to quantise.
+S8S8 := build/arm64-smoke-s8s8
+arm64-smoke-s8s8:
+	$(BIN)/siwnet synth --out $(S8S8)/calib --calib examples/camera.yaml --count 24 --seed 3 --overwrite --quiet
+	$(BIN)/python deploy/int8_model.py --frames $(S8S8)/calib/frames --calib examples/camera.yaml \
+		--activations int8 -o $(S8S8)/siwnet-demo-s8s8.onnx
+	ARM64_SMOKE_INT8=$(S8S8)/siwnet-demo-s8s8.onnx PYTHON=$(PYTHON) deploy/arm64_smoke.sh
 
 # The bundled demo model from scratch: synthetic data, training, export (fp32 and int8),
 # evaluation on a held-out synthetic test set, and models/MODEL_CARD.md. About an hour on 2 cores.

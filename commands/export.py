@@ -8,7 +8,7 @@ import sys
 from siwnet.calibration.reading import load_calibration
 from siwnet.export.calibration_set import load_split
 from siwnet.export.onnx_export import ExportError, export_onnx
-from siwnet.export.quantize import export_int8
+from siwnet.export.quantize import QUANTIZATION_BY_ACTIVATIONS, export_int8
 from siwnet.export.recalibrate import sigma_scale_for
 from siwnet.labelled.bev_source import BevLoadError
 from siwnet.labelled.labels import LabelsError
@@ -29,6 +29,9 @@ def build_parser(prog: str) -> argparse.ArgumentParser:
                         help="static INT8 model (QDQ); needs --calibration-data; refused if it drifts from fp32")
     parser.add_argument("--calibration-data", metavar="CSV_OR_DIR",
                         help="labels CSV or folder of frames for the int8 activation ranges and the drift check")
+    parser.add_argument("--activations", choices=("uint8", "int8"),
+                        help="with --int8: uint8 activations (U8S8, the default: x86) or int8 (S8S8: Arm "
+                             "cores with dot-product instructions); see docs/model-contract.md")
     return parser
 
 
@@ -37,6 +40,8 @@ def main(argv: list[str], prog: str = "siwnet export") -> int:
     args = parser.parse_args(argv)
     if args.int8 != bool(args.calibration_data):
         parser.error("--int8 and --calibration-data go together: the int8 model is calibrated on that data")
+    if args.activations and not args.int8:
+        parser.error("--activations chooses the int8 model's activation type: it needs --int8")
     try:
         checkpoint = load_checkpoint(args.checkpoint)
         # Only the labelled sets (recalibration, int8 data) are warped with the camera file.
@@ -49,7 +54,7 @@ def main(argv: list[str], prog: str = "siwnet export") -> int:
                   f"{before:.3f} -> {after:.3f}")
         if args.int8:
             return _export_int8(checkpoint, args.output, args.calibration_data, calibration, args.interval_level,
-                                sigma_scale)
+                                sigma_scale, args.activations or "uint8")
         report = export_onnx(checkpoint, args.output, args.interval_level, sigma_scale)
     except (CheckpointError, ExportError, LabelsError, BevLoadError, ValueError) as error:
         print(f"{prog}: {error}", file=sys.stderr)
@@ -59,10 +64,11 @@ def main(argv: list[str], prog: str = "siwnet export") -> int:
 
 
 def _export_int8(checkpoint, output: str, calibration_data: str, calibration, interval_level: float,
-                 sigma_scale: float) -> int:
+                 sigma_scale: float, activations: str) -> int:
     split = load_split(calibration_data, calibration)
-    print(f"int8: {split.describe()}")
+    print(f"int8 ({activations} activations): {split.describe()}")
     report = export_int8(checkpoint, output, split.calibration_bevs, split.holdout_bevs, split.holdout_friction,
-                         interval_level, sigma_scale)
-    print(f"wrote {output}; drift from fp32 {report.describe()}")
+                         interval_level, sigma_scale, activations)
+    print(f"wrote {output} (siwnet.quantization {QUANTIZATION_BY_ACTIVATIONS[activations]}); "
+          f"drift from fp32 {report.describe()}")
     return 0

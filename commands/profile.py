@@ -1,11 +1,14 @@
 """`siwnet profile`: per-stage latency of the inference path on pinned cores.
 
     siwnet profile --model fp32.onnx int8.onnx --calib camera.yaml --images frames/ --cores 2
+    siwnet profile --raw --cores 1 --threads 1      # BGR arrays: warp + inference, no decode
 
 Pins itself (and so its workers) to the first N allowed cores, warms up, then times
-read, decode, warp, inference and the whole frame, one frame after another. Each
-model runs in its own worker process; with two models the workers take turns in
-short blocks, so both see the same machine state, and the ratio is printed.
+read, decode, warp, inference and the whole frame, one frame after another (--raw: the
+frames are decoded before timing and only warp, inference and the frame are timed, the
+budget of frames from a camera driver). Each model runs in its own worker process; with
+two models the workers take turns in short blocks, so both see the same machine state,
+and the ratio is printed. The load average before and after stands beside the figures.
 """
 
 from __future__ import annotations
@@ -37,6 +40,9 @@ def build_parser(prog: str) -> argparse.ArgumentParser:
     parser.add_argument("--provider", default="cpu", help="execution provider (default cpu)")
     parser.add_argument("--decode", choices=("auto", "full"), default="auto",
                         help="auto: reduced JPEG decode where the calibration allows it, as siwnet-infer does")
+    parser.add_argument("--raw", action="store_true",
+                        help="time BGR frames in memory (warp + inference, no read or decode), as a camera "
+                             "driver delivers them; the frames are decoded once beforehand, at full size")
     parser.add_argument("--json", metavar="FILE", help="also write the figures as JSON to FILE ('-': stdout, "
                         "the table then goes to stderr)")
     parser.add_argument("--ort-profile", type=Path, metavar="FILE", help="save onnxruntime's own trace (JSON) to FILE")
@@ -71,7 +77,7 @@ def main(argv: list[str] | None = None, prog: str = "siwnet profile") -> int:
         with tempfile.TemporaryDirectory(prefix="siwnet-profile-") as scratch:
             report = profile(models, calib=calib, images=args.images, cores=cores, threads=args.threads,
                              runs=args.runs, warmup=args.warmup, provider=args.provider, decode=args.decode,
-                             ort_profile=args.ort_profile, scratch=Path(scratch))
+                             ort_profile=args.ort_profile, scratch=Path(scratch), raw=args.raw)
     except ProfileRefused as error:
         print(f"{prog}: {error}", file=sys.stderr)
         return 2

@@ -2,8 +2,9 @@
 
 The network (normalised NCHW float in, f_hat and sigma_hat out) is exported as a graph of
 its own and quantised with onnxruntime's static quantisation: QDQ format, per-channel
-int8 weights, uint8 activations with min/max ranges from BEVs made by the
-run-time warp, after onnxruntime's `quant_pre_process` (shape inference, BN folding).
+int8 weights, uint8 activations (U8S8, the x86 kernels' kind) or int8 activations (S8S8,
+what Arm cores with dot-product instructions run natively) with min/max ranges from BEVs
+made by the run-time warp, after onnxruntime's `quant_pre_process` (shape inference, BN folding).
 Only the backbone's operators are quantised; the two small heads stay float. The
 contract graph is then chained together: float preprocessing -> quantised network ->
 float sigma scale and HDI layer. Quantising the whole contract graph instead puts the
@@ -24,22 +25,29 @@ from pathlib import Path
 
 import numpy as np
 import onnx
+import onnx.utils
 from onnxruntime.quantization import CalibrationDataReader, CalibrationMethod, QuantFormat, QuantType, quantize_static
 from onnxruntime.quantization.shape_inference import quant_pre_process
 
 from siwnet.export.drift import DriftReport, measure_drift
+from siwnet.export.graph_chain import chain
 from siwnet.export.onnx_export import (
     NETWORK_INPUT,
+    NETWORK_OUTPUTS,
     ExportError,
     contract_model,
     float_parts,
     save_model,
+    set_metadata,
 )
-from siwnet.model_contract import INPUT_NAME
+from siwnet.model_contract import INPUT_NAME, OUTPUT_NAMES
 from siwnet.runtime.session import SessionSettings, open_session
 from siwnet.training.checkpoint import Checkpoint
 
 QUANTIZATION = "int8-qdq"
+# `siwnet.quantization` of the model for each activation type. The U8S8 value keeps the name
+# models have carried since before S8S8 existed, so that those models read the same.
+QUANTIZATION_BY_ACTIVATIONS = {"uint8": QUANTIZATION, "int8": "int8-qdq-s8s8"}
 # The backbone's operators: the heads after the global pool (a few hundred thousand
 # multiply-accumulates of 2 G) stay float, so friction and sigma are not rounded to
 # 8 bits on their way out.
@@ -122,8 +130,32 @@ def build_int8_models(checkpoint: Checkpoint, calibration_bevs: np.ndarray, inte
     pre, network, post = float_parts(checkpoint, interval_level, sigma_scale)
     quantised = quantize_network(network, pre, calibration_bevs, recipe)
     fp32 = contract_model(checkpoint, pre, network, post, interval_level, sigma_scale, "none")
-    int8 = contract_model(checkpoint, pre, quantised, post, interval_level, sigma_scale, QUANTIZATION)
+    int8 = contract_model(checkpoint, pre, quantised, post, interval_level, sigma_scale,
+                          QUANTIZATION_BY_ACTIVATIONS[recipe.activations])
     return fp32, int8
+
+
+def requantize_contract_model(fp32: onnx.ModelProto, calibration_bevs: np.ndarray,
+                              recipe: Recipe = Recipe()) -> onnx.ModelProto:
+    """The int8 model of an fp32 contract model written by `siwnet export`, without its checkpoint.
+
+    The contract graph is cut at the tensors that link its three parts (the network's input
+    and outputs keep their names through the chaining), the network is quantised as
+    build_int8_models does, and the parts are chained again under the fp32 model's metadata.
+    For a model whose checkpoint is not at hand, such as the bundled one; no drift check.
+    """
+    if len(calibration_bevs) == 0:
+        raise QuantizationError("no calibration frames")
+    extractor = onnx.utils.Extractor(onnx.shape_inference.infer_shapes(fp32))
+    pre = extractor.extract_model([INPUT_NAME], [NETWORK_INPUT])
+    network = extractor.extract_model([NETWORK_INPUT], list(NETWORK_OUTPUTS))
+    post = extractor.extract_model(list(NETWORK_OUTPUTS), list(OUTPUT_NAMES))
+    quantised = quantize_network(network, pre, calibration_bevs, recipe)
+    int8 = chain([("preprocess/", pre), ("network/", quantised), ("interval/", post)])
+    onnx.checker.check_model(int8, full_check=True)
+    metadata = {p.key: p.value for p in fp32.metadata_props}
+    set_metadata(int8, metadata | {"siwnet.quantization": QUANTIZATION_BY_ACTIVATIONS[recipe.activations]})
+    return int8
 
 
 def export_int8(
@@ -134,16 +166,22 @@ def export_int8(
     holdout_friction: np.ndarray | None = None,
     interval_level: float = 0.9,
     sigma_scale: float = 1.0,
+    activations: str = "uint8",
 ) -> DriftReport:
     """Quantise, measure the drift against the fp32 model on held-out BEVs, write only if it holds.
 
     holdout_friction: the labels of the held-out frames, for the MAE check (None: skipped).
+    activations: "uint8" (U8S8) or "int8" (S8S8); both are held to the same drift limits.
     """
+    if activations not in QUANTIZATION_BY_ACTIVATIONS:
+        raise QuantizationError(f"unknown activation type {activations!r}: use uint8 or int8")
     if len(holdout_bevs) == 0:
         raise QuantizationError("no held-out frames to measure the drift on")
-    fp32, int8 = build_int8_models(checkpoint, calibration_bevs, interval_level, sigma_scale)
+    fp32, int8 = build_int8_models(checkpoint, calibration_bevs, interval_level, sigma_scale,
+                                   Recipe(activations=activations))
     report = measure_drift(fp32, int8, holdout_bevs, holdout_friction)
     if not report.ok:
-        raise QuantizationError(f"int8 model drifts from fp32, not written: {report.describe()}")
+        kind = "S8S8 " if activations == "int8" else ""
+        raise QuantizationError(f"{kind}int8 model drifts from fp32, not written: {report.describe()}")
     save_model(int8, path)
     return report

@@ -3,6 +3,8 @@
 Each model gets a worker process (see pinned_workers.py); the parent tells one at a time
 to run a block of frames (`run N` on stdin) and reads back one JSON line of per-stage
 times in milliseconds; `trace` ends onnxruntime's profiling and answers its trace file.
+With "raw" in the config the frames are decoded once, before timing, and the loop times
+what a camera driver's BGR arrays go through: warp and inference, no read, no decode.
 
     python -m siwnet.runtime.profile_worker '{"model": ..., "calib": ..., "images": [...], ...}'
 """
@@ -14,12 +16,17 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from siwnet.runtime.estimator import FrictionEstimator
 from siwnet.runtime.frames import read_frame_bytes
 from siwnet.runtime.pinned_workers import reply, serve
 from siwnet.runtime.session import SessionSettings
 
 STAGES = ("read", "decode", "warp", "inference", "frame")
+RAW_STAGES = ("warp", "inference", "frame")
+# Decoded frames held in memory for --raw (a 1920x1024 BGR frame is 5.9 MB).
+RAW_FRAMES = 16
 
 
 def measure(estimator, images: list[str | Path], count: int, start_index: int,
@@ -41,23 +48,50 @@ def measure(estimator, images: list[str | Path], count: int, start_index: int,
     return times
 
 
+def measure_raw(estimator, frames: list[np.ndarray], count: int, start_index: int,
+                clock=time.perf_counter) -> dict[str, list[float]]:
+    """Milliseconds per stage for `count` BGR frames already in memory: warp, inference, both."""
+    times = {stage: [] for stage in RAW_STAGES}
+    for index in range(start_index, start_index + count):
+        t0 = clock()
+        bev = estimator.warp(frames[index % len(frames)])
+        t1 = clock()
+        estimator.estimate_bevs(bev[None])
+        t2 = clock()
+        for stage, seconds in zip(RAW_STAGES, (t1 - t0, t2 - t1, t2 - t0)):
+            times[stage].append(seconds * 1000.0)
+    return times
+
+
 def main(config_text: str) -> int:
     config = json.loads(config_text)
+    raw = bool(config.get("raw"))
     try:
         settings = SessionSettings(intra_op_threads=config["threads"], profile_prefix=config.get("ort_profile_prefix"))
+        # A camera driver hands over full-size frames: no reduced decode to profit from.
         estimator = FrictionEstimator(config["model"], config["calib"], provider=config["provider"], settings=settings,
-                                      decode=config["decode"])
-        measure(estimator, config["images"], len(config["images"]), 0)  # every frame must be usable
+                                      decode="full" if raw else config["decode"])
+        if raw:
+            frames = [estimator.decode(read_frame_bytes(path)) for path in config["images"][:RAW_FRAMES]]
+            measure_raw(estimator, frames, len(frames), 0)
+        else:
+            measure(estimator, config["images"], len(config["images"]), 0)  # every frame must be usable
     except ValueError as error:  # contract, calibration, provider and frame errors: one line each
         reply({"error": str(error)})
         return 2
-    reply({"ready": True, "quantization": estimator.contract.quantization, "reduction": estimator.reduction,
-           "providers": estimator.session.get_providers()})
+    ready = {"ready": True, "quantization": estimator.contract.quantization, "reduction": estimator.reduction,
+             "providers": estimator.session.get_providers(), "stages": list(RAW_STAGES if raw else STAGES)}
+    if raw:
+        ready["raw_frames"] = {"count": len(frames), "shape": list(frames[0].shape)}
+    reply(ready)
     done = 0
 
     def run(count: str) -> dict:
         nonlocal done
-        times = measure(estimator, config["images"], int(count), done)
+        if raw:
+            times = measure_raw(estimator, frames, int(count), done)
+        else:
+            times = measure(estimator, config["images"], int(count), done)
         done += int(count)
         return {"times": times}
 

@@ -3,15 +3,18 @@
     siwnet profile --model fp32.onnx int8.onnx --calib camera.yaml --images frames/ --cores 2
 
 Pins itself (and so its workers) to the first N allowed cores, warms up, then times
-read, decode, warp, inference and the whole frame, one frame after another. Each
-model runs in its own worker process; with two models the workers take turns in
-short blocks, so both see the same machine state, and the ratio is printed.
+read, decode, warp, inference and the whole frame, one frame after another (with raw=True:
+BGR frames decoded beforehand, so warp, inference and the frame only, as frames from a
+camera driver). Each model runs in its own worker process; with two models the workers
+take turns in short blocks, so both see the same machine state, and the ratio is printed.
+The load average before and after is recorded: tail figures mean little on a busy machine.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
 from pathlib import Path
 
 import cv2
@@ -22,7 +25,6 @@ from siwnet.calibration.reading import load_calibration
 from siwnet.runtime import machine
 from siwnet.runtime.inputs import IMAGE_SUFFIXES
 from siwnet.runtime.pinned_workers import WorkerError, WorkerProcess, alternate, pin_cores
-from siwnet.runtime.profile_worker import STAGES
 
 SYNTHETIC_FRAMES = 4
 
@@ -44,30 +46,42 @@ def summarise(times: dict[str, list[float]]) -> dict:
         for stage, values in times.items()
     }
     frame_mean = sum(times["frame"]) / len(times["frame"])
-    return {"stages": stages, "frames_per_second": 1000.0 / frame_mean}
+    return {"stages": stages, "frames_per_second": 1000.0 / frame_mean,
+            "frame_p99_over_median": stages["frame"]["p99_ms"] / stages["frame"]["median_ms"]}
+
+
+def load_average() -> list[float] | None:
+    """The 1, 5 and 15 minute load averages (None where the OS has none)."""
+    try:
+        return [round(value, 2) for value in os.getloadavg()]
+    except (AttributeError, OSError):
+        return None
 
 
 def profile(models: list[Path], *, calib: Path, images: Path | None, cores: int | list[int], threads: int,
-            runs: int, warmup: int, provider: str, decode: str, ort_profile: Path | None, scratch: Path) -> dict:
+            runs: int, warmup: int, provider: str, decode: str, ort_profile: Path | None, scratch: Path,
+            raw: bool = False) -> dict:
     """The report of one or two existing models on `cores` (a count or a list, see pin_cores).
 
     images: a folder of frames, or None for synthetic ones written to `scratch`; ort_profile:
-    where to save onnxruntime's trace (with two models, one file each).
+    where to save onnxruntime's trace (with two models, one file each); raw: time BGR arrays
+    (warp and inference) instead of frame files (decode ignored: full-size frames).
     """
     pinned = pin_cores(cores)
     frames = _images(images, calib, scratch)
+    load_before = load_average()
     workers = []
     try:
         for index, model in enumerate(models):
             config = {"model": str(model), "calib": str(calib), "images": frames, "threads": threads,
-                      "provider": provider, "decode": decode,
+                      "provider": provider, "decode": decode, "raw": raw,
                       "ort_profile_prefix": str(scratch / f"ort-{index}") if ort_profile else None}
             workers.append(WorkerProcess(["-m", "siwnet.runtime.profile_worker", json.dumps(config)],
                                          name=f"the profiling worker for {model}"))
         if warmup:
             for worker in workers:
                 worker.request(f"run {warmup}")
-        times = [{stage: [] for stage in STAGES} for _ in workers]
+        times = [{stage: [] for stage in worker.ready["stages"]} for worker in workers]
         block = runs if len(workers) == 1 else max(1, min(10, runs // 10))
         for index, count in alternate(len(workers), runs, block):
             for stage, values in workers[index].request(f"run {count}")["times"].items():
@@ -81,12 +95,17 @@ def profile(models: list[Path], *, calib: Path, images: Path | None, cores: int 
 
     report = {
         "machine": machine.describe(), "cores": pinned, "threads": threads, "runs": runs, "warmup": warmup,
-        "provider": provider, "images": str(images) if images else f"{len(frames)} synthetic frames", "models": [],
+        "provider": provider, "images": str(images) if images else f"{len(frames)} synthetic frames",
+        "input": "bgr" if raw else "files", "load_average": {"before": load_before, "after": load_average()},
+        "models": [],
     }
     for model, worker, collected, trace in zip(models, workers, times, traces):
         info = worker.ready
-        entry = {"model": str(model), "quantization": info["quantization"], "decode_reduction": info["reduction"],
-                 "providers": info["providers"]}
+        entry = {"model": str(model), "quantization": info["quantization"], "providers": info["providers"]}
+        if raw:
+            entry["raw_frames"] = info["raw_frames"]
+        else:
+            entry["decode_reduction"] = info["reduction"]
         entry.update(summarise(collected))
         if trace and ort_profile:
             entry["ort_profile"] = str(_save_trace(Path(trace), ort_profile, model, len(models)))
@@ -144,16 +163,27 @@ def format_table(report: dict) -> str:
     lines = [f"{host['cpu']}, {host['architecture']}, {host['cores']} cores, onnxruntime {host['onnxruntime']}",
              f"cores {','.join(map(str, report['cores']))}, {report['threads']} intra-op threads, "
              f"{report['runs']} frames per model after {report['warmup']} warm-up, frames: {report['images']}"]
+    if report["input"] == "bgr":
+        lines.append("input: BGR frames in memory, decoded beforehand (no read, no decode: a camera driver's frames)")
+    load = report["load_average"]
+    if load["before"] and load["after"]:
+        lines.append(f"load average (1, 5, 15 min) before {', '.join(f'{v:.2f}' for v in load['before'])}, "
+                     f"after {', '.join(f'{v:.2f}' for v in load['after'])}")
     for entry in report["models"]:
         lines.append("")
+        if "raw_frames" in entry:
+            height, width = entry["raw_frames"]["shape"][:2]
+            source = f"{entry['raw_frames']['count']} BGR frames {width}x{height}"
+        else:
+            source = f"decode 1/{entry['decode_reduction']}"
         lines.append(f"{entry['model']}  (quantization {entry['quantization']}, provider {entry['providers'][0]}, "
-                     f"decode 1/{entry['decode_reduction']})")
+                     f"{source})")
         lines.append(f"  {'stage':<10} {'median':>8} {'p90':>8} {'p99':>8} {'max':>8}   ms")
-        for stage in STAGES:
-            figures = entry["stages"][stage]
+        for stage, figures in entry["stages"].items():
             lines.append(f"  {stage:<10} " + " ".join(
                 f"{figures[key]:8.2f}" for key in ("median_ms", "p90_ms", "p99_ms", "max_ms")))
-        lines.append(f"  {entry['frames_per_second']:.1f} frames per second, one frame after another")
+        lines.append(f"  {entry['frames_per_second']:.1f} frames per second, one frame after another; "
+                     f"whole frame p99 / median {entry['frame_p99_over_median']:.2f}")
         if "ort_profile" in entry:
             lines.append(f"  onnxruntime trace: {entry['ort_profile']}")
     if "ratio" in report:

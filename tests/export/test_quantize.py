@@ -333,3 +333,67 @@ def test_siwnet_infer_int8_says_when_the_int8_model_is_missing(tmp_path, monkeyp
     assert "int8 model" in error and "absent-int8.onnx" in error and "--model" in error
     with pytest.raises(SystemExit):
         infer_main([str(image), "--int8", "--model", str(tmp_path / "m.onnx")])
+
+
+@pytest.fixture(scope="module")
+def s8s8_export(trained_checkpoint, road_data, small_camera_path, tmp_path_factory):
+    """`siwnet export --int8 --activations int8`: the S8S8 model of the same checkpoint and data."""
+    csv_path, _ = road_data
+    output = tmp_path_factory.mktemp("s8s8") / "model-s8s8.onnx"
+    code = export_main([str(trained_checkpoint), "--int8", "--activations", "int8", "--calibration-data",
+                        str(csv_path), "--calib", str(small_camera_path), "-o", str(output)])
+    return code, output
+
+
+def activation_types(path) -> set[int]:
+    """The element types of the zero points of the QuantizeLinear nodes: the activations' type."""
+    model = onnx.load(str(path))
+    initializers = {i.name: i for i in model.graph.initializer}
+    return {initializers[n.input[2]].data_type for n in model.graph.node if n.op_type == "QuantizeLinear"}
+
+
+def test_s8s8_export_has_int8_activations_and_says_so(s8s8_export, fp32_model, small_camera_path, capsys):
+    """S8S8 is not subject to the U8S8 kernels' 16-bit saturation, so the gate passes it here too;
+    its activations are int8, the metadata names it, and it keeps the drift limits on unseen frames."""
+    code, path = s8s8_export
+    assert code == 0 and path.is_file()
+    import onnxruntime as ort
+
+    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    assert read_contract(session, str(path)).quantization == "int8-qdq-s8s8"
+    assert activation_types(path) == {onnx.TensorProto.INT8}
+    warp = BevWarp(load_calibration(small_camera_path))
+    rng = np.random.default_rng(99)
+    bevs = np.stack([warp.warp(road_frame(rng, (480, 288))[0]) for _ in range(6)])
+    ours, reference = onnx_export.run_onnx(path, bevs), onnx_export.run_onnx(fp32_model, bevs)
+    assert np.max(np.abs(ours["friction"] - reference["friction"])) <= drift.FRICTION_P99_LIMIT
+    for name in ("lower", "upper"):
+        assert np.max(np.abs(ours[name] - reference[name])) <= drift.BOUND_P99_LIMIT
+
+
+@needs_int8_model
+def test_the_default_export_keeps_uint8_activations(int8_export):
+    _, path = int8_export
+    assert activation_types(path) == {onnx.TensorProto.UINT8}
+
+
+def test_s8s8_refusal_names_its_kind(trained_checkpoint, road_data, tmp_path):
+    csv_path, calibration = road_data
+    split = load_split(csv_path, calibration)
+    output = tmp_path / "refused.onnx"
+    with pytest.raises(quantize.QuantizationError) as refused:
+        quantize.export_int8(load_checkpoint(trained_checkpoint), output, np.zeros((4, 324, 324, 3), np.uint8),
+                             split.holdout_bevs, split.holdout_friction, activations="int8")
+    assert str(refused.value).startswith("S8S8 int8 model drifts from fp32, not written")
+    assert not output.exists()
+
+
+def test_cli_activations_needs_int8(trained_checkpoint, tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        export_main([str(trained_checkpoint), "-o", str(tmp_path / "m.onnx"), "--activations", "int8"])
+    assert exit_.value.code == 2 and "needs --int8" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exit_:
+        export_main([str(trained_checkpoint), "-o", str(tmp_path / "m.onnx"), "--int8", "--calibration-data",
+                     "x", "--activations", "int4"])
+    assert exit_.value.code == 2 and "invalid choice: 'int4'" in capsys.readouterr().err
+    assert not (tmp_path / "m.onnx").exists()
