@@ -1,5 +1,7 @@
 """INT8 export: contract, float preprocessing and interval, drift check enforced, broken calibration refused."""
 
+import contextlib
+import io
 import platform
 from pathlib import Path
 
@@ -335,27 +337,56 @@ def test_siwnet_infer_int8_says_when_the_int8_model_is_missing(tmp_path, monkeyp
         infer_main([str(image), "--int8", "--model", str(tmp_path / "m.onnx")])
 
 
+
 @pytest.fixture(scope="module")
 def s8s8_export(trained_checkpoint, road_data, small_camera_path, tmp_path_factory):
-    """`siwnet export --int8 --activations int8`: the S8S8 model of the same checkpoint and data."""
+    """`siwnet export --int8 --activations int8`: (exit code, path, stderr) for the trained checkpoint."""
     csv_path, _ = road_data
     output = tmp_path_factory.mktemp("s8s8") / "model-s8s8.onnx"
-    code = export_main([str(trained_checkpoint), "--int8", "--activations", "int8", "--calibration-data",
-                        str(csv_path), "--calib", str(small_camera_path), "-o", str(output)])
-    return code, output
+    errors = io.StringIO()
+    with contextlib.redirect_stderr(errors):
+        code = export_main([str(trained_checkpoint), "--int8", "--activations", "int8", "--calibration-data",
+                            str(csv_path), "--calib", str(small_camera_path), "-o", str(output)])
+    return code, output, errors.getvalue()
 
 
-def activation_types(path) -> set[int]:
-    """The element types of the zero points of the QuantizeLinear nodes: the activations' type."""
-    model = onnx.load(str(path))
+@pytest.fixture(scope="module")
+def s8s8_models(trained_checkpoint, road_data, fp32_model):
+    """The S8S8 model built as the export builds it (no drift gate), and the same made from the
+    exported fp32 model by requantize_contract_model; with the held-out BEVs."""
+    csv_path, calibration = road_data
+    split = load_split(csv_path, calibration)
+    recipe = quantize.Recipe(activations="int8")
+    _, built = quantize.build_int8_models(load_checkpoint(trained_checkpoint), split.calibration_bevs, recipe=recipe)
+    requantized = quantize.requantize_contract_model(fp32_model, split.calibration_bevs, recipe)
+    return built, requantized, split.holdout_bevs
+
+
+def activation_types(model) -> set[int]:
+    """The element types of the QuantizeLinear nodes' zero points: the activations' type."""
+    model = model if isinstance(model, onnx.ModelProto) else onnx.load(str(model))
     initializers = {i.name: i for i in model.graph.initializer}
     return {initializers[n.input[2]].data_type for n in model.graph.node if n.op_type == "QuantizeLinear"}
 
 
-def test_s8s8_export_has_int8_activations_and_says_so(s8s8_export, fp32_model, small_camera_path, capsys):
-    """S8S8 is not subject to the U8S8 kernels' 16-bit saturation, so the gate passes it here too;
-    its activations are int8, the metadata names it, and it keeps the drift limits on unseen frames."""
-    code, path = s8s8_export
+def reference_outputs(model: onnx.ModelProto, bevs: np.ndarray) -> dict[str, np.ndarray]:
+    """The model's outputs with every graph optimisation off: QuantizeLinear and DequantizeLinear
+    run as the float arithmetic they define, so no CPU's int8 kernels (nor their saturation) enter."""
+    import onnxruntime as ort
+
+    options = ort.SessionOptions()
+    options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_DISABLE_ALL
+    session = ort.InferenceSession(model.SerializeToString(), options, providers=["CPUExecutionProvider"])
+    return dict(zip(("friction", "sigma", "lower", "upper"), session.run(None, {"bev": bevs})))
+
+
+def test_s8s8_export_is_held_to_the_same_drift_gate(s8s8_export, fp32_model, small_camera_path):
+    code, path, errors = s8s8_export
+    if SATURATING:
+        # S8S8 on x86 without VNNI goes through the same 16-bit pair sums: refused, in one line.
+        assert code == 2 and not path.exists() and len(errors.strip().splitlines()) == 1
+        assert errors.startswith("siwnet export: S8S8 int8 model drifts from fp32, not written")
+        return
     assert code == 0 and path.is_file()
     import onnxruntime as ort
 
@@ -371,22 +402,34 @@ def test_s8s8_export_has_int8_activations_and_says_so(s8s8_export, fp32_model, s
         assert np.max(np.abs(ours[name] - reference[name])) <= drift.BOUND_P99_LIMIT
 
 
+def test_s8s8_model_keeps_the_limits_in_its_own_arithmetic(s8s8_models, fp32_model):
+    """Where this CPU's kernels saturate, the model itself is still checked: its QDQ arithmetic,
+    run without int8 kernels, stays within the drift limits of fp32 on the held-out frames."""
+    built, _, holdout = s8s8_models
+    assert activation_types(built) == {onnx.TensorProto.INT8}
+    assert {p.key: p.value for p in built.metadata_props}["siwnet.quantization"] == "int8-qdq-s8s8"
+    ours, reference = reference_outputs(built, holdout), onnx_export.run_onnx(fp32_model, holdout)
+    assert np.percentile(np.abs(ours["friction"] - reference["friction"]), 99) <= drift.FRICTION_P99_LIMIT
+    for name in ("lower", "upper"):
+        assert np.percentile(np.abs(ours[name] - reference[name]), 99) <= drift.BOUND_P99_LIMIT
+
+
+def test_requantized_fp32_model_equals_the_exported_int8_model(s8s8_models, fp32_model):
+    """The int8 model made from an fp32 model file (deploy/int8_model.py) is the export's own."""
+    built, requantized, holdout = s8s8_models
+    onnx.checker.check_model(requantized, full_check=True)
+    expected = {p.key: p.value for p in fp32_model.metadata_props} | {"siwnet.quantization": "int8-qdq-s8s8"}
+    assert {p.key: p.value for p in requantized.metadata_props} == expected
+    assert activation_types(requantized) == {onnx.TensorProto.INT8}
+    ours, theirs = reference_outputs(requantized, holdout), reference_outputs(built, holdout)
+    for name in ("friction", "sigma", "lower", "upper"):
+        np.testing.assert_allclose(ours[name], theirs[name], atol=1e-5)
+
+
 @needs_int8_model
 def test_the_default_export_keeps_uint8_activations(int8_export):
     _, path = int8_export
     assert activation_types(path) == {onnx.TensorProto.UINT8}
-
-
-def test_s8s8_refusal_names_its_kind(trained_checkpoint, road_data, tmp_path):
-    csv_path, calibration = road_data
-    split = load_split(csv_path, calibration)
-    output = tmp_path / "refused.onnx"
-    with pytest.raises(quantize.QuantizationError) as refused:
-        quantize.export_int8(load_checkpoint(trained_checkpoint), output, np.zeros((4, 324, 324, 3), np.uint8),
-                             split.holdout_bevs, split.holdout_friction, activations="int8")
-    assert str(refused.value).startswith("S8S8 int8 model drifts from fp32, not written")
-    assert not output.exists()
-
 
 def test_cli_activations_needs_int8(trained_checkpoint, tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_:

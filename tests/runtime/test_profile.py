@@ -23,7 +23,7 @@ from siwnet.runtime.pinned_workers import (
     parse_cores,
     pin_cores,
 )
-from siwnet.runtime.profile_worker import STAGES
+from siwnet.runtime.profile_worker import RAW_STAGES, STAGES, measure_raw
 from siwnet.runtime.profiling import percentile
 
 
@@ -70,6 +70,9 @@ def test_one_model_table_json_and_onnxruntime_trace(frames_folder, onnx_model_pa
     assert host["cpu"] and host["cpu"] in table and host["architecture"] == platform.machine()
     (entry,) = report["models"]
     check_stages(entry, 8)
+    assert report["input"] == "files" and entry["decode_reduction"] == 1 and "raw_frames" not in entry
+    frame = entry["stages"]["frame"]
+    assert entry["frame_p99_over_median"] == pytest.approx(frame["p99_ms"] / frame["median_ms"])
     events = json.loads(trace.read_text())
     assert any(event.get("cat") == "Node" for event in events)  # onnxruntime's per-operator events
 
@@ -108,6 +111,71 @@ def test_unusable_arguments_exit_2_with_one_line(frames_folder, onnx_model_path,
         assert main(base + extra) == 2, extra
         err = capsys.readouterr().err
         assert message in err and err.count("\n") == 1 and "Traceback" not in err, (extra, err)
+
+
+def test_raw_profile_times_bgr_frames_without_read_or_decode(frames_folder, onnx_model_path, small_camera_path,
+                                                             tmp_path, capsys):
+    report_path = tmp_path / "raw.json"
+    code = main(["profile", "--raw", "--model", str(onnx_model_path), "--calib", str(small_camera_path), "--images",
+                 str(frames_folder), "--runs", "6", "--warmup", "1", "--cores", "1", "--threads", "1",
+                 "--json", str(report_path)])
+    assert code == 0
+    table = capsys.readouterr().out
+    report = json.loads(report_path.read_text())
+    (entry,) = report["models"]
+    # Warp, inference and the frame only, in that order, in the JSON and in the table.
+    assert report["input"] == "bgr" and list(entry["stages"]) == list(RAW_STAGES) == ["warp", "inference", "frame"]
+    rows = [line.split()[0] for line in table.splitlines() if line.startswith("  ") and line.split()[0] in STAGES]
+    assert rows == list(RAW_STAGES)
+    assert "decode_reduction" not in entry and "decode 1/" not in table and "no read, no decode" in table
+    # The three frames of the folder, decoded once at the camera's full size.
+    assert entry["raw_frames"] == {"count": 3, "shape": [288, 480, 3]} and "3 BGR frames 480x288" in table
+    stages = entry["stages"]
+    for figures in stages.values():
+        assert 0 <= figures["median_ms"] <= figures["p90_ms"] <= figures["p99_ms"] <= figures["max_ms"]
+    parts = stages["warp"]["median_ms"] + stages["inference"]["median_ms"]
+    assert stages["frame"]["median_ms"] == pytest.approx(parts, rel=0.5)
+    ratio = stages["frame"]["p99_ms"] / stages["frame"]["median_ms"]
+    assert entry["frame_p99_over_median"] == pytest.approx(ratio) and ratio >= 1
+    assert f"whole frame p99 / median {ratio:.2f}" in table
+    # The load average beside the figures.
+    load = report["load_average"]
+    assert all(len(load[when]) == 3 and min(load[when]) >= 0 for when in ("before", "after"))
+    assert f"load average (1, 5, 15 min) before {load['before'][0]:.2f}" in table
+
+
+def test_raw_stages_add_up_to_the_frame():
+    """measure_raw's arithmetic on a clock that advances 2 ms in the warp and 5 ms in inference."""
+    ticks = iter([0.000, 0.002, 0.007, 0.010, 0.012, 0.017])
+
+    class Estimator:
+        def __init__(self):
+            self.warped = []
+
+        def warp(self, frame):
+            self.warped.append(int(frame[0, 0, 0]))
+            return frame
+
+        def estimate_bevs(self, bevs):
+            assert bevs.shape == (1, 2, 2, 3)
+
+    estimator = Estimator()
+    frames = [np.full((2, 2, 3), value, np.uint8) for value in (10, 20)]
+    times = measure_raw(estimator, frames, 2, 1, clock=lambda: next(ticks))
+    assert list(times) == list(RAW_STAGES)
+    assert times["warp"] == pytest.approx([2.0, 2.0]) and times["inference"] == pytest.approx([5.0, 5.0])
+    assert times["frame"] == pytest.approx([7.0, 7.0])
+    assert estimator.warped == [20, 10]  # from start_index on, round the list
+
+
+def test_raw_profile_refuses_unusable_frames_in_one_line(onnx_model_path, small_camera_path, tmp_path, capsys):
+    wrong_size = tmp_path / "wrong"
+    wrong_size.mkdir()
+    cv2.imwrite(str(wrong_size / "big.jpg"), np.zeros((100, 100, 3), np.uint8))
+    code = main(["profile", "--raw", "--model", str(onnx_model_path), "--calib", str(small_camera_path),
+                 "--images", str(wrong_size), "--runs", "2"])
+    err = capsys.readouterr().err
+    assert code == 2 and "frame is 100x100" in err and err.count("\n") == 1 and "Traceback" not in err
 
 
 def test_percentile_is_nearest_rank():
