@@ -3,6 +3,7 @@
 import contextlib
 import io
 import platform
+import re
 from pathlib import Path
 
 import cv2
@@ -440,3 +441,13 @@ def test_cli_activations_needs_int8(trained_checkpoint, tmp_path, capsys):
                      "x", "--activations", "int4"])
     assert exit_.value.code == 2 and "invalid choice: 'int4'" in capsys.readouterr().err
     assert not (tmp_path / "m.onnx").exists()
+
+
+def test_arm64_smoke_holds_int8_models_to_the_export_drift_limits(repo_root):
+    """deploy/arm64_smoke.sh cannot import siwnet.export (its interpreters have no torch): its copy
+    of the limits must stay the export's."""
+    script = (repo_root / "deploy" / "arm64_smoke.sh").read_text()
+    limits = dict(re.findall(r"^(friction_limit|bound_limit)=([0-9.e-]+)$", script, re.MULTILINE))
+    assert float(limits["friction_limit"]) == drift.FRICTION_P99_LIMIT
+    assert float(limits["bound_limit"]) == drift.BOUND_P99_LIMIT
+    assert 'ARM64_SMOKE_INT8' in script and '"$friction_limit" "$bound_limit"' in script
