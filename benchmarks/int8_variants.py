@@ -130,7 +130,8 @@ def build_variants(args, out: Path) -> dict[str, str]:
             front, body = elementwise_preprocessing(checkpoint) if name == "elementwise-pre" else (pre, network)
             recipe = recipes.get(name, quantize.Recipe())
             model = onnx_export.contract_model(checkpoint, front, quantize.quantize_network(
-                body, front, split.calibration_bevs, recipe), post, 0.9, 1.0, quantize.QUANTIZATION)
+                body, front, split.calibration_bevs, recipe), post, 0.9, 1.0,
+                quantize.QUANTIZATION_BY_ACTIVATIONS[recipe.activations])
         save_model(model, out / f"{name}.onnx")
         report = measure_drift(fp32, model, split.holdout_bevs, split.holdout_friction)
         mae = "" if report.mae_change is None else f"{report.mae_change:+.4f}"
