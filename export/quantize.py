@@ -40,7 +40,7 @@ from siwnet.export.onnx_export import (
     save_model,
     set_metadata,
 )
-from siwnet.model_contract import INPUT_NAME, OUTPUT_NAMES
+from siwnet.model_contract import INPUT_NAME, OUTPUT_NAMES, QUANTIZATION_KEY
 from siwnet.runtime.session import SessionSettings, open_session
 from siwnet.training.checkpoint import Checkpoint
 
@@ -154,7 +154,7 @@ def requantize_contract_model(fp32: onnx.ModelProto, calibration_bevs: np.ndarra
     int8 = chain([("preprocess/", pre), ("network/", quantised), ("interval/", post)])
     onnx.checker.check_model(int8, full_check=True)
     metadata = {p.key: p.value for p in fp32.metadata_props}
-    set_metadata(int8, metadata | {"siwnet.quantization": QUANTIZATION_BY_ACTIVATIONS[recipe.activations]})
+    set_metadata(int8, metadata | {QUANTIZATION_KEY: QUANTIZATION_BY_ACTIVATIONS[recipe.activations]})
     return int8
 
 

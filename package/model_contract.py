@@ -18,6 +18,8 @@ OUTPUT_NAMES = ("friction", "sigma", "lower", "upper")
 # The optical road sensor's grip factor range; friction f = (grip - low) / (high - low).
 GRIP_RANGE = (0.09, 0.82)
 DEFAULT_INTERVAL_LEVEL = 0.9
+# How the network is quantised: "none", "int8-qdq" (U8S8) or "int8-qdq-s8s8" (S8S8).
+QUANTIZATION_KEY = "siwnet.quantization"
 # What the runtime itself needs; the other metadata keys are informative.
 REQUIRED_METADATA = (
     "siwnet.format", "siwnet.input_size", "siwnet.channel_order", "siwnet.interval_level", "siwnet.grip_range",
@@ -48,7 +50,7 @@ def contract_metadata(mean, std, interval_level: float, sigma_scale: float, quan
         "siwnet.interval_level": f"{interval_level:g}",
         "siwnet.sigma_scale": f"{sigma_scale:.8g}",
         "siwnet.grip_range": ",".join(f"{v:g}" for v in GRIP_RANGE),
-        "siwnet.quantization": quantization,
+        QUANTIZATION_KEY: quantization,
         "siwnet.weights_sha256": weights_sha256,
         "siwnet.trained_on": trained_on,
     }
@@ -149,7 +151,7 @@ def read_contract(session, model_name: str = "model") -> ModelContract:
         interval_level=level,
         sigma_scale=_number(metadata, "siwnet.sigma_scale", float, model_name) if "siwnet.sigma_scale" in metadata else 1.0,
         grip_range=(grip_range[0], grip_range[1]),
-        quantization=metadata.get("siwnet.quantization", "unknown"),
+        quantization=metadata.get(QUANTIZATION_KEY, "unknown"),
         weights_sha256=metadata.get("siwnet.weights_sha256", ""),
         trained_on=metadata.get("siwnet.trained_on", ""),
     )
