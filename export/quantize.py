@@ -144,6 +144,10 @@ def requantize_contract_model(fp32: onnx.ModelProto, calibration_bevs: np.ndarra
     build_int8_models does, and the parts are chained again under the fp32 model's metadata.
     For a model whose checkpoint is not at hand, such as the bundled one; no drift check.
     """
+    metadata = {p.key: p.value for p in fp32.metadata_props}
+    if metadata.get(QUANTIZATION_KEY) != "none":
+        raise QuantizationError(f"not an fp32 SIWNet model (siwnet.quantization "
+                                f"{metadata.get(QUANTIZATION_KEY, 'missing')}): give the fp32 export")
     if len(calibration_bevs) == 0:
         raise QuantizationError("no calibration frames")
     extractor = onnx.utils.Extractor(onnx.shape_inference.infer_shapes(fp32))
@@ -153,7 +157,6 @@ def requantize_contract_model(fp32: onnx.ModelProto, calibration_bevs: np.ndarra
     quantised = quantize_network(network, pre, calibration_bevs, recipe)
     int8 = chain([("preprocess/", pre), ("network/", quantised), ("interval/", post)])
     onnx.checker.check_model(int8, full_check=True)
-    metadata = {p.key: p.value for p in fp32.metadata_props}
     set_metadata(int8, metadata | {QUANTIZATION_KEY: QUANTIZATION_BY_ACTIVATIONS[recipe.activations]})
     return int8
 

@@ -451,3 +451,9 @@ def test_arm64_smoke_holds_int8_models_to_the_export_drift_limits(repo_root):
     assert float(limits["friction_limit"]) == drift.FRICTION_P99_LIMIT
     assert float(limits["bound_limit"]) == drift.BOUND_P99_LIMIT
     assert 'ARM64_SMOKE_INT8' in script and '"$friction_limit" "$bound_limit"' in script
+
+
+def test_requantize_refuses_a_model_that_is_not_fp32(repo_root):
+    int8 = onnx.load(str(repo_root / "models" / "siwnet-demo-int8.onnx"))
+    with pytest.raises(quantize.QuantizationError, match=r"not an fp32 SIWNet model \(siwnet.quantization int8-qdq\)"):
+        quantize.requantize_contract_model(int8, np.zeros((2, 324, 324, 3), np.uint8))
