@@ -23,7 +23,8 @@ def build_parser(prog: str) -> argparse.ArgumentParser:
     parser.add_argument("--sigma-scale", type=float, default=1.0,
                         help="multiplies sigma before the interval is computed (default 1)")
     parser.add_argument("--recalibrate", metavar="VAL_CSV",
-                        help="fit the sigma scale so that the interval covers its level on this labelled set")
+                        help="fit the sigma scale on this labelled set, split-conformal: the interval covers its "
+                        "level on frames like these (needs at least ceil(level / (1 - level)) frames: 9 at 0.9)")
     parser.add_argument("--calib", help="camera file for full frames in the labelled sets (else they are BEVs)")
     parser.add_argument("--int8", action="store_true",
                         help="static INT8 model (QDQ); needs --calibration-data; refused if it drifts from fp32")
@@ -44,9 +45,10 @@ def main(argv: list[str], prog: str = "siwnet export") -> int:
         calibration = load_calibration(args.calib) if needs_camera else None
         sigma_scale = args.sigma_scale
         if args.recalibrate:
-            sigma_scale, before, after = sigma_scale_for(checkpoint, args.recalibrate, calibration, args.interval_level)
-            print(f"sigma scale {sigma_scale:.4f}: {args.interval_level:g} interval coverage on {args.recalibrate} "
-                  f"{before:.3f} -> {after:.3f}")
+            fitted, before, after = sigma_scale_for(checkpoint, args.recalibrate, calibration, args.interval_level)
+            sigma_scale = fitted.scale
+            print(f"sigma scale {sigma_scale:.4f}, {fitted.describe(args.interval_level)}: "
+                  f"{args.interval_level:g} interval coverage on {args.recalibrate} {before:.3f} -> {after:.3f}")
         if args.int8:
             return _export_int8(checkpoint, args.output, args.calibration_data, calibration, args.interval_level,
                                 sigma_scale)

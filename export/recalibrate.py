@@ -1,4 +1,10 @@
-"""Interval recalibration: the sigma scale that makes the interval cover its level on validation data."""
+"""Interval recalibration: a split-conformal sigma scale from a labelled recalibration set.
+
+Each frame's smallest covering scale (the smallest s for which the HDI of
+TN(f_hat, s * sigma_hat) holds its label) is a conformity score; the scale is their
+ceil((n + 1) * level)-th smallest, so that on frames exchangeable with the set the
+interval covers its level at least (siwnet.labelled.metrics.conformal_sigma_scale).
+"""
 
 from __future__ import annotations
 
@@ -12,8 +18,15 @@ from siwnet.training.checkpoint import Checkpoint
 
 
 def sigma_scale_for(checkpoint: Checkpoint, val_csv, calibration=None, level: float = 0.9, batch_size: int = 16):
-    """(scale, coverage before, coverage after) on the validation set."""
+    """(ConformalScale, coverage before, coverage after) on the recalibration set.
+
+    ValueError (one line) when the set is too small for the level.
+    """
     labels = read_labels(val_csv)
+    needed = metrics.conformal_set_size(level)
+    if len(labels.frames) < needed:  # say so before any frame is read
+        raise ValueError(f"{val_csv}: {len(labels.frames)} frames are too few to recalibrate a {level:g} interval; "
+                         f"split-conformal recalibration needs at least {needed}")
     source = BevSource(calibration)
     module = DeployedSIWNet(checkpoint.model(), checkpoint.mean, checkpoint.std, level, 1.0).eval()
     friction, sigma = [], []
@@ -24,7 +37,7 @@ def sigma_scale_for(checkpoint: Checkpoint, val_csv, calibration=None, level: fl
         sigma.append(out["sigma"])
     friction, sigma = np.concatenate(friction).astype(np.float64), np.concatenate(sigma).astype(np.float64)
     target = np.array([f.friction for f in labels.frames])
-    scale = metrics.fit_sigma_scale(target, friction, sigma, level)
+    fitted = metrics.conformal_sigma_scale(target, friction, sigma, level)
     before = metrics.coverage_with_scale(target, friction, sigma, 1.0, level)
-    after = metrics.coverage_with_scale(target, friction, sigma, scale, level)
-    return scale, before, after
+    after = metrics.coverage_with_scale(target, friction, sigma, fitted.scale, level)
+    return fitted, before, after

@@ -1,7 +1,9 @@
-"""The paper's evaluation metrics for point estimates and intervals, and the static e90 baseline."""
+"""The paper's evaluation metrics for point estimates and intervals, the static e90 baseline,
+and the split-conformal sigma scale."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -56,19 +58,72 @@ def coverage_with_scale(target, friction, sigma, scale: float, level: float = 0.
     return float(np.mean((target >= lower) & (target <= upper)))
 
 
-def fit_sigma_scale(target, friction, sigma, level: float = 0.9, low: float = 1e-2, high: float = 1e2) -> float:
-    """Smallest sigma scale whose `level` interval covers at least `level` of the targets.
+def covering_scales(target, friction, sigma, level: float = 0.9, low: float = 1e-3, high: float = 1e3,
+                    steps: int = 48) -> np.ndarray:
+    """Per frame, the smallest sigma scale whose `level` HDI covers its target (inf: none up to `high`).
 
-    Coverage grows with the scale (wider intervals), so a bisection on log(scale) finds it.
+    The HDI grows with the scale, so one bisection on log(scale), run for all frames at
+    once, finds each; the upper end of the bracket is returned, so the frame is covered at it.
     """
-    if coverage_with_scale(target, friction, sigma, high, level) < level:
-        return high
-    if coverage_with_scale(target, friction, sigma, low, level) >= level:
-        return low
-    for _ in range(60):
-        middle = float(np.sqrt(low * high))
-        if coverage_with_scale(target, friction, sigma, middle, level) >= level:
-            high = middle
-        else:
-            low = middle
-    return high
+    target, friction, sigma = (np.asarray(v, dtype=np.float64) for v in (target, friction, sigma))
+
+    def covers(scale):
+        lower, upper = truncnorm.hdi(friction, sigma * scale, level)
+        return (target >= lower) & (target <= upper)
+
+    lo = np.full(target.shape, math.log(low))
+    hi = np.full(target.shape, math.log(high))
+    for _ in range(steps):
+        middle = 0.5 * (lo + hi)
+        inside = covers(np.exp(middle))
+        hi = np.where(inside, middle, hi)
+        lo = np.where(inside, lo, middle)
+    scales = np.exp(hi)
+    scales[covers(low)] = low
+    scales[~covers(high)] = np.inf
+    return scales
+
+
+def conformal_rank(n: int, level: float) -> int:
+    """The split-conformal rank ceil((n + 1) * level): the k-th smallest covering scale of n
+    exchangeable frames covers a new frame with probability at least k / (n + 1) >= level."""
+    return math.ceil(round((n + 1) * level, 9))  # round: (n + 1) * 0.9 must not become 9.000000000000002
+
+
+def conformal_set_size(level: float) -> int:
+    """The fewest frames for which the rank exists (k <= n): the smallest n >= level / (1 - level)."""
+    if not 0.0 < level < 1.0:
+        raise ValueError(f"interval level {level}: expected a probability between 0 and 1")
+    n = max(1, math.floor(level / (1.0 - level)) - 1)
+    while conformal_rank(n, level) > n:
+        n += 1
+    return n
+
+
+@dataclass(frozen=True)
+class ConformalScale:
+    scale: float
+    frames: int  # n, the recalibration frames
+    rank: int  # k: the scale is the k-th smallest covering scale
+    needed: int  # the fewest frames this level allows
+
+    def describe(self, level: float) -> str:
+        return (f"split-conformal: the {self.rank}th smallest of {self.frames} covering scales "
+                f"(coverage >= {level:g} on exchangeable frames; needs >= {self.needed} frames)")
+
+
+def conformal_sigma_scale(target, friction, sigma, level: float = 0.9) -> ConformalScale:
+    """The split-conformal sigma scale of a recalibration set (ValueError: too few frames).
+
+    The interval keeps its shape (the HDI of the truncated normal), only sigma is scaled.
+    """
+    scales = np.sort(covering_scales(target, friction, sigma, level))
+    n, needed = len(scales), conformal_set_size(level)
+    if n < needed:
+        raise ValueError(f"{n} recalibration frames are too few for a {level:g} interval: "
+                         f"split-conformal recalibration needs at least {needed}")
+    rank = conformal_rank(n, level)
+    scale = float(scales[rank - 1])
+    if not math.isfinite(scale):
+        raise ValueError(f"no sigma scale up to 1000 covers {level:g} of the recalibration frames")
+    return ConformalScale(scale, n, rank, needed)

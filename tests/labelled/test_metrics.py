@@ -31,15 +31,3 @@ def test_scores_hand_computed():
     assert s.crps is None
     with_sigma = metrics.score(target, friction, lower, upper, 0.9, sigma=np.full(3, 0.1))
     assert with_sigma.crps == pytest.approx(np.mean(truncnorm.crps(target, friction, np.full(3, 0.1))))
-
-
-def test_fitted_sigma_scale_reaches_the_coverage():
-    rng = np.random.default_rng(0)
-    friction = rng.uniform(0.2, 0.8, 2000)
-    target = np.clip(friction + rng.normal(0, 0.1, 2000), 0, 1)
-    sigma = np.full(2000, 0.05)  # overconfident: the true spread is 0.1
-    assert metrics.coverage_with_scale(target, friction, sigma, 1.0) < 0.8
-    scale = metrics.fit_sigma_scale(target, friction, sigma)
-    assert 1.6 < scale < 2.4
-    assert metrics.coverage_with_scale(target, friction, sigma, scale) == pytest.approx(0.9, abs=0.002)
-    assert metrics.coverage_with_scale(target, friction, sigma, scale * 0.98) < 0.9

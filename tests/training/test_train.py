@@ -78,14 +78,15 @@ def test_two_stages_train_export_and_evaluate(data, reference_run, tmp_path):
     assert trained.mean != (0.39497562, 0.37916522, 0.35401782) and all(0 < s < 1 for s in trained.std)
 
     model = tmp_path / "tiny.onnx"
+    # 8 frames are too few for a split-conformal 0.9 interval (9 needed), enough for 0.8.
     assert subprocess.run([sys.executable, "-m", "siwnet", "export", str(final), "-o", str(model),
-                           "--recalibrate", str(val_csv)], capture_output=True).returncode == 0
+                           "--recalibrate", str(val_csv), "--interval-level", "0.8"], capture_output=True).returncode == 0
     result = subprocess.run([sys.executable, "-m", "siwnet", "eval", "--model", str(model), "--data", str(val_csv),
                              "--val", str(val_csv), "--json"], capture_output=True, text=True)
     assert result.returncode == 0, result.stderr
     scores = json.loads(result.stdout)
     assert scores["frames"] == 8 and 0 <= scores["siwnet"]["mae"] < 1 and scores["siwnet"]["crps"] > 0
-    assert scores["siwnet"]["coverage"] >= 0.875  # recalibrated on this very set: at least 7 of 8 inside
+    assert scores["siwnet"]["coverage"] == 1.0  # the 8th smallest of 8 covering scales: all 8 inside
     table = subprocess.run([sys.executable, "-m", "siwnet", "eval", "--model", str(model), "--data", str(val_csv)],
                            capture_output=True, text=True).stdout
     assert "SIWNet" in table and "e90 baseline" in table and "CRPS" in table
