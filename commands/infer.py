@@ -26,7 +26,9 @@ from siwnet.runtime.estimator import (
     FrictionEstimator,
 )
 from siwnet.runtime.folder_run import OutputWriteError, run_folder
+from siwnet.runtime.frame_times import FrameTimesError, frame_times
 from siwnet.runtime.frames import DEFAULT_MAX_PIXELS
+from siwnet.runtime.fusion import DriveFilter
 from siwnet.runtime.inputs import IMAGE_SUFFIXES, collect_inputs
 from siwnet.runtime.machine import usable_cores
 from siwnet.runtime.session import ProviderError, SessionSettings
@@ -70,6 +72,13 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
                           help="show a progress bar on stderr (default: when stderr is a terminal)")
     progress.add_argument("--no-progress", dest="progress", action="store_false")
     parser.add_argument("-q", "--quiet", action="store_true", help="no summary on stderr")
+    smoothing = parser.add_argument_group("fusion along a drive (docs/uncertainty.md)")
+    smoothing.add_argument("--smooth", type=float, metavar="SECONDS",
+                           help="fuse each frame with the frames before it, taken in time order; a gap longer "
+                           "than SECONDS starts afresh")
+    smoothing.add_argument("--times", type=Path, metavar="CSV",
+                           help="frame times for --smooth: a CSV with image and timestamp columns (a labels "
+                           "file); default: the files' modification times")
     return parser
 
 
@@ -111,6 +120,7 @@ def _run(args: argparse.Namespace, prog: str) -> int:
     if not inputs:
         raise RunRefused(f"no images ({', '.join(IMAGE_SUFFIXES)}) in {', '.join(args.paths)}"
                          + ("" if args.recursive else " (use --recursive for sub-folders)"))
+    inputs, smooth = _smoothing(args, inputs)
     estimator = _open_estimator(args.model, args.int8, args.calib, args.provider, threads, args.decode,
                                 args.max_pixels or DEFAULT_MAX_PIXELS)
     if args.render is not None:
@@ -122,7 +132,8 @@ def _run(args: argparse.Namespace, prog: str) -> int:
     show_progress = sys.stderr.isatty() if args.progress is None else args.progress
     summary = run_folder(estimator, inputs, args.output, fmt, resume=args.resume, render_dir=args.render,
                          batch_size=args.batch, workers=workers, progress=show_progress,
-                         warn=lambda line: print(f"{prog}: {line}", file=sys.stderr))
+                         warn=lambda line: print(f"{prog}: {line}", file=sys.stderr),
+                         smooth=smooth and smooth(estimator))
     if summary.stopped_by is not None:
         print(f"{prog}: stopped by signal {summary.stopped_by} after {summary.done} of {summary.total} rows; "
               f"every row written is complete: rerun with --resume to finish", file=sys.stderr)
@@ -134,6 +145,30 @@ def _run(args: argparse.Namespace, prog: str) -> int:
     if not args.quiet:
         print(f"{prog}: {summary.describe()}", file=sys.stderr)
     return 1 if summary.failed else 0
+
+
+def _smoothing(args: argparse.Namespace, inputs: list[tuple[str, Path]]):
+    """--smooth: the inputs in time order and a factory of the per-frame fusion (or None)."""
+    if args.smooth is None:
+        if args.times is not None:
+            raise RunRefused("--times goes with --smooth SECONDS")
+        return inputs, None
+    if not 0 < args.smooth < float("inf"):
+        raise RunRefused(f"--smooth {args.smooth:g}: expected a positive number of seconds")
+    if args.resume:
+        raise RunRefused("--smooth cannot --resume: the fusion needs every frame of a drive from its start")
+    try:
+        times = frame_times(inputs, args.times)
+    except FrameTimesError as error:
+        raise RunRefused(str(error)) from None
+    ordered = sorted(inputs, key=lambda item: (times[item[0]], item[0]))
+
+    def factory(estimator: FrictionEstimator):
+        fuse = DriveFilter(args.smooth, level=estimator.contract.interval_level,
+                           grip_from_friction=estimator.contract.grip_from_friction)
+        return lambda name, estimate: fuse.update(estimate, times[name])
+
+    return ordered, factory
 
 
 def _open_estimator(model: Path | None, int8: bool, calibration: Path | None, provider: str, threads: int,

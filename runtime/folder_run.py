@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Callable
 
 from siwnet.runtime import results
-from siwnet.runtime.estimator import FrictionEstimator
+from siwnet.runtime.estimator import Estimate, FrictionEstimator
 from siwnet.runtime.latency import LatencyHistogram
 from siwnet.runtime.pipeline import FrameResult, run_pipeline
 from siwnet.runtime.progress import ProgressBar
@@ -79,8 +79,11 @@ def open_output(output: Path | None, fmt: str, resume: bool) -> tuple[ResultWrit
 
 def run_folder(estimator: FrictionEstimator, inputs: list[tuple[str, Path]], output: Path | None, fmt: str,
                resume: bool = False, render_dir: Path | None = None, batch_size: int = 1, workers: int = 2,
-               progress: bool = False, warn: Callable[[str], None] | None = None) -> RunSummary:
+               progress: bool = False, warn: Callable[[str], None] | None = None,
+               smooth: Callable[[str, Estimate], Estimate] | None = None) -> RunSummary:
     """Estimate every input and write its row; OutputWriteError when the output cannot be opened.
+
+    smooth(name, estimate) -> the estimate to write, called in input order (fusion along a drive).
 
     warn gets one-line notes that are not rows (a render that could not be written); by
     default they go to stderr, never to stdout, which may be the result file.
@@ -93,6 +96,8 @@ def run_folder(estimator: FrictionEstimator, inputs: list[tuple[str, Path]], out
     try:
         with stop_on_signals(), writer:
             for result in run_pipeline(estimator, todo, batch_size, workers, keep_frames=render_dir is not None):
+                if smooth is not None and result.ok:
+                    result.estimate = smooth(result.name, result.estimate)
                 _write(writer, result, estimator, render_dir, warn)
                 summary.add(result)
                 if bar:

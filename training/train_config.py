@@ -33,6 +33,10 @@ class Stage2:
     lr: float = 5e-4
     weight_decay: float = 1e-3
     dropout: float = 0.5  # on the 512 features, before the PI head
+    # `siwnet train-sigma` (siwnet.training.sigma_head): the frames the head learns from (a
+    # labels CSV the backbone never saw; empty: the training frames) and whether f_hat is an input.
+    data: str = ""
+    friction_input: bool = True
 
 
 @dataclass
@@ -101,6 +105,8 @@ def load_config(path: str | Path) -> TrainConfig:
         value = getattr(config, name)
         if value and not Path(value).is_absolute():
             setattr(config, name, str((path.parent / value).resolve()))
+    if config.stage2.data and not Path(config.stage2.data).is_absolute():
+        config.stage2.data = str((path.parent / config.stage2.data).resolve())
     if config.batch_size < 1 or config.stage1.epochs < 0 or config.stage2.epochs < 0:
         raise ConfigError(f"{path}: batch_size must be >= 1 and epochs >= 0")
     return config
