@@ -20,6 +20,7 @@ COMMANDS = {
     "eval": ("siwnet.commands.evaluate", "evaluate an ONNX model on a labelled CSV (MAE, interval score, CRPS)", False),
     "profile": ("siwnet.commands.profile", "per-stage latency of the inference path on pinned cores", False),
     "train": ("siwnet.commands.train", "train SIWNet with the paper's two-stage recipe", True),
+    "train-sigma": ("siwnet.commands.train_sigma", "retrain the sigma head on a model's frozen backbone", True),
     "export": ("siwnet.commands.export", "export a checkpoint to the ONNX model contract (fp32 or int8)", True),
     "import-reference": ("siwnet.commands.import_reference", "convert the reference implementation's .pth files", True),
 }

@@ -9,7 +9,8 @@ clear ones. The backbone, hence f_hat and the MAE, is the same for all.
     python demo_model/sigma_study.py --cache work/u/cache [--markdown]
 
 CACHE holds train.npz (frames the backbone was trained on), val.npz (its validation split,
-never trained on), calib.npz (recalibration) and the test sets indep.npz, drives-test.npz.
+never trained on), heldout.npz (fresh seeds), calib.npz (recalibration) and the test sets
+indep.npz, drives-test.npz (make uncertainty-study writes them all).
 """
 
 from __future__ import annotations
@@ -41,6 +42,9 @@ VARIANTS = {
     "held-out val split, 60 epochs": ("val", dataclasses.replace(DEMO, epochs=60)),
     "held-out val split, 60 epochs, no f input": ("val", dataclasses.replace(DEMO, epochs=60, friction_input=False)),
     "held-out val split, 200 epochs, lr 5e-4": ("val", dataclasses.replace(DEMO, epochs=200, lr=5e-4)),
+    "held-out fresh seed (400 frames), 60 epochs": ("heldout", dataclasses.replace(DEMO, epochs=60)),
+    "held-out val + fresh seed (582 frames), 60 epochs": ("val+heldout", dataclasses.replace(DEMO, epochs=60)),
+    "train + held-out (882 frames), 60 epochs": ("train+val+heldout", dataclasses.replace(DEMO, epochs=60)),
 }
 
 
@@ -54,7 +58,8 @@ def sigma_of(variant, sets, seed):
     if variant is None:
         return {name: s["sigma"] / BUNDLED_SCALE for name, s in sets.items()}
     source, stage2 = variant
-    train = sets[source]
+    parts = [sets[name] for name in source.split("+")]
+    train = {key: np.concatenate([p[key] for p in parts]) for key in ("features", "friction", "target")}
     head = train_head(train["features"], train["friction"], train["target"], stage2, seed=seed)
     zero = not stage2.friction_input
     return {name: head_sigma(head, s["features"], 0 * s["friction"] if zero else s["friction"])
@@ -77,12 +82,14 @@ def e90_row(sets, test: str) -> dict:
     return metrics.score(s["target"], s["friction"], lower, upper, LEVEL).as_dict()
 
 
-def run(cache: Path, seed: int = 0) -> dict:
-    sets = {name: load(cache, name) for name in ("train", "val", "calib", *TESTS)}
+def run(cache: Path, seed: int = 0, only: str = "") -> dict:
+    sets = {name: load(cache, name) for name in ("train", "val", "heldout", "calib", *TESTS)}
     table = {"frames": {k: int(len(v["target"])) for k, v in sets.items()}, "variants": {}}
     for test in TESTS:
         table.setdefault("e90", {})[test] = e90_row(sets, test)
     for name, variant in VARIANTS.items():
+        if only not in name:
+            continue
         started = time.perf_counter()
         sigma = sigma_of(variant, sets, seed)
         fitted = metrics.conformal_sigma_scale(sets["calib"]["target"], sets["calib"]["friction"], sigma["calib"], LEVEL)
@@ -118,8 +125,9 @@ def main() -> None:
     parser.add_argument("--cache", type=Path, required=True, help="folder of head-input .npz files")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--markdown", action="store_true", help="tables instead of JSON")
+    parser.add_argument("--only", default="", help="only the variants whose name holds this text")
     args = parser.parse_args()
-    table = run(args.cache, args.seed)
+    table = run(args.cache, args.seed, args.only)
     print(markdown(table) if args.markdown else json.dumps(table, indent=1))
 
 

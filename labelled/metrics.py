@@ -108,7 +108,7 @@ class ConformalScale:
     needed: int  # the fewest frames this level allows
 
     def describe(self, level: float) -> str:
-        return (f"split-conformal: the {self.rank}th smallest of {self.frames} covering scales "
+        return (f"split-conformal: covering scale of rank {self.rank} of {self.frames} "
                 f"(coverage >= {level:g} on exchangeable frames; needs >= {self.needed} frames)")
 
 

@@ -31,7 +31,7 @@ import numpy as np
 from siwnet.runtime import truncnorm
 from siwnet.runtime.estimator import Estimate
 
-DEFAULT_PROCESS_NOISE = 0.002  # friction variance per second (f units squared / s)
+DEFAULT_PROCESS_NOISE = 0.1  # friction variance per second (f units squared / s)
 
 
 @dataclass

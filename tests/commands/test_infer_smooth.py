@@ -40,7 +40,8 @@ def test_smoothing_fuses_frames_in_time_order_and_restarts_after_a_gap(repo_root
         want = expected.update(estimate(plain[str(path)]), times[path])
         for key in ("friction", "sigma", "lower", "upper", "grip"):
             assert float(row[key]) == pytest.approx(getattr(want, key), abs=2e-6), (path, key)
-    assert float(fused[3]["sigma"]) < min(float(plain[str(p)]["sigma"]) for p in order[:4])  # four frames fused
+    for path, row in zip(order[1:4], fused[1:4]):  # fused with the frames before: narrower than alone
+        assert float(row["sigma"]) < float(plain[str(path)]["sigma"])
     assert fused[-1] == plain[str(order[-1])]  # after the gap: the frame alone
 
 

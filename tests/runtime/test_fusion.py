@@ -30,7 +30,7 @@ def test_two_frames_at_once_average_with_inverse_variance_weights():
 
 
 def test_the_interval_stays_in_zero_one_near_the_ends():
-    fuse = DriveFilter(window_s=5.0)
+    fuse = DriveFilter(window_s=5.0, process_noise=1e-3)
     for t in range(6):
         fused = fuse.update(frame(0.02, 0.05), float(t))
     assert fused.lower == 0.0 and 0.0 < fused.upper < 0.1 and fused.sigma < 0.05
