@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test install install-dev demo-model bench cameras examples clean lock arm64-smoke
+.PHONY: demo test install install-dev demo-model uncertainty-study bench cameras examples clean lock arm64-smoke
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -54,16 +54,16 @@ arm64-smoke:
 
 # The bundled demo model from scratch: synthetic data, training, export (fp32 and int8),
 # evaluation on a held-out synthetic test set, and models/MODEL_CARD.md. About an hour on 2 cores.
-# Seeds: 1 training + validation (split by drive), 3 recalibration set, 2 test set.
+# Seeds: 1 training + validation (split by drive), 3 recalibration set, 5 test set (one frame per drive).
 DEMO := work/demo
 CAMERA := cameras/seeingthroughfog_stereo_left.yaml
 DEMO_FRAMES ?= 1200
 DEMO_RECALIBRATION_FRAMES ?= 600
-DEMO_TEST_FRAMES ?= 300
+DEMO_TEST_FRAMES ?= 200
 demo-model: install-dev
 	$(BIN)/siwnet synth --out $(DEMO)/data --count $(DEMO_FRAMES) --seed 1 --overwrite --quiet
 	$(BIN)/siwnet synth --out $(DEMO)/calib --count $(DEMO_RECALIBRATION_FRAMES) --seed 3 --overwrite --quiet
-	$(BIN)/siwnet synth --out $(DEMO)/test --count $(DEMO_TEST_FRAMES) --seed 2 --overwrite --quiet
+	$(BIN)/siwnet synth --out $(DEMO)/test --count $(DEMO_TEST_FRAMES) --seed 5 --drive-frames 1 --overwrite --quiet
 	$(BIN)/siwnet split $(DEMO)/data/labels.csv --by group --ratios 0.85,0.15,0 --seed 0 --force
 	start=$$(date +%s) && $(BIN)/siwnet train --config demo_model/train.yaml --train $(DEMO)/data/train.csv \
 		--val $(DEMO)/data/val.csv --calib $(CAMERA) --out $(DEMO)/run && echo $$(( $$(date +%s) - start )) > $(DEMO)/train_seconds
@@ -79,6 +79,24 @@ demo-model: install-dev
 		--counts $$(( $$(wc -l < $(DEMO)/data/train.csv) - 1 )),$$(( $$(wc -l < $(DEMO)/data/val.csv) - 1 )),$(DEMO_RECALIBRATION_FRAMES),$(DEMO_TEST_FRAMES) \
 		--train-minutes $$(( $$(cat $(DEMO)/train_seconds) / 60 )) -o models/MODEL_CARD.md
 	@cat models/MODEL_CARD.md
+
+# The sigma-head and fusion studies of docs/uncertainty.md on the bundled model's backbone:
+# head inputs cached once per frame, then every stage-2 variant in seconds. Needs the
+# data of `make demo-model` (work/demo/data, work/demo/calib).
+STUDY := work/uncertainty
+HEAD_INPUTS := $(BIN)/python demo_model/head_inputs.py models/siwnet-demo.onnx --calib $(CAMERA)
+uncertainty-study: install-dev
+	$(BIN)/siwnet synth --out $(STUDY)/heldout --count 400 --seed 4 --overwrite --quiet
+	$(BIN)/siwnet synth --out $(STUDY)/indep --count 200 --seed 5 --drive-frames 1 --overwrite --quiet
+	$(BIN)/siwnet synth --out $(STUDY)/drives-val --count 120 --seed 6 --drive-frames 20 --overwrite --quiet
+	$(BIN)/siwnet synth --out $(STUDY)/drives-test --count 120 --seed 7 --drive-frames 20 --overwrite --quiet
+	$(HEAD_INPUTS) $(DEMO)/data/train.csv --limit 300 -o $(STUDY)/cache/train.npz
+	$(HEAD_INPUTS) $(DEMO)/data/val.csv -o $(STUDY)/cache/val.npz
+	$(HEAD_INPUTS) $(DEMO)/calib/labels.csv --limit 300 -o $(STUDY)/cache/calib.npz
+	for set in heldout indep drives-val drives-test; do \
+		$(HEAD_INPUTS) $(STUDY)/$$set/labels.csv -o $(STUDY)/cache/$$set.npz || exit 1; done
+	$(BIN)/python demo_model/sigma_study.py --cache $(STUDY)/cache --markdown
+	$(BIN)/python demo_model/fusion_study.py --cache $(STUDY)/cache
 
 # Engines side by side on 2 cores (benchmarks/RESULTS.md): PyTorch, onnxruntime fp32/int8, OpenVINO.
 # Needs the demo model's checkpoint, from `make demo-model`.
