@@ -54,16 +54,16 @@ arm64-smoke:
 
 # The bundled demo model from scratch: synthetic data, training, export (fp32 and int8),
 # evaluation on a held-out synthetic test set, and models/MODEL_CARD.md. About an hour on 2 cores.
-# Seeds: 1 training + validation (split by drive), 3 recalibration set, 5 test set (one frame per drive).
+# Seeds: 1 training + validation (split by drive), 3 recalibration set, 2 test set.
 DEMO := work/demo
 CAMERA := cameras/seeingthroughfog_stereo_left.yaml
 DEMO_FRAMES ?= 1200
 DEMO_RECALIBRATION_FRAMES ?= 600
-DEMO_TEST_FRAMES ?= 200
+DEMO_TEST_FRAMES ?= 300
 demo-model: install-dev
 	$(BIN)/siwnet synth --out $(DEMO)/data --count $(DEMO_FRAMES) --seed 1 --overwrite --quiet
 	$(BIN)/siwnet synth --out $(DEMO)/calib --count $(DEMO_RECALIBRATION_FRAMES) --seed 3 --overwrite --quiet
-	$(BIN)/siwnet synth --out $(DEMO)/test --count $(DEMO_TEST_FRAMES) --seed 5 --drive-frames 1 --overwrite --quiet
+	$(BIN)/siwnet synth --out $(DEMO)/test --count $(DEMO_TEST_FRAMES) --seed 2 --overwrite --quiet
 	$(BIN)/siwnet split $(DEMO)/data/labels.csv --by group --ratios 0.85,0.15,0 --seed 0 --force
 	start=$$(date +%s) && $(BIN)/siwnet train --config demo_model/train.yaml --train $(DEMO)/data/train.csv \
 		--val $(DEMO)/data/val.csv --calib $(CAMERA) --out $(DEMO)/run && echo $$(( $$(date +%s) - start )) > $(DEMO)/train_seconds

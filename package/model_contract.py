@@ -172,3 +172,14 @@ def _numbers(metadata: dict, key: str, count: int, model_name: str) -> tuple[flo
             f"{model_name}: metadata {key}={metadata[key]!r} should be {count} comma-separated numbers"
         )
     return values
+
+
+def read_normalisation(metadata: dict[str, str], model_name: str = "model") -> tuple[tuple, tuple]:
+    """(mean, std) per RGB channel from a model's metadata, as contract_metadata() wrote them."""
+    try:
+        mean, std = (tuple(float(v) for v in metadata[key].split(",")) for key in ("siwnet.mean", "siwnet.std"))
+    except (KeyError, ValueError):
+        raise ModelContractError(f"{model_name}: no valid siwnet.mean / siwnet.std metadata") from None
+    if len(mean) != 3 or len(std) != 3 or min(std) <= 0:
+        raise ModelContractError(f"{model_name}: siwnet.mean / siwnet.std must be three numbers each, std > 0")
+    return mean, std
