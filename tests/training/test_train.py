@@ -86,7 +86,9 @@ def test_two_stages_train_export_and_evaluate(data, reference_run, tmp_path):
     assert result.returncode == 0, result.stderr
     scores = json.loads(result.stdout)
     assert scores["frames"] == 8 and 0 <= scores["siwnet"]["mae"] < 1 and scores["siwnet"]["crps"] > 0
-    assert scores["siwnet"]["coverage"] == 1.0  # the 8th smallest of 8 covering scales: all 8 inside
+    # The 8th smallest of 8 covering scales: all 8 inside in PyTorch, the widest on its interval's
+    # edge, where onnxruntime's float32 may put it just outside.
+    assert scores["siwnet"]["coverage"] >= 0.875
     table = subprocess.run([sys.executable, "-m", "siwnet", "eval", "--model", str(model), "--data", str(val_csv)],
                            capture_output=True, text=True).stdout
     assert "SIWNet" in table and "e90 baseline" in table and "CRPS" in table
