@@ -91,7 +91,7 @@ def test_two_stages_train_export_and_evaluate(data, reference_run, tmp_path):
     assert scores["siwnet"]["coverage"] >= 0.875
     table = subprocess.run([sys.executable, "-m", "siwnet", "eval", "--model", str(model), "--data", str(val_csv)],
                            capture_output=True, text=True).stdout
-    assert "SIWNet" in table and "e90 baseline" in table and "CRPS" in table
+    assert "SIWNet" in table and "e80 baseline" in table and "CRPS" in table  # the 0.8 interval
 
 
 class Interrupted(Exception):
