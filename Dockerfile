@@ -43,8 +43,7 @@ LABEL org.opencontainers.image.title="siwnet-runtime" \
       org.opencontainers.image.revision="${REVISION}" \
       org.opencontainers.image.licenses="MIT" \
       org.opencontainers.image.base.name="docker.io/library/python:3.11-slim-bookworm"
-ENV PATH=/opt/siwnet/bin:$PATH \
-    PIP_NO_CACHE_DIR=1 \
+ENV PIP_NO_CACHE_DIR=1 \
     PIP_ROOT_USER_ACTION=ignore \
     PIP_DISABLE_PIP_VERSION_CHECK=1 \
     PYTHONDONTWRITEBYTECODE=1 \
@@ -55,7 +54,12 @@ RUN --mount=type=bind,source=deploy/install.sh,target=/tmp/install.sh \
     sh /tmp/install.sh /opt/siwnet /tmp/deploy.lock /tmp/wheels/siwnet-*.whl \
     && groupadd --system --gid 10001 siwnet \
     && useradd --system --no-log-init --uid 10001 --gid 10001 --no-create-home --shell /usr/sbin/nologin siwnet
+# The environment goes on PATH only now: install.sh runs `python3 -m pip`, and with
+# /opt/siwnet/bin first on PATH python3 would be the environment's own interpreter, which
+# has no pip.
+ENV PATH=/opt/siwnet/bin:$PATH
 USER 10001:10001
 WORKDIR /data
-ENTRYPOINT ["siwnet-infer"]
-CMD ["."]
+# A command, not an entrypoint: `docker run IMAGE siwnet-stream ...` or `siwnet ...` runs
+# any of the project's console scripts; with no command, siwnet-infer on /data.
+CMD ["siwnet-infer", "."]

@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test install install-dev demo-model bench cameras examples clean lock arm64-smoke
+.PHONY: demo test install install-dev demo-model bench cameras examples clean lock arm64-smoke image
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -51,6 +51,12 @@ lock:
 # siwnet-infer as aarch64 code under qemu-user, compared with x86-64 (slow: not in CI).
 arm64-smoke:
 	PYTHON=$(PYTHON) deploy/arm64_smoke.sh
+
+# The Dockerfile built with podman on a stand-in Debian base and run on examples/frames,
+# compared with the development install (make install-dev first; as root; minutes, so not
+# in CI; see docs/deployment.md).
+image:
+	PYTHON=$(PYTHON) deploy/image_check.sh
 
 # The bundled demo model from scratch: synthetic data, training, export (fp32 and int8),
 # evaluation on a held-out synthetic test set, and models/MODEL_CARD.md. About an hour on 2 cores.

@@ -18,7 +18,12 @@ fi
 venv=$1
 lock=$2
 wheel=$3
-python=${PYTHON:-python3}
+# The interpreter is found once, before the environment exists: were VENV/bin on PATH, a
+# later lookup of python3 would find the environment's own interpreter, which has no pip.
+python=$(command -v "${PYTHON:-python3}") || {
+    echo "deploy/install.sh: no interpreter ${PYTHON:-python3}: set PYTHON to a Python 3 with pip" >&2
+    exit 2
+}
 for file in "$lock" "$wheel"; do
     if [ ! -f "$file" ]; then
         echo "deploy/install.sh: no such file: $file" >&2

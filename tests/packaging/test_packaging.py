@@ -167,10 +167,33 @@ def test_dockerfile_builds_the_deployment_side_as_a_non_root_siwnet_infer_image(
     user = [rest for keyword, rest in final if keyword == "USER"]
     assert len(user) == 1 and re.fullmatch(r"[1-9]\d*:[1-9]\d*", user[0]), f"want a numeric non-root USER, got {user}"
     assert ("WORKDIR", "/data") in final
-    assert ("ENTRYPOINT", '["siwnet-infer"]') in final
+    # A command, not an entrypoint, so that `docker run IMAGE siwnet-stream ...` works too.
+    assert not [rest for keyword, rest in final if keyword == "ENTRYPOINT"]
+    assert ("CMD", '["siwnet-infer", "."]') in final
     labels = " ".join(rest for keyword, rest in final if keyword == "LABEL")
     for key in ("title", "description", "version", "revision", "licenses", "base.name"):
         assert f"org.opencontainers.image.{key}=" in labels, f"OCI label {key} missing"
+
+
+def test_the_environment_goes_on_path_only_after_the_install_that_runs_pip():
+    # install.sh runs `python3 -m pip`: with /opt/siwnet/bin first on PATH, python3 would be
+    # the new environment's interpreter, which has no pip, and the build fails.
+    final = stages(dockerfile_instructions(DOCKERFILE.read_text()))[-1]
+    install = next(index for index, (keyword, rest) in enumerate(final) if keyword == "RUN" and "install.sh" in rest)
+    on_path = [index for index, (keyword, rest) in enumerate(final)
+               if keyword == "ENV" and re.search(r"\bPATH=[^ ]*/opt/siwnet/bin", rest)]
+    assert on_path, "the final stage must put /opt/siwnet/bin on PATH, so that the console scripts are commands"
+    assert min(on_path) > install, f"PATH names /opt/siwnet/bin before the install: {final[min(on_path)]}"
+
+
+def test_install_script_names_a_missing_interpreter_in_one_line(tmp_path):
+    result = subprocess.run(["sh", str(REPO / "deploy" / "install.sh"), str(tmp_path / "venv"), str(DEPLOY_LOCK),
+                             str(DEPLOY_LOCK)], capture_output=True, text=True,
+                            env={"PATH": "/usr/bin:/bin", "PYTHON": str(tmp_path / "no-python")})
+    assert result.returncode == 2
+    assert result.stderr.strip().splitlines() == [
+        f"deploy/install.sh: no interpreter {tmp_path / 'no-python'}: set PYTHON to a Python 3 with pip"]
+    assert not (tmp_path / "venv").exists()
 
 
 def dockerignore_keeps(path: str) -> bool:
@@ -253,9 +276,20 @@ def test_fresh_environment_from_the_lock_runs_siwnet_infer_on_the_examples(tmp_p
     assert f"siwnet/models/{Path(DEFAULT_MODEL).name}" in packaged
     assert f"siwnet/cameras/{Path(DEFAULT_CAMERA).name}" in packaged
 
+    # PATH names the new environment before it exists, as an image's ENV may. A `python3`
+    # found on PATH looks for its own prefix along PATH too, so unless install.sh pins the
+    # interpreter's path first, pip would run in the new environment, which has none. This
+    # needs a base interpreter with pip (found as `python3`, not through a venv's launcher).
     venv = tmp_path / "venv"
+    install_env = env
+    base = Path(os.path.realpath(sys._base_executable))
+    if subprocess.run([str(base), "-m", "pip", "--version"], capture_output=True).returncode == 0:
+        (tmp_path / "bin").mkdir()
+        (tmp_path / "bin" / "python3").symlink_to(base)
+        install_env = {key: value for key, value in env.items() if key != "PYTHON"}
+        install_env["PATH"] = f"{venv / 'bin'}:{tmp_path / 'bin'}:{os.environ['PATH']}"
     install = subprocess.run(["sh", str(REPO / "deploy" / "install.sh"), str(venv), str(DEPLOY_LOCK), str(wheel)],
-                             capture_output=True, text=True, env=env, timeout=600)
+                             capture_output=True, text=True, env=install_env, timeout=600)
     assert install.returncode == 0, install.stderr[-3000:]
 
     listed = subprocess.run([sys.executable, "-m", "pip", "--python", str(venv / "bin" / "python"), "list",
