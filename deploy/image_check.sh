@@ -11,7 +11,7 @@
 #     pip inside the build reaches the package registry; imported as a podman image whose
 #     tag is a hash of that recipe;
 #  2. the Dockerfile built unchanged from scratch (podman build --isolation chroot
-#     --no-cache) with --build-arg PYTHON_IMAGE=<the stand-in base>; the install takes
+#     --layers=false) with --build-arg PYTHON_IMAGE=<the stand-in base>; the install takes
 #     whatever requirements/deploy.lock pins;
 #  3. the image run as `docker run -v FRAMES:/data:ro IMAGE` would (deploy/image_run.sh) on
 #     a copy of examples/frames, with its own CMD, bundled model and camera, and the
@@ -88,15 +88,16 @@ else
 fi
 
 # --- 2. the image ----------------------------------------------------------------------------
-# --no-cache: buildah 1.28 mounts `RUN --mount=type=bind,from=STAGE` only when that stage was
-# built in the same run; a stage taken from the layer cache leaves the mount empty.
+# --layers=false (no layer cache, nothing left behind but the image): buildah 1.28 mounts
+# `RUN --mount=type=bind,from=STAGE` only when that stage was built in the same run; a stage
+# taken from the layer cache leaves the mount empty.
 step=$(date +%s)
 previous=$(podman image inspect --format '{{.Id}}' "$image" 2>/dev/null || true)
 revision=$(git -C "$repo" rev-parse HEAD 2>/dev/null || echo unknown)
 say "building $image from the Dockerfile (log in $work/build.log)"
-podman build --isolation chroot --no-cache --build-arg PYTHON_IMAGE="$base" \
+podman build --isolation chroot --layers=false --build-arg PYTHON_IMAGE="$base" \
     --build-arg REVISION="$revision" -t "$image" -f "$repo/Dockerfile" "$repo" >"$work/build.log" 2>&1 \
-    || fail "podman build failed: $(grep -m1 -E 'No module named|error|Error' "$work/build.log" || tail -1 "$work/build.log") (see $work/build.log)"
+    || fail "podman build failed: $(grep -m1 -E 'No module named|^Error:|ERROR:' "$work/build.log" || tail -1 "$work/build.log") (see $work/build.log)"
 current=$(podman image inspect --format '{{.Id}}' "$image")
 if [ -n "$previous" ] && [ "$previous" != "$current" ]; then
     podman rmi "$previous" >/dev/null 2>&1 || true
