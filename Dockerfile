@@ -2,8 +2,11 @@
 # Deployment-side image: siwnet-infer with the bundled demo model and camera, no PyTorch.
 #
 #   docker buildx build --platform linux/amd64,linux/arm64 -t siwnet-runtime:0.1.0 .
-#   docker run --rm -v "$PWD/frames:/data" siwnet-runtime:0.1.0 .
+#   docker run --rm -v "$PWD/frames:/data:ro" siwnet-runtime:0.1.0   (siwnet-infer .)
+#   docker run --rm siwnet-runtime:0.1.0 siwnet-stream SOURCE   (any console script)
 #
+# `make image` builds it with podman on a stand-in Debian base and checks its rows
+# (docs/deployment.md).
 # Every runtime dependency comes from requirements/deploy.lock (hash-pinned wheels for
 # both architectures). The wheel is built by deploy/build_wheel.sh and installed by
 # deploy/install.sh: the same scripts that tests/packaging/test_packaging.py runs.
