@@ -2,8 +2,11 @@
 # Deployment-side image: siwnet-infer with the bundled demo model and camera, no PyTorch.
 #
 #   docker buildx build --platform linux/amd64,linux/arm64 -t siwnet-runtime:0.1.0 .
-#   docker run --rm -v "$PWD/frames:/data" siwnet-runtime:0.1.0 .
+#   docker run --rm -v "$PWD/frames:/data:ro" siwnet-runtime:0.1.0   (siwnet-infer .)
+#   docker run --rm siwnet-runtime:0.1.0 siwnet-stream SOURCE   (any console script)
 #
+# `make image` builds it with podman on a stand-in Debian base and checks its rows
+# (docs/deployment.md).
 # Every runtime dependency comes from requirements/deploy.lock (hash-pinned wheels for
 # both architectures). The wheel is built by deploy/build_wheel.sh and installed by
 # deploy/install.sh: the same scripts that tests/packaging/test_packaging.py runs.
@@ -45,8 +48,7 @@ LABEL org.opencontainers.image.title="siwnet-runtime" \
       org.opencontainers.image.revision="${REVISION}" \
       org.opencontainers.image.licenses="MIT" \
       org.opencontainers.image.base.name="docker.io/library/python:3.11-slim-bookworm"
-ENV PATH=/opt/siwnet/bin:$PATH \
-    PIP_NO_CACHE_DIR=1 \
+ENV PIP_NO_CACHE_DIR=1 \
     PIP_ROOT_USER_ACTION=ignore \
     PIP_DISABLE_PIP_VERSION_CHECK=1 \
     PYTHONDONTWRITEBYTECODE=1 \
@@ -57,7 +59,12 @@ RUN --mount=type=bind,source=deploy/install.sh,target=/tmp/install.sh \
     sh /tmp/install.sh /opt/siwnet /tmp/deploy.lock /tmp/wheels/siwnet-*.whl \
     && groupadd --system --gid 10001 siwnet \
     && useradd --system --no-log-init --uid 10001 --gid 10001 --no-create-home --shell /usr/sbin/nologin siwnet
+# The environment goes on PATH only now: install.sh runs `python3 -m pip`, and with
+# /opt/siwnet/bin first on PATH python3 would be the environment's own interpreter, which
+# has no pip.
+ENV PATH=/opt/siwnet/bin:$PATH
 USER 10001:10001
 WORKDIR /data
-ENTRYPOINT ["siwnet-infer"]
-CMD ["."]
+# A command, not an entrypoint: `docker run IMAGE siwnet-stream ...` or `siwnet ...` runs
+# any of the project's console scripts; with no command, siwnet-infer on /data.
+CMD ["siwnet-infer", "."]

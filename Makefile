@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test install install-dev demo-model uncertainty-study bench cameras examples clean lock arm64-smoke arm64-smoke-s8s8
+.PHONY: demo test install install-dev demo-model uncertainty-study bench cameras examples clean lock arm64-smoke arm64-smoke-s8s8 image
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -61,6 +61,12 @@ arm64-smoke-s8s8:
 	$(BIN)/python deploy/int8_model.py --frames $(S8S8)/calib/frames --calib examples/camera.yaml \
 		--activations int8 -o $(S8S8)/siwnet-demo-s8s8.onnx
 	ARM64_SMOKE_INT8=$(S8S8)/siwnet-demo-s8s8.onnx PYTHON=$(PYTHON) deploy/arm64_smoke.sh
+
+# The Dockerfile built with podman on a stand-in Debian base and run on examples/frames,
+# compared with the development install (make install-dev first; as root; minutes, so not
+# in CI; see docs/deployment.md).
+image:
+	PYTHON=$(PYTHON) deploy/image_check.sh
 
 # The bundled demo model from scratch: synthetic data, training, export (fp32 and int8),
 # evaluation on a held-out synthetic test set, and models/MODEL_CARD.md. About an hour on 2 cores.
