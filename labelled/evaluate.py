@@ -17,7 +17,7 @@ import numpy as np
 
 from siwnet.labelled import metrics
 from siwnet.labelled.labels import Labels, read_labels
-from siwnet.model_contract import OUTPUT_NAMES
+from siwnet.model_contract import OUTPUT_NAMES, ModelOutputError
 from siwnet.runtime.estimator import FrictionEstimator
 from siwnet.runtime.frames import FrameError
 from siwnet.runtime.session import SessionSettings
@@ -45,6 +45,10 @@ def predict(estimator: FrictionEstimator, labels: Labels, batch_size: int = 8) -
             except (FrameError, ValueError) as error:
                 raise FrameError(f"{labels.path} line {frame.line}: {frame.image}: {error}") from None
         estimates = estimator.estimate_bevs(np.stack(bevs))
+        for index, frame in enumerate(chosen):
+            # Scores of values the contract rules out would mean nothing.
+            if (problem := estimates[index].problem) is not None:
+                raise ModelOutputError(f"{labels.path} line {frame.line}: {frame.image}: {problem}")
         for name, values in columns.items():
             values.append(getattr(estimates, name).astype(np.float64))
     target = np.array([f.friction for f in frames], dtype=np.float64)

@@ -8,6 +8,7 @@ of assuming them. Any ONNX file that does not follow the contract is refused in 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 FORMAT_VERSION = "1"
@@ -56,6 +57,10 @@ def contract_metadata(mean, std, interval_level: float, sigma_scale: float, quan
 
 class ModelContractError(ValueError):
     """An ONNX file that is not a SIWNet model of a supported format version."""
+
+
+class ModelOutputError(ValueError):
+    """A model run whose outputs break the contract for the whole batch (e.g. a wrong shape)."""
 
 
 @dataclass(frozen=True)
@@ -123,7 +128,7 @@ def read_contract(session, model_name: str = "model") -> ModelContract:
         )
     if metadata["siwnet.format"] != FORMAT_VERSION:
         raise ModelContractError(
-            f"{model_name}: model format {metadata['siwnet.format']!r} is not supported by this runtime "
+            f"{model_name}: model format {_shown(metadata['siwnet.format'])} is not supported by this runtime "
             f"(supports {FORMAT_VERSION!r}); use a matching runtime or re-export the model"
         )
     absent = [key for key in REQUIRED_METADATA if key not in metadata]
@@ -137,17 +142,31 @@ def read_contract(session, model_name: str = "model") -> ModelContract:
         )
     if metadata["siwnet.channel_order"] != CHANNEL_ORDER:
         raise ModelContractError(
-            f"{model_name}: channel order {metadata['siwnet.channel_order']!r}; this runtime feeds {CHANNEL_ORDER}"
+            f"{model_name}: channel order {_shown(metadata['siwnet.channel_order'])}; this runtime feeds {CHANNEL_ORDER}"
         )
     grip_range = _numbers(metadata, "siwnet.grip_range", 2, model_name)
+    if not grip_range[0] < grip_range[1]:
+        raise ModelContractError(
+            f"{model_name}: metadata siwnet.grip_range={_shown(metadata['siwnet.grip_range'])} is not increasing; "
+            "expected low,high with low < high (the optical sensor's grip factors for friction 0 and 1)"
+        )
     level = _number(metadata, "siwnet.interval_level", float, model_name)
     if not 0.0 < level < 1.0:
         raise ModelContractError(f"{model_name}: interval level {level} is not in (0, 1)")
+    sigma_scale = _number(metadata, "siwnet.sigma_scale", float, model_name) if "siwnet.sigma_scale" in metadata else 1.0
+    if not sigma_scale > 0.0:
+        raise ModelContractError(f"{model_name}: metadata siwnet.sigma_scale={sigma_scale:g} is not positive")
+    # Informative, but a model that records non-finite normalisation was made from a broken checkpoint.
+    for key in ("siwnet.mean", "siwnet.std"):
+        if key in metadata:
+            values = _numbers(metadata, key, 3, model_name)
+            if key == "siwnet.std" and not min(values) > 0.0:
+                raise ModelContractError(f"{model_name}: metadata {key}={_shown(metadata[key])} must be positive")
     return ModelContract(
         input_size=input_size,
         channel_order=CHANNEL_ORDER,
         interval_level=level,
-        sigma_scale=_number(metadata, "siwnet.sigma_scale", float, model_name) if "siwnet.sigma_scale" in metadata else 1.0,
+        sigma_scale=sigma_scale,
         grip_range=(grip_range[0], grip_range[1]),
         quantization=metadata.get("siwnet.quantization", "unknown"),
         weights_sha256=metadata.get("siwnet.weights_sha256", ""),
@@ -155,11 +174,50 @@ def read_contract(session, model_name: str = "model") -> ModelContract:
     )
 
 
+def check_output_shapes(outputs, batch: int) -> None:
+    """Every output of a run on `batch` frames must have shape [batch]; ModelOutputError otherwise.
+
+    A longer or shorter output cannot be matched to the frames, so the whole batch fails.
+    """
+    for name, output in zip(OUTPUT_NAMES, outputs):
+        shape = tuple(getattr(output, "shape", ()))
+        if shape != (batch,):
+            raise ModelOutputError(
+                f"the model broke its contract: output {name!r} has shape {list(shape)} for a batch of {batch} "
+                f"frames (needs [{batch}]); no result of this batch can be used"
+            )
+
+
+def output_problem(friction: float, sigma: float, lower: float, upper: float) -> str | None:
+    """Why one frame's outputs cannot be used, or None when they keep the contract:
+    all finite, sigma > 0 and 0 <= lower <= friction <= upper <= 1."""
+    if not all(math.isfinite(v) for v in (friction, sigma, lower, upper)):
+        return "the model returned a non-finite value (NaN or inf); this result cannot be used"
+    if not 0.0 <= friction <= 1.0:
+        return f"the model returned friction {friction:.6g}, outside [0, 1]; this result cannot be used"
+    if not sigma > 0.0:
+        return f"the model returned sigma {sigma:.6g}; the contract needs sigma > 0; this result cannot be used"
+    if not 0.0 <= lower <= friction <= upper <= 1.0:
+        return (
+            f"the model returned the interval [{lower:.6g}, {upper:.6g}] around friction {friction:.6g}; the "
+            "contract needs 0 <= lower <= friction <= upper <= 1; this result cannot be used"
+        )
+    return None
+
+
+def _shown(text: str, limit: int = 60) -> str:
+    """A metadata value for a message, cut short: a hostile model may store megabytes there."""
+    return repr(text) if len(text) <= limit else repr(text[:limit]) + f"... ({len(text)} characters)"
+
+
 def _number(metadata: dict, key: str, kind, model_name: str):
     try:
-        return kind(metadata[key])
+        value = kind(metadata[key])
     except ValueError:
-        raise ModelContractError(f"{model_name}: metadata {key}={metadata[key]!r} is not a number") from None
+        raise ModelContractError(f"{model_name}: metadata {key}={_shown(metadata[key])} is not a number") from None
+    if kind is float and not math.isfinite(value):
+        raise ModelContractError(f"{model_name}: metadata {key}={_shown(metadata[key])} is not a finite number")
+    return value
 
 
 def _numbers(metadata: dict, key: str, count: int, model_name: str) -> tuple[float, ...]:
@@ -167,8 +225,8 @@ def _numbers(metadata: dict, key: str, count: int, model_name: str) -> tuple[flo
         values = tuple(float(part) for part in metadata[key].split(","))
     except ValueError:
         values = ()
-    if len(values) != count:
+    if len(values) != count or not all(math.isfinite(v) for v in values):
         raise ModelContractError(
-            f"{model_name}: metadata {key}={metadata[key]!r} should be {count} comma-separated numbers"
+            f"{model_name}: metadata {key}={_shown(metadata[key])} should be {count} comma-separated finite numbers"
         )
     return values

@@ -15,7 +15,6 @@ reference data sets' format) and resized to the model's input.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,6 +29,8 @@ from siwnet.model_contract import (
     OUTPUT_NAMES,
     ModelContract,
     ModelContractError,
+    check_output_shapes,
+    output_problem,
     read_contract,
 )
 from siwnet.runtime import frames
@@ -53,9 +54,14 @@ class Estimate:
     grip: float
 
     @property
+    def problem(self) -> str | None:
+        """Why this result must not be used (a value the contract rules out), or None."""
+        return output_problem(self.friction, self.sigma, self.lower, self.upper)
+
+    @property
     def valid(self) -> bool:
-        """False when the model produced a non-finite number: the result must not be used."""
-        return all(math.isfinite(v) for v in (self.friction, self.sigma, self.lower, self.upper))
+        """False when the model's values break the contract: the result must not be used."""
+        return self.problem is None
 
 
 @dataclass(frozen=True)
@@ -152,13 +158,19 @@ class FrictionEstimator:
         """Read, decode and warp one frame file (FrameError / FrameSizeError with a reason)."""
         return self.warp(self.decode(frames.read_frame_bytes(path)))
 
-    def estimate_bevs(self, bevs: np.ndarray) -> Estimates:
-        """Run the model on a uint8 batch [N, S, S, 3] of BGR BEVs."""
+    def estimate_bevs(self, bevs: np.ndarray, run_options=None) -> Estimates:
+        """Run the model on a uint8 batch [N, S, S, 3] of BGR BEVs.
+
+        ModelOutputError when an output is not of shape [N]; each frame's values are checked
+        by its Estimate (`problem`). run_options: an onnxruntime RunOptions, whose `terminate`
+        flag another thread may set to abort this run (the frame time limit).
+        """
         bevs = np.ascontiguousarray(bevs, dtype=np.uint8)
         if bevs.ndim == 3:
             bevs = bevs[None]
-        outputs = self.session.run(list(OUTPUT_NAMES), {INPUT_NAME: bevs})
-        friction, sigma, lower, upper = (np.asarray(o, dtype=np.float32).reshape(-1) for o in outputs)
+        outputs = self.session.run(list(OUTPUT_NAMES), {INPUT_NAME: bevs}, run_options)
+        check_output_shapes(outputs, len(bevs))
+        friction, sigma, lower, upper = (np.asarray(o, dtype=np.float32) for o in outputs)
         grip = self.contract.grip_from_friction(friction.astype(np.float64))
         return Estimates(friction, sigma, lower, upper, grip)
 

@@ -22,6 +22,7 @@ from typing import Iterable, Iterator
 
 import numpy as np
 
+from siwnet.model_contract import ModelOutputError
 from siwnet.runtime import frames
 from siwnet.runtime.estimator import Estimate, FrictionEstimator
 
@@ -109,6 +110,10 @@ def _estimate(estimator: FrictionEstimator, batch: list[FrameResult], bevs: np.n
     start = time.perf_counter()
     try:
         estimates = estimator.estimate_bevs(bevs)
+    except ModelOutputError as error:  # outputs that cannot be matched to the frames
+        for result in batch:
+            result.error = str(error)
+        return
     except Exception as error:  # e.g. out of memory: these frames fail, the run goes on
         for result in batch:
             result.error = f"inference failed ({type(error).__name__}: {error})"
@@ -117,7 +122,6 @@ def _estimate(estimator: FrictionEstimator, batch: list[FrameResult], bevs: np.n
     for index, result in enumerate(batch):
         result.infer_seconds = share
         estimate = estimates[index]
-        if estimate.valid:
+        result.error = estimate.problem
+        if result.error is None:
             result.estimate = estimate
-        else:
-            result.error = "the model returned a non-finite value (NaN or inf); this result cannot be used"
