@@ -6,6 +6,7 @@ import argparse
 import sys
 
 from siwnet.calibration.reading import load_calibration
+from siwnet.commands.output_path import OutputPathError, check_output_path, write_failure
 from siwnet.export.calibration_set import load_split
 from siwnet.export.onnx_export import ExportError, export_onnx
 from siwnet.export.quantize import export_int8
@@ -38,6 +39,7 @@ def main(argv: list[str], prog: str = "siwnet export") -> int:
     if args.int8 != bool(args.calibration_data):
         parser.error("--int8 and --calibration-data go together: the int8 model is calibrated on that data")
     try:
+        check_output_path(args.output)  # before minutes of tracing and checking
         checkpoint = load_checkpoint(args.checkpoint)
         # Only the labelled sets (recalibration, int8 data) are warped with the camera file.
         needs_camera = args.calib and (args.recalibrate or args.int8)
@@ -51,8 +53,11 @@ def main(argv: list[str], prog: str = "siwnet export") -> int:
             return _export_int8(checkpoint, args.output, args.calibration_data, calibration, args.interval_level,
                                 sigma_scale)
         report = export_onnx(checkpoint, args.output, args.interval_level, sigma_scale)
-    except (CheckpointError, ExportError, LabelsError, BevLoadError, ValueError) as error:
+    except (CheckpointError, ExportError, LabelsError, BevLoadError, OutputPathError, ValueError) as error:
         print(f"{prog}: {error}", file=sys.stderr)
+        return 2
+    except OSError as error:  # the model file could not be written (disk full, removed folder)
+        print(f"{prog}: {write_failure(args.output, error)}", file=sys.stderr)
         return 2
     print(f"wrote {args.output}; parity with PyTorch: {report.describe()}")
     return 0

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from siwnet.commands.output_path import OutputPathError, check_output_path, write_failure
 from siwnet.training.checkpoint import CheckpointError, save_checkpoint
 from siwnet.training.reference import import_reference
 
@@ -18,10 +19,16 @@ def main(argv: list[str], prog: str = "siwnet import-reference") -> int:
                         help="free text for the model's metadata: data set and recipe")
     args = parser.parse_args(argv)
     try:
+        check_output_path(args.output)
         checkpoint = import_reference(args.base, args.pi, args.trained_on)
-    except CheckpointError as error:
+    except (CheckpointError, OutputPathError) as error:
         print(f"{prog}: {error}", file=sys.stderr)
         return 2
-    save_checkpoint(checkpoint, args.output)
+    try:
+        save_checkpoint(checkpoint, args.output)
+    except (OSError, RuntimeError) as error:  # torch.save reports a failed write as a RuntimeError
+        size = sum(t.numel() * t.element_size() for t in checkpoint.state_dict.values())
+        print(f"{prog}: {write_failure(args.output, error, needed_bytes=size)}", file=sys.stderr)
+        return 2
     print(f"wrote {args.output} ({len(checkpoint.state_dict)} tensors, weights sha256 {checkpoint.weights_sha256()[:12]})")
     return 0

@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import copy
 import logging
+import math
 import os
 import tempfile
 import warnings
@@ -249,8 +250,12 @@ def build_model(checkpoint: Checkpoint, interval_level: float = 0.9, sigma_scale
     """The ONNX model and the PyTorch reference module it must reproduce."""
     if not 0.0 < interval_level < 1.0:
         raise ExportError(f"interval level must be in (0, 1), got {interval_level}")
-    if not sigma_scale > 0.0:
-        raise ExportError(f"sigma scale must be positive, got {sigma_scale}")
+    if not (sigma_scale > 0.0 and math.isfinite(sigma_scale)):
+        raise ExportError(f"sigma scale must be positive and finite, got {sigma_scale}")
+    normalisation = tuple(checkpoint.mean) + tuple(checkpoint.std)
+    if len(normalisation) != 6 or not all(math.isfinite(v) for v in normalisation) or not min(checkpoint.std) > 0:
+        raise ExportError(f"mean/std must be three finite numbers each, std > 0 (found {checkpoint.mean}, "
+                          f"{checkpoint.std})")
     torch.manual_seed(0)
     module = DeployedSIWNet(checkpoint.model(), checkpoint.mean, checkpoint.std, interval_level, sigma_scale).eval()
     pre, network, post = float_parts(checkpoint, interval_level, sigma_scale)

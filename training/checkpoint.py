@@ -8,6 +8,7 @@ strings/numbers, is refused.
 from __future__ import annotations
 
 import hashlib
+import math
 import os
 import tempfile
 from dataclasses import dataclass, field
@@ -52,7 +53,8 @@ class Checkpoint:
 
 
 def check_state_dict(found: dict, expected: dict, what: str) -> None:
-    """Keys and shapes must match exactly; the error names every offending key."""
+    """Keys and shapes must match exactly, and every tensor must be a dense, finite tensor of
+    the expected kind (floating or integer) with its data; the error names every offending key."""
     missing = sorted(set(expected) - set(found))
     extra = sorted(set(found) - set(expected))
     misshaped = sorted(
@@ -69,6 +71,28 @@ def check_state_dict(found: dict, expected: dict, what: str) -> None:
         problems.append("wrong shapes: " + ", ".join(misshaped))
     if problems:
         raise CheckpointError(f"{what}: " + "; ".join(problems))
+    unusable = [f"{key} {problem}" for key in sorted(expected)
+                if (problem := _tensor_problem(found[key], expected[key])) is not None]
+    if unusable:
+        more = f" (and {len(unusable) - 5} more)" if len(unusable) > 5 else ""
+        raise CheckpointError(f"{what}: unusable tensors: " + ", ".join(unusable[:5]) + more)
+
+
+def _tensor_problem(tensor: torch.Tensor, expected: torch.Tensor) -> str | None:
+    """Why a loaded tensor cannot be a weight of the model, or None.
+
+    weights_only loading still lets through sparse, quantised and meta (data-less) tensors
+    and any dtype; each would crash or silently corrupt the export further on.
+    """
+    if tensor.layout != torch.strided:
+        return f"is a sparse tensor ({tensor.layout}); expected a dense one"
+    if tensor.is_meta:
+        return "is a meta tensor (it holds no data)"
+    if tensor.is_quantized or tensor.is_complex() or tensor.is_floating_point() != expected.is_floating_point():
+        return f"is {tensor.dtype}; expected {expected.dtype}"
+    if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
+        return "holds non-finite values (NaN or inf)"
+    return None
 
 
 def load_tensor_dict(path: str | os.PathLike, what: str) -> dict:
@@ -88,7 +112,9 @@ def load_tensor_dict(path: str | os.PathLike, what: str) -> dict:
     return data
 
 
-def _plain_state_dict(data: dict, what: str) -> dict[str, torch.Tensor]:
+def _plain_state_dict(data, what: str) -> dict[str, torch.Tensor]:
+    if not isinstance(data, dict):
+        raise CheckpointError(f"{what}: the state dict is a {type(data).__name__}; expected a mapping of names to tensors")
     bad = sorted(str(k) for k, v in data.items() if not isinstance(k, str) or not isinstance(v, torch.Tensor))
     if bad:
         raise CheckpointError(f"{what}: entries that are not tensors: {', '.join(bad[:10])}")
@@ -129,10 +155,12 @@ def load_checkpoint(path: str | os.PathLike) -> Checkpoint:
         state_dict = _plain_state_dict(data["state_dict"], f"checkpoint {path}")
         mean = tuple(float(v) for v in data["mean"])
         std = tuple(float(v) for v in data["std"])
-    except (KeyError, TypeError, ValueError) as error:
+    except (KeyError, TypeError, ValueError, OverflowError) as error:
         raise CheckpointError(f"checkpoint {path}: malformed entry ({error})") from None
-    if len(mean) != 3 or len(std) != 3 or min(std) <= 0:
-        raise CheckpointError(f"checkpoint {path}: mean/std must be three numbers each, std > 0")
+    if len(mean) != 3 or len(std) != 3 or not all(math.isfinite(v) for v in mean + std) or not min(std) > 0:
+        raise CheckpointError(
+            f"checkpoint {path}: mean/std must be three finite numbers each, std > 0 (found {mean}, {std})"
+        )
     checkpoint = Checkpoint(state_dict, mean, std, str(data.get("trained_on", "unknown")), data.get("extra") or {})
     check_state_dict(state_dict, SIWNet().state_dict(), f"checkpoint {path}")
     return checkpoint

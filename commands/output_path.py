@@ -1,0 +1,58 @@
+"""The one output file of `siwnet export` and `siwnet import-reference`: checked before the
+work starts (an export takes minutes), and a failed write told in one line."""
+
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+
+
+class OutputPathError(ValueError):
+    """The output cannot be written; str() is the one-line reason."""
+
+
+def check_output_path(path: str | os.PathLike) -> None:
+    """Refuse an output whose folder is a file, is read-only or not writable, or that is a folder.
+
+    The writers create missing folders, so the first existing folder above the output is the
+    one that must be writable. The write itself may still fail (a full disk): see write_failure.
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise OutputPathError(f"cannot write {path}: it is a folder; give a file name")
+    existing = path.parent
+    while not os.path.lexists(existing) and existing != existing.parent:
+        existing = existing.parent
+    if not existing.is_dir():
+        raise OutputPathError(f"cannot write {path}: {existing} is a file, not a folder")
+    if os.statvfs(existing).f_flag & os.ST_RDONLY:
+        raise OutputPathError(f"cannot write {path}: {existing} is on a read-only file system")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise OutputPathError(f"cannot write {path}: no permission to write in {existing}")
+
+
+def write_failure(path: str | os.PathLike, error: Exception, needed_bytes: int = 0) -> str:
+    """One line for an error raised while writing path (an OSError, or the RuntimeError that
+    torch.save raises for a failed write)."""
+    if isinstance(error, OSError):
+        reason = error.strerror or str(error)
+        culprit = Path(error.filename) if error.filename else None
+        if culprit is not None and culprit != Path(path) and culprit.parent != Path(path).parent:
+            return f"{culprit}: {reason}"  # another file than the output (e.g. an input)
+    else:
+        first = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
+        reason = f"the write failed ({first[:160]})"
+        if needed_bytes and _free_bytes(Path(path)) < needed_bytes:
+            reason = f"No space left on device ({reason})"
+    return f"cannot write {path}: {reason}"
+
+
+def _free_bytes(path: Path) -> int:
+    folder = path.parent
+    while not folder.is_dir() and folder != folder.parent:
+        folder = folder.parent
+    try:
+        return shutil.disk_usage(folder).free
+    except OSError:
+        return 0
