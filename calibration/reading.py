@@ -82,7 +82,7 @@ def calibration_from_mapping(document, source: str = "calibration") -> Calibrati
             raise CalibrationError(f"{source}: siwnet.{key}: missing; {_EXPECTED[key]}")
     version = siwnet["version"]
     if not _is_int(version) or version != FILE_VERSION:
-        raise CalibrationError(f"{source}: siwnet.version: {version!r} is not supported; expected {FILE_VERSION}")
+        raise CalibrationError(f"{source}: siwnet.version: {_shown(version)} is not supported; expected {FILE_VERSION}")
     bev_size = _int_pair(siwnet["bev_size"], source, "siwnet.bev_size", 2, MAX_BEV_SIDE)
     points = siwnet["roi_image_points"]
     if not (isinstance(points, list) and len(points) == 4):
@@ -107,7 +107,7 @@ def _camera_info_from_mapping(document: dict, source: str) -> CameraInfo:
             raise CalibrationError(f"{source}: {key}: missing; expected the frame size in pixels (an integer)")
         value = document[key]
         if not _is_int(value) or not 1 <= value <= MAX_IMAGE_SIDE:
-            raise CalibrationError(f"{source}: {key}: {value!r}; expected an integer from 1 to {MAX_IMAGE_SIDE}")
+            raise CalibrationError(f"{source}: {key}: {_shown(value)}; expected an integer from 1 to {MAX_IMAGE_SIDE}")
     camera_name = document.get("camera_name", "camera")
     if not isinstance(camera_name, str):
         raise CalibrationError(f"{source}: camera_name: {_describe(camera_name)}; expected a text")
@@ -125,9 +125,9 @@ def _camera_info_from_mapping(document: dict, source: str) -> CameraInfo:
     if document.get("distortion_coefficients") is not None:
         if model is None:
             raise CalibrationError(f"{source}: distortion_model: missing; expected one of {', '.join(lens.DISTORTION_MODELS)}")
-        if model not in lens.DISTORTION_MODELS:
+        if not isinstance(model, str) or model not in lens.DISTORTION_MODELS:
             raise CalibrationError(
-                f"{source}: distortion_model: {model!r} is not supported; expected one of {', '.join(lens.DISTORTION_MODELS)}"
+                f"{source}: distortion_model: {_shown(model)} is not supported; expected one of {', '.join(lens.DISTORTION_MODELS)}"
             )
         count = lens.DISTORTION_MODELS[model]
         coefficients = _matrix(document["distortion_coefficients"], 1, count, source, "distortion_coefficients").ravel()
@@ -186,8 +186,15 @@ def _describe(value) -> str:
         return f"a list of {len(value)}"
     if isinstance(value, dict):
         return "a mapping"
+    return f"{type(value).__name__} {_shown(value)}"
+
+
+def _shown(value) -> str:
+    """repr cut to a readable length; an integer of hundreds of digits is described, not printed."""
+    if _is_int(value) and abs(value) >= 10**12:
+        return f"<an integer of about {int(value.bit_length() * math.log10(2)) + 1} digits>"
     text = repr(value)
-    return f"{type(value).__name__} {text if len(text) < 40 else text[:37] + '...'}"
+    return text if len(text) < 40 else text[:37] + "..."
 
 
 def _is_int(value) -> bool:
@@ -201,9 +208,13 @@ def _is_number(value) -> bool:
 def _finite(value, source: str, key: str) -> float:
     if not _is_number(value):
         raise CalibrationError(f"{source}: {key}: {_describe(value)}; expected a number")
-    if not math.isfinite(value):
-        raise CalibrationError(f"{source}: {key}: {value!r} is not finite; expected a finite number")
-    return float(value)
+    try:
+        number = float(value)  # an integer beyond the float range overflows
+    except OverflowError:
+        number = math.inf
+    if not math.isfinite(number):
+        raise CalibrationError(f"{source}: {key}: {_shown(value)} is not finite; expected a finite number")
+    return number
 
 
 def _number_list(value, count: int, source: str, key: str) -> list[float]:
@@ -214,7 +225,8 @@ def _number_list(value, count: int, source: str, key: str) -> list[float]:
 
 def _int_pair(value, source: str, key: str, low: int, high: int) -> tuple[int, int]:
     if not (isinstance(value, list) and len(value) == 2 and all(_is_int(v) and low <= v <= high for v in value)):
-        raise CalibrationError(f"{source}: {key}: {value!r}; expected [width, height], integers from {low} to {high}")
+        shown = f"[{', '.join(_shown(v) for v in value)}]" if isinstance(value, list) else _describe(value)
+        raise CalibrationError(f"{source}: {key}: {shown}; expected [width, height], integers from {low} to {high}")
     return (value[0], value[1])
 
 
@@ -223,7 +235,7 @@ def _matrix(value, rows: int, cols: int, source: str, key: str) -> np.ndarray:
     if not isinstance(value, dict) or set(value) != {"rows", "cols", "data"}:
         raise CalibrationError(f"{source}: {key}: {_describe(value)}; {expected}")
     if value["rows"] != rows or value["cols"] != cols or not _is_int(value["rows"]) or not _is_int(value["cols"]):
-        raise CalibrationError(f"{source}: {key}: rows {value['rows']!r}, cols {value['cols']!r}; {expected}")
+        raise CalibrationError(f"{source}: {key}: rows {_shown(value['rows'])}, cols {_shown(value['cols'])}; {expected}")
     data = value["data"]
     if not (isinstance(data, list) and len(data) == rows * cols):
         raise CalibrationError(f"{source}: {key}.data: {_describe(data)}; {expected}")

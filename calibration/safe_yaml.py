@@ -49,6 +49,8 @@ def load_yaml_file(path: str | os.PathLike, max_bytes: int = MAX_FILE_BYTES, max
         return yaml.safe_load(text)
     except yaml.YAMLError as error:
         raise YamlFileError(f"is not valid YAML ({_one_line(error)})") from None
+    except ValueError as error:  # e.g. an integer of more digits than Python converts (4300)
+        raise YamlFileError(f"holds a value that cannot be read ({_one_line(error).split(';')[0]})") from None
 
 
 def check_events(text: str, max_depth: int = MAX_DEPTH, max_nodes: int = MAX_NODES) -> None:
