@@ -8,8 +8,10 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from siwnet.calibration.calibration import CalibrationError
+from siwnet.commands.output_path import write_failure
 from siwnet.labelled.evaluate import evaluate, format_table
 from siwnet.labelled.labels import LabelsError
 from siwnet.model_contract import ModelContractError
@@ -31,11 +33,20 @@ def main(argv: list[str], prog: str = "siwnet eval") -> int:
                         help="auto: decode JPEGs at reduced size where the calibration allows it, as siwnet-infer "
                         "does (default)")
     args = parser.parse_args(argv)
+    if args.predictions and not Path(args.predictions).parent.is_dir():
+        # Said before the evaluation runs, not after it.
+        print(f"{prog}: cannot write {args.predictions}: folder {Path(args.predictions).parent} does not exist",
+              file=sys.stderr)
+        return 2
     try:
         result = evaluate(args.model, args.data, args.calib, args.val, args.threads, args.predictions, args.decode)
     except (ModelContractError, ProviderError, CalibrationError, CalibrationMismatchError, LabelsError, FrameError,
             ValueError) as error:
         print(f"{prog}: {error}", file=sys.stderr)
+        return 2
+    except OSError as error:  # the predictions file could not be written, or a file vanished while read
+        line = write_failure(args.predictions, error) if args.predictions else f"{error.filename}: {error.strerror}"
+        print(f"{prog}: {line}", file=sys.stderr)
         return 2
     print(json.dumps(result, indent=2) if args.json else format_table(result))
     return 0

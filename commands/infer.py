@@ -81,14 +81,18 @@ def main(argv: list[str] | None = None, prog: str = PROG) -> int:
         print(f"{prog}: {error}", file=sys.stderr)
         return 2
     except BrokenPipeError:
-        # The reader of stdout went away (`siwnet-infer dir | head`): stop quietly, as other tools do.
+        # The reader of stdout went away (`siwnet-infer dir | head`): stop at once, in one line.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        print(f"{prog}: stdout was closed by its reader, so the run stopped there; "
+              "give a result file with -o FILE to keep every row", file=sys.stderr)
         return 128 + signal.SIGPIPE
 
 
 def _run(args: argparse.Namespace, prog: str) -> int:
     if not args.paths:
         raise RunRefused("no inputs: give image files or folders (see --help)")
+    if args.output is None and sys.stdout is None:  # started with stdout closed (`>&-`)
+        raise RunRefused("stdout is closed, so the results have nowhere to go: give a result file with -o FILE")
     missing = [p for p in args.paths if not os.path.lexists(p)]
     if missing:
         raise RunRefused(f"no such file or folder: {missing[0]}")

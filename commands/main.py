@@ -2,12 +2,17 @@
 
 A subcommand's module is imported only when it is chosen, so the deployment
 commands work on a board without PyTorch, and the training commands say which
-extra is missing instead of failing on an import.
+extra is missing instead of failing on an import. `siwnet-infer` starts here too
+(`infer`), so that both console scripts are guarded from their first line: an
+interrupt while the heavy libraries load ends in one line, and a closed stdout or
+stderr never lets a later file take its place.
 """
 
 from __future__ import annotations
 
 import importlib
+import os
+import signal
 import sys
 
 from siwnet import __version__
@@ -36,7 +41,51 @@ def usage() -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    argv = sys.argv[1:] if argv is None else argv
+    """The `siwnet` console script."""
+    return _guarded("siwnet", lambda: _dispatch(sys.argv[1:] if argv is None else argv))
+
+
+def infer(argv: list[str] | None = None) -> int:
+    """The `siwnet-infer` console script (siwnet.commands.infer, imported under the guard)."""
+    return _guarded("siwnet-infer", lambda: importlib.import_module("siwnet.commands.infer").main(argv))
+
+
+def _guarded(prog: str, run) -> int:
+    """run(), with closed standard streams held by /dev/null and an interrupt told in one line.
+
+    A run that is under way handles SIGINT itself (it stops between two rows); this
+    covers the time before and after, such as the imports of onnxruntime and OpenCV.
+    """
+    _hold_closed_streams()
+    try:
+        return run()
+    except KeyboardInterrupt:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not interrupt the message
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return 128 + signal.SIGINT
+
+
+def _hold_closed_streams() -> None:
+    """Open /dev/null on file descriptors 0-2 where they are closed (`2>&-`).
+
+    Otherwise the next file opened takes that number, and whatever a library writes to
+    stderr lands in a result file. Python leaves sys.stdout None for a closed stdout,
+    which siwnet-infer refuses to write results to; a closed stderr gets a null stream,
+    since print(file=None) would write to stdout instead.
+    """
+    for fd in (0, 1, 2):
+        try:
+            os.fstat(fd)
+        except OSError:
+            null = os.open(os.devnull, os.O_RDWR)
+            if null != fd:
+                os.dup2(null, fd)
+                os.close(null)
+    if sys.stderr is None:
+        sys.stderr = open(os.devnull, "w")
+
+
+def _dispatch(argv: list[str]) -> int:
     if not argv or argv[0] in ("-h", "--help"):
         print(usage())
         return 0 if argv else 2
