@@ -35,6 +35,9 @@ PROVIDER_ALIASES = {
 }
 
 
+LOG_FATAL_ONLY = 4  # onnxruntime severities: 0 verbose, 1 info, 2 warning, 3 error, 4 fatal
+
+
 class ProviderError(ValueError):
     """An execution provider that cannot be used here; the message says how to get it."""
 
@@ -60,7 +63,9 @@ class SessionSettings:
         spin = "1" if self.spinning else "0"
         options.add_session_config_entry("session.intra_op.allow_spinning", spin)
         options.add_session_config_entry("session.inter_op.allow_spinning", spin)
-        options.log_severity_level = 3  # warnings about unused initialisers are noise here
+        # Fatal only: every error onnxruntime logs also comes back as an exception, which the
+        # caller turns into one line; its own multi-line, coloured log would follow that line.
+        options.log_severity_level = LOG_FATAL_ONLY
         if self.profile_prefix:
             options.enable_profiling = True
             options.profile_file_prefix = self.profile_prefix
@@ -92,6 +97,8 @@ def open_session(model: str | Path | bytes, settings: SessionSettings = SessionS
     left to the caller, which knows how to name the file.
     """
     source = model if isinstance(model, bytes) else str(model)
+    # The process-wide logger speaks before a session's own exists (e.g. for a provider).
+    ort.set_default_logger_severity(LOG_FATAL_ONLY)
     name = resolve_provider(provider)
     options = settings.session_options()
     if name == OPENVINO_EP:
