@@ -10,6 +10,7 @@ inputs ok, 1 some failed, 2 nothing could run (bad model, calibration or argumen
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import signal
 import sys
@@ -26,6 +27,7 @@ from siwnet.runtime.estimator import (
     FrictionEstimator,
 )
 from siwnet.runtime.folder_run import OutputWriteError, run_folder
+from siwnet.runtime.frame_timeout import DEFAULT_FRAME_TIMEOUT
 from siwnet.runtime.frames import DEFAULT_MAX_PIXELS
 from siwnet.runtime.inputs import IMAGE_SUFFIXES, collect_inputs
 from siwnet.runtime.machine import usable_cores
@@ -65,6 +67,9 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     parser.add_argument("--decode", choices=DECODE_CHOICES, default="auto",
                         help="auto: decode JPEGs at reduced size where the calibration allows it (default)")
     parser.add_argument("--max-pixels", type=int, default=None, help="refuse frames larger than this (default 40e6)")
+    parser.add_argument("--frame-timeout", type=float, default=DEFAULT_FRAME_TIMEOUT, metavar="SECONDS",
+                        help=f"stop a model run that takes longer than this per frame; its frames get error rows "
+                        f"(default {DEFAULT_FRAME_TIMEOUT:g}; 0: no limit)")
     progress = parser.add_mutually_exclusive_group()
     progress.add_argument("--progress", dest="progress", action="store_true", default=None,
                           help="show a progress bar on stderr (default: when stderr is a terminal)")
@@ -99,6 +104,8 @@ def _run(args: argparse.Namespace, prog: str) -> int:
     for name, value in (("--threads", args.threads), ("--workers", args.workers), ("--batch", args.batch)):
         if value is not None and value < 1:
             raise RunRefused(f"{name} must be at least 1, not {value}")
+    if not (math.isfinite(args.frame_timeout) and args.frame_timeout >= 0):
+        raise RunRefused(f"--frame-timeout must be a number of seconds >= 0 (0: no limit), not {args.frame_timeout}")
     # A frame per core, each on one thread, beats frames handed to a multi-threaded model
     # (benchmarks/README.md, siwnet-infer throughput).
     cores = usable_cores()
@@ -126,7 +133,16 @@ def _run(args: argparse.Namespace, prog: str) -> int:
     show_progress = sys.stderr.isatty() if args.progress is None else args.progress
     summary = run_folder(estimator, inputs, args.output, fmt, resume=args.resume, render_dir=args.render,
                          batch_size=args.batch, workers=workers, progress=show_progress,
-                         warn=lambda line: print(f"{prog}: {line}", file=sys.stderr))
+                         warn=lambda line: print(f"{prog}: {line}", file=sys.stderr),
+                         frame_timeout=args.frame_timeout or None)
+    if summary.model_stuck is not None:
+        print(f"{prog}: {summary.model_stuck}; stopped after {summary.done} of {summary.total} rows, every row "
+              "written is complete: check the model, then rerun with --resume", file=sys.stderr)
+        # The stuck run holds a worker thread that cannot be joined: leave without waiting for it.
+        for stream in (sys.stdout, sys.stderr):
+            if stream is not None:
+                stream.flush()
+        os._exit(2)
     if summary.stopped_by is not None:
         print(f"{prog}: stopped by signal {summary.stopped_by} after {summary.done} of {summary.total} rows; "
               f"every row written is complete: rerun with --resume to finish", file=sys.stderr)

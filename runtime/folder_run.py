@@ -15,6 +15,7 @@ from typing import Callable
 
 from siwnet.runtime import results
 from siwnet.runtime.estimator import FrictionEstimator
+from siwnet.runtime.frame_timeout import FrameTimeout, ModelRunStuck
 from siwnet.runtime.latency import LatencyHistogram
 from siwnet.runtime.pipeline import FrameResult, run_pipeline
 from siwnet.runtime.progress import ProgressBar
@@ -37,6 +38,7 @@ class RunSummary:
     failed: int = 0
     stopped_by: int | None = None  # the signal that ended the run early
     write_error: str | None = None  # why the output could not be written to the end
+    model_stuck: str | None = None  # a model run could not be stopped: the run ended there
     latency: LatencyHistogram = field(default_factory=LatencyHistogram)
     start: float = field(default_factory=time.perf_counter)
 
@@ -79,8 +81,12 @@ def open_output(output: Path | None, fmt: str, resume: bool) -> tuple[ResultWrit
 
 def run_folder(estimator: FrictionEstimator, inputs: list[tuple[str, Path]], output: Path | None, fmt: str,
                resume: bool = False, render_dir: Path | None = None, batch_size: int = 1, workers: int = 2,
-               progress: bool = False, warn: Callable[[str], None] | None = None) -> RunSummary:
+               progress: bool = False, warn: Callable[[str], None] | None = None,
+               frame_timeout: float | None = None) -> RunSummary:
     """Estimate every input and write its row; OutputWriteError when the output cannot be opened.
+
+    frame_timeout: seconds per frame a model run may take (None: no limit); a run over it
+    gives its frames error rows, and one that cannot be stopped ends the run (model_stuck).
 
     warn gets one-line notes that are not rows (a render that could not be written); by
     default they go to stderr, never to stdout, which may be the result file.
@@ -90,15 +96,19 @@ def run_folder(estimator: FrictionEstimator, inputs: list[tuple[str, Path]], out
     todo = [item for item in inputs if item[0] not in done]
     summary = RunSummary(len(todo), skipped=len(done))
     bar = ProgressBar(len(todo)) if progress else None
+    watchdog = FrameTimeout(frame_timeout) if frame_timeout else None
     try:
         with stop_on_signals(), writer:
-            for result in run_pipeline(estimator, todo, batch_size, workers, keep_frames=render_dir is not None):
+            for result in run_pipeline(estimator, todo, batch_size, workers, keep_frames=render_dir is not None,
+                                       frame_timeout=watchdog):
                 _write(writer, result, estimator, render_dir, warn)
                 summary.add(result)
                 if bar:
                     bar.update(summary.done, summary.failed)
     except StopRequested as stop:
         summary.stopped_by = stop.signum
+    except ModelRunStuck as error:
+        summary.model_stuck = str(error)
     except BrokenPipeError:
         raise
     except OSError as error:
@@ -106,7 +116,9 @@ def run_folder(estimator: FrictionEstimator, inputs: list[tuple[str, Path]], out
     finally:
         if bar:
             bar.finish()
-    if summary.stopped_by is None and summary.write_error is None and resume and done and output is not None:
+        if watchdog is not None:
+            watchdog.close()
+    if summary.stopped_by is None and summary.write_error is None and summary.model_stuck is None and resume and done and output is not None:
         results.sort_rows(output, fmt, [name for name, _ in inputs])
     return summary
 

@@ -12,10 +12,12 @@ stays flat however long the list of inputs is.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import time
 from collections import deque
 from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterable, Iterator
@@ -25,6 +27,7 @@ import numpy as np
 from siwnet.model_contract import ModelOutputError
 from siwnet.runtime import frames
 from siwnet.runtime.estimator import Estimate, FrictionEstimator
+from siwnet.runtime.frame_timeout import FrameTimeout, ModelRunStuck
 
 
 @dataclass
@@ -44,11 +47,14 @@ class FrameResult:
 
 
 def run_pipeline(estimator: FrictionEstimator, inputs: Iterable[tuple[str, Path]], batch_size: int = 1,
-                 workers: int = 2, keep_frames: bool = False) -> Iterator[FrameResult]:
+                 workers: int = 2, keep_frames: bool = False,
+                 frame_timeout: FrameTimeout | None = None) -> Iterator[FrameResult]:
     """Yield one FrameResult per (name, path) input, in input order.
 
     Inputs are taken `batch_size` at a time; a worker prepares those frames and runs
-    the model once on the ones that could be read.
+    the model once on the ones that could be read. With frame_timeout, a model run over
+    its limit is stopped and its frames get error rows; ModelRunStuck when a run ignores
+    the stop (the session is lost: nothing more can run on it).
     """
     if batch_size < 1 or workers < 1:
         raise ValueError("batch_size and workers must be at least 1")
@@ -62,12 +68,24 @@ def run_pipeline(estimator: FrictionEstimator, inputs: Iterable[tuple[str, Path]
                 task = next(tasks, None)
                 if task is None:
                     break
-                window.append(executor.submit(_run_task, estimator, task, keep_frames))
+                window.append(executor.submit(_run_task, estimator, task, keep_frames, frame_timeout))
             if not window:
                 break
-            yield from window.popleft().result()
+            yield from _wait(window.popleft(), frame_timeout)
     finally:
         executor.shutdown(wait=False, cancel_futures=True)
+
+
+def _wait(task: Future, frame_timeout: FrameTimeout | None) -> list[FrameResult]:
+    while True:
+        try:
+            return task.result(timeout=None if frame_timeout is None else 0.5)
+        except FutureTimeout:
+            if frame_timeout.stuck is not None:
+                raise ModelRunStuck(
+                    f"a model run went on past its time limit ({frame_timeout.stuck.limit:g} s) and could not be "
+                    "stopped; the model cannot run any more frames in this process"
+                ) from None
 
 
 def _take(inputs: Iterator, size: int) -> Iterator[list]:
@@ -75,7 +93,8 @@ def _take(inputs: Iterator, size: int) -> Iterator[list]:
         yield chunk
 
 
-def _run_task(estimator: FrictionEstimator, task: list[tuple[str, Path]], keep_frames: bool) -> list[FrameResult]:
+def _run_task(estimator: FrictionEstimator, task: list[tuple[str, Path]], keep_frames: bool,
+              frame_timeout: FrameTimeout | None = None) -> list[FrameResult]:
     results = [FrameResult(name, Path(path)) for name, path in task]
     ready, bevs = [], []
     for result in results:
@@ -86,7 +105,7 @@ def _run_task(estimator: FrictionEstimator, task: list[tuple[str, Path]], keep_f
             ready.append(result)
             bevs.append(bev)
     if ready:
-        _estimate(estimator, ready, np.stack(bevs))
+        _estimate(estimator, ready, np.stack(bevs), frame_timeout)
     return results
 
 
@@ -106,18 +125,26 @@ def _prepare(estimator: FrictionEstimator, result: FrameResult, keep_frame: bool
     return bev
 
 
-def _estimate(estimator: FrictionEstimator, batch: list[FrameResult], bevs: np.ndarray) -> None:
+def _estimate(estimator: FrictionEstimator, batch: list[FrameResult], bevs: np.ndarray,
+              frame_timeout: FrameTimeout | None = None) -> None:
     start = time.perf_counter()
-    try:
-        estimates = estimator.estimate_bevs(bevs)
-    except ModelOutputError as error:  # outputs that cannot be matched to the frames
-        for result in batch:
-            result.error = str(error)
-        return
-    except Exception as error:  # e.g. out of memory: these frames fail, the run goes on
-        for result in batch:
-            result.error = f"inference failed ({type(error).__name__}: {error})"
-        return
+    watching = frame_timeout.run(len(batch)) if frame_timeout is not None else contextlib.nullcontext()
+    with watching as watch:
+        try:
+            estimates = estimator.estimate_bevs(bevs, None if watch is None else watch.options)
+        except ModelOutputError as error:  # outputs that cannot be matched to the frames
+            for result in batch:
+                result.error = str(error)
+            return
+        except Exception as error:  # e.g. out of memory: these frames fail, the run goes on
+            if watch is not None and watch.terminated:
+                reason = (f"the model did not finish within the time limit ({frame_timeout.seconds_per_frame:g} s "
+                          f"per frame, --frame-timeout) and was stopped")
+            else:
+                reason = f"inference failed ({type(error).__name__}: {error})"
+            for result in batch:
+                result.error = reason
+            return
     share = (time.perf_counter() - start) / len(batch)
     for index, result in enumerate(batch):
         result.infer_seconds = share

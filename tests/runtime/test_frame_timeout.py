@@ -1,0 +1,146 @@
+"""--frame-timeout: a model run that does not end is stopped, its frames get error rows,
+and the run goes on; a run that cannot be stopped ends the run with a clear message.
+
+onnxruntime ends a run at its next node once another thread sets the run's RunOptions
+`terminate` flag; the model here is a real ONNX Loop whose trip count grows with the
+frame's brightness (zero for a black frame, 10^9 for a bright one).
+"""
+
+from __future__ import annotations
+
+import csv
+import threading
+import time
+
+import cv2
+import numpy as np
+import onnx
+import pytest
+from onnx import TensorProto, helper
+
+from siwnet.commands import infer
+from siwnet.runtime import frame_timeout
+from siwnet.runtime.estimator import FrictionEstimator
+from siwnet.runtime.folder_run import run_folder
+
+METADATA = {
+    "siwnet.format": "1", "siwnet.input_size": "324", "siwnet.channel_order": "BGR",
+    "siwnet.interval_level": "0.9", "siwnet.sigma_scale": "1", "siwnet.grip_range": "0.09,0.82",
+}
+
+
+def brightness_loop_model(path):
+    """friction = a Loop's count from 0, run 10^9 x the brightest frame's mean pixel / 255 times."""
+    constant = lambda name, kind, value: helper.make_node(  # noqa: E731
+        "Constant", [], [name], value=helper.make_tensor(name, kind, [], [value]))
+    body = helper.make_graph(
+        [helper.make_node("Identity", ["cond_in"], ["cond_out"]), constant("one", TensorProto.FLOAT, 1.0),
+         helper.make_node("Add", ["count_in", "one"], ["count_out"])],
+        "count",
+        [helper.make_tensor_value_info("i", TensorProto.INT64, []),
+         helper.make_tensor_value_info("cond_in", TensorProto.BOOL, []),
+         helper.make_tensor_value_info("count_in", TensorProto.FLOAT, ["N"])],
+        [helper.make_tensor_value_info("cond_out", TensorProto.BOOL, []),
+         helper.make_tensor_value_info("count_out", TensorProto.FLOAT, ["N"])],
+    )
+    nodes = [
+        helper.make_node("Cast", ["bev"], ["pixels"], to=TensorProto.FLOAT),
+        helper.make_node("ReduceMean", ["pixels"], ["mean"], axes=[1, 2, 3], keepdims=0),
+        helper.make_node("Sub", ["mean", "mean"], ["zero"]),
+        helper.make_node("ReduceMax", ["mean"], ["brightest"], keepdims=0),
+        constant("scale", TensorProto.FLOAT, 1e9 / 255),
+        helper.make_node("Mul", ["brightest", "scale"], ["trips_float"]),
+        helper.make_node("Cast", ["trips_float"], ["trips"], to=TensorProto.INT64),
+        constant("go_on", TensorProto.BOOL, True),
+        helper.make_node("Loop", ["trips", "go_on", "zero"], ["friction"], body=body),
+        constant("tenth", TensorProto.FLOAT, 0.1), constant("fifth", TensorProto.FLOAT, 0.2),
+        helper.make_node("Add", ["friction", "tenth"], ["sigma"]),
+        helper.make_node("Identity", ["friction"], ["lower"]),
+        helper.make_node("Add", ["friction", "fifth"], ["upper"]),
+    ]
+    graph = helper.make_graph(
+        nodes, "loop", [helper.make_tensor_value_info("bev", TensorProto.UINT8, ["N", 324, 324, 3])],
+        [helper.make_tensor_value_info(name, TensorProto.FLOAT, ["N"]) for name in ("friction", "sigma", "lower", "upper")],
+    )
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+    model.ir_version = 8
+    helper.set_model_props(model, METADATA)
+    onnx.checker.check_model(model)
+    onnx.save(model, str(path))
+    return path
+
+
+@pytest.fixture
+def frames(tmp_path):
+    folder = tmp_path / "frames"
+    folder.mkdir()
+    for name, level in (("a_black.png", 0), ("b_bright.png", 200), ("c_black.png", 0)):
+        cv2.imwrite(str(folder / name), np.full((288, 480, 3), level, np.uint8))
+    return folder
+
+
+def test_a_model_that_never_returns_gives_an_error_row_and_the_run_goes_on(frames, small_camera_path, tmp_path):
+    model = brightness_loop_model(tmp_path / "loop.onnx")
+    output = tmp_path / "results.csv"
+    start = time.monotonic()
+    code = infer.main([str(frames), "--model", str(model), "--calib", str(small_camera_path), "-o", str(output),
+                       "--frame-timeout", "0.5", "-q"])
+    elapsed = time.monotonic() - start
+    with open(output, newline="") as stream:
+        rows = {row["image"].rsplit("/", 1)[-1]: row for row in csv.DictReader(stream)}
+    assert code == 1
+    assert rows["a_black.png"]["status"] == "ok" and rows["c_black.png"]["status"] == "ok"
+    assert float(rows["a_black.png"]["friction"]) == 0.0
+    assert rows["b_bright.png"]["status"] == "error"
+    assert "did not finish within the time limit (0.5 s per frame, --frame-timeout)" in rows["b_bright.png"]["error"]
+    assert elapsed < 60  # 10^9 loop iterations would take many minutes
+
+
+def test_the_session_serves_the_next_run_after_a_stopped_one(frames, tmp_path):
+    estimator = FrictionEstimator(brightness_loop_model(tmp_path / "loop.onnx"), None)
+    watchdog = frame_timeout.FrameTimeout(0.3)
+    try:
+        bright = np.full((1, 324, 324, 3), 200, np.uint8)
+        with watchdog.run(1) as watch, pytest.raises(Exception, match="terminate"):
+            estimator.estimate_bevs(bright, watch.options)
+        assert watch.terminated
+        with watchdog.run(1) as watch:
+            estimate = estimator.estimate_bevs(np.zeros((1, 324, 324, 3), np.uint8), watch.options)[0]
+        assert not watch.terminated and estimate.valid and estimate.friction == 0.0
+    finally:
+        watchdog.close()
+
+
+class IgnoresTerminate:
+    """A session whose run never looks at its RunOptions, as a hung operator would."""
+
+    def __init__(self, session):
+        self.session = session
+        self.release = threading.Event()
+
+    def run(self, names, feeds, options=None):
+        if feeds["bev"].mean() > 100:
+            self.release.wait(timeout=60)
+        return self.session.run(names, feeds)
+
+
+def test_a_run_that_cannot_be_stopped_ends_the_run_with_a_message(frames, tmp_path, monkeypatch, small_camera_path):
+    monkeypatch.setattr(frame_timeout, "STUCK_GRACE_SECONDS", 0.5)
+    estimator = FrictionEstimator(brightness_loop_model(tmp_path / "loop.onnx"), small_camera_path)
+    stuck = IgnoresTerminate(estimator.session)
+    estimator.session = stuck
+    inputs = [(path.name, path) for path in sorted(frames.iterdir())]
+    output = tmp_path / "results.csv"
+    try:
+        summary = run_folder(estimator, inputs, output, "csv", workers=1, frame_timeout=0.3)
+    finally:
+        stuck.release.set()
+    assert summary.model_stuck is not None and "could not be stopped" in summary.model_stuck
+    with open(output, newline="") as stream:
+        assert [row["status"] for row in csv.DictReader(stream)] == ["ok"]  # the row before stays written
+
+
+@pytest.mark.parametrize("value", ["-1", "nan", "inf"])
+def test_a_bad_frame_timeout_is_refused(value, frames, small_camera_path, capsys):
+    assert infer.main([str(frames), "--calib", str(small_camera_path), "--frame-timeout", value]) == 2
+    assert "--frame-timeout must be a number of seconds >= 0" in capsys.readouterr().err
