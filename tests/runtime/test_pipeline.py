@@ -138,14 +138,14 @@ def test_frames_run_in_parallel_on_the_workers(small_frames, onnx_model_path, sm
     threads = set()
     original = pipeline._estimate
 
-    def slow(estimator, batch, bevs):
+    def slow(estimator, batch, bevs, *rest):
         nonlocal running, most
         with lock:
             running += 1
             most = max(most, running)
             threads.add(threading.current_thread().name)
         time.sleep(0.2)  # long enough for all three workers to be inside at once, even on a busy machine
-        original(estimator, batch, bevs)
+        original(estimator, batch, bevs, *rest)
         with lock:
             running -= 1
 
