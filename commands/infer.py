@@ -10,6 +10,7 @@ inputs ok, 1 some failed, 2 nothing could run (bad model, calibration or argumen
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import signal
 import sys
@@ -20,6 +21,7 @@ from siwnet.runtime import results
 from siwnet.runtime.estimator import DECODE_CHOICES, FrictionEstimator
 from siwnet.runtime.folder_run import OutputWriteError, run_folder
 from siwnet.runtime.frame_times import FrameTimesError, frame_times
+from siwnet.runtime.frame_timeout import DEFAULT_FRAME_TIMEOUT
 from siwnet.runtime.frames import DEFAULT_MAX_PIXELS
 from siwnet.runtime.fusion import DriveFilter
 from siwnet.runtime.inputs import IMAGE_SUFFIXES, find_inputs
@@ -56,6 +58,9 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     parser.add_argument("--decode", choices=DECODE_CHOICES, default="auto",
                         help="auto: decode JPEGs at reduced size where the calibration allows it (default)")
     parser.add_argument("--max-pixels", type=int, default=None, help="refuse frames larger than this (default 40e6)")
+    parser.add_argument("--frame-timeout", type=float, default=DEFAULT_FRAME_TIMEOUT, metavar="SECONDS",
+                        help=f"stop a model run that takes longer than this per frame; its frames get error rows "
+                        f"(default {DEFAULT_FRAME_TIMEOUT:g}; 0: no limit)")
     progress = parser.add_mutually_exclusive_group()
     progress.add_argument("--progress", dest="progress", action="store_true", default=None,
                           help="show a progress bar on stderr (default: when stderr is a terminal)")
@@ -79,20 +84,26 @@ def main(argv: list[str] | None = None, prog: str = PROG) -> int:
         print(f"{prog}: {error}", file=sys.stderr)
         return 2
     except BrokenPipeError:
-        # The reader of stdout went away (`siwnet-infer dir | head`): stop quietly, as other tools do.
+        # The reader of stdout went away (`siwnet-infer dir | head`): stop at once, in one line.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        print(f"{prog}: stdout was closed by its reader, so the run stopped there; "
+              "give a result file with -o FILE to keep every row", file=sys.stderr)
         return 128 + signal.SIGPIPE
 
 
 def _run(args: argparse.Namespace, prog: str) -> int:
     if not args.paths:
         raise RunRefused("no inputs: give image files or folders (see --help)")
+    if args.output is None and sys.stdout is None:  # started with stdout closed (`>&-`)
+        raise RunRefused("stdout is closed, so the results have nowhere to go: give a result file with -o FILE")
     missing = [p for p in args.paths if not os.path.lexists(p)]
     if missing:
         raise RunRefused(f"no such file or folder: {missing[0]}")
     for name, value in (("--threads", args.threads), ("--workers", args.workers), ("--batch", args.batch)):
         if value is not None and value < 1:
             raise RunRefused(f"{name} must be at least 1, not {value}")
+    if not (math.isfinite(args.frame_timeout) and args.frame_timeout >= 0):
+        raise RunRefused(f"--frame-timeout must be a number of seconds >= 0 (0: no limit), not {args.frame_timeout}")
     # A frame per core, each on one thread, beats frames handed to a multi-threaded model
     # (benchmarks/README.md, siwnet-infer throughput).
     cores = usable_cores()
@@ -123,7 +134,16 @@ def _run(args: argparse.Namespace, prog: str) -> int:
     summary = run_folder(estimator, inputs, args.output, fmt, resume=args.resume, render_dir=args.render,
                          batch_size=args.batch, workers=workers, progress=show_progress,
                          warn=lambda line: print(f"{prog}: {line}", file=sys.stderr),
-                         smooth=smooth and smooth(estimator))
+                         smooth=smooth and smooth(estimator),
+                         frame_timeout=args.frame_timeout or None)
+    if summary.model_stuck is not None:
+        print(f"{prog}: {summary.model_stuck}; stopped after {summary.done} of {summary.total} rows, every row "
+              "written is complete: check the model, then rerun with --resume", file=sys.stderr)
+        # The stuck run holds a worker thread that cannot be joined: leave without waiting for it.
+        for stream in (sys.stdout, sys.stderr):
+            if stream is not None:
+                stream.flush()
+        os._exit(2)
     if summary.stopped_by is not None:
         print(f"{prog}: stopped by signal {summary.stopped_by} after {summary.done} of {summary.total} rows; "
               f"every row written is complete: rerun with --resume to finish", file=sys.stderr)

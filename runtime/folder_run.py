@@ -15,6 +15,7 @@ from typing import Callable
 
 from siwnet.regular_files import NotARegularFileError
 from siwnet.runtime.estimator import Estimate, FrictionEstimator
+from siwnet.runtime.frame_timeout import FrameTimeout, ModelRunStuck
 from siwnet.runtime.latency import LatencyHistogram
 from siwnet.runtime.output_lock import OutputLockedError
 from siwnet.runtime.pipeline import FrameResult, run_pipeline
@@ -39,6 +40,7 @@ class RunSummary:
     failed: int = 0
     stopped_by: int | None = None  # the signal that ended the run early
     write_error: str | None = None  # why the output could not be written to the end
+    model_stuck: str | None = None  # a model run could not be stopped: the run ended there
     latency: LatencyHistogram = field(default_factory=LatencyHistogram)
     start: float = field(default_factory=time.perf_counter)
 
@@ -88,10 +90,13 @@ def open_output(output: Path | None, fmt: str, resume: bool, inputs: list[tuple[
 def run_folder(estimator: FrictionEstimator, inputs: list[tuple[str, Path]], output: Path | None, fmt: str,
                resume: bool = False, render_dir: Path | None = None, batch_size: int = 1, workers: int = 2,
                progress: bool = False, warn: Callable[[str], None] | None = None,
-               smooth: Callable[[str, Estimate], Estimate] | None = None) -> RunSummary:
+               smooth: Callable[[str, Estimate], Estimate] | None = None,
+               frame_timeout: float | None = None) -> RunSummary:
     """Estimate every input and write its row; OutputWriteError when the output cannot be opened.
 
     smooth(name, estimate) -> the estimate to write, called in input order (fusion along a drive).
+    frame_timeout: seconds per frame a model run may take (None: no limit); a run over it
+    gives its frames error rows, and one that cannot be stopped ends the run (model_stuck).
 
     warn gets one-line notes that are not rows (a render that could not be written); by
     default they go to stderr, never to stdout, which may be the result file.
@@ -103,9 +108,11 @@ def run_folder(estimator: FrictionEstimator, inputs: list[tuple[str, Path]], out
     summary = RunSummary(len(todo), skipped=len(done))
     bar = ProgressBar(len(todo)) if progress else None
     renders = _Renders(render_dir, inputs) if render_dir is not None else None
+    watchdog = FrameTimeout(frame_timeout) if frame_timeout else None
     try:
         with stop_on_signals(), writer:
-            for result in run_pipeline(estimator, todo, batch_size, workers, keep_frames=render_dir is not None):
+            for result in run_pipeline(estimator, todo, batch_size, workers, keep_frames=render_dir is not None,
+                                       frame_timeout=watchdog):
                 if smooth is not None and result.ok:
                     result.estimate = smooth(result.name, result.estimate)
                 _write(writer, result, estimator, renders, warn)
@@ -116,6 +123,8 @@ def run_folder(estimator: FrictionEstimator, inputs: list[tuple[str, Path]], out
                 writer.sort_rows([name for name, _ in inputs])
     except StopRequested as stop:
         summary.stopped_by = stop.signum
+    except ModelRunStuck as error:
+        summary.model_stuck = str(error)
     except BrokenPipeError:
         raise
     except OSError as error:
@@ -123,6 +132,8 @@ def run_folder(estimator: FrictionEstimator, inputs: list[tuple[str, Path]], out
     finally:
         if bar:
             bar.finish()
+        if watchdog is not None:
+            watchdog.close()
     return summary
 
 
