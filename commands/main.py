@@ -2,10 +2,10 @@
 
 A subcommand's module is imported only when it is chosen, so the deployment
 commands work on a board without PyTorch, and the training commands say which
-extra is missing instead of failing on an import. `siwnet-infer` starts here too
-(`infer`), so that both console scripts are guarded from their first line: an
-interrupt while the heavy libraries load ends in one line, and a closed stdout or
-stderr never lets a later file take its place.
+extra is missing instead of failing on an import. `siwnet-infer` and `siwnet-stream`
+start here too (`infer`, `stream`), so that every console script is guarded from its
+first line: an interrupt while the heavy libraries load ends in one line, and a closed
+stdout or stderr never lets a later file take its place.
 """
 
 from __future__ import annotations
@@ -51,6 +51,11 @@ def main(argv: list[str] | None = None) -> int:
 def infer(argv: list[str] | None = None) -> int:
     """The `siwnet-infer` console script (siwnet.commands.infer, imported under the guard)."""
     return _guarded("siwnet-infer", lambda: importlib.import_module("siwnet.commands.infer").main(argv))
+
+
+def stream(argv: list[str] | None = None) -> int:
+    """The `siwnet-stream` console script (siwnet.commands.stream, imported under the guard)."""
+    return _guarded("siwnet-stream", lambda: importlib.import_module("siwnet.commands.stream").main(argv))
 
 
 def _guarded(prog: str, run) -> int:

@@ -68,6 +68,8 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     parser.add_argument("--settle", type=float, default=0.25, metavar="S",
                         help="a watch folder's file is read once unchanged this long (default 0.25)")
     parser.add_argument("--duration", type=float, metavar="S", help="stop after this many seconds")
+    parser.add_argument("--smooth", type=float, metavar="SECONDS",
+                        help="fuse each estimate with those of the last SECONDS (docs/uncertainty.md#fusion-along-a-drive)")
     parser.add_argument("--decode", choices=DECODE_CHOICES, default="auto",
                         help="auto: decode JPEG frames at reduced size where the calibration allows it (default)")
     parser.add_argument("--max-pixels", type=int, default=None, help="refuse frames larger than this (default 40e6)")
@@ -96,6 +98,8 @@ def _check_arguments(args: argparse.Namespace) -> None:
                         ("--threads", args.threads), ("--max-pixels", args.max_pixels)):
         if value is not None and not value > 0:
             raise RunRefused(f"{name} must be more than 0, not {value:g}")
+    if args.smooth is not None and not 0 < args.smooth < float("inf"):
+        raise RunRefused(f"--smooth {args.smooth:g}: expected a positive number of seconds")
     if args.settle < 0:
         raise RunRefused(f"--settle must be 0 or more, not {args.settle:g}")
 
@@ -120,7 +124,7 @@ def _run(args: argparse.Namespace, prog: str) -> int:
             flag = "--realtime" if args.realtime else "--every-frame"
             raise RunRefused(f"{flag} is for video files; {args.source} is live and always gives its newest frame")
         options = StreamOptions(rate_hz=args.rate, every_frame=args.every_frame, realtime=args.realtime,
-                                duration_s=args.duration,
+                                duration_s=args.duration, smooth_s=args.smooth,
                                 policy=HealthPolicy(args.max_frame_age / 1000.0, args.stale_after),
                                 backoff=Backoff(maximum_s=max(5.0, args.stale_after)))
         stop = threading.Event()

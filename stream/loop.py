@@ -20,6 +20,7 @@ import time
 from dataclasses import dataclass, field
 
 from siwnet.runtime.estimator import Estimate, FrictionEstimator
+from siwnet.runtime.fusion import DriveFilter
 from siwnet.runtime.latency import LatencyHistogram
 from siwnet.stream.capture import Backoff, CaptureThread
 from siwnet.stream.health import ERROR, LATE, STALE, WITH_NUMBERS, HealthPolicy, StaleClock
@@ -34,6 +35,7 @@ class StreamOptions:
     every_frame: bool = False  # a video file's every frame, none dropped
     realtime: bool = False  # a video file paced at its own fps
     duration_s: float | None = None
+    smooth_s: float | None = None  # fuse each estimate with those of the last smooth_s seconds
     policy: HealthPolicy = HealthPolicy()
     backoff: Backoff = field(default_factory=Backoff)
 
@@ -95,6 +97,9 @@ def run_stream(estimator: FrictionEstimator, source, outputs: list, options: Str
     next_estimate = start
     stale = StaleClock(options.policy.stale_after_s, start)
     last_frame: int | None = None
+    contract = estimator.contract
+    fuse = DriveFilter(options.smooth_s, level=contract.interval_level,
+                       grip_from_friction=contract.grip_from_friction) if options.smooth_s else None
     capture.start()
 
     def send(record: StreamRecord) -> None:
@@ -114,6 +119,8 @@ def run_stream(estimator: FrictionEstimator, source, outputs: list, options: Str
                 if slot.ended:
                     break
                 send(_stale_record(summary.records, last_frame, stale.silence_s(now), capture.problem))
+                if fuse is not None:
+                    fuse.reset()  # a silent source is a gap: the next estimate starts afresh
                 stale.stale_emitted(now)
                 continue
             wake = deadline if stale_due else min(deadline, stale.due_at())
@@ -131,7 +138,7 @@ def run_stream(estimator: FrictionEstimator, source, outputs: list, options: Str
             if period:
                 next_estimate = taken + period
             last_frame = frame.index
-            send(_frame_record(summary.records, estimator, frame, dropped, options.policy))
+            send(_frame_record(summary.records, estimator, frame, dropped, options.policy, fuse))
     finally:
         stop.set()
         slot.close()
@@ -169,17 +176,20 @@ def estimate_frame(estimator: FrictionEstimator, frame: CapturedFrame) -> Estima
         raise ValueError(frame.error)
     image = frame.image if frame.image is not None else estimator.decode(frame.data)
     estimate = estimator.estimate_bevs(estimator.warp(image)[None])[0]
-    if not estimate.valid:
-        raise ValueError("the model returned a non-finite value (NaN or inf); this result cannot be used")
+    if estimate.problem is not None:
+        raise ValueError(f"the model's output cannot be used: {estimate.problem}")
     return estimate
 
 
 def _frame_record(seq: int, estimator: FrictionEstimator, frame: CapturedFrame, dropped: int,
-                  policy: HealthPolicy) -> StreamRecord:
+                  policy: HealthPolicy, fuse: DriveFilter | None = None) -> StreamRecord:
     started = time.monotonic()
     estimate, error = None, ""
     try:
         estimate = estimate_frame(estimator, frame)
+        if fuse is not None:
+            # A video file's own clock where it has one, so that --every-frame fuses at the file's pace.
+            estimate = fuse.update(estimate, frame.position_s if frame.position_s is not None else frame.capture_mono)
     except ValueError as reason:  # FrameError, FrameSizeError, FrameFormatError, bad output: said to the user
         error = str(reason)
     except Exception as reason:  # an unexpected decoder or session failure must not end the stream
@@ -190,6 +200,8 @@ def _frame_record(seq: int, estimator: FrictionEstimator, frame: CapturedFrame, 
         frame.capture_mono, 6), time_source=frame.time_source, position_s=frame.position_s,
         age_ms=round_ms(age), latency_ms=round_ms(finished - started), dropped=dropped)
     if estimate is None:
+        if fuse is not None:
+            fuse.reset()
         return StreamRecord(status=ERROR, error=error, **times)
     return StreamRecord(status=policy.status(age), friction=estimate.friction, sigma=estimate.sigma,
                         lower=estimate.lower, upper=estimate.upper, grip=estimate.grip, **times)

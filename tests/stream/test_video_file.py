@@ -3,6 +3,8 @@
 import cv2
 import pytest
 
+from siwnet.runtime.estimator import Estimate
+from siwnet.runtime.fusion import DriveFilter
 from siwnet.stream.sources import SourceError, VideoSource, open_source
 
 FRAMES = 12
@@ -70,3 +72,22 @@ def test_a_missing_file_is_refused_with_its_name(tmp_path):
     (tmp_path / "not-a-video.avi").write_bytes(b"\x00" * 100)
     with pytest.raises(SourceError, match="cannot open the video file"):
         open_source(str(tmp_path / "not-a-video.avi"))
+
+
+def test_smooth_fuses_the_records_along_the_file_clock(video_file, small_estimator, stream_run):
+    """--smooth: each record is the drive filter's fusion of the per-frame estimates, on the file's clock."""
+    plain = stream_run(small_estimator, open_source(str(video_file)), every_frame=True)
+    plain.join()
+    fused = stream_run(small_estimator, open_source(str(video_file)), every_frame=True, smooth_s=5.0)
+    fused.join()
+    contract = small_estimator.contract
+    fuse = DriveFilter(5.0, level=contract.interval_level, grip_from_friction=contract.grip_from_friction)
+    expected = [fuse.update(Estimate(r["friction"], r["sigma"], r["lower"], r["upper"], r["grip"]), r["position_s"])
+                for r in plain.records]
+    assert [r["status"] for r in fused.records] == ["ok"] * FRAMES
+    for record, estimate in zip(fused.records, expected):
+        assert (record["friction"], record["sigma"], record["lower"], record["upper"]) == pytest.approx(
+            (estimate.friction, estimate.sigma, estimate.lower, estimate.upper), abs=1e-6)
+    # Every frame after the first is fused with earlier ones: its sigma is below the frame's own.
+    assert all(f["sigma"] < p["sigma"] for f, p in zip(fused.records[1:], plain.records[1:]))
+    assert fused.records[0]["sigma"] == pytest.approx(plain.records[0]["sigma"], abs=1e-7)
