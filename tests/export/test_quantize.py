@@ -325,10 +325,10 @@ def test_siwnet_infer_int8_runs_the_bundled_int8_model(int8_export, road_data, s
 
 
 def test_siwnet_infer_int8_says_when_the_int8_model_is_missing(tmp_path, monkeypatch, capsys):
-    from siwnet.commands import infer
+    from siwnet.commands import model_choice
     from siwnet.commands.infer import main as infer_main
 
-    monkeypatch.setattr(infer, "DEFAULT_INT8_MODEL", tmp_path / "absent-int8.onnx")
+    monkeypatch.setattr(model_choice, "DEFAULT_INT8_MODEL", tmp_path / "absent-int8.onnx")
     image = tmp_path / "frame.png"
     cv2.imwrite(str(image), np.zeros((8, 8, 3), np.uint8))
     assert infer_main([str(image), "--int8"]) == 2

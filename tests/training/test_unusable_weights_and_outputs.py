@@ -115,7 +115,7 @@ def test_outputs_under_a_file_are_refused_before_any_work(reference, tmp_path, c
         assert export_command.main([str(tmp_path / "absent.pt"), "-o", str(out.with_suffix(".onnx"))]) == 2
         assert "is a file, not a folder" in one_error_line(capsys)
     assert export_command.main([str(tmp_path / "absent.pt"), "-o", str(tmp_path)]) == 2
-    assert "it is a folder" in one_error_line(capsys)
+    assert "a directory, not a regular file" in one_error_line(capsys)
 
 
 def test_a_failed_model_write_is_one_line_and_leaves_nothing(tmp_path, monkeypatch, capsys):
