@@ -121,6 +121,8 @@ class IgnoresTerminate:
     def run(self, names, feeds, options=None):
         if feeds["bev"].mean() > 100:
             self.release.wait(timeout=60)
+            # Released by the test: the real model would loop for minutes and keep the process alive.
+            raise RuntimeError("released")
         return self.session.run(names, feeds)
 
 
