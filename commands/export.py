@@ -13,7 +13,6 @@ from siwnet.export.quantize import QUANTIZATION_BY_ACTIVATIONS, export_int8
 from siwnet.export.recalibrate import sigma_scale_for
 from siwnet.labelled.bev_source import BevLoadError
 from siwnet.labelled.labels import LabelsError
-from siwnet.regular_files import NotARegularFileError, existing_regular_file
 from siwnet.training.checkpoint import CheckpointError, load_checkpoint
 
 
@@ -45,11 +44,6 @@ def main(argv: list[str], prog: str = "siwnet export") -> int:
         parser.error("--int8 and --calibration-data go together: the int8 model is calibrated on that data")
     if args.activations and not args.int8:
         parser.error("--activations chooses the int8 model's activation type: it needs --int8")
-    try:
-        existing_regular_file(args.output)  # checked before the work: only a regular file is replaced
-    except NotARegularFileError as error:
-        print(f"{prog}: cannot write {error}", file=sys.stderr)
-        return 2
     try:
         check_output_path(args.output)  # before minutes of tracing and checking
         checkpoint = load_checkpoint(args.checkpoint)

@@ -6,7 +6,6 @@ import argparse
 import sys
 
 from siwnet.commands.output_path import OutputPathError, check_output_path, write_failure
-from siwnet.regular_files import NotARegularFileError, existing_regular_file
 from siwnet.training.checkpoint import CheckpointError, save_checkpoint
 from siwnet.training.reference import import_reference
 
@@ -19,11 +18,6 @@ def main(argv: list[str], prog: str = "siwnet import-reference") -> int:
     parser.add_argument("--trained-on", default="reference implementation (mean/std of its training set)",
                         help="free text for the model's metadata: data set and recipe")
     args = parser.parse_args(argv)
-    try:
-        existing_regular_file(args.output)  # checked before the work: only a regular file is replaced
-    except NotARegularFileError as error:
-        print(f"{prog}: cannot write {error}", file=sys.stderr)
-        return 2
     try:
         check_output_path(args.output)
         checkpoint = import_reference(args.base, args.pi, args.trained_on)

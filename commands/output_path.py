@@ -7,20 +7,25 @@ import os
 import shutil
 from pathlib import Path
 
+from siwnet.regular_files import NotARegularFileError, existing_regular_file
+
 
 class OutputPathError(ValueError):
     """The output cannot be written; str() is the one-line reason."""
 
 
 def check_output_path(path: str | os.PathLike) -> None:
-    """Refuse an output whose folder is a file, is read-only or not writable, or that is a folder.
+    """Refuse an output that exists but is not a regular file (a folder, device or FIFO), or whose
+    folder is a file, is read-only or not writable.
 
     The writers create missing folders, so the first existing folder above the output is the
     one that must be writable. The write itself may still fail (a full disk): see write_failure.
     """
     path = Path(path)
-    if path.is_dir():
-        raise OutputPathError(f"cannot write {path}: it is a folder; give a file name")
+    try:
+        existing_regular_file(path)  # only a regular file is ever replaced
+    except NotARegularFileError as error:
+        raise OutputPathError(f"cannot write {error}") from None
     existing = path.parent
     while not os.path.lexists(existing) and existing != existing.parent:
         existing = existing.parent

@@ -90,7 +90,7 @@ def decode_frame(data: bytes, reduction: int = 1, max_pixels: int = DEFAULT_MAX_
     if header.raw_bayer:
         raise FrameError(_BAYER_ADVICE)
     if header.format == "jpeg":
-        image = jpeg_decoding.decode(data, header.channels, reduction, out)
+        image = jpeg_decoding.decode(data, (header.height, header.width), header.channels, reduction, out)
         return _grey_to_bgr(image) if header.channels == 1 else image
 
     buffer = np.frombuffer(data, dtype=np.uint8)

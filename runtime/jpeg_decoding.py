@@ -110,10 +110,11 @@ def check_structure(data: bytes) -> int:
         position = found.start()
 
 
-def decode(data: bytes, channels: int, reduction: int, out: np.ndarray | None = None) -> np.ndarray:
+def decode(data: bytes, size: tuple[int, int], channels: int, reduction: int,
+           out: np.ndarray | None = None) -> np.ndarray:
     """8-bit pixels of a JPEG: BGR (H, W, 3), or grey (H, W) for channels 1; FrameError if unusable.
 
-    reduction k decodes a colour frame at ceil(size / k) (DCT scaling), as OpenCV's
+    size: (height, width) from the file's header, already read by the caller. reduction k decodes a colour frame at ceil(size / k) (DCT scaling), as OpenCV's
     IMREAD_REDUCED_COLOR_k does; grey frames are always decoded in full (the raw Bayer
     check needs every pixel). out: a C-contiguous uint8 array of the decoded shape to
     decode a colour frame into (ignored unless it has exactly the decoded shape). FrameError
@@ -133,7 +134,7 @@ def decode(data: bytes, channels: int, reduction: int, out: np.ndarray | None = 
         return _opencv(data, cv2.IMREAD_GRAYSCALE if grey else cv2.IMREAD_COLOR, 1 if grey else reduction)
     if grey:
         return _strict(data, "GRAY")[..., 0]
-    height, width = _header(data)
+    height, width = size
     if reduction == 1:
         return _strict(data, "BGR", buffer=_fits(out, (height, width, 3)))
     wanted = (-(-height // reduction), -(-width // reduction))
