@@ -3,7 +3,7 @@
 compare_engines.py re-runs itself with `--worker KEY` for each engine and with `--sgemm N` for the
 machine's 2-core matmul rate, so that every engine has a process (and thread pools) of its own on the
 pinned cores. serve_engine builds the engine, warms it up, says it is ready, and then answers the
-parent's `outputs` and `run N` requests (siwnet.runtime.pinned_workers.serve); sgemm_worker prints
+parent's `outputs` and `run N` requests (siwnet.profiler.pinned_workers.serve); sgemm_worker prints
 the GFLOP/s of N float32 matmuls as one JSON line.
 """
 
@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 from engines import THREADS, EngineSpec, make_engine
 
-from siwnet.runtime.inputs import IMAGE_SUFFIXES
-from siwnet.runtime.pinned_workers import reply, serve
+from siwnet.runtime.frames import IMAGE_SUFFIXES
+from siwnet.profiler.pinned_workers import reply, serve
 
 # The sgemm yardstick: one float32 matmul of two SGEMM_SIZE x SGEMM_SIZE matrices.
 SGEMM_SIZE = 2048

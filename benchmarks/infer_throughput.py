@@ -40,8 +40,8 @@ from siwnet.calibration.reading import load_calibration
 from siwnet.cameras import DEFAULT_CAMERA
 from siwnet.models import DEFAULT_MODEL
 from siwnet.runtime.estimator import FrictionEstimator
-from siwnet.runtime.pinned_workers import CoreChoiceError, pin_cores
-from siwnet.runtime.profile_worker import measure
+from siwnet.profiler.pinned_workers import CoreChoiceError, pin_cores
+from siwnet.profiler.profile_worker import measure
 from siwnet.runtime.session import SessionSettings
 
 REPO = Path(__file__).resolve().parent.parent

@@ -34,8 +34,8 @@ from siwnet.calibration.reading import load_calibration  # noqa: E402
 from siwnet.cameras import DEFAULT_CAMERA  # noqa: E402
 from siwnet.models import DEFAULT_MODEL  # noqa: E402
 from siwnet.runtime.estimator import FrictionEstimator  # noqa: E402
-from siwnet.runtime.pinned_workers import pin_cores  # noqa: E402
-from siwnet.runtime.pipeline import run_pipeline  # noqa: E402
+from siwnet.profiler.pinned_workers import pin_cores  # noqa: E402
+from siwnet.batch.pipeline import run_pipeline  # noqa: E402
 from siwnet.runtime.session import SessionSettings  # noqa: E402
 
 SESSION_CASES = {

@@ -23,7 +23,7 @@ from siwnet.runtime.estimator import DECODE_CHOICES, CalibrationMismatchError, F
 from siwnet.runtime.frames import DEFAULT_MAX_PIXELS
 from siwnet.runtime.machine import usable_cores
 from siwnet.runtime.session import ProviderError, SessionSettings
-from siwnet.runtime.stop_signals import StopRequested, stop_on_signals
+from siwnet.stop_signals import StopRequested, stop_on_signals
 
 PROG = "siwnet fleet"
 

@@ -17,14 +17,15 @@ import sys
 from pathlib import Path
 
 from siwnet.commands.model_choice import RunRefused, open_estimator
-from siwnet.runtime import results
+from siwnet.batch import results
 from siwnet.runtime.estimator import DECODE_CHOICES, FrictionEstimator
-from siwnet.runtime.folder_run import OutputWriteError, run_folder
-from siwnet.runtime.frame_timeout import DEFAULT_FRAME_TIMEOUT
-from siwnet.runtime.frame_times import FrameTimesError, frame_times
+from siwnet.batch.folder_run import OutputWriteError, run_folder
+from siwnet.batch.frame_timeout import DEFAULT_FRAME_TIMEOUT
+from siwnet.batch.frame_times import FrameTimesError, frame_times
 from siwnet.runtime.frames import DEFAULT_MAX_PIXELS
 from siwnet.runtime.fusion import DriveFilter
-from siwnet.runtime.inputs import IMAGE_SUFFIXES, find_inputs
+from siwnet.batch.inputs import find_inputs
+from siwnet.runtime.frames import IMAGE_SUFFIXES
 from siwnet.runtime.jpeg_decoding import decoder_warning
 from siwnet.runtime.machine import usable_cores
 

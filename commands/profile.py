@@ -21,8 +21,8 @@ from pathlib import Path
 
 from siwnet.cameras import DEFAULT_CAMERA
 from siwnet.models import DEFAULT_MODEL
-from siwnet.runtime.pinned_workers import CoreChoiceError, choose_cores, parse_cores
-from siwnet.runtime.profiling import ProfileRefused, format_table, profile
+from siwnet.profiler.pinned_workers import CoreChoiceError, choose_cores, parse_cores
+from siwnet.profiler.profiling import ProfileRefused, format_table, profile
 
 
 def build_parser(prog: str) -> argparse.ArgumentParser:

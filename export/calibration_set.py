@@ -17,7 +17,7 @@ import numpy as np
 from siwnet.calibration.calibration import Calibration
 from siwnet.labelled.bev_source import BevLoadError, BevSource
 from siwnet.labelled.labels import read_labels
-from siwnet.runtime.inputs import IMAGE_SUFFIXES
+from siwnet.runtime.frames import IMAGE_SUFFIXES
 
 HOLDOUT_FRACTION = 0.25
 # Enough for stable min/max ranges and a p99; more only makes the export slower.

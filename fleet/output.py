@@ -11,7 +11,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from siwnet.runtime.results import FIELDS, NUMBER_FIELDS, ResultRow, ResultWriter
+from siwnet.batch.results import FIELDS, ResultRow, ResultWriter
+from siwnet.runtime.estimate import NUMBER_FIELDS
 
 FORMATS = {".parquet": "parquet", ".pq": "parquet", ".csv": "csv", ".jsonl": "jsonl", ".ndjson": "jsonl"}
 ROW_GROUP_ROWS = 10_000
@@ -63,8 +64,10 @@ class FleetWriter:
             return
         import pyarrow as pa
 
-        columns = {name: [getattr(row, "name" if name == "image" else name) for row in self._pending]
-                   for name in FIELDS}
+        numbers = [row.numbers() for row in self._pending]
+        columns = {"image": [row.name for row in self._pending], "status": [row.status for row in self._pending],
+                   "error": [row.error for row in self._pending]}
+        columns.update({name: [n[name] for n in numbers] for name in NUMBER_FIELDS})
         self._parquet.write_table(pa.table(columns, schema=parquet_schema()))
         self._pending = []
 

@@ -19,9 +19,10 @@ import numpy as np
 
 from siwnet.calibration.calibration import Calibration
 from siwnet.fleet.sources import read_source
+from siwnet.batch.pipeline import FrameResult, run_task
+from siwnet.batch.results import FIELDS, ResultRow
+from siwnet.runtime.estimate import NUMBER_FIELDS, Estimate
 from siwnet.runtime.estimator import FrictionEstimator
-from siwnet.runtime.pipeline import FrameResult, run_task
-from siwnet.runtime.results import FIELDS, NUMBER_FIELDS, ResultRow
 from siwnet.runtime.session import SessionSettings
 
 
@@ -59,24 +60,22 @@ def result_row(result: FrameResult) -> ResultRow:
 
 def result_columns(rows: list[ResultRow]) -> dict[str, np.ndarray]:
     """Rows as columns: strings as objects, numbers as float64 with NaN where a row has none."""
-    columns = {name: np.array([getattr(row, name) for row in rows], dtype=object)
-               for name in ("name", "status", "error")}
-    columns["image"] = columns.pop("name")
+    columns = {"image": np.array([row.name for row in rows], dtype=object),
+               "status": np.array([row.status for row in rows], dtype=object),
+               "error": np.array([row.error for row in rows], dtype=object)}
+    numbers = [row.numbers() for row in rows]
     for name in NUMBER_FIELDS:
-        columns[name] = np.array([np.nan if getattr(row, name) is None else getattr(row, name) for row in rows],
-                                 dtype=np.float64)
+        columns[name] = np.array([np.nan if n[name] is None else n[name] for n in numbers], dtype=np.float64)
     return {name: columns[name] for name in FIELDS}
 
 
 def rows_from_columns(columns: dict) -> list[ResultRow]:
     """The inverse of result_columns, on the driver."""
-    count = len(columns["image"])
     rows = []
-    for index in range(count):
-        numbers = {}
-        for name in NUMBER_FIELDS:
-            value = columns[name][index]
-            numbers[name] = None if value is None or np.isnan(value) else float(value)
-        rows.append(ResultRow(str(columns["image"][index]), str(columns["status"][index]),
-                              error=str(columns["error"][index] or ""), **numbers))
+    for index in range(len(columns["image"])):
+        name = str(columns["image"][index])
+        if str(columns["status"][index]) != "ok":
+            rows.append(ResultRow.failed(name, str(columns["error"][index] or "")))
+            continue
+        rows.append(ResultRow.ok(name, Estimate(*(float(columns[field][index]) for field in NUMBER_FIELDS))))
     return rows

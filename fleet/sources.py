@@ -19,7 +19,8 @@ import re
 from pathlib import Path
 
 from siwnet.runtime import frames
-from siwnet.runtime.inputs import IMAGE_SUFFIXES, collect_inputs
+from siwnet.batch.inputs import collect_inputs
+from siwnet.runtime.frames import IMAGE_SUFFIXES
 
 MANIFEST_SUFFIX = ".csv"
 # A manifest is a list of paths, not a data set: this bounds what is read into the driver.

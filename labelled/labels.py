@@ -17,11 +17,11 @@ import io
 import math
 import os
 from dataclasses import dataclass
+from datetime import datetime, timezone
 from pathlib import Path
 
 from siwnet.model_contract import GRIP_RANGE, friction_from_grip
 from siwnet.regular_files import replacing
-from siwnet.runtime.frame_times import parse_timestamp
 
 REQUIRED_COLUMNS = ("image", "grip")
 OPTIONAL_COLUMNS = ("timestamp", "group")
@@ -30,6 +30,26 @@ OPTIONAL_COLUMNS = ("timestamp", "group")
 MAX_LABELS_BYTES = 256 * 1024 * 1024
 # Rounding in a CSV writer must not turn the range ends into errors.
 GRIP_TOLERANCE = 1e-9
+
+
+def parse_timestamp(text: str) -> float:
+    """Seconds since the epoch from a number of seconds or an ISO 8601 date-time."""
+    try:
+        seconds = float(text)
+    except ValueError:
+        pass
+    else:
+        if not math.isfinite(seconds):
+            raise ValueError(f"timestamp {text!r} is not finite")
+        return seconds
+    try:
+        # Python 3.10's fromisoformat does not read a trailing Z (UTC).
+        moment = datetime.fromisoformat(text[:-1] + "+00:00" if text.endswith(("Z", "z")) else text)
+    except ValueError:
+        raise ValueError(f"timestamp {text!r} is neither seconds nor ISO 8601 (e.g. 2025-01-31T08:15:00Z)") from None
+    if moment.tzinfo is None:
+        moment = moment.replace(tzinfo=timezone.utc)
+    return moment.timestamp()
 
 
 class LabelsError(ValueError):

@@ -1,6 +1,7 @@
-"""Deployment side of SIWNet: frames, the onnxruntime session, FrictionEstimator, the
-siwnet-infer folder run and the profiler.
+"""The estimator core of the deployment side: frame bytes in, a checked Estimate out.
 
-Imports only numpy, OpenCV, PyYAML, onnxruntime and the standard library (plus
-siwnet.calibration and siwnet.model_contract): what a board installs.
+The onnxruntime session, the strict frame decode, FrictionEstimator (decode, warp, model),
+the truncated-normal maths and fusion along a drive. Imports numpy, OpenCV, PyYAML,
+onnxruntime, simplejpeg and the standard library, plus siwnet.calibration and the model
+contract: what a board installs.
 """

@@ -15,7 +15,6 @@ reference data sets' format) and resized to the model's input.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -30,10 +29,10 @@ from siwnet.model_contract import (
     ModelContract,
     ModelContractError,
     check_output_shapes,
-    output_problem,
     read_contract,
 )
 from siwnet.runtime import frames
+from siwnet.runtime.estimate import Estimate, Estimates
 from siwnet.runtime.session import ProviderError, SessionSettings, open_session
 
 DECODE_CHOICES = ("auto", "full")  # auto: the largest decode reduction the calibration allows
@@ -41,45 +40,6 @@ DECODE_CHOICES = ("auto", "full")  # auto: the largest decode reduction the cali
 
 class CalibrationMismatchError(ValueError):
     """The model's input size differs from the calibration's BEV size."""
-
-
-@dataclass(frozen=True)
-class Estimate:
-    """One frame's result: friction factor f in [0, 1], its sigma and interval, and grip."""
-
-    friction: float
-    sigma: float
-    lower: float
-    upper: float
-    grip: float
-
-    @property
-    def problem(self) -> str | None:
-        """Why this result must not be used (a value the contract rules out), or None."""
-        return output_problem(self.friction, self.sigma, self.lower, self.upper)
-
-    @property
-    def valid(self) -> bool:
-        """False when the model's values break the contract: the result must not be used."""
-        return self.problem is None
-
-
-@dataclass(frozen=True)
-class Estimates:
-    """A batch of results: float32 arrays of shape [N] (grip as float64 from the contract)."""
-
-    friction: np.ndarray
-    sigma: np.ndarray
-    lower: np.ndarray
-    upper: np.ndarray
-    grip: np.ndarray
-
-    def __len__(self) -> int:
-        return len(self.friction)
-
-    def __getitem__(self, index: int) -> Estimate:
-        return Estimate(float(self.friction[index]), float(self.sigma[index]), float(self.lower[index]),
-                        float(self.upper[index]), float(self.grip[index]))
 
 
 def choose_reduction(calibration: Calibration) -> int:
@@ -207,5 +167,5 @@ def open_model(path: Path, settings: SessionSettings, provider: str):
         raise ModelContractError(f"{path}: not a loadable ONNX model ({reason[:200]})") from None
 
 
-__all__ = ["CalibrationMismatchError", "DECODE_CHOICES", "Estimate", "Estimates", "FrameSizeError",
+__all__ = ["CalibrationMismatchError", "DECODE_CHOICES", "FrameSizeError",
            "FrictionEstimator", "choose_reduction", "open_model"]

@@ -21,6 +21,8 @@ from siwnet.calibration.calibration import DECODE_REDUCTIONS
 from siwnet.runtime import jpeg_decoding
 from siwnet.runtime.image_headers import FrameError, ImageHeader, png_is_truncated, probe_header
 
+# Every format image_headers.py reads: JPEG, PNG, TIFF, BMP, WebP, PPM/PGM.
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".jpe", ".png", ".tif", ".tiff", ".bmp", ".webp", ".ppm", ".pgm", ".pnm")
 # 1920x1024 is 2 Mpx; 40 Mpx leaves room for any vehicle camera and keeps one
 # decoded frame under 120 MB.
 DEFAULT_MAX_PIXELS = 40_000_000

@@ -29,7 +29,7 @@ from typing import Callable
 import numpy as np
 
 from siwnet.runtime import truncnorm
-from siwnet.runtime.estimator import Estimate
+from siwnet.runtime.estimate import Estimate
 
 DEFAULT_PROCESS_NOISE = 0.1  # friction variance per second (f units squared / s)
 

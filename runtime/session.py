@@ -6,7 +6,7 @@ sequential execution (the graph is a chain, so parallel execution only adds sche
 the memory arena on (it reuses the activation buffers from frame to frame); and thread
 spinning off: between frames, spinning threads burn the cores that the rest of the
 board's software needs. For folders, siwnet-infer runs a frame per core on one intra-op
-thread each instead (runtime/pipeline.py).
+thread each instead (batch/pipeline.py).
 """
 
 from __future__ import annotations

@@ -40,7 +40,7 @@ def pack_record(record: StreamRecord) -> bytes:
     """The 8 data bytes of SIWNET_FRICTION for a record (little-endian signals, as in the DBC)."""
     value = 0
     for name, start, length, scale in NUMBER_SIGNALS:
-        number = getattr(record, name)
+        number = getattr(record.estimate, name, None)
         raw = NOT_AVAILABLE_10 if number is None else min(max(round(number / scale), 0), 1000)
         value |= raw << start
     value |= STATUS_CODES[record.status] << 40

@@ -19,7 +19,8 @@ import threading
 import time
 from dataclasses import dataclass, field
 
-from siwnet.runtime.estimator import Estimate, FrictionEstimator
+from siwnet.runtime.estimate import Estimate
+from siwnet.runtime.estimator import FrictionEstimator
 from siwnet.runtime.fusion import DriveFilter
 from siwnet.runtime.latency import LatencyHistogram
 from siwnet.stream.capture import Backoff, CaptureThread
@@ -203,8 +204,7 @@ def _frame_record(seq: int, estimator: FrictionEstimator, frame: CapturedFrame, 
         if fuse is not None:
             fuse.reset()
         return StreamRecord(status=ERROR, error=error, **times)
-    return StreamRecord(status=policy.status(age), friction=estimate.friction, sigma=estimate.sigma,
-                        lower=estimate.lower, upper=estimate.upper, grip=estimate.grip, **times)
+    return StreamRecord(status=policy.status(age), estimate=estimate, **times)
 
 
 def _stale_record(seq: int, last_frame: int | None, silence_s: float, problem: str | None) -> StreamRecord:

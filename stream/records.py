@@ -16,7 +16,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import TextIO
 
-from siwnet.runtime.results import format_number
+from siwnet.runtime.estimate import NUMBER_FIELDS, Estimate, format_number
 
 SCHEMA_VERSION = 1
 MAX_ERROR_CHARS = 300  # keeps every record well inside one datagram
@@ -31,11 +31,7 @@ class StreamRecord:
     capture_mono: float | None  # the same instant on this host's monotonic clock (CLOCK_MONOTONIC), seconds
     time_source: str | None  # "source": the source's timestamp (a file's mtime); "arrival": when it was read
     position_s: float | None  # position in a video file
-    friction: float | None = None
-    sigma: float | None = None
-    lower: float | None = None
-    upper: float | None = None
-    grip: float | None = None
+    estimate: Estimate | None = None  # ok and late records
     age_ms: float | None = None  # capture to record (stale: since the last frame arrived)
     latency_ms: float | None = None  # decode + warp + inference of this frame
     dropped: int = 0  # frames the model skipped since the last record (latest frame wins)
@@ -43,10 +39,13 @@ class StreamRecord:
 
     def as_dict(self) -> dict:
         record = {"schema": SCHEMA_VERSION}
-        record.update(asdict(self))
-        for name in ("friction", "sigma", "lower", "upper", "grip"):
-            text = format_number(record[name])
-            record[name] = float(text) if text else None
+        for name, value in asdict(self).items():
+            if name != "estimate":
+                record[name] = value
+                continue
+            for number in NUMBER_FIELDS:  # flat, in the record's field order
+                text = format_number(getattr(self.estimate, number, None))
+                record[number] = float(text) if text else None
         error = " ".join(self.error.split())
         record["error"] = error if len(error) <= MAX_ERROR_CHARS else error[:MAX_ERROR_CHARS - 3] + "..."
         return record

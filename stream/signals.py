@@ -15,7 +15,7 @@ import signal
 import threading
 from typing import Callable
 
-from siwnet.runtime.stop_signals import STOP_SIGNALS
+from siwnet.stop_signals import STOP_SIGNALS
 
 WAIT_S = 0.25  # how often the main thread looks whether the run ended by itself
 

@@ -32,7 +32,7 @@ import cv2
 import numpy as np
 
 from siwnet.runtime import frames
-from siwnet.runtime.inputs import IMAGE_SUFFIXES
+from siwnet.runtime.frames import IMAGE_SUFFIXES
 
 HEADER_LIMIT = 16 * 1024  # the headers of one MJPEG part; more means this is not an MJPEG stream
 READ_CHUNK = 64 * 1024

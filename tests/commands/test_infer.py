@@ -19,7 +19,7 @@ from siwnet.calibration.reading import load_calibration
 from siwnet.commands import infer
 from siwnet.runtime.estimator import FrictionEstimator
 from siwnet.runtime.latency import LatencyHistogram
-from siwnet.runtime.results import FIELDS
+from siwnet.batch.results import FIELDS
 
 WIDTH, HEIGHT = 480, 288
 

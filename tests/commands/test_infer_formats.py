@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from siwnet.commands import infer
-from siwnet.runtime import inputs
+from siwnet.batch import inputs
 
 
 def rows_of(path) -> dict[str, dict]:

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from siwnet.commands import infer
-from siwnet.runtime import results
-from siwnet.runtime.estimator import Estimate
+from siwnet.batch import results
+from siwnet.runtime.estimate import Estimate
 
 FRAMES = 120
 BAD = {"frame_0007.jpg", "frame_0050.jpg"}  # text files with an image name: error rows

@@ -18,10 +18,10 @@ import pytest
 
 from siwnet.commands import infer
 from siwnet.models import DEFAULT_MODEL
-from siwnet.runtime import results
-from siwnet.runtime.estimator import Estimate
-from siwnet.runtime.output_lock import OutputLockedError
-from siwnet.runtime.render import render_file_names
+from siwnet.batch import results
+from siwnet.runtime.estimate import Estimate
+from siwnet.batch.output_lock import OutputLockedError
+from siwnet.batch.render import render_file_names
 
 
 @pytest.fixture(scope="module")

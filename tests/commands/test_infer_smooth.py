@@ -7,7 +7,7 @@ import csv
 import pytest
 
 from siwnet.commands import infer
-from siwnet.runtime.estimator import Estimate
+from siwnet.runtime.estimate import Estimate
 from siwnet.runtime.fusion import DriveFilter
 
 

@@ -18,7 +18,7 @@ pq = pytest.importorskip("pyarrow.parquet")
 
 from siwnet.commands.fleet import main as fleet_main  # noqa: E402
 from siwnet.commands.infer import main as infer_main  # noqa: E402
-from siwnet.runtime.results import FIELDS, NUMBER_FIELDS, read_rows  # noqa: E402
+from siwnet.batch.results import FIELDS, NUMBER_FIELDS, read_rows  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -21,8 +21,11 @@ ALLOWED = {
     "siwnet.training": {"siwnet.labelled", "siwnet.calibration"},
     "siwnet.export": {"siwnet.training", "siwnet.labelled", "siwnet.runtime", "siwnet.calibration"},
     "siwnet.synth": {"siwnet.calibration", "siwnet.runtime"},
+    # The applications of the core: the siwnet-infer run, the profiler, the live stream, the fleet job.
+    "siwnet.batch": {"siwnet.labelled", "siwnet.runtime", "siwnet.calibration"},
+    "siwnet.profiler": {"siwnet.runtime", "siwnet.calibration"},
     "siwnet.stream": {"siwnet.runtime", "siwnet.calibration", "siwnet.models", "siwnet.cameras"},
-    "siwnet.fleet": {"siwnet.runtime", "siwnet.calibration", "siwnet.models", "siwnet.cameras"},
+    "siwnet.fleet": {"siwnet.batch", "siwnet.runtime", "siwnet.calibration", "siwnet.models", "siwnet.cameras"},
 }
 CONTRACT = "siwnet.model_contract"
 CONTRACT_NAMES = {"FORMAT_VERSION", "INPUT_NAME", "INPUT_SIZE", "OUTPUT_NAMES", "GRIP_RANGE", "CHANNEL_ORDER",

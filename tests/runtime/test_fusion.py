@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from siwnet.runtime import truncnorm
-from siwnet.runtime.estimator import Estimate
+from siwnet.runtime.estimate import Estimate
 from siwnet.runtime.fusion import DriveFilter, fuse_sequence
 
 

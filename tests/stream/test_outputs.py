@@ -5,6 +5,7 @@ import socket
 
 import pytest
 
+from siwnet.runtime.estimate import Estimate
 from siwnet.stream.can_output import DBC_PATH, MESSAGE_ID, CanOutput, CanUnavailable
 from siwnet.stream.records import OutputError, StreamRecord, UdpOutput, parse_host_port
 from siwnet.stream.sources import open_source
@@ -15,8 +16,8 @@ cantools = pytest.importorskip("cantools")
 
 def ok_record(seq: int = 17) -> StreamRecord:
     return StreamRecord(seq=seq, status="late", frame=40, capture_utc="2026-12-16T10:00:00.000000Z", capture_mono=5.0,
-                        time_source="arrival", position_s=None, friction=0.4567, sigma=0.0812, lower=0.3301,
-                        upper=0.5912, grip=0.42, age_ms=612.4, latency_ms=30.0, dropped=300)
+                        time_source="arrival", position_s=None, estimate=Estimate(0.4567, 0.0812, 0.3301, 0.5912, 0.42),
+                        age_ms=612.4, latency_ms=30.0, dropped=300)
 
 
 def stale_record(seq: int = 18) -> StreamRecord:

@@ -3,7 +3,7 @@
 import cv2
 import pytest
 
-from siwnet.runtime.estimator import Estimate
+from siwnet.runtime.estimate import Estimate
 from siwnet.runtime.fusion import DriveFilter
 from siwnet.stream.sources import SourceError, VideoSource, open_source
 

@@ -7,7 +7,7 @@ and lets the others be computed again.
 
 The text cells (image, error) are escaped (siwnet.text_escape), so that every row is
 one line of valid UTF-8 whatever the file names hold, and a CSV cell never starts a
-spreadsheet formula. A run holds its output file locked (runtime/output_lock.py), and
+spreadsheet formula. A run holds its output file locked (batch/output_lock.py), and
 --resume rewrites a file only when every complete line of it is a row of the requested
 format: anything else is refused and left as it was.
 """
@@ -26,14 +26,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO, Iterable, Iterator, TextIO
 
-import numpy as np
-
+from siwnet.batch.output_lock import lock_descriptor, lock_output
 from siwnet.regular_files import NotARegularFileError, open_regular, replacing
-from siwnet.runtime.output_lock import lock_descriptor, lock_output
+from siwnet.runtime.estimate import NUMBER_FIELDS, Estimate, format_number
 from siwnet.text_escape import escape_text, unescape_text
 
 FIELDS = ("image", "status", "friction", "sigma", "lower", "upper", "grip", "error")
-NUMBER_FIELDS = ("friction", "sigma", "lower", "upper", "grip")
 FORMATS = {".csv": "csv", ".jsonl": "jsonl", ".ndjson": "jsonl"}
 HEADER = ",".join(FIELDS)
 # A cell starting with one of these is a formula to a spreadsheet: its first character is
@@ -52,22 +50,27 @@ class ResultsFileError(OutputRefusedError):
 
 @dataclass(frozen=True)
 class ResultRow:
+    """One input's row: its name and either the estimate (status ok) or why there is none."""
+
     name: str  # the input's name, written to the `image` column
-    status: str  # "ok" or "error"
-    friction: float | None = None
-    sigma: float | None = None
-    lower: float | None = None
-    upper: float | None = None
-    grip: float | None = None
+    estimate: Estimate | None = None
     error: str = ""
 
+    @property
+    def status(self) -> str:
+        return "ok" if self.estimate is not None else "error"
+
     @classmethod
-    def ok(cls, name: str, estimate) -> "ResultRow":
-        return cls(name, "ok", estimate.friction, estimate.sigma, estimate.lower, estimate.upper, estimate.grip)
+    def ok(cls, name: str, estimate: Estimate) -> "ResultRow":
+        return cls(name, estimate)
 
     @classmethod
     def failed(cls, name: str, reason: str) -> "ResultRow":
-        return cls(name, "error", error=" ".join(str(reason).split()))  # one line, always
+        return cls(name, error=" ".join(str(reason).split()))  # one line, always
+
+    def numbers(self) -> dict[str, float | None]:
+        """The five numbers as written (None on an error row)."""
+        return self.estimate.numbers() if self.estimate is not None else dict.fromkeys(NUMBER_FIELDS)
 
 
 def output_format(path: str | Path) -> str:
@@ -76,13 +79,6 @@ def output_format(path: str | Path) -> str:
     if suffix not in FORMATS:
         raise ValueError(f"output {path}: unknown format {suffix or '(no extension)'!r}; use .csv or .jsonl")
     return FORMATS[suffix]
-
-
-def format_number(value: float | None) -> str:
-    """Shortest text that reads back to the same float32, which is what the model computes."""
-    if value is None or not math.isfinite(value):
-        return ""
-    return np.format_float_positional(np.float32(value), unique=True, trim="-")
 
 
 def text_cell(text: str, fmt: str) -> str:
@@ -94,7 +90,7 @@ def text_cell(text: str, fmt: str) -> str:
 
 
 def format_line(row: ResultRow, fmt: str) -> str:
-    numbers = {name: format_number(getattr(row, name)) for name in NUMBER_FIELDS}
+    numbers = {name: format_number(getattr(row.estimate, name, None)) for name in NUMBER_FIELDS}
     image, error = text_cell(row.name, fmt), text_cell(row.error, fmt)
     if fmt == "jsonl":
         record = {"image": image, "status": row.status}
@@ -198,8 +194,9 @@ def _parse_line(line: str, fmt: str) -> tuple[dict | None, str]:
 
 
 def _row_from_text(row: dict) -> ResultRow:
-    numbers = {name: (float(row[name]) if row[name] else None) for name in NUMBER_FIELDS}
-    return ResultRow(row["image"], row["status"], error=row["error"], **numbers)
+    if row["status"] != "ok":
+        return ResultRow.failed(row["image"], row["error"])
+    return ResultRow.ok(row["image"], Estimate(*(float(row[name]) for name in NUMBER_FIELDS)))
 
 
 class ResultWriter:

@@ -27,8 +27,9 @@ import numpy as np
 
 from siwnet.model_contract import ModelOutputError
 from siwnet.runtime import frames
-from siwnet.runtime.estimator import Estimate, FrictionEstimator
-from siwnet.runtime.frame_timeout import FrameTimeout, ModelRunStuck
+from siwnet.runtime.estimate import Estimate
+from siwnet.runtime.estimator import FrictionEstimator
+from siwnet.batch.frame_timeout import FrameTimeout, ModelRunStuck
 
 
 @dataclass

@@ -14,15 +14,16 @@ from pathlib import Path
 from typing import Callable
 
 from siwnet.regular_files import NotARegularFileError
-from siwnet.runtime.estimator import Estimate, FrictionEstimator
-from siwnet.runtime.frame_timeout import FrameTimeout, ModelRunStuck
+from siwnet.runtime.estimate import Estimate
+from siwnet.runtime.estimator import FrictionEstimator
+from siwnet.batch.frame_timeout import FrameTimeout, ModelRunStuck
 from siwnet.runtime.latency import LatencyHistogram
-from siwnet.runtime.output_lock import OutputLockedError
-from siwnet.runtime.pipeline import FrameResult, run_pipeline
-from siwnet.runtime.progress import ProgressBar
-from siwnet.runtime.render import render_file_names, render_frame, write_render
-from siwnet.runtime.results import OutputRefusedError, ResultRow, ResultWriter
-from siwnet.runtime.stop_signals import StopRequested, stop_on_signals
+from siwnet.batch.output_lock import OutputLockedError
+from siwnet.batch.pipeline import FrameResult, run_pipeline
+from siwnet.batch.progress import ProgressBar
+from siwnet.batch.render import render_file_names, render_frame, write_render
+from siwnet.batch.results import OutputRefusedError, ResultRow, ResultWriter
+from siwnet.stop_signals import StopRequested, stop_on_signals
 from siwnet.text_escape import escape_text
 
 

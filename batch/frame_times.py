@@ -11,34 +11,15 @@ from __future__ import annotations
 import csv
 import math
 import os
-from datetime import datetime, timezone
 from pathlib import Path
+
+from siwnet.labelled.labels import parse_timestamp
 
 MAX_TIMES_BYTES = 64 * 1024 * 1024
 
 
 class FrameTimesError(ValueError):
     """A times CSV that cannot be used; str() is one line."""
-
-
-def parse_timestamp(text: str) -> float:
-    """Seconds since the epoch from a number of seconds or an ISO 8601 date-time."""
-    try:
-        seconds = float(text)
-    except ValueError:
-        pass
-    else:
-        if not math.isfinite(seconds):
-            raise ValueError(f"timestamp {text!r} is not finite")
-        return seconds
-    try:
-        # Python 3.10's fromisoformat does not read a trailing Z (UTC).
-        moment = datetime.fromisoformat(text[:-1] + "+00:00" if text.endswith(("Z", "z")) else text)
-    except ValueError:
-        raise ValueError(f"timestamp {text!r} is neither seconds nor ISO 8601 (e.g. 2025-01-31T08:15:00Z)") from None
-    if moment.tzinfo is None:
-        moment = moment.replace(tzinfo=timezone.utc)
-    return moment.timestamp()
 
 
 def read_times(path: str | os.PathLike) -> dict[str, float]:

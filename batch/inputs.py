@@ -6,8 +6,8 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-# Every format image_headers.py reads: JPEG, PNG, TIFF, BMP, WebP, PPM/PGM.
-IMAGE_SUFFIXES = (".jpg", ".jpeg", ".jpe", ".png", ".tif", ".tiff", ".bmp", ".webp", ".ppm", ".pgm", ".pnm")
+from siwnet.runtime.frames import IMAGE_SUFFIXES
+
 
 
 @dataclass

@@ -12,7 +12,7 @@ from siwnet.calibration.create import calibration_from_points
 from siwnet.calibration.warp import BevWarp
 from siwnet.runtime import frames
 from siwnet.runtime.estimator import FrictionEstimator, choose_reduction
-from siwnet.runtime.pipeline import run_pipeline
+from siwnet.batch.pipeline import run_pipeline
 
 # A camera whose ROI far edge spans 880 px for 324 BEV pixels (2.7 px per BEV pixel):
 # JPEGs of it may be decoded at half size.
@@ -105,7 +105,7 @@ def test_reduced_decode_stays_within_a_resampling_difference(wide_frames, onnx_m
 
 def test_in_flight_frames_are_bounded(small_frames, onnx_model_path, small_camera_path, monkeypatch):
     """Only a window of frames is read ahead of the consumer, however many inputs there are."""
-    import siwnet.runtime.pipeline as pipeline
+    import siwnet.batch.pipeline as pipeline
 
     estimator = FrictionEstimator(onnx_model_path, small_camera_path, threads=1)
     started = []
@@ -131,7 +131,7 @@ def test_frames_run_in_parallel_on_the_workers(small_frames, onnx_model_path, sm
     """Whole frames run on the worker threads, several at once: no frame waits for another's model run."""
     import threading
 
-    import siwnet.runtime.pipeline as pipeline
+    import siwnet.batch.pipeline as pipeline
 
     estimator = FrictionEstimator(onnx_model_path, small_camera_path, threads=1)
     running, most, lock = 0, 0, threading.Lock()

@@ -13,7 +13,7 @@ import onnxruntime
 import pytest
 
 from siwnet.commands.main import main
-from siwnet.runtime.pinned_workers import (
+from siwnet.profiler.pinned_workers import (
     CoreChoiceError,
     WorkerEnded,
     WorkerProcess,
@@ -23,8 +23,8 @@ from siwnet.runtime.pinned_workers import (
     parse_cores,
     pin_cores,
 )
-from siwnet.runtime.profile_worker import RAW_STAGES, STAGES, measure_raw
-from siwnet.runtime.profiling import percentile
+from siwnet.profiler.profile_worker import RAW_STAGES, STAGES, measure_raw
+from siwnet.profiler.profiling import percentile
 
 
 @pytest.fixture(scope="module")
@@ -199,7 +199,7 @@ def test_cores_are_a_count_or_a_list_of_allowed_ones():
 
 ECHO_WORKER = """
 import sys
-from siwnet.runtime.pinned_workers import reply, serve
+from siwnet.profiler.pinned_workers import reply, serve
 reply({"ready": True})
 serve({"echo": lambda *words: {"words": list(words)}, "exit": lambda code: sys.exit(int(code))})
 """

@@ -19,9 +19,9 @@ import pytest
 from onnx import TensorProto, helper
 
 from siwnet.commands import infer
-from siwnet.runtime import frame_timeout
+from siwnet.batch import frame_timeout
 from siwnet.runtime.estimator import FrictionEstimator
-from siwnet.runtime.folder_run import run_folder
+from siwnet.batch.folder_run import run_folder
 
 METADATA = {
     "siwnet.format": "1", "siwnet.input_size": "324", "siwnet.channel_order": "BGR",

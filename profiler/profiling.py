@@ -23,9 +23,9 @@ import numpy as np
 from siwnet.calibration.calibration import CalibrationError
 from siwnet.calibration.reading import load_calibration
 from siwnet.runtime import machine
-from siwnet.runtime.inputs import IMAGE_SUFFIXES
+from siwnet.runtime.frames import IMAGE_SUFFIXES
 from siwnet.runtime.jpeg_decoding import DECODER
-from siwnet.runtime.pinned_workers import WorkerError, WorkerProcess, alternate, pin_cores
+from siwnet.profiler.pinned_workers import WorkerError, WorkerProcess, alternate, pin_cores
 
 SYNTHETIC_FRAMES = 4
 
@@ -77,7 +77,7 @@ def profile(models: list[Path], *, calib: Path, images: Path | None, cores: int 
             config = {"model": str(model), "calib": str(calib), "images": frames, "threads": threads,
                       "provider": provider, "decode": decode, "raw": raw,
                       "ort_profile_prefix": str(scratch / f"ort-{index}") if ort_profile else None}
-            workers.append(WorkerProcess(["-m", "siwnet.runtime.profile_worker", json.dumps(config)],
+            workers.append(WorkerProcess(["-m", "siwnet.profiler.profile_worker", json.dumps(config)],
                                          name=f"the profiling worker for {model}"))
         if warmup:
             for worker in workers:

@@ -6,7 +6,7 @@ times in milliseconds; `trace` ends onnxruntime's profiling and answers its trac
 With "raw" in the config the frames are decoded once, before timing, and the loop times
 what a camera driver's BGR arrays go through: warp and inference, no read, no decode.
 
-    python -m siwnet.runtime.profile_worker '{"model": ..., "calib": ..., "images": [...], ...}'
+    python -m siwnet.profiler.profile_worker '{"model": ..., "calib": ..., "images": [...], ...}'
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import numpy as np
 
 from siwnet.runtime.estimator import FrictionEstimator
 from siwnet.runtime.frames import read_frame_bytes
-from siwnet.runtime.pinned_workers import reply, serve
+from siwnet.profiler.pinned_workers import reply, serve
 from siwnet.runtime.session import SessionSettings
 
 STAGES = ("read", "decode", "warp", "inference", "frame")

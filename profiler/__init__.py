@@ -1,0 +1,1 @@
+"""`siwnet profile`: per-stage latency of the runtime on pinned cores, one model per worker process."""

@@ -1,0 +1,63 @@
+"""The one result type: a frame's friction, sigma, interval and grip, as the core, the
+siwnet-infer rows, the fleet rows and the siwnet-stream records all carry it."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from siwnet.model_contract import output_problem
+
+NUMBER_FIELDS = ("friction", "sigma", "lower", "upper", "grip")
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """One frame's result: friction factor f in [0, 1], its sigma and interval, and grip."""
+
+    friction: float
+    sigma: float
+    lower: float
+    upper: float
+    grip: float
+
+    @property
+    def problem(self) -> str | None:
+        """Why this result must not be used (a value the contract rules out), or None."""
+        return output_problem(self.friction, self.sigma, self.lower, self.upper)
+
+    @property
+    def valid(self) -> bool:
+        """False when the model's values break the contract: the result must not be used."""
+        return self.problem is None
+
+    def numbers(self) -> dict[str, float]:
+        return {name: getattr(self, name) for name in NUMBER_FIELDS}
+
+
+@dataclass(frozen=True)
+class Estimates:
+    """A batch of results: float32 arrays of shape [N] (grip as float64 from the contract)."""
+
+    friction: np.ndarray
+    sigma: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    grip: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.friction)
+
+    def __getitem__(self, index: int) -> Estimate:
+        return Estimate(float(self.friction[index]), float(self.sigma[index]), float(self.lower[index]),
+                        float(self.upper[index]), float(self.grip[index]))
+
+
+def format_number(value: float | None) -> str:
+    """Shortest text that reads back to the same float32, which is what the model computes."""
+    if value is None or not math.isfinite(value):
+        return ""
+    return np.format_float_positional(np.float32(value), unique=True, trim="-")
+
