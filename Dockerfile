@@ -35,6 +35,8 @@ COPY models models
 COPY cameras cameras
 COPY stream stream
 COPY fleet fleet
+COPY batch batch
+COPY profiler profiler
 RUN sh deploy/build_wheel.sh /src requirements/build.lock /wheels
 
 # Stage 2: the runtime. The lock, the install script and the wheel are mounted for the

@@ -70,29 +70,29 @@ image:
 
 # The bundled demo model from scratch: synthetic data, training, export (fp32 and int8),
 # evaluation on a held-out synthetic test set, and models/MODEL_CARD.md. About an hour on 2 cores.
-# Seeds: 1 training + validation (split by drive), 3 recalibration set, 2 test set.
+# Seeds: 1 training + validation (split by drive), 3 conformal set, 2 test set.
 DEMO := work/demo
 CAMERA := cameras/seeingthroughfog_stereo_left.yaml
 DEMO_FRAMES ?= 1200
-DEMO_RECALIBRATION_FRAMES ?= 600
+DEMO_CONFORMAL_FRAMES ?= 600
 DEMO_TEST_FRAMES ?= 300
 demo-model: install-dev
 	$(BIN)/siwnet synth --out $(DEMO)/data --count $(DEMO_FRAMES) --seed 1 --overwrite --quiet
-	$(BIN)/siwnet synth --out $(DEMO)/calib --count $(DEMO_RECALIBRATION_FRAMES) --seed 3 --overwrite --quiet
+	$(BIN)/siwnet synth --out $(DEMO)/calib --count $(DEMO_CONFORMAL_FRAMES) --seed 3 --overwrite --quiet
 	$(BIN)/siwnet synth --out $(DEMO)/test --count $(DEMO_TEST_FRAMES) --seed 2 --overwrite --quiet
 	$(BIN)/siwnet split $(DEMO)/data/labels.csv --by group --ratios 0.85,0.15,0 --seed 0 --force
 	start=$$(date +%s) && $(BIN)/siwnet train --config demo_model/train.yaml --train $(DEMO)/data/train.csv \
 		--val $(DEMO)/data/val.csv --calib $(CAMERA) --out $(DEMO)/run && echo $$(( $$(date +%s) - start )) > $(DEMO)/train_seconds
-	$(BIN)/siwnet export $(DEMO)/run/siwnet.pt --recalibrate $(DEMO)/calib/labels.csv --calib $(CAMERA) -o models/siwnet-demo.onnx
-	$(BIN)/siwnet export $(DEMO)/run/siwnet.pt --recalibrate $(DEMO)/calib/labels.csv --calib $(CAMERA) \
-		--int8 --calibration-data $(DEMO)/data/val.csv -o models/siwnet-demo-int8.onnx
+	$(BIN)/siwnet export $(DEMO)/run/siwnet.pt --conformal-set $(DEMO)/calib/labels.csv --calib $(CAMERA) -o models/siwnet-demo.onnx
+	$(BIN)/siwnet export $(DEMO)/run/siwnet.pt --conformal-set $(DEMO)/calib/labels.csv --calib $(CAMERA) \
+		--quantize --activation-frames $(DEMO)/data/val.csv -o models/siwnet-demo-int8.onnx
 	$(BIN)/siwnet eval --model models/siwnet-demo.onnx --data $(DEMO)/test/labels.csv --val $(DEMO)/calib/labels.csv \
 		--calib $(CAMERA) --json --predictions $(DEMO)/predictions.csv > $(DEMO)/eval.json
 	$(BIN)/siwnet eval --model models/siwnet-demo-int8.onnx --data $(DEMO)/test/labels.csv --val $(DEMO)/calib/labels.csv \
 		--calib $(CAMERA) --json > $(DEMO)/eval-int8.json
 	$(BIN)/python demo_model/model_card.py --eval $(DEMO)/eval.json --eval-int8 $(DEMO)/eval-int8.json \
 		--predictions $(DEMO)/predictions.csv --metadata $(DEMO)/test/metadata.jsonl --config demo_model/train.yaml \
-		--counts $$(( $$(wc -l < $(DEMO)/data/train.csv) - 1 )),$$(( $$(wc -l < $(DEMO)/data/val.csv) - 1 )),$(DEMO_RECALIBRATION_FRAMES),$(DEMO_TEST_FRAMES) \
+		--counts $$(( $$(wc -l < $(DEMO)/data/train.csv) - 1 )),$$(( $$(wc -l < $(DEMO)/data/val.csv) - 1 )),$(DEMO_CONFORMAL_FRAMES),$(DEMO_TEST_FRAMES) \
 		--train-minutes $$(( $$(cat $(DEMO)/train_seconds) / 60 )) -o models/MODEL_CARD.md
 	@cat models/MODEL_CARD.md
 

@@ -13,22 +13,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
-from siwnet.regular_files import NotARegularFileError
-from siwnet.runtime.estimate import Estimate
-from siwnet.runtime.estimator import FrictionEstimator
-from siwnet.batch.frame_timeout import FrameTimeout, ModelRunStuck
-from siwnet.runtime.latency import LatencyHistogram
-from siwnet.batch.output_lock import OutputLockedError
+from siwnet.batch.frame_timeout import FrameTimeout, StuckModelError
 from siwnet.batch.pipeline import FrameResult, run_pipeline
 from siwnet.batch.progress import ProgressBar
 from siwnet.batch.render import render_file_names, render_frame, write_render
-from siwnet.batch.results import OutputRefusedError, ResultRow, ResultWriter
-from siwnet.stop_signals import StopRequested, stop_on_signals
+from siwnet.batch.results import ResultRow, ResultWriter
+from siwnet.regular_files import NotARegularFileError, OutputError
+from siwnet.runtime.estimate import Estimate
+from siwnet.runtime.estimator import FrictionEstimator
+from siwnet.runtime.latency import LatencyHistogram
+from siwnet.stop_signals import StopSignalError, stop_on_signals
 from siwnet.text_escape import escape_text
-
-
-class OutputWriteError(OSError):
-    """The result file cannot be created or written; str() says which and why."""
 
 
 @dataclass
@@ -60,7 +55,7 @@ class RunSummary:
         elapsed = time.perf_counter() - self.start
         text = f"{self.ok} ok, {self.failed} failed"
         if self.skipped:
-            text += f", {self.skipped} already done (--resume)"
+            text += f", {self.skipped} already done (resumed)"
         text += f"; {self.done / max(elapsed, 1e-9):.1f} frames/s"
         if self.ok:
             text += f", median latency {self.latency.median() * 1000:.1f} ms per frame"
@@ -70,7 +65,7 @@ class RunSummary:
 def open_output(output: Path | None, fmt: str, resume: bool, inputs: list[tuple[str, Path]] = ()) -> ResultWriter:
     """The locked writer (its `done`: the names that already have an ok row when resuming).
 
-    OutputWriteError, with one line that says why, when the output cannot or must not be
+    OutputError, with one line that says why, when the output cannot or must not be
     written: another run holds it, it is one of the inputs, or --resume finds a file that
     is not a results file of the format or not a regular file. The file is then untouched.
     """
@@ -78,14 +73,12 @@ def open_output(output: Path | None, fmt: str, resume: bool, inputs: list[tuple[
         if output is not None:
             output.parent.mkdir(parents=True, exist_ok=True)
         return ResultWriter(output, fmt, resume=resume, inputs=[path for _, path in inputs])
-    except (OutputLockedError, OutputRefusedError) as error:
-        raise OutputWriteError(str(error)) from None
-    except BrokenPipeError:
+    except (OutputError, BrokenPipeError):
         raise
     except NotARegularFileError as error:
-        raise OutputWriteError(f"cannot {'resume' if resume else 'write'} the output {error}") from None
+        raise OutputError(f"cannot {'resume' if resume else 'write'} the output {error}") from None
     except OSError as error:
-        raise OutputWriteError(f"cannot write the output {output or 'stdout'}: {error.strerror or error}") from None
+        raise OutputError(f"cannot write the output {output or 'stdout'}: {error.strerror or error}") from None
 
 
 def run_folder(estimator: FrictionEstimator, inputs: list[tuple[str, Path]], output: Path | None, fmt: str,
@@ -93,7 +86,7 @@ def run_folder(estimator: FrictionEstimator, inputs: list[tuple[str, Path]], out
                progress: bool = False, warn: Callable[[str], None] | None = None,
                smooth: Callable[[str, Estimate], Estimate] | None = None,
                frame_timeout: float | None = None) -> RunSummary:
-    """Estimate every input and write its row; OutputWriteError when the output cannot be opened.
+    """Estimate every input and write its row; OutputError when the output cannot be opened.
 
     smooth(name, estimate) -> the estimate to write, called in input order (fusion along a drive).
     frame_timeout: seconds per frame a model run may take (None: no limit); a run over it
@@ -122,9 +115,9 @@ def run_folder(estimator: FrictionEstimator, inputs: list[tuple[str, Path]], out
                     bar.update(summary.done, summary.failed)
             if done:
                 writer.sort_rows([name for name, _ in inputs])
-    except StopRequested as stop:
+    except StopSignalError as stop:
         summary.stopped_by = stop.signum
-    except ModelRunStuck as error:
+    except StuckModelError as error:
         summary.model_stuck = str(error)
     except BrokenPipeError:
         raise

@@ -23,7 +23,7 @@ DEFAULT_FRAME_TIMEOUT = 10.0  # seconds per frame; the bundled models need about
 STUCK_GRACE_SECONDS = 5.0
 
 
-class ModelRunStuck(RuntimeError):
+class StuckModelError(RuntimeError):
     """A model run went on past its limit and ignored the terminate flag."""
 
 

@@ -9,7 +9,6 @@ from pathlib import Path
 from siwnet.runtime.frames import IMAGE_SUFFIXES
 
 
-
 @dataclass
 class Inputs:
     """The (name, path) pairs of a run, and how many folder entries were passed over as not images."""

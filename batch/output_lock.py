@@ -15,18 +15,14 @@ import os
 import stat
 from pathlib import Path
 
-from siwnet.regular_files import NotARegularFileError
-
-
-class OutputLockedError(Exception):
-    """Another run holds the output file; str() is one line."""
+from siwnet.regular_files import NotARegularFileError, OutputError
 
 
 def lock_output(path: Path) -> tuple[int, bool]:
     """A read-write descriptor of the regular file at `path`, exclusively locked, and whether it existed.
 
     The file is created (empty) when missing and never truncated here: that is the
-    caller's choice once the lock is held. OutputLockedError when another run holds it,
+    caller's choice once the lock is held. OutputError when another run holds it,
     NotARegularFileError when the path names something other than a regular file.
     """
     while True:
@@ -39,7 +35,7 @@ def lock_output(path: Path) -> tuple[int, bool]:
             try:
                 fcntl.flock(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
-                raise OutputLockedError(f"{path} is being written by another run (it is locked); wait for that run "
+                raise OutputError(f"{path} is being written by another run (it is locked); wait for that run "
                                         "to end, or give another output file") from None
             if _same_file(path, opened):
                 os.set_blocking(descriptor, True)

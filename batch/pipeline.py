@@ -25,11 +25,11 @@ from typing import Any, Callable, Iterable, Iterator
 
 import numpy as np
 
+from siwnet.batch.frame_timeout import FrameTimeout, StuckModelError
 from siwnet.model_contract import ModelOutputError
 from siwnet.runtime import frames
 from siwnet.runtime.estimate import Estimate
 from siwnet.runtime.estimator import FrictionEstimator
-from siwnet.batch.frame_timeout import FrameTimeout, ModelRunStuck
 
 
 @dataclass
@@ -55,7 +55,7 @@ def run_pipeline(estimator: FrictionEstimator, inputs: Iterable[tuple[str, Path]
 
     Inputs are taken `batch_size` at a time; a worker prepares those frames and runs
     the model once on the ones that could be read. With frame_timeout, a model run over
-    its limit is stopped and its frames get error rows; ModelRunStuck when a run ignores
+    its limit is stopped and its frames get error rows; StuckModelError when a run ignores
     the stop (the session is lost: nothing more can run on it).
     """
     if batch_size < 1 or workers < 1:
@@ -84,7 +84,7 @@ def _wait(task: Future, frame_timeout: FrameTimeout | None) -> list[FrameResult]
             return task.result(timeout=None if frame_timeout is None else 0.5)
         except FutureTimeout:
             if frame_timeout.stuck is not None:
-                raise ModelRunStuck(
+                raise StuckModelError(
                     f"a model run went on past its time limit ({frame_timeout.stuck.limit:g} s) and could not be "
                     "stopped; the model cannot run any more frames in this process"
                 ) from None
@@ -136,7 +136,7 @@ def _prepare(estimator: FrictionEstimator, result: FrameResult, keep_frame: bool
         out = None if keep_frame else _decode_buffer(estimator)
         frame = estimator.decode(read(result.path if source is None else source), out=out)
         bev = estimator.warp(frame)
-    except ValueError as error:  # FrameError, FrameSizeError: the reason is for the user
+    except ValueError as error:  # FrameError: the reason is for the user
         result.error = str(error)
         return None
     except Exception as error:  # an unexpected decoder failure must not stop the run
@@ -161,7 +161,7 @@ def _estimate(estimator: FrictionEstimator, batch: list[FrameResult], bevs: np.n
         except Exception as error:  # e.g. out of memory: these frames fail, the run goes on
             if watch is not None and watch.terminated:
                 reason = (f"the model did not finish within the time limit ({frame_timeout.seconds_per_frame:g} s "
-                          f"per frame, --frame-timeout) and was stopped")
+                          f"per frame) and was stopped")
             else:
                 reason = f"inference failed ({type(error).__name__}: {error})"
             for result in batch:

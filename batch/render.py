@@ -15,6 +15,7 @@ from typing import Iterable
 import cv2
 import numpy as np
 
+from siwnet.model_contract import DEFAULT_INTERVAL_LEVEL
 from siwnet.regular_files import replacing
 from siwnet.text_escape import escape_text
 
@@ -41,7 +42,7 @@ def render_frame(frame: np.ndarray, bev: np.ndarray, estimate, calibration, inte
 
 
 def render_estimate(frame: np.ndarray, roi_image_points: np.ndarray, bev: np.ndarray, estimate,
-                    interval_level: float = 0.9) -> np.ndarray:
+                    interval_level: float = DEFAULT_INTERVAL_LEVEL) -> np.ndarray:
     """The annotated picture (BGR) for one frame and its estimate.
 
     roi_image_points are the calibration's TL, TR, BR, BL in the pixels of `frame`

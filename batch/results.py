@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import BinaryIO, Iterable, Iterator, TextIO
 
 from siwnet.batch.output_lock import lock_descriptor, lock_output
-from siwnet.regular_files import NotARegularFileError, open_regular, replacing
+from siwnet.regular_files import NotARegularFileError, OutputError, open_regular, replacing
 from siwnet.runtime.estimate import NUMBER_FIELDS, Estimate, format_number
 from siwnet.text_escape import escape_text, unescape_text
 
@@ -38,14 +38,6 @@ HEADER = ",".join(FIELDS)
 # written as a \xHH escape in CSV (tab and CR, the other triggers, are escaped anyway).
 FORMULA_STARTS = ("=", "+", "-", "@")
 MAX_LINE = 65536  # bytes; a row is far shorter (a path is at most 4096 bytes, 16 KiB escaped)
-
-
-class OutputRefusedError(Exception):
-    """The output file is not written at all (one of the inputs, not a results file); str() is one line."""
-
-
-class ResultsFileError(OutputRefusedError):
-    """An existing file is not a results file of the requested format; str() is one line."""
 
 
 @dataclass(frozen=True)
@@ -113,7 +105,7 @@ def read_rows(path: str | Path, fmt: str) -> Iterator[dict]:
 
     Text cells are unescaped, so `image` is the input's name as the run had it. A last
     line without its newline (a run killed during a write) is skipped; the run that
-    resumes computes that input again. ResultsFileError when any other line is not a row
+    resumes computes that input again. OutputError when any other line is not a row
     of `fmt` (or the CSV header is missing), NotARegularFileError for a FIFO or device.
     """
     with open_regular(path, "rb") as file:
@@ -154,9 +146,9 @@ def _starts_like_a_row(line: str, fmt: str) -> bool:
     return start.startswith(line) or (fmt == "jsonl" and line.startswith(start))
 
 
-def _not_results(source: str, fmt: str, number: int, problem: str) -> ResultsFileError:
-    return ResultsFileError(f"{source} is not a siwnet-infer {fmt.upper()} results file (line {number}: {problem}); "
-                            "it is left as it was: give another output file, or the --format it was written in")
+def _not_results(source: str, fmt: str, number: int, problem: str) -> OutputError:
+    return OutputError(f"{source} is not a siwnet-infer {fmt.upper()} results file (line {number}: {problem}); "
+                            "it is left as it was: give another output file, or the format it was written in")
 
 
 def _parse_line(line: str, fmt: str) -> tuple[dict | None, str]:
@@ -203,8 +195,8 @@ class ResultWriter:
     """Writes rows to a file (or stdout when path is None), one flushed line per row.
 
     A file is held under an exclusive lock from open to close: a second writer of the
-    same file gets OutputLockedError before it changes anything. A file that is one of
-    `inputs` is refused (OutputRefusedError). With resume=True the existing file's
+    same file gets OutputError before it changes anything. A file that is one of
+    `inputs` is refused (OutputError). With resume=True the existing file's
     complete `ok` rows are kept, in a file that replaces it atomically, and `done` names
     their inputs; rows with status error are dropped so that those inputs are tried
     again. A FIFO or character device (-o /dev/stdout) is written as a stream, without
@@ -257,7 +249,7 @@ class ResultWriter:
             descriptor = os.open(self.path, os.O_WRONLY | os.O_NONBLOCK | os.O_NOCTTY | os.O_CLOEXEC)
         except OSError as error:
             if stat.S_ISFIFO(status.st_mode) and error.errno == errno.ENXIO:
-                raise OutputRefusedError(f"{self.path} is a FIFO that no program reads; start its reader first") from None
+                raise OutputError(f"{self.path} is a FIFO that no program reads; start its reader first") from None
             raise
         os.set_blocking(descriptor, True)
         self._file = os.fdopen(descriptor, "w", encoding="utf-8", newline="")
@@ -327,7 +319,7 @@ class ResultWriter:
 
 
 def _refuse_an_input(path: Path, descriptor: int, inputs: Iterable[str | Path]) -> None:
-    """OutputRefusedError when the output file is one of the inputs (by device and inode)."""
+    """OutputError when the output file is one of the inputs (by device and inode)."""
     output = os.fstat(descriptor)
     for name in inputs:
         try:
@@ -335,5 +327,5 @@ def _refuse_an_input(path: Path, descriptor: int, inputs: Iterable[str | Path]) 
         except OSError:
             continue
         if (status.st_dev, status.st_ino) == (output.st_dev, output.st_ino):
-            raise OutputRefusedError(f"{path} is one of the inputs ({escape_text(os.fspath(name))}); "
+            raise OutputError(f"{path} is one of the inputs ({escape_text(os.fspath(name))}); "
                                      "give another output file")

@@ -42,7 +42,14 @@ from engine_report import engine_row, report, write_results
 from engine_worker import serve_engine, sgemm_worker
 from engines import BASELINE, BY_KEY, THREADS, EngineSpec, engine_specs, missing_module
 
-from siwnet.profiler.pinned_workers import CoreChoiceError, WorkerEnded, WorkerError, WorkerProcess, alternate, pin_cores
+from siwnet.profiler.pinned_workers import (
+    CoreChoiceError,
+    WorkerEndedError,
+    WorkerError,
+    WorkerProcess,
+    alternate,
+    pin_cores,
+)
 
 REPO = Path(__file__).resolve().parent.parent
 RESULTS = REPO / "benchmarks" / "RESULTS.md"
@@ -62,7 +69,7 @@ class Worker:
     def _request(self, line: str) -> dict | None:
         try:
             return self.process.request(line)
-        except WorkerEnded as error:
+        except WorkerEndedError as error:
             self.error = str(error)
             return None
 

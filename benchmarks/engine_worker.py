@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 from engines import THREADS, EngineSpec, make_engine
 
-from siwnet.runtime.frames import IMAGE_SUFFIXES
 from siwnet.profiler.pinned_workers import reply, serve
+from siwnet.runtime.frames import IMAGE_SUFFIXES
 
 # The sgemm yardstick: one float32 matmul of two SGEMM_SIZE x SGEMM_SIZE matrices.
 SGEMM_SIZE = 2048

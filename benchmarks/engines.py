@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from siwnet.model_contract import OUTPUT_NAMES
+from siwnet.model_contract import DEFAULT_INTERVAL_LEVEL, INTERVAL_LEVEL_KEY, OUTPUT_NAMES, SIGMA_SCALE_KEY
 
 # Threads per engine: every engine, and the sgemm yardstick, runs on the same 2 pinned cores.
 THREADS = 2
@@ -125,8 +125,8 @@ class PyTorchEngine:
         torch.set_num_threads(THREADS)
         # The interval settings of the fp32 model, so that both paths compute the same numbers.
         metadata = {p.key: p.value for p in onnx.load(str(fp32_model), load_external_data=False).metadata_props}
-        self.level = float(metadata.get("siwnet.interval_level", 0.9))
-        self.sigma_scale = float(metadata.get("siwnet.sigma_scale", 1.0))
+        self.level = float(metadata.get(INTERVAL_LEVEL_KEY, DEFAULT_INTERVAL_LEVEL))
+        self.sigma_scale = float(metadata.get(SIGMA_SCALE_KEY, 1.0))
         self.torch, self.truncnorm = torch, truncnorm
         loaded = load_checkpoint(checkpoint)
         self.model = loaded.model().eval()

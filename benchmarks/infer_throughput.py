@@ -39,9 +39,9 @@ import numpy as np
 from siwnet.calibration.reading import load_calibration
 from siwnet.cameras import DEFAULT_CAMERA
 from siwnet.models import DEFAULT_MODEL
-from siwnet.runtime.estimator import FrictionEstimator
 from siwnet.profiler.pinned_workers import CoreChoiceError, pin_cores
 from siwnet.profiler.profile_worker import measure
+from siwnet.runtime.estimator import FrictionEstimator
 from siwnet.runtime.session import SessionSettings
 
 REPO = Path(__file__).resolve().parent.parent

@@ -1,9 +1,9 @@
 """Ways to quantise SIWNet, side by side: drift from fp32 and onnxruntime CPU latency.
 
-    python benchmarks/int8_variants.py --checkpoint C.pt --calibration-data CSV_OR_DIR \\
+    python benchmarks/int8_variants.py --checkpoint C.pt --activation-frames CSV_OR_DIR \\
         --calib C --frames DIR [--out DIR] [--quick]
 
-Builds, from one checkpoint and one calibration split (the one `siwnet export --int8`
+Builds, from one checkpoint and one split of activation frames (the one `siwnet export --quantize`
 uses), the int8 model as shipped and one variant per design choice it made:
   shipped               min/max ranges, backbone only (heads float), U8S8, row-broadcast
                         preprocessing without a channel flip (the stem takes BGR)
@@ -72,7 +72,7 @@ def elementwise_preprocessing(checkpoint):
     return pre, network
 
 
-def whole_graph(fp32_export, calibration_bevs):
+def whole_graph(fp32_export, activation_bevs):
     """onnxruntime's quantiser on the whole contract graph, its defaults (min/max, all operator types)."""
     import onnx
     from onnxruntime.quantization import (
@@ -84,7 +84,7 @@ def whole_graph(fp32_export, calibration_bevs):
 
     class Reader(CalibrationDataReader):
         def __init__(self):
-            self.frames = iter(calibration_bevs)
+            self.frames = iter(activation_bevs)
 
         def get_next(self):
             bev = next(self.frames, None)
@@ -102,35 +102,36 @@ def build_variants(args, out: Path) -> dict[str, str]:
     """name -> drift description; writes out/<name>.onnx and out/fp32.onnx."""
     from siwnet.calibration.reading import load_calibration
     from siwnet.export import onnx_export, quantize
-    from siwnet.export.calibration_set import load_split
+    from siwnet.export.activation_frames import load_activation_frames
     from siwnet.export.drift import measure_drift
     from siwnet.export.onnx_export import build_model, save_model, set_metadata
+    from siwnet.model_contract import DEFAULT_INTERVAL_LEVEL, QUANTIZATION_KEY
     from siwnet.training.checkpoint import load_checkpoint
 
     checkpoint = load_checkpoint(args.checkpoint)
-    split = load_split(args.calibration_data, load_calibration(args.calib) if args.calib else None)
+    split = load_activation_frames(args.activation_frames, load_calibration(args.calib) if args.calib else None)
     fp32, _ = build_model(checkpoint)
     save_model(fp32, out / "fp32.onnx")
-    pre, network, post = onnx_export.float_parts(checkpoint, 0.9, 1.0)
+    pre, network, post = onnx_export.float_parts(checkpoint, DEFAULT_INTERVAL_LEVEL, 1.0)
     recipes = {
         "shipped": quantize.Recipe(),
-        "entropy": quantize.Recipe(calibration="entropy"),
+        "entropy": quantize.Recipe(ranges="entropy"),
         "heads-quantised": quantize.Recipe(op_types=ALL_HEAD_OPS),
         "s8s8": quantize.Recipe(activations="int8"),
     }
     drift = {}
     for name in args.variants:
         if name == "fp32-elementwise-pre":
-            model = onnx_export.contract_model(checkpoint, *elementwise_preprocessing(checkpoint), post, 0.9, 1.0,
-                                               "none")
+            model = onnx_export.contract_model(checkpoint, *elementwise_preprocessing(checkpoint), post,
+                                               DEFAULT_INTERVAL_LEVEL, 1.0, "none")
         elif name == "whole-graph":
-            model = whole_graph(fp32, split.calibration_bevs)
-            set_metadata(model, {p.key: p.value for p in fp32.metadata_props} | {"siwnet.quantization": "int8-qdq"})
+            model = whole_graph(fp32, split.activation_bevs)
+            set_metadata(model, {p.key: p.value for p in fp32.metadata_props} | {QUANTIZATION_KEY: "int8-qdq"})
         else:
             front, body = elementwise_preprocessing(checkpoint) if name == "elementwise-pre" else (pre, network)
             recipe = recipes.get(name, quantize.Recipe())
             model = onnx_export.contract_model(checkpoint, front, quantize.quantize_network(
-                body, front, split.calibration_bevs, recipe), post, 0.9, 1.0,
+                body, front, split.activation_bevs, recipe), post, DEFAULT_INTERVAL_LEVEL, 1.0,
                 quantize.QUANTIZATION_BY_ACTIVATIONS[recipe.activations])
         save_model(model, out / f"{name}.onnx")
         report = measure_drift(fp32, model, split.holdout_bevs, split.holdout_friction)
@@ -163,7 +164,7 @@ def time_variants(args, out: Path, names: list[str]) -> dict[str, str]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--checkpoint", required=True)
-    parser.add_argument("--calibration-data", required=True, help="labels CSV or image folder, as for --int8")
+    parser.add_argument("--activation-frames", required=True, help="labels CSV or image folder, as for siwnet export")
     parser.add_argument("--calib", help="camera file, as for `siwnet export --calib`")
     parser.add_argument("--frames", required=True, help="camera frames of --calib for the timing")
     parser.add_argument("--out", help="folder for the variant models (default: a temporary one)")

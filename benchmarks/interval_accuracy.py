@@ -15,6 +15,7 @@ import torch
 from scipy import stats
 
 from siwnet.export.onnx_export import _quiet_exporter
+from siwnet.model_contract import DEFAULT_INTERVAL_LEVEL
 from siwnet.runtime.session import open_session
 from siwnet.training import truncnorm
 
@@ -40,7 +41,7 @@ def main():
     mu, sigma = (a.ravel() for a in np.meshgrid(np.linspace(0, 1, 101), np.logspace(-4, 0, 60), indexing="ij"))
     mu32, sigma32 = mu.astype(np.float32), sigma.astype(np.float32)
     with tempfile.TemporaryDirectory() as folder:
-        for level in (0.9, 0.8):
+        for level in (DEFAULT_INTERVAL_LEVEL, 0.8):
             path = Path(folder) / "interval.onnx"
             n = torch.export.Dim("n")
             with _quiet_exporter():

@@ -19,11 +19,11 @@ import numpy as np
 from siwnet.calibration.reading import load_calibration
 from siwnet.cameras import DEFAULT_CAMERA
 from siwnet.synth.dataset import write_dataset
-from siwnet.synth.ground import render_ground
+from siwnet.synth.ground import draw_ground
 from siwnet.synth.lighting import PALETTES
-from siwnet.synth.render import Renderer
+from siwnet.synth.drawing import FrameDrawer
 from siwnet.synth.scene import plan_frames
-from siwnet.synth.view import CameraView, check_render_size, scaled_calibration
+from siwnet.synth.view import CameraView, check_drawing_size, scaled_calibration
 
 
 def main() -> int:
@@ -32,20 +32,20 @@ def main() -> int:
     parser.add_argument("--size", default="1920x1024")
     parser.add_argument("--seed", type=int, default=5)
     args = parser.parse_args()
-    calibration = scaled_calibration(load_calibration(DEFAULT_CAMERA), *check_render_size(args.size))
+    calibration = scaled_calibration(load_calibration(DEFAULT_CAMERA), *check_drawing_size(args.size))
 
     cv2.setNumThreads(1)
     view = CameraView(calibration)
-    renderer = Renderer(view)
+    drawer = FrameDrawer(view)
     plan = plan_frames(args.frames, args.seed)
     ground_ms, frame_ms, jpeg_ms = [], [], []
     for spec in plan:
         rng = np.random.default_rng(list(spec.seed))
         start = time.process_time()
-        render_ground(view.grid, spec, rng, PALETTES[spec.drive.lighting], view.fresnel, view.distance)
+        draw_ground(view.grid, spec, rng, PALETTES[spec.drive.lighting], view.fresnel, view.distance)
         ground_ms.append(1e3 * (time.process_time() - start))
         start = time.process_time()
-        frame = renderer.render(spec)
+        frame = drawer.draw(spec)
         frame_ms.append(1e3 * (time.process_time() - start))
         start = time.process_time()
         cv2.imencode(".jpg", frame.image, [cv2.IMWRITE_JPEG_QUALITY, 90])

@@ -28,7 +28,7 @@ import cv2
 import numpy as np
 
 from siwnet.calibration import geometry
-from siwnet.calibration.ground_render import render_ground_frame, road_texture
+from siwnet.calibration.ground_drawing import draw_ground_frame, road_texture
 from siwnet.calibration.reading import load_calibration
 from siwnet.calibration.warp import BevWarp
 from siwnet.cameras import DEFAULT_CAMERA
@@ -43,7 +43,7 @@ def road_frame(calibration) -> np.ndarray:
     image_from_ground = geometry.image_from_ground(
         calibration.camera_matrix, mount["height_m"], mount["pitch_deg"], mount["roll_deg"], mount["yaw_deg"]
     )
-    return render_ground_frame(
+    return draw_ground_frame(
         calibration.image_size, image_from_ground, road_texture(seed=0, x_far=60.0, half_width_m=12.0),
         calibration.camera_matrix, calibration.distortion_coefficients, supersample=3,
     )

@@ -29,7 +29,12 @@ DECODE_REDUCTIONS = (1, 2, 4, 8)
 
 
 class CalibrationError(ValueError):
-    """A calibration (file) is unusable; str is one line: file, key, what was expected."""
+    """A calibration (file) is unusable, or does not fit the model; str is one line: file, key, what was expected."""
+
+
+class FrameError(ValueError):
+    """A frame that cannot be used (unreadable, damaged, ambiguous, or not of the calibrated
+    camera's size or format); str() is one line that says what to do about it."""
 
 
 @dataclass(eq=False)

@@ -25,7 +25,7 @@ def calibration_from_points(
     bev_size: tuple[int, int] = DEFAULT_BEV_SIZE,
     camera_name: str = "camera",
     camera_info: CameraInfo | None = None,
-    source: str = "--points",
+    source: str = "the ROI points",
 ) -> Calibration:
     """Calibration whose ROI is four undistorted image points TL, TR, BR, BL; `source`
     names the input in error messages."""
@@ -71,18 +71,18 @@ def calibration_from_ground(
 ) -> Calibration:
     """Calibration whose ROI is a rectangle on a flat road: `near` to `far` metres ahead,
     `left` and `right` metres either side, seen from a camera `height_m` above the road."""
-    values = {"--height": height_m, "--near": near, "--far": far, "--left": left, "--right": right,
-              "--pitch-deg": pitch_deg, "--roll-deg": roll_deg, "--yaw-deg": yaw_deg}
+    values = {"camera height": height_m, "near": near, "far": far, "left": left, "right": right,
+              "pitch": pitch_deg, "roll": roll_deg, "yaw": yaw_deg}
     for name, value in values.items():
         if not np.isfinite(value):
             raise CalibrationError(f"{name} {value}: expected a finite number")
     if not height_m > 0:
-        raise CalibrationError(f"--height {height_m:g}: expected the camera height above the road in metres (> 0)")
+        raise CalibrationError(f"camera height {height_m:g}: expected the camera height above the road in metres (> 0)")
     if not 0 < near < far:
-        raise CalibrationError(f"--near {near:g} --far {far:g}: expected 0 < near < far (metres ahead)")
+        raise CalibrationError(f"near {near:g}, far {far:g}: expected 0 < near < far (metres ahead)")
     if not left + right > 0:
-        raise CalibrationError(f"--left {left:g} --right {right:g}: expected left + right > 0 (metres)")
-    for name, angle in (("--pitch-deg", pitch_deg), ("--roll-deg", roll_deg), ("--yaw-deg", yaw_deg)):
+        raise CalibrationError(f"left {left:g}, right {right:g}: expected left + right > 0 (metres)")
+    for name, angle in (("pitch", pitch_deg), ("roll", roll_deg), ("yaw", yaw_deg)):
         if not abs(angle) < 90:
             raise CalibrationError(f"{name} {angle:g}: expected an angle between -90 and 90 degrees")
     image_from_ground = geometry.image_from_ground(camera_info.camera_matrix, height_m, pitch_deg, roll_deg, yaw_deg)
@@ -96,10 +96,10 @@ def calibration_from_ground(
         if angle < MIN_DEPRESSION_DEG:
             raise CalibrationError(
                 f"{where} is seen {angle:.2f} deg below the horizon, less than {MIN_DEPRESSION_DEG:g}: the ROI reaches "
-                "the horizon; expected a nearer --far or a higher camera"
+                "the horizon; expected a nearer far edge or a higher camera"
             )
         if not z > 0:
-            raise CalibrationError(f"{where} lies behind the camera; expected a smaller --yaw-deg/--pitch-deg or another ROI")
+            raise CalibrationError(f"{where} lies behind the camera; expected a smaller yaw or pitch, or another ROI")
     roi_image_points = geometry.apply_homography(image_from_ground, ground_points)
     width, height = camera_info.image_width, camera_info.image_height
     for name, point, (u, v) in zip(names, ground_points, roi_image_points):

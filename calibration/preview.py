@@ -45,7 +45,7 @@ def distance_rows(calibration: Calibration, step_m: float = 2.0) -> list[tuple[f
     return rows
 
 
-def render_preview(calibration: Calibration, frame: np.ndarray, antialias: bool = False, width: int | None = None) -> np.ndarray:
+def draw_preview(calibration: Calibration, frame: np.ndarray, antialias: bool = False, width: int | None = None) -> np.ndarray:
     """Frame with ROI (left) and BEV scaled to the frame's height (right), as one BGR image."""
     bev = BevWarp(calibration, antialias=antialias).warp(frame)
     picture = frame.copy()

@@ -42,7 +42,7 @@ def load_calibration(path: str | os.PathLike) -> Calibration:
     if isinstance(document, dict) and "siwnet" not in document and "image_width" in document:
         raise CalibrationError(
             f"{source}: siwnet: missing; this looks like a plain camera_info file: "
-            "make a calibration from it with `siwnet calibrate ground --intrinsics`"
+            "make a calibration from it with `siwnet calibrate ground`"
         )
     calibration = calibration_from_mapping(document, source)
     validate(calibration, source)

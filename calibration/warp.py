@@ -21,7 +21,7 @@ import math
 import cv2
 import numpy as np
 
-from siwnet.calibration.calibration import Calibration
+from siwnet.calibration.calibration import Calibration, FrameError
 from siwnet.calibration.sampling import sampling_across_edges, sampling_at_edges
 
 MAX_SUPERSAMPLE = 16
@@ -29,14 +29,6 @@ MAX_SUPERSAMPLE = 16
 # SeeingThroughFog ROI (near edge 4.5 px across, 3.1 px in depth per BEV pixel) this
 # gives 2x2 sub-samples; 3x2 adds about 1 dB PSNR at several times the cost (benchmarks/warp.py).
 MAX_SUBSAMPLE_STEP_PX = 2.5
-
-
-class FrameSizeError(ValueError):
-    """A frame's size differs from the calibration's; str is one line (expected vs got)."""
-
-
-class FrameFormatError(ValueError):
-    """A frame is not an H x W x 3 uint8 BGR array; str is one line."""
 
 
 def supersampling_for(calibration: Calibration) -> tuple[int, int]:
@@ -102,13 +94,13 @@ class BevWarp:
             )
 
     def check_frame(self, frame) -> None:
-        """Raise FrameFormatError / FrameSizeError unless `frame` suits this calibration."""
+        """Raise FrameError unless `frame` suits this calibration."""
         if not isinstance(frame, np.ndarray) or frame.dtype != np.uint8 or frame.ndim != 3 or frame.shape[2] != 3:
             got = f"{frame.dtype} array of shape {frame.shape}" if isinstance(frame, np.ndarray) else type(frame).__name__
-            raise FrameFormatError(f"frame is a {got}; expected an H x W x 3 uint8 BGR image")
+            raise FrameError(f"frame is a {got}; expected an H x W x 3 uint8 BGR image")
         height, width = frame.shape[:2]
         if (width, height) != self.frame_size:
-            raise FrameSizeError(
+            raise FrameError(
                 f"frame is {width}x{height} but the calibration is for {self.frame_size[0]}x{self.frame_size[1]}; "
                 "use the calibration of this camera (frames are never resized)"
             )
@@ -134,7 +126,15 @@ class BevWarp:
 def resize_bev_image(image: np.ndarray, size: int) -> np.ndarray:
     """An image that already is a BEV (a pre-cut data set) at the model's size x size.
 
-    cv2.INTER_AREA, as the reference implementation resizes its BEV crops.
+    An image of that size is returned as it is; any other is resized with cv2.INTER_AREA,
+    which, when it shrinks, averages the source pixels that each output pixel covers. The
+    reference implementation resizes its crops with PIL's bilinear filter, which when
+    shrinking also averages over each output pixel's footprint (its filter widens with the
+    scale). INTER_AREA is the OpenCV choice closest to that; cv2.INTER_LINEAR would read
+    only the 2x2 nearest pixels and alias fine road texture. The pixels are close to the
+    reference's, not equal to them (a box where PIL weighs with a triangle). The same
+    function serves training, evaluation and the runtime, so a model sees the same BEVs in
+    all three.
     """
     if image.shape[:2] == (size, size):
         return image

@@ -16,24 +16,22 @@ from siwnet.calibration.calibration import (
     DEFAULT_BEV_SIZE,
     Calibration,
     CalibrationError,
+    FrameError,
 )
 from siwnet.calibration.create import calibration_from_ground, calibration_from_points
-from siwnet.calibration.preview import render_preview
+from siwnet.calibration.preview import draw_preview
 from siwnet.calibration.reading import MAX_BEV_SIDE, MAX_IMAGE_SIDE, load_calibration, load_camera_info
 from siwnet.calibration.sampling import (
     roi_area_px,
     sampling_across_edges,
     sampling_at_edges,
 )
-from siwnet.calibration.warp import BevWarp, FrameSizeError, supersampling_for
+from siwnet.calibration.warp import BevWarp, supersampling_for
 from siwnet.calibration.writing import save_calibration
+from siwnet.commands.options import UsageError
 from siwnet.regular_files import NotARegularFileError, existing_regular_file
-from siwnet.runtime.frames import FrameError, decode_frame, read_frame_bytes
+from siwnet.runtime.frames import decode_frame, read_frame_bytes
 from siwnet.text_escape import escape_text
-
-
-class UsageError(Exception):
-    """Bad arguments; str is the one-line message."""
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -52,7 +50,7 @@ def main(argv: list[str], prog: str = "siwnet calibrate") -> int:
     except UsageError as error:
         print(f"{prog}: {error}", file=sys.stderr)
         return 2
-    except (CalibrationError, FrameError, FrameSizeError) as error:
+    except (CalibrationError, FrameError) as error:
         print(f"{prog} {getattr(args, 'action', '') or ''}: {error}".replace(" :", ":"), file=sys.stderr)
         return 2
 
@@ -193,7 +191,7 @@ def run_preview(args) -> int:
         raise UsageError(f"--width {args.width}: expected 64 to 16384 pixels")
     frame = _read_frame(args.frame)
     BevWarp(calibration).check_frame(frame)
-    picture = render_preview(calibration, frame, antialias=args.antialias, width=args.width)
+    picture = draw_preview(calibration, frame, antialias=args.antialias, width=args.width)
     if not args.output.parent.is_dir() or not cv2.imwrite(str(args.output), picture):
         raise UsageError(f"cannot write {args.output}; check that its folder exists and is writable")
     print(f"wrote {args.output} ({picture.shape[1]}x{picture.shape[0]})")

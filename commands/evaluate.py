@@ -11,36 +11,36 @@ import sys
 from pathlib import Path
 
 from siwnet.calibration.calibration import CalibrationError
+from siwnet.commands import options
+from siwnet.commands.options import UsageError
 from siwnet.commands.output_path import write_failure
 from siwnet.labelled.evaluate import evaluate, format_table
 from siwnet.labelled.labels import LabelsError
 from siwnet.model_contract import ModelContractError
-from siwnet.runtime.estimator import DECODE_CHOICES, CalibrationMismatchError
 from siwnet.runtime.frames import FrameError
 from siwnet.runtime.session import ProviderError
 
 
 def main(argv: list[str], prog: str = "siwnet eval") -> int:
-    parser = argparse.ArgumentParser(prog=prog, description="Evaluate an ONNX model on a labelled set (MAE, RMSE, interval score, CRPS, coverage).")
-    parser.add_argument("--model", required=True, help="ONNX model (the model contract)")
+    parser = argparse.ArgumentParser(prog=prog, description="Evaluate an ONNX model on a labelled set (MAE, RMSE, "
+                                     "interval score, CRPS, coverage).")
+    options.add_model(parser, int8=False, required=True)
     parser.add_argument("--data", required=True, help="labels CSV of the test set")
-    parser.add_argument("--calib", help="camera file: warp full frames; without it images are already BEVs")
+    options.add_calibration(parser, help="camera file: warp full frames; without it images are already BEVs")
     parser.add_argument("--val", help="labels CSV of the validation set, for the e90 baseline's width")
-    parser.add_argument("--threads", type=int, default=2, help="onnxruntime intra-op threads (default 2)")
+    options.add_session(parser)
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
     parser.add_argument("--predictions", metavar="CSV", help="also write one row per frame to this CSV")
-    parser.add_argument("--decode", choices=DECODE_CHOICES, default="auto",
-                        help="auto: decode JPEGs at reduced size where the calibration allows it, as siwnet-infer "
-                        "does (default)")
+    options.add_decode(parser)
     args = parser.parse_args(argv)
-    if args.predictions and not Path(args.predictions).parent.is_dir():
-        # Said before the evaluation runs, not after it.
-        print(f"{prog}: cannot write {args.predictions}: folder {Path(args.predictions).parent} does not exist",
-              file=sys.stderr)
-        return 2
     try:
-        result = evaluate(args.model, args.data, args.calib, args.val, args.threads, args.predictions, args.decode)
-    except (ModelContractError, ProviderError, CalibrationError, CalibrationMismatchError, LabelsError, FrameError,
+        options.check_counts(threads=args.threads, max_pixels=args.max_pixels)
+        if args.predictions and not Path(args.predictions).parent.is_dir():
+            # Said before the evaluation runs, not after it.
+            raise UsageError(f"cannot write {args.predictions}: folder {Path(args.predictions).parent} does not exist")
+        result = evaluate(args.model, args.data, args.calib, args.val, options.threads_or_cores(args.threads),
+                          args.predictions, args.decode, args.provider, args.max_pixels)
+    except (UsageError, ModelContractError, ProviderError, CalibrationError, LabelsError, FrameError,
             ValueError) as error:
         print(f"{prog}: {error}", file=sys.stderr)
         return 2

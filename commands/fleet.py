@@ -15,21 +15,13 @@ import os
 import sys
 from pathlib import Path
 
-from siwnet.calibration.calibration import CalibrationError
-from siwnet.cameras import DEFAULT_CAMERA
-from siwnet.model_contract import ModelContractError
-from siwnet.models import DEFAULT_MODEL
-from siwnet.runtime.estimator import DECODE_CHOICES, CalibrationMismatchError, FrictionEstimator
-from siwnet.runtime.frames import DEFAULT_MAX_PIXELS
+from siwnet.commands import options
+from siwnet.commands.model_choice import open_estimator
+from siwnet.commands.options import UsageError
 from siwnet.runtime.machine import usable_cores
-from siwnet.runtime.session import ProviderError, SessionSettings
-from siwnet.stop_signals import StopRequested, stop_on_signals
+from siwnet.stop_signals import StopSignalError, stop_on_signals
 
 PROG = "siwnet fleet"
-
-
-class RunRefused(Exception):
-    """Something keeps the run from starting: one line, exit code 2."""
 
 
 def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
@@ -41,9 +33,9 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     parser.add_argument("inputs", nargs="+", metavar="INPUT",
                         help="image files, folders, globs ('dir/*.jpg', quoted), manifest .csv files of paths, "
                         "or URIs pyarrow opens (s3://, gs://, hdfs://, file://)")
-    parser.add_argument("--model", type=Path, help="ONNX model (default: the bundled demo model)")
-    parser.add_argument("--calib", type=Path, help="camera calibration file (default: the bundled camera)")
-    parser.add_argument("-o", "--output", type=Path, required=True, help="results .parquet, .csv or .jsonl")
+    options.add_model(parser, int8=False)
+    options.add_calibration(parser)
+    options.add_output(parser, required=True, help="results .parquet, .csv or .jsonl")
     parser.add_argument("--format", choices=("parquet", "csv", "jsonl"),
                         help="output format (default: from the -o extension)")
     parser.add_argument("--address", help="Ray cluster to run on (default: $RAY_ADDRESS, else a local Ray "
@@ -52,10 +44,7 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
                         "local machine or of the cluster)")
     parser.add_argument("--batch", type=int, default=1, help="frames per model run (default 1)")
     parser.add_argument("-r", "--recursive", action="store_true", help="descend into sub-folders (and ** in globs)")
-    parser.add_argument("--decode", choices=DECODE_CHOICES, default="auto",
-                        help="auto: decode JPEGs at reduced size where the calibration allows it (default)")
-    parser.add_argument("--max-pixels", type=int, default=DEFAULT_MAX_PIXELS,
-                        help="refuse frames larger than this (default 40e6)")
+    options.add_decode(parser)
     parser.add_argument("--ray-log", type=Path, help="where Ray's own output goes (default: OUTPUT.ray.log)")
     parser.add_argument("-q", "--quiet", action="store_true", help="no summary on stderr")
     return parser
@@ -65,42 +54,41 @@ def main(argv: list[str] | None = None, prog: str = PROG) -> int:
     args = build_parser(prog).parse_args(sys.argv[1:] if argv is None else argv)
     try:
         return _run(args, prog)
-    except RunRefused as error:
+    except UsageError as error:
         print(f"{prog}: {error}", file=sys.stderr)
         return 2
 
 
 def _run(args: argparse.Namespace, prog: str) -> int:
-    for name, value in (("--workers", args.workers), ("--batch", args.batch), ("--max-pixels", args.max_pixels)):
-        if value is not None and value < 1:
-            raise RunRefused(f"{name} must be at least 1, not {value}")
+    options.check_counts(workers=args.workers, batch=args.batch, max_pixels=args.max_pixels)
     try:
+        from siwnet.fleet.inputs import FleetError, expand_inputs
         from siwnet.fleet.output import FleetWriter, output_format
-        from siwnet.fleet.sources import InputError, collect_sources
     except ImportError as error:
-        raise RunRefused(f"needs the [fleet] extra ({error.name} is not installed); "
+        raise UsageError(f"needs the [fleet] extra ({error.name} is not installed); "
                          "install it with: pip install 'siwnet[fleet]'") from None
     try:
         fmt = args.format or output_format(args.output)
-        sources = collect_sources(args.inputs, args.recursive)
-    except (ValueError, InputError) as error:
-        raise RunRefused(str(error)) from None
-    if not sources:
-        raise RunRefused(f"no images in {', '.join(args.inputs)}" + ("" if args.recursive else
+        locations = expand_inputs(args.inputs, args.recursive)
+    except (ValueError, FleetError) as error:
+        raise UsageError(str(error)) from None
+    if not locations:
+        raise UsageError(f"no images in {', '.join(args.inputs)}" + ("" if args.recursive else
                                                                      " (use --recursive for sub-folders)"))
     model, calibration = _checked_model_and_calibration(args.model, args.calib, args.decode, args.max_pixels)
     try:
         import ray  # noqa: F401  (checked here, before the output file is created)
 
+        from siwnet.fleet.inputs import FleetError
         from siwnet.fleet.job import run_fleet
-        from siwnet.fleet.ray_session import RayStartError, ray_output_to, ray_session
+        from siwnet.fleet.ray_session import ray_output_to, ray_session
     except ImportError as error:
-        raise RunRefused(f"needs the [fleet] extra ({error.name} is not installed); "
+        raise UsageError(f"needs the [fleet] extra ({error.name} is not installed); "
                          "install it with: pip install 'siwnet[fleet]'") from None
     address = args.address or os.environ.get("RAY_ADDRESS") or None
     folder = args.output.parent
     if args.output.is_dir() or (folder.exists() and not os.access(folder, os.W_OK)):
-        raise RunRefused(f"cannot write the output {args.output}: "
+        raise UsageError(f"cannot write the output {args.output}: "
                          + ("is a folder" if args.output.is_dir() else "permission denied"))
 
     log_path = args.ray_log or args.output.with_name(args.output.name + ".ray.log")
@@ -110,23 +98,23 @@ def _run(args: argparse.Namespace, prog: str) -> int:
                 cpus = int(resources.get("CPU", 1))
                 workers = args.workers or cpus
                 if workers > cpus:
-                    raise RunRefused(f"--workers {workers}: the {'cluster' if address else 'local Ray'} has "
+                    raise UsageError(f"--workers {workers}: the {'cluster' if address else 'local Ray'} has "
                                      f"{cpus} CPUs, one per worker")
                 try:
                     writer = FleetWriter(args.output, fmt)
                 except OSError as error:
-                    raise RunRefused(f"cannot write the output {args.output}: {error.strerror or error}") from None
+                    raise UsageError(f"cannot write the output {args.output}: {error.strerror or error}") from None
                 with writer:
-                    summary = run_fleet(sources, model, calibration, writer.write, workers, args.batch,
+                    summary = run_fleet(locations, model, calibration, writer.write, workers, args.batch,
                                         args.decode, args.max_pixels)
-        except RayStartError as error:
+        except FleetError as error:
             print(f"{prog}: {error} (Ray's output: {log_path})", file=messages)
             return 2
-        except StopRequested as stop:
+        except StopSignalError as stop:
             print(f"{prog}: stopped by signal {stop.signum}; the rows written so far are in {args.output}",
                   file=messages)
             return 128 + stop.signum
-        except RunRefused as error:
+        except UsageError as error:
             print(f"{prog}: {error}", file=messages)
             return 2
         if not args.quiet:
@@ -135,19 +123,12 @@ def _run(args: argparse.Namespace, prog: str) -> int:
 
 
 def _checked_model_and_calibration(model: Path | None, calibration: Path | None, decode: str, max_pixels: int):
-    """The model's bytes and the calibration, both checked as siwnet-infer checks them (RunRefused if not)."""
-    model = model or Path(DEFAULT_MODEL)
-    calibration = calibration or Path(DEFAULT_CAMERA)
-    if not calibration.is_file():
-        raise RunRefused(f"calibration file not found: {calibration}")
+    """The model's bytes and the calibration, both checked as siwnet-infer checks them (UsageError if not)."""
+    estimator = open_estimator(model, False, calibration, "cpu", 1, decode, max_pixels)
     try:
-        estimator = FrictionEstimator(model, calibration, settings=SessionSettings(intra_op_threads=1),
-                                      decode=decode, max_pixels=max_pixels)
-        return model.read_bytes(), estimator.calibration
-    except (ModelContractError, CalibrationError, CalibrationMismatchError, ProviderError) as error:
-        raise RunRefused(str(error)) from None
+        return estimator.model_path.read_bytes(), estimator.calibration
     except OSError as error:
-        raise RunRefused(f"cannot read {model}: {error.strerror or error}") from None
+        raise UsageError(f"cannot read {estimator.model_path}: {error.strerror or error}") from None
 
 
 if __name__ == "__main__":

@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from siwnet.commands.output_path import OutputPathError, check_output_path, write_failure
+from siwnet.commands.output_path import check_output_path, write_failure
+from siwnet.regular_files import OutputError
 from siwnet.training.checkpoint import CheckpointError, save_checkpoint
 from siwnet.training.reference import import_reference
 
@@ -21,7 +22,7 @@ def main(argv: list[str], prog: str = "siwnet import-reference") -> int:
     try:
         check_output_path(args.output)
         checkpoint = import_reference(args.base, args.pi, args.trained_on)
-    except (CheckpointError, OutputPathError) as error:
+    except (CheckpointError, OutputError) as error:
         print(f"{prog}: {error}", file=sys.stderr)
         return 2
     try:

@@ -16,16 +16,18 @@ import signal
 import sys
 from pathlib import Path
 
-from siwnet.commands.model_choice import RunRefused, open_estimator
 from siwnet.batch import results
-from siwnet.runtime.estimator import DECODE_CHOICES, FrictionEstimator
-from siwnet.batch.folder_run import OutputWriteError, run_folder
+from siwnet.batch.folder_run import RunSummary, run_folder
 from siwnet.batch.frame_timeout import DEFAULT_FRAME_TIMEOUT
 from siwnet.batch.frame_times import FrameTimesError, frame_times
-from siwnet.runtime.frames import DEFAULT_MAX_PIXELS
-from siwnet.runtime.fusion import DriveFilter
-from siwnet.batch.inputs import find_inputs
+from siwnet.batch.inputs import Inputs, find_inputs
+from siwnet.commands import options
+from siwnet.commands.model_choice import open_estimator
+from siwnet.commands.options import UsageError
+from siwnet.regular_files import OutputError
+from siwnet.runtime.estimator import FrictionEstimator
 from siwnet.runtime.frames import IMAGE_SUFFIXES
+from siwnet.runtime.fusion import DriveFilter
 from siwnet.runtime.jpeg_decoding import decoder_warning
 from siwnet.runtime.machine import usable_cores
 
@@ -39,26 +41,18 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
         epilog="Exit codes: 0 all inputs ok, 1 some inputs failed, 2 nothing could run.",
     )
     parser.add_argument("paths", nargs="*", metavar="PATH", help="image files (JPEG, PNG, TIFF, BMP, WebP, PPM/PGM) or folders of them")
-    model = parser.add_mutually_exclusive_group()
-    model.add_argument("--model", type=Path, help="ONNX model (default: the bundled demo model)")
-    model.add_argument("--int8", action="store_true", help="the bundled int8 demo model (faster on CPU)")
-    parser.add_argument("--calib", type=Path, help="camera calibration file (default: the bundled camera)")
-    parser.add_argument("-o", "--output", type=Path, help="results.csv or results.jsonl (default: CSV on stdout)")
+    options.add_model(parser)
+    options.add_calibration(parser)
+    options.add_output(parser, help="results.csv or results.jsonl (default: CSV on stdout)")
     parser.add_argument("--format", choices=("csv", "jsonl"), help="output format (default: from the -o extension)")
     parser.add_argument("-r", "--recursive", action="store_true", help="descend into sub-folders")
     parser.add_argument("--resume", action="store_true", help="skip inputs that already have an ok row in -o")
     parser.add_argument("--render", type=Path, metavar="DIR", help="write an annotated picture per frame to DIR")
-    parser.add_argument("--provider", default="cpu", help="execution provider: cpu (default), openvino, or any "
-                        "provider name this onnxruntime offers")
+    options.add_session(parser, threads="usable cores / workers, at least 1")
     parser.add_argument("--workers", type=int, default=None,
                         help="frames run in parallel, each wholly on one thread (default: one per usable core)")
-    parser.add_argument("--threads", type=int, default=None,
-                        help="onnxruntime intra-op threads per model run (default: usable cores / workers, "
-                        "at least 1)")
     parser.add_argument("--batch", type=int, default=1, help="frames per model run (default 1)")
-    parser.add_argument("--decode", choices=DECODE_CHOICES, default="auto",
-                        help="auto: decode JPEGs at reduced size where the calibration allows it (default)")
-    parser.add_argument("--max-pixels", type=int, default=None, help="refuse frames larger than this (default 40e6)")
+    options.add_decode(parser)
     parser.add_argument("--frame-timeout", type=float, default=DEFAULT_FRAME_TIMEOUT, metavar="SECONDS",
                         help=f"stop a model run that takes longer than this per frame; its frames get error rows "
                         f"(default {DEFAULT_FRAME_TIMEOUT:g}; 0: no limit)")
@@ -81,7 +75,7 @@ def main(argv: list[str] | None = None, prog: str = PROG) -> int:
     args = build_parser(prog).parse_args(sys.argv[1:] if argv is None else argv)
     try:
         return _run(args, prog)
-    except (RunRefused, OutputWriteError) as error:
+    except (UsageError, OutputError) as error:
         print(f"{prog}: {error}", file=sys.stderr)
         return 2
     except BrokenPipeError:
@@ -93,50 +87,64 @@ def main(argv: list[str] | None = None, prog: str = PROG) -> int:
 
 
 def _run(args: argparse.Namespace, prog: str) -> int:
-    if not args.paths:
-        raise RunRefused("no inputs: give image files or folders (see --help)")
-    if args.output is None and sys.stdout is None:  # started with stdout closed (`>&-`)
-        raise RunRefused("stdout is closed, so the results have nowhere to go: give a result file with -o FILE")
-    missing = [p for p in args.paths if not os.path.lexists(p)]
-    if missing:
-        raise RunRefused(f"no such file or folder: {missing[0]}")
-    for name, value in (("--threads", args.threads), ("--workers", args.workers), ("--batch", args.batch)):
-        if value is not None and value < 1:
-            raise RunRefused(f"{name} must be at least 1, not {value}")
-    if not (math.isfinite(args.frame_timeout) and args.frame_timeout >= 0):
-        raise RunRefused(f"--frame-timeout must be a number of seconds >= 0 (0: no limit), not {args.frame_timeout}")
+    """Check the arguments, run the folder, and turn its summary into messages and the exit code."""
+    _check_arguments(args)
     # A frame per core, each on one thread, beats frames handed to a multi-threaded model
     # (benchmarks/README.md, siwnet-infer throughput).
     cores = usable_cores()
     workers = args.workers or cores
     threads = args.threads or max(1, cores // workers)
-    if args.resume and args.output is None:
-        raise RunRefused("--resume needs the output file of the earlier run: -o FILE")
-    try:
-        fmt = args.format or (results.output_format(args.output) if args.output else "csv")
-    except ValueError as error:
-        raise RunRefused(str(error)) from None
-
-    found = find_inputs(args.paths, args.recursive)
-    inputs = found.items
-    if not inputs:
-        raise RunRefused(f"no images ({', '.join(IMAGE_SUFFIXES)}) in {', '.join(args.paths)}"
-                         + ("" if args.recursive else " (use --recursive for sub-folders)"))
-    inputs, smooth = _smoothing(args, inputs)
+    fmt = _output_format(args)
+    found = _inputs(args)
+    inputs, smooth = _smoothing(args, found.items)
     estimator = open_estimator(args.model, args.int8, args.calib, args.provider, threads, args.decode,
-                               args.max_pixels or DEFAULT_MAX_PIXELS)
+                               args.max_pixels)
     if args.render is not None:
         try:
             args.render.mkdir(parents=True, exist_ok=True)
         except OSError as error:
-            raise RunRefused(f"cannot create the render folder {args.render}: {error.strerror}") from None
-
+            raise UsageError(f"cannot create the render folder {args.render}: {error.strerror}") from None
     show_progress = sys.stderr.isatty() if args.progress is None else args.progress
     summary = run_folder(estimator, inputs, args.output, fmt, resume=args.resume, render_dir=args.render,
                          batch_size=args.batch, workers=workers, progress=show_progress,
                          warn=lambda line: print(f"{prog}: {line}", file=sys.stderr),
                          smooth=smooth and smooth(estimator),
                          frame_timeout=args.frame_timeout or None)
+    return _report(summary, found, args.quiet, prog)
+
+
+def _check_arguments(args: argparse.Namespace) -> None:
+    if not args.paths:
+        raise UsageError("no inputs: give image files or folders (see --help)")
+    if args.output is None and sys.stdout is None:  # started with stdout closed (`>&-`)
+        raise UsageError("stdout is closed, so the results have nowhere to go: give a result file with -o FILE")
+    missing = [p for p in args.paths if not os.path.lexists(p)]
+    if missing:
+        raise UsageError(f"no such file or folder: {missing[0]}")
+    options.check_counts(threads=args.threads, workers=args.workers, batch=args.batch, max_pixels=args.max_pixels)
+    if not (math.isfinite(args.frame_timeout) and args.frame_timeout >= 0):
+        raise UsageError(f"--frame-timeout must be a number of seconds >= 0 (0: no limit), not {args.frame_timeout}")
+    if args.resume and args.output is None:
+        raise UsageError("--resume needs the output file of the earlier run: -o FILE")
+
+
+def _output_format(args: argparse.Namespace) -> str:
+    try:
+        return args.format or (results.output_format(args.output) if args.output else "csv")
+    except ValueError as error:
+        raise UsageError(str(error)) from None
+
+
+def _inputs(args: argparse.Namespace) -> Inputs:
+    found = find_inputs(args.paths, args.recursive)
+    if not found.items:
+        raise UsageError(f"no images ({', '.join(IMAGE_SUFFIXES)}) in {', '.join(args.paths)}"
+                         + ("" if args.recursive else " (use --recursive for sub-folders)"))
+    return found
+
+
+def _report(summary: RunSummary, found: Inputs, quiet: bool, prog: str) -> int:
+    """The run's outcome on stderr, and its exit code (see the module docstring)."""
     if summary.model_stuck is not None:
         print(f"{prog}: {summary.model_stuck}; stopped after {summary.done} of {summary.total} rows, every row "
               "written is complete: check the model, then rerun with --resume", file=sys.stderr)
@@ -153,7 +161,7 @@ def _run(args: argparse.Namespace, prog: str) -> int:
         print(f"{prog}: {summary.write_error}; the rows written so far are complete (--resume continues)",
               file=sys.stderr)
         return 2
-    if not args.quiet:
+    if not quiet:
         skipped = found.describe_skipped()
         print(f"{prog}: {summary.describe()}" + (f"; {skipped}" if skipped else ""), file=sys.stderr)
     if decoder_warning():  # frames were decoded without the strict JPEG check: said even with --quiet
@@ -165,16 +173,16 @@ def _smoothing(args: argparse.Namespace, inputs: list[tuple[str, Path]]):
     """--smooth: the inputs in time order and a factory of the per-frame fusion (or None)."""
     if args.smooth is None:
         if args.times is not None:
-            raise RunRefused("--times goes with --smooth SECONDS")
+            raise UsageError("--times goes with --smooth SECONDS")
         return inputs, None
     if not 0 < args.smooth < float("inf"):
-        raise RunRefused(f"--smooth {args.smooth:g}: expected a positive number of seconds")
+        raise UsageError(f"--smooth {args.smooth:g}: expected a positive number of seconds")
     if args.resume:
-        raise RunRefused("--smooth cannot --resume: the fusion needs every frame of a drive from its start")
+        raise UsageError("--smooth cannot --resume: the fusion needs every frame of a drive from its start")
     try:
         times = frame_times(inputs, args.times)
     except FrameTimesError as error:
-        raise RunRefused(str(error)) from None
+        raise UsageError(str(error)) from None
     ordered = sorted(inputs, key=lambda item: (times[item[0]], item[0]))
 
     def factory(estimator: FrictionEstimator):

@@ -20,7 +20,7 @@ from siwnet import __version__
 # name -> (module, one-line description, needs the [train] extra)
 COMMANDS = {
     "calibrate": ("siwnet.commands.calibrate", "create, check and preview a per-camera calibration file", False),
-    "synth": ("siwnet.commands.synth", "render synthetic winter road frames with grip labels", False),
+    "synth": ("siwnet.commands.synth", "draw synthetic winter road frames with grip labels", False),
     "split": ("siwnet.commands.split", "split a labels CSV into train/val/test without leaking groups", False),
     "eval": ("siwnet.commands.evaluate", "evaluate an ONNX model on a labelled CSV (MAE, interval score, CRPS)", False),
     "fleet": ("siwnet.commands.fleet", "siwnet-infer's estimate for many frames on Ray Data, locally or on a cluster",

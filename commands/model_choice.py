@@ -1,7 +1,7 @@
 """The model and calibration a deployment command runs: the bundled defaults, or the files given.
 
-siwnet-infer and siwnet-stream resolve `--model/--int8/--calib/--provider` the same way here,
-so both refuse a missing or mismatched file with the same one line.
+siwnet-infer, siwnet-stream and siwnet fleet resolve `--model/--int8/--calib/--provider` the same
+way here, so all refuse a missing or mismatched file with the same one line.
 """
 
 from __future__ import annotations
@@ -10,31 +10,28 @@ from pathlib import Path
 
 from siwnet.calibration.calibration import CalibrationError
 from siwnet.cameras import DEFAULT_CAMERA
+from siwnet.commands.options import UsageError
 from siwnet.model_contract import ModelContractError
 from siwnet.models import DEFAULT_INT8_MODEL, DEFAULT_MODEL
-from siwnet.runtime.estimator import CalibrationMismatchError, FrictionEstimator
+from siwnet.runtime.estimator import FrictionEstimator
 from siwnet.runtime.session import ProviderError, SessionSettings
-
-
-class RunRefused(Exception):
-    """Something keeps the run from starting: reported in one line, exit code 2."""
 
 
 def open_estimator(model: Path | None, int8: bool, calibration: Path | None, provider: str, threads: int,
                    decode: str, max_pixels: int) -> FrictionEstimator:
-    """A FrictionEstimator of the given or bundled model and camera; RunRefused with the reason otherwise."""
+    """A FrictionEstimator of the given or bundled model and camera; UsageError with the reason otherwise."""
     if model is None:
         model = Path(DEFAULT_INT8_MODEL if int8 else DEFAULT_MODEL)
         if not model.is_file():
             which = "int8 model" if int8 else "default model"
-            raise RunRefused(f"the bundled {which} {model} is not installed; give a model with --model FILE")
+            raise UsageError(f"the bundled {which} {model} is not installed; give a model with --model FILE")
     if calibration is None:
         calibration = Path(DEFAULT_CAMERA)
         if not calibration.is_file():
-            raise RunRefused(f"the bundled default camera {calibration} is not installed; give one with --calib FILE")
+            raise UsageError(f"the bundled default camera {calibration} is not installed; give one with --calib FILE")
     try:
         return FrictionEstimator(model, calibration, provider=provider,
                                  settings=SessionSettings(intra_op_threads=threads), decode=decode,
                                  max_pixels=max_pixels)
-    except (ModelContractError, CalibrationError, CalibrationMismatchError, ProviderError) as error:
-        raise RunRefused(str(error)) from None
+    except (ModelContractError, CalibrationError, ProviderError) as error:
+        raise UsageError(str(error)) from None

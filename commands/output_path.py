@@ -7,11 +7,7 @@ import os
 import shutil
 from pathlib import Path
 
-from siwnet.regular_files import NotARegularFileError, existing_regular_file
-
-
-class OutputPathError(ValueError):
-    """The output cannot be written; str() is the one-line reason."""
+from siwnet.regular_files import NotARegularFileError, OutputError, existing_regular_file
 
 
 def check_output_path(path: str | os.PathLike) -> None:
@@ -25,16 +21,16 @@ def check_output_path(path: str | os.PathLike) -> None:
     try:
         existing_regular_file(path)  # only a regular file is ever replaced
     except NotARegularFileError as error:
-        raise OutputPathError(f"cannot write {error}") from None
+        raise OutputError(f"cannot write {error}") from None
     existing = path.parent
     while not os.path.lexists(existing) and existing != existing.parent:
         existing = existing.parent
     if not existing.is_dir():
-        raise OutputPathError(f"cannot write {path}: {existing} is a file, not a folder")
+        raise OutputError(f"cannot write {path}: {existing} is a file, not a folder")
     if os.statvfs(existing).f_flag & os.ST_RDONLY:
-        raise OutputPathError(f"cannot write {path}: {existing} is on a read-only file system")
+        raise OutputError(f"cannot write {path}: {existing} is on a read-only file system")
     if not os.access(existing, os.W_OK | os.X_OK):
-        raise OutputPathError(f"cannot write {path}: no permission to write in {existing}")
+        raise OutputError(f"cannot write {path}: no permission to write in {existing}")
 
 
 def write_failure(path: str | os.PathLike, error: Exception, needed_bytes: int = 0) -> str:

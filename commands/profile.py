@@ -20,9 +20,11 @@ import tempfile
 from pathlib import Path
 
 from siwnet.cameras import DEFAULT_CAMERA
+from siwnet.commands import options
+from siwnet.commands.options import UsageError
 from siwnet.models import DEFAULT_MODEL
 from siwnet.profiler.pinned_workers import CoreChoiceError, choose_cores, parse_cores
-from siwnet.profiler.profiling import ProfileRefused, format_table, profile
+from siwnet.profiler.profiling import ProfileError, format_table, profile
 
 
 def build_parser(prog: str) -> argparse.ArgumentParser:
@@ -30,16 +32,14 @@ def build_parser(prog: str) -> argparse.ArgumentParser:
                                      "on pinned cores; two models are measured alternately and compared.")
     parser.add_argument("--model", nargs="+", action="extend", type=Path, metavar="M",
                         help="one or two ONNX models (default: the bundled demo model)")
-    parser.add_argument("--calib", type=Path, help="camera calibration file (default: the bundled camera)")
+    options.add_calibration(parser)
     parser.add_argument("--images", type=Path, metavar="DIR",
                         help="folder of frames of that camera (default: synthetic textured JPEG frames)")
     parser.add_argument("--cores", default="2", help="pin to this many cores (default 2), or to a list: 2,3")
-    parser.add_argument("--threads", type=int, default=2, help="onnxruntime intra-op threads (default 2)")
     parser.add_argument("--runs", type=int, default=200, help="timed frames per model (default 200)")
     parser.add_argument("--warmup", type=int, default=10, help="untimed frames per model first (default 10)")
-    parser.add_argument("--provider", default="cpu", help="execution provider (default cpu)")
-    parser.add_argument("--decode", choices=("auto", "full"), default="auto",
-                        help="auto: reduced JPEG decode where the calibration allows it, as siwnet-infer does")
+    options.add_session(parser, threads="one per pinned core")
+    options.add_decode(parser, max_pixels=False)
     parser.add_argument("--raw", action="store_true",
                         help="time BGR frames in memory (warp + inference, no read or decode), as a camera "
                              "driver delivers them; the frames are decoded once beforehand, at full size")
@@ -50,23 +50,23 @@ def build_parser(prog: str) -> argparse.ArgumentParser:
 
 
 def checked_arguments(args) -> tuple[list[Path], Path, list[int]]:
-    """The models, calibration file and cores to profile, or ProfileRefused naming the option."""
+    """The models, calibration file and cores to profile, or UsageError naming the option."""
     models = args.model or [Path(DEFAULT_MODEL)]
     if len(models) > 2:
-        raise ProfileRefused(f"--model: give one or two models, not {len(models)}")
+        raise UsageError(f"--model: give one or two models, not {len(models)}")
     for model in models:
         if not model.is_file():
-            raise ProfileRefused(f"{model}: model file not found" + ("" if args.model else "; give one with --model"))
+            raise UsageError(f"{model}: model file not found" + ("" if args.model else "; give one with --model"))
     calib = args.calib or Path(DEFAULT_CAMERA)
     if not calib.is_file():
-        raise ProfileRefused(f"{calib}: calibration file not found")
+        raise UsageError(f"{calib}: calibration file not found")
     for name, least in (("runs", 1), ("warmup", 0), ("threads", 1)):
-        if getattr(args, name) < least:
-            raise ProfileRefused(f"--{name} {getattr(args, name)}: must be at least {least}")
+        if getattr(args, name) is not None and getattr(args, name) < least:
+            raise UsageError(f"--{name} {getattr(args, name)}: must be at least {least}")
     try:
         cores = choose_cores(parse_cores(args.cores))
     except CoreChoiceError as error:
-        raise ProfileRefused(f"--cores {args.cores}: {error}") from None
+        raise UsageError(f"--cores {args.cores}: {error}") from None
     return models, calib, cores
 
 
@@ -75,10 +75,10 @@ def main(argv: list[str] | None = None, prog: str = "siwnet profile") -> int:
     try:
         models, calib, cores = checked_arguments(args)
         with tempfile.TemporaryDirectory(prefix="siwnet-profile-") as scratch:
-            report = profile(models, calib=calib, images=args.images, cores=cores, threads=args.threads,
+            report = profile(models, calib=calib, images=args.images, cores=cores, threads=args.threads or len(cores),
                              runs=args.runs, warmup=args.warmup, provider=args.provider, decode=args.decode,
                              ort_profile=args.ort_profile, scratch=Path(scratch), raw=args.raw)
-    except ProfileRefused as error:
+    except (UsageError, ProfileError) as error:
         print(f"{prog}: {error}", file=sys.stderr)
         return 2
     table = format_table(report)

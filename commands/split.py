@@ -13,14 +13,9 @@ import argparse
 import sys
 from pathlib import Path
 
+from siwnet.commands.options import UsageError
 from siwnet.labelled.labels import LabelsError, read_labels, write_labels
-from siwnet.labelled.split import (
-    DEFAULT_GAP_S,
-    SET_NAMES,
-    SplitError,
-    parse_ratios,
-    split_labels,
-)
+from siwnet.labelled.split import DEFAULT_GAP_S, SET_NAMES, split_labels
 
 
 def main(argv: list[str], prog: str = "siwnet split") -> int:
@@ -36,7 +31,7 @@ def main(argv: list[str], prog: str = "siwnet split") -> int:
 
     try:
         if not args.gap >= 0:
-            raise SplitError(f"--gap {args.gap}: must be zero or more seconds")
+            raise UsageError(f"--gap {args.gap}: must be zero or more seconds")
         ratios = parse_ratios(args.ratios)
         labels = read_labels(args.labels)
         out_dir = args.out_dir if args.out_dir is not None else args.labels.resolve().parent
@@ -46,7 +41,7 @@ def main(argv: list[str], prog: str = "siwnet split") -> int:
         out_dir.mkdir(parents=True, exist_ok=True)
         for name, frames in split.sets.items():
             write_labels(outputs[name], labels, frames)
-    except (LabelsError, SplitError) as error:
+    except (UsageError, LabelsError) as error:
         print(f"{prog}: {error}", file=sys.stderr)
         return 2
     except OSError as error:
@@ -69,6 +64,17 @@ def main(argv: list[str], prog: str = "siwnet split") -> int:
 def _check_outputs(outputs: dict[str, Path], source: Path, force: bool) -> None:
     for path in outputs.values():
         if path.exists() and path.resolve() == source.resolve():
-            raise SplitError(f"{path} is the input; choose another --out-dir")
+            raise UsageError(f"{path} is the input; choose another --out-dir")
         if path.exists() and not force:
-            raise SplitError(f"{path} exists; use --force to replace it or choose another --out-dir")
+            raise UsageError(f"{path} exists; use --force to replace it or choose another --out-dir")
+
+def parse_ratios(text: str) -> tuple[float, float, float]:
+    try:
+        values = tuple(float(part) for part in text.split(","))
+    except ValueError:
+        raise UsageError(f"--ratios {text!r}: expected three numbers like 0.7,0.15,0.15") from None
+    if len(values) != 3 or any(not (0 <= value <= 1) for value in values):
+        raise UsageError(f"--ratios {text!r}: expected three numbers in 0 ... 1 (train, val, test)")
+    if abs(sum(values) - 1) > 1e-6:
+        raise UsageError(f"--ratios {text!r}: they add up to {sum(values):g}; they must add up to 1")
+    return values

@@ -17,15 +17,15 @@ import sys
 import threading
 from pathlib import Path
 
-from siwnet.commands.model_choice import RunRefused, open_estimator
-from siwnet.runtime.estimator import DECODE_CHOICES
-from siwnet.runtime.frames import DEFAULT_MAX_PIXELS
-from siwnet.runtime.machine import usable_cores
-from siwnet.stream.can_output import CanOutput, CanUnavailable
+from siwnet.commands import options
+from siwnet.commands.model_choice import open_estimator
+from siwnet.commands.options import UsageError
+from siwnet.regular_files import OutputError
+from siwnet.stream.can_output import CanOutput
 from siwnet.stream.capture import Backoff
 from siwnet.stream.health import HealthPolicy
 from siwnet.stream.loop import StreamOptions, run_stream
-from siwnet.stream.records import JsonLinesOutput, OutputError, UdpOutput
+from siwnet.stream.records import JsonLinesOutput, UdpOutput
 from siwnet.stream.signals import run_until_stopped, stop_signals_blocked
 from siwnet.stream.sources import SourceError, open_source
 
@@ -41,18 +41,12 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     parser.add_argument("source", metavar="SOURCE",
                         help="a video file, a V4L2 device (/dev/video0 or 0), a stream URL (http MJPEG, rtsp), "
                         "or a folder a recorder writes frames into")
-    model = parser.add_mutually_exclusive_group()
-    model.add_argument("--model", type=Path, help="ONNX model (default: the bundled demo model)")
-    model.add_argument("--int8", action="store_true", help="the bundled int8 demo model (faster on CPU)")
-    parser.add_argument("--calib", type=Path, help="camera calibration file (default: the bundled camera)")
-    parser.add_argument("--provider", default="cpu", help="execution provider: cpu (default), openvino, or any "
-                        "provider name this onnxruntime offers")
-    parser.add_argument("--threads", type=int, default=None,
-                        help="onnxruntime intra-op threads (default: the usable cores)")
+    options.add_model(parser)
+    options.add_calibration(parser)
+    options.add_session(parser)
     parser.add_argument("--rate", type=float, metavar="HZ", help="at most this many estimates per second "
                         "(the cores idle in between)")
-    parser.add_argument("--out", metavar="FILE|-", default="-",
-                        help="JSON lines file, appended to (default -: stdout)")
+    options.add_output(parser, help="JSON lines file, appended to (default: stdout)", old_spelling="--out")
     parser.add_argument("--udp", metavar="HOST:PORT", help="also send each record as one UDP datagram")
     parser.add_argument("--can", metavar="CHANNEL", help="also send each record as a CAN frame (stream/siwnet.dbc; "
                         "needs the [can] extra)")
@@ -70,9 +64,7 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     parser.add_argument("--duration", type=float, metavar="S", help="stop after this many seconds")
     parser.add_argument("--smooth", type=float, metavar="SECONDS",
                         help="fuse each estimate with those of the last SECONDS (docs/uncertainty.md#fusion-along-a-drive)")
-    parser.add_argument("--decode", choices=DECODE_CHOICES, default="auto",
-                        help="auto: decode JPEG frames at reduced size where the calibration allows it (default)")
-    parser.add_argument("--max-pixels", type=int, default=None, help="refuse frames larger than this (default 40e6)")
+    options.add_decode(parser)
     parser.add_argument("-q", "--quiet", action="store_true", help="no summary on stderr")
     return parser
 
@@ -83,7 +75,7 @@ def main(argv: list[str] | None = None, prog: str = PROG) -> int:
     with stop_signals_blocked():
         try:
             return _run(args, prog)
-        except (RunRefused, SourceError, OutputError, CanUnavailable) as error:
+        except (UsageError, SourceError, OutputError) as error:
             print(f"{prog}: {error}", file=sys.stderr)
             return 2
         except BrokenPipeError:
@@ -94,41 +86,41 @@ def main(argv: list[str] | None = None, prog: str = PROG) -> int:
 
 def _check_arguments(args: argparse.Namespace) -> None:
     for name, value in (("--rate", args.rate), ("--max-frame-age", args.max_frame_age),
-                        ("--stale-after", args.stale_after), ("--duration", args.duration),
-                        ("--threads", args.threads), ("--max-pixels", args.max_pixels)):
+                        ("--stale-after", args.stale_after), ("--duration", args.duration)):
         if value is not None and not value > 0:
-            raise RunRefused(f"{name} must be more than 0, not {value:g}")
+            raise UsageError(f"{name} must be more than 0, not {value:g}")
     if args.smooth is not None and not 0 < args.smooth < float("inf"):
-        raise RunRefused(f"--smooth {args.smooth:g}: expected a positive number of seconds")
+        raise UsageError(f"--smooth {args.smooth:g}: expected a positive number of seconds")
+    options.check_counts(threads=args.threads, max_pixels=args.max_pixels)
     if args.settle < 0:
-        raise RunRefused(f"--settle must be 0 or more, not {args.settle:g}")
+        raise UsageError(f"--settle must be 0 or more, not {args.settle:g}")
 
 
 def _run(args: argparse.Namespace, prog: str) -> int:
     _check_arguments(args)
-    estimator = open_estimator(args.model, args.int8, args.calib, args.provider, args.threads or usable_cores(),
-                               args.decode, args.max_pixels or DEFAULT_MAX_PIXELS)
+    threads = options.threads_or_cores(args.threads)
+    estimator = open_estimator(args.model, args.int8, args.calib, args.provider, threads, args.decode, args.max_pixels)
     outputs = []
     try:
-        outputs.append(JsonLinesOutput(None if args.out == "-" else Path(args.out)))
+        outputs.append(JsonLinesOutput(None if args.output in (None, Path("-")) else args.output))
         if args.udp:
             try:
                 outputs.append(UdpOutput(args.udp))
             except ValueError as error:
-                raise RunRefused(str(error)) from None
+                raise UsageError(f"--udp {error}") from None
         if args.can:
             outputs.append(CanOutput(args.can, args.can_interface))
         source = open_source(args.source, read_timeout_s=max(args.stale_after, 0.5), settle_s=args.settle)
         if (args.realtime or args.every_frame) and not getattr(source, "finite", False):
             source.close()
             flag = "--realtime" if args.realtime else "--every-frame"
-            raise RunRefused(f"{flag} is for video files; {args.source} is live and always gives its newest frame")
-        options = StreamOptions(rate_hz=args.rate, every_frame=args.every_frame, realtime=args.realtime,
+            raise UsageError(f"{flag} is for video files; {args.source} is live and always gives its newest frame")
+        settings = StreamOptions(rate_hz=args.rate, every_frame=args.every_frame, realtime=args.realtime,
                                 duration_s=args.duration, smooth_s=args.smooth,
                                 policy=HealthPolicy(args.max_frame_age / 1000.0, args.stale_after),
                                 backoff=Backoff(maximum_s=max(5.0, args.stale_after)))
         stop = threading.Event()
-        summary, stopped_by = run_until_stopped(lambda: run_stream(estimator, source, outputs, options, stop), stop)
+        summary, stopped_by = run_until_stopped(lambda: run_stream(estimator, source, outputs, settings, stop), stop)
     finally:
         for output in outputs:
             output.close()

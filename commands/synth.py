@@ -1,4 +1,4 @@
-"""`siwnet synth`: render synthetic winter road frames with grip labels."""
+"""`siwnet synth`: draw synthetic winter road frames with grip labels."""
 
 from __future__ import annotations
 
@@ -9,11 +9,13 @@ from pathlib import Path
 from siwnet.calibration.calibration import CalibrationError
 from siwnet.calibration.reading import load_calibration
 from siwnet.cameras import DEFAULT_CAMERA
+from siwnet.commands.options import UsageError
 from siwnet.runtime.machine import usable_cores
-from siwnet.synth.dataset import SynthError, print_progress, write_dataset
-from siwnet.synth.view import SceneCameraError, check_render_size
+from siwnet.synth import SynthError
+from siwnet.synth.dataset import print_progress, write_dataset
+from siwnet.synth.view import check_drawing_size
 
-DESCRIPTION = """Render synthetic winter road frames (dry, wet, slush, snow, ice; lighting,
+DESCRIPTION = """Draw synthetic winter road frames (dry, wet, slush, snow, ice; lighting,
 shadows, dusk, vehicles ahead) through a calibrated camera, with grip labels from the
 wheel tracks in the ROI. Writes DIR/frames/*.jpg, DIR/labels.csv (image,grip,timestamp,group),
 DIR/metadata.jsonl and DIR/camera.yaml. The same seed gives the same frames."""
@@ -25,8 +27,8 @@ def main(argv: list[str], prog: str = "siwnet synth") -> int:
     parser.add_argument("--count", type=int, required=True, help="number of frames")
     parser.add_argument("--seed", type=int, default=0, help="data set seed (default %(default)s)")
     parser.add_argument("--calib", type=Path, default=DEFAULT_CAMERA, help="calibration file (default: the bundled camera)")
-    parser.add_argument("--size", default=None, help="render WIDTHxHEIGHT instead of the calibration's size (camera.yaml follows)")
-    parser.add_argument("--workers", type=int, default=usable_cores(), help="render processes (default: the usable cores, %(default)s)")
+    parser.add_argument("--size", default=None, help="draw WIDTHxHEIGHT instead of the calibration's size (camera.yaml follows)")
+    parser.add_argument("--workers", type=int, default=usable_cores(), help="draw processes (default: the usable cores, %(default)s)")
     parser.add_argument("--drive-frames", type=int, default=None, help="frames per drive (default: 4 ... 12 at random; 1: every frame its own drive)")
     parser.add_argument("--quality", type=int, default=90, help="JPEG quality (default %(default)s)")
     parser.add_argument("--overwrite", action="store_true", help="replace a data set already in --out")
@@ -35,10 +37,10 @@ def main(argv: list[str], prog: str = "siwnet synth") -> int:
 
     try:
         if args.workers < 1:
-            raise SynthError(f"--workers {args.workers}: expected 1 or more")
+            raise UsageError(f"--workers {args.workers}: expected 1 or more")
         if args.seed < 0:
-            raise SynthError(f"--seed {args.seed}: expected 0 or more")
-        size = check_render_size(args.size) if args.size is not None else None
+            raise UsageError(f"--seed {args.seed}: expected 0 or more")
+        size = check_drawing_size(args.size) if args.size is not None else None
         calibration = load_calibration(args.calib)
         summary = write_dataset(
             args.out,
@@ -53,7 +55,7 @@ def main(argv: list[str], prog: str = "siwnet synth") -> int:
             progress=None if args.quiet else print_progress,
             drive_frames=args.drive_frames,
         )
-    except (CalibrationError, SceneCameraError, SynthError) as error:
+    except (UsageError, CalibrationError, SynthError) as error:
         print(f"{prog}: {error}", file=sys.stderr)
         return 2
     except OSError as error:

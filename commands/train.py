@@ -12,8 +12,8 @@ import sys
 from siwnet.labelled.labels import LabelsError
 from siwnet.training import distributed
 from siwnet.training.checkpoint import CheckpointError
-from siwnet.training.train import TrainingError, train
-from siwnet.training.train_config import ConfigError, TrainConfig, load_config
+from siwnet.training.train import train
+from siwnet.training.train_config import TrainConfig, TrainingError, load_config
 
 
 def main(argv: list[str], prog: str = "siwnet train") -> int:
@@ -41,11 +41,11 @@ def main(argv: list[str], prog: str = "siwnet train") -> int:
             if getattr(args, name):
                 setattr(config, name, getattr(args, name))
         if not config.train:
-            raise ConfigError("no training data: give --train or `train` in --config")
+            raise TrainingError("no training data: give --train or `train` in --config")
         train(config, resume=args.resume, retrain_on_train_val=args.retrain_on_train_val,
               log=lambda line: print(line, flush=True))
         finished = True
-    except (ConfigError, LabelsError, CheckpointError, TrainingError, ValueError) as error:
+    except (TrainingError, LabelsError, CheckpointError, ValueError) as error:
         where = distributed.placement()
         rank = f" [rank {where.rank} of {where.world_size}]" if where.distributed else ""
         print(f"{prog}{rank}: {error}", file=sys.stderr)

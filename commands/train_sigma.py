@@ -17,13 +17,15 @@ from pathlib import Path
 
 import numpy as np
 
+from siwnet.calibration.calibration import FrameError
 from siwnet.calibration.reading import load_calibration
-from siwnet.export.from_onnx import FromOnnxError, checkpoint_from_onnx
-from siwnet.labelled.bev_source import BevLoadError, BevSource
+from siwnet.export import ExportError
+from siwnet.export.from_onnx import checkpoint_from_onnx
+from siwnet.labelled.bev_source import BevSource
 from siwnet.labelled.labels import LabelsError, read_labels
 from siwnet.training.checkpoint import Checkpoint, CheckpointError, load_checkpoint, save_checkpoint
 from siwnet.training.sigma_head import head_inputs, train_head, with_head
-from siwnet.training.train_config import ConfigError, TrainConfig, load_config
+from siwnet.training.train_config import TrainConfig, TrainingError, load_config
 
 
 def main(argv: list[str], prog: str = "siwnet train-sigma") -> int:
@@ -38,7 +40,7 @@ def main(argv: list[str], prog: str = "siwnet train-sigma") -> int:
         config = load_config(args.config) if args.config else TrainConfig()
         data = args.data or config.stage2.data or config.train
         if not data:
-            raise ConfigError("no frames to learn from: give --data, stage2.data or train in --config")
+            raise TrainingError("no frames to learn from: give --data, stage2.data or train in --config")
         calib = args.calib or config.calib
         model_path = Path(args.model)
         checkpoint = checkpoint_from_onnx(model_path) if model_path.suffix == ".onnx" else load_checkpoint(model_path)
@@ -61,7 +63,7 @@ def main(argv: list[str], prog: str = "siwnet train-sigma") -> int:
                       f"{', no f_hat input' if not s2.friction_input else ''})")
         save_checkpoint(Checkpoint(with_head(model, head).state_dict(), checkpoint.mean, checkpoint.std, trained_on),
                         args.output)
-    except (ConfigError, LabelsError, CheckpointError, FromOnnxError, BevLoadError, ValueError, OSError) as error:
+    except (TrainingError, LabelsError, CheckpointError, ExportError, FrameError, ValueError, OSError) as error:
         print(f"{prog}: {error}", file=sys.stderr)
         return 2
     print(f"wrote {args.output}")

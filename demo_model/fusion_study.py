@@ -3,7 +3,7 @@ process noise chosen on validation drives.
 
 Per-frame estimates come from cached head inputs (demo_model/head_inputs.py): f_hat, and
 sigma from a checkpoint's sigma head (default: the bundled model's own) times its
-split-conformal scale on the recalibration set. The process noise is the grid value whose
+split-conformal scale on the conformal set. The process noise is the grid value whose
 fused interval score on the validation drives is lowest among those covering 0.88-0.92
 (the closest to 0.90 if none does); the test drives then score it once.
 
@@ -18,10 +18,12 @@ from pathlib import Path
 
 import numpy as np
 
-from siwnet.labelled import metrics, truncnorm
+from siwnet.labelled import metrics
+from siwnet.model_contract import DEFAULT_INTERVAL_LEVEL
+from siwnet.runtime import truncnorm
 from siwnet.runtime.fusion import fuse_sequence
 
-LEVEL = 0.9
+LEVEL = DEFAULT_INTERVAL_LEVEL
 BUNDLED_SCALE = 0.90292338
 GRID = (1e-4, 1e-3, 5e-3, 1e-2, 2e-2, 5e-2, 0.1, 0.2, 0.5)
 
@@ -63,7 +65,7 @@ def run(cache: Path, head: str | None, window: float) -> dict:
         result["grid"][q] = score(val, *fused(val, val_sigma, window, q))
     inside = [q for q in GRID if 0.88 <= result["grid"][q]["coverage"] <= 0.92]
     chosen = (min(inside, key=lambda q: result["grid"][q]["interval_score"]) if inside
-              else min(GRID, key=lambda q: abs(result["grid"][q]["coverage"] - 0.9)))
+              else min(GRID, key=lambda q: abs(result["grid"][q]["coverage"] - LEVEL)))
     result["process_noise"] = chosen
     sigma = raw_sigma(test, head) * scale
     lower, upper = truncnorm.hdi(test["friction"], sigma, LEVEL)

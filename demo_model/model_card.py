@@ -50,14 +50,14 @@ def main() -> None:
     parser.add_argument("--predictions", type=Path, required=True, help="siwnet eval --predictions output")
     parser.add_argument("--metadata", type=Path, required=True, help="metadata.jsonl of the test set")
     parser.add_argument("--config", type=Path, required=True, help="training config")
-    parser.add_argument("--counts", required=True, help="train,val,recalibration,test frame counts")
+    parser.add_argument("--counts", required=True, help="train,val,conformal,test frame counts")
     parser.add_argument("--train-minutes", type=float, required=True)
     parser.add_argument("-o", "--output", type=Path, required=True)
     args = parser.parse_args()
 
     result = json.loads(args.eval.read_text())
     config = yaml.safe_load(args.config.read_text())
-    n_train, n_val, n_recalibration, n_test = args.counts.split(",")
+    n_train, n_val, n_conformal, n_test = args.counts.split(",")
     siwnet, e90 = result["siwnet"], result["e90"]
     mean_mae = result["mean_target_predictor_mae"]
     hidden, clear, n_hidden, n_clear = occlusion_sigma(args.predictions, args.metadata)
@@ -82,7 +82,7 @@ def main() -> None:
         "",
         "| file | what |",
         "| --- | --- |",
-        "| `siwnet-demo.onnx` | fp32, the model contract of the README, interval recalibrated on a recalibration set |",
+        "| `siwnet-demo.onnx` | fp32, the model contract of the README, sigma scale fitted split-conformally on a conformal set |",
         "| `siwnet-demo-int8.onnx` | the same network quantised to int8 (QDQ), preprocessing and interval layer in float |",
         "",
         "## Model",
@@ -99,10 +99,10 @@ def main() -> None:
         f"- training {n_train} and validation {n_val} frames (seed 1, split by drive with",
         "  `siwnet split --by group`, so no drive is in both); the validation frames are watched",
         "  during training and calibrate the int8 activation ranges;",
-        f"- a recalibration set of {n_recalibration} frames (seed 3): the interval's sigma scale and the",
+        f"- a conformal set of {n_conformal} frames (seed 3): the interval's sigma scale and the",
         "  e90 baseline's half width are fitted on it (the validation split, 25 drives, proved too small",
         "  for that: a scale fitted on it under-covered on new drives);",
-        f"- test {n_test} frames (seed 2), never seen in training or recalibration.",
+        f"- test {n_test} frames (seed 2), never seen in training or in the conformal set.",
         "",
         "## Recipe",
         f"The paper's two stages with its optimiser settings, fewer epochs: stage 1 {s1['epochs']} epochs",
@@ -114,7 +114,7 @@ def main() -> None:
         f"{n_train} frames takes minutes, and the synthetic task converges well before 60 epochs, so the",
         f"epochs were cut to what a rebuild can afford, with a larger stage-2 step to match: the whole training took {args.train_minutes:.0f} minutes on {os.cpu_count()} cores",
         f"({cpu_model()}), shared with other work at the time. After training, the interval's sigma",
-        f"scale was fitted on the recalibration set (`siwnet export --recalibrate`): {result['sigma_scale']:.3f}.",
+        f"scale was fitted on the conformal set (`siwnet export --conformal-set`): {result['sigma_scale']:.3f}.",
         "The int8 model (`siwnet export --int8`) keeps preprocessing and the interval layer in float;",
         "its drift from the fp32 model on held-out validation frames is checked before it is written.",
         "",
@@ -132,8 +132,8 @@ def main() -> None:
         "",
         f"Friction factor units (f in [0, 1]; grip = 0.09 + 0.73 f). IS{level}: mean interval score of the",
         f"{level}% interval; e{level} baseline: the point estimate +- the {level}th percentile of absolute",
-        f"recalibration-set errors ({result['e90_half_width']:.4f}). Coverage with the network's own sigma",
-        f"(before recalibration): {result['coverage_unscaled']:.3f}. Always predicting the test set's own mean (a stricter baseline than the training mean): MAE {mean_mae:.4f}.",
+        f"conformal-set errors ({result['e90_half_width']:.4f}). Coverage with the network's own sigma",
+        f"(before the sigma scale): {result['coverage_unscaled']:.3f}. Always predicting the test set's own mean (a stricter baseline than the training mean): MAE {mean_mae:.4f}.",
         "",
         f"Frames whose ROI is partly hidden by a vehicle ahead ({n_hidden}) get a mean sigma of {hidden:.4f},",
         f"clear frames ({n_clear}) {clear:.4f}.",

@@ -2,14 +2,14 @@
 
 Every variant trains a new sigma head (siwnet.training.sigma_head) on cached head inputs
 (demo_model/head_inputs.py), gets its split-conformal sigma scale from the same
-recalibration set, and is scored on the same held-out test sets of fresh seeds: MAE, RMSE,
+conformal set, and is scored on the same held-out test sets of fresh seeds: MAE, RMSE,
 IS90, CRPS, coverage, width, and mean sigma on frames whose ROI is partly hidden against
 clear ones. The backbone, hence f_hat and the MAE, is the same for all.
 
     python demo_model/sigma_study.py --cache work/u/cache [--markdown]
 
 CACHE holds train.npz (frames the backbone was trained on), val.npz (its validation split,
-never trained on), heldout.npz (fresh seeds), calib.npz (recalibration) and the test sets
+never trained on), heldout.npz (fresh seeds), calib.npz (the conformal set) and the test sets
 indep.npz, drives-test.npz (make uncertainty-study writes them all).
 """
 
@@ -23,11 +23,13 @@ from pathlib import Path
 
 import numpy as np
 
-from siwnet.labelled import metrics, truncnorm
+from siwnet.labelled import metrics
+from siwnet.model_contract import DEFAULT_INTERVAL_LEVEL
+from siwnet.runtime import truncnorm
 from siwnet.training.sigma_head import head_sigma, train_head
 from siwnet.training.train_config import Stage2
 
-LEVEL = 0.9
+LEVEL = DEFAULT_INTERVAL_LEVEL
 BUNDLED_SCALE = 0.90292338  # the bundled model's sigma scale: its cached sigma includes it
 TESTS = ("indep", "drives-test")
 

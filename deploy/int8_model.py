@@ -21,7 +21,7 @@ import onnx
 
 from siwnet.calibration.reading import load_calibration
 from siwnet.calibration.warp import BevWarp
-from siwnet.export.quantize import QuantizationError, Recipe, requantize_contract_model
+from siwnet.export.quantize import ExportError, Recipe, requantize_contract_model
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -45,7 +45,7 @@ def main(argv: list[str]) -> int:
     bevs = np.stack([warp.warp(frame) for frame in frames])
     try:
         model = requantize_contract_model(onnx.load(args.model), bevs, Recipe(activations=args.activations))
-    except (OSError, ValueError, QuantizationError) as error:  # onnx's cut errors are ValueErrors
+    except (OSError, ValueError, ExportError) as error:  # onnx's cut errors are ValueErrors
         print(f"int8_model.py: {args.model}: {error}", file=sys.stderr)
         return 2
     onnx.save(model, args.output)

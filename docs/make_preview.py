@@ -17,7 +17,7 @@ from pathlib import Path
 import cv2
 
 from siwnet.calibration import geometry
-from siwnet.calibration.ground_render import render_ground_frame, road_texture
+from siwnet.calibration.ground_drawing import draw_ground_frame, road_texture
 from siwnet.calibration.reading import load_calibration
 from siwnet.cameras import DEFAULT_CAMERA
 from siwnet.commands.calibrate import main as calibrate
@@ -34,7 +34,7 @@ def main() -> int:
         calibration.camera_matrix, mount["height_m"], mount["pitch_deg"], mount["roll_deg"], mount["yaw_deg"]
     )
     texture = road_texture(seed=7, x_near=3.0, x_far=80.0, half_width_m=14.0, metres_per_texel=0.02)
-    frame = render_ground_frame(calibration.image_size, image_from_ground, texture, supersample=2)
+    frame = draw_ground_frame(calibration.image_size, image_from_ground, texture, supersample=2)
     with tempfile.TemporaryDirectory() as folder:
         frame_path = Path(folder) / "frame.png"
         cv2.imwrite(str(frame_path), frame)

@@ -17,15 +17,12 @@ import onnxruntime as ort
 import torch
 from onnx import numpy_helper
 
+from siwnet.export import ExportError
 from siwnet.model_contract import ModelContractError, read_contract, read_normalisation
 from siwnet.training.checkpoint import Checkpoint, check_state_dict
 from siwnet.training.model import SIWNet
 
 PREFIX = "network/model."
-
-
-class FromOnnxError(ValueError):
-    """The model is not a float SIWNet that `siwnet export` wrote; str() is one line."""
 
 
 def _batch_norm_of(conv: str) -> str:
@@ -43,11 +40,11 @@ def checkpoint_from_onnx(path: str | os.PathLike) -> Checkpoint:
                                  str(path))
         mean, std = read_normalisation({p.key: p.value for p in proto.metadata_props}, str(path))
     except ModelContractError as error:
-        raise FromOnnxError(str(error)) from None
+        raise ExportError(str(error)) from None
     except Exception as error:  # onnx and onnxruntime raise many types for a file that is no model
-        raise FromOnnxError(f"{path}: not an ONNX model ({str(error).splitlines()[0][:160] if str(error) else type(error).__name__})") from None
+        raise ExportError(f"{path}: not an ONNX model ({str(error).splitlines()[0][:160] if str(error) else type(error).__name__})") from None
     if contract.quantization != "none":
-        raise FromOnnxError(f"{path}: an int8 model; take the weights from its float model")
+        raise ExportError(f"{path}: an int8 model; take the weights from its float model")
     weights = {i.name[len(PREFIX):]: torch.from_numpy(numpy_helper.to_array(i).copy())
                for i in proto.graph.initializer if i.name.startswith(PREFIX)}
     model = SIWNet().eval()
@@ -65,7 +62,7 @@ def checkpoint_from_onnx(path: str | os.PathLike) -> Checkpoint:
     missing = sorted(n for n in state if not n.endswith("num_batches_tracked")
                      and n.rpartition(".")[0] not in _folded(weights) and n not in weights)
     if missing:
-        raise FromOnnxError(f"{path}: not a float SIWNet export (no weights for {', '.join(missing[:4])})")
+        raise ExportError(f"{path}: not a float SIWNet export (no weights for {', '.join(missing[:4])})")
     check_state_dict(state, model.state_dict(), str(path))
     return Checkpoint(state, mean, std, contract.trained_on)
 

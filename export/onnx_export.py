@@ -21,8 +21,10 @@ import onnx
 import torch
 from torch import nn
 
+from siwnet.export import ExportError
 from siwnet.export.graph_chain import chain
 from siwnet.model_contract import (
+    DEFAULT_INTERVAL_LEVEL,
     INPUT_NAME,
     INPUT_SIZE,
     OUTPUT_NAMES,
@@ -44,10 +46,6 @@ POINT_TOLERANCE = 1e-5  # friction, sigma
 BOUND_TOLERANCE = 2e-5  # lower, upper
 
 
-class ExportError(RuntimeError):
-    """The export was refused; str() says why, with figures."""
-
-
 class DeployedSIWNet(nn.Module):
     """SIWNet wrapped with the contract's preprocessing and interval layer, written plainly.
 
@@ -56,7 +54,8 @@ class DeployedSIWNet(nn.Module):
     order that onnxruntime runs faster.
     """
 
-    def __init__(self, model: SIWNet, mean, std, interval_level: float = 0.9, sigma_scale: float = 1.0):
+    def __init__(self, model: SIWNet, mean, std, interval_level: float = DEFAULT_INTERVAL_LEVEL,
+                 sigma_scale: float = 1.0):
         super().__init__()
         self.model = model.eval()
         mean = torch.tensor(mean, dtype=torch.float32).view(1, 3, 1, 1)
@@ -246,7 +245,7 @@ def check_parity(proto: onnx.ModelProto, module: DeployedSIWNet, bevs: np.ndarra
     )
 
 
-def build_model(checkpoint: Checkpoint, interval_level: float = 0.9, sigma_scale: float = 1.0):
+def build_model(checkpoint: Checkpoint, interval_level: float = DEFAULT_INTERVAL_LEVEL, sigma_scale: float = 1.0):
     """The ONNX model and the PyTorch reference module it must reproduce."""
     if not 0.0 < interval_level < 1.0:
         raise ExportError(f"interval level must be in (0, 1), got {interval_level}")
@@ -276,7 +275,7 @@ def save_model(proto: onnx.ModelProto, path: str | os.PathLike) -> None:
 def export_onnx(
     checkpoint: Checkpoint,
     path: str | os.PathLike,
-    interval_level: float = 0.9,
+    interval_level: float = DEFAULT_INTERVAL_LEVEL,
     sigma_scale: float = 1.0,
     parity_bevs: np.ndarray | None = None,
 ) -> ParityReport:

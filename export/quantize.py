@@ -29,18 +29,18 @@ import onnx.utils
 from onnxruntime.quantization import CalibrationDataReader, CalibrationMethod, QuantFormat, QuantType, quantize_static
 from onnxruntime.quantization.shape_inference import quant_pre_process
 
+from siwnet.export import ExportError
 from siwnet.export.drift import DriftReport, measure_drift
 from siwnet.export.graph_chain import chain
 from siwnet.export.onnx_export import (
     NETWORK_INPUT,
     NETWORK_OUTPUTS,
-    ExportError,
     contract_model,
     float_parts,
     save_model,
     set_metadata,
 )
-from siwnet.model_contract import INPUT_NAME, OUTPUT_NAMES, QUANTIZATION_KEY
+from siwnet.model_contract import DEFAULT_INTERVAL_LEVEL, INPUT_NAME, OUTPUT_NAMES, QUANTIZATION_KEY
 from siwnet.runtime.session import SessionSettings, open_session
 from siwnet.training.checkpoint import Checkpoint
 
@@ -56,7 +56,7 @@ QUANTIZED_OPS = ("Conv", "Relu", "Add", "MaxPool")
 # (Its CalibMaxIntermediateOutputs option is not used: in onnxruntime 1.32 it discards the
 # collected batches at each flush without merging their ranges, so the ranges come from the
 # last few batches only, and a frame count divisible by it fails with "No data is collected".)
-CALIBRATION_BATCH = 8
+ACTIVATION_BATCH = 8
 
 
 @dataclass(frozen=True)
@@ -64,37 +64,33 @@ class Recipe:
     """How the network is quantised. The defaults are what `siwnet export --int8` does;
     benchmarks/int8_variants.py measures the alternatives (drift and speed)."""
 
-    calibration: str = "minmax"  # activation ranges: "minmax", "entropy" or "percentile"
+    ranges: str = "minmax"  # activation ranges: "minmax", "entropy" or "percentile"
     op_types: tuple[str, ...] = QUANTIZED_OPS
     activations: str = "uint8"  # "uint8" (U8S8 kernels with the int8 weights) or "int8" (S8S8)
 
 
-class QuantizationError(ExportError):
-    """The int8 model was refused (drift beyond the limits, or unusable calibration data)."""
-
-
-def network_inputs(pre: onnx.ModelProto, bevs: np.ndarray, batch: int = CALIBRATION_BATCH):
+def network_inputs(pre: onnx.ModelProto, bevs: np.ndarray, batch: int = ACTIVATION_BATCH):
     """The network's input for each batch of BEVs, computed by the float preprocessing graph itself."""
     session = open_session(pre.SerializeToString(), SessionSettings(intra_op_threads=2))
     for start in range(0, len(bevs), batch):
         yield session.run([NETWORK_INPUT], {INPUT_NAME: np.ascontiguousarray(bevs[start:start + batch])})[0]
 
 
-def quantize_network(network: onnx.ModelProto, pre: onnx.ModelProto, calibration_bevs: np.ndarray,
+def quantize_network(network: onnx.ModelProto, pre: onnx.ModelProto, activation_bevs: np.ndarray,
                      recipe: Recipe = Recipe()) -> onnx.ModelProto:
-    """The network quantised to QDQ int8 with activation ranges from the calibration BEVs."""
+    """The network quantised to QDQ int8 with activation ranges from the activation frames' BEVs."""
     methods = {"entropy": CalibrationMethod.Entropy, "minmax": CalibrationMethod.MinMax,
                "percentile": CalibrationMethod.Percentile}
     activations = {"uint8": QuantType.QUInt8, "int8": QuantType.QInt8}
-    if recipe.calibration not in methods or recipe.activations not in activations:
+    if recipe.ranges not in methods or recipe.activations not in activations:
         raise ValueError(f"unknown quantisation recipe {recipe}")
 
     # The histogram calibrators (entropy, percentile) need equal batches and keep all activations.
-    batch = CALIBRATION_BATCH if recipe.calibration == "minmax" else 1
+    batch = ACTIVATION_BATCH if recipe.ranges == "minmax" else 1
 
     class Reader(CalibrationDataReader):
         def __init__(self):
-            self.batches = network_inputs(pre, calibration_bevs, batch)
+            self.batches = network_inputs(pre, activation_bevs, batch)
 
         def get_next(self):
             x = next(self.batches, None)
@@ -111,31 +107,32 @@ def quantize_network(network: onnx.ModelProto, pre: onnx.ModelProto, calibration
                 quant_format=QuantFormat.QDQ, per_channel=True,
                 activation_type=activations[recipe.activations], weight_type=QuantType.QInt8,
                 op_types_to_quantize=list(recipe.op_types),
-                calibrate_method=methods[recipe.calibration],
+                calibrate_method=methods[recipe.ranges],
                 calibration_providers=["CPUExecutionProvider"],
             )
         return onnx.load(str(folder / "int8.onnx"))
 
 
-def build_int8_models(checkpoint: Checkpoint, calibration_bevs: np.ndarray, interval_level: float = 0.9,
-                      sigma_scale: float = 1.0, recipe: Recipe = Recipe()) -> tuple[onnx.ModelProto, onnx.ModelProto]:
+def build_int8_models(checkpoint: Checkpoint, activation_bevs: np.ndarray,
+                      interval_level: float = DEFAULT_INTERVAL_LEVEL, sigma_scale: float = 1.0,
+                      recipe: Recipe = Recipe()) -> tuple[onnx.ModelProto, onnx.ModelProto]:
     """(fp32, int8) contract models that differ only in the network: float or quantised.
 
     The fp32 one is the graph `siwnet export` writes (built by the same float_parts and
     contract_model; tests/export/test_quantize.py checks it), so the drift measured between the
     two is the quantisation's alone.
     """
-    if len(calibration_bevs) == 0:
-        raise QuantizationError("no calibration frames")
+    if len(activation_bevs) == 0:
+        raise ExportError("no activation frames")
     pre, network, post = float_parts(checkpoint, interval_level, sigma_scale)
-    quantised = quantize_network(network, pre, calibration_bevs, recipe)
+    quantised = quantize_network(network, pre, activation_bevs, recipe)
     fp32 = contract_model(checkpoint, pre, network, post, interval_level, sigma_scale, "none")
     int8 = contract_model(checkpoint, pre, quantised, post, interval_level, sigma_scale,
                           QUANTIZATION_BY_ACTIVATIONS[recipe.activations])
     return fp32, int8
 
 
-def requantize_contract_model(fp32: onnx.ModelProto, calibration_bevs: np.ndarray,
+def requantize_contract_model(fp32: onnx.ModelProto, activation_bevs: np.ndarray,
                               recipe: Recipe = Recipe()) -> onnx.ModelProto:
     """The int8 model of an fp32 contract model written by `siwnet export`, without its checkpoint.
 
@@ -146,15 +143,15 @@ def requantize_contract_model(fp32: onnx.ModelProto, calibration_bevs: np.ndarra
     """
     metadata = {p.key: p.value for p in fp32.metadata_props}
     if metadata.get(QUANTIZATION_KEY) != "none":
-        raise QuantizationError(f"not an fp32 SIWNet model (siwnet.quantization "
-                                f"{metadata.get(QUANTIZATION_KEY, 'missing')}): give the fp32 export")
-    if len(calibration_bevs) == 0:
-        raise QuantizationError("no calibration frames")
+        raise ExportError(f"not an fp32 SIWNet model ({QUANTIZATION_KEY} "
+                          f"{metadata.get(QUANTIZATION_KEY, 'missing')}): give the fp32 export")
+    if len(activation_bevs) == 0:
+        raise ExportError("no activation frames")
     extractor = onnx.utils.Extractor(onnx.shape_inference.infer_shapes(fp32))
     pre = extractor.extract_model([INPUT_NAME], [NETWORK_INPUT])
     network = extractor.extract_model([NETWORK_INPUT], list(NETWORK_OUTPUTS))
     post = extractor.extract_model(list(NETWORK_OUTPUTS), list(OUTPUT_NAMES))
-    quantised = quantize_network(network, pre, calibration_bevs, recipe)
+    quantised = quantize_network(network, pre, activation_bevs, recipe)
     int8 = chain([("preprocess/", pre), ("network/", quantised), ("interval/", post)])
     onnx.checker.check_model(int8, full_check=True)
     set_metadata(int8, metadata | {QUANTIZATION_KEY: QUANTIZATION_BY_ACTIVATIONS[recipe.activations]})
@@ -164,10 +161,10 @@ def requantize_contract_model(fp32: onnx.ModelProto, calibration_bevs: np.ndarra
 def export_int8(
     checkpoint: Checkpoint,
     path: str | os.PathLike,
-    calibration_bevs: np.ndarray,
+    activation_bevs: np.ndarray,
     holdout_bevs: np.ndarray,
     holdout_friction: np.ndarray | None = None,
-    interval_level: float = 0.9,
+    interval_level: float = DEFAULT_INTERVAL_LEVEL,
     sigma_scale: float = 1.0,
     activations: str = "uint8",
 ) -> DriftReport:
@@ -177,14 +174,14 @@ def export_int8(
     activations: "uint8" (U8S8) or "int8" (S8S8); both are held to the same drift limits.
     """
     if activations not in QUANTIZATION_BY_ACTIVATIONS:
-        raise QuantizationError(f"unknown activation type {activations!r}: use uint8 or int8")
+        raise ExportError(f"unknown activation type {activations!r}: use uint8 or int8")
     if len(holdout_bevs) == 0:
-        raise QuantizationError("no held-out frames to measure the drift on")
-    fp32, int8 = build_int8_models(checkpoint, calibration_bevs, interval_level, sigma_scale,
+        raise ExportError("no held-out frames to measure the drift on")
+    fp32, int8 = build_int8_models(checkpoint, activation_bevs, interval_level, sigma_scale,
                                    Recipe(activations=activations))
     report = measure_drift(fp32, int8, holdout_bevs, holdout_friction)
     if not report.ok:
         kind = "S8S8 " if activations == "int8" else ""
-        raise QuantizationError(f"{kind}int8 model drifts from fp32, not written: {report.describe()}")
+        raise ExportError(f"{kind}int8 model drifts from fp32, not written: {report.describe()}")
     save_model(int8, path)
     return report

@@ -1,4 +1,4 @@
-"""The fleet job on Ray Data: (name, source) rows -> FrameScorer actors -> result rows, in input order.
+"""The fleet job on Ray Data: (name, location) rows -> FrameScorer actors -> result rows, in input order.
 
 Ray Data does the scheduling: the input rows are split into blocks, a fixed pool of
 `workers` FrameScorer actors (one CPU each) scores them `rows_per_call` at a time, and
@@ -15,9 +15,9 @@ import time
 from dataclasses import dataclass, field
 from typing import Callable
 
+from siwnet.batch.results import ResultRow
 from siwnet.calibration.calibration import Calibration
 from siwnet.fleet.scoring import FrameScorer, rows_from_columns
-from siwnet.batch.results import ResultRow
 
 # Rows per actor call: enough to make Ray's per-call cost small next to the frames' work
 # (about 10 ms each), few enough that the inputs still spread over all actors.
@@ -69,21 +69,21 @@ def rows_per_call(inputs: int, workers: int, batch: int) -> int:
     return calls * batch
 
 
-def run_fleet(sources: list[tuple[str, str]], model: bytes, calibration: Calibration,
+def run_fleet(locations: list[tuple[str, str]], model: bytes, calibration: Calibration,
               write: Callable[[ResultRow], None], workers: int, batch: int = 1, decode: str = "auto",
               max_pixels: int | None = None) -> FleetSummary:
-    """Score every source on the Ray cluster this process is connected to; write() gets each row."""
+    """Score every location on the Ray cluster this process is connected to; write() gets each row."""
     import ray
     import ray.data
 
     context = ray.data.DataContext.get_current()
     context.execution_options.preserve_order = True
     context.enable_progress_bars = False
-    summary = FleetSummary(len(sources))
+    summary = FleetSummary(len(locations))
     written: set[str] = set()
-    per_call = rows_per_call(len(sources), workers, batch)
-    blocks = max(1, min(len(sources), max(workers * 4, len(sources) // 1000)))
-    dataset = ray.data.from_items([{"image": name, "source": source} for name, source in sources],
+    per_call = rows_per_call(len(locations), workers, batch)
+    blocks = max(1, min(len(locations), max(workers * 4, len(locations) // 1000)))
+    dataset = ray.data.from_items([{"image": name, "location": location} for name, location in locations],
                                   override_num_blocks=blocks)
     scored = dataset.map_batches(
         FrameScorer,
@@ -99,7 +99,7 @@ def run_fleet(sources: list[tuple[str, str]], model: bytes, calibration: Calibra
                 summary.add(row)
     except Exception as error:  # the job failed as a whole: the inputs without a row still get one
         reason = str(error).strip().splitlines()[0][:200] if str(error).strip() else type(error).__name__
-        for name, _ in sources:
+        for name, _ in locations:
             if name not in written:
                 row = ResultRow.failed(name, f"not scored: the Ray job failed ({type(error).__name__}: {reason})")
                 write(row)

@@ -23,7 +23,7 @@ def output_format(path: str | Path) -> str:
     suffix = Path(path).suffix.lower()
     if suffix not in FORMATS:
         raise ValueError(f"output {path}: unknown format {suffix or '(no extension)'!r}; "
-                         "use .parquet, .csv or .jsonl (or --format)")
+                         "use .parquet, .csv or .jsonl (or name the format)")
     return FORMATS[suffix]
 
 

@@ -15,9 +15,7 @@ import sys
 from pathlib import Path
 from typing import Iterator, TextIO
 
-
-class RayStartError(RuntimeError):
-    """Ray could not be started or joined; str() is one line."""
+from siwnet.fleet.inputs import FleetError
 
 
 @contextlib.contextmanager
@@ -70,8 +68,8 @@ def ray_session(address: str | None, local_cpus: int) -> Iterator[dict]:
         except Exception as error:  # Ray's connection and start-up errors have many types
             where = f"join the Ray cluster at {address}" if address else "start a local Ray"
             reason = str(error).strip().splitlines()[0][:200] if str(error).strip() else type(error).__name__
-            hint = " (is `ray start --head` running there, with the same Ray version?)" if address else ""
-            raise RayStartError(f"cannot {where}: {reason}{hint}") from None
+            hint = " (is a Ray head node running there, with the same Ray version?)" if address else ""
+            raise FleetError(f"cannot {where}: {reason}{hint}") from None
     try:
         yield ray.cluster_resources()
     finally:

@@ -2,7 +2,7 @@
 
 Each actor holds one FrictionEstimator (one onnxruntime session on one intra-op thread:
 an actor is one CPU's worth of work, and Ray places as many actors as there are CPUs).
-A call gets a batch of (image, source) rows and returns one result row per input, scored
+A call gets a batch of (image, location) rows and returns one result row per input, scored
 by siwnet-infer's own task function (`run_task`), so a fleet row is the row siwnet-infer
 writes for the same frame: the same numbers, the same error reasons.
 
@@ -17,17 +17,17 @@ import tempfile
 
 import numpy as np
 
-from siwnet.calibration.calibration import Calibration
-from siwnet.fleet.sources import read_source
 from siwnet.batch.pipeline import FrameResult, run_task
 from siwnet.batch.results import FIELDS, ResultRow
+from siwnet.calibration.calibration import Calibration
+from siwnet.fleet.inputs import read_input
 from siwnet.runtime.estimate import NUMBER_FIELDS, Estimate
 from siwnet.runtime.estimator import FrictionEstimator
 from siwnet.runtime.session import SessionSettings
 
 
 class FrameScorer:
-    """Ray Data callable class: rows {image, source} -> rows with siwnet-infer's result columns."""
+    """Ray Data callable class: rows {image, location} -> rows with siwnet-infer's result columns."""
 
     def __init__(self, model: bytes, calibration: Calibration, decode: str = "auto",
                  max_pixels: int | None = None, batch: int = 1, provider: str = "cpu"):
@@ -41,10 +41,10 @@ class FrameScorer:
         self.batch = batch
 
     def __call__(self, rows: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-        task = list(zip((str(name) for name in rows["image"]), (str(source) for source in rows["source"])))
+        task = list(zip((str(name) for name in rows["image"]), (str(location) for location in rows["location"])))
         results: list[FrameResult] = []
         for start in range(0, len(task), self.batch):
-            results += run_task(self.estimator, task[start:start + self.batch], read=read_source)
+            results += run_task(self.estimator, task[start:start + self.batch], read=read_input)
         return result_columns([result_row(result) for result in results])
 
     def __del__(self):

@@ -1,4 +1,4 @@
-"""BEV images of a labelled data set, for training, recalibration and int8 calibration.
+"""BEV images of a labelled data set, for training, the conformal sigma scale and the int8 activation frames.
 
 With a calibration, full frames are decoded in full and warped by the calibration's
 BevWarp, the code the runtime uses; without one, the images are taken as already-cropped
@@ -12,14 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
-from siwnet.calibration.calibration import Calibration
+from siwnet.calibration.calibration import Calibration, FrameError
 from siwnet.calibration.warp import BevWarp, resize_bev_image
 from siwnet.model_contract import INPUT_SIZE
 from siwnet.runtime import frames
-
-
-class BevLoadError(ValueError):
-    """A labelled frame that cannot be read, decoded or warped; str() says why."""
 
 
 class BevSource:
@@ -33,11 +29,11 @@ class BevSource:
         self.warp = BevWarp(calibration) if calibration is not None else None
 
     def load(self, path: str | Path) -> np.ndarray:
-        """The BEV of one frame file; BevLoadError with the reason (FrameError's, FrameSizeError's)."""
+        """The BEV of one frame file; FrameError with the reason when it cannot be read, decoded or warped."""
         try:
             frame = frames.decode_frame(frames.read_frame_bytes(path))
             if self.warp is not None:
                 return self.warp.warp(frame)
             return resize_bev_image(frame, self.size)
         except ValueError as error:
-            raise BevLoadError(str(error)) from None
+            raise FrameError(str(error)) from None

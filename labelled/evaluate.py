@@ -19,7 +19,7 @@ from siwnet.labelled import metrics
 from siwnet.labelled.labels import Labels, read_labels
 from siwnet.model_contract import OUTPUT_NAMES, ModelOutputError
 from siwnet.runtime.estimator import FrictionEstimator
-from siwnet.runtime.frames import FrameError
+from siwnet.runtime.frames import DEFAULT_MAX_PIXELS, FrameError
 from siwnet.runtime.session import SessionSettings
 
 
@@ -66,13 +66,14 @@ def write_predictions(path: str | Path, labels: Labels, predictions: Predictions
 
 
 def evaluate(model_path, data_csv, calib=None, val_csv=None, threads: int = 2, predictions_csv=None,
-             decode: str = "auto") -> dict:
+             decode: str = "auto", provider: str = "cpu", max_pixels: int = DEFAULT_MAX_PIXELS) -> dict:
     """Scores of SIWNet and of the e90 baseline, as a JSON-ready dict.
 
     calib None: the labelled images are BEVs already (resized to the model's input).
     """
-    estimator = FrictionEstimator(model_path, calib, settings=SessionSettings(intra_op_threads=threads),
-                                  decode=decode)
+    estimator = FrictionEstimator(model_path, calib, provider=provider,
+                                  settings=SessionSettings(intra_op_threads=threads), decode=decode,
+                                  max_pixels=max_pixels)
     contract = estimator.contract
     test_labels = read_labels(data_csv)
     test = predict(estimator, test_labels)
@@ -87,7 +88,7 @@ def evaluate(model_path, data_csv, calib=None, val_csv=None, threads: int = 2, p
         e90_source = "validation set"
     else:
         half_width = metrics.e90_half_width(test.target, test.friction, level)
-        e90_source = "test set itself (no --val given: optimistic)"
+        e90_source = "test set itself (no validation set given: optimistic)"
     lower, upper = metrics.e90_interval(test.friction, half_width)
     e90 = metrics.score(test.target, test.friction, lower, upper, level)
 

@@ -8,7 +8,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from siwnet.labelled import truncnorm
+from siwnet.model_contract import DEFAULT_INTERVAL_LEVEL
+from siwnet.runtime import truncnorm
 
 
 @dataclass(frozen=True)
@@ -24,7 +25,7 @@ class Scores:
         return asdict(self)
 
 
-def score(target, friction, lower, upper, level: float = 0.9, sigma=None) -> Scores:
+def score(target, friction, lower, upper, level: float = DEFAULT_INTERVAL_LEVEL, sigma=None) -> Scores:
     target, friction, lower, upper = (np.asarray(v, dtype=np.float64) for v in (target, friction, lower, upper))
     error = friction - target
     crps = None
@@ -40,7 +41,7 @@ def score(target, friction, lower, upper, level: float = 0.9, sigma=None) -> Sco
     )
 
 
-def e90_half_width(validation_target, validation_friction, level: float = 0.9) -> float:
+def e90_half_width(validation_target, validation_friction, level: float = DEFAULT_INTERVAL_LEVEL) -> float:
     """The static baseline's half width: the `level` quantile of absolute validation errors."""
     errors = np.abs(np.asarray(validation_friction, np.float64) - np.asarray(validation_target, np.float64))
     return float(np.quantile(errors, level))
@@ -52,14 +53,14 @@ def e90_interval(friction, half_width: float):
     return np.clip(friction - half_width, 0.0, 1.0), np.clip(friction + half_width, 0.0, 1.0)
 
 
-def coverage_with_scale(target, friction, sigma, scale: float, level: float = 0.9) -> float:
+def coverage_with_scale(target, friction, sigma, scale: float, level: float = DEFAULT_INTERVAL_LEVEL) -> float:
     lower, upper = truncnorm.hdi(np.asarray(friction, np.float64), np.asarray(sigma, np.float64) * scale, level)
     target = np.asarray(target, np.float64)
     return float(np.mean((target >= lower) & (target <= upper)))
 
 
-def covering_scales(target, friction, sigma, level: float = 0.9, low: float = 1e-3, high: float = 1e3,
-                    steps: int = 48) -> np.ndarray:
+def covering_scales(target, friction, sigma, level: float = DEFAULT_INTERVAL_LEVEL, low: float = 1e-3,
+                    high: float = 1e3, steps: int = 48) -> np.ndarray:
     """Per frame, the smallest sigma scale whose `level` HDI covers its target (inf: none up to `high`).
 
     The HDI grows with the scale, so one bisection on log(scale), run for all frames at
@@ -103,7 +104,7 @@ def conformal_set_size(level: float) -> int:
 @dataclass(frozen=True)
 class ConformalScale:
     scale: float
-    frames: int  # n, the recalibration frames
+    frames: int  # n, the conformal set's frames
     rank: int  # k: the scale is the k-th smallest covering scale
     needed: int  # the fewest frames this level allows
 
@@ -112,18 +113,18 @@ class ConformalScale:
                 f"(coverage >= {level:g} on exchangeable frames; needs >= {self.needed} frames)")
 
 
-def conformal_sigma_scale(target, friction, sigma, level: float = 0.9) -> ConformalScale:
-    """The split-conformal sigma scale of a recalibration set (ValueError: too few frames).
+def conformal_sigma_scale(target, friction, sigma, level: float = DEFAULT_INTERVAL_LEVEL) -> ConformalScale:
+    """The split-conformal sigma scale of a conformal set (ValueError: too few frames).
 
     The interval keeps its shape (the HDI of the truncated normal), only sigma is scaled.
     """
     scales = np.sort(covering_scales(target, friction, sigma, level))
     n, needed = len(scales), conformal_set_size(level)
     if n < needed:
-        raise ValueError(f"{n} recalibration frames are too few for a {level:g} interval: "
-                         f"split-conformal recalibration needs at least {needed}")
+        raise ValueError(f"{n} conformal-set frames are too few for a {level:g} interval: "
+                         f"a split-conformal sigma scale needs at least {needed}")
     rank = conformal_rank(n, level)
     scale = float(scales[rank - 1])
     if not math.isfinite(scale):
-        raise ValueError(f"no sigma scale up to 1000 covers {level:g} of the recalibration frames")
+        raise ValueError(f"no sigma scale up to 1000 covers {level:g} of the conformal-set frames")
     return ConformalScale(scale, n, rank, needed)

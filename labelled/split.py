@@ -13,15 +13,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from siwnet.labelled.labels import LabelledFrame, Labels
+from siwnet.labelled.labels import LabelledFrame, Labels, LabelsError
 
 SET_NAMES = ("train", "val", "test")
 DEFAULT_RATIOS = (0.7, 0.15, 0.15)
 DEFAULT_GAP_S = 60.0
-
-
-class SplitError(ValueError):
-    """A split that cannot be made from these labels and options (one-line message)."""
 
 
 @dataclass(frozen=True)
@@ -78,22 +74,19 @@ def assign_units(unit_sizes: dict[str, int], ratios: tuple[float, ...], seed: in
 def split_labels(labels: Labels, by: str, ratios: tuple[float, ...], seed: int, gap_s: float = DEFAULT_GAP_S) -> Split:
     if by == "group":
         if not labels.has_groups:
-            raise SplitError(
-                f"{labels.path}: no group column; add a header image,grip,group (or timestamp) or use --by timestamp"
-            )
+            raise LabelsError(labels.path, "no group column; add a header image,grip,group (or timestamp) or split by "
+                              "timestamp")
         units = units_by_group(labels.frames)
     elif by == "timestamp":
         if not labels.has_timestamps:
-            raise SplitError(f"{labels.path}: no timestamp column; add a header image,grip,timestamp or use --by group")
+            raise LabelsError(labels.path, "no timestamp column; add a header image,grip,timestamp or split by group")
         units = units_by_timestamp(labels.frames, gap_s)
     else:
-        raise SplitError(f"--by must be group or timestamp, got {by!r}")
+        raise ValueError(f"split by {by!r}: by group or timestamp")
     needed = sum(1 for ratio in ratios if ratio > 0)
     if len(units) < needed:
-        raise SplitError(
-            f"{labels.path}: {len(units)} {'group' if by == 'group' else 'run'}(s) cannot fill {needed} sets; "
-            "each unit goes to one set"
-        )
+        raise LabelsError(labels.path, f"{len(units)} {'group' if by == 'group' else 'run'}(s) cannot fill "
+                          f"{needed} sets; each unit goes to one set")
     names = sorted(units)
     assignment = assign_units({name: len(units[name]) for name in names}, ratios, seed)
     chosen_units = {set_name: [] for set_name in SET_NAMES}
@@ -104,15 +97,3 @@ def split_labels(labels: Labels, by: str, ratios: tuple[float, ...], seed: int, 
         members = {frame.line for name in chosen_units[set_name] for frame in units[name]}
         sets[set_name] = [frame for frame in labels.frames if frame.line in members]
     return Split(sets=sets, units=chosen_units)
-
-
-def parse_ratios(text: str) -> tuple[float, float, float]:
-    try:
-        values = tuple(float(part) for part in text.split(","))
-    except ValueError:
-        raise SplitError(f"--ratios {text!r}: expected three numbers like 0.7,0.15,0.15") from None
-    if len(values) != 3 or any(not (0 <= value <= 1) for value in values):
-        raise SplitError(f"--ratios {text!r}: expected three numbers in 0 ... 1 (train, val, test)")
-    if abs(sum(values) - 1) > 1e-6:
-        raise SplitError(f"--ratios {text!r}: they add up to {sum(values):g}; they must add up to 1")
-    return values

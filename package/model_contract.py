@@ -19,12 +19,22 @@ OUTPUT_NAMES = ("friction", "sigma", "lower", "upper")
 # The optical road sensor's grip factor range; friction f = (grip - low) / (high - low).
 GRIP_RANGE = (0.09, 0.82)
 DEFAULT_INTERVAL_LEVEL = 0.9
+
+# The metadata_props keys of a model of this format.
+FORMAT_KEY = "siwnet.format"
+INPUT_SIZE_KEY = "siwnet.input_size"
+CHANNEL_ORDER_KEY = "siwnet.channel_order"
+MEAN_KEY = "siwnet.mean"  # per RGB channel, of pixels in [0, 1]
+STD_KEY = "siwnet.std"
+INTERVAL_LEVEL_KEY = "siwnet.interval_level"
+SIGMA_SCALE_KEY = "siwnet.sigma_scale"  # the calibration factor the graph applies to sigma
+GRIP_RANGE_KEY = "siwnet.grip_range"
 # How the network is quantised: "none", "int8-qdq" (U8S8) or "int8-qdq-s8s8" (S8S8).
 QUANTIZATION_KEY = "siwnet.quantization"
+WEIGHTS_SHA256_KEY = "siwnet.weights_sha256"
+TRAINED_ON_KEY = "siwnet.trained_on"
 # What the runtime itself needs; the other metadata keys are informative.
-REQUIRED_METADATA = (
-    "siwnet.format", "siwnet.input_size", "siwnet.channel_order", "siwnet.interval_level", "siwnet.grip_range",
-)
+REQUIRED_METADATA = (FORMAT_KEY, INPUT_SIZE_KEY, CHANNEL_ORDER_KEY, INTERVAL_LEVEL_KEY, GRIP_RANGE_KEY)
 
 
 def friction_from_grip(grip, grip_range: tuple[float, float] = GRIP_RANGE):
@@ -43,17 +53,17 @@ def contract_metadata(mean, std, interval_level: float, sigma_scale: float, quan
                       weights_sha256: str, trained_on: str) -> dict[str, str]:
     """The metadata_props of a model of this format (mean and std per RGB channel)."""
     return {
-        "siwnet.format": FORMAT_VERSION,
-        "siwnet.input_size": str(INPUT_SIZE),
-        "siwnet.channel_order": CHANNEL_ORDER,
-        "siwnet.mean": ",".join(f"{v:.8g}" for v in mean),
-        "siwnet.std": ",".join(f"{v:.8g}" for v in std),
-        "siwnet.interval_level": f"{interval_level:g}",
-        "siwnet.sigma_scale": f"{sigma_scale:.8g}",
-        "siwnet.grip_range": ",".join(f"{v:g}" for v in GRIP_RANGE),
+        FORMAT_KEY: FORMAT_VERSION,
+        INPUT_SIZE_KEY: str(INPUT_SIZE),
+        CHANNEL_ORDER_KEY: CHANNEL_ORDER,
+        MEAN_KEY: ",".join(f"{v:.8g}" for v in mean),
+        STD_KEY: ",".join(f"{v:.8g}" for v in std),
+        INTERVAL_LEVEL_KEY: f"{interval_level:g}",
+        SIGMA_SCALE_KEY: f"{sigma_scale:.8g}",
+        GRIP_RANGE_KEY: ",".join(f"{v:g}" for v in GRIP_RANGE),
         QUANTIZATION_KEY: quantization,
-        "siwnet.weights_sha256": weights_sha256,
-        "siwnet.trained_on": trained_on,
+        WEIGHTS_SHA256_KEY: weights_sha256,
+        TRAINED_ON_KEY: trained_on,
     }
 
 
@@ -88,6 +98,13 @@ def read_contract(session, model_name: str = "model") -> ModelContract:
 
     model_name is used in messages (e.g. the file path).
     """
+    side = check_input(session, model_name)
+    check_outputs(session, model_name)
+    return read_metadata(session.get_modelmeta().custom_metadata_map, side, model_name)
+
+
+def check_input(session, model_name: str = "model") -> int:
+    """The session's one input must be uint8 BGR pixels named INPUT_NAME, [N, S, S, 3]; returns S."""
     inputs = session.get_inputs()
     if len(inputs) != 1 or inputs[0].name != INPUT_NAME:
         names = ", ".join(repr(i.name) for i in inputs) or "none"
@@ -108,7 +125,11 @@ def read_contract(session, model_name: str = "model") -> ModelContract:
     if isinstance(shape[0], int) and shape[0] != 1:
         # A fixed batch other than 1 cannot serve single frames.
         raise ModelContractError(f"{model_name}: input batch is fixed to {shape[0]}; export with a dynamic batch")
+    return shape[1]
 
+
+def check_outputs(session, model_name: str = "model") -> None:
+    """The session must have every one of OUTPUT_NAMES, each float32 of shape [N]."""
     outputs = {o.name: o for o in session.get_outputs()}
     missing = [name for name in OUTPUT_NAMES if name not in outputs]
     if missing:
@@ -123,46 +144,53 @@ def read_contract(session, model_name: str = "model") -> ModelContract:
                 "the contract needs float32 of shape [N]"
             )
 
-    metadata = session.get_modelmeta().custom_metadata_map
-    if "siwnet.format" not in metadata:
+
+def check_format(metadata: dict[str, str], model_name: str = "model") -> None:
+    """The metadata must be of FORMAT_VERSION and hold every key of REQUIRED_METADATA."""
+    if FORMAT_KEY not in metadata:
         raise ModelContractError(
-            f"{model_name}: no SIWNet metadata (siwnet.format missing): export it with `siwnet export`"
+            f"{model_name}: no SIWNet metadata ({FORMAT_KEY} missing): export it with `siwnet export`"
         )
-    if metadata["siwnet.format"] != FORMAT_VERSION:
+    if metadata[FORMAT_KEY] != FORMAT_VERSION:
         raise ModelContractError(
-            f"{model_name}: model format {_shown(metadata['siwnet.format'])} is not supported by this runtime "
+            f"{model_name}: model format {_shown(metadata[FORMAT_KEY])} is not supported by this runtime "
             f"(supports {FORMAT_VERSION!r}); use a matching runtime or re-export the model"
         )
     absent = [key for key in REQUIRED_METADATA if key not in metadata]
     if absent:
         raise ModelContractError(f"{model_name}: metadata incomplete, missing {', '.join(absent)}")
 
-    input_size = _number(metadata, "siwnet.input_size", int, model_name)
-    if input_size != shape[1]:
+
+def read_metadata(metadata: dict[str, str], input_side: int, model_name: str = "model") -> ModelContract:
+    """The ModelContract a model's metadata describes, checked: its format, its input size
+    against the graph's input side, and every value the runtime relies on."""
+    check_format(metadata, model_name)
+    input_size = _number(metadata, INPUT_SIZE_KEY, int, model_name)
+    if input_size != input_side:
         raise ModelContractError(
-            f"{model_name}: metadata says input size {input_size} but the input is {shape[1]}x{shape[2]}"
+            f"{model_name}: metadata says input size {input_size} but the input is {input_side}x{input_side}"
         )
-    if metadata["siwnet.channel_order"] != CHANNEL_ORDER:
+    if metadata[CHANNEL_ORDER_KEY] != CHANNEL_ORDER:
         raise ModelContractError(
-            f"{model_name}: channel order {_shown(metadata['siwnet.channel_order'])}; this runtime feeds {CHANNEL_ORDER}"
+            f"{model_name}: channel order {_shown(metadata[CHANNEL_ORDER_KEY])}; this runtime feeds {CHANNEL_ORDER}"
         )
-    grip_range = _numbers(metadata, "siwnet.grip_range", 2, model_name)
+    grip_range = _numbers(metadata, GRIP_RANGE_KEY, 2, model_name)
     if not grip_range[0] < grip_range[1]:
         raise ModelContractError(
-            f"{model_name}: metadata siwnet.grip_range={_shown(metadata['siwnet.grip_range'])} is not increasing; "
+            f"{model_name}: metadata {GRIP_RANGE_KEY}={_shown(metadata[GRIP_RANGE_KEY])} is not increasing; "
             "expected low,high with low < high (the optical sensor's grip factors for friction 0 and 1)"
         )
-    level = _number(metadata, "siwnet.interval_level", float, model_name)
+    level = _number(metadata, INTERVAL_LEVEL_KEY, float, model_name)
     if not 0.0 < level < 1.0:
         raise ModelContractError(f"{model_name}: interval level {level} is not in (0, 1)")
-    sigma_scale = _number(metadata, "siwnet.sigma_scale", float, model_name) if "siwnet.sigma_scale" in metadata else 1.0
+    sigma_scale = _number(metadata, SIGMA_SCALE_KEY, float, model_name) if SIGMA_SCALE_KEY in metadata else 1.0
     if not sigma_scale > 0.0:
-        raise ModelContractError(f"{model_name}: metadata siwnet.sigma_scale={sigma_scale:g} is not positive")
+        raise ModelContractError(f"{model_name}: metadata {SIGMA_SCALE_KEY}={sigma_scale:g} is not positive")
     # Informative, but a model that records non-finite normalisation was made from a broken checkpoint.
-    for key in ("siwnet.mean", "siwnet.std"):
+    for key in (MEAN_KEY, STD_KEY):
         if key in metadata:
             values = _numbers(metadata, key, 3, model_name)
-            if key == "siwnet.std" and not min(values) > 0.0:
+            if key == STD_KEY and not min(values) > 0.0:
                 raise ModelContractError(f"{model_name}: metadata {key}={_shown(metadata[key])} must be positive")
     return ModelContract(
         input_size=input_size,
@@ -171,8 +199,8 @@ def read_contract(session, model_name: str = "model") -> ModelContract:
         sigma_scale=sigma_scale,
         grip_range=(grip_range[0], grip_range[1]),
         quantization=metadata.get(QUANTIZATION_KEY, "unknown"),
-        weights_sha256=metadata.get("siwnet.weights_sha256", ""),
-        trained_on=metadata.get("siwnet.trained_on", ""),
+        weights_sha256=metadata.get(WEIGHTS_SHA256_KEY, ""),
+        trained_on=metadata.get(TRAINED_ON_KEY, ""),
     )
 
 
@@ -237,9 +265,9 @@ def _numbers(metadata: dict, key: str, count: int, model_name: str) -> tuple[flo
 def read_normalisation(metadata: dict[str, str], model_name: str = "model") -> tuple[tuple, tuple]:
     """(mean, std) per RGB channel from a model's metadata, as contract_metadata() wrote them."""
     try:
-        mean, std = (tuple(float(v) for v in metadata[key].split(",")) for key in ("siwnet.mean", "siwnet.std"))
+        mean, std = (tuple(float(v) for v in metadata[key].split(",")) for key in (MEAN_KEY, STD_KEY))
     except (KeyError, ValueError):
-        raise ModelContractError(f"{model_name}: no valid siwnet.mean / siwnet.std metadata") from None
+        raise ModelContractError(f"{model_name}: no valid {MEAN_KEY} / {STD_KEY} metadata") from None
     if len(mean) != 3 or len(std) != 3 or min(std) <= 0:
-        raise ModelContractError(f"{model_name}: siwnet.mean / siwnet.std must be three numbers each, std > 0")
+        raise ModelContractError(f"{model_name}: {MEAN_KEY} / {STD_KEY} must be three numbers each, std > 0")
     return mean, std

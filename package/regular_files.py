@@ -30,6 +30,11 @@ _KINDS = (
 )
 
 
+class OutputError(Exception):
+    """An output file that cannot or must not be written (locked by another run, one of the
+    inputs, not a file of the expected kind, a full disk); str() is one line that says why."""
+
+
 class NotARegularFileError(OSError):
     """A path that is to be replaced or read exists and is not a regular file; str() is one line."""
 

@@ -8,7 +8,7 @@ import signal
 STOP_SIGNALS = (signal.SIGTERM, signal.SIGINT)
 
 
-class StopRequested(BaseException):
+class StopSignalError(BaseException):
     """A stop signal arrived. A BaseException, like KeyboardInterrupt: the per-frame
     `except Exception` handlers must not turn a stop request into an error row."""
 
@@ -18,12 +18,12 @@ class StopRequested(BaseException):
 
 
 def _raise_stop(signum, frame):
-    raise StopRequested(signum)
+    raise StopSignalError(signum)
 
 
 @contextlib.contextmanager
 def stop_on_signals():
-    """Raise StopRequested on SIGTERM/SIGINT inside the block; the old handlers come back after."""
+    """Raise StopSignalError on SIGTERM/SIGINT inside the block; the old handlers come back after."""
     previous = {sig: signal.signal(sig, _raise_stop) for sig in STOP_SIGNALS}
     try:
         yield

@@ -62,14 +62,10 @@ def pin_cores(choice: int | Sequence[int]) -> list[int]:
 
 
 class WorkerError(RuntimeError):
-    """A worker process could not give an answer."""
+    """A worker process could not start or give an answer; the message is the worker's own."""
 
 
-class WorkerRefused(WorkerError):
-    """The worker could not start; the message is the worker's own."""
-
-
-class WorkerEnded(WorkerError):
+class WorkerEndedError(WorkerError):
     """The worker ended without answering."""
 
     def __init__(self, name: str, exit_code: int | None):
@@ -87,10 +83,10 @@ class WorkerProcess:
         self.ready = self._read()
         if "error" in self.ready:
             self.close()
-            raise WorkerRefused(self.ready["error"])
+            raise WorkerError(self.ready["error"])
 
     def request(self, line: str) -> dict:
-        """Send one command line, return the worker's reply (WorkerEnded if it has gone)."""
+        """Send one command line, return the worker's reply (WorkerEndedError if it has gone)."""
         if not self.process.stdin.closed:
             try:
                 self.process.stdin.write(line + "\n")
@@ -103,7 +99,7 @@ class WorkerProcess:
         line = "" if self.process.stdout.closed else self.process.stdout.readline()
         if not line:
             self.close()
-            raise WorkerEnded(self.name, self.process.returncode)
+            raise WorkerEndedError(self.name, self.process.returncode)
         return json.loads(line)
 
     def close(self, timeout: float = 30) -> None:

@@ -18,9 +18,9 @@ from pathlib import Path
 
 import numpy as np
 
+from siwnet.profiler.pinned_workers import reply, serve
 from siwnet.runtime.estimator import FrictionEstimator
 from siwnet.runtime.frames import read_frame_bytes
-from siwnet.profiler.pinned_workers import reply, serve
 from siwnet.runtime.session import SessionSettings
 
 STAGES = ("read", "decode", "warp", "inference", "frame")

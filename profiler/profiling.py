@@ -22,15 +22,15 @@ import numpy as np
 
 from siwnet.calibration.calibration import CalibrationError
 from siwnet.calibration.reading import load_calibration
+from siwnet.profiler.pinned_workers import WorkerError, WorkerProcess, alternate, pin_cores
 from siwnet.runtime import machine
 from siwnet.runtime.frames import IMAGE_SUFFIXES
 from siwnet.runtime.jpeg_decoding import DECODER
-from siwnet.profiler.pinned_workers import WorkerError, WorkerProcess, alternate, pin_cores
 
 SYNTHETIC_FRAMES = 4
 
 
-class ProfileRefused(Exception):
+class ProfileError(Exception):
     """Keeps the profile from running: one line, exit code 2."""
 
 
@@ -89,7 +89,7 @@ def profile(models: list[Path], *, calib: Path, images: Path | None, cores: int 
                 times[index][stage].extend(values)
         traces = [worker.request("trace")["ort_profile"] for worker in workers]
     except WorkerError as error:
-        raise ProfileRefused(str(error)) from None
+        raise ProfileError(str(error)) from None
     finally:
         for worker in workers:
             worker.close()
@@ -125,10 +125,10 @@ def profile(models: list[Path], *, calib: Path, images: Path | None, cores: int 
 def _images(folder: Path | None, calib: Path, scratch: Path) -> list[str]:
     if folder is not None:
         if not folder.is_dir():
-            raise ProfileRefused(f"--images {folder}: not a folder")
+            raise ProfileError(f"frames folder {folder}: not a folder")
         images = sorted(str(p) for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file())
         if not images:
-            raise ProfileRefused(f"--images {folder}: no {', '.join(IMAGE_SUFFIXES[:-1])} or "
+            raise ProfileError(f"frames folder {folder}: no {', '.join(IMAGE_SUFFIXES[:-1])} or "
                                  f"{IMAGE_SUFFIXES[-1]} frames in it")
         return images
     return _synthetic_frames(calib, scratch)
@@ -140,7 +140,7 @@ def _synthetic_frames(calib: Path, scratch: Path) -> list[str]:
     try:
         calibration = load_calibration(calib)
     except CalibrationError as error:
-        raise ProfileRefused(str(error)) from None
+        raise ProfileError(str(error)) from None
     width, height = calibration.image_size
     rng = np.random.default_rng(0)
     paths = []

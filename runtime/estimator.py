@@ -19,10 +19,10 @@ from pathlib import Path
 
 import numpy as np
 
-from siwnet.calibration.calibration import DECODE_REDUCTIONS, Calibration
+from siwnet.calibration.calibration import DECODE_REDUCTIONS, Calibration, CalibrationError, FrameError
 from siwnet.calibration.reading import load_calibration
 from siwnet.calibration.sampling import sampling_at_edges
-from siwnet.calibration.warp import BevWarp, FrameSizeError, resize_bev_image
+from siwnet.calibration.warp import BevWarp, resize_bev_image
 from siwnet.model_contract import (
     INPUT_NAME,
     OUTPUT_NAMES,
@@ -36,10 +36,6 @@ from siwnet.runtime.estimate import Estimate, Estimates
 from siwnet.runtime.session import ProviderError, SessionSettings, open_session
 
 DECODE_CHOICES = ("auto", "full")  # auto: the largest decode reduction the calibration allows
-
-
-class CalibrationMismatchError(ValueError):
-    """The model's input size differs from the calibration's BEV size."""
 
 
 def choose_reduction(calibration: Calibration) -> int:
@@ -77,7 +73,7 @@ class FrictionEstimator:
         size = self.contract.input_size
         if tuple(calibration.bev_size) != (size, size):
             width, height = calibration.bev_size
-            raise CalibrationMismatchError(
+            raise CalibrationError(
                 f"{self.model_path} expects a {size}x{size} BEV but the calibration gives {width}x{height}: "
                 f"set bev_size: [{size}, {size}] in the calibration file"
             )
@@ -118,7 +114,7 @@ class FrictionEstimator:
         return (-(-self.calibration.image_height // k), -(-self.calibration.image_width // k), 3)
 
     def warp(self, frame: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """The BEV of a full-size (or reduced-decoded) frame; FrameSizeError for any other size."""
+        """The BEV of a full-size (or reduced-decoded) frame; FrameError for any other size."""
         if self.calibration is None:
             return resize_bev_image(frame, self.contract.input_size)
         warp = self._warps.get((frame.shape[1], frame.shape[0]))
@@ -127,7 +123,7 @@ class FrictionEstimator:
         return warp.warp(frame, out=out)
 
     def load_bev(self, path: str | Path) -> np.ndarray:
-        """Read, decode and warp one frame file (FrameError / FrameSizeError with a reason)."""
+        """Read, decode and warp one frame file (FrameError with a reason)."""
         return self.warp(self.decode(frames.read_frame_bytes(path)))
 
     def estimate_bevs(self, bevs: np.ndarray, run_options=None) -> Estimates:
@@ -167,5 +163,5 @@ def open_model(path: Path, settings: SessionSettings, provider: str):
         raise ModelContractError(f"{path}: not a loadable ONNX model ({reason[:200]})") from None
 
 
-__all__ = ["CalibrationMismatchError", "DECODE_CHOICES", "FrameSizeError",
+__all__ = ["CalibrationError", "DECODE_CHOICES", "FrameError",
            "FrictionEstimator", "choose_reduction", "open_model"]

@@ -17,9 +17,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from siwnet.calibration.calibration import DECODE_REDUCTIONS
+from siwnet.calibration.calibration import DECODE_REDUCTIONS, FrameError
 from siwnet.runtime import jpeg_decoding
-from siwnet.runtime.image_headers import FrameError, ImageHeader, png_is_truncated, probe_header
+from siwnet.runtime.image_headers import ImageHeader, png_is_truncated, probe_header
 
 # Every format image_headers.py reads: JPEG, PNG, TIFF, BMP, WebP, PPM/PGM.
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".jpe", ".png", ".tif", ".tiff", ".bmp", ".webp", ".ppm", ".pgm", ".pnm")
@@ -114,7 +114,7 @@ def check_pixel_limit(header: ImageHeader, max_pixels: int = DEFAULT_MAX_PIXELS)
     if pixels > max_pixels:
         raise FrameError(
             f"header claims {header.width}x{header.height} = {pixels} pixels, over the limit of "
-            f"{max_pixels}; refused before decoding (raise --max-pixels if the camera really is that large)"
+            f"{max_pixels}; refused before decoding (raise the pixel limit if the camera really is that large)"
         )
 
 

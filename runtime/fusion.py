@@ -28,6 +28,7 @@ from typing import Callable
 
 import numpy as np
 
+from siwnet.model_contract import DEFAULT_INTERVAL_LEVEL
 from siwnet.runtime import truncnorm
 from siwnet.runtime.estimate import Estimate
 
@@ -45,7 +46,8 @@ class _State:
 class DriveFilter:
     """Streaming fusion of per-frame estimates: update(estimate, time) -> fused estimate."""
 
-    def __init__(self, window_s: float, process_noise: float = DEFAULT_PROCESS_NOISE, level: float = 0.9,
+    def __init__(self, window_s: float, process_noise: float = DEFAULT_PROCESS_NOISE,
+                 level: float = DEFAULT_INTERVAL_LEVEL,
                  grip_from_friction: Callable[[float], float] | None = None):
         if not window_s > 0 or not math.isfinite(window_s):
             raise ValueError(f"smoothing window {window_s}: expected a positive number of seconds")
@@ -92,7 +94,7 @@ class DriveFilter:
 
 
 def fuse_sequence(friction, sigma, times, window_s: float, process_noise: float = DEFAULT_PROCESS_NOISE,
-                  level: float = 0.9):
+                  level: float = DEFAULT_INTERVAL_LEVEL):
     """Arrays (friction, sigma, lower, upper) of a time-ordered sequence, fused frame by frame."""
     fuse = DriveFilter(window_s, process_noise, level)
     out = []

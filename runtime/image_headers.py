@@ -12,9 +12,7 @@ from __future__ import annotations
 import struct
 from dataclasses import dataclass
 
-
-class FrameError(ValueError):
-    """A frame file that cannot be used; the message says what to do about it."""
+from siwnet.calibration.calibration import FrameError
 
 
 @dataclass(frozen=True)

@@ -25,7 +25,7 @@ import struct
 import cv2
 import numpy as np
 
-from siwnet.runtime.image_headers import FrameError
+from siwnet.calibration.calibration import FrameError
 
 try:
     import simplejpeg

@@ -4,7 +4,7 @@ The formulas are written once, against a small array namespace (`ops`), so that 
 same code serves numpy here on the deployment side and torch on the training side
 (the loss and the interval layer inside the exported ONNX graph). `NUMPY` is the numpy
 namespace; `siwnet.training.truncnorm` builds the torch one. It sits in the runtime, which
-fuses intervals along a drive (fusion.py); `siwnet.labelled.truncnorm` re-exports it.
+fuses intervals along a drive (fusion.py); the evaluation of labelled data uses it from here.
 
 Everything is elementwise and broadcasts; mu and sigma are the distribution's location
 and scale before truncation, sigma is floored at SIGMA_FLOOR as in the paper.
@@ -16,6 +16,8 @@ import math
 from types import SimpleNamespace
 
 import numpy as np
+
+from siwnet.model_contract import DEFAULT_INTERVAL_LEVEL
 
 SIGMA_FLOOR = 1e-4
 LOWER, UPPER = 0.0, 1.0  # the support of the friction factor
@@ -98,7 +100,7 @@ def quantile(q, mu, sigma, ops=NUMPY):
     return ops.clip(x, LOWER, UPPER)
 
 
-def hdi(mu, sigma, level=0.9, ops=NUMPY):
+def hdi(mu, sigma, level=DEFAULT_INTERVAL_LEVEL, ops=NUMPY):
     """Highest-density interval holding `level` of TN(mu, sigma) on [0, 1].
 
     The density is symmetric about mu inside [0, 1], so the HDI is the central interval
@@ -153,7 +155,7 @@ def crps(y, mu, sigma, ops=NUMPY):
     return sigma * standard
 
 
-def interval_score(y, lower, upper, level=0.9):
+def interval_score(y, lower, upper, level=DEFAULT_INTERVAL_LEVEL):
     """Interval score of a central (1 - a) interval (Gneiting & Raftery 2007), a = 1 - level.
 
     Width plus 2/a times the distance by which y falls outside; lower is better.

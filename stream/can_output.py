@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from siwnet.regular_files import OutputError
 from siwnet.stream.health import ERROR, LATE, OK, STALE
 from siwnet.stream.records import StreamRecord
 
@@ -30,10 +31,6 @@ FRAME_AGE_NOT_AVAILABLE = 0xFF
 # (record field, start bit, length in bits, scale)
 NUMBER_SIGNALS = (("friction", 0, 10, 0.001), ("lower", 10, 10, 0.001), ("upper", 20, 10, 0.001),
                   ("sigma", 30, 10, 0.001))
-
-
-class CanUnavailable(Exception):
-    """python-can is missing or the channel cannot be opened: one line, exit code 2."""
 
 
 def pack_record(record: StreamRecord) -> bytes:
@@ -58,13 +55,13 @@ class CanOutput:
         try:
             import can
         except ImportError:
-            raise CanUnavailable("--can needs python-can, which is not installed: pip install 'siwnet[can]'") from None
+            raise OutputError("CAN output needs python-can, which is not installed: pip install 'siwnet[can]'") from None
         self._can = can
         try:
             self.bus = can.Bus(channel=channel, interface=interface)
         except Exception as error:  # python-can raises CanError, OSError or ImportError by interface
             reason = " ".join(str(error).split()) or type(error).__name__
-            raise CanUnavailable(f"cannot open CAN channel {channel!r} on interface {interface!r}: {reason}") from None
+            raise OutputError(f"cannot open CAN channel {channel!r} on interface {interface!r}: {reason}") from None
         self.failures = 0
 
     def send(self, record: StreamRecord) -> None:

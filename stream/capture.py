@@ -12,7 +12,7 @@ import threading
 import time
 
 from siwnet.stream.latest_frame import LatestFrame
-from siwnet.stream.sources import CapturedFrame, EndOfStream, SourceError, describe_error
+from siwnet.stream.sources import CapturedFrame, EndOfStreamError, SourceError, describe_error
 
 
 class Backoff:
@@ -50,7 +50,7 @@ class CaptureThread(threading.Thread):
             while not self.stop.is_set():
                 try:
                     frame = self.source.read()
-                except EndOfStream:
+                except EndOfStreamError:
                     return
                 except SourceError as error:
                     self._reconnect(str(error))

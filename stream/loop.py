@@ -191,7 +191,7 @@ def _frame_record(seq: int, estimator: FrictionEstimator, frame: CapturedFrame, 
         if fuse is not None:
             # A video file's own clock where it has one, so that --every-frame fuses at the file's pace.
             estimate = fuse.update(estimate, frame.position_s if frame.position_s is not None else frame.capture_mono)
-    except ValueError as reason:  # FrameError, FrameSizeError, FrameFormatError, bad output: said to the user
+    except ValueError as reason:  # FrameError, bad output: said to the user
         error = str(reason)
     except Exception as reason:  # an unexpected decoder or session failure must not end the stream
         error = f"could not estimate this frame ({type(reason).__name__}: {reason})"

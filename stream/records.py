@@ -16,6 +16,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import TextIO
 
+from siwnet.regular_files import OutputError
 from siwnet.runtime.estimate import NUMBER_FIELDS, Estimate, format_number
 
 SCHEMA_VERSION = 1
@@ -62,10 +63,6 @@ def round_ms(seconds: float | None) -> float | None:
     return None if seconds is None else round(seconds * 1000.0, 3)
 
 
-class OutputError(Exception):
-    """The record file cannot be written (disk full, removed): one line, exit code 2."""
-
-
 class JsonLinesOutput:
     """Records as JSON lines to a file (appended: a restarted service keeps what it wrote) or stdout."""
 
@@ -95,7 +92,7 @@ def parse_host_port(text: str) -> tuple[str, int]:
     host, _, port = text.rpartition(":")
     host = host[1:-1] if host.startswith("[") and host.endswith("]") else host
     if not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise ValueError(f"--udp {text!r}: expected HOST:PORT, e.g. 127.0.0.1:5005")
+        raise ValueError(f"{text!r}: expected HOST:PORT, e.g. 127.0.0.1:5005")
     return host, int(port)
 
 
@@ -107,7 +104,7 @@ class UdpOutput:
         try:
             family, kind, protocol, _, address = socket.getaddrinfo(host, port, type=socket.SOCK_DGRAM)[0]
         except socket.gaierror as error:
-            raise OutputError(f"--udp {target}: cannot resolve {host} ({error.strerror})") from None
+            raise OutputError(f"UDP target {target}: cannot resolve {host} ({error.strerror})") from None
         self.address = address
         self._socket = socket.socket(family, kind, protocol)
         self.failures = 0

@@ -1,7 +1,7 @@
 """Where live frames come from: a watch folder, an MJPEG URL, or anything cv2.VideoCapture opens.
 
     source = open_source("http://127.0.0.1:8090/stream", read_timeout_s=1.0, settle_s=0.25)
-    frame = source.read()   # a CapturedFrame, None when none is ready yet; EndOfStream at a file's end
+    frame = source.read()   # a CapturedFrame, None when none is ready yet; EndOfStreamError at a file's end
 
 open_source picks the kind from the argument:
 - an existing folder: FolderSource, new image files in arrival order, each taken only once it
@@ -43,11 +43,11 @@ class SourceError(Exception):
     """The source cannot be opened or stopped giving frames; the message says which and why."""
 
 
-class EndOfStream(Exception):
+class EndOfStreamError(Exception):
     """A video file has no more frames."""
 
 
-class NotMjpeg(Exception):
+class NotMjpegError(Exception):
     """An http URL that does not serve multipart/x-mixed-replace: left to FFmpeg."""
 
 
@@ -76,7 +76,7 @@ def open_source(spec: str, read_timeout_s: float = 2.0, settle_s: float = 0.25):
     if spec.lower().startswith(("http://", "https://")):
         try:
             return MjpegSource(spec, read_timeout_s)
-        except NotMjpeg:
+        except NotMjpegError:
             pass
     return VideoSource(spec, read_timeout_s)
 
@@ -107,7 +107,7 @@ class MjpegSource:
         boundary = response.headers.get_param("boundary")
         if content_type != "multipart/x-mixed-replace" or not boundary:
             response.close()
-            raise NotMjpeg(content_type)
+            raise NotMjpegError(content_type)
         # Some cameras put the leading dashes into the header's boundary as well: match without them.
         self._delimiter = b"--" + str(boundary).lstrip("-").encode("latin-1")
         self._buffer = bytearray()
@@ -117,7 +117,7 @@ class MjpegSource:
         self.close()
         try:
             self._connect()
-        except NotMjpeg as error:
+        except NotMjpegError as error:
             raise SourceError(f"{self.url} no longer serves an MJPEG stream (Content-Type {error})") from None
 
     def read(self) -> CapturedFrame:
@@ -247,7 +247,7 @@ class VideoSource:
         ok, image = self._capture.read()
         if not ok or image is None:
             if self.finite:
-                raise EndOfStream()
+                raise EndOfStreamError()
             raise SourceError(f"{self.spec}: no frame (the stream ended, stalled or the camera went away)")
         position = self._capture.get(cv2.CAP_PROP_POS_MSEC) / 1000.0 if self.finite else None
         return CapturedFrame(image=image, position_s=position)

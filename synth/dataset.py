@@ -3,9 +3,9 @@
     DIR/frames/000000.jpg ...   the frames
     DIR/labels.csv              image,grip,timestamp,group (paths relative to DIR)
     DIR/metadata.jsonl          one JSON object per frame: states, coverage, occlusion, lighting
-    DIR/camera.yaml             the calibration the frames were rendered with
+    DIR/camera.yaml             the calibration the frames were drawn with
 
-Frames are rendered in worker processes when asked; each frame depends only on the seed
+Frames are drawn in worker processes when asked; each frame depends only on the seed
 and its index, so the output is the same for any number of workers.
 """
 
@@ -29,7 +29,8 @@ import cv2
 from siwnet.calibration.calibration import Calibration
 from siwnet.calibration.writing import save_calibration
 from siwnet.regular_files import replacing
-from siwnet.synth.render import Renderer
+from siwnet.synth import SynthError
+from siwnet.synth.drawing import FrameDrawer
 from siwnet.synth.scene import FrameSpec, plan_frames
 from siwnet.synth.view import CameraView, scaled_calibration
 
@@ -40,10 +41,6 @@ CAMERA_FILE = "camera.yaml"
 FRAME_NAME = re.compile(r"^\d{6}\.jpg$")
 LABELS_HEADER = ("image", "grip", "timestamp", "group")
 MAX_FRAMES = 1_000_000  # the plan of every frame is held in memory
-
-
-class SynthError(ValueError):
-    """A data set that cannot be written as asked (one-line message)."""
 
 
 @dataclass(frozen=True)
@@ -68,7 +65,7 @@ def write_dataset(
     progress=None,
     drive_frames: int | None = None,
 ) -> Summary:
-    """Render `count` frames of the data set `seed` into `out_dir`.
+    """Draw `count` frames of the data set `seed` into `out_dir`.
 
     `calibration_path` is the file `calibration` came from; it is copied as camera.yaml
     (a resized camera is written out instead). `progress(done, total)` is called now and then.
@@ -76,11 +73,11 @@ def write_dataset(
     """
     out_dir = Path(out_dir)
     if not 1 <= count <= MAX_FRAMES:
-        raise SynthError(f"--count {count}: expected 1 ... {MAX_FRAMES} frames")
+        raise SynthError(f"count {count}: expected 1 ... {MAX_FRAMES} frames")
     if drive_frames is not None and drive_frames < 1:
-        raise SynthError(f"--drive-frames {drive_frames}: expected 1 or more")
+        raise SynthError(f"frames per drive {drive_frames}: expected 1 or more")
     if not 1 <= quality <= 100:
-        raise SynthError(f"--quality {quality}: expected a JPEG quality 1 ... 100")
+        raise SynthError(f"JPEG quality {quality}: expected 1 ... 100")
     if size is not None and tuple(size) != calibration.image_size:
         calibration = scaled_calibration(calibration, *size)
         camera_source = None
@@ -100,7 +97,7 @@ def write_dataset(
 
     plan = plan_frames(count, seed, drive_frames)
     start = time.perf_counter()
-    records = list(_render_all(plan, calibration, frames_dir, quality, max(1, workers), progress))
+    records = list(_draw_all(plan, calibration, frames_dir, quality, max(1, workers), progress))
     seconds = time.perf_counter() - start
 
     _write_text(out_dir / LABELS_FILE, _labels_text(records))
@@ -115,7 +112,7 @@ def write_dataset(
     return Summary(count=len(records), seconds=seconds, road_states=dict(states), occluded=occluded, out_dir=out_dir)
 
 
-# --------------------------------------------------------------------------- rendering
+# --------------------------------------------------------------------------- drawing
 
 _worker: dict = {}
 
@@ -123,13 +120,13 @@ _worker: dict = {}
 def _start_worker(calibration: Calibration, frames_dir: Path, quality: int, single_thread: bool) -> None:
     if single_thread:
         cv2.setNumThreads(1)  # the processes are the parallelism; threads would only compete
-    _worker["renderer"] = Renderer(CameraView(calibration))
+    _worker["drawer"] = FrameDrawer(CameraView(calibration))
     _worker["frames_dir"] = frames_dir
     _worker["quality"] = quality
 
 
-def _render_one(spec: FrameSpec) -> dict:
-    frame = _worker["renderer"].render(spec)
+def _draw_one(spec: FrameSpec) -> dict:
+    frame = _worker["drawer"].draw(spec)
     name = f"{spec.index:06d}.jpg"
     ok, encoded = cv2.imencode(".jpg", frame.image, [cv2.IMWRITE_JPEG_QUALITY, _worker["quality"]])
     if not ok:
@@ -138,14 +135,14 @@ def _render_one(spec: FrameSpec) -> dict:
     return {"image": f"{FRAMES_FOLDER}/{name}", **frame.metadata}
 
 
-def _render_all(plan: list[FrameSpec], calibration, frames_dir: Path, quality: int, workers: int, progress):
+def _draw_all(plan: list[FrameSpec], calibration, frames_dir: Path, quality: int, workers: int, progress):
     total = len(plan)
     step = max(1, total // 20)
     if workers == 1 or total < 2 * workers:
         _start_worker(calibration, frames_dir, quality, single_thread=False)
         try:
             for done, spec in enumerate(plan, start=1):
-                yield _render_one(spec)
+                yield _draw_one(spec)
                 if progress and (done % step == 0 or done == total):
                     progress(done, total)
         finally:
@@ -154,7 +151,7 @@ def _render_all(plan: list[FrameSpec], calibration, frames_dir: Path, quality: i
     # spawn, not fork: OpenCV's thread pool does not survive a fork reliably.
     context = multiprocessing.get_context("spawn")
     with context.Pool(workers, initializer=_start_worker, initargs=(calibration, frames_dir, quality, True)) as pool:
-        for done, record in enumerate(pool.imap(_render_one, plan, chunksize=4), start=1):
+        for done, record in enumerate(pool.imap(_draw_one, plan, chunksize=4), start=1):
             yield record
             if progress and (done % step == 0 or done == total):
                 progress(done, total)
@@ -179,7 +176,7 @@ def _write_text(path: Path, text: str) -> None:
 
 def _check_target(out_dir: Path, overwrite: bool, check_camera: bool) -> None:
     if out_dir.exists() and not out_dir.is_dir():
-        raise SynthError(f"--out {out_dir}: exists and is not a folder")
+        raise SynthError(f"{out_dir}: exists and is not a folder")
     if overwrite:
         return
     existing = [out_dir / name for name in (LABELS_FILE, METADATA_FILE) if (out_dir / name).exists()]
@@ -189,7 +186,7 @@ def _check_target(out_dir: Path, overwrite: bool, check_camera: bool) -> None:
     if frames_dir.is_dir() and any(FRAME_NAME.match(path.name) for path in frames_dir.iterdir()):
         existing.append(frames_dir)
     if existing:
-        raise SynthError(f"--out {out_dir}: already holds {existing[0].name}; use --overwrite to replace it, or another folder")
+        raise SynthError(f"{out_dir}: already holds {existing[0].name}; overwrite it or choose another folder")
 
 
 def _same_file(a: Path, b: Path) -> bool:
@@ -200,4 +197,4 @@ def _same_file(a: Path, b: Path) -> bool:
 
 
 def print_progress(done: int, total: int) -> None:
-    print(f"rendered {done}/{total} frames", file=sys.stderr, flush=True)
+    print(f"drawn {done}/{total} frames", file=sys.stderr, flush=True)

@@ -109,7 +109,7 @@ class _Fields:
     road: np.ndarray
 
 
-def render_ground(
+def draw_ground(
     grid: GroundGrid,
     spec: FrameSpec,
     rng: np.random.Generator,

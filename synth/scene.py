@@ -4,7 +4,7 @@ A *drive* is a run of consecutive frames with shared conditions (road state, lig
 camera exposure, lane position, vehicle ahead), one `group` and increasing timestamps;
 its slowly varying quantities (how wet, how worn the tracks are) drift from frame to
 frame. The plan of all frames is drawn up front from the seed, so any frame can be
-rendered on its own, in any process, and come out the same.
+drawn on its own, in any process, and come out the same.
 """
 
 from __future__ import annotations
@@ -100,7 +100,7 @@ class Drive:
 
 @dataclass(frozen=True)
 class FrameSpec:
-    """Everything needed to render one frame; the rest comes from `seed` alone."""
+    """Everything needed to draw one frame; the rest comes from `seed` alone."""
 
     index: int
     drive: Drive

@@ -1,4 +1,4 @@
-"""The camera that renders a synthetic scene, built once from a calibration.
+"""The camera that draws a synthetic scene, built once from a calibration.
 
 Everything here depends only on the camera: the ground-plane homography
 (`siwnet.calibration.geometry.image_from_ground`, the same geometry the calibration
@@ -14,6 +14,7 @@ import numpy as np
 
 from siwnet.calibration import geometry, lens
 from siwnet.calibration.calibration import Calibration
+from siwnet.synth import SynthError
 from siwnet.synth.ground import GroundGrid
 
 # Texel size of the detailed road texture (metres along x, across y): half the BEV's own
@@ -27,10 +28,6 @@ FAR_TEXEL = (3.0, 0.4)
 FAR_LATERAL_M = 80.0
 FAR_FAR_M = 1500.0
 WATER_REFLECTANCE = 0.02  # Fresnel reflectance of water at normal incidence
-
-
-class SceneCameraError(ValueError):
-    """A calibration that cannot render scenes (one-line message)."""
 
 
 def scaled_calibration(calibration: Calibration, width: int, height: int) -> Calibration:
@@ -55,15 +52,15 @@ def scaled_calibration(calibration: Calibration, width: int, height: int) -> Cal
 
 
 class CameraView:
-    """A calibrated camera ready to render: call once per data set, reuse for every frame."""
+    """A calibrated camera ready to draw: call once per data set, reuse for every frame."""
 
     def __init__(self, calibration: Calibration, source: str = "calibration"):
         if calibration.camera_matrix is None or calibration.mount is None:
             missing = " and ".join(
                 name for name, value in (("camera_matrix", calibration.camera_matrix), ("mount", calibration.mount)) if value is None
             )
-            raise SceneCameraError(
-                f"{source}: no {missing}; rendering needs the camera's intrinsics and mount "
+            raise SynthError(
+                f"{source}: no {missing}; drawing needs the camera's intrinsics and mount "
                 "(make the file with `siwnet calibrate ground`)"
             )
         self.calibration = calibration
@@ -119,7 +116,7 @@ class CameraView:
         ground = geometry.apply_homography(self.ground_from_image, bottom)
         ahead = ground[(scale > 0) & (ground[:, 0] > 0), 0]
         if ahead.size == 0:
-            raise SceneCameraError(f"{source}: the image's bottom row shows no road ahead; check mount pitch_deg")
+            raise SynthError(f"{source}: the image's bottom row shows no road ahead; check mount pitch_deg")
         return max(0.5, float(ahead.min()) - 0.5)
 
     def _roi_ground(self) -> np.ndarray:
@@ -145,7 +142,7 @@ class CameraView:
         if not calibration.has_distortion:
             return None
         if calibration.distortion_model not in lens.DISTORTION_MODELS:
-            raise SceneCameraError(f"distortion model {calibration.distortion_model!r} cannot be rendered")
+            raise SynthError(f"distortion model {calibration.distortion_model!r} cannot be drawn")
         columns, rows = np.meshgrid(np.arange(self.width, dtype=np.float64), np.arange(self.height, dtype=np.float64))
         frame_points = np.stack([columns.ravel(), rows.ravel()], axis=1)
         image_points = lens.image_from_frame_points(self.camera_matrix, calibration.distortion_coefficients, frame_points)
@@ -169,13 +166,13 @@ class CameraView:
         )
 
 
-def check_render_size(text: str) -> tuple[int, int]:
-    """Parse --size WxH."""
+def check_drawing_size(text: str) -> tuple[int, int]:
+    """A drawing size WIDTHxHEIGHT in pixels."""
     try:
         width_text, height_text = text.lower().split("x")
         width, height = int(width_text), int(height_text)
     except ValueError:
-        raise SceneCameraError(f"--size {text!r}: expected WIDTHxHEIGHT in pixels, e.g. 960x512") from None
+        raise SynthError(f"size {text!r}: expected WIDTHxHEIGHT in pixels, e.g. 960x512") from None
     if not (16 <= width <= 8192 and 16 <= height <= 8192):
-        raise SceneCameraError(f"--size {text!r}: width and height must be 16 ... 8192 pixels")
+        raise SynthError(f"size {text!r}: width and height must be 16 ... 8192 pixels")
     return width, height

@@ -16,6 +16,8 @@ import cv2
 import numpy as np
 import pytest
 
+from siwnet.model_contract import DEFAULT_INTERVAL_LEVEL, INPUT_NAME, INPUT_SIZE, OUTPUT_NAMES, contract_metadata
+
 REPO = next(p for p in Path(__file__).resolve().parents if (p / "pyproject.toml").is_file())
 
 # Prepended to the code run_without_torch runs: any import of torch, onnx or onnxscript fails.
@@ -97,6 +99,49 @@ def write_frames():
         return paths
 
     return write
+
+
+# The metadata of a conforming test model, written by the contract's own writer: the
+# training set's normalisation, the default interval level and no real weights.
+CONTRACT_TEST_METADATA = contract_metadata(
+    mean=(0.39497562, 0.37916522, 0.35401782), std=(0.12773657, 0.12749068, 0.12992096),
+    interval_level=DEFAULT_INTERVAL_LEVEL, sigma_scale=1.0, quantization="none", weights_sha256="0" * 64,
+    trained_on="nothing (test model)",
+)
+
+
+@pytest.fixture(scope="session")
+def contract_model():
+    """contract_model(path, nodes, metadata=None, *, with_metadata=True, input_name=INPUT_NAME,
+    input_type=TensorProto.UINT8, outputs=OUTPUT_NAMES, check=True) -> path: saves a small ONNX
+    model (opset 17, IR 8) whose graph is `nodes` (onnx.helper nodes that compute the outputs
+    from the input), with the contract's input [N, INPUT_SIZE, INPUT_SIZE, 3] and one float [N]
+    output per name in `outputs`. Its metadata is CONTRACT_TEST_METADATA updated with `metadata`,
+    where a value None drops that key; with_metadata=False writes no metadata at all.
+    check=False skips onnx.checker (for a graph the checker refuses, e.g. an unknown operator).
+    Skips where onnx (the [train] extra) is not installed."""
+    onnx = pytest.importorskip("onnx")
+    from onnx import TensorProto, helper
+
+    def build(path: Path, nodes: Sequence, metadata: dict[str, str | None] | None = None, *,
+              with_metadata: bool = True, input_name: str = INPUT_NAME, input_type: int = TensorProto.UINT8,
+              outputs: Sequence[str] = OUTPUT_NAMES, check: bool = True) -> Path:
+        graph = helper.make_graph(
+            list(nodes), "contract-test-model",
+            [helper.make_tensor_value_info(input_name, input_type, ["N", INPUT_SIZE, INPUT_SIZE, 3])],
+            [helper.make_tensor_value_info(name, TensorProto.FLOAT, ["N"]) for name in outputs],
+        )
+        model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
+        model.ir_version = 8
+        if with_metadata:
+            props = {**CONTRACT_TEST_METADATA, **(metadata or {})}
+            helper.set_model_props(model, {key: value for key, value in props.items() if value is not None})
+        if check:
+            onnx.checker.check_model(model)
+        onnx.save(model, str(path))
+        return Path(path)
+
+    return build
 
 
 @pytest.fixture(scope="session")

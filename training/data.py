@@ -15,8 +15,8 @@ import cv2
 import numpy as np
 import torch
 
-from siwnet.calibration.calibration import Calibration
-from siwnet.labelled.bev_source import BevLoadError, BevSource
+from siwnet.calibration.calibration import Calibration, FrameError
+from siwnet.labelled.bev_source import BevSource
 from siwnet.labelled.labels import LabelledFrame
 from siwnet.model_contract import INPUT_SIZE
 
@@ -64,8 +64,8 @@ class BevDataset(torch.utils.data.Dataset):
         frame = self.frames[index]
         try:
             bev = self.source.load(frame.image)
-        except BevLoadError as error:
-            raise BevLoadError(f"{frame.image} (labels line {frame.line}): {error}") from None
+        except FrameError as error:
+            raise FrameError(f"{frame.image} (labels line {frame.line}): {error}") from None
         if self.cache:
             bev.setflags(write=False)  # shared between epochs: augmentation must copy
             self._cached[index] = bev

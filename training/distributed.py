@@ -36,21 +36,19 @@ import numpy as np
 import torch
 from torch import nn
 
+from siwnet.training.train_config import TrainingError
+
 DEVICE_CHOICES = ("auto", "cpu", "cuda")
-
-
-class PlacementError(ValueError):
-    """The requested device or process layout cannot be used; str() is one line."""
 
 
 def select_device(requested: str, cuda_available: bool, local_rank: int = 0) -> torch.device:
     """auto: the process's CUDA device when there is one, else the CPU; cuda without one is an error."""
     if requested not in DEVICE_CHOICES:
-        raise PlacementError(f"--device must be one of {', '.join(DEVICE_CHOICES)}, not {requested!r}")
+        raise TrainingError(f"device must be one of {', '.join(DEVICE_CHOICES)}, not {requested!r}")
     if requested == "cpu" or (requested == "auto" and not cuda_available):
         return torch.device("cpu")
     if not cuda_available:
-        raise PlacementError("--device cuda: no CUDA device is available to this process (use --device cpu or auto)")
+        raise TrainingError("device cuda: no CUDA device is available to this process (choose cpu or auto)")
     return torch.device("cuda", local_rank)
 
 
@@ -59,9 +57,9 @@ def backend_for(device: torch.device) -> str:
 
 
 def per_process_batch(batch_size: int, world_size: int) -> int:
-    """The global batch split over the processes; PlacementError when it does not divide."""
+    """The global batch split over the processes; TrainingError when it does not divide."""
     if batch_size % world_size:
-        raise PlacementError(f"batch_size {batch_size} does not divide over {world_size} processes: "
+        raise TrainingError(f"batch_size {batch_size} does not divide over {world_size} processes: "
                              f"use a multiple of {world_size} (the global batch stays batch_size)")
     return batch_size // world_size
 
@@ -96,13 +94,13 @@ def setup(device: str = "auto", amp: bool = False, loader_workers: int = 0, envi
     """Choose the device and, under torchrun, join the process group; returns the placement."""
     global _placement
     if loader_workers < 0:
-        raise PlacementError(f"--loader-workers must be 0 or more, not {loader_workers}")
+        raise TrainingError(f"loader workers must be 0 or more, not {loader_workers}")
     world_size = int(environ.get("WORLD_SIZE", "1"))
     rank, local_rank = int(environ.get("RANK", "0")), int(environ.get("LOCAL_RANK", "0"))
     chosen = select_device(device, torch.cuda.is_available() if cuda_available is None else cuda_available,
                            local_rank)
     if amp and chosen.type != "cuda":
-        raise PlacementError("--amp is for CUDA (float16 on the GPU); on the CPU train in float32 without it")
+        raise TrainingError("mixed precision (amp) is for CUDA (float16 on the GPU); on the CPU train in float32 without it")
     if chosen.type == "cuda":
         torch.cuda.set_device(chosen)
     if world_size > 1 and not torch.distributed.is_initialized():

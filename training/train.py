@@ -11,27 +11,25 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from siwnet.calibration.reading import load_calibration
-from siwnet.labelled import truncnorm as tn  # the numpy math; `truncnorm` is its torch form
 from siwnet.labelled.labels import read_labels
+from siwnet.model_contract import DEFAULT_INTERVAL_LEVEL
+from siwnet.runtime import truncnorm as tn  # the numpy maths; `truncnorm` is its torch form
 from siwnet.training import distributed, truncnorm
 from siwnet.training.checkpoint import Checkpoint, load_checkpoint, save_checkpoint
 from siwnet.training.data import BevDataset, channel_mean_std
 from siwnet.training.loader import frame_batches
 from siwnet.training.model import SIWNet
-from siwnet.training.train_config import TrainConfig, as_dict
+from siwnet.training.train_config import TrainConfig, TrainingError, as_dict
 
 LAST = "last.pt"  # checkpoint after the latest epoch, with the state to resume from
 FINAL = "siwnet.pt"  # the trained model
-
-
-class TrainingError(RuntimeError):
-    """Training cannot start or continue; str() is one line."""
 
 
 def epoch_seed(seed: int, stage: int, epoch: int) -> int:
@@ -61,10 +59,10 @@ def validate(model, dataset, mean, std, batch_size, stage) -> str:
     target = np.array([dataset.friction(i) for i in range(len(dataset))])
     text = f"val MAE {np.mean(np.abs(friction - target)):.4f}"
     if stage == 2:
-        lower, upper = tn.hdi(friction.astype(np.float64), sigma.astype(np.float64), 0.9)
+        lower, upper = tn.hdi(friction.astype(np.float64), sigma.astype(np.float64), DEFAULT_INTERVAL_LEVEL)
         covered = np.mean((target >= lower) & (target <= upper))
         nll = -np.mean(tn.log_likelihood(target, friction, sigma))
-        text += f", val NLL {nll:.3f}, 90% coverage {covered:.3f}"
+        text += f", val NLL {nll:.3f}, {DEFAULT_INTERVAL_LEVEL:.0%} coverage {covered:.3f}"
     return text
 
 
@@ -126,7 +124,7 @@ def load_data(config: TrainConfig, retrain_on_train_val: bool):
     frames = list(train_labels.frames)
     if retrain_on_train_val:
         if val_labels is None:
-            raise TrainingError("--retrain-on-train-val needs `val` in the config")
+            raise TrainingError("retraining on train + val needs `val` in the config")
         frames += list(val_labels.frames)
     if not frames:
         raise TrainingError(f"{config.train}: no training rows")
@@ -135,88 +133,135 @@ def load_data(config: TrainConfig, retrain_on_train_val: bool):
     return train, val
 
 
+@dataclass
+class Run:
+    """A training run's model, optimisers and progress: what its checkpoints store."""
+
+    model: SIWNet
+    stage1_opt: torch.optim.Optimizer
+    schedule: torch.optim.lr_scheduler.StepLR
+    stage2_opt: torch.optim.Optimizer
+    train_set: BevDataset
+    val_set: BevDataset | None
+    settings: dict  # the config as run: --resume refuses a checkpoint written with other settings
+    described: str  # what the model was trained on and how, recorded in every checkpoint
+    mean: tuple = ()  # the normalisation per RGB channel
+    std: tuple = ()
+    stage: int = 1  # the stage to continue in
+    epoch: int = 0  # epochs finished in that stage
+    history: list = field(default_factory=list)
+
+
 def train(config: TrainConfig, resume: bool = False, retrain_on_train_val: bool = False, log=print) -> Path:
     """Run (or continue) both stages; returns the path of the final checkpoint."""
     out = Path(config.out)
     last = out / LAST
-    train_set, val_set = load_data(config, retrain_on_train_val)
-    if retrain_on_train_val:
-        val_set = None  # nothing held out is left to validate on
-
-    where = distributed.placement()
-    if not where.is_main:
+    run = set_up(config, retrain_on_train_val)
+    if not distributed.placement().is_main:
         log = _silent  # one process speaks and writes for the run
-    distributed.batch_size(config.batch_size)  # refused before any work when it does not divide
-    torch.manual_seed(config.seed)
-    model = SIWNet(dropout=config.stage2.dropout).to(where.device)
-    stage1_opt, schedule, stage2_opt = make_optimizers(model, config)
-    stage, epoch, history = 1, 0, []
-    settings = {**as_dict(config), "retrain_on_train_val": retrain_on_train_val}
-    settings.pop("out")
-
     if resume and last.exists():
-        state = load_checkpoint(last)
-        extra = state.extra
-        if int(extra.get("processes", 1)) != where.world_size:
-            log(f"{last} was written by {extra.get('processes', 1)} process(es), this run has {where.world_size}: "
-                "the rest of the run draws other batches than the uninterrupted run would")
-        if extra.get("settings") != settings:
-            raise TrainingError(f"{last}: was written with a different config; resume with the same one or a new `out`")
-        model.load_state_dict(state.state_dict)
-        stage1_opt.load_state_dict(extra["stage1_optimizer"])
-        schedule.load_state_dict(extra["schedule"])
-        stage2_opt.load_state_dict(extra["stage2_optimizer"])
-        stage, epoch, history = int(extra["stage"]), int(extra["epoch"]), list(extra["history"])
-        mean, std = state.mean, state.std
-        log(f"resuming from {last}: stage {stage}, {epoch} epoch(s) done")
+        resume_from(run, last, log)
     else:
         if resume:
             log(f"nothing to resume in {out}; starting from scratch")
-        mean, std = channel_mean_std(train_set)
-        log(f"{len(train_set)} training frames, {len(val_set) if val_set else 0} validation frames; "
-            f"mean {', '.join(f'{v:.4f}' for v in mean)}, std {', '.join(f'{v:.4f}' for v in std)} (RGB)")
-
-    trained_on = config.trained_on or f"{Path(config.train).name}" + (
-        f" + {Path(config.val).name}" if retrain_on_train_val else "")
-    recipe = (f"; stage 1 {config.stage1.epochs} epochs MSE SGD lr {config.stage1.lr:g}, "
-              f"stage 2 {config.stage2.epochs} epochs TN-NLL Adam lr {config.stage2.lr:g}")
-
-    def save(path: Path, done: tuple[int, int] | None = None) -> None:
-        """`done` = (stage, epochs finished in it): also store what --resume needs."""
-        extra = {}
-        if done is not None:
-            extra = {
-                "settings": settings, "stage": done[0], "epoch": done[1], "history": history,
-                "stage1_optimizer": stage1_opt.state_dict(), "schedule": schedule.state_dict(),
-                "stage2_optimizer": stage2_opt.state_dict(), "processes": where.world_size,
-            }
-        if not where.is_main:
-            return
-        save_checkpoint(Checkpoint(model.state_dict(), mean, std, trained_on + recipe, extra), path)
-
-    plan = ((1, config.stage1.epochs, stage1_opt, run_epoch_stage1), (2, config.stage2.epochs, stage2_opt, run_epoch_stage2))
-    for this_stage, epochs, optimizer, run_epoch in plan:
-        if this_stage < stage:
-            continue
-        first = epoch if this_stage == stage else 0
-        net = distributed.for_stage(model, this_stage)  # the model itself in one process on float32
-        for e in range(first, epochs):
-            started = time.perf_counter()
-            loss = distributed.average(run_epoch(net, optimizer, train_set, config, mean, std, e))
-            if not math.isfinite(loss):
-                raise TrainingError(f"stage {this_stage} epoch {e + 1}: loss is {loss}; lower the learning rate")
-            if this_stage == 1:
-                schedule.step()
-            history.append({"stage": this_stage, "epoch": e + 1, "loss": loss})
-            report = validate(model, val_set, mean, std, config.batch_size, this_stage)
-            log(f"stage {this_stage} epoch {e + 1}/{epochs}: {'MSE' if this_stage == 1 else 'NLL'} {loss:.4f}"
-                f"{', ' + report if report else ''} ({time.perf_counter() - started:.0f} s)")
-            save(last, done=(this_stage, e + 1))
-        stage, epoch = this_stage + 1, 0
+        start_fresh(run, log)
+    train_stages(run, config, last, log)
     final = out / FINAL
-    save(final)
+    save(run, final)
     log(f"wrote {final}")
     return final
+
+
+def set_up(config: TrainConfig, retrain_on_train_val: bool) -> Run:
+    """The data, and the model on the training device with its optimisers, before the first epoch."""
+    train_set, val_set = load_data(config, retrain_on_train_val)
+    if retrain_on_train_val:
+        val_set = None  # nothing held out is left to validate on
+    distributed.batch_size(config.batch_size)  # refused before any work when it does not divide
+    torch.manual_seed(config.seed)
+    model = SIWNet(dropout=config.stage2.dropout).to(distributed.placement().device)
+    settings = {**as_dict(config), "retrain_on_train_val": retrain_on_train_val}
+    settings.pop("out")
+    return Run(model, *make_optimizers(model, config), train_set, val_set, settings,
+               describe(config, retrain_on_train_val))
+
+
+def describe(config: TrainConfig, retrain_on_train_val: bool) -> str:
+    """What the model is trained on and the recipe, in a line for its checkpoints."""
+    trained_on = config.trained_on or f"{Path(config.train).name}" + (
+        f" + {Path(config.val).name}" if retrain_on_train_val else "")
+    return trained_on + (f"; stage 1 {config.stage1.epochs} epochs MSE SGD lr {config.stage1.lr:g}, "
+                         f"stage 2 {config.stage2.epochs} epochs TN-NLL Adam lr {config.stage2.lr:g}")
+
+
+def resume_from(run: Run, last: Path, log) -> None:
+    """Continue where the checkpoint `last` left off: weights, optimisers, progress, normalisation.
+
+    Refused when it was written with other settings; a different process count only warns.
+    """
+    state = load_checkpoint(last)
+    extra = state.extra
+    world_size = distributed.placement().world_size
+    if int(extra.get("processes", 1)) != world_size:
+        log(f"{last} was written by {extra.get('processes', 1)} process(es), this run has {world_size}: "
+            "the rest of the run draws other batches than the uninterrupted run would")
+    if extra.get("settings") != run.settings:
+        raise TrainingError(f"{last}: was written with a different config; resume with the same one or a new `out`")
+    run.model.load_state_dict(state.state_dict)
+    run.stage1_opt.load_state_dict(extra["stage1_optimizer"])
+    run.schedule.load_state_dict(extra["schedule"])
+    run.stage2_opt.load_state_dict(extra["stage2_optimizer"])
+    run.stage, run.epoch, run.history = int(extra["stage"]), int(extra["epoch"]), list(extra["history"])
+    run.mean, run.std = state.mean, state.std
+    log(f"resuming from {last}: stage {run.stage}, {run.epoch} epoch(s) done")
+
+
+def start_fresh(run: Run, log) -> None:
+    """A run from its first epoch: the normalisation is the training set's."""
+    run.mean, run.std = channel_mean_std(run.train_set)
+    log(f"{len(run.train_set)} training frames, {len(run.val_set) if run.val_set else 0} validation frames; "
+        f"mean {', '.join(f'{v:.4f}' for v in run.mean)}, std {', '.join(f'{v:.4f}' for v in run.std)} (RGB)")
+
+
+def save(run: Run, path: Path, done: tuple[int, int] | None = None) -> None:
+    """Write the model and its normalisation to `path` (the main process only).
+
+    `done` = (stage, epochs finished in it): also store what --resume needs.
+    """
+    extra = {}
+    if done is not None:
+        extra = {
+            "settings": run.settings, "stage": done[0], "epoch": done[1], "history": run.history,
+            "stage1_optimizer": run.stage1_opt.state_dict(), "schedule": run.schedule.state_dict(),
+            "stage2_optimizer": run.stage2_opt.state_dict(), "processes": distributed.placement().world_size,
+        }
+    if not distributed.placement().is_main:
+        return
+    save_checkpoint(Checkpoint(run.model.state_dict(), run.mean, run.std, run.described, extra), path)
+
+
+def train_stages(run: Run, config: TrainConfig, last: Path, log) -> None:
+    """The epochs left of both stages; each ends with a checkpoint at `last` that --resume continues from."""
+    plan = ((1, config.stage1.epochs, run.stage1_opt, run_epoch_stage1),
+            (2, config.stage2.epochs, run.stage2_opt, run_epoch_stage2))
+    for stage, epochs, optimizer, run_epoch in plan:
+        if stage < run.stage:
+            continue
+        first = run.epoch if stage == run.stage else 0
+        net = distributed.for_stage(run.model, stage)  # the model itself in one process on float32
+        for e in range(first, epochs):
+            started = time.perf_counter()
+            loss = distributed.average(run_epoch(net, optimizer, run.train_set, config, run.mean, run.std, e))
+            if not math.isfinite(loss):
+                raise TrainingError(f"stage {stage} epoch {e + 1}: loss is {loss}; lower the learning rate")
+            if stage == 1:
+                run.schedule.step()
+            run.history.append({"stage": stage, "epoch": e + 1, "loss": loss})
+            report = validate(run.model, run.val_set, run.mean, run.std, config.batch_size, stage)
+            log(f"stage {stage} epoch {e + 1}/{epochs}: {'MSE' if stage == 1 else 'NLL'} {loss:.4f}"
+                f"{', ' + report if report else ''} ({time.perf_counter() - started:.0f} s)")
+            save(run, last, done=(stage, e + 1))
+        run.stage, run.epoch = stage + 1, 0
 
 
 def _silent(line: str) -> None:

@@ -9,8 +9,8 @@ from pathlib import Path
 import yaml
 
 
-class ConfigError(ValueError):
-    """A training config that cannot be used; str() is one line."""
+class TrainingError(RuntimeError):
+    """Training cannot start or continue; str() is one line."""
 
 
 @dataclass
@@ -63,11 +63,11 @@ class TrainConfig:
 
 def _build(cls, values: dict, where: str):
     if not isinstance(values, dict):
-        raise ConfigError(f"{where}: expected a mapping, found {type(values).__name__}")
+        raise TrainingError(f"{where}: expected a mapping, found {type(values).__name__}")
     known = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(values) - set(known))
     if unknown:
-        raise ConfigError(f"{where}: unknown key(s) {', '.join(unknown)}; known: {', '.join(known)}")
+        raise TrainingError(f"{where}: unknown key(s) {', '.join(unknown)}; known: {', '.join(known)}")
     kwargs = {}
     for name, value in values.items():
         default = known[name].default_factory() if known[name].default_factory is not dataclasses.MISSING else known[name].default
@@ -75,13 +75,13 @@ def _build(cls, values: dict, where: str):
             kwargs[name] = _build(type(default), value, f"{where}.{name}")
         elif isinstance(default, bool):
             if not isinstance(value, bool):
-                raise ConfigError(f"{where}.{name}: expected true or false, found {value!r}")
+                raise TrainingError(f"{where}.{name}: expected true or false, found {value!r}")
             kwargs[name] = value
         elif isinstance(default, (int, float)):
             if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ConfigError(f"{where}.{name}: expected a number, found {value!r}")
+                raise TrainingError(f"{where}.{name}: expected a number, found {value!r}")
             if isinstance(default, int) and not float(value).is_integer():
-                raise ConfigError(f"{where}.{name}: expected a whole number, found {value!r}")
+                raise TrainingError(f"{where}.{name}: expected a whole number, found {value!r}")
             kwargs[name] = type(default)(value)
         else:
             kwargs[name] = "" if value is None else str(value)
@@ -93,11 +93,11 @@ def load_config(path: str | Path) -> TrainConfig:
     try:
         text = path.read_text()
     except OSError as error:
-        raise ConfigError(f"{path}: cannot read ({error.strerror})") from None
+        raise TrainingError(f"{path}: cannot read ({error.strerror})") from None
     try:
         values = yaml.safe_load(text) or {}
     except yaml.YAMLError as error:
-        raise ConfigError(f"{path}: not valid YAML ({str(error).splitlines()[0]})") from None
+        raise TrainingError(f"{path}: not valid YAML ({str(error).splitlines()[0]})") from None
     config = _build(TrainConfig, values, str(path))
     # Data paths are relative to the config file, so a config travels with its data;
     # `out` is relative to the working folder, like any output option.
@@ -108,7 +108,7 @@ def load_config(path: str | Path) -> TrainConfig:
     if config.stage2.data and not Path(config.stage2.data).is_absolute():
         config.stage2.data = str((path.parent / config.stage2.data).resolve())
     if config.batch_size < 1 or config.stage1.epochs < 0 or config.stage2.epochs < 0:
-        raise ConfigError(f"{path}: batch_size must be >= 1 and epochs >= 0")
+        raise TrainingError(f"{path}: batch_size must be >= 1 and epochs >= 0")
     return config
 
 

@@ -1,14 +1,19 @@
-"""Torch flavour of the truncated-normal math in siwnet.labelled.truncnorm.
+"""Torch operators for the truncated-normal maths of siwnet.runtime.truncnorm.
 
-The formulas live in one place (siwnet.labelled.truncnorm); this module only supplies
-torch operators, all of which export to ONNX (Erf, Exp, Log, Sqrt, Where, Clip, Max).
+siwnet.runtime.truncnorm is the numpy reference: the formulas of the truncated normal on
+[0, 1] (CDF, quantile, HDI, likelihood, CRPS), written once against an array namespace.
+Training needs the same formulas on torch tensors twice: for the stage-2 loss, which must
+be differentiable, and for the interval layer of the exported model, which must trace into
+the ONNX graph. This module only supplies the torch namespace and thin twins that pass it;
+every operator exports to ONNX (Erf, Exp, Log, Sqrt, Where, Clip, Max).
 """
 
 from types import SimpleNamespace
 
 import torch
 
-from siwnet.labelled import truncnorm as _math
+from siwnet.model_contract import DEFAULT_INTERVAL_LEVEL
+from siwnet.runtime import truncnorm as _math
 
 TORCH = SimpleNamespace(
     erf=torch.erf,
@@ -32,7 +37,7 @@ def quantile(q, mu, sigma):
     return _math.quantile(q, mu, sigma, TORCH)
 
 
-def hdi(mu, sigma, level=0.9):
+def hdi(mu, sigma, level=DEFAULT_INTERVAL_LEVEL):
     return _math.hdi(mu, sigma, level, TORCH)
 
 

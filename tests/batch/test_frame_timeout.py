@@ -10,26 +10,21 @@ from __future__ import annotations
 
 import csv
 import threading
-import time
 
 import cv2
 import numpy as np
-import onnx
 import pytest
 from onnx import TensorProto, helper
 
-from siwnet.commands import infer
 from siwnet.batch import frame_timeout
-from siwnet.runtime.estimator import FrictionEstimator
 from siwnet.batch.folder_run import run_folder
-
-METADATA = {
-    "siwnet.format": "1", "siwnet.input_size": "324", "siwnet.channel_order": "BGR",
-    "siwnet.interval_level": "0.9", "siwnet.sigma_scale": "1", "siwnet.grip_range": "0.09,0.82",
-}
+from siwnet.commands import infer
+from siwnet.model_contract import INPUT_NAME
+from siwnet.runtime.estimator import FrictionEstimator
 
 
-def brightness_loop_model(path):
+@pytest.fixture
+def loop_model(contract_model, tmp_path):
     """friction = a Loop's count from 0, run 10^9 x the brightest frame's mean pixel / 255 times."""
     constant = lambda name, kind, value: helper.make_node(  # noqa: E731
         "Constant", [], [name], value=helper.make_tensor(name, kind, [], [value]))
@@ -44,7 +39,7 @@ def brightness_loop_model(path):
          helper.make_tensor_value_info("count_out", TensorProto.FLOAT, ["N"])],
     )
     nodes = [
-        helper.make_node("Cast", ["bev"], ["pixels"], to=TensorProto.FLOAT),
+        helper.make_node("Cast", [INPUT_NAME], ["pixels"], to=TensorProto.FLOAT),
         helper.make_node("ReduceMean", ["pixels"], ["mean"], axes=[1, 2, 3], keepdims=0),
         helper.make_node("Sub", ["mean", "mean"], ["zero"]),
         helper.make_node("ReduceMax", ["mean"], ["brightest"], keepdims=0),
@@ -58,16 +53,7 @@ def brightness_loop_model(path):
         helper.make_node("Identity", ["friction"], ["lower"]),
         helper.make_node("Add", ["friction", "fifth"], ["upper"]),
     ]
-    graph = helper.make_graph(
-        nodes, "loop", [helper.make_tensor_value_info("bev", TensorProto.UINT8, ["N", 324, 324, 3])],
-        [helper.make_tensor_value_info(name, TensorProto.FLOAT, ["N"]) for name in ("friction", "sigma", "lower", "upper")],
-    )
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
-    model.ir_version = 8
-    helper.set_model_props(model, METADATA)
-    onnx.checker.check_model(model)
-    onnx.save(model, str(path))
-    return path
+    return contract_model(tmp_path / "loop.onnx", nodes)
 
 
 @pytest.fixture
@@ -79,25 +65,23 @@ def frames(tmp_path):
     return folder
 
 
-def test_a_model_that_never_returns_gives_an_error_row_and_the_run_goes_on(frames, small_camera_path, tmp_path):
-    model = brightness_loop_model(tmp_path / "loop.onnx")
+def test_a_model_that_never_returns_gives_an_error_row_and_the_run_goes_on(frames, loop_model, small_camera_path,
+                                                                          tmp_path):
     output = tmp_path / "results.csv"
-    start = time.monotonic()
-    code = infer.main([str(frames), "--model", str(model), "--calib", str(small_camera_path), "-o", str(output),
+    # 10^9 loop iterations would take many minutes: the bright frame's error row says it was stopped.
+    code = infer.main([str(frames), "--model", str(loop_model), "--calib", str(small_camera_path), "-o", str(output),
                        "--frame-timeout", "0.5", "-q"])
-    elapsed = time.monotonic() - start
     with open(output, newline="") as stream:
         rows = {row["image"].rsplit("/", 1)[-1]: row for row in csv.DictReader(stream)}
     assert code == 1
     assert rows["a_black.png"]["status"] == "ok" and rows["c_black.png"]["status"] == "ok"
     assert float(rows["a_black.png"]["friction"]) == 0.0
     assert rows["b_bright.png"]["status"] == "error"
-    assert "did not finish within the time limit (0.5 s per frame, --frame-timeout)" in rows["b_bright.png"]["error"]
-    assert elapsed < 60  # 10^9 loop iterations would take many minutes
+    assert "did not finish within the time limit (0.5 s per frame)" in rows["b_bright.png"]["error"]
 
 
-def test_the_session_serves_the_next_run_after_a_stopped_one(frames, tmp_path):
-    estimator = FrictionEstimator(brightness_loop_model(tmp_path / "loop.onnx"), None)
+def test_the_session_serves_the_next_run_after_a_stopped_one(loop_model):
+    estimator = FrictionEstimator(loop_model, None)
     watchdog = frame_timeout.FrameTimeout(0.3)
     try:
         bright = np.full((1, 324, 324, 3), 200, np.uint8)
@@ -119,16 +103,17 @@ class IgnoresTerminate:
         self.release = threading.Event()
 
     def run(self, names, feeds, options=None):
-        if feeds["bev"].mean() > 100:
+        if feeds[INPUT_NAME].mean() > 100:
             self.release.wait(timeout=60)
             # Released by the test: the real model would loop for minutes and keep the process alive.
             raise RuntimeError("released")
         return self.session.run(names, feeds)
 
 
-def test_a_run_that_cannot_be_stopped_ends_the_run_with_a_message(frames, tmp_path, monkeypatch, small_camera_path):
+def test_a_run_that_cannot_be_stopped_ends_the_run_with_a_message(frames, loop_model, tmp_path, monkeypatch,
+                                                                  small_camera_path):
     monkeypatch.setattr(frame_timeout, "STUCK_GRACE_SECONDS", 0.5)
-    estimator = FrictionEstimator(brightness_loop_model(tmp_path / "loop.onnx"), small_camera_path)
+    estimator = FrictionEstimator(loop_model, small_camera_path)
     stuck = IgnoresTerminate(estimator.session)
     estimator.session = stuck
     inputs = [(path.name, path) for path in sorted(frames.iterdir())]

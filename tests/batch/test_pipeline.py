@@ -2,17 +2,18 @@
 
 from __future__ import annotations
 
-import time
+import concurrent.futures
+import threading
 
 import cv2
 import numpy as np
 import pytest
 
+from siwnet.batch.pipeline import run_pipeline
 from siwnet.calibration.create import calibration_from_points
 from siwnet.calibration.warp import BevWarp
 from siwnet.runtime import frames
 from siwnet.runtime.estimator import FrictionEstimator, choose_reduction
-from siwnet.batch.pipeline import run_pipeline
 
 # A camera whose ROI far edge spans 880 px for 324 BEV pixels (2.7 px per BEV pixel):
 # JPEGs of it may be decoded at half size.
@@ -104,52 +105,74 @@ def test_reduced_decode_stays_within_a_resampling_difference(wide_frames, onnx_m
 
 
 def test_in_flight_frames_are_bounded(small_frames, onnx_model_path, small_camera_path, monkeypatch):
-    """Only a window of frames is read ahead of the consumer, however many inputs there are."""
+    """Only a window of frames is read ahead of the consumer, however many inputs there are.
+
+    Tasks are handed to the workers on the consumer's thread, so while it waits for its next
+    result no task is added: once every task handed out so far has finished, the workers are
+    as far ahead as they can get, however fast or loaded the machine is.
+    """
     import siwnet.batch.pipeline as pipeline
 
     estimator = FrictionEstimator(onnx_model_path, small_camera_path, threads=1)
-    started = []
+    started, submitted = [], []
     original = pipeline._prepare
 
     def counting(estimator, result, *rest):
         started.append(result.path)
         return original(estimator, result, *rest)
 
+    class RecordingExecutor(concurrent.futures.ThreadPoolExecutor):
+        def submit(self, *args, **kwargs):
+            future = super().submit(*args, **kwargs)
+            submitted.append(future)
+            return future
+
     monkeypatch.setattr(pipeline, "_prepare", counting)
+    monkeypatch.setattr(pipeline, "ThreadPoolExecutor", RecordingExecutor)
     inputs = [(f"{i}", small_frames[0]) for i in range(1000)]
     batch, workers, consumed = 2, 2, 5
     stream = run_pipeline(estimator, iter(inputs), batch_size=batch, workers=workers)
     for _ in range(consumed):
         next(stream)
-    time.sleep(0.5)  # let the workers run as far ahead as they can
+    handed_out = list(submitted)
+    concurrent.futures.wait(handed_out)  # every task handed out so far has run to its end
+    assert len(submitted) == len(handed_out)  # and none was added meanwhile
+    assert len(started) == len(handed_out) * batch  # all their frames were read
     # The tasks handed out so far, plus a window of two tasks per worker.
     assert len(started) <= (-(-consumed // batch) + 2 * workers) * batch
     stream.close()
 
 
 def test_frames_run_in_parallel_on_the_workers(small_frames, onnx_model_path, small_camera_path, monkeypatch):
-    """Whole frames run on the worker threads, several at once: no frame waits for another's model run."""
-    import threading
+    """Whole frames run on the worker threads, several at once: no frame waits for another's model run.
 
+    Each model run is held until three are inside at once: frames run one after another
+    would never get there, and the first run gives up waiting and fails the test.
+    """
     import siwnet.batch.pipeline as pipeline
 
     estimator = FrictionEstimator(onnx_model_path, small_camera_path, threads=1)
     running, most, lock = 0, 0, threading.Lock()
     threads = set()
+    all_inside = threading.Event()
     original = pipeline._estimate
 
-    def slow(estimator, batch, bevs, *rest):
+    def held(estimator, batch, bevs, *rest):
         nonlocal running, most
         with lock:
             running += 1
             most = max(most, running)
             threads.add(threading.current_thread().name)
-        time.sleep(0.2)  # long enough for all three workers to be inside at once, even on a busy machine
+            if running == 3:
+                all_inside.set()
+        # Only a guard against a hang: three model runs at once release each other at once.
+        if not all_inside.wait(timeout=120):
+            raise AssertionError(f"only {most} model run(s) at once: the frames did not run in parallel")
         original(estimator, batch, bevs, *rest)
         with lock:
             running -= 1
 
-    monkeypatch.setattr(pipeline, "_estimate", slow)
+    monkeypatch.setattr(pipeline, "_estimate", held)
     results = list(run_pipeline(estimator, [(p.name, p) for p in small_frames], workers=3))
     assert sum(r.ok for r in results) == 8
     assert most == 3 and all(name.startswith("siwnet-frame") for name in threads)

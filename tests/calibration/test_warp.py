@@ -10,16 +10,11 @@ import numpy as np
 import pytest
 
 from siwnet.calibration import geometry
-from siwnet.calibration.calibration import CameraInfo
+from siwnet.calibration.calibration import CameraInfo, FrameError
 from siwnet.calibration.create import calibration_from_ground, calibration_from_points
-from siwnet.calibration.ground_render import render_ground_frame, road_texture
+from siwnet.calibration.ground_drawing import draw_ground_frame, road_texture
 from siwnet.calibration.reading import load_calibration
-from siwnet.calibration.warp import (
-    BevWarp,
-    FrameFormatError,
-    FrameSizeError,
-    supersampling_for,
-)
+from siwnet.calibration.warp import BevWarp, supersampling_for
 from siwnet.cameras import DEFAULT_CAMERA
 
 RECTIFIED = CameraInfo(1920, 1024, "stereo_left", np.array([[2355.722801, 0, 988.138054], [0, 2355.722801, 508.051838], [0, 0, 1]]))
@@ -106,7 +101,7 @@ def test_warp_writes_into_the_given_buffer():
 
 def test_frame_of_another_size_is_refused_with_one_line():
     warp = BevWarp(load_calibration(DEFAULT_CAMERA))
-    with pytest.raises(FrameSizeError) as error:
+    with pytest.raises(FrameError) as error:
         warp.warp(np.zeros((1080, 1920, 3), np.uint8))
     message = str(error.value)
     assert "\n" not in message and "1920x1080" in message and "1920x1024" in message
@@ -116,7 +111,7 @@ def test_frame_of_another_size_is_refused_with_one_line():
     "frame", [np.zeros((1024, 1920), np.uint8), np.zeros((1024, 1920, 4), np.uint8), np.zeros((1024, 1920, 3), np.float32)]
 )
 def test_frame_that_is_not_bgr_uint8_is_refused(frame):
-    with pytest.raises(FrameFormatError, match="H x W x 3 uint8"):
+    with pytest.raises(FrameError, match="H x W x 3 uint8"):
         BevWarp(load_calibration(DEFAULT_CAMERA)).warp(frame)
 
 
@@ -136,7 +131,7 @@ def test_rendered_texture_warps_back_to_the_texture(camera):
     calibration = calibration_from_ground(camera, HEIGHT, 6.5, 17.5, 2.0, 2.0).scaled(2)
     image_from_ground = geometry.image_from_ground(calibration.camera_matrix, HEIGHT)
     texture = road_texture(seed=1, grain=0.0)
-    frame = render_ground_frame(
+    frame = draw_ground_frame(
         calibration.image_size, image_from_ground, texture, calibration.camera_matrix, calibration.distortion_coefficients
     )
     expected = ideal_bev(calibration, image_from_ground, texture)
@@ -155,7 +150,7 @@ def test_antialiased_warp_is_closer_to_the_area_average_on_fine_texture():
     half = full.scaled(2)
     calibration = calibration_from_points(half.image_size, half.roi_image_points, (162, 162))
     assert supersampling_for(calibration) == (2, 2)
-    frame = render_ground_frame(
+    frame = draw_ground_frame(
         calibration.image_size, geometry.image_from_ground(half.camera_matrix, HEIGHT), road_texture(seed=2), supersample=3
     )
     # Reference: 16x16 samples per BEV pixel, box-averaged = the area average of the frame.
@@ -175,7 +170,7 @@ def test_antialiased_warp_is_closer_to_the_area_average_on_fine_texture():
 
 def test_reduced_decoding_with_the_scaled_calibration_gives_the_same_bev():
     calibration = calibration_from_ground(RECTIFIED, HEIGHT, 6.5, 17.5, 2.0, 2.0)
-    frame = render_ground_frame(calibration.image_size, geometry.image_from_ground(RECTIFIED.camera_matrix, HEIGHT), road_texture(3))
+    frame = draw_ground_frame(calibration.image_size, geometry.image_from_ground(RECTIFIED.camera_matrix, HEIGHT), road_texture(3))
     jpeg = cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, 95])[1]
     full = BevWarp(calibration, antialias=True).warp(cv2.imdecode(jpeg, cv2.IMREAD_COLOR))
     reduced_frame = cv2.imdecode(jpeg, cv2.IMREAD_REDUCED_COLOR_2)

@@ -16,7 +16,7 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from siwnet.calibration import geometry
-from siwnet.calibration.ground_render import render_ground_frame, road_texture
+from siwnet.calibration.ground_drawing import draw_ground_frame, road_texture
 from siwnet.calibration.preview import ROI_BGR
 from siwnet.calibration.reading import load_calibration
 from siwnet.calibration.warp import BevWarp
@@ -112,7 +112,7 @@ def test_ground_roll_lowering_the_right_side_raises_the_right_of_the_road(tmp_pa
         (["--pitch-deg", "-40"], "outside the 1920x1024 image"),
         (["--yaw-deg", "80"], "behind the camera"),
         (["--near", "9", "--far", "8"], "0 < near < far"),
-        (["--height", "0"], "--height"),
+        (["--height", "0"], "camera height 0"),
         (["--height", "inf"], "expected a finite number"),
         (["--left", "nan"], "expected a finite number"),
     ],
@@ -169,7 +169,7 @@ def frame_path(tmp_path_factory) -> Path:
     """A synthetic 1920x1024 road frame of the bundled camera, as PNG."""
     calibration = load_calibration(DEFAULT_CAMERA)
     image_from_ground = geometry.image_from_ground(calibration.camera_matrix, 1.24)
-    frame = render_ground_frame(calibration.image_size, image_from_ground, road_texture(seed=4, x_far=60.0), supersample=1)
+    frame = draw_ground_frame(calibration.image_size, image_from_ground, road_texture(seed=4, x_far=60.0), supersample=1)
     path = tmp_path_factory.mktemp("frames") / "frame.png"
     cv2.imwrite(str(path), frame)
     return path

@@ -15,11 +15,11 @@ import cv2
 import numpy as np
 import pytest
 
+from siwnet.batch.results import FIELDS
 from siwnet.calibration.reading import load_calibration
 from siwnet.commands import infer
 from siwnet.runtime.estimator import FrictionEstimator
 from siwnet.runtime.latency import LatencyHistogram
-from siwnet.batch.results import FIELDS
 
 WIDTH, HEIGHT = 480, 288
 

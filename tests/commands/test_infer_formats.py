@@ -9,8 +9,8 @@ import cv2
 import numpy as np
 import pytest
 
-from siwnet.commands import infer
 from siwnet.batch import inputs
+from siwnet.commands import infer
 
 
 def rows_of(path) -> dict[str, dict]:

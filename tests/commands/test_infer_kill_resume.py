@@ -12,8 +12,8 @@ import time
 import numpy as np
 import pytest
 
-from siwnet.commands import infer
 from siwnet.batch import results
+from siwnet.commands import infer
 from siwnet.runtime.estimate import Estimate
 
 FRAMES = 120

@@ -16,12 +16,12 @@ import time
 import cv2
 import pytest
 
+from siwnet.batch import results
+from siwnet.batch.render import render_file_names
 from siwnet.commands import infer
 from siwnet.models import DEFAULT_MODEL
-from siwnet.batch import results
+from siwnet.regular_files import OutputError
 from siwnet.runtime.estimate import Estimate
-from siwnet.batch.output_lock import OutputLockedError
-from siwnet.batch.render import render_file_names
 
 
 @pytest.fixture(scope="module")
@@ -140,7 +140,7 @@ def test_an_open_writer_holds_its_lock_through_the_resume_rewrites(tmp_path):
         assert writer.done == {"b.jpg"}
         writer.write(results.ResultRow.failed("a.jpg", "bad"))
         for _ in range(2):
-            with pytest.raises(OutputLockedError):
+            with pytest.raises(OutputError):
                 results.ResultWriter(out, "csv")
             writer.sort_rows(["a.jpg", "b.jpg"])  # a new file, renamed into place, locked before
     assert [row[0] for row in csv_rows(out)[1:]] == ["a.jpg", "b.jpg"]

@@ -5,7 +5,8 @@ import pytest
 
 pytest.importorskip("torch")
 
-from siwnet.export.from_onnx import FromOnnxError, checkpoint_from_onnx  # noqa: E402
+from siwnet.export import ExportError  # noqa: E402
+from siwnet.export.from_onnx import checkpoint_from_onnx  # noqa: E402
 from siwnet.export.onnx_export import DeployedSIWNet, parity_images, run_onnx, run_torch  # noqa: E402
 from siwnet.models import DEFAULT_INT8_MODEL, DEFAULT_MODEL  # noqa: E402
 from siwnet.runtime.session import open_session  # noqa: E402
@@ -23,9 +24,9 @@ def test_the_bundled_model_read_back_matches_onnxruntime():
 
 
 def test_an_int8_model_or_a_non_model_is_refused(tmp_path):
-    with pytest.raises(FromOnnxError, match="int8 model"):
+    with pytest.raises(ExportError, match="int8 model"):
         checkpoint_from_onnx(DEFAULT_INT8_MODEL)
     junk = tmp_path / "junk.onnx"
     junk.write_bytes(b"not a model")
-    with pytest.raises(FromOnnxError, match="not an ONNX model"):
+    with pytest.raises(ExportError, match="not an ONNX model"):
         checkpoint_from_onnx(junk)

@@ -17,17 +17,16 @@ pytest.importorskip("onnxruntime.quantization")
 from siwnet.calibration.reading import load_calibration  # noqa: E402
 from siwnet.calibration.warp import BevWarp  # noqa: E402
 from siwnet.commands.export import main as export_main  # noqa: E402
-from siwnet.export import drift, onnx_export, quantize  # noqa: E402
-from siwnet.export.calibration_set import (  # noqa: E402
-    MAX_CALIBRATION_FRAMES,
+from siwnet.export import ExportError, drift, onnx_export, quantize  # noqa: E402
+from siwnet.export.activation_frames import (  # noqa: E402
+    MAX_ACTIVATION_FRAMES,
     MAX_HOLDOUT_FRAMES,
-    CalibrationDataError,
-    load_split,
+    load_activation_frames,
     split_indices,
 )
-from siwnet.model_contract import (
-    friction_from_grip,  # noqa: E402
-    read_contract,  # noqa: E402
+from siwnet.model_contract import (  # noqa: E402
+    friction_from_grip,
+    read_contract,
 )
 from siwnet.training.checkpoint import Checkpoint, load_checkpoint, save_checkpoint  # noqa: E402
 
@@ -73,7 +72,7 @@ def road_frame(rng, size):
 def road_data(tmp_path_factory, small_camera_path):
     """A labelled folder of 480x288 road frames of the small camera: (labels CSV, calibration)."""
     calibration = load_calibration(small_camera_path)
-    folder = tmp_path_factory.mktemp("calibration-data")
+    folder = tmp_path_factory.mktemp("activation-frames")
     rng = np.random.default_rng(11)
     rows = []
     for index in range(FRAMES):
@@ -141,7 +140,7 @@ def fp32_model(trained_checkpoint):
 def int8_export(trained_checkpoint, road_data, small_camera_path, tmp_path_factory):
     csv_path, _ = road_data
     output = tmp_path_factory.mktemp("int8") / "model-int8.onnx"
-    code = export_main([str(trained_checkpoint), "--int8", "--calibration-data", str(csv_path),
+    code = export_main([str(trained_checkpoint), "--quantize", "--activation-frames", str(csv_path),
                         "--calib", str(small_camera_path), "-o", str(output)])
     return code, output
 
@@ -149,7 +148,7 @@ def int8_export(trained_checkpoint, road_data, small_camera_path, tmp_path_facto
 def test_trained_checkpoint_follows_its_labels(fp32_model, road_data):
     """Guards the fixture: a model whose friction spreads with the labels makes the drift figures mean something."""
     csv_path, calibration = road_data
-    split = load_split(csv_path, calibration)
+    split = load_activation_frames(csv_path, calibration)
     friction = onnx_export.run_onnx(fp32_model, split.holdout_bevs)["friction"]
     assert np.std(friction) > 0.05
     assert np.corrcoef(friction, split.holdout_friction)[0, 1] > 0.8
@@ -226,10 +225,10 @@ def test_drift_check_refuses_a_model_calibrated_on_black_frames(trained_checkpoi
     """Calibrated on black BEVs, the activation ranges are far too narrow for road frames:
     the drift on real held-out frames must exceed the limits and nothing may be written."""
     csv_path, calibration = road_data
-    split = load_split(csv_path, calibration)
+    split = load_activation_frames(csv_path, calibration)
     black = np.zeros((4, 324, 324, 3), np.uint8)
     output = tmp_path / "refused.onnx"
-    with pytest.raises(quantize.QuantizationError) as refused:
+    with pytest.raises(ExportError) as refused:
         quantize.export_int8(load_checkpoint(trained_checkpoint), output, black, split.holdout_bevs,
                              split.holdout_friction)
     message = str(refused.value)
@@ -243,7 +242,7 @@ def test_cli_refuses_with_the_figures_when_the_limits_are_missed(trained_checkpo
     csv_path, _ = road_data
     monkeypatch.setattr(drift, "FRICTION_P99_LIMIT", 1e-9)
     output = tmp_path / "model-int8.onnx"
-    code = export_main([str(trained_checkpoint), "--int8", "--calibration-data", str(csv_path),
+    code = export_main([str(trained_checkpoint), "--quantize", "--activation-frames", str(csv_path),
                         "--calib", str(small_camera_path), "-o", str(output)])
     error = capsys.readouterr().err
     assert code == 2 and not output.exists()
@@ -257,15 +256,15 @@ def test_cli_refuses_a_folder_of_black_frames(trained_checkpoint, tmp_path, caps
     for index in range(8):
         cv2.imwrite(str(folder / f"black{index}.png"), np.zeros((324, 324, 3), np.uint8))
     output = tmp_path / "model-int8.onnx"
-    code = export_main([str(trained_checkpoint), "--int8", "--calibration-data", str(folder), "-o", str(output)])
+    code = export_main([str(trained_checkpoint), "--quantize", "--activation-frames", str(folder), "-o", str(output)])
     error = capsys.readouterr().err
     assert code == 2 and not output.exists()
     assert "blank" in error and "road frames" in error and len(error.strip().splitlines()) == 1
 
 
 @pytest.mark.parametrize("argv_tail, expected", [
-    (["--int8"], "go together"),
-    (["--calibration-data", "somewhere"], "go together"),
+    (["--quantize"], "go together"),
+    (["--activation-frames", "somewhere"], "go together"),
 ])
 def test_cli_needs_both_int8_options(trained_checkpoint, tmp_path, capsys, argv_tail, expected):
     with pytest.raises(SystemExit) as exit_:
@@ -273,8 +272,8 @@ def test_cli_needs_both_int8_options(trained_checkpoint, tmp_path, capsys, argv_
     assert exit_.value.code == 2 and expected in capsys.readouterr().err
 
 
-def test_cli_names_missing_calibration_data(trained_checkpoint, tmp_path, capsys):
-    code = export_main([str(trained_checkpoint), "--int8", "--calibration-data", str(tmp_path / "absent"),
+def test_cli_names_missing_activation_frames(trained_checkpoint, tmp_path, capsys):
+    code = export_main([str(trained_checkpoint), "--quantize", "--activation-frames", str(tmp_path / "absent"),
                         "-o", str(tmp_path / "m.onnx")])
     error = capsys.readouterr().err
     assert code == 2 and "absent" in error and "no such labels CSV or image folder" in error
@@ -282,7 +281,7 @@ def test_cli_names_missing_calibration_data(trained_checkpoint, tmp_path, capsys
 
 def test_folder_without_labels_skips_the_mae_check(road_data, small_camera_path):
     csv_path, calibration = road_data
-    split = load_split(csv_path.parent, calibration)
+    split = load_activation_frames(csv_path.parent, calibration)
     assert split.holdout_friction is None
     report = drift.DriftReport(4, 0.001, 0.002, 0.003, 0.004, None, None)
     assert report.ok and "MAE change not checked" in report.describe()
@@ -291,11 +290,11 @@ def test_folder_without_labels_skips_the_mae_check(road_data, small_camera_path)
 def test_split_is_seeded_disjoint_and_capped():
     calibration, holdout = split_indices(1000)
     assert not set(calibration) & set(holdout)
-    assert len(holdout) == MAX_HOLDOUT_FRAMES and len(calibration) == MAX_CALIBRATION_FRAMES
+    assert len(holdout) == MAX_HOLDOUT_FRAMES and len(calibration) == MAX_ACTIVATION_FRAMES
     again = split_indices(1000)
     assert np.array_equal(again[0], calibration) and np.array_equal(again[1], holdout)
     assert [len(part) for part in split_indices(2)] == [1, 1]
-    with pytest.raises(CalibrationDataError):
+    with pytest.raises(ExportError):
         split_indices(1)
 
 
@@ -341,12 +340,12 @@ def test_siwnet_infer_int8_says_when_the_int8_model_is_missing(tmp_path, monkeyp
 
 @pytest.fixture(scope="module")
 def s8s8_export(trained_checkpoint, road_data, small_camera_path, tmp_path_factory):
-    """`siwnet export --int8 --activations int8`: (exit code, path, stderr) for the trained checkpoint."""
+    """`siwnet export --quantize --activations int8`: (exit code, path, stderr) for the trained checkpoint."""
     csv_path, _ = road_data
     output = tmp_path_factory.mktemp("s8s8") / "model-s8s8.onnx"
     errors = io.StringIO()
     with contextlib.redirect_stderr(errors):
-        code = export_main([str(trained_checkpoint), "--int8", "--activations", "int8", "--calibration-data",
+        code = export_main([str(trained_checkpoint), "--quantize", "--activations", "int8", "--activation-frames",
                             str(csv_path), "--calib", str(small_camera_path), "-o", str(output)])
     return code, output, errors.getvalue()
 
@@ -356,10 +355,10 @@ def s8s8_models(trained_checkpoint, road_data, fp32_model):
     """The S8S8 model built as the export builds it (no drift gate), and the same made from the
     exported fp32 model by requantize_contract_model; with the held-out BEVs."""
     csv_path, calibration = road_data
-    split = load_split(csv_path, calibration)
+    split = load_activation_frames(csv_path, calibration)
     recipe = quantize.Recipe(activations="int8")
-    _, built = quantize.build_int8_models(load_checkpoint(trained_checkpoint), split.calibration_bevs, recipe=recipe)
-    requantized = quantize.requantize_contract_model(fp32_model, split.calibration_bevs, recipe)
+    _, built = quantize.build_int8_models(load_checkpoint(trained_checkpoint), split.activation_bevs, recipe=recipe)
+    requantized = quantize.requantize_contract_model(fp32_model, split.activation_bevs, recipe)
     return built, requantized, split.holdout_bevs
 
 
@@ -435,9 +434,9 @@ def test_the_default_export_keeps_uint8_activations(int8_export):
 def test_cli_activations_needs_int8(trained_checkpoint, tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_:
         export_main([str(trained_checkpoint), "-o", str(tmp_path / "m.onnx"), "--activations", "int8"])
-    assert exit_.value.code == 2 and "needs --int8" in capsys.readouterr().err
+    assert exit_.value.code == 2 and "needs --quantize" in capsys.readouterr().err
     with pytest.raises(SystemExit) as exit_:
-        export_main([str(trained_checkpoint), "-o", str(tmp_path / "m.onnx"), "--int8", "--calibration-data",
+        export_main([str(trained_checkpoint), "-o", str(tmp_path / "m.onnx"), "--quantize", "--activation-frames",
                      "x", "--activations", "int4"])
     assert exit_.value.code == 2 and "invalid choice: 'int4'" in capsys.readouterr().err
     assert not (tmp_path / "m.onnx").exists()
@@ -455,5 +454,5 @@ def test_arm64_smoke_holds_int8_models_to_the_export_drift_limits(repo_root):
 
 def test_requantize_refuses_a_model_that_is_not_fp32(repo_root):
     int8 = onnx.load(str(repo_root / "models" / "siwnet-demo-int8.onnx"))
-    with pytest.raises(quantize.QuantizationError, match=r"not an fp32 SIWNet model \(siwnet.quantization int8-qdq\)"):
+    with pytest.raises(ExportError, match=r"not an fp32 SIWNet model \(siwnet.quantization int8-qdq\)"):
         quantize.requantize_contract_model(int8, np.zeros((2, 324, 324, 3), np.uint8))

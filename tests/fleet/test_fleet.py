@@ -16,9 +16,9 @@ pytestmark = pytest.mark.slow  # Ray and its actors start in seconds, not millis
 ray = pytest.importorskip("ray")
 pq = pytest.importorskip("pyarrow.parquet")
 
+from siwnet.batch.results import FIELDS, NUMBER_FIELDS, read_rows  # noqa: E402
 from siwnet.commands.fleet import main as fleet_main  # noqa: E402
 from siwnet.commands.infer import main as infer_main  # noqa: E402
-from siwnet.batch.results import FIELDS, NUMBER_FIELDS, read_rows  # noqa: E402
 
 
 @pytest.fixture(scope="module")

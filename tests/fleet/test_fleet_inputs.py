@@ -9,8 +9,8 @@ import pytest
 
 pytest.importorskip("pyarrow")
 
+from siwnet.fleet.inputs import FleetError, expand_inputs, read_input  # noqa: E402
 from siwnet.fleet.job import rows_per_call  # noqa: E402
-from siwnet.fleet.sources import InputError, collect_sources, read_source  # noqa: E402
 from siwnet.runtime.frames import FrameError, read_frame_bytes  # noqa: E402
 
 
@@ -25,15 +25,15 @@ def folder(tmp_path, write_frames):
 
 
 def test_folders_globs_and_uris_list_the_same_files(folder):
-    local = collect_sources([str(folder)])
+    local = expand_inputs([str(folder)])
     assert [name.rsplit("/", 1)[1] for name, _ in local] == ["dir.jpg", "empty.jpg", "frame_0000.jpg",
                                                               "frame_0001.jpg"]
-    assert collect_sources([str(folder / "frame_*.jpg")]) == local[2:]
-    uri = collect_sources([f"file://{folder}/"])
+    assert expand_inputs([str(folder / "frame_*.jpg")]) == local[2:]
+    uri = expand_inputs([f"file://{folder}/"])
     assert [name for name, _ in uri] == [f"file://{name}" for name, _ in local]
-    deep = collect_sources([f"file://{folder}"], recursive=True)
+    deep = expand_inputs([f"file://{folder}"], recursive=True)
     assert f"file://{folder}/deeper/inner.jpg" in dict(deep)
-    assert f"{folder}/deeper/inner.jpg" in dict(collect_sources([str(folder)], recursive=True))
+    assert f"{folder}/deeper/inner.jpg" in dict(expand_inputs([str(folder)], recursive=True))
 
 
 def test_uri_reads_fail_with_siwnet_infers_reasons(folder):
@@ -41,31 +41,31 @@ def test_uri_reads_fail_with_siwnet_infers_reasons(folder):
         with pytest.raises(FrameError) as local:
             read_frame_bytes(folder / name)
         with pytest.raises(FrameError) as remote:
-            read_source(f"file://{folder}/{name}")
+            read_input(f"file://{folder}/{name}")
         assert str(remote.value) == str(local.value), name
-    assert read_source(f"file://{folder}/frame_0000.jpg") == (folder / "frame_0000.jpg").read_bytes()
+    assert read_input(f"file://{folder}/frame_0000.jpg") == (folder / "frame_0000.jpg").read_bytes()
     with pytest.raises(FrameError, match="more than"):
-        read_source(f"file://{folder}/frame_0000.jpg", max_bytes=100)
+        read_input(f"file://{folder}/frame_0000.jpg", max_bytes=100)
 
 
 def test_manifest_paths_are_relative_to_it_and_missing_ones_kept(folder, tmp_path):
     manifest = tmp_path / "list.csv"
     manifest.write_text(f"path\nframes/frame_0001.jpg\n{folder}/frame_0000.jpg\nframes/gone.jpg\n\n")
-    names = [name for name, _ in collect_sources([str(manifest)])]
+    names = [name for name, _ in expand_inputs([str(manifest)])]
     assert names == sorted([f"{folder}/frame_0001.jpg", f"{folder}/frame_0000.jpg", f"{folder}/gone.jpg"])
     bare = tmp_path / "bare.csv"
     bare.write_text("frames/frame_0001.jpg,0.4\n")
-    assert [name for name, _ in collect_sources([str(bare)])] == [f"{folder}/frame_0001.jpg"]
+    assert [name for name, _ in expand_inputs([str(bare)])] == [f"{folder}/frame_0001.jpg"]
     (tmp_path / "none.csv").write_text("image\n")
-    with pytest.raises(InputError, match="lists no paths"):
-        collect_sources([str(tmp_path / "none.csv")])
+    with pytest.raises(FleetError, match="lists no paths"):
+        expand_inputs([str(tmp_path / "none.csv")])
 
 
 def test_arguments_that_name_nothing_are_refused(folder):
     for argument, reason in ((str(folder / "nope"), "no such file"), (str(folder / "*.jpeg"), "no file matches"),
                              (f"file://{folder}/nope", "no such file"), ("bogus://x/y", "cannot open")):
-        with pytest.raises(InputError, match=reason):
-            collect_sources([argument])
+        with pytest.raises(FleetError, match=reason):
+            expand_inputs([argument])
 
 
 def test_rows_per_call_spreads_small_jobs_and_keeps_whole_batches():

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from siwnet.labelled import metrics, truncnorm
+from siwnet.labelled import metrics
+from siwnet.runtime import truncnorm
 
 
 def exchangeable_frames(count, seed):
@@ -63,7 +64,7 @@ def test_coverage_is_at_least_the_level_over_many_splits():
 
 def test_a_set_too_small_for_the_level_is_refused():
     target, friction, sigma = exchangeable_frames(8, 3)
-    with pytest.raises(ValueError, match="8 recalibration frames are too few for a 0.9 interval.*at least 9"):
+    with pytest.raises(ValueError, match="8 conformal-set frames are too few for a 0.9 interval.*at least 9"):
         metrics.conformal_sigma_scale(target, friction, sigma, 0.9)
     assert metrics.conformal_sigma_scale(target, friction, sigma, 0.8).rank == 8  # ceil(9 * 0.8)
     with pytest.raises(ValueError, match="between 0 and 1"):

@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from siwnet.labelled import metrics, truncnorm
+from siwnet.labelled import metrics
+from siwnet.runtime import truncnorm
 
 
 def test_e90_baseline_hand_computed():

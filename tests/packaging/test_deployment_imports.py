@@ -10,7 +10,7 @@ def test_every_deployment_module_imports_without_torch_or_onnx(run_without_torch
             for info in pkgutil.walk_packages(package.__path__, package.__name__ + '.'):
                 importlib.import_module(info.name)
                 names.append(info.name)
-        assert 'siwnet.labelled.truncnorm' in names, names
+        assert 'siwnet.runtime.truncnorm' in names, names
         assert not any(n.split('.')[0] in ('torch', 'onnx') for n in sys.modules)
         print(len(names))
     """)

@@ -18,7 +18,7 @@ ALLOWED = {
     "siwnet.calibration": set(),
     "siwnet.runtime": {"siwnet.calibration", "siwnet.models", "siwnet.cameras"},
     "siwnet.labelled": {"siwnet.runtime", "siwnet.calibration"},
-    "siwnet.training": {"siwnet.labelled", "siwnet.calibration"},
+    "siwnet.training": {"siwnet.labelled", "siwnet.runtime", "siwnet.calibration"},
     "siwnet.export": {"siwnet.training", "siwnet.labelled", "siwnet.runtime", "siwnet.calibration"},
     "siwnet.synth": {"siwnet.calibration", "siwnet.runtime"},
     # The applications of the core: the siwnet-infer run, the profiler, the live stream, the fleet job.

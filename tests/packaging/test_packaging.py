@@ -259,11 +259,7 @@ def test_fresh_environment_from_the_lock_runs_siwnet_infer_on_the_examples(tmp_p
     from siwnet.cameras import DEFAULT_CAMERA
     from siwnet.models import DEFAULT_INT8_MODEL, DEFAULT_MODEL
 
-    frames, camera = REPO / "examples" / "frames", REPO / "examples" / "camera.yaml"
-    if not (frames.is_dir() and any(frames.glob("*.jpg")) and camera.is_file()):
-        pytest.skip("examples/frames/*.jpg and examples/camera.yaml are not in the repository yet")
-    if not Path(DEFAULT_MODEL).is_file():
-        pytest.skip(f"the bundled model {Path(DEFAULT_MODEL).name} is not in the repository yet")
+    frames = REPO / "examples" / "frames"
 
     source = build_context_copy(tmp_path / "src")
     env = {**os.environ, "PYTHON": sys.executable, "PIP_DISABLE_PIP_VERSION_CHECK": "1"}
@@ -323,12 +319,12 @@ def test_fresh_environment_from_the_lock_runs_siwnet_infer_on_the_examples(tmp_p
         assert [row["friction"] for row in in_data] == [row["friction"] for row in rows]
 
     # The int8 model ships in the image too, and runs from the installed package.
-    if Path(DEFAULT_INT8_MODEL).is_file():
-        located = subprocess.run([str(venv / "bin" / "python"), "-c", "from siwnet.models import DEFAULT_INT8_MODEL as m; "
-                                  "print(m)"], capture_output=True, text=True, env=clean, check=True).stdout.strip()
-        assert Path(located).is_relative_to(venv), located
-        int8 = run_csv([str(venv / "bin" / "siwnet-infer"), "examples/frames", "--model", located], work, clean)
-        assert [row["status"] for row in int8] == ["ok"] * len(names)
+    assert f"siwnet/models/{Path(DEFAULT_INT8_MODEL).name}" in packaged
+    located = subprocess.run([str(venv / "bin" / "python"), "-c", "from siwnet.models import DEFAULT_INT8_MODEL as m; "
+                              "print(m)"], capture_output=True, text=True, env=clean, check=True).stdout.strip()
+    assert Path(located).is_relative_to(venv), located
+    int8 = run_csv([str(venv / "bin" / "siwnet-infer"), "examples/frames", "--model", located], work, clean)
+    assert [row["status"] for row in int8] == ["ok"] * len(names)
 
     # The same frames through the test environment's install give the same numbers.
     reference = run_csv([sys.executable, "-m", "siwnet.commands.infer", "examples/frames", "--calib",

@@ -115,17 +115,8 @@ def test_documents_cover_readme_and_docs():
 @pytest.mark.parametrize("block", all_runnable_blocks(), ids=block_id)
 def test_readme_block_runs(block, tmp_path):
     page, body, heading, line = block
-    from siwnet.models import DEFAULT_MODEL
-
     where = f"{name(page)} line {line}"
-    examples = REPO / "examples"
-    if "examples/" in body and not any(examples.glob("frames/*")):
-        pytest.skip(f"{where} uses examples/frames, which is not in the repository yet")
-    # siwnet-infer without --model runs the bundled model.
-    if "siwnet-infer" in body and "--model" not in body and not Path(DEFAULT_MODEL).is_file():
-        pytest.skip(f"{where} runs the bundled model {Path(DEFAULT_MODEL).name}, not in the repository yet")
-    if examples.is_dir():
-        shutil.copytree(examples, tmp_path / "examples")
+    shutil.copytree(REPO / "examples", tmp_path / "examples")
     script = tmp_path.parent / f"{tmp_path.name}-block.sh"
     script.write_text(body + "\n")
     env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"}

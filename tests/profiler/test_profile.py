@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 import platform
-import time
 
 import cv2
 import numpy as np
@@ -15,9 +15,9 @@ import pytest
 from siwnet.commands.main import main
 from siwnet.profiler.pinned_workers import (
     CoreChoiceError,
-    WorkerEnded,
+    WorkerEndedError,
+    WorkerError,
     WorkerProcess,
-    WorkerRefused,
     alternate,
     choose_cores,
     parse_cores,
@@ -42,15 +42,27 @@ def keep_affinity():
     os.sched_setaffinity(0, cores)
 
 
+def check_frame_is_its_stages(stages: dict, parts: tuple[str, ...]) -> None:
+    """Each frame's time is the sum of its stages' times, read off the same clock: so, however
+    loaded the machine, at every percentile the frame takes at least as long as each of its
+    stages, and the slowest frame at most as long as the slowest of every stage together."""
+    for key in ("median_ms", "p90_ms", "p99_ms", "max_ms"):
+        for part in parts:
+            assert stages["frame"][key] >= stages[part][key], (key, part)
+    assert stages["frame"]["max_ms"] <= sum(stages[part]["max_ms"] for part in parts) + 1e-6  # float rounding
+
+
 def check_stages(entry: dict, runs: int) -> None:
     assert set(entry["stages"]) == set(STAGES)
     for stage, figures in entry["stages"].items():
         assert 0 <= figures["median_ms"] <= figures["p90_ms"] <= figures["p99_ms"] <= figures["max_ms"], stage
     stages = entry["stages"]
-    parts = sum(stages[s]["median_ms"] for s in ("read", "decode", "warp", "inference"))
-    assert stages["frame"]["median_ms"] == pytest.approx(parts, rel=0.5)  # the whole frame is its stages
-    assert stages["inference"]["median_ms"] > stages["warp"]["median_ms"]  # a CNN costs more than a remap
-    assert 0 < entry["frames_per_second"] < 10_000
+    check_frame_is_its_stages(stages, ("read", "decode", "warp", "inference"))  # the whole frame is its stages
+    # Frames per second is 1000 / the mean frame time of the `runs` frames: the mean lies between
+    # the slowest frame and the share of frames at or above the (nearest-rank) median times it.
+    frame, at_or_above_median = stages["frame"], runs - math.ceil(runs / 2) + 1
+    assert 1000 / frame["max_ms"] * (1 - 1e-9) <= entry["frames_per_second"]
+    assert entry["frames_per_second"] <= 1000 * runs / (frame["median_ms"] * at_or_above_median) * (1 + 1e-9)
 
 
 def test_one_model_table_json_and_onnxruntime_trace(frames_folder, onnx_model_path, small_camera_path, tmp_path, capsys):
@@ -90,8 +102,11 @@ def test_two_models_are_measured_alternately_and_compared(frames_folder, onnx_mo
     for entry in report["models"]:
         check_stages(entry, 10)
     assert set(report["ratio"]) == {"inference", "frame"}
-    assert 0.2 < report["ratio"]["inference"] < 5  # the same model twice: a ratio near 1 on a quiet machine
-    assert "ratio" in captured.err
+    first, second = report["models"]
+    for stage in ("inference", "frame"):  # first / second, of the medians
+        assert report["ratio"][stage] == pytest.approx(first["stages"][stage]["median_ms"]
+                                                       / second["stages"][stage]["median_ms"])
+    assert "ratio" in captured.err and f"inference {report['ratio']['inference']:.2f}x" in captured.err
 
 
 def test_unusable_arguments_exit_2_with_one_line(frames_folder, onnx_model_path, small_camera_path, tmp_path, capsys):
@@ -133,8 +148,7 @@ def test_raw_profile_times_bgr_frames_without_read_or_decode(frames_folder, onnx
     stages = entry["stages"]
     for figures in stages.values():
         assert 0 <= figures["median_ms"] <= figures["p90_ms"] <= figures["p99_ms"] <= figures["max_ms"]
-    parts = stages["warp"]["median_ms"] + stages["inference"]["median_ms"]
-    assert stages["frame"]["median_ms"] == pytest.approx(parts, rel=0.5)
+    check_frame_is_its_stages(stages, ("warp", "inference"))
     ratio = stages["frame"]["p99_ms"] / stages["frame"]["median_ms"]
     assert entry["frame_p99_over_median"] == pytest.approx(ratio) and ratio >= 1
     assert f"whole frame p99 / median {ratio:.2f}" in table
@@ -209,23 +223,23 @@ def test_worker_answers_until_it_dies_then_says_so():
     worker = WorkerProcess(["-c", ECHO_WORKER], name="the echo worker")
     assert worker.ready == {"ready": True}
     assert worker.request("echo a b") == {"words": ["a", "b"]}
-    with pytest.raises(WorkerEnded, match=r"^the echo worker ended unexpectedly \(exit code 3\)$") as caught:
+    with pytest.raises(WorkerEndedError, match=r"^the echo worker ended unexpectedly \(exit code 3\)$") as caught:
         worker.request("exit 3")
     assert caught.value.exit_code == 3
-    with pytest.raises(WorkerEnded):  # and again, not a BrokenPipeError
+    with pytest.raises(WorkerEndedError):  # and again, not a BrokenPipeError
         worker.request("echo")
     worker.close()
 
 
 def test_worker_that_cannot_start_or_will_not_stop():
-    with pytest.raises(WorkerRefused, match="^no such model$"):
+    with pytest.raises(WorkerError, match="^no such model$"):
         WorkerProcess(["-c", "print('{\"error\": \"no such model\"}')"])
-    with pytest.raises(WorkerEnded, match=r"exit code 4\)$"):
+    with pytest.raises(WorkerEndedError, match=r"exit code 4\)$"):
         WorkerProcess(["-c", "raise SystemExit(4)"])
     stubborn = WorkerProcess(["-c", "import time; print('{}', flush=True); time.sleep(60)"])
-    started = time.monotonic()
     stubborn.close(timeout=0.5)
-    assert time.monotonic() - started < 10 and stubborn.process.returncode == -9  # killed
+    # Killed (SIGKILL) once the timeout ran out: left to end by itself, it would have exited with 0.
+    assert stubborn.process.returncode == -9
 
 
 def test_turns_alternate_in_rotating_order():

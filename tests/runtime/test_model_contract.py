@@ -9,70 +9,58 @@ import importlib.util
 
 import cv2
 import numpy as np
-import onnx
 import pytest
 from onnx import TensorProto, helper
 
+from siwnet.calibration.calibration import CalibrationError
 from siwnet.commands import infer, model_choice
-from siwnet.model_contract import ModelContractError
+from siwnet.model_contract import INPUT_NAME, OUTPUT_NAMES, ModelContractError
 from siwnet.runtime import session
-from siwnet.runtime.estimator import CalibrationMismatchError, FrictionEstimator
-
-GOOD_METADATA = {
-    "siwnet.format": "1", "siwnet.input_size": "324", "siwnet.channel_order": "BGR",
-    "siwnet.mean": "0.39497562,0.37916522,0.35401782", "siwnet.std": "0.12773657,0.12749068,0.12992096",
-    "siwnet.interval_level": "0.9", "siwnet.sigma_scale": "1", "siwnet.grip_range": "0.09,0.82",
-    "siwnet.quantization": "none", "siwnet.weights_sha256": "0" * 64, "siwnet.trained_on": "nothing (test model)",
-}
-
-
-def tiny_model(path, input_name="bev", input_type=TensorProto.UINT8, size=324, outputs=("friction", "sigma", "lower", "upper"),
-               metadata=GOOD_METADATA):
-    """friction = mean pixel / 255, sigma = 0.1, interval friction -/+ 0.1: checkable by hand."""
-    nodes = [
-        helper.make_node("Cast", [input_name], ["pixels"], to=TensorProto.FLOAT),
-        helper.make_node("ReduceMean", ["pixels"], ["mean"], axes=[1, 2, 3], keepdims=0),
-        helper.make_node("Constant", [], ["scale"], value=helper.make_tensor("s", TensorProto.FLOAT, [], [1 / 255])),
-        helper.make_node("Constant", [], ["tenth"], value=helper.make_tensor("t", TensorProto.FLOAT, [], [0.1])),
-        helper.make_node("Mul", ["mean", "scale"], ["friction"]),
-        helper.make_node("Mul", ["friction", "scale"], ["tiny"]),
-        helper.make_node("Sub", ["tiny", "tiny"], ["zero"]),
-        helper.make_node("Add", ["zero", "tenth"], ["sigma"]),
-        helper.make_node("Sub", ["friction", "tenth"], ["lower"]),
-        helper.make_node("Add", ["friction", "tenth"], ["upper"]),
-    ]
-    graph = helper.make_graph(
-        nodes, "tiny",
-        [helper.make_tensor_value_info(input_name, input_type, ["N", size, size, 3])],
-        [helper.make_tensor_value_info(name, TensorProto.FLOAT, ["N"]) for name in outputs],
-    )
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
-    model.ir_version = 8
-    helper.set_model_props(model, dict(metadata))
-    onnx.checker.check_model(model)
-    onnx.save(model, str(path))
-    return path
+from siwnet.runtime.estimator import FrictionEstimator
 
 
 @pytest.fixture
-def bad_models(tmp_path):
-    without = lambda *keys: {k: v for k, v in GOOD_METADATA.items() if k not in keys}  # noqa: E731
+def tiny_model(contract_model):
+    """tiny_model(path, input_name=INPUT_NAME, **contract_model options) -> path: friction = mean
+    pixel / 255, sigma = 0.1, interval friction -/+ 0.1: checkable by hand."""
+
+    def build(path, input_name=INPUT_NAME, **options):
+        friction, sigma, lower, upper = OUTPUT_NAMES
+        nodes = [
+            helper.make_node("Cast", [input_name], ["pixels"], to=TensorProto.FLOAT),
+            helper.make_node("ReduceMean", ["pixels"], ["mean"], axes=[1, 2, 3], keepdims=0),
+            helper.make_node("Constant", [], ["scale"], value=helper.make_tensor("s", TensorProto.FLOAT, [], [1 / 255])),
+            helper.make_node("Constant", [], ["tenth"], value=helper.make_tensor("t", TensorProto.FLOAT, [], [0.1])),
+            helper.make_node("Mul", ["mean", "scale"], [friction]),
+            helper.make_node("Mul", [friction, "scale"], ["tiny"]),
+            helper.make_node("Sub", ["tiny", "tiny"], ["zero"]),
+            helper.make_node("Add", ["zero", "tenth"], [sigma]),
+            helper.make_node("Sub", [friction, "tenth"], [lower]),
+            helper.make_node("Add", [friction, "tenth"], [upper]),
+        ]
+        return contract_model(path, nodes, input_name=input_name, **options)
+
+    return build
+
+
+@pytest.fixture
+def bad_models(tiny_model, tmp_path):
     text = tmp_path / "notes.onnx"
     text.write_text("not a model\n")
     return {
         "wrong input name": (tiny_model(tmp_path / "name.onnx", input_name="image"), "expected one input named 'bev'"),
         "float input": (tiny_model(tmp_path / "float.onnx", input_type=TensorProto.FLOAT), "tensor\\(float\\).*needs tensor\\(uint8\\)"),
-        "missing output": (tiny_model(tmp_path / "out.onnx", outputs=("friction", "sigma", "lower")), "missing output\\(s\\) upper"),
-        "no metadata": (tiny_model(tmp_path / "meta.onnx", metadata={}), "no SIWNet metadata"),
-        "future format": (tiny_model(tmp_path / "v2.onnx", metadata={**GOOD_METADATA, "siwnet.format": "2"}), "format '2' is not supported"),
-        "size disagrees": (tiny_model(tmp_path / "size.onnx", metadata={**GOOD_METADATA, "siwnet.input_size": "256"}), "input size 256"),
-        "no grip range": (tiny_model(tmp_path / "grip.onnx", metadata=without("siwnet.grip_range")), "missing siwnet.grip_range"),
+        "missing output": (tiny_model(tmp_path / "out.onnx", outputs=OUTPUT_NAMES[:-1]), "missing output\\(s\\) upper"),
+        "no metadata": (tiny_model(tmp_path / "meta.onnx", with_metadata=False), "no SIWNet metadata"),
+        "future format": (tiny_model(tmp_path / "v2.onnx", metadata={"siwnet.format": "2"}), "format '2' is not supported"),
+        "size disagrees": (tiny_model(tmp_path / "size.onnx", metadata={"siwnet.input_size": "256"}), "input size 256"),
+        "no grip range": (tiny_model(tmp_path / "grip.onnx", metadata={"siwnet.grip_range": None}), "missing siwnet.grip_range"),
         "not onnx": (text, "not a loadable ONNX model"),
         "missing file": (tmp_path / "absent.onnx", "model file not found"),
     }
 
 
-def test_a_conforming_model_is_accepted_and_its_metadata_used(tmp_path, small_camera_path):
+def test_a_conforming_model_is_accepted_and_its_metadata_used(tiny_model, tmp_path, small_camera_path):
     estimator = FrictionEstimator(tiny_model(tmp_path / "good.onnx"), small_camera_path)
     assert estimator.contract.input_size == 324 and estimator.contract.grip_range == (0.09, 0.82)
     assert estimator.contract.interval_level == 0.9 and estimator.contract.quantization == "none"
@@ -98,7 +86,7 @@ def test_contract_breakers_are_refused_by_the_api_and_by_siwnet_infer(kind, bad_
     assert "Traceback" not in err
 
 
-def test_calibration_whose_bev_differs_from_the_model_input_is_refused(tmp_path, capsys):
+def test_calibration_whose_bev_differs_from_the_model_input_is_refused(tiny_model, tmp_path, capsys):
     from siwnet.calibration.create import calibration_from_points
     from siwnet.calibration.writing import save_calibration
 
@@ -106,13 +94,14 @@ def test_calibration_whose_bev_differs_from_the_model_input_is_refused(tmp_path,
     save_calibration(calibration_from_points((480, 288), [[150, 60], [330, 60], [470, 280], [10, 280]], bev_size=(256, 256)), camera)
     model = tiny_model(tmp_path / "good.onnx")
     cv2.imwrite(str(tmp_path / "frame.png"), np.zeros((288, 480, 3), np.uint8))
-    with pytest.raises(CalibrationMismatchError, match="expects a 324x324 BEV but the calibration gives 256x256"):
+    with pytest.raises(CalibrationError, match="expects a 324x324 BEV but the calibration gives 256x256"):
         FrictionEstimator(model, camera)
     assert infer.main([str(tmp_path), "--model", str(model), "--calib", str(camera)]) == 2
     assert "bev_size: [324, 324]" in capsys.readouterr().err
 
 
-def test_missing_default_model_and_bad_calibration_say_what_to_do(tmp_path, small_camera_path, monkeypatch, capsys):
+def test_missing_default_model_and_bad_calibration_say_what_to_do(tiny_model, tmp_path, small_camera_path, monkeypatch,
+                                                                  capsys):
     frame = tmp_path / "frame.png"
     cv2.imwrite(str(frame), np.zeros((288, 480, 3), np.uint8))
     monkeypatch.setattr(model_choice, "DEFAULT_MODEL", tmp_path / "not-installed.onnx")  # what siwnet-infer resolves with
@@ -126,7 +115,8 @@ def test_missing_default_model_and_bad_calibration_say_what_to_do(tmp_path, smal
     assert str(broken) in err and err.count("\n") == 1
 
 
-def test_unavailable_providers_are_refused_with_how_to_get_them(tmp_path, small_camera_path, monkeypatch, capsys):
+def test_unavailable_providers_are_refused_with_how_to_get_them(tiny_model, tmp_path, small_camera_path, monkeypatch,
+                                                                capsys):
     model = tiny_model(tmp_path / "good.onnx")
     cv2.imwrite(str(tmp_path / "frame.png"), np.zeros((288, 480, 3), np.uint8))
     monkeypatch.setattr(session, "OPENVINO_PLUGIN_MODULE", "no_such_openvino_plugin")
@@ -137,7 +127,7 @@ def test_unavailable_providers_are_refused_with_how_to_get_them(tmp_path, small_
 
 
 @pytest.mark.skipif(importlib.util.find_spec("onnxruntime_ep_openvino") is None, reason="OpenVINO plugin not installed")
-def test_openvino_plugin_runs_the_model_like_the_cpu_provider(tmp_path, small_camera_path):
+def test_openvino_plugin_runs_the_model_like_the_cpu_provider(tiny_model, tmp_path, small_camera_path):
     model = tiny_model(tmp_path / "good.onnx")
     frame = np.random.default_rng(0).integers(0, 256, (288, 480, 3), dtype=np.uint8)
     cpu = FrictionEstimator(model, small_camera_path).estimate(frame)

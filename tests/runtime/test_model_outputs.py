@@ -11,64 +11,55 @@ import csv
 
 import cv2
 import numpy as np
-import onnx
 import pytest
 from onnx import TensorProto, helper
 
 from siwnet.commands import infer
-from siwnet.model_contract import ModelContractError, ModelOutputError
+from siwnet.model_contract import INPUT_NAME, OUTPUT_NAMES, ModelContractError, ModelOutputError
 from siwnet.runtime.estimator import FrictionEstimator
 
-METADATA = {
-    "siwnet.format": "1", "siwnet.input_size": "324", "siwnet.channel_order": "BGR",
-    "siwnet.mean": "0.39497562,0.37916522,0.35401782", "siwnet.std": "0.12773657,0.12749068,0.12992096",
-    "siwnet.interval_level": "0.9", "siwnet.sigma_scale": "1", "siwnet.grip_range": "0.09,0.82",
-    "siwnet.quantization": "none", "siwnet.weights_sha256": "0" * 64, "siwnet.trained_on": "nothing (test model)",
-}
 GOOD = {"friction": 0.5, "sigma": 0.1, "lower": 0.35, "upper": 0.65}
 
 
-def value_model(path, values=GOOD, brightness_gain=None, length="N", metadata=METADATA):
-    """Outputs of contract names and declared shape [N] holding the given constants.
+@pytest.fixture
+def value_model(contract_model):
+    """value_model(path, values=GOOD, brightness_gain=None, length="N", metadata=None) -> path:
+    outputs of contract names and declared shape [N] holding the given constants.
 
     brightness_gain: friction = gain * mean pixel / 255 instead of a constant (so that one
     batch can hold good and bad frames). length: "N" (as the contract says), "2N" (every
-    output twice as long) or "1" (one value whatever the batch).
+    output twice as long) or "1" (one value whatever the batch). metadata: changes to the
+    contract metadata (see contract_model).
     """
-    nodes = [
-        helper.make_node("Cast", ["bev"], ["pixels"], to=TensorProto.FLOAT),
-        helper.make_node("ReduceMean", ["pixels"], ["mean"], axes=[1, 2, 3], keepdims=0),
-        helper.make_node("Sub", ["mean", "mean"], ["zero_n"]),
-    ]
-    if length == "2N":
-        nodes.append(helper.make_node("Concat", ["zero_n", "zero_n"], ["zero"], axis=0))
-    elif length == "1":
-        nodes += [
-            helper.make_node("Constant", [], ["start"], value=helper.make_tensor("a", TensorProto.INT64, [1], [0])),
-            helper.make_node("Constant", [], ["end"], value=helper.make_tensor("b", TensorProto.INT64, [1], [1])),
-            helper.make_node("Slice", ["zero_n", "start", "end"], ["zero"]),
+
+    def build(path, values=GOOD, brightness_gain=None, length="N", metadata=None):
+        nodes = [
+            helper.make_node("Cast", [INPUT_NAME], ["pixels"], to=TensorProto.FLOAT),
+            helper.make_node("ReduceMean", ["pixels"], ["mean"], axes=[1, 2, 3], keepdims=0),
+            helper.make_node("Sub", ["mean", "mean"], ["zero_n"]),
         ]
-    else:
-        nodes.append(helper.make_node("Identity", ["zero_n"], ["zero"]))
-    for name in ("friction", "sigma", "lower", "upper"):
-        constant = helper.make_tensor(f"{name}_value", TensorProto.FLOAT, [], [values[name]])
-        nodes.append(helper.make_node("Constant", [], [f"{name}_value"], value=constant))
-        if name == "friction" and brightness_gain is not None:
-            gain = helper.make_tensor("gain", TensorProto.FLOAT, [], [brightness_gain / 255])
-            nodes += [helper.make_node("Constant", [], ["gain"], value=gain),
-                      helper.make_node("Mul", ["mean", "gain"], ["friction"])]
+        if length == "2N":
+            nodes.append(helper.make_node("Concat", ["zero_n", "zero_n"], ["zero"], axis=0))
+        elif length == "1":
+            nodes += [
+                helper.make_node("Constant", [], ["start"], value=helper.make_tensor("a", TensorProto.INT64, [1], [0])),
+                helper.make_node("Constant", [], ["end"], value=helper.make_tensor("b", TensorProto.INT64, [1], [1])),
+                helper.make_node("Slice", ["zero_n", "start", "end"], ["zero"]),
+            ]
         else:
-            nodes.append(helper.make_node("Add", ["zero", f"{name}_value"], [name]))
-    graph = helper.make_graph(
-        nodes, "values",
-        [helper.make_tensor_value_info("bev", TensorProto.UINT8, ["N", 324, 324, 3])],
-        [helper.make_tensor_value_info(name, TensorProto.FLOAT, ["N"]) for name in GOOD],
-    )
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
-    model.ir_version = 8
-    helper.set_model_props(model, dict(metadata))
-    onnx.save(model, str(path))
-    return path
+            nodes.append(helper.make_node("Identity", ["zero_n"], ["zero"]))
+        for name in OUTPUT_NAMES:
+            constant = helper.make_tensor(f"{name}_value", TensorProto.FLOAT, [], [values[name]])
+            nodes.append(helper.make_node("Constant", [], [f"{name}_value"], value=constant))
+            if name == "friction" and brightness_gain is not None:
+                gain = helper.make_tensor("gain", TensorProto.FLOAT, [], [brightness_gain / 255])
+                nodes += [helper.make_node("Constant", [], ["gain"], value=gain),
+                          helper.make_node("Mul", ["mean", "gain"], [name])]
+            else:
+                nodes.append(helper.make_node("Add", ["zero", f"{name}_value"], [name]))
+        return contract_model(path, nodes, metadata)
+
+    return build
 
 
 @pytest.fixture
@@ -99,7 +90,8 @@ def run(model, folder, camera, tmp_path, *extra) -> tuple[int, list[dict]]:
     ({**GOOD, "sigma": float("inf")}, "non-finite value"),
 ])
 @pytest.mark.parametrize("batch", ["1", "2"])
-def test_values_the_contract_rules_out_are_error_rows(values, reason, batch, frames, small_camera_path, tmp_path):
+def test_values_the_contract_rules_out_are_error_rows(values, reason, batch, frames, value_model, small_camera_path,
+                                                      tmp_path):
     model = value_model(tmp_path / "bad.onnx", values)
     code, rows = run(model, frames, small_camera_path, tmp_path, "--batch", batch)
     assert code == 1
@@ -107,13 +99,13 @@ def test_values_the_contract_rules_out_are_error_rows(values, reason, batch, fra
     assert all(reason in row["error"] and row["friction"] == "" for row in rows), rows[0]["error"]
 
 
-def test_a_conforming_constant_model_gives_ok_rows(frames, small_camera_path, tmp_path):
+def test_a_conforming_constant_model_gives_ok_rows(frames, value_model, small_camera_path, tmp_path):
     code, rows = run(value_model(tmp_path / "good.onnx"), frames, small_camera_path, tmp_path, "--batch", "2")
     assert code == 0
     assert [(row["status"], float(row["friction"]), float(row["lower"])) for row in rows] == [("ok", 0.5, 0.35)] * 2
 
 
-def test_only_the_frame_with_bad_values_fails_within_its_batch(frames, small_camera_path, tmp_path):
+def test_only_the_frame_with_bad_values_fails_within_its_batch(frames, value_model, small_camera_path, tmp_path):
     """friction = 3.48 * mean / 255: 0.696 for the dark frame (ok), 2.78 for the bright one."""
     model = value_model(tmp_path / "gain.onnx", {**GOOD, "lower": 0.0, "upper": 1.0}, brightness_gain=3.48)
     code, rows = run(model, frames, small_camera_path, tmp_path, "--batch", "2")
@@ -124,7 +116,8 @@ def test_only_the_frame_with_bad_values_fails_within_its_batch(frames, small_cam
 
 @pytest.mark.parametrize("length,batch,found", [("2N", "1", "[2] for a batch of 1"), ("2N", "2", "[4] for a batch of 2"),
                                                 ("1", "2", "[1] for a batch of 2")])
-def test_outputs_of_the_wrong_length_fail_their_whole_batch(length, batch, found, frames, small_camera_path, tmp_path):
+def test_outputs_of_the_wrong_length_fail_their_whole_batch(length, batch, found, frames, value_model, small_camera_path,
+                                                            tmp_path):
     """A 2N-long output was cut to N and a 1-long one under --batch 2 crashed the run (IndexError)."""
     code, rows = run(value_model(tmp_path / "long.onnx", length=length), frames, small_camera_path, tmp_path,
                      "--batch", batch)
@@ -148,8 +141,9 @@ def test_outputs_of_the_wrong_length_fail_their_whole_batch(length, batch, found
     ("siwnet.std", "0.1,0.1,0", "must be positive"),
     ("siwnet.grip_range", "1" * 100_000, "... (100000 characters)"),
 ])
-def test_unusable_metadata_refuses_the_model(key, value, message, frames, small_camera_path, tmp_path, capsys):
-    model = value_model(tmp_path / "meta.onnx", metadata={**METADATA, key: value})
+def test_unusable_metadata_refuses_the_model(key, value, message, frames, value_model, small_camera_path, tmp_path,
+                                             capsys):
+    model = value_model(tmp_path / "meta.onnx", metadata={key: value})
     with pytest.raises(ModelContractError, match=message.replace("(", r"\(").replace(")", r"\)").replace("[", r"\[")):
         FrictionEstimator(model, small_camera_path)
     assert infer.main([str(frames), "--model", str(model), "--calib", str(small_camera_path),
@@ -159,7 +153,7 @@ def test_unusable_metadata_refuses_the_model(key, value, message, frames, small_
     assert not (tmp_path / "r.csv").exists()
 
 
-def test_eval_refuses_to_score_values_the_contract_rules_out(frames, tmp_path, capsys):
+def test_eval_refuses_to_score_values_the_contract_rules_out(frames, value_model, tmp_path, capsys):
     from siwnet.commands import evaluate
 
     (frames / "labels.csv").write_text("a_dark.png,0.4\nb_bright.png,0.6\n")

@@ -13,49 +13,34 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import onnx
 import pytest
 from onnx import TensorProto, helper
 
-METADATA = {
-    "siwnet.format": "1", "siwnet.input_size": "324", "siwnet.channel_order": "BGR",
-    "siwnet.interval_level": "0.9", "siwnet.sigma_scale": "1", "siwnet.grip_range": "0.09,0.82",
-}
+from siwnet.model_contract import INPUT_NAME, OUTPUT_NAMES
 
 
-def contract_model(path: Path, nodes) -> Path:
-    graph = helper.make_graph(
-        nodes, "logs",
-        [helper.make_tensor_value_info("bev", TensorProto.UINT8, ["N", 324, 324, 3])],
-        [helper.make_tensor_value_info(name, TensorProto.FLOAT, ["N"]) for name in ("friction", "sigma", "lower", "upper")],
-    )
-    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 17)])
-    model.ir_version = 8
-    helper.set_model_props(model, METADATA)
-    onnx.save(model, str(path))
-    return path
-
-
-def failing_reshape(path: Path) -> Path:
+def failing_reshape(contract_model, path: Path) -> Path:
     """Loads, then fails in every run: a Reshape of the whole BEV to 7 values."""
     shape = helper.make_tensor("shape", TensorProto.INT64, [1], [7])
+    first, *others = OUTPUT_NAMES
     return contract_model(path, [
-        helper.make_node("Cast", ["bev"], ["pixels"], to=TensorProto.FLOAT),
+        helper.make_node("Cast", [INPUT_NAME], ["pixels"], to=TensorProto.FLOAT),
         helper.make_node("Constant", [], ["shape"], value=shape),
-        helper.make_node("Reshape", ["pixels", "shape"], ["friction"]),
-        *(helper.make_node("Identity", ["friction"], [name]) for name in ("sigma", "lower", "upper")),
+        helper.make_node("Reshape", ["pixels", "shape"], [first]),
+        *(helper.make_node("Identity", [first], [name]) for name in others),
     ])
 
 
-def unknown_operator(path: Path) -> Path:
-    return contract_model(path, [helper.make_node("NoSuchOperator", ["bev"], [name]) for name in
-                                 ("friction", "sigma", "lower", "upper")])
+def unknown_operator(contract_model, path: Path) -> Path:
+    """Not loadable: onnx.checker refuses it too, so it is saved unchecked."""
+    return contract_model(path, [helper.make_node("NoSuchOperator", [INPUT_NAME], [name]) for name in OUTPUT_NAMES],
+                          check=False)
 
 
 @pytest.mark.parametrize("build,code,words", [(failing_reshape, 1, "0 ok, 1 failed"),
                                               (unknown_operator, 2, "not a loadable ONNX model")])
-def test_stderr_holds_exactly_siwnet_infers_line(build, code, words, small_camera_path, tmp_path):
-    model = build(tmp_path / "model.onnx")
+def test_stderr_holds_exactly_siwnet_infers_line(build, code, words, contract_model, small_camera_path, tmp_path):
+    model = build(contract_model, tmp_path / "model.onnx")
     cv2.imwrite(str(tmp_path / "frame.png"), np.full((288, 480, 3), 90, np.uint8))
     output = tmp_path / "results.csv"
     result = subprocess.run([str(Path(sys.executable).parent / "siwnet-infer"), str(tmp_path / "frame.png"),

@@ -17,15 +17,15 @@ def test_the_stream_imports_without_torch_onnx_or_python_can(run_without_torch):
         for info in pkgutil.walk_packages(siwnet.stream.__path__, 'siwnet.stream.'):
             importlib.import_module(info.name)
         import siwnet.commands.stream
-        from siwnet.stream.can_output import CanOutput, CanUnavailable
+        from siwnet.stream.can_output import CanOutput, OutputError
         try:
             CanOutput('can0')
-        except CanUnavailable as error:
+        except OutputError as error:
             print(error)
         assert not any(n.split('.')[0] in ('torch', 'onnx', 'can') for n in sys.modules)
     """)
     assert result.returncode == 0, result.stderr
-    assert "--can needs python-can" in result.stdout and "pip install 'siwnet[can]'" in result.stdout
+    assert "CAN output needs python-can" in result.stdout and "pip install 'siwnet[can]'" in result.stdout
 
 
 def test_the_systemd_unit_runs_the_stream_with_options_it_has(repo_root):

@@ -5,9 +5,10 @@ import socket
 
 import pytest
 
+from siwnet.regular_files import OutputError
 from siwnet.runtime.estimate import Estimate
-from siwnet.stream.can_output import DBC_PATH, MESSAGE_ID, CanOutput, CanUnavailable
-from siwnet.stream.records import OutputError, StreamRecord, UdpOutput, parse_host_port
+from siwnet.stream.can_output import DBC_PATH, MESSAGE_ID, CanOutput
+from siwnet.stream.records import StreamRecord, UdpOutput, parse_host_port
 from siwnet.stream.sources import open_source
 
 can = pytest.importorskip("can")
@@ -70,7 +71,7 @@ def test_a_stream_sends_one_can_frame_per_record(mjpeg_server, small_jpegs, smal
 
 
 def test_a_can_channel_that_cannot_open_is_one_line():
-    with pytest.raises(CanUnavailable, match="cannot open CAN channel 'nosuchcan0'"):
+    with pytest.raises(OutputError, match="cannot open CAN channel 'nosuchcan0'"):
         CanOutput("nosuchcan0", "socketcan")
 
 

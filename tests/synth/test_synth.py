@@ -22,10 +22,11 @@ from siwnet.cameras import DEFAULT_CAMERA
 from siwnet.commands.synth import main as synth_main
 from siwnet.labelled.labels import read_labels
 from siwnet.model_contract import GRIP_RANGE
+from siwnet.synth import SynthError
 from siwnet.synth.contact_sheet import TILE_HEIGHT, contact_sheet
 from siwnet.synth.dataset import write_dataset
+from siwnet.synth.drawing import FrameDrawer
 from siwnet.synth.ground import CENTRE_LINE, RIGHT_EDGE_LINE
-from siwnet.synth.render import Renderer
 from siwnet.synth.scene import (
     SURFACE_STATES,
     Vehicle,
@@ -33,7 +34,7 @@ from siwnet.synth.scene import (
     plain_drive,
     plan_frames,
 )
-from siwnet.synth.view import CameraView, SceneCameraError, scaled_calibration
+from siwnet.synth.view import CameraView, scaled_calibration
 
 CAMERA_MATRIX = np.array([[2355.722801, 0, 988.138054], [0, 2355.722801, 508.051838], [0, 0, 1]])
 
@@ -44,8 +45,8 @@ def calibration():
 
 
 @pytest.fixture(scope="module")
-def renderer(calibration):
-    return Renderer(CameraView(calibration))
+def drawer(calibration):
+    return FrameDrawer(CameraView(calibration))
 
 
 @pytest.fixture(scope="module")
@@ -113,7 +114,7 @@ def test_plan_is_a_prefix_and_drives_share_conditions():
 # ------------------------------------------------------------------------------ labels
 
 
-def test_labels_are_ordered_dry_wet_slush_snow_ice_on_average(renderer):
+def test_labels_are_ordered_dry_wet_slush_snow_ice_on_average(drawer):
     # Random drives of each road state (ten frames each, from different drives).
     picked = {state: [] for state in SURFACE_STATES}
     seen_groups = set()
@@ -125,22 +126,22 @@ def test_labels_are_ordered_dry_wet_slush_snow_ice_on_average(renderer):
     means = {}
     for state, frames in picked.items():
         assert len(frames) == 10
-        grips = [renderer.label(frame)[0] for frame in frames]
+        grips = [drawer.label(frame)[0] for frame in frames]
         assert all(GRIP_RANGE[0] <= grip <= GRIP_RANGE[1] for grip in grips)
         means[state] = float(np.mean(grips))
     assert means["dry"] > means["wet"] > max(means["slush"], means["snow"])
     assert min(means["slush"], means["snow"]) > means["ice"]
 
 
-def test_label_follows_the_wheel_tracks_and_ignores_what_hides_them(renderer):
+def test_label_follows_the_wheel_tracks_and_ignores_what_hides_them(drawer):
     # A snowy road whose tracks are worn down to wet asphalt grips more the more they are worn.
     drive = plain_drive("snow", track_state="wet")
-    grips = [renderer.label(make_frame(drive, intensity=0.5, track_intensity=0.2, track_wear=wear))[1] for wear in (0.1, 0.5, 0.9)]
+    grips = [drawer.label(make_frame(drive, intensity=0.5, track_intensity=0.2, track_wear=wear))[1] for wear in (0.1, 0.5, 0.9)]
     assert grips[0] < grips[1] < grips[2]
     # A vehicle ahead hides part of the ROI; the road under it keeps its grip.
     clear = make_frame(plain_drive("wet"), seed=4)
     hidden = dataclasses.replace(clear, vehicle=Vehicle(10.0, 0.0, 1.8, 1.5, 4.5, "red"))
-    clear_frame, hidden_frame = renderer.render(clear), renderer.render(hidden)
+    clear_frame, hidden_frame = drawer.draw(clear), drawer.draw(hidden)
     assert clear_frame.metadata["occlusion"] == 0.0
     assert 0.15 < hidden_frame.metadata["occlusion"] < 0.7
     assert hidden_frame.metadata["track_occlusion"] > 0.15
@@ -152,9 +153,9 @@ def test_label_follows_the_wheel_tracks_and_ignores_what_hides_them(renderer):
 
 
 @pytest.mark.parametrize("lane_offset", [0.0, 0.2, -0.2])
-def test_lane_markings_land_in_the_bev_where_the_ground_geometry_puts_them(calibration, renderer, lane_offset):
+def test_lane_markings_land_in_the_bev_where_the_ground_geometry_puts_them(calibration, drawer, lane_offset):
     drive = plain_drive("dry", lane_offset_m=lane_offset)
-    frame = renderer.render(make_frame(drive, seed=2, intensity=0.0))
+    frame = drawer.draw(make_frame(drive, seed=2, intensity=0.0))
     bev = BevWarp(calibration).warp(frame.image)
     width = calibration.bev_size[0]
     for line_y in (RIGHT_EDGE_LINE + lane_offset, CENTRE_LINE + lane_offset):
@@ -172,7 +173,7 @@ def test_geometry_holds_for_a_tilted_camera_with_a_distorting_lens():
     small = scaled_calibration(calibration, 960, 512)
     view = CameraView(small)
     assert view.frame_map is not None
-    frame = Renderer(view).render(make_frame(plain_drive("dry"), seed=3, intensity=0.0))
+    frame = FrameDrawer(view).draw(make_frame(plain_drive("dry"), seed=3, intensity=0.0))
     bev = BevWarp(small).warp(frame.image)  # undistorts on the way
     expected = expected_bev_column(small, RIGHT_EDGE_LINE)
     column = float(expected.mean())
@@ -190,7 +191,7 @@ def test_projection_agrees_with_the_ground_homography(calibration):
 
 
 def test_a_camera_without_mount_cannot_render(calibration):
-    with pytest.raises(SceneCameraError, match="mount"):
+    with pytest.raises(SynthError, match="mount"):
         CameraView(dataclasses.replace(calibration, mount=None), source="cam.yaml")
 
 
@@ -242,7 +243,7 @@ def test_synth_command_keeps_the_camera_file_and_refuses_to_overwrite(tmp_path, 
     assert camera.read_bytes() == original  # rendering into the camera's own folder leaves it alone
     capsys.readouterr()
     assert synth_main(args) == 2
-    assert "use --overwrite" in capsys.readouterr().err
+    assert "overwrite it or choose another folder" in capsys.readouterr().err
     assert synth_main(args + ["--overwrite"]) == 0
 
 

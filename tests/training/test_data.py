@@ -11,13 +11,13 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
+from siwnet.calibration.calibration import FrameError  # noqa: E402
 from siwnet.calibration.reading import load_calibration  # noqa: E402
 from siwnet.calibration.warp import BevWarp  # noqa: E402
 from siwnet.cameras import DEFAULT_CAMERA  # noqa: E402
-from siwnet.labelled.bev_source import BevLoadError  # noqa: E402
 from siwnet.labelled.labels import read_labels  # noqa: E402
 from siwnet.runtime.frames import decode_frame, read_frame_bytes  # noqa: E402
-from siwnet.synth.render import Renderer  # noqa: E402
+from siwnet.synth.drawing import FrameDrawer  # noqa: E402
 from siwnet.synth.scene import Vehicle, make_frame, plain_drive  # noqa: E402
 from siwnet.synth.view import CameraView  # noqa: E402
 from siwnet.training.data import (  # noqa: E402
@@ -48,14 +48,14 @@ def calibration():
 def full_frames(tmp_path_factory, calibration):
     """Two rendered 1920x1024 road frames (snow, and wet with a vehicle ahead) and their labels."""
     folder = tmp_path_factory.mktemp("frames")
-    renderer = Renderer(CameraView(calibration))
+    drawer = FrameDrawer(CameraView(calibration))
     specs = [
         make_frame(plain_drive("snow", track_state="wet"), seed=1, track_wear=0.5),
         make_frame(plain_drive("wet"), seed=2, vehicle=Vehicle(12.0, 0.2, 1.8, 1.5, 4.5, "blue")),
     ]
     rows = ["image,grip"]
     for index, spec in enumerate(specs):
-        frame = renderer.render(spec)
+        frame = drawer.draw(spec)
         cv2.imwrite(str(folder / f"{index}.jpg"), frame.image, [cv2.IMWRITE_JPEG_QUALITY, 90])
         rows.append(f"{index}.jpg,{frame.grip:.2f}")
     (folder / "labels.csv").write_text("\n".join(rows) + "\n")
@@ -104,7 +104,7 @@ def test_cache_keeps_bevs_and_protects_them(tmp_path):
     assert first is cached.bev(0) and not first.flags.writeable
     assert np.array_equal(first, image)
     uncached = BevDataset(frames, cache=False)
-    with pytest.raises(BevLoadError, match="labels line 1"):
+    with pytest.raises(FrameError, match="labels line 1"):
         uncached.bev(0)
 
 
@@ -112,7 +112,7 @@ def test_unreadable_image_names_the_file_and_line(tmp_path):
     (tmp_path / "broken.jpg").write_bytes(b"\xff\xd8\xff\xe0 not really a jpeg")
     (tmp_path / "labels.csv").write_text("image,grip\nbroken.jpg,0.3\n")
     dataset = BevDataset(read_labels(tmp_path / "labels.csv").frames)
-    with pytest.raises(BevLoadError, match=r"broken\.jpg \(labels line 2\)"):
+    with pytest.raises(FrameError, match=r"broken\.jpg \(labels line 2\)"):
         dataset.bev(0)
 
 

@@ -21,7 +21,8 @@ torch = pytest.importorskip("torch")
 
 from siwnet.training import distributed  # noqa: E402
 from siwnet.training.checkpoint import load_checkpoint  # noqa: E402
-from siwnet.training.distributed import PlacementError, per_process_batch, select_device  # noqa: E402
+from siwnet.training.distributed import per_process_batch, select_device  # noqa: E402
+from siwnet.training.train_config import TrainingError  # noqa: E402
 
 
 def test_device_selection():
@@ -29,18 +30,18 @@ def test_device_selection():
     assert select_device("auto", cuda_available=True, local_rank=1) == torch.device("cuda", 1)
     assert select_device("cuda", cuda_available=True) == torch.device("cuda", 0)
     assert select_device("cpu", cuda_available=True) == torch.device("cpu")
-    with pytest.raises(PlacementError, match="no CUDA device"):
+    with pytest.raises(TrainingError, match="no CUDA device"):
         select_device("cuda", cuda_available=False)
     assert distributed.backend_for(torch.device("cuda", 0)) == "nccl"
     assert distributed.backend_for(torch.device("cpu")) == "gloo"
-    with pytest.raises(PlacementError, match="--amp is for CUDA"):
+    with pytest.raises(TrainingError, match=r"mixed precision \(amp\) is for CUDA"):
         distributed.setup("auto", amp=True, environ={}, cuda_available=False)
     assert distributed.placement().device == torch.device("cpu")
 
 
 def test_the_global_batch_must_divide_over_the_processes():
     assert per_process_batch(32, 4) == 8
-    with pytest.raises(PlacementError, match="multiple of 3"):
+    with pytest.raises(TrainingError, match="multiple of 3"):
         per_process_batch(32, 3)
 
 

@@ -80,7 +80,7 @@ def test_two_stages_train_export_and_evaluate(data, reference_run, tmp_path):
     model = tmp_path / "tiny.onnx"
     # 8 frames are too few for a split-conformal 0.9 interval (9 needed), enough for 0.8.
     assert subprocess.run([sys.executable, "-m", "siwnet", "export", str(final), "-o", str(model),
-                           "--recalibrate", str(val_csv), "--interval-level", "0.8"], capture_output=True).returncode == 0
+                           "--conformal-set", str(val_csv), "--interval-level", "0.8"], capture_output=True).returncode == 0
     result = subprocess.run([sys.executable, "-m", "siwnet", "eval", "--model", str(model), "--data", str(val_csv),
                              "--val", str(val_csv), "--json"], capture_output=True, text=True)
     assert result.returncode == 0, result.stderr

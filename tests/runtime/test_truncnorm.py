@@ -1,10 +1,11 @@
-"""The truncated-normal math: ONNX interval accuracy, the HDI property, likelihood and scores."""
+"""The truncated-normal maths of siwnet.runtime.truncnorm against scipy: the HDI property, likelihood
+and scores; and its torch twins (siwnet.training.truncnorm) and the exported interval layer against it."""
 
 import numpy as np
 import pytest
 from scipy import integrate, stats
 
-from siwnet.labelled import truncnorm as tn
+from siwnet.runtime import truncnorm as tn
 
 MU = np.linspace(0.0, 1.0, 101)
 SIGMA = np.logspace(-4, 0, 60)

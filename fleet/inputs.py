@@ -1,8 +1,8 @@
 """The inputs of a fleet run: local paths, folders, globs, manifests and filesystem URIs.
 
-Every input becomes a (name, source) pair: the name is what the result's `image` column
-says (for local files the same text as siwnet-infer writes), the source is what
-`read_source` reads on whichever machine scores the frame. A URI is anything pyarrow's
+Every input becomes a (name, location) pair: the name is what the result's `image` column
+says (for local files the same text as siwnet-infer writes), the location is what
+`read_input` reads on whichever machine scores the frame. A URI is anything pyarrow's
 `FileSystem.from_uri` opens (file://, s3://, gs://, hdfs://, ...). Missing or unreadable
 files listed explicitly or by a manifest still get their own error row; an argument that
 names nothing at all (a missing folder, a glob without a match) stops the run before it
@@ -18,8 +18,8 @@ import os
 import re
 from pathlib import Path
 
-from siwnet.runtime import frames
 from siwnet.batch.inputs import collect_inputs
+from siwnet.runtime import frames
 from siwnet.runtime.frames import IMAGE_SUFFIXES
 
 MANIFEST_SUFFIX = ".csv"
@@ -29,20 +29,20 @@ _URI = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]*://")
 _GLOB = re.compile(r"[*?[]")
 
 
-class InputError(ValueError):
-    """An input argument that names nothing usable; str() is one line."""
+class FleetError(ValueError):
+    """An input that names nothing usable, or a Ray that cannot be started or joined; str() is one line."""
 
 
-def is_uri(source: str) -> bool:
-    return bool(_URI.match(str(source)))
+def is_uri(location: str) -> bool:
+    return bool(_URI.match(str(location)))
 
 
-def collect_sources(arguments: list[str], recursive: bool = False) -> list[tuple[str, str]]:
-    """(name, source) for every input, sorted by name, without duplicates (InputError if an argument is empty)."""
+def expand_inputs(arguments: list[str], recursive: bool = False) -> list[tuple[str, str]]:
+    """(name, location) for every input, sorted by name, without duplicates (FleetError if an argument is empty)."""
     found: dict[str, str] = {}
     for argument in arguments:
-        for name, source in _expand(argument, recursive):
-            found.setdefault(name, source)
+        for name, location in _expand(argument, recursive):
+            found.setdefault(name, location)
     return sorted(found.items())
 
 
@@ -54,10 +54,10 @@ def _expand(argument: str, recursive: bool) -> list[tuple[str, str]]:
     if _GLOB.search(argument) and not os.path.lexists(argument):
         matches = sorted(glob.glob(argument, recursive=recursive))
         if not matches:
-            raise InputError(f"no file matches {argument}")
+            raise FleetError(f"no file matches {argument}")
         return [(name, str(path)) for name, path in collect_inputs(matches, recursive)]
     if not os.path.lexists(argument):
-        raise InputError(f"no such file or folder: {argument}")
+        raise FleetError(f"no such file or folder: {argument}")
     return [(name, str(path)) for name, path in collect_inputs([argument], recursive)]
 
 
@@ -66,9 +66,9 @@ def _expand_uri(uri: str, recursive: bool) -> list[tuple[str, str]]:
     try:
         info = filesystem.get_file_info(path)
     except OSError as error:
-        raise InputError(f"cannot look at {uri}: {_first_line(error)}") from None
+        raise FleetError(f"cannot look at {uri}: {_first_line(error)}") from None
     if info.type == _file_type().NotFound:
-        raise InputError(f"no such file or folder: {uri}")
+        raise FleetError(f"no such file or folder: {uri}")
     if info.type != _file_type().Directory:
         if uri.lower().endswith(MANIFEST_SUFFIX):
             return _read_manifest(uri)
@@ -76,7 +76,7 @@ def _expand_uri(uri: str, recursive: bool) -> list[tuple[str, str]]:
     try:
         entries = filesystem.get_file_info(_selector(path, recursive))
     except OSError as error:
-        raise InputError(f"cannot list {uri}: {_first_line(error)}") from None
+        raise FleetError(f"cannot list {uri}: {_first_line(error)}") from None
     base = uri.rstrip("/")
     root = path.rstrip("/")
     listed = []
@@ -88,16 +88,16 @@ def _expand_uri(uri: str, recursive: bool) -> list[tuple[str, str]]:
     return listed
 
 
-def _read_manifest(source: str) -> list[tuple[str, str]]:
+def _read_manifest(location: str) -> list[tuple[str, str]]:
     """Paths from a CSV: the `image` or `path` column of a header row, else the first column.
 
     Relative paths are relative to the manifest's folder, so a manifest travels with its frames.
     """
     try:
-        data = _read_limited(source, MAX_MANIFEST_BYTES)
+        data = _read_limited(location, MAX_MANIFEST_BYTES)
         text = data.decode("utf-8-sig")
     except (frames.FrameError, UnicodeDecodeError) as error:
-        raise InputError(f"manifest {source}: cannot read it ({error})") from None
+        raise FleetError(f"manifest {location}: cannot read it ({error})") from None
     rows = [row for row in csv.reader(io.StringIO(text)) if row and row[0].strip()]
     column = 0
     if rows:
@@ -105,7 +105,7 @@ def _read_manifest(source: str) -> list[tuple[str, str]]:
         named = [index for index, cell in enumerate(header) if cell in ("image", "path")]
         if named:
             column, rows = named[0], rows[1:]
-    base = source.rsplit("/", 1)[0] if is_uri(source) else str(Path(source).parent)
+    base = location.rsplit("/", 1)[0] if is_uri(location) else str(Path(location).parent)
     listed = []
     for number, row in enumerate(rows, start=1):
         if column >= len(row) or not row[column].strip():
@@ -113,26 +113,26 @@ def _read_manifest(source: str) -> list[tuple[str, str]]:
         entry = row[column].strip()
         if is_uri(entry) or os.path.isabs(entry):
             resolved = entry
-        elif is_uri(source):
+        elif is_uri(location):
             resolved = f"{base}/{entry}"
         else:
             resolved = str(Path(base) / entry)
         listed.append((resolved, resolved))
     if not listed:
-        raise InputError(f"manifest {source}: lists no paths")
+        raise FleetError(f"manifest {location}: lists no paths")
     return listed
 
 
-def read_source(source: str, max_bytes: int = frames.MAX_FILE_BYTES) -> bytes:
+def read_input(location: str, max_bytes: int = frames.MAX_FILE_BYTES) -> bytes:
     """The frame's bytes, or FrameError with the same reasons siwnet-infer gives for local files."""
-    return _read_limited(source, max_bytes)
+    return _read_limited(location, max_bytes)
 
 
-def _read_limited(source: str, max_bytes: int) -> bytes:
-    if not is_uri(source):
-        return frames.read_frame_bytes(source, max_bytes)
+def _read_limited(location: str, max_bytes: int) -> bytes:
+    if not is_uri(location):
+        return frames.read_frame_bytes(location, max_bytes)
     try:
-        filesystem, path = _open_filesystem(source)
+        filesystem, path = _open_filesystem(location)
         info = filesystem.get_file_info(path)
         kind = _file_type()
         if info.type == kind.NotFound:
@@ -143,7 +143,7 @@ def _read_limited(source: str, max_bytes: int) -> bytes:
             raise frames.FrameError(f"file is {info.size} bytes, more than the {max_bytes} a frame may have")
         with filesystem.open_input_stream(path) as stream:
             data = stream.read(max_bytes + 1)
-    except InputError as error:
+    except FleetError as error:
         raise frames.FrameError(str(error)) from None
     except PermissionError:
         raise frames.FrameError("cannot read the file: permission denied") from None
@@ -157,16 +157,16 @@ def _read_limited(source: str, max_bytes: int) -> bytes:
 
 
 def _open_filesystem(uri: str):
-    """pyarrow's filesystem for a URI and the path inside it (InputError when pyarrow cannot open it)."""
+    """pyarrow's filesystem for a URI and the path inside it (FleetError when pyarrow cannot open it)."""
     try:
         from pyarrow import ArrowInvalid, fs
     except ImportError:
-        raise InputError(f"{uri}: URIs need the [fleet] extra (pyarrow): pip install 'siwnet[fleet]'") from None
+        raise FleetError(f"{uri}: URIs need the [fleet] extra (pyarrow): pip install 'siwnet[fleet]'") from None
 
     try:
         return fs.FileSystem.from_uri(uri)
     except (ArrowInvalid, OSError, ValueError) as error:
-        raise InputError(f"cannot open {uri}: {_first_line(error)}") from None
+        raise FleetError(f"cannot open {uri}: {_first_line(error)}") from None
 
 
 def _file_type():

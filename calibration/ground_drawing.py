@@ -1,4 +1,4 @@
-"""Render a known road texture into a camera frame through a calibration's geometry.
+"""Draw a known road texture into a camera frame through a calibration's geometry.
 
 The inverse of the warp, used to check it (warp the frame back and compare with the
 texture), to measure anti-aliasing, and to make preview pictures without camera data.
@@ -36,7 +36,7 @@ class GroundTexture:
         return np.array([[0.0, -1 / m, self.y_left / m - 0.5], [-1 / m, 0.0, self.x_far / m - 0.5], [0.0, 0.0, 1.0]])
 
 
-def render_ground_frame(
+def draw_ground_frame(
     image_size: tuple[int, int],
     image_from_ground: np.ndarray,
     texture: GroundTexture,

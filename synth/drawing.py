@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 
 from siwnet.model_contract import GRIP_RANGE
-from siwnet.synth.ground import GroundLayers, render_ground, wheel_track_weight
+from siwnet.synth.ground import GroundLayers, draw_ground, wheel_track_weight
 from siwnet.synth.lighting import PALETTES, haze_colour, sky_image, tone_table
 from siwnet.synth.scene import Drive, FrameSpec
 from siwnet.synth.vehicle import draw_vehicle
@@ -25,27 +25,27 @@ from siwnet.synth.view import CameraView
 
 
 @dataclass
-class RenderedFrame:
+class DrawnFrame:
     image: np.ndarray  # BGR uint8, the calibration's frame size
     grip: float  # the sensor's reading: clean grip plus noise, two decimals, clipped to the range
     clean_grip: float  # mean grip of the wheel tracks in the ROI
     metadata: dict
 
 
-class Renderer:
-    """Renders frames for one camera; keeps the sky picture of the latest drives."""
+class FrameDrawer:
+    """Draws frames for one camera; keeps the sky picture of the latest drives."""
 
     def __init__(self, view: CameraView):
         self.view = view
-        self._sky = lru_cache(maxsize=4)(self._render_sky)
+        self._sky = lru_cache(maxsize=4)(self._draw_sky)
 
-    def render(self, spec: FrameSpec) -> RenderedFrame:
+    def draw(self, spec: FrameSpec) -> DrawnFrame:
         view = self.view
         drive = spec.drive
         palette = PALETTES[drive.lighting]
         rng = np.random.default_rng(list(spec.seed))
 
-        ground = render_ground(view.grid, spec, rng, palette, view.fresnel, view.distance)
+        ground = draw_ground(view.grid, spec, rng, palette, view.fresnel, view.distance)
         exposure = drive.exposure
         image = self._sky(drive).copy()
         far = _far_layer(view, ground, drive, palette)
@@ -97,17 +97,17 @@ class Renderer:
             },
             "lane_offset_m": round(drive.lane_offset_m, 3),
         }
-        return RenderedFrame(image=image, grip=grip, clean_grip=clean_grip, metadata=metadata)
+        return DrawnFrame(image=image, grip=grip, clean_grip=clean_grip, metadata=metadata)
 
     def label(self, spec: FrameSpec) -> tuple[float, float, dict[str, float]]:
-        """The frame's (grip, clean grip, wheel-track coverage) without rendering the image."""
+        """The frame's (grip, clean grip, wheel-track coverage) without drawing the image."""
         rng = np.random.default_rng(list(spec.seed))
-        ground = render_ground(self.view.grid, spec, rng, PALETTES[spec.drive.lighting], self.view.fresnel, self.view.distance)
+        ground = draw_ground(self.view.grid, spec, rng, PALETTES[spec.drive.lighting], self.view.fresnel, self.view.distance)
         hidden = np.zeros((self.view.height, self.view.width), np.uint8)
         clean_grip, coverage, _ = _read_roi(self.view, ground, spec.drive, hidden)
         return sensor_reading(clean_grip, spec), clean_grip, coverage
 
-    def _render_sky(self, drive: Drive) -> np.ndarray:
+    def _draw_sky(self, drive: Drive) -> np.ndarray:
         rng = np.random.default_rng([drive.index, 7, zlib.crc32(drive.group.encode())])
         return sky_image(self.view.width, self.view.height, self.view.horizon_rows, PALETTES[drive.lighting], drive.exposure, rng)
 

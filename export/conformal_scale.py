@@ -1,4 +1,4 @@
-"""Interval recalibration: a split-conformal sigma scale from a labelled recalibration set.
+"""The split-conformal sigma scale, fitted on a labelled conformal set.
 
 Each frame's smallest covering scale (the smallest s for which the HDI of
 TN(f_hat, s * sigma_hat) holds its label) is a conformity score; the scale is their
@@ -14,19 +14,21 @@ from siwnet.export.onnx_export import DeployedSIWNet, run_torch
 from siwnet.labelled import metrics
 from siwnet.labelled.bev_source import BevSource
 from siwnet.labelled.labels import read_labels
+from siwnet.model_contract import DEFAULT_INTERVAL_LEVEL
 from siwnet.training.checkpoint import Checkpoint
 
 
-def sigma_scale_for(checkpoint: Checkpoint, val_csv, calibration=None, level: float = 0.9, batch_size: int = 16):
-    """(ConformalScale, coverage before, coverage after) on the recalibration set.
+def fit_sigma_scale(checkpoint: Checkpoint, val_csv, calibration=None, level: float = DEFAULT_INTERVAL_LEVEL,
+                    batch_size: int = 16):
+    """(ConformalScale, coverage before, coverage after) on the conformal set.
 
     ValueError (one line) when the set is too small for the level.
     """
     labels = read_labels(val_csv)
     needed = metrics.conformal_set_size(level)
     if len(labels.frames) < needed:  # say so before any frame is read
-        raise ValueError(f"{val_csv}: {len(labels.frames)} frames are too few to recalibrate a {level:g} interval; "
-                         f"split-conformal recalibration needs at least {needed}")
+        raise ValueError(f"{val_csv}: {len(labels.frames)} frames are too few for a split-conformal sigma scale at "
+                         f"level {level:g}, which needs at least {needed}")
     source = BevSource(calibration)
     module = DeployedSIWNet(checkpoint.model(), checkpoint.mean, checkpoint.std, level, 1.0).eval()
     friction, sigma = [], []

@@ -1,0 +1,69 @@
+"""What the commands share: one usage error, and the command-line options that several
+commands take, declared once so that their spelling, defaults and checks agree.
+
+Each command adds the options it takes (`add_model(parser)`, ...) and checks the values
+with `check_counts` before it starts any work.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from siwnet.runtime.estimator import DECODE_CHOICES
+from siwnet.runtime.frames import DEFAULT_MAX_PIXELS
+from siwnet.runtime.machine import usable_cores
+
+
+class UsageError(Exception):
+    """A command cannot run as asked (arguments, files): one line on stderr, exit code 2."""
+
+
+def add_model(parser: argparse.ArgumentParser, *, int8: bool = True, required: bool = False) -> None:
+    """--model FILE, and with int8 the exclusive --int8 (the bundled int8 model)."""
+    group = parser.add_mutually_exclusive_group() if int8 else parser
+    group.add_argument("--model", type=Path, required=required,
+                       help="ONNX model" + ("" if required else " (default: the bundled demo model)"))
+    if int8:
+        group.add_argument("--int8", action="store_true", help="the bundled int8 demo model (faster on CPU)")
+
+
+def add_calibration(parser: argparse.ArgumentParser, *,
+                    help: str = "camera calibration file (default: the bundled camera)") -> None:
+    parser.add_argument("--calib", type=Path, help=help)
+
+
+def add_session(parser: argparse.ArgumentParser, *, threads: str = "the usable cores") -> None:
+    """--provider and --threads (onnxruntime intra-op threads; None: the command's own choice)."""
+    parser.add_argument("--provider", default="cpu", help="execution provider: cpu (default), openvino, or any "
+                        "provider name this onnxruntime offers")
+    parser.add_argument("--threads", type=int, default=None, help=f"onnxruntime intra-op threads (default: {threads})")
+
+
+def add_decode(parser: argparse.ArgumentParser, *, max_pixels: bool = True) -> None:
+    """--decode (reduced JPEG decode where the calibration allows it) and --max-pixels."""
+    parser.add_argument("--decode", choices=DECODE_CHOICES, default="auto",
+                        help="auto: decode JPEGs at reduced size where the calibration allows it, as siwnet-infer "
+                        "does (default)")
+    if max_pixels:
+        parser.add_argument("--max-pixels", type=int, default=DEFAULT_MAX_PIXELS,
+                            help=f"refuse frames larger than this (default {DEFAULT_MAX_PIXELS:.0e})")
+
+
+def add_output(parser: argparse.ArgumentParser, *, help: str, required: bool = False, old_spelling: str = "") -> None:
+    """-o/--output, with an older spelling kept working but hidden from --help."""
+    parser.add_argument("-o", "--output", type=Path, required=required, help=help)
+    if old_spelling:
+        parser.add_argument(old_spelling, dest="output", type=Path, help=argparse.SUPPRESS)
+
+
+def check_counts(**values: int | None) -> None:
+    """UsageError naming the option when a count given (threads=..., max_pixels=...) is below 1."""
+    for name, value in values.items():
+        if value is not None and value < 1:
+            raise UsageError(f"--{name.replace('_', '-')} must be at least 1, not {value}")
+
+
+def threads_or_cores(threads: int | None) -> int:
+    """The --threads given, else one per usable core."""
+    return threads or usable_cores()
