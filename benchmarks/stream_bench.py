@@ -78,7 +78,7 @@ def _work_child(frames_dir: str, count: int, int8: bool) -> None:
 def run_stream(url: str, model_flag: list[str], rate: float | None, duration: float, out: Path) -> dict:
     import psutil
 
-    command = [sys.executable, "-m", "siwnet.commands.stream", url, *model_flag, "--out", str(out), "--quiet"]
+    command = [sys.executable, "-m", "siwnet.commands.stream", url, *model_flag, "-o", str(out), "--quiet"]
     if rate:
         command += ["--rate", str(rate)]
     process = subprocess.Popen(command, stderr=subprocess.PIPE, text=True)

@@ -19,9 +19,9 @@ import numpy as np
 from siwnet.calibration.reading import load_calibration
 from siwnet.cameras import DEFAULT_CAMERA
 from siwnet.synth.dataset import write_dataset
+from siwnet.synth.drawing import FrameDrawer
 from siwnet.synth.ground import draw_ground
 from siwnet.synth.lighting import PALETTES
-from siwnet.synth.drawing import FrameDrawer
 from siwnet.synth.scene import plan_frames
 from siwnet.synth.view import CameraView, check_drawing_size, scaled_calibration
 

@@ -21,7 +21,7 @@ from siwnet.runtime.frames import FrameError
 from siwnet.runtime.session import ProviderError
 
 
-def main(argv: list[str], prog: str = "siwnet eval") -> int:
+def build_parser(prog: str) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog=prog, description="Evaluate an ONNX model on a labelled set (MAE, RMSE, "
                                      "interval score, CRPS, coverage).")
     options.add_model(parser, int8=False, required=True)
@@ -32,7 +32,11 @@ def main(argv: list[str], prog: str = "siwnet eval") -> int:
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
     parser.add_argument("--predictions", metavar="CSV", help="also write one row per frame to this CSV")
     options.add_decode(parser)
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str], prog: str = "siwnet eval") -> int:
+    args = build_parser(prog).parse_args(argv)
     try:
         options.check_counts(threads=args.threads, max_pixels=args.max_pixels)
         if args.predictions and not Path(args.predictions).parent.is_dir():

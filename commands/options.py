@@ -22,7 +22,7 @@ class UsageError(Exception):
 def add_model(parser: argparse.ArgumentParser, *, int8: bool = True, required: bool = False) -> None:
     """--model FILE, and with int8 the exclusive --int8 (the bundled int8 model)."""
     group = parser.add_mutually_exclusive_group() if int8 else parser
-    group.add_argument("--model", type=Path, required=required,
+    group.add_argument("--model", type=Path, required=required, metavar="FILE",
                        help="ONNX model" + ("" if required else " (default: the bundled demo model)"))
     if int8:
         group.add_argument("--int8", action="store_true", help="the bundled int8 demo model (faster on CPU)")
@@ -30,7 +30,7 @@ def add_model(parser: argparse.ArgumentParser, *, int8: bool = True, required: b
 
 def add_calibration(parser: argparse.ArgumentParser, *,
                     help: str = "camera calibration file (default: the bundled camera)") -> None:
-    parser.add_argument("--calib", type=Path, help=help)
+    parser.add_argument("--calib", type=Path, metavar="FILE", help=help)
 
 
 def add_session(parser: argparse.ArgumentParser, *, threads: str = "the usable cores") -> None:
@@ -43,16 +43,16 @@ def add_session(parser: argparse.ArgumentParser, *, threads: str = "the usable c
 def add_decode(parser: argparse.ArgumentParser, *, max_pixels: bool = True) -> None:
     """--decode (reduced JPEG decode where the calibration allows it) and --max-pixels."""
     parser.add_argument("--decode", choices=DECODE_CHOICES, default="auto",
-                        help="auto: decode JPEGs at reduced size where the calibration allows it, as siwnet-infer "
-                        "does (default)")
+                        help="auto: decode JPEGs at reduced size where the calibration allows it (default)")
     if max_pixels:
         parser.add_argument("--max-pixels", type=int, default=DEFAULT_MAX_PIXELS,
-                            help=f"refuse frames larger than this (default {DEFAULT_MAX_PIXELS:.0e})")
+                            metavar="PIXELS",
+                            help=f"refuse frames larger than this (default {DEFAULT_MAX_PIXELS:,})")
 
 
 def add_output(parser: argparse.ArgumentParser, *, help: str, required: bool = False, old_spelling: str = "") -> None:
     """-o/--output, with an older spelling kept working but hidden from --help."""
-    parser.add_argument("-o", "--output", type=Path, required=required, help=help)
+    parser.add_argument("-o", "--output", type=Path, required=required, metavar="FILE", help=help)
     if old_spelling:
         parser.add_argument(old_spelling, dest="output", type=Path, help=argparse.SUPPRESS)
 

@@ -34,7 +34,7 @@ def test_the_bundled_camera_and_model_on_a_live_stream_with_udp(mjpeg_server, re
     receiver.settimeout(5.0)
     out = tmp_path / "records.jsonl"
     with mjpeg_server.MjpegServer([p.read_bytes() for p in paths], fps=30) as server:
-        done = subprocess.run([*COMMAND, server.url, "--rate", "1", "--duration", "3", "--out", str(out),
+        done = subprocess.run([*COMMAND, server.url, "--rate", "1", "--duration", "3", "-o", str(out),
                                "--udp", f"127.0.0.1:{receiver.getsockname()[1]}"],
                               capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
@@ -57,7 +57,7 @@ def test_sigterm_mid_stream_ends_cleanly_with_every_line_complete(mjpeg_server, 
     out = tmp_path / "records.jsonl"
     with mjpeg_server.MjpegServer(small_jpegs, fps=30) as server:
         process = subprocess.Popen([*COMMAND, server.url, "--model", str(DEFAULT_INT8_MODEL), "--calib",
-                                    str(small_camera_path), "--out", str(out), "--threads", "1"],
+                                    str(small_camera_path), "-o", str(out), "--threads", "1"],
                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
             wait_for_lines(out, 5, process)
