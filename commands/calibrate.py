@@ -156,7 +156,8 @@ def _save(calibration: Calibration, path: Path) -> None:
 def run_points(args) -> int:
     _check_output(args.output, args.force)
     info = load_camera_info(args.intrinsics) if args.intrinsics else None
-    calibration = calibration_from_points(args.image_size, np.array(args.points), args.bev_size, args.camera_name, info)
+    calibration = calibration_from_points(args.image_size, np.array(args.points), args.bev_size, args.camera_name, info,
+                                          source="--points")
     _save(calibration, args.output)
     return 0
 

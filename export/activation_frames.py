@@ -1,9 +1,9 @@
 """The int8 activation frames: a labels CSV or a folder of images, made into BEVs like at run time.
 
 The frames are split once, by a seeded shuffle, into the activation part (whose
-activations set the int8 ranges) and a held-out part (the drift check). With a camera calibration, full frames go
-through its BevWarp, the runtime's warp; without one, the images are taken as BEVs
-(siwnet.labelled.bev_source). A labels CSV gives the held-out frames' friction labels,
+activations set the int8 ranges) and a held-out part (the drift check). With a camera
+calibration, full frames go through its BevWarp, the runtime's warp; without one, the
+images are taken as BEVs (siwnet.labelled.bev_source). A labels CSV gives the held-out frames' friction labels,
 so the drift check can compare MAE; a folder has none.
 """
 

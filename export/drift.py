@@ -50,7 +50,7 @@ class DriftReport:
             f"(limit {BOUND_P99_LIMIT}), p99 |sigma diff| {self.sigma_p99:.4f}"
         )
         if self.mae_change is None:
-            return text + "; MAE change not checked (no labels: the calibration data is a folder of images)"
+            return text + "; MAE change not checked (no labels: the activation frames are a folder of images)"
         return (text + f", MAE {self.mae_fp32:.4f} -> {self.mae_int8:.4f} (change {self.mae_change:+.4f}, "
                 f"limit {MAE_CHANGE_LIMIT})")
 

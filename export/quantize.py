@@ -52,7 +52,7 @@ QUANTIZATION_BY_ACTIVATIONS = {"uint8": QUANTIZATION, "int8": "int8-qdq-s8s8"}
 # multiply-accumulates of 2 G) stay float, so friction and sigma are not rounded to
 # 8 bits on their way out.
 QUANTIZED_OPS = ("Conv", "Relu", "Add", "MaxPool")
-# The min/max calibrator keeps two numbers per tensor and batch, so memory is no concern.
+# onnxruntime's min/max calibrator keeps two numbers per tensor and batch, so memory is no concern.
 # (Its CalibMaxIntermediateOutputs option is not used: in onnxruntime 1.32 it discards the
 # collected batches at each flush without merging their ranges, so the ranges come from the
 # last few batches only, and a frame count divisible by it fails with "No data is collected".)

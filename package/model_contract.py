@@ -27,7 +27,7 @@ CHANNEL_ORDER_KEY = "siwnet.channel_order"
 MEAN_KEY = "siwnet.mean"  # per RGB channel, of pixels in [0, 1]
 STD_KEY = "siwnet.std"
 INTERVAL_LEVEL_KEY = "siwnet.interval_level"
-SIGMA_SCALE_KEY = "siwnet.sigma_scale"  # the calibration factor the graph applies to sigma
+SIGMA_SCALE_KEY = "siwnet.sigma_scale"  # the conformal scale the graph applies to sigma
 GRIP_RANGE_KEY = "siwnet.grip_range"
 # How the network is quantised: "none", "int8-qdq" (U8S8) or "int8-qdq-s8s8" (S8S8).
 QUANTIZATION_KEY = "siwnet.quantization"

@@ -29,7 +29,7 @@ ALLOWED = {
 }
 CONTRACT = "siwnet.model_contract"
 CONTRACT_NAMES = {"FORMAT_VERSION", "INPUT_NAME", "INPUT_SIZE", "OUTPUT_NAMES", "GRIP_RANGE", "CHANNEL_ORDER",
-                  "GRIP_MIN", "GRIP_MAX", "REQUIRED_METADATA"}
+                  "DEFAULT_INTERVAL_LEVEL", "REQUIRED_METADATA"}
 
 
 def modules() -> list[tuple[str, Path]]:
