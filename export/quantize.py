@@ -11,6 +11,15 @@ float sigma scale and HDI layer. Quantising the whole contract graph instead put
 uint8 -> float preprocessing and the interval arithmetic through quantise/dequantise
 pairs, which makes the model slower than fp32 and its bounds coarse.
 
+The network's input is quantised onto the lower half of the 8-bit range (0 ... 127 as
+uint8; -128 ... -1 as int8, which x86 kernels shift to the same uint8 values). On x86
+without VNNI, onnxruntime's int8 convolutions add pairs of uint8 x int8 products in 16
+bits (VPMADDUBSW), which saturates above 32767. The stem convolution is where that
+happens: its input is the whole normalised picture, spread over the full range, and its
+7x7 weights are large. With 7-bit input values a pair is at most 2 x 127 x 127 = 32258,
+so every CPU computes the arithmetic the QDQ graph defines; the price is one bit of the
+input's resolution (benchmarks/README.md, int8 on every CPU).
+
 Nothing is written unless the int8 model stays within the drift limits of the fp32
 model on held-out frames (siwnet.export.drift).
 """
@@ -67,6 +76,7 @@ class Recipe:
     ranges: str = "minmax"  # activation ranges: "minmax", "entropy" or "percentile"
     op_types: tuple[str, ...] = QUANTIZED_OPS
     activations: str = "uint8"  # "uint8" (U8S8 kernels with the int8 weights) or "int8" (S8S8)
+    half_range_input: bool = True  # the network's input on 7 bits, so no CPU saturates (module docstring)
 
 
 def network_inputs(pre: onnx.ModelProto, bevs: np.ndarray, batch: int = ACTIVATION_BATCH):
@@ -96,6 +106,7 @@ def quantize_network(network: onnx.ModelProto, pre: onnx.ModelProto, activation_
             x = next(self.batches, None)
             return None if x is None else {NETWORK_INPUT: x}
 
+    overrides = {NETWORK_INPUT: [half_range(pre)]} if recipe.half_range_input else {}
     with tempfile.TemporaryDirectory(prefix="siwnet-int8-") as folder:
         folder = Path(folder)
         onnx.save(network, folder / "network.onnx")
@@ -109,8 +120,20 @@ def quantize_network(network: onnx.ModelProto, pre: onnx.ModelProto, activation_
                 op_types_to_quantize=list(recipe.op_types),
                 calibrate_method=methods[recipe.ranges],
                 calibration_providers=["CPUExecutionProvider"],
+                extra_options={"TensorQuantOverrides": overrides},
             )
         return onnx.load(str(folder / "int8.onnx"))
+
+
+def half_range(pre: onnx.ModelProto) -> dict:
+    """The quantisation range of the network's input that maps every possible input onto the
+    lower 128 codes: from the preprocessing of a black and a white BEV (the extremes of its
+    per-channel affine map), with the span stretched by 255 / 127."""
+    side = pre.graph.input[0].type.tensor_type.shape.dim[1].dim_value
+    extremes = np.stack([np.zeros((side, side, 3), np.uint8), np.full((side, side, 3), 255, np.uint8)])
+    x = next(network_inputs(pre, extremes))
+    low, high = min(float(x.min()), 0.0), max(float(x.max()), 0.0)
+    return {"rmin": np.float32(low), "rmax": np.float32(low + (high - low) * 255 / 127)}
 
 
 def build_int8_models(checkpoint: Checkpoint, activation_bevs: np.ndarray,

@@ -2,9 +2,7 @@
 
 import contextlib
 import io
-import platform
 import re
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -32,24 +30,6 @@ from siwnet.training.checkpoint import Checkpoint, load_checkpoint, save_checkpo
 
 FRAMES = 16
 RIDGE = 10.0
-
-
-def saturating_int8_cpu() -> bool:
-    """x86 without VNNI: onnxruntime's U8S8 kernels add pairs of u8 x s8 products in 16 bits
-    there, which saturate (OpenVINO's and onnxruntime's quantisation docs). The random-weight
-    test network drifts beyond the export's limits on such a CPU, and the export refuses it."""
-    if platform.machine().lower() not in ("x86_64", "amd64"):
-        return False
-    try:
-        flags = Path("/proc/cpuinfo").read_text()
-    except OSError:
-        return False
-    return "vnni" not in flags
-
-
-SATURATING = saturating_int8_cpu()
-needs_int8_model = pytest.mark.skipif(SATURATING, reason="x86 CPU without VNNI: the int8 export is refused here "
-                                      "(test_int8_export_keeps_the_contract checks the refusal)")
 
 
 def road_frame(rng, size):
@@ -156,10 +136,6 @@ def test_trained_checkpoint_follows_its_labels(fp32_model, road_data):
 
 def test_int8_export_keeps_the_contract(int8_export):
     code, path = int8_export
-    if SATURATING:
-        # The drift check is what keeps a saturating int8 model from being written.
-        assert code == 2 and not path.exists()
-        return
     assert code == 0 and path.is_file()
     import onnxruntime as ort
 
@@ -174,7 +150,6 @@ def test_int8_export_keeps_the_contract(int8_export):
     assert model.graph.input[0].type.tensor_type.shape.dim[0].dim_param == "N"
 
 
-@needs_int8_model
 def test_only_the_backbone_is_quantised(int8_export):
     """Preprocessing runs in float up to the first QuantizeLinear; the heads and the interval layer have none."""
     _, path = int8_export
@@ -195,7 +170,6 @@ def test_only_the_backbone_is_quantised(int8_export):
     assert len(heads) == 4 and all(producers.get(n.input[1]) != "DequantizeLinear" for n in heads)
 
 
-@needs_int8_model
 def test_int8_agrees_with_fp32_on_frames_it_was_not_calibrated_on(int8_export, fp32_model, small_camera_path):
     _, path = int8_export
     calibration = load_calibration(small_camera_path)
@@ -304,16 +278,15 @@ def test_mae_limit(change, ok):
     assert report.ok is ok
 
 
-@needs_int8_model
 def test_siwnet_infer_int8_runs_the_bundled_int8_model(int8_export, road_data, small_camera_path, tmp_path,
                                                        monkeypatch):
-    from siwnet.commands import infer
+    from siwnet.commands import model_choice
     from siwnet.commands.infer import main as infer_main
 
     _, path = int8_export
     csv_path, _ = road_data
-    monkeypatch.setattr(infer, "DEFAULT_INT8_MODEL", path)
-    monkeypatch.setattr(infer, "DEFAULT_MODEL", tmp_path / "no-fp32-model.onnx")
+    monkeypatch.setattr(model_choice, "DEFAULT_INT8_MODEL", path)
+    monkeypatch.setattr(model_choice, "DEFAULT_MODEL", tmp_path / "no-fp32-model.onnx")
     frame = csv_path.parent / "frame00.png"
     output = tmp_path / "out.csv"
     code = infer_main([str(frame), "--int8", "--calib", str(small_camera_path), "-o", str(output), "-q"])
@@ -382,12 +355,7 @@ def reference_outputs(model: onnx.ModelProto, bevs: np.ndarray) -> dict[str, np.
 
 def test_s8s8_export_is_held_to_the_same_drift_gate(s8s8_export, fp32_model, small_camera_path):
     code, path, errors = s8s8_export
-    if SATURATING:
-        # S8S8 on x86 without VNNI goes through the same 16-bit pair sums: refused, in one line.
-        assert code == 2 and not path.exists() and len(errors.strip().splitlines()) == 1
-        assert errors.startswith("siwnet export: S8S8 int8 model drifts from fp32, not written")
-        return
-    assert code == 0 and path.is_file()
+    assert code == 0 and path.is_file(), errors
     import onnxruntime as ort
 
     session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
@@ -426,10 +394,39 @@ def test_requantized_fp32_model_equals_the_exported_int8_model(s8s8_models, fp32
         np.testing.assert_allclose(ours[name], theirs[name], atol=1e-5)
 
 
-@needs_int8_model
 def test_the_default_export_keeps_uint8_activations(int8_export):
     _, path = int8_export
     assert activation_types(path) == {onnx.TensorProto.UINT8}
+
+
+def network_input_codes(model: onnx.ModelProto, bevs: np.ndarray) -> np.ndarray:
+    """The quantised codes of the network's input `x` for these BEVs, as the model's own
+    QuantizeLinear computes them (its scale and zero point, round half to even, saturate)."""
+    node = next(n for n in model.graph.node if n.op_type == "QuantizeLinear" and n.input[0] == "x")
+    initializers = {i.name: onnx.numpy_helper.to_array(i) for i in model.graph.initializer}
+    scale, zero_point = initializers[node.input[1]], initializers[node.input[2]]
+    import onnxruntime as ort
+
+    front = onnx.utils.Extractor(onnx.shape_inference.infer_shapes(model)).extract_model(["bev"], ["x"])
+    x = ort.InferenceSession(front.SerializeToString(), providers=["CPUExecutionProvider"]).run(None, {"bev": bevs})[0]
+    info = np.iinfo(zero_point.dtype)
+    return np.clip(np.rint(x / scale) + zero_point.astype(np.int64), info.min, info.max)
+
+
+@pytest.mark.parametrize("which", ["uint8", "int8"])
+def test_int8_kernels_compute_the_models_own_arithmetic_on_this_cpu(which, int8_export, s8s8_export, road_data):
+    """On every CPU class the int8 kernels give what the QDQ graph defines: the network's input
+    takes 7-bit codes (0 ... 127 as uint8, -128 ... -1 as int8, which x86 shifts to 0 ... 127),
+    so the 16-bit pair sums of x86 without VNNI cannot saturate in the stem."""
+    path = (int8_export if which == "uint8" else s8s8_export)[1]
+    model = onnx.load(str(path))
+    csv_path, calibration = road_data
+    holdout = load_activation_frames(csv_path, calibration).holdout_bevs
+    codes = network_input_codes(model, holdout)
+    assert codes.max() <= (127 if which == "uint8" else -1)
+    kernels, reference = onnx_export.run_onnx(model, holdout), reference_outputs(model, holdout)
+    for name in ("friction", "sigma", "lower", "upper"):
+        assert np.max(np.abs(kernels[name] - reference[name])) <= 2e-3, name
 
 def test_cli_activations_needs_int8(trained_checkpoint, tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_:

@@ -1,0 +1,84 @@
+"""The int8 model on this CPU: drift from fp32 with and without the 7-bit network input.
+
+    siwnet synth --out work/i8/act --calib examples/camera.yaml --count 200 --seed 1
+    siwnet synth --out work/i8/test --calib examples/camera.yaml --count 60 --seed 77 --drive-frames 1
+    python benchmarks/int8_every_cpu.py --activation-frames work/i8/act/frames --frames work/i8/test/frames \\
+        --calib examples/camera.yaml
+
+Quantises the bundled fp32 model as the export does (requantize_contract_model), once with
+the network's input on the full 8-bit range and once on its lower half (the export's
+recipe), and prints for each the p99 |difference| from fp32 on the test frames, as this
+CPU's int8 kernels compute it and as the QDQ graph defines it (every optimisation off, so no
+int8 kernel runs): where the two differ, the kernels do not compute the model's arithmetic.
+Needs the [train] extra (onnx) for the quantisation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import onnx
+import onnxruntime as ort
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "benchmarks"))
+
+from engine_report import cpu_features  # noqa: E402
+
+from siwnet.calibration.reading import load_calibration  # noqa: E402
+from siwnet.calibration.warp import BevWarp  # noqa: E402
+from siwnet.export.quantize import Recipe, requantize_contract_model  # noqa: E402
+from siwnet.models import DEFAULT_MODEL  # noqa: E402
+from siwnet.runtime.frames import IMAGE_SUFFIXES  # noqa: E402
+from siwnet.runtime.machine import cpu_model  # noqa: E402
+
+OUTPUTS = ("friction", "lower", "upper")
+
+
+def bevs_of(folder: Path, warp: BevWarp) -> np.ndarray:
+    paths = sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+    return np.stack([warp.warp(cv2.imread(str(p))) for p in paths])
+
+
+def outputs(model: onnx.ModelProto, bevs: np.ndarray, kernels: bool = True) -> dict[str, np.ndarray]:
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = 2
+    if not kernels:
+        options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_DISABLE_ALL
+    session = ort.InferenceSession(model.SerializeToString(), options, providers=["CPUExecutionProvider"])
+    return dict(zip(OUTPUTS, session.run(list(OUTPUTS), {"bev": bevs})))
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--model", default=str(DEFAULT_MODEL), help="fp32 contract model (default: the bundled one)")
+    parser.add_argument("--activation-frames", type=Path, required=True, help="folder of frames for the ranges")
+    parser.add_argument("--frames", type=Path, required=True, help="folder of test frames, not among those")
+    parser.add_argument("--calib", required=True, help="the frames' camera calibration file")
+    args = parser.parse_args()
+    warp = BevWarp(load_calibration(args.calib))
+    activation_bevs, test_bevs = bevs_of(args.activation_frames, warp), bevs_of(args.frames, warp)
+    fp32 = onnx.load(args.model)
+    reference = outputs(fp32, test_bevs)
+    print(f"{cpu_model()} ({cpu_features()}); onnxruntime {ort.__version__}; {len(activation_bevs)} activation frames, "
+          f"{len(test_bevs)} test frames")
+    print("| network input | activations | friction p99 (kernels / QDQ arithmetic) | lower p99 | upper p99 |")
+    print("| --- | --- | --- | --- | --- |")
+    for half in (False, True):
+        for activations in ("uint8", "int8"):
+            int8 = requantize_contract_model(fp32, activation_bevs, Recipe(activations=activations,
+                                                                           half_range_input=half))
+            kernels, graph = outputs(int8, test_bevs), outputs(int8, test_bevs, kernels=False)
+            p99 = {name: (np.percentile(np.abs(kernels[name] - reference[name]), 99),
+                          np.percentile(np.abs(graph[name] - reference[name]), 99)) for name in OUTPUTS}
+            cells = " | ".join(f"{k:.4f} / {g:.4f}" for k, g in p99.values())
+            print(f"| {'7-bit (lower half)' if half else '8-bit (full range)'} | {activations} | {cells} |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
