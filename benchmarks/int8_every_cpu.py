@@ -19,7 +19,6 @@ import argparse
 import sys
 from pathlib import Path
 
-import cv2
 import numpy as np
 import onnx
 import onnxruntime as ort
@@ -30,18 +29,17 @@ sys.path.insert(0, str(REPO / "benchmarks"))
 from engine_report import cpu_features  # noqa: E402
 
 from siwnet.calibration.reading import load_calibration  # noqa: E402
-from siwnet.calibration.warp import BevWarp  # noqa: E402
+from siwnet.export.activation_frames import list_frames  # noqa: E402
 from siwnet.export.quantize import Recipe, requantize_contract_model  # noqa: E402
+from siwnet.labelled.bev_source import BevSource  # noqa: E402
 from siwnet.models import DEFAULT_MODEL  # noqa: E402
-from siwnet.runtime.frames import IMAGE_SUFFIXES  # noqa: E402
 from siwnet.runtime.machine import cpu_model  # noqa: E402
 
 OUTPUTS = ("friction", "lower", "upper")
 
 
-def bevs_of(folder: Path, warp: BevWarp) -> np.ndarray:
-    paths = sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
-    return np.stack([warp.warp(cv2.imread(str(p))) for p in paths])
+def bevs_of(folder: Path, source: BevSource) -> np.ndarray:
+    return np.stack([source.load(path) for path in list_frames(folder)[0]])
 
 
 def outputs(model: onnx.ModelProto, bevs: np.ndarray, kernels: bool = True) -> dict[str, np.ndarray]:
@@ -60,8 +58,8 @@ def main() -> int:
     parser.add_argument("--frames", type=Path, required=True, help="folder of test frames, not among those")
     parser.add_argument("--calib", required=True, help="the frames' camera calibration file")
     args = parser.parse_args()
-    warp = BevWarp(load_calibration(args.calib))
-    activation_bevs, test_bevs = bevs_of(args.activation_frames, warp), bevs_of(args.frames, warp)
+    source = BevSource(load_calibration(args.calib))
+    activation_bevs, test_bevs = bevs_of(args.activation_frames, source), bevs_of(args.frames, source)
     fp32 = onnx.load(args.model)
     reference = outputs(fp32, test_bevs)
     print(f"{cpu_model()} ({cpu_features()}); onnxruntime {ort.__version__}; {len(activation_bevs)} activation frames, "

@@ -79,7 +79,6 @@ def _run(args: argparse.Namespace, prog: str) -> int:
     try:
         import ray  # noqa: F401  (checked here, before the output file is created)
 
-        from siwnet.fleet.inputs import FleetError
         from siwnet.fleet.job import run_fleet
         from siwnet.fleet.ray_session import ray_output_to, ray_session
     except ImportError as error:

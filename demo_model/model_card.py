@@ -115,7 +115,7 @@ def main() -> None:
         f"epochs were cut to what a rebuild can afford, with a larger stage-2 step to match: the whole training took {args.train_minutes:.0f} minutes on {os.cpu_count()} cores",
         f"({cpu_model()}), shared with other work at the time. After training, the interval's sigma",
         f"scale was fitted on the conformal set (`siwnet export --conformal-set`): {result['sigma_scale']:.3f}.",
-        "The int8 model (`siwnet export --int8`) keeps preprocessing and the interval layer in float;",
+        "The int8 model (`siwnet export --quantize`) keeps preprocessing and the interval layer in float;",
         "its drift from the fp32 model on held-out validation frames is checked before it is written.",
         "",
         f"## Results on the held-out synthetic test set ({result['frames']} frames)",

@@ -4,7 +4,7 @@
         --calib examples/camera.yaml --activations int8 -o OUT.onnx
 
 Quantises the network of a model written by `siwnet export` (the bundled one by default,
-whose checkpoint is not in the repository) as `siwnet export --int8` would, with
+whose checkpoint is not in the repository) as `siwnet export --quantize` would, with
 activation ranges from the frames warped by the camera file. No drift check here: that is
 the smoke's own comparison with the fp32 model, on the kernels of the board it emulates.
 """
@@ -49,7 +49,7 @@ def main(argv: list[str]) -> int:
         print(f"int8_model.py: {args.model}: {error}", file=sys.stderr)
         return 2
     onnx.save(model, args.output)
-    print(f"wrote {args.output}: {args.activations} activations, calibrated on {len(paths)} frames of {args.frames}")
+    print(f"wrote {args.output}: {args.activations} activations, ranges from {len(paths)} frames of {args.frames}")
     return 0
 
 

@@ -70,7 +70,7 @@ ACTIVATION_BATCH = 8
 
 @dataclass(frozen=True)
 class Recipe:
-    """How the network is quantised. The defaults are what `siwnet export --int8` does;
+    """How the network is quantised. The defaults are what `siwnet export --quantize` does;
     benchmarks/int8_variants.py measures the alternatives (drift and speed)."""
 
     ranges: str = "minmax"  # activation ranges: "minmax", "entropy" or "percentile"
