@@ -62,7 +62,7 @@ class ResultRow:
 
     def numbers(self) -> dict[str, float | None]:
         """The five numbers as written (None on an error row)."""
-        return self.estimate.numbers() if self.estimate is not None else dict.fromkeys(NUMBER_FIELDS)
+        return {name: getattr(self.estimate, name, None) for name in NUMBER_FIELDS}
 
 
 def output_format(path: str | Path) -> str:
@@ -82,7 +82,7 @@ def text_cell(text: str, fmt: str) -> str:
 
 
 def format_line(row: ResultRow, fmt: str) -> str:
-    numbers = {name: format_number(getattr(row.estimate, name, None)) for name in NUMBER_FIELDS}
+    numbers = {name: format_number(value) for name, value in row.numbers().items()}
     image, error = text_cell(row.name, fmt), text_cell(row.error, fmt)
     if fmt == "jsonl":
         record = {"image": image, "status": row.status}

@@ -33,9 +33,6 @@ class Estimate:
         """False when the model's values break the contract: the result must not be used."""
         return self.problem is None
 
-    def numbers(self) -> dict[str, float]:
-        return {name: getattr(self, name) for name in NUMBER_FIELDS}
-
 
 @dataclass(frozen=True)
 class Estimates:
