@@ -1,0 +1,220 @@
+"""`siwnet bake`: a contract model and a camera calibration -> one ONNX file, camera frame in, friction out.
+
+The baked graph is the camera's BEV warp (bev_gather's tables as initializers: one Gather
+on the flattened frame, the fixed-point sums in float, which are exact for these integer
+ranges) followed by the model's own graph, unchanged. Any onnxruntime binding (C, C++,
+Java, C#, JavaScript, Rust) then runs the whole pipeline from the camera's pixels. Needs
+the onnx package (the [bake] extra), not torch.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import onnx
+from onnx import TensorProto, helper, numpy_helper
+
+from siwnet.baked_contract import (
+    CALIBRATION_KEY,
+    CALIBRATION_SHA256_KEY,
+    FRAME_INPUT_NAME,
+    FRAME_SCALE_KEY,
+    FRAME_SIZE_KEY,
+    INPUT_KEY,
+    PIXEL_FORMAT_KEY,
+    PIXEL_FORMATS,
+    WARP_KEY,
+    calibration_sha256,
+)
+from siwnet.calibration.calibration import DECODE_REDUCTIONS, CalibrationError
+from siwnet.calibration.reading import calibration_from_text
+from siwnet.export import ExportError
+from siwnet.export.bev_gather import BevGather, bev_gather
+from siwnet.export.graph_chain import chain
+from siwnet.model_contract import INPUT_NAME, INPUT_SIZE_KEY
+from siwnet.regular_files import replacing
+
+WARP_PREFIX = "warp/"
+OPSET = 18
+MAX_MODEL_BYTES = 1 << 30  # a model larger than this is not a SIWNet model
+
+
+@dataclass(frozen=True)
+class BakeReport:
+    warp: str
+    frame_shape: tuple[int, ...]
+    pixel_format: str
+    scale: int
+
+
+def load_model(path: str | os.PathLike) -> onnx.ModelProto:
+    path = Path(path)
+    if not path.is_file():
+        raise ExportError(f"{path}: model file not found")
+    if path.stat().st_size > MAX_MODEL_BYTES:
+        raise ExportError(f"{path}: {path.stat().st_size} bytes is too large for a SIWNet model")
+    try:
+        return onnx.load(str(path))
+    except Exception as error:  # onnx's own decode errors
+        raise ExportError(f"{path}: not an ONNX model ({str(error).splitlines()[0][:200] if str(error) else error})") \
+            from None
+
+
+def bake(model: onnx.ModelProto, calibration_text: str, pixel_format: str = "bgr", scale: int = 1,
+         antialias: bool = False, model_name: str = "model", calibration_name: str = "calibration"):
+    """(baked ModelProto, BakeReport); ExportError or CalibrationError (one line) when refused."""
+    if pixel_format not in PIXEL_FORMATS:
+        raise ExportError(f"pixel format {pixel_format!r} is not one of {', '.join(PIXEL_FORMATS)}")
+    if scale not in DECODE_REDUCTIONS:
+        raise ExportError(f"scale {scale!r}: expected one of {', '.join(map(str, DECODE_REDUCTIONS))} "
+                          "(the JPEG decode reductions)")
+    metadata = {p.key: p.value for p in model.metadata_props}
+    inputs = [i.name for i in model.graph.input]
+    if FRAME_INPUT_NAME in inputs or INPUT_KEY in metadata:
+        raise ExportError(f"{model_name}: already baked (its input is the camera frame); bake the plain model "
+                          f"whose input is {INPUT_NAME!r}")
+    if inputs != [INPUT_NAME] or INPUT_SIZE_KEY not in metadata:
+        raise ExportError(f"{model_name}: not a SIWNet contract model (expected one input {INPUT_NAME!r} and "
+                          "siwnet metadata): export it with `siwnet export`")
+    side = int(metadata[INPUT_SIZE_KEY])
+    calibration = calibration_from_text(calibration_text, calibration_name)
+    if tuple(calibration.bev_size) != (side, side):
+        width, height = calibration.bev_size
+        raise CalibrationError(f"{calibration_name}: the BEV is {width}x{height} but {model_name} takes "
+                               f"{side}x{side}: set bev_size: [{side}, {side}] in the calibration file")
+    scaled = calibration.scaled(scale)
+    width, height = scaled.image_size
+    if pixel_format == "nv12" and (width % 2 or height % 2):
+        raise ExportError(f"{calibration_name}: NV12 needs an even frame size, the frame is {width}x{height}"
+                          + (f" at scale 1/{scale}" if scale > 1 else ""))
+    tables = bev_gather(scaled, antialias)
+    warp = warp_model(tables, pixel_format)
+    baked = chain([(WARP_PREFIX, warp), ("", model)])
+    baked.ir_version = model.ir_version
+    baked.producer_name = "siwnet bake"
+    baked_keys = {
+        INPUT_KEY: FRAME_INPUT_NAME,
+        PIXEL_FORMAT_KEY: pixel_format,
+        FRAME_SIZE_KEY: f"{width},{height}",
+        FRAME_SCALE_KEY: str(scale),
+        CALIBRATION_SHA256_KEY: calibration_sha256(calibration_text.encode("utf-8")),
+        CALIBRATION_KEY: calibration_text,
+        WARP_KEY: tables.description,
+    }
+    for key, value in {**metadata, **baked_keys}.items():
+        entry = baked.metadata_props.add()
+        entry.key, entry.value = key, value
+    onnx.checker.check_model(baked)
+    shape = (height * 3 // 2, width) if pixel_format == "nv12" else (height, width, 3)
+    return baked, BakeReport(tables.description, shape, pixel_format, scale)
+
+
+def warp_model(tables: BevGather, pixel_format: str) -> onnx.ModelProto:
+    """frame (uint8, [N, H, W, 3] or NV12 [N, H*3/2, W]) -> bev (uint8 [N, S, S, 3], BGR)."""
+    width, height = tables.frame_size
+    bev_width, bev_height = tables.bev_size
+    pixels, samples = tables.rows.shape[1], tables.rows.shape[2]
+    # float32 holds every sum exactly below 2^24; the pinhole weights' 28-bit sums need float64.
+    exact_in_float = tables.bits + 8 < 24
+    dtype, np_dtype = (TensorProto.FLOAT, np.float32) if exact_in_float else (TensorProto.DOUBLE, np.float64)
+    nodes, initializers = [], []
+
+    def const(name: str, value: np.ndarray) -> str:
+        initializers.append(numpy_helper.from_array(np.asarray(value), name))
+        return name
+
+    def node(op: str, inputs: list[str], output: str, **attributes) -> str:
+        nodes.append(helper.make_node(op, inputs, [output], name=output, **attributes))
+        return output
+
+    flat_index = tables.pixel_indices().reshape(-1)  # [4 * P * S], neighbour-major
+    if pixel_format == "nv12":
+        frame_shape = ["N", height * 3 // 2, width]
+        flat = node("Reshape", [FRAME_INPUT_NAME, const("flat_shape", np.array([0, -1], np.int64))], "flat")
+        luma_index = flat_index
+        rows, columns = tables.rows.reshape(-1), tables.columns.reshape(-1)
+        chroma_index = height * width + (rows // 2) * width + (columns // 2) * 2
+        planes = []
+        for name, index in (("y", luma_index), ("u", chroma_index), ("v", chroma_index + 1)):
+            gathered = node("Gather", [flat, const(f"{name}_index", index.astype(np.int64))], f"{name}_u8", axis=1)
+            planes.append(node("Cast", [gathered], f"{name}_float", to=TensorProto.FLOAT))
+        bgr = _nv12_to_bgr(planes, node, const)
+        neighbours = node("Cast", [bgr], "neighbours", to=dtype) if dtype != TensorProto.FLOAT else bgr
+    else:
+        frame_shape = ["N", height, width, 3]
+        flat = node("Reshape", [FRAME_INPUT_NAME, const("flat_shape", np.array([0, height * width, 3], np.int64))],
+                    "flat")
+        gathered = node("Gather", [flat, const("pixel_index", flat_index.astype(np.int64))], "gathered", axis=1)
+        neighbours = node("Cast", [gathered], "neighbours", to=dtype)
+    # [N, 4 * P * S, 3] -> [N, 4, P * S, 3], weighted sum over the 4 neighbours.
+    split = node("Reshape", [neighbours, const("split_shape", np.array([0, 4, pixels * samples, 3], np.int64))],
+                 "split")
+    weights = const("weights", tables.weights.reshape(4, pixels * samples, 1).astype(np_dtype))
+    weighted = node("Mul", [split, weights], "weighted")
+    total = node("ReduceSum", [weighted, const("neighbour_axis", np.array([1], np.int64))], "total", keepdims=0)
+    half = node("Add", [total, const("half", np.array(1 << (tables.bits - 1), np_dtype))], "rounded")
+    scaled = node("Mul", [half, const("unit", np.array(2.0 ** -tables.bits, np_dtype))], "scaled")
+    sample = node("Floor", [scaled], "sample")
+    if dtype != TensorProto.FLOAT:
+        sample = node("Cast", [sample], "sample_float", to=TensorProto.FLOAT)
+    if samples > 1:
+        sample = _area_average(sample, tables, node, const)
+    shaped = node("Reshape", [sample, const("bev_shape", np.array([0, bev_height, bev_width, 3], np.int64))],
+                  "bev_float")
+    if pixel_format == "rgb":
+        shaped = node("Gather", [shaped, const("bgr_order", np.array([2, 1, 0], np.int64))], "bev_bgr", axis=3)
+    nodes.append(helper.make_node("Cast", [shaped], [INPUT_NAME], name="to_bev", to=TensorProto.UINT8))
+    graph = helper.make_graph(
+        nodes, "bev_warp",
+        [helper.make_tensor_value_info(FRAME_INPUT_NAME, TensorProto.UINT8, frame_shape)],
+        [helper.make_tensor_value_info(INPUT_NAME, TensorProto.UINT8, ["N", bev_height, bev_width, 3])],
+        initializers,
+    )
+    return helper.make_model(graph, opset_imports=[helper.make_opsetid("", OPSET)])
+
+
+def _area_average(sample: str, tables: BevGather, node, const) -> str:
+    """cv2.INTER_AREA on integer factors, as bev_gather.area_average rounds it."""
+    sx, sy = tables.supersample
+    pixels, samples = tables.rows.shape[1], sx * sy
+    grouped = node("Reshape", [sample, const("group_shape", np.array([0, pixels, samples, 3], np.int64))], "grouped")
+    total = node("ReduceSum", [grouped, const("sample_axis", np.array([2], np.int64))], "area_total", keepdims=0)
+    if (sx, sy) == (2, 2):
+        plus = node("Add", [total, const("area_half", np.array(2.0, np.float32))], "area_plus")
+        return node("Floor", [node("Mul", [plus, const("quarter", np.array(0.25, np.float32))], "area_scaled")],
+                    "area_mean")
+    scaled = node("Mul", [total, const("inverse_area", np.array(1.0 / samples, np.float32))], "area_scaled")
+    return node("Round", [scaled], "area_mean")  # half to even, as cvRound
+
+
+def _nv12_to_bgr(planes: list[str], node, const) -> str:
+    """BT.601 limited range (OpenCV's COLOR_YUV2BGR_NV12 coefficients), rounded and clipped to 0..255."""
+    y, u, v = planes
+    luma = node("Mul", [node("Sub", [y, const("y_offset", np.array(16.0, np.float32))], "y_centred"),
+                        const("y_gain", np.array(1.164, np.float32))], "luma")
+    u0 = node("Sub", [u, const("uv_offset", np.array(128.0, np.float32))], "u_centred")
+    v0 = node("Sub", [v, "uv_offset"], "v_centred")
+    channels = []
+    for name, u_gain, v_gain in (("b", 2.018, 0.0), ("g", -0.391, -0.813), ("r", 0.0, 1.596)):
+        value = luma
+        if u_gain:
+            value = node("Add", [value, node("Mul", [u0, const(f"{name}_u", np.array(u_gain, np.float32))],
+                                             f"{name}_from_u")], f"{name}_u_sum")
+        if v_gain:
+            value = node("Add", [value, node("Mul", [v0, const(f"{name}_v", np.array(v_gain, np.float32))],
+                                             f"{name}_from_v")], f"{name}_v_sum")
+        clipped = node("Clip", [node("Round", [value], f"{name}_round"), const(f"{name}_low", np.array(0.0, np.float32)),
+                                const(f"{name}_high", np.array(255.0, np.float32))], f"{name}_clip")
+        channels.append(node("Unsqueeze", [clipped, const(f"{name}_axis", np.array([2], np.int64))], f"{name}_channel"))
+    return node("Concat", channels, "bgr", axis=2)
+
+
+def write_baked(proto: onnx.ModelProto, path: str | os.PathLike) -> None:
+    """Atomic write (regular files only), as the export writes models."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with replacing(path) as file:
+        file.write(proto.SerializeToString())
