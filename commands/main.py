@@ -29,9 +29,13 @@ COMMANDS = {
     "train": ("siwnet.commands.train", "train SIWNet with the paper's two-stage recipe", True),
     "train-sigma": ("siwnet.commands.train_sigma", "retrain the sigma head on a model's frozen backbone", True),
     "export": ("siwnet.commands.export", "export a checkpoint to the ONNX model contract (fp32 or int8)", True),
+    "bake": ("siwnet.commands.bake", "put the camera's warp into the model: one ONNX file, frame in, friction out",
+             True),
     "import-reference": ("siwnet.commands.import_reference", "convert the reference implementation's .pth files", True),
 }
 
+# Commands that need less than the whole [train] extra.
+EXTRA_OF = {"bake": "bake"}
 TRAIN_PACKAGES = {"torch", "onnx", "onnxscript", "onnxruntime.quantization"}
 
 
@@ -110,11 +114,10 @@ def _dispatch(argv: list[str]) -> int:
     except ImportError as error:
         missing = (error.name or "").split(".")[0]
         if needs_train and missing in {p.split(".")[0] for p in TRAIN_PACKAGES}:
-            print(
-                f"siwnet {name}: needs the [train] extra ({missing} is not installed); "
-                "install it with: pip install 'siwnet[train]' torch==2.13.0",
-                file=sys.stderr,
-            )
+            extra = EXTRA_OF.get(name, "train")
+            install = "pip install 'siwnet[bake]'" if extra == "bake" else "pip install 'siwnet[train]' torch==2.13.0"
+            print(f"siwnet {name}: needs the [{extra}] extra ({missing} is not installed); install it with: {install}",
+                  file=sys.stderr)
             return 2
         raise
     return module.main(rest, prog=f"siwnet {name}")

@@ -25,13 +25,12 @@ def open_estimator(model: Path | None, int8: bool, calibration: Path | None, pro
         if not model.is_file():
             which = "int8 model" if int8 else "default model"
             raise UsageError(f"the bundled {which} {model} is not installed; give a model with --model FILE")
-    if calibration is None:
-        calibration = Path(DEFAULT_CAMERA)
-        if not calibration.is_file():
-            raise UsageError(f"the bundled default camera {calibration} is not installed; give one with --calib FILE")
+    # A baked model has its own camera; the bundled one serves plain models given no --calib.
+    fallback = Path(DEFAULT_CAMERA) if calibration is None else None
     try:
-        return FrictionEstimator(model, calibration, provider=provider,
-                                 settings=SessionSettings(intra_op_threads=threads), decode=decode,
-                                 max_pixels=max_pixels)
+        estimator = FrictionEstimator(model, calibration, provider=provider,
+                                      settings=SessionSettings(intra_op_threads=threads), decode=decode,
+                                      max_pixels=max_pixels, fallback_calibration=fallback)
     except (ModelContractError, CalibrationError, ProviderError) as error:
         raise UsageError(str(error)) from None
+    return estimator

@@ -11,6 +11,11 @@ and timed is what is deployed.
 
 Without a calibration the inputs are taken as BEV images already cut from frames (the
 reference data sets' format) and resized to the model's input.
+
+A baked model (`siwnet bake`) carries its camera: the calibration comes from the model, a
+calibration given as well must be the same file, and the frame itself is the model's input
+(the warp runs inside the graph; `warp` only checks the frame and converts it to the
+model's pixel format).
 """
 
 from __future__ import annotations
@@ -19,8 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
+from siwnet.baked_contract import FRAME_INPUT_NAME, BakedInput, is_baked, read_baked_contract
 from siwnet.calibration.calibration import DECODE_REDUCTIONS, Calibration, CalibrationError, FrameError
-from siwnet.calibration.reading import load_calibration
+from siwnet.calibration.reading import calibration_from_text, load_calibration
 from siwnet.calibration.sampling import sampling_at_edges
 from siwnet.calibration.warp import BevWarp, resize_bev_image
 from siwnet.model_contract import (
@@ -31,7 +37,7 @@ from siwnet.model_contract import (
     check_output_shapes,
     read_contract,
 )
-from siwnet.runtime import frames
+from siwnet.runtime import baked_frames, frames
 from siwnet.runtime.estimate import Estimate, Estimates
 from siwnet.runtime.session import ProviderError, SessionSettings, open_session
 
@@ -54,20 +60,32 @@ class FrictionEstimator:
 
     def __init__(self, model_path: str | Path, calibration: Calibration | str | Path | None, threads: int = 2,
                  provider: str = "cpu", settings: SessionSettings | None = None, decode: str = "auto",
-                 max_pixels: int = frames.DEFAULT_MAX_PIXELS):
+                 max_pixels: int = frames.DEFAULT_MAX_PIXELS, fallback_calibration: str | Path | None = None):
+        """fallback_calibration: the camera of a plain model given no calibration (a baked one has its own)."""
         if decode not in DECODE_CHOICES:
             raise ValueError(f"decode must be one of {', '.join(DECODE_CHOICES)}, not {decode!r}")
         self.model_path = Path(model_path)
-        if calibration is not None and not isinstance(calibration, Calibration):
-            calibration = load_calibration(calibration)
-        self.calibration = calibration
         self.settings = settings or SessionSettings(intra_op_threads=threads)
         self.provider = provider
         self.max_pixels = max_pixels
         self.session = open_model(self.model_path, self.settings, provider)
-        self.contract: ModelContract = read_contract(self.session, str(self.model_path))
+        self.baked: BakedInput | None = None
+        self.input_name = INPUT_NAME
         self.reduction = 1
         self._warps = {}
+        if is_baked(self.session):
+            self.contract, self.baked = read_baked_contract(self.session, str(self.model_path))
+            self.input_name = FRAME_INPUT_NAME
+            self.calibration = calibration_from_text(self.baked.calibration_text, f"{self.model_path} (its calibration)")
+            baked_frames.check_same_calibration(self.baked, calibration, self.calibration, str(self.model_path))
+            self.reduction = self.baked.scale
+            return
+        if calibration is None:
+            calibration = fallback_calibration
+        if calibration is not None and not isinstance(calibration, Calibration):
+            calibration = load_calibration(calibration)
+        self.calibration = calibration
+        self.contract: ModelContract = read_contract(self.session, str(self.model_path))
         if calibration is None:
             return
         size = self.contract.input_size
@@ -114,7 +132,13 @@ class FrictionEstimator:
         return (-(-self.calibration.image_height // k), -(-self.calibration.image_width // k), 3)
 
     def warp(self, frame: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-        """The BEV of a full-size (or reduced-decoded) frame; FrameError for any other size."""
+        """The BEV of a full-size (or reduced-decoded) frame; FrameError for any other size.
+
+        For a baked model: the frame itself, checked against the model's frame size and
+        converted to its pixel format (the warp is in the graph).
+        """
+        if self.baked is not None:
+            return baked_frames.model_frame(frame, self.baked, str(self.model_path))
         if self.calibration is None:
             return resize_bev_image(frame, self.contract.input_size)
         warp = self._warps.get((frame.shape[1], frame.shape[0]))
@@ -134,9 +158,12 @@ class FrictionEstimator:
         flag another thread may set to abort this run (the frame time limit).
         """
         bevs = np.ascontiguousarray(bevs, dtype=np.uint8)
-        if bevs.ndim == 3:
+        if self.baked is not None:
+            # onnxruntime's own shape error is no message for a user.
+            bevs = baked_frames.check_batch(bevs, self.baked, str(self.model_path))
+        elif bevs.ndim == 3:
             bevs = bevs[None]
-        outputs = self.session.run(list(OUTPUT_NAMES), {INPUT_NAME: bevs}, run_options)
+        outputs = self.session.run(list(OUTPUT_NAMES), {self.input_name: bevs}, run_options)
         check_output_shapes(outputs, len(bevs))
         friction, sigma, lower, upper = (np.asarray(o, dtype=np.float32) for o in outputs)
         grip = self.contract.grip_from_friction(friction.astype(np.float64))

@@ -1,0 +1,219 @@
+"""siwnet bake: the warp as data reproduces BevWarp, the baked model equals the two-step pipeline, refusals."""
+
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+onnx = pytest.importorskip("onnx")
+
+from siwnet.calibration.reading import load_calibration  # noqa: E402
+from siwnet.calibration.warp import BevWarp  # noqa: E402
+from siwnet.commands.bake import main as bake_main  # noqa: E402
+from siwnet.export.bake import bake, load_model, warp_model  # noqa: E402
+from siwnet.export.bev_gather import bev_gather  # noqa: E402
+from siwnet.runtime import frames  # noqa: E402
+from siwnet.runtime.estimator import FrictionEstimator  # noqa: E402
+from siwnet.runtime.session import open_session  # noqa: E402
+
+REPO = Path(__file__).resolve().parents[2]
+CAMERA = REPO / "examples" / "camera.yaml"
+MODEL = REPO / "models" / "siwnet-demo.onnx"
+INT8_MODEL = REPO / "models" / "siwnet-demo-int8.onnx"
+FRAMES = sorted((REPO / "examples" / "frames").glob("*.jpg"))
+# The SeeingThroughFog camera before rectification (design card: raw intrinsics, plumb_bob k1).
+RAW_CAMERA_INFO = """image_width: 1920
+image_height: 1024
+camera_name: stereo_left_raw
+camera_matrix: {rows: 3, cols: 3, data: [2612.86, 0.0, 966.525, 0.0, 2612.86, 508.297, 0.0, 0.0, 1.0]}
+distortion_model: plumb_bob
+distortion_coefficients: {rows: 1, cols: 5, data: [-0.567575, 0.0, 0.0, 0.0, 0.0]}
+"""
+
+
+@pytest.fixture(scope="module")
+def lens_camera(tmp_path_factory) -> Path:
+    folder = tmp_path_factory.mktemp("lens")
+    (folder / "raw.yaml").write_text(RAW_CAMERA_INFO)
+    out = folder / "lens.yaml"
+    subprocess.run([sys.executable, "-m", "siwnet", "calibrate", "ground", "--intrinsics", str(folder / "raw.yaml"),
+                    "--height", "1.24", "--near", "6.5", "--far", "17.5", "--left", "2", "--right", "2",
+                    "-o", str(out)], check=True, capture_output=True)
+    assert load_calibration(out).has_distortion
+    return out
+
+
+def example_frames() -> list[np.ndarray]:
+    return [cv2.imread(str(path)) for path in FRAMES]
+
+
+def random_frames(count: int, seed: int = 0) -> list[np.ndarray]:
+    rng = np.random.default_rng(seed)
+    return [rng.integers(0, 256, (1024, 1920, 3), dtype=np.uint8) for _ in range(count)]
+
+
+def graph_bevs(calibration, antialias: bool, frames: list[np.ndarray]) -> np.ndarray:
+    session = open_session(warp_model(bev_gather(calibration, antialias), "bgr").SerializeToString())
+    return session.run(None, {"frame": np.stack(frames)})[0]
+
+
+@pytest.mark.parametrize("antialias", [False, True], ids=["lens", "lens-antialiased"])
+def test_lens_warp_is_bit_identical(lens_camera, antialias):
+    calibration = load_calibration(lens_camera)
+    warp = BevWarp(calibration, antialias=antialias)
+    frames = example_frames() + random_frames(12, seed=int(antialias))
+    bevs = graph_bevs(calibration, antialias, frames)
+    for frame, bev in zip(frames, bevs):
+        assert np.array_equal(bev, warp.warp(frame))
+
+
+@pytest.mark.parametrize("antialias", [False, True], ids=["pinhole", "pinhole-antialiased"])
+def test_pinhole_warp_agrees_with_warp_perspective(antialias):
+    # OpenCV's x86 wheels hand warpPerspective to Intel IPP, whose 8-bit rounding the tables
+    # model to all but a few values in a thousand, each off by 1 (docs/deployment.md).
+    calibration = load_calibration(CAMERA)
+    warp = BevWarp(calibration, antialias=antialias)
+    frames = example_frames() + random_frames(4, seed=5)
+    bevs = graph_bevs(calibration, antialias, frames)
+    for frame, bev in zip(frames, bevs):
+        difference = np.abs(bev.astype(int) - warp.warp(frame).astype(int))
+        assert difference.max() <= 1
+        assert (difference > 0).mean() < 0.003
+
+
+def test_tables_in_numpy_equal_the_graph(lens_camera):
+    calibration = load_calibration(lens_camera)
+    tables = bev_gather(calibration, True)
+    frames = random_frames(2, seed=9)
+    for frame, bev in zip(frames, graph_bevs(calibration, True, frames)):
+        assert np.array_equal(tables.warp(frame), bev)
+
+
+def bake_file(tmp_path, model, camera, *extra) -> Path:
+    out = tmp_path / f"baked-{Path(model).stem}-{Path(camera).stem}-{'-'.join(extra) or 'bgr'}.onnx"
+    assert bake_main([str(model), "--calib", str(camera), "-o", str(out), *extra]) == 0
+    return out
+
+
+@pytest.mark.parametrize("model", [MODEL, INT8_MODEL], ids=["fp32", "int8"])
+def test_baked_model_equals_the_two_step_pipeline(tmp_path, lens_camera, model):
+    baked = FrictionEstimator(bake_file(tmp_path, model, lens_camera), None)
+    plain = FrictionEstimator(model, lens_camera, decode="full")
+    assert baked.baked is not None and baked.calibration.has_distortion
+    for path in FRAMES:
+        a, b = plain.estimate_file(path), baked.estimate_file(path)
+        for name in ("friction", "sigma", "lower", "upper"):
+            assert abs(getattr(a, name) - getattr(b, name)) <= 1e-6, (path.name, name)
+
+
+def test_pinhole_and_reduced_scale_bake(tmp_path):
+    baked = FrictionEstimator(bake_file(tmp_path, MODEL, CAMERA, "--scale", "2"), None)
+    plain = FrictionEstimator(MODEL, load_calibration(CAMERA).scaled(2))
+    assert baked.reduction == 2 and baked.baked.frame_size == (960, 512)
+    for path in FRAMES:
+        small = frames.decode_frame(frames.read_frame_bytes(path), 2)  # JPEGs decode at the model's scale
+        assert baked.estimate_file(path).friction == baked.estimate(small).friction
+        assert abs(plain.estimate(small).friction - baked.estimate(small).friction) <= 1e-5
+
+
+def test_nv12_is_close_to_bgr(tmp_path, lens_camera):
+    bgr = FrictionEstimator(bake_file(tmp_path, MODEL, lens_camera), None)
+    nv12 = FrictionEstimator(bake_file(tmp_path, MODEL, lens_camera, "--input", "nv12"), None)
+    assert nv12.session.get_inputs()[0].shape[1:] == [1536, 1920]
+    for frame in example_frames():
+        assert abs(bgr.estimate(frame).friction - nv12.estimate(frame).friction) <= 0.02
+
+
+def test_rgb_input_equals_bgr(tmp_path, lens_camera):
+    bgr = FrictionEstimator(bake_file(tmp_path, MODEL, lens_camera), None)
+    rgb = FrictionEstimator(bake_file(tmp_path, MODEL, lens_camera, "--input", "rgb"), None)
+    frame = example_frames()[2]
+    assert bgr.estimate(frame).friction == rgb.estimate_bevs(np.ascontiguousarray(frame[..., ::-1]))[0].friction
+
+
+def test_metadata_describes_the_camera(tmp_path):
+    path = bake_file(tmp_path, MODEL, CAMERA)
+    metadata = open_session(path).get_modelmeta().custom_metadata_map
+    assert metadata["siwnet.input"] == "frame" and metadata["siwnet.pixel_format"] == "bgr"
+    assert metadata["siwnet.frame_size"] == "1920,1024" and metadata["siwnet.frame_scale"] == "1"
+    assert metadata["siwnet.calibration"] == CAMERA.read_text()
+    assert metadata["siwnet.weights_sha256"] == open_session(MODEL).get_modelmeta().custom_metadata_map[
+        "siwnet.weights_sha256"]
+    onnx.checker.check_model(str(path))
+
+
+def run_cli(*args, cwd=REPO):
+    return subprocess.run([sys.executable, "-m", "siwnet", *map(str, args)], capture_output=True, text=True, cwd=cwd)
+
+
+def test_refusals(tmp_path):
+    baked = bake_file(tmp_path, MODEL, CAMERA)
+    out = tmp_path / "out.onnx"
+    text = CAMERA.read_text()
+    odd = tmp_path / "odd.yaml"
+    odd.write_text(text.replace("image_height: 1024", "image_height: 1023"))
+    wide = tmp_path / "wide.yaml"
+    wide.write_text(text.replace("bev_size: [324, 324]", "bev_size: [400, 324]"))
+    cases = [
+        ((baked, "--calib", CAMERA), "already baked"),
+        ((MODEL, "--calib", odd, "--input", "nv12"), "NV12 needs an even frame size"),
+        ((MODEL, "--calib", wide), "wide.yaml"),
+        ((MODEL, "--calib", CAMERA, "--input", "yuv"), "invalid choice: 'yuv'"),
+        ((tmp_path / "missing.onnx", "--calib", CAMERA), "model file not found"),
+    ]
+    for args, message in cases:
+        result = run_cli("bake", *args, "-o", out)
+        assert result.returncode == 2, result.stderr
+        assert message in result.stderr and "Traceback" not in result.stderr
+        assert not out.exists()
+    with pytest.raises(Exception, match="pixel format 'yuv'"):
+        bake(load_model(MODEL), text, "yuv")
+
+
+def test_runtime_takes_the_baked_model_without_calib(tmp_path, lens_camera):
+    baked = bake_file(tmp_path, MODEL, CAMERA)
+    infer = [sys.executable, "-c", "from siwnet.commands.main import infer; raise SystemExit(infer())"]
+    ours = subprocess.run([*infer, str(REPO / "examples/frames"), "--model", str(baked), "-o",
+                           str(tmp_path / "baked.csv")], capture_output=True, text=True)
+    assert ours.returncode == 0, ours.stderr
+    plain = subprocess.run([*infer, str(REPO / "examples/frames"), "--calib", str(CAMERA), "--decode", "full",
+                            "-o", str(tmp_path / "plain.csv")], capture_output=True, text=True)
+    assert plain.returncode == 0
+    rows = [line.split(",") for line in (tmp_path / "baked.csv").read_text().splitlines()[1:]]
+    reference = [line.split(",") for line in (tmp_path / "plain.csv").read_text().splitlines()[1:]]
+    assert len(rows) == len(FRAMES)
+    for row, expected in zip(rows, reference):
+        assert row[1] == "ok" and abs(float(row[2]) - float(expected[2])) <= 1e-5
+    # The same file as --calib is accepted; another camera's is refused in one line.
+    same = subprocess.run([*infer, str(FRAMES[0]), "--model", str(baked), "--calib", str(CAMERA), "-o",
+                           str(tmp_path / "same.csv")], capture_output=True, text=True)
+    assert same.returncode == 0
+    other = subprocess.run([*infer, str(FRAMES[0]), "--model", str(baked), "--calib", str(lens_camera), "-o",
+                            str(tmp_path / "other.csv")], capture_output=True, text=True)
+    assert other.returncode == 2 and "SHA-256 differs" in other.stderr and len(other.stderr.splitlines()) == 1
+
+
+def test_wrong_frame_size_is_one_line(tmp_path):
+    estimator = FrictionEstimator(bake_file(tmp_path, MODEL, CAMERA), None)
+    with pytest.raises(ValueError, match=r"baked for 1920x1024 frames, BGR \[1024, 1920, 3\]"):
+        estimator.estimate_bevs(np.zeros((1, 512, 960, 3), np.uint8))
+    folder = tmp_path / "small"
+    folder.mkdir()
+    cv2.imwrite(str(folder / "small.jpg"), cv2.resize(example_frames()[0], (960, 512)))
+    cv2.imwrite(str(folder / "right.jpg"), example_frames()[0])
+    result = subprocess.run([sys.executable, "-c", "from siwnet.commands.main import infer; raise SystemExit(infer())",
+                             str(folder), "--model", str(tmp_path / "baked-siwnet-demo-camera-bgr.onnx"), "-o",
+                             str(tmp_path / "r.csv")], capture_output=True, text=True)
+    assert result.returncode == 1
+    lines = (tmp_path / "r.csv").read_text().splitlines()
+    assert ",ok," in lines[1] and "960x512" in lines[2] and ",error," in lines[2]
+
+
+def test_eval_runs_a_baked_model_without_calib(tmp_path):
+    baked = bake_file(tmp_path, MODEL, CAMERA, "--scale", "2")
+    result = run_cli("eval", "--model", baked, "--data", REPO / "examples/labels.csv", "--json")
+    assert result.returncode == 0, result.stderr
+    assert '"mae"' in result.stdout.lower()
