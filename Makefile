@@ -21,6 +21,9 @@ install-dev: $(BIN)/python
 	if $(BIN)/python -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))'; then \
 		$(BIN)/pip install --quiet --require-hashes --no-deps -r requirements/deploy.lock; fi
 	$(BIN)/pip install --quiet -e '.[train,dev]'
+	# The Node.js consumer of a baked model (tests/examples): onnxruntime-node from the lock file;
+	# --ignore-scripts, since its install script fetches GPU binaries (the CPU ones are in the package).
+	if command -v npm >/dev/null; then cd examples/node && npm ci --ignore-scripts --no-audit --no-fund --silent; fi
 
 demo: install
 	$(BIN)/siwnet-infer examples/frames --calib examples/camera.yaml -o out/demo.csv
