@@ -113,48 +113,72 @@ def bake(model: onnx.ModelProto, calibration_text: str, pixel_format: str = "bgr
 
 
 def warp_model(tables: BevGather, pixel_format: str) -> onnx.ModelProto:
-    """frame (uint8, [N, H, W, 3] or NV12 [N, H*3/2, W]) -> bev (uint8 [N, S, S, 3], BGR)."""
+    """frame (uint8, [N, H, W, 3] or NV12 [N, H*3/2, W]) -> bev (uint8 [N, S, S, 3], BGR).
+
+    GatherElements on the flattened batch's bytes reads the neighbours: about 2 ns a byte in
+    onnxruntime, where Gather copies each element with its own memcpy (25x slower), and a
+    Scan over the frames costs more than the warp. So the tables hold one index per byte
+    read, offset per frame of the batch.
+    """
     width, height = tables.frame_size
     bev_width, bev_height = tables.bev_size
     pixels, samples = tables.rows.shape[1], tables.rows.shape[2]
+    count = pixels * samples * 3  # bytes of one neighbour plane
+    frame_bytes = width * height * 3 // 2 if pixel_format == "nv12" else width * height * 3
     # float32 holds every sum exactly below 2^24; the pinhole weights' 28-bit sums need float64.
     exact_in_float = tables.bits + 8 < 24
     dtype, np_dtype = (TensorProto.FLOAT, np.float32) if exact_in_float else (TensorProto.DOUBLE, np.float64)
     nodes, initializers = [], []
 
     def const(name: str, value: np.ndarray) -> str:
-        initializers.append(numpy_helper.from_array(np.asarray(value), name))
+        if name not in {i.name for i in initializers}:
+            initializers.append(numpy_helper.from_array(np.asarray(value), name))
         return name
 
     def node(op: str, inputs: list[str], output: str, **attributes) -> str:
         nodes.append(helper.make_node(op, inputs, [output], name=output, **attributes))
         return output
 
-    flat_index = tables.pixel_indices().reshape(-1)  # [4 * P * S], neighbour-major
+    flat = node("Reshape", [FRAME_INPUT_NAME, const("flat_shape", np.array([-1], np.int64))], "flat")
+    batch = node("Gather", [node("Shape", [FRAME_INPUT_NAME], "frame_shape"), const("zero", np.array(0, np.int64))],
+                 "batch", axis=0)
+    frame_index = node("Range", [const("zero", np.array(0, np.int64)), batch, const("one", np.array(1, np.int64))],
+                       "frame_index")
+    offsets = node("Unsqueeze", [node("Mul", [frame_index, const("frame_bytes", np.array(frame_bytes, np.int64))],
+                                      "frame_start"), const("batch_axis", np.array([1], np.int64))], "offsets")
+
+    def gather(name: str, index: np.ndarray) -> str:
+        """uint8 [N, len(index)]: the bytes at `index` (within one frame) of every frame."""
+        per_frame = node("Add", [const(f"{name}_index", index.reshape(1, -1).astype(np.int64)), offsets],
+                         f"{name}_batch_index")
+        flat_index = node("Reshape", [per_frame, "flat_shape"], f"{name}_flat_index")
+        gathered = node("GatherElements", [flat, flat_index], f"{name}_bytes", axis=0)
+        return node("Reshape", [gathered, const(f"{name}_rows", np.array([-1, index.size], np.int64))], f"{name}_u8")
+
+    pixel = tables.pixel_indices().reshape(4, pixels * samples)  # neighbour-major
     if pixel_format == "nv12":
-        frame_shape = ["N", height * 3 // 2, width]
-        flat = node("Reshape", [FRAME_INPUT_NAME, const("flat_shape", np.array([0, -1], np.int64))], "flat")
-        luma_index = flat_index
         rows, columns = tables.rows.reshape(-1), tables.columns.reshape(-1)
-        chroma_index = height * width + (rows // 2) * width + (columns // 2) * 2
-        planes = []
-        for name, index in (("y", luma_index), ("u", chroma_index), ("v", chroma_index + 1)):
-            gathered = node("Gather", [flat, const(f"{name}_index", index.astype(np.int64))], f"{name}_u8", axis=1)
-            planes.append(node("Cast", [gathered], f"{name}_float", to=TensorProto.FLOAT))
-        bgr = _nv12_to_bgr(planes, node, const)
-        neighbours = node("Cast", [bgr], "neighbours", to=dtype) if dtype != TensorProto.FLOAT else bgr
+        chroma = height * width + (rows // 2) * width + (columns // 2) * 2
+        yuv = [node("Cast", [gather(name, index)], f"{name}_float", to=TensorProto.FLOAT)
+               for name, index in (("y", pixel.reshape(-1)), ("u", chroma), ("v", chroma + 1))]
+        bgr = _nv12_to_bgr(yuv, node, const)  # [N, 4 * P * S, 3]
+        if dtype != TensorProto.FLOAT:
+            bgr = node("Cast", [bgr], "bgr_exact", to=dtype)
+        split = node("Reshape", [bgr, const("split_shape", np.array([-1, 4, count], np.int64))], "split")
+        parts = [f"neighbour{k}" for k in range(4)]
+        nodes.append(helper.make_node("Split", [split], parts, name="neighbours_apart", axis=1, num_outputs=4))
+        planes = [node("Squeeze", [part, const("plane_axis", np.array([1], np.int64))], f"plane{k}")
+                  for k, part in enumerate(parts)]
     else:
-        frame_shape = ["N", height, width, 3]
-        flat = node("Reshape", [FRAME_INPUT_NAME, const("flat_shape", np.array([0, height * width, 3], np.int64))],
-                    "flat")
-        gathered = node("Gather", [flat, const("pixel_index", flat_index.astype(np.int64))], "gathered", axis=1)
-        neighbours = node("Cast", [gathered], "neighbours", to=dtype)
-    # [N, 4 * P * S, 3] -> [N, 4, P * S, 3], weighted sum over the 4 neighbours.
-    split = node("Reshape", [neighbours, const("split_shape", np.array([0, 4, pixels * samples, 3], np.int64))],
-                 "split")
-    weights = const("weights", tables.weights.reshape(4, pixels * samples, 1).astype(np_dtype))
-    weighted = node("Mul", [split, weights], "weighted")
-    total = node("ReduceSum", [weighted, const("neighbour_axis", np.array([1], np.int64))], "total", keepdims=0)
+        channels = np.array([2, 1, 0] if pixel_format == "rgb" else [0, 1, 2], np.int64)
+        index = pixel[..., None] * 3 + channels  # [4, P * S, 3] byte indices, BGR order
+        planes = [node("Cast", [gather(f"neighbour{k}", index[k])], f"plane{k}", to=dtype) for k in range(4)]
+    # The weighted sum over the 4 neighbours as elementwise operators on whole planes (a
+    # ReduceSum over the neighbour axis runs 10x slower in onnxruntime).
+    weights = np.repeat(tables.weights.reshape(4, pixels * samples, 1), 3, axis=2).reshape(4, -1)
+    products = [node("Mul", [plane, const(f"weight{k}", weights[k].astype(np_dtype))], f"weighted{k}")
+                for k, plane in enumerate(planes)]
+    total = node("Sum", products, "total")
     half = node("Add", [total, const("half", np.array(1 << (tables.bits - 1), np_dtype))], "rounded")
     scaled = node("Mul", [half, const("unit", np.array(2.0 ** -tables.bits, np_dtype))], "scaled")
     sample = node("Floor", [scaled], "sample")
@@ -162,11 +186,10 @@ def warp_model(tables: BevGather, pixel_format: str) -> onnx.ModelProto:
         sample = node("Cast", [sample], "sample_float", to=TensorProto.FLOAT)
     if samples > 1:
         sample = _area_average(sample, tables, node, const)
-    shaped = node("Reshape", [sample, const("bev_shape", np.array([0, bev_height, bev_width, 3], np.int64))],
+    shaped = node("Reshape", [sample, const("bev_shape", np.array([-1, bev_height, bev_width, 3], np.int64))],
                   "bev_float")
-    if pixel_format == "rgb":
-        shaped = node("Gather", [shaped, const("bgr_order", np.array([2, 1, 0], np.int64))], "bev_bgr", axis=3)
     nodes.append(helper.make_node("Cast", [shaped], [INPUT_NAME], name="to_bev", to=TensorProto.UINT8))
+    frame_shape = ["N", height * 3 // 2, width] if pixel_format == "nv12" else ["N", height, width, 3]
     graph = helper.make_graph(
         nodes, "bev_warp",
         [helper.make_tensor_value_info(FRAME_INPUT_NAME, TensorProto.UINT8, frame_shape)],
@@ -180,8 +203,8 @@ def _area_average(sample: str, tables: BevGather, node, const) -> str:
     """cv2.INTER_AREA on integer factors, as bev_gather.area_average rounds it."""
     sx, sy = tables.supersample
     pixels, samples = tables.rows.shape[1], sx * sy
-    grouped = node("Reshape", [sample, const("group_shape", np.array([0, pixels, samples, 3], np.int64))], "grouped")
-    total = node("ReduceSum", [grouped, const("sample_axis", np.array([2], np.int64))], "area_total", keepdims=0)
+    grouped = node("Reshape", [sample, const("group_shape", np.array([-1, samples, 3], np.int64))], "grouped")
+    total = node("ReduceSum", [grouped, const("sample_axis", np.array([1], np.int64))], "area_total", keepdims=0)
     if (sx, sy) == (2, 2):
         plus = node("Add", [total, const("area_half", np.array(2.0, np.float32))], "area_plus")
         return node("Floor", [node("Mul", [plus, const("quarter", np.array(0.25, np.float32))], "area_scaled")],
@@ -208,7 +231,7 @@ def _nv12_to_bgr(planes: list[str], node, const) -> str:
                                              f"{name}_from_v")], f"{name}_v_sum")
         clipped = node("Clip", [node("Round", [value], f"{name}_round"), const(f"{name}_low", np.array(0.0, np.float32)),
                                 const(f"{name}_high", np.array(255.0, np.float32))], f"{name}_clip")
-        channels.append(node("Unsqueeze", [clipped, const(f"{name}_axis", np.array([2], np.int64))], f"{name}_channel"))
+        channels.append(node("Unsqueeze", [clipped, const("channel_axis", np.array([2], np.int64))], f"{name}_channel"))
     return node("Concat", channels, "bgr", axis=2)
 
 
