@@ -12,11 +12,11 @@ import argparse
 import sys
 from pathlib import Path
 
-from siwnet.baked_contract import PIXEL_FORMATS
 from siwnet.calibration.calibration import DECODE_REDUCTIONS, CalibrationError
 from siwnet.commands.output_path import check_output_path, write_failure
 from siwnet.export import ExportError
 from siwnet.export.bake import bake, load_model, write_baked
+from siwnet.model_contract import PIXEL_FORMATS
 from siwnet.regular_files import OutputError
 
 MAX_CALIBRATION_BYTES = 1 << 20

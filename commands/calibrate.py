@@ -20,7 +20,13 @@ from siwnet.calibration.calibration import (
 )
 from siwnet.calibration.create import calibration_from_ground, calibration_from_points
 from siwnet.calibration.preview import draw_preview
-from siwnet.calibration.reading import MAX_BEV_SIDE, MAX_IMAGE_SIDE, load_calibration, load_camera_info
+from siwnet.calibration.reading import (
+    MAX_BEV_SIDE,
+    MAX_IMAGE_SIDE,
+    calibration_from_text,
+    load_calibration,
+    load_camera_info,
+)
 from siwnet.calibration.sampling import (
     roi_area_px,
     sampling_across_edges,
@@ -84,7 +90,7 @@ def build_parser(prog: str) -> argparse.ArgumentParser:
     ground.set_defaults(run=run_ground)
 
     check = actions.add_parser("check", help="validate a calibration file and print its summary")
-    check.add_argument("calibration", type=Path)
+    check.add_argument("calibration", type=Path, help="calibration file, or a baked model (its calibration)")
     check.add_argument("--frame", type=Path, help="also check that this frame (PNG or JPEG) has the calibration's size")
     check.set_defaults(run=run_check)
 
@@ -174,14 +180,34 @@ def run_ground(args) -> int:
 
 
 def run_check(args) -> int:
-    calibration = load_calibration(args.calibration)
-    print(f"{args.calibration}: valid calibration")
+    if args.calibration.suffix.lower() == ".onnx":
+        calibration = _baked_calibration(args.calibration)
+        print(f"{args.calibration}: baked model; its calibration is valid")
+    else:
+        calibration = load_calibration(args.calibration)
+        print(f"{args.calibration}: valid calibration")
     print(summary(calibration))
     if args.frame is not None:
         frame = _read_frame(args.frame)
         BevWarp(calibration).check_frame(frame)
         print(f"frame {args.frame}: {frame.shape[1]}x{frame.shape[0]}, matches the calibration")
     return 0
+
+
+def _baked_calibration(path: Path):
+    """The calibration a baked model (`siwnet bake`) carries, read back as the runtime reads it."""
+    from siwnet.model_contract import ModelContractError, is_baked, read_baked_input
+    from siwnet.runtime.estimator import open_model
+    from siwnet.runtime.session import SessionSettings
+
+    try:
+        session = open_model(path, SessionSettings(intra_op_threads=1), "cpu")
+        if not is_baked(session):
+            raise CalibrationError(f"{path}: not a baked model (its input is not the camera frame): "
+                                   "give the calibration file, or bake the model with `siwnet bake`")
+        return calibration_from_text(read_baked_input(session, str(path)).calibration_text, f"{path} (its calibration)")
+    except ModelContractError as error:
+        raise CalibrationError(str(error)) from None
 
 
 def run_preview(args) -> int:

@@ -17,24 +17,25 @@ import numpy as np
 import onnx
 from onnx import TensorProto, helper, numpy_helper
 
-from siwnet.baked_contract import (
+from siwnet.calibration.calibration import DECODE_REDUCTIONS, CalibrationError
+from siwnet.calibration.reading import calibration_from_text
+from siwnet.export import ExportError
+from siwnet.export.bev_gather import BevGather, bev_gather
+from siwnet.export.graph_chain import chain
+from siwnet.model_contract import (
     CALIBRATION_KEY,
     CALIBRATION_SHA256_KEY,
     FRAME_INPUT_NAME,
     FRAME_SCALE_KEY,
     FRAME_SIZE_KEY,
     INPUT_KEY,
+    INPUT_NAME,
+    INPUT_SIZE_KEY,
     PIXEL_FORMAT_KEY,
     PIXEL_FORMATS,
     WARP_KEY,
     calibration_sha256,
 )
-from siwnet.calibration.calibration import DECODE_REDUCTIONS, CalibrationError
-from siwnet.calibration.reading import calibration_from_text
-from siwnet.export import ExportError
-from siwnet.export.bev_gather import BevGather, bev_gather
-from siwnet.export.graph_chain import chain
-from siwnet.model_contract import INPUT_NAME, INPUT_SIZE_KEY
 from siwnet.regular_files import replacing
 
 WARP_PREFIX = "warp/"
@@ -202,7 +203,7 @@ def warp_model(tables: BevGather, pixel_format: str) -> onnx.ModelProto:
 def _area_average(sample: str, tables: BevGather, node, const) -> str:
     """cv2.INTER_AREA on integer factors, as bev_gather.area_average rounds it."""
     sx, sy = tables.supersample
-    pixels, samples = tables.rows.shape[1], sx * sy
+    samples = sx * sy
     grouped = node("Reshape", [sample, const("group_shape", np.array([-1, samples, 3], np.int64))], "grouped")
     total = node("ReduceSum", [grouped, const("sample_axis", np.array([1], np.int64))], "area_total", keepdims=0)
     if (sx, sy) == (2, 2):

@@ -12,8 +12,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from siwnet.baked_contract import BakedInput, calibration_sha256
 from siwnet.calibration.calibration import Calibration, CalibrationError, FrameError
+from siwnet.model_contract import BakedInput, calibration_sha256
 
 # A calibration larger than this is not the one a model was baked with.
 MAX_CALIBRATION_BYTES = 1 << 20

@@ -24,17 +24,20 @@ from pathlib import Path
 
 import numpy as np
 
-from siwnet.baked_contract import FRAME_INPUT_NAME, BakedInput, is_baked, read_baked_contract
 from siwnet.calibration.calibration import DECODE_REDUCTIONS, Calibration, CalibrationError, FrameError
 from siwnet.calibration.reading import calibration_from_text, load_calibration
 from siwnet.calibration.sampling import sampling_at_edges
 from siwnet.calibration.warp import BevWarp, resize_bev_image
 from siwnet.model_contract import (
+    FRAME_INPUT_NAME,
     INPUT_NAME,
     OUTPUT_NAMES,
+    BakedInput,
     ModelContract,
     ModelContractError,
     check_output_shapes,
+    is_baked,
+    read_baked_contract,
     read_contract,
 )
 from siwnet.runtime import baked_frames, frames

@@ -217,3 +217,51 @@ def test_eval_runs_a_baked_model_without_calib(tmp_path):
     result = run_cli("eval", "--model", baked, "--data", REPO / "examples/labels.csv", "--json")
     assert result.returncode == 0, result.stderr
     assert '"mae"' in result.stdout.lower()
+
+
+def test_calibrate_check_reads_the_calibration_back_from_the_model(tmp_path):
+    baked = bake_file(tmp_path, MODEL, CAMERA)
+    result = run_cli("calibrate", "check", baked)
+    assert result.returncode == 0, result.stderr
+    assert "baked model" in result.stdout and "1920x1024" in result.stdout
+    plain = run_cli("calibrate", "check", MODEL)
+    assert plain.returncode == 2 and "not a baked model" in plain.stderr
+
+
+def test_fleet_scorer_runs_a_baked_model(tmp_path):
+    # siwnet fleet hands each Ray actor the model's bytes and the calibration read from it.
+    from siwnet.commands.fleet import _checked_model_and_calibration
+    from siwnet.fleet.scoring import FrameScorer
+
+    baked = bake_file(tmp_path, MODEL, CAMERA)
+    model_bytes, calibration = _checked_model_and_calibration(baked, None, "auto", 10**8)
+    assert calibration.image_size == (1920, 1024)
+    scorer = FrameScorer(model_bytes, calibration)
+    names = np.array([str(path) for path in FRAMES[:2]], dtype=object)
+    columns = scorer({"image": names, "location": names})
+    reference = FrictionEstimator(MODEL, CAMERA, decode="full")
+    assert list(columns["status"]) == ["ok", "ok"]
+    for path, friction in zip(FRAMES[:2], columns["friction"]):
+        assert abs(friction - reference.estimate_file(path).friction) <= 1e-5
+
+
+def test_stream_runs_a_baked_model_without_calib(tmp_path, small_camera_path, textured_frame):
+    baked = bake_file(tmp_path, MODEL, small_camera_path)
+    video = tmp_path / "drive.avi"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 10.0, (480, 288))
+    for index in range(4):
+        writer.write(textured_frame(60 + index))
+    writer.release()
+    records = tmp_path / "records.jsonl"
+    result = subprocess.run([sys.executable, "-c", "from siwnet.commands.main import stream; raise SystemExit(stream())",
+                             str(video), "--model", str(baked), "--every-frame", "-o", str(records), "--quiet"],
+                            capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr
+    import json
+
+    rows = [json.loads(line) for line in records.read_text().splitlines()]
+    assert [row["status"] for row in rows] == ["ok"] * 4
+    plain = FrictionEstimator(MODEL, small_camera_path)
+    capture = cv2.VideoCapture(str(video))
+    for row in rows:
+        assert abs(row["friction"] - plain.estimate(capture.read()[1]).friction) <= 1e-4
