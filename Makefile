@@ -15,14 +15,14 @@ install: $(BIN)/python
 
 # Training side and test tools. torch is pinned: see pyproject.toml. On CPython 3.11 (the
 # image's Python) the runtime dependencies come from the image's lock first, so that the
-# tests run the versions the image ships.
+# tests run the versions the image ships. Where npm exists, the Node.js consumer of a baked
+# model (examples/node, tests/examples) gets onnxruntime-node from its lock file, with
+# --ignore-scripts: its install script fetches GPU binaries (the CPU ones are in the package).
 install-dev: $(BIN)/python
 	$(BIN)/pip install --quiet torch==2.13.0
 	if $(BIN)/python -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))'; then \
 		$(BIN)/pip install --quiet --require-hashes --no-deps -r requirements/deploy.lock; fi
 	$(BIN)/pip install --quiet -e '.[train,dev]'
-	# The Node.js consumer of a baked model (tests/examples): onnxruntime-node from the lock file;
-	# --ignore-scripts, since its install script fetches GPU binaries (the CPU ones are in the package).
 	if command -v npm >/dev/null; then cd examples/node && npm ci --ignore-scripts --no-audit --no-fund --silent; fi
 
 demo: install

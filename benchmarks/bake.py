@@ -156,6 +156,7 @@ def main() -> int:
     parser.add_argument("--rounds", type=int, default=5)
     parser.add_argument("--runs", type=int, default=30)
     parser.add_argument("--quick", action="store_true", help="2 random frames, 1 round of 5 runs")
+    parser.add_argument("--only", choices=("accuracy", "speed"), help="run one of the two parts")
     args = parser.parse_args()
     if args.quick:
         args.random, args.rounds, args.runs = 2, 1, 5
@@ -163,8 +164,19 @@ def main() -> int:
         folder = Path(name)
         cameras = {"pinhole": CAMERA, "lens": lens_camera(folder)}
         started = time.time()
-        report = accuracy(folder, cameras, args.random)
-        timing = speed(folder, cameras, args.rounds, args.runs)
+        report = accuracy(folder, cameras, args.random) if args.only != "speed" else None
+        timing = speed(folder, cameras, args.rounds, args.runs) if args.only != "accuracy" else {}
+    if report is not None:
+        print_accuracy(report)
+    if timing:
+        print("\n| configuration (batch 1, 2 threads) | ms |\n| --- | --- |")
+        for label, value in timing.items():
+            print(f"| {label} | {value:.2f} |")
+    print(f"\n({time.time() - started:.0f} s)")
+    return 0
+
+
+def print_accuracy(report: dict) -> None:
     print("| warp | frames | max difference | values that differ |\n| --- | --- | --- | --- |")
     for mode, row in report["warp"].items():
         print(f"| {mode} | {row['frames']} | {row['max_difference']} | {row['differing_share']:.4%} |")
@@ -174,11 +186,6 @@ def main() -> int:
     print("\n| camera | NV12 - BGR friction, max | mean |\n| --- | --- | --- |")
     for name, row in report["nv12"].items():
         print(f"| {name} | {row['max']:.4f} | {row['mean']:.4f} |")
-    print("\n| configuration (batch 1, 2 threads) | ms |\n| --- | --- |")
-    for label, value in timing.items():
-        print(f"| {label} | {value:.2f} |")
-    print(f"\n({time.time() - started:.0f} s)")
-    return 0
 
 
 if __name__ == "__main__":

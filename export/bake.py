@@ -175,11 +175,12 @@ def warp_model(tables: BevGather, pixel_format: str) -> onnx.ModelProto:
         index = pixel[..., None] * 3 + channels  # [4, P * S, 3] byte indices, BGR order
         planes = [node("Cast", [gather(f"neighbour{k}", index[k])], f"plane{k}", to=dtype) for k in range(4)]
     # The weighted sum over the 4 neighbours as elementwise operators on whole planes (a
-    # ReduceSum over the neighbour axis runs 10x slower in onnxruntime).
+    # ReduceSum over the neighbour axis runs about 10x slower in onnxruntime).
     weights = np.repeat(tables.weights.reshape(4, pixels * samples, 1), 3, axis=2).reshape(4, -1)
     products = [node("Mul", [plane, const(f"weight{k}", weights[k].astype(np_dtype))], f"weighted{k}")
                 for k, plane in enumerate(planes)]
-    total = node("Sum", products, "total")
+    # Binary Adds: onnxruntime's variadic Sum runs far slower on these planes.
+    total = node("Add", [node("Add", products[:2], "pair01"), node("Add", products[2:], "pair23")], "total")
     half = node("Add", [total, const("half", np.array(1 << (tables.bits - 1), np_dtype))], "rounded")
     scaled = node("Mul", [half, const("unit", np.array(2.0 ** -tables.bits, np_dtype))], "scaled")
     sample = node("Floor", [scaled], "sample")

@@ -13,7 +13,8 @@ with integer weights summing to 2^bits, exactly as OpenCV rounds:
 - pinhole (cv2.warpPerspective with the ready matrix): OpenCV computes the source position
   in double precision; on x86 builds with Intel IPP (the PyPI wheels) IPP interpolates, and
   the weights here (the fraction rounded to 1/16384 per axis, 28-bit products) agree with it
-  on all but about 0.03% of the values, by 1 (benchmarks/bake.py measures it).
+  on all but about 0.1% of the values of random frames, by 1 (benchmarks/bake.py measures
+  it); IPP's own rounding is not documented.
 - anti-aliased: sx x sy sub-samples per BEV pixel, then cv2.INTER_AREA on integer factors:
   (sum + 2) >> 2 for 2x2 (OpenCV's vector path), round-half-even of sum * float32(1/area)
   otherwise; bit-identical given the sub-samples.

@@ -1,5 +1,6 @@
 """siwnet bake: the warp as data reproduces BevWarp, the baked model equals the two-step pipeline, refusals."""
 
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -254,11 +255,10 @@ def test_stream_runs_a_baked_model_without_calib(tmp_path, small_camera_path, te
     writer.release()
     records = tmp_path / "records.jsonl"
     result = subprocess.run([sys.executable, "-c", "from siwnet.commands.main import stream; raise SystemExit(stream())",
-                             str(video), "--model", str(baked), "--every-frame", "-o", str(records), "--quiet"],
+                             str(video), "--model", str(baked), "--every-frame", "--max-frame-age", "600000", "-o", str(records),
+                             "--quiet"],
                             capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr
-    import json
-
     rows = [json.loads(line) for line in records.read_text().splitlines()]
     assert [row["status"] for row in rows] == ["ok"] * 4
     plain = FrictionEstimator(MODEL, small_camera_path)
