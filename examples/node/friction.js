@@ -3,9 +3,12 @@
 //   node friction.js MODEL.onnx FRAME.bgr [FRAME.bgr ...]
 //
 // A frame file holds the camera's pixels exactly as the model takes them: H x W x 3 bytes
-// (BGR or RGB, as baked) or H*3/2 x W bytes of NV12. Prints one JSON line per frame.
+// (BGR or RGB, as baked) or H*3/2 x W bytes of NV12; or it is a JPEG (.jpg, .jpeg) of the
+// camera, decoded with jpeg-js (pure JavaScript) for a BGR or RGB model of scale 1. Prints
+// one JSON line per frame.
 "use strict";
 const fs = require("fs");
+const jpeg = require("jpeg-js");
 const ort = require("onnxruntime-node");
 
 async function main(argv) {
@@ -26,7 +29,16 @@ async function main(argv) {
   const [low, high] = meta["siwnet.grip_range"].split(",").map(Number);
   let status = 0;
   for (const path of argv.slice(1)) {
-    const data = fs.readFileSync(path);
+    let data = fs.readFileSync(path);
+    if (/\.jpe?g$/i.test(path)) {
+      try {
+        data = jpegFrame(data, meta, width, height);
+      } catch (error) {
+        console.error(`${path}: ${error.message}`);
+        status = 1;
+        continue;
+      }
+    }
     if (data.length !== bytes) {
       console.error(`${path}: ${data.length} bytes, the model takes ${bytes} (${dims.slice(1).join(" x ")})`);
       status = 1;
@@ -41,6 +53,26 @@ async function main(argv) {
     }));
   }
   return status;
+}
+
+// A JPEG as the model's pixels: decoded to RGB at full size, reordered to BGR where the model takes BGR.
+function jpegFrame(data, meta, width, height) {
+  if (meta["siwnet.pixel_format"] === "nv12" || meta["siwnet.frame_scale"] !== "1") {
+    throw new Error("JPEG input needs a model baked for bgr or rgb at scale 1 (jpeg-js decodes at full size)");
+  }
+  const image = jpeg.decode(data, { useTArray: true, formatAsRGBA: false, maxResolutionInMP: 64 });
+  if (image.width !== width || image.height !== height) {
+    throw new Error(`JPEG is ${image.width}x${image.height}, the model is baked for ${width}x${height} frames`);
+  }
+  const pixels = Buffer.from(image.data.buffer, image.data.byteOffset, image.data.length);
+  if (meta["siwnet.pixel_format"] === "bgr") {
+    for (let i = 0; i < pixels.length; i += 3) {
+      const red = pixels[i];
+      pixels[i] = pixels[i + 2];
+      pixels[i + 2] = red;
+    }
+  }
+  return pixels;
 }
 
 // onnxruntime-node does not expose the model's metadata_props, so read them from the file:

@@ -63,3 +63,19 @@ def test_node_refuses_a_frame_of_the_wrong_size(tmp_path):
     node = subprocess.run([NODE, str(EXAMPLE / "friction.js"), str(model), str(frame)],
                           capture_output=True, text=True, timeout=300)
     assert node.returncode == 1 and "the model takes 92160 (128 x 240 x 3)" in node.stderr
+
+
+def test_node_reads_jpegs_with_a_pure_javascript_decoder(tmp_path):
+    # jpeg-js rounds its colour conversion down (about half a grey level darker than
+    # libjpeg-turbo), so its numbers are near siwnet-infer's, not equal to them.
+    model = tmp_path / "camera-siwnet-demo.onnx"
+    assert bake_main([str(REPO / "models/siwnet-demo.onnx"), "--calib", str(REPO / "examples/camera.yaml"),
+                      "-o", str(model)]) == 0
+    frames = sorted((REPO / "examples" / "frames").glob("*.jpg"))
+    node = subprocess.run([NODE, str(EXAMPLE / "friction.js"), str(model), *map(str, frames)],
+                          capture_output=True, text=True, timeout=300)
+    assert node.returncode == 0, node.stderr
+    estimator = FrictionEstimator(model, None)
+    differences = [abs(json.loads(line)["friction"] - estimator.estimate_file(path).friction)
+                   for line, path in zip(node.stdout.splitlines(), frames)]
+    assert len(differences) == len(frames) and max(differences) <= 0.03
