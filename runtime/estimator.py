@@ -120,6 +120,11 @@ class FrictionEstimator:
         expected = (self.calibration.image_width, self.calibration.image_height)
         if (header.width, header.height) != expected:
             # Checked from the header: a frame of another camera is not worth decoding.
+            if self.baked is not None:
+                raise frames.FrameError(
+                    f"frame is {header.width}x{header.height} but {self.model_path.name} is baked for "
+                    f"{expected[0]}x{expected[1]} frames: use this camera's frames or bake the model for this camera"
+                )
             raise frames.FrameError(
                 f"frame is {header.width}x{header.height} but the calibration is for "
                 f"{expected[0]}x{expected[1]}: use this camera's calibration file (frames are never resized)"

@@ -210,7 +210,8 @@ def test_wrong_frame_size_is_one_line(tmp_path):
                              str(tmp_path / "r.csv")], capture_output=True, text=True)
     assert result.returncode == 1
     lines = (tmp_path / "r.csv").read_text().splitlines()
-    assert ",ok," in lines[1] and "960x512" in lines[2] and ",error," in lines[2]
+    assert ",ok," in lines[1] and ",error," in lines[2]
+    assert "960x512 but baked-siwnet-demo-camera-bgr.onnx is baked for 1920x1024" in lines[2]
 
 
 def test_eval_runs_a_baked_model_without_calib(tmp_path):
