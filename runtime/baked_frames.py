@@ -44,16 +44,19 @@ def check_same_calibration(baked: BakedInput, given, own: Calibration, model_nam
 
 
 def model_frame(frame: np.ndarray, baked: BakedInput, model_name: str) -> np.ndarray:
-    """A decoded BGR frame (or one already in the model's pixel format) as the model's input; FrameError if it does not fit."""
+    """A decoded BGR frame (or one already in the model's pixel format) as the model's input, in an
+    array of its own; FrameError if it does not fit."""
     if not isinstance(frame, np.ndarray) or frame.dtype != np.uint8:
         raise FrameError(f"frame is a {getattr(frame, 'dtype', type(frame).__name__)} array; expected uint8 pixels")
     expected = baked.frame_shape()
+    # A copy: the caller may decode the next frame into the same buffer before this one runs
+    # (the folder pipeline does), and the result here plays the part of a BEV, which is new.
     if frame.shape == expected:
-        return frame
+        return frame.copy()
     width, height = baked.frame_size
     if frame.ndim == 3 and frame.shape == (height, width, 3):
         if baked.pixel_format == "rgb":
-            return frame[..., ::-1]
+            return np.ascontiguousarray(frame[..., ::-1])
         if baked.pixel_format == "nv12":
             return bgr_to_nv12(frame)
     raise FrameError(describe_mismatch(frame.shape, baked, model_name))

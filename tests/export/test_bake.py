@@ -188,6 +188,11 @@ def test_runtime_takes_the_baked_model_without_calib(tmp_path, lens_camera):
     assert len(rows) == len(FRAMES)
     for row, expected in zip(rows, reference):
         assert row[1] == "ok" and abs(float(row[2]) - float(expected[2])) <= 1e-5
+    # Batches of frames (each decoded into the worker's one buffer) give the same rows.
+    batched = subprocess.run([*infer, str(REPO / "examples/frames"), "--model", str(baked), "--batch", "4",
+                              "-o", str(tmp_path / "batched.csv")], capture_output=True, text=True)
+    assert batched.returncode == 0, batched.stderr
+    assert (tmp_path / "batched.csv").read_text() == (tmp_path / "baked.csv").read_text()
     # The same file as --calib is accepted; another camera's is refused in one line.
     same = subprocess.run([*infer, str(FRAMES[0]), "--model", str(baked), "--calib", str(CAMERA), "-o",
                            str(tmp_path / "same.csv")], capture_output=True, text=True)
