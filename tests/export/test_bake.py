@@ -271,3 +271,27 @@ def test_stream_runs_a_baked_model_without_calib(tmp_path, small_camera_path, te
     capture = cv2.VideoCapture(str(video))
     for row in rows:
         assert abs(row["friction"] - plain.estimate(capture.read()[1]).friction) <= 1e-4
+
+
+BLOCK = """
+import sys
+class Block:
+    def find_spec(self, name, path=None, target=None):
+        if name.split('.')[0] in {blocked!r}:
+            raise ImportError(f'{{name}} is blocked in this test', name=name)
+sys.meta_path.insert(0, Block())
+from siwnet.commands.main import main
+raise SystemExit(main(['bake', {model!r}, '--calib', {camera!r}, '-o', {out!r}, '--scale', '8']))
+"""
+
+
+def test_bake_needs_onnx_but_not_torch(tmp_path):
+    out = tmp_path / "baked.onnx"
+    code = BLOCK.format(blocked=("torch",), model=str(MODEL), camera=str(CAMERA), out=str(out))
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    assert out.is_file()
+    code = BLOCK.format(blocked=("torch", "onnx"), model=str(MODEL), camera=str(CAMERA), out=str(tmp_path / "no.onnx"))
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert result.returncode == 2 and "needs the [bake] extra" in result.stderr
+    assert len(result.stderr.splitlines()) == 1
