@@ -63,9 +63,9 @@ arm64-smoke-s8s8:
 	ARM64_SMOKE_INT8=$(S8S8)/siwnet-demo-s8s8.onnx PYTHON=$(PYTHON) deploy/arm64_smoke.sh
 
 # The Dockerfile built with podman on a stand-in Debian base and run on examples/frames,
-# compared with the development install (make install-dev first; as root; minutes, so not
-# in CI; see docs/deployment.md).
-image:
+# compared with the development install (which it brings; as root; minutes, so not in CI;
+# see docs/deployment.md).
+image: install-dev
 	PYTHON=$(PYTHON) deploy/image_check.sh
 
 # The bundled demo model from scratch: synthetic data, training, export (fp32 and int8),
@@ -115,11 +115,16 @@ uncertainty-study: install-dev
 	$(BIN)/python demo_model/fusion_study.py --cache $(STUDY)/cache
 
 # Engines side by side on 2 cores (benchmarks/RESULTS.md): PyTorch, onnxruntime fp32/int8, OpenVINO.
-# Needs the demo model's checkpoint, from `make demo-model`.
+# PyTorch runs the demo training run's checkpoint when `make demo-model` left one, else the
+# checkpoint read back exactly from the bundled fp32 model. `make bench BENCH_ARGS=--quick`
+# checks the command in a minute and writes its table to build/bench-quick.md instead.
+BENCH_CHECKPOINT := $(or $(wildcard $(DEMO)/run/siwnet.pt),models/siwnet-demo.onnx)
+BENCH_ARGS ?=
 bench: install-dev
 	$(BIN)/pip install --quiet -e '.[bench]'
 	$(BIN)/python benchmarks/compare_engines.py --model models/siwnet-demo.onnx --int8 models/siwnet-demo-int8.onnx \
-		--checkpoint $(DEMO)/run/siwnet.pt --frames examples/frames --calib examples/camera.yaml
+		--checkpoint $(BENCH_CHECKPOINT) --frames examples/frames --calib examples/camera.yaml \
+		$(if $(filter --quick,$(BENCH_ARGS)),--output build/bench-quick.md) $(BENCH_ARGS)
 
 clean:
 	rm -rf $(VENV) out build *.egg-info

@@ -1,6 +1,6 @@
 """SIWNet engines side by side at batch 1 on 2 cores: PyTorch, onnxruntime fp32/int8, OpenVINO.
 
-    python benchmarks/compare_engines.py --model M.onnx --int8 M-int8.onnx --checkpoint C.pt \\
+    python benchmarks/compare_engines.py --model M.onnx --int8 M-int8.onnx [--checkpoint C.pt] \\
         --frames DIR --calib C [--quick]
 
 Measures, in one run, on the same frames and the same 2 cores:
@@ -98,7 +98,8 @@ def parse_args(argv):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", default=str(DEFAULT_MODEL), help="fp32 ONNX model (default: the bundled demo)")
     parser.add_argument("--int8", default=str(DEFAULT_INT8_MODEL), help="int8 ONNX model (default: the bundled one)")
-    parser.add_argument("--checkpoint", required=True, help="the checkpoint both models were exported from, for (a)")
+    parser.add_argument("--checkpoint", help="the checkpoint the models were exported from, for (a) (default: read "
+                                             "back from the float --model, exactly; a .pt or .onnx)")
     parser.add_argument("--frames", required=True, help="folder of camera frames of the --calib camera")
     parser.add_argument("--calib", default=str(DEFAULT_CAMERA), help="camera calibration (default: bundled camera)")
     parser.add_argument("--engines", help="comma-separated subset of: " + ",".join(BY_KEY))
@@ -117,6 +118,7 @@ def parse_args(argv):
     parser.add_argument("--worker", help=argparse.SUPPRESS)
     parser.add_argument("--sgemm", type=int, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    args.checkpoint = args.checkpoint or args.model
     if args.quick:
         args.rounds, args.block, args.warmup, args.frame_count = 2, 3, 1, 2
     for name in ("rounds", "block", "frame_count"):

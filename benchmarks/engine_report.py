@@ -3,7 +3,7 @@
 engine_row turns one engine's timings and outputs into a table row (median and p99 of the model call
 and of the whole frame, and the p99 differences from the baseline engine's results); report lays the
 rows out as benchmarks/RESULTS.md, with the machine's facts (CPU, its features, load, versions, the
-sgemm rate) above the table and the issue's goals below it; write_results writes it and prints it.
+sgemm rate) above the table and the goals below it; write_results writes it and prints it.
 """
 
 from __future__ import annotations
@@ -63,7 +63,7 @@ def versions() -> str:
 
 
 def goals(rows: dict) -> list[str]:
-    """The issue's goals, on median model latency, from this run's figures."""
+    """The goals, on median model latency, from this run's figures."""
     def median(key):
         return rows[key]["model_median"] if key in rows else None
 
@@ -156,5 +156,6 @@ def engine_row(label: str, precision: str, model_s: list[float], frame_s: list[f
 
 def write_results(text: str, output: str) -> None:
     """The report to the --output file (benchmarks/RESULTS.md by default) and to stdout."""
+    Path(output).parent.mkdir(parents=True, exist_ok=True)
     Path(output).write_text(text)
     print(text)

@@ -120,7 +120,7 @@ class PyTorchEngine:
         from scipy.stats import truncnorm
 
         from siwnet.calibration.warp import BevWarp
-        from siwnet.training.checkpoint import load_checkpoint
+        from siwnet.export.from_onnx import load_weights
 
         torch.set_num_threads(THREADS)
         # The interval settings of the fp32 model, so that both paths compute the same numbers.
@@ -128,7 +128,7 @@ class PyTorchEngine:
         self.level = float(metadata.get(INTERVAL_LEVEL_KEY, DEFAULT_INTERVAL_LEVEL))
         self.sigma_scale = float(metadata.get(SIGMA_SCALE_KEY, 1.0))
         self.torch, self.truncnorm = torch, truncnorm
-        loaded = load_checkpoint(checkpoint)
+        loaded = load_weights(checkpoint)
         self.model = loaded.model().eval()
         self.mean = torch.tensor(loaded.mean).view(3, 1, 1)
         self.std = torch.tensor(loaded.std).view(3, 1, 1)

@@ -1,6 +1,6 @@
 """Ways to quantise SIWNet, side by side: drift from fp32 and onnxruntime CPU latency.
 
-    python benchmarks/int8_variants.py --checkpoint C.pt --activation-frames CSV_OR_DIR \\
+    python benchmarks/int8_variants.py [--checkpoint C.pt|M.onnx] --activation-frames CSV_OR_DIR \\
         --calib C --frames DIR [--out DIR] [--quick]
 
 Builds, from one checkpoint and one split of activation frames (the one `siwnet export --quantize`
@@ -31,6 +31,7 @@ import tempfile
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
+BUNDLED_MODEL = REPO / "models" / "siwnet-demo.onnx"
 VARIANTS = ("shipped", "entropy", "heads-quantised", "s8s8", "elementwise-pre", "whole-graph",
             "fp32-elementwise-pre")
 ALL_HEAD_OPS = ("Conv", "Relu", "Add", "MaxPool", "ReduceMean", "Reshape", "Gemm", "Sigmoid", "Concat",
@@ -104,11 +105,11 @@ def build_variants(args, out: Path) -> dict[str, str]:
     from siwnet.export import onnx_export, quantize
     from siwnet.export.activation_frames import load_activation_frames
     from siwnet.export.drift import measure_drift
+    from siwnet.export.from_onnx import load_weights
     from siwnet.export.onnx_export import build_model, save_model, set_metadata
     from siwnet.model_contract import DEFAULT_INTERVAL_LEVEL, QUANTIZATION_KEY
-    from siwnet.training.checkpoint import load_checkpoint
 
-    checkpoint = load_checkpoint(args.checkpoint)
+    checkpoint = load_weights(args.checkpoint)
     split = load_activation_frames(args.activation_frames, load_calibration(args.calib) if args.calib else None)
     fp32, _ = build_model(checkpoint)
     save_model(fp32, out / "fp32.onnx")
@@ -163,7 +164,8 @@ def time_variants(args, out: Path, names: list[str]) -> dict[str, str]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--checkpoint", required=True)
+    parser.add_argument("--checkpoint", default=str(BUNDLED_MODEL),
+                        help="a .pt checkpoint, or a float .onnx model read back exactly (default: the bundled model)")
     parser.add_argument("--activation-frames", required=True, help="labels CSV or image folder, as for siwnet export")
     parser.add_argument("--calib", help="camera file, as for `siwnet export --calib`")
     parser.add_argument("--frames", required=True, help="camera frames of --calib for the timing")

@@ -20,10 +20,10 @@ import numpy as np
 from siwnet.calibration.calibration import FrameError
 from siwnet.calibration.reading import load_calibration
 from siwnet.export import ExportError
-from siwnet.export.from_onnx import checkpoint_from_onnx
+from siwnet.export.from_onnx import load_weights
 from siwnet.labelled.bev_source import BevSource
 from siwnet.labelled.labels import LabelsError, read_labels
-from siwnet.training.checkpoint import Checkpoint, CheckpointError, load_checkpoint, save_checkpoint
+from siwnet.training.checkpoint import Checkpoint, CheckpointError, save_checkpoint
 from siwnet.training.sigma_head import head_inputs, train_head, with_head
 from siwnet.training.train_config import TrainConfig, TrainingError, load_config
 
@@ -43,7 +43,7 @@ def main(argv: list[str], prog: str = "siwnet train-sigma") -> int:
             raise TrainingError("no frames to learn from: give --data, stage2.data or train in --config")
         calib = args.calib or config.calib
         model_path = Path(args.model)
-        checkpoint = checkpoint_from_onnx(model_path) if model_path.suffix == ".onnx" else load_checkpoint(model_path)
+        checkpoint = load_weights(model_path)
         labels = read_labels(data)
         source = BevSource(load_calibration(calib) if calib else None)
         started = time.perf_counter()

@@ -19,7 +19,7 @@ from onnx import numpy_helper
 
 from siwnet.export import ExportError
 from siwnet.model_contract import ModelContractError, read_contract, read_normalisation
-from siwnet.training.checkpoint import Checkpoint, check_state_dict
+from siwnet.training.checkpoint import Checkpoint, check_state_dict, load_checkpoint
 from siwnet.training.model import SIWNet
 
 PREFIX = "network/model."
@@ -65,6 +65,11 @@ def checkpoint_from_onnx(path: str | os.PathLike) -> Checkpoint:
         raise ExportError(f"{path}: not a float SIWNet export (no weights for {', '.join(missing[:4])})")
     check_state_dict(state, model.state_dict(), str(path))
     return Checkpoint(state, mean, std, contract.trained_on)
+
+
+def load_weights(path: str | os.PathLike) -> Checkpoint:
+    """A checkpoint file, or the checkpoint read back from a float model (a path ending in .onnx)."""
+    return checkpoint_from_onnx(path) if str(path).endswith(".onnx") else load_checkpoint(path)
 
 
 def _folded(weights: dict) -> set[str]:

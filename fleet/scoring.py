@@ -12,8 +12,12 @@ only reach the frames, not the files given on the driver's command line.
 
 from __future__ import annotations
 
+import contextlib
 import os
+import sys
 import tempfile
+from pathlib import Path
+from typing import Iterator
 
 import numpy as np
 
@@ -31,13 +35,10 @@ class FrameScorer:
 
     def __init__(self, model: bytes, calibration: Calibration, decode: str = "auto",
                  max_pixels: int | None = None, batch: int = 1, provider: str = "cpu"):
-        # onnxruntime opens a model from a file here as in siwnet-infer; the copy lives as long as the actor.
-        handle, self._model_file = tempfile.mkstemp(prefix="siwnet-fleet-", suffix=".onnx")
-        with os.fdopen(handle, "wb") as file:
-            file.write(model)
         options = {} if max_pixels is None else {"max_pixels": max_pixels}
-        self.estimator = FrictionEstimator(self._model_file, calibration, provider=provider,
-                                           settings=SessionSettings(intra_op_threads=1), decode=decode, **options)
+        with model_file(model) as path:
+            self.estimator = FrictionEstimator(path, calibration, provider=provider,
+                                               settings=SessionSettings(intra_op_threads=1), decode=decode, **options)
         self.batch = batch
 
     def __call__(self, rows: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -47,11 +48,33 @@ class FrameScorer:
             results += run_task(self.estimator, task[start:start + self.batch], read=read_input)
         return result_columns([result_row(result) for result in results])
 
-    def __del__(self):
+
+
+@contextlib.contextmanager
+def model_file(model: bytes) -> Iterator[Path]:
+    """A path that onnxruntime opens the model by, for as long as the session takes to open.
+
+    Ray ends an actor's process without running its finalisers, so nothing may be left on
+    disk for the process to clean up: on Linux the model lives in an anonymous memory file
+    (memfd), which the kernel frees with the process; elsewhere a temporary file is
+    removed as soon as the session holds the model.
+    """
+    if sys.platform == "linux" and hasattr(os, "memfd_create"):
+        descriptor = os.memfd_create("siwnet-fleet-model", os.MFD_CLOEXEC)
         try:
-            os.unlink(self._model_file)
-        except (OSError, AttributeError):
-            pass
+            with open(descriptor, "wb", closefd=False) as file:
+                file.write(model)
+            yield Path(f"/proc/self/fd/{descriptor}")
+        finally:
+            os.close(descriptor)
+        return
+    handle, name = tempfile.mkstemp(prefix="siwnet-fleet-", suffix=".onnx")
+    try:
+        with os.fdopen(handle, "wb") as file:
+            file.write(model)
+        yield Path(name)
+    finally:
+        os.unlink(name)
 
 
 def result_row(result: FrameResult) -> ResultRow:

@@ -6,7 +6,14 @@ two scoring actors.
 
 from __future__ import annotations
 
+import os
 import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -95,3 +102,45 @@ def test_parquet_from_globs_manifests_and_uris(local_ray, frames, infer_csv, tmp
                     assert got[field] is None
     assert sum(row["status"] == "ok" for row in rows) == 3 + 3
     assert np.isfinite([row["friction"] for row in rows if row["status"] == "ok"]).all()
+
+
+def leftovers(folder) -> list[str]:
+    return sorted(str(path) for path in folder.rglob("*") if path.suffix == ".onnx" or "siwnet-fleet" in path.name)
+
+
+def test_a_run_leaves_no_model_copy_behind_also_when_stopped(frames, tmp_path):
+    """The actors' model lives in memory only: nothing in the temporary folder after a run,
+    nor after a run stopped by SIGTERM while its actors score."""
+    # Ray puts its sockets under TMPDIR too, and a socket path may have at most 107 bytes.
+    temp = Path(tempfile.mkdtemp(prefix="sf", dir="/tmp"))
+    try:
+        check_no_leftovers(frames, tmp_path, temp)
+    finally:
+        shutil.rmtree(temp, ignore_errors=True)
+
+
+def check_no_leftovers(frames, tmp_path, temp):
+    env = dict(os.environ, TMPDIR=str(temp))
+    before = set(Path("/tmp").glob("siwnet-fleet-*"))
+    siwnet = str(Path(sys.executable).parent / "siwnet")
+    command = [siwnet, "fleet", str(frames), "--workers", "2", "-q"]
+    done = subprocess.run(command + ["-o", str(tmp_path / "done.csv")], env=env, capture_output=True, text=True,
+                          timeout=240)
+    assert done.returncode == 1, done.stderr  # the folder's bad inputs fail; the good ones are scored
+    assert (tmp_path / "done.csv").read_text().count(",ok,") == 3
+    assert leftovers(temp) == [] and set(Path("/tmp").glob("siwnet-fleet-*")) == before
+
+    many = tmp_path / "many"
+    many.mkdir()
+    for index in range(300):
+        os.link(frames / "000000.jpg", many / f"{index:04d}.jpg")
+    out = tmp_path / "stopped.csv"
+    run = subprocess.Popen([siwnet, "fleet", str(many), "--workers", "2", "-q", "-o", str(out)], env=env,
+                           stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not (out.exists() and out.read_text().count("\n") > 1):
+        time.sleep(0.2)
+    run.send_signal(signal.SIGTERM)
+    _, err = run.communicate(timeout=120)
+    assert "stopped by signal" in err, err
+    assert leftovers(temp) == [] and set(Path("/tmp").glob("siwnet-fleet-*")) == before
