@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test install install-dev demo-model uncertainty-study bench cameras examples clean lock arm64-smoke arm64-smoke-s8s8 image
+.PHONY: demo test install install-dev demo-model demo-int8 uncertainty-study bench cameras examples clean lock arm64-smoke arm64-smoke-s8s8 image
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -58,8 +58,9 @@ arm64-smoke:
 S8S8 := build/arm64-smoke-s8s8
 arm64-smoke-s8s8:
 	$(BIN)/siwnet synth --out $(S8S8)/calib --calib examples/camera.yaml --count 24 --seed 3 --overwrite --quiet
-	$(BIN)/python deploy/int8_model.py --frames $(S8S8)/calib/frames --calib examples/camera.yaml \
-		--activations int8 -o $(S8S8)/siwnet-demo-s8s8.onnx
+	$(BIN)/siwnet synth --out $(S8S8)/held-out --calib examples/camera.yaml --count 24 --seed 4 --overwrite --quiet
+	$(BIN)/python deploy/int8_model.py --frames $(S8S8)/calib/frames --held-out $(S8S8)/held-out/frames \
+		--calib examples/camera.yaml --activations int8 -o $(S8S8)/siwnet-demo-s8s8.onnx
 	ARM64_SMOKE_INT8=$(S8S8)/siwnet-demo-s8s8.onnx PYTHON=$(PYTHON) deploy/arm64_smoke.sh
 
 # The Dockerfile built with podman on a stand-in Debian base and run on examples/frames,
@@ -95,6 +96,17 @@ demo-model: install-dev
 		--counts $$(( $$(wc -l < $(DEMO)/data/train.csv) - 1 )),$$(( $$(wc -l < $(DEMO)/data/val.csv) - 1 )),$(DEMO_CONFORMAL_FRAMES),$(DEMO_TEST_FRAMES) \
 		--train-minutes $$(( $$(cat $(DEMO)/train_seconds) / 60 )) -o models/MODEL_CARD.md
 	@cat models/MODEL_CARD.md
+
+# The bundled int8 model again from the bundled fp32 one (whose checkpoint is not in the
+# repository): activation ranges from 240 synthetic frames, written only if it keeps the
+# export's drift limits on 60 others. About 15 minutes on 2 cores.
+INT8 := build/demo-int8
+demo-int8: install-dev
+	$(BIN)/siwnet synth --out $(INT8)/activation --calib examples/camera.yaml --count 240 --seed 11 --overwrite --quiet
+	$(BIN)/siwnet synth --out $(INT8)/held-out --calib examples/camera.yaml --count 60 --seed 77 --drive-frames 1 \
+		--overwrite --quiet
+	$(BIN)/python deploy/int8_model.py --frames $(INT8)/activation/frames --held-out $(INT8)/held-out/frames \
+		--calib examples/camera.yaml -o models/siwnet-demo-int8.onnx
 
 # The sigma-head and fusion studies of docs/uncertainty.md on the bundled model's backbone:
 # head inputs cached once per frame, then every stage-2 variant in seconds. Needs the

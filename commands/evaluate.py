@@ -43,7 +43,8 @@ def main(argv: list[str], prog: str = "siwnet eval") -> int:
             # Said before the evaluation runs, not after it.
             raise UsageError(f"cannot write {args.predictions}: folder {Path(args.predictions).parent} does not exist")
         result = evaluate(args.model, args.data, args.calib, args.val, options.threads_or_cores(args.threads),
-                          args.predictions, args.decode, args.provider, args.max_pixels)
+                          args.predictions, args.decode, args.provider, args.max_pixels,
+                          self_test=not args.skip_self_test)
     except (UsageError, ModelContractError, ProviderError, CalibrationError, LabelsError, FrameError,
             ValueError) as error:
         print(f"{prog}: {error}", file=sys.stderr)

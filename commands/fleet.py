@@ -75,7 +75,8 @@ def _run(args: argparse.Namespace, prog: str) -> int:
     if not locations:
         raise UsageError(f"no images in {', '.join(args.inputs)}" + ("" if args.recursive else
                                                                      " (use --recursive for sub-folders)"))
-    model, calibration = _checked_model_and_calibration(args.model, args.calib, args.decode, args.max_pixels)
+    model, calibration = _checked_model_and_calibration(args.model, args.calib, args.decode, args.max_pixels,
+                                                        not args.skip_self_test)
     try:
         import ray  # noqa: F401  (checked here, before the output file is created)
 
@@ -105,7 +106,7 @@ def _run(args: argparse.Namespace, prog: str) -> int:
                     raise UsageError(f"cannot write the output {args.output}: {error.strerror or error}") from None
                 with writer:
                     summary = run_fleet(locations, model, calibration, writer.write, workers, args.batch,
-                                        args.decode, args.max_pixels)
+                                        args.decode, args.max_pixels, self_test=not args.skip_self_test)
         except FleetError as error:
             print(f"{prog}: {error} (Ray's output: {log_path})", file=messages)
             return 2
@@ -121,9 +122,10 @@ def _run(args: argparse.Namespace, prog: str) -> int:
     return 1 if summary.failed else 0
 
 
-def _checked_model_and_calibration(model: Path | None, calibration: Path | None, decode: str, max_pixels: int):
+def _checked_model_and_calibration(model: Path | None, calibration: Path | None, decode: str, max_pixels: int,
+                                   self_test: bool = True):
     """The model's bytes and the calibration, both checked as siwnet-infer checks them (UsageError if not)."""
-    estimator = open_estimator(model, False, calibration, "cpu", 1, decode, max_pixels)
+    estimator = open_estimator(model, False, calibration, "cpu", 1, decode, max_pixels, self_test)
     try:
         return estimator.model_path.read_bytes(), estimator.calibration
     except OSError as error:

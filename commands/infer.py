@@ -98,7 +98,7 @@ def _run(args: argparse.Namespace, prog: str) -> int:
     found = _inputs(args)
     inputs, smooth = _smoothing(args, found.items)
     estimator = open_estimator(args.model, args.int8, args.calib, args.provider, threads, args.decode,
-                               args.max_pixels)
+                               args.max_pixels, self_test=not args.skip_self_test)
     if args.render is not None:
         try:
             args.render.mkdir(parents=True, exist_ok=True)

@@ -18,7 +18,7 @@ from siwnet.runtime.session import ProviderError, SessionSettings
 
 
 def open_estimator(model: Path | None, int8: bool, calibration: Path | None, provider: str, threads: int,
-                   decode: str, max_pixels: int) -> FrictionEstimator:
+                   decode: str, max_pixels: int, self_test: bool = True) -> FrictionEstimator:
     """A FrictionEstimator of the given or bundled model and camera; UsageError with the reason otherwise."""
     if model is None:
         model = Path(DEFAULT_INT8_MODEL if int8 else DEFAULT_MODEL)
@@ -32,6 +32,6 @@ def open_estimator(model: Path | None, int8: bool, calibration: Path | None, pro
     try:
         return FrictionEstimator(model, calibration, provider=provider,
                                  settings=SessionSettings(intra_op_threads=threads), decode=decode,
-                                 max_pixels=max_pixels)
+                                 max_pixels=max_pixels, self_test=self_test)
     except (ModelContractError, CalibrationError, ProviderError) as error:
         raise UsageError(str(error)) from None

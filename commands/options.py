@@ -26,6 +26,9 @@ def add_model(parser: argparse.ArgumentParser, *, int8: bool = True, required: b
                        help="ONNX model" + ("" if required else " (default: the bundled demo model)"))
     if int8:
         group.add_argument("--int8", action="store_true", help="the bundled int8 demo model (faster on CPU)")
+    parser.add_argument("--skip-self-test", action="store_true",
+                        help="do not check the model's graph hash and known answers when it opens (for experiments "
+                             "only: its numbers are then not known to hold on this CPU)")
 
 
 def add_calibration(parser: argparse.ArgumentParser, *,

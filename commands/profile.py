@@ -40,6 +40,8 @@ def build_parser(prog: str) -> argparse.ArgumentParser:
     parser.add_argument("--warmup", type=int, default=10, help="untimed frames per model first (default 10)")
     options.add_session(parser, threads="one per pinned core")
     options.add_decode(parser, max_pixels=False)
+    parser.add_argument("--skip-self-test", action="store_true",
+                        help="do not check the models' graph hash and known answers when they open (experiments only)")
     parser.add_argument("--raw", action="store_true",
                         help="time BGR frames in memory (warp + inference, no read or decode), as a camera "
                              "driver delivers them; the frames are decoded once beforehand, at full size")
@@ -77,7 +79,8 @@ def main(argv: list[str] | None = None, prog: str = "siwnet profile") -> int:
         with tempfile.TemporaryDirectory(prefix="siwnet-profile-") as scratch:
             report = profile(models, calib=calib, images=args.images, cores=cores, threads=args.threads or len(cores),
                              runs=args.runs, warmup=args.warmup, provider=args.provider, decode=args.decode,
-                             ort_profile=args.ort_profile, scratch=Path(scratch), raw=args.raw)
+                             ort_profile=args.ort_profile, scratch=Path(scratch), raw=args.raw,
+                             self_test=not args.skip_self_test)
     except (UsageError, ProfileError) as error:
         print(f"{prog}: {error}", file=sys.stderr)
         return 2

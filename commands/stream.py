@@ -99,7 +99,8 @@ def _check_arguments(args: argparse.Namespace) -> None:
 def _run(args: argparse.Namespace, prog: str) -> int:
     _check_arguments(args)
     threads = options.threads_or_cores(args.threads)
-    estimator = open_estimator(args.model, args.int8, args.calib, args.provider, threads, args.decode, args.max_pixels)
+    estimator = open_estimator(args.model, args.int8, args.calib, args.provider, threads, args.decode, args.max_pixels,
+                               self_test=not args.skip_self_test)
     outputs = []
     try:
         outputs.append(JsonLinesOutput(None if args.output in (None, Path("-")) else args.output))

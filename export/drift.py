@@ -13,9 +13,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from siwnet.export.onnx_export import run_onnx
+from siwnet.runtime.known_answers import QUANTISED_LIMITS
 
-FRICTION_P99_LIMIT = 0.01
-BOUND_P99_LIMIT = 0.02
+# The same limits hold each of the model's known answers on every CPU it runs on.
+FRICTION_P99_LIMIT = QUANTISED_LIMITS["friction"]
+BOUND_P99_LIMIT = QUANTISED_LIMITS["bounds"]
 MAE_CHANGE_LIMIT = 0.005
 BATCH = 8
 

@@ -23,6 +23,7 @@ from torch import nn
 
 from siwnet.export import ExportError
 from siwnet.export.graph_chain import chain
+from siwnet.export.self_test import stamp_self_test
 from siwnet.model_contract import (
     DEFAULT_INTERVAL_LEVEL,
     INPUT_NAME,
@@ -285,5 +286,6 @@ def export_onnx(
     report = check_parity(proto, module, bevs)
     if not report.ok:
         raise ExportError(f"onnxruntime disagrees with PyTorch, model not written: {report.describe()}")
+    stamp_self_test(proto, proto)
     save_model(proto, path)
     return report

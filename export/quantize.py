@@ -49,6 +49,7 @@ from siwnet.export.onnx_export import (
     save_model,
     set_metadata,
 )
+from siwnet.export.self_test import stamp_self_test
 from siwnet.model_contract import DEFAULT_INTERVAL_LEVEL, INPUT_NAME, OUTPUT_NAMES, QUANTIZATION_KEY
 from siwnet.runtime.session import SessionSettings, open_session
 from siwnet.training.checkpoint import Checkpoint
@@ -178,6 +179,7 @@ def requantize_contract_model(fp32: onnx.ModelProto, activation_bevs: np.ndarray
     int8 = chain([("preprocess/", pre), ("network/", quantised), ("interval/", post)])
     onnx.checker.check_model(int8, full_check=True)
     set_metadata(int8, metadata | {QUANTIZATION_KEY: QUANTIZATION_BY_ACTIVATIONS[recipe.activations]})
+    stamp_self_test(int8, fp32, activation_bevs)
     return int8
 
 
@@ -206,5 +208,6 @@ def export_int8(
     if not report.ok:
         kind = "S8S8 " if activations == "int8" else ""
         raise ExportError(f"{kind}int8 model drifts from fp32, not written: {report.describe()}")
+    stamp_self_test(int8, fp32, activation_bevs)
     save_model(int8, path)
     return report

@@ -71,7 +71,7 @@ def rows_per_call(inputs: int, workers: int, batch: int) -> int:
 
 def run_fleet(locations: list[tuple[str, str]], model: bytes, calibration: Calibration,
               write: Callable[[ResultRow], None], workers: int, batch: int = 1, decode: str = "auto",
-              max_pixels: int | None = None) -> FleetSummary:
+              max_pixels: int | None = None, self_test: bool = True) -> FleetSummary:
     """Score every location on the Ray cluster this process is connected to; write() gets each row."""
     import ray
     import ray.data
@@ -88,7 +88,7 @@ def run_fleet(locations: list[tuple[str, str]], model: bytes, calibration: Calib
     scored = dataset.map_batches(
         FrameScorer,
         fn_constructor_kwargs=dict(model=model, calibration=calibration, decode=decode, max_pixels=max_pixels,
-                                   batch=batch),
+                                   batch=batch, self_test=self_test),
         batch_size=per_call, batch_format="numpy", compute=ray.data.ActorPoolStrategy(size=workers), num_cpus=1,
     )
     try:

@@ -34,11 +34,12 @@ class FrameScorer:
     """Ray Data callable class: rows {image, location} -> rows with siwnet-infer's result columns."""
 
     def __init__(self, model: bytes, calibration: Calibration, decode: str = "auto",
-                 max_pixels: int | None = None, batch: int = 1, provider: str = "cpu"):
+                 max_pixels: int | None = None, batch: int = 1, provider: str = "cpu", self_test: bool = True):
         options = {} if max_pixels is None else {"max_pixels": max_pixels}
         with model_file(model) as path:
             self.estimator = FrictionEstimator(path, calibration, provider=provider,
-                                               settings=SessionSettings(intra_op_threads=1), decode=decode, **options)
+                                               settings=SessionSettings(intra_op_threads=1), decode=decode,
+                                               self_test=self_test, **options)
         self.batch = batch
 
     def __call__(self, rows: dict[str, np.ndarray]) -> dict[str, np.ndarray]:

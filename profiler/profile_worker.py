@@ -74,7 +74,7 @@ def main(config_text: str) -> int:
         settings = SessionSettings(intra_op_threads=config["threads"], profile_prefix=config.get("ort_profile_prefix"))
         # A camera driver hands over full-size frames: no reduced decode to profit from.
         estimator = FrictionEstimator(config["model"], config["calib"], provider=config["provider"], settings=settings,
-                                      decode="full" if raw else config["decode"])
+                                      decode="full" if raw else config["decode"], self_test=config["self_test"])
         if raw:
             frames = [estimator.decode(read_frame_bytes(path)) for path in config["images"][:RAW_FRAMES]]
             measure_raw(estimator, frames, len(frames), 0)

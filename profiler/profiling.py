@@ -61,7 +61,7 @@ def load_average() -> list[float] | None:
 
 def profile(models: list[Path], *, calib: Path, images: Path | None, cores: int | list[int], threads: int,
             runs: int, warmup: int, provider: str, decode: str, ort_profile: Path | None, scratch: Path,
-            raw: bool = False) -> dict:
+            raw: bool = False, self_test: bool = True) -> dict:
     """The report of one or two existing models on `cores` (a count or a list, see pin_cores).
 
     images: a folder of frames, or None for synthetic ones written to `scratch`; ort_profile:
@@ -75,7 +75,7 @@ def profile(models: list[Path], *, calib: Path, images: Path | None, cores: int 
     try:
         for index, model in enumerate(models):
             config = {"model": str(model), "calib": str(calib), "images": frames, "threads": threads,
-                      "provider": provider, "decode": decode, "raw": raw,
+                      "provider": provider, "decode": decode, "raw": raw, "self_test": self_test,
                       "ort_profile_prefix": str(scratch / f"ort-{index}") if ort_profile else None}
             workers.append(WorkerProcess(["-m", "siwnet.profiler.profile_worker", json.dumps(config)],
                                          name=f"the profiling worker for {model}"))

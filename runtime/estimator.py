@@ -18,6 +18,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import onnxruntime as ort
 
 from siwnet.calibration.calibration import DECODE_REDUCTIONS, Calibration, CalibrationError, FrameError
 from siwnet.calibration.reading import load_calibration
@@ -33,6 +34,8 @@ from siwnet.model_contract import (
 )
 from siwnet.runtime import frames
 from siwnet.runtime.estimate import Estimate, Estimates
+from siwnet.runtime.known_answers import check_model
+from siwnet.runtime.machine import cpu_model
 from siwnet.runtime.session import ProviderError, SessionSettings, open_session
 
 DECODE_CHOICES = ("auto", "full")  # auto: the largest decode reduction the calibration allows
@@ -54,7 +57,7 @@ class FrictionEstimator:
 
     def __init__(self, model_path: str | Path, calibration: Calibration | str | Path | None, threads: int = 2,
                  provider: str = "cpu", settings: SessionSettings | None = None, decode: str = "auto",
-                 max_pixels: int = frames.DEFAULT_MAX_PIXELS):
+                 max_pixels: int = frames.DEFAULT_MAX_PIXELS, self_test: bool = True):
         if decode not in DECODE_CHOICES:
             raise ValueError(f"decode must be one of {', '.join(DECODE_CHOICES)}, not {decode!r}")
         self.model_path = Path(model_path)
@@ -66,6 +69,10 @@ class FrictionEstimator:
         self.max_pixels = max_pixels
         self.session = open_model(self.model_path, self.settings, provider)
         self.contract: ModelContract = read_contract(self.session, str(self.model_path))
+        if self_test:  # off only for experiments: the model's answers are then not known to hold here
+            check_model(self.session, self.model_path.read_bytes(), self.session.get_modelmeta().custom_metadata_map,
+                        self.contract.quantization != "none", self.contract.input_size, str(self.model_path),
+                        f"this CPU ({cpu_model()}, onnxruntime {ort.__version__}, {self.session.get_providers()[0]})")
         self.reduction = 1
         self._warps = {}
         if calibration is None:

@@ -119,13 +119,15 @@ def contract_model():
     output per name in `outputs`. Its metadata is CONTRACT_TEST_METADATA updated with `metadata`,
     where a value None drops that key; with_metadata=False writes no metadata at all.
     check=False skips onnx.checker (for a graph the checker refuses, e.g. an unknown operator).
+    self_test=True stamps the model's known answers (its own outputs) and graph hash, so that
+    the runtime's self-test at load passes; False leaves them out.
     Skips where onnx (the [train] extra) is not installed."""
     onnx = pytest.importorskip("onnx")
     from onnx import TensorProto, helper
 
     def build(path: Path, nodes: Sequence, metadata: dict[str, str | None] | None = None, *,
               with_metadata: bool = True, input_name: str = INPUT_NAME, input_type: int = TensorProto.UINT8,
-              outputs: Sequence[str] = OUTPUT_NAMES, check: bool = True) -> Path:
+              outputs: Sequence[str] = OUTPUT_NAMES, check: bool = True, self_test: bool = True) -> Path:
         graph = helper.make_graph(
             list(nodes), "contract-test-model",
             [helper.make_tensor_value_info(input_name, input_type, ["N", INPUT_SIZE, INPUT_SIZE, 3])],
@@ -138,6 +140,10 @@ def contract_model():
             helper.set_model_props(model, {key: value for key, value in props.items() if value is not None})
         if check:
             onnx.checker.check_model(model)
+        if self_test and with_metadata and outputs == OUTPUT_NAMES and input_name == INPUT_NAME:
+            from siwnet.export.self_test import stamp_self_test
+
+            stamp_self_test(model, model, verify=False)
         onnx.save(model, str(path))
         return Path(path)
 

@@ -53,7 +53,8 @@ def loop_model(contract_model, tmp_path):
         helper.make_node("Identity", ["friction"], ["lower"]),
         helper.make_node("Add", ["friction", "fifth"], ["upper"]),
     ]
-    return contract_model(tmp_path / "loop.onnx", nodes)
+    # No self-test: its answers would run the loop for minutes (they are bright BEVs).
+    return contract_model(tmp_path / "loop.onnx", nodes, self_test=False)
 
 
 @pytest.fixture
@@ -69,7 +70,8 @@ def test_a_model_that_never_returns_gives_an_error_row_and_the_run_goes_on(frame
                                                                           tmp_path):
     output = tmp_path / "results.csv"
     # 10^9 loop iterations would take many minutes: the bright frame's error row says it was stopped.
-    code = infer.main([str(frames), "--model", str(loop_model), "--calib", str(small_camera_path), "-o", str(output),
+    code = infer.main([str(frames), "--model", str(loop_model), "--skip-self-test", "--calib", str(small_camera_path),
+                       "-o", str(output),
                        "--frame-timeout", "0.5", "-q"])
     with open(output, newline="") as stream:
         rows = {row["image"].rsplit("/", 1)[-1]: row for row in csv.DictReader(stream)}
@@ -81,7 +83,7 @@ def test_a_model_that_never_returns_gives_an_error_row_and_the_run_goes_on(frame
 
 
 def test_the_session_serves_the_next_run_after_a_stopped_one(loop_model):
-    estimator = FrictionEstimator(loop_model, None)
+    estimator = FrictionEstimator(loop_model, None, self_test=False)
     watchdog = frame_timeout.FrameTimeout(0.3)
     try:
         bright = np.full((1, 324, 324, 3), 200, np.uint8)
@@ -113,7 +115,7 @@ class IgnoresTerminate:
 def test_a_run_that_cannot_be_stopped_ends_the_run_with_a_message(frames, loop_model, tmp_path, monkeypatch,
                                                                   small_camera_path):
     monkeypatch.setattr(frame_timeout, "STUCK_GRACE_SECONDS", 0.5)
-    estimator = FrictionEstimator(loop_model, small_camera_path)
+    estimator = FrictionEstimator(loop_model, small_camera_path, self_test=False)
     stuck = IgnoresTerminate(estimator.session)
     estimator.session = stuck
     inputs = [(path.name, path) for path in sorted(frames.iterdir())]

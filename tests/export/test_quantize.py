@@ -2,6 +2,7 @@
 
 import contextlib
 import io
+import json
 import re
 
 import cv2
@@ -26,6 +27,7 @@ from siwnet.model_contract import (  # noqa: E402
     friction_from_grip,
     read_contract,
 )
+from siwnet.runtime.known_answers import GRAPH_SHA256_KEY, KNOWN_ANSWERS_KEY, graph_sha256  # noqa: E402
 from siwnet.training.checkpoint import Checkpoint, load_checkpoint, save_checkpoint  # noqa: E402
 
 FRAMES = 16
@@ -387,7 +389,11 @@ def test_requantized_fp32_model_equals_the_exported_int8_model(s8s8_models, fp32
     built, requantized, holdout = s8s8_models
     onnx.checker.check_model(requantized, full_check=True)
     expected = {p.key: p.value for p in fp32_model.metadata_props} | {"siwnet.quantization": "int8-qdq-s8s8"}
-    assert {p.key: p.value for p in requantized.metadata_props} == expected
+    found = {p.key: p.value for p in requantized.metadata_props}
+    # Its own self-test on top: the fp32 model's answers on its three textures, and its graph's hash.
+    assert len(json.loads(found.pop(KNOWN_ANSWERS_KEY))["textures"]) == 3
+    assert found.pop(GRAPH_SHA256_KEY) == graph_sha256(requantized.SerializeToString())
+    assert found == expected
     assert activation_types(requantized) == {onnx.TensorProto.INT8}
     ours, theirs = reference_outputs(requantized, holdout), reference_outputs(built, holdout)
     for name in ("friction", "sigma", "lower", "upper"):

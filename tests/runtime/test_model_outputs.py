@@ -74,7 +74,10 @@ def frames(tmp_path):
 
 def run(model, folder, camera, tmp_path, *extra) -> tuple[int, list[dict]]:
     output = tmp_path / "results.csv"
-    code = infer.main([str(folder), "--model", str(model), "--calib", str(camera), "-o", str(output), "-q", *extra])
+    # The per-frame output checks are under test: the self-test at load, which would refuse a
+    # model that is broken on its known answers already, is skipped.
+    code = infer.main([str(folder), "--model", str(model), "--calib", str(camera), "-o", str(output), "-q",
+                       "--skip-self-test", *extra])
     with open(output, newline="") as stream:
         return code, list(csv.DictReader(stream))
 

@@ -1,0 +1,208 @@
+"""The model's self-test at load: its graph's hash and its known answers on this CPU.
+
+A board does not say which kernels onnxruntime picked for it: int8 kernels that sum pairs
+of products in 16 bits, a provider that computes in reduced precision, or a file whose
+weights were changed after export all give other numbers with nothing to show for it.
+The export therefore stores, in the model's metadata, the SHA-256 of its graph and a few
+known answers: BEVs that a seeded, integer-only generator makes again bit for bit on any
+CPU and numpy version (road-like textures at the activation frames' brightness and
+contrast), with the fp32 model's outputs on them. Opening a model checks both, and
+refuses a model whose answers here differ by more than the contract's limits (the int8
+drift limits for a quantised model, a much tighter one for a float model).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from siwnet.model_contract import INPUT_NAME, OUTPUT_NAMES, ModelContractError
+
+KNOWN_ANSWERS_KEY = "siwnet.known_answers"
+GRAPH_SHA256_KEY = "siwnet.graph_sha256"
+GENERATOR_VERSION = 1
+# Largest |difference| from the fp32 outputs: the int8 export's drift limits for friction
+# and for each bound, and for a float model what kernels of different CPUs change (1e-6)
+# with a wide margin.
+QUANTISED_LIMITS = {"friction": 0.01, "bounds": 0.02}
+FLOAT_LIMITS = {"friction": 1e-3, "bounds": 1e-3}
+# Per-channel (B, G, R) mean and standard deviation of BEVs of `siwnet synth` frames of the
+# bundled camera, for exports that are given no frames.
+ROAD_MEAN, ROAD_SPREAD = (164, 155, 149), (56, 53, 52)
+GRAPH_FIELD = 7  # ModelProto.graph in onnx.proto
+
+
+class SelfTestError(ModelContractError):
+    """A model that fails its self-test here: altered after export, or wrong on this CPU/build."""
+
+
+@dataclass(frozen=True)
+class TextureSpec:
+    """One known-answer BEV: a seed and the per-channel (B, G, R) mean and spread of its pixels."""
+
+    seed: int
+    mean: tuple[int, int, int]
+    spread: tuple[int, int, int]
+
+
+# SplitMix64 (Steele et al. 2014): a counter-based generator of plain integer arithmetic, so
+# every platform and numpy version gives the same numbers, unlike numpy's Generator streams.
+def _splitmix64(seed: int, count: int) -> np.ndarray:
+    with np.errstate(over="ignore"):
+        z = np.arange(1, count + 1, dtype=np.uint64) * np.uint64(0x9E3779B97F4A7C15) + np.uint64(seed)
+        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+        return z ^ (z >> np.uint64(31))
+
+
+def _noise(seed: int, cells: int, side: int) -> np.ndarray:
+    """Values in [-128, 127] on a cells x cells grid, each cell a square block of a side x side image."""
+    values = (_splitmix64(seed, cells * cells) >> np.uint64(56)).astype(np.int64) - 128
+    block = -(-side // cells)
+    return np.repeat(np.repeat(values.reshape(cells, cells), block, 0), block, 1)[:side, :side]
+
+
+def texture(spec: TextureSpec, side: int) -> np.ndarray:
+    """A road-like BGR texture [side, side, 3] uint8: streaks along the road, patches and grain."""
+    grain = _noise(spec.seed, side, side)
+    patches = _noise(spec.seed + 1, 27, side)
+    streaks = np.repeat(_noise(spec.seed + 2, side, side)[:1], side, 0)  # one value per column
+    mix = 4 * patches + 2 * streaks + 2 * grain  # integer weights: the same pixels everywhere
+    bgr = []
+    for channel, (mean, spread) in enumerate(zip(spec.mean, spec.spread)):
+        tint = _noise(spec.seed + 3 + channel, 9, side)
+        # mix * 7 + tint has a standard deviation of about 2,520: divided by it, one of `spread`.
+        value = mean + (mix * 7 + tint) * spread // 2520
+        bgr.append(np.clip(value, 0, 255))
+    return np.stack(bgr, axis=-1).astype(np.uint8)
+
+
+def known_inputs(specs: list[TextureSpec], side: int) -> np.ndarray:
+    return np.stack([texture(spec, side) for spec in specs])
+
+
+def texture_specs(bevs: np.ndarray | None = None, quantised: bool = True) -> list[TextureSpec]:
+    """The known-answer textures for a model: one at the brightness and contrast of BEVs it is
+    meant for (per channel; without BEVs, of the bundled camera's synthetic roads), and for a
+    quantised model two of bright, low-contrast snow: there the stem's products are largest,
+    which is where 16-bit pair sums saturate (benchmarks/README.md). A float model has no
+    such weak spot, so one answer (and the graph's hash) keeps its start-up cost low."""
+    if bevs is None:
+        mean, spread = ROAD_MEAN, ROAD_SPREAD
+    else:
+        pixels = np.asarray(bevs, np.float64).reshape(-1, 3)
+        mean = tuple(int(round(v)) for v in pixels.mean(axis=0))
+        spread = tuple(int(round(v)) for v in pixels.std(axis=0))
+    tint = tuple(v - max(mean) for v in mean)  # the frames' colour cast, kept on the snow
+    snow = [TextureSpec(seed, tuple(int(np.clip(level + t, 0, 255)) for t in tint), (25, 25, 25))
+            for seed, level in ((2000, 190), (3000, 230))]
+    return [TextureSpec(1000, mean, spread)] + (snow if quantised else [])
+
+
+def graph_sha256(model_bytes: bytes) -> str:
+    """SHA-256 of the serialised graph (nodes and weights) inside a serialised ONNX model.
+
+    The metadata lies outside the graph, so storing the hash there does not change it.
+    """
+    view = memoryview(model_bytes)
+    position, found = 0, None
+    while position < len(view):
+        key, position = _varint(view, position)
+        field, wire = key >> 3, key & 7
+        if wire == 0:
+            _, position = _varint(view, position)
+        elif wire == 2:
+            length, position = _varint(view, position)
+            if field == GRAPH_FIELD:
+                found = view[position:position + length]
+            position += length
+        elif wire in (1, 5):
+            position += 8 if wire == 1 else 4
+        else:
+            raise SelfTestError("not an ONNX model file (unexpected protobuf field)")
+    if found is None or position != len(view):
+        raise SelfTestError("not an ONNX model file (no graph)")
+    return hashlib.sha256(found).hexdigest()
+
+
+def _varint(view: memoryview, position: int) -> tuple[int, int]:
+    value = shift = 0
+    while True:
+        if position >= len(view) or shift > 63:
+            raise SelfTestError("not an ONNX model file (cut protobuf)")
+        byte = view[position]
+        value |= (byte & 0x7F) << shift
+        position += 1
+        shift += 7
+        if byte < 0x80:
+            return value, position
+
+
+def answers_metadata(specs: list[TextureSpec], outputs: dict[str, np.ndarray]) -> str:
+    """The KNOWN_ANSWERS_KEY value: the generator's inputs and the fp32 model's outputs on them."""
+    return json.dumps({
+        "generator": GENERATOR_VERSION,
+        "textures": [{"seed": s.seed, "mean": list(s.mean), "spread": list(s.spread)} for s in specs],
+        "outputs": {name: [float(v) for v in outputs[name]] for name in OUTPUT_NAMES},
+    }, separators=(",", ":"))
+
+
+def read_answers(text: str, model_name: str) -> tuple[list[TextureSpec], dict[str, np.ndarray]]:
+    try:
+        data = json.loads(text)
+        if data["generator"] != GENERATOR_VERSION:
+            raise SelfTestError(f"{model_name}: known answers of generator {data['generator']!r}, this runtime "
+                                f"makes {GENERATOR_VERSION}; use a matching runtime or re-export the model")
+        specs = [TextureSpec(int(t["seed"]), tuple(int(v) for v in t["mean"]), tuple(int(v) for v in t["spread"]))
+                 for t in data["textures"]]
+        outputs = {name: np.asarray(data["outputs"][name], np.float64) for name in OUTPUT_NAMES}
+    except SelfTestError:
+        raise
+    except (ValueError, KeyError, TypeError) as error:
+        raise SelfTestError(f"{model_name}: metadata {KNOWN_ANSWERS_KEY} is unreadable ({type(error).__name__}); "
+                            "re-export the model") from None
+    good = 0 < len(specs) <= 16 and all(len(s.mean) == len(s.spread) == 3 for s in specs)
+    if not good or any(len(v) != len(specs) or not np.all(np.isfinite(v)) for v in outputs.values()):
+        raise SelfTestError(f"{model_name}: metadata {KNOWN_ANSWERS_KEY} is malformed; re-export the model")
+    return specs, outputs
+
+
+def check_model(session, model_bytes: bytes, metadata: dict[str, str], quantised: bool, side: int,
+                model_name: str, where: str) -> float:
+    """Check the graph's hash and run the known answers; SelfTestError with the worst output.
+
+    where: this CPU, onnxruntime version and provider, for the message. Returns the largest
+    difference found, in units of its limit (1.0 is the limit).
+    """
+    if GRAPH_SHA256_KEY not in metadata or KNOWN_ANSWERS_KEY not in metadata:
+        missing = GRAPH_SHA256_KEY if GRAPH_SHA256_KEY not in metadata else KNOWN_ANSWERS_KEY
+        raise SelfTestError(f"{model_name}: no self-test in the model ({missing} missing): re-export it with "
+                            "this version's export, or skip the self-test for experiments")
+    if graph_sha256(model_bytes) != metadata[GRAPH_SHA256_KEY]:
+        raise SelfTestError(f"{model_name}: the graph's SHA-256 differs from the one its export recorded: the "
+                            "weights or nodes were changed after export; use the file as exported")
+    specs, expected = read_answers(metadata[KNOWN_ANSWERS_KEY], model_name)
+    found = dict(zip(OUTPUT_NAMES, session.run(list(OUTPUT_NAMES), {INPUT_NAME: known_inputs(specs, side)})))
+    limits = QUANTISED_LIMITS if quantised else FLOAT_LIMITS
+    worst, worst_text = 0.0, ""
+    for name in OUTPUT_NAMES:
+        if name == "sigma":
+            continue  # the bounds carry sigma, as in the export's drift check
+        limit = limits["friction" if name == "friction" else "bounds"]
+        difference = np.abs(np.asarray(found[name], np.float64) - expected[name])
+        index = int(np.argmax(np.where(np.isfinite(difference), difference, np.inf)))
+        ratio = math.inf if not np.isfinite(difference[index]) else float(difference[index]) / limit
+        if ratio > worst:
+            worst = ratio
+            worst_text = (f"{name} of known answer {index + 1} is {float(found[name][index]):.4f}, expected "
+                          f"{expected[name][index]:.4f} (difference {float(difference[index]):.4f}, limit {limit:g})")
+    if worst > 1.0:
+        advice = ("the int8 kernels here do not keep the model's contract: run the fp32 model, or an int8 model "
+                  "exported by this version" if quantised else "this build or provider computes other numbers "
+                  "than the export's: use the CPU provider, or another onnxruntime build")
+        raise SelfTestError(f"{model_name}: fails its known-answer self-test on {where}: {worst_text}; {advice}")
+    return worst
