@@ -1,4 +1,4 @@
-"""`siwnet calibrate points|ground|check|preview`: make, inspect and preview a calibration.
+"""`siwnet calibrate points|ground|check|preview|web`: make, inspect and preview a calibration.
 
 Exit codes: 0 done, 2 unusable arguments or files (one line on stderr, no traceback).
 """
@@ -57,7 +57,7 @@ def main(argv: list[str], prog: str = "siwnet calibrate") -> int:
 
 def build_parser(prog: str) -> argparse.ArgumentParser:
     parser = OneLineParser(prog=prog, description="Make, check and preview a per-camera calibration file.")
-    actions = parser.add_subparsers(dest="action", parser_class=OneLineParser, metavar="{points,ground,check,preview}")
+    actions = parser.add_subparsers(dest="action", parser_class=OneLineParser, metavar="{points,ground,check,preview,web}")
 
     points = actions.add_parser("points", help="calibration from four image points TL TR BR BL (e.g. picked on lane markings)")
     points.add_argument("--image-size", type=image_size_argument, required=True, metavar="WxH", help="frame size, e.g. 1920x1024")
@@ -95,6 +95,20 @@ def build_parser(prog: str) -> argparse.ArgumentParser:
     preview.add_argument("--antialias", action="store_true", help="warp with the anti-aliased mode")
     preview.add_argument("--width", type=int, help="scale the picture to this width in pixels")
     preview.set_defaults(run=run_preview)
+
+    web = actions.add_parser("web", help="a page to drag the ROI's corners on a frame, with the live BEV and check")
+    web.add_argument("frame", type=Path, help="a frame of this camera (PNG or JPEG)")
+    start = web.add_mutually_exclusive_group()
+    start.add_argument("--calib", type=Path, help="an existing calibration to start from (default output)")
+    start.add_argument("--intrinsics", type=Path, help="ROS camera_info YAML: keeps its lens, allows ground geometry")
+    web.add_argument("-o", "--output", type=Path, help="calibration file the page saves (default: the --calib file)")
+    web.add_argument("--force", action="store_true", help="let the page replace an existing output file")
+    web.add_argument("--bev-size", type=bev_size_argument, default=DEFAULT_BEV_SIZE, metavar="WxH",
+                     help="warp output size without --calib (default 324x324)")
+    web.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1; the page has "
+                     "no authentication: another address only on a trusted network)")
+    web.add_argument("--port", type=int, default=8765, help="port to listen on (default 8765; 0 picks a free one)")
+    web.set_defaults(run=run_web)
     return parser
 
 
@@ -196,6 +210,37 @@ def run_preview(args) -> int:
     if not args.output.parent.is_dir() or not cv2.imwrite(str(args.output), picture):
         raise UsageError(f"cannot write {args.output}; check that its folder exists and is writable")
     print(f"wrote {args.output} ({picture.shape[1]}x{picture.shape[0]})")
+    return 0
+
+
+def run_web(args) -> int:
+    from siwnet.web.calibration_editor import CalibrationEditor
+    from siwnet.web.calibration_server import calibration_server
+
+    output = args.output or args.calib
+    if output is None:
+        raise UsageError("expected -o OUT.yaml (or --calib EXISTING, which the page then saves to)")
+    _check_output(output, args.force)
+    if not 0 <= args.port < 65536:
+        raise UsageError(f"--port {args.port}: expected 0 to 65535")
+    calibration = load_calibration(args.calib) if args.calib else None
+    info = load_camera_info(args.intrinsics) if args.intrinsics else None
+    frame = _read_frame(args.frame)
+    try:
+        editor = CalibrationEditor(frame, output, args.force, calibration, info, args.bev_size)
+    except FrameError as error:
+        raise FrameError(f"frame {args.frame}: {error}") from None
+    try:
+        server = calibration_server(editor, args.host, args.port)
+    except OSError as error:
+        raise UsageError(f"cannot listen on {args.host}:{args.port}: {error.strerror or error}") from None
+    print(f"calibration page on {server.url} (saves {output}); Ctrl-C to stop", flush=True)
+    try:
+        server.serve_forever(poll_interval=0.2)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.server_close()
     return 0
 
 

@@ -25,7 +25,7 @@ from siwnet.stream.can_output import CanOutput
 from siwnet.stream.capture import Backoff
 from siwnet.stream.health import HealthPolicy
 from siwnet.stream.loop import StreamOptions, run_stream
-from siwnet.stream.records import JsonLinesOutput, UdpOutput
+from siwnet.stream.records import JsonLinesOutput, UdpOutput, parse_host_port
 from siwnet.stream.signals import run_until_stopped, stop_signals_blocked
 from siwnet.stream.sources import SourceError, open_source
 
@@ -52,6 +52,8 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
                         "needs the [can] extra)")
     parser.add_argument("--can-interface", default="socketcan", metavar="NAME",
                         help="python-can interface for --can (default socketcan)")
+    parser.add_argument("--http", metavar="HOST:PORT", help="also serve a live page (frame, numbers, plot) and "
+                        "its JSON API, e.g. 127.0.0.1:8080; no authentication: a trusted network only")
     parser.add_argument("--realtime", action="store_true", help="pace a video file at its own fps, as a camera would")
     parser.add_argument("--every-frame", action="store_true",
                         help="estimate every frame of a video file instead of the newest one")
@@ -120,7 +122,14 @@ def _run(args: argparse.Namespace, prog: str) -> int:
                                 policy=HealthPolicy(args.max_frame_age / 1000.0, args.stale_after),
                                 backoff=Backoff(maximum_s=max(5.0, args.stale_after)))
         stop = threading.Event()
-        summary, stopped_by = run_until_stopped(lambda: run_stream(estimator, source, outputs, settings, stop), stop)
+        watch, page = _open_page(args.http, estimator, prog, args.quiet) if args.http else (None, None)
+        try:
+            summary, stopped_by = run_until_stopped(
+                lambda: run_stream(estimator, source, outputs, settings, stop, watch), stop)
+        finally:
+            if page is not None:
+                page.stop()
+                watch.close()
     finally:
         for output in outputs:
             output.close()
@@ -135,6 +144,24 @@ def _run(args: argparse.Namespace, prog: str) -> int:
         print(f"{prog}: {summary.capture_failure}", file=sys.stderr)
         return 1
     return 0
+
+
+def _open_page(address: str, estimator, prog: str, quiet: bool):
+    from siwnet.web.stream_server import stream_server
+    from siwnet.web.stream_watch import StreamWatch
+
+    try:
+        host, port = parse_host_port(address)
+    except ValueError as error:
+        raise UsageError(f"--http {error}") from None
+    watch = StreamWatch(estimator)
+    try:
+        page = stream_server(watch, host, port).start()
+    except OSError as error:
+        raise UsageError(f"--http {address}: cannot listen there: {error.strerror or error}") from None
+    if not quiet:
+        print(f"{prog}: live page on {page.url}", file=sys.stderr, flush=True)
+    return watch, page
 
 
 if __name__ == "__main__":

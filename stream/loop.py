@@ -83,11 +83,13 @@ class StreamSummary:
 
 
 def run_stream(estimator: FrictionEstimator, source, outputs: list, options: StreamOptions,
-               stop: threading.Event) -> StreamSummary:
+               stop: threading.Event, watch=None) -> StreamSummary:
     """Run until stop is set, the duration is over or a video file ends; the summary of the run.
 
     An output's exception (OutputError, BrokenPipeError) ends the run and is raised after the
-    capture thread was told to stop.
+    capture thread was told to stop. `watch(record, frame)`, if given, is handed each record
+    after the outputs, with the CapturedFrame it describes (None for a stale record); it must
+    return at once (siwnet.web.stream_watch keeps the newest and renders only when asked).
     """
     slot = LatestFrame(keep_every_frame=options.every_frame)
     capture = CaptureThread(source, slot, stop, realtime=options.realtime, backoff=options.backoff)
@@ -103,10 +105,12 @@ def run_stream(estimator: FrictionEstimator, source, outputs: list, options: Str
                        grip_from_friction=contract.grip_from_friction) if options.smooth_s else None
     capture.start()
 
-    def send(record: StreamRecord) -> None:
+    def send(record: StreamRecord, frame: CapturedFrame | None = None) -> None:
         for output in outputs:
             output.send(record)
         summary.count(record)
+        if watch is not None:
+            watch(record, frame)
 
     try:
         while not stop.is_set():
@@ -139,7 +143,7 @@ def run_stream(estimator: FrictionEstimator, source, outputs: list, options: Str
             if period:
                 next_estimate = taken + period
             last_frame = frame.index
-            send(_frame_record(summary.records, estimator, frame, dropped, options.policy, fuse))
+            send(_frame_record(summary.records, estimator, frame, dropped, options.policy, fuse), frame)
     finally:
         stop.set()
         slot.close()
