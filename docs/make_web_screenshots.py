@@ -4,8 +4,8 @@
 
 The calibration page runs `siwnet calibrate web` on the first example frame with the bundled
 camera, one corner dragged; the stream page runs `siwnet-stream --int8 --rate 4 --http` on
-the example frames served as a 10 fps MJPEG camera (benchmarks/mjpeg_server.py) for
---seconds, shown with a one-minute plot. Needs the [dev] extra (playwright) and Debian's
+the example frames served as a 10 fps MJPEG camera (benchmarks/mjpeg_server.py), each frame
+for 3 s as if the road changed every 3 s, for --seconds, shown with a one-minute plot. Needs the [dev] extra (playwright) and Debian's
 chromium at /usr/bin/chromium.
 """
 
@@ -27,7 +27,7 @@ sys.path.insert(0, str(REPO / "benchmarks"))
 from mjpeg_server import MjpegServer  # noqa: E402
 
 SIWNET = str(Path(sys.executable).with_name("siwnet"))
-VIEWPORT = {"width": 1360, "height": 860}
+VIEWPORT = {"width": 1360, "height": 800}
 
 
 def free_port() -> int:
@@ -40,7 +40,7 @@ def calibration_page(browser, frame: Path, output: Path) -> None:
     with tempfile.TemporaryDirectory() as folder:
         process = subprocess.Popen([SIWNET, "calibrate", "web", str(frame), "--calib",
                                     str(REPO / "cameras" / "seeingthroughfog_stereo_left.yaml"),
-                                    "-o", f"{folder}/cam.yaml", "--port", "0"], stdout=subprocess.PIPE, text=True)
+                                    "-o", "cam.yaml", "--port", "0"], stdout=subprocess.PIPE, text=True, cwd=folder)
         try:
             url = process.stdout.readline().split()[3]
             page = browser.new_page(viewport=VIEWPORT)
@@ -53,14 +53,14 @@ def calibration_page(browser, frame: Path, output: Path) -> None:
             page.mouse.up()
             page.wait_for_function("!sending && document.getElementById('bev').complete")
             page.wait_for_timeout(300)
-            page.screenshot(path=str(output))
+            page.screenshot(path=str(output), full_page=True)
         finally:
             process.send_signal(2)
             process.wait(10)
 
 
 def stream_page(browser, seconds: float, output: Path) -> None:
-    frames = [p.read_bytes() for p in sorted((REPO / "examples" / "frames").glob("*.jpg"))]
+    frames = [p.read_bytes() for p in sorted((REPO / "examples" / "frames").glob("*.jpg")) for _ in range(30)]
     port = free_port()
     with MjpegServer(frames, fps=10) as camera, tempfile.TemporaryDirectory() as folder:
         process = subprocess.Popen([sys.executable, "-m", "siwnet.commands.stream", camera.url, "--int8", "--rate", "4",
@@ -71,7 +71,7 @@ def stream_page(browser, seconds: float, output: Path) -> None:
             page.goto(f"http://127.0.0.1:{port}/?minutes=1")
             page.wait_for_function("document.getElementById('frame').naturalWidth > 0", timeout=30000)
             page.wait_for_timeout(1500)
-            page.screenshot(path=str(output))
+            page.screenshot(path=str(output), full_page=True)
         finally:
             process.terminate()
             process.wait(30)
@@ -81,7 +81,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=45.0, help="how long the stream runs before the picture")
     args = parser.parse_args()
-    frame = sorted((REPO / "examples" / "frames").glob("*.jpg"))[0]
+    frame = sorted((REPO / "examples" / "frames").glob("*.jpg"))[0].resolve()
     with sync_playwright() as playwright:
         browser = playwright.chromium.launch(executable_path="/usr/bin/chromium", args=["--no-sandbox"])
         calibration_page(browser, frame, REPO / "docs" / "calibrate_web.png")

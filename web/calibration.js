@@ -80,6 +80,8 @@ function showCorners(points) {
 
 function showGround(answer) {
   document.getElementById("ground-box").classList.toggle("hidden", !answer.has_intrinsics);
+  document.getElementById("mode").textContent = answer.mode === "ground"
+    ? "The ROI is this rectangle on a flat road." : "The ROI is the dragged corners; Apply makes it this rectangle on the road.";
   if (!answer.ground) return;
   const form = document.getElementById("ground");
   for (const [name, value] of Object.entries(answer.ground)) {

@@ -13,6 +13,7 @@ from __future__ import annotations
 import ipaddress
 import json
 import socket
+import sys
 import threading
 from dataclasses import dataclass
 from http import HTTPStatus
@@ -88,6 +89,14 @@ class PageServer(ThreadingHTTPServer):
         super().__init__((host, port), _RequestHandler)
         self._thread: threading.Thread | None = None
 
+    def handle_error(self, request, client_address) -> None:
+        """A connection that fails outside a handler (reset while its request was read) is
+        dropped quietly: socketserver would print a traceback among the records' summary."""
+        error = sys.exc_info()[1]
+        if not isinstance(error, ConnectionError):
+            print(f"page server: a request from {client_address[0]} failed ({type(error).__name__}: {error})",
+                  file=sys.stderr)
+
     @property
     def url(self) -> str:
         host, port = self.server_address[:2]
@@ -149,13 +158,16 @@ class _RequestHandler(BaseHTTPRequestHandler):
                                      HTTPStatus.INTERNAL_SERVER_ERROR)
         if response.status == HTTPStatus.REQUEST_ENTITY_TOO_LARGE:
             self.close_connection = True  # its body was never read
-        self.send_response(response.status)
-        self.send_header("Content-Type", response.content_type)
-        self.send_header("Content-Length", str(len(response.body)))
-        self.send_header("Cache-Control", "no-store")
-        self.send_header("X-Content-Type-Options", "nosniff")
-        self.end_headers()
-        self.wfile.write(response.body)
+        try:
+            self.send_response(response.status)
+            self.send_header("Content-Type", response.content_type)
+            self.send_header("Content-Length", str(len(response.body)))
+            self.send_header("Cache-Control", "no-store")
+            self.send_header("X-Content-Type-Options", "nosniff")
+            self.end_headers()
+            self.wfile.write(response.body)
+        except ConnectionError:  # the page was closed or reloaded mid-answer: nobody is left to tell
+            self.close_connection = True
 
     def _respond(self, method: str) -> Response:
         if self.server.loopback:

@@ -117,7 +117,7 @@ async function poll() {
       showNewest(answer.records[answer.records.length - 1]);
     }
     document.getElementById("plot-title").textContent =
-      `Friction and its ${Math.round(level * 100)}% interval, last ${PLOT_SPAN_S / 60} minutes`;
+      `Friction and its ${Math.round(level * 100)}% interval, last ${PLOT_SPAN_S === 60 ? "minute" : `${PLOT_SPAN_S / 60} minutes`}`;
     drawPlot();
     refreshFrame(answer.estimated_seq);
   } catch (error) {

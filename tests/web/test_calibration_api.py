@@ -3,6 +3,8 @@ BEV, the check figures, refusals and the saved file out, checked against the cal
 
 from __future__ import annotations
 
+import socket
+import struct
 import subprocess
 
 import cv2
@@ -184,3 +186,15 @@ def test_the_command_refuses_at_start(calibrate_web, example_frame, camera_info_
     port = http.url.rsplit(":", 1)[1]
     assert "cannot listen on 127.0.0.1:" in refused(example_frame, "-o", tmp_path / "new.yaml", "--port", port)
     assert existing.read_text() == "keep\n"
+
+
+def test_a_client_that_goes_away_mid_answer_leaves_no_traceback(editor_server, capfd):
+    http, _, _ = editor_server
+    host, port = http.url.removeprefix("http://").split(":")
+    for _ in range(20):
+        client = socket.create_connection((host, int(port)))
+        client.sendall(f"GET /api/bev.png HTTP/1.1\r\nHost: {host}\r\n\r\n".encode())
+        client.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))  # close with a reset
+        client.close()
+    assert http.get("/api/calibration")[0] == 200
+    assert capfd.readouterr().err == ""
