@@ -108,11 +108,13 @@ def calibrate_web(tmp_path):
 
 @pytest.fixture(scope="session")
 def chromium():
-    """A Playwright Chromium (Debian's /usr/bin/chromium; `playwright install` cannot download here)."""
-    playwright_api = pytest.importorskip("playwright.sync_api", reason="playwright is not installed (the [dev] extra)")
+    """A Playwright Chromium (Debian's /usr/bin/chromium; `playwright install` cannot download here).
+    Playwright comes with the [dev] extra; only the browser may be missing, and then the tests skip."""
+    from playwright.sync_api import sync_playwright
+
     if not CHROMIUM.is_file() or shutil.which(str(CHROMIUM)) is None:
         pytest.skip(f"{CHROMIUM} is absent: install Debian's chromium (apt-get install chromium) for the browser tests")
-    with playwright_api.sync_playwright() as playwright:
+    with sync_playwright() as playwright:
         browser = playwright.chromium.launch(executable_path=str(CHROMIUM), args=["--no-sandbox"])
         yield browser
         browser.close()
