@@ -89,3 +89,22 @@ def test_an_invalid_roi_shows_its_message_and_saves_nothing(calibrate_web, page,
     page.click("#save")
     page.wait_for_function("document.getElementById('save-result').textContent.startsWith('wrote')")
     assert load_calibration(out).roi_image_points.shape == (4, 2)
+
+
+def test_ground_geometry_applied_on_the_page_moves_the_corners(calibrate_web, page, example_frame, camera_info_path,
+                                                               tmp_path):
+    http, _ = calibrate_web(example_frame, "--intrinsics", camera_info_path, "-o", tmp_path / "cam.yaml")
+    page.goto(http.url)
+    page.wait_for_selector("#ground-box:not(.hidden)")
+    for name, value in (("height_m", "1.24"), ("near", "6.5"), ("far", "17.5"), ("left", "2"), ("right", "2")):
+        page.fill(f'#ground input[name="{name}"]', value)
+    page.click("#ground button")
+    page.wait_for_function("state.mode === 'ground'")
+    assert "TL718.9, 675.0" in page.locator("#corners").inner_text().replace("\t", "").replace("\n", "")
+    assert "rectangle on a flat road" in page.locator("#mode").inner_text()
+    page.fill('#ground input[name="far"]', "80")  # the far edge at the horizon: refused, shown, nothing moves
+    page.click("#ground button")
+    page.wait_for_selector("#problem-box:not(.hidden)")
+    assert "horizon" in page.locator("#problem").inner_text()
+    assert http.get("/api/calibration")[1]["ground"]["far"] == 17.5
+    assert [e for e in page.errors if REFUSAL_LOGGED not in e] == []
