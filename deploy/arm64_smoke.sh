@@ -88,7 +88,8 @@ mapfile -t picked < <(find "$frames_in" -maxdepth 1 -type f \( -iname '*.jpg' -o
 [ "${#picked[@]}" -gt 0 ] || fail "no .jpg/.jpeg/.png frames in $frames_in"
 cp -- "${picked[@]}" "$work/frames/"
 cp -- "$calibration" "$work/camera.yaml"
-infer_args=(frames --calib camera.yaml --threads 2 --workers 1 --no-progress)
+# No per-frame time limit: an emulated frame takes about a minute (the default limit is 10 s).
+infer_args=(frames --calib camera.yaml --threads 2 --workers 1 --no-progress --frame-timeout 0)
 [ -z "$model" ] || { cp -- "$model" "$work/model.onnx"; infer_args+=(--model model.onnx); }
 rm -f "$work/int8.onnx" "$work"/*-int8.csv
 [ -z "$int8_model" ] || cp -- "$int8_model" "$work/int8.onnx"

@@ -6,6 +6,7 @@ pytest's importlib mode lets two folders hold files of the same name, so no __in
 
 from __future__ import annotations
 
+import contextlib
 import subprocess
 import sys
 import textwrap
@@ -119,8 +120,8 @@ def contract_model():
     output per name in `outputs`. Its metadata is CONTRACT_TEST_METADATA updated with `metadata`,
     where a value None drops that key; with_metadata=False writes no metadata at all.
     check=False skips onnx.checker (for a graph the checker refuses, e.g. an unknown operator).
-    self_test=True stamps the model's known answers (its own outputs) and graph hash, so that
-    the runtime's self-test at load passes; False leaves them out.
+    self_test=True stamps the model's known answers (its own outputs) and graph hash where
+    onnxruntime can run it, so that the runtime's self-test at load passes; False leaves them out.
     Skips where onnx (the [train] extra) is not installed."""
     onnx = pytest.importorskip("onnx")
     from onnx import TensorProto, helper
@@ -140,10 +141,11 @@ def contract_model():
             helper.set_model_props(model, {key: value for key, value in props.items() if value is not None})
         if check:
             onnx.checker.check_model(model)
-        if self_test and with_metadata and outputs == OUTPUT_NAMES and input_name == INPUT_NAME:
+        if self_test and with_metadata:
             from siwnet.export.self_test import stamp_self_test
 
-            stamp_self_test(model, model, verify=False)
+            with contextlib.suppress(Exception):  # a graph onnxruntime cannot run keeps no self-test
+                stamp_self_test(model, model, verify=False)
         onnx.save(model, str(path))
         return Path(path)
 

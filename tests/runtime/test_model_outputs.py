@@ -128,7 +128,7 @@ def test_outputs_of_the_wrong_length_fail_their_whole_batch(length, batch, found
     assert [row["image"].rsplit("/", 1)[-1] for row in rows] == ["a_dark.png", "b_bright.png"]
     assert all(row["status"] == "error" and f"output 'friction' has shape {found}" in row["error"] for row in rows)
     with pytest.raises(ModelOutputError, match="shape"):
-        FrictionEstimator(tmp_path / "long.onnx", None).estimate_bevs(np.zeros((int(batch), 324, 324, 3), np.uint8))
+        FrictionEstimator(tmp_path / "long.onnx", None, self_test=False).estimate_bevs(np.zeros((int(batch), 324, 324, 3), np.uint8))
 
 
 @pytest.mark.parametrize("key,value,message", [

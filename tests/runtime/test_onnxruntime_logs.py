@@ -44,7 +44,9 @@ def test_stderr_holds_exactly_siwnet_infers_line(build, code, words, contract_mo
     cv2.imwrite(str(tmp_path / "frame.png"), np.full((288, 480, 3), 90, np.uint8))
     output = tmp_path / "results.csv"
     result = subprocess.run([str(Path(sys.executable).parent / "siwnet-infer"), str(tmp_path / "frame.png"),
-                             "--model", str(model), "--calib", str(small_camera_path), "-o", str(output)],
+                             "--model", str(model), "--calib", str(small_camera_path), "-o", str(output),
+                             # a model that fails every run has no answers to check at load
+                             "--skip-self-test"],
                             capture_output=True, text=True, timeout=120)
     assert result.returncode == code
     assert result.stderr.count("\n") == 1 and result.stderr.startswith("siwnet-infer: ") and words in result.stderr
