@@ -56,7 +56,7 @@ arm64-smoke:
 # synthetic frames of the example camera) held to the export's drift limits on aarch64.
 # Needs the [train] extra (make install-dev) to quantise.
 S8S8 := build/arm64-smoke-s8s8
-arm64-smoke-s8s8:
+arm64-smoke-s8s8: install-dev
 	$(BIN)/siwnet synth --out $(S8S8)/calib --calib examples/camera.yaml --count 24 --seed 3 --overwrite --quiet
 	$(BIN)/siwnet synth --out $(S8S8)/held-out --calib examples/camera.yaml --count 24 --seed 4 --overwrite --quiet
 	$(BIN)/python deploy/int8_model.py --frames $(S8S8)/calib/frames --held-out $(S8S8)/held-out/frames \
