@@ -62,7 +62,8 @@ class RunSummary:
         return text
 
 
-def open_output(output: Path | None, fmt: str, resume: bool, inputs: list[tuple[str, Path]] = ()) -> ResultWriter:
+def open_output(output: Path | None, fmt: str, resume: bool, inputs: list[tuple[str, Path]] = (),
+                keep: Callable[[set[str]], set[str]] | None = None) -> ResultWriter:
     """The locked writer (its `done`: the names that already have an ok row when resuming).
 
     OutputError, with one line that says why, when the output cannot or must not be
@@ -72,7 +73,7 @@ def open_output(output: Path | None, fmt: str, resume: bool, inputs: list[tuple[
     try:
         if output is not None:
             output.parent.mkdir(parents=True, exist_ok=True)
-        return ResultWriter(output, fmt, resume=resume, inputs=[path for _, path in inputs])
+        return ResultWriter(output, fmt, resume=resume, inputs=[path for _, path in inputs], keep=keep)
     except (OutputError, BrokenPipeError):
         raise
     except NotARegularFileError as error:
@@ -85,18 +86,21 @@ def run_folder(estimator: FrictionEstimator, inputs: list[tuple[str, Path]], out
                resume: bool = False, render_dir: Path | None = None, batch_size: int = 1, workers: int = 2,
                progress: bool = False, warn: Callable[[str], None] | None = None,
                smooth: Callable[[str, Estimate], Estimate] | None = None,
-               frame_timeout: float | None = None) -> RunSummary:
+               frame_timeout: float | None = None,
+               keep_on_resume: Callable[[set[str]], set[str]] | None = None) -> RunSummary:
     """Estimate every input and write its row; OutputError when the output cannot be opened.
 
     smooth(name, estimate) -> the estimate to write, called in input order (fusion along a drive).
     frame_timeout: seconds per frame a model run may take (None: no limit); a run over it
     gives its frames error rows, and one that cannot be stopped ends the run (model_stuck).
+    keep_on_resume(names with an ok row) -> the rows --resume keeps (a fused run: those before
+    its fusion's restart point; the others are computed again).
 
     warn gets one-line notes that are not rows (a render that could not be written); by
     default they go to stderr, never to stdout, which may be the result file.
     """
     warn = warn or (lambda line: print(line, file=sys.stderr))
-    writer = open_output(output, fmt, resume, inputs)
+    writer = open_output(output, fmt, resume, inputs, keep_on_resume)
     done = writer.done
     todo = [item for item in inputs if item[0] not in done]
     summary = RunSummary(len(todo), skipped=len(done))

@@ -14,6 +14,7 @@ import os
 from pathlib import Path
 
 from siwnet.labelled.labels import parse_timestamp
+from siwnet.text_escape import escape_text
 
 MAX_TIMES_BYTES = 64 * 1024 * 1024
 
@@ -50,16 +51,56 @@ def read_times(path: str | os.PathLike) -> dict[str, float]:
 
 
 def frame_times(inputs: list[tuple[str, Path]], times_csv: str | os.PathLike | None = None) -> dict[str, float]:
-    """name -> time for every input: from the CSV where it lists the frame, else the file's time
-    (NaN for a file that cannot be read: its row will be an error anyway)."""
-    listed = read_times(times_csv) if times_csv is not None else {}
+    """name -> time for every input: from the CSV when one is given, else the file's time.
+
+    A frame the CSV does not list gets NaN (no time: it is written unfused, after the
+    others), never its file's time, which runs on another clock; a CSV that lists none of
+    the inputs is refused (FrameTimesError), as its paths are then wrong. Without a CSV,
+    a file that cannot be read gets NaN too: its row will be an error anyway.
+    """
+    if times_csv is not None:
+        listed = read_times(times_csv)
+        times = {name: listed.get(os.path.realpath(path), math.nan) for name, path in inputs}
+        if inputs and all(math.isnan(t) for t in times.values()):
+            raise FrameTimesError(
+                f"times file {times_csv} lists none of the {len(inputs)} inputs (e.g. {escape_text(inputs[0][0])}); "
+                "its image paths are relative to its own folder: check them"
+            )
+        return times
     times = {}
     for name, path in inputs:
-        found = listed.get(os.path.realpath(path))
-        if found is None:
-            try:
-                found = os.stat(path).st_mtime
-            except OSError:
-                found = math.nan
-        times[name] = found
+        try:
+            times[name] = os.stat(path).st_mtime
+        except OSError:
+            times[name] = math.nan
     return times
+
+
+def unlisted(times: dict[str, float]) -> list[str]:
+    """The names without a time, in name order."""
+    return sorted(name for name, time in times.items() if math.isnan(time))
+
+
+def time_order(inputs: list[tuple[str, Path]], times: dict[str, float]) -> list[tuple[str, Path]]:
+    """The inputs by (time, name); those without a time last, by name (NaN is no order)."""
+    def key(item):
+        time = times[item[0]]
+        return (1, 0.0, item[0]) if math.isnan(time) else (0, time, item[0])
+
+    return sorted(inputs, key=key)
+
+
+def drive_restart(order: list[str], times: dict[str, float], window_s: float, done: set[str]) -> set[str]:
+    """The names in `done` whose fused rows a resumed run keeps: those before the last point,
+    at or before the first name not done, where the fusion restarts (a frame without a time,
+    or one more than window_s after the frame before or before it). From there the fusion is
+    replayed, so each row is the one an uninterrupted run writes."""
+    first = next((index for index, name in enumerate(order) if name not in done), len(order))
+    start = 0
+    for index in range(1, min(first, len(order) - 1) + 1):
+        before, now = times[order[index - 1]], times[order[index]]
+        if math.isnan(now) or math.isnan(before) or not 0 <= now - before <= window_s:
+            start = index
+    if first == len(order):
+        start = len(order)
+    return set(order[:start])

@@ -24,7 +24,7 @@ import stat
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import BinaryIO, Iterable, Iterator, TextIO
+from typing import BinaryIO, Callable, Iterable, Iterator, TextIO
 
 from siwnet.batch.output_lock import lock_descriptor, lock_output
 from siwnet.regular_files import NotARegularFileError, OutputError, open_regular, replacing
@@ -199,13 +199,15 @@ class ResultWriter:
     `inputs` is refused (OutputError). With resume=True the existing file's
     complete `ok` rows are kept, in a file that replaces it atomically, and `done` names
     their inputs; rows with status error are dropped so that those inputs are tried
-    again. A FIFO or character device (-o /dev/stdout) is written as a stream, without
+    again. keep(names with an ok row) -> the names whose rows resume keeps (default: all): a
+    fused run keeps only the rows before the point its fusion can restart from. A FIFO or
+    character device (-o /dev/stdout) is written as a stream, without
     lock or header check, and refused for resume (NotARegularFileError), which rewrites
     its file.
     """
 
     def __init__(self, path: str | Path | None, fmt: str = "csv", resume: bool = False,
-                 inputs: Iterable[str | Path] = ()):
+                 inputs: Iterable[str | Path] = (), keep: Callable[[set[str]], set[str]] | None = None):
         self.fmt = fmt
         self.path = Path(path) if path is not None else None
         self.done: set[str] = set()
@@ -222,7 +224,12 @@ class ResultWriter:
             if existed:
                 _refuse_an_input(self.path, descriptor, inputs)
             if resume:
-                replacement = self._rewrite(self._kept_rows(descriptor))
+                rows = self._kept_rows(descriptor)
+                if keep is not None:
+                    rows = list(rows)
+                    self.done = set(keep(set(self.done)))
+                    rows = [row for row in rows if row.name in self.done]
+                replacement = self._rewrite(rows)
                 os.close(descriptor)  # the old file's lock: the new one is held already
                 descriptor = replacement
             else:

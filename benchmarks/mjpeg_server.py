@@ -6,12 +6,17 @@ Each client gets the frames in a loop at the given rate, each part with its Cont
 as IP cameras send them. The benchmark and the stream tests use the class: stop() takes the
 camera away (open connections are closed, new ones refused) and start() brings it back on
 the same port; `corrupt` holds frame numbers sent cut short.
+
+ScriptedCamera is the hostile kind for the tests: each connection is served by a function of
+its number and its socket, so a test can send a broken chunk, a garbled status line, bytes a
+byte at a time, or a good stream after a bad one.
 """
 
 from __future__ import annotations
 
 import argparse
 import http.server
+import socket
 import threading
 import time
 from pathlib import Path
@@ -106,6 +111,68 @@ class MjpegServer:
 
     def __exit__(self, *exc) -> None:
         self.stop()
+
+
+HEADERS = (f"HTTP/1.0 200 OK\r\nContent-Type: multipart/x-mixed-replace; boundary={BOUNDARY}\r\n"
+           "\r\n").encode()
+
+
+def part(jpeg: bytes, length: int | None = None) -> bytes:
+    """One MJPEG part with its Content-Length (`length` to claim another one)."""
+    claimed = len(jpeg) if length is None else length
+    return f"--{BOUNDARY}\r\nContent-Type: image/jpeg\r\nContent-Length: {claimed}\r\n\r\n".encode() + jpeg + b"\r\n"
+
+
+class ScriptedCamera:
+    """A TCP server on 127.0.0.1 whose connection number n (from 0) is served by script(n, sock).
+
+    The request is read first (up to its blank line); the socket is closed when script returns.
+    `connections` counts the connections accepted.
+    """
+
+    def __init__(self, script):
+        self.script = script
+        self.connections = 0
+        self._listener = socket.create_server(("127.0.0.1", 0))
+        self._listener.settimeout(0.1)
+        self._stopped = threading.Event()
+        self._thread = threading.Thread(target=self._accept, name="scripted-camera", daemon=True)
+
+    @property
+    def url(self) -> str:
+        return f"http://127.0.0.1:{self._listener.getsockname()[1]}/stream"
+
+    def _accept(self) -> None:
+        while not self._stopped.is_set():
+            try:
+                sock, _ = self._listener.accept()
+            except OSError:
+                continue
+            number, self.connections = self.connections, self.connections + 1
+            threading.Thread(target=self._serve, args=(number, sock), daemon=True).start()
+
+    def _serve(self, number: int, sock: socket.socket) -> None:
+        with sock:
+            try:
+                sock.settimeout(5.0)
+                request = b""
+                while b"\r\n\r\n" not in request:
+                    data = sock.recv(4096)
+                    if not data:
+                        return
+                    request += data
+                self.script(number, sock, self._stopped)
+            except OSError:
+                pass  # the client went away
+
+    def __enter__(self) -> "ScriptedCamera":
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stopped.set()
+        self._thread.join(2.0)
+        self._listener.close()
 
 
 def read_frames(folder: Path) -> list[bytes]:

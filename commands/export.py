@@ -64,7 +64,8 @@ def main(argv: list[str], prog: str = "siwnet export") -> int:
             fitted, before, after = fit_sigma_scale(checkpoint, args.conformal_set, calibration, args.interval_level)
             sigma_scale = fitted.scale
             print(f"sigma scale {sigma_scale:.4f}, {fitted.describe(args.interval_level)}: "
-                  f"{args.interval_level:g} interval coverage on {args.conformal_set} {before:.3f} -> {after:.3f}")
+                  f"{args.interval_level:g} interval coverage on {args.conformal_set} ({fitted.frames} distinct frames) "
+                  f"{before:.3f} -> {after:.3f}")
         if args.quantize:
             return _export_int8(checkpoint, args.output, args.activation_frames, calibration, args.interval_level,
                                 sigma_scale, args.activations or "uint8")

@@ -12,12 +12,15 @@ from __future__ import annotations
 
 import argparse
 import os
+import stat
 import sys
+import tempfile
 from pathlib import Path
 
 from siwnet.commands import options
 from siwnet.commands.model_choice import open_estimator
 from siwnet.commands.options import UsageError
+from siwnet.regular_files import OutputError
 from siwnet.runtime.machine import usable_cores
 from siwnet.stop_signals import StopSignalError, stop_on_signals
 
@@ -45,7 +48,8 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     parser.add_argument("--batch", type=int, default=1, help="frames per model run (default 1)")
     parser.add_argument("-r", "--recursive", action="store_true", help="descend into sub-folders (and ** in globs)")
     options.add_decode(parser)
-    parser.add_argument("--ray-log", type=Path, help="where Ray's own output goes (default: OUTPUT.ray.log)")
+    parser.add_argument("--ray-log", type=Path, help="where Ray's own output goes (default: OUTPUT.ray.log; "
+                        "a new file in the temporary folder when OUTPUT is a device or FIFO)")
     parser.add_argument("-q", "--quiet", action="store_true", help="no summary on stderr")
     return parser
 
@@ -62,8 +66,8 @@ def main(argv: list[str] | None = None, prog: str = PROG) -> int:
 def _run(args: argparse.Namespace, prog: str) -> int:
     options.check_counts(workers=args.workers, batch=args.batch, max_pixels=args.max_pixels)
     try:
-        from siwnet.fleet.inputs import FleetError, expand_inputs
-        from siwnet.fleet.output import FleetWriter, output_format
+        from siwnet.fleet.inputs import FleetError, expand_inputs, is_uri
+        from siwnet.fleet.output import FleetWriter, check_not_an_input, output_format
     except ImportError as error:
         raise UsageError(f"needs the [fleet] extra ({error.name} is not installed); "
                          "install it with: pip install 'siwnet[fleet]'") from None
@@ -90,7 +94,15 @@ def _run(args: argparse.Namespace, prog: str) -> int:
         raise UsageError(f"cannot write the output {args.output}: "
                          + ("is a folder" if args.output.is_dir() else "permission denied"))
 
-    log_path = args.ray_log or args.output.with_name(args.output.name + ".ray.log")
+    local = [a for a in args.inputs if not is_uri(a) and os.path.isfile(a)]  # files and manifests
+    local += [location for _, location in locations if not is_uri(location)]
+    local += [path for path in (args.model, args.calib) if path is not None]
+    log_path = args.ray_log or _default_ray_log(args.output)
+    try:
+        check_not_an_input(args.output, local)
+        check_not_an_input(log_path, local + [args.output])
+    except OutputError as error:
+        raise UsageError(str(error)) from None
     with ray_output_to(log_path) as messages:
         try:
             with ray_session(address, max(usable_cores(), args.workers or 0)) as resources, stop_on_signals():
@@ -101,6 +113,8 @@ def _run(args: argparse.Namespace, prog: str) -> int:
                                      f"{cpus} CPUs, one per worker")
                 try:
                     writer = FleetWriter(args.output, fmt)
+                except OutputError as error:  # another run holds it
+                    raise UsageError(str(error)) from None
                 except OSError as error:
                     raise UsageError(f"cannot write the output {args.output}: {error.strerror or error}") from None
                 with writer:
@@ -119,6 +133,20 @@ def _run(args: argparse.Namespace, prog: str) -> int:
         if not args.quiet:
             print(f"{prog}: {summary.describe()}; {workers} worker(s); Ray's output in {log_path}", file=messages)
     return 1 if summary.failed else 0
+
+
+def _default_ray_log(output: Path) -> Path:
+    """OUTPUT.ray.log beside a result file; for a device or FIFO output (-o /dev/null), a new file
+    in the temporary folder instead, never a file beside a device."""
+    try:
+        status = os.stat(output)
+    except OSError:
+        status = None
+    if status is None or stat.S_ISREG(status.st_mode):
+        return output.with_name(output.name + ".ray.log")
+    descriptor, name = tempfile.mkstemp(prefix="siwnet-fleet-", suffix=".ray.log")
+    os.close(descriptor)
+    return Path(name)
 
 
 def _checked_model_and_calibration(model: Path | None, calibration: Path | None, decode: str, max_pixels: int):

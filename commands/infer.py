@@ -19,7 +19,7 @@ from pathlib import Path
 from siwnet.batch import results
 from siwnet.batch.folder_run import RunSummary, run_folder
 from siwnet.batch.frame_timeout import DEFAULT_FRAME_TIMEOUT
-from siwnet.batch.frame_times import FrameTimesError, frame_times
+from siwnet.batch.frame_times import FrameTimesError, drive_restart, frame_times, time_order, unlisted
 from siwnet.batch.inputs import Inputs, find_inputs
 from siwnet.commands import options
 from siwnet.commands.model_choice import open_estimator
@@ -30,6 +30,7 @@ from siwnet.runtime.frames import IMAGE_SUFFIXES
 from siwnet.runtime.fusion import DriveFilter
 from siwnet.runtime.jpeg_decoding import decoder_warning
 from siwnet.runtime.machine import usable_cores
+from siwnet.text_escape import escape_text
 
 PROG = "siwnet-infer"
 
@@ -96,7 +97,7 @@ def _run(args: argparse.Namespace, prog: str) -> int:
     threads = args.threads or max(1, cores // workers)
     fmt = _output_format(args)
     found = _inputs(args)
-    inputs, smooth = _smoothing(args, found.items)
+    inputs, smooth, keep = _smoothing(args, found.items, prog)
     estimator = open_estimator(args.model, args.int8, args.calib, args.provider, threads, args.decode,
                                args.max_pixels)
     if args.render is not None:
@@ -109,8 +110,8 @@ def _run(args: argparse.Namespace, prog: str) -> int:
                          batch_size=args.batch, workers=workers, progress=show_progress,
                          warn=lambda line: print(f"{prog}: {line}", file=sys.stderr),
                          smooth=smooth and smooth(estimator),
-                         frame_timeout=args.frame_timeout or None)
-    return _report(summary, found, args.quiet, prog)
+                         frame_timeout=args.frame_timeout or None, keep_on_resume=keep)
+    return _report(summary, found, args.quiet, prog, smoothed=args.smooth is not None)
 
 
 def _check_arguments(args: argparse.Namespace) -> None:
@@ -143,7 +144,7 @@ def _inputs(args: argparse.Namespace) -> Inputs:
     return found
 
 
-def _report(summary: RunSummary, found: Inputs, quiet: bool, prog: str) -> int:
+def _report(summary: RunSummary, found: Inputs, quiet: bool, prog: str, smoothed: bool = False) -> int:
     """The run's outcome on stderr, and its exit code (see the module docstring)."""
     if summary.model_stuck is not None:
         print(f"{prog}: {summary.model_stuck}; stopped after {summary.done} of {summary.total} rows, every row "
@@ -155,7 +156,8 @@ def _report(summary: RunSummary, found: Inputs, quiet: bool, prog: str) -> int:
         os._exit(2)
     if summary.stopped_by is not None:
         print(f"{prog}: stopped by signal {summary.stopped_by} after {summary.done} of {summary.total} rows; "
-              f"every row written is complete: rerun with --resume to finish", file=sys.stderr)
+              f"every row written is complete: rerun with --resume to finish"
+              + (" (with the same --smooth and --times)" if smoothed else ""), file=sys.stderr)
         return 128 + summary.stopped_by
     if summary.write_error is not None:
         print(f"{prog}: {summary.write_error}; the rows written so far are complete (--resume continues)",
@@ -169,28 +171,32 @@ def _report(summary: RunSummary, found: Inputs, quiet: bool, prog: str) -> int:
     return 1 if summary.failed else 0
 
 
-def _smoothing(args: argparse.Namespace, inputs: list[tuple[str, Path]]):
-    """--smooth: the inputs in time order and a factory of the per-frame fusion (or None)."""
+def _smoothing(args: argparse.Namespace, inputs: list[tuple[str, Path]], prog: str):
+    """--smooth: the inputs in time order, a factory of the per-frame fusion and the rows --resume
+    keeps (or the inputs, None, None)."""
     if args.smooth is None:
         if args.times is not None:
             raise UsageError("--times goes with --smooth SECONDS")
-        return inputs, None
+        return inputs, None, None
     if not 0 < args.smooth < float("inf"):
         raise UsageError(f"--smooth {args.smooth:g}: expected a positive number of seconds")
-    if args.resume:
-        raise UsageError("--smooth cannot --resume: the fusion needs every frame of a drive from its start")
     try:
         times = frame_times(inputs, args.times)
     except FrameTimesError as error:
         raise UsageError(str(error)) from None
-    ordered = sorted(inputs, key=lambda item: (times[item[0]], item[0]))
+    missing = unlisted(times) if args.times is not None else []
+    if missing:
+        print(f"{prog}: warning: {len(missing)} of {len(inputs)} inputs are not in the times file {args.times} "
+              f"(e.g. {escape_text(missing[0])}); they are written unfused, after the others", file=sys.stderr)
+    ordered = time_order(inputs, times)
+    order = [name for name, _ in ordered]
 
     def factory(estimator: FrictionEstimator):
         fuse = DriveFilter(args.smooth, level=estimator.contract.interval_level,
                            grip_from_friction=estimator.contract.grip_from_friction)
         return lambda name, estimate: fuse.update(estimate, times[name])
 
-    return ordered, factory
+    return ordered, factory, lambda done: drive_restart(order, times, args.smooth, done)
 
 
 if __name__ == "__main__":

@@ -17,6 +17,7 @@ import numpy as np
 from siwnet.calibration.calibration import Calibration, FrameError
 from siwnet.export import ExportError
 from siwnet.labelled.bev_source import BevSource
+from siwnet.labelled.distinct_frames import DuplicateFramesError, check_distinct
 from siwnet.labelled.labels import read_labels
 from siwnet.runtime.frames import IMAGE_SUFFIXES
 
@@ -39,7 +40,7 @@ class ActivationFrames:
 
     def describe(self) -> str:
         labels = "with labels" if self.holdout_friction is not None else "no labels"
-        return (f"{len(self.activation_bevs)} activation and {len(self.holdout_bevs)} held-out frames "
+        return (f"{len(self.activation_bevs)} activation and {len(self.holdout_bevs)} held-out distinct frames "
                 f"from {self.source} ({labels})")
 
 
@@ -89,6 +90,10 @@ def check_not_blank(bevs: np.ndarray, what: str) -> None:
 def load_activation_frames(path: str | Path, calibration: Calibration | None = None) -> ActivationFrames:
     """BEVs for the activation ranges and for the drift check from a labels CSV or a folder of images."""
     images, friction = list_frames(path)
+    try:
+        check_distinct(images, f"int8 frames {path}")
+    except DuplicateFramesError as error:
+        raise ExportError(str(error)) from None
     activation_index, holdout_index = split_indices(len(images))
     source = BevSource(calibration)
     activation_bevs = load_bevs([images[i] for i in activation_index], source)

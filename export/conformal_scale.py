@@ -13,6 +13,7 @@ import numpy as np
 from siwnet.export.onnx_export import DeployedSIWNet, run_torch
 from siwnet.labelled import metrics
 from siwnet.labelled.bev_source import BevSource
+from siwnet.labelled.distinct_frames import check_distinct
 from siwnet.labelled.labels import read_labels
 from siwnet.model_contract import DEFAULT_INTERVAL_LEVEL
 from siwnet.training.checkpoint import Checkpoint
@@ -22,9 +23,10 @@ def fit_sigma_scale(checkpoint: Checkpoint, val_csv, calibration=None, level: fl
                     batch_size: int = 16):
     """(ConformalScale, coverage before, coverage after) on the conformal set.
 
-    ValueError (one line) when the set is too small for the level.
+    ValueError (one line) when the set is too small for the level or holds copies of one frame.
     """
     labels = read_labels(val_csv)
+    check_distinct((f.image for f in labels.frames), f"conformal set {val_csv}")
     needed = metrics.conformal_set_size(level)
     if len(labels.frames) < needed:  # say so before any frame is read
         raise ValueError(f"{val_csv}: {len(labels.frames)} frames are too few for a split-conformal sigma scale at "

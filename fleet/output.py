@@ -5,13 +5,22 @@ Parquet has the same columns (`image`, `status`, the five numbers as float64, nu
 row has none, `error`); rows are buffered into row groups, and the file gets its footer
 when the run ends, also when it is stopped by a signal. A file killed without warning
 (SIGKILL, power loss) is not readable Parquet: use CSV or JSONL where that matters.
+Whatever the format, a run holds its output locked (batch/output_lock.py): a second run on
+the same file is refused before it changes anything, and an output that is one of the
+run's inputs (a frame, a manifest, the model, the calibration) is refused too.
 """
 
 from __future__ import annotations
 
+import os
+import stat
 from pathlib import Path
+from typing import Iterable
 
+from siwnet.batch.output_lock import lock_output
 from siwnet.batch.results import FIELDS, ResultRow, ResultWriter
+from siwnet.regular_files import OutputError
+from siwnet.text_escape import escape_text
 from siwnet.runtime.estimate import NUMBER_FIELDS
 
 FORMATS = {".parquet": "parquet", ".pq": "parquet", ".csv": "csv", ".jsonl": "jsonl", ".ndjson": "jsonl"}
@@ -35,8 +44,27 @@ def parquet_schema():
     return pa.schema(fields)
 
 
+def check_not_an_input(output: Path, inputs: Iterable[str | os.PathLike]) -> None:
+    """OutputError when the output file (if it exists) is one of the local inputs, by device and inode."""
+    try:
+        status = os.stat(output)
+    except OSError:
+        return
+    if not stat.S_ISREG(status.st_mode):
+        return  # a device or FIFO is written as a stream, never read
+    for path in inputs:
+        try:
+            other = os.stat(path)
+        except (OSError, ValueError):
+            continue
+        if (other.st_dev, other.st_ino) == (status.st_dev, status.st_ino):
+            raise OutputError(f"{output} is one of the inputs ({escape_text(os.fspath(path))}); "
+                              "give another output file")
+
+
 class FleetWriter:
-    """Rows into the output file; opening it raises OSError when it cannot be created."""
+    """Rows into the output file; opening it raises OSError when it cannot be created, OutputError
+    when another run holds it."""
 
     def __init__(self, path: Path, fmt: str):
         self.path, self.fmt = Path(path), fmt
@@ -45,7 +73,12 @@ class FleetWriter:
         if fmt == "parquet":
             import pyarrow.parquet as pq
 
-            self._parquet = pq.ParquetWriter(str(self.path), parquet_schema())
+            self._sink = _open_locked(self.path)
+            try:
+                self._parquet = pq.ParquetWriter(self._sink, parquet_schema())
+            except BaseException:
+                self._sink.close()
+                raise
             self._lines = None
         else:
             self._parquet = None
@@ -78,10 +111,32 @@ class FleetWriter:
         try:
             self._flush()
         finally:
-            self._parquet.close()
+            try:
+                self._parquet.close()
+            finally:
+                self._sink.close()
 
     def __enter__(self) -> "FleetWriter":
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def _open_locked(path: Path):
+    """A binary file to write the Parquet into: the regular file locked and emptied, or a device as it is."""
+    try:
+        status = os.stat(path)
+    except FileNotFoundError:
+        status = None
+    if status is not None and not stat.S_ISREG(status.st_mode):
+        if stat.S_ISDIR(status.st_mode):
+            raise IsADirectoryError(21, "Is a directory", str(path))
+        return open(path, "wb")  # /dev/null, a FIFO: a stream, without lock
+    descriptor, _ = lock_output(path)
+    try:
+        os.ftruncate(descriptor, 0)
+        return os.fdopen(descriptor, "wb")
+    except BaseException:
+        os.close(descriptor)
+        raise

@@ -3,7 +3,9 @@
 It numbers the frames, stamps their capture times, paces a video file at its own fps when
 asked (as a camera would deliver it), and when a live source fails it reconnects with
 exponential backoff, for as long as the stream runs; the model loop meanwhile writes
-`stale` records that carry the reason (`problem`).
+`stale` records that carry the reason (`problem`). The backoff starts again from its shortest
+wait only once a frame has been read, not on a connection alone: a camera that accepts
+connections and then fails at once is not hammered.
 """
 
 from __future__ import annotations
@@ -84,6 +86,8 @@ class CaptureThread(threading.Thread):
         else:
             frame.capture_utc, frame.capture_mono = arrival_utc, frame.arrival_mono
         self.problem = None
+        if frame.error is None:
+            self.backoff.reset()
         self.slot.put(frame)
 
     def _reconnect(self, reason: str) -> None:
@@ -97,7 +101,6 @@ class CaptureThread(threading.Thread):
             except SourceError as error:
                 self.problem = f"{reason}; reconnecting: {error}"
                 continue
-            self.backoff.reset()
             self.reconnects += 1
             self._pace_start = None
             return

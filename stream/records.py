@@ -8,8 +8,11 @@ checks it before trusting the field names.
 
 from __future__ import annotations
 
+import errno
 import json
+import os
 import socket
+import stat
 import sys
 from dataclasses import asdict, dataclass
 from datetime import datetime, timezone
@@ -21,6 +24,7 @@ from siwnet.runtime.estimate import NUMBER_FIELDS, Estimate, format_number
 
 SCHEMA_VERSION = 1
 MAX_ERROR_CHARS = 300  # keeps every record well inside one datagram
+MAX_RECORD_LINE = 64 * 1024  # bytes; a record is far shorter
 
 
 @dataclass(frozen=True)
@@ -47,7 +51,8 @@ class StreamRecord:
             for number in NUMBER_FIELDS:  # flat, in the record's field order
                 text = format_number(getattr(self.estimate, number, None))
                 record[number] = float(text) if text else None
-        error = " ".join(self.error.split())
+        # Undecodable bytes (a file name's) as escapes: a record is always valid UTF-8.
+        error = " ".join(self.error.split()).encode("utf-8", "backslashreplace").decode("utf-8")
         record["error"] = error if len(error) <= MAX_ERROR_CHARS else error[:MAX_ERROR_CHARS - 3] + "..."
         return record
 
@@ -64,14 +69,35 @@ def round_ms(seconds: float | None) -> float | None:
 
 
 class JsonLinesOutput:
-    """Records as JSON lines to a file (appended: a restarted service keeps what it wrote) or stdout."""
+    """Records as JSON lines to a file (appended: a restarted service keeps what it wrote) or stdout.
+
+    A regular file that is not empty is appended to only when its first line is one of these
+    records (check_record_file): anything else is refused and left as it was. A last line cut
+    short by a kill is ended first, so the next record starts on its own line. A FIFO with no
+    reader is refused at once instead of blocking the start.
+    """
 
     def __init__(self, path: Path | None):
         self.path = path
+        if path is None:
+            self._file: TextIO = sys.stdout
+            return
         try:
-            self._file: TextIO = sys.stdout if path is None else open(path, "a", encoding="utf-8")
+            descriptor = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NONBLOCK | os.O_NOCTTY
+                                 | os.O_CLOEXEC, 0o666)
         except OSError as error:
+            if error.errno == errno.ENXIO:
+                raise OutputError(f"the record file {path} is a FIFO that no program reads; start its reader "
+                                  "first") from None
             raise OutputError(f"cannot open the record file {path}: {error.strerror or error}") from None
+        try:
+            os.set_blocking(descriptor, True)
+            if stat.S_ISREG(os.fstat(descriptor).st_mode):
+                _end_last_line(descriptor, check_record_file(path))
+            self._file = os.fdopen(descriptor, "w", encoding="utf-8")
+        except BaseException:
+            os.close(descriptor)
+            raise
 
     def send(self, record: StreamRecord) -> None:
         try:
@@ -83,8 +109,40 @@ class JsonLinesOutput:
             raise OutputError(f"cannot write to {self.path or 'stdout'}: {error.strerror or error}") from None
 
     def close(self) -> None:
+        """Close the file; a write that already failed was reported by send(), so a failing final
+        flush (a full disk) is not raised a second time."""
         if self.path is not None:
-            self._file.close()
+            try:
+                self._file.close()
+            except OSError:
+                pass
+
+
+def check_record_file(path: Path) -> bool:
+    """Whether the file needs a newline before the next record (a last line cut short).
+
+    OutputError when the file has content and its first line is not a record of this schema.
+    """
+    with open(path, "rb") as file:
+        first = file.readline(MAX_RECORD_LINE + 1)
+        if not first:
+            return False
+        try:
+            record = json.loads(first)
+            ok = isinstance(record, dict) and record.get("schema") == SCHEMA_VERSION and "status" in record \
+                and "seq" in record
+        except (ValueError, RecursionError):
+            ok = False
+        if not ok:
+            raise OutputError(f"{path} is not a siwnet-stream record file (its first line is not a schema "
+                              f"{SCHEMA_VERSION} record); it is left as it was: give another output file")
+        file.seek(-1, os.SEEK_END)
+        return file.read(1) != b"\n"
+
+
+def _end_last_line(descriptor: int, needed: bool) -> None:
+    if needed:
+        os.write(descriptor, b"\n")
 
 
 def parse_host_port(text: str) -> tuple[str, int]:

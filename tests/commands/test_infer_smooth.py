@@ -46,15 +46,69 @@ def test_smoothing_fuses_frames_in_time_order_and_restarts_after_a_gap(repo_root
 
 
 @pytest.mark.parametrize("extra,message", [
-    (["--smooth", "5", "--resume", "-o", "OUT"], "--smooth cannot --resume"),
+    (["--smooth", "5", "--times", "NOWHERE"], "lists none of the 8 inputs"),
     (["--smooth", "0"], "expected a positive number of seconds"),
     (["--times", "TIMES"], "--times goes with --smooth"),
     (["--smooth", "5", "--times", "TIMES"], "needs a header row naming `image` and `timestamp`"),
 ])
 def test_bad_smoothing_options_are_one_line_and_exit_2(repo_root, tmp_path, capsys, extra, message):
     (tmp_path / "times.csv").write_text("image,grip\nframes/000000.jpg,0.5\n")
-    extra = [str(tmp_path / "times.csv") if a == "TIMES" else str(tmp_path / "out.csv") if a == "OUT" else a
-             for a in extra]
+    (tmp_path / "nowhere.csv").write_text("image,timestamp\nframes/000000.jpg,1.0\nframes/000001.jpg,2.0\n")
+    extra = [str(tmp_path / "times.csv") if a == "TIMES" else str(tmp_path / "nowhere.csv") if a == "NOWHERE"
+             else a for a in extra]
     assert infer.main([str(repo_root / "examples" / "frames")] + extra) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1
+
+
+def _copy_frames(repo_root, folder, names):
+    folder.mkdir()
+    frames = sorted((repo_root / "examples" / "frames").glob("*.jpg"))
+    for name, frame in zip(names, frames):
+        (folder / name).write_bytes(frame.read_bytes())
+
+
+def test_an_unreadable_input_keeps_the_others_fused_in_time_order(repo_root, tmp_path):
+    folder = tmp_path / "d"
+    _copy_frames(repo_root, folder, ["a.jpg", "c.jpg", "d.jpg"])
+    (folder / "t.csv").write_text("image,timestamp\na.jpg,1.2\nc.jpg,1.0\nd.jpg,1.1\n")
+    smooth = ["--smooth", "5", "--times", str(folder / "t.csv"), "-q"]
+    assert infer.main([str(folder), "-o", str(tmp_path / "clean.csv")] + smooth) == 0
+    (folder / "b.jpg").symlink_to(folder / "gone.jpg")  # broken: its time is unknown
+    assert infer.main([str(folder), "-o", str(tmp_path / "broken.csv")] + smooth) == 1
+    clean, broken = rows(tmp_path / "clean.csv"), rows(tmp_path / "broken.csv")
+    names = [row["image"].rsplit("/", 1)[-1] for row in broken]
+    assert names == ["c.jpg", "d.jpg", "a.jpg", "b.jpg"]  # time order, the file without a time last
+    assert broken[:3] == clean and broken[3]["status"] == "error"
+
+
+def test_a_times_file_missing_some_inputs_warns_and_leaves_them_unfused(repo_root, tmp_path, capsys):
+    folder = tmp_path / "d"
+    _copy_frames(repo_root, folder, ["a.jpg", "b.jpg", "c.jpg"])
+    (folder / "t.csv").write_text("image,timestamp\na.jpg,1.0\nc.jpg,1.5\n")
+    assert infer.main([str(folder), "-o", str(tmp_path / "plain.csv"), "-q"]) == 0
+    assert infer.main([str(folder), "-o", str(tmp_path / "fused.csv"), "-q", "--smooth", "5",
+                       "--times", str(folder / "t.csv")]) == 0
+    err = capsys.readouterr().err.strip()
+    assert "1 of 3 inputs are not in the times file" in err and "b.jpg" in err and len(err.splitlines()) == 1
+    plain = {row["image"]: row for row in rows(tmp_path / "plain.csv")}
+    fused = rows(tmp_path / "fused.csv")
+    assert [row["image"].rsplit("/", 1)[-1] for row in fused] == ["a.jpg", "c.jpg", "b.jpg"]
+    assert fused[2] == plain[fused[2]["image"]]  # no time: the frame alone
+    assert fused[1] != plain[fused[1]["image"]]  # c is fused with a
+
+
+@pytest.mark.parametrize("kept", [0, 2, 5, 7])
+def test_resuming_a_fused_run_gives_the_rows_of_an_uninterrupted_one(repo_root, tmp_path, capsys, kept):
+    frames = sorted((repo_root / "examples" / "frames").glob("*.jpg"))
+    # Two drives of four frames each, 60 s apart: the fusion restarts at the fifth frame.
+    times = {path: 1000.0 + 2 * i + (60 if i >= 4 else 0) for i, path in enumerate(frames)}
+    times_csv = tmp_path / "times.csv"
+    times_csv.write_text("image,timestamp\n" + "".join(f"{p},{t}\n" for p, t in times.items()))
+    smooth = [str(p) for p in frames] + ["-q", "--smooth", "10", "--times", str(times_csv)]
+    whole, cut = tmp_path / "whole.csv", tmp_path / "cut.csv"
+    assert infer.main(smooth + ["-o", str(whole)]) == 0
+    lines = whole.read_text().splitlines(keepends=True)
+    cut.write_text("".join(lines[:1 + kept]) + lines[1 + kept][:10])  # killed during a write
+    assert infer.main(smooth + ["-o", str(cut), "--resume"]) == 0
+    assert cut.read_text() == whole.read_text()

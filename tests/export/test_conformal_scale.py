@@ -36,3 +36,21 @@ def test_the_older_flag_spellings_work_and_are_hidden():
     shown = parser.format_help()
     assert "--conformal-set" in shown and "--activation-frames" in shown and "--quantize" in shown
     assert "--recalibrate" not in shown and "--calibration-data" not in shown and "--int8" not in shown
+
+
+def test_copies_of_one_frame_are_not_a_conformal_set(checkpoint_path, tmp_path, capsys):
+    """Nine copies of one frame would pass the at-least-9 rule and fit the scale to one error."""
+    frame = np.random.default_rng(0).integers(0, 255, (64, 64, 3), np.uint8)
+    cv2.imwrite(str(tmp_path / "bev.png"), frame)
+    rows = ["bev.png,0.5"]
+    for i in range(8):
+        (tmp_path / f"copy_{i}.png").write_bytes((tmp_path / "bev.png").read_bytes())
+        rows.append(f"copy_{i}.png,0.5")
+    labels = tmp_path / "labels.csv"
+    labels.write_text("\n".join(rows) + "\n")
+    output = tmp_path / "model.onnx"
+    code = export_main([str(checkpoint_path), "-o", str(output), "--conformal-set", str(labels)])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1 and "Traceback" not in err
+    assert "9 frames but only 1 distinct" in err and "copy_0.png is a copy of" in err and "7 more copies" in err
+    assert not output.exists()
