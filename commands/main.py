@@ -54,7 +54,14 @@ def infer(argv: list[str] | None = None) -> int:
 
 
 def stream(argv: list[str] | None = None) -> int:
-    """The `siwnet-stream` console script (siwnet.commands.stream, imported under the guard)."""
+    """The `siwnet-stream` console script (siwnet.commands.stream, imported under the guard).
+
+    Its stop signals are blocked before the imports, whose threads (OpenCV's, onnxruntime's)
+    would otherwise take a SIGTERM with the default action (siwnet.stream.signals).
+    """
+    from siwnet.stream.signals import HELD_SIGNALS
+
+    signal.pthread_sigmask(signal.SIG_BLOCK, HELD_SIGNALS)
     return _guarded("siwnet-stream", lambda: importlib.import_module("siwnet.commands.stream").main(argv))
 
 

@@ -110,7 +110,10 @@ def _run(args: argparse.Namespace, prog: str) -> int:
                 raise UsageError(f"--udp {error}") from None
         if args.can:
             outputs.append(CanOutput(args.can, args.can_interface))
-        source = open_source(args.source, read_timeout_s=max(args.stale_after, 0.5), settle_s=args.settle)
+        read_timeout = max(args.stale_after, 0.5)
+        # --duration bounds the start too: a camera that sends its headers slowly cannot hold it.
+        connect = None if args.duration is None else min(2 * read_timeout, args.duration)
+        source = open_source(args.source, read_timeout_s=read_timeout, settle_s=args.settle, connect_timeout_s=connect)
         if (args.realtime or args.every_frame) and not getattr(source, "finite", False):
             source.close()
             flag = "--realtime" if args.realtime else "--every-frame"
@@ -120,7 +123,10 @@ def _run(args: argparse.Namespace, prog: str) -> int:
                                 policy=HealthPolicy(args.max_frame_age / 1000.0, args.stale_after),
                                 backoff=Backoff(maximum_s=max(5.0, args.stale_after)))
         stop = threading.Event()
-        summary, stopped_by = run_until_stopped(lambda: run_stream(estimator, source, outputs, settings, stop), stop)
+        summary, stopped_by = run_until_stopped(lambda: run_stream(estimator, source, outputs, settings, stop), stop,
+                                                hangup=lambda: _say(f"{prog}: SIGHUP: nothing to reload (the settings "
+                                                                    "are read at the start), so the stream goes on; "
+                                                                    "restart it to change them"))
     finally:
         for output in outputs:
             output.close()
@@ -135,6 +141,14 @@ def _run(args: argparse.Namespace, prog: str) -> int:
         print(f"{prog}: {summary.capture_failure}", file=sys.stderr)
         return 1
     return 0
+
+
+def _say(line: str) -> None:
+    """A line on stderr that may be gone (a closed terminal sends SIGHUP): the stream goes on anyway."""
+    try:
+        print(line, file=sys.stderr, flush=True)
+    except (OSError, ValueError):
+        pass
 
 
 if __name__ == "__main__":

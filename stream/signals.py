@@ -6,6 +6,12 @@ action would end the process at once. So the signals are blocked in the main thr
 any other thread exists (every thread inherits the mask), the run goes on a worker thread,
 and the main thread waits for the signals with sigtimedwait and only sets the stop event:
 the run finishes the record it is making, then returns.
+
+SIGHUP, which systemd sends to reload a service and a terminal sends when it closes, does not
+stop the stream: there is nothing to reload (the settings are read at the start), so it is
+said in one line and the stream goes on. The signals stay blocked until the process ends
+(the command blocks them before its imports, which start threads of their own), so neither an
+early SIGTERM nor one repeated during shutdown ends the process with the default action.
 """
 
 from __future__ import annotations
@@ -17,30 +23,33 @@ from typing import Callable
 
 from siwnet.stop_signals import STOP_SIGNALS
 
+HELD_SIGNALS = (*STOP_SIGNALS, signal.SIGHUP)
 WAIT_S = 0.25  # how often the main thread looks whether the run ended by itself
 
 
 @contextlib.contextmanager
 def stop_signals_blocked():
-    """Block SIGTERM/SIGINT in this thread and every thread started inside the block.
+    """Block SIGTERM/SIGINT/SIGHUP in this thread and every thread started inside the block.
 
     Signals that arrive meanwhile stay pending for run_until_stopped; any still pending at
     the end are discarded, so that a second SIGTERM during shutdown cannot kill the process
     half-way through its summary.
     """
-    previous = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, HELD_SIGNALS)
     try:
         yield
     finally:
-        while signal.sigtimedwait(STOP_SIGNALS, 0) is not None:
+        while signal.sigtimedwait(HELD_SIGNALS, 0) is not None:
             pass
         signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
-def run_until_stopped(work: Callable[[], object], stop: threading.Event) -> tuple[object, int | None]:
+def run_until_stopped(work: Callable[[], object], stop: threading.Event,
+                      hangup: Callable[[], None] = lambda: None) -> tuple[object, int | None]:
     """work() on a thread, stop set at the first stop signal; (its result, the signal or None).
 
-    Call inside stop_signals_blocked(). An exception of work() is raised here.
+    hangup() is called at each SIGHUP, which does not stop the work. Call inside
+    stop_signals_blocked(). An exception of work() is raised here.
     """
     outcome: dict[str, object] = {}
 
@@ -54,8 +63,10 @@ def run_until_stopped(work: Callable[[], object], stop: threading.Event) -> tupl
     thread.start()
     stopped_by = None
     while thread.is_alive():
-        info = signal.sigtimedwait(STOP_SIGNALS, WAIT_S)
-        if info is not None and stopped_by is None:
+        info = signal.sigtimedwait(HELD_SIGNALS, WAIT_S)
+        if info is not None and info.si_signo == signal.SIGHUP:
+            hangup()
+        elif info is not None and stopped_by is None:
             stopped_by = info.si_signo
             stop.set()
     thread.join()

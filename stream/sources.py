@@ -94,7 +94,9 @@ def open_source(spec: str, read_timeout_s: float = 2.0, settle_s: float = 0.25,
 def describe_error(error: BaseException) -> str:
     """One line for a network or OS error (urllib wraps the useful part)."""
     reason = getattr(error, "reason", None) or getattr(error, "strerror", None) or error
-    return " ".join(str(reason).split()) or type(error).__name__
+    if isinstance(reason, http.client.HTTPException):
+        reason = f"a malformed HTTP response ({type(reason).__name__}: {' '.join(str(reason).split())[:80]})"
+    return escape_text(" ".join(str(reason).split())[:300]) or type(error).__name__
 
 
 class MjpegSource:

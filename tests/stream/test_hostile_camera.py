@@ -81,19 +81,25 @@ def test_http_client_errors_on_a_live_stream_are_reconnects(camera, small_jpegs,
         else:
             good_stream(camera, small_jpegs)(sock, stopped)
 
+    needed = 2 if bad == "cut chunk" else 3  # the bad connection and a good one after it
     with camera.ScriptedCamera(script) as server:
         capture = Capture(open_source(server.url, read_timeout_s=1.0))
         try:
-            capture.run_for(10, until=lambda c: server.connections >= 3 and len(good_frames(c)) >= 4)
+            capture.run_for(10, until=lambda c: server.connections >= needed and len(good_frames(c)) >= 4)
         finally:
             capture.close()
     assert capture.thread.failure is None, capture.thread.failure
-    assert server.connections >= 3 and len(good_frames(capture)) >= 4
+    assert server.connections >= needed and len(good_frames(capture)) >= 4
+    said = {"cut chunk": "broken HTTP response (IncompleteRead)",
+            "bad status line": "a malformed HTTP response (BadStatusLine: \\x00\\x01garbage)",
+            "too many headers": "a malformed HTTP response (HTTPException: got more than 100 headers)"}[bad]
+    assert any(said in problem for problem in capture.problems), capture.problems
 
 
 @pytest.mark.parametrize("reply,reason", [
-    (b"\x00\x01garbage\r\n\r\n", "cannot open"),
-    (b"HTTP/1.0 200 OK\r\n" + b"".join(b"X-%d: y\r\n" % i for i in range(150)) + b"\r\n", "cannot open"),
+    (b"\x00\x01garbage\r\n\r\n", r"cannot open .*: a malformed HTTP response \(BadStatusLine"),
+    (b"HTTP/1.0 200 OK\r\n" + b"".join(b"X-%d: y\r\n" % i for i in range(150)) + b"\r\n",
+     "got more than 100 headers"),
 ])
 def test_a_garbled_response_at_the_start_is_a_source_error(camera, reply, reason):
     with camera.ScriptedCamera(lambda number, sock, stopped: sock.sendall(reply)) as server:

@@ -53,3 +53,68 @@ def test_a_file_cut_short_by_its_recorder_is_an_error_record(tmp_path, small_jpe
     run.stop()
     assert run.records[0]["status"] == "error" and "truncated JPEG" in run.records[0]["error"]
     assert run.records[0]["friction"] is None
+
+
+def test_a_name_that_is_not_utf8_is_an_error_record_with_the_name_escaped(tmp_path, small_jpegs, small_estimator,
+                                                                          stream_run):
+    run = stream_run(small_estimator, open_source(str(tmp_path), settle_s=0.05))
+    open(os.path.join(os.fsencode(tmp_path), b"bad\xff.jpg"), "wb").close()  # empty, and its name is not UTF-8
+    (tmp_path / "good.jpg").write_bytes(small_jpegs[0])
+    run.wait_for(lambda records: len(records) >= 2)
+    run.stop()
+    lines = [line for line in run.output.records]
+    bad = next(r for r in lines if r["status"] == "error")
+    assert bad["error"].startswith("bad\\xff.jpg: ") and "empty" in bad["error"]
+    assert any(r["status"] == "ok" for r in lines)
+
+
+@pytest.mark.parametrize("inotify", [True, False])
+def test_new_files_are_found_with_and_without_inotify(tmp_path, small_jpegs, monkeypatch, inotify):
+    if not inotify:
+        monkeypatch.setattr("siwnet.stream.sources.FolderEvents.open", lambda folder: None)
+    source = FolderSource(tmp_path, settle_s=0.05)
+    assert (source._events is not None) == inotify
+    taken = []
+    for count, name in enumerate(["b.jpg", "a.jpg", "c.jpg"], start=1):
+        (tmp_path / name).write_bytes(small_jpegs[count])
+        deadline = time.monotonic() + 5
+        while len(taken) < count:
+            assert time.monotonic() < deadline, taken
+            frame = source.read()
+            if frame is not None:
+                taken.append(frame.data)
+    os.remove(tmp_path / "b.jpg")  # removed and written again: new again
+    time.sleep(0.05)
+    for _ in range(5):
+        source.read()
+    (tmp_path / "b.jpg").write_bytes(small_jpegs[4])
+    deadline = time.monotonic() + 5
+    while len(taken) < 4:
+        assert time.monotonic() < deadline, len(taken)
+        frame = source.read()
+        if frame is not None:
+            taken.append(frame.data)
+    source.close()
+    assert taken == [small_jpegs[1], small_jpegs[2], small_jpegs[3], small_jpegs[4]]
+
+
+def test_waiting_on_a_folder_of_many_old_files_costs_no_more_than_on_an_empty_one(tmp_path):
+    """20,000 old files and nothing new: the folder is not listed again while the stream waits."""
+    crowded, empty = tmp_path / "crowded", tmp_path / "empty"
+    crowded.mkdir()
+    empty.mkdir()
+    for i in range(20_000):
+        open(crowded / f"{i:06d}.jpg", "wb").close()
+
+    def cpu_seconds(folder) -> float:
+        source = FolderSource(folder, settle_s=0.05)
+        start, wall = time.process_time(), time.monotonic()
+        while time.monotonic() - wall < 1.0:
+            assert source.read() is None
+        source.close()
+        return time.process_time() - start
+
+    cpu_seconds(empty)  # warm up
+    crowded_s, empty_s = cpu_seconds(crowded), cpu_seconds(empty)
+    # Listing 20,000 names 20 times a second takes about a quarter of a core here.
+    assert crowded_s < empty_s + 0.05, (crowded_s, empty_s)
