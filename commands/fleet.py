@@ -11,12 +11,14 @@ Ray starts. Exit codes as siwnet-infer: 0 all ok, 1 some failed, 2 nothing could
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import stat
 import sys
 import tempfile
 from pathlib import Path
 
+from siwnet.batch.frame_timeout import DEFAULT_FRAME_TIMEOUT
 from siwnet.commands import options
 from siwnet.commands.model_choice import open_estimator
 from siwnet.commands.options import UsageError
@@ -48,6 +50,9 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     parser.add_argument("--batch", type=int, default=1, help="frames per model run (default 1)")
     parser.add_argument("-r", "--recursive", action="store_true", help="descend into sub-folders (and ** in globs)")
     options.add_decode(parser)
+    parser.add_argument("--frame-timeout", type=float, default=DEFAULT_FRAME_TIMEOUT, metavar="SECONDS",
+                        help=f"stop a model run that takes longer than this per frame; its frames get error rows "
+                        f"(default {DEFAULT_FRAME_TIMEOUT:g}; 0: no limit)")
     parser.add_argument("--ray-log", type=Path, help="where Ray's own output goes (default: OUTPUT.ray.log; "
                         "a new file in the temporary folder when OUTPUT is a device or FIFO)")
     parser.add_argument("-q", "--quiet", action="store_true", help="no summary on stderr")
@@ -65,6 +70,8 @@ def main(argv: list[str] | None = None, prog: str = PROG) -> int:
 
 def _run(args: argparse.Namespace, prog: str) -> int:
     options.check_counts(workers=args.workers, batch=args.batch, max_pixels=args.max_pixels)
+    if not (math.isfinite(args.frame_timeout) and args.frame_timeout >= 0):
+        raise UsageError(f"--frame-timeout must be a number of seconds >= 0 (0: no limit), not {args.frame_timeout}")
     try:
         from siwnet.fleet.inputs import FleetError, expand_inputs, is_uri
         from siwnet.fleet.output import FleetWriter, check_not_an_input, output_format
@@ -80,6 +87,16 @@ def _run(args: argparse.Namespace, prog: str) -> int:
         raise UsageError(f"no images in {', '.join(args.inputs)}" + ("" if args.recursive else
                                                                      " (use --recursive for sub-folders)"))
     model, calibration = _checked_model_and_calibration(args.model, args.calib, args.decode, args.max_pixels)
+    local = [a for a in args.inputs if not is_uri(a) and os.path.isfile(a)]  # files and manifests
+    local += [location for _, location in locations if not is_uri(location)]
+    local += [path for path in (args.model, args.calib) if path is not None]
+    log_path = args.ray_log or _ray_log_beside(args.output)
+    try:
+        check_not_an_input(args.output, local)
+        if log_path is not None:
+            check_not_an_input(log_path, local + [args.output])
+    except OutputError as error:
+        raise UsageError(str(error)) from None
     try:
         import ray  # noqa: F401  (checked here, before the output file is created)
 
@@ -94,15 +111,7 @@ def _run(args: argparse.Namespace, prog: str) -> int:
         raise UsageError(f"cannot write the output {args.output}: "
                          + ("is a folder" if args.output.is_dir() else "permission denied"))
 
-    local = [a for a in args.inputs if not is_uri(a) and os.path.isfile(a)]  # files and manifests
-    local += [location for _, location in locations if not is_uri(location)]
-    local += [path for path in (args.model, args.calib) if path is not None]
-    log_path = args.ray_log or _default_ray_log(args.output)
-    try:
-        check_not_an_input(args.output, local)
-        check_not_an_input(log_path, local + [args.output])
-    except OutputError as error:
-        raise UsageError(str(error)) from None
+    log_path = log_path or _temporary_ray_log()
     with ray_output_to(log_path) as messages:
         try:
             with ray_session(address, max(usable_cores(), args.workers or 0)) as resources, stop_on_signals():
@@ -119,7 +128,7 @@ def _run(args: argparse.Namespace, prog: str) -> int:
                     raise UsageError(f"cannot write the output {args.output}: {error.strerror or error}") from None
                 with writer:
                     summary = run_fleet(locations, model, calibration, writer.write, workers, args.batch,
-                                        args.decode, args.max_pixels)
+                                        args.decode, args.max_pixels, args.frame_timeout or None)
         except FleetError as error:
             print(f"{prog}: {error} (Ray's output: {log_path})", file=messages)
             return 2
@@ -135,15 +144,20 @@ def _run(args: argparse.Namespace, prog: str) -> int:
     return 1 if summary.failed else 0
 
 
-def _default_ray_log(output: Path) -> Path:
-    """OUTPUT.ray.log beside a result file; for a device or FIFO output (-o /dev/null), a new file
-    in the temporary folder instead, never a file beside a device."""
+def _ray_log_beside(output: Path) -> Path | None:
+    """OUTPUT.ray.log beside a result file; None for a device or FIFO output (-o /dev/null), whose
+    folder is not the place for a file of ours."""
     try:
         status = os.stat(output)
     except OSError:
         status = None
     if status is None or stat.S_ISREG(status.st_mode):
         return output.with_name(output.name + ".ray.log")
+    return None
+
+
+def _temporary_ray_log() -> Path:
+    """A new file of its own in the temporary folder."""
     descriptor, name = tempfile.mkstemp(prefix="siwnet-fleet-", suffix=".ray.log")
     os.close(descriptor)
     return Path(name)

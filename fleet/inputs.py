@@ -98,7 +98,11 @@ def _read_manifest(location: str) -> list[tuple[str, str]]:
         text = data.decode("utf-8-sig")
     except (frames.FrameError, UnicodeDecodeError) as error:
         raise FleetError(f"manifest {location}: cannot read it ({error})") from None
-    rows = [row for row in csv.reader(io.StringIO(text)) if row and row[0].strip()]
+    reader = csv.reader(io.StringIO(text))
+    try:
+        rows = [row for row in reader if row and row[0].strip()]
+    except csv.Error as error:  # a field over the csv module's limit (131,072 characters), a stray NUL
+        raise FleetError(f"manifest {location} line {reader.line_num}: not a CSV list of paths ({error})") from None
     column = 0
     if rows:
         header = [cell.strip().lower() for cell in rows[0]]

@@ -71,8 +71,10 @@ def rows_per_call(inputs: int, workers: int, batch: int) -> int:
 
 def run_fleet(locations: list[tuple[str, str]], model: bytes, calibration: Calibration,
               write: Callable[[ResultRow], None], workers: int, batch: int = 1, decode: str = "auto",
-              max_pixels: int | None = None) -> FleetSummary:
-    """Score every location on the Ray cluster this process is connected to; write() gets each row."""
+              max_pixels: int | None = None, frame_timeout: float | None = None) -> FleetSummary:
+    """Score every location on the Ray cluster this process is connected to; write() gets each row.
+
+    frame_timeout: seconds per frame a model run may take on an actor (None: no limit)."""
     import ray
     import ray.data
 
@@ -88,7 +90,7 @@ def run_fleet(locations: list[tuple[str, str]], model: bytes, calibration: Calib
     scored = dataset.map_batches(
         FrameScorer,
         fn_constructor_kwargs=dict(model=model, calibration=calibration, decode=decode, max_pixels=max_pixels,
-                                   batch=batch),
+                                   batch=batch, frame_timeout=frame_timeout),
         batch_size=per_call, batch_format="numpy", compute=ray.data.ActorPoolStrategy(size=workers), num_cpus=1,
     )
     try:

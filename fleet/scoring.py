@@ -17,6 +17,7 @@ import tempfile
 
 import numpy as np
 
+from siwnet.batch.frame_timeout import FrameTimeout
 from siwnet.batch.pipeline import FrameResult, run_task
 from siwnet.batch.results import FIELDS, ResultRow
 from siwnet.calibration.calibration import Calibration
@@ -30,7 +31,8 @@ class FrameScorer:
     """Ray Data callable class: rows {image, location} -> rows with siwnet-infer's result columns."""
 
     def __init__(self, model: bytes, calibration: Calibration, decode: str = "auto",
-                 max_pixels: int | None = None, batch: int = 1, provider: str = "cpu"):
+                 max_pixels: int | None = None, batch: int = 1, provider: str = "cpu",
+                 frame_timeout: float | None = None):
         # onnxruntime opens a model from a file here as in siwnet-infer; the copy lives as long as the actor.
         handle, self._model_file = tempfile.mkstemp(prefix="siwnet-fleet-", suffix=".onnx")
         with os.fdopen(handle, "wb") as file:
@@ -39,12 +41,15 @@ class FrameScorer:
         self.estimator = FrictionEstimator(self._model_file, calibration, provider=provider,
                                            settings=SessionSettings(intra_op_threads=1), decode=decode, **options)
         self.batch = batch
+        # A model run over its limit is stopped and its frames get error rows, as in siwnet-infer.
+        self.frame_timeout = FrameTimeout(frame_timeout) if frame_timeout else None
 
     def __call__(self, rows: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         task = list(zip((str(name) for name in rows["image"]), (str(location) for location in rows["location"])))
         results: list[FrameResult] = []
         for start in range(0, len(task), self.batch):
-            results += run_task(self.estimator, task[start:start + self.batch], read=read_input)
+            results += run_task(self.estimator, task[start:start + self.batch], read=read_input,
+                                frame_timeout=self.frame_timeout)
         return result_columns([result_row(result) for result in results])
 
     def __del__(self):

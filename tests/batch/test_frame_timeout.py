@@ -131,3 +131,17 @@ def test_a_run_that_cannot_be_stopped_ends_the_run_with_a_message(frames, loop_m
 def test_a_bad_frame_timeout_is_refused(value, frames, small_camera_path, capsys):
     assert infer.main([str(frames), "--calib", str(small_camera_path), "--frame-timeout", value]) == 2
     assert "--frame-timeout must be a number of seconds >= 0" in capsys.readouterr().err
+
+
+def test_the_fleet_s_scorer_stops_a_model_run_over_its_limit(frames, loop_model, small_camera_path):
+    from siwnet.calibration.reading import load_calibration
+    from siwnet.fleet.scoring import FrameScorer, rows_from_columns
+
+    scorer = FrameScorer(loop_model.read_bytes(), load_calibration(small_camera_path), frame_timeout=0.5)
+    names = sorted(str(path) for path in frames.iterdir())
+    rows = rows_from_columns(scorer({"image": np.array(names, dtype=object),
+                                     "location": np.array(names, dtype=object)}))
+    by_name = {row.name.rsplit("/", 1)[-1]: row for row in rows}
+    assert by_name["a_black.png"].status == "ok" and by_name["c_black.png"].status == "ok"
+    assert by_name["b_bright.png"].status == "error"
+    assert "did not finish within the time limit (0.5 s per frame)" in by_name["b_bright.png"].error

@@ -7,6 +7,7 @@ two scoring actors.
 from __future__ import annotations
 
 import shutil
+import tempfile
 
 import numpy as np
 import pytest
@@ -95,3 +96,35 @@ def test_parquet_from_globs_manifests_and_uris(local_ray, frames, infer_csv, tmp
                     assert got[field] is None
     assert sum(row["status"] == "ok" for row in rows) == 3 + 3
     assert np.isfinite([row["friction"] for row in rows if row["status"] == "ok"]).all()
+
+
+@pytest.mark.parametrize("suffix", [".parquet", ".csv"])
+def test_a_second_run_on_a_locked_output_is_one_line_and_loses_nothing(local_ray, frames, tmp_path, capfd, suffix):
+    import os
+
+    from siwnet.batch.output_lock import lock_output
+
+    out = tmp_path / f"fleet{suffix}"
+    assert fleet_main([str(frames / "000000.jpg"), "-o", str(out), "-q", "--workers", "1"]) == 0
+    written = out.read_bytes()
+    capfd.readouterr()
+    descriptor, _ = lock_output(out)  # the first run still writing
+    try:
+        assert fleet_main([str(frames), "-o", str(out), "--workers", "1"]) == 2
+    finally:
+        os.close(descriptor)
+    err = capfd.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "is being written by another run" in err[0] and "Traceback" not in err[0], err
+    assert out.read_bytes() == written
+
+
+def test_a_device_output_puts_ray_s_log_in_the_temporary_folder(local_ray, frames, capfd):
+    import os
+
+    existed = os.path.exists("/dev/null.ray.log")
+    assert fleet_main([str(frames / "000000.jpg"), "-o", "/dev/null", "--format", "csv", "--workers", "1"]) == 0
+    err = capfd.readouterr().err.strip()
+    assert existed or not os.path.exists("/dev/null.ray.log")
+    log = err.rsplit("Ray's output in ", 1)[1]
+    assert log.startswith(tempfile.gettempdir()) and os.path.basename(log).startswith("siwnet-fleet-")
+    os.unlink(log)

@@ -97,3 +97,43 @@ def test_refusals_exit_2_before_any_ray_work(case, folder, tmp_path, small_camer
     assert {"model": "none.onnx", "calibration": "none.yaml", "input": "no such file",
             "format": "unknown format"}[case] in lines[0]
     assert not out.exists()
+
+
+@pytest.mark.parametrize("victim", ["manifest", "frame", "model", "calibration"])
+def test_an_output_that_is_one_of_the_inputs_is_refused_before_ray(victim, folder, tmp_path, small_camera_path,
+                                                                   repo_root):
+    import shutil
+
+    from siwnet.models import DEFAULT_MODEL
+
+    manifest = tmp_path / "list.csv"
+    manifest.write_text("image\nframes/frame_0000.jpg\n")
+    model, calib, frame = tmp_path / "model.onnx", tmp_path / "camera.yaml", tmp_path / "frame.jpg"
+    shutil.copy(DEFAULT_MODEL, model)
+    shutil.copy(small_camera_path, calib)
+    shutil.copy(folder / "frame_0001.jpg", frame)
+    target = {"manifest": manifest, "frame": frame, "model": model, "calibration": calib}[victim]
+    before = target.read_bytes()
+    args = [str(manifest), str(frame), "--model", str(model), "--calib", str(calib), "-o", str(target),
+            "--format", "csv"]
+    result = run_fleet_command(*args)
+    assert result.returncode == 2, result.stderr
+    assert result.stdout.strip() == "False"  # Ray never imported
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "is one of the inputs" in lines[0], lines
+    assert target.read_bytes() == before
+
+
+def test_a_manifest_field_too_long_for_csv_is_one_line(tmp_path):
+    manifest = tmp_path / "list.csv"
+    manifest.write_text("image\n" + "a" * 140_000 + ".jpg\n")
+    result = run_fleet_command(str(manifest), "-o", str(tmp_path / "out.parquet"))
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "line 2: not a CSV list of paths (field larger than field limit" in lines[0], lines
+
+
+@pytest.mark.parametrize("value", ["-1", "nan"])
+def test_a_bad_frame_timeout_is_refused(folder, tmp_path, value):
+    result = run_fleet_command(str(folder), "-o", str(tmp_path / "out.parquet"), "--frame-timeout", value)
+    assert result.returncode == 2 and "--frame-timeout must be a number of seconds >= 0" in result.stderr
