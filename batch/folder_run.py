@@ -17,7 +17,9 @@ from siwnet.batch.frame_timeout import FrameTimeout, StuckModelError
 from siwnet.batch.pipeline import FrameResult, run_pipeline
 from siwnet.batch.progress import ProgressBar
 from siwnet.batch.render import render_file_names, render_frame, write_render
-from siwnet.batch.results import ResultRow, ResultWriter
+from siwnet.batch.frame_times import DriveResume
+from siwnet.batch.results import ResultRow, ResultWriter, read_rows
+from siwnet.batch.resume_check import check_resumable
 from siwnet.regular_files import NotARegularFileError, OutputError
 from siwnet.runtime.estimate import Estimate
 from siwnet.runtime.estimator import FrictionEstimator
@@ -86,21 +88,24 @@ def run_folder(estimator: FrictionEstimator, inputs: list[tuple[str, Path]], out
                resume: bool = False, render_dir: Path | None = None, batch_size: int = 1, workers: int = 2,
                progress: bool = False, warn: Callable[[str], None] | None = None,
                smooth: Callable[[str, Estimate], Estimate] | None = None,
-               frame_timeout: float | None = None,
-               keep_on_resume: Callable[[set[str]], set[str]] | None = None) -> RunSummary:
+               frame_timeout: float | None = None, drive: DriveResume | None = None) -> RunSummary:
     """Estimate every input and write its row; OutputError when the output cannot be opened.
 
     smooth(name, estimate) -> the estimate to write, called in input order (fusion along a drive).
     frame_timeout: seconds per frame a model run may take (None: no limit); a run over it
     gives its frames error rows, and one that cannot be stopped ends the run (model_stuck).
-    keep_on_resume(names with an ok row) -> the rows --resume keeps (a fused run: those before
-    its fusion's restart point; the others are computed again).
+    drive: the time order of a fused run; resume then keeps only the rows before the point
+    where its fusion can restart, and computes the others again. Before resume keeps any row,
+    a few are computed again (batch/resume_check.py): rows fused or not, or by another model,
+    are refused (ResumeMismatchError) instead of being continued with the other kind.
 
     warn gets one-line notes that are not rows (a render that could not be written); by
     default they go to stderr, never to stdout, which may be the result file.
     """
     warn = warn or (lambda line: print(line, file=sys.stderr))
-    writer = open_output(output, fmt, resume, inputs, keep_on_resume)
+    if resume and output is not None:
+        _check_resumable(estimator, output, fmt, inputs, drive)
+    writer = open_output(output, fmt, resume, inputs, None if drive is None else drive.keep)
     done = writer.done
     todo = [item for item in inputs if item[0] not in done]
     summary = RunSummary(len(todo), skipped=len(done))
@@ -133,6 +138,15 @@ def run_folder(estimator: FrictionEstimator, inputs: list[tuple[str, Path]], out
         if watchdog is not None:
             watchdog.close()
     return summary
+
+
+def _check_resumable(estimator: FrictionEstimator, output: Path, fmt: str, inputs: list[tuple[str, Path]],
+                     drive: DriveResume | None) -> None:
+    try:
+        rows = list(read_rows(output, fmt))
+    except (OutputError, OSError):
+        return  # missing, or not a results file: opening it for the run says so
+    check_resumable(estimator, rows, dict(inputs), str(output), None if drive is None else drive.fused_rows)
 
 
 class _Renders:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import csv
 import math
 import os
+from dataclasses import dataclass
 from pathlib import Path
 
 from siwnet.labelled.labels import parse_timestamp
@@ -88,6 +89,32 @@ def time_order(inputs: list[tuple[str, Path]], times: dict[str, float]) -> list[
         return (1, 0.0, item[0]) if math.isnan(time) else (0, time, item[0])
 
     return sorted(inputs, key=key)
+
+
+@dataclass(frozen=True)
+class DriveResume:
+    """What --resume needs to know of a fused run: the time order, the times and the window."""
+
+    order: list[str]
+    times: dict[str, float]
+    window_s: float
+
+    def keep(self, done: set[str]) -> set[str]:
+        """The names whose rows a resumed run keeps (drive_restart)."""
+        return drive_restart(self.order, self.times, self.window_s, done)
+
+    def fused_rows(self, rows: list[dict]) -> list[dict]:
+        """The ok rows, in time order, that fusion changes: each follows an ok row of its drive."""
+        by_name = {row["image"]: row for row in rows}
+        changed = []
+        for before, name in zip(self.order, self.order[1:]):
+            row, previous = by_name.get(name), by_name.get(before)
+            if row is None or previous is None or row["status"] != "ok" or previous["status"] != "ok":
+                continue
+            gap = self.times[name] - self.times[before]
+            if 0 <= gap <= self.window_s:  # False for NaN: no time, no fusion
+                changed.append(row)
+        return changed
 
 
 def drive_restart(order: list[str], times: dict[str, float], window_s: float, done: set[str]) -> set[str]:

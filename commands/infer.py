@@ -19,7 +19,8 @@ from pathlib import Path
 from siwnet.batch import results
 from siwnet.batch.folder_run import RunSummary, run_folder
 from siwnet.batch.frame_timeout import DEFAULT_FRAME_TIMEOUT
-from siwnet.batch.frame_times import FrameTimesError, drive_restart, frame_times, time_order, unlisted
+from siwnet.batch.frame_times import DriveResume, FrameTimesError, frame_times, time_order, unlisted
+from siwnet.batch.resume_check import ResumeMismatchError
 from siwnet.batch.inputs import Inputs, find_inputs
 from siwnet.commands import options
 from siwnet.commands.model_choice import open_estimator
@@ -76,6 +77,11 @@ def main(argv: list[str] | None = None, prog: str = PROG) -> int:
     args = build_parser(prog).parse_args(sys.argv[1:] if argv is None else argv)
     try:
         return _run(args, prog)
+    except ResumeMismatchError as error:
+        redo = ("resume it with the --smooth and --times it was written with, or" if not error.fused else
+                "resume it without --smooth, or")
+        print(f"{prog}: {error}: {redo} rerun without --resume to write it anew", file=sys.stderr)
+        return 2
     except (UsageError, OutputError) as error:
         print(f"{prog}: {error}", file=sys.stderr)
         return 2
@@ -97,7 +103,7 @@ def _run(args: argparse.Namespace, prog: str) -> int:
     threads = args.threads or max(1, cores // workers)
     fmt = _output_format(args)
     found = _inputs(args)
-    inputs, smooth, keep = _smoothing(args, found.items, prog)
+    inputs, smooth, drive = _smoothing(args, found.items, prog)
     estimator = open_estimator(args.model, args.int8, args.calib, args.provider, threads, args.decode,
                                args.max_pixels)
     if args.render is not None:
@@ -110,7 +116,7 @@ def _run(args: argparse.Namespace, prog: str) -> int:
                          batch_size=args.batch, workers=workers, progress=show_progress,
                          warn=lambda line: print(f"{prog}: {line}", file=sys.stderr),
                          smooth=smooth and smooth(estimator),
-                         frame_timeout=args.frame_timeout or None, keep_on_resume=keep)
+                         frame_timeout=args.frame_timeout or None, drive=drive)
     return _report(summary, found, args.quiet, prog, smoothed=args.smooth is not None)
 
 
@@ -172,8 +178,8 @@ def _report(summary: RunSummary, found: Inputs, quiet: bool, prog: str, smoothed
 
 
 def _smoothing(args: argparse.Namespace, inputs: list[tuple[str, Path]], prog: str):
-    """--smooth: the inputs in time order, a factory of the per-frame fusion and the rows --resume
-    keeps (or the inputs, None, None)."""
+    """--smooth: the inputs in time order, a factory of the per-frame fusion and the drive's order
+    for --resume (or the inputs, None, None)."""
     if args.smooth is None:
         if args.times is not None:
             raise UsageError("--times goes with --smooth SECONDS")
@@ -196,7 +202,7 @@ def _smoothing(args: argparse.Namespace, inputs: list[tuple[str, Path]], prog: s
                            grip_from_friction=estimator.contract.grip_from_friction)
         return lambda name, estimate: fuse.update(estimate, times[name])
 
-    return ordered, factory, lambda done: drive_restart(order, times, args.smooth, done)
+    return ordered, factory, DriveResume(order, times, args.smooth)
 
 
 if __name__ == "__main__":

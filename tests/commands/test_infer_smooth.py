@@ -112,3 +112,24 @@ def test_resuming_a_fused_run_gives_the_rows_of_an_uninterrupted_one(repo_root, 
     cut.write_text("".join(lines[:1 + kept]) + lines[1 + kept][:10])  # killed during a write
     assert infer.main(smooth + ["-o", str(cut), "--resume"]) == 0
     assert cut.read_text() == whole.read_text()
+
+
+@pytest.mark.parametrize("written,resumed", [("fused", "plain"), ("plain", "fused")])
+def test_resume_refuses_to_mix_fused_and_unfused_rows(repo_root, tmp_path, capsys, written, resumed):
+    frames = sorted((repo_root / "examples" / "frames").glob("*.jpg"))
+    times_csv = tmp_path / "times.csv"
+    times_csv.write_text("image,timestamp\n" + "".join(f"{p},{1000 + 2 * i}\n" for i, p in enumerate(frames)))
+    smooth = ["--smooth", "10", "--times", str(times_csv)]
+    plain = [str(p) for p in frames] + ["-q"]
+    out = tmp_path / "cut.csv"
+    assert infer.main(plain + ["-o", str(out)] + (smooth if written == "fused" else [])) == 0
+    lines = out.read_text().splitlines(keepends=True)
+    out.write_text("".join(lines[:6]))  # stopped after five rows
+    before = out.read_bytes()
+    capsys.readouterr()
+    assert infer.main(plain + ["-o", str(out), "--resume"] + (smooth if resumed == "fused" else [])) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "it is left as it was" in err
+    assert ("resume it with the --smooth and --times it was written with" if resumed == "plain"
+            else "resume it without --smooth") in err
+    assert out.read_bytes() == before
