@@ -57,15 +57,15 @@ def test_a_file_cut_short_by_its_recorder_is_an_error_record(tmp_path, small_jpe
 
 def test_a_name_that_is_not_utf8_is_an_error_record_with_the_name_escaped(tmp_path, small_jpegs, small_estimator,
                                                                           stream_run):
-    run = stream_run(small_estimator, open_source(str(tmp_path), settle_s=0.05))
+    run = stream_run(small_estimator, open_source(str(tmp_path), settle_s=0.05),
+                     policy=HealthPolicy(max_frame_age_s=30.0, stale_after_s=30.0))
     open(os.path.join(os.fsencode(tmp_path), b"bad\xff.jpg"), "wb").close()  # empty, and its name is not UTF-8
+    time.sleep(0.3)
     (tmp_path / "good.jpg").write_bytes(small_jpegs[0])
-    run.wait_for(lambda records: len(records) >= 2)
+    run.wait_for(lambda records: {r["status"] for r in records} >= {"error", "ok"})
     run.stop()
-    lines = [line for line in run.output.records]
-    bad = next(r for r in lines if r["status"] == "error")
-    assert bad["error"].startswith("bad\\xff.jpg: ") and "empty" in bad["error"]
-    assert any(r["status"] == "ok" for r in lines)
+    bad = next(r for r in run.records if r["status"] == "error")
+    assert bad["error"].startswith("bad\\xff.jpg: ") and "empty" in bad["error"], bad
 
 
 @pytest.mark.parametrize("inotify", [True, False])
