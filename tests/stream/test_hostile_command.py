@@ -147,3 +147,22 @@ def test_sighup_is_said_and_the_stream_goes_on(tmp_path):
     assert process.returncode == 0, stderr
     lines = stderr.splitlines()
     assert len(lines) == 2 and "SIGHUP: nothing to reload" in lines[0] and "stopped by SIGTERM" in lines[1]
+
+
+def test_a_file_name_that_is_not_utf8_is_a_record_in_the_file_not_a_crash(tmp_path):
+    process, out = _start(tmp_path, "--settle", "0.05")
+    try:
+        _wait_for_records(out, process)
+        open(os.path.join(os.fsencode(tmp_path / "watch"), b"bad\xff.jpg"), "wb").close()
+        deadline = time.monotonic() + 30
+        while "bad\\\\xff.jpg" not in out.read_text(errors="replace"):
+            assert process.poll() is None, process.communicate()
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+        process.send_signal(signal.SIGTERM)
+        _, stderr = process.communicate(timeout=60)
+    finally:
+        process.kill()
+    assert process.returncode == 0 and "Traceback" not in stderr, stderr
+    records = [json.loads(line) for line in out.read_text(encoding="utf-8").splitlines()]
+    assert any(r["status"] == "error" and r["error"].startswith("bad\\xff.jpg: ") for r in records)
