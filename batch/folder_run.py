@@ -14,10 +14,10 @@ from pathlib import Path
 from typing import Callable
 
 from siwnet.batch.frame_timeout import FrameTimeout, StuckModelError
+from siwnet.batch.frame_times import DriveResume
 from siwnet.batch.pipeline import FrameResult, run_pipeline
 from siwnet.batch.progress import ProgressBar
 from siwnet.batch.render import render_file_names, render_frame, write_render
-from siwnet.batch.frame_times import DriveResume
 from siwnet.batch.results import ResultRow, ResultWriter, read_rows
 from siwnet.batch.resume_check import check_resumable
 from siwnet.regular_files import NotARegularFileError, OutputError

@@ -20,8 +20,8 @@ from siwnet.batch import results
 from siwnet.batch.folder_run import RunSummary, run_folder
 from siwnet.batch.frame_timeout import DEFAULT_FRAME_TIMEOUT
 from siwnet.batch.frame_times import DriveResume, FrameTimesError, frame_times, time_order, unlisted
-from siwnet.batch.resume_check import ResumeMismatchError
 from siwnet.batch.inputs import Inputs, find_inputs
+from siwnet.batch.resume_check import ResumeMismatchError
 from siwnet.commands import options
 from siwnet.commands.model_choice import open_estimator
 from siwnet.commands.options import UsageError

@@ -20,8 +20,8 @@ from typing import Iterable
 from siwnet.batch.output_lock import lock_output
 from siwnet.batch.results import FIELDS, ResultRow, ResultWriter
 from siwnet.regular_files import OutputError
-from siwnet.text_escape import escape_text
 from siwnet.runtime.estimate import NUMBER_FIELDS
+from siwnet.text_escape import escape_text
 
 FORMATS = {".parquet": "parquet", ".pq": "parquet", ".csv": "csv", ".jsonl": "jsonl", ".ndjson": "jsonl"}
 ROW_GROUP_ROWS = 10_000
