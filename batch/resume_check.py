@@ -18,7 +18,7 @@ from siwnet.runtime.estimator import FrictionEstimator
 from siwnet.text_escape import escape_text
 
 CHECKED_ROWS = 4
-TOLERANCE = 1e-5  # the model's float32 results, written to the last digit, and read back
+TOLERANCE = 1e-4  # well above float32 noise across batch sizes and CPUs; fusion moves a row by more
 
 
 class ResumeMismatchError(OutputError):
