@@ -113,7 +113,10 @@ def _run(args: argparse.Namespace, prog: str) -> int:
                 raise UsageError(f"--udp {error}") from None
         if args.can:
             outputs.append(CanOutput(args.can, args.can_interface))
-        source = open_source(args.source, read_timeout_s=max(args.stale_after, 0.5), settle_s=args.settle)
+        read_timeout = max(args.stale_after, 0.5)
+        # --duration bounds the start too: a camera that sends its headers slowly cannot hold it.
+        connect = None if args.duration is None else min(2 * read_timeout, args.duration)
+        source = open_source(args.source, read_timeout_s=read_timeout, settle_s=args.settle, connect_timeout_s=connect)
         if (args.realtime or args.every_frame) and not getattr(source, "finite", False):
             source.close()
             flag = "--realtime" if args.realtime else "--every-frame"
@@ -126,7 +129,9 @@ def _run(args: argparse.Namespace, prog: str) -> int:
         watch, page = _open_page(args.http, estimator, prog, args.quiet) if args.http else (None, None)
         try:
             summary, stopped_by = run_until_stopped(
-                lambda: run_stream(estimator, source, outputs, settings, stop, watch), stop)
+                lambda: run_stream(estimator, source, outputs, settings, stop, watch), stop,
+                hangup=lambda: _say(f"{prog}: SIGHUP: nothing to reload (the settings are read at the start), so "
+                                    "the stream goes on; restart it to change them"))
         finally:
             if page is not None:
                 page.stop()
@@ -163,6 +168,14 @@ def _open_page(address: str, estimator, prog: str, quiet: bool):
     if not quiet:
         print(f"{prog}: live page on {page.url}", file=sys.stderr, flush=True)
     return watch, page
+
+
+def _say(line: str) -> None:
+    """A line on stderr that may be gone (a closed terminal sends SIGHUP): the stream goes on anyway."""
+    try:
+        print(line, file=sys.stderr, flush=True)
+    except (OSError, ValueError):
+        pass
 
 
 if __name__ == "__main__":
