@@ -25,4 +25,7 @@ tools=$(mktemp -d)
 trap 'rm -rf "$tools"' EXIT
 "$python" -m venv --without-pip "$tools/venv"
 "$python" -m pip --python "$tools/venv/bin/python" install --quiet --require-hashes --no-deps --only-binary=:all: -r "$lock"
+# setuptools stages the wheel in SOURCE/build/bdist.*: a build killed there leaves it behind,
+# and the next one stops on "File exists". Nothing else lives in that scratch folder.
+rm -rf "$source"/build/bdist.*
 "$python" -m pip --python "$tools/venv/bin/python" wheel --quiet --no-deps --no-build-isolation --wheel-dir "$out" "$source"
