@@ -29,7 +29,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     specs = [TextureSpec(7 * mean + spread, (mean, mean - 6, mean - 12), (spread,) * 3)
              for mean in MEANS for spread in SPREADS]
-    bevs = known_inputs(specs, 324)
+    bevs = known_inputs(specs, (324, 324, 3))
     fp32, int8 = (dict(zip(("friction", "sigma", "lower", "upper"), open_session(path).run(None, {"bev": bevs})))
                   for path in (args.fp32, args.int8))
     ratio = np.maximum.reduce([np.abs(int8["friction"] - fp32["friction"]) / QUANTISED_LIMITS["friction"]] + [

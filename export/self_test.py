@@ -11,7 +11,7 @@ import onnx
 import onnxruntime as ort
 
 from siwnet.export import ExportError
-from siwnet.model_contract import INPUT_NAME, INPUT_SIZE, OUTPUT_NAMES, QUANTIZATION_KEY
+from siwnet.model_contract import OUTPUT_NAMES, QUANTIZATION_KEY
 from siwnet.runtime.known_answers import (
     GRAPH_SHA256_KEY,
     KNOWN_ANSWERS_KEY,
@@ -19,6 +19,7 @@ from siwnet.runtime.known_answers import (
     answers_metadata,
     check_model,
     graph_sha256,
+    input_shape,
     known_inputs,
     texture_specs,
 )
@@ -33,7 +34,8 @@ def stamp_self_test(model: onnx.ModelProto, reference: onnx.ModelProto, bevs=Non
     quantised = {p.key: p.value for p in model.metadata_props}.get(QUANTIZATION_KEY, "none") != "none"
     specs = texture_specs(bevs, quantised)
     reference_session = open_session(reference.SerializeToString(), SessionSettings(intra_op_threads=2))
-    outputs = reference_session.run(list(OUTPUT_NAMES), {INPUT_NAME: known_inputs(specs, INPUT_SIZE)})
+    inputs = known_inputs(specs, input_shape(reference_session))
+    outputs = reference_session.run(list(OUTPUT_NAMES), {reference_session.get_inputs()[0].name: inputs})
     metadata = {p.key: p.value for p in model.metadata_props if p.key not in (KNOWN_ANSWERS_KEY, GRAPH_SHA256_KEY)}
     metadata[KNOWN_ANSWERS_KEY] = answers_metadata(specs, dict(zip(OUTPUT_NAMES, outputs)))
     metadata[GRAPH_SHA256_KEY] = graph_sha256(model.SerializeToString())  # metadata lies outside the graph
@@ -45,7 +47,7 @@ def stamp_self_test(model: onnx.ModelProto, reference: onnx.ModelProto, bevs=Non
     data = model.SerializeToString()
     session = open_session(data, SessionSettings(intra_op_threads=2))
     try:
-        check_model(session, data, metadata, quantised, INPUT_SIZE,
+        check_model(session, data, metadata, quantised,
                     "the model", f"this machine (onnxruntime {ort.__version__}, CPU)")
     except SelfTestError as error:
         raise ExportError(f"not written: {error}") from None

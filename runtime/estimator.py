@@ -71,7 +71,7 @@ class FrictionEstimator:
         self.contract: ModelContract = read_contract(self.session, str(self.model_path))
         if self_test:  # off only for experiments: the model's answers are then not known to hold here
             check_model(self.session, self.model_path.read_bytes(), self.session.get_modelmeta().custom_metadata_map,
-                        self.contract.quantization != "none", self.contract.input_size, str(self.model_path),
+                        self.contract.quantization != "none", str(self.model_path),
                         f"this CPU ({cpu_model()}, onnxruntime {ort.__version__}, {self.session.get_providers()[0]})")
         self.reduction = 1
         self._warps = {}

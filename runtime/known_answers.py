@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from siwnet.model_contract import INPUT_NAME, OUTPUT_NAMES, ModelContractError
+from siwnet.model_contract import OUTPUT_NAMES, ModelContractError
 
 KNOWN_ANSWERS_KEY = "siwnet.known_answers"
 GRAPH_SHA256_KEY = "siwnet.graph_sha256"
@@ -59,30 +59,34 @@ def _splitmix64(seed: int, count: int) -> np.ndarray:
         return z ^ (z >> np.uint64(31))
 
 
-def _noise(seed: int, cells: int, side: int) -> np.ndarray:
-    """Values in [-128, 127] on a cells x cells grid, each cell a square block of a side x side image."""
-    values = (_splitmix64(seed, cells * cells) >> np.uint64(56)).astype(np.int64) - 128
-    block = -(-side // cells)
-    return np.repeat(np.repeat(values.reshape(cells, cells), block, 0), block, 1)[:side, :side]
+def _noise(seed: int, rows: int, cols: int, height: int, width: int) -> np.ndarray:
+    """Values in [-128, 127] on a rows x cols grid, each cell a block of a height x width image."""
+    values = (_splitmix64(seed, rows * cols) >> np.uint64(56)).astype(np.int64) - 128
+    grid = values.reshape(rows, cols)
+    return np.repeat(np.repeat(grid, -(-height // rows), 0), -(-width // cols), 1)[:height, :width]
 
 
-def texture(spec: TextureSpec, side: int) -> np.ndarray:
-    """A road-like BGR texture [side, side, 3] uint8: streaks along the road, patches and grain."""
-    grain = _noise(spec.seed, side, side)
-    patches = _noise(spec.seed + 1, 27, side)
-    streaks = np.repeat(_noise(spec.seed + 2, side, side)[:1], side, 0)  # one value per column
+def texture(spec: TextureSpec, shape: tuple[int, ...]) -> np.ndarray:
+    """A road-like uint8 texture of `shape`, (H, W, 3) BGR or (H, W) one plane: streaks along
+    the road, patches and grain. One plane takes the green channel's mean and spread."""
+    height, width = shape[:2]
+    grain = _noise(spec.seed, height, width, height, width)
+    patches = _noise(spec.seed + 1, 27, 27, height, width)
+    streaks = np.repeat(_noise(spec.seed + 2, 1, width, 1, width), height, 0)  # one value per column
     mix = 4 * patches + 2 * streaks + 2 * grain  # integer weights: the same pixels everywhere
-    bgr = []
-    for channel, (mean, spread) in enumerate(zip(spec.mean, spec.spread)):
-        tint = _noise(spec.seed + 3 + channel, 9, side)
+    channels = range(3) if len(shape) == 3 else (1,)
+    planes = []
+    for channel in channels:
+        tint = _noise(spec.seed + 3 + channel, 9, 9, height, width)
         # mix * 7 + tint has a standard deviation of about 2,520: divided by it, one of `spread`.
-        value = mean + (mix * 7 + tint) * spread // 2520
-        bgr.append(np.clip(value, 0, 255))
-    return np.stack(bgr, axis=-1).astype(np.uint8)
+        value = spec.mean[channel] + (mix * 7 + tint) * spec.spread[channel] // 2520
+        planes.append(np.clip(value, 0, 255))
+    return (np.stack(planes, axis=-1) if len(shape) == 3 else planes[0]).astype(np.uint8)
 
 
-def known_inputs(specs: list[TextureSpec], side: int) -> np.ndarray:
-    return np.stack([texture(spec, side) for spec in specs])
+def known_inputs(specs: list[TextureSpec], shape: tuple[int, ...]) -> np.ndarray:
+    """The known answers' inputs, [N, *shape] uint8 (shape: a model input's without the batch)."""
+    return np.stack([texture(spec, shape) for spec in specs])
 
 
 def texture_specs(bevs: np.ndarray | None = None, quantised: bool = True) -> list[TextureSpec]:
@@ -171,7 +175,12 @@ def read_answers(text: str, model_name: str) -> tuple[list[TextureSpec], dict[st
     return specs, outputs
 
 
-def check_model(session, model_bytes: bytes, metadata: dict[str, str], quantised: bool, side: int,
+def input_shape(session) -> tuple[int, ...]:
+    """The model's one input's shape without the batch: (324, 324, 3) for a contract model."""
+    return tuple(int(v) for v in session.get_inputs()[0].shape[1:])
+
+
+def check_model(session, model_bytes: bytes, metadata: dict[str, str], quantised: bool,
                 model_name: str, where: str) -> float:
     """Check the graph's hash and run the known answers; SelfTestError with the worst output.
 
@@ -186,7 +195,8 @@ def check_model(session, model_bytes: bytes, metadata: dict[str, str], quantised
         raise SelfTestError(f"{model_name}: the graph's SHA-256 differs from the one its export recorded: the "
                             "weights or nodes were changed after export; use the file as exported")
     specs, expected = read_answers(metadata[KNOWN_ANSWERS_KEY], model_name)
-    found = dict(zip(OUTPUT_NAMES, session.run(list(OUTPUT_NAMES), {INPUT_NAME: known_inputs(specs, side)})))
+    inputs = known_inputs(specs, input_shape(session))
+    found = dict(zip(OUTPUT_NAMES, session.run(list(OUTPUT_NAMES), {session.get_inputs()[0].name: inputs})))
     limits = QUANTISED_LIMITS if quantised else FLOAT_LIMITS
     worst, worst_text = 0.0, ""
     for name in OUTPUT_NAMES:

@@ -27,7 +27,7 @@ onnx = pytest.importorskip("onnx")
 
 def test_the_textures_are_the_same_pixels_on_every_machine():
     """The stored answers hold only if every CPU and numpy version makes these exact pixels."""
-    digests = {quantised: hashlib.sha256(known_inputs(texture_specs(None, quantised), 324).tobytes()).hexdigest()
+    digests = {quantised: hashlib.sha256(known_inputs(texture_specs(None, quantised), (324, 324, 3)).tobytes()).hexdigest()
                for quantised in (False, True)}
     assert digests == {False: "6e81d9b65c8629c9898181b69ae5754f63cb89580d360fec2cadd4def5797e98",
                        True: "fd057189fa486c4496c744a101ddc3fb4f119212f1e3d92f708ed043d1c79c2e"}
@@ -37,7 +37,7 @@ def test_textures_match_the_brightness_and_contrast_they_are_given():
     bevs = np.random.default_rng(0).normal((90, 110, 130), (20, 30, 40), (2, 64, 64, 3)).clip(0, 255)
     matched = texture_specs(bevs, quantised=False)
     assert len(matched) == 1 and len(texture_specs(bevs)) == 3
-    pixels = known_inputs(matched, 324).reshape(-1, 3).astype(np.float64)
+    pixels = known_inputs(matched, (324, 324, 3)).reshape(-1, 3).astype(np.float64)
     np.testing.assert_allclose(pixels.mean(axis=0), (90, 110, 130), atol=3)
     np.testing.assert_allclose(pixels.std(axis=0), (20, 30, 40), rtol=0.1)
 
