@@ -7,11 +7,14 @@ or a failing output ends the run between two rows, so every row written is compl
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import Any, Callable, Iterable, Protocol
+
+import numpy as np
 
 from siwnet.batch.frame_timeout import FrameTimeout, StuckModelError
 from siwnet.batch.pipeline import FrameResult, run_pipeline
@@ -19,11 +22,21 @@ from siwnet.batch.progress import ProgressBar
 from siwnet.batch.render import render_file_names, render_frame, write_render
 from siwnet.batch.results import ResultRow, ResultWriter
 from siwnet.regular_files import NotARegularFileError, OutputError
+from siwnet.runtime import frames
 from siwnet.runtime.estimate import Estimate
 from siwnet.runtime.estimator import FrictionEstimator
 from siwnet.runtime.latency import LatencyHistogram
 from siwnet.stop_signals import StopSignalError, stop_on_signals
 from siwnet.text_escape import escape_text
+
+
+class FrameSource(Protocol):
+    """Inputs that are not files: feed(todo) gives the (name, source) pairs to run, read as they are
+    taken; read(source) the frame's bytes or BGR array (FrameError with the reason)."""
+
+    def feed(self, todo: list[tuple[str, Any]]) -> Iterable[tuple[str, Any]]: ...
+
+    def read(self, source: Any) -> bytes | np.ndarray: ...
 
 
 @dataclass
@@ -85,28 +98,34 @@ def run_folder(estimator: FrictionEstimator, inputs: list[tuple[str, Path]], out
                resume: bool = False, render_dir: Path | None = None, batch_size: int = 1, workers: int = 2,
                progress: bool = False, warn: Callable[[str], None] | None = None,
                smooth: Callable[[str, Estimate], Estimate] | None = None,
-               frame_timeout: float | None = None) -> RunSummary:
+               frame_timeout: float | None = None, source: FrameSource | None = None,
+               writer: ResultWriter | None = None) -> RunSummary:
     """Estimate every input and write its row; OutputError when the output cannot be opened.
 
     smooth(name, estimate) -> the estimate to write, called in input order (fusion along a drive).
     frame_timeout: seconds per frame a model run may take (None: no limit); a run over it
     gives its frames error rows, and one that cannot be stopped ends the run (model_stuck).
 
+    source: where the inputs' frames come from when they are not files (a bag's messages).
+    writer: a writer opened already (an MCAP file) instead of one for `output`.
+
     warn gets one-line notes that are not rows (a render that could not be written); by
     default they go to stderr, never to stdout, which may be the result file.
     """
     warn = warn or (lambda line: print(line, file=sys.stderr))
-    writer = open_output(output, fmt, resume, inputs)
+    writer = writer if writer is not None else open_output(output, fmt, resume, inputs)
     done = writer.done
     todo = [item for item in inputs if item[0] not in done]
     summary = RunSummary(len(todo), skipped=len(done))
     bar = ProgressBar(len(todo)) if progress else None
     renders = _Renders(render_dir, inputs) if render_dir is not None else None
+    pictures = getattr(writer, "pictures", False)  # an MCAP output with the annotated frames
     watchdog = FrameTimeout(frame_timeout) if frame_timeout else None
     try:
         with stop_on_signals(), writer:
-            for result in run_pipeline(estimator, todo, batch_size, workers, keep_frames=render_dir is not None,
-                                       frame_timeout=watchdog):
+            feed, read = (todo, frames.read_frame_bytes) if source is None else (source.feed(todo), source.read)
+            for result in run_pipeline(estimator, feed, batch_size, workers, keep_frames=render_dir is not None or pictures,
+                                       frame_timeout=watchdog, read=read):
                 if smooth is not None and result.ok:
                     result.estimate = smooth(result.name, result.estimate)
                 _write(writer, result, estimator, renders, warn)
@@ -144,7 +163,7 @@ def _file_ids(paths) -> set[tuple[int, int]]:
     ids = set()
     for path in paths:
         try:
-            status = path.stat()
+            status = os.stat(path)
         except OSError:
             continue
         ids.add((status.st_dev, status.st_ino))
@@ -157,9 +176,13 @@ def _write(writer: ResultWriter, result: FrameResult, estimator: FrictionEstimat
         writer.write(ResultRow.failed(result.name, result.error))
         return
     writer.write(ResultRow.ok(result.name, result.estimate))
+    if renders is None and not getattr(writer, "pictures", False):
+        return
+    picture = render_frame(result.frame, result.bev, result.estimate, estimator.calibration,
+                           estimator.contract.interval_level)
+    if getattr(writer, "pictures", False):
+        writer.write_picture(result.name, picture)
     if renders is not None:
-        picture = render_frame(result.frame, result.bev, result.estimate, estimator.calibration,
-                               estimator.contract.interval_level)
         try:
             write_render(renders.folder, result.name, picture, renders.file_names[result.name], renders.inputs)
         except OSError as error:

@@ -50,8 +50,12 @@ class FrameResult:
 
 def run_pipeline(estimator: FrictionEstimator, inputs: Iterable[tuple[str, Path]], batch_size: int = 1,
                  workers: int = 2, keep_frames: bool = False,
-                 frame_timeout: FrameTimeout | None = None) -> Iterator[FrameResult]:
+                 frame_timeout: FrameTimeout | None = None,
+                 read: Callable[[Any], bytes | np.ndarray] = frames.read_frame_bytes) -> Iterator[FrameResult]:
     """Yield one FrameResult per (name, path) input, in input order.
+
+    read(source) gives a frame's file bytes, or a decoded BGR frame for sources that carry
+    raw pixels (a bag's Image messages); FrameError with the reason when it cannot.
 
     Inputs are taken `batch_size` at a time; a worker prepares those frames and runs
     the model once on the ones that could be read. With frame_timeout, a model run over
@@ -70,7 +74,8 @@ def run_pipeline(estimator: FrictionEstimator, inputs: Iterable[tuple[str, Path]
                 task = next(tasks, None)
                 if task is None:
                     break
-                window.append(executor.submit(run_task, estimator, task, keep_frames, frame_timeout=frame_timeout))
+                window.append(executor.submit(run_task, estimator, task, keep_frames, read=read,
+                                              frame_timeout=frame_timeout))
             if not window:
                 break
             yield from _wait(window.popleft(), frame_timeout)
@@ -134,7 +139,8 @@ def _prepare(estimator: FrictionEstimator, result: FrameResult, keep_frame: bool
     try:
         # A kept frame (for rendering) must not be overwritten by the next one: no shared buffer then.
         out = None if keep_frame else _decode_buffer(estimator)
-        frame = estimator.decode(read(result.path if source is None else source), out=out)
+        data = read(result.path if source is None else source)
+        frame = data if isinstance(data, np.ndarray) else estimator.decode(data, out=out)
         bev = estimator.warp(frame)
     except ValueError as error:  # FrameError: the reason is for the user
         result.error = str(error)

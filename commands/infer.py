@@ -21,7 +21,7 @@ from siwnet.batch.folder_run import RunSummary, run_folder
 from siwnet.batch.frame_timeout import DEFAULT_FRAME_TIMEOUT
 from siwnet.batch.frame_times import FrameTimesError, frame_times
 from siwnet.batch.inputs import Inputs, find_inputs
-from siwnet.commands import options
+from siwnet.commands import options, ros_options
 from siwnet.commands.model_choice import open_estimator
 from siwnet.commands.options import UsageError
 from siwnet.regular_files import OutputError
@@ -40,11 +40,13 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
         description="Estimate road friction (with a 90% interval) for camera frames: image files or folders.",
         epilog="Exit codes: 0 all inputs ok, 1 some inputs failed, 2 nothing could run.",
     )
-    parser.add_argument("paths", nargs="*", metavar="PATH", help="image files (JPEG, PNG, TIFF, BMP, WebP, PPM/PGM) or folders of them")
+    parser.add_argument("paths", nargs="*", metavar="PATH", help="image files (JPEG, PNG, TIFF, BMP, WebP, PPM/PGM) "
+                        "or folders of them, or ROS bags (.bag, .mcap, .db3, a ROS 2 bag folder)")
     options.add_model(parser)
     options.add_calibration(parser)
     options.add_output(parser, help="results.csv or results.jsonl (default: CSV on stdout)")
-    parser.add_argument("--format", choices=("csv", "jsonl"), help="output format (default: from the -o extension)")
+    parser.add_argument("--format", choices=("csv", "jsonl", "mcap"), help="output format (default: from the -o extension)")
+    ros_options.add_topics(parser)
     parser.add_argument("-r", "--recursive", action="store_true", help="descend into sub-folders")
     parser.add_argument("--resume", action="store_true", help="skip inputs that already have an ok row in -o")
     parser.add_argument("--render", type=Path, metavar="DIR", help="write an annotated picture per frame to DIR")
@@ -95,10 +97,12 @@ def _run(args: argparse.Namespace, prog: str) -> int:
     workers = args.workers or cores
     threads = args.threads or max(1, cores // workers)
     fmt = _output_format(args)
-    found = _inputs(args)
-    inputs, smooth = _smoothing(args, found.items)
+    bags = _bags(args, fmt)
+    found = _inputs(args) if bags is None else Inputs([item for bag in bags for item in bag.items])
+    inputs, smooth = _smoothing(args, found.items, bags)
     estimator = open_estimator(args.model, args.int8, args.calib, args.provider, threads, args.decode,
                                args.max_pixels)
+    source = None if bags is None else _bag_frames(bags, estimator)
     if args.render is not None:
         try:
             args.render.mkdir(parents=True, exist_ok=True)
@@ -109,7 +113,8 @@ def _run(args: argparse.Namespace, prog: str) -> int:
                          batch_size=args.batch, workers=workers, progress=show_progress,
                          warn=lambda line: print(f"{prog}: {line}", file=sys.stderr),
                          smooth=smooth and smooth(estimator),
-                         frame_timeout=args.frame_timeout or None)
+                         frame_timeout=args.frame_timeout or None, source=source,
+                         writer=_mcap_writer(args, fmt, inputs, source, estimator))
     return _report(summary, found, args.quiet, prog)
 
 
@@ -129,10 +134,51 @@ def _check_arguments(args: argparse.Namespace) -> None:
 
 
 def _output_format(args: argparse.Namespace) -> str:
+    if ros_options.is_mcap_output(args.output, args.format):
+        return "mcap"
+    if args.with_images:
+        raise UsageError("--with-images goes with an MCAP output: -o FILE.mcap")
     try:
         return args.format or (results.output_format(args.output) if args.output else "csv")
     except ValueError as error:
         raise UsageError(str(error)) from None
+
+
+def _bags(args: argparse.Namespace, fmt: str) -> list | None:
+    """The bags among the inputs, opened (None when the inputs are image files), and the MCAP checks."""
+    if fmt == "mcap":
+        ros_options.require_extra("mcap", "an MCAP output")
+        ros_options.check_out_topic(args.out_topic)
+        if args.output is None:
+            raise UsageError("an MCAP output needs a file: -o FILE.mcap")
+        if args.resume:
+            raise UsageError("--resume works with CSV and JSONL results; an MCAP file is written whole")
+    paths = ros_options.bag_paths(args.paths)
+    if not paths:
+        if args.topic is not None:
+            raise UsageError("--topic is for bags; the inputs are image files")
+        return None
+    return ros_options.open_bags(paths, args.topic)
+
+
+def _bag_frames(bags: list, estimator: FrictionEstimator):
+    from siwnet.ros.bags import BagFrames
+
+    calibration = estimator.calibration
+    size = None if calibration is None else (calibration.image_width, calibration.image_height)
+    return BagFrames(bags, estimator.max_pixels, size)
+
+
+def _mcap_writer(args: argparse.Namespace, fmt: str, inputs: list, source, estimator: FrictionEstimator):
+    """The MCAP writer of an .mcap output (None for CSV and JSONL)."""
+    if fmt != "mcap":
+        return None
+    from siwnet.ros.mcap_output import McapFile, McapResultWriter, file_stamps
+
+    stamps = source.stamps() if source is not None else file_stamps(inputs)
+    image_topic = ros_options.image_topic(args.out_topic) if args.with_images else None
+    mcap = McapFile(args.output, args.out_topic, image_topic, inputs=args.paths)
+    return McapResultWriter(mcap, stamps, estimator.contract.interval_level)
 
 
 def _inputs(args: argparse.Namespace) -> Inputs:
@@ -169,8 +215,10 @@ def _report(summary: RunSummary, found: Inputs, quiet: bool, prog: str) -> int:
     return 1 if summary.failed else 0
 
 
-def _smoothing(args: argparse.Namespace, inputs: list[tuple[str, Path]]):
-    """--smooth: the inputs in time order and a factory of the per-frame fusion (or None)."""
+def _smoothing(args: argparse.Namespace, inputs: list[tuple[str, Path]], bags: list | None = None):
+    """--smooth: the inputs in time order and a factory of the per-frame fusion (or None).
+
+    A bag's frames are taken at their header stamps, in bag order."""
     if args.smooth is None:
         if args.times is not None:
             raise UsageError("--times goes with --smooth SECONDS")
@@ -179,11 +227,17 @@ def _smoothing(args: argparse.Namespace, inputs: list[tuple[str, Path]]):
         raise UsageError(f"--smooth {args.smooth:g}: expected a positive number of seconds")
     if args.resume:
         raise UsageError("--smooth cannot --resume: the fusion needs every frame of a drive from its start")
-    try:
-        times = frame_times(inputs, args.times)
-    except FrameTimesError as error:
-        raise UsageError(str(error)) from None
-    ordered = sorted(inputs, key=lambda item: (times[item[0]], item[0]))
+    if bags is not None:
+        if args.times is not None:
+            raise UsageError("--times is for image files: a bag's frames are taken at their header stamps")
+        times = {name: frame.stamp_ns / 1e9 for name, frame in inputs}
+        ordered = inputs
+    else:
+        try:
+            times = frame_times(inputs, args.times)
+        except FrameTimesError as error:
+            raise UsageError(str(error)) from None
+        ordered = sorted(inputs, key=lambda item: (times[item[0]], item[0]))
 
     def factory(estimator: FrictionEstimator):
         fuse = DriveFilter(args.smooth, level=estimator.contract.interval_level,

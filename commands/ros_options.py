@@ -1,0 +1,70 @@
+"""The ROS options that siwnet-infer and siwnet-stream share: bags in, MCAP out (docs/ros.md).
+
+Each use checks for the [ros] extra first, so that a command given a bag, an .mcap output
+or a DDS topic without it says so in one line instead of failing on an import.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from siwnet.commands.options import UsageError
+from siwnet.ros import road_friction
+from siwnet.ros.bags import BagError, BagInput, is_bag
+from siwnet.ros.extra import RosExtraError, require
+
+
+def add_topics(parser: argparse.ArgumentParser, *, input_topic: bool = True) -> None:
+    group = parser.add_argument_group("ROS bags and MCAP (docs/ros.md; the [ros] extra)")
+    if input_topic:
+        group.add_argument("--topic", metavar="TOPIC",
+                           help="the image topic of a bag (default: its only image topic)")
+    group.add_argument("--out-topic", default=road_friction.DEFAULT_TOPIC, metavar="TOPIC",
+                       help=f"the RoadFriction topic of an .mcap output (default {road_friction.DEFAULT_TOPIC})")
+    group.add_argument("--with-images", action="store_true",
+                       help="also write the annotated frame (ROI, BEV, gauge) to an .mcap output, as "
+                       "sensor_msgs/msg/CompressedImage on the RoadFriction topic + /annotated")
+
+
+def is_mcap_output(output: Path | None, fmt: str | None) -> bool:
+    return fmt == "mcap" or (fmt is None and output is not None and output.suffix.lower() == ".mcap")
+
+
+def require_extra(use: str, what: str) -> None:
+    try:
+        require(use, what)
+    except RosExtraError as error:
+        raise UsageError(str(error)) from None
+
+
+def bag_paths(paths: list[str]) -> list[str]:
+    """The paths that name bags, each once; UsageError when bags and image files are mixed."""
+    bags = list(dict.fromkeys(path for path in paths if is_bag(path)))
+    if bags and len(bags) != len(dict.fromkeys(paths)):
+        raise UsageError("give bags and image files or folders in separate runs")
+    return bags
+
+
+def open_bags(paths: list[str], topic: str | None) -> list[BagInput]:
+    require_extra("bags", "reading a bag")
+    bags = []
+    for path in paths:
+        try:
+            bag = BagInput(path, topic)
+        except BagError as error:
+            hint = " with --topic TOPIC" if error.image_topics and topic is None else ""
+            raise UsageError(f"{error}{hint}") from None
+        if not bag.items:
+            raise UsageError(f"no messages on {bag.topic} in the bag {path}")
+        bags.append(bag)
+    return bags
+
+
+def image_topic(out_topic: str) -> str:
+    return out_topic.rstrip("/") + "/annotated"
+
+
+def check_out_topic(topic: str) -> None:
+    if not topic.startswith("/") or any(not (c.isalnum() or c in "_/~") for c in topic) or "//" in topic:
+        raise UsageError(f"--out-topic {topic!r}: a ROS topic name such as /road/friction (letters, digits, _ and /)")

@@ -1,0 +1,160 @@
+"""RoadFriction messages (and annotated frames) into an MCAP file that Foxglove opens.
+
+One message per siwnet-infer row or siwnet-stream record, on one topic, stamped with the
+frame's time (header and log time alike), with the `ros2msg` schema and CDR encoding that
+`ros2 bag record` writes. The file is held under the same exclusive lock as the other
+result files; an existing file that is not an MCAP file is refused and left as it was
+(never overwritten, never appended to), and an MCAP file is written whole: a new run
+replaces it.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+from typing import Iterable
+
+import cv2
+import numpy as np
+
+from siwnet.batch.output_lock import lock_output
+from siwnet.regular_files import NotARegularFileError, OutputError
+from siwnet.ros import road_friction
+from siwnet.runtime.estimate import Estimate
+from siwnet.text_escape import escape_text
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+IMAGE_TYPE = "sensor_msgs/msg/CompressedImage"
+IMAGE_SCHEMA = ("std_msgs/Header header\nstring format\nuint8[] data\n"
+                + "".join(f"{'=' * 80}\nMSG: {name}\n{text}" for name, text in road_friction.DEPENDENCIES))
+# Small chunks: a run that is killed leaves at most one chunk of messages unwritten.
+CHUNK_BYTES = 16 * 1024
+
+
+class McapFile:
+    """A locked MCAP file with RoadFriction on one topic and, when asked, CompressedImage on another."""
+
+    def __init__(self, path: str | Path, topic: str = road_friction.DEFAULT_TOPIC, image_topic: str | None = None,
+                 inputs: Iterable[str | os.PathLike] = ()):
+        from mcap_ros2.writer import Writer
+
+        self.path = Path(path)
+        self.topic, self.image_topic = topic, image_topic
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            descriptor, existed = lock_output(self.path)
+        except NotARegularFileError as error:
+            raise OutputError(f"cannot write the output {error}") from None
+        except OSError as error:
+            raise OutputError(f"cannot write the output {self.path}: {error.strerror or error}") from None
+        try:
+            if existed:
+                _refuse_another_kind(self.path, descriptor)
+                _refuse_an_input(self.path, descriptor, inputs)
+            os.ftruncate(descriptor, 0)
+        except BaseException:
+            os.close(descriptor)
+            raise
+        self._file = os.fdopen(descriptor, "wb")
+        self._writer = Writer(self._file, chunk_size=CHUNK_BYTES)
+        self._schema = self._writer.register_msgdef(road_friction.TYPE_NAME, road_friction.schema_text())
+        self._image_schema = self._writer.register_msgdef(IMAGE_TYPE, IMAGE_SCHEMA) if image_topic else None
+        self._sequence = 0
+        self._closed = False
+
+    def write_friction(self, stamp_ns: int, frame_id: str, status: str, estimate: Estimate | None,
+                       interval_level: float, reason: str = "") -> None:
+        message = road_friction.road_friction(stamp_ns, frame_id, status, estimate, interval_level, reason)
+        self._writer.write_message(self.topic, self._schema, message, log_time=stamp_ns, publish_time=stamp_ns,
+                                   sequence=self._sequence)
+        self._sequence += 1
+        self._file.flush()
+
+    def write_image(self, stamp_ns: int, frame_id: str, picture: np.ndarray) -> None:
+        """The annotated frame as a JPEG CompressedImage (what Foxglove's image panel shows)."""
+        ok, jpeg = cv2.imencode(".jpg", picture, [cv2.IMWRITE_JPEG_QUALITY, 85])
+        if not ok:
+            return
+        message = {"header": {"stamp": road_friction.split_stamp(stamp_ns), "frame_id": frame_id},
+                   "format": "jpeg", "data": jpeg.tobytes()}
+        self._writer.write_message(self.image_topic, self._image_schema, message, log_time=stamp_ns,
+                                   publish_time=stamp_ns, sequence=self._sequence)
+        self._file.flush()
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            self._writer.finish()
+        finally:
+            self._file.close()
+
+
+def _refuse_another_kind(path: Path, descriptor: int) -> None:
+    head = os.pread(descriptor, len(MCAP_MAGIC), 0)
+    if head and head != MCAP_MAGIC:
+        raise OutputError(f"{path} exists and is not an MCAP file; it is left as it was: give another output file")
+
+
+def _refuse_an_input(path: Path, descriptor: int, inputs: Iterable[str | os.PathLike]) -> None:
+    output = os.fstat(descriptor)
+    for name in inputs:
+        candidates = [Path(name)]
+        if candidates[0].is_dir():  # a ROS 2 bag folder: its storage files
+            candidates = list(candidates[0].iterdir())
+        for candidate in candidates:
+            try:
+                status = os.stat(candidate)
+            except OSError:
+                continue
+            if (status.st_dev, status.st_ino) == (output.st_dev, output.st_ino):
+                raise OutputError(f"{path} is one of the inputs ({escape_text(os.fspath(name))}); "
+                                  "give another output file")
+
+
+class McapResultWriter:
+    """siwnet-infer's rows as RoadFriction messages: the ResultWriter interface over an McapFile.
+
+    stamps: name -> (stamp in ns, frame_id) of every input; an MCAP file is written whole, so
+    nothing is `done` from an earlier run.
+    """
+
+    def __init__(self, file: McapFile, stamps: dict[str, tuple[int, str]], interval_level: float):
+        self.file = file
+        self.stamps = stamps
+        self.interval_level = interval_level
+        self.done: set[str] = set()
+        self.pictures = file.image_topic is not None  # the folder run keeps the frames and renders them
+
+    def write(self, row) -> None:
+        stamp, frame_id = self.stamps.get(row.name, (time.time_ns(), ""))
+        self.file.write_friction(stamp, frame_id, row.status, row.estimate, self.interval_level, row.error)
+
+    def write_picture(self, name: str, picture: np.ndarray) -> None:
+        stamp, frame_id = self.stamps.get(name, (time.time_ns(), ""))
+        self.file.write_image(stamp, frame_id, picture)
+
+    def sort_rows(self, order) -> None:
+        pass  # rows are written in input order and never resumed
+
+    def close(self) -> None:
+        self.file.close()
+
+    def __enter__(self) -> "McapResultWriter":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def file_stamps(items: Iterable[tuple[str, os.PathLike]]) -> dict[str, tuple[int, str]]:
+    """name -> (modification time in ns, "") for image files: their frames' times in an MCAP file."""
+    stamps = {}
+    for name, path in items:
+        try:
+            stamps[name] = (os.stat(path).st_mtime_ns, "")
+        except OSError:
+            stamps[name] = (0, "")
+    return stamps
