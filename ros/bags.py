@@ -62,17 +62,104 @@ class BagFrame:
         return str(self.bag)
 
 
-def _reader(path: Path):
+def _reader(path: Path, scan: bool = False):
+    """rosbags' reader of any bag; with scan, the sequential reader of a damaged MCAP file."""
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
+    if scan:
+        return McapScan(_mcap_file(path))
     # Bags that carry no message definitions (older sqlite3 bags) are read with ROS 2 Humble's types.
     return AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
+
+
+def _mcap_file(path: Path) -> Path | None:
+    """The MCAP storage file of a bare .mcap or of a ROS 2 bag folder with one; None otherwise."""
+    if path.is_file():
+        return path if path.suffix.lower() == ".mcap" else None
+    files = sorted(path.glob("*.mcap")) if path.is_dir() else []
+    return files[0] if len(files) == 1 else None
+
+
+@dataclass(frozen=True)
+class _Channel:
+    id: int
+    topic: str
+    msgtype: str
+
+
+class McapScan:
+    """The messages of an MCAP file read record by record from its start, as far as they go.
+
+    A recorder that was killed leaves an MCAP file without its index and footer, which
+    rosbags refuses to open; the records before the cut are whole and are read here.
+    Messages are CDR (ROS 2) with ROS 2 Humble's types.
+    """
+
+    is2 = True
+
+    def __init__(self, path: Path):
+        from rosbags.typesys import Stores, get_typestore
+
+        self.path = path
+        self.typestore = get_typestore(Stores.ROS2_HUMBLE)
+        self.connections: list[_Channel] = []
+        self.stack = None
+        self.damage: str | None = None
+
+    def __enter__(self) -> "McapScan":
+        self.open()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def open(self) -> None:
+        channels = {}
+        try:
+            for record in self._records():
+                if type(record).__name__ == "Channel" and record.id not in channels:
+                    channels[record.id] = _Channel(record.id, record.topic, self._schemas.get(record.schema_id, ""))
+        except Exception as error:
+            self.damage = _reason(error)
+        self.connections = list(channels.values())
+        self.stack = True
+
+    def _records(self):
+        from mcap.stream_reader import StreamReader
+
+        self._schemas: dict[int, str] = getattr(self, "_schemas", {})
+        with open(self.path, "rb") as file:
+            for record in StreamReader(file, record_size_limit=MAX_MESSAGE_BYTES + 4096).records:
+                if type(record).__name__ == "Schema":
+                    self._schemas[record.id] = record.name
+                yield record
+
+    def messages(self, connections):
+        from mcap.exceptions import EndOfFile
+
+        wanted = {c.id: c for c in connections}
+        try:
+            for record in self._records():
+                if type(record).__name__ == "Message" and record.channel_id in wanted:
+                    yield wanted[record.channel_id], record.log_time, record.data
+        except EndOfFile:
+            raise EOFError("the file ends in the middle of a record: it was cut short") from None
+
+    def close(self) -> None:
+        self.stack = None
 
 
 def _reason(error: BaseException) -> str:
     text = " ".join(str(error).split())
     return text[:300] if text else type(error).__name__
+
+
+def _unreadable(path: Path, error: BaseException) -> str:
+    advice = ""
+    if path.suffix.lower() == ".bag" and "index" in str(error).lower():
+        advice = "; `rosbag reindex` repairs a ROS 1 bag whose recording was cut short"
+    return f"cannot read the bag: {_reason(error)}{advice}"
 
 
 def describe_topics(connections) -> str:
@@ -86,8 +173,20 @@ class BagInput:
         self.path = Path(path)
         self.items: list[tuple[str, BagFrame]] = []
         self.damage: str | None = None  # why the first reading stopped before the end
+        self._deserialize = None
+        # A damaged MCAP file (a recorder that was killed) is read as far as it goes.
+        self._scan = False
         try:
-            with _reader(self.path) as reader:
+            _reader(self.path).__enter__().close()
+        except Exception as error:
+            self._scan = _mcap_file(self.path) is not None
+            if not self._scan:  # one error row for the bag: the other inputs of the run go on
+                self.topic, self.msgtype = topic or "", ""
+                self.items = [(str(self.path), BagFrame(self.path, self.topic, "", 0, 0, error=_unreadable(
+                    self.path, error)))]
+                return
+        try:
+            with _reader(self.path, self._scan) as reader:
                 self.topic, self.msgtype = self._choose_topic(reader.connections, topic)
                 # The reader forgets its types when it closes: the frames are deserialized with these.
                 typestore = reader.typestore
@@ -156,7 +255,7 @@ class BagInput:
         """The todo items (some of `items`, in their order) with their messages' bytes, read as they are taken."""
         failure: str | None = None
         position, raw = -1, None
-        reader = _reader(self.path)
+        reader = _reader(self.path, self._scan)
         try:
             reader.open()
             messages = reader.messages(connections=self._connections(reader))

@@ -32,12 +32,17 @@ class Message:
     stamp_ns: int
     fields: dict
     raw: bytes | None = None  # serialized bytes to write as they are (a damaged message)
+    log_ns: int | None = None  # when the recorder logged it (default: its stamp)
 
 
-def compressed(topic: str, stamp_ns: int, image: np.ndarray, suffix: str = ".jpg", damage=None) -> Message:
-    ok, data = cv2.imencode(suffix, image, [cv2.IMWRITE_JPEG_QUALITY, 95] if suffix == ".jpg" else [])
-    assert ok
-    data = data.tobytes()
+def compressed(topic: str, stamp_ns: int, image: np.ndarray | bytes, suffix: str = ".jpg", damage=None) -> Message:
+    """A CompressedImage of an image (encoded here) or of a file's bytes; damage(bytes) -> bytes spoils them."""
+    if isinstance(image, bytes):
+        data = image
+    else:
+        ok, data = cv2.imencode(suffix, image, [cv2.IMWRITE_JPEG_QUALITY, 95] if suffix == ".jpg" else [])
+        assert ok
+        data = data.tobytes()
     if damage is not None:
         data = damage(data)
     return Message(topic, COMPRESSED, stamp_ns, {"format": suffix[1:].replace("jpg", "jpeg"), "data": data})
@@ -48,7 +53,7 @@ def raw(topic: str, stamp_ns: int, image: np.ndarray, encoding: str = "bgr8", pa
     if encoding == "rgb8":
         pixels = image[:, :, ::-1]
     elif encoding == "mono8":
-        pixels = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)[:, :, None]
+        pixels = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
     elif encoding == "bgra8":
         pixels = cv2.cvtColor(image, cv2.COLOR_BGR2BGRA)
     elif encoding == "rgba8":
@@ -78,7 +83,7 @@ def _message(store, message: Message, ros1: bool):
 
 
 def write_bag(path: Path, kind: str, messages: list[Message], extra_topics: dict[str, str] | None = None) -> Path:
-    """Write the messages (in this order, logged at their stamps) as a bag of `kind`; its path."""
+    """Write the messages as a bag of `kind` (logged at log_ns or their stamps); its path."""
     ros1 = kind == "ros1"
     store = get_typestore(Stores.ROS1_NOETIC if ros1 else Stores.ROS2_HUMBLE)
     topics = {m.topic: m.msgtype for m in messages} | (extra_topics or {})
@@ -97,7 +102,7 @@ def write_bag(path: Path, kind: str, messages: list[Message], extra_topics: dict
             if data is None:
                 built = _message(store, message, ros1)
                 data = (store.serialize_ros1 if ros1 else store.serialize_cdr)(built, message.msgtype)
-            writer.write(connections[message.topic], message.stamp_ns, bytes(data))
+            writer.write(connections[message.topic], message.log_ns or message.stamp_ns, bytes(data))
     if kind.endswith("-file"):  # a bare storage file, without the folder's metadata.yaml
         (stored,) = [p for p in folder.iterdir() if p.suffix in (".mcap", ".db3")]
         path = path.with_suffix(stored.suffix)
