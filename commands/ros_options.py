@@ -15,16 +15,18 @@ from siwnet.ros.bags import BagError, BagInput, is_bag
 from siwnet.ros.extra import RosExtraError, require
 
 
-def add_topics(parser: argparse.ArgumentParser, *, input_topic: bool = True) -> None:
+def add_topics(parser: argparse.ArgumentParser, *, with_images: bool = True) -> argparse._ArgumentGroup:
     group = parser.add_argument_group("ROS bags and MCAP (docs/ros.md; the [ros] extra)")
-    if input_topic:
-        group.add_argument("--topic", metavar="TOPIC",
-                           help="the image topic of a bag (default: its only image topic)")
+    group.add_argument("--topic", metavar="TOPIC",
+                       help="the image topic of a bag (default: its only image topic)")
     group.add_argument("--out-topic", default=road_friction.DEFAULT_TOPIC, metavar="TOPIC",
                        help=f"the RoadFriction topic of an .mcap output (default {road_friction.DEFAULT_TOPIC})")
+    if not with_images:
+        return group
     group.add_argument("--with-images", action="store_true",
                        help="also write the annotated frame (ROI, BEV, gauge) to an .mcap output, as "
                        "sensor_msgs/msg/CompressedImage on the RoadFriction topic + /annotated")
+    return group
 
 
 def is_mcap_output(output: Path | None, fmt: str | None) -> bool:
@@ -68,3 +70,11 @@ def image_topic(out_topic: str) -> str:
 def check_out_topic(topic: str) -> None:
     if not topic.startswith("/") or any(not (c.isalnum() or c in "_/~") for c in topic) or "//" in topic:
         raise UsageError(f"--out-topic {topic!r}: a ROS topic name such as /road/friction (letters, digits, _ and /)")
+
+
+def open_bag(path: str, topic: str | None) -> BagInput:
+    """One bag for siwnet-stream: a bag that cannot be read at all is a usage error here."""
+    (bag,) = open_bags([path], topic)
+    if len(bag.items) == 1 and bag.items[0][1].error and not bag.msgtype:
+        raise UsageError(f"{path}: {bag.items[0][1].error}")
+    return bag

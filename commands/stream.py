@@ -17,7 +17,7 @@ import sys
 import threading
 from pathlib import Path
 
-from siwnet.commands import options
+from siwnet.commands import options, ros_options
 from siwnet.commands.model_choice import open_estimator
 from siwnet.commands.options import UsageError
 from siwnet.regular_files import OutputError
@@ -40,13 +40,14 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     )
     parser.add_argument("source", metavar="SOURCE",
                         help="a video file, a V4L2 device (/dev/video0 or 0), a stream URL (http MJPEG, rtsp), "
-                        "or a folder a recorder writes frames into")
+                        "a folder a recorder writes frames into, or a ROS bag (.bag, .mcap, .db3, a bag folder)")
     options.add_model(parser)
     options.add_calibration(parser)
     options.add_session(parser)
     parser.add_argument("--rate", type=float, metavar="HZ", help="at most this many estimates per second "
                         "(the cores idle in between)")
-    options.add_output(parser, help="JSON lines file, appended to (default: stdout)", old_spelling="--out")
+    options.add_output(parser, help="JSON lines file, appended to (default: stdout); FILE.mcap: RoadFriction "
+                       "messages in MCAP (docs/ros.md)", old_spelling="--out")
     parser.add_argument("--udp", metavar="HOST:PORT", help="also send each record as one UDP datagram")
     parser.add_argument("--can", metavar="CHANNEL", help="also send each record as a CAN frame (stream/siwnet.dbc; "
                         "needs the [can] extra)")
@@ -66,6 +67,7 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
                         help="fuse each estimate with those of the last SECONDS (docs/uncertainty.md#fusion-along-a-drive)")
     options.add_decode(parser)
     parser.add_argument("-q", "--quiet", action="store_true", help="no summary on stderr")
+    ros_options.add_topics(parser, with_images=False)
     return parser
 
 
@@ -96,13 +98,41 @@ def _check_arguments(args: argparse.Namespace) -> None:
         raise UsageError(f"--settle must be 0 or more, not {args.settle:g}")
 
 
+def _open_source(args: argparse.Namespace, estimator):
+    from siwnet.ros.bags import is_bag
+
+    if not is_bag(args.source):
+        if args.topic is not None:
+            raise UsageError("--topic is for a bag source")
+        return open_source(args.source, read_timeout_s=max(args.stale_after, 0.5), settle_s=args.settle)
+    from siwnet.ros.bag_source import BagSource
+
+    bag = ros_options.open_bag(args.source, args.topic)
+    calibration = estimator.calibration
+    size = None if calibration is None else (calibration.image_width, calibration.image_height)
+    return BagSource(bag, estimator.max_pixels, size)
+
+
+def _mcap_output(args: argparse.Namespace, estimator, source):
+    from siwnet.ros.mcap_output import McapFile, McapRecordOutput
+
+    inputs = [args.source] if os.path.exists(args.source) else []
+    return McapRecordOutput(McapFile(args.output, args.out_topic, inputs=inputs), estimator.contract.interval_level,
+                            getattr(source, "stamps", None))
+
+
 def _run(args: argparse.Namespace, prog: str) -> int:
     _check_arguments(args)
     threads = options.threads_or_cores(args.threads)
     estimator = open_estimator(args.model, args.int8, args.calib, args.provider, threads, args.decode, args.max_pixels)
+    mcap = ros_options.is_mcap_output(args.output, None)
+    if mcap:
+        ros_options.require_extra("mcap", "an MCAP output")
+        ros_options.check_out_topic(args.out_topic)
     outputs = []
     try:
-        outputs.append(JsonLinesOutput(None if args.output in (None, Path("-")) else args.output))
+        if not mcap:
+            outputs.append(JsonLinesOutput(None if args.output in (None, Path("-")) else args.output))
         if args.udp:
             try:
                 outputs.append(UdpOutput(args.udp))
@@ -110,7 +140,13 @@ def _run(args: argparse.Namespace, prog: str) -> int:
                 raise UsageError(f"--udp {error}") from None
         if args.can:
             outputs.append(CanOutput(args.can, args.can_interface))
-        source = open_source(args.source, read_timeout_s=max(args.stale_after, 0.5), settle_s=args.settle)
+        source = _open_source(args, estimator)
+        if mcap:
+            try:
+                outputs.append(_mcap_output(args, estimator, source))
+            except BaseException:
+                source.close()
+                raise
         if (args.realtime or args.every_frame) and not getattr(source, "finite", False):
             source.close()
             flag = "--realtime" if args.realtime else "--every-frame"

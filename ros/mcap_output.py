@@ -158,3 +158,43 @@ def file_stamps(items: Iterable[tuple[str, os.PathLike]]) -> dict[str, tuple[int
         except OSError:
             stamps[name] = (0, "")
     return stamps
+
+
+class McapRecordOutput:
+    """siwnet-stream's records as RoadFriction messages in an MCAP file (an output of the stream loop).
+
+    stamps: where the source keeps its frames' stamps (a bag or a ROS 2 topic), so that a
+    message carries its frame's stamp to the nanosecond; otherwise the record's capture time.
+    A stale record is stamped when it was made.
+    """
+
+    def __init__(self, file: McapFile, interval_level: float, stamps=None, frame_id: str = ""):
+        self.file = file
+        self.interval_level = interval_level
+        self.stamps = stamps
+        self.frame_id = frame_id
+
+    def send(self, record) -> None:
+        known = self.stamps.get(record.frame) if self.stamps is not None and record.capture_utc else None
+        if known is not None:
+            stamp, frame_id = known
+        else:
+            stamp, frame_id = record_stamp_ns(record), self.frame_id
+        try:
+            self.file.write_friction(stamp, frame_id, record.status, record.estimate, self.interval_level,
+                                     record.error)
+        except OSError as error:
+            raise OutputError(f"cannot write to {self.file.path}: {error.strerror or error}") from None
+
+    def close(self) -> None:
+        self.file.close()
+
+
+def record_stamp_ns(record) -> int:
+    """A record's capture time in ns (its time of writing for a stale record, which has none)."""
+    if not record.capture_utc:
+        return time.time_ns()
+    from datetime import datetime, timedelta, timezone
+
+    moment = datetime.fromisoformat(record.capture_utc.replace("Z", "+00:00"))
+    return (moment - datetime(1970, 1, 1, tzinfo=timezone.utc)) // timedelta(microseconds=1) * 1000

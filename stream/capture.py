@@ -75,7 +75,10 @@ class CaptureThread(threading.Thread):
         frame.index = self._index
         self._index += 1
         frame.arrival_mono, arrival_utc = time.monotonic(), time.time()
-        if frame.source_utc is not None:
+        if frame.source_utc is not None and getattr(self.source, "recorded", False):
+            # A recording's stamps are its own time (long past): its frames' age counts from their reading.
+            frame.capture_utc, frame.capture_mono, frame.time_source = frame.source_utc, frame.arrival_mono, "source"
+        elif frame.source_utc is not None:
             # A clock ahead of ours would put the capture in the future: no later than the arrival.
             source_utc = min(frame.source_utc, arrival_utc)
             frame.capture_utc = source_utc
