@@ -22,6 +22,9 @@ def add_topics(parser: argparse.ArgumentParser, *, with_images: bool = True) -> 
     group.add_argument("--out-topic", default=road_friction.DEFAULT_TOPIC, metavar="TOPIC",
                        help=f"the RoadFriction topic of an .mcap output (default {road_friction.DEFAULT_TOPIC})")
     if not with_images:
+        group.add_argument("--ros2", metavar="TOPIC",
+                           help="also publish each record as siwnet_msgs/msg/RoadFriction on this ROS 2 topic over "
+                           "DDS (ROS_DOMAIN_ID, CYCLONEDDS_URI)")
         return group
     group.add_argument("--with-images", action="store_true",
                        help="also write the annotated frame (ROI, BEV, gauge) to an .mcap output, as "
@@ -78,3 +81,23 @@ def open_bag(path: str, topic: str | None) -> BagInput:
     if len(bag.items) == 1 and bag.items[0][1].error and not bag.msgtype:
         raise UsageError(f"{path}: {bag.items[0][1].error}")
     return bag
+
+
+def dds_source(topic: str, max_pixels: int, size: tuple[int, int] | None):
+    """The source ros2:TOPIC: a CompressedImage (a name ending in /compressed) or Image topic."""
+    require_extra("dds", "a ros2: source")
+    from siwnet.ros.dds import DdsError, DdsSource
+
+    try:
+        return DdsSource(topic, max_pixels=max_pixels, expected_size=size)
+    except DdsError as error:
+        raise UsageError(f"ros2:{topic}: {error}") from None
+
+
+def dds_output(topic: str, estimator, source):
+    from siwnet.ros.dds import DdsError, DdsOutput
+
+    try:
+        return DdsOutput(topic, estimator.contract.interval_level, getattr(source, "stamps", None))
+    except DdsError as error:
+        raise UsageError(f"--ros2 {topic}: {error}") from None

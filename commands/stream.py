@@ -101,6 +101,12 @@ def _check_arguments(args: argparse.Namespace) -> None:
 def _open_source(args: argparse.Namespace, estimator):
     from siwnet.ros.bags import is_bag
 
+    calibration = estimator.calibration
+    size = None if calibration is None else (calibration.image_width, calibration.image_height)
+    if args.source.startswith("ros2:"):
+        if args.topic is not None:
+            raise UsageError("--topic is for a bag source; a ROS 2 source names its topic: ros2:TOPIC")
+        return ros_options.dds_source(args.source[len("ros2:"):], estimator.max_pixels, size)
     if not is_bag(args.source):
         if args.topic is not None:
             raise UsageError("--topic is for a bag source")
@@ -108,8 +114,6 @@ def _open_source(args: argparse.Namespace, estimator):
     from siwnet.ros.bag_source import BagSource
 
     bag = ros_options.open_bag(args.source, args.topic)
-    calibration = estimator.calibration
-    size = None if calibration is None else (calibration.image_width, calibration.image_height)
     return BagSource(bag, estimator.max_pixels, size)
 
 
@@ -140,13 +144,17 @@ def _run(args: argparse.Namespace, prog: str) -> int:
                 raise UsageError(f"--udp {error}") from None
         if args.can:
             outputs.append(CanOutput(args.can, args.can_interface))
+        if args.ros2:
+            ros_options.require_extra("dds", "--ros2")
         source = _open_source(args, estimator)
-        if mcap:
-            try:
+        try:
+            if mcap:
                 outputs.append(_mcap_output(args, estimator, source))
-            except BaseException:
-                source.close()
-                raise
+            if args.ros2:
+                outputs.append(ros_options.dds_output(args.ros2, estimator, source))
+        except BaseException:
+            source.close()
+            raise
         if (args.realtime or args.every_frame) and not getattr(source, "finite", False):
             source.close()
             flag = "--realtime" if args.realtime else "--every-frame"

@@ -85,7 +85,9 @@ def raw_frame(message, max_pixels: int = frames.DEFAULT_MAX_PIXELS,
         raise FrameError(f"frame is {width}x{height} but the calibration is for {expected_size[0]}x{expected_size[1]}: "
                          "use this camera's calibration file (frames are never resized)")
     channels, conversion = EIGHT_BIT[encoding]
-    data = np.asarray(message.data, dtype=np.uint8).reshape(-1)
+    raw = message.data
+    data = (np.frombuffer(raw, np.uint8) if isinstance(raw, (bytes, bytearray, memoryview))
+            else np.asarray(raw, dtype=np.uint8).reshape(-1))
     row = width * channels
     if step < row:
         raise FrameError(f"Image step {step} is shorter than a row of {width} {encoding} pixels ({row} bytes): "

@@ -1,0 +1,105 @@
+"""The other side of the DDS tests, a process of its own: a camera publishing CompressedImage at a
+rate, and a planner subscribed to RoadFriction, declared here from the ROS 2 wire conventions alone
+(it imports nothing of siwnet). It prints one JSON line per RoadFriction received, then a summary.
+
+    python dds_peer.py FRAMES.npz --rate 10 --count 20 --listen 4
+"""
+
+import argparse
+import json
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from cyclonedds.core import Policy, Qos
+from cyclonedds.domain import DomainParticipant
+from cyclonedds.idl import IdlStruct
+from cyclonedds.idl.types import float32, int32, sequence, uint8, uint32
+from cyclonedds.pub import DataWriter
+from cyclonedds.sub import DataReader
+from cyclonedds.topic import Topic
+from cyclonedds.util import duration
+
+
+@dataclass
+class Time(IdlStruct, typename="builtin_interfaces::msg::dds_::Time_"):
+    sec: int32
+    nanosec: uint32
+
+
+@dataclass
+class Header(IdlStruct, typename="std_msgs::msg::dds_::Header_"):
+    stamp: Time
+    frame_id: str
+
+
+@dataclass
+class CompressedImage(IdlStruct, typename="sensor_msgs::msg::dds_::CompressedImage_"):
+    header: Header
+    format: str
+    data: sequence[uint8]
+
+
+@dataclass
+class RoadFriction(IdlStruct, typename="siwnet_msgs::msg::dds_::RoadFriction_"):
+    header: Header
+    friction: float32
+    sigma: float32
+    lower: float32
+    upper: float32
+    grip: float32
+    interval_level: float32
+    status: uint8
+    reason: str
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("frames", help="an .npz of JPEG byte arrays, published in turn")
+    parser.add_argument("--rate", type=float, default=10.0)
+    parser.add_argument("--count", type=int, default=20)
+    parser.add_argument("--wait", type=float, default=2.0, help="seconds for discovery before publishing")
+    parser.add_argument("--listen", type=float, default=3.0, help="seconds to keep listening after the last frame")
+    args = parser.parse_args()
+    jpegs = [bytes(array) for array in np.load(args.frames).values()]
+    participant = DomainParticipant(0)
+    camera = DataWriter(participant, Topic(participant, "rt/camera/image/compressed", CompressedImage),
+                        qos=Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(5)))
+    planner = DataReader(participant, Topic(participant, "rt/road/friction", RoadFriction),
+                         qos=Qos(Policy.Reliability.Reliable(duration(milliseconds=100)), Policy.History.KeepLast(10)))
+    published: dict[int, int] = {}
+    received = []
+
+    def listen() -> None:
+        for message in planner.take(N=100):
+            if not hasattr(message, "header"):  # an InvalidSample: the writer went away
+                continue
+            stamp = message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
+            received.append(stamp)
+            print(json.dumps({"stamp": stamp, "arrived_ns": time.time_ns(), "published_ns": published.get(stamp),
+                              "status": message.status, "friction": message.friction, "lower": message.lower,
+                              "upper": message.upper, "frame_id": message.header.frame_id,
+                              "reason": message.reason}), flush=True)
+
+    time.sleep(args.wait)
+    period = 1.0 / args.rate
+    next_at = time.monotonic()
+    for index in range(args.count):
+        while time.monotonic() < next_at:
+            listen()
+            time.sleep(0.001)
+        stamp = time.time_ns()
+        published[stamp] = stamp
+        camera.write(CompressedImage(Header(Time(stamp // 1_000_000_000, stamp % 1_000_000_000), "peer_camera"),
+                                     "jpeg", jpegs[index % len(jpegs)]))
+        next_at += period
+    end = time.monotonic() + args.listen
+    while time.monotonic() < end:
+        listen()
+        time.sleep(0.001)
+    print(json.dumps({"published": sorted(published), "received": len(received)}), flush=True)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
