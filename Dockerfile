@@ -37,6 +37,7 @@ COPY stream stream
 COPY fleet fleet
 COPY batch batch
 COPY profiler profiler
+COPY ros ros
 RUN sh deploy/build_wheel.sh /src requirements/build.lock /wheels
 
 # Stage 2: the runtime. The lock, the install script and the wheel are mounted for the

@@ -26,6 +26,8 @@ ALLOWED = {
     "siwnet.profiler": {"siwnet.runtime", "siwnet.calibration"},
     "siwnet.stream": {"siwnet.runtime", "siwnet.calibration", "siwnet.models", "siwnet.cameras"},
     "siwnet.fleet": {"siwnet.batch", "siwnet.runtime", "siwnet.calibration", "siwnet.models", "siwnet.cameras"},
+    # Bags, MCAP and DDS: inputs for the folder run and sources and outputs for the stream.
+    "siwnet.ros": {"siwnet.batch", "siwnet.stream", "siwnet.runtime", "siwnet.calibration"},
 }
 CONTRACT = "siwnet.model_contract"
 CONTRACT_NAMES = {"FORMAT_VERSION", "INPUT_NAME", "INPUT_SIZE", "OUTPUT_NAMES", "GRIP_RANGE", "CHANNEL_ORDER",
