@@ -139,3 +139,29 @@ def test_a_bag_without_the_ros_extra_is_refused_in_one_line(tmp_path, bag_tools,
         assert done.stderr.strip() == (f"siwnet-infer: {what} needs the [ros] extra "
                                        f"({'rosbags' if what == 'reading a bag' else 'mcap, mcap_ros2'} not installed): "
                                        "pip install 'siwnet[ros]'")
+
+
+def test_stream_refuses_a_bag_an_mcap_output_and_dds_without_the_ros_extra(tmp_path, bag_tools, textured_frame,
+                                                                         small_camera_path):
+    bag = bag_tools.write_bag(tmp_path / "drive", "ros1", [bag_tools.compressed(TOPIC, 1, textured_frame(91))])
+    folder = tmp_path / "spool"
+    folder.mkdir()
+    code = textwrap.dedent("""
+        import importlib.util, sys
+        real = importlib.util.find_spec
+        importlib.util.find_spec = lambda name, *a: None if name.split('.')[0] in (
+            'rosbags', 'mcap', 'mcap_ros2', 'cyclonedds') else real(name, *a)
+        from siwnet.commands import stream
+        sys.exit(stream.main(sys.argv[1:]))
+    """)
+    common = ["--int8", "--calib", str(small_camera_path), "--duration", "1"]
+    for arguments, what in (([str(bag)], "reading a bag"), ([str(folder), "-o", str(tmp_path / "r.mcap")],
+                                                           "an MCAP output"),
+                            ([str(folder), "--ros2", "/road/friction"], "--ros2"),
+                            (["ros2:/camera/image/compressed"], "a ros2: source")):
+        done = subprocess.run([sys.executable, "-c", code, *arguments, *common], capture_output=True, text=True,
+                              timeout=120)
+        assert done.returncode == 2, done.stderr
+        lines = done.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith(f"siwnet-stream: {what} needs the [ros] extra ("), lines
+        assert lines[0].endswith("pip install 'siwnet[ros]'")
