@@ -14,6 +14,7 @@ rest; a message that cannot be deserialized gives its own error.
 
 from __future__ import annotations
 
+import struct
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Iterable, Iterator
@@ -155,6 +156,37 @@ def _reason(error: BaseException) -> str:
     return text[:300] if text else type(error).__name__
 
 
+def read_header(raw: bytes, cdr: bool) -> tuple[int, str] | None:
+    """(stamp in ns, frame_id) of a serialized message that begins with a std_msgs Header, as both
+    image types do; None when the bytes do not hold one. Reading it costs far less than
+    deserializing the whole message, which the listing of a long bag would otherwise do twice.
+
+    CDR (ROS 2): a 4-byte encapsulation header (its second byte 1 for little-endian), then
+    int32 sec, uint32 nanosec, and frame_id as a uint32 length with its NUL and the text.
+    ROS 1: uint32 seq, uint32 sec, uint32 nsec, and frame_id as a uint32 length and the text.
+    """
+    try:
+        if cdr:
+            if len(raw) < 16 or raw[0] != 0 or raw[1] not in (0, 1):
+                return None
+            order = "<" if raw[1] == 1 else ">"
+            sec, nanosec, length = struct.unpack_from(order + "iII", raw, 4)
+            text = raw[16:16 + length]
+            if length < 1 or len(text) != length or text[-1] != 0:
+                return None
+            text = text[:-1]
+        else:
+            _, sec, nanosec, length = struct.unpack_from("<IIII", raw, 0)
+            text = raw[16:16 + length]
+            if len(text) != length:
+                return None
+        if nanosec >= 1_000_000_000:
+            return None
+        return sec * 1_000_000_000 + nanosec, text.decode("utf-8")
+    except (struct.error, UnicodeDecodeError):
+        return None
+
+
 def _unreadable(path: Path, error: BaseException) -> str:
     advice = ""
     if path.suffix.lower() == ".bag" and "index" in str(error).lower():
@@ -174,6 +206,7 @@ class BagInput:
         self.items: list[tuple[str, BagFrame]] = []
         self.damage: str | None = None  # why the first reading stopped before the end
         self._deserialize = None
+        self._is2 = True
         # A damaged MCAP file (a recorder that was killed) is read as far as it goes.
         self._scan = False
         try:
@@ -191,6 +224,7 @@ class BagInput:
                 # The reader forgets its types when it closes: the frames are deserialized with these.
                 typestore = reader.typestore
                 self._deserialize = typestore.deserialize_cdr if reader.is2 else typestore.deserialize_ros1
+                self._is2 = reader.is2
                 self._list(reader)
         except BagError:
             raise
@@ -233,8 +267,11 @@ class BagInput:
                     if len(raw) > MAX_MESSAGE_BYTES:
                         raise FrameError(f"message of {len(raw)} bytes, more than the {MAX_MESSAGE_BYTES} a frame "
                                          "may have")
-                    message = self._deserialize(raw, connection.msgtype)
-                    frame.stamp_ns, frame.frame_id = stamp_ns(message), frame_id(message)
+                    header = read_header(raw, self._is2)
+                    if header is None:  # not a header as the image types begin: let the deserializer say why
+                        message = self._deserialize(raw, connection.msgtype)
+                        header = stamp_ns(message), frame_id(message)
+                    frame.stamp_ns, frame.frame_id = header
                 except FrameError as error:
                     frame.error = str(error)
                 except Exception as error:

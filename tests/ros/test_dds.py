@@ -18,6 +18,7 @@ pytest.importorskip("cyclonedds")
 
 HERE = Path(__file__).parent
 CONFIG = HERE / "cyclonedds-loopback.xml"
+PEER = HERE.parent.parent / "benchmarks" / "dds_peer.py"  # the benchmark's peer: one camera and planner for both
 
 
 @pytest.fixture
@@ -33,7 +34,7 @@ def test_images_from_a_ros2_topic_come_back_as_road_friction_with_their_stamps(
     small_jpegs = [cv2.imencode(".jpg", textured_frame(160 + i, noise=5))[1].tobytes() for i in range(4)]
     frames = tmp_path / "frames.npz"
     np.savez(frames, *[np.frombuffer(jpeg, np.uint8) for jpeg in small_jpegs])
-    peer = subprocess.Popen([sys.executable, str(HERE / "dds_peer.py"), str(frames), "--rate", "10", "--count", "20",
+    peer = subprocess.Popen([sys.executable, str(PEER), str(frames), "--rate", "10", "--count", "20",
                              "--wait", "2", "--listen", "5"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, env=loopback_dds)
     try:

@@ -1,8 +1,9 @@
-"""The other side of the DDS tests, a process of its own: a camera publishing CompressedImage at a
-rate, and a planner subscribed to RoadFriction, declared here from the ROS 2 wire conventions alone
-(it imports nothing of siwnet). It prints one JSON line per RoadFriction received, then a summary.
+"""The other side of siwnet-stream over DDS, a process of its own (tests/ros/test_dds.py and
+benchmarks/ros_bench.py): a camera publishing CompressedImage at a rate, and a planner
+subscribed to RoadFriction, declared here from the ROS 2 wire conventions alone (it imports
+nothing of siwnet). It prints one JSON line per RoadFriction received, then a summary.
 
-    python dds_peer.py FRAMES.npz --rate 10 --count 20 --listen 4
+    python benchmarks/dds_peer.py FRAMES.npz --rate 10 --count 20 --listen 4
 """
 
 import argparse
