@@ -131,7 +131,7 @@ class DdsSource:
 
     def __init__(self, topic: str, msgtype: str | None = None, max_pixels: int = frames.DEFAULT_MAX_PIXELS,
                  expected_size: tuple[int, int] | None = None):
-        from cyclonedds.core import ReadCondition, SampleState, ViewState, InstanceState, WaitSet
+        from cyclonedds.core import InstanceState, ReadCondition, SampleState, ViewState, WaitSet
         from cyclonedds.sub import DataReader
         from cyclonedds.topic import Topic
 

@@ -116,7 +116,7 @@ def test_a_bag_without_the_ros_extra_is_refused_in_one_line(tmp_path, bag_tools,
     bag = bag_tools.write_bag(tmp_path / "drive", "ros1", [bag_tools.compressed(TOPIC, 1, textured_frame(90))])
     frame = tmp_path / "f.jpg"
     frame.write_bytes(b"")
-    code = textwrap.dedent(f"""
+    code = textwrap.dedent("""
         import sys
         class Block:
             def find_spec(self, name, path=None, target=None):
