@@ -42,6 +42,25 @@ class CompressedImage(IdlStruct, typename="sensor_msgs::msg::dds_::CompressedIma
     data: sequence[uint8]
 
 
+def _data_as_bytes(kind) -> None:
+    """Carry `data` (uint8[] on the wire, sequence<uint8>) as one bytes object.
+
+    cyclonedds maps a sequence of uint8 to a Python list of ints, which costs hundreds of
+    milliseconds for a camera frame each way; its bytes machine writes and reads the same
+    wire format (a uint32 length, then the octets) in a copy. The declared type, which
+    discovery compares, stays sequence<uint8>.
+    """
+    from cyclonedds.idl._machinery import BytesMachine
+
+    kind.__idl__.populate()
+    for machine in (kind.__idl__.v1_machine, kind.__idl__.v2_machine):
+        if machine is not None:
+            machine.members_machines["data"] = BytesMachine()
+
+
+_data_as_bytes(CompressedImage)
+
+
 @dataclass
 class RoadFriction(IdlStruct, typename="siwnet_msgs::msg::dds_::RoadFriction_"):
     header: Header

@@ -1,6 +1,7 @@
-"""siwnet-stream over DDS, with a Cyclone DDS peer in another process on the loopback interface."""
+"""siwnet-stream over DDS, with a Cyclone DDS peer in another process on the loopback interface.
 
-from __future__ import annotations
+No `from __future__ import annotations` here: cyclonedds reads the IdlStruct below at run time.
+"""
 
 import json
 import os
@@ -63,3 +64,25 @@ def test_images_from_a_ros2_topic_come_back_as_road_friction_with_their_stamps(
     assert stale and all(np.isnan(m["friction"]) and m["reason"].startswith("no frame for") for m in stale)
     latency_ms = [(m["arrived_ns"] - m["published_ns"]) / 1e6 for m in with_numbers]
     assert max(latency_ms) < 2000
+
+
+def test_frame_data_goes_on_the_wire_as_the_plain_uint8_sequence_would():
+    from dataclasses import dataclass
+
+    from cyclonedds.idl import IdlStruct
+    from cyclonedds.idl.types import sequence, uint8
+
+    from siwnet.ros import dds_types
+
+    @dataclass
+    class PlainCompressedImage(IdlStruct, typename="sensor_msgs::msg::dds_::CompressedImage_"):
+        header: dds_types.Header
+        format: str
+        data: sequence[uint8]
+
+    data = bytes(range(256)) * 40 + b"\x01\x02\x03"
+    header = dds_types.Header(dds_types.Time(1_700_000_000, 5), "front_camera")
+    wire = dds_types.CompressedImage(header, "jpeg", data).serialize()
+    assert wire == PlainCompressedImage(header, "jpeg", list(data)).serialize()
+    back = dds_types.CompressedImage.deserialize(wire)
+    assert back.data == data and isinstance(back.data, bytes) and back.header.stamp.nanosec == 5
