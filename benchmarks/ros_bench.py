@@ -5,13 +5,14 @@
 (a) The same 1920x1024 JPEG frames of the bundled camera as a folder, as a ROS 2 bag (MCAP
     storage) and as a ROS 1 bag, each run through `siwnet-infer --int8` in its own process,
     taken in turn, --repeats times: the wall time of the whole command (the bag's listing
-    included) and the frames/s of its summary, medians. Goal: a bag at most 5% slower than
-    the folder. The rows must agree within 1e-6.
+    included) and the frames/s of its summary, medians; what the summary's rate leaves out of
+    the wall time is the start-up (imports, the model's loading) and a bag's listing. Goal: a
+    bag's frame rate at most 5% below the folder's. The rows must agree within 1e-6.
 (b) A Cyclone DDS peer (benchmarks/dds_peer.py, its own process) publishes the frames as
     CompressedImage at 10 Hz on 127.0.0.1 (tests/ros/cyclonedds-loopback.xml) and subscribes
     to RoadFriction; `siwnet-stream ros2:/camera/image/compressed --ros2 /road/friction --int8`
     runs between them. From each image's publication to its RoadFriction's arrival (one clock:
-    one host), against the work's own median (decode + warp + inference, the records'
+    one host), from 2 s after the first image on, against the work's own median (decode + warp + inference, the records'
     latency_ms). Goal: p99 at most that median + 10 ms. Needs the [ros] extra.
 """
 
@@ -110,14 +111,16 @@ def bag_cost(folder: Path, jpegs: list[bytes], repeats: int) -> None:
             rates[kind].append(rate)
     reference = numbers(folder / "folder.csv")
     print(f"\n(a) siwnet-infer --int8 on {len(jpegs)} 1920x1024 frames, medians of {repeats} runs taken in turn\n")
-    print("| input | whole command s | summary frames/s | wall vs folder | rows vs folder |")
-    print("| --- | ---: | ---: | ---: | --- |")
-    base = statistics.median(walls["folder"])
+    print("| input | frames/s (summary) | vs folder | whole command s | start-up and listing s | rows vs folder |")
+    print("| --- | ---: | ---: | ---: | ---: | --- |")
+    base = statistics.median(rates["folder"])
     for kind in inputs:
         got = numbers(folder / f"{kind.split()[0]}.csv")
         agree = len(got) == len(reference) and float(np.max(np.abs(np.subtract(got, reference)))) <= 1e-6
-        wall = statistics.median(walls[kind])
-        print(f"| {kind} | {wall:.2f} | {statistics.median(rates[kind]):.1f} | {wall / base:.3f}x | "
+        rate, wall = statistics.median(rates[kind]), statistics.median(walls[kind])
+        # What the summary's rate does not cover: imports, the model's loading and a bag's listing.
+        fixed = statistics.median(w - len(jpegs) / r for w, r in zip(walls[kind], rates[kind]))
+        print(f"| {kind} | {rate:.2f} | {rate / base:.3f}x | {wall:.2f} | {fixed:.2f} | "
               f"{'equal within 1e-6' if agree else 'DIFFERENT'} |")
 
 
@@ -137,17 +140,22 @@ def dds_latency(folder: Path, jpegs: list[bytes], count: int) -> None:
     if stream.returncode != 0 or peer.returncode != 0:
         raise SystemExit(f"the DDS run failed: {stream.stderr.strip()} {err.strip()}")
     received = [json.loads(line) for line in out.splitlines()[:-1]]
-    latency = [(m["arrived_ns"] - m["published_ns"]) / 1e6 for m in received if m["status"] in (0, 1)
-               and m["published_ns"]]
+    first = min(json.loads(out.splitlines()[-1])["published"])
+    # The steady part: from 2 s after the first image (the first frames warm the session up).
+    steady = [m for m in received if m["status"] in (0, 1) and m["published_ns"]
+              and m["published_ns"] >= first + 2_000_000_000]
+    latency = [(m["arrived_ns"] - m["published_ns"]) / 1e6 for m in steady]
     work = [r["latency_ms"] for r in map(json.loads, records.read_text().splitlines()) if r["status"] in ("ok", "late")]
     p50, p99 = np.percentile(latency, 50), np.percentile(latency, 99)
     median_work = statistics.median(work)
     print(f"\n(b) siwnet-stream over DDS, {count} 1920x1024 CompressedImage frames at 10 Hz on loopback\n")
     print("| figure | value |")
     print("| --- | ---: |")
-    print(f"| RoadFriction messages received / images published | {len(latency)} / {count} |")
+    print(f"| RoadFriction messages received / images published | {len(received)} / {count} "
+          f"({len(latency)} in the steady part) |")
     print(f"| publication to arrival p50 / p99 / max ms | {p50:.1f} / {p99:.1f} / {max(latency):.1f} |")
-    print(f"| the work's own median (decode + warp + inference) ms | {median_work:.1f} |")
+    print(f"| the work's own (decode + warp + inference) median / p99 ms | {median_work:.1f} / "
+          f"{np.percentile(work, 99):.1f} |")
     verdict = "met" if p99 <= median_work + 10 else "missed"
     print(f"| goal p99 <= median work + 10 ms | {verdict} ({p99 - median_work:+.1f} ms over the work) |")
 

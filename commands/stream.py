@@ -121,7 +121,7 @@ def _mcap_output(args: argparse.Namespace, estimator, source):
     from siwnet.ros.mcap_output import McapFile, McapRecordOutput
 
     inputs = [args.source] if os.path.exists(args.source) else []
-    return McapRecordOutput(McapFile(args.output, args.out_topic, inputs=inputs), estimator.contract.interval_level,
+    return McapRecordOutput(McapFile(args.output, args.out_topic, inputs=inputs, replace=False), estimator.contract.interval_level,
                             getattr(source, "stamps", None))
 
 

@@ -36,7 +36,9 @@ class McapFile:
     """A locked MCAP file with RoadFriction on one topic and, when asked, CompressedImage on another."""
 
     def __init__(self, path: str | Path, topic: str = road_friction.DEFAULT_TOPIC, image_topic: str | None = None,
-                 inputs: Iterable[str | os.PathLike] = ()):
+                 inputs: Iterable[str | os.PathLike] = (), replace: bool = True):
+        """replace=False: an existing MCAP file with messages is refused too (a restarted service
+        must not lose what it wrote before)."""
         from mcap_ros2.writer import Writer
 
         self.path = Path(path)
@@ -52,6 +54,9 @@ class McapFile:
             if existed:
                 _refuse_another_kind(self.path, descriptor)
                 _refuse_an_input(self.path, descriptor, inputs)
+                if not replace and os.fstat(descriptor).st_size:
+                    raise OutputError(f"{self.path} exists: an MCAP file is written whole, never appended to; "
+                                      "give a new file name (with the date, for a service)")
             os.ftruncate(descriptor, 0)
         except BaseException:
             os.close(descriptor)

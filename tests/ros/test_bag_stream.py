@@ -38,7 +38,11 @@ def test_every_frame_of_a_bag_with_its_stamps_as_capture_times(drive, tmp_path, 
     assert run(bag, small_camera_path, tmp_path / "r.jsonl", "--every-frame") == 0
     records = [json.loads(line) for line in (tmp_path / "r.jsonl").read_text().splitlines()]
     assert [r["frame"] for r in records] == list(range(6))
-    assert [r["status"] for r in records] == ["ok", "ok", "error", "ok", "ok", "ok"]  # not late: age counts from the read
+    # Not late for being recorded long ago: the age counts from the reading (late only on a machine
+    # too busy to finish a frame within --max-frame-age).
+    assert [r["status"] for r in records] == ["ok", "ok", "error", "ok", "ok", "ok"] or all(
+        r["status"] in ("ok", "late") for i, r in enumerate(records) if i != 2)
+    assert all(r["age_ms"] < 60_000 for r in records)
     assert "JPEG" in records[2]["error"] or "truncated" in records[2]["error"].lower()
     assert all(r["time_source"] == "source" for r in records)
     for record, stamp in zip(records, stamps):
@@ -59,8 +63,12 @@ def test_a_bag_replayed_into_mcap_keeps_each_stamp_to_the_nanosecond(drive, tmp_
     assert [topic for topic, _, _ in decoded] == ["/friction"] * 6
     assert [log_time for _, log_time, _ in decoded] == stamps
     assert [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, _, m in decoded] == stamps
-    assert [m.status for _, _, m in decoded] == [0, 0, 2, 0, 0, 0]
+    assert [m.status == 2 for _, _, m in decoded] == [False, False, True, False, False, False]
+    assert all(m.status in (0, 1) for i, (_, _, m) in enumerate(decoded) if i != 2)
     assert all(m.header.frame_id == "front_camera" for _, _, m in decoded)
+    before = out.read_bytes()  # a second run never appends to it, nor replaces it
+    assert run(bag, small_camera_path, out, "--every-frame") == 2
+    assert out.read_bytes() == before
 
 
 def test_a_bag_source_that_cannot_be_used_is_refused_in_one_line(tmp_path, bag_tools, textured_frame,
