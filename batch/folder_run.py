@@ -124,8 +124,9 @@ def run_folder(estimator: FrictionEstimator, inputs: list[tuple[str, Path]], out
     try:
         with stop_on_signals(), writer:
             feed, read = (todo, frames.read_frame_bytes) if source is None else (source.feed(todo), source.read)
-            for result in run_pipeline(estimator, feed, batch_size, workers, keep_frames=render_dir is not None or pictures,
-                                       frame_timeout=watchdog, read=read):
+            for result in run_pipeline(estimator, feed, batch_size, workers,
+                                       keep_frames=render_dir is not None or pictures, frame_timeout=watchdog,
+                                       read=read):
                 if smooth is not None and result.ok:
                     result.estimate = smooth(result.name, result.estimate)
                 _write(writer, result, estimator, renders, warn)

@@ -45,7 +45,8 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     options.add_model(parser)
     options.add_calibration(parser)
     options.add_output(parser, help="results.csv or results.jsonl (default: CSV on stdout)")
-    parser.add_argument("--format", choices=("csv", "jsonl", "mcap"), help="output format (default: from the -o extension)")
+    parser.add_argument("--format", choices=("csv", "jsonl", "mcap"),
+                        help="output format (default: from the -o extension)")
     ros_options.add_topics(parser)
     parser.add_argument("-r", "--recursive", action="store_true", help="descend into sub-folders")
     parser.add_argument("--resume", action="store_true", help="skip inputs that already have an ok row in -o")

@@ -121,8 +121,8 @@ def _mcap_output(args: argparse.Namespace, estimator, source):
     from siwnet.ros.mcap_output import McapFile, McapRecordOutput
 
     inputs = [args.source] if os.path.exists(args.source) else []
-    return McapRecordOutput(McapFile(args.output, args.out_topic, inputs=inputs, replace=False), estimator.contract.interval_level,
-                            getattr(source, "stamps", None))
+    mcap = McapFile(args.output, args.out_topic, inputs=inputs, replace=False)
+    return McapRecordOutput(mcap, estimator.contract.interval_level, getattr(source, "stamps", None))
 
 
 def _run(args: argparse.Namespace, prog: str) -> int:

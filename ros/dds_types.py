@@ -2,8 +2,8 @@
 
 rosidl maps a message pkg/msg/Name to the DDS type `pkg::msg::dds_::Name_`, and
 rmw_cyclonedds matches types by that name; the fields follow the .msg definitions in order
-(the CDR layout is the field order). A module that declares IdlStructs must not use `from __future__ import annotations`:
-cyclonedds reads the field types from the annotations at run time.
+(the CDR layout is the field order). A module that declares IdlStructs must not use
+`from __future__ import annotations`: cyclonedds reads the field types from the annotations at run time.
 """
 
 from dataclasses import dataclass
