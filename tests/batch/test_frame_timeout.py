@@ -139,7 +139,8 @@ def test_the_fleet_s_scorer_stops_a_model_run_over_its_limit(frames, loop_model,
     from siwnet.calibration.reading import load_calibration
     from siwnet.fleet.scoring import FrameScorer, rows_from_columns
 
-    scorer = FrameScorer(loop_model.read_bytes(), load_calibration(small_camera_path), frame_timeout=0.5)
+    scorer = FrameScorer(loop_model.read_bytes(), load_calibration(small_camera_path), frame_timeout=0.5,
+                         self_test=False)
     names = sorted(str(path) for path in frames.iterdir())
     rows = rows_from_columns(scorer({"image": np.array(names, dtype=object),
                                      "location": np.array(names, dtype=object)}))
