@@ -1,0 +1,287 @@
+"""Frame checks between decode and warp: is there a usable, undamaged picture of the road?
+
+A decoded frame can look like a picture and still be no view of the road, or a damaged one
+that no decoder reports. Each check refuses such a frame with UnusableFrameError, whose
+text says what is wrong in words (never a number), so that the frame gets an error row or
+record instead of a friction that looks normal:
+
+- road view: the ROI (sampled on a grid of the frame pixels the warp reads) is black,
+  white, without any detail (a uniform or covered view), or too dark or too washed out
+  to show the road. The whole frame is sampled too, so that the reason can say "the whole
+  frame" (a dead camera) rather than "the road region" (a covered lens area).
+- resynchronised scan damage (JPEG frames only): after a bit error in the entropy-coded
+  data, the Huffman decoder falls back into step some bits later with a wrong DC
+  prediction, and every later block of that component (to the end of the scan or the
+  next restart marker) is brighter or darker, or shifted in colour, by one constant. In
+  raster order that leaves a step at the MCU-row boundary above exactly one MCU row's worth
+  of consecutive MCUs, starting anywhere; natural edges are neither that long, that
+  constant, nor aligned with the block grid. The check measures, for every MCU boundary
+  from the top of the frame to the ROI's bottom, the step across the boundary net of the
+  gradient just above and below it, and looks for a run of one MCU row of such steps.
+  Damage below the ROI's last MCU row cannot reach the ROI: the scan is decoded in raster
+  order and a DC error only travels forwards, so those rows are not checked.
+
+What they cannot see: damage that leaves the decoder in step with every DC value (a flip in
+an AC coefficient changes the texture of one block only), and, in progressive JPEG frames,
+damage in a refinement scan. Costs and measured error rates: docs/frame-files.md.
+"""
+
+from __future__ import annotations
+
+import functools
+import struct
+
+import numpy as np
+
+from siwnet.calibration.calibration import Calibration, FrameError
+
+# Road view thresholds, on 8-bit luma of the ROI samples (benchmarks/README.md, Frame checks:
+# the range over siwnet synth frames of every road state, lighting, exposure and fog, and
+# scikit-image's photographs). A camera's sensor noise alone gives a detail above 1.
+DARK_MEAN = 12.0  # mean luma below this: too dark
+BRIGHT_MEAN = 245.0  # mean luma above this: washed out
+CLIPPED_SHARE = 0.95  # share of samples at 0-4 or 251-255 above this: black or white
+MIN_DETAIL = 0.6  # mean absolute difference of neighbouring samples below this: no detail
+MIN_SPREAD = 1.5  # standard deviation of the samples below this (with no detail): uniform
+ROI_GRID = 40  # ROI samples per side, on the BEV grid
+FRAME_GRID = 24  # whole-frame samples per side
+
+# Scan damage: the steps of a DC error (scan_damage_scores), in 8-bit levels, above which a
+# frame is refused: luma run, chroma run, luma band, chroma band. Each is 1.25 times the
+# largest seen on the clean frames of benchmarks/frame_checks.py (benchmarks/README.md).
+SCAN_DAMAGE_LIMITS = np.array([7.0, 5.5, 7.0, 10.4])
+STEP_CLIP = 12.0  # no one MCU's step counts for more than this
+SHRINK = 8.0  # cells: a part of a run shorter than this counts for less
+PIXELS_PER_MCU = 1  # a block's DC lifts all its pixels alike; two per MCU detect no better (measured)
+
+
+class UnusableFrameError(FrameError):
+    """A decoded frame that shows no usable view of the road or carries damage the decoder did not report."""
+
+
+def jpeg_mcu_size(data: bytes) -> tuple[int, int] | None:
+    """(width, height) in pixels of a JPEG's MCU from its frame header, or None when not a colour JPEG."""
+    if not data.startswith(b"\xff\xd8"):
+        return None
+    position = 2
+    while position + 4 <= len(data):
+        if data[position] != 0xFF:
+            return None
+        marker = data[position + 1]
+        if marker == 0xFF:
+            position += 1
+            continue
+        if marker in (0x01, *range(0xD0, 0xD8)):
+            position += 2
+            continue
+        if marker in (0xD9, 0xDA):
+            return None
+        (length,) = struct.unpack_from(">H", data, position + 2)
+        if 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC):
+            count = data[position + 9] if position + 10 <= len(data) else 0
+            if count < 3 or position + 10 + 3 * count > len(data):
+                return None
+            factors = data[position + 10:position + 10 + 3 * count]
+            horizontal = max(factors[1 + 3 * i] >> 4 for i in range(count))
+            vertical = max(factors[1 + 3 * i] & 15 for i in range(count))
+            return 8 * max(horizontal, 1), 8 * max(vertical, 1)
+        position += 2 + length
+    return None
+
+
+class _Plan:
+    """What the checks read from frames of one size: sample positions and the rows the ROI depends on."""
+
+    def __init__(self, calibration: Calibration | None, width: int, height: int):
+        self.frame_samples = _neighbours(*_grid(width, height, FRAME_GRID), width, height)
+        if calibration is None:  # the frame is the BEV itself
+            self.roi_samples = _neighbours(*_grid(width, height, ROI_GRID), width, height)
+            self.last_row = height
+            return
+        scale = calibration.image_width / width  # the decode reduction (1, 2, 4 or 8)
+        bev_width, bev_height = calibration.bev_size
+        u, v = np.meshgrid(np.linspace(0, bev_width - 1, ROI_GRID), np.linspace(0, bev_height - 1, ROI_GRID))
+        points = calibration.frame_from_bev_points(np.stack([u.ravel(), v.ravel()], axis=1))
+        points = (points - (scale - 1) / 2) / scale  # full-size pixel centres -> this scale's pixels
+        x = np.clip(np.rint(points[:, 0]), 0, width - 1).astype(np.intp)
+        y = np.clip(np.rint(points[:, 1]), 0, height - 1).astype(np.intp)
+        self.roi_samples = _neighbours(y, x, width, height)
+        self.last_row = int(min(height, y.max() + 2))
+
+
+def _grid(width: int, height: int, count: int) -> tuple[np.ndarray, np.ndarray]:
+    y, x = np.meshgrid(np.linspace(0, height - 1, count).astype(np.intp),
+                       np.linspace(0, width - 1, count).astype(np.intp), indexing="ij")
+    return y.ravel(), x.ravel()
+
+
+def _neighbours(y: np.ndarray, x: np.ndarray, width: int, height: int) -> np.ndarray:
+    """(3, n) flat pixel indices: each sample, its right neighbour and the one below (the detail measure)."""
+    right = np.minimum(x + 1, width - 1)
+    below = np.minimum(y + 1, height - 1)
+    return np.stack([y * width + x, y * width + right, below * width + x])
+
+
+class FrameChecks:
+    """The checks for frames of one calibrated camera (or BEV images, calibration None)."""
+
+    def __init__(self, calibration: Calibration | None):
+        self.calibration = calibration
+        self._plans: dict[tuple[int, int], _Plan] = {}
+
+    def _plan(self, frame: np.ndarray) -> _Plan:
+        key = (frame.shape[1], frame.shape[0])
+        plan = self._plans.get(key)
+        if plan is None:
+            plan = self._plans[key] = _Plan(self.calibration, *key)
+        return plan
+
+    def check(self, frame: np.ndarray, data: bytes | None = None) -> None:
+        """UnusableFrameError when the decoded BGR frame shows no usable road or carries scan damage.
+
+        data: the frame file's bytes, where the frame was decoded from them (the scan damage
+        check needs the JPEG's block layout; without it only the road view is checked).
+        """
+        plan = self._plan(frame)
+        check_road_view(frame, plan.roi_samples, plan.frame_samples)
+        if data is None:
+            return
+        mcu = jpeg_mcu_size(data)
+        if mcu is None:
+            return
+        full_width = frame.shape[1] if self.calibration is None else self.calibration.image_width
+        reduction = max(1, round(full_width / frame.shape[1]))
+        scores = scan_damage_scores(frame[:plan.last_row], mcu[0] // reduction, mcu[1] // reduction)
+        if np.any(scores > SCAN_DAMAGE_LIMITS):
+            raise UnusableFrameError(
+                "damaged JPEG data the decoder did not report: from one block on, the rest of the picture is "
+                "shifted in brightness or colour (a bit error in storage or transfer); the frame was not used")
+
+
+def road_view_measures(frame: np.ndarray, samples: np.ndarray) -> dict[str, float]:
+    """Mean, spread, detail and clipped shares of the frame's luma at sample positions.
+
+    samples: (3, n) flat pixel indices of each sample and its neighbours one pixel to the
+    right and below. Detail is the mean absolute luma difference between each sample and
+    those neighbours: texture that a covered or blank view lacks whatever its level.
+    """
+    pixels = np.take(frame.reshape(-1, 3), samples, axis=0).astype(np.float32)  # (3, n, 3)
+    here, right, below = pixels @ np.array([0.114, 0.587, 0.299], np.float32)
+    detail = 0.5 * (float(np.mean(np.abs(right - here))) + float(np.mean(np.abs(below - here))))
+    return {"mean": float(here.mean()), "spread": float(here.std()), "detail": detail,
+            "dark": float(np.mean(here < 4.5)), "bright": float(np.mean(here > 250.5))}
+
+
+def check_road_view(frame: np.ndarray, roi_samples, frame_samples) -> None:
+    """UnusableFrameError with the reason when the ROI shows no usable picture of the road."""
+    roi = road_view_measures(frame, roi_samples)
+    problem = _view_problem(roi)
+    if problem is None:
+        return
+    whole = road_view_measures(frame, frame_samples)
+    where = "the whole frame is" if _view_problem(whole) == problem else "the road region is"
+    raise UnusableFrameError(f"no view of the road: {where} {problem}; the frame was not used")
+
+
+def _view_problem(measures: dict[str, float]) -> str | None:
+    if measures["dark"] > CLIPPED_SHARE:
+        return "black (lens covered, camera dark or failing?)"
+    if measures["bright"] > CLIPPED_SHARE:
+        return "white (overexposed: sun in the lens or a failing exposure?)"
+    if measures["detail"] < MIN_DETAIL and measures["spread"] < MIN_SPREAD:
+        return "uniform, with no detail (covered, painted over, or a test picture?)"
+    if measures["mean"] < DARK_MEAN:
+        return "too dark to show the road (underexposed)"
+    if measures["mean"] > BRIGHT_MEAN:
+        return "too bright to show the road (overexposed)"
+    return None
+
+
+def scan_damage_scores(frame: np.ndarray, mcu_width: int, mcu_height: int) -> np.ndarray:
+    """Evidence of a DC error, in 8-bit levels: [luma run, chroma run, luma band, chroma band].
+
+    frame: the decoded rows to check (from the top); mcu_width, mcu_height: the MCU in pixels
+    at this decode scale. A DC error shifts every later block of a component by one constant,
+    to the end of the scan: at the MCU boundary above the MCU where it starts, the step is
+    there from that MCU column to the end of the row, and at the next boundary from the
+    start of the row to that column (the run). Where a restart marker ends the shift at the
+    end of the row, the next boundary steps back over the same columns (the band). Each
+    score is the largest of those two parts' mean steps over every boundary and column,
+    each part's mean shrunk towards 0 by SHRINK cells, so that a step along a whole row
+    (a horizon, a sky that the quantiser turned into a staircase) or over a few cells only
+    (an edge crossing the boundary) stays low. Zeros where the MCU is under 4 pixels high at
+    this scale (too few rows to tell a step from the gradient).
+    """
+    layout = _sample_layout(frame.shape[0], frame.shape[1], mcu_width, mcu_height)
+    if layout is None:
+        return np.zeros(4)
+    rows, channels, boundaries, columns = layout
+    samples = np.take(frame[rows].reshape(len(rows), -1), channels, axis=1)
+    net = _boundary_steps(samples.reshape(6, boundaries, PIXELS_PER_MCU, columns * 3), columns)  # (3, boundaries - 2, columns)
+    split = np.arange(1, columns, dtype=np.float32)
+    prefix = np.cumsum(net, axis=-1)  # prefix[k, b, c]: the sum over columns 0 ... c
+    suffix = prefix[..., -1:] - prefix + net  # suffix[k, b, c]: the sum over columns c ... end
+    tail = suffix[:, :-1, 1:] / (columns - split + SHRINK)  # boundary b, from column c to the end
+    head = prefix[:, 1:, :-1] / (split + SHRINK)  # boundary b + 1, up to column c - 1
+    back = suffix[:, 1:, 1:] / (split - columns - SHRINK)  # boundary b + 1, from column c, stepping back
+    run = np.maximum(np.minimum(tail, head), -np.maximum(tail, head)).reshape(3, -1).max(axis=1)
+    band = np.maximum(np.minimum(tail, back), -np.maximum(tail, back)).reshape(3, -1).max(axis=1)
+    return np.array([run[0], run[1:].max(), band[0], band[1:].max()])
+
+
+@functools.lru_cache(maxsize=16)
+def _sample_layout(height: int, width: int, mcu_width: int, mcu_height: int):
+    """Which rows and bytes of a frame the scan damage check reads: (rows, byte columns, boundaries, MCU columns).
+
+    A block's DC lifts all its pixels alike: two pixels per MCU row and column are enough
+    (the centres of its halves), in the six rows around each boundary; the rows come
+    offset by offset, the pixels first halves then second halves, so that later steps are
+    contiguous slices. None where the MCU is under 4 pixels high (too few rows to tell a
+    step from the gradient) or the frame too small.
+    """
+    columns = width // mcu_width if mcu_width >= 2 else 0
+    boundaries = np.arange(mcu_height, height - 2, mcu_height) if mcu_height >= 4 else np.arange(0)
+    if len(boundaries) < 4 or columns < 2:
+        return None
+    step = mcu_width // PIXELS_PER_MCU
+    rows = (np.arange(-3, 3)[:, None] + boundaries[None, :]).ravel()
+    xs = np.arange(step // 2, columns * mcu_width, step)[:PIXELS_PER_MCU * columns]
+    xs = np.concatenate([xs[k::PIXELS_PER_MCU] for k in range(PIXELS_PER_MCU)])
+    channels = (3 * xs[:, None] + np.arange(3)[None, :]).ravel()  # numpy copies 3-byte pixels slowly one by one
+    return rows, channels, len(boundaries), columns
+
+
+def _boundary_steps(samples: np.ndarray, columns: int) -> np.ndarray:
+    """(3, boundaries - 2, columns): luma, Cb and Cr steps at each MCU boundary, per MCU column.
+
+    samples: (6, boundaries, 2, columns * 3) BGR pixels of the three rows above and below
+    each boundary, two per MCU column (the first halves, then the second). Luma: the step between the two rows at the boundary
+    net of the steps beside it (a DC step is sharp; a natural edge in perspective spreads
+    over rows). Chroma: the step between the two rows' means on each side net of the
+    gradient one row further out, which keeps a chroma step that the decoder's upsampling
+    spread over two rows. Each is then net of the same step one boundary above and below (a
+    slope steps at every boundary alike) and clipped at STEP_CLIP (one strong edge cannot
+    make a run). All of it is linear up to the clip: one matrix product.
+    """
+    pairs = samples[:, :, 0].astype(np.float32)
+    for k in range(1, PIXELS_PER_MCU):
+        pairs += samples[:, :, k]
+    pairs = pairs.reshape(6, -1, columns, 3)
+    per_mcu = np.tensordot(_STEP_WEIGHTS, pairs, axes=([0, 1], [0, 3]))  # (3, boundaries, columns)
+    net = per_mcu[:, 1:-1] - 0.5 * (per_mcu[:, :-2] + per_mcu[:, 2:])
+    return np.clip(net, -STEP_CLIP, STEP_CLIP)
+
+
+def _step_weights() -> np.ndarray:
+    """(6, 3, 3): per row around the boundary, BGR -> its share of the luma, Cb and Cr steps, for the sum of two pixels."""
+    luma = np.array([0.114, 0.587, 0.299])  # BGR -> Y (ITU-R BT.601, as JPEG)
+    to_components = np.stack([luma, np.array([1.0, 0, 0]) - luma, np.array([0, 0, 1.0]) - luma], axis=1)
+    sharp = np.array([0, 0.5, -1.5, 1.5, -0.5, 0])  # rows -3 ... 2 around the boundary
+    wide = np.array([1, -1.5, -0.5, 0.5, 1.5, -1])
+    weights = np.zeros((6, 3, 3))
+    for component, rows in enumerate((sharp, wide, wide)):
+        weights[:, :, component] = rows[:, None] * to_components[None, :, component]
+    return (weights / PIXELS_PER_MCU).astype(np.float32)
+
+
+_STEP_WEIGHTS = _step_weights()
