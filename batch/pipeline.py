@@ -38,7 +38,7 @@ class FrameResult:
     path: Path
     estimate: Estimate | None = None
     error: str | None = None
-    prepare_seconds: float = 0.0  # read + decode + warp
+    prepare_seconds: float = 0.0  # read + decode + frame checks + warp
     infer_seconds: float = 0.0  # this frame's share of its batch's model run
     frame: np.ndarray | None = None  # kept only when asked for (rendering)
     bev: np.ndarray | None = None
@@ -134,7 +134,8 @@ def _prepare(estimator: FrictionEstimator, result: FrameResult, keep_frame: bool
     try:
         # A kept frame (for rendering) must not be overwritten by the next one: no shared buffer then.
         out = None if keep_frame else _decode_buffer(estimator)
-        frame = estimator.decode(read(result.path if source is None else source), out=out)
+        data = read(result.path if source is None else source)
+        frame = estimator.check(estimator.decode(data, out=out), data)
         bev = estimator.warp(frame)
     except ValueError as error:  # FrameError: the reason is for the user
         result.error = str(error)

@@ -1,11 +1,11 @@
 """`siwnet profile`: per-stage latency of the inference path on pinned cores.
 
     siwnet profile --model fp32.onnx int8.onnx --calib camera.yaml --images frames/ --cores 2
-    siwnet profile --raw --cores 1 --threads 1      # BGR arrays: warp + inference, no decode
+    siwnet profile --raw --cores 1 --threads 1      # BGR arrays: checks + warp + inference, no decode
 
 Pins itself (and so its workers) to the first N allowed cores, warms up, then times
-read, decode, warp, inference and the whole frame, one frame after another (--raw: the
-frames are decoded before timing and only warp, inference and the frame are timed, the
+read, decode, frame checks, warp, inference and the whole frame, one frame after another (--raw: the
+frames are decoded before timing and only checks, warp, inference and the frame are timed, the
 budget of frames from a camera driver). Each model runs in its own worker process; with
 two models the workers take turns in short blocks, so both see the same machine state,
 and the ratio is printed. The load average before and after stands beside the figures.
@@ -28,7 +28,7 @@ from siwnet.profiler.profiling import ProfileError, format_table, profile
 
 
 def build_parser(prog: str) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog=prog, description="Per-stage latency (read, decode, warp, inference, frame) "
+    parser = argparse.ArgumentParser(prog=prog, description="Per-stage latency (read, decode, checks, warp, inference, frame) "
                                      "on pinned cores; two models are measured alternately and compared.")
     parser.add_argument("--model", nargs="+", action="extend", type=Path, metavar="M",
                         help="one or two ONNX models (default: the bundled demo model)")
@@ -41,7 +41,7 @@ def build_parser(prog: str) -> argparse.ArgumentParser:
     options.add_session(parser, threads="one per pinned core")
     options.add_decode(parser, max_pixels=False)
     parser.add_argument("--raw", action="store_true",
-                        help="time BGR frames in memory (warp + inference, no read or decode), as a camera "
+                        help="time BGR frames in memory (checks + warp + inference, no read or decode), as a camera "
                              "driver delivers them; the frames are decoded once beforehand, at full size")
     parser.add_argument("--json", metavar="FILE", help="also write the figures as JSON to FILE ('-': stdout, "
                         "the table then goes to stderr)")

@@ -10,7 +10,7 @@ width of the interval for SIWNet and for the static e90 baseline (point estimate
 from __future__ import annotations
 
 import csv
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +18,7 @@ import numpy as np
 from siwnet.labelled import metrics
 from siwnet.labelled.labels import Labels, read_labels
 from siwnet.model_contract import OUTPUT_NAMES, ModelOutputError
-from siwnet.runtime.estimator import FrictionEstimator
+from siwnet.runtime.estimator import FrictionEstimator, UnusableFrameError
 from siwnet.runtime.frames import DEFAULT_MAX_PIXELS, FrameError
 from siwnet.runtime.session import SessionSettings
 
@@ -30,20 +30,33 @@ class Predictions:
     sigma: np.ndarray  # after the model's sigma scale
     lower: np.ndarray
     upper: np.ndarray
+    frames: list = field(default_factory=list)  # the labelled frames scored, in label order
+    refused: list[str] = field(default_factory=list)  # "image: reason" of each frame the frame checks refused
 
 
 def predict(estimator: FrictionEstimator, labels: Labels, batch_size: int = 8) -> Predictions:
-    """The model's outputs for every labelled frame, in label order (float64)."""
+    """The model's outputs for every labelled frame the frame checks accept, in label order (float64).
+
+    A frame the checks refuse (no view of the road, damage the decoder did not report) is
+    left out of the scores and listed in `refused`, as siwnet-infer would give it an error row;
+    any other unreadable frame is an error for the whole evaluation.
+    """
     columns: dict[str, list[np.ndarray]] = {name: [] for name in OUTPUT_NAMES}
+    scored, refused = [], []
     frames = labels.frames
     for start in range(0, len(frames), batch_size):
-        chosen = frames[start:start + batch_size]
-        bevs = []
-        for frame in chosen:
+        chosen, bevs = [], []
+        for frame in frames[start:start + batch_size]:
             try:
                 bevs.append(estimator.load_bev(frame.image))
+            except UnusableFrameError as error:
+                refused.append(f"{frame.image}: {error}")
+                continue
             except (FrameError, ValueError) as error:
                 raise FrameError(f"{labels.path} line {frame.line}: {frame.image}: {error}") from None
+            chosen.append(frame)
+        if not chosen:
+            continue
         estimates = estimator.estimate_bevs(np.stack(bevs))
         for index, frame in enumerate(chosen):
             # Scores of values the contract rules out would mean nothing.
@@ -51,8 +64,12 @@ def predict(estimator: FrictionEstimator, labels: Labels, batch_size: int = 8) -
                 raise ModelOutputError(f"{labels.path} line {frame.line}: {frame.image}: {problem}")
         for name, values in columns.items():
             values.append(getattr(estimates, name).astype(np.float64))
-    target = np.array([f.friction for f in frames], dtype=np.float64)
-    return Predictions(target, *(np.concatenate(values) for values in columns.values()))
+        scored += chosen
+    if not scored:
+        raise FrameError(f"{labels.path}: the frame checks refused every frame ({refused[0]})")
+    target = np.array([f.friction for f in scored], dtype=np.float64)
+    return Predictions(target, *(np.concatenate(values) for values in columns.values()), frames=scored,
+                       refused=refused)
 
 
 def write_predictions(path: str | Path, labels: Labels, predictions: Predictions) -> None:
@@ -60,7 +77,7 @@ def write_predictions(path: str | Path, labels: Labels, predictions: Predictions
     with open(path, "w", newline="") as stream:
         writer = csv.writer(stream)
         writer.writerow(["image", "target", "friction", "sigma", "lower", "upper"])
-        for frame, *values in zip(labels.frames, predictions.target, predictions.friction, predictions.sigma,
+        for frame, *values in zip(predictions.frames, predictions.target, predictions.friction, predictions.sigma,
                                   predictions.lower, predictions.upper):
             writer.writerow([frame.image, *(f"{v:.6f}" for v in values)])
 
@@ -98,6 +115,8 @@ def evaluate(model_path, data_csv, calib=None, val_csv=None, threads: int = 2, p
         "model": str(model_path),
         "data": str(data_csv),
         "frames": int(len(test.target)),
+        "frames_refused": len(test.refused),  # by the frame checks; not in the scores
+        "refused": test.refused[:20],
         "interval_level": level,
         "sigma_scale": contract.sigma_scale,
         "coverage_unscaled": unscaled,
@@ -114,6 +133,9 @@ def format_table(result: dict) -> str:
     rows = [("SIWNet", result["siwnet"]), (f"e{level} baseline", result["e90"])]
     header = f"{'method':<14} {'MAE':>7} {'RMSE':>7} {f'IS{level}':>7} {'CRPS':>7} {'cover':>7} {'width':>7}"
     lines = [f"{result['frames']} frames of {result['data']}", header, "-" * len(header)]
+    if result.get("frames_refused"):
+        lines[0] += (f"; {result['frames_refused']} more refused by the frame checks and not scored "
+                     f"(first: {result['refused'][0]})")
     for name, s in rows:
         crps = f"{s['crps']:7.4f}" if s["crps"] is not None else f"{'-':>7}"
         lines.append(f"{name:<14} {s['mae']:7.4f} {s['rmse']:7.4f} {s['interval_score']:7.4f} {crps} "

@@ -4,7 +4,7 @@ Each model gets a worker process (see pinned_workers.py); the parent tells one a
 to run a block of frames (`run N` on stdin) and reads back one JSON line of per-stage
 times in milliseconds; `trace` ends onnxruntime's profiling and answers its trace file.
 With "raw" in the config the frames are decoded once, before timing, and the loop times
-what a camera driver's BGR arrays go through: warp and inference, no read, no decode.
+what a camera driver's BGR arrays go through: frame checks, warp and inference, no read, no decode.
 
     python -m siwnet.profiler.profile_worker '{"model": ..., "calib": ..., "images": [...], ...}'
 """
@@ -23,8 +23,8 @@ from siwnet.runtime.estimator import FrictionEstimator
 from siwnet.runtime.frames import read_frame_bytes
 from siwnet.runtime.session import SessionSettings
 
-STAGES = ("read", "decode", "warp", "inference", "frame")
-RAW_STAGES = ("warp", "inference", "frame")
+STAGES = ("read", "decode", "checks", "warp", "inference", "frame")
+RAW_STAGES = ("checks", "warp", "inference", "frame")  # checks: the road view only (no JPEG bytes)
 # Decoded frames held in memory for --raw (a 1920x1024 BGR frame is 5.9 MB).
 RAW_FRAMES = 16
 
@@ -43,26 +43,30 @@ def measure(estimator, images: list[str | Path], count: int, start_index: int,
         t1 = clock()
         frame = estimator.decode(data, out=out) if out is not None else estimator.decode(data)
         t2 = clock()
-        bev = estimator.warp(frame)
+        estimator.check(frame, data)
         t3 = clock()
-        estimator.estimate_bevs(bev[None])
+        bev = estimator.warp(frame)
         t4 = clock()
-        for stage, seconds in zip(STAGES, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t4 - t0)):
+        estimator.estimate_bevs(bev[None])
+        t5 = clock()
+        for stage, seconds in zip(STAGES, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t5 - t0)):
             times[stage].append(seconds * 1000.0)
     return times
 
 
 def measure_raw(estimator, frames: list[np.ndarray], count: int, start_index: int,
                 clock=time.perf_counter) -> dict[str, list[float]]:
-    """Milliseconds per stage for `count` BGR frames already in memory: warp, inference, both."""
+    """Milliseconds per stage for `count` BGR frames already in memory: checks, warp, inference, all."""
     times = {stage: [] for stage in RAW_STAGES}
     for index in range(start_index, start_index + count):
         t0 = clock()
-        bev = estimator.warp(frames[index % len(frames)])
+        frame = estimator.check(frames[index % len(frames)])
         t1 = clock()
-        estimator.estimate_bevs(bev[None])
+        bev = estimator.warp(frame)
         t2 = clock()
-        for stage, seconds in zip(RAW_STAGES, (t1 - t0, t2 - t1, t2 - t0)):
+        estimator.estimate_bevs(bev[None])
+        t3 = clock()
+        for stage, seconds in zip(RAW_STAGES, (t1 - t0, t2 - t1, t3 - t2, t3 - t0)):
             times[stage].append(seconds * 1000.0)
     return times
 

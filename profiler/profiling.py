@@ -3,7 +3,7 @@
     siwnet profile --model fp32.onnx int8.onnx --calib camera.yaml --images frames/ --cores 2
 
 Pins itself (and so its workers) to the first N allowed cores, warms up, then times
-read, decode, warp, inference and the whole frame, one frame after another (with raw=True:
+read, decode, frame checks, warp, inference and the whole frame, one frame after another (with raw=True:
 BGR frames decoded beforehand, so warp, inference and the frame only, as frames from a
 camera driver). Each model runs in its own worker process; with two models the workers
 take turns in short blocks, so both see the same machine state, and the ratio is printed.
@@ -66,7 +66,7 @@ def profile(models: list[Path], *, calib: Path, images: Path | None, cores: int 
 
     images: a folder of frames, or None for synthetic ones written to `scratch`; ort_profile:
     where to save onnxruntime's trace (with two models, one file each); raw: time BGR arrays
-    (warp and inference) instead of frame files (decode ignored: full-size frames).
+    (frame checks, warp and inference) instead of frame files (decode ignored: full-size frames).
     """
     pinned = pin_cores(cores)
     frames = _images(images, calib, scratch)

@@ -4,7 +4,7 @@
     estimate = estimator.estimate(frame)          # one BGR frame of the calibrated camera
     estimate.friction, estimate.lower, estimate.upper, estimate.grip
 
-The stages are separate methods (decode, warp, estimate_bevs) so that the folder
+The stages are separate methods (decode, check, warp, estimate_bevs) so that the folder
 pipeline runs them on its worker threads and the profiler can time each one. `siwnet-infer`,
 `siwnet eval` and `siwnet profile` all run frames through this class, so what is scored
 and timed is what is deployed.
@@ -32,6 +32,7 @@ from siwnet.model_contract import (
     read_contract,
 )
 from siwnet.runtime import frames
+from siwnet.runtime.frame_checks import FrameChecks, UnusableFrameError
 from siwnet.runtime.estimate import Estimate, Estimates
 from siwnet.runtime.session import ProviderError, SessionSettings, open_session
 
@@ -68,6 +69,7 @@ class FrictionEstimator:
         self.contract: ModelContract = read_contract(self.session, str(self.model_path))
         self.reduction = 1
         self._warps = {}
+        self.checks = FrameChecks(calibration)
         if calibration is None:
             return
         size = self.contract.input_size
@@ -105,6 +107,12 @@ class FrictionEstimator:
             )
         return frames.decode_frame(data, self.reduction, self.max_pixels, header, out)
 
+    def check(self, frame: np.ndarray, data: bytes | None = None) -> np.ndarray:
+        """The decoded frame itself, or UnusableFrameError when it shows no usable road or carries
+        damage the decoder did not report (frame_checks.py). data: the bytes it was decoded from."""
+        self.checks.check(frame, data)
+        return frame
+
     @property
     def decode_shape(self) -> tuple[int, int, int] | None:
         """(H, W, 3) of a decoded frame of the calibrated camera, at its decode reduction."""
@@ -123,8 +131,9 @@ class FrictionEstimator:
         return warp.warp(frame, out=out)
 
     def load_bev(self, path: str | Path) -> np.ndarray:
-        """Read, decode and warp one frame file (FrameError with a reason)."""
-        return self.warp(self.decode(frames.read_frame_bytes(path)))
+        """Read, decode, check and warp one frame file (FrameError with a reason)."""
+        data = frames.read_frame_bytes(path)
+        return self.warp(self.check(self.decode(data), data))
 
     def estimate_bevs(self, bevs: np.ndarray, run_options=None) -> Estimates:
         """Run the model on a uint8 batch [N, S, S, 3] of BGR BEVs.
@@ -163,5 +172,5 @@ def open_model(path: Path, settings: SessionSettings, provider: str):
         raise ModelContractError(f"{path}: not a loadable ONNX model ({reason[:200]})") from None
 
 
-__all__ = ["CalibrationError", "DECODE_CHOICES", "FrameError",
+__all__ = ["CalibrationError", "DECODE_CHOICES", "FrameError", "UnusableFrameError",
            "FrictionEstimator", "choose_reduction", "open_model"]

@@ -171,11 +171,11 @@ def _fresher(slot: LatestFrame, frame: CapturedFrame, dropped: int, now: float) 
 
 
 def estimate_frame(estimator: FrictionEstimator, frame: CapturedFrame) -> Estimate:
-    """Decode (when the source gave bytes), warp and estimate one frame; ValueError with the reason
+    """Decode (when the source gave bytes), check, warp and estimate one frame; ValueError with the reason
     when it cannot be used, including a model output that is not a number."""
     if frame.error is not None:
         raise ValueError(frame.error)
-    image = frame.image if frame.image is not None else estimator.decode(frame.data)
+    image = estimator.check(frame.image if frame.image is not None else estimator.decode(frame.data), frame.data)
     estimate = estimator.estimate_bevs(estimator.warp(image)[None])[0]
     if estimate.problem is not None:
         raise ValueError(f"the model's output cannot be used: {estimate.problem}")

@@ -57,7 +57,7 @@ def check_stages(entry: dict, runs: int) -> None:
     for stage, figures in entry["stages"].items():
         assert 0 <= figures["median_ms"] <= figures["p90_ms"] <= figures["p99_ms"] <= figures["max_ms"], stage
     stages = entry["stages"]
-    check_frame_is_its_stages(stages, ("read", "decode", "warp", "inference"))  # the whole frame is its stages
+    check_frame_is_its_stages(stages, ("read", "decode", "checks", "warp", "inference"))  # the whole frame is its stages
     # Frames per second is 1000 / the mean frame time of the `runs` frames: the mean lies between
     # the slowest frame and the share of frames at or above the (nearest-rank) median times it.
     frame, at_or_above_median = stages["frame"], runs - math.ceil(runs / 2) + 1
@@ -138,8 +138,9 @@ def test_raw_profile_times_bgr_frames_without_read_or_decode(frames_folder, onnx
     table = capsys.readouterr().out
     report = json.loads(report_path.read_text())
     (entry,) = report["models"]
-    # Warp, inference and the frame only, in that order, in the JSON and in the table.
-    assert report["input"] == "bgr" and list(entry["stages"]) == list(RAW_STAGES) == ["warp", "inference", "frame"]
+    # Checks, warp, inference and the frame only, in that order, in the JSON and in the table.
+    assert report["input"] == "bgr" and list(entry["stages"]) == list(RAW_STAGES) == ["checks", "warp", "inference",
+                                                                                      "frame"]
     rows = [line.split()[0] for line in table.splitlines() if line.startswith("  ") and line.split()[0] in STAGES]
     assert rows == list(RAW_STAGES)
     assert "decode_reduction" not in entry and "decode 1/" not in table and "no read, no decode" in table
@@ -159,12 +160,16 @@ def test_raw_profile_times_bgr_frames_without_read_or_decode(frames_folder, onnx
 
 
 def test_raw_stages_add_up_to_the_frame():
-    """measure_raw's arithmetic on a clock that advances 2 ms in the warp and 5 ms in inference."""
-    ticks = iter([0.000, 0.002, 0.007, 0.010, 0.012, 0.017])
+    """measure_raw's arithmetic on a clock that advances 1 ms in the checks, 2 ms in the warp and 5 ms in inference."""
+    ticks = iter([0.000, 0.001, 0.003, 0.008, 0.010, 0.011, 0.013, 0.018])
 
     class Estimator:
         def __init__(self):
             self.warped = []
+
+        def check(self, frame, data=None):
+            assert data is None  # a camera driver's frame: no bytes to read the JPEG layout from
+            return frame
 
         def warp(self, frame):
             self.warped.append(int(frame[0, 0, 0]))
@@ -177,8 +182,9 @@ def test_raw_stages_add_up_to_the_frame():
     frames = [np.full((2, 2, 3), value, np.uint8) for value in (10, 20)]
     times = measure_raw(estimator, frames, 2, 1, clock=lambda: next(ticks))
     assert list(times) == list(RAW_STAGES)
+    assert times["checks"] == pytest.approx([1.0, 1.0])
     assert times["warp"] == pytest.approx([2.0, 2.0]) and times["inference"] == pytest.approx([5.0, 5.0])
-    assert times["frame"] == pytest.approx([7.0, 7.0])
+    assert times["frame"] == pytest.approx([8.0, 8.0])
     assert estimator.warped == [20, 10]  # from start_index on, round the list
 
 
