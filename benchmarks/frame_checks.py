@@ -149,7 +149,6 @@ def main() -> int:
     print("road view measures of the ROI on clean frames: "
           f"mean {min(measures['mean']):.1f} ... {max(measures['mean']):.1f} "
           f"(limits {frame_checks.DARK_MEAN:g}, {frame_checks.BRIGHT_MEAN:g}); "
-          f"detail from {min(measures['detail']):.2f} (limit {frame_checks.MIN_DETAIL:g}); "
           f"spread from {min(measures['spread']):.2f} (limit {frame_checks.MIN_SPREAD:g}); "
           f"clipped share up to {max(max(measures['dark']), max(measures['bright'])):.2f} "
           f"(limit {frame_checks.CLIPPED_SHARE:g})")

@@ -59,6 +59,9 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
                         help="a result whose frame is older than this is marked late (default 500)")
     parser.add_argument("--stale-after", type=float, default=1.0, metavar="S",
                         help="no frame for this long: a stale record, repeated, while reconnecting (default 1)")
+    parser.add_argument("--frozen-after", type=float, default=1.0, metavar="S",
+                        help="the same frame (same bytes or pixels) for longer than this: stale records, camera "
+                             "frozen (default 1)")
     parser.add_argument("--settle", type=float, default=0.25, metavar="S",
                         help="a watch folder's file is read once unchanged this long (default 0.25)")
     parser.add_argument("--duration", type=float, metavar="S", help="stop after this many seconds")
@@ -86,7 +89,8 @@ def main(argv: list[str] | None = None, prog: str = PROG) -> int:
 
 def _check_arguments(args: argparse.Namespace) -> None:
     for name, value in (("--rate", args.rate), ("--max-frame-age", args.max_frame_age),
-                        ("--stale-after", args.stale_after), ("--duration", args.duration)):
+                        ("--stale-after", args.stale_after), ("--frozen-after", args.frozen_after),
+                        ("--duration", args.duration)):
         if value is not None and not value > 0:
             raise UsageError(f"{name} must be more than 0, not {value:g}")
     if args.smooth is not None and not 0 < args.smooth < float("inf"):
@@ -116,7 +120,7 @@ def _run(args: argparse.Namespace, prog: str) -> int:
             flag = "--realtime" if args.realtime else "--every-frame"
             raise UsageError(f"{flag} is for video files; {args.source} is live and always gives its newest frame")
         settings = StreamOptions(rate_hz=args.rate, every_frame=args.every_frame, realtime=args.realtime,
-                                duration_s=args.duration, smooth_s=args.smooth,
+                                duration_s=args.duration, smooth_s=args.smooth, frozen_after_s=args.frozen_after,
                                 policy=HealthPolicy(args.max_frame_age / 1000.0, args.stale_after),
                                 backoff=Backoff(maximum_s=max(5.0, args.stale_after)))
         stop = threading.Event()

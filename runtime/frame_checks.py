@@ -6,8 +6,8 @@ text says what is wrong in words (never a number), so that the frame gets an err
 record instead of a friction that looks normal:
 
 - road view: the ROI (sampled on a grid of the frame pixels the warp reads) is black,
-  white, without any detail (a uniform or covered view), or too dark or too washed out
-  to show the road. The whole frame is sampled too, so that the reason can say "the whole
+  white, uniform (a covered or painted-over view, a test picture), or too dark or too
+  washed out to show the road. The whole frame is sampled too, so that the reason can say "the whole
   frame" (a dead camera) rather than "the road region" (a covered lens area).
 - resynchronised scan damage (JPEG frames only): after a bit error in the entropy-coded
   data, the Huffman decoder falls back into step some bits later with a wrong DC
@@ -37,12 +37,11 @@ from siwnet.calibration.calibration import Calibration, FrameError
 
 # Road view thresholds, on 8-bit luma of the ROI samples (benchmarks/README.md, Frame checks:
 # the range over siwnet synth frames of every road state, lighting, exposure and fog, and
-# scikit-image's photographs). A camera's sensor noise alone gives a detail above 1.
+# scikit-image's photographs).
 DARK_MEAN = 12.0  # mean luma below this: too dark
 BRIGHT_MEAN = 245.0  # mean luma above this: washed out
 CLIPPED_SHARE = 0.95  # share of samples at 0-4 or 251-255 above this: black or white
-MIN_DETAIL = 0.6  # mean absolute difference of neighbouring samples below this: no detail
-MIN_SPREAD = 1.5  # standard deviation of the samples below this (with no detail): uniform
+MIN_SPREAD = 2.5  # standard deviation of the samples below this: uniform (sensor noise alone is about 1)
 ROI_GRID = 40  # ROI samples per side, on the BEV grid
 FRAME_GRID = 24  # whole-frame samples per side
 
@@ -93,9 +92,9 @@ class _Plan:
     """What the checks read from frames of one size: sample positions and the rows the ROI depends on."""
 
     def __init__(self, calibration: Calibration | None, width: int, height: int):
-        self.frame_samples = _neighbours(*_grid(width, height, FRAME_GRID), width, height)
+        self.frame_samples = _flat(*_grid(width, height, FRAME_GRID), width)
         if calibration is None:  # the frame is the BEV itself
-            self.roi_samples = _neighbours(*_grid(width, height, ROI_GRID), width, height)
+            self.roi_samples = _flat(*_grid(width, height, ROI_GRID), width)
             self.last_row = height
             return
         scale = calibration.image_width / width  # the decode reduction (1, 2, 4 or 8)
@@ -105,7 +104,7 @@ class _Plan:
         points = (points - (scale - 1) / 2) / scale  # full-size pixel centres -> this scale's pixels
         x = np.clip(np.rint(points[:, 0]), 0, width - 1).astype(np.intp)
         y = np.clip(np.rint(points[:, 1]), 0, height - 1).astype(np.intp)
-        self.roi_samples = _neighbours(y, x, width, height)
+        self.roi_samples = _flat(y, x, width)
         self.last_row = int(min(height, y.max() + 2))
 
 
@@ -115,11 +114,8 @@ def _grid(width: int, height: int, count: int) -> tuple[np.ndarray, np.ndarray]:
     return y.ravel(), x.ravel()
 
 
-def _neighbours(y: np.ndarray, x: np.ndarray, width: int, height: int) -> np.ndarray:
-    """(3, n) flat pixel indices: each sample, its right neighbour and the one below (the detail measure)."""
-    right = np.minimum(x + 1, width - 1)
-    below = np.minimum(y + 1, height - 1)
-    return np.stack([y * width + x, y * width + right, below * width + x])
+def _flat(y: np.ndarray, x: np.ndarray, width: int) -> np.ndarray:
+    return y * width + x
 
 
 class FrameChecks:
@@ -159,17 +155,11 @@ class FrameChecks:
 
 
 def road_view_measures(frame: np.ndarray, samples: np.ndarray) -> dict[str, float]:
-    """Mean, spread, detail and clipped shares of the frame's luma at sample positions.
-
-    samples: (3, n) flat pixel indices of each sample and its neighbours one pixel to the
-    right and below. Detail is the mean absolute luma difference between each sample and
-    those neighbours: texture that a covered or blank view lacks whatever its level.
-    """
-    pixels = np.take(frame.reshape(-1, 3), samples, axis=0).astype(np.float32)  # (3, n, 3)
-    here, right, below = pixels @ np.array([0.114, 0.587, 0.299], np.float32)
-    detail = 0.5 * (float(np.mean(np.abs(right - here))) + float(np.mean(np.abs(below - here))))
-    return {"mean": float(here.mean()), "spread": float(here.std()), "detail": detail,
-            "dark": float(np.mean(here < 4.5)), "bright": float(np.mean(here > 250.5))}
+    """Mean, spread and clipped shares of the frame's luma at sample positions (flat pixel indices)."""
+    luma = np.take(frame.reshape(-1, 3), samples, axis=0).astype(np.float32) @ np.array([0.114, 0.587, 0.299],
+                                                                                        np.float32)
+    return {"mean": float(luma.mean()), "spread": float(luma.std()),
+            "dark": float(np.mean(luma < 4.5)), "bright": float(np.mean(luma > 250.5))}
 
 
 def check_road_view(frame: np.ndarray, roi_samples, frame_samples) -> None:
@@ -188,7 +178,7 @@ def _view_problem(measures: dict[str, float]) -> str | None:
         return "black (lens covered, camera dark or failing?)"
     if measures["bright"] > CLIPPED_SHARE:
         return "white (overexposed: sun in the lens or a failing exposure?)"
-    if measures["detail"] < MIN_DETAIL and measures["spread"] < MIN_SPREAD:
+    if measures["spread"] < MIN_SPREAD:
         return "uniform, with no detail (covered, painted over, or a test picture?)"
     if measures["mean"] < DARK_MEAN:
         return "too dark to show the road (underexposed)"

@@ -24,6 +24,7 @@ from siwnet.runtime.estimator import FrictionEstimator
 from siwnet.runtime.fusion import DriveFilter
 from siwnet.runtime.latency import LatencyHistogram
 from siwnet.stream.capture import Backoff, CaptureThread
+from siwnet.stream.frozen_camera import FrozenCamera, frozen_record
 from siwnet.stream.health import ERROR, LATE, STALE, WITH_NUMBERS, HealthPolicy, StaleClock
 from siwnet.stream.latest_frame import LatestFrame
 from siwnet.stream.records import StreamRecord, round_ms, utc_text
@@ -37,6 +38,7 @@ class StreamOptions:
     realtime: bool = False  # a video file paced at its own fps
     duration_s: float | None = None
     smooth_s: float | None = None  # fuse each estimate with those of the last smooth_s seconds
+    frozen_after_s: float = 1.0  # the same frame for longer than this: stale records (frozen_camera.py)
     policy: HealthPolicy = HealthPolicy()
     backoff: Backoff = field(default_factory=Backoff)
 
@@ -99,6 +101,7 @@ def run_stream(estimator: FrictionEstimator, source, outputs: list, options: Str
     stale = StaleClock(options.policy.stale_after_s, start)
     last_frame: int | None = None
     contract = estimator.contract
+    frozen = FrozenCamera(options.frozen_after_s)
     fuse = DriveFilter(options.smooth_s, level=contract.interval_level,
                        grip_from_friction=contract.grip_from_friction) if options.smooth_s else None
     capture.start()
@@ -139,6 +142,11 @@ def run_stream(estimator: FrictionEstimator, source, outputs: list, options: Str
             if period:
                 next_estimate = taken + period
             last_frame = frame.index
+            if (lasted := frozen.frozen_for(frame)) is not None:
+                send(frozen_record(summary.records, frame, lasted, dropped, time.monotonic()))
+                if fuse is not None:
+                    fuse.reset()
+                continue
             send(_frame_record(summary.records, estimator, frame, dropped, options.policy, fuse))
     finally:
         stop.set()
