@@ -215,7 +215,9 @@ class VideoSource:
         else:
             raise SourceError(f"{spec}: no such file, folder, device or URL")
         self.finite = self.kind == "file"
+        self._jpeg_packets, self._read = False, 0
         self._open()
+        self._declared = int(self._capture.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
         self.fps = self._capture.get(cv2.CAP_PROP_FPS) or 0.0
 
     def _open(self) -> None:
@@ -231,6 +233,7 @@ class VideoSource:
                                                                    cv2.CAP_PROP_READ_TIMEOUT_MSEC, timeout_ms])
         else:
             capture = cv2.VideoCapture(self.spec)
+            self._jpeg_packets = _hand_over_jpeg_packets(capture)
         if not capture.isOpened():
             capture.release()
             what = {"camera": "camera device", "url": "stream", "file": "video file"}[self.kind]
@@ -246,16 +249,35 @@ class VideoSource:
             raise SourceError(f"{self.spec}: not open")
         ok, image = self._capture.read()
         if not ok or image is None:
+            if self.finite and self._jpeg_packets and 0 <= self._read < self._declared:
+                self._read = -1  # said once, then the end
+                return CapturedFrame(error="the video file ends before its last frames (it has fewer than its "
+                                           "header says): it was cut short")
             if self.finite:
                 raise EndOfStreamError()
             raise SourceError(f"{self.spec}: no frame (the stream ended, stalled or the camera went away)")
         position = self._capture.get(cv2.CAP_PROP_POS_MSEC) / 1000.0 if self.finite else None
+        if self._jpeg_packets:
+            self._read += self._read >= 0
+            return CapturedFrame(data=image.tobytes(), position_s=position)
         return CapturedFrame(image=image, position_s=position)
 
     def close(self) -> None:
         if self._capture is not None:
             self._capture.release()
             self._capture = None
+
+
+def _hand_over_jpeg_packets(capture) -> bool:
+    """Have an MJPEG video file's frames come out as their JPEG bytes, not FFmpeg's decode of them.
+
+    FFmpeg conceals damage: a frame cut short comes out with its missing part painted in,
+    and nothing tells the reader. As bytes, each frame goes through the runtime's strict
+    decoder and frame checks like any other JPEG frame. Other codecs stay decoded by FFmpeg.
+    """
+    if not capture.isOpened() or int(capture.get(cv2.CAP_PROP_FOURCC)).to_bytes(4, "little").upper() != b"MJPG":
+        return False
+    return bool(capture.set(cv2.CAP_PROP_FORMAT, -1))
 
 
 class FolderSource:

@@ -33,9 +33,12 @@ def test_every_frame_and_latest_wins_on_the_same_file(video_file, small_estimato
     assert every_summary.dropped == 0 and every_summary.estimates == FRAMES
     # The file's own timestamps: frame i sits at i / fps.
     assert [round(r["position_s"], 3) for r in every.records] == [round(i / FPS, 3) for i in range(FRAMES)]
-    # Same numbers as the estimator gives the decoded frames directly.
+    # Same numbers as the estimator gives the file's frames directly: an MJPEG file's frames come
+    # out as their JPEG bytes, decoded by the runtime's strict decoder, as siwnet-infer decodes them.
     capture = cv2.VideoCapture(str(video_file))
-    direct = [small_estimator.estimate(capture.read()[1]).friction for _ in range(FRAMES)]
+    assert capture.set(cv2.CAP_PROP_FORMAT, -1)
+    direct = [small_estimator.estimate(small_estimator.decode(capture.read()[1].tobytes())).friction
+              for _ in range(FRAMES)]
     assert [r["friction"] for r in every.records] == pytest.approx(direct, abs=1e-6)
 
     # Read as fast as it decodes, the model takes the newest frame: frames are skipped, none is lost
