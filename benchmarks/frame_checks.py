@@ -138,7 +138,7 @@ def main() -> int:
     for encoding, lines in errors.items():
         for line in lines[:5]:
             print(f"  {encoding}: {line}")
-    names = ("luma run", "chroma run", "luma band", "chroma band")
+    names = ("luma", "chroma")
     print("\nlargest scan damage scores on clean frames (limit):")
     for reduction, values in scores.items():
         top = np.max(values, axis=0)

@@ -14,16 +14,16 @@ record instead of a friction that looks normal:
   prediction, and every later block of that component (to the end of the scan or the
   next restart marker) is brighter or darker, or shifted in colour, by one constant. In
   raster order that leaves a step at the MCU-row boundary above exactly one MCU row's worth
-  of consecutive MCUs, starting anywhere; natural edges are neither that long, that
-  constant, nor aligned with the block grid. The check measures, for every MCU boundary
-  from the top of the frame to the ROI's bottom, the step across the boundary net of the
-  gradient just above and below it, and looks for a run of one MCU row of such steps.
-  Damage below the ROI's last MCU row cannot reach the ROI: the scan is decoded in raster
-  order and a DC error only travels forwards, so those rows are not checked.
+  of consecutive MCUs, starting anywhere (scan_damage_scores). The check reads the six
+  pixel rows around every MCU boundary from the top of the frame to the ROI's bottom:
+  damage below the ROI's last MCU row cannot reach the ROI, since the scan is decoded in
+  raster order and a DC error only travels forwards; damage above it can, however far.
 
 What they cannot see: damage that leaves the decoder in step with every DC value (a flip in
-an AC coefficient changes the texture of one block only), and, in progressive JPEG frames,
-damage in a refinement scan. Costs and measured error rates: docs/frame-files.md.
+an AC coefficient changes the texture of one block only); a DC error of a level or two,
+which natural pictures step by too; a shift that a restart marker ends within its row; and,
+in progressive JPEG frames, damage in a refinement scan. Costs and measured rates:
+docs/frame-files.md.
 """
 
 from __future__ import annotations
@@ -46,12 +46,12 @@ ROI_GRID = 40  # ROI samples per side, on the BEV grid
 FRAME_GRID = 24  # whole-frame samples per side
 
 # Scan damage: the steps of a DC error (scan_damage_scores), in 8-bit levels, above which a
-# frame is refused: luma run, chroma run, luma band, chroma band. Each is 1.25 times the
-# largest seen on the clean frames of benchmarks/frame_checks.py (benchmarks/README.md).
-SCAN_DAMAGE_LIMITS = np.array([7.0, 5.5, 7.0, 10.4])
+# frame is refused: luma, chroma. Each is 1.25 times the largest seen on the 2,646 clean
+# decodes of benchmarks/frame_checks.py (4.71 and 5.49; benchmarks/README.md).
+SCAN_DAMAGE_LIMITS = np.array([5.9, 6.9])
 STEP_CLIP = 12.0  # no one MCU's step counts for more than this
-SHRINK = 8.0  # cells: a part of a run shorter than this counts for less
-PIXELS_PER_MCU = 1  # a block's DC lifts all its pixels alike; two per MCU detect no better (measured)
+SHRINK = 8.0  # MCUs: a part of a run shorter than this counts for less
+PIXELS_PER_MCU = 1  # a block's DC lifts all its pixels alike; two per MCU detected no better (measured)
 
 
 class UnusableFrameError(FrameError):
@@ -188,45 +188,42 @@ def _view_problem(measures: dict[str, float]) -> str | None:
 
 
 def scan_damage_scores(frame: np.ndarray, mcu_width: int, mcu_height: int) -> np.ndarray:
-    """Evidence of a DC error, in 8-bit levels: [luma run, chroma run, luma band, chroma band].
+    """Evidence of a DC error, in 8-bit levels: [luma, chroma].
 
     frame: the decoded rows to check (from the top); mcu_width, mcu_height: the MCU in pixels
     at this decode scale. A DC error shifts every later block of a component by one constant,
     to the end of the scan: at the MCU boundary above the MCU where it starts, the step is
     there from that MCU column to the end of the row, and at the next boundary from the
-    start of the row to that column (the run). Where a restart marker ends the shift at the
-    end of the row, the next boundary steps back over the same columns (the band). Each
-    score is the largest of those two parts' mean steps over every boundary and column,
-    each part's mean shrunk towards 0 by SHRINK cells, so that a step along a whole row
-    (a horizon, a sky that the quantiser turned into a staircase) or over a few cells only
-    (an edge crossing the boundary) stays low. Zeros where the MCU is under 4 pixels high at
-    this scale (too few rows to tell a step from the gradient).
+    start of the row up to that column. Each score is the largest, over every boundary and
+    column, of the smaller of those two parts' mean steps (with the same sign), each mean
+    shrunk towards 0 by SHRINK cells: a step along a whole row (a horizon, a sky that the
+    quantiser turned into a staircase) or over a few cells (an edge crossing the boundary)
+    stays low; so does, for the same reason, a DC error that starts within SHRINK MCUs of
+    a row's start or end (measured: natural pictures step along whole rows by the most a
+    step may count, STEP_CLIP). Zeros where the MCU is under 4 pixels high at this scale
+    (too few rows to tell a step from the gradient).
     """
     layout = _sample_layout(frame.shape[0], frame.shape[1], mcu_width, mcu_height)
     if layout is None:
-        return np.zeros(4)
+        return np.zeros(2)
     rows, channels, boundaries, columns = layout
     samples = np.take(frame[rows].reshape(len(rows), -1), channels, axis=1)
-    net = _boundary_steps(samples.reshape(6, boundaries, PIXELS_PER_MCU, columns * 3), columns)  # (3, boundaries - 2, columns)
+    net = _boundary_steps(samples.reshape(6, boundaries, PIXELS_PER_MCU, columns * 3), columns)
     split = np.arange(1, columns, dtype=np.float32)
     prefix = np.cumsum(net, axis=-1)  # prefix[k, b, c]: the sum over columns 0 ... c
-    suffix = prefix[..., -1:] - prefix + net  # suffix[k, b, c]: the sum over columns c ... end
-    tail = suffix[:, :-1, 1:] / (columns - split + SHRINK)  # boundary b, from column c to the end
-    head = prefix[:, 1:, :-1] / (split + SHRINK)  # boundary b + 1, up to column c - 1
-    back = suffix[:, 1:, 1:] / (split - columns - SHRINK)  # boundary b + 1, from column c, stepping back
+    tail = (prefix[:, :-1, -1:] - prefix[:, :-1, :-1]) / (columns - split + SHRINK)  # boundary b, columns c ... end
+    head = prefix[:, 1:, :-1] / (split + SHRINK)  # boundary b + 1, columns 0 ... c - 1
     run = np.maximum(np.minimum(tail, head), -np.maximum(tail, head)).reshape(3, -1).max(axis=1)
-    band = np.maximum(np.minimum(tail, back), -np.maximum(tail, back)).reshape(3, -1).max(axis=1)
-    return np.array([run[0], run[1:].max(), band[0], band[1:].max()])
+    return np.array([run[0], run[1:].max()])
 
 
 @functools.lru_cache(maxsize=16)
 def _sample_layout(height: int, width: int, mcu_width: int, mcu_height: int):
     """Which rows and bytes of a frame the scan damage check reads: (rows, byte columns, boundaries, MCU columns).
 
-    A block's DC lifts all its pixels alike: two pixels per MCU row and column are enough
-    (the centres of its halves), in the six rows around each boundary; the rows come
-    offset by offset, the pixels first halves then second halves, so that later steps are
-    contiguous slices. None where the MCU is under 4 pixels high (too few rows to tell a
+    A block's DC lifts all its pixels alike: PIXELS_PER_MCU pixels per MCU row and column are
+    enough, in the six rows around each boundary; the rows come offset by offset, and the
+    pixels by their place in the MCU, so that later steps are contiguous slices. None where the MCU is under 4 pixels high (too few rows to tell a
     step from the gradient) or the frame too small.
     """
     columns = width // mcu_width if mcu_width >= 2 else 0
@@ -244,8 +241,8 @@ def _sample_layout(height: int, width: int, mcu_width: int, mcu_height: int):
 def _boundary_steps(samples: np.ndarray, columns: int) -> np.ndarray:
     """(3, boundaries - 2, columns): luma, Cb and Cr steps at each MCU boundary, per MCU column.
 
-    samples: (6, boundaries, 2, columns * 3) BGR pixels of the three rows above and below
-    each boundary, two per MCU column (the first halves, then the second). Luma: the step between the two rows at the boundary
+    samples: (6, boundaries, PIXELS_PER_MCU, columns * 3) BGR pixels of the three rows above
+    and below each boundary. Luma: the step between the two rows at the boundary
     net of the steps beside it (a DC step is sharp; a natural edge in perspective spreads
     over rows). Chroma: the step between the two rows' means on each side net of the
     gradient one row further out, which keeps a chroma step that the decoder's upsampling
@@ -263,7 +260,7 @@ def _boundary_steps(samples: np.ndarray, columns: int) -> np.ndarray:
 
 
 def _step_weights() -> np.ndarray:
-    """(6, 3, 3): per row around the boundary, BGR -> its share of the luma, Cb and Cr steps, for the sum of two pixels."""
+    """(6, 3, 3): per row around the boundary, BGR -> its share of the luma, Cb and Cr steps (of the pixels' sum)."""
     luma = np.array([0.114, 0.587, 0.299])  # BGR -> Y (ITU-R BT.601, as JPEG)
     to_components = np.stack([luma, np.array([1.0, 0, 0]) - luma, np.array([0, 0, 1.0]) - luma], axis=1)
     sharp = np.array([0, 0.5, -1.5, 1.5, -0.5, 0])  # rows -3 ... 2 around the boundary
