@@ -2,8 +2,8 @@
 
 Damage: seeded bit flips and inserted bytes in the example frames (1920x1024, the bundled
 camera and int8 model); every copy the strict decoder accepts and the checks pass must
-give a friction within 0.01 of the clean frame's, but for at most the share measured by
-benchmarks/corrupt_frames.py. Clean frames: the example frames and scikit-image's
+give a friction within 0.01 of the clean frame's, but for at most the number measured on
+this seed. Clean frames: the example frames, synthetic frames and scikit-image's
 photographs written as JPEG of several qualities, chroma subsamplings, progressive, with
 restart markers, and as PNG, decoded in full and at 1/2: none may be refused
 (benchmarks/frame_checks.py runs the same on more than 1,000 frames).
@@ -30,7 +30,7 @@ pytest.importorskip("simplejpeg")
 TOLERANCE = 0.01
 MUTATIONS_PER_KIND = 48
 # Measured on this seed: ok rows further off than TOLERANCE, out of 2 x 48 damaged copies (6
-# of them; 13 without the frame checks). benchmarks/corrupt_frames.py has the rates over more seeds.
+# of them; 17 without the frame checks). benchmarks/corrupt_frames.py has the rates over more seeds.
 MISSED_AT_MOST = 6
 
 
@@ -95,8 +95,12 @@ def clean_encodings(image: np.ndarray) -> list[bytes]:
     return encoded + [cv2.imencode(".png", image)[1].tobytes()]
 
 
-def test_clean_frames_are_never_refused(checks, example_frames):
-    images = [frames.decode_frame(data) for data in example_frames]
+def test_clean_frames_are_never_refused(checks, example_frames, tmp_path):
+    from siwnet.synth.dataset import write_dataset
+
+    write_dataset(tmp_path / "synth", 4, 23, load_calibration(DEFAULT_CAMERA), workers=1, drive_frames=1)
+    synthetic = [frames.decode_frame(p.read_bytes()) for p in sorted((tmp_path / "synth" / "frames").glob("*.jpg"))]
+    images = [frames.decode_frame(data) for data in example_frames] + synthetic
     try:
         import skimage.data
 
