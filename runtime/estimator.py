@@ -32,8 +32,8 @@ from siwnet.model_contract import (
     read_contract,
 )
 from siwnet.runtime import frames
-from siwnet.runtime.frame_checks import FrameChecks, UnusableFrameError
 from siwnet.runtime.estimate import Estimate, Estimates
+from siwnet.runtime.frame_checks import FrameChecks, UnusableFrameError
 from siwnet.runtime.session import ProviderError, SessionSettings, open_session
 
 DECODE_CHOICES = ("auto", "full")  # auto: the largest decode reduction the calibration allows
