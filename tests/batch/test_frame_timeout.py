@@ -3,7 +3,7 @@ and the run goes on; a run that cannot be stopped ends the run with a clear mess
 
 onnxruntime ends a run at its next node once another thread sets the run's RunOptions
 `terminate` flag; the model here is a real ONNX Loop whose trip count grows with the
-frame's brightness (zero for a black frame, 10^9 for a bright one).
+frame's brightness (zero for a dark frame, about 10^9 for a bright one).
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from siwnet.runtime.estimator import FrictionEstimator
 
 @pytest.fixture
 def loop_model(contract_model, tmp_path):
-    """friction = a Loop's count from 0, run 10^9 x the brightest frame's mean pixel / 255 times."""
+    """friction = a Loop's count from 0, run 10^9 x (the brightest frame's mean pixel - 100) / 255 times (0 if darker)."""
     constant = lambda name, kind, value: helper.make_node(  # noqa: E731
         "Constant", [], [name], value=helper.make_tensor(name, kind, [], [value]))
     body = helper.make_graph(
@@ -43,8 +43,11 @@ def loop_model(contract_model, tmp_path):
         helper.make_node("ReduceMean", ["pixels"], ["mean"], axes=[1, 2, 3], keepdims=0),
         helper.make_node("Sub", ["mean", "mean"], ["zero"]),
         helper.make_node("ReduceMax", ["mean"], ["brightest"], keepdims=0),
+        constant("dark", TensorProto.FLOAT, 100.0),
+        helper.make_node("Sub", ["brightest", "dark"], ["above_dark"]),
+        helper.make_node("Relu", ["above_dark"], ["brightness"]),
         constant("scale", TensorProto.FLOAT, 1e9 / 255),
-        helper.make_node("Mul", ["brightest", "scale"], ["trips_float"]),
+        helper.make_node("Mul", ["brightness", "scale"], ["trips_float"]),
         helper.make_node("Cast", ["trips_float"], ["trips"], to=TensorProto.INT64),
         constant("go_on", TensorProto.BOOL, True),
         helper.make_node("Loop", ["trips", "go_on", "zero"], ["friction"], body=body),
@@ -60,8 +63,10 @@ def loop_model(contract_model, tmp_path):
 def frames(tmp_path):
     folder = tmp_path / "frames"
     folder.mkdir()
-    for name, level in (("a_black.png", 0), ("b_bright.png", 200), ("c_black.png", 0)):
-        cv2.imwrite(str(folder / name), np.full((288, 480, 3), level, np.uint8))
+    # Textured (a 2-pixel checkerboard of +-10 levels): a uniform frame is no view of the road.
+    checker = (np.indices((288, 480)).sum(axis=0) // 2 % 2 * 20 - 10)[..., None]
+    for name, level in (("a_dark.png", 30), ("b_bright.png", 200), ("c_dark.png", 30)):
+        cv2.imwrite(str(folder / name), (level + checker).astype(np.uint8).repeat(3, axis=2))
     return folder
 
 
@@ -74,8 +79,8 @@ def test_a_model_that_never_returns_gives_an_error_row_and_the_run_goes_on(frame
     with open(output, newline="") as stream:
         rows = {row["image"].rsplit("/", 1)[-1]: row for row in csv.DictReader(stream)}
     assert code == 1
-    assert rows["a_black.png"]["status"] == "ok" and rows["c_black.png"]["status"] == "ok"
-    assert float(rows["a_black.png"]["friction"]) == 0.0
+    assert rows["a_dark.png"]["status"] == "ok" and rows["c_dark.png"]["status"] == "ok"
+    assert float(rows["a_dark.png"]["friction"]) == 0.0
     assert rows["b_bright.png"]["status"] == "error"
     assert "did not finish within the time limit (0.5 s per frame)" in rows["b_bright.png"]["error"]
 

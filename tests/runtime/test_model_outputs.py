@@ -8,6 +8,7 @@ outputs of the wrong length), and models whose metadata is unusable.
 from __future__ import annotations
 
 import csv
+import re
 
 import cv2
 import numpy as np
@@ -64,11 +65,13 @@ def value_model(contract_model):
 
 @pytest.fixture
 def frames(tmp_path):
-    """A dark and a bright 480x288 frame (small_camera_path's size): mean pixel 51 and 204."""
+    """A dark and a bright 480x288 frame (small_camera_path's size): mean pixel 51 and 204, in a
+    2-pixel checkerboard of +-10 levels (a uniform frame is no view of the road)."""
     folder = tmp_path / "frames"
     folder.mkdir()
-    cv2.imwrite(str(folder / "a_dark.png"), np.full((288, 480, 3), 51, np.uint8))
-    cv2.imwrite(str(folder / "b_bright.png"), np.full((288, 480, 3), 204, np.uint8))
+    checker = (np.indices((288, 480)).sum(axis=0) // 2 % 2 * 20 - 10)[..., None].repeat(3, axis=2)
+    cv2.imwrite(str(folder / "a_dark.png"), (51 + checker).astype(np.uint8))
+    cv2.imwrite(str(folder / "b_bright.png"), (204 + checker).astype(np.uint8))
     return folder
 
 
@@ -106,12 +109,12 @@ def test_a_conforming_constant_model_gives_ok_rows(frames, value_model, small_ca
 
 
 def test_only_the_frame_with_bad_values_fails_within_its_batch(frames, value_model, small_camera_path, tmp_path):
-    """friction = 3.48 * mean / 255: 0.696 for the dark frame (ok), 2.78 for the bright one."""
+    """friction = 3.48 * mean / 255: about 0.696 for the dark frame (ok), 2.78 for the bright one."""
     model = value_model(tmp_path / "gain.onnx", {**GOOD, "lower": 0.0, "upper": 1.0}, brightness_gain=3.48)
     code, rows = run(model, frames, small_camera_path, tmp_path, "--batch", "2")
     assert code == 1
-    assert rows[0]["status"] == "ok" and float(rows[0]["friction"]) == pytest.approx(0.696, abs=1e-5)
-    assert rows[1]["status"] == "error" and "friction 2.784, outside [0, 1]" in rows[1]["error"]
+    assert rows[0]["status"] == "ok" and float(rows[0]["friction"]) == pytest.approx(0.696, abs=3e-3)
+    assert rows[1]["status"] == "error" and re.search(r"friction 2\.7\d*, outside \[0, 1\]", rows[1]["error"])
 
 
 @pytest.mark.parametrize("length,batch,found", [("2N", "1", "[2] for a batch of 1"), ("2N", "2", "[4] for a batch of 2"),
