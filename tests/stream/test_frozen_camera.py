@@ -54,7 +54,8 @@ def test_a_still_camera_with_sensor_noise_is_never_frozen(mjpeg_server, textured
     scene = textured_frame(7).astype(np.float32)
     rng = np.random.default_rng(1)
     frames = [cv2.imencode(".jpg", np.clip(scene + rng.normal(0, 1.0, scene.shape), 0, 255).astype(np.uint8),
-                           [cv2.IMWRITE_JPEG_QUALITY, 90])[1].tobytes() for _ in range(6)]
+                           [cv2.IMWRITE_JPEG_QUALITY, 90])[1].tobytes() for _ in range(60)]
+    # 60 frames of fresh noise served in a loop: 3 s at 20 fps before a frame repeats.
     with mjpeg_server.MjpegServer(frames, fps=20) as server:
         run = stream_run(small_estimator, open_source(server.url), rate_hz=10, frozen_after_s=0.3)
         run.wait_for(lambda records: len(records) >= 12)
