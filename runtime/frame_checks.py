@@ -7,8 +7,8 @@ record instead of a friction that looks normal:
 
 - road view: the ROI (sampled on a grid of the frame pixels the warp reads) is black,
   white, uniform (a covered or painted-over view, a test picture), or too dark or too
-  washed out to show the road. The whole frame is sampled too, so that the reason can say "the whole
-  frame" (a dead camera) rather than "the road region" (a covered lens area).
+  washed out to show the road. The whole frame is sampled too, so that the reason can say
+  "the whole frame" (a dead camera) rather than "the road region" (a covered lens area).
 - resynchronised scan damage (JPEG frames only): after a bit error in the entropy-coded
   data, the Huffman decoder falls back into step some bits later with a wrong DC
   prediction, and every later block of that component (to the end of the scan or the
