@@ -40,7 +40,8 @@ ENCODINGS = {
     "JPEG q75 4:4:4": (".jpg", [cv2.IMWRITE_JPEG_QUALITY, 75, *_444]),
     "JPEG q95 4:4:4": (".jpg", [cv2.IMWRITE_JPEG_QUALITY, 95, *_444]),
     "JPEG q75 progressive": (".jpg", [cv2.IMWRITE_JPEG_QUALITY, 75, cv2.IMWRITE_JPEG_PROGRESSIVE, 1]),
-    "JPEG q75 restart every MCU row": (".jpg", [cv2.IMWRITE_JPEG_QUALITY, 75, cv2.IMWRITE_JPEG_RST_INTERVAL, 1920 // 16]),
+    "JPEG q75 restart every MCU row": (".jpg", [cv2.IMWRITE_JPEG_QUALITY, 75,
+                                                cv2.IMWRITE_JPEG_RST_INTERVAL, 1920 // 16]),
     "PNG": (".png", []),
 }
 
@@ -127,7 +128,8 @@ def main() -> int:
             mcu = frame_checks.jpeg_mcu_size(data)
             if mcu is not None:
                 k = calibration.image_width // frame.shape[1]
-                scores[reduction].append(frame_checks.scan_damage_scores(frame[:plan.last_row], mcu[0] // k, mcu[1] // k))
+                rows = frame[:plan.last_row]
+                scores[reduction].append(frame_checks.scan_damage_scores(rows, mcu[0] // k, mcu[1] // k))
                 sources[reduction].append(f"{source} {encoding}")
     print(f"{len(clean)} clean frames ({len(clean) * 2} decodes: in full and at 1/2), bundled camera\n")
     print("| encoding | decodes | error rows |")
@@ -152,7 +154,8 @@ def main() -> int:
           f"spread from {min(measures['spread']):.2f} (limit {frame_checks.MIN_SPREAD:g}); "
           f"clipped share up to {max(max(measures['dark']), max(measures['bright'])):.2f} "
           f"(limit {frame_checks.CLIPPED_SHARE:g})")
-    print(f"checks per frame: median {np.median(seconds) * 1000:.2f} ms, p99 {np.percentile(seconds, 99) * 1000:.2f} ms "
+    print(f"checks per frame: median {np.median(seconds) * 1000:.2f} ms, "
+          f"p99 {np.percentile(seconds, 99) * 1000:.2f} ms "
           "(1 process; decode 1/1 and 1/2 together)")
     return 0
 

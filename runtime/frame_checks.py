@@ -223,8 +223,9 @@ def _sample_layout(height: int, width: int, mcu_width: int, mcu_height: int):
 
     A block's DC lifts all its pixels alike: PIXELS_PER_MCU pixels per MCU row and column are
     enough, in the six rows around each boundary; the rows come offset by offset, and the
-    pixels by their place in the MCU, so that later steps are contiguous slices. None where the MCU is under 4 pixels high (too few rows to tell a
-    step from the gradient) or the frame too small.
+    pixels by their place in the MCU, so that later steps are contiguous slices. None where
+    the MCU is under 4 pixels high (too few rows to tell a step from the gradient) or the
+    frame too small.
     """
     columns = width // mcu_width if mcu_width >= 2 else 0
     boundaries = np.arange(mcu_height, height - 2, mcu_height) if mcu_height >= 4 else np.arange(0)

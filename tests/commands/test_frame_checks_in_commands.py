@@ -24,7 +24,8 @@ def unusable_frames(folder, repo_root) -> dict[str, str]:
     shutil.copy(good, folder / "a_good.jpg")
     covered = cv2.imread(str(good))
     covered[640:] = 128
-    frames = {"b_black.jpg": np.zeros((1024, 1920, 3), np.uint8), "c_white.png": np.full((1024, 1920, 3), 255, np.uint8),
+    frames = {"b_black.jpg": np.zeros((1024, 1920, 3), np.uint8),
+              "c_white.png": np.full((1024, 1920, 3), 255, np.uint8),
               "d_covered.jpg": covered}
     for name, image in frames.items():
         cv2.imwrite(str(folder / name), image)

@@ -1,4 +1,5 @@
-"""A frozen MJPEG camera (the same frame again and again) gives stale records on every output; a still one never does."""
+"""A frozen MJPEG camera (the same frame again and again) gives stale records on every output;
+a still one never does."""
 
 import json
 import socket
