@@ -1,4 +1,5 @@
-"""A cut MJPEG video file: the frame cut short and the missing last frames are errors, never ok (FFmpeg would conceal them)."""
+"""A cut MJPEG video file: the frame cut short and the missing last frames are errors, never ok
+(FFmpeg would conceal them)."""
 
 import glob
 
