@@ -38,9 +38,9 @@ from siwnet.calibration.calibration import Calibration, FrameError
 # Road view thresholds, on 8-bit luma of the ROI samples (benchmarks/README.md, Frame checks:
 # the range over siwnet synth frames of every road state, lighting, exposure and fog, and
 # scikit-image's photographs).
-DARK_MEAN = 12.0  # mean luma below this: too dark
-BRIGHT_MEAN = 245.0  # mean luma above this: washed out
-CLIPPED_SHARE = 0.95  # share of samples at 0-4 or 251-255 above this: black or white
+DARK_MEAN = 12.0  # mean luma below this: too dark (clean frames: from 20.5)
+BRIGHT_MEAN = 253.0  # mean luma above this: washed out (clean frames: up to 251.0, sunlit snow)
+CLIPPED_SHARE = 0.99  # share of samples at 0-4 or 251-255 above this: black or white (clean: up to 0.95)
 MIN_SPREAD = 2.5  # standard deviation of the samples below this: uniform (sensor noise alone is about 1)
 ROI_GRID = 40  # ROI samples per side, on the BEV grid
 FRAME_GRID = 24  # whole-frame samples per side
