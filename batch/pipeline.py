@@ -38,7 +38,7 @@ class FrameResult:
     path: Path
     estimate: Estimate | None = None
     error: str | None = None
-    prepare_seconds: float = 0.0  # read + decode + warp
+    prepare_seconds: float = 0.0  # read + decode + frame checks + warp
     infer_seconds: float = 0.0  # this frame's share of its batch's model run
     frame: np.ndarray | None = None  # kept only when asked for (rendering)
     bev: np.ndarray | None = None
@@ -140,7 +140,9 @@ def _prepare(estimator: FrictionEstimator, result: FrameResult, keep_frame: bool
         # A kept frame (for rendering) must not be overwritten by the next one: no shared buffer then.
         out = None if keep_frame else _decode_buffer(estimator)
         data = read(result.path if source is None else source)
-        frame = data if isinstance(data, np.ndarray) else estimator.decode(data, out=out)
+        decoded = isinstance(data, np.ndarray)  # a raw image message of a bag comes decoded
+        frame = data if decoded else estimator.decode(data, out=out)
+        frame = estimator.check(frame, None if decoded else data)
         bev = estimator.warp(frame)
     except ValueError as error:  # FrameError: the reason is for the user
         result.error = str(error)

@@ -24,6 +24,7 @@ from siwnet.runtime.estimator import FrictionEstimator
 from siwnet.runtime.fusion import DriveFilter
 from siwnet.runtime.latency import LatencyHistogram
 from siwnet.stream.capture import Backoff, CaptureThread
+from siwnet.stream.frozen_camera import FrozenCamera, frozen_record
 from siwnet.stream.health import ERROR, LATE, STALE, WITH_NUMBERS, HealthPolicy, StaleClock
 from siwnet.stream.latest_frame import LatestFrame
 from siwnet.stream.records import StreamRecord, round_ms, utc_text
@@ -37,6 +38,7 @@ class StreamOptions:
     realtime: bool = False  # a video file paced at its own fps
     duration_s: float | None = None
     smooth_s: float | None = None  # fuse each estimate with those of the last smooth_s seconds
+    frozen_after_s: float = 1.0  # the same frame for longer than this: stale records (frozen_camera.py)
     policy: HealthPolicy = HealthPolicy()
     backoff: Backoff = field(default_factory=Backoff)
 
@@ -101,6 +103,7 @@ def run_stream(estimator: FrictionEstimator, source, outputs: list, options: Str
     stale = StaleClock(options.policy.stale_after_s, start)
     last_frame: int | None = None
     contract = estimator.contract
+    frozen = FrozenCamera(options.frozen_after_s)
     fuse = DriveFilter(options.smooth_s, level=contract.interval_level,
                        grip_from_friction=contract.grip_from_friction) if options.smooth_s else None
     capture.start()
@@ -143,6 +146,11 @@ def run_stream(estimator: FrictionEstimator, source, outputs: list, options: Str
             if period:
                 next_estimate = taken + period
             last_frame = frame.index
+            if (lasted := frozen.frozen_for(frame)) is not None:
+                send(frozen_record(summary.records, frame, lasted, dropped, time.monotonic()))
+                if fuse is not None:
+                    fuse.reset()
+                continue
             send(_frame_record(summary.records, estimator, frame, dropped, options.policy, fuse), frame)
     finally:
         stop.set()
@@ -175,11 +183,11 @@ def _fresher(slot: LatestFrame, frame: CapturedFrame, dropped: int, now: float) 
 
 
 def estimate_frame(estimator: FrictionEstimator, frame: CapturedFrame) -> Estimate:
-    """Decode (when the source gave bytes), warp and estimate one frame; ValueError with the reason
+    """Decode (when the source gave bytes), check, warp and estimate one frame; ValueError with the reason
     when it cannot be used, including a model output that is not a number."""
     if frame.error is not None:
         raise ValueError(frame.error)
-    image = frame.image if frame.image is not None else estimator.decode(frame.data)
+    image = estimator.check(frame.image if frame.image is not None else estimator.decode(frame.data), frame.data)
     estimate = estimator.estimate_bevs(estimator.warp(image)[None])[0]
     if estimate.problem is not None:
         raise ValueError(f"the model's output cannot be used: {estimate.problem}")
