@@ -21,6 +21,7 @@ import onnx
 
 from siwnet.calibration.reading import load_calibration
 from siwnet.calibration.warp import BevWarp
+from siwnet.export.ir_version import lower_ir_version
 from siwnet.export.quantize import ExportError, Recipe, requantize_contract_model
 
 REPO = Path(__file__).resolve().parent.parent
@@ -48,7 +49,7 @@ def main(argv: list[str]) -> int:
     except (OSError, ValueError, ExportError) as error:  # onnx's cut errors are ValueErrors
         print(f"int8_model.py: {args.model}: {error}", file=sys.stderr)
         return 2
-    onnx.save(model, args.output)
+    onnx.save(lower_ir_version(model), args.output)
     print(f"wrote {args.output}: {args.activations} activations, ranges from {len(paths)} frames of {args.frames}")
     return 0
 

@@ -23,6 +23,7 @@ from torch import nn
 
 from siwnet.export import ExportError
 from siwnet.export.graph_chain import chain
+from siwnet.export.ir_version import lower_ir_version
 from siwnet.model_contract import (
     DEFAULT_INTERVAL_LEVEL,
     INPUT_NAME,
@@ -206,7 +207,7 @@ def contract_model(checkpoint: Checkpoint, pre, network, post, interval_level: f
     proto = chain([("preprocess/", pre), ("network/", network), ("interval/", post)])
     onnx.checker.check_model(proto, full_check=True)
     set_metadata(proto, metadata(checkpoint, interval_level, sigma_scale, quantization=quantization))
-    return proto
+    return lower_ir_version(proto)
 
 
 def metadata(checkpoint: Checkpoint, interval_level: float, sigma_scale: float, quantization: str = "none") -> dict:
@@ -269,7 +270,7 @@ def save_model(proto: onnx.ModelProto, path: str | os.PathLike) -> None:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     with replacing(path) as file:
-        onnx.save(proto, file)
+        onnx.save(lower_ir_version(proto), file)
 
 
 def export_onnx(

@@ -41,6 +41,7 @@ from onnxruntime.quantization.shape_inference import quant_pre_process
 from siwnet.export import ExportError
 from siwnet.export.drift import DriftReport, measure_drift
 from siwnet.export.graph_chain import chain
+from siwnet.export.ir_version import lower_ir_version
 from siwnet.export.onnx_export import (
     NETWORK_INPUT,
     NETWORK_OUTPUTS,
@@ -178,7 +179,7 @@ def requantize_contract_model(fp32: onnx.ModelProto, activation_bevs: np.ndarray
     int8 = chain([("preprocess/", pre), ("network/", quantised), ("interval/", post)])
     onnx.checker.check_model(int8, full_check=True)
     set_metadata(int8, metadata | {QUANTIZATION_KEY: QUANTIZATION_BY_ACTIVATIONS[recipe.activations]})
-    return int8
+    return lower_ir_version(int8)
 
 
 def export_int8(

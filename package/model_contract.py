@@ -33,6 +33,8 @@ GRIP_RANGE_KEY = "siwnet.grip_range"
 QUANTIZATION_KEY = "siwnet.quantization"
 WEIGHTS_SHA256_KEY = "siwnet.weights_sha256"
 TRAINED_ON_KEY = "siwnet.trained_on"
+# The oldest onnxruntime release ("1.15") known to open the file (siwnet.onnx_versions); informative.
+MIN_ONNXRUNTIME_KEY = "siwnet.min_onnxruntime"
 # What the runtime itself needs; the other metadata keys are informative.
 REQUIRED_METADATA = (FORMAT_KEY, INPUT_SIZE_KEY, CHANNEL_ORDER_KEY, INTERVAL_LEVEL_KEY, GRIP_RANGE_KEY)
 

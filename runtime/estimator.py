@@ -156,8 +156,8 @@ def open_model(path: Path, settings: SessionSettings, provider: str):
         raise ModelContractError(f"{path}: model file not found")
     try:
         return open_session(path, settings, provider)
-    except ProviderError:
-        raise  # already says what to do
+    except (ProviderError, ModelContractError):
+        raise  # already says what to do (a provider to install, an onnxruntime to upgrade to)
     except Exception as error:  # onnxruntime's own exception types for unreadable graphs
         reason = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
         raise ModelContractError(f"{path}: not a loadable ONNX model ({reason[:200]})") from None

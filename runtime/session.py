@@ -17,6 +17,9 @@ from pathlib import Path
 
 import onnxruntime as ort
 
+from siwnet import onnx_versions
+from siwnet.model_contract import ModelContractError
+
 OPENVINO_PLUGIN_PACKAGE = "onnxruntime-ep-openvino"
 OPENVINO_PLUGIN_MODULE = "onnxruntime_ep_openvino"
 OPENVINO_EP = "OpenVINOExecutionProvider"
@@ -40,6 +43,10 @@ LOG_FATAL_ONLY = 4  # onnxruntime severities: 0 verbose, 1 info, 2 warning, 3 er
 
 class ProviderError(ValueError):
     """An execution provider that cannot be used here; the message says how to get it."""
+
+
+class OnnxruntimeTooOldError(ModelContractError):
+    """The model's IR version or opset is newer than this onnxruntime opens; says what to upgrade to."""
 
 
 @dataclass(frozen=True)
@@ -105,7 +112,32 @@ def open_session(model: str | Path | bytes, settings: SessionSettings = SessionS
         options.add_provider_for_devices(_openvino_devices(), {})
         return ort.InferenceSession(source, sess_options=options)
     providers = [name] if name == "CPUExecutionProvider" else [name, "CPUExecutionProvider"]
-    return ort.InferenceSession(source, sess_options=options, providers=providers)
+    try:
+        return ort.InferenceSession(source, sess_options=options, providers=providers)
+    except Exception:  # onnxruntime's own exception types
+        _refuse_if_too_new(model)
+        raise
+
+
+def _refuse_if_too_new(model: str | Path | bytes) -> None:
+    """OnnxruntimeTooOldError, in one line, when the model that failed to load is stamped with an
+    IR version or opset newer than this onnxruntime release opens; nothing for any other failure."""
+    release = onnx_versions.release_of(ort.__version__)
+    try:
+        versions = onnx_versions.read_versions(model)
+    except (OSError, onnx_versions.ModelFileError):
+        return  # onnxruntime's own error says more
+    if release is None or onnx_versions.release_opens(release, versions) is not False:
+        return
+    oldest = onnx_versions.oldest_release(versions)
+    name = "model" if isinstance(model, bytes) else str(model)
+    if oldest is None:
+        upgrade = "no onnxruntime release known to this siwnet opens it; re-export the model"
+    else:
+        upgrade = f"the oldest that opens it is {oldest[0]}.{oldest[1]}: pip install -U 'onnxruntime>={oldest[0]}.{oldest[1]}'"
+    raise OnnxruntimeTooOldError(
+        f"{name}: {versions.describe()} is newer than onnxruntime {ort.__version__} opens; {upgrade}"
+    ) from None
 
 
 _registered_plugins: set[str] = set()

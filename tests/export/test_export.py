@@ -17,7 +17,7 @@ from siwnet.training.checkpoint import load_checkpoint  # noqa: E402
 METADATA_KEYS = {
     "siwnet.format", "siwnet.input_size", "siwnet.channel_order", "siwnet.mean", "siwnet.std",
     "siwnet.interval_level", "siwnet.sigma_scale", "siwnet.grip_range", "siwnet.quantization",
-    "siwnet.weights_sha256", "siwnet.trained_on",
+    "siwnet.weights_sha256", "siwnet.trained_on", "siwnet.min_onnxruntime",
 }
 
 
@@ -83,6 +83,8 @@ def test_model_contract(onnx_model_path, checkpoint_path):
     np.testing.assert_allclose([float(v) for v in meta["siwnet.std"].split(",")], checkpoint.std, rtol=1e-7)
     assert meta["siwnet.weights_sha256"] == checkpoint.weights_sha256()
     assert meta["siwnet.trained_on"] == "random weights (test fixture)"
+    # The lowest IR version of opset 18, which onnxruntime opens from 1.15 on (not the onnx package's own).
+    assert model.ir_version == 8 and meta["siwnet.min_onnxruntime"] == "1.15"
 
 
 def test_batch_of_one_equals_batch_of_eight(onnx_model_path):

@@ -1,0 +1,154 @@
+"""Which onnxruntime releases open which ONNX model: its IR version and opsets, read from the file.
+
+An onnxruntime release opens models up to the newest ONNX IR version and ai.onnx opset it
+knows; a newer model is refused at load time ("Unsupported model IR version"). The export
+stamps every model with the lowest IR version its opset needs (siwnet.export.ir_version),
+and the runtime names the oldest release that opens a model it cannot open
+(siwnet.runtime.session). The model's versions are read here from the protobuf wire format
+itself, a few top-level fields of ModelProto, so that the deployment side needs no onnx.
+"""
+
+from __future__ import annotations
+
+import io
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+# onnxruntime release (major, minor) -> (newest IR version, newest ai.onnx opset) it opens,
+# measured by benchmarks/ort_versions.py on every release pip offers for CPython 3.11
+# (1.15 is the oldest). Each row holds for every patch release of that minor version.
+ONNXRUNTIME_OPENS = {
+    (1, 15): (9, 19),
+    (1, 16): (9, 19),
+    (1, 17): (9, 20),
+    (1, 18): (10, 21),
+    (1, 19): (10, 21),
+    (1, 20): (10, 21),
+    (1, 21): (10, 22),
+    (1, 22): (11, 22),
+    (1, 23): (11, 23),
+}
+STANDARD_DOMAINS = ("", "ai.onnx")
+
+# ModelProto's field numbers (onnx/onnx.proto) and the protobuf wire types.
+_IR_VERSION, _OPSET_IMPORT = 1, 8
+_DOMAIN, _VERSION = 1, 2
+_VARINT, _FIXED64, _LENGTH, _FIXED32 = 0, 1, 2, 5
+
+
+class ModelFileError(ValueError):
+    """The bytes are not an ONNX ModelProto (its top-level fields do not parse)."""
+
+
+@dataclass(frozen=True)
+class ModelVersions:
+    """The versions an ONNX model is stamped with."""
+
+    ir_version: int
+    opsets: dict[str, int]  # domain ("" is ai.onnx) -> opset version
+
+    @property
+    def opset(self) -> int:
+        """The ai.onnx opset (0 when the model imports none)."""
+        return max((v for d, v in self.opsets.items() if d in STANDARD_DOMAINS), default=0)
+
+    def describe(self) -> str:
+        return f"ONNX IR version {self.ir_version}, opset {self.opset}"
+
+
+def release_of(version: str) -> tuple[int, int] | None:
+    """(major, minor) of an onnxruntime version string ("1.16.3", "1.20.0+cu121"), or None."""
+    found = re.match(r"(\d+)\.(\d+)", version)
+    return (int(found.group(1)), int(found.group(2))) if found else None
+
+
+def release_opens(release: tuple[int, int], versions: ModelVersions) -> bool | None:
+    """Whether that onnxruntime release opens a model of these versions; None when the table does
+    not know the release (newer than its last row, or older than its first)."""
+    limits = ONNXRUNTIME_OPENS.get(release)
+    if limits is None:
+        return None
+    newest_ir, newest_opset = limits
+    return versions.ir_version <= newest_ir and versions.opset <= newest_opset
+
+
+def oldest_release(versions: ModelVersions) -> tuple[int, int] | None:
+    """The oldest onnxruntime release in the table that opens a model of these versions, or None."""
+    return next((release for release in sorted(ONNXRUNTIME_OPENS) if release_opens(release, versions)), None)
+
+
+def read_versions(model: str | Path | bytes) -> ModelVersions:
+    """IR version and opset imports of an ONNX model file (or serialised model).
+
+    Reads only the top-level fields, seeking past the graph, so a large model costs a few
+    reads. ModelFileError when the file is not a ModelProto; OSError when it cannot be read.
+    """
+    if isinstance(model, bytes):
+        return _parse(io.BytesIO(model), len(model))
+    with open(model, "rb") as file:
+        size = file.seek(0, io.SEEK_END)
+        file.seek(0)
+        return _parse(file, size)
+
+
+def _parse(file, size: int) -> ModelVersions:
+    ir_version, opsets = None, {}
+    while file.tell() < size:
+        key = _varint(file)
+        field, wire = key >> 3, key & 7
+        if wire == _VARINT:
+            value = _varint(file)
+            if field == _IR_VERSION:
+                ir_version = value
+        elif wire == _LENGTH:
+            length = _varint(file)
+            if file.tell() + length > size:
+                raise ModelFileError("a field runs past the end of the file")
+            if field == _OPSET_IMPORT:
+                domain, version = _opset_id(file.read(length))
+                opsets[domain] = version
+            else:
+                file.seek(length, io.SEEK_CUR)
+        elif wire in (_FIXED64, _FIXED32):
+            file.seek(8 if wire == _FIXED64 else 4, io.SEEK_CUR)
+        else:
+            raise ModelFileError(f"unexpected protobuf wire type {wire}")
+    if ir_version is None:
+        raise ModelFileError("no IR version")
+    return ModelVersions(ir_version, opsets)
+
+
+def _opset_id(data: bytes) -> tuple[str, int]:
+    """OperatorSetIdProto: domain (1, string), version (2, int64)."""
+    file, domain, version = io.BytesIO(data), "", 0
+    while file.tell() < len(data):
+        key = _varint(file)
+        field, wire = key >> 3, key & 7
+        if wire == _VARINT:
+            value = _varint(file)
+            if field == _VERSION:
+                version = value
+        elif wire == _LENGTH:
+            text = file.read(_varint(file))
+            if field == _DOMAIN:
+                domain = text.decode("utf-8", "replace")
+        elif wire in (_FIXED64, _FIXED32):
+            file.seek(8 if wire == _FIXED64 else 4, io.SEEK_CUR)
+        else:
+            raise ModelFileError(f"unexpected protobuf wire type {wire} in an opset import")
+    return domain, version
+
+
+def _varint(file) -> int:
+    value = shift = 0
+    while True:
+        byte = file.read(1)
+        if not byte:
+            raise ModelFileError("the file ends inside a number")
+        value |= (byte[0] & 0x7F) << shift
+        if byte[0] < 0x80:
+            return value
+        shift += 7
+        if shift > 63:
+            raise ModelFileError("a number longer than 64 bits")
