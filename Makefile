@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test install install-dev demo-model uncertainty-study bench cameras examples clean lock arm64-smoke arm64-smoke-s8s8 image
+.PHONY: demo test install install-dev demo-model uncertainty-study bench cameras examples clean lock arm64-smoke arm64-smoke-s8s8 image test-minimums ort-versions
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -28,6 +28,25 @@ demo: install
 
 test: install-dev
 	$(BIN)/python -m pytest -q
+
+# The base dependencies at their declared lower bounds (pyproject.toml, `==` on each) in an
+# environment of their own, running the deployment-side tests (no torch; onnx only to build
+# test models). The test tools are held to the same pins, so nothing upgrades them.
+MINIMUMS := build/minimums
+test-minimums:
+	rm -rf $(MINIMUMS) && mkdir -p $(MINIMUMS)
+	$(PYTHON) deploy/minimum_versions.py pyproject.toml > $(MINIMUMS)/pins.txt
+	$(PYTHON) -m venv $(MINIMUMS)/venv
+	$(MINIMUMS)/venv/bin/pip install --quiet --upgrade pip
+	$(MINIMUMS)/venv/bin/pip install --quiet -r $(MINIMUMS)/pins.txt -c $(MINIMUMS)/pins.txt pytest hypothesis scipy onnx
+	$(MINIMUMS)/venv/bin/pip install --quiet --no-deps -e .
+	$(MINIMUMS)/venv/bin/pip list --format=freeze | grep -i -E '^(numpy|onnxruntime|opencv-python-headless|pyyaml|simplejpeg)=='
+	$(MINIMUMS)/venv/bin/python -m pytest -q -p no:cacheprovider tests/runtime tests/calibration tests/batch
+
+# Every onnxruntime release pip offers (1.15 on), one environment each: opens, results
+# against the locked release, ms per frame (docs/deployment.md). Not in CI: about 20 minutes.
+ort-versions: install-dev
+	$(BIN)/python benchmarks/ort_versions.py --json build/ort-versions/matrix.json
 
 # The bundled SeeingThroughFog camera file and its copy in examples/, from the camera_info.
 cameras: install

@@ -388,6 +388,7 @@ def test_requantized_fp32_model_equals_the_exported_int8_model(s8s8_models, fp32
     onnx.checker.check_model(requantized, full_check=True)
     expected = {p.key: p.value for p in fp32_model.metadata_props} | {"siwnet.quantization": "int8-qdq-s8s8"}
     assert {p.key: p.value for p in requantized.metadata_props} == expected
+    assert built.ir_version == requantized.ir_version == 8  # opset 18's own, what onnxruntime 1.15 opens
     assert activation_types(requantized) == {onnx.TensorProto.INT8}
     ours, theirs = reference_outputs(requantized, holdout), reference_outputs(built, holdout)
     for name in ("friction", "sigma", "lower", "upper"):
