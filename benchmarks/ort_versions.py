@@ -79,7 +79,8 @@ def make_venv(path: Path, requirements: list[str], wheel: Path, lock: bool = Fal
         pip(path, "--require-hashes", "--no-deps", "-r", str(REPO / "requirements" / "deploy.lock"))
     else:
         pip(path, *requirements)
-    pip(path, "--no-deps", str(wheel))
+    if wheel is not None:
+        pip(path, "--no-deps", str(wheel))
 
 
 def requirements_for(version: str, pins: dict[str, str]) -> list[str]:
@@ -137,9 +138,12 @@ def worker(args) -> int:
 
     result = {"onnxruntime": ort.__version__, "numpy": np.__version__}
     if args.probe:
-        import cv2
+        try:
+            import cv2
 
-        result["opencv"] = cv2.__version__
+            result["opencv"] = cv2.__version__
+        except ImportError:  # --probe-only environments
+            result["opencv"] = "-"
         ort.set_default_logger_severity(4)
 
         def opens(name: str) -> bool:
@@ -266,19 +270,24 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--runs", type=int, default=40, help="timed runs per model and release")
     parser.add_argument("--work", type=Path, default=REPO / "build" / "ort-versions")
     parser.add_argument("--keep", action="store_true", help="keep each release's environment")
+    parser.add_argument("--probe-only", action="store_true",
+                        help="only the newest IR version and opset each release opens (onnxruntime and numpy alone)")
     parser.add_argument("--json", type=Path, help="write every figure here too")
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--probe", help=argparse.SUPPRESS)
     parser.add_argument("--time", help=argparse.SUPPRESS)
     parser.add_argument("--bevs", help=argparse.SUPPRESS)
-    parser.add_argument("--render", type=Path, help="print the table of an earlier run's --json file")
+    parser.add_argument("--render", type=Path, nargs="+",
+                        help="print one table of earlier runs' --json files (the first one's locked run as reference)")
     args = parser.parse_args(argv)
     if args.worker:
         return worker(args)
     if args.render:
-        saved = json.loads(args.render.read_text())
-        print(f"{saved['machine']}\n")
-        print(table([saved["reference"]] + saved["entries"], saved["reference"]))
+        runs = [json.loads(path.read_text()) for path in args.render]
+        reference = runs[0]["reference"]
+        entries = sorted((e for run in runs for e in run["entries"]), key=lambda e: version_tuple(e["name"]))
+        print("\n".join(dict.fromkeys(run["machine"] for run in runs)) + "\n")
+        print(table([reference] + entries, reference))
         return 0
 
     work = args.work
@@ -286,22 +295,31 @@ def main(argv: list[str]) -> int:
     versions = args.versions or offered_versions(args.all_patches)
     write_probes(work / "probe")
     write_bevs(work / "bevs.npy", args.frames, args.calib)
-    wheel = build_wheel(work / "wheel")
+    wheel = None if args.probe_only else build_wheel(work / "wheel")
     pins = locked_pins()
     print(f"{len(versions)} onnxruntime releases: {', '.join(versions)}", file=sys.stderr)
 
-    venv = work / "venv-locked"
-    make_venv(venv, [], wheel, lock=True)
-    reference = measure("locked", venv, args, work)
-    if not args.keep:
-        shutil.rmtree(venv)
+    reference = {"name": "locked"}
+    if not args.probe_only:
+        venv = work / "venv-locked"
+        make_venv(venv, [], wheel, lock=True)
+        reference = measure("locked", venv, args, work)
+        if not args.keep:
+            shutil.rmtree(venv)
     entries = []
     for version in versions:
         started = time.monotonic()
         venv = work / f"venv-{version}"
         try:
-            make_venv(venv, requirements_for(version, pins), wheel)
-            entry = measure(version, venv, args, work)
+            if args.probe_only:
+                make_venv(venv, requirements_for(version, pins)[:1] + [
+                    f"numpy=={pins['numpy']}" if version_tuple(version)[:2] >= NUMPY_2_FROM else "numpy<2"], None)
+                entry = {"name": version, "fp32_rows": "-", "int8_rows": "-"}
+                entry.update(run_json([str(venv / "bin" / "python"), __file__, "--worker", "--probe",
+                                       str(work / "probe")]))
+            else:
+                make_venv(venv, requirements_for(version, pins), wheel)
+                entry = measure(version, venv, args, work)
         except subprocess.CalledProcessError as error:
             entry = {"name": version, "onnxruntime": version, "fp32_rows": f"install failed ({error})",
                      "int8_rows": "install failed"}

@@ -40,7 +40,11 @@ def image_from_frame_points(camera_matrix: np.ndarray, distortion_coefficients: 
         camera_matrix = np.asarray(camera_matrix, dtype=np.float64)
         # The default 5 iterations leave visible errors with strong distortion: iterate to convergence.
         criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-10)
-        points = cv2.undistortPoints(points.reshape(-1, 1, 2), camera_matrix,
-                                     np.asarray(distortion_coefficients, dtype=np.float64),
-                                     R=None, P=camera_matrix, criteria=criteria).reshape(-1, 2)
+        distortion = np.asarray(distortion_coefficients, dtype=np.float64)
+        if hasattr(cv2, "undistortPointsIter"):  # OpenCV 4 names the overload that takes criteria so
+            points = cv2.undistortPointsIter(points.reshape(-1, 1, 2), camera_matrix, distortion, None,
+                                             camera_matrix, criteria).reshape(-1, 2)
+        else:  # OpenCV 5
+            points = cv2.undistortPoints(points.reshape(-1, 1, 2), camera_matrix, distortion,
+                                         R=None, P=camera_matrix, criteria=criteria).reshape(-1, 2)
     return points

@@ -11,6 +11,8 @@ the standard library only:
   read back exactly;
 - stop_signals.py: SIGTERM and SIGINT as an exception in the main thread, so that a run
   ends between two rows.
+- onnx_versions.py: a model's IR version and opsets, read from the file without onnx, and
+  the onnxruntime releases that open it.
 
 Importing `siwnet` itself loads nothing but the version. The subpackages live in the
 top-level folders that pyproject.toml maps to `siwnet.*` (commands, runtime, batch,

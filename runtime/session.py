@@ -109,7 +109,8 @@ def open_session(model: str | Path | bytes, settings: SessionSettings = SessionS
     name = resolve_provider(provider)
     options = settings.session_options()
     if name == OPENVINO_EP:
-        options.add_provider_for_devices(_openvino_devices(), {})
+        devices = _openvino_devices()  # first: it says which onnxruntime lacks plugin providers
+        options.add_provider_for_devices(devices, {})
         return ort.InferenceSession(source, sess_options=options)
     providers = [name] if name == "CPUExecutionProvider" else [name, "CPUExecutionProvider"]
     try:

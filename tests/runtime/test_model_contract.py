@@ -120,7 +120,8 @@ def test_unavailable_providers_are_refused_with_how_to_get_them(tiny_model, tmp_
     model = tiny_model(tmp_path / "good.onnx")
     cv2.imwrite(str(tmp_path / "frame.png"), np.zeros((288, 480, 3), np.uint8))
     monkeypatch.setattr(session, "OPENVINO_PLUGIN_MODULE", "no_such_openvino_plugin")
-    with pytest.raises(session.ProviderError, match="pip install onnxruntime-ep-openvino"):
+    # how to get it: the plugin, and on onnxruntime before 1.23 a newer onnxruntime with it
+    with pytest.raises(session.ProviderError, match=r"pip install (-U onnxruntime )?onnxruntime-ep-openvino"):
         FrictionEstimator(model, small_camera_path, provider="openvino")
     assert infer.main([str(tmp_path), "--model", str(model), "--calib", str(small_camera_path), "--provider", "warp9"]) == 2
     assert "'warp9' is not available" in capsys.readouterr().err
