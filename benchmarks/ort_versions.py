@@ -270,6 +270,8 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--runs", type=int, default=40, help="timed runs per model and release")
     parser.add_argument("--work", type=Path, default=REPO / "build" / "ort-versions")
     parser.add_argument("--keep", action="store_true", help="keep each release's environment")
+    parser.add_argument("--no-locked", action="store_true",
+                        help="skip the locked run (for --render with another run's file first)")
     parser.add_argument("--probe-only", action="store_true",
                         help="only the newest IR version and opset each release opens (onnxruntime and numpy alone)")
     parser.add_argument("--json", type=Path, help="write every figure here too")
@@ -300,7 +302,7 @@ def main(argv: list[str]) -> int:
     print(f"{len(versions)} onnxruntime releases: {', '.join(versions)}", file=sys.stderr)
 
     reference = {"name": "locked"}
-    if not args.probe_only:
+    if not (args.probe_only or args.no_locked):
         venv = work / "venv-locked"
         make_venv(venv, [], wheel, lock=True)
         reference = measure("locked", venv, args, work)
@@ -324,6 +326,8 @@ def main(argv: list[str]) -> int:
             entry = {"name": version, "onnxruntime": version, "fp32_rows": f"install failed ({error})",
                      "int8_rows": "install failed"}
         entries.append(entry)
+        if args.json:  # after every release, so that an interrupted run keeps what it measured
+            args.json.write_text(json.dumps({"machine": "(interrupted)", "reference": reference, "entries": entries}))
         if not args.keep:
             shutil.rmtree(venv, ignore_errors=True)
         print(f"onnxruntime {version}: {time.monotonic() - started:.0f} s", file=sys.stderr)
