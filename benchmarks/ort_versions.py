@@ -252,6 +252,7 @@ def table(entries: list[dict], reference: dict) -> str:
         cells = [entry.get("onnxruntime", entry["name"]) + (" (locked)" if entry is reference else ""),
                  f"{entry.get('numpy', '?')}, {entry.get('opencv', '?')}",
                  f"{entry.get('newest_ir')}, {entry.get('newest_opset')}",
+                 "not run (probe only)" if entry.get("fp32_rows") == "-" else
                  ", ".join("yes" if isinstance(entry.get(f"{k}_rows"), dict) else "no" for k in ("fp32", "int8")),
                  difference_cell("fp32", entry, reference), difference_cell("int8", entry, reference)]
         cells += [f"{entry[k]:.1f}" if entry.get(k) is not None else "-" for k in ("fp32_ms", "int8_ms")]
@@ -338,7 +339,7 @@ def main(argv: list[str]) -> int:
         args.json.write_text(json.dumps({"machine": machine, "reference": reference, "entries": entries}, indent=1))
     print(f"{machine}\n")
     print(table([reference] + entries, reference))
-    bad = [e["name"] for e in entries
+    bad = [] if args.probe_only else [e["name"] for e in entries
            if not all(isinstance(e[f"{k}_rows"], dict) for k in ("fp32", "int8"))]
     if bad:
         print(f"\ndo not open or run: {', '.join(bad)}", file=sys.stderr)

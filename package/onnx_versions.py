@@ -16,18 +16,27 @@ from dataclasses import dataclass
 from pathlib import Path
 
 # onnxruntime release (major, minor) -> (newest IR version, newest ai.onnx opset) it opens,
-# measured by benchmarks/ort_versions.py on every release pip offers for CPython 3.11
-# (1.15 is the oldest). Each row holds for every patch release of that minor version.
+# measured by benchmarks/ort_versions.py (2026-12-17) on the newest patch release of each
+# minor version pip offers for CPython 3.11 (1.15.0 for 1.15; docs/deployment.md).
 ONNXRUNTIME_OPENS = {
-    (1, 15): (9, 19),
+    (1, 15): (9, 18),
     (1, 16): (9, 19),
     (1, 17): (9, 20),
     (1, 18): (10, 21),
     (1, 19): (10, 21),
     (1, 20): (10, 21),
     (1, 21): (10, 22),
-    (1, 22): (11, 22),
+    (1, 22): (10, 22),
     (1, 23): (11, 23),
+    (1, 24): (13, 25),
+    (1, 25): (13, 26),
+    (1, 26): (13, 26),
+    (1, 27): (13, 26),
+    (1, 28): (13, 26),
+    (1, 29): (13, 26),
+    (1, 30): (13, 26),
+    (1, 31): (13, 26),
+    (1, 32): (14, 28),
 }
 STANDARD_DOMAINS = ("", "ai.onnx")
 
