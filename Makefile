@@ -44,7 +44,7 @@ test-minimums:
 	$(MINIMUMS)/venv/bin/python -m pytest -q -p no:cacheprovider tests/runtime tests/calibration tests/batch
 
 # Every onnxruntime release pip offers (1.15 on), one environment each: opens, results
-# against the locked release, ms per frame (docs/deployment.md). Not in CI: about 20 minutes.
+# against the locked release, ms per frame (docs/deployment.md). Not in CI: minutes per release.
 ort-versions: install-dev
 	$(BIN)/python benchmarks/ort_versions.py --json build/ort-versions/matrix.json
 

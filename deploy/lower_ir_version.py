@@ -41,7 +41,8 @@ def main(argv: list[str]) -> int:
         after = run_onnx(model, bevs)
         different = [name for name in before if not np.array_equal(before[name], after[name])]
         if different:
-            print(f"lower_ir_version.py: {path}: outputs {', '.join(different)} changed, not rewritten", file=sys.stderr)
+            print(f"lower_ir_version.py: {path}: outputs {', '.join(different)} changed, not rewritten",
+                  file=sys.stderr)
             failed += 1
             continue
         save_model(model, path)

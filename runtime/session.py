@@ -135,7 +135,8 @@ def _refuse_if_too_new(model: str | Path | bytes) -> None:
     if oldest is None:
         upgrade = "no onnxruntime release known to this siwnet opens it; re-export the model"
     else:
-        upgrade = f"the oldest that opens it is {oldest[0]}.{oldest[1]}: pip install -U 'onnxruntime>={oldest[0]}.{oldest[1]}'"
+        release = f"{oldest[0]}.{oldest[1]}"
+        upgrade = f"the oldest that opens it is {release}: pip install -U 'onnxruntime>={release}'"
     raise OnnxruntimeTooOldError(
         f"{name}: {versions.describe()} is newer than onnxruntime {ort.__version__} opens; {upgrade}"
     ) from None
