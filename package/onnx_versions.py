@@ -17,7 +17,7 @@ from pathlib import Path
 
 # onnxruntime release (major, minor) -> (newest IR version, newest ai.onnx opset) it opens,
 # measured by benchmarks/ort_versions.py (2026-12-17) on the newest patch release of each
-# minor version pip offers for CPython 3.11 (1.15.0 for 1.15; docs/deployment.md).
+# minor version pip offers for CPython 3.11, and on 1.15.0 (docs/deployment.md).
 ONNXRUNTIME_OPENS = {
     (1, 15): (9, 18),
     (1, 16): (9, 19),
