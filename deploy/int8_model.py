@@ -67,7 +67,7 @@ def main(argv: list[str]) -> int:
     if not drift.ok:
         print(f"int8_model.py: the int8 model drifts from fp32, not written: {drift.describe()}", file=sys.stderr)
         return 1
-    save_model(model, args.output)
+    save_model(model, args.output)  # with the lowest IR version its opset needs
     print(f"wrote {args.output}: {args.activations} activations, ranges from {len(bevs)} frames of {args.frames}; "
           f"drift {drift.describe()}")
     return 0

@@ -394,6 +394,7 @@ def test_requantized_fp32_model_equals_the_exported_int8_model(s8s8_models, fp32
     assert len(json.loads(found.pop(KNOWN_ANSWERS_KEY))["textures"]) == 3
     assert found.pop(GRAPH_SHA256_KEY) == graph_sha256(requantized.SerializeToString())
     assert found == expected
+    assert built.ir_version == requantized.ir_version == 8  # opset 18's own, what onnxruntime 1.15 opens
     assert activation_types(requantized) == {onnx.TensorProto.INT8}
     ours, theirs = reference_outputs(requantized, holdout), reference_outputs(built, holdout)
     for name in ("friction", "sigma", "lower", "upper"):
