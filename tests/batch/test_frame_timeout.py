@@ -150,6 +150,6 @@ def test_the_fleet_s_scorer_stops_a_model_run_over_its_limit(frames, loop_model,
     rows = rows_from_columns(scorer({"image": np.array(names, dtype=object),
                                      "location": np.array(names, dtype=object)}))
     by_name = {row.name.rsplit("/", 1)[-1]: row for row in rows}
-    assert by_name["a_black.png"].status == "ok" and by_name["c_black.png"].status == "ok"
+    assert by_name["a_dark.png"].status == "ok" and by_name["c_dark.png"].status == "ok"
     assert by_name["b_bright.png"].status == "error"
     assert "did not finish within the time limit (0.5 s per frame)" in by_name["b_bright.png"].error

@@ -17,7 +17,8 @@ from siwnet.training.checkpoint import load_checkpoint  # noqa: E402
 METADATA_KEYS = {
     "siwnet.format", "siwnet.input_size", "siwnet.channel_order", "siwnet.mean", "siwnet.std",
     "siwnet.interval_level", "siwnet.sigma_scale", "siwnet.grip_range", "siwnet.quantization",
-    "siwnet.weights_sha256", "siwnet.trained_on", "siwnet.min_onnxruntime",
+    "siwnet.weights_sha256", "siwnet.trained_on", "siwnet.min_onnxruntime", "siwnet.known_answers",
+    "siwnet.graph_sha256",
 }
 
 

@@ -230,7 +230,8 @@ def test_cli_refuses_a_folder_of_black_frames(trained_checkpoint, tmp_path, caps
     folder = tmp_path / "black"
     folder.mkdir()
     for index in range(8):
-        cv2.imwrite(str(folder / f"black{index}.png"), np.zeros((324, 324, 3), np.uint8))
+        # Each its own level of near-black: copies of one frame would be refused as copies first.
+        cv2.imwrite(str(folder / f"black{index}.png"), np.full((324, 324, 3), index, np.uint8))
     output = tmp_path / "model-int8.onnx"
     code = export_main([str(trained_checkpoint), "--quantize", "--activation-frames", str(folder), "-o", str(output)])
     error = capsys.readouterr().err
