@@ -13,6 +13,7 @@ pytest.importorskip("onnxruntime.quantization")
 
 from siwnet.export import quantize  # noqa: E402
 from siwnet.export.onnx_export import save_model  # noqa: E402
+from siwnet.export.self_test import stamp_self_test  # noqa: E402
 from siwnet.training.checkpoint import load_checkpoint  # noqa: E402
 
 COLUMNS = 11
@@ -33,6 +34,9 @@ def int8_model(checkpoint_path, tmp_path_factory):
     rng = np.random.default_rng(5)
     bevs = rng.integers(0, 256, (4, 324, 324, 3), dtype=np.uint8)
     _, int8 = quantize.build_int8_models(load_checkpoint(checkpoint_path), bevs)
+    # Its own outputs as its known answers: a random network quantised on noise is no model
+    # to hold to the fp32 one, and the runtime refuses a model without a self-test.
+    stamp_self_test(int8, int8, bevs, verify=False)
     path = tmp_path_factory.mktemp("int8") / "random-int8.onnx"
     save_model(int8, path)
     return path

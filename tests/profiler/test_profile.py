@@ -149,7 +149,7 @@ def test_raw_profile_times_bgr_frames_without_read_or_decode(frames_folder, onnx
     stages = entry["stages"]
     for figures in stages.values():
         assert 0 <= figures["median_ms"] <= figures["p90_ms"] <= figures["p99_ms"] <= figures["max_ms"]
-    check_frame_is_its_stages(stages, ("warp", "inference"))
+    check_frame_is_its_stages(stages, ("checks", "warp", "inference"))
     ratio = stages["frame"]["p99_ms"] / stages["frame"]["median_ms"]
     assert entry["frame_p99_over_median"] == pytest.approx(ratio) and ratio >= 1
     assert f"whole frame p99 / median {ratio:.2f}" in table
