@@ -5,15 +5,16 @@ knows; a newer model is refused at load time ("Unsupported model IR version"). T
 stamps every model with the lowest IR version its opset needs (siwnet.export.ir_version),
 and the runtime names the oldest release that opens a model it cannot open
 (siwnet.runtime.session). The model's versions are read here from the protobuf wire format
-itself, a few top-level fields of ModelProto, so that the deployment side needs no onnx.
+itself, a few top-level fields of ModelProto, so that the deployment side needs no onnx;
+`fields` is the one protobuf reader (the self-test's graph hash reads the graph with it too).
 """
 
 from __future__ import annotations
 
-import io
 import re
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Iterator
 
 # onnxruntime release (major, minor) -> (newest IR version, newest ai.onnx opset) it opens,
 # measured by benchmarks/ort_versions.py (2026-12-17) on the newest patch release of each
@@ -88,76 +89,68 @@ def oldest_release(versions: ModelVersions) -> tuple[int, int] | None:
 
 
 def read_versions(model: str | Path | bytes) -> ModelVersions:
-    """IR version and opset imports of an ONNX model file (or serialised model).
-
-    Reads only the top-level fields, seeking past the graph, so a large model costs a few
-    reads. ModelFileError when the file is not a ModelProto; OSError when it cannot be read.
-    """
-    if isinstance(model, bytes):
-        return _parse(io.BytesIO(model), len(model))
-    with open(model, "rb") as file:
-        size = file.seek(0, io.SEEK_END)
-        file.seek(0)
-        return _parse(file, size)
-
-
-def _parse(file, size: int) -> ModelVersions:
+    """IR version and opset imports of an ONNX model file (or serialised model), read from
+    its top-level protobuf fields. ModelFileError when it is not a ModelProto; OSError when
+    the file cannot be read."""
+    data = model if isinstance(model, bytes) else Path(model).read_bytes()
     ir_version, opsets = None, {}
-    while file.tell() < size:
-        key = _varint(file)
-        field, wire = key >> 3, key & 7
-        if wire == _VARINT:
-            value = _varint(file)
-            if field == _IR_VERSION:
-                ir_version = value
-        elif wire == _LENGTH:
-            length = _varint(file)
-            if file.tell() + length > size:
-                raise ModelFileError("a field runs past the end of the file")
-            if field == _OPSET_IMPORT:
-                domain, version = _opset_id(file.read(length))
-                opsets[domain] = version
-            else:
-                file.seek(length, io.SEEK_CUR)
-        elif wire in (_FIXED64, _FIXED32):
-            file.seek(8 if wire == _FIXED64 else 4, io.SEEK_CUR)
-        else:
-            raise ModelFileError(f"unexpected protobuf wire type {wire}")
+    for field, value in fields(data):
+        if field == _IR_VERSION and isinstance(value, int):
+            ir_version = value
+        elif field == _OPSET_IMPORT and isinstance(value, memoryview):
+            domain, version = _opset_id(value)
+            opsets[domain] = version
     if ir_version is None:
         raise ModelFileError("no IR version")
     return ModelVersions(ir_version, opsets)
 
 
-def _opset_id(data: bytes) -> tuple[str, int]:
-    """OperatorSetIdProto: domain (1, string), version (2, int64)."""
-    file, domain, version = io.BytesIO(data), "", 0
-    while file.tell() < len(data):
-        key = _varint(file)
+def fields(data: bytes | memoryview) -> Iterator[tuple[int, int | memoryview]]:
+    """(field number, value) of each field of one serialised protobuf message: an int for a
+    varint, a view of the bytes for a length-delimited field (a string or a sub-message);
+    fixed-width fields are skipped. ModelFileError for bytes that are no protobuf."""
+    view = memoryview(data)
+    position = 0
+    while position < len(view):
+        key, position = _varint(view, position)
         field, wire = key >> 3, key & 7
         if wire == _VARINT:
-            value = _varint(file)
-            if field == _VERSION:
-                version = value
+            value, position = _varint(view, position)
+            yield field, value
         elif wire == _LENGTH:
-            text = file.read(_varint(file))
-            if field == _DOMAIN:
-                domain = text.decode("utf-8", "replace")
+            length, position = _varint(view, position)
+            if position + length > len(view):
+                raise ModelFileError("a field runs past the end of the file")
+            yield field, view[position:position + length]
+            position += length
         elif wire in (_FIXED64, _FIXED32):
-            file.seek(8 if wire == _FIXED64 else 4, io.SEEK_CUR)
+            position += 8 if wire == _FIXED64 else 4
         else:
-            raise ModelFileError(f"unexpected protobuf wire type {wire} in an opset import")
+            raise ModelFileError(f"unexpected protobuf wire type {wire}")
+
+
+def _opset_id(data: memoryview) -> tuple[str, int]:
+    """OperatorSetIdProto: domain (1, string), version (2, int64)."""
+    domain, version = "", 0
+    for field, value in fields(data):
+        if field == _VERSION and isinstance(value, int):
+            version = value
+        elif field == _DOMAIN and isinstance(value, memoryview):
+            domain = bytes(value).decode("utf-8", "replace")
     return domain, version
 
 
-def _varint(file) -> int:
+def _varint(view: memoryview, position: int) -> tuple[int, int]:
+    """The varint at position and the position after it."""
     value = shift = 0
     while True:
-        byte = file.read(1)
-        if not byte:
+        if position >= len(view):
             raise ModelFileError("the file ends inside a number")
-        value |= (byte[0] & 0x7F) << shift
-        if byte[0] < 0x80:
-            return value
+        byte = view[position]
+        position += 1
+        value |= (byte & 0x7F) << shift
+        if byte < 0x80:
+            return value, position
         shift += 7
         if shift > 63:
             raise ModelFileError("a number longer than 64 bits")

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from siwnet.model_contract import OUTPUT_NAMES, ModelContractError
+from siwnet.onnx_versions import ModelFileError, fields
 
 KNOWN_ANSWERS_KEY = "siwnet.known_answers"
 GRAPH_SHA256_KEY = "siwnet.graph_sha256"
@@ -112,38 +113,13 @@ def graph_sha256(model_bytes: bytes) -> str:
 
     The metadata lies outside the graph, so storing the hash there does not change it.
     """
-    view = memoryview(model_bytes)
-    position, found = 0, None
-    while position < len(view):
-        key, position = _varint(view, position)
-        field, wire = key >> 3, key & 7
-        if wire == 0:
-            _, position = _varint(view, position)
-        elif wire == 2:
-            length, position = _varint(view, position)
-            if field == GRAPH_FIELD:
-                found = view[position:position + length]
-            position += length
-        elif wire in (1, 5):
-            position += 8 if wire == 1 else 4
-        else:
-            raise SelfTestError("not an ONNX model file (unexpected protobuf field)")
-    if found is None or position != len(view):
+    try:
+        graphs = [value for field, value in fields(model_bytes) if field == GRAPH_FIELD]
+    except ModelFileError as error:
+        raise SelfTestError(f"not an ONNX model file ({error})") from None
+    if len(graphs) != 1 or not isinstance(graphs[0], memoryview):
         raise SelfTestError("not an ONNX model file (no graph)")
-    return hashlib.sha256(found).hexdigest()
-
-
-def _varint(view: memoryview, position: int) -> tuple[int, int]:
-    value = shift = 0
-    while True:
-        if position >= len(view) or shift > 63:
-            raise SelfTestError("not an ONNX model file (cut protobuf)")
-        byte = view[position]
-        value |= (byte & 0x7F) << shift
-        position += 1
-        shift += 7
-        if byte < 0x80:
-            return value, position
+    return hashlib.sha256(graphs[0]).hexdigest()
 
 
 def answers_metadata(specs: list[TextureSpec], outputs: dict[str, np.ndarray]) -> str:
