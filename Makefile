@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test install install-dev demo-model uncertainty-study bench cameras examples clean lock arm64-smoke arm64-smoke-s8s8 image
+.PHONY: demo test install install-dev demo-model demo-int8 uncertainty-study bench cameras examples clean lock arm64-smoke arm64-smoke-s8s8 image test-minimums ort-versions
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -32,6 +32,25 @@ demo: install
 test: install-dev
 	$(BIN)/python -m pytest -q
 
+# The base dependencies at their declared lower bounds (pyproject.toml, `==` on each) in an
+# environment of their own, running the deployment-side tests (no torch; onnx only to build
+# test models). The test tools are held to the same pins, so nothing upgrades them.
+MINIMUMS := build/minimums
+test-minimums:
+	rm -rf $(MINIMUMS) && mkdir -p $(MINIMUMS)
+	$(PYTHON) deploy/minimum_versions.py pyproject.toml > $(MINIMUMS)/pins.txt
+	$(PYTHON) -m venv $(MINIMUMS)/venv
+	$(MINIMUMS)/venv/bin/pip install --quiet --upgrade pip
+	$(MINIMUMS)/venv/bin/pip install --quiet -r $(MINIMUMS)/pins.txt -c $(MINIMUMS)/pins.txt pytest hypothesis scipy onnx
+	$(MINIMUMS)/venv/bin/pip install --quiet --no-deps -e .
+	$(MINIMUMS)/venv/bin/pip list --format=freeze | grep -i -E '^(numpy|onnxruntime|opencv-python-headless|pyyaml|simplejpeg)=='
+	$(MINIMUMS)/venv/bin/python -m pytest -q -p no:cacheprovider tests/runtime tests/calibration tests/batch
+
+# Every onnxruntime release pip offers (1.15 on), one environment each: opens, results
+# against the locked release, ms per frame (docs/deployment.md). Not in CI: minutes per release.
+ort-versions: install-dev
+	$(BIN)/python benchmarks/ort_versions.py --json build/ort-versions/matrix.json
+
 # The bundled SeeingThroughFog camera file and its copy in examples/, from the camera_info.
 cameras: install
 	$(BIN)/siwnet calibrate ground --intrinsics examples/seeingthroughfog_camera_info.yaml \
@@ -59,16 +78,17 @@ arm64-smoke:
 # synthetic frames of the example camera) held to the export's drift limits on aarch64.
 # Needs the [train] extra (make install-dev) to quantise.
 S8S8 := build/arm64-smoke-s8s8
-arm64-smoke-s8s8:
+arm64-smoke-s8s8: install-dev
 	$(BIN)/siwnet synth --out $(S8S8)/calib --calib examples/camera.yaml --count 24 --seed 3 --overwrite --quiet
-	$(BIN)/python deploy/int8_model.py --frames $(S8S8)/calib/frames --calib examples/camera.yaml \
-		--activations int8 -o $(S8S8)/siwnet-demo-s8s8.onnx
+	$(BIN)/siwnet synth --out $(S8S8)/held-out --calib examples/camera.yaml --count 24 --seed 4 --overwrite --quiet
+	$(BIN)/python deploy/int8_model.py --frames $(S8S8)/calib/frames --held-out $(S8S8)/held-out/frames \
+		--calib examples/camera.yaml --activations int8 -o $(S8S8)/siwnet-demo-s8s8.onnx
 	ARM64_SMOKE_INT8=$(S8S8)/siwnet-demo-s8s8.onnx PYTHON=$(PYTHON) deploy/arm64_smoke.sh
 
 # The Dockerfile built with podman on a stand-in Debian base and run on examples/frames,
-# compared with the development install (make install-dev first; as root; minutes, so not
-# in CI; see docs/deployment.md).
-image:
+# compared with the development install (which it brings; as root; minutes, so not in CI;
+# see docs/deployment.md).
+image: install-dev
 	PYTHON=$(PYTHON) deploy/image_check.sh
 
 # The bundled demo model from scratch: synthetic data, training, export (fp32 and int8),
@@ -99,6 +119,17 @@ demo-model: install-dev
 		--train-minutes $$(( $$(cat $(DEMO)/train_seconds) / 60 )) -o models/MODEL_CARD.md
 	@cat models/MODEL_CARD.md
 
+# The bundled int8 model again from the bundled fp32 one (whose checkpoint is not in the
+# repository): activation ranges from 240 synthetic frames, written only if it keeps the
+# export's drift limits on 60 others. About 15 minutes on 2 cores.
+INT8 := build/demo-int8
+demo-int8: install-dev
+	$(BIN)/siwnet synth --out $(INT8)/activation --calib examples/camera.yaml --count 240 --seed 11 --overwrite --quiet
+	$(BIN)/siwnet synth --out $(INT8)/held-out --calib examples/camera.yaml --count 60 --seed 77 --drive-frames 1 \
+		--overwrite --quiet
+	$(BIN)/python deploy/int8_model.py --frames $(INT8)/activation/frames --held-out $(INT8)/held-out/frames \
+		--calib examples/camera.yaml -o models/siwnet-demo-int8.onnx
+
 # The sigma-head and fusion studies of docs/uncertainty.md on the bundled model's backbone:
 # head inputs cached once per frame, then every stage-2 variant in seconds. Needs the
 # data of `make demo-model` (work/demo/data, work/demo/calib).
@@ -118,11 +149,16 @@ uncertainty-study: install-dev
 	$(BIN)/python demo_model/fusion_study.py --cache $(STUDY)/cache
 
 # Engines side by side on 2 cores (benchmarks/RESULTS.md): PyTorch, onnxruntime fp32/int8, OpenVINO.
-# Needs the demo model's checkpoint, from `make demo-model`.
+# PyTorch runs the demo training run's checkpoint when `make demo-model` left one, else the
+# checkpoint read back exactly from the bundled fp32 model. `make bench BENCH_ARGS=--quick`
+# checks the command in a minute and writes its table to build/bench-quick.md instead.
+BENCH_CHECKPOINT := $(or $(wildcard $(DEMO)/run/siwnet.pt),models/siwnet-demo.onnx)
+BENCH_ARGS ?=
 bench: install-dev
 	$(BIN)/pip install --quiet -e '.[bench]'
 	$(BIN)/python benchmarks/compare_engines.py --model models/siwnet-demo.onnx --int8 models/siwnet-demo-int8.onnx \
-		--checkpoint $(DEMO)/run/siwnet.pt --frames examples/frames --calib examples/camera.yaml
+		--checkpoint $(BENCH_CHECKPOINT) --frames examples/frames --calib examples/camera.yaml \
+		$(if $(filter --quick,$(BENCH_ARGS)),--output build/bench-quick.md) $(BENCH_ARGS)
 
 clean:
 	rm -rf $(VENV) out build *.egg-info

@@ -22,6 +22,7 @@ from siwnet.calibration.reading import calibration_from_text
 from siwnet.export import ExportError
 from siwnet.export.bev_gather import BevGather, bev_gather
 from siwnet.export.graph_chain import chain
+from siwnet.export.self_test import stamp_self_test
 from siwnet.model_contract import (
     CALIBRATION_KEY,
     CALIBRATION_SHA256_KEY,
@@ -33,10 +34,13 @@ from siwnet.model_contract import (
     INPUT_SIZE_KEY,
     PIXEL_FORMAT_KEY,
     PIXEL_FORMATS,
+    QUANTIZATION_KEY,
     WARP_KEY,
     calibration_sha256,
 )
 from siwnet.regular_files import replacing
+from siwnet.runtime.known_answers import KNOWN_ANSWERS_KEY, SelfTestError, check_model, read_answers
+from siwnet.runtime.session import SessionSettings, open_session
 
 WARP_PREFIX = "warp/"
 OPSET = 18
@@ -108,9 +112,27 @@ def bake(model: onnx.ModelProto, calibration_text: str, pixel_format: str = "bgr
     for key, value in {**metadata, **baked_keys}.items():
         entry = baked.metadata_props.add()
         entry.key, entry.value = key, value
+    _stamp_self_test(baked, model, metadata, model_name)
     onnx.checker.check_model(baked)
     shape = (height * 3 // 2, width) if pixel_format == "nv12" else (height, width, 3)
     return baked, BakeReport(tables.description, shape, pixel_format, scale)
+
+
+def _stamp_self_test(baked: onnx.ModelProto, model: onnx.ModelProto, metadata: dict[str, str], model_name: str):
+    """The baked model's known answers: the plain model's textures at the frame's size, answered
+    here once the plain model has passed its own known answers here. The reference is the baked
+    graph itself, for an int8 model run unfused (its QDQ arithmetic), since its int8 kernels
+    are what the self-test checks on each CPU it runs on."""
+    quantised = metadata.get(QUANTIZATION_KEY, "none") != "none"
+    data = model.SerializeToString()
+    try:
+        check_model(open_session(data, SessionSettings(intra_op_threads=2)), data, metadata, quantised, model_name,
+                    "this machine")
+        specs, _ = read_answers(metadata[KNOWN_ANSWERS_KEY], model_name)
+    except SelfTestError as error:
+        raise ExportError(f"not baked: {error}") from None
+    stamp_self_test(baked, baked, specs=specs,
+                    reference_settings=SessionSettings(intra_op_threads=2, optimize=not quantised))
 
 
 def warp_model(tables: BevGather, pixel_format: str) -> onnx.ModelProto:
@@ -126,9 +148,8 @@ def warp_model(tables: BevGather, pixel_format: str) -> onnx.ModelProto:
     pixels, samples = tables.rows.shape[1], tables.rows.shape[2]
     count = pixels * samples * 3  # bytes of one neighbour plane
     frame_bytes = width * height * 3 // 2 if pixel_format == "nv12" else width * height * 3
-    # float32 holds every sum exactly below 2^24; the pinhole weights' 28-bit sums need float64.
-    exact_in_float = tables.bits + 8 < 24
-    dtype, np_dtype = (TensorProto.FLOAT, np.float32) if exact_in_float else (TensorProto.DOUBLE, np.float64)
+    # float32 holds every sum exactly: 255 * 2^15 < 2^24.
+    assert tables.bits + 8 < 24
     nodes, initializers = [], []
 
     def const(name: str, value: np.ndarray) -> str:
@@ -163,8 +184,6 @@ def warp_model(tables: BevGather, pixel_format: str) -> onnx.ModelProto:
         yuv = [node("Cast", [gather(name, index)], f"{name}_float", to=TensorProto.FLOAT)
                for name, index in (("y", pixel.reshape(-1)), ("u", chroma), ("v", chroma + 1))]
         bgr = _nv12_to_bgr(yuv, node, const)  # [N, 4 * P * S, 3]
-        if dtype != TensorProto.FLOAT:
-            bgr = node("Cast", [bgr], "bgr_exact", to=dtype)
         split = node("Reshape", [bgr, const("split_shape", np.array([-1, 4, count], np.int64))], "split")
         parts = [f"neighbour{k}" for k in range(4)]
         nodes.append(helper.make_node("Split", [split], parts, name="neighbours_apart", axis=1, num_outputs=4))
@@ -173,19 +192,18 @@ def warp_model(tables: BevGather, pixel_format: str) -> onnx.ModelProto:
     else:
         channels = np.array([2, 1, 0] if pixel_format == "rgb" else [0, 1, 2], np.int64)
         index = pixel[..., None] * 3 + channels  # [4, P * S, 3] byte indices, BGR order
-        planes = [node("Cast", [gather(f"neighbour{k}", index[k])], f"plane{k}", to=dtype) for k in range(4)]
+        planes = [node("Cast", [gather(f"neighbour{k}", index[k])], f"plane{k}", to=TensorProto.FLOAT)
+                  for k in range(4)]
     # The weighted sum over the 4 neighbours as elementwise operators on whole planes (a
     # ReduceSum over the neighbour axis runs about 10x slower in onnxruntime).
     weights = np.repeat(tables.weights.reshape(4, pixels * samples, 1), 3, axis=2).reshape(4, -1)
-    products = [node("Mul", [plane, const(f"weight{k}", weights[k].astype(np_dtype))], f"weighted{k}")
+    products = [node("Mul", [plane, const(f"weight{k}", weights[k].astype(np.float32))], f"weighted{k}")
                 for k, plane in enumerate(planes)]
     # Binary Adds: onnxruntime's variadic Sum runs far slower on these planes.
     total = node("Add", [node("Add", products[:2], "pair01"), node("Add", products[2:], "pair23")], "total")
-    half = node("Add", [total, const("half", np.array(1 << (tables.bits - 1), np_dtype))], "rounded")
-    scaled = node("Mul", [half, const("unit", np.array(2.0 ** -tables.bits, np_dtype))], "scaled")
+    half = node("Add", [total, const("half", np.array(1 << (tables.bits - 1), np.float32))], "rounded")
+    scaled = node("Mul", [half, const("unit", np.array(2.0 ** -tables.bits, np.float32))], "scaled")
     sample = node("Floor", [scaled], "sample")
-    if dtype != TensorProto.FLOAT:
-        sample = node("Cast", [sample], "sample_float", to=TensorProto.FLOAT)
     if samples > 1:
         sample = _area_average(sample, tables, node, const)
     shaped = node("Reshape", [sample, const("bev_shape", np.array([-1, bev_height, bev_width, 3], np.int64))],

@@ -1,20 +1,16 @@
 """The BEV warp of one calibration as data: per BEV pixel, the frame pixels it reads and their weights.
 
 `siwnet bake` puts these tables into the ONNX graph (a Gather and integer arithmetic in
-float), so the baked BEV reproduces `BevWarp.warp` without OpenCV. Each sub-sample of a
+float32), so the baked BEV reproduces `BevWarp.warp` without OpenCV. Each sub-sample of a
 BEV pixel reads its 2x2 frame neighbours (clamped at the border: BORDER_REPLICATE) and is
 
     sample = floor((sum_k weight_k * pixel_k + 2^(bits-1)) / 2^bits)
 
 with integer weights summing to 2^bits, exactly as OpenCV rounds:
 
-- lens distortion (cv2.remap on the CV_16SC2 tables BevWarp builds): OpenCV's own bilinear
-  table, 1/32 px positions and 15-bit weights (INTER_REMAP_COEF_BITS); bit-identical.
-- pinhole (cv2.warpPerspective with the ready matrix): OpenCV computes the source position
-  in double precision; on x86 builds with Intel IPP (the PyPI wheels) IPP interpolates, and
-  the weights here (the fraction rounded to 1/16384 per axis, 28-bit products) agree with it
-  on all but about 0.1% of the values of random frames, by 1 (benchmarks/bake.py measures
-  it); IPP's own rounding is not documented.
+- each sub-sample: OpenCV's own fixed-point bilinear table on BevWarp's CV_16SC2 remap
+  tables (1/32 px positions, 15-bit weights: INTER_REMAP_COEF_BITS); bit-identical, with
+  or without lens distortion.
 - anti-aliased: sx x sy sub-samples per BEV pixel, then cv2.INTER_AREA on integer factors:
   (sum + 2) >> 2 for 2x2 (OpenCV's vector path), round-half-even of sum * float32(1/area)
   otherwise; bit-identical given the sub-samples.
@@ -31,7 +27,6 @@ from siwnet.calibration.warp import BevWarp
 
 REMAP_BITS = 15  # INTER_REMAP_COEF_BITS
 REMAP_FRACTION_BITS = 5  # INTER_BITS: 1/32 px
-PERSPECTIVE_AXIS_BITS = 14  # per-axis fraction of the pinhole weights (28-bit products)
 NEIGHBOURS = ((0, 0), (0, 1), (1, 0), (1, 1))  # (dy, dx): p00, p01, p10, p11
 
 
@@ -50,7 +45,7 @@ class BevGather:
     columns: np.ndarray
     weights: np.ndarray
     bits: int
-    mode: str  # "pinhole" or "lens"
+    mode: str  # "pinhole" or "lens": whether the calibration has lens distortion
     antialias: bool
 
     @property
@@ -89,15 +84,11 @@ def bev_gather(calibration: Calibration, antialias: bool = False) -> BevGather:
     width, height = calibration.bev_size
     sx, sy = warp.supersample
     frame_width, frame_height = calibration.image_size
-    if warp.uses_remap_tables:
-        positions = warp._map_xy.astype(np.int64)
-        fraction = warp._map_fraction.astype(np.int64) & ((1 << 2 * REMAP_FRACTION_BITS) - 1)
-        x0, y0 = positions[..., 0], positions[..., 1]
-        weights = _remap_weight_table()[fraction]  # [H*sy, W*sx, 4]
-        bits, mode = REMAP_BITS, "lens"
-    else:
-        x0, y0, weights = _perspective_weights(warp._frame_from_output, width * sx, height * sy)
-        bits, mode = 2 * PERSPECTIVE_AXIS_BITS, "pinhole"
+    positions = warp.map_xy.astype(np.int64)
+    fraction = warp.map_fraction.astype(np.int64) & ((1 << 2 * REMAP_FRACTION_BITS) - 1)
+    x0, y0 = positions[..., 0], positions[..., 1]
+    weights = _remap_weight_table()[fraction]  # [H*sy, W*sx, 4]
+    bits, mode = REMAP_BITS, "lens" if calibration.has_distortion else "pinhole"
     rows, columns, kept = [], [], []
     for k, (dy, dx) in enumerate(NEIGHBOURS):
         rows.append(np.clip(y0 + dy, 0, frame_height - 1))
@@ -136,21 +127,3 @@ def _remap_weight_table() -> np.ndarray:
                 weights[np.argmin(weights)] -= error
             table[fy, fx] = weights
     return table.reshape(steps * steps, 4)
-
-
-def _perspective_weights(frame_from_output: np.ndarray, width: int, height: int):
-    """Integer neighbour positions and weights of warpPerspective (WARP_INVERSE_MAP) on an output grid."""
-    m = np.asarray(frame_from_output, dtype=np.float64)
-    ys, xs = np.mgrid[0:height, 0:width].astype(np.float64)
-    w = m[2, 0] * xs + m[2, 1] * ys + m[2, 2]
-    source_x = (m[0, 0] * xs + m[0, 1] * ys + m[0, 2]) / w
-    source_y = (m[1, 0] * xs + m[1, 1] * ys + m[1, 2]) / w
-    x0, y0 = np.floor(source_x), np.floor(source_y)
-    q = 1 << PERSPECTIVE_AXIS_BITS
-    ax = np.rint((source_x - x0).astype(np.float32).astype(np.float64) * q).astype(np.int64)
-    ay = np.rint((source_y - y0).astype(np.float32).astype(np.float64) * q).astype(np.int64)
-    weights = np.stack([(q - ax) * (q - ay), ax * (q - ay), (q - ax) * ay, ax * ay], axis=-1)
-    # Far outside the frame (never for a valid ROI) the integer positions are clamped anyway.
-    x0 = np.clip(x0, -1, 1 << 20).astype(np.int64)
-    y0 = np.clip(y0, -1, 1 << 20).astype(np.int64)
-    return x0, y0, weights

@@ -3,7 +3,7 @@
     siwnet profile --model fp32.onnx int8.onnx --calib camera.yaml --images frames/ --cores 2
 
 Pins itself (and so its workers) to the first N allowed cores, warms up, then times
-read, decode, warp, inference and the whole frame, one frame after another (with raw=True:
+read, decode, frame checks, warp, inference and the whole frame, one frame after another (with raw=True:
 BGR frames decoded beforehand, so warp, inference and the frame only, as frames from a
 camera driver). Each model runs in its own worker process; with two models the workers
 take turns in short blocks, so both see the same machine state, and the ratio is printed.
@@ -61,12 +61,12 @@ def load_average() -> list[float] | None:
 
 def profile(models: list[Path], *, calib: Path, images: Path | None, cores: int | list[int], threads: int,
             runs: int, warmup: int, provider: str, decode: str, ort_profile: Path | None, scratch: Path,
-            raw: bool = False) -> dict:
+            raw: bool = False, self_test: bool = True) -> dict:
     """The report of one or two existing models on `cores` (a count or a list, see pin_cores).
 
     images: a folder of frames, or None for synthetic ones written to `scratch`; ort_profile:
     where to save onnxruntime's trace (with two models, one file each); raw: time BGR arrays
-    (warp and inference) instead of frame files (decode ignored: full-size frames).
+    (frame checks, warp and inference) instead of frame files (decode ignored: full-size frames).
     """
     pinned = pin_cores(cores)
     frames = _images(images, calib, scratch)
@@ -75,7 +75,7 @@ def profile(models: list[Path], *, calib: Path, images: Path | None, cores: int 
     try:
         for index, model in enumerate(models):
             config = {"model": str(model), "calib": str(calib), "images": frames, "threads": threads,
-                      "provider": provider, "decode": decode, "raw": raw,
+                      "provider": provider, "decode": decode, "raw": raw, "self_test": self_test,
                       "ort_profile_prefix": str(scratch / f"ort-{index}") if ort_profile else None}
             workers.append(WorkerProcess(["-m", "siwnet.profiler.profile_worker", json.dumps(config)],
                                          name=f"the profiling worker for {model}"))

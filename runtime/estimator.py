@@ -4,7 +4,7 @@
     estimate = estimator.estimate(frame)          # one BGR frame of the calibrated camera
     estimate.friction, estimate.lower, estimate.upper, estimate.grip
 
-The stages are separate methods (decode, warp, estimate_bevs) so that the folder
+The stages are separate methods (decode, check, warp, estimate_bevs) so that the folder
 pipeline runs them on its worker threads and the profiler can time each one. `siwnet-infer`,
 `siwnet eval` and `siwnet profile` all run frames through this class, so what is scored
 and timed is what is deployed.
@@ -23,6 +23,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import onnxruntime as ort
 
 from siwnet.calibration.calibration import DECODE_REDUCTIONS, Calibration, CalibrationError, FrameError
 from siwnet.calibration.reading import calibration_from_text, load_calibration
@@ -33,7 +34,6 @@ from siwnet.model_contract import (
     INPUT_NAME,
     OUTPUT_NAMES,
     BakedInput,
-    ModelContract,
     ModelContractError,
     check_output_shapes,
     is_baked,
@@ -42,6 +42,9 @@ from siwnet.model_contract import (
 )
 from siwnet.runtime import baked_frames, frames
 from siwnet.runtime.estimate import Estimate, Estimates
+from siwnet.runtime.frame_checks import FrameChecks, UnusableFrameError
+from siwnet.runtime.known_answers import check_model
+from siwnet.runtime.machine import cpu_model
 from siwnet.runtime.session import ProviderError, SessionSettings, open_session
 
 DECODE_CHOICES = ("auto", "full")  # auto: the largest decode reduction the calibration allows
@@ -63,8 +66,10 @@ class FrictionEstimator:
 
     def __init__(self, model_path: str | Path, calibration: Calibration | str | Path | None, threads: int = 2,
                  provider: str = "cpu", settings: SessionSettings | None = None, decode: str = "auto",
-                 max_pixels: int = frames.DEFAULT_MAX_PIXELS, fallback_calibration: str | Path | None = None):
-        """fallback_calibration: the camera of a plain model given no calibration (a baked one has its own)."""
+                 max_pixels: int = frames.DEFAULT_MAX_PIXELS, fallback_calibration: str | Path | None = None,
+                 self_test: bool = True):
+        """fallback_calibration: the camera of a plain model given no calibration (a baked one has its own).
+        self_test: off only for experiments: the model's known answers are then not known to hold here."""
         if decode not in DECODE_CHOICES:
             raise ValueError(f"decode must be one of {', '.join(DECODE_CHOICES)}, not {decode!r}")
         self.model_path = Path(model_path)
@@ -82,13 +87,21 @@ class FrictionEstimator:
             self.calibration = calibration_from_text(self.baked.calibration_text, f"{self.model_path} (its calibration)")
             baked_frames.check_same_calibration(self.baked, calibration, self.calibration, str(self.model_path))
             self.reduction = self.baked.scale
+        else:
+            self.contract = read_contract(self.session, str(self.model_path))
+        if self_test:
+            check_model(self.session, self.model_path.read_bytes(), self.session.get_modelmeta().custom_metadata_map,
+                        self.contract.quantization != "none", str(self.model_path),
+                        f"this CPU ({cpu_model()}, onnxruntime {ort.__version__}, {self.session.get_providers()[0]})")
+        if self.baked is not None:
+            self.checks = FrameChecks(self.calibration)
             return
         if calibration is None:
             calibration = fallback_calibration
         if calibration is not None and not isinstance(calibration, Calibration):
             calibration = load_calibration(calibration)
         self.calibration = calibration
-        self.contract: ModelContract = read_contract(self.session, str(self.model_path))
+        self.checks = FrameChecks(calibration)
         if calibration is None:
             return
         size = self.contract.input_size
@@ -131,6 +144,12 @@ class FrictionEstimator:
             )
         return frames.decode_frame(data, self.reduction, self.max_pixels, header, out)
 
+    def check(self, frame: np.ndarray, data: bytes | None = None) -> np.ndarray:
+        """The decoded frame itself, or UnusableFrameError when it shows no usable road or carries
+        damage the decoder did not report (frame_checks.py). data: the bytes it was decoded from."""
+        self.checks.check(frame, data)
+        return frame
+
     @property
     def decode_shape(self) -> tuple[int, int, int] | None:
         """(H, W, 3) of a decoded frame of the calibrated camera, at its decode reduction."""
@@ -155,8 +174,9 @@ class FrictionEstimator:
         return warp.warp(frame, out=out)
 
     def load_bev(self, path: str | Path) -> np.ndarray:
-        """Read, decode and warp one frame file (FrameError with a reason)."""
-        return self.warp(self.decode(frames.read_frame_bytes(path)))
+        """Read, decode, check and warp one frame file (FrameError with a reason)."""
+        data = frames.read_frame_bytes(path)
+        return self.warp(self.check(self.decode(data), data))
 
     def estimate_bevs(self, bevs: np.ndarray, run_options=None) -> Estimates:
         """Run the model on a uint8 batch [N, S, S, 3] of BGR BEVs.
@@ -191,12 +211,12 @@ def open_model(path: Path, settings: SessionSettings, provider: str):
         raise ModelContractError(f"{path}: model file not found")
     try:
         return open_session(path, settings, provider)
-    except ProviderError:
-        raise  # already says what to do
+    except (ProviderError, ModelContractError):
+        raise  # already says what to do (a provider to install, an onnxruntime to upgrade to)
     except Exception as error:  # onnxruntime's own exception types for unreadable graphs
         reason = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
         raise ModelContractError(f"{path}: not a loadable ONNX model ({reason[:200]})") from None
 
 
-__all__ = ["CalibrationError", "DECODE_CHOICES", "FrameError",
+__all__ = ["CalibrationError", "DECODE_CHOICES", "FrameError", "UnusableFrameError",
            "FrictionEstimator", "choose_reduction", "open_model"]

@@ -17,6 +17,9 @@ from pathlib import Path
 
 import onnxruntime as ort
 
+from siwnet import onnx_versions
+from siwnet.model_contract import ModelContractError
+
 OPENVINO_PLUGIN_PACKAGE = "onnxruntime-ep-openvino"
 OPENVINO_PLUGIN_MODULE = "onnxruntime_ep_openvino"
 OPENVINO_EP = "OpenVINOExecutionProvider"
@@ -42,6 +45,10 @@ class ProviderError(ValueError):
     """An execution provider that cannot be used here; the message says how to get it."""
 
 
+class OnnxruntimeTooOldError(ModelContractError):
+    """The model's IR version or opset is newer than this onnxruntime opens; says what to upgrade to."""
+
+
 @dataclass(frozen=True)
 class SessionSettings:
     intra_op_threads: int = 2
@@ -50,6 +57,9 @@ class SessionSettings:
     spinning: bool = False
     memory_arena: bool = True
     profile_prefix: str | None = None  # onnxruntime writes its trace to <prefix>_<time>.json
+    # False runs every node as its own kernel, unfused: a QDQ graph then computes the arithmetic
+    # its quantisation defines (dequantise, float operator), the reference for its int8 kernels.
+    optimize: bool = True
 
     def session_options(self) -> ort.SessionOptions:
         options = ort.SessionOptions()
@@ -58,7 +68,9 @@ class SessionSettings:
         options.execution_mode = (
             ort.ExecutionMode.ORT_SEQUENTIAL if self.sequential else ort.ExecutionMode.ORT_PARALLEL
         )
-        options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        options.graph_optimization_level = (
+            ort.GraphOptimizationLevel.ORT_ENABLE_ALL if self.optimize else ort.GraphOptimizationLevel.ORT_DISABLE_ALL
+        )
         options.enable_cpu_mem_arena = self.memory_arena
         spin = "1" if self.spinning else "0"
         options.add_session_config_entry("session.intra_op.allow_spinning", spin)
@@ -102,10 +114,37 @@ def open_session(model: str | Path | bytes, settings: SessionSettings = SessionS
     name = resolve_provider(provider)
     options = settings.session_options()
     if name == OPENVINO_EP:
-        options.add_provider_for_devices(_openvino_devices(), {})
+        devices = _openvino_devices()  # first: it says which onnxruntime lacks plugin providers
+        options.add_provider_for_devices(devices, {})
         return ort.InferenceSession(source, sess_options=options)
     providers = [name] if name == "CPUExecutionProvider" else [name, "CPUExecutionProvider"]
-    return ort.InferenceSession(source, sess_options=options, providers=providers)
+    try:
+        return ort.InferenceSession(source, sess_options=options, providers=providers)
+    except Exception:  # onnxruntime's own exception types
+        _refuse_if_too_new(model)
+        raise
+
+
+def _refuse_if_too_new(model: str | Path | bytes) -> None:
+    """OnnxruntimeTooOldError, in one line, when the model that failed to load is stamped with an
+    IR version or opset newer than this onnxruntime release opens; nothing for any other failure."""
+    release = onnx_versions.release_of(ort.__version__)
+    try:
+        versions = onnx_versions.read_versions(model)
+    except (OSError, onnx_versions.ModelFileError):
+        return  # onnxruntime's own error says more
+    if release is None or onnx_versions.release_opens(release, versions) is not False:
+        return
+    oldest = onnx_versions.oldest_release(versions)
+    name = "model" if isinstance(model, bytes) else str(model)
+    if oldest is None:
+        upgrade = "no onnxruntime release known to this siwnet opens it; re-export the model"
+    else:
+        release = f"{oldest[0]}.{oldest[1]}"
+        upgrade = f"the oldest that opens it is {release}: pip install -U 'onnxruntime>={release}'"
+    raise OnnxruntimeTooOldError(
+        f"{name}: {versions.describe()} is newer than onnxruntime {ort.__version__} opens; {upgrade}"
+    ) from None
 
 
 _registered_plugins: set[str] = set()

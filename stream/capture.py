@@ -3,7 +3,9 @@
 It numbers the frames, stamps their capture times, paces a video file at its own fps when
 asked (as a camera would deliver it), and when a live source fails it reconnects with
 exponential backoff, for as long as the stream runs; the model loop meanwhile writes
-`stale` records that carry the reason (`problem`).
+`stale` records that carry the reason (`problem`). The backoff starts again from its shortest
+wait only once a frame has been read, not on a connection alone: a camera that accepts
+connections and then fails at once is not hammered.
 """
 
 from __future__ import annotations
@@ -75,7 +77,10 @@ class CaptureThread(threading.Thread):
         frame.index = self._index
         self._index += 1
         frame.arrival_mono, arrival_utc = time.monotonic(), time.time()
-        if frame.source_utc is not None:
+        if frame.source_utc is not None and getattr(self.source, "recorded", False):
+            # A recording's stamps are its own time (long past): its frames' age counts from their reading.
+            frame.capture_utc, frame.capture_mono, frame.time_source = frame.source_utc, frame.arrival_mono, "source"
+        elif frame.source_utc is not None:
             # A clock ahead of ours would put the capture in the future: no later than the arrival.
             source_utc = min(frame.source_utc, arrival_utc)
             frame.capture_utc = source_utc
@@ -84,6 +89,8 @@ class CaptureThread(threading.Thread):
         else:
             frame.capture_utc, frame.capture_mono = arrival_utc, frame.arrival_mono
         self.problem = None
+        if frame.error is None:
+            self.backoff.reset()
         self.slot.put(frame)
 
     def _reconnect(self, reason: str) -> None:
@@ -97,7 +104,6 @@ class CaptureThread(threading.Thread):
             except SourceError as error:
                 self.problem = f"{reason}; reconnecting: {error}"
                 continue
-            self.backoff.reset()
             self.reconnects += 1
             self._pace_start = None
             return

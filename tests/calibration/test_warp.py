@@ -52,12 +52,10 @@ def test_plain_warp_matches_warp_perspective_within_one_grey_level():
     frame = smooth_frame()
     reference = cv2.warpPerspective(frame, calibration.bev_from_image, calibration.bev_size, flags=cv2.INTER_LINEAR)
     ours = BevWarp(calibration)
-    assert not ours.uses_remap_tables
     assert np.abs(ours.warp(frame).astype(int) - reference).max() <= 1
-    # The remap-table path (taken with lens distortion) on a lens that barely distorts.
+    # Through the lens model, on a lens that barely distorts.
     barely = dataclasses.replace(calibration, distortion_coefficients=np.array([1e-12, 0, 0, 0, 0]))
     tables = BevWarp(barely)
-    assert tables.uses_remap_tables
     assert np.abs(tables.warp(frame).astype(int) - reference).max() <= 1
 
 

@@ -61,28 +61,16 @@ def graph_bevs(calibration, antialias: bool, frames: list[np.ndarray]) -> np.nda
     return session.run(None, {"frame": np.stack(frames)})[0]
 
 
-@pytest.mark.parametrize("antialias", [False, True], ids=["lens", "lens-antialiased"])
-def test_lens_warp_is_bit_identical(lens_camera, antialias):
-    calibration = load_calibration(lens_camera)
+@pytest.mark.parametrize("antialias", [False, True], ids=["plain", "antialiased"])
+@pytest.mark.parametrize("camera", ["pinhole", "lens"])
+def test_the_baked_warp_is_bit_identical(lens_camera, camera, antialias):
+    calibration = load_calibration(lens_camera if camera == "lens" else CAMERA)
+    assert calibration.has_distortion == (camera == "lens")
     warp = BevWarp(calibration, antialias=antialias)
     frames = example_frames() + random_frames(12, seed=int(antialias))
     bevs = graph_bevs(calibration, antialias, frames)
     for frame, bev in zip(frames, bevs):
         assert np.array_equal(bev, warp.warp(frame))
-
-
-@pytest.mark.parametrize("antialias", [False, True], ids=["pinhole", "pinhole-antialiased"])
-def test_pinhole_warp_agrees_with_warp_perspective(antialias):
-    # OpenCV's x86 wheels hand warpPerspective to Intel IPP, whose 8-bit rounding the tables
-    # model to all but a few values in a thousand, each off by 1 (docs/deployment.md).
-    calibration = load_calibration(CAMERA)
-    warp = BevWarp(calibration, antialias=antialias)
-    frames = example_frames() + random_frames(4, seed=5)
-    bevs = graph_bevs(calibration, antialias, frames)
-    for frame, bev in zip(frames, bevs):
-        difference = np.abs(bev.astype(int) - warp.warp(frame).astype(int))
-        assert difference.max() <= 1
-        assert (difference > 0).mean() < 0.003
 
 
 def test_tables_in_numpy_equal_the_graph(lens_camera):
@@ -117,7 +105,7 @@ def test_pinhole_and_reduced_scale_bake(tmp_path):
     for path in FRAMES:
         small = frames.decode_frame(frames.read_frame_bytes(path), 2)  # JPEGs decode at the model's scale
         assert baked.estimate_file(path).friction == baked.estimate(small).friction
-        assert abs(plain.estimate(small).friction - baked.estimate(small).friction) <= 1e-5
+        assert abs(plain.estimate(small).friction - baked.estimate(small).friction) <= 1e-6
 
 
 def test_nv12_is_close_to_bgr(tmp_path, lens_camera):
