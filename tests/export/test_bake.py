@@ -247,18 +247,22 @@ def test_stream_runs_a_baked_model_without_calib(tmp_path, small_camera_path, te
     for index in range(4):
         writer.write(textured_frame(60 + index))
     writer.release()
-    records = tmp_path / "records.jsonl"
-    result = subprocess.run([sys.executable, "-c", "from siwnet.commands.main import stream; raise SystemExit(stream())",
-                             str(video), "--model", str(baked), "--every-frame", "--max-frame-age", "600000", "-o", str(records),
-                             "--quiet"],
-                            capture_output=True, text=True, timeout=300)
-    assert result.returncode == 0, result.stderr
-    rows = [json.loads(line) for line in records.read_text().splitlines()]
+
+    def stream_rows(*model_args):
+        records = tmp_path / f"records{len(model_args)}.jsonl"
+        result = subprocess.run([sys.executable, "-c", "from siwnet.commands.main import stream; "
+                                 "raise SystemExit(stream())", str(video), *model_args, "--every-frame",
+                                 "--max-frame-age", "600000", "-o", str(records), "--quiet"],
+                                capture_output=True, text=True, timeout=300)
+        assert result.returncode == 0, result.stderr
+        return [json.loads(line) for line in records.read_text().splitlines()]
+
+    rows = stream_rows("--model", str(baked))
     assert [row["status"] for row in rows] == ["ok"] * 4
-    plain = FrictionEstimator(MODEL, small_camera_path)
-    capture = cv2.VideoCapture(str(video))
-    for row in rows:
-        assert abs(row["friction"] - plain.estimate(capture.read()[1]).friction) <= 1e-4
+    # The same video through the plain model and the camera given as --calib.
+    plain = stream_rows("--model", str(MODEL), "--calib", str(small_camera_path))
+    for row, expected in zip(rows, plain):
+        assert abs(row["friction"] - expected["friction"]) <= 1e-6
 
 
 BLOCK = """
@@ -283,3 +287,39 @@ def test_bake_needs_onnx_but_not_torch(tmp_path):
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert result.returncode == 2 and "needs the [bake] extra" in result.stderr
     assert len(result.stderr.splitlines()) == 1
+
+
+def test_a_baked_model_carries_its_own_self_test_on_frames(tmp_path):
+    from siwnet.runtime.known_answers import KNOWN_ANSWERS_KEY, SelfTestError, read_answers
+
+    path = bake_file(tmp_path, INT8_MODEL, CAMERA)
+    plain_specs, plain_answers = read_answers(
+        open_session(INT8_MODEL).get_modelmeta().custom_metadata_map[KNOWN_ANSWERS_KEY], "plain")
+    specs, answers = read_answers(open_session(path).get_modelmeta().custom_metadata_map[KNOWN_ANSWERS_KEY], "baked")
+    assert specs == plain_specs  # the plain model's textures, drawn at the frame's size
+    assert not np.allclose(answers["friction"], plain_answers["friction"], atol=1e-3)
+    assert FrictionEstimator(path, None).baked is not None  # passes them here
+    # A warp table changed after baking: the graph's hash no longer matches.
+    model = onnx.load(str(path))
+    weight = next(i for i in model.graph.initializer if i.name == "warp/weight0")
+    values = onnx.numpy_helper.to_array(weight).copy()
+    values[:3] = values[3:6]
+    weight.CopyFrom(onnx.numpy_helper.from_array(values, weight.name))
+    onnx.save(model, str(tmp_path / "changed.onnx"))
+    with pytest.raises(SelfTestError, match="SHA-256 differs"):
+        FrictionEstimator(tmp_path / "changed.onnx", None)
+
+
+def test_a_model_without_a_self_test_is_not_baked(tmp_path, capsys):
+    from siwnet.runtime.known_answers import GRAPH_SHA256_KEY, KNOWN_ANSWERS_KEY
+
+    model = onnx.load(str(MODEL))
+    kept = [p for p in model.metadata_props if p.key not in (KNOWN_ANSWERS_KEY, GRAPH_SHA256_KEY)]
+    del model.metadata_props[:]
+    model.metadata_props.extend(kept)
+    onnx.save(model, str(tmp_path / "old.onnx"))
+    out = tmp_path / "baked.onnx"
+    assert bake_main([str(tmp_path / "old.onnx"), "--calib", str(CAMERA), "-o", str(out)]) == 2
+    error = capsys.readouterr().err.strip()
+    assert len(error.splitlines()) == 1 and "not baked" in error and "no self-test" in error
+    assert not out.exists()

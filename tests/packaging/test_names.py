@@ -32,9 +32,9 @@ def docstrings(tree: ast.AST) -> set[int]:
     return found
 
 
-def test_the_runtime_is_the_core_of_at_most_13_modules():
+def test_the_runtime_is_the_core_of_at_most_14_modules():
     modules = sorted(path.name for path in (REPO / "runtime").glob("*.py"))
-    assert len(modules) <= 13, modules
+    assert len(modules) <= 14, modules
     assert {"estimator.py", "estimate.py", "session.py", "frames.py"} <= set(modules)
 
 
