@@ -172,6 +172,12 @@ def main() -> int:
         print("\n| configuration (batch 1, 2 threads) | ms |\n| --- | --- |")
         for label, value in timing.items():
             print(f"| {label} | {value:.2f} |")
+        print("\n| camera | in-graph / OpenCV warp | fp32 baked / warp + model | int8 baked / warp + model |"
+              "\n| --- | --- | --- | --- |")
+        for camera_name in cameras:
+            ratios = [timing[f"{camera_name} in-graph warp"] / timing[f"{camera_name} OpenCV warp"]] + [
+                timing[f"{camera_name} {m} baked"] / timing[f"{camera_name} {m} warp + model"] for m in MODELS]
+            print(f"| {camera_name} | " + " | ".join(f"{r:.2f}x" for r in ratios) + " |")
     print(f"\n({time.time() - started:.0f} s)")
     return 0
 
