@@ -3,10 +3,9 @@
     python benchmarks/warp.py [--calib cameras/seeingthroughfog_stereo_left.yaml] [--runs 400]
 
 Cost: milliseconds per 1920x1024 frame (the bundled camera) for the plain warp (one
-bilinear sample per BEV pixel), the anti-aliased warp (sub-samples + box average), each
-also through remap tables (the path a calibration with lens distortion takes; here with
-a lens that does not distort, so the work is the same but the result equal), and, for
-context, cv2.warpPerspective computing its matrix per call. The modes are timed in turn, frame
+bilinear sample per BEV pixel, through BevWarp's fixed-point remap tables), the
+anti-aliased warp (sub-samples + box average), and, for context, cv2.warpPerspective
+with the same homography (on x86 wheels, Intel IPP's code, which rounds otherwise). The modes are timed in turn, frame
 after frame, so that load on the machine hits them alike; each figure is the median (and
 90th percentile) of --runs calls per mode and thread count (cv2.setNumThreads).
 
@@ -19,7 +18,6 @@ JPEG quality 90). "near" is the BEV's bottom quarter, where the ROI is shrunk mo
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import statistics
 import time
 from pathlib import Path
@@ -77,11 +75,6 @@ def main() -> None:
     frame = road_frame(calibration)
     plain = BevWarp(calibration)
     antialiased = BevWarp(calibration, antialias=True)
-    # Coefficients this small change no pixel but send the warp down the remap-table path.
-    lens = calibration if calibration.has_distortion else dataclasses.replace(
-        calibration, distortion_model="plumb_bob", distortion_coefficients=np.array([1e-12, 0.0, 0.0, 0.0, 0.0])
-    )
-    plain_tables, antialiased_tables = BevWarp(lens), BevWarp(lens, antialias=True)
     # One step finer than the automatic sub-grid, to show what more sub-samples buy.
     finer = BevWarp(calibration, antialias=True, supersample=(antialiased.supersample[0] + 1, antialiased.supersample[1]))
     out = np.empty((calibration.bev_size[1], calibration.bev_size[0], 3), np.uint8)
@@ -89,8 +82,6 @@ def main() -> None:
     modes = {
         "plain": lambda f: plain.warp(f, out),
         f"anti-aliased {sx}x{sy}": lambda f: antialiased.warp(f, out),
-        "plain, tables": lambda f: plain_tables.warp(f, out),
-        f"anti-aliased {sx}x{sy}, tables": lambda f: antialiased_tables.warp(f, out),
         f"anti-aliased {sx + 1}x{sy}": lambda f: finer.warp(f, out),
         "cv2.warpPerspective": lambda f: cv2.warpPerspective(
             f, calibration.bev_from_image, calibration.bev_size, dst=out, flags=cv2.INTER_LINEAR

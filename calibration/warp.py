@@ -6,8 +6,8 @@ bilinear weights. Tables rather than cv2.warpPerspective for a pinhole camera to
 the OpenCV wheels hand warpPerspective to Intel IPP, whose 8-bit rounding differs from
 OpenCV's (by 1 on about 0.1% of values), so the same frame would give another BEV on an
 Arm board. Integer tables give the same BEV on every CPU, and `siwnet bake` reproduces them
-exactly in the ONNX graph; they cost about 30% more than warpPerspective
-(benchmarks/warp.py), a fraction of a millisecond. The training side makes its BEV images
+exactly in the ONNX graph; they cost about 0.2 ms more per frame than warpPerspective
+(benchmarks/warp.py). The training side makes its BEV images
 with this same class, so that training and deployment see identical inputs.
 
 Anti-aliased mode: where the ROI is shrunk (the near edge of a typical ROI by 4-5x
