@@ -11,7 +11,10 @@ open_source picks the kind from the argument:
   becomes an error record instead of a concealed picture) at the reduced scale the
   calibration allows, and a frame the model never takes is never decoded;
 - anything else: VideoSource, cv2.VideoCapture on a video file, a V4L2 device (/dev/videoN or
-  an index) or a URL that OpenCV's FFmpeg backend opens (rtsp, other http streams).
+  an index) or a URL that OpenCV's FFmpeg backend opens (rtsp, other http streams). An MJPEG
+  file hands over its JPEG frames to the strict decoder; a file of any other codec is read
+  through PyAV instead (video_file.CheckedVideoFile), which reports the frames FFmpeg
+  conceals damage in.
 
 A live source that fails raises SourceError; the capture thread then calls reconnect().
 """
@@ -88,7 +91,13 @@ def open_source(spec: str, read_timeout_s: float = 2.0, settle_s: float = 0.25,
             return MjpegSource(spec, read_timeout_s, connect_timeout_s=connect_timeout_s)
         except NotMjpegError:
             pass
-    return VideoSource(spec, read_timeout_s)
+    source = VideoSource(spec, read_timeout_s)
+    if source.kind == "file" and not source.jpeg_packets:
+        from siwnet.stream.video_file import CheckedVideoFile  # imports this module
+
+        source.close()
+        return CheckedVideoFile(spec, source.codec)
+    return source
 
 
 def describe_error(error: BaseException) -> str:
@@ -306,7 +315,8 @@ class VideoSource:
         else:
             raise SourceError(f"{spec}: no such file, folder, device or URL")
         self.finite = self.kind == "file"
-        self._jpeg_packets, self._read = False, 0
+        self.jpeg_packets, self._read = False, 0
+        self.codec = ""
         self._open()
         self._declared = int(self._capture.get(cv2.CAP_PROP_FRAME_COUNT) or 0)
         self.fps = self._capture.get(cv2.CAP_PROP_FPS) or 0.0
@@ -324,7 +334,11 @@ class VideoSource:
                                                                    cv2.CAP_PROP_READ_TIMEOUT_MSEC, timeout_ms])
         else:
             capture = cv2.VideoCapture(self.spec)
-            self._jpeg_packets = _hand_over_jpeg_packets(capture)
+            fourcc = int(capture.get(cv2.CAP_PROP_FOURCC)) if capture.isOpened() else 0
+            self.codec = fourcc.to_bytes(4, "little").decode("ascii", "replace").strip("\x00 ").upper() or "unknown"
+            # FFmpeg conceals damage without saying so: an MJPEG file's frames come out as their JPEG
+            # bytes instead, for the runtime's strict decoder and frame checks (other codecs: PyAV).
+            self.jpeg_packets = self.codec == "MJPG" and bool(capture.set(cv2.CAP_PROP_FORMAT, -1))
         if not capture.isOpened():
             capture.release()
             what = {"camera": "camera device", "url": "stream", "file": "video file"}[self.kind]
@@ -340,7 +354,7 @@ class VideoSource:
             raise SourceError(f"{self.spec}: not open")
         ok, image = self._capture.read()
         if not ok or image is None:
-            if self.finite and self._jpeg_packets and 0 <= self._read < self._declared:
+            if self.finite and self.jpeg_packets and 0 <= self._read < self._declared:
                 self._read = -1  # said once, then the end
                 return CapturedFrame(error="the video file ends before its last frames (it has fewer than its "
                                            "header says): it was cut short")
@@ -348,7 +362,7 @@ class VideoSource:
                 raise EndOfStreamError()
             raise SourceError(f"{self.spec}: no frame (the stream ended, stalled or the camera went away)")
         position = self._capture.get(cv2.CAP_PROP_POS_MSEC) / 1000.0 if self.finite else None
-        if self._jpeg_packets:
+        if self.jpeg_packets:
             self._read += self._read >= 0
             return CapturedFrame(data=image.tobytes(), position_s=position)
         return CapturedFrame(image=image, position_s=position)
@@ -357,18 +371,6 @@ class VideoSource:
         if self._capture is not None:
             self._capture.release()
             self._capture = None
-
-
-def _hand_over_jpeg_packets(capture) -> bool:
-    """Have an MJPEG video file's frames come out as their JPEG bytes, not FFmpeg's decode of them.
-
-    FFmpeg conceals damage: a frame cut short comes out with its missing part painted in,
-    and nothing tells the reader. As bytes, each frame goes through the runtime's strict
-    decoder and frame checks like any other JPEG frame. Other codecs stay decoded by FFmpeg.
-    """
-    if not capture.isOpened() or int(capture.get(cv2.CAP_PROP_FOURCC)).to_bytes(4, "little").upper() != b"MJPG":
-        return False
-    return bool(capture.set(cv2.CAP_PROP_FORMAT, -1))
 
 
 class FolderSource:
