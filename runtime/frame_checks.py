@@ -51,7 +51,6 @@ FRAME_GRID = 24  # whole-frame samples per side
 SCAN_DAMAGE_LIMITS = np.array([5.9, 6.9])
 STEP_CLIP = 12.0  # no one MCU's step counts for more than this
 SHRINK = 8.0  # MCUs: a part of a run shorter than this counts for less
-PIXELS_PER_MCU = 1  # a block's DC lifts all its pixels alike; two per MCU detected no better (measured)
 
 
 class UnusableFrameError(FrameError):
@@ -115,7 +114,8 @@ def _grid(width: int, height: int, count: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _flat(y: np.ndarray, x: np.ndarray, width: int) -> np.ndarray:
-    return y * width + x
+    """Flat byte indices (samples, 3) of BGR pixels (y, x): numpy copies bytes faster than 3-byte pixels."""
+    return ((y * width + x) * 3)[:, None] + np.arange(3)
 
 
 class FrameChecks:
@@ -155,9 +155,9 @@ class FrameChecks:
 
 
 def road_view_measures(frame: np.ndarray, samples: np.ndarray) -> dict[str, float]:
-    """Mean, spread and clipped shares of the frame's luma at sample positions (flat pixel indices)."""
-    luma = np.take(frame.reshape(-1, 3), samples, axis=0).astype(np.float32) @ np.array([0.114, 0.587, 0.299],
-                                                                                        np.float32)
+    """Mean, spread and clipped shares of the frame's luma at sample positions (_flat's byte indices)."""
+    pixels = np.take(np.ascontiguousarray(frame).reshape(-1), samples)
+    luma = pixels.astype(np.float32) @ np.array([0.114, 0.587, 0.299], np.float32)
     return {"mean": float(luma.mean()), "spread": float(luma.std()),
             "dark": float(np.mean(luma < 4.5)), "bright": float(np.mean(luma > 250.5))}
 
@@ -206,56 +206,53 @@ def scan_damage_scores(frame: np.ndarray, mcu_width: int, mcu_height: int) -> np
     layout = _sample_layout(frame.shape[0], frame.shape[1], mcu_width, mcu_height)
     if layout is None:
         return np.zeros(2)
-    rows, channels, boundaries, columns = layout
-    samples = np.take(frame[rows].reshape(len(rows), -1), channels, axis=1)
-    net = _boundary_steps(samples.reshape(6, boundaries, PIXELS_PER_MCU, columns * 3), columns)
+    indices, columns = layout
+    net = _boundary_steps(np.take(np.ascontiguousarray(frame).reshape(-1), indices))
     split = np.arange(1, columns, dtype=np.float32)
     prefix = np.cumsum(net, axis=-1)  # prefix[k, b, c]: the sum over columns 0 ... c
     tail = (prefix[:, :-1, -1:] - prefix[:, :-1, :-1]) / (columns - split + SHRINK)  # boundary b, columns c ... end
     head = prefix[:, 1:, :-1] / (split + SHRINK)  # boundary b + 1, columns 0 ... c - 1
-    run = np.maximum(np.minimum(tail, head), -np.maximum(tail, head)).reshape(3, -1).max(axis=1)
+    smaller = np.minimum(tail, head)  # both parts' shift, with one sign: the smaller magnitude
+    larger = np.maximum(tail, head, out=tail)
+    run = np.maximum(smaller, np.negative(larger, out=larger), out=smaller).reshape(3, -1).max(axis=1)
     return np.array([run[0], run[1:].max()])
 
 
 @functools.lru_cache(maxsize=16)
 def _sample_layout(height: int, width: int, mcu_width: int, mcu_height: int):
-    """Which rows and bytes of a frame the scan damage check reads: (rows, byte columns, boundaries, MCU columns).
+    """The bytes of a frame the scan damage check reads, as flat indices, and the MCU columns.
 
-    A block's DC lifts all its pixels alike: PIXELS_PER_MCU pixels per MCU row and column are
-    enough, in the six rows around each boundary; the rows come offset by offset, and the
-    pixels by their place in the MCU, so that later steps are contiguous slices. None where
-    the MCU is under 4 pixels high (too few rows to tell a step from the gradient) or the
-    frame too small.
+    One pixel per MCU, its middle column (a block's DC lifts all its pixels alike; two per
+    MCU detected no better, measured), in the six rows around each MCU boundary:
+    (indices (6 rows, 3 channels, boundaries, columns), columns). Flat byte indices copy
+    fastest (numpy copies strided 3-byte pixels one by one), and in this order the steps are
+    one matrix product without a transposed copy. None where the MCU is under 4 pixels high
+    (too few rows to tell a step from the gradient) or the frame too small.
     """
     columns = width // mcu_width if mcu_width >= 2 else 0
     boundaries = np.arange(mcu_height, height - 2, mcu_height) if mcu_height >= 4 else np.arange(0)
     if len(boundaries) < 4 or columns < 2:
         return None
-    step = mcu_width // PIXELS_PER_MCU
-    rows = (np.arange(-3, 3)[:, None] + boundaries[None, :]).ravel()
-    xs = np.arange(step // 2, columns * mcu_width, step)[:PIXELS_PER_MCU * columns]
-    xs = np.concatenate([xs[k::PIXELS_PER_MCU] for k in range(PIXELS_PER_MCU)])
-    channels = (3 * xs[:, None] + np.arange(3)[None, :]).ravel()  # numpy copies 3-byte pixels slowly one by one
-    return rows, channels, len(boundaries), columns
+    rows = np.arange(-3, 3)[:, None] + boundaries[None, :]  # (6, boundaries)
+    xs = np.arange(columns) * mcu_width + mcu_width // 2
+    indices = (rows[:, None, :, None] * (3 * width) + np.arange(3)[None, :, None, None]
+               + 3 * xs[None, None, None, :])
+    return indices.astype(np.intp), columns
 
 
-def _boundary_steps(samples: np.ndarray, columns: int) -> np.ndarray:
+def _boundary_steps(samples: np.ndarray) -> np.ndarray:
     """(3, boundaries - 2, columns): luma, Cb and Cr steps at each MCU boundary, per MCU column.
 
-    samples: (6, boundaries, PIXELS_PER_MCU, columns * 3) BGR pixels of the three rows above
-    and below each boundary. Luma: the step between the two rows at the boundary
-    net of the steps beside it (a DC step is sharp; a natural edge in perspective spreads
-    over rows). Chroma: the step between the two rows' means on each side net of the
-    gradient one row further out, which keeps a chroma step that the decoder's upsampling
-    spread over two rows. Each is then net of the same step one boundary above and below (a
-    slope steps at every boundary alike) and clipped at STEP_CLIP (one strong edge cannot
-    make a run). All of it is linear up to the clip: one matrix product.
+    samples: (6, 3, boundaries, columns) BGR pixels of the three rows above and below each
+    boundary. Luma: the step between the two rows at the boundary net of the steps beside it
+    (a DC step is sharp; a natural edge in perspective spreads over rows). Chroma: the step
+    between the two rows' means on each side net of the gradient one row further out, which
+    keeps a chroma step that the decoder's upsampling spread over two rows. Each is then net
+    of the same step one boundary above and below (a slope steps at every boundary alike) and
+    clipped at STEP_CLIP (one strong edge cannot make a run). All of it is linear up to the
+    clip: one matrix product.
     """
-    pairs = samples[:, :, 0].astype(np.float32)
-    for k in range(1, PIXELS_PER_MCU):
-        pairs += samples[:, :, k]
-    pairs = pairs.reshape(6, -1, columns, 3)
-    per_mcu = np.tensordot(_STEP_WEIGHTS, pairs, axes=([0, 1], [0, 3]))  # (3, boundaries, columns)
+    per_mcu = np.tensordot(_STEP_WEIGHTS, samples.astype(np.float32), axes=([0, 1], [0, 1]))  # (3, boundaries, columns)
     net = per_mcu[:, 1:-1] - 0.5 * (per_mcu[:, :-2] + per_mcu[:, 2:])
     return np.clip(net, -STEP_CLIP, STEP_CLIP)
 
@@ -269,7 +266,7 @@ def _step_weights() -> np.ndarray:
     weights = np.zeros((6, 3, 3))
     for component, rows in enumerate((sharp, wide, wide)):
         weights[:, :, component] = rows[:, None] * to_components[None, :, component]
-    return (weights / PIXELS_PER_MCU).astype(np.float32)
+    return weights.astype(np.float32)
 
 
 _STEP_WEIGHTS = _step_weights()
