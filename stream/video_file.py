@@ -38,6 +38,7 @@ class CheckedVideoFile:
                 f"(OpenCV conceals them): {EXTRA}, or convert the file to MJPEG") from None
         self._av = av
         av.logging.set_level(av.logging.ERROR)  # FFmpeg's own messages, captured per packet below
+        av.logging.set_skip_repeated(False)  # else a message like the one before is held back, uncaptured
         self.spec = path
         try:
             with av.logging.Capture():  # opening probes (decodes) the first frames: not the frames read

@@ -7,6 +7,7 @@ pytest's importlib mode lets two folders hold files of the same name, so no __in
 from __future__ import annotations
 
 import contextlib
+import signal
 import subprocess
 import sys
 import textwrap
@@ -18,6 +19,12 @@ import numpy as np
 import pytest
 
 from siwnet.model_contract import DEFAULT_INTERVAL_LEVEL, INPUT_NAME, INPUT_SIZE, OUTPUT_NAMES, contract_metadata
+
+# Tests stop and interrupt their child processes with SIGINT. A test run started in the
+# background of a non-interactive shell (`make test &`) ignores SIGINT, and children inherit
+# an ignored signal: take it back, so that they get the default a terminal gives.
+if signal.getsignal(signal.SIGINT) == signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 REPO = next(p for p in Path(__file__).resolve().parents if (p / "pyproject.toml").is_file())
 

@@ -27,7 +27,9 @@ def videos(tmp_path_factory, textured_frame):
         container = av.open(str(folder / name), "w", options=options)
         stream = container.add_stream("libx264", rate=10)
         stream.width, stream.height, stream.pix_fmt = 480, 288, "yuv420p"
-        stream.options = {"g": str(GOP), "sc_threshold": "0"}  # B-frames as x264 makes them by default
+        # B-frames as x264 makes them by default; one encoder thread, so that the bytes (and so
+        # what each seeded flip hits) do not depend on how many cores the process may use.
+        stream.options = {"g": str(GOP), "sc_threshold": "0", "threads": "1"}
         for index in range(FRAMES):
             image = np.roll(textured_frame(100 + index // 5, noise=2.0), 3 * index, axis=1)
             for packet in stream.encode(av.VideoFrame.from_ndarray(image, format="bgr24")):
@@ -94,10 +96,10 @@ def test_bit_flips_ffmpeg_reports_never_come_back_as_pictures(videos, name):
                 damaged_pictures += 1
     # H.264 carries no checksum: a flip that leaves FFmpeg's decoder without any error it can
     # see gives a wrong picture that nothing reports (docs/stream.md). Measured with these
-    # seeds (PyAV 18.1.1): 342 (mp4) and 341 (mkv) error records, 20 and 23 such pictures, of
-    # 1,200 records each.
-    assert errors >= 300
-    assert damaged_pictures <= 30
+    # seeds (PyAV 18.1.1): 303 (mp4) and 315 (mkv) error records, 59 and 50 such pictures, of
+    # 1,200 records each; all but one of them from the 9 flips FFmpeg found nothing wrong in.
+    assert errors >= 290
+    assert damaged_pictures <= 65
 
 
 @pytest.mark.parametrize("name", ["drive.mp4", "drive.mkv"])
