@@ -145,7 +145,11 @@ def dds_latency(folder: Path, jpegs: list[bytes], count: int) -> None:
     steady = [m for m in received if m["status"] in (0, 1) and m["published_ns"]
               and m["published_ns"] >= first + 2_000_000_000]
     latency = [(m["arrived_ns"] - m["published_ns"]) / 1e6 for m in steady]
-    work = [r["latency_ms"] for r in map(json.loads, records.read_text().splitlines()) if r["status"] in ("ok", "late")]
+    rows = [r for r in map(json.loads, records.read_text().splitlines()) if r["status"] in ("ok", "late")]
+    work = [r["latency_ms"] for r in rows]
+    # age_ms runs from the image's stamp (its publication) to the end of the work: less the work,
+    # the way in (transport, deserialisation, the hand-over to the model loop).
+    way_in = [r["age_ms"] - r["latency_ms"] for r in rows]
     p50, p99 = np.percentile(latency, 50), np.percentile(latency, 99)
     median_work = statistics.median(work)
     print(f"\n(b) siwnet-stream over DDS, {count} 1920x1024 CompressedImage frames at 10 Hz on loopback\n")
@@ -154,8 +158,10 @@ def dds_latency(folder: Path, jpegs: list[bytes], count: int) -> None:
     print(f"| RoadFriction messages received / images published | {len(received)} / {count} "
           f"({len(latency)} in the steady part) |")
     print(f"| publication to arrival p50 / p99 / max ms | {p50:.1f} / {p99:.1f} / {max(latency):.1f} |")
-    print(f"| the work's own (decode + warp + inference) median / p99 ms | {median_work:.1f} / "
+    print(f"| the work's own (decode + checks + warp + inference) median / p99 ms | {median_work:.1f} / "
           f"{np.percentile(work, 99):.1f} |")
+    print(f"| publication to the start of the work (age less work) median / p99 ms | "
+          f"{statistics.median(way_in):.1f} / {np.percentile(way_in, 99):.1f} |")
     verdict = "met" if p99 <= median_work + 10 else "missed"
     print(f"| goal p99 <= median work + 10 ms | {verdict} ({p99 - median_work:+.1f} ms over the work) |")
 
