@@ -6,8 +6,10 @@ every frame predicted from it carries the damage on until the next key frame. Th
 cv2.VideoCapture nothing tells the reader. PyAV (FFmpeg's own libraries) hands over each frame
 with FFmpeg's flag for "decoded with errors" and raises on data it cannot decode, so here:
 
-- a frame FFmpeg marks corrupt, or a packet it fails to decode, is an error record, and so is
-  every frame after it up to the next intact key frame (they are predicted from the damage);
+- a frame FFmpeg marks corrupt, a packet it fails to decode, or one it logs an error for while
+  decoding it (what it then conceals), is an error record, and so is every frame after it up
+  to the next intact key frame (they are predicted from the damage), in decode order and in
+  display order, since B-frames come out in another order than they are decoded;
 - a file that ends before the frame count in its header, or whose container breaks off, gets
   one error record saying it was cut short.
 
@@ -18,6 +20,7 @@ strict decoder reads itself (sources.VideoSource). Needs the [video] extra (PyAV
 
 from __future__ import annotations
 
+from siwnet.runtime.frames import DEFAULT_MAX_PIXELS
 from siwnet.stream.sources import CapturedFrame, EndOfStreamError, SourceError
 
 EXTRA = "pip install 'siwnet[video]'"
@@ -46,6 +49,11 @@ class CheckedVideoFile:
             self._stream = self._container.streams.video[0]
         except (av.error.FFmpegError, IndexError, OSError) as error:
             raise SourceError(f"{path}: cannot read the video file ({_reason(error)})") from None
+        width, height = self._stream.codec_context.width, self._stream.codec_context.height
+        if width * height > DEFAULT_MAX_PIXELS:
+            self._container.close()
+            raise SourceError(f"{path}: its frames are {width}x{height}, over the limit of {DEFAULT_MAX_PIXELS} "
+                              "pixels a frame may have; not a camera's video")
         self._stream.codec_context.thread_type = "NONE"
         self.fps = float(self._stream.average_rate or 0.0)
         self._declared = int(self._stream.frames or 0)

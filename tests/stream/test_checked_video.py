@@ -147,3 +147,11 @@ def test_without_pyav_another_codec_is_refused_in_one_line(videos):
     assert result.returncode == 2
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and "H264" in lines[0] and "siwnet[video]" in lines[0], result.stderr
+
+
+def test_a_video_of_frames_over_the_pixel_limit_is_refused_before_decoding(videos, monkeypatch):
+    from siwnet.stream import sources, video_file
+
+    monkeypatch.setattr(video_file, "DEFAULT_MAX_PIXELS", 480 * 288 - 1)
+    with pytest.raises(sources.SourceError, match="480x288, over the limit"):
+        CheckedVideoFile(str(videos["drive.mkv"]), "H264")
