@@ -15,9 +15,10 @@ record instead of a friction that looks normal:
   next restart marker) is brighter or darker, or shifted in colour, by one constant. In
   raster order that leaves a step at the MCU-row boundary above exactly one MCU row's worth
   of consecutive MCUs, starting anywhere (scan_damage_scores). The check reads the six
-  pixel rows around every MCU boundary from the top of the frame to the ROI's bottom:
-  damage below the ROI's last MCU row cannot reach the ROI, since the scan is decoded in
-  raster order and a DC error only travels forwards; damage above it can, however far.
+  pixel rows around every MCU boundary from the top of the frame to two MCU rows below the
+  ROI's bottom: damage below the ROI's last MCU row cannot reach the ROI, since the scan is
+  decoded in raster order and a DC error only travels forwards; damage above it can,
+  however far; the two rows more let a step in the ROI's last rows be told from a slope.
 
 What they cannot see: damage that leaves the decoder in step with every DC value (a flip in
 an AC coefficient changes the texture of one block only); a DC error of a level or two,
@@ -44,6 +45,7 @@ CLIPPED_SHARE = 0.99  # share of samples at 0-4 or 251-255 above this: black or 
 MIN_SPREAD = 2.5  # standard deviation of the samples below this: uniform (sensor noise alone is about 1)
 ROI_GRID = 40  # ROI samples per side, on the BEV grid
 FRAME_GRID = 24  # whole-frame samples per side
+ROI_MARGIN_ROWS = 32  # scan damage rows read below the ROI (see _Plan)
 
 # Scan damage: the steps of a DC error (scan_damage_scores), in 8-bit levels, above which a
 # frame is refused: luma, chroma. Each is 1.25 times the largest seen on the 2,646 clean
@@ -104,7 +106,9 @@ class _Plan:
         x = np.clip(np.rint(points[:, 0]), 0, width - 1).astype(np.intp)
         y = np.clip(np.rint(points[:, 1]), 0, height - 1).astype(np.intp)
         self.roi_samples = _flat(y, x, width)
-        self.last_row = int(min(height, y.max() + 2))
+        # Two 16-pixel MCU rows more than the ROI reaches: a DC error in the ROI's last MCU rows
+        # steps at a boundary that needs the boundaries below it to be told from a slope.
+        self.last_row = int(min(height, y.max() + 2 + ROI_MARGIN_ROWS))
 
 
 def _grid(width: int, height: int, count: int) -> tuple[np.ndarray, np.ndarray]:
