@@ -74,6 +74,27 @@ def _textured_frame(seed: int, size: tuple[int, int] = (480, 288), grain: int = 
     return image
 
 
+def _damaged_jpeg(data: bytes, kind: str, rng) -> bytes:
+    position = rng.randrange(4, len(data) - 2)
+    if kind == "bit flip":
+        damaged = bytearray(data)
+        damaged[position] ^= 1 << rng.randrange(8)
+        return bytes(damaged)
+    if kind == "truncation":
+        return data[:position]
+    if kind == "truncation + FF D9":
+        return data[:position] + b"\xff\xd9"
+    return data[:position] + bytes(rng.randrange(256) for _ in range(rng.randrange(1, 9))) + data[position:]
+
+
+@pytest.fixture(scope="session")
+def damaged_jpeg():
+    """damaged_jpeg(data, kind, rng) -> one damaged copy of a JPEG, at a place drawn from the
+    random.Random rng: kind "bit flip", "truncation", "truncation + FF D9" or "inserted bytes"
+    (1-8 random bytes). The SOI marker is kept, so that it is still taken for a JPEG."""
+    return _damaged_jpeg
+
+
 @pytest.fixture(scope="session")
 def textured_frame():
     """textured_frame(seed, size=(480, 288), grain=8, noise=0.0) -> a BGR uint8 frame: random

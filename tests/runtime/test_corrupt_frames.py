@@ -29,20 +29,6 @@ KINDS = ("bit flip", "truncation", "truncation + FF D9", "inserted bytes")
 MUTATIONS_PER_KIND = 60
 
 
-def mutate(data: bytes, kind: str, rng: random.Random) -> bytes:
-    """One damaged copy of a JPEG; the SOI marker is kept so that it is still taken for a JPEG."""
-    position = rng.randrange(4, len(data) - 2)
-    if kind == "bit flip":
-        damaged = bytearray(data)
-        damaged[position] ^= 1 << rng.randrange(8)
-        return bytes(damaged)
-    if kind == "truncation":
-        return data[:position]
-    if kind == "truncation + FF D9":
-        return data[:position] + b"\xff\xd9"
-    return data[:position] + bytes(rng.randrange(256) for _ in range(rng.randrange(1, 9))) + data[position:]
-
-
 @pytest.fixture(scope="module")
 def estimator():
     return FrictionEstimator(DEFAULT_INT8_MODEL, DEFAULT_CAMERA, threads=2)
@@ -53,22 +39,22 @@ def clean_frames(repo_root) -> list[bytes]:
     return [path.read_bytes() for path in sorted((repo_root / "examples" / "frames").glob("*.jpg"))[:4]]
 
 
-def test_truncated_frames_are_always_error_rows(estimator, clean_frames):
+def test_truncated_frames_are_always_error_rows(estimator, clean_frames, damaged_jpeg):
     rng = random.Random(12)
     for kind in ("truncation", "truncation + FF D9"):
         for index in range(MUTATIONS_PER_KIND):
             with pytest.raises(FrameError):  # truncated, premature end, or a header cut short
-                estimator.decode(mutate(clean_frames[index % len(clean_frames)], kind, rng))
+                estimator.decode(damaged_jpeg(clean_frames[index % len(clean_frames)], kind, rng))
 
 
-def test_every_frame_libjpeg_reports_as_damaged_is_an_error_row(estimator, clean_frames, capfd):
+def test_every_frame_libjpeg_reports_as_damaged_is_an_error_row(estimator, clean_frames, capfd, damaged_jpeg):
     rng = random.Random(16)
     clean = [estimator.decode(data) for data in clean_frames]
     refused = 0
     for kind in KINDS:
         for index in range(MUTATIONS_PER_KIND):
             which = index % len(clean_frames)
-            damaged = mutate(clean_frames[which], kind, rng)
+            damaged = damaged_jpeg(clean_frames[which], kind, rng)
             capfd.readouterr()
             cv2.imdecode(np.frombuffer(damaged, np.uint8), cv2.IMREAD_COLOR)
             warned = any(word in capfd.readouterr().err for word in ("Corrupt JPEG", "Premature end", "JPEG datastream"))

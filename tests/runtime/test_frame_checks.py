@@ -119,17 +119,8 @@ def test_clean_frames_are_never_refused(checks, example_frames, tmp_path):
     assert not refused
 
 
-def mutate(data: bytes, kind: str, rng: random.Random) -> bytes:
-    position = rng.randrange(4, len(data) - 2)
-    if kind == "bit flip":
-        damaged = bytearray(data)
-        damaged[position] ^= 1 << rng.randrange(8)
-        return bytes(damaged)
-    return data[:position] + bytes(rng.randrange(256) for _ in range(rng.randrange(1, 9))) + data[position:]
-
-
 def test_scan_damage_the_decoder_cannot_see_rarely_gives_an_ok_row_off_by_more_than_a_hundredth(
-        estimator, example_frames):
+        estimator, example_frames, damaged_jpeg):
     clean = [estimator.decode(data) for data in example_frames]
     friction = [estimator.estimate(frame).friction for frame in clean]
     rng = random.Random(29)
@@ -137,7 +128,7 @@ def test_scan_damage_the_decoder_cannot_see_rarely_gives_an_ok_row_off_by_more_t
     for kind in ("bit flip", "inserted bytes"):
         for index in range(MUTATIONS_PER_KIND):
             which = index % len(example_frames)
-            damaged = mutate(example_frames[which], kind, rng)
+            damaged = damaged_jpeg(example_frames[which], kind, rng)
             try:
                 frame = estimator.check(estimator.decode(damaged), damaged)
             except frame_checks.UnusableFrameError:
