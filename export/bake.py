@@ -20,7 +20,7 @@ from onnx import TensorProto, helper, numpy_helper
 from siwnet.calibration.calibration import DECODE_REDUCTIONS, CalibrationError
 from siwnet.calibration.reading import calibration_from_text
 from siwnet.export import ExportError
-from siwnet.export.bev_gather import BevGather, bev_gather
+from siwnet.export.bev_gather import REMAP_BITS, BevGather, bev_gather
 from siwnet.export.graph_chain import chain
 from siwnet.export.self_test import stamp_self_test
 from siwnet.model_contract import (
@@ -149,7 +149,6 @@ def warp_model(tables: BevGather, pixel_format: str) -> onnx.ModelProto:
     count = pixels * samples * 3  # bytes of one neighbour plane
     frame_bytes = width * height * 3 // 2 if pixel_format == "nv12" else width * height * 3
     # float32 holds every sum exactly: 255 * 2^15 < 2^24.
-    assert tables.bits + 8 < 24
     nodes, initializers = [], []
 
     def const(name: str, value: np.ndarray) -> str:
@@ -201,8 +200,8 @@ def warp_model(tables: BevGather, pixel_format: str) -> onnx.ModelProto:
                 for k, plane in enumerate(planes)]
     # Binary Adds: onnxruntime's variadic Sum runs far slower on these planes.
     total = node("Add", [node("Add", products[:2], "pair01"), node("Add", products[2:], "pair23")], "total")
-    half = node("Add", [total, const("half", np.array(1 << (tables.bits - 1), np.float32))], "rounded")
-    scaled = node("Mul", [half, const("unit", np.array(2.0 ** -tables.bits, np.float32))], "scaled")
+    half = node("Add", [total, const("half", np.array(1 << (REMAP_BITS - 1), np.float32))], "rounded")
+    scaled = node("Mul", [half, const("unit", np.array(2.0 ** -REMAP_BITS, np.float32))], "scaled")
     sample = node("Floor", [scaled], "sample")
     if samples > 1:
         sample = _area_average(sample, tables, node, const)

@@ -4,9 +4,9 @@
 float32), so the baked BEV reproduces `BevWarp.warp` without OpenCV. Each sub-sample of a
 BEV pixel reads its 2x2 frame neighbours (clamped at the border: BORDER_REPLICATE) and is
 
-    sample = floor((sum_k weight_k * pixel_k + 2^(bits-1)) / 2^bits)
+    sample = floor((sum_k weight_k * pixel_k + 2^14) / 2^15)
 
-with integer weights summing to 2^bits, exactly as OpenCV rounds:
+with integer weights summing to 2^15 (REMAP_BITS), exactly as OpenCV rounds:
 
 - each sub-sample: OpenCV's own fixed-point bilinear table on BevWarp's CV_16SC2 remap
   tables (1/32 px positions, 15-bit weights: INTER_REMAP_COEF_BITS); bit-identical, with
@@ -44,7 +44,6 @@ class BevGather:
     rows: np.ndarray
     columns: np.ndarray
     weights: np.ndarray
-    bits: int
     mode: str  # "pinhole" or "lens": whether the calibration has lens distortion
     antialias: bool
 
@@ -62,7 +61,7 @@ class BevGather:
         width, height = self.frame_size
         flat = frame.reshape(height * width, 3).astype(np.int64)
         total = sum(flat[index] * weight[..., None] for index, weight in zip(self.pixel_indices(), self.weights))
-        samples = (total + (1 << (self.bits - 1))) >> self.bits  # [P, S, 3]
+        samples = (total + (1 << (REMAP_BITS - 1))) >> REMAP_BITS  # [P, S, 3]
         return area_average(samples, self.supersample).astype(np.uint8).reshape(self.bev_size[1], self.bev_size[0], 3)
 
 
@@ -88,7 +87,7 @@ def bev_gather(calibration: Calibration, antialias: bool = False) -> BevGather:
     fraction = warp.map_fraction.astype(np.int64) & ((1 << 2 * REMAP_FRACTION_BITS) - 1)
     x0, y0 = positions[..., 0], positions[..., 1]
     weights = _remap_weight_table()[fraction]  # [H*sy, W*sx, 4]
-    bits, mode = REMAP_BITS, "lens" if calibration.has_distortion else "pinhole"
+    mode = "lens" if calibration.has_distortion else "pinhole"
     rows, columns, kept = [], [], []
     for k, (dy, dx) in enumerate(NEIGHBOURS):
         rows.append(np.clip(y0 + dy, 0, frame_height - 1))
@@ -104,7 +103,7 @@ def bev_gather(calibration: Calibration, antialias: bool = False) -> BevGather:
         rows=np.stack([per_bev_pixel(t) for t in rows]).astype(np.int64),
         columns=np.stack([per_bev_pixel(t) for t in columns]).astype(np.int64),
         weights=np.stack([per_bev_pixel(t) for t in kept]).astype(np.int64),
-        bits=bits, mode=mode, antialias=bool(antialias),
+        mode=mode, antialias=bool(antialias),
     )
 
 
