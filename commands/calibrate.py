@@ -33,11 +33,15 @@ from siwnet.calibration.sampling import (
     sampling_at_edges,
 )
 from siwnet.calibration.warp import BevWarp, supersampling_for
+from siwnet.calibration.safe_yaml import MAX_FILE_BYTES
 from siwnet.calibration.writing import save_calibration
+from siwnet.commands import options
 from siwnet.commands.options import UsageError
 from siwnet.regular_files import NotARegularFileError, existing_regular_file
 from siwnet.runtime.frames import decode_frame, read_frame_bytes
+from siwnet.runtime.trust import TrustPolicy, UntrustedFileError
 from siwnet.text_escape import escape_text
+from siwnet.web.page_access import PageAccess, TokenFileError, login_link, page_lines, token_of
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -111,8 +115,10 @@ def build_parser(prog: str) -> argparse.ArgumentParser:
     web.add_argument("--force", action="store_true", help="let the page replace an existing output file")
     web.add_argument("--bev-size", type=bev_size_argument, default=DEFAULT_BEV_SIZE, metavar="WxH",
                      help="warp output size without --calib (default 324x324)")
-    web.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1; the page has "
-                     "no authentication: another address only on a trusted network)")
+    web.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1; another "
+                     "address needs --token-file)")
+    options.add_token_file(web)
+    options.add_trust(web)
     web.add_argument("--port", type=int, default=8765, help="port to listen on (default 8765; 0 picks a free one)")
     web.set_defaults(run=run_web)
     return parser
@@ -249,18 +255,28 @@ def run_web(args) -> int:
     _check_output(output, args.force)
     if not 0 <= args.port < 65536:
         raise UsageError(f"--port {args.port}: expected 0 to 65535")
-    calibration = load_calibration(args.calib) if args.calib else None
+    try:
+        token = token_of(args.token_file, args.host, "--host")
+    except TokenFileError as error:
+        raise UsageError(str(error)) from None
+    calibration = _start_calibration(args.calib, options.trust_policy(args.trusted_key)) if args.calib else None
     info = load_camera_info(args.intrinsics) if args.intrinsics else None
     frame = _read_frame(args.frame)
     try:
         editor = CalibrationEditor(frame, output, args.force, calibration, info, args.bev_size)
     except FrameError as error:
         raise FrameError(f"frame {args.frame}: {error}") from None
+    access = None if token is None else PageAccess(token)
     try:
-        server = calibration_server(editor, args.host, args.port)
+        server = calibration_server(editor, args.host, args.port, access)
     except OSError as error:
         raise UsageError(f"cannot listen on {args.host}:{args.port}: {error.strerror or error}") from None
     print(f"calibration page on {server.url} (saves {output}); Ctrl-C to stop", flush=True)
+    if access is not None:
+        access.announce = lambda code: print(f"calibration page: next one-time login link "
+                                             f"{login_link(server.url, code)}", flush=True)
+        for line in page_lines(server.url, args.host, args.token_file, access, "calibration page"):
+            print(line, flush=True)
     try:
         server.serve_forever(poll_interval=0.2)
     except KeyboardInterrupt:
@@ -268,6 +284,20 @@ def run_web(args) -> int:
     finally:
         server.server_close()
     return 0
+
+
+def _start_calibration(path: Path, trust: TrustPolicy | None) -> Calibration:
+    """The --calib the page starts from; under a trust policy only a signed one, parsed from the bytes checked."""
+    if trust is None:
+        return load_calibration(path)
+    try:
+        data = trust.read_checked(path, "camera file", MAX_FILE_BYTES)
+    except UntrustedFileError as error:
+        raise CalibrationError(str(error)) from None
+    try:
+        return calibration_from_text(data.decode("utf-8"), str(path))
+    except UnicodeDecodeError as error:
+        raise CalibrationError(f"{path}: is not UTF-8 text (byte {error.start}); expected a YAML file") from None
 
 
 def _read_frame(path: Path) -> np.ndarray:

@@ -19,6 +19,7 @@ from siwnet.labelled.labels import LabelsError
 from siwnet.model_contract import ModelContractError
 from siwnet.runtime.frames import FrameError
 from siwnet.runtime.session import ProviderError
+from siwnet.runtime.trust import UntrustedFileError
 
 
 def build_parser(prog: str) -> argparse.ArgumentParser:
@@ -27,6 +28,7 @@ def build_parser(prog: str) -> argparse.ArgumentParser:
     options.add_model(parser, int8=False, required=True)
     parser.add_argument("--data", required=True, help="labels CSV of the test set")
     options.add_calibration(parser, help="camera file: warp full frames; without it images are already BEVs")
+    options.add_trust(parser)
     parser.add_argument("--val", help="labels CSV of the validation set, for the e90 baseline's width")
     options.add_session(parser)
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
@@ -44,9 +46,9 @@ def main(argv: list[str], prog: str = "siwnet eval") -> int:
             raise UsageError(f"cannot write {args.predictions}: folder {Path(args.predictions).parent} does not exist")
         result = evaluate(args.model, args.data, args.calib, args.val, options.threads_or_cores(args.threads),
                           args.predictions, args.decode, args.provider, args.max_pixels,
-                          self_test=not args.skip_self_test)
+                          self_test=not args.skip_self_test, trust=options.trust_policy(args.trusted_key))
     except (UsageError, ModelContractError, ProviderError, CalibrationError, LabelsError, FrameError,
-            ValueError) as error:
+            UntrustedFileError, ValueError) as error:
         print(f"{prog}: {error}", file=sys.stderr)
         return 2
     except OSError as error:  # the predictions file could not be written, or a file vanished while read

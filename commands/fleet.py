@@ -40,6 +40,7 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
                         "or URIs pyarrow opens (s3://, gs://, hdfs://, file://)")
     options.add_model(parser, int8=False)
     options.add_calibration(parser)
+    options.add_trust(parser)
     options.add_output(parser, required=True, help="results .parquet, .csv or .jsonl")
     parser.add_argument("--format", choices=("parquet", "csv", "jsonl"),
                         help="output format (default: from the -o extension)")
@@ -86,8 +87,9 @@ def _run(args: argparse.Namespace, prog: str) -> int:
     if not locations:
         raise UsageError(f"no images in {', '.join(args.inputs)}" + ("" if args.recursive else
                                                                      " (use --recursive for sub-folders)"))
+    trust = options.trust_policy(args.trusted_key)
     model, calibration = _checked_model_and_calibration(args.model, args.calib, args.decode, args.max_pixels,
-                                                        not args.skip_self_test)
+                                                        not args.skip_self_test, trust)
     local = [a for a in args.inputs if not is_uri(a) and os.path.isfile(a)]  # files and manifests
     local += [location for _, location in locations if not is_uri(location)]
     local += [path for path in (args.model, args.calib) if path is not None]
@@ -130,7 +132,7 @@ def _run(args: argparse.Namespace, prog: str) -> int:
                 with writer:
                     summary = run_fleet(locations, model, calibration, writer.write, workers, args.batch,
                                         args.decode, args.max_pixels, args.frame_timeout or None,
-                                        self_test=not args.skip_self_test)
+                                        self_test=not args.skip_self_test, trust=trust)
         except FleetError as error:
             print(f"{prog}: {error} (Ray's output: {log_path})", file=messages)
             return 2
@@ -166,9 +168,14 @@ def _temporary_ray_log() -> Path:
 
 
 def _checked_model_and_calibration(model: Path | None, calibration: Path | None, decode: str, max_pixels: int,
-                                   self_test: bool = True):
-    """The model's bytes and the calibration, both checked as siwnet-infer checks them (UsageError if not)."""
-    estimator = open_estimator(model, False, calibration, "cpu", 1, decode, max_pixels, self_test)
+                                   self_test: bool = True, trust=None):
+    """The model's bytes and the calibration, both checked as siwnet-infer checks them (UsageError if not).
+
+    Under a trust policy: the model and camera files as read and checked here, with their signatures, for
+    the actors to check again (a baked model's own calibration travels in the model)."""
+    estimator = open_estimator(model, False, calibration, "cpu", 1, decode, max_pixels, self_test, trust)
+    if trust is not None:
+        return estimator.model_file, estimator.calibration_file or estimator.calibration
     try:
         return estimator.model_path.read_bytes(), estimator.calibration
     except OSError as error:

@@ -46,6 +46,7 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
                         "or folders of them, or ROS bags (.bag, .mcap, .db3, a ROS 2 bag folder)")
     options.add_model(parser)
     options.add_calibration(parser)
+    options.add_trust(parser)
     options.add_output(parser, help="results.csv or results.jsonl (default: CSV on stdout)")
     parser.add_argument("--format", choices=("csv", "jsonl", "mcap"),
                         help="output format (default: from the -o extension)")
@@ -109,7 +110,8 @@ def _run(args: argparse.Namespace, prog: str) -> int:
     found = _inputs(args) if bags is None else Inputs([item for bag in bags for item in bag.items])
     inputs, smooth, drive = _smoothing(args, found.items, prog, bags)
     estimator = open_estimator(args.model, args.int8, args.calib, args.provider, threads, args.decode,
-                               args.max_pixels, self_test=not args.skip_self_test)
+                               args.max_pixels, self_test=not args.skip_self_test,
+                               trust=options.trust_policy(args.trusted_key))
     source = None if bags is None else _bag_frames(bags, estimator)
     if args.render is not None:
         try:

@@ -15,11 +15,14 @@ from siwnet.model_contract import ModelContractError
 from siwnet.models import DEFAULT_INT8_MODEL, DEFAULT_MODEL
 from siwnet.runtime.estimator import FrictionEstimator
 from siwnet.runtime.session import ProviderError, SessionSettings
+from siwnet.runtime.trust import TrustError, TrustPolicy, UntrustedFileError
 
 
 def open_estimator(model: Path | None, int8: bool, calibration: Path | None, provider: str, threads: int,
-                   decode: str, max_pixels: int, self_test: bool = True) -> FrictionEstimator:
-    """A FrictionEstimator of the given or bundled model and camera; UsageError with the reason otherwise."""
+                   decode: str, max_pixels: int, self_test: bool = True,
+                   trust: TrustPolicy | None = None) -> FrictionEstimator:
+    """A FrictionEstimator of the given or bundled model and camera; UsageError with the reason otherwise
+    (under a trust policy: also for a file without a valid signature by a trusted key)."""
     if model is None:
         model = Path(DEFAULT_INT8_MODEL if int8 else DEFAULT_MODEL)
         if not model.is_file():
@@ -30,7 +33,8 @@ def open_estimator(model: Path | None, int8: bool, calibration: Path | None, pro
     try:
         estimator = FrictionEstimator(model, calibration, provider=provider,
                                       settings=SessionSettings(intra_op_threads=threads), decode=decode,
-                                      max_pixels=max_pixels, fallback_calibration=fallback, self_test=self_test)
-    except (ModelContractError, CalibrationError, ProviderError) as error:
+                                      max_pixels=max_pixels, fallback_calibration=fallback, self_test=self_test,
+                                      trust=trust)
+    except (ModelContractError, CalibrationError, ProviderError, UntrustedFileError, TrustError) as error:
         raise UsageError(str(error)) from None
     return estimator

@@ -13,6 +13,7 @@ from pathlib import Path
 from siwnet.runtime.estimator import DECODE_CHOICES
 from siwnet.runtime.frames import DEFAULT_MAX_PIXELS
 from siwnet.runtime.machine import usable_cores
+from siwnet.runtime.trust import TRUSTED_KEYS_VARIABLE, TrustError, TrustPolicy, policy_from
 
 
 class UsageError(Exception):
@@ -29,6 +30,28 @@ def add_model(parser: argparse.ArgumentParser, *, int8: bool = True, required: b
     parser.add_argument("--skip-self-test", action="store_true",
                         help="do not check the model's graph hash and known answers when it opens (for experiments "
                              "only: its numbers are then not known to hold on this CPU)")
+
+
+def add_trust(parser: argparse.ArgumentParser) -> None:
+    """--trusted-key PUBLIC.pem (repeatable): the trust policy, with SIWNET_TRUSTED_KEYS (docs/signing.md)."""
+    parser.add_argument("--trusted-key", action="append", type=Path, metavar="PUBLIC.pem",
+                        help="run only models and camera files signed by this key (FILE.sig beside each; "
+                        f"repeatable; ${TRUSTED_KEYS_VARIABLE} adds keys: paths separated by ':')")
+
+
+def trust_policy(trusted_keys: list[Path] | None) -> TrustPolicy | None:
+    """The policy of --trusted-key and SIWNET_TRUSTED_KEYS (None: neither set); UsageError for a bad key."""
+    try:
+        return policy_from(trusted_keys)
+    except TrustError as error:
+        raise UsageError(str(error)) from None
+
+
+def add_token_file(parser: argparse.ArgumentParser) -> None:
+    """--token-file FILE: the token a page asks every request for; needed off loopback."""
+    parser.add_argument("--token-file", type=Path, metavar="FILE",
+                        help="a file holding the page's token (e.g. `openssl rand -hex 32`): every request must "
+                        "carry it; needed on any address but loopback")
 
 
 def add_calibration(parser: argparse.ArgumentParser, *,

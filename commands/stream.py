@@ -43,6 +43,7 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
                         "a folder a recorder writes frames into, or a ROS bag (.bag, .mcap, .db3, a bag folder)")
     options.add_model(parser)
     options.add_calibration(parser)
+    options.add_trust(parser)
     options.add_session(parser)
     parser.add_argument("--rate", type=float, metavar="HZ", help="at most this many estimates per second "
                         "(the cores idle in between)")
@@ -54,7 +55,8 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     parser.add_argument("--can-interface", default="socketcan", metavar="NAME",
                         help="python-can interface for --can (default socketcan)")
     parser.add_argument("--http", metavar="HOST:PORT", help="also serve a live page (frame, numbers, plot) and "
-                        "its JSON API, e.g. 127.0.0.1:8080; no authentication: a trusted network only")
+                        "its JSON API, e.g. 127.0.0.1:8080; another address needs --token-file")
+    options.add_token_file(parser)
     parser.add_argument("--realtime", action="store_true", help="pace a video file at its own fps, as a camera would")
     parser.add_argument("--every-frame", action="store_true",
                         help="estimate every frame of a video file instead of the newest one")
@@ -137,8 +139,9 @@ def _mcap_output(args: argparse.Namespace, estimator, source):
 def _run(args: argparse.Namespace, prog: str) -> int:
     _check_arguments(args)
     threads = options.threads_or_cores(args.threads)
+    token = _page_token(args)
     estimator = open_estimator(args.model, args.int8, args.calib, args.provider, threads, args.decode, args.max_pixels,
-                               self_test=not args.skip_self_test)
+                               self_test=not args.skip_self_test, trust=options.trust_policy(args.trusted_key))
     mcap = ros_options.is_mcap_output(args.output, None)
     if mcap:
         ros_options.require_extra("mcap", "an MCAP output")
@@ -174,7 +177,7 @@ def _run(args: argparse.Namespace, prog: str) -> int:
                                 policy=HealthPolicy(args.max_frame_age / 1000.0, args.stale_after),
                                 backoff=Backoff(maximum_s=max(5.0, args.stale_after)))
         stop = threading.Event()
-        watch, page = _open_page(args.http, estimator, prog, args.quiet) if args.http else (None, None)
+        watch, page = _open_page(args.http, estimator, prog, args.quiet, token, args.token_file) if args.http else (None, None)
         try:
             summary, stopped_by = run_until_stopped(
                 lambda: run_stream(estimator, source, outputs, settings, stop, watch), stop,
@@ -200,7 +203,24 @@ def _run(args: argparse.Namespace, prog: str) -> int:
     return 0
 
 
-def _open_page(address: str, estimator, prog: str, quiet: bool):
+def _page_token(args: argparse.Namespace) -> str | None:
+    """The live page's token (--token-file), checked before anything starts; required off loopback."""
+    from siwnet.web.page_access import TokenFileError, token_of
+
+    if args.http is None:
+        if args.token_file is not None:
+            raise UsageError("--token-file goes with --http HOST:PORT")
+        return None
+    try:
+        host, _ = parse_host_port(args.http)
+        return token_of(args.token_file, host, "--http")
+    except ValueError as error:  # TokenFileError is one
+        raise UsageError(str(error) if isinstance(error, TokenFileError) else f"--http {error}") from None
+
+
+def _open_page(address: str, estimator, prog: str, quiet: bool, token: str | None = None,
+               token_file: Path | None = None):
+    from siwnet.web.page_access import PageAccess, login_link, page_lines
     from siwnet.web.stream_server import stream_server
     from siwnet.web.stream_watch import StreamWatch
 
@@ -209,10 +229,16 @@ def _open_page(address: str, estimator, prog: str, quiet: bool):
     except ValueError as error:
         raise UsageError(f"--http {error}") from None
     watch = StreamWatch(estimator)
+    access = None if token is None else PageAccess(token)
     try:
-        page = stream_server(watch, host, port).start()
+        page = stream_server(watch, host, port, access).start()
     except OSError as error:
         raise UsageError(f"--http {address}: cannot listen there: {error.strerror or error}") from None
+    if access is not None:
+        # Said even with --quiet: the warning and the way in are not a summary.
+        access.announce = lambda code: _say(f"{prog}: live page: next one-time login link {login_link(page.url, code)}")
+        for line in page_lines(page.url, host, token_file, access, "live page"):
+            _say(f"{prog}: {line}")
     if not quiet:
         print(f"{prog}: live page on {page.url}", file=sys.stderr, flush=True)
     return watch, page

@@ -55,14 +55,16 @@ class BakeReport:
     scale: int
 
 
-def load_model(path: str | os.PathLike) -> onnx.ModelProto:
+def load_model(path: str | os.PathLike, data: bytes | None = None) -> onnx.ModelProto:
+    """The model at path; data: its bytes, already read (and checked under a trust policy), parsed instead."""
     path = Path(path)
-    if not path.is_file():
+    if data is None and not path.is_file():
         raise ExportError(f"{path}: model file not found")
-    if path.stat().st_size > MAX_MODEL_BYTES:
-        raise ExportError(f"{path}: {path.stat().st_size} bytes is too large for a SIWNet model")
+    size = path.stat().st_size if data is None else len(data)
+    if size > MAX_MODEL_BYTES:
+        raise ExportError(f"{path}: {size} bytes is too large for a SIWNet model")
     try:
-        return onnx.load(str(path))
+        return onnx.load(str(path)) if data is None else onnx.load_model_from_string(data)
     except Exception as error:  # onnx's own decode errors
         raise ExportError(f"{path}: not an ONNX model ({str(error).splitlines()[0][:200] if str(error) else error})") \
             from None

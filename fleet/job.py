@@ -18,6 +18,7 @@ from typing import Callable
 from siwnet.batch.results import ResultRow
 from siwnet.calibration.calibration import Calibration
 from siwnet.fleet.scoring import FrameScorer, rows_from_columns
+from siwnet.runtime.trust import SignedFile, TrustPolicy
 
 # Rows per actor call: enough to make Ray's per-call cost small next to the frames' work
 # (about 10 ms each), few enough that the inputs still spread over all actors.
@@ -69,13 +70,15 @@ def rows_per_call(inputs: int, workers: int, batch: int) -> int:
     return calls * batch
 
 
-def run_fleet(locations: list[tuple[str, str]], model: bytes, calibration: Calibration,
+def run_fleet(locations: list[tuple[str, str]], model: bytes | SignedFile, calibration: Calibration | SignedFile,
               write: Callable[[ResultRow], None], workers: int, batch: int = 1, decode: str = "auto",
               max_pixels: int | None = None, frame_timeout: float | None = None,
-              self_test: bool = True) -> FleetSummary:
+              self_test: bool = True, trust: TrustPolicy | None = None) -> FleetSummary:
     """Score every location on the Ray cluster this process is connected to; write() gets each row.
 
-    frame_timeout: seconds per frame a model run may take on an actor (None: no limit)."""
+    frame_timeout: seconds per frame a model run may take on an actor (None: no limit).
+    trust: the policy each actor checks the model and camera file against (as SignedFiles) before its
+    session opens; an actor that refuses them fails the job, whose rows then say why."""
     import ray
     import ray.data
 
@@ -91,7 +94,7 @@ def run_fleet(locations: list[tuple[str, str]], model: bytes, calibration: Calib
     scored = dataset.map_batches(
         FrameScorer,
         fn_constructor_kwargs=dict(model=model, calibration=calibration, decode=decode, max_pixels=max_pixels,
-                                   batch=batch, frame_timeout=frame_timeout, self_test=self_test),
+                                   batch=batch, frame_timeout=frame_timeout, self_test=self_test, trust=trust),
         batch_size=per_call, batch_format="numpy", compute=ray.data.ActorPoolStrategy(size=workers), num_cpus=1,
     )
     try:

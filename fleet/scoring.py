@@ -7,7 +7,9 @@ by siwnet-infer's own task function (`run_task`), so a fleet row is the row siwn
 writes for the same frame: the same numbers, the same error reasons.
 
 The model travels as bytes and the calibration as an object, so a cluster's workers need
-only reach the frames, not the files given on the driver's command line.
+only reach the frames, not the files given on the driver's command line. Under a trust
+policy both travel as the files' bytes with their signatures, and each actor checks them
+again before its session opens (what reached the actor is then what was signed).
 """
 
 from __future__ import annotations
@@ -24,20 +26,23 @@ import numpy as np
 from siwnet.batch.frame_timeout import FrameTimeout
 from siwnet.batch.pipeline import FrameResult, run_task
 from siwnet.batch.results import FIELDS, ResultRow
-from siwnet.calibration.calibration import Calibration
+from siwnet.calibration.calibration import Calibration, CalibrationError
+from siwnet.calibration.reading import calibration_from_text
 from siwnet.fleet.inputs import read_input
 from siwnet.runtime.estimate import NUMBER_FIELDS, Estimate
 from siwnet.runtime.estimator import FrictionEstimator
 from siwnet.runtime.session import SessionSettings
+from siwnet.runtime.trust import SignedFile, TrustPolicy, UntrustedFileError
 
 
 class FrameScorer:
     """Ray Data callable class: rows {image, location} -> rows with siwnet-infer's result columns."""
 
-    def __init__(self, model: bytes, calibration: Calibration, decode: str = "auto",
+    def __init__(self, model: bytes | SignedFile, calibration: Calibration | SignedFile, decode: str = "auto",
                  max_pixels: int | None = None, batch: int = 1, provider: str = "cpu", self_test: bool = True,
-                 frame_timeout: float | None = None):
+                 frame_timeout: float | None = None, trust: TrustPolicy | None = None):
         options = {} if max_pixels is None else {"max_pixels": max_pixels}
+        model, calibration = checked_inputs(model, calibration, trust)
         with model_file(model) as path:
             self.estimator = FrictionEstimator(path, calibration, provider=provider,
                                                settings=SessionSettings(intra_op_threads=1), decode=decode,
@@ -54,6 +59,25 @@ class FrameScorer:
                                 frame_timeout=self.frame_timeout)
         return result_columns([result_row(result) for result in results])
 
+
+
+def checked_inputs(model: bytes | SignedFile, calibration: Calibration | SignedFile,
+                   trust: TrustPolicy | None) -> tuple[bytes, Calibration]:
+    """The model's bytes and the calibration, checked against the policy on this actor (UntrustedFileError)."""
+    if trust is None:
+        if isinstance(model, SignedFile) or isinstance(calibration, SignedFile):
+            raise TypeError("signed files come with the policy that checks them")
+        return model, calibration
+    if not isinstance(model, SignedFile):
+        raise UntrustedFileError("model: sent to the actor without its signature, under a trust policy")
+    data = trust.check(model, "model")
+    if isinstance(calibration, SignedFile):
+        text = trust.check(calibration, "camera file")
+        try:
+            calibration = calibration_from_text(text.decode("utf-8"), calibration.name)
+        except UnicodeDecodeError:
+            raise CalibrationError(f"{calibration.name}: is not UTF-8 text; expected a YAML file") from None
+    return data, calibration
 
 
 @contextlib.contextmanager

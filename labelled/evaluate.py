@@ -84,14 +84,15 @@ def write_predictions(path: str | Path, labels: Labels, predictions: Predictions
 
 def evaluate(model_path, data_csv, calib=None, val_csv=None, threads: int = 2, predictions_csv=None,
              decode: str = "auto", provider: str = "cpu", max_pixels: int = DEFAULT_MAX_PIXELS,
-             self_test: bool = True) -> dict:
+             self_test: bool = True, trust=None) -> dict:
     """Scores of SIWNet and of the e90 baseline, as a JSON-ready dict.
 
     calib None: the labelled images are BEVs already (resized to the model's input).
+    trust: a TrustPolicy (runtime/trust.py) the model and camera file must meet, or None.
     """
     estimator = FrictionEstimator(model_path, calib, provider=provider,
                                   settings=SessionSettings(intra_op_threads=threads), decode=decode,
-                                  max_pixels=max_pixels, self_test=self_test)
+                                  max_pixels=max_pixels, self_test=self_test, trust=trust)
     contract = estimator.contract
     test_labels = read_labels(data_csv)
     test = predict(estimator, test_labels)

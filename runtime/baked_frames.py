@@ -38,8 +38,13 @@ def check_same_calibration(baked: BakedInput, given, own: Calibration, model_nam
         data = path.read_bytes() if path.stat().st_size <= MAX_CALIBRATION_BYTES else b""
     except OSError as error:
         raise CalibrationError(f"{path}: cannot read the calibration file ({error.strerror or error})") from None
+    check_same_calibration_bytes(baked, data, str(path), model_name)
+
+
+def check_same_calibration_bytes(baked: BakedInput, data: bytes, name: str, model_name: str) -> None:
+    """CalibrationError unless `data` (a calibration file's bytes, as read once) is the baked model's calibration."""
     if calibration_sha256(data) != baked.calibration_sha256:
-        raise CalibrationError(f"{path} is not the calibration {model_name} was baked with (SHA-256 differs); "
+        raise CalibrationError(f"{name} is not the calibration {model_name} was baked with (SHA-256 differs); "
                                "give no calibration (the model has its own) or bake the model with this file")
 
 

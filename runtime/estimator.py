@@ -46,6 +46,7 @@ from siwnet.runtime.frame_checks import FrameChecks, UnusableFrameError
 from siwnet.runtime.known_answers import check_model
 from siwnet.runtime.machine import cpu_model
 from siwnet.runtime.session import ProviderError, SessionSettings, open_session
+from siwnet.runtime.trust import SignedFile, TrustPolicy, UntrustedFileError, read_signed
 
 DECODE_CHOICES = ("auto", "full")  # auto: the largest decode reduction the calibration allows
 
@@ -67,16 +68,35 @@ class FrictionEstimator:
     def __init__(self, model_path: str | Path, calibration: Calibration | str | Path | None, threads: int = 2,
                  provider: str = "cpu", settings: SessionSettings | None = None, decode: str = "auto",
                  max_pixels: int = frames.DEFAULT_MAX_PIXELS, fallback_calibration: str | Path | None = None,
-                 self_test: bool = True):
+                 self_test: bool = True, trust: TrustPolicy | None = None):
         """fallback_calibration: the camera of a plain model given no calibration (a baked one has its own).
-        self_test: off only for experiments: the model's known answers are then not known to hold here."""
+        self_test: off only for experiments: the model's known answers are then not known to hold here.
+        trust: the policy the model and camera files must meet (runtime/trust.py; UntrustedFileError
+        before any session opens); None: files are taken as they are."""
         if decode not in DECODE_CHOICES:
             raise ValueError(f"decode must be one of {', '.join(DECODE_CHOICES)}, not {decode!r}")
         self.model_path = Path(model_path)
         self.settings = settings or SessionSettings(intra_op_threads=threads)
         self.provider = provider
         self.max_pixels = max_pixels
-        self.session = open_model(self.model_path, self.settings, provider)
+        # Under a policy each file is read once, checked, and its checked bytes are what is used.
+        self.model_file: SignedFile | None = None
+        self.calibration_file: SignedFile | None = None
+        model_data = fallback_refused = None
+        if trust is not None:
+            self.model_file = _read_signed_model(self.model_path)
+            model_data = trust.check(self.model_file, "model")
+            if isinstance(calibration, (str, Path)):
+                self.calibration_file = _read_signed_calibration(calibration)
+                trust.check(self.calibration_file, "camera file")
+            elif calibration is None and fallback_calibration is not None:
+                # Checked now, told only if the model turns out to be a plain one that needs it.
+                try:
+                    self.calibration_file = _read_signed_calibration(fallback_calibration)
+                    trust.check(self.calibration_file, "camera file")
+                except (UntrustedFileError, CalibrationError) as error:
+                    fallback_refused = error
+        self.session = open_model(self.model_path, self.settings, provider, model_data)
         self.baked: BakedInput | None = None
         self.input_name = INPUT_NAME
         self.reduction = 1
@@ -85,20 +105,30 @@ class FrictionEstimator:
             self.contract, self.baked = read_baked_contract(self.session, str(self.model_path))
             self.input_name = FRAME_INPUT_NAME
             self.calibration = calibration_from_text(self.baked.calibration_text, f"{self.model_path} (its calibration)")
-            baked_frames.check_same_calibration(self.baked, calibration, self.calibration, str(self.model_path))
+            if isinstance(calibration, (str, Path)) and self.calibration_file is not None:
+                baked_frames.check_same_calibration_bytes(self.baked, self.calibration_file.data, str(calibration),
+                                                          str(self.model_path))
+            else:
+                baked_frames.check_same_calibration(self.baked, calibration, self.calibration, str(self.model_path))
+            self.calibration_file = None if calibration is None else self.calibration_file
             self.reduction = self.baked.scale
         else:
             self.contract = read_contract(self.session, str(self.model_path))
         if self_test:
-            check_model(self.session, self.model_path.read_bytes(), self.session.get_modelmeta().custom_metadata_map,
+            check_model(self.session, model_data if model_data is not None else self.model_path.read_bytes(),
+                        self.session.get_modelmeta().custom_metadata_map,
                         self.contract.quantization != "none", str(self.model_path),
                         f"this CPU ({cpu_model()}, onnxruntime {ort.__version__}, {self.session.get_providers()[0]})")
         if self.baked is not None:
             self.checks = FrameChecks(self.calibration)
             return
         if calibration is None:
+            if fallback_refused is not None:
+                raise fallback_refused
             calibration = fallback_calibration
-        if calibration is not None and not isinstance(calibration, Calibration):
+        if self.calibration_file is not None:
+            calibration = _calibration_of(self.calibration_file)
+        elif calibration is not None and not isinstance(calibration, Calibration):
             calibration = load_calibration(calibration)
         self.calibration = calibration
         self.checks = FrameChecks(calibration)
@@ -205,17 +235,41 @@ class FrictionEstimator:
         return self.estimate_bevs(self.load_bev(path)[None])[0]
 
 
-def open_model(path: Path, settings: SessionSettings, provider: str):
-    """An onnxruntime session for a model file; one-line ModelContractError when it cannot load."""
-    if not path.is_file():
+def open_model(path: Path, settings: SessionSettings, provider: str, data: bytes | None = None):
+    """An onnxruntime session for a model file (or for its bytes already read and checked: data);
+    one-line ModelContractError when it cannot load."""
+    if data is None and not path.is_file():
         raise ModelContractError(f"{path}: model file not found")
     try:
-        return open_session(path, settings, provider)
+        return open_session(path if data is None else data, settings, provider, name=str(path))
     except (ProviderError, ModelContractError):
         raise  # already says what to do (a provider to install, an onnxruntime to upgrade to)
     except Exception as error:  # onnxruntime's own exception types for unreadable graphs
         reason = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
         raise ModelContractError(f"{path}: not a loadable ONNX model ({reason[:200]})") from None
+
+
+def _read_signed_model(path: Path) -> SignedFile:
+    try:
+        return read_signed(path)
+    except UntrustedFileError as error:
+        raise ModelContractError(f"model file {error}") from None
+
+
+def _read_signed_calibration(path: str | Path) -> SignedFile:
+    try:
+        return read_signed(path, baked_frames.MAX_CALIBRATION_BYTES)
+    except UntrustedFileError as error:
+        raise CalibrationError(f"calibration file {error}") from None
+
+
+def _calibration_of(signed: SignedFile) -> Calibration:
+    """The calibration a checked camera file holds, parsed from the bytes that were checked."""
+    try:
+        text = signed.data.decode("utf-8")
+    except UnicodeDecodeError as error:
+        raise CalibrationError(f"{signed.name}: is not UTF-8 text (byte {error.start}); expected a YAML file") from None
+    return calibration_from_text(text, signed.name)
 
 
 __all__ = ["CalibrationError", "DECODE_CHOICES", "FrameError", "UnusableFrameError",

@@ -10,10 +10,11 @@ from __future__ import annotations
 
 from siwnet.web.calibration_editor import CalibrationEditor
 from siwnet.web.http_server import PageServer, Response, page_file
+from siwnet.web.page_access import PageAccess
 
 
-def calibration_server(editor: CalibrationEditor, host: str, port: int) -> PageServer:
-    """A PageServer for the editor (not yet serving: call serve_forever() or start())."""
+def calibration_server(editor: CalibrationEditor, host: str, port: int, access: PageAccess | None = None) -> PageServer:
+    """A PageServer for the editor (not yet serving: call serve_forever() or start()); access: its token."""
     routes = {
         ("GET", "/"): lambda request: page_file("calibration.html"),
         ("GET", "/calibration.js"): lambda request: page_file("calibration.js"),
@@ -25,4 +26,4 @@ def calibration_server(editor: CalibrationEditor, host: str, port: int) -> PageS
         ("GET", "/api/frame.jpg"): lambda request: Response(editor.frame_jpeg, "image/jpeg"),
         ("POST", "/api/save"): lambda request: Response.json(editor.save()),
     }
-    return PageServer(host, port, routes)
+    return PageServer(host, port, routes, access)

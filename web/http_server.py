@@ -1,11 +1,11 @@
 """The small HTTP server both pages run on: a route table of JSON handlers and the page's files.
 
-http.server's ThreadingHTTPServer, so a base install gains no web framework. The pages
-have no authentication: the server listens on 127.0.0.1 unless an address is given, and
-refuses requests whose Host header names another machine while it does (a web page
-elsewhere cannot then reach it through DNS rebinding). A request that changes something
-must carry a JSON body, which a browser sends to another origin only after a CORS
-preflight this server never grants.
+http.server's ThreadingHTTPServer, so a base install gains no web framework. On 127.0.0.1
+(the default) the server refuses requests whose Host header names another machine (a web
+page elsewhere cannot then reach it through DNS rebinding). On any other address it serves
+only with a token (page_access.py): a request without it gets 401 and reaches no handler.
+A request that changes something must carry a JSON body, which a browser sends to another
+origin only after a CORS preflight this server never grants.
 """
 
 from __future__ import annotations
@@ -25,6 +25,8 @@ from urllib.parse import parse_qs, urlsplit
 import cv2
 import numpy as np
 
+from siwnet.web.page_access import LOGIN_PATH, PageAccess
+
 MAX_BODY_BYTES = 64 * 1024  # the largest request body the API takes; its JSON is a few hundred bytes
 CONTENT_TYPES = {".html": "text/html; charset=utf-8", ".css": "text/css; charset=utf-8",
                  ".js": "text/javascript; charset=utf-8"}
@@ -43,6 +45,7 @@ class Response:
     body: bytes
     content_type: str = "application/json"
     status: int = HTTPStatus.OK
+    headers: tuple[tuple[str, str], ...] = ()
 
     @classmethod
     def json(cls, value, status: int = HTTPStatus.OK) -> Response:
@@ -81,9 +84,13 @@ class PageServer(ThreadingHTTPServer):
     daemon_threads = True  # a browser that keeps a connection open never holds up the end of the run
     allow_reuse_address = True
 
-    def __init__(self, host: str, port: int, routes: dict[tuple[str, str], Handler]):
+    def __init__(self, host: str, port: int, routes: dict[tuple[str, str], Handler], access: PageAccess | None = None):
+        """access: the token every request must carry; required on any address but loopback."""
         self.routes = {("GET", "/favicon.ico"): lambda request: FAVICON, **routes}
         self.loopback = _is_loopback(host)
+        if not self.loopback and access is None:
+            raise ValueError(f"{host}: a page off loopback serves only with a token (--token-file FILE)")
+        self.access = access
         if ":" in host:
             self.address_family = socket.AF_INET6
         super().__init__((host, port), _RequestHandler)
@@ -156,7 +163,7 @@ class _RequestHandler(BaseHTTPRequestHandler):
         except Exception as error:  # a handler's bug must not kill the server or show a traceback
             response = Response.json({"error": f"the server could not answer ({type(error).__name__}: {error})"},
                                      HTTPStatus.INTERNAL_SERVER_ERROR)
-        if response.status == HTTPStatus.REQUEST_ENTITY_TOO_LARGE:
+        if response.status in (HTTPStatus.REQUEST_ENTITY_TOO_LARGE, HTTPStatus.UNAUTHORIZED):
             self.close_connection = True  # its body was never read
         try:
             self.send_response(response.status)
@@ -164,6 +171,8 @@ class _RequestHandler(BaseHTTPRequestHandler):
             self.send_header("Content-Length", str(len(response.body)))
             self.send_header("Cache-Control", "no-store")
             self.send_header("X-Content-Type-Options", "nosniff")
+            for name, value in response.headers:
+                self.send_header(name, value)
             self.end_headers()
             self.wfile.write(response.body)
         except ConnectionError:  # the page was closed or reloaded mid-answer: nobody is left to tell
@@ -175,12 +184,33 @@ class _RequestHandler(BaseHTTPRequestHandler):
             if host not in LOOPBACK_NAMES:
                 raise WebRequestError(f"Host {host!r}: this page answers only as localhost", HTTPStatus.FORBIDDEN)
         parts = urlsplit(self.path)
+        if self.server.access is not None:
+            refused = self._refused(method, parts.path, parse_qs(parts.query))
+            if refused is not None:
+                return refused
         handler = self.server.routes.get((method, parts.path))
         if handler is None:
             if any(path == parts.path for _, path in self.server.routes):
                 raise WebRequestError(f"{method} is not allowed on {parts.path}", HTTPStatus.METHOD_NOT_ALLOWED)
             raise WebRequestError(f"no such page: {parts.path}", HTTPStatus.NOT_FOUND)
         return handler(Request(parts.path, parse_qs(parts.query), self._body(method)))
+
+    def _refused(self, method: str, path: str, query: dict[str, list[str]]) -> Response | None:
+        """The answer to a request without the token (401) or to the one-time login link; None: go on."""
+        access = self.server.access
+        assert access is not None
+        if method == "GET" and path == LOGIN_PATH:
+            cookie = access.login((query.get("code") or [""])[0])
+            if cookie is not None:
+                return Response(b"", "text/plain", HTTPStatus.SEE_OTHER,
+                                (("Location", "/"), ("Set-Cookie", cookie), ("Referrer-Policy", "no-referrer")))
+        elif access.allows(self.headers.get("Authorization"), self.headers.get("Cookie")):
+            return None
+        message = ("this link was used already or is not the current one: use the newest link the command printed"
+                   if path == LOGIN_PATH else
+                   "this page needs its token: open the link the command printed, or send Authorization: Bearer TOKEN")
+        return Response(json.dumps({"error": message}).encode("utf-8"), "application/json", HTTPStatus.UNAUTHORIZED,
+                        (("WWW-Authenticate", 'Bearer realm="siwnet"'),))
 
     def _body(self, method: str):
         length_text = self.headers.get("Content-Length") or "0"

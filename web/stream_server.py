@@ -7,11 +7,12 @@
 from __future__ import annotations
 
 from siwnet.web.http_server import PageServer, Response, WebRequestError, page_file
+from siwnet.web.page_access import PageAccess
 from siwnet.web.stream_watch import StreamWatch
 
 
-def stream_server(watch: StreamWatch, host: str, port: int) -> PageServer:
-    """A PageServer for the watch (not yet serving: call start())."""
+def stream_server(watch: StreamWatch, host: str, port: int, access: PageAccess | None = None) -> PageServer:
+    """A PageServer for the watch (not yet serving: call start()); access: its token."""
 
     def history(request) -> Response:
         after = (request.query.get("after") or ["-1"])[0]
@@ -27,4 +28,4 @@ def stream_server(watch: StreamWatch, host: str, port: int) -> PageServer:
         ("GET", "/api/history"): history,
         ("GET", "/api/frame.jpg"): lambda request: Response(watch.frame_jpeg(), "image/jpeg"),
     }
-    return PageServer(host, port, routes)
+    return PageServer(host, port, routes, access)
