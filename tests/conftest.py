@@ -221,3 +221,40 @@ def small_camera_path(tmp_path_factory):
     path = tmp_path_factory.mktemp("camera") / "small.yaml"
     save_calibration(calibration, path)
     return path
+
+
+@pytest.fixture(scope="session")
+def signing_key(tmp_path_factory):
+    """signing_key(name) -> (PRIVATE.pem, PUBLIC.pem): a fresh EC P-256 key pair made for the tests (never committed).
+    Skips where cryptography (the [signing] extra) is not installed."""
+    pytest.importorskip("cryptography")
+    from cryptography.hazmat.primitives import serialization
+    from cryptography.hazmat.primitives.asymmetric import ec
+
+    folder = tmp_path_factory.mktemp("keys")
+    made: dict[str, tuple[Path, Path]] = {}
+
+    def make(name: str = "fleet") -> tuple[Path, Path]:
+        if name not in made:
+            key = ec.generate_private_key(ec.SECP256R1())
+            private, public = folder / f"{name}.pem", folder / f"{name}.pub"
+            private.write_bytes(key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
+                                                  serialization.NoEncryption()))
+            public.write_bytes(key.public_key().public_bytes(serialization.Encoding.PEM,
+                                                             serialization.PublicFormat.SubjectPublicKeyInfo))
+            made[name] = (private, public)
+        return made[name]
+
+    return make
+
+
+@pytest.fixture(scope="session")
+def sign_files():
+    """sign_files(*paths, key=PRIVATE.pem): `siwnet sign` as a user runs it (in this process); asserts it signed."""
+    pytest.importorskip("model_signing")
+    from siwnet.commands.main import main
+
+    def sign(*paths: Path, key: Path) -> None:
+        assert main(["sign", *map(str, paths), "--key", str(key)]) == 0
+
+    return sign
