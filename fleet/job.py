@@ -18,7 +18,7 @@ from typing import Callable
 from siwnet.batch.results import ResultRow
 from siwnet.calibration.calibration import Calibration
 from siwnet.fleet.scoring import FrameScorer, rows_from_columns
-from siwnet.runtime.trust import SignedFile, TrustPolicy
+from siwnet.runtime.trust import SignedFile, TrustPolicy, UntrustedFileError
 
 # Rows per actor call: enough to make Ray's per-call cost small next to the frames' work
 # (about 10 ms each), few enough that the inputs still spread over all actors.
@@ -104,7 +104,8 @@ def run_fleet(locations: list[tuple[str, str]], model: bytes | SignedFile, calib
                 written.add(row.name)
                 summary.add(row)
     except Exception as error:  # the job failed as a whole: the inputs without a row still get one
-        reason = str(error).strip().splitlines()[0][:200] if str(error).strip() else type(error).__name__
+        reason = _refusal(str(error)) or (str(error).strip().splitlines()[0][:200] if str(error).strip()
+                                          else type(error).__name__)
         for name, _ in locations:
             if name not in written:
                 row = ResultRow.failed(name, f"not scored: the Ray job failed ({type(error).__name__}: {reason})")
@@ -113,3 +114,11 @@ def run_fleet(locations: list[tuple[str, str]], model: bytes | SignedFile, calib
                 summary.add(row)
     summary.end = time.perf_counter()
     return summary
+
+
+def _refusal(text: str) -> str | None:
+    """The one line of an actor's trust refusal inside Ray's error text (an actor that dies in its
+    constructor reaches the driver as Ray's own exception, with the original traceback as text)."""
+    marker = f"{UntrustedFileError.__module__}.{UntrustedFileError.__name__}: "
+    start = text.find(marker)
+    return None if start < 0 else "refused on the actor: " + text[start + len(marker):].splitlines()[0][:300]
