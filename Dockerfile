@@ -67,6 +67,12 @@ RUN --mount=type=bind,source=deploy/install.sh,target=/tmp/install.sh \
 # /opt/siwnet/bin first on PATH python3 would be the environment's own interpreter, which
 # has no pip.
 ENV PATH=/opt/siwnet/bin:$PATH
+# A trust policy (docs/signing.md): run only models and camera files signed by the fleet's key.
+# An image that sets one needs the verifier in /opt/siwnet too (cryptography, the [signing] extra's
+# part for a vehicle: `python3 -m pip --python /opt/siwnet/bin/python install 'cryptography>=42'`
+# after install.sh, or locked beside the others), and the public key, baked in or mounted:
+#   docker run -e SIWNET_TRUSTED_KEYS=/keys/fleet.pub -v "$PWD/keys:/keys:ro" IMAGE siwnet-stream ...
+# ENV SIWNET_TRUSTED_KEYS=/etc/siwnet/fleet.pub
 USER 10001:10001
 WORKDIR /data
 # A command, not an entrypoint: `docker run IMAGE siwnet-stream ...` or `siwnet ...` runs
