@@ -81,12 +81,14 @@ def test_latest_history_and_the_frame_match_the_json_lines(mjpeg_camera, estimat
         server.stop()
 
 
-def test_the_http_address_is_checked_at_start(repo_root, free_port):
+def test_the_http_address_is_checked_at_start(repo_root, free_port, tmp_path):
     command = [sys.executable, "-m", "siwnet.commands.stream", str(repo_root / "examples" / "frames"),
                "--int8", "--duration", "1"]
-    for address, message in (("nonsense", "expected HOST:PORT"), ("127.0.0.1:0", "expected HOST:PORT"),
-                             ("no.such.host.invalid:8080", "cannot listen there")):
-        done = subprocess.run([*command, "--http", address], capture_output=True, text=True, timeout=120)
+    token = tmp_path / "token"
+    token.write_text("0123456789abcdef0123\n")  # an address off loopback needs one (test_page_token.py)
+    for address, message, extra in (("nonsense", "expected HOST:PORT", []), ("127.0.0.1:0", "expected HOST:PORT", []),
+                                    ("no.such.host.invalid:8080", "cannot listen there", ["--token-file", str(token)])):
+        done = subprocess.run([*command, "--http", address, *extra], capture_output=True, text=True, timeout=120)
         assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr
         assert message in done.stderr and done.stderr.startswith("siwnet-stream: --http")
     with socket.socket() as taken:
