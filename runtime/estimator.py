@@ -241,7 +241,7 @@ def open_model(path: Path, settings: SessionSettings, provider: str, data: bytes
     if data is None and not path.is_file():
         raise ModelContractError(f"{path}: model file not found")
     try:
-        return open_session(path if data is None else data, settings, provider, name=str(path))
+        return open_session(path if data is None else data, settings, provider, source_name=str(path))
     except (ProviderError, ModelContractError):
         raise  # already says what to do (a provider to install, an onnxruntime to upgrade to)
     except Exception as error:  # onnxruntime's own exception types for unreadable graphs

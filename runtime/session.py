@@ -99,14 +99,14 @@ def resolve_provider(provider: str) -> str:
 
 
 def open_session(model: str | Path | bytes, settings: SessionSettings = SessionSettings(),
-                 provider: str = "cpu", name: str | None = None) -> ort.InferenceSession:
+                 provider: str = "cpu", source_name: str | None = None) -> ort.InferenceSession:
     """An InferenceSession of a model file (or serialised model) on the chosen provider.
 
     ProviderError when the provider is unavailable. This is the project's one place that
     opens onnxruntime sessions, so every model runs with the same settings.
 
     Errors from onnxruntime for the file itself (not ONNX, unsupported operators) are
-    left to the caller, which knows how to name the file. name: the file that serialised bytes
+    left to the caller, which knows how to name the file. source_name: the file that serialised bytes
     came from, for the messages.
     """
     source = model if isinstance(model, bytes) else str(model)
@@ -122,11 +122,11 @@ def open_session(model: str | Path | bytes, settings: SessionSettings = SessionS
     try:
         return ort.InferenceSession(source, sess_options=options, providers=providers)
     except Exception:  # onnxruntime's own exception types
-        _refuse_if_too_new(model, name)
+        _refuse_if_too_new(model, source_name)
         raise
 
 
-def _refuse_if_too_new(model: str | Path | bytes, name: str | None = None) -> None:
+def _refuse_if_too_new(model: str | Path | bytes, source_name: str | None = None) -> None:
     """OnnxruntimeTooOldError, in one line, when the model that failed to load is stamped with an
     IR version or opset newer than this onnxruntime release opens; nothing for any other failure."""
     release = onnx_versions.release_of(ort.__version__)
@@ -137,7 +137,7 @@ def _refuse_if_too_new(model: str | Path | bytes, name: str | None = None) -> No
     if release is None or onnx_versions.release_opens(release, versions) is not False:
         return
     oldest = onnx_versions.oldest_release(versions)
-    name = name or ("model" if isinstance(model, bytes) else str(model))
+    name = source_name or ("model" if isinstance(model, bytes) else str(model))
     if oldest is None:
         upgrade = "no onnxruntime release known to this siwnet opens it; re-export the model"
     else:
