@@ -29,6 +29,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from siwnet.regular_files import NotARegularFileError, open_regular
+
 TRUSTED_KEYS_VARIABLE = "SIWNET_TRUSTED_KEYS"
 SIGNATURE_SUFFIX = ".sig"
 MAX_SIGNATURE_BYTES = 1 << 20
@@ -71,10 +73,13 @@ def read_signed(path: str | os.PathLike[str], max_bytes: int | None = None) -> S
     """The file and its FILE.sig, each read once; UntrustedFileError when the file cannot be read."""
     path = Path(path)
     try:
-        if not path.is_file():
-            raise UntrustedFileError(f"{path}: not found (or not a regular file)")
-        with open(path, "rb") as stream:
+        # Opened without waiting: a FIFO or device put in a file's place is refused, never read from.
+        with open_regular(path, "rb") as stream:
             data = stream.read() if max_bytes is None else stream.read(max_bytes + 1)
+    except FileNotFoundError:
+        raise UntrustedFileError(f"{path}: not found") from None
+    except NotARegularFileError:
+        raise UntrustedFileError(f"{path}: not a regular file") from None
     except OSError as error:
         raise UntrustedFileError(f"{path}: cannot be read ({error.strerror or error})") from None
     if max_bytes is not None and len(data) > max_bytes:
@@ -82,7 +87,7 @@ def read_signed(path: str | os.PathLike[str], max_bytes: int | None = None) -> S
     signature: bytes | None = None
     sig_path = signature_path(path)
     try:
-        with open(sig_path, "rb") as stream:
+        with open_regular(sig_path, "rb") as stream:
             signature = stream.read(MAX_SIGNATURE_BYTES + 1)
     except FileNotFoundError:
         signature = None
