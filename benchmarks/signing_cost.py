@@ -24,14 +24,14 @@ OPEN = """
 import sys, time
 started = time.perf_counter()
 from siwnet.runtime.estimator import FrictionEstimator
-from siwnet.runtime.trust import policy_from
+from siwnet.trust import policy_from
 trust = policy_from(sys.argv[3:]) if len(sys.argv) > 3 else None
 FrictionEstimator(sys.argv[1], sys.argv[2], threads=2, trust=trust)
 print((time.perf_counter() - started) * 1000)
 """
 CHECK = """
 import sys, time
-from siwnet.runtime.trust import policy_from
+from siwnet.trust import policy_from
 started = time.perf_counter()
 policy_from([sys.argv[2]]).read_checked(sys.argv[1], "model")
 print((time.perf_counter() - started) * 1000)

@@ -20,7 +20,7 @@ from siwnet.export import ExportError
 from siwnet.export.bake import MAX_MODEL_BYTES, bake, load_model, write_baked
 from siwnet.model_contract import PIXEL_FORMATS
 from siwnet.regular_files import OutputError
-from siwnet.runtime.trust import TrustPolicy, UntrustedFileError
+from siwnet.trust import TrustPolicy, UntrustedFileError
 
 MAX_CALIBRATION_BYTES = 1 << 20
 

@@ -39,9 +39,9 @@ from siwnet.commands import options
 from siwnet.commands.options import UsageError
 from siwnet.regular_files import NotARegularFileError, existing_regular_file
 from siwnet.runtime.frames import decode_frame, read_frame_bytes
-from siwnet.runtime.trust import TrustPolicy, UntrustedFileError
+from siwnet.trust import TrustPolicy, UntrustedFileError
 from siwnet.text_escape import escape_text
-from siwnet.web.page_access import PageAccess, TokenFileError, login_link, page_lines, token_of
+from siwnet.web.page_access import PageAccess, login_link, page_lines
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -255,10 +255,7 @@ def run_web(args) -> int:
     _check_output(output, args.force)
     if not 0 <= args.port < 65536:
         raise UsageError(f"--port {args.port}: expected 0 to 65535")
-    try:
-        token = token_of(args.token_file, args.host, "--host")
-    except TokenFileError as error:
-        raise UsageError(str(error)) from None
+    token = options.page_token(args.token_file, args.host, "--host")
     calibration = _start_calibration(args.calib, options.trust_policy(args.trusted_key)) if args.calib else None
     info = load_camera_info(args.intrinsics) if args.intrinsics else None
     frame = _read_frame(args.frame)

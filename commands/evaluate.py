@@ -19,7 +19,7 @@ from siwnet.labelled.labels import LabelsError
 from siwnet.model_contract import ModelContractError
 from siwnet.runtime.frames import FrameError
 from siwnet.runtime.session import ProviderError
-from siwnet.runtime.trust import UntrustedFileError
+from siwnet.trust import UntrustedFileError
 
 
 def build_parser(prog: str) -> argparse.ArgumentParser:

@@ -15,7 +15,7 @@ from siwnet.model_contract import ModelContractError
 from siwnet.models import DEFAULT_INT8_MODEL, DEFAULT_MODEL
 from siwnet.runtime.estimator import FrictionEstimator
 from siwnet.runtime.session import ProviderError, SessionSettings
-from siwnet.runtime.trust import TrustError, TrustPolicy, UntrustedFileError
+from siwnet.trust import TrustError, TrustPolicy, UntrustedFileError
 
 
 def open_estimator(model: Path | None, int8: bool, calibration: Path | None, provider: str, threads: int,

@@ -13,7 +13,7 @@ from pathlib import Path
 from siwnet.runtime.estimator import DECODE_CHOICES
 from siwnet.runtime.frames import DEFAULT_MAX_PIXELS
 from siwnet.runtime.machine import usable_cores
-from siwnet.runtime.trust import TRUSTED_KEYS_VARIABLE, TrustError, TrustPolicy, policy_from
+from siwnet.trust import TRUSTED_KEYS_VARIABLE, TrustError, TrustPolicy, policy_from
 
 
 class UsageError(Exception):
@@ -52,6 +52,22 @@ def add_token_file(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--token-file", type=Path, metavar="FILE",
                         help="a file holding the page's token (e.g. `openssl rand -hex 32`): every request must "
                         "carry it; needed on any address but loopback")
+
+
+def page_token(token_file: Path | None, host: str, option: str) -> str | None:
+    """The token a page on host asks every request for (None on loopback without --token-file); UsageError
+    for a non-loopback host without one, or for a token file that holds no good token."""
+    from siwnet.web.page_access import TokenFileError, is_loopback, read_token
+
+    if token_file is not None:
+        try:
+            return read_token(token_file)
+        except TokenFileError as error:
+            raise UsageError(f"--token-file {error}") from None
+    if not is_loopback(host):
+        raise UsageError(f"{option} {host}: a page on an address other machines reach needs --token-file FILE "
+                         "(every request must then carry its token; docs/stream.md#pages-off-loopback)")
+    return None
 
 
 def add_calibration(parser: argparse.ArgumentParser, *,

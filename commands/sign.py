@@ -17,7 +17,7 @@ import tempfile
 from pathlib import Path
 
 from siwnet.regular_files import NotARegularFileError, replacing
-from siwnet.runtime.trust import (
+from siwnet.trust import (
     SIGNING_EXTRA,
     SignedFile,
     TrustedKey,

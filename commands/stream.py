@@ -205,17 +205,15 @@ def _run(args: argparse.Namespace, prog: str) -> int:
 
 def _page_token(args: argparse.Namespace) -> str | None:
     """The live page's token (--token-file), checked before anything starts; required off loopback."""
-    from siwnet.web.page_access import TokenFileError, token_of
-
     if args.http is None:
         if args.token_file is not None:
             raise UsageError("--token-file goes with --http HOST:PORT")
         return None
     try:
         host, _ = parse_host_port(args.http)
-        return token_of(args.token_file, host, "--http")
-    except ValueError as error:  # TokenFileError is one
-        raise UsageError(str(error) if isinstance(error, TokenFileError) else f"--http {error}") from None
+    except ValueError as error:
+        raise UsageError(f"--http {error}") from None
+    return options.page_token(args.token_file, host, "--http")
 
 
 def _open_page(address: str, estimator, prog: str, quiet: bool, token: str | None = None,

@@ -14,7 +14,7 @@ from pathlib import Path
 
 from siwnet.commands import options
 from siwnet.commands.options import UsageError
-from siwnet.runtime.trust import UntrustedFileError, signature_path
+from siwnet.trust import UntrustedFileError, signature_path
 from siwnet.text_escape import escape_text
 
 

@@ -18,7 +18,7 @@ from typing import Callable
 from siwnet.batch.results import ResultRow
 from siwnet.calibration.calibration import Calibration
 from siwnet.fleet.scoring import FrameScorer, rows_from_columns
-from siwnet.runtime.trust import SignedFile, TrustPolicy, UntrustedFileError
+from siwnet.trust import SignedFile, TrustPolicy, UntrustedFileError
 
 # Rows per actor call: enough to make Ray's per-call cost small next to the frames' work
 # (about 10 ms each), few enough that the inputs still spread over all actors.

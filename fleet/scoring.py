@@ -32,7 +32,7 @@ from siwnet.fleet.inputs import read_input
 from siwnet.runtime.estimate import NUMBER_FIELDS, Estimate
 from siwnet.runtime.estimator import FrictionEstimator
 from siwnet.runtime.session import SessionSettings
-from siwnet.runtime.trust import SignedFile, TrustPolicy, UntrustedFileError
+from siwnet.trust import SignedFile, TrustPolicy, UntrustedFileError
 
 
 class FrameScorer:

@@ -88,7 +88,7 @@ def evaluate(model_path, data_csv, calib=None, val_csv=None, threads: int = 2, p
     """Scores of SIWNet and of the e90 baseline, as a JSON-ready dict.
 
     calib None: the labelled images are BEVs already (resized to the model's input).
-    trust: a TrustPolicy (runtime/trust.py) the model and camera file must meet, or None.
+    trust: a TrustPolicy (package/trust.py) the model and camera file must meet, or None.
     """
     estimator = FrictionEstimator(model_path, calib, provider=provider,
                                   settings=SessionSettings(intra_op_threads=threads), decode=decode,

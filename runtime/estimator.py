@@ -46,7 +46,7 @@ from siwnet.runtime.frame_checks import FrameChecks, UnusableFrameError
 from siwnet.runtime.known_answers import check_model
 from siwnet.runtime.machine import cpu_model
 from siwnet.runtime.session import ProviderError, SessionSettings, open_session
-from siwnet.runtime.trust import SignedFile, TrustPolicy, UntrustedFileError, read_signed
+from siwnet.trust import SignedFile, TrustPolicy, UntrustedFileError, read_signed
 
 DECODE_CHOICES = ("auto", "full")  # auto: the largest decode reduction the calibration allows
 
@@ -71,7 +71,7 @@ class FrictionEstimator:
                  self_test: bool = True, trust: TrustPolicy | None = None):
         """fallback_calibration: the camera of a plain model given no calibration (a baked one has its own).
         self_test: off only for experiments: the model's known answers are then not known to hold here.
-        trust: the policy the model and camera files must meet (runtime/trust.py; UntrustedFileError
+        trust: the policy the model and camera files must meet (package/trust.py; UntrustedFileError
         before any session opens); None: files are taken as they are."""
         if decode not in DECODE_CHOICES:
             raise ValueError(f"decode must be one of {', '.join(DECODE_CHOICES)}, not {decode!r}")

@@ -89,7 +89,7 @@ class PageServer(ThreadingHTTPServer):
         self.routes = {("GET", "/favicon.ico"): lambda request: FAVICON, **routes}
         self.loopback = _is_loopback(host)
         if not self.loopback and access is None:
-            raise ValueError(f"{host}: a page off loopback serves only with a token (--token-file FILE)")
+            raise ValueError(f"{host}: a page off loopback serves only with a token")
         self.access = access
         if ":" in host:
             self.address_family = socket.AF_INET6

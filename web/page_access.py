@@ -1,11 +1,12 @@
 """Who may use a page served off loopback: the holder of the token, or a browser that opened the link.
 
 A page bound to any address but loopback (`calibrate web --host`, `siwnet-stream --http`)
-starts only with `--token-file FILE`. Every request must then carry the token
-(`Authorization: Bearer TOKEN`) or the session cookie a browser gets by opening the
-one-time link printed at start (`/login?code=...`; a used code is spent, and the link for
-the next browser is printed). Tokens, codes and cookies are compared in constant time. Loopback pages keep the
-Host check of http_server.py instead (and the token as well, when one is given).
+starts only with a token (the commands read it from `--token-file`; PageServer refuses to
+start without one). Every request must then carry the token (`Authorization: Bearer TOKEN`)
+or the session cookie a browser gets by opening the one-time link printed at start
+(`/login?code=...`; a used code is spent, and the link for the next browser is printed).
+Tokens, codes and cookies are compared in constant time. Loopback pages keep the Host check
+of http_server.py (and ask for the token as well when one is given).
 
 The pages are plain HTTP: TLS belongs to a reverse proxy in front (docs/stream.md).
 """
@@ -29,7 +30,7 @@ LOGIN_PATH = "/login"
 
 
 class TokenFileError(ValueError):
-    """A --token-file that cannot serve as the page's token; one line saying what to do."""
+    """A token file that cannot serve as the page's token; one line saying what to do."""
 
 
 def is_loopback(host: str) -> bool:
@@ -48,15 +49,15 @@ def read_token(path: str | os.PathLike[str]) -> str:
         with open(path, "rb") as stream:
             data = stream.read(MAX_TOKEN_FILE_BYTES + 1)
     except OSError as error:
-        raise TokenFileError(f"--token-file {path}: cannot be read ({error.strerror or error})") from None
+        raise TokenFileError(f"{path}: cannot be read ({error.strerror or error})") from None
     if len(data) > MAX_TOKEN_FILE_BYTES:
-        raise TokenFileError(f"--token-file {path}: larger than {MAX_TOKEN_FILE_BYTES} bytes; expected one token")
+        raise TokenFileError(f"{path}: larger than {MAX_TOKEN_FILE_BYTES} bytes; expected one token")
     try:
         token = data.decode("ascii").strip()
     except UnicodeDecodeError:
-        raise TokenFileError(f"--token-file {path}: expected a token of printable ASCII characters") from None
+        raise TokenFileError(f"{path}: expected a token of printable ASCII characters") from None
     if len(token) < MIN_TOKEN_CHARACTERS or not all(33 <= ord(c) < 127 for c in token):
-        raise TokenFileError(f"--token-file {path}: expected one token of at least {MIN_TOKEN_CHARACTERS} printable "
+        raise TokenFileError(f"{path}: expected one token of at least {MIN_TOKEN_CHARACTERS} printable "
                              "characters, no spaces (e.g. `openssl rand -hex 32 > FILE`)")
     return token
 
@@ -145,14 +146,3 @@ def _cookie_value(header: str | None) -> str | None:
         return None
     morsel = cookies.get(COOKIE_NAME)
     return None if morsel is None else morsel.value
-
-
-def token_of(path: Path | None, host: str, option: str) -> str | None:
-    """The token a page on host must ask for (None on loopback without --token-file); TokenFileError for a
-    non-loopback host without one."""
-    if path is not None:
-        return read_token(path)
-    if not is_loopback(host):
-        raise TokenFileError(f"{option} {host}: a page on an address other machines reach needs --token-file FILE "
-                             "(every request must then carry its token; docs/stream.md#pages-off-loopback)")
-    return None

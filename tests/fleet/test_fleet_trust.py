@@ -16,7 +16,7 @@ ray = pytest.importorskip("ray")
 from siwnet.commands.fleet import main as fleet_main  # noqa: E402
 from siwnet.fleet.job import run_fleet  # noqa: E402
 from siwnet.fleet.scoring import FrameScorer  # noqa: E402
-from siwnet.runtime.trust import TrustPolicy, UntrustedFileError, read_signed  # noqa: E402
+from siwnet.trust import TrustPolicy, UntrustedFileError, read_signed  # noqa: E402
 
 
 @pytest.fixture

@@ -1,4 +1,4 @@
-"""The trust policy's reader of model-signing signatures (runtime/trust.py), held to what model-signing
+"""The trust policy's reader of model-signing signatures (package/trust.py), held to what model-signing
 itself writes and verifies, and each way a file is refused."""
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from siwnet.runtime.trust import TrustError, TrustPolicy, UntrustedFileError, policy_from, read_signed, signature_path
+from siwnet.trust import TrustError, TrustPolicy, UntrustedFileError, policy_from, read_signed, signature_path
 
 pytest.importorskip("model_signing")
 MODEL_SIGNING = [sys.executable, "-m", "model_signing"]
