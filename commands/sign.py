@@ -16,7 +16,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from siwnet.regular_files import NotARegularFileError, replacing
+from siwnet.regular_files import NotARegularFileError, open_regular, replacing
 from siwnet.trust import (
     SIGNING_EXTRA,
     SignedFile,
@@ -92,7 +92,7 @@ def _signer(key_path: Path):
     except ImportError as error:
         raise TrustError(f"needs the [signing] extra ({error.name} is not installed): {SIGNING_EXTRA}") from None
     try:
-        with open(key_path, "rb") as stream:
+        with open_regular(key_path, "rb") as stream:
             pem = stream.read(MAX_PRIVATE_KEY_BYTES + 1)
     except OSError as error:
         raise TrustError(f"--key {key_path}: cannot be read ({error.strerror or error})") from None

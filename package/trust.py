@@ -129,7 +129,7 @@ class TrustPolicy:
         keys = []
         for path in paths:
             try:
-                with open(path, "rb") as stream:
+                with open_regular(path, "rb") as stream:
                     pem = stream.read(MAX_KEY_BYTES + 1)
             except OSError as error:
                 raise TrustError(f"trusted key {path}: cannot be read ({error.strerror or error})") from None

@@ -23,6 +23,8 @@ from http.cookies import CookieError, SimpleCookie
 from pathlib import Path
 from urllib.parse import quote
 
+from siwnet.regular_files import open_regular
+
 MIN_TOKEN_CHARACTERS = 16
 MAX_TOKEN_FILE_BYTES = 4096
 COOKIE_NAME = "siwnet_session"
@@ -46,7 +48,7 @@ def is_loopback(host: str) -> bool:
 def read_token(path: str | os.PathLike[str]) -> str:
     """The token in FILE (its one line, whitespace around it ignored); TokenFileError if it is no good token."""
     try:
-        with open(path, "rb") as stream:
+        with open_regular(path, "rb") as stream:
             data = stream.read(MAX_TOKEN_FILE_BYTES + 1)
     except OSError as error:
         raise TokenFileError(f"{path}: cannot be read ({error.strerror or error})") from None

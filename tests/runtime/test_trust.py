@@ -96,6 +96,15 @@ def test_the_bytes_checked_are_the_bytes_returned(camera, signing_key, sign_file
     assert TrustPolicy.from_files([public]).check(signed, "camera file") == signed.data != camera.read_bytes()
 
 
+def test_a_fifo_in_a_file_s_place_is_refused_without_waiting(tmp_path, signing_key):
+    fifo = tmp_path / "model.onnx"
+    os.mkfifo(fifo)
+    with pytest.raises(UntrustedFileError, match="not a regular file"):
+        TrustPolicy.from_files([signing_key()[1]]).read_checked(fifo, "model")
+    with pytest.raises(TrustError, match="cannot be read"):
+        TrustPolicy.from_files([fifo])
+
+
 def test_keys_come_from_options_and_the_environment(signing_key, tmp_path):
     _, public = signing_key()
     _, stranger = signing_key("stranger")

@@ -214,3 +214,21 @@ def test_the_one_time_link_lets_chromium_in_and_nothing_else_does(example_frame,
         finally:
             stream.send_signal(15)
             assert stream.wait(30) == 0
+
+
+def test_a_loopback_page_keeps_its_host_check_and_asks_for_a_token_when_given_one(example_frame, tmp_path):
+    frame = decode_frame(example_frame.read_bytes())
+    editor = CalibrationEditor(frame, tmp_path / "saved.yaml", False, None, None, DEFAULT_BEV_SIZE)
+    server = calibration_server(editor, "127.0.0.1", 0, PageAccess(TOKEN)).start()
+    port = server.server_address[1]
+    try:
+        assert request(port, "GET", "/api/calibration")[0] == 401
+        assert request(port, "GET", "/api/calibration", {"Authorization": f"Bearer {TOKEN}"})[0] == 200
+        # The Host check comes first: the token does not make a rebound name acceptable on loopback.
+        assert request(port, "POST", "/api/save", {"Authorization": f"Bearer {TOKEN}", "Host": "evil.example"},
+                       b"{}")[0] == 403
+        assert not (tmp_path / "saved.yaml").exists()
+    finally:
+        server.stop()
+    with pytest.raises(ValueError, match="serves only with a token"):
+        calibration_server(editor, "0.0.0.0", 0)  # the library refuses too, not only the commands
