@@ -17,6 +17,7 @@ import tempfile
 from pathlib import Path
 
 from siwnet.regular_files import NotARegularFileError, open_regular, replacing
+from siwnet.text_escape import escape_text
 from siwnet.trust import (
     SIGNING_EXTRA,
     SignedFile,
@@ -26,7 +27,6 @@ from siwnet.trust import (
     UntrustedFileError,
     signature_path,
 )
-from siwnet.text_escape import escape_text
 
 MAX_PRIVATE_KEY_BYTES = 64 * 1024
 

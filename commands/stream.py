@@ -177,7 +177,8 @@ def _run(args: argparse.Namespace, prog: str) -> int:
                                 policy=HealthPolicy(args.max_frame_age / 1000.0, args.stale_after),
                                 backoff=Backoff(maximum_s=max(5.0, args.stale_after)))
         stop = threading.Event()
-        watch, page = _open_page(args.http, estimator, prog, args.quiet, token, args.token_file) if args.http else (None, None)
+        watch, page = (_open_page(args.http, estimator, prog, args.quiet, token, args.token_file) if args.http
+                       else (None, None))
         try:
             summary, stopped_by = run_until_stopped(
                 lambda: run_stream(estimator, source, outputs, settings, stop, watch), stop,

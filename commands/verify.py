@@ -14,8 +14,8 @@ from pathlib import Path
 
 from siwnet.commands import options
 from siwnet.commands.options import UsageError
-from siwnet.trust import UntrustedFileError, signature_path
 from siwnet.text_escape import escape_text
+from siwnet.trust import UntrustedFileError, signature_path
 
 
 def build_parser(prog: str) -> argparse.ArgumentParser:

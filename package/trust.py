@@ -92,7 +92,8 @@ def read_signed(path: str | os.PathLike[str], max_bytes: int | None = None) -> S
     except FileNotFoundError:
         signature = None
     except OSError as error:
-        raise UntrustedFileError(f"{path}: its signature {sig_path} cannot be read ({error.strerror or error})") from None
+        raise UntrustedFileError(f"{path}: its signature {sig_path} cannot be read "
+                                 f"({error.strerror or error})") from None
     return SignedFile(str(path), data, signature)
 
 
