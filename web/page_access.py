@@ -49,7 +49,7 @@ def read_token(path: str | os.PathLike[str]) -> str:
     """The token in FILE (its one line, whitespace around it ignored); TokenFileError if it is no good token."""
     try:
         with open_regular(path, "rb") as stream:
-            data = stream.read(MAX_TOKEN_FILE_BYTES + 1)
+            data: bytes = stream.read(MAX_TOKEN_FILE_BYTES + 1)
     except OSError as error:
         raise TokenFileError(f"{path}: cannot be read ({error.strerror or error})") from None
     if len(data) > MAX_TOKEN_FILE_BYTES:
