@@ -8,6 +8,7 @@ with `check_counts` before it starts any work.
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 
 from siwnet.runtime.estimator import DECODE_CHOICES
@@ -36,7 +37,7 @@ def add_trust(parser: argparse.ArgumentParser) -> None:
     """--trusted-key PUBLIC.pem (repeatable): the trust policy, with SIWNET_TRUSTED_KEYS (docs/signing.md)."""
     parser.add_argument("--trusted-key", action="append", type=Path, metavar="PUBLIC.pem",
                         help="run only models and camera files signed by this key (FILE.sig beside each; "
-                        f"repeatable; ${TRUSTED_KEYS_VARIABLE} adds keys: paths separated by ':')")
+                        f"repeatable; ${TRUSTED_KEYS_VARIABLE} adds keys: paths separated by {os.pathsep!r})")
 
 
 def trust_policy(trusted_keys: list[Path] | None) -> TrustPolicy | None:
