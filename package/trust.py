@@ -35,6 +35,7 @@ TRUSTED_KEYS_VARIABLE = "SIWNET_TRUSTED_KEYS"
 SIGNATURE_SUFFIX = ".sig"
 MAX_SIGNATURE_BYTES = 1 << 20
 MAX_KEY_BYTES = 64 * 1024
+MAX_FILE_BYTES = 1 << 30  # a SIWNet model is 5 to 25 MB: a larger file is not read into memory to be hashed
 # What model-signing 1.1.1 writes in key mode for one file.
 BUNDLE_MEDIA_TYPE = "application/vnd.dev.sigstore.bundle.v0.3+json"
 PAYLOAD_TYPE = "application/vnd.in-toto+json"
@@ -69,20 +70,20 @@ class SignedFile:
     signature: bytes | None
 
 
-def read_signed(path: str | os.PathLike[str], max_bytes: int | None = None) -> SignedFile:
+def read_signed(path: str | os.PathLike[str], max_bytes: int = MAX_FILE_BYTES) -> SignedFile:
     """The file and its FILE.sig, each read once; UntrustedFileError when the file cannot be read."""
     path = Path(path)
     try:
         # Opened without waiting: a FIFO or device put in a file's place is refused, never read from.
         with open_regular(path, "rb") as stream:
-            data = stream.read() if max_bytes is None else stream.read(max_bytes + 1)
+            data = stream.read(max_bytes + 1)
     except FileNotFoundError:
         raise UntrustedFileError(f"{path}: not found") from None
     except NotARegularFileError:
         raise UntrustedFileError(f"{path}: not a regular file") from None
     except OSError as error:
         raise UntrustedFileError(f"{path}: cannot be read ({error.strerror or error})") from None
-    if max_bytes is not None and len(data) > max_bytes:
+    if len(data) > max_bytes:
         raise UntrustedFileError(f"{path}: larger than {max_bytes} bytes")
     signature: bytes | None = None
     sig_path = signature_path(path)
@@ -164,7 +165,7 @@ class TrustPolicy:
                                      "use the file as it was signed, or sign the new one")
         return signed.data
 
-    def read_checked(self, path: str | os.PathLike[str], what: str, max_bytes: int | None = None) -> bytes:
+    def read_checked(self, path: str | os.PathLike[str], what: str, max_bytes: int = MAX_FILE_BYTES) -> bytes:
         """read_signed then check: the bytes of a trusted file, read once."""
         return self.check(read_signed(path, max_bytes), what)
 
