@@ -233,3 +233,22 @@ def test_eval_stream_and_calibrate_web_refuse_an_unsigned_file(signed, signing_k
                    *key]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith(f"siwnet calibrate web: {camera}: camera file has no signature"), err
+
+
+def test_the_check_imports_cryptography_only_and_no_policy_imports_nothing_new(signed, signing_key, repo_root,
+                                                                              tmp_path):
+    """The footprint on a board: under a policy the check needs cryptography, never the model-signing library
+    (0.5 s to import, benchmarks/README.md); without one, nothing of the [signing] extra is imported."""
+    model, camera = signed
+    _, public = signing_key()
+    frame = repo_root / "examples" / "frames" / ICY_FRAME
+    code = ("import sys; from siwnet.commands import infer; rc = infer.main(sys.argv[1:]); "
+            "print(sorted({m.split('.')[0] for m in sys.modules} & {'cryptography', 'model_signing', 'sigstore', "
+            "'OpenSSL'})); sys.exit(rc)")
+    arguments = [str(frame), "--model", str(model), "--calib", str(camera), "-q", "-o", str(tmp_path / "out.csv")]
+    environment = {k: v for k, v in os.environ.items() if k != "SIWNET_TRUSTED_KEYS"}
+    for extra, imported in (([], "[]"), (["--trusted-key", str(public)], "['cryptography']")):
+        ran = subprocess.run([sys.executable, "-c", code, *arguments, *extra], capture_output=True, text=True,
+                             env=environment, timeout=120)
+        assert ran.returncode == 0, ran.stderr
+        assert ran.stdout.strip() == imported
