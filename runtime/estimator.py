@@ -114,6 +114,8 @@ class FrictionEstimator:
             self.reduction = self.baked.scale
         else:
             self.contract = read_contract(self.session, str(self.model_path))
+            if calibration is None and fallback_refused is not None:
+                raise fallback_refused  # a plain model needs the camera it falls back to: refused before it runs
         if self_test:
             check_model(self.session, model_data if model_data is not None else self.model_path.read_bytes(),
                         self.session.get_modelmeta().custom_metadata_map,
@@ -123,8 +125,6 @@ class FrictionEstimator:
             self.checks = FrameChecks(self.calibration)
             return
         if calibration is None:
-            if fallback_refused is not None:
-                raise fallback_refused
             calibration = fallback_calibration
         if self.calibration_file is not None:
             calibration = _calibration_of(self.calibration_file)
