@@ -21,7 +21,7 @@ from siwnet.commands import options, ros_options
 from siwnet.commands.model_choice import open_estimator
 from siwnet.commands.options import UsageError
 from siwnet.regular_files import OutputError
-from siwnet.stream.can_output import CanOutput
+from siwnet.stream.can_output import DEFAULT_DATA_ID, CanOutput, check_data_id
 from siwnet.stream.capture import Backoff
 from siwnet.stream.health import HealthPolicy
 from siwnet.stream.loop import StreamOptions, run_stream
@@ -73,7 +73,26 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     options.add_decode(parser)
     parser.add_argument("-q", "--quiet", action="store_true", help="no summary on stderr")
     ros_options.add_topics(parser, with_images=False)
+    _add_vehicle_outputs(parser)
     return parser
+
+
+def _add_vehicle_outputs(parser: argparse.ArgumentParser) -> None:
+    """Options of the vehicle network outputs beyond --udp and --can: E2E protection, SOME/IP."""
+    parser.add_argument("--can-data-id", type=_data_id, default=DEFAULT_DATA_ID, metavar="ID",
+                        help="AUTOSAR E2E Profile 1 data ID of the --can frames, e.g. 0x3A0 "
+                        f"(default {DEFAULT_DATA_ID:#06x}, as stream/siwnet.dbc gives it)")
+
+
+def _data_id(text: str) -> int:
+    try:
+        value = int(text, 0)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a number, e.g. 928 or 0x3A0") from None
+    try:
+        return check_data_id(value)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
 
 
 def main(argv: list[str] | None = None, prog: str = PROG) -> int:
@@ -153,7 +172,7 @@ def _run(args: argparse.Namespace, prog: str) -> int:
             except ValueError as error:
                 raise UsageError(f"--udp {error}") from None
         if args.can:
-            outputs.append(CanOutput(args.can, args.can_interface))
+            outputs.append(CanOutput(args.can, args.can_interface, args.can_data_id))
         if args.ros2:
             ros_options.require_extra("dds", "--ros2")
         source = _open_source(args, estimator)

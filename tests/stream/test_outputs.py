@@ -8,11 +8,13 @@ import pytest
 from siwnet.regular_files import OutputError
 from siwnet.runtime.estimate import Estimate
 from siwnet.stream.can_output import DBC_PATH, MESSAGE_ID, CanOutput
+from siwnet.stream.can_receiver import E2eReceiver
 from siwnet.stream.records import StreamRecord, UdpOutput, parse_host_port
 from siwnet.stream.sources import open_source
 
 can = pytest.importorskip("can")
 cantools = pytest.importorskip("cantools")
+pytest.importorskip("e2e", reason="autosar-e2e (the [can] extra) is not installed")
 
 
 def ok_record(seq: int = 17) -> StreamRecord:
@@ -41,11 +43,13 @@ def test_can_frames_decode_through_the_dbc_to_the_record(tmp_path):
     assert all(f is not None and f.arbitration_id == MESSAGE_ID and not f.is_extended_id and f.dlc == 8
                for f in frames)
     late, stale = (message.decode(f.data) for f in frames)
-    assert late["FRICTION"] == pytest.approx(0.457, abs=1e-9) and late["SIGMA"] == pytest.approx(0.081, abs=1e-9)
+    assert late["FRICTION"] == pytest.approx(0.457, abs=1e-9) and late["SIGMA"] == pytest.approx(0.080, abs=1e-9)
     assert late["LOWER"] == pytest.approx(0.330, abs=1e-9) and late["UPPER"] == pytest.approx(0.591, abs=1e-9)
-    assert (late["STATUS"], late["COUNTER"], late["FRAME_AGE"], late["DROPPED"]) == ("LATE", 1, 610, "SATURATED")
-    assert stale["STATUS"] == "STALE" and stale["COUNTER"] == 2
+    assert (late["STATUS"], late["COUNTER"], late["FRAME_AGE"], late["DROPPED"]) == ("LATE", 2, 610, "SATURATED")
+    assert stale["STATUS"] == "STALE" and stale["COUNTER"] == 3
     assert all(stale[name] == "NOT_AVAILABLE" for name in ("FRICTION", "LOWER", "UPPER", "SIGMA", "FRAME_AGE"))
+    receiver_side = E2eReceiver()
+    assert [receiver_side.check(f.data) for f in frames] == ["INITIAL", "OK"]
 
 
 def test_a_stream_sends_one_can_frame_per_record(mjpeg_server, small_jpegs, small_estimator, stream_run):
@@ -57,15 +61,17 @@ def test_a_stream_sends_one_can_frame_per_record(mjpeg_server, small_jpegs, smal
             run = stream_run(small_estimator, open_source(server.url), outputs=[output], rate_hz=10)
             run.wait_for(lambda records: len(records) >= 4)
             run.stop()
-        decoded = []
+        decoded, statuses, e2e = [], [], E2eReceiver()
         while (frame := receiver.recv(timeout=0.5)) is not None:
             decoded.append(message.decode(frame.data))
+            statuses.append(e2e.check(frame.data))
     finally:
         output.close()
         receiver.shutdown()
     assert len(decoded) == len(run.records)
+    assert statuses == ["INITIAL"] + ["OK"] * (len(decoded) - 1)
     for record, signals in zip(run.records, decoded):
-        assert signals["STATUS"] == record["status"].upper() and signals["COUNTER"] == record["seq"] % 16
+        assert signals["STATUS"] == record["status"].upper() and signals["COUNTER"] == record["seq"] % 15
         assert signals["FRICTION"] == pytest.approx(record["friction"], abs=0.0005)
         assert signals["UPPER"] == pytest.approx(record["upper"], abs=0.0005)
 
