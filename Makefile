@@ -17,13 +17,15 @@ install: $(BIN)/python
 # image's Python) the runtime dependencies come from the image's lock first, so that the
 # tests run the versions the image ships. Where npm exists, the Node.js consumer of a baked
 # model (examples/node, tests/examples) gets onnxruntime-node from its lock file, with
-# --ignore-scripts: its install script fetches GPU binaries (the CPU ones are in the package).
+# --ignore-scripts: its install script fetches GPU binaries (the CPU ones are in the package). Foxglove's MCAP
+# reader (examples/mcap_reader, tests/ros) comes the same way.
 install-dev: $(BIN)/python
 	$(BIN)/pip install --quiet torch==2.13.0
 	if $(BIN)/python -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))'; then \
 		$(BIN)/pip install --quiet --require-hashes --no-deps -r requirements/deploy.lock; fi
 	$(BIN)/pip install --quiet -e '.[train,dev]'
 	if command -v npm >/dev/null; then cd examples/node && npm ci --ignore-scripts --no-audit --no-fund --silent; fi
+	if command -v npm >/dev/null; then cd examples/mcap_reader && npm ci --ignore-scripts --no-audit --no-fund --silent; fi
 
 demo: install
 	$(BIN)/siwnet-infer examples/frames --calib examples/camera.yaml -o out/demo.csv

@@ -23,6 +23,7 @@ from siwnet.commands.options import UsageError
 from siwnet.regular_files import OutputError
 from siwnet.stream.can_output import DEFAULT_DATA_ID, CanOutput, check_data_id
 from siwnet.stream.capture import Backoff
+from siwnet.stream.csv_records import CsvRecordOutput, is_csv_output
 from siwnet.stream.health import HealthPolicy
 from siwnet.stream.loop import StreamOptions, run_stream
 from siwnet.stream.records import JsonLinesOutput, UdpOutput, parse_host_port
@@ -46,8 +47,8 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     options.add_session(parser)
     parser.add_argument("--rate", type=float, metavar="HZ", help="at most this many estimates per second "
                         "(the cores idle in between)")
-    options.add_output(parser, help="JSON lines file, appended to (default: stdout); FILE.mcap: RoadFriction "
-                       "messages in MCAP (docs/ros.md)", old_spelling="--out")
+    options.add_output(parser, help="JSON lines file, appended to (default: stdout); FILE.csv: the same records "
+                       "as CSV rows; FILE.mcap: RoadFriction messages in MCAP (docs/ros.md)", old_spelling="--out")
     parser.add_argument("--udp", metavar="HOST:PORT", help="also send each record as one UDP datagram")
     parser.add_argument("--can", metavar="CHANNEL", help="also send each record as a CAN frame (stream/siwnet.dbc; "
                         "needs the [can] extra)")
@@ -164,7 +165,9 @@ def _run(args: argparse.Namespace, prog: str) -> int:
         ros_options.check_out_topic(args.out_topic)
     outputs = []
     try:
-        if not mcap:
+        if is_csv_output(args.output):
+            outputs.append(CsvRecordOutput(args.output))
+        elif not mcap:
             outputs.append(JsonLinesOutput(None if args.output in (None, Path("-")) else args.output))
         if args.udp:
             try:

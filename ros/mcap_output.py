@@ -6,11 +6,17 @@ frame's time (header and log time alike), with the `ros2msg` schema and CDR enco
 result files; an existing file that is not an MCAP file is refused and left as it was
 (never overwritten, never appended to), and an MCAP file is written whole: a new run
 replaces it.
+
+A kill or power cut at any moment leaves a file that MCAP stream readers read without repair
+up to the cut: the open chunk is closed at least every CHUNK_INTERVAL_S (by a thread of its
+own, so also when no message comes) and the file fsynced at most once a second
+(stream/file_sync.py); the summary (statistics, indexes) is written at a clean end.
 """
 
 from __future__ import annotations
 
 import os
+import threading
 import time
 from pathlib import Path
 from typing import Iterable
@@ -22,14 +28,17 @@ from siwnet.batch.output_lock import lock_output
 from siwnet.regular_files import NotARegularFileError, OutputError
 from siwnet.ros import road_friction
 from siwnet.runtime.estimate import Estimate
+from siwnet.stream.file_sync import FSYNC_INTERVAL_S, PeriodicSync, is_regular
 from siwnet.text_escape import escape_text
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 IMAGE_TYPE = "sensor_msgs/msg/CompressedImage"
 IMAGE_SCHEMA = ("std_msgs/Header header\nstring format\nuint8[] data\n"
                 + "".join(f"{'=' * 80}\nMSG: {name}\n{text}" for name, text in road_friction.DEPENDENCIES))
-# Small chunks: a run that is killed leaves at most one chunk of messages unwritten.
+# A chunk is closed when it holds this much, or when its oldest message is this old at the latest:
+# a run that is killed leaves at most the last half second of messages unwritten.
 CHUNK_BYTES = 16 * 1024
+CHUNK_INTERVAL_S = 0.5
 
 
 class McapFile:
@@ -67,14 +76,40 @@ class McapFile:
         self._image_schema = self._writer.register_msgdef(IMAGE_TYPE, IMAGE_SCHEMA) if image_topic else None
         self._sequence = 0
         self._closed = False
+        self._lock = threading.Lock()  # the writer is shared with the chunk thread
+        self._regular = is_regular(descriptor)
+        self._synced_at = time.monotonic()
+        self._chunks = PeriodicSync(self._close_chunk, CHUNK_INTERVAL_S, name="siwnet-mcap-chunks")
+
+    def _close_chunk(self) -> None:
+        """Close the open chunk (readable after a kill from now on); fsync when the last is a second old."""
+        with self._lock:
+            if self._closed:
+                return
+            # mcap-ros2-support's Writer wraps mcap's, whose flush() ends the chunk in progress (mcap >= 1.6).
+            self._writer._writer.flush()
+        if not self._regular:
+            return
+        if time.monotonic() - self._synced_at < FSYNC_INTERVAL_S:
+            self._chunks.written()  # not due yet: the next round syncs
+            return
+        self._synced_at = time.monotonic()
+        os.fsync(self._file.fileno())
+
+    def _written(self) -> None:
+        self._file.flush()
+        self._chunks.written()
+        if self._chunks.failure is not None:
+            raise self._chunks.failure
 
     def write_friction(self, stamp_ns: int, frame_id: str, status: str, estimate: Estimate | None,
                        interval_level: float, reason: str = "") -> None:
         message = road_friction.road_friction(stamp_ns, frame_id, status, estimate, interval_level, reason)
-        self._writer.write_message(self.topic, self._schema, message, log_time=stamp_ns, publish_time=stamp_ns,
-                                   sequence=self._sequence)
-        self._sequence += 1
-        self._file.flush()
+        with self._lock:
+            self._writer.write_message(self.topic, self._schema, message, log_time=stamp_ns, publish_time=stamp_ns,
+                                       sequence=self._sequence)
+            self._sequence += 1
+            self._written()
 
     def write_image(self, stamp_ns: int, frame_id: str, picture: np.ndarray) -> None:
         """The annotated frame as a JPEG CompressedImage (what Foxglove's image panel shows)."""
@@ -83,18 +118,25 @@ class McapFile:
             return
         message = {"header": {"stamp": road_friction.split_stamp(stamp_ns), "frame_id": frame_id},
                    "format": "jpeg", "data": jpeg.tobytes()}
-        self._writer.write_message(self.image_topic, self._image_schema, message, log_time=stamp_ns,
-                                   publish_time=stamp_ns, sequence=self._sequence)
-        self._file.flush()
+        with self._lock:
+            self._writer.write_message(self.image_topic, self._image_schema, message, log_time=stamp_ns,
+                                       publish_time=stamp_ns, sequence=self._sequence)
+            self._written()
 
     def close(self) -> None:
+        """Write the summary (statistics, chunk and message indexes) and the footer, fsynced."""
         if self._closed:
             return
-        self._closed = True
-        try:
-            self._writer.finish()
-        finally:
-            self._file.close()
+        self._chunks.close()
+        with self._lock:
+            self._closed = True
+            try:
+                self._writer.finish()
+                self._file.flush()
+                if self._regular:
+                    os.fsync(self._file.fileno())
+            finally:
+                self._file.close()
 
 
 def _refuse_another_kind(path: Path, descriptor: int) -> None:

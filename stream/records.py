@@ -12,7 +12,6 @@ import errno
 import json
 import os
 import socket
-import stat
 import sys
 from dataclasses import asdict, dataclass
 from datetime import datetime, timezone
@@ -21,6 +20,7 @@ from typing import TextIO
 
 from siwnet.regular_files import OutputError
 from siwnet.runtime.estimate import NUMBER_FIELDS, Estimate, format_number
+from siwnet.stream.file_sync import PeriodicSync, is_regular
 
 SCHEMA_VERSION = 1
 MAX_ERROR_CHARS = 300  # keeps every record well inside one datagram
@@ -71,6 +71,9 @@ def round_ms(seconds: float | None) -> float | None:
 class JsonLinesOutput:
     """Records as JSON lines to a file (appended: a restarted service keeps what it wrote) or stdout.
 
+    Each record is one write of a whole line, flushed at once (a kill loses nothing written);
+    a regular file is fsynced once a second (stream/file_sync.py) and at the end.
+
     A regular file that is not empty is appended to only when its first line is one of these
     records (check_record_file): anything else is refused and left as it was. A last line cut
     short by a kill is ended first, so the next record starts on its own line. A FIFO with no
@@ -79,6 +82,7 @@ class JsonLinesOutput:
 
     def __init__(self, path: Path | None):
         self.path = path
+        self._sync: PeriodicSync | None = None
         if path is None:
             self._file: TextIO = sys.stdout
             return
@@ -92,26 +96,51 @@ class JsonLinesOutput:
             raise OutputError(f"cannot open the record file {path}: {error.strerror or error}") from None
         try:
             os.set_blocking(descriptor, True)
-            if stat.S_ISREG(os.fstat(descriptor).st_mode):
-                _end_last_line(descriptor, check_record_file(path))
+            regular = is_regular(descriptor)
+            if regular:
+                _end_last_line(descriptor, self._check_existing(path))
+            self._begin(descriptor)
             self._file = os.fdopen(descriptor, "w", encoding="utf-8")
         except BaseException:
             os.close(descriptor)
             raise
+        # A regular file reaches the disk once a second (stream/file_sync.py), never per record.
+        self._sync = PeriodicSync(lambda: os.fsync(descriptor), name="siwnet-records-fsync") if regular else None
+
+    def _check_existing(self, path: Path) -> bool:
+        return check_record_file(path)
+
+    def _begin(self, descriptor: int) -> None:
+        """What a file of this format starts with (nothing for JSON lines)."""
+
+    def _line(self, record: StreamRecord) -> str:
+        return record.json_line()
 
     def send(self, record: StreamRecord) -> None:
         try:
-            self._file.write(record.json_line())
+            if self._sync is not None and self._sync.failure is not None:
+                raise self._sync.failure
+            self._file.write(self._line(record))
             self._file.flush()
         except BrokenPipeError:
             raise
         except OSError as error:
             raise OutputError(f"cannot write to {self.path or 'stdout'}: {error.strerror or error}") from None
+        if self._sync is not None:
+            self._sync.written()
 
     def close(self) -> None:
-        """Close the file; a write that already failed was reported by send(), so a failing final
-        flush (a full disk) is not raised a second time."""
+        """Close the file, fsynced; a write that already failed was reported by send(), so a failing
+        final flush (a full disk) is not raised a second time."""
         if self.path is not None:
+            if self._sync is not None:
+                self._sync.close()
+            try:
+                self._file.flush()
+                if self._sync is not None:
+                    os.fsync(self._file.fileno())
+            except OSError:
+                pass
             try:
                 self._file.close()
             except OSError:

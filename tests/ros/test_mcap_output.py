@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import fcntl
 import math
+import time
 
 import cv2
 import numpy as np
@@ -112,3 +113,34 @@ def test_an_output_that_must_not_be_written_is_refused_and_left_as_it_was(
     assert "written whole" in capsys.readouterr().err
     assert run([bag], onnx_model_path, small_camera_path, tmp_path / "x.csv", "--with-images") == 2
     assert "MCAP output" in capsys.readouterr().err
+
+
+def test_an_open_chunk_is_closed_within_a_second_without_another_message(tmp_path):
+    """A message written and then nothing more (a slow --rate) is readable from the file half a second later,
+    before the file is closed: what a kill at that moment would leave."""
+    from mcap.exceptions import EndOfFile
+    from mcap.records import Message
+    from mcap.stream_reader import StreamReader
+
+    from siwnet.ros.mcap_output import CHUNK_INTERVAL_S, McapFile
+
+    def messages_on_disk() -> int:
+        with open(path, "rb") as file:
+            count = 0
+            try:
+                for record in StreamReader(file).records:
+                    count += isinstance(record, Message)
+            except EndOfFile:
+                pass
+            return count
+
+    path = tmp_path / "slow.mcap"
+    mcap = McapFile(path, replace=False)
+    try:
+        mcap.write_friction(1_000_000_000, "", "stale", None, 0.9, "no frame for 1.0 s")
+        assert messages_on_disk() == 0  # in the open chunk
+        time.sleep(CHUNK_INTERVAL_S * 2 + 0.2)
+        assert messages_on_disk() == 1
+    finally:
+        mcap.close()
+    assert messages_on_disk() == 1

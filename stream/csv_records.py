@@ -1,0 +1,57 @@
+"""siwnet-stream's records as CSV rows (`-o FILE.csv`): the fields of the JSON line, one row per record.
+
+The same file handling as the JSON lines (stream/records.py): appended to, one write call per
+whole row, flushed at once and fsynced once a second. A file that is not empty is appended to
+only when its first line is this header; anything else is refused and left as it was.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+from pathlib import Path
+
+from siwnet.regular_files import OutputError
+from siwnet.stream.records import MAX_RECORD_LINE, JsonLinesOutput, StreamRecord
+
+# The JSON line's keys in its order (tests/stream/test_recordings.py holds them equal).
+CSV_FIELDS = ("schema", "seq", "status", "frame", "capture_utc", "capture_mono", "time_source", "position_s",
+              "friction", "sigma", "lower", "upper", "grip", "age_ms", "latency_ms", "dropped", "error")
+HEADER = ",".join(CSV_FIELDS) + "\n"
+
+
+def is_csv_output(path: Path | None) -> bool:
+    return path is not None and path.suffix.lower() == ".csv"
+
+
+def csv_row(record: StreamRecord) -> str:
+    """One CSV line; null fields are empty, the error text quoted where it needs to be."""
+    values = record.as_dict()
+    text = io.StringIO()
+    csv.writer(text, lineterminator="\n").writerow("" if values[name] is None else values[name]
+                                                   for name in CSV_FIELDS)
+    return text.getvalue()
+
+
+class CsvRecordOutput(JsonLinesOutput):
+    """Records as CSV rows to a file, with a header row when the file is new."""
+
+    def _check_existing(self, path: Path) -> bool:
+        with open(path, "rb") as file:
+            first = file.readline(MAX_RECORD_LINE + 1)
+            if not first:
+                return False
+            if first.decode("utf-8", "replace") != HEADER:
+                raise OutputError(f"{path} is not a siwnet-stream CSV record file (its first line is not the "
+                                  "record header); it is left as it was: give another output file")
+            file.seek(-1, os.SEEK_END)
+            return file.read(1) != b"\n"
+
+    def _begin(self, descriptor: int) -> None:
+        if os.fstat(descriptor).st_size == 0:  # a new file, or a pipe or terminal
+            os.write(descriptor, HEADER.encode("ascii"))
+
+    def _line(self, record: StreamRecord) -> str:
+        return csv_row(record)
+
