@@ -1,0 +1,212 @@
+"""siwnet-stream --someip: SOME/IP notifications to a subscriber in another process (through SOME/IP-SD, two
+someipy daemons on two loopback addresses, as two ECUs), to a static subscriber, decoded by tshark's dissector."""
+
+import json
+import math
+import os
+import shutil
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from siwnet.models import DEFAULT_INT8_MODEL
+from siwnet.runtime.estimate import Estimate
+from siwnet.stream.records import StreamRecord
+from siwnet.stream.someip_output import HEADER, PAYLOAD, SomeIpIds, SomeIpOutput, pack_payload, unpack_payload
+
+pytest.importorskip("someipy")
+COMMAND = [sys.executable, "-m", "siwnet.commands.stream"]
+SUBSCRIBER = Path(__file__).with_name("someip_subscriber.py")
+SERVICE_PORT, SUBSCRIBER_PORT = 30501, 30502
+
+
+def start_daemon(folder: Path, name: str, interface: str) -> tuple[subprocess.Popen, Path]:
+    socket_path = folder / f"{name}.sock"
+    config = folder / f"{name}.json"
+    config.write_text(json.dumps({"socket_path": str(socket_path), "interface": interface, "log_level": "ERROR"}))
+    daemon = subprocess.Popen([sys.executable, "-m", "someipy.someipyd", "--config", str(config)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 20
+    while not socket_path.exists():
+        assert daemon.poll() is None and time.monotonic() < deadline, "the someipy daemon did not start"
+        time.sleep(0.05)
+    return daemon, socket_path
+
+
+@pytest.fixture
+def two_ecus(tmp_path):
+    """someipy daemons on 127.0.0.1 (siwnet's) and 127.0.0.2 (the subscriber's): SD between them over loopback."""
+    short = Path(os.environ.get("TMPDIR", "/tmp")) / f"siwnet-someip-{os.getpid()}"  # a socket path is <= 107 bytes
+    short.mkdir(exist_ok=True)
+    daemons = [start_daemon(short, "vehicle", "127.0.0.1"), start_daemon(short, "consumer", "127.0.0.2")]
+    yield daemons[0][1], daemons[1][1]
+    for daemon, _ in daemons:
+        daemon.send_signal(signal.SIGINT)
+    for daemon, path in daemons:
+        try:
+            daemon.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            daemon.kill()
+            daemon.wait()
+        path.unlink(missing_ok=True)
+    shutil.rmtree(short, ignore_errors=True)
+
+
+def record(seq: int, status: str = "ok") -> StreamRecord:
+    estimate = Estimate(0.4567, 0.0812, 0.3301, 0.5912, 0.42) if status == "ok" else None
+    return StreamRecord(seq=seq, status=status, frame=40 + seq, capture_utc="2026-12-16T10:00:00.250000Z",
+                        capture_mono=5.0, time_source="arrival", position_s=None, estimate=estimate,
+                        age_ms=61.5 if estimate else None, latency_ms=30.0 if estimate else None, dropped=2)
+
+
+def test_the_payload_is_the_documented_layout():
+    fields = unpack_payload(pack_payload(record(7)))
+    assert PAYLOAD.size == 60
+    assert (fields["seq"], fields["status"], fields["version"], fields["dropped"], fields["frame"]) == (7, 0, 1, 2, 47)
+    assert fields["capture_utc_ns"] == 1797415200_250000000 and fields["capture_mono"] == 5.0
+    assert fields["friction"] == pytest.approx(0.4567, abs=1e-6) and fields["upper"] == pytest.approx(0.5912, abs=1e-6)
+    stale = unpack_payload(pack_payload(record(8, "stale")))
+    assert stale["status"] == 3 and all(math.isnan(stale[name]) for name in ("friction", "sigma", "age_ms"))
+
+
+def test_static_notifications_have_the_someip_header():
+    receiver = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    receiver.bind(("127.0.0.1", 0))
+    receiver.settimeout(2.0)
+    output = SomeIpOutput(None, [f"127.0.0.1:{receiver.getsockname()[1]}"])
+    try:
+        for seq in range(3):
+            output.send(record(seq))
+        datagrams = [receiver.recv(2048) for _ in range(3)]
+    finally:
+        output.close()
+        receiver.close()
+    for session, datagram in enumerate(datagrams, start=1):
+        service, event, length, client, got_session, protocol, interface, kind, code = HEADER.unpack(datagram[:16])
+        assert (service, event, length, client, got_session) == (0x4652, 0x8001, 8 + PAYLOAD.size, 0, session)
+        assert (protocol, interface, kind, code) == (1, 1, 0x02, 0)
+        assert unpack_payload(datagram[16:])["seq"] == session - 1
+
+
+def run_stream_with_subscriber(mjpeg_server, small_jpegs, small_camera_path, tmp_path, daemons, seconds: float,
+                               extra=(), capture=None):
+    vehicle_socket, consumer_socket = daemons
+    static = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    static.bind(("127.0.0.1", 0))
+    static.settimeout(0.5)
+    static_port = static.getsockname()[1]
+    if capture is not None:
+        capture(static_port)
+    subscriber = subprocess.Popen([sys.executable, str(SUBSCRIBER), str(consumer_socket), "127.0.0.2",
+                                   str(SUBSCRIBER_PORT), str(seconds + 8)], stdout=subprocess.PIPE, text=True)
+    out = tmp_path / "records.jsonl"
+    try:
+        with mjpeg_server.MjpegServer(small_jpegs, fps=10) as server:
+            done = subprocess.run([*COMMAND, server.url, "--model", str(DEFAULT_INT8_MODEL), "--calib",
+                                   str(small_camera_path), "--threads", "1", "-o", str(out), "--duration",
+                                   str(seconds), "--someip", f"127.0.0.1:{SERVICE_PORT}", "--someip-daemon",
+                                   str(vehicle_socket), "--someip-notify", f"127.0.0.1:{static_port}", *extra],
+                                  capture_output=True, text=True, timeout=seconds + 60)
+        assert done.returncode == 0, done.stderr
+        statics = []
+        try:
+            while True:
+                statics.append(static.recv(2048))
+        except TimeoutError:
+            pass
+    finally:
+        static.close()
+        subscriber.send_signal(signal.SIGTERM)
+        lines, _ = subscriber.communicate(timeout=30)
+    records = [json.loads(line) for line in out.read_text().splitlines()]
+    notifications = [json.loads(line) for line in lines.splitlines() if '"fields"' in line]
+    return records, notifications, statics, done.stderr, static_port
+
+
+def test_a_subscriber_in_another_process_gets_one_notification_per_record(mjpeg_server, small_jpegs,
+                                                                          small_camera_path, tmp_path, two_ecus):
+    records, notifications, statics, stderr, _ = run_stream_with_subscriber(
+        mjpeg_server, small_jpegs, small_camera_path, tmp_path, two_ecus, seconds=6)
+    assert "someipy" not in stderr  # nothing went wrong in the SOME/IP stack
+    by_seq = {r["seq"]: r for r in records}
+    seqs = [n["fields"]["seq"] for n in notifications]
+    assert len(records) >= 40 and len(seqs) >= 20, (len(records), len(seqs))
+    # from its subscription on, the subscriber has every record once, in order
+    assert seqs == list(range(seqs[0], records[-1]["seq"] + 1))
+    for notification in notifications:
+        fields, expected = notification["fields"], by_seq[notification["fields"]["seq"]]
+        assert notification["event"] == 0x8001 and fields["frame"] == expected["frame"]
+        assert fields["status"] == {"ok": 0, "late": 1, "error": 2, "stale": 3}[expected["status"]]
+        assert fields["friction"] == pytest.approx(expected["friction"], abs=1e-6)
+    # the static subscriber has every record, without SD
+    assert [unpack_payload(d[16:])["seq"] for d in statics] == [r["seq"] for r in records]
+    latencies = sorted((n["t"] - (by_seq[n["fields"]["seq"]]["capture_mono"] + by_seq[n["fields"]["seq"]]["age_ms"]
+                                  / 1000)) * 1000 for n in notifications)
+    p99 = latencies[min(len(latencies) - 1, math.ceil(0.99 * len(latencies)) - 1)]
+    print(f"record to subscriber: p50 {latencies[len(latencies) // 2]:.2f} ms, p99 {p99:.2f} ms, "
+          f"n={len(latencies)}, load {os.getloadavg()[0]:.1f}")
+    # The goal (p99 <= 5 ms) is measured by benchmarks/someip_latency.py; on a shared CI machine this bound
+    # only catches a path that waits (a poll, a timer) instead of sending at once.
+    assert latencies[0] > 0 and p99 <= 50.0
+
+
+def tshark_or_skip() -> str:
+    tshark = shutil.which("tshark")
+    if tshark is None:
+        pytest.skip("tshark is not installed (apt-get install tshark)")
+    if os.geteuid() != 0:
+        pytest.skip("capturing on lo needs root")
+    return tshark
+
+
+def test_tshark_decodes_the_offers_subscriptions_and_notifications(mjpeg_server, small_jpegs, small_camera_path,
+                                                                   tmp_path, two_ecus):
+    tshark = tshark_or_skip()
+    pcap = tmp_path / "someip.pcapng"
+    started = {}
+
+    def capture(static_port: int) -> None:
+        ports = (30490, SERVICE_PORT, SUBSCRIBER_PORT, static_port)
+        started["process"] = process = subprocess.Popen(
+            [tshark, "-i", "lo", "-f", " or ".join(f"udp port {port}" for port in ports), "-w", str(pcap)],
+            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        deadline = time.monotonic() + 30
+        line = ""
+        while "Capturing on" not in line:
+            assert process.poll() is None and time.monotonic() < deadline, process.stderr.read()
+            line = process.stderr.readline()
+        started["port"] = static_port
+
+    try:
+        records, notifications, statics, _, static_port = run_stream_with_subscriber(
+            mjpeg_server, small_jpegs, small_camera_path, tmp_path, two_ecus, seconds=4, capture=capture)
+        time.sleep(0.5)
+    finally:
+        started["process"].send_signal(signal.SIGINT)
+        started["process"].wait(timeout=30)
+        started["process"].stderr.close()
+    fields = ["udp.srcport", "udp.dstport", "someip.serviceid", "someip.methodid", "someip.messagetype",
+              "someip.length", "someipsd.entry.type", "someipsd.entry.serviceid", "someipsd.entry.instanceid"]
+    decode = [arg for port in (30490, SERVICE_PORT, static_port) for arg in ("-d", f"udp.port=={port},someip")]
+    done = subprocess.run([tshark, "-r", str(pcap), *decode, "-T", "fields", "-E", "separator=|",
+                           *[arg for field in fields for arg in ("-e", field)]],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    rows = [dict(zip(fields, line.split("|"), strict=True)) for line in done.stdout.splitlines()]
+    events = [r for r in rows if r["someip.messagetype"] == "0x02" and r["someip.methodid"] == "0x8001"]
+    to_subscriber = [r for r in events if (r["udp.srcport"], r["udp.dstport"]) == (str(SERVICE_PORT),
+                                                                                   str(SUBSCRIBER_PORT))]
+    to_static = [r for r in events if r["udp.dstport"] == str(static_port)]
+    assert all(r["someip.serviceid"] == "0x4652" and r["someip.length"] == str(8 + PAYLOAD.size) for r in events)
+    assert len(to_subscriber) == len(notifications) and len(to_static) == len(statics) == len(records)
+    sd = [r for r in rows if r["someipsd.entry.type"]]
+    offers = [r for r in sd if "0x01" in r["someipsd.entry.type"].split(",") and "0x4652" in r["someipsd.entry.serviceid"]]
+    subscribes = [r for r in sd if "0x06" in r["someipsd.entry.type"].split(",")]
+    acks = [r for r in sd if "0x07" in r["someipsd.entry.type"].split(",")]
+    assert len(offers) >= 3 and subscribes and acks, sd[:5]  # cyclic offers once a second over 4 s
