@@ -2,8 +2,9 @@
 
     python benchmarks/someip_cost.py [--latency-seconds 60] [--idle-seconds 30] [--rate 5]
 
-Two someipy daemons stand for two ECUs on loopback: siwnet's on 127.0.0.1, the consumer's on
-127.0.0.2, with SOME/IP-SD between them; the subscriber is tests/stream/someip_subscriber.py in
+The notifications leaving siwnet's endpoint are also timed
+on the wire by tshark on lo (as root), which is when a subscriber's socket has them. Two someipy
+daemons stand for two ECUs on loopback: siwnet's on 127.0.0.1, the consumer's on 127.0.0.2, with SOME/IP-SD between them; the subscriber is tests/stream/someip_subscriber.py in
 a process of its own. Latency: `siwnet-stream URL --int8 --rate 10 --someip 127.0.0.1:30501
 --someip-notify 127.0.0.1:PORT` on the example frames served at 30 fps; for each record, the
 time from the record being made (its capture_mono + age_ms) to its arrival at the SD
@@ -50,9 +51,11 @@ def start_daemon(folder: Path, name: str, interface: str) -> tuple[subprocess.Po
     return daemon, path
 
 
-def subscriber(consumer_socket: Path, seconds: float) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, str(SUBSCRIBER), str(consumer_socket), "127.0.0.2", "30502",
-                             str(seconds)], stdout=subprocess.PIPE, text=True)
+def subscriber(consumer_socket: Path, seconds: float, heard: Path) -> subprocess.Popen:
+    """The subscriber process, its lines into a file (a pipe nobody reads until the end would stall it)."""
+    with open(heard, "w") as lines:
+        return subprocess.Popen([sys.executable, str(SUBSCRIBER), str(consumer_socket), "127.0.0.2", "30502",
+                                 str(seconds)], stdout=lines)
 
 
 def cpu_seconds(pid: int) -> float:
@@ -70,11 +73,13 @@ def latency(seconds: float, daemons: list[tuple[subprocess.Popen, Path]]) -> Non
     static = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     static.bind(("127.0.0.1", 0))
     static.settimeout(0.2)
-    consumer = subscriber(daemons[1][1], seconds + 15)
+    heard = daemons[1][1].with_name("heard.jsonl")
+    consumer = subscriber(daemons[1][1], seconds + 20, heard)
     frames = [p.read_bytes() for p in sorted((REPO / "examples" / "frames").glob("*.jpg"))]
     arrivals: list[tuple[float, bytes]] = []
     with MjpegServer(frames, fps=30) as camera, tempfile.TemporaryDirectory() as folder:
         out = Path(folder) / "records.jsonl"
+        wire = WireCapture(Path(folder) / "someip.pcapng")
         stream = subprocess.Popen([sys.executable, "-m", "siwnet.commands.stream", camera.url, "--int8", "--rate",
                                    "10", "--duration", str(seconds), "-o", str(out), "--quiet", "--someip", SERVICE,
                                    "--someip-daemon", str(daemons[0][1]), "--someip-notify",
@@ -86,8 +91,10 @@ def latency(seconds: float, daemons: list[tuple[subprocess.Popen, Path]]) -> Non
                 continue
             arrivals.append((time.monotonic(), data))
         records = {r["seq"]: r for r in map(json.loads, out.read_text().splitlines())}
+        sent = wire.packets()
     consumer.send_signal(signal.SIGTERM)
-    lines = consumer.communicate(timeout=30)[0].splitlines()
+    consumer.wait(timeout=30)
+    lines = heard.read_text().splitlines()
     from siwnet.stream.someip_output import unpack_payload
 
     def made(seq: int) -> float:
@@ -99,6 +106,47 @@ def latency(seconds: float, daemons: list[tuple[subprocess.Popen, Path]]) -> Non
     print(f"records: {len(records)}; SD subscriber got {len(notified)}, static endpoint {len(arrivals)}")
     print(f"record to SD subscriber (through both daemons): {quantiles(sd)}")
     print(f"record to static subscriber (--someip-notify): {quantiles(fixed)}")
+    if sent:
+        from datetime import datetime
+
+        def made_utc(seq: int) -> float:
+            utc = datetime.fromisoformat(records[seq]["capture_utc"].replace("Z", "+00:00")).timestamp()
+            return utc + records[seq]["age_ms"] / 1000
+
+        on_wire = [1000 * (t - made_utc(unpack_payload(data[16:])["seq"])) for t, data in sent]
+        print(f"record to the subscriber's endpoint (tshark's time of the packet on lo): {quantiles(on_wire)}")
+
+
+class WireCapture:
+    """tshark on lo, the notifications leaving siwnet's service endpoint (skipped without tshark or root)."""
+
+    def __init__(self, path: Path):
+        import shutil
+
+        self.path = path
+        self.process = None
+        if shutil.which("tshark") is None or os.geteuid() != 0:
+            print("no tshark (or not root): the time on the wire is not measured")
+            return
+        self.process = subprocess.Popen(["tshark", "-i", "lo", "-f", f"udp src port {SERVICE.split(':')[1]}", "-w",
+                                         str(path)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        while "Capturing on" not in self.process.stderr.readline():
+            if self.process.poll() is not None:
+                raise SystemExit("tshark did not start")
+
+    def packets(self) -> list[tuple[float, bytes]]:
+        """(time of the packet, UNIX seconds, its UDP payload) of each notification."""
+        if self.process is None:
+            return []
+        time.sleep(0.5)
+        self.process.send_signal(signal.SIGINT)
+        self.process.wait(timeout=30)
+        self.process.stderr.close()
+        done = subprocess.run(["tshark", "-r", str(self.path), "-T", "fields", "-e", "frame.time_epoch", "-e",
+                               "udp.payload"], capture_output=True, text=True, check=True)
+        rows = [line.split("\t") for line in done.stdout.splitlines()]
+        return [(float(epoch), bytes.fromhex(payload.replace(":", ""))) for epoch, payload in rows
+                if len(payload.replace(":", "")) == 2 * 76]
 
 
 def idle_cpu(seconds: float, rate: float, daemons: list[tuple[subprocess.Popen, Path]]) -> None:
@@ -118,7 +166,7 @@ def idle_cpu(seconds: float, rate: float, daemons: list[tuple[subprocess.Popen, 
         wall = time.monotonic() - start
         return (time.process_time() - cpu) / wall, (cpu_seconds(daemons[0][0].pid) - daemon_cpu) / wall
 
-    consumer = subscriber(daemons[1][1], 3 * seconds + 30)
+    consumer = subscriber(daemons[1][1], 3 * seconds + 30, daemons[1][1].with_name("idle.jsonl"))
     output = SomeIpOutput(SERVICE, [], daemon_socket=str(daemons[0][1]))
     time.sleep(3)  # the subscription is made
     try:
@@ -128,10 +176,11 @@ def idle_cpu(seconds: float, rate: float, daemons: list[tuple[subprocess.Popen, 
     finally:
         output.close()
         consumer.send_signal(signal.SIGTERM)
-        consumer.communicate(timeout=30)
+        consumer.wait(timeout=30)
     baseline = (bare[0] + bare_again[0]) / 2
     print(f"at {rate:g} records/s for {seconds:g} s: this process {100 * sending[0]:.2f}% of a core with the "
-          f"output, {100 * baseline:.2f}% without (the loop alone): --someip costs {100 * (sending[0] - baseline):.2f}%;"
+          f"output, {100 * baseline:.2f}% without (the loop alone): --someip costs "
+          f"{100 * (sending[0] - baseline):.2f}%;"
           f" siwnet's someipy daemon {100 * sending[1]:.2f}% while sending, {100 * bare[1]:.2f}% idle (offers only)")
 
 

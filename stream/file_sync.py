@@ -16,7 +16,7 @@ from __future__ import annotations
 import os
 import stat
 import threading
-from typing import Callable
+from collections.abc import Callable
 
 FSYNC_INTERVAL_S = 1.0
 

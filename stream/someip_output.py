@@ -22,6 +22,7 @@ import socket
 import struct
 import sys
 import threading
+from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import datetime, timedelta, timezone
 
@@ -77,7 +78,7 @@ def pack_payload(record: StreamRecord) -> bytes:
                         number(record.age_ms), number(record.latency_ms))
 
 
-def unpack_payload(payload: bytes) -> dict:
+def unpack_payload(payload: bytes) -> dict[str, int | float]:
     """The payload's fields by name (the receiving side; the tests decode with it)."""
     names = ("seq", "status", "version", "dropped", "frame", "capture_utc_ns", "capture_mono", "friction", "sigma",
              "lower", "upper", "grip", "age_ms", "latency_ms")
@@ -197,7 +198,7 @@ def _check_daemon(path: str, host: str) -> None:
 class SomeIpOutput:
     """An output of the stream loop: one SOME/IP notification per record, offered and/or sent to fixed endpoints."""
 
-    def __init__(self, endpoint: str | None, notify: list[str] = (), ids: SomeIpIds = SomeIpIds(),
+    def __init__(self, endpoint: str | None, notify: Sequence[str] = (), ids: SomeIpIds = SomeIpIds(),
                  daemon_socket: str = DEFAULT_DAEMON_SOCKET):
         self.ids = ids
         self.failures = 0

@@ -12,8 +12,14 @@ import math
 import sys
 import time
 
-from someipy import ClientServiceInstance, Event, EventGroup, ServiceBuilder, TransportLayerProtocol
-from someipy import connect_to_someipy_daemon
+from someipy import (
+    ClientServiceInstance,
+    Event,
+    EventGroup,
+    ServiceBuilder,
+    TransportLayerProtocol,
+    connect_to_someipy_daemon,
+)
 from someipy.someipy_logging import set_someipy_log_level
 
 from siwnet.stream.someip_output import SomeIpIds, unpack_payload

@@ -166,7 +166,7 @@ def kills(count: int, kind: str, mjpeg_server, small_jpegs, small_camera_path, t
     if kind == "mcap":
         pytest.importorskip("mcap_ros2")
         foxglove_reader_or_skip(repo_root)
-    moments = random.Random(f"{kind}-{count}").sample(range(0, 4000), count)  # ms after the first record
+    moments = random.Random(f"{kind}-{count}").sample(range(4000), count)  # ms after the first record
     checked = 0
     with mjpeg_server.MjpegServer(small_jpegs, fps=10) as server:
         for run, moment in enumerate(moments):

@@ -7,7 +7,6 @@ import os
 import shutil
 import signal
 import socket
-import struct
 import subprocess
 import sys
 import time
@@ -18,7 +17,7 @@ import pytest
 from siwnet.models import DEFAULT_INT8_MODEL
 from siwnet.runtime.estimate import Estimate
 from siwnet.stream.records import StreamRecord
-from siwnet.stream.someip_output import HEADER, PAYLOAD, SomeIpIds, SomeIpOutput, pack_payload, unpack_payload
+from siwnet.stream.someip_output import HEADER, PAYLOAD, SomeIpOutput, pack_payload, unpack_payload
 
 pytest.importorskip("someipy")
 COMMAND = [sys.executable, "-m", "siwnet.commands.stream"]
@@ -103,8 +102,10 @@ def run_stream_with_subscriber(mjpeg_server, small_jpegs, small_camera_path, tmp
     static_port = static.getsockname()[1]
     if capture is not None:
         capture(static_port)
-    subscriber = subprocess.Popen([sys.executable, str(SUBSCRIBER), str(consumer_socket), "127.0.0.2",
-                                   str(SUBSCRIBER_PORT), str(seconds + 8)], stdout=subprocess.PIPE, text=True)
+    heard = tmp_path / "subscriber.jsonl"  # a file, not a pipe: a full pipe would stall the subscriber
+    with open(heard, "w") as lines:
+        subscriber = subprocess.Popen([sys.executable, str(SUBSCRIBER), str(consumer_socket), "127.0.0.2",
+                                       str(SUBSCRIBER_PORT), str(seconds + 8)], stdout=lines)
     out = tmp_path / "records.jsonl"
     try:
         with mjpeg_server.MjpegServer(small_jpegs, fps=10) as server:
@@ -123,9 +124,9 @@ def run_stream_with_subscriber(mjpeg_server, small_jpegs, small_camera_path, tmp
     finally:
         static.close()
         subscriber.send_signal(signal.SIGTERM)
-        lines, _ = subscriber.communicate(timeout=30)
+        subscriber.wait(timeout=30)
     records = [json.loads(line) for line in out.read_text().splitlines()]
-    notifications = [json.loads(line) for line in lines.splitlines() if '"fields"' in line]
+    notifications = [json.loads(line) for line in heard.read_text().splitlines() if '"fields"' in line]
     return records, notifications, statics, done.stderr, static_port
 
 
@@ -206,7 +207,8 @@ def test_tshark_decodes_the_offers_subscriptions_and_notifications(mjpeg_server,
     assert all(r["someip.serviceid"] == "0x4652" and r["someip.length"] == str(8 + PAYLOAD.size) for r in events)
     assert len(to_subscriber) == len(notifications) and len(to_static) == len(statics) == len(records)
     sd = [r for r in rows if r["someipsd.entry.type"]]
-    offers = [r for r in sd if "0x01" in r["someipsd.entry.type"].split(",") and "0x4652" in r["someipsd.entry.serviceid"]]
+    offers = [r for r in sd
+              if "0x01" in r["someipsd.entry.type"].split(",") and "0x4652" in r["someipsd.entry.serviceid"]]
     subscribes = [r for r in sd if "0x06" in r["someipsd.entry.type"].split(",")]
     acks = [r for r in sd if "0x07" in r["someipsd.entry.type"].split(",")]
     assert len(offers) >= 3 and subscribes and acks, sd[:5]  # cyclic offers once a second over 4 s
