@@ -1,14 +1,14 @@
 """siwnet-stream --someip: record-to-subscriber latency on loopback, and the CPU the SOME/IP output costs at --rate 5.
 
-    python benchmarks/someip_cost.py [--latency-seconds 60] [--idle-seconds 30] [--rate 5]
+    python benchmarks/someip_cost.py [--latency-seconds 60] [--idle-seconds 30] [--rate 5] [--fifo N]
 
-The notifications leaving siwnet's endpoint are also timed
-on the wire by tshark on lo (as root), which is when a subscriber's socket has them. Two someipy
-daemons stand for two ECUs on loopback: siwnet's on 127.0.0.1, the consumer's on 127.0.0.2, with SOME/IP-SD between them; the subscriber is tests/stream/someip_subscriber.py in
+Two someipy daemons stand for two ECUs on loopback: siwnet's on 127.0.0.1, the consumer's on
+127.0.0.2, with SOME/IP-SD between them; the subscriber is tests/stream/someip_subscriber.py in
 a process of its own. Latency: `siwnet-stream URL --int8 --rate 10 --someip 127.0.0.1:30501
 --someip-notify 127.0.0.1:PORT` on the example frames served at 30 fps; for each record, the
 time from the record being made (its capture_mono + age_ms) to its arrival at the SD
-subscriber and at the static endpoint (a socket in this process), on the host's monotonic clock.
+subscriber and at the static endpoint (a socket in this process), on the host's monotonic
+clock, and to the packet leaving siwnet's endpoint on lo (tshark's time, as root).
 CPU: SomeIpOutput alone in this process, sending one record every 1/rate s for --idle-seconds
 to the subscribed service, against the same loop without the output: this process's CPU time
 (the cost inside siwnet-stream) and siwnet's daemon's (/proc), each as a share of one core.
@@ -36,13 +36,14 @@ from mjpeg_server import MjpegServer  # noqa: E402
 
 SUBSCRIBER = REPO / "tests" / "stream" / "someip_subscriber.py"
 SERVICE = "127.0.0.1:30501"
+PRIORITY: list[str] = []  # --fifo N: every process of the path under SCHED_FIFO priority N (chrt, root)
 
 
 def start_daemon(folder: Path, name: str, interface: str) -> tuple[subprocess.Popen, Path]:
     path = folder / f"{name}.sock"
     config = folder / f"{name}.json"
     config.write_text(json.dumps({"socket_path": str(path), "interface": interface, "log_level": "ERROR"}))
-    daemon = subprocess.Popen([sys.executable, "-m", "someipy.someipyd", "--config", str(config)],
+    daemon = subprocess.Popen([*PRIORITY, sys.executable, "-m", "someipy.someipyd", "--config", str(config)],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     while not path.exists():
         if daemon.poll() is not None:
@@ -54,7 +55,7 @@ def start_daemon(folder: Path, name: str, interface: str) -> tuple[subprocess.Po
 def subscriber(consumer_socket: Path, seconds: float, heard: Path) -> subprocess.Popen:
     """The subscriber process, its lines into a file (a pipe nobody reads until the end would stall it)."""
     with open(heard, "w") as lines:
-        return subprocess.Popen([sys.executable, str(SUBSCRIBER), str(consumer_socket), "127.0.0.2", "30502",
+        return subprocess.Popen([*PRIORITY, sys.executable, str(SUBSCRIBER), str(consumer_socket), "127.0.0.2", "30502",
                                  str(seconds)], stdout=lines)
 
 
@@ -80,7 +81,8 @@ def latency(seconds: float, daemons: list[tuple[subprocess.Popen, Path]]) -> Non
     with MjpegServer(frames, fps=30) as camera, tempfile.TemporaryDirectory() as folder:
         out = Path(folder) / "records.jsonl"
         wire = WireCapture(Path(folder) / "someip.pcapng")
-        stream = subprocess.Popen([sys.executable, "-m", "siwnet.commands.stream", camera.url, "--int8", "--rate",
+        stream = subprocess.Popen([*PRIORITY, sys.executable, "-m", "siwnet.commands.stream", camera.url, "--int8",
+                                   "--rate",
                                    "10", "--duration", str(seconds), "-o", str(out), "--quiet", "--someip", SERVICE,
                                    "--someip-daemon", str(daemons[0][1]), "--someip-notify",
                                    f"127.0.0.1:{static.getsockname()[1]}"])
@@ -189,7 +191,11 @@ def main() -> None:
     parser.add_argument("--latency-seconds", type=float, default=60.0)
     parser.add_argument("--idle-seconds", type=float, default=30.0)
     parser.add_argument("--rate", type=float, default=5.0)
+    parser.add_argument("--fifo", type=int, metavar="N", help="run the stream, the daemons and the subscriber under "
+                        "SCHED_FIFO priority N (chrt; root), as a vehicle gives its network path priority")
     args = parser.parse_args()
+    if args.fifo:
+        PRIORITY.extend(["chrt", "-f", str(args.fifo)])
     print(f"load average at the start: {os.getloadavg()[0]:.1f}")
     with tempfile.TemporaryDirectory(dir="/tmp") as folder:
         daemons = [start_daemon(Path(folder), "vehicle", "127.0.0.1"), start_daemon(Path(folder), "consumer",

@@ -159,6 +159,10 @@ def kill_and_check(kind, url, camera, tmp_path, repo_root, after_s: float, run: 
         assert [r["seq"] for r in records] == list(range(len(records)))  # nothing lost before the last one
         assert len(records) >= len(due), (kind, after_s, len(records), len(due))
         assert all(same(records[d["seq"]], d, kind) for d in due), (kind, after_s)
+        # the oldest record lost: how long before the kill it had arrived (0 when none was lost)
+        lost = [killed_at - arrived for arrived, datagram in log.arrivals if datagram["seq"] >= len(records)]
+        print(f"{kind} kill {run} at {after_s:.3f} s: {len(records)} records read, {len(log.arrivals)} sent, "
+              f"oldest lost {1000 * max(lost, default=0):.0f} ms before the kill")
     return len(due)
 
 
