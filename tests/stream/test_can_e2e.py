@@ -93,3 +93,30 @@ def test_a_frame_of_the_first_layout_is_refused():
     """A receiver of layout 2 never takes a layout-1 frame (no CRC) for a valid one."""
     numbers = 500 | 400 << 10 | 600 << 20 | 50 << 30 | 0 << 40 | 3 << 44 | 4 << 48
     assert not passes(numbers.to_bytes(8, "little"))
+
+
+def test_the_command_protects_its_frames_with_the_data_id_given(mjpeg_server, small_jpegs, small_camera_path,
+                                                                tmp_path):
+    import json
+
+    from siwnet.commands import stream
+    from siwnet.models import DEFAULT_INT8_MODEL
+
+    out = tmp_path / "records.jsonl"
+    receiver = can.Bus(channel="siwnet-e2e-command", interface="virtual")
+    try:
+        with mjpeg_server.MjpegServer(small_jpegs, fps=10) as server:
+            assert stream.main([server.url, "--model", str(DEFAULT_INT8_MODEL), "--calib", str(small_camera_path),
+                                "--threads", "1", "--duration", "2", "-o", str(out), "-q", "--can",
+                                "siwnet-e2e-command", "--can-interface", "virtual", "--can-data-id", "0x1234"]) == 0
+        frames = []
+        while (frame := receiver.recv(timeout=0.5)) is not None:
+            frames.append(bytes(frame.data))
+    finally:
+        receiver.shutdown()
+    records = [json.loads(line) for line in out.read_text().splitlines()]
+    assert len(frames) == len(records) >= 5
+    e2e = E2eReceiver(data_id=0x1234)
+    assert [e2e.check(frame) for frame in frames] == ["INITIAL"] + ["OK"] * (len(frames) - 1)
+    # not under the default data ID: CRC8 is affine, so another data ID shifts every CRC by one constant
+    assert not any(passes(frame) for frame in frames)
