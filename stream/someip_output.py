@@ -89,7 +89,8 @@ def _utc_ns(text: str | None) -> int:
     if not text:
         return 0
     moment = datetime.fromisoformat(text.replace("Z", "+00:00"))
-    return (moment - EPOCH) // timedelta(microseconds=1) * 1000
+    ns = (moment - EPOCH) // timedelta(microseconds=1) * 1000
+    return ns if 0 < ns < 1 << 64 else 0  # a file's mtime before 1970 or past 2554: sent as none
 
 
 def _endpoint(option: str, text: str) -> tuple[str, int]:

@@ -10,6 +10,7 @@ import socket
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -70,6 +71,8 @@ def test_the_payload_is_the_documented_layout():
     assert (fields["seq"], fields["status"], fields["version"], fields["dropped"], fields["frame"]) == (7, 0, 1, 2, 47)
     assert fields["capture_utc_ns"] == 1797415200_250000000 and fields["capture_mono"] == 5.0
     assert fields["friction"] == pytest.approx(0.4567, abs=1e-6) and fields["upper"] == pytest.approx(0.5912, abs=1e-6)
+    for odd in ("1960-01-01T00:00:00.000000Z", "9999-12-31T23:59:59.999999Z"):  # a watch folder file's mtime
+        assert unpack_payload(pack_payload(replace(record(9), capture_utc=odd)))["capture_utc_ns"] == 0
     stale = unpack_payload(pack_payload(record(8, "stale")))
     assert stale["status"] == 3 and all(math.isnan(stale[name]) for name in ("friction", "sigma", "age_ms"))
 
