@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 
 from siwnet.calibration.calibration import DECODE_REDUCTIONS, CalibrationError
-from siwnet.commands.output_path import check_output_path, write_failure
+from siwnet.commands.output_path import check_not_an_input, check_output_path, write_failure
 from siwnet.export import ExportError
 from siwnet.export.bake import bake, load_model, write_baked
 from siwnet.model_contract import PIXEL_FORMATS
@@ -41,6 +41,7 @@ def main(argv: list[str], prog: str = "siwnet bake") -> int:
     args = build_parser(prog).parse_args(argv)
     try:
         check_output_path(args.output)
+        check_not_an_input(args.output, {"model": args.model, "calibration file": args.calib})
         data = _read_calibration(args.calib)
         try:
             text = data.decode("utf-8")

@@ -1,10 +1,12 @@
-"""The one output file of `siwnet export` and `siwnet import-reference`: checked before the
-work starts (an export takes minutes), and a failed write told in one line."""
+"""The one output file of `siwnet export`, `siwnet import-reference` and `siwnet bake`: checked
+before the work starts (an export takes minutes), never one of the inputs, and a failed write
+told in one line."""
 
 from __future__ import annotations
 
 import os
 import shutil
+import stat
 from pathlib import Path
 
 from siwnet.regular_files import NotARegularFileError, OutputError, existing_regular_file
@@ -31,6 +33,25 @@ def check_output_path(path: str | os.PathLike) -> None:
         raise OutputError(f"cannot write {path}: {existing} is on a read-only file system")
     if not os.access(existing, os.W_OK | os.X_OK):
         raise OutputError(f"cannot write {path}: no permission to write in {existing}")
+
+
+def check_not_an_input(path: str | os.PathLike, inputs: dict[str, str | os.PathLike]) -> None:
+    """Refuse an output that is one of the inputs ({role: path}), by device and inode, so that
+    another name for the same file (a link, `./M`) is caught too: the write would replace the input."""
+    try:
+        output = os.stat(path)
+    except OSError:
+        return  # not there yet: it cannot be an input
+    if not stat.S_ISREG(output.st_mode):
+        return
+    for role, name in inputs.items():
+        try:
+            status = os.stat(name)
+        except OSError:
+            continue  # an input that cannot be read is told when it is read
+        if (status.st_dev, status.st_ino) == (output.st_dev, output.st_ino):
+            raise OutputError(f"cannot write {path}: it is the {role} ({name}), which the write would replace; "
+                              "give another output file")
 
 
 def write_failure(path: str | os.PathLike, error: Exception, needed_bytes: int = 0) -> str:

@@ -162,6 +162,20 @@ def test_refusals(tmp_path):
         bake(load_model(MODEL), text, "yuv")
 
 
+def test_output_that_is_an_input_is_refused_and_left_as_it_was(tmp_path):
+    """Before: `bake M -o M` exited 0 and the plain model was gone (replaced by the baked one)."""
+    model, camera = tmp_path / "plain.onnx", tmp_path / "camera.yaml"
+    model.write_bytes(MODEL.read_bytes())
+    camera.write_bytes(CAMERA.read_bytes())
+    (tmp_path / "link.onnx").symlink_to(model)
+    for output, role in ((model, "the model"), (tmp_path / "link.onnx", "the model"), (camera, "the calibration file")):
+        result = run_cli("bake", "./plain.onnx", "--calib", camera, "-o", output, cwd=tmp_path)
+        assert result.returncode == 2, result.stderr
+        assert f"it is {role}" in result.stderr and "another output file" in result.stderr
+        assert len(result.stderr.strip().splitlines()) == 1
+    assert model.read_bytes() == MODEL.read_bytes() and camera.read_bytes() == CAMERA.read_bytes()
+
+
 def test_runtime_takes_the_baked_model_without_calib(tmp_path, lens_camera):
     baked = bake_file(tmp_path, MODEL, CAMERA)
     infer = [sys.executable, "-c", "from siwnet.commands.main import infer; raise SystemExit(infer())"]
