@@ -10,6 +10,7 @@ be saved until a valid one replaces it.
 from __future__ import annotations
 
 import math
+import os
 import threading
 from pathlib import Path
 
@@ -58,7 +59,13 @@ class CalibrationEditor:
             camera_info.camera_name if camera_info is not None else "camera")
         self.bev_size = tuple(calibration.bev_size) if calibration is not None else (bev_size or (324, 324))
         self._lock = threading.Lock()
-        self._written = False  # a file this page wrote may be replaced by its next save
+        # The one file a save may replace: with --force the file at OUT when the page started,
+        # then the file this page last wrote. Another file there (or this one changed) is kept.
+        try:
+            self._replaceable = _identity(existing_regular_file(self.output)) if may_replace else None
+        except NotARegularFileError:
+            self._replaceable = None  # never replaced: save says why
+        self._written = False
         self.version = 0
         self.problem: str | None = None
         self.saved: str | None = None
@@ -97,10 +104,7 @@ class CalibrationEditor:
         values = {**GROUND_DEFAULTS, **self._ground_now(), **body}
         if "height_m" not in values:
             raise WebRequestError("height_m: missing; expected the camera height above the road in metres")
-        for name in GROUND_FIELDS:
-            value = values[name]
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-                raise WebRequestError(f"{name}: {value!r}; expected a finite number")
+        values = {name: json_number(values[name], name) for name in GROUND_FIELDS}
         return self._replace(lambda: calibration_from_ground(
             self.camera_info, values["height_m"], values["near"], values["far"], values["left"], values["right"],
             values["pitch_deg"], values["roll_deg"], values["yaw_deg"], self.bev_size))
@@ -175,14 +179,14 @@ class CalibrationEditor:
             if self.problem is not None:
                 raise WebRequestError(f"not saved: {self.problem}", 409)
             try:
-                existing_regular_file(self.output)
+                there = _identity(existing_regular_file(self.output))
             except NotARegularFileError as error:
                 raise WebRequestError(f"cannot write {error}", 409) from None
-            if self.output.exists() and not (self.may_replace or self._written):
-                raise WebRequestError(f"not saved: {self.output} exists and this page was not allowed to replace it",
-                                      409)
+            if there is not None and there != self._replaceable:
+                raise WebRequestError(self._not_replaced(), 409)
             try:
                 save_calibration(self.calibration, self.output)
+                self._replaceable = _identity(existing_regular_file(self.output))
             except CalibrationError as error:
                 raise WebRequestError(str(error), 409) from None
             except OSError as error:
@@ -190,6 +194,22 @@ class CalibrationEditor:
             self._written = True
             self.saved = str(self.output)
             return self._state()
+
+
+    def _not_replaced(self) -> str:
+        if self._written:
+            return (f"not saved: {self.output} was changed by another program since this page saved it; "
+                    "move that file away to save here, or save to another file")
+        if self.may_replace:
+            return (f"not saved: {self.output} was changed by another program since this page started; "
+                    "move that file away to save here, or restart the page")
+        return f"not saved: {self.output} exists and this page was not allowed to replace it"
+
+
+def _identity(status: os.stat_result | None) -> tuple[int, int, int, int] | None:
+    """What tells one file at a path from another (or from itself after a change): device, inode,
+    size and modification time. A save replaces the file by a rename, so each save makes a new one."""
+    return None if status is None else (status.st_dev, status.st_ino, status.st_size, status.st_mtime_ns)
 
 
 def check_figures(calibration: Calibration) -> dict:
@@ -213,17 +233,40 @@ def check_figures(calibration: Calibration) -> dict:
     }
 
 
-def _four_points(value, key: str) -> np.ndarray:
+def json_number(value: object, name: str) -> float:
+    """A JSON number as a finite float; WebRequestError (400) for anything else: a string ("719"),
+    a bool, null, or an integer too large for a float (which Python's JSON reads exactly)."""
+    reason = _not_a_number(value)
+    if reason is not None:
+        raise WebRequestError(f"{name}: {reason}; expected a finite number")
+    return float(value)  # type: ignore[arg-type]
+
+
+def _not_a_number(value: object) -> str | None:
+    """Why value is not a finite JSON number, or None when it is one."""
+    shown = repr(value) if len(repr(value)) <= 40 else repr(value)[:37] + "..."
+    if isinstance(value, str):
+        return f"{shown} is a string, not a number"
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return f"{shown} is not a number"
     try:
-        points = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        points = None
-    if points is None or points.shape != (4, 2) or value is None or any(
-            isinstance(v, bool) for row in value for v in row):
-        raise WebRequestError(f"{key}: expected four [x, y] number pairs (TL, TR, BR, BL)")
-    if not np.all(np.isfinite(points)):
-        raise WebRequestError(f"{key}: expected finite numbers")
-    return points
+        number = float(value)
+    except OverflowError:
+        return "an integer too large for any number of pixels or metres"
+    return None if math.isfinite(number) else f"{shown} is not finite"
+
+
+def _four_points(value: object, key: str) -> np.ndarray:
+    form = f"{key}: expected four [x, y] number pairs (TL, TR, BR, BL)"
+    if not isinstance(value, list) or len(value) != 4 or not all(
+            isinstance(row, list) and len(row) == 2 for row in value):
+        raise WebRequestError(form)
+    for i, row in enumerate(value):
+        for j, v in enumerate(row):
+            reason = _not_a_number(v)
+            if reason is not None:
+                raise WebRequestError(f"{form}; [{i}][{j}]: {reason}")
+    return np.array(value, dtype=np.float64)
 
 
 def _rounded(points: np.ndarray) -> list[list[float]]:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import ipaddress
 import json
+import re
 import socket
 import sys
 import threading
@@ -184,7 +185,7 @@ class _RequestHandler(BaseHTTPRequestHandler):
 
     def _body(self, method: str):
         length_text = self.headers.get("Content-Length") or "0"
-        if not length_text.isdigit():
+        if not re.fullmatch(r"[0-9]{1,15}", length_text):  # ASCII digits only: int() takes "٣" and "1_0"
             raise WebRequestError("Content-Length: expected a number of bytes")
         length = int(length_text)
         if length > MAX_BODY_BYTES:
@@ -200,6 +201,8 @@ class _RequestHandler(BaseHTTPRequestHandler):
             return json.loads(data.decode("utf-8")) if data else None
         except (UnicodeDecodeError, ValueError):
             raise WebRequestError("the body is not valid JSON") from None
+        except RecursionError:  # json's decoder recurses once per level of nesting
+            raise WebRequestError("the body's JSON is nested too deeply; the API's bodies are flat objects") from None
 
     def log_message(self, format, *args):  # stdout carries records, stderr the summary: no access log
         pass

@@ -6,6 +6,8 @@
 
 from __future__ import annotations
 
+import re
+
 from siwnet.web.http_server import PageServer, Response, WebRequestError, page_file
 from siwnet.web.stream_watch import StreamWatch
 
@@ -15,7 +17,7 @@ def stream_server(watch: StreamWatch, host: str, port: int) -> PageServer:
 
     def history(request) -> Response:
         after = (request.query.get("after") or ["-1"])[0]
-        if not after.lstrip("-").isdigit():
+        if not re.fullmatch(r"-?[0-9]{1,18}", after):  # a record number: int() would take "1_0" or fail on "--5"
             raise WebRequestError(f"after={after!r}: expected a record number")
         return Response.json(watch.history(int(after)))
 

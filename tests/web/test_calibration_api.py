@@ -198,3 +198,70 @@ def test_a_client_that_goes_away_mid_answer_leaves_no_traceback(editor_server, c
         client.close()
     assert http.get("/api/calibration")[0] == 200
     assert capfd.readouterr().err == ""
+
+
+def test_a_file_put_at_out_after_the_first_save_is_never_replaced(calibrate_web, example_frame, tmp_path):
+    """Before: once the page had saved, any file at OUT was replaced (200); now only the file the page wrote."""
+    out = tmp_path / "cam.yaml"
+    http, _ = calibrate_web(example_frame, "-o", out)
+    assert http.post("/api/save")[0] == 200
+    own = out.read_bytes()
+    out.write_text("another program's file\n")  # in place: same inode, another size and time
+    status, answer = http.post("/api/save")
+    assert status == 409 and "changed by another program since this page saved it" in answer["error"]
+    assert out.read_text() == "another program's file\n"
+    replaced = tmp_path / "other.yaml"
+    replaced.write_bytes(own)  # a copy of the page's own file, renamed over it: same bytes, another inode
+    replaced.rename(out)
+    assert http.post("/api/save")[0] == 409 and out.read_bytes() == own
+    out.unlink()  # nothing at OUT: nothing to lose, the page saves again, and may replace its own file
+    assert http.post("/api/save")[0] == 200
+    assert http.put("/api/roi", {"points": CORNERS})[0] == 200
+    assert http.post("/api/save")[0] == 200 and load_calibration(out).roi_image_points.tolist() == CORNERS
+
+
+def test_with_force_only_the_file_there_at_the_start_is_replaced(calibrate_web, example_frame, tmp_path):
+    out = tmp_path / "cam.yaml"
+    out.write_text("the old file\n")
+    http, _ = calibrate_web(example_frame, "-o", out, "--force")
+    out.write_text("written while the page was open\n")
+    status, answer = http.post("/api/save")
+    assert status == 409 and "since this page started" in answer["error"]
+    assert out.read_text() == "written while the page was open\n"
+
+
+HUGE = int("9" * 400)
+
+
+@pytest.mark.parametrize("path,body,message", [
+    ("/api/roi", {"points": [[HUGE, 675], [1257, 675], [1713, 958], [263, 958]]}, "[0][0]: an integer too large"),
+    ("/api/roi", {"points": [["719", 675], [1257, 675], [1713, 958], [263, 958]]}, "[0][0]: '719' is a string"),
+    ("/api/roi", {"points": [[719, 675], [1257, 675], [1713, 958], [263, None]]}, "[3][1]: None is not a number"),
+    ("/api/ground", {"height_m": HUGE}, "height_m: an integer too large"),
+    ("/api/ground", {"height_m": "1.24"}, "height_m: '1.24' is a string"),
+    ("/api/ground", {"height_m": 1.24, "near": "6.5"}, "near: '6.5' is a string"),
+])
+def test_numbers_out_of_range_or_sent_as_strings_are_a_400(calibrate_web, example_frame, camera_info_path, tmp_path,
+                                                          path, body, message):
+    """Before: the 400-digit integer was a 500 (OverflowError) and "719" was taken as a number (200)."""
+    http, _ = calibrate_web(example_frame, "--intrinsics", camera_info_path, "-o", tmp_path / "cam.yaml")
+    before = http.get("/api/calibration")[1]
+    status, answer = http.put(path, body)
+    assert status == 400 and message in answer["error"] and "\n" not in answer["error"], answer
+    after = http.get("/api/calibration")[1]
+    assert after["points"] == before["points"]
+
+
+def test_bodies_nested_too_deeply_or_with_odd_lengths_are_a_400(calibrate_web, example_frame, tmp_path):
+    """Before: JSON nested 20,000 deep was a 500 (RecursionError)."""
+    http, _ = calibrate_web(example_frame, "-o", tmp_path / "cam.yaml")
+    deep = b"[" * 20000 + b"]" * 20000
+    status, answer = http.call("PUT", "/api/roi", deep, headers={"Content-Type": "application/json"})
+    assert status == 400 and "nested too deeply" in answer["error"]
+    host, port = http.url.removeprefix("http://").split(":")
+    for length in ("1_0", "9" * 5000):  # int() takes "1_0"; 5000 digits are beyond what int() parses
+        with socket.create_connection((host, int(port))) as client:
+            client.sendall(f"PUT /api/roi HTTP/1.1\r\nHost: {host}\r\nContent-Type: application/json\r\n"
+                           f"Content-Length: {length}\r\n\r\n{{}}".encode())
+            assert client.recv(4096).split(b"\r\n", 1)[0].endswith(b"400 Bad Request"), length
+    assert http.get("/api/calibration")[0] == 200
