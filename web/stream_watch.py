@@ -3,7 +3,10 @@ annotated picture of the newest estimated frame, made only when a page asks for 
 
 The model loop hands every record to `StreamWatch.__call__` (run_stream's watch); that
 keeps references and returns, so a stream with nobody watching pays a deque append per
-record. Decoding, warping and drawing happen on the server's thread, at most once per frame.
+record. Decoding, warping and drawing happen on the server's thread, at most once per frame
+and at most MAX_RENDERS_PER_S times a second whatever the clients ask: a request inside that
+interval gets the last picture made, so a page (or a script) fetching the frame in a loop
+cannot take the model's CPU.
 """
 
 from __future__ import annotations
@@ -23,12 +26,15 @@ from siwnet.web.http_server import WebRequestError
 HISTORY_S = 600.0  # the plot's longest span
 MAX_HISTORY = 60000  # 100 records a second for ten minutes
 JPEG_QUALITY = 85
+MAX_RENDERS_PER_S = 4.0  # above the page's own 2.5 a second, so it always gets the newest picture
 
 
 class StreamWatch:
-    def __init__(self, estimator, history_s: float = HISTORY_S):
+    def __init__(self, estimator, history_s: float = HISTORY_S, max_renders_per_s: float = MAX_RENDERS_PER_S):
         self.estimator = estimator
         self.history_s = history_s
+        self.render_interval_s = 1.0 / max_renders_per_s
+        self._rendered_at = -float("inf")  # monotonic time the last picture was started
         self._history: deque[tuple[float, StreamRecord]] = deque(maxlen=MAX_HISTORY)
         self._lock = threading.Lock()
         self._estimated = None  # (record, frame) of the newest record with numbers
@@ -73,7 +79,10 @@ class StreamWatch:
         with self._render_lock:
             if self._closed:
                 raise WebRequestError("the stream has stopped", 503)
-            if self._picture is None or self._picture[0] != record.seq:
+            now = time.monotonic()
+            if self._picture is None or (self._picture[0] != record.seq
+                                         and now - self._rendered_at >= self.render_interval_s):
+                self._rendered_at = now
                 self._picture = (record.seq, self._render(record, frame))
                 self.renders += 1
             return self._picture[1]

@@ -95,3 +95,71 @@ def test_the_http_address_is_checked_at_start(repo_root, free_port):
         port = taken.getsockname()[1]
         done = subprocess.run([*command, "--http", f"127.0.0.1:{port}"], capture_output=True, text=True, timeout=120)
     assert done.returncode == 2 and "cannot listen there" in done.stderr and done.stderr.count("\n") == 1
+
+
+def test_a_client_fetching_the_frame_in_a_loop_gets_at_most_the_render_limit(repo_root, free_port):
+    """Before: each request for a new record drew a new picture (one per record, the model's CPU);
+    now at most 4 pictures a second are drawn (docs/stream.md), the rest get the last one."""
+    import importlib.util
+    import tempfile
+
+    spec = importlib.util.spec_from_file_location("mjpeg_server", repo_root / "benchmarks" / "mjpeg_server.py")
+    mjpeg_server = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mjpeg_server)
+    # Every frame differs (a counter in the sky), so every picture drawn differs from the others.
+    first = cv2.imread(str(min((repo_root / "examples" / "frames").glob("*.jpg"))))
+    frames = []
+    for number in range(300):
+        frame = first.copy()
+        cv2.putText(frame, str(number), (40, 120), cv2.FONT_HERSHEY_SIMPLEX, 4, (255, 255, 255), 8)
+        frames.append(cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, 90])[1].tobytes())
+    port = free_port()
+    with mjpeg_server.MjpegServer(frames, fps=30) as camera, tempfile.TemporaryDirectory() as folder:
+        out = f"{folder}/records.jsonl"
+        process = subprocess.Popen([sys.executable, "-m", "siwnet.commands.stream", camera.url, "--int8",
+                                    "--threads", "1", "--http", f"127.0.0.1:{port}", "-o", out,
+                                    "--quiet"], stderr=subprocess.PIPE, text=True)
+        try:
+            import urllib.error
+            import urllib.request
+
+            def fetch() -> bytes | None:
+                try:
+                    with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/frame.jpg", timeout=10) as answer:
+                        return answer.read()
+                except OSError:
+                    return None
+
+            deadline = time.monotonic() + 90
+            while fetch() is None:
+                assert time.monotonic() < deadline and process.poll() is None, process.stderr.read()
+                time.sleep(0.1)
+            records_before, pictures, requests = _count_lines(out), set(), 0
+            start = time.monotonic()
+            while time.monotonic() - start < 3.0:
+                jpeg = fetch()
+                requests += 1
+                assert jpeg is not None and jpeg.startswith(b"\xff\xd8")
+                pictures.add(jpeg)
+            seconds = time.monotonic() - start
+            records = _count_lines(out) - records_before
+            assert len(pictures) <= 4 * seconds + 2, (len(pictures), records, requests, seconds)
+            assert requests > 2 * len(pictures)  # the client asked far more often than pictures were drawn
+            assert records > len(pictures), (records, len(pictures))  # newer records came than were drawn
+            for after, status in (("--5", 400), ("9" * 5000, 400), ("-1", 200)):  # before: "--5" was a 500
+                try:
+                    with urllib.request.urlopen(f"http://127.0.0.1:{port}/api/history?after={after}") as answer:
+                        assert answer.status == status
+                except urllib.error.HTTPError as error:
+                    assert error.code == status and "expected a record number" in error.read().decode()
+        finally:
+            process.send_signal(2)
+            process.wait(30)
+
+
+def _count_lines(path: str) -> int:
+    try:
+        with open(path, "rb") as file:
+            return file.read().count(b"\n")
+    except FileNotFoundError:
+        return 0
