@@ -9,7 +9,9 @@ twice: once when it is opened, for each image message's name (the bag, the topic
 header stamp in nanoseconds) so that a run knows its inputs (the progress bar, --resume's
 order), and once as the frames are taken, so that only the frames in flight are held in
 memory. A bag damaged half-way gives the frames before the damage and one error for the
-rest; a message that cannot be deserialized gives its own error.
+rest; a message that cannot be deserialized gives its own error. An MCAP file cut short is
+read by McapScan (ros/mcap_scan.py), which checks each chunk's CRC: a damaged chunk's messages
+are error rows, the other chunks' frames are kept.
 """
 
 from __future__ import annotations
@@ -89,12 +91,28 @@ class _Channel:
     msgtype: str
 
 
+class DamagedBytes(bytes):
+    """A message's bytes that cannot be trusted (its MCAP chunk fails its CRC check); damage says why."""
+
+    damage: str = ""
+
+
+@dataclass(frozen=True)
+class LostMessages:
+    """Messages that cannot be listed (an MCAP chunk that cannot be read); reason says why."""
+
+    reason: str
+
+
 class McapScan:
-    """The messages of an MCAP file read record by record from its start, as far as they go.
+    """The messages of an MCAP file read record by record from its start, as far as they go
+    (ros/mcap_scan.py: each chunk checked against its CRC, a cut chunk read as far as it goes).
 
     A recorder that was killed leaves an MCAP file without its index and footer, which
     rosbags refuses to open; the records before the cut are whole and are read here.
-    Messages are CDR (ROS 2) with ROS 2 Humble's types.
+    Messages are CDR (ROS 2) with ROS 2 Humble's types. messages() gives, besides
+    (channel, log time, bytes), DamagedBytes for a damaged chunk's messages and
+    (None, start time, LostMessages) for a chunk whose messages cannot be listed.
     """
 
     is2 = True
@@ -116,10 +134,12 @@ class McapScan:
         self.close()
 
     def open(self) -> None:
+        from siwnet.ros.mcap_scan import Channel
+
         channels = {}
         try:
             for record in self._records():
-                if type(record).__name__ == "Channel" and record.id not in channels:
+                if isinstance(record, Channel) and record.id not in channels:
                     channels[record.id] = _Channel(record.id, record.topic, self._schemas.get(record.schema_id, ""))
         except Exception as error:
             self.damage = _reason(error)
@@ -127,25 +147,28 @@ class McapScan:
         self.stack = True
 
     def _records(self):
-        from mcap.stream_reader import StreamReader
+        from siwnet.ros.mcap_scan import Schema, scan
 
         self._schemas: dict[int, str] = getattr(self, "_schemas", {})
         with open(self.path, "rb") as file:
-            for record in StreamReader(file, record_size_limit=MAX_MESSAGE_BYTES + 4096).records:
-                if type(record).__name__ == "Schema":
+            for record in scan(file, record_size_limit=MAX_MESSAGE_BYTES + 4096):
+                if isinstance(record, Schema):
                     self._schemas[record.id] = record.name
                 yield record
 
     def messages(self, connections):
-        from mcap.exceptions import EndOfFile
+        from siwnet.ros.mcap_scan import ChunkLost, Message
 
         wanted = {c.id: c for c in connections}
-        try:
-            for record in self._records():
-                if type(record).__name__ == "Message" and record.channel_id in wanted:
-                    yield wanted[record.channel_id], record.log_time, record.data
-        except EndOfFile:
-            raise EOFError("the file ends in the middle of a record: it was cut short") from None
+        for record in self._records():
+            if isinstance(record, Message) and record.channel_id in wanted:
+                data = record.data
+                if record.damage is not None:
+                    data = DamagedBytes(data)
+                    data.damage = record.damage
+                yield wanted[record.channel_id], record.log_time, data
+            elif isinstance(record, ChunkLost):
+                yield None, record.start_ns, LostMessages(record.reason)
 
     def close(self) -> None:
         self.stack = None
@@ -220,12 +243,22 @@ class BagInput:
                 return
         try:
             with _reader(self.path, self._scan) as reader:
-                self.topic, self.msgtype = self._choose_topic(reader.connections, topic)
+                try:
+                    self.topic, self.msgtype = self._choose_topic(reader.connections, topic)
+                except BagError as error:
+                    if getattr(reader, "damage", None):  # a file cut before any channel of the topic was written
+                        raise BagError(f"{error}; the file is damaged: {reader.damage}", error.image_topics) from None
+                    raise
                 # The reader forgets its types when it closes: the frames are deserialized with these.
                 typestore = reader.typestore
                 self._deserialize = typestore.deserialize_cdr if reader.is2 else typestore.deserialize_ros1
                 self._is2 = reader.is2
                 self._list(reader)
+            if self.damage is not None and not self._scan and _mcap_file(self.path) is not None:
+                # rosbags stops the whole file at a chunk that fails its CRC check; the scan keeps the other chunks.
+                self._scan, self.items, self.damage = True, [], None
+                with _reader(self.path, scan=True) as reader:
+                    self._list(reader)
         except BagError:
             raise
         except Exception as error:  # rosbags' own errors, and OSError, for a bag that cannot be opened
@@ -262,12 +295,20 @@ class BagInput:
         index = 0
         try:
             for connection, log_ns, raw in reader.messages(connections=self._connections(reader)):
+                if connection is None:  # a chunk of a damaged MCAP file whose messages cannot be listed
+                    self.items.append((f"{self.path}:{self.topic}@lost{log_ns}", BagFrame(
+                        self.path, self.topic, self.msgtype, index, log_ns,
+                        error=f"messages from {log_ns} ns on are lost: {raw.reason}")))
+                    continue  # not a message: feed() does not count it
                 frame = BagFrame(self.path, self.topic, connection.msgtype, index, log_ns)
                 try:
                     if len(raw) > MAX_MESSAGE_BYTES:
                         raise FrameError(f"message of {len(raw)} bytes, more than the {MAX_MESSAGE_BYTES} a frame "
                                          "may have")
                     header = read_header(raw, self._is2)
+                    if isinstance(raw, DamagedBytes):  # its stamp names the row; the frame is never used
+                        frame.stamp_ns, frame.frame_id = header or (log_ns, "")
+                        raise FrameError(raw.damage)
                     if header is None:  # not a header as the image types begin: let the deserializer say why
                         message = self._deserialize(raw, connection.msgtype)
                         header = stamp_ns(message), frame_id(message)
@@ -303,8 +344,8 @@ class BagInput:
                 if frame.error is None and failure is None:
                     try:
                         while position < frame.index:
-                            _, _, raw = next(messages)
-                            position += 1
+                            connection, _, raw = next(messages)
+                            position += connection is not None  # a lost chunk is not a message
                     except StopIteration:
                         failure = "the bag ended before this message when it was read again"
                     except Exception as error:
