@@ -10,6 +10,11 @@ one line of valid UTF-8 whatever the file names hold, and a CSV cell never start
 spreadsheet formula. A run holds its output file locked (batch/output_lock.py), and
 --resume rewrites a file only when every complete line of it is a row of the requested
 format: anything else is refused and left as it was.
+
+A run whose model was opened with --skip-self-test appends one column, `self_test`, with
+`skipped` in every row (JSONL: the key), so that its file tells that its numbers were not
+checked on that machine; the columns before it are the contract's. Resume keeps to the mode
+the file was written in.
 """
 
 from __future__ import annotations
@@ -34,6 +39,7 @@ from siwnet.text_escape import escape_text, unescape_text
 FIELDS = ("image", "status", "friction", "sigma", "lower", "upper", "grip", "error")
 FORMATS = {".csv": "csv", ".jsonl": "jsonl", ".ndjson": "jsonl"}
 HEADER = ",".join(FIELDS)
+SELF_TEST_FIELD, SKIPPED = "self_test", "skipped"  # the column of a run whose model's self-test was skipped
 # A cell starting with one of these is a formula to a spreadsheet: its first character is
 # written as a \xHH escape in CSV (tab and CR, the other triggers, are escaped anyway).
 FORMULA_STARTS = ("=", "+", "-", "@")
@@ -81,26 +87,30 @@ def text_cell(text: str, fmt: str) -> str:
     return cell
 
 
-def format_line(row: ResultRow, fmt: str) -> str:
+def format_line(row: ResultRow, fmt: str, self_test_skipped: bool = False) -> str:
     numbers = {name: format_number(value) for name, value in row.numbers().items()}
     image, error = text_cell(row.name, fmt), text_cell(row.error, fmt)
     if fmt == "jsonl":
-        record = {"image": image, "status": row.status}
+        record: dict[str, object] = {"image": image, "status": row.status}
         record.update({name: (float(text) if text else None) for name, text in numbers.items()})
         record["error"] = error
+        if self_test_skipped:
+            record[SELF_TEST_FIELD] = SKIPPED
         return json.dumps(record, ensure_ascii=False) + "\n"
     buffer = io.StringIO()
     csv.writer(buffer, lineterminator="\n").writerow(
-        [image, row.status, *(numbers[name] for name in NUMBER_FIELDS), error]
+        [image, row.status, *(numbers[name] for name in NUMBER_FIELDS), error, *([SKIPPED] * self_test_skipped)]
     )
     return buffer.getvalue()
 
 
-def header_line(fmt: str) -> str:
-    return HEADER + "\n" if fmt == "csv" else ""
+def header_line(fmt: str, self_test_skipped: bool = False) -> str:
+    if fmt != "csv":
+        return ""
+    return HEADER + (f",{SELF_TEST_FIELD}" if self_test_skipped else "") + "\n"
 
 
-def read_rows(path: str | Path, fmt: str) -> Iterator[dict]:
+def read_rows(path: str | Path, fmt: str, self_test_skipped: bool = False) -> Iterator[dict]:
     """Complete rows of an output file as dicts of strings (numbers as text, "" when empty).
 
     Text cells are unescaped, so `image` is the input's name as the run had it. A last
@@ -109,11 +119,12 @@ def read_rows(path: str | Path, fmt: str) -> Iterator[dict]:
     of `fmt` (or the CSV header is missing), NotARegularFileError for a FIFO or device.
     """
     with open_regular(path, "rb") as file:
-        yield from parse_rows(file, fmt, str(path))
+        yield from parse_rows(file, fmt, str(path), self_test_skipped)
 
 
-def parse_rows(file: BinaryIO, fmt: str, source: str) -> Iterator[dict]:
-    """The rows of a results file open in binary, checked line by line (see read_rows).
+def parse_rows(file: BinaryIO, fmt: str, source: str, self_test_skipped: bool = False) -> Iterator[dict]:
+    """The rows of a results file open in binary, checked line by line (see read_rows); with
+    self_test_skipped, those of a run whose self-test was skipped (OutputError for the other kind).
 
     A line is read up to MAX_LINE bytes at a time, so that a file without newlines is
     refused rather than read whole into memory.
@@ -132,18 +143,24 @@ def parse_rows(file: BinaryIO, fmt: str, source: str) -> Iterator[dict]:
         if line is None:
             raise _not_results(source, fmt, number, "not UTF-8 text")
         if fmt == "csv" and number == 1:
-            if line.rstrip("\r\n") != HEADER:
+            header = line.rstrip("\r\n")
+            if header != header_line(fmt, self_test_skipped).rstrip("\n"):
+                if header == header_line(fmt, not self_test_skipped).rstrip("\n"):
+                    raise _other_self_test(source, not self_test_skipped)
                 raise _not_results(source, fmt, number, f"no header {HEADER!r}")
             continue
-        row, problem = _parse_line(line, fmt)
+        row, problem = _parse_line(line, fmt, self_test_skipped)
+        if row is None and _parse_line(line, fmt, not self_test_skipped)[0] is not None:
+            raise _other_self_test(source, not self_test_skipped)
         if row is None:
             raise _not_results(source, fmt, number, problem)
         yield row
 
 
 def _starts_like_a_row(line: str, fmt: str) -> bool:
-    start = HEADER if fmt == "csv" else '{"image": "'
-    return start.startswith(line) or (fmt == "jsonl" and line.startswith(start))
+    if fmt == "csv":
+        return any(header.startswith(line) for header in (HEADER, header_line(fmt, True)))
+    return '{"image": "'.startswith(line) or line.startswith('{"image": "')
 
 
 def _not_results(source: str, fmt: str, number: int, problem: str) -> OutputError:
@@ -151,13 +168,23 @@ def _not_results(source: str, fmt: str, number: int, problem: str) -> OutputErro
                             "it is left as it was: give another output file, or the format it was written in")
 
 
-def _parse_line(line: str, fmt: str) -> tuple[dict | None, str]:
+def _other_self_test(source: str, skipped: bool) -> OutputError:
+    return OutputError(f"{source} holds the rows of a run {'with' if skipped else 'without'} --skip-self-test"
+                       f"{' (its self_test column)' if skipped else ''}; resume it "
+                       f"{'with' if skipped else 'without'} that option, or give another output file")
+
+
+def _parse_line(line: str, fmt: str, self_test_skipped: bool = False) -> tuple[dict | None, str]:
     """(row, "") for a valid row, (None, what is wrong) otherwise."""
     if fmt == "csv":
         try:
             values = next(csv.reader([line.rstrip("\r\n")]), [])
         except csv.Error as error:
             return None, f"not CSV ({error})"
+        if self_test_skipped:
+            if not values or values[-1] != SKIPPED:
+                return None, f"no {SELF_TEST_FIELD} cell {SKIPPED!r}"
+            values = values[:-1]
         if len(values) != len(FIELDS):
             return None, f"{len(values)} columns, not the {len(FIELDS)} of {HEADER}"
         cells = dict(zip(FIELDS, values))
@@ -168,6 +195,8 @@ def _parse_line(line: str, fmt: str) -> tuple[dict | None, str]:
             return None, "not a JSON object"
         if not isinstance(record, dict) or any(key not in record for key in FIELDS):
             return None, f"not a JSON object with the keys {', '.join(FIELDS)}"
+        if record.get(SELF_TEST_FIELD, "") != (SKIPPED if self_test_skipped else ""):
+            return None, f"{SELF_TEST_FIELD} is not {SKIPPED!r}" if self_test_skipped else f"a {SELF_TEST_FIELD} key"
         if not all(isinstance(record[key], str) for key in ("image", "status", "error")):
             return None, "image, status and error are not all texts"
         if not all(record[key] is None or type(record[key]) in (int, float) for key in NUMBER_FIELDS):
@@ -207,15 +236,17 @@ class ResultWriter:
     """
 
     def __init__(self, path: str | Path | None, fmt: str = "csv", resume: bool = False,
-                 inputs: Iterable[str | Path] = (), keep: Callable[[set[str]], set[str]] | None = None):
+                 inputs: Iterable[str | Path] = (), keep: Callable[[set[str]], set[str]] | None = None,
+                 self_test_skipped: bool = False):
         self.fmt = fmt
+        self.self_test_skipped = self_test_skipped
         self.path = Path(path) if path is not None else None
         self.done: set[str] = set()
         self._owned = self.path is not None
         self._locked = False
         if self.path is None:
             self._file: TextIO = sys.stdout
-            self._write_raw(header_line(fmt))
+            self._write_raw(header_line(fmt, self_test_skipped))
             return
         if self._open_stream(resume):
             return
@@ -240,7 +271,7 @@ class ResultWriter:
         self._file = os.fdopen(descriptor, "w", encoding="utf-8", newline="")
         self._locked = True
         if not resume:
-            self._write_raw(header_line(fmt))
+            self._write_raw(header_line(fmt, self_test_skipped))
 
     def _open_stream(self, resume: bool) -> bool:
         """Open a FIFO or device target as a stream; False when the target is a regular file or missing."""
@@ -260,14 +291,14 @@ class ResultWriter:
             raise
         os.set_blocking(descriptor, True)
         self._file = os.fdopen(descriptor, "w", encoding="utf-8", newline="")
-        self._write_raw(header_line(self.fmt))
+        self._write_raw(header_line(self.fmt, self.self_test_skipped))
         return True
 
     def _kept_rows(self, descriptor: int) -> Iterator[ResultRow]:
         """The first ok row of each input in the locked file, checked line by line as it is read."""
         with os.fdopen(os.dup(descriptor), "rb") as reader:
             reader.seek(0)
-            for row in parse_rows(reader, self.fmt, str(self.path)):
+            for row in parse_rows(reader, self.fmt, str(self.path), self.self_test_skipped):
                 if row["status"] == "ok" and row["image"] not in self.done:
                     self.done.add(row["image"])
                     yield _row_from_text(row)
@@ -281,9 +312,9 @@ class ResultWriter:
         replacement = -1
         try:
             with replacing(self.path, "w", encoding="utf-8") as out:
-                out.write(header_line(self.fmt))
+                out.write(header_line(self.fmt, self.self_test_skipped))
                 for row in rows:
-                    out.write(format_line(row, self.fmt))
+                    out.write(format_line(row, self.fmt, self.self_test_skipped))
                 out.flush()
                 replacement = os.dup(out.fileno())
                 lock_descriptor(replacement)
@@ -301,13 +332,14 @@ class ResultWriter:
         rank = {name: index for index, name in enumerate(order)}
         with os.fdopen(os.dup(self._file.fileno()), "rb") as reader:
             reader.seek(0)
-            rows = sorted(parse_rows(reader, self.fmt, str(self.path)), key=lambda row: rank.get(row["image"], len(rank)))
+            rows = sorted(parse_rows(reader, self.fmt, str(self.path), self.self_test_skipped),
+                          key=lambda row: rank.get(row["image"], len(rank)))
         replacement = self._rewrite(_row_from_text(row) for row in rows)
         self._file.close()
         self._file = os.fdopen(replacement, "w", encoding="utf-8", newline="")
 
     def write(self, row: ResultRow) -> None:
-        self._write_raw(format_line(row, self.fmt))
+        self._write_raw(format_line(row, self.fmt, self.self_test_skipped))
 
     def _write_raw(self, text: str) -> None:
         if text:

@@ -42,6 +42,8 @@ def main(argv: list[str], prog: str = "siwnet eval") -> int:
         if args.predictions and not Path(args.predictions).parent.is_dir():
             # Said before the evaluation runs, not after it.
             raise UsageError(f"cannot write {args.predictions}: folder {Path(args.predictions).parent} does not exist")
+        if args.skip_self_test:
+            options.say_self_test_skipped(prog)
         result = evaluate(args.model, args.data, args.calib, args.val, options.threads_or_cores(args.threads),
                           args.predictions, args.decode, args.provider, args.max_pixels,
                           self_test=not args.skip_self_test)

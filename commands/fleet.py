@@ -86,6 +86,8 @@ def _run(args: argparse.Namespace, prog: str) -> int:
     if not locations:
         raise UsageError(f"no images in {', '.join(args.inputs)}" + ("" if args.recursive else
                                                                      " (use --recursive for sub-folders)"))
+    if args.skip_self_test:
+        options.say_self_test_skipped(prog)
     model, calibration = _checked_model_and_calibration(args.model, args.calib, args.decode, args.max_pixels,
                                                         not args.skip_self_test)
     local = [a for a in args.inputs if not is_uri(a) and os.path.isfile(a)]  # files and manifests
@@ -121,8 +123,10 @@ def _run(args: argparse.Namespace, prog: str) -> int:
                 if workers > cpus:
                     raise UsageError(f"--workers {workers}: the {'cluster' if address else 'local Ray'} has "
                                      f"{cpus} CPUs, one per worker")
+                if args.skip_self_test:  # the Ray log tells it too
+                    options.say_self_test_skipped(prog)
                 try:
-                    writer = FleetWriter(args.output, fmt)
+                    writer = FleetWriter(args.output, fmt, self_test_skipped=args.skip_self_test)
                 except OutputError as error:  # another run holds it
                     raise UsageError(str(error)) from None
                 except OSError as error:
@@ -142,7 +146,8 @@ def _run(args: argparse.Namespace, prog: str) -> int:
             print(f"{prog}: {error}", file=messages)
             return 2
         if not args.quiet:
-            print(f"{prog}: {summary.describe()}; {workers} worker(s); Ray's output in {log_path}", file=messages)
+            print(f"{prog}: {summary.describe()}; {workers} worker(s); Ray's output in {log_path}"
+                  + ("; model self-test skipped" if args.skip_self_test else ""), file=messages)
     return 1 if summary.failed else 0
 
 

@@ -108,6 +108,8 @@ def _run(args: argparse.Namespace, prog: str) -> int:
     bags = _bags(args, fmt)
     found = _inputs(args) if bags is None else Inputs([item for bag in bags for item in bag.items])
     inputs, smooth, drive = _smoothing(args, found.items, prog, bags)
+    if args.skip_self_test:
+        options.say_self_test_skipped(prog)
     estimator = open_estimator(args.model, args.int8, args.calib, args.provider, threads, args.decode,
                                args.max_pixels, self_test=not args.skip_self_test)
     source = None if bags is None else _bag_frames(bags, estimator)
@@ -185,7 +187,8 @@ def _mcap_writer(args: argparse.Namespace, fmt: str, inputs: list, source, estim
 
     stamps = source.stamps() if source is not None else file_stamps(inputs)
     image_topic = ros_options.image_topic(args.out_topic) if args.with_images else None
-    mcap = McapFile(args.output, args.out_topic, image_topic, inputs=args.paths)
+    mcap = McapFile(args.output, args.out_topic, image_topic, inputs=args.paths,
+                    metadata=None if estimator.self_tested else {"self_test": "skipped"})
     return McapResultWriter(mcap, stamps, estimator.contract.interval_level)
 
 

@@ -8,6 +8,7 @@ with `check_counts` before it starts any work.
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from siwnet.runtime.estimator import DECODE_CHOICES
@@ -29,6 +30,15 @@ def add_model(parser: argparse.ArgumentParser, *, int8: bool = True, required: b
     parser.add_argument("--skip-self-test", action="store_true",
                         help="do not check the model's graph hash and known answers when it opens (for experiments "
                              "only: its numbers are then not known to hold on this CPU)")
+
+
+SELF_TEST_SKIPPED_NOTE = ("--skip-self-test: the model's graph hash and known answers were not checked, so its numbers "
+                          "are not known to hold on this CPU; the outputs are marked self_test skipped")
+
+
+def say_self_test_skipped(prog: str, file=None) -> None:
+    """The one stderr line of a run whose model opens without its self-test (experiments only)."""
+    print(f"{prog}: {SELF_TEST_SKIPPED_NOTE}", file=file or sys.stderr, flush=True)
 
 
 def add_calibration(parser: argparse.ArgumentParser, *,

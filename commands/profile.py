@@ -76,6 +76,8 @@ def main(argv: list[str] | None = None, prog: str = "siwnet profile") -> int:
     args = build_parser(prog).parse_args(sys.argv[1:] if argv is None else argv)
     try:
         models, calib, cores = checked_arguments(args)
+        if args.skip_self_test:
+            options.say_self_test_skipped(prog)
         with tempfile.TemporaryDirectory(prefix="siwnet-profile-") as scratch:
             report = profile(models, calib=calib, images=args.images, cores=cores, threads=args.threads or len(cores),
                              runs=args.runs, warmup=args.warmup, provider=args.provider, decode=args.decode,

@@ -130,13 +130,16 @@ def _mcap_output(args: argparse.Namespace, estimator, source):
     from siwnet.ros.mcap_output import McapFile, McapRecordOutput
 
     inputs = [args.source] if os.path.exists(args.source) else []
-    mcap = McapFile(args.output, args.out_topic, inputs=inputs, replace=False)
+    mcap = McapFile(args.output, args.out_topic, inputs=inputs, replace=False,
+                    metadata=None if estimator.self_tested else {"self_test": "skipped"})
     return McapRecordOutput(mcap, estimator.contract.interval_level, getattr(source, "stamps", None))
 
 
 def _run(args: argparse.Namespace, prog: str) -> int:
     _check_arguments(args)
     threads = options.threads_or_cores(args.threads)
+    if args.skip_self_test:
+        options.say_self_test_skipped(prog)
     estimator = open_estimator(args.model, args.int8, args.calib, args.provider, threads, args.decode, args.max_pixels,
                                self_test=not args.skip_self_test)
     mcap = ros_options.is_mcap_output(args.output, None)

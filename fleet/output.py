@@ -66,7 +66,9 @@ class FleetWriter:
     """Rows into the output file; opening it raises OSError when it cannot be created, OutputError
     when another run holds it."""
 
-    def __init__(self, path: Path, fmt: str):
+    def __init__(self, path: Path, fmt: str, self_test_skipped: bool = False):
+        """self_test_skipped: CSV and JSONL rows get the self_test column (batch/results.py), a
+        Parquet file the key-value metadata siwnet.self_test = skipped."""
         self.path, self.fmt = Path(path), fmt
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._pending: list[ResultRow] = []
@@ -75,14 +77,17 @@ class FleetWriter:
 
             self._sink = _open_locked(self.path)
             try:
-                self._parquet = pq.ParquetWriter(self._sink, parquet_schema())
+                schema = parquet_schema()
+                if self_test_skipped:
+                    schema = schema.with_metadata({"siwnet.self_test": "skipped"})
+                self._parquet = pq.ParquetWriter(self._sink, schema)
             except BaseException:
                 self._sink.close()
                 raise
             self._lines = None
         else:
             self._parquet = None
-            self._lines = ResultWriter(self.path, fmt)
+            self._lines = ResultWriter(self.path, fmt, self_test_skipped=self_test_skipped)
 
     def write(self, row: ResultRow) -> None:
         if self._lines is not None:

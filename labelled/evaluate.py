@@ -114,6 +114,7 @@ def evaluate(model_path, data_csv, calib=None, val_csv=None, threads: int = 2, p
     unscaled = metrics.coverage_with_scale(test.target, test.friction, test.sigma / contract.sigma_scale, 1.0, level)
     return {
         "model": str(model_path),
+        "self_test": "passed" if self_test else "skipped",  # skipped: the numbers are not known to hold here
         "data": str(data_csv),
         "frames": int(len(test.target)),
         "frames_refused": len(test.refused),  # by the frame checks; not in the scores
@@ -133,7 +134,8 @@ def format_table(result: dict) -> str:
     level = int(round(result["interval_level"] * 100))
     rows = [("SIWNet", result["siwnet"]), (f"e{level} baseline", result["e90"])]
     header = f"{'method':<14} {'MAE':>7} {'RMSE':>7} {f'IS{level}':>7} {'CRPS':>7} {'cover':>7} {'width':>7}"
-    lines = [f"{result['frames']} frames of {result['data']}", header, "-" * len(header)]
+    lines = [f"{result['frames']} frames of {result['data']}"
+             + ("; model self-test skipped" if result.get("self_test") == "skipped" else ""), header, "-" * len(header)]
     if result.get("frames_refused"):
         lines[0] += (f"; {result['frames_refused']} more refused by the frame checks and not scored "
                      f"(first: {result['refused'][0]})")

@@ -97,6 +97,7 @@ def profile(models: list[Path], *, calib: Path, images: Path | None, cores: int 
     report = {
         "machine": machine.describe(), "cores": pinned, "threads": threads, "runs": runs, "warmup": warmup,
         "provider": provider, "images": str(images) if images else f"{len(frames)} synthetic frames",
+        "self_test": "passed" if self_test else "skipped",
         "input": "bgr" if raw else "files", "load_average": {"before": load_before, "after": load_average()},
         # Decode times depend on the decoder and on how much data a frame holds: both are said.
         "jpeg_decoder": DECODER, "mean_frame_bytes": round(sum(Path(f).stat().st_size for f in frames) / len(frames)),
@@ -166,7 +167,8 @@ def format_table(report: dict) -> str:
     host = report["machine"]
     lines = [f"{host['cpu']}, {host['architecture']}, {host['cores']} cores, onnxruntime {host['onnxruntime']}",
              f"cores {','.join(map(str, report['cores']))}, {report['threads']} intra-op threads, "
-             f"{report['runs']} frames per model after {report['warmup']} warm-up, frames: {report['images']}"]
+             f"{report['runs']} frames per model after {report['warmup']} warm-up, frames: {report['images']}"
+             + ("; model self-test skipped" if report.get("self_test") == "skipped" else "")]
     if report["input"] == "bgr":
         lines.append("input: BGR frames in memory, decoded beforehand (no read, no decode: a camera driver's frames)")
     else:

@@ -36,9 +36,11 @@ class McapFile:
     """A locked MCAP file with RoadFriction on one topic and, when asked, CompressedImage on another."""
 
     def __init__(self, path: str | Path, topic: str = road_friction.DEFAULT_TOPIC, image_topic: str | None = None,
-                 inputs: Iterable[str | os.PathLike] = (), replace: bool = True):
+                 inputs: Iterable[str | os.PathLike] = (), replace: bool = True,
+                 metadata: dict[str, str] | None = None):
         """replace=False: an existing MCAP file with messages is refused too (a restarted service
-        must not lose what it wrote before)."""
+        must not lose what it wrote before). metadata: written as the file's `siwnet` metadata
+        record (e.g. {"self_test": "skipped"}: the model's self-test was skipped)."""
         from mcap_ros2.writer import Writer
 
         self.path = Path(path)
@@ -65,6 +67,8 @@ class McapFile:
         self._writer = Writer(self._file, chunk_size=CHUNK_BYTES)
         self._schema = self._writer.register_msgdef(road_friction.TYPE_NAME, road_friction.schema_text())
         self._image_schema = self._writer.register_msgdef(IMAGE_TYPE, IMAGE_SCHEMA) if image_topic else None
+        if metadata:
+            self._writer.add_metadata("siwnet", metadata)
         self._sequence = 0
         self._closed = False
 

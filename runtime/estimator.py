@@ -89,6 +89,7 @@ class FrictionEstimator:
             self.reduction = self.baked.scale
         else:
             self.contract = read_contract(self.session, str(self.model_path))
+        self.self_tested = self_test  # False: the outputs say so (--skip-self-test), their numbers unchecked here
         if self_test:
             check_model(self.session, self.model_path.read_bytes(), self.session.get_modelmeta().custom_metadata_map,
                         self.contract.quantization != "none", str(self.model_path),

@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from siwnet.runtime.estimate import Estimate
 from siwnet.runtime.estimator import FrictionEstimator
@@ -108,7 +108,11 @@ def run_stream(estimator: FrictionEstimator, source, outputs: list, options: Str
                        grip_from_friction=contract.grip_from_friction) if options.smooth_s else None
     capture.start()
 
+    unchecked = not getattr(estimator, "self_tested", True)
+
     def send(record: StreamRecord, frame: CapturedFrame | None = None) -> None:
+        if unchecked:  # --skip-self-test: every record says so
+            record = replace(record, self_test_skipped=True)
         for output in outputs:
             output.send(record)
         summary.count(record)

@@ -41,10 +41,13 @@ class StreamRecord:
     latency_ms: float | None = None  # decode + warp + inference of this frame
     dropped: int = 0  # frames the model skipped since the last record (latest frame wins)
     error: str = ""
+    self_test_skipped: bool = False  # written as "self_test": "skipped" (no key when the model was checked)
 
     def as_dict(self) -> dict:
         record = {"schema": SCHEMA_VERSION}
         for name, value in asdict(self).items():
+            if name == "self_test_skipped":
+                continue
             if name != "estimate":
                 record[name] = value
                 continue
@@ -54,6 +57,8 @@ class StreamRecord:
         # Undecodable bytes (a file name's) as escapes: a record is always valid UTF-8.
         error = " ".join(self.error.split()).encode("utf-8", "backslashreplace").decode("utf-8")
         record["error"] = error if len(error) <= MAX_ERROR_CHARS else error[:MAX_ERROR_CHARS - 3] + "..."
+        if self.self_test_skipped:
+            record["self_test"] = "skipped"
         return record
 
     def json_line(self) -> str:
