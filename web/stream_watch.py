@@ -4,9 +4,10 @@ annotated picture of the newest estimated frame, made only when a page asks for 
 The model loop hands every record to `StreamWatch.__call__` (run_stream's watch); that
 keeps references and returns, so a stream with nobody watching pays a deque append per
 record. Decoding, warping and drawing happen on the server's thread, at most once per frame
-and at most MAX_RENDERS_PER_S times a second whatever the clients ask: a request inside that
-interval gets the last picture made, so a page (or a script) fetching the frame in a loop
-cannot take the model's CPU.
+and at most MAX_RENDERS_PER_S times a second whatever the clients ask: a request that comes
+sooner is answered when the interval is over, with a new picture if there is a newer frame
+(drawn once for all the requests waiting) or the last one. So a page, or a script fetching
+the frame in a loop, costs the model loop at most that many pictures and answers a second.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from siwnet.web.http_server import WebRequestError
 HISTORY_S = 600.0  # the plot's longest span
 MAX_HISTORY = 60000  # 100 records a second for ten minutes
 JPEG_QUALITY = 85
-MAX_RENDERS_PER_S = 4.0  # above the page's own 2.5 a second, so it always gets the newest picture
+MAX_RENDERS_PER_S = 2.5  # the page's own pace (stream.js FRAME_MS): a client in a loop costs what a page costs
 
 
 class StreamWatch:
@@ -75,6 +76,12 @@ class StreamWatch:
             newest = self._estimated
         if newest is None:
             raise WebRequestError("no frame estimated yet", 404)
+        with self._render_lock:
+            wait = self._rendered_at + self.render_interval_s - time.monotonic()
+        if wait > 0:  # sooner than the limit: answered at its pace, on this request's own thread
+            time.sleep(wait)
+            with self._lock:
+                newest = self._estimated
         record, frame = newest
         with self._render_lock:
             if self._closed:

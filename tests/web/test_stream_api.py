@@ -99,7 +99,7 @@ def test_the_http_address_is_checked_at_start(repo_root, free_port):
 
 def test_a_client_fetching_the_frame_in_a_loop_gets_at_most_the_render_limit(repo_root, free_port):
     """Before: each request for a new record drew a new picture (one per record, the model's CPU);
-    now at most 4 pictures a second are drawn (docs/stream.md), the rest get the last one."""
+    now at most 2.5 pictures are drawn and answered a second (docs/stream.md)."""
     import importlib.util
     import tempfile
 
@@ -143,8 +143,9 @@ def test_a_client_fetching_the_frame_in_a_loop_gets_at_most_the_render_limit(rep
                 pictures.add(jpeg)
             seconds = time.monotonic() - start
             records = _count_lines(out) - records_before
-            assert len(pictures) <= 4 * seconds + 2, (len(pictures), records, requests, seconds)
-            assert requests > 2 * len(pictures)  # the client asked far more often than pictures were drawn
+            assert len(pictures) <= 2.5 * seconds + 2, (len(pictures), records, requests, seconds)
+            assert requests <= 2.5 * seconds + 2  # answered at the limit's pace: the client's loop is slowed too
+            assert len(pictures) >= 1.5 * seconds  # and it still gets new pictures as the stream goes on
             assert records > len(pictures), (records, len(pictures))  # newer records came than were drawn
             for after, status in (("--5", 400), ("9" * 5000, 400), ("-1", 200)):  # before: "--5" was a 500
                 try:
