@@ -30,7 +30,7 @@ from typing import BinaryIO
 MAGIC = b"\x89MCAP0\r\n"
 OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_FOOTER = 0x03, 0x04, 0x05, 0x06, 0x02
 _CHUNK_HEAD = struct.Struct("<QQQII")  # start time, end time, uncompressed size, uncompressed CRC, compression length
-MAX_CHUNK_BYTES = 1 << 30  # an uncompressed chunk above this is not decompressed (a hostile size claim)
+MAX_CHUNK_BYTES = 1 << 29  # an uncompressed chunk above this is not decompressed (recorders write about 1 MiB)
 
 
 class CutShortError(EOFError):
