@@ -72,14 +72,17 @@ def predict(estimator: FrictionEstimator, labels: Labels, batch_size: int = 8) -
                        refused=refused)
 
 
-def write_predictions(path: str | Path, labels: Labels, predictions: Predictions) -> None:
-    """One row per frame, for analysis beyond the summary (e.g. sigma against occlusion)."""
+def write_predictions(path: str | Path, labels: Labels, predictions: Predictions,
+                      self_test_skipped: bool = False) -> None:
+    """One row per frame, for analysis beyond the summary (e.g. sigma against occlusion); with
+    self_test_skipped a `self_test` column of `skipped` is appended, as siwnet-infer's rows get."""
+    mark = ["skipped"] if self_test_skipped else []
     with open(path, "w", newline="") as stream:
         writer = csv.writer(stream)
-        writer.writerow(["image", "target", "friction", "sigma", "lower", "upper"])
+        writer.writerow(["image", "target", "friction", "sigma", "lower", "upper", *(["self_test"] if mark else [])])
         for frame, *values in zip(predictions.frames, predictions.target, predictions.friction, predictions.sigma,
                                   predictions.lower, predictions.upper):
-            writer.writerow([frame.image, *(f"{v:.6f}" for v in values)])
+            writer.writerow([frame.image, *(f"{v:.6f}" for v in values), *mark])
 
 
 def evaluate(model_path, data_csv, calib=None, val_csv=None, threads: int = 2, predictions_csv=None,
@@ -96,7 +99,7 @@ def evaluate(model_path, data_csv, calib=None, val_csv=None, threads: int = 2, p
     test_labels = read_labels(data_csv)
     test = predict(estimator, test_labels)
     if predictions_csv:
-        write_predictions(predictions_csv, test_labels, test)
+        write_predictions(predictions_csv, test_labels, test, self_test_skipped=not self_test)
     level = contract.interval_level
 
     siwnet = metrics.score(test.target, test.friction, test.lower, test.upper, level, test.sigma)

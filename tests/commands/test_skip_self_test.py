@@ -96,9 +96,11 @@ def test_eval_and_profile_say_it_in_their_json(frames, repo_root, tmp_path):
                                                 for i, path in enumerate(sorted(frames.glob("*.jpg")))))
     camera = ["--calib", repo_root / "examples" / "camera.yaml"]
     evaluate = [BIN / "siwnet", "eval", "--model", DEFAULT_INT8_MODEL, "--data", labels, *camera, "--json"]
-    done = run(*evaluate, "--skip-self-test")
+    predictions = tmp_path / "predictions.csv"
+    done = run(*evaluate, "--skip-self-test", "--predictions", predictions)
     assert done.returncode == 0, done.stderr
     assert done.stderr.count(NOTE) == 1 and json.loads(done.stdout)["self_test"] == "skipped"
+    assert set(pandas.read_csv(predictions)["self_test"]) == {"skipped"}
     assert json.loads(run(*evaluate).stdout)["self_test"] == "passed"
     table = run(*evaluate[:-1], "--skip-self-test").stdout
     assert table.splitlines()[0].endswith("; model self-test skipped")
