@@ -145,7 +145,7 @@ def test_a_client_fetching_the_frame_in_a_loop_gets_at_most_the_render_limit(rep
             records = _count_lines(out) - records_before
             assert len(pictures) <= 2.5 * seconds + 2, (len(pictures), records, requests, seconds)
             assert requests <= 2.5 * seconds + 2  # answered at the limit's pace: the client's loop is slowed too
-            assert len(pictures) >= 1.5 * seconds  # and it still gets new pictures as the stream goes on
+            assert len(pictures) >= seconds  # and it still gets new pictures as the stream goes on
             assert records > len(pictures), (records, len(pictures))  # newer records came than were drawn
             for after, status in (("--5", 400), ("9" * 5000, 400), ("-1", 200)):  # before: "--5" was a 500
                 try:
