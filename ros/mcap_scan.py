@@ -130,7 +130,7 @@ def _chunk(file: BinaryIO, length: int, number: int) -> Iterator[Record]:
     else:
         try:
             raw = _decompress(data, compression, size, partial=False)
-        except Exception as error:
+        except Exception as error:  # as above: damaged compressed data raises the library's own errors
             yield ChunkLost(start_ns, end_ns, f"chunk {number} cannot be decompressed ({_reason(error)})")
             return
         damage = None

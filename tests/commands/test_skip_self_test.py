@@ -19,7 +19,7 @@ NOTE = "--skip-self-test: the model's graph hash and known answers were not chec
 
 
 def run(*command, timeout: int = 300) -> subprocess.CompletedProcess:
-    return subprocess.run([*map(str, command)], capture_output=True, text=True, timeout=timeout)
+    return subprocess.run([*map(str, command)], capture_output=True, text=True, timeout=timeout, check=False)
 
 
 @pytest.fixture(scope="module")

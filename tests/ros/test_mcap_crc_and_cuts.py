@@ -51,7 +51,7 @@ def write_mcap(path: Path, frames, compression: CompressionType, chunk_size: int
 def infer(path: Path, camera: Path, out: Path) -> tuple[subprocess.CompletedProcess, list[dict]]:
     done = subprocess.run([INFER, str(path), "--model", str(DEFAULT_INT8_MODEL), "--calib", str(camera),
                            "-o", str(out), "--no-progress", "--threads", "1"], capture_output=True, text=True,
-                          timeout=300)
+                          timeout=300, check=False)
     with open(out, newline="") as file:
         return done, list(csv.DictReader(file))
 
