@@ -72,14 +72,17 @@ def predict(estimator: FrictionEstimator, labels: Labels, batch_size: int = 8) -
                        refused=refused)
 
 
-def write_predictions(path: str | Path, labels: Labels, predictions: Predictions) -> None:
-    """One row per frame, for analysis beyond the summary (e.g. sigma against occlusion)."""
+def write_predictions(path: str | Path, labels: Labels, predictions: Predictions,
+                      self_test_skipped: bool = False) -> None:
+    """One row per frame, for analysis beyond the summary (e.g. sigma against occlusion); with
+    self_test_skipped a `self_test` column of `skipped` is appended, as siwnet-infer's rows get."""
+    mark = ["skipped"] if self_test_skipped else []
     with open(path, "w", newline="") as stream:
         writer = csv.writer(stream)
-        writer.writerow(["image", "target", "friction", "sigma", "lower", "upper"])
+        writer.writerow(["image", "target", "friction", "sigma", "lower", "upper", *(["self_test"] if mark else [])])
         for frame, *values in zip(predictions.frames, predictions.target, predictions.friction, predictions.sigma,
                                   predictions.lower, predictions.upper):
-            writer.writerow([frame.image, *(f"{v:.6f}" for v in values)])
+            writer.writerow([frame.image, *(f"{v:.6f}" for v in values), *mark])
 
 
 def evaluate(model_path, data_csv, calib=None, val_csv=None, threads: int = 2, predictions_csv=None,
@@ -96,7 +99,7 @@ def evaluate(model_path, data_csv, calib=None, val_csv=None, threads: int = 2, p
     test_labels = read_labels(data_csv)
     test = predict(estimator, test_labels)
     if predictions_csv:
-        write_predictions(predictions_csv, test_labels, test)
+        write_predictions(predictions_csv, test_labels, test, self_test_skipped=not self_test)
     level = contract.interval_level
 
     siwnet = metrics.score(test.target, test.friction, test.lower, test.upper, level, test.sigma)
@@ -114,6 +117,7 @@ def evaluate(model_path, data_csv, calib=None, val_csv=None, threads: int = 2, p
     unscaled = metrics.coverage_with_scale(test.target, test.friction, test.sigma / contract.sigma_scale, 1.0, level)
     return {
         "model": str(model_path),
+        "self_test": "passed" if self_test else "skipped",  # skipped: the numbers are not known to hold here
         "data": str(data_csv),
         "frames": int(len(test.target)),
         "frames_refused": len(test.refused),  # by the frame checks; not in the scores
@@ -133,7 +137,8 @@ def format_table(result: dict) -> str:
     level = int(round(result["interval_level"] * 100))
     rows = [("SIWNet", result["siwnet"]), (f"e{level} baseline", result["e90"])]
     header = f"{'method':<14} {'MAE':>7} {'RMSE':>7} {f'IS{level}':>7} {'CRPS':>7} {'cover':>7} {'width':>7}"
-    lines = [f"{result['frames']} frames of {result['data']}", header, "-" * len(header)]
+    lines = [f"{result['frames']} frames of {result['data']}"
+             + ("; model self-test skipped" if result.get("self_test") == "skipped" else ""), header, "-" * len(header)]
     if result.get("frames_refused"):
         lines[0] += (f"; {result['frames_refused']} more refused by the frame checks and not scored "
                      f"(first: {result['refused'][0]})")
