@@ -15,7 +15,7 @@ from pathlib import Path
 from siwnet.calibration.calibration import DECODE_REDUCTIONS, CalibrationError
 from siwnet.commands import options
 from siwnet.commands.options import UsageError
-from siwnet.commands.output_path import check_output_path, write_failure
+from siwnet.commands.output_path import check_not_an_input, check_output_path, write_failure
 from siwnet.export import ExportError
 from siwnet.export.bake import MAX_MODEL_BYTES, bake, load_model, write_baked
 from siwnet.model_contract import PIXEL_FORMATS
@@ -46,6 +46,7 @@ def main(argv: list[str], prog: str = "siwnet bake") -> int:
     try:
         trust = options.trust_policy(args.trusted_key)
         check_output_path(args.output)
+        check_not_an_input(args.output, {"model": args.model, "calibration file": args.calib})
         # Under a policy both inputs are read once, checked, and baked from the bytes checked.
         model_data = None if trust is None else trust.read_checked(args.model, "model", MAX_MODEL_BYTES)
         data = _read_calibration(args.calib, trust)

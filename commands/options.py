@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 from pathlib import Path
 
 from siwnet.runtime.estimator import DECODE_CHOICES
@@ -69,6 +70,13 @@ def page_token(token_file: Path | None, host: str, option: str) -> str | None:
         raise UsageError(f"{option} {host}: a page on an address other machines reach needs --token-file FILE "
                          "(every request must then carry its token; docs/stream.md#pages-off-loopback)")
     return None
+SELF_TEST_SKIPPED_NOTE = ("--skip-self-test: the model's graph hash and known answers were not checked, so its numbers "
+                          "are not known to hold on this CPU; the outputs are marked self_test skipped")
+
+
+def say_self_test_skipped(prog: str, file=None) -> None:
+    """The one stderr line of a run whose model opens without its self-test (experiments only)."""
+    print(f"{prog}: {SELF_TEST_SKIPPED_NOTE}", file=file or sys.stderr, flush=True)
 
 
 def add_calibration(parser: argparse.ArgumentParser, *,

@@ -21,12 +21,14 @@ from siwnet.commands import options, ros_options
 from siwnet.commands.model_choice import open_estimator
 from siwnet.commands.options import UsageError
 from siwnet.regular_files import OutputError
-from siwnet.stream.can_output import CanOutput
+from siwnet.stream.can_output import DEFAULT_DATA_ID, CanOutput, check_data_id
 from siwnet.stream.capture import Backoff
+from siwnet.stream.csv_records import CsvRecordOutput, is_csv_output
 from siwnet.stream.health import HealthPolicy
 from siwnet.stream.loop import StreamOptions, run_stream
 from siwnet.stream.records import JsonLinesOutput, UdpOutput, parse_host_port
 from siwnet.stream.signals import run_until_stopped, stop_signals_blocked
+from siwnet.stream.someip_output import DEFAULT_DAEMON_SOCKET, SomeIpIds, SomeIpOutput, check_id
 from siwnet.stream.sources import SourceError, open_source
 
 PROG = "siwnet-stream"
@@ -47,8 +49,8 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     options.add_session(parser)
     parser.add_argument("--rate", type=float, metavar="HZ", help="at most this many estimates per second "
                         "(the cores idle in between)")
-    options.add_output(parser, help="JSON lines file, appended to (default: stdout); FILE.mcap: RoadFriction "
-                       "messages in MCAP (docs/ros.md)", old_spelling="--out")
+    options.add_output(parser, help="JSON lines file, appended to (default: stdout); FILE.csv: the same records "
+                       "as CSV rows; FILE.mcap: RoadFriction messages in MCAP (docs/ros.md)", old_spelling="--out")
     parser.add_argument("--udp", metavar="HOST:PORT", help="also send each record as one UDP datagram")
     parser.add_argument("--can", metavar="CHANNEL", help="also send each record as a CAN frame (stream/siwnet.dbc; "
                         "needs the [can] extra)")
@@ -75,7 +77,59 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     options.add_decode(parser)
     parser.add_argument("-q", "--quiet", action="store_true", help="no summary on stderr")
     ros_options.add_topics(parser, with_images=False)
+    _add_vehicle_outputs(parser)
     return parser
+
+
+def _add_vehicle_outputs(parser: argparse.ArgumentParser) -> None:
+    """Options of the vehicle network outputs beyond --udp and --can: E2E protection, SOME/IP."""
+    parser.add_argument("--can-data-id", type=_data_id, default=DEFAULT_DATA_ID, metavar="ID",
+                        help="AUTOSAR E2E Profile 1 data ID of the --can frames, e.g. 0x3A0 "
+                        f"(default {DEFAULT_DATA_ID:#06x}, as stream/siwnet.dbc gives it)")
+    parser.add_argument("--someip", metavar="HOST:PORT", help="also publish each record as a SOME/IP notification "
+                        "from this endpoint, offered with SOME/IP-SD through the host's someipy daemon "
+                        "(docs/stream.md#someip; needs the [someip] extra)")
+    parser.add_argument("--someip-notify", metavar="HOST:PORT", action="append", default=[],
+                        help="also send each notification to this fixed subscriber, without SD (repeatable)")
+    parser.add_argument("--someip-daemon", default=DEFAULT_DAEMON_SOCKET, metavar="SOCKET",
+                        help=f"the someipy daemon's socket for --someip (default {DEFAULT_DAEMON_SOCKET})")
+    defaults = SomeIpIds()
+    for kind in ("service", "instance", "eventgroup", "event"):
+        parser.add_argument(f"--someip-{kind}", type=_someip_id(kind), default=getattr(defaults, kind), metavar="ID",
+                            help=f"SOME/IP {kind} ID (default {getattr(defaults, kind):#06x})")
+
+
+def _someip_id(kind: str):
+    def parse(text: str) -> int:
+        try:
+            value = int(text, 0)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r}: expected a number, e.g. 0x8001") from None
+        try:
+            return check_id(kind, value)
+        except ValueError as error:
+            raise argparse.ArgumentTypeError(str(error)) from None
+
+    return parse
+
+
+def _someip_output(args: argparse.Namespace):
+    if not (args.someip or args.someip_notify):
+        return None
+    ids = SomeIpIds(service=args.someip_service, instance=args.someip_instance, eventgroup=args.someip_eventgroup,
+                    event=args.someip_event)
+    return SomeIpOutput(args.someip, args.someip_notify, ids, args.someip_daemon)
+
+
+def _data_id(text: str) -> int:
+    try:
+        value = int(text, 0)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a number, e.g. 928 or 0x3A0") from None
+    try:
+        return check_data_id(value)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
 
 
 def main(argv: list[str] | None = None, prog: str = PROG) -> int:
@@ -132,13 +186,16 @@ def _mcap_output(args: argparse.Namespace, estimator, source):
     from siwnet.ros.mcap_output import McapFile, McapRecordOutput
 
     inputs = [args.source] if os.path.exists(args.source) else []
-    mcap = McapFile(args.output, args.out_topic, inputs=inputs, replace=False)
+    mcap = McapFile(args.output, args.out_topic, inputs=inputs, replace=False,
+                    metadata=None if estimator.self_tested else {"self_test": "skipped"})
     return McapRecordOutput(mcap, estimator.contract.interval_level, getattr(source, "stamps", None))
 
 
 def _run(args: argparse.Namespace, prog: str) -> int:
     _check_arguments(args)
     threads = options.threads_or_cores(args.threads)
+    if args.skip_self_test:
+        options.say_self_test_skipped(prog)
     token = _page_token(args)
     estimator = open_estimator(args.model, args.int8, args.calib, args.provider, threads, args.decode, args.max_pixels,
                                self_test=not args.skip_self_test, trust=options.trust_policy(args.trusted_key))
@@ -148,7 +205,9 @@ def _run(args: argparse.Namespace, prog: str) -> int:
         ros_options.check_out_topic(args.out_topic)
     outputs = []
     try:
-        if not mcap:
+        if is_csv_output(args.output):
+            outputs.append(CsvRecordOutput(args.output))
+        elif not mcap:
             outputs.append(JsonLinesOutput(None if args.output in (None, Path("-")) else args.output))
         if args.udp:
             try:
@@ -156,7 +215,9 @@ def _run(args: argparse.Namespace, prog: str) -> int:
             except ValueError as error:
                 raise UsageError(f"--udp {error}") from None
         if args.can:
-            outputs.append(CanOutput(args.can, args.can_interface))
+            outputs.append(CanOutput(args.can, args.can_interface, args.can_data_id))
+        if (someip := _someip_output(args)) is not None:
+            outputs.append(someip)
         if args.ros2:
             ros_options.require_extra("dds", "--ros2")
         source = _open_source(args, estimator)

@@ -116,6 +116,7 @@ class FrictionEstimator:
             self.contract = read_contract(self.session, str(self.model_path))
             if calibration is None and fallback_refused is not None:
                 raise fallback_refused  # a plain model needs the camera it falls back to: refused before it runs
+        self.self_tested = self_test  # False: the outputs say so (--skip-self-test), their numbers unchecked here
         if self_test:
             check_model(self.session, model_data if model_data is not None else self.model_path.read_bytes(),
                         self.session.get_modelmeta().custom_metadata_map,
