@@ -169,9 +169,9 @@ def _not_results(source: str, fmt: str, number: int, problem: str) -> OutputErro
 
 
 def _other_self_test(source: str, skipped: bool) -> OutputError:
-    return OutputError(f"{source} holds the rows of a run {'with' if skipped else 'without'} --skip-self-test"
-                       f"{' (its self_test column)' if skipped else ''}; resume it "
-                       f"{'with' if skipped else 'without'} that option, or give another output file")
+    how = "skipped its self-test (its self_test column)" if skipped else "passed its self-test"
+    return OutputError(f"{source} holds the rows of a run whose model {how}; resume it the same way, "
+                       "or give another output file")
 
 
 def _parse_line(line: str, fmt: str, self_test_skipped: bool = False) -> tuple[dict | None, str]:

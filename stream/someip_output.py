@@ -93,12 +93,12 @@ def _utc_ns(text: str | None) -> int:
     return ns if 0 < ns < 1 << 64 else 0  # a file's mtime before 1970 or past 2554: sent as none
 
 
-def _endpoint(option: str, text: str) -> tuple[str, int]:
+def _endpoint(what: str, text: str) -> tuple[str, int]:
     try:
         host, port = parse_host_port(text)
         ipaddress.ip_address(host)
     except ValueError as error:
-        raise OutputError(f"{option} {text!r}: expected an IP address and port, e.g. 192.168.1.20:30501 "
+        raise OutputError(f"{what} {text!r}: expected an IP address and port, e.g. 192.168.1.20:30501 "
                           f"({error})") from None
     return host, port
 
@@ -123,7 +123,7 @@ class OfferedService:
         try:
             import someipy
         except ImportError:
-            raise OutputError("--someip needs someipy, which is not installed: pip install 'siwnet[someip]'") from None
+            raise OutputError("SOME/IP output needs someipy, which is not installed: pip install 'siwnet[someip]'") from None
         _check_daemon(daemon_socket, endpoint[0])
         _quiet_someipy()
         self._someipy = someipy
@@ -136,7 +136,7 @@ class OfferedService:
             asyncio.run_coroutine_threadsafe(self._start(endpoint, daemon_socket), self._loop).result(timeout=10)
         except Exception as error:
             self._stop_loop()
-            raise OutputError(f"--someip: the someipy daemon at {daemon_socket} did not take the offer: "
+            raise OutputError(f"SOME/IP: the someipy daemon at {daemon_socket} did not take the offer: "
                               f"{error or type(error).__name__}") from None
 
     async def _start(self, endpoint: tuple[str, int], daemon_socket: str) -> None:
@@ -189,9 +189,9 @@ def _check_daemon(path: str, host: str) -> None:
     try:
         probe.connect(path)
     except OSError as error:
-        raise OutputError(f"--someip: no someipy daemon at {path} ({error.strerror or error}): start `someipyd "
-                          f"--config FILE` with \"interface\": \"{host}\" and \"socket_path\": \"{path}\", "
-                          "or give its socket with --someip-daemon (docs/stream.md#someip)") from None
+        raise OutputError(f"SOME/IP: no someipy daemon at {path} ({error.strerror or error}): start the someipyd "
+                          f"daemon with a configuration whose \"interface\" is \"{host}\" and \"socket_path\" is \"{path}\", "
+                          "or give the stream its socket (docs/stream.md#someip)") from None
     finally:
         probe.close()
 
@@ -203,8 +203,8 @@ class SomeIpOutput:
                  daemon_socket: str = DEFAULT_DAEMON_SOCKET):
         self.ids = ids
         self.failures = 0
-        self._static = [_endpoint("--someip-notify", target) for target in notify]
-        offered = _endpoint("--someip", endpoint) if endpoint else None
+        self._static = [_endpoint("SOME/IP notify address", target) for target in notify]
+        offered = _endpoint("SOME/IP offer address", endpoint) if endpoint else None
         self._socket = None
         if self._static:
             family = socket.AF_INET6 if ":" in self._static[0][0] else socket.AF_INET

@@ -50,10 +50,10 @@ def test_siwnet_infer_marks_csv_jsonl_and_mcap_and_resume_keeps_to_the_mode(fram
     # --resume keeps to the mode the file was written in, and refuses the other in one line.
     before = out.read_bytes()
     done = run(*infer, "-o", out, "--resume")
-    assert done.returncode == 2 and "with --skip-self-test" in done.stderr and done.stderr.count("\n") == 1
+    assert done.returncode == 2 and "skipped its self-test" in done.stderr and done.stderr.count("\n") == 1
     assert out.read_bytes() == before
     done = run(*infer, "-o", checked, "--resume", "--skip-self-test")
-    assert done.returncode == 2 and "without --skip-self-test" in done.stderr
+    assert done.returncode == 2 and "passed its self-test" in done.stderr
     done = run(*infer, "-o", out, "--resume", "--skip-self-test")
     assert done.returncode == 0 and out.read_bytes() == before, done.stderr
 

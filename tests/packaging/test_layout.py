@@ -71,8 +71,11 @@ def test_every_package_folder_is_mapped_and_checked():
 def test_imports_go_one_way(name, path):
     package = owner(name)
     if package in ("siwnet.commands", "siwnet"):
-        assert package == "siwnet.commands" or imported(path) <= {"siwnet", "siwnet.commands.main",
-                                                                  "siwnet.commands.main.main"}, name
+        # The root package's modules (the contract, the trust policy, ...) use only each other,
+        # and the command entry points.
+        assert package == "siwnet.commands" or all(
+            owner(other) == "siwnet" or other in {"siwnet.commands.main", "siwnet.commands.main.main"}
+            for other in imported(path)), name
         return
     if package not in ALLOWED:
         return
