@@ -198,8 +198,8 @@ def _write(writer: ResultWriter, result: FrameResult, estimator: FrictionEstimat
     writer.write(ResultRow.ok(result.name, result.estimate))
     if renders is None and not getattr(writer, "pictures", False):
         return
-    picture = render_frame(result.frame, result.bev, result.estimate, estimator.calibration,
-                           estimator.contract.interval_level)
+    bev = estimator.shown_bev(result.frame, result.bev)
+    picture = render_frame(result.frame, bev, result.estimate, estimator.calibration, estimator.contract.interval_level)
     if getattr(writer, "pictures", False):
         writer.write_picture(result.name, picture)
     if renders is not None:

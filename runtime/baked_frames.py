@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 
 from siwnet.calibration.calibration import Calibration, CalibrationError, FrameError
+from siwnet.calibration.warp import BevWarp
 from siwnet.model_contract import BakedInput, calibration_sha256
 
 # A calibration larger than this is not the one a model was baked with.
@@ -44,22 +45,39 @@ def check_same_calibration(baked: BakedInput, given, own: Calibration, model_nam
 
 
 def model_frame(frame: np.ndarray, baked: BakedInput, model_name: str) -> np.ndarray:
-    """A decoded BGR frame (or one already in the model's pixel format) as the model's input, in an
-    array of its own; FrameError if it does not fit."""
+    """A decoded BGR frame [H, W, 3] as the model's input, converted to its pixel format, in an
+    array of its own; FrameError if it does not fit.
+
+    Every source delivers BGR, so a 3-channel frame is always taken for BGR and converted: an
+    RGB frame has BGR's shape, and handing it over as it is would feed BGR to an RGB model.
+    For an NV12 model, a 2-D frame of NV12's shape [H * 3 / 2, W] (a shape no decoded frame
+    of the camera has) is taken as NV12 already.
+    """
     if not isinstance(frame, np.ndarray) or frame.dtype != np.uint8:
         raise FrameError(f"frame is a {getattr(frame, 'dtype', type(frame).__name__)} array; expected uint8 pixels")
-    expected = baked.frame_shape()
-    # A copy: the caller may decode the next frame into the same buffer before this one runs
-    # (the folder pipeline does), and the result here plays the part of a BEV, which is new.
-    if frame.shape == expected:
-        return frame.copy()
     width, height = baked.frame_size
-    if frame.ndim == 3 and frame.shape == (height, width, 3):
+    # New arrays: the caller may decode the next frame into the same buffer before this one
+    # runs (the folder pipeline does), and the result here plays the part of a BEV, which is new.
+    if frame.shape == (height, width, 3):
         if baked.pixel_format == "rgb":
             return np.ascontiguousarray(frame[..., ::-1])
         if baked.pixel_format == "nv12":
             return bgr_to_nv12(frame)
+        return frame.copy()
+    if baked.pixel_format == "nv12" and frame.shape == (height * 3 // 2, width):
+        return frame.copy()
     raise FrameError(describe_mismatch(frame.shape, baked, model_name))
+
+
+def bev_to_show(frame: np.ndarray, baked: BakedInput, warp: BevWarp) -> np.ndarray:
+    """The BEV (BGR) a baked model computes inside its graph from a decoded BGR frame, for a
+    picture: the frame warped with the model's own calibration, through NV12 first for an
+    NV12 model (its chroma at half resolution is part of what it sees)."""
+    if baked.pixel_format == "nv12" and frame.ndim == 3:
+        frame = cv2.cvtColor(bgr_to_nv12(frame), cv2.COLOR_YUV2BGR_NV12)
+    elif frame.ndim == 2:  # an NV12 frame given as such
+        frame = cv2.cvtColor(frame, cv2.COLOR_YUV2BGR_NV12)
+    return warp.warp(frame)
 
 
 def check_batch(frames: np.ndarray, baked: BakedInput, model_name: str) -> np.ndarray:

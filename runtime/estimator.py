@@ -20,6 +20,7 @@ model's pixel format).
 
 from __future__ import annotations
 
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -81,6 +82,8 @@ class FrictionEstimator:
         self.input_name = INPUT_NAME
         self.reduction = 1
         self._warps = {}
+        self._shown_warp: BevWarp | None = None  # a baked model's warp for pictures, built when first needed
+        self._shown_lock = threading.Lock()
         if is_baked(self.session):
             self.contract, self.baked = read_baked_contract(self.session, str(self.model_path))
             self.input_name = FRAME_INPUT_NAME
@@ -172,6 +175,18 @@ class FrictionEstimator:
         if warp is None:
             warp = self._warps[(self.calibration.image_width, self.calibration.image_height)]
         return warp.warp(frame, out=out)
+
+    def shown_bev(self, frame: np.ndarray, model_input: np.ndarray) -> np.ndarray:
+        """The BEV (BGR) a picture shows as the model's input, for a frame and what `warp` made of it:
+        that itself for a plain model; for a baked model, whose input is the frame, the BEV its graph
+        computes (the frame warped with the model's own calibration)."""
+        if self.baked is None:
+            return model_input
+        with self._shown_lock:  # an anti-aliased BevWarp has one buffer
+            if self._shown_warp is None:
+                calibration = self.calibration if self.reduction == 1 else self.calibration.scaled(self.reduction)
+                self._shown_warp = BevWarp(calibration, antialias="anti-aliased" in self.baked.warp)
+            return baked_frames.bev_to_show(frame, self.baked, self._shown_warp)
 
     def load_bev(self, path: str | Path) -> np.ndarray:
         """Read, decode, check and warp one frame file (FrameError with a reason)."""

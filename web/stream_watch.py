@@ -81,7 +81,7 @@ class StreamWatch:
     def _render(self, record: StreamRecord, frame) -> bytes:
         estimator = self.estimator
         image = frame.image if frame.image is not None else estimator.decode(frame.data)
-        bev = estimator.warp(image)
+        bev = estimator.shown_bev(image, estimator.warp(image))
         level = estimator.contract.interval_level
         if estimator.calibration is not None:
             picture = render_frame(image, bev, record.estimate, estimator.calibration, level)
