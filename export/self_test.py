@@ -11,7 +11,7 @@ import onnx
 import onnxruntime as ort
 
 from siwnet.export import ExportError
-from siwnet.model_contract import OUTPUT_NAMES, QUANTIZATION_KEY
+from siwnet.model_contract import QUANTIZATION_KEY
 from siwnet.runtime.known_answers import (
     GRAPH_SHA256_KEY,
     KNOWN_ANSWERS_KEY,
@@ -20,8 +20,7 @@ from siwnet.runtime.known_answers import (
     answers_metadata,
     check_model,
     graph_sha256,
-    input_shape,
-    known_inputs,
+    known_outputs,
     texture_specs,
 )
 from siwnet.runtime.session import SessionSettings, open_session
@@ -38,10 +37,9 @@ def stamp_self_test(model: onnx.ModelProto, reference: onnx.ModelProto, bevs=Non
     specs = specs if specs is not None else texture_specs(bevs, quantised)
     reference_session = open_session(reference.SerializeToString(),
                                      reference_settings or SessionSettings(intra_op_threads=2))
-    inputs = known_inputs(specs, input_shape(reference_session))
-    outputs = reference_session.run(list(OUTPUT_NAMES), {reference_session.get_inputs()[0].name: inputs})
+    outputs = known_outputs(reference_session, specs)
     metadata = {p.key: p.value for p in model.metadata_props if p.key not in (KNOWN_ANSWERS_KEY, GRAPH_SHA256_KEY)}
-    metadata[KNOWN_ANSWERS_KEY] = answers_metadata(specs, dict(zip(OUTPUT_NAMES, outputs)))
+    metadata[KNOWN_ANSWERS_KEY] = answers_metadata(specs, outputs)
     metadata[GRAPH_SHA256_KEY] = graph_sha256(model.SerializeToString())  # metadata lies outside the graph
     del model.metadata_props[:]
     for key, value in metadata.items():

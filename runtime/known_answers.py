@@ -52,42 +52,83 @@ class TextureSpec:
 
 # SplitMix64 (Steele et al. 2014): a counter-based generator of plain integer arithmetic, so
 # every platform and numpy version gives the same numbers, unlike numpy's Generator streams.
-def _splitmix64(seed: int, count: int) -> np.ndarray:
+# Counter-based also means any stretch of the stream can be drawn on its own: a texture is
+# drawn in bands of rows, and a frame-sized one costs a band's work arrays, not the frame's.
+def _splitmix64(seed: int, count: int, start: int = 0) -> np.ndarray:
+    """Values start + 1 ... start + count of the stream of `seed`."""
     with np.errstate(over="ignore"):
-        z = np.arange(1, count + 1, dtype=np.uint64) * np.uint64(0x9E3779B97F4A7C15) + np.uint64(seed)
+        z = np.arange(start + 1, start + count + 1, dtype=np.uint64) * np.uint64(0x9E3779B97F4A7C15) + np.uint64(seed)
         z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
         z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
         return z ^ (z >> np.uint64(31))
 
 
-def _noise(seed: int, rows: int, cols: int, height: int, width: int) -> np.ndarray:
-    """Values in [-128, 127] on a rows x cols grid, each cell a block of a height x width image."""
-    values = (_splitmix64(seed, rows * cols) >> np.uint64(56)).astype(np.int64) - 128
-    grid = values.reshape(rows, cols)
-    return np.repeat(np.repeat(grid, -(-height // rows), 0), -(-width // cols), 1)[:height, :width]
+def _noise(seed: int, rows: int, cols: int, height: int, width: int, top: int = 0, bottom: int | None = None
+           ) -> np.ndarray:
+    """Values in [-128, 127] on a rows x cols grid, each cell a block of a height x width image;
+    only the image's rows top ... bottom - 1 (default: all)."""
+    bottom = height if bottom is None else bottom
+    block_height, block_width = -(-height // rows), -(-width // cols)
+    first, last = top // block_height, (bottom - 1) // block_height + 1  # the grid rows those rows lie in
+    values = (_splitmix64(seed, (last - first) * cols, first * cols) >> np.uint64(56)).astype(np.int64) - 128
+    grid = values.reshape(last - first, cols)
+    # Each pixel takes its cell's value: grid[row // block_height, column // block_width].
+    grid = grid[:, np.arange(width) // block_width] if block_width > 1 else grid[:, :width]
+    return grid[np.arange(top, bottom) // block_height - first] if block_height > 1 else grid
 
 
-def texture(spec: TextureSpec, shape: tuple[int, ...]) -> np.ndarray:
+BAND_PIXELS = 1 << 18  # pixels drawn at a time: about 2 MB per int64 work array, whatever the frame's size
+
+
+def texture(spec: TextureSpec, shape: tuple[int, ...], out: np.ndarray | None = None) -> np.ndarray:
     """A road-like uint8 texture of `shape`, (H, W, 3) BGR or (H, W) one plane: streaks along
-    the road, patches and grain. One plane takes the green channel's mean and spread."""
+    the road, patches and grain. One plane takes the green channel's mean and spread.
+    out: a uint8 array of `shape` to draw into (the result is then out itself)."""
     height, width = shape[:2]
-    grain = _noise(spec.seed, height, width, height, width)
-    patches = _noise(spec.seed + 1, 27, 27, height, width)
-    streaks = np.repeat(_noise(spec.seed + 2, 1, width, 1, width), height, 0)  # one value per column
-    mix = 4 * patches + 2 * streaks + 2 * grain  # integer weights: the same pixels everywhere
+    out = np.empty(shape, np.uint8) if out is None else out
     channels = range(3) if len(shape) == 3 else (1,)
-    planes = []
-    for channel in channels:
-        tint = _noise(spec.seed + 3 + channel, 9, 9, height, width)
-        # mix * 7 + tint has a standard deviation of about 2,520: divided by it, one of `spread`.
-        value = spec.mean[channel] + (mix * 7 + tint) * spec.spread[channel] // 2520
-        planes.append(np.clip(value, 0, 255))
-    return (np.stack(planes, axis=-1) if len(shape) == 3 else planes[0]).astype(np.uint8)
+    streaks = _noise(spec.seed + 2, 1, width, 1, width)  # one value per column, the same on every row
+    band = max(1, BAND_PIXELS // width)
+    for top in range(0, height, band):
+        bottom = min(top + band, height)
+        grain = _noise(spec.seed, height, width, height, width, top, bottom)
+        patches = _noise(spec.seed + 1, 27, 27, height, width, top, bottom)
+        mix = 4 * patches + 2 * streaks + 2 * grain  # integer weights: the same pixels everywhere
+        for index, channel in enumerate(channels):
+            tint = _noise(spec.seed + 3 + channel, 9, 9, height, width, top, bottom)
+            # mix * 7 + tint has a standard deviation of about 2,520: divided by it, one of `spread`.
+            value = np.clip(spec.mean[channel] + (mix * 7 + tint) * spec.spread[channel] // 2520, 0, 255)
+            if len(shape) == 3:
+                out[top:bottom, :, index] = value
+            else:
+                out[top:bottom] = value
+    return out
 
 
 def known_inputs(specs: list[TextureSpec], shape: tuple[int, ...]) -> np.ndarray:
     """The known answers' inputs, [N, *shape] uint8 (shape: a model input's without the batch)."""
-    return np.stack([texture(spec, shape) for spec in specs])
+    inputs = np.empty((len(specs), *shape), np.uint8)
+    for spec, out in zip(specs, inputs):
+        texture(spec, shape, out)
+    return inputs
+
+
+# Known inputs larger than this together (a baked model of a large camera takes whole frames)
+# run one at a time, in one buffer: a 16384x16384 frame is 805 MB, three of them 2.4 GB.
+MAX_BATCH_BYTES = 64 << 20
+
+
+def known_outputs(session, specs: list[TextureSpec]) -> dict[str, np.ndarray]:
+    """The session's outputs (name -> [N]) on the known inputs of `specs`."""
+    shape = input_shape(session)
+    name = session.get_inputs()[0].name
+    if len(specs) * int(np.prod(shape)) <= MAX_BATCH_BYTES:
+        runs = [session.run(list(OUTPUT_NAMES), {name: known_inputs(specs, shape)})]
+    else:
+        buffer = np.empty((1, *shape), np.uint8)
+        runs = [session.run(list(OUTPUT_NAMES), {name: texture(spec, shape, buffer[0])[None]}) for spec in specs]
+    return {output: np.concatenate([np.asarray(run[index]).reshape(-1) for run in runs])
+            for index, output in enumerate(OUTPUT_NAMES)}
 
 
 def texture_specs(bevs: np.ndarray | None = None, quantised: bool = True) -> list[TextureSpec]:
@@ -171,8 +212,7 @@ def check_model(session, model_bytes: bytes, metadata: dict[str, str], quantised
         raise SelfTestError(f"{model_name}: the graph's SHA-256 differs from the one its export recorded: the "
                             "weights or nodes were changed after export; use the file as exported")
     specs, expected = read_answers(metadata[KNOWN_ANSWERS_KEY], model_name)
-    inputs = known_inputs(specs, input_shape(session))
-    found = dict(zip(OUTPUT_NAMES, session.run(list(OUTPUT_NAMES), {session.get_inputs()[0].name: inputs})))
+    found = known_outputs(session, specs)
     limits = QUANTISED_LIMITS if quantised else FLOAT_LIMITS
     worst, worst_text = 0.0, ""
     for name in OUTPUT_NAMES:
