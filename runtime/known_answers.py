@@ -17,11 +17,15 @@ import hashlib
 import json
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from siwnet.model_contract import OUTPUT_NAMES, ModelContractError
 from siwnet.onnx_versions import ModelFileError, fields
+
+if TYPE_CHECKING:
+    import onnxruntime as ort
 
 KNOWN_ANSWERS_KEY = "siwnet.known_answers"
 GRAPH_SHA256_KEY = "siwnet.graph_sha256"
@@ -118,7 +122,7 @@ def known_inputs(specs: list[TextureSpec], shape: tuple[int, ...]) -> np.ndarray
 MAX_BATCH_BYTES = 64 << 20
 
 
-def known_outputs(session, specs: list[TextureSpec]) -> dict[str, np.ndarray]:
+def known_outputs(session: ort.InferenceSession, specs: list[TextureSpec]) -> dict[str, np.ndarray]:
     """The session's outputs (name -> [N]) on the known inputs of `specs`."""
     shape = input_shape(session)
     name = session.get_inputs()[0].name

@@ -49,8 +49,8 @@ def test_known_answers_one_at_a_time_equal_the_batch(monkeypatch, model):
 
 
 def peak_rss(*command) -> tuple[subprocess.CompletedProcess, int]:
-    done = subprocess.run([sys.executable, "-c", PEAK_RSS, *map(str, command)], capture_output=True, text=True,
-                          timeout=600)
+    done = subprocess.run([sys.executable, "-c", PEAK_RSS, *map(str, command)], check=False, capture_output=True,
+                          text=True, timeout=600)
     return done, int(done.stdout.strip().splitlines()[-1])
 
 

@@ -44,7 +44,8 @@ INSET = (slice(10, 368), slice(1280 - 358 - 10, 1270))  # batch/render.py's inse
 
 
 def run(*command, timeout: float = 300) -> subprocess.CompletedProcess:
-    return subprocess.run([str(c) for c in command], capture_output=True, text=True, timeout=timeout, cwd=REPO)
+    return subprocess.run([str(c) for c in command], check=False, capture_output=True, text=True, timeout=timeout,
+                          cwd=REPO)
 
 
 def csv_rows(path: Path) -> dict[str, dict[str, str]]:

@@ -35,7 +35,8 @@ ENCODINGS = ("bgr8", "rgb8", "mono8")
 
 
 def run(*command, timeout: float = 300, env=None) -> subprocess.CompletedProcess:
-    return subprocess.run([str(c) for c in command], capture_output=True, text=True, timeout=timeout, env=env)
+    return subprocess.run([str(c) for c in command], check=False, capture_output=True, text=True, timeout=timeout,
+                          env=env)
 
 
 def assert_agree(friction: dict, reference: dict, pixel_format: str) -> None:
