@@ -38,7 +38,8 @@ FRAMES = sorted((REPO / "examples" / "frames").glob("*.jpg"))
 BIN = Path(sys.executable).parent
 FORMATS = ("bgr", "rgb", "nv12")
 # docs/deployment.md: a baked model's outputs equal the two-step pipeline's (rows carry 8
-# digits); NV12 input stays within 0.005 of BGR for the fp32 model on the example frames.
+# digits); NV12 against BGR on the example frames: at most 0.0047 (fp32) as files, 0.0078
+# once written into an MJPG video.
 AGREE = {"bgr": 1e-5, "rgb": 1e-5, "nv12": 0.01}
 INSET = (slice(10, 368), slice(1280 - 358 - 10, 1270))  # batch/render.py's inset, 1280-wide picture
 
