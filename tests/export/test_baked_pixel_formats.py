@@ -237,3 +237,17 @@ def test_live_page_frame_shows_the_bev_the_model_computes(baked, tmp_path, pixel
     assert status == 200, body[:300]
     picture = cv2.imdecode(np.frombuffer(body, np.uint8), cv2.IMREAD_COLOR)
     assert inset_difference(picture, cv2.imread(str(FRAMES[3]))) < 4.0
+
+
+def test_only_a_frame_of_nv12_shape_is_taken_as_converted(baked):
+    from siwnet.runtime.baked_frames import bgr_to_nv12
+    from siwnet.runtime.estimator import FrictionEstimator
+
+    frame = cv2.imread(str(FRAMES[3]))
+    nv12, rgb, bgr = (FrictionEstimator(baked[name], None) for name in ("nv12", "rgb", "bgr"))
+    assert np.array_equal(nv12.warp(bgr_to_nv12(frame)), nv12.warp(frame))
+    assert np.array_equal(rgb.warp(frame), frame[..., ::-1])  # a 3-channel frame is BGR, always converted
+    assert np.array_equal(bgr.warp(frame), frame)
+    for model in (rgb, bgr):  # an NV12 array is no frame for them
+        with pytest.raises(ValueError, match=r"frame of shape \[1536, 1920\] does not fit"):
+            model.warp(bgr_to_nv12(frame))
