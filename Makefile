@@ -75,12 +75,14 @@ arm64-smoke:
 	PYTHON=$(PYTHON) deploy/arm64_smoke.sh
 
 # The same, plus the S8S8 int8 model of the bundled network (activation ranges from 24
-# synthetic frames of the example camera) held to the export's drift limits on aarch64.
+# synthetic frames of the example camera, the int8 gate on 240 others) held to the export's
+# drift limits on aarch64.
 # Needs the [train] extra (make install-dev) to quantise.
 S8S8 := build/arm64-smoke-s8s8
 arm64-smoke-s8s8: install-dev
 	$(BIN)/siwnet synth --out $(S8S8)/calib --calib examples/camera.yaml --count 24 --seed 3 --overwrite --quiet
-	$(BIN)/siwnet synth --out $(S8S8)/held-out --calib examples/camera.yaml --count 24 --seed 4 --overwrite --quiet
+	$(BIN)/siwnet synth --out $(S8S8)/held-out --calib examples/camera.yaml --count 240 --seed 4 --drive-frames 1 \
+		--overwrite --quiet
 	$(BIN)/python deploy/int8_model.py --frames $(S8S8)/calib/frames --held-out $(S8S8)/held-out/frames \
 		--calib examples/camera.yaml --activations int8 -o $(S8S8)/siwnet-demo-s8s8.onnx
 	ARM64_SMOKE_INT8=$(S8S8)/siwnet-demo-s8s8.onnx PYTHON=$(PYTHON) deploy/arm64_smoke.sh
@@ -108,7 +110,8 @@ demo-model: install-dev
 		--val $(DEMO)/data/val.csv --calib $(CAMERA) --out $(DEMO)/run && echo $$(( $$(date +%s) - start )) > $(DEMO)/train_seconds
 	$(BIN)/siwnet export $(DEMO)/run/siwnet.pt --conformal-set $(DEMO)/calib/labels.csv --calib $(CAMERA) -o models/siwnet-demo.onnx
 	$(BIN)/siwnet export $(DEMO)/run/siwnet.pt --conformal-set $(DEMO)/calib/labels.csv --calib $(CAMERA) \
-		--quantize --activation-frames $(DEMO)/data/val.csv -o models/siwnet-demo-int8.onnx
+		--quantize --activation-frames $(DEMO)/data/val.csv --held-out-frames $(DEMO)/calib/labels.csv \
+		-o models/siwnet-demo-int8.onnx
 	$(BIN)/siwnet eval --model models/siwnet-demo.onnx --data $(DEMO)/test/labels.csv --val $(DEMO)/calib/labels.csv \
 		--calib $(CAMERA) --json --predictions $(DEMO)/predictions.csv > $(DEMO)/eval.json
 	$(BIN)/siwnet eval --model models/siwnet-demo-int8.onnx --data $(DEMO)/test/labels.csv --val $(DEMO)/calib/labels.csv \
@@ -120,12 +123,13 @@ demo-model: install-dev
 	@cat models/MODEL_CARD.md
 
 # The bundled int8 model again from the bundled fp32 one (whose checkpoint is not in the
-# repository): activation ranges from 240 synthetic frames, written only if it keeps the
-# export's drift limits on 60 others. About 15 minutes on 2 cores.
+# repository), with the export's scheme and gate: activation ranges from 240 synthetic frames,
+# written only if it passes the int8 gate on 300 others (every road state and lighting), whose
+# figures go into its metadata. About 5 minutes on 2 cores.
 INT8 := build/demo-int8
 demo-int8: install-dev
 	$(BIN)/siwnet synth --out $(INT8)/activation --calib examples/camera.yaml --count 240 --seed 11 --overwrite --quiet
-	$(BIN)/siwnet synth --out $(INT8)/held-out --calib examples/camera.yaml --count 60 --seed 77 --drive-frames 1 \
+	$(BIN)/siwnet synth --out $(INT8)/held-out --calib examples/camera.yaml --count 300 --seed 77 --drive-frames 1 \
 		--overwrite --quiet
 	$(BIN)/python deploy/int8_model.py --frames $(INT8)/activation/frames --held-out $(INT8)/held-out/frames \
 		--calib examples/camera.yaml -o models/siwnet-demo-int8.onnx

@@ -40,6 +40,9 @@ def build_parser(prog: str) -> argparse.ArgumentParser:
                         help="labels CSV or folder of frames whose activations set the int8 ranges, and the "
                         "held-out frames of the drift check")
     parser.add_argument("--calibration-data", dest="activation_frames", help=argparse.SUPPRESS)
+    parser.add_argument("--held-out-frames", metavar="CSV_OR_DIR",
+                        help="with --quantize: other frames for the int8 gate (at least 200, every road state and "
+                        "lighting, from their metadata.jsonl); default: a quarter of the activation frames")
     parser.add_argument("--activations", choices=("uint8", "int8"),
                         help="with --quantize: uint8 activations (U8S8, the default: x86) or int8 (S8S8: Arm "
                              "cores with dot-product instructions); see docs/model-contract.md")
@@ -51,6 +54,8 @@ def main(argv: list[str], prog: str = "siwnet export") -> int:
     args = parser.parse_args(argv)
     if args.quantize != bool(args.activation_frames):
         parser.error("--quantize and --activation-frames go together: the int8 ranges come from those frames")
+    if args.held_out_frames and not args.quantize:
+        parser.error("--held-out-frames are the int8 gate's frames: they need --quantize")
     if args.activations and not args.quantize:
         parser.error("--activations chooses the int8 model's activation type: it needs --quantize")
     try:
@@ -67,8 +72,8 @@ def main(argv: list[str], prog: str = "siwnet export") -> int:
                   f"{args.interval_level:g} interval coverage on {args.conformal_set} ({fitted.frames} distinct frames) "
                   f"{before:.3f} -> {after:.3f}")
         if args.quantize:
-            return _export_int8(checkpoint, args.output, args.activation_frames, calibration, args.interval_level,
-                                sigma_scale, args.activations or "uint8")
+            return _export_int8(checkpoint, args.output, args.activation_frames, args.held_out_frames, calibration,
+                                args.interval_level, sigma_scale, args.activations or "uint8")
         report = export_onnx(checkpoint, args.output, args.interval_level, sigma_scale)
     except (CheckpointError, ExportError, LabelsError, FrameError, OutputError, ValueError) as error:
         print(f"{prog}: {error}", file=sys.stderr)
@@ -80,12 +85,12 @@ def main(argv: list[str], prog: str = "siwnet export") -> int:
     return 0
 
 
-def _export_int8(checkpoint, output: str, activation_frames: str, calibration, interval_level: float,
-                 sigma_scale: float, activations: str) -> int:
-    split = load_activation_frames(activation_frames, calibration)
+def _export_int8(checkpoint, output: str, activation_frames: str, held_out_frames: str | None, calibration,
+                 interval_level: float, sigma_scale: float, activations: str) -> int:
+    split = load_activation_frames(activation_frames, calibration, held_out_frames)
     print(f"int8 ({activations} activations): {split.describe()}")
     report = export_int8(checkpoint, output, split.activation_bevs, split.holdout_bevs, split.holdout_friction,
-                         interval_level, sigma_scale, activations)
+                         interval_level, sigma_scale, activations, split.holdout_conditions)
     print(f"wrote {output} ({QUANTIZATION_KEY} {QUANTIZATION_BY_ACTIVATIONS[activations]}); "
-          f"drift from fp32 {report.describe()}")
+          f"int8 gate passed, drift from fp32 {report.describe()}")
     return 0

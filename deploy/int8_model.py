@@ -1,4 +1,4 @@
-"""The int8 model of an fp32 SIWNet model, for deploy/arm64_smoke.sh (needs the [train] extra):
+"""The int8 model of an fp32 SIWNet model through the int8 gate (needs the [train] extra):
 
     python deploy/int8_model.py [--model models/siwnet-demo.onnx] --frames DIR --held-out DIR \\
         --calib examples/camera.yaml [--activations uint8|int8] -o OUT.onnx
@@ -6,8 +6,11 @@
 Quantises the network of a model written by `siwnet export` (the bundled one by default,
 whose checkpoint is not in the repository) as `siwnet export --quantize` would, with
 activation ranges from the frames warped by the camera file, and writes it only when it
-keeps the export's drift limits on the held-out frames (other frames of the same camera)
-and passes its own self-test here, as `siwnet export --quantize` does.
+passes the export's int8 gate on the held-out frames (other frames of the same camera: at
+least 200, every road state and lighting, which the metadata.jsonl of their `siwnet synth`
+folder says) and its own self-test here. The gate's figures go into the model's metadata.
+Exit codes: 0 written, 1 refused by the gate (drift), 2 bad input (frames, model, too few
+or too narrow held-out frames).
 """
 
 from __future__ import annotations
@@ -16,31 +19,16 @@ import argparse
 import sys
 from pathlib import Path
 
-import cv2
-import numpy as np
 import onnx
 
+from siwnet.calibration.calibration import FrameError
 from siwnet.calibration.reading import load_calibration
-from siwnet.calibration.warp import BevWarp
-from siwnet.export.activation_frames import list_frames
-from siwnet.export.drift import measure_drift
+from siwnet.export.activation_frames import check_not_blank, load_frames
+from siwnet.export.drift import HeldOutFramesError, check_held_out
 from siwnet.export.onnx_export import save_model
-from siwnet.export.quantize import ExportError, Recipe, requantize_contract_model
+from siwnet.export.quantize import ExportError, Recipe, pass_gate, requantize_contract_model
 
 REPO = Path(__file__).resolve().parent.parent
-
-
-def warped_frames(folder: str, warp: BevWarp) -> np.ndarray:
-    """The BEVs of every distinct frame in a folder (ValueError naming what is wrong)."""
-    try:
-        paths = list_frames(folder)[0]
-    except ExportError as error:
-        raise ValueError(str(error)) from None
-    frames = [cv2.imread(str(path), cv2.IMREAD_COLOR) for path in paths]
-    unreadable = [str(path) for path, frame in zip(paths, frames) if frame is None]
-    if unreadable:
-        raise ValueError(f"cannot read {', '.join(unreadable)}")
-    return np.stack([warp.warp(frame) for frame in frames])
 
 
 def main(argv: list[str]) -> int:
@@ -52,24 +40,32 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--activations", choices=("uint8", "int8"), default="uint8")
     parser.add_argument("-o", "--output", required=True)
     args = parser.parse_args(argv)
-    warp = BevWarp(load_calibration(args.calib))
     try:
-        bevs, held_out = (warped_frames(folder, warp) for folder in (args.frames, args.held_out))
-    except ValueError as error:
-        parser.error(str(error))
+        calibration = load_calibration(args.calib)
+        bevs = load_frames(args.frames, calibration)[0]
+        check_not_blank(bevs, args.frames)
+        held_out, friction, conditions = load_frames(args.held_out, calibration)
+        check_held_out(len(held_out), conditions, args.held_out)  # before minutes of quantisation
+    except (ExportError, FrameError, ValueError, OSError) as error:
+        print(f"int8_model.py: {error}", file=sys.stderr)
+        return 2
     try:
         fp32 = onnx.load(args.model)
         model = requantize_contract_model(fp32, bevs, Recipe(activations=args.activations))
     except (OSError, ValueError, ExportError) as error:  # onnx's cut errors are ValueErrors
         print(f"int8_model.py: {args.model}: {error}", file=sys.stderr)
         return 2
-    drift = measure_drift(fp32, model, held_out)
-    if not drift.ok:
-        print(f"int8_model.py: the int8 model drifts from fp32, not written: {drift.describe()}", file=sys.stderr)
+    try:
+        drift = pass_gate(model, fp32, bevs, held_out, friction, conditions)
+    except HeldOutFramesError as error:
+        print(f"int8_model.py: {error}", file=sys.stderr)
+        return 2
+    except ExportError as error:
+        print(f"int8_model.py: {error}", file=sys.stderr)
         return 1
     save_model(model, args.output)  # with the lowest IR version its opset needs
     print(f"wrote {args.output}: {args.activations} activations, ranges from {len(bevs)} frames of {args.frames}; "
-          f"drift {drift.describe()}")
+          f"int8 gate passed, drift {drift.describe()}")
     return 0
 
 

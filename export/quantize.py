@@ -11,17 +11,20 @@ float sigma scale and HDI layer. Quantising the whole contract graph instead put
 uint8 -> float preprocessing and the interval arithmetic through quantise/dequantise
 pairs, which makes the model slower than fp32 and its bounds coarse.
 
-The network's input is quantised onto the lower half of the 8-bit range (0 ... 127 as
-uint8; -128 ... -1 as int8, which x86 kernels shift to the same uint8 values). On x86
-without VNNI, onnxruntime's int8 convolutions add pairs of uint8 x int8 products in 16
-bits (VPMADDUBSW), which saturates above 32767. The stem convolution is where that
-happens: its input is the whole normalised picture, spread over the full range, and its
-7x7 weights are large. With 7-bit input values a pair is at most 2 x 127 x 127 = 32258,
-so every CPU computes the arithmetic the QDQ graph defines; the price is one bit of the
-input's resolution (benchmarks/README.md, int8 on every CPU).
+The network takes the picture's own pixel values (siwnet.export.pixel_stem): the
+preprocessing's normalisation is folded into the stem convolution, whose padding moves
+into the preprocessing, and the network's input is quantised with scale 1, so its codes
+are the pixels 0 ... 255, all eight bits and no rounding. The stem's weights are uint8
+(U8U8): onnxruntime's x86 kernels then widen both operands to 16 bits and sum pairs in 32
+bits, where U8S8 on x86 without VNNI adds pairs of uint8 x int8 products in 16 bits
+(VPMADDUBSW), which saturates on a full-range picture and large 7x7 weights. Every other
+convolution keeps int8 weights (U8S8, the fast kernels): its input is post-ReLU features,
+not a whole picture (benchmarks/README.md, int8 on every CPU). The earlier recipe, the
+normalised input on its lower 7 bits, stays as Recipe(pixel_stem=False).
 
-Nothing is written unless the int8 model stays within the drift limits of the fp32
-model on held-out frames (siwnet.export.drift).
+Nothing is written unless the int8 model passes the int8 gate against the fp32 model on
+held-out frames (siwnet.export.drift: enough frames of every road state and lighting, and
+a bound on the drift for frames it never saw).
 """
 
 from __future__ import annotations
@@ -39,7 +42,7 @@ from onnxruntime.quantization import CalibrationDataReader, CalibrationMethod, Q
 from onnxruntime.quantization.shape_inference import quant_pre_process
 
 from siwnet.export import ExportError
-from siwnet.export.drift import DriftReport, measure_drift
+from siwnet.export.drift import Conditions, DriftReport, check_held_out, measure_drift, stamp_drift
 from siwnet.export.graph_chain import chain
 from siwnet.export.ir_version import lower_ir_version
 from siwnet.export.onnx_export import (
@@ -50,6 +53,7 @@ from siwnet.export.onnx_export import (
     save_model,
     set_metadata,
 )
+from siwnet.export.pixel_stem import PIXEL_INPUT, pixel_network, pixel_preprocessing, stem_padding
 from siwnet.export.self_test import stamp_self_test
 from siwnet.model_contract import DEFAULT_INTERVAL_LEVEL, INPUT_NAME, OUTPUT_NAMES, QUANTIZATION_KEY
 from siwnet.runtime.session import SessionSettings, open_session
@@ -78,7 +82,10 @@ class Recipe:
     ranges: str = "minmax"  # activation ranges: "minmax", "entropy" or "percentile"
     op_types: tuple[str, ...] = QUANTIZED_OPS
     activations: str = "uint8"  # "uint8" (U8S8 kernels with the int8 weights) or "int8" (S8S8)
-    half_range_input: bool = True  # the network's input on 7 bits, so no CPU saturates (module docstring)
+    pixel_stem: bool = True  # the network takes pixel codes, its stem U8U8 (module docstring)
+    stem_weights: str = "uint8"  # with pixel_stem and uint8 activations: "uint8" (U8U8) or "int8" (U8S8)
+    half_range_input: bool = False  # without pixel_stem: the normalised input on 7 bits (the earlier recipe)
+    stem_symmetric: bool = False  # uint8 stem weights: a zero point per channel (False) or 128 in all (True)
 
 
 def network_inputs(pre: onnx.ModelProto, bevs: np.ndarray, batch: int = ACTIVATION_BATCH):
@@ -89,13 +96,17 @@ def network_inputs(pre: onnx.ModelProto, bevs: np.ndarray, batch: int = ACTIVATI
 
 
 def quantize_network(network: onnx.ModelProto, pre: onnx.ModelProto, activation_bevs: np.ndarray,
-                     recipe: Recipe = Recipe()) -> onnx.ModelProto:
-    """The network quantised to QDQ int8 with activation ranges from the activation frames' BEVs."""
+                     recipe: Recipe = Recipe()) -> tuple[onnx.ModelProto, onnx.ModelProto]:
+    """(preprocessing, network quantised to QDQ int8) with activation ranges from the activation frames' BEVs.
+
+    With recipe.pixel_stem the preprocessing is the pixel one (siwnet.export.pixel_stem), else `pre` itself."""
     methods = {"entropy": CalibrationMethod.Entropy, "minmax": CalibrationMethod.MinMax,
                "percentile": CalibrationMethod.Percentile}
     activations = {"uint8": QuantType.QUInt8, "int8": QuantType.QInt8}
-    if recipe.ranges not in methods or recipe.activations not in activations:
+    if recipe.ranges not in methods or recipe.activations not in activations or recipe.stem_weights not in activations:
         raise ValueError(f"unknown quantisation recipe {recipe}")
+    if recipe.pixel_stem:
+        pre, network = pixel_preprocessing(pre, stem_padding(network)), pixel_network(network, pre)
 
     # The histogram calibrators (entropy, percentile) need equal batches and keep all activations.
     batch = ACTIVATION_BATCH if recipe.ranges == "minmax" else 1
@@ -108,11 +119,12 @@ def quantize_network(network: onnx.ModelProto, pre: onnx.ModelProto, activation_
             x = next(self.batches, None)
             return None if x is None else {NETWORK_INPUT: x}
 
-    overrides = {NETWORK_INPUT: [half_range(pre)]} if recipe.half_range_input else {}
     with tempfile.TemporaryDirectory(prefix="siwnet-int8-") as folder:
         folder = Path(folder)
         onnx.save(network, folder / "network.onnx")
         quant_pre_process(str(folder / "network.onnx"), str(folder / "prepared.onnx"))
+        prepared = onnx.load(str(folder / "prepared.onnx"))
+        overrides = input_overrides(pre, prepared, recipe)
         # The calibrator prints its progress on stdout, which is the CLI's report channel.
         with open(os.devnull, "w") as devnull, contextlib.redirect_stdout(devnull):
             quantize_static(
@@ -124,7 +136,26 @@ def quantize_network(network: onnx.ModelProto, pre: onnx.ModelProto, activation_
                 calibration_providers=["CPUExecutionProvider"],
                 extra_options={"TensorQuantOverrides": overrides},
             )
-        return onnx.load(str(folder / "int8.onnx"))
+        return pre, onnx.load(str(folder / "int8.onnx"))
+
+
+def input_overrides(pre: onnx.ModelProto, prepared: onnx.ModelProto, recipe: Recipe) -> dict:
+    """onnxruntime's TensorQuantOverrides for the network's input and the stem's weights.
+
+    Pixel stem: the input with scale 1 and the zero point of pixel 0, so its codes are the
+    pixel values; the stem's weights uint8 per output channel, each channel with its own
+    range and zero point (about three times less drift than symmetric ones on the bundled
+    model: benchmarks/README.md)."""
+    if not recipe.pixel_stem:
+        return {NETWORK_INPUT: [half_range(pre)]} if recipe.half_range_input else {}
+    zero_point = {"uint8": np.array(0, np.uint8), "int8": np.array(-128, np.int8)}[recipe.activations]
+    overrides: dict = {PIXEL_INPUT: [{"scale": np.array(1.0, np.float32), "zero_point": zero_point}]}
+    if recipe.activations == "uint8" and recipe.stem_weights == "uint8":
+        stem = next(n for n in prepared.graph.node if n.op_type == "Conv" and n.input[0] == PIXEL_INPUT)
+        channels = next(t.dims[0] for t in prepared.graph.initializer if t.name == stem.input[1])
+        overrides[stem.input[1]] = [{"quant_type": QuantType.QUInt8, "symmetric": recipe.stem_symmetric, "axis": 0}
+                                    for _ in range(channels)]
+    return overrides
 
 
 def half_range(pre: onnx.ModelProto) -> dict:
@@ -150,9 +181,9 @@ def build_int8_models(checkpoint: Checkpoint, activation_bevs: np.ndarray,
     if len(activation_bevs) == 0:
         raise ExportError("no activation frames")
     pre, network, post = float_parts(checkpoint, interval_level, sigma_scale)
-    quantised = quantize_network(network, pre, activation_bevs, recipe)
+    int8_pre, quantised = quantize_network(network, pre, activation_bevs, recipe)
     fp32 = contract_model(checkpoint, pre, network, post, interval_level, sigma_scale, "none")
-    int8 = contract_model(checkpoint, pre, quantised, post, interval_level, sigma_scale,
+    int8 = contract_model(checkpoint, int8_pre, quantised, post, interval_level, sigma_scale,
                           QUANTIZATION_BY_ACTIVATIONS[recipe.activations])
     return fp32, int8
 
@@ -164,7 +195,8 @@ def requantize_contract_model(fp32: onnx.ModelProto, activation_bevs: np.ndarray
     The contract graph is cut at the tensors that link its three parts (the network's input
     and outputs keep their names through the chaining), the network is quantised as
     build_int8_models does, and the parts are chained again under the fp32 model's metadata.
-    For a model whose checkpoint is not at hand, such as the bundled one; no drift check.
+    For a model whose checkpoint is not at hand, such as the bundled one; the int8 gate is
+    pass_gate's (deploy/int8_model.py runs it).
     """
     metadata = {p.key: p.value for p in fp32.metadata_props}
     if metadata.get(QUANTIZATION_KEY) != "none":
@@ -176,12 +208,26 @@ def requantize_contract_model(fp32: onnx.ModelProto, activation_bevs: np.ndarray
     pre = extractor.extract_model([INPUT_NAME], [NETWORK_INPUT])
     network = extractor.extract_model([NETWORK_INPUT], list(NETWORK_OUTPUTS))
     post = extractor.extract_model(list(NETWORK_OUTPUTS), list(OUTPUT_NAMES))
-    quantised = quantize_network(network, pre, activation_bevs, recipe)
-    int8 = chain([("preprocess/", pre), ("network/", quantised), ("interval/", post)])
+    int8_pre, quantised = quantize_network(network, pre, activation_bevs, recipe)
+    int8 = chain([("preprocess/", int8_pre), ("network/", quantised), ("interval/", post)])
     onnx.checker.check_model(int8, full_check=True)
     set_metadata(int8, metadata | {QUANTIZATION_KEY: QUANTIZATION_BY_ACTIVATIONS[recipe.activations]})
     stamp_self_test(int8, fp32, activation_bevs)
     return lower_ir_version(int8)
+
+
+def pass_gate(int8: onnx.ModelProto, fp32: onnx.ModelProto, activation_bevs: np.ndarray, holdout_bevs: np.ndarray,
+              holdout_friction: np.ndarray | None, conditions: Conditions | None) -> DriftReport:
+    """The int8 gate (siwnet.export.drift) for an int8 model of `fp32`; its figures and the self-test
+    stamped into `int8` when it passes, ExportError (HeldOutFramesError for too little evidence) when not."""
+    report = measure_drift(fp32, int8, holdout_bevs, holdout_friction, conditions)
+    if not report.ok:
+        quantization = {p.key: p.value for p in int8.metadata_props}.get(QUANTIZATION_KEY)
+        kind = "S8S8 " if quantization == QUANTIZATION_BY_ACTIVATIONS["int8"] else ""
+        raise ExportError(f"{kind}int8 model drifts from fp32, not written: {report.describe()}")
+    stamp_drift(int8, report)
+    stamp_self_test(int8, fp32, activation_bevs)
+    return report
 
 
 def export_int8(
@@ -193,22 +239,19 @@ def export_int8(
     interval_level: float = DEFAULT_INTERVAL_LEVEL,
     sigma_scale: float = 1.0,
     activations: str = "uint8",
+    holdout_conditions: Conditions | None = None,
 ) -> DriftReport:
-    """Quantise, measure the drift against the fp32 model on held-out BEVs, write only if it holds.
+    """Quantise, hold the model to the int8 gate against the fp32 model on held-out BEVs, write only if it passes.
 
     holdout_friction: the labels of the held-out frames, for the MAE check (None: skipped).
-    activations: "uint8" (U8S8) or "int8" (S8S8); both are held to the same drift limits.
+    holdout_conditions: the road state and lighting of each held-out frame (the gate refuses without).
+    activations: "uint8" (U8S8) or "int8" (S8S8); both are held to the same gate.
     """
     if activations not in QUANTIZATION_BY_ACTIVATIONS:
         raise ExportError(f"unknown activation type {activations!r}: use uint8 or int8")
-    if len(holdout_bevs) == 0:
-        raise ExportError("no held-out frames to measure the drift on")
+    check_held_out(len(holdout_bevs), holdout_conditions)  # before minutes of quantisation
     fp32, int8 = build_int8_models(checkpoint, activation_bevs, interval_level, sigma_scale,
                                    Recipe(activations=activations))
-    report = measure_drift(fp32, int8, holdout_bevs, holdout_friction)
-    if not report.ok:
-        kind = "S8S8 " if activations == "int8" else ""
-        raise ExportError(f"{kind}int8 model drifts from fp32, not written: {report.describe()}")
-    stamp_self_test(int8, fp32, activation_bevs)
+    report = pass_gate(int8, fp32, activation_bevs, holdout_bevs, holdout_friction, holdout_conditions)
     save_model(int8, path)
     return report
