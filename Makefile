@@ -131,7 +131,7 @@ demo-int8: install-dev
 	$(BIN)/siwnet synth --out $(INT8)/activation --calib examples/camera.yaml --count 240 --seed 11 --overwrite --quiet
 	$(BIN)/siwnet synth --out $(INT8)/held-out --calib examples/camera.yaml --count 300 --seed 77 --drive-frames 1 \
 		--overwrite --quiet
-	$(BIN)/python deploy/int8_model.py --frames $(INT8)/activation/frames --held-out $(INT8)/held-out/frames \
+	$(BIN)/python deploy/int8_model.py --frames $(INT8)/activation/frames --held-out $(INT8)/held-out/labels.csv \
 		--calib examples/camera.yaml -o models/siwnet-demo-int8.onnx
 
 # The sigma-head and fusion studies of docs/uncertainty.md on the bundled model's backbone:

@@ -1,15 +1,17 @@
-"""The int8 model on this CPU: drift from fp32 with and without the 7-bit network input.
+"""The int8 model on this CPU: drift from fp32 for each way of feeding the network's input to int8.
 
     siwnet synth --out work/i8/act --calib examples/camera.yaml --count 200 --seed 1
     siwnet synth --out work/i8/test --calib examples/camera.yaml --count 60 --seed 77 --drive-frames 1
     python benchmarks/int8_every_cpu.py --activation-frames work/i8/act/frames --frames work/i8/test/frames \\
         --calib examples/camera.yaml
 
-Quantises the bundled fp32 model as the export does (requantize_contract_model), once with
-the network's input on the full 8-bit range and once on its lower half (the export's
-recipe), and prints for each the p99 |difference| from fp32 on the test frames, as this
-CPU's int8 kernels compute it and as the QDQ graph defines it (every optimisation off, so no
-int8 kernel runs): where the two differ, the kernels do not compute the model's arithmetic.
+Quantises the bundled fp32 model as the export does (requantize_contract_model) with the
+normalised network input on the full 8-bit range, on its lower half (the earlier recipe),
+and as pixel codes with the normalisation folded into the stem, whose weights are uint8
+(U8U8, the export's recipe) or int8 (U8S8); prints for each the p99 |difference| from fp32 on
+the test frames, as this CPU's int8 kernels compute it and as the QDQ graph defines it (every
+optimisation off, so no int8 kernel runs): where the two differ, the kernels do not compute
+the model's arithmetic.
 Needs the [train] extra (onnx) for the quantisation.
 """
 
@@ -66,15 +68,22 @@ def main() -> int:
           f"{len(test_bevs)} test frames")
     print("| network input | activations | friction p99 (kernels / QDQ arithmetic) | lower p99 | upper p99 |")
     print("| --- | --- | --- | --- | --- |")
-    for half in (False, True):
+    schemes = {
+        "8-bit normalised (full range)": dict(pixel_stem=False),
+        "7-bit normalised (lower half)": dict(pixel_stem=False, half_range_input=True),
+        "pixel codes, U8S8 stem": dict(stem_weights="int8"),
+        "pixel codes, U8U8 stem (the export's recipe)": {},
+    }
+    for scheme, options in schemes.items():
         for activations in ("uint8", "int8"):
-            int8 = requantize_contract_model(fp32, activation_bevs, Recipe(activations=activations,
-                                                                           half_range_input=half))
+            if activations == "int8" and "stem_weights" in options:
+                continue  # S8S8 has int8 stem weights either way
+            int8 = requantize_contract_model(fp32, activation_bevs, Recipe(activations=activations, **options))
             kernels, graph = outputs(int8, test_bevs), outputs(int8, test_bevs, kernels=False)
             p99 = {name: (np.percentile(np.abs(kernels[name] - reference[name]), 99),
                           np.percentile(np.abs(graph[name] - reference[name]), 99)) for name in OUTPUTS}
             cells = " | ".join(f"{k:.4f} / {g:.4f}" for k, g in p99.values())
-            print(f"| {'7-bit (lower half)' if half else '8-bit (full range)'} | {activations} | {cells} |")
+            print(f"| {scheme} | {activations} | {cells} |", flush=True)
     return 0
 
 

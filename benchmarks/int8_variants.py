@@ -131,7 +131,9 @@ def build_variants(args, out: Path) -> dict[str, str]:
         else:
             front, body = elementwise_preprocessing(checkpoint) if name == "elementwise-pre" else (pre, network)
             recipe = recipes.get(name, quantize.Recipe())
-            model = onnx_export.contract_model(checkpoint, front, quantize.quantize_network(
+            if name == "elementwise-pre":  # its preprocessing is the point: no pixel stem in front of it
+                recipe = quantize.Recipe(pixel_stem=False, half_range_input=True)
+            model = onnx_export.contract_model(checkpoint, *quantize.quantize_network(
                 body, front, split.activation_bevs, recipe), post, DEFAULT_INTERVAL_LEVEL, 1.0,
                 quantize.QUANTIZATION_BY_ACTIVATIONS[recipe.activations])
         save_model(model, out / f"{name}.onnx")

@@ -35,7 +35,8 @@ def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", default=str(REPO / "models" / "siwnet-demo.onnx"), help="fp32 model")
     parser.add_argument("--frames", required=True, help="folder of frames for the activation ranges")
-    parser.add_argument("--held-out", required=True, help="folder of other frames of the camera, for the drift check")
+    parser.add_argument("--held-out", required=True,
+                        help="labels CSV or folder of other frames of the camera, for the int8 gate")
     parser.add_argument("--calib", required=True, help="their camera file")
     parser.add_argument("--activations", choices=("uint8", "int8"), default="uint8")
     parser.add_argument("-o", "--output", required=True)

@@ -32,6 +32,9 @@ from siwnet.training.checkpoint import Checkpoint, load_checkpoint, save_checkpo
 
 FRAMES = 16
 RIDGE = 10.0
+# Largest |int8 kernels - QDQ arithmetic| of any output: measured 6.7e-4 for the bundled model on
+# 100 synthetic frames and up to 4e-4 for this file's models here (AVX-512 VNNI); about 3x that.
+KERNEL_TOLERANCE = 2e-3
 
 
 def road_frame(rng, size):
@@ -63,6 +66,25 @@ def road_data(tmp_path_factory, small_camera_path):
         rows.append(f"frame{index:02d}.png,{grip}")
     (folder / "labels.csv").write_text("\n".join(rows) + "\n")
     return folder / "labels.csv", calibration
+
+
+@pytest.fixture(scope="module")
+def held_out_data(small_camera_path, tmp_path_factory):
+    """`siwnet synth` frames of the small camera for the int8 gate: 240 independent frames
+    (every road state and lighting, its metadata.jsonl says which): the labels CSV."""
+    from siwnet.commands.main import main as siwnet_main
+
+    folder = tmp_path_factory.mktemp("held-out") / "synth"
+    assert siwnet_main(["synth", "--out", str(folder), "--calib", str(small_camera_path), "--count", "240",
+                        "--seed", "5", "--drive-frames", "1", "--quiet"]) == 0
+    return folder / "labels.csv"
+
+
+@pytest.fixture(scope="module")
+def held_out_split(road_data, held_out_data):
+    """The road frames as activation frames, the synthetic ones held out, as `siwnet export` loads them."""
+    csv_path, calibration = road_data
+    return load_activation_frames(csv_path, calibration, held_out_data)
 
 
 @pytest.fixture(scope="module")
@@ -119,11 +141,11 @@ def fp32_model(trained_checkpoint):
 
 
 @pytest.fixture(scope="module")
-def int8_export(trained_checkpoint, road_data, small_camera_path, tmp_path_factory):
+def int8_export(trained_checkpoint, road_data, held_out_data, small_camera_path, tmp_path_factory):
     csv_path, _ = road_data
     output = tmp_path_factory.mktemp("int8") / "model-int8.onnx"
     code = export_main([str(trained_checkpoint), "--quantize", "--activation-frames", str(csv_path),
-                        "--calib", str(small_camera_path), "-o", str(output)])
+                        "--held-out-frames", str(held_out_data), "--calib", str(small_camera_path), "-o", str(output)])
     return code, output
 
 
@@ -158,7 +180,8 @@ def test_only_the_backbone_is_quantised(int8_export):
     nodes = onnx.load(str(path)).graph.node
     ops = [n.op_type for n in nodes]
     preprocess = [n for n in nodes if n.name.startswith("preprocess/")]
-    assert [n.op_type for n in preprocess] == ["Transpose", "Cast", "Mul", "Add"]  # no flip: the stem takes BGR
+    # No flip (the stem takes BGR) and no normalisation (folded into the stem): pixels padded with the mean.
+    assert [n.op_type for n in preprocess] == ["Transpose", "Cast", "Sub", "Pad", "Add"]
     first_quantize = nodes[ops.index("QuantizeLinear")]
     assert first_quantize.input[0] == preprocess[-1].output[0] == "x"  # float up to the network's input
     assert ops.count("QuantizeLinear") > 10
@@ -197,29 +220,28 @@ def test_the_fp32_reference_of_the_drift_check_is_the_exported_model(trained_che
     assert {p.key: p.value for p in chained.metadata_props} == {p.key: p.value for p in exported.metadata_props}
 
 
-def test_drift_check_refuses_a_model_calibrated_on_black_frames(trained_checkpoint, road_data, tmp_path):
+def test_drift_check_refuses_a_model_calibrated_on_black_frames(trained_checkpoint, held_out_split, tmp_path):
     """Calibrated on black BEVs, the activation ranges are far too narrow for road frames:
     the drift on real held-out frames must exceed the limits and nothing may be written."""
-    csv_path, calibration = road_data
-    split = load_activation_frames(csv_path, calibration)
+    split = held_out_split
     black = np.zeros((4, 324, 324, 3), np.uint8)
     output = tmp_path / "refused.onnx"
     with pytest.raises(ExportError) as refused:
         quantize.export_int8(load_checkpoint(trained_checkpoint), output, black, split.holdout_bevs,
-                             split.holdout_friction)
+                             split.holdout_friction, holdout_conditions=split.holdout_conditions)
     message = str(refused.value)
     assert "not written" in message and "p99 |friction diff|" in message and "MAE" in message
     assert not output.exists() and list(tmp_path.iterdir()) == []
 
 
-def test_cli_refuses_with_the_figures_when_the_limits_are_missed(trained_checkpoint, road_data, small_camera_path,
-                                                                  tmp_path, capsys, monkeypatch):
+def test_cli_refuses_with_the_figures_when_the_limits_are_missed(trained_checkpoint, road_data, held_out_data,
+                                                                  small_camera_path, tmp_path, capsys, monkeypatch):
     """The same export as the good one, held to a limit no int8 model meets: exit 2, figures, no file."""
     csv_path, _ = road_data
     monkeypatch.setattr(drift, "FRICTION_P99_LIMIT", 1e-9)
     output = tmp_path / "model-int8.onnx"
     code = export_main([str(trained_checkpoint), "--quantize", "--activation-frames", str(csv_path),
-                        "--calib", str(small_camera_path), "-o", str(output)])
+                        "--held-out-frames", str(held_out_data), "--calib", str(small_camera_path), "-o", str(output)])
     error = capsys.readouterr().err
     assert code == 2 and not output.exists()
     assert "drifts from fp32" in error and "held-out frames" in error and "MAE" in error
@@ -260,15 +282,15 @@ def test_folder_without_labels_skips_the_mae_check(road_data, small_camera_path)
     csv_path, calibration = road_data
     split = load_activation_frames(csv_path.parent, calibration)
     assert split.holdout_friction is None
-    report = drift.DriftReport(4, 0.001, 0.002, 0.003, 0.004, None, None)
+    report = drift.DriftReport(400, 0.001, 0.002, 0.003, 0.004, None, None, 0.002, 0.005)
     assert report.ok and "MAE change not checked" in report.describe()
 
 
 def test_split_is_seeded_disjoint_and_capped():
-    calibration, holdout = split_indices(1000)
+    calibration, holdout = split_indices(4000)
     assert not set(calibration) & set(holdout)
     assert len(holdout) == MAX_HOLDOUT_FRAMES and len(calibration) == MAX_ACTIVATION_FRAMES
-    again = split_indices(1000)
+    again = split_indices(4000)
     assert np.array_equal(again[0], calibration) and np.array_equal(again[1], holdout)
     assert [len(part) for part in split_indices(2)] == [1, 1]
     with pytest.raises(ExportError):
@@ -277,7 +299,7 @@ def test_split_is_seeded_disjoint_and_capped():
 
 @pytest.mark.parametrize("change, ok", [(0.004, True), (-0.006, False)])
 def test_mae_limit(change, ok):
-    report = drift.DriftReport(10, 0.001, 0.001, 0.001, 0.001, 0.1, 0.1 + change)
+    report = drift.DriftReport(400, 0.001, 0.001, 0.001, 0.001, 0.1, 0.1 + change, 0.002, 0.002)
     assert report.ok is ok
 
 
@@ -315,14 +337,15 @@ def test_siwnet_infer_int8_says_when_the_int8_model_is_missing(tmp_path, monkeyp
 
 
 @pytest.fixture(scope="module")
-def s8s8_export(trained_checkpoint, road_data, small_camera_path, tmp_path_factory):
+def s8s8_export(trained_checkpoint, road_data, held_out_data, small_camera_path, tmp_path_factory):
     """`siwnet export --quantize --activations int8`: (exit code, path, stderr) for the trained checkpoint."""
     csv_path, _ = road_data
     output = tmp_path_factory.mktemp("s8s8") / "model-s8s8.onnx"
     errors = io.StringIO()
     with contextlib.redirect_stderr(errors):
         code = export_main([str(trained_checkpoint), "--quantize", "--activations", "int8", "--activation-frames",
-                            str(csv_path), "--calib", str(small_camera_path), "-o", str(output)])
+                            str(csv_path), "--held-out-frames", str(held_out_data), "--calib", str(small_camera_path),
+                            "-o", str(output)])
     return code, output, errors.getvalue()
 
 
@@ -407,6 +430,15 @@ def test_the_default_export_keeps_uint8_activations(int8_export):
     assert activation_types(path) == {onnx.TensorProto.UINT8}
 
 
+def stem_weight_type(model: onnx.ModelProto) -> int:
+    """The element type of the stem convolution's quantised weights."""
+    producers = {out: n for n in model.graph.node for out in n.output}
+    stem = next(n for n in model.graph.node if n.op_type == "Conv" and producers[n.input[0]].op_type ==
+                "DequantizeLinear" and producers[producers[n.input[0]].input[0]].input[0] == "x")
+    initializers = {i.name: i for i in model.graph.initializer}
+    return initializers[producers[stem.input[1]].input[0]].data_type
+
+
 def network_input_codes(model: onnx.ModelProto, bevs: np.ndarray) -> np.ndarray:
     """The quantised codes of the network's input `x` for these BEVs, as the model's own
     QuantizeLinear computes them (its scale and zero point, round half to even, saturate)."""
@@ -423,18 +455,26 @@ def network_input_codes(model: onnx.ModelProto, bevs: np.ndarray) -> np.ndarray:
 
 @pytest.mark.parametrize("which", ["uint8", "int8"])
 def test_int8_kernels_compute_the_models_own_arithmetic_on_this_cpu(which, int8_export, s8s8_export, road_data):
-    """On every CPU class the int8 kernels give what the QDQ graph defines: the network's input
-    takes 7-bit codes (0 ... 127 as uint8, -128 ... -1 as int8, which x86 shifts to 0 ... 127),
-    so the 16-bit pair sums of x86 without VNNI cannot saturate in the stem."""
+    """The int8 kernels (every optimisation on) give what the QDQ graph defines (every
+    optimisation off: dequantise + float convolution) within KERNEL_TOLERANCE. The network's
+    input codes are the pixel values themselves, 0 ... 255 (minus 128 as int8), and the
+    uint8 model's stem is U8U8, whose x86 kernels sum pairs in 32 bits on every CPU class."""
     path = (int8_export if which == "uint8" else s8s8_export)[1]
     model = onnx.load(str(path))
     csv_path, calibration = road_data
     holdout = load_activation_frames(csv_path, calibration).holdout_bevs
-    codes = network_input_codes(model, holdout)
-    assert codes.max() <= (127 if which == "uint8" else -1)
-    kernels, reference = onnx_export.run_onnx(model, holdout), reference_outputs(model, holdout)
+    every_value = (np.arange(324 * 324 * 3) % 256).astype(np.uint8).reshape(324, 324, 3)
+    extremes = np.stack([np.zeros((324, 324, 3), np.uint8), np.full((324, 324, 3), 255, np.uint8), every_value])
+    bevs = np.concatenate([holdout, extremes])
+    codes = network_input_codes(model, bevs)[:, :, 3:-3, 3:-3]  # inside the stem's padding
+    expected = bevs.transpose(0, 3, 1, 2).astype(np.int64) - (0 if which == "uint8" else 128)
+    assert np.array_equal(codes, expected)
+    assert (codes.min(), codes.max()) == ((0, 255) if which == "uint8" else (-128, 127))
+    if which == "uint8":
+        assert stem_weight_type(model) == onnx.TensorProto.UINT8
+    kernels, reference = onnx_export.run_onnx(model, bevs), reference_outputs(model, bevs)
     for name in ("friction", "sigma", "lower", "upper"):
-        assert np.max(np.abs(kernels[name] - reference[name])) <= 2e-3, name
+        assert np.max(np.abs(kernels[name] - reference[name])) <= KERNEL_TOLERANCE, name
 
 def test_cli_activations_needs_int8(trained_checkpoint, tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_:
