@@ -69,9 +69,9 @@ def main() -> int:
     print("| network input | activations | friction p99 (kernels / QDQ arithmetic) | lower p99 | upper p99 |")
     print("| --- | --- | --- | --- | --- |")
     schemes = {
-        "8-bit normalised (full range)": dict(pixel_stem=False),
-        "7-bit normalised (lower half)": dict(pixel_stem=False, half_range_input=True),
-        "pixel codes, U8S8 stem": dict(stem_weights="int8"),
+        "8-bit normalised (full range)": {"pixel_stem": False},
+        "7-bit normalised (lower half)": {"pixel_stem": False, "half_range_input": True},
+        "pixel codes, U8S8 stem": {"stem_weights": "int8"},
         "pixel codes, U8U8 stem (the export's recipe)": {},
     }
     for scheme, options in schemes.items():

@@ -134,7 +134,8 @@ def test_int8_model_script_refuses_too_few_held_out_frames(repo_root, tmp_path, 
     output = tmp_path / "int8.onnx"
     result = subprocess.run([sys.executable, str(repo_root / "deploy" / "int8_model.py"), "--frames",
                              str(tmp_path / "activation"), "--held-out", str(tmp_path / "held-out"), "--calib",
-                             str(small_camera_path), "-o", str(output)], capture_output=True, text=True, timeout=300)
+                             str(small_camera_path), "-o", str(output)], capture_output=True, text=True, timeout=300,
+                            check=False)
     assert result.returncode == 2 and not output.exists()
     assert "12 frames, the int8 gate needs at least 200" in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1

@@ -69,13 +69,14 @@ def road_data(tmp_path_factory, small_camera_path):
 
 
 @pytest.fixture(scope="module")
-def held_out_data(small_camera_path, tmp_path_factory):
-    """`siwnet synth` frames of the small camera for the int8 gate: 240 independent frames
+def held_out_data(tmp_path_factory):
+    """`siwnet synth` frames for the int8 gate, drawn at the small camera's 480x288 (the bundled
+    camera scaled), so the small camera's warp makes road BEVs of them: 240 independent frames
     (every road state and lighting, its metadata.jsonl says which): the labels CSV."""
     from siwnet.commands.main import main as siwnet_main
 
     folder = tmp_path_factory.mktemp("held-out") / "synth"
-    assert siwnet_main(["synth", "--out", str(folder), "--calib", str(small_camera_path), "--count", "240",
+    assert siwnet_main(["synth", "--out", str(folder), "--size", "480x288", "--count", "240",
                         "--seed", "5", "--drive-frames", "1", "--quiet"]) == 0
     return folder / "labels.csv"
 
