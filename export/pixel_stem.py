@@ -74,11 +74,11 @@ def pixel_preprocessing(pre: onnx.ModelProto, padding: int) -> onnx.ModelProto:
     inner, outer = (np.ascontiguousarray(np.broadcast_to(mean_pixel[None, :, None, None], (1, 3, 1, w)))
                     for w in (side, side + 2 * padding))
     nodes = [
-        helper.make_node("Transpose", [INPUT_NAME], ["nchw"], perm=[0, 3, 1, 2]),
-        helper.make_node("Cast", ["nchw"], ["pixels"], to=TensorProto.FLOAT),
-        helper.make_node("Sub", ["pixels", "mean_inner"], ["centred"]),
-        helper.make_node("Pad", ["centred", "pads"], ["padded"], mode="constant"),
-        helper.make_node("Add", ["padded", "mean_outer"], [PIXEL_INPUT]),
+        helper.make_node("Transpose", [INPUT_NAME], ["nchw"], name="to_nchw", perm=[0, 3, 1, 2]),
+        helper.make_node("Cast", ["nchw"], ["pixels"], name="to_float", to=TensorProto.FLOAT),
+        helper.make_node("Sub", ["pixels", "mean_inner"], ["centred"], name="centre"),
+        helper.make_node("Pad", ["centred", "pads"], ["padded"], name="pad", mode="constant"),
+        helper.make_node("Add", ["padded", "mean_outer"], [PIXEL_INPUT], name="uncentre"),
     ]
     pads = np.array([0, 0, padding, padding, 0, 0, padding, padding], np.int64)
     graph = helper.make_graph(
