@@ -249,6 +249,19 @@ def test_cli_refuses_with_the_figures_when_the_limits_are_missed(trained_checkpo
     assert len(error.strip().splitlines()) == 1
 
 
+def test_cli_refuses_too_few_held_out_frames_before_quantising(trained_checkpoint, road_data, small_camera_path,
+                                                                tmp_path, capsys):
+    """A quarter of 16 frames held out, 4, cannot bound the drift on new frames: exit 2, the count, one line, no file."""
+    csv_path, _ = road_data
+    output = tmp_path / "model-int8.onnx"
+    code = export_main([str(trained_checkpoint), "--quantize", "--activation-frames", str(csv_path),
+                        "--calib", str(small_camera_path), "-o", str(output)])
+    error = capsys.readouterr().err
+    assert code == 2 and not output.exists()
+    assert "4 frames, the int8 gate needs at least 200" in error and "--held-out-frames" in error
+    assert len(error.strip().splitlines()) == 1
+
+
 def test_cli_refuses_a_folder_of_black_frames(trained_checkpoint, tmp_path, capsys):
     folder = tmp_path / "black"
     folder.mkdir()
