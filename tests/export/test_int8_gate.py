@@ -172,3 +172,36 @@ def test_the_pixel_stem_is_the_fp32_network_in_float(fp32_model, held_out_bevs):
     wrong = run_onnx(chain([("preprocess/", pixel_preprocessing(pre, 0)), ("network/", black_padded),
                             ("interval/", post)]), bevs)
     assert np.max(np.abs(wrong["friction"] - reference["friction"])) > 1e-3
+
+
+def test_the_bundled_int8_model_takes_pixel_codes_and_its_kernels_keep_its_arithmetic(repo_root):
+    """The shipped model: input codes are the BEV's pixels (0 ... 255, all eight bits), its stem's
+    weights uint8 (U8U8), and onnxruntime's int8 kernels here (every optimisation on) within 2e-3 of
+    its QDQ arithmetic (every optimisation off); measured: at most 7.5e-4 on 308 frames."""
+    import onnxruntime as ort
+
+    from siwnet.calibration.reading import load_calibration
+    from siwnet.export.activation_frames import load_frames
+
+    model = onnx.load(str(repo_root / "models" / "siwnet-demo-int8.onnx"))
+    bevs = load_frames(repo_root / "examples" / "labels.csv", load_calibration(repo_root / "examples" / "camera.yaml"))[0]
+    initializers = {t.name: t for t in model.graph.initializer}
+    quantize_input = next(n for n in model.graph.node if n.op_type == "QuantizeLinear" and n.input[0] == "x")
+    scale, zero_point = (numpy_helper.to_array(initializers[name]) for name in quantize_input.input[1:3])
+    assert float(scale) == 1.0 and int(zero_point) == 0 and zero_point.dtype == np.uint8
+    producers = {out: n for n in model.graph.node for out in n.output}
+    pixels = next(n for n in model.graph.node if n.op_type == "DequantizeLinear"
+                  and n.input[0] == quantize_input.output[0])
+    stem = next(n for n in model.graph.node if n.op_type == "Conv" and n.input[0] == pixels.output[0])
+    assert initializers[producers[stem.input[1]].input[0]].data_type == TensorProto.UINT8
+
+    def outputs(level):
+        options = ort.SessionOptions()
+        options.graph_optimization_level = level
+        session = ort.InferenceSession(model.SerializeToString(), options, providers=["CPUExecutionProvider"])
+        return dict(zip(("friction", "sigma", "lower", "upper"), session.run(None, {"bev": bevs})))
+
+    kernels = outputs(ort.GraphOptimizationLevel.ORT_ENABLE_ALL)
+    arithmetic = outputs(ort.GraphOptimizationLevel.ORT_DISABLE_ALL)
+    for name in kernels:
+        assert np.max(np.abs(kernels[name] - arithmetic[name])) <= 2e-3, name
