@@ -1,23 +1,26 @@
 """Ways to quantise SIWNet, side by side: drift from fp32 and onnxruntime CPU latency.
 
     python benchmarks/int8_variants.py [--checkpoint C.pt|M.onnx] --activation-frames CSV_OR_DIR \\
+        [--held-out-frames CSV_OR_DIR] \\
         --calib C --frames DIR [--out DIR] [--quick]
 
 Builds, from one checkpoint and one split of activation frames (the one `siwnet export --quantize`
 uses), the int8 model as shipped and one variant per design choice it made:
-  shipped               min/max ranges, backbone only (heads float), U8S8, row-broadcast
-                        preprocessing without a channel flip (the stem takes BGR)
+  shipped               min/max ranges, backbone only (heads float), pixel-code input with a
+                        U8U8 stem and U8S8 elsewhere, no channel flip (the stem takes BGR)
   entropy               entropy (KL) activation ranges instead of min/max
   heads-quantised       the heads after the global pool quantised too
   s8s8                  int8 activations (S8S8 kernels) instead of uint8
   elementwise-pre       plain preprocessing: a channel flip (reversed Slice) into the RGB
-                        stem, then a multiply and an add by [1, 3, 1, 1] constants
+                        stem, then a multiply and an add by [1, 3, 1, 1] constants (with the
+                        earlier 7-bit normalised input: the pixel stem needs the export's own)
   whole-graph           onnxruntime's default: the whole contract graph (preprocessing and
                         interval layer included) quantised, min/max ranges
   fp32-elementwise-pre  no quantisation: the fp32 network behind the plain preprocessing
                         (what the fp32 export gains from its own, which is the shipped one's)
-measures each one's drift from the fp32 export on the held-out frames (the export's
-limits: p99 friction 0.01, p99 bounds 0.02, MAE change 0.005), then times them all with
+measures each one's drift from the fp32 export on the held-out frames (the export's int8
+gate: at least 200 frames of every state and lighting, p99 friction 0.01 and p99 bounds 0.02
+with their bounds for new frames, MAE change 0.005), then times them all with
 benchmarks/compare_engines.py (onnxruntime CPU, 2 cores, batch 1, alternating) next to
 the fp32 export. Prints one markdown table.
 """
@@ -110,7 +113,8 @@ def build_variants(args, out: Path) -> dict[str, str]:
     from siwnet.model_contract import DEFAULT_INTERVAL_LEVEL, QUANTIZATION_KEY
 
     checkpoint = load_weights(args.checkpoint)
-    split = load_activation_frames(args.activation_frames, load_calibration(args.calib) if args.calib else None)
+    split = load_activation_frames(args.activation_frames, load_calibration(args.calib) if args.calib else None,
+                                   args.held_out_frames)
     fp32, _ = build_model(checkpoint)
     save_model(fp32, out / "fp32.onnx")
     pre, network, post = onnx_export.float_parts(checkpoint, DEFAULT_INTERVAL_LEVEL, 1.0)
@@ -137,7 +141,7 @@ def build_variants(args, out: Path) -> dict[str, str]:
                 body, front, split.activation_bevs, recipe), post, DEFAULT_INTERVAL_LEVEL, 1.0,
                 quantize.QUANTIZATION_BY_ACTIVATIONS[recipe.activations])
         save_model(model, out / f"{name}.onnx")
-        report = measure_drift(fp32, model, split.holdout_bevs, split.holdout_friction)
+        report = measure_drift(fp32, model, split.holdout_bevs, split.holdout_friction, split.holdout_conditions)
         mae = "" if report.mae_change is None else f"{report.mae_change:+.4f}"
         drift[name] = (f"{report.friction_p99:.4f} | {report.bound_p99:.4f} | {mae} | "
                        f"{'within' if report.ok else 'REFUSED'}")
@@ -169,6 +173,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--checkpoint", default=str(BUNDLED_MODEL),
                         help="a .pt checkpoint, or a float .onnx model read back exactly (default: the bundled model)")
     parser.add_argument("--activation-frames", required=True, help="labels CSV or image folder, as for siwnet export")
+    parser.add_argument("--held-out-frames", help="the int8 gate's frames, as for siwnet export (at least 200)")
     parser.add_argument("--calib", help="camera file, as for `siwnet export --calib`")
     parser.add_argument("--frames", required=True, help="camera frames of --calib for the timing")
     parser.add_argument("--out", help="folder for the variant models (default: a temporary one)")
