@@ -1,6 +1,6 @@
 """The int8 model of an fp32 SIWNet model through the int8 gate (needs the [train] extra):
 
-    python deploy/int8_model.py [--model models/siwnet-demo.onnx] --frames DIR --held-out DIR \\
+    python deploy/int8_model.py [--model models/siwnet-demo.onnx] --frames DIR --held-out CSV_OR_DIR \\
         --calib examples/camera.yaml [--activations uint8|int8] -o OUT.onnx
 
 Quantises the network of a model written by `siwnet export` (the bundled one by default,

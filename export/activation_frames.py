@@ -83,7 +83,7 @@ def load_bevs(paths: list[Path], source: BevSource) -> np.ndarray:
         try:
             bevs.append(source.load(path))
         except FrameError as error:
-            raise ExportError(f"activation frame {path}: {error}") from None
+            raise ExportError(f"int8 frame {path}: {error}") from None
     return np.stack(bevs)
 
 
