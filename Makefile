@@ -51,10 +51,14 @@ test-minimums:
 ort-versions: install-dev
 	$(BIN)/python benchmarks/ort_versions.py --json build/ort-versions/matrix.json
 
-# The bundled SeeingThroughFog camera file and its copy in examples/, from the camera_info.
+# The bundled SeeingThroughFog camera file and its copy in examples/, from the camera_info,
+# with the wheel tracks of a passenger car (1.55 m between the wheel centres, 0.5 m strips).
+TRACK_WIDTH := 1.55
+STRIP_WIDTH := 0.5
 cameras: install
 	$(BIN)/siwnet calibrate ground --intrinsics examples/seeingthroughfog_camera_info.yaml \
 		--height 1.24 --near 6.5 --far 17.5 --left 2 --right 2 -o cameras/seeingthroughfog_stereo_left.yaml --force
+	$(BIN)/siwnet calibrate tracks cameras/seeingthroughfog_stereo_left.yaml --track-width $(TRACK_WIDTH) --strip-width $(STRIP_WIDTH)
 	cp cameras/seeingthroughfog_stereo_left.yaml examples/camera.yaml
 
 # The example frames (all five surface states, one with a vehicle hiding part of the ROI)

@@ -12,11 +12,15 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from siwnet.calibration import geometry, lens
 from siwnet.model_contract import INPUT_SIZE
+
+if TYPE_CHECKING:
+    from siwnet.calibration.wheel_tracks import WheelTracks
 
 FILE_VERSION = 1
 DEFAULT_BEV_SIZE = (INPUT_SIZE, INPUT_SIZE)  # what the model takes
@@ -64,6 +68,7 @@ class Calibration:
     ground_roi_m: dict | None = None
     mount: dict | None = None
     extra: dict = field(default_factory=dict)  # other ROS camera_info keys, kept verbatim
+    wheel_tracks: WheelTracks | None = None  # the left and right wheel paths (wheel_tracks.py)
 
     @property
     def image_size(self) -> tuple[int, int]:

@@ -9,11 +9,13 @@ import numpy as np
 from siwnet.calibration import geometry
 from siwnet.calibration.calibration import Calibration
 from siwnet.calibration.warp import BevWarp
+from siwnet.calibration.wheel_tracks import track_columns
 from siwnet.text_escape import escape_text
 
 ROI_BGR = (40, 220, 40)
 DISTANCE_BGR = (0, 200, 255)
 TEXT_BGR = (255, 255, 255)
+TRACK_BGR = {"left": (255, 160, 0), "right": (200, 0, 255)}
 
 
 def bev_outline(bev_size: tuple[int, int], steps: int = 48) -> np.ndarray:
@@ -67,6 +69,7 @@ def draw_preview(calibration: Calibration, frame: np.ndarray, antialias: bool = 
         panel_row = int(round((row + 0.5) * scale - 0.5))
         cv2.line(panel, (0, panel_row), (panel.shape[1] // 12, panel_row), DISTANCE_BGR, thickness, cv2.LINE_AA)
         _label(panel, f"{metres:g} m", (panel.shape[1] // 12 + 4 * thickness, panel_row + 4 * thickness), font_scale)
+    _draw_tracks(calibration, picture, panel, scale, thickness, font_scale)
     _label(picture, _caption(calibration), (10 * thickness, 12 * thickness + 20 * font_scale), font_scale)
     _label(panel, f"BEV {bev_width}x{bev_height}{' anti-aliased' if antialias else ''}", (6 * thickness, panel.shape[0] - 8 * thickness), font_scale)
     gap = np.zeros((frame_height, 2 * thickness, 3), np.uint8)
@@ -75,6 +78,25 @@ def draw_preview(calibration: Calibration, frame: np.ndarray, antialias: bool = 
         height = max(1, int(round(combined.shape[0] * width / combined.shape[1])))
         combined = cv2.resize(combined, (width, height), interpolation=cv2.INTER_AREA)
     return combined
+
+
+def _draw_tracks(calibration: Calibration, picture: np.ndarray, panel: np.ndarray, scale: float, thickness: int,
+                 font_scale: float) -> None:
+    """Each wheel track's strip: its outline on the frame, its edges on the BEV panel."""
+    if calibration.wheel_tracks is None:
+        return
+    height = calibration.bev_size[1]
+    rows = np.linspace(0, height - 1, 32)
+    for name, (first, last) in track_columns(calibration, calibration.wheel_tracks).items():
+        colour = TRACK_BGR[name]
+        strip = np.concatenate([np.stack([np.full(32, first), rows], 1), np.stack([np.full(32, last), rows[::-1]], 1)])
+        outline = calibration.frame_from_bev_points(strip)
+        cv2.polylines(picture, [np.round(outline).astype(np.int32)], True, colour, thickness, cv2.LINE_AA)
+        for column in (first, last):
+            x = int(round((column + 0.5) * scale - 0.5))
+            cv2.line(panel, (x, 0), (x, panel.shape[0] - 1), colour, thickness, cv2.LINE_AA)
+        centre = (first + last) / 2
+        _label(panel, name, ((centre + 0.5) * scale - 20 * font_scale, 30 * font_scale + 6 * thickness), font_scale)
 
 
 def _caption(calibration: Calibration) -> str:

@@ -25,6 +25,7 @@ from siwnet.calibration.calibration import (
 )
 from siwnet.calibration.safe_yaml import YamlFileError, load_yaml_file, load_yaml_text
 from siwnet.calibration.validation import validate
+from siwnet.calibration.wheel_tracks import tracks_from_mapping
 
 MAX_IMAGE_SIDE = 16384
 MAX_BEV_SIDE = 4096
@@ -32,7 +33,7 @@ MAX_BEV_SIDE = 4096
 ROS_KEYS = ("image_width", "image_height", "camera_name", "camera_matrix", "distortion_model", "distortion_coefficients")
 # Other camera_info keys, kept verbatim so that a ROS file survives being extended.
 ROS_EXTRA_KEYS = ("rectification_matrix", "projection_matrix", "binning_x", "binning_y", "roi")
-SIWNET_KEYS = ("version", "bev_size", "roi_image_points", "bev_from_image", "ground_roi_m", "mount")
+SIWNET_KEYS = ("version", "bev_size", "roi_image_points", "bev_from_image", "ground_roi_m", "mount", "wheel_tracks")
 
 
 def load_calibration(path: str | os.PathLike) -> Calibration:
@@ -108,7 +109,8 @@ def calibration_from_mapping(document, source: str = "calibration") -> Calibrati
         mount = {key: mount.get(key, 0.0) for key in MOUNT_KEYS}
     intrinsics = {field.name: getattr(info, field.name) for field in dataclasses.fields(CameraInfo)}
     return Calibration(**intrinsics, bev_size=bev_size, roi_image_points=roi_image_points,
-                       bev_from_image=bev_from_image, ground_roi_m=ground_roi_m, mount=mount)
+                       bev_from_image=bev_from_image, ground_roi_m=ground_roi_m, mount=mount,
+                       wheel_tracks=tracks_from_mapping(siwnet.get("wheel_tracks"), source))
 
 
 def _camera_info_from_mapping(document: dict, source: str) -> CameraInfo:

@@ -11,6 +11,7 @@ import numpy as np
 
 from siwnet.calibration import geometry
 from siwnet.calibration.calibration import Calibration, CalibrationError
+from siwnet.calibration.wheel_tracks import check_wheel_tracks
 
 # ROI corners must map onto the BEV corner pixel centres this closely.
 HOMOGRAPHY_TOLERANCE_PX = 1e-6
@@ -38,6 +39,7 @@ def validate(calibration: Calibration, source: str = "calibration") -> None:
     if calibration.has_distortion:
         _check_roi_in_frame(calibration, source)
     _check_ground(calibration, source)
+    check_wheel_tracks(calibration, source)
 
 
 def _check_quadrilateral(points: np.ndarray, source: str) -> None:

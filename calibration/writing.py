@@ -22,6 +22,7 @@ from siwnet.calibration.calibration import (
 )
 from siwnet.calibration.reading import calibration_from_text
 from siwnet.calibration.validation import validate
+from siwnet.calibration.wheel_tracks import tracks_to_mapping
 from siwnet.regular_files import replacing
 
 HEADER = "# SIWNet camera calibration, format version 1 (ROS camera_info keys + siwnet block).\n"
@@ -50,6 +51,8 @@ def calibration_to_mapping(calibration: Calibration) -> dict:
         siwnet["ground_roi_m"] = {key: float(calibration.ground_roi_m[key]) for key in GROUND_ROI_KEYS}
     if calibration.mount is not None:
         siwnet["mount"] = {key: float(calibration.mount[key]) for key in MOUNT_KEYS}
+    if calibration.wheel_tracks is not None:
+        siwnet["wheel_tracks"] = tracks_to_mapping(calibration.wheel_tracks)
     document["siwnet"] = siwnet
     return document
 

@@ -1,4 +1,4 @@
-"""`siwnet calibrate points|ground|check|preview|web`: make, inspect and preview a calibration.
+"""`siwnet calibrate points|ground|tracks|check|preview|web`: make, inspect and preview a calibration.
 
 Exit codes: 0 done, 2 unusable arguments or files (one line on stderr, no traceback).
 """
@@ -6,6 +6,8 @@ Exit codes: 0 done, 2 unusable arguments or files (one line on stderr, no traceb
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import math
 import sys
 from pathlib import Path
 
@@ -33,6 +35,7 @@ from siwnet.calibration.sampling import (
     sampling_at_edges,
 )
 from siwnet.calibration.warp import BevWarp, supersampling_for
+from siwnet.calibration.wheel_tracks import WheelTracks, track_columns
 from siwnet.calibration.writing import save_calibration
 from siwnet.commands.options import UsageError
 from siwnet.regular_files import NotARegularFileError, existing_regular_file
@@ -63,7 +66,7 @@ def main(argv: list[str], prog: str = "siwnet calibrate") -> int:
 
 def build_parser(prog: str) -> argparse.ArgumentParser:
     parser = OneLineParser(prog=prog, description="Make, check and preview a per-camera calibration file.")
-    actions = parser.add_subparsers(dest="action", parser_class=OneLineParser, metavar="{points,ground,check,preview,web}")
+    actions = parser.add_subparsers(dest="action", parser_class=OneLineParser, metavar="{points,ground,tracks,check,preview,web}")
 
     points = actions.add_parser("points", help="calibration from four image points TL TR BR BL (e.g. picked on lane markings)")
     points.add_argument("--image-size", type=image_size_argument, required=True, metavar="WxH", help="frame size, e.g. 1920x1024")
@@ -88,6 +91,19 @@ def build_parser(prog: str) -> argparse.ArgumentParser:
     ground.add_argument("--right", type=float, default=2.0, help="ROI extent to the right, metres (default 2)")
     _output_arguments(ground)
     ground.set_defaults(run=run_ground)
+
+    tracks = actions.add_parser("tracks", help="add the left and right wheel tracks (strips along the ROI) to a file")
+    tracks.add_argument("calibration", type=Path, help="calibration file to add them to (rewritten in place)")
+    tracks.add_argument("--track-width", type=float, required=True, metavar="M",
+                        help="distance between the left and right wheel centres, metres (a car: about 1.55)")
+    tracks.add_argument("--strip-width", type=float, default=0.5, metavar="M",
+                        help="width of each track's strip, centred on its wheels (default 0.5 m)")
+    tracks.add_argument("--roi-width", type=float, metavar="M",
+                        help="the ROI's width on the ground, metres, centred on the vehicle; only for a file "
+                        "without ground_roi_m (made with `calibrate points`)")
+    tracks.add_argument("-o", "--output", type=Path, help="write to this file instead (with --force to replace one)")
+    tracks.add_argument("--force", action="store_true", help="replace an existing -o file")
+    tracks.set_defaults(run=run_tracks)
 
     check = actions.add_parser("check", help="validate a calibration file and print its summary")
     check.add_argument("calibration", type=Path, help="calibration file, or a baked model (its calibration)")
@@ -193,6 +209,25 @@ def run_ground(args) -> int:
     return 0
 
 
+def run_tracks(args) -> int:
+    calibration = load_calibration(args.calibration)
+    output = args.output or args.calibration
+    if args.output is not None:
+        _check_output(args.output, args.force)
+    for name in ("track_width", "strip_width", "roi_width"):
+        value = getattr(args, name)
+        if value is not None and not math.isfinite(value):
+            raise UsageError(f"--{name.replace('_', '-')} {value}: expected a finite number of metres")
+    if calibration.ground_roi_m is not None and args.roi_width is not None:
+        raise UsageError("--roi-width: the file has ground_roi_m, which sets the ROI's width; leave --roi-width out")
+    if calibration.ground_roi_m is None and args.roi_width is None:
+        raise UsageError(f"{args.calibration} has no ground geometry (ground_roi_m): give the ROI's width on the "
+                         "ground with --roi-width M")
+    tracks = WheelTracks(args.track_width, args.strip_width, args.roi_width)
+    _save(dataclasses.replace(calibration, wheel_tracks=tracks), output)
+    return 0
+
+
 def run_check(args) -> int:
     if args.calibration.suffix.lower() == ".onnx":
         calibration = _baked_calibration(args.calibration)
@@ -278,6 +313,16 @@ def _read_frame(path: Path) -> np.ndarray:
         raise FrameError(f"frame {path}: {error}") from None
 
 
+def tracks_summary(calibration: Calibration) -> str:
+    """One line: the wheel tracks in metres and the BEV columns each strip covers."""
+    tracks = calibration.wheel_tracks
+    assert tracks is not None
+    spans = "; ".join(f"{name} BEV columns {first:.1f} to {last:.1f}"
+                      for name, (first, last) in track_columns(calibration, tracks).items())
+    width = "" if tracks.roi_width_m is None else f", ROI {tracks.roi_width_m:g} m wide"
+    return f"wheel tracks: {tracks.track_width_m:g} m apart, strips {tracks.strip_width_m:g} m wide{width}: {spans}"
+
+
 def summary(calibration: Calibration) -> str:
     """The human-readable summary `calibrate check` prints."""
     # The name is the file's text: escaped, so that it cannot move the cursor or hide a line.
@@ -305,6 +350,8 @@ def summary(calibration: Calibration) -> str:
             f"mount: {mount['height_m']:g} m above the road, pitch {mount['pitch_deg']:g}, "
             f"roll {mount['roll_deg']:g}, yaw {mount['yaw_deg']:g} deg"
         )
+    if calibration.wheel_tracks is not None:
+        lines.append(tracks_summary(calibration))
     near_along, far_along = sampling_at_edges(calibration)
     near_across, far_across = sampling_across_edges(calibration)
     lines.append(

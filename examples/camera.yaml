@@ -33,3 +33,4 @@ siwnet:
     data: [-0.197086187886, -0.317880948204, 356.248362168, 0.0, -1.01143938065, 682.692882388, 0.0, -0.00196830308485, 1.0]
   ground_roi_m: {near: 6.5, far: 17.5, left: 2.0, right: 2.0}
   mount: {height_m: 1.24, pitch_deg: 0.0, roll_deg: 0.0, yaw_deg: 0.0}
+  wheel_tracks: {track_width_m: 1.55, strip_width_m: 0.5}

@@ -97,6 +97,7 @@ def test_bundled_camera_equals_the_example_and_is_reproduced_by_the_command(tmp_
     argv = ["ground", "--intrinsics", str(camera_info_path), "--height", "1.24", "--near", "6.5", "--far", "17.5",
             "--left", "2", "--right", "2", "-o", str(output)]
     assert calibrate(argv) == 0
+    assert calibrate(["tracks", str(output), "--track-width", "1.55", "--strip-width", "0.5"]) == 0
     assert output.read_bytes() == example.read_bytes()
 
 

@@ -217,8 +217,9 @@ def test_preview_draws_the_roi_and_puts_the_bev_beside_the_frame(tmp_path, frame
     # The right panel is the BEV, enlarged.
     bev = BevWarp(load_calibration(DEFAULT_CAMERA)).warp(frame)
     panel = picture[:, -1024:]
-    middle = cv2.resize(panel, (324, 324), interpolation=cv2.INTER_AREA)[120:200, 120:200]
-    assert np.abs(middle.astype(int) - bev[120:200, 120:200]).mean() < 4
+    # Between the wheel tracks' strips (columns 79-119 and 204-244), which are drawn on it.
+    middle = cv2.resize(panel, (324, 324), interpolation=cv2.INTER_AREA)[120:200, 130:195]
+    assert np.abs(middle.astype(int) - bev[120:200, 130:195]).mean() < 4
 
 
 def test_preview_width_option_and_bad_output(tmp_path, capsys, frame_path):
