@@ -58,6 +58,23 @@ def track_columns(calibration: Calibration, tracks: WheelTracks) -> dict[str, tu
     return columns
 
 
+def column_weights(span: tuple[float, float], bev_width: int, cells: int) -> list[float]:
+    """Share of each of `cells` equal column bands of a `bev_width`-pixel BEV that a strip covers.
+
+    Band j spans BEV pixels j * W / cells ... (j + 1) * W / cells (edges at pixel borders, so
+    pixel x spans x - 0.5 ... x + 0.5); the weights are the strip's overlap with each band,
+    normalised to sum to 1. With cells = W they weight BEV columns (the labels of synth), with
+    cells = the feature map's width its columns (the per-track model's pooling).
+    """
+    first, last = span[0] + 0.5, span[1] + 0.5  # pixel-border coordinates
+    band = bev_width / cells
+    overlaps = [max(0.0, min(last, (j + 1) * band) - max(first, j * band)) for j in range(cells)]
+    total = sum(overlaps)
+    if not total > 0:
+        raise CalibrationError(f"a wheel track's strip {span} lies outside the {bev_width}-pixel BEV")
+    return [overlap / total for overlap in overlaps]
+
+
 def check_wheel_tracks(calibration: Calibration, source: str) -> None:
     """The tracks must be finite, in range, apart from each other and inside the ROI; CalibrationError."""
     tracks = calibration.wheel_tracks

@@ -3,7 +3,8 @@
 Two formats are accepted (docs/training.md):
 - the reference format, no header: `<image path>,<grip factor>`;
 - a header row naming the columns: `image`, `grip` and optionally `timestamp` (ISO 8601
-  or seconds) and `group`; other columns are kept as they are and otherwise ignored.
+  or seconds), `group` and the grip under each wheel track, `grip_left` and `grip_right`
+  (both or neither); other columns are kept as they are and otherwise ignored.
 
 Image paths are relative to the CSV's folder, or absolute. Every row is checked before
 anything uses the file, and all problems are reported together, by line number, in one
@@ -24,7 +25,8 @@ from siwnet.model_contract import GRIP_RANGE, friction_from_grip
 from siwnet.regular_files import replacing
 
 REQUIRED_COLUMNS = ("image", "grip")
-OPTIONAL_COLUMNS = ("timestamp", "group")
+OPTIONAL_COLUMNS = ("timestamp", "group", "grip_left", "grip_right")
+TRACK_COLUMNS = {"left": "grip_left", "right": "grip_right"}  # the wheel tracks' grip, by track
 
 # A labels file is text listing frames; anything larger is not one.
 MAX_LABELS_BYTES = 256 * 1024 * 1024
@@ -79,10 +81,18 @@ class LabelledFrame:
     timestamp: float | None  # seconds since the epoch (ISO 8601 values are taken as UTC when naive)
     group: str | None
     cells: tuple[str, ...]  # the row as written, so a split can rewrite it in the same format
+    track_grip: dict[str, float] | None = None  # per wheel track (left, right), where the file has them
 
     @property
     def friction(self) -> float:
         return friction_from_grip(self.grip)
+
+    @property
+    def track_friction(self) -> dict[str, float] | None:
+        """Friction under each wheel track, or None for a file without per-track labels."""
+        if self.track_grip is None:
+            return None
+        return {name: friction_from_grip(grip) for name, grip in self.track_grip.items()}
 
 
 @dataclass(frozen=True)
@@ -100,6 +110,11 @@ class Labels:
     @property
     def has_groups(self) -> bool:
         return self.header is not None and "group" in self.header
+
+    @property
+    def has_tracks(self) -> bool:
+        """Whether every frame carries per-wheel-track grip (grip_left, grip_right)."""
+        return self.header is not None and all(name in self.header for name in TRACK_COLUMNS.values())
 
     def __len__(self) -> int:
         return len(self.frames)
@@ -200,6 +215,10 @@ def _header(path: Path, first: list[str]) -> tuple[tuple[str, ...] | None, dict[
     repeated = sorted({name for name in names if names.count(name) > 1 and name})
     if repeated:
         raise LabelsError(path, f"line 1: header repeats column(s) {', '.join(repeated)}")
+    tracks = [name for name in TRACK_COLUMNS.values() if name in names]
+    if len(tracks) == 1:
+        raise LabelsError(path, f"line 1: header has {tracks[0]} without its other track; give both "
+                                "grip_left and grip_right, or neither")
     return names, {name: names.index(name) for name in REQUIRED_COLUMNS + OPTIONAL_COLUMNS if name in names}
 
 
@@ -227,16 +246,11 @@ def _parse_row(
         if check_files and not image.is_file():
             problems.append(f"image {image_text} not found (looked for {image})")
 
-    grip_text = cells[columns["grip"]].strip()
-    grip = math.nan
-    try:
-        grip = float(grip_text)
-    except ValueError:
-        problems.append(f"grip {grip_text!r} is not a number")
-    else:
-        low, high = GRIP_RANGE
-        if not (low - GRIP_TOLERANCE <= grip <= high + GRIP_TOLERANCE):
-            problems.append(f"grip {grip_text} outside {low} ... {high}")
+    grip = _grip(cells[columns["grip"]].strip(), "grip", problems)
+    track_grip = None
+    if "grip_left" in columns:
+        track_grip = {name: _grip(cells[columns[column]].strip(), column, problems)
+                      for name, column in TRACK_COLUMNS.items()}
 
     timestamp = None
     if "timestamp" in columns:
@@ -257,4 +271,17 @@ def _parse_row(
 
     if problems:
         return None, problems
-    return LabelledFrame(number, image, grip, timestamp, group, tuple(cells)), []
+    return LabelledFrame(number, image, grip, timestamp, group, tuple(cells), track_grip), []
+
+
+def _grip(text: str, column: str, problems: list[str]) -> float:
+    """A grip factor cell, NaN (with the problem added) when it is no number in the sensor's range."""
+    try:
+        grip = float(text)
+    except ValueError:
+        problems.append(f"{column} {text!r} is not a number")
+        return math.nan
+    low, high = GRIP_RANGE
+    if not (low - GRIP_TOLERANCE <= grip <= high + GRIP_TOLERANCE):  # also refuses NaN
+        problems.append(f"{column} {text} outside {low} ... {high}")
+    return grip

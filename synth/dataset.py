@@ -1,7 +1,8 @@
 """Writing a synthetic data set: JPEG frames, labels.csv, metadata.jsonl and the camera file.
 
     DIR/frames/000000.jpg ...   the frames
-    DIR/labels.csv              image,grip,timestamp,group (paths relative to DIR)
+    DIR/labels.csv              image,grip,timestamp,group (paths relative to DIR), plus
+                                grip_left,grip_right when split scenes are asked for
     DIR/metadata.jsonl          one JSON object per frame: states, coverage, occlusion, lighting
     DIR/camera.yaml             the calibration the frames were drawn with
 
@@ -32,6 +33,7 @@ from siwnet.regular_files import replacing
 from siwnet.synth import SynthError
 from siwnet.synth.drawing import FrameDrawer
 from siwnet.synth.scene import FrameSpec, plan_frames
+from siwnet.synth.split_scenes import with_splits
 from siwnet.synth.view import CameraView, scaled_calibration
 
 FRAMES_FOLDER = "frames"
@@ -40,6 +42,7 @@ METADATA_FILE = "metadata.jsonl"
 CAMERA_FILE = "camera.yaml"
 FRAME_NAME = re.compile(r"^\d{6}\.jpg$")
 LABELS_HEADER = ("image", "grip", "timestamp", "group")
+TRACK_LABELS = ("grip_left", "grip_right")  # the wheel tracks of the camera file, with split scenes
 MAX_FRAMES = 1_000_000  # the plan of every frame is held in memory
 
 
@@ -64,12 +67,15 @@ def write_dataset(
     overwrite: bool = False,
     progress=None,
     drive_frames: int | None = None,
+    split_share: float | None = None,
 ) -> Summary:
     """Draw `count` frames of the data set `seed` into `out_dir`.
 
     `calibration_path` is the file `calibration` came from; it is copied as camera.yaml
     (a resized camera is written out instead). `progress(done, total)` is called now and then.
-    `drive_frames` fixes the number of frames per drive (see `plan_frames`).
+    `drive_frames` fixes the number of frames per drive (see `plan_frames`). `split_share`:
+    that share of the drives are split scenes (split_scenes.py), and every frame is labelled
+    per wheel track of the camera file too; None: neither (the data set of earlier releases).
     """
     out_dir = Path(out_dir)
     if not 1 <= count <= MAX_FRAMES:
@@ -84,6 +90,12 @@ def write_dataset(
     else:
         camera_source = Path(calibration_path) if calibration_path is not None else None
     CameraView(calibration, source=str(calibration_path or "calibration"))  # refuse a bad camera before any work
+    if split_share is not None:
+        if not 0.0 <= split_share <= 1.0:
+            raise SynthError(f"split share {split_share}: expected a share of the drives from 0 to 1")
+        if calibration.wheel_tracks is None:
+            raise SynthError(f"{calibration_path or 'the camera'}: no wheel tracks to label split scenes by; "
+                             "add them with `siwnet calibrate tracks`")
     camera_target = out_dir / CAMERA_FILE
     copy_camera = not (camera_source is not None and camera_target.exists() and _same_file(camera_source, camera_target))
     _check_target(out_dir, overwrite, check_camera=copy_camera)
@@ -96,11 +108,14 @@ def write_dataset(
                 old.unlink()
 
     plan = plan_frames(count, seed, drive_frames)
+    tracks = split_share is not None
+    if tracks:
+        plan = with_splits(plan, seed, split_share)
     start = time.perf_counter()
-    records = list(_draw_all(plan, calibration, frames_dir, quality, max(1, workers), progress))
+    records = list(_draw_all(plan, calibration, frames_dir, quality, max(1, workers), progress, tracks))
     seconds = time.perf_counter() - start
 
-    _write_text(out_dir / LABELS_FILE, _labels_text(records))
+    _write_text(out_dir / LABELS_FILE, _labels_text(records, tracks))
     _write_text(out_dir / METADATA_FILE, "".join(json.dumps(record, sort_keys=False) + "\n" for record in records))
     if copy_camera:
         if camera_source is None:
@@ -117,10 +132,11 @@ def write_dataset(
 _worker: dict = {}
 
 
-def _start_worker(calibration: Calibration, frames_dir: Path, quality: int, single_thread: bool) -> None:
+def _start_worker(calibration: Calibration, frames_dir: Path, quality: int, single_thread: bool,
+                  tracks: bool = False) -> None:
     if single_thread:
         cv2.setNumThreads(1)  # the processes are the parallelism; threads would only compete
-    _worker["drawer"] = FrameDrawer(CameraView(calibration))
+    _worker["drawer"] = FrameDrawer(CameraView(calibration), track_labels=tracks)
     _worker["frames_dir"] = frames_dir
     _worker["quality"] = quality
 
@@ -135,11 +151,12 @@ def _draw_one(spec: FrameSpec) -> dict:
     return {"image": f"{FRAMES_FOLDER}/{name}", **frame.metadata}
 
 
-def _draw_all(plan: list[FrameSpec], calibration, frames_dir: Path, quality: int, workers: int, progress):
+def _draw_all(plan: list[FrameSpec], calibration, frames_dir: Path, quality: int, workers: int, progress,
+              tracks: bool = False):
     total = len(plan)
     step = max(1, total // 20)
     if workers == 1 or total < 2 * workers:
-        _start_worker(calibration, frames_dir, quality, single_thread=False)
+        _start_worker(calibration, frames_dir, quality, single_thread=False, tracks=tracks)
         try:
             for done, spec in enumerate(plan, start=1):
                 yield _draw_one(spec)
@@ -150,7 +167,7 @@ def _draw_all(plan: list[FrameSpec], calibration, frames_dir: Path, quality: int
         return
     # spawn, not fork: OpenCV's thread pool does not survive a fork reliably.
     context = multiprocessing.get_context("spawn")
-    with context.Pool(workers, initializer=_start_worker, initargs=(calibration, frames_dir, quality, True)) as pool:
+    with context.Pool(workers, initializer=_start_worker, initargs=(calibration, frames_dir, quality, True, tracks)) as pool:
         for done, record in enumerate(pool.imap(_draw_one, plan, chunksize=4), start=1):
             yield record
             if progress and (done % step == 0 or done == total):
@@ -160,12 +177,13 @@ def _draw_all(plan: list[FrameSpec], calibration, frames_dir: Path, quality: int
 # ----------------------------------------------------------------------------- files
 
 
-def _labels_text(records: list[dict]) -> str:
+def _labels_text(records: list[dict], tracks: bool = False) -> str:
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(LABELS_HEADER)
+    writer.writerow(LABELS_HEADER + (TRACK_LABELS if tracks else ()))
     for record in records:
-        writer.writerow([record["image"], f"{record['grip']:.2f}", record["timestamp"], record["group"]])
+        row = [record["image"], f"{record['grip']:.2f}", record["timestamp"], record["group"]]
+        writer.writerow(row + ([f"{record[name]:.2f}" for name in TRACK_LABELS] if tracks else []))
     return buffer.getvalue()
 
 

@@ -16,6 +16,7 @@ from functools import lru_cache
 import cv2
 import numpy as np
 
+from siwnet.calibration.wheel_tracks import column_weights, track_columns
 from siwnet.model_contract import GRIP_RANGE
 from siwnet.synth.ground import GroundLayers, draw_ground, wheel_track_weight
 from siwnet.synth.lighting import PALETTES, haze_colour, sky_image, tone_table
@@ -35,8 +36,10 @@ class DrawnFrame:
 class FrameDrawer:
     """Draws frames for one camera; keeps the sky picture of the latest drives."""
 
-    def __init__(self, view: CameraView):
+    def __init__(self, view: CameraView, track_labels: bool = False):
+        """track_labels: also label each wheel track of the camera file (grip_left, grip_right)."""
         self.view = view
+        self.track_labels = track_labels
         self._sky = lru_cache(maxsize=4)(self._draw_sky)
 
     def draw(self, spec: FrameSpec) -> DrawnFrame:
@@ -66,6 +69,7 @@ class FrameDrawer:
 
         clean_grip, coverage, roi = _read_roi(view, ground, drive, hidden)
         grip = sensor_reading(clean_grip, spec)
+        track_grip = _read_tracks(view, ground) if self.track_labels else None
         metadata = {
             "index": spec.index,
             "group": drive.group,
@@ -97,6 +101,13 @@ class FrameDrawer:
             },
             "lane_offset_m": round(drive.lane_offset_m, 3),
         }
+        if track_grip is not None:
+            # Per wheel track of the camera file: the sensor's reading there, the clean grip, the scene.
+            metadata["split"] = None if drive.split is None else {"kind": drive.split,
+                                                                   "side": "left" if drive.split_side > 0 else "right"}
+            for name, clean in track_grip.items():
+                metadata[f"grip_{name}"] = sensor_reading(clean, spec)
+                metadata[f"clean_grip_{name}"] = round(clean, 4)
         return DrawnFrame(image=image, grip=grip, clean_grip=clean_grip, metadata=metadata)
 
     def label(self, spec: FrameSpec) -> tuple[float, float, dict[str, float]]:
@@ -134,6 +145,20 @@ def _far_layer(view: CameraView, ground: GroundLayers, drive: Drive, palette) ->
         profile = np.interp(far_y, near_y, ground.far_profile[::-1, channel]).astype(np.float32)[None, :]
         planes.append((profile - haze[channel]) * clear + haze[channel])
     return planes
+
+
+def _read_tracks(view: CameraView, ground: GroundLayers) -> dict[str, float] | None:
+    """Clean grip under each wheel track's strip of the camera file (None without tracks):
+    the BEV columns the strip covers, weighted as the per-track model pools them, all rows."""
+    tracks = view.calibration.wheel_tracks
+    if tracks is None:
+        return None
+    map_x, map_y = view.bev_texture_map
+    bev_grip = cv2.remap(ground.grip, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    width = view.bev_size[0]
+    column_grip = bev_grip.mean(axis=0, dtype=np.float64)
+    return {name: float(np.dot(column_weights(span, width, width), column_grip))
+            for name, span in track_columns(view.calibration, tracks).items()}
 
 
 def _read_roi(view: CameraView, ground: GroundLayers, drive: Drive, hidden: np.ndarray):

@@ -18,6 +18,7 @@ import numpy as np
 from siwnet.synth.lighting import Palette, haze_colour
 from siwnet.synth.noise import coverage_mask, fractal_noise, value_noise
 from siwnet.synth.scene import FrameSpec, Vehicle, state_grip
+from siwnet.synth.split_scenes import SPLIT_STATES, split_mask
 
 # Lane geometry (metres, lateral, relative to the ego lane's centre, positive left).
 LANE_WIDTH = 3.5
@@ -136,6 +137,8 @@ def draw_ground(
         intensities.setdefault(drive.track_state, spec.track_intensity)
     if drive.patch_state:
         intensities.setdefault(drive.patch_state, spec.patch_intensity)
+    if drive.split:
+        intensities[SPLIT_STATES[drive.split]] = spec.split_intensity
     for state, weight in coverage.items():
         look_luminance, look_gloss, look_grip = STATE_LOOKS[state](asphalt, intensities[state], fields, drive.asphalt_grey)
         weighted = weight * look_luminance
@@ -242,7 +245,13 @@ def _coverage(grid: GroundGrid, rng, spec: FrameSpec, fields: _Fields) -> dict[s
         worn = fields.band * coverage_mask(field, spec.track_wear, softness=0.05, within=fields.band)
         worn *= 1.0 - patches
     coverage = {drive.road_state: 1.0 - patches - worn}
-    for state, weight in ((drive.track_state, worn), (drive.patch_state, patches)):
+    split_state, split = None, np.zeros(shape, np.float32)
+    if drive.split:
+        split_state = SPLIT_STATES[drive.split]
+        lateral = split_mask(drive.split, drive.split_side, grid.y - np.float32(drive.lane_offset_m))
+        split = (np.broadcast_to(lateral, shape) * coverage[drive.road_state]).astype(np.float32)
+        coverage[drive.road_state] = coverage[drive.road_state] - split
+    for state, weight in ((drive.track_state, worn), (drive.patch_state, patches), (split_state, split)):
         if state:
             coverage[state] = coverage[state] + weight if state in coverage else weight
     return coverage

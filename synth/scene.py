@@ -96,6 +96,8 @@ class Drive:
     sensor_bias: float
     vehicle_colour: str | None  # None: no vehicle ahead in this drive
     vehicle_size: tuple[float, float, float] = (1.8, 1.5, 4.5)  # width, height, length
+    split: str | None = None  # a split scene's kind (split_scenes.py), None for an ordinary road
+    split_side: float = 1.0  # +1: the split state lies on the left, -1: on the right
 
 
 @dataclass(frozen=True)
@@ -114,6 +116,7 @@ class FrameSpec:
     exposure_jitter: float
     vehicle: Vehicle | None
     label_noise: float  # the sensor's noise on this frame (before rounding)
+    split_intensity: float = 0.5  # of a split scene's state
 
     @property
     def group(self) -> str:

@@ -249,7 +249,7 @@ def test_synth_command_keeps_the_camera_file_and_refuses_to_overwrite(tmp_path, 
 
 def test_synth_command_bad_input_is_one_line_exit_2(tmp_path, calibration):
     no_mount = tmp_path / "no_mount.yaml"
-    save_calibration(dataclasses.replace(calibration, mount=None, ground_roi_m=None), no_mount)
+    save_calibration(dataclasses.replace(calibration, mount=None, ground_roi_m=None, wheel_tracks=None), no_mount)
     cases = [
         (["--calib", str(no_mount)], "mount"),
         (["--size", "big"], "WIDTHxHEIGHT"),
