@@ -78,7 +78,7 @@ class RunSummary:
 
 
 def open_output(output: Path | None, fmt: str, resume: bool, inputs: list[tuple[str, Path]] = (),
-                keep: Callable[[set[str]], set[str]] | None = None) -> ResultWriter:
+                keep: Callable[[set[str]], set[str]] | None = None, tracks: bool = False) -> ResultWriter:
     """The locked writer (its `done`: the names that already have an ok row when resuming).
 
     OutputError, with one line that says why, when the output cannot or must not be
@@ -88,7 +88,7 @@ def open_output(output: Path | None, fmt: str, resume: bool, inputs: list[tuple[
     try:
         if output is not None:
             output.parent.mkdir(parents=True, exist_ok=True)
-        return ResultWriter(output, fmt, resume=resume, inputs=[path for _, path in inputs], keep=keep)
+        return ResultWriter(output, fmt, resume=resume, inputs=[path for _, path in inputs], keep=keep, tracks=tracks)
     except (OutputError, BrokenPipeError):
         raise
     except NotARegularFileError as error:
@@ -123,7 +123,8 @@ def run_folder(estimator: FrictionEstimator, inputs: list[tuple[str, Path]], out
     if writer is None:
         if resume and output is not None:
             _check_resumable(estimator, output, fmt, inputs, drive)
-        writer = open_output(output, fmt, resume, inputs, None if drive is None else drive.keep)
+        writer = open_output(output, fmt, resume, inputs, None if drive is None else drive.keep,
+                             tracks=estimator.tracks is not None)
     done = writer.done
     todo = [item for item in inputs if item[0] not in done]
     summary = RunSummary(len(todo), skipped=len(done))
@@ -164,7 +165,7 @@ def run_folder(estimator: FrictionEstimator, inputs: list[tuple[str, Path]], out
 def _check_resumable(estimator: FrictionEstimator, output: Path, fmt: str, inputs: list[tuple[str, Path]],
                      drive: DriveResume | None) -> None:
     try:
-        rows = list(read_rows(output, fmt))
+        rows = list(read_rows(output, fmt, estimator.tracks is not None))
     except (OutputError, OSError):
         return  # missing, or not a results file: opening it for the run says so
     check_resumable(estimator, rows, dict(inputs), str(output), None if drive is None else drive.fused_rows)

@@ -32,6 +32,8 @@ from siwnet.runtime.estimate import NUMBER_FIELDS, Estimate, format_number
 from siwnet.text_escape import escape_text, unescape_text
 
 FIELDS = ("image", "status", "friction", "sigma", "lower", "upper", "grip", "error")
+# After the others, only in a run that reports wheel tracks (runtime/track_outputs.py).
+TRACK_FIELDS = tuple(f"{name}_{track}" for track in ("left", "right") for name in ("friction", "sigma", "lower", "upper"))
 FORMATS = {".csv": "csv", ".jsonl": "jsonl", ".ndjson": "jsonl"}
 HEADER = ",".join(FIELDS)
 # A cell starting with one of these is a formula to a spreadsheet: its first character is
@@ -64,6 +66,24 @@ class ResultRow:
         """The five numbers as written (None on an error row)."""
         return {name: getattr(self.estimate, name, None) for name in NUMBER_FIELDS}
 
+    def track_numbers(self) -> dict[str, float | None]:
+        """The wheel tracks' numbers, TRACK_FIELDS (None on an error row or without tracks)."""
+        tracks = getattr(self.estimate, "tracks", None) or {}
+        numbers: dict[str, float | None] = {}
+        for field in TRACK_FIELDS:
+            name, _, track = field.rpartition("_")
+            numbers[field] = getattr(tracks.get(track), name, None)
+        return numbers
+
+
+def fields_of(tracks: bool) -> tuple[str, ...]:
+    """The columns (CSV) or keys (JSONL) of a run's rows: the wheel tracks' after the others when it has them."""
+    return FIELDS + TRACK_FIELDS if tracks else FIELDS
+
+
+def header_of(tracks: bool) -> str:
+    return ",".join(fields_of(tracks))
+
 
 def output_format(path: str | Path) -> str:
     """"csv" or "jsonl" from the file name; ValueError for anything else."""
@@ -81,26 +101,28 @@ def text_cell(text: str, fmt: str) -> str:
     return cell
 
 
-def format_line(row: ResultRow, fmt: str) -> str:
+def format_line(row: ResultRow, fmt: str, tracks: bool = False) -> str:
     numbers = {name: format_number(value) for name, value in row.numbers().items()}
+    track_numbers = {name: format_number(value) for name, value in row.track_numbers().items()} if tracks else {}
     image, error = text_cell(row.name, fmt), text_cell(row.error, fmt)
     if fmt == "jsonl":
         record = {"image": image, "status": row.status}
         record.update({name: (float(text) if text else None) for name, text in numbers.items()})
         record["error"] = error
+        record.update({name: (float(text) if text else None) for name, text in track_numbers.items()})
         return json.dumps(record, ensure_ascii=False) + "\n"
     buffer = io.StringIO()
     csv.writer(buffer, lineterminator="\n").writerow(
-        [image, row.status, *(numbers[name] for name in NUMBER_FIELDS), error]
+        [image, row.status, *(numbers[name] for name in NUMBER_FIELDS), error, *track_numbers.values()]
     )
     return buffer.getvalue()
 
 
-def header_line(fmt: str) -> str:
-    return HEADER + "\n" if fmt == "csv" else ""
+def header_line(fmt: str, tracks: bool = False) -> str:
+    return header_of(tracks) + "\n" if fmt == "csv" else ""
 
 
-def read_rows(path: str | Path, fmt: str) -> Iterator[dict]:
+def read_rows(path: str | Path, fmt: str, tracks: bool = False) -> Iterator[dict]:
     """Complete rows of an output file as dicts of strings (numbers as text, "" when empty).
 
     Text cells are unescaped, so `image` is the input's name as the run had it. A last
@@ -109,10 +131,10 @@ def read_rows(path: str | Path, fmt: str) -> Iterator[dict]:
     of `fmt` (or the CSV header is missing), NotARegularFileError for a FIFO or device.
     """
     with open_regular(path, "rb") as file:
-        yield from parse_rows(file, fmt, str(path))
+        yield from parse_rows(file, fmt, str(path), tracks)
 
 
-def parse_rows(file: BinaryIO, fmt: str, source: str) -> Iterator[dict]:
+def parse_rows(file: BinaryIO, fmt: str, source: str, tracks: bool = False) -> Iterator[dict]:
     """The rows of a results file open in binary, checked line by line (see read_rows).
 
     A line is read up to MAX_LINE bytes at a time, so that a file without newlines is
@@ -126,23 +148,23 @@ def parse_rows(file: BinaryIO, fmt: str, source: str) -> Iterator[dict]:
         if not raw.endswith(b"\n"):
             if len(raw) > MAX_LINE:
                 raise _not_results(source, fmt, number, f"a line longer than {MAX_LINE} bytes")
-            if number == 1 and not (line is not None and _starts_like_a_row(line, fmt)):
+            if number == 1 and not (line is not None and _starts_like_a_row(line, fmt, tracks)):
                 raise _not_results(source, fmt, number, "a last line that does not start like a row")
             return  # cut short by a kill: that input is computed again
         if line is None:
             raise _not_results(source, fmt, number, "not UTF-8 text")
         if fmt == "csv" and number == 1:
-            if line.rstrip("\r\n") != HEADER:
-                raise _not_results(source, fmt, number, f"no header {HEADER!r}")
+            if line.rstrip("\r\n") != header_of(tracks):
+                raise _not_results(source, fmt, number, f"no header {header_of(tracks)!r}")
             continue
-        row, problem = _parse_line(line, fmt)
+        row, problem = _parse_line(line, fmt, tracks)
         if row is None:
             raise _not_results(source, fmt, number, problem)
         yield row
 
 
-def _starts_like_a_row(line: str, fmt: str) -> bool:
-    start = HEADER if fmt == "csv" else '{"image": "'
+def _starts_like_a_row(line: str, fmt: str, tracks: bool = False) -> bool:
+    start = header_of(tracks) if fmt == "csv" else '{"image": "'
     return start.startswith(line) or (fmt == "jsonl" and line.startswith(start))
 
 
@@ -151,36 +173,38 @@ def _not_results(source: str, fmt: str, number: int, problem: str) -> OutputErro
                             "it is left as it was: give another output file, or the format it was written in")
 
 
-def _parse_line(line: str, fmt: str) -> tuple[dict | None, str]:
+def _parse_line(line: str, fmt: str, tracks: bool = False) -> tuple[dict | None, str]:
     """(row, "") for a valid row, (None, what is wrong) otherwise."""
+    fields = fields_of(tracks)
+    number_fields = NUMBER_FIELDS + (TRACK_FIELDS if tracks else ())
     if fmt == "csv":
         try:
             values = next(csv.reader([line.rstrip("\r\n")]), [])
         except csv.Error as error:
             return None, f"not CSV ({error})"
-        if len(values) != len(FIELDS):
-            return None, f"{len(values)} columns, not the {len(FIELDS)} of {HEADER}"
-        cells = dict(zip(FIELDS, values))
+        if len(values) != len(fields):
+            return None, f"{len(values)} columns, not the {len(fields)} of {header_of(tracks)}"
+        cells = dict(zip(fields, values))
     else:
         try:
             record = json.loads(line)
         except (ValueError, RecursionError):
             return None, "not a JSON object"
-        if not isinstance(record, dict) or any(key not in record for key in FIELDS):
-            return None, f"not a JSON object with the keys {', '.join(FIELDS)}"
+        if not isinstance(record, dict) or any(key not in record for key in fields):
+            return None, f"not a JSON object with the keys {', '.join(fields)}"
         if not all(isinstance(record[key], str) for key in ("image", "status", "error")):
             return None, "image, status and error are not all texts"
-        if not all(record[key] is None or type(record[key]) in (int, float) for key in NUMBER_FIELDS):
-            return None, f"{', '.join(NUMBER_FIELDS)} are not all numbers or null"
-        cells = {key: "" if record[key] is None else str(record[key]) for key in FIELDS}
+        if not all(record[key] is None or type(record[key]) in (int, float) for key in number_fields):
+            return None, f"{', '.join(number_fields)} are not all numbers or null"
+        cells = {key: "" if record[key] is None else str(record[key]) for key in fields}
     if cells["status"] not in ("ok", "error"):
         return None, f"status {cells['status'][:20]!r}, not ok or error"
     try:
-        numbers = [float(cells[name]) for name in NUMBER_FIELDS if cells[name]]
+        numbers = [float(cells[name]) for name in number_fields if cells[name]]
         cells["image"], cells["error"] = unescape_text(cells["image"]), unescape_text(cells["error"])
     except ValueError as error:
         return None, str(error)[:80]
-    if cells["status"] == "ok" and (len(numbers) != len(NUMBER_FIELDS) or not all(map(math.isfinite, numbers))):
+    if cells["status"] == "ok" and (len(numbers) != len(number_fields) or not all(map(math.isfinite, numbers))):
         return None, "an ok row without all its numbers"
     return cells, ""
 
@@ -188,7 +212,13 @@ def _parse_line(line: str, fmt: str) -> tuple[dict | None, str]:
 def _row_from_text(row: dict) -> ResultRow:
     if row["status"] != "ok":
         return ResultRow.failed(row["image"], row["error"])
-    return ResultRow.ok(row["image"], Estimate(*(float(row[name]) for name in NUMBER_FIELDS)))
+    tracks = None
+    if TRACK_FIELDS[0] in row:
+        tracks = {}
+        for track in ("left", "right"):
+            friction, sigma, lower, upper = (float(row[f"{name}_{track}"]) for name in ("friction", "sigma", "lower", "upper"))
+            tracks[track] = Estimate(friction, sigma, lower, upper, float("nan"))
+    return ResultRow.ok(row["image"], Estimate(*(float(row[name]) for name in NUMBER_FIELDS), tracks=tracks))
 
 
 class ResultWriter:
@@ -207,15 +237,18 @@ class ResultWriter:
     """
 
     def __init__(self, path: str | Path | None, fmt: str = "csv", resume: bool = False,
-                 inputs: Iterable[str | Path] = (), keep: Callable[[set[str]], set[str]] | None = None):
+                 inputs: Iterable[str | Path] = (), keep: Callable[[set[str]], set[str]] | None = None,
+                 tracks: bool = False):
+        """tracks: the rows carry the wheel tracks' numbers too (TRACK_FIELDS, after the others)."""
         self.fmt = fmt
+        self.tracks = tracks
         self.path = Path(path) if path is not None else None
         self.done: set[str] = set()
         self._owned = self.path is not None
         self._locked = False
         if self.path is None:
             self._file: TextIO = sys.stdout
-            self._write_raw(header_line(fmt))
+            self._write_raw(header_line(fmt, tracks))
             return
         if self._open_stream(resume):
             return
@@ -240,7 +273,7 @@ class ResultWriter:
         self._file = os.fdopen(descriptor, "w", encoding="utf-8", newline="")
         self._locked = True
         if not resume:
-            self._write_raw(header_line(fmt))
+            self._write_raw(header_line(fmt, tracks))
 
     def _open_stream(self, resume: bool) -> bool:
         """Open a FIFO or device target as a stream; False when the target is a regular file or missing."""
@@ -260,14 +293,14 @@ class ResultWriter:
             raise
         os.set_blocking(descriptor, True)
         self._file = os.fdopen(descriptor, "w", encoding="utf-8", newline="")
-        self._write_raw(header_line(self.fmt))
+        self._write_raw(header_line(self.fmt, self.tracks))
         return True
 
     def _kept_rows(self, descriptor: int) -> Iterator[ResultRow]:
         """The first ok row of each input in the locked file, checked line by line as it is read."""
         with os.fdopen(os.dup(descriptor), "rb") as reader:
             reader.seek(0)
-            for row in parse_rows(reader, self.fmt, str(self.path)):
+            for row in parse_rows(reader, self.fmt, str(self.path), self.tracks):
                 if row["status"] == "ok" and row["image"] not in self.done:
                     self.done.add(row["image"])
                     yield _row_from_text(row)
@@ -281,9 +314,9 @@ class ResultWriter:
         replacement = -1
         try:
             with replacing(self.path, "w", encoding="utf-8") as out:
-                out.write(header_line(self.fmt))
+                out.write(header_line(self.fmt, self.tracks))
                 for row in rows:
-                    out.write(format_line(row, self.fmt))
+                    out.write(format_line(row, self.fmt, self.tracks))
                 out.flush()
                 replacement = os.dup(out.fileno())
                 lock_descriptor(replacement)
@@ -301,13 +334,14 @@ class ResultWriter:
         rank = {name: index for index, name in enumerate(order)}
         with os.fdopen(os.dup(self._file.fileno()), "rb") as reader:
             reader.seek(0)
-            rows = sorted(parse_rows(reader, self.fmt, str(self.path)), key=lambda row: rank.get(row["image"], len(rank)))
+            rows = sorted(parse_rows(reader, self.fmt, str(self.path), self.tracks),
+                          key=lambda row: rank.get(row["image"], len(rank)))
         replacement = self._rewrite(_row_from_text(row) for row in rows)
         self._file.close()
         self._file = os.fdopen(replacement, "w", encoding="utf-8", newline="")
 
     def write(self, row: ResultRow) -> None:
-        self._write_raw(format_line(row, self.fmt))
+        self._write_raw(format_line(row, self.fmt, self.tracks))
 
     def _write_raw(self, text: str) -> None:
         if text:

@@ -11,7 +11,7 @@ import onnx
 import onnxruntime as ort
 
 from siwnet.export import ExportError
-from siwnet.model_contract import OUTPUT_NAMES, QUANTIZATION_KEY
+from siwnet.model_contract import OUTPUT_NAMES, QUANTIZATION_KEY, TRACK_OUTPUT_NAMES
 from siwnet.runtime.known_answers import (
     GRAPH_SHA256_KEY,
     KNOWN_ANSWERS_KEY,
@@ -39,9 +39,12 @@ def stamp_self_test(model: onnx.ModelProto, reference: onnx.ModelProto, bevs=Non
     reference_session = open_session(reference.SerializeToString(),
                                      reference_settings or SessionSettings(intra_op_threads=2))
     inputs = known_inputs(specs, input_shape(reference_session))
-    outputs = reference_session.run(list(OUTPUT_NAMES), {reference_session.get_inputs()[0].name: inputs})
+    # A per-track model's track outputs are known answers too.
+    present = {o.name for o in reference_session.get_outputs()}
+    names = list(OUTPUT_NAMES) + [name for name in TRACK_OUTPUT_NAMES if name in present]
+    outputs = reference_session.run(names, {reference_session.get_inputs()[0].name: inputs})
     metadata = {p.key: p.value for p in model.metadata_props if p.key not in (KNOWN_ANSWERS_KEY, GRAPH_SHA256_KEY)}
-    metadata[KNOWN_ANSWERS_KEY] = answers_metadata(specs, dict(zip(OUTPUT_NAMES, outputs)))
+    metadata[KNOWN_ANSWERS_KEY] = answers_metadata(specs, dict(zip(names, outputs)))
     metadata[GRAPH_SHA256_KEY] = graph_sha256(model.SerializeToString())  # metadata lies outside the graph
     del model.metadata_props[:]
     for key, value in metadata.items():

@@ -276,6 +276,27 @@ def read_normalisation(metadata: dict[str, str], model_name: str = "model") -> t
     return mean, std
 
 
+# Wheel tracks ---------------------------------------------------------------------------
+# A model may also estimate friction per wheel track (docs/model-contract.md#wheel-tracks):
+# four more outputs per track, named after it, and metadata naming the tracks and the BEV
+# columns each one pools. A model without them is a whole-ROI model, as before. Read and
+# checked by siwnet.track_contract.
+
+TRACK_NAMES = ("left", "right")
+TRACKS_KEY = "siwnet.tracks"  # "left,right"
+TRACK_COLUMNS_KEY = "siwnet.track_bev_columns"  # "first,last;first,last": each track's BEV column span
+TRACK_SIGMA_SCALE_KEY = "siwnet.track_sigma_scale"  # the conformal scale of the tracks' sigma
+TRACK_TRAINED_ON_KEY = "siwnet.track_trained_on"
+
+
+def track_output_names(track: str) -> tuple[str, ...]:
+    """friction_left, sigma_left, lower_left, upper_left for track "left"."""
+    return tuple(f"{name}_{track}" for name in OUTPUT_NAMES)
+
+
+TRACK_OUTPUT_NAMES = tuple(name for track in TRACK_NAMES for name in track_output_names(track))
+
+
 # The baked input form -------------------------------------------------------------------
 # A baked model (`siwnet bake`) is a contract model whose graph begins with the camera's BEV
 # warp: its one input is `frame` instead of `bev`, and its metadata carries the contract's

@@ -22,11 +22,16 @@ class Estimate:
     lower: float
     upper: float
     grip: float
+    tracks: dict[str, Estimate] | None = None  # per wheel track, from a per-track model and camera file
 
     @property
     def problem(self) -> str | None:
-        """Why this result must not be used (a value the contract rules out), or None."""
-        return output_problem(self.friction, self.sigma, self.lower, self.upper)
+        """Why this result must not be used (a value the contract rules out, here or in a track), or None."""
+        problem = output_problem(self.friction, self.sigma, self.lower, self.upper)
+        for name, track in (self.tracks or {}).items():
+            if problem is None and track.problem is not None:
+                problem = f"{name} wheel track: {track.problem}"
+        return problem
 
     @property
     def valid(self) -> bool:
@@ -43,13 +48,15 @@ class Estimates:
     lower: np.ndarray
     upper: np.ndarray
     grip: np.ndarray
+    tracks: dict[str, Estimates] | None = None
 
     def __len__(self) -> int:
         return len(self.friction)
 
     def __getitem__(self, index: int) -> Estimate:
+        tracks = None if self.tracks is None else {name: track[index] for name, track in self.tracks.items()}
         return Estimate(float(self.friction[index]), float(self.sigma[index]), float(self.lower[index]),
-                        float(self.upper[index]), float(self.grip[index]))
+                        float(self.upper[index]), float(self.grip[index]), tracks)
 
 
 def format_number(value: float | None) -> str:

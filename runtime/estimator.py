@@ -46,6 +46,7 @@ from siwnet.runtime.frame_checks import FrameChecks, UnusableFrameError
 from siwnet.runtime.known_answers import check_model
 from siwnet.runtime.machine import cpu_model
 from siwnet.runtime.session import ProviderError, SessionSettings, open_session
+from siwnet.runtime.track_outputs import output_names, run_tracks, track_estimates
 
 DECODE_CHOICES = ("auto", "full")  # auto: the largest decode reduction the calibration allows
 
@@ -81,6 +82,7 @@ class FrictionEstimator:
         self.input_name = INPUT_NAME
         self.reduction = 1
         self._warps = {}
+        self.tracks = None  # the model's wheel tracks, when this run reports them (track_outputs.py)
         if is_baked(self.session):
             self.contract, self.baked = read_baked_contract(self.session, str(self.model_path))
             self.input_name = FRAME_INPUT_NAME
@@ -95,6 +97,7 @@ class FrictionEstimator:
                         f"this CPU ({cpu_model()}, onnxruntime {ort.__version__}, {self.session.get_providers()[0]})")
         if self.baked is not None:
             self.checks = FrameChecks(self.calibration)
+            self.tracks = run_tracks(self.session, self.calibration, str(self.model_path))
             return
         if calibration is None:
             calibration = fallback_calibration
@@ -111,6 +114,7 @@ class FrictionEstimator:
                 f"{self.model_path} expects a {size}x{size} BEV but the calibration gives {width}x{height}: "
                 f"set bev_size: [{size}, {size}] in the calibration file"
             )
+        self.tracks = run_tracks(self.session, calibration, str(self.model_path))
         self.reduction = choose_reduction(calibration) if decode == "auto" else 1
         # One warp per decode scale, built once: the hot loop only picks one.
         self._warps = {(calibration.image_width, calibration.image_height): BevWarp(calibration)}
@@ -191,11 +195,12 @@ class FrictionEstimator:
             bevs = baked_frames.check_batch(bevs, self.baked, str(self.model_path))
         elif bevs.ndim == 3:
             bevs = bevs[None]
-        outputs = self.session.run(list(OUTPUT_NAMES), {self.input_name: bevs}, run_options)
-        check_output_shapes(outputs, len(bevs))
-        friction, sigma, lower, upper = (np.asarray(o, dtype=np.float32) for o in outputs)
+        outputs = self.session.run(list(OUTPUT_NAMES) + output_names(self.tracks), {self.input_name: bevs}, run_options)
+        check_output_shapes(outputs[:4], len(bevs))
+        friction, sigma, lower, upper = (np.asarray(o, dtype=np.float32) for o in outputs[:4])
         grip = self.contract.grip_from_friction(friction.astype(np.float64))
-        return Estimates(friction, sigma, lower, upper, grip)
+        tracks = None if self.tracks is None else track_estimates(outputs[4:], self.contract, len(bevs))
+        return Estimates(friction, sigma, lower, upper, grip, tracks)
 
     def estimate(self, frame: np.ndarray) -> Estimate:
         """Friction, sigma, interval and grip for one BGR frame of the calibrated camera."""

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from siwnet.model_contract import OUTPUT_NAMES, ModelContractError
+from siwnet.model_contract import OUTPUT_NAMES, TRACK_OUTPUT_NAMES, ModelContractError
 from siwnet.onnx_versions import ModelFileError, fields
 
 KNOWN_ANSWERS_KEY = "siwnet.known_answers"
@@ -35,6 +35,8 @@ FLOAT_LIMITS = {"friction": 1e-3, "bounds": 1e-3}
 # bundled camera, for exports that are given no frames.
 ROAD_MEAN, ROAD_SPREAD = (164, 155, 149), (56, 53, 52)
 GRAPH_FIELD = 7  # ModelProto.graph in onnx.proto
+# Outputs a model's known answers may cover: the contract's four, and a per-track model's track outputs.
+ANSWERED_NAMES = OUTPUT_NAMES + TRACK_OUTPUT_NAMES
 
 
 class SelfTestError(ModelContractError):
@@ -127,7 +129,7 @@ def answers_metadata(specs: list[TextureSpec], outputs: dict[str, np.ndarray]) -
     return json.dumps({
         "generator": GENERATOR_VERSION,
         "textures": [{"seed": s.seed, "mean": list(s.mean), "spread": list(s.spread)} for s in specs],
-        "outputs": {name: [float(v) for v in outputs[name]] for name in OUTPUT_NAMES},
+        "outputs": {name: [float(v) for v in outputs[name]] for name in ANSWERED_NAMES if name in outputs},
     }, separators=(",", ":"))
 
 
@@ -139,7 +141,8 @@ def read_answers(text: str, model_name: str) -> tuple[list[TextureSpec], dict[st
                                 f"makes {GENERATOR_VERSION}; use a matching runtime or re-export the model")
         specs = [TextureSpec(int(t["seed"]), tuple(int(v) for v in t["mean"]), tuple(int(v) for v in t["spread"]))
                  for t in data["textures"]]
-        outputs = {name: np.asarray(data["outputs"][name], np.float64) for name in OUTPUT_NAMES}
+        outputs = {name: np.asarray(data["outputs"][name], np.float64) for name in ANSWERED_NAMES
+                   if name in OUTPUT_NAMES or name in data["outputs"]}
     except SelfTestError:
         raise
     except (ValueError, KeyError, TypeError) as error:
@@ -172,13 +175,19 @@ def check_model(session, model_bytes: bytes, metadata: dict[str, str], quantised
                             "weights or nodes were changed after export; use the file as exported")
     specs, expected = read_answers(metadata[KNOWN_ANSWERS_KEY], model_name)
     inputs = known_inputs(specs, input_shape(session))
-    found = dict(zip(OUTPUT_NAMES, session.run(list(OUTPUT_NAMES), {session.get_inputs()[0].name: inputs})))
+    present = {o.name for o in session.get_outputs()}
+    missing = [name for name in expected if name not in present]
+    if missing:
+        raise SelfTestError(f"{model_name}: its known answers cover output(s) {', '.join(missing)}, which the graph "
+                            "lacks: the model was changed after export; use the file as exported")
+    names = list(expected)
+    found = dict(zip(names, session.run(names, {session.get_inputs()[0].name: inputs})))
     limits = QUANTISED_LIMITS if quantised else FLOAT_LIMITS
     worst, worst_text = 0.0, ""
-    for name in OUTPUT_NAMES:
-        if name == "sigma":
+    for name in names:
+        if name.startswith("sigma"):
             continue  # the bounds carry sigma, as in the export's drift check
-        limit = limits["friction" if name == "friction" else "bounds"]
+        limit = limits["friction" if name.startswith("friction") else "bounds"]
         difference = np.abs(np.asarray(found[name], np.float64) - expected[name])
         index = int(np.argmax(np.where(np.isfinite(difference), difference, np.inf)))
         ratio = math.inf if not np.isfinite(difference[index]) else float(difference[index]) / limit

@@ -1,0 +1,110 @@
+"""The bundled per-track model from the bundled fp32 model: `make demo-tracks`.
+
+The fp32 model's backbone is frozen: each frame's feature-map columns are computed once
+(with onnxruntime, the deployed graph) and cached, the shared track head trains on them
+(point head on --train, sigma head on --sigma-set, frames the point head never saw), the
+tracks' sigma scale is fitted split-conformally on --conformal-set, and the head is attached
+to the fp32 model's own graph, whose whole-ROI outputs stay bit for bit (export/track_model.py).
+
+    python demo_model/tracks_model.py --model models/siwnet-demo.onnx --calib CAMERA \\
+        --train T/labels.csv --sigma-set S/labels.csv --conformal-set C/labels.csv \\
+        --cache DIR -o models/siwnet-demo-tracks.onnx
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import onnx
+
+from siwnet.calibration.reading import load_calibration
+from siwnet.calibration.wheel_tracks import column_weights, track_columns
+from siwnet.export import ExportError
+from siwnet.export.from_onnx import checkpoint_from_onnx
+from siwnet.export.track_model import COLUMNS_OUTPUT, export_tracks_model, feature_map_shape, with_columns_output
+from siwnet.labelled import metrics
+from siwnet.labelled.bev_source import BevSource
+from siwnet.labelled.labels import read_labels
+from siwnet.model_contract import INPUT_NAME, TRACK_NAMES
+from siwnet.runtime.session import SessionSettings, open_session
+from siwnet.training.track_head import TrackHeads, predict, train_point, train_sigma
+
+
+def cached_columns(model: onnx.ModelProto, model_sha: str, labels_csv: Path, calibration, cache: Path,
+                   batch_size: int = 8) -> tuple[np.ndarray, np.ndarray]:
+    """(columns [N, 512, W], per-track friction [N, tracks]) of a labelled set, cached per model and set."""
+    labels = read_labels(labels_csv)
+    if not labels.has_tracks:
+        raise SystemExit(f"{labels_csv}: no grip_left,grip_right columns; draw it with `siwnet synth --split-scenes`")
+    target = np.array([[f.track_friction[name] for name in TRACK_NAMES] for f in labels.frames])
+    key = hashlib.sha256(f"{model_sha}:{labels_csv.resolve()}:{labels_csv.stat().st_mtime_ns}".encode()).hexdigest()
+    path = cache / f"{labels_csv.parent.name}-{key[:16]}.npz"
+    if path.is_file():
+        with np.load(path) as stored:
+            return stored["columns"], target
+    session = open_session(with_columns_output(model).SerializeToString(), SessionSettings(intra_op_threads=2))
+    source = BevSource(calibration)
+    columns = []
+    for start in range(0, len(labels.frames), batch_size):
+        bevs = np.stack([source.load(f.image) for f in labels.frames[start:start + batch_size]])
+        columns.append(session.run([COLUMNS_OUTPUT], {INPUT_NAME: bevs})[0].astype(np.float32))
+    columns = np.concatenate(columns)
+    cache.mkdir(parents=True, exist_ok=True)
+    np.savez(path, columns=columns)
+    return columns, target
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--model", type=Path, required=True, help="the fp32 contract model whose backbone is used")
+    parser.add_argument("--calib", type=Path, required=True, help="camera file with wheel_tracks")
+    parser.add_argument("--train", type=Path, required=True, help="labels CSV with grip_left,grip_right: point head")
+    parser.add_argument("--sigma-set", type=Path, required=True, help="labels CSV: the sigma head")
+    parser.add_argument("--conformal-set", type=Path, required=True, help="labels CSV: the tracks' sigma scale")
+    parser.add_argument("--cache", type=Path, required=True, help="folder for the cached feature columns")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("-o", "--output", type=Path, required=True)
+    args = parser.parse_args(argv)
+
+    calibration = load_calibration(args.calib)
+    if calibration.wheel_tracks is None:
+        print(f"{args.calib}: no wheel_tracks; add them with `siwnet calibrate tracks`", file=sys.stderr)
+        return 2
+    model = onnx.load(str(args.model))
+    model_sha = hashlib.sha256(args.model.read_bytes()).hexdigest()
+    spans = track_columns(calibration, calibration.wheel_tracks)
+    _, width = feature_map_shape(model)
+    weights = np.array([column_weights(spans[name], calibration.bev_size[0], width) for name in TRACK_NAMES])
+    checkpoint = checkpoint_from_onnx(args.model)
+    heads = TrackHeads.from_model(checkpoint.model(), weights)
+
+    train_columns, train_target = cached_columns(model, model_sha, args.train, calibration, args.cache)
+    sigma_columns, sigma_target = cached_columns(model, model_sha, args.sigma_set, calibration, args.cache)
+    conformal_columns, conformal_target = cached_columns(model, model_sha, args.conformal_set, calibration, args.cache)
+    log = lambda text: print(text, file=sys.stderr, flush=True)  # noqa: E731
+    train_point(heads, train_columns, train_target, seed=args.seed, log=log)
+    train_sigma(heads, sigma_columns, sigma_target, seed=args.seed, log=log)
+    friction, sigma = predict(heads, conformal_columns)
+    fitted = metrics.conformal_sigma_scale(conformal_target.ravel(), friction.ravel(), sigma.ravel())
+    heads.sigma_scale = float(fitted.scale)
+    trained_on = (f"track heads on {args.model.name}'s frozen backbone: point head {len(train_target)} synthetic frames "
+                  f"({args.train.parent.name}), sigma head {len(sigma_target)} ({args.sigma_set.parent.name}), sigma "
+                  f"scale {fitted.scale:.4f} on {len(conformal_target)} ({args.conformal_set.parent.name})")
+    parity = np.stack([BevSource(calibration).load(f.image) for f in read_labels(args.conformal_set).frames[:8]])
+    try:
+        differences = export_tracks_model(args.model, heads, spans, trained_on, args.output, parity)
+    except ExportError as error:
+        print(f"tracks model: {error}", file=sys.stderr)
+        return 1
+    print(json.dumps({"output": str(args.output), "sigma_scale": fitted.scale,
+                      "parity": {k: f"{v:.2e}" for k, v in differences.items()}}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

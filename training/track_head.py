@@ -1,0 +1,122 @@
+"""The per-track head: friction, sigma and the 90% interval of each wheel track, read off the
+backbone's feature map before its global pooling.
+
+Each track pools the feature map's columns under its strip (rows averaged, columns weighted
+by how much of each the strip covers: calibration.wheel_tracks.column_weights), and one
+shared head, built like the whole-ROI heads (a point head Linear 512 -> 1 + sigmoid, a sigma
+head 513 -> 128 -> 512 -> 1 on [features, f]), reads each track's 512 pooled features. The
+backbone is frozen, so its per-column features are computed once per frame (the cache) and
+the head trains on those arrays in seconds; the whole-ROI outputs are untouched.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch import nn
+
+from siwnet.model_contract import DEFAULT_INTERVAL_LEVEL
+from siwnet.training import truncnorm
+from siwnet.training.model import FEATURES, PIHead, SIWNet
+
+
+class TrackHeads(nn.Module):
+    """Feature map [N, 512, H, W] -> per track (friction, sigma, lower, upper), each [N]."""
+
+    def __init__(self, column_weights: np.ndarray, dropout: float = 0.5, sigma_scale: float = 1.0,
+                 interval_level: float = DEFAULT_INTERVAL_LEVEL):
+        super().__init__()
+        # [tracks, W]: each row sums to 1, the share of each feature-map column in that track.
+        self.register_buffer("column_weights", torch.as_tensor(np.asarray(column_weights), dtype=torch.float32))
+        self.point = nn.Sequential(nn.Linear(FEATURES, 1), nn.Sigmoid())
+        self.pi_head = PIHead(dropout)
+        self.sigma_scale = float(sigma_scale)
+        self.interval_level = float(interval_level)
+
+    @classmethod
+    def from_model(cls, model: SIWNet, column_weights: np.ndarray, **options) -> TrackHeads:
+        """Heads starting from the whole-ROI heads' weights: a track is a narrower ROI."""
+        heads = cls(column_weights, **options)
+        heads.point.load_state_dict(model.regressor.state_dict())
+        heads.pi_head.load_state_dict(model.pi_head.state_dict())
+        return heads
+
+    def pooled(self, columns: torch.Tensor) -> torch.Tensor:
+        """Per-column features [N, 512, W] -> per-track features [N, tracks, 512]."""
+        return torch.einsum("ncw,tw->ntc", columns, self.column_weights)
+
+    def heads(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Pooled features [M, 512] -> (friction, sigma before the scale), each [M]."""
+        friction = self.point(features).squeeze(1)
+        return friction, self.pi_head(features, friction)
+
+    def forward(self, feature_map: torch.Tensor):
+        tracks = self.column_weights.shape[0]
+        pooled = self.pooled(feature_map.mean(dim=2))
+        friction, sigma = self.heads(pooled.reshape(-1, FEATURES))
+        sigma = sigma * self.sigma_scale
+        lower, upper = truncnorm.hdi(friction, sigma, self.interval_level)
+        outputs = []
+        for k in range(tracks):
+            outputs += [value.reshape(-1, tracks)[:, k] for value in (friction, sigma, lower, upper)]
+        return tuple(outputs)
+
+
+def train_point(heads: TrackHeads, columns: np.ndarray, target: np.ndarray, epochs: int = 150, lr: float = 3e-3,
+                weight_decay: float = 1e-4, seed: int = 0, log=None) -> None:
+    """Fit the point head on cached columns [N, 512, W] and targets [N, tracks] (L1 loss, Adam)."""
+    pooled = _pooled(heads, columns)
+    target_t = torch.as_tensor(np.asarray(target).reshape(-1), dtype=torch.float32)
+    torch.manual_seed(seed)
+    optimizer = torch.optim.Adam(heads.point.parameters(), lr=lr, weight_decay=weight_decay)
+    rng = np.random.default_rng(seed)
+    for epoch in range(epochs):
+        heads.train()
+        for chosen in np.array_split(rng.permutation(len(target_t)), max(1, len(target_t) // 64)):
+            loss = torch.abs(heads.point(pooled[chosen]).squeeze(1) - target_t[chosen]).mean()
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+        if log is not None and (epoch + 1) % 50 == 0:
+            log(f"track point head epoch {epoch + 1}/{epochs}: L1 {loss.item():.4f}")
+    heads.eval()
+
+
+def train_sigma(heads: TrackHeads, columns: np.ndarray, target: np.ndarray, epochs: int = 60, lr: float = 1e-3,
+                weight_decay: float = 1e-4, seed: int = 0, log=None) -> None:
+    """Fit the sigma head with the truncated-normal likelihood on frames the point head did not see."""
+    pooled = _pooled(heads, columns)
+    target_t = torch.as_tensor(np.asarray(target).reshape(-1), dtype=torch.float32)
+    with torch.no_grad():
+        heads.eval()
+        friction = heads.point(pooled).squeeze(1)
+    torch.manual_seed(seed)
+    optimizer = torch.optim.Adam(heads.pi_head.parameters(), lr=lr, weight_decay=weight_decay)
+    rng = np.random.default_rng(seed)
+    for epoch in range(epochs):
+        heads.pi_head.train()
+        for chosen in np.array_split(rng.permutation(len(target_t)), max(1, len(target_t) // 32)):
+            sigma = heads.pi_head(pooled[chosen], friction[chosen])
+            loss = truncnorm.nll_loss(target_t[chosen], friction[chosen], sigma)
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+        if log is not None and (epoch + 1) % 20 == 0:
+            log(f"track sigma head epoch {epoch + 1}/{epochs}: NLL {loss.item():.4f}")
+    heads.eval()
+
+
+@torch.no_grad()
+def predict(heads: TrackHeads, columns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(friction, sigma before the scale), each [N, tracks], of cached columns."""
+    heads.eval()
+    pooled = _pooled(heads, columns)
+    friction, sigma = heads.heads(pooled)
+    tracks = heads.column_weights.shape[0]
+    return (friction.numpy().reshape(-1, tracks).astype(np.float64),
+            sigma.numpy().reshape(-1, tracks).astype(np.float64))
+
+
+def _pooled(heads: TrackHeads, columns: np.ndarray) -> torch.Tensor:
+    with torch.no_grad():
+        return heads.pooled(torch.as_tensor(np.asarray(columns), dtype=torch.float32)).reshape(-1, FEATURES)
