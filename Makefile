@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test install install-dev demo-model demo-int8 uncertainty-study bench cameras examples clean lock arm64-smoke arm64-smoke-s8s8 image test-minimums ort-versions
+.PHONY: demo test install install-dev demo-model demo-int8 demo-tracks uncertainty-study bench cameras examples clean lock arm64-smoke arm64-smoke-s8s8 image test-minimums ort-versions
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -133,6 +133,25 @@ demo-int8: install-dev
 		--overwrite --quiet
 	$(BIN)/python deploy/int8_model.py --frames $(INT8)/activation/frames --held-out $(INT8)/held-out/frames \
 		--calib examples/camera.yaml -o models/siwnet-demo-int8.onnx
+
+# The per-wheel-track model from whatever fp32 model models/siwnet-demo.onnx is: its backbone
+# frozen, the track head trained on cached feature columns of synthetic split scenes, the
+# whole-ROI outputs kept bit for bit; then scored on three fresh test seeds (benchmarks/README.md).
+# Seeds: 101 point head, 102 sigma head, 103 sigma scale; 201-203 test. About 20 minutes on 2 cores.
+TRACKS := work/tracks
+TRACKS_SYNTH := $(BIN)/siwnet synth --calib $(CAMERA) --split-scenes 0.5 --overwrite --quiet
+demo-tracks: install-dev
+	$(TRACKS_SYNTH) --out $(TRACKS)/train --count 600 --seed 101
+	$(TRACKS_SYNTH) --out $(TRACKS)/sigma --count 240 --seed 102
+	$(TRACKS_SYNTH) --out $(TRACKS)/conformal --count 240 --seed 103
+	$(BIN)/python demo_model/tracks_model.py --model models/siwnet-demo.onnx --calib $(CAMERA) \
+		--train $(TRACKS)/train/labels.csv --sigma-set $(TRACKS)/sigma/labels.csv \
+		--conformal-set $(TRACKS)/conformal/labels.csv --cache $(TRACKS)/cache -o models/siwnet-demo-tracks.onnx
+	for seed in 201 202 203; do \
+		$(TRACKS_SYNTH) --out $(TRACKS)/test-$$seed --count 200 --seed $$seed --drive-frames 2 || exit 1; \
+		$(BIN)/siwnet eval --model models/siwnet-demo-tracks.onnx --data $(TRACKS)/test-$$seed/labels.csv \
+			--calib $(CAMERA) --json > $(TRACKS)/eval-$$seed.json || exit 1; done
+	$(BIN)/python benchmarks/track_goals.py $(TRACKS)/eval-201.json $(TRACKS)/eval-202.json $(TRACKS)/eval-203.json
 
 # The sigma-head and fusion studies of docs/uncertainty.md on the bundled model's backbone:
 # head inputs cached once per frame, then every stage-2 variant in seconds. Needs the

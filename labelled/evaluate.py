@@ -4,7 +4,9 @@ Frames run through FrictionEstimator, the class siwnet-infer uses, so the scores
 those of the deployed pipeline (decode, reduced JPEG decode where the calibration allows
 it, warp, model). Scores: MAE, RMSE, mean interval score, mean CRPS, coverage and mean
 width of the interval for SIWNet and for the static e90 baseline (point estimate +- the
-90th percentile of absolute validation errors).
+90th percentile of absolute validation errors). With a per-track model, a camera file with
+wheel tracks and labels with grip_left,grip_right, each track is scored too, with split
+detection (labelled/track_scores.py).
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import numpy as np
 
 from siwnet.labelled import metrics
 from siwnet.labelled.labels import Labels, read_labels
+from siwnet.labelled.track_scores import format_tracks, track_scores
 from siwnet.model_contract import OUTPUT_NAMES, ModelOutputError
 from siwnet.runtime.estimator import FrictionEstimator, UnusableFrameError
 from siwnet.runtime.frames import DEFAULT_MAX_PIXELS, FrameError
@@ -32,6 +35,8 @@ class Predictions:
     upper: np.ndarray
     frames: list = field(default_factory=list)  # the labelled frames scored, in label order
     refused: list[str] = field(default_factory=list)  # "image: reason" of each frame the frame checks refused
+    # Per wheel track: its labels ("target") and outputs (friction, sigma, lower, upper), where both exist.
+    tracks: dict[str, dict[str, np.ndarray]] | None = None
 
 
 def predict(estimator: FrictionEstimator, labels: Labels, batch_size: int = 8) -> Predictions:
@@ -42,6 +47,8 @@ def predict(estimator: FrictionEstimator, labels: Labels, batch_size: int = 8) -
     any other unreadable frame is an error for the whole evaluation.
     """
     columns: dict[str, list[np.ndarray]] = {name: [] for name in OUTPUT_NAMES}
+    with_tracks = estimator.tracks is not None and labels.has_tracks
+    track_columns: dict[str, dict[str, list[np.ndarray]]] = {}
     scored, refused = [], []
     frames = labels.frames
     for start in range(0, len(frames), batch_size):
@@ -64,12 +71,21 @@ def predict(estimator: FrictionEstimator, labels: Labels, batch_size: int = 8) -
                 raise ModelOutputError(f"{labels.path} line {frame.line}: {frame.image}: {problem}")
         for name, values in columns.items():
             values.append(getattr(estimates, name).astype(np.float64))
+        for track, track_estimates in (estimates.tracks or {}).items() if with_tracks else ():
+            for name in OUTPUT_NAMES:
+                track_columns.setdefault(track, {}).setdefault(name, []).append(
+                    getattr(track_estimates, name).astype(np.float64))
         scored += chosen
     if not scored:
         raise FrameError(f"{labels.path}: the frame checks refused every frame ({refused[0]})")
     target = np.array([f.friction for f in scored], dtype=np.float64)
+    tracks = None
+    if with_tracks:
+        tracks = {track: {"target": np.array([f.track_friction[track] for f in scored], dtype=np.float64),
+                          **{name: np.concatenate(values) for name, values in outputs.items()}}
+                  for track, outputs in track_columns.items()}
     return Predictions(target, *(np.concatenate(values) for values in columns.values()), frames=scored,
-                       refused=refused)
+                       refused=refused, tracks=tracks)
 
 
 def write_predictions(path: str | Path, labels: Labels, predictions: Predictions) -> None:
@@ -112,7 +128,7 @@ def evaluate(model_path, data_csv, calib=None, val_csv=None, threads: int = 2, p
 
     # Coverage with the sigma the network predicts, before the model's sigma scale.
     unscaled = metrics.coverage_with_scale(test.target, test.friction, test.sigma / contract.sigma_scale, 1.0, level)
-    return {
+    result = {
         "model": str(model_path),
         "data": str(data_csv),
         "frames": int(len(test.target)),
@@ -127,6 +143,11 @@ def evaluate(model_path, data_csv, calib=None, val_csv=None, threads: int = 2, p
         "siwnet": siwnet.as_dict(),
         "e90": e90.as_dict(),
     }
+    if test.tracks is not None:
+        target = {name: values["target"] for name, values in test.tracks.items()}
+        outputs = {name: {k: v for k, v in values.items() if k != "target"} for name, values in test.tracks.items()}
+        result["tracks"] = track_scores(target, outputs, siwnet.mae, level)
+    return result
 
 
 def format_table(result: dict) -> str:
@@ -145,4 +166,6 @@ def format_table(result: dict) -> str:
                  f"with the model's sigma scale {result['sigma_scale']:g}: {result['siwnet']['coverage']:.3f}")
     lines.append(f"e{level} half width {result['e90_half_width']:.4f}, from the {result['e90_from']}")
     lines.append(f"MAE of always predicting the test mean: {result['mean_target_predictor_mae']:.4f}")
+    if "tracks" in result:
+        lines += format_tracks(result)
     return "\n".join(lines)

@@ -221,3 +221,25 @@ def small_camera_path(tmp_path_factory):
     path = tmp_path_factory.mktemp("camera") / "small.yaml"
     save_calibration(calibration, path)
     return path
+
+
+@pytest.fixture(scope="session")
+def tracks_model(tmp_path_factory):
+    """A per-track model built from the bundled fp32 model (track heads starting from its whole-ROI
+    heads, untrained) for the bundled camera's wheel tracks: (path, TrackHeads, export differences)."""
+    pytest.importorskip("torch")
+    from siwnet.calibration.reading import load_calibration
+    from siwnet.calibration.wheel_tracks import column_weights, track_columns
+    from siwnet.cameras import DEFAULT_CAMERA
+    from siwnet.export.from_onnx import checkpoint_from_onnx
+    from siwnet.export.track_model import export_tracks_model
+    from siwnet.models import DEFAULT_MODEL
+    from siwnet.training.track_head import TrackHeads
+
+    calibration = load_calibration(DEFAULT_CAMERA)
+    spans = track_columns(calibration, calibration.wheel_tracks)
+    weights = np.array([column_weights(spans[name], 324, 11) for name in ("left", "right")])
+    heads = TrackHeads.from_model(checkpoint_from_onnx(DEFAULT_MODEL).model(), weights, sigma_scale=1.3)
+    path = tmp_path_factory.mktemp("tracks") / "tracks.onnx"
+    differences = export_tracks_model(DEFAULT_MODEL, heads, spans, "test fixture: untrained track heads", path)
+    return path, heads, differences

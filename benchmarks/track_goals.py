@@ -1,0 +1,58 @@
+"""The per-track goals of benchmarks/README.md from `siwnet eval --json` results of fresh test sets.
+
+    python benchmarks/track_goals.py work/tracks/eval-201.json work/tracks/eval-202.json ...
+
+One row per set and the median and range over them: split recall and false alarms, per-track
+MAE against the whole ROI's, per-track coverage, and whether each goal holds on every set.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+GOALS = {
+    "recall": (lambda v: v >= 0.9, ">= 0.9"),
+    "false_alarms": (lambda v: v <= 0.05, "<= 0.05"),
+    "mae_ratio": (lambda v: v <= 1.1, "<= 1.1"),
+    "coverage": (lambda v: 0.88 <= v <= 0.92, "0.88-0.92"),
+}
+
+
+def row(result: dict) -> dict:
+    tracks = result["tracks"]
+    return {
+        "set": Path(result["data"]).parent.name,
+        "frames": result["frames"],
+        "split_frames": tracks["split"]["split_frames"],
+        "uniform_frames": tracks["split"]["uniform_frames"],
+        "recall": tracks["split"]["recall"],
+        "false_alarms": tracks["split"]["false_alarm_rate"],
+        "whole_mae": result["siwnet"]["mae"],
+        "track_mae": tracks["both"]["mae"],
+        "mae_ratio": tracks["mae_ratio_to_whole_roi"],
+        "coverage": tracks["both"]["coverage"],
+        "whole_coverage": result["siwnet"]["coverage"],
+    }
+
+
+def main(paths: list[str]) -> int:
+    rows = [row(json.loads(Path(p).read_text())) for p in paths]
+    columns = list(rows[0])
+    print("| " + " | ".join(columns) + " |")
+    print("|" + "---|" * len(columns))
+    for r in rows:
+        print("| " + " | ".join(f"{v:.3f}" if isinstance(v, float) else str(v) for v in r.values()) + " |")
+    held = True
+    for name, (test, text) in GOALS.items():
+        values = sorted(r[name] for r in rows)
+        ok = all(test(v) for v in values)
+        held &= ok
+        print(f"{name}: median {values[len(values) // 2]:.3f}, range {values[0]:.3f}-{values[-1]:.3f}, goal {text}: "
+              f"{'held on every set' if ok else 'NOT held on every set'}")
+    return 0 if held else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
