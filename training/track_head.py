@@ -62,9 +62,13 @@ class TrackHeads(nn.Module):
         return tuple(outputs)
 
 
-def train_point(heads: TrackHeads, columns: np.ndarray, target: np.ndarray, epochs: int = 150, lr: float = 3e-3,
+def train_point(heads: TrackHeads, columns: np.ndarray, target: np.ndarray, epochs: int = 50, lr: float = 1e-3,
                 weight_decay: float = 1e-4, seed: int = 0, log=None) -> None:
-    """Fit the point head on cached columns [N, 512, W] and targets [N, tracks] (L1 loss, Adam)."""
+    """Fit the point head on cached columns [N, 512, W] and targets [N, tracks] (L1 loss, Adam).
+
+    Few epochs at a low rate: the head starts from the whole-ROI head, and longer training
+    (150 epochs at 3e-3) fitted the training frames' tracks at the cost of false split alarms
+    on held-out frames (8% against 2%, seed 102; benchmarks/README.md)."""
     pooled = _pooled(heads, columns)
     target_t = torch.as_tensor(np.asarray(target).reshape(-1), dtype=torch.float32)
     torch.manual_seed(seed)
@@ -77,7 +81,7 @@ def train_point(heads: TrackHeads, columns: np.ndarray, target: np.ndarray, epoc
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
-        if log is not None and (epoch + 1) % 50 == 0:
+        if log is not None and (epoch + 1) % 25 == 0:
             log(f"track point head epoch {epoch + 1}/{epochs}: L1 {loss.item():.4f}")
     heads.eval()
 
