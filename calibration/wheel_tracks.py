@@ -116,7 +116,7 @@ def check_wheel_tracks(calibration: Calibration, source: str) -> None:
                                    f"{MIN_STRIP_COLUMNS:g}; expected a wider strip or a larger BEV")
 
 
-def tracks_from_mapping(value, source: str) -> WheelTracks | None:
+def tracks_from_mapping(value: object, source: str) -> WheelTracks | None:
     """Parse `siwnet.wheel_tracks` (types only; check_wheel_tracks checks the values)."""
     if value is None:
         return None
@@ -142,7 +142,7 @@ def tracks_from_mapping(value, source: str) -> WheelTracks | None:
     return WheelTracks(**numbers)
 
 
-def tracks_to_mapping(tracks: WheelTracks) -> dict:
+def tracks_to_mapping(tracks: WheelTracks) -> dict[str, float]:
     document = {"track_width_m": float(tracks.track_width_m), "strip_width_m": float(tracks.strip_width_m)}
     if tracks.roi_width_m is not None:
         document["roi_width_m"] = float(tracks.roi_width_m)

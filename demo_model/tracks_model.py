@@ -86,7 +86,10 @@ def main(argv: list[str] | None = None) -> int:
     train_columns, train_target = cached_columns(model, model_sha, args.train, calibration, args.cache)
     sigma_columns, sigma_target = cached_columns(model, model_sha, args.sigma_set, calibration, args.cache)
     conformal_columns, conformal_target = cached_columns(model, model_sha, args.conformal_set, calibration, args.cache)
-    log = lambda text: print(text, file=sys.stderr, flush=True)  # noqa: E731
+
+    def log(text: str) -> None:
+        print(text, file=sys.stderr, flush=True)
+
     train_point(heads, train_columns, train_target, seed=args.seed, log=log)
     train_sigma(heads, sigma_columns, sigma_target, seed=args.seed, log=log)
     friction, sigma = predict(heads, conformal_columns)

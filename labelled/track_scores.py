@@ -9,6 +9,8 @@ between are neither, since a label's own noise can put them on either side (coun
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from siwnet.labelled import metrics
@@ -18,7 +20,7 @@ SPLIT_THRESHOLD = 0.2
 UNIFORM_LIMIT = 0.1
 
 
-def split_detection(target: dict[str, np.ndarray], friction: dict[str, np.ndarray]) -> dict:
+def split_detection(target: dict[str, np.ndarray], friction: dict[str, np.ndarray]) -> dict[str, Any]:
     """Recall on labelled-split frames and false alarms on labelled-uniform ones."""
     true_gap = np.abs(target["left"] - target["right"])
     estimated_gap = np.abs(friction["left"] - friction["right"])
@@ -36,7 +38,7 @@ def split_detection(target: dict[str, np.ndarray], friction: dict[str, np.ndarra
 
 
 def track_scores(target: dict[str, np.ndarray], outputs: dict[str, dict[str, np.ndarray]], whole_mae: float,
-                 level: float = DEFAULT_INTERVAL_LEVEL) -> dict:
+                 level: float = DEFAULT_INTERVAL_LEVEL) -> dict[str, Any]:
     """Scores per track and of both together, their MAE against the whole ROI's, and split detection."""
     scores = {}
     for name in TRACK_NAMES:
@@ -54,7 +56,7 @@ def track_scores(target: dict[str, np.ndarray], outputs: dict[str, dict[str, np.
     }
 
 
-def format_tracks(result: dict) -> list[str]:
+def format_tracks(result: dict[str, Any]) -> list[str]:
     """Lines of the `siwnet eval` table for a per-track evaluation."""
     tracks = result["tracks"]
     lines = []

@@ -7,6 +7,7 @@ module reads them from an onnxruntime session, as the runtime does for every mod
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 from siwnet.model_contract import (
     TRACK_COLUMNS_KEY,
@@ -30,7 +31,7 @@ class ModelTracks:
     sigma_scale: float
 
 
-def read_tracks(session, model_name: str = "model") -> ModelTracks | None:
+def read_tracks(session: Any, model_name: str = "model") -> ModelTracks | None:
     """The tracks a model estimates (checked outputs and metadata), or None for a whole-ROI model."""
     metadata = session.get_modelmeta().custom_metadata_map
     outputs = {o.name: o for o in session.get_outputs()}

@@ -9,6 +9,9 @@ in one line. Either side without tracks gives the whole-ROI results alone.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import Any
+
 import numpy as np
 
 from siwnet.calibration.calibration import Calibration, CalibrationError
@@ -21,7 +24,7 @@ from siwnet.track_contract import ModelTracks, read_tracks
 COLUMN_TOLERANCE_PX = 2.0
 
 
-def run_tracks(session, calibration: Calibration | None, model_name: str) -> ModelTracks | None:
+def run_tracks(session: Any, calibration: Calibration | None, model_name: str) -> ModelTracks | None:
     """The model's tracks when this run reports them (both sides have them), else None.
 
     CalibrationError (one line) when the camera file's strips are not the model's.
@@ -46,7 +49,7 @@ def output_names(tracks: ModelTracks | None) -> list[str]:
     return [] if tracks is None else [name for track in TRACK_NAMES for name in track_output_names(track)]
 
 
-def track_estimates(outputs, contract: ModelContract, batch: int) -> dict[str, Estimates]:
+def track_estimates(outputs: Sequence[Any], contract: ModelContract, batch: int) -> dict[str, Estimates]:
     """Estimates per track from the track outputs of a run (in output_names' order); ModelOutputError
     when one is not of shape [batch]."""
     estimates = {}

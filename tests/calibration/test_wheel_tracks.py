@@ -88,17 +88,17 @@ def test_bad_track_values_are_refused_in_one_line_and_change_nothing(tmp_path, c
 
 
 def test_preview_draws_each_track_on_the_bev_panel(tmp_path, repo_root):
-    frame_path = sorted((repo_root / "examples" / "frames").glob("*.jpg"))[0]
+    frame_path = min((repo_root / "examples" / "frames").glob("*.jpg"))
     output = tmp_path / "preview.png"
     assert calibrate(["preview", str(DEFAULT_CAMERA), str(frame_path), "-o", str(output)]) == 0
     picture = cv2.imread(str(output))
     frame_width = cv2.imread(str(frame_path)).shape[1]
     calibration = load_calibration(DEFAULT_CAMERA)
     scale = picture.shape[0] / 324
-    panel_start = picture.shape[1] - int(round(324 * scale))
+    panel_start = picture.shape[1] - round(324 * scale)
     middle_row = picture.shape[0] // 2
     for name, (first, _) in track_columns(calibration, calibration.wheel_tracks).items():
-        x = panel_start + int(round((first + 0.5) * scale - 0.5))
+        x = panel_start + round((first + 0.5) * scale - 0.5)
         pixel = picture[middle_row, x].astype(int)
         assert np.abs(pixel - TRACK_BGR[name]).max() < 40, (name, pixel)
     assert panel_start > frame_width

@@ -50,7 +50,7 @@ def test_whole_roi_outputs_are_the_fp32_models_bit_for_bit(tracks_model, example
 
 
 def test_metadata_names_the_tracks_and_their_columns(tracks_model):
-    path, heads, _ = tracks_model
+    path, _, _ = tracks_model
     tracks = read_tracks(open_session(path, SessionSettings(intra_op_threads=1)), str(path))
     calibration = load_calibration(DEFAULT_CAMERA)
     expected = track_columns(calibration, calibration.wheel_tracks)

@@ -64,7 +64,7 @@ def test_ice_under_the_left_wheels_reads_low_on_the_left_only():
         spec = dataclasses.replace(make_frame(plain_drive("dry", split="ice_track", split_side=side), seed=5),
                                    split_intensity=0.5)
         drawn = drawer.draw(spec)
-        ok, encoded = cv2.imencode(".jpg", drawn.image, [cv2.IMWRITE_JPEG_QUALITY, 90])
+        _, encoded = cv2.imencode(".jpg", drawn.image, [cv2.IMWRITE_JPEG_QUALITY, 90])
         estimate = estimator.estimate(cv2.imdecode(encoded, cv2.IMREAD_COLOR))
         bare = "right" if icy == "left" else "left"
         assert estimate.tracks[icy].friction < 0.35 and estimate.tracks[bare].friction > 0.75, estimate.tracks
