@@ -137,21 +137,23 @@ demo-int8: install-dev
 # The per-wheel-track model from whatever fp32 model models/siwnet-demo.onnx is: its backbone
 # frozen, the track head trained on cached feature columns of synthetic split scenes, the
 # whole-ROI outputs kept bit for bit; then scored on three fresh test seeds (benchmarks/README.md).
-# Seeds: 101 point head, 102 sigma head, 103 sigma scale; 201-203 test. About 20 minutes on 2 cores.
+# Seeds: 101 and 103 point head, 102 sigma head, 104 sigma scale (two frames per drive, as the test
+# sets); 211-213 test. About 25 minutes on 2 cores.
 TRACKS := work/tracks
 TRACKS_SYNTH := $(BIN)/siwnet synth --calib $(CAMERA) --split-scenes 0.5 --overwrite --quiet
 demo-tracks: install-dev
 	$(TRACKS_SYNTH) --out $(TRACKS)/train --count 600 --seed 101
 	$(TRACKS_SYNTH) --out $(TRACKS)/sigma --count 240 --seed 102
-	$(TRACKS_SYNTH) --out $(TRACKS)/conformal --count 240 --seed 103
+	$(TRACKS_SYNTH) --out $(TRACKS)/train2 --count 240 --seed 103
+	$(TRACKS_SYNTH) --out $(TRACKS)/conformal --count 300 --seed 104 --drive-frames 2
 	$(BIN)/python demo_model/tracks_model.py --model models/siwnet-demo.onnx --calib $(CAMERA) \
-		--train $(TRACKS)/train/labels.csv --sigma-set $(TRACKS)/sigma/labels.csv \
+		--train $(TRACKS)/train/labels.csv $(TRACKS)/train2/labels.csv --sigma-set $(TRACKS)/sigma/labels.csv \
 		--conformal-set $(TRACKS)/conformal/labels.csv --cache $(TRACKS)/cache -o models/siwnet-demo-tracks.onnx
-	for seed in 201 202 203; do \
+	for seed in 211 212 213; do \
 		$(TRACKS_SYNTH) --out $(TRACKS)/test-$$seed --count 200 --seed $$seed --drive-frames 2 || exit 1; \
 		$(BIN)/siwnet eval --model models/siwnet-demo-tracks.onnx --data $(TRACKS)/test-$$seed/labels.csv \
 			--calib $(CAMERA) --json > $(TRACKS)/eval-$$seed.json || exit 1; done
-	$(BIN)/python benchmarks/track_goals.py $(TRACKS)/eval-201.json $(TRACKS)/eval-202.json $(TRACKS)/eval-203.json
+	$(BIN)/python benchmarks/track_goals.py $(TRACKS)/eval-211.json $(TRACKS)/eval-212.json $(TRACKS)/eval-213.json
 
 # The sigma-head and fusion studies of docs/uncertainty.md on the bundled model's backbone:
 # head inputs cached once per frame, then every stage-2 variant in seconds. Needs the

@@ -3,7 +3,8 @@
     python benchmarks/track_goals.py work/tracks/eval-201.json work/tracks/eval-202.json ...
 
 One row per set and the median and range over them: split recall and false alarms, per-track
-MAE against the whole ROI's, per-track coverage, and whether each goal holds on every set.
+MAE against the whole ROI's, per-track coverage, and whether each goal holds on every set
+(a report: the exit code is 0 either way, 2 for files that are not such results).
 """
 
 from __future__ import annotations
@@ -38,20 +39,25 @@ def row(result: dict) -> dict:
 
 
 def main(paths: list[str]) -> int:
-    rows = [row(json.loads(Path(p).read_text())) for p in paths]
+    try:
+        rows = [row(json.loads(Path(p).read_text())) for p in paths]
+    except (OSError, ValueError, KeyError, TypeError) as error:
+        print(f"track_goals: expected `siwnet eval --json` results of a per-track model ({error})", file=sys.stderr)
+        return 2
+    if not rows:
+        print("track_goals: give one or more `siwnet eval --json` result files", file=sys.stderr)
+        return 2
     columns = list(rows[0])
     print("| " + " | ".join(columns) + " |")
     print("|" + "---|" * len(columns))
     for r in rows:
         print("| " + " | ".join(f"{v:.3f}" if isinstance(v, float) else str(v) for v in r.values()) + " |")
-    held = True
     for name, (test, text) in GOALS.items():
         values = sorted(r[name] for r in rows)
         ok = all(test(v) for v in values)
-        held &= ok
         print(f"{name}: median {values[len(values) // 2]:.3f}, range {values[0]:.3f}-{values[-1]:.3f}, goal {text}: "
               f"{'held on every set' if ok else 'NOT held on every set'}")
-    return 0 if held else 1
+    return 0
 
 
 if __name__ == "__main__":

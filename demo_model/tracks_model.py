@@ -7,7 +7,7 @@ tracks' sigma scale is fitted split-conformally on --conformal-set, and the head
 to the fp32 model's own graph, whose whole-ROI outputs stay bit for bit (export/track_model.py).
 
     python demo_model/tracks_model.py --model models/siwnet-demo.onnx --calib CAMERA \\
-        --train T/labels.csv --sigma-set S/labels.csv --conformal-set C/labels.csv \\
+        --train T/labels.csv [T2/labels.csv ...] --sigma-set S/labels.csv --conformal-set C/labels.csv \\
         --cache DIR -o models/siwnet-demo-tracks.onnx
 """
 
@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import onnx
+import torch
 
 from siwnet.calibration.reading import load_calibration
 from siwnet.calibration.wheel_tracks import column_weights, track_columns
@@ -63,7 +64,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", type=Path, required=True, help="the fp32 contract model whose backbone is used")
     parser.add_argument("--calib", type=Path, required=True, help="camera file with wheel_tracks")
-    parser.add_argument("--train", type=Path, required=True, help="labels CSV with grip_left,grip_right: point head")
+    parser.add_argument("--train", type=Path, nargs="+", required=True,
+                        help="labels CSVs with grip_left,grip_right: the point head")
     parser.add_argument("--sigma-set", type=Path, required=True, help="labels CSV: the sigma head")
     parser.add_argument("--conformal-set", type=Path, required=True, help="labels CSV: the tracks' sigma scale")
     parser.add_argument("--cache", type=Path, required=True, help="folder for the cached feature columns")
@@ -71,6 +73,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("-o", "--output", type=Path, required=True)
     args = parser.parse_args(argv)
 
+    # The head's matrices are small: one thread trains them fastest, with no thread pool to wait for.
+    torch.set_num_threads(1)
     calibration = load_calibration(args.calib)
     if calibration.wheel_tracks is None:
         print(f"{args.calib}: no wheel_tracks; add them with `siwnet calibrate tracks`", file=sys.stderr)
@@ -83,7 +87,8 @@ def main(argv: list[str] | None = None) -> int:
     checkpoint = checkpoint_from_onnx(args.model)
     heads = TrackHeads.from_model(checkpoint.model(), weights)
 
-    train_columns, train_target = cached_columns(model, model_sha, args.train, calibration, args.cache)
+    train = [cached_columns(model, model_sha, path, calibration, args.cache) for path in args.train]
+    train_columns, train_target = np.concatenate([c for c, _ in train]), np.concatenate([t for _, t in train])
     sigma_columns, sigma_target = cached_columns(model, model_sha, args.sigma_set, calibration, args.cache)
     conformal_columns, conformal_target = cached_columns(model, model_sha, args.conformal_set, calibration, args.cache)
 
@@ -96,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     fitted = metrics.conformal_sigma_scale(conformal_target.ravel(), friction.ravel(), sigma.ravel())
     heads.sigma_scale = float(fitted.scale)
     trained_on = (f"track heads on {args.model.name}'s frozen backbone: point head {len(train_target)} synthetic frames "
-                  f"({args.train.parent.name}), sigma head {len(sigma_target)} ({args.sigma_set.parent.name}), sigma "
+                  f"({', '.join(path.parent.name for path in args.train)}), sigma head {len(sigma_target)} ({args.sigma_set.parent.name}), sigma "
                   f"scale {fitted.scale:.4f} on {len(conformal_target)} ({args.conformal_set.parent.name})")
     parity = np.stack([BevSource(calibration).load(f.image) for f in read_labels(args.conformal_set).frames[:8]])
     try:
