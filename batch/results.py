@@ -10,6 +10,12 @@ one line of valid UTF-8 whatever the file names hold, and a CSV cell never start
 spreadsheet formula. A run holds its output file locked (batch/output_lock.py), and
 --resume rewrites a file only when every complete line of it is a row of the requested
 format: anything else is refused and left as it was.
+
+A run whose model was opened with --skip-self-test appends one column, `self_test`, with
+`skipped` in every row (JSONL: the key), so that its file tells that its numbers were not
+checked on that machine; the columns before it are the contract's. Resume keeps to the mode
+the file was written in. A run that reports wheel tracks (runtime/track_outputs.py) has
+TRACK_FIELDS after `error` (before `self_test`), as its file was written with them.
 """
 
 from __future__ import annotations
@@ -32,10 +38,11 @@ from siwnet.runtime.estimate import NUMBER_FIELDS, Estimate, format_number
 from siwnet.text_escape import escape_text, unescape_text
 
 FIELDS = ("image", "status", "friction", "sigma", "lower", "upper", "grip", "error")
-# After the others, only in a run that reports wheel tracks (runtime/track_outputs.py).
+# After `error`, only in a run that reports wheel tracks (runtime/track_outputs.py).
 TRACK_FIELDS = tuple(f"{name}_{track}" for track in ("left", "right") for name in ("friction", "sigma", "lower", "upper"))
 FORMATS = {".csv": "csv", ".jsonl": "jsonl", ".ndjson": "jsonl"}
 HEADER = ",".join(FIELDS)
+SELF_TEST_FIELD, SKIPPED = "self_test", "skipped"  # the column of a run whose model's self-test was skipped
 # A cell starting with one of these is a formula to a spreadsheet: its first character is
 # written as a \xHH escape in CSV (tab and CR, the other triggers, are escaped anyway).
 FORMULA_STARTS = ("=", "+", "-", "@")
@@ -77,7 +84,7 @@ class ResultRow:
 
 
 def fields_of(tracks: bool) -> tuple[str, ...]:
-    """The columns (CSV) or keys (JSONL) of a run's rows: the wheel tracks' after the others when it has them."""
+    """The contract's columns (CSV) or keys (JSONL) of a run's rows: the wheel tracks' after the others."""
     return FIELDS + TRACK_FIELDS if tracks else FIELDS
 
 
@@ -101,28 +108,33 @@ def text_cell(text: str, fmt: str) -> str:
     return cell
 
 
-def format_line(row: ResultRow, fmt: str, tracks: bool = False) -> str:
+def format_line(row: ResultRow, fmt: str, self_test_skipped: bool = False, tracks: bool = False) -> str:
     numbers = {name: format_number(value) for name, value in row.numbers().items()}
     track_numbers = {name: format_number(value) for name, value in row.track_numbers().items()} if tracks else {}
     image, error = text_cell(row.name, fmt), text_cell(row.error, fmt)
     if fmt == "jsonl":
-        record = {"image": image, "status": row.status}
+        record: dict[str, object] = {"image": image, "status": row.status}
         record.update({name: (float(text) if text else None) for name, text in numbers.items()})
         record["error"] = error
         record.update({name: (float(text) if text else None) for name, text in track_numbers.items()})
+        if self_test_skipped:
+            record[SELF_TEST_FIELD] = SKIPPED
         return json.dumps(record, ensure_ascii=False) + "\n"
     buffer = io.StringIO()
     csv.writer(buffer, lineterminator="\n").writerow(
-        [image, row.status, *(numbers[name] for name in NUMBER_FIELDS), error, *track_numbers.values()]
+        [image, row.status, *(numbers[name] for name in NUMBER_FIELDS), error, *track_numbers.values(),
+         *([SKIPPED] * self_test_skipped)]
     )
     return buffer.getvalue()
 
 
-def header_line(fmt: str, tracks: bool = False) -> str:
-    return header_of(tracks) + "\n" if fmt == "csv" else ""
+def header_line(fmt: str, self_test_skipped: bool = False, tracks: bool = False) -> str:
+    if fmt != "csv":
+        return ""
+    return header_of(tracks) + (f",{SELF_TEST_FIELD}" if self_test_skipped else "") + "\n"
 
 
-def read_rows(path: str | Path, fmt: str, tracks: bool = False) -> Iterator[dict]:
+def read_rows(path: str | Path, fmt: str, self_test_skipped: bool = False, tracks: bool = False) -> Iterator[dict]:
     """Complete rows of an output file as dicts of strings (numbers as text, "" when empty).
 
     Text cells are unescaped, so `image` is the input's name as the run had it. A last
@@ -131,11 +143,13 @@ def read_rows(path: str | Path, fmt: str, tracks: bool = False) -> Iterator[dict
     of `fmt` (or the CSV header is missing), NotARegularFileError for a FIFO or device.
     """
     with open_regular(path, "rb") as file:
-        yield from parse_rows(file, fmt, str(path), tracks)
+        yield from parse_rows(file, fmt, str(path), self_test_skipped, tracks)
 
 
-def parse_rows(file: BinaryIO, fmt: str, source: str, tracks: bool = False) -> Iterator[dict]:
-    """The rows of a results file open in binary, checked line by line (see read_rows).
+def parse_rows(file: BinaryIO, fmt: str, source: str, self_test_skipped: bool = False,
+               tracks: bool = False) -> Iterator[dict]:
+    """The rows of a results file open in binary, checked line by line (see read_rows); with
+    self_test_skipped, those of a run whose self-test was skipped (OutputError for the other kind).
 
     A line is read up to MAX_LINE bytes at a time, so that a file without newlines is
     refused rather than read whole into memory.
@@ -154,18 +168,24 @@ def parse_rows(file: BinaryIO, fmt: str, source: str, tracks: bool = False) -> I
         if line is None:
             raise _not_results(source, fmt, number, "not UTF-8 text")
         if fmt == "csv" and number == 1:
-            if line.rstrip("\r\n") != header_of(tracks):
+            header = line.rstrip("\r\n")
+            if header != header_line(fmt, self_test_skipped, tracks).rstrip("\n"):
+                if header == header_line(fmt, not self_test_skipped, tracks).rstrip("\n"):
+                    raise _other_self_test(source, not self_test_skipped)
                 raise _not_results(source, fmt, number, f"no header {header_of(tracks)!r}")
             continue
-        row, problem = _parse_line(line, fmt, tracks)
+        row, problem = _parse_line(line, fmt, self_test_skipped, tracks)
+        if row is None and _parse_line(line, fmt, not self_test_skipped, tracks)[0] is not None:
+            raise _other_self_test(source, not self_test_skipped)
         if row is None:
             raise _not_results(source, fmt, number, problem)
         yield row
 
 
 def _starts_like_a_row(line: str, fmt: str, tracks: bool = False) -> bool:
-    start = header_of(tracks) if fmt == "csv" else '{"image": "'
-    return start.startswith(line) or (fmt == "jsonl" and line.startswith(start))
+    if fmt == "csv":
+        return any(header.startswith(line) for header in (header_of(tracks), header_line(fmt, True, tracks)))
+    return '{"image": "'.startswith(line) or line.startswith('{"image": "')
 
 
 def _not_results(source: str, fmt: str, number: int, problem: str) -> OutputError:
@@ -173,7 +193,13 @@ def _not_results(source: str, fmt: str, number: int, problem: str) -> OutputErro
                             "it is left as it was: give another output file, or the format it was written in")
 
 
-def _parse_line(line: str, fmt: str, tracks: bool = False) -> tuple[dict | None, str]:
+def _other_self_test(source: str, skipped: bool) -> OutputError:
+    return OutputError(f"{source} holds the rows of a run {'with' if skipped else 'without'} --skip-self-test"
+                       f"{' (its self_test column)' if skipped else ''}; resume it "
+                       f"{'with' if skipped else 'without'} that option, or give another output file")
+
+
+def _parse_line(line: str, fmt: str, self_test_skipped: bool = False, tracks: bool = False) -> tuple[dict | None, str]:
     """(row, "") for a valid row, (None, what is wrong) otherwise."""
     fields = fields_of(tracks)
     number_fields = NUMBER_FIELDS + (TRACK_FIELDS if tracks else ())
@@ -182,6 +208,10 @@ def _parse_line(line: str, fmt: str, tracks: bool = False) -> tuple[dict | None,
             values = next(csv.reader([line.rstrip("\r\n")]), [])
         except csv.Error as error:
             return None, f"not CSV ({error})"
+        if self_test_skipped:
+            if not values or values[-1] != SKIPPED:
+                return None, f"no {SELF_TEST_FIELD} cell {SKIPPED!r}"
+            values = values[:-1]
         if len(values) != len(fields):
             return None, f"{len(values)} columns, not the {len(fields)} of {header_of(tracks)}"
         cells = dict(zip(fields, values))
@@ -192,6 +222,8 @@ def _parse_line(line: str, fmt: str, tracks: bool = False) -> tuple[dict | None,
             return None, "not a JSON object"
         if not isinstance(record, dict) or any(key not in record for key in fields):
             return None, f"not a JSON object with the keys {', '.join(fields)}"
+        if record.get(SELF_TEST_FIELD, "") != (SKIPPED if self_test_skipped else ""):
+            return None, f"{SELF_TEST_FIELD} is not {SKIPPED!r}" if self_test_skipped else f"a {SELF_TEST_FIELD} key"
         if not all(isinstance(record[key], str) for key in ("image", "status", "error")):
             return None, "image, status and error are not all texts"
         if not all(record[key] is None or type(record[key]) in (int, float) for key in number_fields):
@@ -238,9 +270,10 @@ class ResultWriter:
 
     def __init__(self, path: str | Path | None, fmt: str = "csv", resume: bool = False,
                  inputs: Iterable[str | Path] = (), keep: Callable[[set[str]], set[str]] | None = None,
-                 tracks: bool = False):
-        """tracks: the rows carry the wheel tracks' numbers too (TRACK_FIELDS, after the others)."""
+                 self_test_skipped: bool = False, tracks: bool = False):
+        """tracks: the rows carry the wheel tracks' numbers too (TRACK_FIELDS, after `error`)."""
         self.fmt = fmt
+        self.self_test_skipped = self_test_skipped
         self.tracks = tracks
         self.path = Path(path) if path is not None else None
         self.done: set[str] = set()
@@ -248,7 +281,7 @@ class ResultWriter:
         self._locked = False
         if self.path is None:
             self._file: TextIO = sys.stdout
-            self._write_raw(header_line(fmt, tracks))
+            self._write_raw(header_line(fmt, self_test_skipped, tracks))
             return
         if self._open_stream(resume):
             return
@@ -273,7 +306,7 @@ class ResultWriter:
         self._file = os.fdopen(descriptor, "w", encoding="utf-8", newline="")
         self._locked = True
         if not resume:
-            self._write_raw(header_line(fmt, tracks))
+            self._write_raw(header_line(fmt, self_test_skipped, tracks))
 
     def _open_stream(self, resume: bool) -> bool:
         """Open a FIFO or device target as a stream; False when the target is a regular file or missing."""
@@ -293,14 +326,14 @@ class ResultWriter:
             raise
         os.set_blocking(descriptor, True)
         self._file = os.fdopen(descriptor, "w", encoding="utf-8", newline="")
-        self._write_raw(header_line(self.fmt, self.tracks))
+        self._write_raw(header_line(self.fmt, self.self_test_skipped, self.tracks))
         return True
 
     def _kept_rows(self, descriptor: int) -> Iterator[ResultRow]:
         """The first ok row of each input in the locked file, checked line by line as it is read."""
         with os.fdopen(os.dup(descriptor), "rb") as reader:
             reader.seek(0)
-            for row in parse_rows(reader, self.fmt, str(self.path), self.tracks):
+            for row in parse_rows(reader, self.fmt, str(self.path), self.self_test_skipped, self.tracks):
                 if row["status"] == "ok" and row["image"] not in self.done:
                     self.done.add(row["image"])
                     yield _row_from_text(row)
@@ -314,9 +347,9 @@ class ResultWriter:
         replacement = -1
         try:
             with replacing(self.path, "w", encoding="utf-8") as out:
-                out.write(header_line(self.fmt, self.tracks))
+                out.write(header_line(self.fmt, self.self_test_skipped, self.tracks))
                 for row in rows:
-                    out.write(format_line(row, self.fmt, self.tracks))
+                    out.write(format_line(row, self.fmt, self.self_test_skipped, self.tracks))
                 out.flush()
                 replacement = os.dup(out.fileno())
                 lock_descriptor(replacement)
@@ -334,14 +367,14 @@ class ResultWriter:
         rank = {name: index for index, name in enumerate(order)}
         with os.fdopen(os.dup(self._file.fileno()), "rb") as reader:
             reader.seek(0)
-            rows = sorted(parse_rows(reader, self.fmt, str(self.path), self.tracks),
+            rows = sorted(parse_rows(reader, self.fmt, str(self.path), self.self_test_skipped, self.tracks),
                           key=lambda row: rank.get(row["image"], len(rank)))
         replacement = self._rewrite(_row_from_text(row) for row in rows)
         self._file.close()
         self._file = os.fdopen(replacement, "w", encoding="utf-8", newline="")
 
     def write(self, row: ResultRow) -> None:
-        self._write_raw(format_line(row, self.fmt, self.tracks))
+        self._write_raw(format_line(row, self.fmt, self.self_test_skipped, self.tracks))
 
     def _write_raw(self, text: str) -> None:
         if text:

@@ -21,12 +21,14 @@ from siwnet.commands import options, ros_options
 from siwnet.commands.model_choice import open_estimator
 from siwnet.commands.options import UsageError
 from siwnet.regular_files import OutputError
-from siwnet.stream.can_output import CanOutput
+from siwnet.stream.can_output import DEFAULT_DATA_ID, CanOutput, check_data_id
 from siwnet.stream.capture import Backoff
+from siwnet.stream.csv_records import CsvRecordOutput, is_csv_output
 from siwnet.stream.health import HealthPolicy
 from siwnet.stream.loop import StreamOptions, run_stream
 from siwnet.stream.records import JsonLinesOutput, UdpOutput, parse_host_port
 from siwnet.stream.signals import run_until_stopped, stop_signals_blocked
+from siwnet.stream.someip_output import DEFAULT_DAEMON_SOCKET, SomeIpIds, SomeIpOutput, check_id
 from siwnet.stream.sources import SourceError, open_source
 
 PROG = "siwnet-stream"
@@ -43,18 +45,20 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
                         "a folder a recorder writes frames into, or a ROS bag (.bag, .mcap, .db3, a bag folder)")
     options.add_model(parser)
     options.add_calibration(parser)
+    options.add_trust(parser)
     options.add_session(parser)
     parser.add_argument("--rate", type=float, metavar="HZ", help="at most this many estimates per second "
                         "(the cores idle in between)")
-    options.add_output(parser, help="JSON lines file, appended to (default: stdout); FILE.mcap: RoadFriction "
-                       "messages in MCAP (docs/ros.md)", old_spelling="--out")
+    options.add_output(parser, help="JSON lines file, appended to (default: stdout); FILE.csv: the same records "
+                       "as CSV rows; FILE.mcap: RoadFriction messages in MCAP (docs/ros.md)", old_spelling="--out")
     parser.add_argument("--udp", metavar="HOST:PORT", help="also send each record as one UDP datagram")
     parser.add_argument("--can", metavar="CHANNEL", help="also send each record as a CAN frame (stream/siwnet.dbc; "
                         "needs the [can] extra)")
     parser.add_argument("--can-interface", default="socketcan", metavar="NAME",
                         help="python-can interface for --can (default socketcan)")
     parser.add_argument("--http", metavar="HOST:PORT", help="also serve a live page (frame, numbers, plot) and "
-                        "its JSON API, e.g. 127.0.0.1:8080; no authentication: a trusted network only")
+                        "its JSON API, e.g. 127.0.0.1:8080; another address needs --token-file")
+    options.add_token_file(parser)
     parser.add_argument("--realtime", action="store_true", help="pace a video file at its own fps, as a camera would")
     parser.add_argument("--every-frame", action="store_true",
                         help="estimate every frame of a video file instead of the newest one")
@@ -73,7 +77,59 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     options.add_decode(parser)
     parser.add_argument("-q", "--quiet", action="store_true", help="no summary on stderr")
     ros_options.add_topics(parser, with_images=False)
+    _add_vehicle_outputs(parser)
     return parser
+
+
+def _add_vehicle_outputs(parser: argparse.ArgumentParser) -> None:
+    """Options of the vehicle network outputs beyond --udp and --can: E2E protection, SOME/IP."""
+    parser.add_argument("--can-data-id", type=_data_id, default=DEFAULT_DATA_ID, metavar="ID",
+                        help="AUTOSAR E2E Profile 1 data ID of the --can frames, e.g. 0x3A0 "
+                        f"(default {DEFAULT_DATA_ID:#06x}, as stream/siwnet.dbc gives it)")
+    parser.add_argument("--someip", metavar="HOST:PORT", help="also publish each record as a SOME/IP notification "
+                        "from this endpoint, offered with SOME/IP-SD through the host's someipy daemon "
+                        "(docs/stream.md#someip; needs the [someip] extra)")
+    parser.add_argument("--someip-notify", metavar="HOST:PORT", action="append", default=[],
+                        help="also send each notification to this fixed subscriber, without SD (repeatable)")
+    parser.add_argument("--someip-daemon", default=DEFAULT_DAEMON_SOCKET, metavar="SOCKET",
+                        help=f"the someipy daemon's socket for --someip (default {DEFAULT_DAEMON_SOCKET})")
+    defaults = SomeIpIds()
+    for kind in ("service", "instance", "eventgroup", "event"):
+        parser.add_argument(f"--someip-{kind}", type=_someip_id(kind), default=getattr(defaults, kind), metavar="ID",
+                            help=f"SOME/IP {kind} ID (default {getattr(defaults, kind):#06x})")
+
+
+def _someip_id(kind: str):
+    def parse(text: str) -> int:
+        try:
+            value = int(text, 0)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r}: expected a number, e.g. 0x8001") from None
+        try:
+            return check_id(kind, value)
+        except ValueError as error:
+            raise argparse.ArgumentTypeError(str(error)) from None
+
+    return parse
+
+
+def _someip_output(args: argparse.Namespace):
+    if not (args.someip or args.someip_notify):
+        return None
+    ids = SomeIpIds(service=args.someip_service, instance=args.someip_instance, eventgroup=args.someip_eventgroup,
+                    event=args.someip_event)
+    return SomeIpOutput(args.someip, args.someip_notify, ids, args.someip_daemon)
+
+
+def _data_id(text: str) -> int:
+    try:
+        value = int(text, 0)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a number, e.g. 928 or 0x3A0") from None
+    try:
+        return check_data_id(value)
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(str(error)) from None
 
 
 def main(argv: list[str] | None = None, prog: str = PROG) -> int:
@@ -130,22 +186,28 @@ def _mcap_output(args: argparse.Namespace, estimator, source):
     from siwnet.ros.mcap_output import McapFile, McapRecordOutput
 
     inputs = [args.source] if os.path.exists(args.source) else []
-    mcap = McapFile(args.output, args.out_topic, inputs=inputs, replace=False)
+    mcap = McapFile(args.output, args.out_topic, inputs=inputs, replace=False,
+                    metadata=None if estimator.self_tested else {"self_test": "skipped"})
     return McapRecordOutput(mcap, estimator.contract.interval_level, getattr(source, "stamps", None))
 
 
 def _run(args: argparse.Namespace, prog: str) -> int:
     _check_arguments(args)
     threads = options.threads_or_cores(args.threads)
+    if args.skip_self_test:
+        options.say_self_test_skipped(prog)
+    token = _page_token(args)
     estimator = open_estimator(args.model, args.int8, args.calib, args.provider, threads, args.decode, args.max_pixels,
-                               self_test=not args.skip_self_test)
+                               self_test=not args.skip_self_test, trust=options.trust_policy(args.trusted_key))
     mcap = ros_options.is_mcap_output(args.output, None)
     if mcap:
         ros_options.require_extra("mcap", "an MCAP output")
         ros_options.check_out_topic(args.out_topic)
     outputs = []
     try:
-        if not mcap:
+        if is_csv_output(args.output):
+            outputs.append(CsvRecordOutput(args.output))
+        elif not mcap:
             outputs.append(JsonLinesOutput(None if args.output in (None, Path("-")) else args.output))
         if args.udp:
             try:
@@ -153,7 +215,9 @@ def _run(args: argparse.Namespace, prog: str) -> int:
             except ValueError as error:
                 raise UsageError(f"--udp {error}") from None
         if args.can:
-            outputs.append(CanOutput(args.can, args.can_interface))
+            outputs.append(CanOutput(args.can, args.can_interface, args.can_data_id))
+        if (someip := _someip_output(args)) is not None:
+            outputs.append(someip)
         if args.ros2:
             ros_options.require_extra("dds", "--ros2")
         source = _open_source(args, estimator)
@@ -174,7 +238,8 @@ def _run(args: argparse.Namespace, prog: str) -> int:
                                 policy=HealthPolicy(args.max_frame_age / 1000.0, args.stale_after),
                                 backoff=Backoff(maximum_s=max(5.0, args.stale_after)))
         stop = threading.Event()
-        watch, page = _open_page(args.http, estimator, prog, args.quiet) if args.http else (None, None)
+        watch, page = (_open_page(args.http, estimator, prog, args.quiet, token, args.token_file) if args.http
+                       else (None, None))
         try:
             summary, stopped_by = run_until_stopped(
                 lambda: run_stream(estimator, source, outputs, settings, stop, watch), stop,
@@ -200,7 +265,22 @@ def _run(args: argparse.Namespace, prog: str) -> int:
     return 0
 
 
-def _open_page(address: str, estimator, prog: str, quiet: bool):
+def _page_token(args: argparse.Namespace) -> str | None:
+    """The live page's token (--token-file), checked before anything starts; required off loopback."""
+    if args.http is None:
+        if args.token_file is not None:
+            raise UsageError("--token-file goes with --http HOST:PORT")
+        return None
+    try:
+        host, _ = parse_host_port(args.http)
+    except ValueError as error:
+        raise UsageError(f"--http {error}") from None
+    return options.page_token(args.token_file, host, "--http")
+
+
+def _open_page(address: str, estimator, prog: str, quiet: bool, token: str | None = None,
+               token_file: Path | None = None):
+    from siwnet.web.page_access import PageAccess, login_link, page_lines
     from siwnet.web.stream_server import stream_server
     from siwnet.web.stream_watch import StreamWatch
 
@@ -209,10 +289,16 @@ def _open_page(address: str, estimator, prog: str, quiet: bool):
     except ValueError as error:
         raise UsageError(f"--http {error}") from None
     watch = StreamWatch(estimator)
+    access = None if token is None else PageAccess(token)
     try:
-        page = stream_server(watch, host, port).start()
+        page = stream_server(watch, host, port, access).start()
     except OSError as error:
         raise UsageError(f"--http {address}: cannot listen there: {error.strerror or error}") from None
+    if access is not None:
+        # Said even with --quiet: the warning and the way in are not a summary.
+        access.announce = lambda code: _say(f"{prog}: live page: next one-time login link {login_link(page.url, code)}")
+        for line in page_lines(page.url, host, token_file, access, "live page"):
+            _say(f"{prog}: {line}")
     if not quiet:
         print(f"{prog}: live page on {page.url}", file=sys.stderr, flush=True)
     return watch, page

@@ -18,6 +18,7 @@ from typing import Callable
 from siwnet.batch.results import ResultRow
 from siwnet.calibration.calibration import Calibration
 from siwnet.fleet.scoring import FrameScorer, rows_from_columns
+from siwnet.trust import SignedFile, TrustPolicy, UntrustedFileError
 
 # Rows per actor call: enough to make Ray's per-call cost small next to the frames' work
 # (about 10 ms each), few enough that the inputs still spread over all actors.
@@ -69,13 +70,15 @@ def rows_per_call(inputs: int, workers: int, batch: int) -> int:
     return calls * batch
 
 
-def run_fleet(locations: list[tuple[str, str]], model: bytes, calibration: Calibration,
+def run_fleet(locations: list[tuple[str, str]], model: bytes | SignedFile, calibration: Calibration | SignedFile,
               write: Callable[[ResultRow], None], workers: int, batch: int = 1, decode: str = "auto",
               max_pixels: int | None = None, frame_timeout: float | None = None,
-              self_test: bool = True) -> FleetSummary:
+              self_test: bool = True, trust: TrustPolicy | None = None) -> FleetSummary:
     """Score every location on the Ray cluster this process is connected to; write() gets each row.
 
-    frame_timeout: seconds per frame a model run may take on an actor (None: no limit)."""
+    frame_timeout: seconds per frame a model run may take on an actor (None: no limit).
+    trust: the policy each actor checks the model and camera file against (as SignedFiles) before its
+    session opens; an actor that refuses them fails the job, whose rows then say why."""
     import ray
     import ray.data
 
@@ -91,7 +94,7 @@ def run_fleet(locations: list[tuple[str, str]], model: bytes, calibration: Calib
     scored = dataset.map_batches(
         FrameScorer,
         fn_constructor_kwargs=dict(model=model, calibration=calibration, decode=decode, max_pixels=max_pixels,
-                                   batch=batch, frame_timeout=frame_timeout, self_test=self_test),
+                                   batch=batch, frame_timeout=frame_timeout, self_test=self_test, trust=trust),
         batch_size=per_call, batch_format="numpy", compute=ray.data.ActorPoolStrategy(size=workers), num_cpus=1,
     )
     try:
@@ -101,7 +104,8 @@ def run_fleet(locations: list[tuple[str, str]], model: bytes, calibration: Calib
                 written.add(row.name)
                 summary.add(row)
     except Exception as error:  # the job failed as a whole: the inputs without a row still get one
-        reason = str(error).strip().splitlines()[0][:200] if str(error).strip() else type(error).__name__
+        reason = _refusal(str(error)) or (str(error).strip().splitlines()[0][:200] if str(error).strip()
+                                          else type(error).__name__)
         for name, _ in locations:
             if name not in written:
                 row = ResultRow.failed(name, f"not scored: the Ray job failed ({type(error).__name__}: {reason})")
@@ -110,3 +114,11 @@ def run_fleet(locations: list[tuple[str, str]], model: bytes, calibration: Calib
                 summary.add(row)
     summary.end = time.perf_counter()
     return summary
+
+
+def _refusal(text: str) -> str | None:
+    """The one line of an actor's trust refusal inside Ray's error text (an actor that dies in its
+    constructor reaches the driver as Ray's own exception, with the original traceback as text)."""
+    marker = f"{UntrustedFileError.__module__}.{UntrustedFileError.__name__}: "
+    start = text.find(marker)
+    return None if start < 0 else "refused on the actor: " + text[start + len(marker):].splitlines()[0][:300]
