@@ -76,11 +76,8 @@ class ResultRow:
     def track_numbers(self) -> dict[str, float | None]:
         """The wheel tracks' numbers, TRACK_FIELDS (None on an error row or without tracks)."""
         tracks = getattr(self.estimate, "tracks", None) or {}
-        numbers: dict[str, float | None] = {}
-        for field in TRACK_FIELDS:
-            name, _, track = field.rpartition("_")
-            numbers[field] = getattr(tracks.get(track), name, None)
-        return numbers
+        return {field: getattr(tracks.get(field.rpartition("_")[2]), field.rpartition("_")[0], None)
+                for field in TRACK_FIELDS}
 
 
 def fields_of(tracks: bool) -> tuple[str, ...]:
@@ -244,12 +241,9 @@ def _parse_line(line: str, fmt: str, self_test_skipped: bool = False, tracks: bo
 def _row_from_text(row: dict) -> ResultRow:
     if row["status"] != "ok":
         return ResultRow.failed(row["image"], row["error"])
-    tracks = None
-    if TRACK_FIELDS[0] in row:
-        tracks = {}
-        for track in ("left", "right"):
-            friction, sigma, lower, upper = (float(row[f"{name}_{track}"]) for name in ("friction", "sigma", "lower", "upper"))
-            tracks[track] = Estimate(friction, sigma, lower, upper, float("nan"))
+    tracks = None if TRACK_FIELDS[0] not in row else {  # grip is not written per track
+        track: Estimate(*(float(row[f"{name}_{track}"]) for name in NUMBER_FIELDS[:4]), math.nan)
+        for track in ("left", "right")}
     return ResultRow.ok(row["image"], Estimate(*(float(row[name]) for name in NUMBER_FIELDS), tracks=tracks))
 
 

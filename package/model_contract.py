@@ -280,7 +280,7 @@ def read_normalisation(metadata: dict[str, str], model_name: str = "model") -> t
 # A model may also estimate friction per wheel track (docs/model-contract.md#wheel-tracks):
 # four more outputs per track, named after it, and metadata naming the tracks and the BEV
 # columns each one pools. A model without them is a whole-ROI model, as before. Read and
-# checked by siwnet.track_contract.
+# checked by siwnet.runtime.track_outputs.
 
 TRACK_NAMES = ("left", "right")
 TRACKS_KEY = "siwnet.tracks"  # "left,right"

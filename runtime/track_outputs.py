@@ -1,27 +1,86 @@
 """Per-wheel-track outputs: whether a run has them, and reading them off a model run.
 
 A run reports per-track friction only when both the model (its track outputs and metadata,
-siwnet.track_contract) and the camera file (`wheel_tracks`) have tracks, and they are the
+read_tracks below) and the camera file (`wheel_tracks`) have tracks, and they are the
 same strips: a model pools fixed BEV columns, so a camera whose strips lie elsewhere would
 get numbers for road that is not under its wheels. That is refused when the estimator opens,
-in one line. Either side without tracks gives the whole-ROI results alone.
+in one line. Either side without tracks gives the whole-ROI results alone. The keys and
+output names are the model contract's (siwnet.model_contract); read_tracks checks them.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from siwnet.calibration.calibration import Calibration, CalibrationError
 from siwnet.calibration.wheel_tracks import track_columns
-from siwnet.model_contract import TRACK_NAMES, ModelContract, ModelOutputError, track_output_names
+from siwnet.model_contract import (
+    TRACK_COLUMNS_KEY,
+    TRACK_NAMES,
+    TRACK_OUTPUT_NAMES,
+    TRACK_SIGMA_SCALE_KEY,
+    TRACKS_KEY,
+    ModelContract,
+    ModelContractError,
+    ModelOutputError,
+    _number,
+    _numbers,
+    _shown,
+    track_output_names,
+)
 from siwnet.runtime.estimate import Estimates
-from siwnet.track_contract import ModelTracks, read_tracks
 
 # A camera's strip may lie this many BEV pixels off the model's (0.025 m on the bundled camera).
 COLUMN_TOLERANCE_PX = 2.0
+
+
+@dataclass(frozen=True)
+class ModelTracks:
+    """What a per-track model says about its tracks."""
+
+    names: tuple[str, ...]
+    bev_columns: dict[str, tuple[float, float]]
+    sigma_scale: float
+
+
+def read_tracks(session: Any, model_name: str = "model") -> ModelTracks | None:
+    """The tracks a model estimates (checked outputs and metadata), or None for a whole-ROI model."""
+    metadata = session.get_modelmeta().custom_metadata_map
+    outputs = {o.name: o for o in session.get_outputs()}
+    if TRACKS_KEY not in metadata:
+        present = [name for name in TRACK_OUTPUT_NAMES if name in outputs]
+        if present:
+            raise ModelContractError(f"{model_name}: outputs {', '.join(present)} but no {TRACKS_KEY} metadata; "
+                                     "build the tracks model with `make demo-tracks`")
+        return None
+    names = tuple(metadata[TRACKS_KEY].split(","))
+    if names != TRACK_NAMES:
+        raise ModelContractError(f"{model_name}: metadata {TRACKS_KEY}={_shown(metadata[TRACKS_KEY])}; this runtime "
+                                 f"knows the tracks {','.join(TRACK_NAMES)}")
+    for name in TRACK_OUTPUT_NAMES:
+        if name not in outputs or outputs[name].type != "tensor(float)" or len(outputs[name].shape) != 1:
+            raise ModelContractError(f"{model_name}: names its tracks but output {name!r} is missing or not float32 "
+                                     "of shape [N]; rebuild the tracks model")
+    if TRACK_COLUMNS_KEY not in metadata:
+        raise ModelContractError(f"{model_name}: names its tracks but has no {TRACK_COLUMNS_KEY} metadata")
+    spans = metadata[TRACK_COLUMNS_KEY].split(";")
+    columns = {}
+    for name, text in zip(TRACK_NAMES, spans):
+        values = _numbers({TRACK_COLUMNS_KEY: text}, TRACK_COLUMNS_KEY, 2, model_name)
+        if not 0 <= values[0] < values[1]:
+            raise ModelContractError(f"{model_name}: metadata {TRACK_COLUMNS_KEY}: the {name} span {text!r} is not "
+                                     "first,last with 0 <= first < last")
+        columns[name] = (values[0], values[1])
+    if len(spans) != len(TRACK_NAMES):
+        raise ModelContractError(f"{model_name}: metadata {TRACK_COLUMNS_KEY} should hold {len(TRACK_NAMES)} spans")
+    scale = _number(metadata, TRACK_SIGMA_SCALE_KEY, float, model_name) if TRACK_SIGMA_SCALE_KEY in metadata else 1.0
+    if not scale > 0.0:
+        raise ModelContractError(f"{model_name}: metadata {TRACK_SIGMA_SCALE_KEY}={scale:g} is not positive")
+    return ModelTracks(names, columns, scale)
 
 
 def run_tracks(session: Any, calibration: Calibration | None, model_name: str) -> ModelTracks | None:

@@ -86,3 +86,19 @@ def test_a_camera_whose_tracks_are_not_the_models_is_refused(tracks_model, frame
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "left wheel track" in err and "siwnet calibrate tracks" in err, err
     assert not output.exists()
+
+
+def test_resume_keeps_the_track_columns(tracks_model, frames, tmp_path):
+    path, _, _ = tracks_model
+    output = tmp_path / "out.csv"
+    argv = [str(frames), "--model", str(path), "--calib", str(DEFAULT_CAMERA), "-o", str(output), "-q"]
+    infer(argv)
+    complete = output.read_text()
+    lines = complete.splitlines(keepends=True)
+    output.write_text("".join(lines[:2]) + lines[2][:30])  # a run killed while writing its second row
+    infer([*argv, "--resume"])
+    assert output.read_text() == complete
+    # Resuming it with a whole-ROI model would mix two kinds of rows: refused, the file left as it was.
+    assert infer([str(frames), "--model", str(DEFAULT_MODEL), "--calib", str(DEFAULT_CAMERA), "-o", str(output),
+                  "-q", "--resume"]) == 2
+    assert output.read_text() == complete

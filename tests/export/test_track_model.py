@@ -19,7 +19,7 @@ from siwnet.models import DEFAULT_MODEL
 from siwnet.runtime.frames import decode_frame, read_frame_bytes
 from siwnet.runtime.known_answers import KNOWN_ANSWERS_KEY, SelfTestError, check_model
 from siwnet.runtime.session import SessionSettings, open_session
-from siwnet.track_contract import read_tracks
+from siwnet.runtime.track_outputs import read_tracks
 
 pytest.importorskip("torch")
 
