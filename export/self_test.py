@@ -20,8 +20,7 @@ from siwnet.runtime.known_answers import (
     answers_metadata,
     check_model,
     graph_sha256,
-    input_shape,
-    known_inputs,
+    known_outputs,
     texture_specs,
 )
 from siwnet.runtime.session import SessionSettings, open_session
@@ -38,13 +37,11 @@ def stamp_self_test(model: onnx.ModelProto, reference: onnx.ModelProto, bevs=Non
     specs = specs if specs is not None else texture_specs(bevs, quantised)
     reference_session = open_session(reference.SerializeToString(),
                                      reference_settings or SessionSettings(intra_op_threads=2))
-    inputs = known_inputs(specs, input_shape(reference_session))
     # A per-track model's track outputs are known answers too.
     present = {o.name for o in reference_session.get_outputs()}
-    names = list(OUTPUT_NAMES) + [name for name in TRACK_OUTPUT_NAMES if name in present]
-    outputs = reference_session.run(names, {reference_session.get_inputs()[0].name: inputs})
+    outputs = known_outputs(reference_session, specs, [*OUTPUT_NAMES, *(n for n in TRACK_OUTPUT_NAMES if n in present)])
     metadata = {p.key: p.value for p in model.metadata_props if p.key not in (KNOWN_ANSWERS_KEY, GRAPH_SHA256_KEY)}
-    metadata[KNOWN_ANSWERS_KEY] = answers_metadata(specs, dict(zip(names, outputs)))
+    metadata[KNOWN_ANSWERS_KEY] = answers_metadata(specs, outputs)
     metadata[GRAPH_SHA256_KEY] = graph_sha256(model.SerializeToString())  # metadata lies outside the graph
     del model.metadata_props[:]
     for key, value in metadata.items():
