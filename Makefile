@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test install install-dev demo-model demo-int8 uncertainty-study bench cameras examples clean lock arm64-smoke arm64-smoke-s8s8 image test-minimums ort-versions
+.PHONY: demo test install install-dev demo-model demo-int8 demo-tracks uncertainty-study bench cameras examples clean lock arm64-smoke arm64-smoke-s8s8 image test-minimums ort-versions
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -53,10 +53,14 @@ test-minimums:
 ort-versions: install-dev
 	$(BIN)/python benchmarks/ort_versions.py --json build/ort-versions/matrix.json
 
-# The bundled SeeingThroughFog camera file and its copy in examples/, from the camera_info.
+# The bundled SeeingThroughFog camera file and its copy in examples/, from the camera_info,
+# with the wheel tracks of a passenger car (1.55 m between the wheel centres, 0.5 m strips).
+TRACK_WIDTH := 1.55
+STRIP_WIDTH := 0.5
 cameras: install
 	$(BIN)/siwnet calibrate ground --intrinsics examples/seeingthroughfog_camera_info.yaml \
 		--height 1.24 --near 6.5 --far 17.5 --left 2 --right 2 -o cameras/seeingthroughfog_stereo_left.yaml --force
+	$(BIN)/siwnet calibrate tracks cameras/seeingthroughfog_stereo_left.yaml --track-width $(TRACK_WIDTH) --strip-width $(STRIP_WIDTH)
 	cp cameras/seeingthroughfog_stereo_left.yaml examples/camera.yaml
 
 # The example frames (all five surface states, one with a vehicle hiding part of the ROI)
@@ -135,6 +139,27 @@ demo-int8: install-dev
 		--overwrite --quiet
 	$(BIN)/python deploy/int8_model.py --frames $(INT8)/activation/frames --held-out $(INT8)/held-out/labels.csv \
 		--calib examples/camera.yaml -o models/siwnet-demo-int8.onnx
+
+# The per-wheel-track model from whatever fp32 model models/siwnet-demo.onnx is: its backbone
+# frozen, the track head trained on cached feature columns of synthetic split scenes, the
+# whole-ROI outputs kept bit for bit; then scored on three fresh test seeds (benchmarks/README.md).
+# Seeds: 101 and 103 point head, 102 sigma head, 104 sigma scale (two frames per drive, as the test
+# sets); 211-213 test. About 25 minutes on 2 cores.
+TRACKS := work/tracks
+TRACKS_SYNTH := $(BIN)/siwnet synth --calib $(CAMERA) --split-scenes 0.5 --overwrite --quiet
+demo-tracks: install-dev
+	$(TRACKS_SYNTH) --out $(TRACKS)/train --count 600 --seed 101
+	$(TRACKS_SYNTH) --out $(TRACKS)/sigma --count 240 --seed 102
+	$(TRACKS_SYNTH) --out $(TRACKS)/train2 --count 240 --seed 103
+	$(TRACKS_SYNTH) --out $(TRACKS)/conformal --count 300 --seed 104 --drive-frames 2
+	$(BIN)/python demo_model/tracks_model.py --model models/siwnet-demo.onnx --calib $(CAMERA) \
+		--train $(TRACKS)/train/labels.csv $(TRACKS)/train2/labels.csv --sigma-set $(TRACKS)/sigma/labels.csv \
+		--conformal-set $(TRACKS)/conformal/labels.csv --cache $(TRACKS)/cache -o models/siwnet-demo-tracks.onnx
+	for seed in 211 212 213; do \
+		$(TRACKS_SYNTH) --out $(TRACKS)/test-$$seed --count 200 --seed $$seed --drive-frames 2 || exit 1; \
+		$(BIN)/siwnet eval --model models/siwnet-demo-tracks.onnx --data $(TRACKS)/test-$$seed/labels.csv \
+			--calib $(CAMERA) --json > $(TRACKS)/eval-$$seed.json || exit 1; done
+	$(BIN)/python benchmarks/track_goals.py $(TRACKS)/eval-211.json $(TRACKS)/eval-212.json $(TRACKS)/eval-213.json
 
 # The sigma-head and fusion studies of docs/uncertainty.md on the bundled model's backbone:
 # head inputs cached once per frame, then every stage-2 variant in seconds. Needs the

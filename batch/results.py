@@ -14,7 +14,8 @@ format: anything else is refused and left as it was.
 A run whose model was opened with --skip-self-test appends one column, `self_test`, with
 `skipped` in every row (JSONL: the key), so that its file tells that its numbers were not
 checked on that machine; the columns before it are the contract's. Resume keeps to the mode
-the file was written in.
+the file was written in. A run that reports wheel tracks (runtime/track_outputs.py) has
+TRACK_FIELDS after `error` (before `self_test`), as its file was written with them.
 """
 
 from __future__ import annotations
@@ -37,6 +38,8 @@ from siwnet.runtime.estimate import NUMBER_FIELDS, Estimate, format_number
 from siwnet.text_escape import escape_text, unescape_text
 
 FIELDS = ("image", "status", "friction", "sigma", "lower", "upper", "grip", "error")
+# After `error`, only in a run that reports wheel tracks (runtime/track_outputs.py).
+TRACK_FIELDS = tuple(f"{name}_{track}" for track in ("left", "right") for name in ("friction", "sigma", "lower", "upper"))
 FORMATS = {".csv": "csv", ".jsonl": "jsonl", ".ndjson": "jsonl"}
 HEADER = ",".join(FIELDS)
 SELF_TEST_FIELD, SKIPPED = "self_test", "skipped"  # the column of a run whose model's self-test was skipped
@@ -70,6 +73,21 @@ class ResultRow:
         """The five numbers as written (None on an error row)."""
         return {name: getattr(self.estimate, name, None) for name in NUMBER_FIELDS}
 
+    def track_numbers(self) -> dict[str, float | None]:
+        """The wheel tracks' numbers, TRACK_FIELDS (None on an error row or without tracks)."""
+        tracks = getattr(self.estimate, "tracks", None) or {}
+        return {field: getattr(tracks.get(field.rpartition("_")[2]), field.rpartition("_")[0], None)
+                for field in TRACK_FIELDS}
+
+
+def fields_of(tracks: bool) -> tuple[str, ...]:
+    """The contract's columns (CSV) or keys (JSONL) of a run's rows: the wheel tracks' after the others."""
+    return FIELDS + TRACK_FIELDS if tracks else FIELDS
+
+
+def header_of(tracks: bool) -> str:
+    return ",".join(fields_of(tracks))
+
 
 def output_format(path: str | Path) -> str:
     """"csv" or "jsonl" from the file name; ValueError for anything else."""
@@ -87,30 +105,33 @@ def text_cell(text: str, fmt: str) -> str:
     return cell
 
 
-def format_line(row: ResultRow, fmt: str, self_test_skipped: bool = False) -> str:
+def format_line(row: ResultRow, fmt: str, self_test_skipped: bool = False, tracks: bool = False) -> str:
     numbers = {name: format_number(value) for name, value in row.numbers().items()}
+    track_numbers = {name: format_number(value) for name, value in row.track_numbers().items()} if tracks else {}
     image, error = text_cell(row.name, fmt), text_cell(row.error, fmt)
     if fmt == "jsonl":
         record: dict[str, object] = {"image": image, "status": row.status}
         record.update({name: (float(text) if text else None) for name, text in numbers.items()})
         record["error"] = error
+        record.update({name: (float(text) if text else None) for name, text in track_numbers.items()})
         if self_test_skipped:
             record[SELF_TEST_FIELD] = SKIPPED
         return json.dumps(record, ensure_ascii=False) + "\n"
     buffer = io.StringIO()
     csv.writer(buffer, lineterminator="\n").writerow(
-        [image, row.status, *(numbers[name] for name in NUMBER_FIELDS), error, *([SKIPPED] * self_test_skipped)]
+        [image, row.status, *(numbers[name] for name in NUMBER_FIELDS), error, *track_numbers.values(),
+         *([SKIPPED] * self_test_skipped)]
     )
     return buffer.getvalue()
 
 
-def header_line(fmt: str, self_test_skipped: bool = False) -> str:
+def header_line(fmt: str, self_test_skipped: bool = False, tracks: bool = False) -> str:
     if fmt != "csv":
         return ""
-    return HEADER + (f",{SELF_TEST_FIELD}" if self_test_skipped else "") + "\n"
+    return header_of(tracks) + (f",{SELF_TEST_FIELD}" if self_test_skipped else "") + "\n"
 
 
-def read_rows(path: str | Path, fmt: str, self_test_skipped: bool = False) -> Iterator[dict]:
+def read_rows(path: str | Path, fmt: str, self_test_skipped: bool = False, tracks: bool = False) -> Iterator[dict]:
     """Complete rows of an output file as dicts of strings (numbers as text, "" when empty).
 
     Text cells are unescaped, so `image` is the input's name as the run had it. A last
@@ -119,10 +140,11 @@ def read_rows(path: str | Path, fmt: str, self_test_skipped: bool = False) -> It
     of `fmt` (or the CSV header is missing), NotARegularFileError for a FIFO or device.
     """
     with open_regular(path, "rb") as file:
-        yield from parse_rows(file, fmt, str(path), self_test_skipped)
+        yield from parse_rows(file, fmt, str(path), self_test_skipped, tracks)
 
 
-def parse_rows(file: BinaryIO, fmt: str, source: str, self_test_skipped: bool = False) -> Iterator[dict]:
+def parse_rows(file: BinaryIO, fmt: str, source: str, self_test_skipped: bool = False,
+               tracks: bool = False) -> Iterator[dict]:
     """The rows of a results file open in binary, checked line by line (see read_rows); with
     self_test_skipped, those of a run whose self-test was skipped (OutputError for the other kind).
 
@@ -137,29 +159,29 @@ def parse_rows(file: BinaryIO, fmt: str, source: str, self_test_skipped: bool = 
         if not raw.endswith(b"\n"):
             if len(raw) > MAX_LINE:
                 raise _not_results(source, fmt, number, f"a line longer than {MAX_LINE} bytes")
-            if number == 1 and not (line is not None and _starts_like_a_row(line, fmt)):
+            if number == 1 and not (line is not None and _starts_like_a_row(line, fmt, tracks)):
                 raise _not_results(source, fmt, number, "a last line that does not start like a row")
             return  # cut short by a kill: that input is computed again
         if line is None:
             raise _not_results(source, fmt, number, "not UTF-8 text")
         if fmt == "csv" and number == 1:
             header = line.rstrip("\r\n")
-            if header != header_line(fmt, self_test_skipped).rstrip("\n"):
-                if header == header_line(fmt, not self_test_skipped).rstrip("\n"):
+            if header != header_line(fmt, self_test_skipped, tracks).rstrip("\n"):
+                if header == header_line(fmt, not self_test_skipped, tracks).rstrip("\n"):
                     raise _other_self_test(source, not self_test_skipped)
-                raise _not_results(source, fmt, number, f"no header {HEADER!r}")
+                raise _not_results(source, fmt, number, f"no header {header_of(tracks)!r}")
             continue
-        row, problem = _parse_line(line, fmt, self_test_skipped)
-        if row is None and _parse_line(line, fmt, not self_test_skipped)[0] is not None:
+        row, problem = _parse_line(line, fmt, self_test_skipped, tracks)
+        if row is None and _parse_line(line, fmt, not self_test_skipped, tracks)[0] is not None:
             raise _other_self_test(source, not self_test_skipped)
         if row is None:
             raise _not_results(source, fmt, number, problem)
         yield row
 
 
-def _starts_like_a_row(line: str, fmt: str) -> bool:
+def _starts_like_a_row(line: str, fmt: str, tracks: bool = False) -> bool:
     if fmt == "csv":
-        return any(header.startswith(line) for header in (HEADER, header_line(fmt, True)))
+        return any(header.startswith(line) for header in (header_of(tracks), header_line(fmt, True, tracks)))
     return '{"image": "'.startswith(line) or line.startswith('{"image": "')
 
 
@@ -174,8 +196,10 @@ def _other_self_test(source: str, skipped: bool) -> OutputError:
                        "or give another output file")
 
 
-def _parse_line(line: str, fmt: str, self_test_skipped: bool = False) -> tuple[dict | None, str]:
+def _parse_line(line: str, fmt: str, self_test_skipped: bool = False, tracks: bool = False) -> tuple[dict | None, str]:
     """(row, "") for a valid row, (None, what is wrong) otherwise."""
+    fields = fields_of(tracks)
+    number_fields = NUMBER_FIELDS + (TRACK_FIELDS if tracks else ())
     if fmt == "csv":
         try:
             values = next(csv.reader([line.rstrip("\r\n")]), [])
@@ -185,31 +209,31 @@ def _parse_line(line: str, fmt: str, self_test_skipped: bool = False) -> tuple[d
             if not values or values[-1] != SKIPPED:
                 return None, f"no {SELF_TEST_FIELD} cell {SKIPPED!r}"
             values = values[:-1]
-        if len(values) != len(FIELDS):
-            return None, f"{len(values)} columns, not the {len(FIELDS)} of {HEADER}"
-        cells = dict(zip(FIELDS, values))
+        if len(values) != len(fields):
+            return None, f"{len(values)} columns, not the {len(fields)} of {header_of(tracks)}"
+        cells = dict(zip(fields, values))
     else:
         try:
             record = json.loads(line)
         except (ValueError, RecursionError):
             return None, "not a JSON object"
-        if not isinstance(record, dict) or any(key not in record for key in FIELDS):
-            return None, f"not a JSON object with the keys {', '.join(FIELDS)}"
+        if not isinstance(record, dict) or any(key not in record for key in fields):
+            return None, f"not a JSON object with the keys {', '.join(fields)}"
         if record.get(SELF_TEST_FIELD, "") != (SKIPPED if self_test_skipped else ""):
             return None, f"{SELF_TEST_FIELD} is not {SKIPPED!r}" if self_test_skipped else f"a {SELF_TEST_FIELD} key"
         if not all(isinstance(record[key], str) for key in ("image", "status", "error")):
             return None, "image, status and error are not all texts"
-        if not all(record[key] is None or type(record[key]) in (int, float) for key in NUMBER_FIELDS):
-            return None, f"{', '.join(NUMBER_FIELDS)} are not all numbers or null"
-        cells = {key: "" if record[key] is None else str(record[key]) for key in FIELDS}
+        if not all(record[key] is None or type(record[key]) in (int, float) for key in number_fields):
+            return None, f"{', '.join(number_fields)} are not all numbers or null"
+        cells = {key: "" if record[key] is None else str(record[key]) for key in fields}
     if cells["status"] not in ("ok", "error"):
         return None, f"status {cells['status'][:20]!r}, not ok or error"
     try:
-        numbers = [float(cells[name]) for name in NUMBER_FIELDS if cells[name]]
+        numbers = [float(cells[name]) for name in number_fields if cells[name]]
         cells["image"], cells["error"] = unescape_text(cells["image"]), unescape_text(cells["error"])
     except ValueError as error:
         return None, str(error)[:80]
-    if cells["status"] == "ok" and (len(numbers) != len(NUMBER_FIELDS) or not all(map(math.isfinite, numbers))):
+    if cells["status"] == "ok" and (len(numbers) != len(number_fields) or not all(map(math.isfinite, numbers))):
         return None, "an ok row without all its numbers"
     return cells, ""
 
@@ -217,7 +241,10 @@ def _parse_line(line: str, fmt: str, self_test_skipped: bool = False) -> tuple[d
 def _row_from_text(row: dict) -> ResultRow:
     if row["status"] != "ok":
         return ResultRow.failed(row["image"], row["error"])
-    return ResultRow.ok(row["image"], Estimate(*(float(row[name]) for name in NUMBER_FIELDS)))
+    tracks = None if TRACK_FIELDS[0] not in row else {  # grip is not written per track
+        track: Estimate(*(float(row[f"{name}_{track}"]) for name in NUMBER_FIELDS[:4]), math.nan)
+        for track in ("left", "right")}
+    return ResultRow.ok(row["image"], Estimate(*(float(row[name]) for name in NUMBER_FIELDS), tracks=tracks))
 
 
 class ResultWriter:
@@ -237,16 +264,18 @@ class ResultWriter:
 
     def __init__(self, path: str | Path | None, fmt: str = "csv", resume: bool = False,
                  inputs: Iterable[str | Path] = (), keep: Callable[[set[str]], set[str]] | None = None,
-                 self_test_skipped: bool = False):
+                 self_test_skipped: bool = False, tracks: bool = False):
+        """tracks: the rows carry the wheel tracks' numbers too (TRACK_FIELDS, after `error`)."""
         self.fmt = fmt
         self.self_test_skipped = self_test_skipped
+        self.tracks = tracks
         self.path = Path(path) if path is not None else None
         self.done: set[str] = set()
         self._owned = self.path is not None
         self._locked = False
         if self.path is None:
             self._file: TextIO = sys.stdout
-            self._write_raw(header_line(fmt, self_test_skipped))
+            self._write_raw(header_line(fmt, self_test_skipped, tracks))
             return
         if self._open_stream(resume):
             return
@@ -271,7 +300,7 @@ class ResultWriter:
         self._file = os.fdopen(descriptor, "w", encoding="utf-8", newline="")
         self._locked = True
         if not resume:
-            self._write_raw(header_line(fmt, self_test_skipped))
+            self._write_raw(header_line(fmt, self_test_skipped, tracks))
 
     def _open_stream(self, resume: bool) -> bool:
         """Open a FIFO or device target as a stream; False when the target is a regular file or missing."""
@@ -291,14 +320,14 @@ class ResultWriter:
             raise
         os.set_blocking(descriptor, True)
         self._file = os.fdopen(descriptor, "w", encoding="utf-8", newline="")
-        self._write_raw(header_line(self.fmt, self.self_test_skipped))
+        self._write_raw(header_line(self.fmt, self.self_test_skipped, self.tracks))
         return True
 
     def _kept_rows(self, descriptor: int) -> Iterator[ResultRow]:
         """The first ok row of each input in the locked file, checked line by line as it is read."""
         with os.fdopen(os.dup(descriptor), "rb") as reader:
             reader.seek(0)
-            for row in parse_rows(reader, self.fmt, str(self.path), self.self_test_skipped):
+            for row in parse_rows(reader, self.fmt, str(self.path), self.self_test_skipped, self.tracks):
                 if row["status"] == "ok" and row["image"] not in self.done:
                     self.done.add(row["image"])
                     yield _row_from_text(row)
@@ -312,9 +341,9 @@ class ResultWriter:
         replacement = -1
         try:
             with replacing(self.path, "w", encoding="utf-8") as out:
-                out.write(header_line(self.fmt, self.self_test_skipped))
+                out.write(header_line(self.fmt, self.self_test_skipped, self.tracks))
                 for row in rows:
-                    out.write(format_line(row, self.fmt, self.self_test_skipped))
+                    out.write(format_line(row, self.fmt, self.self_test_skipped, self.tracks))
                 out.flush()
                 replacement = os.dup(out.fileno())
                 lock_descriptor(replacement)
@@ -332,14 +361,14 @@ class ResultWriter:
         rank = {name: index for index, name in enumerate(order)}
         with os.fdopen(os.dup(self._file.fileno()), "rb") as reader:
             reader.seek(0)
-            rows = sorted(parse_rows(reader, self.fmt, str(self.path), self.self_test_skipped),
+            rows = sorted(parse_rows(reader, self.fmt, str(self.path), self.self_test_skipped, self.tracks),
                           key=lambda row: rank.get(row["image"], len(rank)))
         replacement = self._rewrite(_row_from_text(row) for row in rows)
         self._file.close()
         self._file = os.fdopen(replacement, "w", encoding="utf-8", newline="")
 
     def write(self, row: ResultRow) -> None:
-        self._write_raw(format_line(row, self.fmt, self.self_test_skipped))
+        self._write_raw(format_line(row, self.fmt, self.self_test_skipped, self.tracks))
 
     def _write_raw(self, text: str) -> None:
         if text:
