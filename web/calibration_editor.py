@@ -23,6 +23,7 @@ from siwnet.calibration.create import calibration_from_ground, calibration_from_
 from siwnet.calibration.preview import bev_outline
 from siwnet.calibration.sampling import roi_area_px, sampling_across_edges, sampling_at_edges
 from siwnet.calibration.warp import BevWarp, supersampling_for
+from siwnet.calibration.wheel_tracks import WheelTracks, check_wheel_tracks
 from siwnet.calibration.writing import save_calibration
 from siwnet.regular_files import NotARegularFileError, existing_regular_file
 from siwnet.web.http_server import WebRequestError
@@ -119,7 +120,7 @@ class CalibrationEditor:
     def _replace(self, make) -> dict:
         with self._lock:
             try:
-                calibration = make()
+                calibration = self._with_tracks(make())
             except CalibrationError as error:
                 self.problem = str(error)
                 self.version += 1
@@ -127,6 +128,20 @@ class CalibrationEditor:
             self.calibration, self.problem, self.saved = calibration, None, None
             self.version += 1
             return self._state()
+
+    def _with_tracks(self, calibration: Calibration) -> Calibration:
+        """The new ROI with the wheel tracks the file had: they are metres on the ground, so they
+        carry over; without ground geometry the ROI's width comes from the file's or the last ground ROI."""
+        tracks = self.calibration.wheel_tracks
+        if tracks is None:
+            return calibration
+        roi_width_m = None
+        if calibration.ground_roi_m is None:
+            ground = self.calibration.ground_roi_m
+            roi_width_m = tracks.roi_width_m if ground is None else ground["left"] + ground["right"]
+        calibration.wheel_tracks = WheelTracks(tracks.track_width_m, tracks.strip_width_m, roi_width_m)
+        check_wheel_tracks(calibration, "the ROI")
+        return calibration
 
     def _ground_now(self) -> dict:
         calibration = self.calibration

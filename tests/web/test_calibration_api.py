@@ -265,3 +265,25 @@ def test_bodies_nested_too_deeply_or_with_odd_lengths_are_a_400(calibrate_web, e
                            f"Content-Length: {length}\r\n\r\n{{}}".encode())
             assert client.recv(4096).split(b"\r\n", 1)[0].endswith(b"400 Bad Request"), length
     assert http.get("/api/calibration")[0] == 200
+
+
+def test_a_save_keeps_the_files_wheel_tracks_for_the_new_roi(editor_server):
+    http, editor, _ = editor_server
+    tracks = load_calibration(DEFAULT_CAMERA).wheel_tracks
+    assert tracks is not None  # the bundled camera carries wheel tracks
+    # Ground geometry: the tracks are metres on the ground, placed on the new ground ROI.
+    assert http.put("/api/ground", {"height_m": 1.24, "left": 2.5, "right": 2.5})[0] == 200
+    assert http.post("/api/save")[0] == 200
+    saved = load_calibration(editor.output)
+    assert saved.wheel_tracks == tracks and saved.ground_roi_m["left"] == 2.5
+    # Dragged corners: no ground geometry, so the ROI's width comes from the last ground ROI.
+    assert http.put("/api/roi", {"points": CORNERS})[0] == 200
+    assert http.post("/api/save")[0] == 200
+    saved = load_calibration(editor.output)
+    assert saved.ground_roi_m is None and saved.wheel_tracks is not None
+    assert (saved.wheel_tracks.track_width_m, saved.wheel_tracks.strip_width_m, saved.wheel_tracks.roi_width_m) == (
+        tracks.track_width_m, tracks.strip_width_m, 5.0)
+    # A ground ROI narrower than the tracks is the page's problem, and nothing is saved.
+    status, answer = http.put("/api/ground", {"height_m": 1.24, "left": 0.5, "right": 0.5})
+    assert status == 400 and "wheel_tracks" in answer["error"]
+    assert http.post("/api/save")[0] == 409
