@@ -23,6 +23,8 @@ COMMANDS = {
     "synth": ("siwnet.commands.synth", "draw synthetic winter road frames with grip labels", False),
     "split": ("siwnet.commands.split", "split a labels CSV into train/val/test without leaking groups", False),
     "eval": ("siwnet.commands.evaluate", "evaluate an ONNX model on a labelled CSV (MAE, interval score, CRPS)", False),
+    "robustness": ("siwnet.commands.robustness", "how far the friction moves under camera, encoder and glass "
+                   "corruptions", False),
     "fleet": ("siwnet.commands.fleet", "siwnet-infer's estimate for many frames on Ray Data, locally or on a cluster",
               False),
     "profile": ("siwnet.commands.profile", "per-stage latency of the inference path on pinned cores", False),
