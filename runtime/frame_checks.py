@@ -9,6 +9,11 @@ record instead of a friction that looks normal:
   white, uniform (a covered or painted-over view, a test picture), or too dark or too
   washed out to show the road. The whole frame is sampled too, so that the reason can say
   "the whole frame" (a dead camera) rather than "the road region" (a covered lens area).
+- scene (camera frames only, not BEV images): the whole picture has no contrast (fog, or a
+  covered or misted lens: the brightest and darkest percent of a 64 x 64 grid of the frame
+  lie close together), or is dark throughout (even its brightest percent is dim: night
+  without lights, or a failing exposure). The road cannot be read from such a picture, so
+  a friction from it would look normal and mean nothing.
 - resynchronised scan damage (JPEG frames only): after a bit error in the entropy-coded
   data, the Huffman decoder falls back into step some bits later with a wrong DC
   prediction, and every later block of that component (to the end of the scan or the
@@ -46,6 +51,14 @@ MIN_SPREAD = 2.5  # standard deviation of the samples below this: uniform (senso
 ROI_GRID = 40  # ROI samples per side, on the BEV grid
 FRAME_GRID = 24  # whole-frame samples per side
 ROI_MARGIN_ROWS = 32  # scan damage rows read below the ROI (see _Plan)
+
+# Scene thresholds, on 8-bit luma of a SCENE_GRID x SCENE_GRID grid of the whole camera frame
+# (benchmarks/README.md, Frame checks: clean frames against fog and low light from `siwnet
+# robustness`). Each is the clean frames' extreme divided by 1.25: range of p1 ... p99 from 82
+# (photographs; synth from 85), p99 from 143 (photographs; synth from 157).
+SCENE_GRID = 64
+MIN_SCENE_RANGE = 64.0  # p99 - p1 below this: no contrast (fog at 60% contrast loss: 34-92, median 60)
+MIN_SCENE_BRIGHTEST = 112.0  # p99 below this: too dark (low light x0.3: 90-153; x0.15: 64-114)
 
 # Scan damage: the steps of a DC error (scan_damage_scores), in 8-bit levels, above which a
 # frame is refused: luma, chroma. Each is 1.25 times the largest seen on the 2,646 clean
@@ -94,10 +107,12 @@ class _Plan:
 
     def __init__(self, calibration: Calibration | None, width: int, height: int):
         self.frame_samples = _flat(*_grid(width, height, FRAME_GRID), width)
-        if calibration is None:  # the frame is the BEV itself
+        self.scene_samples: np.ndarray | None = None
+        if calibration is None:  # the frame is the BEV itself: a road alone may be uniform, no scene check
             self.roi_samples = _flat(*_grid(width, height, ROI_GRID), width)
             self.last_row = height
             return
+        self.scene_samples = _flat(*_grid(width, height, SCENE_GRID), width)
         scale = calibration.image_width / width  # the decode reduction (1, 2, 4 or 8)
         bev_width, bev_height = calibration.bev_size
         u, v = np.meshgrid(np.linspace(0, bev_width - 1, ROI_GRID), np.linspace(0, bev_height - 1, ROI_GRID))
@@ -144,6 +159,8 @@ class FrameChecks:
         """
         plan = self._plan(frame)
         check_road_view(frame, plan.roi_samples, plan.frame_samples)
+        if plan.scene_samples is not None:
+            check_scene(frame, plan.scene_samples)
         if data is None:
             return
         mcu = jpeg_mcu_size(data)
@@ -175,6 +192,25 @@ def check_road_view(frame: np.ndarray, roi_samples, frame_samples) -> None:
     whole = road_view_measures(frame, frame_samples)
     where = "the whole frame is" if _view_problem(whole) == problem else "the road region is"
     raise UnusableFrameError(f"no view of the road: {where} {problem}; the frame was not used")
+
+
+def scene_measures(frame: np.ndarray, samples: np.ndarray) -> dict[str, float]:
+    """1st and 99th percentiles of the frame's luma at sample positions (_flat's byte indices), and their range."""
+    pixels = np.take(np.ascontiguousarray(frame).reshape(-1), samples)
+    luma = pixels.astype(np.float32) @ np.array([0.114, 0.587, 0.299], np.float32)
+    darkest, brightest = (float(v) for v in np.percentile(luma, [1.0, 99.0]))
+    return {"darkest": darkest, "brightest": brightest, "range": brightest - darkest}
+
+
+def check_scene(frame: np.ndarray, samples: np.ndarray) -> None:
+    """UnusableFrameError when the whole picture is too dark or has no contrast to read the road from."""
+    measures = scene_measures(frame, samples)
+    if measures["brightest"] < MIN_SCENE_BRIGHTEST:
+        raise UnusableFrameError("too dark to see the road: even the brightest parts of the picture are dim "
+                                 "(night without lights, or underexposed); the frame was not used")
+    if measures["range"] < MIN_SCENE_RANGE:
+        raise UnusableFrameError("no contrast: fog or a covered lens (the whole picture is one haze of "
+                                 "brightness); the frame was not used")
 
 
 def _view_problem(measures: dict[str, float]) -> str | None:

@@ -81,8 +81,27 @@ def test_a_covered_roi_in_a_real_frame_is_refused_with_the_road_region_named(che
 
 def test_dim_and_bright_but_usable_frames_pass(checks, example_frames):
     frame = frames.decode_frame(example_frames[2]).astype(np.float32)
-    for gain in (0.25, 1.3):
+    for gain in (0.75, 1.3):
         checks.check(np.clip(frame * gain, 0, 255).astype(np.uint8))
+
+
+def test_a_picture_too_dark_or_without_contrast_is_refused_in_words(checks, example_frames):
+    """What the model cannot read the road from gets a reason, never a friction (siwnet robustness: fog at 80%
+    contrast loss and low light at x0.15 moved the bundled model's friction by 0.46 and 0.28 at the median)."""
+    from siwnet.labelled import corruptions
+
+    for data in example_frames:
+        frame = frames.decode_frame(data)
+        dark = np.clip(frame.astype(np.float32) * 0.25, 0, 255).astype(np.uint8)
+        assert refusal(checks, dark).startswith("too dark to see the road")
+        dim = corruptions.corrupt(frame, corruptions.Corruption("low-light", 0.1), np.random.default_rng(0))
+        assert refusal(checks, dim).startswith("too dark to see the road")
+        fogged = corruptions.fog(frame, 0.85)
+        assert refusal(checks, fogged).startswith("no contrast: fog or a covered lens")
+        assert not any(ch.isdigit() for ch in refusal(checks, fogged))  # words, not numbers
+    # A BEV image (no calibration) of a uniform snow road is not a scene: only the road view checks apply.
+    bev_checks = frame_checks.FrameChecks(None)
+    bev_checks.check(corruptions.fog(frames.decode_frame(example_frames[0])[700:1000, 600:1300], 0.6))
 
 
 def clean_encodings(image: np.ndarray) -> list[bytes]:
