@@ -19,6 +19,8 @@ from siwnet.calibration.calibration import Calibration, FrameError
 from siwnet.labelled.bev_source import BevSource
 from siwnet.labelled.labels import LabelledFrame
 from siwnet.model_contract import INPUT_SIZE
+from siwnet.runtime import frames as frame_files
+from siwnet.training.camera_augment import RoiCrop
 
 
 class AugmentSettings(Protocol):
@@ -32,7 +34,10 @@ class AugmentSettings(Protocol):
 class BevDataset(torch.utils.data.Dataset):
     """Labelled frames -> (BEV uint8 BGR HWC, friction target), optionally cached in memory.
 
-    One cached BEV takes 324 * 324 * 3 bytes (315 kB): 1000 frames about 315 MB.
+    One cached BEV takes 324 * 324 * 3 bytes (315 kB): 1000 frames about 315 MB. With
+    `crops` (the camera augmentations, which change the frame before the warp) the crop of
+    the frame around the ROI is cached instead (RoiCrop; 1.6 MB on the bundled camera) and
+    warped on every read, which gives the same BEV.
     """
 
     def __init__(
@@ -41,11 +46,15 @@ class BevDataset(torch.utils.data.Dataset):
         calibration: Calibration | None = None,
         cache: bool = False,
         size: int = INPUT_SIZE,
+        crops: bool = False,
     ):
         self.frames = list(frames)
         self.source = BevSource(calibration, size)
         self.cache = cache
         self._cached: dict[int, np.ndarray] = {}
+        if crops and calibration is None:
+            raise ValueError("augmentations of the frame before the warp need full frames and their calibration")
+        self.roi = RoiCrop(calibration) if crops and calibration is not None else None
 
     def __len__(self) -> int:
         return len(self.frames)
@@ -58,18 +67,30 @@ class BevDataset(torch.utils.data.Dataset):
 
     def bev(self, index: int) -> np.ndarray:
         """The BEV of frame `index` (uint8 BGR, size x size x 3); cached arrays are read-only."""
+        if self.roi is not None:
+            return self.roi.warp(self.crop(index))
+        return self._load(index, self.source.load)
+
+    def crop(self, index: int) -> np.ndarray:
+        """The crop of frame `index` around the ROI (RoiCrop), with `crops`; cached arrays are read-only."""
+        if self.roi is None:
+            raise ValueError("this data set keeps BEVs, not crops of the frames")
+        roi = self.roi
+        return self._load(index, lambda path: roi.cut(frame_files.decode_frame(frame_files.read_frame_bytes(path))))
+
+    def _load(self, index: int, load) -> np.ndarray:
         cached = self._cached.get(index)
         if cached is not None:
             return cached
         frame = self.frames[index]
         try:
-            bev = self.source.load(frame.image)
-        except FrameError as error:
+            image = load(frame.image)
+        except (FrameError, ValueError) as error:
             raise FrameError(f"{frame.image} (labels line {frame.line}): {error}") from None
         if self.cache:
-            bev.setflags(write=False)  # shared between epochs: augmentation must copy
-            self._cached[index] = bev
-        return bev
+            image.setflags(write=False)  # shared between epochs: augmentation must copy
+            self._cached[index] = image
+        return image
 
     def preload(self, threads: int = 2) -> None:
         """Fill the cache now (decoding and warping release the GIL, so threads help)."""
@@ -77,7 +98,7 @@ class BevDataset(torch.utils.data.Dataset):
             return
         missing = [index for index in range(len(self)) if index not in self._cached]
         with ThreadPoolExecutor(max_workers=max(1, threads)) as pool:
-            for _ in pool.map(self.bev, missing):
+            for _ in pool.map(self.bev if self.roi is None else self.crop, missing):
                 pass
 
 

@@ -36,10 +36,12 @@ def epoch_seed(seed: int, stage: int, epoch: int) -> int:
     return (seed * 1_000_003 + stage * 10_007 + epoch) % (2**31)
 
 
-def batches(dataset: BevDataset, indices: np.ndarray, batch_size: int, mean, std, seed, augment):
+def batches(dataset: BevDataset, indices: np.ndarray, batch_size: int, mean, std, seed, augment, degrade=False,
+            views=1):
     """Normalised NCHW batches and friction targets on the training device, augmented when `augment` is set."""
     where = distributed.placement()
-    return frame_batches(dataset, indices, batch_size, mean, std, seed, augment, where.loader_workers, where.device)
+    return frame_batches(dataset, indices, batch_size, mean, std, seed, augment, where.loader_workers, where.device,
+                         degrade, views)
 
 
 @torch.no_grad()
@@ -73,7 +75,10 @@ def epoch_batches(dataset, config, mean, std, stage: int, epoch: int):
     seed = epoch_seed(config.seed, stage, epoch)
     order = distributed.epoch_order(len(dataset), np.random.default_rng(seed), epoch_seed(config.seed, stage, 0), epoch)
     torch.manual_seed(distributed.process_seed(seed))
-    return batches(dataset, order, distributed.batch_size(config.batch_size), mean, std, seed, config.augment)
+    degrade = stage == 2 and config.stage2.degrade  # the sigma head learns from degraded frames
+    views = 2 if stage == 1 and config.stage1.consistency > 0 else 1
+    return batches(dataset, order, distributed.batch_size(config.batch_size), mean, std, seed, config.augment,
+                   degrade, views)
 
 
 def descend(optimizer, loss: torch.Tensor) -> float:
@@ -85,10 +90,20 @@ def descend(optimizer, loss: torch.Tensor) -> float:
 
 def run_epoch_stage1(model, optimizer, dataset, config, mean, std, epoch) -> float:
     model.train()
+    if config.stage1.freeze_batch_norm:
+        for module in model.modules():
+            if isinstance(module, torch.nn.modules.batchnorm._BatchNorm):
+                module.eval()  # running statistics stay; the affine weights still learn
     total, count = 0.0, 0
     for x, y in epoch_batches(dataset, config, mean, std, 1, epoch):
-        friction, _, _ = model(x)
-        total += descend(optimizer, torch.mean((friction - y) ** 2)) * len(y)
+        if x.dim() == 5:  # two views of each frame: MSE on both, plus the consistency term between them
+            friction = model(x.flatten(0, 1))[0].view(len(y), 2)
+            loss = torch.mean((friction - y[:, None]) ** 2)
+            loss = loss + config.stage1.consistency * torch.mean((friction[:, 0] - friction[:, 1]) ** 2)
+        else:
+            friction, _, _ = model(x)
+            loss = torch.mean((friction - y) ** 2)
+        total += descend(optimizer, loss) * len(y)
         count += len(y)
     return total / max(count, 1)
 
@@ -128,7 +143,10 @@ def load_data(config: TrainConfig, retrain_on_train_val: bool):
         frames += list(val_labels.frames)
     if not frames:
         raise TrainingError(f"{config.train}: no training rows")
-    train = BevDataset(frames, calibration, cache=config.cache)
+    camera = config.augment.camera.enabled
+    if camera and calibration is None:
+        raise TrainingError("augment.camera changes the frame before the warp: give the camera file (`calib`)")
+    train = BevDataset(frames, calibration, cache=config.cache, crops=camera)
     val = BevDataset(list(val_labels.frames), calibration, cache=config.cache) if val_labels else None
     return train, val
 
@@ -179,19 +197,42 @@ def set_up(config: TrainConfig, retrain_on_train_val: bool) -> Run:
         val_set = None  # nothing held out is left to validate on
     distributed.batch_size(config.batch_size)  # refused before any work when it does not divide
     torch.manual_seed(config.seed)
-    model = SIWNet(dropout=config.stage2.dropout).to(distributed.placement().device)
+    model = SIWNet(dropout=config.stage2.dropout)
+    if config.init:
+        model.load_state_dict(initial_weights(config.init).state_dict)
+    model = model.to(distributed.placement().device)
     settings = {**as_dict(config), "retrain_on_train_val": retrain_on_train_val}
     settings.pop("out")
     return Run(model, *make_optimizers(model, config), train_set, val_set, settings,
                describe(config, retrain_on_train_val))
 
 
+def initial_weights(path: str):
+    """The checkpoint or float ONNX model a fine-tuning run starts from (its weights read back exactly)."""
+    from siwnet.export import ExportError
+    from siwnet.export.from_onnx import load_weights
+
+    try:
+        return load_weights(Path(path))
+    except ExportError as error:
+        raise TrainingError(f"init: {error}") from None
+
+
 def describe(config: TrainConfig, retrain_on_train_val: bool) -> str:
     """What the model is trained on and the recipe, in a line for its checkpoints."""
     trained_on = config.trained_on or f"{Path(config.train).name}" + (
         f" + {Path(config.val).name}" if retrain_on_train_val else "")
-    return trained_on + (f"; stage 1 {config.stage1.epochs} epochs MSE SGD lr {config.stage1.lr:g}, "
-                         f"stage 2 {config.stage2.epochs} epochs TN-NLL Adam lr {config.stage2.lr:g}")
+    camera = config.augment.camera
+    recipe = (f"; fine-tuned from {Path(config.init).name}" if config.init else "") + (
+        f"; stage 1 {config.stage1.epochs} epochs MSE SGD lr {config.stage1.lr:g}, "
+        f"stage 2 {config.stage2.epochs} epochs TN-NLL Adam lr {config.stage2.lr:g}")
+    if camera.enabled:
+        recipe += "; camera augmentations before the warp (JPEG, exposure, gamma, noise, blur, shake)"
+    if config.stage1.consistency > 0:
+        recipe += f", consistency {config.stage1.consistency:g}"
+    if config.stage2.degrade:
+        recipe += "; stage 2 on degraded frames (fog, low light, blur, drops, snow)"
+    return trained_on + recipe
 
 
 def resume_from(run: Run, last: Path, log) -> None:
@@ -218,7 +259,11 @@ def resume_from(run: Run, last: Path, log) -> None:
 
 def start_fresh(run: Run, log) -> None:
     """A run from its first epoch: the normalisation is the training set's."""
-    run.mean, run.std = channel_mean_std(run.train_set)
+    if run.settings.get("init"):  # the weights were trained for their own normalisation
+        initial = initial_weights(run.settings["init"])
+        run.mean, run.std = initial.mean, initial.std
+    else:
+        run.mean, run.std = channel_mean_std(run.train_set)
     log(f"{len(run.train_set)} training frames, {len(run.val_set) if run.val_set else 0} validation frames; "
         f"mean {', '.join(f'{v:.4f}' for v in run.mean)}, std {', '.join(f'{v:.4f}' for v in run.std)} (RGB)")
 
