@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test install install-dev demo-model demo-int8 uncertainty-study bench cameras examples clean lock arm64-smoke arm64-smoke-s8s8 image test-minimums ort-versions
+.PHONY: demo test install install-dev demo-model demo-model-robust robustness-bench demo-int8 uncertainty-study bench cameras examples clean lock arm64-smoke arm64-smoke-s8s8 image test-minimums ort-versions
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -118,6 +118,39 @@ demo-model: install-dev
 		--counts $$(( $$(wc -l < $(DEMO)/data/train.csv) - 1 )),$$(( $$(wc -l < $(DEMO)/data/val.csv) - 1 )),$(DEMO_CONFORMAL_FRAMES),$(DEMO_TEST_FRAMES) \
 		--train-minutes $$(( $$(cat $(DEMO)/train_seconds) / 60 )) -o models/MODEL_CARD.md
 	@cat models/MODEL_CARD.md
+
+# The bundled fp32 model rebuilt with the robust recipe by fine-tuning the current one (a
+# from-scratch `make demo-model` takes about an hour on 2 idle cores): stage 1 with the camera
+# augmentations before the warp (demo_model/finetune.yaml, `init`: the bundled model, read back
+# exactly), then stage 2 on frames degraded by fog, low light, blur, drops and snow with their
+# true labels (stage2.degrade), exported with the conformal set. Same data and seeds as demo-model. The
+# model to start from must be the one before the fine-tune: ROBUST_INIT (default: the committed
+# models/siwnet-demo.onnx of the commit before this recipe, from git).
+ROBUST := work/robust
+ROBUST_INIT ?= $(ROBUST)/siwnet-demo-paper.onnx
+demo-model-robust: install-dev
+	$(BIN)/siwnet synth --out $(DEMO)/data --count $(DEMO_FRAMES) --seed 1 --overwrite --quiet
+	$(BIN)/siwnet synth --out $(DEMO)/calib --count $(DEMO_CONFORMAL_FRAMES) --seed 3 --overwrite --quiet
+	$(BIN)/siwnet synth --out $(DEMO)/test --count $(DEMO_TEST_FRAMES) --seed 2 --overwrite --quiet
+	$(BIN)/siwnet split $(DEMO)/data/labels.csv --by group --ratios 0.85,0.15,0 --seed 0 --force
+	mkdir -p $(ROBUST)
+	test -f $(ROBUST_INIT) || git show 0e40b32:models/siwnet-demo.onnx > $(ROBUST_INIT)
+	sed 's|^init: .*|init: $(abspath $(ROBUST_INIT))|' demo_model/finetune.yaml > $(ROBUST)/finetune.yaml
+	$(BIN)/siwnet train --config $(ROBUST)/finetune.yaml --train $(DEMO)/data/train.csv --val $(DEMO)/data/val.csv \
+		--calib $(CAMERA) --out $(ROBUST)/run --loader-workers 1
+	$(BIN)/siwnet export $(ROBUST)/run/siwnet.pt --conformal-set $(DEMO)/calib/labels.csv --calib $(CAMERA) -o models/siwnet-demo.onnx
+	$(MAKE) robustness-bench
+
+# The robustness table of the model card and benchmarks/README.md: the paper-recipe model and the
+# bundled one side by side on three fresh synthetic seeds (one frame per drive), never trained on.
+ROBUSTNESS_KINDS := jpeg,exposure:0.9/1.1/0.7/1.25,gamma:0.8/1.25,noise:3/8,blur:1/3,motion:5,shake:2,fog:0.4/0.6/0.8,low-light:0.5/0.3/0.15,h264,snow:0.1
+robustness-bench: install-dev
+	for seed in 41 42 43; do \
+		$(BIN)/siwnet synth --out $(ROBUST)/bench/s$$seed --count 20 --seed $$seed --drive-frames 1 --overwrite --quiet || exit 1; \
+		for model in $(ROBUST_INIT) models/siwnet-demo.onnx; do \
+			$(BIN)/siwnet robustness --model $$model --data $(ROBUST)/bench/s$$seed/labels.csv --calib $(CAMERA) \
+				--kinds $(ROBUSTNESS_KINDS) --seed $$seed --json > $(ROBUST)/bench/s$$seed-$$(basename $$model .onnx).json || exit 1; \
+		done; done
 
 # The bundled int8 model again from the bundled fp32 one (whose checkpoint is not in the
 # repository): activation ranges from 240 synthetic frames, written only if it keeps the

@@ -6,12 +6,6 @@ The config's `stage2` section gives the settings (epochs, lr, weight_decay, drop
 friction_input) and, as `data`, the frames to learn from; --data overrides it; with
 neither, the config's training frames (the paper's recipe). The model is a checkpoint or
 a float ONNX model written by `siwnet export` (its weights are read back exactly).
-
-With `stage2.degrade` (it needs the camera file) the head learns from each frame as it is
-and from DEGRADED_VIEWS copies changed by the config's `augment.camera` settings before the
-warp, a degradation among them with probability `p_degrade` (fog, low light, heavy blur,
-drops, snow), each with the frame's true label: so the interval widens where the picture
-degrades (siwnet.training.camera_augment).
 """
 
 from __future__ import annotations
@@ -29,28 +23,9 @@ from siwnet.export import ExportError
 from siwnet.export.from_onnx import load_weights
 from siwnet.labelled.bev_source import BevSource
 from siwnet.labelled.labels import LabelsError, read_labels
-from siwnet.runtime import frames
-from siwnet.training.camera_augment import CameraAugment, RoiCrop, augment_crop
 from siwnet.training.checkpoint import Checkpoint, CheckpointError, save_checkpoint
 from siwnet.training.sigma_head import head_inputs, train_head, with_head
 from siwnet.training.train_config import TrainConfig, TrainingError, load_config
-
-
-DEGRADED_VIEWS = 2
-
-
-def degraded_views(labels, calibration, camera: CameraAugment, seed: int):
-    """(BEV, friction) of each frame as it is and of DEGRADED_VIEWS changed copies, frame by frame."""
-    roi = RoiCrop(calibration)
-    for index, frame in enumerate(labels.frames):
-        try:
-            crop = roi.cut(frames.decode_frame(frames.read_frame_bytes(frame.image)))
-        except ValueError as error:
-            raise FrameError(f"{frame.image} (labels line {frame.line}): {error}") from None
-        yield roi.warp(crop), frame.friction
-        for view in range(DEGRADED_VIEWS):
-            changed = augment_crop(crop, roi, np.random.default_rng((seed, index, 100 + view)), camera, degrade=True)
-            yield roi.warp(changed), frame.friction
 
 
 def main(argv: list[str], prog: str = "siwnet train-sigma") -> int:
@@ -70,21 +45,14 @@ def main(argv: list[str], prog: str = "siwnet train-sigma") -> int:
         model_path = Path(args.model)
         checkpoint = load_weights(model_path)
         labels = read_labels(data)
+        source = BevSource(load_calibration(calib) if calib else None)
         started = time.perf_counter()
         model = checkpoint.model()
-        if config.stage2.degrade:
-            if not calib:
-                raise TrainingError("stage2.degrade changes the frames before the warp: give --calib")
-            views = degraded_views(labels, load_calibration(calib), config.augment.camera, config.seed)
-        else:
-            source = BevSource(load_calibration(calib) if calib else None)
-            views = ((source.load(f.image), f.friction) for f in labels.frames)
-        chunks, targets = [], []
-        while chunk := [view for _, view in zip(range(64), views)]:  # 64 BEVs in memory at a time
-            chunks.append(head_inputs(model, [bev for bev, _ in chunk], checkpoint.mean, checkpoint.std))
-            targets += [friction for _, friction in chunk]
+        chunks = [head_inputs(model, [source.load(f.image) for f in labels.frames[start:start + 64]],
+                              checkpoint.mean, checkpoint.std)
+                  for start in range(0, len(labels.frames), 64)]  # 64 BEVs in memory at a time
         features, friction = (np.concatenate(part) for part in zip(*chunks))
-        target = np.array(targets)
+        target = np.array([frame.friction for frame in labels.frames])
         print(f"{len(target)} frames of {data} through the frozen backbone ({time.perf_counter() - started:.0f} s)",
               flush=True)
         head = train_head(features, friction, target, config.stage2, seed=config.seed, batch_size=config.batch_size,
@@ -92,8 +60,7 @@ def main(argv: list[str], prog: str = "siwnet train-sigma") -> int:
         s2 = config.stage2
         trained_on = (f"{checkpoint.trained_on.split('; sigma head')[0]}; sigma head {s2.epochs} epochs TN-NLL "
                       f"Adam lr {s2.lr:g} on {Path(data).name} ({len(target)} frames, frozen backbone"
-                      f"{', no f_hat input' if not s2.friction_input else ''}"
-                      f"{f', each also in {DEGRADED_VIEWS} degraded copies' if s2.degrade else ''})")
+                      f"{', no f_hat input' if not s2.friction_input else ''})")
         save_checkpoint(Checkpoint(with_head(model, head).state_dict(), checkpoint.mean, checkpoint.std, trained_on),
                         args.output)
     except (TrainingError, LabelsError, CheckpointError, ExportError, FrameError, ValueError, OSError) as error:

@@ -98,14 +98,15 @@ def run(estimator: FrictionEstimator, labels: Labels, kinds: dict[str, tuple[flo
     clean_refused = 0
     labelled = labels.frames[:limit] if limit else labels.frames
     for number, labelled_frame in enumerate(labelled):
-        data = frames.read_frame_bytes(labelled_frame.image)
-        frame = frames.decode_frame(data, 1, estimator.max_pixels)
         try:
-            estimator.check(frame, data)
+            data = frames.read_frame_bytes(labelled_frame.image)
+            frame = estimator.check(estimator.decode(data), data)
+            bevs, kept = [estimator.warp(frame).copy()], [CLEAN]
         except UnusableFrameError:
             clean_refused += 1
             continue
-        bevs, kept = [estimator.warp(frame).copy()], [CLEAN]
+        except (frames.FrameError, ValueError) as error:  # as in `siwnet eval`: an error for the whole run
+            raise frames.FrameError(f"{labels.path} line {labelled_frame.line}: {labelled_frame.image}: {error}") from None
         for corruption in chosen:
             changed = corruptions.corrupt(frame, corruption, _rng(seed, number, corruption))
             try:
