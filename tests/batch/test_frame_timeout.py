@@ -64,10 +64,13 @@ def loop_model(contract_model, tmp_path):
 def frames(tmp_path):
     folder = tmp_path / "frames"
     folder.mkdir()
-    # Textured (a 2-pixel checkerboard of +-10 levels): a uniform frame is no view of the road.
-    checker = (np.indices((288, 480)).sum(axis=0) // 2 % 2 * 20 - 10)[..., None]
+    # Textured, one pixel of each 2x2 cell standing out (mean 30 and 200): a uniform frame is no view of
+    # the road, nor is one without contrast or without a bright part (frame_checks.py).
+    rows, columns = np.indices((288, 480))
+    odd = ((rows % 2 == 0) & (columns % 2 == 0))[..., None]
+    patterns = {30: np.where(odd, 90, -30), 200: np.where(odd, -84, 28)}
     for name, level in (("a_dark.png", 30), ("b_bright.png", 200), ("c_dark.png", 30)):
-        cv2.imwrite(str(folder / name), (level + checker).astype(np.uint8).repeat(3, axis=2))
+        cv2.imwrite(str(folder / name), (level + patterns[level]).astype(np.uint8).repeat(3, axis=2))
     return folder
 
 

@@ -65,13 +65,16 @@ def value_model(contract_model):
 
 @pytest.fixture
 def frames(tmp_path):
-    """A dark and a bright 480x288 frame (small_camera_path's size): mean pixel 51 and 204, in a
-    2-pixel checkerboard of +-10 levels (a uniform frame is no view of the road)."""
+    """A dark and a bright 480x288 frame (small_camera_path's size): mean pixel 51 and 204. One
+    pixel of each 2x2 cell stands out (dark frame: 69 levels above the mean, the others 23
+    below; bright frame: 78 below, the others 26 above): a uniform frame is no view of the
+    road, nor is one without contrast or without a bright part (frame_checks.py)."""
     folder = tmp_path / "frames"
     folder.mkdir()
-    checker = (np.indices((288, 480)).sum(axis=0) // 2 % 2 * 20 - 10)[..., None].repeat(3, axis=2)
-    cv2.imwrite(str(folder / "a_dark.png"), (51 + checker).astype(np.uint8))
-    cv2.imwrite(str(folder / "b_bright.png"), (204 + checker).astype(np.uint8))
+    rows, columns = np.indices((288, 480))
+    odd = ((rows % 2 == 0) & (columns % 2 == 0))[..., None].repeat(3, axis=2)
+    cv2.imwrite(str(folder / "a_dark.png"), (51 + np.where(odd, 69, -23)).astype(np.uint8))
+    cv2.imwrite(str(folder / "b_bright.png"), (204 + np.where(odd, -78, 26)).astype(np.uint8))
     return folder
 
 

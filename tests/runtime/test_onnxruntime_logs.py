@@ -41,7 +41,8 @@ def unknown_operator(contract_model, path: Path) -> Path:
                                               (unknown_operator, 2, "not a loadable ONNX model")])
 def test_stderr_holds_exactly_siwnet_infers_line(build, code, words, contract_model, small_camera_path, tmp_path):
     model = build(contract_model, tmp_path / "model.onnx")
-    checker = np.indices((288, 480)).sum(axis=0) // 2 % 2 * 20 + 80  # textured: a uniform frame is no view of the road
+    # Textured, with contrast and a bright part: a uniform or hazy frame is no view of the road (frame_checks.py).
+    checker = np.indices((288, 480)).sum(axis=0) // 2 % 2 * 90 + 60
     cv2.imwrite(str(tmp_path / "frame.png"), checker.astype(np.uint8)[..., None].repeat(3, axis=2))
     output = tmp_path / "results.csv"
     result = subprocess.run([str(Path(sys.executable).parent / "siwnet-infer"), str(tmp_path / "frame.png"),
