@@ -17,7 +17,7 @@ stage1:
   freeze_batch_norm: true   # the ONNX model's BatchNorm is folded into its convolutions
   consistency: 0.0
 stage2:
-  epochs: 4
+  epochs: 2
   lr: 0.001
   weight_decay: 0.001
   dropout: 0.5
