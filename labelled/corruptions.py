@@ -165,13 +165,13 @@ def low_light_noise(gain: float) -> float:
 
 def motion_blur(frame: np.ndarray, length: float, angle: float) -> np.ndarray:
     """A streak of `length` px at `angle` (radians): the camera moving during the exposure."""
-    size = int(math.ceil(length)) | 1
+    size = math.ceil(length) | 1
     kernel = np.zeros((size, size), np.float32)
     centre = (size - 1) / 2.0
     half = (length - 1) / 2.0
     for t in np.linspace(-half, half, 4 * size):
         x, y = centre + t * math.cos(angle), centre + t * math.sin(angle)
-        kernel[int(round(y)), int(round(x))] += 1.0
+        kernel[round(y), round(x)] += 1.0
     kernel /= kernel.sum()
     return cv2.filter2D(frame, -1, kernel, borderType=cv2.BORDER_REPLICATE)
 
@@ -229,7 +229,7 @@ def glass(frame: np.ndarray, share: float, rng: np.random.Generator, snow: bool,
     centres = rng.uniform((0.0, 0.0), (width, height), size=(len(radii), 2)) - np.asarray(origin, np.float64)
     mask = np.zeros(frame.shape[:2], np.float32)
     for (x, y), radius in zip(centres, radii):
-        cv2.circle(mask, (int(round(x)), int(round(y))), int(round(radius)), 1.0, -1, cv2.LINE_AA)
+        cv2.circle(mask, (round(x), round(y)), round(radius), 1.0, -1, cv2.LINE_AA)
     mask = cv2.GaussianBlur(np.minimum(mask, 1.0), (0, 0), 2.0)[..., None]
     if snow:
         cover = np.full(frame.shape, 235.0, np.float32)

@@ -83,7 +83,7 @@ def corruption_list(kinds: dict[str, tuple[float, ...]]) -> list[Corruption]:
 def _rng(seed: int, frame: int, corruption: Corruption) -> np.random.Generator:
     kind = list(corruptions.SEVERITIES).index(corruption.kind)
     # The severity as an integer key (thousandths), so that every (kind, severity) draws its own numbers.
-    return np.random.default_rng([seed, frame, kind, int(round(corruption.severity * 1000))])
+    return np.random.default_rng([seed, frame, kind, round(corruption.severity * 1000)])
 
 
 def run(estimator: FrictionEstimator, labels: Labels, kinds: dict[str, tuple[float, ...]], seed: int = 0,

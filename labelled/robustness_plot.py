@@ -7,6 +7,7 @@ were refused there, a coverage below the clean coverage by more than 0.03 is pri
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import cv2
@@ -52,7 +53,7 @@ def _panel(image: np.ndarray, x0: int, y0: int, kind: str, rows: list[Row], y_ma
     cv2.rectangle(image, (left, top), (right, bottom), black, 1)
 
     def y_of(value: float) -> int:
-        return int(round(bottom - (bottom - top) * min(value, y_max) / y_max))
+        return round(bottom - (bottom - top) * min(value, y_max) / y_max)
 
     for tick in (0.0, y_max / 2, y_max):
         cv2.putText(image, f"{tick:.2f}", (x0 + 4, y_of(tick) + 4), font, 0.35, black, 1, cv2.LINE_AA)
@@ -60,10 +61,10 @@ def _panel(image: np.ndarray, x0: int, y0: int, kind: str, rows: list[Row], y_ma
     for x in range(left, right, 8):
         cv2.line(image, (x, limit), (min(x + 4, right), limit), grey, 1)
     span = max(len(rows) - 1, 1)
-    xs = [int(round(left + 14 + (right - left - 28) * i / span)) for i in range(len(rows))]
+    xs = [round(left + 14 + (right - left - 28) * i / span) for i in range(len(rows))]
     for quantile, thickness in (("change_p99", 2), ("change_p50", 1)):
         points = [(x, y_of(getattr(row, quantile))) for x, row in zip(xs, rows) if getattr(row, quantile) is not None]
-        for a, b in zip(points, points[1:]):
+        for a, b in itertools.pairwise(points):
             cv2.line(image, a, b, (160, 60, 0), thickness, cv2.LINE_AA)
         for point in points:
             cv2.circle(image, point, 2 + thickness, (160, 60, 0), -1, cv2.LINE_AA)

@@ -17,7 +17,7 @@ KINDS = "jpeg:95/25,fog:0.8,exposure:0.9,snow:0.25"
 
 
 def robustness(*extra: str) -> subprocess.CompletedProcess:
-    return subprocess.run([*BASE, *extra], capture_output=True, text=True, timeout=300)
+    return subprocess.run([*BASE, *extra], capture_output=True, text=True, timeout=300, check=False)
 
 
 @pytest.fixture(scope="module")
@@ -78,7 +78,7 @@ def test_bad_input_is_one_line_and_exit_2(extra, message):
 
 def test_without_a_calibration_it_says_why():
     command = [part for part in BASE if part not in ("--calib", str(REPO / "examples/camera.yaml"))]
-    done = subprocess.run([*command, "--kinds", "fog"], capture_output=True, text=True, timeout=300)
+    done = subprocess.run([*command, "--kinds", "fog"], capture_output=True, text=True, timeout=300, check=False)
     assert done.returncode == 2 and "give --calib" in done.stderr
 
 
@@ -88,6 +88,6 @@ def test_a_frame_of_another_camera_names_its_line(tmp_path):
     cv2.imwrite(str(tmp_path / "small.jpg"), np.full((288, 480, 3), 120, np.uint8))
     (tmp_path / "labels.csv").write_text("small.jpg,0.5\n")
     command = [part if part != str(REPO / "examples/labels.csv") else str(tmp_path / "labels.csv") for part in BASE]
-    done = subprocess.run([*command, "--kinds", "fog"], capture_output=True, text=True, timeout=300)
+    done = subprocess.run([*command, "--kinds", "fog"], capture_output=True, text=True, timeout=300, check=False)
     assert done.returncode == 2 and "line 1: " in done.stderr and "480x288" in done.stderr
     assert len(done.stderr.strip().splitlines()) == 1
