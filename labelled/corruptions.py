@@ -60,6 +60,14 @@ UNITS = {
 }
 
 
+# The severities a kind accepts (inclusive): beyond them a change means nothing, or costs without bound.
+LIMITS: dict[str, tuple[float, float]] = {
+    "jpeg": (1, 100), "exposure": (0.01, 10), "gamma": (0.1, 10), "noise": (0, 100), "blur": (0.1, 20),
+    "motion": (1, 64), "shake": (0, 64), "fog": (0, 1), "low-light": (0.01, 1), "h264": (0.05, 100),
+    "drops": (0, 1), "snow": (0, 1),
+}
+
+
 def is_benign(corruption: Corruption) -> bool:
     """The changes a camera makes all the time, which must not move the friction (issue goals)."""
     kind, s = corruption.kind, corruption.severity
@@ -252,4 +260,8 @@ def parse_kinds(text: str | None) -> dict[str, tuple[float, ...]]:
             chosen[kind] = tuple(float(v) for v in levels.split("/")) if levels else SEVERITIES[kind]
         except ValueError:
             raise CorruptionError(f"--kinds: {item!r}: severities are numbers separated by '/'") from None
+        low, high = LIMITS[kind]
+        if not all(low <= v <= high for v in chosen[kind]):
+            raise CorruptionError(f"--kinds: {item!r}: {kind} severities must lie in [{low:g}, {high:g}] "
+                                  f"({UNITS[kind]})")
     return chosen

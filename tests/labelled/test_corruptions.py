@@ -152,3 +152,8 @@ def test_kinds_option():
         C.parse_kinds("haze")
     with pytest.raises(C.CorruptionError, match="numbers"):
         C.parse_kinds("jpeg:high")
+    # A hostile severity would cost without bound (a streak kernel of 1e9 px, a billion drops): refused.
+    for text in ("motion:1e9", "drops:1e6", "blur:-1", "jpeg:0", "fog:nan", "h264:0"):
+        with pytest.raises(C.CorruptionError, match="must lie in"):
+            C.parse_kinds(text)
+    assert all(all(C.LIMITS[k][0] <= s <= C.LIMITS[k][1] for s in levels) for k, levels in C.SEVERITIES.items())
