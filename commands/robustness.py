@@ -47,7 +47,10 @@ def main(argv: list[str], prog: str = "siwnet robustness") -> int:
         options.check_counts(threads=args.threads, limit=args.limit)
         if args.plot and not args.plot.parent.is_dir():
             raise UsageError(f"cannot write {args.plot}: folder {args.plot.parent} does not exist")
-        kinds = corruptions.parse_kinds(args.kinds)
+        try:
+            kinds = corruptions.parse_kinds(args.kinds)
+        except corruptions.CorruptionError as error:
+            raise UsageError(f"--kinds: {error}") from None
         if not args.kinds and not corruptions.h264_available():
             kinds.pop("h264")
             print(f"{prog}: h264 left out (needs PyAV with libx264: pip install 'siwnet[video]')", file=sys.stderr)

@@ -8,12 +8,25 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from siwnet.labelled.labels import LabelsError
 from siwnet.training import distributed
-from siwnet.training.checkpoint import CheckpointError
+from siwnet.export import ExportError
+from siwnet.export.from_onnx import load_weights
+from siwnet.training.checkpoint import Checkpoint, CheckpointError
 from siwnet.training.train import train
 from siwnet.training.train_config import TrainConfig, TrainingError, load_config
+
+
+def initial_weights(path: str) -> Checkpoint | None:
+    """The weights `init` names: a checkpoint, or a float ONNX model read back exactly (siwnet.export.from_onnx)."""
+    if not path:
+        return None
+    try:
+        return load_weights(Path(path))
+    except ExportError as error:
+        raise TrainingError(f"init: {error}") from None
 
 
 def main(argv: list[str], prog: str = "siwnet train") -> int:
@@ -43,7 +56,7 @@ def main(argv: list[str], prog: str = "siwnet train") -> int:
         if not config.train:
             raise TrainingError("no training data: give --train or `train` in --config")
         train(config, resume=args.resume, retrain_on_train_val=args.retrain_on_train_val,
-              log=lambda line: print(line, flush=True))
+              log=lambda line: print(line, flush=True), initial=initial_weights(config.init))
         finished = True
     except (TrainingError, LabelsError, CheckpointError, ValueError) as error:
         where = distributed.placement()

@@ -248,20 +248,20 @@ def glass(frame: np.ndarray, share: float, rng: np.random.Generator, snow: bool,
 
 
 def parse_kinds(text: str | None) -> dict[str, tuple[float, ...]]:
-    """`--kinds jpeg,fog` or `--kinds jpeg:60/40,fog` -> the severities to run (all kinds: None)."""
+    """"jpeg,fog" or "jpeg:60/40,fog" -> the severities to run, per kind (empty or None: every kind)."""
     if not text:
         return dict(SEVERITIES)
     chosen: dict[str, tuple[float, ...]] = {}
     for item in text.split(","):
         kind, _, levels = item.strip().partition(":")
         if kind not in SEVERITIES:
-            raise CorruptionError(f"--kinds: unknown corruption {kind!r}; known: {', '.join(SEVERITIES)}")
+            raise CorruptionError(f"unknown corruption {kind!r}; known: {', '.join(SEVERITIES)}")
         try:
             chosen[kind] = tuple(float(v) for v in levels.split("/")) if levels else SEVERITIES[kind]
         except ValueError:
-            raise CorruptionError(f"--kinds: {item!r}: severities are numbers separated by '/'") from None
+            raise CorruptionError(f"{item!r}: severities are numbers separated by '/'") from None
         low, high = LIMITS[kind]
         if not all(low <= v <= high for v in chosen[kind]):
-            raise CorruptionError(f"--kinds: {item!r}: {kind} severities must lie in [{low:g}, {high:g}] "
+            raise CorruptionError(f"{item!r}: {kind} severities must lie in [{low:g}, {high:g}] "
                                   f"({UNITS[kind]})")
     return chosen

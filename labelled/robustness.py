@@ -91,8 +91,7 @@ def run(estimator: FrictionEstimator, labels: Labels, kinds: dict[str, tuple[flo
     """The benchmark of one model on a labelled set (the first `limit` frames)."""
     chosen = corruption_list(kinds)
     if any(c.kind == "h264" for c in chosen) and not corruptions.h264_available():
-        raise corruptions.CorruptionError("the h264 corruption needs PyAV with libx264: pip install 'siwnet[video]'"
-                                          " (or leave h264 out of --kinds)")
+        raise corruptions.CorruptionError("the h264 corruption needs PyAV with libx264: pip install 'siwnet[video]'")
     outputs = {c: _Outputs() for c in [CLEAN, *chosen]}
     refusals: dict[str, str] = {}
     clean_refused = 0

@@ -170,11 +170,14 @@ class Run:
     history: list = field(default_factory=list)
 
 
-def train(config: TrainConfig, resume: bool = False, retrain_on_train_val: bool = False, log=print) -> Path:
-    """Run (or continue) both stages; returns the path of the final checkpoint."""
+def train(config: TrainConfig, resume: bool = False, retrain_on_train_val: bool = False, log=print,
+          initial: Checkpoint | None = None) -> Path:
+    """Run (or continue) both stages; returns the path of the final checkpoint.
+
+    initial: the weights of `config.init`, where the caller has read them (an ONNX model's)."""
     out = Path(config.out)
     last = out / LAST
-    run = set_up(config, retrain_on_train_val)
+    run = set_up(config, retrain_on_train_val, initial)
     if not distributed.placement().is_main:
         log = _silent  # one process speaks and writes for the run
     if resume and last.exists():
@@ -182,7 +185,7 @@ def train(config: TrainConfig, resume: bool = False, retrain_on_train_val: bool 
     else:
         if resume:
             log(f"nothing to resume in {out}; starting from scratch")
-        start_fresh(run, log)
+        start_fresh(run, log, initial)
     train_stages(run, config, last, log)
     final = out / FINAL
     save(run, final)
@@ -190,7 +193,7 @@ def train(config: TrainConfig, resume: bool = False, retrain_on_train_val: bool 
     return final
 
 
-def set_up(config: TrainConfig, retrain_on_train_val: bool) -> Run:
+def set_up(config: TrainConfig, retrain_on_train_val: bool, initial: Checkpoint | None = None) -> Run:
     """The data, and the model on the training device with its optimisers, before the first epoch."""
     train_set, val_set = load_data(config, retrain_on_train_val)
     if retrain_on_train_val:
@@ -199,7 +202,7 @@ def set_up(config: TrainConfig, retrain_on_train_val: bool) -> Run:
     torch.manual_seed(config.seed)
     model = SIWNet(dropout=config.stage2.dropout)
     if config.init:
-        model.load_state_dict(initial_weights(config.init).state_dict)
+        model.load_state_dict(initial_weights(config.init, initial).state_dict)
     model = model.to(distributed.placement().device)
     settings = {**as_dict(config), "retrain_on_train_val": retrain_on_train_val}
     settings.pop("out")
@@ -207,15 +210,14 @@ def set_up(config: TrainConfig, retrain_on_train_val: bool) -> Run:
                describe(config, retrain_on_train_val))
 
 
-def initial_weights(path: str):
-    """The checkpoint or float ONNX model a fine-tuning run starts from (its weights read back exactly)."""
-    from siwnet.export import ExportError
-    from siwnet.export.from_onnx import load_weights
-
-    try:
-        return load_weights(Path(path))
-    except ExportError as error:
-        raise TrainingError(f"init: {error}") from None
+def initial_weights(path: str, initial: Checkpoint | None = None) -> Checkpoint:
+    """The weights a fine-tuning run starts from: `initial` where the caller read them (`siwnet train`
+    reads a float ONNX model back with siwnet.export.from_onnx), else the checkpoint file at `path`."""
+    if initial is not None:
+        return initial
+    if path.endswith(".onnx"):
+        raise TrainingError(f"init: {path} is an ONNX model; `siwnet train` reads its weights back, or give a checkpoint")
+    return load_checkpoint(path)
 
 
 def describe(config: TrainConfig, retrain_on_train_val: bool) -> str:
@@ -257,11 +259,11 @@ def resume_from(run: Run, last: Path, log) -> None:
     log(f"resuming from {last}: stage {run.stage}, {run.epoch} epoch(s) done")
 
 
-def start_fresh(run: Run, log) -> None:
-    """A run from its first epoch: the normalisation is the training set's."""
+def start_fresh(run: Run, log, initial: Checkpoint | None = None) -> None:
+    """A run from its first epoch: the normalisation is the training set's (a fine-tune keeps its model's)."""
     if run.settings.get("init"):  # the weights were trained for their own normalisation
-        initial = initial_weights(run.settings["init"])
-        run.mean, run.std = initial.mean, initial.std
+        start = initial_weights(run.settings["init"], initial)
+        run.mean, run.std = start.mean, start.std
     else:
         run.mean, run.std = channel_mean_std(run.train_set)
     log(f"{len(run.train_set)} training frames, {len(run.val_set) if run.val_set else 0} validation frames; "

@@ -12,6 +12,7 @@ import yaml
 torch = pytest.importorskip("torch")
 
 from siwnet.calibration.reading import load_calibration  # noqa: E402
+from siwnet.commands.train import main as train_main  # noqa: E402
 from siwnet.export.from_onnx import load_weights  # noqa: E402
 from siwnet.calibration.warp import BevWarp  # noqa: E402
 from siwnet.labelled.labels import read_labels  # noqa: E402
@@ -108,7 +109,10 @@ def test_a_fine_tune_from_the_onnx_model_keeps_its_folded_batch_norm(tmp_path):
               "augment": {"camera": {"enabled": True}}}
     path = tmp_path / "finetune.yaml"
     path.write_text(yaml.safe_dump(config))
-    final = load_checkpoint(train(load_config(path), log=lambda line: None))
+    assert train_main(["--config", str(path)]) == 0  # `siwnet train` reads the ONNX model's weights back
+    final = load_checkpoint(tmp_path / "run" / "siwnet.pt")
+    with pytest.raises(TrainingError, match="is an ONNX model"):  # the library alone takes checkpoints
+        train(load_config(path), log=lambda line: None)
     initial = load_weights(REPO / "models/siwnet-demo.onnx")
     assert final.mean == initial.mean and final.std == initial.std
     for name, value in initial.state_dict.items():
