@@ -10,10 +10,10 @@ import argparse
 import sys
 from pathlib import Path
 
-from siwnet.labelled.labels import LabelsError
-from siwnet.training import distributed
 from siwnet.export import ExportError
 from siwnet.export.from_onnx import load_weights
+from siwnet.labelled.labels import LabelsError
+from siwnet.training import distributed
 from siwnet.training.checkpoint import Checkpoint, CheckpointError
 from siwnet.training.train import train
 from siwnet.training.train_config import TrainConfig, TrainingError, load_config
