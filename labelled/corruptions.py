@@ -60,6 +60,14 @@ UNITS = {
 }
 
 
+# The severities a kind accepts (inclusive): beyond them a change means nothing, or costs without bound.
+LIMITS: dict[str, tuple[float, float]] = {
+    "jpeg": (1, 100), "exposure": (0.01, 10), "gamma": (0.1, 10), "noise": (0, 100), "blur": (0.1, 20),
+    "motion": (1, 64), "shake": (0, 64), "fog": (0, 1), "low-light": (0.01, 1), "h264": (0.05, 100),
+    "drops": (0, 1), "snow": (0, 1),
+}
+
+
 def is_benign(corruption: Corruption) -> bool:
     """The changes a camera makes all the time, which must not move the friction (issue goals)."""
     kind, s = corruption.kind, corruption.severity
@@ -165,13 +173,13 @@ def low_light_noise(gain: float) -> float:
 
 def motion_blur(frame: np.ndarray, length: float, angle: float) -> np.ndarray:
     """A streak of `length` px at `angle` (radians): the camera moving during the exposure."""
-    size = int(math.ceil(length)) | 1
+    size = math.ceil(length) | 1
     kernel = np.zeros((size, size), np.float32)
     centre = (size - 1) / 2.0
     half = (length - 1) / 2.0
     for t in np.linspace(-half, half, 4 * size):
         x, y = centre + t * math.cos(angle), centre + t * math.sin(angle)
-        kernel[int(round(y)), int(round(x))] += 1.0
+        kernel[round(y), round(x)] += 1.0
     kernel /= kernel.sum()
     return cv2.filter2D(frame, -1, kernel, borderType=cv2.BORDER_REPLICATE)
 
@@ -229,7 +237,7 @@ def glass(frame: np.ndarray, share: float, rng: np.random.Generator, snow: bool,
     centres = rng.uniform((0.0, 0.0), (width, height), size=(len(radii), 2)) - np.asarray(origin, np.float64)
     mask = np.zeros(frame.shape[:2], np.float32)
     for (x, y), radius in zip(centres, radii):
-        cv2.circle(mask, (int(round(x)), int(round(y))), int(round(radius)), 1.0, -1, cv2.LINE_AA)
+        cv2.circle(mask, (round(x), round(y)), round(radius), 1.0, -1, cv2.LINE_AA)
     mask = cv2.GaussianBlur(np.minimum(mask, 1.0), (0, 0), 2.0)[..., None]
     if snow:
         cover = np.full(frame.shape, 235.0, np.float32)
@@ -240,16 +248,20 @@ def glass(frame: np.ndarray, share: float, rng: np.random.Generator, snow: bool,
 
 
 def parse_kinds(text: str | None) -> dict[str, tuple[float, ...]]:
-    """`--kinds jpeg,fog` or `--kinds jpeg:60/40,fog` -> the severities to run (all kinds: None)."""
+    """"jpeg,fog" or "jpeg:60/40,fog" -> the severities to run, per kind (empty or None: every kind)."""
     if not text:
         return dict(SEVERITIES)
     chosen: dict[str, tuple[float, ...]] = {}
     for item in text.split(","):
         kind, _, levels = item.strip().partition(":")
         if kind not in SEVERITIES:
-            raise CorruptionError(f"--kinds: unknown corruption {kind!r}; known: {', '.join(SEVERITIES)}")
+            raise CorruptionError(f"unknown corruption {kind!r}; known: {', '.join(SEVERITIES)}")
         try:
             chosen[kind] = tuple(float(v) for v in levels.split("/")) if levels else SEVERITIES[kind]
         except ValueError:
-            raise CorruptionError(f"--kinds: {item!r}: severities are numbers separated by '/'") from None
+            raise CorruptionError(f"{item!r}: severities are numbers separated by '/'") from None
+        low, high = LIMITS[kind]
+        if not all(low <= v <= high for v in chosen[kind]):
+            raise CorruptionError(f"{item!r}: {kind} severities must lie in [{low:g}, {high:g}] "
+                                  f"({UNITS[kind]})")
     return chosen
