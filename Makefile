@@ -128,26 +128,24 @@ demo-model: install-dev
 		--train-minutes $$(( $$(cat $(DEMO)/train_seconds) / 60 )) -o models/MODEL_CARD.md
 	@cat models/MODEL_CARD.md
 
-# The bundled fp32 model rebuilt with the robust recipe by fine-tuning the current one (a
-# from-scratch `make demo-model` takes about an hour on 2 idle cores): stage 1 with the camera
-# augmentations before the warp (demo_model/finetune.yaml, `init`: the bundled model, read back
-# exactly), then stage 2 on frames degraded by fog, low light, blur, drops and snow with their
-# true labels (stage2.degrade), exported with the conformal set. Same data and seeds as demo-model. The
-# model to start from must be the one before the fine-tune: ROBUST_INIT (default: the committed
-# models/siwnet-demo.onnx of the commit before this recipe, from git).
+# The robust recipe as a fine-tune of the bundled fp32 model (a from-scratch `make demo-model`
+# with it takes about an hour on 2 idle cores): stage 1 with the camera augmentations before the
+# warp (demo_model/finetune.yaml, `init`: the bundled model, read back exactly), then stage 2 on
+# frames degraded by fog, low light, blur, drops and snow with their true labels (stage2.degrade),
+# exported with the conformal set into work/robust, beside the bundled model (the model card says
+# why it is not bundled). Same data and seeds as demo-model.
 ROBUST := work/robust
-ROBUST_INIT ?= $(ROBUST)/siwnet-demo-paper.onnx
+ROBUST_MODEL := $(ROBUST)/siwnet-demo-robust.onnx
 demo-model-robust: install-dev
 	$(BIN)/siwnet synth --out $(DEMO)/data --count $(DEMO_FRAMES) --seed 1 --overwrite --quiet
 	$(BIN)/siwnet synth --out $(DEMO)/calib --count $(DEMO_CONFORMAL_FRAMES) --seed 3 --overwrite --quiet
 	$(BIN)/siwnet synth --out $(DEMO)/test --count $(DEMO_TEST_FRAMES) --seed 2 --overwrite --quiet
 	$(BIN)/siwnet split $(DEMO)/data/labels.csv --by group --ratios 0.85,0.15,0 --seed 0 --force
 	mkdir -p $(ROBUST)
-	test -f $(ROBUST_INIT) || git show 0e40b32:models/siwnet-demo.onnx > $(ROBUST_INIT)
-	sed 's|^init: .*|init: $(abspath $(ROBUST_INIT))|' demo_model/finetune.yaml > $(ROBUST)/finetune.yaml
+	sed 's|^init: .*|init: $(abspath models/siwnet-demo.onnx)|' demo_model/finetune.yaml > $(ROBUST)/finetune.yaml
 	$(BIN)/siwnet train --config $(ROBUST)/finetune.yaml --train $(DEMO)/data/train.csv --val $(DEMO)/data/val.csv \
 		--calib $(CAMERA) --out $(ROBUST)/run --loader-workers 1
-	$(BIN)/siwnet export $(ROBUST)/run/siwnet.pt --conformal-set $(DEMO)/calib/labels.csv --calib $(CAMERA) -o models/siwnet-demo.onnx
+	$(BIN)/siwnet export $(ROBUST)/run/siwnet.pt --conformal-set $(DEMO)/calib/labels.csv --calib $(CAMERA) -o $(ROBUST_MODEL)
 	$(MAKE) robustness-bench
 
 # The robustness table of the model card and benchmarks/README.md: the paper-recipe model and the
@@ -156,7 +154,7 @@ ROBUSTNESS_KINDS := jpeg,exposure:0.9/1.1/0.7/1.25,gamma:0.8/1.25,noise:3/8,blur
 robustness-bench: install-dev
 	for seed in 41 42 43; do \
 		$(BIN)/siwnet synth --out $(ROBUST)/bench/s$$seed --count 20 --seed $$seed --drive-frames 1 --overwrite --quiet || exit 1; \
-		for model in $(ROBUST_INIT) models/siwnet-demo.onnx; do \
+		for model in models/siwnet-demo.onnx $(ROBUST_MODEL); do \
 			$(BIN)/siwnet robustness --model $$model --data $(ROBUST)/bench/s$$seed/labels.csv --calib $(CAMERA) \
 				--kinds $(ROBUSTNESS_KINDS) --seed $$seed --json > $(ROBUST)/bench/s$$seed-$$(basename $$model .onnx).json || exit 1; \
 		done; done

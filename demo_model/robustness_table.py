@@ -1,7 +1,7 @@
 """The model card's robustness table: `siwnet robustness --json` of two models on several seeds, side by side.
 
-    python demo_model/robustness_table.py --old work/robust/bench/s*-siwnet-demo-paper.json \
-        --new work/robust/bench/s*-siwnet-demo.json
+    python demo_model/robustness_table.py --old work/robust/bench/s*-siwnet-demo.json \
+        --new work/robust/bench/s*-siwnet-demo-robust.json
 
 Per kind and severity: the p99 |friction change| and the coverage of the rows still `ok`
 (mean over the seeds, and their range), and the frames refused, for each model; the goals
