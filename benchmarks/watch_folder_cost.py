@@ -21,11 +21,11 @@ MODES = ("inotify", "no-inotify", "list-every-poll")
 
 
 def measure(folder: Path, mode: str, seconds: float) -> float:
-    from siwnet.stream import sources
+    from siwnet.stream import folder_source
 
     if mode != "inotify":
-        sources.FolderEvents.open = staticmethod(lambda folder: None)
-    source = sources.FolderSource(folder, settle_s=0.25)
+        folder_source.FolderEvents.open = staticmethod(lambda folder: None)
+    source = folder_source.FolderSource(folder, settle_s=0.25)
     if mode == "list-every-poll":
         wait = source._wait
 

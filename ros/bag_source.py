@@ -15,7 +15,7 @@ import numpy as np
 from siwnet.calibration.calibration import FrameError
 from siwnet.ros.bags import BagInput
 from siwnet.runtime import frames
-from siwnet.stream.sources import CapturedFrame, EndOfStreamError, SourceError
+from siwnet.stream.captured_frame import CapturedFrame, EndOfStreamError, SourceError
 
 KEPT_STAMPS = 4096  # frames whose stamps stay known for the outputs: far more than are ever in flight
 

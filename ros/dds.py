@@ -22,7 +22,7 @@ from siwnet.ros.bag_source import FrameStamps
 from siwnet.ros.image_messages import COMPRESSED_IMAGE, RAW_IMAGE, frame_data
 from siwnet.ros.mcap_output import record_stamp_ns
 from siwnet.runtime import frames
-from siwnet.stream.sources import CapturedFrame, SourceError
+from siwnet.stream.captured_frame import CapturedFrame, SourceError
 
 POLL_S = 0.05  # a read waits this long for a message, so that a stop is seen at once
 

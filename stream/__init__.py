@@ -1,7 +1,8 @@
 """siwnet-stream's parts: live frames in, friction records out, at a bounded frame age.
 
-sources.py opens a camera, a stream URL, a video file or a watch folder; capture.py
-reads it on its own thread (reconnecting with backoff) into latest_frame.py's slot, which
+sources.py opens a camera, a stream URL, a video file or a watch folder (one module per
+kind: mjpeg_source, video_source, video_file, folder_source); capture.py reads it on its
+own thread (reconnecting with backoff) into latest_frame.py's slot, which
 always holds the newest frame; loop.py takes the newest frame when the model is free and
 turns it into a record (records.py) with its health (health.py), sent as JSON lines, UDP
 datagrams or CAN frames (can_output.py, siwnet.dbc). Imports the runtime, calibration and

@@ -14,7 +14,7 @@ import threading
 import time
 
 from siwnet.stream.latest_frame import LatestFrame
-from siwnet.stream.sources import CapturedFrame, EndOfStreamError, SourceError, describe_error
+from siwnet.stream.captured_frame import CapturedFrame, EndOfStreamError, SourceError, describe_error
 
 
 class Backoff:

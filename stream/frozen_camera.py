@@ -15,7 +15,7 @@ import numpy as np
 
 from siwnet.stream.health import STALE
 from siwnet.stream.records import StreamRecord, round_ms, utc_text
-from siwnet.stream.sources import CapturedFrame
+from siwnet.stream.captured_frame import CapturedFrame
 
 
 class FrozenCamera:

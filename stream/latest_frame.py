@@ -12,7 +12,7 @@ from __future__ import annotations
 import threading
 import time
 
-from siwnet.stream.sources import CapturedFrame
+from siwnet.stream.captured_frame import CapturedFrame
 
 
 class LatestFrame:

@@ -28,7 +28,7 @@ from siwnet.stream.frozen_camera import FrozenCamera, frozen_record
 from siwnet.stream.health import ERROR, LATE, STALE, WITH_NUMBERS, HealthPolicy, StaleClock
 from siwnet.stream.latest_frame import LatestFrame
 from siwnet.stream.records import StreamRecord, round_ms, utc_text
-from siwnet.stream.sources import CapturedFrame
+from siwnet.stream.captured_frame import CapturedFrame
 
 
 @dataclass(frozen=True)

@@ -15,13 +15,13 @@ with FFmpeg's flag for "decoded with errors" and raises on data it cannot decode
 
 Decoding runs on the reading thread (no FFmpeg frame threads), which keeps each error flag
 with its own frame. MJPEG files do not come here: their frames are JPEGs, which the runtime's
-strict decoder reads itself (sources.VideoSource). Needs the [video] extra (PyAV).
+strict decoder reads itself (video_source.VideoSource). Needs the [video] extra (PyAV).
 """
 
 from __future__ import annotations
 
 from siwnet.runtime.frames import DEFAULT_MAX_PIXELS
-from siwnet.stream.sources import CapturedFrame, EndOfStreamError, SourceError
+from siwnet.stream.captured_frame import CapturedFrame, EndOfStreamError, SourceError
 
 EXTRA = "pip install 'siwnet[video]'"
 

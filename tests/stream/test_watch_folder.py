@@ -71,7 +71,7 @@ def test_a_name_that_is_not_utf8_is_an_error_record_with_the_name_escaped(tmp_pa
 @pytest.mark.parametrize("inotify", [True, False])
 def test_new_files_are_found_with_and_without_inotify(tmp_path, small_jpegs, monkeypatch, inotify):
     if not inotify:
-        monkeypatch.setattr("siwnet.stream.sources.FolderEvents.open", lambda folder: None)
+        monkeypatch.setattr("siwnet.stream.folder_source.FolderEvents.open", lambda folder: None)
     source = FolderSource(tmp_path, settle_s=0.05)
     assert (source._events is not None) == inotify
     taken = []
