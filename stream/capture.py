@@ -13,8 +13,8 @@ from __future__ import annotations
 import threading
 import time
 
-from siwnet.stream.latest_frame import LatestFrame
 from siwnet.stream.captured_frame import CapturedFrame, EndOfStreamError, SourceError, describe_error
+from siwnet.stream.latest_frame import LatestFrame
 
 
 class Backoff:

@@ -13,9 +13,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from siwnet.stream.captured_frame import CapturedFrame
 from siwnet.stream.health import STALE
 from siwnet.stream.records import StreamRecord, round_ms, utc_text
-from siwnet.stream.captured_frame import CapturedFrame
 
 
 class FrozenCamera:

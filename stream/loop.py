@@ -24,11 +24,11 @@ from siwnet.runtime.estimator import FrictionEstimator
 from siwnet.runtime.fusion import DriveFilter
 from siwnet.runtime.latency import LatencyHistogram
 from siwnet.stream.capture import Backoff, CaptureThread
+from siwnet.stream.captured_frame import CapturedFrame
 from siwnet.stream.frozen_camera import FrozenCamera, frozen_record
 from siwnet.stream.health import ERROR, LATE, STALE, WITH_NUMBERS, HealthPolicy, StaleClock
 from siwnet.stream.latest_frame import LatestFrame
 from siwnet.stream.records import StreamRecord, round_ms, utc_text
-from siwnet.stream.captured_frame import CapturedFrame
 
 
 @dataclass(frozen=True)
