@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -44,10 +45,10 @@ class CameraInfo:
     image_width: int
     image_height: int
     camera_name: str
-    camera_matrix: np.ndarray
+    camera_matrix: np.ndarray | None
     distortion_model: str | None = None
     distortion_coefficients: np.ndarray | None = None
-    extra: dict = field(default_factory=dict)
+    extra: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass(eq=False)
@@ -61,9 +62,9 @@ class Calibration:
     bev_size: tuple[int, int]  # width, height
     roi_image_points: np.ndarray  # 4x2, TL, TR, BR, BL in undistorted image pixels
     bev_from_image: np.ndarray  # 3x3
-    ground_roi_m: dict | None = None
-    mount: dict | None = None
-    extra: dict = field(default_factory=dict)  # other ROS camera_info keys, kept verbatim
+    ground_roi_m: dict[str, float] | None = None
+    mount: dict[str, float] | None = None
+    extra: dict[str, Any] = field(default_factory=dict)  # other ROS camera_info keys, kept verbatim
 
     @property
     def image_size(self) -> tuple[int, int]:
@@ -82,6 +83,7 @@ class Calibration:
         image_points = geometry.apply_homography(self.image_from_bev, bev_points)
         if not self.has_distortion:
             return image_points
+        assert self.camera_matrix is not None  # validation: distortion needs the camera matrix
         return lens.frame_from_image_points(self.camera_matrix, self.distortion_coefficients, image_points)
 
     def scaled(self, factor: int) -> Calibration:

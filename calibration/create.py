@@ -85,6 +85,8 @@ def calibration_from_ground(
     for name, angle in (("pitch", pitch_deg), ("roll", roll_deg), ("yaw", yaw_deg)):
         if not abs(angle) < 90:
             raise CalibrationError(f"{name} {angle:g}: expected an angle between -90 and 90 degrees")
+    if camera_info.camera_matrix is None:
+        raise CalibrationError("camera_matrix: missing; a ground calibration needs the camera's intrinsics")
     image_from_ground = geometry.image_from_ground(camera_info.camera_matrix, height_m, pitch_deg, roll_deg, yaw_deg)
     ground_points = geometry.ground_roi_points(near, far, left, right)
     depth = geometry.homogeneous_scale(image_from_ground, ground_points)
@@ -122,6 +124,6 @@ def calibration_from_ground(
     return calibration
 
 
-def _place(ground_point) -> str:
+def _place(ground_point: np.ndarray) -> str:
     x, y = ground_point
     return f"{x:g} m ahead, {abs(y):g} m {'left' if y >= 0 else 'right'}"

@@ -24,7 +24,8 @@ def apply_homography(matrix: np.ndarray, points: np.ndarray) -> np.ndarray:
     """Map Nx2 points through a 3x3 homography; returns Nx2 float64."""
     points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
     homogeneous = np.hstack([points, np.ones((len(points), 1))]) @ np.asarray(matrix, dtype=np.float64).T
-    return homogeneous[:, :2] / homogeneous[:, 2:3]
+    mapped: np.ndarray = homogeneous[:, :2] / homogeneous[:, 2:3]
+    return mapped
 
 
 def homogeneous_scale(matrix: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -34,7 +35,8 @@ def homogeneous_scale(matrix: np.ndarray, points: np.ndarray) -> np.ndarray:
     point's depth along the optical axis in metres: <= 0 means at or behind the horizon.
     """
     points = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-    return np.hstack([points, np.ones((len(points), 1))]) @ np.asarray(matrix, dtype=np.float64)[2]
+    scale: np.ndarray = np.hstack([points, np.ones((len(points), 1))]) @ np.asarray(matrix, dtype=np.float64)[2]
+    return scale
 
 
 def rotation_x(angle_rad: float) -> np.ndarray:
@@ -60,9 +62,10 @@ def ground_from_body(pitch_deg: float = 0.0, roll_deg: float = 0.0, yaw_deg: flo
     positive yaw (about z, up) turns it left, positive roll (about x, forward) lowers the
     camera's right side.
     """
-    return (
+    rotation: np.ndarray = (
         rotation_z(np.radians(yaw_deg)) @ rotation_y(np.radians(pitch_deg)) @ rotation_x(np.radians(roll_deg))
     )
+    return rotation
 
 
 def image_from_ground(
@@ -83,7 +86,8 @@ def image_from_ground(
     ground_offset = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -float(height_m)]])
     # Not rescaled: the third homogeneous coordinate stays the depth in metres (its sign
     # tells road points in front of the camera from those beyond the horizon).
-    return np.asarray(camera_matrix, dtype=np.float64) @ camera_from_ground @ ground_offset
+    matrix: np.ndarray = np.asarray(camera_matrix, dtype=np.float64) @ camera_from_ground @ ground_offset
+    return matrix
 
 
 def ground_from_image(camera_matrix: np.ndarray, height_m: float, pitch_deg: float = 0.0, roll_deg: float = 0.0,
@@ -122,7 +126,8 @@ def homography_from_points(source_points: np.ndarray, target_points: np.ndarray)
     solution = np.linalg.solve(system, rhs)
     normalised_matrix = np.append(solution, 1.0).reshape(3, 3)
     matrix = np.linalg.inv(normalised_from_target) @ normalised_matrix @ normalised_from_source
-    return matrix / matrix[2, 2]
+    target_from_source: np.ndarray = matrix / matrix[2, 2]
+    return target_from_source
 
 
 def bev_from_image_points(roi_image_points: np.ndarray, bev_size: tuple[int, int]) -> np.ndarray:

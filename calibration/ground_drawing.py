@@ -49,6 +49,8 @@ def draw_ground_frame(
     horizon and outside the texture."""
     width, height = image_size
     distorted = lens.has_distortion(distortion_coefficients)
+    if distorted and camera_matrix is None:
+        raise ValueError("distortion coefficients need the camera matrix")
     texel_from_image = texture.texel_from_ground @ np.linalg.inv(image_from_ground)
     ground_from_image = np.linalg.inv(image_from_ground)
     sky = np.array(SKY_BGR, np.uint8)
@@ -61,7 +63,9 @@ def draw_ground_frame(
         grid_x, grid_y = np.meshgrid(sub_x, sub_y)
         frame_points = np.stack([grid_x.ravel(), grid_y.ravel()], axis=1)
         image_points = (
-            lens.image_from_frame_points(camera_matrix, distortion_coefficients, frame_points) if distorted else frame_points
+            lens.image_from_frame_points(camera_matrix, distortion_coefficients, frame_points)
+            if distorted and camera_matrix is not None
+            else frame_points
         )
         # Behind the camera or above the horizon the ray never meets the road.
         on_road = geometry.homogeneous_scale(ground_from_image, image_points) > 0
@@ -111,4 +115,5 @@ def _smooth_field(rng: np.random.Generator, rows: int, cols: int, metres_per_tex
     coarse_cols = max(2, int(np.ceil(cols * metres_per_texel / cell)) + 1)
     coarse = cv2.GaussianBlur(rng.standard_normal((coarse_rows, coarse_cols)).astype(np.float32), (0, 0), 4.0)
     field = cv2.resize(coarse, (cols, rows), interpolation=cv2.INTER_CUBIC)
-    return (field - field.mean()) / (field.std() + 1e-9)
+    standardised: np.ndarray = (field - field.mean()) / (field.std() + 1e-9)
+    return standardised

@@ -35,7 +35,7 @@ def frame_from_image_points(camera_matrix: np.ndarray, distortion_coefficients: 
 def image_from_frame_points(camera_matrix: np.ndarray, distortion_coefficients: np.ndarray | None,
                             frame_points: np.ndarray) -> np.ndarray:
     """Raw frame pixels (Nx2) -> undistorted image pixels (Nx2), float64 (iterative inverse)."""
-    points = np.array(frame_points, dtype=np.float64).reshape(-1, 2)  # a copy, never the caller's array
+    points: np.ndarray = np.array(frame_points, dtype=np.float64).reshape(-1, 2)  # a copy, never the caller's array
     if has_distortion(distortion_coefficients):
         camera_matrix = np.asarray(camera_matrix, dtype=np.float64)
         # The default 5 iterations leave visible errors with strong distortion: iterate to convergence.

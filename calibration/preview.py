@@ -87,7 +87,7 @@ def _caption(calibration: Calibration) -> str:
     return text
 
 
-def _label(picture: np.ndarray, text: str, origin, font_scale: float) -> None:
+def _label(picture: np.ndarray, text: str, origin: tuple[float, float], font_scale: float) -> None:
     """White text on a dark outline, readable on snow and on asphalt alike."""
     x, y = int(round(origin[0])), int(round(origin[1]))
     thickness = max(1, int(round(2 * font_scale)))

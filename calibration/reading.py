@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+from typing import Any
 
 import numpy as np
 
@@ -32,10 +33,13 @@ MAX_BEV_SIDE = 4096
 ROS_KEYS = ("image_width", "image_height", "camera_name", "camera_matrix", "distortion_model", "distortion_coefficients")
 # Other camera_info keys, kept verbatim so that a ROS file survives being extended.
 ROS_EXTRA_KEYS = ("rectification_matrix", "projection_matrix", "binning_x", "binning_y", "roi")
+# A value as yaml.safe_load gave it, before the checks below have looked at it.
+YamlValue = Any
+
 SIWNET_KEYS = ("version", "bev_size", "roi_image_points", "bev_from_image", "ground_roi_m", "mount")
 
 
-def load_calibration(path: str | os.PathLike) -> Calibration:
+def load_calibration(path: str | os.PathLike[str]) -> Calibration:
     """Read and validate a calibration file; raises CalibrationError (one line)."""
     source = str(path)
     document = _read(path, source)
@@ -60,7 +64,7 @@ def calibration_from_text(text: str, source: str = "calibration") -> Calibration
     return calibration
 
 
-def load_camera_info(path: str | os.PathLike) -> CameraInfo:
+def load_camera_info(path: str | os.PathLike[str]) -> CameraInfo:
     """Read the intrinsics of a ROS camera_info YAML (a siwnet block, if any, is ignored)."""
     source = str(path)
     document = _read(path, source)
@@ -72,14 +76,14 @@ def load_camera_info(path: str | os.PathLike) -> CameraInfo:
     return info
 
 
-def _read(path, source: str):
+def _read(path: str | os.PathLike[str], source: str) -> YamlValue:
     try:
         return load_yaml_file(path)
     except YamlFileError as error:
         raise CalibrationError(f"{source}: {error}") from None
 
 
-def calibration_from_mapping(document, source: str = "calibration") -> Calibration:
+def calibration_from_mapping(document: YamlValue, source: str = "calibration") -> Calibration:
     """Parse the plain data of a calibration file (types and shapes; see `validate`)."""
     _require_mapping(document, source, "the file", "a mapping with image_width, image_height and a siwnet block")
     siwnet = document.get("siwnet")
@@ -111,7 +115,7 @@ def calibration_from_mapping(document, source: str = "calibration") -> Calibrati
                        bev_from_image=bev_from_image, ground_roi_m=ground_roi_m, mount=mount)
 
 
-def _camera_info_from_mapping(document: dict, source: str) -> CameraInfo:
+def _camera_info_from_mapping(document: dict[str, YamlValue], source: str) -> CameraInfo:
     _reject_unknown(document, ROS_KEYS + ROS_EXTRA_KEYS, source, "")
     for key in ("image_width", "image_height"):
         if key not in document:
@@ -146,7 +150,7 @@ def _camera_info_from_mapping(document: dict, source: str) -> CameraInfo:
             raise CalibrationError(f"{source}: camera_matrix: missing; distortion_coefficients need the camera matrix")
     elif model is not None and not isinstance(model, str):
         raise CalibrationError(f"{source}: distortion_model: {_describe(model)}; expected a model name")
-    extra = {}
+    extra: dict[str, YamlValue] = {}
     for key in ROS_EXTRA_KEYS:
         if key in document:
             extra[key] = document[key]
@@ -176,7 +180,7 @@ _EXPECTED = {
 # --------------------------------------------------------------------- field parsing
 
 
-def _require_mapping(value, source: str, key: str, expected: str) -> None:
+def _require_mapping(value: YamlValue, source: str, key: str, expected: str) -> None:
     if not isinstance(value, dict):
         if key == "the file":
             held = "nothing" if value is None else _describe(value)
@@ -184,13 +188,13 @@ def _require_mapping(value, source: str, key: str, expected: str) -> None:
         raise CalibrationError(f"{source}: {key}: {_describe(value)}; expected {expected}")
 
 
-def _reject_unknown(mapping: dict, known: tuple, source: str, prefix: str) -> None:
+def _reject_unknown(mapping: dict[str, YamlValue], known: tuple[str, ...], source: str, prefix: str) -> None:
     for key in mapping:
         if key not in known:
             raise CalibrationError(f"{source}: {prefix}{key}: unknown key; expected only {', '.join(known)}")
 
 
-def _describe(value) -> str:
+def _describe(value: YamlValue) -> str:
     if value is None:
         return "empty"
     if isinstance(value, list):
@@ -200,7 +204,7 @@ def _describe(value) -> str:
     return f"{type(value).__name__} {_shown(value)}"
 
 
-def _shown(value) -> str:
+def _shown(value: YamlValue) -> str:
     """repr cut to a readable length; an integer of hundreds of digits is described, not printed."""
     if _is_int(value) and abs(value) >= 10**12:
         return f"<an integer of about {int(value.bit_length() * math.log10(2)) + 1} digits>"
@@ -208,15 +212,15 @@ def _shown(value) -> str:
     return text if len(text) < 40 else text[:37] + "..."
 
 
-def _is_int(value) -> bool:
+def _is_int(value: YamlValue) -> bool:
     return isinstance(value, int) and not isinstance(value, bool)
 
 
-def _is_number(value) -> bool:
+def _is_number(value: YamlValue) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
-def _finite(value, source: str, key: str) -> float:
+def _finite(value: YamlValue, source: str, key: str) -> float:
     if not _is_number(value):
         raise CalibrationError(f"{source}: {key}: {_describe(value)}; expected a number")
     try:
@@ -228,20 +232,20 @@ def _finite(value, source: str, key: str) -> float:
     return number
 
 
-def _number_list(value, count: int, source: str, key: str) -> list[float]:
+def _number_list(value: YamlValue, count: int, source: str, key: str) -> list[float]:
     if not (isinstance(value, list) and len(value) == count):
         raise CalibrationError(f"{source}: {key}: {_describe(value)}; expected a list of {count} numbers")
     return [_finite(item, source, f"{key}[{i}]") for i, item in enumerate(value)]
 
 
-def _int_pair(value, source: str, key: str, low: int, high: int) -> tuple[int, int]:
+def _int_pair(value: YamlValue, source: str, key: str, low: int, high: int) -> tuple[int, int]:
     if not (isinstance(value, list) and len(value) == 2 and all(_is_int(v) and low <= v <= high for v in value)):
         shown = f"[{', '.join(_shown(v) for v in value)}]" if isinstance(value, list) else _describe(value)
         raise CalibrationError(f"{source}: {key}: {shown}; expected [width, height], integers from {low} to {high}")
     return (value[0], value[1])
 
 
-def _matrix(value, rows: int, cols: int, source: str, key: str) -> np.ndarray:
+def _matrix(value: YamlValue, rows: int, cols: int, source: str, key: str) -> np.ndarray:
     expected = f"expected {{rows: {rows}, cols: {cols}, data: [{rows * cols} numbers]}}"
     if not isinstance(value, dict) or set(value) != {"rows", "cols", "data"}:
         raise CalibrationError(f"{source}: {key}: {_describe(value)}; {expected}")
@@ -253,7 +257,8 @@ def _matrix(value, rows: int, cols: int, source: str, key: str) -> np.ndarray:
     return np.array([_finite(item, source, f"{key}.data[{i}]") for i, item in enumerate(data)]).reshape(rows, cols)
 
 
-def _number_mapping(value, known: tuple, required: tuple, source: str, key: str) -> dict | None:
+def _number_mapping(value: YamlValue, known: tuple[str, ...], required: tuple[str, ...], source: str,
+                    key: str) -> dict[str, float] | None:
     if value is None:
         return None
     _require_mapping(value, source, key, f"a mapping with {', '.join(known)}")

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 import yaml
 
@@ -25,7 +26,7 @@ class YamlFileError(ValueError):
     """The file cannot be read as a plain YAML document; str is one line without the path."""
 
 
-def load_yaml_file(path: str | os.PathLike, max_bytes: int = MAX_FILE_BYTES, max_depth: int = MAX_DEPTH):
+def load_yaml_file(path: str | os.PathLike[str], max_bytes: int = MAX_FILE_BYTES, max_depth: int = MAX_DEPTH) -> Any:
     """The plain data of one YAML document (None for an empty file)."""
     path = Path(path)
     try:
@@ -47,7 +48,7 @@ def load_yaml_file(path: str | os.PathLike, max_bytes: int = MAX_FILE_BYTES, max
     return load_yaml_text(text, max_bytes, max_depth)
 
 
-def load_yaml_text(text: str, max_bytes: int = MAX_FILE_BYTES, max_depth: int = MAX_DEPTH):
+def load_yaml_text(text: str, max_bytes: int = MAX_FILE_BYTES, max_depth: int = MAX_DEPTH) -> Any:
     """The plain data of one YAML document held as text, with the limits of load_yaml_file."""
     size = len(text.encode("utf-8", "surrogatepass"))
     if size > max_bytes:
@@ -64,7 +65,7 @@ def load_yaml_text(text: str, max_bytes: int = MAX_FILE_BYTES, max_depth: int = 
 def check_events(text: str, max_depth: int = MAX_DEPTH, max_nodes: int = MAX_NODES) -> None:
     """Refuse anchors, aliases, deep nesting, too many nodes, duplicate keys and several documents."""
     # One frame per open collection: [is_mapping, next node is a key, keys seen].
-    open_collections: list[list] = []
+    open_collections: list[list[Any]] = []
     documents = nodes = 0
     for event in yaml.parse(text, Loader=yaml.SafeLoader):
         if isinstance(event, yaml.DocumentStartEvent):
@@ -95,7 +96,7 @@ def check_events(text: str, max_depth: int = MAX_DEPTH, max_nodes: int = MAX_NOD
             open_collections.pop()
 
 
-def _line(event) -> int:
+def _line(event: yaml.Event) -> int:
     return event.start_mark.line + 1 if event.start_mark is not None else 0
 
 

@@ -67,9 +67,9 @@ def _check_quadrilateral(points: np.ndarray, source: str) -> None:
         raise CalibrationError(f"{key}: the ROI is not convex; expected a convex quadrilateral TL, TR, BR, BL")
 
 
-def _segments_cross(a, b, c, d) -> bool:
-    def side(p, q, r):
-        return (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])
+def _segments_cross(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray) -> bool:
+    def side(p: np.ndarray, q: np.ndarray, r: np.ndarray) -> float:
+        return float((q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0]))
 
     return side(a, b, c) * side(a, b, d) < 0 and side(c, d, a) * side(c, d, b) < 0
 
@@ -102,16 +102,16 @@ def _check_homography(calibration: Calibration, source: str) -> None:
         )
 
 
-def _normalised_homography(matrix: np.ndarray, image_size, bev_size) -> np.ndarray:
+def _normalised_homography(matrix: np.ndarray, image_size: tuple[int, int], bev_size: tuple[int, int]) -> np.ndarray:
     """bev_from_image in coordinates scaled to about [-1, 1] on both sides, so that its
     condition number says something about the mapping rather than about pixel units."""
 
-    def unit_from_pixels(size):
+    def unit_from_pixels(size: tuple[int, int]) -> np.ndarray:
         w, h = size
         scale = 2.0 / max(w, h)
         return np.array([[scale, 0, -scale * (w - 1) / 2], [0, scale, -scale * (h - 1) / 2], [0, 0, 1]])
 
-    normalised = unit_from_pixels(bev_size) @ matrix @ np.linalg.inv(unit_from_pixels(image_size))
+    normalised: np.ndarray = unit_from_pixels(bev_size) @ matrix @ np.linalg.inv(unit_from_pixels(image_size))
     largest = np.abs(normalised).max()
     return normalised / largest if largest > 0 else normalised
 

@@ -78,7 +78,7 @@ class BevWarp:
     def _sample(self, frame: np.ndarray, dst: np.ndarray) -> None:
         cv2.remap(frame, self.map_xy, self.map_fraction, cv2.INTER_LINEAR, dst=dst, borderMode=cv2.BORDER_REPLICATE)
 
-    def check_frame(self, frame) -> None:
+    def check_frame(self, frame: object) -> None:
         """Raise FrameError unless `frame` suits this calibration."""
         if not isinstance(frame, np.ndarray) or frame.dtype != np.uint8 or frame.ndim != 3 or frame.shape[2] != 3:
             got = f"{frame.dtype} array of shape {frame.shape}" if isinstance(frame, np.ndarray) else type(frame).__name__
@@ -100,7 +100,7 @@ class BevWarp:
             isinstance(out, np.ndarray) and out.shape == (height, width, 3) and out.dtype == np.uint8 and out.flags.c_contiguous
         ):
             raise ValueError(f"out must be a C-contiguous {height}x{width}x3 uint8 array for this BEV")
-        if not self.antialias:
+        if self._supersampled is None:  # not anti-aliased
             self._sample(frame, out)
             return out
         self._sample(frame, self._supersampled)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import yaml
@@ -27,7 +28,7 @@ from siwnet.regular_files import replacing
 HEADER = "# SIWNet camera calibration, format version 1 (ROS camera_info keys + siwnet block).\n"
 
 
-def calibration_to_mapping(calibration: Calibration) -> dict:
+def calibration_to_mapping(calibration: Calibration) -> dict[str, Any]:
     """Plain data in the file's key order (ROS keys first, then the siwnet block)."""
     document = {
         "image_width": int(calibration.image_width),
@@ -54,7 +55,7 @@ def calibration_to_mapping(calibration: Calibration) -> dict:
     return document
 
 
-def _matrix_mapping(matrix: np.ndarray) -> dict:
+def _matrix_mapping(matrix: np.ndarray) -> dict[str, Any]:
     matrix = np.asarray(matrix, dtype=np.float64)
     # Round-off residue (1e-18 where the exact value is 0) would make files differ from
     # one machine to the next; it is far below anything the mapping can notice.
@@ -67,7 +68,7 @@ def _stored(value: float) -> float:
     return float(f"{float(value):.12g}") + 0.0
 
 
-def save_calibration(calibration: Calibration, path: str | os.PathLike) -> None:
+def save_calibration(calibration: Calibration, path: str | os.PathLike[str]) -> None:
     """Validate, then write atomically (a failed save leaves any existing file untouched).
 
     Only a regular file is replaced: NotARegularFileError (an OSError) for a device or FIFO.

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Iterable
 
 import numpy as np
 
@@ -73,10 +73,10 @@ class DriveFilter:
             return estimate
         variance = max(estimate.sigma, truncnorm.SIGMA_FLOOR) ** 2
         state = self._state
-        gap = None if state is None else time - state.time
-        if gap is None or gap < 0 or gap > self.window_s:
+        if state is None or not 0 <= time - state.time <= self.window_s:
             self._state = _State(estimate.friction, variance, time, 1)
         else:
+            gap = time - state.time
             prior = state.variance + self.process_noise * gap
             gain = prior / (prior + variance)
             self._state = _State(state.mu + gain * (estimate.friction - state.mu), (1.0 - gain) * prior, time,
@@ -85,6 +85,7 @@ class DriveFilter:
 
     def _estimate(self, frame: Estimate) -> Estimate:
         state = self._state
+        assert state is not None  # update() has just set it
         if state.frames == 1:
             return frame
         mu, sigma = float(np.clip(state.mu, 0.0, 1.0)), math.sqrt(state.variance)
@@ -93,8 +94,9 @@ class DriveFilter:
         return Estimate(mu, sigma, float(lower), float(upper), float(grip))
 
 
-def fuse_sequence(friction, sigma, times, window_s: float, process_noise: float = DEFAULT_PROCESS_NOISE,
-                  level: float = DEFAULT_INTERVAL_LEVEL):
+def fuse_sequence(friction: Iterable[float], sigma: Iterable[float], times: Iterable[float], window_s: float,
+                  process_noise: float = DEFAULT_PROCESS_NOISE,
+                  level: float = DEFAULT_INTERVAL_LEVEL) -> tuple[np.ndarray, ...]:
     """Arrays (friction, sigma, lower, upper) of a time-ordered sequence, fused frame by frame."""
     fuse = DriveFilter(window_s, process_noise, level)
     out = []

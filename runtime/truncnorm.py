@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from types import SimpleNamespace
+from typing import Any
 
 import numpy as np
 
@@ -24,8 +25,12 @@ LOWER, UPPER = 0.0, 1.0  # the support of the friction factor
 _SQRT2 = math.sqrt(2.0)
 _LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 
+# A numpy array or float here, a torch tensor on the training side: the formulas only use
+# arithmetic and the operators of `ops`.
+Array = Any
 
-def _np_clip(x, lo, hi):
+
+def _np_clip(x: Array, lo: Array, hi: Array) -> Array:
     return np.clip(x, lo, hi)
 
 
@@ -42,15 +47,15 @@ NUMPY = SimpleNamespace(
 )
 
 
-def normal_pdf(x, ops=NUMPY):
+def normal_pdf(x: Array, ops: SimpleNamespace = NUMPY) -> Array:
     return ops.exp(-0.5 * x * x - _LOG_SQRT_2PI)
 
 
-def normal_cdf(x, ops=NUMPY):
+def normal_cdf(x: Array, ops: SimpleNamespace = NUMPY) -> Array:
     return 0.5 * (1.0 + ops.erf(x / _SQRT2))
 
 
-def normal_quantile(p, ops=NUMPY):
+def normal_quantile(p: Array, ops: SimpleNamespace = NUMPY) -> Array:
     """Phi^-1(p) in closed form from elementary operators (ONNX has Erf but no Erfinv).
 
     M. Giles' single-precision erfinv polynomials ("Approximating the erfinv function",
@@ -78,7 +83,7 @@ def normal_quantile(p, ops=NUMPY):
     return z - ops.where(ops.abs(step) < 0.1, step, 0.0 * step)
 
 
-def _standardise(mu, sigma, ops):
+def _standardise(mu: Array, sigma: Array, ops: SimpleNamespace) -> tuple[Array, Array, Array, Array, Array]:
     sigma = ops.floor_at(sigma, SIGMA_FLOOR)
     alpha = (LOWER - mu) / sigma
     beta = (UPPER - mu) / sigma
@@ -87,20 +92,21 @@ def _standardise(mu, sigma, ops):
     return sigma, alpha, beta, cdf_alpha, mass
 
 
-def cdf(x, mu, sigma, ops=NUMPY):
+def cdf(x: Array, mu: Array, sigma: Array, ops: SimpleNamespace = NUMPY) -> Array:
     """F(x) of TN(mu, sigma) on [0, 1]."""
     sigma, _, _, cdf_alpha, mass = _standardise(mu, sigma, ops)
     return ops.clip((normal_cdf((x - mu) / sigma, ops) - cdf_alpha) / mass, 0.0, 1.0)
 
 
-def quantile(q, mu, sigma, ops=NUMPY):
+def quantile(q: Array, mu: Array, sigma: Array, ops: SimpleNamespace = NUMPY) -> Array:
     """F^-1(q) of TN(mu, sigma) on [0, 1]."""
     sigma, _, _, cdf_alpha, mass = _standardise(mu, sigma, ops)
     x = mu + sigma * normal_quantile(cdf_alpha + q * mass, ops)
     return ops.clip(x, LOWER, UPPER)
 
 
-def hdi(mu, sigma, level=DEFAULT_INTERVAL_LEVEL, ops=NUMPY):
+def hdi(mu: Array, sigma: Array, level: float = DEFAULT_INTERVAL_LEVEL,
+        ops: SimpleNamespace = NUMPY) -> tuple[Array, Array]:
     """Highest-density interval holding `level` of TN(mu, sigma) on [0, 1].
 
     The density is symmetric about mu inside [0, 1], so the HDI is the central interval
@@ -117,25 +123,25 @@ def hdi(mu, sigma, level=DEFAULT_INTERVAL_LEVEL, ops=NUMPY):
     return lower, upper
 
 
-def log_likelihood(y, mu, sigma, ops=NUMPY):
+def log_likelihood(y: Array, mu: Array, sigma: Array, ops: SimpleNamespace = NUMPY) -> Array:
     """log p(y) of TN(mu, sigma) on [0, 1], the paper's Eq. 4 (sigma floored at 1e-4)."""
     sigma, _, _, _, mass = _standardise(mu, sigma, ops)
     z = (y - mu) / sigma
     return -0.5 * z * z - _LOG_SQRT_2PI - ops.log(sigma) - ops.log(mass)
 
 
-def _integral_cdf(x, ops):
+def _integral_cdf(x: Array, ops: SimpleNamespace) -> Array:
     """Antiderivative of Phi."""
     return x * normal_cdf(x, ops) + normal_pdf(x, ops)
 
 
-def _integral_cdf_squared(x, ops):
+def _integral_cdf_squared(x: Array, ops: SimpleNamespace) -> Array:
     """Antiderivative of Phi^2: x Phi^2 + 2 phi Phi - Phi(sqrt(2) x) / sqrt(pi)."""
     c = normal_cdf(x, ops)
     return x * c * c + 2.0 * normal_pdf(x, ops) * c - normal_cdf(_SQRT2 * x, ops) / math.sqrt(math.pi)
 
 
-def crps(y, mu, sigma, ops=NUMPY):
+def crps(y: Array, mu: Array, sigma: Array, ops: SimpleNamespace = NUMPY) -> Array:
     """Continuous ranked probability score of TN(mu, sigma) on [0, 1] at y in [0, 1].
 
     CRPS = int_0^y F^2 dx + int_y^1 (1 - F)^2 dx, integrated in closed form in
@@ -145,17 +151,17 @@ def crps(y, mu, sigma, ops=NUMPY):
     cdf_beta = cdf_alpha + mass
     z = ops.clip((y - mu) / sigma, alpha, beta)
 
-    def below(x):  # antiderivative of (Phi(x) - Phi(alpha))^2
+    def below(x: Array) -> Array:  # antiderivative of (Phi(x) - Phi(alpha))^2
         return _integral_cdf_squared(x, ops) - 2.0 * cdf_alpha * _integral_cdf(x, ops) + cdf_alpha * cdf_alpha * x
 
-    def above(x):  # antiderivative of (Phi(beta) - Phi(x))^2
+    def above(x: Array) -> Array:  # antiderivative of (Phi(beta) - Phi(x))^2
         return cdf_beta * cdf_beta * x - 2.0 * cdf_beta * _integral_cdf(x, ops) + _integral_cdf_squared(x, ops)
 
     standard = (below(z) - below(alpha) + above(beta) - above(z)) / (mass * mass)
     return sigma * standard
 
 
-def interval_score(y, lower, upper, level=DEFAULT_INTERVAL_LEVEL):
+def interval_score(y: Array, lower: Array, upper: Array, level: float = DEFAULT_INTERVAL_LEVEL) -> Array:
     """Interval score of a central (1 - a) interval (Gneiting & Raftery 2007), a = 1 - level.
 
     Width plus 2/a times the distance by which y falls outside; lower is better.
