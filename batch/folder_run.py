@@ -12,7 +12,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterable, Protocol
+from typing import Any, Callable, Iterable, Protocol, Sequence
 
 import numpy as np
 
@@ -77,7 +77,7 @@ class RunSummary:
         return text
 
 
-def open_output(output: Path | None, fmt: str, resume: bool, inputs: list[tuple[str, Path]] = (),
+def open_output(output: Path | None, fmt: str, resume: bool, inputs: Sequence[tuple[str, Path]] = (),
                 keep: Callable[[set[str]], set[str]] | None = None) -> ResultWriter:
     """The locked writer (its `done`: the names that already have an ok row when resuming).
 
@@ -137,7 +137,7 @@ def run_folder(estimator: FrictionEstimator, inputs: list[tuple[str, Path]], out
             for result in run_pipeline(estimator, feed, batch_size, workers,
                                        keep_frames=render_dir is not None or pictures, frame_timeout=watchdog,
                                        read=read):
-                if smooth is not None and result.ok:
+                if smooth is not None and result.estimate is not None:
                     result.estimate = smooth(result.name, result.estimate)
                 _write(writer, result, estimator, renders, warn)
                 summary.add(result)
@@ -179,7 +179,7 @@ class _Renders:
         self.inputs = frozenset(_file_ids(path for _, path in inputs))
 
 
-def _file_ids(paths) -> set[tuple[int, int]]:
+def _file_ids(paths: Iterable[Path]) -> set[tuple[int, int]]:
     ids = set()
     for path in paths:
         try:
@@ -192,16 +192,17 @@ def _file_ids(paths) -> set[tuple[int, int]]:
 
 def _write(writer: ResultWriter, result: FrameResult, estimator: FrictionEstimator, renders: _Renders | None,
            warn: Callable[[str], None]) -> None:
-    if not result.ok:
-        writer.write(ResultRow.failed(result.name, result.error))
+    if result.estimate is None:
+        writer.write(ResultRow.failed(result.name, result.error or "no estimate"))
         return
     writer.write(ResultRow.ok(result.name, result.estimate))
     if renders is None and not getattr(writer, "pictures", False):
         return
+    assert result.frame is not None and result.bev is not None  # kept for rendering (run_pipeline's keep_frames)
     picture = render_frame(result.frame, result.bev, result.estimate, estimator.calibration,
                            estimator.contract.interval_level)
     if getattr(writer, "pictures", False):
-        writer.write_picture(result.name, picture)
+        writer.write_picture(result.name, picture)  # type: ignore[attr-defined]  # ros McapResultWriter
     if renders is not None:
         try:
             write_render(renders.folder, result.name, picture, renders.file_names[result.name], renders.inputs)

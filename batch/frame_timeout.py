@@ -15,6 +15,7 @@ import contextlib
 import itertools
 import threading
 import time
+from typing import Iterator
 
 import onnxruntime as ort
 
@@ -44,7 +45,7 @@ class FrameTimeout:
         self._thread.start()
 
     @contextlib.contextmanager
-    def run(self, frames: int):
+    def run(self, frames: int) -> Iterator[Watch]:
         """A Watch (its .options go to session.run) for one model run on `frames` frames."""
         watch = Watch(ort.RunOptions(), self.seconds_per_frame * frames)
         key = next(self._ids)

@@ -24,7 +24,7 @@ class FrameTimesError(ValueError):
     """A times CSV that cannot be used; str() is one line."""
 
 
-def read_times(path: str | os.PathLike) -> dict[str, float]:
+def read_times(path: str | os.PathLike[str]) -> dict[str, float]:
     """realpath of each image -> its time, from a CSV with `image` and `timestamp` columns."""
     path = Path(path)
     try:
@@ -51,7 +51,7 @@ def read_times(path: str | os.PathLike) -> dict[str, float]:
     return times
 
 
-def frame_times(inputs: list[tuple[str, Path]], times_csv: str | os.PathLike | None = None) -> dict[str, float]:
+def frame_times(inputs: list[tuple[str, Path]], times_csv: str | os.PathLike[str] | None = None) -> dict[str, float]:
     """name -> time for every input: from the CSV when one is given, else the file's time.
 
     A frame the CSV does not list gets NaN (no time: it is written unfused, after the
@@ -84,7 +84,7 @@ def unlisted(times: dict[str, float]) -> list[str]:
 
 def time_order(inputs: list[tuple[str, Path]], times: dict[str, float]) -> list[tuple[str, Path]]:
     """The inputs by (time, name); those without a time last, by name (NaN is no order)."""
-    def key(item):
+    def key(item: tuple[str, Path]) -> tuple[int, float, str]:
         time = times[item[0]]
         return (1, 0.0, item[0]) if math.isnan(time) else (0, time, item[0])
 
@@ -103,7 +103,7 @@ class DriveResume:
         """The names whose rows a resumed run keeps (drive_restart)."""
         return drive_restart(self.order, self.times, self.window_s, done)
 
-    def fused_rows(self, rows: list[dict]) -> list[dict]:
+    def fused_rows(self, rows: list[dict[str, str]]) -> list[dict[str, str]]:
         """The ok rows, in time order, that fusion changes: each follows an ok row of its drive."""
         by_name = {row["image"]: row for row in rows}
         changed = []

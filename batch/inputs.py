@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Iterator
 
 from siwnet.runtime.frames import IMAGE_SUFFIXES
 
@@ -50,7 +51,7 @@ def find_inputs(paths: list[str], recursive: bool) -> Inputs:
     return inputs
 
 
-def _walk(folder: Path, recursive: bool, inputs: Inputs):
+def _walk(folder: Path, recursive: bool, inputs: Inputs) -> Iterator[Path]:
     try:
         entries = sorted(os.scandir(folder), key=lambda e: e.name)
     except OSError:
@@ -66,7 +67,7 @@ def _walk(folder: Path, recursive: bool, inputs: Inputs):
             inputs.not_images += 1
 
 
-def _is_folder(entry: os.DirEntry) -> bool:
+def _is_folder(entry: os.DirEntry[str]) -> bool:
     try:
         return entry.is_dir(follow_symlinks=False)
     except OSError:

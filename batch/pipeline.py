@@ -65,7 +65,7 @@ def run_pipeline(estimator: FrictionEstimator, inputs: Iterable[tuple[str, Path]
     if batch_size < 1 or workers < 1:
         raise ValueError("batch_size and workers must be at least 1")
     tasks = _take(iter(inputs), batch_size)
-    window: deque[Future] = deque()
+    window: deque[Future[list[FrameResult]]] = deque()
     executor = ThreadPoolExecutor(max_workers=workers, thread_name_prefix="siwnet-frame")
     try:
         while True:
@@ -83,25 +83,25 @@ def run_pipeline(estimator: FrictionEstimator, inputs: Iterable[tuple[str, Path]
         executor.shutdown(wait=False, cancel_futures=True)
 
 
-def _wait(task: Future, frame_timeout: FrameTimeout | None) -> list[FrameResult]:
+def _wait(task: Future[list[FrameResult]], frame_timeout: FrameTimeout | None) -> list[FrameResult]:
     while True:
         try:
             return task.result(timeout=None if frame_timeout is None else 0.5)
-        except FutureTimeout:
-            if frame_timeout.stuck is not None:
+        except FutureTimeout:  # only with a frame_timeout
+            if frame_timeout is not None and frame_timeout.stuck is not None:
                 raise StuckModelError(
                     f"a model run went on past its time limit ({frame_timeout.stuck.limit:g} s) and could not be "
                     "stopped; the model cannot run any more frames in this process"
                 ) from None
 
 
-def _take(inputs: Iterator, size: int) -> Iterator[list]:
+def _take(inputs: Iterator[tuple[str, Any]], size: int) -> Iterator[list[tuple[str, Any]]]:
     while chunk := list(itertools.islice(inputs, size)):
         yield chunk
 
 
 def run_task(estimator: FrictionEstimator, task: list[tuple[str, Path]], keep_frames: bool = False,
-             read: Callable[[Any], bytes] = frames.read_frame_bytes,
+             read: Callable[[Any], bytes | np.ndarray] = frames.read_frame_bytes,
              frame_timeout: FrameTimeout | None = None) -> list[FrameResult]:
     """One FrameResult per (name, source): `read(source)` gives the frame's bytes (FrameError with the
     reason when it cannot), then decode, warp and one model run for the frames that could be read."""
@@ -134,15 +134,17 @@ def _decode_buffer(estimator: FrictionEstimator) -> np.ndarray | None:
 
 
 def _prepare(estimator: FrictionEstimator, result: FrameResult, keep_frame: bool,
-             read: Callable[[Any], bytes] = frames.read_frame_bytes, source=None) -> np.ndarray | None:
+             read: Callable[[Any], bytes | np.ndarray] = frames.read_frame_bytes,
+             source: Any = None) -> np.ndarray | None:
     """The frame's BEV, or None with result.error saying why it could not be made."""
     try:
         # A kept frame (for rendering) must not be overwritten by the next one: no shared buffer then.
         out = None if keep_frame else _decode_buffer(estimator)
         data = read(result.path if source is None else source)
-        decoded = isinstance(data, np.ndarray)  # a raw image message of a bag comes decoded
-        frame = data if decoded else estimator.decode(data, out=out)
-        frame = estimator.check(frame, None if decoded else data)
+        if isinstance(data, np.ndarray):  # a raw image message of a bag comes decoded
+            frame = estimator.check(data, None)
+        else:
+            frame = estimator.check(estimator.decode(data, out=out), data)
         bev = estimator.warp(frame)
     except ValueError as error:  # FrameError: the reason is for the user
         result.error = str(error)
@@ -167,7 +169,7 @@ def _estimate(estimator: FrictionEstimator, batch: list[FrameResult], bevs: np.n
                 result.error = str(error)
             return
         except Exception as error:  # e.g. out of memory: these frames fail, the run goes on
-            if watch is not None and watch.terminated:
+            if frame_timeout is not None and watch is not None and watch.terminated:
                 reason = (f"the model did not finish within the time limit ({frame_timeout.seconds_per_frame:g} s "
                           f"per frame) and was stopped")
             else:

@@ -15,8 +15,10 @@ from typing import Iterable
 import cv2
 import numpy as np
 
+from siwnet.calibration.calibration import Calibration
 from siwnet.model_contract import DEFAULT_INTERVAL_LEVEL
 from siwnet.regular_files import replacing
+from siwnet.runtime.estimate import Estimate
 from siwnet.text_escape import escape_text
 
 RENDER_WIDTH = 1280  # the frame is shown at this width, whatever the camera's size
@@ -34,14 +36,15 @@ def friction_colour(friction: float) -> tuple[int, int, int]:
     return (0, green, red)
 
 
-def render_frame(frame: np.ndarray, bev: np.ndarray, estimate, calibration, interval_level: float) -> np.ndarray:
+def render_frame(frame: np.ndarray, bev: np.ndarray, estimate: Estimate, calibration: Calibration,
+                 interval_level: float) -> np.ndarray:
     """The annotated picture of a frame as decoded (full size, or at a decode reduction)."""
     reduction = round(calibration.image_width / frame.shape[1])
     roi = calibration.roi_image_points if reduction == 1 else calibration.scaled(reduction).roi_image_points
     return render_estimate(frame, roi, bev, estimate, interval_level)
 
 
-def render_estimate(frame: np.ndarray, roi_image_points: np.ndarray, bev: np.ndarray, estimate,
+def render_estimate(frame: np.ndarray, roi_image_points: np.ndarray, bev: np.ndarray, estimate: Estimate,
                     interval_level: float = DEFAULT_INTERVAL_LEVEL) -> np.ndarray:
     """The annotated picture (BGR) for one frame and its estimate.
 
@@ -65,7 +68,7 @@ def render_estimate(frame: np.ndarray, roi_image_points: np.ndarray, bev: np.nda
     return np.vstack([view, gauge])
 
 
-def _draw_gauge(canvas: np.ndarray, estimate, interval_level: float) -> None:
+def _draw_gauge(canvas: np.ndarray, estimate: Estimate, interval_level: float) -> None:
     left, right, top, bottom = 40, canvas.shape[1] - 40, 50, 80
     span = right - left
 

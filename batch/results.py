@@ -24,7 +24,7 @@ import stat
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import BinaryIO, Callable, Iterable, Iterator, TextIO
+from typing import IO, Callable, Iterable, Iterator, TextIO
 
 from siwnet.batch.output_lock import lock_descriptor, lock_output
 from siwnet.regular_files import NotARegularFileError, OutputError, open_regular, replacing
@@ -85,7 +85,7 @@ def format_line(row: ResultRow, fmt: str) -> str:
     numbers = {name: format_number(value) for name, value in row.numbers().items()}
     image, error = text_cell(row.name, fmt), text_cell(row.error, fmt)
     if fmt == "jsonl":
-        record = {"image": image, "status": row.status}
+        record: dict[str, str | float | None] = {"image": image, "status": row.status}
         record.update({name: (float(text) if text else None) for name, text in numbers.items()})
         record["error"] = error
         return json.dumps(record, ensure_ascii=False) + "\n"
@@ -100,7 +100,7 @@ def header_line(fmt: str) -> str:
     return HEADER + "\n" if fmt == "csv" else ""
 
 
-def read_rows(path: str | Path, fmt: str) -> Iterator[dict]:
+def read_rows(path: str | Path, fmt: str) -> Iterator[dict[str, str]]:
     """Complete rows of an output file as dicts of strings (numbers as text, "" when empty).
 
     Text cells are unescaped, so `image` is the input's name as the run had it. A last
@@ -112,7 +112,7 @@ def read_rows(path: str | Path, fmt: str) -> Iterator[dict]:
         yield from parse_rows(file, fmt, str(path))
 
 
-def parse_rows(file: BinaryIO, fmt: str, source: str) -> Iterator[dict]:
+def parse_rows(file: IO[bytes], fmt: str, source: str) -> Iterator[dict[str, str]]:
     """The rows of a results file open in binary, checked line by line (see read_rows).
 
     A line is read up to MAX_LINE bytes at a time, so that a file without newlines is
@@ -151,7 +151,7 @@ def _not_results(source: str, fmt: str, number: int, problem: str) -> OutputErro
                             "it is left as it was: give another output file, or the format it was written in")
 
 
-def _parse_line(line: str, fmt: str) -> tuple[dict | None, str]:
+def _parse_line(line: str, fmt: str) -> tuple[dict[str, str] | None, str]:
     """(row, "") for a valid row, (None, what is wrong) otherwise."""
     if fmt == "csv":
         try:
@@ -185,7 +185,7 @@ def _parse_line(line: str, fmt: str) -> tuple[dict | None, str]:
     return cells, ""
 
 
-def _row_from_text(row: dict) -> ResultRow:
+def _row_from_text(row: dict[str, str]) -> ResultRow:
     if row["status"] != "ok":
         return ResultRow.failed(row["image"], row["error"])
     return ResultRow.ok(row["image"], Estimate(*(float(row[name]) for name in NUMBER_FIELDS)))
@@ -224,7 +224,7 @@ class ResultWriter:
             if existed:
                 _refuse_an_input(self.path, descriptor, inputs)
             if resume:
-                rows = self._kept_rows(descriptor)
+                rows: Iterable[ResultRow] = self._kept_rows(descriptor)
                 if keep is not None:
                     rows = list(rows)
                     self.done = set(keep(set(self.done)))
@@ -244,6 +244,7 @@ class ResultWriter:
 
     def _open_stream(self, resume: bool) -> bool:
         """Open a FIFO or device target as a stream; False when the target is a regular file or missing."""
+        assert self.path is not None  # a file output: stdout is never opened here
         try:
             status = os.stat(self.path)
         except FileNotFoundError:
@@ -278,6 +279,7 @@ class ResultWriter:
         The new file is locked before it is renamed into place (the caller then releases
         the old one), so no other run gets in between.
         """
+        assert self.path is not None  # resuming needs a file
         replacement = -1
         try:
             with replacing(self.path, "w", encoding="utf-8") as out:
@@ -321,7 +323,7 @@ class ResultWriter:
     def __enter__(self) -> "ResultWriter":
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
 

@@ -29,8 +29,8 @@ class ResumeMismatchError(OutputError):
         self.fused = fused
 
 
-def check_resumable(estimator: FrictionEstimator, rows: list[dict], paths: dict[str, Path], source: str,
-                    fused_after: Callable[[list[dict]], list[dict]] | None = None) -> None:
+def check_resumable(estimator: FrictionEstimator, rows: list[dict[str, str]], paths: dict[str, Path], source: str,
+                    fused_after: Callable[[list[dict[str, str]]], list[dict[str, str]]] | None = None) -> None:
     """ResumeMismatchError when the kept ok rows of `rows` (the file's rows, as read_rows gives them)
     are not what this run writes.
 
