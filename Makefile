@@ -1,9 +1,10 @@
-# Two entry points for a fresh clone: `make demo` and `make test`.
+# Two entry points for a fresh clone: `make demo` and `make test`. While changing code:
+# `make test-fast` and `make lint` (CONTRIBUTING.md).
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test install install-dev demo-model demo-int8 uncertainty-study bench cameras examples clean lock arm64-smoke arm64-smoke-s8s8 image test-minimums ort-versions
+.PHONY: demo test test-fast lint install install-dev demo-model demo-int8 uncertainty-study bench cameras examples clean lock arm64-smoke arm64-smoke-s8s8 image test-minimums ort-versions
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -31,6 +32,24 @@ demo: install
 
 test: install-dev
 	$(BIN)/python -m pytest -q
+
+# The developer loop installs once, and again only when the dependencies change.
+DEV_INSTALLED := $(VENV)/.dev-installed
+$(DEV_INSTALLED): pyproject.toml requirements/deploy.lock
+	$(MAKE) install-dev
+	touch $@
+
+# Every package's tests but those marked slow (end-to-end runs, training, the browser): about two
+# minutes on 2 cores. `make test` runs them all.
+test-fast: $(DEV_INSTALLED)
+	$(BIN)/python -m pytest -q -m 'not slow'
+
+# Formatting and lint (ruff, [tool.ruff]) and types (mypy, [tool.mypy]: strict on runtime/,
+# calibration/ and batch/), with the tools pinned in the [dev] extra.
+lint: $(DEV_INSTALLED)
+	$(BIN)/ruff format --check .
+	$(BIN)/ruff check .
+	$(BIN)/python .ci/typecheck.py
 
 # The base dependencies at their declared lower bounds (pyproject.toml, `==` on each) in an
 # environment of their own, running the deployment-side tests (no torch; onnx only to build
