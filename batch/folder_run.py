@@ -198,7 +198,8 @@ def _write(writer: ResultWriter, result: FrameResult, estimator: FrictionEstimat
     writer.write(ResultRow.ok(result.name, result.estimate))
     if renders is None and not getattr(writer, "pictures", False):
         return
-    assert result.frame is not None and result.bev is not None  # kept for rendering (run_pipeline's keep_frames)
+    # The frames are kept for rendering (run_pipeline's keep_frames), of a calibrated camera.
+    assert result.frame is not None and result.bev is not None and estimator.calibration is not None
     picture = render_frame(result.frame, result.bev, result.estimate, estimator.calibration,
                            estimator.contract.interval_level)
     if getattr(writer, "pictures", False):

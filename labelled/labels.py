@@ -255,6 +255,6 @@ def _parse_row(
         if not group:
             problems.append("empty group")
 
-    if problems:
+    if problems or image is None:  # no image path is a problem already
         return None, problems
     return LabelledFrame(number, image, grip, timestamp, group, tuple(cells)), []

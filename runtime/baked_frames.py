@@ -19,7 +19,8 @@ from siwnet.model_contract import BakedInput, calibration_sha256
 MAX_CALIBRATION_BYTES = 1 << 20
 
 
-def check_same_calibration(baked: BakedInput, given, own: Calibration, model_name: str) -> None:
+def check_same_calibration(baked: BakedInput, given: Calibration | str | Path | None, own: Calibration,
+                           model_name: str) -> None:
     """CalibrationError unless `given` (None, a file or a Calibration) is the baked model's calibration."""
     if given is None:
         return
@@ -27,8 +28,9 @@ def check_same_calibration(baked: BakedInput, given, own: Calibration, model_nam
         same = (given.image_size == own.image_size and tuple(given.bev_size) == tuple(own.bev_size)
                 and np.allclose(given.bev_from_image, own.bev_from_image, rtol=1e-12, atol=0)
                 and given.has_distortion == own.has_distortion
-                and (not own.has_distortion or np.array_equal(given.distortion_coefficients,
-                                                              own.distortion_coefficients)))
+                and (own.distortion_coefficients is None or given.distortion_coefficients is None
+                     or not own.has_distortion
+                     or np.array_equal(given.distortion_coefficients, own.distortion_coefficients)))
         if not same:
             raise CalibrationError(f"{model_name} is baked for another calibration than the one given; "
                                    "give no calibration (the model has its own) or bake the model for this camera")
@@ -52,11 +54,13 @@ def model_frame(frame: np.ndarray, baked: BakedInput, model_name: str) -> np.nda
     # A copy: the caller may decode the next frame into the same buffer before this one runs
     # (the folder pipeline does), and the result here plays the part of a BEV, which is new.
     if frame.shape == expected:
-        return frame.copy()
+        own: np.ndarray = frame.copy()
+        return own
     width, height = baked.frame_size
     if frame.ndim == 3 and frame.shape == (height, width, 3):
         if baked.pixel_format == "rgb":
-            return np.ascontiguousarray(frame[..., ::-1])
+            rgb: np.ndarray = np.ascontiguousarray(frame[..., ::-1])
+            return rgb
         if baked.pixel_format == "nv12":
             return bgr_to_nv12(frame)
     raise FrameError(describe_mismatch(frame.shape, baked, model_name))
@@ -72,7 +76,7 @@ def check_batch(frames: np.ndarray, baked: BakedInput, model_name: str) -> np.nd
     return frames
 
 
-def describe_mismatch(shape, baked: BakedInput, model_name: str) -> str:
+def describe_mismatch(shape: tuple[int, ...], baked: BakedInput, model_name: str) -> str:
     width, height = baked.frame_size
     scale = f" (the calibrated size at 1/{baked.scale})" if baked.scale > 1 else ""
     layout = f"{baked.pixel_format.upper()} [{', '.join(map(str, baked.frame_shape()))}]"

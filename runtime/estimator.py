@@ -80,7 +80,8 @@ class FrictionEstimator:
         self.baked: BakedInput | None = None
         self.input_name = INPUT_NAME
         self.reduction = 1
-        self._warps = {}
+        self._warps: dict[tuple[int, int], BevWarp] = {}
+        self.calibration: Calibration | None = None
         if is_baked(self.session):
             self.contract, self.baked = read_baked_contract(self.session, str(self.model_path))
             self.input_name = FRAME_INPUT_NAME
@@ -178,7 +179,7 @@ class FrictionEstimator:
         data = frames.read_frame_bytes(path)
         return self.warp(self.check(self.decode(data), data))
 
-    def estimate_bevs(self, bevs: np.ndarray, run_options=None) -> Estimates:
+    def estimate_bevs(self, bevs: np.ndarray, run_options: ort.RunOptions | None = None) -> Estimates:
         """Run the model on a uint8 batch [N, S, S, 3] of BGR BEVs.
 
         ModelOutputError when an output is not of shape [N]; each frame's values are checked
@@ -205,7 +206,7 @@ class FrictionEstimator:
         return self.estimate_bevs(self.load_bev(path)[None])[0]
 
 
-def open_model(path: Path, settings: SessionSettings, provider: str):
+def open_model(path: Path, settings: SessionSettings, provider: str) -> ort.InferenceSession:
     """An onnxruntime session for a model file; one-line ModelContractError when it cannot load."""
     if not path.is_file():
         raise ModelContractError(f"{path}: model file not found")

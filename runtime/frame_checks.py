@@ -119,7 +119,8 @@ def _grid(width: int, height: int, count: int) -> tuple[np.ndarray, np.ndarray]:
 
 def _flat(y: np.ndarray, x: np.ndarray, width: int) -> np.ndarray:
     """Flat byte indices (samples, 3) of BGR pixels (y, x): numpy copies bytes faster than 3-byte pixels."""
-    return ((y * width + x) * 3)[:, None] + np.arange(3)
+    indices: np.ndarray = ((y * width + x) * 3)[:, None] + np.arange(3)
+    return indices
 
 
 class FrameChecks:
@@ -166,7 +167,7 @@ def road_view_measures(frame: np.ndarray, samples: np.ndarray) -> dict[str, floa
             "dark": float(np.mean(luma < 4.5)), "bright": float(np.mean(luma > 250.5))}
 
 
-def check_road_view(frame: np.ndarray, roi_samples, frame_samples) -> None:
+def check_road_view(frame: np.ndarray, roi_samples: np.ndarray, frame_samples: np.ndarray) -> None:
     """UnusableFrameError with the reason when the ROI shows no usable picture of the road."""
     roi = road_view_measures(frame, roi_samples)
     problem = _view_problem(roi)
@@ -223,7 +224,7 @@ def scan_damage_scores(frame: np.ndarray, mcu_width: int, mcu_height: int) -> np
 
 
 @functools.lru_cache(maxsize=16)
-def _sample_layout(height: int, width: int, mcu_width: int, mcu_height: int):
+def _sample_layout(height: int, width: int, mcu_width: int, mcu_height: int) -> tuple[np.ndarray, int] | None:
     """The bytes of a frame the scan damage check reads, as flat indices, and the MCU columns.
 
     One pixel per MCU, its middle column (a block's DC lifts all its pixels alike; two per
@@ -258,7 +259,8 @@ def _boundary_steps(samples: np.ndarray) -> np.ndarray:
     """
     per_mcu = np.tensordot(_STEP_WEIGHTS, samples.astype(np.float32), axes=([0, 1], [0, 1]))  # (3, boundaries, columns)
     net = per_mcu[:, 1:-1] - 0.5 * (per_mcu[:, :-2] + per_mcu[:, 2:])
-    return np.clip(net, -STEP_CLIP, STEP_CLIP)
+    steps: np.ndarray = np.clip(net, -STEP_CLIP, STEP_CLIP)
+    return steps
 
 
 def _step_weights() -> np.ndarray:

@@ -17,9 +17,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from siwnet.calibration.calibration import DECODE_REDUCTIONS, FrameError
+from siwnet.calibration.calibration import DECODE_REDUCTIONS
+from siwnet.calibration.calibration import FrameError as FrameError  # this module's readers raise it
 from siwnet.runtime import jpeg_decoding
-from siwnet.runtime.image_headers import ImageHeader, png_is_truncated, probe_header
+from siwnet.runtime.image_headers import ImageHeader, png_is_truncated
+from siwnet.runtime.image_headers import probe_header as probe_header  # estimator: a frame's size before decoding
 
 # Every format image_headers.py reads: JPEG, PNG, TIFF, BMP, WebP, PPM/PGM.
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".jpe", ".png", ".tif", ".tiff", ".bmp", ".webp", ".ppm", ".pgm", ".pnm")

@@ -115,7 +115,7 @@ def _probe_tiff(data: bytes) -> ImageHeader:
         tag, kind, number, value = struct.unpack_from(order + "HHI4s", data, directory + 2 + 12 * index)
         tags[tag] = (kind, number, value)
 
-    def first(tag: int, default: int | None = None) -> int | None:
+    def first(tag: int, default: int) -> int:
         """The first value of a SHORT or LONG tag (inline or at its offset)."""
         if tag not in tags:
             return default
@@ -128,7 +128,7 @@ def _probe_tiff(data: bytes) -> ImageHeader:
             if offset + size > len(data):
                 raise FrameError("truncated or corrupt TIFF (a tag's value lies past the end of the file)")
             value = data[offset:offset + size]
-        return struct.unpack(order + ("H" if size == 2 else "I"), value[:size])[0]
+        return int(struct.unpack(order + ("H" if size == 2 else "I"), value[:size])[0])
 
     width, height = first(256, 0), first(257, 0)
     samples, bits, photometric = first(277, 1), first(258, 1), first(262, 1)
@@ -196,7 +196,8 @@ def _probe_pnm(data: bytes) -> ImageHeader:
     kind = data[1:2]
     if kind in b"14":
         raise FrameError("1-bit PBM image (black and white): not a camera frame")
-    values, position = [], 2
+    values: list[int] = []
+    position = 2
     while len(values) < 3:
         while position < len(data) and data[position:position + 1] in b" \t\r\n\v\f":
             position += 1

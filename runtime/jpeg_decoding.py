@@ -146,19 +146,21 @@ def decode(data: bytes, size: tuple[int, int], channels: int, reduction: int,
     return _strict(data, "BGR", min_height=wanted[0], min_width=wanted[1], buffer=_fits(out, (*wanted, 3)))
 
 
-def _header(data: bytes, **scale) -> tuple[int, int]:
+def _header(data: bytes, **scale: int) -> tuple[int, int]:
     """(height, width) the decode gives at the scale asked for."""
     try:
-        return tuple(simplejpeg.decode_jpeg_header(data, strict=True, **scale)[:2])
+        height, width = simplejpeg.decode_jpeg_header(data, strict=True, **scale)[:2]
+        return (height, width)
     except ValueError as error:
         raise _corrupt(error) from None
 
 
-def _strict(data: bytes, colorspace: str, **scale) -> np.ndarray:
+def _strict(data: bytes, colorspace: str, **scale: int | np.ndarray | None) -> np.ndarray:
     if scale.get("buffer") is None:
         scale.pop("buffer", None)
     try:
-        return simplejpeg.decode_jpeg(data, colorspace, strict=True, **scale)
+        image: np.ndarray = simplejpeg.decode_jpeg(data, colorspace, strict=True, **scale)
+        return image
     except ValueError as error:
         raise _corrupt(error) from None
 

@@ -17,11 +17,15 @@ import hashlib
 import json
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from siwnet.model_contract import OUTPUT_NAMES, ModelContractError
 from siwnet.onnx_versions import ModelFileError, fields
+
+if TYPE_CHECKING:
+    import onnxruntime as ort
 
 KNOWN_ANSWERS_KEY = "siwnet.known_answers"
 GRAPH_SHA256_KEY = "siwnet.graph_sha256"
@@ -33,7 +37,8 @@ QUANTISED_LIMITS = {"friction": 0.01, "bounds": 0.02}
 FLOAT_LIMITS = {"friction": 1e-3, "bounds": 1e-3}
 # Per-channel (B, G, R) mean and standard deviation of BEVs of `siwnet synth` frames of the
 # bundled camera, for exports that are given no frames.
-ROAD_MEAN, ROAD_SPREAD = (164, 155, 149), (56, 53, 52)
+ROAD_MEAN: tuple[int, ...] = (164, 155, 149)
+ROAD_SPREAD: tuple[int, ...] = (56, 53, 52)
 GRAPH_FIELD = 7  # ModelProto.graph in onnx.proto
 
 
@@ -46,8 +51,8 @@ class TextureSpec:
     """One known-answer BEV: a seed and the per-channel (B, G, R) mean and spread of its pixels."""
 
     seed: int
-    mean: tuple[int, int, int]
-    spread: tuple[int, int, int]
+    mean: tuple[int, ...]  # three, as a model's metadata is checked to hold
+    spread: tuple[int, ...]
 
 
 # SplitMix64 (Steele et al. 2014): a counter-based generator of plain integer arithmetic, so
@@ -57,7 +62,8 @@ def _splitmix64(seed: int, count: int) -> np.ndarray:
         z = np.arange(1, count + 1, dtype=np.uint64) * np.uint64(0x9E3779B97F4A7C15) + np.uint64(seed)
         z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
         z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-        return z ^ (z >> np.uint64(31))
+        mixed: np.ndarray = z ^ (z >> np.uint64(31))
+        return mixed
 
 
 def _noise(seed: int, rows: int, cols: int, height: int, width: int) -> np.ndarray:
@@ -151,12 +157,12 @@ def read_answers(text: str, model_name: str) -> tuple[list[TextureSpec], dict[st
     return specs, outputs
 
 
-def input_shape(session) -> tuple[int, ...]:
+def input_shape(session: ort.InferenceSession) -> tuple[int, ...]:
     """The model's one input's shape without the batch: (324, 324, 3) for a contract model."""
     return tuple(int(v) for v in session.get_inputs()[0].shape[1:])
 
 
-def check_model(session, model_bytes: bytes, metadata: dict[str, str], quantised: bool,
+def check_model(session: ort.InferenceSession, model_bytes: bytes, metadata: dict[str, str], quantised: bool,
                 model_name: str, where: str) -> float:
     """Check the graph's hash and run the known answers; SelfTestError with the worst output.
 

@@ -16,7 +16,7 @@ class LatencyHistogram:
     GROWTH = 1.001
     BINS = 21_000
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.counts = [0] * self.BINS
         self.total = 0
 
@@ -39,4 +39,4 @@ class LatencyHistogram:
             seen += count
             if seen >= rank:
                 break
-        return self.SMALLEST_S * self.GROWTH ** (index + 0.5)
+        return self.SMALLEST_S * float(self.GROWTH ** (index + 0.5))

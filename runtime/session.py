@@ -14,6 +14,7 @@ from __future__ import annotations
 import importlib
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import onnxruntime as ort
 
@@ -140,8 +141,8 @@ def _refuse_if_too_new(model: str | Path | bytes) -> None:
     if oldest is None:
         upgrade = "no onnxruntime release known to this siwnet opens it; re-export the model"
     else:
-        release = f"{oldest[0]}.{oldest[1]}"
-        upgrade = f"the oldest that opens it is {release}: pip install -U 'onnxruntime>={release}'"
+        oldest_text = f"{oldest[0]}.{oldest[1]}"
+        upgrade = f"the oldest that opens it is {oldest_text}: pip install -U 'onnxruntime>={oldest_text}'"
     raise OnnxruntimeTooOldError(
         f"{name}: {versions.describe()} is newer than onnxruntime {ort.__version__} opens; {upgrade}"
     ) from None
@@ -150,7 +151,7 @@ def _refuse_if_too_new(model: str | Path | bytes) -> None:
 _registered_plugins: set[str] = set()
 
 
-def _openvino_devices() -> list:
+def _openvino_devices() -> list[Any]:
     """The OpenVINO plugin's CPU devices, registering the plugin library once per process."""
     if not hasattr(ort, "register_execution_provider_library"):
         raise ProviderError(

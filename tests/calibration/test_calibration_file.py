@@ -90,6 +90,13 @@ def test_save_and_load_round_trip(tmp_path, camera_info_path):
     assert second.read_bytes() == path.read_bytes()
 
 
+def test_ground_calibration_without_a_camera_matrix_is_refused_in_one_line(camera_info_path):
+    info = dataclasses.replace(load_camera_info(camera_info_path), camera_matrix=None, distortion_coefficients=None)
+    with pytest.raises(CalibrationError, match="camera_matrix: missing") as caught:
+        calibration_from_ground(info, 1.3, 7.0, 16.0, 1.8, 2.2)
+    assert "\n" not in str(caught.value)
+
+
 def test_bundled_camera_equals_the_example_and_is_reproduced_by_the_command(tmp_path, repo_root, camera_info_path):
     example = repo_root / "examples" / "camera.yaml"
     assert Path(DEFAULT_CAMERA).read_bytes() == example.read_bytes()
