@@ -12,10 +12,14 @@ from __future__ import annotations
 
 import shutil
 import sys
-import tomllib
 from pathlib import Path
 
 from mypy import api
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10: mypy brings tomli
+    import tomli as tomllib
 
 ROOT = Path(__file__).resolve().parent.parent
 TREE = Path("build/typecheck")  # pyproject.toml's mypy_path, relative to ROOT
