@@ -39,6 +39,7 @@ def small_frames(tmp_path_factory, write_frames):
 
 
 @pytest.mark.parametrize("batch_size,workers", [(1, 1), (1, 2), (3, 2), (4, 3)])
+@pytest.mark.slow
 def test_pipeline_equals_single_frames_with_full_decode(batch_size, workers, small_frames, onnx_model_path, small_camera_path):
     estimator = FrictionEstimator(onnx_model_path, small_camera_path, decode="full")
     inputs = [(path.name, path) for path in small_frames]
@@ -65,6 +66,7 @@ def test_reduced_decode_is_chosen_from_the_far_edge_sampling(small_camera_path):
     assert choose_reduction(paper) == 1
 
 
+@pytest.mark.slow
 def test_pipeline_with_reduced_decode_equals_its_single_frame_path(wide_frames, onnx_model_path):
     estimator = FrictionEstimator(onnx_model_path, WIDE)
     assert estimator.reduction == 2
@@ -76,6 +78,7 @@ def test_pipeline_with_reduced_decode_equals_its_single_frame_path(wide_frames, 
         assert result.estimate.upper == pytest.approx(single.upper, abs=1e-6)
 
 
+@pytest.mark.slow
 def test_reduced_decode_stays_within_a_resampling_difference(wide_frames, onnx_model_path):
     """Bound for reduced decode, and why.
 

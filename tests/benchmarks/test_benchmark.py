@@ -64,6 +64,7 @@ def table_rows(text: str) -> list[list[str]]:
     return [[cell.strip() for cell in row.strip("|").split("|")] for row in rows]
 
 
+@pytest.mark.slow
 def test_quick_run_writes_and_prints_the_table(quick_run):
     done, output = quick_run
     assert done.returncode == 0, done.stderr[-2000:]
@@ -74,6 +75,7 @@ def test_quick_run_writes_and_prints_the_table(quick_run):
     assert re.search(r"2-core sgemm: \d+ GFLOP/s", text)
 
 
+@pytest.mark.slow
 def test_table_is_well_formed(quick_run):
     _, output = quick_run
     rows = table_rows(output.read_text())
@@ -97,6 +99,7 @@ def test_table_is_well_formed(quick_run):
     assert [runtime_fp32[1], runtime_int8[1]] == ["fp32", "int8"]
 
 
+@pytest.mark.slow
 def test_engines_agree_where_they_should(quick_run):
     """(a) and (b) are the same fp32 model: their results agree to float precision; int8 differs, a little."""
     _, output = quick_run
@@ -106,6 +109,7 @@ def test_engines_agree_where_they_should(quick_run):
     assert float(reference[9]) < 1e-4 and float(reference[10]) < 1e-4
 
 
+@pytest.mark.slow
 def test_goals_are_evaluated(quick_run):
     _, output = quick_run
     text = output.read_text()
@@ -113,6 +117,7 @@ def test_goals_are_evaluated(quick_run):
     assert re.search(r"- \(c\) / \(a\): \d+\.\d\d \(goal <= 0\.2\) (met|MISSED)", text)
 
 
+@pytest.mark.slow
 def test_openvino_row_or_the_reason_it_is_missing(quick_run):
     _, output = quick_run
     text = output.read_text()

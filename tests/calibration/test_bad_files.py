@@ -136,6 +136,7 @@ def check(path: Path) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.parametrize("name", sorted(CORPUS))
+@pytest.mark.slow
 def test_bad_file_is_refused_with_one_line(name, tmp_path):
     content, expected = CORPUS[name]
     path = tmp_path / f"{name}.yaml"

@@ -125,6 +125,7 @@ ROUND_TRIP_PSNR_DB = 33.0
 
 
 @pytest.mark.parametrize("camera", [RECTIFIED, RAW], ids=["rectified", "distorted"])
+@pytest.mark.slow
 def test_rendered_texture_warps_back_to_the_texture(camera):
     calibration = calibration_from_ground(camera, HEIGHT, 6.5, 17.5, 2.0, 2.0).scaled(2)
     image_from_ground = geometry.image_from_ground(calibration.camera_matrix, HEIGHT)
@@ -142,6 +143,7 @@ def test_rendered_texture_warps_back_to_the_texture(camera):
         assert psnr(BevWarp(undistorted_only).warp(frame), expected) < ROUND_TRIP_PSNR_DB - 5
 
 
+@pytest.mark.slow
 def test_antialiased_warp_is_closer_to_the_area_average_on_fine_texture():
     # Half-size frame and half-size BEV: the ROI shrinks as much as the full-size one.
     full = calibration_from_ground(RECTIFIED, HEIGHT, 6.5, 17.5, 2.0, 2.0)
@@ -166,6 +168,7 @@ def test_antialiased_warp_is_closer_to_the_area_average_on_fine_texture():
     assert antialiased > 48.0
 
 
+@pytest.mark.slow
 def test_reduced_decoding_with_the_scaled_calibration_gives_the_same_bev():
     calibration = calibration_from_ground(RECTIFIED, HEIGHT, 6.5, 17.5, 2.0, 2.0)
     frame = draw_ground_frame(calibration.image_size, geometry.image_from_ground(RECTIFIED.camera_matrix, HEIGHT), road_texture(3))

@@ -54,6 +54,7 @@ def convex_quads(draw):
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(points=convex_quads(), bev=st.sampled_from([(324, 324), (256, 192), (100, 300)]))
+@pytest.mark.slow
 def test_points_stores_the_perspective_transform_of_opencv(points, bev):
     with tempfile.TemporaryDirectory() as folder:
         output = Path(folder) / "cam.yaml"

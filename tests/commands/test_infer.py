@@ -183,6 +183,7 @@ def test_render_writes_a_readable_picture_per_good_frame(mixed_folder, onnx_mode
     assert gauge.std() > 20  # a scale, an interval and text, not an empty strip
 
 
+@pytest.mark.slow
 def test_closed_stdout_pipe_ends_quietly(mixed_folder, onnx_model_path, small_camera_path):
     """`siwnet-infer dir | head -2`: no traceback when the reader of stdout goes away."""
     import subprocess

@@ -18,6 +18,7 @@ def rows_of(path) -> dict[str, dict]:
         return {os.path.basename(row["image"]): row for row in csv.DictReader(file)}
 
 
+@pytest.mark.slow
 def test_a_folder_of_every_format_gets_a_row_per_frame_and_counts_what_it_skipped(
         tmp_path, textured_frame, onnx_model_path, small_camera_path, capsys):
     folder = tmp_path / "frames"

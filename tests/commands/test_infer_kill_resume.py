@@ -61,6 +61,7 @@ def assert_complete_rows(out) -> list[list[str]]:
 
 
 @pytest.mark.parametrize("stop_signal", [signal.SIGTERM, signal.SIGKILL])
+@pytest.mark.slow
 def test_killed_run_parses_and_resume_completes_it(stop_signal, folder, onnx_model_path, small_camera_path, tmp_path):
     out = tmp_path / "results.csv"
     process = start(folder, out, onnx_model_path, small_camera_path)

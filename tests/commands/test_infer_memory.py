@@ -6,6 +6,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 # Runs siwnet-infer as a child and prints the child's peak resident set (KiB).
 PEAK_OF_CHILD = (
     "import resource, subprocess, sys\n"
@@ -22,6 +24,7 @@ def peak_rss_kib(folder, out, model, camera) -> int:
     return int(result.stdout.strip())
 
 
+@pytest.mark.slow
 def test_peak_memory_does_not_grow_with_the_number_of_frames(tmp_path, onnx_model_path, small_camera_path, write_frames):
     unique = write_frames(tmp_path / "unique", 50)
     few, many = tmp_path / "few", tmp_path / "many"

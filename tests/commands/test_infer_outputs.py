@@ -105,6 +105,7 @@ def start(folder, out, camera, *extra) -> subprocess.Popen:
     return subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 
 
+@pytest.mark.slow
 def test_a_second_writer_of_the_same_output_is_refused_and_the_first_loses_nothing(tmp_path, write_frames,
                                                                                      small_camera_path, run):
     # Two runs on one output left 55 of 68 rows and a garbled line, both exit 0.
@@ -225,6 +226,7 @@ def test_a_fifo_with_a_reader_gets_the_rows_as_a_stream(small_camera_path, frame
     assert rows[0] == list(results.FIELDS) and rows[1][:2] == [str(frame), "ok"]
 
 
+@pytest.mark.slow
 def test_two_inputs_never_render_to_the_same_picture(run, frame, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     for name in ["d/a/b.jpg", "d/a__b.jpg", "d/X.jpg", "d/x.jpg", "d/c:d.jpg", "d/c_d.jpg"]:

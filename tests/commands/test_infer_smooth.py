@@ -82,6 +82,7 @@ def test_an_unreadable_input_keeps_the_others_fused_in_time_order(repo_root, tmp
     assert broken[:3] == clean and broken[3]["status"] == "error"
 
 
+@pytest.mark.slow
 def test_a_times_file_missing_some_inputs_warns_and_leaves_them_unfused(repo_root, tmp_path, capsys):
     folder = tmp_path / "d"
     _copy_frames(repo_root, folder, ["a.jpg", "b.jpg", "c.jpg"])
@@ -99,6 +100,7 @@ def test_a_times_file_missing_some_inputs_warns_and_leaves_them_unfused(repo_roo
 
 
 @pytest.mark.parametrize("kept", [0, 2, 5, 7])
+@pytest.mark.slow
 def test_resuming_a_fused_run_gives_the_rows_of_an_uninterrupted_one(repo_root, tmp_path, capsys, kept):
     frames = sorted((repo_root / "examples" / "frames").glob("*.jpg"))
     # Two drives of four frames each, 60 s apart: the fusion restarts at the fifth frame.

@@ -41,6 +41,7 @@ def rows(text: str) -> list[dict]:
     return list(csv.DictReader(io.StringIO(text)))
 
 
+@pytest.mark.slow
 def test_closed_stdout_refuses_results_for_stdout_and_writes_a_result_file(frames, small_camera_path, tmp_path):
     """`siwnet-infer DIR >&-` crashed with AttributeError; with -o the rows go to the file."""
     refused = subprocess.run(infer_command(frames, small_camera_path), preexec_fn=closing(1), stderr=subprocess.PIPE,
@@ -65,6 +66,7 @@ def test_closed_stderr_leaves_the_results_on_stdout_intact(frames, small_camera_
     assert [row["status"] for row in rows(result.stdout)] == ["ok"] * 3  # no summary line among the rows
 
 
+@pytest.mark.slow
 def test_a_closed_pipe_stops_the_run_in_one_line_and_a_result_file_is_still_written(frames, small_camera_path,
                                                                                     tmp_path):
     read_end, write_end = os.pipe()

@@ -28,6 +28,7 @@ pytestmark = [
 ]
 
 
+@pytest.mark.slow
 def test_node_gives_the_numbers_of_siwnet_infer(tmp_path):
     model = tmp_path / "camera-siwnet-demo.onnx"
     assert bake_main([str(REPO / "models/siwnet-demo.onnx"), "--calib", str(REPO / "examples/camera.yaml"),
@@ -54,6 +55,7 @@ def test_node_gives_the_numbers_of_siwnet_infer(tmp_path):
             assert abs(row[key] - float(expected[key])) <= 1e-5, (expected["image"], key)
 
 
+@pytest.mark.slow
 def test_node_refuses_a_frame_of_the_wrong_size(tmp_path):
     model = tmp_path / "camera-siwnet-demo.onnx"
     assert bake_main([str(REPO / "models/siwnet-demo.onnx"), "--calib", str(REPO / "examples/camera.yaml"),
@@ -65,6 +67,7 @@ def test_node_refuses_a_frame_of_the_wrong_size(tmp_path):
     assert node.returncode == 1 and "the model takes 92160 (128 x 240 x 3)" in node.stderr
 
 
+@pytest.mark.slow
 def test_node_reads_jpegs_with_a_pure_javascript_decoder(tmp_path):
     # jpeg-js rounds its colour conversion down (about half a grey level darker than
     # libjpeg-turbo), so its numbers are near siwnet-infer's, not equal to them.

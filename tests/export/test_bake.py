@@ -63,6 +63,7 @@ def graph_bevs(calibration, antialias: bool, frames: list[np.ndarray]) -> np.nda
 
 @pytest.mark.parametrize("antialias", [False, True], ids=["plain", "antialiased"])
 @pytest.mark.parametrize("camera", ["pinhole", "lens"])
+@pytest.mark.slow
 def test_the_baked_warp_is_bit_identical(lens_camera, camera, antialias):
     calibration = load_calibration(lens_camera if camera == "lens" else CAMERA)
     assert calibration.has_distortion == (camera == "lens")
@@ -73,6 +74,7 @@ def test_the_baked_warp_is_bit_identical(lens_camera, camera, antialias):
         assert np.array_equal(bev, warp.warp(frame))
 
 
+@pytest.mark.slow
 def test_tables_in_numpy_equal_the_graph(lens_camera):
     calibration = load_calibration(lens_camera)
     tables = bev_gather(calibration, True)
@@ -88,6 +90,7 @@ def bake_file(tmp_path, model, camera, *extra) -> Path:
 
 
 @pytest.mark.parametrize("model", [MODEL, INT8_MODEL], ids=["fp32", "int8"])
+@pytest.mark.slow
 def test_baked_model_equals_the_two_step_pipeline(tmp_path, lens_camera, model):
     baked = FrictionEstimator(bake_file(tmp_path, model, lens_camera), None)
     plain = FrictionEstimator(model, lens_camera, decode="full")
@@ -98,6 +101,7 @@ def test_baked_model_equals_the_two_step_pipeline(tmp_path, lens_camera, model):
             assert abs(getattr(a, name) - getattr(b, name)) <= 1e-6, (path.name, name)
 
 
+@pytest.mark.slow
 def test_pinhole_and_reduced_scale_bake(tmp_path):
     baked = FrictionEstimator(bake_file(tmp_path, MODEL, CAMERA, "--scale", "2"), None)
     plain = FrictionEstimator(MODEL, load_calibration(CAMERA).scaled(2))
@@ -108,6 +112,7 @@ def test_pinhole_and_reduced_scale_bake(tmp_path):
         assert abs(plain.estimate(small).friction - baked.estimate(small).friction) <= 1e-6
 
 
+@pytest.mark.slow
 def test_nv12_is_close_to_bgr(tmp_path, lens_camera):
     bgr = FrictionEstimator(bake_file(tmp_path, MODEL, lens_camera), None)
     nv12 = FrictionEstimator(bake_file(tmp_path, MODEL, lens_camera, "--input", "nv12"), None)
@@ -116,6 +121,7 @@ def test_nv12_is_close_to_bgr(tmp_path, lens_camera):
         assert abs(bgr.estimate(frame).friction - nv12.estimate(frame).friction) <= 0.02
 
 
+@pytest.mark.slow
 def test_rgb_input_equals_bgr(tmp_path, lens_camera):
     bgr = FrictionEstimator(bake_file(tmp_path, MODEL, lens_camera), None)
     rgb = FrictionEstimator(bake_file(tmp_path, MODEL, lens_camera, "--input", "rgb"), None)
@@ -123,6 +129,7 @@ def test_rgb_input_equals_bgr(tmp_path, lens_camera):
     assert bgr.estimate(frame).friction == rgb.estimate_bevs(np.ascontiguousarray(frame[..., ::-1]))[0].friction
 
 
+@pytest.mark.slow
 def test_metadata_describes_the_camera(tmp_path):
     path = bake_file(tmp_path, MODEL, CAMERA)
     metadata = open_session(path).get_modelmeta().custom_metadata_map
@@ -138,6 +145,7 @@ def run_cli(*args, cwd=REPO):
     return subprocess.run([sys.executable, "-m", "siwnet", *map(str, args)], capture_output=True, text=True, cwd=cwd)
 
 
+@pytest.mark.slow
 def test_refusals(tmp_path):
     baked = bake_file(tmp_path, MODEL, CAMERA)
     out = tmp_path / "out.onnx"
@@ -162,6 +170,7 @@ def test_refusals(tmp_path):
         bake(load_model(MODEL), text, "yuv")
 
 
+@pytest.mark.slow
 def test_runtime_takes_the_baked_model_without_calib(tmp_path, lens_camera):
     baked = bake_file(tmp_path, MODEL, CAMERA)
     infer = [sys.executable, "-c", "from siwnet.commands.main import infer; raise SystemExit(infer())"]
@@ -190,6 +199,7 @@ def test_runtime_takes_the_baked_model_without_calib(tmp_path, lens_camera):
     assert other.returncode == 2 and "SHA-256 differs" in other.stderr and len(other.stderr.splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_wrong_frame_size_is_one_line(tmp_path):
     estimator = FrictionEstimator(bake_file(tmp_path, MODEL, CAMERA), None)
     with pytest.raises(ValueError, match=r"baked for 1920x1024 frames, BGR \[1024, 1920, 3\]"):
@@ -207,6 +217,7 @@ def test_wrong_frame_size_is_one_line(tmp_path):
     assert "960x512 but baked-siwnet-demo-camera-bgr.onnx is baked for 1920x1024" in lines[2]
 
 
+@pytest.mark.slow
 def test_eval_runs_a_baked_model_without_calib(tmp_path):
     baked = bake_file(tmp_path, MODEL, CAMERA, "--scale", "2")
     result = run_cli("eval", "--model", baked, "--data", REPO / "examples/labels.csv", "--json")
@@ -214,6 +225,7 @@ def test_eval_runs_a_baked_model_without_calib(tmp_path):
     assert '"mae"' in result.stdout.lower()
 
 
+@pytest.mark.slow
 def test_calibrate_check_reads_the_calibration_back_from_the_model(tmp_path):
     baked = bake_file(tmp_path, MODEL, CAMERA)
     result = run_cli("calibrate", "check", baked)
@@ -223,6 +235,7 @@ def test_calibrate_check_reads_the_calibration_back_from_the_model(tmp_path):
     assert plain.returncode == 2 and "not a baked model" in plain.stderr
 
 
+@pytest.mark.slow
 def test_fleet_scorer_runs_a_baked_model(tmp_path):
     # siwnet fleet hands each Ray actor the model's bytes and the calibration read from it.
     from siwnet.commands.fleet import _checked_model_and_calibration
@@ -240,6 +253,7 @@ def test_fleet_scorer_runs_a_baked_model(tmp_path):
         assert abs(friction - reference.estimate_file(path).friction) <= 1e-5
 
 
+@pytest.mark.slow
 def test_stream_runs_a_baked_model_without_calib(tmp_path, small_camera_path, textured_frame):
     baked = bake_file(tmp_path, MODEL, small_camera_path)
     video = tmp_path / "drive.avi"
@@ -277,6 +291,7 @@ raise SystemExit(main(['bake', {model!r}, '--calib', {camera!r}, '-o', {out!r}, 
 """
 
 
+@pytest.mark.slow
 def test_bake_needs_onnx_but_not_torch(tmp_path):
     out = tmp_path / "baked.onnx"
     code = BLOCK.format(blocked=("torch",), model=str(MODEL), camera=str(CAMERA), out=str(out))
@@ -289,6 +304,7 @@ def test_bake_needs_onnx_but_not_torch(tmp_path):
     assert len(result.stderr.splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_a_baked_model_carries_its_own_self_test_on_frames(tmp_path):
     from siwnet.runtime.known_answers import KNOWN_ANSWERS_KEY, SelfTestError, read_answers
 

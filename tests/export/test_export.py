@@ -27,6 +27,7 @@ def deployed(checkpoint_path, level=0.9, scale=1.0):
     return onnx_export.DeployedSIWNet(checkpoint.model(), checkpoint.mean, checkpoint.std, level, scale).eval()
 
 
+@pytest.mark.slow
 def test_parity_on_random_and_constant_colour_images(checkpoint_path, onnx_model_path):
     rng = np.random.default_rng(7)
     random = rng.integers(0, 256, (4, 324, 324, 3), dtype=np.uint8)
@@ -42,6 +43,7 @@ def test_parity_on_random_and_constant_colour_images(checkpoint_path, onnx_model
             assert np.max(np.abs(ours[name] - reference[name])) <= 2e-5
 
 
+@pytest.mark.slow
 def test_preprocessing_in_the_graph_is_bgr_to_normalised_rgb(checkpoint_path, onnx_model_path):
     """The graph must equal the network fed with RGB, /255, (x - mean) / std, NCHW."""
     checkpoint = load_checkpoint(checkpoint_path)
@@ -104,6 +106,7 @@ def test_outputs_are_a_valid_interval(onnx_model_path):
     assert np.all(out["lower"] >= 0) and np.all(out["upper"] <= 1)
 
 
+@pytest.mark.slow
 def test_export_is_repeatable_and_sigma_scale_is_baked_in(checkpoint_path, onnx_model_path, tmp_path):
     again = tmp_path / "again.onnx"
     scaled = tmp_path / "scaled.onnx"
@@ -120,6 +123,7 @@ def test_export_is_repeatable_and_sigma_scale_is_baked_in(checkpoint_path, onnx_
     assert meta["siwnet.sigma_scale"] == "2" and meta["siwnet.interval_level"] == "0.8"
 
 
+@pytest.mark.slow
 def test_export_refuses_to_write_when_onnxruntime_disagrees(checkpoint_path, tmp_path, monkeypatch, capsys):
     real_run_torch = onnx_export.run_torch
 

@@ -12,6 +12,7 @@ from siwnet.models import DEFAULT_INT8_MODEL, DEFAULT_MODEL  # noqa: E402
 from siwnet.runtime.session import open_session  # noqa: E402
 
 
+@pytest.mark.slow
 def test_the_bundled_model_read_back_matches_onnxruntime():
     checkpoint = checkpoint_from_onnx(DEFAULT_MODEL)
     contract_scale = float(dict(open_session(DEFAULT_MODEL).get_modelmeta().custom_metadata_map)["siwnet.sigma_scale"])

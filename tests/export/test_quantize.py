@@ -127,6 +127,7 @@ def int8_export(trained_checkpoint, road_data, small_camera_path, tmp_path_facto
     return code, output
 
 
+@pytest.mark.slow
 def test_trained_checkpoint_follows_its_labels(fp32_model, road_data):
     """Guards the fixture: a model whose friction spreads with the labels makes the drift figures mean something."""
     csv_path, calibration = road_data
@@ -136,6 +137,7 @@ def test_trained_checkpoint_follows_its_labels(fp32_model, road_data):
     assert np.corrcoef(friction, split.holdout_friction)[0, 1] > 0.8
 
 
+@pytest.mark.slow
 def test_int8_export_keeps_the_contract(int8_export):
     code, path = int8_export
     assert code == 0 and path.is_file()
@@ -152,6 +154,7 @@ def test_int8_export_keeps_the_contract(int8_export):
     assert model.graph.input[0].type.tensor_type.shape.dim[0].dim_param == "N"
 
 
+@pytest.mark.slow
 def test_only_the_backbone_is_quantised(int8_export):
     """Preprocessing runs in float up to the first QuantizeLinear; the heads and the interval layer have none."""
     _, path = int8_export
@@ -172,6 +175,7 @@ def test_only_the_backbone_is_quantised(int8_export):
     assert len(heads) == 4 and all(producers.get(n.input[1]) != "DequantizeLinear" for n in heads)
 
 
+@pytest.mark.slow
 def test_int8_agrees_with_fp32_on_frames_it_was_not_calibrated_on(int8_export, fp32_model, small_camera_path):
     _, path = int8_export
     calibration = load_calibration(small_camera_path)
@@ -185,6 +189,7 @@ def test_int8_agrees_with_fp32_on_frames_it_was_not_calibrated_on(int8_export, f
     assert np.all(ours["lower"] <= ours["friction"]) and np.all(ours["friction"] <= ours["upper"])
 
 
+@pytest.mark.slow
 def test_the_fp32_reference_of_the_drift_check_is_the_exported_model(trained_checkpoint, fp32_model):
     checkpoint = load_checkpoint(trained_checkpoint)
     pre, network, post = quantize.float_parts(checkpoint, 0.9, 1.0)
@@ -197,6 +202,7 @@ def test_the_fp32_reference_of_the_drift_check_is_the_exported_model(trained_che
     assert {p.key: p.value for p in chained.metadata_props} == {p.key: p.value for p in exported.metadata_props}
 
 
+@pytest.mark.slow
 def test_drift_check_refuses_a_model_calibrated_on_black_frames(trained_checkpoint, road_data, tmp_path):
     """Calibrated on black BEVs, the activation ranges are far too narrow for road frames:
     the drift on real held-out frames must exceed the limits and nothing may be written."""
@@ -212,6 +218,7 @@ def test_drift_check_refuses_a_model_calibrated_on_black_frames(trained_checkpoi
     assert not output.exists() and list(tmp_path.iterdir()) == []
 
 
+@pytest.mark.slow
 def test_cli_refuses_with_the_figures_when_the_limits_are_missed(trained_checkpoint, road_data, small_camera_path,
                                                                   tmp_path, capsys, monkeypatch):
     """The same export as the good one, held to a limit no int8 model meets: exit 2, figures, no file."""
@@ -226,6 +233,7 @@ def test_cli_refuses_with_the_figures_when_the_limits_are_missed(trained_checkpo
     assert len(error.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_cli_refuses_a_folder_of_black_frames(trained_checkpoint, tmp_path, capsys):
     folder = tmp_path / "black"
     folder.mkdir()
@@ -243,12 +251,14 @@ def test_cli_refuses_a_folder_of_black_frames(trained_checkpoint, tmp_path, caps
     (["--quantize"], "go together"),
     (["--activation-frames", "somewhere"], "go together"),
 ])
+@pytest.mark.slow
 def test_cli_needs_both_int8_options(trained_checkpoint, tmp_path, capsys, argv_tail, expected):
     with pytest.raises(SystemExit) as exit_:
         export_main([str(trained_checkpoint), "-o", str(tmp_path / "m.onnx"), *argv_tail])
     assert exit_.value.code == 2 and expected in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_cli_names_missing_activation_frames(trained_checkpoint, tmp_path, capsys):
     code = export_main([str(trained_checkpoint), "--quantize", "--activation-frames", str(tmp_path / "absent"),
                         "-o", str(tmp_path / "m.onnx")])
@@ -281,6 +291,7 @@ def test_mae_limit(change, ok):
     assert report.ok is ok
 
 
+@pytest.mark.slow
 def test_siwnet_infer_int8_runs_the_bundled_int8_model(int8_export, road_data, small_camera_path, tmp_path,
                                                        monkeypatch):
     from siwnet.commands import model_choice
@@ -356,6 +367,7 @@ def reference_outputs(model: onnx.ModelProto, bevs: np.ndarray) -> dict[str, np.
     return dict(zip(("friction", "sigma", "lower", "upper"), session.run(None, {"bev": bevs})))
 
 
+@pytest.mark.slow
 def test_s8s8_export_is_held_to_the_same_drift_gate(s8s8_export, fp32_model, small_camera_path):
     code, path, errors = s8s8_export
     assert code == 0 and path.is_file(), errors
@@ -373,6 +385,7 @@ def test_s8s8_export_is_held_to_the_same_drift_gate(s8s8_export, fp32_model, sma
         assert np.max(np.abs(ours[name] - reference[name])) <= drift.BOUND_P99_LIMIT
 
 
+@pytest.mark.slow
 def test_s8s8_model_keeps_the_limits_in_its_own_arithmetic(s8s8_models, fp32_model):
     """Where this CPU's kernels saturate, the model itself is still checked: its QDQ arithmetic,
     run without int8 kernels, stays within the drift limits of fp32 on the held-out frames."""
@@ -385,6 +398,7 @@ def test_s8s8_model_keeps_the_limits_in_its_own_arithmetic(s8s8_models, fp32_mod
         assert np.percentile(np.abs(ours[name] - reference[name]), 99) <= drift.BOUND_P99_LIMIT
 
 
+@pytest.mark.slow
 def test_requantized_fp32_model_equals_the_exported_int8_model(s8s8_models, fp32_model):
     """The int8 model made from an fp32 model file (deploy/int8_model.py) is the export's own."""
     built, requantized, holdout = s8s8_models
@@ -402,6 +416,7 @@ def test_requantized_fp32_model_equals_the_exported_int8_model(s8s8_models, fp32
         np.testing.assert_allclose(ours[name], theirs[name], atol=1e-5)
 
 
+@pytest.mark.slow
 def test_the_default_export_keeps_uint8_activations(int8_export):
     _, path = int8_export
     assert activation_types(path) == {onnx.TensorProto.UINT8}
@@ -422,6 +437,7 @@ def network_input_codes(model: onnx.ModelProto, bevs: np.ndarray) -> np.ndarray:
 
 
 @pytest.mark.parametrize("which", ["uint8", "int8"])
+@pytest.mark.slow
 def test_int8_kernels_compute_the_models_own_arithmetic_on_this_cpu(which, int8_export, s8s8_export, road_data):
     """On every CPU class the int8 kernels give what the QDQ graph defines: the network's input
     takes 7-bit codes (0 ... 127 as uint8, -128 ... -1 as int8, which x86 shifts to 0 ... 127),
@@ -436,6 +452,7 @@ def test_int8_kernels_compute_the_models_own_arithmetic_on_this_cpu(which, int8_
     for name in ("friction", "sigma", "lower", "upper"):
         assert np.max(np.abs(kernels[name] - reference[name])) <= 2e-3, name
 
+@pytest.mark.slow
 def test_cli_activations_needs_int8(trained_checkpoint, tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_:
         export_main([str(trained_checkpoint), "-o", str(tmp_path / "m.onnx"), "--activations", "int8"])

@@ -83,6 +83,7 @@ def run_fleet_command(*args):
 
 
 @pytest.mark.parametrize("case", ["model", "calibration", "input", "format"])
+@pytest.mark.slow
 def test_refusals_exit_2_before_any_ray_work(case, folder, tmp_path, small_camera_path):
     args = {"model": [str(folder), "--model", str(tmp_path / "none.onnx")],
             "calibration": [str(folder), "--calib", str(tmp_path / "none.yaml")],
@@ -100,6 +101,7 @@ def test_refusals_exit_2_before_any_ray_work(case, folder, tmp_path, small_camer
 
 
 @pytest.mark.parametrize("victim", ["manifest", "frame", "model", "calibration"])
+@pytest.mark.slow
 def test_an_output_that_is_one_of_the_inputs_is_refused_before_ray(victim, folder, tmp_path, small_camera_path,
                                                                    repo_root):
     import shutil

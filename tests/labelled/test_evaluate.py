@@ -40,6 +40,7 @@ def predictions(path) -> dict[str, list[float]]:
     return {name: [float(row[name]) for row in rows] for name in OUTPUTS}
 
 
+@pytest.mark.slow
 def test_eval_scores_what_siwnet_infer_outputs(wide_set, onnx_model_path, tmp_path):
     assert FrictionEstimator(onnx_model_path, wide_set / "wide.yaml").reduction == 2
     evaluate(onnx_model_path, wide_set / "labels.csv", wide_set / "wide.yaml", predictions_csv=tmp_path / "eval.csv")
@@ -69,6 +70,7 @@ def test_without_a_calibration_the_images_are_bevs(tmp_path, onnx_model_path, te
     assert np.abs(np.array(scored["friction"]) - expected.friction).max() < 2e-6
 
 
+@pytest.mark.slow
 def test_eval_refuses_bad_inputs_in_one_line(wide_set, onnx_model_path, tmp_path):
     command = [sys.executable, "-m", "siwnet", "eval", "--data", str(wide_set / "labels.csv")]
     missing = subprocess.run(command + ["--model", str(tmp_path / "none.onnx")], capture_output=True, text=True)

@@ -113,6 +113,7 @@ def test_documents_cover_readme_and_docs():
 
 
 @pytest.mark.parametrize("block", all_runnable_blocks(), ids=block_id)
+@pytest.mark.slow
 def test_readme_block_runs(block, tmp_path):
     page, body, heading, line = block
     where = f"{name(page)} line {line}"

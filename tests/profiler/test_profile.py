@@ -89,6 +89,7 @@ def test_one_model_table_json_and_onnxruntime_trace(frames_folder, onnx_model_pa
     assert any(event.get("cat") == "Node" for event in events)  # onnxruntime's per-operator events
 
 
+@pytest.mark.slow
 def test_two_models_are_measured_alternately_and_compared(frames_folder, onnx_model_path, small_camera_path, tmp_path, capsys):
     second = tmp_path / "copy.onnx"
     second.write_bytes(onnx_model_path.read_bytes())

@@ -28,6 +28,7 @@ def run(paths, model, calib, out, *extra) -> int:
 
 
 @pytest.mark.parametrize("kind", ["ros1", "ros2-sqlite3", "ros2-mcap", "mcap-file", "db3-file"])
+@pytest.mark.slow
 def test_a_bag_gives_the_rows_of_the_same_frames_as_files(kind, tmp_path, bag_tools, write_frames, onnx_model_path,
                                                           small_camera_path, capsys):
     files = write_frames(tmp_path / "frames", 4, seed=20, noise=6)
@@ -48,6 +49,7 @@ def test_a_bag_gives_the_rows_of_the_same_frames_as_files(kind, tmp_path, bag_to
 
 
 @pytest.mark.parametrize("encoding", ["bgr8", "rgb8", "bgra8", "rgba8", "mono8"])
+@pytest.mark.slow
 def test_raw_images_of_every_8_bit_encoding_equal_the_lossless_file(encoding, tmp_path, bag_tools, textured_frame,
                                                                    onnx_model_path, small_camera_path):
     frame = textured_frame(31, noise=5)

@@ -141,6 +141,7 @@ def test_a_bag_without_the_ros_extra_is_refused_in_one_line(tmp_path, bag_tools,
                                        "pip install 'siwnet[ros]'")
 
 
+@pytest.mark.slow
 def test_stream_refuses_a_bag_an_mcap_output_and_dds_without_the_ros_extra(tmp_path, bag_tools, textured_frame,
                                                                          small_camera_path):
     bag = bag_tools.write_bag(tmp_path / "drive", "ros1", [bag_tools.compressed(TOPIC, 1, textured_frame(91))])

@@ -30,6 +30,7 @@ def loopback_dds(monkeypatch):
     return dict(os.environ)
 
 
+@pytest.mark.slow
 def test_images_from_a_ros2_topic_come_back_as_road_friction_with_their_stamps(
         tmp_path, loopback_dds, textured_frame, small_camera_path):
     small_jpegs = [cv2.imencode(".jpg", textured_frame(160 + i, noise=5))[1].tobytes() for i in range(4)]

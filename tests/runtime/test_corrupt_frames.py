@@ -47,6 +47,7 @@ def test_truncated_frames_are_always_error_rows(estimator, clean_frames, damaged
                 estimator.decode(damaged_jpeg(clean_frames[index % len(clean_frames)], kind, rng))
 
 
+@pytest.mark.slow
 def test_every_frame_libjpeg_reports_as_damaged_is_an_error_row(estimator, clean_frames, capfd, damaged_jpeg):
     rng = random.Random(16)
     clean = [estimator.decode(data) for data in clean_frames]

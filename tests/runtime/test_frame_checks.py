@@ -95,6 +95,7 @@ def clean_encodings(image: np.ndarray) -> list[bytes]:
     return encoded + [cv2.imencode(".png", image)[1].tobytes()]
 
 
+@pytest.mark.slow
 def test_clean_frames_are_never_refused(checks, example_frames, tmp_path):
     from siwnet.synth.dataset import write_dataset
 
@@ -119,6 +120,7 @@ def test_clean_frames_are_never_refused(checks, example_frames, tmp_path):
     assert not refused
 
 
+@pytest.mark.slow
 def test_scan_damage_the_decoder_cannot_see_rarely_gives_an_ok_row_off_by_more_than_a_hundredth(
         estimator, example_frames, damaged_jpeg):
     clean = [estimator.decode(data) for data in example_frames]

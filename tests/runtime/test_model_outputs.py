@@ -96,6 +96,7 @@ def run(model, folder, camera, tmp_path, *extra) -> tuple[int, list[dict]]:
     ({**GOOD, "sigma": float("inf")}, "non-finite value"),
 ])
 @pytest.mark.parametrize("batch", ["1", "2"])
+@pytest.mark.slow
 def test_values_the_contract_rules_out_are_error_rows(values, reason, batch, frames, value_model, small_camera_path,
                                                       tmp_path):
     model = value_model(tmp_path / "bad.onnx", values)

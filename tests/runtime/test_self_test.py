@@ -99,6 +99,7 @@ def test_siwnet_infer_refuses_an_altered_model_in_one_line(case, altered, repo_r
                        "-q", "--skip-self-test"]) == 0
 
 
+@pytest.mark.slow
 def test_every_command_runs_the_self_test(altered, repo_root, tmp_path, capsys):
     model, frames = str(altered["answers"]), str(repo_root / "examples" / "frames")
     labels = tmp_path / "labels.csv"

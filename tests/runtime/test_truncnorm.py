@@ -64,6 +64,7 @@ def onnx_interval(tmp_path_factory):
 
 
 @pytest.mark.parametrize("level", [0.9, 0.8])
+@pytest.mark.slow
 def test_onnx_interval_matches_scipy_in_float32(onnx_interval, level):
     mu, sigma = grid()
     assert {0.0, 1.0} <= set(mu) and np.isclose(sigma.min(), 1e-4) and np.isclose(sigma.max(), 1.0)
@@ -96,6 +97,7 @@ def test_torch_flavour_equals_numpy_flavour():
     np.testing.assert_allclose(ll.numpy(), tn.log_likelihood(y, mu, sigma), rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_hdi_holds_the_mass_and_no_shorter_interval_does():
     rng = np.random.default_rng(0)
     mu = np.concatenate([[0.0, 1.0, 0.5, 0.02, 0.98], rng.uniform(0, 1, 60)])

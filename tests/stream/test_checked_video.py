@@ -60,6 +60,7 @@ def intact_by_position(path) -> dict:
     return {round(f.position_s, 3): f.image for f in frames}
 
 
+@pytest.mark.slow
 def test_open_source_reads_h264_through_pyav_and_mjpeg_as_jpeg_bytes(videos, tmp_path, textured_frame):
     import cv2
 
@@ -78,6 +79,7 @@ def test_open_source_reads_h264_through_pyav_and_mjpeg_as_jpeg_bytes(videos, tmp
 
 
 @pytest.mark.parametrize("name", ["drive.mp4", "drive.mkv"])
+@pytest.mark.slow
 def test_bit_flips_ffmpeg_reports_never_come_back_as_pictures(videos, name):
     intact = intact_by_position(videos[name])
     data = videos[name].read_bytes()
@@ -117,6 +119,7 @@ def test_a_cut_file_ends_with_an_error_and_gives_only_intact_pictures(videos, na
         assert np.array_equal(frame.image, intact[round(frame.position_s, 3)])
 
 
+@pytest.mark.slow
 def test_siwnet_stream_gives_error_records_for_concealed_frames(videos, tmp_path, small_camera_path):
     data = bytearray(videos["drive.mkv"].read_bytes())
     data[len(data) // 3] ^= 0x10

@@ -25,6 +25,7 @@ def wait_for_lines(path, count: int, process, timeout: float = 60.0) -> None:
         time.sleep(0.05)
 
 
+@pytest.mark.slow
 def test_the_bundled_camera_and_model_on_a_live_stream_with_udp(mjpeg_server, repo_root, tmp_path):
     """1920x1024 example frames at 30 fps; each record's friction is the one siwnet-infer's estimator gives
     the frame it names (the server sends the 8 example frames in turn, from frame 0 for each client)."""

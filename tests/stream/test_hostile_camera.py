@@ -165,6 +165,7 @@ def test_headers_that_trickle_in_a_byte_at_a_time_are_cut_off_at_the_connect_lim
         assert time.monotonic() - start < 2.0
 
 
+@pytest.mark.slow
 def test_a_camera_that_fails_after_each_connect_is_not_hammered(camera):
     """Each connection claims a 500 MB part: the backoff grows, as it resets only after a good frame."""
     def script(number, sock, stopped):

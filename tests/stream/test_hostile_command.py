@@ -104,6 +104,7 @@ def _wait_for_records(out, process, timeout=60.0):
 
 
 @pytest.mark.parametrize("delay_s", [0.25, 0.4, 0.8])  # from the end of the interpreter's own start (~0.1 s)
+@pytest.mark.slow
 def test_sigterm_during_the_start_ends_with_exit_0(tmp_path, delay_s):
     process, _ = _start(tmp_path)
     try:
@@ -130,6 +131,7 @@ def test_repeated_sigterms_end_with_exit_0_and_the_summary(tmp_path):
     assert "stopped by SIGTERM" in stderr and "stale records" in stderr
 
 
+@pytest.mark.slow
 def test_sighup_is_said_and_the_stream_goes_on(tmp_path):
     process, out = _start(tmp_path)
     try:

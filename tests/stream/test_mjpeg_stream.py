@@ -45,6 +45,7 @@ def test_corrupt_frames_in_the_stream_are_error_records_and_the_stream_goes_on(
 
 
 @pytest.mark.parametrize("rate_hz", [None, 4.0])
+@pytest.mark.slow
 def test_a_camera_that_goes_away_gives_stale_records_until_it_is_back(
         mjpeg_server, small_jpegs, small_estimator, stream_run, rate_hz):
     server = mjpeg_server.MjpegServer(small_jpegs, fps=20).start()

@@ -19,6 +19,7 @@ def write_slowly(path, data: bytes, pieces: int = 6, pause_s: float = 0.04) -> N
             time.sleep(pause_s)
 
 
+@pytest.mark.slow
 def test_new_files_are_taken_in_arrival_order_and_only_when_complete(tmp_path, small_jpegs, small_estimator,
                                                                       stream_run):
     (tmp_path / "old.jpg").write_bytes(small_jpegs[0])  # there before the stream starts: not new
@@ -98,6 +99,7 @@ def test_new_files_are_found_with_and_without_inotify(tmp_path, small_jpegs, mon
     assert taken == [small_jpegs[1], small_jpegs[2], small_jpegs[3], small_jpegs[4]]
 
 
+@pytest.mark.slow
 def test_waiting_on_a_folder_of_many_old_files_costs_no_more_than_on_an_empty_one(tmp_path):
     """20,000 old files and nothing new: the folder is not listed again while the stream waits."""
     crowded, empty = tmp_path / "crowded", tmp_path / "empty"

@@ -76,6 +76,7 @@ def bright_line_column(bev: np.ndarray, columns: slice, rows: slice) -> float:
 # ----------------------------------------------------------------------- repeatability
 
 
+@pytest.mark.slow
 def test_same_seed_same_files_any_worker_count_other_seed_differs(tmp_path, small_calibration):
     first, again, other = tmp_path / "a", tmp_path / "b", tmp_path / "c"
     write_dataset(first, 6, 5, small_calibration, workers=1)
@@ -114,6 +115,7 @@ def test_plan_is_a_prefix_and_drives_share_conditions():
 # ------------------------------------------------------------------------------ labels
 
 
+@pytest.mark.slow
 def test_labels_are_ordered_dry_wet_slush_snow_ice_on_average(drawer):
     # Random drives of each road state (ten frames each, from different drives).
     picked = {state: [] for state in SURFACE_STATES}
@@ -247,6 +249,7 @@ def test_synth_command_keeps_the_camera_file_and_refuses_to_overwrite(tmp_path, 
     assert synth_main(args + ["--overwrite"]) == 0
 
 
+@pytest.mark.slow
 def test_synth_command_bad_input_is_one_line_exit_2(tmp_path, calibration):
     no_mount = tmp_path / "no_mount.yaml"
     save_calibration(dataclasses.replace(calibration, mount=None, ground_roi_m=None), no_mount)

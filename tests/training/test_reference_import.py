@@ -32,6 +32,7 @@ def run_import(base, pi, out):
     return import_main(["--base", str(base), "--pi", str(pi), "-o", str(out)])
 
 
+@pytest.mark.slow
 def test_imported_model_equals_a_forward_pass_with_those_weights(reference_files, tmp_path):
     model, base, pi = reference_files
     out = tmp_path / "imported.pt"
@@ -48,6 +49,7 @@ def test_imported_model_equals_a_forward_pass_with_those_weights(reference_files
     (lambda base, pi: pi.update({"net.6.weight": torch.zeros(1)}), "unexpected keys: net.6.weight"),
     (lambda base, pi: base.update({"regressor.0.weight": torch.zeros(1, 256)}), "regressor.0.weight (1, 256) != (1, 512)"),
 ])
+@pytest.mark.slow
 def test_bad_keys_are_named_in_one_line_and_nothing_is_written(reference_files, tmp_path, capsys, damage, expected):
     _, base_path, pi_path = reference_files
     base, pi = torch.load(base_path, weights_only=True), torch.load(pi_path, weights_only=True)
@@ -66,6 +68,7 @@ class RunsCode:
         return (exec, ("open(__import__('os').environ['SIWNET_PWNED'], 'w').write('ran')",))
 
 
+@pytest.mark.slow
 def test_malicious_pickle_is_refused_without_running(reference_files, tmp_path, monkeypatch):
     _, base, pi = reference_files
     marker = tmp_path / "pwned"

@@ -23,6 +23,7 @@ def noisy_frames(count, seed):
     return features, friction, target, hard
 
 
+@pytest.mark.slow
 def test_a_head_trained_on_cached_inputs_gives_hard_frames_a_larger_sigma():
     features, friction, target, _ = noisy_frames(400, 0)
     head = train_head(features, friction, target, Stage2(epochs=40, lr=0.002, dropout=0.0))
@@ -31,6 +32,7 @@ def test_a_head_trained_on_cached_inputs_gives_hard_frames_a_larger_sigma():
     assert sigma[hard].mean() > 2 * sigma[~hard].mean()
 
 
+@pytest.mark.slow
 def test_without_friction_input_the_head_ignores_f_hat():
     features, friction, target, _ = noisy_frames(100, 2)
     head = train_head(features, friction, target, Stage2(epochs=2, friction_input=False))
@@ -38,6 +40,7 @@ def test_without_friction_input_the_head_ignores_f_hat():
     assert np.allclose(head_sigma(head, features[:5], np.zeros(5)), head_sigma(head, features[:5], np.ones(5)))
 
 
+@pytest.mark.slow
 def test_train_sigma_replaces_only_the_head(checkpoint_path, tmp_path, capsys):
     import cv2
 

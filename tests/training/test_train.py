@@ -58,6 +58,7 @@ def reference_run(data, tmp_path_factory):
     return final, lines
 
 
+@pytest.mark.slow
 def test_two_stages_train_export_and_evaluate(data, reference_run, tmp_path):
     train_csv, val_csv = data
     final, lines = reference_run
@@ -99,6 +100,7 @@ class Interrupted(Exception):
 
 
 @pytest.mark.parametrize("stop_after", ["stage 1 epoch 1/2", "stage 2 epoch 1/2"])
+@pytest.mark.slow
 def test_resume_reaches_the_same_weights(data, reference_run, tmp_path, stop_after):
     train_csv, val_csv = data
     reference, _ = reference_run

@@ -61,6 +61,7 @@ def with_nan(tensor):
     (lambda w: w.to(torch.int32), "regressor.0.weight is torch.int32; expected torch.float32"),
     (with_nan, "regressor.0.weight holds non-finite values (NaN or inf)"),
 ])
+@pytest.mark.slow
 def test_tensors_that_cannot_be_weights_are_named_and_nothing_is_written(damage, message, reference, tmp_path, capsys):
     base, folder = reference
     damaged = dict(base)
@@ -89,6 +90,7 @@ def test_a_state_dict_that_is_a_list_is_refused(reference, tmp_path, capsys):
 
 @pytest.mark.parametrize("mean,std", [((0.4, float("nan"), 0.4), (0.1,) * 3), ((0.4,) * 3, (0.1, float("inf"), 0.1)),
                                       ((0.4,) * 3, (0.1, 0.0, 0.1))])
+@pytest.mark.slow
 def test_export_refuses_non_finite_normalisation_and_weights(mean, std, reference, tmp_path, capsys):
     state = {**reference[0], **{"pi_head." + k: v for k, v in torch.load(reference[1] / "pi.pth").items()}}
     save_checkpoint(Checkpoint(state, mean, std), tmp_path / "bad.pt")
@@ -161,6 +163,7 @@ IMPORT_IN_SMALL_FILESYSTEMS = textwrap.dedent("""
 
 @pytest.mark.slow  # a fresh interpreter imports torch
 @pytest.mark.skipif(shutil.which("unshare") is None, reason="needs util-linux unshare")
+@pytest.mark.slow
 def test_a_full_disk_and_a_read_only_folder_give_one_line(reference, tmp_path):
     """Real file systems: a 1 MB tmpfs (the checkpoint needs 20 MB) and a read-only tmpfs, each
     mounted in a private mount namespace of the test's own child process."""

@@ -37,6 +37,7 @@ def bev_of(png: bytes) -> np.ndarray:
     return cv2.imdecode(np.frombuffer(png, np.uint8), cv2.IMREAD_COLOR)
 
 
+@pytest.mark.slow
 def test_the_page_saves_the_dragged_corners_and_check_accepts_exactly_them(calibrate_web, example_frame, camera_info_path,
                                                                           tmp_path, siwnet_command):
     out = tmp_path / "cam.yaml"
@@ -165,6 +166,7 @@ def test_requests_from_elsewhere_and_without_json_are_refused(editor_server):
     assert status == 200 and icon.startswith(b"\x89PNG")
 
 
+@pytest.mark.slow
 def test_the_command_refuses_at_start(calibrate_web, example_frame, camera_info_path, tmp_path, siwnet_command):
     existing = tmp_path / "cam.yaml"
     existing.write_text("keep\n")
@@ -188,6 +190,7 @@ def test_the_command_refuses_at_start(calibrate_web, example_frame, camera_info_
     assert existing.read_text() == "keep\n"
 
 
+@pytest.mark.slow
 def test_a_client_that_goes_away_mid_answer_leaves_no_traceback(editor_server, capfd):
     http, _, _ = editor_server
     host, port = http.url.removeprefix("http://").split(":")

@@ -7,6 +7,7 @@ from __future__ import annotations
 import subprocess
 
 import numpy as np
+import pytest
 
 from siwnet.calibration.reading import load_calibration
 from siwnet.cameras import DEFAULT_CAMERA
@@ -36,6 +37,7 @@ def wait_for_state(http, condition, page):
     raise AssertionError(f"the page did not reach the state: {state}")
 
 
+@pytest.mark.slow
 def test_drag_a_corner_the_bev_follows_save_and_check_accepts_it(calibrate_web, page, example_frame, tmp_path,
                                                                  siwnet_command):
     out = tmp_path / "cam.yaml"
@@ -69,6 +71,7 @@ def test_drag_a_corner_the_bev_follows_save_and_check_accepts_it(calibrate_web, 
     assert page.errors == []
 
 
+@pytest.mark.slow
 def test_an_invalid_roi_shows_its_message_and_saves_nothing(calibrate_web, page, example_frame, tmp_path):
     out = tmp_path / "cam.yaml"
     http, _ = calibrate_web(example_frame, "--calib", DEFAULT_CAMERA, "-o", out)
@@ -91,6 +94,7 @@ def test_an_invalid_roi_shows_its_message_and_saves_nothing(calibrate_web, page,
     assert load_calibration(out).roi_image_points.shape == (4, 2)
 
 
+@pytest.mark.slow
 def test_ground_geometry_applied_on_the_page_moves_the_corners(calibrate_web, page, example_frame, camera_info_path,
                                                                tmp_path):
     http, _ = calibrate_web(example_frame, "--intrinsics", camera_info_path, "-o", tmp_path / "cam.yaml")

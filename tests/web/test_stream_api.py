@@ -81,6 +81,7 @@ def test_latest_history_and_the_frame_match_the_json_lines(mjpeg_camera, estimat
         server.stop()
 
 
+@pytest.mark.slow
 def test_the_http_address_is_checked_at_start(repo_root, free_port):
     command = [sys.executable, "-m", "siwnet.commands.stream", str(repo_root / "examples" / "frames"),
                "--int8", "--duration", "1"]

@@ -7,9 +7,12 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 COMMAND = [sys.executable, "-m", "siwnet.commands.stream"]
 
 
+@pytest.mark.slow
 def test_the_page_shows_the_frame_and_follows_the_records(mjpeg_camera, page, tmp_path, http_client, free_port):
     out = tmp_path / "records.jsonl"
     port = free_port()
