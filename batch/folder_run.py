@@ -202,8 +202,8 @@ def _write(writer: ResultWriter, result: FrameResult, estimator: FrictionEstimat
         return
     # The frames are kept for rendering (run_pipeline's keep_frames), of a calibrated camera.
     assert result.frame is not None and result.bev is not None and estimator.calibration is not None
-    picture = render_frame(result.frame, result.bev, result.estimate, estimator.calibration,
-                           estimator.contract.interval_level)
+    bev = estimator.shown_bev(result.frame, result.bev)
+    picture = render_frame(result.frame, bev, result.estimate, estimator.calibration, estimator.contract.interval_level)
     if getattr(writer, "pictures", False):
         writer.write_picture(result.name, picture)  # type: ignore[attr-defined]  # ros McapResultWriter
     if renders is not None:

@@ -20,6 +20,7 @@ model's pixel format).
 
 from __future__ import annotations
 
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -46,6 +47,7 @@ from siwnet.runtime.frame_checks import FrameChecks, UnusableFrameError
 from siwnet.runtime.known_answers import check_model
 from siwnet.runtime.machine import cpu_model
 from siwnet.runtime.session import ProviderError, SessionSettings, open_session
+from siwnet.trust import SignedFile, TrustPolicy, UntrustedFileError, read_signed
 
 DECODE_CHOICES = ("auto", "full")  # auto: the largest decode reduction the calibration allows
 
@@ -67,32 +69,61 @@ class FrictionEstimator:
     def __init__(self, model_path: str | Path, calibration: Calibration | str | Path | None, threads: int = 2,
                  provider: str = "cpu", settings: SessionSettings | None = None, decode: str = "auto",
                  max_pixels: int = frames.DEFAULT_MAX_PIXELS, fallback_calibration: str | Path | None = None,
-                 self_test: bool = True):
+                 self_test: bool = True, trust: TrustPolicy | None = None):
         """fallback_calibration: the camera of a plain model given no calibration (a baked one has its own).
-        self_test: off only for experiments: the model's known answers are then not known to hold here."""
+        self_test: off only for experiments: the model's known answers are then not known to hold here.
+        trust: the policy the model and camera files must meet (package/trust.py; UntrustedFileError
+        before any session opens); None: files are taken as they are."""
         if decode not in DECODE_CHOICES:
             raise ValueError(f"decode must be one of {', '.join(DECODE_CHOICES)}, not {decode!r}")
         self.model_path = Path(model_path)
         self.settings = settings or SessionSettings(intra_op_threads=threads)
         self.provider = provider
         self.max_pixels = max_pixels
-        self.session = open_model(self.model_path, self.settings, provider)
+        # Under a policy each file is read once, checked, and its checked bytes are what is used.
+        self.model_file: SignedFile | None = None
+        self.calibration_file: SignedFile | None = None
+        model_data = fallback_refused = None
+        if trust is not None:
+            self.model_file = _read_signed_model(self.model_path)
+            model_data = trust.check(self.model_file, "model")
+            if isinstance(calibration, (str, Path)):
+                self.calibration_file = _read_signed_calibration(calibration)
+                trust.check(self.calibration_file, "camera file")
+            elif calibration is None and fallback_calibration is not None:
+                # Checked now, told only if the model turns out to be a plain one that needs it.
+                try:
+                    self.calibration_file = _read_signed_calibration(fallback_calibration)
+                    trust.check(self.calibration_file, "camera file")
+                except (UntrustedFileError, CalibrationError) as error:
+                    fallback_refused = error
+        self.session = open_model(self.model_path, self.settings, provider, model_data)
         self.baked: BakedInput | None = None
         self.input_name = INPUT_NAME
         self.reduction = 1
         self._warps: dict[tuple[int, int], BevWarp] = {}
         self.calibration: Calibration | None = None
+        self._shown_warp: BevWarp | None = None  # a baked model's warp for pictures, built when first needed
+        self._shown_lock = threading.Lock()
         if is_baked(self.session):
             self.contract, self.baked = read_baked_contract(self.session, str(self.model_path))
             self.input_name = FRAME_INPUT_NAME
             self.calibration = calibration_from_text(self.baked.calibration_text, f"{self.model_path} (its calibration)")
-            baked_frames.check_same_calibration(self.baked, calibration, self.calibration, str(self.model_path))
+            if isinstance(calibration, (str, Path)) and self.calibration_file is not None:
+                baked_frames.check_same_calibration_bytes(self.baked, self.calibration_file.data, str(calibration),
+                                                          str(self.model_path))
+            else:
+                baked_frames.check_same_calibration(self.baked, calibration, self.calibration, str(self.model_path))
+            self.calibration_file = None if calibration is None else self.calibration_file
             self.reduction = self.baked.scale
         else:
             self.contract = read_contract(self.session, str(self.model_path))
+            if calibration is None and fallback_refused is not None:
+                raise fallback_refused  # a plain model needs the camera it falls back to: refused before it runs
         self.self_tested = self_test  # False: the outputs say so (--skip-self-test), their numbers unchecked here
         if self_test:
-            check_model(self.session, self.model_path.read_bytes(), self.session.get_modelmeta().custom_metadata_map,
+            check_model(self.session, model_data if model_data is not None else self.model_path.read_bytes(),
+                        self.session.get_modelmeta().custom_metadata_map,
                         self.contract.quantization != "none", str(self.model_path),
                         f"this CPU ({cpu_model()}, onnxruntime {ort.__version__}, {self.session.get_providers()[0]})")
         if self.baked is not None:
@@ -100,7 +131,9 @@ class FrictionEstimator:
             return
         if calibration is None:
             calibration = fallback_calibration
-        if calibration is not None and not isinstance(calibration, Calibration):
+        if self.calibration_file is not None:
+            calibration = _calibration_of(self.calibration_file)
+        elif calibration is not None and not isinstance(calibration, Calibration):
             calibration = load_calibration(calibration)
         self.calibration = calibration
         self.checks = FrameChecks(calibration)
@@ -175,6 +208,19 @@ class FrictionEstimator:
             warp = self._warps[(self.calibration.image_width, self.calibration.image_height)]
         return warp.warp(frame, out=out)
 
+    def shown_bev(self, frame: np.ndarray, model_input: np.ndarray) -> np.ndarray:
+        """The BEV (BGR) a picture shows as the model's input, for a frame and what `warp` made of it:
+        that itself for a plain model; for a baked model, whose input is the frame, the BEV its graph
+        computes (the frame warped with the model's own calibration)."""
+        if self.baked is None:
+            return model_input
+        with self._shown_lock:  # an anti-aliased BevWarp has one buffer
+            if self._shown_warp is None:
+                assert self.calibration is not None  # a baked model carries its own
+                calibration = self.calibration if self.reduction == 1 else self.calibration.scaled(self.reduction)
+                self._shown_warp = BevWarp(calibration, antialias="anti-aliased" in self.baked.warp)
+            return baked_frames.bev_to_show(frame, self.baked, self._shown_warp)
+
     def load_bev(self, path: str | Path) -> np.ndarray:
         """Read, decode, check and warp one frame file (FrameError with a reason)."""
         data = frames.read_frame_bytes(path)
@@ -207,17 +253,42 @@ class FrictionEstimator:
         return self.estimate_bevs(self.load_bev(path)[None])[0]
 
 
-def open_model(path: Path, settings: SessionSettings, provider: str) -> ort.InferenceSession:
-    """An onnxruntime session for a model file; one-line ModelContractError when it cannot load."""
-    if not path.is_file():
+def open_model(path: Path, settings: SessionSettings, provider: str,
+               data: bytes | None = None) -> ort.InferenceSession:
+    """An onnxruntime session for a model file (or for its bytes already read and checked: data);
+    one-line ModelContractError when it cannot load."""
+    if data is None and not path.is_file():
         raise ModelContractError(f"{path}: model file not found")
     try:
-        return open_session(path, settings, provider)
+        return open_session(path if data is None else data, settings, provider, source_name=str(path))
     except (ProviderError, ModelContractError):
         raise  # already says what to do (a provider to install, an onnxruntime to upgrade to)
     except Exception as error:  # onnxruntime's own exception types for unreadable graphs
         reason = str(error).strip().splitlines()[0] if str(error).strip() else type(error).__name__
         raise ModelContractError(f"{path}: not a loadable ONNX model ({reason[:200]})") from None
+
+
+def _read_signed_model(path: Path) -> SignedFile:
+    try:
+        return read_signed(path)
+    except UntrustedFileError as error:
+        raise ModelContractError(f"model file {error}") from None
+
+
+def _read_signed_calibration(path: str | Path) -> SignedFile:
+    try:
+        return read_signed(path, baked_frames.MAX_CALIBRATION_BYTES)
+    except UntrustedFileError as error:
+        raise CalibrationError(f"calibration file {error}") from None
+
+
+def _calibration_of(signed: SignedFile) -> Calibration:
+    """The calibration a checked camera file holds, parsed from the bytes that were checked."""
+    try:
+        text = signed.data.decode("utf-8")
+    except UnicodeDecodeError as error:
+        raise CalibrationError(f"{signed.name}: is not UTF-8 text (byte {error.start}); expected a YAML file") from None
+    return calibration_from_text(text, signed.name)
 
 
 __all__ = ["CalibrationError", "DECODE_CHOICES", "FrameError", "UnusableFrameError",
