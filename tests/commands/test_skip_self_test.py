@@ -27,6 +27,7 @@ def frames(repo_root) -> Path:
     return repo_root / "examples" / "frames"
 
 
+@pytest.mark.slow
 def test_siwnet_infer_marks_csv_jsonl_and_mcap_and_resume_keeps_to_the_mode(frames, tmp_path):
     infer = [BIN / "siwnet-infer", frames, "--int8", "--no-progress"]
     out = tmp_path / "rows.csv"
@@ -90,6 +91,7 @@ def test_siwnet_stream_marks_every_record(frames, tmp_path):
     assert all("self_test" not in json.loads(line) for line in checked.read_text().splitlines())
 
 
+@pytest.mark.slow
 def test_eval_and_profile_say_it_in_their_json(frames, repo_root, tmp_path):
     labels = tmp_path / "labels.csv"
     labels.write_text("image,grip\n" + "".join(f"{path},{0.2 + 0.07 * i:.2f}\n"
@@ -112,6 +114,7 @@ def test_eval_and_profile_say_it_in_their_json(frames, repo_root, tmp_path):
     assert "model self-test skipped" in done.stderr  # the table, on stderr with --json -
 
 
+@pytest.mark.slow
 def test_fleet_marks_its_rows_and_its_summary(frames, tmp_path):
     pytest.importorskip("ray")
     out = tmp_path / "fleet.csv"

@@ -60,6 +60,7 @@ def name(path: Path, index: int) -> str:
     return f"{path}:{TOPIC}@{START_NS + index * 100_000_000}"
 
 
+@pytest.mark.slow
 def test_damaged_pixels_in_a_chunk_of_a_cut_file_are_an_error_row_and_the_rest_is_kept(
         tmp_path, textured_frame, small_camera_path):
     """Before: the damaged message gave an `ok` row with another friction (no CRC was checked)."""

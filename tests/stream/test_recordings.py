@@ -179,6 +179,7 @@ def kills(count: int, kind: str, mjpeg_server, small_jpegs, small_camera_path, t
 
 
 @pytest.mark.parametrize("kind", FORMATS)
+@pytest.mark.slow
 def test_sigkill_loses_at_most_the_last_second(kind, mjpeg_server, small_jpegs, small_camera_path, tmp_path,
                                                repo_root):
     kills(3, kind, mjpeg_server, small_jpegs, small_camera_path, tmp_path, repo_root)
@@ -218,6 +219,7 @@ def test_a_clean_end_writes_the_mcap_summary_both_readers_see(mjpeg_server, smal
     assert all(same(m, d, "mcap") for m, (_, d) in zip(messages, log.arrivals, strict=True))
 
 
+@pytest.mark.slow
 def test_csv_records_are_the_json_fields_appended_under_one_header(mjpeg_server, small_jpegs, small_camera_path,
                                                                   tmp_path):
     out = tmp_path / "records.csv"

@@ -133,6 +133,7 @@ def run_stream_with_subscriber(mjpeg_server, small_jpegs, small_camera_path, tmp
     return records, notifications, statics, done.stderr, static_port
 
 
+@pytest.mark.slow
 def test_a_subscriber_in_another_process_gets_one_notification_per_record(mjpeg_server, small_jpegs,
                                                                           small_camera_path, tmp_path, two_ecus):
     records, notifications, statics, stderr, _ = run_stream_with_subscriber(
@@ -169,6 +170,7 @@ def tshark_or_skip() -> str:
     return tshark
 
 
+@pytest.mark.slow
 def test_tshark_decodes_the_offers_subscriptions_and_notifications(mjpeg_server, small_jpegs, small_camera_path,
                                                                    tmp_path, two_ecus):
     tshark = tshark_or_skip()

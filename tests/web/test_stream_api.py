@@ -100,6 +100,7 @@ def test_the_http_address_is_checked_at_start(repo_root, free_port, tmp_path):
     assert done.returncode == 2 and "cannot listen there" in done.stderr and done.stderr.count("\n") == 1
 
 
+@pytest.mark.slow
 def test_a_client_fetching_the_frame_in_a_loop_gets_at_most_the_render_limit(repo_root, free_port):
     """Before: each request for a new record drew a new picture (one per record, the model's CPU);
     now at most 2.5 pictures are drawn and answered a second (docs/stream.md)."""
