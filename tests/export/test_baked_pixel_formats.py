@@ -31,6 +31,8 @@ pytest.importorskip("onnx")  # siwnet bake needs the [bake] extra
 from siwnet.calibration.reading import load_calibration  # noqa: E402
 from siwnet.calibration.warp import BevWarp  # noqa: E402
 
+pytestmark = pytest.mark.slow  # every command end to end, once per pixel format
+
 REPO = Path(__file__).resolve().parents[2]
 CAMERA = REPO / "examples" / "camera.yaml"
 MODEL = REPO / "models" / "siwnet-demo.onnx"

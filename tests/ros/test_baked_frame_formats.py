@@ -22,6 +22,8 @@ import pytest
 
 pytest.importorskip("onnx")  # siwnet bake needs the [bake] extra
 
+pytestmark = pytest.mark.slow  # bags and DDS end to end, once per pixel format
+
 REPO = Path(__file__).resolve().parents[2]
 CAMERA = REPO / "examples" / "camera.yaml"
 MODEL = REPO / "models" / "siwnet-demo.onnx"

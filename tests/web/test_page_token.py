@@ -150,6 +150,7 @@ def test_a_page_off_loopback_refuses_to_start_without_a_token(command, example_f
     assert len(ran.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_the_one_time_link_lets_chromium_in_and_nothing_else_does(example_frame, tmp_path, token_file, chromium,
                                                                   mjpeg_camera, free_port):
     out = tmp_path / "cam.yaml"
