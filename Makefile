@@ -4,7 +4,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test test-fast lint install install-dev demo-model demo-int8 uncertainty-study bench cameras examples clean lock arm64-smoke arm64-smoke-s8s8 image test-minimums ort-versions
+.PHONY: demo test test-fast lint install install-dev demo-model demo-int8 demo-tracks uncertainty-study bench cameras examples clean lock arm64-smoke arm64-smoke-s8s8 image test-minimums ort-versions
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -72,10 +72,14 @@ test-minimums:
 ort-versions: install-dev
 	$(BIN)/python benchmarks/ort_versions.py --json build/ort-versions/matrix.json
 
-# The bundled SeeingThroughFog camera file and its copy in examples/, from the camera_info.
+# The bundled SeeingThroughFog camera file and its copy in examples/, from the camera_info,
+# with the wheel tracks of a passenger car (1.55 m between the wheel centres, 0.5 m strips).
+TRACK_WIDTH := 1.55
+STRIP_WIDTH := 0.5
 cameras: install
 	$(BIN)/siwnet calibrate ground --intrinsics examples/seeingthroughfog_camera_info.yaml \
 		--height 1.24 --near 6.5 --far 17.5 --left 2 --right 2 -o cameras/seeingthroughfog_stereo_left.yaml --force
+	$(BIN)/siwnet calibrate tracks cameras/seeingthroughfog_stereo_left.yaml --track-width $(TRACK_WIDTH) --strip-width $(STRIP_WIDTH)
 	cp cameras/seeingthroughfog_stereo_left.yaml examples/camera.yaml
 
 # The example frames (all five surface states, one with a vehicle hiding part of the ROI)
@@ -96,12 +100,14 @@ arm64-smoke:
 	PYTHON=$(PYTHON) deploy/arm64_smoke.sh
 
 # The same, plus the S8S8 int8 model of the bundled network (activation ranges from 24
-# synthetic frames of the example camera) held to the export's drift limits on aarch64.
+# synthetic frames of the example camera, the int8 gate on 240 others) held to the export's
+# drift limits on aarch64.
 # Needs the [train] extra (make install-dev) to quantise.
 S8S8 := build/arm64-smoke-s8s8
 arm64-smoke-s8s8: install-dev
 	$(BIN)/siwnet synth --out $(S8S8)/calib --calib examples/camera.yaml --count 24 --seed 3 --overwrite --quiet
-	$(BIN)/siwnet synth --out $(S8S8)/held-out --calib examples/camera.yaml --count 24 --seed 4 --overwrite --quiet
+	$(BIN)/siwnet synth --out $(S8S8)/held-out --calib examples/camera.yaml --count 240 --seed 4 --drive-frames 1 \
+		--overwrite --quiet
 	$(BIN)/python deploy/int8_model.py --frames $(S8S8)/calib/frames --held-out $(S8S8)/held-out/frames \
 		--calib examples/camera.yaml --activations int8 -o $(S8S8)/siwnet-demo-s8s8.onnx
 	ARM64_SMOKE_INT8=$(S8S8)/siwnet-demo-s8s8.onnx PYTHON=$(PYTHON) deploy/arm64_smoke.sh
@@ -129,7 +135,8 @@ demo-model: install-dev
 		--val $(DEMO)/data/val.csv --calib $(CAMERA) --out $(DEMO)/run && echo $$(( $$(date +%s) - start )) > $(DEMO)/train_seconds
 	$(BIN)/siwnet export $(DEMO)/run/siwnet.pt --conformal-set $(DEMO)/calib/labels.csv --calib $(CAMERA) -o models/siwnet-demo.onnx
 	$(BIN)/siwnet export $(DEMO)/run/siwnet.pt --conformal-set $(DEMO)/calib/labels.csv --calib $(CAMERA) \
-		--quantize --activation-frames $(DEMO)/data/val.csv -o models/siwnet-demo-int8.onnx
+		--quantize --activation-frames $(DEMO)/data/val.csv --held-out-frames $(DEMO)/calib/labels.csv \
+		-o models/siwnet-demo-int8.onnx
 	$(BIN)/siwnet eval --model models/siwnet-demo.onnx --data $(DEMO)/test/labels.csv --val $(DEMO)/calib/labels.csv \
 		--calib $(CAMERA) --json --predictions $(DEMO)/predictions.csv > $(DEMO)/eval.json
 	$(BIN)/siwnet eval --model models/siwnet-demo-int8.onnx --data $(DEMO)/test/labels.csv --val $(DEMO)/calib/labels.csv \
@@ -141,15 +148,37 @@ demo-model: install-dev
 	@cat models/MODEL_CARD.md
 
 # The bundled int8 model again from the bundled fp32 one (whose checkpoint is not in the
-# repository): activation ranges from 240 synthetic frames, written only if it keeps the
-# export's drift limits on 60 others. About 15 minutes on 2 cores.
+# repository), with the export's scheme and gate: activation ranges from 240 synthetic frames,
+# written only if it passes the int8 gate on 300 others (every road state and lighting), whose
+# figures go into its metadata. About 5 minutes on 2 cores.
 INT8 := build/demo-int8
 demo-int8: install-dev
 	$(BIN)/siwnet synth --out $(INT8)/activation --calib examples/camera.yaml --count 240 --seed 11 --overwrite --quiet
-	$(BIN)/siwnet synth --out $(INT8)/held-out --calib examples/camera.yaml --count 60 --seed 77 --drive-frames 1 \
+	$(BIN)/siwnet synth --out $(INT8)/held-out --calib examples/camera.yaml --count 300 --seed 77 --drive-frames 1 \
 		--overwrite --quiet
-	$(BIN)/python deploy/int8_model.py --frames $(INT8)/activation/frames --held-out $(INT8)/held-out/frames \
+	$(BIN)/python deploy/int8_model.py --frames $(INT8)/activation/frames --held-out $(INT8)/held-out/labels.csv \
 		--calib examples/camera.yaml -o models/siwnet-demo-int8.onnx
+
+# The per-wheel-track model from whatever fp32 model models/siwnet-demo.onnx is: its backbone
+# frozen, the track head trained on cached feature columns of synthetic split scenes, the
+# whole-ROI outputs kept bit for bit; then scored on three fresh test seeds (benchmarks/README.md).
+# Seeds: 101 and 103 point head, 102 sigma head, 104 sigma scale (two frames per drive, as the test
+# sets); 211-213 test. About 25 minutes on 2 cores.
+TRACKS := work/tracks
+TRACKS_SYNTH := $(BIN)/siwnet synth --calib $(CAMERA) --split-scenes 0.5 --overwrite --quiet
+demo-tracks: install-dev
+	$(TRACKS_SYNTH) --out $(TRACKS)/train --count 600 --seed 101
+	$(TRACKS_SYNTH) --out $(TRACKS)/sigma --count 240 --seed 102
+	$(TRACKS_SYNTH) --out $(TRACKS)/train2 --count 240 --seed 103
+	$(TRACKS_SYNTH) --out $(TRACKS)/conformal --count 300 --seed 104 --drive-frames 2
+	$(BIN)/python demo_model/tracks_model.py --model models/siwnet-demo.onnx --calib $(CAMERA) \
+		--train $(TRACKS)/train/labels.csv $(TRACKS)/train2/labels.csv --sigma-set $(TRACKS)/sigma/labels.csv \
+		--conformal-set $(TRACKS)/conformal/labels.csv --cache $(TRACKS)/cache -o models/siwnet-demo-tracks.onnx
+	for seed in 211 212 213; do \
+		$(TRACKS_SYNTH) --out $(TRACKS)/test-$$seed --count 200 --seed $$seed --drive-frames 2 || exit 1; \
+		$(BIN)/siwnet eval --model models/siwnet-demo-tracks.onnx --data $(TRACKS)/test-$$seed/labels.csv \
+			--calib $(CAMERA) --json > $(TRACKS)/eval-$$seed.json || exit 1; done
+	$(BIN)/python benchmarks/track_goals.py $(TRACKS)/eval-211.json $(TRACKS)/eval-212.json $(TRACKS)/eval-213.json
 
 # The sigma-head and fusion studies of docs/uncertainty.md on the bundled model's backbone:
 # head inputs cached once per frame, then every stage-2 variant in seconds. Needs the

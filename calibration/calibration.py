@@ -12,12 +12,15 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from siwnet.calibration import geometry, lens
 from siwnet.model_contract import INPUT_SIZE
+
+if TYPE_CHECKING:
+    from siwnet.calibration.wheel_tracks import WheelTracks
 
 FILE_VERSION = 1
 DEFAULT_BEV_SIZE = (INPUT_SIZE, INPUT_SIZE)  # what the model takes
@@ -65,6 +68,7 @@ class Calibration:
     ground_roi_m: dict[str, float] | None = None
     mount: dict[str, float] | None = None
     extra: dict[str, Any] = field(default_factory=dict)  # other ROS camera_info keys, kept verbatim
+    wheel_tracks: WheelTracks | None = None  # the left and right wheel paths (wheel_tracks.py)
 
     @property
     def image_size(self) -> tuple[int, int]:

@@ -11,7 +11,7 @@ import onnx
 import onnxruntime as ort
 
 from siwnet.export import ExportError
-from siwnet.model_contract import QUANTIZATION_KEY
+from siwnet.model_contract import OUTPUT_NAMES, QUANTIZATION_KEY, TRACK_OUTPUT_NAMES
 from siwnet.runtime.known_answers import (
     GRAPH_SHA256_KEY,
     KNOWN_ANSWERS_KEY,
@@ -37,7 +37,9 @@ def stamp_self_test(model: onnx.ModelProto, reference: onnx.ModelProto, bevs=Non
     specs = specs if specs is not None else texture_specs(bevs, quantised)
     reference_session = open_session(reference.SerializeToString(),
                                      reference_settings or SessionSettings(intra_op_threads=2))
-    outputs = known_outputs(reference_session, specs)
+    # A per-track model's track outputs are known answers too.
+    present = {o.name for o in reference_session.get_outputs()}
+    outputs = known_outputs(reference_session, specs, [*OUTPUT_NAMES, *(n for n in TRACK_OUTPUT_NAMES if n in present)])
     metadata = {p.key: p.value for p in model.metadata_props if p.key not in (KNOWN_ANSWERS_KEY, GRAPH_SHA256_KEY)}
     metadata[KNOWN_ANSWERS_KEY] = answers_metadata(specs, outputs)
     metadata[GRAPH_SHA256_KEY] = graph_sha256(model.SerializeToString())  # metadata lies outside the graph

@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import math
 from dataclasses import dataclass
+from typing import Any
 
 FORMAT_VERSION = "1"
 INPUT_NAME = "bev"
@@ -46,7 +47,7 @@ def friction_from_grip(grip, grip_range: tuple[float, float] = GRIP_RANGE):
     return (grip - low) / (high - low)
 
 
-def grip_from_friction(friction, grip_range: tuple[float, float] = GRIP_RANGE):
+def grip_from_friction(friction: Any, grip_range: tuple[float, float] = GRIP_RANGE) -> Any:
     """Grip factor(s) of the optical road sensor for friction factor(s) in [0, 1]."""
     low, high = grip_range
     return low + friction * (high - low)
@@ -91,7 +92,7 @@ class ModelContract:
     weights_sha256: str
     trained_on: str
 
-    def grip_from_friction(self, friction):
+    def grip_from_friction(self, friction: Any) -> Any:  # a float or an array, as given
         """Grip factor(s) for friction factor(s), on this model's grip range."""
         return grip_from_friction(friction, self.grip_range)
 
@@ -274,6 +275,27 @@ def read_normalisation(metadata: dict[str, str], model_name: str = "model") -> t
     if len(mean) != 3 or len(std) != 3 or min(std) <= 0:
         raise ModelContractError(f"{model_name}: {MEAN_KEY} / {STD_KEY} must be three numbers each, std > 0")
     return mean, std
+
+
+# Wheel tracks ---------------------------------------------------------------------------
+# A model may also estimate friction per wheel track (docs/model-contract.md#wheel-tracks):
+# four more outputs per track, named after it, and metadata naming the tracks and the BEV
+# columns each one pools. A model without them is a whole-ROI model, as before. Read and
+# checked by siwnet.runtime.track_outputs.
+
+TRACK_NAMES = ("left", "right")
+TRACKS_KEY = "siwnet.tracks"  # "left,right"
+TRACK_COLUMNS_KEY = "siwnet.track_bev_columns"  # "first,last;first,last": each track's BEV column span
+TRACK_SIGMA_SCALE_KEY = "siwnet.track_sigma_scale"  # the conformal scale of the tracks' sigma
+TRACK_TRAINED_ON_KEY = "siwnet.track_trained_on"
+
+
+def track_output_names(track: str) -> tuple[str, ...]:
+    """friction_left, sigma_left, lower_left, upper_left for track "left"."""
+    return tuple(f"{name}_{track}" for name in OUTPUT_NAMES)
+
+
+TRACK_OUTPUT_NAMES = tuple(name for track in TRACK_NAMES for name in track_output_names(track))
 
 
 # The baked input form -------------------------------------------------------------------

@@ -16,12 +16,13 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from siwnet.model_contract import OUTPUT_NAMES, ModelContractError
+from siwnet.model_contract import OUTPUT_NAMES, TRACK_OUTPUT_NAMES, ModelContractError
 from siwnet.onnx_versions import ModelFileError, fields
 
 if TYPE_CHECKING:
@@ -40,6 +41,8 @@ FLOAT_LIMITS = {"friction": 1e-3, "bounds": 1e-3}
 ROAD_MEAN: tuple[int, ...] = (164, 155, 149)
 ROAD_SPREAD: tuple[int, ...] = (56, 53, 52)
 GRAPH_FIELD = 7  # ModelProto.graph in onnx.proto
+# Outputs a model's known answers may cover: the contract's four, and a per-track model's track outputs.
+ANSWERED_NAMES = OUTPUT_NAMES + TRACK_OUTPUT_NAMES
 
 
 class SelfTestError(ModelContractError):
@@ -125,17 +128,18 @@ def known_inputs(specs: list[TextureSpec], shape: tuple[int, ...]) -> np.ndarray
 MAX_BATCH_BYTES = 64 << 20
 
 
-def known_outputs(session: ort.InferenceSession, specs: list[TextureSpec]) -> dict[str, np.ndarray]:
-    """The session's outputs (name -> [N]) on the known inputs of `specs`."""
+def known_outputs(session: ort.InferenceSession, specs: list[TextureSpec],
+                  names: Sequence[str] = OUTPUT_NAMES) -> dict[str, np.ndarray]:
+    """The session's outputs `names` (name -> [N]) on the known inputs of `specs`."""
     shape = input_shape(session)
     name = session.get_inputs()[0].name
     if len(specs) * int(np.prod(shape)) <= MAX_BATCH_BYTES:
-        runs = [session.run(list(OUTPUT_NAMES), {name: known_inputs(specs, shape)})]
+        runs = [session.run(list(names), {name: known_inputs(specs, shape)})]
     else:
         buffer = np.empty((1, *shape), np.uint8)
-        runs = [session.run(list(OUTPUT_NAMES), {name: texture(spec, shape, buffer[0])[None]}) for spec in specs]
+        runs = [session.run(list(names), {name: texture(spec, shape, buffer[0])[None]}) for spec in specs]
     return {output: np.concatenate([np.asarray(run[index]).reshape(-1) for run in runs])
-            for index, output in enumerate(OUTPUT_NAMES)}
+            for index, output in enumerate(names)}
 
 
 def texture_specs(bevs: np.ndarray | None = None, quantised: bool = True) -> list[TextureSpec]:
@@ -175,7 +179,7 @@ def answers_metadata(specs: list[TextureSpec], outputs: dict[str, np.ndarray]) -
     return json.dumps({
         "generator": GENERATOR_VERSION,
         "textures": [{"seed": s.seed, "mean": list(s.mean), "spread": list(s.spread)} for s in specs],
-        "outputs": {name: [float(v) for v in outputs[name]] for name in OUTPUT_NAMES},
+        "outputs": {name: [float(v) for v in outputs[name]] for name in ANSWERED_NAMES if name in outputs},
     }, separators=(",", ":"))
 
 
@@ -187,7 +191,8 @@ def read_answers(text: str, model_name: str) -> tuple[list[TextureSpec], dict[st
                                 f"makes {GENERATOR_VERSION}; use a matching runtime or re-export the model")
         specs = [TextureSpec(int(t["seed"]), tuple(int(v) for v in t["mean"]), tuple(int(v) for v in t["spread"]))
                  for t in data["textures"]]
-        outputs = {name: np.asarray(data["outputs"][name], np.float64) for name in OUTPUT_NAMES}
+        outputs = {name: np.asarray(data["outputs"][name], np.float64) for name in ANSWERED_NAMES
+                   if name in OUTPUT_NAMES or name in data["outputs"]}
     except SelfTestError:
         raise
     except (ValueError, KeyError, TypeError) as error:
@@ -219,13 +224,19 @@ def check_model(session: ort.InferenceSession, model_bytes: bytes, metadata: dic
         raise SelfTestError(f"{model_name}: the graph's SHA-256 differs from the one its export recorded: the "
                             "weights or nodes were changed after export; use the file as exported")
     specs, expected = read_answers(metadata[KNOWN_ANSWERS_KEY], model_name)
-    found = known_outputs(session, specs)
+    present = {o.name for o in session.get_outputs()}
+    uncovered = [name for name in expected if name not in present]
+    if uncovered:
+        raise SelfTestError(f"{model_name}: its known answers cover output(s) {', '.join(uncovered)}, which the graph "
+                            "lacks: the model was changed after export; use the file as exported")
+    names = list(expected)
+    found = known_outputs(session, specs, names)
     limits = QUANTISED_LIMITS if quantised else FLOAT_LIMITS
     worst, worst_text = 0.0, ""
-    for name in OUTPUT_NAMES:
-        if name == "sigma":
+    for name in names:
+        if name.startswith("sigma"):
             continue  # the bounds carry sigma, as in the export's drift check
-        limit = limits["friction" if name == "friction" else "bounds"]
+        limit = limits["friction" if name.startswith("friction") else "bounds"]
         difference = np.abs(np.asarray(found[name], np.float64) - expected[name])
         index = int(np.argmax(np.where(np.isfinite(difference), difference, np.inf)))
         ratio = math.inf if not np.isfinite(difference[index]) else float(difference[index]) / limit
