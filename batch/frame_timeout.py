@@ -15,7 +15,7 @@ import contextlib
 import itertools
 import threading
 import time
-from typing import Iterator
+from collections.abc import Iterator
 
 import onnxruntime as ort
 

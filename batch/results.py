@@ -28,9 +28,10 @@ import math
 import os
 import stat
 import sys
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Callable, Iterable, Iterator, TextIO
+from typing import IO, TextIO
 
 from siwnet.batch.output_lock import lock_descriptor, lock_output
 from siwnet.regular_files import NotARegularFileError, OutputError, open_regular, replacing
@@ -62,11 +63,11 @@ class ResultRow:
         return "ok" if self.estimate is not None else "error"
 
     @classmethod
-    def ok(cls, name: str, estimate: Estimate) -> "ResultRow":
+    def ok(cls, name: str, estimate: Estimate) -> ResultRow:
         return cls(name, estimate)
 
     @classmethod
-    def failed(cls, name: str, reason: str) -> "ResultRow":
+    def failed(cls, name: str, reason: str) -> ResultRow:
         return cls(name, error=" ".join(str(reason).split()))  # one line, always
 
     def numbers(self) -> dict[str, float | None]:
@@ -380,7 +381,7 @@ class ResultWriter:
         if self._owned:
             self._file.close()
 
-    def __enter__(self) -> "ResultWriter":
+    def __enter__(self) -> ResultWriter:
         return self
 
     def __exit__(self, *exc: object) -> None:

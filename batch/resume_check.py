@@ -10,8 +10,8 @@ its drive differs from the frame's own estimate: its sigma is narrower).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 from siwnet.regular_files import OutputError
 from siwnet.runtime.estimator import FrictionEstimator

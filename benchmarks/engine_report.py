@@ -118,7 +118,7 @@ def report(rows: dict, skipped: dict, sgemm: list[float], args, cores: list[int]
         "| model vs (a) | frame vs (a) | share of sgemm peak | p99 friction diff vs (b) | p99 bound diff vs (b) |",
         "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
-    for key, row in rows.items():
+    for row in rows.values():
         model_ratio = row["model_median"] / reference["model_median"] if reference else float("nan")
         frame_ratio = row["frame_median"] / reference["frame_median"] if reference else float("nan")
         share = MODEL_GFLOP / (row["model_median"] / 1000.0) / peak

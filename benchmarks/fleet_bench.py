@@ -26,11 +26,11 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from infer_throughput import make_frames  # noqa: E402
+from infer_throughput import make_frames
 
-from siwnet.calibration.reading import load_calibration  # noqa: E402
-from siwnet.cameras import DEFAULT_CAMERA  # noqa: E402
-from siwnet.models import DEFAULT_MODEL  # noqa: E402
+from siwnet.calibration.reading import load_calibration
+from siwnet.cameras import DEFAULT_CAMERA
+from siwnet.models import DEFAULT_MODEL
 
 BIN = Path(sys.executable).parent
 RATE = re.compile(r"; ([\d.]+) frames/s")

@@ -47,7 +47,7 @@ class MjpegServer:
     def url(self) -> str:
         return f"http://127.0.0.1:{self.port}/stream"
 
-    def start(self) -> "MjpegServer":
+    def start(self) -> MjpegServer:
         owner = self
 
         class Handler(http.server.BaseHTTPRequestHandler):
@@ -106,7 +106,7 @@ class MjpegServer:
             # Handler threads notice the new generation on their next frame and close their sockets.
             time.sleep(2.0 / self.fps)
 
-    def __enter__(self) -> "MjpegServer":
+    def __enter__(self) -> MjpegServer:
         return self.start()
 
     def __exit__(self, *exc) -> None:
@@ -165,7 +165,7 @@ class ScriptedCamera:
             except OSError:
                 pass  # the client went away
 
-    def __enter__(self) -> "ScriptedCamera":
+    def __enter__(self) -> ScriptedCamera:
         self._thread.start()
         return self
 

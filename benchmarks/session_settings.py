@@ -28,15 +28,15 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from infer_throughput import make_frames  # noqa: E402  (same folder)
+from infer_throughput import make_frames
 
-from siwnet.batch.pipeline import run_pipeline  # noqa: E402
-from siwnet.calibration.reading import load_calibration  # noqa: E402
-from siwnet.cameras import DEFAULT_CAMERA  # noqa: E402
-from siwnet.models import DEFAULT_MODEL  # noqa: E402
-from siwnet.profiler.pinned_workers import pin_cores  # noqa: E402
-from siwnet.runtime.estimator import FrictionEstimator  # noqa: E402
-from siwnet.runtime.session import SessionSettings  # noqa: E402
+from siwnet.batch.pipeline import run_pipeline
+from siwnet.calibration.reading import load_calibration
+from siwnet.cameras import DEFAULT_CAMERA
+from siwnet.models import DEFAULT_MODEL
+from siwnet.profiler.pinned_workers import pin_cores
+from siwnet.runtime.estimator import FrictionEstimator
+from siwnet.runtime.session import SessionSettings
 
 SESSION_CASES = {
     "defaults (2 threads, sequential, no spinning, arena)": SessionSettings(),

@@ -69,7 +69,7 @@ def main() -> int:
     model = small_cnn()
     optimizer = torch.optim.Adam(model.parameters(), 2e-3, weight_decay=1e-4)
     train_indices = np.where(train)[0]
-    for epoch in range(args.epochs):
+    for _ in range(args.epochs):
         model.train()
         order = rng.permutation(train_indices)
         for start in range(0, len(order), 32):
@@ -95,7 +95,8 @@ def main() -> int:
         for state in ("dry", "wet", "slush", "snow", "ice") if (states == state).any()))
     hidden = np.array([record["occlusion"] for record in records])[test] > 0
     if hidden.any() and (~hidden).any():
-        print(f"MAE with part of the ROI hidden {errors[hidden].mean():.3f} ({hidden.sum()}), clear {errors[~hidden].mean():.3f}")
+        print(f"MAE with part of the ROI hidden {errors[hidden].mean():.3f} ({hidden.sum()}), "
+              f"clear {errors[~hidden].mean():.3f}")
     return 0
 
 

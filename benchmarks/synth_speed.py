@@ -54,7 +54,8 @@ def main() -> int:
     print(f"{args.size}, road texture {view.grid.cols}x{view.grid.rows} ({texels / 1e6:.2f} Mtexel), "
           f"{args.frames} frames, 1 thread, CPU ms per frame (median):")
     print(f"  road texture {np.median(ground_ms):.1f}, whole frame {np.median(frame_ms):.1f} "
-          f"(layers, vehicle, tone, labels {np.median(frame_ms) - np.median(ground_ms):.1f}), JPEG {np.median(jpeg_ms):.1f}")
+          f"(layers, vehicle, tone, labels {np.median(frame_ms) - np.median(ground_ms):.1f}), "
+          f"JPEG {np.median(jpeg_ms):.1f}")
 
     rates = {}
     with tempfile.TemporaryDirectory() as folder:

@@ -90,7 +90,8 @@ def calibration_from_mapping(document: YamlValue, source: str = "calibration") -
     siwnet = document.get("siwnet")
     info = _camera_info_from_mapping({k: v for k, v in document.items() if k != "siwnet"}, source)
     if siwnet is None:
-        raise CalibrationError(f"{source}: siwnet: missing; expected the siwnet block (version, bev_size, roi_image_points, bev_from_image; see docs/calibration.md)")
+        raise CalibrationError(f"{source}: siwnet: missing; expected the siwnet block (version, bev_size, "
+                               "roi_image_points, bev_from_image; see docs/calibration.md)")
     _require_mapping(siwnet, source, "siwnet", "a mapping with version, bev_size, roi_image_points, bev_from_image")
     _reject_unknown(siwnet, SIWNET_KEYS, source, "siwnet.")
     for key in ("version", "bev_size", "roi_image_points", "bev_from_image"):
@@ -131,7 +132,7 @@ def _camera_info_from_mapping(document: dict[str, YamlValue], source: str) -> Ca
     camera_matrix = None
     if document.get("camera_matrix") is not None:
         camera_matrix = _matrix(document["camera_matrix"], 3, 3, source, "camera_matrix")
-        fx, skew, cx, zero_a, fy, cy, zero_b, zero_c, one = camera_matrix.ravel()
+        fx, _skew, _cx, zero_a, fy, _cy, zero_b, zero_c, one = camera_matrix.ravel()
         if not (fx > 0 and fy > 0 and zero_a == 0 and zero_b == 0 and zero_c == 0 and one == 1):
             raise CalibrationError(
                 f"{source}: camera_matrix: {camera_matrix.ravel().tolist()} is not a camera matrix; "
@@ -144,7 +145,8 @@ def _camera_info_from_mapping(document: dict[str, YamlValue], source: str) -> Ca
             raise CalibrationError(f"{source}: distortion_model: missing; expected one of {', '.join(lens.DISTORTION_MODELS)}")
         if not isinstance(model, str) or model not in lens.DISTORTION_MODELS:
             raise CalibrationError(
-                f"{source}: distortion_model: {_shown(model)} is not supported; expected one of {', '.join(lens.DISTORTION_MODELS)}"
+                f"{source}: distortion_model: {_shown(model)} is not supported; "
+                f"expected one of {', '.join(lens.DISTORTION_MODELS)}"
             )
         count = lens.DISTORTION_MODELS[model]
         coefficients = _matrix(document["distortion_coefficients"], 1, count, source, "distortion_coefficients").ravel()

@@ -144,14 +144,14 @@ def _check_roi_in_frame(calibration: Calibration, source: str) -> None:
 
 def _check_ground(calibration: Calibration, source: str) -> None:
     roi, mount = calibration.ground_roi_m, calibration.mount
-    if roi is not None:
-        if not (roi["near"] > 0 and roi["far"] > roi["near"] and roi["left"] + roi["right"] > 0):
-            raise CalibrationError(
-                f"{source}: siwnet.ground_roi_m: {roi}; expected 0 < near < far and left + right > 0 (metres)"
-            )
+    if roi is not None and not (roi["near"] > 0 and roi["far"] > roi["near"] and roi["left"] + roi["right"] > 0):
+        raise CalibrationError(
+            f"{source}: siwnet.ground_roi_m: {roi}; expected 0 < near < far and left + right > 0 (metres)"
+        )
     if mount is not None:
         if not mount["height_m"] > 0:
-            raise CalibrationError(f"{source}: siwnet.mount.height_m: {mount['height_m']}; expected the camera height above the road (> 0 m)")
+            raise CalibrationError(f"{source}: siwnet.mount.height_m: {mount['height_m']}; "
+                                   "expected the camera height above the road (> 0 m)")
         for key in ("pitch_deg", "roll_deg", "yaw_deg"):
             if not abs(mount[key]) < 90:
                 raise CalibrationError(f"{source}: siwnet.mount.{key}: {mount[key]}; expected an angle between -90 and 90 degrees")

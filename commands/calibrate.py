@@ -29,21 +29,21 @@ from siwnet.calibration.reading import (
     load_calibration,
     load_camera_info,
 )
+from siwnet.calibration.safe_yaml import MAX_FILE_BYTES
 from siwnet.calibration.sampling import (
     roi_area_px,
     sampling_across_edges,
     sampling_at_edges,
 )
 from siwnet.calibration.warp import BevWarp, supersampling_for
-from siwnet.calibration.safe_yaml import MAX_FILE_BYTES
 from siwnet.calibration.wheel_tracks import WheelTracks, track_columns
 from siwnet.calibration.writing import save_calibration
 from siwnet.commands import options
 from siwnet.commands.options import UsageError
 from siwnet.regular_files import NotARegularFileError, existing_regular_file
 from siwnet.runtime.frames import decode_frame, read_frame_bytes
-from siwnet.trust import TrustPolicy, UntrustedFileError
 from siwnet.text_escape import escape_text
+from siwnet.trust import TrustPolicy, UntrustedFileError
 from siwnet.web.page_access import PageAccess, login_link, page_lines
 
 

@@ -29,7 +29,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"contact_sheet: {args.folder}: {error}", file=sys.stderr)
         return 2
     args.output.parent.mkdir(parents=True, exist_ok=True)
-    ok, data = cv2.imencode(".jpg", sheet, [cv2.IMWRITE_JPEG_QUALITY, args.quality])
+    _, data = cv2.imencode(".jpg", sheet, [cv2.IMWRITE_JPEG_QUALITY, args.quality])
     args.output.write_bytes(data.tobytes())
     print(f"wrote {args.output} ({sheet.shape[1]}x{sheet.shape[0]}, {len(data) // 1024} kB)")
     return 0

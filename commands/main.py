@@ -104,7 +104,7 @@ def _hold_closed_streams() -> None:
                 os.dup2(null, fd)
                 os.close(null)
     if sys.stderr is None:
-        sys.stderr = open(os.devnull, "w")
+        sys.stderr = open(os.devnull, "w")  # noqa: SIM115 (open for the rest of the process)
 
 
 def _dispatch(argv: list[str]) -> int:

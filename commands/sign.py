@@ -73,7 +73,7 @@ def sign_file(path: Path, signer, public_key: TrustedKey) -> None:
             signer.sign(path, made)
         except Exception as error:  # model-signing's own errors (unreadable file, ...)
             raise UntrustedFileError(f"{path}: model-signing could not sign it ({type(error).__name__}: "
-                                     f"{str(error).strip().splitlines()[0][:160] if str(error).strip() else ''})")
+                                     f"{str(error).strip().splitlines()[0][:160] if str(error).strip() else ''})") from None
         signature = made.read_bytes()
     # The file may have changed while it was hashed: the signature must be of the bytes read.
     TrustPolicy((public_key,)).check(SignedFile(str(path), data, signature), "file")

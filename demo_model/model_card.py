@@ -82,8 +82,10 @@ def main() -> None:
         "",
         "| file | what |",
         "| --- | --- |",
-        "| `siwnet-demo.onnx` | fp32, the model contract of the README, sigma scale fitted split-conformally on a conformal set |",
-        "| `siwnet-demo-int8.onnx` | the same network quantised to int8 (QDQ), preprocessing and interval layer in float |",
+        "| `siwnet-demo.onnx` | fp32, the model contract of the README, sigma scale fitted split-conformally "
+        "on a conformal set |",
+        "| `siwnet-demo-int8.onnx` | the same network quantised to int8 (QDQ), preprocessing and interval layer "
+        "in float |",
         "",
         "## Model",
         "SIWNet as in Ojala & Seppänen (IEEE T-IV 2024): a ResNet backbone with one basic block per stage",
@@ -108,11 +110,13 @@ def main() -> None:
         f"The paper's two stages with its optimiser settings, fewer epochs: stage 1 {s1['epochs']} epochs",
         f"(MSE, SGD lr {s1['lr']}, momentum {s1.get('momentum', 0.9)}, weight decay {s1.get('weight_decay', 1e-3)},",
         f"x{s1.get('gamma', 0.1)} every {s1['step_epochs']} epochs), stage 2 {s2['epochs']} epochs (truncated-normal",
-        f"likelihood, Adam lr {s2['lr']}, weight decay {s2.get('weight_decay', 1e-3)}, dropout {s2.get('dropout', 0.5)}),",
+        f"likelihood, Adam lr {s2['lr']}, weight decay {s2.get('weight_decay', 1e-3)}, "
+        f"dropout {s2.get('dropout', 0.5)}),",
         f"batch {config.get('batch_size', 32)}, the paper's augmentation (flip, +-4 degrees, colour jitter 0.9-1.1).",
         "The paper trains 60 + 60 epochs (stage 2 at lr 5e-4); on 2 CPU cores one stage-1 epoch over",
         f"{n_train} frames takes minutes, and the synthetic task converges well before 60 epochs, so the",
-        f"epochs were cut to what a rebuild can afford, with a larger stage-2 step to match: the whole training took {args.train_minutes:.0f} minutes on {os.cpu_count()} cores",
+        "epochs were cut to what a rebuild can afford, with a larger stage-2 step to match: the whole training "
+        f"took {args.train_minutes:.0f} minutes on {os.cpu_count()} cores",
         f"({cpu_model()}), shared with other work at the time. After training, the interval's sigma",
         f"scale was fitted on the conformal set (`siwnet export --conformal-set`): {result['sigma_scale']:.3f}.",
         "The int8 model (`siwnet export --quantize`) keeps preprocessing and the interval layer in float",
@@ -135,7 +139,8 @@ def main() -> None:
         f"Friction factor units (f in [0, 1]; grip = 0.09 + 0.73 f). IS{level}: mean interval score of the",
         f"{level}% interval; e{level} baseline: the point estimate +- the {level}th percentile of absolute",
         f"conformal-set errors ({result['e90_half_width']:.4f}). Coverage with the network's own sigma",
-        f"(before the sigma scale): {result['coverage_unscaled']:.3f}. Always predicting the test set's own mean (a stricter baseline than the training mean): MAE {mean_mae:.4f}.",
+        f"(before the sigma scale): {result['coverage_unscaled']:.3f}. Always predicting the test set's own mean "
+        f"(a stricter baseline than the training mean): MAE {mean_mae:.4f}.",
         "",
         f"Frames whose ROI is partly hidden by a vehicle ahead ({n_hidden}) get a mean sigma of {hidden:.4f},",
         f"clear frames ({n_clear}) {clear:.4f}.",

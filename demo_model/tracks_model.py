@@ -101,7 +101,8 @@ def main(argv: list[str] | None = None) -> int:
     fitted = metrics.conformal_sigma_scale(conformal_target.ravel(), friction.ravel(), sigma.ravel())
     heads.sigma_scale = float(fitted.scale)
     trained_on = (f"track heads on {args.model.name}'s frozen backbone: point head {len(train_target)} synthetic frames "
-                  f"({', '.join(path.parent.name for path in args.train)}), sigma head {len(sigma_target)} ({args.sigma_set.parent.name}), sigma "
+                  f"({', '.join(path.parent.name for path in args.train)}), "
+                  f"sigma head {len(sigma_target)} ({args.sigma_set.parent.name}), sigma "
                   f"scale {fitted.scale:.4f} on {len(conformal_target)} ({args.conformal_set.parent.name})")
     parity = np.stack([BevSource(calibration).load(f.image) for f in read_labels(args.conformal_set).frames[:8]])
     try:

@@ -122,7 +122,8 @@ def main(argv: list[str] | None = None) -> int:
         command = " ".join(["python3 deploy/write_lock.py", *(f"--pin {p}" for p in args.pin),
                             *(f"--arch {a}" for a in args.arch or []), *(f"--package {p}" for p in args.package or []),
                             f"-o {shown}"])
-        header = [f"{'Build tools' if args.package else 'Deployment-side dependencies'}, hash-pinned for CPython {PYTHON_VERSION} on "
+        header = [f"{'Build tools' if args.package else 'Deployment-side dependencies'}, "
+                  f"hash-pinned for CPython {PYTHON_VERSION} on "
                   + " and ".join(f"manylinux {a}" for a in arches) + ".",
                   f"Written by `make lock`: {command}", *textwrap.wrap(args.why, 88)]
         text = lock_text(resolved, header)

@@ -5,8 +5,8 @@
 The calibration page runs `siwnet calibrate web` on the first example frame with the bundled
 camera, one corner dragged; the stream page runs `siwnet-stream --int8 --rate 4 --http` on
 the example frames served as a 10 fps MJPEG camera (benchmarks/mjpeg_server.py), each frame
-for 3 s as if the road changed every 3 s, for --seconds, shown with a one-minute plot. Needs the [dev] extra (playwright) and Debian's
-chromium at /usr/bin/chromium.
+for 3 s as if the road changed every 3 s, for --seconds, shown with a one-minute plot. Needs
+the [dev] extra (playwright) and Debian's chromium at /usr/bin/chromium.
 """
 
 from __future__ import annotations

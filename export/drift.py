@@ -122,7 +122,8 @@ class DriftReport:
         text = (
             f"on {self.frames} held-out frames: p99 |friction diff| {self.friction_p99:.4f}, {CONFIDENCE:.0%} bound "
             f"{self.friction_p99_bound:.4f} (limit {FRICTION_P99_LIMIT}); p99 |bound diff| lower {self.lower_p99:.4f} "
-            f"upper {self.upper_p99:.4f}, {CONFIDENCE:.0%} bound {self.bounds_p99_bound:.4f} (limit {BOUND_P99_LIMIT}); "
+            f"upper {self.upper_p99:.4f}, {CONFIDENCE:.0%} bound {self.bounds_p99_bound:.4f} "
+            f"(limit {BOUND_P99_LIMIT}); "
             f"p99 |sigma diff| {self.sigma_p99:.4f}"
         )
         if self.mae_change is None:

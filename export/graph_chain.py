@@ -9,6 +9,8 @@ their names.
 
 from __future__ import annotations
 
+import itertools
+
 import onnx
 from onnx import helper
 
@@ -20,7 +22,7 @@ def chain(parts: list[tuple[str, onnx.ModelProto]]) -> onnx.ModelProto:
     of the part before it (by name). Opsets are merged (highest version per domain)."""
     if not parts:
         raise ValueError("nothing to chain")
-    for (_, before), (name, after) in zip(parts, parts[1:]):
+    for (_, before), (name, after) in itertools.pairwise(parts):
         produced = {o.name for o in before.graph.output}
         missing = [i.name for i in after.graph.input if i.name not in produced]
         if missing:

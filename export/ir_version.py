@@ -50,7 +50,7 @@ def lower_ir_version(model: onnx.ModelProto) -> onnx.ModelProto:
         if prop.key == MIN_ONNXRUNTIME_KEY:
             model.metadata_props.remove(prop)
     if oldest is not None:
-        model.metadata_props.add(key=MIN_ONNXRUNTIME_KEY, value="%d.%d" % oldest)
+        model.metadata_props.add(key=MIN_ONNXRUNTIME_KEY, value=f"{oldest[0]}.{oldest[1]}")
     return model
 
 

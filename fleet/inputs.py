@@ -111,7 +111,7 @@ def _read_manifest(location: str) -> list[tuple[str, str]]:
             column, rows = named[0], rows[1:]
     base = location.rsplit("/", 1)[0] if is_uri(location) else str(Path(location).parent)
     listed = []
-    for number, row in enumerate(rows, start=1):
+    for row in rows:
         if column >= len(row) or not row[column].strip():
             continue
         entry = row[column].strip()

@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 from siwnet.batch.results import ResultRow
 from siwnet.calibration.calibration import Calibration

@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import os
 import stat
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Iterable
 
 from siwnet.batch.output_lock import lock_output
 from siwnet.batch.results import FIELDS, ResultRow, ResultWriter
@@ -121,7 +121,7 @@ class FleetWriter:
             finally:
                 self._sink.close()
 
-    def __enter__(self) -> "FleetWriter":
+    def __enter__(self) -> FleetWriter:
         return self
 
     def __exit__(self, *exc) -> None:

@@ -12,8 +12,9 @@ from __future__ import annotations
 import contextlib
 import os
 import sys
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator, TextIO
+from typing import TextIO
 
 from siwnet.fleet.inputs import FleetError
 
@@ -32,7 +33,8 @@ def ray_output_to(log_path: Path) -> Iterator[TextIO]:
         os.dup2(log, 1)
         os.dup2(log, 2)
         # Ray's Python handlers write to whatever sys.stderr is when they emit: point it at the log too.
-        sys.stdout = sys.stderr = open(log_path, "a", buffering=1, encoding="utf-8", errors="replace")
+        # Open past this block (noqa): the finally below restores the streams and closes it.
+        sys.stdout = sys.stderr = open(log_path, "a", buffering=1, encoding="utf-8", errors="replace")  # noqa: SIM115
         yield messages
     finally:
         if sys.stderr is not streams[1]:

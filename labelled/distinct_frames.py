@@ -10,8 +10,8 @@ found; a re-encoded copy is a different image.
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Iterable
 
 CHUNK = 1 << 20
 

@@ -12,9 +12,9 @@ itself, a few top-level fields of ModelProto, so that the deployment side needs 
 from __future__ import annotations
 
 import re
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
 
 # onnxruntime release (major, minor) -> (newest IR version, newest ai.onnx opset) it opens,
 # measured by benchmarks/ort_versions.py (2026-12-17) on the newest patch release of each

@@ -17,9 +17,10 @@ import errno
 import os
 import secrets
 import stat
+from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import IO, Iterator
+from typing import IO
 
 _KINDS = (
     (stat.S_ISDIR, "a directory"),
@@ -79,7 +80,8 @@ def replacing(path: str | os.PathLike, mode: str = "wb", encoding: str | None = 
     temporary = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
     text = "b" not in mode
     # "x": a fresh file (never one that appeared meanwhile), its mode from the umask.
-    file = open(temporary, "x+" if text else "x+b", encoding=encoding if text else None, newline="" if text else None)
+    # Closed by the `with file` below (noqa), which needs it open in the try first.
+    file = open(temporary, "x+" if text else "x+b", encoding=encoding if text else None, newline="" if text else None)  # noqa: SIM115
     try:
         with file:
             if existing is not None:

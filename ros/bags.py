@@ -17,9 +17,9 @@ are error rows, the other chunks' frames are kept.
 from __future__ import annotations
 
 import struct
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Iterable, Iterator
 
 import numpy as np
 
@@ -126,7 +126,7 @@ class McapScan:
         self.stack = None
         self.damage: str | None = None
 
-    def __enter__(self) -> "McapScan":
+    def __enter__(self) -> McapScan:
         self.open()
         return self
 

@@ -18,8 +18,8 @@ from __future__ import annotations
 import os
 import threading
 import time
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Iterable
 
 import cv2
 import numpy as np
@@ -193,7 +193,7 @@ class McapResultWriter:
     def close(self) -> None:
         self.file.close()
 
-    def __enter__(self) -> "McapResultWriter":
+    def __enter__(self) -> McapResultWriter:
         return self
 
     def __exit__(self, *exc) -> None:

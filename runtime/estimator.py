@@ -296,5 +296,12 @@ def _calibration_of(signed: SignedFile) -> Calibration:
     return calibration_from_text(text, signed.name)
 
 
-__all__ = ["CalibrationError", "DECODE_CHOICES", "FrameError", "UnusableFrameError",
-           "FrictionEstimator", "choose_reduction", "open_model"]
+__all__ = [
+    "DECODE_CHOICES",
+    "CalibrationError",
+    "FrameError",
+    "FrictionEstimator",
+    "UnusableFrameError",
+    "choose_reduction",
+    "open_model",
+]

@@ -23,8 +23,8 @@ they were independent. DEFAULT_PROCESS_NOISE was chosen on synthetic validation 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
-from typing import Callable, Iterable
 
 import numpy as np
 

@@ -114,9 +114,10 @@ def decode(data: bytes, size: tuple[int, int], channels: int, reduction: int,
            out: np.ndarray | None = None) -> np.ndarray:
     """8-bit pixels of a JPEG: BGR (H, W, 3), or grey (H, W) for channels 1; FrameError if unusable.
 
-    size: (height, width) from the file's header, already read by the caller. reduction k decodes a colour frame at ceil(size / k) (DCT scaling), as OpenCV's
-    IMREAD_REDUCED_COLOR_k does; grey frames are always decoded in full (the raw Bayer
-    check needs every pixel). out: a C-contiguous uint8 array of the decoded shape to
+    size: (height, width) from the file's header, already read by the caller. reduction k
+    decodes a colour frame at ceil(size / k) (DCT scaling), as OpenCV's IMREAD_REDUCED_COLOR_k
+    does; grey frames are always decoded in full (the raw Bayer check needs every pixel). out:
+    a C-contiguous uint8 array of the decoded shape to
     decode a colour frame into (ignored unless it has exactly the decoded shape). FrameError
     for corrupt data.
     """

@@ -35,7 +35,7 @@ class LatencyHistogram:
             return float("nan")
         rank = max(1, math.ceil(q * self.total))  # q = 0.5: the (n + 1) // 2-th value
         seen = 0
-        for index, count in enumerate(self.counts):
+        for index, count in enumerate(self.counts):  # noqa: B007 (index: the bin it stops at, used below)
             seen += count
             if seen >= rank:
                 break

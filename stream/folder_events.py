@@ -64,7 +64,7 @@ class FolderEvents:
         self._poll.register(descriptor, select.POLLIN)
 
     @classmethod
-    def open(cls, folder: str | os.PathLike) -> "FolderEvents | None":
+    def open(cls, folder: str | os.PathLike) -> FolderEvents | None:
         """A watch on the folder, or None where inotify is not available (another OS, no watches left)."""
         libc = _libc()
         if libc is None:

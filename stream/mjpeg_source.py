@@ -111,7 +111,7 @@ class MjpegSource:
             raise SourceError(f"{self.url}: a part took longer than {self.part_timeout_s:g} s to arrive")
         try:
             chunk = self._response.read1(READ_CHUNK)
-        except (socket.timeout, TimeoutError):
+        except TimeoutError:
             raise SourceError(f"{self.url}: no data for {self.read_timeout_s:g} s") from None
         except (OSError, ValueError) as error:  # connection reset, or the response was closed under us
             raise SourceError(f"{self.url}: {describe_error(error)}") from None

@@ -19,7 +19,7 @@ from __future__ import annotations
 import contextlib
 import signal
 import threading
-from typing import Callable
+from collections.abc import Callable
 
 from siwnet.stop_signals import STOP_SIGNALS
 

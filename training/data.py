@@ -2,14 +2,16 @@
 
 The BEVs are made by `siwnet.labelled.bev_source.BevSource`: with a calibration, full
 frames are warped by the calibration's BevWarp (as the runtime does); without, images are
-taken as already-cropped BEVs and resized to the model's input with cv2.INTER_AREA. A BEV stays uint8 BGR HWC, what the ONNX graph receives; `bev_to_tensor`
-does in torch what the graph does in its first nodes (BGR -> RGB, [0, 1], mean/std, CHW).
+taken as already-cropped BEVs and resized to the model's input with cv2.INTER_AREA. A BEV
+stays uint8 BGR HWC, what the ONNX graph receives; `bev_to_tensor` does in torch what the
+graph does in its first nodes (BGR -> RGB, [0, 1], mean/std, CHW).
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
-from typing import Protocol, Sequence
+from typing import Protocol
 
 import cv2
 import numpy as np

@@ -25,7 +25,8 @@ from siwnet.runtime.estimator import FrictionEstimator
 
 @pytest.fixture
 def loop_model(contract_model, tmp_path):
-    """friction = a Loop's count from 0, run 10^9 x (the brightest frame's mean pixel - 100) / 255 times (0 if darker)."""
+    """friction = a Loop's count from 0, run 10^9 x (the brightest frame's mean pixel - 100) / 255 times
+    (0 if darker)."""
     constant = lambda name, kind, value: helper.make_node(  # noqa: E731
         "Constant", [], [name], value=helper.make_tensor(name, kind, [], [value]))
     body = helper.make_graph(

@@ -11,10 +11,10 @@ pytest.importorskip("torch")
 pytest.importorskip("scipy")
 pytest.importorskip("onnxruntime.quantization")
 
-from siwnet.export import quantize  # noqa: E402
-from siwnet.export.onnx_export import save_model  # noqa: E402
-from siwnet.export.self_test import stamp_self_test  # noqa: E402
-from siwnet.training.checkpoint import load_checkpoint  # noqa: E402
+from siwnet.export import quantize
+from siwnet.export.onnx_export import save_model
+from siwnet.export.self_test import stamp_self_test
+from siwnet.training.checkpoint import load_checkpoint
 
 COLUMNS = 11
 ENGINES = "pytorch,ort-fp32,ort-int8,openvino-int8"

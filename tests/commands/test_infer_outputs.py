@@ -12,6 +12,7 @@ import stat
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import cv2
 import pytest
@@ -54,14 +55,14 @@ def test_a_name_with_a_carriage_return_keeps_every_row_through_resume(run, frame
     for name in ["a", "b", "c", "d", "b\rx"]:
         shutil.copy(frame, f"r/{name}.jpg")
     assert run("r", "-o", "r.csv")[0] == 0
-    first = open("r.csv", "rb").read()
+    first = Path("r.csv").read_bytes()
     assert first.count(b"\r") == 0 and first.count(b"\n") == 6  # one line per row, header included
     code, err = run("r", "-o", "r.csv", "--resume")
     assert code == 0 and "5 already done" in err
     rows = csv_rows("r.csv")
     assert [row[0] for row in rows[1:]] == ["r/a.jpg", "r/b\\x0dx.jpg", "r/b.jpg", "r/c.jpg", "r/d.jpg"]  # input order
     assert all(row[1] == "ok" for row in rows[1:])
-    assert open("r.csv", "rb").read() == first  # resume kept every row as it was
+    assert Path("r.csv").read_bytes() == first  # resume kept every row as it was
 
 
 @pytest.mark.parametrize("fmt", ["csv", "jsonl"])
@@ -73,12 +74,12 @@ def test_a_non_utf8_name_is_written_escaped_and_resume_matches_it(run, frame, tm
         shutil.copy(frame, b"u/" + name)
     out = f"u.{fmt}"
     assert run("u", "-o", out)[0] == 0
-    text = open(out, encoding="utf-8").read()  # strict UTF-8: the whole file decodes
+    text = Path(out).read_text(encoding="utf-8")  # strict UTF-8: the whole file decodes
     names = [row["image"] for row in results.read_rows(out, fmt)]
     assert names == ["u/a.jpg", os.fsdecode(b"u/b\xff.jpg"), "u/c.jpg"]  # read back losslessly
     assert "u/b\\xff.jpg" in (text if fmt == "csv" else "".join(json.loads(line)["image"] for line in text.splitlines()))
     code, err = run("u", "-o", out, "--resume")
-    assert code == 0 and "3 already done" in err and open(out, encoding="utf-8").read() == text
+    assert code == 0 and "3 already done" in err and Path(out).read_text(encoding="utf-8") == text
 
 
 def test_csv_cells_never_start_a_formula_and_read_back_unchanged(tmp_path):

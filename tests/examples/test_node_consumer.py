@@ -15,8 +15,8 @@ import pytest
 
 pytest.importorskip("onnx")
 
-from siwnet.commands.bake import main as bake_main  # noqa: E402
-from siwnet.runtime.estimator import FrictionEstimator  # noqa: E402
+from siwnet.commands.bake import main as bake_main
+from siwnet.runtime.estimator import FrictionEstimator
 
 REPO = Path(__file__).resolve().parents[2]
 EXAMPLE = REPO / "examples" / "node"

@@ -28,8 +28,8 @@ import pytest
 
 pytest.importorskip("onnx")  # siwnet bake needs the [bake] extra
 
-from siwnet.calibration.reading import load_calibration  # noqa: E402
-from siwnet.calibration.warp import BevWarp  # noqa: E402
+from siwnet.calibration.reading import load_calibration
+from siwnet.calibration.warp import BevWarp
 
 pytestmark = pytest.mark.slow  # every command end to end, once per pixel format
 

@@ -7,8 +7,8 @@ import pytest
 
 pytest.importorskip("torch")
 
-from siwnet.commands.export import build_parser  # noqa: E402
-from siwnet.commands.export import main as export_main  # noqa: E402
+from siwnet.commands.export import build_parser
+from siwnet.commands.export import main as export_main
 
 
 def test_a_conformal_set_too_small_for_the_level_is_one_line_and_exit_2(checkpoint_path, tmp_path, capsys):

@@ -5,11 +5,11 @@ import pytest
 
 pytest.importorskip("torch")
 
-from siwnet.export import ExportError  # noqa: E402
-from siwnet.export.from_onnx import checkpoint_from_onnx  # noqa: E402
-from siwnet.export.onnx_export import DeployedSIWNet, parity_images, run_onnx, run_torch  # noqa: E402
-from siwnet.models import DEFAULT_INT8_MODEL, DEFAULT_MODEL  # noqa: E402
-from siwnet.runtime.session import open_session  # noqa: E402
+from siwnet.export import ExportError
+from siwnet.export.from_onnx import checkpoint_from_onnx
+from siwnet.export.onnx_export import DeployedSIWNet, parity_images, run_onnx, run_torch
+from siwnet.models import DEFAULT_INT8_MODEL, DEFAULT_MODEL
+from siwnet.runtime.session import open_session
 
 
 @pytest.mark.slow

@@ -259,7 +259,8 @@ def test_cli_refuses_with_the_figures_when_the_limits_are_missed(trained_checkpo
 @pytest.mark.slow
 def test_cli_refuses_too_few_held_out_frames_before_quantising(trained_checkpoint, road_data, small_camera_path,
                                                                 tmp_path, capsys):
-    """A quarter of 16 frames held out, 4, cannot bound the drift on new frames: exit 2, the count, one line, no file."""
+    """A quarter of 16 frames held out, 4, cannot bound the drift on new frames: exit 2, the count, one line,
+    no file."""
     csv_path, _ = road_data
     output = tmp_path / "model-int8.onnx"
     code = export_main([str(trained_checkpoint), "--quantize", "--activation-frames", str(csv_path),

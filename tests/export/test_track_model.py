@@ -46,7 +46,7 @@ def test_whole_roi_outputs_are_the_fp32_models_bit_for_bit(tracks_model, example
     assert set(differences) == set(TRACK_OUTPUT_NAMES) and max(differences.values()) <= 2e-5
     for track in ("left", "right"):
         friction, lower, upper = (after[f"{n}_{track}"] for n in ("friction", "lower", "upper"))
-        assert np.all((0 <= lower) & (lower <= friction) & (friction <= upper) & (upper <= 1))
+        assert np.all((lower >= 0) & (lower <= friction) & (friction <= upper) & (upper <= 1))
 
 
 def test_metadata_names_the_tracks_and_their_columns(tracks_model):

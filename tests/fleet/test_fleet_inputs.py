@@ -9,9 +9,9 @@ import pytest
 
 pytest.importorskip("pyarrow")
 
-from siwnet.fleet.inputs import FleetError, expand_inputs, read_input  # noqa: E402
-from siwnet.fleet.job import rows_per_call  # noqa: E402
-from siwnet.runtime.frames import FrameError, read_frame_bytes  # noqa: E402
+from siwnet.fleet.inputs import FleetError, expand_inputs, read_input
+from siwnet.fleet.job import rows_per_call
+from siwnet.runtime.frames import FrameError, read_frame_bytes
 
 
 @pytest.fixture

@@ -10,8 +10,8 @@ import pytest
 from siwnet.commands import stream
 
 pytest.importorskip("mcap_ros2")
-from mcap.reader import make_reader  # noqa: E402
-from mcap_ros2.decoder import DecoderFactory  # noqa: E402
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
 
 TOPIC = "/camera/image/compressed"
 SPACING_NS = 150_000_000

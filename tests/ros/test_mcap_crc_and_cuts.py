@@ -12,10 +12,10 @@ import pytest
 
 pytest.importorskip("mcap")
 
-from mcap.writer import CompressionType, Writer  # noqa: E402
-from rosbags.typesys import Stores, get_typestore  # noqa: E402
+from mcap.writer import CompressionType, Writer
+from rosbags.typesys import Stores, get_typestore
 
-from siwnet.models import DEFAULT_INT8_MODEL  # noqa: E402
+from siwnet.models import DEFAULT_INT8_MODEL
 
 TOPIC = "/camera/image_raw"
 START_NS = 1_700_000_000_000_000_000

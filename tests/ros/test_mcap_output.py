@@ -14,8 +14,8 @@ import pytest
 from siwnet.commands import infer
 
 pytest.importorskip("mcap_ros2")
-from mcap.reader import make_reader  # noqa: E402
-from mcap_ros2.decoder import DecoderFactory  # noqa: E402
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
 
 TOPIC = "/camera/image/compressed"
 FIELDS = ("friction", "sigma", "lower", "upper", "grip")

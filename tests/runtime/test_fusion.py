@@ -68,7 +68,7 @@ def test_on_a_drifting_drive_fusion_narrows_the_interval_and_keeps_its_coverage(
                         0.05, 0.95)
         sigma = rng.uniform(0.05, 0.12, frames)
         friction = np.clip(truth + rng.normal(0, sigma), 0.0, 1.0)
-        fused, fused_sigma, lower, upper = fuse_sequence(friction, sigma, times, window_s=10.0, process_noise=q)
+        fused, _, lower, upper = fuse_sequence(friction, sigma, times, window_s=10.0, process_noise=q)
         covered.append(np.mean((truth >= lower) & (truth <= upper)))
         width.append(np.mean(upper - lower))
         lo, hi = truncnorm.hdi(friction, sigma, 0.9)

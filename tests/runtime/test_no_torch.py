@@ -10,8 +10,8 @@ def test_siwnet_infer_and_profile_run_without_torch_or_onnx(tmp_path, onnx_model
     result = run_without_torch(f"""
         from siwnet.commands import infer
         from siwnet.commands.main import main
-        code = infer.main([{str(tmp_path)!r}, '--model', {str(onnx_model_path)!r}, '--calib', {str(small_camera_path)!r},
-                           '-o', {str(out)!r}, '-q'])
+        code = infer.main([{str(tmp_path)!r}, '--model', {str(onnx_model_path)!r},
+                           '--calib', {str(small_camera_path)!r}, '-o', {str(out)!r}, '-q'])
         assert code == 0, code
         code = main(['profile', '--model', {str(onnx_model_path)!r}, '--calib', {str(small_camera_path)!r},
                      '--images', {str(tmp_path)!r}, '--runs', '3', '--warmup', '1', '--cores', '1', '--threads', '1'])

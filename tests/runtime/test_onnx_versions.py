@@ -4,6 +4,7 @@ upgrade to. Runs on the locked onnxruntime and, in CI, on the oldest declared on
 
 from __future__ import annotations
 
+import itertools
 import subprocess
 import sys
 from pathlib import Path
@@ -52,7 +53,7 @@ def test_what_is_not_a_model_is_a_model_file_error(data):
 
 def test_the_table_only_grows():
     rows = [onnx_versions.ONNXRUNTIME_OPENS[r] for r in sorted(onnx_versions.ONNXRUNTIME_OPENS)]
-    assert all(a[0] <= b[0] and a[1] <= b[1] for a, b in zip(rows, rows[1:]))
+    assert all(a[0] <= b[0] and a[1] <= b[1] for a, b in itertools.pairwise(rows))
     assert onnx_versions.release_of("1.20.0+cu121") == (1, 20) and onnx_versions.release_of("dev") is None
 
 

@@ -34,9 +34,8 @@ def special(request, tmp_path):
 def test_replacing_refuses_anything_but_a_regular_file_and_leaves_it_as_it_was(special):
     path, kind = special
     before = os.stat(path)
-    with pytest.raises(NotARegularFileError) as refused:
-        with replacing(path) as file:
-            file.write(b"new")
+    with pytest.raises(NotARegularFileError) as refused, replacing(path) as file:
+        file.write(b"new")
     assert kind.split()[0] in str(refused.value).lower() and "\n" not in str(refused.value)
     after = os.stat(path)
     assert stat.S_IFMT(after.st_mode) == stat.S_IFMT(before.st_mode) and after.st_ino == before.st_ino
@@ -53,10 +52,9 @@ def test_replacing_writes_atomically_keeps_the_mode_and_cleans_up_on_failure(tmp
     path = tmp_path / "model.onnx"
     path.write_bytes(b"old")
     os.chmod(path, 0o640)
-    with pytest.raises(RuntimeError):
-        with replacing(path) as file:
-            file.write(b"half")
-            raise RuntimeError("export failed")
+    with pytest.raises(RuntimeError), replacing(path) as file:
+        file.write(b"half")
+        raise RuntimeError("export failed")
     assert path.read_bytes() == b"old" and os.listdir(tmp_path) == ["model.onnx"]
     with replacing(path, "w", encoding="utf-8") as file:
         file.write("new ✓")
@@ -66,8 +64,7 @@ def test_replacing_writes_atomically_keeps_the_mode_and_cleans_up_on_failure(tmp
 
 def test_a_target_swapped_for_a_fifo_during_the_write_is_not_replaced(tmp_path):
     path = tmp_path / "results.csv"
-    with pytest.raises(NotARegularFileError):
-        with replacing(path) as file:
-            file.write(b"rows")
-            os.mkfifo(path)  # another program put a FIFO there meanwhile
+    with pytest.raises(NotARegularFileError), replacing(path) as file:
+        file.write(b"rows")
+        os.mkfifo(path)  # another program put a FIFO there meanwhile
     assert stat.S_ISFIFO(os.stat(path).st_mode) and os.listdir(tmp_path) == ["results.csv"]

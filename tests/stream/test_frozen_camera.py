@@ -31,7 +31,7 @@ def test_a_frozen_camera_gives_stale_records_until_its_frames_change(mjpeg_serve
         while True:
             try:
                 datagrams.append(json.loads(receiver.recv(65536)))
-            except (socket.timeout, BlockingIOError):
+            except (TimeoutError, BlockingIOError):
                 break
             receiver.settimeout(0.2)
     finally:

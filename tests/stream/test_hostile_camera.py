@@ -102,9 +102,9 @@ def test_http_client_errors_on_a_live_stream_are_reconnects(camera, small_jpegs,
      "got more than 100 headers"),
 ])
 def test_a_garbled_response_at_the_start_is_a_source_error(camera, reply, reason):
-    with camera.ScriptedCamera(lambda number, sock, stopped: sock.sendall(reply)) as server:
-        with pytest.raises(SourceError, match=reason):
-            open_source(server.url, read_timeout_s=1.0)
+    with camera.ScriptedCamera(lambda number, sock, stopped: sock.sendall(reply)) as server, \
+            pytest.raises(SourceError, match=reason):
+        open_source(server.url, read_timeout_s=1.0)
 
 
 def test_a_boundary_then_endless_bytes_without_a_newline_is_cut_off_and_reconnected(camera, small_jpegs):

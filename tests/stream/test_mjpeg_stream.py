@@ -1,5 +1,7 @@
 """An MJPEG camera on 127.0.0.1: latest frame wins, corrupt parts are error records, a camera that goes away."""
 
+import itertools
+
 import pytest
 
 from siwnet.stream.sources import MjpegSource, SourceError, open_source
@@ -19,7 +21,7 @@ def test_latest_frame_wins_and_every_skipped_frame_is_counted(mjpeg_server, smal
     assert all(set(r) == RECORD_FIELDS and r["schema"] == 1 for r in records)
     assert all(r["status"] == "ok" and 0 <= r["lower"] <= r["friction"] <= r["upper"] <= 1 for r in records)
     # The frames skipped between two records are exactly the ones reported as dropped.
-    for previous, record in zip(records, records[1:]):
+    for previous, record in itertools.pairwise(records):
         assert record["frame"] - previous["frame"] - 1 == record["dropped"]
         assert record["capture_mono"] > previous["capture_mono"] and record["seq"] == previous["seq"] + 1
     # At 30 fps into 5 estimates/s most frames are skipped, never queued.

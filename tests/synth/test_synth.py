@@ -4,6 +4,7 @@ calibration's BEV warp agrees with, and the `siwnet synth` data set files."""
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 import subprocess
 import sys
@@ -102,7 +103,7 @@ def test_plan_is_a_prefix_and_drives_share_conditions():
     previous_end = -np.inf
     for frames in drives.values():
         times = [frame.timestamp for frame in frames]
-        assert all(b > a for a, b in zip(times, times[1:]))
+        assert all(b > a for a, b in itertools.pairwise(times))
         assert times[0] - previous_end > 600  # drives are well apart in time
         previous_end = times[-1]
         assert len({frame.drive for frame in frames}) == 1

@@ -240,5 +240,5 @@ def test_loader_workers_change_the_speed_never_the_batches(tmp_path):
     assert [len(y) for _, y in inline] == [2, 2, 1]
     for (x0, y0), (x1, y1) in zip(inline, forked, strict=True):
         assert torch.equal(x0, x1) and torch.equal(y0, y1)
-    plain = list(frame_batches(BevDataset(frames), order, 5, mean, std))[0][0]
+    plain = next(iter(frame_batches(BevDataset(frames), order, 5, mean, std)))[0]
     assert not torch.equal(plain, torch.cat([x for x, _ in inline]))  # the augmentation did act

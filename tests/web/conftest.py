@@ -88,7 +88,8 @@ def siwnet_command() -> str:
 
 @pytest.fixture
 def calibrate_web(tmp_path):
-    """calibrate_web(*arguments) -> (Http, process): `siwnet calibrate web ... --port 0`, stopped with SIGINT at teardown."""
+    """calibrate_web(*arguments) -> (Http, process): `siwnet calibrate web ... --port 0`, stopped with SIGINT
+    at teardown."""
     processes = []
 
     def start(*arguments):
