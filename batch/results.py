@@ -144,8 +144,7 @@ def read_rows(path: str | Path, fmt: str, self_test_skipped: bool = False, track
         yield from parse_rows(file, fmt, str(path), self_test_skipped, tracks)
 
 
-def parse_rows(file: IO[bytes], fmt: str, source: str, self_test_skipped: bool = False,
-               tracks: bool = False) -> Iterator[dict[str, str]]:
+def parse_rows(file: IO[bytes], fmt: str, source: str, self_test_skipped: bool = False, tracks: bool = False) -> Iterator[dict[str, str]]:
     """The rows of a results file open in binary, checked line by line (see read_rows); with
     self_test_skipped, those of a run whose self-test was skipped (OutputError for the other kind).
 
