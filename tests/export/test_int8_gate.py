@@ -100,6 +100,7 @@ def held_out_bevs():
     (0.012, False, "p99 |friction diff| 0.0120"),  # over the limit on every frame
     (0.05, True, "95% bound 0.0500"),  # within it on the measured p99, over it on the bound
 ])
+@pytest.mark.slow
 def test_the_gate_refuses_a_model_over_its_bound(fp32_model, held_out_bevs, offset, marked_only, refused_by):
     bevs = held_out_bevs.copy()
     if marked_only:
@@ -115,6 +116,7 @@ def test_the_gate_refuses_a_model_over_its_bound(fp32_model, held_out_bevs, offs
     assert drift.DRIFT_KEY not in {p.key for p in crafted.metadata_props}
 
 
+@pytest.mark.slow
 def test_a_passing_model_carries_the_gates_figures(fp32_model, held_out_bevs):
     """The fp32 model against itself passes; its figures and their evidence go into the metadata."""
     model = onnx.ModelProto()

@@ -95,6 +95,7 @@ def test_a_frame_of_the_first_layout_is_refused():
     assert not passes(numbers.to_bytes(8, "little"))
 
 
+@pytest.mark.slow
 def test_the_command_protects_its_frames_with_the_data_id_given(mjpeg_server, small_jpegs, small_camera_path,
                                                                 tmp_path):
     import json

@@ -192,6 +192,7 @@ def test_sigkill_at_twenty_random_moments_loses_at_most_the_last_second(kind, mj
     kills(20, kind, mjpeg_server, small_jpegs, small_camera_path, tmp_path, repo_root)
 
 
+@pytest.mark.slow
 def test_a_clean_end_writes_the_mcap_summary_both_readers_see(mjpeg_server, small_jpegs, small_camera_path, tmp_path,
                                                               repo_root):
     pytest.importorskip("mcap_ros2")
