@@ -4,7 +4,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test test-fast lint install install-dev demo-model demo-int8 demo-tracks uncertainty-study bench cameras examples clean lock arm64-smoke arm64-smoke-s8s8 image test-minimums ort-versions
+.PHONY: demo test test-fast lint install install-dev demo-model demo-model-robust robustness-bench demo-int8 demo-tracks uncertainty-study bench cameras examples clean lock arm64-smoke arm64-smoke-s8s8 image test-minimums ort-versions
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -146,6 +146,37 @@ demo-model: install-dev
 		--counts $$(( $$(wc -l < $(DEMO)/data/train.csv) - 1 )),$$(( $$(wc -l < $(DEMO)/data/val.csv) - 1 )),$(DEMO_CONFORMAL_FRAMES),$(DEMO_TEST_FRAMES) \
 		--train-minutes $$(( $$(cat $(DEMO)/train_seconds) / 60 )) -o models/MODEL_CARD.md
 	@cat models/MODEL_CARD.md
+
+# The robust recipe as a fine-tune of the bundled fp32 model (a from-scratch `make demo-model`
+# with it takes about an hour on 2 idle cores): stage 1 with the camera augmentations before the
+# warp (demo_model/finetune.yaml, `init`: the bundled model, read back exactly), then stage 2 on
+# frames degraded by fog, low light, blur, drops and snow with their true labels (stage2.degrade),
+# exported with the conformal set into work/robust, beside the bundled model (the model card says
+# why it is not bundled). Same data and seeds as demo-model.
+ROBUST := work/robust
+ROBUST_MODEL := $(ROBUST)/siwnet-demo-robust.onnx
+demo-model-robust: install-dev
+	$(BIN)/siwnet synth --out $(DEMO)/data --count $(DEMO_FRAMES) --seed 1 --overwrite --quiet
+	$(BIN)/siwnet synth --out $(DEMO)/calib --count $(DEMO_CONFORMAL_FRAMES) --seed 3 --overwrite --quiet
+	$(BIN)/siwnet synth --out $(DEMO)/test --count $(DEMO_TEST_FRAMES) --seed 2 --overwrite --quiet
+	$(BIN)/siwnet split $(DEMO)/data/labels.csv --by group --ratios 0.85,0.15,0 --seed 0 --force
+	mkdir -p $(ROBUST)
+	sed 's|^init: .*|init: $(abspath models/siwnet-demo.onnx)|' demo_model/finetune.yaml > $(ROBUST)/finetune.yaml
+	$(BIN)/siwnet train --config $(ROBUST)/finetune.yaml --train $(DEMO)/data/train.csv --val $(DEMO)/data/val.csv \
+		--calib $(CAMERA) --out $(ROBUST)/run --loader-workers 1
+	$(BIN)/siwnet export $(ROBUST)/run/siwnet.pt --conformal-set $(DEMO)/calib/labels.csv --calib $(CAMERA) -o $(ROBUST_MODEL)
+	$(MAKE) robustness-bench
+
+# The robustness table of the model card and benchmarks/README.md: the paper-recipe model and the
+# bundled one side by side on three fresh synthetic seeds (one frame per drive), never trained on.
+ROBUSTNESS_KINDS := jpeg,exposure:0.9/1.1/0.7/1.25,gamma:0.8/1.25,noise:3/8,blur:1/3,motion:5,shake:2,fog:0.4/0.6/0.8,low-light:0.5/0.3/0.15,h264,snow:0.1
+robustness-bench: install-dev
+	for seed in 41 42 43; do \
+		$(BIN)/siwnet synth --out $(ROBUST)/bench/s$$seed --count 20 --seed $$seed --drive-frames 1 --overwrite --quiet || exit 1; \
+		for model in models/siwnet-demo.onnx $(ROBUST_MODEL); do \
+			$(BIN)/siwnet robustness --model $$model --data $(ROBUST)/bench/s$$seed/labels.csv --calib $(CAMERA) \
+				--kinds $(ROBUSTNESS_KINDS) --seed $$seed --json > $(ROBUST)/bench/s$$seed-$$(basename $$model .onnx).json || exit 1; \
+		done; done
 
 # The bundled int8 model again from the bundled fp32 one (whose checkpoint is not in the
 # repository), with the export's scheme and gate: activation ranges from 240 synthetic frames,
