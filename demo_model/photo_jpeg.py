@@ -18,10 +18,10 @@ import cv2
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
-from frame_checks import photographs  # noqa: E402
+from frame_checks import photographs
 
-from siwnet.cameras import DEFAULT_CAMERA  # noqa: E402
-from siwnet.runtime.estimator import FrictionEstimator, UnusableFrameError  # noqa: E402
+from siwnet.cameras import DEFAULT_CAMERA
+from siwnet.runtime.estimator import FrictionEstimator, UnusableFrameError
 
 
 def changes(model: str, quality: int) -> list[float | None]:

@@ -12,9 +12,9 @@ import yaml
 torch = pytest.importorskip("torch")
 
 from siwnet.calibration.reading import load_calibration  # noqa: E402
+from siwnet.calibration.warp import BevWarp  # noqa: E402
 from siwnet.commands.train import main as train_main  # noqa: E402
 from siwnet.export.from_onnx import load_weights  # noqa: E402
-from siwnet.calibration.warp import BevWarp  # noqa: E402
 from siwnet.labelled.labels import read_labels  # noqa: E402
 from siwnet.runtime import frames  # noqa: E402
 from siwnet.training.camera_augment import CameraAugment, RoiCrop, augment_crop, camera_changes, degradation  # noqa: E402
