@@ -122,7 +122,8 @@ def degradation(rng: np.random.Generator, settings: CameraAugment) -> Corruption
 
 def augment_crop(crop: np.ndarray, roi: RoiCrop, rng: np.random.Generator, settings: CameraAugment,
                  degrade: bool = False) -> np.ndarray:
-    """A changed copy of an ROI crop (a degradation first, where asked: it is in the scene, the camera's changes after)."""
+    """A changed copy of an ROI crop (a degradation first, where asked: it is in the scene, the camera's
+    changes after)."""
     changes = camera_changes(rng, settings)
     worse = degradation(rng, settings) if degrade else None
     if worse is not None:
