@@ -10,9 +10,10 @@ from __future__ import annotations
 import os
 import sys
 import time
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterable, Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -77,7 +78,7 @@ class RunSummary:
         return text
 
 
-def open_output(output: Path | None, fmt: str, resume: bool, inputs: list[tuple[str, Path]] = (),
+def open_output(output: Path | None, fmt: str, resume: bool, inputs: Sequence[tuple[str, Path]] = (),
                 keep: Callable[[set[str]], set[str]] | None = None, self_test_skipped: bool = False,
                 tracks: bool = False) -> ResultWriter:
     """The locked writer (its `done`: the names that already have an ok row when resuming).
@@ -141,7 +142,7 @@ def run_folder(estimator: FrictionEstimator, inputs: list[tuple[str, Path]], out
             for result in run_pipeline(estimator, feed, batch_size, workers,
                                        keep_frames=render_dir is not None or pictures, frame_timeout=watchdog,
                                        read=read):
-                if smooth is not None and result.ok:
+                if smooth is not None and result.estimate is not None:
                     result.estimate = smooth(result.name, result.estimate)
                 _write(writer, result, estimator, renders, warn)
                 summary.add(result)
@@ -183,7 +184,7 @@ class _Renders:
         self.inputs = frozenset(_file_ids(path for _, path in inputs))
 
 
-def _file_ids(paths) -> set[tuple[int, int]]:
+def _file_ids(paths: Iterable[Path]) -> set[tuple[int, int]]:
     ids = set()
     for path in paths:
         try:
@@ -196,16 +197,18 @@ def _file_ids(paths) -> set[tuple[int, int]]:
 
 def _write(writer: ResultWriter, result: FrameResult, estimator: FrictionEstimator, renders: _Renders | None,
            warn: Callable[[str], None]) -> None:
-    if not result.ok:
-        writer.write(ResultRow.failed(result.name, result.error))
+    if result.estimate is None:
+        writer.write(ResultRow.failed(result.name, result.error or "no estimate"))
         return
     writer.write(ResultRow.ok(result.name, result.estimate))
     if renders is None and not getattr(writer, "pictures", False):
         return
+    # The frames are kept for rendering (run_pipeline's keep_frames), of a calibrated camera.
+    assert result.frame is not None and result.bev is not None and estimator.calibration is not None
     bev = estimator.shown_bev(result.frame, result.bev)
     picture = render_frame(result.frame, bev, result.estimate, estimator.calibration, estimator.contract.interval_level)
     if getattr(writer, "pictures", False):
-        writer.write_picture(result.name, picture)
+        writer.write_picture(result.name, picture)  # type: ignore[attr-defined]  # ros McapResultWriter
     if renders is not None:
         try:
             write_render(renders.folder, result.name, picture, renders.file_names[result.name], renders.inputs)

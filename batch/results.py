@@ -28,9 +28,10 @@ import math
 import os
 import stat
 import sys
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import BinaryIO, Callable, Iterable, Iterator, TextIO
+from typing import IO, TextIO
 
 from siwnet.batch.output_lock import lock_descriptor, lock_output
 from siwnet.regular_files import NotARegularFileError, OutputError, open_regular, replacing
@@ -62,11 +63,11 @@ class ResultRow:
         return "ok" if self.estimate is not None else "error"
 
     @classmethod
-    def ok(cls, name: str, estimate: Estimate) -> "ResultRow":
+    def ok(cls, name: str, estimate: Estimate) -> ResultRow:
         return cls(name, estimate)
 
     @classmethod
-    def failed(cls, name: str, reason: str) -> "ResultRow":
+    def failed(cls, name: str, reason: str) -> ResultRow:
         return cls(name, error=" ".join(str(reason).split()))  # one line, always
 
     def numbers(self) -> dict[str, float | None]:
@@ -131,7 +132,7 @@ def header_line(fmt: str, self_test_skipped: bool = False, tracks: bool = False)
     return header_of(tracks) + (f",{SELF_TEST_FIELD}" if self_test_skipped else "") + "\n"
 
 
-def read_rows(path: str | Path, fmt: str, self_test_skipped: bool = False, tracks: bool = False) -> Iterator[dict]:
+def read_rows(path: str | Path, fmt: str, self_test_skipped: bool = False, tracks: bool = False) -> Iterator[dict[str, str]]:
     """Complete rows of an output file as dicts of strings (numbers as text, "" when empty).
 
     Text cells are unescaped, so `image` is the input's name as the run had it. A last
@@ -143,8 +144,7 @@ def read_rows(path: str | Path, fmt: str, self_test_skipped: bool = False, track
         yield from parse_rows(file, fmt, str(path), self_test_skipped, tracks)
 
 
-def parse_rows(file: BinaryIO, fmt: str, source: str, self_test_skipped: bool = False,
-               tracks: bool = False) -> Iterator[dict]:
+def parse_rows(file: IO[bytes], fmt: str, source: str, self_test_skipped: bool = False, tracks: bool = False) -> Iterator[dict[str, str]]:
     """The rows of a results file open in binary, checked line by line (see read_rows); with
     self_test_skipped, those of a run whose self-test was skipped (OutputError for the other kind).
 
@@ -196,7 +196,7 @@ def _other_self_test(source: str, skipped: bool) -> OutputError:
                        "or give another output file")
 
 
-def _parse_line(line: str, fmt: str, self_test_skipped: bool = False, tracks: bool = False) -> tuple[dict | None, str]:
+def _parse_line(line: str, fmt: str, self_test_skipped: bool = False, tracks: bool = False) -> tuple[dict[str, str] | None, str]:
     """(row, "") for a valid row, (None, what is wrong) otherwise."""
     fields = fields_of(tracks)
     number_fields = NUMBER_FIELDS + (TRACK_FIELDS if tracks else ())
@@ -238,13 +238,14 @@ def _parse_line(line: str, fmt: str, self_test_skipped: bool = False, tracks: bo
     return cells, ""
 
 
-def _row_from_text(row: dict) -> ResultRow:
+def _row_from_text(row: dict[str, str]) -> ResultRow:
+    def estimate(suffix: str, grip: float, tracks: dict[str, Estimate] | None = None) -> Estimate:  # no track grip
+        friction, sigma, lower, upper = (float(row[f"{name}{suffix}"]) for name in NUMBER_FIELDS[:4])
+        return Estimate(friction, sigma, lower, upper, grip, tracks)
     if row["status"] != "ok":
         return ResultRow.failed(row["image"], row["error"])
-    tracks = None if TRACK_FIELDS[0] not in row else {  # grip is not written per track
-        track: Estimate(*(float(row[f"{name}_{track}"]) for name in NUMBER_FIELDS[:4]), math.nan)
-        for track in ("left", "right")}
-    return ResultRow.ok(row["image"], Estimate(*(float(row[name]) for name in NUMBER_FIELDS), tracks=tracks))
+    tracks = None if TRACK_FIELDS[0] not in row else {t: estimate(f"_{t}", math.nan) for t in ("left", "right")}
+    return ResultRow.ok(row["image"], estimate("", float(row["grip"]), tracks))
 
 
 class ResultWriter:
@@ -277,19 +278,19 @@ class ResultWriter:
             self._file: TextIO = sys.stdout
             self._write_raw(header_line(fmt, self_test_skipped, tracks))
             return
-        if self._open_stream(resume):
+        if self._open_stream(self.path, resume):
             return
         descriptor, existed = lock_output(self.path)
         try:
             if existed:
                 _refuse_an_input(self.path, descriptor, inputs)
             if resume:
-                rows = self._kept_rows(descriptor)
+                rows: Iterable[ResultRow] = self._kept_rows(descriptor)
                 if keep is not None:
                     rows = list(rows)
                     self.done = set(keep(set(self.done)))
                     rows = [row for row in rows if row.name in self.done]
-                replacement = self._rewrite(rows)
+                replacement = self._rewrite(self.path, rows)
                 os.close(descriptor)  # the old file's lock: the new one is held already
                 descriptor = replacement
             else:
@@ -302,21 +303,21 @@ class ResultWriter:
         if not resume:
             self._write_raw(header_line(fmt, self_test_skipped, tracks))
 
-    def _open_stream(self, resume: bool) -> bool:
+    def _open_stream(self, path: Path, resume: bool) -> bool:
         """Open a FIFO or device target as a stream; False when the target is a regular file or missing."""
         try:
-            status = os.stat(self.path)
+            status = os.stat(path)
         except FileNotFoundError:
             return False
         if stat.S_ISREG(status.st_mode):
             return False
         if resume or stat.S_ISDIR(status.st_mode):
-            raise NotARegularFileError(self.path, status.st_mode)
+            raise NotARegularFileError(path, status.st_mode)
         try:
-            descriptor = os.open(self.path, os.O_WRONLY | os.O_NONBLOCK | os.O_NOCTTY | os.O_CLOEXEC)
+            descriptor = os.open(path, os.O_WRONLY | os.O_NONBLOCK | os.O_NOCTTY | os.O_CLOEXEC)
         except OSError as error:
             if stat.S_ISFIFO(status.st_mode) and error.errno == errno.ENXIO:
-                raise OutputError(f"{self.path} is a FIFO that no program reads; start its reader first") from None
+                raise OutputError(f"{path} is a FIFO that no program reads; start its reader first") from None
             raise
         os.set_blocking(descriptor, True)
         self._file = os.fdopen(descriptor, "w", encoding="utf-8", newline="")
@@ -332,7 +333,7 @@ class ResultWriter:
                     self.done.add(row["image"])
                     yield _row_from_text(row)
 
-    def _rewrite(self, rows: Iterable[ResultRow]) -> int:
+    def _rewrite(self, path: Path, rows: Iterable[ResultRow]) -> int:
         """Replace the file by one of `rows`; the locked descriptor of the new file.
 
         The new file is locked before it is renamed into place (the caller then releases
@@ -340,7 +341,7 @@ class ResultWriter:
         """
         replacement = -1
         try:
-            with replacing(self.path, "w", encoding="utf-8") as out:
+            with replacing(path, "w", encoding="utf-8") as out:
                 out.write(header_line(self.fmt, self.self_test_skipped, self.tracks))
                 for row in rows:
                     out.write(format_line(row, self.fmt, self.self_test_skipped, self.tracks))
@@ -355,7 +356,7 @@ class ResultWriter:
 
     def sort_rows(self, order: Iterable[str]) -> None:
         """Rewrite the file with its rows in the given order of input names (after a resumed run)."""
-        if not self._locked:
+        if not self._locked or self.path is None:  # a locked output is a file
             return
         self._file.flush()
         rank = {name: index for index, name in enumerate(order)}
@@ -363,7 +364,7 @@ class ResultWriter:
             reader.seek(0)
             rows = sorted(parse_rows(reader, self.fmt, str(self.path), self.self_test_skipped, self.tracks),
                           key=lambda row: rank.get(row["image"], len(rank)))
-        replacement = self._rewrite(_row_from_text(row) for row in rows)
+        replacement = self._rewrite(self.path, (_row_from_text(row) for row in rows))
         self._file.close()
         self._file = os.fdopen(replacement, "w", encoding="utf-8", newline="")
 
@@ -379,10 +380,10 @@ class ResultWriter:
         if self._owned:
             self._file.close()
 
-    def __enter__(self) -> "ResultWriter":
+    def __enter__(self) -> ResultWriter:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+from typing import Any
 
 import numpy as np
 
@@ -33,10 +34,13 @@ MAX_BEV_SIDE = 4096
 ROS_KEYS = ("image_width", "image_height", "camera_name", "camera_matrix", "distortion_model", "distortion_coefficients")
 # Other camera_info keys, kept verbatim so that a ROS file survives being extended.
 ROS_EXTRA_KEYS = ("rectification_matrix", "projection_matrix", "binning_x", "binning_y", "roi")
+# A value as yaml.safe_load gave it, before the checks below have looked at it.
+YamlValue = Any
+
 SIWNET_KEYS = ("version", "bev_size", "roi_image_points", "bev_from_image", "ground_roi_m", "mount", "wheel_tracks")
 
 
-def load_calibration(path: str | os.PathLike) -> Calibration:
+def load_calibration(path: str | os.PathLike[str]) -> Calibration:
     """Read and validate a calibration file; raises CalibrationError (one line)."""
     source = str(path)
     document = _read(path, source)
@@ -61,7 +65,7 @@ def calibration_from_text(text: str, source: str = "calibration") -> Calibration
     return calibration
 
 
-def load_camera_info(path: str | os.PathLike) -> CameraInfo:
+def load_camera_info(path: str | os.PathLike[str]) -> CameraInfo:
     """Read the intrinsics of a ROS camera_info YAML (a siwnet block, if any, is ignored)."""
     source = str(path)
     document = _read(path, source)
@@ -73,20 +77,21 @@ def load_camera_info(path: str | os.PathLike) -> CameraInfo:
     return info
 
 
-def _read(path, source: str):
+def _read(path: str | os.PathLike[str], source: str) -> YamlValue:
     try:
         return load_yaml_file(path)
     except YamlFileError as error:
         raise CalibrationError(f"{source}: {error}") from None
 
 
-def calibration_from_mapping(document, source: str = "calibration") -> Calibration:
+def calibration_from_mapping(document: YamlValue, source: str = "calibration") -> Calibration:
     """Parse the plain data of a calibration file (types and shapes; see `validate`)."""
     _require_mapping(document, source, "the file", "a mapping with image_width, image_height and a siwnet block")
     siwnet = document.get("siwnet")
     info = _camera_info_from_mapping({k: v for k, v in document.items() if k != "siwnet"}, source)
     if siwnet is None:
-        raise CalibrationError(f"{source}: siwnet: missing; expected the siwnet block (version, bev_size, roi_image_points, bev_from_image; see docs/calibration.md)")
+        raise CalibrationError(f"{source}: siwnet: missing; expected the siwnet block (version, bev_size, "
+                               "roi_image_points, bev_from_image; see docs/calibration.md)")
     _require_mapping(siwnet, source, "siwnet", "a mapping with version, bev_size, roi_image_points, bev_from_image")
     _reject_unknown(siwnet, SIWNET_KEYS, source, "siwnet.")
     for key in ("version", "bev_size", "roi_image_points", "bev_from_image"):
@@ -113,7 +118,7 @@ def calibration_from_mapping(document, source: str = "calibration") -> Calibrati
                        wheel_tracks=tracks_from_mapping(siwnet.get("wheel_tracks"), source))
 
 
-def _camera_info_from_mapping(document: dict, source: str) -> CameraInfo:
+def _camera_info_from_mapping(document: dict[str, YamlValue], source: str) -> CameraInfo:
     _reject_unknown(document, ROS_KEYS + ROS_EXTRA_KEYS, source, "")
     for key in ("image_width", "image_height"):
         if key not in document:
@@ -127,7 +132,7 @@ def _camera_info_from_mapping(document: dict, source: str) -> CameraInfo:
     camera_matrix = None
     if document.get("camera_matrix") is not None:
         camera_matrix = _matrix(document["camera_matrix"], 3, 3, source, "camera_matrix")
-        fx, skew, cx, zero_a, fy, cy, zero_b, zero_c, one = camera_matrix.ravel()
+        fx, _skew, _cx, zero_a, fy, _cy, zero_b, zero_c, one = camera_matrix.ravel()
         if not (fx > 0 and fy > 0 and zero_a == 0 and zero_b == 0 and zero_c == 0 and one == 1):
             raise CalibrationError(
                 f"{source}: camera_matrix: {camera_matrix.ravel().tolist()} is not a camera matrix; "
@@ -140,7 +145,8 @@ def _camera_info_from_mapping(document: dict, source: str) -> CameraInfo:
             raise CalibrationError(f"{source}: distortion_model: missing; expected one of {', '.join(lens.DISTORTION_MODELS)}")
         if not isinstance(model, str) or model not in lens.DISTORTION_MODELS:
             raise CalibrationError(
-                f"{source}: distortion_model: {_shown(model)} is not supported; expected one of {', '.join(lens.DISTORTION_MODELS)}"
+                f"{source}: distortion_model: {_shown(model)} is not supported; "
+                f"expected one of {', '.join(lens.DISTORTION_MODELS)}"
             )
         count = lens.DISTORTION_MODELS[model]
         coefficients = _matrix(document["distortion_coefficients"], 1, count, source, "distortion_coefficients").ravel()
@@ -148,7 +154,7 @@ def _camera_info_from_mapping(document: dict, source: str) -> CameraInfo:
             raise CalibrationError(f"{source}: camera_matrix: missing; distortion_coefficients need the camera matrix")
     elif model is not None and not isinstance(model, str):
         raise CalibrationError(f"{source}: distortion_model: {_describe(model)}; expected a model name")
-    extra = {}
+    extra: dict[str, YamlValue] = {}
     for key in ROS_EXTRA_KEYS:
         if key in document:
             extra[key] = document[key]
@@ -178,7 +184,7 @@ _EXPECTED = {
 # --------------------------------------------------------------------- field parsing
 
 
-def _require_mapping(value, source: str, key: str, expected: str) -> None:
+def _require_mapping(value: YamlValue, source: str, key: str, expected: str) -> None:
     if not isinstance(value, dict):
         if key == "the file":
             held = "nothing" if value is None else _describe(value)
@@ -186,13 +192,13 @@ def _require_mapping(value, source: str, key: str, expected: str) -> None:
         raise CalibrationError(f"{source}: {key}: {_describe(value)}; expected {expected}")
 
 
-def _reject_unknown(mapping: dict, known: tuple, source: str, prefix: str) -> None:
+def _reject_unknown(mapping: dict[str, YamlValue], known: tuple[str, ...], source: str, prefix: str) -> None:
     for key in mapping:
         if key not in known:
             raise CalibrationError(f"{source}: {prefix}{key}: unknown key; expected only {', '.join(known)}")
 
 
-def _describe(value) -> str:
+def _describe(value: YamlValue) -> str:
     if value is None:
         return "empty"
     if isinstance(value, list):
@@ -202,7 +208,7 @@ def _describe(value) -> str:
     return f"{type(value).__name__} {_shown(value)}"
 
 
-def _shown(value) -> str:
+def _shown(value: YamlValue) -> str:
     """repr cut to a readable length; an integer of hundreds of digits is described, not printed."""
     if _is_int(value) and abs(value) >= 10**12:
         return f"<an integer of about {int(value.bit_length() * math.log10(2)) + 1} digits>"
@@ -210,15 +216,15 @@ def _shown(value) -> str:
     return text if len(text) < 40 else text[:37] + "..."
 
 
-def _is_int(value) -> bool:
+def _is_int(value: YamlValue) -> bool:
     return isinstance(value, int) and not isinstance(value, bool)
 
 
-def _is_number(value) -> bool:
+def _is_number(value: YamlValue) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
-def _finite(value, source: str, key: str) -> float:
+def _finite(value: YamlValue, source: str, key: str) -> float:
     if not _is_number(value):
         raise CalibrationError(f"{source}: {key}: {_describe(value)}; expected a number")
     try:
@@ -230,20 +236,20 @@ def _finite(value, source: str, key: str) -> float:
     return number
 
 
-def _number_list(value, count: int, source: str, key: str) -> list[float]:
+def _number_list(value: YamlValue, count: int, source: str, key: str) -> list[float]:
     if not (isinstance(value, list) and len(value) == count):
         raise CalibrationError(f"{source}: {key}: {_describe(value)}; expected a list of {count} numbers")
     return [_finite(item, source, f"{key}[{i}]") for i, item in enumerate(value)]
 
 
-def _int_pair(value, source: str, key: str, low: int, high: int) -> tuple[int, int]:
+def _int_pair(value: YamlValue, source: str, key: str, low: int, high: int) -> tuple[int, int]:
     if not (isinstance(value, list) and len(value) == 2 and all(_is_int(v) and low <= v <= high for v in value)):
         shown = f"[{', '.join(_shown(v) for v in value)}]" if isinstance(value, list) else _describe(value)
         raise CalibrationError(f"{source}: {key}: {shown}; expected [width, height], integers from {low} to {high}")
     return (value[0], value[1])
 
 
-def _matrix(value, rows: int, cols: int, source: str, key: str) -> np.ndarray:
+def _matrix(value: YamlValue, rows: int, cols: int, source: str, key: str) -> np.ndarray:
     expected = f"expected {{rows: {rows}, cols: {cols}, data: [{rows * cols} numbers]}}"
     if not isinstance(value, dict) or set(value) != {"rows", "cols", "data"}:
         raise CalibrationError(f"{source}: {key}: {_describe(value)}; {expected}")
@@ -255,7 +261,8 @@ def _matrix(value, rows: int, cols: int, source: str, key: str) -> np.ndarray:
     return np.array([_finite(item, source, f"{key}.data[{i}]") for i, item in enumerate(data)]).reshape(rows, cols)
 
 
-def _number_mapping(value, known: tuple, required: tuple, source: str, key: str) -> dict | None:
+def _number_mapping(value: YamlValue, known: tuple[str, ...], required: tuple[str, ...], source: str,
+                    key: str) -> dict[str, float] | None:
     if value is None:
         return None
     _require_mapping(value, source, key, f"a mapping with {', '.join(known)}")

@@ -69,9 +69,9 @@ def _check_quadrilateral(points: np.ndarray, source: str) -> None:
         raise CalibrationError(f"{key}: the ROI is not convex; expected a convex quadrilateral TL, TR, BR, BL")
 
 
-def _segments_cross(a, b, c, d) -> bool:
-    def side(p, q, r):
-        return (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])
+def _segments_cross(a: np.ndarray, b: np.ndarray, c: np.ndarray, d: np.ndarray) -> bool:
+    def side(p: np.ndarray, q: np.ndarray, r: np.ndarray) -> float:
+        return float((q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0]))
 
     return side(a, b, c) * side(a, b, d) < 0 and side(c, d, a) * side(c, d, b) < 0
 
@@ -104,16 +104,16 @@ def _check_homography(calibration: Calibration, source: str) -> None:
         )
 
 
-def _normalised_homography(matrix: np.ndarray, image_size, bev_size) -> np.ndarray:
+def _normalised_homography(matrix: np.ndarray, image_size: tuple[int, int], bev_size: tuple[int, int]) -> np.ndarray:
     """bev_from_image in coordinates scaled to about [-1, 1] on both sides, so that its
     condition number says something about the mapping rather than about pixel units."""
 
-    def unit_from_pixels(size):
+    def unit_from_pixels(size: tuple[int, int]) -> np.ndarray:
         w, h = size
         scale = 2.0 / max(w, h)
         return np.array([[scale, 0, -scale * (w - 1) / 2], [0, scale, -scale * (h - 1) / 2], [0, 0, 1]])
 
-    normalised = unit_from_pixels(bev_size) @ matrix @ np.linalg.inv(unit_from_pixels(image_size))
+    normalised: np.ndarray = unit_from_pixels(bev_size) @ matrix @ np.linalg.inv(unit_from_pixels(image_size))
     largest = np.abs(normalised).max()
     return normalised / largest if largest > 0 else normalised
 
@@ -144,14 +144,14 @@ def _check_roi_in_frame(calibration: Calibration, source: str) -> None:
 
 def _check_ground(calibration: Calibration, source: str) -> None:
     roi, mount = calibration.ground_roi_m, calibration.mount
-    if roi is not None:
-        if not (roi["near"] > 0 and roi["far"] > roi["near"] and roi["left"] + roi["right"] > 0):
-            raise CalibrationError(
-                f"{source}: siwnet.ground_roi_m: {roi}; expected 0 < near < far and left + right > 0 (metres)"
-            )
+    if roi is not None and not (roi["near"] > 0 and roi["far"] > roi["near"] and roi["left"] + roi["right"] > 0):
+        raise CalibrationError(
+            f"{source}: siwnet.ground_roi_m: {roi}; expected 0 < near < far and left + right > 0 (metres)"
+        )
     if mount is not None:
         if not mount["height_m"] > 0:
-            raise CalibrationError(f"{source}: siwnet.mount.height_m: {mount['height_m']}; expected the camera height above the road (> 0 m)")
+            raise CalibrationError(f"{source}: siwnet.mount.height_m: {mount['height_m']}; "
+                                   "expected the camera height above the road (> 0 m)")
         for key in ("pitch_deg", "roll_deg", "yaw_deg"):
             if not abs(mount[key]) < 90:
                 raise CalibrationError(f"{source}: siwnet.mount.{key}: {mount[key]}; expected an angle between -90 and 90 degrees")

@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import math
 from dataclasses import dataclass
+from typing import Any
 
 FORMAT_VERSION = "1"
 INPUT_NAME = "bev"
@@ -46,7 +47,7 @@ def friction_from_grip(grip, grip_range: tuple[float, float] = GRIP_RANGE):
     return (grip - low) / (high - low)
 
 
-def grip_from_friction(friction, grip_range: tuple[float, float] = GRIP_RANGE):
+def grip_from_friction(friction: Any, grip_range: tuple[float, float] = GRIP_RANGE) -> Any:
     """Grip factor(s) of the optical road sensor for friction factor(s) in [0, 1]."""
     low, high = grip_range
     return low + friction * (high - low)
@@ -91,7 +92,7 @@ class ModelContract:
     weights_sha256: str
     trained_on: str
 
-    def grip_from_friction(self, friction):
+    def grip_from_friction(self, friction: Any) -> Any:  # a float or an array, as given
         """Grip factor(s) for friction factor(s), on this model's grip range."""
         return grip_from_friction(friction, self.grip_range)
 

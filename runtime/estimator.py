@@ -102,7 +102,8 @@ class FrictionEstimator:
         self.baked: BakedInput | None = None
         self.input_name = INPUT_NAME
         self.reduction = 1
-        self._warps = {}
+        self._warps: dict[tuple[int, int], BevWarp] = {}
+        self.calibration: Calibration | None = None
         self.tracks = None  # the model's wheel tracks, when this run reports them (track_outputs.py)
         self._shown_warp: BevWarp | None = None  # a baked model's warp for pictures, built when first needed
         self._shown_lock = threading.Lock()
@@ -219,6 +220,7 @@ class FrictionEstimator:
             return model_input
         with self._shown_lock:  # an anti-aliased BevWarp has one buffer
             if self._shown_warp is None:
+                assert self.calibration is not None  # a baked model carries its own
                 calibration = self.calibration if self.reduction == 1 else self.calibration.scaled(self.reduction)
                 self._shown_warp = BevWarp(calibration, antialias="anti-aliased" in self.baked.warp)
             return baked_frames.bev_to_show(frame, self.baked, self._shown_warp)
@@ -228,7 +230,7 @@ class FrictionEstimator:
         data = frames.read_frame_bytes(path)
         return self.warp(self.check(self.decode(data), data))
 
-    def estimate_bevs(self, bevs: np.ndarray, run_options=None) -> Estimates:
+    def estimate_bevs(self, bevs: np.ndarray, run_options: ort.RunOptions | None = None) -> Estimates:
         """Run the model on a uint8 batch [N, S, S, 3] of BGR BEVs.
 
         ModelOutputError when an output is not of shape [N]; each frame's values are checked
@@ -256,7 +258,8 @@ class FrictionEstimator:
         return self.estimate_bevs(self.load_bev(path)[None])[0]
 
 
-def open_model(path: Path, settings: SessionSettings, provider: str, data: bytes | None = None):
+def open_model(path: Path, settings: SessionSettings, provider: str,
+               data: bytes | None = None) -> ort.InferenceSession:
     """An onnxruntime session for a model file (or for its bytes already read and checked: data);
     one-line ModelContractError when it cannot load."""
     if data is None and not path.is_file():
@@ -293,5 +296,12 @@ def _calibration_of(signed: SignedFile) -> Calibration:
     return calibration_from_text(text, signed.name)
 
 
-__all__ = ["CalibrationError", "DECODE_CHOICES", "FrameError", "UnusableFrameError",
-           "FrictionEstimator", "choose_reduction", "open_model"]
+__all__ = [
+    "DECODE_CHOICES",
+    "CalibrationError",
+    "FrameError",
+    "FrictionEstimator",
+    "UnusableFrameError",
+    "choose_reduction",
+    "open_model",
+]

@@ -114,9 +114,10 @@ def decode(data: bytes, size: tuple[int, int], channels: int, reduction: int,
            out: np.ndarray | None = None) -> np.ndarray:
     """8-bit pixels of a JPEG: BGR (H, W, 3), or grey (H, W) for channels 1; FrameError if unusable.
 
-    size: (height, width) from the file's header, already read by the caller. reduction k decodes a colour frame at ceil(size / k) (DCT scaling), as OpenCV's
-    IMREAD_REDUCED_COLOR_k does; grey frames are always decoded in full (the raw Bayer
-    check needs every pixel). out: a C-contiguous uint8 array of the decoded shape to
+    size: (height, width) from the file's header, already read by the caller. reduction k
+    decodes a colour frame at ceil(size / k) (DCT scaling), as OpenCV's IMREAD_REDUCED_COLOR_k
+    does; grey frames are always decoded in full (the raw Bayer check needs every pixel). out:
+    a C-contiguous uint8 array of the decoded shape to
     decode a colour frame into (ignored unless it has exactly the decoded shape). FrameError
     for corrupt data.
     """
@@ -146,19 +147,21 @@ def decode(data: bytes, size: tuple[int, int], channels: int, reduction: int,
     return _strict(data, "BGR", min_height=wanted[0], min_width=wanted[1], buffer=_fits(out, (*wanted, 3)))
 
 
-def _header(data: bytes, **scale) -> tuple[int, int]:
+def _header(data: bytes, **scale: int) -> tuple[int, int]:
     """(height, width) the decode gives at the scale asked for."""
     try:
-        return tuple(simplejpeg.decode_jpeg_header(data, strict=True, **scale)[:2])
+        height, width = simplejpeg.decode_jpeg_header(data, strict=True, **scale)[:2]
+        return (height, width)
     except ValueError as error:
         raise _corrupt(error) from None
 
 
-def _strict(data: bytes, colorspace: str, **scale) -> np.ndarray:
+def _strict(data: bytes, colorspace: str, **scale: int | np.ndarray | None) -> np.ndarray:
     if scale.get("buffer") is None:
         scale.pop("buffer", None)
     try:
-        return simplejpeg.decode_jpeg(data, colorspace, strict=True, **scale)
+        image: np.ndarray = simplejpeg.decode_jpeg(data, colorspace, strict=True, **scale)
+        return image
     except ValueError as error:
         raise _corrupt(error) from None
 

@@ -38,7 +38,8 @@ QUANTISED_LIMITS = {"friction": 0.01, "bounds": 0.02}
 FLOAT_LIMITS = {"friction": 1e-3, "bounds": 1e-3}
 # Per-channel (B, G, R) mean and standard deviation of BEVs of `siwnet synth` frames of the
 # bundled camera, for exports that are given no frames.
-ROAD_MEAN, ROAD_SPREAD = (164, 155, 149), (56, 53, 52)
+ROAD_MEAN: tuple[int, ...] = (164, 155, 149)
+ROAD_SPREAD: tuple[int, ...] = (56, 53, 52)
 GRAPH_FIELD = 7  # ModelProto.graph in onnx.proto
 # Outputs a model's known answers may cover: the contract's four, and a per-track model's track outputs.
 ANSWERED_NAMES = OUTPUT_NAMES + TRACK_OUTPUT_NAMES
@@ -53,8 +54,8 @@ class TextureSpec:
     """One known-answer BEV: a seed and the per-channel (B, G, R) mean and spread of its pixels."""
 
     seed: int
-    mean: tuple[int, int, int]
-    spread: tuple[int, int, int]
+    mean: tuple[int, ...]  # three, as a model's metadata is checked to hold
+    spread: tuple[int, ...]
 
 
 # SplitMix64 (Steele et al. 2014): a counter-based generator of plain integer arithmetic, so
@@ -67,7 +68,8 @@ def _splitmix64(seed: int, count: int, start: int = 0) -> np.ndarray:
         z = np.arange(start + 1, start + count + 1, dtype=np.uint64) * np.uint64(0x9E3779B97F4A7C15) + np.uint64(seed)
         z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
         z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
-        return z ^ (z >> np.uint64(31))
+        mixed: np.ndarray = z ^ (z >> np.uint64(31))
+        return mixed
 
 
 def _noise(seed: int, rows: int, cols: int, height: int, width: int, top: int = 0, bottom: int | None = None
@@ -81,7 +83,8 @@ def _noise(seed: int, rows: int, cols: int, height: int, width: int, top: int = 
     grid = values.reshape(last - first, cols)
     # Each pixel takes its cell's value: grid[row // block_height, column // block_width].
     grid = grid[:, np.arange(width) // block_width] if block_width > 1 else grid[:, :width]
-    return grid[np.arange(top, bottom) // block_height - first] if block_height > 1 else grid
+    rows_shown: np.ndarray = grid[np.arange(top, bottom) // block_height - first] if block_height > 1 else grid
+    return rows_shown
 
 
 BAND_PIXELS = 1 << 18  # pixels drawn at a time: about 2 MB per int64 work array, whatever the frame's size
@@ -201,12 +204,12 @@ def read_answers(text: str, model_name: str) -> tuple[list[TextureSpec], dict[st
     return specs, outputs
 
 
-def input_shape(session) -> tuple[int, ...]:
+def input_shape(session: ort.InferenceSession) -> tuple[int, ...]:
     """The model's one input's shape without the batch: (324, 324, 3) for a contract model."""
     return tuple(int(v) for v in session.get_inputs()[0].shape[1:])
 
 
-def check_model(session, model_bytes: bytes, metadata: dict[str, str], quantised: bool,
+def check_model(session: ort.InferenceSession, model_bytes: bytes, metadata: dict[str, str], quantised: bool,
                 model_name: str, where: str) -> float:
     """Check the graph's hash and run the known answers; SelfTestError with the worst output.
 
@@ -222,9 +225,9 @@ def check_model(session, model_bytes: bytes, metadata: dict[str, str], quantised
                             "weights or nodes were changed after export; use the file as exported")
     specs, expected = read_answers(metadata[KNOWN_ANSWERS_KEY], model_name)
     present = {o.name for o in session.get_outputs()}
-    missing = [name for name in expected if name not in present]
-    if missing:
-        raise SelfTestError(f"{model_name}: its known answers cover output(s) {', '.join(missing)}, which the graph "
+    uncovered = [name for name in expected if name not in present]
+    if uncovered:
+        raise SelfTestError(f"{model_name}: its known answers cover output(s) {', '.join(uncovered)}, which the graph "
                             "lacks: the model was changed after export; use the file as exported")
     names = list(expected)
     found = known_outputs(session, specs, names)

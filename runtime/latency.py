@@ -16,7 +16,7 @@ class LatencyHistogram:
     GROWTH = 1.001
     BINS = 21_000
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.counts = [0] * self.BINS
         self.total = 0
 
@@ -35,8 +35,8 @@ class LatencyHistogram:
             return float("nan")
         rank = max(1, math.ceil(q * self.total))  # q = 0.5: the (n + 1) // 2-th value
         seen = 0
-        for index, count in enumerate(self.counts):
+        for index, count in enumerate(self.counts):  # noqa: B007 (index: the bin it stops at, used below)
             seen += count
             if seen >= rank:
                 break
-        return self.SMALLEST_S * self.GROWTH ** (index + 0.5)
+        return self.SMALLEST_S * float(self.GROWTH ** (index + 0.5))

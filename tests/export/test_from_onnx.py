@@ -5,13 +5,14 @@ import pytest
 
 pytest.importorskip("torch")
 
-from siwnet.export import ExportError  # noqa: E402
-from siwnet.export.from_onnx import checkpoint_from_onnx  # noqa: E402
-from siwnet.export.onnx_export import DeployedSIWNet, parity_images, run_onnx, run_torch  # noqa: E402
-from siwnet.models import DEFAULT_INT8_MODEL, DEFAULT_MODEL  # noqa: E402
-from siwnet.runtime.session import open_session  # noqa: E402
+from siwnet.export import ExportError
+from siwnet.export.from_onnx import checkpoint_from_onnx
+from siwnet.export.onnx_export import DeployedSIWNet, parity_images, run_onnx, run_torch
+from siwnet.models import DEFAULT_INT8_MODEL, DEFAULT_MODEL
+from siwnet.runtime.session import open_session
 
 
+@pytest.mark.slow
 def test_the_bundled_model_read_back_matches_onnxruntime():
     checkpoint = checkpoint_from_onnx(DEFAULT_MODEL)
     contract_scale = float(dict(open_session(DEFAULT_MODEL).get_modelmeta().custom_metadata_map)["siwnet.sigma_scale"])

@@ -12,10 +12,10 @@ import pytest
 
 pytest.importorskip("mcap")
 
-from mcap.writer import CompressionType, Writer  # noqa: E402
-from rosbags.typesys import Stores, get_typestore  # noqa: E402
+from mcap.writer import CompressionType, Writer
+from rosbags.typesys import Stores, get_typestore
 
-from siwnet.models import DEFAULT_INT8_MODEL  # noqa: E402
+from siwnet.models import DEFAULT_INT8_MODEL
 
 TOPIC = "/camera/image_raw"
 START_NS = 1_700_000_000_000_000_000
@@ -60,6 +60,7 @@ def name(path: Path, index: int) -> str:
     return f"{path}:{TOPIC}@{START_NS + index * 100_000_000}"
 
 
+@pytest.mark.slow
 def test_damaged_pixels_in_a_chunk_of_a_cut_file_are_an_error_row_and_the_rest_is_kept(
         tmp_path, textured_frame, small_camera_path):
     """Before: the damaged message gave an `ok` row with another friction (no CRC was checked)."""
