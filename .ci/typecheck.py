@@ -52,7 +52,7 @@ def main(argv: list[str]) -> int:
     for line in out.splitlines():
         for prefix, folder in longest_first:
             if line.startswith(prefix):
-                line = folder + line[len(prefix):]
+                line = folder + line[len(prefix) :]
                 break
         print(line)
     sys.stderr.write(err)

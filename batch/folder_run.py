@@ -78,9 +78,15 @@ class RunSummary:
         return text
 
 
-def open_output(output: Path | None, fmt: str, resume: bool, inputs: Sequence[tuple[str, Path]] = (),
-                keep: Callable[[set[str]], set[str]] | None = None, self_test_skipped: bool = False,
-                tracks: bool = False) -> ResultWriter:
+def open_output(
+    output: Path | None,
+    fmt: str,
+    resume: bool,
+    inputs: Sequence[tuple[str, Path]] = (),
+    keep: Callable[[set[str]], set[str]] | None = None,
+    self_test_skipped: bool = False,
+    tracks: bool = False,
+) -> ResultWriter:
     """The locked writer (its `done`: the names that already have an ok row when resuming).
 
     OutputError, with one line that says why, when the output cannot or must not be
@@ -90,8 +96,15 @@ def open_output(output: Path | None, fmt: str, resume: bool, inputs: Sequence[tu
     try:
         if output is not None:
             output.parent.mkdir(parents=True, exist_ok=True)
-        return ResultWriter(output, fmt, resume=resume, inputs=[path for _, path in inputs], keep=keep,
-                            self_test_skipped=self_test_skipped, tracks=tracks)
+        return ResultWriter(
+            output,
+            fmt,
+            resume=resume,
+            inputs=[path for _, path in inputs],
+            keep=keep,
+            self_test_skipped=self_test_skipped,
+            tracks=tracks,
+        )
     except (OutputError, BrokenPipeError):
         raise
     except NotARegularFileError as error:
@@ -100,12 +113,23 @@ def open_output(output: Path | None, fmt: str, resume: bool, inputs: Sequence[tu
         raise OutputError(f"cannot write the output {output or 'stdout'}: {error.strerror or error}") from None
 
 
-def run_folder(estimator: FrictionEstimator, inputs: list[tuple[str, Path]], output: Path | None, fmt: str,
-               resume: bool = False, render_dir: Path | None = None, batch_size: int = 1, workers: int = 2,
-               progress: bool = False, warn: Callable[[str], None] | None = None,
-               smooth: Callable[[str, Estimate], Estimate] | None = None,
-               frame_timeout: float | None = None, drive: DriveResume | None = None,
-               source: FrameSource | None = None, writer: ResultWriter | None = None) -> RunSummary:
+def run_folder(
+    estimator: FrictionEstimator,
+    inputs: list[tuple[str, Path]],
+    output: Path | None,
+    fmt: str,
+    resume: bool = False,
+    render_dir: Path | None = None,
+    batch_size: int = 1,
+    workers: int = 2,
+    progress: bool = False,
+    warn: Callable[[str], None] | None = None,
+    smooth: Callable[[str, Estimate], Estimate] | None = None,
+    frame_timeout: float | None = None,
+    drive: DriveResume | None = None,
+    source: FrameSource | None = None,
+    writer: ResultWriter | None = None,
+) -> RunSummary:
     """Estimate every input and write its row; OutputError when the output cannot be opened.
 
     smooth(name, estimate) -> the estimate to write, called in input order (fusion along a drive).
@@ -126,9 +150,15 @@ def run_folder(estimator: FrictionEstimator, inputs: list[tuple[str, Path]], out
     if writer is None:
         if resume and output is not None:
             _check_resumable(estimator, output, fmt, inputs, drive)
-        writer = open_output(output, fmt, resume, inputs, None if drive is None else drive.keep,
-                             self_test_skipped=not getattr(estimator, "self_tested", True),
-                             tracks=estimator.tracks is not None)
+        writer = open_output(
+            output,
+            fmt,
+            resume,
+            inputs,
+            None if drive is None else drive.keep,
+            self_test_skipped=not getattr(estimator, "self_tested", True),
+            tracks=estimator.tracks is not None,
+        )
     done = writer.done
     todo = [item for item in inputs if item[0] not in done]
     summary = RunSummary(len(todo), skipped=len(done))
@@ -139,9 +169,15 @@ def run_folder(estimator: FrictionEstimator, inputs: list[tuple[str, Path]], out
     try:
         with stop_on_signals(), writer:
             feed, read = (todo, frames.read_frame_bytes) if source is None else (source.feed(todo), source.read)
-            for result in run_pipeline(estimator, feed, batch_size, workers,
-                                       keep_frames=render_dir is not None or pictures, frame_timeout=watchdog,
-                                       read=read):
+            for result in run_pipeline(
+                estimator,
+                feed,
+                batch_size,
+                workers,
+                keep_frames=render_dir is not None or pictures,
+                frame_timeout=watchdog,
+                read=read,
+            ):
                 if smooth is not None and result.estimate is not None:
                     result.estimate = smooth(result.name, result.estimate)
                 _write(writer, result, estimator, renders, warn)
@@ -166,10 +202,13 @@ def run_folder(estimator: FrictionEstimator, inputs: list[tuple[str, Path]], out
     return summary
 
 
-def _check_resumable(estimator: FrictionEstimator, output: Path, fmt: str, inputs: list[tuple[str, Path]],
-                     drive: DriveResume | None) -> None:
+def _check_resumable(
+    estimator: FrictionEstimator, output: Path, fmt: str, inputs: list[tuple[str, Path]], drive: DriveResume | None
+) -> None:
     try:
-        rows = list(read_rows(output, fmt, not getattr(estimator, "self_tested", True), tracks=estimator.tracks is not None))
+        rows = list(
+            read_rows(output, fmt, not getattr(estimator, "self_tested", True), tracks=estimator.tracks is not None)
+        )
     except (OutputError, OSError):
         return  # missing, or not a results file: opening it for the run says so
     check_resumable(estimator, rows, dict(inputs), str(output), None if drive is None else drive.fused_rows)
@@ -195,8 +234,13 @@ def _file_ids(paths: Iterable[Path]) -> set[tuple[int, int]]:
     return ids
 
 
-def _write(writer: ResultWriter, result: FrameResult, estimator: FrictionEstimator, renders: _Renders | None,
-           warn: Callable[[str], None]) -> None:
+def _write(
+    writer: ResultWriter,
+    result: FrameResult,
+    estimator: FrictionEstimator,
+    renders: _Renders | None,
+    warn: Callable[[str], None],
+) -> None:
     if result.estimate is None:
         writer.write(ResultRow.failed(result.name, result.error or "no estimate"))
         return

@@ -84,6 +84,7 @@ def unlisted(times: dict[str, float]) -> list[str]:
 
 def time_order(inputs: list[tuple[str, Path]], times: dict[str, float]) -> list[tuple[str, Path]]:
     """The inputs by (time, name); those without a time last, by name (NaN is no order)."""
+
     def key(item: tuple[str, Path]) -> tuple[int, float, str]:
         time = times[item[0]]
         return (1, 0.0, item[0]) if math.isnan(time) else (0, time, item[0])

@@ -21,8 +21,10 @@ class Inputs:
         """The summary's note on files skipped as not images, or None when there were none."""
         if not self.not_images:
             return None
-        return (f"{self.not_images} file{'s' * (self.not_images != 1)} in the folders skipped as not images "
-                f"(names not ending in {' '.join(IMAGE_SUFFIXES)})")
+        return (
+            f"{self.not_images} file{'s' * (self.not_images != 1)} in the folders skipped as not images "
+            f"(names not ending in {' '.join(IMAGE_SUFFIXES)})"
+        )
 
 
 def collect_inputs(paths: list[str], recursive: bool) -> list[tuple[str, Path]]:

@@ -35,8 +35,10 @@ def lock_output(path: Path) -> tuple[int, bool]:
             try:
                 fcntl.flock(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except BlockingIOError:
-                raise OutputError(f"{path} is being written by another run (it is locked); wait for that run "
-                                        "to end, or give another output file") from None
+                raise OutputError(
+                    f"{path} is being written by another run (it is locked); wait for that run "
+                    "to end, or give another output file"
+                ) from None
             if _same_file(path, opened):
                 os.set_blocking(descriptor, True)
                 return descriptor, existed

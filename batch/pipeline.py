@@ -49,10 +49,15 @@ class FrameResult:
         return self.estimate is not None
 
 
-def run_pipeline(estimator: FrictionEstimator, inputs: Iterable[tuple[str, Path]], batch_size: int = 1,
-                 workers: int = 2, keep_frames: bool = False,
-                 frame_timeout: FrameTimeout | None = None,
-                 read: Callable[[Any], bytes | np.ndarray] = frames.read_frame_bytes) -> Iterator[FrameResult]:
+def run_pipeline(
+    estimator: FrictionEstimator,
+    inputs: Iterable[tuple[str, Path]],
+    batch_size: int = 1,
+    workers: int = 2,
+    keep_frames: bool = False,
+    frame_timeout: FrameTimeout | None = None,
+    read: Callable[[Any], bytes | np.ndarray] = frames.read_frame_bytes,
+) -> Iterator[FrameResult]:
     """Yield one FrameResult per (name, path) input, in input order.
 
     read(source) gives a frame's file bytes, or a decoded BGR frame for sources that carry
@@ -75,8 +80,9 @@ def run_pipeline(estimator: FrictionEstimator, inputs: Iterable[tuple[str, Path]
                 task = next(tasks, None)
                 if task is None:
                     break
-                window.append(executor.submit(run_task, estimator, task, keep_frames, read=read,
-                                              frame_timeout=frame_timeout))
+                window.append(
+                    executor.submit(run_task, estimator, task, keep_frames, read=read, frame_timeout=frame_timeout)
+                )
             if not window:
                 break
             yield from _wait(window.popleft(), frame_timeout)
@@ -101,9 +107,13 @@ def _take(inputs: Iterator[tuple[str, Any]], size: int) -> Iterator[list[tuple[s
         yield chunk
 
 
-def run_task(estimator: FrictionEstimator, task: list[tuple[str, Path]], keep_frames: bool = False,
-             read: Callable[[Any], bytes | np.ndarray] = frames.read_frame_bytes,
-             frame_timeout: FrameTimeout | None = None) -> list[FrameResult]:
+def run_task(
+    estimator: FrictionEstimator,
+    task: list[tuple[str, Path]],
+    keep_frames: bool = False,
+    read: Callable[[Any], bytes | np.ndarray] = frames.read_frame_bytes,
+    frame_timeout: FrameTimeout | None = None,
+) -> list[FrameResult]:
     """One FrameResult per (name, source): `read(source)` gives the frame's bytes (FrameError with the
     reason when it cannot), then decode, warp and one model run for the frames that could be read."""
     results = [FrameResult(name, Path(source)) for name, source in task]
@@ -134,9 +144,13 @@ def _decode_buffer(estimator: FrictionEstimator) -> np.ndarray | None:
     return buffer
 
 
-def _prepare(estimator: FrictionEstimator, result: FrameResult, keep_frame: bool,
-             read: Callable[[Any], bytes | np.ndarray] = frames.read_frame_bytes,
-             source: Any = None) -> np.ndarray | None:
+def _prepare(
+    estimator: FrictionEstimator,
+    result: FrameResult,
+    keep_frame: bool,
+    read: Callable[[Any], bytes | np.ndarray] = frames.read_frame_bytes,
+    source: Any = None,
+) -> np.ndarray | None:
     """The frame's BEV, or None with result.error saying why it could not be made."""
     try:
         # A kept frame (for rendering) must not be overwritten by the next one: no shared buffer then.
@@ -158,8 +172,9 @@ def _prepare(estimator: FrictionEstimator, result: FrameResult, keep_frame: bool
     return bev
 
 
-def _estimate(estimator: FrictionEstimator, batch: list[FrameResult], bevs: np.ndarray,
-              frame_timeout: FrameTimeout | None = None) -> None:
+def _estimate(
+    estimator: FrictionEstimator, batch: list[FrameResult], bevs: np.ndarray, frame_timeout: FrameTimeout | None = None
+) -> None:
     start = time.perf_counter()
     watching = frame_timeout.run(len(batch)) if frame_timeout is not None else contextlib.nullcontext()
     with watching as watch:
@@ -171,8 +186,10 @@ def _estimate(estimator: FrictionEstimator, batch: list[FrameResult], bevs: np.n
             return
         except Exception as error:  # e.g. out of memory: these frames fail, the run goes on
             if frame_timeout is not None and watch is not None and watch.terminated:
-                reason = (f"the model did not finish within the time limit ({frame_timeout.seconds_per_frame:g} s "
-                          f"per frame) and was stopped")
+                reason = (
+                    f"the model did not finish within the time limit ({frame_timeout.seconds_per_frame:g} s "
+                    f"per frame) and was stopped"
+                )
             else:
                 reason = f"inference failed ({type(error).__name__}: {error})"
             for result in batch:

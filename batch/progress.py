@@ -25,8 +25,10 @@ class ProgressBar:
         self._last_draw = now
         filled = int(BAR_WIDTH * done / max(self.total, 1))
         rate = done / max(now - self.start, 1e-9)
-        self.stream.write(f"\r[{'#' * filled}{'.' * (BAR_WIDTH - filled)}] {done}/{self.total}  {rate:5.1f} frames/s"
-                          f"  {failed} failed ")
+        self.stream.write(
+            f"\r[{'#' * filled}{'.' * (BAR_WIDTH - filled)}] {done}/{self.total}  {rate:5.1f} frames/s"
+            f"  {failed} failed "
+        )
         self.stream.flush()
 
     def finish(self) -> None:

@@ -36,16 +36,22 @@ def friction_colour(friction: float) -> tuple[int, int, int]:
     return (0, green, red)
 
 
-def render_frame(frame: np.ndarray, bev: np.ndarray, estimate: Estimate, calibration: Calibration,
-                 interval_level: float) -> np.ndarray:
+def render_frame(
+    frame: np.ndarray, bev: np.ndarray, estimate: Estimate, calibration: Calibration, interval_level: float
+) -> np.ndarray:
     """The annotated picture of a frame as decoded (full size, or at a decode reduction)."""
     reduction = round(calibration.image_width / frame.shape[1])
     roi = calibration.roi_image_points if reduction == 1 else calibration.scaled(reduction).roi_image_points
     return render_estimate(frame, roi, bev, estimate, interval_level)
 
 
-def render_estimate(frame: np.ndarray, roi_image_points: np.ndarray, bev: np.ndarray, estimate: Estimate,
-                    interval_level: float = DEFAULT_INTERVAL_LEVEL) -> np.ndarray:
+def render_estimate(
+    frame: np.ndarray,
+    roi_image_points: np.ndarray,
+    bev: np.ndarray,
+    estimate: Estimate,
+    interval_level: float = DEFAULT_INTERVAL_LEVEL,
+) -> np.ndarray:
     """The annotated picture (BGR) for one frame and its estimate.
 
     roi_image_points are the calibration's TL, TR, BR, BL in the pixels of `frame`
@@ -59,7 +65,7 @@ def render_estimate(frame: np.ndarray, roi_image_points: np.ndarray, bev: np.nda
 
     side = min(int(RENDER_WIDTH * INSET_FRACTION), height - 20)
     inset = cv2.resize(bev, (side, side), interpolation=cv2.INTER_AREA)
-    view[10:10 + side, RENDER_WIDTH - side - 10:RENDER_WIDTH - 10] = inset
+    view[10 : 10 + side, RENDER_WIDTH - side - 10 : RENDER_WIDTH - 10] = inset
     cv2.rectangle(view, (RENDER_WIDTH - side - 11, 9), (RENDER_WIDTH - 10, 10 + side), WHITE, 2)
     _label(view, "BEV (model input)", (RENDER_WIDTH - side - 6, side + 36), 0.6)
 
@@ -90,8 +96,10 @@ def _draw_gauge(canvas: np.ndarray, estimate: Estimate, interval_level: float) -
         x = x_of(tick)
         cv2.line(canvas, (x, bottom + 4), (x, bottom + 12), WHITE, 1)
         _label(canvas, f"{tick:g}", (x - 10, bottom + 32), 0.5)
-    text = (f"friction {estimate.friction:.2f}   {interval_level:.0%} interval "
-            f"[{estimate.lower:.2f}, {estimate.upper:.2f}]   grip {estimate.grip:.2f}")
+    text = (
+        f"friction {estimate.friction:.2f}   {interval_level:.0%} interval "
+        f"[{estimate.lower:.2f}, {estimate.upper:.2f}]   grip {estimate.grip:.2f}"
+    )
     _label(canvas, text, (left, 34), 0.8)
 
 
@@ -115,8 +123,14 @@ def render_file_names(names: Iterable[str]) -> dict[str, str]:
     names = list(names)
     flat = {name: _flat_name(name) for name in names}
     counts = Counter(name.casefold() for name in flat.values())
-    chosen = {name: (file if counts[file.casefold()] == 1 and len(os.fsencode(file)) <= MAX_NAME_BYTES
-                     else _hashed(file, name, 12)) for name, file in flat.items()}
+    chosen = {
+        name: (
+            file
+            if counts[file.casefold()] == 1 and len(os.fsencode(file)) <= MAX_NAME_BYTES
+            else _hashed(file, name, 12)
+        )
+        for name, file in flat.items()
+    }
     if len({file.casefold() for file in chosen.values()}) < len(chosen):  # a hashed name met a plain one
         chosen = {name: _hashed(file, name, 64) for name, file in flat.items()}
     return chosen
@@ -140,8 +154,13 @@ def render_path(folder: Path, name: str) -> Path:
     return Path(folder) / render_file_names([name])[name]
 
 
-def write_render(folder: Path, name: str, picture: np.ndarray, file_name: str | None = None,
-                 inputs: frozenset[tuple[int, int]] = frozenset()) -> Path:
+def write_render(
+    folder: Path,
+    name: str,
+    picture: np.ndarray,
+    file_name: str | None = None,
+    inputs: frozenset[tuple[int, int]] = frozenset(),
+) -> Path:
     """Write the picture of input `name` as `file_name` in `folder` (default: render_path's).
 
     The file is replaced atomically and only if it is a regular file; OSError when it is

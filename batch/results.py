@@ -40,7 +40,9 @@ from siwnet.text_escape import escape_text, unescape_text
 
 FIELDS = ("image", "status", "friction", "sigma", "lower", "upper", "grip", "error")
 # After `error`, only in a run that reports wheel tracks (runtime/track_outputs.py).
-TRACK_FIELDS = tuple(f"{name}_{track}" for track in ("left", "right") for name in ("friction", "sigma", "lower", "upper"))
+TRACK_FIELDS = tuple(
+    f"{name}_{track}" for track in ("left", "right") for name in ("friction", "sigma", "lower", "upper")
+)
 FORMATS = {".csv": "csv", ".jsonl": "jsonl", ".ndjson": "jsonl"}
 HEADER = ",".join(FIELDS)
 SELF_TEST_FIELD, SKIPPED = "self_test", "skipped"  # the column of a run whose model's self-test was skipped
@@ -77,8 +79,10 @@ class ResultRow:
     def track_numbers(self) -> dict[str, float | None]:
         """The wheel tracks' numbers, TRACK_FIELDS (None on an error row or without tracks)."""
         tracks = getattr(self.estimate, "tracks", None) or {}
-        return {field: getattr(tracks.get(field.rpartition("_")[2]), field.rpartition("_")[0], None)
-                for field in TRACK_FIELDS}
+        return {
+            field: getattr(tracks.get(field.rpartition("_")[2]), field.rpartition("_")[0], None)
+            for field in TRACK_FIELDS
+        }
 
 
 def fields_of(tracks: bool) -> tuple[str, ...]:
@@ -91,7 +95,7 @@ def header_of(tracks: bool) -> str:
 
 
 def output_format(path: str | Path) -> str:
-    """"csv" or "jsonl" from the file name; ValueError for anything else."""
+    """ "csv" or "jsonl" from the file name; ValueError for anything else."""
     suffix = Path(path).suffix.lower()
     if suffix not in FORMATS:
         raise ValueError(f"output {path}: unknown format {suffix or '(no extension)'!r}; use .csv or .jsonl")
@@ -120,8 +124,14 @@ def format_line(row: ResultRow, fmt: str, self_test_skipped: bool = False, track
         return json.dumps(record, ensure_ascii=False) + "\n"
     buffer = io.StringIO()
     csv.writer(buffer, lineterminator="\n").writerow(
-        [image, row.status, *(numbers[name] for name in NUMBER_FIELDS), error, *track_numbers.values(),
-         *([SKIPPED] * self_test_skipped)]
+        [
+            image,
+            row.status,
+            *(numbers[name] for name in NUMBER_FIELDS),
+            error,
+            *track_numbers.values(),
+            *([SKIPPED] * self_test_skipped),
+        ]
     )
     return buffer.getvalue()
 
@@ -132,7 +142,9 @@ def header_line(fmt: str, self_test_skipped: bool = False, tracks: bool = False)
     return header_of(tracks) + (f",{SELF_TEST_FIELD}" if self_test_skipped else "") + "\n"
 
 
-def read_rows(path: str | Path, fmt: str, self_test_skipped: bool = False, tracks: bool = False) -> Iterator[dict[str, str]]:
+def read_rows(
+    path: str | Path, fmt: str, self_test_skipped: bool = False, tracks: bool = False
+) -> Iterator[dict[str, str]]:
     """Complete rows of an output file as dicts of strings (numbers as text, "" when empty).
 
     Text cells are unescaped, so `image` is the input's name as the run had it. A last
@@ -144,7 +156,9 @@ def read_rows(path: str | Path, fmt: str, self_test_skipped: bool = False, track
         yield from parse_rows(file, fmt, str(path), self_test_skipped, tracks)
 
 
-def parse_rows(file: IO[bytes], fmt: str, source: str, self_test_skipped: bool = False, tracks: bool = False) -> Iterator[dict[str, str]]:
+def parse_rows(
+    file: IO[bytes], fmt: str, source: str, self_test_skipped: bool = False, tracks: bool = False
+) -> Iterator[dict[str, str]]:
     """The rows of a results file open in binary, checked line by line (see read_rows); with
     self_test_skipped, those of a run whose self-test was skipped (OutputError for the other kind).
 
@@ -186,17 +200,22 @@ def _starts_like_a_row(line: str, fmt: str, tracks: bool = False) -> bool:
 
 
 def _not_results(source: str, fmt: str, number: int, problem: str) -> OutputError:
-    return OutputError(f"{source} is not a siwnet-infer {fmt.upper()} results file (line {number}: {problem}); "
-                            "it is left as it was: give another output file, or the format it was written in")
+    return OutputError(
+        f"{source} is not a siwnet-infer {fmt.upper()} results file (line {number}: {problem}); "
+        "it is left as it was: give another output file, or the format it was written in"
+    )
 
 
 def _other_self_test(source: str, skipped: bool) -> OutputError:
     how = "skipped its self-test (its self_test column)" if skipped else "passed its self-test"
-    return OutputError(f"{source} holds the rows of a run whose model {how}; resume it the same way, "
-                       "or give another output file")
+    return OutputError(
+        f"{source} holds the rows of a run whose model {how}; resume it the same way, or give another output file"
+    )
 
 
-def _parse_line(line: str, fmt: str, self_test_skipped: bool = False, tracks: bool = False) -> tuple[dict[str, str] | None, str]:
+def _parse_line(
+    line: str, fmt: str, self_test_skipped: bool = False, tracks: bool = False
+) -> tuple[dict[str, str] | None, str]:
     """(row, "") for a valid row, (None, what is wrong) otherwise."""
     fields = fields_of(tracks)
     number_fields = NUMBER_FIELDS + (TRACK_FIELDS if tracks else ())
@@ -242,6 +261,7 @@ def _row_from_text(row: dict[str, str]) -> ResultRow:
     def estimate(suffix: str, grip: float, tracks: dict[str, Estimate] | None = None) -> Estimate:  # no track grip
         friction, sigma, lower, upper = (float(row[f"{name}{suffix}"]) for name in NUMBER_FIELDS[:4])
         return Estimate(friction, sigma, lower, upper, grip, tracks)
+
     if row["status"] != "ok":
         return ResultRow.failed(row["image"], row["error"])
     tracks = None if TRACK_FIELDS[0] not in row else {t: estimate(f"_{t}", math.nan) for t in ("left", "right")}
@@ -263,9 +283,16 @@ class ResultWriter:
     its file.
     """
 
-    def __init__(self, path: str | Path | None, fmt: str = "csv", resume: bool = False,
-                 inputs: Iterable[str | Path] = (), keep: Callable[[set[str]], set[str]] | None = None,
-                 self_test_skipped: bool = False, tracks: bool = False):
+    def __init__(
+        self,
+        path: str | Path | None,
+        fmt: str = "csv",
+        resume: bool = False,
+        inputs: Iterable[str | Path] = (),
+        keep: Callable[[set[str]], set[str]] | None = None,
+        self_test_skipped: bool = False,
+        tracks: bool = False,
+    ):
         """tracks: the rows carry the wheel tracks' numbers too (TRACK_FIELDS, after `error`)."""
         self.fmt = fmt
         self.self_test_skipped = self_test_skipped
@@ -362,8 +389,10 @@ class ResultWriter:
         rank = {name: index for index, name in enumerate(order)}
         with os.fdopen(os.dup(self._file.fileno()), "rb") as reader:
             reader.seek(0)
-            rows = sorted(parse_rows(reader, self.fmt, str(self.path), self.self_test_skipped, self.tracks),
-                          key=lambda row: rank.get(row["image"], len(rank)))
+            rows = sorted(
+                parse_rows(reader, self.fmt, str(self.path), self.self_test_skipped, self.tracks),
+                key=lambda row: rank.get(row["image"], len(rank)),
+            )
         replacement = self._rewrite(self.path, (_row_from_text(row) for row in rows))
         self._file.close()
         self._file = os.fdopen(replacement, "w", encoding="utf-8", newline="")
@@ -396,5 +425,4 @@ def _refuse_an_input(path: Path, descriptor: int, inputs: Iterable[str | Path]) 
         except OSError:
             continue
         if (status.st_dev, status.st_ino) == (output.st_dev, output.st_ino):
-            raise OutputError(f"{path} is one of the inputs ({escape_text(os.fspath(name))}); "
-                                     "give another output file")
+            raise OutputError(f"{path} is one of the inputs ({escape_text(os.fspath(name))}); give another output file")

@@ -29,8 +29,13 @@ class ResumeMismatchError(OutputError):
         self.fused = fused
 
 
-def check_resumable(estimator: FrictionEstimator, rows: list[dict[str, str]], paths: dict[str, Path], source: str,
-                    fused_after: Callable[[list[dict[str, str]]], list[dict[str, str]]] | None = None) -> None:
+def check_resumable(
+    estimator: FrictionEstimator,
+    rows: list[dict[str, str]],
+    paths: dict[str, Path],
+    source: str,
+    fused_after: Callable[[list[dict[str, str]]], list[dict[str, str]]] | None = None,
+) -> None:
     """ResumeMismatchError when the kept ok rows of `rows` (the file's rows, as read_rows gives them)
     are not what this run writes.
 
@@ -53,17 +58,22 @@ def check_resumable(estimator: FrictionEstimator, rows: list[dict[str, str]], pa
         if not own.valid:
             continue
         compared += 1
-        if any(not math.isclose(float(row[name]), getattr(own, name), abs_tol=TOLERANCE)
-               for name in ("friction", "sigma", "lower", "upper")):
+        if any(
+            not math.isclose(float(row[name]), getattr(own, name), abs_tol=TOLERANCE)
+            for name in ("friction", "sigma", "lower", "upper")
+        ):
             differing.append((row, own))
     if fused_after is None and differing:
         row, own = differing[0]
         raise ResumeMismatchError(
             f"{source}: its rows are not the frames' own estimates by this model (e.g. {escape_text(row['image'])}: "
             f"friction {float(row['friction']):.4f} in the file, {own.friction:.4f} now), so they were fused along "
-            "the drive or written by another model or settings; it is left as it was", fused=False)
+            "the drive or written by another model or settings; it is left as it was",
+            fused=False,
+        )
     if fused_after is not None and compared and not differing:
         raise ResumeMismatchError(
             f"{source}: its rows are the frames' own estimates, not fused along the drive (e.g. "
             f"{escape_text(checked[-1]['image'])}), so it was written without fusion; it is left as it was",
-            fused=True)
+            fused=True,
+        )

@@ -44,16 +44,42 @@ distortion_coefficients: {rows: 1, cols: 5, data: [-0.567575, 0.0, 0.0, 0.0, 0.0
 def lens_camera(folder: Path) -> Path:
     (folder / "raw.yaml").write_text(RAW_CAMERA_INFO)
     out = folder / "lens.yaml"
-    subprocess.run([sys.executable, "-m", "siwnet", "calibrate", "ground", "--intrinsics", str(folder / "raw.yaml"),
-                    "--height", "1.24", "--near", "6.5", "--far", "17.5", "--left", "2", "--right", "2",
-                    "-o", str(out), "--force"], check=True, capture_output=True)
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "siwnet",
+            "calibrate",
+            "ground",
+            "--intrinsics",
+            str(folder / "raw.yaml"),
+            "--height",
+            "1.24",
+            "--near",
+            "6.5",
+            "--far",
+            "17.5",
+            "--left",
+            "2",
+            "--right",
+            "2",
+            "-o",
+            str(out),
+            "--force",
+        ],
+        check=True,
+        capture_output=True,
+    )
     return out
 
 
 def bake_file(folder: Path, model: Path, camera: Path, *extra: str) -> Path:
     out = folder / f"{camera.stem}-{model.stem}{''.join(extra).replace('-', '')}.onnx"
-    subprocess.run([sys.executable, "-m", "siwnet", "bake", str(model), "--calib", str(camera), "-o", str(out),
-                    *extra], check=True, capture_output=True)
+    subprocess.run(
+        [sys.executable, "-m", "siwnet", "bake", str(model), "--calib", str(camera), "-o", str(out), *extra],
+        check=True,
+        capture_output=True,
+    )
     return out
 
 
@@ -77,12 +103,19 @@ def accuracy(folder: Path, cameras: dict[str, Path], random_count: int) -> dict:
             worst, differing, values = 0, 0, 0
             for index in range(len(examples) + random_count):
                 frame = examples[index] if index < len(examples) else rng.integers(0, 256, (1024, 1920, 3), np.uint8)
-                difference = np.abs(session.run(None, {"frame": frame[None]})[0][0].astype(int)
-                                    - warp.warp(frame).astype(int))
-                worst, differing, values = max(worst, int(difference.max())), differing + int((difference > 0).sum()), \
-                    values + difference.size
-            report["warp"][tables.description] = {"frames": len(examples) + random_count, "max_difference": worst,
-                                                  "differing_share": differing / values}
+                difference = np.abs(
+                    session.run(None, {"frame": frame[None]})[0][0].astype(int) - warp.warp(frame).astype(int)
+                )
+                worst, differing, values = (
+                    max(worst, int(difference.max())),
+                    differing + int((difference > 0).sum()),
+                    values + difference.size,
+                )
+            report["warp"][tables.description] = {
+                "frames": len(examples) + random_count,
+                "max_difference": worst,
+                "differing_share": differing / values,
+            }
         for model_name, model in MODELS.items():
             baked = FrictionEstimator(bake_file(folder, model, camera), None)
             plain = FrictionEstimator(model, camera, decode="full")
@@ -136,16 +169,24 @@ print(json.dumps(sorted(times)[len(times) // 2] * 1e3))
 def speed(folder: Path, cameras: dict[str, Path], rounds: int, runs: int) -> dict:
     configurations = []
     for camera_name, camera in cameras.items():
-        configurations += [(f"{camera_name} OpenCV warp", "opencv-warp", "-", camera),
-                           (f"{camera_name} in-graph warp", "graph-warp", "-", camera)]
+        configurations += [
+            (f"{camera_name} OpenCV warp", "opencv-warp", "-", camera),
+            (f"{camera_name} in-graph warp", "graph-warp", "-", camera),
+        ]
         for model_name, model in MODELS.items():
-            configurations += [(f"{camera_name} {model_name} warp + model", "two-step", model, camera),
-                               (f"{camera_name} {model_name} baked", "baked", bake_file(folder, model, camera), camera)]
+            configurations += [
+                (f"{camera_name} {model_name} warp + model", "two-step", model, camera),
+                (f"{camera_name} {model_name} baked", "baked", bake_file(folder, model, camera), camera),
+            ]
     medians = {label: [] for label, *_ in configurations}
     for _ in range(rounds):
         for label, kind, model, camera in configurations:
-            out = subprocess.run([sys.executable, "-c", WORKER, kind, str(model), str(camera), str(FRAMES[2]),
-                                  str(runs)], check=True, capture_output=True, text=True)
+            out = subprocess.run(
+                [sys.executable, "-c", WORKER, kind, str(model), str(camera), str(FRAMES[2]), str(runs)],
+                check=True,
+                capture_output=True,
+                text=True,
+            )
             medians[label].append(json.loads(out.stdout))
     return {label: statistics.median(values) for label, values in medians.items()}
 
@@ -172,11 +213,14 @@ def main() -> int:
         print("\n| configuration (batch 1, 2 threads) | ms |\n| --- | --- |")
         for label, value in timing.items():
             print(f"| {label} | {value:.2f} |")
-        print("\n| camera | in-graph / OpenCV warp | fp32 baked / warp + model | int8 baked / warp + model |"
-              "\n| --- | --- | --- | --- |")
+        print(
+            "\n| camera | in-graph / OpenCV warp | fp32 baked / warp + model | int8 baked / warp + model |"
+            "\n| --- | --- | --- | --- |"
+        )
         for camera_name in cameras:
             ratios = [timing[f"{camera_name} in-graph warp"] / timing[f"{camera_name} OpenCV warp"]] + [
-                timing[f"{camera_name} {m} baked"] / timing[f"{camera_name} {m} warp + model"] for m in MODELS]
+                timing[f"{camera_name} {m} baked"] / timing[f"{camera_name} {m} warp + model"] for m in MODELS
+            ]
             print(f"| {camera_name} | " + " | ".join(f"{r:.2f}x" for r in ratios) + " |")
     print(f"\n({time.time() - started:.0f} s)")
     return 0

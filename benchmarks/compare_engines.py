@@ -86,8 +86,9 @@ class Worker:
 
 
 def measure_sgemm(env: dict, repeats: int) -> list[float]:
-    done = subprocess.run([sys.executable, __file__, "--sgemm", str(repeats)], capture_output=True, text=True, env=env,
-                          check=True)
+    done = subprocess.run(
+        [sys.executable, __file__, "--sgemm", str(repeats)], capture_output=True, text=True, env=env, check=True
+    )
     return json.loads(done.stdout)["gflops"]
 
 
@@ -98,20 +99,30 @@ def parse_args(argv):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", default=str(DEFAULT_MODEL), help="fp32 ONNX model (default: the bundled demo)")
     parser.add_argument("--int8", default=str(DEFAULT_INT8_MODEL), help="int8 ONNX model (default: the bundled one)")
-    parser.add_argument("--checkpoint", help="the checkpoint the models were exported from, for (a) (default: read "
-                                             "back from the float --model, exactly; a .pt or .onnx)")
+    parser.add_argument(
+        "--checkpoint",
+        help="the checkpoint the models were exported from, for (a) (default: read "
+        "back from the float --model, exactly; a .pt or .onnx)",
+    )
     parser.add_argument("--frames", required=True, help="folder of camera frames of the --calib camera")
     parser.add_argument("--calib", default=str(DEFAULT_CAMERA), help="camera calibration (default: bundled camera)")
     parser.add_argument("--engines", help="comma-separated subset of: " + ",".join(BY_KEY))
-    parser.add_argument("--onnx", action="append", default=[], metavar="LABEL=MODEL",
-                        help="another contract model to time on onnxruntime CPU (e.g. a quantisation variant); "
-                             "repeatable")
+    parser.add_argument(
+        "--onnx",
+        action="append",
+        default=[],
+        metavar="LABEL=MODEL",
+        help="another contract model to time on onnxruntime CPU (e.g. a quantisation variant); repeatable",
+    )
     parser.add_argument("--rounds", type=int, default=10, help="turns per engine (default 10)")
     parser.add_argument("--block", type=int, default=30, help="frames per turn (default 30)")
     parser.add_argument("--warmup", type=int, default=10, help="untimed runs per engine (default 10)")
     parser.add_argument("--frame-count", type=int, default=16, help="frames read from --frames (default 16)")
-    parser.add_argument("--spinning", action="store_true",
-                        help="onnxruntime engines with thread spinning on (the runtime's default is off)")
+    parser.add_argument(
+        "--spinning",
+        action="store_true",
+        help="onnxruntime engines with thread spinning on (the runtime's default is off)",
+    )
     parser.add_argument("--cores", help="comma-separated cores to pin to (default: the first two available)")
     parser.add_argument("--quick", action="store_true", help="a few frames only: checks the command, not the speed")
     parser.add_argument("--output", default=str(RESULTS), help=f"markdown file to write (default {RESULTS})")
@@ -135,8 +146,13 @@ def main(argv: list[str] | None = None) -> int:
     if args.worker:
         return serve_engine(engine_specs(args)[args.worker], args)
 
-    for name, path in (("--model", args.model), ("--int8", args.int8), ("--checkpoint", args.checkpoint),
-                       ("--frames", args.frames), ("--calib", args.calib)):
+    for name, path in (
+        ("--model", args.model),
+        ("--int8", args.int8),
+        ("--checkpoint", args.checkpoint),
+        ("--frames", args.frames),
+        ("--calib", args.calib),
+    ):
         if not Path(path).exists():
             print(f"compare_engines: {name} {path} does not exist", file=sys.stderr)
             return 2
@@ -144,8 +160,9 @@ def main(argv: list[str] | None = None) -> int:
     keys = args.engines.split(",") if args.engines else list(BY_KEY)
     unknown = [k for k in keys if k not in BY_KEY]
     if unknown:
-        print(f"compare_engines: unknown engine(s) {', '.join(unknown)}; choose from {', '.join(BY_KEY)}",
-              file=sys.stderr)
+        print(
+            f"compare_engines: unknown engine(s) {', '.join(unknown)}; choose from {', '.join(BY_KEY)}", file=sys.stderr
+        )
         return 2
     keys += [key for key in specs if key not in BY_KEY]
     absent = [spec.model for key, spec in specs.items() if key not in BY_KEY and not Path(spec.model).is_file()]
@@ -156,12 +173,22 @@ def main(argv: list[str] | None = None) -> int:
         cores = pin_cores([int(c) for c in args.cores.split(",")] if args.cores else THREADS)
     except CoreChoiceError as error:
         raise SystemExit(f"compare_engines: --cores {args.cores or THREADS}: {error}") from None
-    env = dict(os.environ, **dict.fromkeys(("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"),
-                                           str(THREADS)))
+    env = dict(
+        os.environ, **dict.fromkeys(("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"), str(THREADS))
+    )
     load = os.getloadavg()
     worker_argv = [a for a in argv if a != "--quick"] + (
-        ["--rounds", str(args.rounds), "--block", str(args.block), "--warmup", str(args.warmup),
-         "--frame-count", str(args.frame_count)])
+        [
+            "--rounds",
+            str(args.rounds),
+            "--block",
+            str(args.block),
+            "--warmup",
+            str(args.warmup),
+            "--frame-count",
+            str(args.frame_count),
+        ]
+    )
     sgemm_repeats = 3 if args.quick else 10
     sgemm = measure_sgemm(env, sgemm_repeats)
 
@@ -191,8 +218,14 @@ def main(argv: list[str] | None = None) -> int:
         if current.error is not None or not current.model:
             skipped[current.spec.label] = current.error or "no measurements"
             continue
-        rows[current.spec.key] = engine_row(current.spec.label, current.precision, current.model, current.frame,
-                                            results.get(current.spec.key), results.get(BASELINE))
+        rows[current.spec.key] = engine_row(
+            current.spec.label,
+            current.precision,
+            current.model,
+            current.frame,
+            results.get(current.spec.key),
+            results.get(BASELINE),
+        )
     command = "python benchmarks/compare_engines.py " + " ".join(argv)
     text = report(rows, skipped, sgemm, args, cores, load, command)
     write_results(text, args.output)

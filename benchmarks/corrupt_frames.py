@@ -83,13 +83,20 @@ def main() -> int:
     mutations = 8 if args.quick else args.mutations
     estimator = FrictionEstimator(DEFAULT_INT8_MODEL, DEFAULT_CAMERA, threads=2)
     written = [p.read_bytes() for p in sorted((REPO / "examples" / "frames").glob("*.jpg"))]
-    restarts = [cv2.imencode(".jpg", cv2.imdecode(np.frombuffer(d, np.uint8), cv2.IMREAD_COLOR),
-                             [cv2.IMWRITE_JPEG_QUALITY, 92, cv2.IMWRITE_JPEG_RST_INTERVAL, 1920 // 16])[1].tobytes()
-                for d in written]
+    restarts = [
+        cv2.imencode(
+            ".jpg",
+            cv2.imdecode(np.frombuffer(d, np.uint8), cv2.IMREAD_COLOR),
+            [cv2.IMWRITE_JPEG_QUALITY, 92, cv2.IMWRITE_JPEG_RST_INTERVAL, 1920 // 16],
+        )[1].tobytes()
+        for d in written
+    ]
     seeds = ", ".join(str(seed) for seed in args.seed)
     print(f"{mutations} damaged copies per kind and seed, seeds {seeds}, int8 model, bundled camera\n")
-    print("| frames | damage | decoder errors | frame check errors | ok, same pixels | ok, within 0.01 "
-          "| ok, further off | largest difference |")
+    print(
+        "| frames | damage | decoder errors | frame check errors | ok, same pixels | ok, within 0.01 "
+        "| ok, further off | largest difference |"
+    )
     print("| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |")
     for label, frames in (("example frames", written), ("restart marker every MCU row", restarts)):
         totals = {kind: [0, 0, 0, 0, 0, 0] for kind in KINDS}

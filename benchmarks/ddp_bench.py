@@ -94,8 +94,20 @@ def main() -> None:
         env = {**os.environ, "OMP_NUM_THREADS": "1"}
         engines = {
             "1 process, 2 threads": ([sys.executable, str(worker), *common, "2"], {**os.environ}),
-            "2-process DDP (gloo), 1 thread each": ([sys.executable, "-m", "torch.distributed.run", "--standalone",
-                                                     "--nproc-per-node", "2", str(worker), *common, "1"], env),
+            "2-process DDP (gloo), 1 thread each": (
+                [
+                    sys.executable,
+                    "-m",
+                    "torch.distributed.run",
+                    "--standalone",
+                    "--nproc-per-node",
+                    "2",
+                    str(worker),
+                    *common,
+                    "1",
+                ],
+                env,
+            ),
         }
         figures = {name: [] for name in engines}
         for _ in range(args.repeats):
@@ -103,8 +115,10 @@ def main() -> None:
                 figures[name].append(run(command, environment))
 
     single = statistics.median(figures["1 process, 2 threads"])
-    print(f"stage 1, {args.frames} BEVs of 324x324, global batch {args.batch}, {args.epochs} timed epochs, "
-          f"{args.repeats} runs each, medians\n")
+    print(
+        f"stage 1, {args.frames} BEVs of 324x324, global batch {args.batch}, {args.epochs} timed epochs, "
+        f"{args.repeats} runs each, medians\n"
+    )
     print("| engine | images/s | vs 1 process |")
     print("|---|---:|---:|")
     for name, values in figures.items():

@@ -84,10 +84,16 @@ def main() -> None:
     args = parser.parse_args()
     jpegs = [bytes(array) for array in np.load(args.frames).values()]
     participant = DomainParticipant(0)
-    camera = DataWriter(participant, Topic(participant, "rt/camera/image/compressed", CompressedImage),
-                        qos=Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(5)))
-    planner = DataReader(participant, Topic(participant, "rt/road/friction", RoadFriction),
-                         qos=Qos(Policy.Reliability.Reliable(duration(milliseconds=100)), Policy.History.KeepLast(10)))
+    camera = DataWriter(
+        participant,
+        Topic(participant, "rt/camera/image/compressed", CompressedImage),
+        qos=Qos(Policy.Reliability.BestEffort, Policy.History.KeepLast(5)),
+    )
+    planner = DataReader(
+        participant,
+        Topic(participant, "rt/road/friction", RoadFriction),
+        qos=Qos(Policy.Reliability.Reliable(duration(milliseconds=100)), Policy.History.KeepLast(10)),
+    )
     published: dict[int, int] = {}
     received = []
 
@@ -97,10 +103,22 @@ def main() -> None:
                 continue
             stamp = message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
             received.append(stamp)
-            print(json.dumps({"stamp": stamp, "arrived_ns": time.time_ns(), "published_ns": published.get(stamp),
-                              "status": message.status, "friction": message.friction, "lower": message.lower,
-                              "upper": message.upper, "frame_id": message.header.frame_id,
-                              "reason": message.reason}), flush=True)
+            print(
+                json.dumps(
+                    {
+                        "stamp": stamp,
+                        "arrived_ns": time.time_ns(),
+                        "published_ns": published.get(stamp),
+                        "status": message.status,
+                        "friction": message.friction,
+                        "lower": message.lower,
+                        "upper": message.upper,
+                        "frame_id": message.header.frame_id,
+                        "reason": message.reason,
+                    }
+                ),
+                flush=True,
+            )
 
     time.sleep(args.wait)
     period = 1.0 / args.rate
@@ -111,8 +129,13 @@ def main() -> None:
             time.sleep(0.001)
         stamp = time.time_ns()
         published[stamp] = stamp
-        camera.write(CompressedImage(Header(Time(stamp // 1_000_000_000, stamp % 1_000_000_000), "peer_camera"),
-                                     "jpeg", jpegs[index % len(jpegs)]))
+        camera.write(
+            CompressedImage(
+                Header(Time(stamp // 1_000_000_000, stamp % 1_000_000_000), "peer_camera"),
+                "jpeg",
+                jpegs[index % len(jpegs)],
+            )
+        )
         next_at += period
     end = time.monotonic() + args.listen
     while time.monotonic() < end:

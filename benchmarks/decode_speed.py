@@ -54,17 +54,22 @@ def worker(decoder: str, frames: list[str], passes: int) -> None:
             else:
                 frame_decoding.decode_frame(data, out=out)
             times.append((time.perf_counter() - start) * 1000)
-    print(json.dumps(times[len(datas):]))
+    print(json.dumps(times[len(datas) :]))
 
 
 def decode_times(frames: list[str], rounds: int, passes: int) -> dict[str, list[float]]:
     times = {decoder: [] for decoder in DECODERS}
     for round_index in range(rounds):
-        order = DECODERS[round_index % 3:] + DECODERS[:round_index % 3]  # no decoder always first
+        order = DECODERS[round_index % 3 :] + DECODERS[: round_index % 3]  # no decoder always first
         for decoder in order:
             env = dict(os.environ, SIWNET_JPEG_DECODER="opencv" if decoder == "runtime, OpenCV" else "")
-            result = subprocess.run([sys.executable, __file__, "--worker", decoder, *frames, "--passes", str(passes)],
-                                    capture_output=True, text=True, env=env, check=True)
+            result = subprocess.run(
+                [sys.executable, __file__, "--worker", decoder, *frames, "--passes", str(passes)],
+                capture_output=True,
+                text=True,
+                env=env,
+                check=True,
+            )
             times[decoder].extend(json.loads(result.stdout))
     return times
 
@@ -76,8 +81,12 @@ def infer_rates(folder: Path, rounds: int) -> dict[str, list[float]]:
         order = list(rates) if round_index % 2 == 0 else list(rates)[::-1]
         for decoder in order:
             env = dict(os.environ, SIWNET_JPEG_DECODER="opencv" if decoder == "OpenCV" else "")
-            result = subprocess.run([infer, str(folder), "--int8", "-o", os.devnull, "--format", "csv"],
-                                    capture_output=True, text=True, env=env)
+            result = subprocess.run(
+                [infer, str(folder), "--int8", "-o", os.devnull, "--format", "csv"],
+                capture_output=True,
+                text=True,
+                env=env,
+            )
             found = re.search(r"([0-9.]+) frames/s", result.stderr)
             if result.returncode != 0 or not found:
                 raise SystemExit(f"siwnet-infer failed: {result.stderr.strip()}")
@@ -125,8 +134,10 @@ def main() -> int:
         print(f"| {decoder} decode | {rate:.1f} | {', '.join(f'{v:.1f}' for v in values)} | {rate / base:.2f} |")
     ratio = median["runtime, libjpeg-turbo"] / median["cv2.imdecode"]
     speedup = statistics.median(rates["libjpeg-turbo"]) / base
-    print(f"\ngoals: decode {ratio:.2f} x cv2.imdecode (<= 0.5: {'met' if ratio <= 0.5 else 'missed'}); "
-          f"siwnet-infer {speedup:.2f} x (>= 1.3: {'met' if speedup >= 1.3 else 'missed'})")
+    print(
+        f"\ngoals: decode {ratio:.2f} x cv2.imdecode (<= 0.5: {'met' if ratio <= 0.5 else 'missed'}); "
+        f"siwnet-infer {speedup:.2f} x (>= 1.3: {'met' if speedup >= 1.3 else 'missed'})"
+    )
     return 0
 
 

@@ -29,8 +29,10 @@ def agreement(ours: np.ndarray | None, baseline: np.ndarray | None) -> dict:
     if ours is None or baseline is None or ours.shape != baseline.shape:
         return {"friction_diff": float("nan"), "bound_diff": float("nan")}
     difference = np.abs(ours - baseline)
-    return {"friction_diff": float(np.percentile(difference[:, 0], 99)),
-            "bound_diff": float(max(np.percentile(difference[:, 2], 99), np.percentile(difference[:, 3], 99)))}
+    return {
+        "friction_diff": float(np.percentile(difference[:, 0], 99)),
+        "bound_diff": float(max(np.percentile(difference[:, 2], 99), np.percentile(difference[:, 3], 99))),
+    }
 
 
 def summarise(seconds: list[float]) -> tuple[float, float]:
@@ -64,6 +66,7 @@ def versions() -> str:
 
 def goals(rows: dict) -> list[str]:
     """The goals, on median model latency, from this run's figures."""
+
     def median(key):
         return rows[key]["model_median"] if key in rows else None
 
@@ -81,12 +84,18 @@ def goals(rows: dict) -> list[str]:
         check("(c) / (a)", median("ort-int8") / reference if median("ort-int8") else None, 0.2)
     providers = [median(k) for k in ("ort-fp32", "ort-int8", "ort-openvino-fp32", "ort-openvino-int8") if median(k)]
     openvino_int8 = median("openvino-int8")
-    check("best onnxruntime provider / (e) OpenVINO int8",
-          min(providers) / openvino_int8 if providers and openvino_int8 else None, 1.1)
+    check(
+        "best onnxruntime provider / (e) OpenVINO int8",
+        min(providers) / openvino_int8 if providers and openvino_int8 else None,
+        1.1,
+    )
     for key in ("ort-fp32", "ort-int8"):
         if key in rows:
-            check(f"p99 / median of the whole frame, {BY_KEY[key].label[:3]}",
-                  rows[key]["frame_p99"] / rows[key]["frame_median"], 1.5)
+            check(
+                f"p99 / median of the whole frame, {BY_KEY[key].label[:3]}",
+                rows[key]["frame_p99"] / rows[key]["frame_median"],
+                1.5,
+            )
     return lines
 
 
@@ -100,10 +109,15 @@ def report(rows: dict, skipped: dict, sgemm: list[float], args, cores: list[int]
         f"- CPU: {cpu_model()}; {os.cpu_count()} cores on the machine, pinned to cores {','.join(map(str, cores))}; "
         f"features: {cpu_features()}",
         f"- load average before the run (1/5/15 min): {load[0]:.2f} / {load[1]:.2f} / {load[2]:.2f}",
-        *([f"- warning: other processes were using the cores (load average {load[0]:.1f} before the run): "
-           "times are inflated, p99 most, and (a) far more than the rest, because PyTorch's OpenMP "
-           "threads wait for each other at every layer; rerun on an idle machine for figures to quote"]
-          if load[0] >= BUSY_LOAD else []),
+        *(
+            [
+                f"- warning: other processes were using the cores (load average {load[0]:.1f} before the run): "
+                "times are inflated, p99 most, and (a) far more than the rest, because PyTorch's OpenMP "
+                "threads wait for each other at every layer; rerun on an idle machine for figures to quote"
+            ]
+            if load[0] >= BUSY_LOAD
+            else []
+        ),
         f"- versions: {versions()}",
         f"- models: fp32 `{Path(args.model).name}`, int8 `{Path(args.int8).name}`, checkpoint "
         f"`{Path(args.checkpoint).name}`; {args.frame_count} frames at most from `{args.frames}`, "
@@ -143,15 +157,26 @@ def report(rows: dict, skipped: dict, sgemm: list[float], args, cores: list[int]
     return "\n".join(lines)
 
 
-
-
-def engine_row(label: str, precision: str, model_s: list[float], frame_s: list[float],
-               ours: np.ndarray | None, baseline: np.ndarray | None) -> dict:
+def engine_row(
+    label: str,
+    precision: str,
+    model_s: list[float],
+    frame_s: list[float],
+    ours: np.ndarray | None,
+    baseline: np.ndarray | None,
+) -> dict:
     """One engine's table row from its model and frame times (seconds) and its outputs."""
     model_median, model_p99 = summarise(model_s)
     frame_median, frame_p99 = summarise(frame_s)
-    return {"label": label, "precision": precision, "model_median": model_median, "model_p99": model_p99,
-            "frame_median": frame_median, "frame_p99": frame_p99, **agreement(ours, baseline)}
+    return {
+        "label": label,
+        "precision": precision,
+        "model_median": model_median,
+        "model_p99": model_p99,
+        "frame_median": frame_median,
+        "frame_p99": frame_p99,
+        **agreement(ours, baseline),
+    }
 
 
 def write_results(text: str, output: str) -> None:

@@ -58,8 +58,15 @@ def serve_engine(spec: EngineSpec, args) -> int:
 
     def outputs() -> dict:
         """The four numbers for every frame, to compare the engines' results."""
-        return {"outputs": [[float(np.asarray(v).reshape(-1)[0]) for v in engine.interval(engine.infer(
-            engine.prepare(engine.warp(frame))))] for frame in frames]}
+        return {
+            "outputs": [
+                [
+                    float(np.asarray(v).reshape(-1)[0])
+                    for v in engine.interval(engine.infer(engine.prepare(engine.warp(frame))))
+                ]
+                for frame in frames
+            ]
+        }
 
     def run(count: str) -> dict:
         nonlocal position
@@ -91,6 +98,6 @@ def sgemm_worker(repeats: int) -> int:
     for _ in range(repeats):
         start = time.perf_counter()
         a @ b
-        rates.append(2 * SGEMM_SIZE ** 3 / (time.perf_counter() - start) / 1e9)
+        rates.append(2 * SGEMM_SIZE**3 / (time.perf_counter() - start) / 1e9)
     print(json.dumps({"gflops": rates}), flush=True)
     return 0

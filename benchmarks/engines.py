@@ -32,17 +32,37 @@ class EngineSpec:
 
 
 ENGINES = (
-    EngineSpec("pytorch", "(a) PyTorch eager fp32, Python preprocessing, scipy interval", "pytorch", "checkpoint",
-               ("torch", "scipy")),
+    EngineSpec(
+        "pytorch",
+        "(a) PyTorch eager fp32, Python preprocessing, scipy interval",
+        "pytorch",
+        "checkpoint",
+        ("torch", "scipy"),
+    ),
     EngineSpec("ort-fp32", "(b) onnxruntime CPU fp32 (siwnet runtime)", "runtime-cpu", "fp32", ()),
     EngineSpec("ort-int8", "(c) onnxruntime CPU int8", "runtime-cpu", "int8", ()),
-    EngineSpec("ort-openvino-fp32", "(d) onnxruntime + OpenVINO plugin fp32", "runtime-openvino", "fp32",
-               ("onnxruntime_ep_openvino",)),
-    EngineSpec("ort-openvino-int8", "(d) onnxruntime + OpenVINO plugin int8", "runtime-openvino", "int8",
-               ("onnxruntime_ep_openvino",)),
+    EngineSpec(
+        "ort-openvino-fp32",
+        "(d) onnxruntime + OpenVINO plugin fp32",
+        "runtime-openvino",
+        "fp32",
+        ("onnxruntime_ep_openvino",),
+    ),
+    EngineSpec(
+        "ort-openvino-int8",
+        "(d) onnxruntime + OpenVINO plugin int8",
+        "runtime-openvino",
+        "int8",
+        ("onnxruntime_ep_openvino",),
+    ),
     EngineSpec("openvino-fp32", "(e) OpenVINO runtime fp32, f32 precision", "openvino-f32", "fp32", ("openvino",)),
-    EngineSpec("openvino-fp32-default", "(e) OpenVINO runtime fp32, default precision", "openvino-default", "fp32",
-               ("openvino",)),
+    EngineSpec(
+        "openvino-fp32-default",
+        "(e) OpenVINO runtime fp32, default precision",
+        "openvino-default",
+        "fp32",
+        ("openvino",),
+    ),
     EngineSpec("openvino-int8", "(e) OpenVINO runtime int8", "openvino-default", "int8", ("openvino",)),
 )
 BY_KEY = {spec.key: spec for spec in ENGINES}
@@ -58,12 +78,14 @@ class RuntimeEngine:
         from siwnet.runtime.session import SessionSettings
 
         settings = SessionSettings(intra_op_threads=THREADS, spinning=spinning)
-        self.estimator = FrictionEstimator(model, calibration, provider=provider, settings=settings,
-                                           decode="full")
+        self.estimator = FrictionEstimator(model, calibration, provider=provider, settings=settings, decode="full")
         quantized = self.estimator.contract.quantization != "none"
         # The OpenVINO plugin picks the float precision itself (bf16 on CPUs with AMX or AVX-512 BF16).
-        self.precision = ("int8" if quantized else "fp32") if provider == "cpu" else \
-            ("int8, OpenVINO default" if quantized else "OpenVINO default")
+        self.precision = (
+            ("int8" if quantized else "fp32")
+            if provider == "cpu"
+            else ("int8, OpenVINO default" if quantized else "OpenVINO default")
+        )
 
     def warp(self, frame):
         return self.estimator.warp(frame)
@@ -186,8 +208,9 @@ def make_engine(spec: EngineSpec, args):
         return RuntimeEngine(model, calibration, "cpu", args.spinning), calibration
     if spec.kind == "runtime-openvino":
         return RuntimeEngine(model, calibration, "openvino", args.spinning), calibration
-    return OpenVinoEngine(model, calibration, force_f32=spec.kind == "openvino-f32",
-                          quantized=spec.model == "int8"), calibration
+    return OpenVinoEngine(
+        model, calibration, force_f32=spec.kind == "openvino-f32", quantized=spec.model == "int8"
+    ), calibration
 
 
 def missing_module(spec: EngineSpec) -> str | None:

@@ -45,8 +45,11 @@ def run(command: list[str]) -> dict[str, float]:
         raise SystemExit(f"{' '.join(command)} failed ({result.returncode}): {result.stderr.strip()[-500:]}")
     summary = result.stderr.strip().splitlines()[-1]
     steady = STEADY.search(summary)
-    return {"wall": wall, "rate": float(RATE.search(summary).group(1)),
-            "steady": float(steady.group(1)) if steady else float("nan")}
+    return {
+        "wall": wall,
+        "rate": float(RATE.search(summary).group(1)),
+        "steady": float(steady.group(1)) if steady else float("nan"),
+    }
 
 
 def main() -> None:
@@ -68,12 +71,35 @@ def main() -> None:
         count = sum(1 for p in frames.iterdir() if p.suffix.lower() in (".jpg", ".jpeg", ".png"))
         common = ["--model", str(args.model), "--calib", str(args.calib)]
         engines = {
-            "siwnet-infer, 2 workers": [str(BIN / "siwnet-infer"), str(frames), *common, "--workers", "2",
-                                        "-o", str(scratch / "infer.csv")],
-            "siwnet fleet, local Ray, 2 actors": [str(BIN / "siwnet"), "fleet", str(frames), *common,
-                                                  "--workers", "2", "-o", str(scratch / "fleet2.parquet")],
-            "siwnet fleet, local Ray, 1 actor": [str(BIN / "siwnet"), "fleet", str(frames), *common,
-                                                 "--workers", "1", "-o", str(scratch / "fleet1.parquet")],
+            "siwnet-infer, 2 workers": [
+                str(BIN / "siwnet-infer"),
+                str(frames),
+                *common,
+                "--workers",
+                "2",
+                "-o",
+                str(scratch / "infer.csv"),
+            ],
+            "siwnet fleet, local Ray, 2 actors": [
+                str(BIN / "siwnet"),
+                "fleet",
+                str(frames),
+                *common,
+                "--workers",
+                "2",
+                "-o",
+                str(scratch / "fleet2.parquet"),
+            ],
+            "siwnet fleet, local Ray, 1 actor": [
+                str(BIN / "siwnet"),
+                "fleet",
+                str(frames),
+                *common,
+                "--workers",
+                "1",
+                "-o",
+                str(scratch / "fleet1.parquet"),
+            ],
         }
         figures = {name: [] for name in engines}
         for _ in range(args.repeats):

@@ -27,9 +27,31 @@ from siwnet.cameras import DEFAULT_CAMERA
 from siwnet.runtime import frame_checks, frames
 
 REPO = Path(__file__).resolve().parent.parent
-PHOTOS = ("astronaut", "brick", "camera", "cat", "chelsea", "clock", "coffee", "coins", "grass", "gravel",
-          "horse", "hubble_deep_field", "immunohistochemistry", "moon", "page", "rocket", "text", "retina",
-          "stereo_motorcycle", "lily", "skin", "eagle", "colorwheel")
+PHOTOS = (
+    "astronaut",
+    "brick",
+    "camera",
+    "cat",
+    "chelsea",
+    "clock",
+    "coffee",
+    "coins",
+    "grass",
+    "gravel",
+    "horse",
+    "hubble_deep_field",
+    "immunohistochemistry",
+    "moon",
+    "page",
+    "rocket",
+    "text",
+    "retina",
+    "stereo_motorcycle",
+    "lily",
+    "skin",
+    "eagle",
+    "colorwheel",
+)
 
 _444 = [cv2.IMWRITE_JPEG_SAMPLING_FACTOR, cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444]
 ENCODINGS = {
@@ -40,8 +62,10 @@ ENCODINGS = {
     "JPEG q75 4:4:4": (".jpg", [cv2.IMWRITE_JPEG_QUALITY, 75, *_444]),
     "JPEG q95 4:4:4": (".jpg", [cv2.IMWRITE_JPEG_QUALITY, 95, *_444]),
     "JPEG q75 progressive": (".jpg", [cv2.IMWRITE_JPEG_QUALITY, 75, cv2.IMWRITE_JPEG_PROGRESSIVE, 1]),
-    "JPEG q75 restart every MCU row": (".jpg", [cv2.IMWRITE_JPEG_QUALITY, 75,
-                                                cv2.IMWRITE_JPEG_RST_INTERVAL, 1920 // 16]),
+    "JPEG q75 restart every MCU row": (
+        ".jpg",
+        [cv2.IMWRITE_JPEG_QUALITY, 75, cv2.IMWRITE_JPEG_RST_INTERVAL, 1920 // 16],
+    ),
     "PNG": (".png", []),
 }
 
@@ -128,7 +152,7 @@ def main() -> int:
             mcu = frame_checks.jpeg_mcu_size(data)
             if mcu is not None:
                 k = calibration.image_width // frame.shape[1]
-                rows = frame[:plan.last_row]
+                rows = frame[: plan.last_row]
                 scores[reduction].append(frame_checks.scan_damage_scores(rows, mcu[0] // k, mcu[1] // k))
                 sources[reduction].append(f"{source} {encoding}")
     print(f"{len(clean)} clean frames ({len(clean) * 2} decodes: in full and at 1/2), bundled camera\n")
@@ -145,18 +169,27 @@ def main() -> int:
     for reduction, values in scores.items():
         top = np.max(values, axis=0)
         where = [sources[reduction][i] for i in np.argmax(values, axis=0)]
-        print(f"  decode 1/{reduction}: " + ", ".join(f"{n} {t:.2f} ({lim:g}; {w})" for n, t, lim, w in
-                                                     zip(names, top, frame_checks.SCAN_DAMAGE_LIMITS, where)))
+        print(
+            f"  decode 1/{reduction}: "
+            + ", ".join(
+                f"{n} {t:.2f} ({lim:g}; {w})"
+                for n, t, lim, w in zip(names, top, frame_checks.SCAN_DAMAGE_LIMITS, where)
+            )
+        )
     measures = {key: [v[key] for v in views] for key in views[0]}
-    print("road view measures of the ROI on clean frames: "
-          f"mean {min(measures['mean']):.1f} ... {max(measures['mean']):.1f} "
-          f"(limits {frame_checks.DARK_MEAN:g}, {frame_checks.BRIGHT_MEAN:g}); "
-          f"spread from {min(measures['spread']):.2f} (limit {frame_checks.MIN_SPREAD:g}); "
-          f"clipped share up to {max(max(measures['dark']), max(measures['bright'])):.2f} "
-          f"(limit {frame_checks.CLIPPED_SHARE:g})")
-    print(f"checks per frame: median {np.median(seconds) * 1000:.2f} ms, "
-          f"p99 {np.percentile(seconds, 99) * 1000:.2f} ms "
-          "(1 process; decode 1/1 and 1/2 together)")
+    print(
+        "road view measures of the ROI on clean frames: "
+        f"mean {min(measures['mean']):.1f} ... {max(measures['mean']):.1f} "
+        f"(limits {frame_checks.DARK_MEAN:g}, {frame_checks.BRIGHT_MEAN:g}); "
+        f"spread from {min(measures['spread']):.2f} (limit {frame_checks.MIN_SPREAD:g}); "
+        f"clipped share up to {max(max(measures['dark']), max(measures['bright'])):.2f} "
+        f"(limit {frame_checks.CLIPPED_SHARE:g})"
+    )
+    print(
+        f"checks per frame: median {np.median(seconds) * 1000:.2f} ms, "
+        f"p99 {np.percentile(seconds, 99) * 1000:.2f} ms "
+        "(1 process; decode 1/1 and 1/2 together)"
+    )
     return 0
 
 

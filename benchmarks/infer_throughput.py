@@ -74,8 +74,9 @@ def single_thread_stages(model: Path, calibration, paths: list[Path], clock=time
     measure(estimator, paths, 1, 0)  # warm-up
     times = measure(estimator, paths, len(paths), 0, clock)
     cv2.setNumThreads(-1)
-    return {name: statistics.median(times[stage]) for name, stage in (("d", "decode"), ("w", "warp"),
-                                                                         ("i", "inference"))}
+    return {
+        name: statistics.median(times[stage]) for name, stage in (("d", "decode"), ("w", "warp"), ("i", "inference"))
+    }
 
 
 def sequential_loop_fps(model: Path, calibration, paths: list[Path]) -> float:
@@ -103,8 +104,9 @@ def two_solo_loops_fps(model: Path, calibration, paths: list[Path], cores: list[
     """(e): frames per second of two single-thread sequential loops in two processes, one per core."""
     context = multiprocessing.get_context("spawn")  # no onnxruntime threads inherited
     start, queue = context.Barrier(len(cores)), context.Queue()
-    workers = [context.Process(target=_solo_loop, args=(model, calibration, paths, core, start, queue))
-               for core in cores]
+    workers = [
+        context.Process(target=_solo_loop, args=(model, calibration, paths, core, start, queue)) for core in cores
+    ]
     for worker in workers:
         worker.start()
     elapsed = [queue.get() for _ in workers]
@@ -117,8 +119,20 @@ def siwnet_infer_fps(model: Path, calib: Path, inputs: list[Path], extra: list[s
     """(a): the command itself on the frames: frames/s from its summary line, and the CPU
     seconds it used in all (all threads, model load included)."""
     with tempfile.TemporaryDirectory() as scratch:
-        command = [sys.executable, "-m", "siwnet.commands.infer", *map(str, inputs), "--model", str(model),
-                   "--calib", str(calib), "-o", str(Path(scratch) / "results.csv"), "--no-progress", *extra]
+        command = [
+            sys.executable,
+            "-m",
+            "siwnet.commands.infer",
+            *map(str, inputs),
+            "--model",
+            str(model),
+            "--calib",
+            str(calib),
+            "-o",
+            str(Path(scratch) / "results.csv"),
+            "--no-progress",
+            *extra,
+        ]
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         result = subprocess.run(command, capture_output=True, text=True, check=True)
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -134,14 +148,17 @@ def main() -> int:
     parser.add_argument("--frames", type=Path, help="folder of JPEG frames of the camera (default: made here)")
     parser.add_argument("--count", type=int, default=120, help="frames to make without --frames (default 120)")
     parser.add_argument("--model", type=Path, default=Path(DEFAULT_MODEL))
-    parser.add_argument("--calib", type=Path, default=None, help="default: examples/camera.yaml, else the bundled camera")
+    parser.add_argument(
+        "--calib", type=Path, default=None, help="default: examples/camera.yaml, else the bundled camera"
+    )
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--infer-args", default="", help="extra siwnet-infer options, e.g. '--batch 2 --workers 2'")
     parser.add_argument("--json", type=Path, help="also write the figures to this JSON file")
     args = parser.parse_args()
 
-    calib = args.calib or (REPO / "examples" / "camera.yaml" if (REPO / "examples" / "camera.yaml").is_file()
-                           else Path(DEFAULT_CAMERA))
+    calib = args.calib or (
+        REPO / "examples" / "camera.yaml" if (REPO / "examples" / "camera.yaml").is_file() else Path(DEFAULT_CAMERA)
+    )
     if not args.model.is_file():
         print(f"model {args.model} not found: give one with --model", file=sys.stderr)
         return 2
@@ -154,9 +171,23 @@ def main() -> int:
 
     with tempfile.TemporaryDirectory(prefix="siwnet-bench-") as scratch:
         folder = args.frames or Path(scratch)
-        paths = sorted(p for p in folder.iterdir() if p.suffix.lower() in (".jpg", ".jpeg")) if args.frames else \
-            make_frames(folder, calibration, args.count)
-        runs = {"a": [], "b": [], "e": [], "d": [], "w": [], "i": [], "a_cpu_ms": [], "d_cpu": [], "w_cpu": [], "i_cpu": []}
+        paths = (
+            sorted(p for p in folder.iterdir() if p.suffix.lower() in (".jpg", ".jpeg"))
+            if args.frames
+            else make_frames(folder, calibration, args.count)
+        )
+        runs = {
+            "a": [],
+            "b": [],
+            "e": [],
+            "d": [],
+            "w": [],
+            "i": [],
+            "a_cpu_ms": [],
+            "d_cpu": [],
+            "w_cpu": [],
+            "i_cpu": [],
+        }
         extra = args.infer_args.split()
         for _ in range(args.repeats):
             fps, cpu_all = siwnet_infer_fps(args.model, calib, [folder], extra)
@@ -178,26 +209,44 @@ def main() -> int:
     report = {
         "machine": f"{os.uname().machine}, {os.cpu_count()} cores visible, pinned to {cores}",
         "frames": f"{len(paths)} x {calibration.image_width}x{calibration.image_height} JPEG",
-        "model": str(args.model), "repeats": args.repeats, "runs": runs,
-        "a_siwnet_infer_fps": figures["a"], "b_sequential_fps": figures["b"],
-        "d_ms": figures["d"], "w_ms": figures["w"], "i_ms": figures["i"], "two_core_bound_fps": bound,
-        "a_over_bound": figures["a"] / bound, "a_over_b": figures["a"] / figures["b"],
-        "e_two_solo_loops_fps": figures["e"], "e_over_bound": figures["e"] / bound,
+        "model": str(args.model),
+        "repeats": args.repeats,
+        "runs": runs,
+        "a_siwnet_infer_fps": figures["a"],
+        "b_sequential_fps": figures["b"],
+        "d_ms": figures["d"],
+        "w_ms": figures["w"],
+        "i_ms": figures["i"],
+        "two_core_bound_fps": bound,
+        "a_over_bound": figures["a"] / bound,
+        "a_over_b": figures["a"] / figures["b"],
+        "e_two_solo_loops_fps": figures["e"],
+        "e_over_bound": figures["e"] / bound,
         "a_over_e": figures["a"] / figures["e"],
-        "a_cpu_ms_per_frame": figures["a_cpu_ms"], "stages_cpu_ms": cpu_stages,
-        "d_cpu_ms": figures["d_cpu"], "w_cpu_ms": figures["w_cpu"], "i_cpu_ms": figures["i_cpu"],
-        "cpu_efficiency": cpu_stages / figures["a_cpu_ms"], "load_average": os.getloadavg(),
+        "a_cpu_ms_per_frame": figures["a_cpu_ms"],
+        "stages_cpu_ms": cpu_stages,
+        "d_cpu_ms": figures["d_cpu"],
+        "w_cpu_ms": figures["w_cpu"],
+        "i_cpu_ms": figures["i_cpu"],
+        "cpu_efficiency": cpu_stages / figures["a_cpu_ms"],
+        "load_average": os.getloadavg(),
     }
     print(f"{report['frames']}, {report['machine']}, medians of {args.repeats}")
-    print(f"(c) single thread: decode {figures['d']:.2f} ms, warp {figures['w']:.2f} ms, inference {figures['i']:.2f} ms"
-          f"  -> two-core bound {bound:.1f} frames/s")
+    print(
+        f"(c) single thread: decode {figures['d']:.2f} ms, warp {figures['w']:.2f} ms, inference {figures['i']:.2f} ms"
+        f"  -> two-core bound {bound:.1f} frames/s"
+    )
     print(f"(a) siwnet-infer       {figures['a']:6.1f} frames/s  ({report['a_over_bound']:.0%} of the bound)")
     print(f"(b) sequential loop    {figures['b']:6.1f} frames/s  (a/b = {report['a_over_b']:.2f})")
-    print(f"(e) two solo loops     {figures['e']:6.1f} frames/s  ({report['e_over_bound']:.0%} of the bound: "
-          f"the machine's own two-core ceiling; a/e = {report['a_over_e']:.2f})")
-    print(f"CPU time per frame: siwnet-infer {figures['a_cpu_ms']:.2f} ms, bare stages d+w+i {cpu_stages:.2f} ms "
-          f"(d {figures['d_cpu']:.2f}, w {figures['w_cpu']:.2f}, i {figures['i_cpu']:.2f}) "
-          f"(efficiency {report['cpu_efficiency']:.0%}); load average {os.getloadavg()[0]:.1f}")
+    print(
+        f"(e) two solo loops     {figures['e']:6.1f} frames/s  ({report['e_over_bound']:.0%} of the bound: "
+        f"the machine's own two-core ceiling; a/e = {report['a_over_e']:.2f})"
+    )
+    print(
+        f"CPU time per frame: siwnet-infer {figures['a_cpu_ms']:.2f} ms, bare stages d+w+i {cpu_stages:.2f} ms "
+        f"(d {figures['d_cpu']:.2f}, w {figures['w_cpu']:.2f}, i {figures['i_cpu']:.2f}) "
+        f"(efficiency {report['cpu_efficiency']:.0%}); load average {os.getloadavg()[0]:.1f}"
+    )
     if args.json:
         args.json.write_text(json.dumps(report, indent=2) + "\n")
     return 0

@@ -64,8 +64,10 @@ def main() -> int:
     activation_bevs, test_bevs = bevs_of(args.activation_frames, source), bevs_of(args.frames, source)
     fp32 = onnx.load(args.model)
     reference = outputs(fp32, test_bevs)
-    print(f"{cpu_model()} ({cpu_features()}); onnxruntime {ort.__version__}; {len(activation_bevs)} activation frames, "
-          f"{len(test_bevs)} test frames")
+    print(
+        f"{cpu_model()} ({cpu_features()}); onnxruntime {ort.__version__}; {len(activation_bevs)} activation frames, "
+        f"{len(test_bevs)} test frames"
+    )
     print("| network input | activations | friction p99 (kernels / QDQ arithmetic) | lower p99 | upper p99 |")
     print("| --- | --- | --- | --- | --- |")
     schemes = {
@@ -80,8 +82,13 @@ def main() -> int:
                 continue  # S8S8 has int8 stem weights either way
             int8 = requantize_contract_model(fp32, activation_bevs, Recipe(activations=activations, **options))
             kernels, graph = outputs(int8, test_bevs), outputs(int8, test_bevs, kernels=False)
-            p99 = {name: (np.percentile(np.abs(kernels[name] - reference[name]), 99),
-                          np.percentile(np.abs(graph[name] - reference[name]), 99)) for name in OUTPUTS}
+            p99 = {
+                name: (
+                    np.percentile(np.abs(kernels[name] - reference[name]), 99),
+                    np.percentile(np.abs(graph[name] - reference[name]), 99),
+                )
+                for name in OUTPUTS
+            }
             cells = " | ".join(f"{k:.4f} / {g:.4f}" for k, g in p99.values())
             print(f"| {scheme} | {activations} | {cells} |", flush=True)
     return 0

@@ -48,7 +48,7 @@ def outputs(model: onnx.ModelProto, bevs: np.ndarray, kernels: bool = True) -> d
     if not kernels:
         options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_DISABLE_ALL
     session = ort.InferenceSession(model.SerializeToString(), options, providers=["CPUExecutionProvider"])
-    parts = [session.run(list(OUTPUTS), {"bev": bevs[i:i + 8]}) for i in range(0, len(bevs), 8)]
+    parts = [session.run(list(OUTPUTS), {"bev": bevs[i : i + 8]}) for i in range(0, len(bevs), 8)]
     return {name: np.concatenate([p[k] for p in parts]) for k, name in enumerate(OUTPUTS)}
 
 
@@ -98,12 +98,17 @@ def main(argv: list[str] | None = None) -> int:
     for folder in args.fresh:
         bevs = np.stack([BevSource(calibration).load(p) for p in list_frames(folder / "labels.csv")[0]])
         fresh[folder.name] = (bevs, outputs(fp32, bevs))
-    print(f"onnxruntime {ort.__version__}; fresh sets: " + ", ".join(f"{n} ({len(b)} frames)"
-                                                               for n, (b, _) in fresh.items()), flush=True)
+    print(
+        f"onnxruntime {ort.__version__}; fresh sets: "
+        + ", ".join(f"{n} ({len(b)} frames)" for n, (b, _) in fresh.items()),
+        flush=True,
+    )
     if args.int8:
         int8 = onnx.load(args.int8)
-        print(f"\n{args.int8}: p99 |diff| from fp32, kernels / QDQ arithmetic\n\n"
-              "| set | frames | friction | bounds | max abs kernels - QDQ |\n|---|---:|---:|---:|---:|")
+        print(
+            f"\n{args.int8}: p99 |diff| from fp32, kernels / QDQ arithmetic\n\n"
+            "| set | frames | friction | bounds | max abs kernels - QDQ |\n|---|---:|---:|---:|---:|"
+        )
         for name, (bevs, reference) in fresh.items():
             kernels, graph = outputs(int8, bevs), outputs(int8, bevs, kernels=False)
             (fk, bk), (fg, bg) = p99s(kernels, reference), p99s(graph, reference)
@@ -116,15 +121,19 @@ def main(argv: list[str] | None = None) -> int:
     if activation_conditions is None or held_conditions is None:
         parser.error("the activation and held-out pools need their metadata.jsonl (siwnet synth folders)")
     rng = np.random.default_rng(1)
-    print("\n| export | activation frames | gate frames | gate p99 / bound | gate | fresh-set p99 friction | "
-          "holds <= 0.01 |\n|---:|---|---:|---|---|---|---|", flush=True)
+    print(
+        "\n| export | activation frames | gate frames | gate p99 / bound | gate | fresh-set p99 friction | "
+        "holds <= 0.01 |\n|---:|---|---:|---|---|---|---|",
+        flush=True,
+    )
     passed = wrong = 0
     for k, (what, index) in enumerate(activation_draws(args.exports, activation_conditions)):
         gate_index = np.sort(rng.choice(len(held_bevs), int(rng.integers(200, 401)), replace=False))
         model = requantize_contract_model(fp32, activation_bevs[index], Recipe())
         try:
-            report = measure_drift(fp32, model, held_bevs[gate_index], held_friction[gate_index],
-                                   subset(held_conditions, gate_index))
+            report = measure_drift(
+                fp32, model, held_bevs[gate_index], held_friction[gate_index], subset(held_conditions, gate_index)
+            )
         except ExportError as error:
             print(f"| {k} | {what} | {len(gate_index)} | - | refused: {error} | | |", flush=True)
             continue
@@ -132,10 +141,15 @@ def main(argv: list[str] | None = None) -> int:
         holds = max(fresh_p99) <= LIMIT
         passed += report.ok
         wrong += report.ok and not holds
-        print(f"| {k} | {what} | {report.frames} | {report.friction_p99:.4f} / {report.friction_p99_bound:.4f} | "
-              f"{'pass' if report.ok else 'refused'} | {' '.join(f'{p:.4f}' for p in fresh_p99)} | "
-              f"{'yes' if holds else 'NO'} |", flush=True)
-    print(f"\n{passed} of {args.exports} exports passed the gate; {wrong} of those missed p99 <= {LIMIT} on a fresh set")
+        print(
+            f"| {k} | {what} | {report.frames} | {report.friction_p99:.4f} / {report.friction_p99_bound:.4f} | "
+            f"{'pass' if report.ok else 'refused'} | {' '.join(f'{p:.4f}' for p in fresh_p99)} | "
+            f"{'yes' if holds else 'NO'} |",
+            flush=True,
+        )
+    print(
+        f"\n{passed} of {args.exports} exports passed the gate; {wrong} of those missed p99 <= {LIMIT} on a fresh set"
+    )
     return 1 if wrong else 0
 
 

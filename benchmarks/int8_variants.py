@@ -35,10 +35,20 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
 BUNDLED_MODEL = REPO / "models" / "siwnet-demo.onnx"
-VARIANTS = ("shipped", "entropy", "heads-quantised", "s8s8", "elementwise-pre", "whole-graph",
-            "fp32-elementwise-pre")
-ALL_HEAD_OPS = ("Conv", "Relu", "Add", "MaxPool", "ReduceMean", "Reshape", "Gemm", "Sigmoid", "Concat",
-                "Squeeze", "Unsqueeze")
+VARIANTS = ("shipped", "entropy", "heads-quantised", "s8s8", "elementwise-pre", "whole-graph", "fp32-elementwise-pre")
+ALL_HEAD_OPS = (
+    "Conv",
+    "Relu",
+    "Add",
+    "MaxPool",
+    "ReduceMean",
+    "Reshape",
+    "Gemm",
+    "Sigmoid",
+    "Concat",
+    "Squeeze",
+    "Unsqueeze",
+)
 
 
 def elementwise_preprocessing(checkpoint):
@@ -71,8 +81,9 @@ def elementwise_preprocessing(checkpoint):
 
     pixels = torch.zeros(2, 324, 324, 3, dtype=torch.uint8)
     pre = onnx_export.trace(Elementwise(), (pixels,), [onnx_export.INPUT_NAME], [onnx_export.NETWORK_INPUT])
-    network = onnx_export.trace(RgbNetwork(), (torch.zeros(2, 3, 324, 324),), [onnx_export.NETWORK_INPUT],
-                                onnx_export.NETWORK_OUTPUTS)
+    network = onnx_export.trace(
+        RgbNetwork(), (torch.zeros(2, 3, 324, 324),), [onnx_export.NETWORK_INPUT], onnx_export.NETWORK_OUTPUTS
+    )
     return pre, network
 
 
@@ -97,8 +108,9 @@ def whole_graph(fp32_export, activation_bevs):
     with tempfile.TemporaryDirectory() as folder:
         onnx.save(fp32_export, f"{folder}/fp32.onnx")
         quant_pre_process(f"{folder}/fp32.onnx", f"{folder}/prepared.onnx")
-        quantize_static(f"{folder}/prepared.onnx", f"{folder}/int8.onnx", Reader(), quant_format=QuantFormat.QDQ,
-                        per_channel=True)
+        quantize_static(
+            f"{folder}/prepared.onnx", f"{folder}/int8.onnx", Reader(), quant_format=QuantFormat.QDQ, per_channel=True
+        )
         return onnx.load(f"{folder}/int8.onnx")
 
 
@@ -113,8 +125,9 @@ def build_variants(args, out: Path) -> dict[str, str]:
     from siwnet.model_contract import DEFAULT_INTERVAL_LEVEL, QUANTIZATION_KEY
 
     checkpoint = load_weights(args.checkpoint)
-    split = load_activation_frames(args.activation_frames, load_calibration(args.calib) if args.calib else None,
-                                   args.held_out_frames)
+    split = load_activation_frames(
+        args.activation_frames, load_calibration(args.calib) if args.calib else None, args.held_out_frames
+    )
     fp32, _ = build_model(checkpoint)
     save_model(fp32, out / "fp32.onnx")
     pre, network, post = onnx_export.float_parts(checkpoint, DEFAULT_INTERVAL_LEVEL, 1.0)
@@ -127,8 +140,9 @@ def build_variants(args, out: Path) -> dict[str, str]:
     drift = {}
     for name in args.variants:
         if name == "fp32-elementwise-pre":
-            model = onnx_export.contract_model(checkpoint, *elementwise_preprocessing(checkpoint), post,
-                                               DEFAULT_INTERVAL_LEVEL, 1.0, "none")
+            model = onnx_export.contract_model(
+                checkpoint, *elementwise_preprocessing(checkpoint), post, DEFAULT_INTERVAL_LEVEL, 1.0, "none"
+            )
         elif name == "whole-graph":
             model = whole_graph(fp32, split.activation_bevs)
             set_metadata(model, {p.key: p.value for p in fp32.metadata_props} | {QUANTIZATION_KEY: "int8-qdq"})
@@ -137,14 +151,20 @@ def build_variants(args, out: Path) -> dict[str, str]:
             recipe = recipes.get(name, quantize.Recipe())
             if name == "elementwise-pre":  # its preprocessing is the point: no pixel stem in front of it
                 recipe = quantize.Recipe(pixel_stem=False, half_range_input=True)
-            model = onnx_export.contract_model(checkpoint, *quantize.quantize_network(
-                body, front, split.activation_bevs, recipe), post, DEFAULT_INTERVAL_LEVEL, 1.0,
-                quantize.QUANTIZATION_BY_ACTIVATIONS[recipe.activations])
+            model = onnx_export.contract_model(
+                checkpoint,
+                *quantize.quantize_network(body, front, split.activation_bevs, recipe),
+                post,
+                DEFAULT_INTERVAL_LEVEL,
+                1.0,
+                quantize.QUANTIZATION_BY_ACTIVATIONS[recipe.activations],
+            )
         save_model(model, out / f"{name}.onnx")
         report = measure_drift(fp32, model, split.holdout_bevs, split.holdout_friction, split.holdout_conditions)
         mae = "" if report.mae_change is None else f"{report.mae_change:+.4f}"
-        drift[name] = (f"{report.friction_p99:.4f} | {report.bound_p99:.4f} | {mae} | "
-                       f"{'within' if report.ok else 'REFUSED'}")
+        drift[name] = (
+            f"{report.friction_p99:.4f} | {report.bound_p99:.4f} | {mae} | {'within' if report.ok else 'REFUSED'}"
+        )
         print(f"{name}: {report.describe()}", file=sys.stderr, flush=True)
     return drift
 
@@ -152,9 +172,24 @@ def build_variants(args, out: Path) -> dict[str, str]:
 def time_variants(args, out: Path, names: list[str]) -> dict[str, str]:
     """name -> 'median | p99' model latency from one compare_engines run."""
     results = out / "timing.md"
-    command = [sys.executable, str(REPO / "benchmarks" / "compare_engines.py"), "--model", str(out / "fp32.onnx"),
-               "--int8", str(out / "shipped.onnx"), "--checkpoint", args.checkpoint, "--frames", args.frames,
-               "--calib", args.calib, "--engines", "ort-fp32", "--output", str(results)]
+    command = [
+        sys.executable,
+        str(REPO / "benchmarks" / "compare_engines.py"),
+        "--model",
+        str(out / "fp32.onnx"),
+        "--int8",
+        str(out / "shipped.onnx"),
+        "--checkpoint",
+        args.checkpoint,
+        "--frames",
+        args.frames,
+        "--calib",
+        args.calib,
+        "--engines",
+        "ort-fp32",
+        "--output",
+        str(results),
+    ]
     command += [f"--onnx={name}={out / (name + '.onnx')}" for name in names]
     command += ["--quick"] if args.quick else ["--rounds", str(args.rounds), "--block", "20"]
     subprocess.run(command, check=True, stdout=subprocess.DEVNULL)
@@ -170,8 +205,11 @@ def time_variants(args, out: Path, names: list[str]) -> dict[str, str]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--checkpoint", default=str(BUNDLED_MODEL),
-                        help="a .pt checkpoint, or a float .onnx model read back exactly (default: the bundled model)")
+    parser.add_argument(
+        "--checkpoint",
+        default=str(BUNDLED_MODEL),
+        help="a .pt checkpoint, or a float .onnx model read back exactly (default: the bundled model)",
+    )
     parser.add_argument("--activation-frames", required=True, help="labels CSV or image folder, as for siwnet export")
     parser.add_argument("--held-out-frames", help="the int8 gate's frames, as for siwnet export (at least 200)")
     parser.add_argument("--calib", help="camera file, as for `siwnet export --calib`")
@@ -190,9 +228,11 @@ def main(argv: list[str] | None = None) -> int:
         out.mkdir(parents=True, exist_ok=True)
         drift = build_variants(args, out)
         timing = time_variants(args, out, list(drift))
-    lines = ["| model | model median ms | model p99 ms | p99 friction diff | p99 bound diff | MAE change "
-             "| drift check |", "|---|---:|---:|---:|---:|---:|---|",
-             f"| fp32 export | {timing.get('fp32', '- | -')} | 0 | 0 | | |"]
+    lines = [
+        "| model | model median ms | model p99 ms | p99 friction diff | p99 bound diff | MAE change | drift check |",
+        "|---|---:|---:|---:|---:|---:|---|",
+        f"| fp32 export | {timing.get('fp32', '- | -')} | 0 | 0 | | |",
+    ]
     lines += [f"| {name} | {timing.get(name, '- | -')} | {drift[name]} |" for name in drift]
     print("\n".join(lines))
     return 0

@@ -45,15 +45,24 @@ def main():
             path = Path(folder) / "interval.onnx"
             n = torch.export.Dim("n")
             with _quiet_exporter():
-                torch.onnx.export(Interval(level).eval(), (torch.rand(4), torch.rand(4)), str(path),
-                                  input_names=["mu", "sigma"], output_names=["lower", "upper"],
-                                  dynamic_shapes=({0: n}, {0: n}), opset_version=18, dynamo=True)
+                torch.onnx.export(
+                    Interval(level).eval(),
+                    (torch.rand(4), torch.rand(4)),
+                    str(path),
+                    input_names=["mu", "sigma"],
+                    output_names=["lower", "upper"],
+                    dynamic_shapes=({0: n}, {0: n}),
+                    opset_version=18,
+                    dynamo=True,
+                )
             session = open_session(path)
             lower, upper = session.run(None, {"mu": mu32, "sigma": sigma32})
             ref_lower, ref_upper = reference(mu32.astype(np.float64), sigma32.astype(np.float64), level)
-            print(f"level {level}: max |lower error| {np.max(np.abs(lower - ref_lower)):.2e}, "
-                  f"max |upper error| {np.max(np.abs(upper - ref_upper)):.2e} over {mu.size} (mu, sigma) pairs "
-                  "(contract: 2e-5)")
+            print(
+                f"level {level}: max |lower error| {np.max(np.abs(lower - ref_lower)):.2e}, "
+                f"max |upper error| {np.max(np.abs(upper - ref_upper)):.2e} over {mu.size} (mu, sigma) pairs "
+                "(contract: 2e-5)"
+            )
 
 
 if __name__ == "__main__":

@@ -27,17 +27,24 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--int8", required=True)
     parser.add_argument("--fp32", default=str(REPO / "models" / "siwnet-demo.onnx"))
     args = parser.parse_args(argv)
-    specs = [TextureSpec(7 * mean + spread, (mean, mean - 6, mean - 12), (spread,) * 3)
-             for mean in MEANS for spread in SPREADS]
+    specs = [
+        TextureSpec(7 * mean + spread, (mean, mean - 6, mean - 12), (spread,) * 3)
+        for mean in MEANS
+        for spread in SPREADS
+    ]
     bevs = known_inputs(specs, (324, 324, 3))
-    fp32, int8 = (dict(zip(("friction", "sigma", "lower", "upper"), open_session(path).run(None, {"bev": bevs})))
-                  for path in (args.fp32, args.int8))
-    ratio = np.maximum.reduce([np.abs(int8["friction"] - fp32["friction"]) / QUANTISED_LIMITS["friction"]] + [
-        np.abs(int8[name] - fp32[name]) / QUANTISED_LIMITS["bounds"] for name in ("lower", "upper")])
+    fp32, int8 = (
+        dict(zip(("friction", "sigma", "lower", "upper"), open_session(path).run(None, {"bev": bevs})))
+        for path in (args.fp32, args.int8)
+    )
+    ratio = np.maximum.reduce(
+        [np.abs(int8["friction"] - fp32["friction"]) / QUANTISED_LIMITS["friction"]]
+        + [np.abs(int8[name] - fp32[name]) / QUANTISED_LIMITS["bounds"] for name in ("lower", "upper")]
+    )
     print("| mean | " + " | ".join(f"spread {s}" for s in SPREADS) + " |")
     print("| ---: |" + " ---: |" * len(SPREADS))
     for row, mean in enumerate(MEANS):
-        cells = ratio[row * len(SPREADS):(row + 1) * len(SPREADS)]
+        cells = ratio[row * len(SPREADS) : (row + 1) * len(SPREADS)]
         print(f"| {mean} | " + " | ".join(f"{v:.2f}" for v in cells) + " |")
     return 0
 

@@ -26,7 +26,7 @@ BOUNDARY = "siwnetframe"
 
 def corrupted(jpeg: bytes) -> bytes:
     """The frame cut short half-way, as a stream that loses bytes delivers it."""
-    return jpeg[:len(jpeg) // 2]
+    return jpeg[: len(jpeg) // 2]
 
 
 class MjpegServer:
@@ -67,8 +67,9 @@ class MjpegServer:
 
         self._server = Server(("127.0.0.1", self.port), Handler)
         self.port = self._server.server_address[1]
-        self._thread = threading.Thread(target=self._server.serve_forever, kwargs={"poll_interval": 0.05},
-                                        name="mjpeg-server", daemon=True)
+        self._thread = threading.Thread(
+            target=self._server.serve_forever, kwargs={"poll_interval": 0.05}, name="mjpeg-server", daemon=True
+        )
         self._thread.start()
         return self
 
@@ -113,8 +114,7 @@ class MjpegServer:
         self.stop()
 
 
-HEADERS = (f"HTTP/1.0 200 OK\r\nContent-Type: multipart/x-mixed-replace; boundary={BOUNDARY}\r\n"
-           "\r\n").encode()
+HEADERS = (f"HTTP/1.0 200 OK\r\nContent-Type: multipart/x-mixed-replace; boundary={BOUNDARY}\r\n\r\n").encode()
 
 
 def part(jpeg: bytes, length: int | None = None) -> bytes:

@@ -26,8 +26,9 @@ BIN = Path(sys.executable).parent
 
 
 def friction(model: Path, folder: Path, out: Path) -> dict[str, float]:
-    subprocess.run([str(BIN / "siwnet-infer"), str(folder), "--model", str(model), "-o", str(out)], check=True,
-                   capture_output=True)
+    subprocess.run(
+        [str(BIN / "siwnet-infer"), str(folder), "--model", str(model), "-o", str(out)], check=True, capture_output=True
+    )
     with open(out, newline="") as file:
         rows = list(csv.DictReader(file))
     return {row["image"]: float(row["friction"]) for row in rows if row["status"] == "ok"}
@@ -44,14 +45,30 @@ def main() -> int:
             baked = {}
             for pixel_format in ("bgr", "nv12"):
                 baked[pixel_format] = folder / f"{model_name}-{pixel_format}.onnx"
-                subprocess.run([str(BIN / "siwnet"), "bake", str(model), "--calib", str(CAMERA), "--input",
-                                pixel_format, "-o", str(baked[pixel_format])], check=True, capture_output=True)
+                subprocess.run(
+                    [
+                        str(BIN / "siwnet"),
+                        "bake",
+                        str(model),
+                        "--calib",
+                        str(CAMERA),
+                        "--input",
+                        pixel_format,
+                        "-o",
+                        str(baked[pixel_format]),
+                    ],
+                    check=True,
+                    capture_output=True,
+                )
             for frames in args.folders:
                 bgr = friction(baked["bgr"], frames, folder / "bgr.csv")
                 nv12 = friction(baked["nv12"], frames, folder / "nv12.csv")
                 differences = np.array([abs(nv12[name] - bgr[name]) for name in bgr if name in nv12])
-                print(f"| {model_name} | {frames} ({len(differences)}) | {differences.max():.4f} | "
-                      f"{np.percentile(differences, 99):.4f} | {differences.mean():.4f} |", flush=True)
+                print(
+                    f"| {model_name} | {frames} ({len(differences)}) | {differences.max():.4f} | "
+                    f"{np.percentile(differences, 99):.4f} | {differences.mean():.4f} |",
+                    flush=True,
+                )
     return 0
 
 

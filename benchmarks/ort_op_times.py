@@ -47,10 +47,10 @@ def main(argv: list[str] | None = None) -> int:
     for model in args.models:
         by_op, by_node = kernel_times(model, args.runs)
         print(f"{model.name}: {sum(by_op.values()):.2f} ms of kernels per run ({args.runs} runs)")
-        for name, ms in sorted(by_op.items(), key=lambda item: -item[1])[:args.top * 2]:
+        for name, ms in sorted(by_op.items(), key=lambda item: -item[1])[: args.top * 2]:
             print(f"  {name:28s} {ms:7.3f} ms")
         print("  slowest nodes:")
-        for name, ms in sorted(by_node.items(), key=lambda item: -item[1])[:args.top]:
+        for name, ms in sorted(by_node.items(), key=lambda item: -item[1])[: args.top]:
             print(f"    {name:48s} {ms:7.3f} ms")
     return 0
 

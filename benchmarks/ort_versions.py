@@ -47,12 +47,14 @@ def version_tuple(text: str) -> tuple[int, ...]:
 
 def offered_versions(all_patches: bool) -> list[str]:
     """onnxruntime versions pip offers for this interpreter, from 1.15 on."""
-    listing = subprocess.run([sys.executable, "-m", "pip", "index", "versions", "onnxruntime"],
-                             capture_output=True, text=True, check=True).stdout
+    listing = subprocess.run(
+        [sys.executable, "-m", "pip", "index", "versions", "onnxruntime"], capture_output=True, text=True, check=True
+    ).stdout
     found = re.search(r"Available versions: (.*)", listing)
     versions = [v.strip() for v in found.group(1).split(",")] if found else []
-    versions = sorted((v for v in versions if re.fullmatch(r"\d+\.\d+\.\d+", v) and version_tuple(v)[:2] >= OLDEST),
-                      key=version_tuple)
+    versions = sorted(
+        (v for v in versions if re.fullmatch(r"\d+\.\d+\.\d+", v) and version_tuple(v)[:2] >= OLDEST), key=version_tuple
+    )
     if all_patches:
         return versions
     newest = {}
@@ -68,8 +70,10 @@ def locked_pins() -> dict[str, str]:
 
 
 def pip(venv: Path, *args: str) -> None:
-    subprocess.run([str(venv / "bin" / "python"), "-m", "pip", "install", "--quiet", "--disable-pip-version-check",
-                    *args], check=True)
+    subprocess.run(
+        [str(venv / "bin" / "python"), "-m", "pip", "install", "--quiet", "--disable-pip-version-check", *args],
+        check=True,
+    )
 
 
 def make_venv(path: Path, requirements: list[str], wheel: Path, lock: bool = False) -> None:
@@ -95,8 +99,10 @@ def requirements_for(version: str, pins: dict[str, str]) -> list[str]:
 
 def build_wheel(out: Path) -> Path:
     shutil.rmtree(out, ignore_errors=True)
-    subprocess.run(["sh", str(REPO / "deploy" / "build_wheel.sh"), str(REPO), str(REPO / "requirements" / "build.lock"),
-                    str(out)], check=True)
+    subprocess.run(
+        ["sh", str(REPO / "deploy" / "build_wheel.sh"), str(REPO), str(REPO / "requirements" / "build.lock"), str(out)],
+        check=True,
+    )
     return next(out.glob("siwnet-*.whl"))
 
 
@@ -107,9 +113,12 @@ def write_probes(folder: Path) -> None:
     folder.mkdir(parents=True, exist_ok=True)
 
     def model(ir: int, opset: int):
-        graph = helper.make_graph([helper.make_node("Identity", ["x"], ["y"])], "probe",
-                                  [helper.make_tensor_value_info("x", TensorProto.FLOAT, [1])],
-                                  [helper.make_tensor_value_info("y", TensorProto.FLOAT, [1])])
+        graph = helper.make_graph(
+            [helper.make_node("Identity", ["x"], ["y"])],
+            "probe",
+            [helper.make_tensor_value_info("x", TensorProto.FLOAT, [1])],
+            [helper.make_tensor_value_info("y", TensorProto.FLOAT, [1])],
+        )
         proto = helper.make_model(graph, opset_imports=[helper.make_opsetid("", opset)])
         proto.ir_version = ir
         return proto.SerializeToString()
@@ -185,8 +194,11 @@ def run_json(command: list[str]) -> dict:
 
 def infer_rows(venv: Path, model: Path, frames: Path, calib: Path, out: Path) -> dict | str:
     """siwnet-infer's numbers per frame in that environment, or its error line."""
-    done = subprocess.run([str(venv / "bin" / "siwnet-infer"), str(frames), "--model", str(model), "--calib",
-                           str(calib), "-o", str(out)], capture_output=True, text=True)
+    done = subprocess.run(
+        [str(venv / "bin" / "siwnet-infer"), str(frames), "--model", str(model), "--calib", str(calib), "-o", str(out)],
+        capture_output=True,
+        text=True,
+    )
     if done.returncode != 0:
         return (done.stderr.strip().splitlines() or [f"exit {done.returncode}"])[-1]
     with open(out, newline="") as file:
@@ -199,8 +211,11 @@ def infer_rows(venv: Path, model: Path, frames: Path, calib: Path, out: Path) ->
 def differences(ours, reference) -> tuple[float, float]:
     """max |friction/sigma difference|, max |bound difference| against the locked run: rows
     of siwnet-infer (image -> numbers) or the model's outputs on the BEVs (lists of numbers)."""
-    pairs = (zip(ours, reference) if isinstance(reference, list)
-             else ((ours[image], values) for image, values in reference.items()))
+    pairs = (
+        zip(ours, reference)
+        if isinstance(reference, list)
+        else ((ours[image], values) for image, values in reference.items())
+    )
     point = bound = 0.0
     for other, values in pairs:
         point = max(point, abs(other[0] - values[0]), abs(other[1] - values[1]))
@@ -214,8 +229,19 @@ def measure(name: str, venv: Path, args, work: Path) -> dict:
     for kind, model in (("fp32", args.model), ("int8", args.int8)):
         rows = infer_rows(venv, model, args.frames, args.calib, work / f"{name}-{kind}.csv")
         entry[f"{kind}_rows"] = rows
-        timing = run_json([str(venv / "bin" / "python"), __file__, "--worker", "--time", str(model),
-                           "--bevs", str(work / "bevs.npy"), "--runs", str(args.runs)])
+        timing = run_json(
+            [
+                str(venv / "bin" / "python"),
+                __file__,
+                "--worker",
+                "--time",
+                str(model),
+                "--bevs",
+                str(work / "bevs.npy"),
+                "--runs",
+                str(args.runs),
+            ]
+        )
         entry[f"{kind}_ms"] = timing.get("ms")
         entry[f"{kind}_outputs"] = timing.get("outputs") or timing.get("error")
     return entry
@@ -244,17 +270,23 @@ def difference_cell(kind: str, entry: dict, reference: dict) -> str:
 
 
 def table(entries: list[dict], reference: dict) -> str:
-    lines = ["| onnxruntime | numpy, OpenCV | newest IR, opset it opens | opens fp32, int8 | "
-             "fp32 max diff: model; siwnet-infer | int8 max diff (friction, sigma / bounds): model; siwnet-infer | "
-             "fp32 ms/frame | int8 ms/frame |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| onnxruntime | numpy, OpenCV | newest IR, opset it opens | opens fp32, int8 | "
+        "fp32 max diff: model; siwnet-infer | int8 max diff (friction, sigma / bounds): model; siwnet-infer | "
+        "fp32 ms/frame | int8 ms/frame |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for entry in entries:
-        cells = [entry.get("onnxruntime", entry["name"]) + (" (locked)" if entry is reference else ""),
-                 f"{entry.get('numpy', '?')}, {entry.get('opencv', '?')}",
-                 f"{entry.get('newest_ir')}, {entry.get('newest_opset')}",
-                 "not run (probe only)" if entry.get("fp32_rows") == "-" else
-                 ", ".join("yes" if isinstance(entry.get(f"{k}_rows"), dict) else "no" for k in ("fp32", "int8")),
-                 difference_cell("fp32", entry, reference), difference_cell("int8", entry, reference)]
+        cells = [
+            entry.get("onnxruntime", entry["name"]) + (" (locked)" if entry is reference else ""),
+            f"{entry.get('numpy', '?')}, {entry.get('opencv', '?')}",
+            f"{entry.get('newest_ir')}, {entry.get('newest_opset')}",
+            "not run (probe only)"
+            if entry.get("fp32_rows") == "-"
+            else ", ".join("yes" if isinstance(entry.get(f"{k}_rows"), dict) else "no" for k in ("fp32", "int8")),
+            difference_cell("fp32", entry, reference),
+            difference_cell("int8", entry, reference),
+        ]
         cells += [f"{entry[k]:.1f}" if entry.get(k) is not None else "-" for k in ("fp32_ms", "int8_ms")]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
@@ -271,17 +303,25 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--runs", type=int, default=40, help="timed runs per model and release")
     parser.add_argument("--work", type=Path, default=REPO / "build" / "ort-versions")
     parser.add_argument("--keep", action="store_true", help="keep each release's environment")
-    parser.add_argument("--no-locked", action="store_true",
-                        help="skip the locked run (for --render with another run's file first)")
-    parser.add_argument("--probe-only", action="store_true",
-                        help="only the newest IR version and opset each release opens (onnxruntime and numpy alone)")
+    parser.add_argument(
+        "--no-locked", action="store_true", help="skip the locked run (for --render with another run's file first)"
+    )
+    parser.add_argument(
+        "--probe-only",
+        action="store_true",
+        help="only the newest IR version and opset each release opens (onnxruntime and numpy alone)",
+    )
     parser.add_argument("--json", type=Path, help="write every figure here too")
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--probe", help=argparse.SUPPRESS)
     parser.add_argument("--time", help=argparse.SUPPRESS)
     parser.add_argument("--bevs", help=argparse.SUPPRESS)
-    parser.add_argument("--render", type=Path, nargs="+",
-                        help="print one table of earlier runs' --json files (the first one's locked run as reference)")
+    parser.add_argument(
+        "--render",
+        type=Path,
+        nargs="+",
+        help="print one table of earlier runs' --json files (the first one's locked run as reference)",
+    )
     args = parser.parse_args(argv)
     if args.worker:
         return worker(args)
@@ -315,17 +355,26 @@ def main(argv: list[str]) -> int:
         venv = work / f"venv-{version}"
         try:
             if args.probe_only:
-                make_venv(venv, requirements_for(version, pins)[:1] + [
-                    f"numpy=={pins['numpy']}" if version_tuple(version)[:2] >= NUMPY_2_FROM else "numpy<2"], None)
+                make_venv(
+                    venv,
+                    requirements_for(version, pins)[:1]
+                    + [f"numpy=={pins['numpy']}" if version_tuple(version)[:2] >= NUMPY_2_FROM else "numpy<2"],
+                    None,
+                )
                 entry = {"name": version, "fp32_rows": "-", "int8_rows": "-"}
-                entry.update(run_json([str(venv / "bin" / "python"), __file__, "--worker", "--probe",
-                                       str(work / "probe")]))
+                entry.update(
+                    run_json([str(venv / "bin" / "python"), __file__, "--worker", "--probe", str(work / "probe")])
+                )
             else:
                 make_venv(venv, requirements_for(version, pins), wheel)
                 entry = measure(version, venv, args, work)
         except subprocess.CalledProcessError as error:
-            entry = {"name": version, "onnxruntime": version, "fp32_rows": f"install failed ({error})",
-                     "int8_rows": "install failed"}
+            entry = {
+                "name": version,
+                "onnxruntime": version,
+                "fp32_rows": f"install failed ({error})",
+                "int8_rows": "install failed",
+            }
         entries.append(entry)
         if args.json:  # after every release, so that an interrupted run keeps what it measured
             args.json.write_text(json.dumps({"machine": "(interrupted)", "reference": reference, "entries": entries}))
@@ -333,14 +382,19 @@ def main(argv: list[str]) -> int:
             shutil.rmtree(venv, ignore_errors=True)
         print(f"onnxruntime {version}: {time.monotonic() - started:.0f} s", file=sys.stderr)
 
-    machine = (f"{time.strftime('%Y-%m-%d')}, {platform.machine()}, {os.cpu_count()} cores, "
-               f"Python {platform.python_version()}, {args.runs} timed runs per model (median)")
+    machine = (
+        f"{time.strftime('%Y-%m-%d')}, {platform.machine()}, {os.cpu_count()} cores, "
+        f"Python {platform.python_version()}, {args.runs} timed runs per model (median)"
+    )
     if args.json:
         args.json.write_text(json.dumps({"machine": machine, "reference": reference, "entries": entries}, indent=1))
     print(f"{machine}\n")
     print(table([reference] + entries, reference))
-    bad = [] if args.probe_only else [e["name"] for e in entries
-           if not all(isinstance(e[f"{k}_rows"], dict) for k in ("fp32", "int8"))]
+    bad = (
+        []
+        if args.probe_only
+        else [e["name"] for e in entries if not all(isinstance(e[f"{k}_rows"], dict) for k in ("fp32", "int8"))]
+    )
     if bad:
         print(f"\ndo not open or run: {', '.join(bad)}", file=sys.stderr)
     return 0

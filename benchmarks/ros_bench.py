@@ -70,14 +70,20 @@ def write_inputs(folder: Path, jpegs: list[bytes]) -> dict[str, Path]:
             connection = writer.add_connection(TOPIC, "sensor_msgs/msg/CompressedImage", typestore=store)
             for index, jpeg in enumerate(jpegs):
                 stamp_ns = 1_700_000_000_000_000_000 + index * 100_000_000
-                header = dict(stamp=types["builtin_interfaces/msg/Time"](sec=stamp_ns // 10**9, nanosec=stamp_ns % 10**9),
-                              frame_id="front_camera")
+                header = dict(
+                    stamp=types["builtin_interfaces/msg/Time"](sec=stamp_ns // 10**9, nanosec=stamp_ns % 10**9),
+                    frame_id="front_camera",
+                )
                 if ros1:
                     header["seq"] = index
                 message = types["sensor_msgs/msg/CompressedImage"](
-                    header=types["std_msgs/msg/Header"](**header), format="jpeg", data=np.frombuffer(jpeg, np.uint8))
-                data = store.serialize_ros1(message, message.__msgtype__) if ros1 else store.serialize_cdr(
-                    message, message.__msgtype__)
+                    header=types["std_msgs/msg/Header"](**header), format="jpeg", data=np.frombuffer(jpeg, np.uint8)
+                )
+                data = (
+                    store.serialize_ros1(message, message.__msgtype__)
+                    if ros1
+                    else store.serialize_cdr(message, message.__msgtype__)
+                )
                 writer.write(connection, stamp_ns, data)
         inputs[kind] = path
     return inputs
@@ -97,7 +103,9 @@ def infer_run(path: Path, out: Path) -> tuple[float, float]:
 
 def numbers(path: Path) -> list[list[float]]:
     with open(path, newline="") as file:
-        return [[float(row[n]) for n in ("friction", "sigma", "lower", "upper", "grip")] for row in csv.DictReader(file)]
+        return [
+            [float(row[n]) for n in ("friction", "sigma", "lower", "upper", "grip")] for row in csv.DictReader(file)
+        ]
 
 
 def bag_cost(folder: Path, jpegs: list[bytes], repeats: int) -> None:
@@ -120,8 +128,10 @@ def bag_cost(folder: Path, jpegs: list[bytes], repeats: int) -> None:
         rate, wall = statistics.median(rates[kind]), statistics.median(walls[kind])
         # What the summary's rate does not cover: imports, the model's loading and a bag's listing.
         fixed = statistics.median(w - len(jpegs) / r for w, r in zip(walls[kind], rates[kind]))
-        print(f"| {kind} | {rate:.2f} | {rate / base:.3f}x | {wall:.2f} | {fixed:.2f} | "
-              f"{'equal within 1e-6' if agree else 'DIFFERENT'} |")
+        print(
+            f"| {kind} | {rate:.2f} | {rate / base:.3f}x | {wall:.2f} | {fixed:.2f} | "
+            f"{'equal within 1e-6' if agree else 'DIFFERENT'} |"
+        )
 
 
 def dds_latency(folder: Path, jpegs: list[bytes], count: int) -> None:
@@ -130,20 +140,53 @@ def dds_latency(folder: Path, jpegs: list[bytes], count: int) -> None:
     env = {**os.environ, "CYCLONEDDS_URI": CONFIG.as_uri(), "ROS_DOMAIN_ID": "0"}
     records = folder / "records.jsonl"
     publish_s = count / 10.0
-    peer = subprocess.Popen([sys.executable, str(REPO / "benchmarks" / "dds_peer.py"), str(frames), "--rate", "10",
-                             "--count", str(count), "--wait", "3", "--listen", "2"], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=env)
-    stream = subprocess.run([str(Path(sys.executable).parent / "siwnet-stream"), f"ros2:{TOPIC}", "--ros2",
-                             "/road/friction", "--int8", "-o", str(records), "--duration", str(publish_s + 5), "-q"],
-                            capture_output=True, text=True, env=env)
+    peer = subprocess.Popen(
+        [
+            sys.executable,
+            str(REPO / "benchmarks" / "dds_peer.py"),
+            str(frames),
+            "--rate",
+            "10",
+            "--count",
+            str(count),
+            "--wait",
+            "3",
+            "--listen",
+            "2",
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+    stream = subprocess.run(
+        [
+            str(Path(sys.executable).parent / "siwnet-stream"),
+            f"ros2:{TOPIC}",
+            "--ros2",
+            "/road/friction",
+            "--int8",
+            "-o",
+            str(records),
+            "--duration",
+            str(publish_s + 5),
+            "-q",
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+    )
     out, err = peer.communicate(timeout=publish_s + 60)
     if stream.returncode != 0 or peer.returncode != 0:
         raise SystemExit(f"the DDS run failed: {stream.stderr.strip()} {err.strip()}")
     received = [json.loads(line) for line in out.splitlines()[:-1]]
     first = min(json.loads(out.splitlines()[-1])["published"])
     # The steady part: from 2 s after the first image (the first frames warm the session up).
-    steady = [m for m in received if m["status"] in (0, 1) and m["published_ns"]
-              and m["published_ns"] >= first + 2_000_000_000]
+    steady = [
+        m
+        for m in received
+        if m["status"] in (0, 1) and m["published_ns"] and m["published_ns"] >= first + 2_000_000_000
+    ]
     latency = [(m["arrived_ns"] - m["published_ns"]) / 1e6 for m in steady]
     rows = [r for r in map(json.loads, records.read_text().splitlines()) if r["status"] in ("ok", "late")]
     work = [r["latency_ms"] for r in rows]
@@ -155,13 +198,19 @@ def dds_latency(folder: Path, jpegs: list[bytes], count: int) -> None:
     print(f"\n(b) siwnet-stream over DDS, {count} 1920x1024 CompressedImage frames at 10 Hz on loopback\n")
     print("| figure | value |")
     print("| --- | ---: |")
-    print(f"| RoadFriction messages received / images published | {len(received)} / {count} "
-          f"({len(latency)} in the steady part) |")
+    print(
+        f"| RoadFriction messages received / images published | {len(received)} / {count} "
+        f"({len(latency)} in the steady part) |"
+    )
     print(f"| publication to arrival p50 / p99 / max ms | {p50:.1f} / {p99:.1f} / {max(latency):.1f} |")
-    print(f"| the work's own (decode + checks + warp + inference) median / p99 ms | {median_work:.1f} / "
-          f"{np.percentile(work, 99):.1f} |")
-    print(f"| publication to the start of the work (age less work) median / p99 ms | "
-          f"{statistics.median(way_in):.1f} / {np.percentile(way_in, 99):.1f} |")
+    print(
+        f"| the work's own (decode + checks + warp + inference) median / p99 ms | {median_work:.1f} / "
+        f"{np.percentile(work, 99):.1f} |"
+    )
+    print(
+        f"| publication to the start of the work (age less work) median / p99 ms | "
+        f"{statistics.median(way_in):.1f} / {np.percentile(way_in, 99):.1f} |"
+    )
     verdict = "met" if p99 <= median_work + 10 else "missed"
     print(f"| goal p99 <= median work + 10 ms | {verdict} ({p99 - median_work:+.1f} ms over the work) |")
 

@@ -26,15 +26,19 @@ print((time.perf_counter() - started) * 1000)
 
 
 def open_ms(model: str, self_test: bool) -> float:
-    done = subprocess.run([sys.executable, "-c", OPEN, model, "1" if self_test else "0"], capture_output=True,
-                          text=True, check=True)
+    done = subprocess.run(
+        [sys.executable, "-c", OPEN, model, "1" if self_test else "0"], capture_output=True, text=True, check=True
+    )
     return float(done.stdout)
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("models", nargs="*", default=[str(REPO / "models" / "siwnet-demo.onnx"),
-                                                      str(REPO / "models" / "siwnet-demo-int8.onnx")])
+    parser.add_argument(
+        "models",
+        nargs="*",
+        default=[str(REPO / "models" / "siwnet-demo.onnx"), str(REPO / "models" / "siwnet-demo-int8.onnx")],
+    )
     parser.add_argument("--rounds", type=int, default=10)
     args = parser.parse_args(argv)
     times = {(model, test): [] for model in args.models for test in (False, True)}

@@ -75,7 +75,9 @@ def model_ms(model: Path, calibration, settings: SessionSettings, frames: int) -
     return statistics.median(times) * 1000, cpu * 1000
 
 
-def pipeline_fps(model: Path, calibration, settings, workers: int, batch: int, paths: list[Path]) -> tuple[float, float]:
+def pipeline_fps(
+    model: Path, calibration, settings, workers: int, batch: int, paths: list[Path]
+) -> tuple[float, float]:
     """Frames per second, and CPU ms per frame of the whole process (all threads)."""
     estimator = FrictionEstimator(model, calibration, settings=settings)
     estimator.estimate_file(paths[0])
@@ -109,8 +111,10 @@ def main() -> int:
             for label, settings, workers, batch in PIPELINE_CASES:
                 fps[label].append(pipeline_fps(args.model, calibration, settings, workers, batch, paths))
 
-    print(f"pinned to cores {cores}, {args.rounds} rounds, medians "
-          f"({calibration.image_width}x{calibration.image_height} JPEG frames)")
+    print(
+        f"pinned to cores {cores}, {args.rounds} rounds, medians "
+        f"({calibration.image_width}x{calibration.image_height} JPEG frames)"
+    )
     print(f"load average {os.getloadavg()[0]:.1f} at the end (wall-clock figures move with it; CPU ms do not)")
     print(f"\n  {'bare model, batch 1':<56} {'ms/frame':>9} {'CPU ms':>8}")
     for name, values in session_ms.items():

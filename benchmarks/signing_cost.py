@@ -37,14 +37,17 @@ started, cpu = time.perf_counter(), time.process_time()
 policy_from([sys.argv[2]]).read_checked(sys.argv[1], "model")
 print((time.perf_counter() - started) * 1000, (time.process_time() - cpu) * 1000)
 """
-IMPORT = ("import time; started, cpu = time.perf_counter(), time.process_time(); import {module}; "
-          "print((time.perf_counter() - started) * 1000, (time.process_time() - cpu) * 1000)")
+IMPORT = (
+    "import time; started, cpu = time.perf_counter(), time.process_time(); import {module}; "
+    "print((time.perf_counter() - started) * 1000, (time.process_time() - cpu) * 1000)"
+)
 
 
 def run_ms(code: str, *args: str) -> tuple[float, float]:
     """(wall, CPU) milliseconds the code reports; CPU time says the work done whatever else loads the cores."""
-    wall, cpu = subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True,
-                               check=True).stdout.split()
+    wall, cpu = subprocess.run(
+        [sys.executable, "-c", code, *args], capture_output=True, text=True, check=True
+    ).stdout.split()
     return float(wall), float(cpu)
 
 
@@ -54,18 +57,33 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory() as folder:
         folder = Path(folder)
-        subprocess.run(["openssl", "ecparam", "-name", "prime256v1", "-genkey", "-noout", "-out",
-                        str(folder / "k.pem")], check=True)
-        subprocess.run(["openssl", "ec", "-in", str(folder / "k.pem"), "-pubout", "-out", str(folder / "k.pub")],
-                       check=True, capture_output=True)
+        subprocess.run(
+            ["openssl", "ecparam", "-name", "prime256v1", "-genkey", "-noout", "-out", str(folder / "k.pem")],
+            check=True,
+        )
+        subprocess.run(
+            ["openssl", "ec", "-in", str(folder / "k.pem"), "-pubout", "-out", str(folder / "k.pub")],
+            check=True,
+            capture_output=True,
+        )
         camera = folder / "camera.yaml"
         shutil.copy(REPO / "examples" / "camera.yaml", camera)
         models = []
         for name in ("siwnet-demo.onnx", "siwnet-demo-int8.onnx"):
             shutil.copy(REPO / "models" / name, folder / name)
             models.append(folder / name)
-        subprocess.run([str(Path(sys.executable).with_name("siwnet")), "sign", *map(str, models), str(camera),
-                        "--key", str(folder / "k.pem")], check=True, capture_output=True)
+        subprocess.run(
+            [
+                str(Path(sys.executable).with_name("siwnet")),
+                "sign",
+                *map(str, models),
+                str(camera),
+                "--key",
+                str(folder / "k.pem"),
+            ],
+            check=True,
+            capture_output=True,
+        )
         key = str(folder / "k.pub")
         times: dict[tuple[str, str], list[tuple[float, float]]] = {}
         for _ in range(args.rounds):
@@ -79,10 +97,13 @@ def main(argv: list[str] | None = None) -> int:
     print("| --- | ---: | ---: | ---: | ---: | ---: |")
     for model in models:
         for index, clock in enumerate(("wall", "CPU")):
-            plain, policy, check = (statistics.median(t[index] for t in times[model.name, kind])
-                                    for kind in ("plain", "policy", "check"))
-            print(f"| `{model.name}` ({clock}) | {(REPO / 'models' / model.name).stat().st_size:,} | {plain:.1f} | "
-                  f"{policy:.1f} | {policy - plain:+.1f} | {check:.1f} |")
+            plain, policy, check = (
+                statistics.median(t[index] for t in times[model.name, kind]) for kind in ("plain", "policy", "check")
+            )
+            print(
+                f"| `{model.name}` ({clock}) | {(REPO / 'models' / model.name).stat().st_size:,} | {plain:.1f} | "
+                f"{policy:.1f} | {policy - plain:+.1f} | {check:.1f} |"
+            )
     for module in ("cryptography.hazmat.primitives.asymmetric.ec", "model_signing.verifying"):
         wall, cpu = (statistics.median(t[index] for t in times["import", module]) for index in (0, 1))
         print(f"import {module}: {wall:.1f} ms wall, {cpu:.1f} ms CPU")

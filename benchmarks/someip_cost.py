@@ -43,8 +43,11 @@ def start_daemon(folder: Path, name: str, interface: str) -> tuple[subprocess.Po
     path = folder / f"{name}.sock"
     config = folder / f"{name}.json"
     config.write_text(json.dumps({"socket_path": str(path), "interface": interface, "log_level": "ERROR"}))
-    daemon = subprocess.Popen([*PRIORITY, sys.executable, "-m", "someipy.someipyd", "--config", str(config)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    daemon = subprocess.Popen(
+        [*PRIORITY, sys.executable, "-m", "someipy.someipyd", "--config", str(config)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     while not path.exists():
         if daemon.poll() is not None:
             raise SystemExit("the someipy daemon did not start")
@@ -55,8 +58,10 @@ def start_daemon(folder: Path, name: str, interface: str) -> tuple[subprocess.Po
 def subscriber(consumer_socket: Path, seconds: float, heard: Path) -> subprocess.Popen:
     """The subscriber process, its lines into a file (a pipe nobody reads until the end would stall it)."""
     with open(heard, "w") as lines:
-        return subprocess.Popen([*PRIORITY, sys.executable, str(SUBSCRIBER), str(consumer_socket), "127.0.0.2", "30502",
-                                 str(seconds)], stdout=lines)
+        return subprocess.Popen(
+            [*PRIORITY, sys.executable, str(SUBSCRIBER), str(consumer_socket), "127.0.0.2", "30502", str(seconds)],
+            stdout=lines,
+        )
 
 
 def cpu_seconds(pid: int) -> float:
@@ -81,11 +86,29 @@ def latency(seconds: float, daemons: list[tuple[subprocess.Popen, Path]]) -> Non
     with MjpegServer(frames, fps=30) as camera, tempfile.TemporaryDirectory() as folder:
         out = Path(folder) / "records.jsonl"
         wire = WireCapture(Path(folder) / "someip.pcapng")
-        stream = subprocess.Popen([*PRIORITY, sys.executable, "-m", "siwnet.commands.stream", camera.url, "--int8",
-                                   "--rate",
-                                   "10", "--duration", str(seconds), "-o", str(out), "--quiet", "--someip", SERVICE,
-                                   "--someip-daemon", str(daemons[0][1]), "--someip-notify",
-                                   f"127.0.0.1:{static.getsockname()[1]}"])
+        stream = subprocess.Popen(
+            [
+                *PRIORITY,
+                sys.executable,
+                "-m",
+                "siwnet.commands.stream",
+                camera.url,
+                "--int8",
+                "--rate",
+                "10",
+                "--duration",
+                str(seconds),
+                "-o",
+                str(out),
+                "--quiet",
+                "--someip",
+                SERVICE,
+                "--someip-daemon",
+                str(daemons[0][1]),
+                "--someip-notify",
+                f"127.0.0.1:{static.getsockname()[1]}",
+            ]
+        )
         while stream.poll() is None:
             try:
                 data = static.recv(2048)
@@ -130,8 +153,12 @@ class WireCapture:
         if shutil.which("tshark") is None or os.geteuid() != 0:
             print("no tshark (or not root): the time on the wire is not measured")
             return
-        self.process = subprocess.Popen(["tshark", "-i", "lo", "-f", f"udp src port {SERVICE.split(':')[1]}", "-w",
-                                         str(path)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        self.process = subprocess.Popen(
+            ["tshark", "-i", "lo", "-f", f"udp src port {SERVICE.split(':')[1]}", "-w", str(path)],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         while "Capturing on" not in self.process.stderr.readline():
             if self.process.poll() is not None:
                 raise SystemExit("tshark did not start")
@@ -144,11 +171,18 @@ class WireCapture:
         self.process.send_signal(signal.SIGINT)
         self.process.wait(timeout=30)
         self.process.stderr.close()
-        done = subprocess.run(["tshark", "-r", str(self.path), "-T", "fields", "-e", "frame.time_epoch", "-e",
-                               "udp.payload"], capture_output=True, text=True, check=True)
+        done = subprocess.run(
+            ["tshark", "-r", str(self.path), "-T", "fields", "-e", "frame.time_epoch", "-e", "udp.payload"],
+            capture_output=True,
+            text=True,
+            check=True,
+        )
         rows = [line.split("\t") for line in done.stdout.splitlines()]
-        return [(float(epoch), bytes.fromhex(payload.replace(":", ""))) for epoch, payload in rows
-                if len(payload.replace(":", "")) == 2 * 76]
+        return [
+            (float(epoch), bytes.fromhex(payload.replace(":", "")))
+            for epoch, payload in rows
+            if len(payload.replace(":", "")) == 2 * 76
+        ]
 
 
 def idle_cpu(seconds: float, rate: float, daemons: list[tuple[subprocess.Popen, Path]]) -> None:
@@ -159,9 +193,18 @@ def idle_cpu(seconds: float, rate: float, daemons: list[tuple[subprocess.Popen, 
     def loop(output) -> tuple[float, float]:
         start, cpu, daemon_cpu = time.monotonic(), time.process_time(), cpu_seconds(daemons[0][0].pid)
         for seq in range(int(seconds * rate)):
-            record = StreamRecord(seq=seq, status="ok", frame=seq, capture_utc="2026-12-16T10:00:00.000000Z",
-                                  capture_mono=time.monotonic(), time_source="arrival", position_s=None,
-                                  estimate=Estimate(0.5, 0.05, 0.4, 0.6, 0.45), age_ms=40.0, latency_ms=30.0)
+            record = StreamRecord(
+                seq=seq,
+                status="ok",
+                frame=seq,
+                capture_utc="2026-12-16T10:00:00.000000Z",
+                capture_mono=time.monotonic(),
+                time_source="arrival",
+                position_s=None,
+                estimate=Estimate(0.5, 0.05, 0.4, 0.6, 0.45),
+                age_ms=40.0,
+                latency_ms=30.0,
+            )
             if output is not None:
                 output.send(record)
             time.sleep(max(0.0, start + (seq + 1) / rate - time.monotonic()))
@@ -180,10 +223,12 @@ def idle_cpu(seconds: float, rate: float, daemons: list[tuple[subprocess.Popen, 
         consumer.send_signal(signal.SIGTERM)
         consumer.wait(timeout=30)
     baseline = (bare[0] + bare_again[0]) / 2
-    print(f"at {rate:g} records/s for {seconds:g} s: this process {100 * sending[0]:.2f}% of a core with the "
-          f"output, {100 * baseline:.2f}% without (the loop alone): --someip costs "
-          f"{100 * (sending[0] - baseline):.2f}%;"
-          f" siwnet's someipy daemon {100 * sending[1]:.2f}% while sending, {100 * bare[1]:.2f}% idle (offers only)")
+    print(
+        f"at {rate:g} records/s for {seconds:g} s: this process {100 * sending[0]:.2f}% of a core with the "
+        f"output, {100 * baseline:.2f}% without (the loop alone): --someip costs "
+        f"{100 * (sending[0] - baseline):.2f}%;"
+        f" siwnet's someipy daemon {100 * sending[1]:.2f}% while sending, {100 * bare[1]:.2f}% idle (offers only)"
+    )
 
 
 def main() -> None:
@@ -191,15 +236,22 @@ def main() -> None:
     parser.add_argument("--latency-seconds", type=float, default=60.0)
     parser.add_argument("--idle-seconds", type=float, default=30.0)
     parser.add_argument("--rate", type=float, default=5.0)
-    parser.add_argument("--fifo", type=int, metavar="N", help="run the stream, the daemons and the subscriber under "
-                        "SCHED_FIFO priority N (chrt; root), as a vehicle gives its network path priority")
+    parser.add_argument(
+        "--fifo",
+        type=int,
+        metavar="N",
+        help="run the stream, the daemons and the subscriber under "
+        "SCHED_FIFO priority N (chrt; root), as a vehicle gives its network path priority",
+    )
     args = parser.parse_args()
     if args.fifo:
         PRIORITY.extend(["chrt", "-f", str(args.fifo)])
     print(f"load average at the start: {os.getloadavg()[0]:.1f}")
     with tempfile.TemporaryDirectory(dir="/tmp") as folder:
-        daemons = [start_daemon(Path(folder), "vehicle", "127.0.0.1"), start_daemon(Path(folder), "consumer",
-                                                                                    "127.0.0.2")]
+        daemons = [
+            start_daemon(Path(folder), "vehicle", "127.0.0.1"),
+            start_daemon(Path(folder), "consumer", "127.0.0.2"),
+        ]
         try:
             if args.latency_seconds > 0:
                 latency(args.latency_seconds, daemons)

@@ -45,15 +45,20 @@ def make_frames(folder: Path, count: int) -> list[bytes]:
     from siwnet.cameras import DEFAULT_CAMERA
     from siwnet.synth.dataset import write_dataset
 
-    write_dataset(folder, count, seed=3, calibration=load_calibration(DEFAULT_CAMERA),
-                  calibration_path=DEFAULT_CAMERA, workers=1)
+    write_dataset(
+        folder, count, seed=3, calibration=load_calibration(DEFAULT_CAMERA), calibration_path=DEFAULT_CAMERA, workers=1
+    )
     return [path.read_bytes() for path in sorted((folder / "frames").glob("*.jpg"))]
 
 
 def measure_work(model_flag: list[str], frames_dir: Path, count: int) -> dict:
     """(w) in a child process: the stream's estimator, decode + warp + inference per frame."""
-    done = subprocess.run([sys.executable, __file__, "_work", str(frames_dir), str(count), *model_flag],
-                          capture_output=True, text=True, check=True)
+    done = subprocess.run(
+        [sys.executable, __file__, "_work", str(frames_dir), str(count), *model_flag],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     return json.loads(done.stdout)
 
 
@@ -159,30 +164,46 @@ def main() -> None:
                 free = run_stream(server.url, flag, None, args.duration, folder / f"{name}-free.jsonl")
                 paced = run_stream(server.url, flag, args.rate, args.duration, folder / f"{name}-rate.jsonl")
                 rows.append((name, work_cost, free, paced))
-    print(f"machine: {machine['cpu']}, {machine['usable_cores']} usable cores, onnxruntime {machine['onnxruntime']}; "
-          f"{args.frames} synthetic 1920x1024 frames at {args.fps:g} fps, {args.duration:g} s per run")
+    print(
+        f"machine: {machine['cpu']}, {machine['usable_cores']} usable cores, onnxruntime {machine['onnxruntime']}; "
+        f"{args.frames} synthetic 1920x1024 frames at {args.fps:g} fps, {args.duration:g} s per run"
+    )
     print()
-    print("| model | run | estimates/s | dropped / received | frame age p50 / p99 ms | latency p50 / p99 ms "
-          "| CPU cores | peak MB | goal |")
+    print(
+        "| model | run | estimates/s | dropped / received | frame age p50 / p99 ms | latency p50 / p99 ms "
+        "| CPU cores | peak MB | goal |"
+    )
     print("|---|---|---:|---:|---:|---:|---:|---:|---|")
     for name, work_cost, free, paced in rows:
-        print(f"| {name} | (w) decode + warp + inference | {1000 / work_cost['wall_ms']:.1f} | | | "
-              f"{work_cost['wall_ms']:.1f} (median) | {work_cost['cpu_ms']:.1f} CPU ms/frame | | |")
+        print(
+            f"| {name} | (w) decode + warp + inference | {1000 / work_cost['wall_ms']:.1f} | | | "
+            f"{work_cost['wall_ms']:.1f} (median) | {work_cost['cpu_ms']:.1f} CPU ms/frame | | |"
+        )
         for label, result in (("(s) free-running", free), (f"(r) --rate {args.rate:g}", paced)):
-            goals = [f"age p99 {result['age_p99'] / work_cost['wall_ms']:.2f}x (w) "
-                     f"{'<=' if result['age_p99'] <= 1.5 * work_cost['wall_ms'] else '>'} 1.5x"]
+            goals = [
+                f"age p99 {result['age_p99'] / work_cost['wall_ms']:.2f}x (w) "
+                f"{'<=' if result['age_p99'] <= 1.5 * work_cost['wall_ms'] else '>'} 1.5x"
+            ]
             if result is paced:
                 # What the estimates made cost as (w): R/s of it when the rate is reached, less on a busy machine.
                 budget = result["estimates_per_s"] * work_cost["cpu_ms"] / 1000
-                goals.append(f"CPU {result['cpu_cores'] / budget:.2f}x of {result['estimates_per_s']:.2f}/s of (w) "
-                             f"{'<=' if result['cpu_cores'] <= 1.2 * budget else '>'} 1.2x")
-            growth = result["rss_peak_mb"] / result["rss_early_peak_mb"] if result["rss_early_peak_mb"] else float("nan")
-            goals.append(f"RSS peak {growth:.3f}x of the first {result['early_window_s']:.0f} s "
-                         f"{'<=' if growth <= 1.1 else '>'} 1.1x")
-            print(f"| {name} | {label} | {result['estimates_per_s']:.2f} | {result['dropped']} / {result['received']} | "
-                  f"{result['age_p50']:.1f} / {result['age_p99']:.1f} | {result['latency_p50']:.1f} / "
-                  f"{result['latency_p99']:.1f} | {result['cpu_cores']:.3f} | {result['peak_mb']:.0f} | "
-                  f"{'; '.join(goals)} |")
+                goals.append(
+                    f"CPU {result['cpu_cores'] / budget:.2f}x of {result['estimates_per_s']:.2f}/s of (w) "
+                    f"{'<=' if result['cpu_cores'] <= 1.2 * budget else '>'} 1.2x"
+                )
+            growth = (
+                result["rss_peak_mb"] / result["rss_early_peak_mb"] if result["rss_early_peak_mb"] else float("nan")
+            )
+            goals.append(
+                f"RSS peak {growth:.3f}x of the first {result['early_window_s']:.0f} s "
+                f"{'<=' if growth <= 1.1 else '>'} 1.1x"
+            )
+            print(
+                f"| {name} | {label} | {result['estimates_per_s']:.2f} | {result['dropped']} / {result['received']} | "
+                f"{result['age_p50']:.1f} / {result['age_p99']:.1f} | {result['latency_p50']:.1f} / "
+                f"{result['latency_p99']:.1f} | {result['cpu_cores']:.3f} | {result['peak_mb']:.0f} | "
+                f"{'; '.join(goals)} |"
+            )
 
 
 if __name__ == "__main__":

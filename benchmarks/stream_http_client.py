@@ -60,13 +60,25 @@ def client(port: int, stop: threading.Event, counts: list[int], pause_s: float) 
 PAUSES = {"none": None, "page": 0.4, "loop": 0.0}
 
 
-def estimates_per_s(python: str, video: Path, out: Path, seconds: float, kind: str, model: list[str]
-                    ) -> tuple[float, int]:
+def estimates_per_s(
+    python: str, video: Path, out: Path, seconds: float, kind: str, model: list[str]
+) -> tuple[float, int]:
     """(estimates per second over the steady window, requests the client made in it) of one run."""
     out.unlink(missing_ok=True)
     port = free_port()
-    command = [python, "-m", "siwnet.commands.stream", str(video), "--every-frame", "--http", f"127.0.0.1:{port}",
-               "-o", str(out), "--quiet", *model]
+    command = [
+        python,
+        "-m",
+        "siwnet.commands.stream",
+        str(video),
+        "--every-frame",
+        "--http",
+        f"127.0.0.1:{port}",
+        "-o",
+        str(out),
+        "--quiet",
+        *model,
+    ]
     process = subprocess.Popen(command, stderr=subprocess.PIPE, text=True)
     stop, counts = threading.Event(), [0]
     thread = threading.Thread(target=client, args=(port, stop, counts, PAUSES[kind] or 0.0), daemon=True)
@@ -110,15 +122,21 @@ def main() -> None:
         for pair in range(args.pairs):
             order = configurations if pair % 2 == 0 else configurations[::-1]
             for python, kind in order:
-                rate, requests = estimates_per_s(python, video, Path(folder) / "records.jsonl", args.seconds,
-                                                 kind, model)
+                rate, requests = estimates_per_s(
+                    python, video, Path(folder) / "records.jsonl", args.seconds, kind, model
+                )
                 rates[python, kind].append(rate)
-                print(f"pair {pair}: {python} {kind:<4} {rate:.1f} estimates/s"
-                      + (f", {requests / args.seconds:.1f} frame answers/s" if kind != "none" else ""), flush=True)
+                print(
+                    f"pair {pair}: {python} {kind:<4} {rate:.1f} estimates/s"
+                    + (f", {requests / args.seconds:.1f} frame answers/s" if kind != "none" else ""),
+                    flush=True,
+                )
     for python in pythons:
         alone, page, loop = (statistics.median(rates[python, kind]) for kind in PAUSES)
-        print(f"{python}: median estimates/s: no client {alone:.1f}, a page's pace {page:.1f} "
-              f"(ratio {page / alone:.3f}), a loop {loop:.1f} (ratio {loop / alone:.3f})")
+        print(
+            f"{python}: median estimates/s: no client {alone:.1f}, a page's pace {page:.1f} "
+            f"(ratio {page / alone:.3f}), a loop {loop:.1f} (ratio {loop / alone:.3f})"
+        )
 
 
 if __name__ == "__main__":

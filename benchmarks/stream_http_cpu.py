@@ -40,8 +40,18 @@ def cpu_cores(url: str, rate: float, seconds: float, http: bool, out: Path, mode
     import psutil
 
     out.unlink(missing_ok=True)
-    command = [sys.executable, "-m", "siwnet.commands.stream", url, "--rate", str(rate), "-o", str(out), "--quiet",
-               *model]
+    command = [
+        sys.executable,
+        "-m",
+        "siwnet.commands.stream",
+        url,
+        "--rate",
+        str(rate),
+        "-o",
+        str(out),
+        "--quiet",
+        *model,
+    ]
     if http:
         command += ["--http", f"127.0.0.1:{free_port()}"]
     process = subprocess.Popen(command, stderr=subprocess.PIPE, text=True)
@@ -79,19 +89,27 @@ def main() -> None:
     per_record = {False: [], True: []}
     with MjpegServer(frames, fps=args.fps) as camera, tempfile.TemporaryDirectory() as folder:
         for pair in range(args.pairs):
-            for http in ((False, True) if pair % 2 == 0 else (True, False)):
-                cores, records = cpu_cores(camera.url, args.rate, args.seconds, http, Path(folder) / "records.jsonl",
-                                           model)
+            for http in (False, True) if pair % 2 == 0 else (True, False):
+                cores, records = cpu_cores(
+                    camera.url, args.rate, args.seconds, http, Path(folder) / "records.jsonl", model
+                )
                 runs[http].append(cores)
                 per_record[http].append(1000 * cores * args.seconds / max(records, 1))
-                print(f"pair {pair}: {'--http' if http else 'plain '} {cores:.4f} cores, {records} records "
-                      f"in {args.seconds:g} s, {per_record[http][-1]:.1f} CPU ms per record", flush=True)
+                print(
+                    f"pair {pair}: {'--http' if http else 'plain '} {cores:.4f} cores, {records} records "
+                    f"in {args.seconds:g} s, {per_record[http][-1]:.1f} CPU ms per record",
+                    flush=True,
+                )
     plain, served = statistics.median(runs[False]), statistics.median(runs[True])
-    print(f"median CPU: without --http {plain:.4f} cores, with --http (no page open) {served:.4f} cores; "
-          f"ratio {served / plain:.3f} ({100 * (served / plain - 1):+.1f}%)")
+    print(
+        f"median CPU: without --http {plain:.4f} cores, with --http (no page open) {served:.4f} cores; "
+        f"ratio {served / plain:.3f} ({100 * (served / plain - 1):+.1f}%)"
+    )
     plain, served = statistics.median(per_record[False]), statistics.median(per_record[True])
-    print(f"median CPU per record: without --http {plain:.1f} ms, with --http (no page open) {served:.1f} ms; "
-          f"ratio {served / plain:.3f} ({100 * (served / plain - 1):+.1f}%)")
+    print(
+        f"median CPU per record: without --http {plain:.1f} ms, with --http (no page open) {served:.1f} ms; "
+        f"ratio {served / plain:.3f} ({100 * (served / plain - 1):+.1f}%)"
+    )
 
 
 if __name__ == "__main__":

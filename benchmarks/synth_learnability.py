@@ -27,12 +27,21 @@ from siwnet.labelled.labels import read_labels
 def small_cnn() -> torch.nn.Module:
     def block(inputs: int, outputs: int) -> torch.nn.Module:
         return torch.nn.Sequential(
-            torch.nn.Conv2d(inputs, outputs, 3, padding=1), torch.nn.BatchNorm2d(outputs), torch.nn.ReLU(), torch.nn.MaxPool2d(2)
+            torch.nn.Conv2d(inputs, outputs, 3, padding=1),
+            torch.nn.BatchNorm2d(outputs),
+            torch.nn.ReLU(),
+            torch.nn.MaxPool2d(2),
         )
 
     return torch.nn.Sequential(
-        block(3, 16), block(16, 32), block(32, 64), block(64, 96),
-        torch.nn.AdaptiveAvgPool2d(1), torch.nn.Flatten(), torch.nn.Linear(96, 1), torch.nn.Sigmoid(),
+        block(3, 16),
+        block(16, 32),
+        block(32, 64),
+        block(64, 96),
+        torch.nn.AdaptiveAvgPool2d(1),
+        torch.nn.Flatten(),
+        torch.nn.Linear(96, 1),
+        torch.nn.Sigmoid(),
     )
 
 
@@ -47,10 +56,12 @@ def main() -> int:
     labels = read_labels(args.folder / "labels.csv")
     records = [json.loads(line) for line in (args.folder / "metadata.jsonl").read_text().splitlines()]
     warp = BevWarp(load_calibration(args.folder / "camera.yaml"))
-    bevs = np.stack([
-        cv2.resize(warp.warp(cv2.imread(str(frame.image))), (args.size, args.size), interpolation=cv2.INTER_AREA)
-        for frame in labels.frames
-    ])
+    bevs = np.stack(
+        [
+            cv2.resize(warp.warp(cv2.imread(str(frame.image))), (args.size, args.size), interpolation=cv2.INTER_AREA)
+            for frame in labels.frames
+        ]
+    )
     target = np.array([frame.friction for frame in labels.frames], np.float32)
     groups = np.array([frame.group for frame in labels.frames])
     rng = np.random.default_rng(args.seed)
@@ -73,7 +84,7 @@ def main() -> int:
         model.train()
         order = rng.permutation(train_indices)
         for start in range(0, len(order), 32):
-            chosen = order[start:start + 32]
+            chosen = order[start : start + 32]
             batch = images[chosen]
             if rng.random() < 0.5:
                 batch = batch.flip(3)
@@ -86,17 +97,26 @@ def main() -> int:
         predicted = model(images[test]).squeeze(1).numpy()
     errors = np.abs(predicted - target[test])
     baseline = np.abs(target[train].mean() - target[test]).mean()
-    print(f"{train.sum()} training frames, {test.sum()} test frames ({len(test_groups)} of {len(unique)} drives), "
-          f"{args.epochs} epochs, {args.size}x{args.size} BEVs")
+    print(
+        f"{train.sum()} training frames, {test.sum()} test frames ({len(test_groups)} of {len(unique)} drives), "
+        f"{args.epochs} epochs, {args.size}x{args.size} BEVs"
+    )
     print(f"friction MAE {errors.mean():.4f}, always-the-mean MAE {baseline:.4f}, ratio {errors.mean() / baseline:.3f}")
     states = np.array([record["road_state"] for record in records])[test]
-    print("MAE by road state: " + ", ".join(
-        f"{state} {errors[states == state].mean():.3f} ({(states == state).sum()})"
-        for state in ("dry", "wet", "slush", "snow", "ice") if (states == state).any()))
+    print(
+        "MAE by road state: "
+        + ", ".join(
+            f"{state} {errors[states == state].mean():.3f} ({(states == state).sum()})"
+            for state in ("dry", "wet", "slush", "snow", "ice")
+            if (states == state).any()
+        )
+    )
     hidden = np.array([record["occlusion"] for record in records])[test] > 0
     if hidden.any() and (~hidden).any():
-        print(f"MAE with part of the ROI hidden {errors[hidden].mean():.3f} ({hidden.sum()}), "
-              f"clear {errors[~hidden].mean():.3f}")
+        print(
+            f"MAE with part of the ROI hidden {errors[hidden].mean():.3f} ({hidden.sum()}), "
+            f"clear {errors[~hidden].mean():.3f}"
+        )
     return 0
 
 

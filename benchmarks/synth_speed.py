@@ -51,11 +51,15 @@ def main() -> int:
         cv2.imencode(".jpg", frame.image, [cv2.IMWRITE_JPEG_QUALITY, 90])
         jpeg_ms.append(1e3 * (time.process_time() - start))
     texels = view.grid.rows * view.grid.cols
-    print(f"{args.size}, road texture {view.grid.cols}x{view.grid.rows} ({texels / 1e6:.2f} Mtexel), "
-          f"{args.frames} frames, 1 thread, CPU ms per frame (median):")
-    print(f"  road texture {np.median(ground_ms):.1f}, whole frame {np.median(frame_ms):.1f} "
-          f"(layers, vehicle, tone, labels {np.median(frame_ms) - np.median(ground_ms):.1f}), "
-          f"JPEG {np.median(jpeg_ms):.1f}")
+    print(
+        f"{args.size}, road texture {view.grid.cols}x{view.grid.rows} ({texels / 1e6:.2f} Mtexel), "
+        f"{args.frames} frames, 1 thread, CPU ms per frame (median):"
+    )
+    print(
+        f"  road texture {np.median(ground_ms):.1f}, whole frame {np.median(frame_ms):.1f} "
+        f"(layers, vehicle, tone, labels {np.median(frame_ms) - np.median(ground_ms):.1f}), "
+        f"JPEG {np.median(jpeg_ms):.1f}"
+    )
 
     rates = {}
     with tempfile.TemporaryDirectory() as folder:
@@ -63,8 +67,10 @@ def main() -> int:
             out = os.path.join(folder, f"w{workers}")
             summary = write_dataset(out, args.frames, args.seed, calibration, workers=workers)
             rates[workers] = summary.count / summary.seconds
-    print(f"  siwnet synth, wall: {rates[1]:.1f} frames/s with 1 worker, {rates[2]:.1f} with 2 "
-          f"(x{rates[2] / rates[1]:.2f}); load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
+    print(
+        f"  siwnet synth, wall: {rates[1]:.1f} frames/s with 1 worker, {rates[2]:.1f} with 2 "
+        f"(x{rates[2] / rates[1]:.2f}); load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores"
+    )
     return 0
 
 

@@ -55,8 +55,10 @@ def main(paths: list[str]) -> int:
     for name, (test, text) in GOALS.items():
         values = sorted(r[name] for r in rows)
         ok = all(test(v) for v in values)
-        print(f"{name}: median {values[len(values) // 2]:.3f}, range {values[0]:.3f}-{values[-1]:.3f}, goal {text}: "
-              f"{'held on every set' if ok else 'NOT held on every set'}")
+        print(
+            f"{name}: median {values[len(values) // 2]:.3f}, range {values[0]:.3f}-{values[-1]:.3f}, goal {text}: "
+            f"{'held on every set' if ok else 'NOT held on every set'}"
+        )
     return 0
 
 

@@ -42,8 +42,12 @@ def road_frame(calibration) -> np.ndarray:
         calibration.camera_matrix, mount["height_m"], mount["pitch_deg"], mount["roll_deg"], mount["yaw_deg"]
     )
     return draw_ground_frame(
-        calibration.image_size, image_from_ground, road_texture(seed=0, x_far=60.0, half_width_m=12.0),
-        calibration.camera_matrix, calibration.distortion_coefficients, supersample=3,
+        calibration.image_size,
+        image_from_ground,
+        road_texture(seed=0, x_far=60.0, half_width_m=12.0),
+        calibration.camera_matrix,
+        calibration.distortion_coefficients,
+        supersample=3,
     )
 
 
@@ -59,7 +63,8 @@ def time_modes(modes: dict, frame: np.ndarray, runs: int, threads: int) -> dict[
             run(frame)
             times[name].append(time.perf_counter() - start)
     return {
-        name: (statistics.median(values) * 1e3, statistics.quantiles(values, n=10)[-1] * 1e3) for name, values in times.items()
+        name: (statistics.median(values) * 1e3, statistics.quantiles(values, n=10)[-1] * 1e3)
+        for name, values in times.items()
     }
 
 
@@ -76,7 +81,9 @@ def main() -> None:
     plain = BevWarp(calibration)
     antialiased = BevWarp(calibration, antialias=True)
     # One step finer than the automatic sub-grid, to show what more sub-samples buy.
-    finer = BevWarp(calibration, antialias=True, supersample=(antialiased.supersample[0] + 1, antialiased.supersample[1]))
+    finer = BevWarp(
+        calibration, antialias=True, supersample=(antialiased.supersample[0] + 1, antialiased.supersample[1])
+    )
     out = np.empty((calibration.bev_size[1], calibration.bev_size[0], 3), np.uint8)
     sx, sy = antialiased.supersample
     modes = {
@@ -88,7 +95,9 @@ def main() -> None:
         ),
     }
     width, height = calibration.image_size
-    print(f"calibration {args.calib}: {width}x{height} frame -> {calibration.bev_size[0]}x{calibration.bev_size[1]} BEV")
+    print(
+        f"calibration {args.calib}: {width}x{height} frame -> {calibration.bev_size[0]}x{calibration.bev_size[1]} BEV"
+    )
     print(f"cost, ms per frame, median (p90) of {args.runs} runs per mode, modes interleaved:")
     results = {threads: time_modes(modes, frame, args.runs, threads) for threads in (1, 2)}
     print(f"  {'mode':<30}" + "".join(f"{f'{t} thread' + ('s' if t > 1 else ''):>18}" for t in results))

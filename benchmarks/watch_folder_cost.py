@@ -57,8 +57,12 @@ def main() -> None:
         results = {mode: [] for mode in MODES}
         for _ in range(args.repeats):
             for mode in MODES:
-                out = subprocess.run([sys.executable, __file__, "--one", folder, mode, "--seconds",
-                                      str(args.seconds)], capture_output=True, text=True, check=True)
+                out = subprocess.run(
+                    [sys.executable, __file__, "--one", folder, mode, "--seconds", str(args.seconds)],
+                    capture_output=True,
+                    text=True,
+                    check=True,
+                )
                 results[mode].append(float(out.stdout))
     print(f"{args.files} old files, nothing new, {args.seconds:g} s per run, median of {args.repeats}:")
     print("| waiting | CPU (share of one core) |\n| --- | --- |")

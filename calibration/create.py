@@ -71,8 +71,16 @@ def calibration_from_ground(
 ) -> Calibration:
     """Calibration whose ROI is a rectangle on a flat road: `near` to `far` metres ahead,
     `left` and `right` metres either side, seen from a camera `height_m` above the road."""
-    values = {"camera height": height_m, "near": near, "far": far, "left": left, "right": right,
-              "pitch": pitch_deg, "roll": roll_deg, "yaw": yaw_deg}
+    values = {
+        "camera height": height_m,
+        "near": near,
+        "far": far,
+        "left": left,
+        "right": right,
+        "pitch": pitch_deg,
+        "roll": roll_deg,
+        "yaw": yaw_deg,
+    }
     for name, value in values.items():
         if not np.isfinite(value):
             raise CalibrationError(f"{name} {value}: expected a finite number")

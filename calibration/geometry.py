@@ -90,8 +90,9 @@ def image_from_ground(
     return matrix
 
 
-def ground_from_image(camera_matrix: np.ndarray, height_m: float, pitch_deg: float = 0.0, roll_deg: float = 0.0,
-                      yaw_deg: float = 0.0) -> np.ndarray:
+def ground_from_image(
+    camera_matrix: np.ndarray, height_m: float, pitch_deg: float = 0.0, roll_deg: float = 0.0, yaw_deg: float = 0.0
+) -> np.ndarray:
     """Inverse of `image_from_ground`: undistorted image pixels to road-plane metres."""
     return np.linalg.inv(image_from_ground(camera_matrix, height_m, pitch_deg, roll_deg, yaw_deg))
 

@@ -82,8 +82,14 @@ def draw_ground_frame(
     return frame
 
 
-def road_texture(seed: int = 0, x_near: float = 4.0, x_far: float = 20.0, half_width_m: float = 5.0,
-                 metres_per_texel: float = 0.01, grain: float = 1.0) -> GroundTexture:
+def road_texture(
+    seed: int = 0,
+    x_near: float = 4.0,
+    x_far: float = 20.0,
+    half_width_m: float = 5.0,
+    metres_per_texel: float = 0.01,
+    grain: float = 1.0,
+) -> GroundTexture:
     """A winter road patch: grey asphalt grain (texel-sized, `grain` scales its contrast),
     larger smooth blotches, packed-snow patches, dashed centre and solid edge markings."""
     rng = np.random.default_rng(seed)
@@ -107,7 +113,9 @@ def road_texture(seed: int = 0, x_near: float = 4.0, x_far: float = 20.0, half_w
     return GroundTexture(image=image, x_far=x_far, y_left=half_width_m, metres_per_texel=metres_per_texel)
 
 
-def _smooth_field(rng: np.random.Generator, rows: int, cols: int, metres_per_texel: float, scale_m: float) -> np.ndarray:
+def _smooth_field(
+    rng: np.random.Generator, rows: int, cols: int, metres_per_texel: float, scale_m: float
+) -> np.ndarray:
     """Unit-variance Gaussian noise smoothed over about scale_m: made on a grid of
     scale_m/4 cells and upsampled, which is much faster than a wide blur at full size."""
     cell = scale_m / 4

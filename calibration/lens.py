@@ -18,8 +18,9 @@ def has_distortion(distortion_coefficients: np.ndarray | None) -> bool:
     return distortion_coefficients is not None and bool(np.any(np.asarray(distortion_coefficients) != 0))
 
 
-def frame_from_image_points(camera_matrix: np.ndarray, distortion_coefficients: np.ndarray | None,
-                            image_points: np.ndarray) -> np.ndarray:
+def frame_from_image_points(
+    camera_matrix: np.ndarray, distortion_coefficients: np.ndarray | None, image_points: np.ndarray
+) -> np.ndarray:
     """Undistorted image pixels (Nx2) -> raw frame pixels (Nx2), float64."""
     image_points = np.array(image_points, dtype=np.float64).reshape(-1, 2)  # a copy, never the caller's array
     if not has_distortion(distortion_coefficients):
@@ -27,13 +28,19 @@ def frame_from_image_points(camera_matrix: np.ndarray, distortion_coefficients: 
     # Back to normalised camera rays at depth 1, then through OpenCV's forward model.
     camera_matrix = np.asarray(camera_matrix, dtype=np.float64)
     rays = np.hstack([image_points, np.ones((len(image_points), 1))]) @ np.linalg.inv(camera_matrix).T
-    frame_points, _ = cv2.projectPoints(rays.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), camera_matrix,
-                                        np.asarray(distortion_coefficients, dtype=np.float64))
+    frame_points, _ = cv2.projectPoints(
+        rays.reshape(-1, 1, 3),
+        np.zeros(3),
+        np.zeros(3),
+        camera_matrix,
+        np.asarray(distortion_coefficients, dtype=np.float64),
+    )
     return frame_points.reshape(-1, 2)
 
 
-def image_from_frame_points(camera_matrix: np.ndarray, distortion_coefficients: np.ndarray | None,
-                            frame_points: np.ndarray) -> np.ndarray:
+def image_from_frame_points(
+    camera_matrix: np.ndarray, distortion_coefficients: np.ndarray | None, frame_points: np.ndarray
+) -> np.ndarray:
     """Raw frame pixels (Nx2) -> undistorted image pixels (Nx2), float64 (iterative inverse)."""
     points: np.ndarray = np.array(frame_points, dtype=np.float64).reshape(-1, 2)  # a copy, never the caller's array
     if has_distortion(distortion_coefficients):
@@ -42,9 +49,11 @@ def image_from_frame_points(camera_matrix: np.ndarray, distortion_coefficients: 
         criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-10)
         distortion = np.asarray(distortion_coefficients, dtype=np.float64)
         if hasattr(cv2, "undistortPointsIter"):  # OpenCV 4 names the overload that takes criteria so
-            points = cv2.undistortPointsIter(points.reshape(-1, 1, 2), camera_matrix, distortion, None,
-                                             camera_matrix, criteria).reshape(-1, 2)
+            points = cv2.undistortPointsIter(
+                points.reshape(-1, 1, 2), camera_matrix, distortion, None, camera_matrix, criteria
+            ).reshape(-1, 2)
         else:  # OpenCV 5
-            points = cv2.undistortPoints(points.reshape(-1, 1, 2), camera_matrix, distortion,
-                                         R=None, P=camera_matrix, criteria=criteria).reshape(-1, 2)
+            points = cv2.undistortPoints(
+                points.reshape(-1, 1, 2), camera_matrix, distortion, R=None, P=camera_matrix, criteria=criteria
+            ).reshape(-1, 2)
     return points

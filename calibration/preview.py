@@ -47,7 +47,9 @@ def distance_rows(calibration: Calibration, step_m: float = 2.0) -> list[tuple[f
     return rows
 
 
-def draw_preview(calibration: Calibration, frame: np.ndarray, antialias: bool = False, width: int | None = None) -> np.ndarray:
+def draw_preview(
+    calibration: Calibration, frame: np.ndarray, antialias: bool = False, width: int | None = None
+) -> np.ndarray:
     """Frame with ROI (left) and BEV scaled to the frame's height (right), as one BGR image."""
     bev = BevWarp(calibration, antialias=antialias).warp(frame)
     picture = frame.copy()
@@ -65,13 +67,20 @@ def draw_preview(calibration: Calibration, frame: np.ndarray, antialias: bool = 
     panel = cv2.resize(bev, (int(round(bev_width * scale)), frame_height), interpolation=cv2.INTER_LINEAR)
     for metres, row in distance_rows(calibration):
         line = calibration.frame_from_bev_points(np.stack([np.linspace(0, bev_width - 1, 32), np.full(32, row)], 1))
-        cv2.polylines(picture, [np.round(line).astype(np.int32)], False, DISTANCE_BGR, max(1, thickness - 1), cv2.LINE_AA)
+        cv2.polylines(
+            picture, [np.round(line).astype(np.int32)], False, DISTANCE_BGR, max(1, thickness - 1), cv2.LINE_AA
+        )
         panel_row = int(round((row + 0.5) * scale - 0.5))
         cv2.line(panel, (0, panel_row), (panel.shape[1] // 12, panel_row), DISTANCE_BGR, thickness, cv2.LINE_AA)
         _label(panel, f"{metres:g} m", (panel.shape[1] // 12 + 4 * thickness, panel_row + 4 * thickness), font_scale)
     _draw_tracks(calibration, picture, panel, scale, thickness, font_scale)
     _label(picture, _caption(calibration), (10 * thickness, 12 * thickness + 20 * font_scale), font_scale)
-    _label(panel, f"BEV {bev_width}x{bev_height}{' anti-aliased' if antialias else ''}", (6 * thickness, panel.shape[0] - 8 * thickness), font_scale)
+    _label(
+        panel,
+        f"BEV {bev_width}x{bev_height}{' anti-aliased' if antialias else ''}",
+        (6 * thickness, panel.shape[0] - 8 * thickness),
+        font_scale,
+    )
     gap = np.zeros((frame_height, 2 * thickness, 3), np.uint8)
     combined = np.hstack([picture, gap, panel])
     if width is not None and width != combined.shape[1]:
@@ -80,8 +89,9 @@ def draw_preview(calibration: Calibration, frame: np.ndarray, antialias: bool = 
     return combined
 
 
-def _draw_tracks(calibration: Calibration, picture: np.ndarray, panel: np.ndarray, scale: float, thickness: int,
-                 font_scale: float) -> None:
+def _draw_tracks(
+    calibration: Calibration, picture: np.ndarray, panel: np.ndarray, scale: float, thickness: int, font_scale: float
+) -> None:
     """Each wheel track's strip: its outline on the frame, its edges on the BEV panel."""
     if calibration.wheel_tracks is None:
         return

@@ -31,7 +31,14 @@ from siwnet.calibration.wheel_tracks import tracks_from_mapping
 MAX_IMAGE_SIDE = 16384
 MAX_BEV_SIDE = 4096
 
-ROS_KEYS = ("image_width", "image_height", "camera_name", "camera_matrix", "distortion_model", "distortion_coefficients")
+ROS_KEYS = (
+    "image_width",
+    "image_height",
+    "camera_name",
+    "camera_matrix",
+    "distortion_model",
+    "distortion_coefficients",
+)
 # Other camera_info keys, kept verbatim so that a ROS file survives being extended.
 ROS_EXTRA_KEYS = ("rectification_matrix", "projection_matrix", "binning_x", "binning_y", "roi")
 # A value as yaml.safe_load gave it, before the checks below have looked at it.
@@ -69,11 +76,15 @@ def load_camera_info(path: str | os.PathLike[str]) -> CameraInfo:
     """Read the intrinsics of a ROS camera_info YAML (a siwnet block, if any, is ignored)."""
     source = str(path)
     document = _read(path, source)
-    _require_mapping(document, source, "the file", "a ROS camera_info mapping (image_width, image_height, camera_matrix, ...)")
+    _require_mapping(
+        document, source, "the file", "a ROS camera_info mapping (image_width, image_height, camera_matrix, ...)"
+    )
     document = {key: value for key, value in document.items() if key != "siwnet"}
     info = _camera_info_from_mapping(document, source)
     if info.camera_matrix is None:
-        raise CalibrationError(f"{source}: camera_matrix: missing; expected {{rows: 3, cols: 3, data: [fx, 0, cx, 0, fy, cy, 0, 0, 1]}}")
+        raise CalibrationError(
+            f"{source}: camera_matrix: missing; expected {{rows: 3, cols: 3, data: [fx, 0, cx, 0, fy, cy, 0, 0, 1]}}"
+        )
     return info
 
 
@@ -90,8 +101,10 @@ def calibration_from_mapping(document: YamlValue, source: str = "calibration") -
     siwnet = document.get("siwnet")
     info = _camera_info_from_mapping({k: v for k, v in document.items() if k != "siwnet"}, source)
     if siwnet is None:
-        raise CalibrationError(f"{source}: siwnet: missing; expected the siwnet block (version, bev_size, "
-                               "roi_image_points, bev_from_image; see docs/calibration.md)")
+        raise CalibrationError(
+            f"{source}: siwnet: missing; expected the siwnet block (version, bev_size, "
+            "roi_image_points, bev_from_image; see docs/calibration.md)"
+        )
     _require_mapping(siwnet, source, "siwnet", "a mapping with version, bev_size, roi_image_points, bev_from_image")
     _reject_unknown(siwnet, SIWNET_KEYS, source, "siwnet.")
     for key in ("version", "bev_size", "roi_image_points", "bev_from_image"):
@@ -103,19 +116,29 @@ def calibration_from_mapping(document: YamlValue, source: str = "calibration") -
     bev_size = _int_pair(siwnet["bev_size"], source, "siwnet.bev_size", 2, MAX_BEV_SIDE)
     points = siwnet["roi_image_points"]
     if not (isinstance(points, list) and len(points) == 4):
-        raise CalibrationError(f"{source}: siwnet.roi_image_points: {_describe(points)}; {_EXPECTED['roi_image_points']}")
+        raise CalibrationError(
+            f"{source}: siwnet.roi_image_points: {_describe(points)}; {_EXPECTED['roi_image_points']}"
+        )
     roi_image_points = np.array(
         [_number_list(point, 2, source, f"siwnet.roi_image_points[{i}]") for i, point in enumerate(points)]
     )
     bev_from_image = _matrix(siwnet["bev_from_image"], 3, 3, source, "siwnet.bev_from_image")
-    ground_roi_m = _number_mapping(siwnet.get("ground_roi_m"), GROUND_ROI_KEYS, GROUND_ROI_KEYS, source, "siwnet.ground_roi_m")
+    ground_roi_m = _number_mapping(
+        siwnet.get("ground_roi_m"), GROUND_ROI_KEYS, GROUND_ROI_KEYS, source, "siwnet.ground_roi_m"
+    )
     mount = _number_mapping(siwnet.get("mount"), MOUNT_KEYS, ("height_m",), source, "siwnet.mount")
     if mount is not None:
         mount = {key: mount.get(key, 0.0) for key in MOUNT_KEYS}
     intrinsics = {field.name: getattr(info, field.name) for field in dataclasses.fields(CameraInfo)}
-    return Calibration(**intrinsics, bev_size=bev_size, roi_image_points=roi_image_points,
-                       bev_from_image=bev_from_image, ground_roi_m=ground_roi_m, mount=mount,
-                       wheel_tracks=tracks_from_mapping(siwnet.get("wheel_tracks"), source))
+    return Calibration(
+        **intrinsics,
+        bev_size=bev_size,
+        roi_image_points=roi_image_points,
+        bev_from_image=bev_from_image,
+        ground_roi_m=ground_roi_m,
+        mount=mount,
+        wheel_tracks=tracks_from_mapping(siwnet.get("wheel_tracks"), source),
+    )
 
 
 def _camera_info_from_mapping(document: dict[str, YamlValue], source: str) -> CameraInfo:
@@ -142,7 +165,9 @@ def _camera_info_from_mapping(document: dict[str, YamlValue], source: str) -> Ca
     coefficients = None
     if document.get("distortion_coefficients") is not None:
         if model is None:
-            raise CalibrationError(f"{source}: distortion_model: missing; expected one of {', '.join(lens.DISTORTION_MODELS)}")
+            raise CalibrationError(
+                f"{source}: distortion_model: missing; expected one of {', '.join(lens.DISTORTION_MODELS)}"
+            )
         if not isinstance(model, str) or model not in lens.DISTORTION_MODELS:
             raise CalibrationError(
                 f"{source}: distortion_model: {_shown(model)} is not supported; "
@@ -254,15 +279,18 @@ def _matrix(value: YamlValue, rows: int, cols: int, source: str, key: str) -> np
     if not isinstance(value, dict) or set(value) != {"rows", "cols", "data"}:
         raise CalibrationError(f"{source}: {key}: {_describe(value)}; {expected}")
     if value["rows"] != rows or value["cols"] != cols or not _is_int(value["rows"]) or not _is_int(value["cols"]):
-        raise CalibrationError(f"{source}: {key}: rows {_shown(value['rows'])}, cols {_shown(value['cols'])}; {expected}")
+        raise CalibrationError(
+            f"{source}: {key}: rows {_shown(value['rows'])}, cols {_shown(value['cols'])}; {expected}"
+        )
     data = value["data"]
     if not (isinstance(data, list) and len(data) == rows * cols):
         raise CalibrationError(f"{source}: {key}.data: {_describe(data)}; {expected}")
     return np.array([_finite(item, source, f"{key}.data[{i}]") for i, item in enumerate(data)]).reshape(rows, cols)
 
 
-def _number_mapping(value: YamlValue, known: tuple[str, ...], required: tuple[str, ...], source: str,
-                    key: str) -> dict[str, float] | None:
+def _number_mapping(
+    value: YamlValue, known: tuple[str, ...], required: tuple[str, ...], source: str, key: str
+) -> dict[str, float] | None:
     if value is None:
         return None
     _require_mapping(value, source, key, f"a mapping with {', '.join(known)}")

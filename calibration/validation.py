@@ -55,7 +55,9 @@ def _check_quadrilateral(points: np.ndarray, source: str) -> None:
             f"{key}: the ROI is degenerate (coincident or collinear corners, area {area:.3g} px^2); "
             "expected four distinct corners of a convex quadrilateral"
         )
-    if _segments_cross(points[0], points[1], points[2], points[3]) or _segments_cross(points[1], points[2], points[3], points[0]):
+    if _segments_cross(points[0], points[1], points[2], points[3]) or _segments_cross(
+        points[1], points[2], points[3], points[0]
+    ):
         raise CalibrationError(
             f"{key}: the ROI is self-intersecting; expected the corners in the order TL, TR, BR, BL "
             "(far-left, far-right, near-right, near-left)"
@@ -84,7 +86,9 @@ def _check_homography(calibration: Calibration, source: str) -> None:
     normalised = _normalised_homography(matrix, calibration.image_size, calibration.bev_size)
     singular_values = np.linalg.svd(normalised, compute_uv=False) if np.any(normalised) else np.zeros(3)
     if singular_values[-1] <= 1e-12 * singular_values[0] or not singular_values[0] > 0:
-        raise CalibrationError(f"{key}: the homography is singular; recompute it with `siwnet calibrate points` or `ground`")
+        raise CalibrationError(
+            f"{key}: the homography is singular; recompute it with `siwnet calibrate points` or `ground`"
+        )
     condition = singular_values[0] / singular_values[-1]
     if condition > MAX_CONDITION:
         raise CalibrationError(
@@ -150,11 +154,15 @@ def _check_ground(calibration: Calibration, source: str) -> None:
         )
     if mount is not None:
         if not mount["height_m"] > 0:
-            raise CalibrationError(f"{source}: siwnet.mount.height_m: {mount['height_m']}; "
-                                   "expected the camera height above the road (> 0 m)")
+            raise CalibrationError(
+                f"{source}: siwnet.mount.height_m: {mount['height_m']}; "
+                "expected the camera height above the road (> 0 m)"
+            )
         for key in ("pitch_deg", "roll_deg", "yaw_deg"):
             if not abs(mount[key]) < 90:
-                raise CalibrationError(f"{source}: siwnet.mount.{key}: {mount[key]}; expected an angle between -90 and 90 degrees")
+                raise CalibrationError(
+                    f"{source}: siwnet.mount.{key}: {mount[key]}; expected an angle between -90 and 90 degrees"
+                )
     if roi is None or mount is None or calibration.camera_matrix is None:
         return
     image_from_ground = geometry.image_from_ground(

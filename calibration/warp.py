@@ -81,7 +81,9 @@ class BevWarp:
     def check_frame(self, frame: object) -> None:
         """Raise FrameError unless `frame` suits this calibration."""
         if not isinstance(frame, np.ndarray) or frame.dtype != np.uint8 or frame.ndim != 3 or frame.shape[2] != 3:
-            got = f"{frame.dtype} array of shape {frame.shape}" if isinstance(frame, np.ndarray) else type(frame).__name__
+            got = (
+                f"{frame.dtype} array of shape {frame.shape}" if isinstance(frame, np.ndarray) else type(frame).__name__
+            )
             raise FrameError(f"frame is a {got}; expected an H x W x 3 uint8 BGR image")
         height, width = frame.shape[:2]
         if (width, height) != self.frame_size:
@@ -97,7 +99,10 @@ class BevWarp:
         if out is None:
             out = np.empty((height, width, 3), np.uint8)
         elif not (
-            isinstance(out, np.ndarray) and out.shape == (height, width, 3) and out.dtype == np.uint8 and out.flags.c_contiguous
+            isinstance(out, np.ndarray)
+            and out.shape == (height, width, 3)
+            and out.dtype == np.uint8
+            and out.flags.c_contiguous
         ):
             raise ValueError(f"out must be a C-contiguous {height}x{width}x3 uint8 array for this BEV")
         if self._supersampled is None:  # not anti-aliased

@@ -52,8 +52,10 @@ def track_columns(calibration: Calibration, tracks: WheelTracks) -> dict[str, tu
     columns = {}
     for name, side in zip(TRACK_NAMES, (1.0, -1.0)):
         centre = side * tracks.track_width_m / 2
-        spans = [(left - y) / (left + right) * last_column for y in (centre + tracks.strip_width_m / 2,
-                                                                     centre - tracks.strip_width_m / 2)]
+        spans = [
+            (left - y) / (left + right) * last_column
+            for y in (centre + tracks.strip_width_m / 2, centre - tracks.strip_width_m / 2)
+        ]
         columns[name] = (min(spans), max(spans))
     return columns
 
@@ -88,32 +90,44 @@ def check_wheel_tracks(calibration: Calibration, source: str) -> None:
         if not math.isfinite(value):
             raise CalibrationError(f"{key}.{name}: {value}; expected a finite number of metres")
     if not 0 < tracks.track_width_m <= MAX_TRACK_WIDTH_M:
-        raise CalibrationError(f"{key}.track_width_m: {tracks.track_width_m:g}; expected the distance between the "
-                               f"wheel centres, above 0 and at most {MAX_TRACK_WIDTH_M:g} m")
+        raise CalibrationError(
+            f"{key}.track_width_m: {tracks.track_width_m:g}; expected the distance between the "
+            f"wheel centres, above 0 and at most {MAX_TRACK_WIDTH_M:g} m"
+        )
     if not MIN_STRIP_WIDTH_M <= tracks.strip_width_m < tracks.track_width_m:
-        raise CalibrationError(f"{key}.strip_width_m: {tracks.strip_width_m:g}; expected at least "
-                               f"{MIN_STRIP_WIDTH_M:g} m and less than track_width_m ({tracks.track_width_m:g}), "
-                               "so that the strips do not overlap")
+        raise CalibrationError(
+            f"{key}.strip_width_m: {tracks.strip_width_m:g}; expected at least "
+            f"{MIN_STRIP_WIDTH_M:g} m and less than track_width_m ({tracks.track_width_m:g}), "
+            "so that the strips do not overlap"
+        )
     if calibration.ground_roi_m is not None and tracks.roi_width_m is not None:
-        raise CalibrationError(f"{key}.roi_width_m: the file has ground_roi_m, which sets the ROI's width; "
-                               "remove roi_width_m")
+        raise CalibrationError(
+            f"{key}.roi_width_m: the file has ground_roi_m, which sets the ROI's width; remove roi_width_m"
+        )
     if calibration.ground_roi_m is None:
         if tracks.roi_width_m is None:
-            raise CalibrationError(f"{key}.roi_width_m: missing; without ground_roi_m the ROI's width on the "
-                                   "ground (metres) places the tracks: `siwnet calibrate tracks --roi-width M`")
+            raise CalibrationError(
+                f"{key}.roi_width_m: missing; without ground_roi_m the ROI's width on the "
+                "ground (metres) places the tracks: `siwnet calibrate tracks --roi-width M`"
+            )
         if not 0 < tracks.roi_width_m <= MAX_ROI_WIDTH_M:
-            raise CalibrationError(f"{key}.roi_width_m: {tracks.roi_width_m:g}; expected the ROI's width on the "
-                                   f"ground, above 0 and at most {MAX_ROI_WIDTH_M:g} m")
+            raise CalibrationError(
+                f"{key}.roi_width_m: {tracks.roi_width_m:g}; expected the ROI's width on the "
+                f"ground, above 0 and at most {MAX_ROI_WIDTH_M:g} m"
+            )
     left, right = lateral_extent(calibration, tracks)
     reach = (tracks.track_width_m + tracks.strip_width_m) / 2
     if reach > left + 1e-9 or reach > right + 1e-9:
         raise CalibrationError(
             f"{key}: the strips reach {reach:g} m either side of the centre line, beyond the ROI "
-            f"({left:g} m left, {right:g} m right); expected a narrower track or strip, or a wider ROI")
+            f"({left:g} m left, {right:g} m right); expected a narrower track or strip, or a wider ROI"
+        )
     for name, (first, last) in track_columns(calibration, tracks).items():
         if last - first < MIN_STRIP_COLUMNS:
-            raise CalibrationError(f"{key}: the {name} strip covers {last - first:.2f} BEV columns, fewer than "
-                                   f"{MIN_STRIP_COLUMNS:g}; expected a wider strip or a larger BEV")
+            raise CalibrationError(
+                f"{key}: the {name} strip covers {last - first:.2f} BEV columns, fewer than "
+                f"{MIN_STRIP_COLUMNS:g}; expected a wider strip or a larger BEV"
+            )
 
 
 def tracks_from_mapping(value: object, source: str) -> WheelTracks | None:

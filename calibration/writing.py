@@ -78,7 +78,9 @@ def save_calibration(calibration: Calibration, path: str | os.PathLike[str]) -> 
     """
     path = Path(path)
     validate(calibration, str(path))
-    text = HEADER + yaml.safe_dump(calibration_to_mapping(calibration), sort_keys=False, default_flow_style=None, width=4096)
+    text = HEADER + yaml.safe_dump(
+        calibration_to_mapping(calibration), sort_keys=False, default_flow_style=None, width=4096
+    )
     # What is written must read back: the same checks as load_calibration (limits, types,
     # the geometry after rounding), so that no tool writes a file that `check` refuses.
     try:

@@ -30,13 +30,23 @@ def build_parser(prog: str) -> argparse.ArgumentParser:
     parser.add_argument("model", help="ONNX model of the contract (from `siwnet export`), fp32 or int8")
     parser.add_argument("--calib", required=True, metavar="FILE", help="the camera's calibration file")
     parser.add_argument("-o", "--output", required=True, metavar="FILE", help="baked ONNX model to write")
-    parser.add_argument("--input", choices=PIXEL_FORMATS, default="bgr",
-                        help="pixel format of the frames: bgr (default) or rgb [N, H, W, 3], nv12 [N, H*3/2, W]")
-    parser.add_argument("--scale", type=int, choices=DECODE_REDUCTIONS, default=1, metavar="K",
-                        help="frames come at 1/K of the calibrated size (JPEGs decoded at a reduced scale): "
-                        "1 (default), 2, 4 or 8")
-    parser.add_argument("--antialias", action="store_true",
-                        help="bake the anti-aliased warp (sub-samples per BEV pixel, area average)")
+    parser.add_argument(
+        "--input",
+        choices=PIXEL_FORMATS,
+        default="bgr",
+        help="pixel format of the frames: bgr (default) or rgb [N, H, W, 3], nv12 [N, H*3/2, W]",
+    )
+    parser.add_argument(
+        "--scale",
+        type=int,
+        choices=DECODE_REDUCTIONS,
+        default=1,
+        metavar="K",
+        help="frames come at 1/K of the calibrated size (JPEGs decoded at a reduced scale): 1 (default), 2, 4 or 8",
+    )
+    parser.add_argument(
+        "--antialias", action="store_true", help="bake the anti-aliased warp (sub-samples per BEV pixel, area average)"
+    )
     options.add_trust(parser)
     return parser
 
@@ -54,8 +64,15 @@ def main(argv: list[str], prog: str = "siwnet bake") -> int:
             text = data.decode("utf-8")
         except UnicodeDecodeError:
             raise CalibrationError(f"{args.calib}: not a text file (UTF-8 YAML expected)") from None
-        baked, report = bake(load_model(args.model, model_data), text, args.input, args.scale, args.antialias,
-                             model_name=args.model, calibration_name=args.calib)
+        baked, report = bake(
+            load_model(args.model, model_data),
+            text,
+            args.input,
+            args.scale,
+            args.antialias,
+            model_name=args.model,
+            calibration_name=args.calib,
+        )
         write_baked(baked, args.output)
     except (ExportError, CalibrationError, OutputError, UsageError, UntrustedFileError, ValueError) as error:
         print(f"{prog}: {error}", file=sys.stderr)
@@ -64,11 +81,15 @@ def main(argv: list[str], prog: str = "siwnet bake") -> int:
         print(f"{prog}: {write_failure(args.output, error)}", file=sys.stderr)
         return 2
     shape = "x".join(str(v) for v in ("N", *report.frame_shape))
-    print(f"wrote {args.output}: input frame uint8 [{shape}] {report.pixel_format}"
-          f"{f' at 1/{report.scale} scale' if report.scale > 1 else ''}, warp {report.warp}")
+    print(
+        f"wrote {args.output}: input frame uint8 [{shape}] {report.pixel_format}"
+        f"{f' at 1/{report.scale} scale' if report.scale > 1 else ''}, warp {report.warp}"
+    )
     if trust is not None:
-        print(f"{args.output} is not signed: sign it (`siwnet sign {args.output} --key KEY`) before it runs "
-              "under the policy")
+        print(
+            f"{args.output} is not signed: sign it (`siwnet sign {args.output} --key KEY`) before it runs "
+            "under the policy"
+        )
     return 0
 
 

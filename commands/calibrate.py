@@ -70,26 +70,46 @@ def main(argv: list[str], prog: str = "siwnet calibrate") -> int:
 
 def build_parser(prog: str) -> argparse.ArgumentParser:
     parser = OneLineParser(prog=prog, description="Make, check and preview a per-camera calibration file.")
-    actions = parser.add_subparsers(dest="action", parser_class=OneLineParser, metavar="{points,ground,tracks,check,preview,web}")
+    actions = parser.add_subparsers(
+        dest="action", parser_class=OneLineParser, metavar="{points,ground,tracks,check,preview,web}"
+    )
 
-    points = actions.add_parser("points", help="calibration from four image points TL TR BR BL (e.g. picked on lane markings)")
-    points.add_argument("--image-size", type=image_size_argument, required=True, metavar="WxH", help="frame size, e.g. 1920x1024")
+    points = actions.add_parser(
+        "points", help="calibration from four image points TL TR BR BL (e.g. picked on lane markings)"
+    )
     points.add_argument(
-        "--points", type=point_argument, nargs=4, required=True, metavar="X,Y",
+        "--image-size", type=image_size_argument, required=True, metavar="WxH", help="frame size, e.g. 1920x1024"
+    )
+    points.add_argument(
+        "--points",
+        type=point_argument,
+        nargs=4,
+        required=True,
+        metavar="X,Y",
         help="ROI corners in undistorted image pixels: far-left, far-right, near-right, near-left",
     )
-    points.add_argument("--intrinsics", type=Path, help="optional ROS camera_info YAML whose camera matrix and distortion to keep")
-    points.add_argument("--camera-name", default="camera", help="camera_name to store (default: camera, or the intrinsics')")
+    points.add_argument(
+        "--intrinsics", type=Path, help="optional ROS camera_info YAML whose camera matrix and distortion to keep"
+    )
+    points.add_argument(
+        "--camera-name", default="camera", help="camera_name to store (default: camera, or the intrinsics')"
+    )
     _output_arguments(points)
     points.set_defaults(run=run_points)
 
     ground = actions.add_parser("ground", help="calibration from intrinsics, mount and a metric ROI on a flat road")
-    ground.add_argument("--intrinsics", type=Path, required=True, help="ROS camera_info YAML (camera_matrix, optional distortion)")
+    ground.add_argument(
+        "--intrinsics", type=Path, required=True, help="ROS camera_info YAML (camera_matrix, optional distortion)"
+    )
     ground.add_argument("--height", type=float, required=True, help="camera height above the road, metres")
     ground.add_argument("--pitch-deg", type=float, default=0.0, help="downward tilt of the camera (default 0)")
-    ground.add_argument("--roll-deg", type=float, default=0.0, help="roll, positive lowers the camera's right side (default 0)")
+    ground.add_argument(
+        "--roll-deg", type=float, default=0.0, help="roll, positive lowers the camera's right side (default 0)"
+    )
     ground.add_argument("--yaw-deg", type=float, default=0.0, help="yaw, positive turns the camera left (default 0)")
-    ground.add_argument("--near", type=float, default=6.5, help="near edge of the ROI, metres ahead (default 6.5, the paper's)")
+    ground.add_argument(
+        "--near", type=float, default=6.5, help="near edge of the ROI, metres ahead (default 6.5, the paper's)"
+    )
     ground.add_argument("--far", type=float, default=17.5, help="far edge of the ROI, metres ahead (default 17.5)")
     ground.add_argument("--left", type=float, default=2.0, help="ROI extent to the left, metres (default 2)")
     ground.add_argument("--right", type=float, default=2.0, help="ROI extent to the right, metres (default 2)")
@@ -98,13 +118,27 @@ def build_parser(prog: str) -> argparse.ArgumentParser:
 
     tracks = actions.add_parser("tracks", help="add the left and right wheel tracks (strips along the ROI) to a file")
     tracks.add_argument("calibration", type=Path, help="calibration file to add them to (rewritten in place)")
-    tracks.add_argument("--track-width", type=float, required=True, metavar="M",
-                        help="distance between the left and right wheel centres, metres (a car: about 1.55)")
-    tracks.add_argument("--strip-width", type=float, default=0.5, metavar="M",
-                        help="width of each track's strip, centred on its wheels (default 0.5 m)")
-    tracks.add_argument("--roi-width", type=float, metavar="M",
-                        help="the ROI's width on the ground, metres, centred on the vehicle; only for a file "
-                        "without ground_roi_m (made with `calibrate points`)")
+    tracks.add_argument(
+        "--track-width",
+        type=float,
+        required=True,
+        metavar="M",
+        help="distance between the left and right wheel centres, metres (a car: about 1.55)",
+    )
+    tracks.add_argument(
+        "--strip-width",
+        type=float,
+        default=0.5,
+        metavar="M",
+        help="width of each track's strip, centred on its wheels (default 0.5 m)",
+    )
+    tracks.add_argument(
+        "--roi-width",
+        type=float,
+        metavar="M",
+        help="the ROI's width on the ground, metres, centred on the vehicle; only for a file "
+        "without ground_roi_m (made with `calibrate points`)",
+    )
     tracks.add_argument("-o", "--output", type=Path, help="write to this file instead (with --force to replace one)")
     tracks.add_argument("--force", action="store_true", help="replace an existing -o file")
     tracks.set_defaults(run=run_tracks)
@@ -129,10 +163,18 @@ def build_parser(prog: str) -> argparse.ArgumentParser:
     start.add_argument("--intrinsics", type=Path, help="ROS camera_info YAML: keeps its lens, allows ground geometry")
     web.add_argument("-o", "--output", type=Path, help="calibration file the page saves (default: the --calib file)")
     web.add_argument("--force", action="store_true", help="let the page replace an existing output file")
-    web.add_argument("--bev-size", type=bev_size_argument, default=DEFAULT_BEV_SIZE, metavar="WxH",
-                     help="warp output size without --calib (default 324x324)")
-    web.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1; another "
-                     "address needs --token-file)")
+    web.add_argument(
+        "--bev-size",
+        type=bev_size_argument,
+        default=DEFAULT_BEV_SIZE,
+        metavar="WxH",
+        help="warp output size without --calib (default 324x324)",
+    )
+    web.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="address to listen on (default 127.0.0.1; another address needs --token-file)",
+    )
     options.add_token_file(web)
     options.add_trust(web)
     web.add_argument("--port", type=int, default=8765, help="port to listen on (default 8765; 0 picks a free one)")
@@ -142,7 +184,11 @@ def build_parser(prog: str) -> argparse.ArgumentParser:
 
 def _output_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "--bev-size", type=bev_size_argument, default=DEFAULT_BEV_SIZE, metavar="WxH", help="warp output size (default 324x324)"
+        "--bev-size",
+        type=bev_size_argument,
+        default=DEFAULT_BEV_SIZE,
+        metavar="WxH",
+        help="warp output size (default 324x324)",
     )
     parser.add_argument("-o", "--output", type=Path, required=True, help="calibration file to write")
     parser.add_argument("--force", action="store_true", help="replace an existing output file")
@@ -198,8 +244,9 @@ def _save(calibration: Calibration, path: Path) -> None:
 def run_points(args) -> int:
     _check_output(args.output, args.force)
     info = load_camera_info(args.intrinsics) if args.intrinsics else None
-    calibration = calibration_from_points(args.image_size, np.array(args.points), args.bev_size, args.camera_name, info,
-                                          source="--points")
+    calibration = calibration_from_points(
+        args.image_size, np.array(args.points), args.bev_size, args.camera_name, info, source="--points"
+    )
     _save(calibration, args.output)
     return 0
 
@@ -208,8 +255,16 @@ def run_ground(args) -> int:
     _check_output(args.output, args.force)
     info = load_camera_info(args.intrinsics)
     calibration = calibration_from_ground(
-        info, args.height, args.near, args.far, args.left, args.right,
-        args.pitch_deg, args.roll_deg, args.yaw_deg, args.bev_size,
+        info,
+        args.height,
+        args.near,
+        args.far,
+        args.left,
+        args.right,
+        args.pitch_deg,
+        args.roll_deg,
+        args.yaw_deg,
+        args.bev_size,
     )
     _save(calibration, args.output)
     return 0
@@ -227,8 +282,10 @@ def run_tracks(args) -> int:
     if calibration.ground_roi_m is not None and args.roi_width is not None:
         raise UsageError("--roi-width: the file has ground_roi_m, which sets the ROI's width; leave --roi-width out")
     if calibration.ground_roi_m is None and args.roi_width is None:
-        raise UsageError(f"{args.calibration} has no ground geometry (ground_roi_m): give the ROI's width on the "
-                         "ground with --roi-width M")
+        raise UsageError(
+            f"{args.calibration} has no ground geometry (ground_roi_m): give the ROI's width on the "
+            "ground with --roi-width M"
+        )
     tracks = WheelTracks(args.track_width, args.strip_width, args.roi_width)
     _save(dataclasses.replace(calibration, wheel_tracks=tracks), output)
     return 0
@@ -258,8 +315,10 @@ def _baked_calibration(path: Path):
     try:
         session = open_model(path, SessionSettings(intra_op_threads=1), "cpu")
         if not is_baked(session):
-            raise CalibrationError(f"{path}: not a baked model (its input is not the camera frame): "
-                                   "give the calibration file, or bake the model with `siwnet bake`")
+            raise CalibrationError(
+                f"{path}: not a baked model (its input is not the camera frame): "
+                "give the calibration file, or bake the model with `siwnet bake`"
+            )
         return calibration_from_text(read_baked_input(session, str(path)).calibration_text, f"{path} (its calibration)")
     except ModelContractError as error:
         raise CalibrationError(str(error)) from None
@@ -305,8 +364,9 @@ def run_web(args) -> int:
         raise UsageError(f"cannot listen on {args.host}:{args.port}: {error.strerror or error}") from None
     print(f"calibration page on {server.url} (saves {output}); Ctrl-C to stop", flush=True)
     if access is not None:
-        access.announce = lambda code: print(f"calibration page: next one-time login link "
-                                             f"{login_link(server.url, code)}", flush=True)
+        access.announce = lambda code: print(
+            f"calibration page: next one-time login link {login_link(server.url, code)}", flush=True
+        )
         for line in page_lines(server.url, args.host, args.token_file, access, "calibration page"):
             print(line, flush=True)
     try:
@@ -344,8 +404,10 @@ def tracks_summary(calibration: Calibration) -> str:
     """One line: the wheel tracks in metres and the BEV columns each strip covers."""
     tracks = calibration.wheel_tracks
     assert tracks is not None
-    spans = "; ".join(f"{name} BEV columns {first:.1f} to {last:.1f}"
-                      for name, (first, last) in track_columns(calibration, tracks).items())
+    spans = "; ".join(
+        f"{name} BEV columns {first:.1f} to {last:.1f}"
+        for name, (first, last) in track_columns(calibration, tracks).items()
+    )
     width = "" if tracks.roi_width_m is None else f", ROI {tracks.roi_width_m:g} m wide"
     return f"wheel tracks: {tracks.track_width_m:g} m apart, strips {tracks.strip_width_m:g} m wide{width}: {spans}"
 
@@ -353,7 +415,9 @@ def tracks_summary(calibration: Calibration) -> str:
 def summary(calibration: Calibration) -> str:
     """The human-readable summary `calibrate check` prints."""
     # The name is the file's text: escaped, so that it cannot move the cursor or hide a line.
-    lines = [f"camera: {escape_text(calibration.camera_name)}, {calibration.image_width}x{calibration.image_height} pixels"]
+    lines = [
+        f"camera: {escape_text(calibration.camera_name)}, {calibration.image_width}x{calibration.image_height} pixels"
+    ]
     if calibration.camera_matrix is not None:
         k = calibration.camera_matrix
         lens = f"{calibration.distortion_model} distortion" if calibration.has_distortion else "no lens distortion"
@@ -370,7 +434,9 @@ def summary(calibration: Calibration) -> str:
     lines.append(f"roi area: {area:.0f} px^2 ({share:.1f}% of the image)")
     if calibration.ground_roi_m is not None:
         roi = calibration.ground_roi_m
-        lines.append(f"ground roi: {roi['near']:g} to {roi['far']:g} m ahead, {roi['left']:g} m left, {roi['right']:g} m right")
+        lines.append(
+            f"ground roi: {roi['near']:g} to {roi['far']:g} m ahead, {roi['left']:g} m left, {roi['right']:g} m right"
+        )
     if calibration.mount is not None:
         mount = calibration.mount
         lines.append(

@@ -1,6 +1,6 @@
 """A contact sheet of a synthetic data set: each frame beside its BEV, captioned.
 
-    python -m siwnet.commands.contact_sheet examples -o docs/synth_examples.jpg
+python -m siwnet.commands.contact_sheet examples -o docs/synth_examples.jpg
 """
 
 from __future__ import annotations
@@ -18,7 +18,9 @@ from siwnet.synth.contact_sheet import contact_sheet
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m siwnet.commands.contact_sheet", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m siwnet.commands.contact_sheet", description=__doc__.splitlines()[0]
+    )
     parser.add_argument("folder", type=Path, help="a folder written by `siwnet synth`")
     parser.add_argument("-o", "--output", type=Path, required=True, help="JPEG to write")
     parser.add_argument("--quality", type=int, default=80)

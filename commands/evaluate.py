@@ -23,8 +23,9 @@ from siwnet.trust import UntrustedFileError
 
 
 def build_parser(prog: str) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog=prog, description="Evaluate an ONNX model on a labelled set (MAE, RMSE, "
-                                     "interval score, CRPS, coverage).")
+    parser = argparse.ArgumentParser(
+        prog=prog, description="Evaluate an ONNX model on a labelled set (MAE, RMSE, interval score, CRPS, coverage)."
+    )
     options.add_model(parser, int8=False, required=True)
     parser.add_argument("--data", required=True, help="labels CSV of the test set")
     options.add_calibration(parser, help="camera file: warp full frames; without it images are already BEVs")
@@ -46,11 +47,29 @@ def main(argv: list[str], prog: str = "siwnet eval") -> int:
             raise UsageError(f"cannot write {args.predictions}: folder {Path(args.predictions).parent} does not exist")
         if args.skip_self_test:
             options.say_self_test_skipped(prog)
-        result = evaluate(args.model, args.data, args.calib, args.val, options.threads_or_cores(args.threads),
-                          args.predictions, args.decode, args.provider, args.max_pixels,
-                          self_test=not args.skip_self_test, trust=options.trust_policy(args.trusted_key))
-    except (UsageError, ModelContractError, ProviderError, CalibrationError, LabelsError, FrameError,
-            UntrustedFileError, ValueError) as error:
+        result = evaluate(
+            args.model,
+            args.data,
+            args.calib,
+            args.val,
+            options.threads_or_cores(args.threads),
+            args.predictions,
+            args.decode,
+            args.provider,
+            args.max_pixels,
+            self_test=not args.skip_self_test,
+            trust=options.trust_policy(args.trusted_key),
+        )
+    except (
+        UsageError,
+        ModelContractError,
+        ProviderError,
+        CalibrationError,
+        LabelsError,
+        FrameError,
+        UntrustedFileError,
+        ValueError,
+    ) as error:
         print(f"{prog}: {error}", file=sys.stderr)
         return 2
     except OSError as error:  # the predictions file could not be written, or a file vanished while read

@@ -16,8 +16,11 @@ def main(argv: list[str], prog: str = "siwnet import-reference") -> int:
     parser.add_argument("--base", required=True, help="RUN_base.pth: backbone and point head")
     parser.add_argument("--pi", required=True, help="RUN_pi.pth: prediction-interval head")
     parser.add_argument("-o", "--output", required=True, help="checkpoint to write (siwnet format)")
-    parser.add_argument("--trained-on", default="reference implementation (mean/std of its training set)",
-                        help="free text for the model's metadata: data set and recipe")
+    parser.add_argument(
+        "--trained-on",
+        default="reference implementation (mean/std of its training set)",
+        help="free text for the model's metadata: data set and recipe",
+    )
     args = parser.parse_args(argv)
     try:
         check_output_path(args.output)
@@ -31,5 +34,7 @@ def main(argv: list[str], prog: str = "siwnet import-reference") -> int:
         size = sum(t.numel() * t.element_size() for t in checkpoint.state_dict.values())
         print(f"{prog}: {write_failure(args.output, error, needed_bytes=size)}", file=sys.stderr)
         return 2
-    print(f"wrote {args.output} ({len(checkpoint.state_dict)} tensors, weights sha256 {checkpoint.weights_sha256()[:12]})")
+    print(
+        f"wrote {args.output} ({len(checkpoint.state_dict)} tensors, weights sha256 {checkpoint.weights_sha256()[:12]})"
+    )
     return 0

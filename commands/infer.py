@@ -42,38 +42,65 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
         description="Estimate road friction (with a 90% interval) for camera frames: image files or folders.",
         epilog="Exit codes: 0 all inputs ok, 1 some inputs failed, 2 nothing could run.",
     )
-    parser.add_argument("paths", nargs="*", metavar="PATH", help="image files (JPEG, PNG, TIFF, BMP, WebP, PPM/PGM) "
-                        "or folders of them, or ROS bags (.bag, .mcap, .db3, a ROS 2 bag folder)")
+    parser.add_argument(
+        "paths",
+        nargs="*",
+        metavar="PATH",
+        help="image files (JPEG, PNG, TIFF, BMP, WebP, PPM/PGM) "
+        "or folders of them, or ROS bags (.bag, .mcap, .db3, a ROS 2 bag folder)",
+    )
     options.add_model(parser)
     options.add_calibration(parser)
     options.add_trust(parser)
     options.add_output(parser, help="results.csv or results.jsonl (default: CSV on stdout)")
-    parser.add_argument("--format", choices=("csv", "jsonl", "mcap"),
-                        help="output format (default: from the -o extension)")
+    parser.add_argument(
+        "--format", choices=("csv", "jsonl", "mcap"), help="output format (default: from the -o extension)"
+    )
     ros_options.add_topics(parser)
     parser.add_argument("-r", "--recursive", action="store_true", help="descend into sub-folders")
     parser.add_argument("--resume", action="store_true", help="skip inputs that already have an ok row in -o")
     parser.add_argument("--render", type=Path, metavar="DIR", help="write an annotated picture per frame to DIR")
     options.add_session(parser, threads="usable cores / workers, at least 1")
-    parser.add_argument("--workers", type=int, default=None,
-                        help="frames run in parallel, each wholly on one thread (default: one per usable core)")
+    parser.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        help="frames run in parallel, each wholly on one thread (default: one per usable core)",
+    )
     parser.add_argument("--batch", type=int, default=1, help="frames per model run (default 1)")
     options.add_decode(parser)
-    parser.add_argument("--frame-timeout", type=float, default=DEFAULT_FRAME_TIMEOUT, metavar="SECONDS",
-                        help=f"stop a model run that takes longer than this per frame; its frames get error rows "
-                        f"(default {DEFAULT_FRAME_TIMEOUT:g}; 0: no limit)")
+    parser.add_argument(
+        "--frame-timeout",
+        type=float,
+        default=DEFAULT_FRAME_TIMEOUT,
+        metavar="SECONDS",
+        help=f"stop a model run that takes longer than this per frame; its frames get error rows "
+        f"(default {DEFAULT_FRAME_TIMEOUT:g}; 0: no limit)",
+    )
     progress = parser.add_mutually_exclusive_group()
-    progress.add_argument("--progress", dest="progress", action="store_true", default=None,
-                          help="show a progress bar on stderr (default: when stderr is a terminal)")
+    progress.add_argument(
+        "--progress",
+        dest="progress",
+        action="store_true",
+        default=None,
+        help="show a progress bar on stderr (default: when stderr is a terminal)",
+    )
     progress.add_argument("--no-progress", dest="progress", action="store_false")
     parser.add_argument("-q", "--quiet", action="store_true", help="no summary on stderr")
     smoothing = parser.add_argument_group("fusion along a drive (docs/uncertainty.md)")
-    smoothing.add_argument("--smooth", type=float, metavar="SECONDS",
-                           help="fuse each frame with the frames before it, taken in time order; a gap longer "
-                           "than SECONDS starts afresh")
-    smoothing.add_argument("--times", type=Path, metavar="CSV",
-                           help="frame times for --smooth: a CSV with image and timestamp columns (a labels "
-                           "file); default: the files' modification times")
+    smoothing.add_argument(
+        "--smooth",
+        type=float,
+        metavar="SECONDS",
+        help="fuse each frame with the frames before it, taken in time order; a gap longer than SECONDS starts afresh",
+    )
+    smoothing.add_argument(
+        "--times",
+        type=Path,
+        metavar="CSV",
+        help="frame times for --smooth: a CSV with image and timestamp columns (a labels "
+        "file); default: the files' modification times",
+    )
     return parser
 
 
@@ -82,8 +109,11 @@ def main(argv: list[str] | None = None, prog: str = PROG) -> int:
     try:
         return _run(args, prog)
     except ResumeMismatchError as error:
-        redo = ("resume it with the --smooth and --times it was written with, or" if not error.fused else
-                "resume it without --smooth, or")
+        redo = (
+            "resume it with the --smooth and --times it was written with, or"
+            if not error.fused
+            else "resume it without --smooth, or"
+        )
         print(f"{prog}: {error}: {redo} rerun without --resume to write it anew", file=sys.stderr)
         return 2
     except (UsageError, OutputError) as error:
@@ -92,8 +122,11 @@ def main(argv: list[str] | None = None, prog: str = PROG) -> int:
     except BrokenPipeError:
         # The reader of stdout went away (`siwnet-infer dir | head`): stop at once, in one line.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        print(f"{prog}: stdout was closed by its reader, so the run stopped there; "
-              "give a result file with -o FILE to keep every row", file=sys.stderr)
+        print(
+            f"{prog}: stdout was closed by its reader, so the run stopped there; "
+            "give a result file with -o FILE to keep every row",
+            file=sys.stderr,
+        )
         return 128 + signal.SIGPIPE
 
 
@@ -111,9 +144,17 @@ def _run(args: argparse.Namespace, prog: str) -> int:
     inputs, smooth, drive = _smoothing(args, found.items, prog, bags)
     if args.skip_self_test:
         options.say_self_test_skipped(prog)
-    estimator = open_estimator(args.model, args.int8, args.calib, args.provider, threads, args.decode,
-                               args.max_pixels, self_test=not args.skip_self_test,
-                               trust=options.trust_policy(args.trusted_key))
+    estimator = open_estimator(
+        args.model,
+        args.int8,
+        args.calib,
+        args.provider,
+        threads,
+        args.decode,
+        args.max_pixels,
+        self_test=not args.skip_self_test,
+        trust=options.trust_policy(args.trusted_key),
+    )
     source = None if bags is None else _bag_frames(bags, estimator)
     if args.render is not None:
         try:
@@ -121,12 +162,23 @@ def _run(args: argparse.Namespace, prog: str) -> int:
         except OSError as error:
             raise UsageError(f"cannot create the render folder {args.render}: {error.strerror}") from None
     show_progress = sys.stderr.isatty() if args.progress is None else args.progress
-    summary = run_folder(estimator, inputs, args.output, fmt, resume=args.resume, render_dir=args.render,
-                         batch_size=args.batch, workers=workers, progress=show_progress,
-                         warn=lambda line: print(f"{prog}: {line}", file=sys.stderr),
-                         smooth=smooth and smooth(estimator),
-                         frame_timeout=args.frame_timeout or None, drive=drive, source=source,
-                         writer=_mcap_writer(args, fmt, inputs, source, estimator))
+    summary = run_folder(
+        estimator,
+        inputs,
+        args.output,
+        fmt,
+        resume=args.resume,
+        render_dir=args.render,
+        batch_size=args.batch,
+        workers=workers,
+        progress=show_progress,
+        warn=lambda line: print(f"{prog}: {line}", file=sys.stderr),
+        smooth=smooth and smooth(estimator),
+        frame_timeout=args.frame_timeout or None,
+        drive=drive,
+        source=source,
+        writer=_mcap_writer(args, fmt, inputs, source, estimator),
+    )
     return _report(summary, found, args.quiet, prog, smoothed=args.smooth is not None)
 
 
@@ -189,37 +241,51 @@ def _mcap_writer(args: argparse.Namespace, fmt: str, inputs: list, source, estim
 
     stamps = source.stamps() if source is not None else file_stamps(inputs)
     image_topic = ros_options.image_topic(args.out_topic) if args.with_images else None
-    mcap = McapFile(args.output, args.out_topic, image_topic, inputs=args.paths,
-                    metadata=None if estimator.self_tested else {"self_test": "skipped"})
+    mcap = McapFile(
+        args.output,
+        args.out_topic,
+        image_topic,
+        inputs=args.paths,
+        metadata=None if estimator.self_tested else {"self_test": "skipped"},
+    )
     return McapResultWriter(mcap, stamps, estimator.contract.interval_level)
 
 
 def _inputs(args: argparse.Namespace) -> Inputs:
     found = find_inputs(args.paths, args.recursive)
     if not found.items:
-        raise UsageError(f"no images ({', '.join(IMAGE_SUFFIXES)}) in {', '.join(args.paths)}"
-                         + ("" if args.recursive else " (use --recursive for sub-folders)"))
+        raise UsageError(
+            f"no images ({', '.join(IMAGE_SUFFIXES)}) in {', '.join(args.paths)}"
+            + ("" if args.recursive else " (use --recursive for sub-folders)")
+        )
     return found
 
 
 def _report(summary: RunSummary, found: Inputs, quiet: bool, prog: str, smoothed: bool = False) -> int:
     """The run's outcome on stderr, and its exit code (see the module docstring)."""
     if summary.model_stuck is not None:
-        print(f"{prog}: {summary.model_stuck}; stopped after {summary.done} of {summary.total} rows, every row "
-              "written is complete: check the model, then rerun with --resume", file=sys.stderr)
+        print(
+            f"{prog}: {summary.model_stuck}; stopped after {summary.done} of {summary.total} rows, every row "
+            "written is complete: check the model, then rerun with --resume",
+            file=sys.stderr,
+        )
         # The stuck run holds a worker thread that cannot be joined: leave without waiting for it.
         for stream in (sys.stdout, sys.stderr):
             if stream is not None:
                 stream.flush()
         os._exit(2)
     if summary.stopped_by is not None:
-        print(f"{prog}: stopped by signal {summary.stopped_by} after {summary.done} of {summary.total} rows; "
-              f"every row written is complete: rerun with --resume to finish"
-              + (" (with the same --smooth and --times)" if smoothed else ""), file=sys.stderr)
+        print(
+            f"{prog}: stopped by signal {summary.stopped_by} after {summary.done} of {summary.total} rows; "
+            f"every row written is complete: rerun with --resume to finish"
+            + (" (with the same --smooth and --times)" if smoothed else ""),
+            file=sys.stderr,
+        )
         return 128 + summary.stopped_by
     if summary.write_error is not None:
-        print(f"{prog}: {summary.write_error}; the rows written so far are complete (--resume continues)",
-              file=sys.stderr)
+        print(
+            f"{prog}: {summary.write_error}; the rows written so far are complete (--resume continues)", file=sys.stderr
+        )
         return 2
     if not quiet:
         skipped = found.describe_skipped()
@@ -251,14 +317,20 @@ def _smoothing(args: argparse.Namespace, inputs: list[tuple[str, Path]], prog: s
             raise UsageError(str(error)) from None
         missing = unlisted(times) if args.times is not None else []
         if missing:
-            print(f"{prog}: warning: {len(missing)} of {len(inputs)} inputs are not in the times file {args.times} "
-                  f"(e.g. {escape_text(missing[0])}); they are written unfused, after the others", file=sys.stderr)
+            print(
+                f"{prog}: warning: {len(missing)} of {len(inputs)} inputs are not in the times file {args.times} "
+                f"(e.g. {escape_text(missing[0])}); they are written unfused, after the others",
+                file=sys.stderr,
+            )
         ordered = time_order(inputs, times)
     order = [name for name, _ in ordered]
 
     def factory(estimator: FrictionEstimator):
-        fuse = DriveFilter(args.smooth, level=estimator.contract.interval_level,
-                           grip_from_friction=estimator.contract.grip_from_friction)
+        fuse = DriveFilter(
+            args.smooth,
+            level=estimator.contract.interval_level,
+            grip_from_friction=estimator.contract.grip_from_friction,
+        )
         return lambda name, estimate: fuse.update(estimate, times[name])
 
     return ordered, factory, DriveResume(order, times, args.smooth)

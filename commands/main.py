@@ -23,19 +23,31 @@ COMMANDS = {
     "synth": ("siwnet.commands.synth", "draw synthetic winter road frames with grip labels", False),
     "split": ("siwnet.commands.split", "split a labels CSV into train/val/test without leaking groups", False),
     "eval": ("siwnet.commands.evaluate", "evaluate an ONNX model on a labelled CSV (MAE, interval score, CRPS)", False),
-    "robustness": ("siwnet.commands.robustness", "how far the friction moves under camera, encoder and glass "
-                   "corruptions", False),
-    "fleet": ("siwnet.commands.fleet", "siwnet-infer's estimate for many frames on Ray Data, locally or on a cluster",
-              False),
+    "robustness": (
+        "siwnet.commands.robustness",
+        "how far the friction moves under camera, encoder and glass corruptions",
+        False,
+    ),
+    "fleet": (
+        "siwnet.commands.fleet",
+        "siwnet-infer's estimate for many frames on Ray Data, locally or on a cluster",
+        False,
+    ),
     "profile": ("siwnet.commands.profile", "per-stage latency of the inference path on pinned cores", False),
     "sign": ("siwnet.commands.sign", "sign model and camera files with the fleet's private key (FILE.sig)", False),
-    "verify": ("siwnet.commands.verify", "check a file's signature against trusted public keys: valid or invalid",
-               False),
+    "verify": (
+        "siwnet.commands.verify",
+        "check a file's signature against trusted public keys: valid or invalid",
+        False,
+    ),
     "train": ("siwnet.commands.train", "train SIWNet with the paper's two-stage recipe", True),
     "train-sigma": ("siwnet.commands.train_sigma", "retrain the sigma head on a model's frozen backbone", True),
     "export": ("siwnet.commands.export", "export a checkpoint to the ONNX model contract (fp32 or int8)", True),
-    "bake": ("siwnet.commands.bake", "put the camera's warp into the model: one ONNX file, frame in, friction out",
-             True),
+    "bake": (
+        "siwnet.commands.bake",
+        "put the camera's warp into the model: one ONNX file, frame in, friction out",
+        True,
+    ),
     "import-reference": ("siwnet.commands.import_reference", "convert the reference implementation's .pth files", True),
 }
 
@@ -128,8 +140,10 @@ def _dispatch(argv: list[str]) -> int:
         if needs_train and missing in {p.split(".")[0] for p in TRAIN_PACKAGES}:
             extra = EXTRA_OF.get(name, "train")
             install = "pip install 'siwnet[bake]'" if extra == "bake" else "pip install 'siwnet[train]' torch==2.13.0"
-            print(f"siwnet {name}: needs the [{extra}] extra ({missing} is not installed); install it with: {install}",
-                  file=sys.stderr)
+            print(
+                f"siwnet {name}: needs the [{extra}] extra ({missing} is not installed); install it with: {install}",
+                file=sys.stderr,
+            )
             return 2
         raise
     return module.main(rest, prog=f"siwnet {name}")

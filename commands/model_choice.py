@@ -18,9 +18,17 @@ from siwnet.runtime.session import ProviderError, SessionSettings
 from siwnet.trust import TrustError, TrustPolicy, UntrustedFileError
 
 
-def open_estimator(model: Path | None, int8: bool, calibration: Path | None, provider: str, threads: int,
-                   decode: str, max_pixels: int, self_test: bool = True,
-                   trust: TrustPolicy | None = None) -> FrictionEstimator:
+def open_estimator(
+    model: Path | None,
+    int8: bool,
+    calibration: Path | None,
+    provider: str,
+    threads: int,
+    decode: str,
+    max_pixels: int,
+    self_test: bool = True,
+    trust: TrustPolicy | None = None,
+) -> FrictionEstimator:
     """A FrictionEstimator of the given or bundled model and camera; UsageError with the reason otherwise
     (under a trust policy: also for a file without a valid signature by a trusted key)."""
     if model is None:
@@ -31,10 +39,17 @@ def open_estimator(model: Path | None, int8: bool, calibration: Path | None, pro
     # A baked model has its own camera; the bundled one serves plain models given no --calib.
     fallback = Path(DEFAULT_CAMERA) if calibration is None else None
     try:
-        estimator = FrictionEstimator(model, calibration, provider=provider,
-                                      settings=SessionSettings(intra_op_threads=threads), decode=decode,
-                                      max_pixels=max_pixels, fallback_calibration=fallback, self_test=self_test,
-                                      trust=trust)
+        estimator = FrictionEstimator(
+            model,
+            calibration,
+            provider=provider,
+            settings=SessionSettings(intra_op_threads=threads),
+            decode=decode,
+            max_pixels=max_pixels,
+            fallback_calibration=fallback,
+            self_test=self_test,
+            trust=trust,
+        )
     except (ModelContractError, CalibrationError, ProviderError, UntrustedFileError, TrustError) as error:
         raise UsageError(str(error)) from None
     return estimator

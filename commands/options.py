@@ -25,20 +25,33 @@ class UsageError(Exception):
 def add_model(parser: argparse.ArgumentParser, *, int8: bool = True, required: bool = False) -> None:
     """--model FILE, and with int8 the exclusive --int8 (the bundled int8 model)."""
     group = parser.add_mutually_exclusive_group() if int8 else parser
-    group.add_argument("--model", type=Path, required=required, metavar="FILE",
-                       help="ONNX model" + ("" if required else " (default: the bundled demo model)"))
+    group.add_argument(
+        "--model",
+        type=Path,
+        required=required,
+        metavar="FILE",
+        help="ONNX model" + ("" if required else " (default: the bundled demo model)"),
+    )
     if int8:
         group.add_argument("--int8", action="store_true", help="the bundled int8 demo model (faster on CPU)")
-    parser.add_argument("--skip-self-test", action="store_true",
-                        help="do not check the model's graph hash and known answers when it opens (for experiments "
-                             "only: its numbers are then not known to hold on this CPU)")
+    parser.add_argument(
+        "--skip-self-test",
+        action="store_true",
+        help="do not check the model's graph hash and known answers when it opens (for experiments "
+        "only: its numbers are then not known to hold on this CPU)",
+    )
 
 
 def add_trust(parser: argparse.ArgumentParser) -> None:
     """--trusted-key PUBLIC.pem (repeatable): the trust policy, with SIWNET_TRUSTED_KEYS (docs/signing.md)."""
-    parser.add_argument("--trusted-key", action="append", type=Path, metavar="PUBLIC.pem",
-                        help="run only models and camera files signed by this key (FILE.sig beside each; "
-                        f"repeatable; ${TRUSTED_KEYS_VARIABLE} adds keys: paths separated by {os.pathsep!r})")
+    parser.add_argument(
+        "--trusted-key",
+        action="append",
+        type=Path,
+        metavar="PUBLIC.pem",
+        help="run only models and camera files signed by this key (FILE.sig beside each; "
+        f"repeatable; ${TRUSTED_KEYS_VARIABLE} adds keys: paths separated by {os.pathsep!r})",
+    )
 
 
 def trust_policy(trusted_keys: list[Path] | None) -> TrustPolicy | None:
@@ -51,9 +64,13 @@ def trust_policy(trusted_keys: list[Path] | None) -> TrustPolicy | None:
 
 def add_token_file(parser: argparse.ArgumentParser) -> None:
     """--token-file FILE: the token a page asks every request for; needed off loopback."""
-    parser.add_argument("--token-file", type=Path, metavar="FILE",
-                        help="a file holding the page's token (e.g. `openssl rand -hex 32`): every request must "
-                        "carry it; needed on any address but loopback")
+    parser.add_argument(
+        "--token-file",
+        type=Path,
+        metavar="FILE",
+        help="a file holding the page's token (e.g. `openssl rand -hex 32`): every request must "
+        "carry it; needed on any address but loopback",
+    )
 
 
 def page_token(token_file: Path | None, host: str, option: str) -> str | None:
@@ -67,11 +84,17 @@ def page_token(token_file: Path | None, host: str, option: str) -> str | None:
         except TokenFileError as error:
             raise UsageError(f"--token-file {error}") from None
     if not is_loopback(host):
-        raise UsageError(f"{option} {host}: a page on an address other machines reach needs --token-file FILE "
-                         "(every request must then carry its token; docs/stream.md#pages-off-loopback)")
+        raise UsageError(
+            f"{option} {host}: a page on an address other machines reach needs --token-file FILE "
+            "(every request must then carry its token; docs/stream.md#pages-off-loopback)"
+        )
     return None
-SELF_TEST_SKIPPED_NOTE = ("--skip-self-test: the model's graph hash and known answers were not checked, so its numbers "
-                          "are not known to hold on this CPU; the outputs are marked self_test skipped")
+
+
+SELF_TEST_SKIPPED_NOTE = (
+    "--skip-self-test: the model's graph hash and known answers were not checked, so its numbers "
+    "are not known to hold on this CPU; the outputs are marked self_test skipped"
+)
 
 
 def say_self_test_skipped(prog: str, file=None) -> None:
@@ -79,26 +102,38 @@ def say_self_test_skipped(prog: str, file=None) -> None:
     print(f"{prog}: {SELF_TEST_SKIPPED_NOTE}", file=file or sys.stderr, flush=True)
 
 
-def add_calibration(parser: argparse.ArgumentParser, *,
-                    help: str = "camera calibration file (default: the bundled camera)") -> None:
+def add_calibration(
+    parser: argparse.ArgumentParser, *, help: str = "camera calibration file (default: the bundled camera)"
+) -> None:
     parser.add_argument("--calib", type=Path, metavar="FILE", help=help)
 
 
 def add_session(parser: argparse.ArgumentParser, *, threads: str = "the usable cores") -> None:
     """--provider and --threads (onnxruntime intra-op threads; None: the command's own choice)."""
-    parser.add_argument("--provider", default="cpu", help="execution provider: cpu (default), openvino, or any "
-                        "provider name this onnxruntime offers")
+    parser.add_argument(
+        "--provider",
+        default="cpu",
+        help="execution provider: cpu (default), openvino, or any provider name this onnxruntime offers",
+    )
     parser.add_argument("--threads", type=int, default=None, help=f"onnxruntime intra-op threads (default: {threads})")
 
 
 def add_decode(parser: argparse.ArgumentParser, *, max_pixels: bool = True) -> None:
     """--decode (reduced JPEG decode where the calibration allows it) and --max-pixels."""
-    parser.add_argument("--decode", choices=DECODE_CHOICES, default="auto",
-                        help="auto: decode JPEGs at reduced size where the calibration allows it (default)")
+    parser.add_argument(
+        "--decode",
+        choices=DECODE_CHOICES,
+        default="auto",
+        help="auto: decode JPEGs at reduced size where the calibration allows it (default)",
+    )
     if max_pixels:
-        parser.add_argument("--max-pixels", type=int, default=DEFAULT_MAX_PIXELS,
-                            metavar="PIXELS",
-                            help=f"refuse frames larger than this (default {DEFAULT_MAX_PIXELS:,})")
+        parser.add_argument(
+            "--max-pixels",
+            type=int,
+            default=DEFAULT_MAX_PIXELS,
+            metavar="PIXELS",
+            help=f"refuse frames larger than this (default {DEFAULT_MAX_PIXELS:,})",
+        )
 
 
 def add_output(parser: argparse.ArgumentParser, *, help: str, required: bool = False, old_spelling: str = "") -> None:

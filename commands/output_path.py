@@ -50,8 +50,10 @@ def check_not_an_input(path: str | os.PathLike, inputs: dict[str, str | os.PathL
         except OSError:
             continue  # an input that cannot be read is told when it is read
         if (status.st_dev, status.st_ino) == (output.st_dev, output.st_ino):
-            raise OutputError(f"cannot write {path}: it is the {role} ({name}), which the write would replace; "
-                              "give another output file")
+            raise OutputError(
+                f"cannot write {path}: it is the {role} ({name}), which the write would replace; "
+                "give another output file"
+            )
 
 
 def write_failure(path: str | os.PathLike, error: Exception, needed_bytes: int = 0) -> str:

@@ -28,25 +28,47 @@ from siwnet.profiler.profiling import ProfileError, format_table, profile
 
 
 def build_parser(prog: str) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog=prog, description="Per-stage latency (read, decode, checks, warp, inference, frame) "
-                                     "on pinned cores; two models are measured alternately and compared.")
-    parser.add_argument("--model", nargs="+", action="extend", type=Path, metavar="M",
-                        help="one or two ONNX models (default: the bundled demo model)")
+    parser = argparse.ArgumentParser(
+        prog=prog,
+        description="Per-stage latency (read, decode, checks, warp, inference, frame) "
+        "on pinned cores; two models are measured alternately and compared.",
+    )
+    parser.add_argument(
+        "--model",
+        nargs="+",
+        action="extend",
+        type=Path,
+        metavar="M",
+        help="one or two ONNX models (default: the bundled demo model)",
+    )
     options.add_calibration(parser)
-    parser.add_argument("--images", type=Path, metavar="DIR",
-                        help="folder of frames of that camera (default: synthetic textured JPEG frames)")
+    parser.add_argument(
+        "--images",
+        type=Path,
+        metavar="DIR",
+        help="folder of frames of that camera (default: synthetic textured JPEG frames)",
+    )
     parser.add_argument("--cores", default="2", help="pin to this many cores (default 2), or to a list: 2,3")
     parser.add_argument("--runs", type=int, default=200, help="timed frames per model (default 200)")
     parser.add_argument("--warmup", type=int, default=10, help="untimed frames per model first (default 10)")
     options.add_session(parser, threads="one per pinned core")
     options.add_decode(parser, max_pixels=False)
-    parser.add_argument("--skip-self-test", action="store_true",
-                        help="do not check the models' graph hash and known answers when they open (experiments only)")
-    parser.add_argument("--raw", action="store_true",
-                        help="time BGR frames in memory (checks + warp + inference, no read or decode), as a camera "
-                             "driver delivers them; the frames are decoded once beforehand, at full size")
-    parser.add_argument("--json", metavar="FILE", help="also write the figures as JSON to FILE ('-': stdout, "
-                        "the table then goes to stderr)")
+    parser.add_argument(
+        "--skip-self-test",
+        action="store_true",
+        help="do not check the models' graph hash and known answers when they open (experiments only)",
+    )
+    parser.add_argument(
+        "--raw",
+        action="store_true",
+        help="time BGR frames in memory (checks + warp + inference, no read or decode), as a camera "
+        "driver delivers them; the frames are decoded once beforehand, at full size",
+    )
+    parser.add_argument(
+        "--json",
+        metavar="FILE",
+        help="also write the figures as JSON to FILE ('-': stdout, the table then goes to stderr)",
+    )
     parser.add_argument("--ort-profile", type=Path, metavar="FILE", help="save onnxruntime's own trace (JSON) to FILE")
     return parser
 
@@ -79,10 +101,21 @@ def main(argv: list[str] | None = None, prog: str = "siwnet profile") -> int:
         if args.skip_self_test:
             options.say_self_test_skipped(prog)
         with tempfile.TemporaryDirectory(prefix="siwnet-profile-") as scratch:
-            report = profile(models, calib=calib, images=args.images, cores=cores, threads=args.threads or len(cores),
-                             runs=args.runs, warmup=args.warmup, provider=args.provider, decode=args.decode,
-                             ort_profile=args.ort_profile, scratch=Path(scratch), raw=args.raw,
-                             self_test=not args.skip_self_test)
+            report = profile(
+                models,
+                calib=calib,
+                images=args.images,
+                cores=cores,
+                threads=args.threads or len(cores),
+                runs=args.runs,
+                warmup=args.warmup,
+                provider=args.provider,
+                decode=args.decode,
+                ort_profile=args.ort_profile,
+                scratch=Path(scratch),
+                raw=args.raw,
+                self_test=not args.skip_self_test,
+            )
     except (UsageError, ProfileError) as error:
         print(f"{prog}: {error}", file=sys.stderr)
         return 2
@@ -95,5 +128,3 @@ def main(argv: list[str] | None = None, prog: str = "siwnet profile") -> int:
         if args.json:
             Path(args.json).write_text(json.dumps(report, indent=2) + "\n")
     return 0
-
-

@@ -25,14 +25,20 @@ from siwnet.runtime.session import ProviderError, SessionSettings
 
 def build_parser(prog: str) -> argparse.ArgumentParser:
     kinds = ", ".join(f"{k} ({'/'.join(f'{s:g}' for s in v)})" for k, v in corruptions.SEVERITIES.items())
-    parser = argparse.ArgumentParser(prog=prog, description="How far an ONNX model's friction moves when only the "
-                                     "camera changes: corruptions of the full frame at several severities.")
+    parser = argparse.ArgumentParser(
+        prog=prog,
+        description="How far an ONNX model's friction moves when only the "
+        "camera changes: corruptions of the full frame at several severities.",
+    )
     options.add_model(parser, int8=False, required=True)
     parser.add_argument("--data", required=True, help="labels CSV of the frames")
     options.add_calibration(parser)
-    parser.add_argument("--kinds", help=f"comma-separated kinds, each optionally with severities "
-                        f"(jpeg:60/40); default all of: {kinds}. h264 needs the [video] extra; without it it is "
-                        "left out of the default")
+    parser.add_argument(
+        "--kinds",
+        help=f"comma-separated kinds, each optionally with severities "
+        f"(jpeg:60/40); default all of: {kinds}. h264 needs the [video] extra; without it it is "
+        "left out of the default",
+    )
     parser.add_argument("--seed", type=int, default=0, help="seed of every random draw (default 0)")
     parser.add_argument("--limit", type=int, help="only the first N frames of the labels")
     parser.add_argument("--json", action="store_true", help="print the results as JSON")
@@ -55,17 +61,31 @@ def main(argv: list[str], prog: str = "siwnet robustness") -> int:
             kinds.pop("h264")
             print(f"{prog}: h264 left out (needs PyAV with libx264: pip install 'siwnet[video]')", file=sys.stderr)
         labels = read_labels(args.data)
-        estimator = FrictionEstimator(args.model, args.calib, provider=args.provider,
-                                      settings=SessionSettings(intra_op_threads=options.threads_or_cores(args.threads)),
-                                      decode="full", self_test=not args.skip_self_test)
+        estimator = FrictionEstimator(
+            args.model,
+            args.calib,
+            provider=args.provider,
+            settings=SessionSettings(intra_op_threads=options.threads_or_cores(args.threads)),
+            decode="full",
+            self_test=not args.skip_self_test,
+        )
         if estimator.calibration is None or estimator.baked is not None:
-            raise UsageError("the corruptions change full camera frames: give --calib, the camera file of the frames "
-                             "(a baked model or BEV images cannot be run here)")
+            raise UsageError(
+                "the corruptions change full camera frames: give --calib, the camera file of the frames "
+                "(a baked model or BEV images cannot be run here)"
+            )
         result = robustness.run(estimator, labels, kinds, args.seed, args.limit)
         if args.plot:
             robustness_plot.write(result, str(args.plot))
-    except (UsageError, ModelContractError, ProviderError, CalibrationError, LabelsError, FrameError,
-            ValueError) as error:
+    except (
+        UsageError,
+        ModelContractError,
+        ProviderError,
+        CalibrationError,
+        LabelsError,
+        FrameError,
+        ValueError,
+    ) as error:
         print(f"{prog}: {error}", file=sys.stderr)
         return 2
     except OSError as error:

@@ -17,18 +17,27 @@ from siwnet.ros.extra import RosExtraError, require
 
 def add_topics(parser: argparse.ArgumentParser, *, with_images: bool = True) -> argparse._ArgumentGroup:
     group = parser.add_argument_group("ROS bags and MCAP (docs/ros.md; the [ros] extra)")
-    group.add_argument("--topic", metavar="TOPIC",
-                       help="the image topic of a bag (default: its only image topic)")
-    group.add_argument("--out-topic", default=road_friction.DEFAULT_TOPIC, metavar="TOPIC",
-                       help=f"the RoadFriction topic of an .mcap output (default {road_friction.DEFAULT_TOPIC})")
+    group.add_argument("--topic", metavar="TOPIC", help="the image topic of a bag (default: its only image topic)")
+    group.add_argument(
+        "--out-topic",
+        default=road_friction.DEFAULT_TOPIC,
+        metavar="TOPIC",
+        help=f"the RoadFriction topic of an .mcap output (default {road_friction.DEFAULT_TOPIC})",
+    )
     if not with_images:
-        group.add_argument("--ros2", metavar="TOPIC",
-                           help="also publish each record as siwnet_msgs/msg/RoadFriction on this ROS 2 topic over "
-                           "DDS (ROS_DOMAIN_ID, CYCLONEDDS_URI)")
+        group.add_argument(
+            "--ros2",
+            metavar="TOPIC",
+            help="also publish each record as siwnet_msgs/msg/RoadFriction on this ROS 2 topic over "
+            "DDS (ROS_DOMAIN_ID, CYCLONEDDS_URI)",
+        )
         return group
-    group.add_argument("--with-images", action="store_true",
-                       help="also write the annotated frame (ROI, BEV, gauge) to an .mcap output, as "
-                       "sensor_msgs/msg/CompressedImage on the RoadFriction topic + /annotated")
+    group.add_argument(
+        "--with-images",
+        action="store_true",
+        help="also write the annotated frame (ROI, BEV, gauge) to an .mcap output, as "
+        "sensor_msgs/msg/CompressedImage on the RoadFriction topic + /annotated",
+    )
     return group
 
 

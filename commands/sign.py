@@ -34,8 +34,13 @@ MAX_PRIVATE_KEY_BYTES = 64 * 1024
 def build_parser(prog: str) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0])
     parser.add_argument("files", nargs="+", type=Path, metavar="FILE", help="model (.onnx) or camera (.yaml) files")
-    parser.add_argument("--key", required=True, type=Path, metavar="PRIVATE.pem",
-                        help="EC private key (P-256, P-384 or P-521, PEM, unencrypted)")
+    parser.add_argument(
+        "--key",
+        required=True,
+        type=Path,
+        metavar="PRIVATE.pem",
+        help="EC private key (P-256, P-384 or P-521, PEM, unencrypted)",
+    )
     return parser
 
 
@@ -51,8 +56,11 @@ def main(argv: list[str], prog: str = "siwnet sign") -> int:
         try:
             sign_file(path, signer, public_key)
         except (TrustError, UntrustedFileError, OSError, ValueError) as error:
-            message = f"cannot write {signature_path(path)}: {error.strerror}" if isinstance(error, OSError) \
-                and error.strerror else str(error)
+            message = (
+                f"cannot write {signature_path(path)}: {error.strerror}"
+                if isinstance(error, OSError) and error.strerror
+                else str(error)
+            )
             print(f"{prog}: {escape_text(message)}", file=sys.stderr)
             failed += 1
             continue
@@ -72,8 +80,10 @@ def sign_file(path: Path, signer, public_key: TrustedKey) -> None:
         try:
             signer.sign(path, made)
         except Exception as error:  # model-signing's own errors (unreadable file, ...)
-            raise UntrustedFileError(f"{path}: model-signing could not sign it ({type(error).__name__}: "
-                                     f"{str(error).strip().splitlines()[0][:160] if str(error).strip() else ''})") from None
+            raise UntrustedFileError(
+                f"{path}: model-signing could not sign it ({type(error).__name__}: "
+                f"{str(error).strip().splitlines()[0][:160] if str(error).strip() else ''})"
+            ) from None
         signature = made.read_bytes()
     # The file may have changed while it was hashed: the signature must be of the bytes read.
     TrustPolicy((public_key,)).check(SignedFile(str(path), data, signature), "file")
@@ -99,12 +109,14 @@ def _signer(key_path: Path):
     try:
         private_key = serialization.load_pem_private_key(pem, None)
     except TypeError:
-        raise TrustError(f"--key {key_path}: the key is encrypted; give an unencrypted PEM key "
-                         "(e.g. on an offline signing machine)") from None
+        raise TrustError(
+            f"--key {key_path}: the key is encrypted; give an unencrypted PEM key (e.g. on an offline signing machine)"
+        ) from None
     except ValueError:
         raise TrustError(f"--key {key_path}: not a PEM private key") from None
-    public_pem = private_key.public_key().public_bytes(serialization.Encoding.PEM,
-                                                       serialization.PublicFormat.SubjectPublicKeyInfo)
+    public_pem = private_key.public_key().public_bytes(
+        serialization.Encoding.PEM, serialization.PublicFormat.SubjectPublicKeyInfo
+    )
     public_key = TrustedKey(f"{key_path} (its public key)", public_pem)
     TrustPolicy.from_pem(public_key)  # refuses keys model-signing does not sign with, in our words
     try:

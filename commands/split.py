@@ -22,10 +22,19 @@ def main(argv: list[str], prog: str = "siwnet split") -> int:
     parser = argparse.ArgumentParser(prog=prog, description=__doc__.splitlines()[0])
     parser.add_argument("labels", type=Path, help="labels CSV (reference format with a header giving group/timestamp)")
     parser.add_argument("--by", choices=("group", "timestamp"), required=True, help="what keeps frames together")
-    parser.add_argument("--gap", type=float, default=DEFAULT_GAP_S, help="with --by timestamp: seconds that end a run (default %(default)s)")
-    parser.add_argument("--ratios", default="0.7,0.15,0.15", help="train,val,test fractions of frames (default %(default)s)")
+    parser.add_argument(
+        "--gap",
+        type=float,
+        default=DEFAULT_GAP_S,
+        help="with --by timestamp: seconds that end a run (default %(default)s)",
+    )
+    parser.add_argument(
+        "--ratios", default="0.7,0.15,0.15", help="train,val,test fractions of frames (default %(default)s)"
+    )
     parser.add_argument("--seed", type=int, default=0, help="shuffle seed (default %(default)s)")
-    parser.add_argument("--out-dir", type=Path, default=None, help="where train/val/test.csv go (default: the CSV's folder)")
+    parser.add_argument(
+        "--out-dir", type=Path, default=None, help="where train/val/test.csv go (default: the CSV's folder)"
+    )
     parser.add_argument("--force", action="store_true", help="replace existing train/val/test CSVs")
     args = parser.parse_args(argv)
 
@@ -67,6 +76,7 @@ def _check_outputs(outputs: dict[str, Path], source: Path, force: bool) -> None:
             raise UsageError(f"{path} is the input; choose another --out-dir")
         if path.exists() and not force:
             raise UsageError(f"{path} exists; use --force to replace it or choose another --out-dir")
+
 
 def parse_ratios(text: str) -> tuple[float, float, float]:
     try:

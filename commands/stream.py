@@ -40,40 +40,83 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
         description="Estimate road friction from a live camera: the newest frame whenever the model is free.",
         epilog="Exit codes: 0 stopped, 1 the capture failed, 2 could not start. Records: docs/stream.md.",
     )
-    parser.add_argument("source", metavar="SOURCE",
-                        help="a video file, a V4L2 device (/dev/video0 or 0), a stream URL (http MJPEG, rtsp), "
-                        "a folder a recorder writes frames into, or a ROS bag (.bag, .mcap, .db3, a bag folder)")
+    parser.add_argument(
+        "source",
+        metavar="SOURCE",
+        help="a video file, a V4L2 device (/dev/video0 or 0), a stream URL (http MJPEG, rtsp), "
+        "a folder a recorder writes frames into, or a ROS bag (.bag, .mcap, .db3, a bag folder)",
+    )
     options.add_model(parser)
     options.add_calibration(parser)
     options.add_trust(parser)
     options.add_session(parser)
-    parser.add_argument("--rate", type=float, metavar="HZ", help="at most this many estimates per second "
-                        "(the cores idle in between)")
-    options.add_output(parser, help="JSON lines file, appended to (default: stdout); FILE.csv: the same records "
-                       "as CSV rows; FILE.mcap: RoadFriction messages in MCAP (docs/ros.md)", old_spelling="--out")
+    parser.add_argument(
+        "--rate", type=float, metavar="HZ", help="at most this many estimates per second (the cores idle in between)"
+    )
+    options.add_output(
+        parser,
+        help="JSON lines file, appended to (default: stdout); FILE.csv: the same records "
+        "as CSV rows; FILE.mcap: RoadFriction messages in MCAP (docs/ros.md)",
+        old_spelling="--out",
+    )
     parser.add_argument("--udp", metavar="HOST:PORT", help="also send each record as one UDP datagram")
-    parser.add_argument("--can", metavar="CHANNEL", help="also send each record as a CAN frame (stream/siwnet.dbc; "
-                        "needs the [can] extra)")
-    parser.add_argument("--can-interface", default="socketcan", metavar="NAME",
-                        help="python-can interface for --can (default socketcan)")
-    parser.add_argument("--http", metavar="HOST:PORT", help="also serve a live page (frame, numbers, plot) and "
-                        "its JSON API, e.g. 127.0.0.1:8080; another address needs --token-file")
+    parser.add_argument(
+        "--can",
+        metavar="CHANNEL",
+        help="also send each record as a CAN frame (stream/siwnet.dbc; needs the [can] extra)",
+    )
+    parser.add_argument(
+        "--can-interface",
+        default="socketcan",
+        metavar="NAME",
+        help="python-can interface for --can (default socketcan)",
+    )
+    parser.add_argument(
+        "--http",
+        metavar="HOST:PORT",
+        help="also serve a live page (frame, numbers, plot) and "
+        "its JSON API, e.g. 127.0.0.1:8080; another address needs --token-file",
+    )
     options.add_token_file(parser)
     parser.add_argument("--realtime", action="store_true", help="pace a video file at its own fps, as a camera would")
-    parser.add_argument("--every-frame", action="store_true",
-                        help="estimate every frame of a video file instead of the newest one")
-    parser.add_argument("--max-frame-age", type=float, default=500.0, metavar="MS",
-                        help="a result whose frame is older than this is marked late (default 500)")
-    parser.add_argument("--stale-after", type=float, default=1.0, metavar="S",
-                        help="no frame for this long: a stale record, repeated, while reconnecting (default 1)")
-    parser.add_argument("--frozen-after", type=float, default=1.0, metavar="S",
-                        help="the same frame (same bytes or pixels) for longer than this: stale records, camera "
-                             "frozen (default 1)")
-    parser.add_argument("--settle", type=float, default=0.25, metavar="S",
-                        help="a watch folder's file is read once unchanged this long (default 0.25)")
+    parser.add_argument(
+        "--every-frame", action="store_true", help="estimate every frame of a video file instead of the newest one"
+    )
+    parser.add_argument(
+        "--max-frame-age",
+        type=float,
+        default=500.0,
+        metavar="MS",
+        help="a result whose frame is older than this is marked late (default 500)",
+    )
+    parser.add_argument(
+        "--stale-after",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="no frame for this long: a stale record, repeated, while reconnecting (default 1)",
+    )
+    parser.add_argument(
+        "--frozen-after",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="the same frame (same bytes or pixels) for longer than this: stale records, camera frozen (default 1)",
+    )
+    parser.add_argument(
+        "--settle",
+        type=float,
+        default=0.25,
+        metavar="S",
+        help="a watch folder's file is read once unchanged this long (default 0.25)",
+    )
     parser.add_argument("--duration", type=float, metavar="S", help="stop after this many seconds")
-    parser.add_argument("--smooth", type=float, metavar="SECONDS",
-                        help="fuse each estimate with those of the last SECONDS (docs/uncertainty.md#fusion-along-a-drive)")
+    parser.add_argument(
+        "--smooth",
+        type=float,
+        metavar="SECONDS",
+        help="fuse each estimate with those of the last SECONDS (docs/uncertainty.md#fusion-along-a-drive)",
+    )
     options.add_decode(parser)
     parser.add_argument("-q", "--quiet", action="store_true", help="no summary on stderr")
     ros_options.add_topics(parser, with_images=False)
@@ -83,20 +126,43 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
 
 def _add_vehicle_outputs(parser: argparse.ArgumentParser) -> None:
     """Options of the vehicle network outputs beyond --udp and --can: E2E protection, SOME/IP."""
-    parser.add_argument("--can-data-id", type=_data_id, default=DEFAULT_DATA_ID, metavar="ID",
-                        help="AUTOSAR E2E Profile 1 data ID of the --can frames, e.g. 0x3A0 "
-                        f"(default {DEFAULT_DATA_ID:#06x}, as stream/siwnet.dbc gives it)")
-    parser.add_argument("--someip", metavar="HOST:PORT", help="also publish each record as a SOME/IP notification "
-                        "from this endpoint, offered with SOME/IP-SD through the host's someipy daemon "
-                        "(docs/stream.md#someip; needs the [someip] extra)")
-    parser.add_argument("--someip-notify", metavar="HOST:PORT", action="append", default=[],
-                        help="also send each notification to this fixed subscriber, without SD (repeatable)")
-    parser.add_argument("--someip-daemon", default=DEFAULT_DAEMON_SOCKET, metavar="SOCKET",
-                        help=f"the someipy daemon's socket for --someip (default {DEFAULT_DAEMON_SOCKET})")
+    parser.add_argument(
+        "--can-data-id",
+        type=_data_id,
+        default=DEFAULT_DATA_ID,
+        metavar="ID",
+        help="AUTOSAR E2E Profile 1 data ID of the --can frames, e.g. 0x3A0 "
+        f"(default {DEFAULT_DATA_ID:#06x}, as stream/siwnet.dbc gives it)",
+    )
+    parser.add_argument(
+        "--someip",
+        metavar="HOST:PORT",
+        help="also publish each record as a SOME/IP notification "
+        "from this endpoint, offered with SOME/IP-SD through the host's someipy daemon "
+        "(docs/stream.md#someip; needs the [someip] extra)",
+    )
+    parser.add_argument(
+        "--someip-notify",
+        metavar="HOST:PORT",
+        action="append",
+        default=[],
+        help="also send each notification to this fixed subscriber, without SD (repeatable)",
+    )
+    parser.add_argument(
+        "--someip-daemon",
+        default=DEFAULT_DAEMON_SOCKET,
+        metavar="SOCKET",
+        help=f"the someipy daemon's socket for --someip (default {DEFAULT_DAEMON_SOCKET})",
+    )
     defaults = SomeIpIds()
     for kind in ("service", "instance", "eventgroup", "event"):
-        parser.add_argument(f"--someip-{kind}", type=_someip_id(kind), default=getattr(defaults, kind), metavar="ID",
-                            help=f"SOME/IP {kind} ID (default {getattr(defaults, kind):#06x})")
+        parser.add_argument(
+            f"--someip-{kind}",
+            type=_someip_id(kind),
+            default=getattr(defaults, kind),
+            metavar="ID",
+            help=f"SOME/IP {kind} ID (default {getattr(defaults, kind):#06x})",
+        )
 
 
 def _someip_id(kind: str):
@@ -116,8 +182,12 @@ def _someip_id(kind: str):
 def _someip_output(args: argparse.Namespace):
     if not (args.someip or args.someip_notify):
         return None
-    ids = SomeIpIds(service=args.someip_service, instance=args.someip_instance, eventgroup=args.someip_eventgroup,
-                    event=args.someip_event)
+    ids = SomeIpIds(
+        service=args.someip_service,
+        instance=args.someip_instance,
+        eventgroup=args.someip_eventgroup,
+        event=args.someip_event,
+    )
     return SomeIpOutput(args.someip, args.someip_notify, ids, args.someip_daemon)
 
 
@@ -148,9 +218,13 @@ def main(argv: list[str] | None = None, prog: str = PROG) -> int:
 
 
 def _check_arguments(args: argparse.Namespace) -> None:
-    for name, value in (("--rate", args.rate), ("--max-frame-age", args.max_frame_age),
-                        ("--stale-after", args.stale_after), ("--frozen-after", args.frozen_after),
-                        ("--duration", args.duration)):
+    for name, value in (
+        ("--rate", args.rate),
+        ("--max-frame-age", args.max_frame_age),
+        ("--stale-after", args.stale_after),
+        ("--frozen-after", args.frozen_after),
+        ("--duration", args.duration),
+    ):
         if value is not None and not value > 0:
             raise UsageError(f"{name} must be more than 0, not {value:g}")
     if args.smooth is not None and not 0 < args.smooth < float("inf"):
@@ -168,7 +242,7 @@ def _open_source(args: argparse.Namespace, estimator):
     if args.source.startswith("ros2:"):
         if args.topic is not None:
             raise UsageError("--topic is for a bag source; a ROS 2 source names its topic: ros2:TOPIC")
-        return ros_options.dds_source(args.source[len("ros2:"):], estimator.max_pixels, size)
+        return ros_options.dds_source(args.source[len("ros2:") :], estimator.max_pixels, size)
     if not is_bag(args.source):
         if args.topic is not None:
             raise UsageError("--topic is for a bag source")
@@ -186,8 +260,13 @@ def _mcap_output(args: argparse.Namespace, estimator, source):
     from siwnet.ros.mcap_output import McapFile, McapRecordOutput
 
     inputs = [args.source] if os.path.exists(args.source) else []
-    mcap = McapFile(args.output, args.out_topic, inputs=inputs, replace=False,
-                    metadata=None if estimator.self_tested else {"self_test": "skipped"})
+    mcap = McapFile(
+        args.output,
+        args.out_topic,
+        inputs=inputs,
+        replace=False,
+        metadata=None if estimator.self_tested else {"self_test": "skipped"},
+    )
     return McapRecordOutput(mcap, estimator.contract.interval_level, getattr(source, "stamps", None))
 
 
@@ -197,8 +276,17 @@ def _run(args: argparse.Namespace, prog: str) -> int:
     if args.skip_self_test:
         options.say_self_test_skipped(prog)
     token = _page_token(args)
-    estimator = open_estimator(args.model, args.int8, args.calib, args.provider, threads, args.decode, args.max_pixels,
-                               self_test=not args.skip_self_test, trust=options.trust_policy(args.trusted_key))
+    estimator = open_estimator(
+        args.model,
+        args.int8,
+        args.calib,
+        args.provider,
+        threads,
+        args.decode,
+        args.max_pixels,
+        self_test=not args.skip_self_test,
+        trust=options.trust_policy(args.trusted_key),
+    )
     mcap = ros_options.is_mcap_output(args.output, None)
     if mcap:
         ros_options.require_extra("mcap", "an MCAP output")
@@ -233,18 +321,29 @@ def _run(args: argparse.Namespace, prog: str) -> int:
             source.close()
             flag = "--realtime" if args.realtime else "--every-frame"
             raise UsageError(f"{flag} is for video files; {args.source} is live and always gives its newest frame")
-        settings = StreamOptions(rate_hz=args.rate, every_frame=args.every_frame, realtime=args.realtime,
-                                duration_s=args.duration, smooth_s=args.smooth, frozen_after_s=args.frozen_after,
-                                policy=HealthPolicy(args.max_frame_age / 1000.0, args.stale_after),
-                                backoff=Backoff(maximum_s=max(5.0, args.stale_after)))
+        settings = StreamOptions(
+            rate_hz=args.rate,
+            every_frame=args.every_frame,
+            realtime=args.realtime,
+            duration_s=args.duration,
+            smooth_s=args.smooth,
+            frozen_after_s=args.frozen_after,
+            policy=HealthPolicy(args.max_frame_age / 1000.0, args.stale_after),
+            backoff=Backoff(maximum_s=max(5.0, args.stale_after)),
+        )
         stop = threading.Event()
-        watch, page = (_open_page(args.http, estimator, prog, args.quiet, token, args.token_file) if args.http
-                       else (None, None))
+        watch, page = (
+            _open_page(args.http, estimator, prog, args.quiet, token, args.token_file) if args.http else (None, None)
+        )
         try:
             summary, stopped_by = run_until_stopped(
-                lambda: run_stream(estimator, source, outputs, settings, stop, watch), stop,
-                hangup=lambda: _say(f"{prog}: SIGHUP: nothing to reload (the settings are read at the start), so "
-                                    "the stream goes on; restart it to change them"))
+                lambda: run_stream(estimator, source, outputs, settings, stop, watch),
+                stop,
+                hangup=lambda: _say(
+                    f"{prog}: SIGHUP: nothing to reload (the settings are read at the start), so "
+                    "the stream goes on; restart it to change them"
+                ),
+            )
         finally:
             if page is not None:
                 page.stop()
@@ -257,8 +356,9 @@ def _run(args: argparse.Namespace, prog: str) -> int:
         print(f"{prog}: {ending}{summary.describe()}", file=sys.stderr)
         for output in outputs:
             if getattr(output, "failures", 0):
-                print(f"{prog}: {output.failures} records could not be sent by {type(output).__name__}",
-                      file=sys.stderr)
+                print(
+                    f"{prog}: {output.failures} records could not be sent by {type(output).__name__}", file=sys.stderr
+                )
     if summary.capture_failure:
         print(f"{prog}: {summary.capture_failure}", file=sys.stderr)
         return 1
@@ -278,8 +378,9 @@ def _page_token(args: argparse.Namespace) -> str | None:
     return options.page_token(args.token_file, host, "--http")
 
 
-def _open_page(address: str, estimator, prog: str, quiet: bool, token: str | None = None,
-               token_file: Path | None = None):
+def _open_page(
+    address: str, estimator, prog: str, quiet: bool, token: str | None = None, token_file: Path | None = None
+):
     from siwnet.web.page_access import PageAccess, login_link, page_lines
     from siwnet.web.stream_server import stream_server
     from siwnet.web.stream_watch import StreamWatch

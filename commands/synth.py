@@ -26,15 +26,31 @@ def main(argv: list[str], prog: str = "siwnet synth") -> int:
     parser.add_argument("--out", type=Path, required=True, help="output folder")
     parser.add_argument("--count", type=int, required=True, help="number of frames")
     parser.add_argument("--seed", type=int, default=0, help="data set seed (default %(default)s)")
-    parser.add_argument("--calib", type=Path, default=DEFAULT_CAMERA, help="calibration file (default: the bundled camera)")
-    parser.add_argument("--size", default=None, help="draw WIDTHxHEIGHT instead of the calibration's size (camera.yaml follows)")
-    parser.add_argument("--workers", type=int, default=usable_cores(), help="draw processes (default: the usable cores, %(default)s)")
-    parser.add_argument("--drive-frames", type=int, default=None, help="frames per drive (default: 4 ... 12 at random; 1: every frame its own drive)")
+    parser.add_argument(
+        "--calib", type=Path, default=DEFAULT_CAMERA, help="calibration file (default: the bundled camera)"
+    )
+    parser.add_argument(
+        "--size", default=None, help="draw WIDTHxHEIGHT instead of the calibration's size (camera.yaml follows)"
+    )
+    parser.add_argument(
+        "--workers", type=int, default=usable_cores(), help="draw processes (default: the usable cores, %(default)s)"
+    )
+    parser.add_argument(
+        "--drive-frames",
+        type=int,
+        default=None,
+        help="frames per drive (default: 4 ... 12 at random; 1: every frame its own drive)",
+    )
     parser.add_argument("--quality", type=int, default=90, help="JPEG quality (default %(default)s)")
-    parser.add_argument("--split-scenes", type=float, default=None, metavar="SHARE",
-                        help="draw this share (0 ... 1) of the drives as split scenes (ice in one wheel track, "
-                        "wet left / dry right, a slush ridge between the tracks, snow at the edge) and label every "
-                        "frame per wheel track of the camera file too: labels.csv gains grip_left,grip_right")
+    parser.add_argument(
+        "--split-scenes",
+        type=float,
+        default=None,
+        metavar="SHARE",
+        help="draw this share (0 ... 1) of the drives as split scenes (ice in one wheel track, "
+        "wet left / dry right, a slush ridge between the tracks, snow at the edge) and label every "
+        "frame per wheel track of the camera file too: labels.csv gains grip_left,grip_right",
+    )
     parser.add_argument("--overwrite", action="store_true", help="replace a data set already in --out")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
     args = parser.parse_args(argv)

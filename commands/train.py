@@ -37,14 +37,22 @@ def main(argv: list[str], prog: str = "siwnet train") -> int:
     parser.add_argument("--calib", help="camera file: warp full frames to BEV (overrides the config)")
     parser.add_argument("--out", help="run folder for checkpoints (overrides the config)")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
-    parser.add_argument("--retrain-on-train-val", action="store_true",
-                        help="final fit on train + validation (the paper's last step)")
-    parser.add_argument("--device", choices=distributed.DEVICE_CHOICES, default="auto",
-                        help="auto: the CUDA device when there is one (under torchrun: the process's LOCAL_RANK), "
-                        "else the CPU")
+    parser.add_argument(
+        "--retrain-on-train-val", action="store_true", help="final fit on train + validation (the paper's last step)"
+    )
+    parser.add_argument(
+        "--device",
+        choices=distributed.DEVICE_CHOICES,
+        default="auto",
+        help="auto: the CUDA device when there is one (under torchrun: the process's LOCAL_RANK), else the CPU",
+    )
     parser.add_argument("--amp", action="store_true", help="mixed precision (float16 autocast, CUDA only)")
-    parser.add_argument("--loader-workers", type=int, default=0,
-                        help="data loader processes preparing batches (default 0: in the training process)")
+    parser.add_argument(
+        "--loader-workers",
+        type=int,
+        default=0,
+        help="data loader processes preparing batches (default 0: in the training process)",
+    )
     args = parser.parse_args(argv)
     finished = False
     try:
@@ -55,8 +63,13 @@ def main(argv: list[str], prog: str = "siwnet train") -> int:
                 setattr(config, name, getattr(args, name))
         if not config.train:
             raise TrainingError("no training data: give --train or `train` in --config")
-        train(config, resume=args.resume, retrain_on_train_val=args.retrain_on_train_val,
-              log=lambda line: print(line, flush=True), initial=initial_weights(config.init))
+        train(
+            config,
+            resume=args.resume,
+            retrain_on_train_val=args.retrain_on_train_val,
+            log=lambda line: print(line, flush=True),
+            initial=initial_weights(config.init),
+        )
         finished = True
     except (TrainingError, LabelsError, CheckpointError, ValueError) as error:
         where = distributed.placement()
@@ -66,4 +79,3 @@ def main(argv: list[str], prog: str = "siwnet train") -> int:
     finally:
         distributed.teardown(finished)
     return 0
-

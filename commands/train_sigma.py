@@ -48,21 +48,39 @@ def main(argv: list[str], prog: str = "siwnet train-sigma") -> int:
         source = BevSource(load_calibration(calib) if calib else None)
         started = time.perf_counter()
         model = checkpoint.model()
-        chunks = [head_inputs(model, [source.load(f.image) for f in labels.frames[start:start + 64]],
-                              checkpoint.mean, checkpoint.std)
-                  for start in range(0, len(labels.frames), 64)]  # 64 BEVs in memory at a time
+        chunks = [
+            head_inputs(
+                model,
+                [source.load(f.image) for f in labels.frames[start : start + 64]],
+                checkpoint.mean,
+                checkpoint.std,
+            )
+            for start in range(0, len(labels.frames), 64)
+        ]  # 64 BEVs in memory at a time
         features, friction = (np.concatenate(part) for part in zip(*chunks))
         target = np.array([frame.friction for frame in labels.frames])
-        print(f"{len(target)} frames of {data} through the frozen backbone ({time.perf_counter() - started:.0f} s)",
-              flush=True)
-        head = train_head(features, friction, target, config.stage2, seed=config.seed, batch_size=config.batch_size,
-                          log=lambda line: print(line, flush=True))
+        print(
+            f"{len(target)} frames of {data} through the frozen backbone ({time.perf_counter() - started:.0f} s)",
+            flush=True,
+        )
+        head = train_head(
+            features,
+            friction,
+            target,
+            config.stage2,
+            seed=config.seed,
+            batch_size=config.batch_size,
+            log=lambda line: print(line, flush=True),
+        )
         s2 = config.stage2
-        trained_on = (f"{checkpoint.trained_on.split('; sigma head')[0]}; sigma head {s2.epochs} epochs TN-NLL "
-                      f"Adam lr {s2.lr:g} on {Path(data).name} ({len(target)} frames, frozen backbone"
-                      f"{', no f_hat input' if not s2.friction_input else ''})")
-        save_checkpoint(Checkpoint(with_head(model, head).state_dict(), checkpoint.mean, checkpoint.std, trained_on),
-                        args.output)
+        trained_on = (
+            f"{checkpoint.trained_on.split('; sigma head')[0]}; sigma head {s2.epochs} epochs TN-NLL "
+            f"Adam lr {s2.lr:g} on {Path(data).name} ({len(target)} frames, frozen backbone"
+            f"{', no f_hat input' if not s2.friction_input else ''})"
+        )
+        save_checkpoint(
+            Checkpoint(with_head(model, head).state_dict(), checkpoint.mean, checkpoint.std, trained_on), args.output
+        )
     except (TrainingError, LabelsError, CheckpointError, ExportError, FrameError, ValueError, OSError) as error:
         print(f"{prog}: {error}", file=sys.stderr)
         return 2

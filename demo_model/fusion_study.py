@@ -58,14 +58,22 @@ def score(s: dict, friction, sigma, lower, upper) -> dict:
 def run(cache: Path, head: str | None, window: float) -> dict:
     calib, val, test = (load(cache, n) for n in ("calib", "drives-val", "drives-test"))
     scale = metrics.conformal_sigma_scale(calib["target"], calib["friction"], raw_sigma(calib, head), LEVEL).scale
-    result = {"sigma_scale": scale, "window_s": window, "frames": {"val": len(val["target"]), "test": len(test["target"])},
-              "drives": {"val": len(set(val["group"])), "test": len(set(test["group"]))}, "grid": {}}
+    result = {
+        "sigma_scale": scale,
+        "window_s": window,
+        "frames": {"val": len(val["target"]), "test": len(test["target"])},
+        "drives": {"val": len(set(val["group"])), "test": len(set(test["group"]))},
+        "grid": {},
+    }
     val_sigma = raw_sigma(val, head) * scale
     for q in GRID:
         result["grid"][q] = score(val, *fused(val, val_sigma, window, q))
     inside = [q for q in GRID if 0.88 <= result["grid"][q]["coverage"] <= 0.92]
-    chosen = (min(inside, key=lambda q: result["grid"][q]["interval_score"]) if inside
-              else min(GRID, key=lambda q: abs(result["grid"][q]["coverage"] - LEVEL)))
+    chosen = (
+        min(inside, key=lambda q: result["grid"][q]["interval_score"])
+        if inside
+        else min(GRID, key=lambda q: abs(result["grid"][q]["coverage"] - LEVEL))
+    )
     result["process_noise"] = chosen
     sigma = raw_sigma(test, head) * scale
     lower, upper = truncnorm.hdi(test["friction"], sigma, LEVEL)

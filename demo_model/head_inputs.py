@@ -31,8 +31,9 @@ FEATURES_OUTPUT = "features"
 def feature_session(model_path: str | os.PathLike, threads: int = 2) -> ort.InferenceSession:
     """The model with one more output: the 512 features the point and sigma heads read."""
     proto = onnx.load(str(model_path))
-    point_head = next(n for n in proto.graph.node
-                      if n.op_type == "Gemm" and any(i.endswith("regressor.0.weight") for i in n.input))
+    point_head = next(
+        n for n in proto.graph.node if n.op_type == "Gemm" and any(i.endswith("regressor.0.weight") for i in n.input)
+    )
     proto.graph.node.append(onnx.helper.make_node("Identity", [point_head.input[0]], [FEATURES_OUTPUT]))
     proto.graph.output.append(onnx.helper.make_tensor_value_info(FEATURES_OUTPUT, onnx.TensorProto.FLOAT, None))
     options = ort.SessionOptions()
@@ -49,8 +50,9 @@ def occlusion_of(labels_csv: Path) -> dict[str, float]:
     return {os.path.realpath(labels_csv.parent / r["image"]): float(r["occlusion"]) for r in rows}
 
 
-def head_inputs(session, labels_csv, calibration=None, limit: int | None = None, seed: int = 0,
-                batch_size: int = 8) -> dict[str, np.ndarray]:
+def head_inputs(
+    session, labels_csv, calibration=None, limit: int | None = None, seed: int = 0, batch_size: int = 8
+) -> dict[str, np.ndarray]:
     labels = read_labels(labels_csv)
     frames = list(labels.frames)
     if limit is not None and limit < len(frames):  # a random subset, kept in label order
@@ -60,7 +62,7 @@ def head_inputs(session, labels_csv, calibration=None, limit: int | None = None,
     occlusion = occlusion_of(Path(labels_csv))
     features, friction, sigma = [], [], []
     for start in range(0, len(frames), batch_size):
-        bevs = np.stack([source.load(f.image) for f in frames[start:start + batch_size]])
+        bevs = np.stack([source.load(f.image) for f in frames[start : start + batch_size]])
         out = dict(zip([o.name for o in session.get_outputs()], session.run(None, {"bev": bevs})))
         features.append(out[FEATURES_OUTPUT])
         friction.append(out["friction"])

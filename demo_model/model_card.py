@@ -39,8 +39,10 @@ def occlusion_sigma(predictions_csv: Path, metadata_jsonl: Path) -> tuple[float,
 
 def score_row(name: str, s: dict) -> str:
     crps = f"{s['crps']:.4f}" if s["crps"] is not None else "-"
-    return (f"| {name} | {s['mae']:.4f} | {s['rmse']:.4f} | {s['interval_score']:.4f} | {crps} "
-            f"| {s['coverage']:.3f} | {s['width']:.4f} |")
+    return (
+        f"| {name} | {s['mae']:.4f} | {s['rmse']:.4f} | {s['interval_score']:.4f} | {crps} "
+        f"| {s['coverage']:.3f} | {s['width']:.4f} |"
+    )
 
 
 def main() -> None:
@@ -63,13 +65,22 @@ def main() -> None:
     hidden, clear, n_hidden, n_clear = occlusion_sigma(args.predictions, args.metadata)
     level = int(round(result["interval_level"] * 100))
     checks = [
-        (f"MAE at most half that of always predicting the test set's own mean ({mean_mae / 2:.4f})", siwnet["mae"] <= mean_mae / 2,
-         f"{siwnet['mae']:.4f}"),
-        (f"mean interval score below the e{level} baseline ({e90['interval_score']:.4f})",
-         siwnet["interval_score"] < e90["interval_score"], f"{siwnet['interval_score']:.4f}"),
+        (
+            f"MAE at most half that of always predicting the test set's own mean ({mean_mae / 2:.4f})",
+            siwnet["mae"] <= mean_mae / 2,
+            f"{siwnet['mae']:.4f}",
+        ),
+        (
+            f"mean interval score below the e{level} baseline ({e90['interval_score']:.4f})",
+            siwnet["interval_score"] < e90["interval_score"],
+            f"{siwnet['interval_score']:.4f}",
+        ),
         (f"{level}% coverage between 0.85 and 0.95", 0.85 <= siwnet["coverage"] <= 0.95, f"{siwnet['coverage']:.3f}"),
-        ("larger mean sigma on frames whose ROI is partly hidden", hidden > clear,
-         f"{hidden:.4f} hidden vs {clear:.4f} clear"),
+        (
+            "larger mean sigma on frames whose ROI is partly hidden",
+            hidden > clear,
+            f"{hidden:.4f} hidden vs {clear:.4f} clear",
+        ),
     ]
     s1, s2 = config["stage1"], config["stage2"]
     lines = [

@@ -50,8 +50,10 @@ def main() -> int:
     for model in args.models:
         found = changes(model, args.quality)
         known = np.array([v for v in found if v is not None])
-        print(f"{model}: {len(known)} photographs (refused: {len(found) - len(known)}); |PNG - JPEG q{args.quality}| "
-              f"median {np.median(known):.4f}, max {known.max():.4f}, within 0.02: {int(np.sum(known <= 0.02))}")
+        print(
+            f"{model}: {len(known)} photographs (refused: {len(found) - len(known)}); |PNG - JPEG q{args.quality}| "
+            f"median {np.median(known):.4f}, max {known.max():.4f}, within 0.02: {int(np.sum(known <= 0.02))}"
+        )
     return 0
 
 

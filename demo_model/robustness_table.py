@@ -56,8 +56,10 @@ def main() -> int:
     old, new = load(args.old), load(args.new)
     old_rows, new_rows = rows(old), rows(new)
     frames = sum(r["frames"] for r in new)
-    print(f"{len(new)} seeds ({', '.join(str(r['seed']) for r in new)}), {frames} frames in all; mean over the "
-          "seeds (range); goal: benign p99 <= 0.02, degradations covered within 0.03 of clean or refused, per seed\n")
+    print(
+        f"{len(new)} seeds ({', '.join(str(r['seed']) for r in new)}), {frames} frames in all; mean over the "
+        "seeds (range); goal: benign p99 <= 0.02, degradations covered within 0.03 of clean or refused, per seed\n"
+    )
     print("| change | old p99 change | new p99 change | old coverage | new coverage | new refused | goal old / new |")
     print("| --- | --- | --- | --- | --- | --- | --- |")
     for key, old_list in old_rows.items():
@@ -69,9 +71,11 @@ def main() -> int:
             verdicts.append("-" if None in met or not met else f"{sum(met)}/{len(met)}")
         refused = sum(row["refused"] for row in new_list)
         total = sum(row["refused"] + row["frames"] for row in new_list)
-        print(f"| {name} | {spread([r['change_p99'] for r in old_list])} | {spread([r['change_p99'] for r in new_list])} "
-              f"| {spread([r['coverage'] for r in old_list], 2)} | {spread([r['coverage'] for r in new_list], 2)} "
-              f"| {refused}/{total} | {' / '.join(verdicts)} |")
+        print(
+            f"| {name} | {spread([r['change_p99'] for r in old_list])} | {spread([r['change_p99'] for r in new_list])} "
+            f"| {spread([r['coverage'] for r in old_list], 2)} | {spread([r['coverage'] for r in new_list], 2)} "
+            f"| {refused}/{total} | {' / '.join(verdicts)} |"
+        )
     return 0
 
 

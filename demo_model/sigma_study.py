@@ -64,8 +64,9 @@ def sigma_of(variant, sets, seed):
     train = {key: np.concatenate([p[key] for p in parts]) for key in ("features", "friction", "target")}
     head = train_head(train["features"], train["friction"], train["target"], stage2, seed=seed)
     zero = not stage2.friction_input
-    return {name: head_sigma(head, s["features"], 0 * s["friction"] if zero else s["friction"])
-            for name, s in sets.items()}
+    return {
+        name: head_sigma(head, s["features"], 0 * s["friction"] if zero else s["friction"]) for name, s in sets.items()
+    }
 
 
 def scores(s: dict, sigma: np.ndarray) -> dict:
@@ -94,9 +95,12 @@ def run(cache: Path, seed: int = 0, only: str = "") -> dict:
             continue
         started = time.perf_counter()
         sigma = sigma_of(variant, sets, seed)
-        fitted = metrics.conformal_sigma_scale(sets["calib"]["target"], sets["calib"]["friction"], sigma["calib"], LEVEL)
+        fitted = metrics.conformal_sigma_scale(
+            sets["calib"]["target"], sets["calib"]["friction"], sigma["calib"], LEVEL
+        )
         table["variants"][name] = {
-            "sigma_scale": fitted.scale, "seconds": time.perf_counter() - started,
+            "sigma_scale": fitted.scale,
+            "seconds": time.perf_counter() - started,
             **{test: scores(sets[test], sigma[test] * fitted.scale) for test in TESTS},
         }
     return table
@@ -106,10 +110,13 @@ def markdown(table: dict) -> str:
     lines = []
     for test in TESTS:
         e90 = table["e90"][test]
-        lines += [f"**{test}** ({table['frames'][test]} frames; e90 interval score {e90['interval_score']:.4f}, "
-                  f"coverage {e90['coverage']:.3f})", "",
-                  "| variant | MAE | RMSE | IS90 | vs e90 | CRPS | coverage | width | sigma hidden / clear | scale |",
-                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+        lines += [
+            f"**{test}** ({table['frames'][test]} frames; e90 interval score {e90['interval_score']:.4f}, "
+            f"coverage {e90['coverage']:.3f})",
+            "",
+            "| variant | MAE | RMSE | IS90 | vs e90 | CRPS | coverage | width | sigma hidden / clear | scale |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+        ]
         for name, row in table["variants"].items():
             r = row[test]
             lines.append(
@@ -117,7 +124,8 @@ def markdown(table: dict) -> str:
                 f"| {100 * (r['interval_score'] / e90['interval_score'] - 1):+.0f}% | {r['crps']:.4f} "
                 f"| {r['coverage']:.3f} | {r['width']:.4f} "
                 f"| {r['sigma_hidden']:.3f} / {r['sigma_clear']:.3f} = {r['sigma_hidden'] / r['sigma_clear']:.2f}x "
-                f"| {row['sigma_scale']:.3f} |")
+                f"| {row['sigma_scale']:.3f} |"
+            )
         lines.append("")
     return "\n".join(lines)
 

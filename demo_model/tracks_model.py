@@ -36,8 +36,9 @@ from siwnet.runtime.session import SessionSettings, open_session
 from siwnet.training.track_head import TrackHeads, predict, train_point, train_sigma
 
 
-def cached_columns(model: onnx.ModelProto, model_sha: str, labels_csv: Path, calibration, cache: Path,
-                   batch_size: int = 8) -> tuple[np.ndarray, np.ndarray]:
+def cached_columns(
+    model: onnx.ModelProto, model_sha: str, labels_csv: Path, calibration, cache: Path, batch_size: int = 8
+) -> tuple[np.ndarray, np.ndarray]:
     """(columns [N, 512, W], per-track friction [N, tracks]) of a labelled set, cached per model and set."""
     labels = read_labels(labels_csv)
     if not labels.has_tracks:
@@ -52,7 +53,7 @@ def cached_columns(model: onnx.ModelProto, model_sha: str, labels_csv: Path, cal
     source = BevSource(calibration)
     columns = []
     for start in range(0, len(labels.frames), batch_size):
-        bevs = np.stack([source.load(f.image) for f in labels.frames[start:start + batch_size]])
+        bevs = np.stack([source.load(f.image) for f in labels.frames[start : start + batch_size]])
         columns.append(session.run([COLUMNS_OUTPUT], {INPUT_NAME: bevs})[0].astype(np.float32))
     columns = np.concatenate(columns)
     cache.mkdir(parents=True, exist_ok=True)
@@ -64,8 +65,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", type=Path, required=True, help="the fp32 contract model whose backbone is used")
     parser.add_argument("--calib", type=Path, required=True, help="camera file with wheel_tracks")
-    parser.add_argument("--train", type=Path, nargs="+", required=True,
-                        help="labels CSVs with grip_left,grip_right: the point head")
+    parser.add_argument(
+        "--train", type=Path, nargs="+", required=True, help="labels CSVs with grip_left,grip_right: the point head"
+    )
     parser.add_argument("--sigma-set", type=Path, required=True, help="labels CSV: the sigma head")
     parser.add_argument("--conformal-set", type=Path, required=True, help="labels CSV: the tracks' sigma scale")
     parser.add_argument("--cache", type=Path, required=True, help="folder for the cached feature columns")
@@ -100,18 +102,27 @@ def main(argv: list[str] | None = None) -> int:
     friction, sigma = predict(heads, conformal_columns)
     fitted = metrics.conformal_sigma_scale(conformal_target.ravel(), friction.ravel(), sigma.ravel())
     heads.sigma_scale = float(fitted.scale)
-    trained_on = (f"track heads on {args.model.name}'s frozen backbone: point head {len(train_target)} synthetic frames "
-                  f"({', '.join(path.parent.name for path in args.train)}), "
-                  f"sigma head {len(sigma_target)} ({args.sigma_set.parent.name}), sigma "
-                  f"scale {fitted.scale:.4f} on {len(conformal_target)} ({args.conformal_set.parent.name})")
+    trained_on = (
+        f"track heads on {args.model.name}'s frozen backbone: point head {len(train_target)} synthetic frames "
+        f"({', '.join(path.parent.name for path in args.train)}), "
+        f"sigma head {len(sigma_target)} ({args.sigma_set.parent.name}), sigma "
+        f"scale {fitted.scale:.4f} on {len(conformal_target)} ({args.conformal_set.parent.name})"
+    )
     parity = np.stack([BevSource(calibration).load(f.image) for f in read_labels(args.conformal_set).frames[:8]])
     try:
         differences = export_tracks_model(args.model, heads, spans, trained_on, args.output, parity)
     except ExportError as error:
         print(f"tracks model: {error}", file=sys.stderr)
         return 1
-    print(json.dumps({"output": str(args.output), "sigma_scale": fitted.scale,
-                      "parity": {k: f"{v:.2e}" for k, v in differences.items()}}))
+    print(
+        json.dumps(
+            {
+                "output": str(args.output),
+                "sigma_scale": fitted.scale,
+                "parity": {k: f"{v:.2e}" for k, v in differences.items()},
+            }
+        )
+    )
     return 0
 
 

@@ -35,8 +35,9 @@ def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", default=str(REPO / "models" / "siwnet-demo.onnx"), help="fp32 model")
     parser.add_argument("--frames", required=True, help="folder of frames for the activation ranges")
-    parser.add_argument("--held-out", required=True,
-                        help="labels CSV or folder of other frames of the camera, for the int8 gate")
+    parser.add_argument(
+        "--held-out", required=True, help="labels CSV or folder of other frames of the camera, for the int8 gate"
+    )
     parser.add_argument("--calib", required=True, help="their camera file")
     parser.add_argument("--activations", choices=("uint8", "int8"), default="uint8")
     parser.add_argument("-o", "--output", required=True)
@@ -65,8 +66,10 @@ def main(argv: list[str]) -> int:
         print(f"int8_model.py: {error}", file=sys.stderr)
         return 1
     save_model(model, args.output)  # with the lowest IR version its opset needs
-    print(f"wrote {args.output}: {args.activations} activations, ranges from {len(bevs)} frames of {args.frames}; "
-          f"int8 gate passed, drift {drift.describe()}")
+    print(
+        f"wrote {args.output}: {args.activations} activations, ranges from {len(bevs)} frames of {args.frames}; "
+        f"int8 gate passed, drift {drift.describe()}"
+    )
     return 0
 
 

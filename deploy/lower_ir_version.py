@@ -41,14 +41,17 @@ def main(argv: list[str]) -> int:
         after = run_onnx(model, bevs)
         different = [name for name in before if not np.array_equal(before[name], after[name])]
         if different:
-            print(f"lower_ir_version.py: {path}: outputs {', '.join(different)} changed, not rewritten",
-                  file=sys.stderr)
+            print(
+                f"lower_ir_version.py: {path}: outputs {', '.join(different)} changed, not rewritten", file=sys.stderr
+            )
             failed += 1
             continue
         save_model(model, path)
         opens = {p.key: p.value for p in model.metadata_props}.get(MIN_ONNXRUNTIME_KEY, "unknown")
-        print(f"{path}: IR version {before_ir} -> {model.ir_version}, opens on onnxruntime >= {opens}; "
-              f"outputs identical on {len(bevs)} BEVs")
+        print(
+            f"{path}: IR version {before_ir} -> {model.ir_version}, opens on onnxruntime >= {opens}; "
+            f"outputs identical on {len(bevs)} BEVs"
+        )
     return 2 if failed else 0
 
 

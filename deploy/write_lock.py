@@ -60,13 +60,30 @@ def installed_constraints(skip: set[str]) -> str:
 def download(pins: list[str], constraints: Path, arch: str, folder: Path) -> dict[str, tuple[str, Path]]:
     """pip resolves and downloads the wheels for one architecture: name -> (version, file)."""
     platforms = [arg for tag in PLATFORMS[arch] for arg in ("--platform", tag)]
-    command = [sys.executable, "-m", "pip", "download", "--quiet", "--only-binary=:all:", *platforms,
-               "--python-version", PYTHON_VERSION, "--implementation", "cp",
-               "--constraint", str(constraints), "--dest", str(folder), *pins]
+    command = [
+        sys.executable,
+        "-m",
+        "pip",
+        "download",
+        "--quiet",
+        "--only-binary=:all:",
+        *platforms,
+        "--python-version",
+        PYTHON_VERSION,
+        "--implementation",
+        "cp",
+        "--constraint",
+        str(constraints),
+        "--dest",
+        str(folder),
+        *pins,
+    ]
     result = subprocess.run(command, capture_output=True, text=True)
     if result.returncode != 0:
-        raise SystemExit(f"write_lock: no complete set of CPython {PYTHON_VERSION} {arch} wheels for "
-                         f"{' '.join(pins)}:\n{result.stderr.strip()}")
+        raise SystemExit(
+            f"write_lock: no complete set of CPython {PYTHON_VERSION} {arch} wheels for "
+            f"{' '.join(pins)}:\n{result.stderr.strip()}"
+        )
     found = {}
     for wheel in sorted(folder.glob("*.whl")):
         match = WHEEL_NAME.match(wheel.name)
@@ -96,12 +113,22 @@ def lock_text(resolved: dict[str, dict[str, tuple[str, Path]]], header: list[str
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="write_lock", description=__doc__.split("\n\n")[0])
     parser.add_argument("-o", "--output", type=Path, default=REPO / "requirements" / "deploy.lock")
-    parser.add_argument("--pin", action="append", default=[], metavar="NAME==VERSION",
-                        help="use this version instead of the installed one")
-    parser.add_argument("--arch", action="append", choices=sorted(PLATFORMS),
-                        help="architectures the lock must cover (default: all)")
-    parser.add_argument("--package", action="append", metavar="NAME",
-                        help="lock these installed packages instead of pyproject.toml's dependencies")
+    parser.add_argument(
+        "--pin",
+        action="append",
+        default=[],
+        metavar="NAME==VERSION",
+        help="use this version instead of the installed one",
+    )
+    parser.add_argument(
+        "--arch", action="append", choices=sorted(PLATFORMS), help="architectures the lock must cover (default: all)"
+    )
+    parser.add_argument(
+        "--package",
+        action="append",
+        metavar="NAME",
+        help="lock these installed packages instead of pyproject.toml's dependencies",
+    )
     parser.add_argument("--why", default="", help="a comment line for the lock's header")
     args = parser.parse_args(argv)
 
@@ -119,17 +146,27 @@ def main(argv: list[str] | None = None) -> int:
             raise SystemExit(f"write_lock: the architectures resolved different versions: {versions}")
         shown = args.output.resolve()
         shown = shown.relative_to(REPO) if shown.is_relative_to(REPO) else shown
-        command = " ".join(["python3 deploy/write_lock.py", *(f"--pin {p}" for p in args.pin),
-                            *(f"--arch {a}" for a in args.arch or []), *(f"--package {p}" for p in args.package or []),
-                            f"-o {shown}"])
-        header = [f"{'Build tools' if args.package else 'Deployment-side dependencies'}, "
-                  f"hash-pinned for CPython {PYTHON_VERSION} on "
-                  + " and ".join(f"manylinux {a}" for a in arches) + ".",
-                  f"Written by `make lock`: {command}", *textwrap.wrap(args.why, 88)]
+        command = " ".join(
+            [
+                "python3 deploy/write_lock.py",
+                *(f"--pin {p}" for p in args.pin),
+                *(f"--arch {a}" for a in args.arch or []),
+                *(f"--package {p}" for p in args.package or []),
+                f"-o {shown}",
+            ]
+        )
+        header = [
+            f"{'Build tools' if args.package else 'Deployment-side dependencies'}, "
+            f"hash-pinned for CPython {PYTHON_VERSION} on " + " and ".join(f"manylinux {a}" for a in arches) + ".",
+            f"Written by `make lock`: {command}",
+            *textwrap.wrap(args.why, 88),
+        ]
         text = lock_text(resolved, header)
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(text)
-    print(f"write_lock: {args.output}: {', '.join(f'{n}=={v}' for n, v in sorted(next(iter(versions.values())).items()))}")
+    print(
+        f"write_lock: {args.output}: {', '.join(f'{n}=={v}' for n, v in sorted(next(iter(versions.values())).items()))}"
+    )
     return 0
 
 

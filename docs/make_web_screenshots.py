@@ -38,9 +38,23 @@ def free_port() -> int:
 
 def calibration_page(browser, frame: Path, output: Path) -> None:
     with tempfile.TemporaryDirectory() as folder:
-        process = subprocess.Popen([SIWNET, "calibrate", "web", str(frame), "--calib",
-                                    str(REPO / "cameras" / "seeingthroughfog_stereo_left.yaml"),
-                                    "-o", "cam.yaml", "--port", "0"], stdout=subprocess.PIPE, text=True, cwd=folder)
+        process = subprocess.Popen(
+            [
+                SIWNET,
+                "calibrate",
+                "web",
+                str(frame),
+                "--calib",
+                str(REPO / "cameras" / "seeingthroughfog_stereo_left.yaml"),
+                "-o",
+                "cam.yaml",
+                "--port",
+                "0",
+            ],
+            stdout=subprocess.PIPE,
+            text=True,
+            cwd=folder,
+        )
         try:
             url = process.stdout.readline().split()[3]
             page = browser.new_page(viewport=VIEWPORT)
@@ -63,8 +77,22 @@ def stream_page(browser, seconds: float, output: Path) -> None:
     frames = [p.read_bytes() for p in sorted((REPO / "examples" / "frames").glob("*.jpg")) for _ in range(30)]
     port = free_port()
     with MjpegServer(frames, fps=10) as camera, tempfile.TemporaryDirectory() as folder:
-        process = subprocess.Popen([sys.executable, "-m", "siwnet.commands.stream", camera.url, "--int8", "--rate", "4",
-                                    "-o", f"{folder}/records.jsonl", "--http", f"127.0.0.1:{port}", "--quiet"])
+        process = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "siwnet.commands.stream",
+                camera.url,
+                "--int8",
+                "--rate",
+                "4",
+                "-o",
+                f"{folder}/records.jsonl",
+                "--http",
+                f"127.0.0.1:{port}",
+                "--quiet",
+            ]
+        )
         try:
             time.sleep(seconds)
             page = browser.new_page(viewport=VIEWPORT)

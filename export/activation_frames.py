@@ -50,8 +50,10 @@ class ActivationFrames:
 
     def describe(self) -> str:
         labels = "with labels" if self.holdout_friction is not None else "no labels"
-        return (f"{len(self.activation_bevs)} activation and {len(self.holdout_bevs)} held-out distinct frames "
-                f"from {self.source} ({labels})")
+        return (
+            f"{len(self.activation_bevs)} activation and {len(self.holdout_bevs)} held-out distinct frames "
+            f"from {self.source} ({labels})"
+        )
 
 
 def list_frames(path: str | Path) -> tuple[list[Path], np.ndarray | None]:
@@ -114,11 +116,14 @@ def frame_conditions(path: str | Path, images: list[Path]) -> Conditions | None:
             continue
         try:
             record = json.loads(line)
-            shown[(metadata.parent / record["image"]).resolve()] = (str(record["road_state"]),
-                                                                    str(record["lighting"]["kind"]))
+            shown[(metadata.parent / record["image"]).resolve()] = (
+                str(record["road_state"]),
+                str(record["lighting"]["kind"]),
+            )
         except (ValueError, KeyError, TypeError):
-            raise ExportError(f"{metadata}, line {number}: not a frame record with image, road_state and "
-                              "lighting.kind") from None
+            raise ExportError(
+                f"{metadata}, line {number}: not a frame record with image, road_state and lighting.kind"
+            ) from None
     missing = [str(image) for image in images if image.resolve() not in shown]
     if missing:
         raise ExportError(f"{metadata}: no record of {len(missing)} frame(s), e.g. {missing[0]}")
@@ -126,8 +131,9 @@ def frame_conditions(path: str | Path, images: list[Path]) -> Conditions | None:
     return Conditions(tuple(p[0] for p in pairs), tuple(p[1] for p in pairs))
 
 
-def load_frames(path: str | Path, calibration: Calibration | None = None
-                ) -> tuple[np.ndarray, np.ndarray | None, Conditions | None]:
+def load_frames(
+    path: str | Path, calibration: Calibration | None = None
+) -> tuple[np.ndarray, np.ndarray | None, Conditions | None]:
     """(BEVs, friction labels or None, conditions or None) of every distinct frame of a labels CSV or folder."""
     images, friction = list_frames(path)
     try:
@@ -137,8 +143,9 @@ def load_frames(path: str | Path, calibration: Calibration | None = None
     return load_bevs(images, BevSource(calibration)), friction, frame_conditions(path, images)
 
 
-def load_activation_frames(path: str | Path, calibration: Calibration | None = None,
-                           held_out: str | Path | None = None) -> ActivationFrames:
+def load_activation_frames(
+    path: str | Path, calibration: Calibration | None = None, held_out: str | Path | None = None
+) -> ActivationFrames:
     """BEVs for the activation ranges and for the drift check from a labels CSV or a folder of images,
     split once; with `held_out`, every frame of `path` sets the ranges (up to MAX_ACTIVATION_FRAMES)
     and the drift check runs on the frames of `held_out`."""
@@ -154,8 +161,9 @@ def load_activation_frames(path: str | Path, calibration: Calibration | None = N
         holdout_bevs, friction, conditions = load_frames(held_out, calibration)
         overlap = {p.resolve() for p in images} & {p.resolve() for p in list_frames(held_out)[0]}
         if overlap:
-            raise ExportError(f"{held_out}: {len(overlap)} of its frames are activation frames too; held-out "
-                              "frames must be others")
+            raise ExportError(
+                f"{held_out}: {len(overlap)} of its frames are activation frames too; held-out frames must be others"
+            )
         return ActivationFrames(activation_bevs, holdout_bevs, friction, f"{path} and {held_out}", conditions)
     images, friction = list_frames(path)
     try:
@@ -168,5 +176,6 @@ def load_activation_frames(path: str | Path, calibration: Calibration | None = N
     check_not_blank(activation_bevs, str(path))
     holdout_bevs = load_bevs([images[i] for i in holdout_index], source)
     conditions = frame_conditions(path, [images[i] for i in holdout_index])
-    return ActivationFrames(activation_bevs, holdout_bevs, None if friction is None else friction[holdout_index],
-                            str(path), conditions)
+    return ActivationFrames(
+        activation_bevs, holdout_bevs, None if friction is None else friction[holdout_index], str(path), conditions
+    )

@@ -66,37 +66,54 @@ def load_model(path: str | os.PathLike, data: bytes | None = None) -> onnx.Model
     try:
         return onnx.load(str(path)) if data is None else onnx.load_model_from_string(data)
     except Exception as error:  # onnx's own decode errors
-        raise ExportError(f"{path}: not an ONNX model ({str(error).splitlines()[0][:200] if str(error) else error})") \
-            from None
+        raise ExportError(
+            f"{path}: not an ONNX model ({str(error).splitlines()[0][:200] if str(error) else error})"
+        ) from None
 
 
-def bake(model: onnx.ModelProto, calibration_text: str, pixel_format: str = "bgr", scale: int = 1,
-         antialias: bool = False, model_name: str = "model", calibration_name: str = "calibration"):
+def bake(
+    model: onnx.ModelProto,
+    calibration_text: str,
+    pixel_format: str = "bgr",
+    scale: int = 1,
+    antialias: bool = False,
+    model_name: str = "model",
+    calibration_name: str = "calibration",
+):
     """(baked ModelProto, BakeReport); ExportError or CalibrationError (one line) when refused."""
     if pixel_format not in PIXEL_FORMATS:
         raise ExportError(f"pixel format {pixel_format!r} is not one of {', '.join(PIXEL_FORMATS)}")
     if scale not in DECODE_REDUCTIONS:
-        raise ExportError(f"scale {scale!r}: expected one of {', '.join(map(str, DECODE_REDUCTIONS))} "
-                          "(the JPEG decode reductions)")
+        raise ExportError(
+            f"scale {scale!r}: expected one of {', '.join(map(str, DECODE_REDUCTIONS))} (the JPEG decode reductions)"
+        )
     metadata = {p.key: p.value for p in model.metadata_props}
     inputs = [i.name for i in model.graph.input]
     if FRAME_INPUT_NAME in inputs or INPUT_KEY in metadata:
-        raise ExportError(f"{model_name}: already baked (its input is the camera frame); bake the plain model "
-                          f"whose input is {INPUT_NAME!r}")
+        raise ExportError(
+            f"{model_name}: already baked (its input is the camera frame); bake the plain model "
+            f"whose input is {INPUT_NAME!r}"
+        )
     if inputs != [INPUT_NAME] or INPUT_SIZE_KEY not in metadata:
-        raise ExportError(f"{model_name}: not a SIWNet contract model (expected one input {INPUT_NAME!r} and "
-                          "siwnet metadata): export it with `siwnet export`")
+        raise ExportError(
+            f"{model_name}: not a SIWNet contract model (expected one input {INPUT_NAME!r} and "
+            "siwnet metadata): export it with `siwnet export`"
+        )
     side = int(metadata[INPUT_SIZE_KEY])
     calibration = calibration_from_text(calibration_text, calibration_name)
     if tuple(calibration.bev_size) != (side, side):
         width, height = calibration.bev_size
-        raise CalibrationError(f"{calibration_name}: the BEV is {width}x{height} but {model_name} takes "
-                               f"{side}x{side}: set bev_size: [{side}, {side}] in the calibration file")
+        raise CalibrationError(
+            f"{calibration_name}: the BEV is {width}x{height} but {model_name} takes "
+            f"{side}x{side}: set bev_size: [{side}, {side}] in the calibration file"
+        )
     scaled = calibration.scaled(scale)
     width, height = scaled.image_size
     if pixel_format == "nv12" and (width % 2 or height % 2):
-        raise ExportError(f"{calibration_name}: NV12 needs an even frame size, the frame is {width}x{height}"
-                          + (f" at scale 1/{scale}" if scale > 1 else ""))
+        raise ExportError(
+            f"{calibration_name}: NV12 needs an even frame size, the frame is {width}x{height}"
+            + (f" at scale 1/{scale}" if scale > 1 else "")
+        )
     tables = bev_gather(scaled, antialias)
     warp = warp_model(tables, pixel_format)
     baked = chain([(WARP_PREFIX, warp), ("", model)])
@@ -128,13 +145,20 @@ def _stamp_self_test(baked: onnx.ModelProto, model: onnx.ModelProto, metadata: d
     quantised = metadata.get(QUANTIZATION_KEY, "none") != "none"
     data = model.SerializeToString()
     try:
-        check_model(open_session(data, SessionSettings(intra_op_threads=2)), data, metadata, quantised, model_name,
-                    "this machine")
+        check_model(
+            open_session(data, SessionSettings(intra_op_threads=2)),
+            data,
+            metadata,
+            quantised,
+            model_name,
+            "this machine",
+        )
         specs, _ = read_answers(metadata[KNOWN_ANSWERS_KEY], model_name)
     except SelfTestError as error:
         raise ExportError(f"not baked: {error}") from None
-    stamp_self_test(baked, baked, specs=specs,
-                    reference_settings=SessionSettings(intra_op_threads=2, optimize=not quantised))
+    stamp_self_test(
+        baked, baked, specs=specs, reference_settings=SessionSettings(intra_op_threads=2, optimize=not quantised)
+    )
 
 
 def warp_model(tables: BevGather, pixel_format: str) -> onnx.ModelProto:
@@ -163,17 +187,29 @@ def warp_model(tables: BevGather, pixel_format: str) -> onnx.ModelProto:
         return output
 
     flat = node("Reshape", [FRAME_INPUT_NAME, const("flat_shape", np.array([-1], np.int64))], "flat")
-    batch = node("Gather", [node("Shape", [FRAME_INPUT_NAME], "frame_shape"), const("zero", np.array(0, np.int64))],
-                 "batch", axis=0)
-    frame_index = node("Range", [const("zero", np.array(0, np.int64)), batch, const("one", np.array(1, np.int64))],
-                       "frame_index")
-    offsets = node("Unsqueeze", [node("Mul", [frame_index, const("frame_bytes", np.array(frame_bytes, np.int64))],
-                                      "frame_start"), const("batch_axis", np.array([1], np.int64))], "offsets")
+    batch = node(
+        "Gather",
+        [node("Shape", [FRAME_INPUT_NAME], "frame_shape"), const("zero", np.array(0, np.int64))],
+        "batch",
+        axis=0,
+    )
+    frame_index = node(
+        "Range", [const("zero", np.array(0, np.int64)), batch, const("one", np.array(1, np.int64))], "frame_index"
+    )
+    offsets = node(
+        "Unsqueeze",
+        [
+            node("Mul", [frame_index, const("frame_bytes", np.array(frame_bytes, np.int64))], "frame_start"),
+            const("batch_axis", np.array([1], np.int64)),
+        ],
+        "offsets",
+    )
 
     def gather(name: str, index: np.ndarray) -> str:
         """uint8 [N, len(index)]: the bytes at `index` (within one frame) of every frame."""
-        per_frame = node("Add", [const(f"{name}_index", index.reshape(1, -1).astype(np.int64)), offsets],
-                         f"{name}_batch_index")
+        per_frame = node(
+            "Add", [const(f"{name}_index", index.reshape(1, -1).astype(np.int64)), offsets], f"{name}_batch_index"
+        )
         flat_index = node("Reshape", [per_frame, "flat_shape"], f"{name}_flat_index")
         gathered = node("GatherElements", [flat, flat_index], f"{name}_bytes", axis=0)
         return node("Reshape", [gathered, const(f"{name}_rows", np.array([-1, index.size], np.int64))], f"{name}_u8")
@@ -182,37 +218,46 @@ def warp_model(tables: BevGather, pixel_format: str) -> onnx.ModelProto:
     if pixel_format == "nv12":
         rows, columns = tables.rows.reshape(-1), tables.columns.reshape(-1)
         chroma = height * width + (rows // 2) * width + (columns // 2) * 2
-        yuv = [node("Cast", [gather(name, index)], f"{name}_float", to=TensorProto.FLOAT)
-               for name, index in (("y", pixel.reshape(-1)), ("u", chroma), ("v", chroma + 1))]
+        yuv = [
+            node("Cast", [gather(name, index)], f"{name}_float", to=TensorProto.FLOAT)
+            for name, index in (("y", pixel.reshape(-1)), ("u", chroma), ("v", chroma + 1))
+        ]
         bgr = _nv12_to_bgr(yuv, node, const)  # [N, 4 * P * S, 3]
         split = node("Reshape", [bgr, const("split_shape", np.array([-1, 4, count], np.int64))], "split")
         parts = [f"neighbour{k}" for k in range(4)]
         nodes.append(helper.make_node("Split", [split], parts, name="neighbours_apart", axis=1, num_outputs=4))
-        planes = [node("Squeeze", [part, const("plane_axis", np.array([1], np.int64))], f"plane{k}")
-                  for k, part in enumerate(parts)]
+        planes = [
+            node("Squeeze", [part, const("plane_axis", np.array([1], np.int64))], f"plane{k}")
+            for k, part in enumerate(parts)
+        ]
     else:
         channels = np.array([2, 1, 0] if pixel_format == "rgb" else [0, 1, 2], np.int64)
         index = pixel[..., None] * 3 + channels  # [4, P * S, 3] byte indices, BGR order
-        planes = [node("Cast", [gather(f"neighbour{k}", index[k])], f"plane{k}", to=TensorProto.FLOAT)
-                  for k in range(4)]
+        planes = [
+            node("Cast", [gather(f"neighbour{k}", index[k])], f"plane{k}", to=TensorProto.FLOAT) for k in range(4)
+        ]
     # The weighted sum over the 4 neighbours as elementwise operators on whole planes (a
     # ReduceSum over the neighbour axis runs about 10x slower in onnxruntime).
     weights = np.repeat(tables.weights.reshape(4, pixels * samples, 1), 3, axis=2).reshape(4, -1)
-    products = [node("Mul", [plane, const(f"weight{k}", weights[k].astype(np.float32))], f"weighted{k}")
-                for k, plane in enumerate(planes)]
+    products = [
+        node("Mul", [plane, const(f"weight{k}", weights[k].astype(np.float32))], f"weighted{k}")
+        for k, plane in enumerate(planes)
+    ]
     # Binary Adds: onnxruntime's variadic Sum runs far slower on these planes.
     total = node("Add", [node("Add", products[:2], "pair01"), node("Add", products[2:], "pair23")], "total")
     half = node("Add", [total, const("half", np.array(1 << (REMAP_BITS - 1), np.float32))], "rounded")
-    scaled = node("Mul", [half, const("unit", np.array(2.0 ** -REMAP_BITS, np.float32))], "scaled")
+    scaled = node("Mul", [half, const("unit", np.array(2.0**-REMAP_BITS, np.float32))], "scaled")
     sample = node("Floor", [scaled], "sample")
     if samples > 1:
         sample = _area_average(sample, tables, node, const)
-    shaped = node("Reshape", [sample, const("bev_shape", np.array([-1, bev_height, bev_width, 3], np.int64))],
-                  "bev_float")
+    shaped = node(
+        "Reshape", [sample, const("bev_shape", np.array([-1, bev_height, bev_width, 3], np.int64))], "bev_float"
+    )
     nodes.append(helper.make_node("Cast", [shaped], [INPUT_NAME], name="to_bev", to=TensorProto.UINT8))
     frame_shape = ["N", height * 3 // 2, width] if pixel_format == "nv12" else ["N", height, width, 3]
     graph = helper.make_graph(
-        nodes, "bev_warp",
+        nodes,
+        "bev_warp",
         [helper.make_tensor_value_info(FRAME_INPUT_NAME, TensorProto.UINT8, frame_shape)],
         [helper.make_tensor_value_info(INPUT_NAME, TensorProto.UINT8, ["N", bev_height, bev_width, 3])],
         initializers,
@@ -228,8 +273,9 @@ def _area_average(sample: str, tables: BevGather, node, const) -> str:
     total = node("ReduceSum", [grouped, const("sample_axis", np.array([1], np.int64))], "area_total", keepdims=0)
     if (sx, sy) == (2, 2):
         plus = node("Add", [total, const("area_half", np.array(2.0, np.float32))], "area_plus")
-        return node("Floor", [node("Mul", [plus, const("quarter", np.array(0.25, np.float32))], "area_scaled")],
-                    "area_mean")
+        return node(
+            "Floor", [node("Mul", [plus, const("quarter", np.array(0.25, np.float32))], "area_scaled")], "area_mean"
+        )
     scaled = node("Mul", [total, const("inverse_area", np.array(1.0 / samples, np.float32))], "area_scaled")
     return node("Round", [scaled], "area_mean")  # half to even, as cvRound
 
@@ -237,21 +283,40 @@ def _area_average(sample: str, tables: BevGather, node, const) -> str:
 def _nv12_to_bgr(planes: list[str], node, const) -> str:
     """BT.601 limited range (OpenCV's COLOR_YUV2BGR_NV12 coefficients), rounded and clipped to 0..255."""
     y, u, v = planes
-    luma = node("Mul", [node("Sub", [y, const("y_offset", np.array(16.0, np.float32))], "y_centred"),
-                        const("y_gain", np.array(1.164, np.float32))], "luma")
+    luma = node(
+        "Mul",
+        [
+            node("Sub", [y, const("y_offset", np.array(16.0, np.float32))], "y_centred"),
+            const("y_gain", np.array(1.164, np.float32)),
+        ],
+        "luma",
+    )
     u0 = node("Sub", [u, const("uv_offset", np.array(128.0, np.float32))], "u_centred")
     v0 = node("Sub", [v, "uv_offset"], "v_centred")
     channels = []
     for name, u_gain, v_gain in (("b", 2.018, 0.0), ("g", -0.391, -0.813), ("r", 0.0, 1.596)):
         value = luma
         if u_gain:
-            value = node("Add", [value, node("Mul", [u0, const(f"{name}_u", np.array(u_gain, np.float32))],
-                                             f"{name}_from_u")], f"{name}_u_sum")
+            value = node(
+                "Add",
+                [value, node("Mul", [u0, const(f"{name}_u", np.array(u_gain, np.float32))], f"{name}_from_u")],
+                f"{name}_u_sum",
+            )
         if v_gain:
-            value = node("Add", [value, node("Mul", [v0, const(f"{name}_v", np.array(v_gain, np.float32))],
-                                             f"{name}_from_v")], f"{name}_v_sum")
-        clipped = node("Clip", [node("Round", [value], f"{name}_round"), const(f"{name}_low", np.array(0.0, np.float32)),
-                                const(f"{name}_high", np.array(255.0, np.float32))], f"{name}_clip")
+            value = node(
+                "Add",
+                [value, node("Mul", [v0, const(f"{name}_v", np.array(v_gain, np.float32))], f"{name}_from_v")],
+                f"{name}_v_sum",
+            )
+        clipped = node(
+            "Clip",
+            [
+                node("Round", [value], f"{name}_round"),
+                const(f"{name}_low", np.array(0.0, np.float32)),
+                const(f"{name}_high", np.array(255.0, np.float32)),
+            ],
+            f"{name}_clip",
+        )
         channels.append(node("Unsqueeze", [clipped, const("channel_axis", np.array([2], np.int64))], f"{name}_channel"))
     return node("Concat", channels, "bgr", axis=2)
 

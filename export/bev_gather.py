@@ -99,11 +99,14 @@ def bev_gather(calibration: Calibration, antialias: bool = False) -> BevGather:
         return table.reshape(height, sy, width, sx).transpose(0, 2, 1, 3).reshape(height * width, sy * sx)
 
     return BevGather(
-        frame_size=(frame_width, frame_height), bev_size=(width, height), supersample=(sx, sy),
+        frame_size=(frame_width, frame_height),
+        bev_size=(width, height),
+        supersample=(sx, sy),
         rows=np.stack([per_bev_pixel(t) for t in rows]).astype(np.int64),
         columns=np.stack([per_bev_pixel(t) for t in columns]).astype(np.int64),
         weights=np.stack([per_bev_pixel(t) for t in kept]).astype(np.int64),
-        mode=mode, antialias=bool(antialias),
+        mode=mode,
+        antialias=bool(antialias),
     )
 
 

@@ -19,8 +19,9 @@ from siwnet.model_contract import DEFAULT_INTERVAL_LEVEL
 from siwnet.training.checkpoint import Checkpoint
 
 
-def fit_sigma_scale(checkpoint: Checkpoint, val_csv, calibration=None, level: float = DEFAULT_INTERVAL_LEVEL,
-                    batch_size: int = 16):
+def fit_sigma_scale(
+    checkpoint: Checkpoint, val_csv, calibration=None, level: float = DEFAULT_INTERVAL_LEVEL, batch_size: int = 16
+):
     """(ConformalScale, coverage before, coverage after) on the conformal set.
 
     ValueError (one line) when the set is too small for the level or holds copies of one frame.
@@ -29,13 +30,15 @@ def fit_sigma_scale(checkpoint: Checkpoint, val_csv, calibration=None, level: fl
     check_distinct((f.image for f in labels.frames), f"conformal set {val_csv}")
     needed = metrics.conformal_set_size(level)
     if len(labels.frames) < needed:  # say so before any frame is read
-        raise ValueError(f"{val_csv}: {len(labels.frames)} frames are too few for a split-conformal sigma scale at "
-                         f"level {level:g}, which needs at least {needed}")
+        raise ValueError(
+            f"{val_csv}: {len(labels.frames)} frames are too few for a split-conformal sigma scale at "
+            f"level {level:g}, which needs at least {needed}"
+        )
     source = BevSource(calibration)
     module = DeployedSIWNet(checkpoint.model(), checkpoint.mean, checkpoint.std, level, 1.0).eval()
     friction, sigma = [], []
     for start in range(0, len(labels.frames), batch_size):
-        bevs = np.stack([source.load(f.image) for f in labels.frames[start:start + batch_size]])
+        bevs = np.stack([source.load(f.image) for f in labels.frames[start : start + batch_size]])
         out = run_torch(module, bevs)
         friction.append(out["friction"])
         sigma.append(out["sigma"])

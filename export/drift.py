@@ -62,13 +62,15 @@ def check_held_out(frames: int, conditions: Conditions | None, what: str = "held
         raise HeldOutFramesError(
             f"{what}: {frames} frames, the int8 gate needs at least {MIN_HELDOUT_FRAMES} to bound the drift on frames "
             "it never saw; give more held-out frames (siwnet export: --held-out-frames, or more activation frames, "
-            "a quarter of which are held out)")
+            "a quarter of which are held out)"
+        )
     if conditions is None:
         raise HeldOutFramesError(
             f"{what}: no metadata.jsonl says which road state and lighting each frame shows, so the int8 gate cannot "
             f"check that they cover every state ({', '.join(SURFACE_STATES)}) and lighting ({', '.join(LIGHTINGS)}); "
             "give frames made by siwnet synth, or a metadata.jsonl beside the labels with image, road_state and "
-            "lighting.kind for each frame")
+            "lighting.kind for each frame"
+        )
     if len(conditions.road_states) != frames:
         raise HeldOutFramesError(f"{what}: {len(conditions.road_states)} metadata records for {frames} frames")
     states, lightings = conditions.counts()
@@ -76,19 +78,26 @@ def check_held_out(frames: int, conditions: Conditions | None, what: str = "held
     if short:
         raise HeldOutFramesError(
             f"{what}: too few frames of {', '.join(short)} (the int8 gate needs at least {MIN_FRAMES_PER_CONDITION} of "
-            "every road state and every lighting); give held-out frames that show them all")
+            "every road state and every lighting); give held-out frames that show them all"
+        )
 
 
-def p99_upper_bound(difference: np.ndarray, resamples: int = BOOTSTRAP_RESAMPLES, confidence: float = CONFIDENCE,
-                    seed: int = BOOTSTRAP_SEED) -> float:
+def p99_upper_bound(
+    difference: np.ndarray,
+    resamples: int = BOOTSTRAP_RESAMPLES,
+    confidence: float = CONFIDENCE,
+    seed: int = BOOTSTRAP_SEED,
+) -> float:
     """Upper confidence bound on the 99th percentile of |difference|: the `confidence` quantile of the
     p99 over bootstrap resamples of the frames (inf for a NaN anywhere: never a small difference)."""
     difference = np.abs(np.asarray(difference, np.float64))
     if not np.all(np.isfinite(difference)):
         return float("inf")
     rng = np.random.default_rng(seed)
-    resampled = [np.percentile(difference[rng.integers(0, len(difference), (100, len(difference)))], 99, axis=1)
-                 for _ in range(resamples // 100)]
+    resampled = [
+        np.percentile(difference[rng.integers(0, len(difference), (100, len(difference)))], 99, axis=1)
+        for _ in range(resamples // 100)
+    ]
     return float(np.quantile(np.concatenate(resampled), confidence))
 
 
@@ -128,26 +137,40 @@ class DriftReport:
         )
         if self.mae_change is None:
             return text + "; MAE change not checked (no labels: the held-out frames are a folder of images)"
-        return (text + f"; MAE {self.mae_fp32:.4f} -> {self.mae_int8:.4f} (change {self.mae_change:+.4f}, "
-                f"limit {MAE_CHANGE_LIMIT})")
+        return (
+            text + f"; MAE {self.mae_fp32:.4f} -> {self.mae_int8:.4f} (change {self.mae_change:+.4f}, "
+            f"limit {MAE_CHANGE_LIMIT})"
+        )
 
     def metadata(self) -> str:
         """The DRIFT_KEY value: the measured p99s, their bounds, and the evidence behind them."""
-        return json.dumps({
-            "friction": round(self.friction_p99, 6), "friction_bound": round(self.friction_p99_bound, 6),
-            "bounds": round(self.bound_p99, 6), "bounds_bound": round(self.bounds_p99_bound, 6),
-            "frames": self.frames, "confidence": CONFIDENCE, "resamples": BOOTSTRAP_RESAMPLES,
-            "coverage": self.coverage,
-        }, separators=(",", ":"))
+        return json.dumps(
+            {
+                "friction": round(self.friction_p99, 6),
+                "friction_bound": round(self.friction_p99_bound, 6),
+                "bounds": round(self.bound_p99, 6),
+                "bounds_bound": round(self.bounds_p99_bound, 6),
+                "frames": self.frames,
+                "confidence": CONFIDENCE,
+                "resamples": BOOTSTRAP_RESAMPLES,
+                "coverage": self.coverage,
+            },
+            separators=(",", ":"),
+        )
 
 
 def predict(model, bevs: np.ndarray) -> dict[str, np.ndarray]:
-    parts = [run_onnx(model, bevs[start:start + BATCH]) for start in range(0, len(bevs), BATCH)]
+    parts = [run_onnx(model, bevs[start : start + BATCH]) for start in range(0, len(bevs), BATCH)]
     return {name: np.concatenate([p[name] for p in parts]).astype(np.float64) for name in parts[0]}
 
 
-def measure_drift(fp32_model, int8_model, bevs: np.ndarray, friction_target: np.ndarray | None = None,
-                  conditions: Conditions | None = None) -> DriftReport:
+def measure_drift(
+    fp32_model,
+    int8_model,
+    bevs: np.ndarray,
+    friction_target: np.ndarray | None = None,
+    conditions: Conditions | None = None,
+) -> DriftReport:
     """Both models (ONNX protos or paths) on the same uint8 BEVs [N, S, S, 3]; HeldOutFramesError
     before anything runs when the frames cannot support the gate (check_held_out)."""
     check_held_out(len(bevs), conditions)
@@ -166,10 +189,18 @@ def measure_drift(fp32_model, int8_model, bevs: np.ndarray, friction_target: np.
         mae_fp32 = float(np.mean(np.abs(reference["friction"] - target)))
         mae_int8 = float(np.mean(np.abs(quantised["friction"] - target)))
     states, lightings = conditions.counts()
-    return DriftReport(len(bevs), p99("friction"), p99("sigma"), p99("lower"), p99("upper"), mae_fp32, mae_int8,
-                       p99_upper_bound(difference["friction"]),
-                       p99_upper_bound(np.maximum(difference["lower"], difference["upper"])),
-                       {"road_state": states, "lighting": lightings})
+    return DriftReport(
+        len(bevs),
+        p99("friction"),
+        p99("sigma"),
+        p99("lower"),
+        p99("upper"),
+        mae_fp32,
+        mae_int8,
+        p99_upper_bound(difference["friction"]),
+        p99_upper_bound(np.maximum(difference["lower"], difference["upper"])),
+        {"road_state": states, "lighting": lightings},
+    )
 
 
 def stamp_drift(model, report: DriftReport) -> None:

@@ -36,17 +36,23 @@ def _batch_norm_of(conv: str) -> str:
 def checkpoint_from_onnx(path: str | os.PathLike) -> Checkpoint:
     try:
         proto = onnx.load(str(path))
-        contract = read_contract(ort.InferenceSession(proto.SerializeToString(), providers=["CPUExecutionProvider"]),
-                                 str(path))
+        contract = read_contract(
+            ort.InferenceSession(proto.SerializeToString(), providers=["CPUExecutionProvider"]), str(path)
+        )
         mean, std = read_normalisation({p.key: p.value for p in proto.metadata_props}, str(path))
     except ModelContractError as error:
         raise ExportError(str(error)) from None
     except Exception as error:  # onnx and onnxruntime raise many types for a file that is no model
-        raise ExportError(f"{path}: not an ONNX model ({str(error).splitlines()[0][:160] if str(error) else type(error).__name__})") from None
+        raise ExportError(
+            f"{path}: not an ONNX model ({str(error).splitlines()[0][:160] if str(error) else type(error).__name__})"
+        ) from None
     if contract.quantization != "none":
         raise ExportError(f"{path}: an int8 model; take the weights from its float model")
-    weights = {i.name[len(PREFIX):]: torch.from_numpy(numpy_helper.to_array(i).copy())
-               for i in proto.graph.initializer if i.name.startswith(PREFIX)}
+    weights = {
+        i.name[len(PREFIX) :]: torch.from_numpy(numpy_helper.to_array(i).copy())
+        for i in proto.graph.initializer
+        if i.name.startswith(PREFIX)
+    }
     model = SIWNet().eval()
     state = {k: v.clone() for k, v in model.state_dict().items()}
     for name, value in weights.items():
@@ -59,8 +65,11 @@ def checkpoint_from_onnx(path: str | os.PathLike) -> Checkpoint:
             state[f"{bn}.running_var"] = torch.full_like(value, 1.0 - eps)
         elif name in state:
             state[name] = value.flip(1) if name == "conv1.weight" else value
-    missing = sorted(n for n in state if not n.endswith("num_batches_tracked")
-                     and n.rpartition(".")[0] not in _folded(weights) and n not in weights)
+    missing = sorted(
+        n
+        for n in state
+        if not n.endswith("num_batches_tracked") and n.rpartition(".")[0] not in _folded(weights) and n not in weights
+    )
     if missing:
         raise ExportError(f"{path}: not a float SIWNet export (no weights for {', '.join(missing[:4])})")
     check_state_dict(state, model.state_dict(), str(path))

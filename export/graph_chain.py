@@ -52,8 +52,9 @@ def chain(parts: list[tuple[str, onnx.ModelProto]]) -> onnx.ModelProto:
             if opset.domain in used or opset.domain in STANDARD_DOMAINS:
                 opsets[opset.domain] = max(opsets.get(opset.domain, 0), opset.version)
 
-    graph = helper.make_graph(nodes, parts[-1][1].graph.name or "chained", list(first.input), list(last.output),
-                              initializers)
+    graph = helper.make_graph(
+        nodes, parts[-1][1].graph.name or "chained", list(first.input), list(last.output), initializers
+    )
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid(d, v) for d, v in sorted(opsets.items())])
     model.ir_version = max(m.ir_version for _, m in parts)
     return model

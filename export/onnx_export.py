@@ -56,8 +56,9 @@ class DeployedSIWNet(nn.Module):
     order that onnxruntime runs faster.
     """
 
-    def __init__(self, model: SIWNet, mean, std, interval_level: float = DEFAULT_INTERVAL_LEVEL,
-                 sigma_scale: float = 1.0):
+    def __init__(
+        self, model: SIWNet, mean, std, interval_level: float = DEFAULT_INTERVAL_LEVEL, sigma_scale: float = 1.0
+    ):
         super().__init__()
         self.model = model.eval()
         mean = torch.tensor(mean, dtype=torch.float32).view(1, 3, 1, 1)
@@ -180,9 +181,15 @@ def trace(module: nn.Module, examples: tuple[torch.Tensor, ...], input_names, ou
     batch = torch.export.Dim("N", min=1)
     with _quiet_exporter():
         program = torch.onnx.export(
-            module.eval(), examples, input_names=list(input_names), output_names=list(output_names),
-            dynamic_shapes=tuple({0: batch} for _ in examples), opset_version=OPSET, dynamo=True,
-            external_data=False, optimize=True,
+            module.eval(),
+            examples,
+            input_names=list(input_names),
+            output_names=list(output_names),
+            dynamic_shapes=tuple({0: batch} for _ in examples),
+            opset_version=OPSET,
+            dynamo=True,
+            external_data=False,
+            optimize=True,
         )
     proto = program.model_proto
     for value in list(proto.graph.input) + list(proto.graph.output):
@@ -196,14 +203,16 @@ def float_parts(checkpoint: Checkpoint, interval_level: float, sigma_scale: floa
     preprocess = Preprocess(deployed)
     pixels = torch.zeros(2, INPUT_SIZE, INPUT_SIZE, 3, dtype=torch.uint8)
     pre = trace(preprocess, (pixels,), [INPUT_NAME], [NETWORK_INPUT])
-    network = trace(Network(deployed.model), (torch.zeros(2, 3, INPUT_SIZE, INPUT_SIZE),), [NETWORK_INPUT],
-                    NETWORK_OUTPUTS)
+    network = trace(
+        Network(deployed.model), (torch.zeros(2, 3, INPUT_SIZE, INPUT_SIZE),), [NETWORK_INPUT], NETWORK_OUTPUTS
+    )
     post = trace(Interval(deployed), (torch.full((2,), 0.5), torch.full((2,), 0.1)), NETWORK_OUTPUTS, OUTPUT_NAMES)
     return pre, network, post
 
 
-def contract_model(checkpoint: Checkpoint, pre, network, post, interval_level: float, sigma_scale: float,
-                   quantization: str) -> onnx.ModelProto:
+def contract_model(
+    checkpoint: Checkpoint, pre, network, post, interval_level: float, sigma_scale: float, quantization: str
+) -> onnx.ModelProto:
     """preprocessing -> network -> interval layer as one contract graph, with its metadata."""
     proto = chain([("preprocess/", pre), ("network/", network), ("interval/", post)])
     onnx.checker.check_model(proto, full_check=True)
@@ -212,8 +221,15 @@ def contract_model(checkpoint: Checkpoint, pre, network, post, interval_level: f
 
 
 def metadata(checkpoint: Checkpoint, interval_level: float, sigma_scale: float, quantization: str = "none") -> dict:
-    return contract_metadata(checkpoint.mean, checkpoint.std, interval_level, sigma_scale, quantization,
-                             checkpoint.weights_sha256(), checkpoint.trained_on)
+    return contract_metadata(
+        checkpoint.mean,
+        checkpoint.std,
+        interval_level,
+        sigma_scale,
+        quantization,
+        checkpoint.weights_sha256(),
+        checkpoint.trained_on,
+    )
 
 
 def set_metadata(proto: onnx.ModelProto, values: dict) -> None:
@@ -255,8 +271,9 @@ def build_model(checkpoint: Checkpoint, interval_level: float = DEFAULT_INTERVAL
         raise ExportError(f"sigma scale must be positive and finite, got {sigma_scale}")
     normalisation = tuple(checkpoint.mean) + tuple(checkpoint.std)
     if len(normalisation) != 6 or not all(math.isfinite(v) for v in normalisation) or not min(checkpoint.std) > 0:
-        raise ExportError(f"mean/std must be three finite numbers each, std > 0 (found {checkpoint.mean}, "
-                          f"{checkpoint.std})")
+        raise ExportError(
+            f"mean/std must be three finite numbers each, std > 0 (found {checkpoint.mean}, {checkpoint.std})"
+        )
     torch.manual_seed(0)
     module = DeployedSIWNet(checkpoint.model(), checkpoint.mean, checkpoint.std, interval_level, sigma_scale).eval()
     pre, network, post = float_parts(checkpoint, interval_level, sigma_scale)

@@ -43,8 +43,10 @@ def channel_affine(pre: onnx.ModelProto) -> tuple[np.ndarray, np.ndarray]:
         raise ExportError(f"unexpected fp32 preprocessing ({', '.join(ops)}): give a model written by siwnet export")
     values = _initializers(pre)
     scale, offset = (values[pre.graph.node[i].input[1]] for i in (2, 3))
-    return (scale.reshape(scale.shape[1], -1)[:, 0].astype(np.float64),
-            offset.reshape(offset.shape[1], -1)[:, 0].astype(np.float64))
+    return (
+        scale.reshape(scale.shape[1], -1)[:, 0].astype(np.float64),
+        offset.reshape(offset.shape[1], -1)[:, 0].astype(np.float64),
+    )
 
 
 def stem_padding(network: onnx.ModelProto) -> int:
@@ -71,8 +73,10 @@ def pixel_preprocessing(pre: onnx.ModelProto, padding: int) -> onnx.ModelProto:
     scale, offset = channel_affine(pre)
     mean_pixel = (-offset / scale).astype(np.float32)  # the pixel value that normalises to 0
     side = pre.graph.input[0].type.tensor_type.shape.dim[1].dim_value
-    inner, outer = (np.ascontiguousarray(np.broadcast_to(mean_pixel[None, :, None, None], (1, 3, 1, w)))
-                    for w in (side, side + 2 * padding))
+    inner, outer = (
+        np.ascontiguousarray(np.broadcast_to(mean_pixel[None, :, None, None], (1, 3, 1, w)))
+        for w in (side, side + 2 * padding)
+    )
     nodes = [
         helper.make_node("Transpose", [INPUT_NAME], ["nchw"], name="to_nchw", perm=[0, 3, 1, 2]),
         helper.make_node("Cast", ["nchw"], ["pixels"], name="to_float", to=TensorProto.FLOAT),
@@ -82,11 +86,20 @@ def pixel_preprocessing(pre: onnx.ModelProto, padding: int) -> onnx.ModelProto:
     ]
     pads = np.array([0, 0, padding, padding, 0, 0, padding, padding], np.int64)
     graph = helper.make_graph(
-        nodes, "pixel_preprocessing", [pre.graph.input[0]],
-        [helper.make_tensor_value_info(PIXEL_INPUT, TensorProto.FLOAT, ["N", 3, side + 2 * padding,
-                                                                         side + 2 * padding])],
-        [numpy_helper.from_array(inner, "mean_inner"), numpy_helper.from_array(outer, "mean_outer"),
-         numpy_helper.from_array(pads, "pads")])
+        nodes,
+        "pixel_preprocessing",
+        [pre.graph.input[0]],
+        [
+            helper.make_tensor_value_info(
+                PIXEL_INPUT, TensorProto.FLOAT, ["N", 3, side + 2 * padding, side + 2 * padding]
+            )
+        ],
+        [
+            numpy_helper.from_array(inner, "mean_inner"),
+            numpy_helper.from_array(outer, "mean_outer"),
+            numpy_helper.from_array(pads, "pads"),
+        ],
+    )
     model = helper.make_model(graph, opset_imports=list(pre.opset_import))
     model.ir_version = pre.ir_version
     return model
@@ -101,8 +114,11 @@ def pixel_network(network: onnx.ModelProto, pre: onnx.ModelProto) -> onnx.ModelP
     padding = stem_padding(folded)
     values = {tensor.name: tensor for tensor in folded.graph.initializer}
     weight = numpy_helper.to_array(values[stem.input[1]]).astype(np.float64)
-    bias = (numpy_helper.to_array(values[stem.input[2]]).astype(np.float64) if len(stem.input) > 2
-            else np.zeros(weight.shape[0]))
+    bias = (
+        numpy_helper.to_array(values[stem.input[2]]).astype(np.float64)
+        if len(stem.input) > 2
+        else np.zeros(weight.shape[0])
+    )
     # conv(x * s + o) = conv_{W * s}(x) + sum(W * o): the offset is a constant input, so a bias.
     bias = bias + np.einsum("ochw,c->o", weight, offset)
     weight = weight * scale[None, :, None, None]

@@ -92,16 +92,20 @@ def network_inputs(pre: onnx.ModelProto, bevs: np.ndarray, batch: int = ACTIVATI
     """The network's input for each batch of BEVs, computed by the float preprocessing graph itself."""
     session = open_session(pre.SerializeToString(), SessionSettings(intra_op_threads=2))
     for start in range(0, len(bevs), batch):
-        yield session.run([NETWORK_INPUT], {INPUT_NAME: np.ascontiguousarray(bevs[start:start + batch])})[0]
+        yield session.run([NETWORK_INPUT], {INPUT_NAME: np.ascontiguousarray(bevs[start : start + batch])})[0]
 
 
-def quantize_network(network: onnx.ModelProto, pre: onnx.ModelProto, activation_bevs: np.ndarray,
-                     recipe: Recipe = Recipe()) -> tuple[onnx.ModelProto, onnx.ModelProto]:
+def quantize_network(
+    network: onnx.ModelProto, pre: onnx.ModelProto, activation_bevs: np.ndarray, recipe: Recipe = Recipe()
+) -> tuple[onnx.ModelProto, onnx.ModelProto]:
     """(preprocessing, network quantised to QDQ int8) with activation ranges from the activation frames' BEVs.
 
     With recipe.pixel_stem the preprocessing is the pixel one (siwnet.export.pixel_stem), else `pre` itself."""
-    methods = {"entropy": CalibrationMethod.Entropy, "minmax": CalibrationMethod.MinMax,
-               "percentile": CalibrationMethod.Percentile}
+    methods = {
+        "entropy": CalibrationMethod.Entropy,
+        "minmax": CalibrationMethod.MinMax,
+        "percentile": CalibrationMethod.Percentile,
+    }
     activations = {"uint8": QuantType.QUInt8, "int8": QuantType.QInt8}
     if recipe.ranges not in methods or recipe.activations not in activations or recipe.stem_weights not in activations:
         raise ValueError(f"unknown quantisation recipe {recipe}")
@@ -128,9 +132,13 @@ def quantize_network(network: onnx.ModelProto, pre: onnx.ModelProto, activation_
         # The calibrator prints its progress on stdout, which is the CLI's report channel.
         with open(os.devnull, "w") as devnull, contextlib.redirect_stdout(devnull):
             quantize_static(
-                str(folder / "prepared.onnx"), str(folder / "int8.onnx"), Reader(),
-                quant_format=QuantFormat.QDQ, per_channel=True,
-                activation_type=activations[recipe.activations], weight_type=QuantType.QInt8,
+                str(folder / "prepared.onnx"),
+                str(folder / "int8.onnx"),
+                Reader(),
+                quant_format=QuantFormat.QDQ,
+                per_channel=True,
+                activation_type=activations[recipe.activations],
+                weight_type=QuantType.QInt8,
                 op_types_to_quantize=list(recipe.op_types),
                 calibrate_method=methods[recipe.ranges],
                 calibration_providers=["CPUExecutionProvider"],
@@ -153,8 +161,9 @@ def input_overrides(pre: onnx.ModelProto, prepared: onnx.ModelProto, recipe: Rec
     if recipe.activations == "uint8" and recipe.stem_weights == "uint8":
         stem = next(n for n in prepared.graph.node if n.op_type == "Conv" and n.input[0] == PIXEL_INPUT)
         channels = next(t.dims[0] for t in prepared.graph.initializer if t.name == stem.input[1])
-        overrides[stem.input[1]] = [{"quant_type": QuantType.QUInt8, "symmetric": recipe.stem_symmetric, "axis": 0}
-                                    for _ in range(channels)]
+        overrides[stem.input[1]] = [
+            {"quant_type": QuantType.QUInt8, "symmetric": recipe.stem_symmetric, "axis": 0} for _ in range(channels)
+        ]
     return overrides
 
 
@@ -169,9 +178,13 @@ def half_range(pre: onnx.ModelProto) -> dict:
     return {"rmin": np.float32(low), "rmax": np.float32(low + (high - low) * 255 / 127)}
 
 
-def build_int8_models(checkpoint: Checkpoint, activation_bevs: np.ndarray,
-                      interval_level: float = DEFAULT_INTERVAL_LEVEL, sigma_scale: float = 1.0,
-                      recipe: Recipe = Recipe()) -> tuple[onnx.ModelProto, onnx.ModelProto]:
+def build_int8_models(
+    checkpoint: Checkpoint,
+    activation_bevs: np.ndarray,
+    interval_level: float = DEFAULT_INTERVAL_LEVEL,
+    sigma_scale: float = 1.0,
+    recipe: Recipe = Recipe(),
+) -> tuple[onnx.ModelProto, onnx.ModelProto]:
     """(fp32, int8) contract models that differ only in the network: float or quantised.
 
     The fp32 one is the graph `siwnet export` writes (built by the same float_parts and
@@ -183,13 +196,21 @@ def build_int8_models(checkpoint: Checkpoint, activation_bevs: np.ndarray,
     pre, network, post = float_parts(checkpoint, interval_level, sigma_scale)
     int8_pre, quantised = quantize_network(network, pre, activation_bevs, recipe)
     fp32 = contract_model(checkpoint, pre, network, post, interval_level, sigma_scale, "none")
-    int8 = contract_model(checkpoint, int8_pre, quantised, post, interval_level, sigma_scale,
-                          QUANTIZATION_BY_ACTIVATIONS[recipe.activations])
+    int8 = contract_model(
+        checkpoint,
+        int8_pre,
+        quantised,
+        post,
+        interval_level,
+        sigma_scale,
+        QUANTIZATION_BY_ACTIVATIONS[recipe.activations],
+    )
     return fp32, int8
 
 
-def requantize_contract_model(fp32: onnx.ModelProto, activation_bevs: np.ndarray,
-                              recipe: Recipe = Recipe()) -> onnx.ModelProto:
+def requantize_contract_model(
+    fp32: onnx.ModelProto, activation_bevs: np.ndarray, recipe: Recipe = Recipe()
+) -> onnx.ModelProto:
     """The int8 model of an fp32 contract model written by `siwnet export`, without its checkpoint.
 
     The contract graph is cut at the tensors that link its three parts (the network's input
@@ -200,8 +221,10 @@ def requantize_contract_model(fp32: onnx.ModelProto, activation_bevs: np.ndarray
     """
     metadata = {p.key: p.value for p in fp32.metadata_props}
     if metadata.get(QUANTIZATION_KEY) != "none":
-        raise ExportError(f"not an fp32 SIWNet model ({QUANTIZATION_KEY} "
-                          f"{metadata.get(QUANTIZATION_KEY, 'missing')}): give the fp32 export")
+        raise ExportError(
+            f"not an fp32 SIWNet model ({QUANTIZATION_KEY} "
+            f"{metadata.get(QUANTIZATION_KEY, 'missing')}): give the fp32 export"
+        )
     if len(activation_bevs) == 0:
         raise ExportError("no activation frames")
     extractor = onnx.utils.Extractor(onnx.shape_inference.infer_shapes(fp32))
@@ -216,8 +239,14 @@ def requantize_contract_model(fp32: onnx.ModelProto, activation_bevs: np.ndarray
     return lower_ir_version(int8)
 
 
-def pass_gate(int8: onnx.ModelProto, fp32: onnx.ModelProto, activation_bevs: np.ndarray, holdout_bevs: np.ndarray,
-              holdout_friction: np.ndarray | None, conditions: Conditions | None) -> DriftReport:
+def pass_gate(
+    int8: onnx.ModelProto,
+    fp32: onnx.ModelProto,
+    activation_bevs: np.ndarray,
+    holdout_bevs: np.ndarray,
+    holdout_friction: np.ndarray | None,
+    conditions: Conditions | None,
+) -> DriftReport:
     """The int8 gate (siwnet.export.drift) for an int8 model of `fp32`; its figures and the self-test
     stamped into `int8` when it passes, ExportError (HeldOutFramesError for too little evidence) when not."""
     report = measure_drift(fp32, int8, holdout_bevs, holdout_friction, conditions)
@@ -250,8 +279,9 @@ def export_int8(
     if activations not in QUANTIZATION_BY_ACTIVATIONS:
         raise ExportError(f"unknown activation type {activations!r}: use uint8 or int8")
     check_held_out(len(holdout_bevs), holdout_conditions)  # before minutes of quantisation
-    fp32, int8 = build_int8_models(checkpoint, activation_bevs, interval_level, sigma_scale,
-                                   Recipe(activations=activations))
+    fp32, int8 = build_int8_models(
+        checkpoint, activation_bevs, interval_level, sigma_scale, Recipe(activations=activations)
+    )
     report = pass_gate(int8, fp32, activation_bevs, holdout_bevs, holdout_friction, holdout_conditions)
     save_model(int8, path)
     return report

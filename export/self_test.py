@@ -26,8 +26,14 @@ from siwnet.runtime.known_answers import (
 from siwnet.runtime.session import SessionSettings, open_session
 
 
-def stamp_self_test(model: onnx.ModelProto, reference: onnx.ModelProto, bevs=None, verify: bool = True,
-                    specs: list[TextureSpec] | None = None, reference_settings: SessionSettings | None = None) -> None:
+def stamp_self_test(
+    model: onnx.ModelProto,
+    reference: onnx.ModelProto,
+    bevs=None,
+    verify: bool = True,
+    specs: list[TextureSpec] | None = None,
+    reference_settings: SessionSettings | None = None,
+) -> None:
     """Store the known answers (reference's outputs on textures matched to `bevs`, road-like
     defaults without them, or the given texture specs) and the graph's hash in `model`;
     ExportError if it fails them here.
@@ -35,8 +41,9 @@ def stamp_self_test(model: onnx.ModelProto, reference: onnx.ModelProto, bevs=Non
     verify=False only for test models whose outputs are broken on purpose."""
     quantised = {p.key: p.value for p in model.metadata_props}.get(QUANTIZATION_KEY, "none") != "none"
     specs = specs if specs is not None else texture_specs(bevs, quantised)
-    reference_session = open_session(reference.SerializeToString(),
-                                     reference_settings or SessionSettings(intra_op_threads=2))
+    reference_session = open_session(
+        reference.SerializeToString(), reference_settings or SessionSettings(intra_op_threads=2)
+    )
     # A per-track model's track outputs are known answers too.
     present = {o.name for o in reference_session.get_outputs()}
     outputs = known_outputs(reference_session, specs, [*OUTPUT_NAMES, *(n for n in TRACK_OUTPUT_NAMES if n in present)])
@@ -51,7 +58,8 @@ def stamp_self_test(model: onnx.ModelProto, reference: onnx.ModelProto, bevs=Non
     data = model.SerializeToString()
     session = open_session(data, SessionSettings(intra_op_threads=2))
     try:
-        check_model(session, data, metadata, quantised,
-                    "the model", f"this machine (onnxruntime {ort.__version__}, CPU)")
+        check_model(
+            session, data, metadata, quantised, "the model", f"this machine (onnxruntime {ort.__version__}, CPU)"
+        )
     except SelfTestError as error:
         raise ExportError(f"not written: {error}") from None

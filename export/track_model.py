@@ -50,8 +50,10 @@ COLUMNS_OUTPUT = "feature_columns"  # the cache's extra output: the feature map 
 def feature_map_name(proto: onnx.ModelProto) -> str:
     """The tensor the whole-ROI head pools: the input of the ReduceMean feeding the point head's Gemm."""
     produced = {output: node for node in proto.graph.node for output in node.output}
-    gemm = next((n for n in proto.graph.node if n.op_type == "Gemm"
-                 and any(i.endswith("regressor.0.weight") for i in n.input)), None)
+    gemm = next(
+        (n for n in proto.graph.node if n.op_type == "Gemm" and any(i.endswith("regressor.0.weight") for i in n.input)),
+        None,
+    )
     node = produced.get(gemm.input[0]) if gemm is not None else None
     while node is not None and node.op_type in ("Reshape", "Flatten", "Squeeze"):
         node = produced.get(node.input[0])
@@ -66,8 +68,9 @@ def with_columns_output(proto: onnx.ModelProto) -> onnx.ModelProto:
     copy.CopyFrom(proto)
     axes = helper.make_tensor(PREFIX + "rows_axis", onnx.TensorProto.INT64, [1], [2])
     copy.graph.initializer.append(axes)
-    copy.graph.node.append(helper.make_node("ReduceMean", [feature_map_name(proto), axes.name], [COLUMNS_OUTPUT],
-                                            keepdims=0))
+    copy.graph.node.append(
+        helper.make_node("ReduceMean", [feature_map_name(proto), axes.name], [COLUMNS_OUTPUT], keepdims=0)
+    )
     copy.graph.output.append(helper.make_tensor_value_info(COLUMNS_OUTPUT, onnx.TensorProto.FLOAT, None))
     return copy
 
@@ -80,8 +83,9 @@ def feature_map_shape(proto: onnx.ModelProto, threads: int = 2) -> tuple[int, in
     return int(columns.shape[1]), int(columns.shape[2])
 
 
-def attach_tracks(proto: onnx.ModelProto, heads: TrackHeads, bev_columns: dict[str, tuple[float, float]],
-                  trained_on: str) -> onnx.ModelProto:
+def attach_tracks(
+    proto: onnx.ModelProto, heads: TrackHeads, bev_columns: dict[str, tuple[float, float]], trained_on: str
+) -> onnx.ModelProto:
     """The model with the track heads' graph joined to its feature map, and the track metadata."""
     name = feature_map_name(proto)
     channels, width = feature_map_shape(proto)
@@ -111,20 +115,23 @@ def attach_tracks(proto: onnx.ModelProto, heads: TrackHeads, bev_columns: dict[s
     metadata = {p.key: p.value for p in proto.metadata_props}
     if metadata.get(QUANTIZATION_KEY, "none") != "none":
         raise ExportError("the tracks model is built from the float model; give the fp32 file")
-    metadata.update({
-        TRACKS_KEY: ",".join(TRACK_NAMES),
-        TRACK_COLUMNS_KEY: ";".join(f"{bev_columns[t][0]:.4f},{bev_columns[t][1]:.4f}" for t in TRACK_NAMES),
-        TRACK_SIGMA_SCALE_KEY: f"{heads.sigma_scale:.8g}",
-        TRACK_TRAINED_ON_KEY: trained_on,
-    })
+    metadata.update(
+        {
+            TRACKS_KEY: ",".join(TRACK_NAMES),
+            TRACK_COLUMNS_KEY: ";".join(f"{bev_columns[t][0]:.4f},{bev_columns[t][1]:.4f}" for t in TRACK_NAMES),
+            TRACK_SIGMA_SCALE_KEY: f"{heads.sigma_scale:.8g}",
+            TRACK_TRAINED_ON_KEY: trained_on,
+        }
+    )
     del model.metadata_props[:]
     for key, value in metadata.items():
         model.metadata_props.add(key=key, value=value)
     return model
 
 
-def check_tracks_model(model: onnx.ModelProto, original: onnx.ModelProto, checkpoint: Checkpoint, heads: TrackHeads,
-                       bevs: np.ndarray) -> dict[str, float]:
+def check_tracks_model(
+    model: onnx.ModelProto, original: onnx.ModelProto, checkpoint: Checkpoint, heads: TrackHeads, bevs: np.ndarray
+) -> dict[str, float]:
     """Whole-ROI outputs bit for bit as the original's, track outputs as PyTorch's; ExportError otherwise.
     Returns max |onnxruntime - pytorch| per track output."""
     settings = SessionSettings(intra_op_threads=2)
@@ -136,27 +143,36 @@ def check_tracks_model(model: onnx.ModelProto, original: onnx.ModelProto, checkp
     for name in OUTPUT_NAMES:
         if not np.array_equal(found[name], before[name]):
             worst = float(np.max(np.abs(found[name] - before[name])))
-            raise ExportError(f"not written: whole-ROI output {name!r} differs from the original model's by {worst:.3g}")
+            raise ExportError(
+                f"not written: whole-ROI output {name!r} differs from the original model's by {worst:.3g}"
+            )
     deployed = DeployedSIWNet(checkpoint.model(), checkpoint.mean, checkpoint.std).eval()
     with torch.no_grad():
         rgb = torch.from_numpy(bevs).flip(3).permute(0, 3, 1, 2).to(torch.float32)
         x = rgb * deployed.pixel_scale + deployed.pixel_offset
         model_ = deployed.model
-        feature_map = model_.layer4(model_.layer3(model_.layer2(model_.layer1(
-            model_.maxpool(model_.relu(model_.bn1(model_.conv1(x))))))))
+        feature_map = model_.layer4(
+            model_.layer3(model_.layer2(model_.layer1(model_.maxpool(model_.relu(model_.bn1(model_.conv1(x)))))))
+        )
         reference = dict(zip(TRACK_OUTPUT_NAMES, (v.numpy() for v in heads.eval()(feature_map))))
     differences = {name: float(np.max(np.abs(found[name] - reference[name]))) for name in TRACK_OUTPUT_NAMES}
     for name, difference in differences.items():
         limit = POINT_TOLERANCE if name.startswith(("friction", "sigma")) else BOUND_TOLERANCE
         if not difference <= limit:
-            raise ExportError(f"not written: onnxruntime's {name} differs from PyTorch's by {difference:.3g} "
-                              f"(limit {limit:g})")
+            raise ExportError(
+                f"not written: onnxruntime's {name} differs from PyTorch's by {difference:.3g} (limit {limit:g})"
+            )
     return differences
 
 
-def export_tracks_model(original_path: str | os.PathLike, heads: TrackHeads,
-                        bev_columns: dict[str, tuple[float, float]], trained_on: str, path: str | os.PathLike,
-                        parity_bevs: np.ndarray | None = None) -> dict[str, float]:
+def export_tracks_model(
+    original_path: str | os.PathLike,
+    heads: TrackHeads,
+    bev_columns: dict[str, tuple[float, float]],
+    trained_on: str,
+    path: str | os.PathLike,
+    parity_bevs: np.ndarray | None = None,
+) -> dict[str, float]:
     """Attach, check, stamp the self-test and write atomically; ExportError (nothing written) when refused."""
     original = onnx.load(str(original_path))
     checkpoint = checkpoint_from_onnx(original_path)

@@ -83,7 +83,7 @@ def _expand_uri(uri: str, recursive: bool) -> list[tuple[str, str]]:
     for entry in entries:
         # Picked by extension only, as siwnet-infer does: a folder named like an image gets its error row.
         if entry.base_name.lower().endswith(IMAGE_SUFFIXES):
-            child = f"{base}/{entry.path[len(root):].lstrip('/')}"
+            child = f"{base}/{entry.path[len(root) :].lstrip('/')}"
             listed.append((child, child))
     return listed
 

@@ -59,7 +59,9 @@ class FleetSummary:
         text = f"{self.ok} ok, {self.failed} failed; {self.frames_per_second():.1f} frames/s"
         steady = self.steady_frames_per_second()
         if steady is not None:
-            text += f", {steady:.1f} frames/s after the first row ({self.first_row - self.start:.1f} s: actors starting)"
+            text += (
+                f", {steady:.1f} frames/s after the first row ({self.first_row - self.start:.1f} s: actors starting)"
+            )
         return text
 
 
@@ -70,10 +72,19 @@ def rows_per_call(inputs: int, workers: int, batch: int) -> int:
     return calls * batch
 
 
-def run_fleet(locations: list[tuple[str, str]], model: bytes | SignedFile, calibration: Calibration | SignedFile,
-              write: Callable[[ResultRow], None], workers: int, batch: int = 1, decode: str = "auto",
-              max_pixels: int | None = None, frame_timeout: float | None = None,
-              self_test: bool = True, trust: TrustPolicy | None = None) -> FleetSummary:
+def run_fleet(
+    locations: list[tuple[str, str]],
+    model: bytes | SignedFile,
+    calibration: Calibration | SignedFile,
+    write: Callable[[ResultRow], None],
+    workers: int,
+    batch: int = 1,
+    decode: str = "auto",
+    max_pixels: int | None = None,
+    frame_timeout: float | None = None,
+    self_test: bool = True,
+    trust: TrustPolicy | None = None,
+) -> FleetSummary:
     """Score every location on the Ray cluster this process is connected to; write() gets each row.
 
     frame_timeout: seconds per frame a model run may take on an actor (None: no limit).
@@ -89,13 +100,25 @@ def run_fleet(locations: list[tuple[str, str]], model: bytes | SignedFile, calib
     written: set[str] = set()
     per_call = rows_per_call(len(locations), workers, batch)
     blocks = max(1, min(len(locations), max(workers * 4, len(locations) // 1000)))
-    dataset = ray.data.from_items([{"image": name, "location": location} for name, location in locations],
-                                  override_num_blocks=blocks)
+    dataset = ray.data.from_items(
+        [{"image": name, "location": location} for name, location in locations], override_num_blocks=blocks
+    )
     scored = dataset.map_batches(
         FrameScorer,
-        fn_constructor_kwargs=dict(model=model, calibration=calibration, decode=decode, max_pixels=max_pixels,
-                                   batch=batch, frame_timeout=frame_timeout, self_test=self_test, trust=trust),
-        batch_size=per_call, batch_format="numpy", compute=ray.data.ActorPoolStrategy(size=workers), num_cpus=1,
+        fn_constructor_kwargs=dict(
+            model=model,
+            calibration=calibration,
+            decode=decode,
+            max_pixels=max_pixels,
+            batch=batch,
+            frame_timeout=frame_timeout,
+            self_test=self_test,
+            trust=trust,
+        ),
+        batch_size=per_call,
+        batch_format="numpy",
+        compute=ray.data.ActorPoolStrategy(size=workers),
+        num_cpus=1,
     )
     try:
         for columns in scored.iter_batches(batch_size=None, batch_format="numpy"):
@@ -104,8 +127,9 @@ def run_fleet(locations: list[tuple[str, str]], model: bytes | SignedFile, calib
                 written.add(row.name)
                 summary.add(row)
     except Exception as error:  # the job failed as a whole: the inputs without a row still get one
-        reason = _refusal(str(error)) or (str(error).strip().splitlines()[0][:200] if str(error).strip()
-                                          else type(error).__name__)
+        reason = _refusal(str(error)) or (
+            str(error).strip().splitlines()[0][:200] if str(error).strip() else type(error).__name__
+        )
         for name, _ in locations:
             if name not in written:
                 row = ResultRow.failed(name, f"not scored: the Ray job failed ({type(error).__name__}: {reason})")
@@ -121,4 +145,4 @@ def _refusal(text: str) -> str | None:
     constructor reaches the driver as Ray's own exception, with the original traceback as text)."""
     marker = f"{UntrustedFileError.__module__}.{UntrustedFileError.__name__}: "
     start = text.find(marker)
-    return None if start < 0 else "refused on the actor: " + text[start + len(marker):].splitlines()[0][:300]
+    return None if start < 0 else "refused on the actor: " + text[start + len(marker) :].splitlines()[0][:300]

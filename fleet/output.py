@@ -28,19 +28,23 @@ ROW_GROUP_ROWS = 10_000
 
 
 def output_format(path: str | Path) -> str:
-    """"parquet", "csv" or "jsonl" from the file name; ValueError for anything else."""
+    """ "parquet", "csv" or "jsonl" from the file name; ValueError for anything else."""
     suffix = Path(path).suffix.lower()
     if suffix not in FORMATS:
-        raise ValueError(f"output {path}: unknown format {suffix or '(no extension)'!r}; "
-                         "use .parquet, .csv or .jsonl (or name the format)")
+        raise ValueError(
+            f"output {path}: unknown format {suffix or '(no extension)'!r}; "
+            "use .parquet, .csv or .jsonl (or name the format)"
+        )
     return FORMATS[suffix]
 
 
 def parquet_schema():
     import pyarrow as pa
 
-    fields = [pa.field(name, pa.float64() if name in NUMBER_FIELDS else pa.string(),
-                       nullable=name in NUMBER_FIELDS) for name in FIELDS]
+    fields = [
+        pa.field(name, pa.float64() if name in NUMBER_FIELDS else pa.string(), nullable=name in NUMBER_FIELDS)
+        for name in FIELDS
+    ]
     return pa.schema(fields)
 
 
@@ -58,8 +62,9 @@ def check_not_an_input(output: Path, inputs: Iterable[str | os.PathLike]) -> Non
         except (OSError, ValueError):
             continue
         if (other.st_dev, other.st_ino) == (status.st_dev, status.st_ino):
-            raise OutputError(f"{output} is one of the inputs ({escape_text(os.fspath(path))}); "
-                              "give another output file")
+            raise OutputError(
+                f"{output} is one of the inputs ({escape_text(os.fspath(path))}); give another output file"
+            )
 
 
 class FleetWriter:
@@ -103,8 +108,11 @@ class FleetWriter:
         import pyarrow as pa
 
         numbers = [row.numbers() for row in self._pending]
-        columns = {"image": [row.name for row in self._pending], "status": [row.status for row in self._pending],
-                   "error": [row.error for row in self._pending]}
+        columns = {
+            "image": [row.name for row in self._pending],
+            "status": [row.status for row in self._pending],
+            "error": [row.error for row in self._pending],
+        }
         columns.update({name: [n[name] for n in numbers] for name in NUMBER_FIELDS})
         self._parquet.write_table(pa.table(columns, schema=parquet_schema()))
         self._pending = []

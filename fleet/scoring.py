@@ -38,15 +38,30 @@ from siwnet.trust import SignedFile, TrustPolicy, UntrustedFileError
 class FrameScorer:
     """Ray Data callable class: rows {image, location} -> rows with siwnet-infer's result columns."""
 
-    def __init__(self, model: bytes | SignedFile, calibration: Calibration | SignedFile, decode: str = "auto",
-                 max_pixels: int | None = None, batch: int = 1, provider: str = "cpu", self_test: bool = True,
-                 frame_timeout: float | None = None, trust: TrustPolicy | None = None):
+    def __init__(
+        self,
+        model: bytes | SignedFile,
+        calibration: Calibration | SignedFile,
+        decode: str = "auto",
+        max_pixels: int | None = None,
+        batch: int = 1,
+        provider: str = "cpu",
+        self_test: bool = True,
+        frame_timeout: float | None = None,
+        trust: TrustPolicy | None = None,
+    ):
         options = {} if max_pixels is None else {"max_pixels": max_pixels}
         model, calibration = checked_inputs(model, calibration, trust)
         with model_file(model) as path:
-            self.estimator = FrictionEstimator(path, calibration, provider=provider,
-                                               settings=SessionSettings(intra_op_threads=1), decode=decode,
-                                               self_test=self_test, **options)
+            self.estimator = FrictionEstimator(
+                path,
+                calibration,
+                provider=provider,
+                settings=SessionSettings(intra_op_threads=1),
+                decode=decode,
+                self_test=self_test,
+                **options,
+            )
         self.batch = batch
         # A model run over its limit is stopped and its frames get error rows, as in siwnet-infer.
         self.frame_timeout = FrameTimeout(frame_timeout) if frame_timeout else None
@@ -55,14 +70,15 @@ class FrameScorer:
         task = list(zip((str(name) for name in rows["image"]), (str(location) for location in rows["location"])))
         results: list[FrameResult] = []
         for start in range(0, len(task), self.batch):
-            results += run_task(self.estimator, task[start:start + self.batch], read=read_input,
-                                frame_timeout=self.frame_timeout)
+            results += run_task(
+                self.estimator, task[start : start + self.batch], read=read_input, frame_timeout=self.frame_timeout
+            )
         return result_columns([result_row(result) for result in results])
 
 
-
-def checked_inputs(model: bytes | SignedFile, calibration: Calibration | SignedFile,
-                   trust: TrustPolicy | None) -> tuple[bytes, Calibration]:
+def checked_inputs(
+    model: bytes | SignedFile, calibration: Calibration | SignedFile, trust: TrustPolicy | None
+) -> tuple[bytes, Calibration]:
     """The model's bytes and the calibration, checked against the policy on this actor (UntrustedFileError)."""
     if trust is None:
         if isinstance(model, SignedFile) or isinstance(calibration, SignedFile):
@@ -113,9 +129,11 @@ def result_row(result: FrameResult) -> ResultRow:
 
 def result_columns(rows: list[ResultRow]) -> dict[str, np.ndarray]:
     """Rows as columns: strings as objects, numbers as float64 with NaN where a row has none."""
-    columns = {"image": np.array([row.name for row in rows], dtype=object),
-               "status": np.array([row.status for row in rows], dtype=object),
-               "error": np.array([row.error for row in rows], dtype=object)}
+    columns = {
+        "image": np.array([row.name for row in rows], dtype=object),
+        "status": np.array([row.status for row in rows], dtype=object),
+        "error": np.array([row.error for row in rows], dtype=object),
+    }
     numbers = [row.numbers() for row in rows]
     for name in NUMBER_FIELDS:
         columns[name] = np.array([np.nan if n[name] is None else n[name] for n in numbers], dtype=np.float64)

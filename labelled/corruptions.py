@@ -53,26 +53,48 @@ SEVERITIES: dict[str, tuple[float, ...]] = {
     "snow": (0.03, 0.1, 0.25),
 }
 UNITS = {
-    "jpeg": "quality", "exposure": "gain in linear light", "gamma": "exponent on [0, 1] values",
-    "noise": "sigma, 8-bit levels", "blur": "Gaussian sigma, px", "motion": "streak length, px",
-    "shake": "shift, px", "fog": "contrast lost toward the airlight", "low-light": "gain in linear light, plus noise",
-    "h264": "Mbit/s at 30 frames/s", "drops": "share of the glass covered", "snow": "share of the glass covered",
+    "jpeg": "quality",
+    "exposure": "gain in linear light",
+    "gamma": "exponent on [0, 1] values",
+    "noise": "sigma, 8-bit levels",
+    "blur": "Gaussian sigma, px",
+    "motion": "streak length, px",
+    "shake": "shift, px",
+    "fog": "contrast lost toward the airlight",
+    "low-light": "gain in linear light, plus noise",
+    "h264": "Mbit/s at 30 frames/s",
+    "drops": "share of the glass covered",
+    "snow": "share of the glass covered",
 }
 
 
 # The severities a kind accepts (inclusive): beyond them a change means nothing, or costs without bound.
 LIMITS: dict[str, tuple[float, float]] = {
-    "jpeg": (1, 100), "exposure": (0.01, 10), "gamma": (0.1, 10), "noise": (0, 100), "blur": (0.1, 20),
-    "motion": (1, 64), "shake": (0, 64), "fog": (0, 1), "low-light": (0.01, 1), "h264": (0.05, 100),
-    "drops": (0, 1), "snow": (0, 1),
+    "jpeg": (1, 100),
+    "exposure": (0.01, 10),
+    "gamma": (0.1, 10),
+    "noise": (0, 100),
+    "blur": (0.1, 20),
+    "motion": (1, 64),
+    "shake": (0, 64),
+    "fog": (0, 1),
+    "low-light": (0.01, 1),
+    "h264": (0.05, 100),
+    "drops": (0, 1),
+    "snow": (0, 1),
 }
 
 
 def is_benign(corruption: Corruption) -> bool:
     """The changes a camera makes all the time, which must not move the friction (issue goals)."""
     kind, s = corruption.kind, corruption.severity
-    return ((kind == "jpeg" and s >= 40) or (kind == "exposure" and 0.9 <= s <= 1.1) or (kind == "noise" and s <= 3)
-            or (kind == "blur" and s <= 1) or (kind == "shake" and s <= 2))
+    return (
+        (kind == "jpeg" and s >= 40)
+        or (kind == "exposure" and 0.9 <= s <= 1.1)
+        or (kind == "noise" and s <= 3)
+        or (kind == "blur" and s <= 1)
+        or (kind == "shake" and s <= 2)
+    )
 
 
 class CorruptionError(ValueError):
@@ -87,8 +109,13 @@ def h264_available() -> bool:
     return "libx264" in av.codecs_available
 
 
-def corrupt(frame: np.ndarray, corruption: Corruption, rng: np.random.Generator, origin: tuple[int, int] = (0, 0),
-            frame_size: tuple[int, int] | None = None) -> np.ndarray:
+def corrupt(
+    frame: np.ndarray,
+    corruption: Corruption,
+    rng: np.random.Generator,
+    origin: tuple[int, int] = (0, 0),
+    frame_size: tuple[int, int] | None = None,
+) -> np.ndarray:
     """A changed copy of a uint8 BGR frame (or of a crop of one at `origin`, of a frame of `frame_size` (w, h))."""
     kind, s = corruption.kind, float(corruption.severity)
     size = frame_size or (frame.shape[1], frame.shape[0])
@@ -187,8 +214,9 @@ def motion_blur(frame: np.ndarray, length: float, angle: float) -> np.ndarray:
 def shake(frame: np.ndarray, pixels: float, angle: float) -> np.ndarray:
     """The picture shifted by `pixels` in direction `angle`: the camera moved on its mount."""
     matrix = np.array([[1.0, 0.0, pixels * math.cos(angle)], [0.0, 1.0, pixels * math.sin(angle)]])
-    return cv2.warpAffine(frame, matrix, (frame.shape[1], frame.shape[0]), flags=cv2.INTER_LINEAR,
-                          borderMode=cv2.BORDER_REPLICATE)
+    return cv2.warpAffine(
+        frame, matrix, (frame.shape[1], frame.shape[0]), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+    )
 
 
 def fog(frame: np.ndarray, loss: float) -> np.ndarray:
@@ -226,8 +254,14 @@ def h264(frame: np.ndarray, megabits: float, origin: tuple[int, int] = (0, 0)) -
     return out
 
 
-def glass(frame: np.ndarray, share: float, rng: np.random.Generator, snow: bool, origin: tuple[int, int],
-          frame_size: tuple[int, int]) -> np.ndarray:
+def glass(
+    frame: np.ndarray,
+    share: float,
+    rng: np.random.Generator,
+    snow: bool,
+    origin: tuple[int, int],
+    frame_size: tuple[int, int],
+) -> np.ndarray:
     """Drops (defocused, lighter) or snow (white, soft-edged) covering `share` of the glass in front of the lens.
 
     Drawn over the whole frame of `frame_size`, in its coordinates, and rendered in the part at `origin`.
@@ -248,7 +282,7 @@ def glass(frame: np.ndarray, share: float, rng: np.random.Generator, snow: bool,
 
 
 def parse_kinds(text: str | None) -> dict[str, tuple[float, ...]]:
-    """"jpeg,fog" or "jpeg:60/40,fog" -> the severities to run, per kind (empty or None: every kind)."""
+    """ "jpeg,fog" or "jpeg:60/40,fog" -> the severities to run, per kind (empty or None: every kind)."""
     if not text:
         return dict(SEVERITIES)
     chosen: dict[str, tuple[float, ...]] = {}
@@ -262,6 +296,5 @@ def parse_kinds(text: str | None) -> dict[str, tuple[float, ...]]:
             raise CorruptionError(f"{item!r}: severities are numbers separated by '/'") from None
         low, high = LIMITS[kind]
         if not all(low <= v <= high for v in chosen[kind]):
-            raise CorruptionError(f"{item!r}: {kind} severities must lie in [{low:g}, {high:g}] "
-                                  f"({UNITS[kind]})")
+            raise CorruptionError(f"{item!r}: {kind} severities must lie in [{low:g}, {high:g}] ({UNITS[kind]})")
     return chosen

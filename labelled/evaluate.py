@@ -53,7 +53,7 @@ def predict(estimator: FrictionEstimator, labels: Labels, batch_size: int = 8) -
     frames = labels.frames
     for start in range(0, len(frames), batch_size):
         chosen, bevs = [], []
-        for frame in frames[start:start + batch_size]:
+        for frame in frames[start : start + batch_size]:
             try:
                 bevs.append(estimator.load_bev(frame.image))
             except UnusableFrameError as error:
@@ -74,44 +74,74 @@ def predict(estimator: FrictionEstimator, labels: Labels, batch_size: int = 8) -
         for track, track_estimates in (estimates.tracks or {}).items() if with_tracks else ():
             for name in OUTPUT_NAMES:
                 track_columns.setdefault(track, {}).setdefault(name, []).append(
-                    getattr(track_estimates, name).astype(np.float64))
+                    getattr(track_estimates, name).astype(np.float64)
+                )
         scored += chosen
     if not scored:
         raise FrameError(f"{labels.path}: the frame checks refused every frame ({refused[0]})")
     target = np.array([f.friction for f in scored], dtype=np.float64)
     tracks = None
     if with_tracks:
-        tracks = {track: {"target": np.array([f.track_friction[track] for f in scored], dtype=np.float64),
-                          **{name: np.concatenate(values) for name, values in outputs.items()}}
-                  for track, outputs in track_columns.items()}
-    return Predictions(target, *(np.concatenate(values) for values in columns.values()), frames=scored,
-                       refused=refused, tracks=tracks)
+        tracks = {
+            track: {
+                "target": np.array([f.track_friction[track] for f in scored], dtype=np.float64),
+                **{name: np.concatenate(values) for name, values in outputs.items()},
+            }
+            for track, outputs in track_columns.items()
+        }
+    return Predictions(
+        target, *(np.concatenate(values) for values in columns.values()), frames=scored, refused=refused, tracks=tracks
+    )
 
 
-def write_predictions(path: str | Path, labels: Labels, predictions: Predictions,
-                      self_test_skipped: bool = False) -> None:
+def write_predictions(
+    path: str | Path, labels: Labels, predictions: Predictions, self_test_skipped: bool = False
+) -> None:
     """One row per frame, for analysis beyond the summary (e.g. sigma against occlusion); with
     self_test_skipped a `self_test` column of `skipped` is appended, as siwnet-infer's rows get."""
     mark = ["skipped"] if self_test_skipped else []
     with open(path, "w", newline="") as stream:
         writer = csv.writer(stream)
         writer.writerow(["image", "target", "friction", "sigma", "lower", "upper", *(["self_test"] if mark else [])])
-        for frame, *values in zip(predictions.frames, predictions.target, predictions.friction, predictions.sigma,
-                                  predictions.lower, predictions.upper):
+        for frame, *values in zip(
+            predictions.frames,
+            predictions.target,
+            predictions.friction,
+            predictions.sigma,
+            predictions.lower,
+            predictions.upper,
+        ):
             writer.writerow([frame.image, *(f"{v:.6f}" for v in values), *mark])
 
 
-def evaluate(model_path, data_csv, calib=None, val_csv=None, threads: int = 2, predictions_csv=None,
-             decode: str = "auto", provider: str = "cpu", max_pixels: int = DEFAULT_MAX_PIXELS,
-             self_test: bool = True, trust=None) -> dict:
+def evaluate(
+    model_path,
+    data_csv,
+    calib=None,
+    val_csv=None,
+    threads: int = 2,
+    predictions_csv=None,
+    decode: str = "auto",
+    provider: str = "cpu",
+    max_pixels: int = DEFAULT_MAX_PIXELS,
+    self_test: bool = True,
+    trust=None,
+) -> dict:
     """Scores of SIWNet and of the e90 baseline, as a JSON-ready dict.
 
     calib None: the labelled images are BEVs already (resized to the model's input).
     trust: a TrustPolicy (package/trust.py) the model and camera file must meet, or None.
     """
-    estimator = FrictionEstimator(model_path, calib, provider=provider,
-                                  settings=SessionSettings(intra_op_threads=threads), decode=decode,
-                                  max_pixels=max_pixels, self_test=self_test, trust=trust)
+    estimator = FrictionEstimator(
+        model_path,
+        calib,
+        provider=provider,
+        settings=SessionSettings(intra_op_threads=threads),
+        decode=decode,
+        max_pixels=max_pixels,
+        self_test=self_test,
+        trust=trust,
+    )
     contract = estimator.contract
     test_labels = read_labels(data_csv)
     test = predict(estimator, test_labels)
@@ -159,17 +189,27 @@ def format_table(result: dict) -> str:
     level = int(round(result["interval_level"] * 100))
     rows = [("SIWNet", result["siwnet"]), (f"e{level} baseline", result["e90"])]
     header = f"{'method':<14} {'MAE':>7} {'RMSE':>7} {f'IS{level}':>7} {'CRPS':>7} {'cover':>7} {'width':>7}"
-    lines = [f"{result['frames']} frames of {result['data']}"
-             + ("; model self-test skipped" if result.get("self_test") == "skipped" else ""), header, "-" * len(header)]
+    lines = [
+        f"{result['frames']} frames of {result['data']}"
+        + ("; model self-test skipped" if result.get("self_test") == "skipped" else ""),
+        header,
+        "-" * len(header),
+    ]
     if result.get("frames_refused"):
-        lines[0] += (f"; {result['frames_refused']} more refused by the frame checks and not scored "
-                     f"(first: {result['refused'][0]})")
+        lines[0] += (
+            f"; {result['frames_refused']} more refused by the frame checks and not scored "
+            f"(first: {result['refused'][0]})"
+        )
     for name, s in rows:
         crps = f"{s['crps']:7.4f}" if s["crps"] is not None else f"{'-':>7}"
-        lines.append(f"{name:<14} {s['mae']:7.4f} {s['rmse']:7.4f} {s['interval_score']:7.4f} {crps} "
-                     f"{s['coverage']:7.3f} {s['width']:7.4f}")
-    lines.append(f"{level}% coverage with the network's own sigma: {result['coverage_unscaled']:.3f}; "
-                 f"with the model's sigma scale {result['sigma_scale']:g}: {result['siwnet']['coverage']:.3f}")
+        lines.append(
+            f"{name:<14} {s['mae']:7.4f} {s['rmse']:7.4f} {s['interval_score']:7.4f} {crps} "
+            f"{s['coverage']:7.3f} {s['width']:7.4f}"
+        )
+    lines.append(
+        f"{level}% coverage with the network's own sigma: {result['coverage_unscaled']:.3f}; "
+        f"with the model's sigma scale {result['sigma_scale']:g}: {result['siwnet']['coverage']:.3f}"
+    )
     lines.append(f"e{level} half width {result['e90_half_width']:.4f}, from the {result['e90_from']}")
     lines.append(f"MAE of always predicting the test mean: {result['mean_target_predictor_mae']:.4f}")
     if "tracks" in result:

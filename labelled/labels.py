@@ -127,7 +127,9 @@ def read_labels(path: str | os.PathLike, check_files: bool = True) -> Labels:
     folder = path.resolve().parent
     rows = [(number, cells) for number, cells in _csv_rows(text) if _is_content(cells)]
     if not rows:
-        raise LabelsError(path, "no rows; expected lines `<image path>,<grip>` or a header image,grip[,timestamp][,group]")
+        raise LabelsError(
+            path, "no rows; expected lines `<image path>,<grip>` or a header image,grip[,timestamp][,group]"
+        )
 
     header, columns = _header(path, rows[0][1])
     if header is not None:
@@ -147,7 +149,9 @@ def read_labels(path: str | os.PathLike, check_files: bool = True) -> Labels:
     return Labels(path=path, header=header, frames=tuple(frames))
 
 
-def write_labels(path: str | os.PathLike, labels: Labels, frames: list[LabelledFrame] | tuple[LabelledFrame, ...]) -> None:
+def write_labels(
+    path: str | os.PathLike, labels: Labels, frames: list[LabelledFrame] | tuple[LabelledFrame, ...]
+) -> None:
     """Write `frames` (rows of `labels`) to a CSV in the same format as `labels`.
 
     Relative image paths are rewritten relative to the new file's folder; absolute ones
@@ -217,8 +221,10 @@ def _header(path: Path, first: list[str]) -> tuple[tuple[str, ...] | None, dict[
         raise LabelsError(path, f"line 1: header repeats column(s) {', '.join(repeated)}")
     tracks = [name for name in TRACK_COLUMNS.values() if name in names]
     if len(tracks) == 1:
-        raise LabelsError(path, f"line 1: header has {tracks[0]} without its other track; give both "
-                                "grip_left and grip_right, or neither")
+        raise LabelsError(
+            path,
+            f"line 1: header has {tracks[0]} without its other track; give both grip_left and grip_right, or neither",
+        )
     return names, {name: names.index(name) for name in REQUIRED_COLUMNS + OPTIONAL_COLUMNS if name in names}
 
 
@@ -249,8 +255,9 @@ def _parse_row(
     grip = _grip(cells[columns["grip"]].strip(), "grip", problems)
     track_grip = None
     if "grip_left" in columns:
-        track_grip = {name: _grip(cells[columns[column]].strip(), column, problems)
-                      for name, column in TRACK_COLUMNS.items()}
+        track_grip = {
+            name: _grip(cells[columns[column]].strip(), column, problems) for name, column in TRACK_COLUMNS.items()
+        }
 
     timestamp = None
     if "timestamp" in columns:

@@ -59,8 +59,15 @@ def coverage_with_scale(target, friction, sigma, scale: float, level: float = DE
     return float(np.mean((target >= lower) & (target <= upper)))
 
 
-def covering_scales(target, friction, sigma, level: float = DEFAULT_INTERVAL_LEVEL, low: float = 1e-3,
-                    high: float = 1e3, steps: int = 48) -> np.ndarray:
+def covering_scales(
+    target,
+    friction,
+    sigma,
+    level: float = DEFAULT_INTERVAL_LEVEL,
+    low: float = 1e-3,
+    high: float = 1e3,
+    steps: int = 48,
+) -> np.ndarray:
     """Per frame, the smallest sigma scale whose `level` HDI covers its target (inf: none up to `high`).
 
     The HDI grows with the scale, so one bisection on log(scale), run for all frames at
@@ -109,8 +116,10 @@ class ConformalScale:
     needed: int  # the fewest frames this level allows
 
     def describe(self, level: float) -> str:
-        return (f"split-conformal: covering scale of rank {self.rank} of {self.frames} "
-                f"(coverage >= {level:g} on exchangeable frames; needs >= {self.needed} frames)")
+        return (
+            f"split-conformal: covering scale of rank {self.rank} of {self.frames} "
+            f"(coverage >= {level:g} on exchangeable frames; needs >= {self.needed} frames)"
+        )
 
 
 def conformal_sigma_scale(target, friction, sigma, level: float = DEFAULT_INTERVAL_LEVEL) -> ConformalScale:
@@ -121,8 +130,10 @@ def conformal_sigma_scale(target, friction, sigma, level: float = DEFAULT_INTERV
     scales = np.sort(covering_scales(target, friction, sigma, level))
     n, needed = len(scales), conformal_set_size(level)
     if n < needed:
-        raise ValueError(f"{n} conformal-set frames are too few for a {level:g} interval: "
-                         f"a split-conformal sigma scale needs at least {needed}")
+        raise ValueError(
+            f"{n} conformal-set frames are too few for a {level:g} interval: "
+            f"a split-conformal sigma scale needs at least {needed}"
+        )
     rank = conformal_rank(n, level)
     scale = float(scales[rank - 1])
     if not math.isfinite(scale):

@@ -60,9 +60,16 @@ class Result:
     refusals: dict[str, str] = field(default_factory=dict)  # first reason per corruption label
 
     def as_dict(self) -> dict[str, object]:
-        return {"model": self.model, "data": self.data, "seed": self.seed, "frames": self.frames,
-                "clean_refused": self.clean_refused, "clean": self.clean.as_dict(),
-                "rows": [row.as_dict() for row in self.rows], "refusals": self.refusals}
+        return {
+            "model": self.model,
+            "data": self.data,
+            "seed": self.seed,
+            "frames": self.frames,
+            "clean_refused": self.clean_refused,
+            "clean": self.clean.as_dict(),
+            "rows": [row.as_dict() for row in self.rows],
+            "refusals": self.refusals,
+        }
 
 
 @dataclass
@@ -86,8 +93,14 @@ def _rng(seed: int, frame: int, corruption: Corruption) -> np.random.Generator:
     return np.random.default_rng([seed, frame, kind, round(corruption.severity * 1000)])
 
 
-def run(estimator: FrictionEstimator, labels: Labels, kinds: dict[str, tuple[float, ...]], seed: int = 0,
-        limit: int | None = None, progress=None) -> Result:
+def run(
+    estimator: FrictionEstimator,
+    labels: Labels,
+    kinds: dict[str, tuple[float, ...]],
+    seed: int = 0,
+    limit: int | None = None,
+    progress=None,
+) -> Result:
     """The benchmark of one model on a labelled set (the first `limit` frames)."""
     chosen = corruption_list(kinds)
     if any(c.kind == "h264" for c in chosen) and not corruptions.h264_available():
@@ -105,7 +118,9 @@ def run(estimator: FrictionEstimator, labels: Labels, kinds: dict[str, tuple[flo
             clean_refused += 1
             continue
         except (frames.FrameError, ValueError) as error:  # as in `siwnet eval`: an error for the whole run
-            raise frames.FrameError(f"{labels.path} line {labelled_frame.line}: {labelled_frame.image}: {error}") from None
+            raise frames.FrameError(
+                f"{labels.path} line {labelled_frame.line}: {labelled_frame.image}: {error}"
+            ) from None
         for corruption in chosen:
             changed = corruptions.corrupt(frame, corruption, _rng(seed, number, corruption))
             try:
@@ -133,8 +148,16 @@ def run(estimator: FrictionEstimator, labels: Labels, kinds: dict[str, tuple[flo
         raise frames.FrameError(f"{labels.path}: the frame checks refused every clean frame")
     level = estimator.contract.interval_level
     rows = [_row(c, outputs[c], clean, level) for c in chosen]
-    return Result(str(estimator.model_path), str(labels.path), seed, len(clean.friction), clean_refused,
-                  _row(CLEAN, clean, clean, level), rows, refusals)
+    return Result(
+        str(estimator.model_path),
+        str(labels.path),
+        seed,
+        len(clean.friction),
+        clean_refused,
+        _row(CLEAN, clean, clean, level),
+        rows,
+        refusals,
+    )
 
 
 def _row(corruption: Corruption, out: _Outputs, clean: _Outputs, level: float) -> Row:
@@ -146,11 +169,19 @@ def _row(corruption: Corruption, out: _Outputs, clean: _Outputs, level: float) -
     lower, upper, target = np.asarray(out.lower), np.asarray(out.upper), np.asarray(out.target)
     change = np.abs(friction - np.asarray(clean.friction)[index])
     ratio = sigma / np.maximum(np.asarray(clean.sigma)[index], 1e-6)
-    return Row(corruption.kind, corruption.severity, benign, len(friction), out.refused,
-               float(np.quantile(change, 0.5)), float(np.quantile(change, 0.99)),
-               float(np.mean(np.abs(friction - target))),
-               float(np.mean(truncnorm.interval_score(target, lower, upper, level))),
-               float(np.mean((target >= lower) & (target <= upper))), float(np.median(ratio)))
+    return Row(
+        corruption.kind,
+        corruption.severity,
+        benign,
+        len(friction),
+        out.refused,
+        float(np.quantile(change, 0.5)),
+        float(np.quantile(change, 0.99)),
+        float(np.mean(np.abs(friction - target))),
+        float(np.mean(truncnorm.interval_score(target, lower, upper, level))),
+        float(np.mean((target >= lower) & (target <= upper))),
+        float(np.median(ratio)),
+    )
 
 
 def _number(value: float | None, digits: int = 4) -> str:
@@ -159,16 +190,21 @@ def _number(value: float | None, digits: int = 4) -> str:
 
 def format_table(result: Result) -> str:
     """A Markdown table, one row per kind and severity, the clean row first."""
-    lines = [f"{result.frames} frames of {result.data}, model {result.model}, seed {result.seed}"
-             + (f"; {result.clean_refused} refused clean and left out" if result.clean_refused else ""),
-             "", "| corruption | unit | ok | refused | p50 change | p99 change | MAE | IS90 | coverage | sigma ratio |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    lines = [
+        f"{result.frames} frames of {result.data}, model {result.model}, seed {result.seed}"
+        + (f"; {result.clean_refused} refused clean and left out" if result.clean_refused else ""),
+        "",
+        "| corruption | unit | ok | refused | p50 change | p99 change | MAE | IS90 | coverage | sigma ratio |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
     for row in [result.clean, *result.rows]:
         unit = corruptions.UNITS.get(row.kind, "")
         name = "clean" if row.kind == "clean" else f"{row.kind} {row.severity:g}" + (" (benign)" if row.benign else "")
-        lines.append(f"| {name} | {unit} | {row.frames} | {row.refused} | {_number(row.change_p50)} | "
-                     f"{_number(row.change_p99)} | {_number(row.mae)} | {_number(row.interval_score)} | "
-                     f"{_number(row.coverage, 3)} | {_number(row.sigma_ratio, 2)} |")
+        lines.append(
+            f"| {name} | {unit} | {row.frames} | {row.refused} | {_number(row.change_p50)} | "
+            f"{_number(row.change_p99)} | {_number(row.mae)} | {_number(row.interval_score)} | "
+            f"{_number(row.coverage, 3)} | {_number(row.sigma_ratio, 2)} |"
+        )
     for label, reason in result.refusals.items():
         lines.append(f"first refusal, {label}: {reason}")
     return "\n".join(lines)

@@ -29,9 +29,17 @@ def draw(result: Result) -> np.ndarray:
     y_max = _nice(top)
     count_rows = max(1, math.ceil(len(kinds) / COLUMNS))
     image = np.full((count_rows * PANEL_H + 30, COLUMNS * PANEL_W, 3), 255, np.uint8)
-    cv2.putText(image, f"|friction change| vs clean, {result.frames} frames: p99 thick, p50 thin; "
-                f"clean coverage {result.clean.coverage or 0:.3f}", (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5,
-                (0, 0, 0), 1, cv2.LINE_AA)
+    cv2.putText(
+        image,
+        f"|friction change| vs clean, {result.frames} frames: p99 thick, p50 thin; "
+        f"clean coverage {result.clean.coverage or 0:.3f}",
+        (8, 20),
+        cv2.FONT_HERSHEY_SIMPLEX,
+        0.5,
+        (0, 0, 0),
+        1,
+        cv2.LINE_AA,
+    )
     for number, kind in enumerate(kinds):
         x0, y0 = (number % COLUMNS) * PANEL_W, 30 + (number // COLUMNS) * PANEL_H
         _panel(image, x0, y0, kind, rows_of[kind], y_max, result.clean.coverage or 0.0)
@@ -45,7 +53,9 @@ def _nice(value: float) -> float:
     return 1.0
 
 
-def _panel(image: np.ndarray, x0: int, y0: int, kind: str, rows: list[Row], y_max: float, clean_coverage: float) -> None:
+def _panel(
+    image: np.ndarray, x0: int, y0: int, kind: str, rows: list[Row], y_max: float, clean_coverage: float
+) -> None:
     black, grey = (0, 0, 0), (170, 170, 170)
     left, right, top, bottom = x0 + LEFT, x0 + PANEL_W - RIGHT, y0 + TOP, y0 + PANEL_H - BOTTOM
     font = cv2.FONT_HERSHEY_SIMPLEX
@@ -72,8 +82,16 @@ def _panel(image: np.ndarray, x0: int, y0: int, kind: str, rows: list[Row], y_ma
         cv2.putText(image, f"{row.severity:g}", (x - 10, bottom + 14), font, 0.35, black, 1, cv2.LINE_AA)
         covered = row.coverage
         colour = (0, 0, 200) if covered is not None and covered < clean_coverage - COVERAGE_MARGIN else black
-        cv2.putText(image, "-" if covered is None else f"{covered:.2f}", (x - 12, bottom + 28), font, 0.33, colour, 1,
-                    cv2.LINE_AA)
+        cv2.putText(
+            image,
+            "-" if covered is None else f"{covered:.2f}",
+            (x - 12, bottom + 28),
+            font,
+            0.33,
+            colour,
+            1,
+            cv2.LINE_AA,
+        )
         if row.refused:
             cv2.putText(image, f"R{row.refused}", (x - 10, top + 12), font, 0.35, (0, 0, 200), 1, cv2.LINE_AA)
 

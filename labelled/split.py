@@ -35,7 +35,9 @@ def units_by_group(frames: tuple[LabelledFrame, ...] | list[LabelledFrame]) -> d
     return units
 
 
-def units_by_timestamp(frames: tuple[LabelledFrame, ...] | list[LabelledFrame], gap_s: float) -> dict[str, list[LabelledFrame]]:
+def units_by_timestamp(
+    frames: tuple[LabelledFrame, ...] | list[LabelledFrame], gap_s: float
+) -> dict[str, list[LabelledFrame]]:
     """Runs of frames in time order, cut wherever consecutive timestamps differ by more than gap_s."""
     ordered = sorted(frames, key=lambda frame: (frame.timestamp, frame.line))
     units: dict[str, list[LabelledFrame]] = {}
@@ -74,8 +76,9 @@ def assign_units(unit_sizes: dict[str, int], ratios: tuple[float, ...], seed: in
 def split_labels(labels: Labels, by: str, ratios: tuple[float, ...], seed: int, gap_s: float = DEFAULT_GAP_S) -> Split:
     if by == "group":
         if not labels.has_groups:
-            raise LabelsError(labels.path, "no group column; add a header image,grip,group (or timestamp) or split by "
-                              "timestamp")
+            raise LabelsError(
+                labels.path, "no group column; add a header image,grip,group (or timestamp) or split by timestamp"
+            )
         units = units_by_group(labels.frames)
     elif by == "timestamp":
         if not labels.has_timestamps:
@@ -85,8 +88,11 @@ def split_labels(labels: Labels, by: str, ratios: tuple[float, ...], seed: int, 
         raise ValueError(f"split by {by!r}: by group or timestamp")
     needed = sum(1 for ratio in ratios if ratio > 0)
     if len(units) < needed:
-        raise LabelsError(labels.path, f"{len(units)} {'group' if by == 'group' else 'run'}(s) cannot fill "
-                          f"{needed} sets; each unit goes to one set")
+        raise LabelsError(
+            labels.path,
+            f"{len(units)} {'group' if by == 'group' else 'run'}(s) cannot fill "
+            f"{needed} sets; each unit goes to one set",
+        )
     names = sorted(units)
     assignment = assign_units({name: len(units[name]) for name in names}, ratios, seed)
     chosen_units = {set_name: [] for set_name in SET_NAMES}

@@ -37,17 +37,28 @@ def split_detection(target: dict[str, np.ndarray], friction: dict[str, np.ndarra
     }
 
 
-def track_scores(target: dict[str, np.ndarray], outputs: dict[str, dict[str, np.ndarray]], whole_mae: float,
-                 level: float = DEFAULT_INTERVAL_LEVEL) -> dict[str, Any]:
+def track_scores(
+    target: dict[str, np.ndarray],
+    outputs: dict[str, dict[str, np.ndarray]],
+    whole_mae: float,
+    level: float = DEFAULT_INTERVAL_LEVEL,
+) -> dict[str, Any]:
     """Scores per track and of both together, their MAE against the whole ROI's, and split detection."""
     scores = {}
     for name in TRACK_NAMES:
         out = outputs[name]
-        scores[name] = metrics.score(target[name], out["friction"], out["lower"], out["upper"], level,
-                                     out["sigma"]).as_dict()
+        scores[name] = metrics.score(
+            target[name], out["friction"], out["lower"], out["upper"], level, out["sigma"]
+        ).as_dict()
     both = {key: np.concatenate([outputs[name][key] for name in TRACK_NAMES]) for key in outputs["left"]}
-    together = metrics.score(np.concatenate([target[name] for name in TRACK_NAMES]), both["friction"],
-                             both["lower"], both["upper"], level, both["sigma"]).as_dict()
+    together = metrics.score(
+        np.concatenate([target[name] for name in TRACK_NAMES]),
+        both["friction"],
+        both["lower"],
+        both["upper"],
+        level,
+        both["sigma"],
+    ).as_dict()
     return {
         **scores,
         "both": together,
@@ -62,14 +73,18 @@ def format_tracks(result: dict[str, Any]) -> list[str]:
     lines = []
     for name in (*TRACK_NAMES, "both"):
         s = tracks[name]
-        lines.append(f"{'track ' + name:<14} {s['mae']:7.4f} {s['rmse']:7.4f} {s['interval_score']:7.4f} "
-                     f"{s['crps']:7.4f} {s['coverage']:7.3f} {s['width']:7.4f}")
+        lines.append(
+            f"{'track ' + name:<14} {s['mae']:7.4f} {s['rmse']:7.4f} {s['interval_score']:7.4f} "
+            f"{s['crps']:7.4f} {s['coverage']:7.3f} {s['width']:7.4f}"
+        )
     split = tracks["split"]
     recall = "-" if split["recall"] is None else f"{split['recall']:.3f}"
     alarms = "-" if split["false_alarm_rate"] is None else f"{split['false_alarm_rate']:.3f}"
     ratio = tracks["mae_ratio_to_whole_roi"]
-    lines.append(f"per-track MAE {'-' if ratio is None else f'{ratio:.3f}'}x the whole ROI's; split "
-                 f"(|f_left - f_right| > {split['threshold']:g}): recall {recall} on {split['split_frames']} split "
-                 f"frames, false alarms {alarms} on {split['uniform_frames']} uniform frames (<= "
-                 f"{split['uniform_limit']:g}; {split['between_frames']} in between not counted)")
+    lines.append(
+        f"per-track MAE {'-' if ratio is None else f'{ratio:.3f}'}x the whole ROI's; split "
+        f"(|f_left - f_right| > {split['threshold']:g}): recall {recall} on {split['split_frames']} split "
+        f"frames, false alarms {alarms} on {split['uniform_frames']} uniform frames (<= "
+        f"{split['uniform_limit']:g}; {split['between_frames']} in between not counted)"
+    )
     return lines

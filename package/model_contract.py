@@ -53,8 +53,9 @@ def grip_from_friction(friction: Any, grip_range: tuple[float, float] = GRIP_RAN
     return low + friction * (high - low)
 
 
-def contract_metadata(mean, std, interval_level: float, sigma_scale: float, quantization: str,
-                      weights_sha256: str, trained_on: str) -> dict[str, str]:
+def contract_metadata(
+    mean, std, interval_level: float, sigma_scale: float, quantization: str, weights_sha256: str, trained_on: str
+) -> dict[str, str]:
     """The metadata_props of a model of this format (mean and std per RGB channel)."""
     return {
         FORMAT_KEY: FORMAT_VERSION,
@@ -348,30 +349,39 @@ def read_baked_input(session, model_name: str = "model") -> BakedInput:
     metadata = session.get_modelmeta().custom_metadata_map
     absent = [key for key in BAKED_KEYS if key not in metadata]
     if absent:
-        raise ModelContractError(f"{model_name}: input {FRAME_INPUT_NAME!r} but baked metadata missing: "
-                                 f"{', '.join(absent)}; bake it again with `siwnet bake`")
+        raise ModelContractError(
+            f"{model_name}: input {FRAME_INPUT_NAME!r} but baked metadata missing: "
+            f"{', '.join(absent)}; bake it again with `siwnet bake`"
+        )
     pixel_format = metadata[PIXEL_FORMAT_KEY]
     if pixel_format not in PIXEL_FORMATS:
-        raise ModelContractError(f"{model_name}: pixel format {_shown(pixel_format)} is not one of "
-                                 f"{', '.join(PIXEL_FORMATS)}")
+        raise ModelContractError(
+            f"{model_name}: pixel format {_shown(pixel_format)} is not one of {', '.join(PIXEL_FORMATS)}"
+        )
     try:
         width, height = (int(v) for v in metadata[FRAME_SIZE_KEY].split(","))
         scale = int(metadata[FRAME_SCALE_KEY])
     except ValueError:
-        raise ModelContractError(f"{model_name}: metadata {FRAME_SIZE_KEY} / {FRAME_SCALE_KEY} are not integers "
-                                 "(expected W,H and K)") from None
+        raise ModelContractError(
+            f"{model_name}: metadata {FRAME_SIZE_KEY} / {FRAME_SCALE_KEY} are not integers (expected W,H and K)"
+        ) from None
     text = metadata[CALIBRATION_KEY]
     if calibration_sha256(text.encode("utf-8")) != metadata[CALIBRATION_SHA256_KEY]:
-        raise ModelContractError(f"{model_name}: the calibration stored in the model does not match its "
-                                 f"{CALIBRATION_SHA256_KEY}; the file is damaged: bake it again")
-    baked = BakedInput(pixel_format, (width, height), scale, metadata[CALIBRATION_SHA256_KEY], text,
-                       metadata.get(WARP_KEY, ""))
+        raise ModelContractError(
+            f"{model_name}: the calibration stored in the model does not match its "
+            f"{CALIBRATION_SHA256_KEY}; the file is damaged: bake it again"
+        )
+    baked = BakedInput(
+        pixel_format, (width, height), scale, metadata[CALIBRATION_SHA256_KEY], text, metadata.get(WARP_KEY, "")
+    )
     frame = session.get_inputs()[0]
     expected = ["N", *baked.frame_shape()]
     shape = list(frame.shape)
     if frame.type != "tensor(uint8)" or len(shape) != len(expected) or shape[1:] != expected[1:]:
-        raise ModelContractError(f"{model_name}: input {FRAME_INPUT_NAME!r} is {frame.type} {shape}, its metadata "
-                                 f"says uint8 {expected}; bake it again")
+        raise ModelContractError(
+            f"{model_name}: input {FRAME_INPUT_NAME!r} is {frame.type} {shape}, its metadata "
+            f"says uint8 {expected}; bake it again"
+        )
     return baked
 
 
@@ -383,6 +393,7 @@ def read_baked_contract(session, model_name: str = "model"):
     try:
         side = int(metadata[INPUT_SIZE_KEY])
     except ValueError:
-        raise ModelContractError(f"{model_name}: metadata {INPUT_SIZE_KEY}={_shown(metadata[INPUT_SIZE_KEY])} "
-                                 "is not a number") from None
+        raise ModelContractError(
+            f"{model_name}: metadata {INPUT_SIZE_KEY}={_shown(metadata[INPUT_SIZE_KEY])} is not a number"
+        ) from None
     return read_metadata(metadata, side, model_name), read_baked_input(session, model_name)

@@ -121,7 +121,7 @@ def fields(data: bytes | memoryview) -> Iterator[tuple[int, int | memoryview]]:
             length, position = _varint(view, position)
             if position + length > len(view):
                 raise ModelFileError("a field runs past the end of the file")
-            yield field, view[position:position + length]
+            yield field, view[position : position + length]
             position += length
         elif wire in (_FIXED64, _FIXED32):
             position += 8 if wire == _FIXED64 else 4

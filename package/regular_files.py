@@ -42,8 +42,11 @@ class NotARegularFileError(OSError):
     def __init__(self, path: str | os.PathLike, mode: int):
         kind = next((name for test, name in _KINDS if test(mode)), "not a regular file")
         code = errno.EISDIR if stat.S_ISDIR(mode) else errno.EINVAL
-        super().__init__(code, f"{kind}, not a regular file; only regular files are replaced or read: "
-                               "give the name of a file", os.fspath(path))
+        super().__init__(
+            code,
+            f"{kind}, not a regular file; only regular files are replaced or read: give the name of a file",
+            os.fspath(path),
+        )
 
     def __str__(self) -> str:
         return f"{self.filename}: {self.strerror}"
@@ -64,8 +67,9 @@ def existing_regular_file(path: str | os.PathLike) -> os.stat_result | None:
 
 
 @contextmanager
-def replacing(path: str | os.PathLike, mode: str = "wb", encoding: str | None = None,
-              sync: bool = True) -> Iterator[IO]:
+def replacing(
+    path: str | os.PathLike, mode: str = "wb", encoding: str | None = None, sync: bool = True
+) -> Iterator[IO]:
     """A file open on a fresh temporary beside `path`, renamed over `path` when the block ends.
 
     Refused (NotARegularFileError) before anything is written when `path` exists and is

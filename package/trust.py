@@ -93,8 +93,9 @@ def read_signed(path: str | os.PathLike[str], max_bytes: int = MAX_FILE_BYTES) -
     except FileNotFoundError:
         signature = None
     except OSError as error:
-        raise UntrustedFileError(f"{path}: its signature {sig_path} cannot be read "
-                                 f"({error.strerror or error})") from None
+        raise UntrustedFileError(
+            f"{path}: its signature {sig_path} cannot be read ({error.strerror or error})"
+        ) from None
     return SignedFile(str(path), data, signature)
 
 
@@ -155,14 +156,18 @@ class TrustPolicy:
         what: "model" or "camera file", for the message."""
         where = f"{signed.name}: {what}"
         if signed.signature is None:
-            raise UntrustedFileError(f"{where} has no signature ({signature_path(signed.name).name} missing); "
-                                     "sign it with `siwnet sign` or run a signed one")
+            raise UntrustedFileError(
+                f"{where} has no signature ({signature_path(signed.name).name} missing); "
+                "sign it with `siwnet sign` or run a signed one"
+            )
         envelope, hint = _read_bundle(signed.signature, where)
         statement = self._verified_statement(envelope, hint, where)
         signed_digest = _signed_sha256(statement, where)
         if hashlib.sha256(signed.data).hexdigest() != signed_digest:
-            raise UntrustedFileError(f"{where} was changed after signing (its SHA-256 is not the signed one); "
-                                     "use the file as it was signed, or sign the new one")
+            raise UntrustedFileError(
+                f"{where} was changed after signing (its SHA-256 is not the signed one); "
+                "use the file as it was signed, or sign the new one"
+            )
         return signed.data
 
     def read_checked(self, path: str | os.PathLike[str], what: str, max_bytes: int = MAX_FILE_BYTES) -> bytes:
@@ -188,8 +193,10 @@ class TrustPolicy:
         else:
             if hint is None:
                 raise UntrustedFileError(f"{where} is signed by another key, not by a trusted one ({self._sources()})")
-            raise UntrustedFileError(f"{where}: its signature does not verify with the trusted key "
-                                     f"{candidates[0].source} (the signature file was changed after signing)")
+            raise UntrustedFileError(
+                f"{where}: its signature does not verify with the trusted key "
+                f"{candidates[0].source} (the signature file was changed after signing)"
+            )
         try:
             statement = json.loads(payload)
         except (UnicodeDecodeError, ValueError):
@@ -214,8 +221,9 @@ class TrustPolicy:
         return hint
 
 
-def policy_from(trusted_keys: Sequence[str | os.PathLike[str]] | None,
-                environ: Mapping[str, str] = os.environ) -> TrustPolicy | None:
+def policy_from(
+    trusted_keys: Sequence[str | os.PathLike[str]] | None, environ: Mapping[str, str] = os.environ
+) -> TrustPolicy | None:
     """The policy of the --trusted-key files and SIWNET_TRUSTED_KEYS together; None when neither names a key."""
     paths: list[str | os.PathLike[str]] = list(trusted_keys or [])
     paths += [entry for entry in environ.get(TRUSTED_KEYS_VARIABLE, "").split(os.pathsep) if entry.strip()]
@@ -254,15 +262,27 @@ def _signed_sha256(statement: Mapping[str, Any], where: str) -> str:
     wrong = f"{where}: its signature is not one of a single file"
     predicate = statement.get("predicate")
     subjects = statement.get("subject")
-    if (statement.get("_type") != STATEMENT_TYPE or statement.get("predicateType") != PREDICATE_TYPE
-            or not isinstance(predicate, dict) or not isinstance(subjects, list) or len(subjects) != 1):
+    if (
+        statement.get("_type") != STATEMENT_TYPE
+        or statement.get("predicateType") != PREDICATE_TYPE
+        or not isinstance(predicate, dict)
+        or not isinstance(subjects, list)
+        or len(subjects) != 1
+    ):
         raise UntrustedFileError(f"{wrong} (not a model-signing v1.0 statement)")
     serialization = predicate.get("serialization")
     resources = predicate.get("resources")
-    if not (isinstance(serialization, dict) and serialization.get("method") == "files"
-            and serialization.get("hash_type") == "sha256" and isinstance(resources, list) and len(resources) == 1
-            and isinstance(resources[0], dict) and resources[0].get("name") == SINGLE_FILE_RESOURCE
-            and resources[0].get("algorithm") == "sha256" and isinstance(resources[0].get("digest"), str)):
+    if not (
+        isinstance(serialization, dict)
+        and serialization.get("method") == "files"
+        and serialization.get("hash_type") == "sha256"
+        and isinstance(resources, list)
+        and len(resources) == 1
+        and isinstance(resources[0], dict)
+        and resources[0].get("name") == SINGLE_FILE_RESOURCE
+        and resources[0].get("algorithm") == "sha256"
+        and isinstance(resources[0].get("digest"), str)
+    ):
         raise UntrustedFileError(f"{wrong} (expected one sha256 resource: sign the file itself, not a folder)")
     digest: str = resources[0]["digest"].lower()
     try:
@@ -297,8 +317,9 @@ def _crypto() -> tuple[Any, Any, Any, Any]:
         from cryptography.hazmat.primitives import hashes, serialization
         from cryptography.hazmat.primitives.asymmetric import ec
     except ImportError:
-        raise TrustError(f"a trust policy needs the [signing] extra (cryptography is not installed): "
-                         f"{SIGNING_EXTRA}") from None
+        raise TrustError(
+            f"a trust policy needs the [signing] extra (cryptography is not installed): {SIGNING_EXTRA}"
+        ) from None
     return exceptions, hashes, serialization, ec
 
 
@@ -313,11 +334,17 @@ def _public_key(key: TrustedKey) -> Any:
     try:
         public_key = serialization.load_pem_public_key(key.pem)
     except (ValueError, TypeError):
-        hint = " (that is a private key: give the public one, e.g. `openssl ec -in KEY.pem -pubout`)" \
-            if b"PRIVATE KEY" in key.pem else ""
+        hint = (
+            " (that is a private key: give the public one, e.g. `openssl ec -in KEY.pem -pubout`)"
+            if b"PRIVATE KEY" in key.pem
+            else ""
+        )
         raise TrustError(f"trusted key {key.source}: not a PEM public key{hint}") from None
     if not isinstance(public_key, ec.EllipticCurvePublicKey) or public_key.curve.name not in (
-            "secp256r1", "secp384r1", "secp521r1"):
+        "secp256r1",
+        "secp384r1",
+        "secp521r1",
+    ):
         raise TrustError(f"trusted key {key.source}: expected an EC public key on P-256, P-384 or P-521")
     return public_key
 

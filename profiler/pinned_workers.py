@@ -28,8 +28,9 @@ class CoreChoiceError(ValueError):
 
     def __init__(self):
         allowed = sorted(os.sched_getaffinity(0))
-        super().__init__(f"give a count from 1 to {len(allowed)} or a list of these cores: "
-                         f"{','.join(map(str, allowed))}")
+        super().__init__(
+            f"give a count from 1 to {len(allowed)} or a list of these cores: {','.join(map(str, allowed))}"
+        )
 
 
 def parse_cores(text: str) -> int | list[int]:
@@ -78,8 +79,9 @@ class WorkerProcess:
 
     def __init__(self, argv: Sequence[str], env: dict | None = None, name: str = "worker"):
         self.name = name
-        self.process = subprocess.Popen([sys.executable, *argv], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                        text=True, env=env)
+        self.process = subprocess.Popen(
+            [sys.executable, *argv], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env
+        )
         self.ready = self._read()
         if "error" in self.ready:
             self.close()

@@ -29,8 +29,9 @@ RAW_STAGES = ("checks", "warp", "inference", "frame")  # checks: the road view o
 RAW_FRAMES = 16
 
 
-def measure(estimator, images: list[str | Path], count: int, start_index: int,
-            clock=time.perf_counter) -> dict[str, list[float]]:
+def measure(
+    estimator, images: list[str | Path], count: int, start_index: int, clock=time.perf_counter
+) -> dict[str, list[float]]:
     """Milliseconds per stage for `count` frames, one after another, from images[start_index] on."""
     times = {stage: [] for stage in STAGES}
     # One frame buffer for the loop, as each worker thread of siwnet-infer has: the decode
@@ -54,8 +55,9 @@ def measure(estimator, images: list[str | Path], count: int, start_index: int,
     return times
 
 
-def measure_raw(estimator, frames: list[np.ndarray], count: int, start_index: int,
-                clock=time.perf_counter) -> dict[str, list[float]]:
+def measure_raw(
+    estimator, frames: list[np.ndarray], count: int, start_index: int, clock=time.perf_counter
+) -> dict[str, list[float]]:
     """Milliseconds per stage for `count` BGR frames already in memory: checks, warp, inference, all."""
     times = {stage: [] for stage in RAW_STAGES}
     for index in range(start_index, start_index + count):
@@ -77,8 +79,14 @@ def main(config_text: str) -> int:
     try:
         settings = SessionSettings(intra_op_threads=config["threads"], profile_prefix=config.get("ort_profile_prefix"))
         # A camera driver hands over full-size frames: no reduced decode to profit from.
-        estimator = FrictionEstimator(config["model"], config["calib"], provider=config["provider"], settings=settings,
-                                      decode="full" if raw else config["decode"], self_test=config["self_test"])
+        estimator = FrictionEstimator(
+            config["model"],
+            config["calib"],
+            provider=config["provider"],
+            settings=settings,
+            decode="full" if raw else config["decode"],
+            self_test=config["self_test"],
+        )
         if raw:
             frames = [estimator.decode(read_frame_bytes(path)) for path in config["images"][:RAW_FRAMES]]
             measure_raw(estimator, frames, len(frames), 0)
@@ -87,8 +95,13 @@ def main(config_text: str) -> int:
     except ValueError as error:  # contract, calibration, provider and frame errors: one line each
         reply({"error": str(error)})
         return 2
-    ready = {"ready": True, "quantization": estimator.contract.quantization, "reduction": estimator.reduction,
-             "providers": estimator.session.get_providers(), "stages": list(RAW_STAGES if raw else STAGES)}
+    ready = {
+        "ready": True,
+        "quantization": estimator.contract.quantization,
+        "reduction": estimator.reduction,
+        "providers": estimator.session.get_providers(),
+        "stages": list(RAW_STAGES if raw else STAGES),
+    }
     if raw:
         ready["raw_frames"] = {"count": len(frames), "shape": list(frames[0].shape)}
     reply(ready)

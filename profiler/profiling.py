@@ -42,13 +42,20 @@ def percentile(values: list[float], share: float) -> float:
 
 def summarise(times: dict[str, list[float]]) -> dict:
     stages = {
-        stage: {"median_ms": percentile(values, 0.5), "p90_ms": percentile(values, 0.9),
-                "p99_ms": percentile(values, 0.99), "max_ms": max(values)}
+        stage: {
+            "median_ms": percentile(values, 0.5),
+            "p90_ms": percentile(values, 0.9),
+            "p99_ms": percentile(values, 0.99),
+            "max_ms": max(values),
+        }
         for stage, values in times.items()
     }
     frame_mean = sum(times["frame"]) / len(times["frame"])
-    return {"stages": stages, "frames_per_second": 1000.0 / frame_mean,
-            "frame_p99_over_median": stages["frame"]["p99_ms"] / stages["frame"]["median_ms"]}
+    return {
+        "stages": stages,
+        "frames_per_second": 1000.0 / frame_mean,
+        "frame_p99_over_median": stages["frame"]["p99_ms"] / stages["frame"]["median_ms"],
+    }
 
 
 def load_average() -> list[float] | None:
@@ -59,9 +66,22 @@ def load_average() -> list[float] | None:
         return None
 
 
-def profile(models: list[Path], *, calib: Path, images: Path | None, cores: int | list[int], threads: int,
-            runs: int, warmup: int, provider: str, decode: str, ort_profile: Path | None, scratch: Path,
-            raw: bool = False, self_test: bool = True) -> dict:
+def profile(
+    models: list[Path],
+    *,
+    calib: Path,
+    images: Path | None,
+    cores: int | list[int],
+    threads: int,
+    runs: int,
+    warmup: int,
+    provider: str,
+    decode: str,
+    ort_profile: Path | None,
+    scratch: Path,
+    raw: bool = False,
+    self_test: bool = True,
+) -> dict:
     """The report of one or two existing models on `cores` (a count or a list, see pin_cores).
 
     images: a folder of frames, or None for synthetic ones written to `scratch`; ort_profile:
@@ -74,11 +94,23 @@ def profile(models: list[Path], *, calib: Path, images: Path | None, cores: int 
     workers = []
     try:
         for index, model in enumerate(models):
-            config = {"model": str(model), "calib": str(calib), "images": frames, "threads": threads,
-                      "provider": provider, "decode": decode, "raw": raw, "self_test": self_test,
-                      "ort_profile_prefix": str(scratch / f"ort-{index}") if ort_profile else None}
-            workers.append(WorkerProcess(["-m", "siwnet.profiler.profile_worker", json.dumps(config)],
-                                         name=f"the profiling worker for {model}"))
+            config = {
+                "model": str(model),
+                "calib": str(calib),
+                "images": frames,
+                "threads": threads,
+                "provider": provider,
+                "decode": decode,
+                "raw": raw,
+                "self_test": self_test,
+                "ort_profile_prefix": str(scratch / f"ort-{index}") if ort_profile else None,
+            }
+            workers.append(
+                WorkerProcess(
+                    ["-m", "siwnet.profiler.profile_worker", json.dumps(config)],
+                    name=f"the profiling worker for {model}",
+                )
+            )
         if warmup:
             for worker in workers:
                 worker.request(f"run {warmup}")
@@ -95,12 +127,19 @@ def profile(models: list[Path], *, calib: Path, images: Path | None, cores: int 
             worker.close()
 
     report = {
-        "machine": machine.describe(), "cores": pinned, "threads": threads, "runs": runs, "warmup": warmup,
-        "provider": provider, "images": str(images) if images else f"{len(frames)} synthetic frames",
+        "machine": machine.describe(),
+        "cores": pinned,
+        "threads": threads,
+        "runs": runs,
+        "warmup": warmup,
+        "provider": provider,
+        "images": str(images) if images else f"{len(frames)} synthetic frames",
         "self_test": "passed" if self_test else "skipped",
-        "input": "bgr" if raw else "files", "load_average": {"before": load_before, "after": load_average()},
+        "input": "bgr" if raw else "files",
+        "load_average": {"before": load_before, "after": load_average()},
         # Decode times depend on the decoder and on how much data a frame holds: both are said.
-        "jpeg_decoder": DECODER, "mean_frame_bytes": round(sum(Path(f).stat().st_size for f in frames) / len(frames)),
+        "jpeg_decoder": DECODER,
+        "mean_frame_bytes": round(sum(Path(f).stat().st_size for f in frames) / len(frames)),
         "models": [],
     }
     for model, worker, collected, trace in zip(models, workers, times, traces):
@@ -129,8 +168,9 @@ def _images(folder: Path | None, calib: Path, scratch: Path) -> list[str]:
             raise ProfileError(f"frames folder {folder}: not a folder")
         images = sorted(str(p) for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file())
         if not images:
-            raise ProfileError(f"frames folder {folder}: no {', '.join(IMAGE_SUFFIXES[:-1])} or "
-                                 f"{IMAGE_SUFFIXES[-1]} frames in it")
+            raise ProfileError(
+                f"frames folder {folder}: no {', '.join(IMAGE_SUFFIXES[:-1])} or {IMAGE_SUFFIXES[-1]} frames in it"
+            )
         return images
     return _synthetic_frames(calib, scratch)
 
@@ -165,19 +205,24 @@ def _save_trace(trace: Path, target: Path, model: Path, model_count: int) -> Pat
 
 def format_table(report: dict) -> str:
     host = report["machine"]
-    lines = [f"{host['cpu']}, {host['architecture']}, {host['cores']} cores, onnxruntime {host['onnxruntime']}",
-             f"cores {','.join(map(str, report['cores']))}, {report['threads']} intra-op threads, "
-             f"{report['runs']} frames per model after {report['warmup']} warm-up, frames: {report['images']}"
-             + ("; model self-test skipped" if report.get("self_test") == "skipped" else "")]
+    lines = [
+        f"{host['cpu']}, {host['architecture']}, {host['cores']} cores, onnxruntime {host['onnxruntime']}",
+        f"cores {','.join(map(str, report['cores']))}, {report['threads']} intra-op threads, "
+        f"{report['runs']} frames per model after {report['warmup']} warm-up, frames: {report['images']}"
+        + ("; model self-test skipped" if report.get("self_test") == "skipped" else ""),
+    ]
     if report["input"] == "bgr":
         lines.append("input: BGR frames in memory, decoded beforehand (no read, no decode: a camera driver's frames)")
     else:
-        lines.append(f"frames of {report['mean_frame_bytes'] / 1024:.0f} KiB on average, "
-                     f"JPEG decoder {report['jpeg_decoder']}")
+        lines.append(
+            f"frames of {report['mean_frame_bytes'] / 1024:.0f} KiB on average, JPEG decoder {report['jpeg_decoder']}"
+        )
     load = report["load_average"]
     if load["before"] and load["after"]:
-        lines.append(f"load average (1, 5, 15 min) before {', '.join(f'{v:.2f}' for v in load['before'])}, "
-                     f"after {', '.join(f'{v:.2f}' for v in load['after'])}")
+        lines.append(
+            f"load average (1, 5, 15 min) before {', '.join(f'{v:.2f}' for v in load['before'])}, "
+            f"after {', '.join(f'{v:.2f}' for v in load['after'])}"
+        )
     for entry in report["models"]:
         lines.append("")
         if "raw_frames" in entry:
@@ -185,19 +230,26 @@ def format_table(report: dict) -> str:
             source = f"{entry['raw_frames']['count']} BGR frames {width}x{height}"
         else:
             source = f"decode 1/{entry['decode_reduction']}"
-        lines.append(f"{entry['model']}  (quantization {entry['quantization']}, provider {entry['providers'][0]}, "
-                     f"{source})")
+        lines.append(
+            f"{entry['model']}  (quantization {entry['quantization']}, provider {entry['providers'][0]}, {source})"
+        )
         lines.append(f"  {'stage':<10} {'median':>8} {'p90':>8} {'p99':>8} {'max':>8}   ms")
         for stage, figures in entry["stages"].items():
-            lines.append(f"  {stage:<10} " + " ".join(
-                f"{figures[key]:8.2f}" for key in ("median_ms", "p90_ms", "p99_ms", "max_ms")))
-        lines.append(f"  {entry['frames_per_second']:.1f} frames per second, one frame after another; "
-                     f"whole frame p99 / median {entry['frame_p99_over_median']:.2f}")
+            lines.append(
+                f"  {stage:<10} "
+                + " ".join(f"{figures[key]:8.2f}" for key in ("median_ms", "p90_ms", "p99_ms", "max_ms"))
+            )
+        lines.append(
+            f"  {entry['frames_per_second']:.1f} frames per second, one frame after another; "
+            f"whole frame p99 / median {entry['frame_p99_over_median']:.2f}"
+        )
         if "ort_profile" in entry:
             lines.append(f"  onnxruntime trace: {entry['ort_profile']}")
     if "ratio" in report:
         first, second = (Path(e["model"]).name for e in report["models"])
         lines.append("")
-        lines.append(f"ratio {first} / {second} (medians): inference {report['ratio']['inference']:.2f}x, "
-                     f"whole frame {report['ratio']['frame']:.2f}x")
+        lines.append(
+            f"ratio {first} / {second} (medians): inference {report['ratio']['inference']:.2f}x, "
+            f"whole frame {report['ratio']['frame']:.2f}x"
+        )
     return "\n".join(lines)

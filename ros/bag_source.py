@@ -43,8 +43,9 @@ class BagSource:
     finite = True
     recorded = True  # the capture thread keeps the stamps, and measures frame age from the reading
 
-    def __init__(self, bag: BagInput, max_pixels: int = frames.DEFAULT_MAX_PIXELS,
-                 expected_size: tuple[int, int] | None = None):
+    def __init__(
+        self, bag: BagInput, max_pixels: int = frames.DEFAULT_MAX_PIXELS, expected_size: tuple[int, int] | None = None
+    ):
         self.bag = bag
         self._read = bag.reader_of_frames(max_pixels, expected_size)
         self._messages = bag.feed(bag.items)

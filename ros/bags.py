@@ -194,13 +194,13 @@ def read_header(raw: bytes, cdr: bool) -> tuple[int, str] | None:
                 return None
             order = "<" if raw[1] == 1 else ">"
             sec, nanosec, length = struct.unpack_from(order + "iII", raw, 4)
-            text = raw[16:16 + length]
+            text = raw[16 : 16 + length]
             if length < 1 or len(text) != length or text[-1] != 0:
                 return None
             text = text[:-1]
         else:
             _, sec, nanosec, length = struct.unpack_from("<IIII", raw, 0)
-            text = raw[16:16 + length]
+            text = raw[16 : 16 + length]
             if len(text) != length:
                 return None
         if nanosec >= 1_000_000_000:
@@ -238,8 +238,9 @@ class BagInput:
             self._scan = _mcap_file(self.path) is not None
             if not self._scan:  # one error row for the bag: the other inputs of the run go on
                 self.topic, self.msgtype = topic or "", ""
-                self.items = [(str(self.path), BagFrame(self.path, self.topic, "", 0, 0, error=_unreadable(
-                    self.path, error)))]
+                self.items = [
+                    (str(self.path), BagFrame(self.path, self.topic, "", 0, 0, error=_unreadable(self.path, error)))
+                ]
                 return
         try:
             with _reader(self.path, self._scan) as reader:
@@ -268,21 +269,28 @@ class BagInput:
         images = sorted({c.topic for c in connections if c.msgtype in IMAGE_TYPES})
         if topic is None:
             if not images:
-                raise BagError(f"no image topics in the bag {self.path} (its topics: {describe_topics(connections)}; "
-                               f"images are {' or '.join(IMAGE_TYPES)})")
+                raise BagError(
+                    f"no image topics in the bag {self.path} (its topics: {describe_topics(connections)}; "
+                    f"images are {' or '.join(IMAGE_TYPES)})"
+                )
             if len(images) > 1:
-                raise BagError(f"the bag {self.path} has {len(images)} image topics: {', '.join(images)}; "
-                               "choose one", tuple(images))
+                raise BagError(
+                    f"the bag {self.path} has {len(images)} image topics: {', '.join(images)}; choose one",
+                    tuple(images),
+                )
             topic = images[0]
         chosen = [c for c in connections if c.topic == topic]
         if not chosen:
-            raise BagError(f"no topic {topic} in the bag {self.path} (its topics: {describe_topics(connections)})",
-                           tuple(images))
+            raise BagError(
+                f"no topic {topic} in the bag {self.path} (its topics: {describe_topics(connections)})", tuple(images)
+            )
         types = {c.msgtype for c in chosen}
         if not types <= set(IMAGE_TYPES):
-            raise BagError(f"the topic {topic} in the bag {self.path} carries {', '.join(sorted(types))}, not images "
-                           f"({' or '.join(IMAGE_TYPES)}); image topics: {', '.join(images) or 'none'}",
-                           tuple(images))
+            raise BagError(
+                f"the topic {topic} in the bag {self.path} carries {', '.join(sorted(types))}, not images "
+                f"({' or '.join(IMAGE_TYPES)}); image topics: {', '.join(images) or 'none'}",
+                tuple(images),
+            )
         if len(types) > 1:
             raise BagError(f"the topic {topic} in the bag {self.path} carries two types: {', '.join(sorted(types))}")
         return topic, types.pop()
@@ -296,15 +304,26 @@ class BagInput:
         try:
             for connection, log_ns, raw in reader.messages(connections=self._connections(reader)):
                 if connection is None:  # a chunk of a damaged MCAP file whose messages cannot be listed
-                    self.items.append((f"{self.path}:{self.topic}@lost{log_ns}", BagFrame(
-                        self.path, self.topic, self.msgtype, index, log_ns,
-                        error=f"messages from {log_ns} ns on are lost: {raw.reason}")))
+                    self.items.append(
+                        (
+                            f"{self.path}:{self.topic}@lost{log_ns}",
+                            BagFrame(
+                                self.path,
+                                self.topic,
+                                self.msgtype,
+                                index,
+                                log_ns,
+                                error=f"messages from {log_ns} ns on are lost: {raw.reason}",
+                            ),
+                        )
+                    )
                     continue  # not a message: feed() does not count it
                 frame = BagFrame(self.path, self.topic, connection.msgtype, index, log_ns)
                 try:
                     if len(raw) > MAX_MESSAGE_BYTES:
-                        raise FrameError(f"message of {len(raw)} bytes, more than the {MAX_MESSAGE_BYTES} a frame "
-                                         "may have")
+                        raise FrameError(
+                            f"message of {len(raw)} bytes, more than the {MAX_MESSAGE_BYTES} a frame may have"
+                        )
                     header = read_header(raw, self._is2)
                     if isinstance(raw, DamagedBytes):  # its stamp names the row; the frame is never used
                         frame.stamp_ns, frame.frame_id = header or (log_ns, "")
@@ -324,10 +343,16 @@ class BagInput:
                 self.items.append((name, frame))
                 index += 1
         except Exception as error:  # a truncated or corrupt bag: what was read before stays
-            self.damage = (f"the bag is damaged after {index} messages of {self.topic} ({_reason(error)}); "
-                           "the frames before the damage were read")
-            self.items.append((f"{self.path}:{self.topic}@damaged",
-                               BagFrame(self.path, self.topic, self.msgtype, index, 0, error=self.damage)))
+            self.damage = (
+                f"the bag is damaged after {index} messages of {self.topic} ({_reason(error)}); "
+                "the frames before the damage were read"
+            )
+            self.items.append(
+                (
+                    f"{self.path}:{self.topic}@damaged",
+                    BagFrame(self.path, self.topic, self.msgtype, index, 0, error=self.damage),
+                )
+            )
 
     def feed(self, todo: Iterable[tuple[str, BagFrame]]) -> Iterator[tuple[str, BagFrame]]:
         """The todo items (some of `items`, in their order) with their messages' bytes, read as they are taken."""
@@ -360,8 +385,9 @@ class BagInput:
             if reader.stack is not None:
                 reader.close()
 
-    def reader_of_frames(self, max_pixels: int = frames.DEFAULT_MAX_PIXELS,
-                         expected_size: tuple[int, int] | None = None):
+    def reader_of_frames(
+        self, max_pixels: int = frames.DEFAULT_MAX_PIXELS, expected_size: tuple[int, int] | None = None
+    ):
         """read(frame) -> the frame's file bytes or BGR array, FrameError with the reason (for the pipeline)."""
         deserialize = self._deserialize
 
@@ -380,8 +406,12 @@ class BagInput:
 class BagFrames:
     """The image messages of one or more bags as a run's inputs: items, feed and read for the folder run."""
 
-    def __init__(self, bags: list[BagInput], max_pixels: int = frames.DEFAULT_MAX_PIXELS,
-                 expected_size: tuple[int, int] | None = None):
+    def __init__(
+        self,
+        bags: list[BagInput],
+        max_pixels: int = frames.DEFAULT_MAX_PIXELS,
+        expected_size: tuple[int, int] | None = None,
+    ):
         self.bags = bags
         self.items = [item for bag in bags for item in bag.items]
         self._reads = {(bag.path, bag.topic): bag.reader_of_frames(max_pixels, expected_size) for bag in bags}

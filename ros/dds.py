@@ -66,8 +66,9 @@ def publisher_qos():
     from cyclonedds.core import Policy, Qos
     from cyclonedds.util import duration
 
-    return Qos(Policy.Reliability.Reliable(duration(milliseconds=100)), Policy.History.KeepLast(10),
-               Policy.Durability.Volatile)
+    return Qos(
+        Policy.Reliability.Reliable(duration(milliseconds=100)), Policy.History.KeepLast(10), Policy.Durability.Volatile
+    )
 
 
 def sensor_qos():
@@ -92,8 +93,9 @@ class DdsOutput:
 
         self.topic = topic
         self._participant = participant()
-        self._writer = DataWriter(self._participant, Topic(self._participant, wire_topic(topic), RoadFriction),
-                                  qos=publisher_qos())
+        self._writer = DataWriter(
+            self._participant, Topic(self._participant, wire_topic(topic), RoadFriction), qos=publisher_qos()
+        )
         self._type = RoadFriction
         self.interval_level = interval_level
         self.stamps = stamps
@@ -105,8 +107,9 @@ class DdsOutput:
 
         known = self.stamps.get(record.frame) if self.stamps is not None and record.capture_utc else None
         stamp, frame_id = known if known is not None else (record_stamp_ns(record), self.frame_id)
-        fields = road_friction.road_friction(stamp, frame_id, record.status, record.estimate, self.interval_level,
-                                             record.error)
+        fields = road_friction.road_friction(
+            stamp, frame_id, record.status, record.estimate, self.interval_level, record.error
+        )
         header = Header(Time(**fields.pop("header")["stamp"]), frame_id)
         try:
             self._writer.write(self._type(header=header, **fields))
@@ -129,8 +132,13 @@ class DdsSource:
 
     finite = False
 
-    def __init__(self, topic: str, msgtype: str | None = None, max_pixels: int = frames.DEFAULT_MAX_PIXELS,
-                 expected_size: tuple[int, int] | None = None):
+    def __init__(
+        self,
+        topic: str,
+        msgtype: str | None = None,
+        max_pixels: int = frames.DEFAULT_MAX_PIXELS,
+        expected_size: tuple[int, int] | None = None,
+    ):
         from cyclonedds.core import InstanceState, ReadCondition, SampleState, ViewState, WaitSet
         from cyclonedds.sub import DataReader
         from cyclonedds.topic import Topic
@@ -142,8 +150,9 @@ class DdsSource:
         kind = dds_types.CompressedImage if self.msgtype == COMPRESSED_IMAGE else dds_types.Image
         self.max_pixels, self.expected_size = max_pixels, expected_size
         self._participant = participant()
-        self._reader = DataReader(self._participant, Topic(self._participant, wire_topic(topic), kind),
-                                  qos=sensor_qos())
+        self._reader = DataReader(
+            self._participant, Topic(self._participant, wire_topic(topic), kind), qos=sensor_qos()
+        )
         self._condition = ReadCondition(self._reader, ViewState.Any | InstanceState.Any | SampleState.Any)
         self._waitset = WaitSet(self._participant)
         self._waitset.attach(self._condition)

@@ -20,5 +20,6 @@ def require(use: str, what: str) -> None:
     """RosExtraError naming the extra when the libraries for `use` (bags, mcap, dds) are missing."""
     missing = [name for name in NEEDS[use] if importlib.util.find_spec(name) is None]
     if missing:
-        raise RosExtraError(f"{what} needs the [ros] extra ({', '.join(missing)} not installed): "
-                            "pip install 'siwnet[ros]'")
+        raise RosExtraError(
+            f"{what} needs the [ros] extra ({', '.join(missing)} not installed): pip install 'siwnet[ros]'"
+        )

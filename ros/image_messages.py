@@ -42,8 +42,9 @@ def frame_id(message) -> str:
     return str(message.header.frame_id)
 
 
-def frame_data(message, msgtype: str, max_pixels: int = frames.DEFAULT_MAX_PIXELS,
-               expected_size: tuple[int, int] | None = None) -> bytes | np.ndarray:
+def frame_data(
+    message, msgtype: str, max_pixels: int = frames.DEFAULT_MAX_PIXELS, expected_size: tuple[int, int] | None = None
+) -> bytes | np.ndarray:
     """The frame a message carries: file bytes (CompressedImage) or a BGR array (Image); FrameError otherwise.
 
     expected_size: (width, height) of the calibrated camera; a raw frame of another size is
@@ -54,53 +55,74 @@ def frame_data(message, msgtype: str, max_pixels: int = frames.DEFAULT_MAX_PIXEL
         if not data:
             raise FrameError("empty CompressedImage (0 bytes of data)")
         if len(data) > frames.MAX_FILE_BYTES:
-            raise FrameError(f"CompressedImage of {len(data)} bytes, more than the {frames.MAX_FILE_BYTES} "
-                             "a frame may have")
+            raise FrameError(
+                f"CompressedImage of {len(data)} bytes, more than the {frames.MAX_FILE_BYTES} a frame may have"
+            )
         return data
     if msgtype == RAW_IMAGE:
         return raw_frame(message, max_pixels, expected_size)
     raise FrameError(f"a {msgtype} message is not an image (expected {' or '.join(IMAGE_TYPES)})")
 
 
-def raw_frame(message, max_pixels: int = frames.DEFAULT_MAX_PIXELS,
-              expected_size: tuple[int, int] | None = None) -> np.ndarray:
+def raw_frame(
+    message, max_pixels: int = frames.DEFAULT_MAX_PIXELS, expected_size: tuple[int, int] | None = None
+) -> np.ndarray:
     """A sensor_msgs/Image as an 8-bit BGR array (a copy: the message buffer is not kept)."""
     width, height, step = int(message.width), int(message.height), int(message.step)
     encoding = str(message.encoding).strip().lower()
     if width <= 0 or height <= 0:
         raise FrameError(f"Image of {width}x{height} pixels: no frame")
     if width * height > max_pixels:
-        raise FrameError(f"Image of {width}x{height} = {width * height} pixels, over the limit of {max_pixels}; "
-                         "refused before conversion (raise the pixel limit if the camera really is that large)")
+        raise FrameError(
+            f"Image of {width}x{height} = {width * height} pixels, over the limit of {max_pixels}; "
+            "refused before conversion (raise the pixel limit if the camera really is that large)"
+        )
     if encoding.startswith("bayer_"):
-        raise FrameError(f"Image with encoding {encoding}: raw Bayer data; demosaic it to bgr8 first "
-                         "(e.g. the image_proc debayer node, or cv2.cvtColor with COLOR_Bayer*2BGR)")
+        raise FrameError(
+            f"Image with encoding {encoding}: raw Bayer data; demosaic it to bgr8 first "
+            "(e.g. the image_proc debayer node, or cv2.cvtColor with COLOR_Bayer*2BGR)"
+        )
     if encoding in SIXTEEN_BIT:
-        raise FrameError(f"Image with encoding {encoding}: 16 bits per channel; convert it to 8 bits first "
-                         "(shift by the data's bit depth minus 8, e.g. >> 4 for 12-bit data)")
+        raise FrameError(
+            f"Image with encoding {encoding}: 16 bits per channel; convert it to 8 bits first "
+            "(shift by the data's bit depth minus 8, e.g. >> 4 for 12-bit data)"
+        )
     if encoding not in EIGHT_BIT:
-        raise FrameError(f"Image with encoding {encoding or '(none)'}: not supported; "
-                         f"publish one of {', '.join(e for e in EIGHT_BIT if not e[0].isdigit())}")
+        raise FrameError(
+            f"Image with encoding {encoding or '(none)'}: not supported; "
+            f"publish one of {', '.join(e for e in EIGHT_BIT if not e[0].isdigit())}"
+        )
     if expected_size is not None and (width, height) != expected_size:
-        raise FrameError(f"frame is {width}x{height} but the calibration is for {expected_size[0]}x{expected_size[1]}: "
-                         "use this camera's calibration file (frames are never resized)")
+        raise FrameError(
+            f"frame is {width}x{height} but the calibration is for {expected_size[0]}x{expected_size[1]}: "
+            "use this camera's calibration file (frames are never resized)"
+        )
     channels, conversion = EIGHT_BIT[encoding]
     raw = message.data
-    data = (np.frombuffer(raw, np.uint8) if isinstance(raw, (bytes, bytearray, memoryview))
-            else np.asarray(raw, dtype=np.uint8).reshape(-1))
+    data = (
+        np.frombuffer(raw, np.uint8)
+        if isinstance(raw, (bytes, bytearray, memoryview))
+        else np.asarray(raw, dtype=np.uint8).reshape(-1)
+    )
     row = width * channels
     if step < row:
-        raise FrameError(f"Image step {step} is shorter than a row of {width} {encoding} pixels ({row} bytes): "
-                         "the message is inconsistent")
+        raise FrameError(
+            f"Image step {step} is shorter than a row of {width} {encoding} pixels ({row} bytes): "
+            "the message is inconsistent"
+        )
     if data.size < step * (height - 1) + row:
-        raise FrameError(f"Image data is {data.size} bytes but {width}x{height} {encoding} with step {step} needs "
-                         f"{step * (height - 1) + row}: the message is cut short or inconsistent")
+        raise FrameError(
+            f"Image data is {data.size} bytes but {width}x{height} {encoding} with step {step} needs "
+            f"{step * (height - 1) + row}: the message is cut short or inconsistent"
+        )
     pixels = np.lib.stride_tricks.as_strided(data, shape=(height, width, channels), strides=(step, channels, 1))
     if channels == 1:
         grey = np.ascontiguousarray(pixels[:, :, 0])
         if frames.looks_like_bayer(grey):
-            raise FrameError(f"Image with encoding {encoding} carries a 2x2 colour-filter pattern: raw Bayer "
-                             "data; demosaic it to bgr8 first")
+            raise FrameError(
+                f"Image with encoding {encoding} carries a 2x2 colour-filter pattern: raw Bayer "
+                "data; demosaic it to bgr8 first"
+            )
         return cv2.cvtColor(grey, conversion)
     if conversion is None:
         return np.ascontiguousarray(pixels)

@@ -33,8 +33,9 @@ from siwnet.text_escape import escape_text
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 IMAGE_TYPE = "sensor_msgs/msg/CompressedImage"
-IMAGE_SCHEMA = ("std_msgs/Header header\nstring format\nuint8[] data\n"
-                + "".join(f"{'=' * 80}\nMSG: {name}\n{text}" for name, text in road_friction.DEPENDENCIES))
+IMAGE_SCHEMA = "std_msgs/Header header\nstring format\nuint8[] data\n" + "".join(
+    f"{'=' * 80}\nMSG: {name}\n{text}" for name, text in road_friction.DEPENDENCIES
+)
 # A chunk is closed when it holds this much, or when its oldest message is this old at the latest:
 # a run that is killed leaves at most the last half second of messages unwritten.
 CHUNK_BYTES = 16 * 1024
@@ -44,9 +45,15 @@ CHUNK_INTERVAL_S = 0.5
 class McapFile:
     """A locked MCAP file with RoadFriction on one topic and, when asked, CompressedImage on another."""
 
-    def __init__(self, path: str | Path, topic: str = road_friction.DEFAULT_TOPIC, image_topic: str | None = None,
-                 inputs: Iterable[str | os.PathLike] = (), replace: bool = True,
-                 metadata: dict[str, str] | None = None):
+    def __init__(
+        self,
+        path: str | Path,
+        topic: str = road_friction.DEFAULT_TOPIC,
+        image_topic: str | None = None,
+        inputs: Iterable[str | os.PathLike] = (),
+        replace: bool = True,
+        metadata: dict[str, str] | None = None,
+    ):
         """replace=False: an existing MCAP file with messages is refused too (a restarted service
         must not lose what it wrote before). metadata: written as the file's `siwnet` metadata
         record (e.g. {"self_test": "skipped"}: the model's self-test was skipped)."""
@@ -66,8 +73,10 @@ class McapFile:
                 _refuse_another_kind(self.path, descriptor)
                 _refuse_an_input(self.path, descriptor, inputs)
                 if not replace and os.fstat(descriptor).st_size:
-                    raise OutputError(f"{self.path} exists: an MCAP file is written whole, never appended to; "
-                                      "give a new file name (with the date, for a service)")
+                    raise OutputError(
+                        f"{self.path} exists: an MCAP file is written whole, never appended to; "
+                        "give a new file name (with the date, for a service)"
+                    )
             os.ftruncate(descriptor, 0)
         except BaseException:
             os.close(descriptor)
@@ -106,12 +115,20 @@ class McapFile:
         if self._chunks.failure is not None:
             raise self._chunks.failure
 
-    def write_friction(self, stamp_ns: int, frame_id: str, status: str, estimate: Estimate | None,
-                       interval_level: float, reason: str = "") -> None:
+    def write_friction(
+        self,
+        stamp_ns: int,
+        frame_id: str,
+        status: str,
+        estimate: Estimate | None,
+        interval_level: float,
+        reason: str = "",
+    ) -> None:
         message = road_friction.road_friction(stamp_ns, frame_id, status, estimate, interval_level, reason)
         with self._lock:
-            self._writer.write_message(self.topic, self._schema, message, log_time=stamp_ns, publish_time=stamp_ns,
-                                       sequence=self._sequence)
+            self._writer.write_message(
+                self.topic, self._schema, message, log_time=stamp_ns, publish_time=stamp_ns, sequence=self._sequence
+            )
             self._sequence += 1
             self._written()
 
@@ -120,11 +137,20 @@ class McapFile:
         ok, jpeg = cv2.imencode(".jpg", picture, [cv2.IMWRITE_JPEG_QUALITY, 85])
         if not ok:
             return
-        message = {"header": {"stamp": road_friction.split_stamp(stamp_ns), "frame_id": frame_id},
-                   "format": "jpeg", "data": jpeg.tobytes()}
+        message = {
+            "header": {"stamp": road_friction.split_stamp(stamp_ns), "frame_id": frame_id},
+            "format": "jpeg",
+            "data": jpeg.tobytes(),
+        }
         with self._lock:
-            self._writer.write_message(self.image_topic, self._image_schema, message, log_time=stamp_ns,
-                                       publish_time=stamp_ns, sequence=self._sequence)
+            self._writer.write_message(
+                self.image_topic,
+                self._image_schema,
+                message,
+                log_time=stamp_ns,
+                publish_time=stamp_ns,
+                sequence=self._sequence,
+            )
             self._written()
 
     def close(self) -> None:
@@ -161,8 +187,9 @@ def _refuse_an_input(path: Path, descriptor: int, inputs: Iterable[str | os.Path
             except OSError:
                 continue
             if (status.st_dev, status.st_ino) == (output.st_dev, output.st_ino):
-                raise OutputError(f"{path} is one of the inputs ({escape_text(os.fspath(name))}); "
-                                  "give another output file")
+                raise OutputError(
+                    f"{path} is one of the inputs ({escape_text(os.fspath(name))}); give another output file"
+                )
 
 
 class McapResultWriter:
@@ -232,8 +259,7 @@ class McapRecordOutput:
         else:
             stamp, frame_id = record_stamp_ns(record), self.frame_id
         try:
-            self.file.write_friction(stamp, frame_id, record.status, record.estimate, self.interval_level,
-                                     record.error)
+            self.file.write_friction(stamp, frame_id, record.status, record.estimate, self.interval_level, record.error)
         except OSError as error:
             raise OutputError(f"cannot write to {self.file.path}: {error.strerror or error}") from None
 

@@ -107,18 +107,19 @@ def _chunk(file: BinaryIO, length: int, number: int) -> Iterator[Record]:
     try:
         start_ns, end_ns, size, crc, name_length = _CHUNK_HEAD.unpack_from(body, 0)
         offset = _CHUNK_HEAD.size
-        compression = body[offset:offset + name_length].decode("utf-8")
+        compression = body[offset : offset + name_length].decode("utf-8")
         offset += name_length
         (data_length,) = struct.unpack_from("<Q", body, offset)
     except (struct.error, UnicodeDecodeError):
         if cut:
             raise CutShortError(f"the file ends in the header of chunk {number}: it was cut short") from None
         raise McapFormatError(f"chunk {number} has a damaged header") from None
-    data = body[offset + 8:offset + 8 + data_length]
+    data = body[offset + 8 : offset + 8 + data_length]
     cut = cut or len(data) < data_length
     if size > MAX_CHUNK_BYTES:
-        yield ChunkLost(start_ns, end_ns, f"chunk {number} claims {size} bytes uncompressed, more than the "
-                                          f"{MAX_CHUNK_BYTES} read")
+        yield ChunkLost(
+            start_ns, end_ns, f"chunk {number} claims {size} bytes uncompressed, more than the {MAX_CHUNK_BYTES} read"
+        )
     elif cut:
         # What was written of the chunk: its complete records, unchecked (the CRC covers the whole chunk).
         try:
@@ -135,13 +136,18 @@ def _chunk(file: BinaryIO, length: int, number: int) -> Iterator[Record]:
             return
         damage = None
         if crc != 0 and zlib.crc32(raw) != crc:
-            damage = (f"its chunk ({number} of the file) fails its CRC check: the recorded bytes were damaged, "
-                      "so this message is not used")
+            damage = (
+                f"its chunk ({number} of the file) fails its CRC check: the recorded bytes were damaged, "
+                "so this message is not used"
+            )
         try:
             yield from _records_in(raw, damage, partial=False)
         except (McapFormatError, struct.error, UnicodeDecodeError) as error:
-            yield ChunkLost(start_ns, end_ns, f"chunk {number} cannot be read ({_reason(error)})"
-                            + ("; it fails its CRC check" if damage else ""))
+            yield ChunkLost(
+                start_ns,
+                end_ns,
+                f"chunk {number} cannot be read ({_reason(error)})" + ("; it fails its CRC check" if damage else ""),
+            )
     if cut:
         raise CutShortError(f"the file ends inside chunk {number}: it was cut short")
 
@@ -180,7 +186,7 @@ def _records_in(raw: bytes, damage: str | None, partial: bool) -> Iterator[Recor
             if partial:
                 return
             raise McapFormatError("a record runs past the end of the chunk")
-        record = _record(opcode, raw[offset + 9:end], damage)
+        record = _record(opcode, raw[offset + 9 : end], damage)
         if record is not None:
             yield record
         offset = end
@@ -201,7 +207,7 @@ def _record(opcode: int, body: bytes, damage: str | None = None) -> Record | Non
 
 
 def _text(body: bytes, offset: int, length: int) -> str:
-    text = body[offset:offset + length]
+    text = body[offset : offset + length]
     if len(text) != length:
         raise McapFormatError("a name runs past the end of its record")
     return text.decode("utf-8")

@@ -43,14 +43,18 @@ def split_stamp(stamp_ns: int) -> dict:
     return {"sec": sec, "nanosec": nanosec}
 
 
-def road_friction(stamp_ns: int, frame_id: str, status: str, estimate: Estimate | None, interval_level: float,
-                  reason: str = "") -> dict:
+def road_friction(
+    stamp_ns: int, frame_id: str, status: str, estimate: Estimate | None, interval_level: float, reason: str = ""
+) -> dict:
     """A RoadFriction message as a dict of its fields (numbers NaN where there is no estimate)."""
     message = {"header": {"stamp": split_stamp(stamp_ns), "frame_id": frame_id}}
     for name in NUMBER_FIELDS:
         value = getattr(estimate, name, None) if estimate is not None else None
         message[name] = float(value) if value is not None and math.isfinite(value) else math.nan
     reason = " ".join(str(reason).split())
-    message.update(interval_level=float(interval_level), status=STATUSES[status],
-                   reason=reason if len(reason) <= MAX_REASON_CHARS else reason[:MAX_REASON_CHARS - 3] + "...")
+    message.update(
+        interval_level=float(interval_level),
+        status=STATUSES[status],
+        reason=reason if len(reason) <= MAX_REASON_CHARS else reason[: MAX_REASON_CHARS - 3] + "...",
+    )
     return message

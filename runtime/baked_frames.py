@@ -20,21 +20,30 @@ from siwnet.model_contract import BakedInput, calibration_sha256
 MAX_CALIBRATION_BYTES = 1 << 20
 
 
-def check_same_calibration(baked: BakedInput, given: Calibration | str | Path | None, own: Calibration,
-                           model_name: str) -> None:
+def check_same_calibration(
+    baked: BakedInput, given: Calibration | str | Path | None, own: Calibration, model_name: str
+) -> None:
     """CalibrationError unless `given` (None, a file or a Calibration) is the baked model's calibration."""
     if given is None:
         return
     if isinstance(given, Calibration):
-        same = (given.image_size == own.image_size and tuple(given.bev_size) == tuple(own.bev_size)
-                and np.allclose(given.bev_from_image, own.bev_from_image, rtol=1e-12, atol=0)
-                and given.has_distortion == own.has_distortion
-                and (own.distortion_coefficients is None or given.distortion_coefficients is None
-                     or not own.has_distortion
-                     or np.array_equal(given.distortion_coefficients, own.distortion_coefficients)))
+        same = (
+            given.image_size == own.image_size
+            and tuple(given.bev_size) == tuple(own.bev_size)
+            and np.allclose(given.bev_from_image, own.bev_from_image, rtol=1e-12, atol=0)
+            and given.has_distortion == own.has_distortion
+            and (
+                own.distortion_coefficients is None
+                or given.distortion_coefficients is None
+                or not own.has_distortion
+                or np.array_equal(given.distortion_coefficients, own.distortion_coefficients)
+            )
+        )
         if not same:
-            raise CalibrationError(f"{model_name} is baked for another calibration than the one given; "
-                                   "give no calibration (the model has its own) or bake the model for this camera")
+            raise CalibrationError(
+                f"{model_name} is baked for another calibration than the one given; "
+                "give no calibration (the model has its own) or bake the model for this camera"
+            )
         return
     path = Path(given)
     try:
@@ -47,8 +56,10 @@ def check_same_calibration(baked: BakedInput, given: Calibration | str | Path | 
 def check_same_calibration_bytes(baked: BakedInput, data: bytes, name: str, model_name: str) -> None:
     """CalibrationError unless `data` (a calibration file's bytes, as read once) is the baked model's calibration."""
     if calibration_sha256(data) != baked.calibration_sha256:
-        raise CalibrationError(f"{name} is not the calibration {model_name} was baked with (SHA-256 differs); "
-                               "give no calibration (the model has its own) or bake the model with this file")
+        raise CalibrationError(
+            f"{name} is not the calibration {model_name} was baked with (SHA-256 differs); "
+            "give no calibration (the model has its own) or bake the model with this file"
+        )
 
 
 def model_frame(frame: np.ndarray, baked: BakedInput, model_name: str) -> np.ndarray:
@@ -104,8 +115,10 @@ def describe_mismatch(shape: tuple[int, ...], baked: BakedInput, model_name: str
     width, height = baked.frame_size
     scale = f" (the calibrated size at 1/{baked.scale})" if baked.scale > 1 else ""
     layout = f"{baked.pixel_format.upper()} [{', '.join(map(str, baked.frame_shape()))}]"
-    return (f"frame of shape {list(shape)} does not fit {model_name}, which is baked for {width}x{height} frames"
-            f"{scale}, {layout}: use this camera's frames or bake the model for this camera")
+    return (
+        f"frame of shape {list(shape)} does not fit {model_name}, which is baked for {width}x{height} frames"
+        f"{scale}, {layout}: use this camera's frames or bake the model for this camera"
+    )
 
 
 def bgr_to_nv12(frame: np.ndarray) -> np.ndarray:

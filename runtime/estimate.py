@@ -55,8 +55,14 @@ class Estimates:
 
     def __getitem__(self, index: int) -> Estimate:
         tracks = None if self.tracks is None else {name: track[index] for name, track in self.tracks.items()}
-        return Estimate(float(self.friction[index]), float(self.sigma[index]), float(self.lower[index]),
-                        float(self.upper[index]), float(self.grip[index]), tracks)
+        return Estimate(
+            float(self.friction[index]),
+            float(self.sigma[index]),
+            float(self.lower[index]),
+            float(self.upper[index]),
+            float(self.grip[index]),
+            tracks,
+        )
 
 
 def format_number(value: float | None) -> str:
@@ -64,4 +70,3 @@ def format_number(value: float | None) -> str:
     if value is None or not math.isfinite(value):
         return ""
     return np.format_float_positional(np.float32(value), unique=True, trim="-")
-

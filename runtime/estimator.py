@@ -67,10 +67,19 @@ def choose_reduction(calibration: Calibration) -> int:
 class FrictionEstimator:
     """An onnxruntime session checked against the model contract, with the camera's warp."""
 
-    def __init__(self, model_path: str | Path, calibration: Calibration | str | Path | None, threads: int = 2,
-                 provider: str = "cpu", settings: SessionSettings | None = None, decode: str = "auto",
-                 max_pixels: int = frames.DEFAULT_MAX_PIXELS, fallback_calibration: str | Path | None = None,
-                 self_test: bool = True, trust: TrustPolicy | None = None):
+    def __init__(
+        self,
+        model_path: str | Path,
+        calibration: Calibration | str | Path | None,
+        threads: int = 2,
+        provider: str = "cpu",
+        settings: SessionSettings | None = None,
+        decode: str = "auto",
+        max_pixels: int = frames.DEFAULT_MAX_PIXELS,
+        fallback_calibration: str | Path | None = None,
+        self_test: bool = True,
+        trust: TrustPolicy | None = None,
+    ):
         """fallback_calibration: the camera of a plain model given no calibration (a baked one has its own).
         self_test: off only for experiments: the model's known answers are then not known to hold here.
         trust: the policy the model and camera files must meet (package/trust.py; UntrustedFileError
@@ -110,10 +119,13 @@ class FrictionEstimator:
         if is_baked(self.session):
             self.contract, self.baked = read_baked_contract(self.session, str(self.model_path))
             self.input_name = FRAME_INPUT_NAME
-            self.calibration = calibration_from_text(self.baked.calibration_text, f"{self.model_path} (its calibration)")
+            self.calibration = calibration_from_text(
+                self.baked.calibration_text, f"{self.model_path} (its calibration)"
+            )
             if isinstance(calibration, (str, Path)) and self.calibration_file is not None:
-                baked_frames.check_same_calibration_bytes(self.baked, self.calibration_file.data, str(calibration),
-                                                          str(self.model_path))
+                baked_frames.check_same_calibration_bytes(
+                    self.baked, self.calibration_file.data, str(calibration), str(self.model_path)
+                )
             else:
                 baked_frames.check_same_calibration(self.baked, calibration, self.calibration, str(self.model_path))
             self.calibration_file = None if calibration is None else self.calibration_file
@@ -124,10 +136,14 @@ class FrictionEstimator:
                 raise fallback_refused  # a plain model needs the camera it falls back to: refused before it runs
         self.self_tested = self_test  # False: the outputs say so (--skip-self-test), their numbers unchecked here
         if self_test:
-            check_model(self.session, model_data if model_data is not None else self.model_path.read_bytes(),
-                        self.session.get_modelmeta().custom_metadata_map,
-                        self.contract.quantization != "none", str(self.model_path),
-                        f"this CPU ({cpu_model()}, onnxruntime {ort.__version__}, {self.session.get_providers()[0]})")
+            check_model(
+                self.session,
+                model_data if model_data is not None else self.model_path.read_bytes(),
+                self.session.get_modelmeta().custom_metadata_map,
+                self.contract.quantization != "none",
+                str(self.model_path),
+                f"this CPU ({cpu_model()}, onnxruntime {ort.__version__}, {self.session.get_providers()[0]})",
+            )
         if self.baked is not None:
             self.checks = FrameChecks(self.calibration)
             self.tracks = run_tracks(self.session, self.calibration, str(self.model_path))
@@ -258,8 +274,7 @@ class FrictionEstimator:
         return self.estimate_bevs(self.load_bev(path)[None])[0]
 
 
-def open_model(path: Path, settings: SessionSettings, provider: str,
-               data: bytes | None = None) -> ort.InferenceSession:
+def open_model(path: Path, settings: SessionSettings, provider: str, data: bytes | None = None) -> ort.InferenceSession:
     """An onnxruntime session for a model file (or for its bytes already read and checked: data);
     one-line ModelContractError when it cannot load."""
     if data is None and not path.is_file():

@@ -94,7 +94,7 @@ def jpeg_mcu_size(data: bytes) -> tuple[int, int] | None:
             count = data[position + 9] if position + 10 <= len(data) else 0
             if count < 3 or position + 10 + 3 * count > len(data):
                 return None
-            factors = data[position + 10:position + 10 + 3 * count]
+            factors = data[position + 10 : position + 10 + 3 * count]
             horizontal = max(factors[1 + 3 * i] >> 4 for i in range(count))
             vertical = max(factors[1 + 3 * i] & 15 for i in range(count))
             return 8 * max(horizontal, 1), 8 * max(vertical, 1)
@@ -127,8 +127,11 @@ class _Plan:
 
 
 def _grid(width: int, height: int, count: int) -> tuple[np.ndarray, np.ndarray]:
-    y, x = np.meshgrid(np.linspace(0, height - 1, count).astype(np.intp),
-                       np.linspace(0, width - 1, count).astype(np.intp), indexing="ij")
+    y, x = np.meshgrid(
+        np.linspace(0, height - 1, count).astype(np.intp),
+        np.linspace(0, width - 1, count).astype(np.intp),
+        indexing="ij",
+    )
     return y.ravel(), x.ravel()
 
 
@@ -169,19 +172,24 @@ class FrameChecks:
             return
         full_width = frame.shape[1] if self.calibration is None else self.calibration.image_width
         reduction = max(1, round(full_width / frame.shape[1]))
-        scores = scan_damage_scores(frame[:plan.last_row], mcu[0] // reduction, mcu[1] // reduction)
+        scores = scan_damage_scores(frame[: plan.last_row], mcu[0] // reduction, mcu[1] // reduction)
         if np.any(scores > SCAN_DAMAGE_LIMITS):
             raise UnusableFrameError(
                 "damaged JPEG data the decoder did not report: from one block on, the rest of the picture is "
-                "shifted in brightness or colour (a bit error in storage or transfer); the frame was not used")
+                "shifted in brightness or colour (a bit error in storage or transfer); the frame was not used"
+            )
 
 
 def road_view_measures(frame: np.ndarray, samples: np.ndarray) -> dict[str, float]:
     """Mean, spread and clipped shares of the frame's luma at sample positions (_flat's byte indices)."""
     pixels = np.take(np.ascontiguousarray(frame).reshape(-1), samples)
     luma = pixels.astype(np.float32) @ np.array([0.114, 0.587, 0.299], np.float32)
-    return {"mean": float(luma.mean()), "spread": float(luma.std()),
-            "dark": float(np.mean(luma < 4.5)), "bright": float(np.mean(luma > 250.5))}
+    return {
+        "mean": float(luma.mean()),
+        "spread": float(luma.std()),
+        "dark": float(np.mean(luma < 4.5)),
+        "bright": float(np.mean(luma > 250.5)),
+    }
 
 
 def check_road_view(frame: np.ndarray, roi_samples: np.ndarray, frame_samples: np.ndarray) -> None:
@@ -207,11 +215,14 @@ def check_scene(frame: np.ndarray, samples: np.ndarray) -> None:
     """UnusableFrameError when the whole picture is too dark or has no contrast to read the road from."""
     measures = scene_measures(frame, samples)
     if measures["brightest"] < MIN_SCENE_BRIGHTEST:
-        raise UnusableFrameError("too dark to see the road: even the brightest parts of the picture are dim "
-                                 "(night without lights, or underexposed); the frame was not used")
+        raise UnusableFrameError(
+            "too dark to see the road: even the brightest parts of the picture are dim "
+            "(night without lights, or underexposed); the frame was not used"
+        )
     if measures["range"] < MIN_SCENE_RANGE:
-        raise UnusableFrameError("no contrast: fog or a covered lens (the whole picture is one haze of "
-                                 "brightness); the frame was not used")
+        raise UnusableFrameError(
+            "no contrast: fog or a covered lens (the whole picture is one haze of brightness); the frame was not used"
+        )
 
 
 def _view_problem(measures: dict[str, float]) -> str | None:
@@ -276,8 +287,7 @@ def _sample_layout(height: int, width: int, mcu_width: int, mcu_height: int) -> 
         return None
     rows = np.arange(-3, 3)[:, None] + boundaries[None, :]  # (6, boundaries)
     xs = np.arange(columns) * mcu_width + mcu_width // 2
-    indices = (rows[:, None, :, None] * (3 * width) + np.arange(3)[None, :, None, None]
-               + 3 * xs[None, None, None, :])
+    indices = rows[:, None, :, None] * (3 * width) + np.arange(3)[None, :, None, None] + 3 * xs[None, None, None, :]
     return indices.astype(np.intp), columns
 
 

@@ -73,8 +73,13 @@ def _folder_problem(path: Path) -> str:
     return "is a directory, not an image file"
 
 
-def decode_frame(data: bytes, reduction: int = 1, max_pixels: int = DEFAULT_MAX_PIXELS,
-                 header: ImageHeader | None = None, out: np.ndarray | None = None) -> np.ndarray:
+def decode_frame(
+    data: bytes,
+    reduction: int = 1,
+    max_pixels: int = DEFAULT_MAX_PIXELS,
+    header: ImageHeader | None = None,
+    out: np.ndarray | None = None,
+) -> np.ndarray:
     """Decode a frame file's bytes into an 8-bit BGR array of shape (H, W, 3).
 
     reduction 2, 4 or 8 decodes a colour JPEG at that fraction of its size (DCT scaling
@@ -142,8 +147,10 @@ def looks_like_bayer(grey: np.ndarray) -> bool:
     return score > BAYER_PATTERN_THRESHOLD
 
 
-_BAYER_ADVICE = ("single-channel frame with a 2x2 colour-filter pattern: raw Bayer data; demosaic it "
-                 "to BGR first (e.g. cv2.cvtColor(raw, cv2.COLOR_BayerRG2BGR) with your sensor's pattern)")
+_BAYER_ADVICE = (
+    "single-channel frame with a 2x2 colour-filter pattern: raw Bayer data; demosaic it "
+    "to BGR first (e.g. cv2.cvtColor(raw, cv2.COLOR_BayerRG2BGR) with your sensor's pattern)"
+)
 
 
 def _grey_to_bgr(grey: np.ndarray) -> np.ndarray:
@@ -166,10 +173,14 @@ def _imdecode(buffer: np.ndarray, mode: int, header: ImageHeader, data: bytes) -
 def _high_bit_depth_advice(header: ImageHeader) -> str:
     # Sensors deliver 10, 12 or 14 bits, often stored in 16-bit files: shifting by 8 would
     # leave 12-bit data nearly black, so the shift is the data's own bit depth minus 8.
-    shift = ("shift by the data's bit depth minus 8, e.g. (raw >> 4).astype(numpy.uint8) for 12-bit data, "
-             ">> 8 for data that uses all 16 bits")
+    shift = (
+        "shift by the data's bit depth minus 8, e.g. (raw >> 4).astype(numpy.uint8) for 12-bit data, "
+        ">> 8 for data that uses all 16 bits"
+    )
     if header.channels == 1:
-        return (f"{header.bit_depth}-bit single-channel {header.format.upper()} frame (raw sensor data?): "
-                f"demosaic it to BGR (cv2.cvtColor with COLOR_Bayer*2BGR) and convert to 8 bits per channel "
-                f"first: {shift}")
+        return (
+            f"{header.bit_depth}-bit single-channel {header.format.upper()} frame (raw sensor data?): "
+            f"demosaic it to BGR (cv2.cvtColor with COLOR_Bayer*2BGR) and convert to 8 bits per channel "
+            f"first: {shift}"
+        )
     return f"{header.bit_depth}-bit {header.format.upper()} frame: convert it to 8 bits per channel first: {shift}"

@@ -46,9 +46,13 @@ class _State:
 class DriveFilter:
     """Streaming fusion of per-frame estimates: update(estimate, time) -> fused estimate."""
 
-    def __init__(self, window_s: float, process_noise: float = DEFAULT_PROCESS_NOISE,
-                 level: float = DEFAULT_INTERVAL_LEVEL,
-                 grip_from_friction: Callable[[float], float] | None = None):
+    def __init__(
+        self,
+        window_s: float,
+        process_noise: float = DEFAULT_PROCESS_NOISE,
+        level: float = DEFAULT_INTERVAL_LEVEL,
+        grip_from_friction: Callable[[float], float] | None = None,
+    ):
         if not window_s > 0 or not math.isfinite(window_s):
             raise ValueError(f"smoothing window {window_s}: expected a positive number of seconds")
         if not process_noise > 0 or not math.isfinite(process_noise):
@@ -79,8 +83,9 @@ class DriveFilter:
             gap = time - state.time
             prior = state.variance + self.process_noise * gap
             gain = prior / (prior + variance)
-            self._state = _State(state.mu + gain * (estimate.friction - state.mu), (1.0 - gain) * prior, time,
-                                 state.frames + 1)
+            self._state = _State(
+                state.mu + gain * (estimate.friction - state.mu), (1.0 - gain) * prior, time, state.frames + 1
+            )
         return self._estimate(estimate)
 
     def _estimate(self, frame: Estimate) -> Estimate:
@@ -94,9 +99,14 @@ class DriveFilter:
         return Estimate(mu, sigma, float(lower), float(upper), float(grip))
 
 
-def fuse_sequence(friction: Iterable[float], sigma: Iterable[float], times: Iterable[float], window_s: float,
-                  process_noise: float = DEFAULT_PROCESS_NOISE,
-                  level: float = DEFAULT_INTERVAL_LEVEL) -> tuple[np.ndarray, ...]:
+def fuse_sequence(
+    friction: Iterable[float],
+    sigma: Iterable[float],
+    times: Iterable[float],
+    window_s: float,
+    process_noise: float = DEFAULT_PROCESS_NOISE,
+    level: float = DEFAULT_INTERVAL_LEVEL,
+) -> tuple[np.ndarray, ...]:
     """Arrays (friction, sigma, lower, upper) of a time-ordered sequence, fused frame by frame."""
     fuse = DriveFilter(window_s, process_noise, level)
     out = []

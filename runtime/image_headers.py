@@ -49,8 +49,9 @@ def probe_header(data: bytes) -> ImageHeader:
         return _probe_webp(data)
     if data[:1] == b"P" and data[1:2] in b"123456":
         return _probe_pnm(data)
-    raise FrameError(f"not an image of a supported format (JPEG, PNG, TIFF, BMP, WebP, PPM/PGM); "
-                     f"the file starts with {data[:8]!r}")
+    raise FrameError(
+        f"not an image of a supported format (JPEG, PNG, TIFF, BMP, WebP, PPM/PGM); the file starts with {data[:8]!r}"
+    )
 
 
 def _probe_jpeg(data: bytes) -> ImageHeader:
@@ -67,11 +68,11 @@ def _probe_jpeg(data: bytes) -> ImageHeader:
             continue
         if marker in (0xD9, 0xDA):
             raise FrameError("corrupt JPEG (image data before the frame header)")
-        (length,) = struct.unpack(">H", data[position + 2:position + 4])
+        (length,) = struct.unpack(">H", data[position + 2 : position + 4])
         if marker in _JPEG_SOF_MARKERS:
             if position + 10 > len(data):
                 break
-            precision, height, width, channels = struct.unpack(">BHHB", data[position + 4:position + 10])
+            precision, height, width, channels = struct.unpack(">BHHB", data[position + 4 : position + 10])
             if width == 0 or height == 0 or channels not in (1, 3, 4):
                 raise FrameError("corrupt JPEG frame header (zero size or unusual channel count)")
             return ImageHeader("jpeg", width, height, channels, precision)
@@ -127,7 +128,7 @@ def _probe_tiff(data: bytes) -> ImageHeader:
             (offset,) = struct.unpack(order + "I", value)
             if offset + size > len(data):
                 raise FrameError("truncated or corrupt TIFF (a tag's value lies past the end of the file)")
-            value = data[offset:offset + size]
+            value = data[offset : offset + size]
         return int(struct.unpack(order + ("H" if size == 2 else "I"), value[:size])[0])
 
     width, height = first(256, 0), first(257, 0)
@@ -199,14 +200,14 @@ def _probe_pnm(data: bytes) -> ImageHeader:
     values: list[int] = []
     position = 2
     while len(values) < 3:
-        while position < len(data) and data[position:position + 1] in b" \t\r\n\v\f":
+        while position < len(data) and data[position : position + 1] in b" \t\r\n\v\f":
             position += 1
-        if data[position:position + 1] == b"#":  # comment to the end of the line
+        if data[position : position + 1] == b"#":  # comment to the end of the line
             end = data.find(b"\n", position)
             position = len(data) if end < 0 else end
             continue
         start = position
-        while position < len(data) and data[position:position + 1].isdigit() and position - start < 10:
+        while position < len(data) and data[position : position + 1].isdigit() and position - start < 10:
             position += 1
         if position == start:
             raise FrameError("truncated or corrupt PPM/PGM header")

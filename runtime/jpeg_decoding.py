@@ -54,8 +54,10 @@ def _choose_decoder() -> tuple[str, str | None]:
     if asked == OPENCV:
         return OPENCV, f"JPEG frames decoded by OpenCV ({DECODER_VARIABLE}=opencv): corrupt scan data is not detected"
     if simplejpeg is None:
-        return OPENCV, ("simplejpeg is not installed: JPEG frames decoded by OpenCV, which does not detect corrupt "
-                        "scan data and is slower; install it (pip install simplejpeg)")
+        return OPENCV, (
+            "simplejpeg is not installed: JPEG frames decoded by OpenCV, which does not detect corrupt "
+            "scan data and is slower; install it (pip install simplejpeg)"
+        )
     return LIBJPEG_TURBO, None
 
 
@@ -102,16 +104,19 @@ def check_structure(data: bytes) -> int:
             continue
         scans += 1
         if scans > MAX_SCANS:
-            raise FrameError(f"JPEG with more than {MAX_SCANS} scans: refused (decode work limit; "
-                            "an ordinary progressive JPEG has about 10)")
+            raise FrameError(
+                f"JPEG with more than {MAX_SCANS} scans: refused (decode work limit; "
+                "an ordinary progressive JPEG has about 10)"
+            )
         found = _NEXT_MARKER.search(data, end)
         if found is None:
             raise FrameError("truncated JPEG (scan data without an end-of-image marker): the file was cut short")
         position = found.start()
 
 
-def decode(data: bytes, size: tuple[int, int], channels: int, reduction: int,
-           out: np.ndarray | None = None) -> np.ndarray:
+def decode(
+    data: bytes, size: tuple[int, int], channels: int, reduction: int, out: np.ndarray | None = None
+) -> np.ndarray:
     """8-bit pixels of a JPEG: BGR (H, W, 3), or grey (H, W) for channels 1; FrameError if unusable.
 
     size: (height, width) from the file's header, already read by the caller. reduction k
@@ -173,9 +178,13 @@ def _corrupt(error: ValueError) -> FrameError:
     return FrameError(f"corrupt JPEG data ({reason}): the frame is damaged and was not used")
 
 
-_REDUCED = {(cv2.IMREAD_COLOR, 1): cv2.IMREAD_COLOR, (cv2.IMREAD_COLOR, 2): cv2.IMREAD_REDUCED_COLOR_2,
-            (cv2.IMREAD_COLOR, 4): cv2.IMREAD_REDUCED_COLOR_4, (cv2.IMREAD_COLOR, 8): cv2.IMREAD_REDUCED_COLOR_8,
-            (cv2.IMREAD_GRAYSCALE, 1): cv2.IMREAD_GRAYSCALE}
+_REDUCED = {
+    (cv2.IMREAD_COLOR, 1): cv2.IMREAD_COLOR,
+    (cv2.IMREAD_COLOR, 2): cv2.IMREAD_REDUCED_COLOR_2,
+    (cv2.IMREAD_COLOR, 4): cv2.IMREAD_REDUCED_COLOR_4,
+    (cv2.IMREAD_COLOR, 8): cv2.IMREAD_REDUCED_COLOR_8,
+    (cv2.IMREAD_GRAYSCALE, 1): cv2.IMREAD_GRAYSCALE,
+}
 
 
 def _opencv(data: bytes, mode: int, reduction: int) -> np.ndarray:

@@ -72,8 +72,9 @@ def _splitmix64(seed: int, count: int, start: int = 0) -> np.ndarray:
         return mixed
 
 
-def _noise(seed: int, rows: int, cols: int, height: int, width: int, top: int = 0, bottom: int | None = None
-           ) -> np.ndarray:
+def _noise(
+    seed: int, rows: int, cols: int, height: int, width: int, top: int = 0, bottom: int | None = None
+) -> np.ndarray:
     """Values in [-128, 127] on a rows x cols grid, each cell a block of a height x width image;
     only the image's rows top ... bottom - 1 (default: all)."""
     bottom = height if bottom is None else bottom
@@ -128,8 +129,9 @@ def known_inputs(specs: list[TextureSpec], shape: tuple[int, ...]) -> np.ndarray
 MAX_BATCH_BYTES = 64 << 20
 
 
-def known_outputs(session: ort.InferenceSession, specs: list[TextureSpec],
-                  names: Sequence[str] = OUTPUT_NAMES) -> dict[str, np.ndarray]:
+def known_outputs(
+    session: ort.InferenceSession, specs: list[TextureSpec], names: Sequence[str] = OUTPUT_NAMES
+) -> dict[str, np.ndarray]:
     """The session's outputs `names` (name -> [N]) on the known inputs of `specs`."""
     shape = input_shape(session)
     name = session.get_inputs()[0].name
@@ -138,8 +140,10 @@ def known_outputs(session: ort.InferenceSession, specs: list[TextureSpec],
     else:
         buffer = np.empty((1, *shape), np.uint8)
         runs = [session.run(list(names), {name: texture(spec, shape, buffer[0])[None]}) for spec in specs]
-    return {output: np.concatenate([np.asarray(run[index]).reshape(-1) for run in runs])
-            for index, output in enumerate(names)}
+    return {
+        output: np.concatenate([np.asarray(run[index]).reshape(-1) for run in runs])
+        for index, output in enumerate(names)
+    }
 
 
 def texture_specs(bevs: np.ndarray | None = None, quantised: bool = True) -> list[TextureSpec]:
@@ -155,8 +159,10 @@ def texture_specs(bevs: np.ndarray | None = None, quantised: bool = True) -> lis
         mean = tuple(int(round(v)) for v in pixels.mean(axis=0))
         spread = tuple(int(round(v)) for v in pixels.std(axis=0))
     tint = tuple(v - max(mean) for v in mean)  # the frames' colour cast, kept on the snow
-    snow = [TextureSpec(seed, tuple(int(np.clip(level + t, 0, 255)) for t in tint), (25, 25, 25))
-            for seed, level in ((2000, 190), (3000, 230))]
+    snow = [
+        TextureSpec(seed, tuple(int(np.clip(level + t, 0, 255)) for t in tint), (25, 25, 25))
+        for seed, level in ((2000, 190), (3000, 230))
+    ]
     return [TextureSpec(1000, mean, spread)] + (snow if quantised else [])
 
 
@@ -176,28 +182,39 @@ def graph_sha256(model_bytes: bytes) -> str:
 
 def answers_metadata(specs: list[TextureSpec], outputs: dict[str, np.ndarray]) -> str:
     """The KNOWN_ANSWERS_KEY value: the generator's inputs and the fp32 model's outputs on them."""
-    return json.dumps({
-        "generator": GENERATOR_VERSION,
-        "textures": [{"seed": s.seed, "mean": list(s.mean), "spread": list(s.spread)} for s in specs],
-        "outputs": {name: [float(v) for v in outputs[name]] for name in ANSWERED_NAMES if name in outputs},
-    }, separators=(",", ":"))
+    return json.dumps(
+        {
+            "generator": GENERATOR_VERSION,
+            "textures": [{"seed": s.seed, "mean": list(s.mean), "spread": list(s.spread)} for s in specs],
+            "outputs": {name: [float(v) for v in outputs[name]] for name in ANSWERED_NAMES if name in outputs},
+        },
+        separators=(",", ":"),
+    )
 
 
 def read_answers(text: str, model_name: str) -> tuple[list[TextureSpec], dict[str, np.ndarray]]:
     try:
         data = json.loads(text)
         if data["generator"] != GENERATOR_VERSION:
-            raise SelfTestError(f"{model_name}: known answers of generator {data['generator']!r}, this runtime "
-                                f"makes {GENERATOR_VERSION}; use a matching runtime or re-export the model")
-        specs = [TextureSpec(int(t["seed"]), tuple(int(v) for v in t["mean"]), tuple(int(v) for v in t["spread"]))
-                 for t in data["textures"]]
-        outputs = {name: np.asarray(data["outputs"][name], np.float64) for name in ANSWERED_NAMES
-                   if name in OUTPUT_NAMES or name in data["outputs"]}
+            raise SelfTestError(
+                f"{model_name}: known answers of generator {data['generator']!r}, this runtime "
+                f"makes {GENERATOR_VERSION}; use a matching runtime or re-export the model"
+            )
+        specs = [
+            TextureSpec(int(t["seed"]), tuple(int(v) for v in t["mean"]), tuple(int(v) for v in t["spread"]))
+            for t in data["textures"]
+        ]
+        outputs = {
+            name: np.asarray(data["outputs"][name], np.float64)
+            for name in ANSWERED_NAMES
+            if name in OUTPUT_NAMES or name in data["outputs"]
+        }
     except SelfTestError:
         raise
     except (ValueError, KeyError, TypeError) as error:
-        raise SelfTestError(f"{model_name}: metadata {KNOWN_ANSWERS_KEY} is unreadable ({type(error).__name__}); "
-                            "re-export the model") from None
+        raise SelfTestError(
+            f"{model_name}: metadata {KNOWN_ANSWERS_KEY} is unreadable ({type(error).__name__}); re-export the model"
+        ) from None
     good = 0 < len(specs) <= 16 and all(len(s.mean) == len(s.spread) == 3 for s in specs)
     if not good or any(len(v) != len(specs) or not np.all(np.isfinite(v)) for v in outputs.values()):
         raise SelfTestError(f"{model_name}: metadata {KNOWN_ANSWERS_KEY} is malformed; re-export the model")
@@ -209,8 +226,14 @@ def input_shape(session: ort.InferenceSession) -> tuple[int, ...]:
     return tuple(int(v) for v in session.get_inputs()[0].shape[1:])
 
 
-def check_model(session: ort.InferenceSession, model_bytes: bytes, metadata: dict[str, str], quantised: bool,
-                model_name: str, where: str) -> float:
+def check_model(
+    session: ort.InferenceSession,
+    model_bytes: bytes,
+    metadata: dict[str, str],
+    quantised: bool,
+    model_name: str,
+    where: str,
+) -> float:
     """Check the graph's hash and run the known answers; SelfTestError with the worst output.
 
     where: this CPU, onnxruntime version and provider, for the message. Returns the largest
@@ -218,17 +241,23 @@ def check_model(session: ort.InferenceSession, model_bytes: bytes, metadata: dic
     """
     if GRAPH_SHA256_KEY not in metadata or KNOWN_ANSWERS_KEY not in metadata:
         missing = GRAPH_SHA256_KEY if GRAPH_SHA256_KEY not in metadata else KNOWN_ANSWERS_KEY
-        raise SelfTestError(f"{model_name}: no self-test in the model ({missing} missing): re-export it with "
-                            "this version's export, or skip the self-test for experiments")
+        raise SelfTestError(
+            f"{model_name}: no self-test in the model ({missing} missing): re-export it with "
+            "this version's export, or skip the self-test for experiments"
+        )
     if graph_sha256(model_bytes) != metadata[GRAPH_SHA256_KEY]:
-        raise SelfTestError(f"{model_name}: the graph's SHA-256 differs from the one its export recorded: the "
-                            "weights or nodes were changed after export; use the file as exported")
+        raise SelfTestError(
+            f"{model_name}: the graph's SHA-256 differs from the one its export recorded: the "
+            "weights or nodes were changed after export; use the file as exported"
+        )
     specs, expected = read_answers(metadata[KNOWN_ANSWERS_KEY], model_name)
     present = {o.name for o in session.get_outputs()}
     uncovered = [name for name in expected if name not in present]
     if uncovered:
-        raise SelfTestError(f"{model_name}: its known answers cover output(s) {', '.join(uncovered)}, which the graph "
-                            "lacks: the model was changed after export; use the file as exported")
+        raise SelfTestError(
+            f"{model_name}: its known answers cover output(s) {', '.join(uncovered)}, which the graph "
+            "lacks: the model was changed after export; use the file as exported"
+        )
     names = list(expected)
     found = known_outputs(session, specs, names)
     limits = QUANTISED_LIMITS if quantised else FLOAT_LIMITS
@@ -242,11 +271,17 @@ def check_model(session: ort.InferenceSession, model_bytes: bytes, metadata: dic
         ratio = math.inf if not np.isfinite(difference[index]) else float(difference[index]) / limit
         if ratio > worst:
             worst = ratio
-            worst_text = (f"{name} of known answer {index + 1} is {float(found[name][index]):.4f}, expected "
-                          f"{expected[name][index]:.4f} (difference {float(difference[index]):.4f}, limit {limit:g})")
+            worst_text = (
+                f"{name} of known answer {index + 1} is {float(found[name][index]):.4f}, expected "
+                f"{expected[name][index]:.4f} (difference {float(difference[index]):.4f}, limit {limit:g})"
+            )
     if worst > 1.0:
-        advice = ("the int8 kernels here do not keep the model's contract: run the fp32 model, or an int8 model "
-                  "exported by this version" if quantised else "this build or provider computes other numbers "
-                  "than the export's: use the CPU provider, or another onnxruntime build")
+        advice = (
+            "the int8 kernels here do not keep the model's contract: run the fp32 model, or an int8 model "
+            "exported by this version"
+            if quantised
+            else "this build or provider computes other numbers "
+            "than the export's: use the CPU provider, or another onnxruntime build"
+        )
         raise SelfTestError(f"{model_name}: fails its known-answer self-test on {where}: {worst_text}; {advice}")
     return worst

@@ -36,5 +36,10 @@ def describe() -> dict[str, str | int]:
     """CPU, architecture, core counts and the onnxruntime version, for a report."""
     import onnxruntime  # deferred: synth and the benchmarks' parents use this module without a session
 
-    return {"cpu": cpu_model(), "architecture": platform.machine(), "cores": os.cpu_count() or 1,
-            "usable_cores": usable_cores(), "onnxruntime": onnxruntime.__version__}
+    return {
+        "cpu": cpu_model(),
+        "architecture": platform.machine(),
+        "cores": os.cpu_count() or 1,
+        "usable_cores": usable_cores(),
+        "onnxruntime": onnxruntime.__version__,
+    }

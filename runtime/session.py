@@ -66,9 +66,7 @@ class SessionSettings:
         options = ort.SessionOptions()
         options.intra_op_num_threads = self.intra_op_threads
         options.inter_op_num_threads = self.inter_op_threads
-        options.execution_mode = (
-            ort.ExecutionMode.ORT_SEQUENTIAL if self.sequential else ort.ExecutionMode.ORT_PARALLEL
-        )
+        options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL if self.sequential else ort.ExecutionMode.ORT_PARALLEL
         options.graph_optimization_level = (
             ort.GraphOptimizationLevel.ORT_ENABLE_ALL if self.optimize else ort.GraphOptimizationLevel.ORT_DISABLE_ALL
         )
@@ -99,8 +97,12 @@ def resolve_provider(provider: str) -> str:
     return name
 
 
-def open_session(model: str | Path | bytes, settings: SessionSettings = SessionSettings(),
-                 provider: str = "cpu", source_name: str | None = None) -> ort.InferenceSession:
+def open_session(
+    model: str | Path | bytes,
+    settings: SessionSettings = SessionSettings(),
+    provider: str = "cpu",
+    source_name: str | None = None,
+) -> ort.InferenceSession:
     """An InferenceSession of a model file (or serialised model) on the chosen provider.
 
     ProviderError when the provider is unavailable. This is the project's one place that

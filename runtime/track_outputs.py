@@ -54,17 +54,23 @@ def read_tracks(session: Any, model_name: str = "model") -> ModelTracks | None:
     if TRACKS_KEY not in metadata:
         present = [name for name in TRACK_OUTPUT_NAMES if name in outputs]
         if present:
-            raise ModelContractError(f"{model_name}: outputs {', '.join(present)} but no {TRACKS_KEY} metadata; "
-                                     "build the tracks model with `make demo-tracks`")
+            raise ModelContractError(
+                f"{model_name}: outputs {', '.join(present)} but no {TRACKS_KEY} metadata; "
+                "build the tracks model with `make demo-tracks`"
+            )
         return None
     names = tuple(metadata[TRACKS_KEY].split(","))
     if names != TRACK_NAMES:
-        raise ModelContractError(f"{model_name}: metadata {TRACKS_KEY}={_shown(metadata[TRACKS_KEY])}; this runtime "
-                                 f"knows the tracks {','.join(TRACK_NAMES)}")
+        raise ModelContractError(
+            f"{model_name}: metadata {TRACKS_KEY}={_shown(metadata[TRACKS_KEY])}; this runtime "
+            f"knows the tracks {','.join(TRACK_NAMES)}"
+        )
     for name in TRACK_OUTPUT_NAMES:
         if name not in outputs or outputs[name].type != "tensor(float)" or len(outputs[name].shape) != 1:
-            raise ModelContractError(f"{model_name}: names its tracks but output {name!r} is missing or not float32 "
-                                     "of shape [N]; rebuild the tracks model")
+            raise ModelContractError(
+                f"{model_name}: names its tracks but output {name!r} is missing or not float32 "
+                "of shape [N]; rebuild the tracks model"
+            )
     if TRACK_COLUMNS_KEY not in metadata:
         raise ModelContractError(f"{model_name}: names its tracks but has no {TRACK_COLUMNS_KEY} metadata")
     spans = metadata[TRACK_COLUMNS_KEY].split(";")
@@ -72,8 +78,10 @@ def read_tracks(session: Any, model_name: str = "model") -> ModelTracks | None:
     for name, text in zip(TRACK_NAMES, spans):
         values = _numbers({TRACK_COLUMNS_KEY: text}, TRACK_COLUMNS_KEY, 2, model_name)
         if not 0 <= values[0] < values[1]:
-            raise ModelContractError(f"{model_name}: metadata {TRACK_COLUMNS_KEY}: the {name} span {text!r} is not "
-                                     "first,last with 0 <= first < last")
+            raise ModelContractError(
+                f"{model_name}: metadata {TRACK_COLUMNS_KEY}: the {name} span {text!r} is not "
+                "first,last with 0 <= first < last"
+            )
         columns[name] = (values[0], values[1])
     if len(spans) != len(TRACK_NAMES):
         raise ModelContractError(f"{model_name}: metadata {TRACK_COLUMNS_KEY} should hold {len(TRACK_NAMES)} spans")
@@ -99,7 +107,8 @@ def run_tracks(session: Any, calibration: Calibration | None, model_name: str) -
                 f"{model_name} estimates the {name} wheel track on BEV columns {model_span[0]:.1f} to "
                 f"{model_span[1]:.1f}, but the camera file's {name} strip covers {camera_span[0]:.1f} to "
                 f"{camera_span[1]:.1f}: set the camera's tracks to the model's (siwnet calibrate tracks) or "
-                "remove wheel_tracks for whole-ROI results only")
+                "remove wheel_tracks for whole-ROI results only"
+            )
     return tracks
 
 
@@ -114,12 +123,16 @@ def track_estimates(outputs: Sequence[Any], contract: ModelContract, batch: int)
     estimates = {}
     for k, track in enumerate(TRACK_NAMES):
         values = []
-        for name, output in zip(track_output_names(track), outputs[4 * k:4 * k + 4]):
+        for name, output in zip(track_output_names(track), outputs[4 * k : 4 * k + 4]):
             if tuple(getattr(output, "shape", ())) != (batch,):
-                raise ModelOutputError(f"the model broke its contract: output {name!r} has shape "
-                                       f"{list(getattr(output, 'shape', ()))} for a batch of {batch} frames (needs "
-                                       f"[{batch}]); no result of this batch can be used")
+                raise ModelOutputError(
+                    f"the model broke its contract: output {name!r} has shape "
+                    f"{list(getattr(output, 'shape', ()))} for a batch of {batch} frames (needs "
+                    f"[{batch}]); no result of this batch can be used"
+                )
             values.append(np.asarray(output, dtype=np.float32))
         friction, sigma, lower, upper = values
-        estimates[track] = Estimates(friction, sigma, lower, upper, contract.grip_from_friction(friction.astype(np.float64)))
+        estimates[track] = Estimates(
+            friction, sigma, lower, upper, contract.grip_from_friction(friction.astype(np.float64))
+        )
     return estimates

@@ -68,14 +68,30 @@ def normal_quantile(p: Array, ops: SimpleNamespace = NUMPY) -> Array:
     # central branch, w < 5
     wc = w - 2.5
     pc = 2.81022636e-08
-    for c in (3.43273939e-07, -3.5233877e-06, -4.39150654e-06, 0.00021858087,
-              -0.00125372503, -0.00417768164, 0.246640727, 1.50140941):
+    for c in (
+        3.43273939e-07,
+        -3.5233877e-06,
+        -4.39150654e-06,
+        0.00021858087,
+        -0.00125372503,
+        -0.00417768164,
+        0.246640727,
+        1.50140941,
+    ):
         pc = c + pc * wc
     # tail branch, w >= 5
     wt = ops.sqrt(ops.floor_at(w, 5.0)) - 3.0
     pt = -0.000200214257
-    for c in (0.000100950558, 0.00134934322, -0.00367342844, 0.00573950773,
-              -0.0076224613, 0.00943887047, 1.00167406, 2.83297682):
+    for c in (
+        0.000100950558,
+        0.00134934322,
+        -0.00367342844,
+        0.00573950773,
+        -0.0076224613,
+        0.00943887047,
+        1.00167406,
+        2.83297682,
+    ):
         pt = c + pt * wt
     z = _SQRT2 * ops.where(w < 5.0, pc, pt) * x
     # Newton on Phi(z) = p; the density floor keeps the far tails finite.
@@ -105,8 +121,9 @@ def quantile(q: Array, mu: Array, sigma: Array, ops: SimpleNamespace = NUMPY) ->
     return ops.clip(x, LOWER, UPPER)
 
 
-def hdi(mu: Array, sigma: Array, level: float = DEFAULT_INTERVAL_LEVEL,
-        ops: SimpleNamespace = NUMPY) -> tuple[Array, Array]:
+def hdi(
+    mu: Array, sigma: Array, level: float = DEFAULT_INTERVAL_LEVEL, ops: SimpleNamespace = NUMPY
+) -> tuple[Array, Array]:
     """Highest-density interval holding `level` of TN(mu, sigma) on [0, 1].
 
     The density is symmetric about mu inside [0, 1], so the HDI is the central interval

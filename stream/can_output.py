@@ -37,8 +37,12 @@ STATUS_CODES = {OK: 0, LATE: 1, ERROR: 2, STALE: 3}
 NOT_AVAILABLE_10 = 0x3FF
 NOT_AVAILABLE_8 = 0xFF
 # (record field, start bit, length in bits, scale, largest value)
-NUMBER_SIGNALS = (("friction", 16, 10, 0.001, 1000), ("lower", 26, 10, 0.001, 1000),
-                  ("upper", 36, 10, 0.001, 1000), ("sigma", 46, 8, 0.004, 250))
+NUMBER_SIGNALS = (
+    ("friction", 16, 10, 0.001, 1000),
+    ("lower", 26, 10, 0.001, 1000),
+    ("upper", 36, 10, 0.001, 1000),
+    ("sigma", 46, 8, 0.004, 250),
+)
 
 
 def dbc_data_id(path: Path = DBC_PATH) -> int:
@@ -90,8 +94,10 @@ class CanOutput:
             import can
             import e2e.p01  # noqa: F401  (checked here, so that a missing library stops the start)
         except ImportError as error:
-            raise OutputError(f"CAN output needs python-can and autosar-e2e ({error.name} is not installed): "
-                              "pip install 'siwnet[can]'") from None
+            raise OutputError(
+                f"CAN output needs python-can and autosar-e2e ({error.name} is not installed): "
+                "pip install 'siwnet[can]'"
+            ) from None
         self._can = can
         self.data_id = check_data_id(data_id)
         try:
@@ -102,8 +108,9 @@ class CanOutput:
         self.failures = 0
 
     def send(self, record: StreamRecord) -> None:
-        message = self._can.Message(arbitration_id=MESSAGE_ID, data=protected_frame(record, self.data_id),
-                                    is_extended_id=False)
+        message = self._can.Message(
+            arbitration_id=MESSAGE_ID, data=protected_frame(record, self.data_id), is_extended_id=False
+        )
         try:
             self.bus.send(message, timeout=0.01)
         except self._can.CanError:

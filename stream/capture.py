@@ -33,8 +33,9 @@ class Backoff:
 
 
 class CaptureThread(threading.Thread):
-    def __init__(self, source, slot: LatestFrame, stop: threading.Event, realtime: bool = False,
-                 backoff: Backoff | None = None):
+    def __init__(
+        self, source, slot: LatestFrame, stop: threading.Event, realtime: bool = False, backoff: Backoff | None = None
+    ):
         super().__init__(name="siwnet-capture", daemon=True)  # a read blocked in a driver must not hold the exit
         self.source = source
         self.slot = slot

@@ -16,8 +16,25 @@ from siwnet.regular_files import OutputError
 from siwnet.stream.records import MAX_RECORD_LINE, JsonLinesOutput, StreamRecord
 
 # The JSON line's keys in its order (tests/stream/test_recordings.py holds them equal).
-CSV_FIELDS = ("schema", "seq", "status", "frame", "capture_utc", "capture_mono", "time_source", "position_s",
-              "friction", "sigma", "lower", "upper", "grip", "age_ms", "latency_ms", "dropped", "error")
+CSV_FIELDS = (
+    "schema",
+    "seq",
+    "status",
+    "frame",
+    "capture_utc",
+    "capture_mono",
+    "time_source",
+    "position_s",
+    "friction",
+    "sigma",
+    "lower",
+    "upper",
+    "grip",
+    "age_ms",
+    "latency_ms",
+    "dropped",
+    "error",
+)
 HEADER = ",".join(CSV_FIELDS) + "\n"
 
 
@@ -29,8 +46,7 @@ def csv_row(record: StreamRecord) -> str:
     """One CSV line; null fields are empty, the error text quoted where it needs to be."""
     values = record.as_dict()
     text = io.StringIO()
-    csv.writer(text, lineterminator="\n").writerow("" if values[name] is None else values[name]
-                                                   for name in CSV_FIELDS)
+    csv.writer(text, lineterminator="\n").writerow("" if values[name] is None else values[name] for name in CSV_FIELDS)
     return text.getvalue()
 
 
@@ -43,8 +59,10 @@ class CsvRecordOutput(JsonLinesOutput):
             if not first:
                 return False
             if first.decode("utf-8", "replace") != HEADER:
-                raise OutputError(f"{path} is not a siwnet-stream CSV record file (its first line is not the "
-                                  "record header); it is left as it was: give another output file")
+                raise OutputError(
+                    f"{path} is not a siwnet-stream CSV record file (its first line is not the "
+                    "record header); it is left as it was: give another output file"
+                )
             file.seek(-1, os.SEEK_END)
             return file.read(1) != b"\n"
 
@@ -54,4 +72,3 @@ class CsvRecordOutput(JsonLinesOutput):
 
     def _line(self, record: StreamRecord) -> str:
         return csv_row(record)
-

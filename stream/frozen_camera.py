@@ -61,7 +61,15 @@ def _pixels(image: np.ndarray | None) -> np.ndarray | None:
 
 def frozen_record(seq: int, frame: CapturedFrame, lasted_s: float, dropped: int, now_mono: float) -> StreamRecord:
     """The `stale` record of a frame that repeats the picture of lasted_s seconds ago; no numbers."""
-    return StreamRecord(seq=seq, status=STALE, frame=frame.index, capture_utc=utc_text(frame.capture_utc),
-                        capture_mono=round(frame.capture_mono, 6), time_source=frame.time_source,
-                        position_s=frame.position_s, age_ms=round_ms(now_mono - frame.capture_mono), dropped=dropped,
-                        error=f"camera frozen: the same frame for {lasted_s:.1f} s")
+    return StreamRecord(
+        seq=seq,
+        status=STALE,
+        frame=frame.index,
+        capture_utc=utc_text(frame.capture_utc),
+        capture_mono=round(frame.capture_mono, 6),
+        time_source=frame.time_source,
+        position_s=frame.position_s,
+        age_ms=round_ms(now_mono - frame.capture_mono),
+        dropped=dropped,
+        error=f"camera frozen: the same frame for {lasted_s:.1f} s",
+    )

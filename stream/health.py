@@ -1,11 +1,11 @@
 """Record statuses and when a result is `late` or the stream `stale`.
 
-    ok     an estimate of a frame no older than --max-frame-age when it was finished
-    late   an estimate whose frame was older than that: the numbers are right for that
-           frame's time but may no longer describe the road under the wheels
-    error  the frame could not be decoded, warped or estimated; no numbers
-    stale  no frame for --stale-after seconds (repeated every --stale-after seconds while it
-           lasts, as the source is reconnected); no numbers
+ok     an estimate of a frame no older than --max-frame-age when it was finished
+late   an estimate whose frame was older than that: the numbers are right for that
+       frame's time but may no longer describe the road under the wheels
+error  the frame could not be decoded, warped or estimated; no numbers
+stale  no frame for --stale-after seconds (repeated every --stale-after seconds while it
+       lasts, as the source is reconnected); no numbers
 """
 
 from __future__ import annotations

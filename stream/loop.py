@@ -77,15 +77,18 @@ class StreamSummary:
 
         rate = self.estimates / self.seconds if self.seconds > 0 else 0.0
         share = f" ({100.0 * self.dropped / self.received:.1f}%)" if self.received else ""
-        return (f"{self.estimates} estimates ({self.late} late) in {self.seconds:.1f} s, {rate:.2f}/s; "
-                f"{self.errors} errors, {self.stale} stale records, {self.reconnects} reconnects; "
-                f"{self.dropped} of {self.received} frames dropped{share}; "
-                f"frame age p50 {ms(self.frame_age, 0.5)} ms p99 {ms(self.frame_age, 0.99)} ms; "
-                f"latency p50 {ms(self.latency, 0.5)} ms p99 {ms(self.latency, 0.99)} ms")
+        return (
+            f"{self.estimates} estimates ({self.late} late) in {self.seconds:.1f} s, {rate:.2f}/s; "
+            f"{self.errors} errors, {self.stale} stale records, {self.reconnects} reconnects; "
+            f"{self.dropped} of {self.received} frames dropped{share}; "
+            f"frame age p50 {ms(self.frame_age, 0.5)} ms p99 {ms(self.frame_age, 0.99)} ms; "
+            f"latency p50 {ms(self.latency, 0.5)} ms p99 {ms(self.latency, 0.99)} ms"
+        )
 
 
-def run_stream(estimator: FrictionEstimator, source, outputs: list, options: StreamOptions,
-               stop: threading.Event, watch=None) -> StreamSummary:
+def run_stream(
+    estimator: FrictionEstimator, source, outputs: list, options: StreamOptions, stop: threading.Event, watch=None
+) -> StreamSummary:
     """Run until stop is set, the duration is over or a video file ends; the summary of the run.
 
     An output's exception (OutputError, BrokenPipeError) ends the run and is raised after the
@@ -104,8 +107,11 @@ def run_stream(estimator: FrictionEstimator, source, outputs: list, options: Str
     last_frame: int | None = None
     contract = estimator.contract
     frozen = FrozenCamera(options.frozen_after_s)
-    fuse = DriveFilter(options.smooth_s, level=contract.interval_level,
-                       grip_from_friction=contract.grip_from_friction) if options.smooth_s else None
+    fuse = (
+        DriveFilter(options.smooth_s, level=contract.interval_level, grip_from_friction=contract.grip_from_friction)
+        if options.smooth_s
+        else None
+    )
     capture.start()
 
     unchecked = not getattr(estimator, "self_tested", True)
@@ -198,8 +204,14 @@ def estimate_frame(estimator: FrictionEstimator, frame: CapturedFrame) -> Estima
     return estimate
 
 
-def _frame_record(seq: int, estimator: FrictionEstimator, frame: CapturedFrame, dropped: int,
-                  policy: HealthPolicy, fuse: DriveFilter | None = None) -> StreamRecord:
+def _frame_record(
+    seq: int,
+    estimator: FrictionEstimator,
+    frame: CapturedFrame,
+    dropped: int,
+    policy: HealthPolicy,
+    fuse: DriveFilter | None = None,
+) -> StreamRecord:
     started = time.monotonic()
     estimate, error = None, ""
     try:
@@ -213,9 +225,17 @@ def _frame_record(seq: int, estimator: FrictionEstimator, frame: CapturedFrame, 
         error = f"could not estimate this frame ({type(reason).__name__}: {reason})"
     finished = time.monotonic()
     age = finished - frame.capture_mono
-    times = dict(seq=seq, frame=frame.index, capture_utc=utc_text(frame.capture_utc), capture_mono=round(
-        frame.capture_mono, 6), time_source=frame.time_source, position_s=frame.position_s,
-        age_ms=round_ms(age), latency_ms=round_ms(finished - started), dropped=dropped)
+    times = dict(
+        seq=seq,
+        frame=frame.index,
+        capture_utc=utc_text(frame.capture_utc),
+        capture_mono=round(frame.capture_mono, 6),
+        time_source=frame.time_source,
+        position_s=frame.position_s,
+        age_ms=round_ms(age),
+        latency_ms=round_ms(finished - started),
+        dropped=dropped,
+    )
     if estimate is None:
         if fuse is not None:
             fuse.reset()
@@ -225,5 +245,14 @@ def _frame_record(seq: int, estimator: FrictionEstimator, frame: CapturedFrame, 
 
 def _stale_record(seq: int, last_frame: int | None, silence_s: float, problem: str | None) -> StreamRecord:
     reason = f"no frame for {silence_s:.1f} s" + (f": {problem}" if problem else "")
-    return StreamRecord(seq=seq, status=STALE, frame=last_frame, capture_utc=None, capture_mono=None,
-                        time_source=None, position_s=None, age_ms=round_ms(silence_s), error=reason)
+    return StreamRecord(
+        seq=seq,
+        status=STALE,
+        frame=last_frame,
+        capture_utc=None,
+        capture_mono=None,
+        time_source=None,
+        position_s=None,
+        age_ms=round_ms(silence_s),
+        error=reason,
+    )

@@ -37,8 +37,13 @@ class MjpegSource:
 
     finite = False
 
-    def __init__(self, url: str, read_timeout_s: float, part_timeout_s: float | None = None,
-                 connect_timeout_s: float | None = None):
+    def __init__(
+        self,
+        url: str,
+        read_timeout_s: float,
+        part_timeout_s: float | None = None,
+        connect_timeout_s: float | None = None,
+    ):
         self.url = url
         self.read_timeout_s = read_timeout_s
         self.part_timeout_s = part_timeout_s if part_timeout_s is not None else 2 * read_timeout_s
@@ -49,8 +54,9 @@ class MjpegSource:
 
     def _connect(self, limit_s: float) -> None:
         sockets: list[socket.socket] = []
-        opener = urllib.request.build_opener(_SocketKeeping(sockets, http.client.HTTPConnection),
-                                             _SocketKeeping(sockets, http.client.HTTPSConnection))
+        opener = urllib.request.build_opener(
+            _SocketKeeping(sockets, http.client.HTTPConnection), _SocketKeeping(sockets, http.client.HTTPSConnection)
+        )
         # A server that sends its headers a byte at a time never trips the socket timeout: cut it off.
         expired = threading.Event()
         watchdog = threading.Timer(max(limit_s, 0.0), _shut, (sockets, expired))
@@ -133,14 +139,15 @@ class MjpegSource:
                 del self._buffer[:at]  # what came before is not wanted, and is never searched again
                 end = self._buffer.find(b"\n")
                 if end >= 0:
-                    del self._buffer[:end + 1]
+                    del self._buffer[: end + 1]
                     return
                 if len(self._buffer) > HEADER_LIMIT:
-                    raise SourceError(f"{self.url}: a boundary line longer than {HEADER_LIMIT} bytes: "
-                                      "not an MJPEG stream")
+                    raise SourceError(
+                        f"{self.url}: a boundary line longer than {HEADER_LIMIT} bytes: not an MJPEG stream"
+                    )
             elif len(self._buffer) > len(delimiter):
                 dropped += len(self._buffer) - len(delimiter)
-                del self._buffer[:len(self._buffer) - len(delimiter)]  # keep a possibly split delimiter
+                del self._buffer[: len(self._buffer) - len(delimiter)]  # keep a possibly split delimiter
                 if dropped > frames.MAX_FILE_BYTES:
                     raise SourceError(f"{self.url}: no part boundary in {dropped} bytes: not an MJPEG stream")
             self._fill()
@@ -152,7 +159,7 @@ class MjpegSource:
             if found:
                 at, end = min(found)
                 data = bytes(self._buffer[:at])
-                del self._buffer[:at if keep_delimiter else at + len(end)]
+                del self._buffer[: at if keep_delimiter else at + len(end)]
                 return data
             searched = len(self._buffer)
             if searched > limit:
@@ -193,6 +200,7 @@ def _SocketKeeping(sockets: list, connection: type):
             sockets.append(self.sock)
 
     if connection is http.client.HTTPSConnection:
+
         class SecureHandler(urllib.request.HTTPSHandler):
             def https_open(self, request):
                 extra = {"check_hostname": self._check_hostname} if hasattr(self, "_check_hostname") else {}

@@ -56,7 +56,7 @@ class StreamRecord:
                 record[number] = float(text) if text else None
         # Undecodable bytes (a file name's) as escapes: a record is always valid UTF-8.
         error = " ".join(self.error.split()).encode("utf-8", "backslashreplace").decode("utf-8")
-        record["error"] = error if len(error) <= MAX_ERROR_CHARS else error[:MAX_ERROR_CHARS - 3] + "..."
+        record["error"] = error if len(error) <= MAX_ERROR_CHARS else error[: MAX_ERROR_CHARS - 3] + "..."
         if self.self_test_skipped:
             record["self_test"] = "skipped"
         return record
@@ -92,12 +92,14 @@ class JsonLinesOutput:
             self._file: TextIO = sys.stdout
             return
         try:
-            descriptor = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NONBLOCK | os.O_NOCTTY
-                                 | os.O_CLOEXEC, 0o666)
+            descriptor = os.open(
+                path, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NONBLOCK | os.O_NOCTTY | os.O_CLOEXEC, 0o666
+            )
         except OSError as error:
             if error.errno == errno.ENXIO:
-                raise OutputError(f"the record file {path} is a FIFO that no program reads; start its reader "
-                                  "first") from None
+                raise OutputError(
+                    f"the record file {path} is a FIFO that no program reads; start its reader first"
+                ) from None
             raise OutputError(f"cannot open the record file {path}: {error.strerror or error}") from None
         try:
             os.set_blocking(descriptor, True)
@@ -163,13 +165,19 @@ def check_record_file(path: Path) -> bool:
             return False
         try:
             record = json.loads(first)
-            ok = isinstance(record, dict) and record.get("schema") == SCHEMA_VERSION and "status" in record \
+            ok = (
+                isinstance(record, dict)
+                and record.get("schema") == SCHEMA_VERSION
+                and "status" in record
                 and "seq" in record
+            )
         except (ValueError, RecursionError):
             ok = False
         if not ok:
-            raise OutputError(f"{path} is not a siwnet-stream record file (its first line is not a schema "
-                              f"{SCHEMA_VERSION} record); it is left as it was: give another output file")
+            raise OutputError(
+                f"{path} is not a siwnet-stream record file (its first line is not a schema "
+                f"{SCHEMA_VERSION} record); it is left as it was: give another output file"
+            )
         file.seek(-1, os.SEEK_END)
         return file.read(1) != b"\n"
 

@@ -44,8 +44,9 @@ def stop_signals_blocked():
         signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
-def run_until_stopped(work: Callable[[], object], stop: threading.Event,
-                      hangup: Callable[[], None] = lambda: None) -> tuple[object, int | None]:
+def run_until_stopped(
+    work: Callable[[], object], stop: threading.Event, hangup: Callable[[], None] = lambda: None
+) -> tuple[object, int | None]:
     """work() on a thread, stop set at the first stop signal; (its result, the signal or None).
 
     hangup() is called at each SIGHUP, which does not stop the work. Call inside

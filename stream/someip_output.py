@@ -53,8 +53,12 @@ class SomeIpIds:
     minor_version: int = 0
 
 
-ID_RANGES = {"service": (0x0001, 0xFFFE), "instance": (0x0001, 0xFFFE), "eventgroup": (0x0001, 0xFFFE),
-             "event": (0x8000, 0xFFFE)}  # an event ID has the top bit set; 0xFFFF is reserved in each
+ID_RANGES = {
+    "service": (0x0001, 0xFFFE),
+    "instance": (0x0001, 0xFFFE),
+    "eventgroup": (0x0001, 0xFFFE),
+    "event": (0x8000, 0xFFFE),
+}  # an event ID has the top bit set; 0xFFFF is reserved in each
 
 
 def check_id(kind: str, value: int) -> int:
@@ -72,16 +76,38 @@ def pack_payload(record: StreamRecord) -> bytes:
         return math.nan if value is None else float(value)
 
     numbers = [number(getattr(estimate, name, None)) for name in ("friction", "sigma", "lower", "upper", "grip")]
-    return PAYLOAD.pack(record.seq % (1 << 32), STATUS_CODES[record.status], PAYLOAD_VERSION,
-                        min(record.dropped, 0xFFFF), -1 if record.frame is None else record.frame,
-                        _utc_ns(record.capture_utc), number(record.capture_mono), *numbers,
-                        number(record.age_ms), number(record.latency_ms))
+    return PAYLOAD.pack(
+        record.seq % (1 << 32),
+        STATUS_CODES[record.status],
+        PAYLOAD_VERSION,
+        min(record.dropped, 0xFFFF),
+        -1 if record.frame is None else record.frame,
+        _utc_ns(record.capture_utc),
+        number(record.capture_mono),
+        *numbers,
+        number(record.age_ms),
+        number(record.latency_ms),
+    )
 
 
 def unpack_payload(payload: bytes) -> dict[str, int | float]:
     """The payload's fields by name (the receiving side; the tests decode with it)."""
-    names = ("seq", "status", "version", "dropped", "frame", "capture_utc_ns", "capture_mono", "friction", "sigma",
-             "lower", "upper", "grip", "age_ms", "latency_ms")
+    names = (
+        "seq",
+        "status",
+        "version",
+        "dropped",
+        "frame",
+        "capture_utc_ns",
+        "capture_mono",
+        "friction",
+        "sigma",
+        "lower",
+        "upper",
+        "grip",
+        "age_ms",
+        "latency_ms",
+    )
     return dict(zip(names, PAYLOAD.unpack(payload), strict=True))
 
 
@@ -98,8 +124,9 @@ def _endpoint(what: str, text: str) -> tuple[str, int]:
         host, port = parse_host_port(text)
         ipaddress.ip_address(host)
     except ValueError as error:
-        raise OutputError(f"{what} {text!r}: expected an IP address and port, e.g. 192.168.1.20:30501 "
-                          f"({error})") from None
+        raise OutputError(
+            f"{what} {text!r}: expected an IP address and port, e.g. 192.168.1.20:30501 ({error})"
+        ) from None
     return host, port
 
 
@@ -123,7 +150,9 @@ class OfferedService:
         try:
             import someipy
         except ImportError:
-            raise OutputError("SOME/IP output needs someipy, which is not installed: pip install 'siwnet[someip]'") from None
+            raise OutputError(
+                "SOME/IP output needs someipy, which is not installed: pip install 'siwnet[someip]'"
+            ) from None
         _check_daemon(daemon_socket, endpoint[0])
         _quiet_someipy()
         self._someipy = someipy
@@ -136,19 +165,33 @@ class OfferedService:
             asyncio.run_coroutine_threadsafe(self._start(endpoint, daemon_socket), self._loop).result(timeout=10)
         except Exception as error:
             self._stop_loop()
-            raise OutputError(f"SOME/IP: the someipy daemon at {daemon_socket} did not take the offer: "
-                              f"{error or type(error).__name__}") from None
+            raise OutputError(
+                f"SOME/IP: the someipy daemon at {daemon_socket} did not take the offer: "
+                f"{error or type(error).__name__}"
+            ) from None
 
     async def _start(self, endpoint: tuple[str, int], daemon_socket: str) -> None:
         someipy, ids = self._someipy, self.ids
         self._daemon = await someipy.connect_to_someipy_daemon({"socket_path": daemon_socket})
         event = someipy.Event(id=ids.event, protocol=someipy.TransportLayerProtocol.UDP)
         group = someipy.EventGroup(id=ids.eventgroup, events=[event])
-        service = (someipy.ServiceBuilder().with_service_id(ids.service).with_major_version(ids.major_version)
-                   .with_minor_version(ids.minor_version).with_eventgroup(group).build())
-        self._instance = someipy.ServerServiceInstance(self._daemon, service, instance_id=ids.instance,
-                                                       endpoint_ip=endpoint[0], endpoint_port=endpoint[1],
-                                                       ttl=OFFER_TTL_S, cyclic_offer_delay_ms=CYCLIC_OFFER_MS)
+        service = (
+            someipy.ServiceBuilder()
+            .with_service_id(ids.service)
+            .with_major_version(ids.major_version)
+            .with_minor_version(ids.minor_version)
+            .with_eventgroup(group)
+            .build()
+        )
+        self._instance = someipy.ServerServiceInstance(
+            self._daemon,
+            service,
+            instance_id=ids.instance,
+            endpoint_ip=endpoint[0],
+            endpoint_port=endpoint[1],
+            ttl=OFFER_TTL_S,
+            cyclic_offer_delay_ms=CYCLIC_OFFER_MS,
+        )
         await self._instance.start_offer()
 
     def notify(self, payload: bytes) -> None:
@@ -189,9 +232,11 @@ def _check_daemon(path: str, host: str) -> None:
     try:
         probe.connect(path)
     except OSError as error:
-        raise OutputError(f"SOME/IP: no someipy daemon at {path} ({error.strerror or error}): start the someipyd "
-                          f"daemon with a configuration whose \"interface\" is \"{host}\" and \"socket_path\" is \"{path}\", "
-                          "or give the stream its socket (docs/stream.md#someip)") from None
+        raise OutputError(
+            f"SOME/IP: no someipy daemon at {path} ({error.strerror or error}): start the someipyd "
+            f'daemon with a configuration whose "interface" is "{host}" and "socket_path" is "{path}", '
+            "or give the stream its socket (docs/stream.md#someip)"
+        ) from None
     finally:
         probe.close()
 
@@ -199,8 +244,13 @@ def _check_daemon(path: str, host: str) -> None:
 class SomeIpOutput:
     """An output of the stream loop: one SOME/IP notification per record, offered and/or sent to fixed endpoints."""
 
-    def __init__(self, endpoint: str | None, notify: Sequence[str] = (), ids: SomeIpIds = SomeIpIds(),
-                 daemon_socket: str = DEFAULT_DAEMON_SOCKET):
+    def __init__(
+        self,
+        endpoint: str | None,
+        notify: Sequence[str] = (),
+        ids: SomeIpIds = SomeIpIds(),
+        daemon_socket: str = DEFAULT_DAEMON_SOCKET,
+    ):
         self.ids = ids
         self.failures = 0
         self._static = [_endpoint("SOME/IP notify address", target) for target in notify]
@@ -224,8 +274,17 @@ class SomeIpOutput:
         if self._socket is None:
             return
         self._session = self._session % 0xFFFF + 1  # 1 to 0xFFFF: 0 means no session handling
-        header = HEADER.pack(self.ids.service, self.ids.event, 8 + len(payload), 0, self._session, PROTOCOL_VERSION,
-                             self.ids.major_version, NOTIFICATION, 0)
+        header = HEADER.pack(
+            self.ids.service,
+            self.ids.event,
+            8 + len(payload),
+            0,
+            self._session,
+            PROTOCOL_VERSION,
+            self.ids.major_version,
+            NOTIFICATION,
+            0,
+        )
         for address in self._static:
             try:
                 self._socket.sendto(header + payload, address)

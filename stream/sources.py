@@ -31,15 +31,26 @@ from siwnet.stream.mjpeg_source import MjpegSource, NotMjpegError
 from siwnet.stream.video_file import CheckedVideoFile
 from siwnet.stream.video_source import VideoSource
 
-__all__ = ["CapturedFrame", "EndOfStreamError", "FolderSource", "MjpegSource", "NotMjpegError", "Source", "SourceError",
-           "VideoSource", "describe_error", "open_source"]
+__all__ = [
+    "CapturedFrame",
+    "EndOfStreamError",
+    "FolderSource",
+    "MjpegSource",
+    "NotMjpegError",
+    "Source",
+    "SourceError",
+    "VideoSource",
+    "describe_error",
+    "open_source",
+]
 
 
 Source = FolderSource | MjpegSource | VideoSource | CheckedVideoFile
 
 
-def open_source(spec: str, read_timeout_s: float = 2.0, settle_s: float = 0.25,
-                connect_timeout_s: float | None = None) -> Source:
+def open_source(
+    spec: str, read_timeout_s: float = 2.0, settle_s: float = 0.25, connect_timeout_s: float | None = None
+) -> Source:
     """The source an argument names (see the module docstring); SourceError when it cannot be opened.
 
     connect_timeout_s bounds the first connection of an MJPEG URL, headers included (default:

@@ -38,7 +38,8 @@ class CheckedVideoFile:
         except ImportError:
             raise SourceError(
                 f"{path}: {codec} video is read with PyAV, which tells damaged frames from intact ones "
-                f"(OpenCV conceals them): {EXTRA}, or convert the file to MJPEG") from None
+                f"(OpenCV conceals them): {EXTRA}, or convert the file to MJPEG"
+            ) from None
         self._av = av
         av.logging.set_level(av.logging.ERROR)  # FFmpeg's own messages, captured per packet below
         av.logging.set_skip_repeated(False)  # else a message like the one before is held back, uncaptured
@@ -52,8 +53,10 @@ class CheckedVideoFile:
         width, height = self._stream.codec_context.width, self._stream.codec_context.height
         if width * height > DEFAULT_MAX_PIXELS:
             self._container.close()
-            raise SourceError(f"{path}: its frames are {width}x{height}, over the limit of {DEFAULT_MAX_PIXELS} "
-                              "pixels a frame may have; not a camera's video")
+            raise SourceError(
+                f"{path}: its frames are {width}x{height}, over the limit of {DEFAULT_MAX_PIXELS} "
+                "pixels a frame may have; not a camera's video"
+            )
         self._stream.codec_context.thread_type = "NONE"
         self.fps = float(self._stream.average_rate or 0.0)
         self._declared = int(self._stream.frames or 0)
@@ -90,8 +93,10 @@ class CheckedVideoFile:
                 except StopIteration:
                     break
                 except av.error.FFmpegError as error:
-                    yield CapturedFrame(error=f"the video file breaks off here ({_reason(error)}): it was cut "
-                                             "short or damaged; no later frame is read")
+                    yield CapturedFrame(
+                        error=f"the video file breaks off here ({_reason(error)}): it was cut "
+                        "short or damaged; no later frame is read"
+                    )
                     return
                 if packet.is_keyframe:
                     damaged = False
@@ -99,8 +104,9 @@ class CheckedVideoFile:
                     frames = packet.decode()
                 except av.error.FFmpegError as error:
                     damaged = True
-                    yield CapturedFrame(error=f"damaged video data: FFmpeg could not decode a packet "
-                                             f"({_reason(error)})")
+                    yield CapturedFrame(
+                        error=f"damaged video data: FFmpeg could not decode a packet ({_reason(error)})"
+                    )
                     frames = []
             # FFmpeg logs what it conceals ("error while decoding MB ...") as it decodes that packet.
             if any(level <= av.logging.ERROR for level, _, _ in log):
@@ -118,9 +124,11 @@ class CheckedVideoFile:
                     showing_damage = True
                 if showing_damage:
                     damaged_pts.discard(frame.pts)
-                    yield CapturedFrame(error="damaged video data: FFmpeg concealed errors in this frame or in the "
-                                              "frames it is predicted from (until the next key frame)",
-                                        position_s=frame.time)
+                    yield CapturedFrame(
+                        error="damaged video data: FFmpeg concealed errors in this frame or in the "
+                        "frames it is predicted from (until the next key frame)",
+                        position_s=frame.time,
+                    )
                 else:
                     yield CapturedFrame(image=frame.to_ndarray(format="bgr24"), position_s=frame.time)
         cut = self._cut_short(decoded, last_time)
@@ -130,8 +138,11 @@ class CheckedVideoFile:
     def _cut_short(self, decoded: int, last_time: float | None) -> str | None:
         """How the file falls short of what its header declares (frames, else duration), or None."""
         if self._declared:
-            return f"after {decoded} of the {self._declared} frames its header declares" \
-                if decoded < self._declared else None
+            return (
+                f"after {decoded} of the {self._declared} frames its header declares"
+                if decoded < self._declared
+                else None
+            )
         duration = self._container.duration / 1e6 if self._container.duration else 0.0
         step = 1.0 / self.fps if self.fps > 0 else 0.1
         end = (last_time if last_time is not None else 0.0) + step
@@ -143,4 +154,3 @@ class CheckedVideoFile:
 def _reason(error: BaseException) -> str:
     text = getattr(error, "strerror", None) or str(error) or type(error).__name__
     return " ".join(str(text).split())[:200]
-

@@ -46,8 +46,11 @@ class VideoSource:
             # The driver's queue would hand out old frames first: keep one.
             capture.set(cv2.CAP_PROP_BUFFERSIZE, 1)
         elif self.kind == "url":
-            capture = cv2.VideoCapture(self.spec, cv2.CAP_FFMPEG, [cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, timeout_ms,
-                                                                   cv2.CAP_PROP_READ_TIMEOUT_MSEC, timeout_ms])
+            capture = cv2.VideoCapture(
+                self.spec,
+                cv2.CAP_FFMPEG,
+                [cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, timeout_ms, cv2.CAP_PROP_READ_TIMEOUT_MSEC, timeout_ms],
+            )
         else:
             capture = cv2.VideoCapture(self.spec)
             fourcc = int(capture.get(cv2.CAP_PROP_FOURCC)) if capture.isOpened() else 0
@@ -72,8 +75,10 @@ class VideoSource:
         if not ok or image is None:
             if self.finite and self.jpeg_packets and 0 <= self._read < self._declared:
                 self._read = -1  # said once, then the end
-                return CapturedFrame(error="the video file ends before its last frames (it has fewer than its "
-                                           "header says): it was cut short")
+                return CapturedFrame(
+                    error="the video file ends before its last frames (it has fewer than its "
+                    "header says): it was cut short"
+                )
             if self.finite:
                 raise EndOfStreamError()
             raise SourceError(f"{self.spec}: no frame (the stream ended, stalled or the camera went away)")

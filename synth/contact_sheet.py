@@ -46,6 +46,9 @@ def contact_sheet(folder: Path, columns: int = 2) -> np.ndarray:
     while len(tiles) % columns:
         tiles.append(np.zeros_like(tiles[0]))
     gap = np.full((tiles[0].shape[0], 6, 3), 255, np.uint8)
-    rows = [np.hstack([part for tile in tiles[i:i + columns] for part in (tile, gap)][:-1]) for i in range(0, len(tiles), columns)]
+    rows = [
+        np.hstack([part for tile in tiles[i : i + columns] for part in (tile, gap)][:-1])
+        for i in range(0, len(tiles), columns)
+    ]
     spacer = np.full((6, rows[0].shape[1], 3), 255, np.uint8)
     return np.vstack([part for row in rows for part in (row, spacer)][:-1])

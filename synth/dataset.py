@@ -94,10 +94,14 @@ def write_dataset(
         if not 0.0 <= split_share <= 1.0:
             raise SynthError(f"split share {split_share}: expected a share of the drives from 0 to 1")
         if calibration.wheel_tracks is None:
-            raise SynthError(f"{calibration_path or 'the camera'}: no wheel tracks to label split scenes by; "
-                             "add them with `siwnet calibrate tracks`")
+            raise SynthError(
+                f"{calibration_path or 'the camera'}: no wheel tracks to label split scenes by; "
+                "add them with `siwnet calibrate tracks`"
+            )
     camera_target = out_dir / CAMERA_FILE
-    copy_camera = not (camera_source is not None and camera_target.exists() and _same_file(camera_source, camera_target))
+    copy_camera = not (
+        camera_source is not None and camera_target.exists() and _same_file(camera_source, camera_target)
+    )
     _check_target(out_dir, overwrite, check_camera=copy_camera)
 
     frames_dir = out_dir / FRAMES_FOLDER
@@ -132,8 +136,9 @@ def write_dataset(
 _worker: dict = {}
 
 
-def _start_worker(calibration: Calibration, frames_dir: Path, quality: int, single_thread: bool,
-                  tracks: bool = False) -> None:
+def _start_worker(
+    calibration: Calibration, frames_dir: Path, quality: int, single_thread: bool, tracks: bool = False
+) -> None:
     if single_thread:
         cv2.setNumThreads(1)  # the processes are the parallelism; threads would only compete
     _worker["drawer"] = FrameDrawer(CameraView(calibration), track_labels=tracks)
@@ -151,8 +156,9 @@ def _draw_one(spec: FrameSpec) -> dict:
     return {"image": f"{FRAMES_FOLDER}/{name}", **frame.metadata}
 
 
-def _draw_all(plan: list[FrameSpec], calibration, frames_dir: Path, quality: int, workers: int, progress,
-              tracks: bool = False):
+def _draw_all(
+    plan: list[FrameSpec], calibration, frames_dir: Path, quality: int, workers: int, progress, tracks: bool = False
+):
     total = len(plan)
     step = max(1, total // 20)
     if workers == 1 or total < 2 * workers:
@@ -167,7 +173,9 @@ def _draw_all(plan: list[FrameSpec], calibration, frames_dir: Path, quality: int
         return
     # spawn, not fork: OpenCV's thread pool does not survive a fork reliably.
     context = multiprocessing.get_context("spawn")
-    with context.Pool(workers, initializer=_start_worker, initargs=(calibration, frames_dir, quality, True, tracks)) as pool:
+    with context.Pool(
+        workers, initializer=_start_worker, initargs=(calibration, frames_dir, quality, True, tracks)
+    ) as pool:
         for done, record in enumerate(pool.imap(_draw_one, plan, chunksize=4), start=1):
             yield record
             if progress and (done % step == 0 or done == total):

@@ -53,12 +53,20 @@ class FrameDrawer:
         image = self._sky(drive).copy()
         far = _far_layer(view, ground, drive, palette)
         cv2.warpPerspective(
-            _to_bgr8(far, exposure), view.image_from_far_texture, (view.width, view.height),
-            dst=image, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_TRANSPARENT,
+            _to_bgr8(far, exposure),
+            view.image_from_far_texture,
+            (view.width, view.height),
+            dst=image,
+            flags=cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_TRANSPARENT,
         )
         cv2.warpPerspective(
-            _to_bgr8(ground.planes, exposure), view.image_from_texture, (view.width, view.height),
-            dst=image, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_TRANSPARENT,
+            _to_bgr8(ground.planes, exposure),
+            view.image_from_texture,
+            (view.width, view.height),
+            dst=image,
+            flags=cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_TRANSPARENT,
         )
         hidden = np.zeros((view.height, view.width), np.uint8)
         if spec.vehicle is not None:
@@ -103,8 +111,11 @@ class FrameDrawer:
         }
         if track_grip is not None:
             # Per wheel track of the camera file: the sensor's reading there, the clean grip, the scene.
-            metadata["split"] = None if drive.split is None else {"kind": drive.split,
-                                                                   "side": "left" if drive.split_side > 0 else "right"}
+            metadata["split"] = (
+                None
+                if drive.split is None
+                else {"kind": drive.split, "side": "left" if drive.split_side > 0 else "right"}
+            )
             for name, clean in track_grip.items():
                 metadata[f"grip_{name}"] = sensor_reading(clean, spec)
                 metadata[f"clean_grip_{name}"] = round(clean, 4)
@@ -113,14 +124,18 @@ class FrameDrawer:
     def label(self, spec: FrameSpec) -> tuple[float, float, dict[str, float]]:
         """The frame's (grip, clean grip, wheel-track coverage) without drawing the image."""
         rng = np.random.default_rng(list(spec.seed))
-        ground = draw_ground(self.view.grid, spec, rng, PALETTES[spec.drive.lighting], self.view.fresnel, self.view.distance)
+        ground = draw_ground(
+            self.view.grid, spec, rng, PALETTES[spec.drive.lighting], self.view.fresnel, self.view.distance
+        )
         hidden = np.zeros((self.view.height, self.view.width), np.uint8)
         clean_grip, coverage, _ = _read_roi(self.view, ground, spec.drive, hidden)
         return sensor_reading(clean_grip, spec), clean_grip, coverage
 
     def _draw_sky(self, drive: Drive) -> np.ndarray:
         rng = np.random.default_rng([drive.index, 7, zlib.crc32(drive.group.encode())])
-        return sky_image(self.view.width, self.view.height, self.view.horizon_rows, PALETTES[drive.lighting], drive.exposure, rng)
+        return sky_image(
+            self.view.width, self.view.height, self.view.horizon_rows, PALETTES[drive.lighting], drive.exposure, rng
+        )
 
 
 def sensor_reading(clean_grip: float, spec: FrameSpec) -> float:
@@ -157,8 +172,10 @@ def _read_tracks(view: CameraView, ground: GroundLayers) -> dict[str, float] | N
     bev_grip = cv2.remap(ground.grip, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     width = view.bev_size[0]
     column_grip = bev_grip.mean(axis=0, dtype=np.float64)
-    return {name: float(np.dot(column_weights(span, width, width), column_grip))
-            for name, span in track_columns(view.calibration, tracks).items()}
+    return {
+        name: float(np.dot(column_weights(span, width, width), column_grip))
+        for name, span in track_columns(view.calibration, tracks).items()
+    }
 
 
 def _read_roi(view: CameraView, ground: GroundLayers, drive: Drive, hidden: np.ndarray):
@@ -174,9 +191,12 @@ def _read_roi(view: CameraView, ground: GroundLayers, drive: Drive, hidden: np.n
     total = float(tracks.sum())
     clean_grip = float((sample(ground.grip) * tracks).sum() / total)
     coverage = {state: float((sample(weight) * tracks).sum() / total) for state, weight in ground.coverage.items()}
-    bev_hidden = cv2.warpPerspective(
-        hidden, view.calibration.bev_from_image, view.bev_size, flags=cv2.INTER_NEAREST
-    ).astype(np.float32) / 255.0
+    bev_hidden = (
+        cv2.warpPerspective(hidden, view.calibration.bev_from_image, view.bev_size, flags=cv2.INTER_NEAREST).astype(
+            np.float32
+        )
+        / 255.0
+    )
     roi = {
         "occlusion": float(bev_hidden.mean()),
         "track_occlusion": float((bev_hidden * tracks).sum() / total),

@@ -140,7 +140,9 @@ def draw_ground(
     if drive.split:
         intensities[SPLIT_STATES[drive.split]] = spec.split_intensity
     for state, weight in coverage.items():
-        look_luminance, look_gloss, look_grip = STATE_LOOKS[state](asphalt, intensities[state], fields, drive.asphalt_grey)
+        look_luminance, look_gloss, look_grip = STATE_LOOKS[state](
+            asphalt, intensities[state], fields, drive.asphalt_grey
+        )
         weighted = weight * look_luminance
         for plane, tint in zip(planes, TINTS[state]):
             plane += np.float32(tint) * weighted
@@ -327,7 +329,11 @@ def _shadows(grid: GroundGrid, rng, spec: FrameSpec, x, y) -> np.ndarray:
     for _ in range(int(rng.poisson(5))):
         centre = np.array([rng.uniform(grid.x_near, grid.x_far), 0.0])
         half_width = rng.uniform(0.15, 0.5)
-        fill(np.array([centre + s * 20 * across + t * half_width * along for s, t in ((-1, -1), (1, -1), (1, 1), (-1, 1))]))
+        fill(
+            np.array(
+                [centre + s * 20 * across + t * half_width * along for s, t in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+            )
+        )
     if rng.random() < 0.6:
         # A forest edge shading one side of the road, its border ragged along the road.
         side = 1.0 if rng.random() < 0.5 else -1.0

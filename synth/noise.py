@@ -17,7 +17,9 @@ def value_noise(rng: np.random.Generator, shape: tuple[int, int], cell: tuple[fl
     return np.clip(field, 0.0, 1.0, out=field)
 
 
-def fractal_noise(rng: np.random.Generator, shape: tuple[int, int], cell: tuple[float, float], octaves: int = 3) -> np.ndarray:
+def fractal_noise(
+    rng: np.random.Generator, shape: tuple[int, int], cell: tuple[float, float], octaves: int = 3
+) -> np.ndarray:
     """Value noise summed over octaves (each half the size, half the weight), rescaled to [0, 1]."""
     total = np.zeros(shape, dtype=np.float32)
     weight_sum = 0.0
@@ -35,7 +37,9 @@ def fractal_noise(rng: np.random.Generator, shape: tuple[int, int], cell: tuple[
     return total
 
 
-def coverage_mask(field: np.ndarray, fraction: float, softness: float = 0.04, within: np.ndarray | None = None) -> np.ndarray:
+def coverage_mask(
+    field: np.ndarray, fraction: float, softness: float = 0.04, within: np.ndarray | None = None
+) -> np.ndarray:
     """A soft 0 ... 1 mask that is 1 where `field` is in its top `fraction` (measured over
     `within` > 0.5 when given), with a smooth edge `softness` wide in field units."""
     if fraction <= 0.0:

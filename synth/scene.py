@@ -46,8 +46,12 @@ PATCH_STATES = {
 }
 
 VEHICLE_COLOURS = {
-    "white": (0.86, 0.87, 0.88), "silver": (0.62, 0.64, 0.66), "grey": (0.38, 0.39, 0.41),
-    "black": (0.07, 0.07, 0.08), "blue": (0.10, 0.16, 0.34), "red": (0.52, 0.07, 0.06),
+    "white": (0.86, 0.87, 0.88),
+    "silver": (0.62, 0.64, 0.66),
+    "grey": (0.38, 0.39, 0.41),
+    "black": (0.07, 0.07, 0.08),
+    "blue": (0.10, 0.16, 0.34),
+    "red": (0.52, 0.07, 0.06),
 }
 
 # Sensor: grip is reported to two decimals, with noise and a per-drive offset.
@@ -165,8 +169,11 @@ def sample_drive(rng: np.random.Generator, index: int, seed: int) -> Drive:
     has_vehicle = rng.random() < 0.3
     colour = list(VEHICLE_COLOURS)[int(rng.integers(len(VEHICLE_COLOURS)))]
     van = rng.random() < 0.3
-    size = (float(rng.uniform(1.95, 2.05)), float(rng.uniform(1.9, 2.3)), 5.5) if van else (
-        float(rng.uniform(1.72, 1.85)), float(rng.uniform(1.4, 1.55)), 4.5)
+    size = (
+        (float(rng.uniform(1.95, 2.05)), float(rng.uniform(1.9, 2.3)), 5.5)
+        if van
+        else (float(rng.uniform(1.72, 1.85)), float(rng.uniform(1.4, 1.55)), 4.5)
+    )
     return Drive(
         index=index,
         group=f"s{seed}d{index:05d}",

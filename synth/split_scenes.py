@@ -40,8 +40,15 @@ def split_drive(drive: Drive, rng: np.random.Generator) -> tuple[Drive, float]:
     side = 1.0 if rng.random() < 0.5 else -1.0
     road_state = "dry" if kind == "wet_dry" else ("dry", "wet")[int(rng.integers(2))]
     intensity = float(rng.uniform(*SPLIT_INTENSITY[kind]))
-    changed = replace(drive, road_state=road_state, track_state=None, patch_state=None, split=kind, split_side=side,
-                      roadside="snowbank")
+    changed = replace(
+        drive,
+        road_state=road_state,
+        track_state=None,
+        patch_state=None,
+        split=kind,
+        split_side=side,
+        roadside="snowbank",
+    )
     return changed, intensity
 
 

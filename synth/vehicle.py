@@ -46,15 +46,39 @@ def draw_vehicle(
         side_y = None
     if side_y is not None:
         end = d + vehicle.length_m
-        faces.append((np.array([[d, side_y, 0.3], [end, side_y, 0.3], [end, side_y, 0.9 * height], [d, side_y, 0.9 * height]]), body * 0.7 * light))
+        faces.append(
+            (
+                np.array(
+                    [[d, side_y, 0.3], [end, side_y, 0.3], [end, side_y, 0.9 * height], [d, side_y, 0.9 * height]]
+                ),
+                body * 0.7 * light,
+            )
+        )
     wheel = 0.22
     for y in (left - 0.04, right + wheel + 0.04):
         faces.append((rear(y, y - wheel, 0.0, 0.5), np.array([0.04, 0.04, 0.04]) * light))
     faces.append((rear(left - 0.1, right + 0.1, 0.12, 0.35), np.array([0.05, 0.05, 0.05]) * light))  # underbody
     faces.append((rear(left, right, 0.3, 0.9 * height), body * light))
-    faces.append((np.array([[d, left - 0.12, 0.9 * height], [d, right + 0.12, 0.9 * height], [d, right + 0.25, height], [d, left - 0.25, height]]), body * 0.85 * light))
+    faces.append(
+        (
+            np.array(
+                [
+                    [d, left - 0.12, 0.9 * height],
+                    [d, right + 0.12, 0.9 * height],
+                    [d, right + 0.25, height],
+                    [d, left - 0.25, height],
+                ]
+            ),
+            body * 0.85 * light,
+        )
+    )
     window = 0.1 + 0.25 * palette.reflection
-    faces.append((rear(left - 0.18, right + 0.18, 0.62 * height, 0.86 * height), np.array([window, window * 1.05, window * 1.12]) * min(light, 1.0)))
+    faces.append(
+        (
+            rear(left - 0.18, right + 0.18, 0.62 * height, 0.86 * height),
+            np.array([window, window * 1.05, window * 1.12]) * min(light, 1.0),
+        )
+    )
     faces.append((rear(left, right, 0.3, 0.42), body * 0.55 * light))  # bumper
     faces.append((rear(centre + 0.26, centre - 0.26, 0.45, 0.57), np.array([0.85, 0.85, 0.82]) * light))  # plate
     tail = np.array([1.0, 0.28, 0.22]) * 1.4 if dusk else np.array([0.62, 0.06, 0.05]) * light
@@ -75,7 +99,9 @@ def draw_vehicle(
 def _glow(image: np.ndarray, view: CameraView, vehicle: Vehicle, height: float) -> None:
     """Tail lights bloom in the dark: blur a patch around the rear and add it back."""
     d, half = vehicle.distance_m, vehicle.width_m / 2
-    corners = view.project(np.array([[d, vehicle.lateral_m + half + 0.3, 0.0], [d, vehicle.lateral_m - half - 0.3, 1.2 * height]]))
+    corners = view.project(
+        np.array([[d, vehicle.lateral_m + half + 0.3, 0.0], [d, vehicle.lateral_m - half - 0.3, 1.2 * height]])
+    )
     x0, y0 = np.floor(corners.min(axis=0)).astype(int)
     x1, y1 = np.ceil(corners.max(axis=0)).astype(int)
     x0, y0 = max(x0, 0), max(y0, 0)

@@ -57,7 +57,9 @@ class CameraView:
     def __init__(self, calibration: Calibration, source: str = "calibration"):
         if calibration.camera_matrix is None or calibration.mount is None:
             missing = " and ".join(
-                name for name, value in (("camera_matrix", calibration.camera_matrix), ("mount", calibration.mount)) if value is None
+                name
+                for name, value in (("camera_matrix", calibration.camera_matrix), ("mount", calibration.mount))
+                if value is None
             )
             raise SynthError(
                 f"{source}: no {missing}; drawing needs the camera's intrinsics and mount "
@@ -68,7 +70,11 @@ class CameraView:
         self.camera_matrix = np.asarray(calibration.camera_matrix, dtype=np.float64)
         mount = calibration.mount
         self.height_m = float(mount["height_m"])
-        angles = (float(mount.get("pitch_deg", 0.0)), float(mount.get("roll_deg", 0.0)), float(mount.get("yaw_deg", 0.0)))
+        angles = (
+            float(mount.get("pitch_deg", 0.0)),
+            float(mount.get("roll_deg", 0.0)),
+            float(mount.get("yaw_deg", 0.0)),
+        )
         self.image_from_ground = geometry.image_from_ground(self.camera_matrix, self.height_m, *angles)
         self.ground_from_image = np.linalg.inv(self.image_from_ground)
         self.camera_from_ground = geometry.CAMERA_FROM_BODY @ geometry.ground_from_body(*angles).T
@@ -145,7 +151,9 @@ class CameraView:
             raise SynthError(f"distortion model {calibration.distortion_model!r} cannot be drawn")
         columns, rows = np.meshgrid(np.arange(self.width, dtype=np.float64), np.arange(self.height, dtype=np.float64))
         frame_points = np.stack([columns.ravel(), rows.ravel()], axis=1)
-        image_points = lens.image_from_frame_points(self.camera_matrix, calibration.distortion_coefficients, frame_points)
+        image_points = lens.image_from_frame_points(
+            self.camera_matrix, calibration.distortion_coefficients, frame_points
+        )
         image_points = image_points.reshape(self.height, self.width, 2).astype(np.float32)
         return image_points[..., 0].copy(), image_points[..., 1].copy()
 

@@ -58,8 +58,12 @@ def run_without_torch():
     with only the deployment dependencies; returns the CompletedProcess (text output)."""
 
     def run(code: str, timeout: float = 300) -> subprocess.CompletedProcess:
-        return subprocess.run([sys.executable, "-c", BLOCK_TORCH_AND_ONNX + textwrap.dedent(code)],
-                              capture_output=True, text=True, timeout=timeout)
+        return subprocess.run(
+            [sys.executable, "-c", BLOCK_TORCH_AND_ONNX + textwrap.dedent(code)],
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+        )
 
     return run
 
@@ -111,9 +115,17 @@ def write_frames():
     pictures (frame i from seed + i; a tuple grain is cycled through the frames) named
     name.format(i) + suffix in folder (made if missing); JPEGs at the given quality."""
 
-    def write(folder: Path, count: int, seed: int = 0, size: tuple[int, int] = (480, 288), suffix: str = ".jpg",
-              name: str = "frame_{:04d}", grain: int | Sequence[int] = 8, noise: float = 0.0,
-              quality: int = 95) -> list[Path]:
+    def write(
+        folder: Path,
+        count: int,
+        seed: int = 0,
+        size: tuple[int, int] = (480, 288),
+        suffix: str = ".jpg",
+        name: str = "frame_{:04d}",
+        grain: int | Sequence[int] = 8,
+        noise: float = 0.0,
+        quality: int = 95,
+    ) -> list[Path]:
         folder = Path(folder)
         folder.mkdir(parents=True, exist_ok=True)
         grains = (grain,) if isinstance(grain, int) else tuple(grain)
@@ -133,8 +145,12 @@ def write_frames():
 # The metadata of a conforming test model, written by the contract's own writer: the
 # training set's normalisation, the default interval level and no real weights.
 CONTRACT_TEST_METADATA = contract_metadata(
-    mean=(0.39497562, 0.37916522, 0.35401782), std=(0.12773657, 0.12749068, 0.12992096),
-    interval_level=DEFAULT_INTERVAL_LEVEL, sigma_scale=1.0, quantization="none", weights_sha256="0" * 64,
+    mean=(0.39497562, 0.37916522, 0.35401782),
+    std=(0.12773657, 0.12749068, 0.12992096),
+    interval_level=DEFAULT_INTERVAL_LEVEL,
+    sigma_scale=1.0,
+    quantization="none",
+    weights_sha256="0" * 64,
     trained_on="nothing (test model)",
 )
 
@@ -154,11 +170,21 @@ def contract_model():
     onnx = pytest.importorskip("onnx")
     from onnx import TensorProto, helper
 
-    def build(path: Path, nodes: Sequence, metadata: dict[str, str | None] | None = None, *,
-              with_metadata: bool = True, input_name: str = INPUT_NAME, input_type: int = TensorProto.UINT8,
-              outputs: Sequence[str] = OUTPUT_NAMES, check: bool = True, self_test: bool = True) -> Path:
+    def build(
+        path: Path,
+        nodes: Sequence,
+        metadata: dict[str, str | None] | None = None,
+        *,
+        with_metadata: bool = True,
+        input_name: str = INPUT_NAME,
+        input_type: int = TensorProto.UINT8,
+        outputs: Sequence[str] = OUTPUT_NAMES,
+        check: bool = True,
+        self_test: bool = True,
+    ) -> Path:
         graph = helper.make_graph(
-            list(nodes), "contract-test-model",
+            list(nodes),
+            "contract-test-model",
             [helper.make_tensor_value_info(input_name, input_type, ["N", INPUT_SIZE, INPUT_SIZE, 3])],
             [helper.make_tensor_value_info(name, TensorProto.FLOAT, ["N"]) for name in outputs],
         )
@@ -217,7 +243,9 @@ def small_camera_path(tmp_path_factory):
     from siwnet.calibration.create import calibration_from_points
     from siwnet.calibration.writing import save_calibration
 
-    calibration = calibration_from_points((480, 288), [[150, 60], [330, 60], [470, 280], [10, 280]], camera_name="small")
+    calibration = calibration_from_points(
+        (480, 288), [[150, 60], [330, 60], [470, 280], [10, 280]], camera_name="small"
+    )
     path = tmp_path_factory.mktemp("camera") / "small.yaml"
     save_calibration(calibration, path)
     return path
@@ -238,10 +266,16 @@ def signing_key(tmp_path_factory):
         if name not in made:
             key = ec.generate_private_key(ec.SECP256R1())
             private, public = folder / f"{name}.pem", folder / f"{name}.pub"
-            private.write_bytes(key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
-                                                  serialization.NoEncryption()))
-            public.write_bytes(key.public_key().public_bytes(serialization.Encoding.PEM,
-                                                             serialization.PublicFormat.SubjectPublicKeyInfo))
+            private.write_bytes(
+                key.private_bytes(
+                    serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8, serialization.NoEncryption()
+                )
+            )
+            public.write_bytes(
+                key.public_key().public_bytes(
+                    serialization.Encoding.PEM, serialization.PublicFormat.SubjectPublicKeyInfo
+                )
+            )
             made[name] = (private, public)
         return made[name]
 

@@ -93,8 +93,11 @@ def camera_changes(rng: np.random.Generator, settings: CameraAugment) -> list[Co
     if use[0] and settings.shake > 0:
         chosen.append(Corruption("shake", settings.shake * u[0]))
     if use[1] and settings.blur > 0:
-        chosen.append(Corruption("blur", settings.blur * u[1]) if u[6] < 0.5
-                      else Corruption("motion", 1.0 + 2.0 * settings.blur * u[1]))
+        chosen.append(
+            Corruption("blur", settings.blur * u[1])
+            if u[6] < 0.5
+            else Corruption("motion", 1.0 + 2.0 * settings.blur * u[1])
+        )
     if use[2]:
         chosen.append(Corruption("exposure", _log_uniform(u[2], *settings.exposure)))
     if use[3] and settings.noise > 0:
@@ -107,8 +110,13 @@ def camera_changes(rng: np.random.Generator, settings: CameraAugment) -> list[Co
     return chosen
 
 
-DEGRADATIONS = (("fog", 0.3, 0.85), ("low-light", 0.1, 0.5), ("blur", 2.0, 4.5), ("drops", 0.05, 0.3),
-                ("snow", 0.05, 0.3))
+DEGRADATIONS = (
+    ("fog", 0.3, 0.85),
+    ("low-light", 0.1, 0.5),
+    ("blur", 2.0, 4.5),
+    ("drops", 0.05, 0.3),
+    ("snow", 0.05, 0.3),
+)
 
 
 def degradation(rng: np.random.Generator, settings: CameraAugment) -> Corruption | None:
@@ -120,8 +128,9 @@ def degradation(rng: np.random.Generator, settings: CameraAugment) -> Corruption
     return Corruption(kind, low + (high - low) * u)
 
 
-def augment_crop(crop: np.ndarray, roi: RoiCrop, rng: np.random.Generator, settings: CameraAugment,
-                 degrade: bool = False) -> np.ndarray:
+def augment_crop(
+    crop: np.ndarray, roi: RoiCrop, rng: np.random.Generator, settings: CameraAugment, degrade: bool = False
+) -> np.ndarray:
     """A changed copy of an ROI crop (a degradation first, where asked: it is in the scene, the camera's
     changes after)."""
     changes = camera_changes(rng, settings)

@@ -71,8 +71,11 @@ def check_state_dict(found: dict, expected: dict, what: str) -> None:
         problems.append("wrong shapes: " + ", ".join(misshaped))
     if problems:
         raise CheckpointError(f"{what}: " + "; ".join(problems))
-    unusable = [f"{key} {problem}" for key in sorted(expected)
-                if (problem := _tensor_problem(found[key], expected[key])) is not None]
+    unusable = [
+        f"{key} {problem}"
+        for key in sorted(expected)
+        if (problem := _tensor_problem(found[key], expected[key])) is not None
+    ]
     if unusable:
         more = f" (and {len(unusable) - 5} more)" if len(unusable) > 5 else ""
         raise CheckpointError(f"{what}: unusable tensors: " + ", ".join(unusable[:5]) + more)
@@ -114,7 +117,9 @@ def load_tensor_dict(path: str | os.PathLike, what: str) -> dict:
 
 def _plain_state_dict(data, what: str) -> dict[str, torch.Tensor]:
     if not isinstance(data, dict):
-        raise CheckpointError(f"{what}: the state dict is a {type(data).__name__}; expected a mapping of names to tensors")
+        raise CheckpointError(
+            f"{what}: the state dict is a {type(data).__name__}; expected a mapping of names to tensors"
+        )
     bad = sorted(str(k) for k, v in data.items() if not isinstance(k, str) or not isinstance(v, torch.Tensor))
     if bad:
         raise CheckpointError(f"{what}: entries that are not tensors: {', '.join(bad[:10])}")

@@ -118,7 +118,11 @@ def bev_to_tensor(bev: np.ndarray | torch.Tensor, mean: Sequence[float], std: Se
     mean_t = torch.tensor(list(mean), dtype=torch.float32)
     std_t = torch.tensor(list(std), dtype=torch.float32)
     normalised = (rgb - mean_t) / std_t
-    return normalised.permute(2, 0, 1).contiguous() if normalised.dim() == 3 else normalised.permute(0, 3, 1, 2).contiguous()
+    return (
+        normalised.permute(2, 0, 1).contiguous()
+        if normalised.dim() == 3
+        else normalised.permute(0, 3, 1, 2).contiguous()
+    )
 
 
 def augment_bev(bev: np.ndarray, rng: np.random.Generator, settings: AugmentSettings) -> np.ndarray:
@@ -138,8 +142,13 @@ def augment_bev(bev: np.ndarray, rng: np.random.Generator, settings: AugmentSett
         height, width = image.shape[:2]
         matrix = cv2.getRotationMatrix2D(((width - 1) / 2.0, (height - 1) / 2.0), angle, 1.0)
         # Reflection keeps road texture in the corners instead of black wedges.
-        image = cv2.warpAffine(np.ascontiguousarray(image), matrix, (width, height), flags=cv2.INTER_LINEAR,
-                               borderMode=cv2.BORDER_REFLECT_101)
+        image = cv2.warpAffine(
+            np.ascontiguousarray(image),
+            matrix,
+            (width, height),
+            flags=cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_REFLECT_101,
+        )
     if settings.colour_jitter > 0:
         jitter = settings.colour_jitter
         factors = [1.0 + (2.0 * u - 1.0) * jitter for u in (brightness, contrast, saturation)]
@@ -165,7 +174,9 @@ def _grey(image_bgr: np.ndarray) -> np.ndarray:
     return 0.114 * image_bgr[..., 0] + 0.587 * image_bgr[..., 1] + 0.299 * image_bgr[..., 2]
 
 
-def channel_mean_std(dataset: BevDataset, limit: int | None = None) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+def channel_mean_std(
+    dataset: BevDataset, limit: int | None = None
+) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
     """RGB mean and standard deviation of the data set's BEV pixels on [0, 1].
 
     `limit` caps the number of frames read (evenly spaced) for very large sets.

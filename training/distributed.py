@@ -59,8 +59,10 @@ def backend_for(device: torch.device) -> str:
 def per_process_batch(batch_size: int, world_size: int) -> int:
     """The global batch split over the processes; TrainingError when it does not divide."""
     if batch_size % world_size:
-        raise TrainingError(f"batch_size {batch_size} does not divide over {world_size} processes: "
-                             f"use a multiple of {world_size} (the global batch stays batch_size)")
+        raise TrainingError(
+            f"batch_size {batch_size} does not divide over {world_size} processes: "
+            f"use a multiple of {world_size} (the global batch stays batch_size)"
+        )
     return batch_size // world_size
 
 
@@ -89,23 +91,32 @@ def placement() -> Placement:
     return _placement
 
 
-def setup(device: str = "auto", amp: bool = False, loader_workers: int = 0, environ=os.environ,
-          cuda_available: bool | None = None) -> Placement:
+def setup(
+    device: str = "auto",
+    amp: bool = False,
+    loader_workers: int = 0,
+    environ=os.environ,
+    cuda_available: bool | None = None,
+) -> Placement:
     """Choose the device and, under torchrun, join the process group; returns the placement."""
     global _placement
     if loader_workers < 0:
         raise TrainingError(f"loader workers must be 0 or more, not {loader_workers}")
     world_size = int(environ.get("WORLD_SIZE", "1"))
     rank, local_rank = int(environ.get("RANK", "0")), int(environ.get("LOCAL_RANK", "0"))
-    chosen = select_device(device, torch.cuda.is_available() if cuda_available is None else cuda_available,
-                           local_rank)
+    chosen = select_device(device, torch.cuda.is_available() if cuda_available is None else cuda_available, local_rank)
     if amp and chosen.type != "cuda":
-        raise TrainingError("mixed precision (amp) is for CUDA (float16 on the GPU); on the CPU train in float32 without it")
+        raise TrainingError(
+            "mixed precision (amp) is for CUDA (float16 on the GPU); on the CPU train in float32 without it"
+        )
     if chosen.type == "cuda":
         torch.cuda.set_device(chosen)
     if world_size > 1 and not torch.distributed.is_initialized():
-        torch.distributed.init_process_group(backend_for(chosen), timeout=datetime.timedelta(minutes=30),
-                                             device_id=chosen if chosen.type == "cuda" else None)
+        torch.distributed.init_process_group(
+            backend_for(chosen),
+            timeout=datetime.timedelta(minutes=30),
+            device_id=chosen if chosen.type == "cuda" else None,
+        )
     scaler = torch.amp.GradScaler("cuda") if amp else None
     _placement = Placement(chosen, rank, world_size, amp, loader_workers, scaler)
     return _placement
@@ -124,6 +135,7 @@ def teardown(finished: bool = True) -> None:
 
 # Data ----------------------------------------------------------------------------------
 
+
 class _Sized:
     def __init__(self, length: int):
         self.length = length
@@ -141,8 +153,9 @@ def epoch_order(count: int, rng: np.random.Generator, stage_seed: int, epoch: in
     where = placement()
     if not where.distributed:
         return rng.permutation(count)
-    sampler = torch.utils.data.DistributedSampler(_Sized(count), num_replicas=where.world_size, rank=where.rank,
-                                                  shuffle=True, seed=stage_seed)
+    sampler = torch.utils.data.DistributedSampler(
+        _Sized(count), num_replicas=where.world_size, rank=where.rank, shuffle=True, seed=stage_seed
+    )
     sampler.set_epoch(epoch)
     return np.fromiter(iter(sampler), dtype=np.int64)
 
@@ -173,13 +186,13 @@ def gather(values: torch.Tensor, count: int) -> np.ndarray:
         return values.cpu().numpy()
     size = -(-count // where.world_size)
     padded = torch.zeros(size, dtype=torch.float32, device=values.device)
-    padded[:len(values)] = values
+    padded[: len(values)] = values
     parts = [torch.zeros_like(padded) for _ in range(where.world_size)]
     torch.distributed.all_gather(parts, padded)
     result = np.zeros(count, np.float32)
     for rank, part in enumerate(parts):
         indices = np.arange(rank, count, where.world_size)
-        result[indices] = part.cpu().numpy()[:len(indices)]
+        result[indices] = part.cpu().numpy()[: len(indices)]
     return result
 
 
@@ -194,6 +207,7 @@ def average(value: float) -> float:
 
 
 # Model -----------------------------------------------------------------------------------
+
 
 class _Autocast(nn.Module):
     """Runs a module's forward under CUDA float16 autocast when --amp is on; float32 outputs."""
@@ -245,11 +259,17 @@ def for_stage(model: nn.Module, stage: int):
         return model
     device_ids = [where.device.index] if where.device.type == "cuda" else None
     if stage == 1:
-        net = nn.parallel.DistributedDataParallel(model, device_ids=device_ids, find_unused_parameters=True) \
-            if where.distributed else model
+        net = (
+            nn.parallel.DistributedDataParallel(model, device_ids=device_ids, find_unused_parameters=True)
+            if where.distributed
+            else model
+        )
         return _Autocast(net, where.amp)  # .train() reaches the model: it is a submodule
-    head = nn.parallel.DistributedDataParallel(model.pi_head, device_ids=device_ids) if where.distributed \
+    head = (
+        nn.parallel.DistributedDataParallel(model.pi_head, device_ids=device_ids)
+        if where.distributed
         else model.pi_head
+    )
     return _Stage2Net(model, head, where.amp)
 
 
@@ -263,4 +283,3 @@ def backward_and_step(optimizer: torch.optim.Optimizer, loss: torch.Tensor) -> N
     scaler.scale(loss).backward()
     scaler.step(optimizer)
     scaler.update()
-

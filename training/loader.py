@@ -25,8 +25,16 @@ class _Frames(torch.utils.data.Dataset):
     of their own, so that the paper's augmentations draw the same numbers with them or without.
     """
 
-    def __init__(self, dataset: BevDataset, mean: Sequence[float], std: Sequence[float], seed: int | None,
-                 augment: AugmentSettings | None, degrade: bool = False, views: int = 1):
+    def __init__(
+        self,
+        dataset: BevDataset,
+        mean: Sequence[float],
+        std: Sequence[float],
+        seed: int | None,
+        augment: AugmentSettings | None,
+        degrade: bool = False,
+        views: int = 1,
+    ):
         self.dataset, self.mean, self.std, self.seed, self.augment = dataset, mean, std, seed, augment
         self.degrade, self.views = degrade, views
 
@@ -53,18 +61,31 @@ class _Frames(torch.utils.data.Dataset):
         return torch.stack([self._view(index, view) for view in range(self.views)]), target
 
 
-def frame_batches(dataset: BevDataset, indices: Iterable[int], batch_size: int, mean, std, seed: int | None = None,
-                  augment: AugmentSettings | None = None, workers: int = 0,
-                  device: torch.device = torch.device("cpu"), degrade: bool = False,
-                  views: int = 1) -> Iterator[tuple[torch.Tensor, torch.Tensor]]:
+def frame_batches(
+    dataset: BevDataset,
+    indices: Iterable[int],
+    batch_size: int,
+    mean,
+    std,
+    seed: int | None = None,
+    augment: AugmentSettings | None = None,
+    workers: int = 0,
+    device: torch.device = torch.device("cpu"),
+    degrade: bool = False,
+    views: int = 1,
+) -> Iterator[tuple[torch.Tensor, torch.Tensor]]:
     """(x, y) batches of the frames in `indices`, in that order, on `device` (x: [B, views, C, H, W] with views 2)."""
     order = [int(i) for i in indices]
     if not order:
         return
     if workers and dataset.cache:
         dataset.preload()  # forked workers share the filled cache instead of each decoding every frame
-    loader = torch.utils.data.DataLoader(_Frames(dataset, mean, std, seed, augment, degrade, views),
-                                         batch_size=batch_size,
-                                         sampler=order, num_workers=workers, pin_memory=device.type == "cuda")
+    loader = torch.utils.data.DataLoader(
+        _Frames(dataset, mean, std, seed, augment, degrade, views),
+        batch_size=batch_size,
+        sampler=order,
+        num_workers=workers,
+        pin_memory=device.type == "cuda",
+    )
     for x, y in loader:
         yield x.to(device, non_blocking=True), y.to(device, non_blocking=True)

@@ -24,7 +24,7 @@ def reference_state_dicts(model: SIWNet) -> tuple[dict, dict]:
     """The key layout of the reference files, as this model's tensors (used by tests too)."""
     state = model.state_dict()
     base = {k: v for k, v in state.items() if not k.startswith(PI_PREFIX)}
-    pi = {k[len(PI_PREFIX):]: v for k, v in state.items() if k.startswith(PI_PREFIX)}
+    pi = {k[len(PI_PREFIX) :]: v for k, v in state.items() if k.startswith(PI_PREFIX)}
     return base, pi
 
 

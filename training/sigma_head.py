@@ -34,15 +34,14 @@ def head_inputs(model: SIWNet, bevs, mean, std, batch_size: int = 16):
     model.eval()
     features, friction = [], []
     for start in range(0, len(bevs), batch_size):
-        x = torch.stack([bev_to_tensor(bev, mean, std) for bev in bevs[start:start + batch_size]])
+        x = torch.stack([bev_to_tensor(bev, mean, std) for bev in bevs[start : start + batch_size]])
         f = model.features(x)
         features.append(f)
         friction.append(model.regressor(f).squeeze(1))
     return torch.cat(features).numpy(), torch.cat(friction).numpy()
 
 
-def train_head(features, friction, target, stage2: Stage2, seed: int = 0, batch_size: int = 32,
-               log=None) -> PIHead:
+def train_head(features, friction, target, stage2: Stage2, seed: int = 0, batch_size: int = 32, log=None) -> PIHead:
     """A new sigma head trained on cached inputs with the truncated-normal likelihood (Adam)."""
     features = torch.as_tensor(np.asarray(features), dtype=torch.float32)
     friction = torch.as_tensor(np.asarray(friction), dtype=torch.float32)
@@ -73,8 +72,14 @@ def train_head(features, friction, target, stage2: Stage2, seed: int = 0, batch_
 @torch.no_grad()
 def head_sigma(head: PIHead, features, friction) -> np.ndarray:
     head.eval()
-    return head(torch.as_tensor(np.asarray(features), dtype=torch.float32),
-                torch.as_tensor(np.asarray(friction), dtype=torch.float32)).numpy().astype(np.float64)
+    return (
+        head(
+            torch.as_tensor(np.asarray(features), dtype=torch.float32),
+            torch.as_tensor(np.asarray(friction), dtype=torch.float32),
+        )
+        .numpy()
+        .astype(np.float64)
+    )
 
 
 def with_head(model: SIWNet, head: PIHead) -> SIWNet:

@@ -23,8 +23,13 @@ from siwnet.training.model import FEATURES, PIHead, SIWNet
 class TrackHeads(nn.Module):
     """Feature map [N, 512, H, W] -> per track (friction, sigma, lower, upper), each [N]."""
 
-    def __init__(self, column_weights: np.ndarray, dropout: float = 0.5, sigma_scale: float = 1.0,
-                 interval_level: float = DEFAULT_INTERVAL_LEVEL):
+    def __init__(
+        self,
+        column_weights: np.ndarray,
+        dropout: float = 0.5,
+        sigma_scale: float = 1.0,
+        interval_level: float = DEFAULT_INTERVAL_LEVEL,
+    ):
         super().__init__()
         # [tracks, W]: each row sums to 1, the share of each feature-map column in that track.
         self.register_buffer("column_weights", torch.as_tensor(np.asarray(column_weights), dtype=torch.float32))
@@ -62,8 +67,16 @@ class TrackHeads(nn.Module):
         return tuple(outputs)
 
 
-def train_point(heads: TrackHeads, columns: np.ndarray, target: np.ndarray, epochs: int = 50, lr: float = 1e-3,
-                weight_decay: float = 1e-4, seed: int = 0, log=None) -> None:
+def train_point(
+    heads: TrackHeads,
+    columns: np.ndarray,
+    target: np.ndarray,
+    epochs: int = 50,
+    lr: float = 1e-3,
+    weight_decay: float = 1e-4,
+    seed: int = 0,
+    log=None,
+) -> None:
     """Fit the point head on cached columns [N, 512, W] and targets [N, tracks] (L1 loss, Adam).
 
     Few epochs at a low rate: the head starts from the whole-ROI head, and longer training
@@ -86,8 +99,16 @@ def train_point(heads: TrackHeads, columns: np.ndarray, target: np.ndarray, epoc
     heads.eval()
 
 
-def train_sigma(heads: TrackHeads, columns: np.ndarray, target: np.ndarray, epochs: int = 60, lr: float = 1e-3,
-                weight_decay: float = 1e-4, seed: int = 0, log=None) -> None:
+def train_sigma(
+    heads: TrackHeads,
+    columns: np.ndarray,
+    target: np.ndarray,
+    epochs: int = 60,
+    lr: float = 1e-3,
+    weight_decay: float = 1e-4,
+    seed: int = 0,
+    log=None,
+) -> None:
     """Fit the sigma head with the truncated-normal likelihood on frames the point head did not see."""
     pooled = _pooled(heads, columns)
     target_t = torch.as_tensor(np.asarray(target).reshape(-1), dtype=torch.float32)
@@ -117,8 +138,10 @@ def predict(heads: TrackHeads, columns: np.ndarray) -> tuple[np.ndarray, np.ndar
     pooled = _pooled(heads, columns)
     friction, sigma = heads.heads(pooled)
     tracks = heads.column_weights.shape[0]
-    return (friction.numpy().reshape(-1, tracks).astype(np.float64),
-            sigma.numpy().reshape(-1, tracks).astype(np.float64))
+    return (
+        friction.numpy().reshape(-1, tracks).astype(np.float64),
+        sigma.numpy().reshape(-1, tracks).astype(np.float64),
+    )
 
 
 def _pooled(heads: TrackHeads, columns: np.ndarray) -> torch.Tensor:

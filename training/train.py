@@ -36,12 +36,14 @@ def epoch_seed(seed: int, stage: int, epoch: int) -> int:
     return (seed * 1_000_003 + stage * 10_007 + epoch) % (2**31)
 
 
-def batches(dataset: BevDataset, indices: np.ndarray, batch_size: int, mean, std, seed, augment, degrade=False,
-            views=1):
+def batches(
+    dataset: BevDataset, indices: np.ndarray, batch_size: int, mean, std, seed, augment, degrade=False, views=1
+):
     """Normalised NCHW batches and friction targets on the training device, augmented when `augment` is set."""
     where = distributed.placement()
-    return frame_batches(dataset, indices, batch_size, mean, std, seed, augment, where.loader_workers, where.device,
-                         degrade, views)
+    return frame_batches(
+        dataset, indices, batch_size, mean, std, seed, augment, where.loader_workers, where.device, degrade, views
+    )
 
 
 @torch.no_grad()
@@ -77,8 +79,9 @@ def epoch_batches(dataset, config, mean, std, stage: int, epoch: int):
     torch.manual_seed(distributed.process_seed(seed))
     degrade = stage == 2 and config.stage2.degrade  # the sigma head learns from degraded frames
     views = 2 if stage == 1 and config.stage1.consistency > 0 else 1
-    return batches(dataset, order, distributed.batch_size(config.batch_size), mean, std, seed, config.augment,
-                   degrade, views)
+    return batches(
+        dataset, order, distributed.batch_size(config.batch_size), mean, std, seed, config.augment, degrade, views
+    )
 
 
 def descend(optimizer, loss: torch.Tensor) -> float:
@@ -170,8 +173,13 @@ class Run:
     history: list = field(default_factory=list)
 
 
-def train(config: TrainConfig, resume: bool = False, retrain_on_train_val: bool = False, log=print,
-          initial: Checkpoint | None = None) -> Path:
+def train(
+    config: TrainConfig,
+    resume: bool = False,
+    retrain_on_train_val: bool = False,
+    log=print,
+    initial: Checkpoint | None = None,
+) -> Path:
     """Run (or continue) both stages; returns the path of the final checkpoint.
 
     initial: the weights of `config.init`, where the caller has read them (an ONNX model's)."""
@@ -206,8 +214,9 @@ def set_up(config: TrainConfig, retrain_on_train_val: bool, initial: Checkpoint 
     model = model.to(distributed.placement().device)
     settings = {**as_dict(config), "retrain_on_train_val": retrain_on_train_val}
     settings.pop("out")
-    return Run(model, *make_optimizers(model, config), train_set, val_set, settings,
-               describe(config, retrain_on_train_val))
+    return Run(
+        model, *make_optimizers(model, config), train_set, val_set, settings, describe(config, retrain_on_train_val)
+    )
 
 
 def initial_weights(path: str, initial: Checkpoint | None = None) -> Checkpoint:
@@ -216,18 +225,22 @@ def initial_weights(path: str, initial: Checkpoint | None = None) -> Checkpoint:
     if initial is not None:
         return initial
     if path.endswith(".onnx"):
-        raise TrainingError(f"init: {path} is an ONNX model; `siwnet train` reads its weights back, or give a checkpoint")
+        raise TrainingError(
+            f"init: {path} is an ONNX model; `siwnet train` reads its weights back, or give a checkpoint"
+        )
     return load_checkpoint(path)
 
 
 def describe(config: TrainConfig, retrain_on_train_val: bool) -> str:
     """What the model is trained on and the recipe, in a line for its checkpoints."""
     trained_on = config.trained_on or f"{Path(config.train).name}" + (
-        f" + {Path(config.val).name}" if retrain_on_train_val else "")
+        f" + {Path(config.val).name}" if retrain_on_train_val else ""
+    )
     camera = config.augment.camera
     recipe = (f"; fine-tuned from {Path(config.init).name}" if config.init else "") + (
         f"; stage 1 {config.stage1.epochs} epochs MSE SGD lr {config.stage1.lr:g}, "
-        f"stage 2 {config.stage2.epochs} epochs TN-NLL Adam lr {config.stage2.lr:g}")
+        f"stage 2 {config.stage2.epochs} epochs TN-NLL Adam lr {config.stage2.lr:g}"
+    )
     if camera.enabled:
         recipe += "; camera augmentations before the warp (JPEG, exposure, gamma, noise, blur, shake)"
     if config.stage1.consistency > 0:
@@ -246,8 +259,10 @@ def resume_from(run: Run, last: Path, log) -> None:
     extra = state.extra
     world_size = distributed.placement().world_size
     if int(extra.get("processes", 1)) != world_size:
-        log(f"{last} was written by {extra.get('processes', 1)} process(es), this run has {world_size}: "
-            "the rest of the run draws other batches than the uninterrupted run would")
+        log(
+            f"{last} was written by {extra.get('processes', 1)} process(es), this run has {world_size}: "
+            "the rest of the run draws other batches than the uninterrupted run would"
+        )
     if extra.get("settings") != run.settings:
         raise TrainingError(f"{last}: was written with a different config; resume with the same one or a new `out`")
     run.model.load_state_dict(state.state_dict)
@@ -266,8 +281,10 @@ def start_fresh(run: Run, log, initial: Checkpoint | None = None) -> None:
         run.mean, run.std = start.mean, start.std
     else:
         run.mean, run.std = channel_mean_std(run.train_set)
-    log(f"{len(run.train_set)} training frames, {len(run.val_set) if run.val_set else 0} validation frames; "
-        f"mean {', '.join(f'{v:.4f}' for v in run.mean)}, std {', '.join(f'{v:.4f}' for v in run.std)} (RGB)")
+    log(
+        f"{len(run.train_set)} training frames, {len(run.val_set) if run.val_set else 0} validation frames; "
+        f"mean {', '.join(f'{v:.4f}' for v in run.mean)}, std {', '.join(f'{v:.4f}' for v in run.std)} (RGB)"
+    )
 
 
 def save(run: Run, path: Path, done: tuple[int, int] | None = None) -> None:
@@ -278,9 +295,14 @@ def save(run: Run, path: Path, done: tuple[int, int] | None = None) -> None:
     extra = {}
     if done is not None:
         extra = {
-            "settings": run.settings, "stage": done[0], "epoch": done[1], "history": run.history,
-            "stage1_optimizer": run.stage1_opt.state_dict(), "schedule": run.schedule.state_dict(),
-            "stage2_optimizer": run.stage2_opt.state_dict(), "processes": distributed.placement().world_size,
+            "settings": run.settings,
+            "stage": done[0],
+            "epoch": done[1],
+            "history": run.history,
+            "stage1_optimizer": run.stage1_opt.state_dict(),
+            "schedule": run.schedule.state_dict(),
+            "stage2_optimizer": run.stage2_opt.state_dict(),
+            "processes": distributed.placement().world_size,
         }
     if not distributed.placement().is_main:
         return
@@ -289,8 +311,10 @@ def save(run: Run, path: Path, done: tuple[int, int] | None = None) -> None:
 
 def train_stages(run: Run, config: TrainConfig, last: Path, log) -> None:
     """The epochs left of both stages; each ends with a checkpoint at `last` that --resume continues from."""
-    plan = ((1, config.stage1.epochs, run.stage1_opt, run_epoch_stage1),
-            (2, config.stage2.epochs, run.stage2_opt, run_epoch_stage2))
+    plan = (
+        (1, config.stage1.epochs, run.stage1_opt, run_epoch_stage1),
+        (2, config.stage2.epochs, run.stage2_opt, run_epoch_stage2),
+    )
     for stage, epochs, optimizer, run_epoch in plan:
         if stage < run.stage:
             continue
@@ -305,8 +329,10 @@ def train_stages(run: Run, config: TrainConfig, last: Path, log) -> None:
                 run.schedule.step()
             run.history.append({"stage": stage, "epoch": e + 1, "loss": loss})
             report = validate(run.model, run.val_set, run.mean, run.std, config.batch_size, stage)
-            log(f"stage {stage} epoch {e + 1}/{epochs}: {'MSE' if stage == 1 else 'NLL'} {loss:.4f}"
-                f"{', ' + report if report else ''} ({time.perf_counter() - started:.0f} s)")
+            log(
+                f"stage {stage} epoch {e + 1}/{epochs}: {'MSE' if stage == 1 else 'NLL'} {loss:.4f}"
+                f"{', ' + report if report else ''} ({time.perf_counter() - started:.0f} s)"
+            )
             save(run, last, done=(stage, e + 1))
         run.stage, run.epoch = stage + 1, 0
 

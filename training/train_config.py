@@ -82,12 +82,19 @@ def _build(cls, values: dict, where: str):
         raise TrainingError(f"{where}: unknown key(s) {', '.join(unknown)}; known: {', '.join(known)}")
     kwargs = {}
     for name, value in values.items():
-        default = known[name].default_factory() if known[name].default_factory is not dataclasses.MISSING else known[name].default
+        default = (
+            known[name].default_factory()
+            if known[name].default_factory is not dataclasses.MISSING
+            else known[name].default
+        )
         if dataclasses.is_dataclass(default):
             kwargs[name] = _build(type(default), value, f"{where}.{name}")
         elif isinstance(default, tuple):
-            if (not isinstance(value, (list, tuple)) or len(value) != len(default)
-                    or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)):
+            if (
+                not isinstance(value, (list, tuple))
+                or len(value) != len(default)
+                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+            ):
                 raise TrainingError(f"{where}.{name}: expected {len(default)} numbers [low, high], found {value!r}")
             kwargs[name] = tuple(type(d)(v) for d, v in zip(default, value))
         elif isinstance(default, bool):
@@ -127,12 +134,21 @@ def load_config(path: str | Path) -> TrainConfig:
     if config.batch_size < 1 or config.stage1.epochs < 0 or config.stage2.epochs < 0:
         raise TrainingError(f"{path}: batch_size must be >= 1 and epochs >= 0")
     camera = config.augment.camera
-    if not (0.0 <= camera.p <= 1.0 and 0.0 <= camera.p_degrade <= 1.0 and 1 <= camera.jpeg_quality[0]
-            <= camera.jpeg_quality[1] <= 100 and 0 < camera.exposure[0] <= camera.exposure[1]
-            and 0 < camera.gamma[0] <= camera.gamma[1] and min(camera.noise, camera.blur, camera.shake) >= 0
-            and camera.blur <= 8 and camera.shake <= 16 and config.stage1.consistency >= 0):
-        raise TrainingError(f"{path}: augment.camera: probabilities in [0, 1], ranges [low, high] with 0 < low, "
-                            "JPEG quality 1-100, noise, blur (<= 8) and shake (<= 16) >= 0; stage1.consistency >= 0")
+    if not (
+        0.0 <= camera.p <= 1.0
+        and 0.0 <= camera.p_degrade <= 1.0
+        and 1 <= camera.jpeg_quality[0] <= camera.jpeg_quality[1] <= 100
+        and 0 < camera.exposure[0] <= camera.exposure[1]
+        and 0 < camera.gamma[0] <= camera.gamma[1]
+        and min(camera.noise, camera.blur, camera.shake) >= 0
+        and camera.blur <= 8
+        and camera.shake <= 16
+        and config.stage1.consistency >= 0
+    ):
+        raise TrainingError(
+            f"{path}: augment.camera: probabilities in [0, 1], ranges [low, high] with 0 < low, "
+            "JPEG quality 1-100, noise, blur (<= 8) and shake (<= 16) >= 0; stage1.consistency >= 0"
+        )
     return config
 
 

@@ -32,7 +32,15 @@ from siwnet.web.http_server import WebRequestError
 # camera (TL, TR, BR, BL), as shares of the frame's width and height.
 STARTING_ROI = np.array([[0.3745, 0.6592], [0.6547, 0.6592], [0.8922, 0.9355], [0.1372, 0.9355]])
 GROUND_FIELDS = ("height_m", "near", "far", "left", "right", "pitch_deg", "roll_deg", "yaw_deg")
-GROUND_DEFAULTS = {"near": 6.5, "far": 17.5, "left": 2.0, "right": 2.0, "pitch_deg": 0.0, "roll_deg": 0.0, "yaw_deg": 0.0}
+GROUND_DEFAULTS = {
+    "near": 6.5,
+    "far": 17.5,
+    "left": 2.0,
+    "right": 2.0,
+    "pitch_deg": 0.0,
+    "roll_deg": 0.0,
+    "yaw_deg": 0.0,
+}
 CORNER_NAMES = ("TL", "TR", "BR", "BL")
 
 
@@ -40,24 +48,42 @@ def camera_info_of(calibration: Calibration) -> CameraInfo | None:
     """The intrinsics part of a calibration (None without a camera matrix)."""
     if calibration.camera_matrix is None:
         return None
-    return CameraInfo(calibration.image_width, calibration.image_height, calibration.camera_name,
-                      calibration.camera_matrix, calibration.distortion_model, calibration.distortion_coefficients,
-                      dict(calibration.extra))
+    return CameraInfo(
+        calibration.image_width,
+        calibration.image_height,
+        calibration.camera_name,
+        calibration.camera_matrix,
+        calibration.distortion_model,
+        calibration.distortion_coefficients,
+        dict(calibration.extra),
+    )
 
 
 class CalibrationEditor:
     """Thread-safe: the server answers requests on several threads."""
 
-    def __init__(self, frame: np.ndarray, output: Path, may_replace: bool = False,
-                 calibration: Calibration | None = None, camera_info: CameraInfo | None = None,
-                 bev_size: tuple[int, int] | None = None):
+    def __init__(
+        self,
+        frame: np.ndarray,
+        output: Path,
+        may_replace: bool = False,
+        calibration: Calibration | None = None,
+        camera_info: CameraInfo | None = None,
+        bev_size: tuple[int, int] | None = None,
+    ):
         self.frame = frame
         self.output = Path(output)
         self.may_replace = may_replace
-        self.camera_info = camera_info if camera_info is not None else (
-            camera_info_of(calibration) if calibration is not None else None)
-        self.camera_name = calibration.camera_name if calibration is not None else (
-            camera_info.camera_name if camera_info is not None else "camera")
+        self.camera_info = (
+            camera_info
+            if camera_info is not None
+            else (camera_info_of(calibration) if calibration is not None else None)
+        )
+        self.camera_name = (
+            calibration.camera_name
+            if calibration is not None
+            else (camera_info.camera_name if camera_info is not None else "camera")
+        )
         self.bev_size = tuple(calibration.bev_size) if calibration is not None else (bev_size or (324, 324))
         self._lock = threading.Lock()
         # The one file a save may replace: with --force the file at OUT when the page started,
@@ -88,15 +114,18 @@ class CalibrationEditor:
             raise WebRequestError('expected {"points": [[x, y], [x, y], [x, y], [x, y]]} (TL, TR, BR, BL)')
         points = _four_points(body[key], key)
         if key == "frame_points" and self.camera_info is not None:
-            points = lens.image_from_frame_points(self.camera_info.camera_matrix,
-                                                  self.camera_info.distortion_coefficients, points)
+            points = lens.image_from_frame_points(
+                self.camera_info.camera_matrix, self.camera_info.distortion_coefficients, points
+            )
         return self._replace(lambda: self._from_points(points))
 
     def set_ground(self, body) -> dict:
         """PUT /api/ground: {"height_m", "near", "far", "left", "right", "pitch_deg", "roll_deg", "yaw_deg"}."""
         if self.camera_info is None:
-            raise WebRequestError("ground geometry needs the camera's intrinsics; start the page with a "
-                                  "camera_info file or a calibration that has a camera matrix")
+            raise WebRequestError(
+                "ground geometry needs the camera's intrinsics; start the page with a "
+                "camera_info file or a calibration that has a camera matrix"
+            )
         if not isinstance(body, dict):
             raise WebRequestError(f"expected an object with {', '.join(GROUND_FIELDS)}")
         unknown = sorted(set(body) - set(GROUND_FIELDS))
@@ -106,14 +135,26 @@ class CalibrationEditor:
         if "height_m" not in values:
             raise WebRequestError("height_m: missing; expected the camera height above the road in metres")
         values = {name: json_number(values[name], name) for name in GROUND_FIELDS}
-        return self._replace(lambda: calibration_from_ground(
-            self.camera_info, values["height_m"], values["near"], values["far"], values["left"], values["right"],
-            values["pitch_deg"], values["roll_deg"], values["yaw_deg"], self.bev_size))
+        return self._replace(
+            lambda: calibration_from_ground(
+                self.camera_info,
+                values["height_m"],
+                values["near"],
+                values["far"],
+                values["left"],
+                values["right"],
+                values["pitch_deg"],
+                values["roll_deg"],
+                values["yaw_deg"],
+                self.bev_size,
+            )
+        )
 
     def _from_points(self, points: np.ndarray) -> Calibration:
         height, width = self.frame.shape[:2]
-        calibration = calibration_from_points((width, height), points, self.bev_size, self.camera_name,
-                                              self.camera_info, source="the ROI")
+        calibration = calibration_from_points(
+            (width, height), points, self.bev_size, self.camera_name, self.camera_info, source="the ROI"
+        )
         calibration.camera_name = self.camera_name
         return calibration
 
@@ -168,7 +209,9 @@ class CalibrationEditor:
             "has_distortion": calibration.has_distortion,
             "mode": "ground" if calibration.ground_roi_m is not None else "points",
             "points": _rounded(calibration.roi_image_points),
-            "frame_points": _rounded(calibration.frame_from_bev_points(geometry.bev_corner_points(calibration.bev_size))),
+            "frame_points": _rounded(
+                calibration.frame_from_bev_points(geometry.bev_corner_points(calibration.bev_size))
+            ),
             "frame_outline": _rounded(calibration.frame_from_bev_points(bev_outline(calibration.bev_size, 24))),
             "ground": self._ground_now() or None,
             "check": check_figures(calibration),
@@ -210,14 +253,17 @@ class CalibrationEditor:
             self.saved = str(self.output)
             return self._state()
 
-
     def _not_replaced(self) -> str:
         if self._written:
-            return (f"not saved: {self.output} was changed by another program since this page saved it; "
-                    "move that file away to save here, or save to another file")
+            return (
+                f"not saved: {self.output} was changed by another program since this page saved it; "
+                "move that file away to save here, or save to another file"
+            )
         if self.may_replace:
-            return (f"not saved: {self.output} was changed by another program since this page started; "
-                    "move that file away to save here, or restart the page")
+            return (
+                f"not saved: {self.output} was changed by another program since this page started; "
+                "move that file away to save here, or restart the page"
+            )
         return f"not saved: {self.output} exists and this page was not allowed to replace it"
 
 
@@ -236,11 +282,16 @@ def check_figures(calibration: Calibration) -> dict:
     warnings = [
         f"the far edge is upsampled {1 / value:.1f}x {name} ({value:.2f} frame px per BEV px); "
         "detail there is limited by the camera, not by the BEV"
-        for name, value in (("across", far_along), ("in depth", far_across)) if value < 1
+        for name, value in (("across", far_along), ("in depth", far_across))
+        if value < 1
     ]
     return {
-        "sampling": {"near_across": round(near_along, 3), "near_in_depth": round(near_across, 3),
-                     "far_across": round(far_along, 3), "far_in_depth": round(far_across, 3)},
+        "sampling": {
+            "near_across": round(near_along, 3),
+            "near_in_depth": round(near_across, 3),
+            "far_across": round(far_along, 3),
+            "far_in_depth": round(far_across, 3),
+        },
         "antialias_subsamples": list(supersampling_for(calibration)),
         "roi_area_px": round(area, 1),
         "roi_share": round(area / (calibration.image_width * calibration.image_height), 4),
@@ -273,8 +324,11 @@ def _not_a_number(value: object) -> str | None:
 
 def _four_points(value: object, key: str) -> np.ndarray:
     form = f"{key}: expected four [x, y] number pairs (TL, TR, BR, BL)"
-    if not isinstance(value, list) or len(value) != 4 or not all(
-            isinstance(row, list) and len(row) == 2 for row in value):
+    if (
+        not isinstance(value, list)
+        or len(value) != 4
+        or not all(isinstance(row, list) and len(row) == 2 for row in value)
+    ):
         raise WebRequestError(form)
     for i, row in enumerate(value):
         for j, v in enumerate(row):

@@ -1,9 +1,9 @@
 """The routes of the calibration page (`siwnet calibrate web`): the page's files and its JSON API.
 
-    GET  /                  the page              GET  /api/calibration   the state (JSON)
-    PUT  /api/roi           four corners          PUT  /api/ground        the ground geometry
-    GET  /api/bev.png       the BEV of the frame  GET  /api/frame.jpg     the frame
-    POST /api/save          write the output file
+GET  /                  the page              GET  /api/calibration   the state (JSON)
+PUT  /api/roi           four corners          PUT  /api/ground        the ground geometry
+GET  /api/bev.png       the BEV of the frame  GET  /api/frame.jpg     the frame
+POST /api/save          write the output file
 """
 
 from __future__ import annotations

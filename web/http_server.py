@@ -29,8 +29,11 @@ import numpy as np
 from siwnet.web.page_access import LOGIN_PATH, PageAccess
 
 MAX_BODY_BYTES = 64 * 1024  # the largest request body the API takes; its JSON is a few hundred bytes
-CONTENT_TYPES = {".html": "text/html; charset=utf-8", ".css": "text/css; charset=utf-8",
-                 ".js": "text/javascript; charset=utf-8"}
+CONTENT_TYPES = {
+    ".html": "text/html; charset=utf-8",
+    ".css": "text/css; charset=utf-8",
+    ".js": "text/javascript; charset=utf-8",
+}
 
 
 class WebRequestError(ValueError):
@@ -66,7 +69,7 @@ Handler = Callable[[Request], Response]
 def page_file(name: str) -> Response:
     """One of the files shipped in this package (calibration.html, stream.js, ...)."""
     data = resources.files("siwnet.web").joinpath(name).read_bytes()
-    return Response(data, CONTENT_TYPES[name[name.rfind("."):]])
+    return Response(data, CONTENT_TYPES[name[name.rfind(".") :]])
 
 
 def _favicon() -> bytes:
@@ -102,8 +105,10 @@ class PageServer(ThreadingHTTPServer):
         dropped quietly: socketserver would print a traceback among the records' summary."""
         error = sys.exc_info()[1]
         if not isinstance(error, ConnectionError):
-            print(f"page server: a request from {client_address[0]} failed ({type(error).__name__}: {error})",
-                  file=sys.stderr)
+            print(
+                f"page server: a request from {client_address[0]} failed ({type(error).__name__}: {error})",
+                file=sys.stderr,
+            )
 
     @property
     def url(self) -> str:
@@ -112,8 +117,9 @@ class PageServer(ThreadingHTTPServer):
 
     def start(self) -> PageServer:
         """Serve on a background thread (daemon: it never keeps the process alive)."""
-        self._thread = threading.Thread(target=self.serve_forever, kwargs={"poll_interval": 0.2},
-                                        name="page-server", daemon=True)
+        self._thread = threading.Thread(
+            target=self.serve_forever, kwargs={"poll_interval": 0.2}, name="page-server", daemon=True
+        )
         self._thread.start()
         return self
 
@@ -139,7 +145,7 @@ LOOPBACK_NAMES = ("localhost", "127.0.0.1", "::1")
 def _host_name(header: str) -> str:
     """The host of a Host header, without its port: "127.0.0.1:8765" -> "127.0.0.1", "[::1]:80" -> "::1"."""
     if header.startswith("["):
-        return header[1:header.find("]")] if "]" in header else header
+        return header[1 : header.find("]")] if "]" in header else header
     return header.rsplit(":", 1)[0] if header.count(":") == 1 else header
 
 
@@ -162,8 +168,10 @@ class _RequestHandler(BaseHTTPRequestHandler):
         except WebRequestError as error:
             response = Response.json({"error": str(error)}, error.status)
         except Exception as error:  # a handler's bug must not kill the server or show a traceback
-            response = Response.json({"error": f"the server could not answer ({type(error).__name__}: {error})"},
-                                     HTTPStatus.INTERNAL_SERVER_ERROR)
+            response = Response.json(
+                {"error": f"the server could not answer ({type(error).__name__}: {error})"},
+                HTTPStatus.INTERNAL_SERVER_ERROR,
+            )
         if response.status in (HTTPStatus.REQUEST_ENTITY_TOO_LARGE, HTTPStatus.UNAUTHORIZED):
             self.close_connection = True  # its body was never read
         try:
@@ -203,15 +211,25 @@ class _RequestHandler(BaseHTTPRequestHandler):
         if method == "GET" and path == LOGIN_PATH:
             cookie = access.login((query.get("code") or [""])[0])
             if cookie is not None:
-                return Response(b"", "text/plain", HTTPStatus.SEE_OTHER,
-                                (("Location", "/"), ("Set-Cookie", cookie), ("Referrer-Policy", "no-referrer")))
+                return Response(
+                    b"",
+                    "text/plain",
+                    HTTPStatus.SEE_OTHER,
+                    (("Location", "/"), ("Set-Cookie", cookie), ("Referrer-Policy", "no-referrer")),
+                )
         elif access.allows(self.headers.get("Authorization"), self.headers.get("Cookie")):
             return None
-        message = ("this link was used already or is not the current one: use the newest link the command printed"
-                   if path == LOGIN_PATH else
-                   "this page needs its token: open the link the command printed, or send Authorization: Bearer TOKEN")
-        return Response(json.dumps({"error": message}).encode("utf-8"), "application/json", HTTPStatus.UNAUTHORIZED,
-                        (("WWW-Authenticate", 'Bearer realm="siwnet"'),))
+        message = (
+            "this link was used already or is not the current one: use the newest link the command printed"
+            if path == LOGIN_PATH
+            else "this page needs its token: open the link the command printed, or send Authorization: Bearer TOKEN"
+        )
+        return Response(
+            json.dumps({"error": message}).encode("utf-8"),
+            "application/json",
+            HTTPStatus.UNAUTHORIZED,
+            (("WWW-Authenticate", 'Bearer realm="siwnet"'),),
+        )
 
     def _body(self, method: str):
         length_text = self.headers.get("Content-Length") or "0"
@@ -219,14 +237,17 @@ class _RequestHandler(BaseHTTPRequestHandler):
             raise WebRequestError("Content-Length: expected a number of bytes")
         length = int(length_text)
         if length > MAX_BODY_BYTES:
-            raise WebRequestError(f"request body of {length} bytes; expected at most {MAX_BODY_BYTES}",
-                                  HTTPStatus.REQUEST_ENTITY_TOO_LARGE)
+            raise WebRequestError(
+                f"request body of {length} bytes; expected at most {MAX_BODY_BYTES}",
+                HTTPStatus.REQUEST_ENTITY_TOO_LARGE,
+            )
         data = self.rfile.read(length) if length else b""
         if method == "GET":
             return None
         if (self.headers.get("Content-Type") or "").split(";")[0].strip() != "application/json":
-            raise WebRequestError("expected a JSON body (Content-Type: application/json)",
-                                  HTTPStatus.UNSUPPORTED_MEDIA_TYPE)
+            raise WebRequestError(
+                "expected a JSON body (Content-Type: application/json)", HTTPStatus.UNSUPPORTED_MEDIA_TYPE
+            )
         try:
             return json.loads(data.decode("utf-8")) if data else None
         except (UnicodeDecodeError, ValueError):

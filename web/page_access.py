@@ -59,8 +59,10 @@ def read_token(path: str | os.PathLike[str]) -> str:
     except UnicodeDecodeError:
         raise TokenFileError(f"{path}: expected a token of printable ASCII characters") from None
     if len(token) < MIN_TOKEN_CHARACTERS or not all(33 <= ord(c) < 127 for c in token):
-        raise TokenFileError(f"{path}: expected one token of at least {MIN_TOKEN_CHARACTERS} printable "
-                             "characters, no spaces (e.g. `openssl rand -hex 32 > FILE`)")
+        raise TokenFileError(
+            f"{path}: expected one token of at least {MIN_TOKEN_CHARACTERS} printable "
+            "characters, no spaces (e.g. `openssl rand -hex 32 > FILE`)"
+        )
     return token
 
 
@@ -116,8 +118,10 @@ def page_lines(url: str, host: str, token_file: Path, access: PageAccess, name: 
     """What a command prints when its page serves with a token: the warning (off loopback) and the link."""
     lines = []
     if not is_loopback(host):
-        lines.append(f"warning: the {name} listens on {host}, which other machines reach: every request needs the "
-                     f"token of {token_file}; it is plain HTTP, so put TLS in front of it (a reverse proxy)")
+        lines.append(
+            f"warning: the {name} listens on {host}, which other machines reach: every request needs the "
+            f"token of {token_file}; it is plain HTTP, so put TLS in front of it (a reverse proxy)"
+        )
     lines.append(f"{name}: one-time login link {login_link(url, access.code)}")
     return lines
 

@@ -1,7 +1,7 @@
 """The routes of the stream page (`siwnet-stream --http`): the page's files and its JSON API.
 
-    GET /               the page                 GET /api/latest     the newest record (JSON line schema)
-    GET /api/history    the last minutes' records GET /api/frame.jpg  the newest annotated frame
+GET /               the page                 GET /api/latest     the newest record (JSON line schema)
+GET /api/history    the last minutes' records GET /api/frame.jpg  the newest annotated frame
 """
 
 from __future__ import annotations

@@ -66,9 +66,13 @@ class StreamWatch:
         with self._lock:
             items = [(t, record) for t, record in self._history if record.seq > after]
             estimated = self._estimated[0].seq if self._estimated is not None else None
-        return {"now": round(time.monotonic(), 3), "span_s": self.history_s, "estimated_seq": estimated,
-                "interval_level": self.estimator.contract.interval_level,
-                "records": [{**record.as_dict(), "t": round(t, 3)} for t, record in items]}
+        return {
+            "now": round(time.monotonic(), 3),
+            "span_s": self.history_s,
+            "estimated_seq": estimated,
+            "interval_level": self.estimator.contract.interval_level,
+            "records": [{**record.as_dict(), "t": round(t, 3)} for t, record in items],
+        }
 
     def frame_jpeg(self) -> bytes:
         """GET /api/frame.jpg: the newest estimated frame with its ROI, BEV and gauge (batch/render.py)."""
@@ -87,8 +91,9 @@ class StreamWatch:
             if self._closed:
                 raise WebRequestError("the stream has stopped", 503)
             now = time.monotonic()
-            if self._picture is None or (self._picture[0] != record.seq
-                                         and now - self._rendered_at >= self.render_interval_s):
+            if self._picture is None or (
+                self._picture[0] != record.seq and now - self._rendered_at >= self.render_interval_s
+            ):
                 self._rendered_at = now
                 self._picture = (record.seq, self._render(record, frame))
                 self.renders += 1

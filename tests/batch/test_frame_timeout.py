@@ -28,16 +28,24 @@ def loop_model(contract_model, tmp_path):
     """friction = a Loop's count from 0, run 10^9 x (the brightest frame's mean pixel - 100) / 255 times
     (0 if darker)."""
     constant = lambda name, kind, value: helper.make_node(  # noqa: E731
-        "Constant", [], [name], value=helper.make_tensor(name, kind, [], [value]))
+        "Constant", [], [name], value=helper.make_tensor(name, kind, [], [value])
+    )
     body = helper.make_graph(
-        [helper.make_node("Identity", ["cond_in"], ["cond_out"]), constant("one", TensorProto.FLOAT, 1.0),
-         helper.make_node("Add", ["count_in", "one"], ["count_out"])],
+        [
+            helper.make_node("Identity", ["cond_in"], ["cond_out"]),
+            constant("one", TensorProto.FLOAT, 1.0),
+            helper.make_node("Add", ["count_in", "one"], ["count_out"]),
+        ],
         "count",
-        [helper.make_tensor_value_info("i", TensorProto.INT64, []),
-         helper.make_tensor_value_info("cond_in", TensorProto.BOOL, []),
-         helper.make_tensor_value_info("count_in", TensorProto.FLOAT, ["N"])],
-        [helper.make_tensor_value_info("cond_out", TensorProto.BOOL, []),
-         helper.make_tensor_value_info("count_out", TensorProto.FLOAT, ["N"])],
+        [
+            helper.make_tensor_value_info("i", TensorProto.INT64, []),
+            helper.make_tensor_value_info("cond_in", TensorProto.BOOL, []),
+            helper.make_tensor_value_info("count_in", TensorProto.FLOAT, ["N"]),
+        ],
+        [
+            helper.make_tensor_value_info("cond_out", TensorProto.BOOL, []),
+            helper.make_tensor_value_info("count_out", TensorProto.FLOAT, ["N"]),
+        ],
     )
     nodes = [
         helper.make_node("Cast", [INPUT_NAME], ["pixels"], to=TensorProto.FLOAT),
@@ -52,7 +60,8 @@ def loop_model(contract_model, tmp_path):
         helper.make_node("Cast", ["trips_float"], ["trips"], to=TensorProto.INT64),
         constant("go_on", TensorProto.BOOL, True),
         helper.make_node("Loop", ["trips", "go_on", "zero"], ["friction"], body=body),
-        constant("tenth", TensorProto.FLOAT, 0.1), constant("fifth", TensorProto.FLOAT, 0.2),
+        constant("tenth", TensorProto.FLOAT, 0.1),
+        constant("fifth", TensorProto.FLOAT, 0.2),
         helper.make_node("Add", ["friction", "tenth"], ["sigma"]),
         helper.make_node("Identity", ["friction"], ["lower"]),
         helper.make_node("Add", ["friction", "fifth"], ["upper"]),
@@ -75,13 +84,26 @@ def frames(tmp_path):
     return folder
 
 
-def test_a_model_that_never_returns_gives_an_error_row_and_the_run_goes_on(frames, loop_model, small_camera_path,
-                                                                          tmp_path):
+def test_a_model_that_never_returns_gives_an_error_row_and_the_run_goes_on(
+    frames, loop_model, small_camera_path, tmp_path
+):
     output = tmp_path / "results.csv"
     # 10^9 loop iterations would take many minutes: the bright frame's error row says it was stopped.
-    code = infer.main([str(frames), "--model", str(loop_model), "--skip-self-test", "--calib", str(small_camera_path),
-                       "-o", str(output),
-                       "--frame-timeout", "0.5", "-q"])
+    code = infer.main(
+        [
+            str(frames),
+            "--model",
+            str(loop_model),
+            "--skip-self-test",
+            "--calib",
+            str(small_camera_path),
+            "-o",
+            str(output),
+            "--frame-timeout",
+            "0.5",
+            "-q",
+        ]
+    )
     with open(output, newline="") as stream:
         rows = {row["image"].rsplit("/", 1)[-1]: row for row in csv.DictReader(stream)}
     assert code == 1
@@ -121,8 +143,9 @@ class IgnoresTerminate:
         return self.session.run(names, feeds)
 
 
-def test_a_run_that_cannot_be_stopped_ends_the_run_with_a_message(frames, loop_model, tmp_path, monkeypatch,
-                                                                  small_camera_path):
+def test_a_run_that_cannot_be_stopped_ends_the_run_with_a_message(
+    frames, loop_model, tmp_path, monkeypatch, small_camera_path
+):
     monkeypatch.setattr(frame_timeout, "STUCK_GRACE_SECONDS", 0.5)
     estimator = FrictionEstimator(loop_model, small_camera_path, self_test=False)
     stuck = IgnoresTerminate(estimator.session)
@@ -148,11 +171,13 @@ def test_the_fleet_s_scorer_stops_a_model_run_over_its_limit(frames, loop_model,
     from siwnet.calibration.reading import load_calibration
     from siwnet.fleet.scoring import FrameScorer, rows_from_columns
 
-    scorer = FrameScorer(loop_model.read_bytes(), load_calibration(small_camera_path), frame_timeout=0.5,
-                         self_test=False)
+    scorer = FrameScorer(
+        loop_model.read_bytes(), load_calibration(small_camera_path), frame_timeout=0.5, self_test=False
+    )
     names = sorted(str(path) for path in frames.iterdir())
-    rows = rows_from_columns(scorer({"image": np.array(names, dtype=object),
-                                     "location": np.array(names, dtype=object)}))
+    rows = rows_from_columns(
+        scorer({"image": np.array(names, dtype=object), "location": np.array(names, dtype=object)})
+    )
     by_name = {row.name.rsplit("/", 1)[-1]: row for row in rows}
     assert by_name["a_dark.png"].status == "ok" and by_name["c_dark.png"].status == "ok"
     assert by_name["b_bright.png"].status == "error"

@@ -26,8 +26,9 @@ REDUCED_BEV_RATIO = 1.5
 @pytest.fixture(scope="module")
 def wide_frames(tmp_path_factory, write_frames):
     """Eight 1280x640 JPEGs of textures from fine to coarse."""
-    return write_frames(tmp_path_factory.mktemp("wide"), 8, size=(1280, 640), name="w{}", grain=(8, 16, 32, 64),
-                        noise=8, quality=90)
+    return write_frames(
+        tmp_path_factory.mktemp("wide"), 8, size=(1280, 640), name="w{}", grain=(8, 16, 32, 64), noise=8, quality=90
+    )
 
 
 @pytest.fixture(scope="module")
@@ -40,7 +41,9 @@ def small_frames(tmp_path_factory, write_frames):
 
 @pytest.mark.parametrize("batch_size,workers", [(1, 1), (1, 2), (3, 2), (4, 3)])
 @pytest.mark.slow
-def test_pipeline_equals_single_frames_with_full_decode(batch_size, workers, small_frames, onnx_model_path, small_camera_path):
+def test_pipeline_equals_single_frames_with_full_decode(
+    batch_size, workers, small_frames, onnx_model_path, small_camera_path
+):
     estimator = FrictionEstimator(onnx_model_path, small_camera_path, decode="full")
     inputs = [(path.name, path) for path in small_frames]
     results = list(run_pipeline(estimator, inputs, batch_size=batch_size, workers=workers))

@@ -35,28 +35,39 @@ def frames(repo_root, tmp_path):
 
 def camera_without_tracks(tmp_path):
     path = tmp_path / "no_tracks.yaml"
-    path.write_text("\n".join(line for line in DEFAULT_CAMERA.read_text().splitlines() if "wheel_tracks" not in line)
-                    + "\n")
+    path.write_text(
+        "\n".join(line for line in DEFAULT_CAMERA.read_text().splitlines() if "wheel_tracks" not in line) + "\n"
+    )
     return path
 
 
 def test_track_columns_follow_the_whole_roi_ones_which_stay_as_they_were(tracks_model, frames, tmp_path):
     path, _, _ = tracks_model
     plain, tracked = tmp_path / "plain.csv", tmp_path / "tracked.csv"
-    assert infer([str(frames), "--model", str(DEFAULT_MODEL), "--calib", str(DEFAULT_CAMERA), "-o", str(plain), "-q"]) == 1
+    assert (
+        infer([str(frames), "--model", str(DEFAULT_MODEL), "--calib", str(DEFAULT_CAMERA), "-o", str(plain), "-q"]) == 1
+    )
     assert infer([str(frames), "--model", str(path), "--calib", str(DEFAULT_CAMERA), "-o", str(tracked), "-q"]) == 1
     before, after = rows(plain), rows(tracked)
     assert before[0] == list(FIELDS) and after[0] == list(FIELDS) + list(TRACK_FIELDS)
-    assert TRACK_FIELDS == ("friction_left", "sigma_left", "lower_left", "upper_left",
-                            "friction_right", "sigma_right", "lower_right", "upper_right")
+    assert TRACK_FIELDS == (
+        "friction_left",
+        "sigma_left",
+        "lower_left",
+        "upper_left",
+        "friction_right",
+        "sigma_right",
+        "lower_right",
+        "upper_right",
+    )
     for old, new in zip(before[1:], after[1:]):
-        assert new[:len(FIELDS)] == old  # the whole-ROI numbers to the last digit
+        assert new[: len(FIELDS)] == old  # the whole-ROI numbers to the last digit
         if new[1] == "ok":
             for track in (0, 4):
-                friction, sigma, lower, upper = (float(v) for v in new[len(FIELDS) + track:len(FIELDS) + track + 4])
+                friction, sigma, lower, upper = (float(v) for v in new[len(FIELDS) + track : len(FIELDS) + track + 4])
                 assert 0 <= lower <= friction <= upper <= 1 and sigma > 0
         else:  # the broken frame: an error row with empty track cells, the others still ok
-            assert new[len(FIELDS):] == [""] * 8 and "z_broken" in new[0]
+            assert new[len(FIELDS) :] == [""] * 8 and "z_broken" in new[0]
     assert [r[1] for r in after[1:]] == ["ok", "ok", "ok", "error"]
 
 
@@ -99,6 +110,20 @@ def test_resume_keeps_the_track_columns(tracks_model, frames, tmp_path):
     infer([*argv, "--resume"])
     assert output.read_text() == complete
     # Resuming it with a whole-ROI model would mix two kinds of rows: refused, the file left as it was.
-    assert infer([str(frames), "--model", str(DEFAULT_MODEL), "--calib", str(DEFAULT_CAMERA), "-o", str(output),
-                  "-q", "--resume"]) == 2
+    assert (
+        infer(
+            [
+                str(frames),
+                "--model",
+                str(DEFAULT_MODEL),
+                "--calib",
+                str(DEFAULT_CAMERA),
+                "-o",
+                str(output),
+                "-q",
+                "--resume",
+            ]
+        )
+        == 2
+    )
     assert output.read_text() == complete

@@ -51,10 +51,28 @@ def script(repo_root):
 def quick_run(script, onnx_model_path, int8_model, checkpoint_path, frames_folder, small_camera_path, tmp_path_factory):
     output = tmp_path_factory.mktemp("results") / "RESULTS.md"
     done = subprocess.run(
-        [sys.executable, str(script), "--model", str(onnx_model_path), "--int8", str(int8_model),
-         "--checkpoint", str(checkpoint_path), "--frames", str(frames_folder), "--calib", str(small_camera_path),
-         "--engines", ENGINES, "--quick", "--output", str(output)],
-        capture_output=True, text=True, timeout=300,
+        [
+            sys.executable,
+            str(script),
+            "--model",
+            str(onnx_model_path),
+            "--int8",
+            str(int8_model),
+            "--checkpoint",
+            str(checkpoint_path),
+            "--frames",
+            str(frames_folder),
+            "--calib",
+            str(small_camera_path),
+            "--engines",
+            ENGINES,
+            "--quick",
+            "--output",
+            str(output),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
     )
     return done, output
 
@@ -127,9 +145,22 @@ def test_openvino_row_or_the_reason_it_is_missing(quick_run):
 
 def test_bad_arguments_exit_2_with_one_line(script, tmp_path, onnx_model_path):
     done = subprocess.run(
-        [sys.executable, str(script), "--model", str(onnx_model_path), "--int8", str(tmp_path / "absent.onnx"),
-         "--checkpoint", str(onnx_model_path), "--frames", str(tmp_path), "--quick"],
-        capture_output=True, text=True, timeout=60,
+        [
+            sys.executable,
+            str(script),
+            "--model",
+            str(onnx_model_path),
+            "--int8",
+            str(tmp_path / "absent.onnx"),
+            "--checkpoint",
+            str(onnx_model_path),
+            "--frames",
+            str(tmp_path),
+            "--quick",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert done.returncode == 2 and "--int8" in done.stderr and "does not exist" in done.stderr
     assert len(done.stderr.strip().splitlines()) == 1

@@ -66,10 +66,13 @@ def homography(data):
 
 
 H = VALID["siwnet"]["bev_from_image"]["data"]
-BILLION_LAUGHS = "\n".join(
-    ['a: &a ["lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol"]']
-    + [f"{chr(98 + i)}: &{chr(98 + i)} [{', '.join(['*' + chr(97 + i)] * 9)}]" for i in range(8)]
-) + "\n"
+BILLION_LAUGHS = (
+    "\n".join(
+        ['a: &a ["lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol", "lol"]']
+        + [f"{chr(98 + i)}: &{chr(98 + i)} [{', '.join(['*' + chr(97 + i)] * 9)}]" for i in range(8)]
+    )
+    + "\n"
+)
 
 # name -> (file content (text or bytes), text the one-line message must contain)
 CORPUS = {
@@ -99,17 +102,38 @@ CORPUS = {
     "width_is_negative": (mutated(set_path("image_width", -5)), "image_width"),
     "unknown_version": (mutated(set_path("siwnet.version", 2)), "siwnet.version: 2 is not supported"),
     "bev_size_zero": (mutated(set_path("siwnet.bev_size", [0, 324])), "siwnet.bev_size"),
-    "homography_wrong_rows": (mutated(set_path("siwnet.bev_from_image.rows", 2)), "siwnet.bev_from_image: rows 2, cols 3"),
+    "homography_wrong_rows": (
+        mutated(set_path("siwnet.bev_from_image.rows", 2)),
+        "siwnet.bev_from_image: rows 2, cols 3",
+    ),
     "homography_wrong_count": (mutated(set_path("siwnet.bev_from_image.data", H[:8])), "siwnet.bev_from_image.data"),
     "camera_matrix_4x4": (mutated(set_path("camera_matrix.cols", 4)), "camera_matrix: rows 3, cols 4"),
-    "camera_matrix_not_intrinsic": (mutated(set_path("camera_matrix.data", [1, 0, 0, 0, 1, 0, 0.1, 0, 1])), "camera_matrix"),
+    "camera_matrix_not_intrinsic": (
+        mutated(set_path("camera_matrix.data", [1, 0, 0, 0, 1, 0, 0.1, 0, 1])),
+        "camera_matrix",
+    ),
     "distortion_wrong_count": (mutated(set_path("distortion_coefficients.cols", 4)), "distortion_coefficients"),
-    "distortion_unknown_model": (mutated(set_path("distortion_model", "fisheye_magic")), "distortion_model: 'fisheye_magic'"),
+    "distortion_unknown_model": (
+        mutated(set_path("distortion_model", "fisheye_magic")),
+        "distortion_model: 'fisheye_magic'",
+    ),
     "homography_nan": (mutated(set_path("siwnet.bev_from_image.data", [float("nan")] + H[1:])), "is not finite"),
-    "point_infinite": (mutated(set_path("siwnet.roi_image_points", [[float("inf"), 675]] + VALID["siwnet"]["roi_image_points"][1:])), "is not finite"),
-    "point_is_text": (mutated(set_path("siwnet.roi_image_points", [["a", 675]] + VALID["siwnet"]["roi_image_points"][1:])), "expected a number"),
-    "three_points": (mutated(set_path("siwnet.roi_image_points", VALID["siwnet"]["roi_image_points"][:3])), "roi_image_points"),
-    "point_outside_image": (mutated(roi([[719, 675], [1257, 675], [1713, 1100], [263, 958]])), "outside the 1920x1024 image"),
+    "point_infinite": (
+        mutated(set_path("siwnet.roi_image_points", [[float("inf"), 675]] + VALID["siwnet"]["roi_image_points"][1:])),
+        "is not finite",
+    ),
+    "point_is_text": (
+        mutated(set_path("siwnet.roi_image_points", [["a", 675]] + VALID["siwnet"]["roi_image_points"][1:])),
+        "expected a number",
+    ),
+    "three_points": (
+        mutated(set_path("siwnet.roi_image_points", VALID["siwnet"]["roi_image_points"][:3])),
+        "roi_image_points",
+    ),
+    "point_outside_image": (
+        mutated(roi([[719, 675], [1257, 675], [1713, 1100], [263, 958]])),
+        "outside the 1920x1024 image",
+    ),
     "degenerate_roi": (mutated(roi([[700, 675], [1000, 675], [1300, 675], [263, 958]])), "degenerate"),
     "coincident_corners": (mutated(roi([[719, 675], [719, 675], [1713, 958], [263, 958]])), "degenerate"),
     "non_convex_roi": (mutated(roi([[719, 675], [1257, 675], [1713, 958], [1000, 700]])), "not convex"),
@@ -122,13 +146,25 @@ CORPUS = {
     "ground_roi_inverted": (mutated(set_path("siwnet.ground_roi_m.near", 20.0)), "0 < near < far"),
     "mount_below_road": (mutated(set_path("siwnet.mount.height_m", -1.0)), "siwnet.mount.height_m"),
     "mount_missing_height": (mutated(delete("siwnet.mount.height_m")), "siwnet.mount.height_m: missing"),
-    "tracks_not_a_mapping": (mutated(set_path("siwnet.wheel_tracks", [1.55, 0.5])), "siwnet.wheel_tracks: expected a mapping"),
-    "tracks_unknown_key": (mutated(set_path("siwnet.wheel_tracks.gauge_m", 1.5)), "siwnet.wheel_tracks.gauge_m: unknown key"),
+    "tracks_not_a_mapping": (
+        mutated(set_path("siwnet.wheel_tracks", [1.55, 0.5])),
+        "siwnet.wheel_tracks: expected a mapping",
+    ),
+    "tracks_unknown_key": (
+        mutated(set_path("siwnet.wheel_tracks.gauge_m", 1.5)),
+        "siwnet.wheel_tracks.gauge_m: unknown key",
+    ),
     "tracks_width_missing": (mutated(delete("siwnet.wheel_tracks.track_width_m")), "track_width_m: missing"),
     "tracks_width_is_text": (mutated(set_path("siwnet.wheel_tracks.track_width_m", "1.55")), "track_width_m: str"),
     "tracks_width_is_bool": (mutated(set_path("siwnet.wheel_tracks.track_width_m", True)), "track_width_m: bool"),
-    "tracks_width_nan": (mutated(set_path("siwnet.wheel_tracks.track_width_m", float("nan"))), "finite number of metres"),
-    "tracks_width_huge_integer": (mutated(set_path("siwnet.wheel_tracks.track_width_m", 10**400)), "beyond the float range"),
+    "tracks_width_nan": (
+        mutated(set_path("siwnet.wheel_tracks.track_width_m", float("nan"))),
+        "finite number of metres",
+    ),
+    "tracks_width_huge_integer": (
+        mutated(set_path("siwnet.wheel_tracks.track_width_m", 10**400)),
+        "beyond the float range",
+    ),
     "tracks_width_negative": (mutated(set_path("siwnet.wheel_tracks.track_width_m", -1.55)), "track_width_m: -1.55"),
     "tracks_strips_overlap": (mutated(set_path("siwnet.wheel_tracks.strip_width_m", 1.6)), "do not overlap"),
     "tracks_strip_too_thin": (mutated(set_path("siwnet.wheel_tracks.strip_width_m", 0.01)), "strip_width_m: 0.01"),

@@ -74,7 +74,9 @@ def test_ros_file_extended_in_place_keeps_its_keys(ros_file, tmp_path):
 
 def test_save_and_load_round_trip(tmp_path, camera_info_path):
     info = load_camera_info(camera_info_path)
-    original = calibration_from_ground(info, 1.3, 7.0, 16.0, 1.8, 2.2, pitch_deg=1.2, roll_deg=-0.4, yaw_deg=0.6, bev_size=(300, 320))
+    original = calibration_from_ground(
+        info, 1.3, 7.0, 16.0, 1.8, 2.2, pitch_deg=1.2, roll_deg=-0.4, yaw_deg=0.6, bev_size=(300, 320)
+    )
     path = tmp_path / "cam.yaml"
     save_calibration(original, path)
     loaded = load_calibration(path)
@@ -101,8 +103,23 @@ def test_bundled_camera_equals_the_example_and_is_reproduced_by_the_command(tmp_
     example = repo_root / "examples" / "camera.yaml"
     assert Path(DEFAULT_CAMERA).read_bytes() == example.read_bytes()
     output = tmp_path / "camera.yaml"
-    argv = ["ground", "--intrinsics", str(camera_info_path), "--height", "1.24", "--near", "6.5", "--far", "17.5",
-            "--left", "2", "--right", "2", "-o", str(output)]
+    argv = [
+        "ground",
+        "--intrinsics",
+        str(camera_info_path),
+        "--height",
+        "1.24",
+        "--near",
+        "6.5",
+        "--far",
+        "17.5",
+        "--left",
+        "2",
+        "--right",
+        "2",
+        "-o",
+        str(output),
+    ]
     assert calibrate(argv) == 0
     assert calibrate(["tracks", str(output), "--track-width", "1.55", "--strip-width", "0.5"]) == 0
     assert output.read_bytes() == example.read_bytes()

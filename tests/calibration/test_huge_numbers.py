@@ -31,21 +31,25 @@ def one_short_line(capsys) -> str:
     return err
 
 
-@pytest.mark.parametrize("pattern,number,message", [
-    (r"data: \[", HUGE, "camera_matrix.data[0]: <an integer of about 400 digits> is not finite"),
-    (r"data: \[", "-" + HUGE, "camera_matrix.data[0]: <an integer of about 400 digits> is not finite"),
-    (r"height_m: ", HUGE, "siwnet.mount.height_m: <an integer of about 400 digits> is not finite"),
-    (r"near: ", HUGE, "siwnet.ground_roi_m.near: <an integer of about 400 digits> is not finite"),
-    (r"image_width: ", HUGE, "image_width: <an integer of about 400 digits>; expected an integer from 1 to 16384"),
-    (r"bev_size: \[", HUGE, "siwnet.bev_size: [<an integer of about 400 digits>, 324]; expected [width, height]"),
-    (r"  rows: ", HUGE, "camera_matrix: rows <an integer of about 400 digits>, cols 3"),
-    (r"version: ", HUGE, "siwnet.version: <an integer of about 400 digits> is not supported"),
-    (r"data: \[", "1" * 5000, "holds a value that cannot be read (Exceeds the limit (4300 digits)"),
-])
+@pytest.mark.parametrize(
+    "pattern,number,message",
+    [
+        (r"data: \[", HUGE, "camera_matrix.data[0]: <an integer of about 400 digits> is not finite"),
+        (r"data: \[", "-" + HUGE, "camera_matrix.data[0]: <an integer of about 400 digits> is not finite"),
+        (r"height_m: ", HUGE, "siwnet.mount.height_m: <an integer of about 400 digits> is not finite"),
+        (r"near: ", HUGE, "siwnet.ground_roi_m.near: <an integer of about 400 digits> is not finite"),
+        (r"image_width: ", HUGE, "image_width: <an integer of about 400 digits>; expected an integer from 1 to 16384"),
+        (r"bev_size: \[", HUGE, "siwnet.bev_size: [<an integer of about 400 digits>, 324]; expected [width, height]"),
+        (r"  rows: ", HUGE, "camera_matrix: rows <an integer of about 400 digits>, cols 3"),
+        (r"version: ", HUGE, "siwnet.version: <an integer of about 400 digits> is not supported"),
+        (r"data: \[", "1" * 5000, "holds a value that cannot be read (Exceeds the limit (4300 digits)"),
+    ],
+)
 def test_calibrate_check_and_siwnet_infer_refuse_huge_integers(pattern, number, message, repo_root, tmp_path, capsys):
     camera = tmp_path / "camera.yaml"
-    camera.write_text(with_number((repo_root / "cameras" / "seeingthroughfog_stereo_left.yaml").read_text(),
-                                  pattern, number))
+    camera.write_text(
+        with_number((repo_root / "cameras" / "seeingthroughfog_stereo_left.yaml").read_text(), pattern, number)
+    )
     assert calibrate.main(["check", str(camera)]) == 2
     assert message in one_short_line(capsys)
     frame = tmp_path / "frame.png"

@@ -17,11 +17,17 @@ from siwnet.calibration.reading import load_calibration
 from siwnet.calibration.warp import BevWarp, supersampling_for
 from siwnet.cameras import DEFAULT_CAMERA
 
-RECTIFIED = CameraInfo(1920, 1024, "stereo_left", np.array([[2355.722801, 0, 988.138054], [0, 2355.722801, 508.051838], [0, 0, 1]]))
+RECTIFIED = CameraInfo(
+    1920, 1024, "stereo_left", np.array([[2355.722801, 0, 988.138054], [0, 2355.722801, 508.051838], [0, 0, 1]])
+)
 # The raw SeeingThroughFog camera, strong barrel distortion.
 RAW = CameraInfo(
-    1920, 1024, "stereo_left_raw", np.array([[2612.86, 0, 966.525], [0, 2612.86, 508.297], [0, 0, 1]]),
-    "plumb_bob", np.array([-0.567575, 0, 0, 0, 0]),
+    1920,
+    1024,
+    "stereo_left_raw",
+    np.array([[2612.86, 0, 966.525], [0, 2612.86, 508.297], [0, 0, 1]]),
+    "plumb_bob",
+    np.array([-0.567575, 0, 0, 0, 0]),
 )
 HEIGHT = 1.24
 
@@ -41,9 +47,13 @@ def ideal_bev(calibration, image_from_ground, texture, supersample=4) -> np.ndar
     width, height = calibration.bev_size
     texel_from_bev = texture.texel_from_ground @ np.linalg.inv(calibration.bev_from_image @ image_from_ground)
     offsets = (np.arange(supersample) + 0.5) / supersample - 0.5
-    grid_x, grid_y = np.meshgrid((np.arange(width)[:, None] + offsets).ravel(), (np.arange(height)[:, None] + offsets).ravel())
+    grid_x, grid_y = np.meshgrid(
+        (np.arange(width)[:, None] + offsets).ravel(), (np.arange(height)[:, None] + offsets).ravel()
+    )
     texel = geometry.apply_homography(texel_from_bev, np.stack([grid_x.ravel(), grid_y.ravel()], 1)).astype(np.float32)
-    samples = cv2.remap(texture.image, texel[:, 0].reshape(grid_x.shape), texel[:, 1].reshape(grid_x.shape), cv2.INTER_LINEAR)
+    samples = cv2.remap(
+        texture.image, texel[:, 0].reshape(grid_x.shape), texel[:, 1].reshape(grid_x.shape), cv2.INTER_LINEAR
+    )
     return cv2.resize(samples, (width, height), interpolation=cv2.INTER_AREA)
 
 
@@ -82,8 +92,12 @@ def test_warp_matches_warp_perspective_for_random_quads(seed):
     frame = smooth_frame((640, 480), seed)
     reference = cv2.warpPerspective(frame, calibration.bev_from_image, calibration.bev_size, flags=cv2.INTER_LINEAR)
     assert np.abs(BevWarp(calibration).warp(frame).astype(int) - reference).max() <= 1
-    barely = dataclasses.replace(calibration, camera_matrix=np.array([[500.0, 0, 320], [0, 500, 240], [0, 0, 1]]),
-                                 distortion_model="plumb_bob", distortion_coefficients=np.array([1e-12, 0, 0, 0, 0]))
+    barely = dataclasses.replace(
+        calibration,
+        camera_matrix=np.array([[500.0, 0, 320], [0, 500, 240], [0, 0, 1]]),
+        distortion_model="plumb_bob",
+        distortion_coefficients=np.array([1e-12, 0, 0, 0, 0]),
+    )
     assert np.abs(BevWarp(barely).warp(frame).astype(int) - reference).max() <= 1
 
 
@@ -106,7 +120,8 @@ def test_frame_of_another_size_is_refused_with_one_line():
 
 
 @pytest.mark.parametrize(
-    "frame", [np.zeros((1024, 1920), np.uint8), np.zeros((1024, 1920, 4), np.uint8), np.zeros((1024, 1920, 3), np.float32)]
+    "frame",
+    [np.zeros((1024, 1920), np.uint8), np.zeros((1024, 1920, 4), np.uint8), np.zeros((1024, 1920, 3), np.float32)],
 )
 def test_frame_that_is_not_bgr_uint8_is_refused(frame):
     with pytest.raises(FrameError, match="H x W x 3 uint8"):
@@ -131,7 +146,11 @@ def test_rendered_texture_warps_back_to_the_texture(camera):
     image_from_ground = geometry.image_from_ground(calibration.camera_matrix, HEIGHT)
     texture = road_texture(seed=1, grain=0.0)
     frame = draw_ground_frame(
-        calibration.image_size, image_from_ground, texture, calibration.camera_matrix, calibration.distortion_coefficients
+        calibration.image_size,
+        image_from_ground,
+        texture,
+        calibration.camera_matrix,
+        calibration.distortion_coefficients,
     )
     expected = ideal_bev(calibration, image_from_ground, texture)
     assert psnr(BevWarp(calibration).warp(frame), expected) > ROUND_TRIP_PSNR_DB
@@ -151,16 +170,24 @@ def test_antialiased_warp_is_closer_to_the_area_average_on_fine_texture():
     calibration = calibration_from_points(half.image_size, half.roi_image_points, (162, 162))
     assert supersampling_for(calibration) == (2, 2)
     frame = draw_ground_frame(
-        calibration.image_size, geometry.image_from_ground(half.camera_matrix, HEIGHT), road_texture(seed=2), supersample=3
+        calibration.image_size,
+        geometry.image_from_ground(half.camera_matrix, HEIGHT),
+        road_texture(seed=2),
+        supersample=3,
     )
     # Reference: 16x16 samples per BEV pixel, box-averaged = the area average of the frame.
     reference = BevWarp(calibration, antialias=True, supersample=(16, 16)).warp(frame)
     plain = psnr(BevWarp(calibration).warp(frame), reference)
     antialiased = psnr(BevWarp(calibration, antialias=True).warp(frame), reference)
     # The remap-table path gives the same anti-aliased BEV (within fixed-point rounding).
-    barely = dataclasses.replace(half, roi_image_points=calibration.roi_image_points, bev_from_image=calibration.bev_from_image,
-                                 bev_size=calibration.bev_size, distortion_model="plumb_bob",
-                                 distortion_coefficients=np.array([1e-12, 0, 0, 0, 0]))
+    barely = dataclasses.replace(
+        half,
+        roi_image_points=calibration.roi_image_points,
+        bev_from_image=calibration.bev_from_image,
+        bev_size=calibration.bev_size,
+        distortion_model="plumb_bob",
+        distortion_coefficients=np.array([1e-12, 0, 0, 0, 0]),
+    )
     with_tables = BevWarp(barely, antialias=True).warp(frame)
     assert np.abs(with_tables.astype(int) - BevWarp(calibration, antialias=True).warp(frame)).max() <= 2
     # Measured: plain 40.4 dB, anti-aliased 52.2 dB.
@@ -171,7 +198,9 @@ def test_antialiased_warp_is_closer_to_the_area_average_on_fine_texture():
 @pytest.mark.slow
 def test_reduced_decoding_with_the_scaled_calibration_gives_the_same_bev():
     calibration = calibration_from_ground(RECTIFIED, HEIGHT, 6.5, 17.5, 2.0, 2.0)
-    frame = draw_ground_frame(calibration.image_size, geometry.image_from_ground(RECTIFIED.camera_matrix, HEIGHT), road_texture(3))
+    frame = draw_ground_frame(
+        calibration.image_size, geometry.image_from_ground(RECTIFIED.camera_matrix, HEIGHT), road_texture(3)
+    )
     jpeg = cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, 95])[1]
     full = BevWarp(calibration, antialias=True).warp(cv2.imdecode(jpeg, cv2.IMREAD_COLOR))
     reduced_frame = cv2.imdecode(jpeg, cv2.IMREAD_REDUCED_COLOR_2)

@@ -38,8 +38,24 @@ def test_file_without_tracks_stays_valid():
 
 def test_tracks_on_a_ground_file_and_check_shows_them(tmp_path, capsys, camera_info_path):
     path = tmp_path / "cam.yaml"
-    assert calibrate(["ground", "--intrinsics", str(camera_info_path), "--height", "1.24", "--left", "2.5",
-                      "--right", "1.5", "-o", str(path)]) == 0
+    assert (
+        calibrate(
+            [
+                "ground",
+                "--intrinsics",
+                str(camera_info_path),
+                "--height",
+                "1.24",
+                "--left",
+                "2.5",
+                "--right",
+                "1.5",
+                "-o",
+                str(path),
+            ]
+        )
+        == 0
+    )
     assert calibrate(["tracks", str(path), "--track-width", "1.6", "--strip-width", "0.4"]) == 0
     calibration = load_calibration(path)
     left, right = track_columns(calibration, calibration.wheel_tracks).values()
@@ -49,13 +65,30 @@ def test_tracks_on_a_ground_file_and_check_shows_them(tmp_path, capsys, camera_i
     capsys.readouterr()
     assert calibrate(["check", str(path)]) == 0
     out = capsys.readouterr().out
-    assert "wheel tracks: 1.6 m apart, strips 0.4 m wide: left BEV columns 121.1 to 153.4; right BEV columns 250.3" in out
+    assert (
+        "wheel tracks: 1.6 m apart, strips 0.4 m wide: left BEV columns 121.1 to 153.4; right BEV columns 250.3" in out
+    )
 
 
 def test_tracks_on_a_points_file_need_the_roi_width(tmp_path, capsys):
     path = tmp_path / "points.yaml"
-    assert calibrate(["points", "--image-size", "1920x1024", "--points", "719,675", "1257,675", "1713,958",
-                      "263,958", "-o", str(path)]) == 0
+    assert (
+        calibrate(
+            [
+                "points",
+                "--image-size",
+                "1920x1024",
+                "--points",
+                "719,675",
+                "1257,675",
+                "1713,958",
+                "263,958",
+                "-o",
+                str(path),
+            ]
+        )
+        == 0
+    )
     before = path.read_bytes()
     capsys.readouterr()
     assert calibrate(["tracks", str(path), "--track-width", "1.55"]) == 2
@@ -70,13 +103,16 @@ def test_tracks_on_a_points_file_need_the_roi_width(tmp_path, capsys):
     assert np.mean(right) == pytest.approx((1.75 + 0.775) * per_m, abs=1e-9)
 
 
-@pytest.mark.parametrize(("argv", "expected"), [
-    (["--track-width", "nan"], "finite"),
-    (["--track-width", "5"], "track_width_m: 5"),
-    (["--track-width", "1.55", "--strip-width", "2"], "do not overlap"),
-    (["--track-width", "3.9"], "beyond the ROI"),
-    (["--track-width", "1.55", "--roi-width", "4"], "leave --roi-width out"),
-])
+@pytest.mark.parametrize(
+    ("argv", "expected"),
+    [
+        (["--track-width", "nan"], "finite"),
+        (["--track-width", "5"], "track_width_m: 5"),
+        (["--track-width", "1.55", "--strip-width", "2"], "do not overlap"),
+        (["--track-width", "3.9"], "beyond the ROI"),
+        (["--track-width", "1.55", "--roi-width", "4"], "leave --roi-width out"),
+    ],
+)
 def test_bad_track_values_are_refused_in_one_line_and_change_nothing(tmp_path, capsys, argv, expected):
     path = tmp_path / "cam.yaml"
     path.write_bytes(DEFAULT_CAMERA.read_bytes())

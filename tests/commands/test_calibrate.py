@@ -58,7 +58,16 @@ def convex_quads(draw):
 def test_points_stores_the_perspective_transform_of_opencv(points, bev):
     with tempfile.TemporaryDirectory() as folder:
         output = Path(folder) / "cam.yaml"
-        argv = ["points", "--image-size", "1920x1024", "--bev-size", f"{bev[0]}x{bev[1]}", "-o", str(output), "--points"]
+        argv = [
+            "points",
+            "--image-size",
+            "1920x1024",
+            "--bev-size",
+            f"{bev[0]}x{bev[1]}",
+            "-o",
+            str(output),
+            "--points",
+        ]
         argv += [f"{float(x)!r},{float(y)!r}" for x, y in points]
         assert calibrate(argv) == 0
         stored = load_calibration(output).bev_from_image
@@ -74,8 +83,23 @@ def test_points_stores_the_perspective_transform_of_opencv(points, bev):
 
 def test_ground_with_the_seeingthroughfog_numbers_lands_on_the_design_corners(tmp_path, camera_info_path):
     output = tmp_path / "cam.yaml"
-    argv = ["ground", "--intrinsics", str(camera_info_path), "--height", "1.24",
-            "--near", "6.5", "--far", "17.5", "--left", "2.0", "--right", "2.0", "-o", str(output)]
+    argv = [
+        "ground",
+        "--intrinsics",
+        str(camera_info_path),
+        "--height",
+        "1.24",
+        "--near",
+        "6.5",
+        "--far",
+        "17.5",
+        "--left",
+        "2.0",
+        "--right",
+        "2.0",
+        "-o",
+        str(output),
+    ]
     assert calibrate(argv) == 0
     calibration = load_calibration(output)
     assert np.abs(calibration.roi_image_points - DESIGN_CORNERS).max() < 2.0
@@ -91,7 +115,12 @@ def test_ground_mount_angles_move_the_corners(tmp_path, camera_info_path, option
     corners = {}
     for angle in ("0", "1.5"):
         output = tmp_path / f"{angle}.yaml"
-        assert calibrate(["ground", "--intrinsics", str(camera_info_path), "--height", "1.24", option, angle, "-o", str(output)]) == 0
+        assert (
+            calibrate(
+                ["ground", "--intrinsics", str(camera_info_path), "--height", "1.24", option, angle, "-o", str(output)]
+            )
+            == 0
+        )
         corners[angle] = load_calibration(output).roi_image_points
     assert np.all(direction * (corners["1.5"][:, axis] - corners["0"][:, axis]) > 10)
 
@@ -99,7 +128,12 @@ def test_ground_mount_angles_move_the_corners(tmp_path, camera_info_path, option
 def test_ground_roll_lowering_the_right_side_raises_the_right_of_the_road(tmp_path, camera_info_path):
     flat, rolled = tmp_path / "flat.yaml", tmp_path / "rolled.yaml"
     assert calibrate(["ground", "--intrinsics", str(camera_info_path), "--height", "1.24", "-o", str(flat)]) == 0
-    assert calibrate(["ground", "--intrinsics", str(camera_info_path), "--height", "1.24", "--roll-deg", "1", "-o", str(rolled)]) == 0
+    assert (
+        calibrate(
+            ["ground", "--intrinsics", str(camera_info_path), "--height", "1.24", "--roll-deg", "1", "-o", str(rolled)]
+        )
+        == 0
+    )
     before, after = load_calibration(flat).roi_image_points, load_calibration(rolled).roi_image_points
     assert after[2, 1] < before[2, 1] - 5  # near-right corner rises
     assert after[3, 1] > before[3, 1] + 5  # near-left corner drops
@@ -128,7 +162,9 @@ def test_ground_refuses_unusable_rois(tmp_path, camera_info_path, capsys, extra,
 def test_ground_refuses_a_bad_intrinsics_file(tmp_path, capsys):
     bad = tmp_path / "info.yaml"
     bad.write_text("image_width: 1920\nimage_height: 1024\n")
-    line = run_one_line_error(["ground", "--intrinsics", str(bad), "--height", "1.2", "-o", str(tmp_path / "o.yaml")], capsys)
+    line = run_one_line_error(
+        ["ground", "--intrinsics", str(bad), "--height", "1.2", "-o", str(tmp_path / "o.yaml")], capsys
+    )
     assert str(bad) in line and "camera_matrix: missing" in line
 
 
@@ -138,8 +174,14 @@ def test_ground_refuses_a_bad_intrinsics_file(tmp_path, capsys):
         (["points", "--image-size", "1920by1024", "--points", "1,1", "2,1", "2,2", "1,2"], "WIDTHxHEIGHT"),
         (["points", "--image-size", "1920x1024", "--points", "1,1", "2,1", "2;2", "1,2"], "is not a point"),
         (["points", "--image-size", "1920x1024", "--points", "1,1", "2,1", "2,2"], "expected 4 arguments"),
-        (["points", "--image-size", "640x480", "--points", "100,100", "500,100", "700,400", "50,400"], "outside the 640x480"),
-        (["points", "--image-size", "640x480", "--points", "100,100", "500,100", "50,400", "600,400"], "self-intersecting"),
+        (
+            ["points", "--image-size", "640x480", "--points", "100,100", "500,100", "700,400", "50,400"],
+            "outside the 640x480",
+        ),
+        (
+            ["points", "--image-size", "640x480", "--points", "100,100", "500,100", "50,400", "600,400"],
+            "self-intersecting",
+        ),
         (["check"], "calibration"),
         (["frobnicate"], "invalid choice"),
     ],
@@ -153,7 +195,18 @@ def test_bad_arguments_give_one_line_and_exit_code_2(tmp_path, capsys, argv, exp
 def test_points_does_not_replace_an_existing_file_without_force(tmp_path, capsys):
     output = tmp_path / "cam.yaml"
     output.write_text("precious\n")
-    argv = ["points", "--image-size", "640x480", "--points", "200,200", "440,200", "620,470", "20,470", "-o", str(output)]
+    argv = [
+        "points",
+        "--image-size",
+        "640x480",
+        "--points",
+        "200,200",
+        "440,200",
+        "620,470",
+        "20,470",
+        "-o",
+        str(output),
+    ]
     assert "--force" in run_one_line_error(argv, capsys)
     assert output.read_text() == "precious\n"
     assert calibrate(argv + ["--force"]) == 0
@@ -170,7 +223,9 @@ def frame_path(tmp_path_factory) -> Path:
     """A synthetic 1920x1024 road frame of the bundled camera, as PNG."""
     calibration = load_calibration(DEFAULT_CAMERA)
     image_from_ground = geometry.image_from_ground(calibration.camera_matrix, 1.24)
-    frame = draw_ground_frame(calibration.image_size, image_from_ground, road_texture(seed=4, x_far=60.0), supersample=1)
+    frame = draw_ground_frame(
+        calibration.image_size, image_from_ground, road_texture(seed=4, x_far=60.0), supersample=1
+    )
     path = tmp_path_factory.mktemp("frames") / "frame.png"
     cv2.imwrite(str(path), frame)
     return path
@@ -236,7 +291,9 @@ def test_dispatcher_gives_one_line_for_argparse_errors():
     # Through `siwnet` itself, in a fresh interpreter: argparse must not print its usage block.
     result = subprocess.run(
         [sys.executable, "-m", "siwnet", "calibrate", "points", "--image-size", "big"],
-        capture_output=True, text=True, timeout=60,
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert result.returncode == 2
     assert len(result.stderr.splitlines()) == 1 and "WIDTHxHEIGHT" in result.stderr
@@ -272,10 +329,13 @@ def test_check_prints_control_characters_of_the_camera_name_escaped(tmp_path, ca
     assert "camera: front\\x1b[2J\\x0dfake: ok\\x0a\\xff, 640x480" in out and "\x1b" not in out and "\r" not in out
 
 
-@pytest.mark.parametrize("argv, expected", [
-    (["--image-size", "20000x100", "--points", "100,10", "300,10", "400,90", "10,90"], "sides from 1 to 16384"),
-    ([*POINTS_640, "--bev-size", "5000x5000"], "sides from 2 to 4096"),
-])
+@pytest.mark.parametrize(
+    "argv, expected",
+    [
+        (["--image-size", "20000x100", "--points", "100,10", "300,10", "400,90", "10,90"], "sides from 1 to 16384"),
+        ([*POINTS_640, "--bev-size", "5000x5000"], "sides from 2 to 4096"),
+    ],
+)
 def test_points_refuses_what_check_would_refuse_and_writes_nothing(tmp_path, capsys, argv, expected):
     assert expected in run_one_line_error(["points", *argv, "-o", str(tmp_path / "cam.yaml")], capsys)
     assert os.listdir(tmp_path) == []

@@ -24,20 +24,35 @@ def unusable_frames(folder, repo_root) -> dict[str, str]:
     shutil.copy(good, folder / "a_good.jpg")
     covered = cv2.imread(str(good))
     covered[640:] = 128
-    frames = {"b_black.jpg": np.zeros((1024, 1920, 3), np.uint8),
-              "c_white.png": np.full((1024, 1920, 3), 255, np.uint8),
-              "d_covered.jpg": covered}
+    frames = {
+        "b_black.jpg": np.zeros((1024, 1920, 3), np.uint8),
+        "c_white.png": np.full((1024, 1920, 3), 255, np.uint8),
+        "d_covered.jpg": covered,
+    }
     for name, image in frames.items():
         cv2.imwrite(str(folder / name), image)
-    return {"a_good.jpg": "", "b_black.jpg": "the whole frame is black", "c_white.png": "the whole frame is white",
-            "d_covered.jpg": "the road region is uniform"}
+    return {
+        "a_good.jpg": "",
+        "b_black.jpg": "the whole frame is black",
+        "c_white.png": "the whole frame is white",
+        "d_covered.jpg": "the road region is uniform",
+    }
 
 
 def test_siwnet_infer_gives_error_rows_for_frames_without_a_view_of_the_road(tmp_path, repo_root):
     expected = unusable_frames(tmp_path / "frames", repo_root)
     out = tmp_path / "rows.csv"
-    code = infer.main([str(tmp_path / "frames"), "--int8", "--calib", str(repo_root / "examples" / "camera.yaml"),
-                       "-o", str(out), "--quiet"])
+    code = infer.main(
+        [
+            str(tmp_path / "frames"),
+            "--int8",
+            "--calib",
+            str(repo_root / "examples" / "camera.yaml"),
+            "-o",
+            str(out),
+            "--quiet",
+        ]
+    )
     assert code == 1  # some frames failed, the others have rows
     rows = {Path(row["image"]).name: row for row in csv.DictReader(out.open())}
     assert rows["a_good.jpg"]["status"] == "ok" and rows["a_good.jpg"]["friction"]
@@ -65,18 +80,48 @@ def test_siwnet_eval_scores_the_frames_it_accepts_and_counts_those_it_refused(tm
     for index in range(1, 4):
         shutil.copy(repo_root / "examples" / "frames" / f"00000{index}.jpg", tmp_path / "frames" / f"e{index}.jpg")
     labels = tmp_path / "labels.csv"
-    labels.write_text("".join(f"frames/{name},0.5\n" for name in
-                              ("a_good.jpg", "b_black.jpg", "e1.jpg", "d_covered.jpg", "e2.jpg", "e3.jpg")))
+    labels.write_text(
+        "".join(
+            f"frames/{name},0.5\n"
+            for name in ("a_good.jpg", "b_black.jpg", "e1.jpg", "d_covered.jpg", "e2.jpg", "e3.jpg")
+        )
+    )
     predictions = tmp_path / "predictions.csv"
-    assert evaluate.main(["--model", str(DEFAULT_INT8_MODEL), "--data", str(labels), "--calib",
-                          str(repo_root / "examples" / "camera.yaml"), "--json", "--predictions",
-                          str(predictions)]) == 0
+    assert (
+        evaluate.main(
+            [
+                "--model",
+                str(DEFAULT_INT8_MODEL),
+                "--data",
+                str(labels),
+                "--calib",
+                str(repo_root / "examples" / "camera.yaml"),
+                "--json",
+                "--predictions",
+                str(predictions),
+            ]
+        )
+        == 0
+    )
     result = json.loads(capsys.readouterr().out)
     assert result["frames"] == 4 and result["frames_refused"] == 2
-    assert result["refused"][0].endswith("b_black.jpg: no view of the road: the whole frame is black "
-                                         "(lens covered, camera dark or failing?); the frame was not used")
+    assert result["refused"][0].endswith(
+        "b_black.jpg: no view of the road: the whole frame is black "
+        "(lens covered, camera dark or failing?); the frame was not used"
+    )
     scored = [Path(row["image"]).name for row in csv.DictReader(predictions.open())]
     assert scored == ["a_good.jpg", "e1.jpg", "e2.jpg", "e3.jpg"]
-    assert evaluate.main(["--model", str(DEFAULT_INT8_MODEL), "--data", str(labels), "--calib",
-                          str(repo_root / "examples" / "camera.yaml")]) == 0
+    assert (
+        evaluate.main(
+            [
+                "--model",
+                str(DEFAULT_INT8_MODEL),
+                "--data",
+                str(labels),
+                "--calib",
+                str(repo_root / "examples" / "camera.yaml"),
+            ]
+        )
+        == 0
+    )
     assert "2 more refused by the frame checks and not scored" in capsys.readouterr().out

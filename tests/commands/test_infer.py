@@ -39,8 +39,12 @@ def huge_png_header() -> bytes:
 
 # name -> expected status and (for errors) words the reason must contain
 EXPECTED = {
-    "a_good.jpg": ("ok", None), "b_good.jpg": ("ok", None), "c_good.png": ("ok", None), "d_good.JPEG": ("ok", None),
-    "e_grey.png": ("ok", None), "f_bgra.png": ("ok", None),
+    "a_good.jpg": ("ok", None),
+    "b_good.jpg": ("ok", None),
+    "c_good.png": ("ok", None),
+    "d_good.JPEG": ("ok", None),
+    "e_grey.png": ("ok", None),
+    "f_bgra.png": ("ok", None),
     "g_empty.jpg": ("error", "empty file"),
     "h_truncated.jpg": ("error", "truncated JPEG"),
     "i_corrupt.png": ("error", "corrupt PNG"),
@@ -91,9 +95,13 @@ def read_csv(path) -> list[dict]:
         return list(reader)
 
 
-def test_every_input_gets_one_row_in_sorted_order_with_a_reason(mixed_folder, onnx_model_path, small_camera_path, tmp_path):
+def test_every_input_gets_one_row_in_sorted_order_with_a_reason(
+    mixed_folder, onnx_model_path, small_camera_path, tmp_path
+):
     out = tmp_path / "results.csv"
-    code = infer.main([str(mixed_folder), "--model", str(onnx_model_path), "--calib", str(small_camera_path), "-o", str(out)])
+    code = infer.main(
+        [str(mixed_folder), "--model", str(onnx_model_path), "--calib", str(small_camera_path), "-o", str(out)]
+    )
     assert code == 1  # some inputs failed
     rows = read_csv(out)
     assert [os.path.basename(r["image"]) for r in rows] == sorted(EXPECTED)
@@ -118,7 +126,9 @@ def test_good_rows_equal_the_runtime_api(mixed_folder, onnx_model_path, small_ca
     frames = {
         "a_good.jpg": cv2.imread(str(mixed_folder / "a_good.jpg")),
         "c_good.png": cv2.imread(str(mixed_folder / "c_good.png")),
-        "e_grey.png": cv2.cvtColor(cv2.imread(str(mixed_folder / "e_grey.png"), cv2.IMREAD_GRAYSCALE), cv2.COLOR_GRAY2BGR),
+        "e_grey.png": cv2.cvtColor(
+            cv2.imread(str(mixed_folder / "e_grey.png"), cv2.IMREAD_GRAYSCALE), cv2.COLOR_GRAY2BGR
+        ),
         "f_bgra.png": cv2.imread(str(mixed_folder / "f_bgra.png"), cv2.IMREAD_UNCHANGED)[:, :, :3],
     }
     for name, frame in frames.items():
@@ -132,8 +142,16 @@ def test_good_rows_equal_the_runtime_api(mixed_folder, onnx_model_path, small_ca
 
 def test_recursive_and_stdout_output(mixed_folder, onnx_model_path, small_camera_path, capsys):
     nested = mixed_folder / "nested"
-    code = infer.main([str(mixed_folder / "a_good.jpg"), str(nested), "--model", str(onnx_model_path),
-                       "--calib", str(small_camera_path)])
+    code = infer.main(
+        [
+            str(mixed_folder / "a_good.jpg"),
+            str(nested),
+            "--model",
+            str(onnx_model_path),
+            "--calib",
+            str(small_camera_path),
+        ]
+    )
     captured = capsys.readouterr()
     assert code == 0
     rows = list(csv.DictReader(io.StringIO(captured.out)))
@@ -145,7 +163,9 @@ def test_recursive_and_stdout_output(mixed_folder, onnx_model_path, small_camera
     assert "\r[" + "#" * 30 + "] 1/1" in bar and "0 failed" in bar
     assert infer.main([str(mixed_folder), "--model", str(onnx_model_path), "--calib", str(small_camera_path)]) == 1
     flat = list(csv.DictReader(io.StringIO(capsys.readouterr().out)))
-    assert infer.main([str(mixed_folder), "-r", "--model", str(onnx_model_path), "--calib", str(small_camera_path)]) == 1
+    assert (
+        infer.main([str(mixed_folder), "-r", "--model", str(onnx_model_path), "--calib", str(small_camera_path)]) == 1
+    )
     deep = list(csv.DictReader(io.StringIO(capsys.readouterr().out)))
     assert len(deep) == len(flat) + 1 and any(r["image"].endswith("nested/q_deeper.jpg") for r in deep)
 
@@ -169,8 +189,19 @@ def test_bad_arguments_exit_2_with_one_line(tmp_path, onnx_model_path, small_cam
 def test_render_writes_a_readable_picture_per_good_frame(mixed_folder, onnx_model_path, small_camera_path, tmp_path):
     renders = tmp_path / "renders"
     out = tmp_path / "results.csv"
-    infer.main([str(mixed_folder), "--model", str(onnx_model_path), "--calib", str(small_camera_path),
-                "-o", str(out), "--render", str(renders)])
+    infer.main(
+        [
+            str(mixed_folder),
+            "--model",
+            str(onnx_model_path),
+            "--calib",
+            str(small_camera_path),
+            "-o",
+            str(out),
+            "--render",
+            str(renders),
+        ]
+    )
     ok = [r for r in read_csv(out) if r["status"] == "ok"]
     pictures = sorted(renders.iterdir())
     assert len(pictures) == len(ok) == 6
@@ -179,7 +210,7 @@ def test_render_writes_a_readable_picture_per_good_frame(mixed_folder, onnx_mode
     # The ROI outline is drawn in yellow on the frame; the gauge strip is below the frame.
     yellow = (picture[..., 0] < 80) & (picture[..., 1] > 200) & (picture[..., 2] > 200)
     assert yellow[: HEIGHT * 1280 // WIDTH].sum() > 1000
-    gauge = picture[HEIGHT * 1280 // WIDTH:]
+    gauge = picture[HEIGHT * 1280 // WIDTH :]
     assert gauge.std() > 20  # a scale, an interval and text, not an empty strip
 
 

@@ -20,7 +20,8 @@ def rows_of(path) -> dict[str, dict]:
 
 @pytest.mark.slow
 def test_a_folder_of_every_format_gets_a_row_per_frame_and_counts_what_it_skipped(
-        tmp_path, textured_frame, onnx_model_path, small_camera_path, capsys):
+    tmp_path, textured_frame, onnx_model_path, small_camera_path, capsys
+):
     folder = tmp_path / "frames"
     folder.mkdir()
     frame = textured_frame(3, noise=10)
@@ -44,8 +45,9 @@ def test_a_folder_of_every_format_gets_a_row_per_frame_and_counts_what_it_skippe
     assert "8 ok, 1 failed" in summary and "2 files in the folders skipped as not images" in summary
 
 
-def test_an_unreadable_sub_folder_gets_an_error_row(tmp_path, textured_frame, onnx_model_path, small_camera_path,
-                                                    monkeypatch):
+def test_an_unreadable_sub_folder_gets_an_error_row(
+    tmp_path, textured_frame, onnx_model_path, small_camera_path, monkeypatch
+):
     folder = tmp_path / "drive"
     (folder / "locked").mkdir(parents=True)
     assert cv2.imwrite(str(folder / "a.jpg"), textured_frame(1, noise=10))
@@ -59,10 +61,13 @@ def test_an_unreadable_sub_folder_gets_an_error_row(tmp_path, textured_frame, on
 
     monkeypatch.setattr(os, "scandir", scandir)
     assert [name for name, _ in inputs.collect_inputs([str(folder)], recursive=True)] == [
-        str(folder / "a.jpg"), str(folder / "locked")]
+        str(folder / "a.jpg"),
+        str(folder / "locked"),
+    ]
     out = tmp_path / "r.csv"
-    code = infer.main([str(folder), "-r", "--model", str(onnx_model_path), "--calib", str(small_camera_path),
-                       "-o", str(out)])
+    code = infer.main(
+        [str(folder), "-r", "--model", str(onnx_model_path), "--calib", str(small_camera_path), "-o", str(out)]
+    )
     assert code == 1
     rows = rows_of(out)
     assert rows["a.jpg"]["status"] == "ok"

@@ -30,8 +30,19 @@ def folder(tmp_path_factory, write_frames):
 
 
 def start(folder, out, model, camera) -> subprocess.Popen:
-    command = [sys.executable, "-m", "siwnet.commands.infer", str(folder), "--model", str(model), "--calib", str(camera),
-               "-o", str(out), "--no-progress"]
+    command = [
+        sys.executable,
+        "-m",
+        "siwnet.commands.infer",
+        str(folder),
+        "--model",
+        str(model),
+        "--calib",
+        str(camera),
+        "-o",
+        str(out),
+        "--no-progress",
+    ]
     return subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 
 
@@ -79,8 +90,20 @@ def test_killed_run_parses_and_resume_completes_it(stop_signal, folder, onnx_mod
     before = assert_complete_rows(out)
     assert 10 <= len(before) < FRAMES, "the run was not stopped part way"
 
-    code = infer.main([str(folder), "--model", str(onnx_model_path), "--calib", str(small_camera_path),
-                       "-o", str(out), "--resume", "--no-progress", "-q"])
+    code = infer.main(
+        [
+            str(folder),
+            "--model",
+            str(onnx_model_path),
+            "--calib",
+            str(small_camera_path),
+            "-o",
+            str(out),
+            "--resume",
+            "--no-progress",
+            "-q",
+        ]
+    )
     assert code == 1  # the two bad inputs still fail
     after = assert_complete_rows(out)
     names = [row[0] for row in after]

@@ -25,7 +25,9 @@ def peak_rss_kib(folder, out, model, camera) -> int:
 
 
 @pytest.mark.slow
-def test_peak_memory_does_not_grow_with_the_number_of_frames(tmp_path, onnx_model_path, small_camera_path, write_frames):
+def test_peak_memory_does_not_grow_with_the_number_of_frames(
+    tmp_path, onnx_model_path, small_camera_path, write_frames
+):
     unique = write_frames(tmp_path / "unique", 50)
     few, many = tmp_path / "few", tmp_path / "many"
     few.mkdir(), many.mkdir()

@@ -77,14 +77,16 @@ def test_a_non_utf8_name_is_written_escaped_and_resume_matches_it(run, frame, tm
     text = Path(out).read_text(encoding="utf-8")  # strict UTF-8: the whole file decodes
     names = [row["image"] for row in results.read_rows(out, fmt)]
     assert names == ["u/a.jpg", os.fsdecode(b"u/b\xff.jpg"), "u/c.jpg"]  # read back losslessly
-    assert "u/b\\xff.jpg" in (text if fmt == "csv" else "".join(json.loads(line)["image"] for line in text.splitlines()))
+    assert "u/b\\xff.jpg" in (
+        text if fmt == "csv" else "".join(json.loads(line)["image"] for line in text.splitlines())
+    )
     code, err = run("u", "-o", out, "--resume")
     assert code == 0 and "3 already done" in err and Path(out).read_text(encoding="utf-8") == text
 
 
 def test_csv_cells_never_start_a_formula_and_read_back_unchanged(tmp_path):
     out = tmp_path / "r.csv"
-    names = ["=HYPERLINK(\"http://x\")", "+1.jpg", "-2.jpg", "@SUM(A1).jpg", "\t3.jpg", "ok=1.jpg"]
+    names = ['=HYPERLINK("http://x")', "+1.jpg", "-2.jpg", "@SUM(A1).jpg", "\t3.jpg", "ok=1.jpg"]
     with results.ResultWriter(out, "csv") as writer:
         for name in names:
             writer.write(results.ResultRow.failed(name, "-- cut short"))
@@ -101,14 +103,27 @@ def test_csv_cells_never_start_a_formula_and_read_back_unchanged(tmp_path):
 
 
 def start(folder, out, camera, *extra) -> subprocess.Popen:
-    command = [sys.executable, "-m", "siwnet.commands.infer", str(folder), "--model", str(DEFAULT_MODEL),
-               "--calib", str(camera), "-o", str(out), "--no-progress", *extra]
+    command = [
+        sys.executable,
+        "-m",
+        "siwnet.commands.infer",
+        str(folder),
+        "--model",
+        str(DEFAULT_MODEL),
+        "--calib",
+        str(camera),
+        "-o",
+        str(out),
+        "--no-progress",
+        *extra,
+    ]
     return subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 
 
 @pytest.mark.slow
-def test_a_second_writer_of_the_same_output_is_refused_and_the_first_loses_nothing(tmp_path, write_frames,
-                                                                                     small_camera_path, run):
+def test_a_second_writer_of_the_same_output_is_refused_and_the_first_loses_nothing(
+    tmp_path, write_frames, small_camera_path, run
+):
     # Two runs on one output left 55 of 68 rows and a garbled line, both exit 0.
     frames = tmp_path / "frames"
     write_frames(frames, 12)
@@ -150,7 +165,9 @@ def test_an_open_writer_holds_its_lock_through_the_resume_rewrites(tmp_path):
 
 
 @pytest.mark.parametrize("fmt", ["csv", "jsonl"])
-def test_resume_refuses_a_file_that_is_not_results_of_the_format_and_leaves_it_byte_identical(run, frame, tmp_path, fmt):
+def test_resume_refuses_a_file_that_is_not_results_of_the_format_and_leaves_it_byte_identical(
+    run, frame, tmp_path, fmt
+):
     folder = tmp_path / "in"
     folder.mkdir()
     shutil.copy(frame, folder / "a.jpg")
@@ -175,8 +192,9 @@ def test_resume_refuses_a_file_that_is_not_results_of_the_format_and_leaves_it_b
         code, err = run(str(folder), "--resume", "--format", fmt, "-o", str(target))
         assert code == 2 and err.count("\n") == 1 and "is not a siwnet-infer" in err and "left as it was" in err, err
         assert target.read_bytes() == before
-    assert sorted(os.listdir(tmp_path)) == sorted(["in", "old.csv", "old.jsonl", "labels.csv", "garbled.csv",
-                                                   "note.jsonl", "photo.csv"])  # no temporary left behind
+    assert sorted(os.listdir(tmp_path)) == sorted(
+        ["in", "old.csv", "old.jsonl", "labels.csv", "garbled.csv", "note.jsonl", "photo.csv"]
+    )  # no temporary left behind
 
 
 def test_an_output_that_is_one_of_the_inputs_is_refused(run, frame, tmp_path):
@@ -186,9 +204,11 @@ def test_an_output_that_is_one_of_the_inputs_is_refused(run, frame, tmp_path):
         shutil.copy(frame, folder / name)
     os.symlink(folder / "b.jpg", tmp_path / "link.csv")
     before = (folder / "a.jpg").read_bytes()
-    for argv in (["-o", str(folder / "a.jpg"), "--format", "csv"],
-                 ["-o", str(folder / "a.jpg"), "--format", "csv", "--resume"],
-                 ["-o", str(tmp_path / "link.csv")]):
+    for argv in (
+        ["-o", str(folder / "a.jpg"), "--format", "csv"],
+        ["-o", str(folder / "a.jpg"), "--format", "csv", "--resume"],
+        ["-o", str(tmp_path / "link.csv")],
+    ):
         code, err = run(str(folder), *argv)
         assert code == 2 and "is one of the inputs" in err and err.count("\n") == 1, err
     assert (folder / "a.jpg").read_bytes() == before == (folder / "b.jpg").read_bytes()

@@ -29,7 +29,9 @@ def test_smoothing_fuses_frames_in_time_order_and_restarts_after_a_gap(repo_root
     times_csv.write_text("image,timestamp\n" + "".join(f"{p},{t}\n" for p, t in times.items()))
     inputs = [str(p) for p in frames]
     assert infer.main(inputs + ["-o", str(tmp_path / "plain.csv"), "-q"]) == 0
-    assert infer.main(inputs + ["-o", str(tmp_path / "fused.csv"), "-q", "--smooth", "10", "--times", str(times_csv)]) == 0
+    assert (
+        infer.main(inputs + ["-o", str(tmp_path / "fused.csv"), "-q", "--smooth", "10", "--times", str(times_csv)]) == 0
+    )
     plain = {row["image"]: row for row in rows(tmp_path / "plain.csv")}
     fused = rows(tmp_path / "fused.csv")
     order = sorted(times, key=times.get)
@@ -45,17 +47,22 @@ def test_smoothing_fuses_frames_in_time_order_and_restarts_after_a_gap(repo_root
     assert fused[-1] == plain[str(order[-1])]  # after the gap: the frame alone
 
 
-@pytest.mark.parametrize("extra,message", [
-    (["--smooth", "5", "--times", "NOWHERE"], "lists none of the 8 inputs"),
-    (["--smooth", "0"], "expected a positive number of seconds"),
-    (["--times", "TIMES"], "--times goes with --smooth"),
-    (["--smooth", "5", "--times", "TIMES"], "needs a header row naming `image` and `timestamp`"),
-])
+@pytest.mark.parametrize(
+    "extra,message",
+    [
+        (["--smooth", "5", "--times", "NOWHERE"], "lists none of the 8 inputs"),
+        (["--smooth", "0"], "expected a positive number of seconds"),
+        (["--times", "TIMES"], "--times goes with --smooth"),
+        (["--smooth", "5", "--times", "TIMES"], "needs a header row naming `image` and `timestamp`"),
+    ],
+)
 def test_bad_smoothing_options_are_one_line_and_exit_2(repo_root, tmp_path, capsys, extra, message):
     (tmp_path / "times.csv").write_text("image,grip\nframes/000000.jpg,0.5\n")
     (tmp_path / "nowhere.csv").write_text("image,timestamp\nframes/000000.jpg,1.0\nframes/000001.jpg,2.0\n")
-    extra = [str(tmp_path / "times.csv") if a == "TIMES" else str(tmp_path / "nowhere.csv") if a == "NOWHERE"
-             else a for a in extra]
+    extra = [
+        str(tmp_path / "times.csv") if a == "TIMES" else str(tmp_path / "nowhere.csv") if a == "NOWHERE" else a
+        for a in extra
+    ]
     assert infer.main([str(repo_root / "examples" / "frames")] + extra) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1
@@ -88,8 +95,12 @@ def test_a_times_file_missing_some_inputs_warns_and_leaves_them_unfused(repo_roo
     _copy_frames(repo_root, folder, ["a.jpg", "b.jpg", "c.jpg"])
     (folder / "t.csv").write_text("image,timestamp\na.jpg,1.0\nc.jpg,1.5\n")
     assert infer.main([str(folder), "-o", str(tmp_path / "plain.csv"), "-q"]) == 0
-    assert infer.main([str(folder), "-o", str(tmp_path / "fused.csv"), "-q", "--smooth", "5",
-                       "--times", str(folder / "t.csv")]) == 0
+    assert (
+        infer.main(
+            [str(folder), "-o", str(tmp_path / "fused.csv"), "-q", "--smooth", "5", "--times", str(folder / "t.csv")]
+        )
+        == 0
+    )
     err = capsys.readouterr().err.strip()
     assert "1 of 3 inputs are not in the times file" in err and "b.jpg" in err and len(err.splitlines()) == 1
     plain = {row["image"]: row for row in rows(tmp_path / "plain.csv")}
@@ -111,7 +122,7 @@ def test_resuming_a_fused_run_gives_the_rows_of_an_uninterrupted_one(repo_root, 
     whole, cut = tmp_path / "whole.csv", tmp_path / "cut.csv"
     assert infer.main(smooth + ["-o", str(whole)]) == 0
     lines = whole.read_text().splitlines(keepends=True)
-    cut.write_text("".join(lines[:1 + kept]) + lines[1 + kept][:10])  # killed during a write
+    cut.write_text("".join(lines[: 1 + kept]) + lines[1 + kept][:10])  # killed during a write
     assert infer.main(smooth + ["-o", str(cut), "--resume"]) == 0
     assert cut.read_text() == whole.read_text()
 
@@ -132,6 +143,9 @@ def test_resume_refuses_to_mix_fused_and_unfused_rows(repo_root, tmp_path, capsy
     assert infer.main(plain + ["-o", str(out), "--resume"] + (smooth if resumed == "fused" else [])) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "it is left as it was" in err
-    assert ("resume it with the --smooth and --times it was written with" if resumed == "plain"
-            else "resume it without --smooth") in err
+    assert (
+        "resume it with the --smooth and --times it was written with"
+        if resumed == "plain"
+        else "resume it without --smooth"
+    ) in err
     assert out.read_bytes() == before

@@ -44,14 +44,21 @@ def rows(text: str) -> list[dict]:
 @pytest.mark.slow
 def test_closed_stdout_refuses_results_for_stdout_and_writes_a_result_file(frames, small_camera_path, tmp_path):
     """`siwnet-infer DIR >&-` crashed with AttributeError; with -o the rows go to the file."""
-    refused = subprocess.run(infer_command(frames, small_camera_path), preexec_fn=closing(1), stderr=subprocess.PIPE,
-                             text=True, timeout=120)
+    refused = subprocess.run(
+        infer_command(frames, small_camera_path), preexec_fn=closing(1), stderr=subprocess.PIPE, text=True, timeout=120
+    )
     assert refused.returncode == 2
-    assert refused.stderr == ("siwnet-infer: stdout is closed, so the results have nowhere to go: "
-                              "give a result file with -o FILE\n")
+    assert refused.stderr == (
+        "siwnet-infer: stdout is closed, so the results have nowhere to go: give a result file with -o FILE\n"
+    )
     output = tmp_path / "results.csv"
-    written = subprocess.run(infer_command(frames, small_camera_path, "-o", str(output)), preexec_fn=closing(1),
-                             stderr=subprocess.PIPE, text=True, timeout=120)
+    written = subprocess.run(
+        infer_command(frames, small_camera_path, "-o", str(output)),
+        preexec_fn=closing(1),
+        stderr=subprocess.PIPE,
+        text=True,
+        timeout=120,
+    )
     assert written.returncode == 0, written.stderr
     assert written.stderr.count("\n") == 1 and "3 ok, 0 failed" in written.stderr
     assert [row["status"] for row in rows(output.read_text())] == ["ok"] * 3
@@ -59,24 +66,32 @@ def test_closed_stdout_refuses_results_for_stdout_and_writes_a_result_file(frame
 
 def test_closed_stderr_leaves_the_results_on_stdout_intact(frames, small_camera_path):
     """`siwnet-infer DIR 2>&-` gave no rows at all (the progress check crashed on sys.stderr None)."""
-    result = subprocess.run(infer_command(frames, small_camera_path), preexec_fn=closing(2), stdout=subprocess.PIPE,
-                            text=True, timeout=120)
+    result = subprocess.run(
+        infer_command(frames, small_camera_path), preexec_fn=closing(2), stdout=subprocess.PIPE, text=True, timeout=120
+    )
     assert result.returncode == 0
     assert result.stdout.splitlines()[0].startswith("image,status")
     assert [row["status"] for row in rows(result.stdout)] == ["ok"] * 3  # no summary line among the rows
 
 
 @pytest.mark.slow
-def test_a_closed_pipe_stops_the_run_in_one_line_and_a_result_file_is_still_written(frames, small_camera_path,
-                                                                                    tmp_path):
+def test_a_closed_pipe_stops_the_run_in_one_line_and_a_result_file_is_still_written(
+    frames, small_camera_path, tmp_path
+):
     read_end, write_end = os.pipe()
     os.close(read_end)  # the reader went away before the first row
     try:
-        to_pipe = subprocess.run(infer_command(frames, small_camera_path), stdout=write_end, stderr=subprocess.PIPE,
-                                 text=True, timeout=120)
+        to_pipe = subprocess.run(
+            infer_command(frames, small_camera_path), stdout=write_end, stderr=subprocess.PIPE, text=True, timeout=120
+        )
         output = tmp_path / "results.csv"
-        to_file = subprocess.run(infer_command(frames, small_camera_path, "-o", str(output)), stdout=write_end,
-                                 stderr=subprocess.PIPE, text=True, timeout=120)
+        to_file = subprocess.run(
+            infer_command(frames, small_camera_path, "-o", str(output)),
+            stdout=write_end,
+            stderr=subprocess.PIPE,
+            text=True,
+            timeout=120,
+        )
     finally:
         os.close(write_end)
     assert to_pipe.returncode == 128 + signal.SIGPIPE
@@ -115,16 +130,24 @@ def test_an_interrupt_while_siwnet_infer_starts_is_one_line(when, frames, small_
     """A SIGINT in the first moments (libraries loading, the model opening) printed a traceback."""
     output = tmp_path / "results.csv"
     argv = infer_command(frames, small_camera_path, "-o", str(output))[1:]
-    result = subprocess.run([sys.executable, "-c", INTERRUPTED_START, when, "siwnet-infer", *argv],
-                            capture_output=True, text=True, timeout=120)
+    result = subprocess.run(
+        [sys.executable, "-c", INTERRUPTED_START, when, "siwnet-infer", *argv],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert result.returncode == 128 + signal.SIGINT
     assert result.stderr == "siwnet-infer: interrupted\n"
     assert not output.exists()
 
 
 def test_an_interrupt_while_a_siwnet_command_loads_is_one_line(small_camera_path):
-    result = subprocess.run([sys.executable, "-c", INTERRUPTED_START, "cv2", "siwnet", "calibrate", "check",
-                             str(small_camera_path)], capture_output=True, text=True, timeout=120)
+    result = subprocess.run(
+        [sys.executable, "-c", INTERRUPTED_START, "cv2", "siwnet", "calibrate", "check", str(small_camera_path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert result.returncode == 128 + signal.SIGINT
     assert result.stderr == "siwnet: interrupted\n" and result.stdout == ""
 

@@ -37,8 +37,14 @@ def action(parser: argparse.ArgumentParser, flag: str) -> argparse.Action:
 
 @pytest.mark.parametrize("flag", ["--provider", "--threads", "--decode", "--max-pixels"])
 def test_a_shared_option_has_one_default_type_and_choice_set(flag):
-    declared = {(action(PARSERS[name], flag).default, action(PARSERS[name], flag).type,
-                 tuple(action(PARSERS[name], flag).choices or ())) for name in SHARED[flag]}
+    declared = {
+        (
+            action(PARSERS[name], flag).default,
+            action(PARSERS[name], flag).type,
+            tuple(action(PARSERS[name], flag).choices or ()),
+        )
+        for name in SHARED[flag]
+    }
     assert len(declared) == 1, declared
 
 
@@ -56,13 +62,16 @@ def test_the_streams_older_output_spelling_still_works_and_is_hidden(tmp_path):
     assert "--out " not in parser.format_help() and "--output" in parser.format_help()
 
 
-@pytest.mark.parametrize("main,argv", [
-    (infer.main, ["{frame}", "--max-pixels", "0"]),
-    (infer.main, ["{frame}", "--threads", "0"]),
-    (stream.main, ["{frame}", "--max-pixels", "0"]),
-    (fleet.main, ["{frame}", "-o", "{out}", "--max-pixels", "0"]),
-    (lambda argv: evaluate.main(argv), ["--model", "m.onnx", "--data", "d.csv", "--threads", "0"]),
-])
+@pytest.mark.parametrize(
+    "main,argv",
+    [
+        (infer.main, ["{frame}", "--max-pixels", "0"]),
+        (infer.main, ["{frame}", "--threads", "0"]),
+        (stream.main, ["{frame}", "--max-pixels", "0"]),
+        (fleet.main, ["{frame}", "-o", "{out}", "--max-pixels", "0"]),
+        (lambda argv: evaluate.main(argv), ["--model", "m.onnx", "--data", "d.csv", "--threads", "0"]),
+    ],
+)
 def test_a_count_below_one_is_one_line_and_exit_2(main, argv, tmp_path, capsys):
     frame = tmp_path / "frame.jpg"
     frame.write_bytes(b"")

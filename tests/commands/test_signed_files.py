@@ -74,8 +74,9 @@ def move_roi(camera: Path) -> None:
 
     calibration = load_calibration(camera)
     points = calibration.roi_image_points + np.array([0.0, 40.0])
-    save_calibration(calibration_from_points(calibration.image_size, points, calibration.bev_size,
-                                             calibration.camera_name), camera)
+    save_calibration(
+        calibration_from_points(calibration.image_size, points, calibration.bev_size, calibration.camera_name), camera
+    )
 
 
 def test_sign_then_verify_says_valid_or_invalid_in_one_line(signed, signing_key, capsys, tmp_path):
@@ -87,7 +88,8 @@ def test_sign_then_verify_says_valid_or_invalid_in_one_line(signed, signing_key,
     assert out == [f"valid: {model} (signature {model}.sig)", f"valid: {camera} (signature {camera}.sig)"]
     assert siwnet(["verify", str(model), "--trusted-key", str(stranger)]) == 2
     assert capsys.readouterr().out.splitlines() == [
-        f"invalid: {model}: file is signed by another key, not by a trusted one (trusted: {stranger})"]
+        f"invalid: {model}: file is signed by another key, not by a trusted one (trusted: {stranger})"
+    ]
     assert siwnet(["verify", str(model)]) == 2  # no key, no verdict
     assert "no trusted key" in capsys.readouterr().err
     # A file that cannot be signed does not stop the others; a public key is no signing key.
@@ -96,8 +98,9 @@ def test_sign_then_verify_says_valid_or_invalid_in_one_line(signed, signing_key,
     private, _ = signing_key()
     assert siwnet(["sign", str(tmp_path / "missing.yaml"), str(fresh), "--key", str(private)]) == 2
     captured = capsys.readouterr()
-    assert captured.err.strip().splitlines() == [f"siwnet sign: {tmp_path / 'missing.yaml'}: not found "
-                                                 "(or not a regular file)"]
+    assert captured.err.strip().splitlines() == [
+        f"siwnet sign: {tmp_path / 'missing.yaml'}: not found (or not a regular file)"
+    ]
     assert Path(f"{fresh}.sig").is_file() and not (tmp_path / "missing.yaml.sig").exists()
     assert siwnet(["sign", str(fresh), "--key", str(public)]) == 2
     assert "not a PEM private key" in capsys.readouterr().err
@@ -114,10 +117,21 @@ def test_a_signed_model_and_camera_run_as_without_a_policy(signed, signing_key, 
     assert len(no_sessions) == 2 and isinstance(no_sessions[0], bytes)  # the checked bytes, not the path
 
 
-@pytest.mark.parametrize("case", ["unsigned model", "another key", "changed model", "restamped model",
-                                  "unsigned camera", "moved camera", "bundled camera"])
-def test_siwnet_infer_refuses_what_the_policy_does_not_trust(case, signed, signing_key, sign_files, capsys,
-                                                             repo_root, tmp_path, no_sessions):
+@pytest.mark.parametrize(
+    "case",
+    [
+        "unsigned model",
+        "another key",
+        "changed model",
+        "restamped model",
+        "unsigned camera",
+        "moved camera",
+        "bundled camera",
+    ],
+)
+def test_siwnet_infer_refuses_what_the_policy_does_not_trust(
+    case, signed, signing_key, sign_files, capsys, repo_root, tmp_path, no_sessions
+):
     model, camera = signed
     _, public = signing_key()
     frame = repo_root / "examples" / "frames" / ICY_FRAME
@@ -147,8 +161,11 @@ def test_siwnet_infer_refuses_what_the_policy_does_not_trust(case, signed, signi
         no_sessions.clear()
         culprit = camera
     else:  # the bundled camera of a plain model given no --calib is held to the policy too
-        calib, culprit, reason = [], Path(repo_root / "cameras" / "seeingthroughfog_stereo_left.yaml"), \
-            "camera file has no signature"
+        calib, culprit, reason = (
+            [],
+            Path(repo_root / "cameras" / "seeingthroughfog_stereo_left.yaml"),
+            "camera file has no signature",
+        )
     out = tmp_path / "results.csv"
     code, err, _ = run_infer(capsys, frame, "--model", model, *calib, "--trusted-key", public, "-o", out)
     assert code == 2
@@ -164,8 +181,15 @@ def test_the_policy_comes_from_the_environment(signed, signing_key, repo_root, t
     model, camera = signed
     _, public = signing_key()
     _, stranger = signing_key("stranger")
-    command = [str(Path(sys.executable).with_name("siwnet-infer")), str(repo_root / "examples" / "frames" / ICY_FRAME),
-               "--model", str(model), "--calib", str(camera), "-q"]
+    command = [
+        str(Path(sys.executable).with_name("siwnet-infer")),
+        str(repo_root / "examples" / "frames" / ICY_FRAME),
+        "--model",
+        str(model),
+        "--calib",
+        str(camera),
+        "-q",
+    ]
     environment = {**os.environ, "SIWNET_TRUSTED_KEYS": f"{stranger}{os.pathsep}{public}"}
     ran = subprocess.run(command, capture_output=True, text=True, env=environment, timeout=120)
     assert ran.returncode == 0 and ",ok,0.18" in ran.stdout, ran.stderr
@@ -173,11 +197,13 @@ def test_the_policy_comes_from_the_environment(signed, signing_key, repo_root, t
     ran = subprocess.run(command, capture_output=True, text=True, env=environment, timeout=120)
     assert ran.returncode == 2 and ran.stdout == ""
     assert ran.stderr.strip().splitlines() == [
-        f"siwnet-infer: {model}: model is signed by another key, not by a trusted one (trusted: {stranger})"]
+        f"siwnet-infer: {model}: model is signed by another key, not by a trusted one (trusted: {stranger})"
+    ]
 
 
-def test_bake_refuses_unsigned_inputs_and_a_baked_model_carries_its_camera(signed, signing_key, sign_files,
-                                                                            capsys, repo_root, tmp_path):
+def test_bake_refuses_unsigned_inputs_and_a_baked_model_carries_its_camera(
+    signed, signing_key, sign_files, capsys, repo_root, tmp_path
+):
     model, camera = signed
     private, public = signing_key()
     baked = tmp_path / "baked.onnx"
@@ -185,8 +211,10 @@ def test_bake_refuses_unsigned_inputs_and_a_baked_model_carries_its_camera(signe
     unsigned.write_bytes(camera.read_bytes())
     assert siwnet(["bake", str(model), "--calib", str(unsigned), "-o", str(baked), "--trusted-key", str(public)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err == [f"siwnet bake: {unsigned}: camera file has no signature (unsigned.yaml.sig missing); "
-                   "sign it with `siwnet sign` or run a signed one"]
+    assert err == [
+        f"siwnet bake: {unsigned}: camera file has no signature (unsigned.yaml.sig missing); "
+        "sign it with `siwnet sign` or run a signed one"
+    ]
     assert not baked.exists()
     assert siwnet(["bake", str(model), "--calib", str(camera), "-o", str(baked), "--trusted-key", str(public)]) == 0
     assert "is not signed" in capsys.readouterr().out
@@ -207,8 +235,10 @@ def test_bake_refuses_unsigned_inputs_and_a_baked_model_carries_its_camera(signe
     metadata["siwnet.calibration_sha256"].value = calibration_sha256(moved.encode("utf-8"))
     onnx.save(proto, str(baked))
     code, err, _ = run_infer(capsys, frame, "--model", baked, "--trusted-key", public)
-    assert code == 2 and err == [f"siwnet-infer: {baked}: model was changed after signing (its SHA-256 is not the "
-                                 "signed one); use the file as it was signed, or sign the new one"]
+    assert code == 2 and err == [
+        f"siwnet-infer: {baked}: model was changed after signing (its SHA-256 is not the "
+        "signed one); use the file as it was signed, or sign the new one"
+    ]
 
 
 def test_eval_stream_and_calibrate_web_refuse_an_unsigned_file(signed, signing_key, capsys, repo_root, tmp_path):
@@ -216,39 +246,77 @@ def test_eval_stream_and_calibrate_web_refuse_an_unsigned_file(signed, signing_k
     _, public = signing_key()
     Path(f"{camera}.sig").unlink()
     key = ["--trusted-key", str(public)]
-    assert siwnet(["eval", "--model", str(model), "--data", str(repo_root / "examples" / "labels.csv"),
-                   "--calib", str(camera), *key]) == 2
+    assert (
+        siwnet(
+            [
+                "eval",
+                "--model",
+                str(model),
+                "--data",
+                str(repo_root / "examples" / "labels.csv"),
+                "--calib",
+                str(camera),
+                *key,
+            ]
+        )
+        == 2
+    )
     assert capsys.readouterr().err.strip().splitlines() == [
         f"siwnet eval: {camera}: camera file has no signature (camera.yaml.sig missing); "
-        "sign it with `siwnet sign` or run a signed one"]
-    stream = subprocess.run([sys.executable, "-m", "siwnet.commands.stream", str(repo_root / "examples" / "frames"),
-                             "--model", str(model), "--calib", str(camera), *key, "--duration", "5"],
-                            capture_output=True, text=True, timeout=120)
+        "sign it with `siwnet sign` or run a signed one"
+    ]
+    stream = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "siwnet.commands.stream",
+            str(repo_root / "examples" / "frames"),
+            "--model",
+            str(model),
+            "--calib",
+            str(camera),
+            *key,
+            "--duration",
+            "5",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert stream.returncode == 2 and stream.stdout == ""
-    assert stream.stderr.strip().splitlines() == [f"siwnet-stream: {camera}: camera file has no signature "
-                                                  "(camera.yaml.sig missing); sign it with `siwnet sign` or run a "
-                                                  "signed one"]
+    assert stream.stderr.strip().splitlines() == [
+        f"siwnet-stream: {camera}: camera file has no signature "
+        "(camera.yaml.sig missing); sign it with `siwnet sign` or run a "
+        "signed one"
+    ]
     frame = repo_root / "examples" / "frames" / ICY_FRAME
-    assert siwnet(["calibrate", "web", str(frame), "--calib", str(camera), "-o", str(tmp_path / "out.yaml"),
-                   *key]) == 2
+    assert siwnet(["calibrate", "web", str(frame), "--calib", str(camera), "-o", str(tmp_path / "out.yaml"), *key]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith(f"siwnet calibrate web: {camera}: camera file has no signature"), err
 
 
-def test_the_check_imports_cryptography_only_and_no_policy_imports_nothing_new(signed, signing_key, repo_root,
-                                                                              tmp_path):
+def test_the_check_imports_cryptography_only_and_no_policy_imports_nothing_new(
+    signed, signing_key, repo_root, tmp_path
+):
     """The footprint on a board: under a policy the check needs cryptography, never the model-signing library
     (0.5 s to import, benchmarks/README.md); without one, nothing of the [signing] extra is imported."""
     model, camera = signed
     _, public = signing_key()
     frame = repo_root / "examples" / "frames" / ICY_FRAME
-    code = ("import sys; from siwnet.commands import infer; rc = infer.main(sys.argv[1:]); "
-            "print(sorted({m.split('.')[0] for m in sys.modules} & {'cryptography', 'model_signing', 'sigstore', "
-            "'OpenSSL'})); sys.exit(rc)")
+    code = (
+        "import sys; from siwnet.commands import infer; rc = infer.main(sys.argv[1:]); "
+        "print(sorted({m.split('.')[0] for m in sys.modules} & {'cryptography', 'model_signing', 'sigstore', "
+        "'OpenSSL'})); sys.exit(rc)"
+    )
     arguments = [str(frame), "--model", str(model), "--calib", str(camera), "-q", "-o", str(tmp_path / "out.csv")]
     environment = {k: v for k, v in os.environ.items() if k != "SIWNET_TRUSTED_KEYS"}
     for extra, imported in (([], "[]"), (["--trusted-key", str(public)], "['cryptography']")):
-        ran = subprocess.run([sys.executable, "-c", code, *arguments, *extra], capture_output=True, text=True,
-                             env=environment, timeout=120)
+        ran = subprocess.run(
+            [sys.executable, "-c", code, *arguments, *extra],
+            capture_output=True,
+            text=True,
+            env=environment,
+            timeout=120,
+        )
         assert ran.returncode == 0, ran.stderr
         assert ran.stdout.strip() == imported

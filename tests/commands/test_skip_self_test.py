@@ -46,7 +46,8 @@ def test_siwnet_infer_marks_csv_jsonl_and_mcap_and_resume_keeps_to_the_mode(fram
     assert done.returncode == 0 and NOTE not in done.stderr
     assert checked.read_text().splitlines()[0] == "image,status,friction,sigma,lower,upper,grip,error"
     assert [row["friction"] for row in csv.DictReader(checked.open())] == list(
-        pandas.read_csv(out, dtype=str)["friction"])
+        pandas.read_csv(out, dtype=str)["friction"]
+    )
 
     # --resume keeps to the mode the file was written in, and refuses the other in one line.
     before = out.read_bytes()
@@ -94,8 +95,10 @@ def test_siwnet_stream_marks_every_record(frames, tmp_path):
 @pytest.mark.slow
 def test_eval_and_profile_say_it_in_their_json(frames, repo_root, tmp_path):
     labels = tmp_path / "labels.csv"
-    labels.write_text("image,grip\n" + "".join(f"{path},{0.2 + 0.07 * i:.2f}\n"
-                                                for i, path in enumerate(sorted(frames.glob("*.jpg")))))
+    labels.write_text(
+        "image,grip\n"
+        + "".join(f"{path},{0.2 + 0.07 * i:.2f}\n" for i, path in enumerate(sorted(frames.glob("*.jpg"))))
+    )
     camera = ["--calib", repo_root / "examples" / "camera.yaml"]
     evaluate = [BIN / "siwnet", "eval", "--model", DEFAULT_INT8_MODEL, "--data", labels, *camera, "--json"]
     predictions = tmp_path / "predictions.csv"
@@ -107,8 +110,23 @@ def test_eval_and_profile_say_it_in_their_json(frames, repo_root, tmp_path):
     table = run(*evaluate[:-1], "--skip-self-test").stdout
     assert table.splitlines()[0].endswith("; model self-test skipped")
 
-    done = run(BIN / "siwnet", "profile", "--model", DEFAULT_INT8_MODEL, "--images", frames, "--runs", "2",
-               "--warmup", "0", "--cores", "1", "--json", "-", "--skip-self-test")
+    done = run(
+        BIN / "siwnet",
+        "profile",
+        "--model",
+        DEFAULT_INT8_MODEL,
+        "--images",
+        frames,
+        "--runs",
+        "2",
+        "--warmup",
+        "0",
+        "--cores",
+        "1",
+        "--json",
+        "-",
+        "--skip-self-test",
+    )
     assert done.returncode == 0, done.stderr
     assert done.stderr.count(NOTE) == 1 and json.loads(done.stdout)["self_test"] == "skipped"
     assert "model self-test skipped" in done.stderr  # the table, on stderr with --json -
@@ -118,15 +136,37 @@ def test_eval_and_profile_say_it_in_their_json(frames, repo_root, tmp_path):
 def test_fleet_marks_its_rows_and_its_summary(frames, tmp_path):
     pytest.importorskip("ray")
     out = tmp_path / "fleet.csv"
-    done = run(BIN / "siwnet", "fleet", frames, "--model", DEFAULT_INT8_MODEL, "-o", out, "--workers", "1",
-               "--skip-self-test", timeout=600)
+    done = run(
+        BIN / "siwnet",
+        "fleet",
+        frames,
+        "--model",
+        DEFAULT_INT8_MODEL,
+        "-o",
+        out,
+        "--workers",
+        "1",
+        "--skip-self-test",
+        timeout=600,
+    )
     assert done.returncode == 0, done.stderr
     assert done.stderr.count(NOTE) == 1 and "model self-test skipped" in done.stderr
     assert set(pandas.read_csv(out)["self_test"]) == {"skipped"}
     assert NOTE in Path(f"{out}.ray.log").read_text()  # the Ray log beside the output tells it too
     parquet = tmp_path / "fleet.parquet"
-    done = run(BIN / "siwnet", "fleet", frames, "--model", DEFAULT_INT8_MODEL, "-o", parquet, "--workers", "1",
-               "--skip-self-test", timeout=600)
+    done = run(
+        BIN / "siwnet",
+        "fleet",
+        frames,
+        "--model",
+        DEFAULT_INT8_MODEL,
+        "-o",
+        parquet,
+        "--workers",
+        "1",
+        "--skip-self-test",
+        timeout=600,
+    )
     assert done.returncode == 0, done.stderr
     import pyarrow.parquet as pq
 

@@ -36,8 +36,11 @@ def test_check_distinct_counts_frames_and_names_the_first_copy(tmp_path):
     paths = sorted(tmp_path.glob("*.png"))
     assert check_distinct(paths, "set") == 3
     (tmp_path / "again.png").write_bytes(paths[1].read_bytes())
-    with pytest.raises(DuplicateFramesError, match=r"set: 4 frames but only 3 distinct: .*again.png is a copy of "
-                       r".*bev_1.png; a copy adds no evidence"):
+    with pytest.raises(
+        DuplicateFramesError,
+        match=r"set: 4 frames but only 3 distinct: .*again.png is a copy of "
+        r".*bev_1.png; a copy adds no evidence",
+    ):
         check_distinct(paths + [tmp_path / "again.png"], "set")
 
 
@@ -47,8 +50,25 @@ def test_held_out_frames_bring_their_states_and_lightings(tmp_path):
 
     from siwnet.commands.main import main as siwnet_main
 
-    assert siwnet_main(["synth", "--out", str(tmp_path / "synth"), "--size", "480x288", "--count", "6",
-                        "--seed", "8", "--drive-frames", "1", "--quiet"]) == 0
+    assert (
+        siwnet_main(
+            [
+                "synth",
+                "--out",
+                str(tmp_path / "synth"),
+                "--size",
+                "480x288",
+                "--count",
+                "6",
+                "--seed",
+                "8",
+                "--drive-frames",
+                "1",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     _frames(tmp_path / "activation", 3)
     split = load_activation_frames(tmp_path / "activation", held_out=tmp_path / "synth" / "labels.csv")
     records = [json.loads(line) for line in (tmp_path / "synth" / "metadata.jsonl").read_text().splitlines()]
@@ -69,6 +89,9 @@ def test_held_out_frames_that_are_activation_frames_are_refused(tmp_path):
 def test_a_broken_metadata_record_is_named(tmp_path):
     _frames(tmp_path / "frames", 8)
     (tmp_path / "metadata.jsonl").write_text('{"image": "frames/bev_0.png", "road_state": "dry"}\n')
-    with pytest.raises(ExportError, match=r"metadata.jsonl, line 1: not a frame record with image, road_state and "
-                       r"lighting.kind"):
+    with pytest.raises(
+        ExportError,
+        match=r"metadata.jsonl, line 1: not a frame record with image, road_state and "
+        r"lighting.kind",
+    ):
         load_activation_frames(tmp_path / "frames")

@@ -40,9 +40,31 @@ def lens_camera(tmp_path_factory) -> Path:
     folder = tmp_path_factory.mktemp("lens")
     (folder / "raw.yaml").write_text(RAW_CAMERA_INFO)
     out = folder / "lens.yaml"
-    subprocess.run([sys.executable, "-m", "siwnet", "calibrate", "ground", "--intrinsics", str(folder / "raw.yaml"),
-                    "--height", "1.24", "--near", "6.5", "--far", "17.5", "--left", "2", "--right", "2",
-                    "-o", str(out)], check=True, capture_output=True)
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "siwnet",
+            "calibrate",
+            "ground",
+            "--intrinsics",
+            str(folder / "raw.yaml"),
+            "--height",
+            "1.24",
+            "--near",
+            "6.5",
+            "--far",
+            "17.5",
+            "--left",
+            "2",
+            "--right",
+            "2",
+            "-o",
+            str(out),
+        ],
+        check=True,
+        capture_output=True,
+    )
     assert load_calibration(out).has_distortion
     return out
 
@@ -136,8 +158,10 @@ def test_metadata_describes_the_camera(tmp_path):
     assert metadata["siwnet.input"] == "frame" and metadata["siwnet.pixel_format"] == "bgr"
     assert metadata["siwnet.frame_size"] == "1920,1024" and metadata["siwnet.frame_scale"] == "1"
     assert metadata["siwnet.calibration"] == CAMERA.read_text()
-    assert metadata["siwnet.weights_sha256"] == open_session(MODEL).get_modelmeta().custom_metadata_map[
-        "siwnet.weights_sha256"]
+    assert (
+        metadata["siwnet.weights_sha256"]
+        == open_session(MODEL).get_modelmeta().custom_metadata_map["siwnet.weights_sha256"]
+    )
     onnx.checker.check_model(str(path))
 
 
@@ -189,11 +213,26 @@ def test_output_that_is_an_input_is_refused_and_left_as_it_was(tmp_path):
 def test_runtime_takes_the_baked_model_without_calib(tmp_path, lens_camera):
     baked = bake_file(tmp_path, MODEL, CAMERA)
     infer = [sys.executable, "-c", "from siwnet.commands.main import infer; raise SystemExit(infer())"]
-    ours = subprocess.run([*infer, str(REPO / "examples/frames"), "--model", str(baked), "-o",
-                           str(tmp_path / "baked.csv")], capture_output=True, text=True)
+    ours = subprocess.run(
+        [*infer, str(REPO / "examples/frames"), "--model", str(baked), "-o", str(tmp_path / "baked.csv")],
+        capture_output=True,
+        text=True,
+    )
     assert ours.returncode == 0, ours.stderr
-    plain = subprocess.run([*infer, str(REPO / "examples/frames"), "--calib", str(CAMERA), "--decode", "full",
-                            "-o", str(tmp_path / "plain.csv")], capture_output=True, text=True)
+    plain = subprocess.run(
+        [
+            *infer,
+            str(REPO / "examples/frames"),
+            "--calib",
+            str(CAMERA),
+            "--decode",
+            "full",
+            "-o",
+            str(tmp_path / "plain.csv"),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert plain.returncode == 0
     rows = [line.split(",") for line in (tmp_path / "baked.csv").read_text().splitlines()[1:]]
     reference = [line.split(",") for line in (tmp_path / "plain.csv").read_text().splitlines()[1:]]
@@ -201,16 +240,34 @@ def test_runtime_takes_the_baked_model_without_calib(tmp_path, lens_camera):
     for row, expected in zip(rows, reference):
         assert row[1] == "ok" and abs(float(row[2]) - float(expected[2])) <= 1e-5
     # Batches of frames (each decoded into the worker's one buffer) give the same rows.
-    batched = subprocess.run([*infer, str(REPO / "examples/frames"), "--model", str(baked), "--batch", "4",
-                              "-o", str(tmp_path / "batched.csv")], capture_output=True, text=True)
+    batched = subprocess.run(
+        [
+            *infer,
+            str(REPO / "examples/frames"),
+            "--model",
+            str(baked),
+            "--batch",
+            "4",
+            "-o",
+            str(tmp_path / "batched.csv"),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert batched.returncode == 0, batched.stderr
     assert (tmp_path / "batched.csv").read_text() == (tmp_path / "baked.csv").read_text()
     # The same file as --calib is accepted; another camera's is refused in one line.
-    same = subprocess.run([*infer, str(FRAMES[0]), "--model", str(baked), "--calib", str(CAMERA), "-o",
-                           str(tmp_path / "same.csv")], capture_output=True, text=True)
+    same = subprocess.run(
+        [*infer, str(FRAMES[0]), "--model", str(baked), "--calib", str(CAMERA), "-o", str(tmp_path / "same.csv")],
+        capture_output=True,
+        text=True,
+    )
     assert same.returncode == 0
-    other = subprocess.run([*infer, str(FRAMES[0]), "--model", str(baked), "--calib", str(lens_camera), "-o",
-                            str(tmp_path / "other.csv")], capture_output=True, text=True)
+    other = subprocess.run(
+        [*infer, str(FRAMES[0]), "--model", str(baked), "--calib", str(lens_camera), "-o", str(tmp_path / "other.csv")],
+        capture_output=True,
+        text=True,
+    )
     assert other.returncode == 2 and "SHA-256 differs" in other.stderr and len(other.stderr.splitlines()) == 1
 
 
@@ -223,9 +280,20 @@ def test_wrong_frame_size_is_one_line(tmp_path):
     folder.mkdir()
     cv2.imwrite(str(folder / "small.jpg"), cv2.resize(example_frames()[0], (960, 512)))
     cv2.imwrite(str(folder / "right.jpg"), example_frames()[0])
-    result = subprocess.run([sys.executable, "-c", "from siwnet.commands.main import infer; raise SystemExit(infer())",
-                             str(folder), "--model", str(tmp_path / "baked-siwnet-demo-camera-bgr.onnx"), "-o",
-                             str(tmp_path / "r.csv")], capture_output=True, text=True)
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            "from siwnet.commands.main import infer; raise SystemExit(infer())",
+            str(folder),
+            "--model",
+            str(tmp_path / "baked-siwnet-demo-camera-bgr.onnx"),
+            "-o",
+            str(tmp_path / "r.csv"),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert result.returncode == 1
     lines = (tmp_path / "r.csv").read_text().splitlines()
     assert ",ok," in lines[1] and ",error," in lines[2]
@@ -279,10 +347,24 @@ def test_stream_runs_a_baked_model_without_calib(tmp_path, small_camera_path, te
 
     def stream_rows(*model_args):
         records = tmp_path / f"records{len(model_args)}.jsonl"
-        result = subprocess.run([sys.executable, "-c", "from siwnet.commands.main import stream; "
-                                 "raise SystemExit(stream())", str(video), *model_args, "--every-frame",
-                                 "--max-frame-age", "600000", "-o", str(records), "--quiet"],
-                                capture_output=True, text=True, timeout=300)
+        result = subprocess.run(
+            [
+                sys.executable,
+                "-c",
+                "from siwnet.commands.main import stream; raise SystemExit(stream())",
+                str(video),
+                *model_args,
+                "--every-frame",
+                "--max-frame-age",
+                "600000",
+                "-o",
+                str(records),
+                "--quiet",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
         assert result.returncode == 0, result.stderr
         return [json.loads(line) for line in records.read_text().splitlines()]
 
@@ -325,7 +407,8 @@ def test_a_baked_model_carries_its_own_self_test_on_frames(tmp_path):
 
     path = bake_file(tmp_path, INT8_MODEL, CAMERA)
     plain_specs, plain_answers = read_answers(
-        open_session(INT8_MODEL).get_modelmeta().custom_metadata_map[KNOWN_ANSWERS_KEY], "plain")
+        open_session(INT8_MODEL).get_modelmeta().custom_metadata_map[KNOWN_ANSWERS_KEY], "plain"
+    )
     specs, answers = read_answers(open_session(path).get_modelmeta().custom_metadata_map[KNOWN_ANSWERS_KEY], "baked")
     assert specs == plain_specs  # the plain model's textures, drawn at the frame's size
     assert not np.allclose(answers["friction"], plain_answers["friction"], atol=1e-3)

@@ -22,8 +22,10 @@ REPO = Path(__file__).resolve().parents[2]
 MODELS = {"fp32": REPO / "models" / "siwnet-demo.onnx", "int8": REPO / "models" / "siwnet-demo-int8.onnx"}
 BIN = Path(sys.executable).parent
 # Runs a command and prints its peak resident memory (this process has no other child).
-PEAK_RSS = ("import resource, subprocess, sys; done = subprocess.run(sys.argv[1:]); "
-            "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024); sys.exit(done.returncode)")
+PEAK_RSS = (
+    "import resource, subprocess, sys; done = subprocess.run(sys.argv[1:]); "
+    "print(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss * 1024); sys.exit(done.returncode)"
+)
 
 
 @pytest.mark.parametrize("shape", [(1536, 1920), (97, 33, 3), (1024, 1920, 3)])
@@ -49,8 +51,9 @@ def test_known_answers_one_at_a_time_equal_the_batch(monkeypatch, model):
 
 
 def peak_rss(*command) -> tuple[subprocess.CompletedProcess, int]:
-    done = subprocess.run([sys.executable, "-c", PEAK_RSS, *map(str, command)], check=False, capture_output=True,
-                          text=True, timeout=600)
+    done = subprocess.run(
+        [sys.executable, "-c", PEAK_RSS, *map(str, command)], check=False, capture_output=True, text=True, timeout=600
+    )
     return done, int(done.stdout.strip().splitlines()[-1])
 
 
@@ -69,8 +72,16 @@ def test_a_large_camera_bakes_and_loads_in_bounded_memory(tmp_path, model):
     done, bake_bytes = peak_rss(BIN / "siwnet", "bake", MODELS[model], "--calib", camera, "-o", baked)
     assert done.returncode == 0, done.stderr
     # Loading runs the self-test; the frame (of another camera) is then refused in its row.
-    done, load_bytes = peak_rss(BIN / "siwnet-infer", REPO / "examples" / "frames" / "000000.jpg", "--model", baked,
-                                "--format", "jsonl", "-o", tmp_path / "rows.jsonl")
+    done, load_bytes = peak_rss(
+        BIN / "siwnet-infer",
+        REPO / "examples" / "frames" / "000000.jpg",
+        "--model",
+        baked,
+        "--format",
+        "jsonl",
+        "-o",
+        tmp_path / "rows.jsonl",
+    )
     assert done.returncode == 1, done.stderr
     row = json.loads((tmp_path / "rows.jsonl").read_text())
     assert row["status"] == "error" and "baked for 8192x8192 frames" in row["error"]

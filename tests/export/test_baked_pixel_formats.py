@@ -47,8 +47,9 @@ INSET = (slice(10, 368), slice(1280 - 358 - 10, 1270))  # batch/render.py's inse
 
 
 def run(*command, timeout: float = 300) -> subprocess.CompletedProcess:
-    return subprocess.run([str(c) for c in command], check=False, capture_output=True, text=True, timeout=timeout,
-                          cwd=REPO)
+    return subprocess.run(
+        [str(c) for c in command], check=False, capture_output=True, text=True, timeout=timeout, cwd=REPO
+    )
 
 
 def csv_rows(path: Path) -> dict[str, dict[str, str]]:
@@ -71,8 +72,9 @@ def baked(tmp_path_factory) -> dict[str, Path]:
     models = {}
     for pixel_format in FORMATS:
         models[pixel_format] = folder / f"{pixel_format}.onnx"
-        done = run(BIN / "siwnet", "bake", MODEL, "--calib", CAMERA, "--input", pixel_format,
-                   "-o", models[pixel_format])
+        done = run(
+            BIN / "siwnet", "bake", MODEL, "--calib", CAMERA, "--input", pixel_format, "-o", models[pixel_format]
+        )
         assert done.returncode == 0, done.stderr
     return models
 
@@ -91,8 +93,9 @@ def image_folder(tmp_path_factory) -> Path:
 def plain_rows(inputs, tmp_path: Path, *extra) -> dict:
     """siwnet-infer's rows of the plain model with the camera file, at full decode (as the baked model)."""
     out = tmp_path / "plain.csv"
-    done = run(BIN / "siwnet-infer", *inputs, "--model", MODEL, "--calib", CAMERA, "--decode", "full", *extra,
-               "-o", out)
+    done = run(
+        BIN / "siwnet-infer", *inputs, "--model", MODEL, "--calib", CAMERA, "--decode", "full", *extra, "-o", out
+    )
     assert done.returncode == 0, done.stderr
     return csv_rows(out)
 
@@ -112,11 +115,31 @@ def test_image_files_reach_the_model_in_its_format(baked, image_folder, tmp_path
 @pytest.mark.parametrize("pixel_format", FORMATS)
 def test_eval_predictions(baked, tmp_path, pixel_format):
     labels = REPO / "examples" / "labels.csv"
-    done = run(BIN / "siwnet", "eval", "--model", baked[pixel_format], "--data", labels,
-               "--predictions", tmp_path / "baked.csv")
+    done = run(
+        BIN / "siwnet",
+        "eval",
+        "--model",
+        baked[pixel_format],
+        "--data",
+        labels,
+        "--predictions",
+        tmp_path / "baked.csv",
+    )
     assert done.returncode == 0, done.stderr
-    done = run(BIN / "siwnet", "eval", "--model", MODEL, "--calib", CAMERA, "--decode", "full", "--data", labels,
-               "--predictions", tmp_path / "plain.csv")
+    done = run(
+        BIN / "siwnet",
+        "eval",
+        "--model",
+        MODEL,
+        "--calib",
+        CAMERA,
+        "--decode",
+        "full",
+        "--data",
+        labels,
+        "--predictions",
+        tmp_path / "plain.csv",
+    )
     assert done.returncode == 0, done.stderr
     rows, reference = (csv_rows(tmp_path / name) for name in ("baked.csv", "plain.csv"))
     assert len(rows) == len(FRAMES)
@@ -128,16 +151,28 @@ def test_eval_predictions(baked, tmp_path, pixel_format):
 @pytest.mark.parametrize("pixel_format", FORMATS)
 def test_fleet(baked, image_folder, tmp_path, pixel_format):
     out = tmp_path / "fleet.csv"
-    done = run(BIN / "siwnet", "fleet", image_folder, "--model", baked[pixel_format], "--workers", "1", "-q",
-               "-o", out, timeout=600)
+    done = run(
+        BIN / "siwnet",
+        "fleet",
+        image_folder,
+        "--model",
+        baked[pixel_format],
+        "--workers",
+        "1",
+        "-q",
+        "-o",
+        out,
+        timeout=600,
+    )
     assert done.returncode == 0, done.stderr
     assert_rows_agree(csv_rows(out), plain_rows([image_folder], tmp_path), pixel_format)
 
 
 def stream_records(source, model: Path, tmp_path: Path, *extra) -> list[dict]:
     out = tmp_path / f"records-{model.stem}.jsonl"
-    done = run(BIN / "siwnet-stream", source, "--model", model, "--max-frame-age", "600000", "-o", out, "--quiet",
-               *extra)
+    done = run(
+        BIN / "siwnet-stream", source, "--model", model, "--max-frame-age", "600000", "-o", out, "--quiet", *extra
+    )
     assert done.returncode == 0, done.stderr
     return [json.loads(line) for line in out.read_text().splitlines()]
 
@@ -177,8 +212,10 @@ def test_mjpeg_camera_over_http(baked, tmp_path, pixel_format):
     estimated = [r for r in records if r["status"] in ("ok", "late")]
     assert len(estimated) >= 3
     # The camera sends the example frames in turn, counted per client from 0.
-    rows = {str(FRAMES[r["frame"] % len(FRAMES)]) + f"#{r['frame']}": {**r, "friction": str(r["friction"]),
-                                                                      "status": "ok"} for r in estimated}
+    rows = {
+        str(FRAMES[r["frame"] % len(FRAMES)]) + f"#{r['frame']}": {**r, "friction": str(r["friction"]), "status": "ok"}
+        for r in estimated
+    }
     expanded = {name: reference[name.split("#")[0]] for name in rows}
     assert_rows_agree(rows, expanded, pixel_format)
 
@@ -196,8 +233,16 @@ def inset_difference(picture: np.ndarray, frame: np.ndarray) -> float:
 
 @pytest.mark.parametrize("pixel_format", FORMATS)
 def test_render_shows_the_bev_the_model_computes(baked, tmp_path, pixel_format):
-    done = run(BIN / "siwnet-infer", FRAMES[3], "--model", baked[pixel_format], "--render", tmp_path / "render",
-               "-o", tmp_path / "r.csv")
+    done = run(
+        BIN / "siwnet-infer",
+        FRAMES[3],
+        "--model",
+        baked[pixel_format],
+        "--render",
+        tmp_path / "render",
+        "-o",
+        tmp_path / "r.csv",
+    )
     assert done.returncode == 0, done.stderr
     (picture,) = (tmp_path / "render").iterdir()
     # JPEG's loss (and, for NV12, the chroma at half resolution) only; the whole squashed
@@ -223,9 +268,24 @@ def fetch(url: str) -> tuple[int, bytes]:
 def test_live_page_frame_shows_the_bev_the_model_computes(baked, tmp_path, pixel_format):
     port = free_port()
     with mjpeg_server([FRAMES[3].read_bytes()], fps=5) as camera:
-        process = subprocess.Popen([str(BIN / "siwnet-stream"), camera.url, "--model", str(baked[pixel_format]),
-                                    "--threads", "1", "--http", f"127.0.0.1:{port}", "--duration", "60",
-                                    "-o", str(tmp_path / "r.jsonl")], stderr=subprocess.PIPE, text=True)
+        process = subprocess.Popen(
+            [
+                str(BIN / "siwnet-stream"),
+                camera.url,
+                "--model",
+                str(baked[pixel_format]),
+                "--threads",
+                "1",
+                "--http",
+                f"127.0.0.1:{port}",
+                "--duration",
+                "60",
+                "-o",
+                str(tmp_path / "r.jsonl"),
+            ],
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         try:
             assert "live page on http://127.0.0.1:" in process.stderr.readline()
             deadline = time.monotonic() + 60

@@ -29,8 +29,9 @@ def test_a_conformal_set_too_small_for_the_level_is_one_line_and_exit_2(checkpoi
 def test_the_older_flag_spellings_work_and_are_hidden():
     parser = build_parser("siwnet export")
     old = parser.parse_args(["c.pt", "-o", "m.onnx", "--recalibrate", "v.csv", "--int8", "--calibration-data", "d"])
-    new = parser.parse_args(["c.pt", "-o", "m.onnx", "--conformal-set", "v.csv", "--quantize",
-                             "--activation-frames", "d"])
+    new = parser.parse_args(
+        ["c.pt", "-o", "m.onnx", "--conformal-set", "v.csv", "--quantize", "--activation-frames", "d"]
+    )
     assert vars(old) == vars(new)
     assert (old.conformal_set, old.quantize, old.activation_frames) == ("v.csv", True, "d")
     shown = parser.format_help()

@@ -15,9 +15,19 @@ from siwnet.regular_files import NotARegularFileError  # noqa: E402
 from siwnet.training.checkpoint import load_checkpoint  # noqa: E402
 
 METADATA_KEYS = {
-    "siwnet.format", "siwnet.input_size", "siwnet.channel_order", "siwnet.mean", "siwnet.std",
-    "siwnet.interval_level", "siwnet.sigma_scale", "siwnet.grip_range", "siwnet.quantization",
-    "siwnet.weights_sha256", "siwnet.trained_on", "siwnet.min_onnxruntime", "siwnet.known_answers",
+    "siwnet.format",
+    "siwnet.input_size",
+    "siwnet.channel_order",
+    "siwnet.mean",
+    "siwnet.std",
+    "siwnet.interval_level",
+    "siwnet.sigma_scale",
+    "siwnet.grip_range",
+    "siwnet.quantization",
+    "siwnet.weights_sha256",
+    "siwnet.trained_on",
+    "siwnet.min_onnxruntime",
+    "siwnet.known_answers",
     "siwnet.graph_sha256",
 }
 
@@ -94,7 +104,7 @@ def test_batch_of_one_equals_batch_of_eight(onnx_model_path):
     bevs = np.random.default_rng(11).integers(0, 256, (8, 324, 324, 3), dtype=np.uint8)
     batch = onnx_export.run_onnx(onnx_model_path, bevs)
     for i in (0, 5):
-        single = onnx_export.run_onnx(onnx_model_path, bevs[i:i + 1])
+        single = onnx_export.run_onnx(onnx_model_path, bevs[i : i + 1])
         for name in onnx_export.OUTPUT_NAMES:
             assert single[name].shape == (1,)
             assert abs(single[name][0] - batch[name][i]) <= 1e-6

@@ -17,7 +17,9 @@ def test_the_bundled_model_read_back_matches_onnxruntime():
     checkpoint = checkpoint_from_onnx(DEFAULT_MODEL)
     contract_scale = float(dict(open_session(DEFAULT_MODEL).get_modelmeta().custom_metadata_map)["siwnet.sigma_scale"])
     bevs = parity_images(count=3)
-    torch_out = run_torch(DeployedSIWNet(checkpoint.model(), checkpoint.mean, checkpoint.std, 0.9, contract_scale), bevs)
+    torch_out = run_torch(
+        DeployedSIWNet(checkpoint.model(), checkpoint.mean, checkpoint.std, 0.9, contract_scale), bevs
+    )
     onnx_out = run_onnx(DEFAULT_MODEL, bevs)
     for name in ("friction", "sigma", "lower", "upper"):
         assert np.max(np.abs(torch_out[name] - onnx_out[name])) < 2e-5, name

@@ -19,8 +19,9 @@ from siwnet.synth.scene import LIGHTINGS, SURFACE_STATES  # noqa: E402
 
 def every_condition(frames: int) -> Conditions:
     """Road states and lightings in turn, so every one has frames // 5 or frames // 3 of them."""
-    return Conditions(tuple(SURFACE_STATES[i % 5] for i in range(frames)),
-                      tuple(LIGHTINGS[i % 3] for i in range(frames)))
+    return Conditions(
+        tuple(SURFACE_STATES[i % 5] for i in range(frames)), tuple(LIGHTINGS[i % 3] for i in range(frames))
+    )
 
 
 def test_too_few_held_out_frames_are_refused_with_their_count():
@@ -31,7 +32,9 @@ def test_too_few_held_out_frames_are_refused_with_their_count():
 
 def test_held_out_frames_must_show_every_state_and_lighting():
     no_dusk = every_condition(300)
-    no_dusk = Conditions(no_dusk.road_states, tuple("sunny" if light == "dusk" else light for light in no_dusk.lightings))
+    no_dusk = Conditions(
+        no_dusk.road_states, tuple("sunny" if light == "dusk" else light for light in no_dusk.lightings)
+    )
     with pytest.raises(HeldOutFramesError, match=r"too few frames of dusk 0 .* every road state and every lighting"):
         check_held_out(300, no_dusk)
     with pytest.raises(HeldOutFramesError, match=r"no metadata.jsonl says which road state and lighting"):
@@ -59,12 +62,16 @@ def offset_friction(model: onnx.ModelProto, offset: float, marked_only: bool) ->
     for node in graph.node:  # the fp32 friction keeps feeding whatever read it; only the output moves
         node.input[:] = ["friction_fp32" if name == "friction" else name for name in node.input]
         node.output[:] = ["friction_fp32" if name == "friction" else name for name in node.output]
-    graph.initializer.extend([numpy_helper.from_array(np.array([offset], np.float32), "crafted_offset"),
-                              numpy_helper.from_array(np.array([0, 0, 0], np.int64), "crafted_start"),
-                              numpy_helper.from_array(np.array([1, 1, 1], np.int64), "crafted_end"),
-                              numpy_helper.from_array(np.array([1, 2, 3], np.int64), "crafted_axes"),
-                              numpy_helper.from_array(np.array([-1], np.int64), "crafted_batch_shape"),
-                              numpy_helper.from_array(np.array([255], np.uint8), "crafted_mark")])
+    graph.initializer.extend(
+        [
+            numpy_helper.from_array(np.array([offset], np.float32), "crafted_offset"),
+            numpy_helper.from_array(np.array([0, 0, 0], np.int64), "crafted_start"),
+            numpy_helper.from_array(np.array([1, 1, 1], np.int64), "crafted_end"),
+            numpy_helper.from_array(np.array([1, 2, 3], np.int64), "crafted_axes"),
+            numpy_helper.from_array(np.array([-1], np.int64), "crafted_batch_shape"),
+            numpy_helper.from_array(np.array([255], np.uint8), "crafted_mark"),
+        ]
+    )
     if marked_only:
         nodes = [
             helper.make_node("Slice", ["bev", "crafted_start", "crafted_end", "crafted_axes"], ["crafted_pixel"]),
@@ -96,10 +103,13 @@ def held_out_bevs():
     return bevs
 
 
-@pytest.mark.parametrize("offset, marked_only, refused_by", [
-    (0.012, False, "p99 |friction diff| 0.0120"),  # over the limit on every frame
-    (0.05, True, "95% bound 0.0500"),  # within it on the measured p99, over it on the bound
-])
+@pytest.mark.parametrize(
+    "offset, marked_only, refused_by",
+    [
+        (0.012, False, "p99 |friction diff| 0.0120"),  # over the limit on every frame
+        (0.05, True, "95% bound 0.0500"),  # within it on the measured p99, over it on the bound
+    ],
+)
 @pytest.mark.slow
 def test_the_gate_refuses_a_model_over_its_bound(fp32_model, held_out_bevs, offset, marked_only, refused_by):
     bevs = held_out_bevs.copy()
@@ -134,10 +144,24 @@ def test_int8_model_script_refuses_too_few_held_out_frames(repo_root, tmp_path, 
     write_frames(tmp_path / "activation", 4)
     write_frames(tmp_path / "held-out", 12, seed=50)
     output = tmp_path / "int8.onnx"
-    result = subprocess.run([sys.executable, str(repo_root / "deploy" / "int8_model.py"), "--frames",
-                             str(tmp_path / "activation"), "--held-out", str(tmp_path / "held-out"), "--calib",
-                             str(small_camera_path), "-o", str(output)], capture_output=True, text=True, timeout=300,
-                            check=False)
+    result = subprocess.run(
+        [
+            sys.executable,
+            str(repo_root / "deploy" / "int8_model.py"),
+            "--frames",
+            str(tmp_path / "activation"),
+            "--held-out",
+            str(tmp_path / "held-out"),
+            "--calib",
+            str(small_camera_path),
+            "-o",
+            str(output),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
     assert result.returncode == 2 and not output.exists()
     assert "12 frames, the int8 gate needs at least 200" in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
@@ -156,8 +180,13 @@ def test_the_pixel_stem_is_the_fp32_network_in_float(fp32_model, held_out_bevs):
     pre = extractor.extract_model([INPUT_NAME], [NETWORK_INPUT])
     network = extractor.extract_model([NETWORK_INPUT], list(NETWORK_OUTPUTS))
     post = extractor.extract_model(list(NETWORK_OUTPUTS), list(OUTPUT_NAMES))
-    folded = chain([("preprocess/", pixel_preprocessing(pre, stem_padding(network))),
-                    ("network/", pixel_network(network, pre)), ("interval/", post)])
+    folded = chain(
+        [
+            ("preprocess/", pixel_preprocessing(pre, stem_padding(network))),
+            ("network/", pixel_network(network, pre)),
+            ("interval/", post),
+        ]
+    )
     bright = np.full((2, 324, 324, 3), 255, np.uint8)
     bright[1, :, :4] = 0  # a dark edge, where the padding meets the picture
     bevs = np.concatenate([held_out_bevs[:6], np.zeros((1, 324, 324, 3), np.uint8), bright])
@@ -171,8 +200,9 @@ def test_the_pixel_stem_is_the_fp32_network_in_float(fp32_model, held_out_bevs):
     next(a for a in stem.attribute if a.name == "pads").ints[:] = [3, 3, 3, 3]
     for axis in (2, 3):
         black_padded.graph.input[0].type.tensor_type.shape.dim[axis].dim_value = 324
-    wrong = run_onnx(chain([("preprocess/", pixel_preprocessing(pre, 0)), ("network/", black_padded),
-                            ("interval/", post)]), bevs)
+    wrong = run_onnx(
+        chain([("preprocess/", pixel_preprocessing(pre, 0)), ("network/", black_padded), ("interval/", post)]), bevs
+    )
     assert np.max(np.abs(wrong["friction"] - reference["friction"])) > 1e-3
 
 
@@ -186,14 +216,17 @@ def test_the_bundled_int8_model_takes_pixel_codes_and_its_kernels_keep_its_arith
     from siwnet.export.activation_frames import load_frames
 
     model = onnx.load(str(repo_root / "models" / "siwnet-demo-int8.onnx"))
-    bevs = load_frames(repo_root / "examples" / "labels.csv", load_calibration(repo_root / "examples" / "camera.yaml"))[0]
+    bevs = load_frames(repo_root / "examples" / "labels.csv", load_calibration(repo_root / "examples" / "camera.yaml"))[
+        0
+    ]
     initializers = {t.name: t for t in model.graph.initializer}
     quantize_input = next(n for n in model.graph.node if n.op_type == "QuantizeLinear" and n.input[0] == "x")
     scale, zero_point = (numpy_helper.to_array(initializers[name]) for name in quantize_input.input[1:3])
     assert float(scale) == 1.0 and int(zero_point) == 0 and zero_point.dtype == np.uint8
     producers = {out: n for n in model.graph.node for out in n.output}
-    pixels = next(n for n in model.graph.node if n.op_type == "DequantizeLinear"
-                  and n.input[0] == quantize_input.output[0])
+    pixels = next(
+        n for n in model.graph.node if n.op_type == "DequantizeLinear" and n.input[0] == quantize_input.output[0]
+    )
     stem = next(n for n in model.graph.node if n.op_type == "Conv" and n.input[0] == pixels.output[0])
     assert initializers[producers[stem.input[1]].input[0]].data_type == TensorProto.UINT8
 

@@ -48,7 +48,7 @@ def road_frame(rng, size):
         grey += amplitude * cv2.resize(grain, (width, height), interpolation=cv2.INTER_CUBIC)[:height, :width]
     snow = cv2.resize(rng.uniform(0, 1, (6, 8)).astype(np.float32), (width, height), interpolation=cv2.INTER_CUBIC)
     grey = np.where(snow < cover, 210 + 0.3 * (grey - 90), grey)
-    grey[:, width // 2 - 6: width // 2 + 6] += 90
+    grey[:, width // 2 - 6 : width // 2 + 6] += 90
     bgr = np.clip(grey[..., None] * rng.uniform(0.92, 1.08, 3), 0, 255).astype(np.uint8)
     return bgr, round(0.82 - 0.6 * cover, 3)
 
@@ -76,8 +76,25 @@ def held_out_data(tmp_path_factory):
     from siwnet.commands.main import main as siwnet_main
 
     folder = tmp_path_factory.mktemp("held-out") / "synth"
-    assert siwnet_main(["synth", "--out", str(folder), "--size", "480x288", "--count", "240",
-                        "--seed", "5", "--drive-frames", "1", "--quiet"]) == 0
+    assert (
+        siwnet_main(
+            [
+                "synth",
+                "--out",
+                str(folder),
+                "--size",
+                "480x288",
+                "--count",
+                "240",
+                "--seed",
+                "5",
+                "--drive-frames",
+                "1",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     return folder / "labels.csv"
 
 
@@ -145,8 +162,20 @@ def fp32_model(trained_checkpoint):
 def int8_export(trained_checkpoint, road_data, held_out_data, small_camera_path, tmp_path_factory):
     csv_path, _ = road_data
     output = tmp_path_factory.mktemp("int8") / "model-int8.onnx"
-    code = export_main([str(trained_checkpoint), "--quantize", "--activation-frames", str(csv_path),
-                        "--held-out-frames", str(held_out_data), "--calib", str(small_camera_path), "-o", str(output)])
+    code = export_main(
+        [
+            str(trained_checkpoint),
+            "--quantize",
+            "--activation-frames",
+            str(csv_path),
+            "--held-out-frames",
+            str(held_out_data),
+            "--calib",
+            str(small_camera_path),
+            "-o",
+            str(output),
+        ]
+    )
     return code, output
 
 
@@ -234,22 +263,41 @@ def test_drift_check_refuses_a_model_calibrated_on_black_frames(trained_checkpoi
     black = np.zeros((4, 324, 324, 3), np.uint8)
     output = tmp_path / "refused.onnx"
     with pytest.raises(ExportError) as refused:
-        quantize.export_int8(load_checkpoint(trained_checkpoint), output, black, split.holdout_bevs,
-                             split.holdout_friction, holdout_conditions=split.holdout_conditions)
+        quantize.export_int8(
+            load_checkpoint(trained_checkpoint),
+            output,
+            black,
+            split.holdout_bevs,
+            split.holdout_friction,
+            holdout_conditions=split.holdout_conditions,
+        )
     message = str(refused.value)
     assert "not written" in message and "p99 |friction diff|" in message and "MAE" in message
     assert not output.exists() and list(tmp_path.iterdir()) == []
 
 
 @pytest.mark.slow
-def test_cli_refuses_with_the_figures_when_the_limits_are_missed(trained_checkpoint, road_data, held_out_data,
-                                                                  small_camera_path, tmp_path, capsys, monkeypatch):
+def test_cli_refuses_with_the_figures_when_the_limits_are_missed(
+    trained_checkpoint, road_data, held_out_data, small_camera_path, tmp_path, capsys, monkeypatch
+):
     """The same export as the good one, held to a limit no int8 model meets: exit 2, figures, no file."""
     csv_path, _ = road_data
     monkeypatch.setattr(drift, "FRICTION_P99_LIMIT", 1e-9)
     output = tmp_path / "model-int8.onnx"
-    code = export_main([str(trained_checkpoint), "--quantize", "--activation-frames", str(csv_path),
-                        "--held-out-frames", str(held_out_data), "--calib", str(small_camera_path), "-o", str(output)])
+    code = export_main(
+        [
+            str(trained_checkpoint),
+            "--quantize",
+            "--activation-frames",
+            str(csv_path),
+            "--held-out-frames",
+            str(held_out_data),
+            "--calib",
+            str(small_camera_path),
+            "-o",
+            str(output),
+        ]
+    )
     error = capsys.readouterr().err
     assert code == 2 and not output.exists()
     assert "drifts from fp32" in error and "held-out frames" in error and "MAE" in error
@@ -257,14 +305,25 @@ def test_cli_refuses_with_the_figures_when_the_limits_are_missed(trained_checkpo
 
 
 @pytest.mark.slow
-def test_cli_refuses_too_few_held_out_frames_before_quantising(trained_checkpoint, road_data, small_camera_path,
-                                                                tmp_path, capsys):
+def test_cli_refuses_too_few_held_out_frames_before_quantising(
+    trained_checkpoint, road_data, small_camera_path, tmp_path, capsys
+):
     """A quarter of 16 frames held out, 4, cannot bound the drift on new frames: exit 2, the count, one line,
     no file."""
     csv_path, _ = road_data
     output = tmp_path / "model-int8.onnx"
-    code = export_main([str(trained_checkpoint), "--quantize", "--activation-frames", str(csv_path),
-                        "--calib", str(small_camera_path), "-o", str(output)])
+    code = export_main(
+        [
+            str(trained_checkpoint),
+            "--quantize",
+            "--activation-frames",
+            str(csv_path),
+            "--calib",
+            str(small_camera_path),
+            "-o",
+            str(output),
+        ]
+    )
     error = capsys.readouterr().err
     assert code == 2 and not output.exists()
     assert "4 frames, the int8 gate needs at least 200" in error and "--held-out-frames" in error
@@ -285,10 +344,13 @@ def test_cli_refuses_a_folder_of_black_frames(trained_checkpoint, tmp_path, caps
     assert "blank" in error and "road frames" in error and len(error.strip().splitlines()) == 1
 
 
-@pytest.mark.parametrize("argv_tail, expected", [
-    (["--quantize"], "go together"),
-    (["--activation-frames", "somewhere"], "go together"),
-])
+@pytest.mark.parametrize(
+    "argv_tail, expected",
+    [
+        (["--quantize"], "go together"),
+        (["--activation-frames", "somewhere"], "go together"),
+    ],
+)
 @pytest.mark.slow
 def test_cli_needs_both_int8_options(trained_checkpoint, tmp_path, capsys, argv_tail, expected):
     with pytest.raises(SystemExit) as exit_:
@@ -298,8 +360,16 @@ def test_cli_needs_both_int8_options(trained_checkpoint, tmp_path, capsys, argv_
 
 @pytest.mark.slow
 def test_cli_names_missing_activation_frames(trained_checkpoint, tmp_path, capsys):
-    code = export_main([str(trained_checkpoint), "--quantize", "--activation-frames", str(tmp_path / "absent"),
-                        "-o", str(tmp_path / "m.onnx")])
+    code = export_main(
+        [
+            str(trained_checkpoint),
+            "--quantize",
+            "--activation-frames",
+            str(tmp_path / "absent"),
+            "-o",
+            str(tmp_path / "m.onnx"),
+        ]
+    )
     error = capsys.readouterr().err
     assert code == 2 and "absent" in error and "no such labels CSV or image folder" in error
 
@@ -330,8 +400,9 @@ def test_mae_limit(change, ok):
 
 
 @pytest.mark.slow
-def test_siwnet_infer_int8_runs_the_bundled_int8_model(int8_export, road_data, small_camera_path, tmp_path,
-                                                       monkeypatch):
+def test_siwnet_infer_int8_runs_the_bundled_int8_model(
+    int8_export, road_data, small_camera_path, tmp_path, monkeypatch
+):
     from siwnet.commands import model_choice
     from siwnet.commands.infer import main as infer_main
 
@@ -362,7 +433,6 @@ def test_siwnet_infer_int8_says_when_the_int8_model_is_missing(tmp_path, monkeyp
         infer_main([str(image), "--int8", "--model", str(tmp_path / "m.onnx")])
 
 
-
 @pytest.fixture(scope="module")
 def s8s8_export(trained_checkpoint, road_data, held_out_data, small_camera_path, tmp_path_factory):
     """`siwnet export --quantize --activations int8`: (exit code, path, stderr) for the trained checkpoint."""
@@ -370,9 +440,22 @@ def s8s8_export(trained_checkpoint, road_data, held_out_data, small_camera_path,
     output = tmp_path_factory.mktemp("s8s8") / "model-s8s8.onnx"
     errors = io.StringIO()
     with contextlib.redirect_stderr(errors):
-        code = export_main([str(trained_checkpoint), "--quantize", "--activations", "int8", "--activation-frames",
-                            str(csv_path), "--held-out-frames", str(held_out_data), "--calib", str(small_camera_path),
-                            "-o", str(output)])
+        code = export_main(
+            [
+                str(trained_checkpoint),
+                "--quantize",
+                "--activations",
+                "int8",
+                "--activation-frames",
+                str(csv_path),
+                "--held-out-frames",
+                str(held_out_data),
+                "--calib",
+                str(small_camera_path),
+                "-o",
+                str(output),
+            ]
+        )
     return code, output, errors.getvalue()
 
 
@@ -464,8 +547,13 @@ def test_the_default_export_keeps_uint8_activations(int8_export):
 def stem_weight_type(model: onnx.ModelProto) -> int:
     """The element type of the stem convolution's quantised weights."""
     producers = {out: n for n in model.graph.node for out in n.output}
-    stem = next(n for n in model.graph.node if n.op_type == "Conv" and producers[n.input[0]].op_type ==
-                "DequantizeLinear" and producers[producers[n.input[0]].input[0]].input[0] == "x")
+    stem = next(
+        n
+        for n in model.graph.node
+        if n.op_type == "Conv"
+        and producers[n.input[0]].op_type == "DequantizeLinear"
+        and producers[producers[n.input[0]].input[0]].input[0] == "x"
+    )
     initializers = {i.name: i for i in model.graph.initializer}
     return initializers[producers[stem.input[1]].input[0]].data_type
 
@@ -508,14 +596,25 @@ def test_int8_kernels_compute_the_models_own_arithmetic_on_this_cpu(which, int8_
     for name in ("friction", "sigma", "lower", "upper"):
         assert np.max(np.abs(kernels[name] - reference[name])) <= KERNEL_TOLERANCE, name
 
+
 @pytest.mark.slow
 def test_cli_activations_needs_int8(trained_checkpoint, tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_:
         export_main([str(trained_checkpoint), "-o", str(tmp_path / "m.onnx"), "--activations", "int8"])
     assert exit_.value.code == 2 and "needs --quantize" in capsys.readouterr().err
     with pytest.raises(SystemExit) as exit_:
-        export_main([str(trained_checkpoint), "-o", str(tmp_path / "m.onnx"), "--quantize", "--activation-frames",
-                     "x", "--activations", "int4"])
+        export_main(
+            [
+                str(trained_checkpoint),
+                "-o",
+                str(tmp_path / "m.onnx"),
+                "--quantize",
+                "--activation-frames",
+                "x",
+                "--activations",
+                "int4",
+            ]
+        )
     assert exit_.value.code == 2 and "invalid choice: 'int4'" in capsys.readouterr().err
     assert not (tmp_path / "m.onnx").exists()
 
@@ -527,7 +626,7 @@ def test_arm64_smoke_holds_int8_models_to_the_export_drift_limits(repo_root):
     limits = dict(re.findall(r"^(friction_limit|bound_limit)=([0-9.e-]+)$", script, re.MULTILINE))
     assert float(limits["friction_limit"]) == drift.FRICTION_P99_LIMIT
     assert float(limits["bound_limit"]) == drift.BOUND_P99_LIMIT
-    assert 'ARM64_SMOKE_INT8' in script and '"$friction_limit" "$bound_limit"' in script
+    assert "ARM64_SMOKE_INT8" in script and '"$friction_limit" "$bound_limit"' in script
 
 
 def test_requantize_refuses_a_model_that_is_not_fp32(repo_root):

@@ -66,7 +66,12 @@ def test_csv_equals_siwnet_infer_and_ray_output_stays_in_its_log(local_ray, fram
     rows = list(read_rows(out, "csv"))
     assert len(rows) == 8 and sum(row["status"] == "ok" for row in rows) == 3
     assert {row["image"].rsplit("/", 1)[1] for row in rows if row["status"] == "error"} == {
-        "cut.jpg", "empty.jpg", "notes.png", "dir.jpg", "small.jpg"}
+        "cut.jpg",
+        "empty.jpg",
+        "notes.png",
+        "dir.jpg",
+        "small.jpg",
+    }
     err = capfd.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("siwnet fleet: 3 ok, 5 failed;"), err
     log = (tmp_path / "fleet.csv.ray.log").read_text()
@@ -80,8 +85,23 @@ def test_parquet_from_globs_manifests_and_uris(local_ray, frames, infer_csv, tmp
     shutil.copytree(frames, tmp_path / frames.name, symlinks=True)
     copied = tmp_path / frames.name
     out = tmp_path / "fleet.parquet"
-    assert fleet_main([str(copied / "0000*.jpg"), str(manifest), f"file://{frames}", "-o", str(out),
-                       "--workers", "2", "--batch", "2", "-q"]) == 1
+    assert (
+        fleet_main(
+            [
+                str(copied / "0000*.jpg"),
+                str(manifest),
+                f"file://{frames}",
+                "-o",
+                str(out),
+                "--workers",
+                "2",
+                "--batch",
+                "2",
+                "-q",
+            ]
+        )
+        == 1
+    )
 
     table = pq.read_table(out)
     assert table.column_names == list(FIELDS)
@@ -124,8 +144,9 @@ def check_no_leftovers(frames, tmp_path, temp):
     before = set(Path("/tmp").glob("siwnet-fleet-*"))
     siwnet = str(Path(sys.executable).parent / "siwnet")
     command = [siwnet, "fleet", str(frames), "--workers", "2", "-q"]
-    done = subprocess.run(command + ["-o", str(tmp_path / "done.csv")], env=env, capture_output=True, text=True,
-                          timeout=240)
+    done = subprocess.run(
+        command + ["-o", str(tmp_path / "done.csv")], env=env, capture_output=True, text=True, timeout=240
+    )
     assert done.returncode == 1, done.stderr  # the folder's bad inputs fail; the good ones are scored
     assert (tmp_path / "done.csv").read_text().count(",ok,") == 3
     assert leftovers(temp) == [] and set(Path("/tmp").glob("siwnet-fleet-*")) == before
@@ -135,8 +156,9 @@ def check_no_leftovers(frames, tmp_path, temp):
     for index in range(300):
         os.link(frames / "000000.jpg", many / f"{index:04d}.jpg")
     out = tmp_path / "stopped.csv"
-    run = subprocess.Popen([siwnet, "fleet", str(many), "--workers", "2", "-q", "-o", str(out)], env=env,
-                           stderr=subprocess.PIPE, text=True)
+    run = subprocess.Popen(
+        [siwnet, "fleet", str(many), "--workers", "2", "-q", "-o", str(out)], env=env, stderr=subprocess.PIPE, text=True
+    )
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and not (out.exists() and out.read_text().count("\n") > 1):
         time.sleep(0.2)

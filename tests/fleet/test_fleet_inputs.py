@@ -26,8 +26,7 @@ def folder(tmp_path, write_frames):
 
 def test_folders_globs_and_uris_list_the_same_files(folder):
     local = expand_inputs([str(folder)])
-    assert [name.rsplit("/", 1)[1] for name, _ in local] == ["dir.jpg", "empty.jpg", "frame_0000.jpg",
-                                                              "frame_0001.jpg"]
+    assert [name.rsplit("/", 1)[1] for name, _ in local] == ["dir.jpg", "empty.jpg", "frame_0000.jpg", "frame_0001.jpg"]
     assert expand_inputs([str(folder / "frame_*.jpg")]) == local[2:]
     uri = expand_inputs([f"file://{folder}/"])
     assert [name for name, _ in uri] == [f"file://{name}" for name, _ in local]
@@ -62,8 +61,12 @@ def test_manifest_paths_are_relative_to_it_and_missing_ones_kept(folder, tmp_pat
 
 
 def test_arguments_that_name_nothing_are_refused(folder):
-    for argument, reason in ((str(folder / "nope"), "no such file"), (str(folder / "*.jpeg"), "no file matches"),
-                             (f"file://{folder}/nope", "no such file"), ("bogus://x/y", "cannot open")):
+    for argument, reason in (
+        (str(folder / "nope"), "no such file"),
+        (str(folder / "*.jpeg"), "no file matches"),
+        (f"file://{folder}/nope", "no such file"),
+        ("bogus://x/y", "cannot open"),
+    ):
         with pytest.raises(FleetError, match=reason):
             expand_inputs([argument])
 
@@ -77,33 +80,39 @@ def test_rows_per_call_spreads_small_jobs_and_keeps_whole_batches():
 
 def run_fleet_command(*args):
     """The command in a fresh interpreter; also says whether Ray was imported."""
-    code = ("import sys; from siwnet.commands.fleet import main; rc = main(sys.argv[1:]); "
-            "print('ray' in sys.modules); sys.exit(rc)")
+    code = (
+        "import sys; from siwnet.commands.fleet import main; rc = main(sys.argv[1:]); "
+        "print('ray' in sys.modules); sys.exit(rc)"
+    )
     return subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True, timeout=120)
 
 
 @pytest.mark.parametrize("case", ["model", "calibration", "input", "format"])
 @pytest.mark.slow
 def test_refusals_exit_2_before_any_ray_work(case, folder, tmp_path, small_camera_path):
-    args = {"model": [str(folder), "--model", str(tmp_path / "none.onnx")],
-            "calibration": [str(folder), "--calib", str(tmp_path / "none.yaml")],
-            "input": [str(tmp_path / "missing")],
-            "format": [str(folder), "--calib", str(small_camera_path)]}[case]
+    args = {
+        "model": [str(folder), "--model", str(tmp_path / "none.onnx")],
+        "calibration": [str(folder), "--calib", str(tmp_path / "none.yaml")],
+        "input": [str(tmp_path / "missing")],
+        "format": [str(folder), "--calib", str(small_camera_path)],
+    }[case]
     out = tmp_path / ("out.txt" if case == "format" else "out.parquet")
     result = run_fleet_command(*args, "-o", str(out))
     assert result.returncode == 2
     assert result.stdout.strip() == "False"  # Ray never imported
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("siwnet fleet: "), lines
-    assert {"model": "none.onnx", "calibration": "none.yaml", "input": "no such file",
-            "format": "unknown format"}[case] in lines[0]
+    assert {"model": "none.onnx", "calibration": "none.yaml", "input": "no such file", "format": "unknown format"}[
+        case
+    ] in lines[0]
     assert not out.exists()
 
 
 @pytest.mark.parametrize("victim", ["manifest", "frame", "model", "calibration"])
 @pytest.mark.slow
-def test_an_output_that_is_one_of_the_inputs_is_refused_before_ray(victim, folder, tmp_path, small_camera_path,
-                                                                   repo_root):
+def test_an_output_that_is_one_of_the_inputs_is_refused_before_ray(
+    victim, folder, tmp_path, small_camera_path, repo_root
+):
     import shutil
 
     from siwnet.models import DEFAULT_MODEL
@@ -116,8 +125,18 @@ def test_an_output_that_is_one_of_the_inputs_is_refused_before_ray(victim, folde
     shutil.copy(folder / "frame_0001.jpg", frame)
     target = {"manifest": manifest, "frame": frame, "model": model, "calibration": calib}[victim]
     before = target.read_bytes()
-    args = [str(manifest), str(frame), "--model", str(model), "--calib", str(calib), "-o", str(target),
-            "--format", "csv"]
+    args = [
+        str(manifest),
+        str(frame),
+        "--model",
+        str(model),
+        "--calib",
+        str(calib),
+        "-o",
+        str(target),
+        "--format",
+        "csv",
+    ]
     result = run_fleet_command(*args)
     assert result.returncode == 2, result.stderr
     assert result.stdout.strip() == "False"  # Ray never imported

@@ -37,15 +37,35 @@ def test_the_driver_refuses_an_unsigned_camera_before_ray(signed, signing_key, t
     model, camera, frames = signed
     (tmp_path / "camera.yaml.sig").unlink()
     out = tmp_path / "out.csv"
-    code = ("import sys; from siwnet.commands.fleet import main; rc = main(sys.argv[1:]); "
-            "print('ray' in sys.modules); sys.exit(rc)")
-    result = subprocess.run([sys.executable, "-c", code, str(frames), "--model", str(model), "--calib", str(camera),
-                             "--trusted-key", str(signing_key()[1]), "-o", str(out)],
-                            capture_output=True, text=True, timeout=120)
+    code = (
+        "import sys; from siwnet.commands.fleet import main; rc = main(sys.argv[1:]); "
+        "print('ray' in sys.modules); sys.exit(rc)"
+    )
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            code,
+            str(frames),
+            "--model",
+            str(model),
+            "--calib",
+            str(camera),
+            "--trusted-key",
+            str(signing_key()[1]),
+            "-o",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert result.returncode == 2 and result.stdout.strip() == "False"
-    assert result.stderr.strip().splitlines() == [f"siwnet fleet: {camera}: camera file has no signature "
-                                                  "(camera.yaml.sig missing); sign it with `siwnet sign` or run a "
-                                                  "signed one"]
+    assert result.stderr.strip().splitlines() == [
+        f"siwnet fleet: {camera}: camera file has no signature "
+        "(camera.yaml.sig missing); sign it with `siwnet sign` or run a "
+        "signed one"
+    ]
     assert not out.exists()
 
 
@@ -68,8 +88,25 @@ def test_signed_files_score_on_ray_and_actors_refuse_as_the_driver_does(signed, 
     model, camera, frames = signed
     public = signing_key()[1]
     out = tmp_path / "fleet.csv"
-    assert fleet_main([str(frames), "--model", str(model), "--calib", str(camera), "--trusted-key", str(public),
-                       "-o", str(out), "--workers", "1", "-q"]) == 0
+    assert (
+        fleet_main(
+            [
+                str(frames),
+                "--model",
+                str(model),
+                "--calib",
+                str(camera),
+                "--trusted-key",
+                str(public),
+                "-o",
+                str(out),
+                "--workers",
+                "1",
+                "-q",
+            ]
+        )
+        == 0
+    )
     rows = out.read_text().splitlines()
     assert len(rows) == 3 and all(",ok," in row for row in rows[1:])
     # Past the driver (here: straight to the job), a model changed on its way fails on the actor.
@@ -77,8 +114,14 @@ def test_signed_files_score_on_ray_and_actors_refuse_as_the_driver_does(signed, 
     try:
         written = []
         changed = dataclasses.replace(read_signed(model), data=read_signed(model).data + b"\0")
-        summary = run_fleet([(str(path), str(path)) for path in sorted(frames.iterdir())], changed,
-                            read_signed(camera), written.append, workers=1, trust=TrustPolicy.from_files([public]))
+        summary = run_fleet(
+            [(str(path), str(path)) for path in sorted(frames.iterdir())],
+            changed,
+            read_signed(camera),
+            written.append,
+            workers=1,
+            trust=TrustPolicy.from_files([public]),
+        )
     finally:
         ray.shutdown()
     assert summary.ok == 0 and summary.failed == 2

@@ -50,7 +50,7 @@ def test_coverage_is_at_least_the_level_over_many_splits():
         for _ in range(800):
             order = rng.permutation(len(scores))
             scale = np.sort(scores[order[:n]])[k - 1]
-            covered.append(np.mean(scores[order[n:n + 200]] <= scale))
+            covered.append(np.mean(scores[order[n : n + 200]] <= scale))
         mean = float(np.mean(covered))
         assert k / (n + 1) - 0.01 <= mean <= k / (n + 1) + 0.01, (n, mean)
         assert mean >= 0.9 - 0.01  # Monte Carlo slack: 800 splits of 200 frames

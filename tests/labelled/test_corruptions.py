@@ -64,7 +64,10 @@ def test_jpeg_changes_more_at_lower_quality():
 
 def test_exposure_and_gamma_move_every_pixel_one_way():
     frame = scene()
-    for darker, brighter in ((C.exposure(frame, 0.7), C.exposure(frame, 1.25)), (C.gamma(frame, 1.25), C.gamma(frame, 0.7))):
+    for darker, brighter in (
+        (C.exposure(frame, 0.7), C.exposure(frame, 1.25)),
+        (C.gamma(frame, 1.25), C.gamma(frame, 0.7)),
+    ):
         assert np.all(darker <= frame) and np.all(brighter >= frame)
         assert change(darker, frame) > 5 and change(brighter, frame) > 5
     # Exposure is a gain on light: halving it darkens a mid grey (118) to about 86, not 59.
@@ -87,7 +90,9 @@ def sharpness(frame: np.ndarray) -> float:
 def test_blurs_take_detail_away_with_severity():
     frame = scene()
     for kind in ("blur", "motion"):
-        levels = [sharpness(C.corrupt(frame, Corruption(kind, s), np.random.default_rng(0))) for s in C.SEVERITIES[kind]]
+        levels = [
+            sharpness(C.corrupt(frame, Corruption(kind, s), np.random.default_rng(0))) for s in C.SEVERITIES[kind]
+        ]
         assert levels == sorted(levels, reverse=True) and levels[0] < sharpness(frame)
 
 
@@ -132,11 +137,17 @@ def test_a_crop_on_the_block_grid_gets_the_full_frames_pixels():
     """What the training side relies on: a crop at `origin` changes as the same part of the full frame does."""
     frame = scene(480, 320)
     y0, x0, y1, x1 = 64, 96, 256, 400
-    for corruption in (Corruption("jpeg", 40), Corruption("exposure", 0.8), Corruption("fog", 0.4),
-                       Corruption("snow", 0.1), Corruption("blur", 2)):
+    for corruption in (
+        Corruption("jpeg", 40),
+        Corruption("exposure", 0.8),
+        Corruption("fog", 0.4),
+        Corruption("snow", 0.1),
+        Corruption("blur", 2),
+    ):
         full = C.corrupt(frame, corruption, np.random.default_rng(5))
-        crop = C.corrupt(frame[y0:y1, x0:x1], corruption, np.random.default_rng(5), origin=(x0, y0),
-                         frame_size=(480, 320))
+        crop = C.corrupt(
+            frame[y0:y1, x0:x1], corruption, np.random.default_rng(5), origin=(x0, y0), frame_size=(480, 320)
+        )
         inner = (slice(16, -16), slice(16, -16))  # kernels reach 3 sigma past the crop's edge
         assert np.abs(crop[inner].astype(int) - full[y0:y1, x0:x1][inner]).max() <= 1, corruption
 

@@ -45,15 +45,33 @@ def test_eval_scores_what_siwnet_infer_outputs(wide_set, onnx_model_path, tmp_pa
     assert FrictionEstimator(onnx_model_path, wide_set / "wide.yaml").reduction == 2
     evaluate(onnx_model_path, wide_set / "labels.csv", wide_set / "wide.yaml", predictions_csv=tmp_path / "eval.csv")
     inferred = tmp_path / "infer.csv"
-    assert infer.main([str(wide_set), "--model", str(onnx_model_path), "--calib", str(wide_set / "wide.yaml"),
-                       "-o", str(inferred), "-q"]) == 0
+    assert (
+        infer.main(
+            [
+                str(wide_set),
+                "--model",
+                str(onnx_model_path),
+                "--calib",
+                str(wide_set / "wide.yaml"),
+                "-o",
+                str(inferred),
+                "-q",
+            ]
+        )
+        == 0
+    )
     scored, deployed = predictions(tmp_path / "eval.csv"), predictions(inferred)
     for name in OUTPUTS:
         assert np.abs(np.array(scored[name]) - np.array(deployed[name])).max() < 2e-6, name
 
     # The full-size decode is another pipeline: eval says so only when asked for it.
-    evaluate(onnx_model_path, wide_set / "labels.csv", wide_set / "wide.yaml", predictions_csv=tmp_path / "full.csv",
-             decode="full")
+    evaluate(
+        onnx_model_path,
+        wide_set / "labels.csv",
+        wide_set / "wide.yaml",
+        predictions_csv=tmp_path / "full.csv",
+        decode="full",
+    )
     full = predictions(tmp_path / "full.csv")
     assert np.abs(np.array(full["friction"]) - np.array(scored["friction"])).max() > 1e-6
 
@@ -78,10 +96,16 @@ def test_eval_refuses_bad_inputs_in_one_line(wide_set, onnx_model_path, tmp_path
     assert missing.stderr.count("\n") == 1 and "Traceback" not in missing.stderr
     other_camera = tmp_path / "other.yaml"
     save_calibration(calibration_from_points((640, 320), [[100, 50], [540, 50], [635, 315], [5, 315]]), other_camera)
-    wrong = subprocess.run(command + ["--model", str(onnx_model_path), "--calib", str(other_camera), "--json"],
-                           capture_output=True, text=True)
+    wrong = subprocess.run(
+        command + ["--model", str(onnx_model_path), "--calib", str(other_camera), "--json"],
+        capture_output=True,
+        text=True,
+    )
     assert wrong.returncode == 2 and "line 1" in wrong.stderr and "1280x640" in wrong.stderr
     assert wrong.stdout == ""
-    ok = subprocess.run(command + ["--model", str(onnx_model_path), "--calib", str(wide_set / "wide.yaml"), "--json"],
-                        capture_output=True, text=True)
+    ok = subprocess.run(
+        command + ["--model", str(onnx_model_path), "--calib", str(wide_set / "wide.yaml"), "--json"],
+        capture_output=True,
+        text=True,
+    )
     assert ok.returncode == 0 and json.loads(ok.stdout)["frames"] == 6

@@ -88,7 +88,8 @@ def test_blank_and_comment_lines_are_skipped_and_line_numbers_stay_physical(tmp_
 
 def test_every_bad_row_is_reported_together_by_line(tmp_path):
     error = refused(
-        tmp_path, ["ok.jpg"],
+        tmp_path,
+        ["ok.jpg"],
         "image,grip,timestamp,group\n"  # 1
         "ok.jpg,0.5,10,g1\n"  # 2 fine
         "gone.jpg,0.5,11,g1\n"  # 3 missing file
@@ -99,7 +100,7 @@ def test_every_bad_row_is_reported_together_by_line(tmp_path):
         "ok.jpg,0.5,15\n"  # 8 a cell short
         "gone2.jpg,1.2,16,g1\n"  # 9 two problems on one row
         "ok.jpg,0.5,17,\n"  # 10 empty group
-        "ok.jpg,nan,18,g2\n"  # 11 nan is not a grip
+        "ok.jpg,nan,18,g2\n",  # 11 nan is not a grip
     )
     lines = [line for line, _ in error.problems]
     assert lines == [3, 4, 5, 6, 7, 8, 9, 9, 10, 11]
@@ -174,7 +175,7 @@ def test_write_keeps_the_format_and_rewrites_relative_paths(tmp_path):
     make_images(tmp_path / "data", ["frames/a.jpg", "frames/b.jpg"])
     absolute = tmp_path / "data" / "frames" / "b.jpg"
     source = tmp_path / "data" / "labels.csv"
-    source.write_text(f"image,grip,group,note\nframes/a.jpg,0.40,g1,\"a, quoted\"\n{absolute},0.50,g2,\n")
+    source.write_text(f'image,grip,group,note\nframes/a.jpg,0.40,g1,"a, quoted"\n{absolute},0.50,g2,\n')
     labels = read_labels(source)
     out = tmp_path / "elsewhere" / "subset.csv"
     out.parent.mkdir()

@@ -11,8 +11,20 @@ import cv2
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
-BASE = [sys.executable, "-m", "siwnet", "robustness", "--model", str(REPO / "models/siwnet-demo.onnx"),
-        "--data", str(REPO / "examples/labels.csv"), "--calib", str(REPO / "examples/camera.yaml"), "--limit", "3"]
+BASE = [
+    sys.executable,
+    "-m",
+    "siwnet",
+    "robustness",
+    "--model",
+    str(REPO / "models/siwnet-demo.onnx"),
+    "--data",
+    str(REPO / "examples/labels.csv"),
+    "--calib",
+    str(REPO / "examples/camera.yaml"),
+    "--limit",
+    "3",
+]
 KINDS = "jpeg:95/25,fog:0.8,exposure:0.9,snow:0.25"
 
 
@@ -65,11 +77,14 @@ def test_table_and_plot(result, tmp_path):
     assert any(line.startswith("| jpeg 60 (benign) | quality | 3 | 0 |") for line in lines)
 
 
-@pytest.mark.parametrize("extra, message", [
-    (["--kinds", "haze"], "unknown corruption 'haze'"),
-    (["--limit", "0"], "--limit must be at least 1"),
-    (["--plot", "/nonexistent/folder/p.png"], "folder /nonexistent/folder does not exist"),
-])
+@pytest.mark.parametrize(
+    "extra, message",
+    [
+        (["--kinds", "haze"], "unknown corruption 'haze'"),
+        (["--limit", "0"], "--limit must be at least 1"),
+        (["--plot", "/nonexistent/folder/p.png"], "folder /nonexistent/folder does not exist"),
+    ],
+)
 def test_bad_input_is_one_line_and_exit_2(extra, message):
     done = robustness(*extra)
     assert done.returncode == 2

@@ -104,7 +104,9 @@ def test_timestamp_runs_never_cross_sets(tmp_path):
 def test_cli_writes_three_csvs_in_the_input_format(tmp_path, capsys):
     source = write_drives(tmp_path, uneven_sizes(30, 3))
     out_dir = tmp_path / "splits"
-    assert main([str(source), "--by", "group", "--ratios", "0.7,0.15,0.15", "--seed", "4", "--out-dir", str(out_dir)]) == 0
+    assert (
+        main([str(source), "--by", "group", "--ratios", "0.7,0.15,0.15", "--seed", "4", "--out-dir", str(out_dir)]) == 0
+    )
     printed = capsys.readouterr().out
     assert "train:" in printed and "val:" in printed and "test:" in printed
     header = source.read_text().splitlines()[0]

@@ -34,8 +34,26 @@ def test_split_detection_counts_split_and_uniform_frames_apart():
 @pytest.fixture(scope="module")
 def split_set(tmp_path_factory):
     out = tmp_path_factory.mktemp("split") / "set"
-    assert synth(["--out", str(out), "--count", "24", "--seed", "77", "--split-scenes", "0.6", "--drive-frames", "3",
-                  "--workers", "1", "--quiet"]) == 0
+    assert (
+        synth(
+            [
+                "--out",
+                str(out),
+                "--count",
+                "24",
+                "--seed",
+                "77",
+                "--split-scenes",
+                "0.6",
+                "--drive-frames",
+                "3",
+                "--workers",
+                "1",
+                "--quiet",
+            ]
+        )
+        == 0
+    )
     return out
 
 
@@ -61,8 +79,9 @@ def test_ice_under_the_left_wheels_reads_low_on_the_left_only():
     drawer = FrameDrawer(CameraView(calibration), track_labels=True)
     estimator = FrictionEstimator(TRACKS_MODEL, calibration)
     for side, icy in ((1.0, "left"), (-1.0, "right")):
-        spec = dataclasses.replace(make_frame(plain_drive("dry", split="ice_track", split_side=side), seed=5),
-                                   split_intensity=0.5)
+        spec = dataclasses.replace(
+            make_frame(plain_drive("dry", split="ice_track", split_side=side), seed=5), split_intensity=0.5
+        )
         drawn = drawer.draw(spec)
         _, encoded = cv2.imencode(".jpg", drawn.image, [cv2.IMWRITE_JPEG_QUALITY, 90])
         estimate = estimator.estimate(cv2.imdecode(encoded, cv2.IMREAD_COLOR))

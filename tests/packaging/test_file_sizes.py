@@ -12,8 +12,9 @@ OUTSIDE_PACKAGES = ("tests/", "benchmarks/", "docs/", "examples/")
 
 def package_files() -> list[str]:
     try:
-        listed = subprocess.run(["git", "ls-files", "*.py"], cwd=ROOT, capture_output=True, text=True,
-                                check=True).stdout.split()
+        listed = subprocess.run(
+            ["git", "ls-files", "*.py"], cwd=ROOT, capture_output=True, text=True, check=True
+        ).stdout.split()
     except (OSError, subprocess.CalledProcessError):
         pytest.skip("not a git checkout: the repository's files are the ones git lists")
     return [name for name in listed if not name.startswith(OUTSIDE_PACKAGES) and (ROOT / name).is_file()]

@@ -32,8 +32,16 @@ ALLOWED = {
     "siwnet.ros": {"siwnet.batch", "siwnet.stream", "siwnet.runtime", "siwnet.calibration"},
 }
 CONTRACT = "siwnet.model_contract"
-CONTRACT_NAMES = {"FORMAT_VERSION", "INPUT_NAME", "INPUT_SIZE", "OUTPUT_NAMES", "GRIP_RANGE", "CHANNEL_ORDER",
-                  "DEFAULT_INTERVAL_LEVEL", "REQUIRED_METADATA"}
+CONTRACT_NAMES = {
+    "FORMAT_VERSION",
+    "INPUT_NAME",
+    "INPUT_SIZE",
+    "OUTPUT_NAMES",
+    "GRIP_RANGE",
+    "CHANNEL_ORDER",
+    "DEFAULT_INTERVAL_LEVEL",
+    "REQUIRED_METADATA",
+}
 
 
 def modules() -> list[tuple[str, Path]]:
@@ -75,13 +83,16 @@ def test_imports_go_one_way(name, path):
         # and the command entry points.
         assert package == "siwnet.commands" or all(
             owner(other) == "siwnet" or other in {"siwnet.commands.main", "siwnet.commands.main.main"}
-            for other in imported(path)), name
+            for other in imported(path)
+        ), name
         return
     if package not in ALLOWED:
         return
-    wrong = sorted(other for other in imported(path)
-                   if owner(other) not in {package, "siwnet"} | ALLOWED[package]
-                   or other.startswith("siwnet.commands"))
+    wrong = sorted(
+        other
+        for other in imported(path)
+        if owner(other) not in {package, "siwnet"} | ALLOWED[package] or other.startswith("siwnet.commands")
+    )
     assert not wrong, f"{name} imports {wrong}: libraries import downwards only, and never a command"
 
 
@@ -92,16 +103,27 @@ def test_the_contract_is_defined_in_one_module_only():
             continue
         tree = ast.parse(path.read_text())
         for node in tree.body:
-            targets = node.targets if isinstance(node, ast.Assign) else [node.target] if isinstance(
-                node, ast.AnnAssign) else []
+            targets = (
+                node.targets
+                if isinstance(node, ast.Assign)
+                else [node.target]
+                if isinstance(node, ast.AnnAssign)
+                else []
+            )
             for target in targets:
                 for leaf in ast.walk(target):
                     if isinstance(leaf, ast.Name) and leaf.id in CONTRACT_NAMES:
                         offenders.append(f"{name}: {leaf.id}")
         for leaf in ast.walk(tree):
-            if isinstance(leaf, ast.Constant) and isinstance(leaf.value, str) and re.fullmatch(
+            if (
+                isinstance(leaf, ast.Constant)
+                and isinstance(leaf.value, str)
+                and re.fullmatch(
                     r"siwnet\.(format|input_size|channel_order|mean|std|interval_level|sigma_scale|grip_range|"
-                    r"quantization|weights_sha256|trained_on)", leaf.value):
+                    r"quantization|weights_sha256|trained_on)",
+                    leaf.value,
+                )
+            ):
                 offenders.append(f"{name}: metadata key {leaf.value!r}")
     assert not offenders, f"contract constants outside {CONTRACT}: {offenders}"
 

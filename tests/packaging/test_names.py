@@ -40,15 +40,23 @@ def test_the_runtime_is_the_core_of_at_most_14_modules():
 
 @pytest.mark.parametrize("path,tree", sources(PACKAGE_FOLDERS), ids=lambda value: getattr(value, "name", ""))
 def test_every_exception_class_ends_in_error(path, tree):
-    exceptions = {node.name for node in ast.walk(tree) if isinstance(node, ast.ClassDef)
-                  and any(EXCEPTION_BASES.search(ast.unparse(base)) for base in node.bases)}
+    exceptions = {
+        node.name
+        for node in ast.walk(tree)
+        if isinstance(node, ast.ClassDef) and any(EXCEPTION_BASES.search(ast.unparse(base)) for base in node.bases)
+    }
     assert all(name.endswith("Error") for name in exceptions), sorted(exceptions)
 
 
 @pytest.mark.parametrize("path,tree", sources(LIBRARY_FOLDERS), ids=lambda value: getattr(value, "name", ""))
 def test_library_messages_name_no_flags(path, tree):
     skip = docstrings(tree)
-    flagged = [f"line {node.lineno}: {node.value[:60]!r}" for node in ast.walk(tree)
-               if isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in skip
-               and FLAG.search(node.value)]
+    flagged = [
+        f"line {node.lineno}: {node.value[:60]!r}"
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Constant)
+        and isinstance(node.value, str)
+        and id(node) not in skip
+        and FLAG.search(node.value)
+    ]
     assert not flagged, f"{path.relative_to(REPO)}: a library takes values, the command names its flags: {flagged}"

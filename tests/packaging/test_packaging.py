@@ -85,6 +85,7 @@ def hadolint_command() -> list[str]:
 
 # --- hadolint ---------------------------------------------------------------------------
 
+
 def test_hadolint_passes_on_the_dockerfile():
     result = subprocess.run([*hadolint_command(), str(DOCKERFILE)], capture_output=True, text=True)
     assert result.returncode == 0, result.stdout + result.stderr
@@ -106,10 +107,13 @@ def test_every_ignored_hadolint_rule_says_why():
         rule = re.match(r"\s*-\s*(DL\d+|SC\d+)", line)
         if rule:
             above = lines[number - 1].strip() if number else ""
-            assert "#" in line or above.startswith("#"), f".hadolint.yaml ignores {rule[1]} without a comment saying why"
+            assert "#" in line or above.startswith("#"), (
+                f".hadolint.yaml ignores {rule[1]} without a comment saying why"
+            )
 
 
 # --- the locks --------------------------------------------------------------------------
+
 
 def test_deploy_lock_pins_the_runtime_dependencies_for_both_architectures():
     from packaging.requirements import Requirement
@@ -123,7 +127,9 @@ def test_deploy_lock_pins_the_runtime_dependencies_for_both_architectures():
         assert name in pins, f"{name} is a dependency in pyproject.toml but not in {DEPLOY_LOCK.name}"
         assert requirement.specifier.contains(pins[name][0]), f"{name}=={pins[name][0]} breaks pyproject's {spec!r}"
     for name in COMPILED:
-        assert len(pins[name][1]) == 2, f"{name}: want one wheel hash for x86_64 and one for aarch64, got {pins[name][1]}"
+        assert len(pins[name][1]) == 2, (
+            f"{name}: want one wheel hash for x86_64 and one for aarch64, got {pins[name][1]}"
+        )
     assert "x86_64" in DEPLOY_LOCK.read_text() and "aarch64" in DEPLOY_LOCK.read_text()
 
 
@@ -144,6 +150,7 @@ def test_arm64_smoke_lock_differs_from_the_deploy_lock_only_in_onnxruntime_and_s
 
 # --- the Dockerfile's structure ---------------------------------------------------------
 
+
 def test_dockerfile_builds_the_deployment_side_as_a_non_root_siwnet_infer_image():
     instructions = dockerfile_instructions(DOCKERFILE.read_text())
     base = [rest for keyword, rest in instructions if keyword == "ARG" and rest.startswith("PYTHON_IMAGE=")]
@@ -160,7 +167,7 @@ def test_dockerfile_builds_the_deployment_side_as_a_non_root_siwnet_infer_image(
     assert len(install) == 1, "the final stage must install through deploy/install.sh"
     assert "source=deploy/install.sh" in install[0] and "source=requirements/deploy.lock" in install[0]
     assert "sh /tmp/install.sh /opt/siwnet /tmp/deploy.lock /tmp/wheels/siwnet-*.whl" in install[0]
-    assert ("ENV" in final_text and "PIP_NO_CACHE_DIR=1" in final_text), "pip's cache must stay out of the layer"
+    assert "ENV" in final_text and "PIP_NO_CACHE_DIR=1" in final_text, "pip's cache must stay out of the layer"
     for word in ("apt-get", "gcc", "build-essential", "COPY"):
         assert word not in final_text, f"{word} in the final stage"
 
@@ -180,19 +187,26 @@ def test_the_environment_goes_on_path_only_after_the_install_that_runs_pip():
     # the new environment's interpreter, which has no pip, and the build fails.
     final = stages(dockerfile_instructions(DOCKERFILE.read_text()))[-1]
     install = next(index for index, (keyword, rest) in enumerate(final) if keyword == "RUN" and "install.sh" in rest)
-    on_path = [index for index, (keyword, rest) in enumerate(final)
-               if keyword == "ENV" and re.search(r"\bPATH=[^ ]*/opt/siwnet/bin", rest)]
+    on_path = [
+        index
+        for index, (keyword, rest) in enumerate(final)
+        if keyword == "ENV" and re.search(r"\bPATH=[^ ]*/opt/siwnet/bin", rest)
+    ]
     assert on_path, "the final stage must put /opt/siwnet/bin on PATH, so that the console scripts are commands"
     assert min(on_path) > install, f"PATH names /opt/siwnet/bin before the install: {final[min(on_path)]}"
 
 
 def test_install_script_names_a_missing_interpreter_in_one_line(tmp_path):
-    result = subprocess.run(["sh", str(REPO / "deploy" / "install.sh"), str(tmp_path / "venv"), str(DEPLOY_LOCK),
-                             str(DEPLOY_LOCK)], capture_output=True, text=True,
-                            env={"PATH": "/usr/bin:/bin", "PYTHON": str(tmp_path / "no-python")})
+    result = subprocess.run(
+        ["sh", str(REPO / "deploy" / "install.sh"), str(tmp_path / "venv"), str(DEPLOY_LOCK), str(DEPLOY_LOCK)],
+        capture_output=True,
+        text=True,
+        env={"PATH": "/usr/bin:/bin", "PYTHON": str(tmp_path / "no-python")},
+    )
     assert result.returncode == 2
     assert result.stderr.strip().splitlines() == [
-        f"deploy/install.sh: no interpreter {tmp_path / 'no-python'}: set PYTHON to a Python 3 with pip"]
+        f"deploy/install.sh: no interpreter {tmp_path / 'no-python'}: set PYTHON to a Python 3 with pip"
+    ]
     assert not (tmp_path / "venv").exists()
 
 
@@ -219,16 +233,33 @@ def dockerignore_keeps(path: str) -> bool:
 
 
 def test_dockerignore_lets_in_what_the_dockerfile_uses_and_keeps_the_rest_out():
-    used = ["pyproject.toml", "README.md", "requirements/build.lock", "requirements/deploy.lock",
-            "deploy/install.sh", "deploy/build_wheel.sh", "models/__init__.py", "models/siwnet-demo.onnx", "cameras/__init__.py",
-            *(f"{folder}/__init__.py" for folder in package_folders())]
+    used = [
+        "pyproject.toml",
+        "README.md",
+        "requirements/build.lock",
+        "requirements/deploy.lock",
+        "deploy/install.sh",
+        "deploy/build_wheel.sh",
+        "models/__init__.py",
+        "models/siwnet-demo.onnx",
+        "cameras/__init__.py",
+        *(f"{folder}/__init__.py" for folder in package_folders()),
+    ]
     assert [path for path in used if not dockerignore_keeps(path)] == []
-    unwanted = [".git/config", ".venv/bin/python", "tests/conftest.py", "out/demo.csv", "build/arm64-smoke/x",
-                "runtime/__pycache__/infer.cpython-311.pyc", "examples/frames/a.jpg"]
+    unwanted = [
+        ".git/config",
+        ".venv/bin/python",
+        "tests/conftest.py",
+        "out/demo.csv",
+        "build/arm64-smoke/x",
+        "runtime/__pycache__/infer.cpython-311.pyc",
+        "examples/frames/a.jpg",
+    ]
     assert [path for path in unwanted if dockerignore_keeps(path)] == []
 
 
 # --- a fresh environment, installed like the image --------------------------------------
+
 
 def build_context_copy(destination: Path) -> Path:
     """The files the Dockerfile's wheel stage copies, laid out as in the image's /src."""
@@ -263,9 +294,19 @@ def test_fresh_environment_from_the_lock_runs_siwnet_infer_on_the_examples(tmp_p
 
     source = build_context_copy(tmp_path / "src")
     env = {**os.environ, "PYTHON": sys.executable, "PIP_DISABLE_PIP_VERSION_CHECK": "1"}
-    build = subprocess.run(["sh", str(source / "deploy" / "build_wheel.sh"), str(source),
-                            str(source / "requirements" / "build.lock"), str(tmp_path / "wheels")],
-                           capture_output=True, text=True, env=env, timeout=300)
+    build = subprocess.run(
+        [
+            "sh",
+            str(source / "deploy" / "build_wheel.sh"),
+            str(source),
+            str(source / "requirements" / "build.lock"),
+            str(tmp_path / "wheels"),
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+    )
     assert build.returncode == 0, build.stderr[-3000:]
     wheel = next((tmp_path / "wheels").glob("siwnet-*.whl"))
     packaged = set(zipfile.ZipFile(wheel).namelist())
@@ -284,29 +325,49 @@ def test_fresh_environment_from_the_lock_runs_siwnet_infer_on_the_examples(tmp_p
         (tmp_path / "bin" / "python3").symlink_to(base)
         install_env = {key: value for key, value in env.items() if key != "PYTHON"}
         install_env["PATH"] = f"{venv / 'bin'}:{tmp_path / 'bin'}:{os.environ['PATH']}"
-    install = subprocess.run(["sh", str(REPO / "deploy" / "install.sh"), str(venv), str(DEPLOY_LOCK), str(wheel)],
-                             capture_output=True, text=True, env=install_env, timeout=600)
+    install = subprocess.run(
+        ["sh", str(REPO / "deploy" / "install.sh"), str(venv), str(DEPLOY_LOCK), str(wheel)],
+        capture_output=True,
+        text=True,
+        env=install_env,
+        timeout=600,
+    )
     assert install.returncode == 0, install.stderr[-3000:]
 
-    listed = subprocess.run([sys.executable, "-m", "pip", "--python", str(venv / "bin" / "python"), "list",
-                             "--format", "json"], capture_output=True, text=True, check=True)
+    listed = subprocess.run(
+        [sys.executable, "-m", "pip", "--python", str(venv / "bin" / "python"), "list", "--format", "json"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     installed = {canonical(p["name"]): p["version"] for p in json.loads(listed.stdout)}
     locked = {name: version for name, (version, _) in read_lock(DEPLOY_LOCK).items()}
     assert installed == {**locked, "siwnet": installed.get("siwnet")} and "siwnet" in installed
 
     # A clean environment: none of the test machine's paths leak into the board install.
     clean = {"PATH": f"{venv / 'bin'}:/usr/bin:/bin", "HOME": str(tmp_path), "PYTHONNOUSERSITE": "1"}
-    probe = subprocess.run([str(venv / "bin" / "python"), "-c", "import importlib.util as u; "
-                            "print([m for m in ('torch', 'onnx', 'onnxscript') if u.find_spec(m)])"],
-                           capture_output=True, text=True, env=clean, check=True)
+    probe = subprocess.run(
+        [
+            str(venv / "bin" / "python"),
+            "-c",
+            "import importlib.util as u; print([m for m in ('torch', 'onnx', 'onnxscript') if u.find_spec(m)])",
+        ],
+        capture_output=True,
+        text=True,
+        env=clean,
+        check=True,
+    )
     assert probe.stdout.strip() == "[]"
-    refusal = subprocess.run([str(venv / "bin" / "siwnet"), "export", "x.pt", "-o", "y.onnx"],
-                             capture_output=True, text=True, env=clean)
+    refusal = subprocess.run(
+        [str(venv / "bin" / "siwnet"), "export", "x.pt", "-o", "y.onnx"], capture_output=True, text=True, env=clean
+    )
     assert refusal.returncode == 2 and "[train] extra" in refusal.stderr and "Traceback" not in refusal.stderr
 
     work = tmp_path / "work"
     shutil.copytree(REPO / "examples", work / "examples")
-    rows = run_csv([str(venv / "bin" / "siwnet-infer"), "examples/frames", "--calib", "examples/camera.yaml"], work, clean)
+    rows = run_csv(
+        [str(venv / "bin" / "siwnet-infer"), "examples/frames", "--calib", "examples/camera.yaml"], work, clean
+    )
     names = sorted(p.name for p in frames.iterdir() if p.suffix.lower() in (".jpg", ".jpeg", ".png"))
     assert [Path(row["image"]).name for row in rows] == names
     assert all(row["status"] == "ok" for row in rows), [row for row in rows if row["status"] != "ok"]
@@ -320,15 +381,21 @@ def test_fresh_environment_from_the_lock_runs_siwnet_infer_on_the_examples(tmp_p
 
     # The int8 model ships in the image too, and runs from the installed package.
     assert f"siwnet/models/{Path(DEFAULT_INT8_MODEL).name}" in packaged
-    located = subprocess.run([str(venv / "bin" / "python"), "-c", "from siwnet.models import DEFAULT_INT8_MODEL as m; "
-                              "print(m)"], capture_output=True, text=True, env=clean, check=True).stdout.strip()
+    located = subprocess.run(
+        [str(venv / "bin" / "python"), "-c", "from siwnet.models import DEFAULT_INT8_MODEL as m; print(m)"],
+        capture_output=True,
+        text=True,
+        env=clean,
+        check=True,
+    ).stdout.strip()
     assert Path(located).is_relative_to(venv), located
     int8 = run_csv([str(venv / "bin" / "siwnet-infer"), "examples/frames", "--model", located], work, clean)
     assert [row["status"] for row in int8] == ["ok"] * len(names)
 
     # The same frames through the test environment's install give the same numbers.
-    reference = run_csv([sys.executable, "-m", "siwnet.commands.infer", "examples/frames", "--calib",
-                         "examples/camera.yaml"], work)
+    reference = run_csv(
+        [sys.executable, "-m", "siwnet.commands.infer", "examples/frames", "--calib", "examples/camera.yaml"], work
+    )
     for got, want in zip(rows, reference, strict=True):
         for column in NUMERIC_COLUMNS:
             assert abs(float(got[column]) - float(want[column])) <= 1e-5, (got, want)

@@ -77,8 +77,11 @@ def fenced_blocks(text: str, source: str = "README.md") -> list[tuple[str, str, 
 
 
 def runnable_blocks(page: Path) -> list[tuple[str, str, int]]:
-    return [(body, heading, line) for language, body, heading, line in fenced_blocks(page.read_text(), name(page))
-            if language == "bash" and body.splitlines()[:1] == [MARKER]]
+    return [
+        (body, heading, line)
+        for language, body, heading, line in fenced_blocks(page.read_text(), name(page))
+        if language == "bash" and body.splitlines()[:1] == [MARKER]
+    ]
 
 
 def all_runnable_blocks() -> list[tuple[Path, str, str, int]]:
@@ -96,9 +99,14 @@ def test_readme_has_runnable_blocks():
 
 @pytest.mark.parametrize("page", documents(), ids=name)
 def test_no_marker_outside_bash_blocks(page):
-    misplaced = [line for language, body, _, line in fenced_blocks(page.read_text(), name(page))
-                 if body.splitlines()[:1] == [MARKER] and language != "bash"]
-    assert not misplaced, f"{name(page)}: {MARKER!r} in blocks that are not ```bash (lines {misplaced}): they would never run"
+    misplaced = [
+        line
+        for language, body, _, line in fenced_blocks(page.read_text(), name(page))
+        if body.splitlines()[:1] == [MARKER] and language != "bash"
+    ]
+    assert not misplaced, (
+        f"{name(page)}: {MARKER!r} in blocks that are not ```bash (lines {misplaced}): they would never run"
+    )
 
 
 def test_fenced_blocks_are_found_with_their_heading():
@@ -121,10 +129,18 @@ def test_readme_block_runs(block, tmp_path):
     script = tmp_path.parent / f"{tmp_path.name}-block.sh"
     script.write_text(body + "\n")
     env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"}
-    result = subprocess.run(["bash", "-e", "-o", "pipefail", str(script)], cwd=tmp_path, env=env,
-                            capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL)
-    assert result.returncode == 0, (f"{where} ({heading}) exited {result.returncode}:\n"
-                                    f"{result.stdout[-1500:]}\n{result.stderr[-1500:]}")
+    result = subprocess.run(
+        ["bash", "-e", "-o", "pipefail", str(script)],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        stdin=subprocess.DEVNULL,
+    )
+    assert result.returncode == 0, (
+        f"{where} ({heading}) exited {result.returncode}:\n{result.stdout[-1500:]}\n{result.stderr[-1500:]}"
+    )
 
 
 # Links ---------------------------------------------------------------------------------
@@ -151,8 +167,9 @@ def prose_lines(text: str) -> list[tuple[int, str]]:
 
 def links(text: str) -> list[tuple[int, str]]:
     """(line number, target) of every markdown link and image outside code."""
-    return [(number, match[1]) for number, line in prose_lines(text)
-            for match in LINK.finditer(INLINE_CODE.sub("", line))]
+    return [
+        (number, match[1]) for number, line in prose_lines(text) for match in LINK.finditer(INLINE_CODE.sub("", line))
+    ]
 
 
 def heading_ids(text: str) -> set[str]:
@@ -170,8 +187,10 @@ def heading_ids(text: str) -> set[str]:
 
 
 def test_links_are_found():
-    text = ("See [x](docs/a.md), ![p](b.png) and [y](../c.md#part \"title\"), not `[z](d.md)`,\n"
-            "[web](https://example.org) and [here](#top).\n\n```\n[w](e.md)\n```\n\n    [v](f.md)\n")
+    text = (
+        'See [x](docs/a.md), ![p](b.png) and [y](../c.md#part "title"), not `[z](d.md)`,\n'
+        "[web](https://example.org) and [here](#top).\n\n```\n[w](e.md)\n```\n\n    [v](f.md)\n"
+    )
     assert links(text) == [(1, "docs/a.md"), (1, "b.png"), (1, "../c.md#part"), (2, "https://example.org"), (2, "#top")]
     assert heading_ids("# Top\n## Inference: `siwnet-infer`\n## Top\n") == {"top", "inference-siwnet-infer", "top-1"}
 

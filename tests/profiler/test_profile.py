@@ -57,7 +57,9 @@ def check_stages(entry: dict, runs: int) -> None:
     for stage, figures in entry["stages"].items():
         assert 0 <= figures["median_ms"] <= figures["p90_ms"] <= figures["p99_ms"] <= figures["max_ms"], stage
     stages = entry["stages"]
-    check_frame_is_its_stages(stages, ("read", "decode", "checks", "warp", "inference"))  # the whole frame is its stages
+    check_frame_is_its_stages(
+        stages, ("read", "decode", "checks", "warp", "inference")
+    )  # the whole frame is its stages
     # Frames per second is 1000 / the mean frame time of the `runs` frames: the mean lies between
     # the slowest frame and the share of frames at or above the (nearest-rank) median times it.
     frame, at_or_above_median = stages["frame"], runs - math.ceil(runs / 2) + 1
@@ -65,12 +67,34 @@ def check_stages(entry: dict, runs: int) -> None:
     assert entry["frames_per_second"] <= 1000 * runs / (frame["median_ms"] * at_or_above_median) * (1 + 1e-9)
 
 
-def test_one_model_table_json_and_onnxruntime_trace(frames_folder, onnx_model_path, small_camera_path, tmp_path, capsys):
+def test_one_model_table_json_and_onnxruntime_trace(
+    frames_folder, onnx_model_path, small_camera_path, tmp_path, capsys
+):
     report_path, trace = tmp_path / "profile.json", tmp_path / "trace.json"
     last_core = sorted(os.sched_getaffinity(0))[-1]
-    code = main(["profile", "--model", str(onnx_model_path), "--calib", str(small_camera_path), "--images",
-                 str(frames_folder), "--runs", "8", "--warmup", "2", "--cores", f"{last_core},", "--threads", "1",
-                 "--json", str(report_path), "--ort-profile", str(trace)])
+    code = main(
+        [
+            "profile",
+            "--model",
+            str(onnx_model_path),
+            "--calib",
+            str(small_camera_path),
+            "--images",
+            str(frames_folder),
+            "--runs",
+            "8",
+            "--warmup",
+            "2",
+            "--cores",
+            f"{last_core},",
+            "--threads",
+            "1",
+            "--json",
+            str(report_path),
+            "--ort-profile",
+            str(trace),
+        ]
+    )
     assert code == 0
     table = capsys.readouterr().out
     assert "inference" in table and "median" in table and "p99" in table and "frames per second" in table
@@ -90,12 +114,33 @@ def test_one_model_table_json_and_onnxruntime_trace(frames_folder, onnx_model_pa
 
 
 @pytest.mark.slow
-def test_two_models_are_measured_alternately_and_compared(frames_folder, onnx_model_path, small_camera_path, tmp_path, capsys):
+def test_two_models_are_measured_alternately_and_compared(
+    frames_folder, onnx_model_path, small_camera_path, tmp_path, capsys
+):
     second = tmp_path / "copy.onnx"
     second.write_bytes(onnx_model_path.read_bytes())
-    code = main(["profile", "--model", str(onnx_model_path), str(second), "--calib", str(small_camera_path),
-                 "--images", str(frames_folder), "--runs", "10", "--warmup", "2", "--cores", "1", "--threads", "1",
-                 "--json", "-"])
+    code = main(
+        [
+            "profile",
+            "--model",
+            str(onnx_model_path),
+            str(second),
+            "--calib",
+            str(small_camera_path),
+            "--images",
+            str(frames_folder),
+            "--runs",
+            "10",
+            "--warmup",
+            "2",
+            "--cores",
+            "1",
+            "--threads",
+            "1",
+            "--json",
+            "-",
+        ]
+    )
     assert code == 0
     captured = capsys.readouterr()
     report = json.loads(captured.out)
@@ -105,8 +150,9 @@ def test_two_models_are_measured_alternately_and_compared(frames_folder, onnx_mo
     assert set(report["ratio"]) == {"inference", "frame"}
     first, second = report["models"]
     for stage in ("inference", "frame"):  # first / second, of the medians
-        assert report["ratio"][stage] == pytest.approx(first["stages"][stage]["median_ms"]
-                                                       / second["stages"][stage]["median_ms"])
+        assert report["ratio"][stage] == pytest.approx(
+            first["stages"][stage]["median_ms"] / second["stages"][stage]["median_ms"]
+        )
     assert "ratio" in captured.err and f"inference {report['ratio']['inference']:.2f}x" in captured.err
 
 
@@ -129,19 +175,43 @@ def test_unusable_arguments_exit_2_with_one_line(frames_folder, onnx_model_path,
         assert message in err and err.count("\n") == 1 and "Traceback" not in err, (extra, err)
 
 
-def test_raw_profile_times_bgr_frames_without_read_or_decode(frames_folder, onnx_model_path, small_camera_path,
-                                                             tmp_path, capsys):
+def test_raw_profile_times_bgr_frames_without_read_or_decode(
+    frames_folder, onnx_model_path, small_camera_path, tmp_path, capsys
+):
     report_path = tmp_path / "raw.json"
-    code = main(["profile", "--raw", "--model", str(onnx_model_path), "--calib", str(small_camera_path), "--images",
-                 str(frames_folder), "--runs", "6", "--warmup", "1", "--cores", "1", "--threads", "1",
-                 "--json", str(report_path)])
+    code = main(
+        [
+            "profile",
+            "--raw",
+            "--model",
+            str(onnx_model_path),
+            "--calib",
+            str(small_camera_path),
+            "--images",
+            str(frames_folder),
+            "--runs",
+            "6",
+            "--warmup",
+            "1",
+            "--cores",
+            "1",
+            "--threads",
+            "1",
+            "--json",
+            str(report_path),
+        ]
+    )
     assert code == 0
     table = capsys.readouterr().out
     report = json.loads(report_path.read_text())
     (entry,) = report["models"]
     # Checks, warp, inference and the frame only, in that order, in the JSON and in the table.
-    assert report["input"] == "bgr" and list(entry["stages"]) == list(RAW_STAGES) == ["checks", "warp", "inference",
-                                                                                      "frame"]
+    assert report["input"] == "bgr" and list(entry["stages"]) == list(RAW_STAGES) == [
+        "checks",
+        "warp",
+        "inference",
+        "frame",
+    ]
     rows = [line.split()[0] for line in table.splitlines() if line.startswith("  ") and line.split()[0] in STAGES]
     assert rows == list(RAW_STAGES)
     assert "decode_reduction" not in entry and "decode 1/" not in table and "no read, no decode" in table
@@ -193,8 +263,20 @@ def test_raw_profile_refuses_unusable_frames_in_one_line(onnx_model_path, small_
     wrong_size = tmp_path / "wrong"
     wrong_size.mkdir()
     cv2.imwrite(str(wrong_size / "big.jpg"), np.zeros((100, 100, 3), np.uint8))
-    code = main(["profile", "--raw", "--model", str(onnx_model_path), "--calib", str(small_camera_path),
-                 "--images", str(wrong_size), "--runs", "2"])
+    code = main(
+        [
+            "profile",
+            "--raw",
+            "--model",
+            str(onnx_model_path),
+            "--calib",
+            str(small_camera_path),
+            "--images",
+            str(wrong_size),
+            "--runs",
+            "2",
+        ]
+    )
     err = capsys.readouterr().err
     assert code == 2 and "frame is 100x100" in err and err.count("\n") == 1 and "Traceback" not in err
 
@@ -213,8 +295,9 @@ def test_cores_are_a_count_or_a_list_of_allowed_ones():
         with pytest.raises(CoreChoiceError) as caught:
             choose_cores(parse_cores(bad) if isinstance(bad, str) else bad)
         assert isinstance(caught.value, ValueError)
-        assert str(caught.value) == (f"give a count from 1 to {len(allowed)} or a list of these cores: "
-                                     f"{','.join(map(str, allowed))}")
+        assert str(caught.value) == (
+            f"give a count from 1 to {len(allowed)} or a list of these cores: {','.join(map(str, allowed))}"
+        )
     assert pin_cores([allowed[-1]]) == [allowed[-1]] and os.sched_getaffinity(0) == {allowed[-1]}
 
 
@@ -240,7 +323,7 @@ def test_worker_answers_until_it_dies_then_says_so():
 
 def test_worker_that_cannot_start_or_will_not_stop():
     with pytest.raises(WorkerError, match="^no such model$"):
-        WorkerProcess(["-c", "print('{\"error\": \"no such model\"}')"])
+        WorkerProcess(["-c", 'print(\'{"error": "no such model"}\')'])
     with pytest.raises(WorkerEndedError, match=r"exit code 4\)$"):
         WorkerProcess(["-c", "raise SystemExit(4)"])
     stubborn = WorkerProcess(["-c", "import time; print('{}', flush=True); time.sleep(60)"])

@@ -64,15 +64,26 @@ def raw(topic: str, stamp_ns: int, image: np.ndarray, encoding: str = "bgr8", pa
     rows = pixels.reshape(height, -1)
     if pad:
         rows = np.concatenate([rows, np.zeros((height, pad), np.uint8)], axis=1)
-    return Message(topic, RAW, stamp_ns, {"height": height, "width": width, "encoding": encoding,
-                                          "is_bigendian": 0, "step": rows.shape[1],
-                                          "data": np.ascontiguousarray(rows).tobytes()})
+    return Message(
+        topic,
+        RAW,
+        stamp_ns,
+        {
+            "height": height,
+            "width": width,
+            "encoding": encoding,
+            "is_bigendian": 0,
+            "step": rows.shape[1],
+            "data": np.ascontiguousarray(rows).tobytes(),
+        },
+    )
 
 
 def _message(store, message: Message, ros1: bool):
     types = store.types
-    stamp = types["builtin_interfaces/msg/Time"](sec=message.stamp_ns // 1_000_000_000,
-                                                 nanosec=message.stamp_ns % 1_000_000_000)
+    stamp = types["builtin_interfaces/msg/Time"](
+        sec=message.stamp_ns // 1_000_000_000, nanosec=message.stamp_ns % 1_000_000_000
+    )
     header_fields = {"stamp": stamp, "frame_id": "front_camera"}
     if ros1:
         header_fields["seq"] = 0
@@ -95,8 +106,9 @@ def write_bag(path: Path, kind: str, messages: list[Message], extra_topics: dict
         folder = path.with_suffix("") if kind.endswith("-file") else path
         writer = Writer2(folder, version=8, storage_plugin=plugin)
     with writer:
-        connections = {topic: writer.add_connection(topic, msgtype, typestore=store)
-                       for topic, msgtype in topics.items()}
+        connections = {
+            topic: writer.add_connection(topic, msgtype, typestore=store) for topic, msgtype in topics.items()
+        }
         for message in messages:
             data = message.raw
             if data is None:
@@ -114,6 +126,15 @@ def write_bag(path: Path, kind: str, messages: list[Message], extra_topics: dict
 @pytest.fixture(scope="session")
 def bag_tools():
     """The helpers above, for the tests of this folder."""
-    return type("BagTools", (), {"write_bag": staticmethod(write_bag), "compressed": staticmethod(compressed),
-                                 "raw": staticmethod(raw), "Message": Message, "KINDS": BAG_KINDS,
-                                 "START_NS": START_NS})
+    return type(
+        "BagTools",
+        (),
+        {
+            "write_bag": staticmethod(write_bag),
+            "compressed": staticmethod(compressed),
+            "raw": staticmethod(raw),
+            "Message": Message,
+            "KINDS": BAG_KINDS,
+            "START_NS": START_NS,
+        },
+    )

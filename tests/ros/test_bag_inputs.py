@@ -23,14 +23,16 @@ def numbers(row: dict) -> list[float]:
 
 
 def run(paths, model, calib, out, *extra) -> int:
-    return infer.main([*map(str, paths), "--model", str(model), "--calib", str(calib), "-o", str(out),
-                       "--no-progress", *extra])
+    return infer.main(
+        [*map(str, paths), "--model", str(model), "--calib", str(calib), "-o", str(out), "--no-progress", *extra]
+    )
 
 
 @pytest.mark.parametrize("kind", ["ros1", "ros2-sqlite3", "ros2-mcap", "mcap-file", "db3-file"])
 @pytest.mark.slow
-def test_a_bag_gives_the_rows_of_the_same_frames_as_files(kind, tmp_path, bag_tools, write_frames, onnx_model_path,
-                                                          small_camera_path, capsys):
+def test_a_bag_gives_the_rows_of_the_same_frames_as_files(
+    kind, tmp_path, bag_tools, write_frames, onnx_model_path, small_camera_path, capsys
+):
     files = write_frames(tmp_path / "frames", 4, seed=20, noise=6)
     # Logged 20 ms after their header stamps: the rows carry the header stamp, in bag order.
     stamps = [bag_tools.START_NS + offset for offset in (0, 100_000_000, 200_000_000, 300_000_001)]
@@ -50,35 +52,43 @@ def test_a_bag_gives_the_rows_of_the_same_frames_as_files(kind, tmp_path, bag_to
 
 @pytest.mark.parametrize("encoding", ["bgr8", "rgb8", "bgra8", "rgba8", "mono8"])
 @pytest.mark.slow
-def test_raw_images_of_every_8_bit_encoding_equal_the_lossless_file(encoding, tmp_path, bag_tools, textured_frame,
-                                                                   onnx_model_path, small_camera_path):
+def test_raw_images_of_every_8_bit_encoding_equal_the_lossless_file(
+    encoding, tmp_path, bag_tools, textured_frame, onnx_model_path, small_camera_path
+):
     frame = textured_frame(31, noise=5)
     picture = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY) if encoding == "mono8" else frame
     assert cv2.imwrite(str(tmp_path / "frame.png"), picture)
     # A step longer than the row (padding at the end of each row), as some drivers publish.
-    bag = bag_tools.write_bag(tmp_path / "raw", "ros2-mcap",
-                              [bag_tools.raw("/camera/image_raw", bag_tools.START_NS, frame, encoding, pad=16)])
+    bag = bag_tools.write_bag(
+        tmp_path / "raw", "ros2-mcap", [bag_tools.raw("/camera/image_raw", bag_tools.START_NS, frame, encoding, pad=16)]
+    )
     assert run([tmp_path / "frame.png"], onnx_model_path, small_camera_path, tmp_path / "file.csv") == 0
     assert run([bag], onnx_model_path, small_camera_path, tmp_path / "bag.csv") == 0
     (file_row,), (bag_row,) = rows(tmp_path / "file.csv"), rows(tmp_path / "bag.csv")
     assert numbers(bag_row) == pytest.approx(numbers(file_row), abs=1e-6)
 
 
-def test_messages_that_give_no_frame_get_error_rows_and_the_rest_are_kept(tmp_path, bag_tools, textured_frame,
-                                                                         onnx_model_path, small_camera_path):
+def test_messages_that_give_no_frame_get_error_rows_and_the_rest_are_kept(
+    tmp_path, bag_tools, textured_frame, onnx_model_path, small_camera_path
+):
     frame = textured_frame(40, noise=5)
     start = bag_tools.START_NS
     topic = "/camera/image_raw"
     bayer = bag_tools.raw(topic, start + 2, frame[:, :, 1].copy(), "mono8")
     bayer.fields["encoding"] = "bayer_rggb8"
     sixteen = bag_tools.raw(topic, start + 3, frame, "bgr8")
-    sixteen.fields.update(encoding="bgr16", step=frame.shape[1] * 6,
-                          data=np.repeat(frame, 2, axis=2).tobytes())
+    sixteen.fields.update(encoding="bgr16", step=frame.shape[1] * 6, data=np.repeat(frame, 2, axis=2).tobytes())
     short = bag_tools.raw(topic, start + 4, frame, "bgr8")
     short.fields["data"] = short.fields["data"][: len(short.fields["data"]) // 2]
     other_camera = bag_tools.raw(topic, start + 5, cv2.resize(frame, (640, 360)), "bgr8")
-    messages = [bag_tools.raw(topic, start + 1, frame, "bgr8"), bayer, sixteen, short, other_camera,
-                bag_tools.raw(topic, start + 7, frame, "rgb8")]
+    messages = [
+        bag_tools.raw(topic, start + 1, frame, "bgr8"),
+        bayer,
+        sixteen,
+        short,
+        other_camera,
+        bag_tools.raw(topic, start + 7, frame, "rgb8"),
+    ]
     undecodable = bag_tools.Message(topic, "sensor_msgs/msg/Image", start + 8, {}, raw=b"\x00\x01\x00\x00\xff\xff")
     messages.append(undecodable)
     bag = bag_tools.write_bag(tmp_path / "mixed", "ros2-sqlite3", messages)
@@ -93,10 +103,15 @@ def test_messages_that_give_no_frame_get_error_rows_and_the_rest_are_kept(tmp_pa
     assert "cannot be deserialized" in errors[6]
     assert numbers(got[0]) == pytest.approx(numbers(got[5]), abs=1e-6)  # bgr8 and rgb8 of one frame
 
-    spoilt = bag_tools.write_bag(tmp_path / "spoilt", "ros1", [
-        bag_tools.compressed(TOPIC, start, frame),
-        bag_tools.compressed(TOPIC, start + 1, frame, damage=lambda data: data[:600] + bytes(2000) + data[2600:]),
-        bag_tools.compressed(TOPIC, start + 2, frame, damage=lambda data: b"not an image at all")])
+    spoilt = bag_tools.write_bag(
+        tmp_path / "spoilt",
+        "ros1",
+        [
+            bag_tools.compressed(TOPIC, start, frame),
+            bag_tools.compressed(TOPIC, start + 1, frame, damage=lambda data: data[:600] + bytes(2000) + data[2600:]),
+            bag_tools.compressed(TOPIC, start + 2, frame, damage=lambda data: b"not an image at all"),
+        ],
+    )
     assert run([spoilt], onnx_model_path, small_camera_path, tmp_path / "s.csv") == 1
     got = rows(tmp_path / "s.csv")
     assert [row["status"] for row in got] == ["ok", "error", "error"]

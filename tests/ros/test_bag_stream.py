@@ -21,16 +21,15 @@ SPACING_NS = 150_000_000
 def drive(tmp_path, bag_tools, textured_frame):
     """A ROS 1 bag of 6 frames 150 ms apart; the third's JPEG data is damaged."""
     start = bag_tools.START_NS
-    messages = [bag_tools.compressed(TOPIC, start + i * SPACING_NS, textured_frame(140 + i, noise=5))
-                for i in range(6)]
-    messages[2] = bag_tools.compressed(TOPIC, start + 2 * SPACING_NS, textured_frame(142, noise=5),
-                                       damage=lambda data: data[:len(data) // 3])
+    messages = [bag_tools.compressed(TOPIC, start + i * SPACING_NS, textured_frame(140 + i, noise=5)) for i in range(6)]
+    messages[2] = bag_tools.compressed(
+        TOPIC, start + 2 * SPACING_NS, textured_frame(142, noise=5), damage=lambda data: data[: len(data) // 3]
+    )
     return bag_tools.write_bag(tmp_path / "drive", "ros1", messages), [m.stamp_ns for m in messages]
 
 
 def run(source, calib, out, *extra) -> int:
-    return stream.main([str(source), "--int8", "--calib", str(calib), "-o", str(out), "--threads", "1", "-q",
-                        *extra])
+    return stream.main([str(source), "--int8", "--calib", str(calib), "-o", str(out), "--threads", "1", "-q", *extra])
 
 
 def test_every_frame_of_a_bag_with_its_stamps_as_capture_times(drive, tmp_path, small_camera_path):
@@ -41,7 +40,8 @@ def test_every_frame_of_a_bag_with_its_stamps_as_capture_times(drive, tmp_path, 
     # Not late for being recorded long ago: the age counts from the reading (late only on a machine
     # too busy to finish a frame within --max-frame-age).
     assert [r["status"] for r in records] == ["ok", "ok", "error", "ok", "ok", "ok"] or all(
-        r["status"] in ("ok", "late") for i, r in enumerate(records) if i != 2)
+        r["status"] in ("ok", "late") for i, r in enumerate(records) if i != 2
+    )
     assert all(r["age_ms"] < 60_000 for r in records)
     assert "JPEG" in records[2]["error"] or "truncated" in records[2]["error"].lower()
     assert all(r["time_source"] == "source" for r in records)
@@ -57,9 +57,12 @@ def test_a_bag_replayed_into_mcap_keeps_each_stamp_to_the_nanosecond(drive, tmp_
     assert run(bag, small_camera_path, out, "--every-frame", "--realtime", "--out-topic", "/friction") == 0
     assert time.monotonic() - began >= 5 * SPACING_NS / 1e9 * 0.9  # paced as recorded
     with open(out, "rb") as file:
-        decoded = [(channel.topic, message.log_time, ros)
-                   for _, channel, message, ros in make_reader(file, decoder_factories=[DecoderFactory()])
-                   .iter_decoded_messages()]
+        decoded = [
+            (channel.topic, message.log_time, ros)
+            for _, channel, message, ros in make_reader(
+                file, decoder_factories=[DecoderFactory()]
+            ).iter_decoded_messages()
+        ]
     assert [topic for topic, _, _ in decoded] == ["/friction"] * 6
     assert [log_time for _, log_time, _ in decoded] == stamps
     assert [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for _, _, m in decoded] == stamps
@@ -71,10 +74,14 @@ def test_a_bag_replayed_into_mcap_keeps_each_stamp_to_the_nanosecond(drive, tmp_
     assert out.read_bytes() == before
 
 
-def test_a_bag_source_that_cannot_be_used_is_refused_in_one_line(tmp_path, bag_tools, textured_frame,
-                                                                small_camera_path, capsys):
-    two = bag_tools.write_bag(tmp_path / "two", "ros2-mcap", [
-        bag_tools.compressed(TOPIC, 1, textured_frame(150)), bag_tools.raw("/raw", 2, textured_frame(151))])
+def test_a_bag_source_that_cannot_be_used_is_refused_in_one_line(
+    tmp_path, bag_tools, textured_frame, small_camera_path, capsys
+):
+    two = bag_tools.write_bag(
+        tmp_path / "two",
+        "ros2-mcap",
+        [bag_tools.compressed(TOPIC, 1, textured_frame(150)), bag_tools.raw("/raw", 2, textured_frame(151))],
+    )
     assert run(two, small_camera_path, tmp_path / "r.jsonl") == 2
     assert "2 image topics" in capsys.readouterr().err
     broken = tmp_path / "broken.bag"

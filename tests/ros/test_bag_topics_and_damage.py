@@ -20,8 +20,9 @@ def rows(path) -> list[dict]:
 
 
 def run(paths, model, calib, out, *extra) -> int:
-    return infer.main([*map(str, paths), "--model", str(model), "--calib", str(calib), "-o", str(out),
-                       "--no-progress", *extra])
+    return infer.main(
+        [*map(str, paths), "--model", str(model), "--calib", str(calib), "-o", str(out), "--no-progress", *extra]
+    )
 
 
 def last_line(capsys) -> str:
@@ -33,9 +34,16 @@ def last_line(capsys) -> str:
 def test_the_topic_rules(tmp_path, bag_tools, textured_frame, onnx_model_path, small_camera_path, capsys):
     frame = textured_frame(50, noise=5)
     start = bag_tools.START_NS
-    two = bag_tools.write_bag(tmp_path / "two", "ros2-mcap", [
-        bag_tools.compressed(TOPIC, start, frame), bag_tools.raw("/camera/image_raw", start + 1, frame),
-        bag_tools.compressed(TOPIC, start + 2, frame)], extra_topics={"/imu": "sensor_msgs/msg/Imu"})
+    two = bag_tools.write_bag(
+        tmp_path / "two",
+        "ros2-mcap",
+        [
+            bag_tools.compressed(TOPIC, start, frame),
+            bag_tools.raw("/camera/image_raw", start + 1, frame),
+            bag_tools.compressed(TOPIC, start + 2, frame),
+        ],
+        extra_topics={"/imu": "sensor_msgs/msg/Imu"},
+    )
     out = tmp_path / "r.csv"
     assert run([two], onnx_model_path, small_camera_path, out) == 2
     line = last_line(capsys)
@@ -60,11 +68,15 @@ def test_the_topic_rules(tmp_path, bag_tools, textured_frame, onnx_model_path, s
 
 @pytest.mark.parametrize("kind", ["ros2-mcap", "mcap-file"])
 def test_a_cut_short_mcap_bag_gives_its_frames_before_the_cut_and_one_error_row(
-        kind, tmp_path, bag_tools, textured_frame, onnx_model_path, small_camera_path):
+    kind, tmp_path, bag_tools, textured_frame, onnx_model_path, small_camera_path
+):
     start = bag_tools.START_NS
     # Noisy frames of ~200 kB: the 14 messages fill more than one MCAP chunk.
-    bag = bag_tools.write_bag(tmp_path / "drive", kind, [
-        bag_tools.compressed(TOPIC, start + i * 100_000_000, textured_frame(60 + i, noise=40)) for i in range(14)])
+    bag = bag_tools.write_bag(
+        tmp_path / "drive",
+        kind,
+        [bag_tools.compressed(TOPIC, start + i * 100_000_000, textured_frame(60 + i, noise=40)) for i in range(14)],
+    )
     storage = bag if bag.is_file() else next(bag.glob("*.mcap"))
     with open(storage, "r+b") as file:  # the recorder was killed: no index, no footer, a chunk cut in two
         file.truncate(storage.stat().st_size * 3 // 4)
@@ -79,11 +91,13 @@ def test_a_cut_short_mcap_bag_gives_its_frames_before_the_cut_and_one_error_row(
 
 @pytest.mark.parametrize("kind", ["ros1", "db3-file"])
 def test_a_bag_that_cannot_be_opened_is_an_error_row_and_other_bags_still_run(
-        kind, tmp_path, bag_tools, textured_frame, onnx_model_path, small_camera_path):
+    kind, tmp_path, bag_tools, textured_frame, onnx_model_path, small_camera_path
+):
     start = bag_tools.START_NS
     good = bag_tools.write_bag(tmp_path / "good", kind, [bag_tools.compressed(TOPIC, start, textured_frame(70))])
-    bad = bag_tools.write_bag(tmp_path / "bad", kind, [
-        bag_tools.compressed(TOPIC, start + i, textured_frame(71 + i)) for i in range(3)])
+    bad = bag_tools.write_bag(
+        tmp_path / "bad", kind, [bag_tools.compressed(TOPIC, start + i, textured_frame(71 + i)) for i in range(3)]
+    )
     with open(bad, "r+b") as file:
         file.truncate(bad.stat().st_size // 2)
     out = tmp_path / "r.csv"
@@ -95,11 +109,15 @@ def test_a_bag_that_cannot_be_opened_is_an_error_row_and_other_bags_still_run(
         assert "rosbag reindex" in got[0]["error"]
 
 
-def test_resume_runs_only_what_a_bag_run_left(tmp_path, bag_tools, textured_frame, onnx_model_path,
-                                              small_camera_path, capsys):
+def test_resume_runs_only_what_a_bag_run_left(
+    tmp_path, bag_tools, textured_frame, onnx_model_path, small_camera_path, capsys
+):
     start = bag_tools.START_NS
-    bag = bag_tools.write_bag(tmp_path / "drive", "ros2-sqlite3", [
-        bag_tools.compressed(TOPIC, start + i * 50_000_000, textured_frame(80 + i)) for i in range(5)])
+    bag = bag_tools.write_bag(
+        tmp_path / "drive",
+        "ros2-sqlite3",
+        [bag_tools.compressed(TOPIC, start + i * 50_000_000, textured_frame(80 + i)) for i in range(5)],
+    )
     out = tmp_path / "r.csv"
     assert run([bag], onnx_model_path, small_camera_path, out) == 0
     full = out.read_text()
@@ -111,8 +129,9 @@ def test_resume_runs_only_what_a_bag_run_left(tmp_path, bag_tools, textured_fram
     assert out.read_text() == full
 
 
-def test_a_bag_without_the_ros_extra_is_refused_in_one_line(tmp_path, bag_tools, textured_frame, onnx_model_path,
-                                                           small_camera_path):
+def test_a_bag_without_the_ros_extra_is_refused_in_one_line(
+    tmp_path, bag_tools, textured_frame, onnx_model_path, small_camera_path
+):
     bag = bag_tools.write_bag(tmp_path / "drive", "ros1", [bag_tools.compressed(TOPIC, 1, textured_frame(90))])
     frame = tmp_path / "f.jpg"
     frame.write_bytes(b"")
@@ -131,19 +150,25 @@ def test_a_bag_without_the_ros_extra_is_refused_in_one_line(tmp_path, bag_tools,
         sys.exit(infer.main(sys.argv[1:]))
     """)
     common = ["--model", str(onnx_model_path), "--calib", str(small_camera_path)]
-    for arguments, what in (([str(bag), "-o", str(tmp_path / "r.csv")], "reading a bag"),
-                            ([str(frame), "-o", str(tmp_path / "r.mcap")], "an MCAP output")):
-        done = subprocess.run([sys.executable, "-c", code, *arguments, *common], capture_output=True, text=True,
-                              timeout=120)
+    for arguments, what in (
+        ([str(bag), "-o", str(tmp_path / "r.csv")], "reading a bag"),
+        ([str(frame), "-o", str(tmp_path / "r.mcap")], "an MCAP output"),
+    ):
+        done = subprocess.run(
+            [sys.executable, "-c", code, *arguments, *common], capture_output=True, text=True, timeout=120
+        )
         assert done.returncode == 2, done.stderr
-        assert done.stderr.strip() == (f"siwnet-infer: {what} needs the [ros] extra "
-                                       f"({'rosbags' if what == 'reading a bag' else 'mcap, mcap_ros2'} not installed): "
-                                       "pip install 'siwnet[ros]'")
+        assert done.stderr.strip() == (
+            f"siwnet-infer: {what} needs the [ros] extra "
+            f"({'rosbags' if what == 'reading a bag' else 'mcap, mcap_ros2'} not installed): "
+            "pip install 'siwnet[ros]'"
+        )
 
 
 @pytest.mark.slow
-def test_stream_refuses_a_bag_an_mcap_output_and_dds_without_the_ros_extra(tmp_path, bag_tools, textured_frame,
-                                                                         small_camera_path):
+def test_stream_refuses_a_bag_an_mcap_output_and_dds_without_the_ros_extra(
+    tmp_path, bag_tools, textured_frame, small_camera_path
+):
     bag = bag_tools.write_bag(tmp_path / "drive", "ros1", [bag_tools.compressed(TOPIC, 1, textured_frame(91))])
     folder = tmp_path / "spool"
     folder.mkdir()
@@ -156,12 +181,15 @@ def test_stream_refuses_a_bag_an_mcap_output_and_dds_without_the_ros_extra(tmp_p
         sys.exit(stream.main(sys.argv[1:]))
     """)
     common = ["--int8", "--calib", str(small_camera_path), "--duration", "1"]
-    for arguments, what in (([str(bag)], "reading a bag"), ([str(folder), "-o", str(tmp_path / "r.mcap")],
-                                                           "an MCAP output"),
-                            ([str(folder), "--ros2", "/road/friction"], "--ros2"),
-                            (["ros2:/camera/image/compressed"], "a ros2: source")):
-        done = subprocess.run([sys.executable, "-c", code, *arguments, *common], capture_output=True, text=True,
-                              timeout=120)
+    for arguments, what in (
+        ([str(bag)], "reading a bag"),
+        ([str(folder), "-o", str(tmp_path / "r.mcap")], "an MCAP output"),
+        ([str(folder), "--ros2", "/road/friction"], "--ros2"),
+        (["ros2:/camera/image/compressed"], "a ros2: source"),
+    ):
+        done = subprocess.run(
+            [sys.executable, "-c", code, *arguments, *common], capture_output=True, text=True, timeout=120
+        )
         assert done.returncode == 2, done.stderr
         lines = done.stderr.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith(f"siwnet-stream: {what} needs the [ros] extra ("), lines

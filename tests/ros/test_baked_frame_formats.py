@@ -37,8 +37,9 @@ ENCODINGS = ("bgr8", "rgb8", "mono8")
 
 
 def run(*command, timeout: float = 300, env=None) -> subprocess.CompletedProcess:
-    return subprocess.run([str(c) for c in command], check=False, capture_output=True, text=True, timeout=timeout,
-                          env=env)
+    return subprocess.run(
+        [str(c) for c in command], check=False, capture_output=True, text=True, timeout=timeout, env=env
+    )
 
 
 def assert_agree(friction: dict, reference: dict, pixel_format: str) -> None:
@@ -53,8 +54,9 @@ def baked(tmp_path_factory) -> dict[str, Path]:
     models = {}
     for pixel_format in FORMATS:
         models[pixel_format] = folder / f"{pixel_format}.onnx"
-        done = run(BIN / "siwnet", "bake", MODEL, "--calib", CAMERA, "--input", pixel_format, "-o",
-                   models[pixel_format])
+        done = run(
+            BIN / "siwnet", "bake", MODEL, "--calib", CAMERA, "--input", pixel_format, "-o", models[pixel_format]
+        )
         assert done.returncode == 0, done.stderr
     return models
 
@@ -65,12 +67,18 @@ def bags(tmp_path_factory, bag_tools) -> tuple[Path, Path]:
     of CompressedImage messages (two example JPEGs)."""
     folder = tmp_path_factory.mktemp("bags")
     start = bag_tools.START_NS
-    raw = [bag_tools.raw("/camera/image", start + i * 100_000_000, cv2.imread(str(FRAMES[i])), ENCODINGS[i // 2])
-           for i in range(6)]
-    compressed = [bag_tools.compressed("/camera/image/compressed", start + i * 100_000_000, FRAMES[i].read_bytes())
-                  for i in (6, 7)]
-    return (bag_tools.write_bag(folder / "raw", "ros2-mcap", raw),
-            bag_tools.write_bag(folder / "compressed", "ros1", compressed))
+    raw = [
+        bag_tools.raw("/camera/image", start + i * 100_000_000, cv2.imread(str(FRAMES[i])), ENCODINGS[i // 2])
+        for i in range(6)
+    ]
+    compressed = [
+        bag_tools.compressed("/camera/image/compressed", start + i * 100_000_000, FRAMES[i].read_bytes())
+        for i in (6, 7)
+    ]
+    return (
+        bag_tools.write_bag(folder / "raw", "ros2-mcap", raw),
+        bag_tools.write_bag(folder / "compressed", "ros1", compressed),
+    )
 
 
 def infer_friction(inputs, model: Path, out: Path, *extra) -> dict[str, float]:
@@ -91,8 +99,19 @@ def test_bags_through_siwnet_infer(baked, bags, tmp_path, pixel_format):
 
 
 def stream_friction(bag: Path, model: Path, out: Path, *extra) -> dict[int, float]:
-    done = run(BIN / "siwnet-stream", bag, "--model", model, *extra, "--every-frame", "--max-frame-age", "600000",
-               "-o", out, "--quiet")
+    done = run(
+        BIN / "siwnet-stream",
+        bag,
+        "--model",
+        model,
+        *extra,
+        "--every-frame",
+        "--max-frame-age",
+        "600000",
+        "-o",
+        out,
+        "--quiet",
+    )
     assert done.returncode == 0, done.stderr
     records = [json.loads(line) for line in out.read_text().splitlines()]
     assert all(r["status"] == "ok" for r in records), records
@@ -114,12 +133,31 @@ def test_dds_through_siwnet_stream(baked, tmp_path, pixel_format):
     env = {**os.environ, "CYCLONEDDS_URI": DDS_CONFIG.as_uri(), "ROS_DOMAIN_ID": "0"}
     jpegs = tmp_path / "frames.npz"
     np.savez(jpegs, *[np.frombuffer(path.read_bytes(), np.uint8) for path in FRAMES])
-    peer = subprocess.Popen([sys.executable, str(PEER), str(jpegs), "--rate", "4", "--count", "12", "--wait", "3",
-                             "--listen", "4"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    peer = subprocess.Popen(
+        [sys.executable, str(PEER), str(jpegs), "--rate", "4", "--count", "12", "--wait", "3", "--listen", "4"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
     try:
-        done = run(BIN / "siwnet-stream", "ros2:/camera/image/compressed", "--ros2", "/road/friction", "--model",
-                   baked[pixel_format], "--threads", "1", "-o", tmp_path / "r.jsonl", "--duration", "12", "-q",
-                   env=env, timeout=120)
+        done = run(
+            BIN / "siwnet-stream",
+            "ros2:/camera/image/compressed",
+            "--ros2",
+            "/road/friction",
+            "--model",
+            baked[pixel_format],
+            "--threads",
+            "1",
+            "-o",
+            tmp_path / "r.jsonl",
+            "--duration",
+            "12",
+            "-q",
+            env=env,
+            timeout=120,
+        )
         out, err = peer.communicate(timeout=60)
     finally:
         peer.kill()

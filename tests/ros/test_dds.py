@@ -32,17 +32,38 @@ def loopback_dds(monkeypatch):
 
 @pytest.mark.slow
 def test_images_from_a_ros2_topic_come_back_as_road_friction_with_their_stamps(
-        tmp_path, loopback_dds, textured_frame, small_camera_path):
+    tmp_path, loopback_dds, textured_frame, small_camera_path
+):
     small_jpegs = [cv2.imencode(".jpg", textured_frame(160 + i, noise=5))[1].tobytes() for i in range(4)]
     frames = tmp_path / "frames.npz"
     np.savez(frames, *[np.frombuffer(jpeg, np.uint8) for jpeg in small_jpegs])
-    peer = subprocess.Popen([sys.executable, str(PEER), str(frames), "--rate", "10", "--count", "20",
-                             "--wait", "2", "--listen", "5"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=loopback_dds)
+    peer = subprocess.Popen(
+        [sys.executable, str(PEER), str(frames), "--rate", "10", "--count", "20", "--wait", "2", "--listen", "5"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=loopback_dds,
+    )
     try:
-        code = stream.main(["ros2:/camera/image/compressed", "--ros2", "/road/friction", "--int8", "--calib",
-                            str(small_camera_path), "--threads", "1", "-o", str(tmp_path / "r.jsonl"),
-                            "--duration", "9", "--stale-after", "0.5", "-q"])
+        code = stream.main(
+            [
+                "ros2:/camera/image/compressed",
+                "--ros2",
+                "/road/friction",
+                "--int8",
+                "--calib",
+                str(small_camera_path),
+                "--threads",
+                "1",
+                "-o",
+                str(tmp_path / "r.jsonl"),
+                "--duration",
+                "9",
+                "--stale-after",
+                "0.5",
+                "-q",
+            ]
+        )
         out, err = peer.communicate(timeout=30)
     finally:
         peer.kill()

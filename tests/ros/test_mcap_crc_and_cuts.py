@@ -26,10 +26,19 @@ INFER = str(Path(sys.executable).with_name("siwnet-infer"))
 def image_message(frame, stamp_ns: int) -> bytes:
     types = STORE.types
     height, width = frame.shape[:2]
-    header = types["std_msgs/msg/Header"](stamp=types["builtin_interfaces/msg/Time"](
-        sec=stamp_ns // 1_000_000_000, nanosec=stamp_ns % 1_000_000_000), frame_id="front_camera")
-    message = types["sensor_msgs/msg/Image"](header=header, height=height, width=width, encoding="bgr8",
-                                             is_bigendian=0, step=width * 3, data=frame.reshape(-1))
+    header = types["std_msgs/msg/Header"](
+        stamp=types["builtin_interfaces/msg/Time"](sec=stamp_ns // 1_000_000_000, nanosec=stamp_ns % 1_000_000_000),
+        frame_id="front_camera",
+    )
+    message = types["sensor_msgs/msg/Image"](
+        header=header,
+        height=height,
+        width=width,
+        encoding="bgr8",
+        is_bigendian=0,
+        step=width * 3,
+        data=frame.reshape(-1),
+    )
     return bytes(STORE.serialize_cdr(message, "sensor_msgs/msg/Image"))
 
 
@@ -49,9 +58,25 @@ def write_mcap(path: Path, frames, compression: CompressionType, chunk_size: int
 
 
 def infer(path: Path, camera: Path, out: Path) -> tuple[subprocess.CompletedProcess, list[dict]]:
-    done = subprocess.run([INFER, str(path), "--model", str(DEFAULT_INT8_MODEL), "--calib", str(camera),
-                           "-o", str(out), "--no-progress", "--threads", "1"], capture_output=True, text=True,
-                          timeout=300, check=False)
+    done = subprocess.run(
+        [
+            INFER,
+            str(path),
+            "--model",
+            str(DEFAULT_INT8_MODEL),
+            "--calib",
+            str(camera),
+            "-o",
+            str(out),
+            "--no-progress",
+            "--threads",
+            "1",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
     with open(out, newline="") as file:
         return done, list(csv.DictReader(file))
 
@@ -62,7 +87,8 @@ def name(path: Path, index: int) -> str:
 
 @pytest.mark.slow
 def test_damaged_pixels_in_a_chunk_of_a_cut_file_are_an_error_row_and_the_rest_is_kept(
-        tmp_path, textured_frame, small_camera_path):
+    tmp_path, textured_frame, small_camera_path
+):
     """Before: the damaged message gave an `ok` row with another friction (no CRC was checked)."""
     frames = [textured_frame(70 + i, noise=20) for i in range(4)]
     clean = tmp_path / "clean.mcap"
@@ -75,13 +101,17 @@ def test_damaged_pixels_in_a_chunk_of_a_cut_file_are_an_error_row_and_the_rest_i
     # message's chunk was damaged on the way: a band of pixels in the road ROI zeroed.
     cut = data.index(messages[3]) + len(messages[3]) // 2
     where = data.index(messages[1]) + len(messages[1]) // 2
-    data[where:where + 20_000] = bytes(20_000)
+    data[where : where + 20_000] = bytes(20_000)
     damaged = tmp_path / "damaged.mcap"
     damaged.write_bytes(bytes(data[:cut]))
     done, got = infer(damaged, small_camera_path, tmp_path / "damaged.csv")
     assert done.returncode == 1, done.stderr
-    assert [row["image"] for row in got] == [name(damaged, 0), name(damaged, 1), name(damaged, 2),
-                                             f"{damaged}:{TOPIC}@damaged"]
+    assert [row["image"] for row in got] == [
+        name(damaged, 0),
+        name(damaged, 1),
+        name(damaged, 2),
+        f"{damaged}:{TOPIC}@damaged",
+    ]
     assert [row["status"] for row in got] == ["ok", "error", "ok", "error"]
     assert "fails its CRC check" in got[1]["error"] and got[1]["friction"] == ""
     assert "cut short" in got[3]["error"]
@@ -97,7 +127,8 @@ def test_damaged_pixels_in_a_chunk_of_a_cut_file_are_an_error_row_and_the_rest_i
 
 @pytest.mark.parametrize("compression", [CompressionType.NONE, CompressionType.ZSTD, CompressionType.LZ4])
 def test_a_file_cut_inside_its_first_chunk_gives_the_complete_messages_and_a_damaged_row(
-        tmp_path, textured_frame, small_camera_path, compression):
+    tmp_path, textured_frame, small_camera_path, compression
+):
     """Before: "no image topics in the bag (its topics: none)", exit 2, no rows."""
     frames = [textured_frame(80 + i, noise=20) for i in range(5)]
     whole = tmp_path / "whole.mcap"
@@ -105,7 +136,7 @@ def test_a_file_cut_inside_its_first_chunk_gives_the_complete_messages_and_a_dam
     _, expected = infer(whole, small_camera_path, tmp_path / "whole.csv")
     assert len(expected) == 5
     cut = tmp_path / "cut.mcap"
-    cut.write_bytes(whole.read_bytes()[:int(whole.stat().st_size * 0.7)])
+    cut.write_bytes(whole.read_bytes()[: int(whole.stat().st_size * 0.7)])
     done, got = infer(cut, small_camera_path, tmp_path / "cut.csv")
     assert done.returncode == 1, done.stderr
     kept = len(got) - 1

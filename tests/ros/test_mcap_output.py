@@ -22,24 +22,29 @@ FIELDS = ("friction", "sigma", "lower", "upper", "grip")
 
 
 def run(paths, model, calib, out, *extra) -> int:
-    return infer.main([*map(str, paths), "--model", str(model), "--calib", str(calib), "-o", str(out),
-                       "--no-progress", *extra])
+    return infer.main(
+        [*map(str, paths), "--model", str(model), "--calib", str(calib), "-o", str(out), "--no-progress", *extra]
+    )
 
 
 def read_mcap(path) -> list[tuple]:
     """(topic, schema name, schema encoding, message encoding, log time, decoded message) per message."""
     with open(path, "rb") as file:
         reader = make_reader(file, decoder_factories=[DecoderFactory()])
-        return [(channel.topic, schema.name, schema.encoding, channel.message_encoding, message.log_time, decoded)
-                for schema, channel, message, decoded in reader.iter_decoded_messages()]
+        return [
+            (channel.topic, schema.name, schema.encoding, channel.message_encoding, message.log_time, decoded)
+            for schema, channel, message, decoded in reader.iter_decoded_messages()
+        ]
 
 
 def test_rows_become_road_friction_messages_stamped_with_their_frames(
-        tmp_path, bag_tools, textured_frame, onnx_model_path, small_camera_path):
+    tmp_path, bag_tools, textured_frame, onnx_model_path, small_camera_path
+):
     start = bag_tools.START_NS
     frame = textured_frame(100, noise=5)
-    messages = [bag_tools.compressed(TOPIC, start + i * 100_000_000, textured_frame(101 + i, noise=5))
-                for i in range(3)]
+    messages = [
+        bag_tools.compressed(TOPIC, start + i * 100_000_000, textured_frame(101 + i, noise=5)) for i in range(3)
+    ]
     messages.insert(1, bag_tools.compressed(TOPIC, start + 50_000_000, frame, damage=lambda data: b"garbage"))
     bag = bag_tools.write_bag(tmp_path / "drive", "ros2-mcap", messages)
     assert run([bag], onnx_model_path, small_camera_path, tmp_path / "r.csv") == 1
@@ -49,8 +54,12 @@ def test_rows_become_road_friction_messages_stamped_with_their_frames(
     got = read_mcap(tmp_path / "r.mcap")
     assert len(got) == len(rows) == 4
     for row, message, (topic, schema, encoding, message_encoding, log_time, decoded) in zip(rows, messages, got):
-        assert (topic, schema, encoding, message_encoding) == ("/road/friction", "siwnet_msgs/msg/RoadFriction",
-                                                               "ros2msg", "cdr")
+        assert (topic, schema, encoding, message_encoding) == (
+            "/road/friction",
+            "siwnet_msgs/msg/RoadFriction",
+            "ros2msg",
+            "cdr",
+        )
         stamp = decoded.header.stamp.sec * 1_000_000_000 + decoded.header.stamp.nanosec
         assert stamp == log_time == message.stamp_ns
         assert decoded.header.frame_id == "front_camera"
@@ -65,10 +74,14 @@ def test_rows_become_road_friction_messages_stamped_with_their_frames(
 
 
 def test_with_images_adds_the_annotated_frames_and_out_topic_renames(
-        tmp_path, bag_tools, textured_frame, onnx_model_path, small_camera_path):
+    tmp_path, bag_tools, textured_frame, onnx_model_path, small_camera_path
+):
     start = bag_tools.START_NS
-    bag = bag_tools.write_bag(tmp_path / "drive", "ros1", [
-        bag_tools.compressed(TOPIC, start + i * 100_000_000, textured_frame(110 + i, noise=5)) for i in range(2)])
+    bag = bag_tools.write_bag(
+        tmp_path / "drive",
+        "ros1",
+        [bag_tools.compressed(TOPIC, start + i * 100_000_000, textured_frame(110 + i, noise=5)) for i in range(2)],
+    )
     out = tmp_path / "out" / "f.mcap"
     assert run([bag], onnx_model_path, small_camera_path, out, "--with-images", "--out-topic", "/vehicle/grip") == 0
     got = read_mcap(out)
@@ -81,20 +94,22 @@ def test_with_images_adds_the_annotated_frames_and_out_topic_renames(
         assert picture is not None and picture.shape[0] > 288  # the frame with the BEV and gauge beside it
 
 
-def test_image_files_get_their_modification_times_as_stamps(tmp_path, write_frames, onnx_model_path,
-                                                          small_camera_path):
+def test_image_files_get_their_modification_times_as_stamps(tmp_path, write_frames, onnx_model_path, small_camera_path):
     import os
 
     files = write_frames(tmp_path / "frames", 2, seed=120)
     for index, path in enumerate(files):
         os.utime(path, ns=(1_600_000_000_000_000_000 + index, 1_600_000_000_000_000_000 + index))
     assert run(files, onnx_model_path, small_camera_path, tmp_path / "r.mcap") == 0
-    assert [entry[4] for entry in read_mcap(tmp_path / "r.mcap")] == [1_600_000_000_000_000_000,
-                                                                      1_600_000_000_000_000_001]
+    assert [entry[4] for entry in read_mcap(tmp_path / "r.mcap")] == [
+        1_600_000_000_000_000_000,
+        1_600_000_000_000_000_001,
+    ]
 
 
 def test_an_output_that_must_not_be_written_is_refused_and_left_as_it_was(
-        tmp_path, bag_tools, textured_frame, onnx_model_path, small_camera_path, capsys):
+    tmp_path, bag_tools, textured_frame, onnx_model_path, small_camera_path, capsys
+):
     bag = bag_tools.write_bag(tmp_path / "drive", "mcap-file", [bag_tools.compressed(TOPIC, 1, textured_frame(130))])
     results = tmp_path / "results.mcap"
     results.write_text("image,status,friction,sigma,lower,upper,grip,error\n")

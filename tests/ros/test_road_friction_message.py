@@ -43,8 +43,9 @@ def test_the_schema_parses_and_the_constants_match_the_statuses():
 
     encode = serialize_dynamic(road_friction.TYPE_NAME, road_friction.schema_text())[road_friction.TYPE_NAME]
     decode = generate_dynamic(road_friction.TYPE_NAME, road_friction.schema_text())[road_friction.TYPE_NAME]
-    message = road_friction.road_friction(1_700_000_000_000_000_123, "cam", "late",
-                                          Estimate(0.25, 0.1, 0.1, 0.4, 0.2725), 0.9)
+    message = road_friction.road_friction(
+        1_700_000_000_000_000_123, "cam", "late", Estimate(0.25, 0.1, 0.1, 0.4, 0.2725), 0.9
+    )
     back = decode(encode(message))
     assert (back.header.stamp.sec, back.header.stamp.nanosec) == (1_700_000_000, 123)
     assert back.status == road_friction.STATUS_LATE == 1 and back.friction == pytest.approx(0.25)

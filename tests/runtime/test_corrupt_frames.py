@@ -58,7 +58,9 @@ def test_every_frame_libjpeg_reports_as_damaged_is_an_error_row(estimator, clean
             damaged = damaged_jpeg(clean_frames[which], kind, rng)
             capfd.readouterr()
             cv2.imdecode(np.frombuffer(damaged, np.uint8), cv2.IMREAD_COLOR)
-            warned = any(word in capfd.readouterr().err for word in ("Corrupt JPEG", "Premature end", "JPEG datastream"))
+            warned = any(
+                word in capfd.readouterr().err for word in ("Corrupt JPEG", "Premature end", "JPEG datastream")
+            )
             try:
                 frame = estimator.decode(damaged)
             except FrameError as error:

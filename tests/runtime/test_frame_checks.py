@@ -108,8 +108,10 @@ def clean_encodings(image: np.ndarray) -> list[bytes]:
     subsampling_444 = [cv2.IMWRITE_JPEG_SAMPLING_FACTOR, cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444]
     settings = [[cv2.IMWRITE_JPEG_QUALITY, q] for q in (40, 75, 95)]
     settings += [[cv2.IMWRITE_JPEG_QUALITY, q, *subsampling_444] for q in (40, 95)]
-    settings += [[cv2.IMWRITE_JPEG_QUALITY, 75, cv2.IMWRITE_JPEG_PROGRESSIVE, 1],
-                 [cv2.IMWRITE_JPEG_QUALITY, 75, cv2.IMWRITE_JPEG_RST_INTERVAL, 120]]
+    settings += [
+        [cv2.IMWRITE_JPEG_QUALITY, 75, cv2.IMWRITE_JPEG_PROGRESSIVE, 1],
+        [cv2.IMWRITE_JPEG_QUALITY, 75, cv2.IMWRITE_JPEG_RST_INTERVAL, 120],
+    ]
     encoded = [cv2.imencode(".jpg", image, parameters)[1].tobytes() for parameters in settings]
     return encoded + [cv2.imencode(".png", image)[1].tobytes()]
 
@@ -124,13 +126,17 @@ def test_clean_frames_are_never_refused(checks, example_frames, tmp_path):
     try:
         import skimage.data
 
-        images += [cv2.resize(np.asarray(getattr(skimage.data, name)())[..., ::-1].copy(), (1920, 1024),
-                              interpolation=cv2.INTER_CUBIC) for name in ("astronaut", "coffee", "chelsea", "rocket")]
+        images += [
+            cv2.resize(
+                np.asarray(getattr(skimage.data, name)())[..., ::-1].copy(), (1920, 1024), interpolation=cv2.INTER_CUBIC
+            )
+            for name in ("astronaut", "coffee", "chelsea", "rocket")
+        ]
     except ImportError:  # the dev extra brings scikit-image; without it the example frames alone
         pass
     refused = []
     for index, image in enumerate(images):
-        for data in example_frames[index:index + 1] + clean_encodings(image):
+        for data in example_frames[index : index + 1] + clean_encodings(image):
             for reduction in (1, 2):
                 try:
                     checks.check(frames.decode_frame(data, reduction), data)
@@ -141,7 +147,8 @@ def test_clean_frames_are_never_refused(checks, example_frames, tmp_path):
 
 @pytest.mark.slow
 def test_scan_damage_the_decoder_cannot_see_rarely_gives_an_ok_row_off_by_more_than_a_hundredth(
-        estimator, example_frames, damaged_jpeg):
+    estimator, example_frames, damaged_jpeg
+):
     clean = [estimator.decode(data) for data in example_frames]
     friction = [estimator.estimate(frame).friction for frame in clean]
     rng = random.Random(29)
@@ -170,8 +177,8 @@ def test_a_dc_step_at_the_reduced_decode_scale_is_seen(checks, example_frames):
     for shift in ((12, 12, 12), (16, 0, 0), (0, 0, 16)):
         damaged = frame.astype(np.int16)
         start_row, start_column = 20 * 8, 57 * 8  # MCU row 20, column 57: in the sky, above the ROI
-        damaged[start_row:start_row + 8, start_column:] += shift
-        damaged[start_row + 8:] += shift
+        damaged[start_row : start_row + 8, start_column:] += shift
+        damaged[start_row + 8 :] += shift
         damaged = np.clip(damaged, 0, 255).astype(np.uint8)
         assert "damaged JPEG data" in refusal(checks, damaged, example_frames[3])
     checks.check(frame, example_frames[3])

@@ -128,7 +128,7 @@ def test_truncated_and_corrupt_files_are_errors_not_grey_frames():
     # Complete files with broken tables or data: the decoder itself refuses them.
     broken_tables = bytearray(jpeg)
     start = broken_tables.index(b"\xff\xc4")  # Huffman table
-    broken_tables[start + 4:start + 40] = b"\xff" * 36
+    broken_tables[start + 4 : start + 40] = b"\xff" * 36
     broken_data = bytearray(png)
     broken_data[100:200] = bytes(100)  # inside IDAT: zlib stream and CRC broken
     for data, message in [(broken_tables, "JPEG"), (broken_data, "corrupt PNG data")]:
@@ -141,8 +141,12 @@ def test_read_frame_bytes_reports_files_it_cannot_use(tmp_path):
     (tmp_path / "folder.jpg").mkdir()
     os.mkfifo(tmp_path / "pipe.jpg")
     os.symlink(tmp_path / "gone.jpg", tmp_path / "dangling.jpg")
-    for name, message in [("empty.jpg", "empty file"), ("folder.jpg", "directory"),
-                          ("pipe.jpg", "not a regular file"), ("dangling.jpg", "not found")]:
+    for name, message in [
+        ("empty.jpg", "empty file"),
+        ("folder.jpg", "directory"),
+        ("pipe.jpg", "not a regular file"),
+        ("dangling.jpg", "not found"),
+    ]:
         with pytest.raises(FrameError, match=message):
             read_frame_bytes(tmp_path / name)
     locked = tmp_path / "locked.jpg"
@@ -232,14 +236,22 @@ def test_trailing_bytes_after_the_end_marker_are_accepted_and_cut_files_refused(
     png = encode(scene)
     assert np.array_equal(decode_frame(png + b"\x00" * 100), scene)
     assert np.array_equal(decode_frame(png + bytes(range(256))), scene)
-    for ext, message in [(".png", "truncated PNG"), (".bmp", "truncated BMP"), (".ppm", "truncated PPM"),
-                         (".webp", "truncated WebP")]:
+    for ext, message in [
+        (".png", "truncated PNG"),
+        (".bmp", "truncated BMP"),
+        (".ppm", "truncated PPM"),
+        (".webp", "truncated WebP"),
+    ]:
         data = encode(scene, ext)
         with pytest.raises(FrameError, match=message):
-            decode_frame(data[:len(data) * 2 // 3])
-    for data, message in [(b"II*\x00\x08\x00\x00\x00\x40\x00", "corrupt TIFF"), (b"II*\x00\xff\xff\x00\x00", "TIFF"),
-                          (b"RIFF\x10\x00\x00\x00WEBPVP8 " + b"\x00" * 20, "corrupt WebP"),
-                          (b"P6\n12 x\n255\n", "PPM/PGM header"), (b"P4\n8 8\n" + bytes(8), "1-bit PBM"),
-                          (b"II+\x00" + bytes(12), "BigTIFF")]:
+            decode_frame(data[: len(data) * 2 // 3])
+    for data, message in [
+        (b"II*\x00\x08\x00\x00\x00\x40\x00", "corrupt TIFF"),
+        (b"II*\x00\xff\xff\x00\x00", "TIFF"),
+        (b"RIFF\x10\x00\x00\x00WEBPVP8 " + b"\x00" * 20, "corrupt WebP"),
+        (b"P6\n12 x\n255\n", "PPM/PGM header"),
+        (b"P4\n8 8\n" + bytes(8), "1-bit PBM"),
+        (b"II+\x00" + bytes(12), "BigTIFF"),
+    ]:
         with pytest.raises(FrameError, match=message):
             decode_frame(data)

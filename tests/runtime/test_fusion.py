@@ -25,7 +25,9 @@ def test_two_frames_at_once_average_with_inverse_variance_weights():
     assert fused.friction == pytest.approx(0.4 + gain * 0.2)
     assert fused.sigma == pytest.approx(math.sqrt((1 - gain) * prior)) and fused.sigma < 0.1
     lower, upper = truncnorm.hdi(np.float64(fused.friction), np.float64(fused.sigma), 0.9)
-    assert (fused.lower, fused.upper) == pytest.approx((float(lower), float(upper))) and fused.lower < fused.friction < fused.upper
+    assert (fused.lower, fused.upper) == pytest.approx(
+        (float(lower), float(upper))
+    ) and fused.lower < fused.friction < fused.upper
     assert fused.grip == pytest.approx(0.09 + 0.73 * fused.friction) and fuse.frames == 2
 
 
@@ -64,8 +66,9 @@ def test_on_a_drifting_drive_fusion_narrows_the_interval_and_keeps_its_coverage(
     covered, width, frame_width, errors, frame_errors = [], [], [], [], []
     for _ in range(drives):
         times = np.cumsum(rng.uniform(1.0, 3.0, frames))
-        truth = np.clip(rng.uniform(0.3, 0.7) + np.cumsum(rng.normal(0, np.sqrt(q * np.diff(times, prepend=times[0])))),
-                        0.05, 0.95)
+        truth = np.clip(
+            rng.uniform(0.3, 0.7) + np.cumsum(rng.normal(0, np.sqrt(q * np.diff(times, prepend=times[0])))), 0.05, 0.95
+        )
         sigma = rng.uniform(0.05, 0.12, frames)
         friction = np.clip(truth + rng.normal(0, sigma), 0.0, 1.0)
         fused, _, lower, upper = fuse_sequence(friction, sigma, times, window_s=10.0, process_noise=q)

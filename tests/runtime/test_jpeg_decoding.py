@@ -12,8 +12,12 @@ from siwnet.runtime.frames import FrameError, decode_frame
 
 pytest.importorskip("simplejpeg")
 
-REDUCED = {1: cv2.IMREAD_COLOR, 2: cv2.IMREAD_REDUCED_COLOR_2, 4: cv2.IMREAD_REDUCED_COLOR_4,
-           8: cv2.IMREAD_REDUCED_COLOR_8}
+REDUCED = {
+    1: cv2.IMREAD_COLOR,
+    2: cv2.IMREAD_REDUCED_COLOR_2,
+    4: cv2.IMREAD_REDUCED_COLOR_4,
+    8: cv2.IMREAD_REDUCED_COLOR_8,
+}
 
 
 def opencv_decode(data: bytes, reduction: int = 1) -> np.ndarray:
@@ -47,8 +51,13 @@ def variants(example_jpegs) -> dict[str, bytes]:
         "4:4:0": encode(frame, cv2.IMWRITE_JPEG_SAMPLING_FACTOR, cv2.IMWRITE_JPEG_SAMPLING_FACTOR_440),
         "4:1:1": encode(frame, cv2.IMWRITE_JPEG_SAMPLING_FACTOR, cv2.IMWRITE_JPEG_SAMPLING_FACTOR_411),
         "progressive": encode(frame, cv2.IMWRITE_JPEG_PROGRESSIVE, 1),
-        "progressive 4:4:4": encode(frame, cv2.IMWRITE_JPEG_PROGRESSIVE, 1, cv2.IMWRITE_JPEG_SAMPLING_FACTOR,
-                                    cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444),
+        "progressive 4:4:4": encode(
+            frame,
+            cv2.IMWRITE_JPEG_PROGRESSIVE,
+            1,
+            cv2.IMWRITE_JPEG_SAMPLING_FACTOR,
+            cv2.IMWRITE_JPEG_SAMPLING_FACTOR_444,
+        ),
         "restart markers": encode(frame, cv2.IMWRITE_JPEG_RST_INTERVAL, 7),
         "optimised tables": encode(frame, cv2.IMWRITE_JPEG_OPTIMIZE, 1),
         "grey": encode(cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)),
@@ -126,7 +135,7 @@ def test_opencv_fallback_gives_the_same_pixels_and_still_refuses_truncation(exam
     for name, data in variants.items():
         assert np.array_equal(decode_frame(data, 2), strict[name]), name
     data = example_jpegs[0]
-    for broken in (data[:len(data) // 2], data[:-2], data[:700]):
+    for broken in (data[: len(data) // 2], data[:-2], data[:700]):
         with pytest.raises(FrameError, match="truncated JPEG"):
             decode_frame(broken)
     assert np.array_equal(decode_frame(data + b"\x00" * 100), decode_frame(data))
@@ -141,7 +150,7 @@ def test_without_simplejpeg_the_runtime_decodes_through_opencv_and_says_so(run_w
                     raise ImportError('simplejpeg is not installed here', name=name)
         sys.meta_path.insert(0, NoSimplejpeg())
         from siwnet.commands.infer import main
-        sys.exit(main([{str(repo_root / 'examples' / 'frames' / '000001.jpg')!r}, '-o', {str(tmp_path / 'r.csv')!r},
+        sys.exit(main([{str(repo_root / "examples" / "frames" / "000001.jpg")!r}, '-o', {str(tmp_path / "r.csv")!r},
                        '--int8']))
     """)
     assert result.returncode == 0, result.stderr

@@ -54,8 +54,10 @@ def value_model(contract_model):
             nodes.append(helper.make_node("Constant", [], [f"{name}_value"], value=constant))
             if name == "friction" and brightness_gain is not None:
                 gain = helper.make_tensor("gain", TensorProto.FLOAT, [], [brightness_gain / 255])
-                nodes += [helper.make_node("Constant", [], ["gain"], value=gain),
-                          helper.make_node("Mul", ["mean", "gain"], [name])]
+                nodes += [
+                    helper.make_node("Constant", [], ["gain"], value=gain),
+                    helper.make_node("Mul", ["mean", "gain"], [name]),
+                ]
             else:
                 nodes.append(helper.make_node("Add", ["zero", f"{name}_value"], [name]))
         return contract_model(path, nodes, metadata)
@@ -82,26 +84,42 @@ def run(model, folder, camera, tmp_path, *extra) -> tuple[int, list[dict]]:
     output = tmp_path / "results.csv"
     # The per-frame output checks are under test: the self-test at load, which would refuse a
     # model that is broken on its known answers already, is skipped.
-    code = infer.main([str(folder), "--model", str(model), "--calib", str(camera), "-o", str(output), "-q",
-                       "--skip-self-test", *extra])
+    code = infer.main(
+        [
+            str(folder),
+            "--model",
+            str(model),
+            "--calib",
+            str(camera),
+            "-o",
+            str(output),
+            "-q",
+            "--skip-self-test",
+            *extra,
+        ]
+    )
     with open(output, newline="") as stream:
         return code, list(csv.DictReader(stream))
 
 
-@pytest.mark.parametrize("values,reason", [
-    ({**GOOD, "friction": 3.48}, "friction 3.48, outside [0, 1]"),
-    ({**GOOD, "sigma": -0.5}, "sigma -0.5; the contract needs sigma > 0"),
-    ({**GOOD, "lower": 0.6, "upper": 0.4}, "interval [0.6, 0.4] around friction 0.5"),
-    ({**GOOD, "lower": -0.2}, "interval [-0.2, 0.65]"),
-    ({**GOOD, "upper": 1.5}, "interval [0.35, 1.5]"),
-    ({**GOOD, "friction": 0.7}, "interval [0.35, 0.65] around friction 0.7"),
-    ({**GOOD, "sigma": 0.0}, "sigma 0;"),
-    ({**GOOD, "sigma": float("inf")}, "non-finite value"),
-])
+@pytest.mark.parametrize(
+    "values,reason",
+    [
+        ({**GOOD, "friction": 3.48}, "friction 3.48, outside [0, 1]"),
+        ({**GOOD, "sigma": -0.5}, "sigma -0.5; the contract needs sigma > 0"),
+        ({**GOOD, "lower": 0.6, "upper": 0.4}, "interval [0.6, 0.4] around friction 0.5"),
+        ({**GOOD, "lower": -0.2}, "interval [-0.2, 0.65]"),
+        ({**GOOD, "upper": 1.5}, "interval [0.35, 1.5]"),
+        ({**GOOD, "friction": 0.7}, "interval [0.35, 0.65] around friction 0.7"),
+        ({**GOOD, "sigma": 0.0}, "sigma 0;"),
+        ({**GOOD, "sigma": float("inf")}, "non-finite value"),
+    ],
+)
 @pytest.mark.parametrize("batch", ["1", "2"])
 @pytest.mark.slow
-def test_values_the_contract_rules_out_are_error_rows(values, reason, batch, frames, value_model, small_camera_path,
-                                                      tmp_path):
+def test_values_the_contract_rules_out_are_error_rows(
+    values, reason, batch, frames, value_model, small_camera_path, tmp_path
+):
     model = value_model(tmp_path / "bad.onnx", values)
     code, rows = run(model, frames, small_camera_path, tmp_path, "--batch", batch)
     assert code == 1
@@ -124,40 +142,54 @@ def test_only_the_frame_with_bad_values_fails_within_its_batch(frames, value_mod
     assert rows[1]["status"] == "error" and re.search(r"friction 2\.7\d*, outside \[0, 1\]", rows[1]["error"])
 
 
-@pytest.mark.parametrize("length,batch,found", [("2N", "1", "[2] for a batch of 1"), ("2N", "2", "[4] for a batch of 2"),
-                                                ("1", "2", "[1] for a batch of 2")])
-def test_outputs_of_the_wrong_length_fail_their_whole_batch(length, batch, found, frames, value_model, small_camera_path,
-                                                            tmp_path):
+@pytest.mark.parametrize(
+    "length,batch,found",
+    [("2N", "1", "[2] for a batch of 1"), ("2N", "2", "[4] for a batch of 2"), ("1", "2", "[1] for a batch of 2")],
+)
+def test_outputs_of_the_wrong_length_fail_their_whole_batch(
+    length, batch, found, frames, value_model, small_camera_path, tmp_path
+):
     """A 2N-long output was cut to N and a 1-long one under --batch 2 crashed the run (IndexError)."""
-    code, rows = run(value_model(tmp_path / "long.onnx", length=length), frames, small_camera_path, tmp_path,
-                     "--batch", batch)
+    code, rows = run(
+        value_model(tmp_path / "long.onnx", length=length), frames, small_camera_path, tmp_path, "--batch", batch
+    )
     assert code == 1
     assert [row["image"].rsplit("/", 1)[-1] for row in rows] == ["a_dark.png", "b_bright.png"]
     assert all(row["status"] == "error" and f"output 'friction' has shape {found}" in row["error"] for row in rows)
     with pytest.raises(ModelOutputError, match="shape"):
-        FrictionEstimator(tmp_path / "long.onnx", None, self_test=False).estimate_bevs(np.zeros((int(batch), 324, 324, 3), np.uint8))
+        FrictionEstimator(tmp_path / "long.onnx", None, self_test=False).estimate_bevs(
+            np.zeros((int(batch), 324, 324, 3), np.uint8)
+        )
 
 
-@pytest.mark.parametrize("key,value,message", [
-    ("siwnet.grip_range", "nan,nan", "should be 2 comma-separated finite numbers"),
-    ("siwnet.grip_range", "0.82,0.09", "is not increasing"),
-    ("siwnet.grip_range", "0.5,0.5", "is not increasing"),
-    ("siwnet.grip_range", "0.09,inf", "finite numbers"),
-    ("siwnet.interval_level", "nan", "siwnet.interval_level='nan' is not a finite number"),
-    ("siwnet.interval_level", "1.5", "interval level 1.5 is not in (0, 1)"),
-    ("siwnet.sigma_scale", "nan", "siwnet.sigma_scale='nan' is not a finite number"),
-    ("siwnet.sigma_scale", "-1", "is not positive"),
-    ("siwnet.mean", "0.4,nan,0.4", "siwnet.mean="),
-    ("siwnet.std", "0.1,0.1,0", "must be positive"),
-    ("siwnet.grip_range", "1" * 100_000, "... (100000 characters)"),
-])
-def test_unusable_metadata_refuses_the_model(key, value, message, frames, value_model, small_camera_path, tmp_path,
-                                             capsys):
+@pytest.mark.parametrize(
+    "key,value,message",
+    [
+        ("siwnet.grip_range", "nan,nan", "should be 2 comma-separated finite numbers"),
+        ("siwnet.grip_range", "0.82,0.09", "is not increasing"),
+        ("siwnet.grip_range", "0.5,0.5", "is not increasing"),
+        ("siwnet.grip_range", "0.09,inf", "finite numbers"),
+        ("siwnet.interval_level", "nan", "siwnet.interval_level='nan' is not a finite number"),
+        ("siwnet.interval_level", "1.5", "interval level 1.5 is not in (0, 1)"),
+        ("siwnet.sigma_scale", "nan", "siwnet.sigma_scale='nan' is not a finite number"),
+        ("siwnet.sigma_scale", "-1", "is not positive"),
+        ("siwnet.mean", "0.4,nan,0.4", "siwnet.mean="),
+        ("siwnet.std", "0.1,0.1,0", "must be positive"),
+        ("siwnet.grip_range", "1" * 100_000, "... (100000 characters)"),
+    ],
+)
+def test_unusable_metadata_refuses_the_model(
+    key, value, message, frames, value_model, small_camera_path, tmp_path, capsys
+):
     model = value_model(tmp_path / "meta.onnx", metadata={key: value})
     with pytest.raises(ModelContractError, match=message.replace("(", r"\(").replace(")", r"\)").replace("[", r"\[")):
         FrictionEstimator(model, small_camera_path)
-    assert infer.main([str(frames), "--model", str(model), "--calib", str(small_camera_path),
-                       "-o", str(tmp_path / "r.csv")]) == 2
+    assert (
+        infer.main(
+            [str(frames), "--model", str(model), "--calib", str(small_camera_path), "-o", str(tmp_path / "r.csv")]
+        )
+        == 2
+    )
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and message in err and len(err) < 400
     assert not (tmp_path / "r.csv").exists()
@@ -170,4 +202,6 @@ def test_eval_refuses_to_score_values_the_contract_rules_out(frames, value_model
     model = value_model(tmp_path / "bad.onnx", {**GOOD, "friction": 3.48})
     assert evaluate.main(["--model", str(model), "--data", str(frames / "labels.csv")]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "labels.csv line 1: " in err and "a_dark.png: the model returned friction 3.48" in err
+    assert (
+        err.count("\n") == 1 and "labels.csv line 1: " in err and "a_dark.png: the model returned friction 3.48" in err
+    )

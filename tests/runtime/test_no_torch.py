@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 
-def test_siwnet_infer_and_profile_run_without_torch_or_onnx(tmp_path, onnx_model_path, small_camera_path,
-                                                            run_without_torch, write_frames):
+def test_siwnet_infer_and_profile_run_without_torch_or_onnx(
+    tmp_path, onnx_model_path, small_camera_path, run_without_torch, write_frames
+):
     write_frames(tmp_path, 3)
     out = tmp_path / "results.csv"
     result = run_without_torch(f"""

@@ -44,8 +44,16 @@ def test_versions_match_the_onnx_package():
     assert versions.opsets == {o.domain: o.version for o in proto.opset_import}
 
 
-@pytest.mark.parametrize("data", [b"", b"not an onnx model at all\n" * 10, DEFAULT_MODEL.read_bytes()[:5000],
-                                  b"\x0a\xff\xff\xff\xff\x0f", b"\x08" + b"\xff" * 20])
+@pytest.mark.parametrize(
+    "data",
+    [
+        b"",
+        b"not an onnx model at all\n" * 10,
+        DEFAULT_MODEL.read_bytes()[:5000],
+        b"\x0a\xff\xff\xff\xff\x0f",
+        b"\x08" + b"\xff" * 20,
+    ],
+)
 def test_what_is_not_a_model_is_a_model_file_error(data):
     with pytest.raises(onnx_versions.ModelFileError):
         onnx_versions.read_versions(data)
@@ -81,12 +89,26 @@ def test_siwnet_infer_names_the_release_to_upgrade_to(tmp_path, small_camera_pat
     model = tmp_path / "newer.onnx"
     model.write_bytes(stamped(LIMITS[0] + 1))
     cv2.imwrite(str(tmp_path / "frame.png"), np.full((288, 480, 3), 90, np.uint8))
-    result = subprocess.run([str(Path(sys.executable).parent / "siwnet-infer"), str(tmp_path / "frame.png"),
-                             "--model", str(model), "--calib", str(small_camera_path), "-o", str(tmp_path / "o.csv")],
-                            capture_output=True, text=True, timeout=120)
+    result = subprocess.run(
+        [
+            str(Path(sys.executable).parent / "siwnet-infer"),
+            str(tmp_path / "frame.png"),
+            "--model",
+            str(model),
+            "--calib",
+            str(small_camera_path),
+            "-o",
+            str(tmp_path / "o.csv"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert result.returncode == 2 and result.stderr.count("\n") == 1
-    assert f"{model}: ONNX IR version {LIMITS[0] + 1}, opset 18 is newer than onnxruntime {ort.__version__}" \
+    assert (
+        f"{model}: ONNX IR version {LIMITS[0] + 1}, opset 18 is newer than onnxruntime {ort.__version__}"
         in result.stderr
+    )
 
 
 def test_other_load_failures_keep_onnxruntimes_own_message(tmp_path):

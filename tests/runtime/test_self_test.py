@@ -27,10 +27,14 @@ onnx = pytest.importorskip("onnx")
 
 def test_the_textures_are_the_same_pixels_on_every_machine():
     """The stored answers hold only if every CPU and numpy version makes these exact pixels."""
-    digests = {quantised: hashlib.sha256(known_inputs(texture_specs(None, quantised), (324, 324, 3)).tobytes()).hexdigest()
-               for quantised in (False, True)}
-    assert digests == {False: "6e81d9b65c8629c9898181b69ae5754f63cb89580d360fec2cadd4def5797e98",
-                       True: "fd057189fa486c4496c744a101ddc3fb4f119212f1e3d92f708ed043d1c79c2e"}
+    digests = {
+        quantised: hashlib.sha256(known_inputs(texture_specs(None, quantised), (324, 324, 3)).tobytes()).hexdigest()
+        for quantised in (False, True)
+    }
+    assert digests == {
+        False: "6e81d9b65c8629c9898181b69ae5754f63cb89580d360fec2cadd4def5797e98",
+        True: "fd057189fa486c4496c744a101ddc3fb4f119212f1e3d92f708ed043d1c79c2e",
+    }
 
 
 def test_textures_match_the_brightness_and_contrast_they_are_given():
@@ -55,8 +59,10 @@ def scaled_weights(source, path, rehash: bool):
     """The model with its largest float initializer multiplied by 1.5, metadata kept; with
     rehash the graph's hash is recorded again, so only the known answers can tell."""
     model = onnx.load(str(source))
-    largest = max((i for i in model.graph.initializer if i.data_type == onnx.TensorProto.FLOAT),
-                  key=lambda i: int(np.prod(i.dims)))
+    largest = max(
+        (i for i in model.graph.initializer if i.data_type == onnx.TensorProto.FLOAT),
+        key=lambda i: int(np.prod(i.dims)),
+    )
     largest.CopyFrom(onnx.numpy_helper.from_array(onnx.numpy_helper.to_array(largest) * 1.5, largest.name))
     if rehash:
         for prop in model.metadata_props:
@@ -75,14 +81,18 @@ def only_line(capsys) -> str:
 @pytest.fixture(scope="module")
 def altered(tmp_path_factory):
     folder = tmp_path_factory.mktemp("altered")
-    return {"hash": scaled_weights(DEFAULT_MODEL, folder / "weights.onnx", rehash=False),
-            "answers": scaled_weights(DEFAULT_MODEL, folder / "rehashed.onnx", rehash=True),
-            "int8 answers": scaled_weights(DEFAULT_INT8_MODEL, folder / "int8.onnx", rehash=True)}
+    return {
+        "hash": scaled_weights(DEFAULT_MODEL, folder / "weights.onnx", rehash=False),
+        "answers": scaled_weights(DEFAULT_MODEL, folder / "rehashed.onnx", rehash=True),
+        "int8 answers": scaled_weights(DEFAULT_INT8_MODEL, folder / "int8.onnx", rehash=True),
+    }
 
 
-EXPECTED = {"hash": "the graph's SHA-256 differs from the one its export recorded",
-            "answers": "fails its known-answer self-test on this CPU",
-            "int8 answers": "fails its known-answer self-test on this CPU"}
+EXPECTED = {
+    "hash": "the graph's SHA-256 differs from the one its export recorded",
+    "answers": "fails its known-answer self-test on this CPU",
+    "int8 answers": "fails its known-answer self-test on this CPU",
+}
 
 
 @pytest.mark.parametrize("case", sorted(EXPECTED))
@@ -95,8 +105,20 @@ def test_siwnet_infer_refuses_an_altered_model_in_one_line(case, altered, repo_r
         assert "difference" in line and "limit" in line, line  # which output drifted, by how much
     assert not out.exists()
     # For experiments the check can be skipped: the model then runs, with its altered numbers.
-    assert infer.main([str(repo_root / "examples" / "frames"), "--model", str(altered[case]), "-o", str(out),
-                       "-q", "--skip-self-test"]) == 0
+    assert (
+        infer.main(
+            [
+                str(repo_root / "examples" / "frames"),
+                "--model",
+                str(altered[case]),
+                "-o",
+                str(out),
+                "-q",
+                "--skip-self-test",
+            ]
+        )
+        == 0
+    )
 
 
 @pytest.mark.slow
@@ -106,8 +128,9 @@ def test_every_command_runs_the_self_test(altered, repo_root, tmp_path, capsys):
     labels.write_text("image,friction\n" + f"{frames}/000000.jpg,0.5\n")
     commands = {
         "stream": lambda: stream.main([frames, "--model", model, "--every-frame", "-o", str(tmp_path / "s.jsonl")]),
-        "eval": lambda: evaluate.main(["--model", model, "--data", str(labels),
-                                       "--calib", str(repo_root / "examples" / "camera.yaml")]),
+        "eval": lambda: evaluate.main(
+            ["--model", model, "--data", str(labels), "--calib", str(repo_root / "examples" / "camera.yaml")]
+        ),
         "fleet": lambda: fleet.main([frames, "--model", model, "-o", str(tmp_path / "f.csv")]),
         "profile": lambda: profile.main(["--model", model, "--runs", "1", "--warmup", "0", "--cores", "1"]),
     }
@@ -129,15 +152,33 @@ def test_a_model_without_a_self_test_is_refused_with_the_way_out(repo_root, tmp_
     assert FrictionEstimator(tmp_path / "bare.onnx", None, self_test=False).contract.quantization == "none"
 
 
-@pytest.mark.parametrize("answers, message", [
-    ("{", "is unreadable"),
-    ('{"generator": 99}', "known answers of generator 99"),
-    (json.dumps({"generator": 1, "textures": [{"seed": 1, "mean": [1, 2, 3], "spread": [1, 1, 1]}],
-                 "outputs": {"friction": [0.5, 0.5], "sigma": [0.1], "lower": [0.4], "upper": [0.6]}}), "malformed"),
-    (json.dumps({"generator": 1, "textures": [{"seed": 1, "mean": [1, 2, 3], "spread": [1, 1, 1]}],
-                 "outputs": {"friction": [float("nan")], "sigma": [0.1], "lower": [0.4], "upper": [0.6]}}),
-     "malformed"),
-])
+@pytest.mark.parametrize(
+    "answers, message",
+    [
+        ("{", "is unreadable"),
+        ('{"generator": 99}', "known answers of generator 99"),
+        (
+            json.dumps(
+                {
+                    "generator": 1,
+                    "textures": [{"seed": 1, "mean": [1, 2, 3], "spread": [1, 1, 1]}],
+                    "outputs": {"friction": [0.5, 0.5], "sigma": [0.1], "lower": [0.4], "upper": [0.6]},
+                }
+            ),
+            "malformed",
+        ),
+        (
+            json.dumps(
+                {
+                    "generator": 1,
+                    "textures": [{"seed": 1, "mean": [1, 2, 3], "spread": [1, 1, 1]}],
+                    "outputs": {"friction": [float("nan")], "sigma": [0.1], "lower": [0.4], "upper": [0.6]},
+                }
+            ),
+            "malformed",
+        ),
+    ],
+)
 def test_hostile_known_answers_are_refused_in_one_line(answers, message, tmp_path):
     model = onnx.load(str(DEFAULT_MODEL))
     for prop in model.metadata_props:

@@ -11,8 +11,35 @@ from siwnet.text_escape import escape_text, unescape_text
 
 # Characters that file names and hostile camera names hold: controls, undecodable bytes,
 # backslashes, bidirectional overrides, line separators, non-ASCII letters, astral symbols.
-ALPHABET = ["a", "Z", "0", ".", "/", "\\", "x", "u", "=", "é", "ü", "雪", "\U0001f697", "\r", "\n", "\t", "\x1b", "\x7f",
-            "\x00", "\x85", "\u202e", "\u2028", "\ufeff", "\udcff", "\udc80", "\ud800", "\U000e0001"]
+ALPHABET = [
+    "a",
+    "Z",
+    "0",
+    ".",
+    "/",
+    "\\",
+    "x",
+    "u",
+    "=",
+    "é",
+    "ü",
+    "雪",
+    "\U0001f697",
+    "\r",
+    "\n",
+    "\t",
+    "\x1b",
+    "\x7f",
+    "\x00",
+    "\x85",
+    "\u202e",
+    "\u2028",
+    "\ufeff",
+    "\udcff",
+    "\udc80",
+    "\ud800",
+    "\U000e0001",
+]
 
 
 def test_every_text_round_trips_and_is_one_printable_line_of_utf8():

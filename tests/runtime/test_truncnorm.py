@@ -52,9 +52,16 @@ def onnx_interval(tmp_path_factory):
         path = tmp_path_factory.mktemp("interval") / f"interval_{level}.onnx"
         n = torch.export.Dim("n")
         with _quiet_exporter():
-            torch.onnx.export(Interval(level).eval(), (torch.rand(4), torch.rand(4)), str(path),
-                              input_names=["mu", "sigma"], output_names=["lower", "upper"],
-                              dynamic_shapes=({0: n}, {0: n}), opset_version=18, dynamo=True)
+            torch.onnx.export(
+                Interval(level).eval(),
+                (torch.rand(4), torch.rand(4)),
+                str(path),
+                input_names=["mu", "sigma"],
+                output_names=["lower", "upper"],
+                dynamic_shapes=({0: n}, {0: n}),
+                opset_version=18,
+                dynamo=True,
+            )
         sessions[level] = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
 
     def run(mu, sigma, level):
@@ -70,8 +77,9 @@ def test_onnx_interval_matches_scipy_in_float32(onnx_interval, level):
     assert {0.0, 1.0} <= set(mu) and np.isclose(sigma.min(), 1e-4) and np.isclose(sigma.max(), 1.0)
     lower, upper = onnx_interval(mu, sigma, level)
     # The reference sees exactly the float32 inputs that onnxruntime saw.
-    ref_lower, ref_upper = scipy_hdi(mu.astype(np.float32).astype(np.float64),
-                                      sigma.astype(np.float32).astype(np.float64), level)
+    ref_lower, ref_upper = scipy_hdi(
+        mu.astype(np.float32).astype(np.float64), sigma.astype(np.float32).astype(np.float64), level
+    )
     assert np.max(np.abs(lower - ref_lower)) <= 2e-5
     assert np.max(np.abs(upper - ref_upper)) <= 2e-5
 
@@ -130,13 +138,19 @@ def test_sigma_is_floored():
     assert upper[0] - lower[0] == pytest.approx(2 * 1.6448536 * 1e-4, rel=1e-4)
 
 
-@pytest.mark.parametrize("y,mu,sigma", [(0.3, 0.5, 0.1), (0.0, 0.2, 0.3), (1.0, 0.9, 0.05),
-                                        (0.55, 0.5, 1e-3), (0.7, 0.0, 1.0), (0.5, 1.0, 0.5)])
+@pytest.mark.parametrize(
+    "y,mu,sigma",
+    [(0.3, 0.5, 0.1), (0.0, 0.2, 0.3), (1.0, 0.9, 0.05), (0.55, 0.5, 1e-3), (0.7, 0.0, 1.0), (0.5, 1.0, 0.5)],
+)
 def test_crps_against_numerical_integration(y, mu, sigma):
     dist = scipy_dist(mu, sigma)
     points = [mu, y]
-    below, _ = integrate.quad(lambda x: dist.cdf(x) ** 2, 0, y, points=[p for p in points if 0 < p < y] or None, limit=200)
-    above, _ = integrate.quad(lambda x: (1 - dist.cdf(x)) ** 2, y, 1, points=[p for p in points if y < p < 1] or None, limit=200)
+    below, _ = integrate.quad(
+        lambda x: dist.cdf(x) ** 2, 0, y, points=[p for p in points if 0 < p < y] or None, limit=200
+    )
+    above, _ = integrate.quad(
+        lambda x: (1 - dist.cdf(x)) ** 2, y, 1, points=[p for p in points if y < p < 1] or None, limit=200
+    )
     assert tn.crps(y, mu, sigma) == pytest.approx(below + above, rel=1e-6, abs=1e-10)
 
 

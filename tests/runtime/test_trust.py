@@ -34,27 +34,64 @@ def refusal(policy: TrustPolicy, path: Path) -> str:
     return message
 
 
-def test_what_model_signing_signs_is_valid_here_and_what_siwnet_signs_is_valid_there(camera, signing_key,
-                                                                                     sign_files, tmp_path):
+def test_what_model_signing_signs_is_valid_here_and_what_siwnet_signs_is_valid_there(
+    camera, signing_key, sign_files, tmp_path
+):
     private, public = signing_key()
     policy = TrustPolicy.from_files([public])
     # model-signing's own command line, key mode.
-    subprocess.run([*MODEL_SIGNING, "sign", "key", "--private_key", str(private), "--signature",
-                    str(signature_path(camera)), str(camera)], check=True, capture_output=True)
+    subprocess.run(
+        [
+            *MODEL_SIGNING,
+            "sign",
+            "key",
+            "--private_key",
+            str(private),
+            "--signature",
+            str(signature_path(camera)),
+            str(camera),
+        ],
+        check=True,
+        capture_output=True,
+    )
     assert policy.read_checked(camera, "camera file") == camera.read_bytes()
     # siwnet sign's signature, verified by model-signing.
     other = tmp_path / "other.yaml"
     other.write_bytes(camera.read_bytes() + b"# another file\n")
     sign_files(other, key=private)
-    verified = subprocess.run([*MODEL_SIGNING, "verify", "key", "--public_key", str(public), "--signature",
-                               str(signature_path(other)), str(other)], capture_output=True, text=True)
+    verified = subprocess.run(
+        [
+            *MODEL_SIGNING,
+            "verify",
+            "key",
+            "--public_key",
+            str(public),
+            "--signature",
+            str(signature_path(other)),
+            str(other),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert verified.returncode == 0, verified.stderr
     # One changed byte: refused by both.
     data = bytearray(other.read_bytes())
     data[len(data) // 2] ^= 0x01
     other.write_bytes(bytes(data))
-    verified = subprocess.run([*MODEL_SIGNING, "verify", "key", "--public_key", str(public), "--signature",
-                               str(signature_path(other)), str(other)], capture_output=True, text=True)
+    verified = subprocess.run(
+        [
+            *MODEL_SIGNING,
+            "verify",
+            "key",
+            "--public_key",
+            str(public),
+            "--signature",
+            str(signature_path(other)),
+            str(other),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert verified.returncode != 0
     assert "changed after signing" in refusal(policy, other)
 
@@ -117,7 +154,10 @@ def test_keys_come_from_options_and_the_environment(signing_key, tmp_path):
     assert pickle.loads(pickle.dumps(both)).keys == both.keys
     private, _ = signing_key()
     (tmp_path / "text.pem").write_text("not a key")
-    for path, reason in ((tmp_path / "missing.pub", "cannot be read"), (private, "that is a private key"),
-                         (tmp_path / "text.pem", "not a PEM public key")):
+    for path, reason in (
+        (tmp_path / "missing.pub", "cannot be read"),
+        (private, "that is a private key"),
+        (tmp_path / "text.pem", "not a PEM public key"),
+    ):
         with pytest.raises(TrustError, match=reason):
             policy_from([path], {})

@@ -30,8 +30,7 @@ def mjpeg_server(repo_root):
 @pytest.fixture(scope="session")
 def small_jpegs(textured_frame):
     """Eight 480x288 JPEG frames of small_camera_path's camera, as bytes."""
-    return [cv2.imencode(".jpg", textured_frame(40 + i), [cv2.IMWRITE_JPEG_QUALITY, 90])[1].tobytes()
-            for i in range(8)]
+    return [cv2.imencode(".jpg", textured_frame(40 + i), [cv2.IMWRITE_JPEG_QUALITY, 90])[1].tobytes() for i in range(8)]
 
 
 @pytest.fixture(scope="session")
@@ -64,8 +63,9 @@ class StreamRun:
         options.setdefault("backoff", Backoff(0.05, 0.3))
         options.setdefault("policy", HealthPolicy(max_frame_age_s=5.0, stale_after_s=0.5))
         self._outcome = {}
-        self._thread = threading.Thread(target=self._run, args=(estimator, source, [self.output, *outputs],
-                                                                StreamOptions(**options)), daemon=True)
+        self._thread = threading.Thread(
+            target=self._run, args=(estimator, source, [self.output, *outputs], StreamOptions(**options)), daemon=True
+        )
         self._thread.start()
 
     def _run(self, estimator, source, outputs, options):

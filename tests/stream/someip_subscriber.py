@@ -30,13 +30,20 @@ async def main(daemon_socket: str, host: str, port: int, seconds: float) -> None
     ids = SomeIpIds()
     daemon = await connect_to_someipy_daemon({"socket_path": daemon_socket})
     group = EventGroup(id=ids.eventgroup, events=[Event(id=ids.event, protocol=TransportLayerProtocol.UDP)])
-    service = ServiceBuilder().with_service_id(ids.service).with_major_version(ids.major_version).with_eventgroup(
-        group).build()
+    service = (
+        ServiceBuilder()
+        .with_service_id(ids.service)
+        .with_major_version(ids.major_version)
+        .with_eventgroup(group)
+        .build()
+    )
     client = ClientServiceInstance(daemon, service, instance_id=ids.instance, endpoint_ip=host, endpoint_port=port)
 
     def received(event_id: int, payload: bytes) -> None:
-        fields = {name: None if isinstance(value, float) and math.isnan(value) else value
-                  for name, value in unpack_payload(payload).items()}
+        fields = {
+            name: None if isinstance(value, float) and math.isnan(value) else value
+            for name, value in unpack_payload(payload).items()
+        }
         print(json.dumps({"t": time.monotonic(), "event": event_id, "fields": fields}), flush=True)
 
     client.register_callback(received)

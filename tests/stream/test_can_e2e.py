@@ -18,13 +18,23 @@ def passes(data: bytes, data_id: int = DEFAULT_DATA_ID) -> bool:
 
 
 def record(seq: int, friction: float = 0.5) -> StreamRecord:
-    return StreamRecord(seq=seq, status="ok", frame=seq, capture_utc="2026-12-16T10:00:00.000000Z", capture_mono=1.0,
-                        time_source="arrival", position_s=None,
-                        estimate=Estimate(friction, 0.05, friction - 0.1, friction + 0.1, 0.4), age_ms=40.0, dropped=0)
+    return StreamRecord(
+        seq=seq,
+        status="ok",
+        frame=seq,
+        capture_utc="2026-12-16T10:00:00.000000Z",
+        capture_mono=1.0,
+        time_source="arrival",
+        position_s=None,
+        estimate=Estimate(friction, 0.05, friction - 0.1, friction + 0.1, 0.4),
+        age_ms=40.0,
+        dropped=0,
+    )
 
 
-def capture_frames(mjpeg_server, small_jpegs, small_estimator, stream_run, channel: str, count: int,
-                   data_id: int = DEFAULT_DATA_ID) -> list[bytes]:
+def capture_frames(
+    mjpeg_server, small_jpegs, small_estimator, stream_run, channel: str, count: int, data_id: int = DEFAULT_DATA_ID
+) -> list[bytes]:
     receiver = can.Bus(channel=channel, interface="virtual")
     output = CanOutput(channel, "virtual", data_id)
     try:
@@ -43,8 +53,9 @@ def capture_frames(mjpeg_server, small_jpegs, small_estimator, stream_run, chann
     return frames
 
 
-def test_every_sent_frame_passes_and_every_single_bit_flip_fails(mjpeg_server, small_jpegs, small_estimator,
-                                                                  stream_run):
+def test_every_sent_frame_passes_and_every_single_bit_flip_fails(
+    mjpeg_server, small_jpegs, small_estimator, stream_run
+):
     frames = capture_frames(mjpeg_server, small_jpegs, small_estimator, stream_run, "siwnet-e2e-flips", 6)
     assert all(passes(frame) for frame in frames)
     message = cantools.database.load_file(str(DBC_PATH)).get_message_by_frame_id(MESSAGE_ID)
@@ -86,7 +97,13 @@ def test_the_counter_state_machine_sees_repeated_and_skipped_frames():
     assert receiver.check(frames[34]) == "OK"
     tolerant = E2eReceiver(max_delta_counter=3)
     assert [tolerant.check(frames[seq]) for seq in (0, 1, 3, 6, 6, 11)] == [
-        "INITIAL", "OK", "OKSOMELOST", "OKSOMELOST", "REPEATED", "WRONGSEQUENCE"]
+        "INITIAL",
+        "OK",
+        "OKSOMELOST",
+        "OKSOMELOST",
+        "REPEATED",
+        "WRONGSEQUENCE",
+    ]
 
 
 def test_a_frame_of_the_first_layout_is_refused():
@@ -96,8 +113,7 @@ def test_a_frame_of_the_first_layout_is_refused():
 
 
 @pytest.mark.slow
-def test_the_command_protects_its_frames_with_the_data_id_given(mjpeg_server, small_jpegs, small_camera_path,
-                                                                tmp_path):
+def test_the_command_protects_its_frames_with_the_data_id_given(mjpeg_server, small_jpegs, small_camera_path, tmp_path):
     import json
 
     from siwnet.commands import stream
@@ -107,9 +123,31 @@ def test_the_command_protects_its_frames_with_the_data_id_given(mjpeg_server, sm
     receiver = can.Bus(channel="siwnet-e2e-command", interface="virtual")
     try:
         with mjpeg_server.MjpegServer(small_jpegs, fps=10) as server:
-            assert stream.main([server.url, "--model", str(DEFAULT_INT8_MODEL), "--calib", str(small_camera_path),
-                                "--threads", "1", "--duration", "2", "-o", str(out), "-q", "--can",
-                                "siwnet-e2e-command", "--can-interface", "virtual", "--can-data-id", "0x1234"]) == 0
+            assert (
+                stream.main(
+                    [
+                        server.url,
+                        "--model",
+                        str(DEFAULT_INT8_MODEL),
+                        "--calib",
+                        str(small_camera_path),
+                        "--threads",
+                        "1",
+                        "--duration",
+                        "2",
+                        "-o",
+                        str(out),
+                        "-q",
+                        "--can",
+                        "siwnet-e2e-command",
+                        "--can-interface",
+                        "virtual",
+                        "--can-data-id",
+                        "0x1234",
+                    ]
+                )
+                == 0
+            )
         frames = []
         while (frame := receiver.recv(timeout=0.5)) is not None:
             frames.append(bytes(frame.data))

@@ -110,7 +110,7 @@ def test_a_cut_file_ends_with_an_error_and_gives_only_intact_pictures(videos, na
     intact = intact_by_position(videos[name])
     data = videos[name].read_bytes()
     cut = tmp_path / name
-    cut.write_bytes(data[:int(len(data) * share)])
+    cut.write_bytes(data[: int(len(data) * share)])
     frames = read_all(cut)
     assert frames[-1].error is not None and "it was cut short" in frames[-1].error
     pictures = [f for f in frames if f.error is None]
@@ -128,10 +128,25 @@ def test_siwnet_stream_gives_error_records_for_concealed_frames(videos, tmp_path
     records = []
     for video in (videos["drive.mkv"], damaged):
         out = tmp_path / f"{video.stem}.jsonl"
-        result = subprocess.run([sys.executable, "-c", "from siwnet.commands.main import stream; "
-                                 "raise SystemExit(stream())", str(video), "--calib", str(small_camera_path),
-                                 "--every-frame", "--max-frame-age", "600000", "-o", str(out), "--quiet"],
-                                capture_output=True, text=True, timeout=300)
+        result = subprocess.run(
+            [
+                sys.executable,
+                "-c",
+                "from siwnet.commands.main import stream; raise SystemExit(stream())",
+                str(video),
+                "--calib",
+                str(small_camera_path),
+                "--every-frame",
+                "--max-frame-age",
+                "600000",
+                "-o",
+                str(out),
+                "--quiet",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
         assert result.returncode == 0, result.stderr
         assert "error while decoding" not in result.stderr  # FFmpeg's messages are read, not printed
         records.append([json.loads(line) for line in out.read_text().splitlines()])
@@ -143,10 +158,13 @@ def test_siwnet_stream_gives_error_records_for_concealed_frames(videos, tmp_path
 
 
 def test_without_pyav_another_codec_is_refused_in_one_line(videos):
-    code = ("import sys; sys.modules['av'] = None; from siwnet.commands.main import stream; "
-            "raise SystemExit(stream())")
-    result = subprocess.run([sys.executable, "-c", code, str(videos["drive.mp4"]), "--every-frame", "-o", "-"],
-                            capture_output=True, text=True, timeout=120)
+    code = "import sys; sys.modules['av'] = None; from siwnet.commands.main import stream; raise SystemExit(stream())"
+    result = subprocess.run(
+        [sys.executable, "-c", code, str(videos["drive.mp4"]), "--every-frame", "-o", "-"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert result.returncode == 2
     lines = [line for line in result.stderr.splitlines() if line.strip()]
     assert len(lines) == 1 and "H264" in lines[0] and "siwnet[video]" in lines[0], result.stderr

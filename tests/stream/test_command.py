@@ -35,9 +35,23 @@ def test_the_bundled_camera_and_model_on_a_live_stream_with_udp(mjpeg_server, re
     receiver.settimeout(5.0)
     out = tmp_path / "records.jsonl"
     with mjpeg_server.MjpegServer([p.read_bytes() for p in paths], fps=30) as server:
-        done = subprocess.run([*COMMAND, server.url, "--rate", "1", "--duration", "3", "-o", str(out),
-                               "--udp", f"127.0.0.1:{receiver.getsockname()[1]}"],
-                              capture_output=True, text=True, timeout=120)
+        done = subprocess.run(
+            [
+                *COMMAND,
+                server.url,
+                "--rate",
+                "1",
+                "--duration",
+                "3",
+                "-o",
+                str(out),
+                "--udp",
+                f"127.0.0.1:{receiver.getsockname()[1]}",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
     assert done.returncode == 0, done.stderr
     lines = out.read_text().splitlines()
     datagrams = [json.loads(receiver.recv(65535)) for _ in lines]
@@ -53,13 +67,28 @@ def test_the_bundled_camera_and_model_on_a_live_stream_with_udp(mjpeg_server, re
     assert "estimates" in done.stderr and "frame age p50" in done.stderr and done.stderr.count("\n") == 1
 
 
-def test_sigterm_mid_stream_ends_cleanly_with_every_line_complete(mjpeg_server, small_jpegs, small_camera_path,
-                                                                  tmp_path):
+def test_sigterm_mid_stream_ends_cleanly_with_every_line_complete(
+    mjpeg_server, small_jpegs, small_camera_path, tmp_path
+):
     out = tmp_path / "records.jsonl"
     with mjpeg_server.MjpegServer(small_jpegs, fps=30) as server:
-        process = subprocess.Popen([*COMMAND, server.url, "--model", str(DEFAULT_INT8_MODEL), "--calib",
-                                    str(small_camera_path), "-o", str(out), "--threads", "1"],
-                                   stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        process = subprocess.Popen(
+            [
+                *COMMAND,
+                server.url,
+                "--model",
+                str(DEFAULT_INT8_MODEL),
+                "--calib",
+                str(small_camera_path),
+                "-o",
+                str(out),
+                "--threads",
+                "1",
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         try:
             wait_for_lines(out, 5, process)
             process.send_signal(signal.SIGTERM)
@@ -74,14 +103,17 @@ def test_sigterm_mid_stream_ends_cleanly_with_every_line_complete(mjpeg_server, 
     assert "stopped by SIGTERM" in stderr and f"{len(records)} estimates" in stderr
 
 
-@pytest.mark.parametrize("arguments,message", [
-    (["http://127.0.0.1:9/stream"], "cannot open http://127.0.0.1:9/stream"),
-    (["no-such-video.avi"], "no-such-video.avi: no such file"),
-    (["{folder}", "--every-frame"], "--every-frame is for video files"),
-    (["{folder}", "--rate", "0"], "--rate must be more than 0"),
-    (["{folder}", "--udp", "localhost"], "expected HOST:PORT"),
-    (["{folder}", "--model", "missing.onnx"], "missing.onnx: model file not found"),
-])
+@pytest.mark.parametrize(
+    "arguments,message",
+    [
+        (["http://127.0.0.1:9/stream"], "cannot open http://127.0.0.1:9/stream"),
+        (["no-such-video.avi"], "no-such-video.avi: no such file"),
+        (["{folder}", "--every-frame"], "--every-frame is for video files"),
+        (["{folder}", "--rate", "0"], "--rate must be more than 0"),
+        (["{folder}", "--udp", "localhost"], "expected HOST:PORT"),
+        (["{folder}", "--model", "missing.onnx"], "missing.onnx: model file not found"),
+    ],
+)
 def test_what_keeps_the_stream_from_starting_is_one_line_and_exit_2(tmp_path, arguments, message, capsys):
     arguments = [a.format(folder=tmp_path) for a in arguments]
     assert stream.main(arguments if "--model" in arguments else [*arguments, "--int8"]) == 2

@@ -14,8 +14,9 @@ from siwnet.stream.records import UdpOutput
 from siwnet.stream.sources import CapturedFrame, open_source
 
 
-def test_a_frozen_camera_gives_stale_records_until_its_frames_change(mjpeg_server, small_jpegs, small_estimator,
-                                                                     stream_run):
+def test_a_frozen_camera_gives_stale_records_until_its_frames_change(
+    mjpeg_server, small_jpegs, small_estimator, stream_run
+):
     receiver = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     receiver.bind(("127.0.0.1", 0))
     receiver.settimeout(2.0)
@@ -41,21 +42,32 @@ def test_a_frozen_camera_gives_stale_records_until_its_frames_change(mjpeg_serve
     first_stale = next(i for i, r in enumerate(records) if r["status"] == "stale")
     assert first_stale >= 1 and all(r["status"] == "ok" for r in records[:first_stale])  # live for the first 0.5 s
     frozen = [r for r in records if r["status"] == "stale"]
-    assert all(r["error"].startswith("camera frozen: the same frame for ") and r["error"].endswith(" s")
-               and r["friction"] is None and r["frame"] is not None for r in frozen)
+    assert all(
+        r["error"].startswith("camera frozen: the same frame for ")
+        and r["error"].endswith(" s")
+        and r["friction"] is None
+        and r["frame"] is not None
+        for r in frozen
+    )
     lasted = [float(r["error"].split("for ")[1][:-2]) for r in frozen]
     assert lasted[0] >= 0.5 and lasted == sorted(lasted)
     assert summary.stale == len(frozen)
     # Every output carries the status: the UDP datagrams are the same records.
-    assert [d["status"] for d in datagrams] == [r["status"] for r in records][:len(datagrams)]
+    assert [d["status"] for d in datagrams] == [r["status"] for r in records][: len(datagrams)]
     assert len(datagrams) >= first_stale + 4
 
 
 def test_a_still_camera_with_sensor_noise_is_never_frozen(mjpeg_server, textured_frame, small_estimator, stream_run):
     scene = textured_frame(7).astype(np.float32)
     rng = np.random.default_rng(1)
-    frames = [cv2.imencode(".jpg", np.clip(scene + rng.normal(0, 1.0, scene.shape), 0, 255).astype(np.uint8),
-                           [cv2.IMWRITE_JPEG_QUALITY, 90])[1].tobytes() for _ in range(60)]
+    frames = [
+        cv2.imencode(
+            ".jpg",
+            np.clip(scene + rng.normal(0, 1.0, scene.shape), 0, 255).astype(np.uint8),
+            [cv2.IMWRITE_JPEG_QUALITY, 90],
+        )[1].tobytes()
+        for _ in range(60)
+    ]
     # 60 frames of fresh noise served in a loop: 3 s at 20 fps before a frame repeats.
     with mjpeg_server.MjpegServer(frames, fps=20) as server:
         run = stream_run(small_estimator, open_source(server.url), rate_hz=10, frozen_after_s=0.3)
@@ -72,8 +84,7 @@ def test_can_frames_of_a_frozen_camera_say_stale(mjpeg_server, small_jpegs, smal
     output = CanOutput("siwnet-test-frozen", "virtual")
     try:
         with mjpeg_server.MjpegServer([small_jpegs[1]], fps=20) as server:
-            run = stream_run(small_estimator, open_source(server.url), outputs=[output], rate_hz=10,
-                             frozen_after_s=0.3)
+            run = stream_run(small_estimator, open_source(server.url), outputs=[output], rate_hz=10, frozen_after_s=0.3)
             run.wait_for(lambda records: sum(r["status"] == "stale" for r in records) >= 2)
             run.stop()
         decoded = []

@@ -20,6 +20,7 @@ def camera(mjpeg_server):
 
 def good_stream(camera, jpegs, frames=None):
     """Script lines: the headers, then good parts at 20 fps (all of them, or `frames`)."""
+
     def serve(sock, stopped):
         sock.sendall(camera.HEADERS)
         sent = 0
@@ -27,6 +28,7 @@ def good_stream(camera, jpegs, frames=None):
             sock.sendall(camera.part(jpegs[sent % len(jpegs)]))
             sent += 1
             time.sleep(0.05)
+
     return serve
 
 
@@ -65,8 +67,11 @@ def test_http_client_errors_on_a_live_stream_are_reconnects(camera, small_jpegs,
     def script(number, sock, stopped):
         if number == 0:  # good frames, then the connection ends: the stream reconnects
             if bad == "cut chunk":  # a chunked response cut in the middle of a chunk
-                sock.sendall(camera.HEADERS.replace(b"HTTP/1.0", b"HTTP/1.1").replace(
-                    b"\r\n\r\n", b"\r\nTransfer-Encoding: chunked\r\n\r\n"))
+                sock.sendall(
+                    camera.HEADERS.replace(b"HTTP/1.0", b"HTTP/1.1").replace(
+                        b"\r\n\r\n", b"\r\nTransfer-Encoding: chunked\r\n\r\n"
+                    )
+                )
                 for jpeg in small_jpegs[:2]:
                     data = camera.part(jpeg)
                     sock.sendall(b"%x\r\n" % len(data) + data + b"\r\n")
@@ -90,20 +95,29 @@ def test_http_client_errors_on_a_live_stream_are_reconnects(camera, small_jpegs,
             capture.close()
     assert capture.thread.failure is None, capture.thread.failure
     assert server.connections >= needed and len(good_frames(capture)) >= 4
-    said = {"cut chunk": "broken HTTP response (IncompleteRead)",
-            "bad status line": "a malformed HTTP response (BadStatusLine: \\x00\\x01garbage)",
-            "too many headers": "a malformed HTTP response (HTTPException: got more than 100 headers)"}[bad]
+    said = {
+        "cut chunk": "broken HTTP response (IncompleteRead)",
+        "bad status line": "a malformed HTTP response (BadStatusLine: \\x00\\x01garbage)",
+        "too many headers": "a malformed HTTP response (HTTPException: got more than 100 headers)",
+    }[bad]
     assert any(said in problem for problem in capture.problems), capture.problems
 
 
-@pytest.mark.parametrize("reply,reason", [
-    (b"\x00\x01garbage\r\n\r\n", r"cannot open .*: a malformed HTTP response \(BadStatusLine"),
-    (b"HTTP/1.0 200 OK\r\n" + b"".join(b"X-%d: y\r\n" % i for i in range(150)) + b"\r\n",
-     "got more than 100 headers"),
-])
+@pytest.mark.parametrize(
+    "reply,reason",
+    [
+        (b"\x00\x01garbage\r\n\r\n", r"cannot open .*: a malformed HTTP response \(BadStatusLine"),
+        (
+            b"HTTP/1.0 200 OK\r\n" + b"".join(b"X-%d: y\r\n" % i for i in range(150)) + b"\r\n",
+            "got more than 100 headers",
+        ),
+    ],
+)
 def test_a_garbled_response_at_the_start_is_a_source_error(camera, reply, reason):
-    with camera.ScriptedCamera(lambda number, sock, stopped: sock.sendall(reply)) as server, \
-            pytest.raises(SourceError, match=reason):
+    with (
+        camera.ScriptedCamera(lambda number, sock, stopped: sock.sendall(reply)) as server,
+        pytest.raises(SourceError, match=reason),
+    ):
         open_source(server.url, read_timeout_s=1.0)
 
 
@@ -168,6 +182,7 @@ def test_headers_that_trickle_in_a_byte_at_a_time_are_cut_off_at_the_connect_lim
 @pytest.mark.slow
 def test_a_camera_that_fails_after_each_connect_is_not_hammered(camera):
     """Each connection claims a 500 MB part: the backoff grows, as it resets only after a good frame."""
+
     def script(number, sock, stopped):
         sock.sendall(camera.HEADERS + camera.part(b"", length=500_000_000)[:-2])
         stopped.wait(5)

@@ -44,8 +44,7 @@ def test_a_record_file_is_appended_to_and_a_cut_last_line_is_ended_first(tmp_pat
     assert stream.main(folder_stream(tmp_path, "--duration", "0.5", "-o", str(out), "-q")) == 0
     lines = out.read_text().splitlines()
     assert lines[len(first.splitlines())] == '{"schema": 1, "seq"'
-    assert all(json.loads(line)["status"] == "stale" for i, line in enumerate(lines)
-               if i != len(first.splitlines()))
+    assert all(json.loads(line)["status"] == "stale" for i, line in enumerate(lines) if i != len(first.splitlines()))
 
 
 def test_a_full_disk_is_one_line_and_exit_2(tmp_path, capsys):
@@ -62,11 +61,16 @@ def test_a_fifo_without_a_reader_is_refused_at_once(tmp_path, capsys):
     assert "is a FIFO that no program reads" in one_line(capsys.readouterr().err)
 
 
-@pytest.mark.parametrize("reply,message", [
-    (b"\x00\x01garbage\r\n\r\n", "a malformed HTTP response (BadStatusLine"),
-    (b"HTTP/1.0 200 OK\r\n" + b"".join(b"X-%d: y\r\n" % i for i in range(150)) + b"\r\n",
-     "got more than 100 headers"),
-])
+@pytest.mark.parametrize(
+    "reply,message",
+    [
+        (b"\x00\x01garbage\r\n\r\n", "a malformed HTTP response (BadStatusLine"),
+        (
+            b"HTTP/1.0 200 OK\r\n" + b"".join(b"X-%d: y\r\n" % i for i in range(150)) + b"\r\n",
+            "got more than 100 headers",
+        ),
+    ],
+)
 def test_a_garbled_camera_at_the_start_is_one_line_and_exit_2(mjpeg_server, capsys, reply, message):
     with mjpeg_server.ScriptedCamera(lambda number, sock, stopped: sock.sendall(reply)) as server:
         assert stream.main([server.url, "--int8", "--threads", "1", "--duration", "2"]) == 2
@@ -90,8 +94,12 @@ def test_duration_bounds_a_start_on_headers_that_trickle_in(mjpeg_server, capsys
 
 def _start(tmp_path, *extra):
     out = tmp_path / "records.jsonl"
-    process = subprocess.Popen([*SCRIPT, *folder_stream(tmp_path, "-o", str(out), *extra)],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    process = subprocess.Popen(
+        [*SCRIPT, *folder_stream(tmp_path, "-o", str(out), *extra)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     return process, out
 
 

@@ -6,8 +6,25 @@ import pytest
 
 from siwnet.stream.sources import MjpegSource, SourceError, open_source
 
-RECORD_FIELDS = {"schema", "seq", "status", "frame", "capture_utc", "capture_mono", "time_source", "position_s",
-                 "friction", "sigma", "lower", "upper", "grip", "age_ms", "latency_ms", "dropped", "error"}
+RECORD_FIELDS = {
+    "schema",
+    "seq",
+    "status",
+    "frame",
+    "capture_utc",
+    "capture_mono",
+    "time_source",
+    "position_s",
+    "friction",
+    "sigma",
+    "lower",
+    "upper",
+    "grip",
+    "age_ms",
+    "latency_ms",
+    "dropped",
+    "error",
+}
 
 
 def test_latest_frame_wins_and_every_skipped_frame_is_counted(mjpeg_server, small_jpegs, small_estimator, stream_run):
@@ -31,14 +48,20 @@ def test_latest_frame_wins_and_every_skipped_frame_is_counted(mjpeg_server, smal
 
 
 def test_corrupt_frames_in_the_stream_are_error_records_and_the_stream_goes_on(
-        mjpeg_server, small_jpegs, small_estimator, stream_run):
+    mjpeg_server, small_jpegs, small_estimator, stream_run
+):
     # At 4 fps the model takes every frame; every second one is cut short. No Content-Length
     # headers: each part ends where the next boundary starts.
     with mjpeg_server.MjpegServer(small_jpegs, fps=4, content_length=False) as server:
         server.corrupt = set(range(1, 100, 2))
         run = stream_run(small_estimator, open_source(server.url, read_timeout_s=2.0))
-        run.wait_for(lambda records: sum(r["status"] == "error" for r in records) >= 2
-                     and records[-1]["status"] == "ok" and len(records) >= 5)
+        run.wait_for(
+            lambda records: (
+                sum(r["status"] == "error" for r in records) >= 2
+                and records[-1]["status"] == "ok"
+                and len(records) >= 5
+            )
+        )
         run.stop()
     errors = [r for r in run.records if r["status"] == "error"]
     assert all(r["friction"] is None and r["lower"] is None and "JPEG" in r["error"] for r in errors)
@@ -49,7 +72,8 @@ def test_corrupt_frames_in_the_stream_are_error_records_and_the_stream_goes_on(
 @pytest.mark.parametrize("rate_hz", [None, 4.0])
 @pytest.mark.slow
 def test_a_camera_that_goes_away_gives_stale_records_until_it_is_back(
-        mjpeg_server, small_jpegs, small_estimator, stream_run, rate_hz):
+    mjpeg_server, small_jpegs, small_estimator, stream_run, rate_hz
+):
     server = mjpeg_server.MjpegServer(small_jpegs, fps=20).start()
     try:
         run = stream_run(small_estimator, open_source(server.url, read_timeout_s=0.5), rate_hz=rate_hz)

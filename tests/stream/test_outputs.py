@@ -18,14 +18,33 @@ pytest.importorskip("e2e", reason="autosar-e2e (the [can] extra) is not installe
 
 
 def ok_record(seq: int = 17) -> StreamRecord:
-    return StreamRecord(seq=seq, status="late", frame=40, capture_utc="2026-12-16T10:00:00.000000Z", capture_mono=5.0,
-                        time_source="arrival", position_s=None, estimate=Estimate(0.4567, 0.0812, 0.3301, 0.5912, 0.42),
-                        age_ms=612.4, latency_ms=30.0, dropped=300)
+    return StreamRecord(
+        seq=seq,
+        status="late",
+        frame=40,
+        capture_utc="2026-12-16T10:00:00.000000Z",
+        capture_mono=5.0,
+        time_source="arrival",
+        position_s=None,
+        estimate=Estimate(0.4567, 0.0812, 0.3301, 0.5912, 0.42),
+        age_ms=612.4,
+        latency_ms=30.0,
+        dropped=300,
+    )
 
 
 def stale_record(seq: int = 18) -> StreamRecord:
-    return StreamRecord(seq=seq, status="stale", frame=40, capture_utc=None, capture_mono=None, time_source=None,
-                        position_s=None, age_ms=None, error="no frame for 1.0 s")
+    return StreamRecord(
+        seq=seq,
+        status="stale",
+        frame=40,
+        capture_utc=None,
+        capture_mono=None,
+        time_source=None,
+        position_s=None,
+        age_ms=None,
+        error="no frame for 1.0 s",
+    )
 
 
 def test_can_frames_decode_through_the_dbc_to_the_record(tmp_path):
@@ -40,8 +59,7 @@ def test_can_frames_decode_through_the_dbc_to_the_record(tmp_path):
     finally:
         sender.close()
         receiver.shutdown()
-    assert all(f is not None and f.arbitration_id == MESSAGE_ID and not f.is_extended_id and f.dlc == 8
-               for f in frames)
+    assert all(f is not None and f.arbitration_id == MESSAGE_ID and not f.is_extended_id and f.dlc == 8 for f in frames)
     late, stale = (message.decode(f.data) for f in frames)
     assert late["FRICTION"] == pytest.approx(0.457, abs=1e-9) and late["SIGMA"] == pytest.approx(0.080, abs=1e-9)
     assert late["LOWER"] == pytest.approx(0.330, abs=1e-9) and late["UPPER"] == pytest.approx(0.591, abs=1e-9)

@@ -66,11 +66,17 @@ def read_jsonl(path):
 def read_csv(path):
     text = path.read_text(encoding="utf-8")
     assert text.startswith(HEADER)
-    complete = text[:text.rfind("\n") + 1]  # a row cut short by the kill is not a record yet
+    complete = text[: text.rfind("\n") + 1]  # a row cut short by the kill is not a record yet
     rows = list(csv.DictReader(io.StringIO(complete)))
     assert all(None not in row and len(row) == len(CSV_FIELDS) for row in rows)
-    return [{"seq": int(row["seq"]), "status": row["status"],
-             "friction": float(row["friction"]) if row["friction"] else None} for row in rows]
+    return [
+        {
+            "seq": int(row["seq"]),
+            "status": row["status"],
+            "friction": float(row["friction"]) if row["friction"] else None,
+        }
+        for row in rows
+    ]
 
 
 def read_mcap_python(path):
@@ -98,8 +104,9 @@ def read_mcap_python(path):
 
 def read_mcap_foxglove(repo_root, path):
     folder = repo_root / "examples" / "mcap_reader"
-    done = subprocess.run(["node", str(folder / "read_friction.js"), str(path)], capture_output=True, text=True,
-                          timeout=60)
+    done = subprocess.run(
+        ["node", str(folder / "read_friction.js"), str(path)], capture_output=True, text=True, timeout=60
+    )
     assert done.returncode == 0, done.stderr
     lines = [json.loads(line) for line in done.stdout.splitlines()]
     *messages, end = lines
@@ -128,9 +135,25 @@ def foxglove_reader_or_skip(repo_root):
 
 
 def start_stream(url, camera, out, log):
-    return subprocess.Popen([*COMMAND, url, "--model", str(DEFAULT_INT8_MODEL), "--calib", str(camera), "-o",
-                             str(out), "--udp", log.address, "--threads", "1", "--quiet"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    return subprocess.Popen(
+        [
+            *COMMAND,
+            url,
+            "--model",
+            str(DEFAULT_INT8_MODEL),
+            "--calib",
+            str(camera),
+            "-o",
+            str(out),
+            "--udp",
+            log.address,
+            "--threads",
+            "1",
+            "--quiet",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
 
 
 def kill_and_check(kind, url, camera, tmp_path, repo_root, after_s: float, run: int):
@@ -153,16 +176,21 @@ def kill_and_check(kind, url, camera, tmp_path, repo_root, after_s: float, run: 
         process.stderr.close()
         log.close()
     due = [datagram for arrived, datagram in log.arrivals if arrived <= killed_at - LOSS_S]
-    readings = {"jsonl": lambda: [read_jsonl(out)], "csv": lambda: [read_csv(out)],
-                "mcap": lambda: [read_mcap_python(out), read_mcap_foxglove(repo_root, out)[0]]}[kind]()
+    readings = {
+        "jsonl": lambda: [read_jsonl(out)],
+        "csv": lambda: [read_csv(out)],
+        "mcap": lambda: [read_mcap_python(out), read_mcap_foxglove(repo_root, out)[0]],
+    }[kind]()
     for records in readings:
         assert [r["seq"] for r in records] == list(range(len(records)))  # nothing lost before the last one
         assert len(records) >= len(due), (kind, after_s, len(records), len(due))
         assert all(same(records[d["seq"]], d, kind) for d in due), (kind, after_s)
         # the oldest record lost: how long before the kill it had arrived (0 when none was lost)
         lost = [killed_at - arrived for arrived, datagram in log.arrivals if datagram["seq"] >= len(records)]
-        print(f"{kind} kill {run} at {after_s:.3f} s: {len(records)} records read, {len(log.arrivals)} sent, "
-              f"oldest lost {1000 * max(lost, default=0):.0f} ms before the kill")
+        print(
+            f"{kind} kill {run} at {after_s:.3f} s: {len(records)} records read, {len(log.arrivals)} sent, "
+            f"oldest lost {1000 * max(lost, default=0):.0f} ms before the kill"
+        )
     return len(due)
 
 
@@ -180,21 +208,22 @@ def kills(count: int, kind: str, mjpeg_server, small_jpegs, small_camera_path, t
 
 @pytest.mark.parametrize("kind", FORMATS)
 @pytest.mark.slow
-def test_sigkill_loses_at_most_the_last_second(kind, mjpeg_server, small_jpegs, small_camera_path, tmp_path,
-                                               repo_root):
+def test_sigkill_loses_at_most_the_last_second(kind, mjpeg_server, small_jpegs, small_camera_path, tmp_path, repo_root):
     kills(3, kind, mjpeg_server, small_jpegs, small_camera_path, tmp_path, repo_root)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", FORMATS)
-def test_sigkill_at_twenty_random_moments_loses_at_most_the_last_second(kind, mjpeg_server, small_jpegs,
-                                                                        small_camera_path, tmp_path, repo_root):
+def test_sigkill_at_twenty_random_moments_loses_at_most_the_last_second(
+    kind, mjpeg_server, small_jpegs, small_camera_path, tmp_path, repo_root
+):
     kills(20, kind, mjpeg_server, small_jpegs, small_camera_path, tmp_path, repo_root)
 
 
 @pytest.mark.slow
-def test_a_clean_end_writes_the_mcap_summary_both_readers_see(mjpeg_server, small_jpegs, small_camera_path, tmp_path,
-                                                              repo_root):
+def test_a_clean_end_writes_the_mcap_summary_both_readers_see(
+    mjpeg_server, small_jpegs, small_camera_path, tmp_path, repo_root
+):
     pytest.importorskip("mcap_ros2")
     foxglove_reader_or_skip(repo_root)
     from mcap.reader import make_reader
@@ -221,22 +250,42 @@ def test_a_clean_end_writes_the_mcap_summary_both_readers_see(mjpeg_server, smal
 
 
 @pytest.mark.slow
-def test_csv_records_are_the_json_fields_appended_under_one_header(mjpeg_server, small_jpegs, small_camera_path,
-                                                                  tmp_path):
+def test_csv_records_are_the_json_fields_appended_under_one_header(
+    mjpeg_server, small_jpegs, small_camera_path, tmp_path
+):
     out = tmp_path / "records.csv"
     with mjpeg_server.MjpegServer(small_jpegs, fps=10) as server:
         for _ in range(2):  # a restarted service appends under the same header
             log = DatagramLog()
-            done = subprocess.run([*COMMAND, server.url, "--model", str(DEFAULT_INT8_MODEL), "--calib",
-                                   str(small_camera_path), "-o", str(out), "--udp", log.address, "--threads", "1",
-                                   "--duration", "1.5", "--quiet"], capture_output=True, text=True, timeout=120)
+            done = subprocess.run(
+                [
+                    *COMMAND,
+                    server.url,
+                    "--model",
+                    str(DEFAULT_INT8_MODEL),
+                    "--calib",
+                    str(small_camera_path),
+                    "-o",
+                    str(out),
+                    "--udp",
+                    log.address,
+                    "--threads",
+                    "1",
+                    "--duration",
+                    "1.5",
+                    "--quiet",
+                ],
+                capture_output=True,
+                text=True,
+                timeout=120,
+            )
             log.close()
             assert done.returncode == 0, done.stderr
     text = out.read_text(encoding="utf-8")
     assert text.count(HEADER) == 1 and text.startswith(HEADER)
     rows = list(csv.DictReader(io.StringIO(text)))
     assert tuple(rows[0]) == CSV_FIELDS == tuple(log.arrivals[0][1])
-    second_run = rows[-len(log.arrivals):]
+    second_run = rows[-len(log.arrivals) :]
     assert second_run[0]["seq"] == "0" and len(rows) > len(second_run)
     for row, (_, datagram) in zip(second_run, log.arrivals, strict=True):
         assert row == {name: "" if value is None else str(value) for name, value in datagram.items()}
@@ -245,8 +294,21 @@ def test_csv_records_are_the_json_fields_appended_under_one_header(mjpeg_server,
 def test_a_csv_file_of_another_kind_is_refused_and_left_as_it_was(small_camera_path, tmp_path):
     out = tmp_path / "labels.csv"
     out.write_text("image,grip\nframe.jpg,0.4\n")
-    done = subprocess.run([*COMMAND, "http://127.0.0.1:9/none", "--model", str(DEFAULT_INT8_MODEL), "--calib",
-                           str(small_camera_path), "-o", str(out)], capture_output=True, text=True, timeout=120)
+    done = subprocess.run(
+        [
+            *COMMAND,
+            "http://127.0.0.1:9/none",
+            "--model",
+            str(DEFAULT_INT8_MODEL),
+            "--calib",
+            str(small_camera_path),
+            "-o",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert done.returncode == 2 and done.stderr.count("\n") == 1
     assert "not a siwnet-stream CSV record file" in done.stderr
     assert out.read_text() == "image,grip\nframe.jpg,0.4\n"

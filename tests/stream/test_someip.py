@@ -30,8 +30,11 @@ def start_daemon(folder: Path, name: str, interface: str) -> tuple[subprocess.Po
     socket_path = folder / f"{name}.sock"
     config = folder / f"{name}.json"
     config.write_text(json.dumps({"socket_path": str(socket_path), "interface": interface, "log_level": "ERROR"}))
-    daemon = subprocess.Popen([sys.executable, "-m", "someipy.someipyd", "--config", str(config)],
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    daemon = subprocess.Popen(
+        [sys.executable, "-m", "someipy.someipyd", "--config", str(config)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     deadline = time.monotonic() + 20
     while not socket_path.exists():
         assert daemon.poll() is None and time.monotonic() < deadline, "the someipy daemon did not start"
@@ -60,9 +63,19 @@ def two_ecus(tmp_path):
 
 def record(seq: int, status: str = "ok") -> StreamRecord:
     estimate = Estimate(0.4567, 0.0812, 0.3301, 0.5912, 0.42) if status == "ok" else None
-    return StreamRecord(seq=seq, status=status, frame=40 + seq, capture_utc="2026-12-16T10:00:00.250000Z",
-                        capture_mono=5.0, time_source="arrival", position_s=None, estimate=estimate,
-                        age_ms=61.5 if estimate else None, latency_ms=30.0 if estimate else None, dropped=2)
+    return StreamRecord(
+        seq=seq,
+        status=status,
+        frame=40 + seq,
+        capture_utc="2026-12-16T10:00:00.250000Z",
+        capture_mono=5.0,
+        time_source="arrival",
+        position_s=None,
+        estimate=estimate,
+        age_ms=61.5 if estimate else None,
+        latency_ms=30.0 if estimate else None,
+        dropped=2,
+    )
 
 
 def test_the_payload_is_the_documented_layout():
@@ -96,8 +109,9 @@ def test_static_notifications_have_the_someip_header():
         assert unpack_payload(datagram[16:])["seq"] == session - 1
 
 
-def run_stream_with_subscriber(mjpeg_server, small_jpegs, small_camera_path, tmp_path, daemons, seconds: float,
-                               extra=(), capture=None):
+def run_stream_with_subscriber(
+    mjpeg_server, small_jpegs, small_camera_path, tmp_path, daemons, seconds: float, extra=(), capture=None
+):
     vehicle_socket, consumer_socket = daemons
     static = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     static.bind(("127.0.0.1", 0))
@@ -107,16 +121,46 @@ def run_stream_with_subscriber(mjpeg_server, small_jpegs, small_camera_path, tmp
         capture(static_port)
     heard = tmp_path / "subscriber.jsonl"  # a file, not a pipe: a full pipe would stall the subscriber
     with open(heard, "w") as lines:
-        subscriber = subprocess.Popen([sys.executable, str(SUBSCRIBER), str(consumer_socket), "127.0.0.2",
-                                       str(SUBSCRIBER_PORT), str(seconds + 8)], stdout=lines)
+        subscriber = subprocess.Popen(
+            [
+                sys.executable,
+                str(SUBSCRIBER),
+                str(consumer_socket),
+                "127.0.0.2",
+                str(SUBSCRIBER_PORT),
+                str(seconds + 8),
+            ],
+            stdout=lines,
+        )
     out = tmp_path / "records.jsonl"
     try:
         with mjpeg_server.MjpegServer(small_jpegs, fps=10) as server:
-            done = subprocess.run([*COMMAND, server.url, "--model", str(DEFAULT_INT8_MODEL), "--calib",
-                                   str(small_camera_path), "--threads", "1", "-o", str(out), "--duration",
-                                   str(seconds), "--someip", f"127.0.0.1:{SERVICE_PORT}", "--someip-daemon",
-                                   str(vehicle_socket), "--someip-notify", f"127.0.0.1:{static_port}", *extra],
-                                  capture_output=True, text=True, timeout=seconds + 60)
+            done = subprocess.run(
+                [
+                    *COMMAND,
+                    server.url,
+                    "--model",
+                    str(DEFAULT_INT8_MODEL),
+                    "--calib",
+                    str(small_camera_path),
+                    "--threads",
+                    "1",
+                    "-o",
+                    str(out),
+                    "--duration",
+                    str(seconds),
+                    "--someip",
+                    f"127.0.0.1:{SERVICE_PORT}",
+                    "--someip-daemon",
+                    str(vehicle_socket),
+                    "--someip-notify",
+                    f"127.0.0.1:{static_port}",
+                    *extra,
+                ],
+                capture_output=True,
+                text=True,
+                timeout=seconds + 60,
+            )
         assert done.returncode == 0, done.stderr
         statics = []
         try:
@@ -134,10 +178,12 @@ def run_stream_with_subscriber(mjpeg_server, small_jpegs, small_camera_path, tmp
 
 
 @pytest.mark.slow
-def test_a_subscriber_in_another_process_gets_one_notification_per_record(mjpeg_server, small_jpegs,
-                                                                          small_camera_path, tmp_path, two_ecus):
+def test_a_subscriber_in_another_process_gets_one_notification_per_record(
+    mjpeg_server, small_jpegs, small_camera_path, tmp_path, two_ecus
+):
     records, notifications, statics, stderr, _ = run_stream_with_subscriber(
-        mjpeg_server, small_jpegs, small_camera_path, tmp_path, two_ecus, seconds=6)
+        mjpeg_server, small_jpegs, small_camera_path, tmp_path, two_ecus, seconds=6
+    )
     assert "someipy" not in stderr  # nothing went wrong in the SOME/IP stack
     by_seq = {r["seq"]: r for r in records}
     seqs = [n["fields"]["seq"] for n in notifications]
@@ -151,11 +197,15 @@ def test_a_subscriber_in_another_process_gets_one_notification_per_record(mjpeg_
         assert fields["friction"] == pytest.approx(expected["friction"], abs=1e-6)
     # the static subscriber has every record, without SD
     assert [unpack_payload(d[16:])["seq"] for d in statics] == [r["seq"] for r in records]
-    latencies = sorted((n["t"] - (by_seq[n["fields"]["seq"]]["capture_mono"] + by_seq[n["fields"]["seq"]]["age_ms"]
-                                  / 1000)) * 1000 for n in notifications)
+    latencies = sorted(
+        (n["t"] - (by_seq[n["fields"]["seq"]]["capture_mono"] + by_seq[n["fields"]["seq"]]["age_ms"] / 1000)) * 1000
+        for n in notifications
+    )
     p99 = latencies[min(len(latencies) - 1, math.ceil(0.99 * len(latencies)) - 1)]
-    print(f"record to subscriber: p50 {latencies[len(latencies) // 2]:.2f} ms, p99 {p99:.2f} ms, "
-          f"n={len(latencies)}, load {os.getloadavg()[0]:.1f}")
+    print(
+        f"record to subscriber: p50 {latencies[len(latencies) // 2]:.2f} ms, p99 {p99:.2f} ms, "
+        f"n={len(latencies)}, load {os.getloadavg()[0]:.1f}"
+    )
     # The goal (p99 <= 5 ms) is measured by benchmarks/someip_cost.py; on a shared CI machine this bound
     # only catches a path that waits (a poll, a timer) instead of sending at once.
     assert latencies[0] > 0 and latencies[len(latencies) // 2] <= 50.0
@@ -171,8 +221,9 @@ def tshark_or_skip() -> str:
 
 
 @pytest.mark.slow
-def test_tshark_decodes_the_offers_subscriptions_and_notifications(mjpeg_server, small_jpegs, small_camera_path,
-                                                                   tmp_path, two_ecus):
+def test_tshark_decodes_the_offers_subscriptions_and_notifications(
+    mjpeg_server, small_jpegs, small_camera_path, tmp_path, two_ecus
+):
     tshark = tshark_or_skip()
     pcap = tmp_path / "someip.pcapng"
     started = {}
@@ -181,7 +232,10 @@ def test_tshark_decodes_the_offers_subscriptions_and_notifications(mjpeg_server,
         ports = (30490, SERVICE_PORT, SUBSCRIBER_PORT, static_port)
         started["process"] = process = subprocess.Popen(
             [tshark, "-i", "lo", "-f", " or ".join(f"udp port {port}" for port in ports), "-w", str(pcap)],
-            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         deadline = time.monotonic() + 30
         line = ""
         while "Capturing on" not in line:
@@ -191,29 +245,54 @@ def test_tshark_decodes_the_offers_subscriptions_and_notifications(mjpeg_server,
 
     try:
         records, notifications, statics, _, static_port = run_stream_with_subscriber(
-            mjpeg_server, small_jpegs, small_camera_path, tmp_path, two_ecus, seconds=4, capture=capture)
+            mjpeg_server, small_jpegs, small_camera_path, tmp_path, two_ecus, seconds=4, capture=capture
+        )
         time.sleep(0.5)
     finally:
         started["process"].send_signal(signal.SIGINT)
         started["process"].wait(timeout=30)
         started["process"].stderr.close()
-    fields = ["udp.srcport", "udp.dstport", "someip.serviceid", "someip.methodid", "someip.messagetype",
-              "someip.length", "someipsd.entry.type", "someipsd.entry.serviceid", "someipsd.entry.instanceid"]
+    fields = [
+        "udp.srcport",
+        "udp.dstport",
+        "someip.serviceid",
+        "someip.methodid",
+        "someip.messagetype",
+        "someip.length",
+        "someipsd.entry.type",
+        "someipsd.entry.serviceid",
+        "someipsd.entry.instanceid",
+    ]
     decode = [arg for port in (30490, SERVICE_PORT, static_port) for arg in ("-d", f"udp.port=={port},someip")]
-    done = subprocess.run([tshark, "-r", str(pcap), *decode, "-T", "fields", "-E", "separator=|",
-                           *[arg for field in fields for arg in ("-e", field)]],
-                          capture_output=True, text=True, timeout=60)
+    done = subprocess.run(
+        [
+            tshark,
+            "-r",
+            str(pcap),
+            *decode,
+            "-T",
+            "fields",
+            "-E",
+            "separator=|",
+            *[arg for field in fields for arg in ("-e", field)],
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert done.returncode == 0, done.stderr
     rows = [dict(zip(fields, line.split("|"), strict=True)) for line in done.stdout.splitlines()]
     events = [r for r in rows if r["someip.messagetype"] == "0x02" and r["someip.methodid"] == "0x8001"]
-    to_subscriber = [r for r in events if (r["udp.srcport"], r["udp.dstport"]) == (str(SERVICE_PORT),
-                                                                                   str(SUBSCRIBER_PORT))]
+    to_subscriber = [
+        r for r in events if (r["udp.srcport"], r["udp.dstport"]) == (str(SERVICE_PORT), str(SUBSCRIBER_PORT))
+    ]
     to_static = [r for r in events if r["udp.dstport"] == str(static_port)]
     assert all(r["someip.serviceid"] == "0x4652" and r["someip.length"] == str(8 + PAYLOAD.size) for r in events)
     assert len(to_subscriber) == len(notifications) and len(to_static) == len(statics) == len(records)
     sd = [r for r in rows if r["someipsd.entry.type"]]
-    offers = [r for r in sd
-              if "0x01" in r["someipsd.entry.type"].split(",") and "0x4652" in r["someipsd.entry.serviceid"]]
+    offers = [
+        r for r in sd if "0x01" in r["someipsd.entry.type"].split(",") and "0x4652" in r["someipsd.entry.serviceid"]
+    ]
     subscribes = [r for r in sd if "0x06" in r["someipsd.entry.type"].split(",")]
     acks = [r for r in sd if "0x07" in r["someipsd.entry.type"].split(",")]
     assert len(offers) >= 3 and subscribes and acks, sd[:5]  # cyclic offers once a second over 4 s

@@ -37,8 +37,9 @@ def test_every_frame_and_latest_wins_on_the_same_file(video_file, small_estimato
     # out as their JPEG bytes, decoded by the runtime's strict decoder, as siwnet-infer decodes them.
     capture = cv2.VideoCapture(str(video_file))
     assert capture.set(cv2.CAP_PROP_FORMAT, -1)
-    direct = [small_estimator.estimate(small_estimator.decode(capture.read()[1].tobytes())).friction
-              for _ in range(FRAMES)]
+    direct = [
+        small_estimator.estimate(small_estimator.decode(capture.read()[1].tobytes())).friction for _ in range(FRAMES)
+    ]
     assert [r["friction"] for r in every.records] == pytest.approx(direct, abs=1e-6)
 
     # Read as fast as it decodes, the model takes the newest frame: frames are skipped, none is lost
@@ -85,12 +86,15 @@ def test_smooth_fuses_the_records_along_the_file_clock(video_file, small_estimat
     fused.join()
     contract = small_estimator.contract
     fuse = DriveFilter(5.0, level=contract.interval_level, grip_from_friction=contract.grip_from_friction)
-    expected = [fuse.update(Estimate(r["friction"], r["sigma"], r["lower"], r["upper"], r["grip"]), r["position_s"])
-                for r in plain.records]
+    expected = [
+        fuse.update(Estimate(r["friction"], r["sigma"], r["lower"], r["upper"], r["grip"]), r["position_s"])
+        for r in plain.records
+    ]
     assert [r["status"] for r in fused.records] == ["ok"] * FRAMES
     for record, estimate in zip(fused.records, expected):
         assert (record["friction"], record["sigma"], record["lower"], record["upper"]) == pytest.approx(
-            (estimate.friction, estimate.sigma, estimate.lower, estimate.upper), abs=1e-6)
+            (estimate.friction, estimate.sigma, estimate.lower, estimate.upper), abs=1e-6
+        )
     # Every frame after the first is fused with earlier ones: its sigma is below the frame's own.
     assert all(f["sigma"] < p["sigma"] for f, p in zip(fused.records[1:], plain.records[1:]))
     assert fused.records[0]["sigma"] == pytest.approx(plain.records[0]["sigma"], abs=1e-7)

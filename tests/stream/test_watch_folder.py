@@ -14,14 +14,15 @@ def write_slowly(path, data: bytes, pieces: int = 6, pause_s: float = 0.04) -> N
     step = len(data) // pieces + 1
     with open(path, "wb") as file:
         for start in range(0, len(data), step):
-            file.write(data[start:start + step])
+            file.write(data[start : start + step])
             file.flush()
             time.sleep(pause_s)
 
 
 @pytest.mark.slow
-def test_new_files_are_taken_in_arrival_order_and_only_when_complete(tmp_path, small_jpegs, small_estimator,
-                                                                      stream_run):
+def test_new_files_are_taken_in_arrival_order_and_only_when_complete(
+    tmp_path, small_jpegs, small_estimator, stream_run
+):
     (tmp_path / "old.jpg").write_bytes(small_jpegs[0])  # there before the stream starts: not new
     source = open_source(str(tmp_path), settle_s=0.3)
     assert isinstance(source, FolderSource)
@@ -42,24 +43,30 @@ def test_new_files_are_taken_in_arrival_order_and_only_when_complete(tmp_path, s
     assert len(records) == 5
     assert all(r["status"] == "ok" for r in records), [r["error"] for r in records]
     assert all(r["time_source"] == "source" for r in records)
-    expected = [small_estimator.estimate_bevs(small_estimator.warp(small_estimator.decode(small_jpegs[i]))[None])[0]
-                .friction for i in range(1, 6)]
+    expected = [
+        small_estimator.estimate_bevs(small_estimator.warp(small_estimator.decode(small_jpegs[i]))[None])[0].friction
+        for i in range(1, 6)
+    ]
     assert [r["friction"] for r in records] == pytest.approx(expected, abs=1e-6)
 
 
 def test_a_file_cut_short_by_its_recorder_is_an_error_record(tmp_path, small_jpegs, small_estimator, stream_run):
     run = stream_run(small_estimator, open_source(str(tmp_path), settle_s=0.1))
-    (tmp_path / "cut.jpg").write_bytes(small_jpegs[1][:len(small_jpegs[1]) // 2])
+    (tmp_path / "cut.jpg").write_bytes(small_jpegs[1][: len(small_jpegs[1]) // 2])
     run.wait_for(lambda records: len(records) >= 1)
     run.stop()
     assert run.records[0]["status"] == "error" and "truncated JPEG" in run.records[0]["error"]
     assert run.records[0]["friction"] is None
 
 
-def test_a_name_that_is_not_utf8_is_an_error_record_with_the_name_escaped(tmp_path, small_jpegs, small_estimator,
-                                                                          stream_run):
-    run = stream_run(small_estimator, open_source(str(tmp_path), settle_s=0.05),
-                     policy=HealthPolicy(max_frame_age_s=30.0, stale_after_s=30.0))
+def test_a_name_that_is_not_utf8_is_an_error_record_with_the_name_escaped(
+    tmp_path, small_jpegs, small_estimator, stream_run
+):
+    run = stream_run(
+        small_estimator,
+        open_source(str(tmp_path), settle_s=0.05),
+        policy=HealthPolicy(max_frame_age_s=30.0, stale_after_s=30.0),
+    )
     open(os.path.join(os.fsencode(tmp_path), b"bad\xff.jpg"), "wb").close()  # empty, and its name is not UTF-8
     time.sleep(0.3)
     (tmp_path / "good.jpg").write_bytes(small_jpegs[0])

@@ -82,8 +82,12 @@ def test_split_scenes_need_a_camera_with_tracks(tmp_path, capsys):
     text = "\n".join(line for line in DEFAULT_CAMERA.read_text().splitlines() if "wheel_tracks" not in line) + "\n"
     camera = tmp_path / "cam.yaml"
     camera.write_text(text)
-    assert synth_main(["--out", str(tmp_path / "set"), "--count", "2", "--calib", str(camera), "--split-scenes", "0.5",
-                       "--quiet"]) == 2
+    assert (
+        synth_main(
+            ["--out", str(tmp_path / "set"), "--count", "2", "--calib", str(camera), "--split-scenes", "0.5", "--quiet"]
+        )
+        == 2
+    )
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "calibrate tracks" in err
     assert not (tmp_path / "set" / "labels.csv").exists()

@@ -139,7 +139,10 @@ def test_labels_are_ordered_dry_wet_slush_snow_ice_on_average(drawer):
 def test_label_follows_the_wheel_tracks_and_ignores_what_hides_them(drawer):
     # A snowy road whose tracks are worn down to wet asphalt grips more the more they are worn.
     drive = plain_drive("snow", track_state="wet")
-    grips = [drawer.label(make_frame(drive, intensity=0.5, track_intensity=0.2, track_wear=wear))[1] for wear in (0.1, 0.5, 0.9)]
+    grips = [
+        drawer.label(make_frame(drive, intensity=0.5, track_intensity=0.2, track_wear=wear))[1]
+        for wear in (0.1, 0.5, 0.9)
+    ]
     assert grips[0] < grips[1] < grips[2]
     # A vehicle ahead hides part of the ROI; the road under it keeps its grip.
     clear = make_frame(plain_drive("wet"), seed=4)
@@ -187,7 +190,9 @@ def test_geometry_holds_for_a_tilted_camera_with_a_distorting_lens():
 def test_projection_agrees_with_the_ground_homography(calibration):
     view = CameraView(calibration)
     ground = np.array([[6.5, 2.0, 0.0], [17.5, -2.0, 0.0], [30.0, 0.5, 0.0]])
-    assert np.allclose(view.project(ground), geometry.apply_homography(view.image_from_ground, ground[:, :2]), atol=1e-6)
+    assert np.allclose(
+        view.project(ground), geometry.apply_homography(view.image_from_ground, ground[:, :2]), atol=1e-6
+    )
     # Something 1.24 m up (the camera's height) projects onto the horizon row.
     high = view.project(np.array([[20.0, 0.0, calibration.mount["height_m"]]]))
     assert high[0, 1] == pytest.approx(calibration.camera_matrix[1, 2], abs=1e-6)
@@ -203,7 +208,10 @@ def test_a_camera_without_mount_cannot_render(calibration):
 
 def test_synth_command_writes_frames_labels_metadata_and_camera(tmp_path, capsys):
     out = tmp_path / "set"
-    assert synth_main(["--out", str(out), "--count", "5", "--seed", "3", "--size", "480x256", "--workers", "1", "--quiet"]) == 0
+    assert (
+        synth_main(["--out", str(out), "--count", "5", "--seed", "3", "--size", "480x256", "--workers", "1", "--quiet"])
+        == 0
+    )
     assert "wrote 5 frames" in capsys.readouterr().out
     labels = read_labels(out / "labels.csv")
     assert labels.header == ("image", "grip", "timestamp", "group")
@@ -263,7 +271,9 @@ def test_synth_command_bad_input_is_one_line_exit_2(tmp_path, calibration):
     for extra, expected in cases:
         result = subprocess.run(
             [sys.executable, "-m", "siwnet", "synth", "--out", str(tmp_path / "out"), "--count", "1", *extra],
-            capture_output=True, text=True, timeout=120,
+            capture_output=True,
+            text=True,
+            timeout=120,
         )
         assert result.returncode == 2, (extra, result.stderr)
         assert "Traceback" not in result.stderr

@@ -56,7 +56,12 @@ def test_draws_are_seeded_and_degradations_only_where_asked(calibration, example
     kinds = [c.kind for c in camera_changes(np.random.default_rng(0), settings)]
     assert kinds[0] == "shake" and kinds[-1] == "jpeg" and "exposure" in kinds and "noise" in kinds
     assert {degradation(np.random.default_rng(s), settings).kind for s in range(40)} == {
-        "fog", "low-light", "blur", "drops", "snow"}
+        "fog",
+        "low-light",
+        "blur",
+        "drops",
+        "snow",
+    }
     assert degradation(np.random.default_rng(0), CameraAugment(p_degrade=0.0)) is None
 
 
@@ -69,13 +74,16 @@ def test_the_papers_recipe_is_the_default_and_the_robust_one_a_switch(tmp_path):
     assert Path(robust.init) == REPO / "models/siwnet-demo.onnx"
 
 
-@pytest.mark.parametrize("camera, message", [
-    ({"jpeg_quality": [95]}, "expected 2 numbers"),
-    ({"exposure": "bright"}, "expected 2 numbers"),
-    ({"p": 1.5}, "probabilities in"),
-    ({"exposure": [1.3, 0.7]}, "ranges"),
-    ({"shakes": 2}, "unknown key"),
-])
+@pytest.mark.parametrize(
+    "camera, message",
+    [
+        ({"jpeg_quality": [95]}, "expected 2 numbers"),
+        ({"exposure": "bright"}, "expected 2 numbers"),
+        ({"p": 1.5}, "probabilities in"),
+        ({"exposure": [1.3, 0.7]}, "ranges"),
+        ({"shakes": 2}, "unknown key"),
+    ],
+)
 def test_bad_camera_settings_are_refused(tmp_path, camera, message):
     path = tmp_path / "bad.yaml"
     path.write_text(yaml.safe_dump({"augment": {"camera": camera}}))
@@ -102,11 +110,17 @@ def test_without_the_camera_switch_the_batches_are_the_papers(calibration):
 
 
 def test_a_fine_tune_from_the_onnx_model_keeps_its_folded_batch_norm(tmp_path):
-    config = {"train": str(LABELS), "calib": str(CAMERA), "out": str(tmp_path / "run"), "batch_size": 4,
-              "init": str(REPO / "models/siwnet-demo.onnx"), "cache": False,
-              "stage1": {"epochs": 1, "lr": 0.001, "freeze_batch_norm": True, "consistency": 1.0},
-              "stage2": {"epochs": 1, "lr": 0.001, "degrade": True},
-              "augment": {"camera": {"enabled": True}}}
+    config = {
+        "train": str(LABELS),
+        "calib": str(CAMERA),
+        "out": str(tmp_path / "run"),
+        "batch_size": 4,
+        "init": str(REPO / "models/siwnet-demo.onnx"),
+        "cache": False,
+        "stage1": {"epochs": 1, "lr": 0.001, "freeze_batch_norm": True, "consistency": 1.0},
+        "stage2": {"epochs": 1, "lr": 0.001, "degrade": True},
+        "augment": {"camera": {"enabled": True}},
+    }
     path = tmp_path / "finetune.yaml"
     path.write_text(yaml.safe_dump(config))
     assert train_main(["--config", str(path)]) == 0  # `siwnet train` reads the ONNX model's weights back

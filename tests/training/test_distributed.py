@@ -47,11 +47,18 @@ def test_the_global_batch_must_divide_over_the_processes():
 
 def test_no_cuda_calls_outside_the_device_choice(repo_root):
     """Tensors and modules move with .to(device); only training/distributed.py chooses the device."""
-    files = [*sorted((repo_root / "training").glob("*.py")), *sorted((repo_root / "export").glob("*.py")),
-             repo_root / "commands" / "train.py"]
+    files = [
+        *sorted((repo_root / "training").glob("*.py")),
+        *sorted((repo_root / "export").glob("*.py")),
+        repo_root / "commands" / "train.py",
+    ]
     files.remove(repo_root / "training" / "distributed.py")
-    offenders = [f"{path.name}:{number}" for path in files for number, line in enumerate(path.read_text().splitlines(), 1)
-                 if re.search(r"\.cuda\(", line)]
+    offenders = [
+        f"{path.name}:{number}"
+        for path in files
+        for number, line in enumerate(path.read_text().splitlines(), 1)
+        if re.search(r"\.cuda\(", line)
+    ]
     assert not offenders
 
 
@@ -158,9 +165,14 @@ STOP_SCRIPT = textwrap.dedent("""
 @pytest.fixture(scope="module")
 def tiny_config(tmp_path_factory):
     root = tmp_path_factory.mktemp("ddp")
-    config = {"train": str(write_bevs(root / "train", 12, 1)), "val": str(write_bevs(root / "val", 6, 2)),
-              "seed": 3, "batch_size": 8, "stage1": {"epochs": 2, "lr": 0.01, "step_epochs": 1},
-              "stage2": {"epochs": 1, "lr": 0.003}}
+    config = {
+        "train": str(write_bevs(root / "train", 12, 1)),
+        "val": str(write_bevs(root / "val", 6, 2)),
+        "seed": 3,
+        "batch_size": 8,
+        "stage1": {"epochs": 2, "lr": 0.01, "step_epochs": 1},
+        "stage2": {"epochs": 1, "lr": 0.003},
+    }
 
     def write(out: Path) -> Path:
         path = out.parent / f"{out.name}.yaml"
@@ -187,8 +199,11 @@ def test_ddp_run_finishes_logs_once_and_exports(ddp_run, tmp_path):
     assert sorted(p.name for p in out.iterdir()) == ["last.pt", "siwnet.pt"]
     assert load_checkpoint(out / "last.pt").extra["processes"] == 2
     model = tmp_path / "ddp.onnx"
-    export = subprocess.run([sys.executable, "-m", "siwnet", "export", str(out / "siwnet.pt"), "-o", str(model)],
-                            capture_output=True, text=True)
+    export = subprocess.run(
+        [sys.executable, "-m", "siwnet", "export", str(out / "siwnet.pt"), "-o", str(model)],
+        capture_output=True,
+        text=True,
+    )
     assert export.returncode == 0, export.stderr
     from siwnet.runtime.estimator import FrictionEstimator
 
@@ -218,8 +233,21 @@ def test_a_batch_that_does_not_divide_is_refused_on_every_rank(tiny_config, tmp_
     config = tiny_config(tmp_path / "run")
     data = yaml.safe_load(config.read_text())
     config.write_text(yaml.safe_dump({**data, "batch_size": 7}))
-    command = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc-per-node", "2",
-               "-m", "siwnet", "train", "--config", str(config), "--device", "cpu"]
+    command = [
+        sys.executable,
+        "-m",
+        "torch.distributed.run",
+        "--standalone",
+        "--nproc-per-node",
+        "2",
+        "-m",
+        "siwnet",
+        "train",
+        "--config",
+        str(config),
+        "--device",
+        "cpu",
+    ]
     result = subprocess.run(command, capture_output=True, text=True, timeout=300)
     assert result.returncode != 0
     assert "batch_size 7 does not divide over 2 processes" in result.stderr

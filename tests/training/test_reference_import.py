@@ -44,11 +44,17 @@ def test_imported_model_equals_a_forward_pass_with_those_weights(reference_files
             assert torch.equal(a, b)
 
 
-@pytest.mark.parametrize("damage,expected", [
-    (lambda base, pi: base.pop("layer3.0.conv2.weight"), "missing keys: layer3.0.conv2.weight"),
-    (lambda base, pi: pi.update({"net.6.weight": torch.zeros(1)}), "unexpected keys: net.6.weight"),
-    (lambda base, pi: base.update({"regressor.0.weight": torch.zeros(1, 256)}), "regressor.0.weight (1, 256) != (1, 512)"),
-])
+@pytest.mark.parametrize(
+    "damage,expected",
+    [
+        (lambda base, pi: base.pop("layer3.0.conv2.weight"), "missing keys: layer3.0.conv2.weight"),
+        (lambda base, pi: pi.update({"net.6.weight": torch.zeros(1)}), "unexpected keys: net.6.weight"),
+        (
+            lambda base, pi: base.update({"regressor.0.weight": torch.zeros(1, 256)}),
+            "regressor.0.weight (1, 256) != (1, 512)",
+        ),
+    ],
+)
 @pytest.mark.slow
 def test_bad_keys_are_named_in_one_line_and_nothing_is_written(reference_files, tmp_path, capsys, damage, expected):
     _, base_path, pi_path = reference_files
@@ -74,8 +80,22 @@ def test_malicious_pickle_is_refused_without_running(reference_files, tmp_path, 
     marker = tmp_path / "pwned"
     monkeypatch.setenv("SIWNET_PWNED", str(marker))
     torch.save({"conv1.weight": RunsCode()}, base)
-    result = subprocess.run([sys.executable, "-m", "siwnet", "import-reference", "--base", str(base), "--pi", str(pi),
-                             "-o", str(tmp_path / "out.pt")], capture_output=True, text=True)
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "siwnet",
+            "import-reference",
+            "--base",
+            str(base),
+            "--pi",
+            str(pi),
+            "-o",
+            str(tmp_path / "out.pt"),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert result.returncode == 2
     assert "refused without running it" in result.stderr and "Traceback" not in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
@@ -102,5 +122,8 @@ def test_output_that_is_a_fifo_is_refused_before_any_work_and_stays_a_fifo(refer
     assert "FIFO" in err and "not a regular file" in err and err.count("\n") == 1
     with pytest.raises(NotARegularFileError):  # the checkpoint writer itself refuses too (siwnet train)
         save_checkpoint(import_reference(str(base), str(pi), "test"), fifo)
-    assert stat.S_ISFIFO(os.stat(fifo).st_mode) and sorted(os.listdir(tmp_path)) == ["imported.pt", "run_base.pth",
-                                                                                     "run_pi.pth"]
+    assert stat.S_ISFIFO(os.stat(fifo).st_mode) and sorted(os.listdir(tmp_path)) == [
+        "imported.pt",
+        "run_base.pth",
+        "run_pi.pth",
+    ]

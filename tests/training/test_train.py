@@ -40,7 +40,11 @@ def data(tmp_path_factory):
 
 def write_config(path, train_csv, val_csv, out, epochs1=2, epochs2=2, seed=3):
     config = {
-        "train": str(train_csv), "val": str(val_csv), "out": str(out), "seed": seed, "batch_size": 8,
+        "train": str(train_csv),
+        "val": str(val_csv),
+        "out": str(out),
+        "seed": seed,
+        "batch_size": 8,
         "stage1": {"epochs": epochs1, "lr": 0.01, "step_epochs": 1},
         "stage2": {"epochs": epochs2, "lr": 0.003},
     }
@@ -80,18 +84,53 @@ def test_two_stages_train_export_and_evaluate(data, reference_run, tmp_path):
 
     model = tmp_path / "tiny.onnx"
     # 8 frames are too few for a split-conformal 0.9 interval (9 needed), enough for 0.8.
-    assert subprocess.run([sys.executable, "-m", "siwnet", "export", str(final), "-o", str(model),
-                           "--conformal-set", str(val_csv), "--interval-level", "0.8"], capture_output=True).returncode == 0
-    result = subprocess.run([sys.executable, "-m", "siwnet", "eval", "--model", str(model), "--data", str(val_csv),
-                             "--val", str(val_csv), "--json"], capture_output=True, text=True)
+    assert (
+        subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "siwnet",
+                "export",
+                str(final),
+                "-o",
+                str(model),
+                "--conformal-set",
+                str(val_csv),
+                "--interval-level",
+                "0.8",
+            ],
+            capture_output=True,
+        ).returncode
+        == 0
+    )
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "siwnet",
+            "eval",
+            "--model",
+            str(model),
+            "--data",
+            str(val_csv),
+            "--val",
+            str(val_csv),
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert result.returncode == 0, result.stderr
     scores = json.loads(result.stdout)
     assert scores["frames"] == 8 and 0 <= scores["siwnet"]["mae"] < 1 and scores["siwnet"]["crps"] > 0
     # The 8th smallest of 8 covering scales: all 8 inside in PyTorch, the widest on its interval's
     # edge, where onnxruntime's float32 may put it just outside.
     assert scores["siwnet"]["coverage"] >= 0.875
-    table = subprocess.run([sys.executable, "-m", "siwnet", "eval", "--model", str(model), "--data", str(val_csv)],
-                           capture_output=True, text=True).stdout
+    table = subprocess.run(
+        [sys.executable, "-m", "siwnet", "eval", "--model", str(model), "--data", str(val_csv)],
+        capture_output=True,
+        text=True,
+    ).stdout
     assert "SIWNet" in table and "e80 baseline" in table and "CRPS" in table  # the 0.8 interval
 
 

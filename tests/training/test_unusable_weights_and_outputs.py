@@ -53,14 +53,17 @@ def with_nan(tensor):
     return tensor
 
 
-@pytest.mark.parametrize("damage,message", [
-    (lambda w: w.to_sparse(), "regressor.0.weight is a sparse tensor (torch.sparse_coo)"),
-    (lambda w: w.to_sparse_csr(), "regressor.0.weight is a sparse tensor (torch.sparse_csr)"),
-    (lambda w: torch.empty(w.shape, device="meta"), "regressor.0.weight is a meta tensor (it holds no data)"),
-    (lambda w: w.to(torch.complex64), "regressor.0.weight is torch.complex64; expected torch.float32"),
-    (lambda w: w.to(torch.int32), "regressor.0.weight is torch.int32; expected torch.float32"),
-    (with_nan, "regressor.0.weight holds non-finite values (NaN or inf)"),
-])
+@pytest.mark.parametrize(
+    "damage,message",
+    [
+        (lambda w: w.to_sparse(), "regressor.0.weight is a sparse tensor (torch.sparse_coo)"),
+        (lambda w: w.to_sparse_csr(), "regressor.0.weight is a sparse tensor (torch.sparse_csr)"),
+        (lambda w: torch.empty(w.shape, device="meta"), "regressor.0.weight is a meta tensor (it holds no data)"),
+        (lambda w: w.to(torch.complex64), "regressor.0.weight is torch.complex64; expected torch.float32"),
+        (lambda w: w.to(torch.int32), "regressor.0.weight is torch.int32; expected torch.float32"),
+        (with_nan, "regressor.0.weight holds non-finite values (NaN or inf)"),
+    ],
+)
 @pytest.mark.slow
 def test_tensors_that_cannot_be_weights_are_named_and_nothing_is_written(damage, message, reference, tmp_path, capsys):
     base, folder = reference
@@ -88,8 +91,10 @@ def test_a_state_dict_that_is_a_list_is_refused(reference, tmp_path, capsys):
     assert "the state dict is a list; expected a mapping of names to tensors" in one_error_line(capsys)
 
 
-@pytest.mark.parametrize("mean,std", [((0.4, float("nan"), 0.4), (0.1,) * 3), ((0.4,) * 3, (0.1, float("inf"), 0.1)),
-                                      ((0.4,) * 3, (0.1, 0.0, 0.1))])
+@pytest.mark.parametrize(
+    "mean,std",
+    [((0.4, float("nan"), 0.4), (0.1,) * 3), ((0.4,) * 3, (0.1, float("inf"), 0.1)), ((0.4,) * 3, (0.1, 0.0, 0.1))],
+)
 @pytest.mark.slow
 def test_export_refuses_non_finite_normalisation_and_weights(mean, std, reference, tmp_path, capsys):
     state = {**reference[0], **{"pi_head." + k: v for k, v in torch.load(reference[1] / "pi.pth").items()}}
@@ -126,11 +131,18 @@ def test_a_failed_model_write_is_one_line_and_leaves_nothing(tmp_path, monkeypat
     from onnx import TensorProto, helper
 
     weights = helper.make_tensor("w", TensorProto.FLOAT, [1 << 19], [0.5] * (1 << 19))  # 2 MB
-    graph = helper.make_graph([helper.make_node("Identity", ["w"], ["y"])], "big", [],
-                              [helper.make_tensor_value_info("y", TensorProto.FLOAT, [1 << 19])], initializer=[weights])
+    graph = helper.make_graph(
+        [helper.make_node("Identity", ["w"], ["y"])],
+        "big",
+        [],
+        [helper.make_tensor_value_info("y", TensorProto.FLOAT, [1 << 19])],
+        initializer=[weights],
+    )
     big = helper.make_model(graph)
     monkeypatch.setattr(export_command, "load_checkpoint", lambda path: None)
-    monkeypatch.setattr(export_command, "export_onnx", lambda checkpoint, path, *args: onnx_export.save_model(big, path))
+    monkeypatch.setattr(
+        export_command, "export_onnx", lambda checkpoint, path, *args: onnx_export.save_model(big, path)
+    )
     out = tmp_path / "model.onnx"
     out.write_bytes(b"the previous model")
     previous_handler = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
@@ -173,8 +185,10 @@ def test_a_full_disk_and_a_read_only_folder_give_one_line(reference, tmp_path):
     readonly.mkdir()
     script = tmp_path / "run.py"
     script.write_text(IMPORT_IN_SMALL_FILESYSTEMS)
-    shell = (f"mount -t tmpfs -o size=1m tmpfs {small} && mount -t tmpfs -o ro,size=1m tmpfs {readonly} && "
-             f"exec {sys.executable} {script} {folder / 'base.pth'} {folder / 'pi.pth'} {small} {readonly}")
+    shell = (
+        f"mount -t tmpfs -o size=1m tmpfs {small} && mount -t tmpfs -o ro,size=1m tmpfs {readonly} && "
+        f"exec {sys.executable} {script} {folder / 'base.pth'} {folder / 'pi.pth'} {small} {readonly}"
+    )
     probe = subprocess.run(["unshare", "-rm", "sh", "-c", f"mount -t tmpfs tmpfs {small}"], capture_output=True)
     if probe.returncode != 0:
         pytest.skip(f"cannot mount a tmpfs in a mount namespace here: {probe.stderr.decode().strip()}")
@@ -185,5 +199,6 @@ def test_a_full_disk_and_a_read_only_folder_give_one_line(reference, tmp_path):
     assert code == 2 and err.count("\n") == 1 and "Traceback" not in err
     assert err.startswith(f"siwnet import-reference: cannot write {small}/out.pt: No space left on device")
     code, err = results["read-only"]
-    assert code == 2 and err == (f"siwnet import-reference: cannot write {readonly}/out.pt: {readonly} is on a "
-                                 "read-only file system\n")
+    assert code == 2 and err == (
+        f"siwnet import-reference: cannot write {readonly}/out.pt: {readonly} is on a read-only file system\n"
+    )

@@ -93,8 +93,12 @@ def calibrate_web(tmp_path):
     processes = []
 
     def start(*arguments):
-        process = subprocess.Popen([SIWNET, "calibrate", "web", *map(str, arguments),
-                                    "--port", "0"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        process = subprocess.Popen(
+            [SIWNET, "calibrate", "web", *map(str, arguments), "--port", "0"],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         processes.append(process)
         line = process.stdout.readline()
         assert line.startswith("calibration page on http://127.0.0.1:"), (line, process.stderr.read())

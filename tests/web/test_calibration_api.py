@@ -38,8 +38,9 @@ def bev_of(png: bytes) -> np.ndarray:
 
 
 @pytest.mark.slow
-def test_the_page_saves_the_dragged_corners_and_check_accepts_exactly_them(calibrate_web, example_frame, camera_info_path,
-                                                                          tmp_path, siwnet_command):
+def test_the_page_saves_the_dragged_corners_and_check_accepts_exactly_them(
+    calibrate_web, example_frame, camera_info_path, tmp_path, siwnet_command
+):
     out = tmp_path / "cam.yaml"
     http, process = calibrate_web(example_frame, "--intrinsics", camera_info_path, "-o", out)
     status, state = http.get("/api/calibration")
@@ -48,8 +49,12 @@ def test_the_page_saves_the_dragged_corners_and_check_accepts_exactly_them(calib
     assert status == 200 and state["points"] == CORNERS and state["problem"] is None
     status, state = http.post("/api/save")
     assert status == 200 and state["saved"] == str(out)
-    check = subprocess.run([siwnet_command, "calibrate", "check", str(out), "--frame", str(example_frame)],
-                           capture_output=True, text=True, timeout=60)
+    check = subprocess.run(
+        [siwnet_command, "calibrate", "check", str(out), "--frame", str(example_frame)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert check.returncode == 0, check.stderr
     assert "TL (700.5, 670.2)  TR (1270.0, 672.0)  BR (1700.0, 950.0)  BL (280.0, 955.5)" in check.stdout
     saved = load_calibration(out)
@@ -80,19 +85,26 @@ def test_the_check_figures_are_those_of_calibrate_check(editor_server):
     check = state["check"]
     text = summary(editor.calibration)
     s = check["sampling"]
-    assert (f"near edge {s['near_across']:.2f} across, {s['near_in_depth']:.2f} in depth; "
-            f"far edge {s['far_across']:.2f} across, {s['far_in_depth']:.2f} in depth") in text
+    assert (
+        f"near edge {s['near_across']:.2f} across, {s['near_in_depth']:.2f} in depth; "
+        f"far edge {s['far_across']:.2f} across, {s['far_in_depth']:.2f} in depth"
+    ) in text
     assert f"anti-aliased warp: {check['antialias_subsamples'][0]}x{check['antialias_subsamples'][1]}" in text
-    assert check["warnings"] and all(f"warning: {w}" in text for w in check["warnings"])  # the paper's far edge is upsampled
+    assert check["warnings"] and all(
+        f"warning: {w}" in text for w in check["warnings"]
+    )  # the paper's far edge is upsampled
     assert state["mode"] == "ground" and state["ground"]["height_m"] == 1.24
 
 
-@pytest.mark.parametrize("points,message", [
-    ([[719, 675], [1257, 675], [263, 958], [1713, 958]], "self-intersecting"),
-    ([[700, 700], [900, 700], [1100, 700], [300, 900]], "degenerate"),
-    ([[719, 675], [1257, 675], [2100, 958], [263, 958]], "outside the 1920x1024 image"),
-    ([[719, 675], [263, 958], [1713, 958], [1257, 675]], "anticlockwise"),
-])
+@pytest.mark.parametrize(
+    "points,message",
+    [
+        ([[719, 675], [1257, 675], [263, 958], [1713, 958]], "self-intersecting"),
+        ([[700, 700], [900, 700], [1100, 700], [300, 900]], "degenerate"),
+        ([[719, 675], [1257, 675], [2100, 958], [263, 958]], "outside the 1920x1024 image"),
+        ([[719, 675], [263, 958], [1713, 958], [1257, 675]], "anticlockwise"),
+    ],
+)
 def test_an_invalid_roi_is_refused_with_its_message_and_nothing_is_saved(editor_server, points, message):
     http, editor, _ = editor_server
     good = http.get("/api/calibration")[1]["points"]
@@ -104,14 +116,17 @@ def test_an_invalid_roi_is_refused_with_its_message_and_nothing_is_saved(editor_
     assert status == 409 and message in answer["error"] and not editor.output.exists()
 
 
-@pytest.mark.parametrize("body,message", [
-    ({}, "expected {\"points\""),
-    ({"points": [[1, 2], [3, 4]]}, "four [x, y]"),
-    ({"points": [[1, 2], [3, 4], [5, 6], ["a", 8]]}, "four [x, y]"),
-    ({"points": [[1, 2], [3, 4], [5, 6], [True, 8]]}, "four [x, y]"),
-    ({"points": "719,675"}, "four [x, y]"),
-    ([1, 2], "expected {\"points\""),
-])
+@pytest.mark.parametrize(
+    "body,message",
+    [
+        ({}, 'expected {"points"'),
+        ({"points": [[1, 2], [3, 4]]}, "four [x, y]"),
+        ({"points": [[1, 2], [3, 4], [5, 6], ["a", 8]]}, "four [x, y]"),
+        ({"points": [[1, 2], [3, 4], [5, 6], [True, 8]]}, "four [x, y]"),
+        ({"points": "719,675"}, "four [x, y]"),
+        ([1, 2], 'expected {"points"'),
+    ],
+)
 def test_malformed_roi_bodies_get_a_400_with_the_expected_form(editor_server, body, message):
     http, _, _ = editor_server
     status, answer = http.put("/api/roi", body)
@@ -172,8 +187,9 @@ def test_the_command_refuses_at_start(calibrate_web, example_frame, camera_info_
     existing.write_text("keep\n")
 
     def refused(*arguments) -> str:
-        done = subprocess.run([siwnet_command, "calibrate", "web", *map(str, arguments)], capture_output=True, text=True,
-                              timeout=60)
+        done = subprocess.run(
+            [siwnet_command, "calibrate", "web", *map(str, arguments)], capture_output=True, text=True, timeout=60
+        )
         assert done.returncode == 2 and done.stderr.count("\n") == 1 and "Traceback" not in done.stderr, done.stderr
         return done.stderr
 
@@ -182,8 +198,9 @@ def test_the_command_refuses_at_start(calibrate_web, example_frame, camera_info_
     small = tmp_path / "small.png"
     cv2.imwrite(str(small), np.zeros((100, 200, 3), np.uint8))
     assert "200x100" in refused(small, "--calib", DEFAULT_CAMERA, "-o", tmp_path / "new.yaml")
-    assert "--calib" in refused(example_frame, "--calib", DEFAULT_CAMERA, "--intrinsics", camera_info_path,
-                                "-o", tmp_path / "new.yaml")
+    assert "--calib" in refused(
+        example_frame, "--calib", DEFAULT_CAMERA, "--intrinsics", camera_info_path, "-o", tmp_path / "new.yaml"
+    )
     http, _ = calibrate_web(example_frame, "-o", tmp_path / "first.yaml")
     port = http.url.rsplit(":", 1)[1]
     assert "cannot listen on 127.0.0.1:" in refused(example_frame, "-o", tmp_path / "new.yaml", "--port", port)
@@ -236,16 +253,20 @@ def test_with_force_only_the_file_there_at_the_start_is_replaced(calibrate_web, 
 HUGE = int("9" * 400)
 
 
-@pytest.mark.parametrize("path,body,message", [
-    ("/api/roi", {"points": [[HUGE, 675], [1257, 675], [1713, 958], [263, 958]]}, "[0][0]: an integer too large"),
-    ("/api/roi", {"points": [["719", 675], [1257, 675], [1713, 958], [263, 958]]}, "[0][0]: '719' is a string"),
-    ("/api/roi", {"points": [[719, 675], [1257, 675], [1713, 958], [263, None]]}, "[3][1]: None is not a number"),
-    ("/api/ground", {"height_m": HUGE}, "height_m: an integer too large"),
-    ("/api/ground", {"height_m": "1.24"}, "height_m: '1.24' is a string"),
-    ("/api/ground", {"height_m": 1.24, "near": "6.5"}, "near: '6.5' is a string"),
-])
-def test_numbers_out_of_range_or_sent_as_strings_are_a_400(calibrate_web, example_frame, camera_info_path, tmp_path,
-                                                          path, body, message):
+@pytest.mark.parametrize(
+    "path,body,message",
+    [
+        ("/api/roi", {"points": [[HUGE, 675], [1257, 675], [1713, 958], [263, 958]]}, "[0][0]: an integer too large"),
+        ("/api/roi", {"points": [["719", 675], [1257, 675], [1713, 958], [263, 958]]}, "[0][0]: '719' is a string"),
+        ("/api/roi", {"points": [[719, 675], [1257, 675], [1713, 958], [263, None]]}, "[3][1]: None is not a number"),
+        ("/api/ground", {"height_m": HUGE}, "height_m: an integer too large"),
+        ("/api/ground", {"height_m": "1.24"}, "height_m: '1.24' is a string"),
+        ("/api/ground", {"height_m": 1.24, "near": "6.5"}, "near: '6.5' is a string"),
+    ],
+)
+def test_numbers_out_of_range_or_sent_as_strings_are_a_400(
+    calibrate_web, example_frame, camera_info_path, tmp_path, path, body, message
+):
     """Before: the 400-digit integer was a 500 (OverflowError) and "719" was taken as a number (200)."""
     http, _ = calibrate_web(example_frame, "--intrinsics", camera_info_path, "-o", tmp_path / "cam.yaml")
     before = http.get("/api/calibration")[1]
@@ -264,8 +285,10 @@ def test_bodies_nested_too_deeply_or_with_odd_lengths_are_a_400(calibrate_web, e
     host, port = http.url.removeprefix("http://").split(":")
     for length in ("1_0", "9" * 5000):  # int() takes "1_0"; 5000 digits are beyond what int() parses
         with socket.create_connection((host, int(port))) as client:
-            client.sendall(f"PUT /api/roi HTTP/1.1\r\nHost: {host}\r\nContent-Type: application/json\r\n"
-                           f"Content-Length: {length}\r\n\r\n{{}}".encode())
+            client.sendall(
+                f"PUT /api/roi HTTP/1.1\r\nHost: {host}\r\nContent-Type: application/json\r\n"
+                f"Content-Length: {length}\r\n\r\n{{}}".encode()
+            )
             assert client.recv(4096).split(b"\r\n", 1)[0].endswith(b"400 Bad Request"), length
     assert http.get("/api/calibration")[0] == 200
 
@@ -285,7 +308,10 @@ def test_a_save_keeps_the_files_wheel_tracks_for_the_new_roi(editor_server):
     saved = load_calibration(editor.output)
     assert saved.ground_roi_m is None and saved.wheel_tracks is not None
     assert (saved.wheel_tracks.track_width_m, saved.wheel_tracks.strip_width_m, saved.wheel_tracks.roi_width_m) == (
-        tracks.track_width_m, tracks.strip_width_m, 5.0)
+        tracks.track_width_m,
+        tracks.strip_width_m,
+        5.0,
+    )
     # A ground ROI narrower than the tracks is the page's problem, and nothing is saved.
     status, answer = http.put("/api/ground", {"height_m": 1.24, "left": 0.5, "right": 0.5})
     assert status == 400 and "wheel_tracks" in answer["error"]

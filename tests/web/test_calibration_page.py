@@ -38,32 +38,46 @@ def wait_for_state(http, condition, page):
 
 
 @pytest.mark.slow
-def test_drag_a_corner_the_bev_follows_save_and_check_accepts_it(calibrate_web, page, example_frame, tmp_path,
-                                                                 siwnet_command):
+def test_drag_a_corner_the_bev_follows_save_and_check_accepts_it(
+    calibrate_web, page, example_frame, tmp_path, siwnet_command
+):
     out = tmp_path / "cam.yaml"
     http, _ = calibrate_web(example_frame, "--calib", DEFAULT_CAMERA, "-o", out)
     page.goto(http.url)
     page.wait_for_selector('circle[data-corner="TL"]')
-    page.wait_for_function("document.getElementById('bev').complete && document.getElementById('bev').naturalWidth === 324")
+    page.wait_for_function(
+        "document.getElementById('bev').complete && document.getElementById('bev').naturalWidth === 324"
+    )
     bev_before = page.locator("#bev").screenshot()
     start = http.get("/api/calibration")[1]
-    assert page.locator("#figures").inner_text().count("\n") >= 6 and "upsampled" in page.locator("#warnings").inner_text()
+    assert (
+        page.locator("#figures").inner_text().count("\n") >= 6 and "upsampled" in page.locator("#warnings").inner_text()
+    )
 
     drag_corner(page, "TL", (600, 640))
-    state = wait_for_state(http, lambda s: s["version"] > start["version"] and abs(s["points"][0][0] - 600) < 3
-                           and not page.evaluate("sending"), page)
+    state = wait_for_state(
+        http,
+        lambda s: s["version"] > start["version"] and abs(s["points"][0][0] - 600) < 3 and not page.evaluate("sending"),
+        page,
+    )
     assert abs(state["points"][0][1] - 640) < 3 and state["points"][1:] == start["points"][1:]
     assert state["mode"] == "points" and state["problem"] is None
-    page.wait_for_function(f"document.getElementById('bev').src.endsWith('v={state['version']}') && "
-                           "document.getElementById('bev').complete")
+    page.wait_for_function(
+        f"document.getElementById('bev').src.endsWith('v={state['version']}') && "
+        "document.getElementById('bev').complete"
+    )
     assert page.locator("#bev").screenshot() != bev_before
     assert f"{state['points'][0][0]:.1f}, {state['points'][0][1]:.1f}" in page.locator("#corners").inner_text()
 
     page.click("#save")
     page.wait_for_function("document.getElementById('save-result').textContent !== ''")
     assert page.locator("#save-result").inner_text() == f"wrote {out}"
-    check = subprocess.run([siwnet_command, "calibrate", "check", str(out), "--frame", str(example_frame)],
-                           capture_output=True, text=True, timeout=60)
+    check = subprocess.run(
+        [siwnet_command, "calibrate", "check", str(out), "--frame", str(example_frame)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert check.returncode == 0, check.stderr
     saved = load_calibration(out).roi_image_points
     assert np.array_equal(saved, np.array(state["points"]))  # the corners the page showed, exactly
@@ -95,8 +109,9 @@ def test_an_invalid_roi_shows_its_message_and_saves_nothing(calibrate_web, page,
 
 
 @pytest.mark.slow
-def test_ground_geometry_applied_on_the_page_moves_the_corners(calibrate_web, page, example_frame, camera_info_path,
-                                                               tmp_path):
+def test_ground_geometry_applied_on_the_page_moves_the_corners(
+    calibrate_web, page, example_frame, camera_info_path, tmp_path
+):
     http, _ = calibrate_web(example_frame, "--intrinsics", camera_info_path, "-o", tmp_path / "cam.yaml")
     page.goto(http.url)
     page.wait_for_selector("#ground-box:not(.hidden)")

@@ -59,10 +59,12 @@ def servers(example_frame, tmp_path):
     frame = decode_frame(example_frame.read_bytes())
     out = tmp_path / "saved.yaml"
     editor = CalibrationEditor(frame, out, False, None, None, DEFAULT_BEV_SIZE)
-    estimator = open_estimator(None, True, None, "cpu", 1, "auto", 10 ** 8)
+    estimator = open_estimator(None, True, None, "cpu", 1, "auto", 10**8)
     made = []
-    for name, make in (("calibration", lambda access: calibration_server(editor, "0.0.0.0", 0, access)),
-                       ("stream", lambda access: stream_server(StreamWatch(estimator), "0.0.0.0", 0, access))):
+    for name, make in (
+        ("calibration", lambda access: calibration_server(editor, "0.0.0.0", 0, access)),
+        ("stream", lambda access: stream_server(StreamWatch(estimator), "0.0.0.0", 0, access)),
+    ):
         codes: list[str] = []
         access = PageAccess(TOKEN, codes.append)
         made.append((name, make(access).start(), access, codes, out))
@@ -76,16 +78,22 @@ def test_no_route_answers_without_the_token_and_every_route_answers_with_it(exam
             routes = sorted(server.routes)
             assert len(routes) >= (8 if name == "calibration" else 7)
             for method, path in routes:
-                for headers in ({}, {"Host": "evil.example"}, {"Authorization": "Bearer wrong-token-0123456789"},
-                                {"Authorization": TOKEN}, {"Cookie": f"{COOKIE_NAME}=guess"},
-                                {"Authorization": f"Bearer {TOKEN}x"}):
+                for headers in (
+                    {},
+                    {"Host": "evil.example"},
+                    {"Authorization": "Bearer wrong-token-0123456789"},
+                    {"Authorization": TOKEN},
+                    {"Cookie": f"{COOKIE_NAME}=guess"},
+                    {"Authorization": f"Bearer {TOKEN}x"},
+                ):
                     status, answer, _ = request(port, method, path, headers, body_of(method))
                     assert status == 401, (name, method, path, headers, status)
                     assert answer["WWW-Authenticate"] == 'Bearer realm="siwnet"'
                 if path == "/api/save":
                     assert not out.exists()  # none of the refused saves wrote it
-                status, _, _ = request(port, method, path, {"Authorization": f"Bearer {TOKEN}",
-                                                            "Host": "evil.example"}, body_of(method))
+                status, _, _ = request(
+                    port, method, path, {"Authorization": f"Bearer {TOKEN}", "Host": "evil.example"}, body_of(method)
+                )
                 assert status != 401, (name, method, path)
             assert out.exists()  # written by the save made with the token (the stream page saves nothing)
             # The one-time link: a cookie for the code printed, once.
@@ -107,15 +115,34 @@ def test_no_route_answers_without_the_token_and_every_route_answers_with_it(exam
 
 def test_host_evil_example_without_the_token_writes_nothing(example_frame, tmp_path, token_file):
     out = tmp_path / "cam.yaml"
-    process = subprocess.Popen([str(Path(sys.executable).with_name("siwnet")), "calibrate", "web", str(example_frame),
-                                "--calib", DEFAULT_CAMERA, "-o", str(out), "--host", "0.0.0.0", "--port", "0",
-                                "--token-file", str(token_file)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                               text=True)
+    process = subprocess.Popen(
+        [
+            str(Path(sys.executable).with_name("siwnet")),
+            "calibrate",
+            "web",
+            str(example_frame),
+            "--calib",
+            DEFAULT_CAMERA,
+            "-o",
+            str(out),
+            "--host",
+            "0.0.0.0",
+            "--port",
+            "0",
+            "--token-file",
+            str(token_file),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         first, warning, link = (process.stdout.readline().strip() for _ in range(3))
         assert first.startswith("calibration page on http://0.0.0.0:"), (first, process.stderr.read())
-        assert warning.startswith("warning: the calibration page listens on 0.0.0.0, which other machines reach: "
-                                  f"every request needs the token of {token_file}")
+        assert warning.startswith(
+            "warning: the calibration page listens on 0.0.0.0, which other machines reach: "
+            f"every request needs the token of {token_file}"
+        )
         assert link.startswith("calibration page: one-time login link http://0.0.0.0:") and "/login?code=" in link
         port = int(first.split(":")[2].split("/")[0])
         for headers in ({"Host": "evil.example"}, {"Host": "evil.example", "Origin": "http://evil.example"}):
@@ -131,8 +158,18 @@ def test_host_evil_example_without_the_token_writes_nothing(example_frame, tmp_p
 @pytest.mark.parametrize("command", ["calibrate", "stream"])
 def test_a_page_off_loopback_refuses_to_start_without_a_token(command, example_frame, tmp_path, free_port):
     if command == "calibrate":
-        base = [str(Path(sys.executable).with_name("siwnet")), "calibrate", "web", str(example_frame),
-                "-o", str(tmp_path / "cam.yaml"), "--host", "0.0.0.0", "--port", "0"]
+        base = [
+            str(Path(sys.executable).with_name("siwnet")),
+            "calibrate",
+            "web",
+            str(example_frame),
+            "-o",
+            str(tmp_path / "cam.yaml"),
+            "--host",
+            "0.0.0.0",
+            "--port",
+            "0",
+        ]
         option = "--host 0.0.0.0"
         prog = "siwnet calibrate"
     else:
@@ -141,9 +178,11 @@ def test_a_page_off_loopback_refuses_to_start_without_a_token(command, example_f
         prog = "siwnet-stream"
     ran = subprocess.run(base, capture_output=True, text=True, timeout=60)
     assert ran.returncode == 2 and ran.stdout == ""
-    assert ran.stderr.strip().splitlines() == [f"{prog}: {option}: a page on an address other machines reach needs "
-                                               "--token-file FILE (every request must then carry its token; "
-                                               "docs/stream.md#pages-off-loopback)"]
+    assert ran.stderr.strip().splitlines() == [
+        f"{prog}: {option}: a page on an address other machines reach needs "
+        "--token-file FILE (every request must then carry its token; "
+        "docs/stream.md#pages-off-loopback)"
+    ]
     (tmp_path / "short").write_text("abc\n")
     ran = subprocess.run([*base, "--token-file", str(tmp_path / "short")], capture_output=True, text=True, timeout=60)
     assert ran.returncode == 2 and "expected one token of at least 16 printable characters" in ran.stderr
@@ -151,13 +190,31 @@ def test_a_page_off_loopback_refuses_to_start_without_a_token(command, example_f
 
 
 @pytest.mark.slow
-def test_the_one_time_link_lets_chromium_in_and_nothing_else_does(example_frame, tmp_path, token_file, chromium,
-                                                                  mjpeg_camera, free_port):
+def test_the_one_time_link_lets_chromium_in_and_nothing_else_does(
+    example_frame, tmp_path, token_file, chromium, mjpeg_camera, free_port
+):
     out = tmp_path / "cam.yaml"
-    process = subprocess.Popen([str(Path(sys.executable).with_name("siwnet")), "calibrate", "web", str(example_frame),
-                                "--calib", DEFAULT_CAMERA, "-o", str(out), "--host", "0.0.0.0", "--port", "0",
-                                "--token-file", str(token_file)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                               text=True)
+    process = subprocess.Popen(
+        [
+            str(Path(sys.executable).with_name("siwnet")),
+            "calibrate",
+            "web",
+            str(example_frame),
+            "--calib",
+            DEFAULT_CAMERA,
+            "-o",
+            str(out),
+            "--host",
+            "0.0.0.0",
+            "--port",
+            "0",
+            "--token-file",
+            str(token_file),
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         lines = [process.stdout.readline().strip() for _ in range(3)]
         link = lines[2].split()[-1].replace("0.0.0.0", "127.0.0.1")
@@ -173,8 +230,9 @@ def test_the_one_time_link_lets_chromium_in_and_nothing_else_does(example_frame,
         page.goto(link)
         assert page.url == base  # redirected to the page, the code gone from the address bar
         page.wait_for_selector('circle[data-corner="TL"]')
-        page.wait_for_function("document.getElementById('bev').complete && "
-                               "document.getElementById('bev').naturalWidth === 324")
+        page.wait_for_function(
+            "document.getElementById('bev').complete && document.getElementById('bev').naturalWidth === 324"
+        )
         page.click("#save")
         page.wait_for_function("document.getElementById('save-result').textContent !== ''")
         assert page.locator("#save-result").inner_text() == f"wrote {out}" and out.is_file()
@@ -196,9 +254,27 @@ def test_the_one_time_link_lets_chromium_in_and_nothing_else_does(example_frame,
     # The live page: its link in Chromium shows the camera; without it, 401.
     port = free_port()
     with mjpeg_camera(10) as camera:
-        stream = subprocess.Popen([*STREAM, camera.url, "--int8", "--rate", "4", "--threads", "1", "-o",
-                                   str(tmp_path / "records.jsonl"), "--http", f"0.0.0.0:{port}", "--token-file",
-                                   str(token_file), "--duration", "40"], stderr=subprocess.PIPE, text=True)
+        stream = subprocess.Popen(
+            [
+                *STREAM,
+                camera.url,
+                "--int8",
+                "--rate",
+                "4",
+                "--threads",
+                "1",
+                "-o",
+                str(tmp_path / "records.jsonl"),
+                "--http",
+                f"0.0.0.0:{port}",
+                "--token-file",
+                str(token_file),
+                "--duration",
+                "40",
+            ],
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         try:
             warning, link_line = (stream.stderr.readline().strip() for _ in range(2))
             assert warning.startswith("siwnet-stream: warning: the live page listens on 0.0.0.0"), warning
@@ -226,8 +302,10 @@ def test_a_loopback_page_keeps_its_host_check_and_asks_for_a_token_when_given_on
         assert request(port, "GET", "/api/calibration")[0] == 401
         assert request(port, "GET", "/api/calibration", {"Authorization": f"Bearer {TOKEN}"})[0] == 200
         # The Host check comes first: the token does not make a rebound name acceptable on loopback.
-        assert request(port, "POST", "/api/save", {"Authorization": f"Bearer {TOKEN}", "Host": "evil.example"},
-                       b"{}")[0] == 403
+        assert (
+            request(port, "POST", "/api/save", {"Authorization": f"Bearer {TOKEN}", "Host": "evil.example"}, b"{}")[0]
+            == 403
+        )
         assert not (tmp_path / "saved.yaml").exists()
     finally:
         server.stop()

@@ -50,8 +50,17 @@ def test_latest_history_and_the_frame_match_the_json_lines(mjpeg_camera, estimat
         assert http.get("/api/latest")[0] == 503 and http.get("/api/frame.jpg")[0] == 404
         with mjpeg_camera(20) as camera:
             source = open_source(camera.url)
-            thread = threading.Thread(target=run_stream, args=(estimator, source, [lines], StreamOptions(
-                rate_hz=10, policy=HealthPolicy(5.0, 2.0)), stop, watch))
+            thread = threading.Thread(
+                target=run_stream,
+                args=(
+                    estimator,
+                    source,
+                    [lines],
+                    StreamOptions(rate_hz=10, policy=HealthPolicy(5.0, 2.0)),
+                    stop,
+                    watch,
+                ),
+            )
             thread.start()
             deadline = time.monotonic() + 60
             while len(lines.records) < 6:
@@ -65,7 +74,9 @@ def test_latest_history_and_the_frame_match_the_json_lines(mjpeg_camera, estimat
         history = http.get("/api/history?after=-1")[1]
         assert [{k: v for k, v in r.items() if k != "t"} for r in history["records"]] == lines.records
         assert history["interval_level"] == 0.9 and history["estimated_seq"] == lines.records[-1]["seq"]
-        assert http.get(f"/api/history?after={lines.records[2]['seq']}")[1]["records"][0]["seq"] == lines.records[3]["seq"]
+        assert (
+            http.get(f"/api/history?after={lines.records[2]['seq']}")[1]["records"][0]["seq"] == lines.records[3]["seq"]
+        )
         assert http.get("/api/history?after=x")[0] == 400
 
         status, jpeg = http.get("/api/frame.jpg")
@@ -83,12 +94,22 @@ def test_latest_history_and_the_frame_match_the_json_lines(mjpeg_camera, estimat
 
 @pytest.mark.slow
 def test_the_http_address_is_checked_at_start(repo_root, free_port, tmp_path):
-    command = [sys.executable, "-m", "siwnet.commands.stream", str(repo_root / "examples" / "frames"),
-               "--int8", "--duration", "1"]
+    command = [
+        sys.executable,
+        "-m",
+        "siwnet.commands.stream",
+        str(repo_root / "examples" / "frames"),
+        "--int8",
+        "--duration",
+        "1",
+    ]
     token = tmp_path / "token"
     token.write_text("0123456789abcdef0123\n")  # an address off loopback needs one (test_page_token.py)
-    for address, message, extra in (("nonsense", "expected HOST:PORT", []), ("127.0.0.1:0", "expected HOST:PORT", []),
-                                    ("no.such.host.invalid:8080", "cannot listen there", ["--token-file", str(token)])):
+    for address, message, extra in (
+        ("nonsense", "expected HOST:PORT", []),
+        ("127.0.0.1:0", "expected HOST:PORT", []),
+        ("no.such.host.invalid:8080", "cannot listen there", ["--token-file", str(token)]),
+    ):
         done = subprocess.run([*command, "--http", address, *extra], capture_output=True, text=True, timeout=120)
         assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr
         assert message in done.stderr and done.stderr.startswith("siwnet-stream: --http")
@@ -120,9 +141,24 @@ def test_a_client_fetching_the_frame_in_a_loop_gets_at_most_the_render_limit(rep
     port = free_port()
     with mjpeg_server.MjpegServer(frames, fps=30) as camera, tempfile.TemporaryDirectory() as folder:
         out = f"{folder}/records.jsonl"
-        process = subprocess.Popen([sys.executable, "-m", "siwnet.commands.stream", camera.url, "--int8",
-                                    "--threads", "1", "--http", f"127.0.0.1:{port}", "-o", out,
-                                    "--quiet"], stderr=subprocess.PIPE, text=True)
+        process = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "siwnet.commands.stream",
+                camera.url,
+                "--int8",
+                "--threads",
+                "1",
+                "--http",
+                f"127.0.0.1:{port}",
+                "-o",
+                out,
+                "--quiet",
+            ],
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         try:
             import urllib.error
             import urllib.request

@@ -17,19 +17,39 @@ def test_the_page_shows_the_frame_and_follows_the_records(mjpeg_camera, page, tm
     out = tmp_path / "records.jsonl"
     port = free_port()
     with mjpeg_camera(10) as camera:
-        process = subprocess.Popen([*COMMAND, camera.url, "--int8", "--rate", "4", "--threads", "1", "-o", str(out),
-                                    "--http", f"127.0.0.1:{port}", "--duration", "40"],
-                                   stderr=subprocess.PIPE, text=True)
+        process = subprocess.Popen(
+            [
+                *COMMAND,
+                camera.url,
+                "--int8",
+                "--rate",
+                "4",
+                "--threads",
+                "1",
+                "-o",
+                str(out),
+                "--http",
+                f"127.0.0.1:{port}",
+                "--duration",
+                "40",
+            ],
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         try:
             assert "live page on http://127.0.0.1:" in process.stderr.readline()
             http = http_client(f"http://127.0.0.1:{port}/")
             page.goto(http.url)
             page.wait_for_function("document.getElementById('frame').naturalWidth === 1280", timeout=30000)
-            page.wait_for_function("document.getElementById('status').textContent === 'ok' || "
-                                   "document.getElementById('status').textContent === 'late'", timeout=30000)
+            page.wait_for_function(
+                "document.getElementById('status').textContent === 'ok' || "
+                "document.getElementById('status').textContent === 'late'",
+                timeout=30000,
+            )
             first = int(page.locator("#numbers td.number").first.inner_text())
-            page.wait_for_function(f"Number(document.querySelector('#numbers td.number').textContent) > {first + 2}",
-                                   timeout=30000)
+            page.wait_for_function(
+                f"Number(document.querySelector('#numbers td.number').textContent) > {first + 2}", timeout=30000
+            )
             shown_seq = int(page.locator("#numbers td.number").first.inner_text())
             shown_friction = page.locator("#friction").inner_text()
             assert page.evaluate("records.filter((r) => r.friction !== null).length") >= 3  # points on the plot
