@@ -22,7 +22,8 @@ from siwnet.batch.frame_times import DriveResume
 from siwnet.batch.pipeline import FrameResult, run_pipeline
 from siwnet.batch.progress import ProgressBar
 from siwnet.batch.render import render_file_names, render_frame, write_render
-from siwnet.batch.results import ResultRow, ResultWriter, read_rows
+from siwnet.batch.result_writer import ResultWriter
+from siwnet.batch.results import ResultRow, read_rows
 from siwnet.batch.resume_check import check_resumable
 from siwnet.regular_files import NotARegularFileError, OutputError
 from siwnet.runtime import frames

@@ -108,7 +108,7 @@ def check_wheel_tracks(calibration: Calibration, source: str) -> None:
         if tracks.roi_width_m is None:
             raise CalibrationError(
                 f"{key}.roi_width_m: missing; without ground_roi_m the ROI's width on the "
-                "ground (metres) places the tracks: `siwnet calibrate tracks --roi-width M`"
+                "ground (metres) places the tracks: give it to `siwnet calibrate tracks`"
             )
         if not 0 < tracks.roi_width_m <= MAX_ROI_WIDTH_M:
             raise CalibrationError(

@@ -29,22 +29,14 @@ from siwnet.calibration.reading import (
     load_calibration,
     load_camera_info,
 )
-from siwnet.calibration.safe_yaml import MAX_FILE_BYTES
-from siwnet.calibration.sampling import (
-    roi_area_px,
-    sampling_across_edges,
-    sampling_at_edges,
-)
-from siwnet.calibration.warp import BevWarp, supersampling_for
-from siwnet.calibration.wheel_tracks import WheelTracks, track_columns
+from siwnet.calibration.warp import BevWarp
+from siwnet.calibration.wheel_tracks import WheelTracks
 from siwnet.calibration.writing import save_calibration
 from siwnet.commands import options
+from siwnet.commands.calibration_summary import summary
 from siwnet.commands.options import UsageError
 from siwnet.regular_files import NotARegularFileError, existing_regular_file
 from siwnet.runtime.frames import decode_frame, read_frame_bytes
-from siwnet.text_escape import escape_text
-from siwnet.trust import TrustPolicy, UntrustedFileError
-from siwnet.web.page_access import PageAccess, login_link, page_lines
 
 
 class OneLineParser(argparse.ArgumentParser):
@@ -222,7 +214,7 @@ def point_argument(text: str) -> tuple[float, float]:
     return x, y
 
 
-def _check_output(path: Path, force: bool) -> None:
+def check_output(path: Path, force: bool) -> None:
     try:
         existing_regular_file(path)  # --force replaces a file, never a device or FIFO
     except NotARegularFileError as error:
@@ -242,7 +234,7 @@ def _save(calibration: Calibration, path: Path) -> None:
 
 
 def run_points(args) -> int:
-    _check_output(args.output, args.force)
+    check_output(args.output, args.force)
     info = load_camera_info(args.intrinsics) if args.intrinsics else None
     calibration = calibration_from_points(
         args.image_size, np.array(args.points), args.bev_size, args.camera_name, info, source="--points"
@@ -252,7 +244,7 @@ def run_points(args) -> int:
 
 
 def run_ground(args) -> int:
-    _check_output(args.output, args.force)
+    check_output(args.output, args.force)
     info = load_camera_info(args.intrinsics)
     calibration = calibration_from_ground(
         info,
@@ -274,7 +266,7 @@ def run_tracks(args) -> int:
     calibration = load_calibration(args.calibration)
     output = args.output or args.calibration
     if args.output is not None:
-        _check_output(args.output, args.force)
+        check_output(args.output, args.force)
     for name in ("track_width", "strip_width", "roi_width"):
         value = getattr(args, name)
         if value is not None and not math.isfinite(value):
@@ -300,7 +292,7 @@ def run_check(args) -> int:
         print(f"{args.calibration}: valid calibration")
     print(summary(calibration))
     if args.frame is not None:
-        frame = _read_frame(args.frame)
+        frame = read_frame(args.frame)
         BevWarp(calibration).check_frame(frame)
         print(f"frame {args.frame}: {frame.shape[1]}x{frame.shape[0]}, matches the calibration")
     return 0
@@ -330,7 +322,7 @@ def run_preview(args) -> int:
         raise UsageError(f"-o {args.output}: expected a .png or .jpg file name")
     if args.width is not None and not 64 <= args.width <= 16384:
         raise UsageError(f"--width {args.width}: expected 64 to 16384 pixels")
-    frame = _read_frame(args.frame)
+    frame = read_frame(args.frame)
     BevWarp(calibration).check_frame(frame)
     picture = draw_preview(calibration, frame, antialias=args.antialias, width=args.width)
     if not args.output.parent.is_dir() or not cv2.imwrite(str(args.output), picture):
@@ -340,123 +332,14 @@ def run_preview(args) -> int:
 
 
 def run_web(args) -> int:
-    from siwnet.web.calibration_editor import CalibrationEditor
-    from siwnet.web.calibration_server import calibration_server
+    from siwnet.commands.calibrate_web import run_web as run  # the pages' modules load only for this action
 
-    output = args.output or args.calib
-    if output is None:
-        raise UsageError("expected -o OUT.yaml (or --calib EXISTING, which the page then saves to)")
-    _check_output(output, args.force)
-    if not 0 <= args.port < 65536:
-        raise UsageError(f"--port {args.port}: expected 0 to 65535")
-    token = options.page_token(args.token_file, args.host, "--host")
-    calibration = _start_calibration(args.calib, options.trust_policy(args.trusted_key)) if args.calib else None
-    info = load_camera_info(args.intrinsics) if args.intrinsics else None
-    frame = _read_frame(args.frame)
-    try:
-        editor = CalibrationEditor(frame, output, args.force, calibration, info, args.bev_size)
-    except FrameError as error:
-        raise FrameError(f"frame {args.frame}: {error}") from None
-    access = None if token is None else PageAccess(token)
-    try:
-        server = calibration_server(editor, args.host, args.port, access)
-    except OSError as error:
-        raise UsageError(f"cannot listen on {args.host}:{args.port}: {error.strerror or error}") from None
-    print(f"calibration page on {server.url} (saves {output}); Ctrl-C to stop", flush=True)
-    if access is not None:
-        access.announce = lambda code: print(
-            f"calibration page: next one-time login link {login_link(server.url, code)}", flush=True
-        )
-        for line in page_lines(server.url, args.host, args.token_file, access, "calibration page"):
-            print(line, flush=True)
-    try:
-        server.serve_forever(poll_interval=0.2)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        server.server_close()
-    return 0
+    return run(args)
 
 
-def _start_calibration(path: Path, trust: TrustPolicy | None) -> Calibration:
-    """The --calib the page starts from; under a trust policy only a signed one, parsed from the bytes checked."""
-    if trust is None:
-        return load_calibration(path)
-    try:
-        data = trust.read_checked(path, "camera file", MAX_FILE_BYTES)
-    except UntrustedFileError as error:
-        raise CalibrationError(str(error)) from None
-    try:
-        return calibration_from_text(data.decode("utf-8"), str(path))
-    except UnicodeDecodeError as error:
-        raise CalibrationError(f"{path}: is not UTF-8 text (byte {error.start}); expected a YAML file") from None
-
-
-def _read_frame(path: Path) -> np.ndarray:
+def read_frame(path: Path) -> np.ndarray:
     """The frame as BGR, read as siwnet-infer reads it (pixel limit checked before decoding)."""
     try:
         return decode_frame(read_frame_bytes(path))
     except FrameError as error:
         raise FrameError(f"frame {path}: {error}") from None
-
-
-def tracks_summary(calibration: Calibration) -> str:
-    """One line: the wheel tracks in metres and the BEV columns each strip covers."""
-    tracks = calibration.wheel_tracks
-    assert tracks is not None
-    spans = "; ".join(
-        f"{name} BEV columns {first:.1f} to {last:.1f}"
-        for name, (first, last) in track_columns(calibration, tracks).items()
-    )
-    width = "" if tracks.roi_width_m is None else f", ROI {tracks.roi_width_m:g} m wide"
-    return f"wheel tracks: {tracks.track_width_m:g} m apart, strips {tracks.strip_width_m:g} m wide{width}: {spans}"
-
-
-def summary(calibration: Calibration) -> str:
-    """The human-readable summary `calibrate check` prints."""
-    # The name is the file's text: escaped, so that it cannot move the cursor or hide a line.
-    lines = [
-        f"camera: {escape_text(calibration.camera_name)}, {calibration.image_width}x{calibration.image_height} pixels"
-    ]
-    if calibration.camera_matrix is not None:
-        k = calibration.camera_matrix
-        lens = f"{calibration.distortion_model} distortion" if calibration.has_distortion else "no lens distortion"
-        lines.append(f"intrinsics: fx {k[0, 0]:.2f}, fy {k[1, 1]:.2f}, cx {k[0, 2]:.2f}, cy {k[1, 2]:.2f}; {lens}")
-    else:
-        lines.append("intrinsics: none (ROI from image points; frames taken as undistorted)")
-    lines.append(f"bev: {calibration.bev_size[0]}x{calibration.bev_size[1]} pixels")
-    corners = "  ".join(
-        f"{name} ({x:.1f}, {y:.1f})" for name, (x, y) in zip(("TL", "TR", "BR", "BL"), calibration.roi_image_points)
-    )
-    lines.append(f"roi corners (undistorted image px): {corners}")
-    area = roi_area_px(calibration)
-    share = 100 * area / (calibration.image_width * calibration.image_height)
-    lines.append(f"roi area: {area:.0f} px^2 ({share:.1f}% of the image)")
-    if calibration.ground_roi_m is not None:
-        roi = calibration.ground_roi_m
-        lines.append(
-            f"ground roi: {roi['near']:g} to {roi['far']:g} m ahead, {roi['left']:g} m left, {roi['right']:g} m right"
-        )
-    if calibration.mount is not None:
-        mount = calibration.mount
-        lines.append(
-            f"mount: {mount['height_m']:g} m above the road, pitch {mount['pitch_deg']:g}, "
-            f"roll {mount['roll_deg']:g}, yaw {mount['yaw_deg']:g} deg"
-        )
-    if calibration.wheel_tracks is not None:
-        lines.append(tracks_summary(calibration))
-    near_along, far_along = sampling_at_edges(calibration)
-    near_across, far_across = sampling_across_edges(calibration)
-    lines.append(
-        f"sampling (frame px per BEV px): near edge {near_along:.2f} across, {near_across:.2f} in depth; "
-        f"far edge {far_along:.2f} across, {far_across:.2f} in depth"
-    )
-    for name, value in (("across", far_along), ("in depth", far_across)):
-        if value < 1:
-            lines.append(
-                f"warning: the far edge is upsampled {1 / value:.1f}x {name} ({value:.2f} frame px per BEV px); "
-                "detail there is limited by the camera, not by the BEV"
-            )
-    sx, sy = supersampling_for(calibration)
-    lines.append(f"anti-aliased warp: {sx}x{sy} sub-samples per BEV pixel")
-    return "\n".join(lines)

@@ -20,15 +20,15 @@ from pathlib import Path
 from siwnet.commands import options, ros_options
 from siwnet.commands.model_choice import open_estimator
 from siwnet.commands.options import UsageError
+from siwnet.commands.stream_outputs import add_vehicle_outputs, someip_output
 from siwnet.regular_files import OutputError
-from siwnet.stream.can_output import DEFAULT_DATA_ID, CanOutput, check_data_id
+from siwnet.stream.can_output import CanOutput
 from siwnet.stream.capture import Backoff
 from siwnet.stream.csv_records import CsvRecordOutput, is_csv_output
 from siwnet.stream.health import HealthPolicy
 from siwnet.stream.loop import StreamOptions, run_stream
 from siwnet.stream.records import JsonLinesOutput, UdpOutput, parse_host_port
 from siwnet.stream.signals import run_until_stopped, stop_signals_blocked
-from siwnet.stream.someip_output import DEFAULT_DAEMON_SOCKET, SomeIpIds, SomeIpOutput, check_id
 from siwnet.stream.sources import SourceError, open_source
 
 PROG = "siwnet-stream"
@@ -120,86 +120,8 @@ def build_parser(prog: str = PROG) -> argparse.ArgumentParser:
     options.add_decode(parser)
     parser.add_argument("-q", "--quiet", action="store_true", help="no summary on stderr")
     ros_options.add_topics(parser, with_images=False)
-    _add_vehicle_outputs(parser)
+    add_vehicle_outputs(parser)
     return parser
-
-
-def _add_vehicle_outputs(parser: argparse.ArgumentParser) -> None:
-    """Options of the vehicle network outputs beyond --udp and --can: E2E protection, SOME/IP."""
-    parser.add_argument(
-        "--can-data-id",
-        type=_data_id,
-        default=DEFAULT_DATA_ID,
-        metavar="ID",
-        help="AUTOSAR E2E Profile 1 data ID of the --can frames, e.g. 0x3A0 "
-        f"(default {DEFAULT_DATA_ID:#06x}, as stream/siwnet.dbc gives it)",
-    )
-    parser.add_argument(
-        "--someip",
-        metavar="HOST:PORT",
-        help="also publish each record as a SOME/IP notification "
-        "from this endpoint, offered with SOME/IP-SD through the host's someipy daemon "
-        "(docs/stream.md#someip; needs the [someip] extra)",
-    )
-    parser.add_argument(
-        "--someip-notify",
-        metavar="HOST:PORT",
-        action="append",
-        default=[],
-        help="also send each notification to this fixed subscriber, without SD (repeatable)",
-    )
-    parser.add_argument(
-        "--someip-daemon",
-        default=DEFAULT_DAEMON_SOCKET,
-        metavar="SOCKET",
-        help=f"the someipy daemon's socket for --someip (default {DEFAULT_DAEMON_SOCKET})",
-    )
-    defaults = SomeIpIds()
-    for kind in ("service", "instance", "eventgroup", "event"):
-        parser.add_argument(
-            f"--someip-{kind}",
-            type=_someip_id(kind),
-            default=getattr(defaults, kind),
-            metavar="ID",
-            help=f"SOME/IP {kind} ID (default {getattr(defaults, kind):#06x})",
-        )
-
-
-def _someip_id(kind: str):
-    def parse(text: str) -> int:
-        try:
-            value = int(text, 0)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r}: expected a number, e.g. 0x8001") from None
-        try:
-            return check_id(kind, value)
-        except ValueError as error:
-            raise argparse.ArgumentTypeError(str(error)) from None
-
-    return parse
-
-
-def _someip_output(args: argparse.Namespace):
-    if not (args.someip or args.someip_notify):
-        return None
-    ids = SomeIpIds(
-        service=args.someip_service,
-        instance=args.someip_instance,
-        eventgroup=args.someip_eventgroup,
-        event=args.someip_event,
-    )
-    return SomeIpOutput(args.someip, args.someip_notify, ids, args.someip_daemon)
-
-
-def _data_id(text: str) -> int:
-    try:
-        value = int(text, 0)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a number, e.g. 928 or 0x3A0") from None
-    try:
-        return check_data_id(value)
-    except ValueError as error:
-        raise argparse.ArgumentTypeError(str(error)) from None
 
 
 def main(argv: list[str] | None = None, prog: str = PROG) -> int:
@@ -304,7 +226,7 @@ def _run(args: argparse.Namespace, prog: str) -> int:
                 raise UsageError(f"--udp {error}") from None
         if args.can:
             outputs.append(CanOutput(args.can, args.can_interface, args.can_data_id))
-        if (someip := _someip_output(args)) is not None:
+        if (someip := someip_output(args)) is not None:
             outputs.append(someip)
         if args.ros2:
             ros_options.require_extra("dds", "--ros2")

@@ -61,8 +61,8 @@ def check_held_out(frames: int, conditions: Conditions | None, what: str = "held
     if frames < MIN_HELDOUT_FRAMES:
         raise HeldOutFramesError(
             f"{what}: {frames} frames, the int8 gate needs at least {MIN_HELDOUT_FRAMES} to bound the drift on frames "
-            "it never saw; give more held-out frames (siwnet export: --held-out-frames, or more activation frames, "
-            "a quarter of which are held out)"
+            "it never saw; give more held-out frames (a set of their own, or more activation frames, a quarter of "
+            "which are held out)"
         )
     if conditions is None:
         raise HeldOutFramesError(

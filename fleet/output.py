@@ -18,7 +18,8 @@ from collections.abc import Iterable
 from pathlib import Path
 
 from siwnet.batch.output_lock import lock_output
-from siwnet.batch.results import FIELDS, ResultRow, ResultWriter
+from siwnet.batch.result_writer import ResultWriter
+from siwnet.batch.results import FIELDS, ResultRow
 from siwnet.regular_files import OutputError
 from siwnet.runtime.estimate import NUMBER_FIELDS
 from siwnet.text_escape import escape_text

@@ -10,8 +10,8 @@ header stamp in nanoseconds) so that a run knows its inputs (the progress bar, -
 order), and once as the frames are taken, so that only the frames in flight are held in
 memory. A bag damaged half-way gives the frames before the damage and one error for the
 rest; a message that cannot be deserialized gives its own error. An MCAP file cut short is
-read by McapScan (ros/mcap_scan.py), which checks each chunk's CRC: a damaged chunk's messages
-are error rows, the other chunks' frames are kept.
+read by McapScan (ros/mcap_messages.py, over ros/mcap_scan.py), which checks each chunk's
+CRC: a damaged chunk's messages are error rows, the other chunks' frames are kept.
 """
 
 from __future__ import annotations
@@ -25,6 +25,7 @@ import numpy as np
 
 from siwnet.calibration.calibration import FrameError
 from siwnet.ros.image_messages import IMAGE_TYPES, frame_data, frame_id, stamp_ns
+from siwnet.ros.mcap_messages import DamagedBytes, McapScan, describe_error
 from siwnet.runtime import frames
 
 BAG_SUFFIXES = (".bag", ".mcap", ".db3")
@@ -71,7 +72,7 @@ def _reader(path: Path, scan: bool = False):
     from rosbags.typesys import Stores, get_typestore
 
     if scan:
-        return McapScan(_mcap_file(path))
+        return McapScan(_mcap_file(path), MAX_MESSAGE_BYTES + 4096)
     # Bags that carry no message definitions (older sqlite3 bags) are read with ROS 2 Humble's types.
     return AnyReader([path], default_typestore=get_typestore(Stores.ROS2_HUMBLE))
 
@@ -82,101 +83,6 @@ def _mcap_file(path: Path) -> Path | None:
         return path if path.suffix.lower() == ".mcap" else None
     files = sorted(path.glob("*.mcap")) if path.is_dir() else []
     return files[0] if len(files) == 1 else None
-
-
-@dataclass(frozen=True)
-class _Channel:
-    id: int
-    topic: str
-    msgtype: str
-
-
-class DamagedBytes(bytes):
-    """A message's bytes that cannot be trusted (its MCAP chunk fails its CRC check); damage says why."""
-
-    damage: str = ""
-
-
-@dataclass(frozen=True)
-class LostMessages:
-    """Messages that cannot be listed (an MCAP chunk that cannot be read); reason says why."""
-
-    reason: str
-
-
-class McapScan:
-    """The messages of an MCAP file read record by record from its start, as far as they go
-    (ros/mcap_scan.py: each chunk checked against its CRC, a cut chunk read as far as it goes).
-
-    A recorder that was killed leaves an MCAP file without its index and footer, which
-    rosbags refuses to open; the records before the cut are whole and are read here.
-    Messages are CDR (ROS 2) with ROS 2 Humble's types. messages() gives, besides
-    (channel, log time, bytes), DamagedBytes for a damaged chunk's messages and
-    (None, start time, LostMessages) for a chunk whose messages cannot be listed.
-    """
-
-    is2 = True
-
-    def __init__(self, path: Path):
-        from rosbags.typesys import Stores, get_typestore
-
-        self.path = path
-        self.typestore = get_typestore(Stores.ROS2_HUMBLE)
-        self.connections: list[_Channel] = []
-        self.stack = None
-        self.damage: str | None = None
-
-    def __enter__(self) -> McapScan:
-        self.open()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
-
-    def open(self) -> None:
-        from siwnet.ros.mcap_scan import Channel
-
-        channels = {}
-        try:
-            for record in self._records():
-                if isinstance(record, Channel) and record.id not in channels:
-                    channels[record.id] = _Channel(record.id, record.topic, self._schemas.get(record.schema_id, ""))
-        except Exception as error:
-            self.damage = _reason(error)
-        self.connections = list(channels.values())
-        self.stack = True
-
-    def _records(self):
-        from siwnet.ros.mcap_scan import Schema, scan
-
-        self._schemas: dict[int, str] = getattr(self, "_schemas", {})
-        with open(self.path, "rb") as file:
-            for record in scan(file, record_size_limit=MAX_MESSAGE_BYTES + 4096):
-                if isinstance(record, Schema):
-                    self._schemas[record.id] = record.name
-                yield record
-
-    def messages(self, connections):
-        from siwnet.ros.mcap_scan import ChunkLost, Message
-
-        wanted = {c.id: c for c in connections}
-        for record in self._records():
-            if isinstance(record, Message) and record.channel_id in wanted:
-                data = record.data
-                if record.damage is not None:
-                    data = DamagedBytes(data)
-                    data.damage = record.damage
-                yield wanted[record.channel_id], record.log_time, data
-            elif isinstance(record, ChunkLost):
-                yield None, record.start_ns, LostMessages(record.reason)
-
-    def close(self) -> None:
-        self.stack = None
-
-
-def _reason(error: BaseException) -> str:
-    text = " ".join(str(error).split())
-    return text[:300] if text else type(error).__name__
 
 
 def read_header(raw: bytes, cdr: bool) -> tuple[int, str] | None:
@@ -214,7 +120,7 @@ def _unreadable(path: Path, error: BaseException) -> str:
     advice = ""
     if path.suffix.lower() == ".bag" and "index" in str(error).lower():
         advice = "; `rosbag reindex` repairs a ROS 1 bag whose recording was cut short"
-    return f"cannot read the bag: {_reason(error)}{advice}"
+    return f"cannot read the bag: {describe_error(error)}{advice}"
 
 
 def describe_topics(connections) -> str:
@@ -263,7 +169,7 @@ class BagInput:
         except BagError:
             raise
         except Exception as error:  # rosbags' own errors, and OSError, for a bag that cannot be opened
-            raise BagError(f"cannot read the bag {self.path}: {_reason(error)}") from None
+            raise BagError(f"cannot read the bag {self.path}: {describe_error(error)}") from None
 
     def _choose_topic(self, connections, topic: str | None) -> tuple[str, str]:
         images = sorted({c.topic for c in connections if c.msgtype in IMAGE_TYPES})
@@ -335,7 +241,7 @@ class BagInput:
                 except FrameError as error:
                     frame.error = str(error)
                 except Exception as error:
-                    frame.error = f"the {connection.msgtype} message cannot be deserialized ({_reason(error)})"
+                    frame.error = f"the {connection.msgtype} message cannot be deserialized ({describe_error(error)})"
                 name = f"{self.path}:{self.topic}@{frame.stamp_ns}"
                 seen[name] = seen.get(name, 0) + 1
                 if seen[name] > 1:  # two messages with one stamp: each keeps a name of its own
@@ -344,7 +250,7 @@ class BagInput:
                 index += 1
         except Exception as error:  # a truncated or corrupt bag: what was read before stays
             self.damage = (
-                f"the bag is damaged after {index} messages of {self.topic} ({_reason(error)}); "
+                f"the bag is damaged after {index} messages of {self.topic} ({describe_error(error)}); "
                 "the frames before the damage were read"
             )
             self.items.append(
@@ -363,7 +269,7 @@ class BagInput:
             reader.open()
             messages = reader.messages(connections=self._connections(reader))
         except Exception as error:
-            failure = f"the bag could not be read again ({_reason(error)})"
+            failure = f"the bag could not be read again ({describe_error(error)})"
         try:
             for name, frame in todo:
                 if frame.error is None and failure is None:
@@ -374,7 +280,7 @@ class BagInput:
                     except StopIteration:
                         failure = "the bag ended before this message when it was read again"
                     except Exception as error:
-                        failure = f"the bag could not be read to the end again ({_reason(error)})"
+                        failure = f"the bag could not be read to the end again ({describe_error(error)})"
                 if frame.error is not None:
                     yield name, frame
                 elif failure is not None:
@@ -397,7 +303,9 @@ class BagInput:
             try:
                 message = deserialize(frame.data, frame.msgtype)
             except Exception as error:
-                raise FrameError(f"the {frame.msgtype} message cannot be deserialized ({_reason(error)})") from None
+                raise FrameError(
+                    f"the {frame.msgtype} message cannot be deserialized ({describe_error(error)})"
+                ) from None
             return frame_data(message, frame.msgtype, max_pixels, expected_size)
 
         return read

@@ -12,7 +12,7 @@ import time
 import numpy as np
 import pytest
 
-from siwnet.batch import results
+from siwnet.batch import result_writer, results
 from siwnet.commands import infer
 from siwnet.runtime.estimate import Estimate
 
@@ -117,14 +117,14 @@ def test_killed_run_parses_and_resume_completes_it(stop_signal, folder, onnx_mod
 def test_resume_drops_a_partial_last_line_and_retries_errors(tmp_path):
     out = tmp_path / "results.jsonl"
     good = Estimate(0.5, 0.1, 0.33, 0.66, 0.455)
-    with results.ResultWriter(out, "jsonl") as writer:
+    with result_writer.ResultWriter(out, "jsonl") as writer:
         writer.write(results.ResultRow.ok("a.jpg", good))
         writer.write(results.ResultRow.failed("b.jpg", "file not found"))
         writer.write(results.ResultRow.ok("c.jpg", good))
     with open(out, "a") as file:
         file.write('{"image": "d.jpg", "status": "ok", "fric')  # killed during a write
     assert [row["image"] for row in results.read_rows(out, "jsonl")] == ["a.jpg", "b.jpg", "c.jpg"]
-    with results.ResultWriter(out, "jsonl", resume=True) as writer:
+    with result_writer.ResultWriter(out, "jsonl", resume=True) as writer:
         assert writer.done == {"a.jpg", "c.jpg"}
     lines = [json.loads(line) for line in out.read_text().splitlines()]
     assert [line["image"] for line in lines] == ["a.jpg", "c.jpg"]
@@ -134,7 +134,7 @@ def test_resume_drops_a_partial_last_line_and_retries_errors(tmp_path):
 def test_numbers_round_trip_exactly_as_float32(tmp_path):
     values = np.random.default_rng(0).random(200).astype(np.float32)
     out = tmp_path / "r.csv"
-    with results.ResultWriter(out, "csv") as writer:
+    with result_writer.ResultWriter(out, "csv") as writer:
         for index, value in enumerate(values):
             writer.write(results.ResultRow.ok(f"{index}.jpg", Estimate(*(float(value),) * 5)))
     read = [np.float32(row["friction"]) for row in results.read_rows(out, "csv")]

@@ -17,7 +17,7 @@ from pathlib import Path
 import cv2
 import pytest
 
-from siwnet.batch import results
+from siwnet.batch import result_writer, results
 from siwnet.batch.render import render_file_names
 from siwnet.commands import infer
 from siwnet.models import DEFAULT_MODEL
@@ -87,7 +87,7 @@ def test_a_non_utf8_name_is_written_escaped_and_resume_matches_it(run, frame, tm
 def test_csv_cells_never_start_a_formula_and_read_back_unchanged(tmp_path):
     out = tmp_path / "r.csv"
     names = ['=HYPERLINK("http://x")', "+1.jpg", "-2.jpg", "@SUM(A1).jpg", "\t3.jpg", "ok=1.jpg"]
-    with results.ResultWriter(out, "csv") as writer:
+    with result_writer.ResultWriter(out, "csv") as writer:
         for name in names:
             writer.write(results.ResultRow.failed(name, "-- cut short"))
         writer.write(results.ResultRow.ok("=ok.jpg", Estimate(0.5, 0.1, 0.33, 0.66, 0.455)))
@@ -97,7 +97,7 @@ def test_csv_cells_never_start_a_formula_and_read_back_unchanged(tmp_path):
     rows = list(results.read_rows(out, "csv"))
     assert [row["image"] for row in rows] == names + ["=ok.jpg"] and rows[0]["error"] == "-- cut short"
     jsonl = tmp_path / "r.jsonl"
-    with results.ResultWriter(jsonl, "jsonl") as writer:
+    with result_writer.ResultWriter(jsonl, "jsonl") as writer:
         writer.write(results.ResultRow.failed("=a.jpg", "x"))
     assert json.loads(jsonl.read_text())["image"] == "=a.jpg"  # JSONL is not opened as a spreadsheet
 
@@ -151,17 +151,17 @@ def test_a_second_writer_of_the_same_output_is_refused_and_the_first_loses_nothi
 
 def test_an_open_writer_holds_its_lock_through_the_resume_rewrites(tmp_path):
     out = tmp_path / "r.csv"
-    with results.ResultWriter(out, "csv") as writer:
+    with result_writer.ResultWriter(out, "csv") as writer:
         writer.write(results.ResultRow.ok("b.jpg", Estimate(0.5, 0.1, 0.33, 0.66, 0.455)))
-    with results.ResultWriter(out, "csv", resume=True) as writer:
+    with result_writer.ResultWriter(out, "csv", resume=True) as writer:
         assert writer.done == {"b.jpg"}
         writer.write(results.ResultRow.failed("a.jpg", "bad"))
         for _ in range(2):
             with pytest.raises(OutputError):
-                results.ResultWriter(out, "csv")
+                result_writer.ResultWriter(out, "csv")
             writer.sort_rows(["a.jpg", "b.jpg"])  # a new file, renamed into place, locked before
     assert [row[0] for row in csv_rows(out)[1:]] == ["a.jpg", "b.jpg"]
-    results.ResultWriter(out, "csv", resume=True).close()  # free again once closed
+    result_writer.ResultWriter(out, "csv", resume=True).close()  # free again once closed
 
 
 @pytest.mark.parametrize("fmt", ["csv", "jsonl"])
@@ -172,11 +172,11 @@ def test_resume_refuses_a_file_that_is_not_results_of_the_format_and_leaves_it_b
     folder.mkdir()
     shutil.copy(frame, folder / "a.jpg")
     sixty = tmp_path / "old.csv"  # --resume --format jsonl -o old.csv on a 60-row CSV left 3 rows
-    with results.ResultWriter(sixty, "csv") as writer:
+    with result_writer.ResultWriter(sixty, "csv") as writer:
         for index in range(60):
             writer.write(results.ResultRow.ok(f"{index}.jpg", Estimate(0.5, 0.1, 0.33, 0.66, 0.455)))
     jsonl = tmp_path / "old.jsonl"
-    with results.ResultWriter(jsonl, "jsonl") as writer:
+    with result_writer.ResultWriter(jsonl, "jsonl") as writer:
         writer.write(results.ResultRow.ok("0.jpg", Estimate(0.5, 0.1, 0.33, 0.66, 0.455)))
     labels = tmp_path / "labels.csv"  # --resume -o labels.csv wiped a labels file
     labels.write_text("image,grip,timestamp,group\nframes/0001.jpg,0.31,2024-01-01T00:00:00,a\n")

@@ -19,7 +19,8 @@ ALLOWED = {
     "siwnet.runtime": {"siwnet.calibration", "siwnet.models", "siwnet.cameras"},
     "siwnet.labelled": {"siwnet.runtime", "siwnet.calibration"},
     "siwnet.training": {"siwnet.labelled", "siwnet.runtime", "siwnet.calibration"},
-    "siwnet.export": {"siwnet.training", "siwnet.labelled", "siwnet.runtime", "siwnet.calibration"},
+    # synth: the int8 gate asks its held-out frames for every road state and lighting synth draws.
+    "siwnet.export": {"siwnet.training", "siwnet.labelled", "siwnet.runtime", "siwnet.calibration", "siwnet.synth"},
     "siwnet.synth": {"siwnet.calibration", "siwnet.runtime"},
     # The applications of the core: the siwnet-infer run, the profiler, the live stream, the fleet job.
     "siwnet.batch": {"siwnet.labelled", "siwnet.runtime", "siwnet.calibration"},

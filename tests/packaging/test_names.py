@@ -32,9 +32,10 @@ def docstrings(tree: ast.AST) -> set[int]:
     return found
 
 
-def test_the_runtime_is_the_core_of_at_most_14_modules():
+def test_the_runtime_is_the_core_of_at_most_15_modules():
+    # 15: the wheel tracks' outputs (track_outputs.py) joined the estimator core.
     modules = sorted(path.name for path in (REPO / "runtime").glob("*.py"))
-    assert len(modules) <= 14, modules
+    assert len(modules) <= 15, modules
     assert {"estimator.py", "estimate.py", "session.py", "frames.py"} <= set(modules)
 
 

@@ -68,7 +68,10 @@ def test_stderr_holds_exactly_siwnet_infers_line(build, code, words, contract_mo
         timeout=120,
     )
     assert result.returncode == code
-    assert result.stderr.count("\n") == 1 and result.stderr.startswith("siwnet-infer: ") and words in result.stderr
+    # The line that says the self-test was skipped, then siwnet-infer's own line, and nothing else.
+    note, line = result.stderr.splitlines(keepends=True)
+    assert note.startswith("siwnet-infer: --skip-self-test:")
+    assert line.startswith("siwnet-infer: ") and line.endswith("\n") and words in line
     assert "\x1b[" not in result.stderr and "[E:onnxruntime" not in result.stderr
     if code == 1:
         assert "inference failed" in output.read_text() and "Reshape" in output.read_text()

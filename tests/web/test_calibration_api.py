@@ -15,7 +15,7 @@ from siwnet.calibration.create import calibration_from_points
 from siwnet.calibration.reading import load_calibration
 from siwnet.calibration.warp import BevWarp
 from siwnet.cameras import DEFAULT_CAMERA
-from siwnet.commands.calibrate import summary
+from siwnet.commands.calibration_summary import summary
 from siwnet.runtime.frames import decode_frame
 from siwnet.web.calibration_editor import CalibrationEditor
 from siwnet.web.calibration_server import calibration_server
