@@ -11,6 +11,7 @@ from siwnet.commands.output_path import check_output_path, write_failure
 from siwnet.export import ExportError
 from siwnet.export.activation_frames import load_activation_frames
 from siwnet.export.conformal_scale import fit_sigma_scale
+from siwnet.export.drift import HeldOutFramesError
 from siwnet.export.onnx_export import export_onnx
 from siwnet.export.quantize import QUANTIZATION_BY_ACTIVATIONS, export_int8
 from siwnet.labelled.labels import LabelsError
@@ -106,6 +107,9 @@ def main(argv: list[str], prog: str = "siwnet export") -> int:
                 args.activations or "uint8",
             )
         report = export_onnx(checkpoint, args.output, args.interval_level, sigma_scale)
+    except HeldOutFramesError as error:
+        print(f"{prog}: {error}; with --held-out-frames CSV they come from a set of their own", file=sys.stderr)
+        return 2
     except (CheckpointError, ExportError, LabelsError, FrameError, OutputError, ValueError) as error:
         print(f"{prog}: {error}", file=sys.stderr)
         return 2
