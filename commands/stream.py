@@ -216,7 +216,7 @@ def _run(args: argparse.Namespace, prog: str) -> int:
     outputs = []
     try:
         if is_csv_output(args.output):
-            outputs.append(CsvRecordOutput(args.output))
+            outputs.append(CsvRecordOutput(args.output, self_test_skipped=args.skip_self_test))
         elif not mcap:
             outputs.append(JsonLinesOutput(None if args.output in (None, Path("-")) else args.output))
         if args.udp:

@@ -3,6 +3,8 @@
 The same file handling as the JSON lines (stream/records.py): appended to, one write call per
 whole row, flushed at once and fsynced once a second. A file that is not empty is appended to
 only when its first line is this header; anything else is refused and left as it was.
+A run whose model skipped its self-test appends one column, `self_test` (`skipped` in every
+row), as siwnet-infer's CSV does; a file of the other kind is refused.
 """
 
 from __future__ import annotations
@@ -36,39 +38,50 @@ CSV_FIELDS = (
     "error",
 )
 HEADER = ",".join(CSV_FIELDS) + "\n"
+SKIPPED_FIELDS = (*CSV_FIELDS, "self_test")  # a run whose model's self-test was skipped
 
 
 def is_csv_output(path: Path | None) -> bool:
     return path is not None and path.suffix.lower() == ".csv"
 
 
-def csv_row(record: StreamRecord) -> str:
+def csv_row(record: StreamRecord, fields: tuple[str, ...] = CSV_FIELDS) -> str:
     """One CSV line; null fields are empty, the error text quoted where it needs to be."""
     values = record.as_dict()
     text = io.StringIO()
-    csv.writer(text, lineterminator="\n").writerow("" if values[name] is None else values[name] for name in CSV_FIELDS)
+    csv.writer(text, lineterminator="\n").writerow("" if values.get(name) is None else values[name] for name in fields)
     return text.getvalue()
 
 
 class CsvRecordOutput(JsonLinesOutput):
     """Records as CSV rows to a file, with a header row when the file is new."""
 
+    def __init__(self, path: Path | None, self_test_skipped: bool = False):
+        self.fields = SKIPPED_FIELDS if self_test_skipped else CSV_FIELDS
+        self.header = ",".join(self.fields) + "\n"
+        super().__init__(path)
+
     def _check_existing(self, path: Path) -> bool:
         with open(path, "rb") as file:
             first = file.readline(MAX_RECORD_LINE + 1)
             if not first:
                 return False
-            if first.decode("utf-8", "replace") != HEADER:
+            if first.decode("utf-8", "replace") != self.header:
+                other = {
+                    HEADER: "whose model passed its self-test",
+                    ",".join(SKIPPED_FIELDS) + "\n": "whose model skipped its self-test",
+                }.get(first.decode("utf-8", "replace"))
                 raise OutputError(
-                    f"{path} is not a siwnet-stream CSV record file (its first line is not the "
-                    "record header); it is left as it was: give another output file"
+                    f"{path} is not a siwnet-stream CSV record file of this kind (its first line is not "
+                    f"the record header{'' if other is None else ': it holds the records of a run ' + other}); "
+                    "it is left as it was: give another output file"
                 )
             file.seek(-1, os.SEEK_END)
             return file.read(1) != b"\n"
 
     def _begin(self, descriptor: int) -> None:
         if os.fstat(descriptor).st_size == 0:  # a new file, or a pipe or terminal
-            os.write(descriptor, HEADER.encode("ascii"))
+            os.write(descriptor, self.header.encode("ascii"))
 
     def _line(self, record: StreamRecord) -> str:
-        return csv_row(record)
+        return csv_row(record, self.fields)

@@ -90,6 +90,14 @@ def test_siwnet_stream_marks_every_record(frames, tmp_path):
     checked = tmp_path / "checked.jsonl"
     assert run(BIN / "siwnet-stream", video, "--int8", "--every-frame", "-o", checked, "-q").returncode == 0
     assert all("self_test" not in json.loads(line) for line in checked.read_text().splitlines())
+    # CSV records: a self_test column in the skipped run only, and a file of the other kind refused.
+    rows = tmp_path / "records.csv"
+    assert run(BIN / "siwnet-stream", video, "--int8", "--every-frame", "-o", rows, "--skip-self-test").returncode == 0
+    table = list(csv.DictReader(rows.open()))
+    assert len(table) == 8 and all(row["self_test"] == "skipped" for row in table)
+    before = rows.read_bytes()
+    done = run(BIN / "siwnet-stream", video, "--int8", "--every-frame", "-o", rows, "-q")
+    assert done.returncode == 2 and "skipped its self-test" in done.stderr and rows.read_bytes() == before
 
 
 @pytest.mark.slow
