@@ -85,7 +85,10 @@ class Recipe:
     pixel_stem: bool = True  # the network takes pixel codes, its stem U8U8 (module docstring)
     stem_weights: str = "uint8"  # with pixel_stem and uint8 activations: "uint8" (U8U8) or "int8" (U8S8)
     half_range_input: bool = False  # without pixel_stem: the normalised input on 7 bits (the earlier recipe)
-    stem_symmetric: bool = False  # uint8 stem weights: a zero point per channel (False) or 128 in all (True)
+    # uint8 stem weights: 128 the zero point of every channel (True), or one per channel (False: less drift,
+    # but onnxruntime before 1.32 refuses a per-channel weight zero point in QLinearConv: "zero point of
+    # per-channel filter must be same", measured on 1.15-1.26).
+    stem_symmetric: bool = True
 
 
 def network_inputs(pre: onnx.ModelProto, bevs: np.ndarray, batch: int = ACTIVATION_BATCH):
@@ -152,8 +155,8 @@ def input_overrides(pre: onnx.ModelProto, prepared: onnx.ModelProto, recipe: Rec
 
     Pixel stem: the input with scale 1 and the zero point of pixel 0, so its codes are the
     pixel values; the stem's weights uint8 per output channel, each channel with its own
-    range and zero point (about three times less drift than symmetric ones on the bundled
-    model: benchmarks/README.md)."""
+    scale and the zero point 128 (Recipe.stem_symmetric: what every onnxruntime release opens;
+    a zero point per channel drifts less but runs only on the newest: benchmarks/README.md)."""
     if not recipe.pixel_stem:
         return {NETWORK_INPUT: [half_range(pre)]} if recipe.half_range_input else {}
     zero_point = {"uint8": np.array(0, np.uint8), "int8": np.array(-128, np.int8)}[recipe.activations]
