@@ -43,6 +43,7 @@ class FrameResult:
     infer_seconds: float = 0.0  # this frame's share of its batch's model run
     frame: np.ndarray | None = None  # kept only when asked for (rendering)
     bev: np.ndarray | None = None
+    picture_scale: float = 1.0  # the sigma scale of the frame's picture-quality band (siwnet.picture_quality)
 
     @property
     def ok(self) -> bool:
@@ -157,9 +158,9 @@ def _prepare(
         out = None if keep_frame else _decode_buffer(estimator)
         data = read(result.path if source is None else source)
         if isinstance(data, np.ndarray):  # a raw image message of a bag comes decoded
-            frame = estimator.check(data, None)
+            frame, result.picture_scale = estimator.check_frame(data, None)
         else:
-            frame = estimator.check(estimator.decode(data, out=out), data)
+            frame, result.picture_scale = estimator.check_frame(estimator.decode(data, out=out), data)
         bev = estimator.warp(frame)
     except ValueError as error:  # FrameError: the reason is for the user
         result.error = str(error)
@@ -179,7 +180,9 @@ def _estimate(
     watching = frame_timeout.run(len(batch)) if frame_timeout is not None else contextlib.nullcontext()
     with watching as watch:
         try:
-            estimates = estimator.estimate_bevs(bevs, None if watch is None else watch.options)
+            estimates = estimator.estimate_bevs(
+                bevs, None if watch is None else watch.options, [result.picture_scale for result in batch]
+            )
         except ModelOutputError as error:  # outputs that cannot be matched to the frames
             for result in batch:
                 result.error = str(error)

@@ -137,7 +137,7 @@ def write_bevs(path: Path, frames: Path, calib: Path) -> None:
 
     estimator = FrictionEstimator(REPO / "models" / "siwnet-demo.onnx", calib)
     paths = sorted(p for p in frames.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
-    np.save(path, np.stack([estimator.load_bev(p) for p in paths]))
+    np.save(path, np.stack([estimator.load_bev(p)[0] for p in paths]))
 
 
 def worker(args) -> int:

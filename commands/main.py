@@ -48,11 +48,16 @@ COMMANDS = {
         "put the camera's warp into the model: one ONNX file, frame in, friction out",
         True,
     ),
+    "picture-bands": (
+        "siwnet.commands.picture_bands",
+        "fit a model's picture-quality bands: wider intervals, or refusals, for hazy and dim pictures",
+        True,
+    ),
     "import-reference": ("siwnet.commands.import_reference", "convert the reference implementation's .pth files", True),
 }
 
 # Commands that need less than the whole [train] extra.
-EXTRA_OF = {"bake": "bake"}
+EXTRA_OF = {"bake": "bake", "picture-bands": "bake"}
 TRAIN_PACKAGES = {"torch", "onnx", "onnxscript", "onnxruntime.quantization"}
 
 

@@ -33,11 +33,12 @@ def changes(model: str, quality: int) -> list[float | None]:
         for suffix, parameters in ((".png", []), (".jpg", [cv2.IMWRITE_JPEG_QUALITY, quality])):
             data = cv2.imencode(suffix, image, parameters)[1].tobytes()
             try:
-                bev = estimator.warp(estimator.check(estimator.decode(data), data))
+                frame, scale = estimator.check_frame(estimator.decode(data), data)
+                bev = estimator.warp(frame)
             except UnusableFrameError:
                 values.append(None)
                 continue
-            values.append(float(estimator.estimate_bevs(bev[None]).friction[0]))
+            values.append(float(estimator.estimate_bevs(bev[None], picture_scales=[scale]).friction[0]))
         out.append(None if None in values else abs(values[0] - values[1]))
     return out
 

@@ -52,10 +52,12 @@ def predict(estimator: FrictionEstimator, labels: Labels, batch_size: int = 8) -
     scored, refused = [], []
     frames = labels.frames
     for start in range(0, len(frames), batch_size):
-        chosen, bevs = [], []
+        chosen, bevs, scales = [], [], []
         for frame in frames[start : start + batch_size]:
             try:
-                bevs.append(estimator.load_bev(frame.image))
+                bev, scale = estimator.load_bev(frame.image)
+                bevs.append(bev)
+                scales.append(scale)
             except UnusableFrameError as error:
                 refused.append(f"{frame.image}: {error}")
                 continue
@@ -64,7 +66,7 @@ def predict(estimator: FrictionEstimator, labels: Labels, batch_size: int = 8) -
             chosen.append(frame)
         if not chosen:
             continue
-        estimates = estimator.estimate_bevs(np.stack(bevs))
+        estimates = estimator.estimate_bevs(np.stack(bevs), picture_scales=scales)
         for index, frame in enumerate(chosen):
             # Scores of values the contract rules out would mean nothing.
             if (problem := estimates[index].problem) is not None:

@@ -112,8 +112,8 @@ def run(
     for number, labelled_frame in enumerate(labelled):
         try:
             data = frames.read_frame_bytes(labelled_frame.image)
-            frame = estimator.check(estimator.decode(data), data)
-            bevs, kept = [estimator.warp(frame).copy()], [CLEAN]
+            frame, scale = estimator.check_frame(estimator.decode(data), data)
+            bevs, scales, kept = [estimator.warp(frame).copy()], [scale], [CLEAN]
         except UnusableFrameError:
             clean_refused += 1
             continue
@@ -124,14 +124,15 @@ def run(
         for corruption in chosen:
             changed = corruptions.corrupt(frame, corruption, _rng(seed, number, corruption))
             try:
-                estimator.check(changed)
+                _, scale = estimator.check_frame(changed)
             except UnusableFrameError as error:
                 outputs[corruption].refused += 1
                 refusals.setdefault(corruption.label, str(error))
                 continue
             bevs.append(estimator.warp(changed).copy())
+            scales.append(scale)
             kept.append(corruption)
-        estimates = estimator.estimate_bevs(np.stack(bevs))
+        estimates = estimator.estimate_bevs(np.stack(bevs), picture_scales=scales)
         clean_index = len(outputs[CLEAN].friction)
         for index, corruption in enumerate(kept):
             out = outputs[corruption]

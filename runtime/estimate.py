@@ -9,6 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from siwnet.model_contract import output_problem
+from siwnet.runtime import truncnorm
 
 NUMBER_FIELDS = ("friction", "sigma", "lower", "upper", "grip")
 
@@ -52,6 +53,28 @@ class Estimates:
 
     def __len__(self) -> int:
         return len(self.friction)
+
+    def with_sigma_scaled(self, scales: np.ndarray, level: float) -> Estimates:
+        """These results with each row's sigma times its scale and the `level` interval recomputed from it
+        (the closed-form truncated-normal HDI the graph computes, here in float64); rows of scale 1 as
+        they are, friction and grip always. The tracks' rows take the same scales (siwnet.picture_quality)."""
+        scales = np.asarray(scales, np.float64)
+        rows = scales != 1.0
+        if not rows.any():
+            return self
+        sigma = self.sigma.astype(np.float64) * np.where(rows, scales, 1.0)
+        lower, upper = truncnorm.hdi(self.friction.astype(np.float64), sigma, level)
+        tracks = None
+        if self.tracks is not None:
+            tracks = {name: track.with_sigma_scaled(scales, level) for name, track in self.tracks.items()}
+        return Estimates(
+            self.friction,
+            np.where(rows, sigma, self.sigma).astype(np.float32),
+            np.where(rows, lower, self.lower).astype(np.float32),
+            np.where(rows, upper, self.upper).astype(np.float32),
+            self.grip,
+            tracks,
+        )
 
     def __getitem__(self, index: int) -> Estimate:
         tracks = None if self.tracks is None else {name: track[index] for name, track in self.tracks.items()}

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import threading
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import onnxruntime as ort
@@ -41,6 +42,7 @@ from siwnet.model_contract import (
     read_baked_contract,
     read_contract,
 )
+from siwnet.picture_quality import PictureBand, band_of, read_bands
 from siwnet.runtime import baked_frames, frames
 from siwnet.runtime.estimate import Estimate, Estimates
 from siwnet.runtime.frame_checks import FrameChecks, UnusableFrameError
@@ -134,6 +136,9 @@ class FrictionEstimator:
             self.contract = read_contract(self.session, str(self.model_path))
             if calibration is None and fallback_refused is not None:
                 raise fallback_refused  # a plain model needs the camera it falls back to: refused before it runs
+        self.picture_bands: tuple[PictureBand, ...] = read_bands(
+            self.session.get_modelmeta().custom_metadata_map, self.contract.interval_level, str(self.model_path)
+        )
         self.self_tested = self_test  # False: the outputs say so (--skip-self-test), their numbers unchecked here
         if self_test:
             check_model(
@@ -200,10 +205,23 @@ class FrictionEstimator:
         return frames.decode_frame(data, self.reduction, self.max_pixels, header, out)
 
     def check(self, frame: np.ndarray, data: bytes | None = None) -> np.ndarray:
-        """The decoded frame itself, or UnusableFrameError when it shows no usable road or carries
-        damage the decoder did not report (frame_checks.py). data: the bytes it was decoded from."""
-        self.checks.check(frame, data)
-        return frame
+        """The decoded frame itself, or UnusableFrameError when it shows no usable road, carries
+        damage the decoder did not report (frame_checks.py) or lies in a picture-quality band the
+        model refuses (siwnet.picture_quality). data: the bytes it was decoded from."""
+        return self.check_frame(frame, data)[0]
+
+    def check_frame(self, frame: np.ndarray, data: bytes | None = None) -> tuple[np.ndarray, float]:
+        """check's frame and its picture's sigma scale (1.0 outside the model's picture-quality bands),
+        to hand to estimate_bevs with the frame's BEV."""
+        measures = self.checks.check(frame, data)
+        if measures is None or not self.picture_bands:
+            return frame, 1.0
+        band = band_of(self.picture_bands, measures)
+        if band is None:
+            return frame, 1.0
+        if band.scale is None:
+            raise UnusableFrameError(band.refusal)
+        return frame, band.scale
 
     @property
     def decode_shape(self) -> tuple[int, int, int] | None:
@@ -241,17 +259,22 @@ class FrictionEstimator:
                 self._shown_warp = BevWarp(calibration, antialias="anti-aliased" in self.baked.warp)
             return baked_frames.bev_to_show(frame, self.baked, self._shown_warp)
 
-    def load_bev(self, path: str | Path) -> np.ndarray:
-        """Read, decode, check and warp one frame file (FrameError with a reason)."""
+    def load_bev(self, path: str | Path) -> tuple[np.ndarray, float]:
+        """Read, decode, check and warp one frame file: its BEV and picture sigma scale (FrameError with a reason)."""
         data = frames.read_frame_bytes(path)
-        return self.warp(self.check(self.decode(data), data))
+        frame, scale = self.check_frame(self.decode(data), data)
+        return self.warp(frame), scale
 
-    def estimate_bevs(self, bevs: np.ndarray, run_options: ort.RunOptions | None = None) -> Estimates:
+    def estimate_bevs(
+        self, bevs: np.ndarray, run_options: ort.RunOptions | None = None, picture_scales: Any = None
+    ) -> Estimates:
         """Run the model on a uint8 batch [N, S, S, 3] of BGR BEVs.
 
         ModelOutputError when an output is not of shape [N]; each frame's values are checked
         by its Estimate (`problem`). run_options: an onnxruntime RunOptions, whose `terminate`
-        flag another thread may set to abort this run (the frame time limit).
+        flag another thread may set to abort this run (the frame time limit). picture_scales:
+        each frame's sigma scale from check_frame ([N]; None: the graph's interval as it is,
+        for BEV images and timing).
         """
         bevs = np.ascontiguousarray(bevs, dtype=np.uint8)
         if self.baked is not None:
@@ -264,14 +287,19 @@ class FrictionEstimator:
         friction, sigma, lower, upper = (np.asarray(o, dtype=np.float32) for o in outputs[:4])
         grip = self.contract.grip_from_friction(friction.astype(np.float64))
         tracks = None if self.tracks is None else track_estimates(outputs[4:], self.contract, len(bevs))
-        return Estimates(friction, sigma, lower, upper, grip, tracks)
+        estimates = Estimates(friction, sigma, lower, upper, grip, tracks)
+        if picture_scales is None:
+            return estimates
+        return estimates.with_sigma_scaled(np.broadcast_to(picture_scales, (len(bevs),)), self.contract.interval_level)
 
     def estimate(self, frame: np.ndarray) -> Estimate:
-        """Friction, sigma, interval and grip for one BGR frame of the calibrated camera."""
-        return self.estimate_bevs(self.warp(frame)[None])[0]
+        """Friction, sigma, interval and grip for one BGR frame of the calibrated camera, checked."""
+        frame, scale = self.check_frame(frame)
+        return self.estimate_bevs(self.warp(frame)[None], picture_scales=[scale])[0]
 
     def estimate_file(self, path: str | Path) -> Estimate:
-        return self.estimate_bevs(self.load_bev(path)[None])[0]
+        bev, scale = self.load_bev(path)
+        return self.estimate_bevs(bev[None], picture_scales=[scale])[0]
 
 
 def open_model(path: Path, settings: SessionSettings, provider: str, data: bytes | None = None) -> ort.InferenceSession:

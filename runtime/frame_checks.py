@@ -155,21 +155,21 @@ class FrameChecks:
             plan = self._plans[key] = _Plan(self.calibration, *key)
         return plan
 
-    def check(self, frame: np.ndarray, data: bytes | None = None) -> None:
-        """UnusableFrameError when the decoded BGR frame shows no usable road or carries scan damage.
+    def check(self, frame: np.ndarray, data: bytes | None = None) -> dict[str, float] | None:
+        """UnusableFrameError when the decoded BGR frame shows no usable road or carries scan damage;
+        else the frame's scene measures (scene_measures), None for BEV images, which have no scene.
 
         data: the frame file's bytes, where the frame was decoded from them (the scan damage
         check needs the JPEG's block layout; without it only the road view is checked).
         """
         plan = self._plan(frame)
         check_road_view(frame, plan.roi_samples, plan.frame_samples)
-        if plan.scene_samples is not None:
-            check_scene(frame, plan.scene_samples)
+        measures = None if plan.scene_samples is None else check_scene(frame, plan.scene_samples)
         if data is None:
-            return
+            return measures
         mcu = jpeg_mcu_size(data)
         if mcu is None:
-            return
+            return measures
         full_width = frame.shape[1] if self.calibration is None else self.calibration.image_width
         reduction = max(1, round(full_width / frame.shape[1]))
         scores = scan_damage_scores(frame[: plan.last_row], mcu[0] // reduction, mcu[1] // reduction)
@@ -178,6 +178,7 @@ class FrameChecks:
                 "damaged JPEG data the decoder did not report: from one block on, the rest of the picture is "
                 "shifted in brightness or colour (a bit error in storage or transfer); the frame was not used"
             )
+        return measures
 
 
 def road_view_measures(frame: np.ndarray, samples: np.ndarray) -> dict[str, float]:
@@ -211,8 +212,9 @@ def scene_measures(frame: np.ndarray, samples: np.ndarray) -> dict[str, float]:
     return {"darkest": darkest, "brightest": brightest, "range": brightest - darkest}
 
 
-def check_scene(frame: np.ndarray, samples: np.ndarray) -> None:
-    """UnusableFrameError when the whole picture is too dark or has no contrast to read the road from."""
+def check_scene(frame: np.ndarray, samples: np.ndarray) -> dict[str, float]:
+    """The scene measures, or UnusableFrameError when the whole picture is too dark or has no contrast
+    to read the road from."""
     measures = scene_measures(frame, samples)
     if measures["brightest"] < MIN_SCENE_BRIGHTEST:
         raise UnusableFrameError(
@@ -223,6 +225,7 @@ def check_scene(frame: np.ndarray, samples: np.ndarray) -> None:
         raise UnusableFrameError(
             "no contrast: fog or a covered lens (the whole picture is one haze of brightness); the frame was not used"
         )
+    return measures
 
 
 def _view_problem(measures: dict[str, float]) -> str | None:

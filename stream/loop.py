@@ -197,8 +197,10 @@ def estimate_frame(estimator: FrictionEstimator, frame: CapturedFrame) -> Estima
     when it cannot be used, including a model output that is not a number."""
     if frame.error is not None:
         raise ValueError(frame.error)
-    image = estimator.check(frame.image if frame.image is not None else estimator.decode(frame.data), frame.data)
-    estimate = estimator.estimate_bevs(estimator.warp(image)[None])[0]
+    image, scale = estimator.check_frame(
+        frame.image if frame.image is not None else estimator.decode(frame.data), frame.data
+    )
+    estimate = estimator.estimate_bevs(estimator.warp(image)[None], picture_scales=[scale])[0]
     if estimate.problem is not None:
         raise ValueError(f"the model's output cannot be used: {estimate.problem}")
     return estimate

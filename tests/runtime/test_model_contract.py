@@ -75,8 +75,8 @@ def test_a_conforming_model_is_accepted_and_its_metadata_used(tiny_model, tmp_pa
     estimator = FrictionEstimator(tiny_model(tmp_path / "good.onnx"), small_camera_path)
     assert estimator.contract.input_size == 324 and estimator.contract.grip_range == (0.09, 0.82)
     assert estimator.contract.interval_level == 0.9 and estimator.contract.quantization == "none"
-    frame = np.full((288, 480, 3), 102, np.uint8)
-    estimate = estimator.estimate(frame)
+    frame = np.full((288, 480, 3), 102, np.uint8)  # uniform: the frame checks would refuse it, so unchecked
+    estimate = estimator.estimate_bevs(estimator.warp(frame)[None])[0]
     assert estimate.friction == pytest.approx(0.4, abs=1e-6)
     assert (estimate.lower, estimate.upper) == pytest.approx((0.3, 0.5), abs=1e-6)
     assert estimate.grip == pytest.approx(0.09 + 0.4 * 0.73, abs=1e-6)

@@ -1,0 +1,155 @@
+"""Fitting a model's picture-quality bands (siwnet.picture_quality) on a labelled set of camera frames.
+
+Each frame of the fitting set is run clean and once degraded by each kind of DEGRADATIONS,
+its severity drawn uniformly (low light: log-uniformly) from the kind's range with a
+generator seeded by (seed, frame, kind), on the full frame before the warp as a camera
+degrades it (siwnet.labelled.corruptions). Each measure's bands run between edges: from the
+frame checks' refusal limit to the first edge, and so on. Every version the frame checks
+accept and whose scene measure lies in a band is one of that band's fitting frames. A band's scale
+is the split-conformal rank ceil((n + 1) * level) of its frames' smallest covering scales
+(siwnet.labelled.metrics), relative to the sigma the model already gives (its graph's own
+conformal scale included); never below 1, so a band only widens. A band whose rank falls on a
+frame no scale up to MAX_SCALE covers becomes a refusal.
+
+The versions of one frame are not independent of each other, so the set should hold many
+scenes (one frame per drive) rather than many frames of a few.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import onnx
+
+from siwnet.export import ExportError
+from siwnet.labelled import corruptions, metrics
+from siwnet.labelled.corruptions import Corruption
+from siwnet.labelled.labels import Labels
+from siwnet.picture_quality import MAX_SCALE, PICTURE_BANDS_KEY, PictureBand, bands_metadata
+from siwnet.regular_files import replacing
+from siwnet.runtime import frames
+from siwnet.runtime.estimator import FrictionEstimator, UnusableFrameError
+from siwnet.runtime.frame_checks import MIN_SCENE_BRIGHTEST, MIN_SCENE_RANGE
+
+# Kind -> (low, high) severity drawn per frame: the degradations the bands answer for.
+DEGRADATIONS: dict[str, tuple[float, float]] = {"fog": (0.2, 0.8), "low-light": (0.15, 0.6), "blur": (1.5, 4.0)}
+# Where each measure's bands end, 8-bit luma (benchmarks/README.md, Picture-quality bands): the
+# last edge below nearly every clear frame (range from 85, brightest from 157 on synthetic frames).
+DEFAULT_EDGES = {"range": (80.0, 100.0), "brightest": (135.0, 160.0)}
+REFUSAL_LIMITS = {"range": MIN_SCENE_RANGE, "brightest": MIN_SCENE_BRIGHTEST}  # where the frame checks refuse
+
+
+@dataclass
+class BandFit:
+    """What fitting found: the bands, and per band the covering scales of its frames."""
+
+    bands: tuple[PictureBand, ...]
+    frames: int  # fitting-set frames the checks accepted clean
+    refused_clean: int
+    versions: dict[str, int] = field(default_factory=dict)  # kind -> versions the checks accepted
+    refused_versions: dict[str, int] = field(default_factory=dict)  # kind -> versions the checks refused
+
+
+def _severity(kind: str, rng: np.random.Generator) -> float:
+    low, high = DEGRADATIONS[kind]
+    if kind == "low-light":  # a gain: equal steps in its logarithm
+        return float(math.exp(rng.uniform(math.log(low), math.log(high))))
+    return float(rng.uniform(low, high))
+
+
+def fit(
+    estimator: FrictionEstimator,
+    labels: Labels,
+    edges: dict[str, tuple[float, ...]] | None = None,
+    seed: int = 0,
+    progress: Callable[[int, int], None] | None = None,
+) -> BandFit:
+    """The bands for this model (its own bands, if any, are not used while fitting)."""
+    spans = band_spans(DEFAULT_EDGES if edges is None else edges)
+    if estimator.calibration is None or estimator.baked is not None:
+        raise ExportError("picture bands are fitted on camera frames: give the frames' camera file and a plain model")
+    level = estimator.contract.interval_level
+    members: list[list[tuple[float, float, float]]] = [[] for _ in spans]  # (target, friction, sigma)
+    result = BandFit((), 0, 0, {k: 0 for k in DEGRADATIONS}, {k: 0 for k in DEGRADATIONS})
+    for number, labelled in enumerate(labels.frames):
+        data = frames.read_frame_bytes(labelled.image)
+        frame = estimator.decode(data)
+        try:
+            measures = estimator.checks.check(frame, data)
+        except UnusableFrameError:
+            result.refused_clean += 1
+            continue
+        result.frames += 1
+        versions, bevs = [measures], [estimator.warp(frame).copy()]
+        for index, kind in enumerate(DEGRADATIONS):
+            rng = np.random.default_rng([seed, number, index])
+            changed = corruptions.corrupt(frame, Corruption(kind, _severity(kind, rng)), rng)
+            try:
+                versions.append(estimator.checks.check(changed))
+            except UnusableFrameError:
+                result.refused_versions[kind] += 1
+                continue
+            result.versions[kind] += 1
+            bevs.append(estimator.warp(changed).copy())
+        estimates = estimator.estimate_bevs(np.stack(bevs))
+        for row, scene in enumerate(versions):
+            assert scene is not None  # camera frames always have scene measures
+            for index, (measure, above, below) in enumerate(spans):
+                if above <= scene[measure] < below:
+                    members[index].append(
+                        (labelled.friction, float(estimates.friction[row]), float(estimates.sigma[row]))
+                    )
+        if progress is not None:
+            progress(number + 1, len(labels.frames))
+    result.bands = tuple(_band(span, found, level) for span, found in zip(spans, members))
+    return result
+
+
+def band_spans(edges: dict[str, tuple[float, ...]]) -> list[tuple[str, float, float]]:
+    """(measure, above, below) of each band: from the frame checks' refusal limit up through the edges."""
+    spans = []
+    for measure, ends in edges.items():
+        start = REFUSAL_LIMITS[measure]
+        if list(ends) != sorted(set(ends)) or not ends or ends[0] <= start or ends[-1] > 255:
+            raise ExportError(
+                f"band edges of {measure} {', '.join(f'{e:g}' for e in ends)}: expected rising levels "
+                f"above the frame checks' limit {start:g} and at most 255"
+            )
+        for above, below in zip((start, *ends[:-1]), ends):
+            spans.append((measure, float(above), float(below)))
+    return spans
+
+
+def _band(span: tuple[str, float, float], members: list[tuple[float, float, float]], level: float) -> PictureBand:
+    measure, above, below = span
+    needed = metrics.conformal_set_size(level)
+    if len(members) < needed:
+        raise ExportError(
+            f"only {len(members)} fitting frames fell in the band of {measure} {above:g}-{below:g}, too few for "
+            f"a {level:g} conformal scale (at least {needed}): use a larger fitting set or other band edges"
+        )
+    target, friction, sigma = (np.array(column) for column in zip(*members))
+    scales = np.sort(metrics.covering_scales(target, friction, sigma, level, high=MAX_SCALE))
+    rank = metrics.conformal_rank(len(scales), level)
+    scale = float(scales[rank - 1])
+    if not math.isfinite(scale):
+        return PictureBand(measure, above, below, None, len(scales), 0)
+    return PictureBand(measure, above, below, max(1.0, math.ceil(scale * 1e4) / 1e4), len(scales), rank)
+
+
+def write_bands(model_path: str | os.PathLike, bands: tuple[PictureBand, ...], level: float, output: str | os.PathLike):
+    """A copy of the model with the bands in its metadata (any earlier bands replaced); atomic write."""
+    model = onnx.load(str(model_path))
+    for prop in list(model.metadata_props):
+        if prop.key == PICTURE_BANDS_KEY:
+            model.metadata_props.remove(prop)
+    model.metadata_props.add(key=PICTURE_BANDS_KEY, value=bands_metadata(bands, level))
+    path = Path(output)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with replacing(path) as file:
+        file.write(model.SerializeToString())
