@@ -178,6 +178,15 @@ def _open_source(args: argparse.Namespace, estimator):
     return BagSource(bag, estimator.max_pixels, size)
 
 
+def _can_output(args: argparse.Namespace, estimator) -> CanOutput:
+    tracks = estimator.tracks is not None  # SIWNET_FRICTION_TRACKS only in a run that reports tracks
+    if tracks and args.can_tracks_data_id == args.can_data_id:
+        raise UsageError(
+            f"--can-data-id and --can-tracks-data-id are both {args.can_data_id:#06x}: give each message its own"
+        )
+    return CanOutput(args.can, args.can_interface, args.can_data_id, tracks, args.can_tracks_data_id)
+
+
 def _mcap_output(args: argparse.Namespace, estimator, source):
     from siwnet.ros.mcap_output import McapFile, McapRecordOutput
 
@@ -225,7 +234,7 @@ def _run(args: argparse.Namespace, prog: str) -> int:
             except ValueError as error:
                 raise UsageError(f"--udp {error}") from None
         if args.can:
-            outputs.append(CanOutput(args.can, args.can_interface, args.can_data_id))
+            outputs.append(_can_output(args, estimator))
         if (someip := someip_output(args)) is not None:
             outputs.append(someip)
         if args.ros2:

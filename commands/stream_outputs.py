@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from siwnet.stream.can_output import DEFAULT_DATA_ID, check_data_id
+from siwnet.stream.can_output import DEFAULT_DATA_ID, DEFAULT_TRACKS_DATA_ID, check_data_id
 from siwnet.stream.someip_output import DEFAULT_DAEMON_SOCKET, SomeIpIds, SomeIpOutput, check_id
 
 
@@ -18,6 +18,14 @@ def add_vehicle_outputs(parser: argparse.ArgumentParser) -> None:
         metavar="ID",
         help="AUTOSAR E2E Profile 1 data ID of the --can frames, e.g. 0x3A0 "
         f"(default {DEFAULT_DATA_ID:#06x}, as stream/siwnet.dbc gives it)",
+    )
+    parser.add_argument(
+        "--can-tracks-data-id",
+        type=_data_id,
+        default=DEFAULT_TRACKS_DATA_ID,
+        metavar="ID",
+        help="E2E data ID of the per-wheel-track --can frames, sent when the model and camera file have "
+        f"tracks (default {DEFAULT_TRACKS_DATA_ID:#06x})",
     )
     parser.add_argument(
         "--someip",

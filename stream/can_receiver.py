@@ -1,11 +1,12 @@
-"""The receiving ECU's side of SIWNET_FRICTION: the E2E Profile 1 check and its counter state machine.
+"""The receiving ECU's side of SIWNET_FRICTION and SIWNET_FRICTION_TRACKS: the E2E Profile 1 check
+with its counter state machine, and the signals decoded.
 
 autosar-e2e's `e2e_p01_check` says whether one frame's CRC (over the data ID and the data)
 and counter value are valid; whether frames were repeated or lost needs the previous
 counter, which this receiver keeps, with the statuses of AUTOSAR's E2E_P01CheckStatusType:
 
-    receiver = E2eReceiver()
-    status = receiver.check(frame.data)   # OK, then signals = decode(frame.data)
+    receiver = E2eReceiver()              # one per message: E2eReceiver(DEFAULT_TRACKS_DATA_ID) for tracks
+    status = receiver.check(frame.data)   # OK, then signals = decode(frame.arbitration_id, frame.data)
 
 Simplified from AUTOSAR: no synchronisation phase after a wrong sequence (the next frame in
 sequence is OK again). Used by the tests and as a reference for a consumer.
@@ -13,7 +14,17 @@ sequence is OK again). Used by the tests and as a reference for a consumer.
 
 from __future__ import annotations
 
-from siwnet.stream.can_output import COUNTER_MODULUS, DEFAULT_DATA_ID
+from siwnet.stream.can_output import (
+    COUNTER_MODULUS,
+    DEFAULT_DATA_ID,
+    MESSAGE_ID,
+    NOT_AVAILABLE_8,
+    NUMBER_SIGNALS,
+    STATUS_CODES,
+    TRACK_SCALE,
+    TRACK_SIGNALS,
+    TRACKS_MESSAGE_ID,
+)
 
 INITIAL = "INITIAL"  # the first valid frame: nothing to compare its counter with
 OK = "OK"  # the next counter value
@@ -47,3 +58,30 @@ class E2eReceiver:
         if delta == 1:
             return OK
         return OK_SOME_LOST if delta <= self.max_delta_counter else WRONG_SEQUENCE
+
+
+STATUS_NAMES = {code: name for name, code in STATUS_CODES.items()}
+
+
+def decode(message_id: int, data: bytes) -> dict[str, str | float | int | None]:
+    """The signals of a SIWNET_FRICTION or SIWNET_FRICTION_TRACKS frame (check() it first), as the DBC
+    names them in lower case (friction_left, ...); None where the frame says not available."""
+    value = int.from_bytes(data, "little")
+    signals: dict[str, str | float | int | None] = {
+        "counter": value >> 8 & 0x0F,
+        "status": STATUS_NAMES.get(value >> 12 & 0x0F, "unknown"),
+    }
+    if message_id == TRACKS_MESSAGE_ID:
+        for track, name, start in TRACK_SIGNALS:
+            raw = value >> start & 0xFF
+            signals[f"{name}_{track}"] = None if raw == NOT_AVAILABLE_8 else round(raw * TRACK_SCALE, 3)
+        return signals
+    if message_id != MESSAGE_ID:
+        raise ValueError(f"CAN ID {message_id:#x} is neither SIWNET_FRICTION nor SIWNET_FRICTION_TRACKS")
+    for name, start, length, scale, _ in NUMBER_SIGNALS:
+        raw = value >> start & ((1 << length) - 1)
+        signals[name] = None if raw == (1 << length) - 1 else round(raw * scale, 3)
+    age = value >> 54 & 0xFF
+    signals["frame_age_ms"] = None if age == NOT_AVAILABLE_8 else age * 10
+    signals["dropped"] = value >> 62 & 0x03
+    return signals
