@@ -247,6 +247,7 @@ def _mcap_writer(args: argparse.Namespace, fmt: str, inputs: list, source, estim
         image_topic,
         inputs=args.paths,
         metadata=None if estimator.self_tested else {"self_test": "skipped"},
+        tracks=None if estimator.tracks is None else estimator.tracks.names,
     )
     return McapResultWriter(mcap, stamps, estimator.contract.interval_level)
 

@@ -22,14 +22,15 @@ def add_topics(parser: argparse.ArgumentParser, *, with_images: bool = True) -> 
         "--out-topic",
         default=road_friction.DEFAULT_TOPIC,
         metavar="TOPIC",
-        help=f"the RoadFriction topic of an .mcap output (default {road_friction.DEFAULT_TOPIC})",
+        help=f"the RoadFriction topic of an .mcap output (default {road_friction.DEFAULT_TOPIC}); "
+        "RoadFrictionTracks go on it + /tracks when the model and camera file have wheel tracks",
     )
     if not with_images:
         group.add_argument(
             "--ros2",
             metavar="TOPIC",
             help="also publish each record as siwnet_msgs/msg/RoadFriction on this ROS 2 topic over "
-            "DDS (ROS_DOMAIN_ID, CYCLONEDDS_URI)",
+            "DDS (ROS_DOMAIN_ID, CYCLONEDDS_URI), and RoadFrictionTracks on it + /tracks in a run with wheel tracks",
         )
         return group
     group.add_argument(
@@ -107,6 +108,7 @@ def dds_output(topic: str, estimator, source):
     from siwnet.ros.dds import DdsError, DdsOutput
 
     try:
-        return DdsOutput(topic, estimator.contract.interval_level, getattr(source, "stamps", None))
+        tracks = None if estimator.tracks is None else estimator.tracks.names
+        return DdsOutput(topic, estimator.contract.interval_level, getattr(source, "stamps", None), tracks=tracks)
     except DdsError as error:
         raise UsageError(f"--ros2 {topic}: {error}") from None

@@ -197,6 +197,7 @@ def _mcap_output(args: argparse.Namespace, estimator, source):
         inputs=inputs,
         replace=False,
         metadata=None if estimator.self_tested else {"self_test": "skipped"},
+        tracks=None if estimator.tracks is None else estimator.tracks.names,
     )
     return McapRecordOutput(mcap, estimator.contract.interval_level, getattr(source, "stamps", None))
 

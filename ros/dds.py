@@ -1,4 +1,4 @@
-"""Live ROS 2 over DDS without a ROS install: RoadFriction out, camera images in (Cyclone DDS).
+"""Live ROS 2 over DDS without a ROS install: RoadFriction (and RoadFrictionTracks) out, camera images in.
 
 ROS 2 names on the wire (the rmw layer's conventions, as rmw_cyclonedds applies them): a
 topic /a/b is the DDS topic `rt/a/b`, a message pkg/msg/Name the type `pkg::msg::dds_::Name_`
@@ -17,7 +17,7 @@ import time
 import numpy as np
 
 from siwnet.calibration.calibration import FrameError
-from siwnet.ros import road_friction
+from siwnet.ros import road_friction, road_friction_tracks
 from siwnet.ros.bag_source import FrameStamps
 from siwnet.ros.image_messages import COMPRESSED_IMAGE, RAW_IMAGE, frame_data
 from siwnet.ros.mcap_output import record_stamp_ns
@@ -82,21 +82,38 @@ class DdsOutput:
 
     stamps: where the source keeps its frames' header stamps (a bag or a ROS 2 image topic), so
     that a consumer can match each RoadFriction to its image exactly; otherwise the record's
-    capture time.
+    capture time. tracks: the run's wheel track names, when it reports them: each record then
+    also goes as RoadFrictionTracks, with the same stamp, on the topic + /tracks.
     """
 
-    def __init__(self, topic: str, interval_level: float, stamps: FrameStamps | None = None, frame_id: str = ""):
+    def __init__(
+        self,
+        topic: str,
+        interval_level: float,
+        stamps: FrameStamps | None = None,
+        frame_id: str = "",
+        tracks: tuple[str, ...] | None = None,
+    ):
         from cyclonedds.pub import DataWriter
         from cyclonedds.topic import Topic
 
-        from siwnet.ros.dds_types import RoadFriction
+        from siwnet.ros.dds_types import RoadFriction, RoadFrictionTracks
 
         self.topic = topic
+        self.tracks = tracks
+        self.tracks_topic = road_friction_tracks.tracks_topic(topic) if tracks else None
+        tracks_wire = wire_topic(self.tracks_topic) if self.tracks_topic else None  # checked before DDS starts
         self._participant = participant()
         self._writer = DataWriter(
             self._participant, Topic(self._participant, wire_topic(topic), RoadFriction), qos=publisher_qos()
         )
+        self._tracks_writer = None
+        if tracks_wire is not None:
+            self._tracks_writer = DataWriter(
+                self._participant, Topic(self._participant, tracks_wire, RoadFrictionTracks), qos=publisher_qos()
+            )
         self._type = RoadFriction
+        self._tracks_type = RoadFrictionTracks
         self.interval_level = interval_level
         self.stamps = stamps
         self.frame_id = frame_id
@@ -113,11 +130,19 @@ class DdsOutput:
         header = Header(Time(**fields.pop("header")["stamp"]), frame_id)
         try:
             self._writer.write(self._type(header=header, **fields))
+            if self._tracks_writer is not None:
+                assert self.tracks is not None
+                tracks = road_friction_tracks.road_friction_tracks(
+                    stamp, frame_id, record.status, record.estimate, self.tracks, self.interval_level, record.error
+                )
+                del tracks["header"]
+                self._tracks_writer.write(self._tracks_type(header=header, **tracks))
         except Exception:
             self.failures += 1  # a reader that cannot keep up: counted, the stream goes on
 
     def close(self) -> None:
         self._writer = None
+        self._tracks_writer = None
         self._participant = None
 
 

@@ -73,3 +73,16 @@ class RoadFriction(IdlStruct, typename="siwnet_msgs::msg::dds_::RoadFriction_"):
     interval_level: float32
     status: uint8
     reason: str
+
+
+@dataclass
+class RoadFrictionTracks(IdlStruct, typename="siwnet_msgs::msg::dds_::RoadFrictionTracks_"):
+    header: Header
+    track: sequence[str]
+    friction: sequence[float32]
+    sigma: sequence[float32]
+    lower: sequence[float32]
+    upper: sequence[float32]
+    interval_level: float32
+    status: uint8
+    reason: str

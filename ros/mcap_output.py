@@ -1,9 +1,10 @@
-"""RoadFriction messages (and annotated frames) into an MCAP file that Foxglove opens.
+"""RoadFriction messages (and annotated frames, friction per wheel track) into an MCAP file that Foxglove opens.
 
 One message per siwnet-infer row or siwnet-stream record, on one topic, stamped with the
 frame's time (header and log time alike), with the `ros2msg` schema and CDR encoding that
-`ros2 bag record` writes. The file is held under the same exclusive lock as the other
-result files; an existing file that is not an MCAP file is refused and left as it was
+`ros2 bag record` writes. A run that reports wheel tracks also writes a RoadFrictionTracks
+message beside each RoadFriction (same stamp and sequence) on the topic + /tracks. The file
+is held under the same exclusive lock as the other result files; an existing file that is not an MCAP file is refused and left as it was
 (never overwritten, never appended to), and an MCAP file is written whole: a new run
 replaces it.
 
@@ -18,7 +19,7 @@ from __future__ import annotations
 import os
 import threading
 import time
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 
 import cv2
@@ -26,7 +27,7 @@ import numpy as np
 
 from siwnet.batch.output_lock import lock_output
 from siwnet.regular_files import NotARegularFileError, OutputError
-from siwnet.ros import road_friction
+from siwnet.ros import road_friction, road_friction_tracks
 from siwnet.runtime.estimate import Estimate
 from siwnet.stream.file_sync import FSYNC_INTERVAL_S, PeriodicSync, is_regular
 from siwnet.text_escape import escape_text
@@ -43,7 +44,8 @@ CHUNK_INTERVAL_S = 0.5
 
 
 class McapFile:
-    """A locked MCAP file with RoadFriction on one topic and, when asked, CompressedImage on another."""
+    """A locked MCAP file with RoadFriction on one topic and, when asked, CompressedImage on another
+    and RoadFrictionTracks (tracks: the run's track names) on the topic + /tracks."""
 
     def __init__(
         self,
@@ -53,6 +55,7 @@ class McapFile:
         inputs: Iterable[str | os.PathLike] = (),
         replace: bool = True,
         metadata: dict[str, str] | None = None,
+        tracks: Sequence[str] | None = None,
     ):
         """replace=False: an existing MCAP file with messages is refused too (a restarted service
         must not lose what it wrote before). metadata: written as the file's `siwnet` metadata
@@ -85,6 +88,13 @@ class McapFile:
         self._writer = Writer(self._file, chunk_size=CHUNK_BYTES)
         self._schema = self._writer.register_msgdef(road_friction.TYPE_NAME, road_friction.schema_text())
         self._image_schema = self._writer.register_msgdef(IMAGE_TYPE, IMAGE_SCHEMA) if image_topic else None
+        self.tracks = tuple(tracks) if tracks else None
+        self.tracks_topic = road_friction_tracks.tracks_topic(topic) if self.tracks else None
+        self._tracks_schema = (
+            self._writer.register_msgdef(road_friction_tracks.TYPE_NAME, road_friction_tracks.schema_text())
+            if self.tracks
+            else None
+        )
         if metadata:
             self._writer.add_metadata("siwnet", metadata)
         self._sequence = 0
@@ -125,10 +135,24 @@ class McapFile:
         reason: str = "",
     ) -> None:
         message = road_friction.road_friction(stamp_ns, frame_id, status, estimate, interval_level, reason)
+        tracks = None
+        if self.tracks is not None:
+            tracks = road_friction_tracks.road_friction_tracks(
+                stamp_ns, frame_id, status, estimate, self.tracks, interval_level, reason
+            )
         with self._lock:
             self._writer.write_message(
                 self.topic, self._schema, message, log_time=stamp_ns, publish_time=stamp_ns, sequence=self._sequence
             )
+            if tracks is not None:  # the same sequence number: a reader pairs the two
+                self._writer.write_message(
+                    self.tracks_topic,
+                    self._tracks_schema,
+                    tracks,
+                    log_time=stamp_ns,
+                    publish_time=stamp_ns,
+                    sequence=self._sequence,
+                )
             self._sequence += 1
             self._written()
 
