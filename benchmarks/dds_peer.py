@@ -1,7 +1,9 @@
 """The other side of siwnet-stream over DDS, a process of its own (tests/ros/test_dds.py and
 benchmarks/ros_bench.py): a camera publishing CompressedImage at a rate, and a planner
 subscribed to RoadFriction, declared here from the ROS 2 wire conventions alone (it imports
-nothing of siwnet). It prints one JSON line per RoadFriction received, then a summary.
+nothing of siwnet). It prints one JSON line per RoadFriction received, then a summary. With
+--tracks it also subscribes to RoadFrictionTracks on /road/friction/tracks and prints a line
+per message received there too ("kind": "tracks").
 
     python benchmarks/dds_peer.py FRAMES.npz --rate 10 --count 20 --listen 4
 """
@@ -74,6 +76,19 @@ class RoadFriction(IdlStruct, typename="siwnet_msgs::msg::dds_::RoadFriction_"):
     reason: str
 
 
+@dataclass
+class RoadFrictionTracks(IdlStruct, typename="siwnet_msgs::msg::dds_::RoadFrictionTracks_"):
+    header: Header
+    track: sequence[str]
+    friction: sequence[float32]
+    sigma: sequence[float32]
+    lower: sequence[float32]
+    upper: sequence[float32]
+    interval_level: float32
+    status: uint8
+    reason: str
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("frames", help="an .npz of JPEG byte arrays, published in turn")
@@ -81,6 +96,7 @@ def main() -> None:
     parser.add_argument("--count", type=int, default=20)
     parser.add_argument("--wait", type=float, default=2.0, help="seconds for discovery before publishing")
     parser.add_argument("--listen", type=float, default=3.0, help="seconds to keep listening after the last frame")
+    parser.add_argument("--tracks", action="store_true", help="also listen to RoadFrictionTracks")
     args = parser.parse_args()
     jpegs = [bytes(array) for array in np.load(args.frames).values()]
     participant = DomainParticipant(0)
@@ -94,8 +110,15 @@ def main() -> None:
         Topic(participant, "rt/road/friction", RoadFriction),
         qos=Qos(Policy.Reliability.Reliable(duration(milliseconds=100)), Policy.History.KeepLast(10)),
     )
+    reliable = Qos(Policy.Reliability.Reliable(duration(milliseconds=100)), Policy.History.KeepLast(10))
+    tracks = (
+        DataReader(participant, Topic(participant, "rt/road/friction/tracks", RoadFrictionTracks), qos=reliable)
+        if args.tracks
+        else None
+    )
     published: dict[int, int] = {}
     received = []
+    received_tracks = []
 
     def listen() -> None:
         for message in planner.take(N=100):
@@ -113,6 +136,28 @@ def main() -> None:
                         "friction": message.friction,
                         "lower": message.lower,
                         "upper": message.upper,
+                        "frame_id": message.header.frame_id,
+                        "reason": message.reason,
+                    }
+                ),
+                flush=True,
+            )
+        for message in tracks.take(N=100) if tracks is not None else ():
+            if not hasattr(message, "header"):
+                continue
+            stamp = message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
+            received_tracks.append(stamp)
+            print(
+                json.dumps(
+                    {
+                        "kind": "tracks",
+                        "stamp": stamp,
+                        "status": message.status,
+                        "track": list(message.track),
+                        "friction": list(message.friction),
+                        "sigma": list(message.sigma),
+                        "lower": list(message.lower),
+                        "upper": list(message.upper),
                         "frame_id": message.header.frame_id,
                         "reason": message.reason,
                     }
@@ -141,7 +186,10 @@ def main() -> None:
     while time.monotonic() < end:
         listen()
         time.sleep(0.001)
-    print(json.dumps({"published": sorted(published), "received": len(received)}), flush=True)
+    summary = {"published": sorted(published), "received": len(received)}
+    if tracks is not None:
+        summary["received_tracks"] = len(received_tracks)
+    print(json.dumps(summary), flush=True)
 
 
 if __name__ == "__main__":

@@ -4,9 +4,9 @@ One message per siwnet-infer row or siwnet-stream record, on one topic, stamped 
 frame's time (header and log time alike), with the `ros2msg` schema and CDR encoding that
 `ros2 bag record` writes. A run that reports wheel tracks also writes a RoadFrictionTracks
 message beside each RoadFriction (same stamp and sequence) on the topic + /tracks. The file
-is held under the same exclusive lock as the other result files; an existing file that is not an MCAP file is refused and left as it was
-(never overwritten, never appended to), and an MCAP file is written whole: a new run
-replaces it.
+is held under the same exclusive lock as the other result files; an existing file that is not
+an MCAP file is refused and left as it was (never overwritten, never appended to), and an
+MCAP file is written whole: a new run replaces it.
 
 A kill or power cut at any moment leaves a file that MCAP stream readers read without repair
 up to the cut: the open chunk is closed at least every CHUNK_INTERVAL_S (by a thread of its

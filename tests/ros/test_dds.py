@@ -38,7 +38,8 @@ def test_images_from_a_ros2_topic_come_back_as_road_friction_with_their_stamps(
     frames = tmp_path / "frames.npz"
     np.savez(frames, *[np.frombuffer(jpeg, np.uint8) for jpeg in small_jpegs])
     peer = subprocess.Popen(
-        [sys.executable, str(PEER), str(frames), "--rate", "10", "--count", "20", "--wait", "2", "--listen", "5"],
+        [sys.executable, str(PEER), str(frames), "--rate", "10", "--count", "20", "--wait", "2", "--listen", "5"]
+        + ["--tracks"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -71,6 +72,7 @@ def test_images_from_a_ros2_topic_come_back_as_road_friction_with_their_stamps(
     assert peer.returncode == 0, err
     lines = [json.loads(line) for line in out.splitlines()]
     summary, received = lines[-1], lines[:-1]
+    assert summary["received_tracks"] == 0  # a run without tracks publishes no RoadFrictionTracks
     records = [json.loads(line) for line in (tmp_path / "r.jsonl").read_text().splitlines()]
     estimated = [r for r in records if r["status"] in ("ok", "late")]
     # The frames arrived (best effort over loopback), and the newest frame wins when the model is busy.
