@@ -236,7 +236,7 @@ def _run(args: argparse.Namespace, prog: str) -> int:
                 raise UsageError(f"--udp {error}") from None
         if args.can:
             outputs.append(_can_output(args, estimator))
-        if (someip := someip_output(args)) is not None:
+        if (someip := someip_output(args, estimator.tracks is not None)) is not None:
             outputs.append(someip)
         if args.ros2:
             ros_options.require_extra("dds", "--ros2")

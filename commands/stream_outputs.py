@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 
+from siwnet.commands.options import UsageError
 from siwnet.stream.can_output import DEFAULT_DATA_ID, DEFAULT_TRACKS_DATA_ID, check_data_id
 from siwnet.stream.someip_output import DEFAULT_DAEMON_SOCKET, SomeIpIds, SomeIpOutput, check_id
 
@@ -56,6 +57,14 @@ def add_vehicle_outputs(parser: argparse.ArgumentParser) -> None:
             metavar="ID",
             help=f"SOME/IP {kind} ID (default {getattr(defaults, kind):#06x})",
         )
+    parser.add_argument(
+        "--someip-tracks-service",
+        type=_someip_id("tracks_service"),
+        default=defaults.tracks_service,
+        metavar="ID",
+        help="SOME/IP service ID of the friction per wheel track, offered when the model and camera file "
+        f"have tracks (default {defaults.tracks_service:#06x})",
+    )
 
 
 def _someip_id(kind: str):
@@ -72,7 +81,8 @@ def _someip_id(kind: str):
     return parse
 
 
-def someip_output(args: argparse.Namespace):
+def someip_output(args: argparse.Namespace, tracks: bool = False):
+    """The SOME/IP output the options ask for, or None; tracks: the run reports wheel tracks."""
     if not (args.someip or args.someip_notify):
         return None
     ids = SomeIpIds(
@@ -80,8 +90,11 @@ def someip_output(args: argparse.Namespace):
         instance=args.someip_instance,
         eventgroup=args.someip_eventgroup,
         event=args.someip_event,
+        tracks_service=args.someip_tracks_service,
     )
-    return SomeIpOutput(args.someip, args.someip_notify, ids, args.someip_daemon)
+    if tracks and ids.tracks_service == ids.service:
+        raise UsageError(f"--someip-service and --someip-tracks-service are both {ids.service:#06x}: give each its own")
+    return SomeIpOutput(args.someip, args.someip_notify, ids, args.someip_daemon, tracks)
 
 
 def _data_id(text: str) -> int:

@@ -3,7 +3,7 @@
 <package format="3">
   <name>siwnet_msgs</name>
   <version>0.1.0</version>
-  <description>Road surface friction from one camera frame, as SIWNet estimates it.</description>
+  <description>Road surface friction from one camera frame, for the road region and per wheel track, as SIWNet estimates it.</description>
   <maintainer email="siwnet@example.invalid">SIWNet runtime</maintainer>
   <license>MIT</license>
 

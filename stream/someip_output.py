@@ -9,7 +9,9 @@ answers subscriptions and sends each notification from HOST:PORT to every subscr
 `--someip-notify HOST:PORT` sends each notification straight to a fixed endpoint as well,
 without SD: the static configuration many ECU networks use. The notification is sent on
 the loop's thread without waiting (a thread runs someipy's asyncio loop), so a slow or
-absent subscriber never holds the stream.
+absent subscriber never holds the stream. A run that reports wheel tracks also offers a
+second service, whose notification carries the record's numbers per wheel track
+(stream/someip_tracks.py).
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from datetime import datetime, timedelta, timezone
 
 from siwnet.regular_files import OutputError
 from siwnet.stream.records import StreamRecord, parse_host_port
+from siwnet.stream.someip_tracks import pack_tracks_payload
 
 DEFAULT_DAEMON_SOCKET = "/tmp/someipyd.sock"  # someipy's own default
 PAYLOAD_VERSION = 1
@@ -49,6 +52,9 @@ class SomeIpIds:
     instance: int = 0x0001
     eventgroup: int = 0x0001
     event: int = 0x8001
+    # Friction per wheel track, in a run with tracks: a service of its own (with the instance,
+    # event group and event IDs above), so the first service's subscribers get nothing new.
+    tracks_service: int = 0x4654
     major_version: int = 1
     minor_version: int = 0
 
@@ -58,14 +64,25 @@ ID_RANGES = {
     "instance": (0x0001, 0xFFFE),
     "eventgroup": (0x0001, 0xFFFE),
     "event": (0x8000, 0xFFFE),
+    "tracks_service": (0x0001, 0xFFFE),
 }  # an event ID has the top bit set; 0xFFFF is reserved in each
 
 
 def check_id(kind: str, value: int) -> int:
     low, high = ID_RANGES[kind]
     if not low <= value <= high:
-        raise ValueError(f"{value:#06x}: a SOME/IP {kind} ID is {low:#06x} to {high:#06x}")
+        raise ValueError(f"{value:#06x}: a SOME/IP {kind.replace('_', ' ')} ID is {low:#06x} to {high:#06x}")
     return value
+
+
+def check_tracks_ids(ids: SomeIpIds) -> None:
+    """OutputError unless the tracks service differs from the first: a subscriber of the first must get
+    only the notifications it got before."""
+    if ids.tracks_service == ids.service:
+        raise OutputError(
+            f"SOME/IP: the service ID {ids.service:#06x} is given to both the friction and the wheel track "
+            "service; each needs its own"
+        )
 
 
 def pack_payload(record: StreamRecord) -> bytes:
@@ -146,7 +163,7 @@ def _quiet_someipy() -> None:
 class OfferedService:
     """The service offered through the someipy daemon, on an asyncio loop of its own thread."""
 
-    def __init__(self, endpoint: tuple[str, int], ids: SomeIpIds, daemon_socket: str):
+    def __init__(self, endpoint: tuple[str, int], ids: SomeIpIds, daemon_socket: str, tracks: bool = False):
         try:
             import someipy
         except ImportError:
@@ -157,6 +174,7 @@ class OfferedService:
         _quiet_someipy()
         self._someipy = someipy
         self.ids = ids
+        self.tracks = tracks
         self.failures = 0
         self._loop = asyncio.new_event_loop()
         self._thread = threading.Thread(target=self._loop.run_forever, name="siwnet-someip", daemon=True)
@@ -173,38 +191,41 @@ class OfferedService:
     async def _start(self, endpoint: tuple[str, int], daemon_socket: str) -> None:
         someipy, ids = self._someipy, self.ids
         self._daemon = await someipy.connect_to_someipy_daemon({"socket_path": daemon_socket})
-        event = someipy.Event(id=ids.event, protocol=someipy.TransportLayerProtocol.UDP)
-        group = someipy.EventGroup(id=ids.eventgroup, events=[event])
-        service = (
-            someipy.ServiceBuilder()
-            .with_service_id(ids.service)
-            .with_major_version(ids.major_version)
-            .with_minor_version(ids.minor_version)
-            .with_eventgroup(group)
-            .build()
-        )
-        self._instance = someipy.ServerServiceInstance(
-            self._daemon,
-            service,
-            instance_id=ids.instance,
-            endpoint_ip=endpoint[0],
-            endpoint_port=endpoint[1],
-            ttl=OFFER_TTL_S,
-            cyclic_offer_delay_ms=CYCLIC_OFFER_MS,
-        )
-        await self._instance.start_offer()
+        self._instances = {}
+        for service_id in (ids.service, ids.tracks_service) if self.tracks else (ids.service,):
+            event = someipy.Event(id=ids.event, protocol=someipy.TransportLayerProtocol.UDP)
+            service = (
+                someipy.ServiceBuilder()
+                .with_service_id(service_id)
+                .with_major_version(ids.major_version)
+                .with_minor_version(ids.minor_version)
+                .with_eventgroup(someipy.EventGroup(id=ids.eventgroup, events=[event]))
+                .build()
+            )
+            instance = someipy.ServerServiceInstance(
+                self._daemon,
+                service,
+                instance_id=ids.instance,
+                endpoint_ip=endpoint[0],
+                endpoint_port=endpoint[1],
+                ttl=OFFER_TTL_S,
+                cyclic_offer_delay_ms=CYCLIC_OFFER_MS,
+            )
+            await instance.start_offer()
+            self._instances[service_id] = instance
 
-    def notify(self, payload: bytes) -> None:
-        self._loop.call_soon_threadsafe(self._send, payload)
+    def notify(self, payload: bytes, service_id: int) -> None:
+        self._loop.call_soon_threadsafe(self._send, payload, service_id)
 
-    def _send(self, payload: bytes) -> None:
+    def _send(self, payload: bytes, service_id: int) -> None:
         try:
-            self._instance.send_event(self.ids.eventgroup, self.ids.event, payload)
+            self._instances[service_id].send_event(self.ids.eventgroup, self.ids.event, payload)
         except Exception:  # the daemon connection is gone: counted, the stream goes on
             self.failures += 1
 
     async def _stop(self) -> None:
-        await self._instance.stop_offer()
+        for instance in self._instances.values():
+            await instance.stop_offer()
         await self._daemon.disconnect_from_daemon()
 
     def close(self) -> None:
@@ -242,7 +263,10 @@ def _check_daemon(path: str, host: str) -> None:
 
 
 class SomeIpOutput:
-    """An output of the stream loop: one SOME/IP notification per record, offered and/or sent to fixed endpoints."""
+    """An output of the stream loop: one SOME/IP notification per record, offered and/or sent to fixed endpoints.
+
+    tracks: the run reports wheel tracks, so each record also goes as the tracks service's notification.
+    """
 
     def __init__(
         self,
@@ -250,8 +274,12 @@ class SomeIpOutput:
         notify: Sequence[str] = (),
         ids: SomeIpIds = SomeIpIds(),
         daemon_socket: str = DEFAULT_DAEMON_SOCKET,
+        tracks: bool = False,
     ):
+        if tracks:
+            check_tracks_ids(ids)
         self.ids = ids
+        self.tracks = tracks
         self.failures = 0
         self._static = [_endpoint("SOME/IP notify address", target) for target in notify]
         offered = _endpoint("SOME/IP offer address", endpoint) if endpoint else None
@@ -259,27 +287,31 @@ class SomeIpOutput:
         if self._static:
             family = socket.AF_INET6 if ":" in self._static[0][0] else socket.AF_INET
             self._socket = socket.socket(family, socket.SOCK_DGRAM)
-        self._session = 0
+        self._sessions = {ids.service: 0, ids.tracks_service: 0}  # each service counts its own
         try:
-            self._offered = OfferedService(offered, ids, daemon_socket) if offered else None
+            self._offered = OfferedService(offered, ids, daemon_socket, tracks) if offered else None
         except BaseException:
             if self._socket is not None:
                 self._socket.close()
             raise
 
     def send(self, record: StreamRecord) -> None:
-        payload = pack_payload(record)
+        self._notify(pack_payload(record), self.ids.service)
+        if self.tracks:
+            self._notify(pack_tracks_payload(record, _utc_ns(record.capture_utc)), self.ids.tracks_service)
+
+    def _notify(self, payload: bytes, service_id: int) -> None:
         if self._offered is not None:
-            self._offered.notify(payload)
+            self._offered.notify(payload, service_id)
         if self._socket is None:
             return
-        self._session = self._session % 0xFFFF + 1  # 1 to 0xFFFF: 0 means no session handling
+        session = self._sessions[service_id] = self._sessions[service_id] % 0xFFFF + 1  # 1 to 0xFFFF: 0 is none
         header = HEADER.pack(
-            self.ids.service,
+            service_id,
             self.ids.event,
             8 + len(payload),
             0,
-            self._session,
+            session,
             PROTOCOL_VERSION,
             self.ids.major_version,
             NOTIFICATION,

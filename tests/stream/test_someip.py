@@ -16,9 +16,11 @@ from pathlib import Path
 import pytest
 
 from siwnet.models import DEFAULT_INT8_MODEL
+from siwnet.regular_files import OutputError
 from siwnet.runtime.estimate import Estimate
 from siwnet.stream.records import StreamRecord
-from siwnet.stream.someip_output import HEADER, PAYLOAD, SomeIpOutput, pack_payload, unpack_payload
+from siwnet.stream.someip_output import HEADER, PAYLOAD, SomeIpIds, SomeIpOutput, pack_payload, unpack_payload
+from siwnet.stream.someip_tracks import TRACKS_PAYLOAD, pack_tracks_payload, unpack_tracks_payload
 
 pytest.importorskip("someipy")
 COMMAND = [sys.executable, "-m", "siwnet.commands.stream"]
@@ -296,3 +298,169 @@ def test_tshark_decodes_the_offers_subscriptions_and_notifications(
     subscribes = [r for r in sd if "0x06" in r["someipsd.entry.type"].split(",")]
     acks = [r for r in sd if "0x07" in r["someipsd.entry.type"].split(",")]
     assert len(offers) >= 3 and subscribes and acks, sd[:5]  # cyclic offers once a second over 4 s
+
+
+# Friction per wheel track: the tracks event in an event group of its own -----------------------------
+
+
+def tracks_record(seq: int, status: str = "ok", tracks: bool = True) -> StreamRecord:
+    base = record(seq, status)
+    if base.estimate is None or not tracks:
+        return base
+    per_track = {"left": Estimate(0.21, 0.05, 0.13, 0.3, 0.24), "right": Estimate(0.74, 0.04, 0.66, 0.81, 0.63)}
+    return replace(base, estimate=replace(base.estimate, tracks=per_track))
+
+
+def test_the_tracks_payload_is_the_documented_layout():
+    fields = unpack_tracks_payload(pack_tracks_payload(tracks_record(7), 1797415200_250000000))
+    assert TRACKS_PAYLOAD.size == 56
+    assert (fields["seq"], fields["status"], fields["version"], fields["tracks"], fields["frame"]) == (7, 0, 1, 2, 47)
+    assert fields["capture_utc_ns"] == 1797415200_250000000
+    assert fields["friction_left"] == pytest.approx(0.21, abs=1e-6) and fields["upper_right"] == pytest.approx(0.81)
+    stale = unpack_tracks_payload(pack_tracks_payload(tracks_record(8, "stale"), 0))
+    assert stale["status"] == 3 and all(math.isnan(stale[f"friction_{side}"]) for side in ("left", "right"))
+    # a result with numbers but none per track (a fused one) is an error here, never the whole ROI's numbers
+    fused = unpack_tracks_payload(pack_tracks_payload(tracks_record(9, tracks=False), 0))
+    assert fused["status"] == 2 and math.isnan(fused["lower_left"]) and math.isnan(fused["upper_right"])
+
+
+def static_datagrams(tracks: bool, records: list[StreamRecord]) -> list[bytes]:
+    receiver = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    receiver.bind(("127.0.0.1", 0))
+    receiver.settimeout(1.0)
+    output = SomeIpOutput(None, [f"127.0.0.1:{receiver.getsockname()[1]}"], tracks=tracks)
+    datagrams = []
+    try:
+        for one in records:
+            output.send(one)
+        while True:
+            datagrams.append(receiver.recv(2048))
+    except TimeoutError:
+        pass
+    finally:
+        output.close()
+        receiver.close()
+    return datagrams
+
+
+def test_static_notifications_carry_the_tracks_event_only_in_a_run_with_tracks():
+    records = [tracks_record(0), tracks_record(1, "error"), tracks_record(2)]
+    without = static_datagrams(False, records)
+    # a run without tracks: the notifications it sent before, byte for byte, and nothing else
+    assert [HEADER.unpack(d[:16])[1] for d in without] == [0x8001] * 3
+    assert [d[16:] for d in without] == [pack_payload(r) for r in records]
+    with_tracks = static_datagrams(True, records)
+    assert [HEADER.unpack(d[:16])[:2] for d in with_tracks] == [(0x4652, 0x8001), (0x4654, 0x8001)] * 3
+    assert with_tracks[0::2] == without  # the first service's notifications unchanged, sessions included
+    for session, datagram in enumerate(with_tracks[1::2], start=1):
+        service, event, length, _, got_session, *_ = HEADER.unpack(datagram[:16])
+        assert (service, event, length, got_session) == (0x4654, 0x8001, 8 + TRACKS_PAYLOAD.size, session)
+    decoded = [unpack_tracks_payload(d[16:]) for d in with_tracks[1::2]]
+    assert [(d["seq"], d["status"]) for d in decoded] == [(0, 0), (1, 2), (2, 0)]
+    assert decoded[2]["friction_right"] == pytest.approx(0.74) and math.isnan(decoded[1]["friction_left"])
+
+
+def test_a_tracks_service_equal_to_the_first_is_refused():
+    with pytest.raises(OutputError, match="each needs its own"):
+        SomeIpOutput(None, ["127.0.0.1:30599"], SomeIpIds(tracks_service=0x4652), tracks=True)
+    SomeIpOutput(None, ["127.0.0.1:30599"], SomeIpIds(tracks_service=0x4652)).close()  # no tracks: not used
+
+
+@pytest.mark.slow
+def test_subscribers_of_the_tracks_service_get_the_tracks_and_others_what_they_got_before(
+    mjpeg_server, tmp_path, two_ecus
+):
+    from siwnet.cameras import DEFAULT_CAMERA
+    from siwnet.models import TRACKS_MODEL
+    from siwnet.runtime.estimator import FrictionEstimator
+    from siwnet.stream.captured_frame import CapturedFrame
+    from siwnet.stream.loop import estimate_frame
+
+    vehicle_socket, consumer_socket = two_ecus
+    # the subscriber of the first service only on a third ECU: a daemon hands a notification to every client
+    # of the service on its host, so two subscribers on one daemon would each get the other's too
+    third, third_socket = start_daemon(Path(str(consumer_socket)).parent, "older", "127.0.0.3")
+    frames = sorted((Path(__file__).parents[2] / "examples" / "frames").glob("*.jpg"))[:4]
+    seconds = 6
+    heard = {name: tmp_path / f"{name}.jsonl" for name in ("tracks", "plain")}
+    subscribers = []
+    for (name, path), daemon, host in zip(heard.items(), (consumer_socket, third_socket), ("127.0.0.2", "127.0.0.3")):
+        with open(path, "w") as lines:
+            extra = ["tracks"] if name == "tracks" else []
+            subscribers.append(
+                subprocess.Popen(
+                    [sys.executable, str(SUBSCRIBER), str(daemon), host, str(SUBSCRIBER_PORT), str(seconds + 8)]
+                    + extra,
+                    stdout=lines,
+                )
+            )
+    out = tmp_path / "records.jsonl"
+    try:
+        with mjpeg_server.MjpegServer([path.read_bytes() for path in frames], fps=10) as server:
+            done = subprocess.run(
+                [
+                    *COMMAND,
+                    server.url,
+                    "--model",
+                    str(TRACKS_MODEL),
+                    "--calib",
+                    str(DEFAULT_CAMERA),
+                    "--threads",
+                    "1",
+                    "--rate",
+                    "5",
+                    "-o",
+                    str(out),
+                    "--duration",
+                    str(seconds),
+                    "--someip",
+                    f"127.0.0.1:{SERVICE_PORT}",
+                    "--someip-daemon",
+                    str(vehicle_socket),
+                ],
+                capture_output=True,
+                text=True,
+                timeout=seconds + 60,
+            )
+        assert done.returncode == 0, done.stderr
+    finally:
+        for subscriber in subscribers:
+            subscriber.send_signal(signal.SIGTERM)
+            subscriber.wait(timeout=30)
+        third.send_signal(signal.SIGINT)
+        try:
+            third.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            third.kill()
+            third.wait()
+    assert "someipy" not in done.stderr
+    records = {r["seq"]: r for r in (json.loads(line) for line in out.read_text().splitlines())}
+    got = {
+        name: [json.loads(line) for line in path.read_text().splitlines() if '"fields"' in line]
+        for name, path in heard.items()
+    }
+    # the subscriber of the first service only: its notifications, once per record, as before
+    plain = [n["fields"]["seq"] for n in got["plain"]]
+    assert {n["service"] for n in got["plain"]} == {"friction"} and len(plain) >= 10
+    assert plain == list(range(plain[0], max(records) + 1))
+    whole = {n["fields"]["seq"]: n["fields"] for n in got["tracks"] if n["service"] == "friction"}
+    tracks = {n["fields"]["seq"]: n["fields"] for n in got["tracks"] if n["service"] == "tracks"}
+    assert len(got["tracks"]) == len(whole) + len(tracks)  # each notification once
+    assert sorted(tracks) == list(range(min(tracks), max(records) + 1))  # from its subscription on, in order
+    # each service is found by its own offer (once a second): the second subscription may start later
+    assert len(tracks) >= 10 and set(tracks) <= set(whole)
+    # each record's track numbers: those of the frame its whole-ROI friction says it was
+    estimator = FrictionEstimator(TRACKS_MODEL, DEFAULT_CAMERA)
+    expected = [estimate_frame(estimator, CapturedFrame(data=path.read_bytes())) for path in frames]
+    checked = 0
+    for seq, fields in tracks.items():
+        assert fields["frame"] == records[seq]["frame"] and fields["tracks"] == 2
+        assert fields["status"] == {"ok": 0, "late": 1, "error": 2, "stale": 3}[records[seq]["status"]]
+        if fields["status"] not in (0, 1):
+            continue
+        (frame,) = [e for e in expected if abs(e.friction - records[seq]["friction"]) < 1e-5]
+        for side in ("left", "right"):
+            for field in ("friction", "sigma", "lower", "upper"):
+                assert fields[f"{field}_{side}"] == pytest.approx(getattr(frame.tracks[side], field), abs=1e-5)
+        checked += 1
+    assert checked >= 8
