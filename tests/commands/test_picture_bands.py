@@ -1,0 +1,184 @@
+"""Picture-quality bands through the commands as a user runs them: `siwnet picture-bands` fits and
+writes them, and siwnet-infer, siwnet eval, siwnet-stream and siwnet robustness widen the interval of
+a hazy frame by its band's scale and refuse a frame in a refused band, while every clear frame keeps
+the model's own numbers to the bit (siwnet.picture_quality)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from siwnet.labelled import corruptions
+from siwnet.labelled.corruptions import Corruption
+from siwnet.models import DEFAULT_MODEL
+from siwnet.picture_quality import PICTURE_BANDS_KEY, PictureBand, read_bands
+from siwnet.runtime import truncnorm
+from siwnet.runtime.frame_checks import SCENE_GRID, _flat, _grid, scene_measures
+
+BIN = Path(sys.executable).parent
+HAZY = PictureBand("range", 64.0, 90.0, 3.0, 50, 46)
+DIM = PictureBand("brightest", 112.0, 160.0, None, 40, 0)
+
+
+def run(*command, timeout: int = 600) -> subprocess.CompletedProcess:
+    return subprocess.run([*map(str, command)], capture_output=True, text=True, timeout=timeout, check=False)
+
+
+def measures(frame: np.ndarray) -> dict[str, float]:
+    height, width = frame.shape[:2]
+    return scene_measures(frame, _flat(*_grid(width, height, SCENE_GRID), width))
+
+
+@pytest.fixture(scope="module")
+def banded(tmp_path_factory) -> Path:
+    """The bundled model with a hazy band (sigma x3) and a refused dim band."""
+    pytest.importorskip("onnx")
+    from siwnet.export.picture_bands import write_bands
+
+    path = tmp_path_factory.mktemp("banded") / "banded.onnx"
+    write_bands(DEFAULT_MODEL, (HAZY, DIM), 0.9, path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def frames(repo_root, tmp_path_factory) -> Path:
+    """The example frames, one of them fogged into the hazy band and one dimmed into the dim band (PNG)."""
+    folder = tmp_path_factory.mktemp("frames")
+    for path in sorted((repo_root / "examples" / "frames").glob("*.jpg")):
+        shutil.copy(path, folder / path.name)
+    fogged = corruptions.corrupt(
+        cv2.imread(str(folder / "000002.jpg")), Corruption("fog", 0.35), np.random.default_rng(1)
+    )
+    dimmed = corruptions.corrupt(
+        cv2.imread(str(folder / "000000.jpg")), Corruption("low-light", 0.4), np.random.default_rng(2)
+    )
+    assert 64 <= measures(fogged)["range"] < 90 and measures(fogged)["brightest"] >= 160  # hazy only
+    assert 112 <= measures(dimmed)["brightest"] < 160  # dim
+    for path in folder.glob("*.jpg"):  # clear
+        assert measures(cv2.imread(str(path)))["range"] >= 90 and measures(cv2.imread(str(path)))["brightest"] >= 160
+    cv2.imwrite(str(folder / "fogged.png"), fogged)
+    cv2.imwrite(str(folder / "dimmed.png"), dimmed)
+    return folder
+
+
+def rows(path: Path) -> dict[str, dict[str, str]]:
+    return {Path(row["image"]).name: row for row in csv.DictReader(path.open())}
+
+
+@pytest.mark.slow
+def test_siwnet_infer_widens_the_hazy_frame_refuses_the_dim_one_and_keeps_the_rest(banded, frames, tmp_path):
+    plain, widened = tmp_path / "plain.csv", tmp_path / "banded.csv"
+    assert run(BIN / "siwnet-infer", frames, "-o", plain, "--no-progress").returncode == 0
+    done = run(BIN / "siwnet-infer", frames, "--model", banded, "-o", widened, "--no-progress")
+    assert done.returncode == 1, done.stderr  # one input failed: the dimmed frame
+    before, after = rows(plain), rows(widened)
+    assert after["dimmed.png"]["status"] == "error" and "too dim" in after["dimmed.png"]["error"]
+    assert before["dimmed.png"]["status"] == "ok"  # the model alone answers it with a friction
+    fogged_before, fogged_after = before["fogged.png"], after["fogged.png"]
+    assert fogged_after["friction"] == fogged_before["friction"]
+    sigma = 3.0 * float(fogged_before["sigma"])
+    assert float(fogged_after["sigma"]) == pytest.approx(sigma, rel=1e-6)
+    lower, upper = truncnorm.hdi(np.float64(fogged_before["friction"]), np.float64(sigma), 0.9)
+    assert float(fogged_after["lower"]) == pytest.approx(float(lower), abs=1e-6)
+    assert float(fogged_after["upper"]) == pytest.approx(float(upper), abs=1e-6)
+    width = float(fogged_before["upper"]) - float(fogged_before["lower"])
+    assert float(fogged_after["upper"]) - float(fogged_after["lower"]) > 1.5 * width
+    for name in (p.name for p in frames.glob("*.jpg")):
+        assert after[name] == before[name]  # clear frames: every column to the bit
+
+
+@pytest.mark.slow
+def test_siwnet_stream_eval_and_robustness_use_the_bands(banded, frames, tmp_path, repo_root):
+    video = tmp_path / "drive.avi"  # clear, fogged, dimmed
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 10, (1920, 1024))
+    for name in ("000002.jpg", "fogged.png", "dimmed.png"):
+        writer.write(cv2.imread(str(frames / name)))
+    writer.release()
+    records = {}
+    for model in (DEFAULT_MODEL, banded):
+        out = tmp_path / f"{Path(model).stem}.jsonl"
+        done = run(BIN / "siwnet-stream", video, "--model", model, "--every-frame", "-o", out, "-q")
+        records[model] = [json.loads(line) for line in out.read_text().splitlines()]
+        assert len(records[model]) == 3, done.stderr
+    plain, widened = records[DEFAULT_MODEL], records[banded]
+    assert [r["status"] for r in plain] == ["ok", "ok", "ok"]
+    assert widened[0]["sigma"] == plain[0]["sigma"] and widened[0]["upper"] == plain[0]["upper"]
+    assert widened[1]["friction"] == plain[1]["friction"]
+    assert widened[1]["sigma"] == pytest.approx(3.0 * plain[1]["sigma"], rel=1e-5)
+    assert widened[2]["status"] != "ok" and widened[2].get("friction") is None
+
+    camera = repo_root / "examples" / "camera.yaml"
+    labels = tmp_path / "labels.csv"
+    with labels.open("w") as file:
+        file.write("image,grip\n")
+        for name, grip in (("000002.jpg", 0.5), ("fogged.png", 0.5), ("dimmed.png", 0.5)):
+            file.write(f"{frames / name},{grip}\n")
+    scores = {}
+    for model in (DEFAULT_MODEL, banded):
+        done = run(BIN / "siwnet", "eval", "--model", model, "--data", labels, "--calib", camera, "--json")
+        assert done.returncode == 0, done.stderr
+        scores[model] = json.loads(done.stdout)
+    assert len(scores[banded]["refused"]) == 1 and "too dim" in scores[banded]["refused"][0]
+    assert not scores[DEFAULT_MODEL]["refused"]
+
+    clean = tmp_path / "clean.csv"
+    clean.write_text(f"image,grip\n{frames / '000002.jpg'},0.5\n")
+    results = {}
+    for model in (DEFAULT_MODEL, banded):
+        done = run(
+            BIN / "siwnet", "robustness", "--model", model, "--data", clean, "--calib", camera,
+            "--kinds", "fog:0.35,low-light:0.25", "--json",
+        )  # fmt: skip
+        assert done.returncode == 0, done.stderr
+        results[model] = {row["kind"]: row for row in json.loads(done.stdout)["rows"]}
+    plain, widened = results[DEFAULT_MODEL], results[banded]
+    assert plain["low-light"]["refused"] == 0 and widened["low-light"]["refused"] == 1
+    assert widened["fog"]["frames"] == 1 and widened["fog"]["change_p50"] == plain["fog"]["change_p50"]
+    assert math.isclose(widened["fog"]["sigma_ratio"], 3.0 * plain["fog"]["sigma_ratio"], rel_tol=1e-5)
+
+
+@pytest.mark.slow
+def test_siwnet_picture_bands_fits_writes_and_refuses_bad_input(tmp_path, repo_root):
+    pytest.importorskip("onnx")
+    data = tmp_path / "fit"
+    assert run(BIN / "siwnet", "synth", "--out", data, "--count", "12", "--seed", "5", "--drive-frames", "1",
+               "--quiet").returncode == 0  # fmt: skip
+    camera = repo_root / "cameras" / "seeingthroughfog_stereo_left.yaml"
+    fit = [BIN / "siwnet", "picture-bands", "--model", DEFAULT_MODEL, "--data", data / "labels.csv", "--calib", camera]
+    out = tmp_path / "fitted.onnx"
+    # One band per measure over all of its range: each holds every version the checks kept.
+    done = run(*fit, "-o", out, "--range-edges", "255", "--brightest-edges", "255")
+    assert done.returncode == 0, done.stderr
+    import onnx
+
+    metadata = {p.key: p.value for p in onnx.load(str(out)).metadata_props}
+    bands = read_bands(metadata, 0.9)
+    assert [(b.measure, b.above, b.below) for b in bands] == [("range", 64.0, 255.0), ("brightest", 112.0, 255.0)]
+    assert all(b.frames >= 12 and (b.scale is None or b.scale >= 1.0) for b in bands)
+    assert f"{bands[0].frames} frames" in done.stdout
+    # The rest of the model is the bundled one: same graph, the same metadata but the bands.
+    original = onnx.load(str(DEFAULT_MODEL))
+    assert onnx.load(str(out)).graph == original.graph
+    assert {p.key: p.value for p in original.metadata_props} == {
+        k: v for k, v in metadata.items() if k != PICTURE_BANDS_KEY
+    }
+
+    for extra, words in (
+        (["-o", DEFAULT_MODEL], "it is the model"),
+        (["-o", tmp_path / "x.onnx", "--range-edges", "50"], "above the frame checks' limit 64"),
+        (["-o", tmp_path / "x.onnx", "--range-edges", "90,80"], "expected rising levels"),
+        (["-o", tmp_path / "x.onnx", "--brightest-edges", "lots"], "expected comma-separated"),
+        (["-o", tmp_path / "x.onnx", "--range-edges", "66"], "too few"),  # a band almost no frame falls in
+    ):
+        done = run(*fit, *extra)
+        assert done.returncode == 2 and words in done.stderr and done.stderr.count("\n") == 1, (extra, done.stderr)
+    assert not (tmp_path / "x.onnx").exists()
