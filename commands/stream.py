@@ -216,7 +216,9 @@ def _run(args: argparse.Namespace, prog: str) -> int:
     outputs = []
     try:
         if is_csv_output(args.output):
-            outputs.append(CsvRecordOutput(args.output, self_test_skipped=args.skip_self_test))
+            outputs.append(
+                CsvRecordOutput(args.output, self_test_skipped=args.skip_self_test, tracks=estimator.tracks is not None)
+            )
         elif not mcap:
             outputs.append(JsonLinesOutput(None if args.output in (None, Path("-")) else args.output))
         if args.udp:

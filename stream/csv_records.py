@@ -3,8 +3,9 @@
 The same file handling as the JSON lines (stream/records.py): appended to, one write call per
 whole row, flushed at once and fsynced once a second. A file that is not empty is appended to
 only when its first line is this header; anything else is refused and left as it was.
-A run whose model skipped its self-test appends one column, `self_test` (`skipped` in every
-row), as siwnet-infer's CSV does; a file of the other kind is refused.
+A run that reports wheel tracks has siwnet-infer's track columns after `error` (TRACK_FIELDS), and
+a run whose model skipped its self-test appends one column, `self_test` (`skipped` in every row),
+as siwnet-infer's CSV does; a file of another kind is refused.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import io
 import os
 from pathlib import Path
 
+from siwnet.batch.results import TRACK_FIELDS
 from siwnet.regular_files import OutputError
 from siwnet.stream.records import MAX_RECORD_LINE, JsonLinesOutput, StreamRecord
 
@@ -41,6 +43,16 @@ HEADER = ",".join(CSV_FIELDS) + "\n"
 SKIPPED_FIELDS = (*CSV_FIELDS, "self_test")  # a run whose model's self-test was skipped
 
 
+def fields_of(self_test_skipped: bool = False, tracks: bool = False) -> tuple[str, ...]:
+    """The columns of a run's rows: the wheel tracks' after `error`, then `self_test` where it was skipped."""
+    return (*CSV_FIELDS, *(TRACK_FIELDS if tracks else ()), *(("self_test",) if self_test_skipped else ()))
+
+
+def _kind(self_test_skipped: bool, tracks: bool) -> str:
+    checked = "skipped its self-test" if self_test_skipped else "passed its self-test"
+    return f"whose model {checked}{', with wheel tracks' if tracks else ''}"
+
+
 def is_csv_output(path: Path | None) -> bool:
     return path is not None and path.suffix.lower() == ".csv"
 
@@ -56,8 +68,8 @@ def csv_row(record: StreamRecord, fields: tuple[str, ...] = CSV_FIELDS) -> str:
 class CsvRecordOutput(JsonLinesOutput):
     """Records as CSV rows to a file, with a header row when the file is new."""
 
-    def __init__(self, path: Path | None, self_test_skipped: bool = False):
-        self.fields = SKIPPED_FIELDS if self_test_skipped else CSV_FIELDS
+    def __init__(self, path: Path | None, self_test_skipped: bool = False, tracks: bool = False):
+        self.fields = fields_of(self_test_skipped, tracks)
         self.header = ",".join(self.fields) + "\n"
         super().__init__(path)
 
@@ -68,8 +80,9 @@ class CsvRecordOutput(JsonLinesOutput):
                 return False
             if first.decode("utf-8", "replace") != self.header:
                 other = {
-                    HEADER: "whose model passed its self-test",
-                    ",".join(SKIPPED_FIELDS) + "\n": "whose model skipped its self-test",
+                    ",".join(fields_of(skipped, tracks)) + "\n": _kind(skipped, tracks)
+                    for skipped in (False, True)
+                    for tracks in (False, True)
                 }.get(first.decode("utf-8", "replace"))
                 raise OutputError(
                     f"{path} is not a siwnet-stream CSV record file of this kind (its first line is not "

@@ -115,10 +115,13 @@ def run_stream(
     capture.start()
 
     unchecked = not getattr(estimator, "self_tested", True)
+    tracks = getattr(estimator, "tracks", None) is not None  # every record of the run has the track keys
 
     def send(record: StreamRecord, frame: CapturedFrame | None = None) -> None:
         if unchecked:  # --skip-self-test: every record says so
             record = replace(record, self_test_skipped=True)
+        if tracks:
+            record = replace(record, tracks=True)
         for output in outputs:
             output.send(record)
         summary.count(record)

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import TextIO
 
 from siwnet.regular_files import OutputError
+from siwnet.batch.results import TRACK_FIELDS
 from siwnet.runtime.estimate import NUMBER_FIELDS, Estimate, format_number
 from siwnet.stream.file_sync import PeriodicSync, is_regular
 
@@ -42,11 +43,12 @@ class StreamRecord:
     dropped: int = 0  # frames the model skipped since the last record (latest frame wins)
     error: str = ""
     self_test_skipped: bool = False  # written as "self_test": "skipped" (no key when the model was checked)
+    tracks: bool = False  # the run reports wheel tracks: TRACK_FIELDS after `error` (null without numbers)
 
     def as_dict(self) -> dict:
         record = {"schema": SCHEMA_VERSION}
         for name, value in asdict(self).items():
-            if name == "self_test_skipped":
+            if name in ("self_test_skipped", "tracks"):
                 continue
             if name != "estimate":
                 record[name] = value
@@ -57,6 +59,12 @@ class StreamRecord:
         # Undecodable bytes (a file name's) as escapes: a record is always valid UTF-8.
         error = " ".join(self.error.split()).encode("utf-8", "backslashreplace").decode("utf-8")
         record["error"] = error if len(error) <= MAX_ERROR_CHARS else error[: MAX_ERROR_CHARS - 3] + "..."
+        if self.tracks:  # the names and order of siwnet-infer's track columns
+            estimates = getattr(self.estimate, "tracks", None) or {}
+            for field in TRACK_FIELDS:
+                number, _, track = field.rpartition("_")
+                text = format_number(getattr(estimates.get(track), number, None))
+                record[field] = float(text) if text else None
         if self.self_test_skipped:
             record["self_test"] = "skipped"
         return record
