@@ -24,6 +24,39 @@ function fixed(value, digits = 3) {
   return value === null || value === undefined ? "-" : value.toFixed(digits);
 }
 
+// A gauge's bar: the interval as a band and the friction as a mark on the 0..1 range (empty without numbers).
+function showBar(gauge, friction, lower, upper) {
+  const bar = gauge.querySelector(".bar");
+  const empty = friction === null || friction === undefined;
+  bar.classList.toggle("empty", empty);
+  if (empty) return;
+  const share = (f) => `${(100 * Math.min(1, Math.max(0, f))).toFixed(2)}%`;
+  const band = bar.querySelector(".band");
+  band.style.left = share(lower);
+  band.style.width = `calc(${share(upper - lower)} - 4px)`;
+  bar.querySelector(".point").style.left = share(friction);
+}
+
+// The wheel tracks' gauges, shown only when the record has the track keys (a run with tracks): the
+// same numbers, interval and status text and colour as the whole road's.
+function showTracks(record) {
+  const tracks = "friction_left" in record;
+  document.getElementById("roi-title").textContent = tracks ? "whole road" : "road";
+  for (const track of ["left", "right"]) {
+    const gauge = document.getElementById(`gauge-${track}`);
+    gauge.classList.toggle("hidden", !tracks);
+    if (!tracks) continue;
+    const friction = record[`friction_${track}`], lower = record[`lower_${track}`], upper = record[`upper_${track}`];
+    document.getElementById(`friction-${track}`).textContent = fixed(friction, 2);
+    document.getElementById(`interval-${track}`).textContent = friction === null ? "no estimate" :
+      `${Math.round(level * 100)}% [${fixed(lower, 2)}, ${fixed(upper, 2)}]`;
+    const status = document.getElementById(`status-${track}`);
+    status.textContent = record.status;
+    status.className = `status ${record.status}`;
+    showBar(gauge, friction, lower, upper);
+  }
+}
+
 function showNewest(record) {
   const status = document.getElementById("status");
   status.textContent = record.status;
@@ -32,6 +65,8 @@ function showNewest(record) {
   document.getElementById("friction").textContent = fixed(record.friction, 2);
   document.getElementById("interval").textContent = record.lower === null ? "no estimate" :
     `${Math.round(level * 100)}% interval [${fixed(record.lower, 2)}, ${fixed(record.upper, 2)}], grip ${fixed(record.grip, 2)}`;
+  showBar(document.getElementById("gauge-roi"), record.friction, record.lower, record.upper);
+  showTracks(record);
   document.getElementById("numbers").replaceChildren(
     row("seq", record.seq), row("friction", fixed(record.friction)), row("sigma", fixed(record.sigma)),
     row("lower", fixed(record.lower)), row("upper", fixed(record.upper)), row("grip", fixed(record.grip)),

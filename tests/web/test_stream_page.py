@@ -52,6 +52,9 @@ def test_the_page_shows_the_frame_and_follows_the_records(mjpeg_camera, page, tm
             )
             shown_seq = int(page.locator("#numbers td.number").first.inner_text())
             shown_friction = page.locator("#friction").inner_text()
+            # A run without wheel tracks: the whole road's gauge alone, titled as before.
+            assert page.locator("#gauge-left").is_hidden() and page.locator("#gauge-right").is_hidden()
+            assert page.locator("#roi-title").inner_text() == "road"
             assert page.evaluate("records.filter((r) => r.friction !== null).length") >= 3  # points on the plot
             plot = page.locator("#plot").screenshot()
             assert len(plot) > 2000  # the canvas drew lines and a band, not an empty box
