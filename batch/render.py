@@ -1,7 +1,9 @@
 """A picture per frame that a person reads at a glance (siwnet-infer --render DIR).
 
 The frame with the road ROI outlined, the BEV the model saw as an inset, and a
-gauge of the friction factor with its interval and the grip value. OpenCV drawing only.
+gauge of the friction factor with its interval and the grip value. Where the camera file
+has wheel tracks, their strips are drawn on the frame and on the inset (batch/track_drawing.py),
+each with its friction when the model estimates the tracks. OpenCV drawing only.
 """
 
 from __future__ import annotations
@@ -15,7 +17,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from siwnet.batch.track_drawing import draw_tracks, label
 from siwnet.calibration.calibration import Calibration
+from siwnet.calibration.preview import TRACK_BGR
 from siwnet.model_contract import DEFAULT_INTERVAL_LEVEL
 from siwnet.regular_files import replacing
 from siwnet.runtime.estimate import Estimate
@@ -41,8 +45,17 @@ def render_frame(
 ) -> np.ndarray:
     """The annotated picture of a frame as decoded (full size, or at a decode reduction)."""
     reduction = round(calibration.image_width / frame.shape[1])
-    roi = calibration.roi_image_points if reduction == 1 else calibration.scaled(reduction).roi_image_points
-    return render_estimate(frame, roi, bev, estimate, interval_level)
+    shown = calibration if reduction == 1 else calibration.scaled(reduction)
+    picture = render_estimate(frame, shown.roi_image_points, bev, estimate, interval_level)
+    if shown.wheel_tracks is not None:
+        draw_tracks(picture, frame.shape[1], shown, estimate, inset_box(picture.shape[0] - GAUGE_HEIGHT))
+    return picture
+
+
+def inset_box(view_height: int) -> tuple[int, int, int]:
+    """(left, top, side) of the BEV inset in a picture whose frame part is view_height rows."""
+    side = min(int(RENDER_WIDTH * INSET_FRACTION), view_height - 20)
+    return RENDER_WIDTH - side - 10, 10, side
 
 
 def render_estimate(
@@ -63,9 +76,9 @@ def render_estimate(
     roi = np.round(np.asarray(roi_image_points, dtype=np.float64) * scale).astype(np.int32)
     cv2.polylines(view, [roi.reshape(-1, 1, 2)], isClosed=True, color=ROI_COLOUR, thickness=3, lineType=cv2.LINE_AA)
 
-    side = min(int(RENDER_WIDTH * INSET_FRACTION), height - 20)
+    inset_left, inset_top, side = inset_box(height)
     inset = cv2.resize(bev, (side, side), interpolation=cv2.INTER_AREA)
-    view[10 : 10 + side, RENDER_WIDTH - side - 10 : RENDER_WIDTH - 10] = inset
+    view[inset_top : inset_top + side, inset_left : inset_left + side] = inset
     cv2.rectangle(view, (RENDER_WIDTH - side - 11, 9), (RENDER_WIDTH - 10, 10 + side), WHITE, 2)
     _label(view, "BEV (model input)", (RENDER_WIDTH - side - 6, side + 36), 0.6)
 
@@ -101,6 +114,15 @@ def _draw_gauge(canvas: np.ndarray, estimate: Estimate, interval_level: float) -
         f"[{estimate.lower:.2f}, {estimate.upper:.2f}]   grip {estimate.grip:.2f}"
     )
     _label(canvas, text, (left, 34), 0.8)
+    x = 700
+    for name, track in (estimate.tracks or {}).items():  # each wheel track: a mark above the bar, its numbers
+        colour = TRACK_BGR.get(name, WHITE)
+        point = x_of(track.friction)
+        marker = np.array([[point - 7, top - 16], [point + 7, top - 16], [point, top - 4]], np.int32)
+        cv2.fillPoly(canvas, [marker], colour, cv2.LINE_AA)
+        text = f"{name} {track.friction:.2f} [{track.lower:.2f}, {track.upper:.2f}]"
+        label(canvas, text, (x, 30), 0.6, colour)
+        x += cv2.getTextSize(text, FONT, 0.6, 2)[0][0] + 30
 
 
 def _label(canvas: np.ndarray, text: str, origin: tuple[int, int], size: float) -> None:

@@ -314,3 +314,71 @@ def tracks_model(tmp_path_factory):
     path = tmp_path_factory.mktemp("tracks") / "tracks.onnx"
     differences = export_tracks_model(DEFAULT_MODEL, heads, spans, "test fixture: untrained track heads", path)
     return path, heads, differences
+
+
+class StripPixels:
+    """Where a rendered picture (batch/render.py, 1280 wide) should show the wheel tracks, from the camera
+    file's geometry projected here: each strip's corners (BEV columns of calibration/wheel_tracks.py, the
+    BEV's first and last rows) taken through the inverse of bev_from_image, scaled to the picture."""
+
+    WIDTH, GAUGE_HEIGHT, INSET_SIDE = 1280, 120, 358
+
+    def __init__(self, calibration):
+        from siwnet.calibration.wheel_tracks import track_columns
+
+        assert not calibration.has_distortion  # straight edges: a pinhole camera
+        self.COLOURS = {"left": (255, 160, 0), "right": (200, 0, 255)}  # BGR, as the preview draws them
+        self.calibration = calibration
+        self.scale = self.WIDTH / calibration.image_width
+        self.view_height = int(round(calibration.image_height * self.scale))
+        height = calibration.bev_size[1]
+        image_from_bev = np.linalg.inv(calibration.bev_from_image)
+        self.columns = track_columns(calibration, calibration.wheel_tracks)
+        self.corners = {}
+        for name, (first, last) in self.columns.items():
+            bev = np.array([[first, 0, 1], [last, 0, 1], [last, height - 1, 1], [first, height - 1, 1]], np.float64)
+            image = bev @ image_from_bev.T
+            self.corners[name] = image[:, :2] / image[:, 2:] * self.scale  # TL, TR, BR, BL of the strip
+
+    def near(self, picture, point, name, radius=2, tolerance=60) -> bool:
+        """Whether the track's colour is within `radius` pixels of point (x, y)."""
+        x, y = int(round(point[0])), int(round(point[1]))
+        patch = picture[y - radius : y + radius + 1, x - radius : x + radius + 1].astype(int)
+        return bool((np.abs(patch - self.COLOURS[name]).max(axis=2) < tolerance).any())
+
+    def edge_points(self, name, offset=0.0, steps=24):
+        """Points along the strip's two long edges (away from its ends and label), moved `offset`
+        pixels outwards (negative: inwards)."""
+        tl, tr, br, bl = self.corners[name]
+        points = []
+        for t in np.linspace(0.1, 0.7, steps):
+            left, right = tl + t * (bl - tl), tr + t * (br - tr)
+            outwards = (left - right) / np.linalg.norm(left - right)
+            points += [left + offset * outwards, right - offset * outwards]
+        return points
+
+    def share_on_edges(self, picture, name, offset=0.0, **kwargs) -> float:
+        points = self.edge_points(name, offset)
+        return sum(self.near(picture, p, name, **kwargs) for p in points) / len(points)
+
+    def inset_share(self, picture, name, column, **kwargs) -> float:
+        """Share of the inset's rows where the track's colour is at the given BEV column."""
+        left, top, side = self.WIDTH - self.INSET_SIDE - 10, 10, self.INSET_SIDE
+        x = left + (column + 0.5) * side / self.calibration.bev_size[0] - 0.5
+        rows = np.linspace(top + 20, top + side - 20, 24)
+        return sum(self.near(picture, (x, y), name, radius=1, **kwargs) for y in rows) / len(rows)
+
+    def marker_x(self, picture, name, tolerance=60) -> float | None:
+        """The column of the track's mark above the gauge's bar (None: no mark)."""
+        row = picture[self.view_height + 50 - 8].astype(int)
+        hits = np.flatnonzero(np.abs(row - self.COLOURS[name]).max(axis=1) < tolerance)
+        return None if len(hits) == 0 else float(hits.mean())
+
+    def gauge_x(self, friction: float) -> float:
+        return 40 + friction * (self.WIDTH - 80)
+
+
+@pytest.fixture(scope="session")
+def strip_pixels():
+    """strip_pixels(calibration) -> a StripPixels: where a rendered picture must show the wheel tracks."""
+    return StripPixels

@@ -1,17 +1,29 @@
-"""The stream page's wheel-track gauges in a real Chromium: siwnet-stream --http with the tracks model
-on a live MJPEG camera shows a gauge per track beside the whole road's, with the numbers the API
-and the record file report for the record shown, and the page's status text and colour."""
+"""The stream page's wheel tracks: in a real Chromium, siwnet-stream --http with the tracks model on a
+live MJPEG camera shows a gauge per track beside the whole road's, with the numbers the API and the
+record file report for the record shown, and the page's status text and colour; /api/frame.jpg draws
+the strips where the camera file's geometry puts them, with the newest record's track numbers."""
 
 from __future__ import annotations
 
 import json
 import subprocess
 import sys
+import threading
+import time
 
+import cv2
+import numpy as np
 import pytest
 
 from siwnet.cameras import DEFAULT_CAMERA
 from siwnet.models import TRACKS_MODEL
+from siwnet.runtime.estimator import FrictionEstimator
+from siwnet.runtime.session import SessionSettings
+from siwnet.stream.health import HealthPolicy
+from siwnet.stream.loop import StreamOptions, run_stream
+from siwnet.stream.sources import open_source
+from siwnet.web.stream_server import stream_server
+from siwnet.web.stream_watch import StreamWatch
 
 COMMAND = [sys.executable, "-m", "siwnet.commands.stream"]
 
@@ -100,3 +112,47 @@ def test_the_page_shows_a_gauge_per_wheel_track_with_the_apis_numbers(
     # Two tracks, two numbers (the tracks model reads the example frames' tracks differently).
     assert any(r["friction_left"] != r["friction_right"] for r in records.values() if r["friction_left"] is not None)
     assert page.errors == []
+
+
+class Lines:
+    def __init__(self):
+        self.records = []
+
+    def send(self, record):
+        self.records.append(json.loads(record.json_line()))
+
+    def close(self):
+        pass
+
+
+def test_the_pages_frame_draws_the_strips_with_the_newest_records_numbers(mjpeg_camera, http_client, strip_pixels):
+    estimator = FrictionEstimator(TRACKS_MODEL, DEFAULT_CAMERA, settings=SessionSettings(intra_op_threads=1))
+    watch, lines, stop = StreamWatch(estimator), Lines(), threading.Event()
+    server = stream_server(watch, "127.0.0.1", 0).start()
+    http = http_client(server.url)
+    try:
+        with mjpeg_camera(20) as camera:
+            options = StreamOptions(rate_hz=10, policy=HealthPolicy(5.0, 2.0))
+            thread = threading.Thread(
+                target=run_stream, args=(estimator, open_source(camera.url), [lines], options, stop, watch)
+            )
+            thread.start()
+            deadline = time.monotonic() + 60
+            while len(lines.records) < 3:
+                assert time.monotonic() < deadline and thread.is_alive()
+                time.sleep(0.05)
+            stop.set()
+            thread.join(20)
+        status, jpeg = http.get("/api/frame.jpg")
+    finally:
+        server.stop()
+    assert status == 200
+    picture = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_COLOR)
+    newest = lines.records[-1]
+    assert newest["status"] in ("ok", "late")
+    where = strip_pixels(estimator.calibration)
+    for name in ("left", "right"):
+        assert where.share_on_edges(picture, name, tolerance=80) >= 0.9, name
+        assert where.share_on_edges(picture, name, offset=8, radius=1, tolerance=80) <= 0.1, name
+        # The mark on the gauge is the newest record's friction of that track.
+        assert abs(where.marker_x(picture, name, tolerance=80) - where.gauge_x(newest[f"friction_{name}"])) <= 2
