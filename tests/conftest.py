@@ -323,13 +323,14 @@ class StripPixels:
 
     WIDTH, GAUGE_HEIGHT, INSET_SIDE = 1280, 120, 358
 
-    def __init__(self, calibration):
+    def __init__(self, calibration, width: int = WIDTH):
+        """width: of the frame as the picture shows it (a render's 1280, a page's screenshot, ...)."""
         from siwnet.calibration.wheel_tracks import track_columns
 
         assert not calibration.has_distortion  # straight edges: a pinhole camera
         self.COLOURS = {"left": (255, 160, 0), "right": (200, 0, 255)}  # BGR, as the preview draws them
         self.calibration = calibration
-        self.scale = self.WIDTH / calibration.image_width
+        self.scale = width / calibration.image_width
         self.view_height = int(round(calibration.image_height * self.scale))
         height = calibration.bev_size[1]
         image_from_bev = np.linalg.inv(calibration.bev_from_image)

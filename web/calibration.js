@@ -100,6 +100,16 @@ function draw() {
   outline.setAttribute("class", state.problem ? "outline invalid" : "outline");
   outline.setAttribute("stroke-width", radius / 4);
   const parts = [outline];
+  // The wheel tracks follow the ROI; while a corner moves or the ROI is refused, the last ones would mislead.
+  const tracks = dragging >= 0 || state.problem ? null : state.tracks;
+  for (const [name, strip] of Object.entries(tracks ? tracks.strips : {})) {
+    const polygon = document.createElementNS(SVG, "polygon");
+    polygon.setAttribute("points", strip.frame_outline.map((p) => p.join(",")).join(" "));
+    polygon.setAttribute("class", `track ${name}`);
+    polygon.setAttribute("stroke-width", radius / 4);
+    parts.push(polygon);
+  }
+  drawBevTracks(tracks);
   corners.forEach((p, i) => {
     const handle = document.createElementNS(SVG, "circle");
     handle.setAttribute("cx", p[0]);
@@ -119,6 +129,41 @@ function draw() {
     parts.push(handle, label);
   });
   overlay.replaceChildren(...parts);
+}
+
+// Each strip's BEV columns as lines on the BEV image, named; and the file's metres under it.
+function drawBevTracks(tracks) {
+  const svg = document.getElementById("bev-tracks");
+  const [width, height] = state.bev_size;
+  svg.setAttribute("viewBox", `0 0 ${width} ${height}`);
+  svg.setAttribute("preserveAspectRatio", "none");
+  const parts = [];
+  for (const [name, strip] of Object.entries(tracks ? tracks.strips : {})) {
+    for (const column of strip.bev_columns) {
+      const line = document.createElementNS(SVG, "line");
+      // Pixel centres at integers: column c spans c - 0.5 ... c + 0.5 of the image's width.
+      line.setAttribute("x1", column + 0.5);
+      line.setAttribute("x2", column + 0.5);
+      line.setAttribute("y1", 0);
+      line.setAttribute("y2", height);
+      line.setAttribute("class", `track ${name}`);
+      line.setAttribute("stroke-width", 2);
+      parts.push(line);
+    }
+    const label = document.createElementNS(SVG, "text");
+    label.setAttribute("x", (strip.bev_columns[0] + strip.bev_columns[1]) / 2 + 0.5);
+    label.setAttribute("y", 24);
+    label.setAttribute("text-anchor", "middle");
+    label.setAttribute("font-size", 18);
+    label.setAttribute("stroke-width", 4);
+    label.setAttribute("class", `track-name ${name}`);
+    label.textContent = name;
+    parts.push(label);
+  }
+  svg.replaceChildren(...parts);
+  const text = document.getElementById("tracks");
+  text.classList.toggle("hidden", !tracks);
+  text.textContent = tracks ? `wheel tracks ${tracks.track_width_m} m apart, strips ${tracks.strip_width_m} m wide` : "";
 }
 
 function framePoint(event) {

@@ -17,13 +17,14 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from siwnet.batch.track_drawing import strip_outlines
 from siwnet.calibration import geometry, lens
 from siwnet.calibration.calibration import Calibration, CalibrationError, CameraInfo
 from siwnet.calibration.create import calibration_from_ground, calibration_from_points
 from siwnet.calibration.preview import bev_outline
 from siwnet.calibration.sampling import roi_area_px, sampling_across_edges, sampling_at_edges
 from siwnet.calibration.warp import BevWarp, supersampling_for
-from siwnet.calibration.wheel_tracks import WheelTracks, check_wheel_tracks
+from siwnet.calibration.wheel_tracks import WheelTracks, check_wheel_tracks, track_columns
 from siwnet.calibration.writing import save_calibration
 from siwnet.regular_files import NotARegularFileError, existing_regular_file
 from siwnet.web.http_server import WebRequestError
@@ -214,6 +215,7 @@ class CalibrationEditor:
             ),
             "frame_outline": _rounded(calibration.frame_from_bev_points(bev_outline(calibration.bev_size, 24))),
             "ground": self._ground_now() or None,
+            "tracks": tracks_state(calibration),
             "check": check_figures(calibration),
             "problem": self.problem,
             "output": str(self.output),
@@ -265,6 +267,23 @@ class CalibrationEditor:
                 "move that file away to save here, or restart the page"
             )
         return f"not saved: {self.output} exists and this page was not allowed to replace it"
+
+
+def tracks_state(calibration: Calibration) -> dict | None:
+    """The wheel tracks as the page draws them (None without): each strip's outline in frame pixels
+    (through the lens, as the warp reads it) and its BEV columns, and the file's metres."""
+    tracks = calibration.wheel_tracks
+    if tracks is None:
+        return None
+    columns = track_columns(calibration, tracks)
+    return {
+        "track_width_m": tracks.track_width_m,
+        "strip_width_m": tracks.strip_width_m,
+        "strips": {
+            name: {"frame_outline": _rounded(outline), "bev_columns": [round(c, 3) for c in columns[name]]}
+            for name, outline in strip_outlines(calibration).items()
+        },
+    }
 
 
 def _identity(status: os.stat_result | None) -> tuple[int, int, int, int] | None:
