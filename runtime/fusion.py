@@ -7,7 +7,9 @@ variance sigma^2, and between two frames the state's variance grows by the proce
 times the seconds elapsed. The fused (mu, sigma) is truncated to [0, 1] like a frame's and
 its highest-density interval taken (siwnet.runtime.truncnorm), so a fused result reads
 like any other. A gap longer than the smoothing window, time running backwards or an
-invalid frame restarts the filter (the invalid frame passes through unchanged).
+invalid frame restarts the filter (the invalid frame passes through unchanged). Each wheel
+track of a per-track estimate is fused the same way by a filter of its own, restarted with
+the whole road's, so a fused result has its tracks' numbers as a frame's does.
 
 The process noise is the one parameter: larger values follow changes faster and fuse
 fewer frames. A frame's error is far from independent of its neighbours' (same road,
@@ -24,7 +26,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -62,6 +64,7 @@ class DriveFilter:
         self.level = float(level)
         self.grip_from_friction = grip_from_friction
         self._state: _State | None = None
+        self._tracks: dict[str, DriveFilter] = {}  # one per wheel track, created when a frame first has it
 
     @property
     def frames(self) -> int:
@@ -70,6 +73,7 @@ class DriveFilter:
 
     def reset(self) -> None:
         self._state = None
+        self._tracks.clear()
 
     def update(self, estimate: Estimate, time: float) -> Estimate:
         if not estimate.valid or not math.isfinite(time):
@@ -86,7 +90,17 @@ class DriveFilter:
             self._state = _State(
                 state.mu + gain * (estimate.friction - state.mu), (1.0 - gain) * prior, time, state.frames + 1
             )
-        return self._estimate(estimate)
+        if self._state.frames == 1:
+            self._tracks.clear()  # restarted: so are the tracks
+        fused = self._estimate(estimate)
+        if estimate.tracks is None:
+            return fused
+        tracks = {}
+        for name, track in estimate.tracks.items():
+            if name not in self._tracks:
+                self._tracks[name] = DriveFilter(self.window_s, self.process_noise, self.level, self.grip_from_friction)
+            tracks[name] = self._tracks[name].update(track, time)
+        return replace(fused, tracks=tracks)
 
     def _estimate(self, frame: Estimate) -> Estimate:
         state = self._state

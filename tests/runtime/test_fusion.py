@@ -1,6 +1,7 @@
 """Fusion along a drive: the Kalman update, resets, the interval, and coverage on a simulated drive."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -80,3 +81,26 @@ def test_on_a_drifting_drive_fusion_narrows_the_interval_and_keeps_its_coverage(
         frame_errors.append(np.mean(np.abs(friction - truth)))
     assert 0.87 <= np.mean(covered) <= 0.93
     assert np.mean(width) < 0.7 * np.mean(frame_width) and np.mean(errors) < 0.75 * np.mean(frame_errors)
+
+
+def test_each_wheel_track_is_fused_on_its_own_and_restarts_with_the_whole_road():
+    rng = np.random.default_rng(3)
+    times = [0.0, 0.5, 1.0, 1.5, 30.0, 30.5]  # a gap longer than the window before the fifth frame
+    road, left, right = (list(rng.uniform(0.2, 0.9, len(times))) for _ in range(3))
+    sigmas = list(rng.uniform(0.05, 0.15, len(times)))
+    fuse = DriveFilter(window_s=10.0)
+    fused = []
+    for t, f, fl, fr, s in zip(times, road, left, right, sigmas):
+        estimate = replace(frame(f, s), tracks={"left": frame(fl, s), "right": frame(fr, s)})
+        fused.append(fuse.update(estimate, t))
+    for name, values in (("left", left), ("right", right)):
+        expected = fuse_sequence(values, sigmas, times, window_s=10.0)
+        got = [[getattr(f.tracks[name], key) for f in fused] for key in ("friction", "sigma", "lower", "upper")]
+        assert np.allclose(got, expected, atol=1e-12), name
+    # Each track as a frame's after the restart, fused again after it; never the whole road's numbers.
+    assert fused[4].tracks["left"].friction == left[4] and fused[5].tracks["left"].friction != left[5]
+    assert fused[3].tracks["left"].friction != fused[3].friction
+    # An invalid frame resets the tracks too: the next frame's tracks are its own.
+    fuse.update(Estimate(float("nan"), 0.1, 0.3, 0.7, 0.4), 31.0)
+    after = fuse.update(replace(frame(0.5, 0.1), tracks={"left": frame(0.1, 0.1)}), 31.5)
+    assert after.tracks["left"].friction == 0.1 and after.friction == 0.5

@@ -53,7 +53,7 @@ def latest(port):
         return None  # 503: no record yet
 
 
-def stream_folder(repo_root, tmp_path, free_port, model, camera, output, frames=3):
+def stream_folder(repo_root, tmp_path, free_port, model, camera, output, frames=3, extra=()):
     """siwnet-stream on a watch folder that the test fills with `frames` example frames and one broken
     file, as a recorder does (a .part file renamed, one after the other); (records file, the last
     /api/latest answer, the frames' names in order)."""
@@ -80,6 +80,7 @@ def stream_folder(repo_root, tmp_path, free_port, model, camera, output, frames=
             "30",
             "--duration",
             "90",
+            *extra,
         ],
         stderr=subprocess.PIPE,
         text=True,
@@ -176,3 +177,32 @@ def test_a_record_of_a_tracks_run_without_numbers_has_the_track_keys_null():
     values = record.as_dict()
     assert list(values) == JSON_KEYS + list(TRACK_FIELDS) and all(values[key] is None for key in TRACK_FIELDS)
     assert list(StreamRecord(0, "stale", None, None, None, None, None).as_dict()) == JSON_KEYS
+
+
+@pytest.mark.slow
+def test_fused_records_and_rows_keep_their_tracks_fused(repo_root, tmp_path, free_port):
+    out = tmp_path / "records.jsonl"
+    _, names = stream_folder(
+        repo_root, tmp_path, free_port, TRACKS_MODEL, DEFAULT_CAMERA, out, extra=["--smooth", "60"]
+    )
+    records = [json.loads(line) for line in out.read_text().splitlines()]
+    spool = tmp_path / "spool"
+    frames = infer_rows([(name, (spool / name).read_bytes()) for name in names], tmp_path, TRACKS_MODEL, DEFAULT_CAMERA)
+    assert [r["status"].replace("late", "ok") for r in records] == ["ok", "ok", "ok", "error"]
+    for record in records[:3]:
+        assert all(record[key] is not None for key in TRACK_FIELDS)  # fused, not dropped
+        for track in ("left", "right"):
+            assert record[f"lower_{track}"] <= record[f"friction_{track}"] <= record[f"upper_{track}"]
+    # The first frame's own numbers; then each track fused with the frames before it, as the whole road is.
+    assert records[0]["friction_left"] == frames[0]["friction_left"]
+    assert records[2]["friction_left"] != frames[2]["friction_left"]
+    assert records[2]["sigma_left"] < frames[2]["sigma_left"]
+    # siwnet-infer --smooth: every ok row has its tracks, so the run resumes from its own file.
+    inputs, output = tmp_path / "inputs", tmp_path / "fused.csv"
+    argv = [str(inputs), "--model", str(TRACKS_MODEL), "--calib", str(DEFAULT_CAMERA), "-o", str(output), "-q"]
+    assert infer([*argv, "--smooth", "60"]) == 1  # the broken frame: an error row
+    complete = output.read_text()
+    with open(output, newline="") as file:
+        rows = list(csv.DictReader(file))
+    assert all(row["friction_left"] != "" for row in rows if row["status"] == "ok")
+    assert infer([*argv, "--smooth", "60", "--resume"]) == 1 and output.read_text() == complete
