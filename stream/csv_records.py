@@ -50,7 +50,7 @@ def fields_of(self_test_skipped: bool = False, tracks: bool = False) -> tuple[st
 
 def _kind(self_test_skipped: bool, tracks: bool) -> str:
     checked = "skipped its self-test" if self_test_skipped else "passed its self-test"
-    return f"whose model {checked}{', with wheel tracks' if tracks else ''}"
+    return f"whose model {checked}, {'with' if tracks else 'without'} wheel tracks"
 
 
 def is_csv_output(path: Path | None) -> bool:

@@ -206,3 +206,14 @@ def test_fused_records_and_rows_keep_their_tracks_fused(repo_root, tmp_path, fre
         rows = list(csv.DictReader(file))
     assert all(row["friction_left"] != "" for row in rows if row["status"] == "ok")
     assert infer([*argv, "--smooth", "60", "--resume"]) == 1 and output.read_text() == complete
+
+
+@pytest.mark.slow
+def test_a_csv_record_file_of_a_run_without_tracks_is_not_appended_to_by_one_with_them(tmp_path):
+    out = tmp_path / "records.csv"
+    before = ",".join(CSV_FIELDS) + "\n" + "1,0,stale,,,,,,,,,,,1000.0,,0,no frame for 1.0 s\n"
+    out.write_text(before)
+    argv = [*COMMAND, str(tmp_path / "none.avi"), "--model", str(TRACKS_MODEL), "--calib", str(DEFAULT_CAMERA)]
+    done = subprocess.run([*argv, "-o", str(out)], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2 and done.stderr.count("\n") == 1, done.stderr
+    assert "without wheel tracks" in done.stderr and out.read_text() == before
