@@ -31,14 +31,11 @@ from pathlib import Path
 from typing import IO
 
 from siwnet.regular_files import OutputError, open_regular
-from siwnet.runtime.estimate import NUMBER_FIELDS, Estimate, format_number
+from siwnet.runtime.estimate import NUMBER_FIELDS, TRACK_FIELDS, Estimate, format_number
 from siwnet.text_escape import escape_text, unescape_text
 
 FIELDS = ("image", "status", "friction", "sigma", "lower", "upper", "grip", "error")
-# After `error`, only in a run that reports wheel tracks (runtime/track_outputs.py).
-TRACK_FIELDS = tuple(
-    f"{name}_{track}" for track in ("left", "right") for name in ("friction", "sigma", "lower", "upper")
-)
+# TRACK_FIELDS (runtime/estimate.py) follow `error`, only in a run that reports wheel tracks (runtime/track_outputs.py).
 FORMATS = {".csv": "csv", ".jsonl": "jsonl", ".ndjson": "jsonl"}
 HEADER = ",".join(FIELDS)
 SELF_TEST_FIELD, SKIPPED = "self_test", "skipped"  # the column of a run whose model's self-test was skipped

@@ -8,9 +8,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from siwnet.model_contract import output_problem
+from siwnet.model_contract import TRACK_NAMES, output_problem
 
 NUMBER_FIELDS = ("friction", "sigma", "lower", "upper", "grip")
+# Each wheel track's numbers as the outputs name them (siwnet-infer's columns, the stream's keys): no grip.
+TRACK_FIELDS = tuple(f"{name}_{track}" for track in TRACK_NAMES for name in NUMBER_FIELDS[:4])
 
 
 @dataclass(frozen=True)

@@ -15,8 +15,8 @@ import io
 import os
 from pathlib import Path
 
-from siwnet.batch.results import TRACK_FIELDS
 from siwnet.regular_files import OutputError
+from siwnet.runtime.estimate import TRACK_FIELDS
 from siwnet.stream.records import MAX_RECORD_LINE, JsonLinesOutput, StreamRecord
 
 # The JSON line's keys in its order (tests/stream/test_recordings.py holds them equal).

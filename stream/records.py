@@ -19,8 +19,7 @@ from pathlib import Path
 from typing import TextIO
 
 from siwnet.regular_files import OutputError
-from siwnet.batch.results import TRACK_FIELDS
-from siwnet.runtime.estimate import NUMBER_FIELDS, Estimate, format_number
+from siwnet.runtime.estimate import NUMBER_FIELDS, TRACK_FIELDS, Estimate, format_number
 from siwnet.stream.file_sync import PeriodicSync, is_regular
 
 SCHEMA_VERSION = 1
