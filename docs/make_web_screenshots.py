@@ -3,7 +3,8 @@
     python docs/make_web_screenshots.py [--seconds 45]
 
 The calibration page runs `siwnet calibrate web` on the first example frame with the bundled
-camera, one corner dragged; the stream page runs `siwnet-stream --int8 --rate 4 --http` on
+camera (its wheel tracks shown), one corner dragged; the stream page runs `siwnet-stream --model
+models/siwnet-demo-tracks.onnx --rate 4 --http` (a gauge per wheel track) on
 the example frames served as a 10 fps MJPEG camera (benchmarks/mjpeg_server.py), each frame
 for 3 s as if the road changed every 3 s, for --seconds, shown with a one-minute plot. Needs
 the [dev] extra (playwright) and Debian's chromium at /usr/bin/chromium.
@@ -83,7 +84,8 @@ def stream_page(browser, seconds: float, output: Path) -> None:
                 "-m",
                 "siwnet.commands.stream",
                 camera.url,
-                "--int8",
+                "--model",
+                str(REPO / "models" / "siwnet-demo-tracks.onnx"),
                 "--rate",
                 "4",
                 "-o",
@@ -99,6 +101,9 @@ def stream_page(browser, seconds: float, output: Path) -> None:
             page.goto(f"http://127.0.0.1:{port}/?minutes=1")
             page.wait_for_function("document.getElementById('frame').naturalWidth > 0", timeout=30000)
             page.wait_for_timeout(1500)
+            # A frame repeated for 3 s reads as a frozen camera (stale): show the page on an estimate.
+            page.wait_for_function("document.getElementById('status').textContent === 'ok'", timeout=30000)
+            page.wait_for_timeout(500)
             page.screenshot(path=str(output), full_page=True)
         finally:
             process.terminate()
