@@ -1,4 +1,4 @@
-"""siwnet-stream's per-wheel-track numbers: the JSON lines, CSV rows and /api/latest of a run with the
+"""siwnet-stream's per-wheel-track numbers: the JSON lines, CSV rows, UDP datagrams and /api/latest of a run with the
 tracks model and a camera file with tracks carry siwnet-infer's track keys with siwnet-infer's
 numbers for the same frames; a run without tracks (either side) has the records it always had."""
 
@@ -121,8 +121,16 @@ def infer_rows(folder_files, tmp_path, model, camera):
 @pytest.mark.slow
 def test_a_tracks_run_has_infers_track_keys_and_numbers_in_its_records_and_api(repo_root, tmp_path, free_port):
     out = tmp_path / "records.jsonl"
-    answer, names = stream_folder(repo_root, tmp_path, free_port, TRACKS_MODEL, DEFAULT_CAMERA, out)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as udp:
+        udp.bind(("127.0.0.1", 0))
+        udp.settimeout(2.0)
+        udp_target = ["--udp", f"127.0.0.1:{udp.getsockname()[1]}"]
+        answer, names = stream_folder(
+            repo_root, tmp_path, free_port, TRACKS_MODEL, DEFAULT_CAMERA, out, extra=udp_target
+        )
+        datagrams = [json.loads(udp.recv(65535)) for _ in range(4)]
     records = [json.loads(line) for line in out.read_text().splitlines()]
+    assert datagrams == records  # each record's datagram, track keys and all
     assert [r["status"].replace("late", "ok") for r in records] == ["ok", "ok", "ok", "error"], records
     assert all(list(r) == JSON_KEYS + list(TRACK_FIELDS) for r in records)
     assert all(r[key] is None for key in TRACK_FIELDS for r in records[3:])  # no numbers on an error record
