@@ -91,6 +91,7 @@ def test_the_page_shows_a_gauge_per_wheel_track_with_the_apis_numbers(
             shown = page.evaluate(SHOWN)
             status, latest = http.get("/api/latest")
             assert status == 200 and latest["seq"] >= shown["seq"]
+            reported = http.get(f"/api/history?after={shown['seq'] - 1}")[1]["records"][0]  # the API's record shown
             assert {"friction_left", "upper_right"} <= set(latest) and latest["friction_left"] is not None
             assert page.locator("#roi-title").inner_text() == "whole road"
         finally:
@@ -98,6 +99,7 @@ def test_the_page_shows_a_gauge_per_wheel_track_with_the_apis_numbers(
             assert process.wait(30) == 0
     records = {r["seq"]: r for r in map(json.loads, out.read_text().splitlines())}
     record = records[shown["seq"]]
+    assert {key: value for key, value in reported.items() if key != "t"} == record  # the API reports the JSON line
     assert record["status"] in ("ok", "late") and shown["status"] == record["status"]
     for track in ("left", "right"):
         gauge = shown[track]
