@@ -37,7 +37,7 @@ from siwnet.runtime.estimator import FrictionEstimator, UnusableFrameError
 from siwnet.runtime.frame_checks import MIN_SCENE_BRIGHTEST, MIN_SCENE_RANGE
 
 # Kind -> (low, high) severity drawn per frame: the degradations the bands answer for.
-DEGRADATIONS: dict[str, tuple[float, float]] = {"fog": (0.4, 0.8), "low-light": (0.15, 0.45), "blur": (1.5, 4.0)}
+DEGRADATIONS: dict[str, tuple[float, float]] = {"fog": (0.5, 0.8), "low-light": (0.15, 0.4), "blur": (1.5, 4.0)}
 # Where each measure's bands end, 8-bit luma (benchmarks/README.md, Picture-quality bands): the
 # last edge below nearly every clear frame (range from 85, brightest from 157 on synthetic frames).
 DEFAULT_EDGES = {"range": (72.0, 80.0, 90.0), "brightest": (125.0, 135.0, 148.0)}

@@ -50,6 +50,17 @@ def banded(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="module")
+def plain(tmp_path_factory) -> Path:
+    """The bundled model without bands."""
+    pytest.importorskip("onnx")
+    from siwnet.export.picture_bands import write_bands
+
+    path = tmp_path_factory.mktemp("plain") / "plain.onnx"
+    write_bands(DEFAULT_MODEL, (), 0.9, path)
+    return path
+
+
+@pytest.fixture(scope="module")
 def frames(repo_root, tmp_path_factory) -> Path:
     """The example frames, one of them fogged into the hazy band and one dimmed into the dim band (PNG)."""
     folder = tmp_path_factory.mktemp("frames")
@@ -75,9 +86,10 @@ def rows(path: Path) -> dict[str, dict[str, str]]:
 
 
 @pytest.mark.slow
-def test_siwnet_infer_widens_the_hazy_frame_refuses_the_dim_one_and_keeps_the_rest(banded, frames, tmp_path):
+def test_siwnet_infer_widens_the_hazy_frame_refuses_the_dim_one_and_keeps_the_rest(banded, plain, frames, tmp_path):
+    model = plain
     plain, widened = tmp_path / "plain.csv", tmp_path / "banded.csv"
-    assert run(BIN / "siwnet-infer", frames, "-o", plain, "--no-progress").returncode == 0
+    assert run(BIN / "siwnet-infer", frames, "--model", model, "-o", plain, "--no-progress").returncode == 0
     done = run(BIN / "siwnet-infer", frames, "--model", banded, "-o", widened, "--no-progress")
     assert done.returncode == 1, done.stderr  # one input failed: the dimmed frame
     before, after = rows(plain), rows(widened)
@@ -97,23 +109,23 @@ def test_siwnet_infer_widens_the_hazy_frame_refuses_the_dim_one_and_keeps_the_re
 
 
 @pytest.mark.slow
-def test_siwnet_stream_eval_and_robustness_use_the_bands(banded, frames, tmp_path, repo_root):
+def test_siwnet_stream_eval_and_robustness_use_the_bands(banded, plain, frames, tmp_path, repo_root):
     video = tmp_path / "drive.avi"  # clear, fogged, dimmed
     writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 10, (1920, 1024))
     for name in ("000002.jpg", "fogged.png", "dimmed.png"):
         writer.write(cv2.imread(str(frames / name)))
     writer.release()
     records = {}
-    for model in (DEFAULT_MODEL, banded):
+    for model in (plain, banded):
         out = tmp_path / f"{Path(model).stem}.jsonl"
         done = run(BIN / "siwnet-stream", video, "--model", model, "--every-frame", "-o", out, "-q")
         records[model] = [json.loads(line) for line in out.read_text().splitlines()]
         assert len(records[model]) == 3, done.stderr
-    plain, widened = records[DEFAULT_MODEL], records[banded]
-    assert [r["status"] for r in plain] == ["ok", "ok", "ok"]
-    assert widened[0]["sigma"] == plain[0]["sigma"] and widened[0]["upper"] == plain[0]["upper"]
-    assert widened[1]["friction"] == plain[1]["friction"]
-    assert widened[1]["sigma"] == pytest.approx(3.0 * plain[1]["sigma"], rel=1e-5)
+    before, widened = records[plain], records[banded]
+    assert [r["status"] for r in before] == ["ok", "ok", "ok"]
+    assert widened[0]["sigma"] == before[0]["sigma"] and widened[0]["upper"] == before[0]["upper"]
+    assert widened[1]["friction"] == before[1]["friction"]
+    assert widened[1]["sigma"] == pytest.approx(3.0 * before[1]["sigma"], rel=1e-5)
     assert widened[2]["status"] != "ok" and widened[2].get("friction") is None
 
     camera = repo_root / "examples" / "camera.yaml"
@@ -123,27 +135,27 @@ def test_siwnet_stream_eval_and_robustness_use_the_bands(banded, frames, tmp_pat
         for name, grip in (("000002.jpg", 0.5), ("fogged.png", 0.5), ("dimmed.png", 0.5)):
             file.write(f"{frames / name},{grip}\n")
     scores = {}
-    for model in (DEFAULT_MODEL, banded):
+    for model in (plain, banded):
         done = run(BIN / "siwnet", "eval", "--model", model, "--data", labels, "--calib", camera, "--json")
         assert done.returncode == 0, done.stderr
         scores[model] = json.loads(done.stdout)
     assert len(scores[banded]["refused"]) == 1 and "too dim" in scores[banded]["refused"][0]
-    assert not scores[DEFAULT_MODEL]["refused"]
+    assert not scores[plain]["refused"]
 
     clean = tmp_path / "clean.csv"
     clean.write_text(f"image,grip\n{frames / '000002.jpg'},0.5\n")
     results = {}
-    for model in (DEFAULT_MODEL, banded):
+    for model in (plain, banded):
         done = run(
             BIN / "siwnet", "robustness", "--model", model, "--data", clean, "--calib", camera,
             "--kinds", "fog:0.35,low-light:0.25", "--json",
         )  # fmt: skip
         assert done.returncode == 0, done.stderr
         results[model] = {row["kind"]: row for row in json.loads(done.stdout)["rows"]}
-    plain, widened = results[DEFAULT_MODEL], results[banded]
-    assert plain["low-light"]["refused"] == 0 and widened["low-light"]["refused"] == 1
-    assert widened["fog"]["frames"] == 1 and widened["fog"]["change_p50"] == plain["fog"]["change_p50"]
-    assert math.isclose(widened["fog"]["sigma_ratio"], 3.0 * plain["fog"]["sigma_ratio"], rel_tol=1e-5)
+    before, widened = results[plain], results[banded]
+    assert before["low-light"]["refused"] == 0 and widened["low-light"]["refused"] == 1
+    assert widened["fog"]["frames"] == 1 and widened["fog"]["change_p50"] == before["fog"]["change_p50"]
+    assert math.isclose(widened["fog"]["sigma_ratio"], 3.0 * before["fog"]["sigma_ratio"], rel_tol=1e-5)
 
 
 @pytest.mark.slow
@@ -165,10 +177,10 @@ def test_siwnet_picture_bands_fits_writes_and_refuses_bad_input(tmp_path, repo_r
     assert [(b.measure, b.above, b.below) for b in bands] == [("range", 64.0, 255.0), ("brightest", 112.0, 255.0)]
     assert all(b.frames >= 12 and (b.scale is None or b.scale >= 1.0) for b in bands)
     assert f"{bands[0].frames} frames" in done.stdout
-    # The rest of the model is the bundled one: same graph, the same metadata but the bands.
+    # The rest of the model is the bundled one: same graph, the same metadata but the bands (replaced).
     original = onnx.load(str(DEFAULT_MODEL))
     assert onnx.load(str(out)).graph == original.graph
-    assert {p.key: p.value for p in original.metadata_props} == {
+    assert {p.key: p.value for p in original.metadata_props if p.key != PICTURE_BANDS_KEY} == {
         k: v for k, v in metadata.items() if k != PICTURE_BANDS_KEY
     }
 
@@ -182,3 +194,21 @@ def test_siwnet_picture_bands_fits_writes_and_refuses_bad_input(tmp_path, repo_r
         done = run(*fit, *extra)
         assert done.returncode == 2 and words in done.stderr and done.stderr.count("\n") == 1, (extra, done.stderr)
     assert not (tmp_path / "x.onnx").exists()
+
+
+def test_the_bundled_model_carries_bands_that_leave_the_example_frames_alone(repo_root):
+    from siwnet.runtime.estimator import FrictionEstimator
+
+    estimator = FrictionEstimator(DEFAULT_MODEL, repo_root / "examples" / "camera.yaml", decode="full")
+    bands = estimator.picture_bands
+    assert {band.measure for band in bands} == {"range", "brightest"}  # fitted by `make demo-bands`
+    assert all(band.scale is None or band.scale > 1.0 for band in bands)
+    assert any(band.scale is None for band in bands)  # the haziest band is refused
+    for path in sorted((repo_root / "examples" / "frames").glob("*.jpg")):
+        data = path.read_bytes()
+        assert estimator.check_frame(estimator.decode(data), data)[1] == 1.0, path.name
+    frame = cv2.imread(str(repo_root / "examples" / "frames" / "000002.jpg"))
+    fogged = corruptions.corrupt(frame, Corruption("fog", 0.35), np.random.default_rng(1))  # range 85
+    _, scale = estimator.check_frame(fogged)
+    assert scale == next(b.scale for b in bands if b.holds(measures(fogged)))
+    assert scale > 2.0
