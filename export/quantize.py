@@ -55,6 +55,7 @@ from siwnet.export.onnx_export import (
 )
 from siwnet.export.pixel_stem import PIXEL_INPUT, pixel_network, pixel_preprocessing, stem_padding
 from siwnet.export.self_test import stamp_self_test
+from siwnet.export.stem_fit import fit_prepared_stem
 from siwnet.model_contract import DEFAULT_INTERVAL_LEVEL, INPUT_NAME, OUTPUT_NAMES, QUANTIZATION_KEY
 from siwnet.runtime.session import SessionSettings, open_session
 from siwnet.training.checkpoint import Checkpoint
@@ -89,6 +90,10 @@ class Recipe:
     # but onnxruntime before 1.32 refuses a per-channel weight zero point in QLinearConv: "zero point of
     # per-channel filter must be same", measured on 1.15-1.26).
     stem_symmetric: bool = True
+    # uint8 stem weights with one zero point (siwnet.export.stem_fit): "gptq" (the zero point chosen for the
+    # weights, each channel's scale and rounding fitted to its output error, bias correction), "nearest"
+    # (the same with plain rounding) or "none" (the quantiser's own: 128, or per channel without stem_symmetric).
+    stem_fit: str = "gptq"
 
 
 def network_inputs(pre: onnx.ModelProto, bevs: np.ndarray, batch: int = ACTIVATION_BATCH):
@@ -132,6 +137,17 @@ def quantize_network(
         quant_pre_process(str(folder / "network.onnx"), str(folder / "prepared.onnx"))
         prepared = onnx.load(str(folder / "prepared.onnx"))
         overrides = input_overrides(pre, prepared, recipe)
+        if (
+            recipe.pixel_stem
+            and recipe.activations == "uint8"
+            and recipe.stem_weights == "uint8"
+            and recipe.stem_fit != "none"
+        ):
+            stem = next(n for n in prepared.graph.node if n.op_type == "Conv" and n.input[0] == PIXEL_INPUT)
+            overrides[stem.input[1]] = fit_prepared_stem(
+                prepared, stem, network_inputs(pre, activation_bevs), recipe.stem_fit
+            )
+            onnx.save(prepared, folder / "prepared.onnx")
         # The calibrator prints its progress on stdout, which is the CLI's report channel.
         with open(os.devnull, "w") as devnull, contextlib.redirect_stdout(devnull):
             quantize_static(
