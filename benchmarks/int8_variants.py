@@ -7,7 +7,12 @@
 Builds, from one checkpoint and one split of activation frames (the one `siwnet export --quantize`
 uses), the int8 model as shipped and one variant per design choice it made:
   shipped               min/max ranges, backbone only (heads float), pixel-code input with a
-                        U8U8 stem and U8S8 elsewhere, no channel flip (the stem takes BGR)
+                        U8U8 stem (one zero point chosen for its weights, GPTQ rounding,
+                        bias correction: siwnet.export.stem_fit) and U8S8 elsewhere, no
+                        channel flip (the stem takes BGR)
+  stem-128              the stem's uint8 weights rounded to nearest under the zero point 128
+                        (the recipe until the stem fit: Recipe(stem_fit="none"))
+  stem-nearest          the stem fit with plain rounding instead of GPTQ's (Recipe(stem_fit="nearest"))
   entropy               entropy (KL) activation ranges instead of min/max
   heads-quantised       the heads after the global pool quantised too
   s8s8                  int8 activations (S8S8 kernels) instead of uint8
@@ -35,7 +40,17 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
 BUNDLED_MODEL = REPO / "models" / "siwnet-demo.onnx"
-VARIANTS = ("shipped", "entropy", "heads-quantised", "s8s8", "elementwise-pre", "whole-graph", "fp32-elementwise-pre")
+VARIANTS = (
+    "shipped",
+    "stem-128",
+    "stem-nearest",
+    "entropy",
+    "heads-quantised",
+    "s8s8",
+    "elementwise-pre",
+    "whole-graph",
+    "fp32-elementwise-pre",
+)
 ALL_HEAD_OPS = (
     "Conv",
     "Relu",
@@ -133,6 +148,8 @@ def build_variants(args, out: Path) -> dict[str, str]:
     pre, network, post = onnx_export.float_parts(checkpoint, DEFAULT_INTERVAL_LEVEL, 1.0)
     recipes = {
         "shipped": quantize.Recipe(),
+        "stem-128": quantize.Recipe(stem_fit="none"),
+        "stem-nearest": quantize.Recipe(stem_fit="nearest"),
         "entropy": quantize.Recipe(ranges="entropy"),
         "heads-quantised": quantize.Recipe(op_types=ALL_HEAD_OPS),
         "s8s8": quantize.Recipe(activations="int8"),

@@ -19,7 +19,11 @@ are the pixels 0 ... 255, all eight bits and no rounding. The stem's weights are
 bits, where U8S8 on x86 without VNNI adds pairs of uint8 x int8 products in 16 bits
 (VPMADDUBSW), which saturates on a full-range picture and large 7x7 weights. Every other
 convolution keeps int8 weights (U8S8, the fast kernels): its input is post-ReLU features,
-not a whole picture (benchmarks/README.md, int8 on every CPU). The earlier recipe, the
+not a whole picture (benchmarks/README.md, int8 on every CPU). The stem's uint8 weights share
+one zero point (onnxruntime 1.15 ... 1.26 refuse a zero point per channel there), chosen for
+the weights, each channel's scale and rounding fitted to its output error on the activation
+frames and the rounding's mean shift folded into its bias (siwnet.export.stem_fit); the
+zero point 128 with plain rounding stays as Recipe(stem_fit="none"). The earlier recipe, the
 normalised input on its lower 7 bits, stays as Recipe(pixel_stem=False).
 
 Nothing is written unless the int8 model passes the int8 gate against the fp32 model on
@@ -115,7 +119,12 @@ def quantize_network(
         "percentile": CalibrationMethod.Percentile,
     }
     activations = {"uint8": QuantType.QUInt8, "int8": QuantType.QInt8}
-    if recipe.ranges not in methods or recipe.activations not in activations or recipe.stem_weights not in activations:
+    if (
+        recipe.ranges not in methods
+        or recipe.activations not in activations
+        or recipe.stem_weights not in activations
+        or recipe.stem_fit not in ("gptq", "nearest", "none")
+    ):
         raise ValueError(f"unknown quantisation recipe {recipe}")
     if recipe.pixel_stem:
         pre, network = pixel_preprocessing(pre, stem_padding(network)), pixel_network(network, pre)
@@ -172,7 +181,8 @@ def input_overrides(pre: onnx.ModelProto, prepared: onnx.ModelProto, recipe: Rec
     Pixel stem: the input with scale 1 and the zero point of pixel 0, so its codes are the
     pixel values; the stem's weights uint8 per output channel, each channel with its own
     scale and the zero point 128 (Recipe.stem_symmetric: what every onnxruntime release opens;
-    a zero point per channel drifts less but runs only on the newest: benchmarks/README.md)."""
+    a zero point per channel runs only on the newest: benchmarks/README.md). With Recipe.stem_fit
+    the stem's scales and zero point are the fit's instead (quantize_network)."""
     if not recipe.pixel_stem:
         return {NETWORK_INPUT: [half_range(pre)]} if recipe.half_range_input else {}
     zero_point = {"uint8": np.array(0, np.uint8), "int8": np.array(-128, np.int8)}[recipe.activations]

@@ -229,6 +229,9 @@ def test_the_bundled_int8_model_takes_pixel_codes_and_its_kernels_keep_its_arith
     )
     stem = next(n for n in model.graph.node if n.op_type == "Conv" and n.input[0] == pixels.output[0])
     assert initializers[producers[stem.input[1]].input[0]].data_type == TensorProto.UINT8
+    # One zero point for all the stem's channels: onnxruntime 1.15 ... 1.26 refuse a U8U8 QLinearConv otherwise.
+    weight_zero_points = numpy_helper.to_array(initializers[producers[stem.input[1]].input[2]])
+    assert len(set(np.ravel(weight_zero_points).tolist())) == 1
 
     def outputs(level):
         options = ort.SessionOptions()
