@@ -94,9 +94,10 @@ class Recipe:
     # but onnxruntime before 1.32 refuses a per-channel weight zero point in QLinearConv: "zero point of
     # per-channel filter must be same", measured on 1.15-1.26).
     stem_symmetric: bool = True
-    # uint8 stem weights with one zero point (siwnet.export.stem_fit): "gptq" (the zero point chosen for the
-    # weights, each channel's scale and rounding fitted to its output error, bias correction), "nearest"
-    # (the same with plain rounding) or "none" (the quantiser's own: 128, or per channel without stem_symmetric).
+    # The pixel stem's weights fitted (siwnet.export.stem_fit): "gptq" (uint8: one zero point chosen for the
+    # weights; int8: the zero point 0; each channel's scale and rounding fitted to its output error, bias
+    # correction), "nearest" (the same with plain rounding) or "none" (the quantiser's own rounding: uint8
+    # under 128, or a zero point per channel without stem_symmetric; int8 symmetric).
     stem_fit: str = "gptq"
 
 
@@ -146,15 +147,11 @@ def quantize_network(
         quant_pre_process(str(folder / "network.onnx"), str(folder / "prepared.onnx"))
         prepared = onnx.load(str(folder / "prepared.onnx"))
         overrides = input_overrides(pre, prepared, recipe)
-        if (
-            recipe.pixel_stem
-            and recipe.activations == "uint8"
-            and recipe.stem_weights == "uint8"
-            and recipe.stem_fit != "none"
-        ):
+        if recipe.pixel_stem and recipe.stem_fit != "none":
             stem = next(n for n in prepared.graph.node if n.op_type == "Conv" and n.input[0] == PIXEL_INPUT)
+            signed = not (recipe.activations == "uint8" and recipe.stem_weights == "uint8")  # int8 stem weights
             overrides[stem.input[1]] = fit_prepared_stem(
-                prepared, stem, network_inputs(pre, activation_bevs), recipe.stem_fit
+                prepared, stem, network_inputs(pre, activation_bevs), recipe.stem_fit, signed
             )
             onnx.save(prepared, folder / "prepared.onnx")
         # The calibrator prints its progress on stdout, which is the CLI's report channel.

@@ -1,4 +1,4 @@
-"""The pixel-code stem's uint8 weights fitted to the pictures it sees, under one zero point for all channels.
+"""The pixel-code stem's weights fitted to the pictures it sees, under one zero point for all channels.
 
 onnxruntime 1.15 ... 1.26 run a U8U8 QLinearConv only when every output channel's weights
 share one zero point. With that zero point at 128 (symmetric), a stem channel whose folded
@@ -16,7 +16,10 @@ input on the activation frames (pixel codes, padded as the network sees them):
   is folded into each channel's bias (bias correction), so the objective above is the
   covariance and not the second moment, which the large mean pixel would dominate.
 
-Everything is float64 numpy on 147-long patches (7 x 7 x 3), a few seconds for 240 frames.
+An S8S8 model's stem (int8 weights, what Arm runs natively) keeps the zero point 0 of
+onnxruntime's int8 weights and gets the same scales, rounding and bias correction.
+
+Everything is numpy on 147-long patches (7 x 7 x 3), about a minute for 240 frames.
 """
 
 from __future__ import annotations
@@ -29,6 +32,8 @@ from onnx import helper, numpy_helper
 from onnxruntime.quantization import QuantType
 
 CODES = 255  # uint8 codes 0 ... 255
+UNSIGNED = (0, CODES)
+SIGNED = (-127, 127)  # int8 weights: symmetric, zero point 0, as onnxruntime quantises them
 CENTRE = 128.0
 # Clipping factors tried for each channel's scale (1: the codes just span its weights).
 CLIP_FACTORS = (1.0, 0.97, 0.94, 0.91, 0.88, 0.85)
@@ -85,12 +90,13 @@ def patch_moments(batches, kernel: int, stride: int) -> PatchMoments:
     return PatchMoments(centred + CENTRE, outer / count - np.outer(centred, centred), count)
 
 
-def channel_scales(weight: np.ndarray, zero_point: int) -> np.ndarray:
-    """Each channel's smallest scale whose codes 0 ... 255 around `zero_point` cover all its weights."""
+def channel_scales(weight: np.ndarray, zero_point: int, codes: tuple[int, int] = UNSIGNED) -> np.ndarray:
+    """Each channel's smallest scale whose codes (0 ... 255 unless given) around `zero_point` cover all its weights."""
     flat = weight.reshape(len(weight), -1).astype(np.float64)
     high, low = np.maximum(flat.max(axis=1), 0.0), np.minimum(flat.min(axis=1), 0.0)
-    above = high / max(CODES - zero_point, 1e-12) if zero_point < CODES else np.where(high > 0, np.inf, 0.0)
-    below = -low / zero_point if zero_point > 0 else np.where(low < 0, np.inf, 0.0)
+    up, down = codes[1] - zero_point, zero_point - codes[0]
+    above = high / up if up > 0 else np.where(high > 0, np.inf, 0.0)
+    below = -low / down if down > 0 else np.where(low < 0, np.inf, 0.0)
     return np.maximum(np.maximum(above, below), 1e-12)
 
 
@@ -103,8 +109,15 @@ def shared_zero_point(weight: np.ndarray) -> int:
     return min(cost, key=lambda z: cost[z])
 
 
-def gptq_round(weight: np.ndarray, covariance: np.ndarray, scales: np.ndarray, zero_point: int) -> np.ndarray:
-    """uint8 codes [O, K] of the weights [O, K], rounded one input at a time with the error fed forward.
+def gptq_round(
+    weight: np.ndarray,
+    covariance: np.ndarray,
+    scales: np.ndarray,
+    zero_point: int,
+    codes_range: tuple[int, int] = UNSIGNED,
+) -> np.ndarray:
+    """Codes [O, K] (uint8 range unless given) of the weights [O, K], rounded one input at a time with the
+    error fed forward.
 
     Minimises each row's output error e^T S e (S the covariance of the inputs) greedily, as GPTQ
     does: the upper Cholesky factor U of S^-1 gives, for input k, the update of the inputs after k
@@ -115,7 +128,7 @@ def gptq_round(weight: np.ndarray, covariance: np.ndarray, scales: np.ndarray, z
     w = weight.astype(np.float64).copy()
     codes = np.zeros((rows, k), np.int64)
     for j in range(k):
-        codes[:, j] = np.clip(np.round(w[:, j] / scales) + zero_point, 0, CODES)
+        codes[:, j] = np.clip(np.round(w[:, j] / scales) + zero_point, *codes_range)
         error = (w[:, j] - (codes[:, j] - zero_point) * scales) / upper[j, j]
         w[:, j + 1 :] -= np.outer(error, upper[j, j + 1 :])
     return codes
@@ -127,24 +140,28 @@ def output_error(weight: np.ndarray, approx: np.ndarray, covariance: np.ndarray)
     return np.einsum("ok,kl,ol->o", e, covariance, e)
 
 
-def fit_stem(weight: np.ndarray, bias: np.ndarray, moments: PatchMoments, rounding: str = "gptq") -> StemCodes:
-    """uint8 codes for the stem [O, C, H, W] with one zero point, per-channel scales and a bias that
+def fit_stem(
+    weight: np.ndarray, bias: np.ndarray, moments: PatchMoments, rounding: str = "gptq", signed: bool = False
+) -> StemCodes:
+    """Codes for the stem [O, C, H, W] with one zero point, per-channel scales and a bias that
     takes the rounding's mean shift. rounding: "gptq" (above) or "nearest" (plain rounding, the
-    clipping factor still chosen by output error)."""
+    clipping factor still chosen by output error). signed: int8 codes with the zero point 0 (the
+    S8S8 model's stem), else uint8 codes under the shared zero point."""
     if rounding not in ("gptq", "nearest"):
         raise ValueError(f"unknown stem rounding {rounding!r}")
     flat = weight.reshape(len(weight), -1).astype(np.float64)
-    zero_point = shared_zero_point(weight)
-    full = channel_scales(weight, zero_point)
+    codes_range = SIGNED if signed else UNSIGNED
+    zero_point = 0 if signed else shared_zero_point(weight)
+    full = channel_scales(weight, zero_point, codes_range)
     best_codes = np.zeros(flat.shape, np.int64)
     best_scales = full.copy()
     best_error = np.full(len(flat), np.inf)
     for factor in CLIP_FACTORS:
         scales = full * factor
         if rounding == "gptq":
-            codes = gptq_round(flat, moments.covariance, scales, zero_point)
+            codes = gptq_round(flat, moments.covariance, scales, zero_point, codes_range)
         else:
-            codes = np.clip(np.round(flat / scales[:, None]) + zero_point, 0, CODES).astype(np.int64)
+            codes = np.clip(np.round(flat / scales[:, None]) + zero_point, *codes_range).astype(np.int64)
         error = output_error(flat, (codes - zero_point) * scales[:, None], moments.covariance)
         better = error < best_error
         best_codes[better], best_scales[better], best_error[better] = codes[better], scales[better], error[better]
@@ -153,11 +170,16 @@ def fit_stem(weight: np.ndarray, bias: np.ndarray, moments: PatchMoments, roundi
     # Bias correction: E[w x + b] = E[q x + b'] for the patches' mean.
     corrected = bias.astype(np.float64) + (flat - approx) @ moments.mean
     return StemCodes(
-        best_codes.astype(np.uint8).reshape(weight.shape), scales32, zero_point, corrected.astype(np.float32)
+        best_codes.astype(np.int8 if signed else np.uint8).reshape(weight.shape),
+        scales32,
+        zero_point,
+        corrected.astype(np.float32),
     )
 
 
-def fit_prepared_stem(prepared: onnx.ModelProto, stem: onnx.NodeProto, batches, rounding: str = "gptq") -> list[dict]:
+def fit_prepared_stem(
+    prepared: onnx.ModelProto, stem: onnx.NodeProto, batches, rounding: str = "gptq", signed: bool = False
+) -> list[dict]:
     """Fit the stem of the prepared (BN-folded) network in place and return its per-channel weight overrides.
 
     The stem's float weights become exactly the values its codes stand for, so the quantiser's own
@@ -172,15 +194,15 @@ def fit_prepared_stem(prepared: onnx.ModelProto, stem: onnx.NodeProto, batches, 
     bias = numpy_helper.to_array(values[stem.input[2]])
     # The network's input codes are the rounded pixels: the moments of what the int8 stem sees.
     moments = patch_moments((np.clip(np.round(x), 0, CODES) for x in batches), kernel[0], strides[0])
-    fitted = fit_stem(weight, bias, moments, rounding)
+    fitted = fit_stem(weight, bias, moments, rounding, signed)
     values[stem.input[1]].CopyFrom(numpy_helper.from_array(fitted.weights(), stem.input[1]))
     values[stem.input[2]].CopyFrom(numpy_helper.from_array(fitted.bias, stem.input[2]))
     return [
         {
-            "quant_type": QuantType.QUInt8,
+            "quant_type": QuantType.QInt8 if signed else QuantType.QUInt8,
             "axis": 0,
             "scale": np.array(scale, np.float32),
-            "zero_point": np.array(fitted.zero_point, np.uint8),
+            "zero_point": np.array(fitted.zero_point, np.int8 if signed else np.uint8),
         }
         for scale in fitted.scales
     ]

@@ -82,6 +82,23 @@ def test_bias_correction_takes_the_mean_output_shift_of_the_rounding():
     assert np.all(shift_corrected < 1e-5)
 
 
+def test_the_s8s8_stems_int8_codes_keep_the_zero_point_0_and_the_gain():
+    """An S8S8 model's stem: int8 codes -127 ... 127 around the zero point 0 (symmetric, as onnxruntime
+    quantises int8 weights), with the same rounding and bias correction."""
+    rng = np.random.default_rng(5)
+    moments = stem_fit.patch_moments([smooth_pictures(rng, 16)], kernel=7, stride=2)
+    weight = rng.normal(0.002, 0.01, (8, 3, 7, 7))
+    flat = weight.reshape(8, -1)
+    errors = {}
+    for rounding in ("nearest", "gptq"):
+        fitted = stem_fit.fit_stem(weight, np.zeros(8), moments, rounding, signed=True)
+        assert fitted.codes.dtype == np.int8 and fitted.zero_point == 0
+        assert fitted.codes.min() >= -127 and fitted.codes.max() <= 127
+        approx = fitted.weights().reshape(8, -1).astype(np.float64)
+        errors[rounding] = stem_fit.output_error(flat, approx, moments.covariance)
+    assert np.all(errors["gptq"] < 0.5 * errors["nearest"])
+
+
 def test_unknown_rounding_is_refused():
     moments = stem_fit.PatchMoments(np.zeros(147), np.eye(147), 1)
     with pytest.raises(ValueError, match="rounding"):
