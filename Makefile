@@ -99,13 +99,13 @@ lock:
 arm64-smoke:
 	PYTHON=$(PYTHON) deploy/arm64_smoke.sh
 
-# The same, plus the S8S8 int8 model of the bundled network (activation ranges from 240
-# synthetic frames of the example camera, as make demo-int8: from 24 the gate refuses it, p99
-# friction 0.011-0.013; the int8 gate on 240 others) held to the export's drift limits on aarch64.
+# The same, plus the S8S8 int8 model of the bundled network (activation ranges from 24
+# synthetic frames of the example camera, the int8 gate on 240 others) held to the export's
+# drift limits on aarch64.
 # Needs the [train] extra (make install-dev) to quantise.
 S8S8 := build/arm64-smoke-s8s8
 arm64-smoke-s8s8: install-dev
-	$(BIN)/siwnet synth --out $(S8S8)/calib --calib examples/camera.yaml --count 240 --seed 3 --overwrite --quiet
+	$(BIN)/siwnet synth --out $(S8S8)/calib --calib examples/camera.yaml --count 24 --seed 3 --overwrite --quiet
 	$(BIN)/siwnet synth --out $(S8S8)/held-out --calib examples/camera.yaml --count 240 --seed 4 --drive-frames 1 \
 		--overwrite --quiet
 	$(BIN)/python deploy/int8_model.py --frames $(S8S8)/calib/frames --held-out $(S8S8)/held-out/frames \
