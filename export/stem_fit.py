@@ -123,7 +123,8 @@ def gptq_round(
     does: the upper Cholesky factor U of S^-1 gives, for input k, the update of the inputs after k
     that best absorbs the rounding error of input k."""
     rows, k = weight.shape
-    s = covariance + DAMPING * np.mean(np.diag(covariance)) * np.eye(k)
+    # The floor keeps a flat picture's zero covariance invertible (then this is plain rounding).
+    s = covariance + (DAMPING * np.mean(np.diag(covariance)) + 1e-6) * np.eye(k)
     upper = np.linalg.cholesky(np.linalg.inv(s)).T  # S^-1 = U^T U, U upper triangular
     w = weight.astype(np.float64).copy()
     codes = np.zeros((rows, k), np.int64)

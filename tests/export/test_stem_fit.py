@@ -99,6 +99,17 @@ def test_the_s8s8_stems_int8_codes_keep_the_zero_point_0_and_the_gain():
     assert np.all(errors["gptq"] < 0.5 * errors["nearest"])
 
 
+def test_flat_pictures_give_plain_rounding_not_an_error():
+    """Pixels that never vary (a covariance of zeros) leave nothing to fit: the codes are the nearest ones."""
+    flat_pictures = np.full((2, 3, 23, 23), 90.0)
+    moments = stem_fit.patch_moments([flat_pictures], kernel=7, stride=2)
+    weight = np.random.default_rng(6).normal(0, 0.01, (4, 3, 7, 7))
+    gptq = stem_fit.fit_stem(weight, np.zeros(4), moments, "gptq")
+    nearest = stem_fit.fit_stem(weight, np.zeros(4), moments, "nearest")
+    assert np.array_equal(gptq.codes, nearest.codes)
+    assert np.all(np.isfinite(gptq.bias))
+
+
 def test_unknown_rounding_is_refused():
     moments = stem_fit.PatchMoments(np.zeros(147), np.eye(147), 1)
     with pytest.raises(ValueError, match="rounding"):
