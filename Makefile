@@ -4,7 +4,7 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test test-fast lint install install-dev demo-model demo-model-robust robustness-bench demo-int8 demo-tracks uncertainty-study bench cameras examples clean lock arm64-smoke arm64-smoke-s8s8 image test-minimums ort-versions
+.PHONY: demo test test-fast lint install install-dev demo-model demo-model-robust robustness-bench demo-int8 demo-tracks demo-tracks-int8 uncertainty-study bench cameras examples clean lock arm64-smoke arm64-smoke-s8s8 image test-minimums ort-versions
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -210,6 +210,19 @@ demo-tracks: install-dev
 		$(BIN)/siwnet eval --model models/siwnet-demo-tracks.onnx --data $(TRACKS)/test-$$seed/labels.csv \
 			--calib $(CAMERA) --json > $(TRACKS)/eval-$$seed.json || exit 1; done
 	$(BIN)/python benchmarks/track_goals.py $(TRACKS)/eval-211.json $(TRACKS)/eval-212.json $(TRACKS)/eval-213.json
+
+# The int8 per-track model from whatever models/siwnet-demo-tracks.onnx is, by the int8 export's recipe
+# (deploy/int8_model.py: the network quantised, the track heads float): activation ranges from 240
+# synthetic frames, half of them split scenes, written only if it passes the int8 gate, track outputs
+# included, on 300 others (every road state and lighting, half split). About 5 minutes on 2 cores.
+TRACKS_INT8 := build/demo-tracks-int8
+demo-tracks-int8: install-dev
+	$(BIN)/siwnet synth --out $(TRACKS_INT8)/activation --calib $(CAMERA) --split-scenes 0.5 --count 240 --seed 11 \
+		--overwrite --quiet
+	$(BIN)/siwnet synth --out $(TRACKS_INT8)/held-out --calib $(CAMERA) --split-scenes 0.5 --count 300 --seed 77 \
+		--drive-frames 1 --overwrite --quiet
+	$(BIN)/python deploy/int8_model.py --model models/siwnet-demo-tracks.onnx --frames $(TRACKS_INT8)/activation/frames \
+		--held-out $(TRACKS_INT8)/held-out/labels.csv --calib $(CAMERA) -o models/siwnet-demo-tracks-int8.onnx
 
 # The sigma-head and fusion studies of docs/uncertainty.md on the bundled model's backbone:
 # head inputs cached once per frame, then every stage-2 variant in seconds. Needs the

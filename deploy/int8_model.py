@@ -9,6 +9,8 @@ activation ranges from the frames warped by the camera file, and writes it only 
 passes the export's int8 gate on the held-out frames (other frames of the same camera: at
 least 200, every road state and lighting, which the metadata.jsonl of their `siwnet synth`
 folder says) and its own self-test here. The gate's figures go into the model's metadata.
+A per-track model (models/siwnet-demo-tracks.onnx) gets the same recipe on its network, its
+track heads kept float, and the gate holds its track outputs to the same limits.
 Exit codes: 0 written, 1 refused by the gate (drift), 2 bad input (frames, model, too few
 or too narrow held-out frames).
 """
@@ -27,6 +29,7 @@ from siwnet.export.activation_frames import check_not_blank, load_frames
 from siwnet.export.drift import HeldOutFramesError, check_held_out
 from siwnet.export.onnx_export import save_model
 from siwnet.export.quantize import ExportError, Recipe, pass_gate, requantize_contract_model
+from siwnet.export.track_int8 import is_tracks_model, requantize_tracks_model
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -53,7 +56,8 @@ def main(argv: list[str]) -> int:
         return 2
     try:
         fp32 = onnx.load(args.model)
-        model = requantize_contract_model(fp32, bevs, Recipe(activations=args.activations))
+        requantize = requantize_tracks_model if is_tracks_model(fp32) else requantize_contract_model
+        model = requantize(fp32, bevs, Recipe(activations=args.activations))
     except (OSError, ValueError, ExportError) as error:  # onnx's cut errors are ValueErrors
         print(f"int8_model.py: {args.model}: {error}", file=sys.stderr)
         return 2

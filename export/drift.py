@@ -10,8 +10,10 @@ larger of lower and upper) and, for each, an upper confidence bound on that perc
 frames the gate never saw: the CONFIDENCE quantile of the p99 over BOOTSTRAP_RESAMPLES
 resamples of the frames (seeded, so the same frames give the same bound). A model passes
 when the bounds, not only the measured p99, keep the limits (friction 0.01, bounds 0.02)
-and, where the frames have labels, its MAE changes by at most 0.005. The figures go into
-the model's metadata (DRIFT_KEY).
+and, where the frames have labels, its MAE changes by at most 0.005. A per-track model's
+track outputs are held to the same p99 limits, each track on its own (the fp32 and int8
+models must both have them or both lack them). The figures go into the model's metadata
+(DRIFT_KEY), the tracks' under "tracks".
 """
 
 from __future__ import annotations
@@ -23,8 +25,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from siwnet.export import ExportError
-from siwnet.export.onnx_export import run_onnx
+from siwnet.model_contract import INPUT_NAME, OUTPUT_NAMES, TRACK_NAMES, TRACK_OUTPUT_NAMES
 from siwnet.runtime.known_answers import QUANTISED_LIMITS
+from siwnet.runtime.session import SessionSettings, open_session
 from siwnet.synth.scene import LIGHTINGS, SURFACE_STATES
 
 # The same limits hold each of the model's known answers on every CPU it runs on.
@@ -113,6 +116,8 @@ class DriftReport:
     friction_p99_bound: float = float("inf")  # upper confidence bounds of the p99s for new frames
     bounds_p99_bound: float = float("inf")
     coverage: dict[str, dict[str, int]] = field(default_factory=dict)  # road states and lightings: frame counts
+    # A per-track model's tracks: name -> {"friction", "friction_bound", "bounds", "bounds_bound"}, as above.
+    tracks: dict[str, dict[str, float]] = field(default_factory=dict)
 
     @property
     def bound_p99(self) -> float:
@@ -125,7 +130,11 @@ class DriftReport:
     @property
     def ok(self) -> bool:
         within = self.friction_p99_bound <= FRICTION_P99_LIMIT and self.bounds_p99_bound <= BOUND_P99_LIMIT
-        return within and (self.mae_change is None or abs(self.mae_change) <= MAE_CHANGE_LIMIT)
+        tracks_within = all(
+            t["friction_bound"] <= FRICTION_P99_LIMIT and t["bounds_bound"] <= BOUND_P99_LIMIT
+            for t in self.tracks.values()
+        )
+        return within and tracks_within and (self.mae_change is None or abs(self.mae_change) <= MAE_CHANGE_LIMIT)
 
     def describe(self) -> str:
         text = (
@@ -135,6 +144,11 @@ class DriftReport:
             f"(limit {BOUND_P99_LIMIT}); "
             f"p99 |sigma diff| {self.sigma_p99:.4f}"
         )
+        for name, track in self.tracks.items():
+            text += (
+                f"; {name} track: p99 |friction diff| {track['friction']:.4f}, bound {track['friction_bound']:.4f}, "
+                f"p99 |bound diff| {track['bounds']:.4f}, bound {track['bounds_bound']:.4f}"
+            )
         if self.mae_change is None:
             return text + "; MAE change not checked (no labels: the held-out frames are a folder of images)"
         return (
@@ -154,14 +168,46 @@ class DriftReport:
                 "confidence": CONFIDENCE,
                 "resamples": BOOTSTRAP_RESAMPLES,
                 "coverage": self.coverage,
-            },
+            }
+            | (
+                {"tracks": {name: {k: round(v, 6) for k, v in t.items()} for name, t in self.tracks.items()}}
+                if self.tracks
+                else {}
+            ),
             separators=(",", ":"),
         )
 
 
 def predict(model, bevs: np.ndarray) -> dict[str, np.ndarray]:
-    parts = [run_onnx(model, bevs[start : start + BATCH]) for start in range(0, len(bevs), BATCH)]
-    return {name: np.concatenate([p[name] for p in parts]).astype(np.float64) for name in parts[0]}
+    """The contract's outputs, and a per-track model's track outputs, of a model (proto or file) on the BEVs."""
+    data = model.SerializeToString() if hasattr(model, "SerializeToString") else model
+    session = open_session(data, SessionSettings(intra_op_threads=2))
+    present = {o.name for o in session.get_outputs()}
+    names = [*OUTPUT_NAMES, *(name for name in TRACK_OUTPUT_NAMES if name in present)]
+    parts = [session.run(names, {INPUT_NAME: bevs[start : start + BATCH]}) for start in range(0, len(bevs), BATCH)]
+    return {name: np.concatenate([p[k] for p in parts]).astype(np.float64) for k, name in enumerate(names)}
+
+
+def p99(values: np.ndarray) -> float:
+    """99th percentile of |differences|; a NaN from either model is a failure, never a small difference."""
+    return float("inf") if not np.all(np.isfinite(values)) else float(np.percentile(values, 99))
+
+
+def track_drift(difference: dict[str, np.ndarray]) -> dict[str, dict[str, float]]:
+    """Each track's p99s and their bounds, as for the whole-ROI outputs (empty for a whole-ROI model)."""
+    tracks = {}
+    for name in TRACK_NAMES:
+        if f"friction_{name}" not in difference:
+            continue
+        friction = difference[f"friction_{name}"]
+        bounds = np.maximum(difference[f"lower_{name}"], difference[f"upper_{name}"])
+        tracks[name] = {
+            "friction": p99(friction),
+            "friction_bound": p99_upper_bound(friction),
+            "bounds": p99(bounds),
+            "bounds_bound": p99_upper_bound(bounds),
+        }
+    return tracks
 
 
 def measure_drift(
@@ -176,12 +222,13 @@ def measure_drift(
     check_held_out(len(bevs), conditions)
     assert conditions is not None
     reference, quantised = predict(fp32_model, bevs), predict(int8_model, bevs)
+    if set(reference) != set(quantised):
+        only = sorted(set(reference) ^ set(quantised))
+        raise ExportError(
+            f"the int8 and fp32 models do not have the same outputs ({', '.join(only)} in one only): "
+            "quantise the fp32 model the int8 one is compared with"
+        )
     difference = {name: np.abs(quantised[name] - reference[name]) for name in reference}
-
-    def p99(name: str) -> float:
-        # A NaN from either model is a failure, never a small difference.
-        values = difference[name]
-        return float("inf") if not np.all(np.isfinite(values)) else float(np.percentile(values, 99))
 
     mae_fp32 = mae_int8 = None
     if friction_target is not None:
@@ -191,15 +238,16 @@ def measure_drift(
     states, lightings = conditions.counts()
     return DriftReport(
         len(bevs),
-        p99("friction"),
-        p99("sigma"),
-        p99("lower"),
-        p99("upper"),
+        p99(difference["friction"]),
+        p99(difference["sigma"]),
+        p99(difference["lower"]),
+        p99(difference["upper"]),
         mae_fp32,
         mae_int8,
         p99_upper_bound(difference["friction"]),
         p99_upper_bound(np.maximum(difference["lower"], difference["upper"])),
         {"road_state": states, "lighting": lightings},
+        track_drift(difference),
     )
 
 
