@@ -258,6 +258,14 @@ def check_model(
             f"{model_name}: its known answers cover output(s) {', '.join(uncovered)}, which the graph "
             "lacks: the model was changed after export; use the file as exported"
         )
+    # A per-track model's answers must cover its tracks: the hash does not cover the metadata, so
+    # answers without them would leave the track outputs unchecked.
+    unanswered = [name for name in TRACK_OUTPUT_NAMES if name in present and name not in expected]
+    if unanswered:
+        raise SelfTestError(
+            f"{model_name}: its known answers do not cover its output(s) {', '.join(unanswered)}: the "
+            "metadata was changed after export, or an export without them wrote it; re-export the model"
+        )
     names = list(expected)
     found = known_outputs(session, specs, names)
     limits = QUANTISED_LIMITS if quantised else FLOAT_LIMITS
