@@ -55,7 +55,8 @@ lint: $(DEV_INSTALLED)
 
 # The base dependencies at their declared lower bounds (pyproject.toml, `==` on each) in an
 # environment of their own, running the deployment-side tests (no torch; onnx only to build
-# test models). The test tools are held to the same pins, so nothing upgrades them.
+# test models) and the bundled per-track models' (every output and its known answers). The test
+# tools are held to the same pins, so nothing upgrades them.
 MINIMUMS := build/minimums
 test-minimums:
 	rm -rf $(MINIMUMS) && mkdir -p $(MINIMUMS)
@@ -65,7 +66,8 @@ test-minimums:
 	$(MINIMUMS)/venv/bin/pip install --quiet -r $(MINIMUMS)/pins.txt -c $(MINIMUMS)/pins.txt pytest hypothesis scipy onnx
 	$(MINIMUMS)/venv/bin/pip install --quiet --no-deps -e .
 	$(MINIMUMS)/venv/bin/pip list --format=freeze | grep -i -E '^(numpy|onnxruntime|opencv-python-headless|pyyaml|simplejpeg)=='
-	$(MINIMUMS)/venv/bin/python -m pytest -q -p no:cacheprovider tests/runtime tests/calibration tests/batch
+	$(MINIMUMS)/venv/bin/python -m pytest -q -p no:cacheprovider tests/runtime tests/calibration tests/batch \
+		tests/export/test_bundled_tracks_models.py
 
 # Every onnxruntime release pip offers (1.15 on), one environment each: opens, results
 # against the locked release, ms per frame (docs/deployment.md). Not in CI: minutes per release.
@@ -215,11 +217,13 @@ demo-tracks: install-dev
 # (deploy/int8_model.py: the network quantised, the track heads float): activation ranges from 240
 # synthetic frames, half of them split scenes, written only if it passes the int8 gate, track outputs
 # included, on 300 others (every road state and lighting, half split). About 5 minutes on 2 cores.
+# With the recipe and tracks model of 2026-12-24 the gate refuses it (exit 1): the tracks drift p99
+# 0.016 against the limit 0.01 (benchmarks/README.md, int8 of the tracks model).
 TRACKS_INT8 := build/demo-tracks-int8
 demo-tracks-int8: install-dev
 	$(BIN)/siwnet synth --out $(TRACKS_INT8)/activation --calib $(CAMERA) --split-scenes 0.5 --count 240 --seed 11 \
 		--overwrite --quiet
-	$(BIN)/siwnet synth --out $(TRACKS_INT8)/held-out --calib $(CAMERA) --split-scenes 0.5 --count 300 --seed 77 \
+	$(BIN)/siwnet synth --out $(TRACKS_INT8)/held-out --calib $(CAMERA) --split-scenes 0.5 --count 300 --seed 78 \
 		--drive-frames 1 --overwrite --quiet
 	$(BIN)/python deploy/int8_model.py --model models/siwnet-demo-tracks.onnx --frames $(TRACKS_INT8)/activation/frames \
 		--held-out $(TRACKS_INT8)/held-out/labels.csv --calib $(CAMERA) -o models/siwnet-demo-tracks-int8.onnx

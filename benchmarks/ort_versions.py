@@ -8,9 +8,10 @@ version from 1.15 on; --all-patches for every patch), a fresh virtual environmen
 onnxruntime, the other deployment dependencies at their locked versions (numpy 1.x and an
 OpenCV built for it where that onnxruntime predates numpy 2), and the project's wheel. In it:
 the newest IR version and ai.onnx opset it opens (tiny probe models), siwnet-infer on the
-example frames with the bundled fp32 and int8 models, compared with the same run in an
-environment made from requirements/deploy.lock (fp32 within 1e-5, int8 within the export's
-drift limits: 0.01 in friction, 0.02 in the bounds), and the bare inference time per frame
+example frames with the bundled fp32 and int8 models and the per-track fp32 and int8 models
+(all twelve outputs), compared with the same run in an environment made from
+requirements/deploy.lock (fp32 within 1e-5, int8 within the export's drift limits: 0.01 in
+friction, 0.02 in the bounds), and the bare inference time per frame
 (batch 1, the runtime's default session: 2 intra-op threads), each model in its own process.
 Prints a Markdown table (docs/deployment.md keeps one). Needs the [train] extra (onnx, for the
 probe models) in the interpreter that runs it; nothing of it goes into the environments.
@@ -35,6 +36,9 @@ OLDEST = (1, 15)
 FP32_LIMIT = 1e-5
 INT8_FRICTION_LIMIT, INT8_BOUND_LIMIT = 0.01, 0.02  # the export's drift limits (docs/model-contract.md)
 NUMBERS = ("friction", "sigma", "lower", "upper")
+# siwnet-infer's columns of a per-track model (with a camera file that has the tracks), in the model's output order.
+TRACK_NUMBERS = tuple(f"{name}_{track}" for track in ("left", "right") for name in NUMBERS)
+KINDS = ("fp32", "int8", "tracks", "tracks_int8")
 # onnxruntime wheels before 1.19 are built against numpy 1.x and fail to import with numpy 2.
 NUMPY_2_FROM = (1, 19)
 PROBE_IR = range(7, 17)
@@ -205,7 +209,8 @@ def infer_rows(venv: Path, model: Path, frames: Path, calib: Path, out: Path) ->
         rows = list(csv.DictReader(file))
     if any(row["status"] != "ok" for row in rows):
         return "some frames failed: " + "; ".join(row["error"] for row in rows if row["status"] != "ok")
-    return {row["image"]: [float(row[name]) for name in NUMBERS] for row in rows}
+    names = NUMBERS + tuple(name for name in TRACK_NUMBERS if name in rows[0])
+    return {row["image"]: [float(row[name]) for name in names] for row in rows}
 
 
 def differences(ours, reference) -> tuple[float, float]:
@@ -218,15 +223,24 @@ def differences(ours, reference) -> tuple[float, float]:
     )
     point = bound = 0.0
     for other, values in pairs:
-        point = max(point, abs(other[0] - values[0]), abs(other[1] - values[1]))
-        bound = max(bound, abs(other[2] - values[2]), abs(other[3] - values[3]))
+        if len(other) != len(values):  # a run that lost outputs (or track columns) is no match
+            return float("inf"), float("inf")
+        # Each group of four: friction, sigma, lower, upper (the whole ROI's, then each track's).
+        for index, (a, b) in enumerate(zip(other, values)):
+            if index % 4 < 2:
+                point = max(point, abs(a - b))
+            else:
+                bound = max(bound, abs(a - b))
     return point, bound
 
 
 def measure(name: str, venv: Path, args, work: Path) -> dict:
     entry = {"name": name}
     entry.update(run_json([str(venv / "bin" / "python"), __file__, "--worker", "--probe", str(work / "probe")]))
-    for kind, model in (("fp32", args.model), ("int8", args.int8)):
+    for kind, model in zip(KINDS, (args.model, args.int8, args.tracks, args.tracks_int8)):
+        if model is None or not model.is_file():  # no int8 tracks model unless one passed the int8 gate
+            entry[f"{kind}_rows"] = entry[f"{kind}_outputs"] = "-"
+            continue
         rows = infer_rows(venv, model, args.frames, args.calib, work / f"{name}-{kind}.csv")
         entry[f"{kind}_rows"] = rows
         timing = run_json(
@@ -248,7 +262,7 @@ def measure(name: str, venv: Path, args, work: Path) -> dict:
 
 
 def within_limits(kind: str, point: float, bound: float) -> bool:
-    if kind == "fp32":
+    if not kind.endswith("int8"):
         return max(point, bound) <= FP32_LIMIT
     return point <= INT8_FRICTION_LIMIT and bound <= INT8_BOUND_LIMIT
 
@@ -262,19 +276,23 @@ def difference_cell(kind: str, entry: dict, reference: dict) -> str:
             parts.append(ours if isinstance(ours, str) else "-")
             continue
         point, bound = differences(ours, theirs)
-        text = f"{max(point, bound):.1e}" if kind == "fp32" else f"{point:.1e} / {bound:.1e}"
+        text = f"{max(point, bound):.1e}" if not kind.endswith("int8") else f"{point:.1e} / {bound:.1e}"
         if key.endswith("outputs") and not within_limits(kind, point, bound):
             text += " (over the limit)"
         parts.append(text)
     return "; ".join(parts)
 
 
+def opens_cell(rows) -> str:
+    return "yes" if isinstance(rows, dict) else "-" if rows == "-" else "no"
+
+
 def table(entries: list[dict], reference: dict) -> str:
     lines = [
-        "| onnxruntime | numpy, OpenCV | newest IR, opset it opens | opens fp32, int8 | "
+        "| onnxruntime | numpy, OpenCV | newest IR, opset it opens | opens fp32, int8, tracks, tracks int8 | "
         "fp32 max diff: model; siwnet-infer | int8 max diff (friction, sigma / bounds): model; siwnet-infer | "
-        "fp32 ms/frame | int8 ms/frame |",
-        "|---|---|---|---|---|---|---|---|",
+        "tracks max diff | tracks int8 max diff | fp32 ms/frame | int8 ms/frame |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for entry in entries:
         cells = [
@@ -283,9 +301,8 @@ def table(entries: list[dict], reference: dict) -> str:
             f"{entry.get('newest_ir')}, {entry.get('newest_opset')}",
             "not run (probe only)"
             if entry.get("fp32_rows") == "-"
-            else ", ".join("yes" if isinstance(entry.get(f"{k}_rows"), dict) else "no" for k in ("fp32", "int8")),
-            difference_cell("fp32", entry, reference),
-            difference_cell("int8", entry, reference),
+            else ", ".join(opens_cell(entry.get(f"{k}_rows")) for k in KINDS),
+            *(difference_cell(kind, entry, reference) for kind in KINDS),
         ]
         cells += [f"{entry[k]:.1f}" if entry.get(k) is not None else "-" for k in ("fp32_ms", "int8_ms")]
         lines.append("| " + " | ".join(cells) + " |")
@@ -298,6 +315,8 @@ def main(argv: list[str]) -> int:
     parser.add_argument("--all-patches", action="store_true", help="every patch release, not only the newest")
     parser.add_argument("--model", type=Path, default=REPO / "models" / "siwnet-demo.onnx")
     parser.add_argument("--int8", type=Path, default=REPO / "models" / "siwnet-demo-int8.onnx")
+    parser.add_argument("--tracks", type=Path, default=REPO / "models" / "siwnet-demo-tracks.onnx")
+    parser.add_argument("--tracks-int8", type=Path, help="an int8 tracks model (`make demo-tracks-int8`)")
     parser.add_argument("--frames", type=Path, default=REPO / "examples" / "frames")
     parser.add_argument("--calib", type=Path, default=REPO / "examples" / "camera.yaml")
     parser.add_argument("--runs", type=int, default=40, help="timed runs per model and release")
@@ -393,7 +412,11 @@ def main(argv: list[str]) -> int:
     bad = (
         []
         if args.probe_only
-        else [e["name"] for e in entries if not all(isinstance(e[f"{k}_rows"], dict) for k in ("fp32", "int8"))]
+        else [
+            e["name"]
+            for e in entries
+            if not all(isinstance(e.get(f"{k}_rows"), dict) or e.get(f"{k}_rows") == "-" for k in KINDS)
+        ]
     )
     if bad:
         print(f"\ndo not open or run: {', '.join(bad)}", file=sys.stderr)

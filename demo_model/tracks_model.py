@@ -5,10 +5,13 @@ The fp32 model's backbone is frozen: each frame's feature-map columns are comput
 (point head on --train, sigma head on --sigma-set, frames the point head never saw), the
 tracks' sigma scale is fitted split-conformally on --conformal-set, and the head is attached
 to the fp32 model's own graph, whose whole-ROI outputs stay bit for bit (export/track_model.py).
+With --int8-model (an int8 model of the same fp32 model), both heads also see each frame's
+columns from its int8 backbone and are held to agree on them (training/track_head.py), so that
+the tracks model's own int8 model keeps the int8 gate's limits on its tracks too.
 
     python demo_model/tracks_model.py --model models/siwnet-demo.onnx --calib CAMERA \\
         --train T/labels.csv [T2/labels.csv ...] --sigma-set S/labels.csv --conformal-set C/labels.csv \\
-        --cache DIR -o models/siwnet-demo-tracks.onnx
+        [--int8-model models/siwnet-demo-int8.onnx] --cache DIR -o models/siwnet-demo-tracks.onnx
 """
 
 from __future__ import annotations
@@ -71,6 +74,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sigma-set", type=Path, required=True, help="labels CSV: the sigma head")
     parser.add_argument("--conformal-set", type=Path, required=True, help="labels CSV: the tracks' sigma scale")
     parser.add_argument("--cache", type=Path, required=True, help="folder for the cached feature columns")
+    parser.add_argument("--int8-model", type=Path, help="int8 model of --model: heads held to agree on its columns")
+    parser.add_argument("--point-consistency", type=float, default=50.0, help="weight of the friction agreement")
+    parser.add_argument("--sigma-consistency", type=float, default=100.0, help="weight of the sigma agreement")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("-o", "--output", type=Path, required=True)
     args = parser.parse_args(argv)
@@ -97,8 +103,35 @@ def main(argv: list[str] | None = None) -> int:
     def log(text: str) -> None:
         print(text, file=sys.stderr, flush=True)
 
-    train_point(heads, train_columns, train_target, seed=args.seed, log=log)
-    train_sigma(heads, sigma_columns, sigma_target, seed=args.seed, log=log)
+    train_int8 = sigma_int8 = None
+    if args.int8_model is not None:
+        int8 = onnx.load(str(args.int8_model))
+        if int8.graph.input[0].name != INPUT_NAME or feature_map_shape(int8) != feature_map_shape(model):
+            print(f"{args.int8_model}: not an int8 model of {args.model}", file=sys.stderr)
+            return 2
+        int8_sha = hashlib.sha256(args.int8_model.read_bytes()).hexdigest()
+        train_int8 = np.concatenate(
+            [cached_columns(int8, int8_sha, path, calibration, args.cache)[0] for path in args.train]
+        )
+        sigma_int8 = cached_columns(int8, int8_sha, args.sigma_set, calibration, args.cache)[0]
+    train_point(
+        heads,
+        train_columns,
+        train_target,
+        seed=args.seed,
+        log=log,
+        quantised=train_int8,
+        consistency=args.point_consistency,
+    )
+    train_sigma(
+        heads,
+        sigma_columns,
+        sigma_target,
+        seed=args.seed,
+        log=log,
+        quantised=sigma_int8,
+        consistency=args.sigma_consistency,
+    )
     friction, sigma = predict(heads, conformal_columns)
     fitted = metrics.conformal_sigma_scale(conformal_target.ravel(), friction.ravel(), sigma.ravel())
     heads.sigma_scale = float(fitted.scale)
@@ -107,6 +140,12 @@ def main(argv: list[str] | None = None) -> int:
         f"({', '.join(path.parent.name for path in args.train)}), "
         f"sigma head {len(sigma_target)} ({args.sigma_set.parent.name}), sigma "
         f"scale {fitted.scale:.4f} on {len(conformal_target)} ({args.conformal_set.parent.name})"
+        + (
+            ""
+            if args.int8_model is None
+            else f"; held to agree with {args.int8_model.name}'s columns (weights {args.point_consistency:g} "
+            f"friction, {args.sigma_consistency:g} sigma)"
+        )
     )
     parity = np.stack([BevSource(calibration).load(f.image) for f in read_labels(args.conformal_set).frames[:8]])
     try:

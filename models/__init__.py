@@ -7,5 +7,3 @@ DEFAULT_MODEL = FOLDER / "siwnet-demo.onnx"
 DEFAULT_INT8_MODEL = FOLDER / "siwnet-demo-int8.onnx"
 # The same fp32 model with per-wheel-track outputs (`make demo-tracks`; docs/model-contract.md).
 TRACKS_MODEL = FOLDER / "siwnet-demo-tracks.onnx"
-# Its int8 model, by the int8 export's recipe and gate (`make demo-tracks-int8`).
-TRACKS_INT8_MODEL = FOLDER / "siwnet-demo-tracks-int8.onnx"

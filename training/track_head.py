@@ -7,6 +7,13 @@ shared head, built like the whole-ROI heads (a point head Linear 512 -> 1 + sigm
 head 513 -> 128 -> 512 -> 1 on [features, f]), reads each track's 512 pooled features. The
 backbone is frozen, so its per-column features are computed once per frame (the cache) and
 the head trains on those arrays in seconds; the whole-ROI outputs are untouched.
+
+A track pools a fifth of the feature map the whole ROI pools, and its trained point head
+weighs the features about three times as heavily, so the int8 backbone's rounding moved the
+tracks' friction about twice as far as the whole ROI's (p99 0.016 against 0.009), over the
+int8 gate's limit. Both heads can therefore also see each frame's columns from an int8
+backbone (`quantised`) and pay `consistency` times the mean |difference| between their
+outputs on the two: heads whose outputs do not depend on what the rounding moves.
 """
 
 from __future__ import annotations
@@ -76,13 +83,18 @@ def train_point(
     weight_decay: float = 1e-4,
     seed: int = 0,
     log=None,
+    quantised: np.ndarray | None = None,
+    consistency: float = 0.0,
 ) -> None:
-    """Fit the point head on cached columns [N, 512, W] and targets [N, tracks] (L1 loss, Adam).
+    """Fit the point head on cached columns [N, 512, W] and targets [N, tracks] (L1 loss, Adam);
+    with `quantised` (the same frames' columns from an int8 backbone), plus `consistency` times
+    the mean |friction difference| between the two.
 
     Few epochs at a low rate: the head starts from the whole-ROI head, and longer training
     (150 epochs at 3e-3) fitted the training frames' tracks at the cost of false split alarms
     on held-out frames (8% against 2%, seed 102; benchmarks/README.md)."""
     pooled = _pooled(heads, columns)
+    pooled_int8 = _pooled_pair(heads, pooled, quantised, consistency)
     target_t = torch.as_tensor(np.asarray(target).reshape(-1), dtype=torch.float32)
     torch.manual_seed(seed)
     optimizer = torch.optim.Adam(heads.point.parameters(), lr=lr, weight_decay=weight_decay)
@@ -90,7 +102,10 @@ def train_point(
     for epoch in range(epochs):
         heads.train()
         for chosen in np.array_split(rng.permutation(len(target_t)), max(1, len(target_t) // 64)):
-            loss = torch.abs(heads.point(pooled[chosen]).squeeze(1) - target_t[chosen]).mean()
+            friction = heads.point(pooled[chosen]).squeeze(1)
+            loss = torch.abs(friction - target_t[chosen]).mean()
+            if pooled_int8 is not None:
+                loss = loss + consistency * torch.abs(friction - heads.point(pooled_int8[chosen]).squeeze(1)).mean()
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
@@ -108,13 +123,19 @@ def train_sigma(
     weight_decay: float = 1e-4,
     seed: int = 0,
     log=None,
+    quantised: np.ndarray | None = None,
+    consistency: float = 0.0,
 ) -> None:
-    """Fit the sigma head with the truncated-normal likelihood on frames the point head did not see."""
+    """Fit the sigma head with the truncated-normal likelihood on frames the point head did not see;
+    with `quantised`, plus `consistency` times the mean |sigma difference| (without dropout) between
+    the float and int8 columns' sigma, each beside its own friction."""
     pooled = _pooled(heads, columns)
+    pooled_int8 = _pooled_pair(heads, pooled, quantised, consistency)
     target_t = torch.as_tensor(np.asarray(target).reshape(-1), dtype=torch.float32)
     with torch.no_grad():
         heads.eval()
         friction = heads.point(pooled).squeeze(1)
+        friction_int8 = None if pooled_int8 is None else heads.point(pooled_int8).squeeze(1)
     torch.manual_seed(seed)
     optimizer = torch.optim.Adam(heads.pi_head.parameters(), lr=lr, weight_decay=weight_decay)
     rng = np.random.default_rng(seed)
@@ -123,6 +144,14 @@ def train_sigma(
         for chosen in np.array_split(rng.permutation(len(target_t)), max(1, len(target_t) // 32)):
             sigma = heads.pi_head(pooled[chosen], friction[chosen])
             loss = truncnorm.nll_loss(target_t[chosen], friction[chosen], sigma)
+            if pooled_int8 is not None and friction_int8 is not None:
+                heads.pi_head.eval()  # the pair without dropout, as the deployed head runs
+                pair = (
+                    heads.pi_head(pooled[chosen], friction[chosen]),
+                    heads.pi_head(pooled_int8[chosen], friction_int8[chosen]),
+                )
+                heads.pi_head.train()
+                loss = loss + consistency * torch.abs(pair[0] - pair[1]).mean()
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
@@ -142,6 +171,17 @@ def predict(heads: TrackHeads, columns: np.ndarray) -> tuple[np.ndarray, np.ndar
         friction.numpy().reshape(-1, tracks).astype(np.float64),
         sigma.numpy().reshape(-1, tracks).astype(np.float64),
     )
+
+
+def _pooled_pair(
+    heads: TrackHeads, pooled: torch.Tensor, quantised: np.ndarray | None, consistency: float
+) -> torch.Tensor | None:
+    """The int8 columns pooled as the float ones, or None when the consistency term is off."""
+    if quantised is None or consistency <= 0.0:
+        return None
+    if np.shape(quantised)[0] != pooled.shape[0] // heads.column_weights.shape[0]:
+        raise ValueError(f"{np.shape(quantised)[0]} frames of int8 columns for {pooled.shape[0]} track samples")
+    return _pooled(heads, quantised)
 
 
 def _pooled(heads: TrackHeads, columns: np.ndarray) -> torch.Tensor:

@@ -1,4 +1,7 @@
-"""siwnet bake of a per-track model: the track outputs and metadata kept, the tracks as the two-step pipeline's."""
+"""siwnet bake of a per-track model: the track outputs and metadata kept, the tracks as the two-step pipeline's.
+
+fp32: the bundled tracks model; int8: the int8 model the export's recipe makes of a tracks model
+(tests/export/conftest.py; the bundled tracks model's own is refused by the int8 gate)."""
 
 from pathlib import Path
 
@@ -27,9 +30,10 @@ FRAMES = sorted((REPO / "examples" / "frames").glob("*.jpg"))
 TRACK_KEYS = (TRACKS_KEY, TRACK_COLUMNS_KEY, TRACK_SIGMA_SCALE_KEY, TRACK_TRAINED_ON_KEY)
 
 
-@pytest.mark.parametrize("model", [TRACKS_MODEL], ids=["fp32"])
+@pytest.mark.parametrize("kind", ["fp32", "int8"])
 @pytest.mark.slow
-def test_baked_tracks_model_keeps_its_tracks_and_equals_the_two_step_pipeline(tmp_path, model):
+def test_baked_tracks_model_keeps_its_tracks_and_equals_the_two_step_pipeline(tmp_path, kind, request):
+    model = TRACKS_MODEL if kind == "fp32" else request.getfixturevalue("tracks_int8_model")[0]
     out = tmp_path / "baked.onnx"
     assert bake_main([str(model), "--calib", str(CAMERA), "-o", str(out)]) == 0
     session = open_session(out)

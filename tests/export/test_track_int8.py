@@ -93,3 +93,74 @@ def test_a_whole_roi_report_has_no_tracks(held_out_bevs):
         str(DEFAULT_INT8_MODEL), str(DEFAULT_INT8_MODEL), held_out_bevs, None, every_condition(200)
     )
     assert report.tracks == {} and "tracks" not in json.loads(report.metadata()) and report.ok
+
+
+def test_the_consistency_term_makes_the_track_heads_indifferent_to_int8_rounding():
+    """Columns whose int8 copy moves features the labels do not depend on: a head trained with the
+    consistency term moves far less between the two copies of new frames, and fits the labels as well."""
+    torch = pytest.importorskip("torch")
+    from siwnet.training.track_head import TrackHeads, predict, train_point, train_sigma
+
+    torch.set_num_threads(1)
+    rng = np.random.default_rng(0)
+    weights = np.zeros((2, 11))
+    weights[0, 2:4], weights[1, 7:9] = 0.5, 0.5
+
+    def frames(count: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        columns = rng.uniform(0.0, 1.0, (count, 512, 11)).astype(np.float32)
+        target = np.stack([columns[:, :8, 2:4].mean(axis=(1, 2)), columns[:, :8, 7:9].mean(axis=(1, 2))], axis=1)
+        rounding = rng.normal(0.0, 0.3, (count, 512, 11)).astype(np.float32)
+        rounding[:, :8] = 0.0  # the int8 copy moves only what the labels do not depend on
+        return columns, columns + rounding, target
+
+    train, test = frames(300), frames(100)
+    moved, moved_sigma, error = {}, {}, {}
+    for weight in (0.0, 50.0):
+        torch.manual_seed(0)
+        heads = TrackHeads(weights)
+        train_point(heads, train[0], train[2], quantised=train[1], consistency=weight)
+        train_sigma(heads, train[0], train[2], quantised=train[1], consistency=weight)
+        (friction, sigma), (friction_int8, sigma_int8) = predict(heads, test[0]), predict(heads, test[1])
+        moved[weight] = float(np.percentile(np.abs(friction - friction_int8), 99))
+        moved_sigma[weight] = float(np.percentile(np.abs(sigma - sigma_int8), 99))
+        error[weight] = float(np.mean(np.abs(friction - test[2])))
+    assert moved[50.0] < 0.5 * moved[0.0] and moved_sigma[50.0] < 0.75 * moved_sigma[0.0]
+    assert error[50.0] <= error[0.0] + 0.01
+
+
+@pytest.mark.slow
+def test_the_int8_tracks_model_is_the_int8_export_of_the_same_network(tracks_int8_model, activation_textures):
+    """Its whole-ROI outputs are bit for bit those of the int8 model the export's recipe makes of the plain
+    fp32 model from the same frames; its track outputs follow, and its known answers cover all twelve."""
+    from siwnet.model_contract import OUTPUT_NAMES, QUANTIZATION_KEY, TRACK_OUTPUT_NAMES
+    from siwnet.models import DEFAULT_MODEL
+    from siwnet.runtime.known_answers import KNOWN_ANSWERS_KEY
+    from siwnet.runtime.session import SessionSettings, open_session
+
+    path, model = tracks_int8_model
+    plain = quantize.requantize_contract_model(onnx.load(str(DEFAULT_MODEL)), activation_textures)
+    names = [*OUTPUT_NAMES, *TRACK_OUTPUT_NAMES]
+    assert [o.name for o in model.graph.output] == names
+    session = open_session(str(path), SessionSettings(intra_op_threads=2))
+    bevs = activation_textures[::6]
+    ours = dict(zip(names, session.run(names, {"bev": bevs})))
+    theirs = open_session(plain.SerializeToString(), SessionSettings(intra_op_threads=2)).run(
+        list(OUTPUT_NAMES), {"bev": bevs}
+    )
+    for name, values in zip(OUTPUT_NAMES, theirs):
+        assert np.array_equal(ours[name], values), name
+    for track in ("left", "right"):
+        lower, friction, upper = (ours[f"{n}_{track}"] for n in ("lower", "friction", "upper"))
+        assert np.all((lower >= 0) & (lower <= friction) & (friction <= upper) & (upper <= 1))
+    metadata = {p.key: p.value for p in model.metadata_props}
+    assert metadata[QUANTIZATION_KEY] == quantize.QUANTIZATION
+    assert set(json.loads(metadata[KNOWN_ANSWERS_KEY])["outputs"]) == set(names)
+
+
+def test_requantize_refuses_a_model_without_tracks(repo_root):
+    from siwnet.export.track_int8 import requantize_tracks_model
+
+    with pytest.raises(ExportError, match="not a per-track model"):
+        requantize_tracks_model(onnx.load(str(repo_root / "models" / "siwnet-demo.onnx")), np.zeros((1, 324, 324, 3)))
+    with pytest.raises(ExportError, match="not an fp32 SIWNet model"):
+        requantize_tracks_model(onnx.load(str(DEFAULT_INT8_MODEL)), np.zeros((1, 324, 324, 3)))
