@@ -34,8 +34,8 @@ def is_tracks_model(model: onnx.ModelProto) -> bool:
 def requantize_tracks_model(
     fp32: onnx.ModelProto, activation_bevs: np.ndarray, recipe: Recipe | None = None
 ) -> onnx.ModelProto:
-    """The int8 model of a per-track fp32 model, with the fp32 model's metadata and its self-test
-    (known answers of every output, the track outputs among them); the gate is pass_gate's."""
+    """The int8 model of a per-track fp32 model, with the fp32 model's metadata and its known answers
+    (every output, the track outputs among them), not yet checked: pass_gate gates and checks it."""
     metadata = {p.key: p.value for p in fp32.metadata_props}
     if metadata.get(QUANTIZATION_KEY) != "none":
         raise ExportError(
@@ -61,5 +61,7 @@ def requantize_tracks_model(
     int8 = chain([("preprocess/", int8_pre), ("network/", quantised), ("heads/", heads)])
     onnx.checker.check_model(int8, full_check=True)
     set_metadata(int8, metadata | {QUANTIZATION_KEY: QUANTIZATION_BY_ACTIVATIONS[recipe.activations]})
-    stamp_self_test(int8, fp32, activation_bevs)
+    # Verified where it counts: pass_gate measures the drift first (so a model whose tracks drift is
+    # refused with the gate's figures, not a single known answer) and then stamps and checks the self-test.
+    stamp_self_test(int8, fp32, activation_bevs, verify=False)
     return lower_ir_version(int8)

@@ -18,14 +18,20 @@ def activation_textures() -> np.ndarray:
 @pytest.fixture(scope="session")
 def tracks_int8_model(tracks_model, activation_textures, tmp_path_factory):
     """The int8 model of the untrained-heads tracks model (conftest's tracks_model), by the export's
-    recipe, through its own self-test: (path, the int8 ModelProto)."""
+    recipe, through its self-test: (path, the int8 ModelProto)."""
     onnx = pytest.importorskip("onnx")
     pytest.importorskip("onnxruntime.quantization")
     from siwnet.export.onnx_export import save_model
     from siwnet.export.track_int8 import requantize_tracks_model
 
     path, _, _ = tracks_model
-    model = requantize_tracks_model(onnx.load(str(path)), activation_textures)
+    from siwnet.export.self_test import stamp_self_test
+
+    fp32 = onnx.load(str(path))
+    model = requantize_tracks_model(fp32, activation_textures)
+    # Its self-test checked here, as pass_gate does after its drift check (on textures, not held-out
+    # frames of every road state and lighting, the gate itself has nothing to judge).
+    stamp_self_test(model, fp32, activation_textures)
     out = tmp_path_factory.mktemp("tracks-int8") / "tracks-int8.onnx"
     save_model(model, out)
     return out, model
