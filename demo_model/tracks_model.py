@@ -74,6 +74,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sigma-set", type=Path, required=True, help="labels CSV: the sigma head")
     parser.add_argument("--conformal-set", type=Path, required=True, help="labels CSV: the tracks' sigma scale")
     parser.add_argument("--cache", type=Path, required=True, help="folder for the cached feature columns")
+    parser.add_argument(
+        "--balance-friction", action="store_true", help="point head: each friction tenth weighted as much"
+    )
     parser.add_argument("--int8-model", type=Path, help="int8 model of --model: heads held to agree on its columns")
     parser.add_argument("--point-consistency", type=float, default=50.0, help="weight of the friction agreement")
     parser.add_argument("--sigma-consistency", type=float, default=100.0, help="weight of the sigma agreement")
@@ -122,6 +125,7 @@ def main(argv: list[str] | None = None) -> int:
         log=log,
         quantised=train_int8,
         consistency=args.point_consistency,
+        balance=args.balance_friction,
     )
     train_sigma(
         heads,
@@ -137,7 +141,8 @@ def main(argv: list[str] | None = None) -> int:
     heads.sigma_scale = float(fitted.scale)
     trained_on = (
         f"track heads on {args.model.name}'s frozen backbone: point head {len(train_target)} synthetic frames "
-        f"({', '.join(path.parent.name for path in args.train)}), "
+        + ("(friction-balanced) " if args.balance_friction else "")
+        + f"({', '.join(path.parent.name for path in args.train)}), "
         f"sigma head {len(sigma_target)} ({args.sigma_set.parent.name}), sigma "
         f"scale {fitted.scale:.4f} on {len(conformal_target)} ({args.conformal_set.parent.name})"
         + (

@@ -85,8 +85,12 @@ def train_point(
     log=None,
     quantised: np.ndarray | None = None,
     consistency: float = 0.0,
+    balance: bool = False,
 ) -> None:
     """Fit the point head on cached columns [N, 512, W] and targets [N, tracks] (L1 loss, Adam);
+    with `balance`, each track sample weighted by the inverse frequency of its friction's tenth of
+    [0, 1], so that the rarer low-friction tracks (a wet track beside a dry one at dusk) count as much
+    as the many dry ones (benchmarks/README.md, which split scenes are missed);
     with `quantised` (the same frames' columns from an int8 backbone), plus `consistency` times
     the mean |friction difference| between the two.
 
@@ -96,6 +100,7 @@ def train_point(
     pooled = _pooled(heads, columns)
     pooled_int8 = _pooled_pair(heads, pooled, quantised, consistency)
     target_t = torch.as_tensor(np.asarray(target).reshape(-1), dtype=torch.float32)
+    sample_weight = friction_balance(target_t.numpy()) if balance else torch.ones_like(target_t)
     torch.manual_seed(seed)
     optimizer = torch.optim.Adam(heads.point.parameters(), lr=lr, weight_decay=weight_decay)
     rng = np.random.default_rng(seed)
@@ -103,7 +108,7 @@ def train_point(
         heads.train()
         for chosen in np.array_split(rng.permutation(len(target_t)), max(1, len(target_t) // 64)):
             friction = heads.point(pooled[chosen]).squeeze(1)
-            loss = torch.abs(friction - target_t[chosen]).mean()
+            loss = (sample_weight[chosen] * torch.abs(friction - target_t[chosen])).mean()
             if pooled_int8 is not None:
                 loss = loss + consistency * torch.abs(friction - heads.point(pooled_int8[chosen]).squeeze(1)).mean()
             optimizer.zero_grad()
@@ -171,6 +176,13 @@ def predict(heads: TrackHeads, columns: np.ndarray) -> tuple[np.ndarray, np.ndar
         friction.numpy().reshape(-1, tracks).astype(np.float64),
         sigma.numpy().reshape(-1, tracks).astype(np.float64),
     )
+
+
+def friction_balance(friction: np.ndarray, bins: int = 10) -> torch.Tensor:
+    """Per-sample weights, mean 1: the inverse of how many samples share the sample's friction bin."""
+    index = np.clip((np.asarray(friction) * bins).astype(int), 0, bins - 1)
+    weights = 1.0 / np.bincount(index, minlength=bins)[index]
+    return torch.as_tensor(weights / weights.mean(), dtype=torch.float32)
 
 
 def _pooled_pair(
