@@ -206,7 +206,8 @@ demo-tracks: install-dev
 	$(TRACKS_SYNTH) --out $(TRACKS)/conformal --count 300 --seed 104 --drive-frames 2
 	$(BIN)/python demo_model/tracks_model.py --model models/siwnet-demo.onnx --calib $(CAMERA) \
 		--train $(TRACKS)/train/labels.csv $(TRACKS)/train2/labels.csv --sigma-set $(TRACKS)/sigma/labels.csv \
-		--conformal-set $(TRACKS)/conformal/labels.csv --cache $(TRACKS)/cache -o models/siwnet-demo-tracks.onnx
+		--conformal-set $(TRACKS)/conformal/labels.csv --balance-friction --cache $(TRACKS)/cache \
+		-o models/siwnet-demo-tracks.onnx
 	for seed in 211 212 213; do \
 		$(TRACKS_SYNTH) --out $(TRACKS)/test-$$seed --count 200 --seed $$seed --drive-frames 2 || exit 1; \
 		$(BIN)/siwnet eval --model models/siwnet-demo-tracks.onnx --data $(TRACKS)/test-$$seed/labels.csv \
