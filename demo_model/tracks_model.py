@@ -5,13 +5,15 @@ The fp32 model's backbone is frozen: each frame's feature-map columns are comput
 (point head on --train, sigma head on --sigma-set, frames the point head never saw), the
 tracks' sigma scale is fitted split-conformally on --conformal-set, and the head is attached
 to the fp32 model's own graph, whose whole-ROI outputs stay bit for bit (export/track_model.py).
-With --int8-model (an int8 model of the same fp32 model), both heads also see each frame's
-columns from its int8 backbone and are held to agree on them (training/track_head.py), so that
-the tracks model's own int8 model keeps the int8 gate's limits on its tracks too.
+--balance-friction weighs each friction tenth alike in the point head's loss (`make demo-tracks`
+uses it: the rare wet tracks beside dry ones). With --int8-model (an int8 model of the same fp32
+model), both heads also see each frame's columns from its int8 backbone and are held to agree on
+them (training/track_head.py): less drift in the tracks' int8 model, at a cost in split recall
+(benchmarks/README.md, int8 of the tracks model; `make demo-tracks` does not use it).
 
     python demo_model/tracks_model.py --model models/siwnet-demo.onnx --calib CAMERA \\
         --train T/labels.csv [T2/labels.csv ...] --sigma-set S/labels.csv --conformal-set C/labels.csv \\
-        [--int8-model models/siwnet-demo-int8.onnx] --cache DIR -o models/siwnet-demo-tracks.onnx
+        [--balance-friction] [--int8-model models/siwnet-demo-int8.onnx] --cache DIR -o models/siwnet-demo-tracks.onnx
 """
 
 from __future__ import annotations

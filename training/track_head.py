@@ -13,7 +13,8 @@ weighs the features about three times as heavily, so the int8 backbone's roundin
 tracks' friction about twice as far as the whole ROI's (p99 0.016 against 0.009), over the
 int8 gate's limit. Both heads can therefore also see each frame's columns from an int8
 backbone (`quantised`) and pay `consistency` times the mean |difference| between their
-outputs on the two: heads whose outputs do not depend on what the rounding moves.
+outputs on the two: heads whose outputs depend less on what the rounding moves (tried, not
+used for the bundled model: it cost split recall; benchmarks/README.md).
 """
 
 from __future__ import annotations
