@@ -64,7 +64,8 @@ def test_the_gate_refuses_a_tracks_model_whose_track_drifts(tracks_fp32, held_ou
     track = output.split("_")[1]
     kind = "friction" if output.startswith("friction") else "bound"
     assert f"{track} track: " in message and f"p99 |{kind} diff| {offset:.4f}" in message.split(f"{track} track: ")[1]
-    assert "p99 |friction diff| 0.0000" in message  # the whole-ROI outputs alone would have passed
+    whole_roi = message.split("; left track")[0]
+    assert "p99 |friction diff| 0.0000" in whole_roi and "upper 0.0000" in whole_roi  # alone, they would pass
     assert drift.DRIFT_KEY not in {p.key for p in crafted.metadata_props}
 
 
