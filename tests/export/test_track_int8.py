@@ -156,6 +156,11 @@ def test_the_int8_tracks_model_is_the_int8_export_of_the_same_network(tracks_int
     metadata = {p.key: p.value for p in model.metadata_props}
     assert metadata[QUANTIZATION_KEY] == quantize.QUANTIZATION
     assert set(json.loads(metadata[KNOWN_ANSWERS_KEY])["outputs"]) == set(names)
+    # Picture-quality bands are fitted on a model's own outputs: the fp32 model's are not carried over.
+    from siwnet.picture_quality import PICTURE_BANDS_KEY
+
+    assert PICTURE_BANDS_KEY in {p.key for p in onnx.load(str(DEFAULT_MODEL)).metadata_props}
+    assert PICTURE_BANDS_KEY not in {p.key for p in plain.metadata_props} and PICTURE_BANDS_KEY not in metadata
 
 
 def test_requantize_refuses_a_model_without_tracks(repo_root):
