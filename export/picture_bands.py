@@ -77,13 +77,15 @@ def fit(
     members: list[list[tuple[float, float, float]]] = [[] for _ in spans]  # (target, friction, sigma)
     result = BandFit((), 0, 0, {k: 0 for k in DEGRADATIONS}, {k: 0 for k in DEGRADATIONS})
     for number, labelled in enumerate(labels.frames):
-        data = frames.read_frame_bytes(labelled.image)
-        frame = estimator.decode(data)
         try:
+            data = frames.read_frame_bytes(labelled.image)
+            frame = estimator.decode(data)
             measures = estimator.checks.check(frame, data)
         except UnusableFrameError:
             result.refused_clean += 1
             continue
+        except (frames.FrameError, ValueError) as error:  # as in `siwnet eval`: an error for the whole fit
+            raise frames.FrameError(f"{labels.path} line {labelled.line}: {labelled.image}: {error}") from None
         result.frames += 1
         versions, bevs = [measures], [estimator.warp(frame).copy()]
         for index, kind in enumerate(DEGRADATIONS):

@@ -194,6 +194,11 @@ def test_siwnet_picture_bands_fits_writes_and_refuses_bad_input(tmp_path, repo_r
         done = run(*fit, *extra)
         assert done.returncode == 2 and words in done.stderr and done.stderr.count("\n") == 1, (extra, done.stderr)
     assert not (tmp_path / "x.onnx").exists()
+    broken = tmp_path / "broken.csv"  # a fitting set naming a frame that is not there
+    broken.write_text((data / "labels.csv").read_text().replace("frames/000003.jpg", "frames/gone.jpg"))
+    done = run(*fit[:5], broken, *fit[6:], "-o", tmp_path / "x.onnx")
+    assert done.returncode == 2 and "line 5" in done.stderr and "gone.jpg" in done.stderr, done.stderr
+    assert done.stderr.count("\n") == 1 and not (tmp_path / "x.onnx").exists()
 
 
 def test_the_bundled_model_carries_bands_that_leave_the_example_frames_alone(repo_root):
