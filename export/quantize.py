@@ -61,7 +61,6 @@ from siwnet.export.pixel_stem import PIXEL_INPUT, pixel_network, pixel_preproces
 from siwnet.export.self_test import stamp_self_test
 from siwnet.export.stem_fit import fit_prepared_stem
 from siwnet.model_contract import DEFAULT_INTERVAL_LEVEL, INPUT_NAME, OUTPUT_NAMES, QUANTIZATION_KEY
-from siwnet.picture_quality import PICTURE_BANDS_KEY
 from siwnet.runtime.session import SessionSettings, open_session
 from siwnet.training.checkpoint import Checkpoint
 
@@ -246,8 +245,9 @@ def requantize_contract_model(
     For a model whose checkpoint is not at hand, such as the bundled one; the int8 gate is
     pass_gate's (deploy/int8_model.py runs it).
     """
-    # Picture-quality bands are fitted on a model's own outputs: the int8 model gets its own (siwnet picture-bands).
-    metadata = {p.key: p.value for p in fp32.metadata_props if p.key != PICTURE_BANDS_KEY}
+    # Picture-quality bands carry over (the int8 gate holds the outputs to the fp32 ones); `siwnet
+    # picture-bands` refits them on the int8 model's own outputs.
+    metadata = {p.key: p.value for p in fp32.metadata_props}
     if metadata.get(QUANTIZATION_KEY) != "none":
         raise ExportError(
             f"not an fp32 SIWNet model ({QUANTIZATION_KEY} "

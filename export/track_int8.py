@@ -24,7 +24,6 @@ from siwnet.export.quantize import QUANTIZATION_BY_ACTIVATIONS, Recipe, quantize
 from siwnet.export.self_test import stamp_self_test
 from siwnet.export.track_model import feature_map_name
 from siwnet.model_contract import INPUT_NAME, OUTPUT_NAMES, QUANTIZATION_KEY, TRACK_OUTPUT_NAMES, TRACKS_KEY
-from siwnet.picture_quality import PICTURE_BANDS_KEY
 
 
 def is_tracks_model(model: onnx.ModelProto) -> bool:
@@ -37,8 +36,9 @@ def requantize_tracks_model(
 ) -> onnx.ModelProto:
     """The int8 model of a per-track fp32 model, with the fp32 model's metadata and its known answers
     (every output, the track outputs among them), not yet checked: pass_gate gates and checks it."""
-    # Picture-quality bands are fitted on a model's own outputs: the int8 model gets its own (siwnet picture-bands).
-    metadata = {p.key: p.value for p in fp32.metadata_props if p.key != PICTURE_BANDS_KEY}
+    # Picture-quality bands carry over (the int8 gate holds the outputs to the fp32 ones); `siwnet
+    # picture-bands` refits them on the int8 model's own outputs.
+    metadata = {p.key: p.value for p in fp32.metadata_props}
     if metadata.get(QUANTIZATION_KEY) != "none":
         raise ExportError(
             f"not an fp32 SIWNet model ({QUANTIZATION_KEY} "

@@ -156,11 +156,11 @@ def test_the_int8_tracks_model_is_the_int8_export_of_the_same_network(tracks_int
     metadata = {p.key: p.value for p in model.metadata_props}
     assert metadata[QUANTIZATION_KEY] == quantize.QUANTIZATION
     assert set(json.loads(metadata[KNOWN_ANSWERS_KEY])["outputs"]) == set(names)
-    # Picture-quality bands are fitted on a model's own outputs: the fp32 model's are not carried over.
+    # Picture-quality bands carry over from the fp32 model: an int8 build never drops the widening.
     from siwnet.picture_quality import PICTURE_BANDS_KEY
 
-    assert PICTURE_BANDS_KEY in {p.key for p in onnx.load(str(DEFAULT_MODEL)).metadata_props}
-    assert PICTURE_BANDS_KEY not in {p.key for p in plain.metadata_props} and PICTURE_BANDS_KEY not in metadata
+    bands = {p.key: p.value for p in onnx.load(str(DEFAULT_MODEL)).metadata_props}[PICTURE_BANDS_KEY]
+    assert {p.key: p.value for p in plain.metadata_props}[PICTURE_BANDS_KEY] == bands == metadata[PICTURE_BANDS_KEY]
 
 
 def test_requantize_refuses_a_model_without_tracks(repo_root):
