@@ -6,21 +6,9 @@ python benchmarks/without_bands.py MODEL.onnx OUT.onnx
 from __future__ import annotations
 
 import sys
-from pathlib import Path
 
-import onnx
-
-from siwnet.picture_quality import PICTURE_BANDS_KEY
-
-
-def main(source: str, target: str) -> None:
-    model = onnx.load(source)
-    for prop in list(model.metadata_props):
-        if prop.key == PICTURE_BANDS_KEY:
-            model.metadata_props.remove(prop)
-    Path(target).parent.mkdir(parents=True, exist_ok=True)
-    onnx.save(model, target)
-
+from siwnet.export.picture_bands import write_bands
+from siwnet.model_contract import DEFAULT_INTERVAL_LEVEL
 
 if __name__ == "__main__":
-    main(*sys.argv[1:3])
+    write_bands(sys.argv[1], (), DEFAULT_INTERVAL_LEVEL, sys.argv[2])

@@ -145,12 +145,14 @@ def _band(span: tuple[str, float, float], members: list[tuple[float, float, floa
 
 
 def write_bands(model_path: str | os.PathLike, bands: tuple[PictureBand, ...], level: float, output: str | os.PathLike):
-    """A copy of the model with the bands in its metadata (any earlier bands replaced); atomic write."""
+    """A copy of the model with the bands in its metadata (any earlier bands replaced; no bands: none
+    left); atomic write."""
     model = onnx.load(str(model_path))
     for prop in list(model.metadata_props):
         if prop.key == PICTURE_BANDS_KEY:
             model.metadata_props.remove(prop)
-    model.metadata_props.add(key=PICTURE_BANDS_KEY, value=bands_metadata(bands, level))
+    if bands:
+        model.metadata_props.add(key=PICTURE_BANDS_KEY, value=bands_metadata(bands, level))
     path = Path(output)
     path.parent.mkdir(parents=True, exist_ok=True)
     with replacing(path) as file:
