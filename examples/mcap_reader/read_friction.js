@@ -1,7 +1,9 @@
 // Reads a RoadFriction MCAP file (siwnet-infer or siwnet-stream -o FILE.mcap) with Foxglove's MCAP
-// stream reader, as Foxglove's own tools do, and prints one JSON line per RoadFriction message, then
-// one line {"end": ...}: whether the file was complete (footer read), its Statistics message count,
-// and how many bytes at its end were not a complete record (a file cut short by a kill).
+// stream reader, as Foxglove's own tools do, and prints one JSON line per RoadFriction message and
+// per RoadFrictionTracks message (a model and camera file with wheel tracks: "type" says which; a
+// tracks line has one array entry per track, in the order of its "track"), then one line
+// {"end": ...}: whether the file was complete (footer read), its Statistics message count, and how
+// many bytes at its end were not a complete record (a file cut short by a kill).
 //
 //   node examples/mcap_reader/read_friction.js friction.mcap
 //
@@ -14,10 +16,30 @@ const { parse } = require("@foxglove/rosmsg");
 const { MessageReader } = require("@foxglove/rosmsg2-serialization");
 const fzstd = require("fzstd");
 
-const MESSAGE_TYPE = "siwnet_msgs/msg/RoadFriction";
+const FRICTION_TYPE = "siwnet_msgs/msg/RoadFriction";
+const TRACKS_TYPE = "siwnet_msgs/msg/RoadFrictionTracks";
 
 function number(value) {
   return Number.isFinite(value) ? value : null; // JSON has no NaN: a message without numbers
+}
+
+function numbers(values) {
+  return Array.from(values, number);
+}
+
+// The fields of one message as a JSON object, by its type.
+function fields(type, message) {
+  if (type === TRACKS_TYPE) {
+    return {
+      track: message.track,
+      friction: numbers(message.friction),
+      sigma: numbers(message.sigma),
+      lower: numbers(message.lower),
+      upper: numbers(message.upper),
+      interval_level: number(message.interval_level),
+    };
+  }
+  return { friction: number(message.friction), lower: number(message.lower), upper: number(message.upper) };
 }
 
 function main(path) {
@@ -37,23 +59,24 @@ function main(path) {
       schemas.set(record.id, record);
     } else if (record.type === "Channel") {
       const schema = schemas.get(record.schemaId);
-      if (schema && schema.name === MESSAGE_TYPE && record.messageEncoding === "cdr") {
+      const known = schema && (schema.name === FRICTION_TYPE || schema.name === TRACKS_TYPE);
+      if (known && record.messageEncoding === "cdr") {
         const text = new TextDecoder().decode(schema.data);
-        decoders.set(record.id, { topic: record.topic, reader: new MessageReader(parse(text, { ros2: true })) });
+        const reader = new MessageReader(parse(text, { ros2: true }));
+        decoders.set(record.id, { topic: record.topic, type: schema.name, reader });
       }
     } else if (record.type === "Message" && decoders.has(record.channelId)) {
-      const { topic, reader: decoder } = decoders.get(record.channelId);
+      const { topic, type, reader: decoder } = decoders.get(record.channelId);
       const message = decoder.readMessage(record.data);
       messages += 1;
       console.log(JSON.stringify({
         topic,
+        type,
         sequence: record.sequence,
         log_time_ns: record.logTime.toString(),
         stamp: { sec: message.header.stamp.sec, nanosec: message.header.stamp.nanosec },
         status: message.status,
-        friction: number(message.friction),
-        lower: number(message.lower),
-        upper: number(message.upper),
+        ...fields(type, message),
         reason: message.reason,
       }));
     } else if (record.type === "Statistics") {

@@ -4,7 +4,10 @@ write beside RoadFriction in MCAP, read back with the mcap library and with rosb
 from __future__ import annotations
 
 import csv
+import json
 import math
+import shutil
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -195,3 +198,37 @@ def test_siwnet_stream_writes_tracks_beside_each_record(tmp_path, drive):
     for decoded in ok:
         assert all(lo <= f <= up for lo, f, up in zip(decoded.lower, decoded.friction, decoded.upper))
     assert sum(t[4].status == 2 for t in tracks) == 1
+
+
+def test_foxglove_reader_reads_the_tracks_in_javascript(tmp_path, drive):
+    """examples/mcap_reader (Foxglove's @mcap/core): both types, the tracks equal to the CSV's columns."""
+    reader = REPO / "examples" / "mcap_reader"
+    if shutil.which("node") is None or not (reader / "node_modules" / "@mcap" / "core").is_dir():
+        pytest.skip("node or examples/mcap_reader/node_modules is missing: run `make install-dev`")
+    bag, messages = drive
+    assert infer_run([bag], DEFAULT_CAMERA, tmp_path / "r.csv") == 1
+    assert infer_run([bag], DEFAULT_CAMERA, tmp_path / "r.mcap") == 1
+    with open(tmp_path / "r.csv", newline="") as file:
+        rows = list(csv.DictReader(file))
+    done = subprocess.run(
+        ["node", str(reader / "read_friction.js"), str(tmp_path / "r.mcap")], capture_output=True, text=True, timeout=60
+    )
+    assert done.returncode == 0, done.stderr
+    *lines, end = [json.loads(line) for line in done.stdout.splitlines()]
+    assert end["end"]["complete"] and end["end"]["messages"] == len(lines) == 2 * len(messages)
+    friction, tracks = lines[0::2], lines[1::2]
+    assert {line["type"] for line in friction} == {road_friction.TYPE_NAME}
+    assert {(line["type"], line["topic"]) for line in tracks} == {
+        (road_friction_tracks.TYPE_NAME, "/road/friction/tracks")
+    }
+    for row, whole, track in zip(rows, friction, tracks):
+        assert track["sequence"] == whole["sequence"] and track["stamp"] == whole["stamp"]
+        assert track["track"] == ["left", "right"] and track["interval_level"] == pytest.approx(0.9)
+        if row["status"] == "ok":
+            assert (track["status"], track["reason"]) == (0, "")
+            for field in TRACK_FIELDS:
+                expected = [float(row[f"{field}_left"]), float(row[f"{field}_right"])]
+                assert track[field] == pytest.approx(expected, abs=1e-6)
+        else:  # NaN in the message: null in JSON
+            assert track["status"] == 2 and track["reason"] == row["error"]
+            assert all(value is None for field in TRACK_FIELDS for value in track[field])
