@@ -196,8 +196,9 @@ demo-int8: install-dev
 # The per-wheel-track model from whatever fp32 model models/siwnet-demo.onnx is: its backbone
 # frozen, the track head trained on cached feature columns of synthetic split scenes, the
 # whole-ROI outputs kept bit for bit; then scored on three fresh test seeds (benchmarks/README.md).
-# Seeds: 101 and 103 point head, 102 sigma head, 104 sigma scale (two frames per drive, as the test
-# sets); 211-213 test. About 25 minutes on 2 cores.
+# Seeds: 101, 103, 105 and 106 point head (friction-balanced, with the left-right gap's error),
+# 102 and 107 sigma head, 104 and 108 sigma scale (two frames per drive, as the test sets); 241-243
+# test. About 15 minutes on 2 cores.
 TRACKS := work/tracks
 TRACKS_SYNTH := $(BIN)/siwnet synth --calib $(CAMERA) --split-scenes 0.5 --overwrite --quiet
 demo-tracks: install-dev
@@ -205,15 +206,21 @@ demo-tracks: install-dev
 	$(TRACKS_SYNTH) --out $(TRACKS)/sigma --count 240 --seed 102
 	$(TRACKS_SYNTH) --out $(TRACKS)/train2 --count 240 --seed 103
 	$(TRACKS_SYNTH) --out $(TRACKS)/conformal --count 300 --seed 104 --drive-frames 2
+	$(TRACKS_SYNTH) --out $(TRACKS)/train3 --count 900 --seed 105
+	$(TRACKS_SYNTH) --out $(TRACKS)/train4 --count 900 --seed 106
+	$(TRACKS_SYNTH) --out $(TRACKS)/sigma2 --count 600 --seed 107
+	$(TRACKS_SYNTH) --out $(TRACKS)/conformal2 --count 300 --seed 108 --drive-frames 2
 	$(BIN)/python demo_model/tracks_model.py --model models/siwnet-demo.onnx --calib $(CAMERA) \
-		--train $(TRACKS)/train/labels.csv $(TRACKS)/train2/labels.csv --sigma-set $(TRACKS)/sigma/labels.csv \
-		--conformal-set $(TRACKS)/conformal/labels.csv --balance-friction --cache $(TRACKS)/cache \
+		--train $(TRACKS)/train/labels.csv $(TRACKS)/train2/labels.csv $(TRACKS)/train3/labels.csv \
+		$(TRACKS)/train4/labels.csv --sigma-set $(TRACKS)/sigma/labels.csv $(TRACKS)/sigma2/labels.csv \
+		--conformal-set $(TRACKS)/conformal/labels.csv $(TRACKS)/conformal2/labels.csv --balance-friction --gap 1 \
+		--cache $(TRACKS)/cache \
 		-o models/siwnet-demo-tracks.onnx
-	for seed in 211 212 213; do \
+	for seed in 241 242 243; do \
 		$(TRACKS_SYNTH) --out $(TRACKS)/test-$$seed --count 200 --seed $$seed --drive-frames 2 || exit 1; \
 		$(BIN)/siwnet eval --model models/siwnet-demo-tracks.onnx --data $(TRACKS)/test-$$seed/labels.csv \
 			--calib $(CAMERA) --json > $(TRACKS)/eval-$$seed.json || exit 1; done
-	$(BIN)/python benchmarks/track_goals.py $(TRACKS)/eval-211.json $(TRACKS)/eval-212.json $(TRACKS)/eval-213.json
+	$(BIN)/python benchmarks/track_goals.py $(TRACKS)/eval-241.json $(TRACKS)/eval-242.json $(TRACKS)/eval-243.json
 
 # Picture-quality bands (docs/uncertainty.md) for each bundled model, fitted on its own outputs for
 # 300 synthetic frames, one per drive (seed 31), each run clean and fogged, dimmed and blurred at

@@ -5,15 +5,18 @@ The fp32 model's backbone is frozen: each frame's feature-map columns are comput
 (point head on --train, sigma head on --sigma-set, frames the point head never saw), the
 tracks' sigma scale is fitted split-conformally on --conformal-set, and the head is attached
 to the fp32 model's own graph, whose whole-ROI outputs stay bit for bit (export/track_model.py).
---balance-friction weighs each friction tenth alike in the point head's loss (`make demo-tracks`
-uses it: the rare wet tracks beside dry ones). With --int8-model (an int8 model of the same fp32
-model), both heads also see each frame's columns from its int8 backbone and are held to agree on
-them (training/track_head.py): less drift in the tracks' int8 model, at a cost in split recall
-(benchmarks/README.md, int8 of the tracks model; `make demo-tracks` does not use it).
+--balance-friction weighs each friction tenth alike in the point head's loss (the rare wet tracks
+beside dry ones) and --gap adds the error of the left-right difference that split detection reads
+(`make demo-tracks` uses both). --anchor holds the head near the whole-ROI head's weights, and with
+--int8-model (an int8 model of the same fp32 model) both heads also see each frame's columns from
+its int8 backbone and are held to agree on them: less drift in the tracks' int8 model, at a cost
+in split recall (training/track_head.py; benchmarks/README.md, int8 of the tracks model; neither
+is used by `make demo-tracks`).
 
     python demo_model/tracks_model.py --model models/siwnet-demo.onnx --calib CAMERA \\
-        --train T/labels.csv [T2/labels.csv ...] --sigma-set S/labels.csv --conformal-set C/labels.csv \\
-        [--balance-friction] [--int8-model models/siwnet-demo-int8.onnx] --cache DIR -o models/siwnet-demo-tracks.onnx
+        --train T/labels.csv [T2/labels.csv ...] --sigma-set S/labels.csv [...] --conformal-set C/labels.csv [...] \\
+        [--balance-friction] [--gap G] [--anchor A] [--int8-model models/siwnet-demo-int8.onnx] \\
+        --cache DIR -o models/siwnet-demo-tracks.onnx
 """
 
 from __future__ import annotations
@@ -73,11 +76,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--train", type=Path, nargs="+", required=True, help="labels CSVs with grip_left,grip_right: the point head"
     )
-    parser.add_argument("--sigma-set", type=Path, required=True, help="labels CSV: the sigma head")
-    parser.add_argument("--conformal-set", type=Path, required=True, help="labels CSV: the tracks' sigma scale")
+    parser.add_argument("--sigma-set", type=Path, nargs="+", required=True, help="labels CSVs: the sigma head")
+    parser.add_argument(
+        "--conformal-set", type=Path, nargs="+", required=True, help="labels CSVs: the tracks' sigma scale"
+    )
     parser.add_argument("--cache", type=Path, required=True, help="folder for the cached feature columns")
     parser.add_argument(
         "--balance-friction", action="store_true", help="point head: each friction tenth weighted as much"
+    )
+    parser.add_argument(
+        "--gap", type=float, default=0.0, help="point head: weight of the error of the left-right difference"
+    )
+    parser.add_argument(
+        "--anchor", type=float, default=0.0, help="point head: weight holding it near the whole-ROI head's weights"
     )
     parser.add_argument("--int8-model", type=Path, help="int8 model of --model: heads held to agree on its columns")
     parser.add_argument("--point-consistency", type=float, default=50.0, help="weight of the friction agreement")
@@ -100,10 +111,13 @@ def main(argv: list[str] | None = None) -> int:
     checkpoint = checkpoint_from_onnx(args.model)
     heads = TrackHeads.from_model(checkpoint.model(), weights)
 
-    train = [cached_columns(model, model_sha, path, calibration, args.cache) for path in args.train]
-    train_columns, train_target = np.concatenate([c for c, _ in train]), np.concatenate([t for _, t in train])
-    sigma_columns, sigma_target = cached_columns(model, model_sha, args.sigma_set, calibration, args.cache)
-    conformal_columns, conformal_target = cached_columns(model, model_sha, args.conformal_set, calibration, args.cache)
+    def columns_of(paths: list[Path]) -> tuple[np.ndarray, np.ndarray]:
+        sets = [cached_columns(model, model_sha, path, calibration, args.cache) for path in paths]
+        return np.concatenate([c for c, _ in sets]), np.concatenate([t for _, t in sets])
+
+    train_columns, train_target = columns_of(args.train)
+    sigma_columns, sigma_target = columns_of(args.sigma_set)
+    conformal_columns, conformal_target = columns_of(args.conformal_set)
 
     def log(text: str) -> None:
         print(text, file=sys.stderr, flush=True)
@@ -118,7 +132,9 @@ def main(argv: list[str] | None = None) -> int:
         train_int8 = np.concatenate(
             [cached_columns(int8, int8_sha, path, calibration, args.cache)[0] for path in args.train]
         )
-        sigma_int8 = cached_columns(int8, int8_sha, args.sigma_set, calibration, args.cache)[0]
+        sigma_int8 = np.concatenate(
+            [cached_columns(int8, int8_sha, path, calibration, args.cache)[0] for path in args.sigma_set]
+        )
     train_point(
         heads,
         train_columns,
@@ -128,6 +144,8 @@ def main(argv: list[str] | None = None) -> int:
         quantised=train_int8,
         consistency=args.point_consistency,
         balance=args.balance_friction,
+        gap=args.gap,
+        anchor=args.anchor,
     )
     train_sigma(
         heads,
@@ -144,9 +162,12 @@ def main(argv: list[str] | None = None) -> int:
     trained_on = (
         f"track heads on {args.model.name}'s frozen backbone: point head {len(train_target)} synthetic frames "
         + ("(friction-balanced) " if args.balance_friction else "")
+        + (f"(gap weight {args.gap:g}) " if args.gap else "")
+        + (f"(held near the whole-ROI head, weight {args.anchor:g}) " if args.anchor else "")
         + f"({', '.join(path.parent.name for path in args.train)}), "
-        f"sigma head {len(sigma_target)} ({args.sigma_set.parent.name}), sigma "
-        f"scale {fitted.scale:.4f} on {len(conformal_target)} ({args.conformal_set.parent.name})"
+        f"sigma head {len(sigma_target)} ({', '.join(path.parent.name for path in args.sigma_set)}), sigma "
+        f"scale {fitted.scale:.4f} on {len(conformal_target)} "
+        f"({', '.join(path.parent.name for path in args.conformal_set)})"
         + (
             ""
             if args.int8_model is None
@@ -154,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
             f"friction, {args.sigma_consistency:g} sigma)"
         )
     )
-    parity = np.stack([BevSource(calibration).load(f.image) for f in read_labels(args.conformal_set).frames[:8]])
+    parity = np.stack([BevSource(calibration).load(f.image) for f in read_labels(args.conformal_set[0]).frames[:8]])
     try:
         differences = export_tracks_model(args.model, heads, spans, trained_on, args.output, parity)
     except ExportError as error:

@@ -8,13 +8,14 @@ head 513 -> 128 -> 512 -> 1 on [features, f]), reads each track's 512 pooled fea
 backbone is frozen, so its per-column features are computed once per frame (the cache) and
 the head trains on those arrays in seconds; the whole-ROI outputs are untouched.
 
-A track pools a fifth of the feature map the whole ROI pools, and its trained point head
-weighs the features about three times as heavily, so the int8 backbone's rounding moved the
-tracks' friction about twice as far as the whole ROI's (p99 0.016 against 0.009), over the
-int8 gate's limit. Both heads can therefore also see each frame's columns from an int8
-backbone (`quantised`) and pay `consistency` times the mean |difference| between their
-outputs on the two: heads whose outputs depend less on what the rounding moves (tried, not
-used for the bundled model: it cost split recall; benchmarks/README.md).
+A track pools a fifth of the feature map the whole ROI pools, and a point head trained freely
+weighs the features about three times as heavily as the whole-ROI head, so the int8 backbone's
+rounding moves the tracks' friction about three times as far as the whole ROI's (p99 0.016-0.019
+against 0.006), over the int8 gate's limit. Two ways to lower that are here, measured and not used for the
+bundled head (benchmarks/README.md, int8 of the tracks model): holding the head near the whole-ROI
+head's weights (`anchor`), and showing both heads each frame's columns from an int8 backbone with
+`consistency` times the mean |difference| of their outputs (`quantised`). Both cost split recall,
+and neither takes the drift under the whole-ROI head's own on a track's columns (p99 about 0.009).
 """
 
 from __future__ import annotations
@@ -87,31 +88,54 @@ def train_point(
     quantised: np.ndarray | None = None,
     consistency: float = 0.0,
     balance: bool = False,
+    gap: float = 0.0,
+    anchor: float = 0.0,
 ) -> None:
-    """Fit the point head on cached columns [N, 512, W] and targets [N, tracks] (L1 loss, Adam);
-    with `balance`, each track sample weighted by the inverse frequency of its friction's tenth of
-    [0, 1], so that the rarer low-friction tracks (a wet track beside a dry one at dusk) count as much
-    as the many dry ones (benchmarks/README.md, which split scenes are missed);
-    with `quantised` (the same frames' columns from an int8 backbone), plus `consistency` times
-    the mean |friction difference| between the two.
+    """Fit the point head on cached columns [N, 512, W] and targets [N, tracks] (L1 loss, Adam,
+    32 frames a step). Options, each measured in benchmarks/README.md (friction per wheel track):
+    - `balance`: each track sample weighted by the inverse frequency of its friction's tenth of
+      [0, 1], so that the rarer low-friction tracks (a wet track beside a dry one at dusk) count as
+      much as the many dry ones;
+    - `gap`: plus `gap` times the mean |error of the difference between neighbouring tracks|: split
+      detection reads that difference, and a per-track L1 fit lets both tracks' errors lean alike;
+    - `anchor`: plus `anchor` times the mean squared difference between the head's weights and
+      those it started from (the whole-ROI head's, whose outputs the int8 rounding moves less), so
+      the head departs from them only where the tracks need it;
+    - `quantised` (the same frames' columns from an int8 backbone): plus `consistency` times the
+      mean |friction difference| between the two.
 
     Few epochs at a low rate: the head starts from the whole-ROI head, and longer training
     (150 epochs at 3e-3) fitted the training frames' tracks at the cost of false split alarms
-    on held-out frames (8% against 2%, seed 102; benchmarks/README.md)."""
-    pooled = _pooled(heads, columns)
-    pooled_int8 = _pooled_pair(heads, pooled, quantised, consistency)
-    target_t = torch.as_tensor(np.asarray(target).reshape(-1), dtype=torch.float32)
-    sample_weight = friction_balance(target_t.numpy()) if balance else torch.ones_like(target_t)
+    on held-out frames (8% against 2%, seed 102)."""
+    tracks = heads.column_weights.shape[0]
+    pooled = _pooled(heads, columns).reshape(-1, tracks, FEATURES)
+    pooled_int8 = _pooled_pair(heads, pooled.reshape(-1, FEATURES), quantised, consistency)
+    if pooled_int8 is not None:
+        pooled_int8 = pooled_int8.reshape(-1, tracks, FEATURES)
+    target_t = torch.as_tensor(np.asarray(target), dtype=torch.float32).reshape(-1, tracks)
+    sample_weight = (
+        friction_balance(target_t.numpy().ravel()).reshape(-1, tracks) if balance else torch.ones_like(target_t)
+    )
     torch.manual_seed(seed)
     optimizer = torch.optim.Adam(heads.point.parameters(), lr=lr, weight_decay=weight_decay)
+    start = heads.point[0].weight.detach().clone()
     rng = np.random.default_rng(seed)
+
+    def friction_of(features: torch.Tensor) -> torch.Tensor:
+        return heads.point(features.reshape(-1, FEATURES)).reshape(-1, tracks)
+
     for epoch in range(epochs):
         heads.train()
-        for chosen in np.array_split(rng.permutation(len(target_t)), max(1, len(target_t) // 64)):
-            friction = heads.point(pooled[chosen]).squeeze(1)
-            loss = (sample_weight[chosen] * torch.abs(friction - target_t[chosen])).mean()
+        for chosen in np.array_split(rng.permutation(len(target_t)), max(1, len(target_t) // 32)):
+            friction, truth = friction_of(pooled[chosen]), target_t[chosen]
+            loss = (sample_weight[chosen] * torch.abs(friction - truth)).mean()
+            if gap > 0.0 and tracks > 1:
+                error = (friction[:, :-1] - friction[:, 1:]) - (truth[:, :-1] - truth[:, 1:])
+                loss = loss + gap * torch.abs(error).mean()
+            if anchor > 0.0:
+                loss = loss + anchor * torch.mean((heads.point[0].weight - start) ** 2)
             if pooled_int8 is not None:
-                loss = loss + consistency * torch.abs(friction - heads.point(pooled_int8[chosen]).squeeze(1)).mean()
+                loss = loss + consistency * torch.abs(friction - friction_of(pooled_int8[chosen])).mean()
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()

@@ -47,3 +47,47 @@ def test_balanced_training_reads_the_rare_wet_tracks_better():
         )
     assert error[True][0] < 0.5 * error[False][0]
     assert sum(error[True]) < sum(error[False])  # the mean error over wet and dry tracks, each group alike
+
+
+def split_frames(rng, count: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Columns [N, 512, 11] of two tracks with a cue of a wet track; three frames in ten a split."""
+    weights = np.zeros((2, 11))
+    weights[0, 2:4], weights[1, 7:9] = 0.5, 0.5
+    wet = np.zeros((count, 2), bool)
+    split = rng.random(count) < 0.3
+    wet[split, rng.integers(0, 2, count)[split]] = True
+    columns = rng.normal(0.5, 0.3, (count, 512, 11)).astype(np.float32)
+    columns[:, :4, 2:4] += wet[:, 0, None, None]
+    columns[:, :4, 7:9] += wet[:, 1, None, None]
+    return weights, columns, np.where(wet, 0.3, 0.9)
+
+
+def test_the_gap_term_reads_the_split_frames_gap_better():
+    """Split detection reads f_left - f_right: with the gap term its error on split frames shrinks."""
+    torch.set_num_threads(1)
+    rng = np.random.default_rng(1)
+    weights, train_columns, train_target = split_frames(rng, 400)
+    _, test_columns, test_target = split_frames(rng, 400)
+    split = test_target[:, 0] != test_target[:, 1]
+    error = {}
+    for gap in (0.0, 1.0):
+        torch.manual_seed(0)
+        heads = TrackHeads(weights)
+        train_point(heads, train_columns, train_target, gap=gap)
+        friction, _ = predict(heads, test_columns)
+        estimated, true = friction[:, 0] - friction[:, 1], test_target[:, 0] - test_target[:, 1]
+        error[gap] = float(np.mean(np.abs(estimated - true)[split]))
+    assert error[1.0] < 0.7 * error[0.0]  # 0.12 against 0.21 when written
+
+
+def test_the_anchor_holds_the_head_near_its_start():
+    torch.set_num_threads(1)
+    weights, columns, target = split_frames(np.random.default_rng(2), 200)
+    moved = {}
+    for anchor in (0.0, 100.0):
+        torch.manual_seed(0)
+        heads = TrackHeads(weights)
+        start = heads.point[0].weight.detach().clone()
+        train_point(heads, columns, target, anchor=anchor)
+        moved[anchor] = float(torch.linalg.norm(heads.point[0].weight.detach() - start))
+    assert moved[100.0] < 0.5 * moved[0.0]  # 0.2 against 1.1 when written
