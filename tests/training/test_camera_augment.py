@@ -72,6 +72,10 @@ def test_the_papers_recipe_is_the_default_and_the_robust_one_a_switch(tmp_path):
     assert robust.augment.camera.enabled and robust.stage2.degrade and robust.stage1.freeze_batch_norm
     assert robust.augment.camera.jpeg_quality == (25, 95)
     assert Path(robust.init) == REPO / "models/siwnet-demo.onnx"
+    # the same recipe from scratch: the bundled model's, the switch on, nothing else changed
+    scratch, paper = load_config(REPO / "demo_model/robust.yaml"), load_config(REPO / "demo_model/train.yaml")
+    assert not scratch.init and scratch.augment.camera == robust.augment.camera and scratch.stage2.degrade
+    assert (scratch.stage1, scratch.stage2.epochs, scratch.seed) == (paper.stage1, paper.stage2.epochs, paper.seed)
 
 
 @pytest.mark.parametrize(
