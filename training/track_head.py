@@ -9,13 +9,14 @@ backbone is frozen, so its per-column features are computed once per frame (the 
 the head trains on those arrays in seconds; the whole-ROI outputs are untouched.
 
 A track pools a fifth of the feature map the whole ROI pools, and a point head trained freely
-weighs the features three to four times as heavily as the whole-ROI head, so the int8 backbone's
-rounding moves the tracks' friction about three times as far as the whole ROI's (p99 0.016-0.019
-against 0.006), over the int8 gate's limit. Two ways to lower that are here, measured and not used for the
-bundled head (benchmarks/README.md, int8 of the tracks model): holding the head near the whole-ROI
-head's weights (`anchor`), and showing both heads each frame's columns from an int8 backbone with
-`consistency` times the mean |difference| of their outputs (`quantised`). Both cost split recall,
-and neither takes the drift under the whole-ROI head's own on a track's columns (p99 about 0.009).
+weighs the features three to four times as heavily as the whole-ROI head, so the int8
+backbone's rounding moves the tracks' friction about three times as far as the whole ROI's (p99
+0.016-0.019 against 0.006), over the int8 gate's limit. Two ways to lower that are here,
+measured and not used for the bundled head (benchmarks/README.md, int8 of the tracks model):
+holding the head near the whole-ROI head's weights (`anchor`), and showing both heads each
+frame's columns from an int8 backbone with `consistency` times the mean |difference| of their
+outputs (`quantised`). Both cost split recall, and neither takes the drift under the whole-ROI
+head's own on a track's columns (p99 about 0.009).
 """
 
 from __future__ import annotations
