@@ -32,7 +32,12 @@ def definition() -> str:
 
 def schema_text() -> str:
     """The message definition with its dependencies, the ros2msg schema encoding of MCAP."""
-    parts = [definition().rstrip("\n") + "\n"]
+    return with_dependencies(definition())
+
+
+def with_dependencies(definition_text: str) -> str:
+    """A message definition followed by those of DEPENDENCIES, as the ros2msg schema encoding has them."""
+    parts = [definition_text.rstrip("\n") + "\n"]
     for name, text in DEPENDENCIES:
         parts.append(f"{_SEPARATOR}\nMSG: {name}\n{text}")
     return "".join(parts)

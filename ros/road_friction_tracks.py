@@ -11,13 +11,12 @@ import math
 from collections.abc import Sequence
 from importlib import resources
 
-from siwnet.ros.road_friction import DEPENDENCIES, MAX_REASON_CHARS, STATUSES, split_stamp
+from siwnet.ros.road_friction import MAX_REASON_CHARS, STATUSES, split_stamp, with_dependencies
 from siwnet.runtime.estimate import Estimate
 
 TYPE_NAME = "siwnet_msgs/msg/RoadFrictionTracks"
 NUMBER_FIELDS = ("friction", "sigma", "lower", "upper")
 NO_TRACK_NUMBERS = "this result has no per-track numbers (a fused result carries the whole ROI's only)"
-_SEPARATOR = "=" * 80
 
 
 def tracks_topic(topic: str) -> str:
@@ -32,10 +31,7 @@ def definition() -> str:
 
 def schema_text() -> str:
     """The message definition with its dependencies, the ros2msg schema encoding of MCAP."""
-    parts = [definition().rstrip("\n") + "\n"]
-    for name, text in DEPENDENCIES:
-        parts.append(f"{_SEPARATOR}\nMSG: {name}\n{text}")
-    return "".join(parts)
+    return with_dependencies(definition())
 
 
 def road_friction_tracks(
