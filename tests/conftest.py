@@ -7,6 +7,8 @@ pytest's importlib mode lets two folders hold files of the same name, so no __in
 from __future__ import annotations
 
 import contextlib
+import json
+import shutil
 import signal
 import subprocess
 import sys
@@ -43,6 +45,36 @@ BLOCK_TORCH_AND_ONNX = textwrap.dedent("""
 def repo_root() -> Path:
     """The repository: the first folder above tests/ that holds pyproject.toml."""
     return REPO
+
+
+class FoxgloveMcapReader:
+    """examples/mcap_reader/read_friction.js: Foxglove's MCAP reader (@mcap/core) in Node.js."""
+
+    folder = REPO / "examples" / "mcap_reader"
+
+    def skip_if_missing(self) -> None:
+        if shutil.which("node") is None:
+            pytest.skip("node is not installed")
+        if not (self.folder / "node_modules" / "@mcap" / "core").is_dir():
+            pytest.skip(
+                "examples/mcap_reader/node_modules is missing: run `make install-dev` (npm ci --ignore-scripts)"
+            )
+
+    def read(self, path: Path) -> tuple[list[dict], dict]:
+        """(one dict per message line, the end line's "end") of an MCAP file; the test skips without node."""
+        self.skip_if_missing()
+        done = subprocess.run(
+            ["node", str(self.folder / "read_friction.js"), str(path)], capture_output=True, text=True, timeout=60
+        )
+        assert done.returncode == 0, done.stderr
+        *messages, end = [json.loads(line) for line in done.stdout.splitlines()]
+        assert end["end"]["messages"] == len(messages)
+        return messages, end["end"]
+
+
+@pytest.fixture(scope="session")
+def foxglove_mcap_reader() -> FoxgloveMcapReader:
+    return FoxgloveMcapReader()
 
 
 @pytest.fixture(scope="session")

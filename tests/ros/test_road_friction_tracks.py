@@ -4,10 +4,7 @@ write beside RoadFriction in MCAP, read back with the mcap library and with rosb
 from __future__ import annotations
 
 import csv
-import json
 import math
-import shutil
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -200,22 +197,16 @@ def test_siwnet_stream_writes_tracks_beside_each_record(tmp_path, drive):
     assert sum(t[4].status == 2 for t in tracks) == 1
 
 
-def test_foxglove_reader_reads_the_tracks_in_javascript(tmp_path, drive):
+def test_foxglove_reader_reads_the_tracks_in_javascript(tmp_path, drive, foxglove_mcap_reader):
     """examples/mcap_reader (Foxglove's @mcap/core): both types, the tracks equal to the CSV's columns."""
-    reader = REPO / "examples" / "mcap_reader"
-    if shutil.which("node") is None or not (reader / "node_modules" / "@mcap" / "core").is_dir():
-        pytest.skip("node or examples/mcap_reader/node_modules is missing: run `make install-dev`")
+    foxglove_mcap_reader.skip_if_missing()
     bag, messages = drive
     assert infer_run([bag], DEFAULT_CAMERA, tmp_path / "r.csv") == 1
     assert infer_run([bag], DEFAULT_CAMERA, tmp_path / "r.mcap") == 1
     with open(tmp_path / "r.csv", newline="") as file:
         rows = list(csv.DictReader(file))
-    done = subprocess.run(
-        ["node", str(reader / "read_friction.js"), str(tmp_path / "r.mcap")], capture_output=True, text=True, timeout=60
-    )
-    assert done.returncode == 0, done.stderr
-    *lines, end = [json.loads(line) for line in done.stdout.splitlines()]
-    assert end["end"]["complete"] and end["end"]["messages"] == len(lines) == 2 * len(messages)
+    lines, end = foxglove_mcap_reader.read(tmp_path / "r.mcap")
+    assert end["complete"] and len(lines) == 2 * len(messages)
     friction, tracks = lines[0::2], lines[1::2]
     assert {line["type"] for line in friction} == {road_friction.TYPE_NAME}
     assert {(line["type"], line["topic"]) for line in tracks} == {

@@ -11,7 +11,6 @@ import csv
 import io
 import json
 import random
-import shutil
 import signal
 import socket
 import subprocess
@@ -102,16 +101,9 @@ def read_mcap_python(path):
     return messages
 
 
-def read_mcap_foxglove(repo_root, path):
-    folder = repo_root / "examples" / "mcap_reader"
-    done = subprocess.run(
-        ["node", str(folder / "read_friction.js"), str(path)], capture_output=True, text=True, timeout=60
-    )
-    assert done.returncode == 0, done.stderr
-    lines = [json.loads(line) for line in done.stdout.splitlines()]
-    *messages, end = lines
-    assert end["end"]["messages"] == len(messages)
-    return [{"seq": m["sequence"], "status": m["status"], "friction": m["friction"]} for m in messages], end["end"]
+def read_mcap_foxglove(reader, path):
+    messages, end = reader.read(path)
+    return [{"seq": m["sequence"], "status": m["status"], "friction": m["friction"]} for m in messages], end
 
 
 STATUS_CODES = {"ok": 0, "late": 1, "error": 2, "stale": 3}
@@ -125,13 +117,6 @@ def same(record: dict, datagram: dict, kind: str) -> bool:
     if friction is None:
         return record["status"] == status and (record["friction"] is None or record["friction"] != record["friction"])
     return record["status"] == status and record["friction"] == pytest.approx(friction, abs=1e-6)
-
-
-def foxglove_reader_or_skip(repo_root):
-    if shutil.which("node") is None:
-        pytest.skip("node is not installed")
-    if not (repo_root / "examples" / "mcap_reader" / "node_modules" / "@mcap" / "core").is_dir():
-        pytest.skip("examples/mcap_reader/node_modules is missing: run `make install-dev` (npm ci --ignore-scripts)")
 
 
 def start_stream(url, camera, out, log):
@@ -156,7 +141,7 @@ def start_stream(url, camera, out, log):
     )
 
 
-def kill_and_check(kind, url, camera, tmp_path, repo_root, after_s: float, run: int):
+def kill_and_check(kind, url, camera, tmp_path, foxglove, after_s: float, run: int):
     out = tmp_path / f"run{run}.{kind}"
     log = DatagramLog()
     process = start_stream(url, camera, out, log)
@@ -179,7 +164,7 @@ def kill_and_check(kind, url, camera, tmp_path, repo_root, after_s: float, run: 
     readings = {
         "jsonl": lambda: [read_jsonl(out)],
         "csv": lambda: [read_csv(out)],
-        "mcap": lambda: [read_mcap_python(out), read_mcap_foxglove(repo_root, out)[0]],
+        "mcap": lambda: [read_mcap_python(out), read_mcap_foxglove(foxglove, out)[0]],
     }[kind]()
     for records in readings:
         assert [r["seq"] for r in records] == list(range(len(records)))  # nothing lost before the last one
@@ -194,38 +179,40 @@ def kill_and_check(kind, url, camera, tmp_path, repo_root, after_s: float, run: 
     return len(due)
 
 
-def kills(count: int, kind: str, mjpeg_server, small_jpegs, small_camera_path, tmp_path, repo_root):
+def kills(count: int, kind: str, mjpeg_server, small_jpegs, small_camera_path, tmp_path, foxglove):
     if kind == "mcap":
         pytest.importorskip("mcap_ros2")
-        foxglove_reader_or_skip(repo_root)
+        foxglove.skip_if_missing()
     moments = random.Random(f"{kind}-{count}").sample(range(4000), count)  # ms after the first record
     checked = 0
     with mjpeg_server.MjpegServer(small_jpegs, fps=10) as server:
         for run, moment in enumerate(moments):
-            checked += kill_and_check(kind, server.url, small_camera_path, tmp_path, repo_root, moment / 1000, run)
+            checked += kill_and_check(kind, server.url, small_camera_path, tmp_path, foxglove, moment / 1000, run)
     assert checked > 0  # some kills came late enough that records were due
 
 
 @pytest.mark.parametrize("kind", FORMATS)
 @pytest.mark.slow
-def test_sigkill_loses_at_most_the_last_second(kind, mjpeg_server, small_jpegs, small_camera_path, tmp_path, repo_root):
-    kills(3, kind, mjpeg_server, small_jpegs, small_camera_path, tmp_path, repo_root)
+def test_sigkill_loses_at_most_the_last_second(
+    kind, mjpeg_server, small_jpegs, small_camera_path, tmp_path, foxglove_mcap_reader
+):
+    kills(3, kind, mjpeg_server, small_jpegs, small_camera_path, tmp_path, foxglove_mcap_reader)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", FORMATS)
 def test_sigkill_at_twenty_random_moments_loses_at_most_the_last_second(
-    kind, mjpeg_server, small_jpegs, small_camera_path, tmp_path, repo_root
+    kind, mjpeg_server, small_jpegs, small_camera_path, tmp_path, foxglove_mcap_reader
 ):
-    kills(20, kind, mjpeg_server, small_jpegs, small_camera_path, tmp_path, repo_root)
+    kills(20, kind, mjpeg_server, small_jpegs, small_camera_path, tmp_path, foxglove_mcap_reader)
 
 
 @pytest.mark.slow
 def test_a_clean_end_writes_the_mcap_summary_both_readers_see(
-    mjpeg_server, small_jpegs, small_camera_path, tmp_path, repo_root
+    mjpeg_server, small_jpegs, small_camera_path, tmp_path, foxglove_mcap_reader
 ):
     pytest.importorskip("mcap_ros2")
-    foxglove_reader_or_skip(repo_root)
+    foxglove_mcap_reader.skip_if_missing()
     from mcap.reader import make_reader
 
     out = tmp_path / "drive.mcap"
@@ -244,7 +231,7 @@ def test_a_clean_end_writes_the_mcap_summary_both_readers_see(
         summary = make_reader(file).get_summary()
     assert summary.statistics.message_count == len(log.arrivals) >= 15
     assert summary.statistics.chunk_count >= 2 and len(summary.chunk_indexes) == summary.statistics.chunk_count
-    messages, end = read_mcap_foxglove(repo_root, out)
+    messages, end = read_mcap_foxglove(foxglove_mcap_reader, out)
     assert end["complete"] and end["unread_bytes"] == 0 and end["statistics_message_count"] == len(messages)
     assert all(same(m, d, "mcap") for m, (_, d) in zip(messages, log.arrivals, strict=True))
 
