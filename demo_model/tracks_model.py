@@ -111,8 +111,10 @@ def main(argv: list[str] | None = None) -> int:
     checkpoint = checkpoint_from_onnx(args.model)
     heads = TrackHeads.from_model(checkpoint.model(), weights)
 
-    def columns_of(paths: list[Path]) -> tuple[np.ndarray, np.ndarray]:
-        sets = [cached_columns(model, model_sha, path, calibration, args.cache) for path in paths]
+    def columns_of(
+        paths: list[Path], of: onnx.ModelProto = model, sha: str = model_sha
+    ) -> tuple[np.ndarray, np.ndarray]:
+        sets = [cached_columns(of, sha, path, calibration, args.cache) for path in paths]
         return np.concatenate([c for c, _ in sets]), np.concatenate([t for _, t in sets])
 
     train_columns, train_target = columns_of(args.train)
@@ -129,12 +131,8 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{args.int8_model}: not an int8 model of {args.model}", file=sys.stderr)
             return 2
         int8_sha = hashlib.sha256(args.int8_model.read_bytes()).hexdigest()
-        train_int8 = np.concatenate(
-            [cached_columns(int8, int8_sha, path, calibration, args.cache)[0] for path in args.train]
-        )
-        sigma_int8 = np.concatenate(
-            [cached_columns(int8, int8_sha, path, calibration, args.cache)[0] for path in args.sigma_set]
-        )
+        train_int8 = columns_of(args.train, int8, int8_sha)[0]
+        sigma_int8 = columns_of(args.sigma_set, int8, int8_sha)[0]
     train_point(
         heads,
         train_columns,
