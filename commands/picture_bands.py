@@ -33,14 +33,21 @@ def build_parser(prog: str) -> argparse.ArgumentParser:
     parser.add_argument("--data", required=True, help="labels CSV of the fitting frames (camera frames, one per drive)")
     options.add_calibration(parser)
     parser.add_argument("-o", "--output", required=True, metavar="FILE", help="the model with its bands, to write")
-    for flag, measure, what in (("--range-edges", "range", "p99 - p1"), ("--brightest-edges", "brightest", "p99")):
-        default = ",".join(f"{edge:g}" for edge in DEFAULT_EDGES[measure])
+    for measure, what in (
+        ("range", "luma range p99 - p1 (8-bit levels)"),
+        ("brightest", "luma p99 (8-bit levels)"),
+        (
+            "sharpness",
+            "sharpness (a ratio: e.g. 0.27,0.3 holds blur of 2 px and more; frames then decode at full scale)",
+        ),
+    ):
+        default = ",".join(f"{edge:g}" for edge in DEFAULT_EDGES[measure]) if measure in DEFAULT_EDGES else "none"
         parser.add_argument(
-            flag,
+            f"--{measure}-edges",
             default=default,
             metavar="L1,L2",
-            help=f"where the bands of the whole picture's luma {what} end, in 8-bit levels, from the frame "
-            f"checks' limit {REFUSAL_LIMITS[measure]:g} up (default {default})",
+            help=f"where the bands of the whole picture's {what} end, from {REFUSAL_LIMITS[measure]:g} up "
+            f"(default {default}; none: no bands of it)",
         )
     parser.add_argument("--seed", type=int, default=0, help="seed of the degradations' draws (default 0)")
     options.add_session(parser)
@@ -51,10 +58,8 @@ def main(argv: list[str], prog: str = "siwnet picture-bands") -> int:
     args = build_parser(prog).parse_args(argv)
     try:
         options.check_counts(threads=args.threads)
-        edges = {
-            "range": _edges("--range-edges", args.range_edges),
-            "brightest": _edges("--brightest-edges", args.brightest_edges),
-        }
+        chosen = {measure: getattr(args, f"{measure}_edges") for measure in REFUSAL_LIMITS}
+        edges = {m: _edges(f"--{m}-edges", text) for m, text in chosen.items() if text.strip().lower() != "none"}
         check_output_path(args.output)
         check_not_an_input(args.output, {"model": args.model, "labels CSV": args.data, "calibration file": args.calib})
         labels = read_labels(args.data)
@@ -102,4 +107,4 @@ def _edges(flag: str, text: str) -> tuple[float, ...]:
     try:
         return tuple(float(part) for part in text.split(","))
     except ValueError:
-        raise UsageError(f"{flag} {text!r}: expected comma-separated 8-bit luma levels, e.g. 80,100") from None
+        raise UsageError(f"{flag} {text!r}: expected comma-separated levels, e.g. 80,100, or none") from None

@@ -32,12 +32,14 @@ from siwnet.model_contract import (
     INPUT_KEY,
     INPUT_NAME,
     INPUT_SIZE_KEY,
+    INTERVAL_LEVEL_KEY,
     PIXEL_FORMAT_KEY,
     PIXEL_FORMATS,
     QUANTIZATION_KEY,
     WARP_KEY,
     calibration_sha256,
 )
+from siwnet.picture_quality import needs_full_resolution, read_bands
 from siwnet.regular_files import replacing
 from siwnet.runtime.known_answers import KNOWN_ANSWERS_KEY, SelfTestError, check_model, read_answers
 from siwnet.runtime.session import SessionSettings, open_session
@@ -98,6 +100,12 @@ def bake(
         raise ExportError(
             f"{model_name}: not a SIWNet contract model (expected one input {INPUT_NAME!r} and "
             "siwnet metadata): export it with `siwnet export`"
+        )
+    level = float(metadata.get(INTERVAL_LEVEL_KEY, "nan"))
+    if scale > 1 and needs_full_resolution(read_bands(metadata, level, model_name)):
+        raise ExportError(
+            f"{model_name}: its sharpness bands read full-resolution frames, so it cannot take frames at "
+            f"1/{scale} scale: bake it at scale 1"
         )
     side = int(metadata[INPUT_SIZE_KEY])
     calibration = calibration_from_text(calibration_text, calibration_name)

@@ -30,7 +30,7 @@ from siwnet.export import ExportError
 from siwnet.labelled import corruptions, metrics
 from siwnet.labelled.corruptions import Corruption
 from siwnet.labelled.labels import Labels
-from siwnet.picture_quality import MAX_SCALE, PICTURE_BANDS_KEY, PictureBand, bands_metadata
+from siwnet.picture_quality import HIGHEST, MAX_SCALE, PICTURE_BANDS_KEY, PictureBand, bands_metadata
 from siwnet.regular_files import replacing
 from siwnet.runtime import frames
 from siwnet.runtime.estimator import FrictionEstimator, UnusableFrameError
@@ -40,8 +40,11 @@ from siwnet.runtime.frame_checks import MIN_SCENE_BRIGHTEST, MIN_SCENE_RANGE
 DEGRADATIONS: dict[str, tuple[float, float]] = {"fog": (0.5, 0.8), "low-light": (0.15, 0.4), "blur": (1.5, 4.0)}
 # Where each measure's bands end, 8-bit luma (benchmarks/README.md, Picture-quality bands): the
 # last edge below nearly every clear frame (range from 85, brightest from 157 on synthetic frames).
+# Bands of sharpness only where asked for: the bundled model's blurred frames need almost no
+# widening (fitted scales 1.02-1.08 with edges 0.27, 0.3; clear synthetic frames from 0.32).
 DEFAULT_EDGES = {"range": (72.0, 80.0, 90.0), "brightest": (125.0, 135.0, 148.0)}
-REFUSAL_LIMITS = {"range": MIN_SCENE_RANGE, "brightest": MIN_SCENE_BRIGHTEST}  # where the frame checks refuse
+# Where the frame checks refuse: the lowest band starts there (sharpness is never refused by them).
+REFUSAL_LIMITS = {"range": MIN_SCENE_RANGE, "brightest": MIN_SCENE_BRIGHTEST, "sharpness": 0.0}
 
 
 @dataclass
@@ -117,10 +120,10 @@ def band_spans(edges: dict[str, tuple[float, ...]]) -> list[tuple[str, float, fl
     spans = []
     for measure, ends in edges.items():
         start = REFUSAL_LIMITS[measure]
-        if list(ends) != sorted(set(ends)) or not ends or ends[0] <= start or ends[-1] > 255:
+        if list(ends) != sorted(set(ends)) or not ends or ends[0] <= start or ends[-1] > HIGHEST[measure]:
             raise ExportError(
                 f"band edges of {measure} {', '.join(f'{e:g}' for e in ends)}: expected rising levels "
-                f"above the frame checks' limit {start:g} and at most 255"
+                f"above the frame checks' limit {start:g} and at most {HIGHEST[measure]:g}"
             )
         for above, below in zip((start, *ends[:-1]), ends):
             spans.append((measure, float(above), float(below)))

@@ -7,7 +7,11 @@ whole frame's scene measures (the frame checks' 1st ... 99th percentile luma of 
 grid, siwnet.runtime.frame_checks.scene_measures) in its metadata (PICTURE_BANDS_KEY):
 
 - "range", p99 - p1: low in fog or behind a misted lens (a hazy picture);
-- "brightest", p99: low in low light or underexposure (a dim picture).
+- "brightest", p99: low in low light or underexposure (a dim picture);
+- "sharpness", the short-step over the long-step luma detail: low behind a blur (a soft focus,
+  a smeared windshield, motion). It is measured on full-resolution frames only, so a model
+  with bands of it has its JPEG frames decoded at full scale (a reduced decode has lost the
+  detail it reads).
 
 Each band is an interval [above, below) of one measure. A frame in a band gets the band's
 sigma scale, on top of the graph's own conformal scale, and its interval is recomputed
@@ -33,11 +37,13 @@ from dataclasses import dataclass
 from siwnet.model_contract import ModelContractError, _shown
 
 PICTURE_BANDS_KEY = "siwnet.picture_bands"
-MEASURES = ("range", "brightest")  # the scene measures a band may limit
+MEASURES = ("range", "brightest", "sharpness")  # the scene measures a band may limit
+HIGHEST = {"range": 255.0, "brightest": 255.0, "sharpness": 10.0}  # no band reaches past: luma levels; a ratio
 MAX_SCALE = 1000.0  # beyond it the interval is [0, 1] to float precision: a refusal says so honestly
 REFUSALS = {
     "range": "too hazy to read the road with a known interval: fog or a misted lens",
     "brightest": "too dim to read the road with a known interval: low light or underexposure",
+    "sharpness": "too blurred to read the road with a known interval: a soft focus, a smeared windshield or motion",
 }
 
 
@@ -46,7 +52,7 @@ class PictureBand:
     """Frames whose `measure` lies in [above, below) get sigma times `scale` (None: refused)."""
 
     measure: str
-    above: float  # 8-bit luma levels
+    above: float  # 8-bit luma levels (sharpness: its ratio)
     below: float
     scale: float | None
     frames: int  # the fitting frames that fell in the band
@@ -61,7 +67,7 @@ class PictureBand:
         return f"{REFUSALS[self.measure]}; the frame was not used"
 
     def holds(self, measures: dict[str, float]) -> bool:
-        return self.above <= measures[self.measure] < self.below
+        return self.above <= measures.get(self.measure, math.nan) < self.below  # not measured: not in it
 
     def as_dict(self) -> dict[str, object]:
         return {
@@ -106,8 +112,8 @@ def _band(entry: dict[str, object]) -> PictureBand:
     if measure not in MEASURES:
         raise ValueError(f"unknown measure {measure!r}")
     above, below = float(entry["above"]), float(entry["below"])  # type: ignore[arg-type]
-    if not 0.0 <= above < below <= 255.0:  # also refuses nan
-        raise ValueError(f"band of {measure} [{above}, {below}): expected 0 <= above < below <= 255")
+    if not 0.0 <= above < below <= HIGHEST[measure]:  # also refuses nan
+        raise ValueError(f"band of {measure} [{above}, {below}): expected 0 <= above < below <= {HIGHEST[measure]:g}")
     scale = entry["scale"]
     if scale is not None:
         scale = float(scale)  # type: ignore[arg-type]
@@ -117,6 +123,11 @@ def _band(entry: dict[str, object]) -> PictureBand:
     if frames < 0 or not 0 <= rank <= frames:
         raise ValueError(f"band of {measure}: rank {rank} of {frames} frames")
     return PictureBand(str(measure), above, below, scale, frames, rank)
+
+
+def needs_full_resolution(bands: tuple[PictureBand, ...]) -> bool:
+    """Whether a frame's band can only be known from its full-resolution pixels (a band of sharpness)."""
+    return any(band.measure == "sharpness" for band in bands)
 
 
 def band_of(bands: tuple[PictureBand, ...], measures: dict[str, float]) -> PictureBand | None:

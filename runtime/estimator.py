@@ -20,6 +20,7 @@ model's pixel format).
 
 from __future__ import annotations
 
+import math
 import threading
 from pathlib import Path
 from typing import Any
@@ -42,7 +43,7 @@ from siwnet.model_contract import (
     read_baked_contract,
     read_contract,
 )
-from siwnet.picture_quality import PictureBand, band_of, read_bands
+from siwnet.picture_quality import PictureBand, band_of, needs_full_resolution, read_bands
 from siwnet.runtime import baked_frames, frames
 from siwnet.runtime.estimate import Estimate, Estimates
 from siwnet.runtime.frame_checks import FrameChecks, UnusableFrameError
@@ -139,6 +140,12 @@ class FrictionEstimator:
         self.picture_bands: tuple[PictureBand, ...] = read_bands(
             self.session.get_modelmeta().custom_metadata_map, self.contract.interval_level, str(self.model_path)
         )
+        self.full_resolution = needs_full_resolution(self.picture_bands)
+        if self.full_resolution and self.reduction > 1:
+            raise ModelContractError(
+                f"{self.model_path} is baked for frames at 1/{self.reduction} scale, but its sharpness bands "
+                "read full-resolution frames: bake it at full scale"
+            )
         self.self_tested = self_test  # False: the outputs say so (--skip-self-test), their numbers unchecked here
         if self_test:
             check_model(
@@ -171,7 +178,7 @@ class FrictionEstimator:
                 f"set bev_size: [{size}, {size}] in the calibration file"
             )
         self.tracks = run_tracks(self.session, calibration, str(self.model_path))
-        self.reduction = choose_reduction(calibration) if decode == "auto" else 1
+        self.reduction = choose_reduction(calibration) if decode == "auto" and not self.full_resolution else 1
         # One warp per decode scale, built once: the hot loop only picks one.
         self._warps = {(calibration.image_width, calibration.image_height): BevWarp(calibration)}
         if self.reduction > 1:
@@ -216,6 +223,11 @@ class FrictionEstimator:
         measures = self.checks.check(frame, data)
         if measures is None or not self.picture_bands:
             return frame, 1.0
+        if self.full_resolution and math.isnan(measures["sharpness"]):
+            raise frames.FrameError(
+                f"frame is {frame.shape[1]}x{frame.shape[0]}, a reduced decode, but the sharpness bands of "
+                f"{self.model_path.name} read full-resolution frames: decode the frames at full scale"
+            )
         band = band_of(self.picture_bands, measures)
         if band is None:
             return frame, 1.0

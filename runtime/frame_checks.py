@@ -13,7 +13,8 @@ record instead of a friction that looks normal:
   covered or misted lens: the brightest and darkest percent of a 64 x 64 grid of the frame
   lie close together), or is dark throughout (even its brightest percent is dim: night
   without lights, or a failing exposure). The road cannot be read from such a picture, so
-  a friction from it would look normal and mean nothing.
+  a friction from it would look normal and mean nothing. The scene's sharpness is measured
+  too, for a model's picture-quality bands (siwnet.picture_quality), never refused here.
 - resynchronised scan damage (JPEG frames only): after a bit error in the entropy-coded
   data, the Huffman decoder falls back into step some bits later with a wrong DC
   prediction, and every later block of that component (to the end of the scan or the
@@ -35,6 +36,7 @@ docs/frame-files.md.
 from __future__ import annotations
 
 import functools
+import math
 import struct
 
 import numpy as np
@@ -59,6 +61,11 @@ ROI_MARGIN_ROWS = 32  # scan damage rows read below the ROI (see _Plan)
 SCENE_GRID = 64
 MIN_SCENE_RANGE = 64.0  # p99 - p1 below this: no contrast (fog at 60% contrast loss: 34-92, median 60)
 MIN_SCENE_BRIGHTEST = 112.0  # p99 below this: too dark (low light x0.3: 90-153; x0.15: 64-114)
+# Sharpness: mean |luma difference| at SHARPNESS_STEP px over that at 4 x SHARPNESS_STEP px, across
+# and down, at a SCENE_GRID x SCENE_GRID grid of a full-resolution frame (benchmarks/README.md,
+# Picture-quality bands): a blur of sigma 3 px takes the short step's detail first (synth frames:
+# clear 0.32-0.54, blur 1 px 0.27-0.41, blur 3 px 0.23-0.28); JPEG, exposure and fog hardly move it.
+SHARPNESS_STEP = 2
 
 # Scan damage: the steps of a DC error (scan_damage_scores), in 8-bit levels, above which a
 # frame is refused: luma, chroma. Each is 1.25 times the largest seen on the 2,646 clean
@@ -108,12 +115,15 @@ class _Plan:
     def __init__(self, calibration: Calibration | None, width: int, height: int):
         self.frame_samples = _flat(*_grid(width, height, FRAME_GRID), width)
         self.scene_samples: np.ndarray | None = None
+        self.sharpness_samples: np.ndarray | None = None
         if calibration is None:  # the frame is the BEV itself: a road alone may be uniform, no scene check
             self.roi_samples = _flat(*_grid(width, height, ROI_GRID), width)
             self.last_row = height
             return
         self.scene_samples = _flat(*_grid(width, height, SCENE_GRID), width)
         scale = calibration.image_width / width  # the decode reduction (1, 2, 4 or 8)
+        if scale == 1:  # a reduced decode has lost the detail the measure reads: no sharpness
+            self.sharpness_samples = sharpness_samples(width, height)
         bev_width, bev_height = calibration.bev_size
         u, v = np.meshgrid(np.linspace(0, bev_width - 1, ROI_GRID), np.linspace(0, bev_height - 1, ROI_GRID))
         points = calibration.frame_from_bev_points(np.stack([u.ravel(), v.ravel()], axis=1))
@@ -133,6 +143,23 @@ def _grid(width: int, height: int, count: int) -> tuple[np.ndarray, np.ndarray]:
         indexing="ij",
     )
     return y.ravel(), x.ravel()
+
+
+def sharpness_samples(width: int, height: int) -> np.ndarray | None:
+    """Flat byte indices (5, samples, 3): grid points, one short step right and down, one long step right and down."""
+    short, long = SHARPNESS_STEP, 4 * SHARPNESS_STEP
+    if width <= long or height <= long:
+        return None
+    y, x = _grid(width - long, height - long, SCENE_GRID)
+    return np.stack(
+        [
+            _flat(y, x, width),
+            _flat(y, x + short, width),
+            _flat(y + short, x, width),
+            _flat(y, x + long, width),
+            _flat(y + long, x, width),
+        ]
+    )
 
 
 def _flat(y: np.ndarray, x: np.ndarray, width: int) -> np.ndarray:
@@ -164,7 +191,10 @@ class FrameChecks:
         """
         plan = self._plan(frame)
         check_road_view(frame, plan.roi_samples, plan.frame_samples)
-        measures = None if plan.scene_samples is None else check_scene(frame, plan.scene_samples)
+        measures = None
+        if plan.scene_samples is not None:
+            measures = check_scene(frame, plan.scene_samples)
+            measures["sharpness"] = sharpness(frame, plan.sharpness_samples)
         if data is None:
             return measures
         mcu = jpeg_mcu_size(data)
@@ -210,6 +240,18 @@ def scene_measures(frame: np.ndarray, samples: np.ndarray) -> dict[str, float]:
     luma = pixels.astype(np.float32) @ np.array([0.114, 0.587, 0.299], np.float32)
     darkest, brightest = (float(v) for v in np.percentile(luma, [1.0, 99.0]))
     return {"darkest": darkest, "brightest": brightest, "range": brightest - darkest}
+
+
+def sharpness(frame: np.ndarray, samples: np.ndarray | None) -> float:
+    """The frame's sharpness at sharpness_samples' positions (NaN without them: a reduced decode)."""
+    if samples is None:
+        return math.nan
+    pixels = np.take(np.ascontiguousarray(frame).reshape(-1), samples)
+    luma = pixels.astype(np.float32) @ np.array([0.114, 0.587, 0.299], np.float32)
+    centre, short_x, short_y, long_x, long_y = luma
+    near = np.abs(short_x - centre).mean() + np.abs(short_y - centre).mean()
+    far = np.abs(long_x - centre).mean() + np.abs(long_y - centre).mean()
+    return float(near / max(far, 1e-3))
 
 
 def check_scene(frame: np.ndarray, samples: np.ndarray) -> dict[str, float]:

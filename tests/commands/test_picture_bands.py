@@ -168,15 +168,23 @@ def test_siwnet_picture_bands_fits_writes_and_refuses_bad_input(tmp_path, repo_r
     fit = [BIN / "siwnet", "picture-bands", "--model", DEFAULT_MODEL, "--data", data / "labels.csv", "--calib", camera]
     out = tmp_path / "fitted.onnx"
     # One band per measure over all of its range: each holds every version the checks kept.
-    done = run(*fit, "-o", out, "--range-edges", "255", "--brightest-edges", "255")
+    done = run(*fit, "-o", out, "--range-edges", "255", "--brightest-edges", "255", "--sharpness-edges", "10")
     assert done.returncode == 0, done.stderr
     import onnx
 
     metadata = {p.key: p.value for p in onnx.load(str(out)).metadata_props}
     bands = read_bands(metadata, 0.9)
-    assert [(b.measure, b.above, b.below) for b in bands] == [("range", 64.0, 255.0), ("brightest", 112.0, 255.0)]
+    assert [(b.measure, b.above, b.below) for b in bands] == [
+        ("range", 64.0, 255.0),
+        ("brightest", 112.0, 255.0),
+        ("sharpness", 0.0, 10.0),
+    ]
+    assert bands[0].frames == bands[1].frames == bands[2].frames  # every version the checks kept
     assert all(b.frames >= 12 and (b.scale is None or b.scale >= 1.0) for b in bands)
     assert f"{bands[0].frames} frames" in done.stdout
+    done = run(*fit, "-o", tmp_path / "bright.onnx", "--range-edges", "none", "--brightest-edges", "255")
+    bright = read_bands({p.key: p.value for p in onnx.load(str(tmp_path / "bright.onnx")).metadata_props}, 0.9)
+    assert done.returncode == 0 and [(b.measure, b.above) for b in bright] == [("brightest", 112.0)], done.stderr
     # The rest of the model is the bundled one: same graph, the same metadata but the bands (replaced).
     original = onnx.load(str(DEFAULT_MODEL))
     assert onnx.load(str(out)).graph == original.graph
@@ -217,3 +225,53 @@ def test_the_bundled_model_carries_bands_that_leave_the_example_frames_alone(rep
     _, scale = estimator.check_frame(fogged)
     assert scale == next(b.scale for b in bands if b.holds(measures(fogged)))
     assert scale > 2.0
+
+
+@pytest.fixture(scope="module")
+def sharpness_banded(tmp_path_factory) -> Path:
+    """The bundled model with one band of blurred pictures, sigma x3."""
+    pytest.importorskip("onnx")
+    from siwnet.export.picture_bands import write_bands
+
+    path = tmp_path_factory.mktemp("sharpness") / "sharpness.onnx"
+    write_bands(DEFAULT_MODEL, (PictureBand("sharpness", 0.0, 0.3, 3.0, 90, 82),), 0.9, path)
+    return path
+
+
+def test_a_sharpness_band_widens_a_blurred_frame_and_reads_full_resolution_frames(sharpness_banded, repo_root):
+    from siwnet.calibration.create import calibration_from_points
+    from siwnet.runtime.estimator import FrictionEstimator, choose_reduction
+    from siwnet.runtime.frames import FrameError
+
+    estimator = FrictionEstimator(sharpness_banded, repo_root / "examples" / "camera.yaml")
+    frame = cv2.imread(str(repo_root / "examples" / "frames" / "000003.jpg"))
+    blurred = corruptions.corrupt(frame, Corruption("blur", 3.0), np.random.default_rng(4))
+    assert estimator.check_frame(frame)[1] == 1.0 and estimator.check_frame(blurred)[1] == 3.0
+    with pytest.raises(FrameError, match="a reduced decode, but the sharpness bands of sharpness.onnx read full"):
+        estimator.check_frame(cv2.resize(frame, (960, 512), interpolation=cv2.INTER_AREA))
+    # A camera whose ROI allows a 1/2 decode: the banded model decodes its JPEGs at full scale.
+    wide = calibration_from_points((1280, 640), [[200, 100], [1080, 100], [1270, 630], [10, 630]], camera_name="wide")
+    assert choose_reduction(wide) == 2 and FrictionEstimator(DEFAULT_MODEL, wide).reduction == 2
+    assert FrictionEstimator(sharpness_banded, wide).reduction == 1
+
+
+def test_a_model_with_sharpness_bands_is_never_baked_for_reduced_frames(sharpness_banded, repo_root, tmp_path):
+    from siwnet.export.picture_bands import write_bands
+    from siwnet.model_contract import ModelContractError
+    from siwnet.runtime.estimator import FrictionEstimator
+
+    camera = repo_root / "examples" / "camera.yaml"
+    refused = run(
+        BIN / "siwnet", "bake", sharpness_banded, "--calib", camera, "-o", tmp_path / "b.onnx", "--scale", "2"
+    )
+    assert refused.returncode != 0 and "sharpness bands read full-resolution frames" in refused.stderr
+    assert refused.stderr.count("\n") == 1 and not (tmp_path / "b.onnx").exists()
+    done = run(BIN / "siwnet", "bake", sharpness_banded, "--calib", camera, "-o", tmp_path / "full.onnx")
+    assert done.returncode == 0, done.stderr
+    assert FrictionEstimator(tmp_path / "full.onnx", None).reduction == 1
+    # Bands written into a model baked for 1/2 frames afterwards: refused when it loads.
+    half = tmp_path / "half.onnx"
+    assert run(BIN / "siwnet", "bake", DEFAULT_MODEL, "--calib", camera, "-o", half, "--scale", "2").returncode == 0
+    write_bands(half, (PictureBand("sharpness", 0.0, 0.3, 3.0, 90, 82),), 0.9, tmp_path / "half-banded.onnx")
+    with pytest.raises(ModelContractError, match="baked for frames at 1/2 scale, but its sharpness bands"):
+        FrictionEstimator(tmp_path / "half-banded.onnx", None)

@@ -191,3 +191,29 @@ def test_jpeg_mcu_size_reads_the_sampling_factors():
     assert frame_checks.jpeg_mcu_size(data.tobytes()) == (8, 8)
     assert frame_checks.jpeg_mcu_size(cv2.imencode(".png", image)[1].tobytes()) is None
     assert frame_checks.jpeg_mcu_size(b"\xff\xd8\xff") is None
+
+
+def test_sharpness_falls_with_blur_but_not_with_jpeg_or_exposure(checks, example_frames):
+    """The scene's sharpness (for a model's sharpness bands): every example frame's clear value lies
+    above a 2 px blur's and a 3 px blur's (0.39-0.50, 0.28-0.31, 0.25-0.27); JPEG q60 and a 10%
+    exposure step stay near."""
+    from siwnet.labelled import corruptions
+    from siwnet.labelled.corruptions import Corruption
+
+    rng = np.random.default_rng(5)
+    for data in example_frames:
+        frame = frames.decode_frame(data)
+        clear = checks.check(frame, data)["sharpness"]
+        reread = frames.decode_frame(cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, 60])[1].tobytes())
+        brighter = corruptions.corrupt(frame, Corruption("exposure", 1.1), rng)
+        blurred = [checks.check(corruptions.corrupt(frame, Corruption("blur", s), rng))["sharpness"] for s in (2, 3)]
+        assert clear > 0.38 and blurred[0] < 0.31 and blurred[1] < 0.28 and clear - blurred[0] > 0.09
+        for changed in (reread, brighter):  # the largest change on these frames: 0.028 (JPEG q60)
+            assert abs(checks.check(changed)["sharpness"] - clear) < 0.04
+
+
+def test_sharpness_is_not_measured_on_a_reduced_decode(checks, example_frames):
+    """At 1/2 scale the detail it reads is gone: NaN, never a value of another scale."""
+    measures = checks.check(frames.decode_frame(example_frames[0], 2), example_frames[0])
+    assert np.isnan(measures["sharpness"]) and measures["range"] > 64
+    assert frame_checks.sharpness_samples(8, 1024) is None  # narrower than the long step: none

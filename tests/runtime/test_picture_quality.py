@@ -9,7 +9,14 @@ import numpy as np
 import pytest
 
 from siwnet.model_contract import ModelContractError
-from siwnet.picture_quality import PICTURE_BANDS_KEY, PictureBand, band_of, bands_metadata, read_bands
+from siwnet.picture_quality import (
+    PICTURE_BANDS_KEY,
+    PictureBand,
+    band_of,
+    bands_metadata,
+    needs_full_resolution,
+    read_bands,
+)
 from siwnet.runtime import truncnorm
 from siwnet.runtime.estimate import Estimates
 
@@ -112,3 +119,16 @@ def test_scaled_rows_get_the_hdi_of_the_wider_sigma_and_the_others_stay_bit_for_
 def test_all_scales_one_is_the_same_object():
     before = estimates(np.random.default_rng(4), tracks=False)
     assert before.with_sigma_scaled(np.ones(len(before)), 0.9) is before
+
+
+def test_sharpness_bands_are_ratios_and_need_full_resolution_frames():
+    blurred = PictureBand("sharpness", 0.0, 0.3, 1.6, 90, 82)
+    assert read_bands(metadata([HAZY, blurred]), 0.9) == (HAZY, blurred)
+    assert needs_full_resolution((HAZY, blurred)) and not needs_full_resolution((HAZY, DIM))
+    with pytest.raises(ModelContractError, match=r"\[0.0, 12.0\): expected 0 <= above < below <= 10"):
+        read_bands(metadata([PictureBand("sharpness", 0.0, 12.0, 1.6, 90, 82)]), 0.9)
+    clear = {"range": 150.0, "brightest": 220.0, "sharpness": 0.42}
+    assert band_of((HAZY, blurred), clear) is None
+    assert band_of((HAZY, blurred), {**clear, "sharpness": 0.25}) == blurred
+    assert band_of((blurred,), {**clear, "sharpness": float("nan")}) is None  # the estimator refuses that case
+    assert "too blurred" in PictureBand("sharpness", 0.0, 0.3, None, 90, 0).refusal
