@@ -2,7 +2,7 @@
 
     siwnet picture-bands --model MODEL.onnx --data FIT/labels.csv --calib CAMERA.yaml -o MODEL-BANDS.onnx
 
-Frames whose whole picture is hazy or dim (siwnet.picture_quality) then get an interval
+Frames whose whole picture is hazy, dim or blurred (siwnet.picture_quality) then get an interval
 widened by their band's split-conformal scale, or are refused where no scale covers. The
 fitting set must not be the set a model is scored on. Any model of the contract: fp32 or int8;
 bake after fitting (the baked file keeps the bands).
@@ -41,7 +41,7 @@ def build_parser(prog: str) -> argparse.ArgumentParser:
             "sharpness (a ratio: e.g. 0.27,0.3 holds blur of 2 px and more; frames then decode at full scale)",
         ),
     ):
-        default = ",".join(f"{edge:g}" for edge in DEFAULT_EDGES[measure]) if measure in DEFAULT_EDGES else "none"
+        default = ",".join(f"{edge:g}" for edge in DEFAULT_EDGES[measure])
         parser.add_argument(
             f"--{measure}-edges",
             default=default,
@@ -96,6 +96,7 @@ def main(argv: list[str], prog: str = "siwnet picture-bands") -> int:
         + ", ".join(
             f"{kind} {count} (refused {fitted.refused_versions[kind]})" for kind, count in fitted.versions.items()
         )
+        + f"; clean coverage {fitted.clean_coverage:.3f}, each band fitted to {fitted.coverage:.3f}"
     )
     for band in fitted.bands:
         what = "refused" if band.scale is None else f"sigma x{band.scale:g} (rank {band.rank} of {band.frames})"

@@ -6,10 +6,13 @@ generator seeded by (seed, frame, kind), on the full frame before the warp as a 
 degrades it (siwnet.labelled.corruptions). Each measure's bands run between edges: from the
 frame checks' refusal limit to the first edge, and so on. Every version the frame checks
 accept and whose scene measure lies in a band is one of that band's fitting frames. A band's scale
-is the split-conformal rank ceil((n + 1) * level) of its frames' smallest covering scales
+is the split-conformal rank ceil((n + 1) * coverage) of its frames' smallest covering scales
 (siwnet.labelled.metrics), relative to the sigma the model already gives (its graph's own
-conformal scale included); never below 1, so a band only widens. A band whose rank falls on a
-frame no scale up to MAX_SCALE covers becomes a refusal.
+conformal scale included); never below 1, so a band only widens. The coverage is the share of
+the fitting set's clean frames the model's own interval covers, where that is above the level:
+a degraded frame is then covered as often as a clear one (the graph's conformal scale, fitted on
+a small set at a conservative rank, usually covers clear frames more than the level asks). A
+band whose rank falls on a frame no scale up to MAX_SCALE covers becomes a refusal.
 
 The versions of one frame are not independent of each other, so the set should hold many
 scenes (one frame per drive) rather than many frames of a few.
@@ -38,11 +41,10 @@ from siwnet.runtime.frame_checks import MIN_SCENE_BRIGHTEST, MIN_SCENE_RANGE
 
 # Kind -> (low, high) severity drawn per frame: the degradations the bands answer for.
 DEGRADATIONS: dict[str, tuple[float, float]] = {"fog": (0.5, 0.8), "low-light": (0.15, 0.4), "blur": (1.5, 4.0)}
-# Where each measure's bands end, 8-bit luma (benchmarks/README.md, Picture-quality bands): the
-# last edge below nearly every clear frame (range from 85, brightest from 157 on synthetic frames).
-# Bands of sharpness only where asked for: the bundled model's blurred frames need almost no
-# widening (fitted scales 1.02-1.08 with edges 0.27, 0.3; clear synthetic frames from 0.32).
-DEFAULT_EDGES = {"range": (72.0, 80.0, 90.0), "brightest": (125.0, 135.0, 148.0)}
+# Where each measure's bands end, 8-bit luma (sharpness: its ratio; benchmarks/README.md,
+# Picture-quality bands): the last edge below nearly every clear frame (range from 85, brightest
+# from 157, sharpness from 0.32 on synthetic frames).
+DEFAULT_EDGES = {"range": (72.0, 80.0, 90.0), "brightest": (125.0, 135.0, 148.0), "sharpness": (0.27, 0.3)}
 # Where the frame checks refuse: the lowest band starts there (sharpness is never refused by them).
 REFUSAL_LIMITS = {"range": MIN_SCENE_RANGE, "brightest": MIN_SCENE_BRIGHTEST, "sharpness": 0.0}
 
@@ -56,6 +58,8 @@ class BandFit:
     refused_clean: int
     versions: dict[str, int] = field(default_factory=dict)  # kind -> versions the checks accepted
     refused_versions: dict[str, int] = field(default_factory=dict)  # kind -> versions the checks refused
+    clean_coverage: float = 0.0  # of the clean versions, by the model's own interval
+    coverage: float = 0.0  # what each band's scale is fitted to: the level, or the clean coverage where higher
 
 
 def _severity(kind: str, rng: np.random.Generator) -> float:
@@ -78,6 +82,7 @@ def fit(
         raise ExportError("picture bands are fitted on camera frames: give the frames' camera file and a plain model")
     level = estimator.contract.interval_level
     members: list[list[tuple[float, float, float]]] = [[] for _ in spans]  # (target, friction, sigma)
+    clear: list[tuple[float, float, float]] = []  # the clean versions, whose coverage the bands match
     result = BandFit((), 0, 0, {k: 0 for k in DEGRADATIONS}, {k: 0 for k in DEGRADATIONS})
     for number, labelled in enumerate(labels.frames):
         try:
@@ -102,6 +107,7 @@ def fit(
             result.versions[kind] += 1
             bevs.append(estimator.warp(changed).copy())
         estimates = estimator.estimate_bevs(np.stack(bevs))
+        clear.append((labelled.friction, float(estimates.friction[0]), float(estimates.sigma[0])))
         for row, scene in enumerate(versions):
             assert scene is not None  # camera frames always have scene measures
             for index, (measure, above, below) in enumerate(spans):
@@ -111,7 +117,12 @@ def fit(
                     )
         if progress is not None:
             progress(number + 1, len(labels.frames))
-    result.bands = tuple(_band(span, found, level) for span, found in zip(spans, members))
+    if clear:
+        target, friction, sigma = (np.array(column) for column in zip(*clear))
+        result.clean_coverage = float(np.mean(metrics.covering_scales(target, friction, sigma, level) <= 1.0))
+    # At most n / (n + 1): a set where every clear frame is covered asks for no rank past its size.
+    result.coverage = max(level, min(result.clean_coverage, len(clear) / (len(clear) + 1)))
+    result.bands = tuple(_band(span, found, level, result.coverage) for span, found in zip(spans, members))
     return result
 
 
@@ -130,17 +141,20 @@ def band_spans(edges: dict[str, tuple[float, ...]]) -> list[tuple[str, float, fl
     return spans
 
 
-def _band(span: tuple[str, float, float], members: list[tuple[float, float, float]], level: float) -> PictureBand:
+def _band(
+    span: tuple[str, float, float], members: list[tuple[float, float, float]], level: float, coverage: float
+) -> PictureBand:
+    """The band: the smallest scale that gives the `level` HDI of its frames `coverage`, split-conformally."""
     measure, above, below = span
-    needed = metrics.conformal_set_size(level)
+    needed = metrics.conformal_set_size(coverage)
     if len(members) < needed:
         raise ExportError(
             f"only {len(members)} fitting frames fell in the band of {measure} {above:g}-{below:g}, too few for "
-            f"a {level:g} conformal scale (at least {needed}): use a larger fitting set or other band edges"
+            f"a {coverage:.3g} conformal scale (at least {needed}): use a larger fitting set or other band edges"
         )
     target, friction, sigma = (np.array(column) for column in zip(*members))
     scales = np.sort(metrics.covering_scales(target, friction, sigma, level, high=MAX_SCALE))
-    rank = metrics.conformal_rank(len(scales), level)
+    rank = metrics.conformal_rank(len(scales), coverage)
     scale = float(scales[rank - 1])
     if not math.isfinite(scale):
         return PictureBand(measure, above, below, None, len(scales), 0)

@@ -8,6 +8,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import re
 import shutil
 import subprocess
 import sys
@@ -19,6 +20,7 @@ import pytest
 
 from siwnet.labelled import corruptions
 from siwnet.labelled.corruptions import Corruption
+from siwnet.labelled.metrics import conformal_rank
 from siwnet.models import DEFAULT_MODEL
 from siwnet.picture_quality import PICTURE_BANDS_KEY, PictureBand, read_bands
 from siwnet.runtime import truncnorm
@@ -180,9 +182,25 @@ def test_siwnet_picture_bands_fits_writes_and_refuses_bad_input(tmp_path, repo_r
         ("sharpness", 0.0, 10.0),
     ]
     assert bands[0].frames == bands[1].frames == bands[2].frames  # every version the checks kept
+    # Each band is fitted to the coverage the clean frames get (never under the level 0.9); here
+    # all 12 are covered, and 12 / 13 is the most a conformal rank of them can give.
+    found = re.search(r"clean coverage ([\d.]+), each band fitted to ([\d.]+)", done.stdout)
+    assert found and float(found[1]) == 1.0 and float(found[2]) == round(12 / 13, 3), done.stdout
+    fitted_to = 12 / 13
+    assert all(b.scale is None or b.rank == conformal_rank(b.frames, fitted_to) for b in bands), done.stdout
     assert all(b.frames >= 12 and (b.scale is None or b.scale >= 1.0) for b in bands)
     assert f"{bands[0].frames} frames" in done.stdout
-    done = run(*fit, "-o", tmp_path / "bright.onnx", "--range-edges", "none", "--brightest-edges", "255")
+    done = run(
+        *fit,
+        "-o",
+        tmp_path / "bright.onnx",
+        "--range-edges",
+        "none",
+        "--brightest-edges",
+        "255",
+        "--sharpness-edges",
+        "none",
+    )
     bright = read_bands({p.key: p.value for p in onnx.load(str(tmp_path / "bright.onnx")).metadata_props}, 0.9)
     assert done.returncode == 0 and [(b.measure, b.above) for b in bright] == [("brightest", 112.0)], done.stderr
     # The rest of the model is the bundled one: same graph, the same metadata but the bands (replaced).
@@ -214,7 +232,7 @@ def test_the_bundled_model_carries_bands_that_leave_the_example_frames_alone(rep
 
     estimator = FrictionEstimator(DEFAULT_MODEL, repo_root / "examples" / "camera.yaml", decode="full")
     bands = estimator.picture_bands
-    assert {band.measure for band in bands} == {"range", "brightest"}  # fitted by `make demo-bands`
+    assert {band.measure for band in bands} == {"range", "brightest", "sharpness"}  # fitted by `make demo-bands`
     assert all(band.scale is None or band.scale > 1.0 for band in bands)
     assert any(band.scale is None for band in bands)  # the haziest band is refused
     for path in sorted((repo_root / "examples" / "frames").glob("*.jpg")):
@@ -238,7 +256,7 @@ def sharpness_banded(tmp_path_factory) -> Path:
     return path
 
 
-def test_a_sharpness_band_widens_a_blurred_frame_and_reads_full_resolution_frames(sharpness_banded, repo_root):
+def test_a_sharpness_band_widens_a_blurred_frame_and_reads_full_resolution_frames(sharpness_banded, plain, repo_root):
     from siwnet.calibration.create import calibration_from_points
     from siwnet.runtime.estimator import FrictionEstimator, choose_reduction
     from siwnet.runtime.frames import FrameError
@@ -251,11 +269,11 @@ def test_a_sharpness_band_widens_a_blurred_frame_and_reads_full_resolution_frame
         estimator.check_frame(cv2.resize(frame, (960, 512), interpolation=cv2.INTER_AREA))
     # A camera whose ROI allows a 1/2 decode: the banded model decodes its JPEGs at full scale.
     wide = calibration_from_points((1280, 640), [[200, 100], [1080, 100], [1270, 630], [10, 630]], camera_name="wide")
-    assert choose_reduction(wide) == 2 and FrictionEstimator(DEFAULT_MODEL, wide).reduction == 2
+    assert choose_reduction(wide) == 2 and FrictionEstimator(plain, wide).reduction == 2
     assert FrictionEstimator(sharpness_banded, wide).reduction == 1
 
 
-def test_a_model_with_sharpness_bands_is_never_baked_for_reduced_frames(sharpness_banded, repo_root, tmp_path):
+def test_a_model_with_sharpness_bands_is_never_baked_for_reduced_frames(sharpness_banded, plain, repo_root, tmp_path):
     from siwnet.export.picture_bands import write_bands
     from siwnet.model_contract import ModelContractError
     from siwnet.runtime.estimator import FrictionEstimator
@@ -271,7 +289,7 @@ def test_a_model_with_sharpness_bands_is_never_baked_for_reduced_frames(sharpnes
     assert FrictionEstimator(tmp_path / "full.onnx", None).reduction == 1
     # Bands written into a model baked for 1/2 frames afterwards: refused when it loads.
     half = tmp_path / "half.onnx"
-    assert run(BIN / "siwnet", "bake", DEFAULT_MODEL, "--calib", camera, "-o", half, "--scale", "2").returncode == 0
+    assert run(BIN / "siwnet", "bake", plain, "--calib", camera, "-o", half, "--scale", "2").returncode == 0
     write_bands(half, (PictureBand("sharpness", 0.0, 0.3, 3.0, 90, 82),), 0.9, tmp_path / "half-banded.onnx")
     with pytest.raises(ModelContractError, match="baked for frames at 1/2 scale, but its sharpness bands"):
         FrictionEstimator(tmp_path / "half-banded.onnx", None)

@@ -84,8 +84,6 @@ def test_node_refuses_a_frame_of_the_wrong_size(tmp_path):
                 str(REPO / "examples/camera.yaml"),
                 "-o",
                 str(model),
-                "--scale",
-                "8",
             ]
         )
         == 0
@@ -95,7 +93,7 @@ def test_node_refuses_a_frame_of_the_wrong_size(tmp_path):
     node = subprocess.run(
         [NODE, str(EXAMPLE / "friction.js"), str(model), str(frame)], capture_output=True, text=True, timeout=300
     )
-    assert node.returncode == 1 and "the model takes 92160 (128 x 240 x 3)" in node.stderr
+    assert node.returncode == 1 and "the model takes 5898240 (1024 x 1920 x 3)" in node.stderr
 
 
 @pytest.mark.slow

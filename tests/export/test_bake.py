@@ -36,6 +36,20 @@ distortion_coefficients: {rows: 1, cols: 5, data: [-0.567575, 0.0, 0.0, 0.0, 0.0
 
 
 @pytest.fixture(scope="module")
+def half_scale_model(tmp_path_factory) -> Path:
+    """The bundled model without its bands of sharpness (they read full-resolution frames only), so
+    that it may be baked for frames at a reduced scale."""
+    from siwnet.export.picture_bands import write_bands
+    from siwnet.picture_quality import read_bands
+
+    metadata = {p.key: p.value for p in onnx.load(str(MODEL)).metadata_props}
+    bands = tuple(band for band in read_bands(metadata, 0.9) if band.measure != "sharpness")
+    path = tmp_path_factory.mktemp("half") / "siwnet-demo.onnx"
+    write_bands(MODEL, bands, 0.9, path)
+    return path
+
+
+@pytest.fixture(scope="module")
 def lens_camera(tmp_path_factory) -> Path:
     folder = tmp_path_factory.mktemp("lens")
     (folder / "raw.yaml").write_text(RAW_CAMERA_INFO)
@@ -124,9 +138,9 @@ def test_baked_model_equals_the_two_step_pipeline(tmp_path, lens_camera, model):
 
 
 @pytest.mark.slow
-def test_pinhole_and_reduced_scale_bake(tmp_path):
-    baked = FrictionEstimator(bake_file(tmp_path, MODEL, CAMERA, "--scale", "2"), None)
-    plain = FrictionEstimator(MODEL, load_calibration(CAMERA).scaled(2))
+def test_pinhole_and_reduced_scale_bake(tmp_path, half_scale_model):
+    baked = FrictionEstimator(bake_file(tmp_path, half_scale_model, CAMERA, "--scale", "2"), None)
+    plain = FrictionEstimator(half_scale_model, load_calibration(CAMERA).scaled(2))
     assert baked.reduction == 2 and baked.baked.frame_size == (960, 512)
     for path in FRAMES:
         small = frames.decode_frame(frames.read_frame_bytes(path), 2)  # JPEGs decode at the model's scale
@@ -301,8 +315,8 @@ def test_wrong_frame_size_is_one_line(tmp_path):
 
 
 @pytest.mark.slow
-def test_eval_runs_a_baked_model_without_calib(tmp_path):
-    baked = bake_file(tmp_path, MODEL, CAMERA, "--scale", "2")
+def test_eval_runs_a_baked_model_without_calib(tmp_path, half_scale_model):
+    baked = bake_file(tmp_path, half_scale_model, CAMERA, "--scale", "2")
     result = run_cli("eval", "--model", baked, "--data", REPO / "examples/labels.csv", "--json")
     assert result.returncode == 0, result.stderr
     assert '"mae"' in result.stdout.lower()
@@ -389,9 +403,9 @@ raise SystemExit(main(['bake', {model!r}, '--calib', {camera!r}, '-o', {out!r}, 
 
 
 @pytest.mark.slow
-def test_bake_needs_onnx_but_not_torch(tmp_path):
+def test_bake_needs_onnx_but_not_torch(tmp_path, half_scale_model):
     out = tmp_path / "baked.onnx"
-    code = BLOCK.format(blocked=("torch",), model=str(MODEL), camera=str(CAMERA), out=str(out))
+    code = BLOCK.format(blocked=("torch",), model=str(half_scale_model), camera=str(CAMERA), out=str(out))
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert result.returncode == 0, result.stderr
     assert out.is_file()
