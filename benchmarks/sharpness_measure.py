@@ -1,19 +1,22 @@
-"""How a candidate sharpness measure of the whole frame moves with each camera change: is there a
-measure that tells a 3 px blur from a clear frame, but not JPEG, exposure or a 1 px blur?
-(benchmarks/README.md, Picture-quality bands).
+"""How the frame checks' sharpness of the whole frame moves with each camera change: does it tell a
+3 px blur from a clear frame, but not JPEG, exposure or a 1 px blur? (benchmarks/README.md,
+Picture-quality bands).
 
 The measure (siwnet.runtime.frame_checks.sharpness): at a 64 x 64 grid over the frame, the mean
 absolute luma difference at 2 px over that at 8 px, across and down. Blur removes the short-step
-detail first; the long step normalises for the scene's own texture.
+detail first; the long step normalises for the scene's own texture. `--step` and `--reduction`
+try other steps (in full-resolution pixels) on frames written as JPEG q95 and decoded at 1/2 or
+1/4, as a reduced decode would give them.
 
     siwnet synth --out build/sharpness --count 120 --seed 65 --drive-frames 1
-    python benchmarks/sharpness_measure.py build/sharpness/labels.csv
+    python benchmarks/sharpness_measure.py build/sharpness/labels.csv [--step 4 --reduction 2]
 """
 
 from __future__ import annotations
 
 import argparse
 
+import cv2
 import numpy as np
 
 from siwnet.labelled import corruptions
@@ -33,27 +36,48 @@ CHANGES = [
     ("motion", 5),
     ("fog", 0.6),
 ]
+REDUCED = {2: cv2.IMREAD_REDUCED_COLOR_2, 4: cv2.IMREAD_REDUCED_COLOR_4}
 
 
-def sharpness(frame: np.ndarray) -> float:
-    """The frame checks' sharpness of a full-resolution frame."""
-    height, width = frame.shape[:2]
-    return frame_checks.sharpness(frame, frame_checks.sharpness_samples(width, height))
+def sharpness(frame: np.ndarray, step: int = frame_checks.SHARPNESS_STEP) -> float:
+    """The frame checks' measure at `step` px over 4 x `step` px (theirs at the default step)."""
+    if step == frame_checks.SHARPNESS_STEP:
+        height, width = frame.shape[:2]
+        return frame_checks.sharpness(frame, frame_checks.sharpness_samples(width, height))
+    luma = frame.astype(np.float32) @ np.array([0.114, 0.587, 0.299], np.float32)
+    y, x = np.meshgrid(
+        np.linspace(0, luma.shape[0] - 4 * step - 1, 64).astype(int),
+        np.linspace(0, luma.shape[1] - 4 * step - 1, 64).astype(int),
+        indexing="ij",
+    )
+    centre = luma[y, x]
+
+    def difference(d: int) -> float:
+        return float((np.abs(luma[y, x + d] - centre) + np.abs(luma[y + d, x] - centre)).mean())
+
+    return difference(step) / max(difference(4 * step), 1e-3)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("labels", help="labels CSV of camera frames (siwnet synth)")
+    parser.add_argument("--step", type=int, default=frame_checks.SHARPNESS_STEP, help="short step, full-size px")
+    parser.add_argument("--reduction", type=int, default=1, choices=(1, *REDUCED), help="decode reduction")
     args = parser.parse_args()
+    if args.step % args.reduction:
+        parser.error("--step must be a multiple of --reduction")
     labels = read_labels(args.labels)
-    found: dict[tuple[str, int], list[float]] = {}
+    found: dict[str, list[float]] = {}
     for number, labelled in enumerate(labels.frames):
         frame = frames.decode_frame(frames.read_frame_bytes(labelled.image))
         for index, (kind, severity) in enumerate(CHANGES):
             rng = np.random.default_rng([65, number, index])
             changed = frame if kind == "clean" else corruptions.corrupt(frame, Corruption(kind, severity), rng)
-            found.setdefault(f"{kind} {severity:g}", []).append(sharpness(changed))
-    print(f"{len(labels.frames)} frames: min / p5 / median / p95 / max")
+            if args.reduction > 1:
+                data = cv2.imencode(".jpg", changed, [cv2.IMWRITE_JPEG_QUALITY, 95])[1]
+                changed = cv2.imdecode(data, REDUCED[args.reduction])
+            found.setdefault(f"{kind} {severity:g}", []).append(sharpness(changed, args.step // args.reduction))
+    print(f"{len(labels.frames)} frames, step {args.step} px at 1/{args.reduction}: min / p5 / median / p95 / max")
     for name, values in found.items():
         print(f"  {name}".ljust(18) + " / ".join(f"{v:.3f}" for v in np.percentile(values, [0, 5, 50, 95, 100])))
 
