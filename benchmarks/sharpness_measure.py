@@ -10,11 +10,13 @@ try other steps (in full-resolution pixels) on frames written as JPEG q95 and de
 
     siwnet synth --out build/sharpness --count 120 --seed 65 --drive-frames 1
     python benchmarks/sharpness_measure.py build/sharpness/labels.csv [--step 4 --reduction 2]
+    python benchmarks/sharpness_measure.py build/sharpness/labels.csv --cost examples/camera.yaml
 """
 
 from __future__ import annotations
 
 import argparse
+import time
 
 import cv2
 import numpy as np
@@ -58,12 +60,38 @@ def sharpness(frame: np.ndarray, step: int = frame_checks.SHARPNESS_STEP) -> flo
     return difference(step) / max(difference(4 * step), 1e-3)
 
 
+def cost(labels_path: str, camera: str, runs: int = 300) -> None:
+    """Median ms of the measure and of the whole frame checks on the first frame, interleaved."""
+    from siwnet.calibration.reading import load_calibration
+
+    data = frames.read_frame_bytes(read_labels(labels_path).frames[0].image)
+    frame = frames.decode_frame(data)
+    checks = frame_checks.FrameChecks(load_calibration(camera))
+    samples = frame_checks.sharpness_samples(frame.shape[1], frame.shape[0])
+    times: dict[str, list[float]] = {"sharpness": [], "checks": []}
+    for _ in range(runs):
+        for name, step in (
+            ("sharpness", lambda: frame_checks.sharpness(frame, samples)),
+            ("checks", lambda: checks.check(frame, data)),
+        ):
+            start = time.perf_counter()
+            step()
+            times[name].append(1e3 * (time.perf_counter() - start))
+    share = np.median(times["sharpness"]) / np.median(times["checks"])
+    print(
+        ", ".join(f"{name} {np.median(t):.3f} ms median" for name, t in times.items()) + f": {share:.0%} of the checks"
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("labels", help="labels CSV of camera frames (siwnet synth)")
     parser.add_argument("--step", type=int, default=frame_checks.SHARPNESS_STEP, help="short step, full-size px")
     parser.add_argument("--reduction", type=int, default=1, choices=(1, *REDUCED), help="decode reduction")
+    parser.add_argument("--cost", metavar="CAMERA", help="time the measure against the whole frame checks instead")
     args = parser.parse_args()
+    if args.cost:
+        return cost(args.labels, args.cost)
     if args.step % args.reduction:
         parser.error("--step must be a multiple of --reduction")
     labels = read_labels(args.labels)

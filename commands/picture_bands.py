@@ -36,10 +36,7 @@ def build_parser(prog: str) -> argparse.ArgumentParser:
     for measure, what in (
         ("range", "luma range p99 - p1 (8-bit levels)"),
         ("brightest", "luma p99 (8-bit levels)"),
-        (
-            "sharpness",
-            "sharpness (a ratio: e.g. 0.27,0.3 holds blur of 2 px and more; frames then decode at full scale)",
-        ),
+        ("sharpness", "sharpness (a ratio; with such bands JPEG frames decode at full scale)"),
     ):
         default = ",".join(f"{edge:g}" for edge in DEFAULT_EDGES[measure])
         parser.add_argument(
