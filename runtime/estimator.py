@@ -225,8 +225,8 @@ class FrictionEstimator:
             return frame, 1.0
         if self.full_resolution and math.isnan(measures["sharpness"]):
             raise frames.FrameError(
-                f"frame is {frame.shape[1]}x{frame.shape[0]}, a reduced decode, but the sharpness bands of "
-                f"{self.model_path.name} read full-resolution frames: decode the frames at full scale"
+                f"no sharpness can be measured on this {frame.shape[1]}x{frame.shape[0]} frame (a reduced "
+                f"decode?), but the sharpness bands of {self.model_path.name} need it: decode frames at full scale"
             )
         band = band_of(self.picture_bands, measures)
         if band is None:

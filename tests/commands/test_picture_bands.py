@@ -265,7 +265,9 @@ def test_a_sharpness_band_widens_a_blurred_frame_and_reads_full_resolution_frame
     frame = cv2.imread(str(repo_root / "examples" / "frames" / "000003.jpg"))
     blurred = corruptions.corrupt(frame, Corruption("blur", 3.0), np.random.default_rng(4))
     assert estimator.check_frame(frame)[1] == 1.0 and estimator.check_frame(blurred)[1] == 3.0
-    with pytest.raises(FrameError, match="a reduced decode, but the sharpness bands of sharpness.onnx read full"):
+    with pytest.raises(
+        FrameError, match=r"960x512 frame \(a reduced decode\?\), but the sharpness bands of sharpness.onnx need it"
+    ):
         estimator.check_frame(cv2.resize(frame, (960, 512), interpolation=cv2.INTER_AREA))
     # A camera whose ROI allows a 1/2 decode: the banded model decodes its JPEGs at full scale.
     wide = calibration_from_points((1280, 640), [[200, 100], [1080, 100], [1270, 630], [10, 630]], camera_name="wide")
