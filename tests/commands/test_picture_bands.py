@@ -275,6 +275,7 @@ def test_a_sharpness_band_widens_a_blurred_frame_and_reads_full_resolution_frame
     assert FrictionEstimator(sharpness_banded, wide).reduction == 1
 
 
+@pytest.mark.slow
 def test_a_model_with_sharpness_bands_is_never_baked_for_reduced_frames(sharpness_banded, plain, repo_root, tmp_path):
     from siwnet.export.picture_bands import write_bands
     from siwnet.model_contract import ModelContractError
