@@ -226,7 +226,7 @@ demo-tracks: install-dev
 # 900 synthetic frames, one per drive (seed 31), each run clean and fogged, dimmed and blurred at
 # random severities; then scored with siwnet robustness on three fresh seeds (84-86, 200 frames
 # each) beside the model without bands. Run it after any target that rebuilds a bundled model.
-# About 30 minutes on 2 cores.
+# About 15 minutes on 2 cores.
 BANDS := build/bands
 BANDED_MODELS ?= siwnet-demo siwnet-demo-int8 siwnet-demo-tracks
 BANDS_KINDS := fog:0.4/0.6,low-light:0.5/0.3,blur:2/3,exposure:0.9/1.1,jpeg:60
@@ -246,7 +246,7 @@ bands-bench: install-dev
 			$(BIN)/siwnet robustness --model $$model --data $(BANDS)/bench-$$seed/labels.csv --calib $(CAMERA) \
 				--kinds $(BANDS_KINDS) --seed $$seed --json > $(BANDS)/bench-$$seed-$$(basename $$model .onnx).json || exit 1; \
 		done; done
-	$(BIN)/python benchmarks/band_goals.py $(BANDS)/bench-8?-siwnet-demo-no-bands.json -- $(BANDS)/bench-8?-siwnet-demo.json
+	$(BIN)/python benchmarks/band_goals.py $(BANDS)/bench-8[456]-siwnet-demo-no-bands.json -- $(BANDS)/bench-8[456]-siwnet-demo.json
 
 # The int8 per-track model from whatever models/siwnet-demo-tracks.onnx is, by the int8 export's recipe
 # (deploy/int8_model.py: the network quantised, the track heads float): activation ranges from 240
