@@ -43,21 +43,8 @@ REDUCED = {2: cv2.IMREAD_REDUCED_COLOR_2, 4: cv2.IMREAD_REDUCED_COLOR_4}
 
 def sharpness(frame: np.ndarray, step: int = frame_checks.SHARPNESS_STEP) -> float:
     """The frame checks' measure at `step` px over 4 x `step` px (theirs at the default step)."""
-    if step == frame_checks.SHARPNESS_STEP:
-        height, width = frame.shape[:2]
-        return frame_checks.sharpness(frame, frame_checks.sharpness_samples(width, height))
-    luma = frame.astype(np.float32) @ np.array([0.114, 0.587, 0.299], np.float32)
-    y, x = np.meshgrid(
-        np.linspace(0, luma.shape[0] - 4 * step - 1, 64).astype(int),
-        np.linspace(0, luma.shape[1] - 4 * step - 1, 64).astype(int),
-        indexing="ij",
-    )
-    centre = luma[y, x]
-
-    def difference(d: int) -> float:
-        return float((np.abs(luma[y, x + d] - centre) + np.abs(luma[y + d, x] - centre)).mean())
-
-    return difference(step) / max(difference(4 * step), 1e-3)
+    height, width = frame.shape[:2]
+    return frame_checks.sharpness(frame, frame_checks.sharpness_samples(width, height, step))
 
 
 def cost(labels_path: str, camera: str, runs: int = 300) -> None:

@@ -37,7 +37,7 @@ from siwnet.picture_quality import HIGHEST, MAX_SCALE, PICTURE_BANDS_KEY, Pictur
 from siwnet.regular_files import replacing
 from siwnet.runtime import frames
 from siwnet.runtime.estimator import FrictionEstimator, UnusableFrameError
-from siwnet.runtime.frame_checks import MIN_SCENE_BRIGHTEST, MIN_SCENE_RANGE
+from siwnet.runtime.frame_checks import MIN_SCENE_BRIGHTEST, MIN_SCENE_RANGE, FrameChecks
 
 # Kind -> (low, high) severity drawn per frame: the degradations the bands answer for.
 DEGRADATIONS: dict[str, tuple[float, float]] = {"fog": (0.5, 0.8), "low-light": (0.15, 0.4), "blur": (1.5, 4.0)}
@@ -81,6 +81,7 @@ def fit(
     if estimator.calibration is None or estimator.baked is not None:
         raise ExportError("picture bands are fitted on camera frames: give the frames' camera file and a plain model")
     level = estimator.contract.interval_level
+    checks = FrameChecks(estimator.calibration)  # every scene measure, whichever bands the model has now
     members: list[list[tuple[float, float, float]]] = [[] for _ in spans]  # (target, friction, sigma)
     clear: list[tuple[float, float, float]] = []  # the clean versions, whose coverage the bands match
     result = BandFit((), 0, 0, {k: 0 for k in DEGRADATIONS}, {k: 0 for k in DEGRADATIONS})
@@ -88,7 +89,7 @@ def fit(
         try:
             data = frames.read_frame_bytes(labelled.image)
             frame = estimator.decode(data)
-            measures = estimator.checks.check(frame, data)
+            measures = checks.check(frame, data)
         except UnusableFrameError:
             result.refused_clean += 1
             continue
@@ -100,7 +101,7 @@ def fit(
             rng = np.random.default_rng([seed, number, index])
             changed = corruptions.corrupt(frame, Corruption(kind, _severity(kind, rng)), rng)
             try:
-                versions.append(estimator.checks.check(changed))
+                versions.append(checks.check(changed))
             except UnusableFrameError:
                 result.refused_versions[kind] += 1
                 continue

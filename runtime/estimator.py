@@ -157,7 +157,7 @@ class FrictionEstimator:
                 f"this CPU ({cpu_model()}, onnxruntime {ort.__version__}, {self.session.get_providers()[0]})",
             )
         if self.baked is not None:
-            self.checks = FrameChecks(self.calibration)
+            self.checks = FrameChecks(self.calibration, self.full_resolution)
             self.tracks = run_tracks(self.session, self.calibration, str(self.model_path))
             return
         if calibration is None:
@@ -167,7 +167,7 @@ class FrictionEstimator:
         elif calibration is not None and not isinstance(calibration, Calibration):
             calibration = load_calibration(calibration)
         self.calibration = calibration
-        self.checks = FrameChecks(calibration)
+        self.checks = FrameChecks(calibration, self.full_resolution)
         if calibration is None:
             return
         size = self.contract.input_size

@@ -14,7 +14,7 @@ record instead of a friction that looks normal:
   lie close together), or is dark throughout (even its brightest percent is dim: night
   without lights, or a failing exposure). The road cannot be read from such a picture, so
   a friction from it would look normal and mean nothing. The scene's sharpness is measured
-  too, for a model's picture-quality bands (siwnet.picture_quality), never refused here.
+  too where a model's picture-quality bands read it (siwnet.picture_quality), never refused here.
 - resynchronised scan damage (JPEG frames only): after a bit error in the entropy-coded
   data, the Huffman decoder falls back into step some bits later with a wrong DC
   prediction, and every later block of that component (to the end of the scan or the
@@ -112,7 +112,7 @@ def jpeg_mcu_size(data: bytes) -> tuple[int, int] | None:
 class _Plan:
     """What the checks read from frames of one size: sample positions and the rows the ROI depends on."""
 
-    def __init__(self, calibration: Calibration | None, width: int, height: int):
+    def __init__(self, calibration: Calibration | None, width: int, height: int, measure_sharpness: bool):
         self.frame_samples = _flat(*_grid(width, height, FRAME_GRID), width)
         self.scene_samples: np.ndarray | None = None
         self.sharpness_samples: np.ndarray | None = None
@@ -122,7 +122,7 @@ class _Plan:
             return
         self.scene_samples = _flat(*_grid(width, height, SCENE_GRID), width)
         scale = calibration.image_width / width  # the decode reduction (1, 2, 4 or 8)
-        if scale == 1:  # a reduced decode has lost the detail the measure reads: no sharpness
+        if measure_sharpness and scale == 1:  # a reduced decode has lost the detail it reads
             self.sharpness_samples = sharpness_samples(width, height)
         bev_width, bev_height = calibration.bev_size
         u, v = np.meshgrid(np.linspace(0, bev_width - 1, ROI_GRID), np.linspace(0, bev_height - 1, ROI_GRID))
@@ -145,9 +145,10 @@ def _grid(width: int, height: int, count: int) -> tuple[np.ndarray, np.ndarray]:
     return y.ravel(), x.ravel()
 
 
-def sharpness_samples(width: int, height: int) -> np.ndarray | None:
-    """Flat byte indices (5, samples, 3): grid points, one short step right and down, one long step right and down."""
-    short, long = SHARPNESS_STEP, 4 * SHARPNESS_STEP
+def sharpness_samples(width: int, height: int, short: int = SHARPNESS_STEP) -> np.ndarray | None:
+    """Flat byte indices (5, samples, 3): grid points, one short step right and down, one long step
+    (4 x short) right and down."""
+    long = 4 * short
     if width <= long or height <= long:
         return None
     y, x = _grid(width - long, height - long, SCENE_GRID)
@@ -169,17 +170,21 @@ def _flat(y: np.ndarray, x: np.ndarray, width: int) -> np.ndarray:
 
 
 class FrameChecks:
-    """The checks for frames of one calibrated camera (or BEV images, calibration None)."""
+    """The checks for frames of one calibrated camera (or BEV images, calibration None).
 
-    def __init__(self, calibration: Calibration | None):
+    measure_sharpness: off where no picture-quality band reads it, which saves its gathers (NaN then).
+    """
+
+    def __init__(self, calibration: Calibration | None, measure_sharpness: bool = True):
         self.calibration = calibration
+        self.measure_sharpness = measure_sharpness
         self._plans: dict[tuple[int, int], _Plan] = {}
 
     def _plan(self, frame: np.ndarray) -> _Plan:
         key = (frame.shape[1], frame.shape[0])
         plan = self._plans.get(key)
         if plan is None:
-            plan = self._plans[key] = _Plan(self.calibration, *key)
+            plan = self._plans[key] = _Plan(self.calibration, *key, self.measure_sharpness)
         return plan
 
     def check(self, frame: np.ndarray, data: bytes | None = None) -> dict[str, float] | None:
@@ -211,10 +216,16 @@ class FrameChecks:
         return measures
 
 
+def _luma(frame: np.ndarray, samples: np.ndarray) -> np.ndarray:
+    """Luma (BT.601, as JPEG) of a BGR frame at sample positions (_flat's byte indices)."""
+    pixels = np.take(np.ascontiguousarray(frame).reshape(-1), samples)
+    luma: np.ndarray = pixels.astype(np.float32) @ np.array([0.114, 0.587, 0.299], np.float32)
+    return luma
+
+
 def road_view_measures(frame: np.ndarray, samples: np.ndarray) -> dict[str, float]:
     """Mean, spread and clipped shares of the frame's luma at sample positions (_flat's byte indices)."""
-    pixels = np.take(np.ascontiguousarray(frame).reshape(-1), samples)
-    luma = pixels.astype(np.float32) @ np.array([0.114, 0.587, 0.299], np.float32)
+    luma = _luma(frame, samples)
     return {
         "mean": float(luma.mean()),
         "spread": float(luma.std()),
@@ -236,19 +247,15 @@ def check_road_view(frame: np.ndarray, roi_samples: np.ndarray, frame_samples: n
 
 def scene_measures(frame: np.ndarray, samples: np.ndarray) -> dict[str, float]:
     """1st and 99th percentiles of the frame's luma at sample positions (_flat's byte indices), and their range."""
-    pixels = np.take(np.ascontiguousarray(frame).reshape(-1), samples)
-    luma = pixels.astype(np.float32) @ np.array([0.114, 0.587, 0.299], np.float32)
-    darkest, brightest = (float(v) for v in np.percentile(luma, [1.0, 99.0]))
+    darkest, brightest = (float(v) for v in np.percentile(_luma(frame, samples), [1.0, 99.0]))
     return {"darkest": darkest, "brightest": brightest, "range": brightest - darkest}
 
 
 def sharpness(frame: np.ndarray, samples: np.ndarray | None) -> float:
-    """The frame's sharpness at sharpness_samples' positions (NaN without them: a reduced decode)."""
+    """The frame's sharpness at sharpness_samples' positions (NaN without them: not measured)."""
     if samples is None:
         return math.nan
-    pixels = np.take(np.ascontiguousarray(frame).reshape(-1), samples)
-    luma = pixels.astype(np.float32) @ np.array([0.114, 0.587, 0.299], np.float32)
-    centre, short_x, short_y, long_x, long_y = luma
+    centre, short_x, short_y, long_x, long_y = _luma(frame, samples)
     near = np.abs(short_x - centre).mean() + np.abs(short_y - centre).mean()
     far = np.abs(long_x - centre).mean() + np.abs(long_y - centre).mean()
     return float(near / max(far, 1e-3))

@@ -273,6 +273,7 @@ def test_a_sharpness_band_widens_a_blurred_frame_and_reads_full_resolution_frame
     wide = calibration_from_points((1280, 640), [[200, 100], [1080, 100], [1270, 630], [10, 630]], camera_name="wide")
     assert choose_reduction(wide) == 2 and FrictionEstimator(plain, wide).reduction == 2
     assert FrictionEstimator(sharpness_banded, wide).reduction == 1
+    assert estimator.checks.measure_sharpness and not FrictionEstimator(plain, wide).checks.measure_sharpness
 
 
 @pytest.mark.slow

@@ -217,3 +217,5 @@ def test_sharpness_is_not_measured_on_a_reduced_decode(checks, example_frames):
     measures = checks.check(frames.decode_frame(example_frames[0], 2), example_frames[0])
     assert np.isnan(measures["sharpness"]) and measures["range"] > 64
     assert frame_checks.sharpness_samples(8, 1024) is None  # narrower than the long step: none
+    unasked = frame_checks.FrameChecks(load_calibration(DEFAULT_CAMERA), measure_sharpness=False)
+    assert np.isnan(unasked.check(frames.decode_frame(example_frames[0]), example_frames[0])["sharpness"])
