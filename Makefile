@@ -229,7 +229,7 @@ demo-tracks: install-dev
 # About 15 minutes on 2 cores.
 BANDS := build/bands
 BANDED_MODELS ?= siwnet-demo siwnet-demo-int8 siwnet-demo-tracks
-BANDS_KINDS := fog:0.4/0.6,low-light:0.5/0.3,blur:2/3,exposure:0.9/1.1,jpeg:60
+BANDS_KINDS := fog:0.4/0.6,low-light:0.5/0.3,blur:2/3,exposure:0.9/1.1,jpeg:60,noise:3
 demo-bands: install-dev
 	$(BIN)/siwnet synth --out $(BANDS)/fit --calib $(CAMERA) --count 900 --seed 31 --drive-frames 1 --overwrite --quiet
 	for model in $(BANDED_MODELS); do \
@@ -239,14 +239,14 @@ demo-bands: install-dev
 
 bands-bench: install-dev
 	$(BIN)/python benchmarks/without_bands.py models/siwnet-demo.onnx $(BANDS)/siwnet-demo-no-bands.onnx
-	for seed in 84 85 86; do \
+	for seed in 87 88 89; do \
 		$(BIN)/siwnet synth --out $(BANDS)/bench-$$seed --calib $(CAMERA) --count 200 --seed $$seed --drive-frames 1 \
 			--overwrite --quiet || exit 1; \
 		for model in $(BANDS)/siwnet-demo-no-bands.onnx models/siwnet-demo.onnx; do \
 			$(BIN)/siwnet robustness --model $$model --data $(BANDS)/bench-$$seed/labels.csv --calib $(CAMERA) \
 				--kinds $(BANDS_KINDS) --seed $$seed --json > $(BANDS)/bench-$$seed-$$(basename $$model .onnx).json || exit 1; \
 		done; done
-	$(BIN)/python benchmarks/band_goals.py $(BANDS)/bench-8[456]-siwnet-demo-no-bands.json -- $(BANDS)/bench-8[456]-siwnet-demo.json
+	$(BIN)/python benchmarks/band_goals.py $(BANDS)/bench-8[789]-siwnet-demo-no-bands.json -- $(BANDS)/bench-8[789]-siwnet-demo.json
 
 # The int8 per-track model from whatever models/siwnet-demo-tracks.onnx is, by the int8 export's recipe
 # (deploy/int8_model.py: the network quantised, the track heads float): activation ranges from 240

@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 
 DEGRADED = (("fog", 0.6), ("low-light", 0.3), ("blur", 3.0))
-ALSO = (("fog", 0.4), ("low-light", 0.5))
+ALSO = (("fog", 0.4), ("low-light", 0.5), ("noise", 3.0))
 
 
 def rows(path: str) -> tuple[dict, dict]:

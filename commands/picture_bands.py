@@ -2,7 +2,7 @@
 
     siwnet picture-bands --model MODEL.onnx --data FIT/labels.csv --calib CAMERA.yaml -o MODEL-BANDS.onnx
 
-Frames whose whole picture is hazy, dim or blurred (siwnet.picture_quality) then get an interval
+Frames whose whole picture is hazy, dim, grainy or blurred (siwnet.picture_quality) then get an interval
 widened by their band's split-conformal scale, or are refused where no scale covers. The
 fitting set must not be the set a model is scored on. Any model of the contract: fp32 or int8;
 bake after fitting (the baked file keeps the bands).
@@ -18,7 +18,7 @@ from siwnet.commands import options
 from siwnet.commands.options import UsageError
 from siwnet.commands.output_path import check_not_an_input, check_output_path, write_failure
 from siwnet.export import ExportError
-from siwnet.export.picture_bands import DEFAULT_EDGES, REFUSAL_LIMITS, fit, write_bands
+from siwnet.export.picture_bands import DEFAULT_EDGES, GRAINY_SHARPNESS, fit, write_bands
 from siwnet.labelled.labels import LabelsError, read_labels
 from siwnet.model_contract import ModelContractError
 from siwnet.regular_files import OutputError
@@ -33,18 +33,23 @@ def build_parser(prog: str) -> argparse.ArgumentParser:
     parser.add_argument("--data", required=True, help="labels CSV of the fitting frames (camera frames, one per drive)")
     options.add_calibration(parser)
     parser.add_argument("-o", "--output", required=True, metavar="FILE", help="the model with its bands, to write")
-    for measure, what in (
-        ("range", "luma range p99 - p1 (8-bit levels)"),
-        ("brightest", "luma p99 (8-bit levels)"),
-        ("sharpness", "sharpness (a ratio; with such bands JPEG frames decode at full scale)"),
+    for family, what, start in (
+        ("range", "luma range p99 - p1 (8-bit levels)", "at the frame checks' limit"),
+        ("brightest", "luma p99 (8-bit levels)", "at the frame checks' limit"),
+        ("sharpness", "sharpness (a ratio; with such bands JPEG frames decode at full scale)", "at 0"),
+        (
+            "grainy",
+            f"luma p99 where the sharpness is above {GRAINY_SHARPNESS:g} (a dim picture's gain noise)",
+            "where the brightest bands end",
+        ),
     ):
-        default = ",".join(f"{edge:g}" for edge in DEFAULT_EDGES[measure])
+        default = ",".join(f"{edge:g}" for edge in DEFAULT_EDGES[family])
         parser.add_argument(
-            f"--{measure}-edges",
+            f"--{family}-edges",
             default=default,
             metavar="L1,L2",
-            help=f"where the bands of the whole picture's {what} end, from {REFUSAL_LIMITS[measure]:g} up "
-            f"(default {default}; none: no bands of it)",
+            help=f"where the bands of the whole picture's {what} end; the first starts {start} "
+            f"(default {default}; none: no such bands)",
         )
     parser.add_argument("--seed", type=int, default=0, help="seed of the degradations' draws (default 0)")
     options.add_session(parser)
@@ -55,7 +60,7 @@ def main(argv: list[str], prog: str = "siwnet picture-bands") -> int:
     args = build_parser(prog).parse_args(argv)
     try:
         options.check_counts(threads=args.threads)
-        chosen = {measure: getattr(args, f"{measure}_edges") for measure in REFUSAL_LIMITS}
+        chosen = {family: getattr(args, f"{family}_edges") for family in DEFAULT_EDGES}
         edges = {m: _edges(f"--{m}-edges", text) for m, text in chosen.items() if text.strip().lower() != "none"}
         check_output_path(args.output)
         check_not_an_input(args.output, {"model": args.model, "labels CSV": args.data, "calibration file": args.calib})

@@ -4,7 +4,8 @@ Each frame of the fitting set is run clean and once degraded by each kind of DEG
 its severity drawn uniformly (low light: log-uniformly) from the kind's range with a
 generator seeded by (seed, frame, kind), on the full frame before the warp as a camera
 degrades it (siwnet.labelled.corruptions). Each measure's bands run between edges: from the
-frame checks' refusal limit to the first edge, and so on. Every version the frame checks
+frame checks' refusal limit to the first edge, and so on; the grainy bands, of brightest where
+the sharpness is above GRAINY_SHARPNESS, from the last brightest edge on. Every version the frame checks
 accept and whose scene measure lies in a band is one of that band's fitting frames. A band's scale
 is the split-conformal rank ceil((n + 1) * coverage) of its frames' smallest covering scales
 (siwnet.labelled.metrics), relative to the sigma the model already gives (its graph's own
@@ -40,13 +41,24 @@ from siwnet.runtime.estimator import FrictionEstimator, UnusableFrameError
 from siwnet.runtime.frame_checks import MIN_SCENE_BRIGHTEST, MIN_SCENE_RANGE, FrameChecks
 
 # Kind -> (low, high) severity drawn per frame: the degradations the bands answer for.
-DEGRADATIONS: dict[str, tuple[float, float]] = {"fog": (0.5, 0.8), "low-light": (0.15, 0.4), "blur": (1.5, 4.0)}
-# Where each measure's bands end, 8-bit luma (sharpness: its ratio; benchmarks/README.md,
+DEGRADATIONS: dict[str, tuple[float, float]] = {"fog": (0.3, 0.8), "low-light": (0.15, 0.6), "blur": (1.5, 4.0)}
+# Where each family's bands end, 8-bit luma (sharpness: its ratio; benchmarks/README.md,
 # Picture-quality bands): the last edge below nearly every clear frame (range from 85, brightest
-# from 157, sharpness from 0.32 on synthetic frames).
-DEFAULT_EDGES = {"range": (72.0, 80.0, 90.0), "brightest": (125.0, 135.0, 148.0), "sharpness": (0.27, 0.3)}
-# Where the frame checks refuse: the lowest band starts there (sharpness is never refused by them).
+# from 157, sharpness from 0.32 on synthetic frames). "grainy": bands of brightest for frames
+# whose sharpness is above GRAINY_SHARPNESS, which no clear frame reaches (0.54 at most; the
+# gain noise of a dim frame: 0.56-0.79), so they may reach up among clear frames' brightest.
+DEFAULT_EDGES = {
+    "range": (72.0, 80.0, 90.0),
+    "brightest": (125.0, 135.0, 148.0),
+    "sharpness": (0.27, 0.3),
+    "grainy": (190.0,),
+}
+GRAINY_SHARPNESS = 0.55
+# Where the frame checks refuse: the lowest band starts there (sharpness is never refused by them;
+# the grainy bands start where the brightest bands end, or there without them).
 REFUSAL_LIMITS = {"range": MIN_SCENE_RANGE, "brightest": MIN_SCENE_BRIGHTEST, "sharpness": 0.0}
+MEASURE_OF = {"range": "range", "brightest": "brightest", "sharpness": "sharpness", "grainy": "brightest"}
+Span = tuple[str, float, float, tuple[str, float, float] | None]  # measure, above, below, when
 
 
 @dataclass
@@ -111,8 +123,8 @@ def fit(
         clear.append((labelled.friction, float(estimates.friction[0]), float(estimates.sigma[0])))
         for row, scene in enumerate(versions):
             assert scene is not None  # camera frames always have scene measures
-            for index, (measure, above, below) in enumerate(spans):
-                if above <= scene[measure] < below:
+            for index, span in enumerate(spans):
+                if _span_band(span).holds(scene):
                     members[index].append(
                         (labelled.friction, float(estimates.friction[row]), float(estimates.sigma[row]))
                     )
@@ -127,30 +139,46 @@ def fit(
     return result
 
 
-def band_spans(edges: dict[str, tuple[float, ...]]) -> list[tuple[str, float, float]]:
-    """(measure, above, below) of each band: from the frame checks' refusal limit up through the edges."""
-    spans = []
-    for measure, ends in edges.items():
-        start = REFUSAL_LIMITS[measure]
+def first_edge(family: str, edges: dict[str, tuple[float, ...]]) -> float:
+    """Where a family's lowest band starts: the frame checks' refusal limit, or for the grainy
+    bands the last brightest edge."""
+    if family == "grainy":
+        return edges["brightest"][-1] if edges.get("brightest") else MIN_SCENE_BRIGHTEST
+    return REFUSAL_LIMITS[family]
+
+
+def band_spans(edges: dict[str, tuple[float, ...]]) -> list[Span]:
+    """(measure, above, below, when) of each band: from the family's first edge up through its edges."""
+    spans: list[Span] = []
+    for family, ends in edges.items():
+        measure, start = MEASURE_OF[family], first_edge(family, edges)
         if list(ends) != sorted(set(ends)) or not ends or ends[0] <= start or ends[-1] > HIGHEST[measure]:
-            raise ExportError(
-                f"band edges of {measure} {', '.join(f'{e:g}' for e in ends)}: expected rising levels "
-                f"above the frame checks' limit {start:g} and at most {HIGHEST[measure]:g}"
+            where = (
+                "the last brightest edge"
+                if family == "grainy" and edges.get("brightest")
+                else "the frame checks' limit"
             )
+            raise ExportError(
+                f"band edges of {family} {', '.join(f'{e:g}' for e in ends)}: expected rising levels "
+                f"above {where} {start:g} and at most {HIGHEST[measure]:g}"
+            )
+        when = ("sharpness", GRAINY_SHARPNESS, HIGHEST["sharpness"]) if family == "grainy" else None
         for above, below in zip((start, *ends[:-1]), ends):
-            spans.append((measure, float(above), float(below)))
+            spans.append((measure, float(above), float(below), when))
     return spans
 
 
-def _band(
-    span: tuple[str, float, float], members: list[tuple[float, float, float]], level: float, coverage: float
-) -> PictureBand:
+def _span_band(span: Span, scale: float | None = None, frames: int = 0, rank: int = 0) -> PictureBand:
+    measure, above, below, when = span
+    return PictureBand(measure, above, below, scale, frames, rank, when)
+
+
+def _band(span: Span, members: list[tuple[float, float, float]], level: float, coverage: float) -> PictureBand:
     """The band: the smallest scale that gives the `level` HDI of its frames `coverage`, split-conformally."""
-    measure, above, below = span
     needed = metrics.conformal_set_size(coverage)
     if len(members) < needed:
         raise ExportError(
-            f"only {len(members)} fitting frames fell in the band of {measure} {above:g}-{below:g}, too few for "
+            f"only {len(members)} fitting frames fell in the band of {_span_band(span).name}, too few for "
             f"a {coverage:.3g} conformal scale (at least {needed}): use a larger fitting set or other band edges"
         )
     target, friction, sigma = (np.array(column) for column in zip(*members))
@@ -158,8 +186,8 @@ def _band(
     rank = metrics.conformal_rank(len(scales), coverage)
     scale = float(scales[rank - 1])
     if not math.isfinite(scale):
-        return PictureBand(measure, above, below, None, len(scales), 0)
-    return PictureBand(measure, above, below, max(1.0, math.ceil(scale * 1e4) / 1e4), len(scales), rank)
+        return _span_band(span, None, len(scales), 0)
+    return _span_band(span, max(1.0, math.ceil(scale * 1e4) / 1e4), len(scales), rank)
 
 
 def write_bands(model_path: str | os.PathLike, bands: tuple[PictureBand, ...], level: float, output: str | os.PathLike):

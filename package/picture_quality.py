@@ -9,9 +9,14 @@ grid, siwnet.runtime.frame_checks.scene_measures) in its metadata (PICTURE_BANDS
 - "range", p99 - p1: low in fog or behind a misted lens (a hazy picture);
 - "brightest", p99: low in low light or underexposure (a dim picture);
 - "sharpness", the short-step over the long-step luma detail: low behind a blur (a soft focus,
-  a smeared windshield, motion). It is measured on full-resolution frames only, so a model
-  with bands of it has its JPEG frames decoded at full scale (a reduced decode has lost the
-  detail it reads).
+  a smeared windshield, motion); high in sensor noise. It is measured on full-resolution
+  frames only, so a model with bands that read it has its JPEG frames decoded at full scale
+  (a reduced decode has lost the detail it reads).
+
+- "brightest" of a grainy picture: a band of brightest may also ask for a second measure in
+  a span (its `when`), e.g. sharpness above every clear frame's: a dim picture whose camera
+  raised its gain, and so its noise, which the short-step detail sees (a band of only dim
+  frames would widen the interval of clear dusk frames as well).
 
 Each band is an interval [above, below) of one measure. A frame in a band gets the band's
 sigma scale, on top of the graph's own conformal scale, and its interval is recomputed
@@ -57,20 +62,26 @@ class PictureBand:
     scale: float | None
     frames: int  # the fitting frames that fell in the band
     rank: int  # the scale is the rank-th smallest of their covering scales (0 for a refusal)
+    when: tuple[str, float, float] | None = None  # (measure, above, below) a frame must also lie in
 
     @property
     def name(self) -> str:
-        return f"{self.measure} {self.above:g}-{self.below:g}"
+        name = f"{self.measure} {self.above:g}-{self.below:g}"
+        if self.when is None:
+            return name
+        measure, above, below = self.when
+        return f"{name} where {measure} {above:g}-{below:g}"
 
     @property
     def refusal(self) -> str:
         return f"{REFUSALS[self.measure]}; the frame was not used"
 
     def holds(self, measures: dict[str, float]) -> bool:
-        return self.above <= measures.get(self.measure, math.nan) < self.below  # not measured: not in it
+        spans = [(self.measure, self.above, self.below)] + ([self.when] if self.when else [])
+        return all(above <= measures.get(m, math.nan) < below for m, above, below in spans)  # not measured: not in it
 
     def as_dict(self) -> dict[str, object]:
-        return {
+        entry: dict[str, object] = {
             "measure": self.measure,
             "above": self.above,
             "below": self.below,
@@ -78,6 +89,10 @@ class PictureBand:
             "frames": self.frames,
             "rank": self.rank,
         }
+        if self.when is not None:
+            measure, above, below = self.when
+            entry["when"] = {"measure": measure, "above": above, "below": below}
+        return entry
 
 
 def bands_metadata(bands: tuple[PictureBand, ...], level: float) -> str:
@@ -100,20 +115,30 @@ def read_bands(metadata: dict[str, str], level: float, model_name: str = "model"
         raise ModelContractError(f"{problem} is malformed ({error}); refit it with `siwnet picture-bands`") from None
     if not math.isclose(fitted_level, level):
         raise ModelContractError(f"{problem} was fitted for level {fitted_level:g}, the model's interval is {level:g}")
-    for measure in MEASURES:
-        spans = sorted((band.above, band.below) for band in bands if band.measure == measure)
+    for measure, when in {(band.measure, band.when) for band in bands}:
+        spans = sorted((band.above, band.below) for band in bands if (band.measure, band.when) == (measure, when))
         if any(low < previous_high for (_, previous_high), (low, _) in itertools.pairwise(spans)):
             raise ModelContractError(f"{problem} has overlapping bands of {measure}")
     return bands
 
 
-def _band(entry: dict[str, object]) -> PictureBand:
+def _span(entry: dict[str, object]) -> tuple[str, float, float]:
     measure = entry["measure"]
     if measure not in MEASURES:
         raise ValueError(f"unknown measure {measure!r}")
     above, below = float(entry["above"]), float(entry["below"])  # type: ignore[arg-type]
     if not 0.0 <= above < below <= HIGHEST[measure]:  # also refuses nan
         raise ValueError(f"band of {measure} [{above}, {below}): expected 0 <= above < below <= {HIGHEST[measure]:g}")
+    return str(measure), above, below
+
+
+def _band(entry: dict[str, object]) -> PictureBand:
+    measure, above, below = _span(entry)
+    when = entry.get("when")
+    if when is not None:
+        when = _span(when)  # type: ignore[arg-type]
+        if when[0] == measure:
+            raise ValueError(f"band of {measure} limited by {measure} again")
     scale = entry["scale"]
     if scale is not None:
         scale = float(scale)  # type: ignore[arg-type]
@@ -122,12 +147,12 @@ def _band(entry: dict[str, object]) -> PictureBand:
     frames, rank = int(entry["frames"]), int(entry["rank"])  # type: ignore[call-overload]
     if frames < 0 or not 0 <= rank <= frames:
         raise ValueError(f"band of {measure}: rank {rank} of {frames} frames")
-    return PictureBand(str(measure), above, below, scale, frames, rank)
+    return PictureBand(measure, above, below, scale, frames, rank, when)
 
 
 def needs_full_resolution(bands: tuple[PictureBand, ...]) -> bool:
-    """Whether a frame's band can only be known from its full-resolution pixels (a band of sharpness)."""
-    return any(band.measure == "sharpness" for band in bands)
+    """Whether a frame's band can only be known from its full-resolution pixels (a band that reads sharpness)."""
+    return any("sharpness" in (band.measure, band.when and band.when[0]) for band in bands)
 
 
 def band_of(bands: tuple[PictureBand, ...], measures: dict[str, float]) -> PictureBand | None:

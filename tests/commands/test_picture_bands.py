@@ -170,7 +170,8 @@ def test_siwnet_picture_bands_fits_writes_and_refuses_bad_input(tmp_path, repo_r
     fit = [BIN / "siwnet", "picture-bands", "--model", DEFAULT_MODEL, "--data", data / "labels.csv", "--calib", camera]
     out = tmp_path / "fitted.onnx"
     # One band per measure over all of its range: each holds every version the checks kept.
-    done = run(*fit, "-o", out, "--range-edges", "255", "--brightest-edges", "255", "--sharpness-edges", "10")
+    done = run(*fit, "-o", out, "--range-edges", "255", "--brightest-edges", "255", "--sharpness-edges", "10",
+               "--grainy-edges", "none")  # fmt: skip
     assert done.returncode == 0, done.stderr
     import onnx
 
@@ -200,6 +201,8 @@ def test_siwnet_picture_bands_fits_writes_and_refuses_bad_input(tmp_path, repo_r
         "255",
         "--sharpness-edges",
         "none",
+        "--grainy-edges",
+        "none",
     )
     bright = read_bands({p.key: p.value for p in onnx.load(str(tmp_path / "bright.onnx")).metadata_props}, 0.9)
     assert done.returncode == 0 and [(b.measure, b.above) for b in bright] == [("brightest", 112.0)], done.stderr
@@ -216,6 +219,25 @@ def test_siwnet_picture_bands_fits_writes_and_refuses_bad_input(tmp_path, repo_r
         (["-o", tmp_path / "x.onnx", "--range-edges", "90,80"], "expected rising levels"),
         (["-o", tmp_path / "x.onnx", "--brightest-edges", "lots"], "expected comma-separated"),
         (["-o", tmp_path / "x.onnx", "--range-edges", "66"], "too few"),  # a band almost no frame falls in
+        (
+            ["-o", tmp_path / "x.onnx", "--grainy-edges", "140"],
+            "grainy 140: expected rising levels above the last brightest edge 148",
+        ),
+        (
+            [
+                "-o",
+                tmp_path / "x.onnx",
+                "--range-edges",
+                "none",
+                "--brightest-edges",
+                "none",
+                "--sharpness-edges",
+                "none",
+                "--grainy-edges",
+                "113",
+            ],
+            "band of brightest 112-113 where sharpness 0.55-10, too few",
+        ),
     ):
         done = run(*fit, *extra)
         assert done.returncode == 2 and words in done.stderr and done.stderr.count("\n") == 1, (extra, done.stderr)
@@ -243,6 +265,13 @@ def test_the_bundled_model_carries_bands_that_leave_the_example_frames_alone(rep
     _, scale = estimator.check_frame(fogged)
     assert scale == next(b.scale for b in bands if b.holds(measures(fogged)))
     assert scale > 2.0
+    # Dimmed to half with the gain's noise (brightest 168, sharpness 0.67): above every plain band
+    # of brightest, in the grainy one, which no clear example frame reaches.
+    frame = cv2.imread(str(repo_root / "examples" / "frames" / "000000.jpg"))
+    dimmed = corruptions.corrupt(frame, Corruption("low-light", 0.5), np.random.default_rng(1))
+    grainy = next(b for b in bands if b.when is not None)
+    assert grainy.holds(estimator.checks.check(dimmed) or {}) and grainy.when == ("sharpness", 0.55, 10.0)
+    assert estimator.check_frame(dimmed)[1] == grainy.scale > 2.0
 
 
 @pytest.fixture(scope="module")

@@ -37,13 +37,13 @@ distortion_coefficients: {rows: 1, cols: 5, data: [-0.567575, 0.0, 0.0, 0.0, 0.0
 
 @pytest.fixture(scope="module")
 def half_scale_model(tmp_path_factory) -> Path:
-    """The bundled model without its bands of sharpness (they read full-resolution frames only), so
-    that it may be baked for frames at a reduced scale."""
+    """The bundled model without the bands that read sharpness (it is measured on full-resolution
+    frames only), so that it may be baked for frames at a reduced scale."""
     from siwnet.export.picture_bands import write_bands
-    from siwnet.picture_quality import read_bands
+    from siwnet.picture_quality import needs_full_resolution, read_bands
 
     metadata = {p.key: p.value for p in onnx.load(str(MODEL)).metadata_props}
-    bands = tuple(band for band in read_bands(metadata, 0.9) if band.measure != "sharpness")
+    bands = tuple(band for band in read_bands(metadata, 0.9) if not needs_full_resolution((band,)))
     path = tmp_path_factory.mktemp("half") / "siwnet-demo.onnx"
     write_bands(MODEL, bands, 0.9, path)
     return path

@@ -12,7 +12,8 @@ from siwnet.labelled import metrics
 
 pytest.importorskip("onnx")
 
-from siwnet.export.picture_bands import _band
+from siwnet.export.picture_bands import GRAINY_SHARPNESS, _band, band_spans
+from siwnet.runtime.frame_checks import MIN_SCENE_BRIGHTEST
 
 
 def members(n: int, seed: int) -> list[tuple[float, float, float]]:
@@ -27,8 +28,8 @@ def test_the_scale_is_the_conformal_rank_at_the_coverage_asked_for():
     found = members(300, 3)
     target, friction, sigma = (np.array(c) for c in zip(*found))
     scales = np.sort(metrics.covering_scales(target, friction, sigma, 0.9, high=1000.0))
-    at_level = _band(("range", 80.0, 90.0), found, 0.9, 0.9)
-    at_clear = _band(("range", 80.0, 90.0), found, 0.9, 0.93)  # clear frames covered 93% of the time
+    at_level = _band(("range", 80.0, 90.0, None), found, 0.9, 0.9)
+    at_clear = _band(("range", 80.0, 90.0, None), found, 0.9, 0.93)  # clear frames covered 93% of the time
     assert at_level.rank == math.ceil(301 * 0.9) == 271 and at_clear.rank == math.ceil(301 * 0.93) == 280
     for band in (at_level, at_clear):
         assert band.scale == max(1.0, math.ceil(scales[band.rank - 1] * 1e4) / 1e4) and band.frames == 300
@@ -39,3 +40,15 @@ def test_the_scale_is_the_conformal_rank_at_the_coverage_asked_for():
     covering = metrics.covering_scales(target, friction, sigma, 0.9, high=1000.0)
     assert abs(np.mean(covering <= at_level.scale) - 0.9) < 0.03
     assert abs(np.mean(covering <= at_clear.scale) - 0.93) < 0.03
+
+
+def test_grainy_bands_start_where_the_brightest_bands_end_and_read_sharpness():
+    grainy = ("sharpness", GRAINY_SHARPNESS, 10.0)
+    spans = band_spans({"brightest": (125.0, 148.0), "grainy": (170.0, 190.0)})
+    assert spans == [
+        ("brightest", MIN_SCENE_BRIGHTEST, 125.0, None),
+        ("brightest", 125.0, 148.0, None),
+        ("brightest", 148.0, 170.0, grainy),
+        ("brightest", 170.0, 190.0, grainy),
+    ]
+    assert band_spans({"grainy": (190.0,)}) == [("brightest", MIN_SCENE_BRIGHTEST, 190.0, grainy)]

@@ -132,3 +132,35 @@ def test_sharpness_bands_are_ratios_and_need_full_resolution_frames():
     assert band_of((HAZY, blurred), {**clear, "sharpness": 0.25}) == blurred
     assert band_of((blurred,), {**clear, "sharpness": float("nan")}) is None  # the estimator refuses that case
     assert "too blurred" in PictureBand("sharpness", 0.0, 0.3, None, 90, 0).refusal
+
+
+GRAINY = PictureBand("brightest", 148.0, 190.0, 3.1, 220, 201, ("sharpness", 0.55, 10.0))
+
+
+def test_a_band_with_a_second_span_holds_only_frames_in_both():
+    assert read_bands(metadata([DIM, GRAINY]), 0.9) == (DIM, GRAINY)
+    assert GRAINY.name == "brightest 148-190 where sharpness 0.55-10"
+    assert needs_full_resolution((GRAINY,))  # it reads sharpness, though its own measure is brightest
+    dim_clear = {"range": 120.0, "brightest": 170.0, "sharpness": 0.47}
+    assert band_of((DIM, GRAINY), dim_clear) is None
+    assert band_of((DIM, GRAINY), {**dim_clear, "sharpness": 0.62}) == GRAINY
+    assert band_of((DIM, GRAINY), {**dim_clear, "brightest": 195.0, "sharpness": 0.62}) is None
+    assert band_of((GRAINY,), {**dim_clear, "sharpness": float("nan")}) is None
+    # Bands of one measure overlap only among those of the same second span.
+    assert len(read_bands(metadata([PictureBand("brightest", 135.0, 160.0, 4.0, 80, 73), GRAINY]), 0.9)) == 2
+
+
+@pytest.mark.parametrize(
+    ("when", "words"),
+    [
+        ({"measure": "brightest", "above": 0, "below": 10}, "limited by brightest again"),
+        ({"measure": "smoke", "above": 0, "below": 1}, "unknown measure"),
+        ({"measure": "sharpness", "above": 0.6, "below": 0.5}, "[0.6, 0.5)"),
+        ("sharpness", "malformed"),
+    ],
+)
+def test_a_malformed_second_span_is_refused_in_one_line(when, words):
+    text = json.dumps({"level": 0.9, "bands": [{**GRAINY.as_dict(), "when": when}]})
+    with pytest.raises(ModelContractError) as caught:
+        read_bands({PICTURE_BANDS_KEY: text}, 0.9, "m.onnx")
+    assert words in str(caught.value) and "\n" not in str(caught.value)
