@@ -144,6 +144,30 @@ def score(versions: list[Version], bands: list[PictureBand]) -> dict[tuple[str, 
     return result
 
 
+def explain(fitting: list[Version], tuning: list[list[Version]], bands: list[PictureBand]) -> None:
+    """Where the first design misses dim frames, and what tells them from clear ones."""
+    for kind, severity in (("low-light", 0.3), ("low-light", 0.5)):
+        kept = [v for vs in tuning for v in vs if (v.kind, v.severity) == (kind, severity) and v.measures]
+        outside = [v for v in kept if not any(b.holds(v.measures) for b in bands)]
+        covered = [truncnorm.hdi(np.array(v.friction), np.array(v.sigma), LEVEL) for v in outside]
+        share = np.mean([lo <= v.target <= hi for v, (lo, hi) in zip(outside, covered)])
+        brightest = np.percentile([v.measures["brightest"] for v in outside], [5, 95])
+        print(
+            f"- {kind} {severity:g}: {len(outside)} of {len(kept)} kept versions in no band, covered {share:.2f}, "
+            f"brightest p5-p95 {brightest[0]:.0f}-{brightest[1]:.0f}"
+        )
+    clean = [v.measures for v in fitting if v.kind == "clean" and v.measures]
+    print(
+        "- clear fitting frames' brightest p1 / p5: "
+        + " / ".join(f"{q:.0f}" for q in np.percentile([m["brightest"] for m in clean], [1, 5]))
+    )
+    for kind in ("clean", "low-light"):
+        scenes = [v.measures for v in fitting if v.kind == kind and v.measures]
+        grain = [m["sharpness"] for m in scenes if 148.0 <= m["brightest"] < 190.0]
+        spread = "-".join(f"{q:.2f}" for q in np.percentile(grain, [5, 95]))
+        print(f"- {kind} fitting versions of brightest 148-190: sharpness p5-p95 {spread} ({len(grain)})")
+
+
 def main(argv: list[str]) -> None:
     model, camera, fitting_set, *tuning_sets = argv
     estimator = FrictionEstimator(model, camera, decode="full")
@@ -161,6 +185,9 @@ def main(argv: list[str]) -> None:
         cells = [" / ".join(f"{s[key][0]:.3f}" for s in scores) for key in columns]
         change = " / ".join(f"{s[('clean IS90', 0.0)][0]:+.1%}" for s in scores)
         print(f"| {name} | {shown} | " + " | ".join(cells) + f" | {change} |")
+    print()
+    edges, severities = next(iter(DESIGNS.values()))
+    explain(fitting, tuning, fit_design(fitting, edges, severities)[0])
 
 
 if __name__ == "__main__":

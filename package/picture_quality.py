@@ -11,12 +11,11 @@ grid, siwnet.runtime.frame_checks.scene_measures) in its metadata (PICTURE_BANDS
 - "sharpness", the short-step over the long-step luma detail: low behind a blur (a soft focus,
   a smeared windshield, motion); high in sensor noise. It is measured on full-resolution
   frames only, so a model with bands that read it has its JPEG frames decoded at full scale
-  (a reduced decode has lost the detail it reads).
-
-- "brightest" of a grainy picture: a band of brightest may also ask for a second measure in
-  a span (its `when`), e.g. sharpness above every clear frame's: a dim picture whose camera
-  raised its gain, and so its noise, which the short-step detail sees (a band of only dim
-  frames would widen the interval of clear dusk frames as well).
+  (a reduced decode has lost the detail it reads);
+- "brightest" of a grainy picture: a band may also ask for a second measure in a span (its
+  `when`), e.g. brightest where the sharpness is above every clear frame's: a dim picture whose
+  camera raised its gain, and so its noise, which the short-step detail sees (a band of
+  brightest alone that high would widen the interval of clear frames as bright as well).
 
 Each band is an interval [above, below) of one measure. A frame in a band gets the band's
 sigma scale, on top of the graph's own conformal scale, and its interval is recomputed
