@@ -224,9 +224,9 @@ demo-tracks: install-dev
 
 # Picture-quality bands (docs/uncertainty.md) for each bundled model, fitted on its own outputs for
 # 900 synthetic frames, one per drive (seed 31), each run clean and fogged, dimmed and blurred at
-# random severities; then scored with siwnet robustness on three fresh seeds (84-86, 200 frames
+# random severities; then scored with siwnet robustness on three fresh seeds (87-89, 200 frames
 # each) beside the model without bands. Run it after any target that rebuilds a bundled model.
-# About 15 minutes on 2 cores.
+# About 25 minutes on 2 cores.
 BANDS := build/bands
 BANDED_MODELS ?= siwnet-demo siwnet-demo-int8 siwnet-demo-tracks
 BANDS_KINDS := fog:0.4/0.6,low-light:0.5/0.3,blur:2/3,exposure:0.9/1.1,jpeg:60,noise:3

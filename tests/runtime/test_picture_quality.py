@@ -148,6 +148,9 @@ def test_a_band_with_a_second_span_holds_only_frames_in_both():
     assert band_of((GRAINY,), {**dim_clear, "sharpness": float("nan")}) is None
     # Bands of one measure overlap only among those of the same second span.
     assert len(read_bands(metadata([PictureBand("brightest", 135.0, 160.0, 4.0, 80, 73), GRAINY]), 0.9)) == 2
+    grainier = PictureBand("brightest", 170.0, 200.0, 2.0, 90, 82, GRAINY.when)
+    with pytest.raises(ModelContractError, match="overlapping bands of brightest"):
+        read_bands(metadata([GRAINY, grainier]), 0.9)
 
 
 @pytest.mark.parametrize(
