@@ -175,7 +175,11 @@ def main(argv: list[str]) -> None:
     fitting = run_set(estimator, fitting_set, fitting_draws)
     tuning = [run_set(estimator, path, tuning_draws) for path in tuning_sets]
     columns = [("clean", 0.0), *TUNING]
-    print("| design | bands | " + " | ".join(k if k == "clean" else f"{k} {s:g}" for k, s in columns) + " | clean IS90 change |")
+    print(
+        "| design | bands | "
+        + " | ".join(k if k == "clean" else f"{k} {s:g}" for k, s in columns)
+        + " | clean IS90 change |"
+    )
     print("|" + "---|" * (3 + len(columns)))
     for name, (edges, severities) in DESIGNS.items():
         assert set(edges) <= set(MEASURE_OF)
