@@ -19,11 +19,11 @@ import sys
 
 import numpy as np
 
-from siwnet.export.picture_bands import MEASURE_OF, Span, band_spans
-from siwnet.labelled import corruptions, metrics
+from siwnet.export.picture_bands import band_spans, fit_band, fitting_coverage
+from siwnet.labelled import corruptions
 from siwnet.labelled.corruptions import Corruption
 from siwnet.labelled.labels import read_labels
-from siwnet.picture_quality import MAX_SCALE, PictureBand
+from siwnet.picture_quality import PictureBand, band_of
 from siwnet.runtime import frames, truncnorm
 from siwnet.runtime.estimator import FrictionEstimator, UnusableFrameError
 from siwnet.runtime.frame_checks import FrameChecks
@@ -91,30 +91,19 @@ def tuning_draws(number: int):
         yield kind, severity, np.random.default_rng([number, index])
 
 
-def arrays(versions: list[Version]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    return tuple(np.array([getattr(v, name) for v in versions]) for name in ("target", "friction", "sigma"))
+def triples(versions: list[Version]) -> list[tuple[float, float, float]]:
+    return [(v.target, v.friction, v.sigma) for v in versions]
 
 
-def fit_design(versions: list[Version], edges, severities) -> tuple[list[PictureBand], float]:
+def fit_design(versions: list[Version], edges, severities) -> list[PictureBand]:
+    """The design's bands, fitted as `siwnet picture-bands` fits them (siwnet.export.picture_bands)."""
     kept = [v for v in versions if v.measures is not None]
     fitting = [v for v in kept if v.kind == "clean" or severities[v.kind][0] <= v.severity <= severities[v.kind][1]]
-    clean = [v for v in kept if v.kind == "clean"]
-    clean_coverage = float(np.mean(metrics.covering_scales(*arrays(clean), LEVEL) <= 1.0))
-    coverage = max(LEVEL, min(clean_coverage, len(clean) / (len(clean) + 1)))
-    bands = []
-    for span in band_spans(edges):
-        band = _band(span)
-        members = [v for v in fitting if band.holds(v.measures)]
-        scales = np.sort(metrics.covering_scales(*arrays(members), LEVEL, high=MAX_SCALE))
-        rank = metrics.conformal_rank(len(scales), coverage)
-        scale = float(scales[rank - 1])
-        bands.append(_band(span, max(1.0, scale) if math.isfinite(scale) else None, len(scales)))
-    return bands, clean_coverage
-
-
-def _band(span: Span, scale: float | None = None, count: int = 0) -> PictureBand:
-    measure, above, below, when = span
-    return PictureBand(measure, above, below, scale, count, 0, when)
+    coverage = fitting_coverage(triples([v for v in kept if v.kind == "clean"]), LEVEL)[1]
+    return [
+        fit_band(span, triples([v for v in fitting if span.holds(v.measures)]), LEVEL, coverage)
+        for span in band_spans(edges)
+    ]
 
 
 def score(versions: list[Version], bands: list[PictureBand]) -> dict[tuple[str, float], tuple[float, int]]:
@@ -123,14 +112,13 @@ def score(versions: list[Version], bands: list[PictureBand]) -> dict[tuple[str, 
     result = {}
     clean_scores = []
     for key in sorted({(v.kind, v.severity) for v in versions}):
-        group = [v for v in versions if (v.kind, v.severity) == key]
         covered, refused = [], 0
-        for v in group:
-            inside = [b for b in bands if v.measures is not None and b.holds(v.measures)]
-            if v.measures is None or any(b.scale is None for b in inside):
+        for v in (v for v in versions if (v.kind, v.severity) == key):
+            band = None if v.measures is None else band_of(tuple(bands), v.measures)
+            if v.measures is None or (band is not None and band.scale is None):
                 refused += 1
                 continue
-            scale = max([b.scale for b in inside if b.scale is not None], default=1.0)
+            scale = 1.0 if band is None else band.scale
             lower, upper = truncnorm.hdi(np.array(v.friction), np.array(v.sigma * scale), LEVEL)
             covered.append(lower <= v.target <= upper)
             if key[0] == "clean":
@@ -182,8 +170,7 @@ def main(argv: list[str]) -> None:
     )
     print("|" + "---|" * (3 + len(columns)))
     for name, (edges, severities) in DESIGNS.items():
-        assert set(edges) <= set(MEASURE_OF)
-        bands, _ = fit_design(fitting, edges, severities)
+        bands = fit_design(fitting, edges, severities)
         shown = ", ".join(f"{b.name} {'refused' if b.scale is None else f'x{b.scale:.2f}'}" for b in bands)
         scores = [score(versions, bands) for versions in tuning]
         cells = [" / ".join(f"{s[key][0]:.3f}" for s in scores) for key in columns]
@@ -191,7 +178,7 @@ def main(argv: list[str]) -> None:
         print(f"| {name} | {shown} | " + " | ".join(cells) + f" | {change} |")
     print()
     edges, severities = next(iter(DESIGNS.values()))
-    explain(fitting, tuning, fit_design(fitting, edges, severities)[0])
+    explain(fitting, tuning, fit_design(fitting, edges, severities))
 
 
 if __name__ == "__main__":

@@ -24,7 +24,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -57,8 +57,13 @@ GRAINY_SHARPNESS = 0.55
 # Where the frame checks refuse: the lowest band starts there (sharpness is never refused by them;
 # the grainy bands start where the brightest bands end, or there without them).
 REFUSAL_LIMITS = {"range": MIN_SCENE_RANGE, "brightest": MIN_SCENE_BRIGHTEST, "sharpness": 0.0}
-MEASURE_OF = {"range": "range", "brightest": "brightest", "sharpness": "sharpness", "grainy": "brightest"}
-Span = tuple[str, float, float, tuple[str, float, float] | None]  # measure, above, below, when
+# Family -> the measure its bands limit, and the second span a frame must also lie in.
+FAMILIES: dict[str, tuple[str, tuple[str, float, float] | None]] = {
+    "range": ("range", None),
+    "brightest": ("brightest", None),
+    "sharpness": ("sharpness", None),
+    "grainy": ("brightest", ("sharpness", GRAINY_SHARPNESS, HIGHEST["sharpness"])),
+}
 
 
 @dataclass
@@ -124,61 +129,60 @@ def fit(
         for row, scene in enumerate(versions):
             assert scene is not None  # camera frames always have scene measures
             for index, span in enumerate(spans):
-                if _span_band(span).holds(scene):
+                if span.holds(scene):
                     members[index].append(
                         (labelled.friction, float(estimates.friction[row]), float(estimates.sigma[row]))
                     )
         if progress is not None:
             progress(number + 1, len(labels.frames))
-    if clear:
-        target, friction, sigma = (np.array(column) for column in zip(*clear))
-        result.clean_coverage = float(np.mean(metrics.covering_scales(target, friction, sigma, level) <= 1.0))
-    # At most n / (n + 1): a set where every clear frame is covered asks for no rank past its size.
-    result.coverage = max(level, min(result.clean_coverage, len(clear) / (len(clear) + 1)))
-    result.bands = tuple(_band(span, found, level, result.coverage) for span, found in zip(spans, members))
+    result.clean_coverage, result.coverage = fitting_coverage(clear, level)
+    result.bands = tuple(fit_band(span, found, level, result.coverage) for span, found in zip(spans, members))
     return result
 
 
-def first_edge(family: str, edges: dict[str, tuple[float, ...]]) -> float:
-    """Where a family's lowest band starts: the frame checks' refusal limit, or for the grainy
-    bands the last brightest edge."""
-    if family == "grainy":
-        return edges["brightest"][-1] if edges.get("brightest") else MIN_SCENE_BRIGHTEST
-    return REFUSAL_LIMITS[family]
+def fitting_coverage(clear: list[tuple[float, float, float]], level: float) -> tuple[float, float]:
+    """(the share of the clean (target, friction, sigma) versions the model's interval covers, the
+    coverage every band is fitted to: that share where above the level, at most n / (n + 1), since a
+    set where every clear frame is covered asks for no rank past its size)."""
+    if not clear:
+        return 0.0, level
+    target, friction, sigma = (np.array(column) for column in zip(*clear))
+    covered = float(np.mean(metrics.covering_scales(target, friction, sigma, level) <= 1.0))
+    return covered, max(level, min(covered, len(clear) / (len(clear) + 1)))
 
 
-def band_spans(edges: dict[str, tuple[float, ...]]) -> list[Span]:
-    """(measure, above, below, when) of each band: from the family's first edge up through its edges."""
-    spans: list[Span] = []
+def first_edge(family: str, edges: dict[str, tuple[float, ...]]) -> tuple[float, str]:
+    """Where a family's lowest band starts, and what that level is: the frame checks' refusal limit,
+    or for the grainy bands the last brightest edge."""
+    if family == "grainy" and edges.get("brightest"):
+        return edges["brightest"][-1], "the last brightest edge"
+    return REFUSAL_LIMITS[FAMILIES[family][0]], "the frame checks' limit"
+
+
+def band_spans(edges: dict[str, tuple[float, ...]]) -> list[PictureBand]:
+    """The bands to fit, from each family's first edge up through its edges: not fitted yet (no
+    scale, no frames)."""
+    spans = []
     for family, ends in edges.items():
-        measure, start = MEASURE_OF[family], first_edge(family, edges)
+        (measure, when), (start, where) = FAMILIES[family], first_edge(family, edges)
         if list(ends) != sorted(set(ends)) or not ends or ends[0] <= start or ends[-1] > HIGHEST[measure]:
-            where = (
-                "the last brightest edge"
-                if family == "grainy" and edges.get("brightest")
-                else "the frame checks' limit"
-            )
             raise ExportError(
                 f"band edges of {family} {', '.join(f'{e:g}' for e in ends)}: expected rising levels "
                 f"above {where} {start:g} and at most {HIGHEST[measure]:g}"
             )
-        when = ("sharpness", GRAINY_SHARPNESS, HIGHEST["sharpness"]) if family == "grainy" else None
         for above, below in zip((start, *ends[:-1]), ends):
-            spans.append((measure, float(above), float(below), when))
+            spans.append(PictureBand(measure, float(above), float(below), None, 0, 0, when))
     return spans
 
 
-def _span_band(span: Span, scale: float | None = None, frames: int = 0, rank: int = 0) -> PictureBand:
-    measure, above, below, when = span
-    return PictureBand(measure, above, below, scale, frames, rank, when)
-
-
-def _band(span: Span, members: list[tuple[float, float, float]], level: float, coverage: float) -> PictureBand:
+def fit_band(
+    span: PictureBand, members: list[tuple[float, float, float]], level: float, coverage: float
+) -> PictureBand:
     """The band: the smallest scale that gives the `level` HDI of its frames `coverage`, split-conformally."""
     needed = metrics.conformal_set_size(coverage)
     if len(members) < needed:
         raise ExportError(
-            f"only {len(members)} fitting frames fell in the band of {_span_band(span).name}, too few for "
+            f"only {len(members)} fitting frames fell in the band of {span.name}, too few for "
             f"a {coverage:.3g} conformal scale (at least {needed}): use a larger fitting set or other band edges"
         )
     target, friction, sigma = (np.array(column) for column in zip(*members))
@@ -186,8 +190,8 @@ def _band(span: Span, members: list[tuple[float, float, float]], level: float, c
     rank = metrics.conformal_rank(len(scales), coverage)
     scale = float(scales[rank - 1])
     if not math.isfinite(scale):
-        return _span_band(span, None, len(scales), 0)
-    return _span_band(span, max(1.0, math.ceil(scale * 1e4) / 1e4), len(scales), rank)
+        return replace(span, scale=None, frames=len(scales), rank=0)
+    return replace(span, scale=max(1.0, math.ceil(scale * 1e4) / 1e4), frames=len(scales), rank=rank)
 
 
 def write_bands(model_path: str | os.PathLike, bands: tuple[PictureBand, ...], level: float, output: str | os.PathLike):

@@ -75,9 +75,18 @@ class PictureBand:
     def refusal(self) -> str:
         return f"{REFUSALS[self.measure]}; the frame was not used"
 
+    @property
+    def reads(self) -> tuple[str, ...]:
+        """The measures the band reads: its own, and its `when`'s."""
+        return (self.measure,) if self.when is None else (self.measure, self.when[0])
+
     def holds(self, measures: dict[str, float]) -> bool:
-        spans = [(self.measure, self.above, self.below)] + ([self.when] if self.when else [])
-        return all(above <= measures.get(m, math.nan) < below for m, above, below in spans)  # not measured: not in it
+        if not self.above <= measures.get(self.measure, math.nan) < self.below:  # not measured: not in it
+            return False
+        if self.when is None:
+            return True
+        measure, above, below = self.when
+        return above <= measures.get(measure, math.nan) < below
 
     def as_dict(self) -> dict[str, object]:
         entry: dict[str, object] = {
@@ -151,7 +160,7 @@ def _band(entry: dict[str, object]) -> PictureBand:
 
 def needs_full_resolution(bands: tuple[PictureBand, ...]) -> bool:
     """Whether a frame's band can only be known from its full-resolution pixels (a band that reads sharpness)."""
-    return any("sharpness" in (band.measure, band.when and band.when[0]) for band in bands)
+    return any("sharpness" in band.reads for band in bands)
 
 
 def band_of(bands: tuple[PictureBand, ...], measures: dict[str, float]) -> PictureBand | None:
