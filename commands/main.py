@@ -92,18 +92,26 @@ def stream(argv: list[str] | None = None) -> int:
 
 
 def _guarded(prog: str, run) -> int:
-    """run(), with closed standard streams held by /dev/null and an interrupt told in one line.
+    """run(), with closed standard streams held by /dev/null, and an interrupt or a closed stdout told in one line.
 
     A run that is under way handles SIGINT itself (it stops between two rows); this
     covers the time before and after, such as the imports of onnxruntime and OpenCV.
     """
     _hold_closed_streams()
     try:
-        return run()
+        code = run()
+        if sys.stdout is not None:  # None: stdout was closed (`>&-`)
+            sys.stdout.flush()  # so that a closed pipe is met here, not in the interpreter's exit
+        return code
     except KeyboardInterrupt:
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # a second Ctrl-C must not interrupt the message
         print(f"{prog}: interrupted", file=sys.stderr)
         return 128 + signal.SIGINT
+    except BrokenPipeError:
+        # The reader of stdout went away (`siwnet ... | head`): one line, and nothing more to flush at exit.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        print(f"{prog}: stdout was closed by its reader, so what followed was not printed", file=sys.stderr)
+        return 128 + signal.SIGPIPE
 
 
 def _hold_closed_streams() -> None:

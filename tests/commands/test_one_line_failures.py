@@ -152,6 +152,24 @@ def test_an_interrupt_while_a_siwnet_command_loads_is_one_line(small_camera_path
     assert result.stderr == "siwnet: interrupted\n" and result.stdout == ""
 
 
+def test_a_siwnet_command_whose_reader_went_away_is_one_line(small_camera_path):
+    """`siwnet calibrate check ... | head -0` printed a BrokenPipeError traceback."""
+    read_end, write_end = os.pipe()
+    os.close(read_end)  # every write to the pipe now fails, as after `head` has exited
+    try:
+        result = subprocess.run(
+            [str(BIN / "siwnet"), "calibrate", "check", str(small_camera_path)],
+            stdout=write_end,
+            stderr=subprocess.PIPE,
+            text=True,
+            timeout=120,
+        )
+    finally:
+        os.close(write_end)
+    assert result.returncode == 128 + signal.SIGPIPE
+    assert result.stderr == "siwnet: stdout was closed by its reader, so what followed was not printed\n"
+
+
 def test_eval_predictions_into_a_missing_folder_or_onto_a_folder(frames, tmp_path, capsys):
     """The predictions were written after the evaluation, into a folder that did not exist: a traceback."""
     names = sorted(path.name for path in frames.iterdir())
