@@ -4,6 +4,7 @@
 
 One row per set and the median and range over them: split recall and false alarms, per-track
 MAE against the whole ROI's, per-track coverage, and whether each goal holds on every set
+and, for two or more sets, recall and coverage pooled over them with their standard errors
 (a report: the exit code is 0 either way, 2 for files that are not such results).
 """
 
@@ -59,7 +60,25 @@ def main(paths: list[str]) -> int:
             f"{name}: median {values[len(values) // 2]:.3f}, range {values[0]:.3f}-{values[-1]:.3f}, goal {text}: "
             f"{'held on every set' if ok else 'NOT held on every set'}"
         )
+    if len(rows) > 1:
+        print(pooled(rows))
     return 0
+
+
+def pooled(rows: list[dict]) -> str:
+    """Recall and coverage over all the sets' frames together, each with its binomial standard error:
+    how far the model's own rate may lie from what the sets measured. Frames are taken as
+    independent, and a frame's two tracks as one sample (they are covered or missed together
+    more often than not); two frames of one drive are not quite independent either."""
+    split = sum(r["split_frames"] for r in rows)
+    recall = sum(r["recall"] * r["split_frames"] for r in rows) / split
+    frames = sum(r["frames"] for r in rows)
+    coverage = sum(r["coverage"] * r["frames"] for r in rows) / frames
+    return (
+        f"pooled over {len(rows)} sets: recall {recall:.3f} +- {(recall * (1 - recall) / split) ** 0.5:.3f} "
+        f"({split} split frames), per-track coverage {coverage:.3f} +- "
+        f"{(coverage * (1 - coverage) / frames) ** 0.5:.3f} ({frames} frames)"
+    )
 
 
 if __name__ == "__main__":
