@@ -196,10 +196,11 @@ demo-int8: install-dev
 # The per-wheel-track model from whatever fp32 model models/siwnet-demo.onnx is: its backbone
 # frozen, the track head trained on cached feature columns of synthetic split scenes, the
 # whole-ROI outputs kept bit for bit; then scored on three fresh test seeds (benchmarks/README.md).
-# Seeds: 101, 103, 105 and 106 point head (friction-balanced, with the left-right gap's error),
-# 102 and 107 sigma head, 104 and 108 sigma scale (two frames per drive, as the test sets); 241-243
-# test. About 15 minutes on 2 cores.
+# Seeds: 101, 103, 105 and 106 point head (a hidden layer of 64, friction-balanced, with the
+# left-right gap's error), 102 and 107 sigma head, 104 and 108 sigma scale (two frames per drive,
+# as the test sets); 251-253 test (241-249 chose the hidden layer). About 15 minutes on 2 cores.
 TRACKS := work/tracks
+TRACKS_TEST_SEEDS ?= 251 252 253
 TRACKS_SYNTH := $(BIN)/siwnet synth --calib $(CAMERA) --split-scenes 0.5 --overwrite --quiet
 demo-tracks: install-dev
 	$(TRACKS_SYNTH) --out $(TRACKS)/train --count 600 --seed 101
@@ -214,13 +215,14 @@ demo-tracks: install-dev
 		--train $(TRACKS)/train/labels.csv $(TRACKS)/train2/labels.csv $(TRACKS)/train3/labels.csv \
 		$(TRACKS)/train4/labels.csv --sigma-set $(TRACKS)/sigma/labels.csv $(TRACKS)/sigma2/labels.csv \
 		--conformal-set $(TRACKS)/conformal/labels.csv $(TRACKS)/conformal2/labels.csv --balance-friction --gap 1 \
+		--point-hidden 64 --point-epochs 200 --point-frames-per-step 128 --point-weight-decay 1e-3 \
 		--cache $(TRACKS)/cache \
 		-o models/siwnet-demo-tracks.onnx
-	for seed in 241 242 243; do \
+	for seed in $(TRACKS_TEST_SEEDS); do \
 		$(TRACKS_SYNTH) --out $(TRACKS)/test-$$seed --count 200 --seed $$seed --drive-frames 2 || exit 1; \
 		$(BIN)/siwnet eval --model models/siwnet-demo-tracks.onnx --data $(TRACKS)/test-$$seed/labels.csv \
 			--calib $(CAMERA) --json > $(TRACKS)/eval-$$seed.json || exit 1; done
-	$(BIN)/python benchmarks/track_goals.py $(TRACKS)/eval-241.json $(TRACKS)/eval-242.json $(TRACKS)/eval-243.json
+	$(BIN)/python benchmarks/track_goals.py $(foreach seed,$(TRACKS_TEST_SEEDS),$(TRACKS)/eval-$(seed).json)
 
 # Picture-quality bands (docs/uncertainty.md) for each bundled model, fitted on its own outputs for
 # 900 synthetic frames, one per drive (seed 31), each run clean and fogged, dimmed and blurred at
@@ -253,7 +255,7 @@ bands-bench: install-dev
 # synthetic frames, half of them split scenes, written only if it passes the int8 gate, track outputs
 # included, on 300 others (every road state and lighting, half split). About 5 minutes on 2 cores.
 # With the recipe and tracks model of 2026-12-24 the gate refuses it (exit 1): the tracks drift p99
-# 0.017-0.020 against the limit 0.01 (benchmarks/README.md, int8 of the tracks model).
+# 0.016-0.018 against the limit 0.01 (benchmarks/README.md, int8 of the tracks model).
 TRACKS_INT8 := build/demo-tracks-int8
 demo-tracks-int8: install-dev
 	$(BIN)/siwnet synth --out $(TRACKS_INT8)/activation --calib $(CAMERA) --split-scenes 0.5 --count 240 --seed 11 \

@@ -6,17 +6,19 @@ The fp32 model's backbone is frozen: each frame's feature-map columns are comput
 tracks' sigma scale is fitted split-conformally on --conformal-set, and the head is attached
 to the fp32 model's own graph, whose whole-ROI outputs stay bit for bit (export/track_model.py).
 --balance-friction weighs each friction tenth alike in the point head's loss (the rare wet tracks
-beside dry ones) and --gap adds the error of the left-right difference that split detection reads
-(`make demo-tracks` uses both). --anchor holds the head near the whole-ROI head's weights, and with
---int8-model (an int8 model of the same fp32 model) both heads also see each frame's columns from
-its int8 backbone and are held to agree on them: less drift in the tracks' int8 model, at a cost
-in split recall (training/track_head.py; benchmarks/README.md, int8 of the tracks model; neither
-is used by `make demo-tracks`).
+beside dry ones) and --gap adds the error of the left-right difference that split detection reads;
+--point-hidden gives the point head a hidden layer, trained from random weights for --point-epochs
+(`make demo-tracks` uses all three). --anchor (a linear head only) holds the head near the
+whole-ROI head's weights, and with --int8-model (an int8 model of the same fp32 model) both heads
+also see each frame's columns from its int8 backbone and are held to agree on them: less drift
+in the tracks' int8 model, at a cost in split recall (training/track_head.py; benchmarks/README.md,
+int8 of the tracks model; neither is used by `make demo-tracks`).
 
     python demo_model/tracks_model.py --model models/siwnet-demo.onnx --calib CAMERA \\
         --train T/labels.csv [T2/labels.csv ...] --sigma-set S/labels.csv [...] --conformal-set C/labels.csv [...] \\
-        [--balance-friction] [--gap G] [--anchor A] [--int8-model models/siwnet-demo-int8.onnx] \\
-        --cache DIR -o models/siwnet-demo-tracks.onnx
+        [--balance-friction] [--gap G] [--point-hidden H --point-epochs E --point-frames-per-step F \\
+        --point-weight-decay D] [--anchor A] [--int8-model models/siwnet-demo-int8.onnx] --cache DIR \\
+        -o models/siwnet-demo-tracks.onnx
 """
 
 from __future__ import annotations
@@ -90,6 +92,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--anchor", type=float, default=0.0, help="point head: weight holding it near the whole-ROI head's weights"
     )
+    parser.add_argument("--point-hidden", type=int, default=0, help="point head: hidden width (0: linear)")
+    parser.add_argument("--point-epochs", type=int, default=50, help="point head: epochs")
+    parser.add_argument("--point-frames-per-step", type=int, default=32, help="point head: frames per step")
+    parser.add_argument("--point-weight-decay", type=float, default=1e-4, help="point head: Adam's weight decay")
     parser.add_argument("--int8-model", type=Path, help="int8 model of --model: heads held to agree on its columns")
     parser.add_argument("--point-consistency", type=float, default=50.0, help="weight of the friction agreement")
     parser.add_argument("--sigma-consistency", type=float, default=100.0, help="weight of the sigma agreement")
@@ -109,7 +115,13 @@ def main(argv: list[str] | None = None) -> int:
     _, width = feature_map_shape(model)
     weights = np.array([column_weights(spans[name], calibration.bev_size[0], width) for name in TRACK_NAMES])
     checkpoint = checkpoint_from_onnx(args.model)
-    heads = TrackHeads.from_model(checkpoint.model(), weights)
+    if args.point_hidden < 0 or args.point_epochs < 1 or args.point_frames_per_step < 1:
+        print("--point-hidden must be 0 or more, --point-epochs and --point-frames-per-step 1 or more", file=sys.stderr)
+        return 2
+    if args.anchor and args.point_hidden:
+        print("--anchor holds a linear point head near the whole-ROI head: leave out --point-hidden", file=sys.stderr)
+        return 2
+    heads = TrackHeads.from_model(checkpoint.model(), weights, hidden=args.point_hidden)
 
     def columns_of(
         paths: list[Path], of: onnx.ModelProto = model, sha: str = model_sha
@@ -137,6 +149,9 @@ def main(argv: list[str] | None = None) -> int:
         heads,
         train_columns,
         train_target,
+        epochs=args.point_epochs,
+        weight_decay=args.point_weight_decay,
+        frames_per_step=args.point_frames_per_step,
         seed=args.seed,
         log=log,
         quantised=train_int8,
@@ -159,6 +174,7 @@ def main(argv: list[str] | None = None) -> int:
     heads.sigma_scale = float(fitted.scale)
     trained_on = (
         f"track heads on {args.model.name}'s frozen backbone: point head {len(train_target)} synthetic frames "
+        + (f"(hidden layer {args.point_hidden}, {args.point_epochs} epochs) " if args.point_hidden else "")
         + ("(friction-balanced) " if args.balance_friction else "")
         + (f"(gap weight {args.gap:g}) " if args.gap else "")
         + (f"(held near the whole-ROI head, weight {args.anchor:g}) " if args.anchor else "")

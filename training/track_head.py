@@ -3,10 +3,14 @@ backbone's feature map before its global pooling.
 
 Each track pools the feature map's columns under its strip (rows averaged, columns weighted
 by how much of each the strip covers: calibration.wheel_tracks.column_weights), and one
-shared head, built like the whole-ROI heads (a point head Linear 512 -> 1 + sigmoid, a sigma
-head 513 -> 128 -> 512 -> 1 on [features, f]), reads each track's 512 pooled features. The
-backbone is frozen, so its per-column features are computed once per frame (the cache) and
-the head trains on those arrays in seconds; the whole-ROI outputs are untouched.
+shared head reads each track's 512 pooled features: a sigma head built like the whole-ROI
+one (513 -> 128 -> 512 -> 1 on [features, f]) and a point head, either Linear 512 -> 1 +
+sigmoid like the whole-ROI head's and started from its weights, or with a hidden layer
+(`hidden`: the features standardised, dropped out, 512 -> hidden -> 1 with a ReLU between,
+sigmoid), which reads a damp track beside a dry one that a linear head on the same features
+misses (benchmarks/README.md, friction per wheel track). The backbone is frozen, so its
+per-column features are computed once per frame (the cache) and the head trains on those
+arrays in seconds to minutes; the whole-ROI outputs are untouched.
 
 A track pools a fifth of the feature map the whole ROI pools, and a point head trained freely
 weighs the features three to four times as heavily as the whole-ROI head, so the int8
@@ -30,6 +34,19 @@ from siwnet.training import truncnorm
 from siwnet.training.model import FEATURES, PIHead, SIWNet
 
 
+class Standardise(nn.Module):
+    """(x - mean) / std per feature, with the mean and std of the point head's training features
+    (set by train_point): the hidden layer's input on a common scale, whatever the backbone's."""
+
+    def __init__(self, features: int):
+        super().__init__()
+        self.register_buffer("mean", torch.zeros(features))
+        self.register_buffer("std", torch.ones(features))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return (x - self.mean) / self.std
+
+
 class TrackHeads(nn.Module):
     """Feature map [N, 512, H, W] -> per track (friction, sigma, lower, upper), each [N]."""
 
@@ -39,20 +56,40 @@ class TrackHeads(nn.Module):
         dropout: float = 0.5,
         sigma_scale: float = 1.0,
         interval_level: float = DEFAULT_INTERVAL_LEVEL,
+        hidden: int = 0,
+        point_dropout: float = 0.2,
     ):
         super().__init__()
         # [tracks, W]: each row sums to 1, the share of each feature-map column in that track.
         self.register_buffer("column_weights", torch.as_tensor(np.asarray(column_weights), dtype=torch.float32))
-        self.point = nn.Sequential(nn.Linear(FEATURES, 1), nn.Sigmoid())
+        self.point: nn.Sequential = (
+            nn.Sequential(nn.Linear(FEATURES, 1), nn.Sigmoid())
+            if hidden == 0
+            else nn.Sequential(
+                Standardise(FEATURES),
+                nn.Dropout(point_dropout),
+                nn.Linear(FEATURES, hidden),
+                nn.ReLU(),
+                nn.Linear(hidden, 1),
+                nn.Sigmoid(),
+            )
+        )
         self.pi_head = PIHead(dropout)
         self.sigma_scale = float(sigma_scale)
         self.interval_level = float(interval_level)
 
+    @property
+    def hidden(self) -> int:
+        """The point head's hidden width, 0 for the linear head."""
+        return 0 if len(self.point) == 2 else self.point[2].out_features
+
     @classmethod
     def from_model(cls, model: SIWNet, column_weights: np.ndarray, **options) -> TrackHeads:
-        """Heads starting from the whole-ROI heads' weights: a track is a narrower ROI."""
+        """Heads starting from the whole-ROI heads' weights (a track is a narrower ROI): the sigma
+        head always, the point head where it is linear like the whole-ROI one."""
         heads = cls(column_weights, **options)
-        heads.point.load_state_dict(model.regressor.state_dict())
+        if heads.hidden == 0:
+            heads.point.load_state_dict(model.regressor.state_dict())
         heads.pi_head.load_state_dict(model.pi_head.state_dict())
         return heads
 
@@ -91,9 +128,11 @@ def train_point(
     balance: bool = False,
     gap: float = 0.0,
     anchor: float = 0.0,
+    frames_per_step: int = 32,
 ) -> None:
     """Fit the point head on cached columns [N, 512, W] and targets [N, tracks] (L1 loss, Adam,
-    32 frames a step). Options, each measured in benchmarks/README.md (friction per wheel track):
+    `frames_per_step` frames a step; a head with a hidden layer first takes its standardisation
+    from these frames). Options, each measured in benchmarks/README.md (friction per wheel track):
     - `balance`: each track sample weighted by the inverse frequency of its friction's tenth of
       [0, 1], so that the rarer low-friction tracks (a wet track beside a dry one at dusk) count as
       much as the many dry ones;
@@ -105,9 +144,14 @@ def train_point(
     - `quantised` (the same frames' columns from an int8 backbone): plus `consistency` times the
       mean |friction difference| between the two.
 
-    Few epochs at a low rate: the head starts from the whole-ROI head, and longer training
-    (150 epochs at 3e-3) fitted the training frames' tracks at the cost of false split alarms
-    on held-out frames (8% against 2%, seed 102)."""
+    For the linear head, few epochs at a low rate: it starts from the whole-ROI head, and longer
+    training (150 epochs at 3e-3) fitted the training frames' tracks at the cost of false split
+    alarms on held-out frames (8% against 2%, seed 102). A head with a hidden layer starts from
+    random weights and takes longer (`make demo-tracks`: 200 epochs, 128 frames a step)."""
+    if anchor > 0.0 and heads.hidden:
+        raise ValueError(
+            "anchor holds a linear point head near the whole-ROI head's weights; this head has a hidden layer"
+        )
     tracks = heads.column_weights.shape[0]
     pooled = _pooled(heads, columns).reshape(-1, tracks, FEATURES)
     pooled_int8 = _pooled_pair(heads, pooled.reshape(-1, FEATURES), quantised, consistency)
@@ -117,9 +161,16 @@ def train_point(
     sample_weight = (
         friction_balance(target_t.numpy().ravel()).reshape(-1, tracks) if balance else torch.ones_like(target_t)
     )
+    if heads.hidden:
+        standardise = heads.point[0]
+        standardise.mean.copy_(pooled.reshape(-1, FEATURES).mean(dim=0))
+        standardise.std.copy_(pooled.reshape(-1, FEATURES).std(dim=0) + 1e-6)
     torch.manual_seed(seed)
+    if heads.hidden:  # its weights drawn from the seed, so that a build is repeatable
+        for layer in (heads.point[2], heads.point[4]):
+            layer.reset_parameters()
     optimizer = torch.optim.Adam(heads.point.parameters(), lr=lr, weight_decay=weight_decay)
-    start = heads.point[0].weight.detach().clone()
+    start = heads.point[0].weight.detach().clone() if anchor > 0.0 else None
     rng = np.random.default_rng(seed)
 
     def friction_of(features: torch.Tensor) -> torch.Tensor:
@@ -127,13 +178,13 @@ def train_point(
 
     for epoch in range(epochs):
         heads.train()
-        for chosen in np.array_split(rng.permutation(len(target_t)), max(1, len(target_t) // 32)):
+        for chosen in np.array_split(rng.permutation(len(target_t)), max(1, len(target_t) // frames_per_step)):
             friction, truth = friction_of(pooled[chosen]), target_t[chosen]
             loss = (sample_weight[chosen] * torch.abs(friction - truth)).mean()
             if gap > 0.0 and tracks > 1:
                 error = (friction[:, :-1] - friction[:, 1:]) - (truth[:, :-1] - truth[:, 1:])
                 loss = loss + gap * torch.abs(error).mean()
-            if anchor > 0.0:
+            if start is not None:
                 loss = loss + anchor * torch.mean((heads.point[0].weight - start) ** 2)
             if pooled_int8 is not None:
                 loss = loss + consistency * torch.abs(friction - friction_of(pooled_int8[chosen])).mean()

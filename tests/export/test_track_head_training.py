@@ -91,3 +91,55 @@ def test_the_anchor_holds_the_head_near_its_start():
         train_point(heads, columns, target, anchor=anchor)
         moved[anchor] = float(torch.linalg.norm(heads.point[0].weight.detach() - start))
     assert moved[100.0] < 0.5 * moved[0.0]  # 0.2 against 1.1 when written
+
+
+def symmetric_cue_frames(rng, count: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Columns whose wet tracks move along one direction of the 512 features, forwards or backwards
+    at random: the features' mean is the same for wet and dry tracks, so a linear head cannot read
+    it; one with a hidden layer can (the size of the move, not its sign)."""
+    weights = np.zeros((2, 11))
+    weights[0, 2:4], weights[1, 7:9] = 0.5, 0.5
+    direction = np.random.default_rng(9).normal(0, 1, 512).astype(np.float32)
+    wet = rng.random((count, 2)) < 0.3
+    move = np.where(rng.random((count, 2)) < 0.5, -0.3, 0.3) * wet
+    columns = rng.normal(0.5, 0.2, (count, 512, 11)).astype(np.float32)
+    columns[:, :, 2:4] += (move[:, 0, None] * direction)[:, :, None]
+    columns[:, :, 7:9] += (move[:, 1, None] * direction)[:, :, None]
+    return weights, columns, np.where(wet, 0.3, 0.9)
+
+
+def test_a_hidden_layer_reads_a_cue_a_linear_head_cannot():
+    torch.set_num_threads(1)
+    rng = np.random.default_rng(3)
+    weights, train_columns, train_target = symmetric_cue_frames(rng, 400)
+    _, test_columns, test_target = symmetric_cue_frames(rng, 400)
+    error = {}
+    for hidden in (0, 16):
+        heads = TrackHeads(weights, hidden=hidden)
+        train_point(heads, train_columns, train_target, epochs=100, seed=0)
+        friction, _ = predict(heads, test_columns)
+        error[hidden] = float(np.mean(np.abs(friction - test_target)))
+    assert error[16] < 0.6 * error[0]  # 0.053 against 0.107 when written
+
+
+def test_a_hidden_head_is_the_same_for_a_seed_whatever_came_before():
+    """Its weights are drawn from train_point's seed, not from whatever the global generator held
+    when the heads were made; and its standardisation is the training features' own."""
+    torch.set_num_threads(1)
+    weights, columns, target = symmetric_cue_frames(np.random.default_rng(4), 120)
+    friction = []
+    for before in (1, 2):
+        torch.manual_seed(before)
+        heads = TrackHeads(weights, hidden=8)
+        train_point(heads, columns, target, epochs=5, seed=0)
+        friction.append(predict(heads, columns)[0])
+    assert np.array_equal(friction[0], friction[1])
+    pooled = np.einsum("ncw,tw->ntc", columns, weights).reshape(-1, 512)
+    assert np.allclose(heads.point[0].mean.numpy(), pooled.mean(axis=0), atol=1e-5)
+    assert np.allclose(heads.point[0].std.numpy(), pooled.std(axis=0, ddof=1), rtol=1e-3)
+
+
+def test_the_anchor_is_refused_for_a_hidden_head():
+    weights, columns, target = split_frames(np.random.default_rng(5), 40)
+    with pytest.raises(ValueError, match="hidden layer"):
+        train_point(TrackHeads(weights, hidden=8), columns, target, anchor=10.0)

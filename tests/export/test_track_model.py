@@ -101,3 +101,29 @@ def test_track_outputs_without_track_metadata_are_refused(tracks_model, tmp_path
     onnx.save(proto, str(bare))
     with pytest.raises(ModelContractError, match="friction_left.* but no siwnet.tracks metadata"):
         read_tracks(open_session(bare, SessionSettings(intra_op_threads=1)), "bare.onnx")
+
+
+def test_a_point_head_with_a_hidden_layer_exports_as_pytorch_computes_it(tmp_path, example_bevs):
+    """The bundled tracks model's kind of head: standardisation, 512 -> 64 -> 1 with a ReLU, sigmoid."""
+    import torch
+
+    from siwnet.calibration.wheel_tracks import column_weights
+    from siwnet.export.from_onnx import checkpoint_from_onnx
+    from siwnet.export.track_model import export_tracks_model
+    from siwnet.training.track_head import TrackHeads
+
+    calibration = load_calibration(DEFAULT_CAMERA)
+    spans = track_columns(calibration, calibration.wheel_tracks)
+    weights = np.array([column_weights(spans[name], 324, 11) for name in ("left", "right")])
+    torch.manual_seed(0)
+    heads = TrackHeads.from_model(checkpoint_from_onnx(DEFAULT_MODEL).model(), weights, hidden=64)
+    heads.point[0].mean.fill_(0.3)
+    heads.point[0].std.fill_(0.5)
+    path = tmp_path / "hidden.onnx"
+    differences = export_tracks_model(DEFAULT_MODEL, heads, spans, "test: a hidden point head", path, example_bevs)
+    assert max(differences.values()) <= 2e-5
+    after = run(str(path), TRACK_OUTPUT_NAMES, example_bevs)
+    assert np.ptp(after["friction_left"]) > 0.01  # the head's output moves with the frame: not a constant
+    data = path.read_bytes()
+    session = open_session(data, SessionSettings(intra_op_threads=2))
+    assert check_model(session, data, session.get_modelmeta().custom_metadata_map, False, "m", "here") <= 1.0
