@@ -3,7 +3,8 @@ predicted gap over the sigma set (frames the point head never saw), and split re
 alarms with the gap scaled about the tracks' mean by that slope and by fixed factors
 (benchmarks/README.md, Friction per wheel track).
 
-The point head is trained as `make demo-tracks` trains it, on the columns that target caches:
+The point head is the linear one `make demo-tracks` trained before its hidden layer, on the columns that
+target caches:
 
     make demo-tracks
     python benchmarks/track_gap_slope.py [--factors 1.2,1.3] [--sets tune,test-241,test-242,test-243]
