@@ -255,7 +255,7 @@ bands-bench: install-dev
 # synthetic frames, half of them split scenes, written only if it passes the int8 gate, track outputs
 # included, on 300 others (every road state and lighting, half split). About 5 minutes on 2 cores.
 # With the recipe and tracks model of 2026-12-24 the gate refuses it (exit 1): the tracks drift p99
-# 0.016-0.018 against the limit 0.01 (benchmarks/README.md, int8 of the tracks model).
+# 0.015-0.023 against the limit 0.01 (benchmarks/README.md, int8 of the tracks model).
 TRACKS_INT8 := build/demo-tracks-int8
 demo-tracks-int8: install-dev
 	$(BIN)/siwnet synth --out $(TRACKS_INT8)/activation --calib $(CAMERA) --split-scenes 0.5 --count 240 --seed 11 \

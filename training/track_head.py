@@ -162,9 +162,12 @@ def train_point(
         friction_balance(target_t.numpy().ravel()).reshape(-1, tracks) if balance else torch.ones_like(target_t)
     )
     if heads.hidden:
-        standardise = heads.point[0]
-        standardise.mean.copy_(pooled.reshape(-1, FEATURES).mean(dim=0))
-        standardise.std.copy_(pooled.reshape(-1, FEATURES).std(dim=0) + 1e-6)
+        standardise, features = heads.point[0], pooled.reshape(-1, FEATURES)
+        spread = features.std(dim=0)
+        standardise.mean.copy_(features.mean(dim=0))
+        # A feature that does not vary over the training frames (a channel the backbone never lights)
+        # is left unscaled: divided by its tiny spread, a value it never had would swamp the head.
+        standardise.std.copy_(torch.where(spread > 1e-3, spread, torch.ones_like(spread)))
     torch.manual_seed(seed)
     if heads.hidden:  # its weights drawn from the seed, so that a build is repeatable
         for layer in (heads.point[2], heads.point[4]):

@@ -139,6 +139,19 @@ def test_a_hidden_head_is_the_same_for_a_seed_whatever_came_before():
     assert np.allclose(heads.point[0].std.numpy(), pooled.std(axis=0, ddof=1), rtol=1e-3)
 
 
+def test_a_feature_the_training_frames_never_vary_is_not_blown_up():
+    """A channel that is 0 on every training frame and lights on a new one must not swamp the head."""
+    torch.set_num_threads(1)
+    weights, columns, target = symmetric_cue_frames(np.random.default_rng(6), 120)
+    columns[:, 500] = 0.0
+    heads = TrackHeads(weights, hidden=8)
+    train_point(heads, columns, target, epochs=5, seed=0)
+    assert heads.point[0].std[500] == 1.0
+    lit = columns[:4].copy()
+    lit[:, 500] = 1.0
+    assert np.max(np.abs(predict(heads, lit)[0] - predict(heads, columns[:4])[0])) < 0.2
+
+
 def test_the_anchor_is_refused_for_a_hidden_head():
     weights, columns, target = split_frames(np.random.default_rng(5), 40)
     with pytest.raises(ValueError, match="hidden layer"):
