@@ -74,26 +74,24 @@ def test_closed_stderr_leaves_the_results_on_stdout_intact(frames, small_camera_
     assert [row["status"] for row in rows(result.stdout)] == ["ok"] * 3  # no summary line among the rows
 
 
+def run_into_a_closed_pipe(argv: list[str]) -> subprocess.CompletedProcess:
+    """argv with stdout a pipe whose reader went away before the first write (as after `| head`):
+    every write to it fails."""
+    read_end, write_end = os.pipe()
+    os.close(read_end)
+    try:
+        return subprocess.run(argv, stdout=write_end, stderr=subprocess.PIPE, text=True, timeout=120)
+    finally:
+        os.close(write_end)
+
+
 @pytest.mark.slow
 def test_a_closed_pipe_stops_the_run_in_one_line_and_a_result_file_is_still_written(
     frames, small_camera_path, tmp_path
 ):
-    read_end, write_end = os.pipe()
-    os.close(read_end)  # the reader went away before the first row
-    try:
-        to_pipe = subprocess.run(
-            infer_command(frames, small_camera_path), stdout=write_end, stderr=subprocess.PIPE, text=True, timeout=120
-        )
-        output = tmp_path / "results.csv"
-        to_file = subprocess.run(
-            infer_command(frames, small_camera_path, "-o", str(output)),
-            stdout=write_end,
-            stderr=subprocess.PIPE,
-            text=True,
-            timeout=120,
-        )
-    finally:
-        os.close(write_end)
+    to_pipe = run_into_a_closed_pipe(infer_command(frames, small_camera_path))
+    output = tmp_path / "results.csv"
+    to_file = run_into_a_closed_pipe(infer_command(frames, small_camera_path, "-o", str(output)))
     assert to_pipe.returncode == 128 + signal.SIGPIPE
     assert to_pipe.stderr.count("\n") == 1 and "stdout was closed by its reader" in to_pipe.stderr
     assert to_file.returncode == 0 and "Traceback" not in to_file.stderr
@@ -154,18 +152,7 @@ def test_an_interrupt_while_a_siwnet_command_loads_is_one_line(small_camera_path
 
 def test_a_siwnet_command_whose_reader_went_away_is_one_line(small_camera_path):
     """`siwnet calibrate check ... | head -0` printed a BrokenPipeError traceback."""
-    read_end, write_end = os.pipe()
-    os.close(read_end)  # every write to the pipe now fails, as after `head` has exited
-    try:
-        result = subprocess.run(
-            [str(BIN / "siwnet"), "calibrate", "check", str(small_camera_path)],
-            stdout=write_end,
-            stderr=subprocess.PIPE,
-            text=True,
-            timeout=120,
-        )
-    finally:
-        os.close(write_end)
+    result = run_into_a_closed_pipe([str(BIN / "siwnet"), "calibrate", "check", str(small_camera_path)])
     assert result.returncode == 128 + signal.SIGPIPE
     assert result.stderr == "siwnet: stdout was closed by its reader, so what followed was not printed\n"
 

@@ -10,6 +10,13 @@ torch = pytest.importorskip("torch")
 from siwnet.training.track_head import TrackHeads, friction_balance, predict, train_point  # noqa: E402
 
 
+def two_tracks() -> np.ndarray:
+    """Column weights [2, 11] of two tracks: columns 2-3 the left one, 7-8 the right."""
+    weights = np.zeros((2, 11))
+    weights[0, 2:4], weights[1, 7:9] = 0.5, 0.5
+    return weights
+
+
 def test_friction_balance_weighs_each_tenth_alike():
     friction = np.array([0.95] * 8 + [0.15] * 2)
     weights = friction_balance(friction).numpy()
@@ -23,8 +30,7 @@ def test_balanced_training_reads_the_rare_wet_tracks_better():
     shrinks to well under half, at some cost on the dry ones, and the two groups' mean error falls."""
     torch.set_num_threads(1)
     rng = np.random.default_rng(0)
-    weights = np.zeros((2, 11))
-    weights[0, 2:4], weights[1, 7:9] = 0.5, 0.5
+    weights = two_tracks()
 
     def frames(count: int) -> tuple[np.ndarray, np.ndarray]:
         wet = rng.random((count, 2)) < 0.1
@@ -51,8 +57,7 @@ def test_balanced_training_reads_the_rare_wet_tracks_better():
 
 def split_frames(rng, count: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Columns [N, 512, 11] of two tracks with a cue of a wet track; three frames in ten a split."""
-    weights = np.zeros((2, 11))
-    weights[0, 2:4], weights[1, 7:9] = 0.5, 0.5
+    weights = two_tracks()
     wet = np.zeros((count, 2), bool)
     split = rng.random(count) < 0.3
     wet[split, rng.integers(0, 2, count)[split]] = True
@@ -97,8 +102,7 @@ def symmetric_cue_frames(rng, count: int) -> tuple[np.ndarray, np.ndarray, np.nd
     """Columns whose wet tracks move along one direction of the 512 features, forwards or backwards
     at random: the features' mean is the same for wet and dry tracks, so a linear head cannot read
     it; one with a hidden layer can (the size of the move, not its sign)."""
-    weights = np.zeros((2, 11))
-    weights[0, 2:4], weights[1, 7:9] = 0.5, 0.5
+    weights = two_tracks()
     direction = np.random.default_rng(9).normal(0, 1, 512).astype(np.float32)
     wet = rng.random((count, 2)) < 0.3
     move = np.where(rng.random((count, 2)) < 0.5, -0.3, 0.3) * wet
