@@ -282,7 +282,10 @@ def glass(
 
 
 def parse_kinds(text: str | None) -> dict[str, tuple[float, ...]]:
-    """ "jpeg,fog" or "jpeg:60/40,fog" -> the severities to run, per kind (empty or None: every kind)."""
+    """ "jpeg,fog" or "jpeg:60/40,fog" -> the severities to run, per kind (empty or None: every kind).
+
+    A kind named twice ("blur:1,blur:3") runs the severities of both, each once.
+    """
     if not text:
         return dict(SEVERITIES)
     chosen: dict[str, tuple[float, ...]] = {}
@@ -291,10 +294,11 @@ def parse_kinds(text: str | None) -> dict[str, tuple[float, ...]]:
         if kind not in SEVERITIES:
             raise CorruptionError(f"unknown corruption {kind!r}; known: {', '.join(SEVERITIES)}")
         try:
-            chosen[kind] = tuple(float(v) for v in levels.split("/")) if levels else SEVERITIES[kind]
+            severities = tuple(float(v) for v in levels.split("/")) if levels else SEVERITIES[kind]
         except ValueError:
             raise CorruptionError(f"{item!r}: severities are numbers separated by '/'") from None
         low, high = LIMITS[kind]
-        if not all(low <= v <= high for v in chosen[kind]):
+        if not all(low <= v <= high for v in severities):
             raise CorruptionError(f"{item!r}: {kind} severities must lie in [{low:g}, {high:g}] ({UNITS[kind]})")
+        chosen[kind] = tuple(dict.fromkeys(chosen.get(kind, ()) + severities))
     return chosen

@@ -168,3 +168,8 @@ def test_kinds_option():
         with pytest.raises(C.CorruptionError, match="must lie in"):
             C.parse_kinds(text)
     assert all(all(C.LIMITS[k][0] <= s <= C.LIMITS[k][1] for s in levels) for k, levels in C.SEVERITIES.items())
+
+
+def test_a_kind_named_twice_runs_the_severities_of_both():
+    assert C.parse_kinds("blur:1,noise:3,blur:3/1") == {"blur": (1.0, 3.0), "noise": (3.0,)}
+    assert C.parse_kinds("jpeg:60/60") == {"jpeg": (60.0,)}
