@@ -21,6 +21,7 @@ import numpy as np
 
 from siwnet.calibration.reading import load_calibration
 from siwnet.calibration.warp import BevWarp
+from siwnet.runtime import frames
 
 
 def main() -> None:
@@ -36,7 +37,7 @@ def main() -> None:
     saturated: dict[str, list[float]] = defaultdict(list)
     road: dict[str, list[float]] = defaultdict(list)
     for record in records:
-        frame = cv2.imread(str(args.data / record["image"]))
+        frame = frames.decode_frame(frames.read_frame_bytes(args.data / record["image"]))
         luma = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY).astype(np.float64)
         lighting, exposure = record["lighting"]["kind"], record["lighting"]["exposure"]
         sky = luma[: luma.shape[0] // 3].mean()
